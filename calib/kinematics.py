@@ -1,0 +1,499 @@
+"""Forward kinematics and its exact parameter Jacobian, vectorised over N poses.
+
+A `Structure` is the kinematic skeleton a model sees: a chain of DH/Hayati links (Eq. 7) from
+the measurement frame to the probe, where each link's joint angle is an actuated variable, a
+linear combination of them (the serial model's virtual joint 3), a constant, or a passive angle
+from the planar four-bar closure of the parallelogram (Sec. 2.2, Appendix A1).
+
+Every candidate error parameter of the structure (5 per link, 6 of the base, the compliance
+gains) has a Jacobian column. The columns are Eq. 9 evaluated at the current (not the nominal)
+frames, and the passive-angle sensitivities come from the implicit-function theorem on the exact
+closure at the current lengths and angles; at zero error they reduce to the paper's Eq. 16-19.
+So the Jacobian is the exact derivative of the exact model, which is what the finite-difference
+tests check and what keeps Gauss-Newton quadratic.
+
+Pose vector convention (Eq. 8): rows [rotation (3); position (3)], both in the measurement
+frame; the rotation row is the small rotation w with R' = (I + [w]x) R.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from calib.description import KINDS, Link, Robot
+from calib.errors import CalibError, SingularConfigurationError
+from calib.transforms import dh_transforms
+
+BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+Source = Literal["actuated", "passive", "fixed"]
+
+
+@dataclass(frozen=True)
+class ChainLink:
+    """A link of a structure: nominal geometry and where its joint angle comes from.
+
+    For `actuated` links the joint angle is `link.theta + coeffs . q` (coeffs over the robot's
+    joints: one 1 for a real joint, a combination for a virtual one); `fixed` is `link.theta`;
+    `passive` angles come from the closure.
+    """
+
+    link: Link
+    source: Source
+    coeffs: tuple[float, ...] = ()
+
+    @property
+    def name(self) -> str:
+        return self.link.name
+
+
+@dataclass(frozen=True)
+class Closure:
+    """The planar loop: upper arm (off the chain), crank, coupler and lever (on the chain)."""
+
+    upper_arm: ChainLink
+    crank: str
+    coupler: str
+    lever: str
+    margin: float  # [rad]
+
+
+@dataclass(frozen=True)
+class ComplianceTerm:
+    """A joint deflection `G * f(c . q + c0)`, f = cos or sin, added to link `link`'s angle."""
+
+    gain: str
+    link: str
+    func: Literal["cos", "sin"]
+    coeffs: tuple[float, ...]
+    offset: float
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What a model computes with: chain, optional closure, compliance terms, base and tool."""
+
+    robot: Robot
+    kind: Literal["serial", "parallelogram"]
+    chain: tuple[ChainLink, ...]
+    closure: Closure | None
+    compliance: tuple[ComplianceTerm, ...]
+    base: bool
+    tool: bool
+    candidates: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        names: list[str] = []
+        if self.base:
+            names += [f"{k}_0" for k in BASE_KINDS]
+        links = list(self.chain)
+        if self.closure is not None:
+            links.insert(
+                [c.name for c in links].index(self.closure.crank), self.closure.upper_arm
+            )
+        for cl in links:
+            names += [f"{k}_{cl.name}" for k in KINDS]
+        names += [t.gain for t in self.compliance]
+        object.__setattr__(self, "candidates", tuple(dict.fromkeys(names)))
+
+    def index(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.candidates)}
+
+    def nominal_value(self, name: str) -> float:
+        """The nominal value of a parameter (0 for base offsets and compliance gains)."""
+        kind, _, link = name.rpartition("_")
+        if not kind or link == "0" or name.startswith("G"):
+            return 0.0
+        for cl in self.all_links():
+            if cl.name == link:
+                return cl.link.value(kind)
+        raise CalibError(f"no parameter {name!r}")
+
+    def all_links(self) -> tuple[ChainLink, ...]:
+        extra = (self.closure.upper_arm,) if self.closure is not None else ()
+        return self.chain + extra
+
+
+def _coeffs(robot: Robot, **weights: float) -> tuple[float, ...]:
+    return tuple(float(weights.get(j, 0.0)) for j in robot.joints)
+
+
+def parallelogram_structure(
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+) -> Structure:
+    """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact planar closure (Eq. 2)."""
+    p = robot.parallelogram
+    chain = []
+    for link in robot.chain_links(tool):
+        if link.joint == "actuated":
+            assert link.variable is not None
+            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+        elif link.joint == "passive":
+            chain.append(ChainLink(link, "passive"))
+        else:
+            chain.append(ChainLink(link, "fixed"))
+    upper = robot.link(p.upper_arm)
+    crank = robot.link(p.crank)
+    assert upper.variable is not None and crank.variable is not None
+    terms: tuple[ComplianceTerm, ...] = ()
+    if compliance:
+        cu = _coeffs(robot, **{upper.variable: 1.0})
+        cc = _coeffs(robot, **{crank.variable: 1.0})
+        terms = (
+            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
+            ComplianceTerm("G2", crank.name, "cos", cc, crank.theta),
+            ComplianceTerm("G3", crank.name, "sin", cc, crank.theta),
+        )
+    closure = Closure(
+        upper_arm=ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})),
+        crank=p.crank,
+        coupler=p.coupler,
+        lever=p.lever,
+        margin=p.singularity_margin,
+    )
+    return Structure(robot, "parallelogram", tuple(chain), closure, terms, base, tool)
+
+
+def serial_structure(
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+) -> Structure:
+    """The robot as a plain serial chain (Eq. 3): the upper arm, then a virtual joint from the
+    upper arm to the forearm whose angle is pi + q_crank - q_upper + theta_forearm (nominal
+    frames 2 and 4' coincide and the lever is anti-parallel to the crank)."""
+    p = robot.parallelogram
+    upper = robot.link(p.upper_arm)
+    crank = robot.link(p.crank)
+    assert upper.variable is not None and crank.variable is not None
+    links = robot.chain_links(tool)
+    names = [lk.name for lk in links]
+    first_after = names.index(p.lever) + 1  # the forearm link, rigid with the lever
+    forearm = links[first_after]
+    virtual = Link(
+        name=forearm.name,
+        joint="actuated",
+        theta=math.pi + crank.theta - upper.theta + forearm.theta,
+        d=forearm.d,
+        a=forearm.a,
+        alpha=forearm.alpha,
+        beta=forearm.beta,
+    )
+    vc = _coeffs(robot, **{crank.variable: 1.0, upper.variable: -1.0})
+    chain: list[ChainLink] = []
+    for link in links[: names.index(p.crank)]:
+        assert link.variable is not None
+        chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+    chain.append(ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})))
+    chain.append(ChainLink(virtual, "actuated", vc))
+    for link in links[first_after + 1 :]:
+        if link.joint == "actuated":
+            assert link.variable is not None
+            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+        else:
+            chain.append(ChainLink(link, "fixed"))
+    terms: tuple[ComplianceTerm, ...] = ()
+    if compliance:
+        # As a serial-robot calibration would: joint 2 with cos of its angle, joint 3 with
+        # cos and sin of the forearm's absolute angle in the arm plane (theta_2 + theta_3).
+        cu = _coeffs(robot, **{upper.variable: 1.0})
+        cf = _coeffs(robot, **{crank.variable: 1.0})  # theta_2 + theta_3 = crank + const
+        terms = (
+            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
+            ComplianceTerm("G2", virtual.name, "cos", cf, upper.theta + virtual.theta),
+            ComplianceTerm("G3", virtual.name, "sin", cf, upper.theta + virtual.theta),
+        )
+    return Structure(robot, "serial", tuple(chain), None, terms, base, tool)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Forward kinematics of a structure at N poses.
+
+    poses: (N, 4, 4) probe in the measurement frame. frames: name -> (N, 4, 4) link frames
+    (including "0", the base, and the upper arm). passive: name -> (N,) passive angles [rad].
+    jacobian: (N, 6, P) for the requested parameter names, rows [rotation; position].
+    """
+
+    poses: np.ndarray
+    frames: dict[str, np.ndarray]
+    passive: dict[str, np.ndarray]
+    jacobian: np.ndarray | None
+
+
+def _unit(angle: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+
+def _perp(angle: np.ndarray) -> np.ndarray:
+    return np.stack([-np.sin(angle), np.cos(angle)], axis=-1)
+
+
+def solve_closure(
+    phi_u: np.ndarray,
+    phi_c: np.ndarray,
+    a_u: float,
+    a_c: float,
+    a_cp: float,
+    a_l: float,
+    margin: float = 0.0,
+    want_derivatives: bool = False,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The exact planar four-bar (Appendix A1) on the branch of the nominal parallelogram.
+
+    phi_u, phi_c: (N,) absolute angles [rad] of the upper arm and the crank about the common
+    axis; lengths a_u (upper arm), a_c (crank), a_cp (coupler), a_l (lever) [m].
+    Returns the passive joint angles (theta_coupler, theta_lever), each (N,), and, if asked,
+    their derivatives with respect to "phi_u", "phi_c", "a_u", "a_c", "a_cp", "a_l" as arrays
+    of shape (N, 2) (coupler, lever).
+    Raises SingularConfigurationError naming the poses that are within `margin` of folding flat
+    or that the loop cannot close.
+    """
+    gamma = phi_u - phi_c
+    bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(margin), 1e-9))
+    if bad.size:
+        raise SingularConfigurationError(
+            f"pose {bad[0]}: parallelogram within {math.degrees(margin):.1f} deg of folding flat "
+            f"(q_upper - q_crank = {math.degrees(gamma[bad[0]]):.3f} deg)"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        )
+    P = a_c * _unit(phi_c)
+    Q = a_u * _unit(phi_u)
+    D = Q - P
+    L = np.hypot(D[:, 0], D[:, 1])
+    cosb = (L**2 + a_cp**2 - a_l**2) / (2 * L * a_cp)
+    bad = np.flatnonzero(~(np.abs(cosb) <= 1.0))
+    if bad.size:
+        raise SingularConfigurationError(
+            f"pose {bad[0]}: the four-bar cannot close with these lengths"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        )
+    branch = -np.sign(np.sin(gamma))
+    psi3 = np.arctan2(D[:, 1], D[:, 0]) + branch * np.arccos(cosb)
+    E = D - a_cp * _unit(psi3)
+    psi4 = np.arctan2(E[:, 1], E[:, 0])
+    th_cp = psi3 - phi_c
+    th_l = _wrap(psi4 - psi3)
+    th_cp = _wrap(th_cp)
+    derivs: dict[str, np.ndarray] = {}
+    if want_derivatives:
+        # F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0
+        A0 = a_cp * _perp(psi3)
+        A1 = a_l * _perp(psi4)
+        det = A0[:, 0] * A1[:, 1] - A1[:, 0] * A0[:, 1]
+        rhs = {
+            "phi_c": a_c * _perp(phi_c),
+            "phi_u": -a_u * _perp(phi_u),
+            "a_c": _unit(phi_c),
+            "a_cp": _unit(psi3),
+            "a_l": _unit(psi4),
+            "a_u": -_unit(phi_u),
+        }
+        for key, b in rhs.items():
+            # d psi = -A^-1 b, A = [A0 A1] (columns)
+            dpsi3 = -(A1[:, 1] * b[:, 0] - A1[:, 0] * b[:, 1]) / det
+            dpsi4 = -(-A0[:, 1] * b[:, 0] + A0[:, 0] * b[:, 1]) / det
+            d_cp = dpsi3 - (1.0 if key == "phi_c" else 0.0)
+            derivs[key] = np.stack([d_cp, dpsi4 - dpsi3], axis=-1)
+    return th_cp, th_l, derivs
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
+    """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) and the axes for the
+    Jacobian: each base parameter's (direction, point or None)."""
+    from calib.transforms import rot_x, rot_y, rot_z, transform_from_rt
+
+    R0 = T[:3, :3]
+    o = T[:3, 3] + R0 @ np.array([e["a"], e["b"], 0.0])
+    Ra = R0 @ rot_x(e["alpha"])
+    Rb = Ra @ rot_y(e["beta"])
+    Rc = Rb @ rot_z(e["theta"])
+    o2 = o + Rc[:, 2] * e["d"]
+    axes = {
+        "a": (R0[:, 0], None),
+        "b": (R0[:, 1], None),
+        "alpha": (R0[:, 0], o),
+        "beta": (Ra[:, 1], o),
+        "theta": (Rb[:, 2], o),
+        "d": (Rb[:, 2], None),
+    }
+    return transform_from_rt(Rc, o2), axes
+
+
+def evaluate(
+    structure: Structure,
+    q: npt.ArrayLike,
+    errors: dict[str, float] | None = None,
+    *,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    jacobian: tuple[str, ...] | None = None,
+) -> Evaluation:
+    """Probe poses of `structure` at joint values q (N, n_joints) [rad].
+
+    errors: deviations from nominal by parameter name (SI); names not given are 0.
+    base_T: measurement-from-robot-base transform before the base parameters (4x4);
+    tool_T: last-frame-from-probe transform (4x4). jacobian: parameter names for the columns.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    e = errors or {}
+    unknown = [k for k in e if k not in structure.index()]
+    if unknown:
+        raise CalibError(
+            f"unknown parameter {unknown[0]!r} for the {structure.kind} structure "
+            f"(parameters: {', '.join(structure.candidates)})"
+        )
+    base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
+    tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
+
+    def val(cl: ChainLink, kind: str) -> float:
+        return cl.link.value(kind) + e.get(f"{kind}_{cl.name}", 0.0)
+
+    # Commanded joint angles with compliance deflections, per link (total angle, before errors).
+    def commanded(cl: ChainLink) -> np.ndarray:
+        return cl.link.theta + q @ np.asarray(cl.coeffs) if cl.coeffs else np.full(n, cl.link.theta)
+
+    deflection: dict[str, np.ndarray] = {}
+    basis: dict[str, tuple[str, np.ndarray]] = {}
+    for term in structure.compliance:
+        arg = q @ np.asarray(term.coeffs) + term.offset
+        f = np.cos(arg) if term.func == "cos" else np.sin(arg)
+        basis[term.gain] = (term.link, f)
+        deflection[term.link] = deflection.get(term.link, 0.0) + e.get(term.gain, 0.0) * f
+
+    angles: dict[str, np.ndarray] = {}
+    for cl in structure.all_links():
+        if cl.source == "passive":
+            continue
+        angles[cl.name] = commanded(cl) + e.get(f"theta_{cl.name}", 0.0) + deflection.get(cl.name, 0.0)
+
+    want = jacobian is not None
+    passive: dict[str, np.ndarray] = {}
+    closure_d: dict[str, np.ndarray] = {}
+    cz = structure.closure
+    if cz is not None:
+        links = {cl.name: cl for cl in structure.chain}
+        th_cp, th_l, closure_d = solve_closure(
+            angles[cz.upper_arm.name],
+            angles[cz.crank],
+            val(cz.upper_arm, "a"),
+            val(links[cz.crank], "a"),
+            val(links[cz.coupler], "a"),
+            val(links[cz.lever], "a"),
+            cz.margin,
+            want_derivatives=want,
+        )
+        angles[cz.coupler] = th_cp
+        angles[cz.lever] = th_l
+        passive = {cz.coupler: th_cp, cz.lever: th_l}
+
+    # Base.
+    base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
+    B, base_axes = _base_transform(base_T, base_err)
+    frames: dict[str, np.ndarray] = {"0": np.broadcast_to(B, (n, 4, 4))}
+    F = frames["0"]
+    prev: dict[str, np.ndarray] = {}
+    for cl in structure.chain:
+        A = dh_transforms(angles[cl.name], val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))
+        prev[cl.name] = F
+        F = F @ A
+        frames[cl.name] = F
+    if cz is not None:  # the upper arm, for drawing and for the testbed
+        ua = cz.upper_arm
+        crank_prev = prev[cz.crank]
+        prev[ua.name] = crank_prev
+        frames[ua.name] = crank_prev @ dh_transforms(
+            angles[ua.name], val(ua, "d"), val(ua, "a"), val(ua, "alpha"), val(ua, "beta")
+        )
+    poses = F @ tool_T
+    if not want:
+        return Evaluation(poses, frames, passive, None)
+
+    assert jacobian is not None
+    p = poses[:, :3, 3]
+    zero = np.zeros((n, 3))
+
+    def screw(axis: np.ndarray, point: np.ndarray | None) -> np.ndarray:
+        if point is None:
+            return np.concatenate([zero, np.broadcast_to(axis, (n, 3))], axis=1)
+        ax = np.broadcast_to(axis, (n, 3))
+        return np.concatenate([ax, np.cross(ax, p - point)], axis=1)
+
+    direct_cache: dict[str, np.ndarray] = {}
+
+    def direct(kind: str, name: str) -> np.ndarray:
+        """Eq. 9 at the current frames, for a link on the chain."""
+        key = f"{kind}_{name}"
+        if key in direct_cache:
+            return direct_cache[key]
+        Fp, Fi = prev[name], frames[name]
+        z, o_prev = Fp[:, :3, 2], Fp[:, :3, 3]
+        o_i = Fi[:, :3, 3]
+        th = angles[name]
+        xp = Fp[:, :3, 0] * np.cos(th)[:, None] + Fp[:, :3, 1] * np.sin(th)[:, None]
+        if kind == "theta":
+            col = screw(z, o_prev)
+        elif kind == "d":
+            col = screw(z, None)
+        elif kind == "a":
+            col = screw(xp, None)
+        elif kind == "alpha":
+            col = screw(xp, o_i)
+        else:
+            col = screw(Fi[:, :3, 1], o_i)
+        direct_cache[key] = col
+        return col
+
+    on_chain = {cl.name for cl in structure.chain}
+    zero6 = np.zeros((n, 6))
+
+    def through_closure(key: str) -> np.ndarray:
+        d = closure_d[key]
+        assert cz is not None
+        return (
+            direct("theta", cz.coupler) * d[:, 0:1] + direct("theta", cz.lever) * d[:, 1:2]
+        )
+
+    def angle_column(name: str) -> np.ndarray:
+        """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
+        if cz is not None and name == cz.upper_arm.name:
+            return through_closure("phi_u")
+        col = direct("theta", name)
+        if cz is not None and name == cz.crank:
+            col = col + through_closure("phi_c")
+        return col
+
+    length_key = {}
+    if cz is not None:
+        length_key = {cz.upper_arm.name: "a_u", cz.crank: "a_c", cz.coupler: "a_cp", cz.lever: "a_l"}
+    passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
+
+    cols = []
+    for pname in jacobian:
+        if pname in basis:
+            link, f = basis[pname]
+            cols.append(angle_column(link) * f[:, None])
+            continue
+        kind, _, link = pname.rpartition("_")
+        if link == "0" and structure.base:
+            axis, point = base_axes[kind]
+            cols.append(screw(axis, point))
+            continue
+        if pname not in structure.index():
+            raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
+        if kind == "theta":
+            cols.append(zero6 if link in passive_names else angle_column(link))
+            continue
+        col = direct(kind, link) if link in on_chain else zero6
+        if kind == "a" and link in length_key:
+            col = col + through_closure(length_key[link])
+        cols.append(col)
+    J = np.stack(cols, axis=-1) if cols else np.zeros((n, 6, 0))
+    return Evaluation(poses, frames, passive, J)

@@ -1,0 +1,1 @@
+"""testbed: the true robot in MuJoCo, a simulated laser tracker, experiments."""
