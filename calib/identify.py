@@ -1,0 +1,414 @@
+"""Identification (Fig. 4): Gauss-Newton with Levenberg-Marquardt damping on the exact model.
+
+Each iteration computes the passive angles from the exact closure and the analytic Jacobian at
+the current parameters, weighs position and orientation rows by their measurement standard
+deviations, and solves the column-scaled normal equations. A step that does not lower the cost
+is retried with damping. The base and tool frames start from a rigid registration of the
+measurements against the nominal robot, so a tracker metres away and turned any way needs no
+hand-made guess; the base and tool parameters are then small corrections to those frames.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from calib.description import Robot, robot_from_dict, robot_to_dict
+from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
+from calib.models import Model, make_model
+from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One Gauss-Newton iteration: cost (half the weighted sum of squares) before the step,
+    RMS position [m] and orientation [rad] residuals, damping used, scaled step norm."""
+
+    iteration: int
+    cost: float
+    rms_position: float
+    rms_orientation: float
+    mean_position: float
+    damping: float
+    step: float
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """An identified model: parameter values (deviations from nominal, SI), their covariance,
+    the base and tool frames, the convergence history. Predicts poses for new joint values."""
+
+    model: Model
+    x: np.ndarray
+    cov: np.ndarray
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    iterations: int
+    converged: bool
+    history: tuple[Iteration, ...]
+    sigma_pos: float
+    sigma_rot: float
+    variance_factor: float  # a-posteriori: chi2 / (rows - parameters)
+    n_poses: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        return dict(zip(self.model.parameters, self.x.tolist()))
+
+    @property
+    def std(self) -> dict[str, float]:
+        return dict(zip(self.model.parameters, np.sqrt(np.diag(self.cov)).tolist()))
+
+    def predict(self, q: npt.ArrayLike) -> np.ndarray:
+        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
+        return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
+
+    def predicted_position_cov(self, q: npt.ArrayLike) -> np.ndarray:
+        """(N, 3, 3) covariance of predicted probe positions from the parameter covariance."""
+        ev = self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T, jacobian=True)
+        assert ev.jacobian is not None
+        Jp = ev.jacobian[:, 3:, :]
+        return np.einsum("nip,pq,njq->nij", Jp, self.cov, Jp)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.name,
+            "robot": self.model.robot.name,
+            "base": self.model.structure.base,
+            "tool": self.model.structure.tool,
+            "parameters": self.parameters,
+            "std": self.std,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "units": "SI: m, rad; parameters are deviations from the nominal description",
+            "nominal": {n: self.model.structure.nominal_value(n) for n in self.model.parameters},
+            "base_T": self.base_T.tolist(),
+            "tool_T": self.tool_T.tolist(),
+            "covariance": self.cov.tolist(),
+            "sigma_position_m": self.sigma_pos,
+            "sigma_orientation_rad": self.sigma_rot,
+            "variance_factor": self.variance_factor,
+            "n_poses": self.n_poses,
+            "history": [vars(h) for h in self.history],
+            "description": robot_to_dict(self.model.robot),
+            **self.extra,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+
+def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> Calibration:
+    """Read back what `Calibration.to_dict` wrote. Raises CalibError on a malformed file."""
+    try:
+        robot = robot_from_dict(data["description"], where)
+        model = make_model(
+            data["model"],
+            robot,
+            base=bool(data.get("base", True)),
+            tool=bool(data.get("tool", True)),
+            parameters=tuple(data["parameters"]),
+        )
+        x = np.array([float(data["parameters"][n]) for n in model.parameters])
+        cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
+        base_T = np.array(data["base_T"], dtype=float)
+        tool_T = np.array(data["tool_T"], dtype=float)
+    except KeyError as exc:
+        raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, CalibError):
+            raise
+        raise CalibError(f"{where}: malformed: {exc}") from None
+    if base_T.shape != (4, 4) or tool_T.shape != (4, 4) or cov.shape != (len(x), len(x)):
+        raise CalibError(f"{where}: base_T and tool_T must be 4x4 and covariance P x P")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(base_T)) and np.all(np.isfinite(tool_T))):
+        raise CalibError(f"{where}: parameters and frames must be finite numbers")
+    return Calibration(
+        model=model,
+        x=x,
+        cov=cov,
+        base_T=base_T,
+        tool_T=tool_T,
+        iterations=int(data.get("iterations", 0)),
+        converged=bool(data.get("converged", True)),
+        history=(),
+        sigma_pos=float(data.get("sigma_position_m", SIGMA_POS)),
+        sigma_rot=float(data.get("sigma_orientation_rad", SIGMA_ROT)),
+        variance_factor=float(data.get("variance_factor", 1.0)),
+        n_poses=int(data.get("n_poses", 0)),
+    )
+
+
+def load_calibration(path: str) -> Calibration:
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise CalibError(f"{path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise CalibError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict):
+        raise CalibError(f"{path}: expected a JSON object")
+    return calibration_from_dict(data, path)
+
+
+def pose_residuals(predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
+    dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
+    return np.concatenate([rotvec_from_matrix(dR), positions - predicted[:, :3, 3]], axis=1)
+
+
+def register(
+    flange: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray | None = None,
+    has_orientation: np.ndarray | None = None,
+    iterations: int = 20,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
+
+    flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
+    rotations (N, 3, 3) measured in the tracker frame. Alternates Kabsch on positions for the
+    base rotation, a rotation average for the tool rotation (rows with orientation only), and
+    linear least squares for both translations. Without any orientation the tool rotation is I.
+    """
+    n = flange.shape[0]
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    use_rot = (
+        rotations is not None
+        and has_orientation is not None
+        and bool(np.any(has_orientation))
+    )
+    t_T = np.zeros(3)
+    R_T = np.eye(3)
+    B = kabsch(pF, positions)
+    for _ in range(iterations):
+        R_B = B[:3, :3]
+        if use_rot:
+            assert rotations is not None and has_orientation is not None
+            m = np.asarray(has_orientation)
+            M = np.einsum("nji,kj,nkl->il", RF[m], R_B, rotations[m])  # sum RF^T R_B^T R_M
+            R_T = project_to_rotation(M)
+        # p_M - R_B p_F = t_B + R_B R_F t_T
+        A = np.zeros((n, 3, 6))
+        A[:, :, :3] = np.eye(3)
+        A[:, :, 3:] = np.einsum("ij,njk->nik", R_B, RF)
+        b = positions - pF @ R_B.T
+        sol = np.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1), rcond=None)[0]
+        t_T = sol[3:]
+        B = kabsch(pF + np.einsum("nij,j->ni", RF, t_T), positions)
+    return B, transform_from_rt(R_T, t_T)
+
+
+def _check_inputs(
+    model: Model, q: np.ndarray, positions: np.ndarray, rotations: np.ndarray, has_rot: np.ndarray
+) -> None:
+    nj = len(model.robot.joints)
+    n = q.shape[0] if q.ndim == 2 else -1
+    if q.ndim != 2 or q.shape[1] != nj:
+        raise CalibError(f"joints must have shape (N, {nj}), got {q.shape}")
+    if positions.shape != (n, 3):
+        raise CalibError(f"positions must have shape ({n}, 3), got {positions.shape}")
+    if rotations.shape != (n, 3, 3):
+        raise CalibError(f"rotations must have shape ({n}, 3, 3), got {rotations.shape}")
+    if has_rot.shape != (n,):
+        raise CalibError(f"has_orientation must have shape ({n},), got {has_rot.shape}")
+    for what, arr in (("joints", q), ("positions", positions), ("rotations", rotations)):
+        bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))
+        if bad.size:
+            raise CalibError(f"pose {bad[0]}: {what} contain NaN or inf")
+    rows = 3 * n + 3 * int(np.sum(has_rot))
+    if rows < len(model.parameters):
+        raise CalibError(
+            f"{n} poses give {rows} measurement rows, fewer than the {len(model.parameters)} "
+            f"parameters of model {model.name}"
+        )
+
+
+def identify(
+    model: Model,
+    q: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    rotations: npt.ArrayLike | None = None,
+    *,
+    has_orientation: npt.ArrayLike | None = None,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    x0: npt.ArrayLike | None = None,
+    max_iterations: int = 50,
+    tolerance: float = 1e-10,
+    labels: list[str] | None = None,
+) -> Calibration:
+    """Identify `model` from measured probe poses.
+
+    q: (N, 6) commanded joints [rad]; positions: (N, 3) [m] and rotations: (N, 3, 3) measured
+    in the tracker frame; has_orientation: (N,) which rows carry a rotation (default: all if
+    rotations are given). base_T / tool_T: fixed frames to start from; by default registered
+    from the data when the model has base (tool) parameters, identity otherwise.
+    Converged when a step changes the weighted residual by less than `tolerance` relative to
+    its size (or by less than 1e-9 standard deviations per row).
+    labels: how to name each pose in error messages (default "pose i").
+    """
+    q = np.asarray(q, dtype=float)
+    P = np.asarray(positions, dtype=float)
+    n = q.shape[0] if q.ndim >= 1 else 0
+    R = np.tile(np.eye(3), (max(n, 0), 1, 1)) if rotations is None else np.asarray(rotations, float)
+    has_rot = (
+        np.full(n, rotations is not None)
+        if has_orientation is None
+        else np.asarray(has_orientation, dtype=bool)
+    )
+    _check_inputs(model, q, P, R, has_rot)
+    if not (sigma_pos > 0 and sigma_rot > 0):
+        raise CalibError("sigma_pos and sigma_rot must be positive")
+    label = (lambda i: labels[i]) if labels is not None else (lambda i: f"pose {i}")
+    x = np.zeros(len(model.parameters)) if x0 is None else np.asarray(x0, dtype=float).copy()
+    structure = model.structure
+    try:
+        nominal = model.evaluate(q, np.zeros_like(x))
+    except SingularConfigurationError as exc:
+        raise _relabel(exc, label) from None
+    if base_T is None or tool_T is None:
+        if structure.base:
+            B, T = register(nominal.poses, P, R, has_rot)
+        else:
+            B, T = np.eye(4), np.eye(4)
+        if not structure.tool:
+            T = np.eye(4)
+        base_T = B if base_T is None else base_T
+        tool_T = T if tool_T is None else tool_T
+    w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)
+    row_w = np.tile(w, (n, 1))
+    row_w[~has_rot, :3] = 0.0
+
+    def residual_and_jac(xv: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        ev = model.evaluate(q, xv, base_T=base_T, tool_T=tool_T, jacobian=jac)
+        r = pose_residuals(ev.poses, P, R)
+        return r, ev.jacobian, r * row_w
+
+    try:
+        r, J, rw = residual_and_jac(x, True)
+    except SingularConfigurationError as exc:
+        raise _relabel(exc, label) from None
+    assert J is not None
+    Jw0 = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
+    ident = analyse_matrix(Jw0, model.parameters)
+    if not ident.full_rank:
+        raise IdentifiabilityError(
+            f"model {model.name}: the pose set identifies only {ident.rank} of "
+            f"{len(model.parameters)} parameters ({ident.describe()})"
+        )
+    def record(k: int, damping: float, step: float) -> None:
+        pos_err = np.linalg.norm(r[:, 3:], axis=1)
+        rot = np.sum(r[has_rot, :3] ** 2, axis=1)
+        history.append(
+            Iteration(
+                iteration=k,
+                cost=cost,
+                rms_position=float(np.sqrt(np.mean(pos_err**2))),
+                rms_orientation=float(np.sqrt(np.mean(rot))) if rot.size else 0.0,
+                mean_position=float(np.mean(pos_err)),
+                damping=damping,
+                step=step,
+            )
+        )
+
+    history: list[Iteration] = []
+    damping = 0.0
+    converged = False
+    cost = 0.5 * float(np.sum(rw**2))
+    steps = 0  # accepted Gauss-Newton steps
+    while steps < max_iterations:
+        Jf = (J * row_w[:, :, None]).reshape(-1, J.shape[-1])
+        norms = np.linalg.norm(Jf, axis=0)
+        Js = Jf / norms
+        A = Js.T @ Js
+        g = Js.T @ rw.reshape(-1)
+        step_s = np.zeros_like(g)
+        accepted = False
+        while damping <= 1e8:
+            step_s = np.linalg.solve(A + damping * np.diag(np.diag(A)), g)
+            predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
+            if predicted <= tolerance * cost or predicted <= 1e-30:
+                converged = True  # nothing left to gain: the gradient is at rounding level
+                break
+            try:
+                r_new, J_new, rw_new = residual_and_jac(x + step_s / norms, True)
+                cost_new = 0.5 * float(np.sum(rw_new**2))
+            except SingularConfigurationError:
+                cost_new = math.inf
+            if cost_new <= cost:
+                accepted = True
+                break
+            damping = max(1e-6, damping * 10.0)
+        record(steps, damping, float(np.linalg.norm(step_s)) if accepted else 0.0)
+        if not accepted:
+            break
+        steps += 1
+        x = x + step_s / norms
+        r, J, rw, cost = r_new, J_new, rw_new, cost_new
+        assert J is not None
+        damping = damping / 10.0 if damping > 1e-6 else 0.0
+    else:
+        record(steps, damping, 0.0)
+    it = steps
+    # Covariance at the solution (a-posteriori variance factor).
+    Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
+    norms = np.linalg.norm(Jw, axis=0)
+    Js = Jw / norms
+    dof = max(Jw.shape[0] - Jw.shape[1], 1)
+    variance_factor = 2.0 * cost / dof
+    inv = np.linalg.inv(Js.T @ Js)
+    cov = variance_factor * inv / np.outer(norms, norms)
+    return Calibration(
+        model=model,
+        x=x,
+        cov=cov,
+        base_T=np.asarray(base_T, dtype=float),
+        tool_T=np.asarray(tool_T, dtype=float),
+        iterations=it,
+        converged=converged,
+        history=tuple(history),
+        sigma_pos=sigma_pos,
+        sigma_rot=sigma_rot,
+        variance_factor=variance_factor,
+        n_poses=n,
+    )
+
+
+def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:
+    msg = str(exc)
+    if msg.startswith("pose "):
+        head, _, rest = msg.partition(":")
+        try:
+            return SingularConfigurationError(f"{label(int(head.split()[1]))}:{rest}")
+        except (ValueError, IndexError):
+            pass
+    return exc
+
+
+def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
+    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id."""
+    labels = [data.row_label(i) for i in range(len(data))]
+    return identify(
+        model,
+        data.q,
+        data.positions,
+        data.rotations,
+        has_orientation=data.has_orientation,
+        labels=labels,
+        **kwargs,
+    )
+
+
+def robot_of(calibration: Calibration) -> Robot:
+    return calibration.model.robot

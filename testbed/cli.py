@@ -1,0 +1,181 @@
+"""The `h4` command line (interfaces.md): simulate, calibrate, evaluate, run, view.
+
+Bad input ends with one line on stderr that names the problem and exit status 2; no traceback,
+no partial output file (every file is written to a temporary name and renamed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+
+from calib.errors import CalibError
+
+
+def _calibrate(args: argparse.Namespace) -> None:
+    from calib.dataset import atomic_write_text, read_dataset
+    from calib.description import load_robot
+    from calib.identify import identify_dataset
+    from calib.models import make_model
+
+    data = read_dataset(args.data).split("calibration")
+    robot = load_robot(args.robot)
+    model = make_model(args.model, robot, base=not args.no_base, tool=not args.no_tool)
+    cal = identify_dataset(
+        model,
+        data,
+        sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
+        sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
+    )
+    atomic_write_text(args.out, cal.to_json())
+    status = "converged" if cal.converged else "did NOT converge"
+    last = cal.history[-1]
+    print(
+        f"{model.name}: {len(model.parameters)} parameters from {len(data)} poses, {status} in "
+        f"{cal.iterations} iterations; mean position residual {last.mean_position * 1e3:.4f} mm; "
+        f"wrote {args.out}"
+    )
+
+
+def _positive(value: float, flag: str) -> float:
+    if not (value > 0 and math.isfinite(value)):
+        raise CalibError(f"{flag} must be a positive number, got {value}")
+    return value
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    from calib.dataset import read_dataset
+    from calib.evaluation import pose_error_stats, public_stats
+    from calib.identify import load_calibration
+
+    cal = load_calibration(args.params)
+    data = read_dataset(args.data)
+    if args.split:
+        data = data.split(args.split)
+    from calib.errors import SingularConfigurationError
+
+    try:
+        predicted = cal.predict(data.q)
+    except SingularConfigurationError as exc:
+        msg = str(exc)
+        head, _, rest = msg.partition(":")
+        if head.startswith("pose "):
+            msg = f"{data.path}: {data.row_label(int(head.split()[1]))}:{rest}"
+        raise CalibError(msg) from None
+    stats = public_stats(
+        pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
+    )
+    if args.json:
+        print(json.dumps(stats))
+        return
+    p, o = stats["position_mm"], stats["orientation_deg"]
+    print(f"{cal.model.name} on {data.path} ({stats['n']} poses)")
+    print(f"  position error [mm]:    mean {p['mean']:.4f}  std {p['std']:.4f}  max {p['max']:.4f}")
+    print(f"  orientation error [deg]: mean {o['mean']:.5f}  std {o['std']:.5f}  max {o['max']:.5f}")
+
+
+def _run(args: argparse.Namespace) -> None:
+    from testbed.experiments import EXPERIMENTS, run_experiment
+
+    if args.list or not args.experiment:
+        for name, exp in EXPERIMENTS.items():
+            print(f"{name:20s} {exp.summary}")
+        return
+    out = run_experiment(args.experiment, seed=args.seed, out=args.out)
+    print(f"wrote {out}/results.json, summary.md, recording.rrd")
+    print(f"open the recording with: h4 view {out}   (or: rerun {out}/recording.rrd)")
+
+
+def _view(args: argparse.Namespace) -> None:
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    path = Path(args.run_dir)
+    rrd = path / "recording.rrd" if path.is_dir() else path
+    if not rrd.is_file():
+        raise CalibError(f"{rrd}: no recording here (run `h4 run EXPERIMENT` first)")
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise CalibError("the rerun viewer is not installed (pip install rerun-sdk)")
+    cmd = [exe, str(rrd)]
+    if args.web_viewer:
+        cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(args.port),
+               str(rrd)]  # fmt: skip
+        print(f"serving the web viewer at http://127.0.0.1:{args.port} (Ctrl-C to stop)")
+    subprocess.run(cmd, check=False)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="h4",
+        description="Calibrate parallelogram robots (To & Webb 2012) against a MuJoCo testbed.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    try:
+        from testbed import simulate
+    except ImportError:  # the testbed is optional for calibrating real data
+        simulate = None  # type: ignore[assignment]
+    if simulate is not None and hasattr(simulate, "add_arguments"):
+        p = sub.add_parser("simulate", help="measurements from the MuJoCo testbed")
+        simulate.add_arguments(p)
+        p.set_defaults(func=simulate.run)
+
+    p = sub.add_parser("calibrate", help="identify a model from a dataset CSV")
+    p.add_argument("data", help="dataset CSV (interfaces.md); rows with split=calibration if any")
+    p.add_argument("--model", required=True,
+                   help="serial, parallelogram, serial+compliance, parallelogram+compliance (1-4)")
+    p.add_argument("--out", required=True, help="PARAMS.json to write")
+    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument("--noise-mm", type=float, default=0.05, help="position std for weighting")
+    p.add_argument("--noise-deg", type=float, default=0.01, help="orientation std for weighting")
+    p.add_argument("--no-base", action="store_true", help="measurements are in the robot base frame")
+    p.add_argument("--no-tool", action="store_true", help="measurements are of the flange itself")
+    p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser("evaluate", help="residuals of a calibrated model on a dataset")
+    p.add_argument("params", help="PARAMS.json from h4 calibrate")
+    p.add_argument("data", help="dataset CSV")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.add_argument("--split", help="only rows with this split value (e.g. validation)")
+    p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
+    p.add_argument("experiment", nargs="?", help="experiment name")
+    p.add_argument("--list", action="store_true", help="list the experiments")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="run folder (default runs/<experiment>/<timestamp>)")
+    p.set_defaults(func=_run)
+
+    p = sub.add_parser("view", help="open a run's recording in the rerun viewer")
+    p.add_argument("run_dir", help="a run folder or a .rrd file")
+    p.add_argument("--web-viewer", action="store_true",
+                   help="serve the web viewer instead (for a machine without a display)")
+    p.add_argument("--port", type=int, default=9090)
+    p.set_defaults(func=_view)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except CalibError as exc:
+        print(f"h4: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("h4: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,33 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.description import Robot, load_robot
+from calib.sampling import random_configurations
+from calib.transforms import matrix_from_rotvec, transform_from_rt
+
+
+@pytest.fixture(scope="session")
+def robot() -> Robot:
+    return load_robot()
+
+
+def random_q(robot: Robot, n: int, seed: int) -> np.ndarray:
+    return random_configurations(robot, n, np.random.default_rng(seed))
+
+
+def tracker_frame(rng: np.random.Generator, distance: tuple[float, float] = (3.0, 5.0)) -> np.ndarray:
+    """A tracker-from-base transform: 3-5 m away, turned any way."""
+    axis = rng.normal(size=3)
+    R = matrix_from_rotvec(axis / np.linalg.norm(axis) * rng.uniform(0, np.pi))
+    direction = rng.normal(size=3)
+    t = direction / np.linalg.norm(direction) * rng.uniform(*distance)
+    return transform_from_rt(R, t)
+
+
+def probe_frame(rng: np.random.Generator) -> np.ndarray:
+    """A flange-from-probe transform: an L-bracket of 10-20 cm, turned a little."""
+    R = matrix_from_rotvec(rng.normal(scale=0.3, size=3))
+    t = np.array([rng.uniform(0.05, 0.15), rng.uniform(-0.05, 0.05), rng.uniform(0.1, 0.2)])
+    return transform_from_rt(R, t)
