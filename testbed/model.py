@@ -360,7 +360,13 @@ def build_spec(
         del var
 
     # Home keyframe.
-    qhome = _home_config(robot, errors)
+    try:
+        qhome = _home_config(robot, errors)
+    except TestbedError as exc:
+        raise TestbedError(
+            "error set: the parallelogram 2-2'-3'-4' cannot close at the home configuration "
+            f"({str(exc).removeprefix('pose 0: ')})"
+        ) from None
     m = s.compile()
     qpos = np.zeros(m.nq)
     for jn, v in qhome.items():
