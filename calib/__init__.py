@@ -7,4 +7,10 @@ the paper's models with analytic Jacobians, identifiability, Gauss-Newton identi
 from calib.description import Robot, load_robot
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 
-__all__ = ["CalibError", "IdentifiabilityError", "Robot", "SingularConfigurationError", "load_robot"]
+__all__ = [
+    "CalibError",
+    "IdentifiabilityError",
+    "Robot",
+    "SingularConfigurationError",
+    "load_robot",
+]

@@ -105,8 +105,10 @@ def read_dataset(path: str | Path) -> Dataset:
         records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
     missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
     if missing:
-        raise CalibError(f"{path}: missing column {missing[0]} (required: "
-                         f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})")
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (required: "
+            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})"
+        )
     has_quat_cols = [c in header for c in QUAT_COLUMNS]
     if any(has_quat_cols) and not all(has_quat_cols):
         absent = QUAT_COLUMNS[has_quat_cols.index(False)]

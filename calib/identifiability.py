@@ -52,7 +52,11 @@ class Identifiability:
         parts = []
         if self.not_identifiable:
             parts.append("no effect: " + ", ".join(self.not_identifiable))
-        dep = [f"{n} (with {', '.join(w)})" for n, w in self.dependent if n not in self.not_identifiable]
+        dep = [
+            f"{n} (with {', '.join(w)})"
+            for n, w in self.dependent
+            if n not in self.not_identifiable
+        ]
         if dep:
             parts.append("dependent: " + "; ".join(dep))
         return "; ".join(parts) if parts else "all identifiable"

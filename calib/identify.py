@@ -159,7 +159,9 @@ def load_calibration(path: str) -> Calibration:
     return calibration_from_dict(data, path)
 
 
-def pose_residuals(predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+def pose_residuals(
+    predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
     """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
     dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
     return np.concatenate([rotvec_from_matrix(dR), positions - predicted[:, :3, 3]], axis=1)
@@ -182,9 +184,7 @@ def register(
     n = flange.shape[0]
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
     use_rot = (
-        rotations is not None
-        and has_orientation is not None
-        and bool(np.any(has_orientation))
+        rotations is not None and has_orientation is not None and bool(np.any(has_orientation))
     )
     t_T = np.zeros(3)
     R_T = np.eye(3)
@@ -290,7 +290,9 @@ def identify(
     row_w = np.tile(w, (n, 1))
     row_w[~has_rot, :3] = 0.0
 
-    def residual_and_jac(xv: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    def residual_and_jac(
+        xv: np.ndarray, jac: bool
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         ev = model.evaluate(q, xv, base_T=base_T, tool_T=tool_T, jacobian=jac)
         r = pose_residuals(ev.poses, P, R)
         return r, ev.jacobian, r * row_w
@@ -307,6 +309,7 @@ def identify(
             f"model {model.name}: the pose set identifies only {ident.rank} of "
             f"{len(model.parameters)} parameters ({ident.describe()})"
         )
+
     def record(k: int, damping: float, step: float) -> None:
         pos_err = np.linalg.norm(r[:, 3:], axis=1)
         rot = np.sum(r[has_rot, :3] ** 2, axis=1)

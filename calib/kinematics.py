@@ -92,9 +92,7 @@ class Structure:
             names += [f"{k}_0" for k in BASE_KINDS]
         links = list(self.chain)
         if self.closure is not None:
-            links.insert(
-                [c.name for c in links].index(self.closure.crank), self.closure.upper_arm
-            )
+            links.insert([c.name for c in links].index(self.closure.crank), self.closure.upper_arm)
         for cl in links:
             names += [f"{k}_{cl.name}" for k in KINDS]
         names += [t.gain for t in self.compliance]
@@ -372,7 +370,9 @@ def evaluate(
     for cl in structure.all_links():
         if cl.source == "passive":
             continue
-        angles[cl.name] = commanded(cl) + e.get(f"theta_{cl.name}", 0.0) + deflection.get(cl.name, 0.0)
+        angles[cl.name] = (
+            commanded(cl) + e.get(f"theta_{cl.name}", 0.0) + deflection.get(cl.name, 0.0)
+        )
 
     want = jacobian is not None
     passive: dict[str, np.ndarray] = {}
@@ -401,7 +401,9 @@ def evaluate(
     F = frames["0"]
     prev: dict[str, np.ndarray] = {}
     for cl in structure.chain:
-        A = dh_transforms(angles[cl.name], val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))
+        A = dh_transforms(
+            angles[cl.name], val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")
+        )
         prev[cl.name] = F
         F = F @ A
         frames[cl.name] = F
@@ -457,9 +459,7 @@ def evaluate(
     def through_closure(key: str) -> np.ndarray:
         d = closure_d[key]
         assert cz is not None
-        return (
-            direct("theta", cz.coupler) * d[:, 0:1] + direct("theta", cz.lever) * d[:, 1:2]
-        )
+        return direct("theta", cz.coupler) * d[:, 0:1] + direct("theta", cz.lever) * d[:, 1:2]
 
     def angle_column(name: str) -> np.ndarray:
         """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
@@ -472,7 +472,12 @@ def evaluate(
 
     length_key = {}
     if cz is not None:
-        length_key = {cz.upper_arm.name: "a_u", cz.crank: "a_c", cz.coupler: "a_cp", cz.lever: "a_l"}
+        length_key = {
+            cz.upper_arm.name: "a_u",
+            cz.crank: "a_c",
+            cz.coupler: "a_cp",
+            cz.lever: "a_l",
+        }
     passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
 
     cols = []

@@ -86,7 +86,9 @@ def matrix_from_rotvec(w: npt.ArrayLike) -> np.ndarray:
     angle = np.linalg.norm(w, axis=-1)
     half = 0.5 * angle
     # sin(x/2)/x with its series near 0
-    k = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0), 0.5 - angle**2 / 48)
+    k = np.where(
+        angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0), 0.5 - angle**2 / 48
+    )
     q = np.concatenate([np.cos(half)[..., None], w * k[..., None]], axis=-1)
     return matrix_from_quat(q)
 
@@ -119,10 +121,10 @@ def quat_from_matrix(R: npt.ArrayLike) -> np.ndarray:
 
 def matrix_from_quat(q: npt.ArrayLike) -> np.ndarray:
     """(..., 4) quaternion (w, x, y, z), normalised here -> (..., 3, 3)."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
+    qa = np.asarray(q, dtype=float)
+    qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)
+    w, x, y, z = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
+    R = np.empty(qa.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - w * z)
     R[..., 0, 2] = 2 * (x * z + w * y)
@@ -140,7 +142,9 @@ def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1)
     angle = 2 * np.arctan2(s, q[..., 0])
-    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / np.maximum(q[..., 0], 1e-300))
+    k = np.where(
+        s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / np.maximum(q[..., 0], 1e-300)
+    )
     return v * k[..., None]
 
 

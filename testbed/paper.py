@@ -55,7 +55,8 @@ TABLE4: dict[str, tuple[float, ...]] = {
 # Table V: parallelogram parameters identified by Model 4 on the real robot, (value, std),
 # lengths in mm, angles in degrees.
 TABLE5: dict[str, tuple[float, float]] = {
-    "theta_2": (-0.05, 0.02), "a_2": (-0.06, 0.02), "alpha_2": (0.02, 0.01), "beta_2": (0.01, 0.006),
+    "theta_2": (-0.05, 0.02), "a_2": (-0.06, 0.02),
+    "alpha_2": (0.02, 0.01), "beta_2": (0.01, 0.006),
     "theta_2p": (-0.56, 0.02), "a_2p": (-1.52, 0.37),
     "a_3p": (-1.12, 0.37), "alpha_3p": (-0.01, 0.004), "beta_3p": (0.01, 0.003),
     "d_3": (-0.98, 0.25), "a_3": (0.34, 0.17), "alpha_3": (-0.02, 0.007),

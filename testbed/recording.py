@@ -62,8 +62,9 @@ def log_robot(
             f"{path}/frames",
             rr.Arrows3D(
                 origins=np.repeat(origins, 3, axis=0),
-                vectors=np.concatenate([axes[:, :, j][:, None, :] for j in range(3)], axis=1)
-                .reshape(-1, 3),
+                vectors=np.concatenate(
+                    [axes[:, :, j][:, None, :] for j in range(3)], axis=1
+                ).reshape(-1, 3),
                 colors=np.tile([[255, 0, 0], [0, 200, 0], [0, 0, 255]], (len(order), 1)),
             ),
         )

@@ -97,7 +97,8 @@ def table3(ctx: RunContext) -> None:
         "(the paper: about 11 mm)",
         f"- converged: {cal.converged} after {cal.iterations} iterations "
         f"(the paper: {paper.TABLE3_ITERATIONS} in Table III, 5 in Fig. 5)",
-        f"- mean position residual: {res['mean']:.2e} mm (the paper: {paper.TABLE3_RESIDUAL_MM} mm)",
+        f"- mean position residual: {res['mean']:.2e} mm "
+        f"(the paper: {paper.TABLE3_RESIDUAL_MM} mm)",
         "",
         "| parameter | input | identified | paper | identified − paper | stands for |",
         "|---|---:|---:|---:|---:|---|",
@@ -127,7 +128,7 @@ def table3(ctx: RunContext) -> None:
 @register("fig5", "Fig. 5: convergence of Gauss-Newton on the paper's simulation")
 def fig5(ctx: RunContext) -> None:
     ctx.progress("fitting and recording the convergence history")
-    cal, info = table3_fit(ctx.seed)
+    cal, _ = table3_fit(ctx.seed)
     hist = [
         {
             "iteration": h.iteration,

@@ -50,7 +50,9 @@ class Experiment:
 EXPERIMENTS: dict[str, Experiment] = {}
 
 
-def register(name: str, summary: str) -> Callable[[Callable[[RunContext], None]], Callable[[RunContext], None]]:
+def register(
+    name: str, summary: str
+) -> Callable[[Callable[[RunContext], None]], Callable[[RunContext], None]]:
     def deco(func: Callable[[RunContext], None]) -> Callable[[RunContext], None]:
         EXPERIMENTS[name] = Experiment(name, summary, func)
         return func

@@ -1,0 +1,182 @@
+"""The h4 command line on dataset CSVs: calibrate, evaluate, and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.dataset import read_dataset, write_dataset
+from calib.kinematics import evaluate
+from calib.models import make_model
+from calib.transforms import matrix_from_rotvec
+from tests.conftest import probe_frame, random_q, tracker_frame
+
+
+def h4(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory, robot):
+    """60 calibration and 30 validation rows from a known kinematic truth with tracker noise."""
+    rng = np.random.default_rng(0)
+    s = make_model("parallelogram", robot).structure
+    errors = {n: rng.uniform(-1e-3, 1e-3) for n in s.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    q = random_q(robot, 90, 1)
+    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
+    noisy = true.copy()
+    noisy[:, :3, 3] += rng.normal(scale=0.05e-3, size=(90, 3))
+    noisy[:, :3, :3] = (
+        matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(90, 3))) @ true[:, :3, :3]
+    )
+    path = tmp_path_factory.mktemp("data") / "DATA.csv"
+    split = ["calibration"] * 60 + ["validation"] * 30
+    write_dataset(path, q, noisy, {"pose_id": [f"p{i:03d}" for i in range(90)], "split": split})
+    return path, q, true
+
+
+def test_dataset_reads_back_the_same_doubles(dataset, tmp_path, robot):
+    path, q, _ = dataset
+    d = read_dataset(path)
+    # the file's mm and degrees read back exactly; only the unit conversion rounds (1 ulp)
+    np.testing.assert_allclose(d.q, q, rtol=4e-16, atol=0)
+    _, _, true = dataset
+    assert np.abs(d.positions - true[:, :3, 3]).max() < 1e-3  # noise only, and in metres
+    again = tmp_path / "again.csv"
+    write_dataset(again, d.q, d.poses, d.extra)
+    e = read_dataset(again)
+    np.testing.assert_allclose(e.q, d.q, rtol=4e-16, atol=0)
+    np.testing.assert_allclose(e.positions, d.positions, rtol=4e-16, atol=0)
+    np.testing.assert_allclose(e.rotations, d.rotations, atol=1e-15)
+    assert e.extra == d.extra
+
+
+def test_calibrate_then_evaluate(dataset, tmp_path):
+    path, _, _ = dataset
+    out = tmp_path / "PARAMS.json"
+    res = h4("calibrate", str(path), "--model", "4", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    params = json.loads(out.read_text())
+    assert params["model"] == "parallelogram+compliance"
+    assert set(params["parameters"]) == set(params["std"]) and len(params["parameters"]) == 37
+    assert params["converged"] and params["iterations"] >= 1
+    assert params["n_poses"] == 60  # only the calibration split
+    res = h4("evaluate", str(out), str(path), "--json", "--split", "validation")
+    assert res.returncode == 0, res.stderr
+    stats = json.loads(res.stdout)
+    assert stats["n"] == 30
+    assert set(stats) >= {"n", "position_mm", "orientation_deg"}
+    # against noisy measurements: the noise (0.05 mm per axis, ~0.08 mm in 3D) dominates
+    assert 0.04 < stats["position_mm"]["mean"] < 0.15
+    assert stats["orientation_deg"]["mean"] < 0.03
+
+
+def _bad(tmp_path: Path, text: str) -> tuple[subprocess.CompletedProcess[str], Path]:
+    data = tmp_path / "BAD.csv"
+    data.write_text(text)
+    out = tmp_path / "PARAMS.json"
+    return h4("calibrate", str(data), "--model", "parallelogram", "--out", str(out)), out
+
+
+def _assert_one_line_error(res: subprocess.CompletedProcess[str], pattern: str) -> None:
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.stderr
+    import re
+
+    assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_missing_column(tmp_path):
+    res, out = _bad(
+        tmp_path, "q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,x_mm,y_mm,z_mm\n1,2,3,4,5,6,7,8\n"
+    )
+    _assert_one_line_error(res, r"BAD\.csv: missing column q6_deg")
+    assert not out.exists()
+
+
+def _rows(dataset, n=40):
+    lines = dataset[0].read_text().splitlines()
+    return lines[0], lines[1 : n + 1]
+
+
+def test_non_numeric_cell_names_row_and_column(dataset, tmp_path):
+    header, rows = _rows(dataset)
+    cells = rows[4].split(",")
+    cells[header.split(",").index("y_mm")] = "12,5".replace(",", ";")
+    rows[4] = ",".join(cells)
+    res, out = _bad(tmp_path, "\n".join([header, *rows]) + "\n")
+    _assert_one_line_error(res, r"BAD\.csv: row 6, column y_mm: not a number: '12;5'")
+    assert not out.exists()
+
+
+def test_nan_cell_is_refused(dataset, tmp_path):
+    header, rows = _rows(dataset)
+    cells = rows[0].split(",")
+    cells[header.split(",").index("q2_deg")] = "nan"
+    rows[0] = ",".join(cells)
+    res, out = _bad(tmp_path, "\n".join([header, *rows]) + "\n")
+    _assert_one_line_error(res, r"row 2, column q2_deg: not a finite number")
+    assert not out.exists()
+
+
+def test_too_few_rows(dataset, tmp_path):
+    header, rows = _rows(dataset, n=4)
+    res, out = _bad(tmp_path, "\n".join([header, *rows]) + "\n")
+    _assert_one_line_error(res, r"4 poses give 24 measurement rows, fewer than the 34 parameters")
+    assert not out.exists()
+
+
+def test_singular_row_is_named(dataset, tmp_path):
+    header, rows = _rows(dataset)
+    cols = header.split(",")
+    cells = rows[9].split(",")
+    q2 = float(cells[cols.index("q2_deg")])
+    cells[cols.index("q2p_deg")] = repr(q2 - 178.0)
+    rows[9] = ",".join(cells)
+    res, out = _bad(tmp_path, "\n".join([header, *rows]) + "\n")
+    _assert_one_line_error(
+        res, r"row 11 \(pose_id p009\): parallelogram within 10\.0 deg of folding flat"
+    )
+    assert not out.exists()
+
+
+def test_constant_theta1_is_rank_deficient(dataset, tmp_path):
+    header, rows = _rows(dataset)
+    cols = header.split(",")
+    fixed = []
+    for row in rows:
+        cells = row.split(",")
+        cells[cols.index("q1_deg")] = "10.0"
+        fixed.append(",".join(cells))
+    res, out = _bad(tmp_path, "\n".join([header, *fixed]) + "\n")
+    _assert_one_line_error(res, r"identifies only \d+ of 34 parameters \(dependent: ")
+    assert not out.exists()
+
+
+def test_unknown_model(dataset, tmp_path):
+    out = tmp_path / "P.json"
+    res = h4("calibrate", str(dataset[0]), "--model", "7", "--out", str(out))
+    _assert_one_line_error(res, r"unknown model '7' \(models: serial, parallelogram, ")
+    assert not out.exists()
+
+
+def test_missing_file_and_bad_params(tmp_path, dataset):
+    res = h4(
+        "calibrate", str(tmp_path / "nope.csv"), "--model", "2", "--out", str(tmp_path / "o.json")
+    )
+    _assert_one_line_error(res, r"nope\.csv: no such file")
+    bad = tmp_path / "PARAMS.json"
+    bad.write_text('{"model": "parallelogram"}')
+    res = h4("evaluate", str(bad), str(dataset[0]))
+    _assert_one_line_error(res, r"PARAMS\.json: missing key 'description'")
