@@ -25,6 +25,8 @@ class TestbedError(CalibError):
     """Bad input to the testbed (unknown parameter, pose out of limits, loop that cannot close,
     equilibrium that does not converge); the message is one line naming what is wrong."""
 
+    __test__ = False  # not a pytest test class, whatever its name
+
 
 def parameter_names(robot: Robot) -> tuple[str, ...]:
     """Every parameter a true robot can carry an error in, base first, in chain order."""
