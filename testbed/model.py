@@ -146,7 +146,7 @@ def _rod_inertial(body: mujoco.MjsBody, mass: float, p0, p1, radius: float) -> N
 def _add_inertial(body: mujoco.MjsBody, parts: list[tuple[float, np.ndarray, np.ndarray]]) -> None:
     """Several point masses with rotational inertia tensors (about their own centres) merged."""
     m = sum(p[0] for p in parts)
-    c = sum(p[0] * p[1] for p in parts) / m
+    c = np.sum([p[0] * p[1] for p in parts], axis=0) / m
     II = np.zeros((3, 3))
     for mi, ci, Ii in parts:
         r = ci - c
@@ -331,8 +331,8 @@ def build_spec(
 
     # Springs about the commanded angles (springref = home; the testbed sets it per pose).
     home = dict(zip(robot.joints, robot.home, strict=True))
-    upper_var = robot.link(p.upper_arm).variable
-    crank_var = robot.link(p.crank).variable
+    upper_var = robot.link(p.upper_arm).variable or ""
+    crank_var = robot.link(p.crank).variable or ""
     j2 = s.joint("joint_2")
     j2.stiffness = [physics.stiffness_2, 0.0, 0.0]
     j2.springref = home[upper_var]

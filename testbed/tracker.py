@@ -62,7 +62,7 @@ class Tracker:
         n = T.shape[0]
         pos = true[:, :3, 3] + rng.normal(0.0, 1e-3 * self.noise_mm, (n, 3))
         w = rng.normal(0.0, math.radians(self.noise_deg), (n, 3))
-        outlier = rng.random(n) < self.outlier_fraction
+        outlier: np.ndarray = np.asarray(rng.random(n) < self.outlier_fraction)
         if outlier.any():
             k = int(outlier.sum())
             dp = rng.normal(size=(k, 3))
