@@ -21,6 +21,7 @@ import numpy.typing as npt
 from calib.description import Robot, robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
+from calib.kinematics import reframe
 from calib.models import Model, make_model
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
@@ -173,13 +174,16 @@ def register(
     rotations: np.ndarray | None = None,
     has_orientation: np.ndarray | None = None,
     iterations: int = 20,
+    tolerance: float = 1e-7,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
 
     flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
     rotations (N, 3, 3) measured in the tracker frame. Alternates Kabsch on positions for the
     base rotation, a rotation average for the tool rotation (rows with orientation only), and
-    linear least squares for both translations. Without any orientation the tool rotation is I.
+    linear least squares for both translations, until the base frame moves by less than
+    `tolerance` (a starting point for Gauss-Newton, which refines both frames).
+    Without any orientation the tool rotation is I.
     """
     n = flange.shape[0]
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
@@ -190,6 +194,7 @@ def register(
     R_T = np.eye(3)
     B = kabsch(pF, positions)
     for _ in range(iterations):
+        previous = B
         R_B = B[:3, :3]
         if use_rot:
             assert rotations is not None and has_orientation is not None
@@ -199,11 +204,13 @@ def register(
         # p_M - R_B p_F = t_B + R_B R_F t_T
         A = np.zeros((n, 3, 6))
         A[:, :, :3] = np.eye(3)
-        A[:, :, 3:] = np.einsum("ij,njk->nik", R_B, RF)
+        A[:, :, 3:] = R_B @ RF
         b = positions - pF @ R_B.T
         sol = np.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1), rcond=None)[0]
         t_T = sol[3:]
-        B = kabsch(pF + np.einsum("nij,j->ni", RF, t_T), positions)
+        B = kabsch(pF + RF @ t_T, positions)
+        if np.abs(B - previous).max() < tolerance:
+            break
     return B, transform_from_rt(R_T, t_T)
 
 
@@ -274,12 +281,14 @@ def identify(
     x = np.zeros(len(model.parameters)) if x0 is None else np.asarray(x0, dtype=float).copy()
     structure = model.structure
     try:
-        nominal = model.evaluate(q, np.zeros_like(x))
+        # one evaluation in the robot's own frames serves the registration and the first step
+        start = model.evaluate(q, x, jacobian=True)
     except SingularConfigurationError as exc:
         raise _relabel(exc, label) from None
+    assert start.jacobian is not None
     if base_T is None or tool_T is None:
         if structure.base:
-            B, T = register(nominal.poses, P, R, has_rot)
+            B, T = register(start.poses, P, R, has_rot)
         else:
             B, T = np.eye(4), np.eye(4)
         if not structure.tool:
@@ -297,18 +306,17 @@ def identify(
         r = pose_residuals(ev.poses, P, R)
         return r, ev.jacobian, r * row_w
 
-    try:
-        r, J, rw = residual_and_jac(x, True)
-    except SingularConfigurationError as exc:
-        raise _relabel(exc, label) from None
-    assert J is not None
+    poses0, J = reframe(start.poses, start.jacobian, np.asarray(base_T), np.asarray(tool_T))
+    r = pose_residuals(poses0, P, R)
+    rw = r * row_w
     Jw0 = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
-    ident = analyse_matrix(Jw0, model.parameters)
-    if not ident.full_rank:
-        raise IdentifiabilityError(
-            f"model {model.name}: the pose set identifies only {ident.rank} of "
-            f"{len(model.parameters)} parameters ({ident.describe()})"
-        )
+    if not _clearly_full_rank(Jw0):
+        ident = analyse_matrix(Jw0, model.parameters)
+        if not ident.full_rank:
+            raise IdentifiabilityError(
+                f"model {model.name}: the pose set identifies only {ident.rank} of "
+                f"{len(model.parameters)} parameters ({ident.describe()})"
+            )
 
     def record(k: int, damping: float, step: float) -> None:
         pos_err = np.linalg.norm(r[:, 3:], axis=1)
@@ -358,8 +366,8 @@ def identify(
             break
         steps += 1
         x = x + step_s / norms
+        assert J_new is not None
         r, J, rw, cost = r_new, J_new, rw_new, cost_new
-        assert J is not None
         damping = damping / 10.0 if damping > 1e-6 else 0.0
     else:
         record(steps, damping, 0.0)
@@ -386,6 +394,22 @@ def identify(
         variance_factor=variance_factor,
         n_poses=n,
     )
+
+
+def _clearly_full_rank(Jw: np.ndarray, max_condition: float = 1e6) -> bool:
+    """A cheap test on the Cholesky factor of the scaled normal matrix: True when the scaled
+    Jacobian's condition number is certainly below `max_condition` (so the full SVD analysis
+    of `analyse_matrix` is needed only for doubtful pose sets)."""
+    norms = np.linalg.norm(Jw, axis=0)
+    if np.any(norms == 0):
+        return False
+    Js = Jw / norms
+    try:
+        L = np.linalg.cholesky(Js.T @ Js)
+    except np.linalg.LinAlgError:
+        return False
+    s = np.linalg.svd(L, compute_uv=False)
+    return bool(s[-1] > 0 and s[0] / s[-1] < max_condition)
 
 
 def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:

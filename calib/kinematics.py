@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -99,6 +100,10 @@ class Structure:
         object.__setattr__(self, "candidates", tuple(dict.fromkeys(names)))
 
     def index(self) -> dict[str, int]:
+        return self._index
+
+    @cached_property
+    def _index(self) -> dict[str, int]:
         return {n: i for i, n in enumerate(self.candidates)}
 
     def nominal_value(self, name: str) -> float:
@@ -277,25 +282,50 @@ def solve_closure(
     th_cp = _wrap(th_cp)
     derivs: dict[str, np.ndarray] = {}
     if want_derivatives:
-        # F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0
-        A0 = a_cp * _perp(psi3)
-        A1 = a_l * _perp(psi4)
-        det = A0[:, 0] * A1[:, 1] - A1[:, 0] * A0[:, 1]
-        rhs = {
-            "phi_c": a_c * _perp(phi_c),
-            "phi_u": -a_u * _perp(phi_u),
-            "a_c": _unit(phi_c),
-            "a_cp": _unit(psi3),
-            "a_l": _unit(psi4),
-            "a_u": -_unit(phi_u),
+        # Implicit-function theorem on
+        #   F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0:
+        # d psi3 = -(u(psi4) . dF/dp) / (a_cp sin(psi4 - psi3)),
+        # d psi4 = +(u(psi3) . dF/dp) / (a_l sin(psi4 - psi3)), written out for each p.
+        delta = psi4 - psi3
+        k3 = 1.0 / (a_cp * np.sin(delta))
+        k4 = 1.0 / (a_l * np.sin(delta))
+        pairs = {
+            "phi_c": (-a_c * np.sin(psi4 - phi_c) * k3, a_c * np.sin(psi3 - phi_c) * k4),
+            "phi_u": (a_u * np.sin(psi4 - phi_u) * k3, -a_u * np.sin(psi3 - phi_u) * k4),
+            "a_c": (-np.cos(psi4 - phi_c) * k3, np.cos(psi3 - phi_c) * k4),
+            "a_cp": (-np.cos(delta) * k3, k4),
+            "a_l": (-k3, np.cos(delta) * k4),
+            "a_u": (np.cos(psi4 - phi_u) * k3, -np.cos(psi3 - phi_u) * k4),
         }
-        for key, b in rhs.items():
-            # d psi = -A^-1 b, A = [A0 A1] (columns)
-            dpsi3 = -(A1[:, 1] * b[:, 0] - A1[:, 0] * b[:, 1]) / det
-            dpsi4 = -(-A0[:, 1] * b[:, 0] + A0[:, 0] * b[:, 1]) / det
-            d_cp = dpsi3 - (1.0 if key == "phi_c" else 0.0)
-            derivs[key] = np.stack([d_cp, dpsi4 - dpsi3], axis=-1)
+        for key, (dpsi3, dpsi4) in pairs.items():
+            d = np.empty((phi_u.shape[0], 2))
+            d[:, 0] = dpsi3 - (1.0 if key == "phi_c" else 0.0)
+            d[:, 1] = dpsi4 - dpsi3
+            derivs[key] = d
     return th_cp, th_l, derivs
+
+
+def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
+    """out = a x b for (N, 3) arrays, without np.cross's axis handling."""
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
+def reframe(
+    poses: np.ndarray, jacobian: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Poses and Jacobian evaluated with identity base and tool frames, re-expressed for
+    `base_T @ pose @ tool_T`: the twists rotate with the base frame and the probe point moves
+    by the tool offset. (N, 4, 4), (N, 6, P) -> the same shapes."""
+    R_B = base_T[:3, :3]
+    r = poses[:, :3, :3] @ tool_T[:3, 3]  # flange-to-probe offset in the base frame, (N, 3)
+    w = jacobian[:, :3, :]
+    v = jacobian[:, 3:, :] + np.cross(w, r[:, :, None], axis=1)
+    J = np.empty_like(jacobian)
+    J[:, :3, :] = np.einsum("ij,njp->nip", R_B, w)
+    J[:, 3:, :] = np.einsum("ij,njp->nip", R_B, v)
+    return base_T @ poses @ tool_T, J
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -420,38 +450,40 @@ def evaluate(
 
     assert jacobian is not None
     p = poses[:, :3, 3]
-    zero = np.zeros((n, 3))
 
     def screw(axis: np.ndarray, point: np.ndarray | None) -> np.ndarray:
+        col = np.empty((n, 6))
         if point is None:
-            return np.concatenate([zero, np.broadcast_to(axis, (n, 3))], axis=1)
-        ax = np.broadcast_to(axis, (n, 3))
-        return np.concatenate([ax, np.cross(ax, p - point)], axis=1)
+            col[:, :3] = 0.0
+            col[:, 3:] = axis
+            return col
+        col[:, :3] = axis
+        _cross_into(col[:, 3:], np.broadcast_to(axis, (n, 3)), p - point)
+        return col
 
-    direct_cache: dict[str, np.ndarray] = {}
+    # Eq. 9 at the current frames, for every chain link at once: arrays (L, N, 6) per kind.
+    chain_names = [cl.name for cl in structure.chain]
+    slot = {name: k for k, name in enumerate(chain_names)}
+    Fp = np.stack([prev[k] for k in chain_names])
+    Fi = np.stack([frames[k] for k in chain_names])
+    th = np.stack([angles[k] for k in chain_names])[..., None]
+    Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
+    Xp = Fp[..., :3, 0] * np.cos(th) + Fp[..., :3, 1] * np.sin(th)
+    cols_by_kind: dict[str, np.ndarray] = {}
+    for kind, axis, point in (
+        ("theta", Z, Op), ("d", Z, None), ("a", Xp, None), ("alpha", Xp, Oi), ("beta", Yi, Oi)
+    ):  # fmt: skip
+        arr = np.empty(axis.shape[:-1] + (6,))
+        if point is None:
+            arr[..., :3] = 0.0
+            arr[..., 3:] = axis
+        else:
+            arr[..., :3] = axis
+            arr[..., 3:] = np.cross(axis, p[None] - point)
+        cols_by_kind[kind] = arr
 
     def direct(kind: str, name: str) -> np.ndarray:
-        """Eq. 9 at the current frames, for a link on the chain."""
-        key = f"{kind}_{name}"
-        if key in direct_cache:
-            return direct_cache[key]
-        Fp, Fi = prev[name], frames[name]
-        z, o_prev = Fp[:, :3, 2], Fp[:, :3, 3]
-        o_i = Fi[:, :3, 3]
-        th = angles[name]
-        xp = Fp[:, :3, 0] * np.cos(th)[:, None] + Fp[:, :3, 1] * np.sin(th)[:, None]
-        if kind == "theta":
-            col = screw(z, o_prev)
-        elif kind == "d":
-            col = screw(z, None)
-        elif kind == "a":
-            col = screw(xp, None)
-        elif kind == "alpha":
-            col = screw(xp, o_i)
-        else:
-            col = screw(Fi[:, :3, 1], o_i)
-        direct_cache[key] = col
-        return col
+        return cols_by_kind[kind][slot[name]]
 
     on_chain = {cl.name for cl in structure.chain}
     zero6 = np.zeros((n, 6))
@@ -480,25 +512,24 @@ def evaluate(
         }
     passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
 
-    cols = []
-    for pname in jacobian:
+    J = np.empty((n, 6, len(jacobian)))
+    for j, pname in enumerate(jacobian):
         if pname in basis:
             link, f = basis[pname]
-            cols.append(angle_column(link) * f[:, None])
+            J[:, :, j] = angle_column(link) * f[:, None]
             continue
         kind, _, link = pname.rpartition("_")
         if link == "0" and structure.base:
             axis, point = base_axes[kind]
-            cols.append(screw(axis, point))
+            J[:, :, j] = screw(axis, point)
             continue
         if pname not in structure.index():
             raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
         if kind == "theta":
-            cols.append(zero6 if link in passive_names else angle_column(link))
+            J[:, :, j] = zero6 if link in passive_names else angle_column(link)
             continue
         col = direct(kind, link) if link in on_chain else zero6
         if kind == "a" and link in length_key:
             col = col + through_closure(length_key[link])
-        cols.append(col)
-    J = np.stack(cols, axis=-1) if cols else np.zeros((n, 6, 0))
+        J[:, :, j] = col
     return Evaluation(poses, frames, passive, J)

@@ -15,22 +15,14 @@ def dh_transforms(
 ) -> np.ndarray:
     """Eq. 7: Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta). theta shape (N,) [rad] -> (N, 4, 4)."""
     th = np.asarray(theta, dtype=float)
-    ct, st = np.cos(th), np.sin(th)
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    cb, sb = np.cos(beta), np.sin(beta)
+    c, s = np.cos(th)[..., None], np.sin(th)[..., None]
+    M = rot_x(alpha) @ rot_y(beta)  # constant part, rotated by Rz(theta)
     T = np.zeros(th.shape + (4, 4))
-    # Rz(theta) Rx(alpha) Ry(beta), written out.
-    T[..., 0, 0] = ct * cb - st * sa * sb
-    T[..., 0, 1] = -st * ca
-    T[..., 0, 2] = ct * sb + st * sa * cb
-    T[..., 1, 0] = st * cb + ct * sa * sb
-    T[..., 1, 1] = ct * ca
-    T[..., 1, 2] = st * sb - ct * sa * cb
-    T[..., 2, 0] = -ca * sb
-    T[..., 2, 1] = sa
-    T[..., 2, 2] = ca * cb
-    T[..., 0, 3] = a * ct
-    T[..., 1, 3] = a * st
+    T[..., 0, :3] = c * M[0] - s * M[1]
+    T[..., 1, :3] = s * M[0] + c * M[1]
+    T[..., 2, :3] = M[2]
+    T[..., 0, 3] = a * c[..., 0]
+    T[..., 1, 3] = a * s[..., 0]
     T[..., 2, 3] = d
     T[..., 3, 3] = 1.0
     return T

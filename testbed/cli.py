@@ -74,7 +74,9 @@ def _evaluate(args: argparse.Namespace) -> None:
     p, o = stats["position_mm"], stats["orientation_deg"]
     print(f"{cal.model.name} on {data.path} ({stats['n']} poses)")
     print(f"  position error [mm]:    mean {p['mean']:.4f}  std {p['std']:.4f}  max {p['max']:.4f}")
-    print(f"  orientation error [deg]: mean {o['mean']:.5f}  std {o['std']:.5f}  max {o['max']:.5f}")
+    print(
+        f"  orientation error [deg]: mean {o['mean']:.5f}  std {o['std']:.5f}  max {o['max']:.5f}"
+    )
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -127,13 +129,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("calibrate", help="identify a model from a dataset CSV")
     p.add_argument("data", help="dataset CSV (interfaces.md); rows with split=calibration if any")
-    p.add_argument("--model", required=True,
-                   help="serial, parallelogram, serial+compliance, parallelogram+compliance (1-4)")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="serial, parallelogram, serial+compliance, parallelogram+compliance (1-4)",
+    )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
     p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
     p.add_argument("--noise-mm", type=float, default=0.05, help="position std for weighting")
     p.add_argument("--noise-deg", type=float, default=0.01, help="orientation std for weighting")
-    p.add_argument("--no-base", action="store_true", help="measurements are in the robot base frame")
+    p.add_argument(
+        "--no-base", action="store_true", help="measurements are in the robot base frame"
+    )
     p.add_argument("--no-tool", action="store_true", help="measurements are of the flange itself")
     p.set_defaults(func=_calibrate)
 
@@ -153,8 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="open a run's recording in the rerun viewer")
     p.add_argument("run_dir", help="a run folder or a .rrd file")
-    p.add_argument("--web-viewer", action="store_true",
-                   help="serve the web viewer instead (for a machine without a display)")
+    p.add_argument(
+        "--web-viewer",
+        action="store_true",
+        help="serve the web viewer instead (for a machine without a display)",
+    )
     p.add_argument("--port", type=int, default=9090)
     p.set_defaults(func=_view)
     return parser

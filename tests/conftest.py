@@ -17,7 +17,9 @@ def random_q(robot: Robot, n: int, seed: int) -> np.ndarray:
     return random_configurations(robot, n, np.random.default_rng(seed))
 
 
-def tracker_frame(rng: np.random.Generator, distance: tuple[float, float] = (3.0, 5.0)) -> np.ndarray:
+def tracker_frame(
+    rng: np.random.Generator, distance: tuple[float, float] = (3.0, 5.0)
+) -> np.ndarray:
     """A tracker-from-base transform: 3-5 m away, turned any way."""
     axis = rng.normal(size=3)
     R = matrix_from_rotvec(axis / np.linalg.norm(axis) * rng.uniform(0, np.pi))

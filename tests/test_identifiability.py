@@ -12,7 +12,12 @@ from calib.kinematics import evaluate
 from calib.models import make_model
 from tests.conftest import random_q
 
-EXPECTED = {"serial": 30, "parallelogram": 34, "serial+compliance": 33, "parallelogram+compliance": 37}
+EXPECTED = {
+    "serial": 30,
+    "parallelogram": 34,
+    "serial+compliance": 33,
+    "parallelogram+compliance": 37,
+}
 
 
 @pytest.mark.parametrize(("name", "count"), sorted(EXPECTED.items()))

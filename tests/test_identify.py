@@ -51,7 +51,11 @@ def test_table3_same_values_for_another_pose_set(table3):
 def _scenario(robot, model, magnitude, seed, n=90):
     rng = np.random.default_rng(seed)
     s = model.structure
-    errors = {name: rng.uniform(-magnitude, magnitude) for name in s.candidates if not name.startswith("G")}
+    errors = {
+        name: rng.uniform(-magnitude, magnitude)
+        for name in s.candidates
+        if not name.startswith("G")
+    }
     base_T, tool_T = tracker_frame(rng), probe_frame(rng)
     q, qv = random_q(robot, n, 100 + seed), random_q(robot, n, 200 + seed)
     meas = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
@@ -68,7 +72,9 @@ def test_recovers_small_errors_with_base_and_tool_exactly(robot, seed):
     err = np.linalg.norm(cal.predict(qv)[:, :3, 3] - held[:, :3, 3], axis=1)
     assert err.mean() * 1e3 <= 1e-4
     dR = cal.predict(qv)[:, :3, :3] @ np.swapaxes(held[:, :3, :3], 1, 2)
-    assert np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1))).max() < 1e-5
+    assert (
+        np.degrees(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1))).max() < 1e-5
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -86,7 +92,10 @@ def test_held_out_error_with_noise_matches_the_covariance(robot):
     for seed in range(10):
         rng, q, meas, qv, held = _scenario(robot, model, 1e-3, seed)
         P = meas[:, :3, 3] + rng.normal(scale=0.05e-3, size=(len(q), 3))
-        R = matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(len(q), 3))) @ meas[:, :3, :3]
+        R = (
+            matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(len(q), 3)))
+            @ meas[:, :3, :3]
+        )
         cal = identify(model, q, P, R)
         err = np.linalg.norm(cal.predict(qv)[:, :3, 3] - held[:, :3, 3], axis=1)
         observed.append(np.mean(err**2))
@@ -105,7 +114,7 @@ def test_registration_finds_a_far_turned_tracker(robot):
     q = random_q(robot, 40, 1)
     flange = evaluate(model.structure, q).poses
     meas = base_T @ flange @ tool_T
-    B, T = register(flange, meas[:, :3, 3], meas[:, :3, :3], np.ones(len(q), bool))
+    B, T = register(flange, meas[:, :3, 3], meas[:, :3, :3], np.ones(len(q), bool), tolerance=1e-13)
     np.testing.assert_allclose(B, base_T, atol=1e-9)
     np.testing.assert_allclose(T, tool_T, atol=1e-9)
 

@@ -59,7 +59,9 @@ def test_model_jacobian_is_the_structure_jacobian_in_parameter_order(robot, name
     full = evaluate(model.structure, q, model.errors(x), jacobian=model.structure.candidates)
     idx = model.structure.index()
     assert ev.jacobian is not None and full.jacobian is not None
-    np.testing.assert_array_equal(ev.jacobian, full.jacobian[:, :, [idx[p] for p in model.parameters]])
+    np.testing.assert_array_equal(
+        ev.jacobian, full.jacobian[:, :, [idx[p] for p in model.parameters]]
+    )
 
 
 def test_nominal_serial_and_parallelogram_agree(robot):
@@ -82,14 +84,23 @@ def test_closure_closes_the_loop_with_in_plane_errors(robot):
     """With errors only in the loop's a and theta, frame 4' ends where frame 2 ends."""
     rng = np.random.default_rng(3)
     s = parallelogram_structure(robot)
-    errors = {f"{k}_{ln}": rng.uniform(-4e-3, 4e-3) for ln in ("2", "2p", "3p", "4p") for k in ("a", "theta")}
+    errors = {
+        f"{k}_{ln}": rng.uniform(-4e-3, 4e-3)
+        for ln in ("2", "2p", "3p", "4p")
+        for k in ("a", "theta")
+    }
     errors["theta_3p"] = errors["theta_4p"] = 0.0
     q = random_q(robot, 100, seed=4)
     ev = evaluate(s, q, errors)
     gap = np.linalg.norm(ev.frames["4p"][:, :3, 3] - ev.frames["2"][:, :3, 3], axis=1)
     assert gap.max() < 1e-12
     # and the closure moved the passive angles away from the nominal Eq. 6
-    assert np.abs(ev.passive["3p"] - (q[:, 1] + errors["theta_2"] - q[:, 2] - errors["theta_2p"])).max() > 1e-4
+    assert (
+        np.abs(
+            ev.passive["3p"] - (q[:, 1] + errors["theta_2"] - q[:, 2] - errors["theta_2p"])
+        ).max()
+        > 1e-4
+    )
 
 
 def test_closure_derivatives_at_nominal_are_eq16_17(robot):
