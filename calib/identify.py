@@ -193,25 +193,42 @@ def register(
     t_T = np.zeros(3)
     R_T = np.eye(3)
     B = kabsch(pF, positions)
+    R_B = B[:3, :3]
+    if use_rot:
+        # Rotations alone: R_M = R_B R_F R_T; alternate the two rotation averages.
+        assert rotations is not None and has_orientation is not None
+        m = np.asarray(has_orientation)
+        RFm, RMm = RF[m], rotations[m]
+        RFt = np.swapaxes(RFm, 1, 2)
+        for _ in range(iterations):
+            R_T = project_to_rotation(np.sum(RFt @ (R_B.T @ RMm), axis=0))  # sum RF^T R_B^T R_M
+            R_new = project_to_rotation(np.sum(RMm @ (R_T.T @ RFt), axis=0))  # sum R_M R_T^T RF^T
+            done = np.abs(R_new - R_B).max() < tolerance
+            R_B = R_new
+            if done:
+                break
+        t_B, t_T = _translations(R_B, RF, pF, positions)
+        return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
     for _ in range(iterations):
         previous = B
-        R_B = B[:3, :3]
-        if use_rot:
-            assert rotations is not None and has_orientation is not None
-            m = np.asarray(has_orientation)
-            M = np.einsum("nji,kj,nkl->il", RF[m], R_B, rotations[m])  # sum RF^T R_B^T R_M
-            R_T = project_to_rotation(M)
-        # p_M - R_B p_F = t_B + R_B R_F t_T
-        A = np.zeros((n, 3, 6))
-        A[:, :, :3] = np.eye(3)
-        A[:, :, 3:] = R_B @ RF
-        b = positions - pF @ R_B.T
-        sol = np.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1), rcond=None)[0]
-        t_T = sol[3:]
+        _, t_T = _translations(B[:3, :3], RF, pF, positions)
         B = kabsch(pF + RF @ t_T, positions)
         if np.abs(B - previous).max() < tolerance:
             break
     return B, transform_from_rt(R_T, t_T)
+
+
+def _translations(
+    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B."""
+    n = RF.shape[0]
+    A = np.zeros((n, 3, 6))
+    A[:, :, :3] = np.eye(3)
+    A[:, :, 3:] = R_B @ RF
+    b = positions - pF @ R_B.T
+    sol = np.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1), rcond=None)[0]
+    return sol[:3], sol[3:]
 
 
 def _check_inputs(
@@ -309,9 +326,18 @@ def identify(
     poses0, J = reframe(start.poses, start.jacobian, np.asarray(base_T), np.asarray(tool_T))
     r = pose_residuals(poses0, P, R)
     rw = r * row_w
-    Jw0 = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
-    if not _clearly_full_rank(Jw0):
-        ident = analyse_matrix(Jw0, model.parameters)
+
+    def normal_equations(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Column-scaled Gauss-Newton normal matrix, the scales, and the scaled Jacobian."""
+        Jf = (J * row_w[:, :, None]).reshape(-1, J.shape[-1])
+        norms = np.linalg.norm(Jf, axis=0)
+        norms[norms == 0] = 1.0
+        Js = Jf / norms
+        return Js.T @ Js, norms, Js
+
+    A, norms, Js = normal_equations(J)
+    if not _clearly_full_rank(A):
+        ident = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), model.parameters)
         if not ident.full_rank:
             raise IdentifiabilityError(
                 f"model {model.name}: the pose set identifies only {ident.rank} of "
@@ -339,10 +365,8 @@ def identify(
     cost = 0.5 * float(np.sum(rw**2))
     steps = 0  # accepted Gauss-Newton steps
     while steps < max_iterations:
-        Jf = (J * row_w[:, :, None]).reshape(-1, J.shape[-1])
-        norms = np.linalg.norm(Jf, axis=0)
-        Js = Jf / norms
-        A = Js.T @ Js
+        if steps:
+            A, norms, Js = normal_equations(J)
         g = Js.T @ rw.reshape(-1)
         step_s = np.zeros_like(g)
         accepted = False
@@ -373,13 +397,12 @@ def identify(
         record(steps, damping, 0.0)
     it = steps
     # Covariance at the solution (a-posteriori variance factor).
-    Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
-    norms = np.linalg.norm(Jw, axis=0)
-    Js = Jw / norms
-    dof = max(Jw.shape[0] - Jw.shape[1], 1)
+    if not converged:  # the last normal matrix was built before the last step
+        A, norms, Js = normal_equations(J)
+    rows = 3 * n + 3 * int(np.sum(has_rot))
+    dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
-    inv = np.linalg.inv(Js.T @ Js)
-    cov = variance_factor * inv / np.outer(norms, norms)
+    cov = variance_factor * np.linalg.inv(A) / np.outer(norms, norms)
     return Calibration(
         model=model,
         x=x,
@@ -396,16 +419,14 @@ def identify(
     )
 
 
-def _clearly_full_rank(Jw: np.ndarray, max_condition: float = 1e6) -> bool:
-    """A cheap test on the Cholesky factor of the scaled normal matrix: True when the scaled
-    Jacobian's condition number is certainly below `max_condition` (so the full SVD analysis
-    of `analyse_matrix` is needed only for doubtful pose sets)."""
-    norms = np.linalg.norm(Jw, axis=0)
-    if np.any(norms == 0):
+def _clearly_full_rank(A: np.ndarray, max_condition: float = 1e6) -> bool:
+    """A cheap test on the Cholesky factor of the column-scaled normal matrix A: True when the
+    scaled Jacobian's condition number is certainly below `max_condition` (so the full SVD
+    analysis of `analyse_matrix` is needed only for doubtful pose sets)."""
+    if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
         return False
-    Js = Jw / norms
     try:
-        L = np.linalg.cholesky(Js.T @ Js)
+        L = np.linalg.cholesky(A)
     except np.linalg.LinAlgError:
         return False
     s = np.linalg.svd(L, compute_uv=False)

@@ -106,6 +106,11 @@ class Structure:
     def _index(self) -> dict[str, int]:
         return {n: i for i, n in enumerate(self.candidates)}
 
+    @cached_property
+    def keys(self) -> dict[str, dict[str, str]]:
+        """Parameter names by link and kind: keys["2p"]["a"] == "a_2p"."""
+        return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
+
     def nominal_value(self, name: str) -> float:
         """The nominal value of a parameter (0 for base offsets and compliance gains)."""
         kind, _, link = name.rpartition("_")
@@ -306,10 +311,12 @@ def solve_closure(
 
 
 def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
-    """out = a x b for (N, 3) arrays, without np.cross's axis handling."""
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    """out = a x b over the last axis, without np.cross's axis handling (much faster here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
 
 
 def reframe(
@@ -320,8 +327,11 @@ def reframe(
     by the tool offset. (N, 4, 4), (N, 6, P) -> the same shapes."""
     R_B = base_T[:3, :3]
     r = poses[:, :3, :3] @ tool_T[:3, 3]  # flange-to-probe offset in the base frame, (N, 3)
+    w = np.swapaxes(jacobian[:, :3, :], 1, 2)  # (N, P, 3)
+    v = np.empty_like(w)
+    _cross_into(v, w, r[:, None, :])
+    v = np.swapaxes(v, 1, 2) + jacobian[:, 3:, :]
     w = jacobian[:, :3, :]
-    v = jacobian[:, 3:, :] + np.cross(w, r[:, :, None], axis=1)
     J = np.empty_like(jacobian)
     J[:, :3, :] = np.einsum("ij,njp->nip", R_B, w)
     J[:, 3:, :] = np.einsum("ij,njp->nip", R_B, v)
@@ -381,8 +391,10 @@ def evaluate(
     base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
     tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
 
+    keys = structure.keys
+
     def val(cl: ChainLink, kind: str) -> float:
-        return cl.link.value(kind) + e.get(f"{kind}_{cl.name}", 0.0)
+        return cl.link.value(kind) + e.get(keys[cl.name][kind], 0.0)
 
     # Commanded joint angles with compliance deflections, per link (total angle, before errors).
     def commanded(cl: ChainLink) -> np.ndarray:
@@ -401,7 +413,7 @@ def evaluate(
         if cl.source == "passive":
             continue
         angles[cl.name] = (
-            commanded(cl) + e.get(f"theta_{cl.name}", 0.0) + deflection.get(cl.name, 0.0)
+            commanded(cl) + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
         )
 
     want = jacobian is not None
@@ -479,7 +491,7 @@ def evaluate(
             arr[..., 3:] = axis
         else:
             arr[..., :3] = axis
-            arr[..., 3:] = np.cross(axis, p[None] - point)
+            _cross_into(arr[..., 3:], axis, p[None] - point)
         cols_by_kind[kind] = arr
 
     def direct(kind: str, name: str) -> np.ndarray:

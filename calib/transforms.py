@@ -6,6 +6,8 @@ Quaternions are (w, x, y, z), unit norm.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import numpy.typing as npt
 
@@ -16,7 +18,7 @@ def dh_transforms(
     """Eq. 7: Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta). theta shape (N,) [rad] -> (N, 4, 4)."""
     th = np.asarray(theta, dtype=float)
     c, s = np.cos(th)[..., None], np.sin(th)[..., None]
-    M = rot_x(alpha) @ rot_y(beta)  # constant part, rotated by Rz(theta)
+    M = _rot_xy(float(alpha), float(beta))  # constant part, rotated by Rz(theta)
     T = np.zeros(th.shape + (4, 4))
     T[..., 0, :3] = c * M[0] - s * M[1]
     T[..., 1, :3] = s * M[0] + c * M[1]
@@ -26,6 +28,13 @@ def dh_transforms(
     T[..., 2, 3] = d
     T[..., 3, 3] = 1.0
     return T
+
+
+@functools.lru_cache(maxsize=4096)
+def _rot_xy(alpha: float, beta: float) -> np.ndarray:
+    M = rot_x(alpha) @ rot_y(beta)
+    M.setflags(write=False)
+    return M
 
 
 def rot_x(angle: float) -> np.ndarray:
