@@ -84,6 +84,7 @@ class Calibration:
             "robot": self.model.robot.name,
             "base": self.model.structure.base,
             "tool": self.model.structure.tool,
+            "closure": self.model.structure.closure_kind,
             "parameters": self.parameters,
             "std": self.std,
             "iterations": self.iterations,
@@ -116,6 +117,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             base=bool(data.get("base", True)),
             tool=bool(data.get("tool", True)),
             parameters=tuple(data["parameters"]),
+            closure=str(data.get("closure", "planar")),
         )
         x = np.array([float(data["parameters"][n]) for n in model.parameters])
         cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)

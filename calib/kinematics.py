@@ -85,6 +85,7 @@ class Structure:
     compliance: tuple[ComplianceTerm, ...]
     base: bool
     tool: bool
+    closure_kind: Literal["planar", "spatial"] = "planar"
     candidates: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -131,9 +132,21 @@ def _coeffs(robot: Robot, **weights: float) -> tuple[float, ...]:
 
 
 def parallelogram_structure(
-    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+    robot: Robot,
+    *,
+    base: bool = True,
+    tool: bool = True,
+    compliance: bool = False,
+    closure: Literal["planar", "spatial"] = "planar",
 ) -> Structure:
-    """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact planar closure (Eq. 2)."""
+    """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact loop closure (Eq. 2).
+
+    closure: "planar", the paper's four-bar in the loop's plane (lengths a and angles theta
+    only); or "spatial", the testbed's physical closure (frame 4' on the joint-3 axis of
+    frame 2, `calib.spatial_closure`), which also sees the loop's out-of-plane errors.
+    """
+    if closure not in ("planar", "spatial"):
+        raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
     p = robot.parallelogram
     chain = []
     for link in robot.chain_links(tool):
@@ -156,14 +169,16 @@ def parallelogram_structure(
             ComplianceTerm("G2", crank.name, "cos", cc, crank.theta),
             ComplianceTerm("G3", crank.name, "sin", cc, crank.theta),
         )
-    closure = Closure(
+    loop = Closure(
         upper_arm=ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})),
         crank=p.crank,
         coupler=p.coupler,
         lever=p.lever,
         margin=p.singularity_margin,
     )
-    return Structure(robot, "parallelogram", tuple(chain), closure, terms, base, tool)
+    return Structure(
+        robot, "parallelogram", tuple(chain), loop, terms, base, tool, closure_kind=closure
+    )
 
 
 def serial_structure(
@@ -319,6 +334,90 @@ def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
     out[..., 2] = a0 * b1 - a1 * b0
 
 
+def _spatial_closure_derivatives(
+    structure: Structure,
+    frames: dict[str, np.ndarray],
+    prev: dict[str, np.ndarray],
+    angles: dict[str, np.ndarray],
+) -> dict[str, np.ndarray]:
+    """Passive-angle derivatives (N, 2) by parameter name for the spatial closure.
+
+    The closure r = [x2 . (o4' - o2), y2 . (o4' - o2)] = 0 (frame 4' on the z axis of frame 2)
+    is invariant under motions of the whole arm, so only the loop's own parameters enter:
+    d theta = -(dr/d theta)^-1 dr/dp (implicit-function theorem), with the parameter screws of
+    the crank, coupler and lever moving o4', and those of the upper arm moving frame 2.
+    """
+    cz = structure.closure
+    assert cz is not None
+    ua = cz.upper_arm.name
+    F2, F4 = frames[ua], frames[cz.lever]
+    x2, y2, o2 = F2[:, :3, 0], F2[:, :3, 1], F2[:, :3, 3]
+    o4 = F4[:, :3, 3]
+    rel = o4 - o2
+    n = o4.shape[0]
+
+    def chain_screw(kind: str, name: str) -> tuple[np.ndarray, np.ndarray | None]:
+        Fp, Fi = prev[name], frames[name]
+        th = angles[name][:, None]
+        xp = Fp[:, :3, 0] * np.cos(th) + Fp[:, :3, 1] * np.sin(th)
+        return {
+            "theta": (Fp[:, :3, 2], Fp[:, :3, 3]),
+            "d": (Fp[:, :3, 2], None),
+            "a": (xp, None),
+            "alpha": (xp, Fi[:, :3, 3]),
+            "beta": (Fi[:, :3, 1], Fi[:, :3, 3]),
+        }[kind]
+
+    def point_velocity(axis: np.ndarray, point: np.ndarray | None, at: np.ndarray) -> np.ndarray:
+        if point is None:
+            return axis
+        out = np.empty((n, 3))
+        _cross_into(out, axis, at - point)
+        return out
+
+    def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.einsum("ni,ni->n", a, b)
+
+    # dr / d(passive angles)
+    v3 = point_velocity(*chain_screw("theta", cz.coupler), o4)
+    v4 = point_velocity(*chain_screw("theta", cz.lever), o4)
+    M = np.empty((n, 2, 2))
+    M[:, 0, 0], M[:, 0, 1] = dot(x2, v3), dot(x2, v4)
+    M[:, 1, 0], M[:, 1, 1] = dot(y2, v3), dot(y2, v4)
+    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    out: dict[str, np.ndarray] = {}
+    keys = structure.keys
+    for name in (cz.crank, cz.coupler, cz.lever):
+        for kind in KINDS:
+            if kind == "theta" and name != cz.crank:
+                continue  # passive offsets have no meaning
+            v = point_velocity(*chain_screw(kind, name), o4)
+            out[keys[name][kind]] = _solve2(M, det, dot(x2, v), dot(y2, v))
+    # the upper arm moves frame 2 (x2, y2, o2)
+    for kind in KINDS:
+        axis, point = chain_screw(kind, ua)
+        if point is None:  # translation of frame 2
+            r0, r1 = -dot(x2, axis), -dot(y2, axis)
+        else:
+            w = axis
+            dx2, dy2 = np.empty((n, 3)), np.empty((n, 3))
+            _cross_into(dx2, w, x2)
+            _cross_into(dy2, w, y2)
+            do2 = point_velocity(w, point, o2)
+            r0 = dot(dx2, rel) - dot(x2, do2)
+            r1 = dot(dy2, rel) - dot(y2, do2)
+        out[keys[ua][kind]] = _solve2(M, det, r0, r1)
+    return out
+
+
+def _solve2(M: np.ndarray, det: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """-(M^-1 b) for per-pose 2x2 M, as (N, 2)."""
+    out = np.empty((M.shape[0], 2))
+    out[:, 0] = -(M[:, 1, 1] * b0 - M[:, 0, 1] * b1) / det
+    out[:, 1] = -(-M[:, 1, 0] * b0 + M[:, 0, 0] * b1) / det
+    return out
+
+
 def reframe(
     poses: np.ndarray, jacobian: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -422,16 +521,48 @@ def evaluate(
     cz = structure.closure
     if cz is not None:
         links = {cl.name: cl for cl in structure.chain}
-        th_cp, th_l, closure_d = solve_closure(
-            angles[cz.upper_arm.name],
-            angles[cz.crank],
-            val(cz.upper_arm, "a"),
-            val(links[cz.crank], "a"),
-            val(links[cz.coupler], "a"),
-            val(links[cz.lever], "a"),
-            cz.margin,
-            want_derivatives=want,
-        )
+        ua = cz.upper_arm
+        if structure.closure_kind == "spatial":
+            from calib.spatial_closure import solve_spatial_closure
+
+            def dab(cl: ChainLink) -> tuple[float, float, float, float]:
+                return (val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))
+
+            sc = solve_spatial_closure(
+                angles[ua.name],
+                angles[cz.crank],
+                dab(ua),
+                dab(links[cz.crank]),
+                dab(links[cz.coupler]),
+                dab(links[cz.lever]),
+                cz.margin,
+            )
+            th_cp, th_l = sc.coupler, sc.lever
+        else:
+            th_cp, th_l, planar_d = solve_closure(
+                angles[ua.name],
+                angles[cz.crank],
+                val(ua, "a"),
+                val(links[cz.crank], "a"),
+                val(links[cz.coupler], "a"),
+                val(links[cz.lever], "a"),
+                cz.margin,
+                want_derivatives=want,
+            )
+            # passive-angle derivatives by parameter name
+            k = structure.keys
+            closure_d = (
+                {}
+                if not want
+                else {
+                    k[ua.name]["theta"]: planar_d["phi_u"],
+                    k[cz.crank]["theta"]: planar_d["phi_c"],
+                    k[ua.name]["a"]: planar_d["a_u"],
+                    k[cz.crank]["a"]: planar_d["a_c"],
+                    k[cz.coupler]["a"]: planar_d["a_cp"],
+                    k[cz.lever]["a"]: planar_d["a_l"],
+                }
+            )
         angles[cz.coupler] = th_cp
         angles[cz.lever] = th_l
         passive = {cz.coupler: th_cp, cz.lever: th_l}
@@ -500,6 +631,9 @@ def evaluate(
     on_chain = {cl.name for cl in structure.chain}
     zero6 = np.zeros((n, 6))
 
+    if cz is not None and structure.closure_kind == "spatial":
+        closure_d = _spatial_closure_derivatives(structure, frames, prev, angles)
+
     def through_closure(key: str) -> np.ndarray:
         d = closure_d[key]
         assert cz is not None
@@ -507,21 +641,12 @@ def evaluate(
 
     def angle_column(name: str) -> np.ndarray:
         """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
-        if cz is not None and name == cz.upper_arm.name:
-            return through_closure("phi_u")
-        col = direct("theta", name)
-        if cz is not None and name == cz.crank:
-            col = col + through_closure("phi_c")
+        key = structure.keys[name]["theta"]
+        col = direct("theta", name) if name in on_chain else zero6
+        if key in closure_d:
+            col = col + through_closure(key)
         return col
 
-    length_key = {}
-    if cz is not None:
-        length_key = {
-            cz.upper_arm.name: "a_u",
-            cz.crank: "a_c",
-            cz.coupler: "a_cp",
-            cz.lever: "a_l",
-        }
     passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
 
     J = np.empty((n, 6, len(jacobian)))
@@ -541,7 +666,7 @@ def evaluate(
             J[:, :, j] = zero6 if link in passive_names else angle_column(link)
             continue
         col = direct(kind, link) if link in on_chain else zero6
-        if kind == "a" and link in length_key:
-            col = col + through_closure(length_key[link])
+        if pname in closure_d:
+            col = col + through_closure(pname)
         J[:, :, j] = col
     return Evaluation(poses, frames, passive, J)

@@ -94,15 +94,29 @@ def make_model(
     base: bool = True,
     tool: bool = True,
     parameters: tuple[str, ...] | None = None,
+    closure: str = "planar",
 ) -> Model:
     """Build a model by name or alias. base/tool: identify the base (a_0, b_0, alpha_0, beta_0)
     and the tool (frame 7: theta_7, d_7) parameters; without the tool frame the chain ends at
-    Table I's flange. `parameters` overrides the description's list."""
+    Table I's flange. `parameters` overrides the description's list. closure: "planar" (the
+    paper's) or "spatial" (the testbed's physical loop), for the parallelogram models."""
     name = canonical_name(name)
     kind = "parallelogram" if name.startswith("parallelogram") else "serial"
     compliance = name.endswith("+compliance")
-    build = parallelogram_structure if kind == "parallelogram" else serial_structure
-    structure = build(robot, base=base, tool=tool, compliance=compliance)
+    if kind == "parallelogram":
+        if closure not in ("planar", "spatial"):
+            raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+        structure = parallelogram_structure(
+            robot,
+            base=base,
+            tool=tool,
+            compliance=compliance,
+            closure="spatial" if closure == "spatial" else "planar",
+        )
+    else:
+        if closure != "planar":
+            raise CalibError(f"model {name} has no loop, so no {closure!r} closure")
+        structure = serial_structure(robot, base=base, tool=tool, compliance=compliance)
     if parameters is None:
         names = list(robot.parameter_list(kind))
         if not base:

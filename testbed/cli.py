@@ -23,7 +23,9 @@ def _calibrate(args: argparse.Namespace) -> None:
 
     data = read_dataset(args.data).split("calibration")
     robot = load_robot(args.robot)
-    model = make_model(args.model, robot, base=not args.no_base, tool=not args.no_tool)
+    model = make_model(
+        args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
+    )
     cal = identify_dataset(
         model,
         data,
@@ -142,6 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-base", action="store_true", help="measurements are in the robot base frame"
     )
     p.add_argument("--no-tool", action="store_true", help="measurements are of the flange itself")
+    p.add_argument(
+        "--closure",
+        default="planar",
+        choices=["planar", "spatial"],
+        help="loop closure of the parallelogram models: the paper's planar four-bar, or the "
+        "spatial one (frame 4' on the joint-3 axis) that also sees out-of-plane loop errors",
+    )
     p.set_defaults(func=_calibrate)
 
     p = sub.add_parser("evaluate", help="residuals of a calibrated model on a dataset")

@@ -16,6 +16,9 @@ from tests.conftest import probe_frame, random_q, tracker_frame
 
 STRUCTURES = {
     "parallelogram": lambda r: parallelogram_structure(r, compliance=True),
+    "parallelogram-spatial": lambda r: parallelogram_structure(
+        r, compliance=True, closure="spatial"
+    ),
     "serial": lambda r: serial_structure(r, compliance=True),
 }
 
@@ -153,3 +156,29 @@ def test_loop_that_cannot_close_is_refused(robot):
 def test_unknown_parameter_is_named(robot):
     with pytest.raises(CalibError, match="unknown parameter 'a_9'"):
         evaluate(parallelogram_structure(robot), random_q(robot, 2, 0), {"a_9": 1e-3})
+
+
+def test_spatial_closure_puts_frame_4p_on_the_joint3_axis(robot):
+    """Every error type: frame 4' ends on the z axis of frame 2, and the planar closure
+    (which ignores out-of-plane errors) does not."""
+    rng = np.random.default_rng(12)
+    s = parallelogram_structure(robot, closure="spatial")
+    errors = {n: rng.uniform(-4e-3, 4e-3) for n in s.candidates}
+    q = random_q(robot, 100, seed=13)
+    for kind, limit in (("spatial", 1e-12), ("planar", None)):
+        st = parallelogram_structure(robot, closure=kind)
+        ev = evaluate(st, q, errors)
+        F2, o4 = ev.frames["2"], ev.frames["4p"][:, :3, 3]
+        rel = o4 - F2[:, :3, 3]
+        off_axis = np.linalg.norm(
+            rel - np.einsum("ni,ni->n", rel, F2[:, :3, 2])[:, None] * F2[:, :3, 2], axis=1
+        )
+        if limit is None:
+            assert off_axis.max() > 1e-5
+        else:
+            assert off_axis.max() < limit
+
+
+def test_unknown_closure_is_refused(robot):
+    with pytest.raises(CalibError, match="unknown closure 'bent'"):
+        parallelogram_structure(robot, closure="bent")

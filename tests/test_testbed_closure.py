@@ -8,7 +8,7 @@ import pytest
 
 from calib.kinematics import evaluate, parallelogram_structure
 from calib.spatial_closure import spatial_passive_angles
-from calib.transforms import dh_transforms, rotvec_from_matrix
+from calib.transforms import rotvec_from_matrix
 from testbed.equilibrium import solve_equilibrium
 from testbed.model import Physics, build_true_robot
 from testbed.parameters import error_preset, planar_loop_only
@@ -26,35 +26,6 @@ def _pose_errors(A, B):
     dp = np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=1)
     dw = np.linalg.norm(rotvec_from_matrix(A[:, :3, :3] @ np.swapaxes(B[:, :3, :3], 1, 2)), axis=1)
     return dp, dw
-
-
-def _poses_with_passive(structure, q, errors, th_cp, th_l, tool_T):
-    """calib's chain with the passive angles replaced (what evaluate will do with the option)."""
-    ev = evaluate(structure, q, errors, tool_T=tool_T)
-    cz = structure.closure
-    F = ev.frames[cz.crank]
-    seen = False
-    for cl in structure.chain:
-        if cl.name == cz.coupler:
-            seen = True
-        if not seen:
-            continue
-        e = errors
-        theta = {cz.coupler: th_cp, cz.lever: th_l}.get(cl.name)
-        if theta is None:
-            theta = (
-                cl.link.theta
-                + (q @ np.asarray(cl.coeffs) if cl.coeffs else 0.0)
-                + e.get(f"theta_{cl.name}", 0.0)
-            ) * np.ones(len(q))
-        F = F @ dh_transforms(
-            theta,
-            cl.link.d + e.get(f"d_{cl.name}", 0.0),
-            cl.link.a + e.get(f"a_{cl.name}", 0.0),
-            cl.link.alpha + e.get(f"alpha_{cl.name}", 0.0),
-            cl.link.beta + e.get(f"beta_{cl.name}", 0.0),
-        )
-    return F @ tool_T
 
 
 @pytest.mark.parametrize("preset", ["paper", "realistic"])
@@ -92,8 +63,9 @@ def test_planar_closure_is_second_order_and_spatial_closure_is_exact(robot, q, p
     assert lo < dp.max() < hi
     sc = spatial_passive_angles(structure, q, errors)
     np.testing.assert_allclose(sc.slide, eq.slide, atol=1e-12)
-    spatial = _poses_with_passive(structure, q, errors, sc.coupler, sc.lever, true.tool_T)
-    dp, dw = _pose_errors(eq.probe_T, spatial)
+    spatial = parallelogram_structure(robot, closure="spatial")
+    ev = evaluate(spatial, q, errors, tool_T=true.tool_T)
+    dp, dw = _pose_errors(eq.probe_T, ev.poses)
     assert dp.max() < 1e-9 and dw.max() < 1e-9
 
 
