@@ -181,13 +181,12 @@ def register(
     """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
 
     flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
-    rotations (N, 3, 3) measured in the tracker frame. Alternates Kabsch on positions for the
-    base rotation, a rotation average for the tool rotation (rows with orientation only), and
-    linear least squares for both translations, until the base frame moves by less than
-    `tolerance` (a starting point for Gauss-Newton, which refines both frames).
-    Without any orientation the tool rotation is I.
+    rotations (N, 3, 3) measured in the tracker frame. With orientations: Kabsch on positions
+    for a first base rotation, then alternating rotation averages for the base and tool
+    rotations (rows with orientation only) until they move by less than `tolerance`, then
+    linear least squares for both translations. Without: alternating Kabsch and the
+    translations, the tool rotation I. A starting point for Gauss-Newton, which refines both.
     """
-    n = flange.shape[0]
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
     use_rot = (
         rotations is not None and has_orientation is not None and bool(np.any(has_orientation))
