@@ -3,7 +3,7 @@
 Entity paths (documented in the README):
 - `robot/<label>/links`: the robot as line strips through its frame origins, on the `pose` timeline
 - `robot/<label>/frames`: the link frames (axes), on the `pose` timeline
-- `convergence/<model>/mean_position_mm`, `.../cost`: Gauss-Newton per `iteration`
+- `convergence/<model>/log10_mean_position_mm`, `.../log10_cost`: Gauss-Newton per `iteration`
 - `parameters/<what>`: bar charts over parameters
 - `summary`: the run's summary.md as a markdown document
 """
@@ -23,10 +23,14 @@ def log_markdown(rec: rr.RecordingStream, path: str, text: str) -> None:
 
 
 def log_convergence(rec: rr.RecordingStream, path: str, history: Sequence[Iteration]) -> None:
-    """Cost and mean position residual per Gauss-Newton iteration, on the `iteration` timeline."""
+    """log10 of the mean position residual [mm] and of the cost per Gauss-Newton iteration, on
+    the `iteration` timeline (log scale: the residual falls by orders of magnitude)."""
     for h in history:
         rec.set_time("iteration", sequence=h.iteration)
-        rec.log(f"{path}/mean_position_mm", rr.Scalars(h.mean_position * 1e3))
+        rec.log(
+            f"{path}/log10_mean_position_mm",
+            rr.Scalars(np.log10(max(h.mean_position * 1e3, 1e-300))),
+        )
         rec.log(f"{path}/log10_cost", rr.Scalars(np.log10(max(h.cost, 1e-300))))
     rec.reset_time()
 

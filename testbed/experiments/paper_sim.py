@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 import numpy as np
+import rerun.blueprint as rrb
 
 from calib.description import load_robot
 from calib.evaluation import pose_error_stats, public_stats
@@ -123,6 +124,31 @@ def table3(ctx: RunContext) -> None:
     order = ["0", *[c.name for c in cal.model.structure.chain]]
     log_robot(ctx.rec, "robot/true", info["frames"], order, upper_arm="2")
     log_markdown(ctx.rec, "summary", "\n".join(lines))
+    ctx.rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Tabs(
+                    rrb.Vertical(
+                        rrb.BarChartView(
+                            origin="parameters/identified_minus_paper_1e-3",
+                            name="identified - paper [1e-3 m, 1e-3 rad]",
+                        ),
+                        rrb.TextDocumentView(
+                            origin="parameters/identified_minus_paper_1e-3_legend",
+                            name="bars",
+                        ),
+                        name="parameters",
+                    ),
+                    rrb.TimeSeriesView(origin="convergence", name="convergence (iteration)"),
+                    rrb.Spatial3DView(origin="robot", name="robot (timeline: pose)"),
+                ),
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                column_shares=[1, 1],
+            ),
+            rrb.TimePanel(timeline="iteration"),
+            collapse_panels=True,
+        )
+    )
 
 
 @register("fig5", "Fig. 5: convergence of Gauss-Newton on the paper's simulation")
@@ -160,3 +186,13 @@ def fig5(ctx: RunContext) -> None:
     ctx.summary = lines
     log_convergence(ctx.rec, "convergence/parallelogram", cal.history)
     log_markdown(ctx.rec, "summary", "\n".join(lines))
+    ctx.rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.TimeSeriesView(origin="convergence", name="Gauss-Newton per iteration"),
+                rrb.TextDocumentView(origin="summary", name="summary"),
+            ),
+            rrb.TimePanel(timeline="iteration"),
+            collapse_panels=True,
+        )
+    )
