@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from calib.description import KINDS, Link, Robot
 from calib.errors import CalibError, SingularConfigurationError
-from calib.transforms import dh_transforms
+from calib.transforms import dh_transforms, dh_transforms_batch
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 Source = Literal["actuated", "passive", "fixed"]
@@ -444,14 +444,15 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
     """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) and the axes for the
     Jacobian: each base parameter's (direction, point or None)."""
-    from calib.transforms import rot_x, rot_y, rot_z, transform_from_rt
+    from calib.transforms import rot_x, rot_y, rot_z
 
     R0 = T[:3, :3]
-    o = T[:3, 3] + R0 @ np.array([e["a"], e["b"], 0.0])
+    o = T[:3, 3] + R0[:, 0] * e["a"] + R0[:, 1] * e["b"]
     Ra = R0 @ rot_x(e["alpha"])
     Rb = Ra @ rot_y(e["beta"])
-    Rc = Rb @ rot_z(e["theta"])
-    o2 = o + Rc[:, 2] * e["d"]
+    out = np.eye(4)
+    out[:3, :3] = Rb @ rot_z(e["theta"])
+    out[:3, 3] = o + Rb[:, 2] * e["d"]
     axes = {
         "a": (R0[:, 0], None),
         "b": (R0[:, 1], None),
@@ -460,7 +461,7 @@ def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dic
         "theta": (Rb[:, 2], o),
         "d": (Rb[:, 2], None),
     }
-    return transform_from_rt(Rc, o2), axes
+    return out, axes
 
 
 def evaluate(
@@ -573,20 +574,22 @@ def evaluate(
     frames: dict[str, np.ndarray] = {"0": np.broadcast_to(B, (n, 4, 4))}
     F = frames["0"]
     prev: dict[str, np.ndarray] = {}
-    for cl in structure.chain:
-        A = dh_transforms(
-            angles[cl.name], val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")
-        )
+    links_all = list(structure.chain)
+    if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
+        links_all.append(cz.upper_arm)
+    A_all = dh_transforms_batch(
+        np.stack([angles[cl.name] for cl in links_all]),
+        [(val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")) for cl in links_all],
+    )
+    for k, cl in enumerate(structure.chain):
         prev[cl.name] = F
-        F = F @ A
+        F = F @ A_all[k]
         frames[cl.name] = F
-    if cz is not None:  # the upper arm, for drawing and for the testbed
+    if cz is not None:
         ua = cz.upper_arm
         crank_prev = prev[cz.crank]
         prev[ua.name] = crank_prev
-        frames[ua.name] = crank_prev @ dh_transforms(
-            angles[ua.name], val(ua, "d"), val(ua, "a"), val(ua, "alpha"), val(ua, "beta")
-        )
+        frames[ua.name] = crank_prev @ A_all[-1]
     poses = F @ tool_T
     if not want:
         return Evaluation(poses, frames, passive, None)

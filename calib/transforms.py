@@ -30,6 +30,26 @@ def dh_transforms(
     return T
 
 
+def dh_transforms_batch(
+    theta: np.ndarray, constants: list[tuple[float, float, float, float]]
+) -> np.ndarray:
+    """Eq. 7 for L links at once: theta (L, N) [rad], constants [(d, a, alpha, beta)] * L
+    -> (L, N, 4, 4). The same as stacking `dh_transforms` per link, with fewer numpy calls."""
+    c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
+    M = np.stack([_rot_xy(float(al), float(be)) for _, _, al, be in constants])[:, None]
+    d = np.array([k[0] for k in constants])[:, None]
+    a = np.array([k[1] for k in constants])[:, None]
+    T = np.zeros(theta.shape + (4, 4))
+    T[..., 0, :3] = c * M[..., 0, :] - s * M[..., 1, :]
+    T[..., 1, :3] = s * M[..., 0, :] + c * M[..., 1, :]
+    T[..., 2, :3] = M[..., 2, :]
+    T[..., 0, 3] = a * c[..., 0]
+    T[..., 1, 3] = a * s[..., 0]
+    T[..., 2, 3] = d
+    T[..., 3, 3] = 1.0
+    return T
+
+
 @functools.lru_cache(maxsize=4096)
 def _rot_xy(alpha: float, beta: float) -> np.ndarray:
     M = rot_x(alpha) @ rot_y(beta)

@@ -182,3 +182,14 @@ def test_spatial_closure_puts_frame_4p_on_the_joint3_axis(robot):
 def test_unknown_closure_is_refused(robot):
     with pytest.raises(CalibError, match="unknown closure 'bent'"):
         parallelogram_structure(robot, closure="bent")
+
+
+def test_batched_dh_transforms_equal_single_links():
+    from calib.transforms import dh_transforms, dh_transforms_batch
+
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(-3, 3, size=(4, 7))
+    consts = [tuple(rng.uniform(-1, 1, 4)) for _ in range(4)]
+    batch = dh_transforms_batch(theta, consts)
+    for k in range(4):
+        np.testing.assert_allclose(batch[k], dh_transforms(theta[k], *consts[k]), atol=1e-15)
