@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from calib.description import KINDS, Link, Robot
 from calib.errors import CalibError, SingularConfigurationError
-from calib.transforms import dh_transforms, dh_transforms_batch
+from calib.transforms import dh_transforms_batch
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 Source = Literal["actuated", "passive", "fixed"]
@@ -581,9 +581,9 @@ def evaluate(
         np.stack([angles[cl.name] for cl in links_all]),
         [(val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")) for cl in links_all],
     )
-    for k, cl in enumerate(structure.chain):
+    for i, cl in enumerate(structure.chain):
         prev[cl.name] = F
-        F = F @ A_all[k]
+        F = F @ A_all[i]
         frames[cl.name] = F
     if cz is not None:
         ua = cz.upper_arm
