@@ -49,9 +49,11 @@ def log_robot(
     order: Sequence[str],
     upper_arm: str | None = None,
     scale: float = 0.15,
+    joint_radius: float | None = None,
 ) -> None:
     """The robot at each pose on the `pose` timeline: frame origins joined in chain order
-    (the upper arm as its own strip from the frame before the crank), and frame axes."""
+    (the upper arm as its own strip from the frame before the crank), and frame axes;
+    with `joint_radius`, the frame origins as spheres too (`{path}/joints`)."""
     n = next(iter(frames.values())).shape[0]
     for i in range(n):
         rec.set_time("pose", sequence=i)
@@ -59,8 +61,13 @@ def log_robot(
         strips = [chain]
         if upper_arm is not None and upper_arm in frames:
             strips.append(np.array([frames[order[1]][i, :3, 3], frames[upper_arm][i, :3, 3]]))
-        rec.log(f"{path}/links", rr.LineStrips3D(strips, radii=0.02))
+        rec.log(f"{path}/links", rr.LineStrips3D(strips, radii=0.02, colors=[(170, 170, 180)]))
         origins = np.array([frames[k][i, :3, 3] for k in order])
+        if joint_radius is not None:
+            rec.log(
+                f"{path}/joints",
+                rr.Points3D(origins, radii=joint_radius, colors=[(90, 90, 100)]),
+            )
         axes = np.array([frames[k][i, :3, :3] for k in order]) * scale
         rec.log(
             f"{path}/frames",
@@ -73,3 +80,91 @@ def log_robot(
             ),
         )
     rec.reset_time()
+
+
+# Colours of the models in every view (nominal grey; the paper's four; gravity beyond it).
+MODEL_COLORS: dict[str, tuple[int, int, int]] = {
+    "nominal": (150, 150, 150),
+    "serial": (230, 85, 13),
+    "parallelogram": (49, 130, 189),
+    "serial+compliance": (253, 174, 107),
+    "parallelogram+compliance": (49, 163, 84),
+    "parallelogram+gravity": (117, 107, 177),
+}
+
+
+def entity_name(model: str) -> str:
+    """A model name as an entity path part: `serial+compliance` -> `serial_compliance`."""
+    return model.replace("+", "_")
+
+
+def model_color(model: str) -> tuple[int, int, int]:
+    return MODEL_COLORS.get(model, (200, 200, 0))
+
+
+def magnification(mean_length: float, target: float = 0.1) -> int:
+    """A round factor (1, 2, 5 x 10^k) that draws an error of `mean_length` [m] about
+    `target` [m] long."""
+    if not mean_length > 0:
+        return 1
+    raw = target / mean_length
+    k = 10 ** np.floor(np.log10(raw))
+    for m in (5, 2, 1):
+        if m * k <= raw:
+            return max(int(m * k), 1)
+    return max(int(k), 1)
+
+
+def log_points(
+    rec: rr.RecordingStream,
+    path: str,
+    positions: np.ndarray,
+    color: Sequence[int],
+    radius: float = 0.01,
+    labels: Sequence[str] | None = None,
+) -> None:
+    """Static points (N, 3) [m], e.g. the probe positions of all poses."""
+    rec.log(
+        path,
+        rr.Points3D(positions, radii=radius, colors=[tuple(color)], labels=labels),
+        static=True,
+    )
+
+
+def log_error_vectors(
+    rec: rr.RecordingStream,
+    path: str,
+    origins: np.ndarray,
+    vectors: np.ndarray,
+    color: Sequence[int],
+    target: float = 0.1,
+) -> str:
+    """Static arrows from `origins` (N, 3) along `vectors` (N, 3) [m] magnified by a round factor
+    that makes the mean arrow about `target` long; logs under `{path}/x{factor}` and returns
+    that entity path."""
+    scale = magnification(float(np.mean(np.linalg.norm(vectors, axis=1))), target)
+    entity = f"{path}/x{scale}"
+    rec.log(
+        entity,
+        rr.Arrows3D(origins=origins, vectors=vectors * scale, colors=[tuple(color)], radii=0.003),
+        static=True,
+    )
+    return entity
+
+
+def log_per_pose(
+    rec: rr.RecordingStream, path: str, values: np.ndarray, name: str, color: Sequence[int]
+) -> None:
+    """One scalar per pose (e.g. the position error [mm], Fig. 8) on the `pose` timeline."""
+    values = np.asarray(values, dtype=float)
+    rec.log(path, rr.SeriesLines(names=name, colors=[tuple(color)], widths=2.0), static=True)
+    rec.send_columns(
+        path,
+        indexes=[rr.TimeColumn("pose", sequence=np.arange(values.size))],
+        columns=rr.Scalars.columns(scalars=values),
+    )
+
+
+def log_series_style(rec: rr.RecordingStream, path: str, name: str, color: Sequence[int]) -> None:
+    """Legend name and colour of a scalar series."""
+    rec.log(path, rr.SeriesLines(names=name, colors=[tuple(color)], widths=2.0), static=True)

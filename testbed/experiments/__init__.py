@@ -13,3 +13,4 @@ from testbed.experiments.runner import EXPERIMENTS, Experiment, RunContext, regi
 from testbed.experiments import paper_sim  # noqa: F401  (isort: skip)
 
 __all__ = ["EXPERIMENTS", "Experiment", "RunContext", "register", "run_experiment"]
+from testbed.experiments import table4  # noqa: F401  (isort: skip)
