@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -74,9 +74,30 @@ class ComplianceTerm:
     offset: float
 
 
+class DeflectionModel(Protocol):
+    """Joint deflections linear in their parameters, a sibling of the ComplianceTerm list for
+    bases that are not a single cos/sin (Model 5's gravity regressor, `calib.gravity`).
+
+    gains: the parameter names, one per column; links: the link whose total joint angle each
+    column deflects (as ComplianceTerm.link); basis(q): (N, len(gains)) regressor at joints q
+    (N, n_joints) [rad], independent of the parameters, so the deflection of link L is
+    sum over its columns k of e[gains[k]] * basis[:, k] and its Jacobian column is
+    (angle column of L) x basis[:, k].
+    """
+
+    @property
+    def gains(self) -> tuple[str, ...]: ...
+
+    @property
+    def links(self) -> tuple[str, ...]: ...
+
+    def basis(self, q: np.ndarray) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class Structure:
-    """What a model computes with: chain, optional closure, compliance terms, base and tool."""
+    """What a model computes with: chain, optional closure, compliance terms, base and tool,
+    and optionally a `DeflectionModel` (gravity) whose gains are candidates too."""
 
     robot: Robot
     kind: Literal["serial", "parallelogram"]
@@ -86,6 +107,7 @@ class Structure:
     base: bool
     tool: bool
     closure_kind: Literal["planar", "spatial"] = "planar"
+    gravity: DeflectionModel | None = None
     candidates: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -98,6 +120,8 @@ class Structure:
         for cl in links:
             names += [f"{k}_{cl.name}" for k in KINDS]
         names += [t.gain for t in self.compliance]
+        if self.gravity is not None:
+            names += list(self.gravity.gains)
         object.__setattr__(self, "candidates", tuple(dict.fromkeys(names)))
 
     def index(self) -> dict[str, int]:
@@ -108,6 +132,17 @@ class Structure:
         return {n: i for i, n in enumerate(self.candidates)}
 
     @cached_property
+    def _gravity_columns(self) -> dict[str, int]:
+        return {} if self.gravity is None else {g: k for k, g in enumerate(self.gravity.gains)}
+
+    @cached_property
+    def _gravity_by_link(self) -> dict[str, np.ndarray]:
+        if self.gravity is None:
+            return {}
+        links = self.gravity.links
+        return {lk: np.flatnonzero([x == lk for x in links]) for lk in dict.fromkeys(links)}
+
+    @cached_property
     def keys(self) -> dict[str, dict[str, str]]:
         """Parameter names by link and kind: keys["2p"]["a"] == "a_2p"."""
         return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
@@ -115,7 +150,7 @@ class Structure:
     def nominal_value(self, name: str) -> float:
         """The nominal value of a parameter (0 for base offsets and compliance gains)."""
         kind, _, link = name.rpartition("_")
-        if not kind or link == "0" or name.startswith("G"):
+        if not kind or link == "0" or name.startswith("G") or name in self._gravity_columns:
             return 0.0
         for cl in self.all_links():
             if cl.name == link:
@@ -138,12 +173,14 @@ def parallelogram_structure(
     tool: bool = True,
     compliance: bool = False,
     closure: Literal["planar", "spatial"] = "planar",
+    gravity: DeflectionModel | None = None,
 ) -> Structure:
     """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact loop closure (Eq. 2).
 
     closure: "planar", the paper's four-bar in the loop's plane (lengths a and angles theta
     only); or "spatial", the testbed's physical closure (frame 4' on the joint-3 axis of
     frame 2, `calib.spatial_closure`), which also sees the loop's out-of-plane errors.
+    gravity: deflections of the loop's joints from a gravity model (Model 5, `calib.gravity`).
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
@@ -177,7 +214,15 @@ def parallelogram_structure(
         margin=p.singularity_margin,
     )
     return Structure(
-        robot, "parallelogram", tuple(chain), loop, terms, base, tool, closure_kind=closure
+        robot,
+        "parallelogram",
+        tuple(chain),
+        loop,
+        terms,
+        base,
+        tool,
+        closure_kind=closure,
+        gravity=gravity,
     )
 
 
@@ -464,6 +509,38 @@ def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dic
     return out, axes
 
 
+def _deflections(
+    structure: Structure, q: np.ndarray, e: dict[str, float], need_gravity_basis: bool = False
+) -> tuple[dict[str, np.ndarray], dict[str, tuple[str, np.ndarray]], np.ndarray | None]:
+    """Joint deflections by link (N,) [rad] from the compliance terms and the gravity model,
+    the compliance bases by gain (link, f (N,)), and the gravity regressor (N, C) when it was
+    computed (asked for, or some gravity parameter is non-zero)."""
+    deflection: dict[str, np.ndarray] = {}
+    basis: dict[str, tuple[str, np.ndarray]] = {}
+    for term in structure.compliance:
+        arg = q @ np.asarray(term.coeffs) + term.offset
+        f = np.cos(arg) if term.func == "cos" else np.sin(arg)
+        basis[term.gain] = (term.link, f)
+        deflection[term.link] = deflection.get(term.link, 0.0) + e.get(term.gain, 0.0) * f
+    Y = None
+    g = structure.gravity
+    if g is not None:
+        x = np.array([e.get(name, 0.0) for name in g.gains])
+        if need_gravity_basis or np.any(x):
+            Y = g.basis(q)
+            for link, cols in structure._gravity_by_link.items():
+                deflection[link] = deflection.get(link, 0.0) + Y[:, cols] @ x[cols]
+    return deflection, basis, Y
+
+
+def joint_deflections(
+    structure: Structure, q: npt.ArrayLike, errors: dict[str, float] | None = None
+) -> dict[str, np.ndarray]:
+    """Deflection (N,) [rad] added to each compliant link's joint angle at joints q (N, n)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    return _deflections(structure, q, errors or {})[0]
+
+
 def evaluate(
     structure: Structure,
     q: npt.ArrayLike,
@@ -500,13 +577,10 @@ def evaluate(
     def commanded(cl: ChainLink) -> np.ndarray:
         return cl.link.theta + q @ np.asarray(cl.coeffs) if cl.coeffs else np.full(n, cl.link.theta)
 
-    deflection: dict[str, np.ndarray] = {}
-    basis: dict[str, tuple[str, np.ndarray]] = {}
-    for term in structure.compliance:
-        arg = q @ np.asarray(term.coeffs) + term.offset
-        f = np.cos(arg) if term.func == "cos" else np.sin(arg)
-        basis[term.gain] = (term.link, f)
-        deflection[term.link] = deflection.get(term.link, 0.0) + e.get(term.gain, 0.0) * f
+    want = jacobian is not None
+    gcols = structure._gravity_columns
+    need_gravity = want and any(name in gcols for name in jacobian or ())
+    deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity)
 
     angles: dict[str, np.ndarray] = {}
     for cl in structure.all_links():
@@ -516,7 +590,6 @@ def evaluate(
             commanded(cl) + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
         )
 
-    want = jacobian is not None
     passive: dict[str, np.ndarray] = {}
     closure_d: dict[str, np.ndarray] = {}
     cz = structure.closure
@@ -642,12 +715,17 @@ def evaluate(
         assert cz is not None
         return direct("theta", cz.coupler) * d[:, 0:1] + direct("theta", cz.lever) * d[:, 1:2]
 
+    angle_columns: dict[str, np.ndarray] = {}
+
     def angle_column(name: str) -> np.ndarray:
         """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
+        if name in angle_columns:
+            return angle_columns[name]
         key = structure.keys[name]["theta"]
         col = direct("theta", name) if name in on_chain else zero6
         if key in closure_d:
             col = col + through_closure(key)
+        angle_columns[name] = col
         return col
 
     passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
@@ -657,6 +735,11 @@ def evaluate(
         if pname in basis:
             link, f = basis[pname]
             J[:, :, j] = angle_column(link) * f[:, None]
+            continue
+        if pname in gcols:
+            assert structure.gravity is not None and grav_Y is not None
+            gk = gcols[pname]
+            J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
             continue
         kind, _, link = pname.rpartition("_")
         if link == "0" and structure.base:

@@ -6,9 +6,15 @@
 | `parallelogram`            | 2     | exact closure | 34 (Table II)                   |
 | `serial+compliance`        | 3     | serial chain  | 30 + G1, G2, G3                 |
 | `parallelogram+compliance` | 4     | exact closure | 34 + G1, G2, G3 (Eq. 23-25)     |
+| `parallelogram+gravity`    | 5     | exact closure | 34 + gravity (`calib.gravity`)  |
 
-The aliases follow Table IV's numbering. The parameter lists come from the robot description
-(`[models]` in its TOML), so another robot brings its own.
+The aliases follow Table IV's numbering; Model 5 is beyond the paper: the deflections of the
+loop's joints from a static gravity model of the whole arm (wrist and payload included), its
+parameters (10 for the Smart H4: `K2_mx_2`, ..., `K2p_my_6`) chosen numerically as a minimal
+identifiable set of the regressor (`calib.gravity.gravity_model`). Its structure also carries
+G1-G3 and every gravity candidate, so completeness checks see them; it identifies neither.
+The geometric parameter lists come from the robot description (`[models]` in its TOML), so
+another robot brings its own.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import numpy.typing as npt
 
 from calib.description import Robot
 from calib.errors import CalibError
+from calib.gravity import gravity_model
 from calib.kinematics import (
     Evaluation,
     Structure,
@@ -28,7 +35,13 @@ from calib.kinematics import (
     serial_structure,
 )
 
-MODELS = ("serial", "parallelogram", "serial+compliance", "parallelogram+compliance")
+MODELS = (
+    "serial",
+    "parallelogram",
+    "serial+compliance",
+    "parallelogram+compliance",
+    "parallelogram+gravity",
+)
 ALIASES = {str(i + 1): name for i, name in enumerate(MODELS)}
 GAINS = ("G1", "G2", "G3")
 
@@ -103,6 +116,7 @@ def make_model(
     name = canonical_name(name)
     kind = "parallelogram" if name.startswith("parallelogram") else "serial"
     compliance = name.endswith("+compliance")
+    gravity = gravity_model(robot) if name.endswith("+gravity") else None
     if kind == "parallelogram":
         if closure not in ("planar", "spatial"):
             raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
@@ -110,8 +124,9 @@ def make_model(
             robot,
             base=base,
             tool=tool,
-            compliance=compliance,
+            compliance=compliance or gravity is not None,
             closure="spatial" if closure == "spatial" else "planar",
+            gravity=gravity,
         )
     else:
         if closure != "planar":
@@ -125,6 +140,8 @@ def make_model(
             names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
         if compliance:
             names += list(GAINS)
+        if gravity is not None:
+            names += list(gravity.selected)
         parameters = tuple(names)
     unknown = [n for n in parameters if n not in structure.index()]
     if unknown:

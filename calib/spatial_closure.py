@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
-from calib.kinematics import ChainLink, Structure, solve_closure
+from calib.kinematics import ChainLink, Structure, joint_deflections, solve_closure
 from calib.transforms import dh_transforms
 
 LinkValues = tuple[float, float, float, float]  # (d, a, alpha, beta) [m, m, rad, rad]
@@ -118,14 +118,11 @@ def spatial_passive_angles(
             lk.beta + e.get(f"beta_{n}", 0.0),
         )
 
+    deflection = joint_deflections(structure, q, e)
+
     def angle(cl: ChainLink) -> np.ndarray:
         a = cl.link.theta + q @ np.asarray(cl.coeffs) + e.get(f"theta_{cl.name}", 0.0)
-        for term in structure.compliance:
-            if term.link == cl.name:
-                arg = q @ np.asarray(term.coeffs) + term.offset
-                f = np.cos(arg) if term.func == "cos" else np.sin(arg)
-                a = a + e.get(term.gain, 0.0) * f
-        return a
+        return a + deflection.get(cl.name, 0.0)
 
     crank = links[cz.crank]
     return solve_spatial_closure(
