@@ -146,7 +146,7 @@ def log_error_vectors(
     entity = f"{path}/x{scale}"
     rec.log(
         entity,
-        rr.Arrows3D(origins=origins, vectors=vectors * scale, colors=[tuple(color)], radii=0.003),
+        rr.Arrows3D(origins=origins, vectors=vectors * scale, colors=[tuple(color)], radii=0.006),
         static=True,
     )
     return entity

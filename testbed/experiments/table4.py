@@ -532,16 +532,20 @@ def _record_table4(
     true = (base_from_tracker @ camp.true)[:, :3, 3]
     log_points(rec, "probe/measured", measured, (255, 255, 255), 0.012)
     log_points(rec, "probe/true", true, (0, 0, 0), 0.006)
+    arrows: dict[str, str] = {}
+    fig8_max = 0.0
     for name, r in res.items():
         color = model_color(name)
         ent = entity_name(name)
         pred = (base_from_tracker @ r.calibration.predict(camp.q))[:, :3, 3]
         log_points(rec, f"probe/predicted/{ent}", pred, color, 0.008)
-        log_error_vectors(rec, f"error_vectors/{ent}", true, pred - true, color)
+        arrows[name] = log_error_vectors(rec, f"error_vectors/{ent}", true, pred - true, color)
         err = np.linalg.norm(
             camp.measured[:, :3, 3] - r.calibration.predict(camp.q)[:, :3, 3], axis=1
         )
         log_per_pose(rec, f"pose_error_mm/{ent}", err * 1e3, name, color)
+        if name != "nominal":
+            fig8_max = max(fig8_max, float(err.max()) * 1e3)
         if r.calibration.history and name != "nominal":
             log_series_style(rec, f"convergence/{ent}/log10_cost", f"{name}: log10 cost", color)
             log_series_style(
@@ -549,11 +553,50 @@ def _record_table4(
             )
             log_convergence(rec, f"convergence/{ent}", r.calibration.history)
         if name in refs:
-            names = list(r.calibration.model.parameters)
+            # gravity mass moments (Model 5) have no simple true value: geometry and G only
+            names = [n for n in r.calibration.model.parameters if n in refs[name]]
             diff = np.array([r.calibration.parameters[n] - refs[name][n] for n in names])
             log_bars(rec, f"parameters/{ent}/identified_minus_true_1e-3", names, diff * 1e3)
     log_markdown(rec, "summary", summary)
-    model_tabs = [
+    rec.send_blueprint(
+        table4_blueprint(
+            list(res), [n for n in res if n in refs], arrows, n_cal, len(camp.q), fig8_max
+        )
+    )
+
+
+def table4_blueprint(
+    models: list[str],
+    with_parameters: list[str],
+    arrows: dict[str, str],
+    n_cal: int,
+    n_poses: int,
+    fig8_max: float,
+    active_3d: str = "parallelogram+compliance",
+    active_right: int = 0,
+) -> rrb.Blueprint:
+    """Left: one 3D tab per model (robot on the `pose` timeline, measured and predicted probe
+    positions, magnified error vectors) over Fig. 8; right: summary, convergence and one
+    parameter tab per model."""
+    views_3d = [
+        rrb.Spatial3DView(
+            origin="/",
+            contents=[
+                "robot/**",
+                "tracker/**",
+                "probe/measured",
+                f"probe/predicted/{entity_name(n)}",
+                f"{arrows[n]}",
+            ],
+            name=f"{_label(n).replace('compliance', 'C').replace('gravity', 'G')} "
+            f"{arrows[n].rsplit('/', 1)[-1]}",
+            eye_controls=rrb.EyeControls3D(
+                position=(3.8, -3.6, 2.8), look_target=(0.9, 0.0, 0.9), eye_up=(0, 0, 1)
+            ),
+        )
+        for n in models
+    ]
+    parameter_tabs = [
         rrb.Vertical(
             rrb.BarChartView(
                 origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3",
@@ -561,40 +604,45 @@ def _record_table4(
             ),
             rrb.TextDocumentView(
                 origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3_legend",
-                name="bars (index: parameter, value)",
+                name="bars (index. parameter: value)",
             ),
             row_shares=[2, 1],
             name=f"parameters: {n}",
         )
-        for n in res
-        if n in refs
+        for n in with_parameters
     ]
-    rec.send_blueprint(
-        rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(
-                    rrb.Spatial3DView(
-                        origin="/",
-                        contents=["robot/**", "tracker/**", "probe/**", "error_vectors/**"],
-                        name="robot, probe positions, error vectors (timeline: pose)",
-                    ),
-                    rrb.TimeSeriesView(
-                        origin="pose_error_mm",
-                        name=f"Fig. 8: position error per pose [mm] (calibration 0-{n_cal - 1}, "
-                        f"validation {n_cal}-{camp.q.shape[0] - 1})",
-                    ),
-                    row_shares=[3, 2],
-                ),
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
                 rrb.Tabs(
-                    rrb.TextDocumentView(origin="summary", name="summary"),
-                    rrb.TimeSeriesView(origin="convergence", name="Gauss-Newton per iteration"),
-                    *model_tabs,
+                    *views_3d,
+                    active_tab=models.index(active_3d) if active_3d in models else 0,
                 ),
-                column_shares=[3, 2],
+                rrb.TimeSeriesView(
+                    origin="pose_error_mm",
+                    contents=["$origin/**", "- $origin/nominal"],
+                    name=f"Fig. 8: position error per pose [mm] against the measurements "
+                    f"(calibration 0-{n_cal - 1}, validation {n_cal}-{n_poses - 1}; "
+                    "nominal left out)",
+                    axis_y=rrb.ScalarAxis(range=(0.0, 1.05 * fig8_max)),
+                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                ),
+                row_shares=[3, 2],
             ),
-            rrb.TimePanel(timeline="pose"),
-            collapse_panels=True,
-        )
+            rrb.Tabs(
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                rrb.TimeSeriesView(
+                    origin="convergence",
+                    name="Gauss-Newton per iteration (log10)",
+                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                ),
+                *parameter_tabs,
+                active_tab=active_right,
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="pose", play_state="paused", state="collapsed"),
+        collapse_panels=True,
     )
 
 
