@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/h4 run table3
+	$(BIN)/h4 run table4
 
 test: lint pytest
 
@@ -32,6 +32,7 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py
+	$(BIN)/python benchmarks/bench_models.py
 	@if [ -f benchmarks/bench_equilibrium.py ]; then $(BIN)/python benchmarks/bench_equilibrium.py; fi
 
 clean:

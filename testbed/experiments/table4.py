@@ -265,6 +265,58 @@ def reference_values(
     return out
 
 
+def must_show(seed: int, robot: Robot | None = None) -> dict[str, Any]:
+    """Issue 4's "Must show" relations for one seed, on `validation_true` mean position errors:
+    `holds` (name -> bool) and the numbers they compare (`values`, mm and ratios).
+    Model 5's relations only once calib has it."""
+    robot = robot or load_robot()
+    res = study(campaign(seed), robot=robot)
+    rigid = campaign(seed, Physics(gravity=False))
+    off = {cl: study(rigid, closure=cl, robot=robot) for cl in ("planar", "spatial")}
+    m = {n: r.mean() for n, r in res.items()}
+    ratio = {n: r.mean() / r.mean("floor") for n, r in res.items() if r.floor is not None}
+    orient = {n: r.validation_true["orientation_deg"]["mean"] for n, r in res.items()}
+    holds = {
+        "nominal worst": all(m["nominal"] > v for n, v in m.items() if n != "nominal"),
+        "parallelogram: 1 > 2": m["serial"] > m["parallelogram"],
+        "parallelogram: 3 > 4": m["serial+compliance"] > m["parallelogram+compliance"],
+        "compliance: 1 > 3": m["serial"] > m["serial+compliance"],
+        "compliance: 2 > 4": m["parallelogram"] > m["parallelogram+compliance"],
+        "1 >= 2 x 4": m["serial"] >= 2 * m["parallelogram+compliance"],
+        "4 above its floor (> 1.5x)": ratio["parallelogram+compliance"] > 1.5,
+        "floors below the fits (ratio > 0.9)": min(ratio.values()) > 0.9,
+        "orientation 2, 4 below 0.01 deg": max(
+            orient["parallelogram"], orient["parallelogram+compliance"]
+        )
+        < 0.01,
+    }
+    if GRAVITY_MODEL in res:
+        holds["5 within 1.5x floor"] = ratio[GRAVITY_MODEL] <= 1.5
+        holds["5 beats 4"] = m[GRAVITY_MODEL] < m["parallelogram+compliance"]
+    off_ratio: dict[str, float] = {}
+    for cl, r in off.items():
+        p2, p4 = r["parallelogram"], r["parallelogram+compliance"]
+        off_ratio[cl] = p2.mean() / p2.mean("floor")
+        holds[f"off, {cl}: 2 within 1.2x floor"] = off_ratio[cl] <= 1.2
+        holds[f"off, {cl}: 4 gains nothing on 2 (> 0.95x)"] = p4.mean() > 0.95 * p2.mean()
+    holds["off: 3 stays above 3x its floor"] = off["planar"]["serial+compliance"].mean() > 3 * (
+        off["planar"]["serial+compliance"].mean("floor")
+    )
+    return {
+        "seed": seed,
+        "holds": holds,
+        "values": {
+            "validation_true_mm": m,
+            "ratio_to_floor": ratio,
+            "orientation_true_deg": orient,
+            "off_validation_true_mm": {
+                cl: {n: x.mean() for n, x in r.items()} for cl, r in off.items()
+            },
+            "off_ratio_to_floor_model2": off_ratio,
+        },
+    }
+
+
 # ---------------------------------------------------------------------------- formatting
 
 
