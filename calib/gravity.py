@@ -227,37 +227,41 @@ def regressor(
             )
         return 0.0
 
-    Y = np.zeros((n, len(columns)))
     by_joint = {u_name: u_var, c_name: c_var}
-    cache: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
-
-    def motion(frame: str, var: str) -> tuple[np.ndarray, np.ndarray]:
-        """d omega_f / d q_var and d o_f / d q_var, (N, 3) each, in the base frame."""
-        key = (frame, var)
-        if key not in cache:
-            w = np.zeros((n, 3))
-            v = np.zeros((n, 3))
-            o_f = fr[frame][:, :3, 3]
-            for k in path[frame]:
-                sk = sensitivity(k, var)
-                if np.all(np.asarray(sk) == 0.0):
-                    continue
-                P = fr[parent[k]]
-                axis = P[:, :3, 2] * np.asarray(sk)[..., None]
-                w += axis
-                v += np.cross(axis, o_f - P[:, :3, 3])
-            cache[key] = (w, v)
-        return cache[key]
-
+    motions: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+    for frame, var in dict.fromkeys((c.frame, by_joint[c.joint]) for c in columns):
+        # d omega_f / d q_var = sum_k s_k z_k; d up.o_f / d q_var = up . sum_k s_k z_k x (o_f - p_k)
+        w = np.zeros((n, 3))
+        v = np.zeros((n, 3))
+        o_f = fr[frame][:, :3, 3]
+        for k in path[frame]:
+            sk = sensitivity(k, var)
+            if np.all(np.asarray(sk) == 0.0):
+                continue
+            P = fr[parent[k]]
+            axis = P[:, :3, 2] * np.asarray(sk)[..., None]
+            w += axis
+            v += _cross(axis, o_f - P[:, :3, 3])
+        # -(R_f^T (up x omega)) for the moments, -(up . v) for the mass
+        motions[(frame, var)] = (
+            -np.einsum("nji,nj->ni", fr[frame][:, :3, :3], _cross(upv, w)),
+            -(v @ upv),
+        )
+    Y = np.empty((n, len(columns)))
     for j, c in enumerate(columns):
-        w, v = motion(c.frame, by_joint[c.joint])
-        if c.component == "m":
-            Y[:, j] = -(v @ upv)
-        else:
-            t = np.cross(upv, w)  # up x omega
-            R = fr[c.frame][:, :3, :3]
-            Y[:, j] = -np.einsum("ni,ni->n", R[:, :, "xyz".index(c.component[1])], t)
+        moments, mass = motions[(c.frame, by_joint[c.joint])]
+        Y[:, j] = mass if c.component == "m" else moments[:, "xyz".index(c.component[1])]
     return Y
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (np.cross's axis handling costs more than the product here)."""
+    a, b = np.broadcast_arrays(a, b)
+    out = np.empty(a.shape)
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def _select(Y: np.ndarray, rtol: float) -> list[int]:
