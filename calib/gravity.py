@@ -41,7 +41,14 @@ is chosen numerically, per joint, by Gram-Schmidt in candidate order (frames fro
 then mx, my, mz, m) over random configurations: a column is kept when it is not a combination
 of those kept before it and of a constant (a constant deflection is the joint's theta offset,
 identified with the geometry). The kept column's value is then a base parameter: its own
-physical value plus what the dependent columns fold into it (`GravityModel.reduce`).
+physical value plus what the dependent columns fold into it (`GravityModel.reduce`). For the
+Smart H4: 56 candidates, 10 kept: K2_mx_2, K2_my_2 (joint 2 sees cos and sin of the upper
+arm's angle only: the forearm translates with it), K2p_mx_2p, K2p_my_2p (the forearm's angle),
+and K2p_mx/my of frames 4, 5 and 6 (each wrist frame turning about its own axis).
+
+Cost: the regressor takes about 1.7 ms at 90 poses and is computed once per pose set; a 90-pose
+fit of Model 5 takes about 5 ms against 4.3 ms for Model 4 (6.5 ms when the regressor of those
+joints is not cached yet; single-threaded BLAS, this project's 2-core machine).
 """
 
 from __future__ import annotations
