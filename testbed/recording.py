@@ -1,11 +1,35 @@
 """Logging helpers for the rerun recordings of experiments.
 
-Entity paths (documented in the README):
-- `robot/<label>/links`: the robot as line strips through its frame origins, on the `pose` timeline
-- `robot/<label>/frames`: the link frames (axes), on the `pose` timeline
-- `convergence/<model>/log10_mean_position_mm`, `.../log10_cost`: Gauss-Newton per `iteration`
-- `parameters/<what>`: bar charts over parameters
+Entity paths (documented in the README). `<model>` is the model name with `+` as `_`
+(`nominal`, `serial`, `parallelogram`, `serial_compliance`, `parallelogram_compliance`,
+`parallelogram_gravity`). All 3D entities are in the robot's base frame [m], z up.
+
+table3, fig5, table4:
+- `robot/<label>/links` (table3) or `robot/links` (table4): the robot as line strips through
+  its frame origins (the upper arm as its own strip), one row per pose on the `pose` timeline
+- `robot/.../frames`: the link frames (x red, y green, z blue), on `pose`
+- `robot/joints` (table4): the frame origins as spheres, on `pose`
+- `convergence/<model>/log10_cost`, `.../log10_mean_position_mm`: Gauss-Newton, one row per
+  iteration (the start and each accepted step) on the `iteration` timeline
+- `parameters/<what>`: bar charts over parameters, with `parameters/<what>_legend` (markdown:
+  bar index, parameter name, value)
 - `summary`: the run's summary.md as a markdown document
+
+table4 only (static unless said):
+- `tracker`: the laser tracker's position
+- `probe/measured`, `probe/true`: the probe positions of all poses, as the tracker measured
+  them and without noise
+- `probe/predicted/<model>`: the probe positions that model predicts
+- `error_vectors/<model>/x<k>`: arrows from the true to the predicted probe position,
+  magnified k times (k chosen per model so the mean arrow is about 10 cm)
+- `pose_error_mm/<model>`: position error against the measurements per pose [mm] (Fig. 8),
+  on `pose` (calibration poses first, then validation)
+- `convergence_bars/<model>/log10_cost`: log10 cost per iteration as a bar chart
+- `parameters/<model>/identified_minus_true_1e-3`: identified minus true parameter values
+  [1e-3 m, 1e-3 rad], true = the identifiable combination of the testbed's errors
+
+table5: `parameters/identified_minus_true_mm_deg`, `parameters/std_mm_deg` (with legends),
+`convergence/parallelogram_compliance/...`, `summary`.
 """
 
 from __future__ import annotations
@@ -168,3 +192,12 @@ def log_per_pose(
 def log_series_style(rec: rr.RecordingStream, path: str, name: str, color: Sequence[int]) -> None:
     """Legend name and colour of a scalar series."""
     rec.log(path, rr.SeriesLines(names=name, colors=[tuple(color)], widths=2.0), static=True)
+
+
+def log_convergence_bars(
+    rec: rr.RecordingStream, path: str, history: Sequence[Iteration], color: Sequence[int]
+) -> None:
+    """log10 of the Gauss-Newton cost per iteration as a static bar chart (bar k = iteration
+    k), readable whatever timeline the viewer shows."""
+    values = np.log10(np.maximum([h.cost for h in history], 1e-300))
+    rec.log(path, rr.BarChart(values, color=tuple(color)), static=True)

@@ -72,6 +72,7 @@ def test_table4_recording_holds_every_pose_and_iteration(table4_run: Path) -> No
         iters = res["iterations"][name] + 1  # the start and each accepted step
         for series in ("log10_cost", "log10_mean_position_mm"):
             assert rows[f"/convergence/{e}/{series}"]["iteration"] == iters
+        assert rows[f"/convergence_bars/{e}/log10_cost"]["static"] == 1
         assert f"/parameters/{e}/identified_minus_true_1e-3" in rows
         assert f"/parameters/{e}/identified_minus_true_1e-3_legend" in rows
 

@@ -33,6 +33,7 @@ from testbed.recording import (
     entity_name,
     log_bars,
     log_convergence,
+    log_convergence_bars,
     log_error_vectors,
     log_markdown,
     log_per_pose,
@@ -234,13 +235,15 @@ def compliance_form_fit(camp: Campaign) -> dict[str, float]:
 
 
 def reference_values(
-    camp: Campaign, names: tuple[str, ...], robot: Robot | None = None
+    camp: Campaign, calibrations: dict[str, Calibration], robot: Robot | None = None
 ) -> dict[str, dict[str, float]]:
     """The 'true' value of each identified parameter, per model: what the same model
     identifies from noise-free measurements of the same robot with gravity off (the
     identifiable combinations of the true geometric errors, as in Table III; exact for the
     parallelogram models, the best serial approximation for the serial ones), and for G1-G3
-    the least-squares projection of the true deflections on the paper's form."""
+    the least-squares projection of the true deflections on the paper's form. The reference
+    fit starts from the same registered base and tool frames as the calibration, so base
+    parameters, theta_1 and d_1 mean the same in both."""
     robot = robot or load_robot()
     # calib's spatial closure reproduces the testbed's rigid loop (tests/test_testbed_closure.py)
     structure = parallelogram_structure(robot, closure="spatial")
@@ -252,11 +255,20 @@ def reference_values(
     g23 = np.linalg.lstsq(np.c_[np.cos(q[:, 2]), np.sin(q[:, 2])], d[:, 1], rcond=None)[0]
     gains = {"G1": float(g1[0]), "G2": float(g23[0]), "G3": float(g23[1])}
     out: dict[str, dict[str, float]] = {}
-    for name in names:
+    for name, cal in calibrations.items():
+        if name == "nominal":
+            continue
         base = name.split("+")[0]
         model = calib_models.make_model(base, robot)
         ref = identify(
-            model, q, P[camp.cal, :3, 3], P[camp.cal, :3, :3], sigma_pos=5e-5, sigma_rot=1.7e-4
+            model,
+            q,
+            P[camp.cal, :3, 3],
+            P[camp.cal, :3, :3],
+            sigma_pos=5e-5,
+            sigma_rot=1.7e-4,
+            base_T=cal.base_T,
+            tool_T=cal.tool_T,
         )
         vals = dict(ref.parameters)
         if name.endswith("+compliance"):
@@ -338,6 +350,11 @@ def _label(name: str) -> str:
     return f"{number[name]} {name}" if name in number else name
 
 
+def _short(name: str) -> str:
+    """`parallelogram+compliance` -> `4 parallelogram+C` (tab titles)."""
+    return _label(name).replace("compliance", "C").replace("gravity", "G")
+
+
 def _table5_unit(name: str) -> tuple[float, str]:
     return (1e3, "mm") if name.split("_")[0] in ("a", "d", "b") else (math.degrees(1.0), "deg")
 
@@ -365,7 +382,7 @@ def table4(ctx: RunContext) -> None:
     off = {cl: study(rigid, closure=cl, robot=robot) for cl in ("planar", "spatial")}
     form = compliance_form_fit(camp)
     ctx.progress("reference (true) parameter values and the recording")
-    refs = reference_values(camp, names, robot)
+    refs = reference_values(camp, {n: r.calibration for n, r in res.items()}, robot)
 
     def stats_of(which: str, r: dict[str, ModelResult] = res) -> dict[str, Any]:
         return {n: public_stats(getattr(m, which)) for n, m in r.items()}
@@ -448,6 +465,12 @@ def _table5_summary(rows: list[dict[str, Any]]) -> list[str]:
         "| stands for |",
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
+    notes = [
+        "",
+        "The std counts only the tracker noise. Where identified − true is several std (the "
+        "loop lengths and d_3 here), the model error of the paper's compliance form (above) "
+        "has moved the geometry too.",
+    ]
     for r in rows:
         diff = None if r["identified"] is None or r["true"] is None else r["identified"] - r["true"]
         std = "—" if r["std"] is None else f"{r['std']:.3f}"
@@ -456,7 +479,7 @@ def _table5_summary(rows: list[dict[str, Any]]) -> list[str]:
             f"| {r['parameter']} [{r['unit']}] | {f(r['identified'])} | {std} | {f(r['true'])} | "
             f"{f(diff)} | {r['paper']:+.2f} | {r['paper_std']:.3f} | {note} |"
         )
-    return lines
+    return lines + notes
 
 
 def _table4_summary(
@@ -604,6 +627,9 @@ def _record_table4(
                 rec, f"convergence/{ent}/log10_mean_position_mm", f"{name}: log10 mean mm", color
             )
             log_convergence(rec, f"convergence/{ent}", r.calibration.history)
+            log_convergence_bars(
+                rec, f"convergence_bars/{ent}/log10_cost", r.calibration.history, color
+            )
         if name in refs:
             # gravity mass moments (Model 5) have no simple true value: geometry and G only
             names = [n for n in r.calibration.model.parameters if n in refs[name]]
@@ -640,8 +666,7 @@ def table4_blueprint(
                 f"probe/predicted/{entity_name(n)}",
                 f"{arrows[n]}",
             ],
-            name=f"{_label(n).replace('compliance', 'C').replace('gravity', 'G')} "
-            f"{arrows[n].rsplit('/', 1)[-1]}",
+            name=f"{_short(n)} {arrows[n].rsplit('/', 1)[-1]}",
             eye_controls=rrb.EyeControls3D(
                 position=(3.8, -3.6, 2.8), look_target=(0.9, 0.0, 0.9), eye_up=(0, 0, 1)
             ),
@@ -683,10 +708,25 @@ def table4_blueprint(
             ),
             rrb.Tabs(
                 rrb.TextDocumentView(origin="summary", name="summary"),
-                rrb.TimeSeriesView(
-                    origin="convergence",
-                    name="Gauss-Newton per iteration (log10)",
-                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                rrb.Vertical(
+                    rrb.Grid(
+                        *[
+                            rrb.BarChartView(
+                                origin=f"convergence_bars/{entity_name(n)}/log10_cost",
+                                name=f"{_short(n)}: log10 cost",
+                            )
+                            for n in models
+                            if n != "nominal"
+                        ],
+                    ),
+                    rrb.TimeSeriesView(
+                        origin="convergence",
+                        name="log10 cost and mean position [mm] per iteration "
+                        "(set the timeline to `iteration`)",
+                        plot_legend=rrb.PlotLegend(corner="RightTop"),
+                    ),
+                    row_shares=[2, 1],
+                    name="Gauss-Newton",
                 ),
                 *parameter_tabs,
                 active_tab=active_right,
@@ -705,7 +745,7 @@ def table5(ctx: RunContext) -> None:
     camp = campaign(ctx.seed)
     name = "parallelogram+compliance"
     cal = fit(name, camp, robot=robot)
-    refs = reference_values(camp, (name,), robot)
+    refs = reference_values(camp, {name: cal}, robot)
     rows = _table5_rows(cal, refs)
     ctx.results = {
         "seed": ctx.seed,
