@@ -85,14 +85,16 @@ def time_scipy(model, q, P, R, repeats: int) -> tuple[float, float, int]:
 
 
 def scaling(sizes: list[int]) -> list[dict[str, float]]:
+    """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc)."""
     rows = []
     for n in sizes:
         model, q, P, R = scenario(n, seed=1)
-        identify(model, q[: min(n, 200)], P[: min(n, 200)], R[: min(n, 200)])
-        tracemalloc.start()
+        identify(model, q[: min(n, 200)], P[: min(n, 200)], R[: min(n, 200)])  # warm-up
         t0 = time.perf_counter()
         cal = identify(model, q, P, R)
         elapsed = time.perf_counter() - t0
+        tracemalloc.start()
+        identify(model, q, P, R)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         rows.append(

@@ -10,6 +10,7 @@ hand-made guess; the base and tool parameters are then small corrections to thos
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import threadpoolctl
 
 from calib.description import Robot, robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
@@ -24,6 +26,8 @@ from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted
 from calib.kinematics import reframe
 from calib.models import Model, make_model
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
+
+SINGLE_THREAD_POSES = 5000  # fits up to this size run with one BLAS thread (see identify)
 
 
 @dataclass(frozen=True)
@@ -279,10 +283,47 @@ def identify(
     in the tracker frame; has_orientation: (N,) which rows carry a rotation (default: all if
     rotations are given). base_T / tool_T: fixed frames to start from; by default registered
     from the data when the model has base (tool) parameters, identity otherwise.
-    Converged when a step changes the weighted residual by less than `tolerance` relative to
-    its size (or by less than 1e-9 standard deviations per row).
+    Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it.
     labels: how to name each pose in error messages (default "pose i").
+
+    The matrices of a calibration are small (6N x P): multi-threaded BLAS only adds overhead
+    there, and on a busy machine its spinning threads made a 90-pose fit 10x slower, so up to
+    `SINGLE_THREAD_POSES` poses the fit runs with one BLAS thread.
     """
+    n = int(np.shape(q)[0]) if np.ndim(q) >= 1 else 0
+    kwargs = dict(
+        has_orientation=has_orientation, sigma_pos=sigma_pos, sigma_rot=sigma_rot,
+        base_T=base_T, tool_T=tool_T, x0=x0, max_iterations=max_iterations,
+        tolerance=tolerance, labels=labels,
+    )  # fmt: skip
+    if n > SINGLE_THREAD_POSES:
+        return _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
+    with _blas_controller().limit(limits=1, user_api="blas"):
+        return _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
+
+
+@functools.cache
+def _blas_controller() -> threadpoolctl.ThreadpoolController:
+    return threadpoolctl.ThreadpoolController()
+
+
+def _identify(
+    model: Model,
+    q: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    rotations: npt.ArrayLike | None = None,
+    *,
+    has_orientation: npt.ArrayLike | None = None,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    x0: npt.ArrayLike | None = None,
+    max_iterations: int = 50,
+    tolerance: float = 1e-10,
+    labels: list[str] | None = None,
+) -> Calibration:
+    """identify() itself, with whatever BLAS threading is in force."""
     q = np.asarray(q, dtype=float)
     P = np.asarray(positions, dtype=float)
     n = q.shape[0] if q.ndim >= 1 else 0
