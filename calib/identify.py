@@ -27,7 +27,6 @@ from calib.kinematics import reframe
 from calib.models import Model, make_model
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
-SINGLE_THREAD_POSES = 5000  # fits up to this size run with one BLAS thread (see identify)
 
 
 @dataclass(frozen=True)
@@ -286,18 +285,14 @@ def identify(
     Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it.
     labels: how to name each pose in error messages (default "pose i").
 
-    The matrices of a calibration are small (6N x P): multi-threaded BLAS only adds overhead
-    there, and on a busy machine its spinning threads made a 90-pose fit 10x slower, so up to
-    `SINGLE_THREAD_POSES` poses the fit runs with one BLAS thread.
+    The fit runs with one BLAS thread: its matrices are thin (6N x P, P < 60), where threads
+    gain little, and on a busy machine their spinning made a 90-pose fit up to 10x slower.
     """
-    n = int(np.shape(q)[0]) if np.ndim(q) >= 1 else 0
     kwargs = dict(
         has_orientation=has_orientation, sigma_pos=sigma_pos, sigma_rot=sigma_rot,
         base_T=base_T, tool_T=tool_T, x0=x0, max_iterations=max_iterations,
         tolerance=tolerance, labels=labels,
     )  # fmt: skip
-    if n > SINGLE_THREAD_POSES:
-        return _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
     with _blas_controller().limit(limits=1, user_api="blas"):
         return _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
 
