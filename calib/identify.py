@@ -28,7 +28,6 @@ from calib.models import Model, make_model
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
 
-
 @dataclass(frozen=True)
 class Iteration:
     """One Gauss-Newton iteration: cost (half the weighted sum of squares) before the step,
