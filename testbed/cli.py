@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--model",
         required=True,
-        help="serial, parallelogram, serial+compliance, parallelogram+compliance (1-4)",
+        help="serial, parallelogram, serial+compliance, parallelogram+compliance, "
+        "parallelogram+gravity (aliases 1-5)",
     )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
     p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
