@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -25,6 +25,7 @@ from calib.errors import CalibError, IdentifiabilityError, SingularConfiguration
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.kinematics import reframe
 from calib.models import Model, make_model
+from calib.robust import ALPHA, Rejection, RobustReport, outliers, pose_scores
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
 
@@ -60,6 +61,13 @@ class Calibration:
     variance_factor: float  # a-posteriori: chi2 / (rows - parameters)
     n_poses: int
     extra: dict[str, Any] = field(default_factory=dict)
+    # parameters of the requested model left at nominal because the data cannot identify them,
+    # each with the reason (position-only rows: the tool orientation and what depends on it)
+    dropped: tuple[tuple[str, str], ...] = ()
+    # what the outlier rejection did (None: off); the fit used the other poses
+    robust: RobustReport | None = None
+    # (N, 6) residuals [rotation; position] of every given pose at the solution (rejected too)
+    residuals: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -101,6 +109,10 @@ class Calibration:
             "variance_factor": self.variance_factor,
             "n_poses": self.n_poses,
             "history": [vars(h) for h in self.history],
+            "dropped": dict(self.dropped),
+            "robust": {"enabled": False}
+            if self.robust is None
+            else {"enabled": True, **self.robust.to_dict()},
             "description": robot_to_dict(self.model.robot),
             **self.extra,
         }
@@ -113,15 +125,26 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
     """Read back what `Calibration.to_dict` wrote. Raises CalibError on a malformed file."""
     try:
         robot = robot_from_dict(data["description"], where)
-        model = make_model(
-            data["model"],
-            robot,
-            base=bool(data.get("base", True)),
-            tool=bool(data.get("tool", True)),
-            parameters=tuple(data["parameters"]),
-            closure=str(data.get("closure", "planar")),
-        )
+        if "robot" in data and data["robot"] != robot.name:
+            raise CalibError(
+                f"{where}: calibrated for robot {data['robot']!r} but its description is of "
+                f"{robot.name!r}"
+            )
+        if not isinstance(data["parameters"], dict):
+            raise CalibError(f"{where}: parameters must be an object of values by name")
+        try:
+            model = make_model(
+                data["model"],
+                robot,
+                base=bool(data.get("base", True)),
+                tool=bool(data.get("tool", True)),
+                parameters=tuple(data["parameters"]),
+                closure=str(data.get("closure", "planar")),
+            )
+        except CalibError as exc:
+            raise CalibError(f"{where}: {exc}") from None
         x = np.array([float(data["parameters"][n]) for n in model.parameters])
+        dropped = tuple((str(k), str(v)) for k, v in dict(data.get("dropped", {})).items())
         cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
         base_T = np.array(data["base_T"], dtype=float)
         tool_T = np.array(data["tool_T"], dtype=float)
@@ -148,6 +171,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         sigma_rot=float(data.get("sigma_orientation_rad", SIGMA_ROT)),
         variance_factor=float(data.get("variance_factor", 1.0)),
         n_poses=int(data.get("n_poses", 0)),
+        dropped=dropped,
     )
 
 
@@ -274,6 +298,9 @@ def identify(
     max_iterations: int = 50,
     tolerance: float = 1e-10,
     labels: list[str] | None = None,
+    robust: bool = True,
+    alpha: float = ALPHA,
+    drop_unidentifiable: bool | None = None,
 ) -> Calibration:
     """Identify `model` from measured probe poses.
 
@@ -284,16 +311,94 @@ def identify(
     Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it.
     labels: how to name each pose in error messages (default "pose i").
 
+    robust: reject outlying poses (`calib.robust`: chi2 scores from sigma_pos / sigma_rot,
+    upper-tail probability `alpha`), refitting until the rejected set is stable; the result's
+    `robust` lists them. Costs nothing measurable when no pose is rejected.
+    drop_unidentifiable: when the poses do not identify every parameter, leave the dependent
+    ones at nominal (the result's `dropped` says which and why) instead of raising
+    IdentifiabilityError; default: only when some pose has no orientation (positions alone
+    never identify the tool orientation). The parameters kept are chosen in model order, the
+    tool's rotations (theta/alpha/beta of the last two frames) last, each kept if it is
+    independent of those kept before it.
+
     The fit runs with one BLAS thread: its matrices are thin (6N x P, P < 60), where threads
     gain little, and on a busy machine their spinning made a 90-pose fit up to 10x slower.
     """
     kwargs = dict(
         has_orientation=has_orientation, sigma_pos=sigma_pos, sigma_rot=sigma_rot,
         base_T=base_T, tool_T=tool_T, x0=x0, max_iterations=max_iterations,
-        tolerance=tolerance, labels=labels,
+        tolerance=tolerance, labels=labels, drop_unidentifiable=drop_unidentifiable,
     )  # fmt: skip
     with _blas_controller().limit(limits=1, user_api="blas"):
-        return _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
+        cal = _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
+        if robust:
+            cal = _reject_outliers(cal, q, positions, rotations, alpha, kwargs)
+        return cal
+
+
+def _reject_outliers(
+    cal: Calibration,
+    q: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    rotations: npt.ArrayLike | None,
+    alpha: float,
+    kwargs: dict[str, Any],
+    max_rounds: int = 20,
+) -> Calibration:
+    """Iterative rejection (calib.robust) around a first fit `cal` of all poses."""
+    q = np.asarray(q, dtype=float)
+    P = np.asarray(positions, dtype=float)
+    n = q.shape[0]
+    R = np.tile(np.eye(3), (n, 1, 1)) if rotations is None else np.asarray(rotations, float)
+    h = kwargs["has_orientation"]
+    has_rot = np.full(n, rotations is not None) if h is None else np.asarray(h, dtype=bool)
+    labels = kwargs["labels"]
+    keep = np.ones(n, dtype=bool)
+    r = cal.residuals
+    assert r is not None
+    dropped = dict(cal.dropped)
+    rounds = 0
+    while True:
+        s2, k = pose_scores(r, has_rot, cal.sigma_pos, cal.sigma_rot)
+        out, v, thr = outliers(s2, k, keep, len(cal.x), alpha)
+        if np.array_equal(~out, keep) or rounds >= max_rounds:
+            break
+        rows = 3 * int(np.sum(~out)) + 3 * int(np.sum(has_rot & ~out))
+        if rows < 2 * len(cal.x):  # no longer a fit; say so rather than reject the data
+            raise CalibError(
+                f"outlier rejection would leave {int(np.sum(~out))} of {n} poses for "
+                f"{len(cal.x)} parameters: the model does not fit the data (try without "
+                "outlier rejection, or check sigma_pos / sigma_rot)"
+            )
+        keep = ~out
+        rounds += 1
+        idx = np.flatnonzero(keep)
+        sub = dict(kwargs)
+        sub.update(
+            has_orientation=has_rot[idx],
+            base_T=cal.base_T,
+            tool_T=cal.tool_T,
+            x0=cal.x,
+            labels=None if labels is None else [labels[i] for i in idx],
+        )
+        cal = _identify(cal.model, q[idx], P[idx], None if rotations is None else R[idx], **sub)
+        dropped.update(cal.dropped)
+        r = pose_residuals(cal.predict(q), P, R)
+    rejected = []
+    deg = math.degrees(1.0)
+    for i in np.flatnonzero(~keep):
+        limit = thr[int(k[i])] * v
+        rejected.append(
+            Rejection(
+                index=int(i),
+                label=labels[i] if labels is not None else f"pose {i}",
+                position_mm=float(np.linalg.norm(r[i, 3:]) * 1e3),
+                orientation_deg=float(np.linalg.norm(r[i, :3]) * deg) if has_rot[i] else None,
+                score=float(math.sqrt(s2[i] / limit)),
+            )
+        )
+    report = RobustReport(alpha, v, thr, rounds, tuple(rejected))
+    return replace(cal, robust=report, residuals=r, dropped=tuple(dropped.items()))
 
 
 @functools.cache
@@ -316,8 +421,9 @@ def _identify(
     max_iterations: int = 50,
     tolerance: float = 1e-10,
     labels: list[str] | None = None,
+    drop_unidentifiable: bool | None = None,
 ) -> Calibration:
-    """identify() itself, with whatever BLAS threading is in force."""
+    """identify() itself without outlier rejection, with whatever BLAS threading is in force."""
     q = np.asarray(q, dtype=float)
     P = np.asarray(positions, dtype=float)
     n = q.shape[0] if q.ndim >= 1 else 0
@@ -372,13 +478,29 @@ def _identify(
         return Js.T @ Js, norms, Js
 
     A, norms, Js = normal_equations(J)
+    dropped: tuple[tuple[str, str], ...] = ()
     if not _clearly_full_rank(A):
-        ident = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), model.parameters)
+        Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
+        ident = analyse_matrix(Jw, model.parameters)
         if not ident.full_rank:
-            raise IdentifiabilityError(
-                f"model {model.name}: the pose set identifies only {ident.rank} of "
-                f"{len(model.parameters)} parameters ({ident.describe()})"
-            )
+            drop = not bool(np.all(has_rot)) if drop_unidentifiable is None else drop_unidentifiable
+            if not drop:
+                raise IdentifiabilityError(
+                    f"model {model.name}: the pose set identifies only {ident.rank} of "
+                    f"{len(model.parameters)} parameters ({ident.describe()})"
+                )
+            kept, dropped = identifiable_subset(Jw, model, ident.rank)
+            sel = [model.parameters.index(n) for n in kept]
+            model = Model(model.name, model.structure, kept)
+            x = x[sel]
+            J = J[:, :, sel]
+            A, norms, Js = normal_equations(J)
+            if not _clearly_full_rank(A):
+                check = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), kept)
+                if not check.full_rank:  # pragma: no cover - the subset is independent by design
+                    raise IdentifiabilityError(
+                        f"model {model.name}: no identifiable subset found ({check.describe()})"
+                    )
 
     def record(k: int, damping: float, step: float) -> None:
         pos_err = np.linalg.norm(r[:, 3:], axis=1)
@@ -400,6 +522,10 @@ def _identify(
     converged = False
     cost = 0.5 * float(np.sum(rw**2))
     steps = 0  # accepted Gauss-Newton steps
+    # residuals at rounding level of the measured coordinates: nothing left to fit
+    rows_used = 3 * n + 3 * int(np.sum(has_rot))
+    floor = 0.5 * rows_used * (64 * np.finfo(float).eps * max(1.0, float(np.abs(P).max()))
+                               / sigma_pos) ** 2  # fmt: skip
     while steps < max_iterations:
         if steps:
             A, norms, Js = normal_equations(J)
@@ -409,7 +535,7 @@ def _identify(
         while damping <= 1e8:
             step_s = np.linalg.solve(A + damping * np.diag(np.diag(A)), g)
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
-            if predicted <= tolerance * cost or predicted <= 1e-30:
+            if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True  # nothing left to gain: the gradient is at rounding level
                 break
             try:
@@ -452,7 +578,56 @@ def _identify(
         sigma_rot=sigma_rot,
         variance_factor=variance_factor,
         n_poses=n,
+        dropped=dropped,
+        residuals=r,
     )
+
+
+def identifiable_subset(
+    Jw: np.ndarray, model: Model, rank: int | None = None, rtol: float = 1e-6
+) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """The parameters of `model` that a weighted Jacobian Jw (rows, P) identifies, and the
+    others with the reason each is dropped.
+
+    Greedy in model order with the tool's rotations (theta, alpha, beta of the last chain frame
+    and of the tool frame) last: a parameter is kept when its unit column keeps a part of norm
+    above `rtol` outside the span of those kept before it. `rank`, when known, caps the count.
+    """
+    names = model.parameters
+    s = model.structure
+    last = s.chain[-1].name
+    tool_links = {last, s.chain[-2].name} if s.tool else {last}
+    rotational = [
+        n for n in names if n.rpartition("_")[0] in ("theta", "alpha", "beta")
+        and n.rpartition("_")[2] in tool_links
+    ]  # fmt: skip
+    order = [n for n in names if n not in rotational] + rotational
+    cols = {n: Jw[:, names.index(n)] for n in names}
+    scale = max(float(np.linalg.norm(c)) for c in cols.values()) or 1.0
+    basis: list[np.ndarray] = []
+    kept: list[str] = []
+    reasons: dict[str, str] = {}
+    for n in order:
+        c = cols[n]
+        norm = float(np.linalg.norm(c))
+        if norm <= 1e-9 * scale:
+            reasons[n] = "no effect on these measurements"
+            continue
+        u = c / norm
+        for _ in range(2):  # Gram-Schmidt, twice for orthogonality
+            for b in basis:
+                u = u - (b @ u) * b
+        rest = float(np.linalg.norm(u))
+        if rest > rtol and (rank is None or len(kept) < rank):
+            basis.append(u / rest)
+            kept.append(n)
+            continue
+        K = np.stack([cols[m] / np.linalg.norm(cols[m]) for m in kept], axis=1)
+        coef = np.linalg.lstsq(K, c / norm, rcond=None)[0]
+        partners = [kept[i] for i in np.argsort(-np.abs(coef)) if abs(coef[i]) > 1e-3][:4]
+        reasons[n] = "a combination of " + ", ".join(partners) if partners else "dependent"
+    keep = tuple(n for n in names if n in kept)
+    return keep, tuple((n, reasons[n]) for n in names if n in reasons)
 
 
 def _clearly_full_rank(A: np.ndarray, max_condition: float = 1e6) -> bool:
@@ -483,7 +658,7 @@ def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurati
 def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
     """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id."""
     labels = [data.row_label(i) for i in range(len(data))]
-    return identify(
+    cal = identify(
         model,
         data.q,
         data.positions,
@@ -492,6 +667,18 @@ def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
         labels=labels,
         **kwargs,
     )
+    if cal.robust is None or not cal.robust.rejected:
+        return cal
+    ids = data.extra.get("pose_id")
+    rejected = tuple(
+        replace(
+            r,
+            row=None if data.rows is None else int(data.rows[r.index]),
+            pose_id=None if ids is None else ids[r.index],
+        )
+        for r in cal.robust.rejected
+    )
+    return replace(cal, robust=replace(cal.robust, rejected=rejected))
 
 
 def robot_of(calibration: Calibration) -> Robot:

@@ -1,0 +1,87 @@
+"""Outlier rejection on a known truth: 5% of the rows corrupted by 5-50 mm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.identify import identify
+from calib.kinematics import evaluate
+from calib.models import make_model
+from calib.robust import outliers, pose_scores
+from calib.transforms import matrix_from_rotvec
+from tests.conftest import probe_frame, random_q, tracker_frame
+
+SIGMA_POS, SIGMA_ROT = 0.05e-3, np.radians(0.01)
+
+
+def _campaign(robot, seed, n=90, orientation=True):
+    model = make_model("parallelogram+compliance", robot)
+    s = model.structure
+    rng = np.random.default_rng(seed)
+    errors = {k: rng.uniform(-1e-3, 1e-3) for k in s.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    q, qv = random_q(robot, n, 10 + seed), random_q(robot, n, 50 + seed)
+    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
+    held = evaluate(s, qv, errors, base_T=base_T, tool_T=tool_T).poses
+    P = true[:, :3, 3] + rng.normal(scale=SIGMA_POS, size=(n, 3))
+    R = matrix_from_rotvec(rng.normal(scale=SIGMA_ROT, size=(n, 3))) @ true[:, :3, :3]
+    Pv = held[:, :3, 3] + rng.normal(scale=SIGMA_POS, size=(n, 3))
+    bad = np.sort(rng.choice(n, round(0.05 * n), replace=False))
+    d = rng.normal(size=(bad.size, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    corrupted = P.copy()
+    corrupted[bad] += d * rng.uniform(5e-3, 50e-3, (bad.size, 1))
+    return model, q, P, corrupted, R if orientation else None, bad, qv, held[:, :3, 3], Pv
+
+
+def _mean_error(cal, qv, positions):
+    return float(np.linalg.norm(cal.predict(qv)[:, :3, 3] - positions, axis=1).mean())
+
+
+@pytest.mark.parametrize(("seed", "orientation"), [(0, True), (1, True), (2, False)])
+def test_robust_fit_rejects_exactly_the_corrupted_rows(robot, seed, orientation):
+    model, q, P, corrupted, R, bad, qv, held, Pv = _campaign(robot, seed, orientation=orientation)
+    labels = [f"row {i + 2} (pose_id p{i})" for i in range(len(q))]
+    clean = identify(model, q, P, R)
+    robust = identify(model, q, corrupted, R, labels=labels)
+    plain = identify(model, q, corrupted, R, robust=False)
+    assert clean.robust is not None and clean.robust.rejected == ()
+    assert robust.robust is not None
+    assert [r.index for r in robust.robust.rejected] == bad.tolist()
+    assert [r.label for r in robust.robust.rejected] == [labels[i] for i in bad]
+    assert all(r.position_mm > 4.0 and r.score > 1.0 for r in robust.robust.rejected)
+    assert robust.n_poses == len(q) - bad.size
+    # validation error (noisy held-out measurements, and against the truth) within 10%
+    for target in (Pv, held):
+        assert _mean_error(robust, qv, target) <= 1.10 * _mean_error(clean, qv, target)
+    assert _mean_error(plain, qv, held) > 10 * _mean_error(clean, qv, held)  # why it matters
+    assert plain.robust is None
+
+
+def test_clean_data_rejects_nothing_over_seeds(robot):
+    for seed in range(3, 8):
+        model, q, P, _, R, _, _, _, _ = _campaign(robot, seed)
+        cal = identify(model, q, P, R)
+        assert cal.robust is not None and cal.robust.rejected == (), seed
+
+
+def test_threshold_scales_up_with_a_model_that_leaves_more_than_noise():
+    """Residuals 20x the stated std everywhere: the scale grows, no pose is rejected; one pose
+    at 200x still is."""
+    rng = np.random.default_rng(0)
+    r = rng.normal(scale=20 * SIGMA_POS, size=(90, 6))
+    r[:, :3] = rng.normal(scale=20 * SIGMA_ROT, size=(90, 3))
+    r[7, 3:] = 200 * SIGMA_POS
+    s2, k = pose_scores(r, np.ones(90, bool), SIGMA_POS, SIGMA_ROT)
+    out, v, _ = outliers(s2, k, np.ones(90, bool), n_parameters=37)
+    assert 300 < v < 600  # ~ 20^2, with the dof correction
+    assert np.flatnonzero(out).tolist() == [7]
+
+
+def test_params_json_lists_the_rejected_rows(robot):
+    model, q, _, corrupted, R, bad, _, _, _ = _campaign(robot, 0)
+    data = identify(model, q, corrupted, R).to_dict()
+    assert data["robust"]["enabled"] is True
+    assert [r["index"] for r in data["robust"]["rejected"]] == bad.tolist()
+    assert identify(model, q, corrupted, R, robust=False).to_dict()["robust"] == {"enabled": False}
