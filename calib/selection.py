@@ -327,12 +327,15 @@ def _logdet(M: np.ndarray) -> float:
     return float(ld) if sign > 0 else -math.inf
 
 
-def score_matrix(criterion: str, M: np.ndarray, rows: int, W: np.ndarray) -> float:
+def score_matrix(
+    criterion: str, M: np.ndarray, rows: int, W: np.ndarray, singular_rtol: float = 1e-12
+) -> float:
     """The score (log form, larger is better) of a scaled information matrix M (P, P) from
-    `rows` measurement rows; W: validation weight (P, P). -inf when M is singular."""
+    `rows` measurement rows; W: validation weight (P, P). -inf when M is singular (smallest
+    eigenvalue at most singular_rtol times the largest; pass 0 for a matrix with a ridge)."""
     P = M.shape[0]
     ev = np.linalg.eigvalsh(M)
-    if ev[0] <= 1e-12 * max(ev[-1], 1e-300):
+    if ev[0] <= singular_rtol * max(ev[-1], 1e-300) or ev[0] <= 0:
         return -math.inf
     ld = float(np.sum(np.log(ev)))
     if criterion == "D":
