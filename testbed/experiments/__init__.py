@@ -10,6 +10,6 @@ from __future__ import annotations
 from testbed.experiments.runner import EXPERIMENTS, Experiment, RunContext, register, run_experiment
 
 # Importing the modules registers their experiments.
-from testbed.experiments import paper_sim, table4  # noqa: F401  (isort: skip)
+from testbed.experiments import paper_sim, pose_selection, table4  # noqa: F401  (isort: skip)
 
 __all__ = ["EXPERIMENTS", "Experiment", "RunContext", "register", "run_experiment"]
