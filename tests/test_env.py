@@ -89,3 +89,43 @@ def test_bad_arguments() -> None:
     env = H4CalibrationEnv()
     with pytest.raises(gymnasium.error.ResetNeeded):
         env.step(np.zeros(6, dtype=np.float32))
+
+
+def test_k_to_reach_interpolates_and_needs_to_stay_below() -> None:
+    from testbed.experiments.pose_selection import k_to_reach
+
+    assert k_to_reach([10, 20, 30], [3.0, 1.0, 0.5], 2.0) == 15.0
+    assert k_to_reach([10, 20, 30], [1.0, 3.0, 0.5], 2.0) == pytest.approx(24.0)
+    assert k_to_reach([10, 20, 30], [3.0, 3.0, 2.5], 2.0) is None
+
+
+def test_pose_selection_experiment_small_run(tmp_path) -> None:
+    import json
+
+    from rerun.chunk import RrdReader
+
+    from testbed.experiments import run_experiment
+
+    out = run_experiment(
+        "pose-selection",
+        seed=0,
+        out=tmp_path / "run",
+        quick=True,
+        robots=1,
+        repeats=1,
+        pool=300,
+        greedy_candidates=60,
+        fit_models="parallelogram+compliance",
+    )
+    res = json.loads((out / "results.json").read_text())
+    curves = res["curves_mm"]["parallelogram+compliance"]
+    assert set(curves) == {"random", "optimised", "greedy_env"}
+    assert len(curves["optimised"]) == len(res["k"])
+    # noise only, the optimised sets beat random ones at every K
+    exp = res["expected_noise_only_mm"]
+    assert all(o < r for o, r in zip(exp["optimised"], exp["random"]))
+    assert "random_90_mm" in res["configurations_to_match_random_90"]["parallelogram+compliance"]
+    paths = {c.entity_path for c in RrdReader(str(out / "recording.rrd")).stream().to_chunks()}
+    assert "/curves/parallelogram_compliance/optimised" in paths
+    assert "/configurations/robot_0/optimised/probe" in paths
+    assert "90 random configurations" in (out / "summary.md").read_text()

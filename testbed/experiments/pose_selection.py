@@ -179,7 +179,9 @@ def pose_selection(ctx: RunContext) -> None:
         env.reset(seed=seed, options={"robot_seed": seed})
         assert env.true.errors == sim.true.errors
         policy = GreedyPolicy(opt["greedy_candidates"], seed)
-        gq, gp, gR = [], [], []
+        gq: list[np.ndarray] = []
+        gp: list[np.ndarray] = []
+        gR: list[np.ndarray] = []
         while len(gq) < kmax:
             _, _, term, _, info = env.step(policy(env))
             if info["measured"]:
@@ -251,6 +253,12 @@ def _mean_curve(per_robot: list[list[list[float]]]) -> list[float]:
         return [float(x) for x in np.nanmean(a, axis=0)]
 
 
+def _needed(method: str, k: float | None) -> str:
+    if k is None:
+        return f"{method} not within the grid"
+    return f"{method} {k:.0f} ({k / REFERENCE_K:.2f} x 90)"
+
+
 def _summarise(ctx, opt, ks, errors, expected, seeds) -> dict[str, Any]:
     out: dict[str, Any] = {
         "settings": {
@@ -312,13 +320,7 @@ def _summarise(ctx, opt, ks, errors, expected, seeds) -> dict[str, Any]:
             lines += [
                 f"90 random configurations: {level:.4f} mm. Configurations needed for the "
                 "same accuracy: "
-                + ", ".join(
-                    f"{m} {need[m]:.0f} ({need[m] / REFERENCE_K:.2f} x 90)"
-                    if need[m]
-                    else f"{m} not within the grid"
-                    for m in METHODS
-                    if m != "random"
-                ),
+                + ", ".join(_needed(m, need[m]) for m in METHODS if m != "random"),
                 "",
             ]
     exp = out["expected_noise_only_mm"]
