@@ -228,3 +228,111 @@ def read_joints(path: str | Path) -> np.ndarray:
     if not out:
         raise CalibError(f"{path}: no data rows")
     return np.array(out)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Target probe poses read leniently: every row that parses, and the others named.
+
+    poses: (N, 4, 4) [m] in the measurement frame (rotation I where there is none);
+    has_orientation: (N,); q: (N, 6) [rad] the nominal program's joints, or None when the file
+    has no joint columns; rows: (N,) 1-based lines; extra: other columns as strings;
+    bad: (line, message) for every row that did not parse; path.
+    """
+
+    poses: np.ndarray
+    has_orientation: np.ndarray
+    q: np.ndarray | None
+    rows: np.ndarray
+    extra: dict[str, list[str]]
+    bad: tuple[tuple[int, str], ...]
+    path: str
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def row_label(self, i: int) -> str:
+        label = f"row {int(self.rows[i])}"
+        if "pose_id" in self.extra:
+            label += f" (pose_id {self.extra['pose_id'][i]})"
+        return label
+
+
+def read_targets(path: str | Path) -> Targets:
+    """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm`, optionally
+    `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the six joint
+    columns (the nominal program). A malformed row is named in `bad` and skipped; a file
+    without the position columns raises CalibError."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file")
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise CalibError(f"{path}: empty file (expected a header row)") from None
+        records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
+    missing = [c for c in POSITION_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)}, "
+            f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
+        )
+    quat_cols = [c in header for c in QUAT_COLUMNS]
+    if any(quat_cols) and not all(quat_cols):
+        absent = QUAT_COLUMNS[quat_cols.index(False)]
+        raise CalibError(f"{path}: missing column {absent} (the quaternion needs qw,qx,qy,qz)")
+    joint_cols = [c in header for c in JOINT_COLUMNS]
+    if any(joint_cols) and not all(joint_cols):
+        absent = JOINT_COLUMNS[joint_cols.index(False)]
+        raise CalibError(f"{path}: missing column {absent} (joints need all six *_deg columns)")
+    if not records:
+        raise CalibError(f"{path}: no data rows")
+    col = {h: i for i, h in enumerate(header)}
+    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
+    poses, has_rot, qs, rows = [], [], [], []
+    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    bad: list[tuple[int, str]] = []
+    for line, row in records:
+        where = f"{path}: row {line}"
+        try:
+            if len(row) != len(header):
+                raise CalibError(f"{where}: {len(row)} cells, the header has {len(header)}")
+            p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
+            quat, rot = [1.0, 0.0, 0.0, 0.0], False
+            if all(quat_cols):
+                cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
+                if any(cells):
+                    if not all(cells):
+                        raise CalibError(f"{where}: the quaternion is partly empty")
+                    quat = [_number(t, f"{where}, column {c}") for t, c in zip(cells, QUAT_COLUMNS)]
+                    norm = math.sqrt(sum(v * v for v in quat))
+                    if abs(norm - 1.0) > 1e-3:
+                        raise CalibError(
+                            f"{where}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
+                        )
+                    quat = [v / norm for v in quat]
+                    rot = True
+            q = None
+            if all(joint_cols):
+                q = [math.radians(_number(row[col[c]], f"{where}, column {c}"))
+                     for c in JOINT_COLUMNS]  # fmt: skip
+        except CalibError as exc:
+            bad.append((line, str(exc)))
+            continue
+        poses.append(transform_from_rt(matrix_from_quat(np.array(quat)), np.array(p)))
+        has_rot.append(rot)
+        qs.append(q)
+        rows.append(line)
+        for h in extra_names:
+            extra[h].append(row[col[h]])
+    return Targets(
+        poses=np.array(poses).reshape(-1, 4, 4),
+        has_orientation=np.array(has_rot, dtype=bool),
+        q=np.array(qs, dtype=float).reshape(-1, 6) if all(joint_cols) else None,
+        rows=np.array(rows, dtype=int),
+        extra=extra,
+        bad=tuple(bad),
+        path=str(path),
+    )

@@ -1,4 +1,4 @@
-"""The `h4` command line (interfaces.md): simulate, calibrate, evaluate, run, view.
+"""The `h4` command line (interfaces.md): simulate, calibrate, compensate, evaluate, run, view.
 
 Bad input ends with one line on stderr that names the problem and exit status 2; no traceback,
 no partial output file (every file is written to a temporary name and renamed).
@@ -11,13 +11,21 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from calib.errors import CalibError
+
+
+def _side_path(out: str, suffix: str) -> Path:
+    """PARAMS.json -> PARAMS<suffix> beside it (e.g. PARAMS.summary.md)."""
+    p = Path(out)
+    return p.with_name(p.stem + suffix) if p.suffix == ".json" else p.with_name(p.name + suffix)
 
 
 def _calibrate(args: argparse.Namespace) -> None:
     from calib.dataset import atomic_write_text, read_dataset
     from calib.description import load_robot
+    from calib.export import calibrated_robot_toml, summary_markdown
     from calib.identify import identify_dataset
     from calib.models import make_model
 
@@ -31,15 +39,105 @@ def _calibrate(args: argparse.Namespace) -> None:
         data,
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
+        robust=not args.no_robust,
+    )
+    robot_path = _side_path(args.out, ".robot.toml")
+    summary_path = _side_path(args.out, ".summary.md")
+    toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
+    summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    summary += (
+        f"\nIdentified robot description: `{robot_path.name}` (predicts like "
+        f"`{Path(args.out).name}` to {mismatch * 1e3:.1e} mm).\n"
     )
     atomic_write_text(args.out, cal.to_json())
+    atomic_write_text(robot_path, toml_text)
+    atomic_write_text(summary_path, summary)
     status = "converged" if cal.converged else "did NOT converge"
     last = cal.history[-1]
     print(
-        f"{model.name}: {len(model.parameters)} parameters from {len(data)} poses, {status} in "
-        f"{cal.iterations} iterations; mean position residual {last.mean_position * 1e3:.4f} mm; "
-        f"wrote {args.out}"
+        f"{model.name}: {len(cal.model.parameters)} parameters from {cal.n_poses} poses, {status} "
+        f"in {cal.iterations} iterations; mean position residual "
+        f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
+    if cal.dropped:
+        n_pos = int((~data.has_orientation).sum())
+        print(
+            f"dropped {len(cal.dropped)} parameters the data cannot identify ({n_pos} of "
+            f"{len(data)} rows have no orientation): "
+            + "; ".join(f"{n} ({why})" for n, why in cal.dropped)
+        )
+    if cal.robust is not None and cal.robust.rejected:
+        print(f"rejected {len(cal.robust.rejected)} outlying rows (--no-robust keeps them):")
+        for r in cal.robust.rejected:
+            o = "" if r.orientation_deg is None else f", {r.orientation_deg:.4f} deg"
+            print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
+
+
+def _compensate(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from calib.compensation import compensate
+    from calib.dataset import JOINT_COLUMNS, atomic_write_text, read_targets
+    from calib.description import load_robot
+    from calib.identify import load_calibration
+    from calib.models import canonical_name
+
+    cal = load_calibration(args.params)
+    if args.robot is not None:
+        robot = load_robot(args.robot)
+        if robot.name != cal.model.robot.name:
+            raise CalibError(
+                f"{args.params}: calibrated for robot {cal.model.robot.name!r}, not "
+                f"{robot.name!r} (--robot {args.robot})"
+            )
+    if args.model is not None and canonical_name(args.model) != cal.model.name:
+        raise CalibError(
+            f"{args.params}: a calibration of model {cal.model.name!r}, not "
+            f"{canonical_name(args.model)!r} (--model {args.model})"
+        )
+    targets = read_targets(args.targets)
+    skipped = [msg for _, msg in targets.bad]
+    if len(targets):
+        result = compensate(
+            cal,
+            targets.poses,
+            targets.q,
+            has_orientation=targets.has_orientation,
+            labels=[f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))],
+        )
+        ok = result.ok
+        skipped += [r for r in result.reasons if r]
+    else:
+        ok = np.zeros(0, bool)
+    if args.strict and skipped:
+        raise CalibError(f"{skipped[0]} (--strict: nothing written; {len(skipped)} rows failed)")
+    if not ok.any():
+        raise CalibError(
+            f"{args.targets}: no target could be compensated"
+            + (f"; first: {skipped[0]}" if skipped else "")
+        )
+    from calib.dataset import dataset_csv
+
+    idx = np.flatnonzero(ok)
+    extra: dict[str, Sequence[object]] = {k: [v[i] for i in idx] for k, v in targets.extra.items()}
+    extra["target_row"] = [int(targets.rows[i]) for i in idx]
+    text = dataset_csv(result.q[idx], None, extra)
+    # the nominal solution too, for comparison (h4 simulate --joints reads the *_deg columns)
+    lines = text.splitlines()
+    lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in JOINT_COLUMNS)
+    for k, i in enumerate(idx):
+        lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
+    atomic_write_text(args.out, "\n".join(lines) + "\n")
+    moved = np.degrees(np.abs(result.q[idx] - result.q_nominal[idx]).max())
+    print(
+        f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
+        f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
+    )
+    if skipped:
+        print(f"skipped {len(skipped)} rows (not in {args.out}):")
+        for msg in skipped:
+            print(f"  {msg}")
+            print(f"h4: warning: skipped {msg}", file=sys.stderr)
 
 
 def _positive(value: float, flag: str) -> float:
@@ -152,7 +250,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="loop closure of the parallelogram models: the paper's planar four-bar, or the "
         "spatial one (frame 4' on the joint-3 axis) that also sees out-of-plane loop errors",
     )
+    p.add_argument(
+        "--no-robust",
+        action="store_true",
+        help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
+    )
     p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser(
+        "compensate",
+        help="joint commands that a calibrated model says reach target poses",
+        description="Compensated joints for target probe poses: inverse kinematics with the "
+        "calibrated model (Newton from the nominal solution). Rows that cannot be solved "
+        "(malformed, out of reach, singular, outside the limits) are named and skipped; the "
+        "others are written. Exit status 0 when at least one row was written.",
+    )
+    p.add_argument("params", help="PARAMS.json from h4 calibrate")
+    p.add_argument(
+        "targets",
+        help="CSV with the dataset's pose columns x_mm,y_mm,z_mm[,qw,qx,qy,qz] in the "
+        "measurement frame; optional *_deg joint columns (the nominal program) seed the solve",
+    )
+    p.add_argument(
+        "--out", required=True, help="JOINTS.csv to write (*_deg, *_nominal_deg, target_row)"
+    )
+    p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
+    p.add_argument("--model", help="fail unless PARAMS.json is a calibration of this model")
+    p.add_argument(
+        "--strict", action="store_true", help="fail (and write nothing) if any row is skipped"
+    )
+    p.set_defaults(func=_compensate)
 
     p = sub.add_parser("evaluate", help="residuals of a calibrated model on a dataset")
     p.add_argument("params", help="PARAMS.json from h4 calibrate")

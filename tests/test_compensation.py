@@ -1,0 +1,244 @@
+"""Compensation (inverse kinematics with the calibrated model), `h4 compensate`, and the
+calibrated robot description `h4 calibrate` writes."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from calib.compensation import compensate
+from calib.dataset import write_dataset
+from calib.description import load_robot
+from calib.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
+from calib.identify import Calibration, load_calibration
+from calib.kinematics import evaluate
+from calib.models import make_model
+from calib.transforms import matrix_from_rotvec
+from tests.conftest import probe_frame, random_q, tracker_frame
+
+
+def h4(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def _workspace_q(robot, n, seed):
+    """Configurations a robot program would use: 5 deg inside the joint limits, the loop and
+    the wrist away from their singular configurations (testbed.workspace), and a joint
+    Jacobian condition number below 100 (near a singular configuration, millimetres of model
+    change can put a pose out of reach, which compensate() then reports)."""
+    from calib.compensation import _condition, joint_jacobian
+    from testbed.workspace import sample_configurations
+
+    q = sample_configurations(robot, 3 * n, np.random.default_rng(seed), limit_margin_deg=5.0)
+    model = make_model("parallelogram", robot)
+    _, J = joint_jacobian(model, q, np.zeros(len(model.parameters)), np.eye(4), np.eye(4))
+    return q[_condition(J, np.ones(len(q), bool)) < 100][:n]
+
+
+def _truth(robot, name="parallelogram+compliance", seed=0):
+    """A kinematic truth: the model with known parameters (compliance gains of Model 4's size)."""
+    model = make_model(name, robot)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
+    cal = Calibration(
+        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
+        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
+    )  # fmt: skip
+    return cal
+
+
+@pytest.mark.parametrize("name", ["parallelogram+compliance", "serial+compliance"])
+def test_true_parameters_reach_the_targets_to_1e_6_mm(robot, name):
+    cal = _truth(robot, name)
+    q = _workspace_q(robot, 100, 3)
+    # targets taught with the nominal model: the nominal program is q itself
+    nominal = cal.model.evaluate(q, np.zeros(len(cal.x)), base_T=cal.base_T, tool_T=cal.tool_T)
+    targets = nominal.poses
+    res = compensate(cal, targets, q)
+    assert res.ok.all(), res.skipped[:3]
+    np.testing.assert_allclose(res.q_nominal, q, atol=1e-9)
+    reached = cal.predict(res.q)  # the true robot at the compensated joints
+    assert np.abs(reached[:, :3, 3] - targets[:, :3, 3]).max() < 1e-9  # m: 1e-6 mm
+    dR = reached[:, :3, :3] @ np.swapaxes(targets[:, :3, :3], 1, 2)
+    assert np.abs(dR - np.eye(3)).max() < 1e-10  # rad (ORIENTATION_TOL)
+    before = np.linalg.norm(cal.predict(q)[:, :3, 3] - targets[:, :3, 3], axis=1)
+    assert before.mean() > 1e-3  # the nominal joints missed by millimetres
+
+
+def test_without_a_nominal_program_the_solve_starts_from_home(robot):
+    cal = _truth(robot)
+    q = _workspace_q(robot, 30, 4)
+    targets = cal.predict(q)
+    res = compensate(cal, targets)
+    assert res.ok.sum() >= 20  # seeds from home find most; the rest are named
+    assert all(r for i, r in enumerate(res.reasons) if not res.ok[i])
+    reached = cal.predict(res.q[res.ok])
+    assert np.abs(reached[:, :3, 3] - targets[res.ok, :3, 3]).max() < 1e-9
+
+
+def test_bad_targets_are_named_and_the_others_solved(robot):
+    cal = _truth(robot)
+    q = random_q(robot, 6, 5)
+    q[:, 4] = math.radians(40)
+    margin = robot.parallelogram.singularity_margin
+    q[2, 2] = q[2, 1] - (margin + math.radians(0.3))  # at the singularity margin
+    q[3, 1] = robot.upper[1] + math.radians(0.5)  # beyond the q2 limit
+    targets = cal.model.evaluate(q, np.zeros(len(cal.x)), base_T=cal.base_T, tool_T=cal.tool_T)
+    targets = targets.poses
+    targets[1, :3, 3] += [10.0, 0.0, 0.0]  # 10 m away: out of reach
+    labels = [f"row {i + 2}" for i in range(6)]
+    res = compensate(cal, targets, q, labels=labels)
+    assert res.ok.tolist() == [True, False, False, False, True, True]
+    assert res.reasons[1].startswith("row 3: nominal solution: out of reach: the model gets")
+    assert res.reasons[2] == (
+        "row 4: nominal solution: at or too near the parallelogram singularity (the loop folds "
+        "flat)"
+    )
+    assert res.reasons[3].startswith("row 5: nominal solution: outside the joint limits: q2 = ")
+
+
+def test_calibrated_description_is_a_new_nominal(robot, tmp_path):
+    for name in ("parallelogram", "parallelogram+compliance", "serial+compliance"):
+        cal = _truth(robot, name, seed=1)
+        text, diff = calibrated_robot_toml(cal, "PARAMS.json")
+        assert diff < 1e-12, (name, diff)
+        path = tmp_path / f"{name}.toml"
+        path.write_text(text)
+        new = load_robot(path)  # an ordinary description
+        assert new.name == robot.name and new.link("1").d != robot.link("1").d
+        back = load_calibrated_robot(path)
+        q = random_q(robot, 50, 9)
+        np.testing.assert_allclose(back.predict(q), cal.predict(q), rtol=0, atol=1e-12)
+        assert calibration_from_toml(text).model.parameters == cal.model.parameters
+
+
+# --- the command line ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory, robot):
+    """PARAMS.json of Model 4 from a dataset of known kinematic truth, with 3 corrupted rows."""
+    rng = np.random.default_rng(0)
+    s = make_model("parallelogram+compliance", robot).structure
+    errors = {n: rng.uniform(-1e-3, 1e-3) for n in s.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    q = random_q(robot, 90, 1)
+    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
+    noisy = true.copy()
+    noisy[:, :3, 3] += rng.normal(scale=0.05e-3, size=(90, 3))
+    noisy[:, :3, :3] = (
+        matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(90, 3))) @ true[:, :3, :3]
+    )
+    noisy[[5, 40, 77], 0, 3] += [0.01, -0.02, 0.03]
+    d = tmp_path_factory.mktemp("comp")
+    write_dataset(d / "DATA.csv", q, noisy, {"pose_id": [f"p{i}" for i in range(90)]})
+    write_dataset(d / "POS.csv", q, noisy, {"pose_id": [f"p{i}" for i in range(90)]}, False)
+    out = h4("calibrate", str(d / "DATA.csv"), "--model", "4", "--out", str(d / "PARAMS.json"))
+    assert out.returncode == 0, out.stderr
+    return d, out.stdout, q, true
+
+
+def test_h4_calibrate_writes_description_summary_and_rejections(calibrated):
+    d, stdout, q, _ = calibrated
+    assert "rejected 3 outlying rows" in stdout
+    for line in ("row 7 (pose_id p5)", "row 42 (pose_id p40)", "row 79 (pose_id p77)"):
+        assert line in stdout
+    params = json.loads((d / "PARAMS.json").read_text())
+    assert [r["pose_id"] for r in params["robust"]["rejected"]] == ["p5", "p40", "p77"]
+    assert [r["row"] for r in params["robust"]["rejected"]] == [7, 42, 79]
+    summary = (d / "PARAMS.summary.md").read_text()
+    assert "| `a_2p` | 450.0000 |" in summary and "| 42 | p40 |" in summary
+    back = load_calibrated_robot(d / "PARAMS.robot.toml")
+    cal = load_calibration(str(d / "PARAMS.json"))
+    np.testing.assert_allclose(back.predict(q), cal.predict(q), rtol=0, atol=1e-12)
+
+
+def test_h4_calibrate_no_robust_and_position_only(calibrated):
+    d, _, _, _ = calibrated
+    out = h4("calibrate", str(d / "DATA.csv"), "--model", "4", "--out", str(d / "P2.json"),
+             "--no-robust")  # fmt: skip
+    assert out.returncode == 0 and "rejected" not in out.stdout
+    assert json.loads((d / "P2.json").read_text())["robust"] == {"enabled": False}
+    out = h4("calibrate", str(d / "POS.csv"), "--model", "4", "--out", str(d / "P3.json"))
+    assert out.returncode == 0, out.stderr
+    assert "dropped 3 parameters the data cannot identify (90 of 90 rows" in out.stdout
+    assert set(json.loads((d / "P3.json").read_text())["dropped"]) == {
+        "theta_6", "alpha_6", "theta_7"
+    }  # fmt: skip
+
+
+def test_h4_compensate_names_bad_rows_and_writes_the_others(calibrated, robot):
+    d, _, q, _ = calibrated
+    cal = load_calibration(str(d / "PARAMS.json"))
+    targets = cal.predict(q[:8])
+    path = d / "TARGETS.csv"
+    write_dataset(path, q[:8], targets, {"pose_id": [f"t{i}" for i in range(8)]})
+    lines = path.read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[-5] = "abc"  # z_mm of row 4 (pose_id t2)
+    lines[3] = ",".join(cells)
+    cells = lines[5].split(",")
+    cells[-7] = repr(float(cells[-7]) + 9000.0)  # row 6: 9 m further in x: out of reach
+    lines[5] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "JOINTS.csv"))
+    assert out.returncode == 0, out.stderr
+    assert "compensated 6 of 8 targets" in out.stdout
+    assert f"{path}: row 4, column z_mm: not a number: 'abc'" in out.stdout
+    assert f"{path}: row 6 (pose_id t4): nominal solution: out of reach" in out.stdout
+    assert out.stderr.count("h4: warning: skipped") == 2
+    joints = read_dataset_joints(d / "JOINTS.csv")
+    assert joints["target_row"] == ["2", "3", "5", "7", "8", "9"]
+    reached = cal.predict(np.radians(joints["q"]))
+    keep = [0, 1, 3, 5, 6, 7]
+    assert np.abs(reached[:, :3, 3] - targets[keep, :3, 3]).max() < 1e-9
+    # strict: nothing written
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J2.csv"),
+             "--strict")  # fmt: skip
+    assert out.returncode == 2 and not (d / "J2.csv").exists()
+    assert out.stderr.startswith("h4: error: ") and out.stderr.count("\n") == 1
+
+
+def read_dataset_joints(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    cols = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")
+    return {
+        "target_row": [r["target_row"] for r in rows],
+        "q": np.array([[float(r[c]) for c in cols] for r in rows]),
+    }
+
+
+def test_h4_compensate_refuses_another_model_or_robot(calibrated):
+    d, _, q, _ = calibrated
+    path = d / "T1.csv"
+    cal = load_calibration(str(d / "PARAMS.json"))
+    write_dataset(path, q[:2], cal.predict(q[:2]))
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J.csv"),
+             "--model", "2")  # fmt: skip
+    assert out.returncode == 2
+    assert out.stderr == (
+        f"h4: error: {d / 'PARAMS.json'}: a calibration of model 'parallelogram+compliance', "
+        "not 'parallelogram' (--model 2)\n"
+    )
+    data = json.loads((d / "PARAMS.json").read_text())
+    data["robot"] = "kuka_kr16"
+    (d / "OTHER.json").write_text(json.dumps(data))
+    out = h4("compensate", str(d / "OTHER.json"), str(path), "--out", str(d / "J.csv"))
+    assert out.returncode == 2 and "calibrated for robot 'kuka_kr16'" in out.stderr
+    data = json.loads((d / "PARAMS.json").read_text())
+    data["parameters"]["K2_mx_2"] = 0.0  # a Model 5 parameter in a Model 4 file
+    (d / "MIXED.json").write_text(json.dumps(data))
+    out = h4("compensate", str(d / "MIXED.json"), str(path), "--out", str(d / "J.csv"))
+    assert out.returncode == 2 and "unknown parameter 'K2_mx_2'" in out.stderr
+    assert str(d / "MIXED.json") in out.stderr and out.stderr.count("\n") == 1
+    assert not (d / "J.csv").exists()
