@@ -184,11 +184,29 @@ def _run(args: argparse.Namespace) -> None:
 
     if args.list or not args.experiment:
         for name, exp in EXPERIMENTS.items():
-            print(f"{name:20s} {exp.summary}")
+            opts = f" [options: {', '.join(exp.options)}]" if exp.options else ""
+            print(f"{name:20s} {exp.summary}{opts}")
         return
-    out = run_experiment(args.experiment, seed=args.seed, out=args.out)
+    options = _options(args.option or [])
+    if args.quick:
+        options["quick"] = True
+    out = run_experiment(args.experiment, seed=args.seed, out=args.out, **options)
     print(f"wrote {out}/results.json, summary.md, recording.rrd")
     print(f"open the recording with: h4 view {out}   (or: rerun {out}/recording.rrd)")
+
+
+def _options(pairs: list[str]) -> dict[str, object]:
+    """`--option key=value` pairs; a value is read as JSON where it parses (3, 0.5, true)."""
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key.strip():
+            raise CalibError(f"--option {pair!r}: expected KEY=VALUE")
+        try:
+            out[key.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key.strip()] = text
+    return out
 
 
 def _view(args: argparse.Namespace) -> None:
@@ -293,6 +311,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--list", action="store_true", help="list the experiments")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="run folder (default runs/<experiment>/<timestamp>)")
+    p.add_argument(
+        "--quick", action="store_true", help="a smaller run, where the experiment has one"
+    )
+    p.add_argument(
+        "--option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="an experiment option (repeatable), e.g. --option robots=2 (see h4 run --list)",
+    )
     p.set_defaults(func=_run)
 
     p = sub.add_parser("view", help="open a run's recording in the rerun viewer")

@@ -180,3 +180,13 @@ def test_missing_file_and_bad_params(tmp_path, dataset):
     bad.write_text('{"model": "parallelogram"}')
     res = h4("evaluate", str(bad), str(dataset[0]))
     _assert_one_line_error(res, r"PARAMS\.json: missing key 'description'")
+
+
+def test_run_refuses_unknown_and_malformed_options(tmp_path):
+    out = tmp_path / "run"
+    res = h4("run", "table3", "--option", "foo=1", "--out", str(out))
+    _assert_one_line_error(res, r"experiment table3: unknown option 'foo' \(options: none\)")
+    res = h4("run", "compensation", "--option", "n_targets", "--out", str(out))
+    _assert_one_line_error(res, r"--option 'n_targets': expected KEY=VALUE")
+    assert not out.exists()
+    assert not any(tmp_path.iterdir())  # no half-written run folder either

@@ -158,7 +158,11 @@ def _summary(res: dict[str, Any], seed: int) -> list[str]:
     return lines
 
 
-@register("compensation", "calibrate, compensate 200 new targets, command the testbed")
+@register(
+    "compensation",
+    "calibrate, compensate 200 new targets, command the testbed",
+    options=("n_targets",),
+)
 def compensation(ctx: RunContext) -> None:
     ctx.progress("calibrating and compensating")
     res, arrays = run(ctx.seed, int(ctx.options.get("n_targets", N_TARGETS)))

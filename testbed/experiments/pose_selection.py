@@ -122,7 +122,20 @@ def _options(ctx: RunContext) -> dict[str, Any]:
     }
 
 
-@register("pose-selection", "validation error vs number of configurations: random, optimised, env")
+@register(
+    "pose-selection",
+    "validation error vs number of configurations: random, optimised, env",
+    options=(
+        "quick",
+        "robots",
+        "repeats",
+        "pool",
+        "criterion",
+        "model",
+        "fit_models",
+        "greedy_candidates",
+    ),
+)
 def pose_selection(ctx: RunContext) -> None:
     opt = _options(ctx)
     robot = load_robot()

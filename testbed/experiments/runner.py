@@ -45,16 +45,20 @@ class Experiment:
     name: str
     summary: str
     func: Callable[[RunContext], None]
+    options: tuple[str, ...] = ()  # the keyword options it reads from ctx.options
 
 
 EXPERIMENTS: dict[str, Experiment] = {}
 
 
 def register(
-    name: str, summary: str
+    name: str, summary: str, options: tuple[str, ...] = ()
 ) -> Callable[[Callable[[RunContext], None]], Callable[[RunContext], None]]:
+    """Register an experiment under `name`; `options` are the keyword options it reads from
+    ctx.options (anything else given to run_experiment is refused by name)."""
+
     def deco(func: Callable[[RunContext], None]) -> Callable[[RunContext], None]:
-        EXPERIMENTS[name] = Experiment(name, summary, func)
+        EXPERIMENTS[name] = Experiment(name, summary, func, options)
         return func
 
     return deco
@@ -89,6 +93,10 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
     if name not in EXPERIMENTS:
         raise CalibError(f"unknown experiment {name!r} (experiments: {', '.join(EXPERIMENTS)})")
     exp = EXPERIMENTS[name]
+    unknown = sorted(set(options) - set(exp.options))
+    if unknown:
+        valid = ", ".join(exp.options) if exp.options else "none"
+        raise CalibError(f"experiment {name}: unknown option {unknown[0]!r} (options: {valid})")
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     final = Path(out) if out else REPO / "runs" / name / stamp
     if final.exists() and any(final.iterdir()):
