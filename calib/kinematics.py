@@ -644,9 +644,6 @@ def evaluate(
     # Base.
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
-    frames: dict[str, np.ndarray] = {"0": np.broadcast_to(B, (n, 4, 4))}
-    F = frames["0"]
-    prev: dict[str, np.ndarray] = {}
     links_all = list(structure.chain)
     if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
         links_all.append(cz.upper_arm)
@@ -654,10 +651,18 @@ def evaluate(
         np.stack([angles[cl.name] for cl in links_all]),
         [(val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")) for cl in links_all],
     )
+    # Frames 0..L of the chain in one array: F_all[i] is the frame before chain link i.
+    L = len(structure.chain)
+    F_all = np.empty((L + 1, n, 4, 4))
+    F_all[0] = B
+    for i in range(L):
+        np.matmul(F_all[i], A_all[i], out=F_all[i + 1])
+    frames: dict[str, np.ndarray] = {"0": F_all[0]}
+    prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
-        prev[cl.name] = F
-        F = F @ A_all[i]
-        frames[cl.name] = F
+        prev[cl.name] = F_all[i]
+        frames[cl.name] = F_all[i + 1]
+    F = F_all[L]
     if cz is not None:
         ua = cz.upper_arm
         crank_prev = prev[cz.crank]
@@ -683,8 +688,7 @@ def evaluate(
     # Eq. 9 at the current frames, for every chain link at once: arrays (L, N, 6) per kind.
     chain_names = [cl.name for cl in structure.chain]
     slot = {name: k for k, name in enumerate(chain_names)}
-    Fp = np.stack([prev[k] for k in chain_names])
-    Fi = np.stack([frames[k] for k in chain_names])
+    Fp, Fi = F_all[:-1], F_all[1:]
     th = np.stack([angles[k] for k in chain_names])[..., None]
     Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
     Xp = Fp[..., :3, 0] * np.cos(th) + Fp[..., :3, 1] * np.sin(th)
