@@ -1,15 +1,17 @@
 """Outlier rejection for identification: which measured poses the tracker got wrong.
 
-A pose's score is its squared residual in units of the measurement standard deviations,
-s2 = sum over its rows of (r / sigma)^2, with k = 6 rows for a pose with orientation and 3
-without; for a correct model and Gaussian noise of the stated std it follows chi2(k) (a little
-less, by the fraction of rows the fit absorbs). A pose is rejected when s2 exceeds the chi2(k)
-quantile of `alpha` (1e-4 by default: 5.3 sigma for k = 6, 4.6 sigma for k = 3, so a clean
-90-pose set loses a pose in about 1 fit of 100) times the robust variance factor `v`:
-the median of s2 / median(chi2(k)) over the kept poses, corrected for the fitted degrees of
-freedom, and never below 1. So the scale comes from the measurement std, and only grows when the
-model leaves more than noise (a serial model on a real arm), where a std-based threshold would
-reject good poses for the model's own error.
+A pose's score is its squared residual in units of the measurement standard deviations, s2 = sum
+over its rows of (r / sigma)^2, with k = 6 rows for a pose with orientation and 3 without; for a
+correct model and Gaussian noise of the stated std it follows chi2(k) (a little less, by the
+fraction of rows the fit absorbs). A pose is rejected when s2 exceeds the chi2(k) quantile of
+`alpha` (1e-12 by default: 8.3 sigma for k = 6, 7.7 sigma for k = 3) times the robust variance
+factor `v`: the median of s2 / median(chi2(k)) over the kept poses, corrected for the fitted
+degrees of freedom, and never below 1. So the scale comes from the measurement std, and only
+grows when the model leaves more than noise (a serial model on a real arm), where a std-based
+threshold would reject good poses for the model's own error. The threshold is that high because
+model error is heavy-tailed over the poses: at 1e-4 (5.3 sigma) the paper's Model 4 lost 4 and
+Model 1 14 of 90 good testbed rows, and Model 4 predicted worse; tracker blunders worth
+rejecting are mm-sized, tens of sigma (tests/test_robust.py).
 
 Iterative rejection, not an M-estimator: fit, score every pose, reject the ones above the
 threshold, refit from there, until the rejected set no longer changes (poses may come back).
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.special
 
-ALPHA = 1e-4
+ALPHA = 1e-12
 
 
 @dataclass(frozen=True)

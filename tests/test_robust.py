@@ -85,3 +85,19 @@ def test_params_json_lists_the_rejected_rows(robot):
     assert data["robust"]["enabled"] is True
     assert [r["index"] for r in data["robust"]["rejected"]] == bad.tolist()
     assert identify(model, q, corrupted, R, robust=False).to_dict()["robust"] == {"enabled": False}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_model_error_alone_is_not_mistaken_for_outliers(seed):
+    """On the testbed (gravity on, no outliers) the paper's models leave model error of
+    0.1-0.8 mm, heavy-tailed over the poses: the rejection must keep those good rows (with a
+    5-sigma threshold Model 4 lost 4 and Model 1 14 of 90 rows, and Model 4 got worse)."""
+    from testbed.simulate import simulate
+
+    sim = simulate(n_poses=90, seed=seed, validation_fraction=0.0)
+    m = sim.measurement
+    for name, allowed in (("parallelogram+compliance", 0), ("serial", 2)):
+        model = make_model(name, sim.true.robot)
+        cal = identify(model, sim.q, m.poses[:, :3, 3], m.poses[:, :3, :3])
+        assert cal.robust is not None
+        assert len(cal.robust.rejected) <= allowed, (name, [r.label for r in cal.robust.rejected])
