@@ -49,19 +49,9 @@ def scenario(n: int, seed: int = 0):
     return model, q, P, R
 
 
-def time_ours(model, q, P, R, repeats: int) -> tuple[float, object]:
-    identify(model, q, P, R)  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        cal = identify(model, q, P, R)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), cal
-
-
-def time_scipy(model, q, P, R, repeats: int) -> tuple[float, float, int]:
+def scipy_fit(model, q, P, R):
     """least_squares (trf) with a 2-point finite-difference Jacobian on the same weighted
-    residual, from the same registered base and tool frames."""
+    residual, from the same registered base and tool frames: what a user would otherwise do."""
     nominal = model.evaluate(q, np.zeros(len(model.parameters))).poses
     w = np.array([1 / SIGMA_ROT] * 3 + [1 / SIGMA_POS] * 3)
 
@@ -74,14 +64,37 @@ def time_scipy(model, q, P, R, repeats: int) -> tuple[float, float, int]:
 
         return scipy.optimize.least_squares(fun, np.zeros(len(model.parameters)), jac="2-point")
 
-    run()
-    times, res = [], None
-    for _ in range(repeats):
+    return run
+
+
+def compare(model, q, P, R, rounds: int) -> dict[str, float]:
+    """Interleaved timing (ten of ours, then one scipy fit, per round), so that the machine's
+    drifts hit both alike; medians and minima of each."""
+    run_scipy = scipy_fit(model, q, P, R)
+    cal = identify(model, q, P, R)  # warm-up
+    res = run_scipy()
+    ours, theirs = [], []
+    for _ in range(rounds):
+        for _ in range(10):
+            t0 = time.perf_counter()
+            cal = identify(model, q, P, R)
+            ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        res = run()
-        times.append(time.perf_counter() - t0)
-    assert res is not None
-    return statistics.median(times), float(res.cost), int(res.nfev)
+        res = run_scipy()
+        theirs.append(time.perf_counter() - t0)
+    return {
+        "ours_ms": statistics.median(ours) * 1e3,
+        "ours_min_ms": min(ours) * 1e3,
+        "ours_iterations": cal.iterations,
+        "ours_cost": cal.history[-1].cost,
+        "scipy_least_squares_fd_ms": statistics.median(theirs) * 1e3,
+        "scipy_min_ms": min(theirs) * 1e3,
+        "scipy_nfev": int(res.nfev),
+        "scipy_cost": float(res.cost),
+        "speedup": statistics.median(theirs) / statistics.median(ours),
+        "speedup_of_minima": min(theirs) / min(ours),
+        "rounds": rounds,
+    }
 
 
 def scaling(sizes: list[int]) -> list[dict[str, float]]:
@@ -116,11 +129,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
     ap.add_argument("--out", default="benchmarks/results/bench_fit.json")
     args = ap.parse_args()
-    repeats = 5 if args.quick else 30
     model, q, P, R = scenario(90)
-    t_ours, cal = time_ours(model, q, P, R, repeats)
-    t_scipy, cost_scipy, nfev = time_scipy(model, q, P, R, max(3, repeats // 10))
-    our_cost = cal.history[-1].cost
+    f = compare(model, q, P, R, rounds=3 if args.quick else 10)
     sizes = (
         [30, 100, 1000, 10000] if args.quick else [30, 100, 300, 1000, 3000, 10000, 30000, 100000]
     )
@@ -136,34 +146,26 @@ def main() -> None:
             "numpy": np.__version__,
             "scipy": scipy.__version__,
         },
-        "fit_90_poses": {
-            "model": model.name,
-            "parameters": len(model.parameters),
-            "ours_ms": t_ours * 1e3,
-            "ours_iterations": cal.iterations,
-            "ours_cost": our_cost,
-            "scipy_least_squares_fd_ms": t_scipy * 1e3,
-            "scipy_nfev": nfev,
-            "scipy_cost": cost_scipy,
-            "speedup": t_scipy / t_ours,
-        },
+        "fit_90_poses": {"model": model.name, "parameters": len(model.parameters), **f},
         "scaling": rows,
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
-    f = result["fit_90_poses"]
     print()
-    print(f"| fit of {model.name} (37 parameters), 90 poses | time per fit |")
-    print("|---|---:|")
+    print(f"| fit of {model.name} ({len(model.parameters)} parameters), 90 poses "
+          "| median | min |")  # fmt: skip
+    print("|---|---:|---:|")
     print(
-        f"| calib Gauss-Newton, analytic Jacobian ({cal.iterations} iterations) "
-        f"| {f['ours_ms']:.2f} ms |"
+        f"| calib Gauss-Newton, analytic Jacobian ({f['ours_iterations']} iterations) "
+        f"| {f['ours_ms']:.2f} ms | {f['ours_min_ms']:.2f} ms |"
     )
-    print(f"| scipy least_squares, finite-difference Jacobian ({nfev} evaluations) | "
-          f"{f['scipy_least_squares_fd_ms']:.1f} ms |")  # fmt: skip
-    print(f"| speed-up | {f['speedup']:.0f}x |")
-    print(f"(final cost: ours {our_cost:.6f}, scipy {cost_scipy:.6f})")
+    print(
+        f"| scipy least_squares, finite-difference Jacobian ({f['scipy_nfev']} evaluations) "
+        f"| {f['scipy_least_squares_fd_ms']:.1f} ms | {f['scipy_min_ms']:.1f} ms |"
+    )
+    print(f"| speed-up | {f['speedup']:.0f}x | {f['speedup_of_minima']:.0f}x |")
+    print(f"(final cost: ours {f['ours_cost']:.6f}, scipy {f['scipy_cost']:.6f})")
     print(f"wrote {out}")
 
 

@@ -202,7 +202,7 @@ def register(
     rotations: np.ndarray | None = None,
     has_orientation: np.ndarray | None = None,
     iterations: int = 20,
-    tolerance: float = 1e-7,
+    tolerance: float = 1e-5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
 

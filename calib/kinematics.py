@@ -143,6 +143,10 @@ class Structure:
         return {lk: np.flatnonzero([x == lk for x in links]) for lk in dict.fromkeys(links)}
 
     @cached_property
+    def _plans(self) -> dict[tuple[str, ...], _JacobianPlan]:
+        return {}
+
+    @cached_property
     def keys(self) -> dict[str, dict[str, str]]:
         """Parameter names by link and kind: keys["2p"]["a"] == "a_2p"."""
         return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
@@ -377,6 +381,54 @@ def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
     out[..., 0] = a1 * b2 - a2 * b1
     out[..., 1] = a2 * b0 - a0 * b2
     out[..., 2] = a0 * b1 - a1 * b0
+
+
+@dataclass(frozen=True)
+class _JacobianPlan:
+    """Where each requested column comes from (cached per structure and column list)."""
+
+    direct_j: list[int]  # columns that are a chain screw of cols[k, l] ...
+    direct_k: list[int]
+    direct_l: list[int]
+    zero_j: list[int]  # columns with no effect (passive offsets, off-chain d/alpha/beta)
+    other: list[tuple[int, str]]  # compliance, gravity and base columns
+    closure: list[tuple[int, str]]  # columns that also act through the loop closure
+
+
+def _jacobian_plan(
+    structure: Structure, names: tuple[str, ...], slot: dict[str, int]
+) -> _JacobianPlan:
+    cache = structure._plans
+    key = tuple(names)
+    if key in cache:
+        return cache[key]
+    index = structure.index()
+    passive = {cl.name for cl in structure.all_links() if cl.source == "passive"}
+    gains = {t.gain for t in structure.compliance}
+    gcols = structure._gravity_columns
+    loop: set[str] = set()
+    cz = structure.closure
+    if cz is not None:
+        for name in (cz.upper_arm.name, cz.crank, cz.coupler, cz.lever):
+            loop |= {f"{k}_{name}" for k in KINDS}
+    plan = _JacobianPlan([], [], [], [], [], [])
+    for j, pname in enumerate(names):
+        if pname not in index:
+            raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
+        kind, _, link = pname.rpartition("_")
+        if pname in gains or pname in gcols or (link == "0" and structure.base):
+            plan.other.append((j, pname))
+            continue
+        if pname in loop:
+            plan.closure.append((j, pname))
+        if (kind == "theta" and link in passive) or link not in slot:
+            plan.zero_j.append(j)
+        else:
+            plan.direct_j.append(j)
+            plan.direct_k.append(KINDS.index(kind))
+            plan.direct_l.append(slot[link])
+    cache[key] = plan
+    return plan
 
 
 def _spatial_closure_derivatives(
@@ -692,21 +744,19 @@ def evaluate(
     th = np.stack([angles[k] for k in chain_names])[..., None]
     Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
     Xp = Fp[..., :3, 0] * np.cos(th) + Fp[..., :3, 1] * np.sin(th)
-    cols_by_kind: dict[str, np.ndarray] = {}
-    for kind, axis, point in (
-        ("theta", Z, Op), ("d", Z, None), ("a", Xp, None), ("alpha", Xp, Oi), ("beta", Yi, Oi)
-    ):  # fmt: skip
-        arr = np.empty(axis.shape[:-1] + (6,))
+    # cols[k, l] for kind KINDS[k] of chain link l, one (N, 6) screw each
+    cols = np.empty((len(KINDS), L, n, 6))
+    for k, (axis, point) in enumerate(((Z, Op), (Z, None), (Xp, None), (Xp, Oi), (Yi, Oi))):
         if point is None:
-            arr[..., :3] = 0.0
-            arr[..., 3:] = axis
+            cols[k, ..., :3] = 0.0
+            cols[k, ..., 3:] = axis
         else:
-            arr[..., :3] = axis
-            _cross_into(arr[..., 3:], axis, p[None] - point)
-        cols_by_kind[kind] = arr
+            cols[k, ..., :3] = axis
+            _cross_into(cols[k, ..., 3:], axis, p[None] - point)
+    theta_k = KINDS.index("theta")
 
     def direct(kind: str, name: str) -> np.ndarray:
-        return cols_by_kind[kind][slot[name]]
+        return cols[KINDS.index(kind), slot[name]]
 
     on_chain = {cl.name for cl in structure.chain}
     zero6 = np.zeros((n, 6))
@@ -717,7 +767,8 @@ def evaluate(
     def through_closure(key: str) -> np.ndarray:
         d = closure_d[key]
         assert cz is not None
-        return direct("theta", cz.coupler) * d[:, 0:1] + direct("theta", cz.lever) * d[:, 1:2]
+        c3, c4 = cols[theta_k, slot[cz.coupler]], cols[theta_k, slot[cz.lever]]
+        return c3 * d[:, 0:1] + c4 * d[:, 1:2]
 
     angle_columns: dict[str, np.ndarray] = {}
 
@@ -732,31 +783,24 @@ def evaluate(
         angle_columns[name] = col
         return col
 
-    passive_names = {cl.name for cl in structure.all_links() if cl.source == "passive"}
-
+    plan = _jacobian_plan(structure, jacobian, slot)
     J = np.empty((n, 6, len(jacobian)))
-    for j, pname in enumerate(jacobian):
+    if plan.direct_j:  # Eq. 9 columns of the chain, in one gather
+        J[:, :, plan.direct_j] = np.moveaxis(cols[plan.direct_k, plan.direct_l], 0, -1)
+    for j in plan.zero_j:
+        J[:, :, j] = 0.0
+    for j, pname in plan.other:
         if pname in basis:
             link, f = basis[pname]
             J[:, :, j] = angle_column(link) * f[:, None]
-            continue
-        if pname in gcols:
+        elif pname in gcols:
             assert structure.gravity is not None and grav_Y is not None
             gk = gcols[pname]
             J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
-            continue
-        kind, _, link = pname.rpartition("_")
-        if link == "0" and structure.base:
-            axis, point = base_axes[kind]
+        else:
+            axis, point = base_axes[pname.rpartition("_")[0]]
             J[:, :, j] = screw(axis, point)
-            continue
-        if pname not in structure.index():
-            raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
-        if kind == "theta":
-            J[:, :, j] = zero6 if link in passive_names else angle_column(link)
-            continue
-        col = direct(kind, link) if link in on_chain else zero6
+    for j, pname in plan.closure:
         if pname in closure_d:
-            col = col + through_closure(pname)
-        J[:, :, j] = col
+            J[:, :, j] += through_closure(pname)
     return Evaluation(poses, frames, passive, J)

@@ -98,8 +98,25 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 
 def rotvec_from_matrix(R: npt.ArrayLike) -> np.ndarray:
-    """Log map SO(3) -> rotation vector [rad], (..., 3, 3) -> (..., 3); exact near 0 and pi."""
-    return rotvec_from_quat(quat_from_matrix(R))
+    """Log map SO(3) -> rotation vector [rad], (..., 3, 3) -> (..., 3); exact near 0 and pi.
+
+    From the skew part (theta = atan2(sin, cos), accurate down to 0) where the angle is below
+    3 rad, through the quaternion near pi (where the skew part vanishes)."""
+    R = np.asarray(R, dtype=float)
+    v = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
+        axis=-1,
+    )
+    sin2 = np.linalg.norm(v, axis=-1)  # 2 sin(theta)
+    cos2 = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0  # 2 cos(theta)
+    theta = np.arctan2(sin2, cos2)
+    # theta / (2 sin theta), with its series near 0
+    k = np.where(sin2 > 1e-12, theta / np.where(sin2 > 1e-12, sin2, 1.0), 0.5 + theta**2 / 12)
+    w = v * k[..., None]
+    far = theta > 3.0
+    if np.any(far):
+        w[far] = rotvec_from_quat(quat_from_matrix(R[far]))
+    return w
 
 
 def matrix_from_rotvec(w: npt.ArrayLike) -> np.ndarray:
