@@ -746,13 +746,13 @@ def evaluate(
     Xp = Fp[..., :3, 0] * np.cos(th) + Fp[..., :3, 1] * np.sin(th)
     # cols[k, l] for kind KINDS[k] of chain link l, one (N, 6) screw each
     cols = np.empty((len(KINDS), L, n, 6))
-    for k, (axis, point) in enumerate(((Z, Op), (Z, None), (Xp, None), (Xp, Oi), (Yi, Oi))):
+    for ki, (axis, point) in enumerate(((Z, Op), (Z, None), (Xp, None), (Xp, Oi), (Yi, Oi))):
         if point is None:
-            cols[k, ..., :3] = 0.0
-            cols[k, ..., 3:] = axis
+            cols[ki, ..., :3] = 0.0
+            cols[ki, ..., 3:] = axis
         else:
-            cols[k, ..., :3] = axis
-            _cross_into(cols[k, ..., 3:], axis, p[None] - point)
+            cols[ki, ..., :3] = axis
+            _cross_into(cols[ki, ..., 3:], axis, p[None] - point)
     theta_k = KINDS.index("theta")
 
     def direct(kind: str, name: str) -> np.ndarray:
