@@ -91,9 +91,8 @@ def _number(text: str, where: str) -> float:
     return value
 
 
-def read_dataset(path: str | Path) -> Dataset:
-    """Read and check a dataset CSV. Raises CalibError naming the file, row and column."""
-    path = Path(path)
+def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header and the non-empty rows of a CSV, each row with its 1-based line number."""
     if not path.is_file():
         raise CalibError(f"{path}: no such file")
     with path.open(newline="") as fh:
@@ -103,16 +102,29 @@ def read_dataset(path: str | Path) -> Dataset:
         except StopIteration:
             raise CalibError(f"{path}: empty file (expected a header row)") from None
         records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
+    return header, records
+
+
+def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: str) -> bool:
+    """Whether `columns` are there; a partial set is an error naming the first one missing."""
+    present = [c in header for c in columns]
+    if any(present) and not all(present):
+        absent = columns[present.index(False)]
+        raise CalibError(f"{path}: missing column {absent} ({what})")
+    return all(present)
+
+
+def read_dataset(path: str | Path) -> Dataset:
+    """Read and check a dataset CSV. Raises CalibError naming the file, row and column."""
+    path = Path(path)
+    header, records = _read_rows(path)
     missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
             f"{path}: missing column {missing[0]} (required: "
             f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})"
         )
-    has_quat_cols = [c in header for c in QUAT_COLUMNS]
-    if any(has_quat_cols) and not all(has_quat_cols):
-        absent = QUAT_COLUMNS[has_quat_cols.index(False)]
-        raise CalibError(f"{path}: missing column {absent} (the quaternion needs qw,qx,qy,qz)")
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
     if not records:
         raise CalibError(f"{path}: no data rows")
     col = {h: i for i, h in enumerate(header)}
@@ -132,7 +144,7 @@ def read_dataset(path: str | Path) -> Dataset:
             q[k, j] = math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
         for j, c in enumerate(POSITION_COLUMNS):
             pos[k, j] = 1e-3 * _number(row[col[c]], f"{path}: row {line}, column {c}")
-        if all(has_quat_cols):
+        if with_quat:
             cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
             if any(cells):
                 if not all(cells):
@@ -264,29 +276,15 @@ def read_targets(path: str | Path) -> Targets:
     columns (the nominal program). A malformed row is named in `bad` and skipped; a file
     without the position columns raises CalibError."""
     path = Path(path)
-    if not path.is_file():
-        raise CalibError(f"{path}: no such file")
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise CalibError(f"{path}: empty file (expected a header row)") from None
-        records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
+    header, records = _read_rows(path)
     missing = [c for c in POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
             f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)}, "
             f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
         )
-    quat_cols = [c in header for c in QUAT_COLUMNS]
-    if any(quat_cols) and not all(quat_cols):
-        absent = QUAT_COLUMNS[quat_cols.index(False)]
-        raise CalibError(f"{path}: missing column {absent} (the quaternion needs qw,qx,qy,qz)")
-    joint_cols = [c in header for c in JOINT_COLUMNS]
-    if any(joint_cols) and not all(joint_cols):
-        absent = JOINT_COLUMNS[joint_cols.index(False)]
-        raise CalibError(f"{path}: missing column {absent} (joints need all six *_deg columns)")
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
+    with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need all six *_deg columns")
     if not records:
         raise CalibError(f"{path}: no data rows")
     col = {h: i for i, h in enumerate(header)}
@@ -301,7 +299,7 @@ def read_targets(path: str | Path) -> Targets:
                 raise CalibError(f"{where}: {len(row)} cells, the header has {len(header)}")
             p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
             quat, rot = [1.0, 0.0, 0.0, 0.0], False
-            if all(quat_cols):
+            if with_quat:
                 cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
                 if any(cells):
                     if not all(cells):
@@ -315,7 +313,7 @@ def read_targets(path: str | Path) -> Targets:
                     quat = [v / norm for v in quat]
                     rot = True
             q = None
-            if all(joint_cols):
+            if with_joints:
                 q = [math.radians(_number(row[col[c]], f"{where}, column {c}"))
                      for c in JOINT_COLUMNS]  # fmt: skip
         except CalibError as exc:
@@ -330,7 +328,7 @@ def read_targets(path: str | Path) -> Targets:
     return Targets(
         poses=np.array(poses).reshape(-1, 4, 4),
         has_orientation=np.array(has_rot, dtype=bool),
-        q=np.array(qs, dtype=float).reshape(-1, 6) if all(joint_cols) else None,
+        q=np.array(qs, dtype=float).reshape(-1, 6) if with_joints else None,
         rows=np.array(rows, dtype=int),
         extra=extra,
         bad=tuple(bad),
