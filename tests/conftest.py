@@ -33,3 +33,27 @@ def probe_frame(rng: np.random.Generator) -> np.ndarray:
     R = matrix_from_rotvec(rng.normal(scale=0.3, size=3))
     t = np.array([rng.uniform(0.05, 0.15), rng.uniform(-0.05, 0.05), rng.uniform(0.1, 0.2)])
     return transform_from_rt(R, t)
+
+
+def noisy_campaign(
+    robot: Robot, model_name: str, n: int = 90, seed: int = 0, q_seed: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A kinematic truth of `model_name`'s structure with errors of +-1e-3 on every candidate,
+    a tracker 3-5 m away, a probe bracket, and tracker noise 0.05 mm / 0.01 deg:
+    (q (n, 6), true poses, measured poses)."""
+    import math
+
+    from calib.kinematics import evaluate
+    from calib.models import make_model
+
+    rng = np.random.default_rng(seed)
+    s = make_model(model_name, robot).structure
+    errors = {k: rng.uniform(-1e-3, 1e-3) for k in s.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    q = random_q(robot, n, q_seed)
+    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
+    noisy = true.copy()
+    noisy[:, :3, 3] += rng.normal(scale=0.05e-3, size=(n, 3))
+    noise = matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(n, 3)))
+    noisy[:, :3, :3] = noise @ true[:, :3, :3]
+    return q, true, noisy

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -12,10 +11,7 @@ import numpy as np
 import pytest
 
 from calib.dataset import read_dataset, write_dataset
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.transforms import matrix_from_rotvec
-from tests.conftest import probe_frame, random_q, tracker_frame
+from tests.conftest import noisy_campaign
 
 
 def h4(*args: str) -> subprocess.CompletedProcess[str]:
@@ -27,17 +23,7 @@ def h4(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory, robot):
     """60 calibration and 30 validation rows from a known kinematic truth with tracker noise."""
-    rng = np.random.default_rng(0)
-    s = make_model("parallelogram", robot).structure
-    errors = {n: rng.uniform(-1e-3, 1e-3) for n in s.candidates}
-    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
-    q = random_q(robot, 90, 1)
-    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
-    noisy = true.copy()
-    noisy[:, :3, 3] += rng.normal(scale=0.05e-3, size=(90, 3))
-    noisy[:, :3, :3] = (
-        matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(90, 3))) @ true[:, :3, :3]
-    )
+    q, true, noisy = noisy_campaign(robot, "parallelogram")
     path = tmp_path_factory.mktemp("data") / "DATA.csv"
     split = ["calibration"] * 60 + ["validation"] * 30
     write_dataset(path, q, noisy, {"pose_id": [f"p{i:03d}" for i in range(90)], "split": split})

@@ -16,10 +16,8 @@ from calib.dataset import write_dataset
 from calib.description import load_robot
 from calib.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
 from calib.identify import Calibration, load_calibration
-from calib.kinematics import evaluate
 from calib.models import make_model
-from calib.transforms import matrix_from_rotvec
-from tests.conftest import probe_frame, random_q, tracker_frame
+from tests.conftest import noisy_campaign, probe_frame, random_q, tracker_frame
 
 
 def h4(*args: str) -> subprocess.CompletedProcess[str]:
@@ -125,17 +123,7 @@ def test_calibrated_description_is_a_new_nominal(robot, tmp_path):
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory, robot):
     """PARAMS.json of Model 4 from a dataset of known kinematic truth, with 3 corrupted rows."""
-    rng = np.random.default_rng(0)
-    s = make_model("parallelogram+compliance", robot).structure
-    errors = {n: rng.uniform(-1e-3, 1e-3) for n in s.candidates}
-    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
-    q = random_q(robot, 90, 1)
-    true = evaluate(s, q, errors, base_T=base_T, tool_T=tool_T).poses
-    noisy = true.copy()
-    noisy[:, :3, 3] += rng.normal(scale=0.05e-3, size=(90, 3))
-    noisy[:, :3, :3] = (
-        matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(90, 3))) @ true[:, :3, :3]
-    )
+    q, true, noisy = noisy_campaign(robot, "parallelogram+compliance")
     noisy[[5, 40, 77], 0, 3] += [0.01, -0.02, 0.03]
     d = tmp_path_factory.mktemp("comp")
     write_dataset(d / "DATA.csv", q, noisy, {"pose_id": [f"p{i}" for i in range(90)]})
