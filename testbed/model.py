@@ -130,17 +130,7 @@ def _pose(T: np.ndarray) -> tuple[list[float], list[float]]:
 
 def _rod_inertial(body: mujoco.MjsBody, mass: float, p0, p1, radius: float) -> None:
     """Uniform solid rod from p0 to p1 (body frame) of the given mass: explicit inertial."""
-    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
-    axis = p1 - p0
-    L = float(np.linalg.norm(axis))
-    u = axis / L if L > 0 else np.array([0.0, 0.0, 1.0])
-    i_ax = 0.5 * mass * radius**2
-    i_perp = mass * (3 * radius**2 + L**2) / 12.0
-    II = i_perp * np.eye(3) + (i_ax - i_perp) * np.outer(u, u)
-    body.explicitinertial = True
-    body.mass = mass
-    body.ipos = (0.5 * (p0 + p1)).tolist()
-    body.fullinertia = [II[0, 0], II[1, 1], II[2, 2], II[0, 1], II[0, 2], II[1, 2]]
+    _add_inertial(body, [_rod_part(mass, p0, p1, radius)])
 
 
 def _add_inertial(body: mujoco.MjsBody, parts: list[tuple[float, np.ndarray, np.ndarray]]) -> None:

@@ -52,21 +52,7 @@ N_VALIDATION = 200
 def _fit_error(fit_model: Any, sim: Simulation, idx: np.ndarray, val: np.ndarray) -> float:
     """Mean validation position error [mm] of fit_model fitted on rows idx; NaN if it fails."""
     P = sim.measurement.poses
-    try:
-        cal = identify(
-            fit_model,
-            sim.q[idx],
-            P[idx, :3, 3],
-            P[idx, :3, :3],
-            sigma_pos=sim.tracker.noise_mm * 1e-3,
-            sigma_rot=math.radians(sim.tracker.noise_deg),
-        )
-    except CalibError:
-        return math.nan
-    T = sim.measurement.true[val]
-    return float(
-        pose_error_stats(cal.predict(sim.q[val]), T[:, :3, 3], T[:, :3, :3])["position_mm"]["mean"]
-    )
+    return _fit_error_q(fit_model, sim.q[idx], P[idx, :3, 3], P[idx, :3, :3], sim, val)
 
 
 def _fit_error_q(fit_model: Any, q, positions, rotations, sim: Simulation, val) -> float:
