@@ -469,15 +469,18 @@ def _identify(
     r = pose_residuals(poses0, P, R)
     rw = r * row_w
 
-    def normal_equations(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Column-scaled Gauss-Newton normal matrix, the scales, and the scaled Jacobian."""
-        Jf = (J * row_w[:, :, None]).reshape(-1, J.shape[-1])
-        norms = np.linalg.norm(Jf, axis=0)
-        norms[norms == 0] = 1.0
-        Js = Jf / norms
-        return Js.T @ Js, norms, Js
+    flat_w = row_w.reshape(-1, 1)
 
-    A, norms, Js = normal_equations(J)
+    def normal_equations(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Column-scaled Gauss-Newton normal matrix A, the column scales, and the weighted
+        (unscaled) Jacobian Jw: A = D^-1 Jw^T Jw D^-1 with D the column norms of Jw."""
+        Jw = J.reshape(-1, J.shape[-1]) * flat_w
+        A = Jw.T @ Jw
+        norms = np.sqrt(np.diag(A)).copy()
+        norms[norms == 0] = 1.0
+        return A / np.outer(norms, norms), norms, Jw
+
+    A, norms, Jw_flat = normal_equations(J)
     dropped: tuple[tuple[str, str], ...] = ()
     if not _clearly_full_rank(A):
         Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
@@ -494,7 +497,7 @@ def _identify(
             model = Model(model.name, model.structure, kept)
             x = x[sel]
             J = J[:, :, sel]
-            A, norms, Js = normal_equations(J)
+            A, norms, Jw_flat = normal_equations(J)
             if not _clearly_full_rank(A):
                 check = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), kept)
                 if not check.full_rank:  # pragma: no cover - the subset is independent by design
@@ -528,8 +531,8 @@ def _identify(
                                / sigma_pos) ** 2  # fmt: skip
     while steps < max_iterations:
         if steps:
-            A, norms, Js = normal_equations(J)
-        g = Js.T @ rw.reshape(-1)
+            A, norms, Jw_flat = normal_equations(J)
+        g = (Jw_flat.T @ rw.reshape(-1)) / norms
         step_s = np.zeros_like(g)
         accepted = False
         while damping <= 1e8:
@@ -560,7 +563,7 @@ def _identify(
     it = steps
     # Covariance at the solution (a-posteriori variance factor).
     if not converged:  # the last normal matrix was built before the last step
-        A, norms, Js = normal_equations(J)
+        A, norms, Jw_flat = normal_equations(J)
     rows = 3 * n + 3 * int(np.sum(has_rot))
     dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
