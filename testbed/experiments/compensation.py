@@ -20,6 +20,7 @@ import math
 from typing import Any
 
 import numpy as np
+import rerun.blueprint as rrb
 
 from calib import models as calib_models
 from calib.compensation import compensate
@@ -172,13 +173,53 @@ def compensation(ctx: RunContext) -> None:
     inv = np.linalg.inv(arrays["base_T"])  # draw in the robot's base frame
     targets = (inv @ arrays["targets"])[:, :3, 3]
     log_points(rec, "targets", targets, (255, 255, 255), 0.01)
+    arrows: dict[str, str] = {}  # model -> magnification, "x500"
     for name, (ok, reached) in arrays["reached"].items():
         ent, color = entity_name(name), model_color(name)
         p = (inv @ reached)[:, :3, 3]
         log_points(rec, f"reached/{ent}", p, color, 0.006)
-        log_error_vectors(rec, f"compensation_error/{ent}", targets[ok], p - targets[ok], color)
+        arrows[name] = log_error_vectors(
+            rec, f"compensation_error/{ent}", targets[ok], p - targets[ok], color
+        ).rpartition("/")[2]
         log_per_pose(
             rec, f"target_error_mm/{ent}", np.linalg.norm(p - targets[ok], axis=1) * 1e3,
             name, color,
         )  # fmt: skip
     log_markdown(rec, "summary", "\n".join(ctx.summary))
+    rec.send_blueprint(_blueprint(arrows))
+
+
+def _blueprint(arrows: dict[str, str]) -> rrb.Blueprint:
+    """One 3D tab per model (targets, where the testbed went, magnified errors), the summary,
+    and the per-target errors of the calibrated models (nominal on its own scale)."""
+    models = list(arrows)
+    tabs = [
+        rrb.Spatial3DView(
+            name=f"{name}: errors {arrows[name]}",
+            origin="/",
+            contents=[
+                "/targets",
+                f"/reached/{entity_name(name)}",
+                f"/compensation_error/{entity_name(name)}/**",
+            ],
+        )
+        for name in models
+    ]
+    calibrated = [m for m in models if m != "nominal"]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(*tabs, active_tab=len(tabs) - 2 if len(tabs) > 1 else 0),
+            rrb.Vertical(
+                rrb.TextDocumentView(origin="/summary", name="summary"),
+                rrb.TimeSeriesView(
+                    name="true error per target [mm], calibrated models",
+                    origin="/target_error_mm",
+                    contents=[f"/target_error_mm/{entity_name(m)}" for m in calibrated],
+                ),
+                row_shares=[2, 3],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=True,
+    )
