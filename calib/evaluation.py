@@ -10,9 +10,11 @@ import numpy as np
 from calib.transforms import rotvec_from_matrix, rpy_from_matrix
 
 
-def _stats(values: np.ndarray, scale: float) -> dict[str, float]:
+def _stats(values: np.ndarray, scale: float) -> dict[str, float | None]:
+    """mean, std, max of values * scale; None for each when there are no values (e.g. the
+    orientation of a position-only dataset), so that JSON carries null, never NaN."""
     if values.size == 0:
-        return {"mean": math.nan, "std": math.nan, "max": math.nan}
+        return {"mean": None, "std": None, "max": None}
     v = values * scale
     return {"mean": float(np.mean(v)), "std": float(np.std(v)), "max": float(np.max(v))}
 

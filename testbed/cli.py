@@ -176,6 +176,8 @@ def _evaluate(args: argparse.Namespace) -> None:
     print(f"  position error [mm]:    mean {p['mean']:.4f}  std {p['std']:.4f}  max {p['max']:.4f}")
     print(
         f"  orientation error [deg]: mean {o['mean']:.5f}  std {o['std']:.5f}  max {o['max']:.5f}"
+        if o["mean"] is not None
+        else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
 
 

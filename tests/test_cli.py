@@ -176,3 +176,22 @@ def test_run_refuses_unknown_and_malformed_options(tmp_path):
     _assert_one_line_error(res, r"--option 'n_targets': expected KEY=VALUE")
     assert not out.exists()
     assert not any(tmp_path.iterdir())  # no half-written run folder either
+
+
+def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
+    """No NaN in the output: the orientation of a position-only dataset is null."""
+    path, q, _ = dataset
+    d = read_dataset(path)
+    pos = tmp_path / "POS.csv"
+    write_dataset(pos, d.q, d.poses, d.extra, orientation=False)
+    out = tmp_path / "PARAMS.json"
+    assert h4("calibrate", str(pos), "--model", "2", "--out", str(out)).returncode == 0
+
+    def no_nan(name: str) -> float:
+        raise AssertionError(f"{name} in JSON output")
+
+    res = h4("evaluate", str(out), str(pos), "--json")
+    assert res.returncode == 0, res.stderr
+    stats = json.loads(res.stdout, parse_constant=no_nan)
+    assert stats["orientation_deg"] == {"mean": None, "std": None, "max": None}
+    assert 0.0 < stats["position_mm"]["mean"] < 0.2
