@@ -180,7 +180,7 @@ def test_run_refuses_unknown_and_malformed_options(tmp_path):
 
 def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
     """No NaN in the output: the orientation of a position-only dataset is null."""
-    path, q, _ = dataset
+    path, _, _ = dataset
     d = read_dataset(path)
     pos = tmp_path / "POS.csv"
     write_dataset(pos, d.q, d.poses, d.extra, orientation=False)
