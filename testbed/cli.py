@@ -140,6 +140,76 @@ def _compensate(args: argparse.Namespace) -> None:
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
 
 
+def _select(args: argparse.Namespace) -> None:
+    import csv
+    import io
+
+    from calib.dataset import atomic_write_text, read_joints
+    from calib.description import load_robot
+    from calib.models import make_model
+    from calib.selection import select_configurations
+
+    q = read_joints(args.candidates)
+    robot = load_robot(args.robot)
+    model = make_model(args.model, robot)
+    if args.k < 1:
+        raise CalibError(f"--k must be at least 1, got {args.k}")
+    sel = select_configurations(
+        model, q, args.k, args.criterion, orientation=not args.position_only
+    )
+    with open(args.candidates, newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        rows = [r for r in reader if any(c.strip() for c in r)]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["selection_rank", "candidate_row", *header])
+    for rank, i in enumerate(sel.indices.tolist()):
+        w.writerow([rank, i + 2, *rows[i]])
+    atomic_write_text(args.out, buf.getvalue())
+    refused = ", ".join(f"{v} {k}" for k, v in sel.refused.items() if v)
+    print(
+        f"chose {len(sel.indices)} of {sel.n_feasible} feasible candidates "
+        f"({sel.n_candidates} given{'; refused: ' + refused if refused else ''}) for "
+        f"{model.name}: {sel.criterion} = {sel.value:.6g} after {sel.exchanges} DETMAX "
+        f"exchanges; wrote {args.out}"
+    )
+
+
+def _identifiability(args: argparse.Namespace) -> None:
+    from calib.dataset import read_dataset
+    from calib.description import load_robot
+    from calib.identifiability import analyse
+    from calib.models import make_model
+
+    data = read_dataset(args.data).split("calibration")
+    model = make_model(args.model, load_robot(args.robot), closure=args.closure)
+    a = analyse(model, data.q, has_orientation=data.has_orientation)
+    result = {
+        "model": model.name,
+        "poses": len(data),
+        "parameters": len(model.parameters),
+        "rank": a.rank,
+        # JSON has no infinity: a rank-deficient pose set's condition number is null
+        "condition_scaled": a.condition if math.isfinite(a.condition) else None,
+        "condition_unscaled": (
+            a.condition_unscaled if math.isfinite(a.condition_unscaled) else None
+        ),
+        "O1": a.O1,
+        "not_identifiable": list(a.not_identifiable),
+        "dependent": {name: list(partners) for name, partners in a.dependent},
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(
+        f"{model.name} on {len(data)} poses: rank {a.rank} of {len(model.parameters)}; "
+        f"condition number {a.condition:.4g} (column-scaled), {a.condition_unscaled:.4g} "
+        f"(unscaled); observability index O1 {a.O1:.4g}"
+    )
+    print(f"  {a.describe()}")
+
+
 def _positive(value: float, flag: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise CalibError(f"{flag} must be a positive number, got {value}")
@@ -300,6 +370,32 @@ def build_parser() -> argparse.ArgumentParser:
         "--strict", action="store_true", help="fail (and write nothing) if any row is skipped"
     )
     p.set_defaults(func=_compensate)
+
+    p = sub.add_parser(
+        "identifiability", help="rank, conditioning and dependent parameters for a pose set"
+    )
+    p.add_argument("data", help="dataset CSV (its joint columns; split=calibration rows if any)")
+    p.add_argument("--model", default="parallelogram+compliance")
+    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
+    p.add_argument("--json", action="store_true", help="print the analysis as JSON")
+    p.set_defaults(func=_identifiability)
+
+    p = sub.add_parser(
+        "select", help="choose the K configurations to measure from a candidate list"
+    )
+    p.add_argument("candidates", help="CSV with the six *_deg joint columns (other columns kept)")
+    p.add_argument("--k", type=int, required=True, help="how many configurations to choose")
+    p.add_argument("--model", default="parallelogram+compliance", help="model to design for")
+    p.add_argument(
+        "--criterion",
+        default="D",
+        help="D (D-optimal), O1, O5 (noise amplification) or validation (expected error)",
+    )
+    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument("--position-only", action="store_true", help="the tracker measures positions")
+    p.add_argument("--out", required=True, help="CSV of the chosen rows, in the order chosen")
+    p.set_defaults(func=_select)
 
     p = sub.add_parser("evaluate", help="residuals of a calibrated model on a dataset")
     p.add_argument("params", help="PARAMS.json from h4 calibrate")

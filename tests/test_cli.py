@@ -195,3 +195,51 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
     stats = json.loads(res.stdout, parse_constant=no_nan)
     assert stats["orientation_deg"] == {"mean": None, "std": None, "max": None}
     assert 0.0 < stats["position_mm"]["mean"] < 0.2
+
+
+def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, robot):
+    from calib.models import make_model
+    from calib.selection import candidate_set, score
+
+    path, q, _ = dataset
+    out = tmp_path / "CHOSEN.csv"
+    res = h4("select", str(path), "--k", "40", "--model", "2", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("selection_rank,candidate_row,pose_id")
+    rows = [int(line.split(",")[1]) - 2 for line in lines[1:]]
+    assert len(rows) == 40 and len(set(rows)) == 40
+    cands = candidate_set(make_model("parallelogram", robot), q)
+    chosen = score(cands, rows, "D")
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        assert chosen > score(cands, rng.choice(len(q), 40, replace=False), "D")
+    res = h4("select", str(path), "--k", "500", "--out", str(tmp_path / "X.csv"))
+    _assert_one_line_error(res, r"cannot choose 500 configurations from 90 feasible candidates")
+    assert not (tmp_path / "X.csv").exists()
+
+
+def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path):
+    path, _, _ = dataset
+    res = h4("identifiability", str(path), "--model", "2", "--json")
+    assert res.returncode == 0, res.stderr
+    full = json.loads(res.stdout)
+    assert full["rank"] == full["parameters"] == 34 and full["dependent"] == {}
+    assert 10 < full["condition_scaled"] < 1e4
+    # theta_1 constant: the base rotation cannot be told from the waist's
+    lines = path.read_text().splitlines()
+    col = lines[0].split(",").index("q1_deg")
+    fixed = [lines[0]] + [
+        ",".join("10.0" if j == col else c for j, c in enumerate(line.split(",")))
+        for line in lines[1:]
+    ]
+    bad = tmp_path / "Q1.csv"
+    bad.write_text("\n".join(fixed) + "\n")
+
+    def strict(name: str) -> float:
+        raise AssertionError(f"{name} in JSON output")
+
+    res = h4("identifiability", str(bad), "--model", "2", "--json")
+    deficient = json.loads(res.stdout, parse_constant=strict)
+    assert deficient["rank"] < 34 and deficient["condition_scaled"] is None
+    assert {"a_0", "b_0"} <= set(deficient["dependent"])
