@@ -226,10 +226,13 @@ def register(
         assert rotations is not None and has_orientation is not None
         m = np.asarray(has_orientation)
         RFm, RMm = RF[m], rotations[m]
-        RFt = np.swapaxes(RFm, 1, 2)
+        # Both sums are linear in the other rotation: contract the poses out once.
+        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T
+        K_T = np.einsum("iba,icd->adcb", RFm, RMm)
+        K_B = np.einsum("iab,idc->adcb", RMm, RFm)
         for _ in range(iterations):
-            R_T = project_to_rotation(np.sum(RFt @ (R_B.T @ RMm), axis=0))  # sum RF^T R_B^T R_M
-            R_new = project_to_rotation(np.sum(RMm @ (R_T.T @ RFt), axis=0))  # sum R_M R_T^T RF^T
+            R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
+            R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))
             done = np.abs(R_new - R_B).max() < tolerance
             R_B = R_new
             if done:
@@ -249,12 +252,17 @@ def _translations(
     R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, positions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B."""
+    # Rows [I, R_B RF_i]: the normal matrix is [[n I, S], [S^T, n I]] with S = R_B sum RF_i,
+    # since each R_B RF_i is a rotation; a 6 x 6 solve instead of a 3n x 6 least squares.
     n = RF.shape[0]
-    A = np.zeros((n, 3, 6))
-    A[:, :, :3] = np.eye(3)
-    A[:, :, 3:] = R_B @ RF
     b = positions - pF @ R_B.T
-    sol = np.linalg.lstsq(A.reshape(-1, 6), b.reshape(-1), rcond=None)[0]
+    S = R_B @ RF.sum(axis=0)
+    N = np.empty((6, 6))
+    N[:3, :3] = N[3:, 3:] = n * np.eye(3)
+    N[:3, 3:] = S
+    N[3:, :3] = S.T
+    rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
+    sol = np.linalg.solve(N, rhs)
     return sol[:3], sol[3:]
 
 
