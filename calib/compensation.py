@@ -10,8 +10,11 @@ d(joint angle)/d(command): 1 plus the derivative of the deflection, by central d
 `compensate` first solves the nominal model (the same structure and base/tool frames at zero
 error: what the uncalibrated controller commands, the "nominal solution"), then starts the
 calibrated solve from it; compensation moves the joints by milliradians, so Newton converges in
-a few steps. A position-only target keeps the probe orientation of the nominal solution, which
-needs a seed (the nominal program's joints) because positions alone leave the orientation free.
+a few steps. Without a nominal program the nominal solve starts from home with the waist turned
+to the target, then from the other wrist configurations, then from seeded samples of the
+workspace, keeping the first that converges. A position-only target keeps the probe orientation
+of the nominal solution, which needs a seed (the nominal program's joints) because positions
+alone leave the orientation free.
 
 Poses that cannot be solved are named and skipped, the others are solved: out of reach (Newton
 stalls away from the target), at or near the parallelogram singularity, at a singular
@@ -32,6 +35,7 @@ from calib.errors import CalibError, SingularConfigurationError
 from calib.identify import Calibration, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
+from calib.sampling import random_configurations
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
@@ -337,6 +341,9 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
     return ""
 
 
+RANDOM_SEEDS = 12  # workspace seeds tried for targets the home seeds do not solve
+
+
 def seed_joints(model: Model, targets: np.ndarray, base_T: np.ndarray) -> np.ndarray:
     """Start joints (N, n_joints) when no nominal program is given: the robot's home with the
     waist turned towards the target (the target position in the robot base frame)."""
@@ -396,6 +403,20 @@ def compensate(
             q1 = q0[again].copy()
             i5 = min(4, nj - 1)
             q1[:, i5] = dq5
+            retry = solve_joints(
+                model, zero, T[again], q1, base_T=cal.base_T, tool_T=cal.tool_T,
+                max_iterations=max_iterations,
+            )  # fmt: skip
+            nominal = _merge(nominal, retry, again)
+        # then seeds spread over the workspace (seeded: the same targets give the same joints),
+        # the waist still towards the target; the first that converges is kept
+        rng = np.random.default_rng(0)
+        for _ in range(RANDOM_SEEDS):
+            again = np.flatnonzero(~nominal.ok)
+            if again.size == 0:
+                break
+            q1 = random_configurations(model.robot, again.size, rng)
+            q1[:, 0] = q0[again, 0]
             retry = solve_joints(
                 model, zero, T[again], q1, base_T=cal.base_T, tool_T=cal.tool_T,
                 max_iterations=max_iterations,

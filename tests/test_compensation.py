@@ -70,13 +70,15 @@ def test_true_parameters_reach_the_targets_to_1e_6_mm(robot, name):
     assert before.mean() > 1e-3  # the nominal joints missed by millimetres
 
 
-def test_without_a_nominal_program_the_solve_starts_from_home(robot):
+@pytest.mark.parametrize("seed", [4, 5])
+def test_without_a_nominal_program_every_workspace_target_is_solved(robot, seed):
+    """Seeds from home, the wrist flips, then seeded workspace samples: with home alone about
+    a third of these targets were left unsolved."""
     cal = _truth(robot)
-    q = _workspace_q(robot, 30, 4)
+    q = _workspace_q(robot, 30, seed)
     targets = cal.predict(q)
     res = compensate(cal, targets)
-    assert res.ok.sum() >= 20  # seeds from home find most; the rest are named
-    assert all(r for i, r in enumerate(res.reasons) if not res.ok[i])
+    assert res.ok.all(), res.skipped[:3]
     reached = cal.predict(res.q[res.ok])
     assert np.abs(reached[:, :3, 3] - targets[res.ok, :3, 3]).max() < 1e-9
 
