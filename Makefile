@@ -33,7 +33,8 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py
 	$(BIN)/python benchmarks/bench_models.py
-	@if [ -f benchmarks/bench_equilibrium.py ]; then $(BIN)/python benchmarks/bench_equilibrium.py; fi
+	$(BIN)/python benchmarks/bench_equilibrium.py
+	$(BIN)/python benchmarks/measure_testbed.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
