@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 import threadpoolctl
 
-from calib.description import Robot, robot_from_dict, robot_to_dict
+from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.kinematics import reframe
@@ -690,7 +690,3 @@ def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
         for r in cal.robust.rejected
     )
     return replace(cal, robust=replace(cal.robust, rejected=rejected))
-
-
-def robot_of(calibration: Calibration) -> Robot:
-    return calibration.model.robot
