@@ -513,14 +513,18 @@ def _identify(
                         f"model {model.name}: no identifiable subset found ({check.describe()})"
                     )
 
+    all_rot = bool(has_rot.all())
+
     def record(k: int, damping: float, step: float) -> None:
-        pos_err = np.linalg.norm(r[:, 3:], axis=1)
-        rot = np.sum(r[has_rot, :3] ** 2, axis=1)
+        sq = r * r
+        pos2 = sq[:, 3] + sq[:, 4] + sq[:, 5]
+        pos_err = np.sqrt(pos2)
+        rot = (sq[:, 0] + sq[:, 1] + sq[:, 2]) if all_rot else np.sum(sq[has_rot, :3], axis=1)
         history.append(
             Iteration(
                 iteration=k,
                 cost=cost,
-                rms_position=float(np.sqrt(np.mean(pos_err**2))),
+                rms_position=float(np.sqrt(pos2.mean())),
                 rms_orientation=float(np.sqrt(np.mean(rot))) if rot.size else 0.0,
                 mean_position=float(np.mean(pos_err)),
                 damping=damping,
@@ -544,7 +548,7 @@ def _identify(
         step_s = np.zeros_like(g)
         accepted = False
         while damping <= 1e8:
-            step_s = np.linalg.solve(A + damping * np.diag(np.diag(A)), g)
+            step_s = np.linalg.solve(A + damping * np.diag(np.diag(A)) if damping else A, g)
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
             if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True  # nothing left to gain: the gradient is at rounding level
@@ -642,17 +646,14 @@ def identifiable_subset(
 
 
 def _clearly_full_rank(A: np.ndarray, max_condition: float = 1e6) -> bool:
-    """A cheap test on the Cholesky factor of the column-scaled normal matrix A: True when the
-    scaled Jacobian's condition number is certainly below `max_condition` (so the full SVD
-    analysis of `analyse_matrix` is needed only for doubtful pose sets)."""
+    """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
+    condition number (the square root of A's) is certainly below `max_condition`, which its
+    eigenvalues resolve to far better than that (so the full SVD analysis of `analyse_matrix`
+    is needed only for doubtful pose sets)."""
     if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
         return False
-    try:
-        L = np.linalg.cholesky(A)
-    except np.linalg.LinAlgError:
-        return False
-    s = np.linalg.svd(L, compute_uv=False)
-    return bool(s[-1] > 0 and s[0] / s[-1] < max_condition)
+    ev = np.linalg.eigvalsh(A)  # squared singular values of the scaled Jacobian
+    return bool(ev[0] > 0 and ev[-1] / ev[0] < max_condition**2)
 
 
 def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:

@@ -529,8 +529,8 @@ def reframe(
     v = np.swapaxes(v, 1, 2) + jacobian[:, 3:, :]
     w = jacobian[:, :3, :]
     J = np.empty_like(jacobian)
-    J[:, :3, :] = np.einsum("ij,njp->nip", R_B, w)
-    J[:, 3:, :] = np.einsum("ij,njp->nip", R_B, v)
+    J[:, :3, :] = R_B @ w
+    J[:, 3:, :] = R_B @ v
     return base_T @ poses @ tool_T, J
 
 
@@ -727,16 +727,6 @@ def evaluate(
     assert jacobian is not None
     p = poses[:, :3, 3]
 
-    def screw(axis: np.ndarray, point: np.ndarray | None) -> np.ndarray:
-        col = np.empty((n, 6))
-        if point is None:
-            col[:, :3] = 0.0
-            col[:, 3:] = axis
-            return col
-        col[:, :3] = axis
-        _cross_into(col[:, 3:], np.broadcast_to(axis, (n, 3)), p - point)
-        return col
-
     # Eq. 9 at the current frames, for every chain link at once: arrays (L, N, 6) per kind.
     chain_names = [cl.name for cl in structure.chain]
     slot = {name: k for k, name in enumerate(chain_names)}
@@ -783,6 +773,25 @@ def evaluate(
         angle_columns[name] = col
         return col
 
+    base_cache: dict[str, np.ndarray] = {}
+
+    def base_columns() -> dict[str, np.ndarray]:
+        """The six base screws at once: (N, 6) per kind."""
+        if not base_cache:
+            kinds = list(base_axes)
+            axes = np.array([base_axes[k][0] for k in kinds])  # (6, 3)
+            rot = np.array([base_axes[k][1] is not None for k in kinds])
+            pts = np.array([base_axes[k][1] if base_axes[k][1] is not None else np.zeros(3)
+                            for k in kinds])  # fmt: skip
+            arr = np.empty((len(kinds), n, 6))
+            arr[:, :, :3] = np.where(rot[:, None, None], axes[:, None, :], 0.0)
+            moment = np.empty((len(kinds), n, 3))
+            _cross_into(moment, np.broadcast_to(axes[:, None, :], moment.shape),
+                        p[None] - pts[:, None, :])  # fmt: skip
+            arr[:, :, 3:] = np.where(rot[:, None, None], moment, axes[:, None, :])
+            base_cache.update(zip(kinds, arr))
+        return base_cache
+
     plan = _jacobian_plan(structure, jacobian, slot)
     J = np.empty((n, 6, len(jacobian)))
     if plan.direct_j:  # Eq. 9 columns of the chain, in one gather
@@ -798,8 +807,7 @@ def evaluate(
             gk = gcols[pname]
             J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
         else:
-            axis, point = base_axes[pname.rpartition("_")[0]]
-            J[:, :, j] = screw(axis, point)
+            J[:, :, j] = base_columns()[pname.rpartition("_")[0]]
     for j, pname in plan.closure:
         if pname in closure_d:
             J[:, :, j] += through_closure(pname)

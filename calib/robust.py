@@ -20,6 +20,7 @@ A clean pose set costs one score computation on the residuals the fit already ha
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -91,6 +92,7 @@ def pose_scores(
     return s2, k
 
 
+@functools.lru_cache(maxsize=64)
 def chi2_quantile(k: int, upper_tail: float) -> float:
     """x with P(chi2(k) > x) = upper_tail."""
     return float(scipy.special.chdtri(k, upper_tail))
