@@ -100,9 +100,8 @@ def analyse_matrix(
     O1 = float(np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / math.sqrt(m)) if n else 0.0
     dependent: list[tuple[str, tuple[str, ...]]] = []
     if rank < n:
-        _, R, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
+        _, _, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
         indep = piv[:rank]
-        R11 = R[:rank, :rank]
         for k in piv[rank:]:
             if zero[k]:
                 continue
@@ -110,7 +109,6 @@ def analyse_matrix(
             coef = np.linalg.lstsq(Js[:, indep], Js[:, k], rcond=None)[0]
             partners = tuple(parameters[indep[i]] for i in np.flatnonzero(np.abs(coef) > 1e-6))
             dependent.append((parameters[k], partners))
-        del R11
     return Identifiability(
         parameters=parameters,
         rank=rank,

@@ -299,10 +299,6 @@ def _unit(angle: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
 
-def _perp(angle: np.ndarray) -> np.ndarray:
-    return np.stack([-np.sin(angle), np.cos(angle)], axis=-1)
-
-
 def solve_closure(
     phi_u: np.ndarray,
     phi_c: np.ndarray,
