@@ -414,6 +414,9 @@ def _blas_controller() -> threadpoolctl.ThreadpoolController:
     return threadpoolctl.ThreadpoolController()
 
 
+CHORD_FRACTION = 0.1  # steps gaining less than this fraction of the cost end with the chord test
+
+
 def _identify(
     model: Model,
     q: npt.ArrayLike,
@@ -541,10 +544,25 @@ def _identify(
     rows_used = 3 * n + 3 * int(np.sum(has_rot))
     floor = 0.5 * rows_used * (64 * np.finfo(float).eps * max(1.0, float(np.abs(P).max()))
                                / sigma_pos) ** 2  # fmt: skip
+    Jx: np.ndarray | None = J  # the Jacobian at x; None after a step taken without one
     while steps < max_iterations:
-        if steps:
-            A, norms, Jw_flat = normal_equations(J)
+        if steps and Jx is not None:
+            A, norms, Jw_flat = normal_equations(Jx)
         g = (Jw_flat.T @ rw.reshape(-1)) / norms
+        if Jx is None:
+            # Chord test: the previous point's Jacobian, with the residual here, predicts what
+            # another step would gain, to within the Jacobian's change over the (small) last
+            # step. Converged if that is nothing; else take the Jacobian here after all.
+            step_s = np.linalg.solve(A, g)
+            predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
+            if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
+                converged = True
+                record(steps, damping, 0.0)
+                break
+            Jx = residual_and_jac(x, True)[1]
+            assert Jx is not None
+            A, norms, Jw_flat = normal_equations(Jx)
+            g = (Jw_flat.T @ rw.reshape(-1)) / norms
         step_s = np.zeros_like(g)
         accepted = False
         while damping <= 1e8:
@@ -553,8 +571,12 @@ def _identify(
             if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True  # nothing left to gain: the gradient is at rounding level
                 break
+            # A step that gains a large part of the cost moves far enough that the next one
+            # needs a Jacobian there; after a smaller one, the chord test above may end the fit
+            # with the residual alone.
+            want_jac = predicted > CHORD_FRACTION * cost
             try:
-                r_new, J_new, rw_new = residual_and_jac(x + step_s / norms, True)
+                r_new, J_new, rw_new = residual_and_jac(x + step_s / norms, want_jac)
                 cost_new = 0.5 * float(np.sum(rw_new**2))
             except SingularConfigurationError:
                 cost_new = math.inf
@@ -562,20 +584,25 @@ def _identify(
                 accepted = True
                 break
             damping = max(1e-6, damping * 10.0)
-        record(steps, damping, float(np.linalg.norm(step_s)) if accepted else 0.0)
-        if not accepted:
+        if converged or not accepted:
+            record(steps, damping, 0.0)
             break
+        record(steps, damping, float(np.linalg.norm(step_s)))
         steps += 1
         x = x + step_s / norms
-        assert J_new is not None
-        r, J, rw, cost = r_new, J_new, rw_new, cost_new
+        r, Jx, rw, cost = r_new, J_new, rw_new, cost_new
         damping = damping / 10.0 if damping > 1e-6 else 0.0
     else:
         record(steps, damping, 0.0)
     it = steps
     # Covariance at the solution (a-posteriori variance factor).
+    # After the chord test, A is the previous point's: it differs from the one here by the
+    # Jacobian's change over a step too small to gain anything, which no statistic resolves.
     if not converged:  # the last normal matrix was built before the last step
-        A, norms, Jw_flat = normal_equations(J)
+        if Jx is None:
+            Jx = residual_and_jac(x, True)[1]
+            assert Jx is not None
+        A, norms, Jw_flat = normal_equations(Jx)
     rows = 3 * n + 3 * int(np.sum(has_rot))
     dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
