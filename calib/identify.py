@@ -193,7 +193,10 @@ def pose_residuals(
 ) -> np.ndarray:
     """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
     dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
-    return np.concatenate([rotvec_from_matrix(dR), positions - predicted[:, :3, 3]], axis=1)
+    out = np.empty((predicted.shape[0], 6))
+    out[:, :3] = rotvec_from_matrix(dR)
+    np.subtract(positions, predicted[:, :3, 3], out=out[:, 3:])
+    return out
 
 
 def register(
@@ -227,9 +230,12 @@ def register(
         m = np.asarray(has_orientation)
         RFm, RMm = RF[m], rotations[m]
         # Both sums are linear in the other rotation: contract the poses out once.
-        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T
-        K_T = np.einsum("iba,icd->adcb", RFm, RMm)
-        K_B = np.einsum("iab,idc->adcb", RMm, RFm)
+        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
+        # are arrangements of C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] (one 9 x 9 product).
+        k = RFm.shape[0]
+        C = (RFm.reshape(k, 9).T @ RMm.reshape(k, 9)).reshape(3, 3, 3, 3)
+        K_T = np.einsum("bacd->adcb", C)
+        K_B = np.einsum("dcab->adcb", C)
         for _ in range(iterations):
             R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
             R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))

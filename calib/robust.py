@@ -109,12 +109,16 @@ def outliers(
 
     keep: the poses of the current fit, whose scores set v (the others are scored but do not
     set the scale)."""
-    ks = sorted({int(v) for v in k})
-    med = {kk: chi2_quantile(kk, 0.5) for kk in ks}
+    k = np.asarray(k, dtype=int)
+    ks = sorted(set(k.tolist()))
     thr = {kk: chi2_quantile(kk, alpha) for kk in ks}
-    rows = float(np.sum(k[keep]))
+    med_of = np.zeros(ks[-1] + 1 if ks else 1)  # by row count, for indexing with k
+    thr_of = np.zeros_like(med_of)
+    for kk in ks:
+        med_of[kk], thr_of[kk] = chi2_quantile(kk, 0.5), thr[kk]
+    kk_keep = k[keep]
+    rows = float(np.sum(kk_keep))
     dof = max(rows - n_parameters, 1.0) / rows if rows else 1.0
-    z = s2[keep] / np.array([med[int(v)] for v in k[keep]]) / dof
+    z = s2[keep] / med_of[kk_keep] / dof
     v = max(1.0, float(np.median(z))) if z.size else 1.0
-    limit = np.array([thr[int(kk)] for kk in k]) * v
-    return s2 > limit, v, thr
+    return s2 > thr_of[k] * v, v, thr

@@ -95,16 +95,20 @@ def rotvec_from_matrix(R: npt.ArrayLike) -> np.ndarray:
     From the skew part (theta = atan2(sin, cos), accurate down to 0) where the angle is below
     3 rad, through the quaternion near pi (where the skew part vanishes)."""
     R = np.asarray(R, dtype=float)
-    v = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
-        axis=-1,
-    )
-    sin2 = np.linalg.norm(v, axis=-1)  # 2 sin(theta)
+    w = np.empty(R.shape[:-2] + (3,))
+    np.subtract(R[..., 2, 1], R[..., 1, 2], out=w[..., 0])
+    np.subtract(R[..., 0, 2], R[..., 2, 0], out=w[..., 1])
+    np.subtract(R[..., 1, 0], R[..., 0, 1], out=w[..., 2])
+    sin2 = np.sqrt(np.einsum("...i,...i->...", w, w))  # 2 sin(theta)
     cos2 = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0  # 2 cos(theta)
     theta = np.arctan2(sin2, cos2)
     # theta / (2 sin theta), with its series near 0
-    k = np.where(sin2 > 1e-12, theta / np.where(sin2 > 1e-12, sin2, 1.0), 0.5 + theta**2 / 12)
-    w = v * k[..., None]
+    small = sin2 <= 1e-12
+    if np.any(small):
+        k = np.where(small, 0.5 + theta**2 / 12, theta / np.where(small, 1.0, sin2))
+    else:
+        k = theta / sin2
+    w *= k[..., None]
     far = theta > 3.0
     if np.any(far):
         w[far] = rotvec_from_quat(quat_from_matrix(R[far]))
@@ -190,9 +194,11 @@ def rpy_from_matrix(R: npt.ArrayLike) -> np.ndarray:
 def project_to_rotation(M: np.ndarray) -> np.ndarray:
     """Nearest rotation matrix (in Frobenius norm) to a 3x3 matrix."""
     U, _, Vt = np.linalg.svd(M)
-    D = np.eye(3)
-    D[2, 2] = np.sign(np.linalg.det(U @ Vt))
-    return U @ D @ Vt
+    R = U @ Vt
+    if np.linalg.det(R) < 0:  # a reflection: flip the axis of the smallest singular value
+        U[:, 2] = -U[:, 2]
+        R = U @ Vt
+    return R
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:

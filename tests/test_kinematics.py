@@ -193,3 +193,22 @@ def test_batched_dh_transforms_equal_single_links():
     batch = dh_transforms_batch(theta, consts)
     for k in range(4):
         np.testing.assert_allclose(batch[k], dh_transforms(theta[k], *consts[k]), atol=1e-15)
+
+
+def test_rotation_vector_round_trip_from_zero_to_pi():
+    """The log map inverts the exponential over the whole range, including the series branch
+    near 0 and the quaternion branch near pi, and projections stay rotations."""
+    from calib.transforms import matrix_from_rotvec, project_to_rotation
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(7, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.array([0.0, 1e-13, 1e-9, 1e-3, 1.0, 3.05, math.pi - 1e-7])
+    w = axes * angles[:, None]
+    back = rotvec_from_matrix(matrix_from_rotvec(w))
+    assert np.allclose(back, w, atol=1e-12, rtol=1e-9)
+    # a reflection-like input projects to a proper rotation
+    M = np.diag([1.0, 1.0, -1.0]) + 1e-3 * rng.normal(size=(3, 3))
+    Rp = project_to_rotation(M)
+    assert np.allclose(Rp @ Rp.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(Rp) > 0
