@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 import scipy.optimize
+from threadpoolctl import threadpool_limits
 
 from calib.description import load_robot
 from calib.identify import identify, pose_residuals, register
@@ -90,6 +91,8 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
         "scipy_least_squares_fd_ms": statistics.median(theirs) * 1e3,
         "scipy_min_ms": min(theirs) * 1e3,
         "scipy_nfev": int(res.nfev),
+        "scipy_njev": int(res.njev),
+        "scipy_model_evaluations": int(res.nfev + res.njev * len(model.parameters)),
         "scipy_cost": float(res.cost),
         "speedup": statistics.median(theirs) / statistics.median(ours),
         "speedup_of_minima": min(theirs) / min(ours),
@@ -128,9 +131,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
     ap.add_argument("--out", default="benchmarks/results/bench_fit.json")
+    ap.add_argument(
+        "--blas-threads", type=int, default=1, help="BLAS threads for the scipy fit (default 1)"
+    )
     args = ap.parse_args()
     model, q, P, R = scenario(90)
-    f = compare(model, q, P, R, rounds=3 if args.quick else 10)
+    # Both fits with the same BLAS threading: identify() limits itself to one thread, and on
+    # this 2-core machine scipy's threads spinning against any other process made it up to 5x
+    # slower, which would flatter the ratio.
+    with threadpool_limits(limits=args.blas_threads, user_api="blas"):
+        f = compare(model, q, P, R, rounds=3 if args.quick else 10)
+    f["blas_threads"] = args.blas_threads
     sizes = (
         [30, 100, 1000, 10000] if args.quick else [30, 100, 300, 1000, 3000, 10000, 30000, 100000]
     )
@@ -161,7 +172,8 @@ def main() -> None:
         f"| {f['ours_ms']:.2f} ms | {f['ours_min_ms']:.2f} ms |"
     )
     print(
-        f"| scipy least_squares, finite-difference Jacobian ({f['scipy_nfev']} evaluations) "
+        "| scipy least_squares, finite-difference Jacobian "
+        f"({f['scipy_model_evaluations']} model evaluations) "
         f"| {f['scipy_least_squares_fd_ms']:.1f} ms | {f['scipy_min_ms']:.1f} ms |"
     )
     print(f"| speed-up | {f['speedup']:.0f}x | {f['speedup_of_minima']:.0f}x |")

@@ -10,15 +10,18 @@ hand-made guess; the base and tool parameters are then small corrections to thos
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import threadpoolctl
+from scipy.linalg import lapack
 
 from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
@@ -286,9 +289,10 @@ def _check_inputs(
     if has_rot.shape != (n,):
         raise CalibError(f"has_orientation must have shape ({n},), got {has_rot.shape}")
     for what, arr in (("joints", q), ("positions", positions), ("rotations", rotations)):
+        if np.isfinite(arr).all():
+            continue
         bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))
-        if bad.size:
-            raise CalibError(f"pose {bad[0]}: {what} contain NaN or inf")
+        raise CalibError(f"pose {bad[0]}: {what} contain NaN or inf")
     rows = 3 * n + 3 * int(np.sum(has_rot))
     if rows < len(model.parameters):
         raise CalibError(
@@ -343,7 +347,7 @@ def identify(
         base_T=base_T, tool_T=tool_T, x0=x0, max_iterations=max_iterations,
         tolerance=tolerance, labels=labels, drop_unidentifiable=drop_unidentifiable,
     )  # fmt: skip
-    with _blas_controller().limit(limits=1, user_api="blas"):
+    with _one_blas_thread():
         cal = _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
         if robust:
             cal = _reject_outliers(cal, q, positions, rotations, alpha, kwargs)
@@ -416,8 +420,26 @@ def _reject_outliers(
 
 
 @functools.cache
-def _blas_controller() -> threadpoolctl.ThreadpoolController:
-    return threadpoolctl.ThreadpoolController()
+def _blas_libraries() -> tuple[Any, ...]:
+    """threadpoolctl's controllers of the BLAS libraries loaded (numpy's and scipy's)."""
+    ctl = threadpoolctl.ThreadpoolController()
+    return tuple(lib for lib in ctl.lib_controllers if lib.user_api == "blas")
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """threadpoolctl's limit(1) for BLAS, without its per-call introspection."""
+    libs = _blas_libraries()
+    before = [lib.get_num_threads() for lib in libs]
+    for lib, k in zip(libs, before):
+        if k != 1:
+            lib.set_num_threads(1)
+    try:
+        yield
+    finally:
+        for lib, k in zip(libs, before):
+            if k != 1:
+                lib.set_num_threads(k)
 
 
 CHORD_FRACTION = 0.1  # steps gaining less than this fraction of the cost end with the chord test
@@ -498,8 +520,10 @@ def _identify(
         return A / np.outer(norms, norms), norms, Jw
 
     A, norms, Jw_flat = normal_equations(J)
+
+    chol = _cholesky(A)
     dropped: tuple[tuple[str, str], ...] = ()
-    if not _clearly_full_rank(A):
+    if not _clearly_full_rank(A, chol):
         Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
         ident = analyse_matrix(Jw, model.parameters)
         if not ident.full_rank:
@@ -515,7 +539,8 @@ def _identify(
             x = x[sel]
             J = J[:, :, sel]
             A, norms, Jw_flat = normal_equations(J)
-            if not _clearly_full_rank(A):
+            chol = _cholesky(A)
+            if not _clearly_full_rank(A, chol):
                 check = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), kept)
                 if not check.full_rank:  # pragma: no cover - the subset is independent by design
                     raise IdentifiabilityError(
@@ -524,18 +549,19 @@ def _identify(
 
     all_rot = bool(has_rot.all())
 
+    n_rot = int(np.sum(has_rot))
+
     def record(k: int, damping: float, step: float) -> None:
-        sq = r * r
-        pos2 = sq[:, 3] + sq[:, 4] + sq[:, 5]
-        pos_err = np.sqrt(pos2)
-        rot = (sq[:, 0] + sq[:, 1] + sq[:, 2]) if all_rot else np.sum(sq[has_rot, :3], axis=1)
+        rp = r[:, 3:]
+        pos2 = np.einsum("ij,ij->i", rp, rp)
+        rr = r[:, :3] if all_rot else r[has_rot, :3]
         history.append(
             Iteration(
                 iteration=k,
                 cost=cost,
-                rms_position=float(np.sqrt(pos2.mean())),
-                rms_orientation=float(np.sqrt(np.mean(rot))) if rot.size else 0.0,
-                mean_position=float(np.mean(pos_err)),
+                rms_position=math.sqrt(float(pos2.sum()) / n),
+                rms_orientation=math.sqrt(float(np.vdot(rr, rr)) / n_rot) if n_rot else 0.0,
+                mean_position=float(np.sqrt(pos2).sum()) / n,
                 damping=damping,
                 step=step,
             )
@@ -554,12 +580,13 @@ def _identify(
     while steps < max_iterations:
         if steps and Jx is not None:
             A, norms, Jw_flat = normal_equations(Jx)
+            chol = _cholesky(A)
         g = (Jw_flat.T @ rw.reshape(-1)) / norms
         if Jx is None:
             # Chord test: the previous point's Jacobian, with the residual here, predicts what
             # another step would gain, to within the Jacobian's change over the (small) last
             # step. Converged if that is nothing; else take the Jacobian here after all.
-            step_s = np.linalg.solve(A, g)
+            step_s = _solve(A, chol, g)
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
             if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True
@@ -568,11 +595,16 @@ def _identify(
             Jx = residual_and_jac(x, True)[1]
             assert Jx is not None
             A, norms, Jw_flat = normal_equations(Jx)
+            chol = _cholesky(A)
             g = (Jw_flat.T @ rw.reshape(-1)) / norms
         step_s = np.zeros_like(g)
         accepted = False
         while damping <= 1e8:
-            step_s = np.linalg.solve(A + damping * np.diag(np.diag(A)) if damping else A, g)
+            step_s = (
+                _solve(A + damping * np.diag(np.diag(A)), None, g)
+                if damping
+                else _solve(A, chol, g)
+            )
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
             if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True  # nothing left to gain: the gradient is at rounding level
@@ -609,10 +641,11 @@ def _identify(
             Jx = residual_and_jac(x, True)[1]
             assert Jx is not None
         A, norms, Jw_flat = normal_equations(Jx)
+        chol = _cholesky(A)
     rows = 3 * n + 3 * int(np.sum(has_rot))
     dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
-    cov = variance_factor * np.linalg.inv(A) / np.outer(norms, norms)
+    cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)
     return Calibration(
         model=model,
         x=x,
@@ -678,15 +711,58 @@ def identifiable_subset(
     return keep, tuple((n, reasons[n]) for n in names if n in reasons)
 
 
-def _clearly_full_rank(A: np.ndarray, max_condition: float = 1e6) -> bool:
+def _cholesky(A: np.ndarray) -> np.ndarray | None:
+    """The lower Cholesky factor of a symmetric matrix (LAPACK, no checks: it is called per
+    iteration on a small matrix), None when it is not positive definite."""
+    c, info = lapack.dpotrf(A, lower=1, clean=0)
+    return c if info == 0 else None
+
+
+def _solve(A: np.ndarray, chol: np.ndarray | None, b: np.ndarray) -> np.ndarray:
+    """A^-1 b, through A's Cholesky factor when there is one."""
+    if chol is None:
+        return np.linalg.solve(A, b)
+    x, info = lapack.dpotrs(chol, b, lower=1)
+    return x if info == 0 else np.linalg.solve(A, b)
+
+
+def _inverse(A: np.ndarray, chol: np.ndarray | None) -> np.ndarray:
+    """A^-1 for a symmetric A, through its Cholesky factor when there is one."""
+    if chol is None:
+        return np.linalg.inv(A)
+    low, info = lapack.dpotri(chol, lower=1)
+    if info != 0:
+        return np.linalg.inv(A)
+    return np.tril(low) + np.tril(low, -1).T
+
+
+# How far inside the condition limit LAPACK's 1-norm estimate must be to be trusted alone
+CONDITION_ESTIMATE_MARGIN = 1e3
+
+
+def _clearly_full_rank(
+    A: np.ndarray, chol: np.ndarray | None = None, max_condition: float = 1e6
+) -> bool:
     """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
-    condition number (the square root of A's) is certainly below `max_condition`, which its
-    eigenvalues resolve to far better than that (so the full SVD analysis of `analyse_matrix`
-    is needed only for doubtful pose sets)."""
+    condition number (the square root of A's) is certainly below `max_condition`, so the full
+    SVD analysis of `analyse_matrix` is needed only for doubtful pose sets.
+
+    First LAPACK's estimate of A's 1-norm condition number from its Cholesky factor (an upper
+    bound of the 2-norm one for a symmetric matrix, and estimated to well within a factor of
+    10): when it is CONDITION_ESTIMATE_MARGIN inside the limit, that settles it. Otherwise the
+    eigenvalues, which resolve the condition far better than the limit needs, decide."""
     if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
         return False
+    if chol is None:
+        chol = _cholesky(A)
+    if chol is None:
+        return False
+    limit = max_condition**2
+    rcond, info = lapack.dpocon(chol, float(np.abs(A).sum(axis=0).max()), uplo="L")
+    if info == 0 and rcond * limit > CONDITION_ESTIMATE_MARGIN:
+        return True
     ev = np.linalg.eigvalsh(A)  # squared singular values of the scaled Jacobian
-    return bool(ev[0] > 0 and ev[-1] / ev[0] < max_condition**2)
+    return bool(ev[0] > 0 and ev[-1] / ev[0] < limit)
 
 
 def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:

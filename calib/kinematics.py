@@ -519,14 +519,16 @@ def reframe(
     by the tool offset. (N, 4, 4), (N, 6, P) -> the same shapes."""
     R_B = base_T[:3, :3]
     r = poses[:, :3, :3] @ tool_T[:3, 3]  # flange-to-probe offset in the base frame, (N, 3)
-    w = np.swapaxes(jacobian[:, :3, :], 1, 2)  # (N, P, 3)
-    v = np.empty_like(w)
-    _cross_into(v, w, r[:, None, :])
-    v = np.swapaxes(v, 1, 2) + jacobian[:, 3:, :]
-    w = jacobian[:, :3, :]
+    w = jacobian[:, :3, :]  # (N, 3, P): each component a contiguous (N, P) row block
+    v = np.empty_like(w)  # w x r + v, component by component
+    r0, r1, r2 = r[:, 0, None], r[:, 1, None], r[:, 2, None]
+    v[:, 0] = w[:, 1] * r2 - w[:, 2] * r1
+    v[:, 1] = w[:, 2] * r0 - w[:, 0] * r2
+    v[:, 2] = w[:, 0] * r1 - w[:, 1] * r0
+    v += jacobian[:, 3:, :]
     J = np.empty_like(jacobian)
-    J[:, :3, :] = R_B @ w
-    J[:, 3:, :] = R_B @ v
+    np.matmul(R_B, w, out=J[:, :3, :])
+    np.matmul(R_B, v, out=J[:, 3:, :])
     return base_T @ poses @ tool_T, J
 
 

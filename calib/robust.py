@@ -85,8 +85,9 @@ def pose_scores(
     residuals: np.ndarray, has_orientation: np.ndarray, sigma_pos: float, sigma_rot: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Scores s2 (N,) of residuals (N, 6) [rotation; position] and their row counts k (N,)."""
-    pos = np.sum(residuals[:, 3:] ** 2, axis=1) / sigma_pos**2
-    rot = np.sum(residuals[:, :3] ** 2, axis=1) / sigma_rot**2
+    rp, rr = residuals[:, 3:], residuals[:, :3]
+    pos = np.einsum("ij,ij->i", rp, rp) / sigma_pos**2
+    rot = np.einsum("ij,ij->i", rr, rr) / sigma_rot**2
     s2 = pos + np.where(has_orientation, rot, 0.0)
     k = np.where(has_orientation, 6, 3)
     return s2, k
@@ -96,6 +97,15 @@ def pose_scores(
 def chi2_quantile(k: int, upper_tail: float) -> float:
     """x with P(chi2(k) > x) = upper_tail."""
     return float(scipy.special.chdtri(k, upper_tail))
+
+
+def _median(z: np.ndarray) -> float:
+    """np.median of a 1-D array, without its overhead (a partition)."""
+    m = z.size // 2
+    if z.size % 2:
+        return float(np.partition(z, m)[m])
+    part = np.partition(z, (m - 1, m))
+    return 0.5 * float(part[m - 1] + part[m])
 
 
 def outliers(
@@ -120,5 +130,5 @@ def outliers(
     rows = float(np.sum(kk_keep))
     dof = max(rows - n_parameters, 1.0) / rows if rows else 1.0
     z = s2[keep] / med_of[kk_keep] / dof
-    v = max(1.0, float(np.median(z))) if z.size else 1.0
+    v = max(1.0, _median(z)) if z.size else 1.0
     return s2 > thr_of[k] * v, v, thr
