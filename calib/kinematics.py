@@ -31,6 +31,7 @@ from calib.errors import CalibError, SingularConfigurationError
 from calib.transforms import dh_transforms_batch
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+COL_KINDS = ("theta", "alpha", "beta", "d", "a")  # the order of evaluate()'s screw array
 Source = Literal["actuated", "passive", "fixed"]
 
 
@@ -351,22 +352,25 @@ def solve_closure(
         #   F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0:
         # d psi3 = -(u(psi4) . dF/dp) / (a_cp sin(psi4 - psi3)),
         # d psi4 = +(u(psi3) . dF/dp) / (a_l sin(psi4 - psi3)), written out for each p.
-        delta = psi4 - psi3
-        k3 = 1.0 / (a_cp * np.sin(delta))
-        k4 = 1.0 / (a_l * np.sin(delta))
-        pairs = {
-            "phi_c": (-a_c * np.sin(psi4 - phi_c) * k3, a_c * np.sin(psi3 - phi_c) * k4),
-            "phi_u": (a_u * np.sin(psi4 - phi_u) * k3, -a_u * np.sin(psi3 - phi_u) * k4),
-            "a_c": (-np.cos(psi4 - phi_c) * k3, np.cos(psi3 - phi_c) * k4),
-            "a_cp": (-np.cos(delta) * k3, k4),
-            "a_l": (-k3, np.cos(delta) * k4),
-            "a_u": (np.cos(psi4 - phi_u) * k3, -np.cos(psi3 - phi_u) * k4),
-        }
-        for key, (dpsi3, dpsi4) in pairs.items():
-            d = np.empty((phi_u.shape[0], 2))
-            d[:, 0] = dpsi3 - (1.0 if key == "phi_c" else 0.0)
-            d[:, 1] = dpsi4 - dpsi3
-            derivs[key] = d
+        n = phi_u.shape[0]
+        ang = np.empty((5, n))
+        ang[0], ang[1] = psi4 - phi_c, psi3 - phi_c
+        ang[2], ang[3] = psi4 - phi_u, psi3 - phi_u
+        ang[4] = psi4 - psi3
+        S, C = np.sin(ang), np.cos(ang)
+        d3, d4 = np.empty((6, n)), np.empty((6, n))  # d psi3, d psi4 in the order of `keys`
+        keys = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")
+        d3[0], d3[1], d3[2] = -a_c * S[0], a_u * S[2], -C[0]
+        d3[3], d3[4], d3[5] = -C[4], -1.0, C[2]
+        d4[0], d4[1], d4[2] = a_c * S[1], -a_u * S[3], C[1]
+        d4[3], d4[4], d4[5] = 1.0, C[4], -C[3]
+        d3 /= a_cp * S[4]
+        d4 /= a_l * S[4]
+        out = np.empty((6, n, 2))  # (coupler, lever) = (psi3 - phi_c, psi4 - psi3)
+        out[:, :, 0] = d3
+        out[0, :, 0] -= 1.0
+        np.subtract(d4, d3, out=out[:, :, 1])
+        derivs = dict(zip(keys, out))
     return th_cp, th_l, derivs
 
 
@@ -421,7 +425,7 @@ def _jacobian_plan(
             plan.zero_j.append(j)
         else:
             plan.direct_j.append(j)
-            plan.direct_k.append(KINDS.index(kind))
+            plan.direct_k.append(COL_KINDS.index(kind))
             plan.direct_l.append(slot[link])
     cache[key] = plan
     return plan
@@ -731,20 +735,27 @@ def evaluate(
     Fp, Fi = F_all[:-1], F_all[1:]
     th = np.stack([angles[k] for k in chain_names])[..., None]
     Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
-    Xp = Fp[..., :3, 0] * np.cos(th) + Fp[..., :3, 1] * np.sin(th)
-    # cols[k, l] for kind KINDS[k] of chain link l, one (N, 6) screw each
-    cols = np.empty((len(KINDS), L, n, 6))
-    for ki, (axis, point) in enumerate(((Z, Op), (Z, None), (Xp, None), (Xp, Oi), (Yi, Oi))):
-        if point is None:
-            cols[ki, ..., :3] = 0.0
-            cols[ki, ..., 3:] = axis
-        else:
-            cols[ki, ..., :3] = axis
-            _cross_into(cols[ki, ..., 3:], axis, p[None] - point)
-    theta_k = KINDS.index("theta")
+    # cols[k, l] for kind COL_KINDS[k] of chain link l, one (N, 6) screw each: the rotations
+    # [axis; axis x (p - point)] first, so that one cross product serves all three, then the
+    # translations [0; axis]. Xp: the x axis after the joint rotation (the axis of a and alpha).
+    cols = np.empty((len(COL_KINDS), L, n, 6))
+    Xp = cols[1, ..., :3]
+    np.multiply(Fp[..., :3, 0], np.cos(th), out=Xp)
+    Xp += Fp[..., :3, 1] * np.sin(th)
+    cols[0, ..., :3] = Z
+    cols[2, ..., :3] = Yi
+    lever = np.empty((3, L, n, 3))
+    np.subtract(p, Op, out=lever[0])
+    np.subtract(p, Oi, out=lever[1])
+    lever[2] = lever[1]
+    _cross_into(cols[:3, ..., 3:], cols[:3, ..., :3], lever)
+    cols[3:, ..., :3] = 0.0
+    cols[3, ..., 3:] = Z
+    cols[4, ..., 3:] = Xp
+    theta_k = COL_KINDS.index("theta")
 
     def direct(kind: str, name: str) -> np.ndarray:
-        return cols[KINDS.index(kind), slot[name]]
+        return cols[COL_KINDS.index(kind), slot[name]]
 
     on_chain = {cl.name for cl in structure.chain}
     zero6 = np.zeros((n, 6))
@@ -771,24 +782,18 @@ def evaluate(
         angle_columns[name] = col
         return col
 
-    base_cache: dict[str, np.ndarray] = {}
-
-    def base_columns() -> dict[str, np.ndarray]:
-        """The six base screws at once: (N, 6) per kind."""
-        if not base_cache:
-            kinds = list(base_axes)
-            axes = np.array([base_axes[k][0] for k in kinds])  # (6, 3)
-            rot = np.array([base_axes[k][1] is not None for k in kinds])
-            pts = np.array([base_axes[k][1] if base_axes[k][1] is not None else np.zeros(3)
-                            for k in kinds])  # fmt: skip
-            arr = np.empty((len(kinds), n, 6))
-            arr[:, :, :3] = np.where(rot[:, None, None], axes[:, None, :], 0.0)
-            moment = np.empty((len(kinds), n, 3))
-            _cross_into(moment, np.broadcast_to(axes[:, None, :], moment.shape),
-                        p[None] - pts[:, None, :])  # fmt: skip
-            arr[:, :, 3:] = np.where(rot[:, None, None], moment, axes[:, None, :])
-            base_cache.update(zip(kinds, arr))
-        return base_cache
+    def base_column(kind: str, out: np.ndarray) -> None:
+        """One base screw (N, 6) into `out`: [0; axis] for a translation, [axis; axis x (p - o)]
+        for a rotation about an axis through o."""
+        axis, point = base_axes[kind]
+        if point is None:
+            out[:, :3] = 0.0
+            out[:, 3:] = axis
+        else:
+            out[:, :3] = axis
+            ax, ay, az = axis
+            skew_t = np.array([[0.0, az, -ay], [-az, 0.0, ax], [ay, -ax, 0.0]])  # v @ it = axis x v
+            np.matmul(p - point, skew_t, out=out[:, 3:])
 
     plan = _jacobian_plan(structure, jacobian, slot)
     J = np.empty((n, 6, len(jacobian)))
@@ -805,7 +810,7 @@ def evaluate(
             gk = gcols[pname]
             J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
         else:
-            J[:, :, j] = base_columns()[pname.rpartition("_")[0]]
+            base_column(pname.rpartition("_")[0], J[:, :, j])
     for j, pname in plan.closure:
         if pname in closure_d:
             J[:, :, j] += through_closure(pname)
