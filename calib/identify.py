@@ -730,10 +730,10 @@ def _inverse(A: np.ndarray, chol: np.ndarray | None) -> np.ndarray:
     """A^-1 for a symmetric A, through its Cholesky factor when there is one."""
     if chol is None:
         return np.linalg.inv(A)
-    low, info = lapack.dpotri(chol, lower=1)
+    inv, info = lapack.dpotrs(chol, np.eye(A.shape[0]), lower=1)  # faster than dpotri here
     if info != 0:
         return np.linalg.inv(A)
-    return np.tril(low) + np.tril(low, -1).T
+    return 0.5 * (inv + inv.T)
 
 
 # How far inside the condition limit LAPACK's 1-norm estimate must be to be trusted alone
