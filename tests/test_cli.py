@@ -243,3 +243,12 @@ def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path
     deficient = json.loads(res.stdout, parse_constant=strict)
     assert deficient["rank"] < 34 and deficient["condition_scaled"] is None
     assert {"a_0", "b_0"} <= set(deficient["dependent"])
+
+
+def test_run_compensation_refuses_a_malformed_mass(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = h4("run", "compensation", "--option", "wrist_kg=[60,4]", "--out", str(out))
+    _assert_one_line_error(res, r"option wrist_kg=\[60, 4\]: expected three masses")
+    res = h4("run", "compensation", "--option", "payload_kg=-1", "--out", str(out))
+    _assert_one_line_error(res, r"option payload_kg: -1 is not a mass")
+    assert not out.exists()

@@ -16,6 +16,7 @@ model has no error left; only the tracker's noise in the calibration remains.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -25,6 +26,7 @@ import rerun.blueprint as rrb
 from calib import models as calib_models
 from calib.compensation import compensate
 from calib.description import load_robot
+from calib.errors import CalibError
 from calib.evaluation import pose_error_stats, public_stats
 from calib.identify import Calibration, identify
 from testbed.equilibrium import EquilibriumSolver
@@ -59,14 +61,48 @@ def _floor(cal: Calibration, q_cal: np.ndarray, meas: np.ndarray, true: np.ndarr
     return public_stats(pose_error_stats(refit.predict(q_new), ref[:, :3, 3], ref[:, :3, :3]))
 
 
-def run(seed: int, n_targets: int = N_TARGETS) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The numbers (results.json) and the arrays for the recording."""
+def physics_from_options(options: dict[str, Any]) -> Physics:
+    """The testbed's Physics with the options `wrist_kg` (three masses [kg]: links 4, 5, 6) and
+    `payload_kg` in place of the defaults; CalibError naming the option if one is malformed."""
+    kw: dict[str, Any] = {}
+    if "payload_kg" in options:
+        kw["payload_kg"] = _mass(options["payload_kg"], "payload_kg")
+    if "wrist_kg" in options:
+        v = options["wrist_kg"]
+        parts = v.split(",") if isinstance(v, str) else v
+        if not isinstance(parts, list | tuple) or len(parts) != 3:
+            raise CalibError(
+                f"experiment compensation: option wrist_kg={v!r}: expected three masses [kg] "
+                "for links 4, 5, 6, e.g. wrist_kg=60,4,1"
+            )
+        kw["wrist_kg"] = tuple(_mass(x, "wrist_kg") for x in parts)
+    return dataclasses.replace(Physics(), **kw)
+
+
+def _mass(value: Any, name: str) -> float:
+    try:
+        m = float(value)
+    except (TypeError, ValueError):
+        m = math.nan
+    if not (math.isfinite(m) and m >= 0):
+        raise CalibError(
+            f"experiment compensation: option {name}: {value!r} is not a mass [kg] (>= 0)"
+        )
+    return m
+
+
+def run(
+    seed: int, n_targets: int = N_TARGETS, physics: Physics | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The numbers (results.json) and the arrays for the recording. physics: the testbed's
+    masses and stiffnesses (default: testbed.model.Physics())."""
     robot = load_robot()
+    physics = physics or Physics()
     sim = simulate(
         n_poses=N_CALIBRATION,
         seed=seed,
         preset="realistic",
-        physics=Physics(),
+        physics=physics,
         noise_mm=NOISE_MM,
         noise_deg=NOISE_DEG,
         validation_fraction=0.0,
@@ -86,7 +122,13 @@ def run(seed: int, n_targets: int = N_TARGETS) -> tuple[dict[str, Any], dict[str
     def reached(q: np.ndarray) -> np.ndarray:
         return base_T @ solver.solve(q).probe_T
 
-    out: dict[str, Any] = {"errors": {}, "floor": {}, "skipped": {}, "calibration": {}}
+    out: dict[str, Any] = {
+        "physics": physics.to_dict(),
+        "errors": {},
+        "floor": {},
+        "skipped": {},
+        "calibration": {},
+    }
     arrays: dict[str, Any] = {"targets": targets, "base_T": base_T, "reached": {}}
     r0 = reached(q_prog)
     out["errors"]["nominal"] = public_stats(
@@ -132,7 +174,9 @@ def _summary(res: dict[str, Any], seed: int) -> list[str]:
         f"# Compensation in the loop (seed {seed})",
         "",
         f"{N_CALIBRATION} calibration poses, {N_TARGETS} new targets; true probe errors of the "
-        "testbed at the commanded joints against the targets (no tracker noise).",
+        "testbed at the commanded joints against the targets (no tracker noise). Testbed "
+        f"wrist masses (links 4, 5, 6) {', '.join(f'{m:g}' for m in res['physics']['wrist_kg'])}"
+        f" kg, payload {res['physics']['payload_kg']:g} kg.",
         "",
         "| model | mean p [mm] | std p | max p | mean o [deg] | std o | max o | floor p [mm] "
         "| skipped |",
@@ -162,11 +206,12 @@ def _summary(res: dict[str, Any], seed: int) -> list[str]:
 @register(
     "compensation",
     "calibrate, compensate 200 new targets, command the testbed",
-    options=("n_targets",),
+    options=("n_targets", "wrist_kg", "payload_kg"),
 )
 def compensation(ctx: RunContext) -> None:
+    physics = physics_from_options(ctx.options)
     ctx.progress("calibrating and compensating")
-    res, arrays = run(ctx.seed, int(ctx.options.get("n_targets", N_TARGETS)))
+    res, arrays = run(ctx.seed, int(ctx.options.get("n_targets", N_TARGETS)), physics)
     ctx.results.update(res)
     ctx.summary.extend(_summary(res, ctx.seed))
     rec = ctx.rec
