@@ -125,6 +125,13 @@ def test_pose_selection_experiment_small_run(tmp_path) -> None:
     exp = res["expected_noise_only_mm"]
     assert all(o < r for o, r in zip(exp["optimised"], exp["random"]))
     assert "random_90_mm" in res["configurations_to_match_random_90"]["parallelogram+compliance"]
+    # the design bound: below every selection from the pool, and a gap certificate
+    assert all(
+        b <= o <= r for b, o, r in zip(res["noise_only_bound_mm"], exp["optimised"], exp["random"])
+    )
+    bound = res["design_bound"]
+    assert bound["per_robot"][0]["gap"] < 1e-3
+    assert 0 < bound["min_configurations"] <= bound["optimised_configurations"]
     paths = {c.entity_path for c in RrdReader(str(out / "recording.rrd")).stream().to_chunks()}
     assert "/curves/parallelogram_compliance/optimised" in paths
     assert "/configurations/robot_0/optimised/probe" in paths

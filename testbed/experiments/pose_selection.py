@@ -16,6 +16,12 @@ its mean curve (over robots) reaches the mean error of 90 random configurations 
 interpolation on the K grid). `expected_noise_only_mm` is calib.selection's `validation`
 criterion of the same sets: what the tracker noise alone leaves, model error excluded.
 
+`design_bound`: per robot, the optimal approximate design of the pool for the `validation`
+criterion (`calib.selection.design_bound`) certifies phi*: no K configurations from the pool,
+chosen by any method, have a noise-only expected error below sqrt(phi* / K), so matching the
+noise-only error e_90 of 90 random configurations (mean over the draws) needs at least
+phi* / e_90^2 of them. Over robots, for the mean curves: (mean sqrt(phi*))^2 / (mean e_90)^2.
+
 Options (ctx.options): quick (2 robots, 2 repeats, fewer K), robots, repeats, pool,
 criterion, model (criterion model), fit_models (comma-separated).
 """
@@ -23,6 +29,7 @@ criterion, model (criterion model), fit_models (comma-separated).
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -35,7 +42,13 @@ from calib.evaluation import pose_error_stats
 from calib.identify import identify
 from calib.kinematics import evaluate, parallelogram_structure
 from calib.models import canonical_name, make_model
-from calib.selection import candidate_set, check_criterion, criterion_value, select
+from calib.selection import (
+    candidate_set,
+    check_criterion,
+    criterion_value,
+    design_bound,
+    select,
+)
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.runner import RunContext, register
 from testbed.recording import entity_name, log_markdown, log_points, log_series_style
@@ -137,6 +150,7 @@ def pose_selection(ctx: RunContext) -> None:
     expected: dict[str, list[list[float]]] = {"random": [], "optimised": [], "greedy_env": []}
     chosen: dict[int, dict[str, np.ndarray]] = {}
     selection_info: list[dict[str, Any]] = []
+    bounds: list[dict[str, Any]] = []
     sims: dict[int, Simulation] = {}
     for r, seed in enumerate(seeds):
         ctx.progress(f"robot {r + 1}/{len(seeds)} (seed {seed})")
@@ -148,6 +162,20 @@ def pose_selection(ctx: RunContext) -> None:
         sp, sr = sim.tracker.noise_mm * 1e-3, math.radians(sim.tracker.noise_deg)
         cands = candidate_set(
             crit_model, sim.q[pool], tool_T=sim.true.tool_T, sigma_pos=sp, sigma_rot=sr
+        )
+        t0 = time.perf_counter()
+        b = design_bound(cands)
+        bounds.append(
+            {
+                "seed": seed,
+                "n_feasible": int(cands.feasible.sum()),
+                "phi_star_lower_mm2": b.lower_bound,
+                "design_value_mm2": b.value,
+                "gap": b.gap,
+                "support": int(b.support.size),
+                "iterations": b.iterations,
+                "seconds": time.perf_counter() - t0,
+            }
         )
         rng = np.random.default_rng([seed, 5])
         sets: dict[str, list[list[np.ndarray]]] = {"random": [], "optimised": []}
@@ -237,7 +265,7 @@ def pose_selection(ctx: RunContext) -> None:
             "greedy_env": gq_a[: ks[k_show]],
             "pool": sim.q[pool],
         }
-    results = _summarise(ctx, opt, ks, errors, expected, seeds)
+    results = _summarise(ctx, opt, ks, errors, expected, seeds, bounds)
     results["selection"] = selection_info
     ctx.results.update(results)
     _record(ctx, opt, ks, results, chosen, sims)
@@ -258,7 +286,7 @@ def _needed(method: str, k: float | None) -> str:
     return f"{method} {k:.0f} ({k / REFERENCE_K:.2f} x 90)"
 
 
-def _summarise(ctx, opt, ks, errors, expected, seeds) -> dict[str, Any]:
+def _summarise(ctx, opt, ks, errors, expected, seeds, bounds) -> dict[str, Any]:
     out: dict[str, Any] = {
         "settings": {
             **opt,
@@ -323,13 +351,21 @@ def _summarise(ctx, opt, ks, errors, expected, seeds) -> dict[str, Any]:
                 "",
             ]
     exp = out["expected_noise_only_mm"]
+    lb = np.array([b["phi_star_lower_mm2"] for b in bounds])
+    bound_curve = [float(np.mean(np.sqrt(lb / k))) for k in ks]
+    out["noise_only_bound_mm"] = bound_curve
     lines += [
         "## noise only (calib.selection `validation` criterion, model error excluded)",
         "",
-        "| K | " + " | ".join(METHODS) + " |",
-        "|---|" + "---|" * len(METHODS),
+        "`bound`: the least any K configurations from the pool can have (optimal approximate "
+        "design, `calib.selection.design_bound`; greedy_env draws fresh candidates, outside it).",
+        "",
+        "| K | " + " | ".join(METHODS) + " | bound |",
+        "|---|" + "---|" * (len(METHODS) + 1),
         *[
-            f"| {k} | " + " | ".join(f"{exp[m][i]:.4f}" for m in METHODS) + " |"
+            f"| {k} | "
+            + " | ".join(f"{exp[m][i]:.4f}" for m in METHODS)
+            + f" | {bound_curve[i]:.4f} |"
             for i, k in enumerate(ks)
         ],
         "",
@@ -345,8 +381,54 @@ def _summarise(ctx, opt, ks, errors, expected, seeds) -> dict[str, Any]:
                 f"{m} {need[m]:.0f}" if need[m] else f"{m} -" for m in METHODS if m != "random"
             )
         )
+        lines += ["", *_bound_lines(out, ks, ref_i, expected, bounds, need["optimised"])]
     ctx.summary += lines
     return out
+
+
+def _bound_lines(out, ks, ref_i, expected, bounds, optimised_need) -> list[str]:
+    """The design bound against the noise-only error of 90 random configurations: per robot
+    and for the mean curves; stores out["design_bound"]."""
+    per_robot = []
+    for b, rand, opt_curve in zip(bounds, expected["random"], expected["optimised"]):
+        e90 = rand[ref_i]
+        per_robot.append(
+            {
+                **b,
+                "random_90_expected_mm": e90,
+                "min_configurations": b["phi_star_lower_mm2"] / e90**2,
+                "optimised_configurations": k_to_reach(ks, opt_curve, e90),
+            }
+        )
+    lb = np.array([b["phi_star_lower_mm2"] for b in bounds])
+    e90_mean = float(np.mean([r[ref_i] for r in expected["random"]]))
+    k_any = float(np.mean(np.sqrt(lb)) ** 2 / e90_mean**2)
+    out["design_bound"] = {
+        "min_configurations": k_any,
+        "optimised_configurations": optimised_need,
+        "random_90_expected_mm": e90_mean,
+        "per_robot": per_robot,
+    }
+    lines = [
+        "### lower bound: configurations any selection from the pool needs",
+        "",
+        f"To match the noise-only error of 90 random configurations ({e90_mean:.4f} mm, mean "
+        f"over robots and draws), any selection from the pool needs at least {k_any:.1f} "
+        f"({k_any / REFERENCE_K:.2f} x 90); the optimised selection needs "
+        + (f"{optimised_need:.0f}." if optimised_need else "more than the grid."),
+        "",
+        "| robot | feasible | phi* [mm^2] | gap | support | random 90 [mm] | bound K | "
+        "optimised K |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in per_robot:
+        ko = r["optimised_configurations"]
+        lines.append(
+            f"| {r['seed']} | {r['n_feasible']} | {r['phi_star_lower_mm2']:.5f} | "
+            f"{r['gap']:.1e} | {r['support']} | {r['random_90_expected_mm']:.4f} | "
+            f"{r['min_configurations']:.1f} | " + (f"{ko:.0f}" if ko else "-") + " |"
+        )
+    return [*lines, ""]
 
 
 def _record(ctx, opt, ks, results, chosen, sims) -> None:
@@ -377,6 +459,10 @@ def _record(ctx, opt, ks, results, chosen, sims) -> None:
                 rec.log(f"curves/noise_only/{m}", rr.Scalars(v))
     for m in METHODS:
         log_series_style(rec, f"curves/noise_only/{m}", m, COLORS[m])
+    log_series_style(rec, "curves/noise_only/bound", "bound (any selection)", (40, 170, 60))
+    for k, v in zip(ks, results["noise_only_bound_mm"]):
+        rec.set_time("configurations", sequence=k)
+        rec.log("curves/noise_only/bound", rr.Scalars(v))
     rec.reset_time()
     robot = load_robot()
     structure = parallelogram_structure(robot, base=False, tool=True)
