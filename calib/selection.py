@@ -854,9 +854,9 @@ def design_bound(
     max_i trace(X^T M_i X); X = t M(w)^-1 C, best t, gives phi(v) >= phi(w)^2 / max_i d_i(w),
     d_i(w) = trace(W M(w)^-1 M_i M(w)^-1) = -dphi/dw_i. This is at least the linear
     (Frank-Wolfe) bound phi(w) + min_i <grad phi, e_i - w> = 2 phi(w) - max_i d_i(w), and
-    both equal phi* exactly when max_i d_i = phi (the equivalence theorem for linear
-    criteria: Kiefer and Wolfowitz 1960; Fedorov 1972, Theory of Optimal Experiments, ch. 2;
-    Pukelsheim 1993, Optimal Design of Experiments, ch. 7 and 9).
+    both equal phi* exactly when max_i d_i = phi (the equivalence theorem, Kiefer and
+    Wolfowitz 1960 for D-optimality; for linear criteria Fedorov 1972, Theory of Optimal
+    Experiments, ch. 2; Pukelsheim 1993, Optimal Design of Experiments, ch. 7 and 9).
 
     The bound holds for this pool, this model's scaled Jacobian, these measurement sigmas and
     this validation weight; model error is not in it. Raises CalibError for a criterion other
