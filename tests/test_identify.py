@@ -107,6 +107,28 @@ def test_held_out_error_with_noise_matches_the_covariance(robot):
     assert 0.8 <= ratio <= 1.2, ratio
 
 
+@pytest.mark.parametrize("fraction", [0.0, 1.0])
+def test_chord_test_ends_at_the_gauss_newton_solution(robot, monkeypatch, fraction):
+    """Ending with the chord test (the previous Jacobian, the new residual) gives the same fit
+    as taking the Jacobian at every point (fraction 0), and so does chord-testing every step
+    (fraction 1, which exercises the fall-back to a fresh Jacobian when the test fails)."""
+    import calib.identify as ci
+
+    model = make_model("parallelogram+compliance", robot)
+    rng, q, meas, _, _ = _scenario(robot, model, 2e-3, 4)
+    P = meas[:, :3, 3] + rng.normal(scale=0.05e-3, size=(len(q), 3))
+    R = matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(len(q), 3))) @ meas[:, :3, :3]
+    default = identify(model, q, P, R)
+    monkeypatch.setattr(ci, "CHORD_FRACTION", fraction)
+    other = identify(model, q, P, R)
+    assert default.converged and other.converged
+    assert abs(other.history[-1].cost - default.history[-1].cost) <= 1e-9 * default.history[-1].cost
+    # parameters agree to far below their standard deviations, and so do the deviations
+    std = np.sqrt(np.diag(default.cov))
+    assert np.all(np.abs(other.x - default.x) <= 1e-4 * std)
+    assert np.allclose(np.sqrt(np.diag(other.cov)), std, rtol=1e-4)
+
+
 def test_registration_finds_a_far_turned_tracker(robot):
     rng = np.random.default_rng(3)
     base_T, tool_T = tracker_frame(rng), probe_frame(rng)
