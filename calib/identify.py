@@ -326,7 +326,9 @@ def identify(
     in the tracker frame; has_orientation: (N,) which rows carry a rotation (default: all if
     rotations are given). base_T / tool_T: fixed frames to start from; by default registered
     from the data when the model has base (tool) parameters, identity otherwise.
-    Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it.
+    Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it;
+    after a step that gained less than CHORD_FRACTION of the cost, that is judged with the
+    previous point's Jacobian (a chord test), and the final Jacobian is not computed.
     labels: how to name each pose in error messages (default "pose i").
 
     robust: reject outlying poses (`calib.robust`: chi2 scores from sigma_pos / sigma_rot,
@@ -520,8 +522,7 @@ def _identify(
         return A / np.outer(norms, norms), norms, Jw
 
     A, norms, Jw_flat = normal_equations(J)
-
-    chol = _cholesky(A)
+    chol = _cholesky(A)  # None when A is not positive definite
     dropped: tuple[tuple[str, str], ...] = ()
     if not _clearly_full_rank(A, chol):
         Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
@@ -548,7 +549,6 @@ def _identify(
                     )
 
     all_rot = bool(has_rot.all())
-
     n_rot = int(np.sum(has_rot))
 
     def record(k: int, damping: float, step: float) -> None:
