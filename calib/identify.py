@@ -512,17 +512,20 @@ def _identify(
 
     flat_w = row_w.reshape(-1, 1)
 
-    def normal_equations(J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Column-scaled Gauss-Newton normal matrix A, the column scales, and the weighted
-        (unscaled) Jacobian Jw: A = D^-1 Jw^T Jw D^-1 with D the column norms of Jw."""
+    def normal_equations(
+        J: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Column-scaled Gauss-Newton normal matrix A, the column scales, the weighted
+        (unscaled) Jacobian Jw and A's Cholesky factor (None when A is not positive definite):
+        A = D^-1 Jw^T Jw D^-1 with D the column norms of Jw."""
         Jw = J.reshape(-1, J.shape[-1]) * flat_w
         A = Jw.T @ Jw
         norms = np.sqrt(np.diag(A)).copy()
         norms[norms == 0] = 1.0
-        return A / np.outer(norms, norms), norms, Jw
+        A /= np.outer(norms, norms)
+        return A, norms, Jw, _cholesky(A)
 
-    A, norms, Jw_flat = normal_equations(J)
-    chol = _cholesky(A)  # None when A is not positive definite
+    A, norms, Jw_flat, chol = normal_equations(J)
     dropped: tuple[tuple[str, str], ...] = ()
     if not _clearly_full_rank(A, chol):
         Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
@@ -539,8 +542,7 @@ def _identify(
             model = Model(model.name, model.structure, kept)
             x = x[sel]
             J = J[:, :, sel]
-            A, norms, Jw_flat = normal_equations(J)
-            chol = _cholesky(A)
+            A, norms, Jw_flat, chol = normal_equations(J)
             if not _clearly_full_rank(A, chol):
                 check = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), kept)
                 if not check.full_rank:  # pragma: no cover - the subset is independent by design
@@ -550,6 +552,7 @@ def _identify(
 
     all_rot = bool(has_rot.all())
     n_rot = int(np.sum(has_rot))
+    rows = 3 * n + 3 * n_rot  # measurement rows
 
     def record(k: int, damping: float, step: float) -> None:
         rp = r[:, 3:]
@@ -573,14 +576,18 @@ def _identify(
     cost = 0.5 * float(np.sum(rw**2))
     steps = 0  # accepted Gauss-Newton steps
     # residuals at rounding level of the measured coordinates: nothing left to fit
-    rows_used = 3 * n + 3 * int(np.sum(has_rot))
-    floor = 0.5 * rows_used * (64 * np.finfo(float).eps * max(1.0, float(np.abs(P).max()))
+    floor = 0.5 * rows * (64 * np.finfo(float).eps * max(1.0, float(np.abs(P).max()))
                                / sigma_pos) ** 2  # fmt: skip
+
+    def nothing_to_gain(predicted: float, cost: float) -> bool:
+        """A step predicted to lower the cost by `predicted` gains nothing: less than
+        `tolerance` of it, at rounding level, or the residuals are at rounding level."""
+        return bool(predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor)
+
     Jx: np.ndarray | None = J  # the Jacobian at x; None after a step taken without one
     while steps < max_iterations:
         if steps and Jx is not None:
-            A, norms, Jw_flat = normal_equations(Jx)
-            chol = _cholesky(A)
+            A, norms, Jw_flat, chol = normal_equations(Jx)
         g = (Jw_flat.T @ rw.reshape(-1)) / norms
         if Jx is None:
             # Chord test: the previous point's Jacobian, with the residual here, predicts what
@@ -588,15 +595,13 @@ def _identify(
             # step. Converged if that is nothing; else take the Jacobian here after all.
             step_s = _solve(A, chol, g)
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
-            if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
+            if nothing_to_gain(predicted, cost):
                 converged = True
                 record(steps, damping, 0.0)
                 break
             Jx = residual_and_jac(x, True)[1]
             assert Jx is not None
-            A, norms, Jw_flat = normal_equations(Jx)
-            chol = _cholesky(A)
-            g = (Jw_flat.T @ rw.reshape(-1)) / norms
+            continue  # the loop's head builds the normal equations at x
         step_s = np.zeros_like(g)
         accepted = False
         while damping <= 1e8:
@@ -606,8 +611,8 @@ def _identify(
                 else _solve(A, chol, g)
             )
             predicted = float(step_s @ g - 0.5 * step_s @ (A @ step_s))
-            if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
-                converged = True  # nothing left to gain: the gradient is at rounding level
+            if nothing_to_gain(predicted, cost):
+                converged = True
                 break
             # A step that gains a large part of the cost moves far enough that the next one
             # needs a Jacobian there; after a smaller one, the chord test above may end the fit
@@ -640,9 +645,7 @@ def _identify(
         if Jx is None:
             Jx = residual_and_jac(x, True)[1]
             assert Jx is not None
-        A, norms, Jw_flat = normal_equations(Jx)
-        chol = _cholesky(A)
-    rows = 3 * n + 3 * int(np.sum(has_rot))
+        A, norms, Jw_flat, chol = normal_equations(Jx)
     dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
     cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)
@@ -740,9 +743,7 @@ def _inverse(A: np.ndarray, chol: np.ndarray | None) -> np.ndarray:
 CONDITION_ESTIMATE_MARGIN = 1e3
 
 
-def _clearly_full_rank(
-    A: np.ndarray, chol: np.ndarray | None = None, max_condition: float = 1e6
-) -> bool:
+def _clearly_full_rank(A: np.ndarray, chol: np.ndarray | None, max_condition: float = 1e6) -> bool:
     """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
     condition number (the square root of A's) is certainly below `max_condition`, so the full
     SVD analysis of `analyse_matrix` is needed only for doubtful pose sets.
@@ -750,12 +751,11 @@ def _clearly_full_rank(
     First LAPACK's estimate of A's 1-norm condition number from its Cholesky factor (an upper
     bound of the 2-norm one for a symmetric matrix, and estimated to well within a factor of
     10): when it is CONDITION_ESTIMATE_MARGIN inside the limit, that settles it. Otherwise the
-    eigenvalues, which resolve the condition far better than the limit needs, decide."""
+    eigenvalues, which resolve the condition far better than the limit needs, decide.
+    chol: A's lower Cholesky factor (`_cholesky`), None when A is not positive definite."""
     if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
         return False
-    if chol is None:
-        chol = _cholesky(A)
-    if chol is None:
+    if chol is None:  # not positive definite
         return False
     limit = max_condition**2
     rcond, info = lapack.dpocon(chol, float(np.abs(A).sum(axis=0).max()), uplo="L")
