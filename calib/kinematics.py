@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from calib.description import KINDS, Link, Robot
 from calib.errors import CalibError, SingularConfigurationError
-from calib.transforms import dh_transforms_batch
+from calib.transforms import dh_transforms_batch, skew
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 COL_KINDS = ("theta", "alpha", "beta", "d", "a")  # the order of evaluate()'s screw array
@@ -374,13 +374,15 @@ def solve_closure(
     return th_cp, th_l, derivs
 
 
-def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
-    """out = a x b over the last axis, without np.cross's axis handling (much faster here)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
+def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int = -1) -> None:
+    """out = a x b over `axis` (the components' axis of all three, broadcasting elsewhere),
+    without np.cross's axis handling (much faster here)."""
+    a0, a1, a2 = np.moveaxis(a, axis, 0)
+    b0, b1, b2 = np.moveaxis(b, axis, 0)
+    o = np.moveaxis(out, axis, 0)
+    o[0] = a1 * b2 - a2 * b1
+    o[1] = a2 * b0 - a0 * b2
+    o[2] = a0 * b1 - a1 * b0
 
 
 @dataclass(frozen=True)
@@ -524,11 +526,8 @@ def reframe(
     R_B = base_T[:3, :3]
     r = poses[:, :3, :3] @ tool_T[:3, 3]  # flange-to-probe offset in the base frame, (N, 3)
     w = jacobian[:, :3, :]  # (N, 3, P): each component a contiguous (N, P) row block
-    v = np.empty_like(w)  # w x r + v, component by component
-    r0, r1, r2 = r[:, 0, None], r[:, 1, None], r[:, 2, None]
-    v[:, 0] = w[:, 1] * r2 - w[:, 2] * r1
-    v[:, 1] = w[:, 2] * r0 - w[:, 0] * r2
-    v[:, 2] = w[:, 0] * r1 - w[:, 1] * r0
+    v = np.empty_like(w)  # w x r + v
+    _cross_into(v, w, r[:, :, None], axis=1)
     v += jacobian[:, 3:, :]
     J = np.empty_like(jacobian)
     np.matmul(R_B, w, out=J[:, :3, :])
@@ -791,9 +790,7 @@ def evaluate(
             out[:, 3:] = axis
         else:
             out[:, :3] = axis
-            ax, ay, az = axis
-            skew_t = np.array([[0.0, az, -ay], [-az, 0.0, ax], [ay, -ax, 0.0]])  # v @ it = axis x v
-            np.matmul(p - point, skew_t, out=out[:, 3:])
+            np.matmul(p - point, skew(axis).T, out=out[:, 3:])  # axis x (p - point), one product
 
     plan = _jacobian_plan(structure, jacobian, slot)
     J = np.empty((n, 6, len(jacobian)))

@@ -89,6 +89,16 @@ def invert_transforms(T: npt.ArrayLike) -> np.ndarray:
     return transform_from_rt(R, -np.einsum("...ij,...j->...i", R, T[..., :3, 3]))
 
 
+def skew(v: npt.ArrayLike) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) with skew(v) @ u = v x u."""
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
 def rotvec_from_matrix(R: npt.ArrayLike) -> np.ndarray:
     """Log map SO(3) -> rotation vector [rad], (..., 3, 3) -> (..., 3); exact near 0 and pi.
 
