@@ -252,3 +252,4 @@ def test_run_compensation_refuses_a_malformed_mass(tmp_path: Path) -> None:
     res = h4("run", "compensation", "--option", "payload_kg=-1", "--out", str(out))
     _assert_one_line_error(res, r"option payload_kg: -1 is not a mass")
     assert not out.exists()
+    assert not any(tmp_path.iterdir())  # no half-written run folder either
