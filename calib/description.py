@@ -1,8 +1,30 @@
 """Robot descriptions as data: a TOML file loaded into frozen dataclasses.
 
-Nothing about a particular robot lives in the math: the Smart H4 is `robots/smart_h4.toml`, and
-another parallelogram robot is another file of the same shape. Inside, every value is SI
-(metres, radians); the file carries degrees, with the unit in the key (`alpha_deg`).
+Nothing about a particular robot lives in the math: the Smart H4 is `robots/smart_h4.toml`, a
+plain 6-axis arm is `robots/abb_irb120.toml`, another robot is another file of the same shape.
+Inside, every value is SI (metres, radians); the file carries degrees, with the unit in the key
+(`alpha_deg`).
+
+Tables of a description:
+
+- `[robot]`: name, title, source, `chain` (link names from the base to the flange) and
+  `joints` (the controller's joint names; optional for a plain chain: `q1`..`qN`, one per
+  actuated link in chain order). Dataset columns are the joint names with `_deg`.
+- `[[links]]`: one DH/Hayati link each (`theta_deg`, `d_m`, `a_m`, `alpha_deg`, `beta_deg`;
+  `joint` = actuated, passive or fixed; an actuated link names its `variable`).
+- `[joint_map]` (optional): how the controller's joint values become chain angles. Per joint
+  variable `v`: `v = {sign = -1, offset_deg = 90, coupling = {q2 = 1.0}}` makes the angle of the
+  link driven by `v` equal to `theta + sign * v + offset + sum(c_k * q_k)`. Without an entry a
+  joint drives its link with sign 1 and no offset. Linear couplings cover Fanuc's J2/J3
+  interaction (J3 measured from the horizontal: `q3 = {coupling = {q2 = -1.0}}`).
+- `[parallelogram]` (optional): the one planar loop (upper arm, crank, coupler, lever). A plain
+  serial chain has none. A second loop (the double parallelogram of 4-axis palletizers) would
+  be an array of tables `[[loops]]` with the same keys, each closing on its own chain links:
+  `Robot.loops` would become a tuple, and the closure stage of `calib.kinematics.evaluate` would
+  solve the loops in chain order (each loop's passive angles depend only on links before it).
+- `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
+  `[home]`, and optionally `[models]` (identifiable parameter lists; derived from the chain when
+  absent, `calib.models.derived_parameters`).
 """
 
 from __future__ import annotations
@@ -57,8 +79,19 @@ class Parallelogram:
 
 
 @dataclass(frozen=True)
+class JointMap:
+    """Controller joint values -> a link's chain angle: `sign * q[variable] + offset +
+    sum(coeff * q[joint] for joint, coeff in coupling)` (the link's theta is added on top)."""
+
+    variable: str
+    sign: float = 1.0
+    offset: float = 0.0  # [rad]
+    coupling: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
 class Robot:
-    """A serial robot whose forearm is driven through a parallelogram.
+    """A serial robot, plain or with its forearm driven through a parallelogram.
 
     `links` holds every link by name (those on `chain` and the upper arm); `chain` is the
     paper's branch from the base to the flange; `tool_link` is the virtual tool frame 7 and
@@ -71,7 +104,7 @@ class Robot:
     joints: tuple[str, ...]
     links: tuple[Link, ...]
     chain: tuple[str, ...]
-    parallelogram: Parallelogram
+    parallelogram: Parallelogram | None
     tool_link: Link
     tool_alpha_last: float
     limits: tuple[tuple[float, float], ...]  # per joint [rad]
@@ -79,13 +112,49 @@ class Robot:
     home: tuple[float, ...]  # [rad]
     model_parameters: tuple[tuple[str, tuple[str, ...]], ...] = ()  # identifiable sets
     path: str = ""
+    joint_map: tuple[JointMap, ...] = ()
+
+    @property
+    def has_loop(self) -> bool:
+        return self.parallelogram is not None
+
+    @property
+    def loop(self) -> Parallelogram:
+        """The parallelogram; CalibError for a plain serial chain."""
+        if self.parallelogram is None:
+            raise CalibError(f"{self.path}: robot {self.name} has no [parallelogram] loop")
+        return self.parallelogram
+
+    @property
+    def joint_columns(self) -> tuple[str, ...]:
+        """The dataset columns of the joints, in order: `q1_deg`, ..."""
+        return tuple(f"{j}_deg" for j in self.joints)
+
+    def map_of(self, variable: str) -> JointMap:
+        for m in self.joint_map:
+            if m.variable == variable:
+                return m
+        return JointMap(variable)
+
+    def drive(self, variable: str) -> tuple[tuple[float, ...], float]:
+        """The joint map of `variable` as (coefficients over `joints`, offset [rad]): the chain
+        angle it drives is `coeffs . q + offset` (plus the link's theta)."""
+        m = self.map_of(variable)
+        c = [0.0] * len(self.joints)
+        c[self.joint_index(variable)] += m.sign
+        for joint, k in m.coupling:
+            c[self.joint_index(joint)] += k
+        return tuple(c), m.offset
 
     def parameter_list(self, structure: str) -> tuple[str, ...]:
-        """The identifiable parameters of `structure` ("serial" or "parallelogram")."""
+        """The identifiable parameters of `structure` ("serial" or "parallelogram"): the
+        description's `[models]` list, else the list derived from the chain."""
         for name, names in self.model_parameters:
             if name == structure:
                 return names
-        raise CalibError(f"{self.path}: [models] has no {structure!r} parameter list")
+        from calib.models import derived_parameters
+
+        return derived_parameters(self, structure)
 
     def link(self, name: str) -> Link:
         for link in self.links:
@@ -124,7 +193,8 @@ class Robot:
     def all_link_names(self, tool: bool = True) -> tuple[str, ...]:
         """Chain links plus the upper arm, in chain order (the upper arm before the crank)."""
         names = list(self.chain)
-        names.insert(names.index(self.parallelogram.crank), self.parallelogram.upper_arm)
+        if self.parallelogram is not None:
+            names.insert(names.index(self.parallelogram.crank), self.parallelogram.upper_arm)
         if tool:
             names.append(self.tool_link.name)
         return tuple(names)
@@ -141,14 +211,22 @@ def _deg(table: dict[str, Any], key: str, where: str, default: float | None = No
     return math.radians(value) if key.endswith("_deg") else float(value)
 
 
+LINK_KEYS = ("name", "joint", "variable", "theta_deg", "d_m", "a_m", "alpha_deg", "beta_deg")
+
+
 def _link(table: dict[str, Any], where: str) -> Link:
-    name = str(table.get("name", ""))
+    if "name" not in table:
+        raise CalibError(f"{where}: missing key name")
+    unknown = sorted(set(table) - set(LINK_KEYS))
+    if unknown:
+        raise CalibError(f"{where}: unknown key {unknown[0]!r} (keys: {', '.join(LINK_KEYS)})")
+    name = str(table["name"])
     joint = table.get("joint", "fixed")
     if joint not in ("actuated", "passive", "fixed"):
         raise CalibError(f"{where}: joint must be actuated, passive or fixed, got {joint!r}")
     variable = table.get("variable")
-    if joint == "actuated" and not variable:
-        raise CalibError(f"{where}: an actuated link needs a variable")
+    if variable is not None:
+        variable = str(variable)
     return Link(
         name=name,
         joint=joint,
@@ -176,54 +254,210 @@ def load_robot(name_or_path: str | Path = "smart_h4") -> Robot:
     return robot_from_dict(data, str(path))
 
 
-def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
-    """Build a Robot from the parsed TOML tables (also used for descriptions in PARAMS.json)."""
-    try:
-        head = data["robot"]
-        links = tuple(
-            _link(t, f"{where}: links[{i}] ({t.get('name', '?')})")
-            for i, t in enumerate(data["links"])
+def _table(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
+    if key not in data:
+        raise CalibError(f"{where}: missing table [{key}]")
+    t = data[key]
+    if not isinstance(t, dict):
+        raise CalibError(f"{where}: [{key}] must be a table")
+    return t
+
+
+def _joint_map(
+    data: dict[str, Any], joints: tuple[str, ...], where: str
+) -> tuple[JointMap, ...]:
+    out = []
+    for var, t in data.get("joint_map", {}).items():
+        at = f"{where}: [joint_map] {var}"
+        if var not in joints:
+            raise CalibError(f"{at}: no joint {var!r} (joints: {', '.join(joints)})")
+        if not isinstance(t, dict):
+            raise CalibError(f"{at}: must be a table {{sign, offset_deg, coupling}}")
+        unknown = sorted(set(t) - {"sign", "offset_deg", "coupling"})
+        if unknown:
+            raise CalibError(f"{at}: unknown key {unknown[0]!r} (keys: sign, offset_deg, coupling)")
+        sign = t.get("sign", 1)
+        if sign not in (1, -1):
+            raise CalibError(f"{at}: sign must be 1 or -1, got {sign!r}")
+        coupling = []
+        for other, k in dict(t.get("coupling", {})).items():
+            if other not in joints:
+                raise CalibError(
+                    f"{at}: coupling names no joint {other!r} (joints: {', '.join(joints)})"
+                )
+            if not isinstance(k, int | float) or not math.isfinite(k):
+                raise CalibError(f"{at}: coupling.{other} must be a finite number, got {k!r}")
+            coupling.append((str(other), float(k)))
+        out.append(
+            JointMap(
+                variable=str(var),
+                sign=float(sign),
+                offset=_deg(t, "offset_deg", at, 0.0),
+                coupling=tuple(coupling),
+            )
         )
-        para = data["parallelogram"]
-        tool = data["tool_frame"]
-        limits = data["limits"]
-    except KeyError as exc:
-        raise CalibError(f"{where}: missing table or key {exc.args[0]!r}") from None
-    joints = tuple(head["joints"])
+    return tuple(out)
+
+
+def _parallelogram(
+    para: dict[str, Any], links: tuple[Link, ...], chain: tuple[str, ...], where: str
+) -> Parallelogram:
+    at = f"{where}: [parallelogram]"
+    by_name = {lk.name: lk for lk in links}
+    roles = ("upper_arm", "crank", "coupler", "lever")
+    for k in roles:
+        if k not in para:
+            raise CalibError(f"{at}: missing key {k}")
+        if para[k] not in by_name:
+            raise CalibError(f"{at} {k}: link {para[k]!r} is not described in [[links]]")
+    upper, crank, coupler, lever = (para[k] for k in roles)
+    # the loop closes along the chain: crank, coupler, lever consecutive; the upper arm off it
+    if upper in chain:
+        raise CalibError(f"{at} upper_arm: link {upper!r} must not be on [robot] chain")
+    for k, name in (("crank", crank), ("coupler", coupler), ("lever", lever)):
+        if name not in chain:
+            raise CalibError(f"{at} {k}: link {name!r} is not on [robot] chain")
+    i = chain.index(crank)
+    if chain[i + 1 : i + 3] != (coupler, lever):
+        raise CalibError(
+            f"{at}: the loop does not close: crank {crank!r}, coupler {coupler!r} and lever "
+            f"{lever!r} must follow each other on [robot] chain"
+        )
+    if i + 3 >= len(chain):
+        raise CalibError(f"{at} lever: no forearm link follows lever {lever!r} on the chain")
+    for k, name, kind in (
+        ("upper_arm", upper, "actuated"),
+        ("crank", crank, "actuated"),
+        ("coupler", coupler, "passive"),
+        ("lever", lever, "passive"),
+    ):
+        if by_name[name].joint != kind:
+            raise CalibError(f"{at} {k}: link {name!r} must be {kind}, not {by_name[name].joint}")
+    return Parallelogram(
+        upper_arm=upper,
+        crank=crank,
+        coupler=coupler,
+        lever=lever,
+        singularity_margin=_deg(para, "singularity_margin_deg", at, 5.0),
+    )
+
+
+def _limit_pair(limits: dict[str, Any], key: str, where: str) -> tuple[float, float]:
+    v = limits[key]
+    at = f"{where}: [limits] {key}"
+    if (
+        not isinstance(v, list)
+        or len(v) != 2
+        or not all(isinstance(x, int | float) and math.isfinite(x) for x in v)
+    ):
+        raise CalibError(f"{at}: must be [lower_deg, upper_deg], got {v!r}")
+    lo, hi = (math.radians(x) for x in v)
+    if not lo < hi:
+        raise CalibError(f"{at}: must be [lower, upper] with lower < upper, got {v!r}")
+    return lo, hi
+
+
+def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
+    """Build a Robot from the parsed TOML tables (also used for descriptions in PARAMS.json).
+
+    Raises CalibError naming `where` (the file), the table and the key of a bad entry."""
+    head = _table(data, "robot", where)
+    for key in ("name", "chain"):
+        if key not in head:
+            raise CalibError(f"{where}: [robot] missing key {key}")
+    if "links" not in data or not isinstance(data["links"], list):
+        raise CalibError(f"{where}: missing table [[links]]")
+    links = tuple(
+        _link(t, f"{where}: [[links]] {i} ({t.get('name', '?')})")
+        for i, t in enumerate(data["links"])
+    )
     names = [lk.name for lk in links]
-    for ref in list(head["chain"]) + [para[k] for k in ("upper_arm", "crank", "coupler", "lever")]:
+    dup = [n for n in names if names.count(n) > 1]
+    if dup:
+        raise CalibError(f"{where}: [[links]] name {dup[0]!r} is described twice")
+    chain = tuple(str(c) for c in head["chain"])
+    for ref in chain:
         if ref not in names:
-            raise CalibError(f"{where}: link {ref!r} is named but not described")
+            raise CalibError(f"{where}: [robot] chain: link {ref!r} is not described in [[links]]")
+    para = (
+        _parallelogram(data["parallelogram"], links, chain, where)
+        if "parallelogram" in data
+        else None
+    )
+    used = set(chain) | ({para.upper_arm} if para else set())
+    extra = [n for n in names if n not in used]
+    if extra:
+        raise CalibError(
+            f"{where}: [[links]] {extra[0]!r} is neither on [robot] chain nor in [parallelogram]"
+        )
+    by_name = {lk.name: lk for lk in links}
+    if "joints" in head:
+        joints = tuple(str(j) for j in head["joints"])
+    else:
+        actuated = [n for n in chain if by_name[n].joint == "actuated"]
+        joints = tuple(f"q{i + 1}" for i in range(len(actuated)))
+        links = tuple(
+            replace(lk, variable=joints[actuated.index(lk.name)])
+            if lk.name in actuated and lk.variable is None
+            else lk
+            for lk in links
+        )
+    if len(set(joints)) != len(joints):
+        raise CalibError(f"{where}: [robot] joints: a joint is named twice")
+    if not 1 <= len(joints) <= 7:
+        raise CalibError(f"{where}: [robot] joints: 1 to 7 joints, got {len(joints)}")
     for lk in links:
+        if lk.joint == "actuated" and lk.variable is None:
+            raise CalibError(f"{where}: [[links]] {lk.name!r}: an actuated link needs a variable")
         if lk.variable is not None and lk.variable not in joints:
-            raise CalibError(f"{where}: link {lk.name} uses unknown joint {lk.variable!r}")
+            raise CalibError(
+                f"{where}: [[links]] {lk.name!r} variable: no joint {lk.variable!r} "
+                f"(joints: {', '.join(joints)})"
+            )
+    driven = [lk.variable for lk in links if lk.variable is not None]
+    for j in joints:
+        if driven.count(j) != 1:
+            raise CalibError(
+                f"{where}: [robot] joints: joint {j!r} drives {driven.count(j)} links, not 1"
+            )
+    if para is None and any(by_name[n].joint == "passive" for n in chain):
+        raise CalibError(f"{where}: [[links]]: a passive link needs a [parallelogram] loop")
+    limits = _table(data, "limits", where)
     lim = []
     for j in joints:
         if j not in limits:
-            raise CalibError(f"{where}: limits has no entry for joint {j}")
-        lo, hi = (math.radians(v) for v in limits[j])
-        if not lo < hi:
-            raise CalibError(f"{where}: limits.{j} must be [lower, upper] with lower < upper")
-        lim.append((lo, hi))
-    glo, ghi = (math.radians(v) for v in limits.get("gamma", [1.0, 179.0]))
-    home = tuple(math.radians(v) for v in data.get("home", {}).get("q_deg", [0.0] * len(joints)))
-    tool_where = f"{where}: tool_frame"
+            raise CalibError(f"{where}: [limits] missing key {j}")
+        lim.append(_limit_pair(limits, j, where))
+    unknown = sorted(set(limits) - set(joints) - {"gamma"})
+    if unknown:
+        raise CalibError(f"{where}: [limits] {unknown[0]}: no such joint")
+    glo, ghi = (
+        _limit_pair(limits, "gamma", where)
+        if "gamma" in limits
+        else (math.radians(1.0), math.radians(179.0))
+    )
+    home_deg = data.get("home", {}).get("q_deg", [0.0] * len(joints))
+    if len(home_deg) != len(joints):
+        raise CalibError(f"{where}: [home] q_deg: {len(home_deg)} values for {len(joints)} joints")
+    home = tuple(math.radians(v) for v in home_deg)
+    tool = _table(data, "tool_frame", where)
+    tool_where = f"{where}: [tool_frame]"
+    models = data.get("models", {})
+    for k in models:
+        if k not in ("serial", "parallelogram"):
+            raise CalibError(f"{where}: [models] {k}: unknown structure (serial, parallelogram)")
+    if "parallelogram" in models and para is None:
+        raise CalibError(f"{where}: [models] parallelogram: the robot has no [parallelogram]")
     return Robot(
         name=str(head["name"]),
         title=str(head.get("title", head["name"])),
         source=str(head.get("source", "")),
         joints=joints,
         links=links,
-        chain=tuple(head["chain"]),
-        parallelogram=Parallelogram(
-            upper_arm=para["upper_arm"],
-            crank=para["crank"],
-            coupler=para["coupler"],
-            lever=para["lever"],
-            singularity_margin=math.radians(para.get("singularity_margin_deg", 5.0)),
-        ),
+        chain=chain,
+        parallelogram=para,
         tool_link=Link(
-            name=str(int(head["chain"][-1]) + 1) if head["chain"][-1].isdigit() else "tool",
+            name=str(int(chain[-1]) + 1) if chain[-1].isdigit() else "tool",
             joint="fixed",
             theta=_deg(tool, "theta_deg", tool_where, 0.0),
             d=_deg(tool, "d_m", tool_where, 0.0),
@@ -235,10 +469,9 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
         limits=tuple(lim),
         gamma_limits=(glo, ghi),
         home=home,
-        model_parameters=tuple(
-            (str(k), tuple(str(n) for n in v)) for k, v in data.get("models", {}).items()
-        ),
+        model_parameters=tuple((str(k), tuple(str(n) for n in v)) for k, v in models.items()),
         path=where,
+        joint_map=_joint_map(data, joints, where),
     )
 
 
@@ -262,9 +495,10 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
     limits: dict[str, list[float]] = {
         j: [math.degrees(lo), math.degrees(hi)] for j, (lo, hi) in zip(robot.joints, robot.limits)
     }
-    limits["gamma"] = [math.degrees(v) for v in robot.gamma_limits]
+    if p is not None:
+        limits["gamma"] = [math.degrees(v) for v in robot.gamma_limits]
     tool = link_table(robot.tool_link)
-    return {
+    out: dict[str, Any] = {
         "robot": {
             "name": robot.name,
             "title": robot.title,
@@ -273,13 +507,6 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "chain": list(robot.chain),
         },
         "links": [link_table(lk) for lk in robot.links],
-        "parallelogram": {
-            "upper_arm": p.upper_arm,
-            "crank": p.crank,
-            "coupler": p.coupler,
-            "lever": p.lever,
-            "singularity_margin_deg": math.degrees(p.singularity_margin),
-        },
         "tool_frame": {
             "alpha_6_deg": math.degrees(robot.tool_alpha_last),
             **{k: v for k, v in tool.items() if k.endswith(("_deg", "_m"))},
@@ -288,3 +515,21 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "home": {"q_deg": [math.degrees(v) for v in robot.home]},
         "models": {k: list(v) for k, v in robot.model_parameters},
     }
+    if p is not None:
+        out["parallelogram"] = {
+            "upper_arm": p.upper_arm,
+            "crank": p.crank,
+            "coupler": p.coupler,
+            "lever": p.lever,
+            "singularity_margin_deg": math.degrees(p.singularity_margin),
+        }
+    if robot.joint_map:
+        out["joint_map"] = {
+            m.variable: {
+                "sign": int(m.sign),
+                "offset_deg": math.degrees(m.offset),
+                "coupling": dict(m.coupling),
+            }
+            for m in robot.joint_map
+        }
+    return out

@@ -39,14 +39,15 @@ Source = Literal["actuated", "passive", "fixed"]
 class ChainLink:
     """A link of a structure: nominal geometry and where its joint angle comes from.
 
-    For `actuated` links the joint angle is `link.theta + coeffs . q` (coeffs over the robot's
-    joints: one 1 for a real joint, a combination for a virtual one); `fixed` is `link.theta`;
-    `passive` angles come from the closure.
+    For `actuated` links the joint angle is `link.theta + offset + coeffs . q` (coeffs over the
+    robot's joints: the joint map's sign and couplings, or a combination for a virtual joint;
+    offset: the joint map's); `fixed` is `link.theta`; `passive` angles come from the closure.
     """
 
     link: Link
     source: Source
     coeffs: tuple[float, ...] = ()
+    offset: float = 0.0
 
     @property
     def name(self) -> str:
@@ -171,6 +172,13 @@ def _coeffs(robot: Robot, **weights: float) -> tuple[float, ...]:
     return tuple(float(weights.get(j, 0.0)) for j in robot.joints)
 
 
+def _driven(robot: Robot, link: Link) -> ChainLink:
+    """An actuated link driven through the robot's joint map."""
+    assert link.variable is not None
+    coeffs, offset = robot.drive(link.variable)
+    return ChainLink(link, "actuated", coeffs, offset)
+
+
 def parallelogram_structure(
     robot: Robot,
     *,
@@ -189,12 +197,11 @@ def parallelogram_structure(
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
-    p = robot.parallelogram
+    p = robot.loop
     chain = []
     for link in robot.chain_links(tool):
         if link.joint == "actuated":
-            assert link.variable is not None
-            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+            chain.append(_driven(robot, link))
         elif link.joint == "passive":
             chain.append(ChainLink(link, "passive"))
         else:
@@ -203,16 +210,17 @@ def parallelogram_structure(
     crank = robot.link(p.crank)
     assert upper.variable is not None and crank.variable is not None
     terms: tuple[ComplianceTerm, ...] = ()
+    upper_cl, crank_cl = _driven(robot, upper), _driven(robot, crank)
     if compliance:
-        cu = _coeffs(robot, **{upper.variable: 1.0})
-        cc = _coeffs(robot, **{crank.variable: 1.0})
+        cu, ou = upper_cl.coeffs, upper.theta + upper_cl.offset
+        cc, oc = crank_cl.coeffs, crank.theta + crank_cl.offset
         terms = (
-            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
-            ComplianceTerm("G2", crank.name, "cos", cc, crank.theta),
-            ComplianceTerm("G3", crank.name, "sin", cc, crank.theta),
+            ComplianceTerm("G1", upper.name, "cos", cu, ou),
+            ComplianceTerm("G2", crank.name, "cos", cc, oc),
+            ComplianceTerm("G3", crank.name, "sin", cc, oc),
         )
     loop = Closure(
-        upper_arm=ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})),
+        upper_arm=upper_cl,
         crank=p.crank,
         coupler=p.coupler,
         lever=p.lever,
@@ -234,13 +242,57 @@ def parallelogram_structure(
 def serial_structure(
     robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
 ) -> Structure:
-    """The robot as a plain serial chain (Eq. 3): the upper arm, then a virtual joint from the
-    upper arm to the forearm whose angle is pi + q_crank - q_upper + theta_forearm (nominal
-    frames 2 and 4' coincide and the lever is anti-parallel to the crank)."""
-    p = robot.parallelogram
+    """The robot as a plain serial chain (Eq. 3). A robot without a loop is its chain, each
+    actuated link driven through the joint map; a parallelogram robot becomes the upper arm,
+    then a virtual joint from the upper arm to the forearm (`_loop_as_serial`)."""
+    if robot.parallelogram is not None:
+        return _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
+    chain = tuple(
+        _driven(robot, link) if link.joint == "actuated" else ChainLink(link, "fixed")
+        for link in robot.chain_links(tool)
+    )
+    terms: tuple[ComplianceTerm, ...] = ()
+    if compliance:
+        # the joints that carry the arm's weight: the shoulder (joint 2) with cos of its angle,
+        # the elbow (joint 3) with cos and sin of the forearm's angle in the arm plane
+        # (theta_2 + theta_3): the first two actuated links with axes parallel to each other
+        # after the base joint
+        shoulder, elbow = weight_carrying_links(robot)
+        s_cl = next(c for c in chain if c.name == shoulder)
+        e_cl = next(c for c in chain if c.name == elbow)
+        cs = s_cl.coeffs
+        ce = tuple(a + b for a, b in zip(s_cl.coeffs, e_cl.coeffs))
+        os_ = s_cl.link.theta + s_cl.offset
+        oe = os_ + e_cl.link.theta + e_cl.offset
+        terms = (
+            ComplianceTerm("G1", shoulder, "cos", cs, os_),
+            ComplianceTerm("G2", elbow, "cos", ce, oe),
+            ComplianceTerm("G3", elbow, "sin", ce, oe),
+        )
+    return Structure(robot, "serial", chain, None, terms, base, tool)
+
+
+def weight_carrying_links(robot: Robot) -> tuple[str, str]:
+    """The shoulder and elbow of a plain serial chain: the second and third actuated links
+    (joints 2 and 3 of a 6-axis arm), which carry the arm's weight."""
+    actuated = [n for n in robot.chain if robot.link(n).joint == "actuated"]
+    if len(actuated) < 3:
+        raise CalibError(f"{robot.path}: compliance needs at least 3 actuated joints")
+    return actuated[1], actuated[2]
+
+
+def _loop_as_serial(
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+) -> Structure:
+    """A parallelogram robot as a plain serial chain (Eq. 3): the upper arm, then a virtual
+    joint from the upper arm to the forearm whose angle is pi + q_crank - q_upper +
+    theta_forearm (nominal frames 2 and 4' coincide and the lever is anti-parallel to the
+    crank), q_crank and q_upper the chain angles the joint map gives."""
+    p = robot.loop
     upper = robot.link(p.upper_arm)
     crank = robot.link(p.crank)
-    assert upper.variable is not None and crank.variable is not None
+    upper_cl, crank_cl = _driven(robot, upper), _driven(robot, crank)
+    ou, oc = upper_cl.offset, crank_cl.offset
     links = robot.chain_links(tool)
     names = [lk.name for lk in links]
     first_after = names.index(p.lever) + 1  # the forearm link, rigid with the lever
@@ -248,35 +300,34 @@ def serial_structure(
     virtual = Link(
         name=forearm.name,
         joint="actuated",
-        theta=math.pi + crank.theta - upper.theta + forearm.theta,
+        theta=math.pi + crank.theta - upper.theta + forearm.theta + (oc - ou),
         d=forearm.d,
         a=forearm.a,
         alpha=forearm.alpha,
         beta=forearm.beta,
     )
-    vc = _coeffs(robot, **{crank.variable: 1.0, upper.variable: -1.0})
+    vc = tuple(c - u for c, u in zip(crank_cl.coeffs, upper_cl.coeffs))
     chain: list[ChainLink] = []
     for link in links[: names.index(p.crank)]:
-        assert link.variable is not None
-        chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
-    chain.append(ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})))
+        chain.append(_driven(robot, link))
+    chain.append(upper_cl)
     chain.append(ChainLink(virtual, "actuated", vc))
     for link in links[first_after + 1 :]:
         if link.joint == "actuated":
-            assert link.variable is not None
-            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+            chain.append(_driven(robot, link))
         else:
             chain.append(ChainLink(link, "fixed"))
     terms: tuple[ComplianceTerm, ...] = ()
     if compliance:
         # As a serial-robot calibration would: joint 2 with cos of its angle, joint 3 with
         # cos and sin of the forearm's absolute angle in the arm plane (theta_2 + theta_3).
-        cu = _coeffs(robot, **{upper.variable: 1.0})
-        cf = _coeffs(robot, **{crank.variable: 1.0})  # theta_2 + theta_3 = crank + const
+        cu = upper_cl.coeffs
+        cf = crank_cl.coeffs  # theta_2 + theta_3 = crank + const
+        o2 = upper.theta + ou
         terms = (
-            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
-            ComplianceTerm("G2", virtual.name, "cos", cf, upper.theta + virtual.theta),
-            ComplianceTerm("G3", virtual.name, "sin", cf, upper.theta + virtual.theta),
+            ComplianceTerm("G1", upper.name, "cos", cu, o2),
+            ComplianceTerm("G2", virtual.name, "cos", cf, o2 + virtual.theta),
+            ComplianceTerm("G3", virtual.name, "sin", cf, o2 + virtual.theta),
         )
     return Structure(robot, "serial", tuple(chain), None, terms, base, tool)
 
@@ -628,7 +679,11 @@ def evaluate(
 
     # Commanded joint angles with compliance deflections, per link (total angle, before errors).
     def commanded(cl: ChainLink) -> np.ndarray:
-        return cl.link.theta + q @ np.asarray(cl.coeffs) if cl.coeffs else np.full(n, cl.link.theta)
+        if not cl.coeffs:
+            return np.full(n, cl.link.theta)
+        angle = q @ np.asarray(cl.coeffs)
+        angle += cl.link.theta + cl.offset
+        return angle
 
     want = jacobian is not None
     gcols = structure._gravity_columns

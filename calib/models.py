@@ -13,18 +13,23 @@ loop's joints from a static gravity model of the whole arm (wrist and payload in
 parameters (10 for the Smart H4: `K2_mx_2`, ..., `K2p_my_6`) chosen numerically as a minimal
 identifiable set of the regressor (`calib.gravity.gravity_model`). Its structure also carries
 G1-G3 and every gravity candidate, so completeness checks see them; it identifies neither.
-The geometric parameter lists come from the robot description (`[models]` in its TOML), so
-another robot brings its own.
+The geometric parameter lists come from the robot description (`[models]` in its TOML), or,
+when it has none, from `derived_parameters`: the identifiability analysis of the full chain,
+which for the Smart H4 gives Table II's 34 and Model 1's 30. A robot without a parallelogram
+has the serial models only.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
 
-from calib.description import Robot
+import math
+
+from calib.description import KINDS, Robot
 from calib.errors import CalibError
 from calib.gravity import gravity_model
 from calib.kinematics import (
@@ -44,6 +49,20 @@ MODELS = (
 )
 ALIASES = {str(i + 1): name for i, name in enumerate(MODELS)}
 GAINS = ("G1", "G2", "G3")
+
+
+class ModelNotApplicableError(CalibError):
+    """A model that needs a structure the robot does not have (a loop on a serial arm)."""
+
+    def __init__(self, message: str, *, model: str, robot: str) -> None:
+        super().__init__(message)
+        self.model = model
+        self.robot = robot
+
+
+def models_for(robot: Robot) -> tuple[str, ...]:
+    """The models that apply to `robot`: the loop's only where there is one."""
+    return MODELS if robot.has_loop else tuple(m for m in MODELS if m.startswith("serial"))
 
 
 def canonical_name(name: str) -> str:
@@ -115,6 +134,13 @@ def make_model(
     paper's) or "spatial" (the testbed's physical loop), for the parallelogram models."""
     name = canonical_name(name)
     kind = "parallelogram" if name.startswith("parallelogram") else "serial"
+    if kind == "parallelogram" and not robot.has_loop:
+        raise ModelNotApplicableError(
+            f"{robot.path}: [parallelogram]: model {name} needs a loop and robot "
+            f"{robot.name} has none (its models: {', '.join(models_for(robot))})",
+            model=name,
+            robot=robot.name,
+        )
     compliance = name.endswith("+compliance")
     gravity = gravity_model(robot) if name.endswith("+gravity") else None
     if kind == "parallelogram":
@@ -152,3 +178,83 @@ def make_model(
     if len(set(parameters)) != len(parameters):
         raise CalibError(f"model {name}: a parameter is listed twice")
     return Model(name, structure, tuple(parameters))
+
+
+# The paper's naming (Sec. 2.3-2.4, Table II, Model 1): per link theta, d, a, alpha, with
+# Hayati's beta in place of d where the link's two joint axes are parallel (alpha = 0 mod pi);
+# no theta for a passive link (the closure gives its angle); only the length of the loop's
+# lever (rigid with the forearm, whose link carries its tilts); the base's a, b, alpha, beta;
+# the tool frame's theta, d. Kept in this order of preference as
+# long as each raises the rank of the Jacobian of the full chain; the other candidates come
+# last, so that they enter only where the preferred ones leave a direction unidentified.
+DERIVE_POSES = 60
+DERIVE_TOL = 1e-7  # residual norm of a unit column outside the span of the kept ones
+
+
+def _preference(structure: Structure) -> list[str]:
+    """Every candidate of `structure`, the paper's preferred names first."""
+    first: list[str] = [f"{k}_0" for k in ("a", "b", "alpha", "beta")]
+    rest: list[str] = []
+    tool = structure.robot.tool_link.name if structure.tool else None
+    links = list(structure.chain)
+    if structure.closure is not None:
+        links.insert([c.name for c in links].index(structure.closure.crank), structure.closure.upper_arm)
+    for cl in links:
+        k = structure.keys[cl.name]
+        if cl.name == tool:
+            first += [k["theta"], k["d"]]
+            rest += [k["a"], k["alpha"], k["beta"]]
+            continue
+        parallel = abs(math.sin(cl.link.alpha)) < 1e-9
+        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
+        if cl.source == "passive":
+            kinds.remove("theta")  # the closure gives the angle: no offset of its own
+        if structure.closure is not None and cl.name == structure.closure.lever:
+            kinds = ["a"]  # rigid with the forearm: its tilts are the forearm link's
+        first += [k[x] for x in kinds]
+        rest += [k[x] for x in KINDS if x not in kinds]
+    rest += [n for n in structure.candidates if n not in first and n not in rest]
+    return first + [n for n in rest if n in structure.index()]
+
+
+def derive_from_jacobian(J: np.ndarray, order: list[str], index: dict[str, int]) -> list[str]:
+    """Greedy: the names of `order` whose unit columns of J (rows, P) are not in the span of
+    the columns kept before them."""
+    basis = np.zeros((J.shape[0], 0))
+    kept: list[str] = []
+    for name in order:
+        c = J[:, index[name]]
+        norm = float(np.linalg.norm(c))
+        if norm == 0.0:
+            continue
+        c = c / norm
+        for _ in range(2):  # twice: Gram-Schmidt that stays orthogonal
+            c = c - basis @ (basis.T @ c)
+        r = float(np.linalg.norm(c))
+        if r > DERIVE_TOL:
+            basis = np.column_stack([basis, c / r])
+            kept.append(name)
+    return kept
+
+
+@lru_cache(maxsize=16)
+def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
+    """The complete and minimal geometric parameters of `structure` ("serial" or
+    "parallelogram") with base and tool, named as the paper does, from the Jacobian of all
+    candidates at random configurations within the limits (nominal geometry)."""
+    from calib.identifiability import weighted_matrix
+    from calib.sampling import random_configurations
+
+    if structure == "parallelogram":
+        s = parallelogram_structure(robot, base=True, tool=True)
+    elif structure == "serial":
+        s = serial_structure(robot, base=True, tool=True)
+    else:
+        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
+    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
+    ev = evaluate(s, q, jacobian=s.candidates)
+    assert ev.jacobian is not None
+    J = weighted_matrix(ev.jacobian)
+    order = _preference(s)
+    kept = set(derive_from_jacobian(J, order, s.index()))
+    return tuple(n for n in order if n in kept)
