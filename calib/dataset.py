@@ -1,6 +1,8 @@
 """The measurement dataset CSV of interfaces.md: read, validate, write.
 
-Columns: `q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,q6_deg` (commanded joints), `x_mm,y_mm,z_mm`
+Columns: the robot's joints in degrees (`Robot.joint_columns`; the Smart H4's
+`q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,q6_deg`, a plain arm's `q1_deg`..`q6_deg`: the
+controller's values, which the robot's joint map turns into chain angles), `x_mm,y_mm,z_mm`
 (probe position in the tracker frame) and `qw,qx,qy,qz` (probe orientation, unit quaternion,
 w first). Other columns are kept as strings. A row whose quaternion cells are empty, or a file
 without quaternion columns, carries a position only. Inside, everything is SI.
@@ -21,7 +23,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
 
-JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")
+JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")  # the Smart H4's
 POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
 QUAT_COLUMNS = ("qw", "qx", "qy", "qz")
 POSE_COLUMNS = POSITION_COLUMNS + QUAT_COLUMNS
@@ -114,8 +116,10 @@ def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: 
     return all(present)
 
 
-def read_dataset(path: str | Path) -> Dataset:
-    """Read and check a dataset CSV. Raises CalibError naming the file, row and column."""
+def read_dataset(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Dataset:
+    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
+    `joint_columns`). Raises CalibError naming the file, row and column."""
+    JOINT_COLUMNS = tuple(columns)
     path = Path(path)
     header, records = _read_rows(path)
     missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
@@ -129,7 +133,7 @@ def read_dataset(path: str | Path) -> Dataset:
         raise CalibError(f"{path}: no data rows")
     col = {h: i for i, h in enumerate(header)}
     n = len(records)
-    q = np.empty((n, 6))
+    q = np.empty((n, len(JOINT_COLUMNS)))
     pos = np.empty((n, 3))
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     has_rot = np.zeros(n, dtype=bool)
@@ -187,10 +191,15 @@ def dataset_csv(
     poses: np.ndarray | None,
     extra: dict[str, Sequence[object]] | None = None,
     orientation: bool = True,
+    columns: Sequence[str] = JOINT_COLUMNS,
 ) -> str:
-    """The CSV text of a dataset: q (N, 6) [rad], poses (N, 4, 4) [m] or None (joints only)."""
+    """The CSV text of a dataset: q (N, n) [rad] under the joint `columns`, poses (N, 4, 4)
+    [m] or None (joints only)."""
     import io
 
+    JOINT_COLUMNS = tuple(columns)
+    if q.shape[1] != len(JOINT_COLUMNS):
+        raise CalibError(f"{q.shape[1]} joint values per row for columns {JOINT_COLUMNS}")
     extra = extra or {}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -217,13 +226,15 @@ def write_dataset(
     poses: np.ndarray | None,
     extra: dict[str, Sequence[object]] | None = None,
     orientation: bool = True,
+    columns: Sequence[str] = JOINT_COLUMNS,
 ) -> None:
     """Write a dataset CSV atomically; numbers are written so that they read back exactly."""
-    atomic_write_text(path, dataset_csv(q, poses, extra, orientation))
+    atomic_write_text(path, dataset_csv(q, poses, extra, orientation, columns))
 
 
-def read_joints(path: str | Path) -> np.ndarray:
-    """The six `*_deg` joint columns of a CSV, as (N, 6) [rad]."""
+def read_joints(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> np.ndarray:
+    """The joint `columns` (`*_deg`) of a CSV, as (N, n) [rad]."""
+    JOINT_COLUMNS = tuple(columns)
     path = Path(path)
     if not path.is_file():
         raise CalibError(f"{path}: no such file")
@@ -270,11 +281,12 @@ class Targets:
         return label
 
 
-def read_targets(path: str | Path) -> Targets:
+def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Targets:
     """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm`, optionally
     `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the six joint
     columns (the nominal program). A malformed row is named in `bad` and skipped; a file
     without the position columns raises CalibError."""
+    JOINT_COLUMNS = tuple(columns)
     path = Path(path)
     header, records = _read_rows(path)
     missing = [c for c in POSITION_COLUMNS if c not in header]
@@ -284,7 +296,7 @@ def read_targets(path: str | Path) -> Targets:
             f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
         )
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
-    with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need all six *_deg columns")
+    with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need every *_deg column")
     if not records:
         raise CalibError(f"{path}: no data rows")
     col = {h: i for i, h in enumerate(header)}
@@ -328,7 +340,7 @@ def read_targets(path: str | Path) -> Targets:
     return Targets(
         poses=np.array(poses).reshape(-1, 4, 4),
         has_orientation=np.array(has_rot, dtype=bool),
-        q=np.array(qs, dtype=float).reshape(-1, 6) if with_joints else None,
+        q=np.array(qs, dtype=float).reshape(-1, len(JOINT_COLUMNS)) if with_joints else None,
         rows=np.array(rows, dtype=int),
         extra=extra,
         bad=tuple(bad),

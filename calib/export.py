@@ -64,12 +64,12 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
             continue
         if link == last and kind == "alpha" and s.tool:
             tool_alpha += v  # with the tool frame, the last link's alpha is tool_alpha_last
-        elif s.kind == "serial" and link == p.upper_arm and kind == "theta":
+        elif p is not None and s.kind == "serial" and link == p.upper_arm and kind == "theta":
             # the serial model's virtual joint angle carries -theta_upper: keep it unchanged
             add(link, kind, v)
             forearm = robot.chain[robot.chain.index(p.lever) + 1]
             add(forearm, kind, v)
-        elif s.kind == "serial" and link == robot.chain[robot.chain.index(p.lever) + 1]:
+        elif p is not None and s.kind == "serial" and link == robot.chain[robot.chain.index(p.lever) + 1]:
             add(link, kind, v)  # the virtual joint 3 is built from the forearm link
         else:
             add(link, kind, v)

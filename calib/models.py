@@ -188,6 +188,8 @@ def make_model(
 # long as each raises the rank of the Jacobian of the full chain; the other candidates come
 # last, so that they enter only where the preferred ones leave a direction unidentified.
 DERIVE_POSES = 60
+PARALLEL_TOL = 0.01  # |sin(alpha)| below which a link's axes count as parallel (a calibrated
+# description keeps its nominal's naming)
 DERIVE_TOL = 1e-7  # residual norm of a unit column outside the span of the kept ones
 
 
@@ -205,7 +207,7 @@ def _preference(structure: Structure) -> list[str]:
             first += [k["theta"], k["d"]]
             rest += [k["a"], k["alpha"], k["beta"]]
             continue
-        parallel = abs(math.sin(cl.link.alpha)) < 1e-9
+        parallel = abs(math.sin(cl.link.alpha)) < PARALLEL_TOL
         kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
         if cl.source == "passive":
             kinds.remove("theta")  # the closure gives the angle: no offset of its own

@@ -29,11 +29,11 @@ def _calibrate(args: argparse.Namespace) -> None:
     from calib.identify import identify_dataset
     from calib.models import make_model
 
-    data = read_dataset(args.data).split("calibration")
     robot = load_robot(args.robot)
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
+    data = read_dataset(args.data, robot.joint_columns).split("calibration")
     cal = identify_dataset(
         model,
         data,
@@ -73,6 +73,21 @@ def _calibrate(args: argparse.Namespace) -> None:
             print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
 
 
+def _check_robot(args: argparse.Namespace, cal: object) -> None:
+    """With --robot, refuse a PARAMS.json that calibrates another robot."""
+    from calib.description import load_robot
+
+    if getattr(args, "robot", None) is None:
+        return
+    robot = load_robot(args.robot)
+    have = cal.model.robot.name  # type: ignore[attr-defined]
+    if robot.name != have:
+        raise CalibError(
+            f"{args.params}: calibrated for robot {have!r}, not {robot.name!r} "
+            f"(--robot {args.robot})"
+        )
+
+
 def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
@@ -83,19 +98,13 @@ def _compensate(args: argparse.Namespace) -> None:
     from calib.models import canonical_name
 
     cal = load_calibration(args.params)
-    if args.robot is not None:
-        robot = load_robot(args.robot)
-        if robot.name != cal.model.robot.name:
-            raise CalibError(
-                f"{args.params}: calibrated for robot {cal.model.robot.name!r}, not "
-                f"{robot.name!r} (--robot {args.robot})"
-            )
+    _check_robot(args, cal)
     if args.model is not None and canonical_name(args.model) != cal.model.name:
         raise CalibError(
             f"{args.params}: a calibration of model {cal.model.name!r}, not "
             f"{canonical_name(args.model)!r} (--model {args.model})"
         )
-    targets = read_targets(args.targets)
+    targets = read_targets(args.targets, cal.model.robot.joint_columns)
     skipped = [msg for _, msg in targets.bad]
     if len(targets):
         result = compensate(
@@ -121,10 +130,11 @@ def _compensate(args: argparse.Namespace) -> None:
     idx = np.flatnonzero(ok)
     extra: dict[str, Sequence[object]] = {k: [v[i] for i in idx] for k, v in targets.extra.items()}
     extra["target_row"] = [int(targets.rows[i]) for i in idx]
-    text = dataset_csv(result.q[idx], None, extra)
+    columns = cal.model.robot.joint_columns
+    text = dataset_csv(result.q[idx], None, extra, columns=columns)
     # the nominal solution too, for comparison (h4 simulate --joints reads the *_deg columns)
     lines = text.splitlines()
-    lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in JOINT_COLUMNS)
+    lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in columns)
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     atomic_write_text(args.out, "\n".join(lines) + "\n")
@@ -149,9 +159,9 @@ def _select(args: argparse.Namespace) -> None:
     from calib.models import make_model
     from calib.selection import select_configurations
 
-    q = read_joints(args.candidates)
     robot = load_robot(args.robot)
     model = make_model(args.model, robot)
+    q = read_joints(args.candidates, robot.joint_columns)
     if args.k < 1:
         raise CalibError(f"--k must be at least 1, got {args.k}")
     sel = select_configurations(
@@ -182,8 +192,9 @@ def _identifiability(args: argparse.Namespace) -> None:
     from calib.identifiability import analyse
     from calib.models import make_model
 
-    data = read_dataset(args.data).split("calibration")
-    model = make_model(args.model, load_robot(args.robot), closure=args.closure)
+    robot = load_robot(args.robot)
+    model = make_model(args.model, robot, closure=args.closure)
+    data = read_dataset(args.data, robot.joint_columns).split("calibration")
     a = analyse(model, data.q, has_orientation=data.has_orientation)
     result = {
         "model": model.name,
@@ -222,7 +233,8 @@ def _evaluate(args: argparse.Namespace) -> None:
     from calib.identify import load_calibration
 
     cal = load_calibration(args.params)
-    data = read_dataset(args.data)
+    _check_robot(args, cal)
+    data = read_dataset(args.data, cal.model.robot.joint_columns)
     if args.split:
         data = data.split(args.split)
     from calib.errors import SingularConfigurationError
@@ -326,7 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
         "parallelogram+gravity (aliases 1-5)",
     )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+    )
     p.add_argument("--noise-mm", type=float, default=0.05, help="position std for weighting")
     p.add_argument("--noise-deg", type=float, default=0.01, help="orientation std for weighting")
     p.add_argument(
@@ -376,7 +392,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("data", help="dataset CSV (its joint columns; split=calibration rows if any)")
     p.add_argument("--model", default="parallelogram+compliance")
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+    )
     p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
     p.set_defaults(func=_identifiability)
@@ -392,7 +412,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="D",
         help="D (D-optimal), O1, O5 (noise amplification) or validation (expected error)",
     )
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+    )
     p.add_argument("--position-only", action="store_true", help="the tracker measures positions")
     p.add_argument("--out", required=True, help="CSV of the chosen rows, in the order chosen")
     p.set_defaults(func=_select)
@@ -402,6 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", help="dataset CSV")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     p.add_argument("--split", help="only rows with this split value (e.g. validation)")
+    p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
