@@ -49,11 +49,23 @@ URDF_IRB120 = (
 )
 
 
-def _urdf_frames(q: np.ndarray) -> list[np.ndarray]:
+# ROS-Industrial abb_irb4400_support/urdf/irb4400l_30_243_macro.xacro, likewise, and its
+# tool0 0.14 m along x of link 6
+URDF_IRB4400L = (
+    ((0.0, 0.0, 0.0), "z"),
+    ((0.2, 0.0, 0.68), "y"),
+    ((0.0, 0.0, 0.89), "y"),
+    ((1.38, 0.0, 0.15), "x"),
+    ((0.0, 0.0, 0.0), "y"),
+    ((0.0, 0.0, 0.0), "x"),
+)
+
+
+def _urdf_frames(q: np.ndarray, table=URDF_IRB120) -> list[np.ndarray]:
     """The URDF's link frames 1..6 (each joint's frame after its rotation) at joints q (6,)."""
     T = np.eye(4)
     out = []
-    for (xyz, axis), qi in zip(URDF_IRB120, q):
+    for (xyz, axis), qi in zip(table, q):
         T = T @ _trans(*xyz) @ _rot(axis, qi)
         out.append(T)
     return out
@@ -86,6 +98,27 @@ def test_irb120_matches_the_ros_industrial_urdf():
         C = D if C is None else C
         np.testing.assert_allclose(D, C, atol=1e-12)
     np.testing.assert_allclose(ev.poses[:, :3, 3], ev.frames["6"][:, :3, 3], atol=1e-15)
+
+
+@pytest.mark.parametrize("model", ["parallelogram", "serial"])
+def test_irb4400l_matches_the_ros_industrial_urdf(model):
+    """The IRB 4400L's loop model (and its serial model) put the flange where the ROS-I URDF's
+    serial chain does, at random joints in ABB's convention (axis 3 relative to the upper arm):
+    the joint map's coupling of the crank to axes 2 + 3, the crank's -180 deg and the forearm's
+    -90 deg offsets. Catches a missing or wrong-signed coupling and a wrong loop branch."""
+    robot = load_robot("abb_irb4400l")
+    m = make_model(model, robot, base=False, tool=False)
+    q = random_q(robot, 30, 4)
+    ev = m.evaluate(q, np.zeros(len(m.parameters)))
+    C = None
+    for i in range(q.shape[0]):
+        U = _urdf_frames(q[i], URDF_IRB4400L)
+        flange = U[5] @ _trans(0.14, 0.0, 0.0)
+        np.testing.assert_allclose(ev.poses[i, :3, 3], flange[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(ev.frames["4"][i, :3, 3], U[3][:3, 3], atol=1e-12)
+        D = flange[:3, :3].T @ ev.poses[i, :3, :3]
+        C = D if C is None else C
+        np.testing.assert_allclose(D, C, atol=1e-12)
 
 
 def test_irb120_abb_convention_by_hand():
