@@ -22,6 +22,8 @@ Tables of a description:
   be an array of tables `[[loops]]` with the same keys, each closing on its own chain links:
   `Robot.loops` would become a tuple, and the closure stage of `calib.kinematics.evaluate` would
   solve the loops in chain order (each loop's passive angles depend only on links before it).
+- `[testbed]` (optional, read by the MuJoCo testbed only): masses and joint stiffnesses of
+  the robot's true twin (`testbed.model.physics_for`).
 - `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
   `[home]`, and optionally `[models]` (identifiable parameter lists; derived from the chain when
   absent, `calib.models.derived_parameters`).
@@ -29,6 +31,7 @@ Tables of a description:
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, replace
@@ -113,6 +116,7 @@ class Robot:
     model_parameters: tuple[tuple[str, tuple[str, ...]], ...] = ()  # identifiable sets
     path: str = ""
     joint_map: tuple[JointMap, ...] = ()
+    testbed_json: str = ""  # the [testbed] table (masses, springs of the MuJoCo twin), as JSON
 
     @property
     def has_loop(self) -> bool:
@@ -472,6 +476,7 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
         model_parameters=tuple((str(k), tuple(str(n) for n in v)) for k, v in models.items()),
         path=where,
         joint_map=_joint_map(data, joints, where),
+        testbed_json=json.dumps(data["testbed"], sort_keys=True) if "testbed" in data else "",
     )
 
 
@@ -523,6 +528,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "lever": p.lever,
             "singularity_margin_deg": math.degrees(p.singularity_margin),
         }
+    if robot.testbed_json:
+        out["testbed"] = json.loads(robot.testbed_json)
     if robot.joint_map:
         out["joint_map"] = {
             m.variable: {

@@ -1,7 +1,9 @@
 """Exact static equilibrium of a true robot, batched over poses.
 
-Joints 1, 4, 5, 6 are held at their commands. The free degrees of freedom x are joints 2 and 2'
-(springs about their commanded angles), the passive joints 3' and 4' and the pin slide. The
+The held joints (`testbed.model.Layout`: the Smart H4's 1, 4, 5, 6) are at their commands. The
+free degrees of freedom x are the springs (the H4's joints 2 and 2', about their commanded
+angles), the loop's passive joints (3', 4') and the pin slide; a plain arm has only its two
+springs (shoulder and elbow) and no constraint. The
 loop closure c(x) = p(frame 4' origin) - p(pin) = 0 is a hard constraint: a rigid KKT Newton
 
     [ -K   J^T ] [dx ]     [ f(x) + J^T lambda ]
@@ -28,14 +30,8 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.transforms import transform_from_rt
-from testbed.model import (
-    ACTUATED_JOINTS,
-    FREE_JOINTS,
-    HELD_JOINTS,
-    PASSIVE_JOINTS,
-    TrueRobot,
-    planar_passive,
-)
+from calib.sampling import gamma_of
+from testbed.model import SLIDE_JOINT, TrueRobot, joint_values, layout, planar_passive
 from testbed.parameters import TestbedError
 
 CLOSURE_TOL = 1e-13  # [m]
@@ -91,9 +87,11 @@ def check_configurations(true: TrueRobot, q: npt.ArrayLike, where: str = "joints
             f"its limits [{math.degrees(lo[j]):.1f}, {math.degrees(hi[j]):.1f}] deg"
         )
     p = robot.parallelogram
+    if p is None:
+        return q
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
-    gamma = q[:, iu] - q[:, ic]
+    gamma = gamma_of(robot, q)
     glo, ghi = robot.gamma_limits
     near = np.abs(np.sin(gamma)) < math.sin(p.singularity_margin)
     out = (gamma < glo - tol) | (gamma > ghi + tol)
@@ -120,21 +118,22 @@ class EquilibriumSolver:
         self.model = m
         self.nthread = nthread
         self._batch: mujoco.batch.Batch | None = None
-        jid = {name: m.joint(name).id for name in ACTUATED_JOINTS + PASSIVE_JOINTS + ("pin_slide",)}
+        robot = true.robot
+        lay = layout(robot)
+        self.layout = lay
+        slide = (SLIDE_JOINT,) if robot.has_loop else ()
+        jid = {name: m.joint(name).id for name in lay.actuated + lay.passive + slide}
         self.jid = jid
         self.qadr = {n: int(m.jnt_qposadr[j]) for n, j in jid.items()}
         self.dadr = {n: int(m.jnt_dofadr[j]) for n, j in jid.items()}
-        self.free_q = np.array([self.qadr[n] for n in FREE_JOINTS])
-        self.free_d = np.array([self.dadr[n] for n in FREE_JOINTS])
-        self.held_q = np.array([self.qadr[n] for n in HELD_JOINTS])
-        robot = true.robot
-        self.held_cols = np.array([ACTUATED_JOINTS.index(n) for n in HELD_JOINTS])
-        p = robot.parallelogram
-        self.iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
-        self.ic = robot.joint_index(robot.link(p.crank).variable or "")
-        self.K = np.array(
-            [m.jnt_stiffness[jid["joint_2"]], m.jnt_stiffness[jid["joint_2p"]], 0.0, 0.0, 0.0]
-        ).reshape(5)
+        self.free_q = np.array([self.qadr[n] for n in lay.free])
+        self.free_d = np.array([self.dadr[n] for n in lay.free])
+        self.held_q = np.array([self.qadr[n] for n in lay.held])
+        self.held_cols = np.array([lay.actuated.index(n) for n in lay.held])
+        # the springs' columns of the actuated joints (the loop's upper arm and crank first)
+        self.iu, self.ic = (lay.actuated.index(n) for n in lay.springs)
+        K = [m.jnt_stiffness[jid[n]] for n in lay.springs]
+        self.K = np.array(K + [0.0] * (len(lay.free) - len(K)))
         self.sites = true.ids
 
     def _get_batch(self, n: int) -> mujoco.batch.Batch:
@@ -146,12 +145,15 @@ class EquilibriumSolver:
         """Equilibrium at commanded joints q (N, 6) [rad]."""
         true = self.true
         q = check_configurations(true, q) if check else np.atleast_2d(np.asarray(q, float))
+        if not true.robot.has_loop:
+            return self._solve_serial(q)
         n = q.shape[0]
         m = self.model
         th_cp, th_l = planar_passive(true.robot, true.errors, q)
+        v = joint_values(true.robot, q)  # MuJoCo's hinge values (the joint map applied)
         x_cmd = np.zeros((n, 5))
-        x_cmd[:, 0] = q[:, self.iu]
-        x_cmd[:, 1] = q[:, self.ic]
+        x_cmd[:, 0] = v[:, self.iu]
+        x_cmd[:, 1] = v[:, self.ic]
         x = x_cmd.copy()
         x[:, 2], x[:, 3] = th_cp, th_l
         b = self._get_batch(n)
@@ -162,11 +164,12 @@ class EquilibriumSolver:
         site_xpos = b.bind("site_xpos")
         site_xmat = b.bind("site_xmat")
         qpos[:] = m.qpos0
-        qpos[:, self.held_q] = q[:, self.held_cols]
+        qpos[:, self.held_q] = v[:, self.held_cols]
         lam = np.zeros((n, 3))
         K = self.K
         s_pin, s_4p = self.sites["pin_site"], self.sites["frame_4p_site"]
         j = self.jid
+        ju, jc, jcp, jl = self.layout.springs + self.layout.passive
         KKT = np.zeros((n, 8, 8))
         KKT[:, np.arange(5), np.arange(5)] = -K
         it = 0
@@ -177,10 +180,10 @@ class EquilibriumSolver:
             p_4p = site_xpos[:, s_4p]
             c = p_4p - p_pin
             J = np.empty((n, 3, 5))
-            J[:, :, 0] = -np.cross(xaxis[:, j["joint_2"]], p_pin - xanchor[:, j["joint_2"]])
-            for col, name in ((1, "joint_2p"), (2, "joint_3p"), (3, "joint_4p")):
+            J[:, :, 0] = -np.cross(xaxis[:, j[ju]], p_pin - xanchor[:, j[ju]])
+            for col, name in ((1, jc), (2, jcp), (3, jl)):
                 J[:, :, col] = np.cross(xaxis[:, j[name]], p_4p - xanchor[:, j[name]])
-            J[:, :, 4] = -xaxis[:, j["pin_slide"]]
+            J[:, :, 4] = -xaxis[:, j[SLIDE_JOINT]]
             g = bias[:, self.free_d]
             f = -g - K * (x - x_cmd)
             r = f + np.einsum("nij,ni->nj", J, lam)
@@ -205,14 +208,7 @@ class EquilibriumSolver:
                 f"(closure {viol[i]:.3g} m, force residual {fres[i]:.3g} Nm)"
                 + (f"; {int(bad.sum()) - 1} more poses too" if bad.sum() > 1 else "")
             )
-        probe = transform_from_rt(
-            site_xmat[:, self.sites["probe_site"]].reshape(n, 3, 3),
-            site_xpos[:, self.sites["probe_site"]],
-        )
-        flange = transform_from_rt(
-            site_xmat[:, self.sites["flange_site"]].reshape(n, 3, 3),
-            site_xpos[:, self.sites["flange_site"]],
-        )
+        probe, flange = self._site_poses(site_xpos, site_xmat, n)
         return Equilibrium(
             q=q,
             qpos=np.array(qpos),
@@ -224,6 +220,68 @@ class EquilibriumSolver:
             gravity_torque=np.array(g),
             multiplier=lam,
             closure_violation=viol,
+            force_residual=fres,
+            iterations=it,
+        )
+
+
+    def _site_poses(
+        self, site_xpos: np.ndarray, site_xmat: np.ndarray, n: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        out = []
+        for name in ("probe_site", "flange_site"):
+            i = self.sites[name]
+            out.append(transform_from_rt(site_xmat[:, i].reshape(n, 3, 3), site_xpos[:, i]))
+        return out[0], out[1]
+
+    def _solve_serial(self, q: np.ndarray) -> Equilibrium:
+        """A plain arm: no loop, so no constraint; Newton on the springs' balance
+        f = -qfrc_bias - K (x - x_cmd) = 0 with the springs' stiffness as the Jacobian (the
+        gravity torques' own derivative, |dg/dx| / K, sets the rate, as for the loop)."""
+        n = q.shape[0]
+        m = self.model
+        v = joint_values(self.true.robot, q)
+        x_cmd = v[:, [self.iu, self.ic]]
+        x = x_cmd.copy()
+        b = self._get_batch(n)
+        qpos = b.bind("qpos")
+        bias = b.bind("qfrc_bias")
+        site_xpos = b.bind("site_xpos")
+        site_xmat = b.bind("site_xmat")
+        qpos[:] = m.qpos0
+        qpos[:, self.held_q] = v[:, self.held_cols]
+        K = self.K
+        it = 0
+        while True:
+            qpos[:, self.free_q] = x
+            b.forward(stage=int(mujoco.mjtStage.mjSTAGE_VEL))
+            g = bias[:, self.free_d]
+            f = -g - K * (x - x_cmd)
+            fres = np.abs(f).max(axis=1)
+            if fres.max() < FORCE_TOL or it >= MAX_ITER:
+                break
+            x = x + f / K
+            it += 1
+        bad = (fres >= FORCE_TOL) | ~np.isfinite(fres)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise TestbedError(
+                f"equilibrium did not converge at pose {i} after {it} iterations "
+                f"(force residual {fres[i]:.3g} Nm)"
+                + (f"; {int(bad.sum()) - 1} more poses too" if bad.sum() > 1 else "")
+            )
+        probe, flange = self._site_poses(site_xpos, site_xmat, n)
+        return Equilibrium(
+            q=q,
+            qpos=np.array(qpos),
+            probe_T=probe,
+            flange_T=flange,
+            deflection=x - x_cmd,
+            passive=np.zeros((n, 0)),
+            slide=np.zeros(n),
+            gravity_torque=np.array(g),
+            multiplier=np.zeros((n, 0)),
+            closure_violation=np.zeros(n),
             force_residual=fres,
             iterations=it,
         )

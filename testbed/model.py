@@ -23,22 +23,73 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from calib.description import Link, Robot, load_robot
+from calib.description import JointMap, Link, Robot, load_robot
 from calib.errors import SingularConfigurationError
 from calib.kinematics import solve_closure
 from calib.transforms import dh_transforms, quat_from_matrix, rot_x, rot_y, rot_z
 from testbed.parameters import TestbedError, check_errors
 
-MJCF_DIR = Path(__file__).resolve().parent.parent / "mjcf" / "comau_smart_h4"
-ROBOT_XML = MJCF_DIR / "smart_h4.xml"
-
-# MuJoCo names of the joints that carry the paper's variables, in robot.joints order.
-ACTUATED_JOINTS = ("joint_1", "joint_2", "joint_2p", "joint_4", "joint_5", "joint_6")
-PASSIVE_JOINTS = ("joint_3p", "joint_4p")
+MJCF_ROOT = Path(__file__).resolve().parent.parent / "mjcf"
 SLIDE_JOINT = "pin_slide"
-# The degrees of freedom the statics solves for; the others are held at their commands.
-FREE_JOINTS = ("joint_2", "joint_2p", "joint_3p", "joint_4p", "pin_slide")
-HELD_JOINTS = ("joint_1", "joint_4", "joint_5", "joint_6")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """MuJoCo names of a robot's joints, all from its description: joint `joint_<link>` turns
+    body `link_<link>`. actuated: in robot.joints order (the link each variable drives);
+    passive: the loop's coupler and lever; springs: the joints that carry the arm's weight
+    (the loop's upper arm and crank, or a plain arm's shoulder and elbow); free: what the
+    statics solves for (springs, passive, the loop's pin slide); held: the other actuated
+    joints, held at their commands by position servos."""
+
+    actuated: tuple[str, ...]
+    passive: tuple[str, ...]
+    springs: tuple[str, ...]
+    free: tuple[str, ...]
+    held: tuple[str, ...]
+    folder: Path
+    xml: Path
+
+
+def layout(robot: Robot) -> Layout:
+    """The MuJoCo names and files of `robot` (mjcf/<robot name>/<description stem>.xml)."""
+    from calib.kinematics import weight_carrying_links
+
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    actuated = tuple(f"joint_{by_var[v]}" for v in robot.joints)
+    p = robot.parallelogram
+    if p is not None:
+        passive: tuple[str, ...] = (f"joint_{p.coupler}", f"joint_{p.lever}")
+        springs = (f"joint_{p.upper_arm}", f"joint_{p.crank}")
+        free = springs + passive + (SLIDE_JOINT,)
+    else:
+        passive = ()
+        springs = tuple(f"joint_{n}" for n in weight_carrying_links(robot))
+        free = springs
+    held = tuple(j for j in actuated if j not in springs)
+    folder = MJCF_ROOT / robot.name
+    stem = Path(robot.path).stem if robot.path.endswith(".toml") else robot.name
+    return Layout(actuated, passive, springs, free, held, folder, folder / f"{stem}.xml")
+
+
+def joint_values(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """MuJoCo hinge values (N, n) of the actuated joints at controller joints q (N, n): the
+    joint map's sign, offset and couplings (each link's theta is in its body's placement)."""
+    if not robot.joint_map:
+        return q
+    C = np.array([robot.drive(v)[0] for v in robot.joints])
+    o = np.array([robot.drive(v)[1] for v in robot.joints])
+    return np.atleast_2d(q) @ C.T + o
+
+
+_DEFAULT = layout(load_robot())
+MJCF_DIR = _DEFAULT.folder  # the default robot's (the Smart H4's) files
+ROBOT_XML = _DEFAULT.xml
+# The default robot's MuJoCo names (see Layout; other robots: layout(robot)).
+ACTUATED_JOINTS = _DEFAULT.actuated
+PASSIVE_JOINTS = _DEFAULT.passive
+FREE_JOINTS = _DEFAULT.free
+HELD_JOINTS = _DEFAULT.held
 
 
 @dataclass(frozen=True)
@@ -64,9 +115,44 @@ class Physics:
     wrist_kg: tuple[float, float, float] = (60.0, 40.0, 5.0)  # links 4, 5 (tubes), 6 (flange)
     stiffness_2: float = 1.5e6  # joint 2 [Nm/rad]
     stiffness_2p: float = 1.5e6  # joint 2' [Nm/rad]
+    # A plain serial arm (no loop) instead: masses by link [kg] and the stiffness of its
+    # weight-carrying joints by link [Nm/rad], from its description's [testbed] table.
+    link_kg: tuple[tuple[str, float], ...] = ()
+    spring_stiffness: tuple[tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        for k in ("link_kg", "spring_stiffness"):
+            if not d[k]:
+                del d[k]
+            else:
+                d[k] = dict(d[k])
+        return d
+
+
+def physics_for(robot: Robot, **overrides: object) -> Physics:
+    """The Physics of `robot`'s true twin: its description's `[testbed]` table (keys: the
+    fields of Physics; `link_kg` and `spring_stiffness` as tables by link name) over the
+    defaults, then `overrides` (e.g. gravity=False)."""
+    import dataclasses
+    import json
+
+    table = json.loads(robot.testbed_json) if robot.testbed_json else {}
+    names = {f.name for f in dataclasses.fields(Physics)}
+    kw: dict[str, object] = {}
+    for key, value in table.items():
+        if key not in names:
+            raise TestbedError(
+                f"{robot.path}: [testbed] {key}: unknown key (keys: {', '.join(sorted(names))})"
+            )
+        if key in ("link_kg", "spring_stiffness"):
+            kw[key] = tuple((str(k), float(v)) for k, v in dict(value).items())
+        elif key == "wrist_kg":
+            kw[key] = tuple(float(v) for v in value)
+        else:
+            kw[key] = value
+    kw.update(overrides)
+    return dataclasses.replace(Physics(), **kw)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -114,7 +200,8 @@ def link_transforms(robot: Robot, errors: Mapping[str, float]) -> dict[str, np.n
         )[0]
 
     out = {lk.name: link_T(lk) for lk in robot.chain_links(tool=True)}
-    out[robot.parallelogram.upper_arm] = link_T(robot.link(robot.parallelogram.upper_arm))
+    if robot.parallelogram is not None:
+        out[robot.parallelogram.upper_arm] = link_T(robot.link(robot.parallelogram.upper_arm))
     B = np.eye(4)
     B[:3, 3] = [e.get("a_0", 0.0), e.get("b_0", 0.0), 0.0]
     R = rot_x(e.get("alpha_0", 0.0)) @ rot_y(e.get("beta_0", 0.0)) @ rot_z(e.get("theta_0", 0.0))
@@ -174,19 +261,23 @@ def build_spec(
     errors = check_errors(robot, errors or {})
     physics = physics or Physics()
     tool_T = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
+    if robot.parallelogram is None:
+        return _build_serial_spec(robot, errors, physics, tool_T)
     T = link_transforms(robot, errors)
     nominal = link_transforms(robot, {})
     p = robot.parallelogram
+    lay = layout(robot)
+    first = robot.chain[0]
 
     s = mujoco.MjSpec()
-    s.modelname = "comau_smart_h4"
+    s.modelname = robot.name
     s.compiler.degree = False
     s.compiler.autolimits = True
     s.option.timestep = 0.002
     s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]
 
-    main = s.add_default("smart_h4", s.default)
+    main = s.add_default(lay.xml.stem, s.default)
     main.joint.damping = [2.0e3, 0.0, 0.0]
     main.joint.armature = 5.0
     main.geom.rgba = [0.95, 0.45, 0.1, 1.0]  # Comau orange
@@ -231,13 +322,13 @@ def build_spec(
     base = child(wb, "base", T["0"])
     base.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.45, 0.15, 0],
                   pos=[0, 0, 0.15], rgba=[0.3, 0.3, 0.3, 1])  # fmt: skip
-    l1 = child(base, "link_1", np.eye(4), joint="joint_1")
-    o1 = origin(nominal["1"])
+    l1 = child(base, f"link_{first}", np.eye(4), joint=f"joint_{first}")
+    o1 = origin(nominal[first])
     rod(l1, [0, 0, 0.3], o1, 0.25)
     _rod_inertial(l1, physics.waist_kg, [0, 0, 0.3], o1, 0.25)
 
     # Upper arm: its own branch, ending in the closure pin on a slide along z of frame 2.
-    l2 = child(l1, f"link_{p.upper_arm}", T["1"], joint="joint_2")
+    l2 = child(l1, f"link_{p.upper_arm}", T[first], joint=f"joint_{p.upper_arm}")
     o2 = origin(nominal[p.upper_arm])
     rod(l2, [0, 0, 0.25], [o2[0], o2[1], 0.25], 0.12)
     _rod_inertial(l2, physics.upper_arm_kg, [0, 0, 0], o2, 0.12)
@@ -248,7 +339,7 @@ def build_spec(
     _rod_inertial(pin, 0.1, [0, 0, -0.01], [0, 0, 0.01], 0.02)
 
     # The paper's branch: crank 2' (coaxial with joint 2), coupler 3', lever 4' + forearm.
-    l2p = child(l1, f"link_{p.crank}", T["1"], joint="joint_2p")
+    l2p = child(l1, f"link_{p.crank}", T[first], joint=f"joint_{p.crank}")
     o2p = origin(nominal[p.crank])
     rod(l2p, [0, 0, -0.25], [o2p[0], o2p[1], -0.25], 0.08)
     cw = [o2p[0], o2p[1], -0.25]
@@ -258,11 +349,11 @@ def build_spec(
         _rod_part(physics.crank_kg, [0, 0, 0], o2p, 0.08),
         _box_part(physics.counterweight_kg, [o2p[0], o2p[1], 0.0], [0.15, 0.15, 0.1]),
     ])  # fmt: skip
-    l3p = child(l2p, f"link_{p.coupler}", T[p.crank], joint="joint_3p", cls=passive)
+    l3p = child(l2p, f"link_{p.coupler}", T[p.crank], joint=f"joint_{p.coupler}", cls=passive)
     o3p = origin(nominal[p.coupler])
     rod(l3p, [0, 0, -0.25], [o3p[0], o3p[1], -0.25], 0.05)
     _rod_inertial(l3p, physics.coupler_kg, [0, 0, 0], o3p, 0.05)
-    l4p = child(l3p, f"link_{p.lever}", T[p.coupler], joint="joint_4p", cls=passive)
+    l4p = child(l3p, f"link_{p.lever}", T[p.coupler], joint=f"joint_{p.lever}", cls=passive)
     o4p = origin(nominal[p.lever])
     rod(l4p, [0, 0, -0.25], [o4p[0], o4p[1], -0.25], 0.06)
     _rod_inertial(l4p, physics.lever_kg, [0, 0, 0], o4p, 0.06)
@@ -277,7 +368,7 @@ def build_spec(
     rod(forearm, [0, 0, 0], f3n[:3, 3], 0.14)
 
     # Wrist: links 4, 5, 6 (held), then the flange (frame 7 of Sec. 2.4) and the probe.
-    wrist_joints = ("joint_4", "joint_5", "joint_6")
+    wrist_joints = tuple(f"joint_{n}" for n in after_lever[1:4])
     parent, prevT = forearm, T[after_lever[0]]
     for k, (lname, jname) in enumerate(zip(after_lever[1:4], wrist_joints, strict=True)):
         b = child(parent, f"link_{lname}", prevT, joint=jname, cls=wrist)
@@ -310,25 +401,26 @@ def build_spec(
     _add_inertial(probe, [_box_part(payload, [0, 0, 0], [0.04, 0.04, 0.03])])
 
     # Contacts between neighbours (and links that share a joint axis) are off.
+    b1_, bu, bc = f"link_{first}", f"link_{p.upper_arm}", f"link_{p.crank}"
+    bcp, bl = f"link_{p.coupler}", f"link_{p.lever}"
+    w4, w5, w6 = (f"link_{n}" for n in after_lever[1:4])
     for b1, b2 in [
-        ("base", "link_1"), ("link_1", "link_2"), ("link_1", "link_2p"), ("link_2", "link_2p"),
-        ("link_2", "link_3p"), ("link_2", "link_4p"), ("link_2", "forearm"),
-        ("link_2p", "link_3p"), ("link_3p", "link_4p"), ("link_4p", "forearm"),
-        ("link_3p", "forearm"), ("forearm", "link_4"), ("link_4", "link_5"),
-        ("link_5", "link_6"), ("forearm", "link_5"),
+        ("base", b1_), (b1_, bu), (b1_, bc), (bu, bc),
+        (bu, bcp), (bu, bl), (bu, "forearm"),
+        (bc, bcp), (bcp, bl), (bl, "forearm"),
+        (bcp, "forearm"), ("forearm", w4), (w4, w5),
+        (w5, w6), ("forearm", w5),
     ]:  # fmt: skip
         s.add_exclude(bodyname1=b1, bodyname2=b2)
 
     # Springs about the commanded angles (springref = home; the testbed sets it per pose).
-    home = dict(zip(robot.joints, robot.home, strict=True))
-    upper_var = robot.link(p.upper_arm).variable or ""
-    crank_var = robot.link(p.crank).variable or ""
-    j2 = s.joint("joint_2")
+    home = dict(zip(lay.actuated, joint_values(robot, np.array([robot.home]))[0], strict=True))
+    j2 = s.joint(lay.springs[0])
     j2.stiffness = [physics.stiffness_2, 0.0, 0.0]
-    j2.springref = home[upper_var]
-    j2p = s.joint("joint_2p")
+    j2.springref = home[lay.springs[0]]
+    j2p = s.joint(lay.springs[1])
     j2p.stiffness = [physics.stiffness_2p, 0.0, 0.0]
-    j2p.springref = home[crank_var]
+    j2p.springref = home[lay.springs[1]]
 
     # The loop closure: the pin (end of the upper arm, free to slide along the joint-3 axis)
     # is held at the origin of frame 4' on the forearm.
@@ -338,16 +430,7 @@ def build_spec(
     eq.solref = [0.004, 1.0]
     eq.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]
 
-    lower, upper = robot.lower, robot.upper
-    for j, var in enumerate(robot.joints):
-        jn = ACTUATED_JOINTS[j]
-        s.joint(jn).range = [float(lower[j]), float(upper[j])]
-        if jn in HELD_JOINTS:
-            cls = held if jn == "joint_1" else held_wrist
-            s.add_actuator(name=jn.replace("joint", "actuator"), default=cls, target=jn,
-                           trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                           ctrlrange=[float(lower[j]), float(upper[j])])  # fmt: skip
-        del var
+    _joint_ranges_and_servos(s, robot, lay, held, held_wrist)
 
     # Home keyframe.
     try:
@@ -366,13 +449,122 @@ def build_spec(
     return s
 
 
+def _reach(nominal: dict[str, np.ndarray]) -> float:
+    return float(sum(np.linalg.norm(T[:3, 3]) for name, T in nominal.items() if name != "0"))
+
+
+def _build_serial_spec(
+    robot: Robot, errors: Mapping[str, float], physics: Physics, tool_T: np.ndarray
+) -> mujoco.MjSpec:
+    """The MjSpec of a plain serial arm: base -> link_1 -> ... -> link_N -> flange -> probe,
+    body `link_<L>` at frame L-1 with joint `joint_<L>` about its z, its children at frame L
+    (`link_transforms`, the same mapping as the loop robots'). Each link a uniform rod from its
+    joint to the next frame's origin, of the mass `physics.link_kg` gives it; springs about the
+    commanded angles on the weight-carrying joints (`Layout.springs`); the other joints held by
+    position servos."""
+    T = link_transforms(robot, errors)
+    nominal = link_transforms(robot, {})
+    lay = layout(robot)
+    reach = _reach(nominal)
+    r0 = 0.05 * reach  # rod radius of the first link, thinner along the chain
+
+    s = mujoco.MjSpec()
+    s.modelname = robot.name
+    s.compiler.degree = False
+    s.compiler.autolimits = True
+    s.option.timestep = 0.002
+    s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]
+    main = s.add_default(lay.xml.stem, s.default)
+    main.joint.damping = [2.0e3, 0.0, 0.0]
+    main.joint.armature = 5.0
+    main.geom.rgba = [0.95, 0.45, 0.1, 1.0]
+    vis = s.add_default("visual", main)
+    vis.geom.contype = 0
+    vis.geom.conaffinity = 0
+    vis.geom.group = 2
+    vis.geom.density = 0.0
+    held = s.add_default("held", main)
+    held.actuator.set_to_position(kp=1.0e6, dampratio=1.0)
+    held_wrist = s.add_default("held_wrist", main)
+    held_wrist.actuator.set_to_position(kp=1.0e5, dampratio=1.0)
+
+    def child(parent, name, Tc, joint=None):
+        pos, quat = _pose(Tc)
+        b = parent.add_body(name=name, pos=pos, quat=quat)
+        if joint is not None:
+            b.add_joint(default=main, name=joint, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
+        return b
+
+    masses = dict(physics.link_kg)
+    base = child(s.worldbody, "base", T["0"])
+    base.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[2 * r0, r0, 0],
+                  pos=[0, 0, r0], rgba=[0.3, 0.3, 0.3, 1])  # fmt: skip
+    parent, prevT = base, np.eye(4)
+    links = robot.chain_links(tool=True)
+    for k, lk in enumerate(links[:-1]):
+        joint = f"joint_{lk.name}" if lk.joint == "actuated" else None
+        b = child(parent, f"link_{lk.name}", prevT, joint=joint)
+        end = [float(v) for v in nominal[lk.name][:3, 3]]
+        r = r0 * (1.0 - 0.6 * k / max(len(links) - 2, 1))
+        if np.linalg.norm(end) > 1e-9:
+            b.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, *end],
+                       size=[r, 0, 0])  # fmt: skip
+        rod_end = end if np.linalg.norm(end) > 1e-9 else [0.0, 0.0, r]
+        _rod_inertial(b, max(masses.get(lk.name, 1.0), 1e-3), [0, 0, 0], rod_end, r)
+        parent, prevT = b, T[lk.name]
+    flange = child(parent, "flange", prevT @ T[links[-1].name])
+    flange.add_site(name="flange_site")
+    probe = child(flange, "probe", tool_T)
+    probe.add_site(name="probe_site", size=[0.1 * r0, 0, 0])
+    probe.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.4 * r0] * 3,
+                   rgba=[0.1, 0.1, 0.1, 1])  # fmt: skip
+    _add_inertial(probe, [_box_part(max(physics.payload_kg, 1e-3), [0, 0, 0], [0.4 * r0] * 3)])
+
+    home = dict(zip(lay.actuated, joint_values(robot, np.array([robot.home]))[0], strict=True))
+    stiff = dict(physics.spring_stiffness)
+    defaults = (physics.stiffness_2, physics.stiffness_2p)
+    for jn, k_default in zip(lay.springs, defaults, strict=True):
+        j = s.joint(jn)
+        j.stiffness = [float(stiff.get(jn.removeprefix("joint_"), k_default)), 0.0, 0.0]
+        j.springref = home[jn]
+    _joint_ranges_and_servos(s, robot, lay, held, held_wrist)
+    m = s.compile()
+    qpos = np.zeros(m.nq)
+    for jn, v in home.items():
+        qpos[m.jnt_qposadr[m.joint(jn).id]] = v
+    s.add_key(name="home", qpos=qpos.tolist(), ctrl=[home[a.target] for a in s.actuators])
+    return s
+
+
+def _joint_ranges_and_servos(
+    s: mujoco.MjSpec, robot: Robot, lay: Layout, held: mujoco.MjsDefault, held_wrist: mujoco.MjsDefault
+) -> None:
+    """Joint ranges (the limits where the joint map is the identity: MuJoCo's joint is then the
+    controller's) and the position servos of the held joints (the first, heavier, one stiffer)."""
+    lower, upper = robot.lower, robot.upper
+    for j, var in enumerate(robot.joints):
+        jn = lay.actuated[j]
+        identity = robot.map_of(var) == JointMap(var)
+        lo, hi = (float(lower[j]), float(upper[j])) if identity else (-1e3, 1e3)
+        if identity:
+            s.joint(jn).range = [lo, hi]
+        if jn in lay.held:
+            cls = held if jn == lay.actuated[0] else held_wrist
+            s.add_actuator(name=jn.replace("joint", "actuator"), default=cls, target=jn,
+                           trntype=mujoco.mjtTrn.mjTRN_JOINT, ctrlrange=[lo, hi])  # fmt: skip
+
+
 def _home_config(robot: Robot, errors: Mapping[str, float]) -> dict[str, float]:
     """MuJoCo joint values at robot.home: actuated as commanded, passive from the planar
     closure (minus their constant offsets), slide 0."""
     q = np.asarray(robot.home)[None, :]
-    out = {jn: float(v) for jn, v in zip(ACTUATED_JOINTS, robot.home, strict=True)}
+    lay = layout(robot)
+    out = {jn: float(v) for jn, v in zip(lay.actuated, joint_values(robot, q)[0], strict=True)}
+    if robot.parallelogram is None:
+        return out
     passive = planar_passive(robot, errors, q)
-    for jn, v in zip(PASSIVE_JOINTS, passive, strict=True):
+    for jn, v in zip(lay.passive, passive, strict=True):
         out[jn] = float(v[0])
     out[SLIDE_JOINT] = 0.0
     return out
@@ -381,18 +573,19 @@ def _home_config(robot: Robot, errors: Mapping[str, float]) -> dict[str, float]:
 def planar_passive(robot: Robot, errors: Mapping[str, float], q: np.ndarray) -> tuple:
     """The MuJoCo passive joint values (coupler, lever) from calib's planar closure (the start
     of the equilibrium Newton); raises TestbedError if the loop cannot close."""
-    p = robot.parallelogram
+    p = robot.loop
     e = errors
 
     def val(name: str, kind: str) -> float:
         return robot.link(name).value(kind) + e.get(f"{kind}_{name}", 0.0)
 
+    v = joint_values(robot, q)
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
     try:
         th_cp, th_l, _ = solve_closure(
-            q[:, iu] + val(p.upper_arm, "theta"),
-            q[:, ic] + val(p.crank, "theta"),
+            v[:, iu] + val(p.upper_arm, "theta"),
+            v[:, ic] + val(p.crank, "theta"),
             val(p.upper_arm, "a"),
             val(p.crank, "a"),
             val(p.coupler, "a"),
@@ -418,23 +611,25 @@ def build_true_robot(
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
     spec = build_spec(robot, errs, physics, tool)
     model = spec.compile()
-    ids = {
-        "pin_site": model.site("pin_site").id,
-        "frame_4p_site": model.site("frame_4p_site").id,
-        "probe_site": model.site("probe_site").id,
-        "flange_site": model.site("flange_site").id,
-    }
+    sites = ("pin_site", "frame_4p_site") if robot.has_loop else ()
+    ids = {name: model.site(name).id for name in (*sites, "probe_site", "flange_site")}
     return TrueRobot(robot, errs, physics, spec, model, tool, ids)
 
 
-XML_HEADER = """<!--
-  Comau Smart H4 (To & Webb, Robotica 30 (2012) 963-971): the nominal true robot of the testbed.
-  GENERATED by `python -m testbed.model` from calib/robots/smart_h4.toml through
-  testbed.model.build_spec; do not edit by hand (tests/test_testbed_model.py checks it is
-  up to date). Numbers are printed to 6 significant digits; the testbed builds its robots
-  through MjSpec at full precision. Provenance of every number: README.md.
+def xml_header(robot: Robot) -> str:
+    lay = layout(robot)
+    stem = lay.xml.stem
+    return f"""<!--
+  {robot.title}: the nominal true robot of the testbed.
+  Source: {robot.source}.
+  GENERATED by `python -m testbed.model {stem}` from calib/robots/{stem}.toml through
+  testbed.model.build_spec; do not edit by hand (tests/test_testbed_model.py and
+  tests/test_testbed_robots.py check it is up to date). Numbers are printed to 6 significant
+  digits; the testbed builds its robots through MjSpec at full precision. Provenance of every
+  number: README.md beside this file.
 -->
 """
+
 
 CLOSURE_COMMENT = """\
     <!-- Closes the parallelogram 2-2'-3'-4': the pin at the end of the upper arm (frame 2,
@@ -447,18 +642,66 @@ CLOSURE_COMMENT = """\
 
 
 def nominal_xml(robot: Robot | None = None) -> str:
-    """The text of mjcf/comau_smart_h4/smart_h4.xml: the nominal robot, generated."""
-    xml = build_spec(robot or load_robot()).to_xml()
+    """The text of mjcf/<robot>/<robot>.xml: the nominal robot, generated."""
+    robot = robot or load_robot()
+    xml = build_spec(robot).to_xml()
     xml = xml.replace("  <equality>\n", "  <equality>\n" + CLOSURE_COMMENT, 1)
-    return XML_HEADER + xml
+    return xml_header(robot) + xml
 
 
-def write_nominal_xml(path: Path = ROBOT_XML) -> None:
+def scene_xml(robot: Robot) -> str:
+    """A scene for a robot without a hand-written one: the robot, a floor, a light and a
+    tracker on its tripod, sized from the robot's reach."""
+    lay = layout(robot)
+    reach = _reach(link_transforms(robot, {}))
+    d = 2.0 * reach
+    return f"""<!--
+  Scene for the {robot.title} testbed robot: the robot, a floor, a light and a laser tracker on
+  its tripod (drawn {d:.3g} m in front of the robot; the simulated tracker of testbed.tracker
+  may be placed elsewhere). GENERATED by `python -m testbed.model {lay.xml.stem}`. View it with
+    python -m mujoco.viewer --mjcf mjcf/{robot.name}/scene.xml
+-->
+<mujoco model="{robot.name} scene">
+  <include file="{lay.xml.name}"/>
+
+  <statistic center="{0.4 * reach:.3g} 0 {0.4 * reach:.3g}" extent="{1.5 * reach:.3g}"/>
+
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <global azimuth="150" elevation="-20"/>
+  </visual>
+
+  <worldbody>
+    <light pos="0 0 {3 * reach:.3g}" dir="0 0 -1" directional="true"/>
+    <geom name="floor" size="0 0 0.05" type="plane" rgba="0.2 0.3 0.4 1"/>
+    <body name="tracker" pos="{d:.3g} {-0.25 * d:.3g} 0">
+      <geom type="cylinder" size="0.03 0.7" pos="0 0 0.7" rgba="0.2 0.2 0.2 1" contype="0"
+        conaffinity="0"/>
+      <geom type="box" size="0.12 0.1 0.15" pos="0 0 1.55" rgba="0.85 0.85 0.8 1" contype="0"
+        conaffinity="0"/>
+      <site name="tracker_site" pos="0 0 1.55" size="0.02"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def write_nominal_xml(robot: Robot | None = None) -> Path:
+    """Write the robot's generated XML (and, where there is none, its generated scene)."""
     from calib.dataset import atomic_write_text
 
-    atomic_write_text(path, nominal_xml())
+    robot = robot or load_robot()
+    lay = layout(robot)
+    lay.folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(lay.xml, nominal_xml(robot))
+    scene = lay.folder / "scene.xml"
+    if not scene.exists() or "GENERATED" in scene.read_text():
+        atomic_write_text(scene, scene_xml(robot))
+    return lay.xml
 
 
 if __name__ == "__main__":
-    write_nominal_xml()
-    print(f"wrote {ROBOT_XML}")
+    import sys
+
+    for name in sys.argv[1:] or ["smart_h4"]:
+        print(f"wrote {write_nominal_xml(load_robot(name))}")

@@ -57,7 +57,7 @@ def check_errors(robot: Robot, errors: Mapping[str, float], where: str = "error 
 
 def _loop_links(robot: Robot) -> tuple[str, ...]:
     p = robot.parallelogram
-    return (p.upper_arm, p.crank, p.coupler, p.lever)
+    return () if p is None else (p.upper_arm, p.crank, p.coupler, p.lever)
 
 
 def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3) -> dict:

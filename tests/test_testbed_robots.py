@@ -1,0 +1,103 @@
+"""The testbed for every shipped robot: generated files up to date, MuJoCo's probe equal to
+calib's exact model with gravity off, springs on the weight-carrying joints, and a noise-free
+calibration on the testbed that recovers held-out poses."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from calib.description import load_robot
+from calib.identify import identify
+from calib.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.models import make_model
+from calib.sampling import random_configurations
+from testbed.equilibrium import EquilibriumSolver
+from testbed.model import build_true_robot, layout, nominal_xml, physics_for
+from testbed.parameters import error_preset
+
+ROBOTS = ("smart_h4", "abb_irb120", "abb_irb4400l")
+
+
+def _exact_structure(robot):
+    if robot.has_loop:
+        return parallelogram_structure(robot, closure="spatial")
+    return serial_structure(robot)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_generated_files_are_up_to_date_and_compile(name):
+    """mjcf/<robot>/<robot>.xml is what the builder writes now, and scene.xml (which includes
+    it) compiles and steps without warnings from its home keyframe."""
+    robot = load_robot(name)
+    lay = layout(robot)
+    assert lay.xml.read_text() == nominal_xml(robot), f"run python -m testbed.model {name}"
+    assert (lay.folder / "README.md").is_file()
+    m = mujoco.MjModel.from_xml_path(str(lay.folder / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    assert [w.number for w in d.warning] == [0] * len(d.warning)
+    assert np.all(np.isfinite(d.qpos))
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_probe_equals_calibs_exact_model_without_gravity(name):
+    """With gravity off, MuJoCo's probe (realistic errors on every parameter, the tool on its
+    bracket) equals calib's exact model of the same errors to 1e-9 m and 1e-9 rad at 30 random
+    configurations: the loop robots through the spatial closure, the plain arm through its
+    chain. Catches a joint map the testbed does not apply, a body placed from another link's
+    transform, a wrong base-error order."""
+    robot = load_robot(name)
+    errors = error_preset(robot, "realistic", 3)
+    true = build_true_robot(robot, errors, physics_for(robot, gravity=False))
+    q = random_configurations(robot, 30, np.random.default_rng(4))
+    eq = EquilibriumSolver(true).solve(q)
+    ev = evaluate(_exact_structure(robot), q, errors, tool_T=true.tool_T)
+    np.testing.assert_allclose(eq.probe_T[:, :3, 3], ev.poses[:, :3, 3], atol=1e-9)
+    np.testing.assert_allclose(eq.probe_T[:, :3, :3], ev.poses[:, :3, :3], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_springs_sit_on_the_weight_carrying_joints(name):
+    """The stiff joints are the loop's upper arm and crank, or the plain arm's axes 2 and 3;
+    with gravity on they, and only they, deflect."""
+    robot = load_robot(name)
+    true = build_true_robot(robot, physics=physics_for(robot))
+    m = true.model
+    stiff = [m.joint(j).name for j in range(m.njnt) if m.jnt_stiffness[j] > 0]
+    assert tuple(stiff) == layout(robot).springs
+    expect = ("joint_2", "joint_2p") if robot.has_loop else ("joint_2", "joint_3")
+    assert layout(robot).springs == expect
+    q = random_configurations(robot, 10, np.random.default_rng(5))
+    eq = EquilibriumSolver(true).solve(q)
+    assert np.all(np.abs(eq.deflection) > 1e-7)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_noise_free_calibration_on_the_testbed_recovers_held_out_poses(name):
+    """Gravity off, no tracker noise: each robot's rigid model (derived parameter list)
+    calibrated on 60 testbed poses (base and tool unknown, registered from the data) predicts
+    30 held-out ones to 1e-4 mm. The plain arm carries realistic errors on every parameter
+    (its 30 are complete: every other error is an exact reparametrisation); a loop robot
+    carries them on its model's 34 only, because the paper's list is complete to first order
+    only (theta_3 and theta_2' are the same direction at the nominal parallelogram alone;
+    measured: about 2e-4 mm otherwise). Catches a derived list that misses a direction, a
+    testbed that does not apply the joint map (the IRB 4400L's crank)."""
+    from tests.conftest import tracker_frame
+
+    robot = load_robot(name)
+    model = make_model("parallelogram" if robot.has_loop else "serial", robot)
+    errors = error_preset(robot, "realistic", 6)
+    if robot.has_loop:
+        errors = {k: v for k, v in errors.items() if k in model.parameters}
+    true = build_true_robot(robot, errors, physics_for(robot, gravity=False))
+    q = random_configurations(robot, 90, np.random.default_rng(7))
+    eq = EquilibriumSolver(true).solve(q)
+    base_T = tracker_frame(np.random.default_rng(8))
+    P = base_T @ eq.probe_T
+    cal = identify(model, q[:60], P[:60, :3, 3], P[:60, :3, :3], robust=False)
+    err = np.linalg.norm(cal.predict(q[60:])[:, :3, 3] - P[60:, :3, 3], axis=1)
+    assert err.max() < 1e-7
