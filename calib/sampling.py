@@ -30,6 +30,23 @@ def gamma_of(robot: Robot, q: np.ndarray) -> np.ndarray:
     return chain_angle(robot, p.upper_arm, q) - chain_angle(robot, p.crank, q)
 
 
+def crank_for_gamma(robot: Robot, q: np.ndarray, gamma: np.ndarray) -> int:
+    """Set, in place, the crank's joint of each configuration q (N, n) so that the loop angle
+    is `gamma` (N,) [rad]; returns the crank's column. The crank's joint map must give its
+    own joint a sign of 1 (couplings to other joints allowed)."""
+    p = robot.loop
+    crank = robot.link(p.crank)
+    assert crank.variable is not None
+    ic = robot.joint_index(crank.variable)
+    coeffs, offset = robot.drive(crank.variable)
+    if coeffs[ic] != 1.0:
+        raise CalibError(f"{robot.path}: [joint_map] {crank.variable}: the crank needs sign 1")
+    # gamma = upper - (q_c + rest_c + offset_c + theta_c): solve for q_c
+    rest = q @ np.asarray(coeffs) - q[:, ic]
+    q[:, ic] = chain_angle(robot, p.upper_arm, q) - gamma - rest - offset - crank.theta
+    return ic
+
+
 def within_limits(robot: Robot, q: np.ndarray, *, loop: bool = True) -> np.ndarray:
     """(N,) bool: each configuration within the joint limits and, for a robot with a loop and
     `loop`, with the loop angle strictly inside the gamma limits."""

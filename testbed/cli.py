@@ -274,6 +274,8 @@ def _run(args: argparse.Namespace) -> None:
     options = _options(args.option or [])
     if args.quick:
         options["quick"] = True
+    if args.robot is not None:
+        options["robot"] = args.robot
     out = run_experiment(args.experiment, seed=args.seed, out=args.out, **options)
     print(f"wrote {out}/results.json, summary.md, recording.rrd")
     print(f"open the recording with: h4 view {out}   (or: rerun {out}/recording.rrd)")
@@ -442,6 +444,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         metavar="KEY=VALUE",
         help="an experiment option (repeatable), e.g. --option robots=2 (see h4 run --list)",
+    )
+    p.add_argument(
+        "--robot",
+        help="the robot of an experiment that takes one (table4): a name in calib/robots/ or a "
+        "TOML path (default the Smart H4)",
     )
     p.set_defaults(func=_run)
 

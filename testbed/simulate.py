@@ -13,7 +13,7 @@ import argparse
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,7 @@ from calib.dataset import atomic_write_text, dataset_csv, read_joints
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
 from testbed.equilibrium import Equilibrium, EquilibriumSolver
-from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T
+from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
 from testbed.tracker import Measurement, Tracker, place_tracker
 from testbed.workspace import sample_configurations
@@ -65,7 +65,7 @@ def simulate(
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
     )
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
-    true = build_true_robot(robot, errs, physics or Physics(), tool)
+    true = build_true_robot(robot, errs, physics or physics_for(robot), tool)
     tracker = place_tracker(
         rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg, outlier_fraction=outlier_fraction
     )
@@ -116,6 +116,7 @@ def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | N
         sim.q,
         sim.measurement.poses,
         extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
+        columns=sim.true.robot.joint_columns,
     )
     truth_text = json.dumps(truth_dict(sim, extra), indent=1) + "\n"
     atomic_write_text(out, csv_text)
@@ -127,7 +128,7 @@ def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | N
     return truth_path
 
 
-def _read_errors(path: str) -> dict[str, float]:
+def _read_errors(path: str, robot: Robot) -> dict[str, float]:
     p = Path(path)
     if not p.is_file():
         raise CalibError(f"{p}: no such file")
@@ -139,7 +140,7 @@ def _read_errors(path: str) -> dict[str, float]:
         data = data["errors"]
     if not isinstance(data, dict):
         raise CalibError(f'{p}: expected an object of parameter errors (or {{"errors": {{...}}}})')
-    return check_errors(load_robot(), data, where=str(p))
+    return check_errors(robot, data, where=str(p))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -147,7 +148,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="the dataset CSV to write (DATA.csv)")
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--poses", type=int, default=90, help="random configurations (default 90)")
-    src.add_argument("--joints", help="CSV with the six *_deg joint columns instead")
+    src.add_argument("--joints", help="CSV with the robot's *_deg joint columns instead")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
     parser.add_argument("--errors", help="JSON of true parameter errors (SI), else --preset")
     parser.add_argument(
@@ -157,7 +158,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise-mm", type=float, default=0.05, help="position noise, 1 sigma")
     parser.add_argument("--noise-deg", type=float, default=0.01, help="orientation noise")
     parser.add_argument("--outliers", type=float, default=0.0, help="fraction of outliers")
-    parser.add_argument("--payload-kg", type=float, default=Physics().payload_kg)
+    parser.add_argument(
+        "--payload-kg", type=float, help="probe and bracket mass (default: the robot's [testbed])"
+    )
+    parser.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+    )
     parser.add_argument(
         "--validation-fraction", type=float, default=0.25, help="rows with split=validation"
     )
@@ -169,13 +177,17 @@ def run(args: argparse.Namespace) -> None:
         raise TestbedError(f"--poses must be at least 1, got {args.poses}")
     for name in ("noise_mm", "noise_deg", "payload_kg"):
         v = getattr(args, name)
-        if not (math.isfinite(v) and v >= 0):
+        if v is not None and not (math.isfinite(v) and v >= 0):
             raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
-    errors = _read_errors(args.errors) if args.errors else None
-    q = read_joints(args.joints) if args.joints else None
-    physics = Physics(gravity=not args.no_gravity, payload_kg=args.payload_kg)
+    robot = load_robot(args.robot)
+    errors = _read_errors(args.errors, robot) if args.errors else None
+    q = read_joints(args.joints, robot.joint_columns) if args.joints else None
+    physics = physics_for(robot, gravity=not args.no_gravity)
+    if args.payload_kg is not None:
+        physics = replace(physics, payload_kg=args.payload_kg)
     try:
         sim = simulate(
+            robot=robot,
             n_poses=args.poses or 90,
             q=q,
             seed=args.seed,

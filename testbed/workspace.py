@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 from calib.description import Robot
-from calib.kinematics import evaluate, parallelogram_structure
+from calib.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.sampling import chain_angle, crank_for_gamma
 from testbed.parameters import TestbedError
 
 
@@ -26,31 +27,40 @@ def sample_configurations(
     min_height: float = 0.3,
     max_tries: int = 200,
 ) -> np.ndarray:
-    """n configurations (n, 6) [rad], uniform in the joint limits shrunk by limit_margin_deg,
-    with the loop angle inside robot.gamma_limits shrunk by gamma_margin_deg, |q5| at least
-    wrist_margin_deg from the wrist singularity, the probe (nominal kinematics, probe z axis =
-    its facing direction) at least min_height above the base plane and, if tracker_position
-    is given, within facing_deg of the line of sight to the tracker."""
+    """n configurations (n, n_joints) [rad], uniform in the joint limits shrunk by
+    limit_margin_deg, with the loop angle (if there is a loop) inside robot.gamma_limits shrunk
+    by gamma_margin_deg, the wrist's bending joint (the last actuated link but one, the H4's
+    and a 6-axis arm's joint 5) at least wrist_margin_deg from the singularity where axes 4
+    and 6 line up, the probe (nominal kinematics, probe z axis = its facing direction) at
+    least min_height above the base plane and, if tracker_position is given, within facing_deg
+    of the line of sight to the tracker."""
     if n < 1:
         raise TestbedError(f"number of poses must be at least 1, got {n}")
-    structure = parallelogram_structure(robot, base=False, tool=True)
+    p = robot.parallelogram
+    structure = (
+        parallelogram_structure(robot, base=False, tool=True)
+        if p is not None
+        else serial_structure(robot, base=False, tool=True)
+    )
     lo = robot.lower + math.radians(limit_margin_deg)
     hi = robot.upper - math.radians(limit_margin_deg)
-    p = robot.parallelogram
-    iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
-    ic = robot.joint_index(robot.link(p.crank).variable or "")
-    i5 = robot.joint_index("q5") if "q5" in robot.joints else None
-    glo = robot.gamma_limits[0] + math.radians(gamma_margin_deg)
-    ghi = robot.gamma_limits[1] - math.radians(gamma_margin_deg)
+    actuated = [name for name in robot.chain if robot.link(name).joint == "actuated"]
+    wrist = actuated[-2] if len(actuated) >= 5 else None
     out: list[np.ndarray] = []
     got = 0
     for _ in range(max_tries):
         q = rng.uniform(lo, hi, (max(4 * n, 256), len(robot.joints)))
-        # The crank from the loop angle, so that gamma is uniform in its allowed range.
-        q[:, ic] = q[:, iu] - rng.uniform(glo, ghi, q.shape[0])
-        ok = (q[:, ic] >= lo[ic]) & (q[:, ic] <= hi[ic])
-        if i5 is not None:
-            ok &= np.abs(q[:, i5]) > math.radians(wrist_margin_deg)
+        ok = np.ones(q.shape[0], dtype=bool)
+        if p is not None:
+            # The crank from the loop angle, so that gamma is uniform in its allowed range.
+            glo = robot.gamma_limits[0] + math.radians(gamma_margin_deg)
+            ghi = robot.gamma_limits[1] - math.radians(gamma_margin_deg)
+            ic = crank_for_gamma(robot, q, rng.uniform(glo, ghi, q.shape[0]))
+            ok &= (q[:, ic] >= lo[ic]) & (q[:, ic] <= hi[ic])
+        if wrist is not None:
+            ok &= np.abs(np.sin(chain_angle(robot, wrist, q))) > math.sin(
+                math.radians(wrist_margin_deg)
+            )
         q = q[ok]
         if q.shape[0] == 0:
             continue

@@ -24,11 +24,11 @@ from calib import models as calib_models
 from calib.description import Robot, load_robot
 from calib.evaluation import pose_error_stats, public_stats
 from calib.identify import Calibration, identify
-from calib.kinematics import evaluate, parallelogram_structure
+from calib.kinematics import Structure, evaluate, parallelogram_structure, serial_structure
 from calib.transforms import invert_transforms
 from testbed import paper
 from testbed.experiments.runner import RunContext, register
-from testbed.model import Physics
+from testbed.model import Physics, layout, physics_for
 from testbed.recording import (
     entity_name,
     log_bars,
@@ -62,10 +62,26 @@ FLOOR_DEFINITION = (
 TABLE4_COLUMNS = ("p", "roll", "pitch", "yaw")
 
 
-def model_names() -> tuple[str, ...]:
-    """The models of Table IV, plus Model 5 once `calib.models` has it."""
+def model_names(robot: Robot | None = None) -> tuple[str, ...]:
+    """The models of Table IV that apply to `robot` (the loop's only where there is one),
+    plus Model 5 once `calib.models` has it."""
     extra = (GRAVITY_MODEL,) if GRAVITY_MODEL in calib_models.MODELS else ()
-    return PAPER_MODELS + extra
+    names = PAPER_MODELS + extra
+    if robot is None:
+        return names
+    return tuple(n for n in names if n in calib_models.models_for(robot))
+
+
+def exact_structure(robot: Robot) -> Structure:
+    """calib's model of the testbed's rigid robot: the spatial closure of a loop (which
+    reproduces the testbed's loop, tests/test_testbed_closure.py), or a plain arm's chain."""
+    if robot.has_loop:
+        return parallelogram_structure(robot, closure="spatial")
+    return serial_structure(robot)
+
+
+def _rigid_model(robot: Robot) -> str:
+    return "parallelogram" if robot.has_loop else "serial"
 
 
 @dataclass(frozen=True)
@@ -98,13 +114,17 @@ def campaign(
     n_validation: int = N_VALIDATION,
     noise_mm: float = NOISE_MM,
     noise_deg: float = NOISE_DEG,
+    robot: Robot | None = None,
 ) -> Campaign:
+    """A campaign of `robot` (default: the Smart H4) with `physics` (default: its own)."""
+    robot = robot or load_robot()
     n = n_calibration + n_validation
     sim = simulate(
+        robot=robot,
         n_poses=n,
         seed=seed,
         preset="realistic",
-        physics=physics or Physics(),
+        physics=physics or physics_for(robot),
         noise_mm=noise_mm,
         noise_deg=noise_deg,
         validation_fraction=n_validation / n,
@@ -128,7 +148,7 @@ def fit(
     robot = robot or load_robot()
     sp, sr = _sigmas(camp)
     if name == "nominal":
-        model = calib_models.make_model("parallelogram", robot)
+        model = calib_models.make_model(_rigid_model(robot), robot)
         iterations = 0
     else:
         model = calib_models.make_model(
@@ -195,7 +215,7 @@ def study(
     and validation (true); the noise-only floor of each fitted model."""
     robot = robot or load_robot()
     out: dict[str, ModelResult] = {}
-    for name in ("nominal", *(names or model_names())):
+    for name in ("nominal", *(names or model_names(robot))):
         cal = fit(name, camp, closure, robot)
         mc, mv, tv = camp.measured[camp.cal], camp.measured[camp.val], camp.true[camp.val]
         pred_v = cal.predict(camp.q[camp.val])
@@ -212,18 +232,34 @@ def study(
     return out
 
 
+def compliance_bases(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's compliance form at joints q, per spring joint (`testbed.model.Layout`):
+    (N, 1) cos of the first spring's angle (G1), (N, 2) cos and sin of the second's
+    (G2, G3), from the compliance model's own terms (`calib.kinematics`), so that the form
+    follows the joint map and the theta offsets."""
+    s = calib_models.make_model(_rigid_model(robot) + "+compliance", robot).structure
+    cols = []
+    for term in s.compliance:
+        arg = q @ np.asarray(term.coeffs) + term.offset
+        cols.append(np.cos(arg) if term.func == "cos" else np.sin(arg))
+    return np.c_[cols[0]], np.c_[cols[1], cols[2]]
+
+
 def compliance_form_fit(camp: Campaign) -> dict[str, float]:
     """How much of the true joint deflections the paper's compliance form can represent:
-    least squares of the 2 deflection on cos q2 and of the 2' deflection on cos q2', sin q2'
-    over all configurations; rms deflection and rms residual [urad], and as torques [Nm]
-    through the testbed's joint stiffness."""
+    least squares of the first spring's deflection (the H4's joint 2) on G1's cos and of the
+    second's (2') on G2's cos and G3's sin over all configurations; rms deflection and rms
+    residual [urad], and as torques [Nm] through the testbed's joint stiffness."""
     q = camp.q
     d = camp.sim.equilibrium.deflection
-    phys = camp.sim.true.physics
+    true = camp.sim.true
+    springs = layout(true.robot).springs
+    stiffness = [float(true.model.jnt_stiffness[true.model.joint(j).id]) for j in springs]
+    b1, b23 = compliance_bases(true.robot, q)
     out: dict[str, float] = {}
     for col, key, basis, k in (
-        (0, "joint_2", np.c_[np.cos(q[:, 1])], phys.stiffness_2),
-        (1, "joint_2p", np.c_[np.cos(q[:, 2]), np.sin(q[:, 2])], phys.stiffness_2p),
+        (0, springs[0], b1, stiffness[0]),
+        (1, springs[1], b23, stiffness[1]),
     ):
         coef = np.linalg.lstsq(basis, d[:, col], rcond=None)[0]
         res = d[:, col] - basis @ coef
@@ -245,14 +281,14 @@ def reference_values(
     fit starts from the same registered base and tool frames as the calibration, so base
     parameters, theta_1 and d_1 mean the same in both."""
     robot = robot or load_robot()
-    # calib's spatial closure reproduces the testbed's rigid loop (tests/test_testbed_closure.py)
-    structure = parallelogram_structure(robot, closure="spatial")
+    structure = exact_structure(robot)
     rigid = evaluate(structure, camp.q, camp.sim.true.errors, tool_T=camp.sim.true.tool_T)
     P = camp.sim.tracker.base_T @ rigid.poses
     q = camp.q[camp.cal]
     d = camp.sim.equilibrium.deflection[camp.cal]
-    g1 = np.linalg.lstsq(np.c_[np.cos(q[:, 1])], d[:, 0], rcond=None)[0]
-    g23 = np.linalg.lstsq(np.c_[np.cos(q[:, 2]), np.sin(q[:, 2])], d[:, 1], rcond=None)[0]
+    b1, b23 = compliance_bases(robot, q)
+    g1 = np.linalg.lstsq(b1, d[:, 0], rcond=None)[0]
+    g23 = np.linalg.lstsq(b23, d[:, 1], rcond=None)[0]
     gains = {"G1": float(g1[0]), "G2": float(g23[0]), "G3": float(g23[1])}
     out: dict[str, dict[str, float]] = {}
     for name, cal in calibrations.items():
@@ -362,24 +398,36 @@ def _table5_unit(name: str) -> tuple[float, str]:
 # ---------------------------------------------------------------------------- experiments
 
 
-def _main_results(ctx: RunContext) -> tuple[Campaign, dict[str, ModelResult]]:
+def _main_results(ctx: RunContext, robot: Robot) -> tuple[Campaign, dict[str, ModelResult]]:
     ctx.progress(
-        f"simulating {N_CALIBRATION} + {N_VALIDATION} configurations (seed {ctx.seed}; "
-        f"gravity and compliance on; tracker {NOISE_MM} mm, {NOISE_DEG} deg)"
+        f"simulating {N_CALIBRATION} + {N_VALIDATION} configurations of {robot.title} (seed "
+        f"{ctx.seed}; gravity and compliance on; tracker {NOISE_MM} mm, {NOISE_DEG} deg)"
     )
-    camp = campaign(ctx.seed)
-    ctx.progress(f"fitting nominal and {', '.join(model_names())}, each with its noise floor")
-    return camp, study(camp)
+    camp = campaign(ctx.seed, robot=robot)
+    ctx.progress(
+        f"fitting nominal and {', '.join(model_names(robot))}, each with its noise floor"
+    )
+    return camp, study(camp, robot=robot)
 
 
-@register("table4", "Table IV / Fig. 8: Models 1-4 (and 5) on the MuJoCo testbed, with floors")
+def _robot_option(ctx: RunContext) -> Robot:
+    """The `robot` option (a name in calib/robots/ or a TOML path), default the Smart H4."""
+    return load_robot(str(ctx.options.get("robot", "smart_h4")))
+
+
+@register(
+    "table4",
+    "Table IV / Fig. 8: Models 1-4 (and 5) on the MuJoCo testbed, with floors",
+    options=("robot",),
+)
 def table4(ctx: RunContext) -> None:
-    robot = load_robot()
-    camp, res = _main_results(ctx)
-    names = model_names()
-    ctx.progress("compliance off: planar and spatial closures")
-    rigid = campaign(ctx.seed, Physics(gravity=False))
-    off = {cl: study(rigid, closure=cl, robot=robot) for cl in ("planar", "spatial")}
+    robot = _robot_option(ctx)
+    camp, res = _main_results(ctx, robot)
+    names = model_names(robot)
+    closures = ("planar", "spatial") if robot.has_loop else ("planar",)
+    ctx.progress(f"compliance off: {' and '.join(closures)} closure")
+    rigid = campaign(ctx.seed, physics_for(robot, gravity=False), robot=robot)
+    off = {cl: study(rigid, closure=cl, robot=robot) for cl in closures}
     form = compliance_form_fit(camp)
     ctx.progress("reference (true) parameter values and the recording")
     refs = reference_values(camp, {n: r.calibration for n, r in res.items()}, robot)
@@ -420,13 +468,35 @@ def table4(ctx: RunContext) -> None:
             }
             for cl, r in off.items()
         },
-        "table5": _table5_rows(res["parallelogram+compliance"].calibration, refs),
         "floor_definition": FLOOR_DEFINITION,
     }
-    lines = _table4_summary(ctx.seed, camp, res, off, form)
-    lines += ["", *_table5_summary(ctx.results["table5"])]
+    if robot.name != load_robot().name:  # another robot: name it, and say what it shows
+        ctx.results["robot"] = robot.name
+        ctx.results["compliance_beats_rigid"] = _compliance_beats_rigid(res)
+    lines = _table4_summary(ctx.seed, camp, res, off, form, robot)
+    if "parallelogram+compliance" in res:
+        ctx.results["table5"] = _table5_rows(res["parallelogram+compliance"].calibration, refs)
+        lines += ["", *_table5_summary(ctx.results["table5"])]
+    ctx.results = _results_in_order(ctx.results)
     ctx.summary = lines
-    _record_table4(ctx, camp, res, refs, "\n".join(lines))
+    _record_table4(ctx, camp, res, refs, "\n".join(lines), robot)
+
+
+def _results_in_order(results: dict[str, Any]) -> dict[str, Any]:
+    """results.json's keys in their usual order (table5 before floor_definition)."""
+    order = ["table5", "floor_definition", "robot", "compliance_beats_rigid"]
+    out = {k: v for k, v in results.items() if k not in order}
+    out.update({k: results[k] for k in order if k in results})
+    return out
+
+
+def _compliance_beats_rigid(res: dict[str, ModelResult]) -> dict[str, bool]:
+    """Per structure: does the compliance-aware model beat the rigid one on validation_true?"""
+    out = {}
+    for rigid in ("serial", "parallelogram"):
+        if rigid in res and f"{rigid}+compliance" in res:
+            out[rigid] = res[f"{rigid}+compliance"].mean() < res[rigid].mean()
+    return out
 
 
 def _table5_rows(cal: Calibration, refs: dict[str, dict[str, float]]) -> list[dict[str, Any]]:
@@ -488,10 +558,14 @@ def _table4_summary(
     res: dict[str, ModelResult],
     off: dict[str, dict[str, ModelResult]],
     form: dict[str, float],
+    robot: Robot | None = None,
 ) -> list[str]:
     n_cal, n_val = int(camp.cal.sum()), int(camp.val.sum())
+    robot = robot or load_robot()
+    paper_robot = robot.name == load_robot().name
+    title = "the paper's models" if paper_robot else f"the models of {robot.title}"
     lines = [
-        "# Table IV in simulation: the paper's models on the MuJoCo testbed",
+        f"# Table IV in simulation: {title} on the MuJoCo testbed",
         "",
         f"Seed {seed}. True robot: seeded `realistic` geometric errors, gravity and joint "
         f"compliance; tracker noise {NOISE_MM} mm, {NOISE_DEG} deg (1 sigma per axis). "
@@ -508,7 +582,7 @@ def _table4_summary(
     ]
     for name, r in res.items():
         lines.append(f"| {_label(name)} | sim | {_fmt_row(table4_row(r.on_calibration))} |")
-        if name in paper.TABLE4:
+        if name in paper.TABLE4 and paper_robot:
             lines.append(f"| | paper | {_fmt_row(paper.TABLE4[name])} |")
     lines += [
         "",
@@ -530,6 +604,8 @@ def _table4_summary(
             f"| {_label(name)} | {r.mean('validation'):.4f} | {r.mean():.4f} | {fl} | {ratio} | "
             f"{r.validation_true['orientation_deg']['mean']:.4f} |"
         )
+    if not paper_robot or "parallelogram+compliance" not in res:
+        return lines + _generic_summary(res, off)
     m1, m4 = res["serial"].mean(), res["parallelogram+compliance"].mean()
     f4 = res["parallelogram+compliance"].mean("floor")
     lines += [
@@ -584,24 +660,56 @@ def _table4_summary(
     return lines
 
 
+def _generic_summary(
+    res: dict[str, ModelResult], off: dict[str, dict[str, ModelResult]]
+) -> list[str]:
+    """The compliance comparison and the compliance-off table, for any robot."""
+    lines = ["", f"**Noise-only floor.** {FLOOR_DEFINITION}", ""]
+    for rigid, better in _compliance_beats_rigid(res).items():
+        a, b = res[rigid].mean(), res[f"{rigid}+compliance"].mean()
+        verdict = "beats" if better else "does NOT beat"
+        lines.append(
+            f"- {rigid}+compliance {verdict} {rigid}: {b:.4f} against {a:.4f} mm (validation, "
+            "true)."
+        )
+    lines += [
+        "",
+        "## Compliance off",
+        "",
+        "| model | " + " | ".join(f"{cl}: true | {cl}: / floor" for cl in off) + " |",
+        "|---|" + "---:|---:|" * len(off),
+    ]
+    for name in res:
+        cells = []
+        for r in (off[cl][name] for cl in off):
+            cells += [
+                f"{r.mean():.4f}",
+                "—" if r.floor is None else f"{r.mean() / r.mean('floor'):.2f}",
+            ]
+        lines.append(f"| {_label(name)} | {' | '.join(cells)} |")
+    return lines
+
+
 def _record_table4(
     ctx: RunContext,
     camp: Campaign,
     res: dict[str, ModelResult],
     refs: dict[str, dict[str, float]],
     summary: str,
+    robot: Robot | None = None,
 ) -> None:
     """The recording (entity paths in testbed.recording's docstring)."""
     rec = ctx.rec
-    robot = load_robot()
+    robot = robot or load_robot()
     n_cal = int(camp.cal.sum())
     base_from_tracker = invert_transforms(camp.sim.tracker.base_T)
-    structure = parallelogram_structure(robot, closure="spatial")
+    structure = exact_structure(robot)
     truth = evaluate(structure, camp.q, camp.sim.true.errors, tool_T=camp.sim.true.tool_T)
     order = ["0", *[c.name for c in structure.chain]]
     frames = dict(truth.frames)
     frames["probe"] = truth.poses
-    log_robot(rec, "robot", frames, [*order, "probe"], upper_arm="2", joint_radius=0.045)
+    upper = robot.parallelogram.upper_arm if robot.parallelogram is not None else None
+    log_robot(rec, "robot", frames, [*order, "probe"], upper_arm=upper, joint_radius=0.045)
     log_points(rec, "tracker", camp.sim.tracker.position[None, :], (255, 200, 0), 0.08, ["tracker"])
     measured = (base_from_tracker @ camp.measured)[:, :3, 3]
     true = (base_from_tracker @ camp.true)[:, :3, 3]
