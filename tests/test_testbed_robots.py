@@ -101,3 +101,54 @@ def test_noise_free_calibration_on_the_testbed_recovers_held_out_poses(name):
     cal = identify(model, q[:60], P[:60, :3, 3], P[:60, :3, :3], robust=False)
     err = np.linalg.norm(cal.predict(q[60:])[:, :3, 3] - P[60:, :3, 3], axis=1)
     assert err.max() < 1e-7
+
+
+def _h4(*args: str):
+    import subprocess
+    import sys
+
+    return subprocess.run(
+        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
+    """`h4 simulate --robot abb_irb120` writes q1_deg..q6_deg; `h4 calibrate --robot
+    abb_irb120 --model serial` on it (no gravity, no noise) predicts the validation rows to
+    1e-4 mm; PARAMS.json records the robot."""
+    import json
+
+    data = tmp_path / "DATA.csv"
+    r = _h4("simulate", "--robot", "abb_irb120", "--out", str(data), "--poses", "80",
+            "--no-gravity", "--noise-mm", "0", "--noise-deg", "0", "--seed", "2")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert data.read_text().splitlines()[0].split(",")[2:8] == [
+        f"q{i}_deg" for i in range(1, 7)
+    ]
+    out = tmp_path / "PARAMS.json"
+    r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out",
+            str(out), "--no-robust")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(out.read_text())["robot"] == "abb_irb120"
+    r = _h4("evaluate", str(out), str(data), "--split", "validation", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["position_mm"]["max"] < 1e-4
+
+
+def test_table4_on_a_plain_arm(tmp_path):
+    """`h4 run table4 --robot abb_irb120`: the usual run folder with the serial models only,
+    the robot named in results.json, and the compliance-aware model beating the rigid one on
+    the held-out truth (springs on axes 2 and 3)."""
+    import json
+
+    out = tmp_path / "run"
+    r = _h4("run", "table4", "--robot", "abb_irb120", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["robot"] == "abb_irb120"
+    assert res["models"] == ["serial", "serial+compliance"]
+    assert set(res["validation_true"]) == {"nominal", "serial", "serial+compliance"}
+    assert res["compliance_beats_rigid"] == {"serial": True}
+    v = res["validation_true"]
+    assert v["serial+compliance"]["position_mm"]["mean"] < v["serial"]["position_mm"]["mean"]
+    assert (out / "summary.md").is_file() and (out / "recording.rrd").is_file()

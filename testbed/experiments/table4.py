@@ -474,7 +474,7 @@ def table4(ctx: RunContext) -> None:
         ctx.results["robot"] = robot.name
         ctx.results["compliance_beats_rigid"] = _compliance_beats_rigid(res)
     lines = _table4_summary(ctx.seed, camp, res, off, form, robot)
-    if "parallelogram+compliance" in res:
+    if "parallelogram+compliance" in res and "robot" not in ctx.results:  # the paper's robot
         ctx.results["table5"] = _table5_rows(res["parallelogram+compliance"].calibration, refs)
         lines += ["", *_table5_summary(ctx.results["table5"])]
     ctx.results = _results_in_order(ctx.results)
@@ -571,11 +571,16 @@ def _table4_summary(
         f"compliance; tracker noise {NOISE_MM} mm, {NOISE_DEG} deg (1 sigma per axis). "
         f"{n_cal} calibration and {n_val} held-out validation configurations.",
         "",
-        "## Residuals on the calibration set (as Table IV reports them), beside the paper's",
+        "## Residuals on the calibration set (as Table IV reports them)"
+        + (", beside the paper's" if paper_robot else ""),
         "",
-        "mean/std of the position error [mm] and of the absolute roll, pitch, yaw errors [deg]. "
-        "The paper's numbers are from the real robot, ours from the testbed: the ordering is "
-        "what should agree, not the values.",
+        "mean/std of the position error [mm] and of the absolute roll, pitch, yaw errors [deg]."
+        + (
+            " The paper's numbers are from the real robot, ours from the testbed: the ordering "
+            "is what should agree, not the values."
+            if paper_robot
+            else ""
+        ),
         "",
         "| model | | mean p | σp | mean θX | σθX | mean θY | σθY | mean θZ | σθZ |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
