@@ -329,6 +329,8 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
                 f"(limits {math.degrees(lo):g} to {math.degrees(hi):g})"
             )
     p = robot.parallelogram
+    if p is None:  # a plain serial arm has no loop angle
+        return ""
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
     gamma = q[iu] - q[ic]

@@ -110,17 +110,20 @@ class Constraints:
         lo = robot.lower + self.limit_margin
         hi = robot.upper - self.limit_margin
         out = {"joint limits": np.any((q < lo - 1e-12) | (q > hi + 1e-12), axis=1)}
-        g = gamma_of(robot, q)
-        glo, ghi = robot.gamma_limits
-        out["loop-angle limits"] = (g < glo + self.gamma_margin - 1e-12) | (
-            g > ghi - self.gamma_margin + 1e-12
-        )
-        margin = (
-            robot.parallelogram.singularity_margin
-            if self.singularity_margin is None
-            else self.singularity_margin
-        )
-        out["singularity margin"] = np.abs(np.sin(g)) < math.sin(margin)
+        # a plain arm has no loop angle and no loop singularity: nothing refused for them
+        out["loop-angle limits"] = out["singularity margin"] = np.zeros(len(q), dtype=bool)
+        if robot.parallelogram is not None:
+            g = gamma_of(robot, q)
+            glo, ghi = robot.gamma_limits
+            out["loop-angle limits"] = (g < glo + self.gamma_margin - 1e-12) | (
+                g > ghi - self.gamma_margin + 1e-12
+            )
+            margin = (
+                robot.parallelogram.singularity_margin
+                if self.singularity_margin is None
+                else self.singularity_margin
+            )
+            out["singularity margin"] = np.abs(np.sin(g)) < math.sin(margin)
         if self.visible is not None:
             if callable(self.visible):
                 if probe_T is None:

@@ -133,6 +133,24 @@ def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
     r = _h4("evaluate", str(out), str(data), "--split", "validation", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["position_mm"]["max"] < 1e-4
+    # the other calibration commands take the robot too
+    r = _h4("identifiability", str(data), "--robot", "abb_irb120", "--model", "serial", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["rank"] == 30
+    r = _h4("select", str(data), "--robot", "abb_irb120", "--model", "serial", "--k", "35",
+            "--out", str(tmp_path / "S.csv"))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    targets = tmp_path / "T.csv"
+    rows = data.read_text().splitlines()
+    header = rows[0].split(",")
+    keep = [header.index(c) for c in ("x_mm", "y_mm", "z_mm")]
+    targets.write_text(
+        "\n".join(",".join(r.split(",")[k] for k in keep) for r in rows[:6]) + "\n"
+    )
+    r = _h4("compensate", str(out), str(targets), "--out", str(tmp_path / "J.csv"),
+            "--robot", "abb_irb120")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "J.csv").read_text().startswith("target_row,q1_deg,q2_deg,q3_deg")
 
 
 def test_table4_on_a_plain_arm(tmp_path):
