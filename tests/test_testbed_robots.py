@@ -143,7 +143,7 @@ def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
     targets = tmp_path / "T.csv"
     rows = data.read_text().splitlines()
     header = rows[0].split(",")
-    keep = [header.index(c) for c in ("x_mm", "y_mm", "z_mm")]
+    keep = [header.index(c) for c in ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")]
     targets.write_text(
         "\n".join(",".join(r.split(",")[k] for k in keep) for r in rows[:6]) + "\n"
     )
