@@ -125,7 +125,7 @@ def _eval(
 def _loop_ok(model: Model, q: np.ndarray) -> np.ndarray:
     """(N,) False where the commanded loop angle is within the singularity margin (+1 deg)."""
     robot = model.robot
-    p = robot.parallelogram
+    p = robot.loop
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
     gamma = q[:, iu] - q[:, ic]

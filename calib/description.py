@@ -267,9 +267,7 @@ def _table(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
     return t
 
 
-def _joint_map(
-    data: dict[str, Any], joints: tuple[str, ...], where: str
-) -> tuple[JointMap, ...]:
+def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tuple[JointMap, ...]:
     out = []
     for var, t in data.get("joint_map", {}).items():
         at = f"{where}: [joint_map] {var}"

@@ -69,7 +69,11 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
             add(link, kind, v)
             forearm = robot.chain[robot.chain.index(p.lever) + 1]
             add(forearm, kind, v)
-        elif p is not None and s.kind == "serial" and link == robot.chain[robot.chain.index(p.lever) + 1]:
+        elif (
+            p is not None
+            and s.kind == "serial"
+            and link == robot.chain[robot.chain.index(p.lever) + 1]
+        ):
             add(link, kind, v)  # the virtual joint 3 is built from the forearm link
         else:
             add(link, kind, v)

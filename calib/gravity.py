@@ -165,7 +165,7 @@ def parameters_from_bodies(
 
 def _loop_joints(robot: Robot) -> tuple[tuple[str, str], ...]:
     """(link, joint variable) of the two actuated loop links: upper arm, crank."""
-    p = robot.parallelogram
+    p = robot.loop
     out = []
     for name in (p.upper_arm, p.crank):
         v = robot.link(name).variable
@@ -176,7 +176,7 @@ def _loop_joints(robot: Robot) -> tuple[tuple[str, str], ...]:
 
 def body_frames(robot: Robot) -> tuple[str, ...]:
     """The frames bodies ride on: the upper arm, then the moving chain links from the crank."""
-    p = robot.parallelogram
+    p = robot.loop
     chain = list(robot.chain)
     after = chain[chain.index(p.crank) :]
     return (p.upper_arm, *[n for n in after if robot.link(n).joint != "fixed"])

@@ -21,13 +21,12 @@ has the serial models only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
-
-import math
 
 from calib.description import KINDS, Robot
 from calib.errors import CalibError
@@ -200,7 +199,9 @@ def _preference(structure: Structure) -> list[str]:
     tool = structure.robot.tool_link.name if structure.tool else None
     links = list(structure.chain)
     if structure.closure is not None:
-        links.insert([c.name for c in links].index(structure.closure.crank), structure.closure.upper_arm)
+        links.insert(
+            [c.name for c in links].index(structure.closure.crank), structure.closure.upper_arm
+        )
     for cl in links:
         k = structure.keys[cl.name]
         if cl.name == tool:

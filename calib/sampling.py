@@ -30,7 +30,7 @@ def gamma_of(robot: Robot, q: np.ndarray) -> np.ndarray:
     return chain_angle(robot, p.upper_arm, q) - chain_angle(robot, p.crank, q)
 
 
-def crank_for_gamma(robot: Robot, q: np.ndarray, gamma: np.ndarray) -> int:
+def crank_for_gamma(robot: Robot, q: np.ndarray, gamma: np.ndarray | float) -> int:
     """Set, in place, the crank's joint of each configuration q (N, n) so that the loop angle
     is `gamma` (N,) [rad]; returns the crank's column. The crank's joint map must give its
     own joint a sign of 1 (couplings to other joints allowed)."""

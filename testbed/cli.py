@@ -92,8 +92,7 @@ def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from calib.compensation import compensate
-    from calib.dataset import JOINT_COLUMNS, atomic_write_text, read_targets
-    from calib.description import load_robot
+    from calib.dataset import atomic_write_text, read_targets
     from calib.identify import load_calibration
     from calib.models import canonical_name
 
@@ -343,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robot",
         default="smart_h4",
-        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
     p.add_argument("--noise-mm", type=float, default=0.05, help="position std for weighting")
     p.add_argument("--noise-deg", type=float, default=0.01, help="orientation std for weighting")
@@ -397,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robot",
         default="smart_h4",
-        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
     p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
@@ -417,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robot",
         default="smart_h4",
-        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
     p.add_argument("--position-only", action="store_true", help="the tracker measures positions")
     p.add_argument("--out", required=True, help="CSV of the chosen rows, in the order chosen")

@@ -29,8 +29,8 @@ import mujoco.batch
 import numpy as np
 import numpy.typing as npt
 
-from calib.transforms import transform_from_rt
 from calib.sampling import gamma_of
+from calib.transforms import transform_from_rt
 from testbed.model import SLIDE_JOINT, TrueRobot, joint_values, layout, planar_passive
 from testbed.parameters import TestbedError
 
@@ -223,7 +223,6 @@ class EquilibriumSolver:
             force_residual=fres,
             iterations=it,
         )
-
 
     def _site_poses(
         self, site_xpos: np.ndarray, site_xmat: np.ndarray, n: int

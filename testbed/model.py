@@ -60,7 +60,7 @@ def layout(robot: Robot) -> Layout:
     p = robot.parallelogram
     if p is not None:
         passive: tuple[str, ...] = (f"joint_{p.coupler}", f"joint_{p.lever}")
-        springs = (f"joint_{p.upper_arm}", f"joint_{p.crank}")
+        springs: tuple[str, ...] = (f"joint_{p.upper_arm}", f"joint_{p.crank}")
         free = springs + passive + (SLIDE_JOINT,)
     else:
         passive = ()
@@ -538,7 +538,11 @@ def _build_serial_spec(
 
 
 def _joint_ranges_and_servos(
-    s: mujoco.MjSpec, robot: Robot, lay: Layout, held: mujoco.MjsDefault, held_wrist: mujoco.MjsDefault
+    s: mujoco.MjSpec,
+    robot: Robot,
+    lay: Layout,
+    held: mujoco.MjsDefault,
+    held_wrist: mujoco.MjsDefault,
 ) -> None:
     """Joint ranges (the limits where the joint map is the identity: MuJoCo's joint is then the
     controller's) and the position servos of the held joints (the first, heavier, one stiffer)."""

@@ -164,7 +164,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot",
         default="smart_h4",
-        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML path",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
     parser.add_argument(
         "--validation-fraction", type=float, default=0.25, help="rows with split=validation"

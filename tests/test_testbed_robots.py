@@ -122,9 +122,7 @@ def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
     r = _h4("simulate", "--robot", "abb_irb120", "--out", str(data), "--poses", "80",
             "--no-gravity", "--noise-mm", "0", "--noise-deg", "0", "--seed", "2")  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert data.read_text().splitlines()[0].split(",")[2:8] == [
-        f"q{i}_deg" for i in range(1, 7)
-    ]
+    assert data.read_text().splitlines()[0].split(",")[2:8] == [f"q{i}_deg" for i in range(1, 7)]
     out = tmp_path / "PARAMS.json"
     r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out",
             str(out), "--no-robust")  # fmt: skip
@@ -144,9 +142,7 @@ def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
     rows = data.read_text().splitlines()
     header = rows[0].split(",")
     keep = [header.index(c) for c in ("x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz")]
-    targets.write_text(
-        "\n".join(",".join(r.split(",")[k] for k in keep) for r in rows[:6]) + "\n"
-    )
+    targets.write_text("\n".join(",".join(r.split(",")[k] for k in keep) for r in rows[:6]) + "\n")
     r = _h4("compensate", str(out), str(targets), "--out", str(tmp_path / "J.csv"),
             "--robot", "abb_irb120")  # fmt: skip
     assert r.returncode == 0, r.stderr

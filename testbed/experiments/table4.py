@@ -404,9 +404,7 @@ def _main_results(ctx: RunContext, robot: Robot) -> tuple[Campaign, dict[str, Mo
         f"{ctx.seed}; gravity and compliance on; tracker {NOISE_MM} mm, {NOISE_DEG} deg)"
     )
     camp = campaign(ctx.seed, robot=robot)
-    ctx.progress(
-        f"fitting nominal and {', '.join(model_names(robot))}, each with its noise floor"
-    )
+    ctx.progress(f"fitting nominal and {', '.join(model_names(robot))}, each with its noise floor")
     return camp, study(camp, robot=robot)
 
 
@@ -492,7 +490,7 @@ def _results_in_order(results: dict[str, Any]) -> dict[str, Any]:
 
 def _compliance_beats_rigid(res: dict[str, ModelResult]) -> dict[str, bool]:
     """Per structure: does the compliance-aware model beat the rigid one on validation_true?"""
-    out = {}
+    out: dict[str, bool] = {}
     for rigid in ("serial", "parallelogram"):
         if rigid in res and f"{rigid}+compliance" in res:
             out[rigid] = res[f"{rigid}+compliance"].mean() < res[rigid].mean()
