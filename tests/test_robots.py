@@ -345,3 +345,34 @@ def test_description_round_trips_with_its_joint_map():
     assert again == mapped
     assert mapped.drive("q3") == ((0.0, -1.0, 1.0, 0.0, 0.0, 0.0), 0.0)
     assert mapped.drive("q4")[1] == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize(
+    ("name", "kind"),
+    [
+        ("abb_irb120", "serial"),
+        ("abb_irb4400l", "parallelogram"),
+        ("abb_irb4400l", "parallelogram-spatial"),
+        ("abb_irb4400l", "serial"),
+    ],
+)
+def test_other_robots_jacobians_match_finite_differences(name, kind):
+    """Every candidate's Jacobian column (compliance gains included) equals central
+    differences to 1e-6 relative on the other shipped robots: the joint map's coupling (the
+    IRB 4400L's crank turns with axes 2 + 3) and the plain arm's compliance terms on joints 2
+    and 3 enter the exact derivative."""
+    from tests.test_kinematics import STRUCTURES, finite_difference
+
+    robot = load_robot(name)
+    rng = np.random.default_rng(11)
+    structure = STRUCTURES[kind](robot)
+    q = random_q(robot, 30, seed=5)
+    errors = {n: rng.uniform(-4e-3, 4e-3) for n in structure.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    ev = evaluate(structure, q, errors, base_T=base_T, tool_T=tool_T, jacobian=structure.candidates)
+    assert ev.jacobian is not None
+    scale = np.abs(ev.jacobian).max()
+    for j, pname in enumerate(structure.candidates):
+        fd = finite_difference(structure, q, errors, pname, base_T, tool_T)
+        ref = max(np.abs(fd).max(), 1e-9 * scale)
+        assert np.abs(ev.jacobian[:, :, j] - fd).max() <= 1e-6 * ref, pname
