@@ -21,7 +21,7 @@ import numpy as np
 
 from calib.description import load_robot
 from testbed.equilibrium import EquilibriumSolver
-from testbed.model import HELD_JOINTS, build_true_robot, planar_passive
+from testbed.model import build_true_robot, layout, planar_passive
 from testbed.parameters import error_preset
 from testbed.workspace import sample_configurations
 
@@ -46,19 +46,21 @@ def time_stepping(true, q, solref, solimp, max_steps=20000, vtol=1e-8):
         m.actuator_biasprm[a, 2] = -2.0 * np.sqrt(kp * m.dof_armature[dof])
     d = mujoco.MjData(m)
     th_cp, th_l = planar_passive(true.robot, true.errors, q)
-    adr = {n: true.qposadr(n) for n in ("joint_1", "joint_2", "joint_2p", "joint_3p", "joint_4p",
-                                         "joint_4", "joint_5", "joint_6")}  # fmt: skip
-    names = ("joint_1", "joint_2", "joint_2p", "joint_4", "joint_5", "joint_6")
+    lay = layout(true.robot)  # the MuJoCo names, from the description
+    names = lay.actuated
+    adr = {n: true.qposadr(n) for n in names + lay.passive}
+    coupler, lever = lay.passive
+    upper, crank = lay.springs
     viol, probe, steps = [], [], []
     t0 = time.perf_counter()
     for i in range(q.shape[0]):
         mujoco.mj_resetData(m, d)
         for j, n in enumerate(names):
             d.qpos[adr[n]] = q[i, j]
-        d.qpos[adr["joint_3p"]], d.qpos[adr["joint_4p"]] = th_cp[i], th_l[i]
-        m.qpos_spring[adr["joint_2"]] = q[i, 1]
-        m.qpos_spring[adr["joint_2p"]] = q[i, 2]
-        d.ctrl[:] = [q[i, names.index(n)] for n in HELD_JOINTS]
+        d.qpos[adr[coupler]], d.qpos[adr[lever]] = th_cp[i], th_l[i]
+        m.qpos_spring[adr[upper]] = q[i, names.index(upper)]
+        m.qpos_spring[adr[crank]] = q[i, names.index(crank)]
+        d.ctrl[:] = [q[i, names.index(n)] for n in lay.held]
         k = 0
         while k < max_steps:
             mujoco.mj_step(m, d, 20)
