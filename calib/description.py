@@ -40,7 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from calib.errors import CalibError
+from calib.errors import CalibError, DescriptionError
 
 ROBOTS_DIR = Path(__file__).parent / "robots"
 
@@ -204,30 +204,58 @@ class Robot:
         return tuple(names)
 
 
-def _deg(table: dict[str, Any], key: str, where: str, default: float | None = None) -> float:
+@dataclass(frozen=True)
+class Where:
+    """A place in a description: file, table and key; `str` is how messages name it."""
+
+    path: str
+    table: str
+    key: str | None = None
+
+    def __str__(self) -> str:
+        t = self.table if self.table.startswith("[") else f"[{self.table}]"
+        return f"{self.path}: {t}" + (f" {self.key}" if self.key else "")
+
+    def at(self, key: str) -> Where:
+        return Where(self.path, self.table, key if self.key is None else f"{self.key}.{key}")
+
+    def error(self, text: str) -> DescriptionError:
+        return DescriptionError(f"{self}: {text}", path=self.path, table=self.table, key=self.key)
+
+
+def _deg(
+    table: dict[str, Any], key: str, where: str | Where, default: float | None = None
+) -> float:
     if key not in table:
         if default is None:
-            raise CalibError(f"{where}: missing {key}")
+            raise _err(where, f"missing {key}", key)
         return default
     value = table[key]
     if not isinstance(value, int | float) or not math.isfinite(value):
-        raise CalibError(f"{where}: {key} must be a finite number, got {value!r}")
+        raise _err(where, f"{key} must be a finite number, got {value!r}", key)
     return math.radians(value) if key.endswith("_deg") else float(value)
+
+
+def _err(where: str | Where, text: str, key: str | None = None) -> CalibError:
+    if isinstance(where, Where):
+        w = where if key is None or where.key is not None else where.at(key)
+        return DescriptionError(f"{where}: {text}", path=w.path, table=w.table, key=w.key)
+    return CalibError(f"{where}: {text}")
 
 
 LINK_KEYS = ("name", "joint", "variable", "theta_deg", "d_m", "a_m", "alpha_deg", "beta_deg")
 
 
-def _link(table: dict[str, Any], where: str) -> Link:
+def _link(table: dict[str, Any], where: Where) -> Link:
     if "name" not in table:
-        raise CalibError(f"{where}: missing key name")
+        raise _err(where, "missing key name", "name")
     unknown = sorted(set(table) - set(LINK_KEYS))
     if unknown:
-        raise CalibError(f"{where}: unknown key {unknown[0]!r} (keys: {', '.join(LINK_KEYS)})")
+        raise _err(where, f"unknown key {unknown[0]!r} (keys: {', '.join(LINK_KEYS)})", unknown[0])
     name = str(table["name"])
     joint = table.get("joint", "fixed")
     if joint not in ("actuated", "passive", "fixed"):
-        raise CalibError(f"{where}: joint must be actuated, passive or fixed, got {joint!r}")
+        raise _err(where, f"joint must be actuated, passive or fixed, got {joint!r}", "joint")
     variable = table.get("variable")
     if variable is not None:
         variable = str(variable)
@@ -260,35 +288,33 @@ def load_robot(name_or_path: str | Path = "smart_h4") -> Robot:
 
 def _table(data: dict[str, Any], key: str, where: str) -> dict[str, Any]:
     if key not in data:
-        raise CalibError(f"{where}: missing table [{key}]")
+        raise DescriptionError(f"{where}: missing table [{key}]", path=where, table=key)
     t = data[key]
     if not isinstance(t, dict):
-        raise CalibError(f"{where}: [{key}] must be a table")
+        raise Where(where, key).error("must be a table")
     return t
 
 
 def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tuple[JointMap, ...]:
     out = []
     for var, t in data.get("joint_map", {}).items():
-        at = f"{where}: [joint_map] {var}"
+        at = Where(where, "joint_map", str(var))
         if var not in joints:
-            raise CalibError(f"{at}: no joint {var!r} (joints: {', '.join(joints)})")
+            raise at.error(f"no joint {var!r} (joints: {', '.join(joints)})")
         if not isinstance(t, dict):
-            raise CalibError(f"{at}: must be a table {{sign, offset_deg, coupling}}")
+            raise at.error("must be a table {sign, offset_deg, coupling}")
         unknown = sorted(set(t) - {"sign", "offset_deg", "coupling"})
         if unknown:
-            raise CalibError(f"{at}: unknown key {unknown[0]!r} (keys: sign, offset_deg, coupling)")
+            raise at.error(f"unknown key {unknown[0]!r} (keys: sign, offset_deg, coupling)")
         sign = t.get("sign", 1)
         if sign not in (1, -1):
-            raise CalibError(f"{at}: sign must be 1 or -1, got {sign!r}")
+            raise at.error(f"sign must be 1 or -1, got {sign!r}")
         coupling = []
         for other, k in dict(t.get("coupling", {})).items():
             if other not in joints:
-                raise CalibError(
-                    f"{at}: coupling names no joint {other!r} (joints: {', '.join(joints)})"
-                )
+                raise at.error(f"coupling names no joint {other!r} (joints: {', '.join(joints)})")
             if not isinstance(k, int | float) or not math.isfinite(k):
-                raise CalibError(f"{at}: coupling.{other} must be a finite number, got {k!r}")
+                raise at.error(f"coupling.{other} must be a finite number, got {k!r}")
             coupling.append((str(other), float(k)))
         out.append(
             JointMap(
@@ -304,29 +330,29 @@ def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tup
 def _parallelogram(
     para: dict[str, Any], links: tuple[Link, ...], chain: tuple[str, ...], where: str
 ) -> Parallelogram:
-    at = f"{where}: [parallelogram]"
+    at = Where(where, "parallelogram")
     by_name = {lk.name: lk for lk in links}
     roles = ("upper_arm", "crank", "coupler", "lever")
     for k in roles:
         if k not in para:
-            raise CalibError(f"{at}: missing key {k}")
+            raise at.error(f"missing key {k}")
         if para[k] not in by_name:
-            raise CalibError(f"{at} {k}: link {para[k]!r} is not described in [[links]]")
+            raise at.at(k).error(f"link {para[k]!r} is not described in [[links]]")
     upper, crank, coupler, lever = (para[k] for k in roles)
     # the loop closes along the chain: crank, coupler, lever consecutive; the upper arm off it
     if upper in chain:
-        raise CalibError(f"{at} upper_arm: link {upper!r} must not be on [robot] chain")
+        raise at.at("upper_arm").error(f"link {upper!r} must not be on [robot] chain")
     for k, name in (("crank", crank), ("coupler", coupler), ("lever", lever)):
         if name not in chain:
-            raise CalibError(f"{at} {k}: link {name!r} is not on [robot] chain")
+            raise at.at(k).error(f"link {name!r} is not on [robot] chain")
     i = chain.index(crank)
     if chain[i + 1 : i + 3] != (coupler, lever):
-        raise CalibError(
-            f"{at}: the loop does not close: crank {crank!r}, coupler {coupler!r} and lever "
+        raise at.error(
+            f"the loop does not close: crank {crank!r}, coupler {coupler!r} and lever "
             f"{lever!r} must follow each other on [robot] chain"
         )
     if i + 3 >= len(chain):
-        raise CalibError(f"{at} lever: no forearm link follows lever {lever!r} on the chain")
+        raise at.at("lever").error(f"no forearm link follows lever {lever!r} on the chain")
     for k, name, kind in (
         ("upper_arm", upper, "actuated"),
         ("crank", crank, "actuated"),
@@ -334,7 +360,7 @@ def _parallelogram(
         ("lever", lever, "passive"),
     ):
         if by_name[name].joint != kind:
-            raise CalibError(f"{at} {k}: link {name!r} must be {kind}, not {by_name[name].joint}")
+            raise at.at(k).error(f"link {name!r} must be {kind}, not {by_name[name].joint}")
     return Parallelogram(
         upper_arm=upper,
         crank=crank,
@@ -346,16 +372,16 @@ def _parallelogram(
 
 def _limit_pair(limits: dict[str, Any], key: str, where: str) -> tuple[float, float]:
     v = limits[key]
-    at = f"{where}: [limits] {key}"
+    at = Where(where, "limits", key)
     if (
         not isinstance(v, list)
         or len(v) != 2
         or not all(isinstance(x, int | float) and math.isfinite(x) for x in v)
     ):
-        raise CalibError(f"{at}: must be [lower_deg, upper_deg], got {v!r}")
+        raise at.error(f"must be [lower_deg, upper_deg], got {v!r}")
     lo, hi = (math.radians(x) for x in v)
     if not lo < hi:
-        raise CalibError(f"{at}: must be [lower, upper] with lower < upper, got {v!r}")
+        raise at.error(f"must be [lower, upper] with lower < upper, got {v!r}")
     return lo, hi
 
 
@@ -366,21 +392,25 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     head = _table(data, "robot", where)
     for key in ("name", "chain"):
         if key not in head:
-            raise CalibError(f"{where}: [robot] missing key {key}")
+            raise DescriptionError(
+                f"{where}: [robot] missing key {key}", path=where, table="robot", key=key
+            )
     if "links" not in data or not isinstance(data["links"], list):
-        raise CalibError(f"{where}: missing table [[links]]")
+        raise DescriptionError(f"{where}: missing table [[links]]", path=where, table="links")
     links = tuple(
-        _link(t, f"{where}: [[links]] {i} ({t.get('name', '?')})")
+        _link(t, Where(where, f"[[links]] {i} ({t.get('name', '?')})"))
         for i, t in enumerate(data["links"])
     )
     names = [lk.name for lk in links]
     dup = [n for n in names if names.count(n) > 1]
     if dup:
-        raise CalibError(f"{where}: [[links]] name {dup[0]!r} is described twice")
+        raise Where(where, "[[links]]", "name").error(f"{dup[0]!r} is described twice")
     chain = tuple(str(c) for c in head["chain"])
     for ref in chain:
         if ref not in names:
-            raise CalibError(f"{where}: [robot] chain: link {ref!r} is not described in [[links]]")
+            raise Where(where, "robot", "chain").error(
+                f"link {ref!r} is not described in [[links]]"
+            )
     para = (
         _parallelogram(data["parallelogram"], links, chain, where)
         if "parallelogram" in data
@@ -389,8 +419,8 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     used = set(chain) | ({para.upper_arm} if para else set())
     extra = [n for n in names if n not in used]
     if extra:
-        raise CalibError(
-            f"{where}: [[links]] {extra[0]!r} is neither on [robot] chain nor in [parallelogram]"
+        raise Where(where, "[[links]]", repr(extra[0])).error(
+            "neither on [robot] chain nor in [parallelogram]"
         )
     by_name = {lk.name: lk for lk in links}
     if "joints" in head:
@@ -405,34 +435,37 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
             for lk in links
         )
     if len(set(joints)) != len(joints):
-        raise CalibError(f"{where}: [robot] joints: a joint is named twice")
+        raise Where(where, "robot", "joints").error("a joint is named twice")
     if not 1 <= len(joints) <= 7:
-        raise CalibError(f"{where}: [robot] joints: 1 to 7 joints, got {len(joints)}")
+        raise Where(where, "robot", "joints").error(f"1 to 7 joints, got {len(joints)}")
     for lk in links:
         if lk.joint == "actuated" and lk.variable is None:
-            raise CalibError(f"{where}: [[links]] {lk.name!r}: an actuated link needs a variable")
+            raise Where(where, "[[links]]", f"{lk.name!r}").error(
+                "an actuated link needs a variable"
+            )
         if lk.variable is not None and lk.variable not in joints:
-            raise CalibError(
-                f"{where}: [[links]] {lk.name!r} variable: no joint {lk.variable!r} "
-                f"(joints: {', '.join(joints)})"
+            raise Where(where, "[[links]]", f"{lk.name!r} variable").error(
+                f"no joint {lk.variable!r} (joints: {', '.join(joints)})"
             )
     driven = [lk.variable for lk in links if lk.variable is not None]
     for j in joints:
         if driven.count(j) != 1:
-            raise CalibError(
-                f"{where}: [robot] joints: joint {j!r} drives {driven.count(j)} links, not 1"
+            raise Where(where, "robot", "joints").error(
+                f"joint {j!r} drives {driven.count(j)} links, not 1"
             )
     if para is None and any(by_name[n].joint == "passive" for n in chain):
-        raise CalibError(f"{where}: [[links]]: a passive link needs a [parallelogram] loop")
+        raise Where(where, "[[links]]").error("a passive link needs a [parallelogram] loop")
     limits = _table(data, "limits", where)
     lim = []
     for j in joints:
         if j not in limits:
-            raise CalibError(f"{where}: [limits] missing key {j}")
+            raise DescriptionError(
+                f"{where}: [limits] missing key {j}", path=where, table="limits", key=j
+            )
         lim.append(_limit_pair(limits, j, where))
     unknown = sorted(set(limits) - set(joints) - {"gamma"})
     if unknown:
-        raise CalibError(f"{where}: [limits] {unknown[0]}: no such joint")
+        raise Where(where, "limits", f"{unknown[0]}").error("no such joint")
     glo, ghi = (
         _limit_pair(limits, "gamma", where)
         if "gamma" in limits
@@ -440,16 +473,18 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     )
     home_deg = data.get("home", {}).get("q_deg", [0.0] * len(joints))
     if len(home_deg) != len(joints):
-        raise CalibError(f"{where}: [home] q_deg: {len(home_deg)} values for {len(joints)} joints")
+        raise Where(where, "home", "q_deg").error(
+            f"{len(home_deg)} values for {len(joints)} joints"
+        )
     home = tuple(math.radians(v) for v in home_deg)
     tool = _table(data, "tool_frame", where)
-    tool_where = f"{where}: [tool_frame]"
+    tool_where = Where(where, "tool_frame")
     models = data.get("models", {})
     for k in models:
         if k not in ("serial", "parallelogram"):
-            raise CalibError(f"{where}: [models] {k}: unknown structure (serial, parallelogram)")
+            raise Where(where, "models", f"{k}").error("unknown structure (serial, parallelogram)")
     if "parallelogram" in models and para is None:
-        raise CalibError(f"{where}: [models] parallelogram: the robot has no [parallelogram]")
+        raise Where(where, "models", "parallelogram").error("the robot has no [parallelogram]")
     return Robot(
         name=str(head["name"]),
         title=str(head.get("title", head["name"])),

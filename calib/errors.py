@@ -17,3 +17,14 @@ class SingularConfigurationError(CalibError):
 
 class IdentifiabilityError(CalibError):
     """A pose set that does not identify every parameter of the model."""
+
+
+class DescriptionError(CalibError):
+    """A robot description that cannot be used; `path` (the file), `table` (e.g. "limits",
+    "[links] 3") and `key` (or None for the whole table) say where."""
+
+    def __init__(self, message: str, *, path: str, table: str, key: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.table = table
+        self.key = key

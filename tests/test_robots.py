@@ -307,7 +307,8 @@ def _h4_dict() -> dict:
 )
 def test_bad_descriptions_name_table_and_key(tmp_path, edit, expect):
     """Each broken description is refused by load_robot with one line naming the file, the
-    table and the key (an unchecked reference would surface later as a KeyError traceback)."""
+    table and the key, which the error also carries as attributes (an unchecked reference
+    would surface later as a KeyError traceback)."""
     from calib.export import robot_toml
 
     d = _h4_dict()
@@ -318,6 +319,12 @@ def test_bad_descriptions_name_table_and_key(tmp_path, edit, expect):
         load_robot(path)
     msg = str(exc.value)
     assert str(path) in msg and expect in msg and "\n" not in msg
+    # the error carries where it is as data, not only in its text
+    from calib.errors import DescriptionError
+
+    assert isinstance(exc.value, DescriptionError)
+    assert exc.value.path == str(path) and exc.value.table.strip("[]") in msg
+    assert exc.value.key is None or exc.value.key in msg
 
 
 def test_bad_description_on_the_cli_writes_nothing(tmp_path):
