@@ -63,7 +63,7 @@ import numpy.typing as npt
 from calib.description import Robot
 from calib.errors import CalibError
 from calib.kinematics import Structure, evaluate, parallelogram_structure, solve_closure
-from calib.sampling import random_configurations
+from calib.sampling import chain_angle, random_configurations
 
 COMPONENTS = ("mx", "my", "mz", "m")
 STANDARD_GRAVITY = 9.81  # [m/s^2], only to convert masses to parameters (`parameters_from_bodies`)
@@ -203,11 +203,10 @@ def regressor(
     assert cz is not None
     ua = cz.upper_arm
     links = {cl.name: cl for cl in s.chain}
-    (u_name, u_var), (c_name, c_var) = _loop_joints(robot)
-    iu, ic = robot.joint_index(u_var), robot.joint_index(c_var)
+    (u_name, _), (c_name, _) = _loop_joints(robot)
     _, _, d = solve_closure(
-        ua.link.theta + q[:, iu],
-        links[c_name].link.theta + q[:, ic],
+        chain_angle(robot, u_name, q),  # the joint map and the theta offsets applied
+        chain_angle(robot, c_name, q),
         ua.link.a,
         links[c_name].link.a,
         links[cz.coupler].link.a,
@@ -223,18 +222,19 @@ def regressor(
     path[ua.name] = [*chain[: chain.index(c_name)], ua.name]
 
     def sensitivity(name: str, var: str) -> np.ndarray | float:
-        """d (total angle of link `name`) / d q_var."""
+        """d (total angle of link `name`) / d (angle of the loop joint `var`: the upper arm's
+        or the crank's link angle, the other held; a joint map's couplings do not enter)."""
         cl = ua if name == ua.name else links[name]
         if cl.source == "actuated":
-            return cl.coeffs[robot.joint_index(var)]
+            return 1.0 if name == var else 0.0
         if cl.source == "passive":
             col = 0 if name == cz.coupler else 1
-            return (d["phi_u"][:, col] if var == u_var else 0.0) + (
-                d["phi_c"][:, col] if var == c_var else 0.0
+            return (d["phi_u"][:, col] if var == u_name else 0.0) + (
+                d["phi_c"][:, col] if var == c_name else 0.0
             )
         return 0.0
 
-    by_joint = {u_name: u_var, c_name: c_var}
+    by_joint = {u_name: u_name, c_name: c_name}
     motions: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
     for frame, var in dict.fromkeys((c.frame, by_joint[c.joint]) for c in columns):
         # d omega_f / d q_var = sum_k s_k z_k; d up.o_f / d q_var = up . sum_k s_k z_k x (o_f - p_k)

@@ -383,3 +383,50 @@ def test_other_robots_jacobians_match_finite_differences(name, kind):
         fd = finite_difference(structure, q, errors, pname, base_T, tool_T)
         ref = max(np.abs(fd).max(), 1e-9 * scale)
         assert np.abs(ev.jacobian[:, :, j] - fd).max() <= 1e-6 * ref, pname
+
+
+def test_gravity_deflections_follow_the_joint_map():
+    """Model 5 on the IRB 4400L, whose crank turns with axes 2 + 3: each loop joint's
+    deflection is minus the derivative of the gravity potential with respect to that joint's
+    own angle (the other held) over its stiffness. The oracle is the potential by central
+    differences over the controller's joints, combined by hand through the joint map:
+    d/d(upper arm) = d/dq2 - d/dq3, d/d(crank) = d/dq3. Catches a regressor that takes
+    controller values for chain angles (it would differentiate with respect to q2 alone)."""
+    from calib.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
+    from calib.kinematics import joint_deflections
+
+    robot = load_robot("abb_irb4400l")
+    K = {"2": 1.5e6, "2p": 1.5e6}
+    bodies = {
+        "2": [(150.0, (-0.45, 0.02, 0.0))],
+        "2p": [(30.0, (-0.15, 0.0, 0.0)), (150.0, (0.05, 0.0, 0.1))],
+        "3p": [(40.0, (-0.45, 0.0, 0.05))],
+        "4p": [(20.0, (-0.15, 0.0, 0.0)), (80.0, (0.1, 0.15, -0.1))],
+        "4": [(60.0, (0.0, 0.45, -0.3))],
+        "6": [(5.0, (0.1, -0.02, 0.15))],
+    }
+    physical = parameters_from_bodies(gravity_model(robot), bodies, K)
+    model = make_model("parallelogram+gravity", robot)
+    s = make_model("parallelogram", robot, base=False, tool=False).structure
+
+    def potential(q):
+        fr = evaluate(s, q).frames
+        V = np.zeros(len(q))
+        for frame, parts in bodies.items():
+            for m, r in parts:
+                V += STANDARD_GRAVITY * m * (fr[frame][:, 2, 3] + fr[frame][:, 2, :3] @ r)
+        return V
+
+    q = random_q(robot, 40, 9)
+    got = joint_deflections(model.structure, q, physical)
+    h = 1e-5
+
+    def dV(j):
+        dq = np.zeros(6)
+        dq[j] = h
+        return (potential(q + dq) - potential(q - dq)) / (2 * h)
+
+    for link, expected_dV in (("2", dV(1) - dV(2)), ("2p", dV(2))):
+        expected = -expected_dV / K[link]
+        assert np.abs(expected).max() > 1e-4
+        np.testing.assert_allclose(got[link], expected, atol=1e-8 * np.abs(expected).max())
