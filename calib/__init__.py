@@ -1,4 +1,4 @@
-"""calib: kinematic calibration of serial robots with a parallelogram (To & Webb, 2012).
+"""calib: kinematic calibration of serial robots, plain or with a parallelogram (To & Webb, 2012).
 
 Pure numpy/scipy: robot descriptions as data, exact kinematics with the four-bar closure,
 the paper's models with analytic Jacobians, identifiability, Gauss-Newton identification.
