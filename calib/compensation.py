@@ -1,46 +1,67 @@
 """Compensation: the joint commands that a calibrated model says reach desired probe poses.
 
-Inverse kinematics by damped Newton (Levenberg-Marquardt per pose) on the model's exact forward
-kinematics: the passive angles from the exact four-bar closure at every step, the compliance
-(or gravity) deflections of the joints included, so the solution is exact to the model to far
+Inverse kinematics by Newton's method on the model's exact forward kinematics, all targets at
+once: the passive angles from the exact four-bar closure at every step, the compliance (or
+gravity) deflections of the joints included, so the solution is exact to the model to far
 below a micrometre. The joint Jacobian is the model's own joint-angle columns (the `theta_*`
 parameter columns of `calib.kinematics.evaluate`, which already pass through the closure) times
 d(joint angle)/d(command): 1 plus the derivative of the deflection, by central differences.
 
+Each Newton step puts the position first (`_priority_step`): the least-norm joint step for the
+three position rows, then the orientation in what that leaves free (the null space of the
+position rows), by singular values, each direction filtered where it is near singular. So the
+position is reached exactly everywhere the arm is not singular, the orientation exactly where
+the wrist is well conditioned, and at or near a singular configuration of the wrist (whatever
+joints make it: nothing here names a joint) as closely as staying near the nominal solution
+allows, with the residual reported (`Compensation.orientation_limited`).
+
 `compensate` first solves the nominal model (the same structure and base/tool frames at zero
 error: what the uncalibrated controller commands, the "nominal solution"), then starts the
-calibrated solve from it; compensation moves the joints by milliradians, so Newton converges in
-a few steps. Without a nominal program the nominal solve starts from home with the waist turned
-to the target, then from the other wrist configurations, then from seeded samples of the
-workspace, keeping the first that converges. A position-only target keeps the probe orientation
-of the nominal solution, which needs a seed (the nominal program's joints) because positions
-alone leave the orientation free.
+calibrated solve from it, anchored to it: compensation moves the joints by milliradians, so
+Newton converges in a few steps and keeps the nominal configuration (shoulder, elbow, wrist).
+Without a nominal program the nominal solve starts from home with the waist turned to the
+target, then from seeded samples of the workspace, keeping the first that converges; an ordered
+program (`program=True`) continues from each point's solution to the next. A position-only
+target keeps the probe orientation of the nominal solution.
 
-Poses that cannot be solved are named and skipped, the others are solved: out of reach (Newton
-stalls away from the target), at or near the parallelogram singularity, at a singular
-configuration of the arm (the joint Jacobian's condition number), outside the joint or
-loop-angle limits.
+Poses that cannot be solved are named and skipped, the others are solved: out of reach (the
+error stops dropping: such a target is dropped after STALL_ITERATIONS), at or near the
+parallelogram singularity, at a singular configuration of the arm (the position Jacobian's
+condition number), outside the joint or loop-angle limits.
+
+`payload_parameters` turns a calibration of the gravity-aware models (Model 5, and Model 4 as
+far as its cosine terms express it) into the parameters for another payload.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError, SingularConfigurationError
-from calib.identify import Calibration, pose_residuals
+from calib.identify import Calibration, _one_blas_thread, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
 from calib.sampling import random_configurations
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
-MAX_CONDITION = 1e7  # joint Jacobian (rotation rows x 1 m): beyond this, singular
+STEP_TOL = 1e-11  # [rad]  ... or when the step is below this (a damped orientation settled)
+MAX_CONDITION = 1e7  # position Jacobian (3 x n_joints, m/rad): beyond this, singular
 NEAR_SINGULAR = 300.0  # an out-of-reach pose with a worse condition number is said to be near one
+RANK_RTOL = 1e-9  # singular values below this fraction of the largest are taken as zero
+MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
+LOCAL_STEP = 0.05  # [rad]  steps up to this are taken whole; larger ones are line searched
+STALL_ITERATIONS = 12  # a target whose error has not halved in this many iterations stops
+STALL_GAIN = 0.5
+WRIST_DAMPING = 2e-3  # singular-value filter of the orientation task, point lists
+PROGRAM_DAMPING = 2e-2  # ... and programs (smooth through a singular configuration)
 
 
 @dataclass(frozen=True)
@@ -49,7 +70,9 @@ class JointSolution:
 
     q: (N, n_joints) joints [rad] (the start for poses that failed); ok: (N,) solved;
     position_error [m] and orientation_error [rad]: (N,) what the model leaves at q (nan where
-    it could not be evaluated); iterations: (N,); reasons: why each failed pose failed ("" if ok).
+    it could not be evaluated); iterations: (N,); reasons: why each failed pose failed ("" if
+    ok); orientation_limited: (N,) solved with an orientation residual above ORIENTATION_TOL
+    (at or near a singular wrist: as close as the wrist allows near the anchor).
     """
 
     q: np.ndarray
@@ -58,13 +81,16 @@ class JointSolution:
     orientation_error: np.ndarray
     iterations: np.ndarray
     reasons: tuple[str, ...]
+    orientation_limited: np.ndarray
 
 
 @dataclass(frozen=True)
 class Compensation:
     """Compensated joints for N targets: the calibrated solution `q`, the nominal one it started
     from `q_nominal` (both (N, n_joints) [rad]), `ok` (N,) and the reason for each skipped
-    target (labelled as given), and the calibrated model's residual at q."""
+    target (labelled as given), the calibrated model's residual at q (orientation nan for a
+    position-only solve), and `orientation_limited` (N,): solved, the position exactly, the
+    orientation only as closely as the wrist allows (its residual in orientation_error)."""
 
     q: np.ndarray
     q_nominal: np.ndarray
@@ -73,10 +99,16 @@ class Compensation:
     position_error: np.ndarray
     orientation_error: np.ndarray
     iterations: np.ndarray
+    orientation_limited: np.ndarray
 
     @property
     def skipped(self) -> list[tuple[int, str]]:
         return [(i, r) for i, r in enumerate(self.reasons) if r]
+
+    @property
+    def corrections(self) -> np.ndarray:
+        """(N, n_joints) q - q_nominal [rad], wrapped to (-pi, pi]."""
+        return wrap_angle(self.q - self.q_nominal)
 
 
 def joint_jacobian(
@@ -152,6 +184,52 @@ def _evaluate_rows(
             good[idx[int(m.group(1))]] = False
 
 
+def _priority_step(
+    J: np.ndarray,
+    r: np.ndarray,
+    has_rot: np.ndarray,
+    offset: np.ndarray | None,
+    damping: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Newton step (N, n_joints) of position before orientation, and the smallest singular
+    value of the orientation task (N,) (inf for position-only rows).
+
+    Position: the least-norm solution of J_p dq = r_p (J_p: the three position rows). The
+    orientation is solved in the null space Z of J_p: A = J_o Z^T, by singular value
+    decomposition, each direction i filtered (Maciejewski and Klein): where its singular
+    value s_i is below `damping` (epsilon) it gets the damping lambda_i^2 = epsilon^2 - s_i^2,
+    so the step is (s_i beta_i - lambda_i^2 d_i) / epsilon^2 with beta_i the residual along
+    it and d_i the joints' offset from the anchor along it (offset: q - anchor, (N, n_joints);
+    None: no anchor, d = 0). With an anchor the solution minimises the orientation residual
+    plus lambda^2 times the distance from the anchor in the near-singular directions only:
+    exact wherever the task is well conditioned (s >= epsilon), bounded and continuous near
+    and at a singular configuration, whichever joints it involves."""
+    n, _, nj = J.shape
+    Jp, Jo = J[:, 3:, :], J[:, :3, :]
+    U, S, Vt = np.linalg.svd(Jp, full_matrices=True)  # (N,3,3), (N,3), (N,nj,nj)
+    keep = S > RANK_RTOL * S[:, :1]
+    inv = np.where(keep, 1.0 / np.where(keep, S, 1.0), 0.0)
+    beta = np.einsum("nji,nj->ni", U, r[:, 3:]) * inv
+    dq = np.einsum("nki,nk->ni", Vt[:, :3, :], beta)
+    s_min = np.full(n, np.inf)
+    k = np.flatnonzero(has_rot)
+    if k.size == 0 or nj <= 3:
+        return dq, s_min
+    Z = Vt[k, 3:, :]  # (K, nj-3, nj): null space of the position rows
+    A = np.einsum("kri,kzi->krz", Jo[k], Z)  # (K, 3, nj-3)
+    b = r[k, :3] - np.einsum("kri,ki->kr", Jo[k], dq[k])
+    Ua, Sa, Vta = np.linalg.svd(A, full_matrices=False)  # (K,3,m), (K,m), (K,m,nj-3)
+    W = np.einsum("kmz,kzi->kmi", Vta, Z)  # (K, m, nj): the directions in joint space
+    bt = np.einsum("krm,kr->km", Ua, b)
+    eps2 = damping**2
+    lam2 = np.where(Sa < damping, eps2 - Sa**2, 0.0)
+    d = np.zeros_like(Sa) if offset is None else np.einsum("kmi,ki->km", W, offset[k])
+    c = (Sa * bt - lam2 * d) / np.maximum(Sa**2 + lam2, 1e-300)
+    dq[k] += np.einsum("kmi,km->ki", W, c)
+    s_min[k] = Sa[:, -1]
+    return dq, s_min
+
+
 def solve_joints(
     model: Model,
     x: npt.ArrayLike,
@@ -161,36 +239,52 @@ def solve_joints(
     base_T: np.ndarray | None = None,
     tool_T: np.ndarray | None = None,
     has_orientation: npt.ArrayLike | None = None,
+    anchor: npt.ArrayLike | None = None,
+    damping: float = WRIST_DAMPING,
     max_iterations: int = 50,
     check_limits: bool = True,
+    within_limits: bool = False,
 ) -> JointSolution:
     """Joints at which `model` with parameters x puts the probe at `targets` (N, 4, 4), in the
     measurement frame, starting from q0 (N, n_joints) [rad]. has_orientation (N,): rows whose
     orientation is a target (default all); the others solve the position only (the step of
     least joint motion, so the solution stays near q0).
 
-    Levenberg-Marquardt per pose on residuals [rotation (rad x 1 m); position (m)]; converged
-    when both are below POSITION_TOL / ORIENTATION_TOL."""
+    Newton steps of position before orientation (`_priority_step`), all targets at once: the
+    position is reached exactly wherever the arm is not singular, the orientation exactly
+    wherever the wrist is not within `damping` of a singular configuration and, nearer, as
+    closely as staying near `anchor` (N, n_joints) allows (default: no anchor, Newton follows
+    the orientation wherever it leads). A step larger than LOCAL_STEP is halved until the
+    error drops. A target stops when converged (both errors below POSITION_TOL /
+    ORIENTATION_TOL, or the step below STEP_TOL with the position reached), or when its error
+    has not halved in STALL_ITERATIONS iterations (out of reach). within_limits: every step
+    is brought inside the joint limits (a search from a seed for a solution inside them)."""
     x = np.asarray(x, dtype=float)
     T = np.asarray(targets, dtype=float)
     q = np.array(q0, dtype=float, copy=True)
-    n, nj = q.shape
+    n = q.shape[0]
     base_T = np.eye(4) if base_T is None else np.asarray(base_T, float)
     tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, float)
     has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
-    w = np.where(has_rot[:, None], 1.0, 0.0) * np.ones((n, 3))
-    row_w = np.concatenate([w, np.ones((n, 3))], axis=1)  # (N, 6)
+    lo, hi = model.robot.lower, model.robot.upper
+    ref = None if anchor is None else np.asarray(anchor, dtype=float)
+    rot_w = np.where(has_rot, 1.0, 0.0)[:, None]
     reasons = [""] * n
     active = np.ones(n, bool)
     done = np.zeros(n, bool)
     iterations = np.zeros(n, int)
-    lam = np.full(n, 1e-9)
     pos_err = np.full(n, np.nan)
     rot_err = np.full(n, np.nan)
     cond = np.full(n, np.nan)
+    s_wrist = np.full(n, np.inf)
+    best = np.full(n, np.inf)  # the error at the last halving, and when it was reached
+    best_at = np.zeros(n, int)
+    last_step = np.full(n, np.inf)
 
     def residual_of(idx: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        return pose_residuals(poses, T[idx, :3, 3], T[idx, :3, :3]) * row_w[idx]
+        r = pose_residuals(poses, T[idx, :3, 3], T[idx, :3, :3])
+        r[:, :3] *= rot_w[idx]
+        return r
 
     for it in range(max_iterations + 1):
         idx = np.flatnonzero(active)
@@ -205,59 +299,40 @@ def solve_joints(
             break
         r = residual_of(idx, poses)
         pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1)
-        rot_err[idx] = np.where(has_rot[idx], np.linalg.norm(r[:, :3], axis=1), 0.0)
-        Jw = J * row_w[idx, :, None]
-        conv = (pos_err[idx] < POSITION_TOL) & (rot_err[idx] < ORIENTATION_TOL)
-        if np.any(conv):
-            c = idx[conv]
-            cond[c] = _condition(Jw[conv], has_rot[c])
-            done[c] = True
-            active[c] = False
+        rot_err[idx] = np.linalg.norm(r[:, :3], axis=1)
+        cond[idx] = _condition(J)
+        err = pos_err[idx] + np.minimum(rot_err[idx], last_step[idx])  # progress
+        conv = (pos_err[idx] < POSITION_TOL) & (
+            (rot_err[idx] < ORIENTATION_TOL) | (last_step[idx] < STEP_TOL)
+        )
+        improved = err < STALL_GAIN * best[idx]
+        best_at[idx[improved]] = it
+        best[idx[improved]] = err[improved]
+        stalled = ~conv & (it - best_at[idx] >= STALL_ITERATIONS)
+        done[idx[conv]] = True
+        active[idx[conv | stalled]] = False
         if it == max_iterations:
             break
-        keep = ~conv
-        idx, r, Jw = idx[keep], r[keep], Jw[keep]
+        keep = ~(conv | stalled)
+        idx, r, J = idx[keep], r[keep], J[keep]
         if idx.size == 0:
             break
         iterations[idx] += 1
-        # LM step per pose, accepted when the error drops, else more damping
-        JtJ = np.einsum("nri,nrj->nij", Jw, Jw)
-        g = np.einsum("nri,nr->ni", Jw, r)
-        cost = np.sum(r**2, axis=1)
-        pending = np.ones(idx.size, bool)
-        for _ in range(30):
-            k = np.flatnonzero(pending)
-            if k.size == 0:
-                break
-            D = lam[idx[k], None, None] * (
-                np.eye(nj) * (1.0 + np.einsum("nii->ni", JtJ[k])[:, None, :])
-            )
-            dq = np.linalg.solve(JtJ[k] + D, g[k][..., None])[..., 0]
-            scale = np.maximum(1.0, np.max(np.abs(dq), axis=1) / 0.3)  # at most 0.3 rad a step
-            trial = q[idx[k]] + dq / scale[:, None]
-            tp, _, tg = _evaluate_rows_poses(model, trial, x, base_T, tool_T)
-            new_cost = np.full(k.size, np.inf)
-            if tp.shape[0]:
-                new_cost[tg] = np.sum(residual_of(idx[k][tg], tp) ** 2, axis=1)
-            better = new_cost < cost[k] * (1 + 1e-12) + 1e-30
-            acc = k[better]
-            q[idx[acc]] = trial[better]
-            lam[idx[acc]] = np.maximum(lam[idx[acc]] / 10.0, 1e-12)
-            pending[acc] = False
-            rej = k[~better]
-            lam[idx[rej]] *= 10.0
-        stuck_mask = pending | (lam[idx] > 1e8)
-        stuck = idx[stuck_mask]
-        if stuck.size:
-            cond[stuck] = _condition(Jw[stuck_mask], has_rot[stuck])
-        for i in stuck:
-            active[i] = False  # the error no longer drops: out of reach
-    for i in np.flatnonzero(active | (~done & (np.array(reasons) == ""))):
+        offset = None if ref is None else q[idx] - ref[idx]
+        dq, s_wrist[idx] = _priority_step(J, r, has_rot[idx], offset, damping)
+        size = np.max(np.abs(dq), axis=1)
+        dq /= np.maximum(1.0, size / MAX_STEP)[:, None]
+        q[idx] = _line_search(model, x, base_T, tool_T, q[idx], dq, r, residual_of, idx)
+        if within_limits:
+            q[idx] = np.clip(_wrap_into_limits(model, q[idx]), lo, hi)
+        last_step[idx] = np.minimum(size, MAX_STEP)
+    for i in np.flatnonzero(~done & (np.array(reasons) == "")):
         reasons[i] = (
             f"out of reach: the model gets no closer than {pos_err[i] * 1e3:.4g} mm"
             + (f", {math.degrees(rot_err[i]):.4g} deg" if has_rot[i] else "")
             + (
-                f" (near a singular configuration: joint Jacobian condition number {cond[i]:.3g})"
+                f" (near a singular configuration: position Jacobian condition number "
+                f"{cond[i]:.3g})"
                 if cond[i] > NEAR_SINGULAR
                 else ""
             )
@@ -266,7 +341,7 @@ def solve_joints(
     for i in np.flatnonzero(done):
         if cond[i] > MAX_CONDITION:
             reasons[i] = (
-                f"at a singular configuration (joint Jacobian condition number {cond[i]:.2g})"
+                f"at a singular configuration (position Jacobian condition number {cond[i]:.2g})"
             )
             ok[i] = False
     if check_limits:
@@ -276,16 +351,54 @@ def solve_joints(
             if why:
                 reasons[i] = why
                 ok[i] = False
-    return JointSolution(q, ok, pos_err, rot_err, iterations, tuple(reasons))
+    limited = ok & has_rot & (rot_err >= ORIENTATION_TOL)
+    return JointSolution(q, ok, pos_err, rot_err, iterations, tuple(reasons), limited)
 
 
-def _condition(Jw: np.ndarray, has_rot: np.ndarray) -> np.ndarray:
-    """(N,) condition number of the joint Jacobian on the rows that are solved for: all six
-    with an orientation target, the three position rows without."""
-    out = np.empty(Jw.shape[0])
-    for mask, rows in ((has_rot, slice(None)), (~has_rot, slice(3, 6))):
+def _line_search(
+    model: Model,
+    x: np.ndarray,
+    base_T: np.ndarray,
+    tool_T: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    r: np.ndarray,
+    residual_of: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    idx: np.ndarray,
+) -> np.ndarray:
+    """q + t dq per row: t = 1 for steps up to LOCAL_STEP (Newton's own region), else the
+    first of 1, 1/2, ..., 1/32 that lowers the squared residual (the last one if none does)."""
+    out = q + dq
+    far = np.flatnonzero(np.max(np.abs(dq), axis=1) > LOCAL_STEP)
+    if far.size == 0:
+        return out
+    cost = np.sum(r[far] ** 2, axis=1)
+    t = 1.0
+    pending = far
+    pend_cost = cost
+    for _ in range(6):
+        trial = q[pending] + t * dq[pending]
+        tp, _, tg = _evaluate_rows_poses(model, trial, x, base_T, tool_T)
+        new = np.full(pending.size, np.inf)
+        if tp.shape[0]:
+            new[tg] = np.sum(residual_of(idx[pending][tg], tp) ** 2, axis=1)
+        better = new < pend_cost
+        out[pending] = trial  # the last tried if none is better
+        pending, pend_cost = pending[~better], pend_cost[~better]
+        if pending.size == 0:
+            break
+        t /= 2.0
+    return out
+
+
+def _condition(J: np.ndarray, has_rot: np.ndarray | None = None) -> np.ndarray:
+    """(N,) condition number of the joint Jacobian (N, 6, n_joints): of its position rows, or
+    with has_rot (N,) of all six rows where it is true (rotation rows x 1 m)."""
+    rows = np.zeros(J.shape[0], bool) if has_rot is None else np.asarray(has_rot, bool)
+    out = np.empty(J.shape[0])
+    for mask, sel in ((rows, slice(None)), (~rows, slice(3, 6))):
         if np.any(mask):
-            s = np.linalg.svd(Jw[mask][:, rows, :], compute_uv=False)
+            s = np.linalg.svd(J[mask][:, sel, :], compute_uv=False)
             out[mask] = s[:, 0] / np.maximum(s[:, -1], 1e-300)
     return out
 
@@ -341,7 +454,11 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
     return ""
 
 
-RANDOM_SEEDS = 12  # workspace seeds tried for targets the home seeds do not solve
+RANDOM_SEEDS = 12  # workspace seeds tried for targets the home seed does not solve
+POOL_SIZE = 4096  # configurations the workspace seeds are chosen from (nearest first)
+POOL_SEED = 0
+PROGRAM_BLOCK = 8  # a joint-free program: points solved at once from the last solution
+PROGRAM_JUMP = 0.5  # [rad]  a larger move between neighbours is not taken as continuation
 
 
 def seed_joints(model: Model, targets: np.ndarray, base_T: np.ndarray) -> np.ndarray:
@@ -357,6 +474,30 @@ def seed_joints(model: Model, targets: np.ndarray, base_T: np.ndarray) -> np.nda
     return q
 
 
+def wrap_angle(a: npt.ArrayLike) -> np.ndarray:
+    """Angles [rad] wrapped to (-pi, pi]."""
+    a = np.asarray(a, dtype=float)
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def largest_jump(q: np.ndarray, ok: np.ndarray) -> float:
+    """Largest joint move [rad] between consecutive solved points (wrapped to (-pi, pi]); 0 for
+    fewer than two. A gap (unsolved points) joins the points either side of it."""
+    k = np.flatnonzero(ok)
+    if k.size < 2:
+        return 0.0
+    return float(np.max(np.abs(wrap_angle(np.diff(q[k], axis=0)))))
+
+
+def program_gaps(ok: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of each run of unsolved points that has solved points on both
+    sides: a configuration the program cannot pass through."""
+    k = np.flatnonzero(ok)
+    if k.size < 2:
+        return []
+    return [(int(a + 1), int(b - 1)) for a, b in itertools.pairwise(k.tolist()) if b - a > 1]
+
+
 def compensate(
     calibration: Calibration,
     targets: npt.ArrayLike,
@@ -365,63 +506,62 @@ def compensate(
     has_orientation: npt.ArrayLike | None = None,
     labels: list[str] | None = None,
     max_iterations: int = 50,
+    program: bool = False,
+    position_only: bool = False,
 ) -> Compensation:
     """Compensated joints for target probe poses (N, 4, 4) in the measurement frame.
 
     q_start (N, n_joints) [rad]: the nominal program's joints, the seed of the nominal solve
-    (default: `seed_joints`, several seeds tried). has_orientation (N,): targets that carry an
-    orientation (default all); a position-only target needs q_start and keeps the nominal
-    solution's orientation. labels: how reasons name each target (default "target i").
+    (default: `seed_joints`, then seeded samples of the workspace). has_orientation (N,):
+    targets that carry an orientation (default all); a position-only target keeps the
+    orientation of the nominal solution (without q_start: of the seed's wrist, the least joint
+    motion from it). labels: how reasons name each target (default "target i").
+
+    program: the targets are an ordered sequence; without q_start each point's nominal solve
+    starts from the previous point's solution (`_program_nominal`), so the configuration
+    carries along and the wrist does not flip between neighbours; and the wrist is damped
+    more (PROGRAM_DAMPING) so that the compensated program stays as smooth as the nominal one
+    through a singular configuration. The calibrated solve starts from the nominal solution
+    and is anchored to it (its configuration is kept: shoulder, elbow, wrist).
+
+    position_only: solve the positions only (for a calibration without orientation data).
+    A calibration that left orientation parameters at nominal (`Calibration.dropped`) refuses
+    orientation targets unless position_only is given: its orientations are not calibrated.
     """
+    with _one_blas_thread():  # thin batched products: threads gain nothing, spin on a busy host
+        return _compensate(
+            calibration, targets, q_start, has_orientation, labels, max_iterations, program,
+            position_only,
+        )  # fmt: skip
+
+
+def _compensate(
+    cal: Calibration,
+    targets: npt.ArrayLike,
+    q_start: npt.ArrayLike | None,
+    has_orientation: npt.ArrayLike | None,
+    labels: list[str] | None,
+    max_iterations: int,
+    program: bool,
+    position_only: bool,
+) -> Compensation:
     T = np.asarray(targets, dtype=float)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise CalibError(f"targets must have shape (N, 4, 4), got {T.shape}")
     n = T.shape[0]
-    cal = calibration
     model = cal.model
     nj = len(model.robot.joints)
     has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
     name = (lambda i: labels[i]) if labels is not None else (lambda i: f"target {i}")
+    _check_orientation_calibrated(cal, has_rot, position_only, name)
+    solve_rot = has_rot & (not position_only)
     zero = np.zeros(len(cal.x))
+    damping = PROGRAM_DAMPING if program else WRIST_DAMPING
     if q_start is None:
-        if not np.all(has_rot):
-            i = int(np.flatnonzero(~has_rot)[0])
-            raise CalibError(
-                f"{name(i)}: a position-only target needs the nominal program's joints "
-                "(the *_deg columns) to fix the probe orientation"
-            )
-        q0 = seed_joints(model, T, cal.base_T)
-        nominal = solve_joints(
-            model, zero, T, q0, base_T=cal.base_T, tool_T=cal.tool_T,
-            max_iterations=max_iterations,
-        )  # fmt: skip
-        # more seeds for the ones that failed: the other wrist configurations
-        for dq5 in (math.radians(60), -math.radians(60)):
-            again = np.flatnonzero(~nominal.ok)
-            if again.size == 0:
-                break
-            q1 = q0[again].copy()
-            i5 = min(4, nj - 1)
-            q1[:, i5] = dq5
-            retry = solve_joints(
-                model, zero, T[again], q1, base_T=cal.base_T, tool_T=cal.tool_T,
-                max_iterations=max_iterations,
-            )  # fmt: skip
-            nominal = _merge(nominal, retry, again)
-        # then seeds spread over the workspace (seeded: the same targets give the same joints),
-        # the waist still towards the target; the first that converges is kept
-        rng = np.random.default_rng(0)
-        for _ in range(RANDOM_SEEDS):
-            again = np.flatnonzero(~nominal.ok)
-            if again.size == 0:
-                break
-            q1 = random_configurations(model.robot, again.size, rng)
-            q1[:, 0] = q0[again, 0]
-            retry = solve_joints(
-                model, zero, T[again], q1, base_T=cal.base_T, tool_T=cal.tool_T,
-                max_iterations=max_iterations,
-            )  # fmt: skip
-            nominal = _merge(nominal, retry, again)
+        if program:
+            nominal = _program_nominal(model, zero, cal, T, has_rot, max_iterations)
+        else:
+            nominal = _seeded_nominal(model, zero, cal, T, has_rot, max_iterations)
     else:
         q0 = np.asarray(q_start, dtype=float)
         if q0.shape != (n, nj):
@@ -432,13 +572,9 @@ def compensate(
         )  # fmt: skip
     Tc = T.copy()
     ok_nom = nominal.ok
-    if not np.all(has_rot) and np.any(ok_nom):
-        # position-only targets keep the orientation of the nominal solution
-        k = np.flatnonzero(ok_nom & ~has_rot)
-        if k.size:
-            Tc[k, :3, :3] = _eval(model, nominal.q[k], zero, cal.base_T, cal.tool_T).poses[
-                :, :3, :3
-            ]
+    k = np.flatnonzero(ok_nom & ~has_rot)
+    if k.size:  # position-only targets keep the orientation of the nominal solution
+        Tc[k, :3, :3] = _eval(model, nominal.q[k], zero, cal.base_T, cal.tool_T).poses[:, :3, :3]
     reasons = [
         f"{name(i)}: nominal solution: {r}" if r else "" for i, r in enumerate(nominal.reasons)
     ]
@@ -446,30 +582,174 @@ def compensate(
     pos = np.full(n, np.nan)
     rot = np.full(n, np.nan)
     its = np.zeros(n, int)
+    limited = np.zeros(n, bool)
     idx = np.flatnonzero(ok_nom)
     ok = np.zeros(n, bool)
     if idx.size:
         sol = solve_joints(
             model, cal.x, Tc[idx], nominal.q[idx], base_T=cal.base_T, tool_T=cal.tool_T,
-            max_iterations=max_iterations,
+            has_orientation=np.full(idx.size, not position_only), anchor=nominal.q[idx],
+            damping=damping, max_iterations=max_iterations,
         )  # fmt: skip
         q[idx] = sol.q
         ok[idx] = sol.ok
         pos[idx], rot[idx], its[idx] = sol.position_error, sol.orientation_error, sol.iterations
+        limited[idx] = sol.orientation_limited & solve_rot[idx]
         for j, row in enumerate(idx.tolist()):
             if sol.reasons[j]:
                 reasons[row] = f"{name(row)}: {sol.reasons[j]}"
-    return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its)
+    if position_only:
+        rot[:] = np.nan
+    return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its, limited)
+
+
+def _check_orientation_calibrated(
+    cal: Calibration, has_rot: np.ndarray, position_only: bool, name: Callable[[int], str]
+) -> None:
+    """CalibError when a calibration that left parameters at nominal for want of orientation
+    data (`dropped`) is asked for an orientation target without position_only."""
+    if not cal.dropped or position_only or not np.any(has_rot):
+        return
+    i = int(np.flatnonzero(has_rot)[0])
+    left = ", ".join(n for n, _ in cal.dropped)
+    raise CalibError(
+        f"{name(i)}: an orientation target, but the calibration is position-only ({left} left "
+        "at nominal, its orientations are not calibrated): give position-only targets or "
+        "solve the positions only (--position-only)"
+    )
+
+
+def _seeded_nominal(
+    model: Model, zero: np.ndarray, cal: Calibration, T: np.ndarray, has_rot: np.ndarray,
+    max_iterations: int,
+) -> JointSolution:  # fmt: skip
+    """The nominal solution of targets without joints, searched inside the joint limits from
+    the RANDOM_SEEDS configurations of a seeded pool whose poses are nearest the target
+    (`_nearest_in_pool`), nearest first, then from `seed_joints`; the first solution kept."""
+    nj = len(model.robot.joints)
+    pool_q, order = _nearest_in_pool(model, zero, cal, T, has_rot)
+    seeds = [pool_q[order[:, k]] for k in range(order.shape[1])]
+    seeds.append(seed_joints(model, T, cal.base_T))
+    nominal = solve_joints(
+        model, zero, T, seeds[0], base_T=cal.base_T, tool_T=cal.tool_T,
+        has_orientation=has_rot, max_iterations=max_iterations, within_limits=True,
+    )  # fmt: skip
+    for q1 in seeds[1:]:
+        rows = np.flatnonzero(~nominal.ok)
+        if rows.size == 0:
+            break
+        retry = solve_joints(
+            model, zero, T[rows], q1[rows].reshape(-1, nj), base_T=cal.base_T,
+            tool_T=cal.tool_T, has_orientation=has_rot[rows], max_iterations=max_iterations,
+            within_limits=True,
+        )  # fmt: skip
+        nominal = _merge(nominal, retry, rows)
+    return nominal
+
+
+def _nearest_in_pool(
+    model: Model, zero: np.ndarray, cal: Calibration, T: np.ndarray, has_rot: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded pool of POOL_SIZE configurations inside the limits (POOL_SEED: the same
+    targets give the same joints) and, per target, the indices (N, RANDOM_SEEDS) of the pool
+    configurations whose nominal probe poses are nearest it (squared: position [m^2] plus
+    3 - trace(R_target^T R), about the rotation angle [rad^2] x 1 m^2; the position alone for
+    position-only targets)."""
+    pool_q = random_configurations(model.robot, POOL_SIZE, np.random.default_rng(POOL_SEED))
+    ok = _loop_ok(model, pool_q) if model.structure.closure is not None else None
+    if ok is not None:
+        pool_q = pool_q[ok]
+    P = _eval(model, pool_q, zero, cal.base_T, cal.tool_T).poses
+    a, b = T[:, :3, 3], P[:, :3, 3]  # squared distances by one product (N x M)
+    dist = np.sum(a**2, axis=1)[:, None] + np.sum(b**2, axis=1)[None, :] - 2.0 * (a @ b.T)
+    k = np.flatnonzero(has_rot)  # |R_t - R_p|_F^2 / 2 = 3 - trace(R_t^T R_p) ~ angle^2
+    dist[k] += 3.0 - T[k, :3, :3].reshape(-1, 9) @ P[:, :3, :3].reshape(-1, 9).T
+    k = min(RANDOM_SEEDS, pool_q.shape[0])
+    order = np.argpartition(dist, k - 1, axis=1)[:, :k]
+    near = np.take_along_axis(dist, order, axis=1)
+    order = np.take_along_axis(order, np.argsort(near, axis=1), axis=1)
+    return pool_q, order
+
+
+def _program_nominal(
+    model: Model, zero: np.ndarray, cal: Calibration, T: np.ndarray, has_rot: np.ndarray,
+    max_iterations: int,
+) -> JointSolution:  # fmt: skip
+    """The nominal solution of an ordered program without joints, by continuation: the first
+    point (and the first after a gap) as `_seeded_nominal`, then blocks of PROGRAM_BLOCK
+    points at once, each started from the last accepted solution; a block is accepted up to
+    its first point that fails or moves more than PROGRAM_JUMP from its neighbour."""
+    n = T.shape[0]
+    nj = len(model.robot.joints)
+    q = np.zeros((n, nj))
+    ok = np.zeros(n, bool)
+    pe, oe = np.full(n, np.nan), np.full(n, np.nan)
+    its = np.zeros(n, int)
+    reasons = [""] * n
+    prev: np.ndarray | None = None
+    i = 0
+    while i < n:
+        if prev is None:
+            first = _seeded_nominal(model, zero, cal, T[i : i + 1], has_rot[i : i + 1],
+                                    max_iterations)  # fmt: skip
+            _put(first, 0, i, q, ok, pe, oe, its, reasons)
+            prev = first.q[0] if first.ok[0] else None
+            i += 1
+            continue
+        stop = min(n, i + PROGRAM_BLOCK)
+        block = solve_joints(
+            model, zero, T[i:stop], np.tile(prev, (stop - i, 1)), base_T=cal.base_T,
+            tool_T=cal.tool_T, has_orientation=has_rot[i:stop], max_iterations=max_iterations,
+        )  # fmt: skip
+        chain = np.vstack([prev, block.q])
+        jumps = np.max(np.abs(wrap_angle(np.diff(chain, axis=0))), axis=1)
+        good = block.ok & (jumps <= PROGRAM_JUMP)
+        take = int(np.argmin(good)) if not good.all() else good.size
+        for k in range(take):
+            _put(block, k, i + k, q, ok, pe, oe, its, reasons)
+        if take:
+            prev = block.q[take - 1]
+            i += take
+            continue
+        # the next point does not continue from the last: solve it on its own
+        alone = _seeded_nominal(model, zero, cal, T[i : i + 1], has_rot[i : i + 1],
+                                max_iterations)  # fmt: skip
+        if block.ok[0] and not alone.ok[0]:
+            alone = JointSolution(*(np.asarray(a)[:1] for a in (block.q, block.ok,
+                                  block.position_error, block.orientation_error,
+                                  block.iterations)), block.reasons[:1],
+                                  block.orientation_limited[:1])  # fmt: skip
+        _put(alone, 0, i, q, ok, pe, oe, its, reasons)
+        if alone.ok[0]:
+            prev = alone.q[0]
+        i += 1
+    return JointSolution(q, ok, pe, oe, its, tuple(reasons), np.zeros(n, bool))
+
+
+def _put(
+    s: JointSolution, k: int, i: int, q: np.ndarray, ok: np.ndarray, pe: np.ndarray,
+    oe: np.ndarray, its: np.ndarray, reasons: list[str],
+) -> None:  # fmt: skip
+    """Row k of s into row i of the arrays."""
+    q[i], ok[i], pe[i], oe[i], its[i] = (
+        s.q[k],
+        s.ok[k],
+        s.position_error[k],
+        s.orientation_error[k],
+        s.iterations[k],
+    )
+    reasons[i] = s.reasons[k]
 
 
 def _merge(a: JointSolution, b: JointSolution, idx: np.ndarray) -> JointSolution:
     """a with the rows idx replaced by b's where b solved them."""
     q, ok = a.q.copy(), a.ok.copy()
     pe, oe, it = a.position_error.copy(), a.orientation_error.copy(), a.iterations.copy()
+    lim = a.orientation_limited.copy()
     reasons = list(a.reasons)
     for k, i in enumerate(idx):
         if b.ok[k]:
             q[i], ok[i], pe[i], oe[i] = b.q[k], True, b.position_error[k], b.orientation_error[k]
-            it[i] = b.iterations[k]
+            it[i], lim[i] = b.iterations[k], b.orientation_limited[k]
             reasons[i] = ""
-    return JointSolution(q, ok, pe, oe, it, tuple(reasons))
+    return JointSolution(q, ok, pe, oe, it, tuple(reasons), lim)
