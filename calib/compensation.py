@@ -7,13 +7,14 @@ below a micrometre. The joint Jacobian is the model's own joint-angle columns (t
 parameter columns of `calib.kinematics.evaluate`, which already pass through the closure) times
 d(joint angle)/d(command): 1 plus the derivative of the deflection, by central differences.
 
-Each Newton step puts the position first (`_priority_step`): the least-norm joint step for the
-three position rows, then the orientation in what that leaves free (the null space of the
-position rows), by singular values, each direction filtered where it is near singular. So the
+Levenberg-Marquardt on the pose residuals, all targets at once (no Python loop per target).
+Where no exact solution lies near the nominal one, at or near a singular configuration of the
+wrist (the joint Jacobian's smallest singular value below WRIST_BAND, whichever joints make it:
+nothing here names a joint), the solve is damped: it minimises the orientation residual plus
+mu(s) times the squared distance from the nominal solution, the position kept exact. So the
 position is reached exactly everywhere the arm is not singular, the orientation exactly where
-the wrist is well conditioned, and at or near a singular configuration of the wrist (whatever
-joints make it: nothing here names a joint) as closely as staying near the nominal solution
-allows, with the residual reported (`Compensation.orientation_limited`).
+the wrist is well conditioned, and near a singular wrist as closely as staying near the
+nominal solution allows, with the residual reported (`Compensation.orientation_limited`).
 
 `compensate` first solves the nominal model (the same structure and base/tool frames at zero
 error: what the uncalibrated controller commands, the "nominal solution"), then starts the
@@ -57,11 +58,15 @@ MAX_CONDITION = 1e7  # position Jacobian (3 x n_joints, m/rad): beyond this, sin
 NEAR_SINGULAR = 300.0  # an out-of-reach pose with a worse condition number is said to be near one
 RANK_RTOL = 1e-9  # singular values below this fraction of the largest are taken as zero
 MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
-LOCAL_STEP = 0.05  # [rad]  steps up to this are taken whole; larger ones are line searched
+LM_RETRIES = 12  # damping increases per iteration before a target's step is given up
+POSITION_WEIGHT = 1e3  # damped solve: 1 um of position weighs as 1 mrad of orientation
+WRIST_BAND = 1e-2  # the joint Jacobian's smallest singular value below which it is damped
+POLISH_ITERATIONS = 4
+POLISH_FROM = 1e-4  # [m]  a damped solve this near the position is polished
 STALL_ITERATIONS = 12  # a target whose error has not halved in this many iterations stops
 STALL_GAIN = 0.5
-WRIST_DAMPING = 2e-3  # singular-value filter of the orientation task, point lists
-PROGRAM_DAMPING = 2e-2  # ... and programs (smooth through a singular configuration)
+PROGRAM_DAMPING = 0.1  # sqrt(mu) at a singular configuration: damped solve, and programs
+MAX_CORRECTION = 0.5  # [rad]  an exact solution further from the nominal one is not taken
 
 
 @dataclass(frozen=True)
@@ -184,52 +189,6 @@ def _evaluate_rows(
             good[idx[int(m.group(1))]] = False
 
 
-def _priority_step(
-    J: np.ndarray,
-    r: np.ndarray,
-    has_rot: np.ndarray,
-    offset: np.ndarray | None,
-    damping: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Newton step (N, n_joints) of position before orientation, and the smallest singular
-    value of the orientation task (N,) (inf for position-only rows).
-
-    Position: the least-norm solution of J_p dq = r_p (J_p: the three position rows). The
-    orientation is solved in the null space Z of J_p: A = J_o Z^T, by singular value
-    decomposition, each direction i filtered (Maciejewski and Klein): where its singular
-    value s_i is below `damping` (epsilon) it gets the damping lambda_i^2 = epsilon^2 - s_i^2,
-    so the step is (s_i beta_i - lambda_i^2 d_i) / epsilon^2 with beta_i the residual along
-    it and d_i the joints' offset from the anchor along it (offset: q - anchor, (N, n_joints);
-    None: no anchor, d = 0). With an anchor the solution minimises the orientation residual
-    plus lambda^2 times the distance from the anchor in the near-singular directions only:
-    exact wherever the task is well conditioned (s >= epsilon), bounded and continuous near
-    and at a singular configuration, whichever joints it involves."""
-    n, _, nj = J.shape
-    Jp, Jo = J[:, 3:, :], J[:, :3, :]
-    U, S, Vt = np.linalg.svd(Jp, full_matrices=True)  # (N,3,3), (N,3), (N,nj,nj)
-    keep = S > RANK_RTOL * S[:, :1]
-    inv = np.where(keep, 1.0 / np.where(keep, S, 1.0), 0.0)
-    beta = np.einsum("nji,nj->ni", U, r[:, 3:]) * inv
-    dq = np.einsum("nki,nk->ni", Vt[:, :3, :], beta)
-    s_min = np.full(n, np.inf)
-    k = np.flatnonzero(has_rot)
-    if k.size == 0 or nj <= 3:
-        return dq, s_min
-    Z = Vt[k, 3:, :]  # (K, nj-3, nj): null space of the position rows
-    A = np.einsum("kri,kzi->krz", Jo[k], Z)  # (K, 3, nj-3)
-    b = r[k, :3] - np.einsum("kri,ki->kr", Jo[k], dq[k])
-    Ua, Sa, Vta = np.linalg.svd(A, full_matrices=False)  # (K,3,m), (K,m), (K,m,nj-3)
-    W = np.einsum("kmz,kzi->kmi", Vta, Z)  # (K, m, nj): the directions in joint space
-    bt = np.einsum("krm,kr->km", Ua, b)
-    eps2 = damping**2
-    lam2 = np.where(Sa < damping, eps2 - Sa**2, 0.0)
-    d = np.zeros_like(Sa) if offset is None else np.einsum("kmi,ki->km", W, offset[k])
-    c = (Sa * bt - lam2 * d) / np.maximum(Sa**2 + lam2, 1e-300)
-    dq[k] += np.einsum("kmi,km->ki", W, c)
-    s_min[k] = Sa[:, -1]
-    return dq, s_min
-
-
 def solve_joints(
     model: Model,
     x: npt.ArrayLike,
@@ -240,35 +199,38 @@ def solve_joints(
     tool_T: np.ndarray | None = None,
     has_orientation: npt.ArrayLike | None = None,
     anchor: npt.ArrayLike | None = None,
-    damping: float = WRIST_DAMPING,
+    damping: float = 0.0,
     max_iterations: int = 50,
     check_limits: bool = True,
     within_limits: bool = False,
 ) -> JointSolution:
     """Joints at which `model` with parameters x puts the probe at `targets` (N, 4, 4), in the
     measurement frame, starting from q0 (N, n_joints) [rad]. has_orientation (N,): rows whose
-    orientation is a target (default all); the others solve the position only (the step of
-    least joint motion, so the solution stays near q0).
+    orientation is a target (default all); the others solve the position only (the least
+    joint motion, so the solution stays near q0).
 
-    Newton steps of position before orientation (`_priority_step`), all targets at once: the
-    position is reached exactly wherever the arm is not singular, the orientation exactly
-    wherever the wrist is not within `damping` of a singular configuration and, nearer, as
-    closely as staying near `anchor` (N, n_joints) allows (default: no anchor, Newton follows
-    the orientation wherever it leads). A step larger than LOCAL_STEP is halved until the
-    error drops. A target stops when converged (both errors below POSITION_TOL /
-    ORIENTATION_TOL, or the step below STEP_TOL with the position reached), or when its error
-    has not halved in STALL_ITERATIONS iterations (out of reach). within_limits: every step
-    is brought inside the joint limits (a search from a seed for a solution inside them)."""
+    Levenberg-Marquardt, all targets at once, on the residuals [orientation (rad x 1 m);
+    position x POSITION_WEIGHT (m)] and, with damping > 0, on sqrt(mu) (q - anchor) (`_mu`:
+    zero where the Jacobian is well conditioned, up to damping^2 at a singular configuration),
+    then a few least-norm Newton steps on the position alone (`_position_step`): the position
+    exact wherever the arm is not singular, the orientation exact wherever the Jacobian's
+    smallest singular value is above WRIST_BAND and, nearer a singular configuration, as
+    closely as staying near `anchor` (N, n_joints) allows. A target stops when converged
+    (both errors below POSITION_TOL / ORIENTATION_TOL, or, damped, its step below STEP_TOL),
+    or when its merit has not halved in STALL_ITERATIONS iterations (out of reach).
+    within_limits: every step is brought inside the joint limits (a search from a seed)."""
     x = np.asarray(x, dtype=float)
     T = np.asarray(targets, dtype=float)
     q = np.array(q0, dtype=float, copy=True)
-    n = q.shape[0]
+    n, nj = q.shape
     base_T = np.eye(4) if base_T is None else np.asarray(base_T, float)
     tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, float)
     has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
     lo, hi = model.robot.lower, model.robot.upper
-    ref = None if anchor is None else np.asarray(anchor, dtype=float)
-    rot_w = np.where(has_rot, 1.0, 0.0)[:, None]
+    ref = q.copy() if anchor is None else np.asarray(anchor, dtype=float)
+    damped = damping > 0.0
+    w = np.concatenate([np.where(has_rot, 1.0, 0.0)[:, None] * np.ones((n, 3)),
+                        np.full((n, 3), POSITION_WEIGHT if damped else 1.0)], axis=1)  # fmt: skip
     reasons = [""] * n
     active = np.ones(n, bool)
     done = np.zeros(n, bool)
@@ -276,15 +238,17 @@ def solve_joints(
     pos_err = np.full(n, np.nan)
     rot_err = np.full(n, np.nan)
     cond = np.full(n, np.nan)
-    s_wrist = np.full(n, np.inf)
-    best = np.full(n, np.inf)  # the error at the last halving, and when it was reached
+    lam = np.full(n, 1e-6)
+    best = np.full(n, np.inf)  # the progress measure at its last halving, and when
     best_at = np.zeros(n, int)
     last_step = np.full(n, np.inf)
+    eye = np.eye(nj)
 
-    def residual_of(idx: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        r = pose_residuals(poses, T[idx, :3, 3], T[idx, :3, :3])
-        r[:, :3] *= rot_w[idx]
-        return r
+    def residual_of(rows: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        return pose_residuals(poses, T[rows, :3, 3], T[rows, :3, :3]) * w[rows]
+
+    def merit(rows: np.ndarray, r: np.ndarray, qq: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        return np.sum(r**2, axis=1) + mu * np.sum((qq - ref[rows]) ** 2, axis=1)
 
     for it in range(max_iterations + 1):
         idx = np.flatnonzero(active)
@@ -298,16 +262,18 @@ def solve_joints(
         if idx.size == 0:
             break
         r = residual_of(idx, poses)
-        pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1)
+        pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1) / w[idx, 3]
         rot_err[idx] = np.linalg.norm(r[:, :3], axis=1)
         cond[idx] = _condition(J)
-        err = pos_err[idx] + np.minimum(rot_err[idx], last_step[idx])  # progress
+        progress = pos_err[idx] + np.minimum(rot_err[idx], last_step[idx])
         conv = (pos_err[idx] < POSITION_TOL) & (
-            (rot_err[idx] < ORIENTATION_TOL) | (last_step[idx] < STEP_TOL)
+            (rot_err[idx] < ORIENTATION_TOL) | (damped & (last_step[idx] < STEP_TOL))
         )
-        improved = err < STALL_GAIN * best[idx]
+        if damped:  # the damped minimum: its step settles, the position is polished after
+            conv |= last_step[idx] < STEP_TOL
+        improved = progress < STALL_GAIN * best[idx]
         best_at[idx[improved]] = it
-        best[idx[improved]] = err[improved]
+        best[idx[improved]] = progress[improved]
         stalled = ~conv & (it - best_at[idx] >= STALL_ITERATIONS)
         done[idx[conv]] = True
         active[idx[conv | stalled]] = False
@@ -318,14 +284,41 @@ def solve_joints(
         if idx.size == 0:
             break
         iterations[idx] += 1
-        offset = None if ref is None else q[idx] - ref[idx]
-        dq, s_wrist[idx] = _priority_step(J, r, has_rot[idx], offset, damping)
-        size = np.max(np.abs(dq), axis=1)
-        dq /= np.maximum(1.0, size / MAX_STEP)[:, None]
-        q[idx] = _line_search(model, x, base_T, tool_T, q[idx], dq, r, residual_of, idx)
-        if within_limits:
-            q[idx] = np.clip(_wrap_into_limits(model, q[idx]), lo, hi)
-        last_step[idx] = np.minimum(size, MAX_STEP)
+        Jw = J * w[idx, :, None]
+        mu = _mu(J, has_rot[idx], damping) if damped else np.zeros(idx.size)
+        off = q[idx] - ref[idx]
+        H = np.einsum("nri,nrj->nij", Jw, Jw) + mu[:, None, None] * eye
+        g = np.einsum("nri,nr->ni", Jw, r) - mu[:, None] * off
+        cost = merit(idx, r, q[idx], mu)
+        diag = np.einsum("nii->ni", H)
+        pending = np.arange(idx.size)
+        step = np.zeros(idx.size)
+        for _ in range(LM_RETRIES):
+            rows = idx[pending]
+            A = H[pending] + (lam[rows, None] * (diag[pending] + 1e-12))[:, :, None] * eye
+            dq = np.linalg.solve(A, g[pending][..., None])[..., 0]
+            size = np.max(np.abs(dq), axis=1)
+            trial = q[rows] + dq / np.maximum(1.0, size / MAX_STEP)[:, None]
+            if within_limits:
+                trial = np.clip(_wrap_into_limits(model, trial), lo, hi)
+            tp, _, tg = _evaluate_rows_poses(model, trial, x, base_T, tool_T)
+            new = np.full(rows.size, np.inf)
+            if tp.shape[0]:
+                new[tg] = merit(rows[tg], residual_of(rows[tg], tp), trial[tg], mu[pending][tg])
+            better = new <= cost[pending] * (1 + 1e-12) + 1e-30
+            acc = rows[better]
+            q[acc] = trial[better]
+            step[pending[better]] = np.minimum(size[better], MAX_STEP)
+            lam[acc] = np.maximum(lam[acc] / 10.0, 1e-12)
+            lam[rows[~better]] *= 10.0
+            pending = pending[~better]
+            if pending.size == 0:
+                break
+        last_step[idx] = step  # 0 where no step was accepted: the minimum (or stuck)
+    if damped:  # a damped minimum, settled or slow: its position exact
+        near = np.flatnonzero(pos_err < POLISH_FROM)
+        _polish_position(model, x, base_T, tool_T, T, q, near, pos_err, rot_err, has_rot)
+        done[near] = pos_err[near] < POSITION_TOL
     for i in np.flatnonzero(~done & (np.array(reasons) == "")):
         reasons[i] = (
             f"out of reach: the model gets no closer than {pos_err[i] * 1e3:.4g} mm"
@@ -337,8 +330,10 @@ def solve_joints(
                 else ""
             )
         )
-    ok = done.copy()
-    for i in np.flatnonzero(done):
+    ok = done & (pos_err < POSITION_TOL)
+    for i in np.flatnonzero(done & ~ok & (np.array(reasons) == "")):
+        reasons[i] = f"out of reach: the model gets no closer than {pos_err[i] * 1e3:.4g} mm"
+    for i in np.flatnonzero(ok):
         if cond[i] > MAX_CONDITION:
             reasons[i] = (
                 f"at a singular configuration (position Jacobian condition number {cond[i]:.2g})"
@@ -355,40 +350,35 @@ def solve_joints(
     return JointSolution(q, ok, pos_err, rot_err, iterations, tuple(reasons), limited)
 
 
-def _line_search(
-    model: Model,
-    x: np.ndarray,
-    base_T: np.ndarray,
-    tool_T: np.ndarray,
-    q: np.ndarray,
-    dq: np.ndarray,
-    r: np.ndarray,
-    residual_of: Callable[[np.ndarray, np.ndarray], np.ndarray],
-    idx: np.ndarray,
-) -> np.ndarray:
-    """q + t dq per row: t = 1 for steps up to LOCAL_STEP (Newton's own region), else the
-    first of 1, 1/2, ..., 1/32 that lowers the squared residual (the last one if none does)."""
-    out = q + dq
-    far = np.flatnonzero(np.max(np.abs(dq), axis=1) > LOCAL_STEP)
-    if far.size == 0:
-        return out
-    cost = np.sum(r[far] ** 2, axis=1)
-    t = 1.0
-    pending = far
-    pend_cost = cost
-    for _ in range(6):
-        trial = q[pending] + t * dq[pending]
-        tp, _, tg = _evaluate_rows_poses(model, trial, x, base_T, tool_T)
-        new = np.full(pending.size, np.inf)
-        if tp.shape[0]:
-            new[tg] = np.sum(residual_of(idx[pending][tg], tp) ** 2, axis=1)
-        better = new < pend_cost
-        out[pending] = trial  # the last tried if none is better
-        pending, pend_cost = pending[~better], pend_cost[~better]
-        if pending.size == 0:
-            break
-        t /= 2.0
-    return out
+def _mu(J: np.ndarray, has_rot: np.ndarray, damping: float) -> np.ndarray:
+    """(N,) weight of the distance from the anchor: damping^2 (1 - s / WRIST_BAND)^2 where the
+    smallest singular value s of the joint Jacobian (rotation rows x 1 m) is below
+    WRIST_BAND, else 0 (position-only rows: 0). A scalar of the whole Jacobian, so it knows
+    no joint: whatever joints make a configuration singular, it is damped there."""
+    s = np.linalg.svd(J, compute_uv=False)[:, -1]
+    return np.where(has_rot, damping**2 * np.maximum(0.0, 1.0 - s / WRIST_BAND) ** 2, 0.0)
+
+
+def _polish_position(
+    model: Model, x: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray, T: np.ndarray,
+    q: np.ndarray, idx: np.ndarray, pos_err: np.ndarray, rot_err: np.ndarray,
+    has_rot: np.ndarray,
+) -> None:  # fmt: skip
+    """Least-norm Newton steps on the position alone at the rows idx, in place: the damped
+    minimum leaves the position micrometres off, these reach it (the orientation moves by as
+    little)."""
+    for _ in range(POLISH_ITERATIONS):
+        if idx.size == 0:
+            return
+        poses, J, good = _evaluate_rows(model, q[idx], x, base_T, tool_T)
+        idx = idx[good]
+        r = pose_residuals(poses[good], T[idx, :3, 3], T[idx, :3, :3])
+        pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1)
+        rot_err[idx] = np.where(has_rot[idx], np.linalg.norm(r[:, :3], axis=1), 0.0)
+        far = pos_err[idx] >= POSITION_TOL * 1e-2
+        idx, J, r = idx[far], J[good][far], r[far]
+        if idx.size:
+            q[idx] += np.einsum("nij,nj->ni", np.linalg.pinv(J[:, 3:, :]), r[:, 3:])
 
 
 def _condition(J: np.ndarray, has_rot: np.ndarray | None = None) -> np.ndarray:
@@ -556,7 +546,6 @@ def _compensate(
     _check_orientation_calibrated(cal, has_rot, position_only, name)
     solve_rot = has_rot & (not position_only)
     zero = np.zeros(len(cal.x))
-    damping = PROGRAM_DAMPING if program else WRIST_DAMPING
     if q_start is None:
         if program:
             nominal = _program_nominal(model, zero, cal, T, has_rot, max_iterations)
@@ -586,11 +575,9 @@ def _compensate(
     idx = np.flatnonzero(ok_nom)
     ok = np.zeros(n, bool)
     if idx.size:
-        sol = solve_joints(
-            model, cal.x, Tc[idx], nominal.q[idx], base_T=cal.base_T, tool_T=cal.tool_T,
-            has_orientation=np.full(idx.size, not position_only), anchor=nominal.q[idx],
-            damping=damping, max_iterations=max_iterations,
-        )  # fmt: skip
+        sol = _calibrated_solve(
+            cal, Tc[idx], nominal.q[idx], not position_only, program, max_iterations
+        )
         q[idx] = sol.q
         ok[idx] = sol.ok
         pos[idx], rot[idx], its[idx] = sol.position_error, sol.orientation_error, sol.iterations
@@ -601,6 +588,40 @@ def _compensate(
     if position_only:
         rot[:] = np.nan
     return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its, limited)
+
+
+def _calibrated_solve(
+    cal: Calibration,
+    T: np.ndarray,
+    q_nominal: np.ndarray,
+    orientation: bool,
+    program: bool,
+    max_iterations: int,
+) -> JointSolution:
+    """The calibrated model's joints for targets T from their nominal solutions, anchored to
+    them. A point list: first exactly (no damping), kept where that converges with the
+    orientation reached and no joint further than MAX_CORRECTION from the nominal solution;
+    the others (near a singular wrist, where the exact solution is far or does not exist
+    nearby) and a whole program: with the orientation damped by PROGRAM_DAMPING, which keeps
+    the solution near the nominal one and continuous along a path, the position exact and the
+    orientation residual reported."""
+    n = T.shape[0]
+    kw = dict(base_T=cal.base_T, tool_T=cal.tool_T, has_orientation=np.full(n, orientation),
+              max_iterations=max_iterations)  # fmt: skip
+    m = cal.model
+    if program:
+        return solve_joints(m, cal.x, T, q_nominal, anchor=q_nominal, damping=PROGRAM_DAMPING, **kw)
+    sol = solve_joints(m, cal.x, T, q_nominal, **kw)
+    far = np.max(np.abs(wrap_angle(sol.q - q_nominal)), axis=1) > MAX_CORRECTION
+    again = np.flatnonzero(~sol.ok | sol.orientation_limited | far)
+    if again.size == 0:
+        return sol
+    kw["has_orientation"] = np.full(again.size, orientation)
+    damped = solve_joints(
+        m, cal.x, T[again], q_nominal[again], anchor=q_nominal[again], damping=PROGRAM_DAMPING,
+        **kw,
+    )  # fmt: skip
+    return _merge(sol, damped, again, force=far[again])
 
 
 def _check_orientation_calibrated(
@@ -741,15 +762,18 @@ def _put(
     reasons[i] = s.reasons[k]
 
 
-def _merge(a: JointSolution, b: JointSolution, idx: np.ndarray) -> JointSolution:
-    """a with the rows idx replaced by b's where b solved them."""
+def _merge(
+    a: JointSolution, b: JointSolution, idx: np.ndarray, force: np.ndarray | None = None
+) -> JointSolution:
+    """a with the rows idx replaced by b's where b solved them (and where force (len(idx),)
+    says so, solved or not: with b's reason)."""
     q, ok = a.q.copy(), a.ok.copy()
     pe, oe, it = a.position_error.copy(), a.orientation_error.copy(), a.iterations.copy()
     lim = a.orientation_limited.copy()
     reasons = list(a.reasons)
     for k, i in enumerate(idx):
-        if b.ok[k]:
-            q[i], ok[i], pe[i], oe[i] = b.q[k], True, b.position_error[k], b.orientation_error[k]
+        if b.ok[k] or (force is not None and force[k]):
+            q[i], ok[i], pe[i], oe[i] = b.q[k], b.ok[k], b.position_error[k], b.orientation_error[k]
             it[i], lim[i] = b.iterations[k], b.orientation_limited[k]
-            reasons[i] = ""
+            reasons[i] = b.reasons[k]
     return JointSolution(q, ok, pe, oe, it, tuple(reasons), lim)
