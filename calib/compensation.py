@@ -39,13 +39,14 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError, SingularConfigurationError
+from calib.gravity import GravityModel, body_frames, gravity_model, parameters_from_bodies
 from calib.identify import Calibration, _one_blas_thread, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
@@ -777,3 +778,103 @@ def _merge(
             it[i], lim[i] = b.iterations[k], b.orientation_limited[k]
             reasons[i] = b.reasons[k]
     return JointSolution(q, ok, pe, oe, it, tuple(reasons), lim)
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A payload at the probe: mass [kg] and centre of mass (3,) [m] in the probe frame."""
+
+    mass_kg: float
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+PAYLOAD_FIT_POSES = 400  # configurations Model 4's gains are fitted over (`with_payload`)
+
+
+def with_payload(
+    calibration: Calibration,
+    payload: Payload,
+    calibrated_with: Payload,
+    stiffness: Mapping[str, float],
+) -> tuple[Calibration, float]:
+    """The calibration's parameters for a robot carrying `payload` instead of the payload it
+    carried during calibration (`calibrated_with`), and the part of the change the model
+    cannot express (RMS over the workspace [rad], 0 for Model 5).
+
+    The payload rides on the last body frame of the gravity model (`calib.gravity`: the
+    flange), at tool_T @ com; its change of mass and first moment changes the candidate
+    columns by g (dm, d mu) / k_j (stiffness: joint link -> [Nm/rad], for the loop's two
+    joints). Model 5 (a gravity structure) takes them through `GravityModel.reduce` exactly;
+    Model 4 (the paper's cosine terms) gets the least-squares fit of its gains and of the
+    joints' constant offsets to the deflection change over seeded configurations ("where it
+    applies": the rest is returned). Other models have no gravity deflection: CalibError."""
+    cal = calibration
+    model = cal.model
+    robot = model.robot
+    s = model.structure
+    for p, what in ((payload, "payload"), (calibrated_with, "calibration payload")):
+        if not (math.isfinite(p.mass_kg) and p.mass_kg >= 0 and all(map(math.isfinite, p.com))):
+            raise CalibError(f"{what}: mass {p.mass_kg!r} kg at {p.com!r} m is not a payload")
+    if s.closure is None or (s.gravity is None and not s.compliance):
+        raise CalibError(
+            f"model {model.name}: no gravity-aware joint deflections, so no payload to change "
+            "(a payload needs parallelogram+compliance (4) or parallelogram+gravity (5))"
+        )
+    gm = s.gravity if isinstance(s.gravity, GravityModel) else gravity_model(robot)
+    joints = sorted({c.joint for c in gm.columns})
+    missing = [j for j in joints if not (stiffness.get(j, 0.0) > 0)]
+    if missing:
+        raise CalibError(
+            f"a payload change needs the stiffness of joint link {missing[0]!r} [Nm/rad] "
+            f"(links {', '.join(joints)})"
+        )
+    frame = body_frames(robot)[-1]
+    R, t = cal.tool_T[:3, :3], cal.tool_T[:3, 3]
+    bodies = {
+        frame: [
+            (payload.mass_kg, R @ np.asarray(payload.com) + t),
+            (-calibrated_with.mass_kg, R @ np.asarray(calibrated_with.com) + t),
+        ]
+    }
+    values = parameters_from_bodies(gm, bodies, stiffness)
+    if s.gravity is not None:
+        delta, left = gm.reduce(values), 0.0
+    else:
+        delta, left = _compliance_fit(model, gm, values)
+    index = {n: i for i, n in enumerate(model.parameters)}
+    x = cal.x.copy()
+    for name, v in delta.items():
+        if name in index:
+            x[index[name]] += v
+        elif abs(v) > 1e-12:  # a constant deflection the model cannot take: say how much
+            left = max(left, abs(v))
+    return replace(cal, x=x), left
+
+
+def _compliance_fit(
+    model: Model, gm: GravityModel, values: Mapping[str, float]
+) -> tuple[dict[str, float], float]:
+    """Model 4's gain and theta offset changes that best match the gravity model's deflection
+    change `values` (candidate columns) over PAYLOAD_FIT_POSES seeded configurations, and the
+    RMS [rad] of what they leave."""
+    q = random_configurations(model.robot, PAYLOAD_FIT_POSES, np.random.default_rng(POOL_SEED))
+    Y = gm.basis(q)
+    p = np.array([values.get(c.name, 0.0) for c in gm.columns])
+    out: dict[str, float] = {}
+    left = 0.0
+    for link in dict.fromkeys(gm.links):
+        cols = [k for k, c in enumerate(gm.columns) if c.joint == link]
+        change = Y[:, cols] @ p[cols]
+        terms = [t for t in model.structure.compliance if t.link == link]
+        A = np.column_stack(
+            [np.ones(len(q))]
+            + [
+                (np.cos if t.func == "cos" else np.sin)(q @ np.asarray(t.coeffs) + t.offset)
+                for t in terms
+            ]
+        )
+        coef, *_ = np.linalg.lstsq(A, change, rcond=None)
+        out[f"theta_{link}"] = float(coef[0])
+        out.update({t.gain: float(c) for t, c in zip(terms, coef[1:])})
+        left = max(left, float(np.sqrt(np.mean((change - A @ coef) ** 2))))
+    return out, left
