@@ -607,21 +607,24 @@ def _calibrated_solve(
     the solution near the nominal one and continuous along a path, the position exact and the
     orientation residual reported."""
     n = T.shape[0]
-    kw = dict(base_T=cal.base_T, tool_T=cal.tool_T, has_orientation=np.full(n, orientation),
-              max_iterations=max_iterations)  # fmt: skip
     m = cal.model
+
+    def solve(rows: np.ndarray, damping: float) -> JointSolution:
+        return solve_joints(
+            m, cal.x, T[rows], q_nominal[rows], base_T=cal.base_T, tool_T=cal.tool_T,
+            has_orientation=np.full(rows.size, orientation), anchor=q_nominal[rows],
+            damping=damping, max_iterations=max_iterations,
+        )  # fmt: skip
+
+    every = np.arange(n)
     if program:
-        return solve_joints(m, cal.x, T, q_nominal, anchor=q_nominal, damping=PROGRAM_DAMPING, **kw)
-    sol = solve_joints(m, cal.x, T, q_nominal, **kw)
+        return solve(every, PROGRAM_DAMPING)
+    sol = solve(every, 0.0)
     far = np.max(np.abs(wrap_angle(sol.q - q_nominal)), axis=1) > MAX_CORRECTION
     again = np.flatnonzero(~sol.ok | sol.orientation_limited | far)
     if again.size == 0:
         return sol
-    kw["has_orientation"] = np.full(again.size, orientation)
-    damped = solve_joints(
-        m, cal.x, T[again], q_nominal[again], anchor=q_nominal[again], damping=PROGRAM_DAMPING,
-        **kw,
-    )  # fmt: skip
+    damped = solve(again, PROGRAM_DAMPING)
     return _merge(sol, damped, again, force=far[again])
 
 
@@ -684,8 +687,8 @@ def _nearest_in_pool(
     P = _eval(model, pool_q, zero, cal.base_T, cal.tool_T).poses
     a, b = T[:, :3, 3], P[:, :3, 3]  # squared distances by one product (N x M)
     dist = np.sum(a**2, axis=1)[:, None] + np.sum(b**2, axis=1)[None, :] - 2.0 * (a @ b.T)
-    k = np.flatnonzero(has_rot)  # |R_t - R_p|_F^2 / 2 = 3 - trace(R_t^T R_p) ~ angle^2
-    dist[k] += 3.0 - T[k, :3, :3].reshape(-1, 9) @ P[:, :3, :3].reshape(-1, 9).T
+    rot = np.flatnonzero(has_rot)  # |R_t - R_p|_F^2 / 2 = 3 - trace(R_t^T R_p) ~ angle^2
+    dist[rot] += 3.0 - T[rot, :3, :3].reshape(-1, 9) @ P[:, :3, :3].reshape(-1, 9).T
     k = min(RANDOM_SEEDS, pool_q.shape[0])
     order = np.argpartition(dist, k - 1, axis=1)[:, :k]
     near = np.take_along_axis(dist, order, axis=1)
@@ -737,10 +740,7 @@ def _program_nominal(
         alone = _seeded_nominal(model, zero, cal, T[i : i + 1], has_rot[i : i + 1],
                                 max_iterations)  # fmt: skip
         if block.ok[0] and not alone.ok[0]:
-            alone = JointSolution(*(np.asarray(a)[:1] for a in (block.q, block.ok,
-                                  block.position_error, block.orientation_error,
-                                  block.iterations)), block.reasons[:1],
-                                  block.orientation_limited[:1])  # fmt: skip
+            alone = _merge(alone, block, np.array([0]))  # the jump, since nothing else solves
         _put(alone, 0, i, q, ok, pe, oe, its, reasons)
         if alone.ok[0]:
             prev = alone.q[0]

@@ -7,11 +7,13 @@ no partial output file (every file is written to a temporary name and renamed).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from calib.errors import CalibError
 
@@ -76,7 +78,7 @@ def _calibrate(args: argparse.Namespace) -> None:
 def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
-    from calib.compensation import compensate
+    from calib.compensation import compensate, largest_jump, program_gaps
     from calib.dataset import JOINT_COLUMNS, atomic_write_text, read_targets
     from calib.description import load_robot
     from calib.identify import load_calibration
@@ -95,15 +97,20 @@ def _compensate(args: argparse.Namespace) -> None:
             f"{args.params}: a calibration of model {cal.model.name!r}, not "
             f"{canonical_name(args.model)!r} (--model {args.model})"
         )
+    cal, payload_note = _payload_calibration(cal, args)
     targets = read_targets(args.targets)
     skipped = [msg for _, msg in targets.bad]
+    program = args.program or _ordered(targets.extra.get("pose_id"))
+    labels = [f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))]
     if len(targets):
         result = compensate(
             cal,
             targets.poses,
             targets.q,
             has_orientation=targets.has_orientation,
-            labels=[f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))],
+            labels=labels,
+            program=program,
+            position_only=args.position_only,
         )
         ok = result.ok
         skipped += [r for r in result.reasons if r]
@@ -128,16 +135,108 @@ def _compensate(args: argparse.Namespace) -> None:
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     atomic_write_text(args.out, "\n".join(lines) + "\n")
-    moved = np.degrees(np.abs(result.q[idx] - result.q_nominal[idx]).max())
+    moved = np.degrees(np.abs(result.corrections[idx]).max())
     print(
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
+    if payload_note:
+        print(payload_note)
+    limited = np.flatnonzero(result.orientation_limited)
+    if limited.size:
+        worst = math.degrees(float(np.max(result.orientation_error[limited])))
+        print(
+            f"{limited.size} targets at or near a singular configuration: position exact, "
+            f"orientation as close as the wrist allows near the nominal solution (within "
+            f"{worst:.4g} deg; first: {labels[limited[0]]})"
+        )
+    if program:
+        jump = math.degrees(largest_jump(result.q, ok))
+        nominal = math.degrees(largest_jump(result.q_nominal, ok))
+        print(
+            f"program of {len(targets)} points: largest joint jump between neighbours "
+            f"{jump:.4f} deg (nominal program {nominal:.4f} deg)"
+        )
+        for a, b in program_gaps(ok):
+            why = result.reasons[a].split(": ", 1)[-1] if result.reasons[a] else ""
+            print(
+                f"program gap: {labels[a]} to {targets.row_label(b)} ({b - a + 1} points) "
+                f"not solved, the program goes on either side; first: {why}"
+            )
     if skipped:
         print(f"skipped {len(skipped)} rows (not in {args.out}):")
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+def _ordered(ids: Sequence[str] | None) -> bool:
+    """pose_id values that end in integers increasing from row to row (p1, p2, ...): a
+    program, in order."""
+    import re
+
+    if not ids or len(ids) < 2:
+        return False
+    nums = []
+    for v in ids:
+        m = re.search(r"(\d+)\s*$", v)
+        if m is None:
+            return False
+        nums.append(int(m.group(1)))
+    return all(b > a for a, b in itertools.pairwise(nums))
+
+
+def _payload_calibration(cal: Any, args: argparse.Namespace) -> tuple[Any, str]:
+    """The calibration for --payload-kg (and what it says), or as it is without the flag."""
+    from calib.compensation import Payload, with_payload
+
+    options = (
+        ("--payload-com-mm", args.payload_com_mm),
+        ("--calibration-payload-kg", args.calibration_payload_kg),
+        ("--joint-stiffness", args.joint_stiffness),
+    )
+    given = [flag for flag, v in options if v is not None]
+    if args.payload_kg is None:
+        if given:
+            raise CalibError(f"{given[0]} needs --payload-kg")
+        return cal, ""
+    if args.calibration_payload_kg is None or args.joint_stiffness is None:
+        raise CalibError(
+            "--payload-kg needs --calibration-payload-kg (what the robot carried when it was "
+            "calibrated) and --joint-stiffness LINK=NM_PER_RAD,... (the loop's joints)"
+        )
+    com = _triple(args.payload_com_mm, "--payload-com-mm") if args.payload_com_mm else (0, 0, 0)
+    stiffness = {}
+    for part in args.joint_stiffness.split(","):
+        link, _, value = part.partition("=")
+        try:
+            stiffness[link.strip()] = float(value)
+        except ValueError:
+            raise CalibError(
+                f"--joint-stiffness: {part!r} is not LINK=NM_PER_RAD (e.g. 2=1.5e6,2p=1.5e6)"
+            ) from None
+    new, left = with_payload(
+        cal,
+        Payload(args.payload_kg, (1e-3 * com[0], 1e-3 * com[1], 1e-3 * com[2])),
+        Payload(args.calibration_payload_kg),
+        stiffness,
+    )
+    note = (
+        f"payload {args.payload_kg:g} kg (calibrated with {args.calibration_payload_kg:g} kg): "
+        f"joint deflections recomputed"
+        + (f"; the model cannot express {left:.3g} rad RMS of the change" if left > 0 else "")
+    )
+    return new, note
+
+
+def _triple(text: str, flag: str) -> tuple[float, float, float]:
+    try:
+        v = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(c) for c in v):
+        raise CalibError(f"{flag}: expected three numbers X,Y,Z, got {text!r}")
+    return v[0], v[1], v[2]
 
 
 def _select(args: argparse.Namespace) -> None:
@@ -368,6 +467,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="fail unless PARAMS.json is a calibration of this model")
     p.add_argument(
         "--strict", action="store_true", help="fail (and write nothing) if any row is skipped"
+    )
+    p.add_argument(
+        "--program",
+        action="store_true",
+        help="the rows are an ordered program (also when pose_id values end in increasing "
+        "numbers): each point continues from the previous one, smooth through singular "
+        "configurations; reports the largest joint jump and any gap",
+    )
+    p.add_argument(
+        "--position-only",
+        action="store_true",
+        help="solve the positions only (needed to use a position-only calibration with "
+        "targets that carry a quaternion)",
+    )
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        help="the payload the robot will carry (Models 4 and 5): its joint deflections are "
+        "recomputed from the one it carried when calibrated",
+    )
+    p.add_argument("--payload-com-mm", help="its centre of mass X,Y,Z in the probe frame")
+    p.add_argument(
+        "--calibration-payload-kg", type=float, help="the payload carried during calibration"
+    )
+    p.add_argument(
+        "--joint-stiffness",
+        help="stiffness of the loop's joints, LINK=NM_PER_RAD,... (e.g. 2=1.5e6,2p=1.5e6)",
     )
     p.set_defaults(func=_compensate)
 
