@@ -12,6 +12,13 @@ targets: refit the model to its own predictions at the calibration configuration
 campaign's very noise realisation, and take the refit's distance from those noise-free
 predictions at the compensated configurations. A compensation error at its floor means the
 model has no error left; only the tracker's noise in the calibration remains.
+
+The payload case: the robot calibrated with its probe (`payload_kg`, 5 kg by default) is then
+given a 60 kg tool (at the probe frame, as the testbed places its payload): a second testbed
+with the same errors and that payload is commanded with Model 5's (and Model 4's) joints
+compensated for the 60 kg (`calib.compensation.with_payload`, from the testbed's joint
+stiffnesses) and, naively, as if it still carried the calibration payload. The noise-only
+floor is the calibration's (the payload change shifts the parameters by a constant).
 """
 
 from __future__ import annotations
@@ -24,14 +31,14 @@ import numpy as np
 import rerun.blueprint as rrb
 
 from calib import models as calib_models
-from calib.compensation import compensate
+from calib.compensation import Payload, compensate, with_payload
 from calib.description import load_robot
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats, public_stats
 from calib.identify import Calibration, identify
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.runner import RunContext, register
-from testbed.model import Physics
+from testbed.model import Physics, build_true_robot
 from testbed.recording import (
     entity_name,
     log_error_vectors,
@@ -45,6 +52,7 @@ from testbed.workspace import sample_configurations
 
 N_CALIBRATION = 90
 N_TARGETS = 200
+PAYLOAD_TOOL_KG = 60.0  # the payload case: the tool the calibrated robot then carries
 NOISE_MM = 0.05
 NOISE_DEG = 0.01
 
@@ -135,6 +143,7 @@ def run(
         pose_error_stats(r0, targets[:, :3, 3], targets[:, :3, :3])
     )
     arrays["reached"]["nominal"] = (np.ones(n_targets, bool), r0)
+    cals: dict[str, tuple[Calibration, dict[str, Any]]] = {}
     for name in calib_models.MODELS:
         cal = identify(
             calib_models.make_model(name, robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
@@ -157,6 +166,8 @@ def run(
             ),
         }
         arrays["reached"][name] = (ok, r)
+        cals[name] = (cal, out["floor"][name])
+    out["payload"] = _payload_case(sim, physics, cals, targets, q_prog, q_cal, meas, true)
     m4 = "parallelogram+compliance"
     e4, f4 = out["errors"][m4]["position_mm"]["mean"], out["floor"][m4]["position_mm"]["mean"]
     out["must_show"] = {
@@ -167,6 +178,46 @@ def run(
         "nominal mean position error [mm]": out["errors"]["nominal"]["position_mm"]["mean"],
     }
     return out, arrays
+
+
+def _payload_case(
+    sim: Any, physics: Physics, cals: dict[str, tuple[Calibration, dict[str, Any]]],
+    targets: np.ndarray, q_prog: np.ndarray, q_cal: np.ndarray, meas: np.ndarray,
+    true: np.ndarray,
+) -> dict[str, Any]:  # fmt: skip
+    """Models 4 and 5 calibrated with the probe, the testbed then carrying PAYLOAD_TOOL_KG:
+    true errors with payload-aware and naive compensation, and Model 5's floor there."""
+    heavy = dataclasses.replace(physics, payload_kg=PAYLOAD_TOOL_KG)
+    solver = EquilibriumSolver(build_true_robot(sim.true.robot, sim.true.errors, heavy,
+                                                sim.true.tool_T))  # fmt: skip
+    base_T = sim.tracker.base_T
+    stiffness = {"2": physics.stiffness_2, "2p": physics.stiffness_2p}
+    out: dict[str, Any] = {"tool_kg": PAYLOAD_TOOL_KG, "calibration_kg": physics.payload_kg}
+    for name in ("parallelogram+compliance", "parallelogram+gravity"):
+        cal, _ = cals[name]
+        aware, left = with_payload(
+            cal, Payload(PAYLOAD_TOOL_KG), Payload(physics.payload_kg), stiffness
+        )
+        row: dict[str, Any] = {"unexpressed_rad": left}
+        for case, c in (("aware", aware), ("naive", cal)):
+            comp = compensate(c, targets, q_prog)
+            ok = comp.ok
+            reached = base_T @ solver.solve(comp.q[ok]).probe_T
+            row[case] = public_stats(pose_error_stats(reached, targets[ok, :3, 3],
+                                                      targets[ok, :3, :3]))  # fmt: skip
+            if case == "aware":
+                row["floor"] = _floor(cal, q_cal, meas, true, comp.q[ok])
+        out[name] = row
+    m5 = out["parallelogram+gravity"]
+    e, f = m5["aware"]["position_mm"]["mean"], m5["floor"]["position_mm"]["mean"]
+    out["must_show"] = {
+        "model 5 mean position error, payload-aware [mm]": e,
+        "model 5 mean position error, naive [mm]": m5["naive"]["position_mm"]["mean"],
+        "model 5 noise-only floor [mm]": f,
+        "aware ratio to floor": e / f,
+        "within 1.5x the floor": bool(e <= 1.5 * f),
+    }
+    return out
 
 
 def _summary(res: dict[str, Any], seed: int) -> list[str]:
@@ -200,6 +251,29 @@ def _summary(res: dict[str, Any], seed: int) -> list[str]:
         f"({ms['model 4 noise-only floor [mm]']:.4f} mm); nominal before: "
         f"{ms['nominal mean position error [mm]']:.3f} mm.",
     ]
+    pl = res.get("payload")
+    if pl:
+        lines += [
+            "",
+            f"Payload case: calibrated with {pl['calibration_kg']:g} kg, the testbed then "
+            f"carries {pl['tool_kg']:g} kg; mean / max true position error [mm]:",
+            "",
+            "| model | payload-aware compensation | naive (calibration payload) | floor p [mm] |",
+            "|---|---:|---:|---:|",
+        ]
+        for name in ("parallelogram+compliance", "parallelogram+gravity"):
+            row = pl[name]
+            a, b = row["aware"]["position_mm"], row["naive"]["position_mm"]
+            lines.append(
+                f"| {name} | {a['mean']:.4f} / {a['max']:.4f} | {b['mean']:.4f} / "
+                f"{b['max']:.4f} | {row['floor']['position_mm']['mean']:.4f} |"
+            )
+        pm = pl["must_show"]
+        lines += [
+            "",
+            f"Model 5 with the payload-aware compensation: {pm['aware ratio to floor']:.2f}x "
+            "its noise-only floor.",
+        ]
     return lines
 
 
