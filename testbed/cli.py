@@ -158,7 +158,7 @@ def _compensate(args: argparse.Namespace) -> None:
             f"{jump:.4f} deg (nominal program {nominal:.4f} deg)"
         )
         for a, b in program_gaps(ok):
-            why = result.reasons[a].split(": ", 1)[-1] if result.reasons[a] else ""
+            why = result.reasons[a].removeprefix(f"{labels[a]}: ")
             print(
                 f"program gap: {labels[a]} to {targets.row_label(b)} ({b - a + 1} points) "
                 f"not solved, the program goes on either side; first: {why}"

@@ -232,3 +232,115 @@ def test_h4_compensate_refuses_another_model_or_robot(calibrated):
     assert out.returncode == 2 and "unknown parameter 'K2_mx_2'" in out.stderr
     assert str(d / "MIXED.json") in out.stderr and out.stderr.count("\n") == 1
     assert not (d / "J.csv").exists()
+
+
+def _targets_csv(path, poses, quat_rows=None, ids=None):
+    """A joint-free targets file: x_mm,y_mm,z_mm,qw,qx,qy,qz (the quaternion left empty on
+    rows not in quat_rows), pose_id if given."""
+    from calib.transforms import quat_from_matrix
+
+    n = len(poses)
+    rows = set(range(n)) if quat_rows is None else set(quat_rows)
+    lines = ["x_mm,y_mm,z_mm,qw,qx,qy,qz" + (",pose_id" if ids else "")]
+    for i, T in enumerate(poses):
+        p = ",".join(repr(1e3 * float(v)) for v in T[:3, 3])
+        quat = ",".join(repr(float(v)) for v in quat_from_matrix(T[:3, :3])) if i in rows else ",,,"
+        lines.append(f"{p},{quat}" + (f",{ids[i]}" if ids else ""))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_h4_compensate_position_only_calibration(calibrated):
+    """A position-only calibration (tool orientation left at nominal) is refused for targets
+    with a quaternion, naming the row and --position-only (issue 10: a joint 139 deg off was
+    written as compensated); with --position-only the positions are reached."""
+    d, _, q, _ = calibrated
+    out = h4("calibrate", str(d / "POS.csv"), "--model", "4", "--out", str(d / "PO.json"))
+    assert out.returncode == 0, out.stderr
+    cal = load_calibration(str(d / "PO.json"))
+    path = d / "T_PO.csv"
+    write_dataset(path, q[:6], cal.predict(q[:6]))
+    out = h4("compensate", str(d / "PO.json"), str(path), "--out", str(d / "J_PO.csv"))
+    assert out.returncode == 2 and not (d / "J_PO.csv").exists()
+    assert out.stderr.count("\n") == 1
+    assert f"{path}: row 2: an orientation target, but the calibration is position-only" in (
+        out.stderr
+    )
+    assert "--position-only" in out.stderr and "theta_6" in out.stderr
+    out = h4("compensate", str(d / "PO.json"), str(path), "--out", str(d / "J_PO.csv"),
+             "--position-only")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    reached = cal.predict(np.radians(read_dataset_joints(d / "J_PO.csv")["q"]))
+    assert np.abs(reached[:, :3, 3] - cal.predict(q[:6])[:, :3, 3]).max() < 1e-9
+
+
+def test_h4_compensate_joint_free_file_with_position_only_rows(calibrated):
+    """Rows without a quaternion in a file without joints are solved with the others (issue
+    10: one such row refused the whole file): positions reached, quaternion rows exactly."""
+    d, _, q, _ = calibrated
+    cal = load_calibration(str(d / "PARAMS.json"))
+    targets = cal.predict(q[10:16])
+    path = d / "T_FREE.csv"
+    _targets_csv(path, targets, quat_rows=[0, 2, 3, 5])
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_FREE.csv"))
+    assert out.returncode == 0, out.stderr
+    assert "compensated 6 of 6 targets" in out.stdout
+    reached = cal.predict(np.radians(read_dataset_joints(d / "J_FREE.csv")["q"]))
+    assert np.abs(reached[:, :3, 3] - targets[:, :3, 3]).max() < 1e-9
+    dR = reached[[0, 2, 3, 5], :3, :3] @ np.swapaxes(targets[[0, 2, 3, 5], :3, :3], 1, 2)
+    assert np.abs(dR - np.eye(3)).max() < 1e-9
+
+
+def test_h4_compensate_program_reports_jumps_and_gaps(calibrated, robot):
+    """pose_id in order makes a program: the largest joint jump against the nominal
+    program's, and an unreachable stretch in the middle named as a gap with both sides
+    written. Catches a program mode that stops at the gap or reports nothing."""
+    d, _, _, _ = calibrated
+    cal = load_calibration(str(d / "PARAMS.json"))
+    qp = np.tile(np.array(robot.home) + np.radians([0, 5, -5, 10, 30, 0]), (40, 1))
+    qp[:, 0] = np.radians(np.linspace(-60, 60, 40))
+    zero = np.zeros(len(cal.x))
+    targets = cal.model.evaluate(qp, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
+    targets[15:18, :3, 3] += [6.0, 0.0, 0.0]
+    path = d / "PROG.csv"
+    write_dataset(path, qp, targets, {"pose_id": [f"p{i + 1}" for i in range(40)]})
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_PROG.csv"))
+    assert out.returncode == 0, out.stderr
+    assert "compensated 37 of 40 targets" in out.stdout
+    assert "program of 40 points: largest joint jump between neighbours" in out.stdout
+    assert (
+        f"program gap: {path}: row 17 (pose_id p16) to row 19 (pose_id p18) (3 points) not "
+        "solved, the program goes on either side; first: nominal solution: out of reach"
+    ) in out.stdout
+    joints = read_dataset_joints(d / "J_PROG.csv")
+    assert joints["target_row"] == [str(r) for r in range(2, 17)] + [str(r) for r in range(20, 42)]
+
+
+def test_h4_compensate_payload_options(calibrated):
+    """--payload-kg needs the calibration payload and the stiffness (one line, nothing
+    written); with them Model 4's compensation changes by the payload's deflection."""
+    d, _, q, _ = calibrated
+    cal = load_calibration(str(d / "PARAMS.json"))
+    path = d / "T_PL.csv"
+    write_dataset(path, q[:5], cal.predict(q[:5]))
+    base = ["compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_PL.csv")]
+    for extra, msg in (
+        (["--payload-kg", "60"], "--payload-kg needs --calibration-payload-kg"),
+        (["--payload-com-mm", "0,0,1"], "--payload-com-mm needs --payload-kg"),
+        (["--payload-kg", "60", "--calibration-payload-kg", "5", "--joint-stiffness", "2=x"],
+         "--joint-stiffness: '2=x' is not LINK=NM_PER_RAD"),
+        (["--payload-kg", "60", "--calibration-payload-kg", "5", "--joint-stiffness",
+          "2=1.5e6"], "stiffness of joint link '2p'"),
+        (["--payload-kg", "60", "--calibration-payload-kg", "5", "--joint-stiffness",
+          "2=1.5e6,2p=1.5e6", "--payload-com-mm", "1,2"], "--payload-com-mm: expected three"),
+    ):  # fmt: skip
+        out = h4(*base, *extra)
+        assert out.returncode == 2 and msg in out.stderr, (extra, out.stderr)
+        assert out.stderr.count("\n") == 1 and not (d / "J_PL.csv").exists()
+    out = h4(*base, "--payload-kg", "60", "--calibration-payload-kg", "5",
+             "--joint-stiffness", "2=1.5e6,2p=1.5e6")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "payload 60 kg (calibrated with 5 kg): joint deflections recomputed" in out.stdout
+    heavy = np.radians(read_dataset_joints(d / "J_PL.csv")["q"])
+    light = compensate(cal, cal.predict(q[:5]), q[:5]).q
+    moved = np.abs(heavy - light).max()
+    assert 1e-5 < moved < 1e-2  # the 55 kg's deflection: about 0.3 mrad at joint 2
