@@ -257,3 +257,22 @@ def test_payload_needs_a_gravity_model_and_the_stiffness(robot):
     ):
         with pytest.raises(CalibError, match=match):
             with_payload(_truth(robot, name), Payload(60.0), Payload(5.0), k)
+
+
+def test_experiment_payload_case_reaches_the_floor_only_when_payload_aware():
+    """The compensation experiment's payload case on the testbed (MuJoCo statics with a 60 kg
+    tool, the calibration with the 5 kg probe): Model 5 compensated for the 60 kg is within
+    1.5x its noise-only floor, compensated as if it still carried 5 kg it is far worse.
+    Catches a payload change with the wrong sign, frame or stiffness (the aware case then
+    misses by about as much as the naive one)."""
+    from testbed.experiments.compensation import run
+
+    res, _ = run(0, n_targets=60)
+    ms = res["payload"]["must_show"]
+    assert ms["within 1.5x the floor"], ms
+    assert (
+        ms["model 5 mean position error, naive [mm]"]
+        > 10 * ms["model 5 mean position error, payload-aware [mm]"]
+    )
+    m4 = res["payload"]["parallelogram+compliance"]
+    assert m4["aware"]["position_mm"]["mean"] < m4["naive"]["position_mm"]["mean"]
