@@ -736,15 +736,21 @@ def _program_nominal(
             prev = block.q[take - 1]
             i += take
             continue
-        # the next point does not continue from the last: solve it on its own
-        alone = _seeded_nominal(model, zero, cal, T[i : i + 1], has_rot[i : i + 1],
-                                max_iterations)  # fmt: skip
+        # the next point does not continue from the last: the block's points on their own
+        alone = _seeded_nominal(model, zero, cal, T[i:stop], has_rot[i:stop], max_iterations)
         if block.ok[0] and not alone.ok[0]:
             alone = _merge(alone, block, np.array([0]))  # the jump, since nothing else solves
         _put(alone, 0, i, q, ok, pe, oe, its, reasons)
         if alone.ok[0]:
             prev = alone.q[0]
-        i += 1
+            i += 1
+            continue
+        # a stretch nothing reaches: named, and the program goes on after it
+        k = 1
+        while k < stop - i and not alone.ok[k] and not block.ok[k]:
+            _put(alone, k, i + k, q, ok, pe, oe, its, reasons)
+            k += 1
+        i += k
     return JointSolution(q, ok, pe, oe, its, tuple(reasons), np.zeros(n, bool))
 
 
