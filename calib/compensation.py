@@ -1,37 +1,40 @@
 """Compensation: the joint commands that a calibrated model says reach desired probe poses.
 
-Inverse kinematics by Newton's method on the model's exact forward kinematics, all targets at
-once: the passive angles from the exact four-bar closure at every step, the compliance (or
-gravity) deflections of the joints included, so the solution is exact to the model to far
-below a micrometre. The joint Jacobian is the model's own joint-angle columns (the `theta_*`
-parameter columns of `calib.kinematics.evaluate`, which already pass through the closure) times
-d(joint angle)/d(command): 1 plus the derivative of the deflection, by central differences.
+Inverse kinematics on the model's exact forward kinematics: the passive angles from the exact
+four-bar closure at every step, the compliance (or gravity) deflections of the joints
+included, so the solution is exact to the model to far below a micrometre. The joint Jacobian
+is the model's own joint-angle columns (the `theta_*` parameter columns of
+`calib.kinematics.evaluate`, which already pass through the closure) times d(joint
+angle)/d(command): 1 plus the derivative of the deflection, by central differences.
 
-Levenberg-Marquardt on the pose residuals, all targets at once (no Python loop per target).
-Where no exact solution lies near the nominal one, at or near a singular configuration of the
-wrist (the joint Jacobian's smallest singular value below WRIST_BAND, whichever joints make it:
-nothing here names a joint), the solve is damped: it minimises the orientation residual plus
-mu(s) times the squared distance from the nominal solution, the position kept exact. So the
-position is reached exactly everywhere the arm is not singular, the orientation exactly where
-the wrist is well conditioned, and near a singular wrist as closely as staying near the
-nominal solution allows, with the residual reported (`Compensation.orientation_limited`).
+`solve_joints`: Levenberg-Marquardt on the pose residuals, all targets at once (no Python loop
+per target in the steps); a target whose error stops dropping is given up after
+STALL_ITERATIONS. Where no exact solution lies near the nominal one (at or near a singular
+configuration: the joint Jacobian's smallest singular value s below WRIST_BAND, whichever
+joints make it, nothing here names a joint) the solve is damped: it minimises the orientation
+residual plus mu(s) times the squared distance from the nominal solution, then the position is
+polished exact. So the position is reached exactly everywhere the arm is not singular, the
+orientation exactly where the wrist is well conditioned, and near a singular wrist as closely
+as staying near the nominal solution allows, with the residual reported
+(`Compensation.orientation_limited`).
 
 `compensate` first solves the nominal model (the same structure and base/tool frames at zero
 error: what the uncalibrated controller commands, the "nominal solution"), then starts the
-calibrated solve from it, anchored to it: compensation moves the joints by milliradians, so
-Newton converges in a few steps and keeps the nominal configuration (shoulder, elbow, wrist).
-Without a nominal program the nominal solve starts from home with the waist turned to the
-target, then from seeded samples of the workspace, keeping the first that converges; an ordered
-program (`program=True`) continues from each point's solution to the next. A position-only
+calibrated solve from it (`_calibrated_solve`): compensation moves the joints by milliradians,
+so it converges in a few steps and keeps the nominal configuration (shoulder, elbow, wrist).
+Without a nominal program the nominal solve starts from the configurations of a seeded pool
+whose poses are nearest the target, then from home with the waist turned to it, keeping the
+first that converges inside the limits; an ordered program (`program=True`) continues from
+each point's solution to the next, and its calibrated solve is damped throughout so that it
+stays as smooth as the nominal program through a singular configuration. A position-only
 target keeps the probe orientation of the nominal solution.
 
-Poses that cannot be solved are named and skipped, the others are solved: out of reach (the
-error stops dropping: such a target is dropped after STALL_ITERATIONS), at or near the
-parallelogram singularity, at a singular configuration of the arm (the position Jacobian's
-condition number), outside the joint or loop-angle limits.
+Poses that cannot be solved are named and skipped, the others are solved: out of reach, at or
+near the parallelogram singularity, at a singular configuration of the arm (the position
+Jacobian's condition number), outside the joint or loop-angle limits.
 
-`payload_parameters` turns a calibration of the gravity-aware models (Model 5, and Model 4 as
-far as its cosine terms express it) into the parameters for another payload.
+`with_payload` turns a calibration of the gravity-aware models (Model 5, and Model 4 as far as
+its cosine terms express it) into the parameters for another payload.
 """
 
 from __future__ import annotations
@@ -57,7 +60,6 @@ ORIENTATION_TOL = 1e-10  # [rad]
 STEP_TOL = 1e-11  # [rad]  ... or when the step is below this (a damped orientation settled)
 MAX_CONDITION = 1e7  # position Jacobian (3 x n_joints, m/rad): beyond this, singular
 NEAR_SINGULAR = 300.0  # an out-of-reach pose with a worse condition number is said to be near one
-RANK_RTOL = 1e-9  # singular values below this fraction of the largest are taken as zero
 MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
 LM_RETRIES = 12  # damping increases per iteration before a target's step is given up
 POSITION_WEIGHT = 1e3  # damped solve: 1 um of position weighs as 1 mrad of orientation
@@ -503,17 +505,18 @@ def compensate(
     """Compensated joints for target probe poses (N, 4, 4) in the measurement frame.
 
     q_start (N, n_joints) [rad]: the nominal program's joints, the seed of the nominal solve
-    (default: `seed_joints`, then seeded samples of the workspace). has_orientation (N,):
-    targets that carry an orientation (default all); a position-only target keeps the
-    orientation of the nominal solution (without q_start: of the seed's wrist, the least joint
-    motion from it). labels: how reasons name each target (default "target i").
+    (default: `_seeded_nominal`, the nearest configurations of a seeded pool, then
+    `seed_joints`). has_orientation (N,): targets that carry an orientation (default all); a
+    position-only target keeps the orientation of the nominal solution (without q_start: the
+    seed's, moved as little as the position needs). labels: how reasons name each target
+    (default "target i").
 
     program: the targets are an ordered sequence; without q_start each point's nominal solve
     starts from the previous point's solution (`_program_nominal`), so the configuration
-    carries along and the wrist does not flip between neighbours; and the wrist is damped
-    more (PROGRAM_DAMPING) so that the compensated program stays as smooth as the nominal one
-    through a singular configuration. The calibrated solve starts from the nominal solution
-    and is anchored to it (its configuration is kept: shoulder, elbow, wrist).
+    carries along and the wrist does not flip between neighbours; and the calibrated solve is
+    damped near singular configurations throughout (PROGRAM_DAMPING), so that the compensated
+    program stays as smooth as the nominal one through them. The calibrated solve starts from
+    the nominal solution and keeps its configuration (shoulder, elbow, wrist).
 
     position_only: solve the positions only (for a calibration without orientation data).
     A calibration that left orientation parameters at nominal (`Calibration.dropped`) refuses
