@@ -450,7 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
         "compensate",
         help="joint commands that a calibrated model says reach target poses",
         description="Compensated joints for target probe poses: inverse kinematics with the "
-        "calibrated model (Newton from the nominal solution). Rows that cannot be solved "
+        "calibrated model (from the nominal solution, keeping its configuration; at or near a "
+        "singular wrist the position exact and the orientation as close as the wrist allows, "
+        "the residual reported). Rows that cannot be solved "
         "(malformed, out of reach, singular, outside the limits) are named and skipped; the "
         "others are written. Exit status 0 when at least one row was written.",
     )

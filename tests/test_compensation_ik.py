@@ -276,3 +276,21 @@ def test_experiment_payload_case_reaches_the_floor_only_when_payload_aware():
     )
     m4 = res["payload"]["parallelogram+compliance"]
     assert m4["aware"]["position_mm"]["mean"] < m4["naive"]["position_mm"]["mean"]
+
+
+def test_a_stalled_target_stops_early_and_the_others_converge(robot):
+    """A target 10 m away stops after STALL_ITERATIONS without progress instead of running
+    all 50 iterations (the issue: stalled targets took most of the time), and does not hold
+    back the reachable ones."""
+    from calib.compensation import STALL_ITERATIONS, solve_joints
+
+    cal = _truth(robot)
+    q = random_q(robot, 5, 8)
+    q[:, robot.joint_index("q5")] = math.radians(45.0)
+    targets = cal.predict(q)
+    targets[2, :3, 3] += [10.0, 0.0, 0.0]
+    sol = solve_joints(cal.model, cal.x, targets, q + 0.01, base_T=cal.base_T,
+                       tool_T=cal.tool_T, max_iterations=50)  # fmt: skip
+    assert sol.ok.tolist() == [True, True, False, True, True]
+    assert sol.iterations[2] <= STALL_ITERATIONS + 2
+    assert sol.reasons[2].startswith("out of reach: the model gets no closer than")
