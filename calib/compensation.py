@@ -213,12 +213,14 @@ def solve_joints(
     joint motion, so the solution stays near q0).
 
     Levenberg-Marquardt, all targets at once, on the residuals [orientation (rad x 1 m);
-    position x POSITION_WEIGHT (m)] and, with damping > 0, on sqrt(mu) (q - anchor) (`_mu`:
-    zero where the Jacobian is well conditioned, up to damping^2 at a singular configuration),
-    then a few least-norm Newton steps on the position alone (`_position_step`): the position
-    exact wherever the arm is not singular, the orientation exact wherever the Jacobian's
-    smallest singular value is above WRIST_BAND and, nearer a singular configuration, as
-    closely as staying near `anchor` (N, n_joints) allows. A target stops when converged
+    position (m)]. With damping > 0 (anchor (N, n_joints) then given) the position rows are
+    weighted by POSITION_WEIGHT and the objective adds mu |q - anchor|^2, mu from the
+    Jacobian at q0 (`_mu`, fixed for the solve: zero where the Jacobian is well conditioned,
+    up to damping^2 at a singular configuration), then a few least-norm Newton steps on the
+    position alone (`_polish_position`): the position exact wherever the arm is not singular,
+    the orientation exact wherever the Jacobian's smallest singular value is above WRIST_BAND
+    and, nearer a singular configuration, as close as staying near the anchor allows. The
+    Jacobian's singular values decide, so no joint is named. A target stops when converged
     (both errors below POSITION_TOL / ORIENTATION_TOL, or, damped, its step below STEP_TOL),
     or when its merit has not halved in STALL_ITERATIONS iterations (out of reach).
     within_limits: every step is brought inside the joint limits (a search from a seed)."""
@@ -245,6 +247,7 @@ def solve_joints(
     best = np.full(n, np.inf)  # the progress measure at its last halving, and when
     best_at = np.zeros(n, int)
     last_step = np.full(n, np.inf)
+    mu_of = np.zeros(n)
     eye = np.eye(nj)
 
     def residual_of(rows: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -288,7 +291,9 @@ def solve_joints(
             break
         iterations[idx] += 1
         Jw = J * w[idx, :, None]
-        mu = _mu(J, has_rot[idx], damping) if damped else np.zeros(idx.size)
+        if it == 0 and damped:  # the weight from the start (the anchor): one objective
+            mu_of[idx] = _mu(J, has_rot[idx], damping)
+        mu = mu_of[idx]
         off = q[idx] - ref[idx]
         H = np.einsum("nri,nrj->nij", Jw, Jw) + mu[:, None, None] * eye
         g = np.einsum("nri,nr->ni", Jw, r) - mu[:, None] * off
@@ -355,7 +360,7 @@ def solve_joints(
 
 def _mu(J: np.ndarray, has_rot: np.ndarray, damping: float) -> np.ndarray:
     """(N,) weight of the distance from the anchor: damping^2 (1 - s / WRIST_BAND)^2 where the
-    smallest singular value s of the joint Jacobian (rotation rows x 1 m) is below
+    smallest singular value s of the joint Jacobian (N, 6, n) (rotation rows x 1 m) is below
     WRIST_BAND, else 0 (position-only rows: 0). A scalar of the whole Jacobian, so it knows
     no joint: whatever joints make a configuration singular, it is damped there."""
     s = np.linalg.svd(J, compute_uv=False)[:, -1]
