@@ -1,38 +1,175 @@
 """Look at a recording as a user would, on a machine without a display.
 
-    PATH=.venv/bin:$PATH python scripts/screenshot_rrd.py RUN/recording.rrd shot.png [--wait 8]
+    PATH=.venv/bin:$PATH python scripts/screenshot_rrd.py RUN/recording.rrd shot.png
+        [--all-tabs] [--timeout 60] [--port 9931]
 
-Spawns rerun's headless viewer (needs a Vulkan driver; Debian's mesa-vulkan-drivers gives a
-software one), opens the recording, waits for it to load and saves a screenshot.
-`rerun --headless --screenshot-to` fires before a larger recording has loaded; this waits.
+Spawns rerun's headless viewer, opens the recording, waits until it has loaded and the picture
+has settled (two screenshots in a row the same), and saves a screenshot. With `--all-tabs`,
+one screenshot per tab of the recording's blueprint (every tab of every tab group, the others
+left as the blueprint has them), named `shot-<n>-<tab>.png`; it prints each file it writes.
+
+Needs a Vulkan driver (Debian/Ubuntu: `apt-get install mesa-vulkan-drivers` gives a software
+one); without one it says so in one line and exits with status 2. Any other failure of the
+viewer: one line and status 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import glob
 import os
+import re
+import sys
 import time
 from pathlib import Path
+from typing import Any
 
-from rerun.experimental import ViewerClient
+ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
+NO_VULKAN = (
+    "no Vulkan driver found (no ICD file in {dirs}); the headless viewer needs one: on "
+    "Debian/Ubuntu `apt-get install mesa-vulkan-drivers` gives a software driver"
+)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("rrd")
-    ap.add_argument("png")
-    ap.add_argument("--wait", type=float, default=8.0, help="seconds to let the data load")
-    ap.add_argument("--port", type=int, default=9931)
-    args = ap.parse_args()
+class ScreenshotError(Exception):
+    """A failure to report in one line, with the exit status to use."""
+
+    def __init__(self, message: str, status: int = 1) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def vulkan_drivers(env: dict[str, str] | None = None) -> list[str]:
+    """The Vulkan ICD files the loader would find: VK_ICD_FILENAMES / VK_DRIVER_FILES if set
+    (only those that exist), else the JSON files of the standard ICD folders."""
+    env = dict(os.environ) if env is None else env
+    listed = env.get("VK_DRIVER_FILES") or env.get("VK_ICD_FILENAMES")
+    if listed:
+        return [f for f in listed.split(os.pathsep) if f and Path(f).is_file()]
+    return sorted(f for d in ICD_DIRS for f in glob.glob(os.path.join(d, "*.json")))
+
+
+def check_vulkan() -> None:
+    if os.environ.get("WGPU_BACKEND", "vulkan").lower() != "vulkan":
+        return  # another backend was asked for: let the viewer try it
+    if not vulkan_drivers():
+        raise ScreenshotError(NO_VULKAN.format(dirs=", ".join(ICD_DIRS)), status=2)
+
+
+def _settled(viewer: Any, timeout: float, interval: float = 1.0) -> bytes:
+    """Screenshots until two in a row are the same (the data loaded, the view laid out) or
+    `timeout` seconds pass; the last one."""
+    deadline = time.monotonic() + timeout
+    last = viewer.take_screenshot()
+    while time.monotonic() < deadline:
+        time.sleep(interval)
+        shot = viewer.take_screenshot()
+        if shot == last:
+            return shot
+        last = shot
+    print(
+        f"screenshot_rrd: the picture had not settled after {timeout:.0f} s; saving the last",
+        file=sys.stderr,
+    )
+    return last
+
+
+def _wait_loaded(viewer: Any, timeout: float) -> None:
+    """Until the viewer has the recording open with at least one timeline or view."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        state = viewer.get_state()
+        if state.active_recording and (state.views or state.recordings):
+            return
+        time.sleep(0.5)
+    raise ScreenshotError(f"the viewer had not loaded the recording after {timeout:.0f} s")
+
+
+def tab_variants(blueprint: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """One blueprint per tab of every Tabs container: (tab's key, blueprint with that tab
+    active and every other container as it was)."""
+    out = []
+    for key, entry in blueprint.items():
+        cont = entry.get("ContainerBlueprint") if isinstance(entry, dict) else None
+        if not cont or cont.get("container_kind") != "Tabs":
+            continue
+        for child in cont.get("contents", []):
+            variant = copy.deepcopy(blueprint)
+            variant[key]["ContainerBlueprint"]["active_tab"] = child
+            out.append((child, variant))
+    return out
+
+
+def _tab_name(child: str, blueprint: dict[str, Any], names: dict[str, str]) -> str:
+    kind, _, ident = child.partition("/")
+    if kind == "view":
+        name = names.get(ident, ident)
+    else:
+        cont = blueprint.get(f"/{child}", {}).get("ContainerBlueprint", {})
+        name = cont.get("display_name") or ident
+    return re.sub(r"[^A-Za-z0-9+.-]+", "_", name).strip("_")[:60] or ident
+
+
+def capture(rrd: Path, png: Path, all_tabs: bool, port: int, timeout: float) -> None:
+    from rerun.experimental import ViewerClient
+
+    check_vulkan()
     os.environ.setdefault("WGPU_BACKEND", "vulkan")
-    viewer = ViewerClient.spawn(headless=True, port=args.port, hide_welcome_screen=True)
     try:
-        viewer.open(str(Path(args.rrd).resolve()))
-        time.sleep(args.wait)
-        viewer.save_screenshot(str(Path(args.png).resolve()))
+        viewer = ViewerClient.spawn(headless=True, port=port, hide_welcome_screen=True)
+    except Exception as exc:  # the viewer binary failed to start (driver, port, ...)
+        raise ScreenshotError(f"the headless viewer did not start: {exc}") from exc
+    try:
+        viewer.open(str(rrd))
+        _wait_loaded(viewer, timeout)
+        if not all_tabs:
+            png.write_bytes(_settled(viewer, timeout))
+            print(f"wrote {png}")
+            return
+        bp = viewer.get_blueprint()
+        names = {v.view_id: v.name for v in viewer.get_state().views}
+        variants = tab_variants(bp.blueprint)
+        if not variants:
+            png.write_bytes(_settled(viewer, timeout))
+            print(f"wrote {png} (the blueprint has no tabs)")
+            return
+        for n, (child, variant) in enumerate(variants):
+            viewer.set_blueprint(variant, store_id=bp.store_id)
+            out = png.with_name(f"{png.stem}-{n:02d}-{_tab_name(child, bp.blueprint, names)}.png")
+            out.write_bytes(_settled(viewer, timeout))
+            print(f"wrote {out}", flush=True)
+        viewer.set_blueprint(bp.blueprint, store_id=bp.store_id)
     finally:
-        viewer.quit()
+        try:
+            viewer.quit()
+        except RuntimeError:
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rrd", help="a recording.rrd")
+    ap.add_argument("png", help="the screenshot to write (with --all-tabs: the name's stem)")
+    ap.add_argument("--all-tabs", action="store_true", help="one screenshot per blueprint tab")
+    ap.add_argument("--port", type=int, default=9931, help="gRPC port of the headless viewer")
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for loading")
+    args = ap.parse_args(argv)
+    rrd, png = Path(args.rrd).resolve(), Path(args.png).resolve()
+    if not rrd.is_file():
+        print(f"screenshot_rrd: {args.rrd}: no such recording", file=sys.stderr)
+        return 2
+    try:
+        capture(rrd, png, args.all_tabs, args.port, args.timeout)
+    except ScreenshotError as exc:
+        print(f"screenshot_rrd: {exc}", file=sys.stderr)
+        return exc.status
+    except Exception as exc:  # the viewer went away or refused a request: one line, not a trace
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"screenshot_rrd: the viewer failed: {first}", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

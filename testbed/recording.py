@@ -34,12 +34,25 @@ table5: `parameters/identified_minus_true_mm_deg`, `parameters/std_mm_deg` (with
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
+import mujoco
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 
 from calib.identify import Iteration
+
+
+def _set_pose_time(rec: rr.RecordingStream, i: int, also_on: Sequence[str]) -> None:
+    rec.set_time("pose", sequence=i)
+    for t in also_on:
+        if i == 0:
+            rec.set_time(t, sequence=0)
+        else:
+            rec.disable_timeline(t)
 
 
 def log_markdown(rec: rr.RecordingStream, path: str, text: str) -> None:
@@ -74,13 +87,16 @@ def log_robot(
     upper_arm: str | None = None,
     scale: float = 0.15,
     joint_radius: float | None = None,
+    also_on: Sequence[str] = (),
 ) -> None:
     """The robot at each pose on the `pose` timeline: frame origins joined in chain order
     (the upper arm as its own strip from the frame before the crank), and frame axes;
-    with `joint_radius`, the frame origins as spheres too (`{path}/joints`)."""
+    with `joint_radius`, the frame origins as spheres too (`{path}/joints`). The first pose
+    is also logged at 0 on each timeline of `also_on`, so that switching the viewer to one of
+    them shows the robot instead of blanking it."""
     n = next(iter(frames.values())).shape[0]
     for i in range(n):
-        rec.set_time("pose", sequence=i)
+        _set_pose_time(rec, i, also_on)
         chain = np.array([frames[k][i, :3, 3] for k in order])
         strips = [chain]
         if upper_arm is not None and upper_arm in frames:
@@ -162,11 +178,14 @@ def log_error_vectors(
     vectors: np.ndarray,
     color: Sequence[int],
     target: float = 0.1,
+    scale: int | None = None,
 ) -> str:
-    """Static arrows from `origins` (N, 3) along `vectors` (N, 3) [m] magnified by a round factor
-    that makes the mean arrow about `target` long; logs under `{path}/x{factor}` and returns
+    """Static arrows from `origins` (N, 3) along `vectors` (N, 3) [m] magnified by `scale`
+    (default: a round factor that makes the mean arrow about `target` long; pass one factor,
+    `common_magnification`, to compare models); logs under `{path}/x{factor}` and returns
     that entity path."""
-    scale = magnification(float(np.mean(np.linalg.norm(vectors, axis=1))), target)
+    if scale is None:
+        scale = magnification(float(np.mean(np.linalg.norm(vectors, axis=1))), target)
     entity = f"{path}/x{scale}"
     rec.log(
         entity,
@@ -194,10 +213,327 @@ def log_series_style(rec: rr.RecordingStream, path: str, name: str, color: Seque
     rec.log(path, rr.SeriesLines(names=name, colors=[tuple(color)], widths=2.0), static=True)
 
 
-def log_convergence_bars(
-    rec: rr.RecordingStream, path: str, history: Sequence[Iteration], color: Sequence[int]
+# ---------------------------------------------------------------------------- the robot's geometry
+
+_MJ_KINDS = {"capsules": 3, "cylinders": 5, "spheres": 2, "boxes": 6, "ellipsoids": 4}
+
+
+def visual_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Indices of the geoms drawn: those that collide with nothing (the MJCF's visual class),
+    or every geom if the model has none of those; only the kinds `log_mujoco_robot` draws."""
+    visual = np.flatnonzero((model.geom_contype == 0) & (model.geom_conaffinity == 0))
+    ids = visual if visual.size else np.arange(model.ngeom)
+    return np.array([i for i in ids if int(model.geom_type[i]) in _MJ_KINDS.values()], dtype=int)
+
+
+def _xyzw(mats: np.ndarray) -> np.ndarray:
+    """(N, 9) rotation matrices (MuJoCo's row-major xmat) as (N, 4) quaternions x, y, z, w."""
+    out = np.empty((len(mats), 4))
+    q = np.empty(4)
+    for i, m in enumerate(mats):
+        mujoco.mju_mat2Quat(q, np.ascontiguousarray(m, dtype=float))
+        out[i] = (q[1], q[2], q[3], q[0])
+    return out
+
+
+def geom_archetypes(
+    model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray
+) -> dict[str, Any]:
+    """The geoms at the pose in `data` (after mj_kinematics) as rerun archetypes by kind,
+    in the world frame, in the MJCF's own sizes and colours. A MuJoCo capsule or cylinder is
+    centred on its position with half-length size[1] along its z axis; rerun's capsule runs
+    from its origin along +z, so it starts one half-length back."""
+    out: dict[str, Any] = {}
+    for kind, code in _MJ_KINDS.items():
+        ids = geoms[model.geom_type[geoms] == code]
+        if ids.size == 0:
+            continue
+        pos, mat = data.geom_xpos[ids], data.geom_xmat[ids]
+        quat = _xyzw(mat)
+        size = model.geom_size[ids]
+        colors = np.clip(model.geom_rgba[ids] * 255, 0, 255).astype(np.uint8)
+        if kind == "capsules":
+            axis = mat.reshape(-1, 3, 3)[:, :, 2]
+            out[kind] = rr.Capsules3D(
+                lengths=2 * size[:, 1],
+                radii=size[:, 0],
+                translations=pos - axis * size[:, 1:2],
+                quaternions=quat,
+                colors=colors,
+                fill_mode="solid",
+            )
+        elif kind == "cylinders":
+            out[kind] = rr.Cylinders3D(
+                lengths=2 * size[:, 1],
+                radii=size[:, 0],
+                centers=pos,
+                quaternions=quat,
+                colors=colors,
+                fill_mode="solid",
+            )
+        elif kind == "spheres":
+            out[kind] = rr.Ellipsoids3D(
+                half_sizes=np.repeat(size[:, :1], 3, axis=1),
+                centers=pos,
+                colors=colors,
+                fill_mode="solid",
+            )
+        else:  # boxes, ellipsoids: size is the half extent
+            arche = rr.Boxes3D if kind == "boxes" else rr.Ellipsoids3D
+            out[kind] = arche(
+                half_sizes=size, centers=pos, quaternions=quat, colors=colors, fill_mode="solid"
+            )
+    return out
+
+
+def log_mujoco_robot(
+    rec: rr.RecordingStream,
+    path: str,
+    model: mujoco.MjModel,
+    qpos: np.ndarray,
+    also_on: Sequence[str] = (),
 ) -> None:
-    """log10 of the Gauss-Newton cost per iteration as a static bar chart (bar k = iteration
-    k), readable whatever timeline the viewer shows."""
-    values = np.log10(np.maximum([h.cost for h in history], 1e-300))
-    rec.log(path, rr.BarChart(values, color=tuple(color)), static=True)
+    """The robot drawn from its MJCF's own geoms at each row of `qpos` (N, nq) on the `pose`
+    timeline: `{path}/<kind>` for kind in capsules, cylinders, spheres, boxes, ellipsoids
+    (those the model has). `also_on`: as in `log_robot`."""
+    data = mujoco.MjData(model)
+    geoms = visual_geoms(model)
+    for i, row in enumerate(np.atleast_2d(qpos)):
+        data.qpos[:] = row
+        mujoco.mj_kinematics(model, data)
+        _set_pose_time(rec, i, also_on)
+        for kind, arche in geom_archetypes(model, data, geoms).items():
+            rec.log(f"{path}/{kind}", arche)
+    rec.reset_time()
+
+
+# ---------------------------------------------------------------------------- legends and scales
+
+
+def common_magnification(
+    vectors: dict[str, np.ndarray], target: float = 0.1, exclude: Sequence[str] = ("nominal",)
+) -> int:
+    """One round factor for the error arrows of every model: the one that draws the largest
+    mean error among the models not in `exclude` about `target` [m] long. The same factor in
+    every tab, so a model half as wrong draws arrows half as long."""
+    means = [
+        float(np.mean(np.linalg.norm(v, axis=1)))
+        for name, v in vectors.items()
+        if name not in exclude and len(v)
+    ]
+    if not means:
+        means = [float(np.mean(np.linalg.norm(v, axis=1))) for v in vectors.values() if len(v)]
+    return magnification(max(means, default=0.0), target)
+
+
+def log_scale_bar(
+    rec: rr.RecordingStream, path: str, origin: npt.ArrayLike, scale: int, length_mm: float = 1.0
+) -> None:
+    """A labelled arrow in the 3D scene: what `length_mm` of error looks like at magnification
+    `scale` (static)."""
+    length = length_mm * 1e-3 * scale
+    rec.log(
+        path,
+        rr.Arrows3D(
+            origins=[np.asarray(origin, dtype=float)],
+            vectors=[(0.0, 0.0, length)],
+            colors=[(255, 255, 255)],
+            radii=0.01,
+            labels=[f"{length_mm:g} mm error, drawn x{scale} = {length * 100:.3g} cm"],
+            show_labels=True,
+        ),
+        static=True,
+    )
+
+
+def log_legend_points(
+    rec: rr.RecordingStream,
+    path: str,
+    origin: npt.ArrayLike,
+    entries: Sequence[tuple[str, Sequence[int]]],
+    step: float = 0.35,
+) -> None:
+    """A column of labelled dots in the 3D scene, one per (label, colour), going down from
+    `origin` [m] (static): a legend that stays with the 3D view."""
+    o = np.asarray(origin, dtype=float)
+    rec.log(
+        path,
+        rr.Points3D(
+            [o - [0.0, 0.0, step * i] for i in range(len(entries))],
+            radii=0.06,
+            colors=[tuple(c) for _, c in entries],
+            labels=[label for label, _ in entries],
+            show_labels=True,
+        ),
+        static=True,
+    )
+
+
+COLOR_NAMES: dict[tuple[int, int, int], str] = {
+    (150, 150, 150): "grey",
+    (230, 85, 13): "orange",
+    (49, 130, 189): "blue",
+    (253, 174, 107): "light orange",
+    (49, 163, 84): "green",
+    (117, 107, 177): "purple",
+    (255, 255, 255): "white",
+    (0, 0, 0): "black",
+    (255, 80, 200): "pink",
+    (255, 200, 0): "yellow",
+}
+
+
+def legend_markdown(title: str, entries: Sequence[tuple[str, Sequence[int], str]]) -> str:
+    """A markdown legend: one row per (what, colour, note), naming each colour in words and
+    giving its RGB."""
+    lines = [f"## {title}", "", "| colour | what | |", "|---|---|---|"]
+    for what, color, note in entries:
+        rgb = tuple(int(c) for c in color)
+        name = COLOR_NAMES.get(rgb, "")  # type: ignore[arg-type]
+        lines.append(f"| {name} `{rgb[0]},{rgb[1]},{rgb[2]}` | {what} | {note} |")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- parameters
+
+UNIT_GROUPS: dict[str, tuple[float, str]] = {
+    "lengths": (1e3, "mm"),
+    "angles": (math.degrees(1.0), "deg"),
+    "compliance": (1e6, "µrad"),
+    "other": (1.0, "SI"),
+}
+
+
+def unit_group(name: str) -> str:
+    """Which unit a parameter is shown in, from calib's naming: `a_*`, `b_*`, `d_*` lengths;
+    `alpha_*`, `beta_*`, `theta_*` angles; `G<k>` the compliance gains (joint deflection
+    amplitudes [rad]); anything else (e.g. gravity mass moments) `other`, in SI."""
+    kind = name.split("_")[0]
+    if kind in ("a", "b", "d"):
+        return "lengths"
+    if kind in ("alpha", "beta", "theta"):
+        return "angles"
+    if name[:1] == "G" and name[1:].isdigit():
+        return "compliance"
+    return "other"
+
+
+def _bar(value: float, largest: float, width: int = 20) -> str:
+    n = 0 if largest <= 0 else round(abs(value) / largest * width)
+    return ("−" if value < 0 else "+") + "█" * n
+
+
+def log_parameter_bars(
+    rec: rr.RecordingStream,
+    path: str,
+    names: Sequence[str],
+    values_si: np.ndarray,
+    what: str,
+    color: Sequence[int] | None = None,
+) -> list[str]:
+    """Parameters grouped by unit: `{path}/<group>` a bar chart in that group's unit (bars in
+    the order of the table), and `{path}/table` a markdown table naming every bar with its
+    unit, value and a text bar scaled within its group (all static). Returns the groups
+    logged, in order."""
+    values_si = np.asarray(values_si, dtype=float)
+    groups = [g for g in UNIT_GROUPS if any(unit_group(n) == g for n in names)]
+    lines = [f"## {what}", ""]
+    for g in groups:
+        scale, unit = UNIT_GROUPS[g]
+        idx = [i for i, n in enumerate(names) if unit_group(n) == g]
+        vals = values_si[idx] * scale
+        rec.log(
+            f"{path}/{g}",
+            rr.BarChart(vals, color=None if color is None else tuple(color)),
+            static=True,
+        )
+        largest = float(np.max(np.abs(vals))) if vals.size else 0.0
+        lines += [f"### {g} [{unit}]", "", "| bar | parameter | value | |", "|---:|---|---:|---|"]
+        lines += [
+            f"| {k} | `{names[i]}` | {v:+.4f} | `{_bar(v, largest)}` |"
+            for k, (i, v) in enumerate(zip(idx, vals))
+        ]
+        lines.append("")
+    log_markdown(rec, f"{path}/table", "\n".join(lines))
+    return groups
+
+
+# ---------------------------------------------------------------------------- distributions
+
+
+def error_bins(values_mm: Sequence[np.ndarray], per_decade: int = 5) -> np.ndarray:
+    """Bin edges in log10(mm) covering every value in `values_mm` (whole decades, at least
+    one), `per_decade` bins per decade."""
+    allv = np.concatenate([np.asarray(v, dtype=float).ravel() for v in values_mm])
+    allv = allv[np.isfinite(allv) & (allv > 0)]
+    if allv.size == 0:
+        return np.linspace(-3.0, 0.0, 3 * per_decade + 1)
+    lo, hi = np.floor(np.log10(allv.min())), np.ceil(np.log10(allv.max()))
+    hi = max(hi, lo + 1)
+    return np.linspace(lo, hi, round(float(hi - lo) * per_decade) + 1)
+
+
+def log_error_histogram(
+    rec: rr.RecordingStream,
+    series: dict[str, tuple[np.ndarray, Sequence[int]]],
+    edges: np.ndarray,
+) -> None:
+    """Static histograms of errors [mm] on a log10 axis (bin centres as abscissa), one bar
+    chart per `series` entry (entity path -> (values, colour)), side by side within each bin
+    so that neither hides the other. Heights are fractions of that series' values."""
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    width = float(edges[1] - edges[0])
+    k = len(series)
+    for j, (path, (values, color)) in enumerate(series.items()):
+        v = np.asarray(values, dtype=float)
+        v = v[np.isfinite(v) & (v > 0)]
+        counts, _ = np.histogram(np.log10(v), bins=edges)
+        shift = (j - (k - 1) / 2) * width / k
+        rec.log(
+            path,
+            rr.BarChart(
+                counts / max(len(v), 1),
+                abscissa=centres + shift,
+                widths=np.full(centres.size, width / k * 0.9),
+                color=tuple(color),
+            ),
+            static=True,
+        )
+
+
+def log_grouped_bars(
+    rec: rr.RecordingStream,
+    series: dict[str, tuple[npt.ArrayLike, npt.ArrayLike, Sequence[int]]],
+    spacing: float,
+) -> None:
+    """Static bar charts over a real x axis (K configurations, iterations): one chart per
+    `series` entry (entity path -> (x, values, colour)), the series side by side around each
+    x within `spacing` (the smallest gap between x values). NaN values are left out."""
+    k = len(series)
+    for j, (path, (x, values, color)) in enumerate(series.items()):
+        xs, v = np.asarray(x, dtype=float), np.asarray(values, dtype=float)
+        ok = np.isfinite(v)
+        shift = (j - (k - 1) / 2) * spacing / k
+        rec.log(
+            path,
+            rr.BarChart(
+                v[ok],
+                abscissa=xs[ok] + shift,
+                widths=np.full(int(ok.sum()), spacing / k * 0.9),
+                color=tuple(color),
+            ),
+            static=True,
+        )
+
+
+def convergence_series(history: Sequence[Iteration]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """log10 of the cost and of the mean position residual [mm] per Gauss-Newton iteration
+    (the start is 0): name -> (iterations, values)."""
+    it = np.array([h.iteration for h in history], dtype=float)
+    return {
+        "log10_cost": (it, np.log10(np.maximum([h.cost for h in history], 1e-300))),
+        "log10_mean_position_mm": (
+            it,
+            np.log10(np.maximum([h.mean_position * 1e3 for h in history], 1e-300)),
+        ),
+    }

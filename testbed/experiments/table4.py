@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
 
 from calib import models as calib_models
@@ -30,16 +31,24 @@ from testbed import paper
 from testbed.experiments.runner import RunContext, register
 from testbed.model import Physics
 from testbed.recording import (
+    UNIT_GROUPS,
+    common_magnification,
+    convergence_series,
     entity_name,
+    error_bins,
+    legend_markdown,
     log_bars,
     log_convergence,
-    log_convergence_bars,
+    log_error_histogram,
     log_error_vectors,
+    log_grouped_bars,
+    log_legend_points,
     log_markdown,
+    log_mujoco_robot,
+    log_parameter_bars,
     log_per_pose,
     log_points,
-    log_robot,
-    log_series_style,
+    log_scale_bar,
     model_color,
 )
 from testbed.simulate import Simulation, simulate
@@ -591,71 +600,207 @@ def _record_table4(
     refs: dict[str, dict[str, float]],
     summary: str,
 ) -> None:
-    """The recording (entity paths in testbed.recording's docstring)."""
+    """The recording (entity paths in testbed.recording's docstring). Only Fig. 8, the robot
+    and the tracker's line of sight are on a timeline (`pose`); everything else is static,
+    so nothing blanks whatever the viewer's timeline."""
     rec = ctx.rec
-    robot = load_robot()
     n_cal = int(camp.cal.sum())
     base_from_tracker = invert_transforms(camp.sim.tracker.base_T)
-    structure = parallelogram_structure(robot, closure="spatial")
-    truth = evaluate(structure, camp.q, camp.sim.true.errors, tool_T=camp.sim.true.tool_T)
-    order = ["0", *[c.name for c in structure.chain]]
-    frames = dict(truth.frames)
-    frames["probe"] = truth.poses
-    log_robot(rec, "robot", frames, [*order, "probe"], upper_arm="2", joint_radius=0.045)
-    log_points(rec, "tracker", camp.sim.tracker.position[None, :], (255, 200, 0), 0.08, ["tracker"])
+    log_mujoco_robot(rec, "robot/geometry", camp.sim.true.model, camp.sim.equilibrium.qpos)
+    tracker = camp.sim.tracker.position
     measured = (base_from_tracker @ camp.measured)[:, :3, 3]
     true = (base_from_tracker @ camp.true)[:, :3, 3]
-    log_points(rec, "probe/measured", measured, (255, 255, 255), 0.012)
-    log_points(rec, "probe/true", true, (0, 0, 0), 0.006)
+    log_points(rec, "tracker", tracker[None, :], TRACKER_COLOR, 0.1, ["laser tracker"])
+    _log_line_of_sight(rec, "tracker/line_of_sight", tracker, measured)
+    log_points(rec, "probe/measured", measured, MEASURED_COLOR, 0.012)
+    log_points(rec, "probe/true", true, TRUE_COLOR, 0.006)
+    preds = {
+        n: (base_from_tracker @ r.calibration.predict(camp.q))[:, :3, 3] for n, r in res.items()
+    }
+    scale = common_magnification({n: p - true for n, p in preds.items()}, target=ARROW_TARGET)
+    eye = _eye(np.vstack([true, tracker[None, :]]), tracker)
+    corner = eye["legend_at"]
+    log_scale_bar(rec, "legend/scale_bar", corner - [0.0, 0.0, 5.5 * eye["step"]], scale)
     arrows: dict[str, str] = {}
+    groups: dict[str, list[str]] = {}
     fig8_max = 0.0
     for name, r in res.items():
-        color = model_color(name)
-        ent = entity_name(name)
-        pred = (base_from_tracker @ r.calibration.predict(camp.q))[:, :3, 3]
-        log_points(rec, f"probe/predicted/{ent}", pred, color, 0.008)
-        arrows[name] = log_error_vectors(rec, f"error_vectors/{ent}", true, pred - true, color)
+        color, ent = model_color(name), entity_name(name)
+        log_points(rec, f"probe/predicted/{ent}", preds[name], color, 0.008)
+        arrows[name] = log_error_vectors(
+            rec, f"error_vectors/{ent}", true, preds[name] - true, color, scale=scale
+        )
+        log_legend_points(
+            rec, f"legend/points/{ent}", corner, _legend_3d(name, scale), step=float(eye["step"])
+        )
         err = np.linalg.norm(
             camp.measured[:, :3, 3] - r.calibration.predict(camp.q)[:, :3, 3], axis=1
         )
-        log_per_pose(rec, f"pose_error_mm/{ent}", err * 1e3, name, color)
+        log_per_pose(rec, f"pose_error_mm/{ent}", err * 1e3, _label(name), color)
         if name != "nominal":
             fig8_max = max(fig8_max, float(err.max()) * 1e3)
-        if r.calibration.history and name != "nominal":
-            log_series_style(rec, f"convergence/{ent}/log10_cost", f"{name}: log10 cost", color)
-            log_series_style(
-                rec, f"convergence/{ent}/log10_mean_position_mm", f"{name}: log10 mean mm", color
-            )
-            log_convergence(rec, f"convergence/{ent}", r.calibration.history)
-            log_convergence_bars(
-                rec, f"convergence_bars/{ent}/log10_cost", r.calibration.history, color
-            )
         if name in refs:
             # gravity mass moments (Model 5) have no simple true value: geometry and G only
             names = [n for n in r.calibration.model.parameters if n in refs[name]]
             diff = np.array([r.calibration.parameters[n] - refs[name][n] for n in names])
-            log_bars(rec, f"parameters/{ent}/identified_minus_true_1e-3", names, diff * 1e3)
+            groups[name] = log_parameter_bars(
+                rec,
+                f"parameters/{ent}/identified_minus_true",
+                names,
+                diff,
+                f"{_label(name)}: identified − true (bars numbered as in the charts above)",
+                color,
+            )
+    _record_distributions(rec, camp, res)
+    _record_convergence(rec, res)
+    log_markdown(rec, "legend/colours", _legend_text(list(res), scale))
     log_markdown(rec, "summary", summary)
     rec.send_blueprint(
         table4_blueprint(
-            list(res), [n for n in res if n in refs], arrows, n_cal, len(camp.q), fig8_max
+            list(res),
+            groups,
+            arrows,
+            n_cal,
+            len(camp.q),
+            fig8_max,
+            eye=(tuple(eye["position"]), tuple(eye["target"])),
         )
     )
 
 
+TRACKER_COLOR = (255, 200, 0)
+ARROW_TARGET = 0.3  # [m]: the mean arrow of the least accurate calibrated model
+MEASURED_COLOR = (255, 255, 255)
+TRUE_COLOR = (255, 80, 200)
+
+
+def _log_line_of_sight(rec, path: str, tracker: np.ndarray, probes: np.ndarray) -> None:
+    """The tracker's beam to the probe of each pose, on the `pose` timeline."""
+    for i, p in enumerate(probes):
+        rec.set_time("pose", sequence=i)
+        rec.log(path, rr.LineStrips3D([[tracker, p]], radii=0.004, colors=[TRACKER_COLOR]))
+    rec.reset_time()
+
+
+def _eye(points: np.ndarray, tracker: np.ndarray) -> dict[str, np.ndarray]:
+    """A camera that frames the robot's base, every probe position and the tracker: looking at
+    the middle of their bounding box, from the side of the base-tracker line, back far enough
+    for the box to fit; and a corner of the box for the 3D legend."""
+    pts = np.vstack([points, np.zeros((1, 3))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    d = np.array([tracker[0], tracker[1], 0.0])
+    d = d / (np.linalg.norm(d) or 1.0)
+    side = np.array([d[1], -d[0], 0.0])
+    extent = float(np.linalg.norm(hi - lo))
+    position = centre + extent * (0.6 * side + 0.25 * np.array([0.0, 0.0, 1.0]))
+    legend_at = centre - 0.5 * (hi - lo)[0] * d + np.array([0.0, 0.0, hi[2] - centre[2]])
+    step = np.array(0.045 * extent)
+    return {"position": position, "target": centre, "legend_at": legend_at, "step": step}
+
+
+def _legend_3d(name: str, scale: int) -> list[tuple[str, tuple[int, int, int]]]:
+    return [
+        ("laser tracker (its beam: the current pose)", TRACKER_COLOR),
+        ("probe as measured", MEASURED_COLOR),
+        ("probe, true (no noise)", TRUE_COLOR),
+        (f"{_label(name)}: predicted probe; arrows true -> predicted x{scale}", model_color(name)),
+    ]
+
+
+def _legend_text(models: list[str], scale: int) -> str:
+    entries = [
+        ("laser tracker and its beam to the current pose", TRACKER_COLOR, "`tracker`"),
+        ("probe positions as the tracker measured them", MEASURED_COLOR, "`probe/measured`"),
+        ("probe positions without noise (only the testbed knows)", TRUE_COLOR, "`probe/true`"),
+    ]
+    entries += [
+        (
+            f"{_label(n)}",
+            model_color(n),
+            f"predicted probes, error arrows, Fig. 8 line, bars (`{entity_name(n)}`)",
+        )
+        for n in models
+    ]
+    return "\n".join(
+        [
+            legend_markdown("What each colour is", entries),
+            "",
+            f"**Arrows**: from the true probe position to the one the model predicts, magnified "
+            f"x{scale} in every model's tab (the same scale, so a model half as wrong draws "
+            f"arrows half as long): 1 mm of error is {scale * 0.1:g} cm on screen. The white "
+            "arrow in the scene is that 1 mm.",
+            "",
+            "**Robot**: the true robot, drawn from the MuJoCo testbed's MJCF geometry in its own "
+            "colours, at the pose the `pose` timeline selects (Fig. 8's cursor is the same "
+            "pose; the tracker's beam goes to that pose's probe).",
+            "",
+            "**Error distribution**: the held-out validation poses' position error against the "
+            "truth [mm], on a log10 axis (−1 = 0.1 mm, 0 = 1 mm, 1 = 10 mm); grey: before "
+            "calibration (nominal), colour: after. Bar heights are fractions of the poses.",
+        ]
+    )
+
+
+def _record_distributions(rec, camp: Campaign, res: dict[str, ModelResult]) -> None:
+    """Per model, the held-out validation errors against the truth before (nominal) and
+    after calibration, as histograms on a log10 [mm] axis: `error_distribution/<model>/...`."""
+    tv = camp.true[camp.val][:, :3, 3]
+    errs = {
+        n: np.linalg.norm(r.calibration.predict(camp.q[camp.val])[:, :3, 3] - tv, axis=1) * 1e3
+        for n, r in res.items()
+    }
+    edges = error_bins(list(errs.values()))
+    before = (errs["nominal"], model_color("nominal"))
+    for name in res:
+        if name == "nominal":
+            continue
+        ent = entity_name(name)
+        log_error_histogram(
+            rec,
+            {
+                f"error_distribution/{ent}/before_nominal": before,
+                f"error_distribution/{ent}/after": (errs[name], model_color(name)),
+            },
+            edges,
+        )
+
+
+def _record_convergence(rec, res: dict[str, ModelResult]) -> None:
+    """Gauss-Newton per iteration, all models side by side: `convergence/<model>/log10_cost`
+    and `.../log10_mean_position_mm` (static bar charts over the iteration number)."""
+    per = {
+        n: convergence_series(r.calibration.history)
+        for n, r in res.items()
+        if n != "nominal" and r.calibration.history
+    }
+    for series in ("log10_cost", "log10_mean_position_mm"):
+        log_grouped_bars(
+            rec,
+            {
+                f"convergence/{entity_name(n)}/{series}": (*s[series], model_color(n))
+                for n, s in per.items()
+            },
+            spacing=1.0,
+        )
+
+
 def table4_blueprint(
     models: list[str],
-    with_parameters: list[str],
+    parameter_groups: dict[str, list[str]],
     arrows: dict[str, str],
     n_cal: int,
     n_poses: int,
     fig8_max: float,
     active_3d: str = "parallelogram+compliance",
     active_right: int = 0,
+    eye: tuple[tuple[float, ...], tuple[float, ...]] = ((9.0, -6.0, 5.0), (1.0, 0.0, 1.5)),
 ) -> rrb.Blueprint:
-    """Left: one 3D tab per model (robot on the `pose` timeline, measured and predicted probe
-    positions, magnified error vectors) over Fig. 8; right: summary, convergence and one
-    parameter tab per model."""
+    """Left: one 3D tab per model (the robot's MJCF geometry and the tracker's beam on the
+    `pose` timeline, measured, true and predicted probe positions, error vectors at one scale
+    for all models, a legend) over Fig. 8; right: summary, colours, error distributions,
+    convergence and one parameter tab per model (bars by unit, a table naming them)."""
+    position, target = eye
     views_3d = [
         rrb.Spatial3DView(
             origin="/",
@@ -663,31 +808,65 @@ def table4_blueprint(
                 "robot/**",
                 "tracker/**",
                 "probe/measured",
+                "probe/true",
                 f"probe/predicted/{entity_name(n)}",
                 f"{arrows[n]}",
+                f"legend/points/{entity_name(n)}",
+                "legend/scale_bar",
             ],
-            name=f"{_short(n)} {arrows[n].rsplit('/', 1)[-1]}",
-            eye_controls=rrb.EyeControls3D(
-                position=(3.8, -3.6, 2.8), look_target=(0.9, 0.0, 0.9), eye_up=(0, 0, 1)
-            ),
+            name=f"{_short(n)}: errors {arrows[n].rsplit('/', 1)[-1]}",
+            eye_controls=rrb.EyeControls3D(position=position, look_target=target, eye_up=(0, 0, 1)),
         )
         for n in models
     ]
     parameter_tabs = [
         rrb.Vertical(
-            rrb.BarChartView(
-                origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3",
-                name=f"{n}: identified − true [1e-3 m, 1e-3 rad]",
+            rrb.Horizontal(
+                *[
+                    rrb.BarChartView(
+                        origin=f"parameters/{entity_name(n)}/identified_minus_true/{g}",
+                        name=f"{g} [{UNIT_GROUPS[g][1]}]",
+                        plot_legend=rrb.PlotLegend(visible=False),
+                    )
+                    for g in groups
+                ]
             ),
             rrb.TextDocumentView(
-                origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3_legend",
-                name="bars (index. parameter: value)",
+                origin=f"parameters/{entity_name(n)}/identified_minus_true/table",
+                name=f"{n}: identified − true, by name and unit",
             ),
-            row_shares=[2, 1],
-            name=f"parameters: {n}",
+            row_shares=[1, 2],
+            name=f"parameters: {_short(n)}",
         )
-        for n in with_parameters
+        for n, groups in parameter_groups.items()
     ]
+    calibrated = [n for n in models if n != "nominal"]
+    distributions = rrb.Grid(
+        *[
+            rrb.BarChartView(
+                origin=f"error_distribution/{entity_name(n)}",
+                name=f"{_short(n)}: log10 error [mm]",
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
+            for n in calibrated
+        ],
+        name="error distribution",
+    )
+    convergence = rrb.Vertical(
+        *[
+            rrb.BarChartView(
+                origin="convergence",
+                contents=[f"$origin/{entity_name(n)}/{series}" for n in calibrated],
+                name=f"{title} per Gauss-Newton iteration (0 = start), models side by side",
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
+            for series, title in (
+                ("log10_mean_position_mm", "log10 mean position residual [mm]"),
+                ("log10_cost", "log10 cost"),
+            )
+        ],
+        name="Gauss-Newton",
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -701,33 +880,16 @@ def table4_blueprint(
                     name=f"Fig. 8: position error per pose [mm] against the measurements "
                     f"(calibration 0-{n_cal - 1}, validation {n_cal}-{n_poses - 1}; "
                     "nominal left out)",
-                    axis_y=rrb.ScalarAxis(range=(0.0, 1.05 * fig8_max)),
+                    axis_y=rrb.ScalarAxis(range=(0.0, 1.7 * fig8_max)),
                     plot_legend=rrb.PlotLegend(corner="RightTop"),
                 ),
                 row_shares=[3, 2],
             ),
             rrb.Tabs(
                 rrb.TextDocumentView(origin="summary", name="summary"),
-                rrb.Vertical(
-                    rrb.Grid(
-                        *[
-                            rrb.BarChartView(
-                                origin=f"convergence_bars/{entity_name(n)}/log10_cost",
-                                name=f"{_short(n)}: log10 cost",
-                            )
-                            for n in models
-                            if n != "nominal"
-                        ],
-                    ),
-                    rrb.TimeSeriesView(
-                        origin="convergence",
-                        name="log10 cost and mean position [mm] per iteration "
-                        "(set the timeline to `iteration`)",
-                        plot_legend=rrb.PlotLegend(corner="RightTop"),
-                    ),
-                    row_shares=[2, 1],
-                    name="Gauss-Newton",
-                ),
+                rrb.TextDocumentView(origin="legend/colours", name="colours"),
+                distributions,
+                convergence,
                 *parameter_tabs,
                 active_tab=active_right,
             ),
