@@ -35,7 +35,7 @@ table5: `parameters/identified_minus_true_mm_deg`, `parameters/std_mm_deg` (with
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -394,6 +394,23 @@ def legend_markdown(title: str, entries: Sequence[tuple[str, Sequence[int], str]
     return "\n".join(lines)
 
 
+def frame_scene(points: np.ndarray, tracker: np.ndarray) -> dict[str, np.ndarray]:
+    """A camera that frames the robot's base, every probe position and the tracker: looking at
+    the middle of their bounding box, from the side of the base-tracker line, back far enough
+    for the box to fit; and a corner of the box for the 3D legend."""
+    pts = np.vstack([points, np.zeros((1, 3))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    d = np.array([tracker[0], tracker[1], 0.0])
+    d = d / (np.linalg.norm(d) or 1.0)
+    side = np.array([d[1], -d[0], 0.0])
+    extent = float(np.linalg.norm(hi - lo))
+    position = centre + extent * (0.6 * side + 0.25 * np.array([0.0, 0.0, 1.0]))
+    legend_at = centre - 0.5 * (hi - lo)[0] * d + np.array([0.0, 0.0, hi[2] - centre[2]])
+    step = np.array(0.045 * extent)
+    return {"position": position, "target": centre, "legend_at": legend_at, "step": step}
+
+
 # ---------------------------------------------------------------------------- parameters
 
 UNIT_GROUPS: dict[str, tuple[float, str]] = {
@@ -475,7 +492,7 @@ def error_bins(values_mm: Sequence[np.ndarray], per_decade: int = 5) -> np.ndarr
 
 def log_error_histogram(
     rec: rr.RecordingStream,
-    series: dict[str, tuple[np.ndarray, Sequence[int]]],
+    series: Mapping[str, tuple[np.ndarray, Sequence[int]]],
     edges: np.ndarray,
 ) -> None:
     """Static histograms of errors [mm] on a log10 axis (bin centres as abscissa), one bar
@@ -503,7 +520,7 @@ def log_error_histogram(
 
 def log_grouped_bars(
     rec: rr.RecordingStream,
-    series: dict[str, tuple[npt.ArrayLike, npt.ArrayLike, Sequence[int]]],
+    series: Mapping[str, tuple[npt.ArrayLike, npt.ArrayLike, Sequence[int]]],
     spacing: float,
 ) -> None:
     """Static bar charts over a real x axis (K configurations, iterations): one chart per

@@ -33,7 +33,9 @@ from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.runner import RunContext, register
 from testbed.model import Physics
 from testbed.recording import (
+    common_magnification,
     entity_name,
+    legend_markdown,
     log_error_vectors,
     log_markdown,
     log_per_pose,
@@ -218,19 +220,30 @@ def compensation(ctx: RunContext) -> None:
     inv = np.linalg.inv(arrays["base_T"])  # draw in the robot's base frame
     targets = (inv @ arrays["targets"])[:, :3, 3]
     log_points(rec, "targets", targets, (255, 255, 255), 0.01)
-    arrows: dict[str, str] = {}  # model -> magnification, "x500"
-    for name, (ok, reached) in arrays["reached"].items():
+    arrows: dict[str, str] = {}  # model -> magnification, "x500" (one for all models)
+    reached = {n: (ok, (inv @ r)[:, :3, 3]) for n, (ok, r) in arrays["reached"].items()}
+    scale = common_magnification({n: p - targets[ok] for n, (ok, p) in reached.items()})
+    for name, (ok, p) in reached.items():
         ent, color = entity_name(name), model_color(name)
-        p = (inv @ reached)[:, :3, 3]
         log_points(rec, f"reached/{ent}", p, color, 0.006)
         arrows[name] = log_error_vectors(
-            rec, f"compensation_error/{ent}", targets[ok], p - targets[ok], color
+            rec, f"compensation_error/{ent}", targets[ok], p - targets[ok], color, scale=scale
         ).rpartition("/")[2]
         log_per_pose(
             rec, f"target_error_mm/{ent}", np.linalg.norm(p - targets[ok], axis=1) * 1e3,
             name, color,
         )  # fmt: skip
     log_markdown(rec, "summary", "\n".join(ctx.summary))
+    entries = [("the targets", (255, 255, 255), "`targets`")] + [
+        (n, model_color(n), f"where the testbed went; arrows target -> reached {arrows[n]}")
+        for n in arrows
+    ]
+    log_markdown(
+        rec,
+        "legend/colours",
+        legend_markdown("What each colour is", entries)
+        + f"\n\nEvery model's arrows are magnified {arrows[next(iter(arrows))]} (one scale).",
+    )
     rec.send_blueprint(_blueprint(arrows))
 
 
@@ -255,7 +268,10 @@ def _blueprint(arrows: dict[str, str]) -> rrb.Blueprint:
         rrb.Horizontal(
             rrb.Tabs(*tabs, active_tab=len(tabs) - 2 if len(tabs) > 1 else 0),
             rrb.Vertical(
-                rrb.TextDocumentView(origin="/summary", name="summary"),
+                rrb.Tabs(
+                    rrb.TextDocumentView(origin="/summary", name="summary"),
+                    rrb.TextDocumentView(origin="/legend/colours", name="colours"),
+                ),
                 rrb.TimeSeriesView(
                     name="true error per target [mm], calibrated models",
                     origin="/target_error_mm",

@@ -122,7 +122,7 @@ def table3(ctx: RunContext) -> None:
              np.array([r["identified"] for r in rows]))  # fmt: skip
     log_convergence(ctx.rec, "convergence/parallelogram", cal.history)
     order = ["0", *[c.name for c in cal.model.structure.chain]]
-    log_robot(ctx.rec, "robot/true", info["frames"], order, upper_arm="2")
+    log_robot(ctx.rec, "robot/true", info["frames"], order, upper_arm="2", also_on=("iteration",))
     log_markdown(ctx.rec, "summary", "\n".join(lines))
     ctx.rec.send_blueprint(
         rrb.Blueprint(
@@ -140,7 +140,9 @@ def table3(ctx: RunContext) -> None:
                         name="parameters",
                     ),
                     rrb.TimeSeriesView(origin="convergence", name="convergence (iteration)"),
-                    rrb.Spatial3DView(origin="robot", name="robot (timeline: pose)"),
+                    rrb.Spatial3DView(
+                        origin="robot", name="robot (timeline: pose; pose 0 on iteration)"
+                    ),
                 ),
                 rrb.TextDocumentView(origin="summary", name="summary"),
                 column_shares=[1, 1],

@@ -51,7 +51,14 @@ from calib.selection import (
 )
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.runner import RunContext, register
-from testbed.recording import entity_name, log_markdown, log_points, log_series_style
+from testbed.recording import (
+    entity_name,
+    frame_scene,
+    legend_markdown,
+    log_grouped_bars,
+    log_markdown,
+    log_points,
+)
 from testbed.simulate import Simulation, simulate
 
 K_GRID = (10, 15, 20, 25, 30, 40, 50, 60, 75, 90, 105, 120)
@@ -60,6 +67,41 @@ REFERENCE_K = 90
 METHODS = ("random", "optimised", "greedy_env")
 COLORS = {"random": (150, 150, 150), "optimised": (30, 120, 230), "greedy_env": (230, 120, 30)}
 N_VALIDATION = 200
+BOUND_COLOR = (40, 170, 60)
+TRACKER_COLOR = (250, 220, 40)
+POOL_COLOR = (210, 210, 210)
+
+
+def _eye(sim: Simulation) -> rrb.EyeControls3D:
+    """A camera framing the pool's probe positions and the tracker (robot base frame)."""
+    tracker = sim.tracker.position
+    poses = sim.measurement.true
+    base = np.linalg.inv(sim.tracker.base_T) @ poses
+    eye = frame_scene(np.vstack([base[:, :3, 3], tracker[None, :]]), tracker)
+    return rrb.EyeControls3D(
+        position=tuple(eye["position"]), look_target=tuple(eye["target"]), eye_up=(0, 0, 1)
+    )
+
+
+def _legend_text() -> str:
+    entries = [
+        ("random: K drawn at random from the pool", COLORS["random"], "bars, probes"),
+        ("optimised: calib.selection (greedy + DETMAX)", COLORS["optimised"], "bars, probes"),
+        ("greedy_env: the gymnasium environment's policy", COLORS["greedy_env"], "bars, probes"),
+        ("bound: no selection from the pool does better", BOUND_COLOR, "noise-only bars"),
+        ("laser tracker", TRACKER_COLOR, "3D"),
+        ("the candidate pool", POOL_COLOR, "3D, small dots"),
+    ]
+    return "\n".join(
+        [
+            legend_markdown("What each colour is", entries),
+            "",
+            "Bar charts: x is K, the number of calibration configurations; at each K the "
+            "methods stand side by side (random, optimised, greedy_env, then the bound). "
+            "3D: the probe positions each method chose (arrows: the probe's facing) for one "
+            "K of the grid, in the robot's base frame.",
+        ]
+    )
 
 
 def _fit_error(fit_model: Any, sim: Simulation, idx: np.ndarray, val: np.ndarray) -> float:
@@ -432,38 +474,22 @@ def _bound_lines(out, ks, ref_i, expected, bounds, optimised_need) -> list[str]:
 
 
 def _record(ctx, opt, ks, results, chosen, sims) -> None:
+    """Curves as static bar charts over K (the methods side by side at each K, a real K
+    axis, readable on any timeline), the chosen configurations in 3D, a colour legend."""
     rec = ctx.rec
+    spacing = float(min(np.diff(ks))) if len(ks) > 1 else 1.0
     for fname, curves in results["curves_mm"].items():
-        for m in METHODS:
-            path = f"curves/{entity_name(fname)}/{m}"
-            log_series_style(rec, path, m, COLORS[m])
-        if REFERENCE_K in ks:
-            path = f"curves/{entity_name(fname)}/random_90_level"
-            log_series_style(rec, path, "random, 90 configurations", (90, 90, 90))
-        for i, k in enumerate(ks):
-            rec.set_time("configurations", sequence=k)
-            for m in METHODS:
-                v = curves[m][i]
-                if math.isfinite(v):
-                    rec.log(f"curves/{entity_name(fname)}/{m}", rr.Scalars(v))
-            if REFERENCE_K in ks:
-                rec.log(
-                    f"curves/{entity_name(fname)}/random_90_level",
-                    rr.Scalars(curves["random"][ks.index(REFERENCE_K)]),
-                )
-    for i, k in enumerate(ks):
-        rec.set_time("configurations", sequence=k)
-        for m in METHODS:
-            v = results["expected_noise_only_mm"][m][i]
-            if math.isfinite(v):
-                rec.log(f"curves/noise_only/{m}", rr.Scalars(v))
-    for m in METHODS:
-        log_series_style(rec, f"curves/noise_only/{m}", m, COLORS[m])
-    log_series_style(rec, "curves/noise_only/bound", "bound (any selection)", (40, 170, 60))
-    for k, v in zip(ks, results["noise_only_bound_mm"]):
-        rec.set_time("configurations", sequence=k)
-        rec.log("curves/noise_only/bound", rr.Scalars(v))
-    rec.reset_time()
+        log_grouped_bars(
+            rec,
+            {f"curves/{entity_name(fname)}/{m}": (ks, curves[m], COLORS[m]) for m in METHODS},
+            spacing,
+        )
+    noise = {
+        f"curves/noise_only/{m}": (ks, results["expected_noise_only_mm"][m], COLORS[m])
+        for m in METHODS
+    }
+    noise["curves/noise_only/bound"] = (ks, results["noise_only_bound_mm"], BOUND_COLOR)
+    log_grouped_bars(rec, noise, spacing)
     robot = load_robot()
     structure = parallelogram_structure(robot, base=False, tool=True)
     for seed, sets in chosen.items():
@@ -472,7 +498,7 @@ def _record(ctx, opt, ks, results, chosen, sims) -> None:
             if len(q) == 0:
                 continue
             T = evaluate(structure, q, tool_T=tool).poses
-            color = COLORS.get(name, (210, 210, 210))
+            color = COLORS.get(name, POOL_COLOR)
             path = f"configurations/robot_{seed}/{name}"
             if name == "pool":
                 log_points(rec, path, T[:, :3, 3], color, radius=0.006)
@@ -487,38 +513,50 @@ def _record(ctx, opt, ks, results, chosen, sims) -> None:
             rec,
             f"configurations/robot_{seed}/tracker",
             sims[seed].tracker.position[None],
-            (250, 220, 40),
+            TRACKER_COLOR,
             radius=0.08,
             labels=["tracker"],
         )
     log_markdown(rec, "summary", "\n".join(ctx.summary))
+    log_markdown(rec, "legend/colours", _legend_text())
     first = next(iter(chosen))
     fits = list(results["curves_mm"])
+    level = results["configurations_to_match_random_90"]
     rec.send_blueprint(
         rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Vertical(
                     *[
-                        rrb.TimeSeriesView(
+                        rrb.BarChartView(
                             origin=f"curves/{entity_name(f)}",
-                            name=f"validation error [mm], fit {f}",
+                            name=f"fit {f}: validation error [mm] against K"
+                            + (
+                                f" (90 random: {level[f]['random_90_mm']:.4f} mm)"
+                                if f in level
+                                else ""
+                            ),
+                            plot_legend=rrb.PlotLegend(corner="RightTop"),
                         )
                         for f in fits
                     ],
-                    rrb.TimeSeriesView(
-                        origin="curves/noise_only", name="expected noise-only error [mm]"
+                    rrb.BarChartView(
+                        origin="curves/noise_only",
+                        name="expected noise-only error [mm] against K (green: the bound)",
+                        plot_legend=rrb.PlotLegend(corner="RightTop"),
                     ),
                 ),
                 rrb.Tabs(
+                    rrb.TextDocumentView(origin="legend/colours", name="colours"),
                     *[
                         rrb.Spatial3DView(
                             origin=f"configurations/robot_{s}",
                             name=f"robot {s}: chosen probe positions",
+                            eye_controls=_eye(sims[s]),
                         )
                         for s in chosen
                     ],
                     rrb.TextDocumentView(origin="summary", name="summary"),
-                    active_tab=list(chosen).index(first),
+                    active_tab=1 + list(chosen).index(first),
                 ),
             ),
             collapse_panels=True,

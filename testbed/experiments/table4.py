@@ -36,6 +36,7 @@ from testbed.recording import (
     convergence_series,
     entity_name,
     error_bins,
+    frame_scene,
     legend_markdown,
     log_bars,
     log_convergence,
@@ -618,7 +619,7 @@ def _record_table4(
         n: (base_from_tracker @ r.calibration.predict(camp.q))[:, :3, 3] for n, r in res.items()
     }
     scale = common_magnification({n: p - true for n, p in preds.items()}, target=ARROW_TARGET)
-    eye = _eye(np.vstack([true, tracker[None, :]]), tracker)
+    eye = frame_scene(np.vstack([true, tracker[None, :]]), tracker)
     corner = eye["legend_at"]
     log_scale_bar(rec, "legend/scale_bar", corner - [0.0, 0.0, 5.5 * eye["step"]], scale)
     arrows: dict[str, str] = {}
@@ -680,23 +681,6 @@ def _log_line_of_sight(rec, path: str, tracker: np.ndarray, probes: np.ndarray) 
         rec.set_time("pose", sequence=i)
         rec.log(path, rr.LineStrips3D([[tracker, p]], radii=0.004, colors=[TRACKER_COLOR]))
     rec.reset_time()
-
-
-def _eye(points: np.ndarray, tracker: np.ndarray) -> dict[str, np.ndarray]:
-    """A camera that frames the robot's base, every probe position and the tracker: looking at
-    the middle of their bounding box, from the side of the base-tracker line, back far enough
-    for the box to fit; and a corner of the box for the 3D legend."""
-    pts = np.vstack([points, np.zeros((1, 3))])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre = 0.5 * (lo + hi)
-    d = np.array([tracker[0], tracker[1], 0.0])
-    d = d / (np.linalg.norm(d) or 1.0)
-    side = np.array([d[1], -d[0], 0.0])
-    extent = float(np.linalg.norm(hi - lo))
-    position = centre + extent * (0.6 * side + 0.25 * np.array([0.0, 0.0, 1.0]))
-    legend_at = centre - 0.5 * (hi - lo)[0] * d + np.array([0.0, 0.0, hi[2] - centre[2]])
-    step = np.array(0.045 * extent)
-    return {"position": position, "target": centre, "legend_at": legend_at, "step": step}
 
 
 def _legend_3d(name: str, scale: int) -> list[tuple[str, tuple[int, int, int]]]:
