@@ -282,23 +282,9 @@ def _options(pairs: list[str]) -> dict[str, object]:
 
 
 def _view(args: argparse.Namespace) -> None:
-    import shutil
-    import subprocess
-    from pathlib import Path
+    from testbed.view import view
 
-    path = Path(args.run_dir)
-    rrd = path / "recording.rrd" if path.is_dir() else path
-    if not rrd.is_file():
-        raise CalibError(f"{rrd}: no recording here (run `h4 run EXPERIMENT` first)")
-    exe = shutil.which("rerun")
-    if exe is None:
-        raise CalibError("the rerun viewer is not installed (pip install rerun-sdk)")
-    cmd = [exe, str(rrd)]
-    if args.web_viewer:
-        cmd = [exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(args.port),
-               str(rrd)]  # fmt: skip
-        print(f"serving the web viewer at http://127.0.0.1:{args.port} (Ctrl-C to stop)")
-    subprocess.run(cmd, check=False)
+    view(args.run_dir, web=args.web_viewer, web_port=args.web_port, grpc_port=args.grpc_port)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -425,9 +411,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--web-viewer",
         action="store_true",
-        help="serve the web viewer instead (for a machine without a display)",
+        help="serve the web viewer instead (for a machine without a display); prints the "
+        "address to open and the two ports it uses",
     )
-    p.add_argument("--port", type=int, default=9090)
+    p.add_argument(
+        "--web-port", "--port", type=int, default=9090, help="web viewer's page port (9090)"
+    )
+    p.add_argument(
+        "--grpc-port", type=int, default=9876, help="port the page reads the recording from (9876)"
+    )
     p.set_defaults(func=_view)
     return parser
 
