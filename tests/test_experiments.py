@@ -54,13 +54,19 @@ def test_table4_results_have_the_interface_keys(table4_run: Path) -> None:
 
 
 def test_table4_recording_holds_every_pose_and_iteration(table4_run: Path) -> None:
+    """Catches: a pose or iteration missing from the recording, an entity renamed away from
+    the README's list, or a view's data put on a second timeline (which blanks the others
+    when the viewer switches to it)."""
     rows = _rows(table4_run / "recording.rrd")
     res = json.loads((table4_run / "results.json").read_text())
     n = res["poses"]["calibration"] + res["poses"]["validation"]
-    for part in ("links", "frames", "joints"):
-        assert rows[f"/robot/{part}"]["pose"] == n
-    for ent in ("/summary", "/tracker", "/probe/measured", "/probe/true"):
+    for kind in ("capsules", "cylinders", "boxes"):
+        assert rows[f"/robot/geometry/{kind}"]["pose"] == n
+    assert rows["/tracker/line_of_sight"]["pose"] == n
+    for ent in ("/summary", "/tracker", "/probe/measured", "/probe/true", "/legend/colours"):
         assert ent in rows
+    timelines = {t for r in rows.values() for t in r}
+    assert timelines == {"pose", "static"}, timelines
     for name in ("nominal", *model_names()):
         e = entity_name(name)
         assert rows[f"/pose_error_mm/{e}"]["pose"] == n
@@ -69,12 +75,12 @@ def test_table4_recording_holds_every_pose_and_iteration(table4_run: Path) -> No
         assert len(arrows) == 1 and int(arrows[0].rsplit("/x", 1)[1]) >= 1
         if name == "nominal":
             continue
-        iters = res["iterations"][name] + 1  # the start and each accepted step
         for series in ("log10_cost", "log10_mean_position_mm"):
-            assert rows[f"/convergence/{e}/{series}"]["iteration"] == iters
-        assert rows[f"/convergence_bars/{e}/log10_cost"]["static"] == 1
-        assert f"/parameters/{e}/identified_minus_true_1e-3" in rows
-        assert f"/parameters/{e}/identified_minus_true_1e-3_legend" in rows
+            assert rows[f"/convergence/{e}/{series}"]["static"] == 1
+        for part in ("after", "before_nominal"):
+            assert rows[f"/error_distribution/{e}/{part}"]["static"] == 1
+        assert f"/parameters/{e}/identified_minus_true/lengths" in rows
+        assert f"/parameters/{e}/identified_minus_true/table" in rows
 
 
 def test_table5_run(tmp_path: Path) -> None:

@@ -1,0 +1,219 @@
+"""Issue 15: what the table4 recording shows, read back from the .rrd (rerun's RrdReader):
+one arrow scale for all models, a label for every colour, parameters by name and unit,
+before/after error distributions, the robot in its MJCF's geometry. Rendering is not tested
+here (scripts/screenshot_rrd.py does that by eye)."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+from scipy.spatial.transform import Rotation
+
+from calib.description import load_robot
+from calib.models import make_model
+from testbed.experiments import run_experiment
+from testbed.experiments.table4 import campaign, model_names
+from testbed.recording import entity_name, log_grouped_bars
+
+
+def _static(path: Path) -> dict[str, dict[str, Any]]:
+    """entity path -> {component column: first row's value} of the static chunks, and
+    `{path}@pose0` for the first row of the `pose` timeline."""
+    out: dict[str, dict[str, Any]] = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        key = chunk.entity_path
+        if "pose" in chunk.timeline_names:
+            poses = batch.column("pose").to_pylist()
+            if 0 not in poses:
+                continue
+            row = poses.index(0)
+            key += "@pose0"
+        elif chunk.timeline_names:
+            continue
+        else:
+            row = 0
+        out.setdefault(key, {}).update(
+            {n: batch.column(n)[row].as_py() for n in batch.schema.names if ":" in n}
+        )
+    return out
+
+
+def _tensor(entry: dict[str, Any], field: str) -> np.ndarray:
+    """A BarChart's values or abscissa (one tensor per row) as an array."""
+    return np.asarray(entry[f"BarChart:{field}"][0]["buffer"], dtype=float)
+
+
+def _bars(entry: dict[str, Any]) -> np.ndarray:
+    return _tensor(entry, "values")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
+    out = run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4rec") / "run")
+    return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
+
+
+def test_one_arrow_scale_across_models(run) -> None:
+    """Catches: each model's arrows magnified to the same length (the old per-model scale,
+    which made every model look equally wrong), and a scale bar or legend stating another
+    factor than the arrows use. Oracle: results.json's validation errors against the truth."""
+    ents, res = run
+    scales = {}
+    for name in ("nominal", *model_names()):
+        [path] = [p for p in ents if p.startswith(f"/error_vectors/{entity_name(name)}/x")]
+        scales[name] = int(path.rsplit("/x", 1)[1])
+        vec = np.asarray(ents[path]["Arrows3D:vectors"], dtype=float)
+        n_cal = res["poses"]["calibration"]
+        mean_mm = np.linalg.norm(vec[n_cal:], axis=1).mean() / scales[name] * 1e3
+        expected = res["validation_true"][name]["position_mm"]["mean"]
+        assert mean_mm == pytest.approx(expected, rel=1e-6), name
+    assert len(set(scales.values())) == 1, scales
+    k = scales["nominal"]
+    assert f"x{k}" in ents["/legend/scale_bar"]["Arrows3D:labels"][0]
+    bar = np.asarray(ents["/legend/scale_bar"]["Arrows3D:vectors"], dtype=float)
+    assert np.linalg.norm(bar) == pytest.approx(1e-3 * k)  # 1 mm drawn at the same scale
+    assert f"x{k}" in ents["/legend/colours"]["TextDocument:text"][0]
+
+
+def _colour(entry: dict[str, Any], archetype: str) -> int:
+    return int(entry[f"{archetype}:colors"][0])
+
+
+def test_every_colour_in_a_3d_tab_has_a_label(run) -> None:
+    """Catches: a colour drawn in a model's 3D tab (measured, true, predicted probes, the
+    tracker) with no labelled entry of that colour in its legend, or labels hidden."""
+    ents, _ = run
+    shown = {
+        "/probe/measured": "Points3D",
+        "/probe/true": "Points3D",
+        "/tracker": "Points3D",
+    }
+    for name in ("nominal", *model_names()):
+        e = entity_name(name)
+        legend = ents[f"/legend/points/{e}"]
+        labels, colours = legend["Points3D:labels"], [int(c) for c in legend["Points3D:colors"]]
+        assert len(labels) == len(colours) and legend["Points3D:show_labels"][0] is True
+        drawn = {p: a for p, a in shown.items()} | {f"/probe/predicted/{e}": "Points3D"}
+        for path, arche in drawn.items():
+            assert _colour(ents[path], arche) in colours, (name, path)
+        assert any(name in lab for lab in labels)
+        assert name in ents["/legend/colours"]["TextDocument:text"][0]
+
+
+def test_parameter_bars_are_named_and_in_their_units(run) -> None:
+    """Catches: bars without names (the old 0-36 index with a cut-off list), a unit group
+    mixing mm and degrees, or a wrong unit factor. Oracle: Table V's rows in results.json
+    (identified and true, mm and degrees, computed by the experiment's own table code)."""
+    ents, res = run
+    robot = load_robot()
+    for name in model_names():
+        e = entity_name(name)
+        table = ents[f"/parameters/{e}/identified_minus_true/table"]["TextDocument:text"][0]
+        sections = dict(re.findall(r"### (\w+) \[[^\]]+\]\n\n(.*?)(?:\n\n|$)", table, re.S))
+        geometric = [p for p in make_model(name, robot).parameters if not p.startswith("K")]
+        named = re.findall(r"\| `([A-Za-z0-9_]+)` \|", table)
+        assert sorted(named) == sorted(geometric), name
+        for group, body in sections.items():
+            rows = re.findall(r"\| \d+ \| `([A-Za-z0-9_]+)` \| ([-+0-9.]+) \|", body)
+            bars = _bars(ents[f"/parameters/{e}/identified_minus_true/{group}"])
+            assert len(rows) == bars.size, (name, group)
+            np.testing.assert_allclose([float(v) for _, v in rows], bars, atol=1e-4)
+    e4 = entity_name("parallelogram+compliance")
+    table = ents[f"/parameters/{e4}/identified_minus_true/table"]["TextDocument:text"][0]
+    values = {n: float(v) for n, v in re.findall(r"\| `(\w+)` \| ([-+0-9.]+) \|", table)}
+    for row in res["table5"]:
+        if row["identified"] is None or row["true"] is None:
+            continue
+        assert values[row["parameter"]] == pytest.approx(
+            row["identified"] - row["true"], abs=1e-4
+        ), row["parameter"]
+    assert "a_2" in values and "### lengths [mm]" in table and "### angles [deg]" in table
+
+
+def test_error_distributions_hold_every_validation_pose(run) -> None:
+    """Catches: bins that miss part of the errors (the fractions then sum below 1), before
+    and after swapped, or after-calibration errors not below the nominal ones."""
+    ents, res = run
+    n_val = res["poses"]["validation"]
+    for name in model_names():
+        e = entity_name(name)
+        parts = {p: ents[f"/error_distribution/{e}/{p}"] for p in ("before_nominal", "after")}
+        centre = {}
+        for p, entry in parts.items():
+            frac = _bars(entry)
+            assert frac.sum() == pytest.approx(1.0)
+            np.testing.assert_allclose(frac * n_val, np.round(frac * n_val), atol=1e-9)
+            x = _tensor(entry, "abscissa")
+            centre[p] = float(np.sum(frac * x))
+        after_mm = 10 ** centre["after"]
+        before_mm = 10 ** centre["before_nominal"]
+        assert after_mm < before_mm
+        # the log-mean of the histogram sits within a factor 3 of the mean error
+        assert 1 / 3 < after_mm / res["validation_true"][name]["position_mm"]["mean"] < 3, name
+
+
+def test_robot_is_drawn_from_the_mjcf_geoms() -> None:
+    """Catches: capsules placed at their centre instead of one end (rerun's capsule starts at
+    its origin), quaternions in MuJoCo's w-first order, or geoms left out. Oracle: MuJoCo's
+    own geom_xpos / geom_xmat / geom_size at the same configuration."""
+    import rerun as rr
+
+    from testbed.recording import geom_archetypes, visual_geoms
+
+    camp = campaign(0, n_calibration=3, n_validation=0)
+    model = camp.sim.true.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = camp.sim.equilibrium.qpos[1]
+    mujoco.mj_kinematics(model, data)
+    geoms = visual_geoms(model)
+    caps = geoms[model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    assert caps.size >= 5 and all(
+        model.geom_contype[i] == 0 and model.geom_group[i] != 3 for i in caps
+    )
+    arche = geom_archetypes(model, data, geoms)["capsules"]
+    assert isinstance(arche, rr.Capsules3D)
+    batch = {c.component_descriptor().component: c for c in arche.as_component_batches()}
+    start = np.asarray(batch["Capsules3D:translations"].as_arrow_array().to_pylist())
+    quat = np.asarray(batch["Capsules3D:quaternions"].as_arrow_array().to_pylist())
+    length = np.asarray(batch["Capsules3D:lengths"].as_arrow_array().to_pylist())
+    axis = Rotation.from_quat(quat).apply([0.0, 0.0, 1.0])  # scipy: x, y, z, w like rerun
+    # rerun stores float32: about 1e-7 m at 1 m
+    np.testing.assert_allclose(start + axis * length[:, None] / 2, data.geom_xpos[caps], atol=1e-6)
+    np.testing.assert_allclose(axis, data.geom_xmat[caps].reshape(-1, 3, 3)[:, :, 2], atol=1e-6)
+    np.testing.assert_allclose(length, 2 * model.geom_size[caps, 1], rtol=1e-6)
+    assert math.isfinite(float(start.sum()))
+
+
+def test_grouped_bars_put_each_series_on_the_real_x_axis(tmp_path: Path) -> None:
+    """Catches: K plotted as a bar index (0, 1, 2 ...) instead of its value, series drawn
+    on top of each other, or NaN values logged (rerun would draw them as missing bars)."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("test_grouped_bars")
+    rec.save(str(tmp_path / "r.rrd"))
+    ks = [10, 15, 20, 30]
+    log_grouped_bars(
+        rec,
+        {
+            "curves/a": (ks, [1.0, 2.0, float("nan"), 4.0], (1, 2, 3)),
+            "curves/b": (ks, [5.0, 6.0, 7.0, 8.0], (4, 5, 6)),
+        },
+        spacing=5.0,
+    )
+    rec.flush()
+    rec.disconnect()
+    ents = _static(tmp_path / "r.rrd")
+    xa = _tensor(ents["/curves/a"], "abscissa")
+    xb = _tensor(ents["/curves/b"], "abscissa")
+    np.testing.assert_allclose(xa, [8.75, 13.75, 28.75])
+    np.testing.assert_allclose(xb, [11.25, 16.25, 21.25, 31.25])
+    np.testing.assert_allclose(_bars(ents["/curves/a"]), [1.0, 2.0, 4.0])
