@@ -1,6 +1,7 @@
-"""Benchmark: time per fit of `parallelogram+compliance`, against scipy's least_squares with a
-finite-difference Jacobian on the same residual, in one run; then fit time and peak memory from
-30 to 100,000 poses.
+"""Benchmark: time per fit of `parallelogram+compliance`, against scipy's least_squares on the
+same residual, in one run: with a finite-difference Jacobian (what a user would otherwise
+write) and given the project's own analytic Jacobian (what scipy's solver costs by itself);
+then fit time and peak memory from 30 to 100,000 poses.
 
     python benchmarks/bench_fit.py [--quick] [--out benchmarks/results/bench_fit.json]
 
@@ -50,52 +51,84 @@ def scenario(n: int, seed: int = 0):
     return model, q, P, R
 
 
-def scipy_fit(model, q, P, R):
-    """least_squares (trf) with a 2-point finite-difference Jacobian on the same weighted
-    residual, from the same registered base and tool frames: what a user would otherwise do."""
+def scipy_fit(model, q, P, R, analytic: bool = False):
+    """least_squares (trf) on the same weighted residual, from the same registered base and
+    tool frames: with a 2-point finite-difference Jacobian (what a user would otherwise do),
+    or with `analytic` the Jacobian calib.kinematics computes (the one identify() uses), so
+    the two differ only in the solver."""
     nominal = model.evaluate(q, np.zeros(len(model.parameters))).poses
     w = np.array([1 / SIGMA_ROT] * 3 + [1 / SIGMA_POS] * 3)
 
     def run() -> scipy.optimize.OptimizeResult:
         B, T = register(nominal, P, R, np.ones(len(q), bool))
+        cache: dict[str, np.ndarray] = {}
+
+        def evaluate(x: np.ndarray) -> None:
+            if "x" not in cache or not np.array_equal(cache["x"], x):
+                ev = model.evaluate(q, x, base_T=B, tool_T=T, jacobian=analytic)
+                cache["x"] = x.copy()
+                cache["r"] = (pose_residuals(ev.poses, P, R) * w).ravel()
+                if analytic:
+                    # residual = measured - predicted: its derivative is minus the pose's
+                    cache["J"] = -(ev.jacobian * w[None, :, None]).reshape(-1, len(x))
 
         def fun(x: np.ndarray) -> np.ndarray:
-            poses = model.evaluate(q, x, base_T=B, tool_T=T).poses
-            return (pose_residuals(poses, P, R) * w).ravel()
+            evaluate(x)
+            return cache["r"]
 
-        return scipy.optimize.least_squares(fun, np.zeros(len(model.parameters)), jac="2-point")
+        def jac(x: np.ndarray) -> np.ndarray:
+            evaluate(x)
+            return cache["J"]
+
+        return scipy.optimize.least_squares(
+            fun, np.zeros(len(model.parameters)), jac=jac if analytic else "2-point"
+        )
 
     return run
 
 
 def compare(model, q, P, R, rounds: int) -> dict[str, float]:
-    """Interleaved timing (ten of ours, then one scipy fit, per round), so that the machine's
-    drifts hit both alike; medians and minima of each."""
-    run_scipy = scipy_fit(model, q, P, R)
+    """Interleaved timing (ten of ours, one scipy fit with finite differences and three with
+    the analytic Jacobian, per round), so that the machine's drifts hit all alike; medians
+    and minima of each."""
+    run_fd = scipy_fit(model, q, P, R)
+    run_an = scipy_fit(model, q, P, R, analytic=True)
     cal = identify(model, q, P, R)  # warm-up
-    res = run_scipy()
-    ours, theirs = [], []
+    res, res_an = run_fd(), run_an()
+    ours, fd, an = [], [], []
     for _ in range(rounds):
         for _ in range(10):
             t0 = time.perf_counter()
             cal = identify(model, q, P, R)
             ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        res = run_scipy()
-        theirs.append(time.perf_counter() - t0)
+        res = run_fd()
+        fd.append(time.perf_counter() - t0)
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res_an = run_an()
+            an.append(time.perf_counter() - t0)
+    med = statistics.median
     return {
-        "ours_ms": statistics.median(ours) * 1e3,
+        "ours_ms": med(ours) * 1e3,
         "ours_min_ms": min(ours) * 1e3,
         "ours_iterations": cal.iterations,
         "ours_cost": cal.history[-1].cost,
-        "scipy_least_squares_fd_ms": statistics.median(theirs) * 1e3,
-        "scipy_min_ms": min(theirs) * 1e3,
+        "scipy_least_squares_fd_ms": med(fd) * 1e3,
+        "scipy_min_ms": min(fd) * 1e3,
         "scipy_nfev": int(res.nfev),
         "scipy_njev": int(res.njev),
         "scipy_model_evaluations": int(res.nfev + res.njev * len(model.parameters)),
         "scipy_cost": float(res.cost),
-        "speedup": statistics.median(theirs) / statistics.median(ours),
-        "speedup_of_minima": min(theirs) / min(ours),
+        "speedup": med(fd) / med(ours),
+        "speedup_of_minima": min(fd) / min(ours),
+        "scipy_analytic_ms": med(an) * 1e3,
+        "scipy_analytic_min_ms": min(an) * 1e3,
+        "scipy_analytic_nfev": int(res_an.nfev),
+        "scipy_analytic_njev": int(res_an.njev),
+        "scipy_analytic_cost": float(res_an.cost),
+        "speedup_vs_analytic": med(an) / med(ours),
+        "speedup_vs_analytic_of_minima": min(an) / min(ours),
         "rounds": rounds,
     }
 
@@ -176,8 +209,21 @@ def main() -> None:
         f"({f['scipy_model_evaluations']} model evaluations) "
         f"| {f['scipy_least_squares_fd_ms']:.1f} ms | {f['scipy_min_ms']:.1f} ms |"
     )
-    print(f"| speed-up | {f['speedup']:.0f}x | {f['speedup_of_minima']:.0f}x |")
-    print(f"(final cost: ours {f['ours_cost']:.6f}, scipy {f['scipy_cost']:.6f})")
+    print(f"| speed-up over finite differences | {f['speedup']:.0f}x "
+          f"| {f['speedup_of_minima']:.0f}x |")  # fmt: skip
+    print(
+        "| scipy least_squares, given calib's analytic Jacobian "
+        f"({f['scipy_analytic_nfev']} residuals, {f['scipy_analytic_njev']} Jacobians) "
+        f"| {f['scipy_analytic_ms']:.1f} ms | {f['scipy_analytic_min_ms']:.1f} ms |"
+    )
+    print(
+        f"| speed-up over scipy with the analytic Jacobian | {f['speedup_vs_analytic']:.1f}x "
+        f"| {f['speedup_vs_analytic_of_minima']:.1f}x |"
+    )
+    print(
+        f"(final cost: ours {f['ours_cost']:.6f}, scipy with finite differences "
+        f"{f['scipy_cost']:.6f}, with the analytic Jacobian {f['scipy_analytic_cost']:.6f})"
+    )
     print(f"wrote {out}")
 
 
