@@ -7,13 +7,24 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test pytest lint format bench clean
 
+# Each step prints what it does; pip shows its own progress (the first install downloads about
+# 1 GB: numpy, scipy, mujoco, rerun-sdk, gymnasium; a few minutes on a fresh machine).
 $(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+		{ echo "make: $(PYTHON) is older than Python 3.11, which mujoco 4 and scipy 1.17 need;" \
+		"give another one: make PYTHON=python3.12 ..."; exit 1; }
+	@echo "==> creating the virtual environment $(VENV) ($(PYTHON) -m venv)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	@echo "==> upgrading pip in $(VENV)"
+	$(BIN)/pip install --upgrade --progress-bar on pip
+	@echo "==> installing h4-calib and its dependencies into $(VENV) (about 1 GB on a first install)"
+	$(BIN)/pip install --progress-bar on -e '.[dev]'
+	@touch $(STAMP)
+	@echo "==> environment ready: $(BIN)/h4"
 
 demo: $(STAMP)
+	@echo "==> running the main experiment: h4 run table4 (simulates 90 + 90 tracker measurements" \
+		"of the MuJoCo robot, fits the nominal robot and Models 1-5, writes runs/table4/<time>/)"
 	$(BIN)/h4 run table4
 
 test: lint pytest
