@@ -1,7 +1,7 @@
 """Look at a recording as a user would, on a machine without a display.
 
     PATH=.venv/bin:$PATH python scripts/screenshot_rrd.py RUN/recording.rrd shot.png
-        [--all-tabs] [--timeout 60] [--port 9931]
+        [--all-tabs] [--max-size PIXELS] [--timeout 60] [--port 9931]
 
 Spawns rerun's headless viewer, opens the recording, waits until it has loaded and the picture
 has settled (two screenshots in a row the same), and saves a screenshot. With `--all-tabs`,
@@ -57,14 +57,16 @@ def check_vulkan() -> None:
         raise ScreenshotError(NO_VULKAN.format(dirs=", ".join(ICD_DIRS)), status=2)
 
 
-def _settled(viewer: Any, timeout: float, interval: float = 1.0) -> bytes:
+def _settled(
+    viewer: Any, timeout: float, max_size: int | None = None, interval: float = 1.0
+) -> bytes:
     """Screenshots until two in a row are the same (the data loaded, the view laid out) or
-    `timeout` seconds pass; the last one."""
+    `timeout` seconds pass; the last one, at most `max_size` pixels on its longer side."""
     deadline = time.monotonic() + timeout
-    last = viewer.take_screenshot()
+    last = viewer.take_screenshot(max_size=max_size)
     while time.monotonic() < deadline:
         time.sleep(interval)
-        shot = viewer.take_screenshot()
+        shot = viewer.take_screenshot(max_size=max_size)
         if shot == last:
             return shot
         last = shot
@@ -111,7 +113,9 @@ def _tab_name(child: str, blueprint: dict[str, Any], names: dict[str, str]) -> s
     return re.sub(r"[^A-Za-z0-9+.-]+", "_", name).strip("_")[:60] or ident
 
 
-def capture(rrd: Path, png: Path, all_tabs: bool, port: int, timeout: float) -> None:
+def capture(
+    rrd: Path, png: Path, all_tabs: bool, port: int, timeout: float, max_size: int | None = None
+) -> None:
     from rerun.experimental import ViewerClient
 
     check_vulkan()
@@ -124,20 +128,20 @@ def capture(rrd: Path, png: Path, all_tabs: bool, port: int, timeout: float) -> 
         viewer.open(str(rrd))
         _wait_loaded(viewer, timeout)
         if not all_tabs:
-            png.write_bytes(_settled(viewer, timeout))
+            png.write_bytes(_settled(viewer, timeout, max_size))
             print(f"wrote {png}")
             return
         bp = viewer.get_blueprint()
         names = {v.view_id: v.name for v in viewer.get_state().views}
         variants = tab_variants(bp.blueprint)
         if not variants:
-            png.write_bytes(_settled(viewer, timeout))
+            png.write_bytes(_settled(viewer, timeout, max_size))
             print(f"wrote {png} (the blueprint has no tabs)")
             return
         for n, (child, variant) in enumerate(variants):
             viewer.set_blueprint(variant, store_id=bp.store_id)
             out = png.with_name(f"{png.stem}-{n:02d}-{_tab_name(child, bp.blueprint, names)}.png")
-            out.write_bytes(_settled(viewer, timeout))
+            out.write_bytes(_settled(viewer, timeout, max_size))
             print(f"wrote {out}", flush=True)
         viewer.set_blueprint(bp.blueprint, store_id=bp.store_id)
     finally:
@@ -154,13 +158,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--all-tabs", action="store_true", help="one screenshot per blueprint tab")
     ap.add_argument("--port", type=int, default=9931, help="gRPC port of the headless viewer")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for loading")
+    ap.add_argument(
+        "--max-size", type=int, help="scale the PNG down to at most this many pixels wide/high"
+    )
     args = ap.parse_args(argv)
     rrd, png = Path(args.rrd).resolve(), Path(args.png).resolve()
     if not rrd.is_file():
         print(f"screenshot_rrd: {args.rrd}: no such recording", file=sys.stderr)
         return 2
     try:
-        capture(rrd, png, args.all_tabs, args.port, args.timeout)
+        capture(rrd, png, args.all_tabs, args.port, args.timeout, args.max_size)
     except ScreenshotError as exc:
         print(f"screenshot_rrd: {exc}", file=sys.stderr)
         return exc.status

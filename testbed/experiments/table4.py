@@ -14,6 +14,7 @@ The noise-only floor is defined in FLOOR_DEFINITION below.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -51,6 +52,7 @@ from testbed.recording import (
     log_points,
     log_scale_bar,
     model_color,
+    visual_geoms,
 )
 from testbed.simulate import Simulation, simulate
 
@@ -654,7 +656,14 @@ def _record_table4(
             )
     _record_distributions(rec, camp, res)
     _record_convergence(rec, res)
-    log_markdown(rec, "legend/colours", _legend_text(list(res), scale))
+    model = camp.sim.true.model
+    robot_rgb = sorted(
+        {
+            tuple(int(c) for c in np.clip(model.geom_rgba[g, :3] * 255, 0, 255))
+            for g in visual_geoms(model)
+        }
+    )
+    log_markdown(rec, "legend/colours", _legend_text(list(res), scale, robot_rgb))
     log_markdown(rec, "summary", summary)
     rec.send_blueprint(
         table4_blueprint(
@@ -692,8 +701,8 @@ def _legend_3d(name: str, scale: int) -> list[tuple[str, tuple[int, int, int]]]:
     ]
 
 
-def _legend_text(models: list[str], scale: int) -> str:
-    entries = [
+def _legend_text(models: list[str], scale: int, robot_rgb: list[tuple[int, ...]]) -> str:
+    entries: list[tuple[str, Sequence[int], str]] = [
         ("laser tracker and its beam to the current pose", TRACKER_COLOR, "`tracker`"),
         ("probe positions as the tracker measured them", MEASURED_COLOR, "`probe/measured`"),
         ("probe positions without noise (only the testbed knows)", TRUE_COLOR, "`probe/true`"),
@@ -702,9 +711,12 @@ def _legend_text(models: list[str], scale: int) -> str:
         (
             f"{_label(n)}",
             model_color(n),
-            f"predicted probes, error arrows, Fig. 8 line, bars (`{entity_name(n)}`)",
+            f"probes, arrows, Fig. 8, bars (`{entity_name(n)}`)",
         )
         for n in models
+    ]
+    entries += [
+        ("the true robot (its MJCF's geom colours)", c, "`robot/geometry`") for c in robot_rgb
     ]
     return "\n".join(
         [
