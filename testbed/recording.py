@@ -4,32 +4,39 @@ Entity paths (documented in the README). `<model>` is the model name with `+` as
 (`nominal`, `serial`, `parallelogram`, `serial_compliance`, `parallelogram_compliance`,
 `parallelogram_gravity`). All 3D entities are in the robot's base frame [m], z up.
 
-table3, fig5, table4:
-- `robot/<label>/links` (table3) or `robot/links` (table4): the robot as line strips through
-  its frame origins (the upper arm as its own strip), one row per pose on the `pose` timeline
-- `robot/.../frames`: the link frames (x red, y green, z blue), on `pose`
-- `robot/joints` (table4): the frame origins as spheres, on `pose`
+table3, fig5, table5:
+- `robot/true/links`, `robot/true/frames` (table3): the robot as line strips through its frame
+  origins and the link frames (x red, y green, z blue), one row per pose on `pose` (pose 0
+  also on `iteration`, so switching timelines does not blank it)
 - `convergence/<model>/log10_cost`, `.../log10_mean_position_mm`: Gauss-Newton, one row per
   iteration (the start and each accepted step) on the `iteration` timeline
 - `parameters/<what>`: bar charts over parameters, with `parameters/<what>_legend` (markdown:
   bar index, parameter name, value)
 - `summary`: the run's summary.md as a markdown document
 
-table4 only (static unless said):
-- `tracker`: the laser tracker's position
+table4 (static unless said; only `pose` is a timeline, so no view blanks on another):
+- `robot/geometry/<kind>` (capsules, cylinders, boxes, spheres): the true robot drawn from its
+  MJCF's visual geoms at each equilibrium, on `pose`
+- `tracker`: the laser tracker (labelled); `tracker/line_of_sight`: its beam to the current
+  pose's probe, on `pose`
 - `probe/measured`, `probe/true`: the probe positions of all poses, as the tracker measured
-  them and without noise
-- `probe/predicted/<model>`: the probe positions that model predicts
+  them and without noise; `probe/predicted/<model>`: those the model predicts
 - `error_vectors/<model>/x<k>`: arrows from the true to the predicted probe position,
-  magnified k times (k chosen per model so the mean arrow is about 10 cm)
+  magnified k times, one k for every model (`common_magnification`)
+- `legend/points/<model>`: labelled dots, one per colour of that model's 3D tab;
+  `legend/scale_bar`: 1 mm of error at the arrows' scale; `legend/colours`: markdown legend
 - `pose_error_mm/<model>`: position error against the measurements per pose [mm] (Fig. 8),
   on `pose` (calibration poses first, then validation)
-- `convergence_bars/<model>/log10_cost`: log10 cost per iteration as a bar chart
-- `parameters/<model>/identified_minus_true_1e-3`: identified minus true parameter values
-  [1e-3 m, 1e-3 rad], true = the identifiable combination of the testbed's errors
+- `error_distribution/<model>/before_nominal`, `.../after`: histograms of the validation
+  errors against the truth on a log10 [mm] axis
+- `convergence/<model>/log10_cost`, `.../log10_mean_position_mm`: bar charts over the
+  iteration number, the models side by side
+- `parameters/<model>/identified_minus_true/<group>` (lengths [mm], angles [deg], compliance
+  [µrad]): identified minus true, true = the identifiable combination of the testbed's
+  errors; `.../table`: markdown naming every bar
 
-table5: `parameters/identified_minus_true_mm_deg`, `parameters/std_mm_deg` (with legends),
-`convergence/parallelogram_compliance/...`, `summary`.
+pose-selection: `curves/<fit>/<method>`, `curves/noise_only/<method|bound>` as bar charts over
+K (a real axis); `configurations/robot_<seed>/...`; `legend/colours`; `summary`.
 """
 
 from __future__ import annotations
@@ -394,10 +401,13 @@ def legend_markdown(title: str, entries: Sequence[tuple[str, Sequence[int], str]
     return "\n".join(lines)
 
 
-def frame_scene(points: np.ndarray, tracker: np.ndarray) -> dict[str, np.ndarray]:
+def frame_scene(
+    points: np.ndarray, tracker: np.ndarray, distance: float = 0.6
+) -> dict[str, np.ndarray]:
     """A camera that frames the robot's base, every probe position and the tracker: looking at
     the middle of their bounding box, from the side of the base-tracker line, back far enough
-    for the box to fit; and a corner of the box for the 3D legend."""
+    for the box to fit (`distance` box diagonals; more for a narrow view); and a corner of the
+    box for the 3D legend."""
     pts = np.vstack([points, np.zeros((1, 3))])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre = 0.5 * (lo + hi)
@@ -405,7 +415,7 @@ def frame_scene(points: np.ndarray, tracker: np.ndarray) -> dict[str, np.ndarray
     d = d / (np.linalg.norm(d) or 1.0)
     side = np.array([d[1], -d[0], 0.0])
     extent = float(np.linalg.norm(hi - lo))
-    position = centre + extent * (0.6 * side + 0.25 * np.array([0.0, 0.0, 1.0]))
+    position = centre + extent * distance * (side + 0.4 * np.array([0.0, 0.0, 1.0]))
     legend_at = centre - 0.5 * (hi - lo)[0] * d + np.array([0.0, 0.0, hi[2] - centre[2]])
     step = np.array(0.045 * extent)
     return {"position": position, "target": centre, "legend_at": legend_at, "step": step}
