@@ -77,7 +77,7 @@ def _eye(sim: Simulation) -> rrb.EyeControls3D:
     tracker = sim.tracker.position
     poses = sim.measurement.true
     base = np.linalg.inv(sim.tracker.base_T) @ poses
-    eye = frame_scene(np.vstack([base[:, :3, 3], tracker[None, :]]), tracker, distance=1.1)
+    eye = frame_scene(np.vstack([base[:, :3, 3], tracker[None, :]]), tracker, distance=0.85)
     return rrb.EyeControls3D(
         position=tuple(eye["position"]), look_target=tuple(eye["target"]), eye_up=(0, 0, 1)
     )
