@@ -88,13 +88,34 @@ def _wait_loaded(viewer: Any, timeout: float) -> None:
     raise ScreenshotError(f"the viewer had not loaded the recording after {timeout:.0f} s")
 
 
+def _containers_in_order(blueprint: dict[str, Any]) -> list[str]:
+    """The container keys depth-first from the viewport's root, in layout order (the keys
+    themselves are random ids), then any the tree does not reach."""
+    root = blueprint.get("/viewport", {}).get("ViewportBlueprint", {}).get("root_container")
+    order: list[str] = []
+
+    def visit(key: str) -> None:
+        entry = blueprint.get(key, {}).get("ContainerBlueprint")
+        if entry is None or key in order:
+            return
+        order.append(key)
+        for child in entry.get("contents", []):
+            if child.startswith("container/"):
+                visit(f"/{child}")
+
+    if root:
+        visit(f"/container/{root}")
+    rest = [k for k, e in blueprint.items() if isinstance(e, dict) and "ContainerBlueprint" in e]
+    return order + [k for k in rest if k not in order]
+
+
 def tab_variants(blueprint: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    """One blueprint per tab of every Tabs container: (tab's key, blueprint with that tab
-    active and every other container as it was)."""
+    """One blueprint per tab of every Tabs container, in layout order: (tab's key, blueprint
+    with that tab active and every other container as it was)."""
     out = []
-    for key, entry in blueprint.items():
-        cont = entry.get("ContainerBlueprint") if isinstance(entry, dict) else None
-        if not cont or cont.get("container_kind") != "Tabs":
+    for key in _containers_in_order(blueprint):
+        cont = blueprint[key]["ContainerBlueprint"]
+        if cont.get("container_kind") != "Tabs":
             continue
         for child in cont.get("contents", []):
             variant = copy.deepcopy(blueprint)

@@ -159,24 +159,32 @@ def test_screenshot_names_a_missing_vulkan_driver_in_one_line(
 
 
 def test_screenshot_tab_variants_activate_each_tab_once() -> None:
-    """Catches: --all-tabs missing tabs of nested tab groups, or changing other containers."""
+    """Catches: --all-tabs missing tabs of a tab group, numbering them in the blueprint's
+    random key order instead of the layout's, or changing other containers."""
     sys.path.insert(0, str(SCRIPT.parent))
     try:
         from screenshot_rrd import tab_variants
     finally:
         sys.path.pop(0)
     bp = {
-        "/container/a": {"ContainerBlueprint": {"container_kind": "Tabs", "active_tab": "view/1",
-                                                "contents": ["view/1", "view/2"]}},
+        "/viewport": {"ViewportBlueprint": {"root_container": "r"}},
+        "/container/r": {"ContainerBlueprint": {"container_kind": "Horizontal",
+                                                "contents": ["container/a", "container/b"]}},
         "/container/b": {"ContainerBlueprint": {"container_kind": "Tabs", "active_tab": "view/3",
                                                 "contents": ["view/3", "container/c"]}},
+        "/container/a": {"ContainerBlueprint": {"container_kind": "Tabs", "active_tab": "view/1",
+                                                "contents": ["view/1", "view/2"]}},
         "/container/c": {"ContainerBlueprint": {"container_kind": "Vertical",
                                                 "contents": ["view/4"]}},
     }  # fmt: skip
     variants = tab_variants(bp)
     assert [child for child, _ in variants] == ["view/1", "view/2", "view/3", "container/c"]
     for child, v in variants:
-        active = {k: e["ContainerBlueprint"].get("active_tab") for k, e in v.items()}
+        active = {
+            k: e["ContainerBlueprint"].get("active_tab")
+            for k, e in v.items()
+            if "ContainerBlueprint" in e
+        }
         owner = "/container/a" if child in ("view/1", "view/2") else "/container/b"
         assert active[owner] == child
         other = "/container/b" if owner == "/container/a" else "/container/a"
