@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py
 	$(BIN)/python benchmarks/bench_models.py
 	$(BIN)/python benchmarks/bench_equilibrium.py
+	$(BIN)/python benchmarks/bench_compensate.py
 	$(BIN)/python benchmarks/measure_testbed.py
 
 clean:
