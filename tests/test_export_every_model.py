@@ -1,0 +1,70 @@
+"""The calibrated robot description `h4 calibrate` writes (PARAMS.robot.toml), for every model:
+read back by tests/handmodel.py (tomllib and plain 4x4 products, not calib's loader), the new
+description at zero error with the frames and gains of its [calibration] table predicts what
+the calibration predicts."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from calib.description import load_robot
+from calib.export import calibrated_robot_toml, load_calibrated_robot
+from calib.identify import Calibration
+from calib.models import MODELS, make_model
+from tests.conftest import probe_frame, tracker_frame
+from tests.handmodel import HandRobot, forward
+
+
+def _truth(robot, name: str, seed: int) -> Calibration:
+    """A calibration with known deviations of +-1e-3 in every parameter of the model."""
+    model = make_model(name, robot)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
+    return Calibration(
+        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
+        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_exported_description_predicts_like_the_calibration(robot, tmp_path, name):
+    """Catches an identified value that export drops or puts on the wrong link (Model 1's
+    theta_2, which the serial virtual joint also carries, folded into link 2 but not into the
+    forearm: the exported robot then predicts 0.1-1 mm off), for every model including the
+    plain serial one that the other round-trip test leaves out."""
+    cal = _truth(robot, name, seed=2)
+    text, diff = calibrated_robot_toml(cal, "PARAMS.json")
+    q = HandRobot.load().configurations(40, 6)
+    want = cal.predict(q)
+    c = tomllib.loads(text)["calibration"]
+    if name != "parallelogram+gravity":  # tests/handmodel.py has no gravity regressor
+        got = forward(
+            HandRobot.from_text(text), q, c["deviations"], serial=name.startswith("serial"),
+            base_T=np.array(c["base_T"]), tool_T=np.array(c["tool_T"]),
+        )  # fmt: skip
+        # the values are written with repr (exact doubles): only rounding in the products
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    path = tmp_path / "PARAMS.robot.toml"
+    path.write_text(text)
+    assert load_robot(path).name == robot.name  # an ordinary description
+    back = load_calibrated_robot(path).predict(q)
+    if name == "parallelogram+gravity":
+        # Model 5's regressor comes from the description's nominal kinematics, which the
+        # export changes by the identified deviations (1e-3 here): the deflections change by
+        # about 1e-3 of themselves (calib/gravity.py), micrometres at the probe. The summary
+        # prints that mismatch; it must be the one the writer measured, to a factor 2.
+        mismatch = np.abs(back - want)[:, :3, 3].max()
+        assert mismatch < 3e-5 and 0.5 < mismatch / diff < 2.0, (mismatch, diff)
+    else:
+        np.testing.assert_allclose(back, want, rtol=0, atol=1e-12)
+        assert diff < 1e-12  # what the writer checked agrees
+    # and the deviations are large enough that a lost one shows
+    nominal = (
+        make_model(name, robot)
+        .evaluate(q, np.zeros(len(cal.x)), base_T=cal.base_T, tool_T=cal.tool_T)
+        .poses
+    )
+    assert np.abs(nominal - want)[:, :3, 3].max() > 1e-3
