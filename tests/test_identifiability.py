@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -60,11 +62,21 @@ def test_adding_a_dependent_parameter_is_not_minimal(robot):
 
 
 def test_condition_number_is_moderate(robot):
-    a = analyse(make_model("parallelogram", robot, base=False, tool=False), random_q(robot, 90, 4))
+    """Catches a condition number or an O1 off by a factor (O1 not divided by sqrt(rows):
+    about 23 times too large here), which `O1 > 0` could not."""
+    q = random_q(robot, 90, 4)
+    a = analyse(make_model("parallelogram", robot, base=False, tool=False), q)
     assert a.full_rank
-    # the paper reports 92 for its pose set; a random well-spread set is of the same order
-    assert 20 < a.condition_unscaled < 1000
-    assert a.O1 > 0
+    # The paper reports 92 for its chosen pose set; 20 random sets of 90 gave 268-366 (the
+    # raw Jacobian mixes radians with metres, so its conditioning depends on the set):
+    # within a factor of about 2 of that range.
+    assert 150 < a.condition_unscaled < 700
+    # O1 = (prod sigma_i)^(1/P) / sqrt(m) of the column-normalised Jacobian (Borm and Menq).
+    # Unit columns: sum sigma_i^2 = P, so the geometric mean is at most 1 (AM-GM); and
+    # sigma_max >= 1 (a unit column), so sigma_min >= 1 / condition. Hence
+    # 1 / (condition sqrt(m)) <= O1 <= 1 / sqrt(m), m = 6 x 90 rows.
+    m = 6 * len(q)
+    assert 1 / (a.condition * math.sqrt(m)) <= a.O1 <= 1 / math.sqrt(m)
 
 
 def test_constant_theta1_is_rank_deficient_and_names_parameters(robot):

@@ -1,0 +1,423 @@
+"""Mutation check: plausible mistakes a user would meet, each of which the suite must catch.
+
+`make mutate` (or `python scripts/mutate.py`) copies the repository (tracked and untracked,
+not ignored files: the working tree as it is, never modified) into a scratch folder per
+mutation, applies the mutation there (exact text replaced by other text, then any command it
+needs, such as regenerating the MJCF), runs the tests listed for it, and reports:
+
+- KILLED: the tests failed, as they must;
+- SURVIVED: the tests passed on the mutated code: a gap in the suite;
+- STALE: the text to replace is no longer in the file (or not exactly once): the code moved
+  on and the mutation must be rewritten to it;
+- ERROR: the tests could not run (a collection error, a timeout, a failing command).
+
+Anything but KILLED for every mutation makes the run fail (exit status 1). First, unless
+--no-baseline, the tests of the selected mutations run once on an unmutated copy: they must
+pass there, or a KILLED would mean nothing.
+
+Each mutation runs only the test files that concern it, so the whole list takes a few minutes.
+Usage: python scripts/mutate.py [--list] [-k SUBSTRING] [-j JOBS] [--no-baseline] [--keep]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TIMEOUT = 900  # [s] per mutation's test run
+
+
+@dataclass(frozen=True)
+class Edit:
+    """Replace `old` (which must occur exactly once in `path`) by `new`."""
+
+    path: str
+    old: str
+    new: str
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    mistake: str  # what a user would meet
+    edits: tuple[Edit, ...]
+    tests: tuple[str, ...]  # pytest arguments: files, node ids, -k expressions
+    after: tuple[tuple[str, ...], ...] = field(default=())  # commands; "{python}" is replaced
+
+
+PY = "{python}"
+
+MUTATIONS: tuple[Mutation, ...] = (
+    # --- the nine of issue 12 -----------------------------------------------------------------
+    Mutation(
+        "covariance-without-variance-factor",
+        "PARAMS.json's std and summary.md ignore how well the model fits (issue 12, item 1)",
+        (
+            Edit(
+                "calib/identify.py",
+                "    cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)",
+                "    cov = _inverse(A, chol) / np.outer(norms, norms)",
+            ),
+        ),
+        ("tests/test_reported_std.py",),
+    ),
+    Mutation(
+        "export-serial-forearm-theta",
+        "Model 1's exported description loses the forearm's share of theta_2 (item 2)",
+        (Edit("calib/export.py", "            add(forearm, kind, v)", "            pass"),),
+        (
+            "tests/test_export_every_model.py",
+            "tests/test_compensation.py::test_calibrated_description_is_a_new_nominal",
+        ),
+    ),
+    Mutation(
+        "compensation-accepts-singular-configurations",
+        "joints at a singular arm configuration go to the robot (item 3)",
+        (Edit("calib/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "compensation-ignores-loop-angle-limits",
+        "JOINTS.csv gets joints outside the loop's limits (item 4)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "    if not glo - 1e-9 <= gamma <= ghi + 1e-9:",
+                "    if False:",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-jacobian-without-deflection-derivative",
+        "compensation's Newton uses a Jacobian without d(deflection)/dq (item 5)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
+                "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "detmax-never-exchanges",
+        "`h4 select` returns the greedy set, DETMAX never improves it (item 6)",
+        (
+            Edit(
+                "calib/selection.py",
+                "        if new > best + tolerance * max(abs(best), 1.0) and",
+                "        if False and new > best + tolerance * max(abs(best), 1.0) and",
+            ),
+            # as the docstring says: the reported greedy score without the ridge
+            Edit(
+                "calib/selection.py",
+                "    greedy_score = best\n",
+                "    greedy_score = score(cands, design.chosen, criterion)\n",
+            ),
+        ),
+        ("tests/test_search_beats_greedy.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "greedy-policy-picks-at-random",
+        "the gymnasium GreedyPolicy takes a random candidate (item 7)",
+        (
+            Edit(
+                "testbed/env.py",
+                "        return actions[int(np.argmax(e.expected_rewards(actions)))]",
+                "        return actions[int(self.rng.integers(len(actions)))]",
+            ),
+        ),
+        ("tests/test_search_beats_greedy.py", "tests/test_env.py"),
+    ),
+    Mutation(
+        "spatial-closure-without-branch-guard",
+        "the spatial closure may converge on the other assembly of the loop (item 8)",
+        (
+            Edit(
+                "calib/spatial_closure.py",
+                "    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)",
+                "    bad = ~(res < tol)",
+            ),
+        ),
+        ("tests/test_spatial_branch.py", "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "table1-alpha4-with-xml-regenerated",
+        "Table I's alpha_4 -60 -> -61 deg, MJCF regenerated as the docs say (item 9)",
+        (Edit("calib/robots/smart_h4.toml", "alpha_deg = -60.0", "alpha_deg = -61.0"),),
+        ("tests/test_oracles.py",),
+        after=((PY, "-m", "testbed.model"),),
+    ),
+    # --- more found while writing the tests ---------------------------------------------------
+    Mutation(
+        "variance-factor-over-rows",
+        "the a-posteriori variance factor divides by the rows, not the degrees of freedom",
+        (
+            Edit(
+                "calib/identify.py",
+                "    dof = max(rows - len(x), 1)",
+                "    dof = max(rows, 1)",
+            ),
+        ),
+        ("tests/test_reported_std.py",),
+    ),
+    Mutation(
+        "std-is-a-variance",
+        "PARAMS.json's std without the square root",
+        (
+            Edit(
+                "calib/identify.py",
+                "np.sqrt(np.diag(self.cov)).tolist()",
+                "np.diag(self.cov).tolist()",
+            ),
+        ),
+        ("tests/test_reported_std.py",),
+    ),
+    Mutation(
+        "summary-std-in-si",
+        "summary.md prints the std in m and rad under a mm / deg heading",
+        (Edit("calib/export.py", "{std[name] * k:.4f}", "{std[name]:.4f}"),),
+        ("tests/test_reported_std.py",),
+    ),
+    Mutation(
+        "eq7-beta-before-alpha",
+        "Eq. 7 with Rot(y, beta) before Rot(x, alpha), in calib and so in the testbed",
+        (
+            Edit(
+                "calib/transforms.py",
+                "M = rot_x(alpha) @ rot_y(beta)",
+                "M = rot_y(beta) @ rot_x(alpha)",
+            ),
+        ),
+        ("tests/test_oracles.py",),
+    ),
+    Mutation(
+        "testbed-base-a-b-swapped",
+        "the testbed's base offsets a_0 and b_0 exchanged (its truth is then not Eq. 21)",
+        (
+            Edit(
+                "testbed/model.py",
+                'B[:3, 3] = [e.get("a_0", 0.0), e.get("b_0", 0.0), 0.0]',
+                'B[:3, 3] = [e.get("b_0", 0.0), e.get("a_0", 0.0), 0.0]',
+            ),
+        ),
+        ("tests/test_oracles.py",),
+    ),
+    Mutation(
+        "compliance-g1-of-the-wrong-angle",
+        "Model 4's G1 term as the sine of theta_2 (measured from the other axis)",
+        (
+            Edit(
+                "calib/kinematics.py",
+                'ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),\n'
+                '            ComplianceTerm("G2", crank.name',
+                'ComplianceTerm("G1", upper.name, "sin", cu, upper.theta),\n'
+                '            ComplianceTerm("G2", crank.name',
+            ),
+        ),
+        ("tests/test_oracles.py",),
+    ),
+    Mutation(
+        "closure-other-branch",
+        "the planar four-bar on the crossed assembly instead of the parallelogram",
+        (
+            Edit(
+                "calib/kinematics.py",
+                "    branch = -np.sign(np.sin(gamma))",
+                "    branch = np.sign(np.sin(gamma))",
+            ),
+        ),
+        ("tests/test_oracles.py",),
+    ),
+    Mutation(
+        "compensation-ignores-joint-limits",
+        "JOINTS.csv gets a joint beyond its limit",
+        (
+            Edit(
+                "calib/compensation.py",
+                "        if not lo - 1e-9 <= q[j] <= hi + 1e-9:",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_compensation.py::test_bad_targets_are_named_and_the_others_solved",),
+    ),
+    Mutation(
+        "o1-without-row-normalisation",
+        "the observability index O1 not divided by sqrt(rows)",
+        (
+            Edit(
+                "calib/identifiability.py",
+                "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / math.sqrt(m))",
+                "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))))",
+            ),
+        ),
+        ("tests/test_identifiability.py::test_condition_number_is_moderate",),
+    ),
+)
+
+
+def repository_files(root: Path) -> list[str]:
+    out = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=root, capture_output=True, check=True,
+    ).stdout.decode()  # fmt: skip
+    return [f for f in out.split("\0") if f and (root / f).is_file()]
+
+
+def scratch_copy(files: list[str], into: Path) -> None:
+    for f in files:
+        dst = into / f
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, dst)
+
+
+def environment(copy: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(copy)
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def run_tests(copy: Path, tests: tuple[str, ...]) -> tuple[int, str]:
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    try:
+        p = subprocess.run(
+            cmd, cwd=copy, env=environment(copy), capture_output=True, text=True, timeout=TIMEOUT
+        )
+    except subprocess.TimeoutExpired:
+        return -1, f"timeout after {TIMEOUT} s"
+    return p.returncode, p.stdout + p.stderr
+
+
+def first_failure(output: str) -> str:
+    for line in output.splitlines():
+        if line.startswith(("FAILED ", "ERROR ")):
+            return line.split(" - ")[0]
+    return ""
+
+
+@dataclass
+class Outcome:
+    mutation: Mutation
+    status: str  # KILLED, SURVIVED, STALE, ERROR
+    seconds: float
+    detail: str = ""
+
+
+def apply(m: Mutation, copy: Path) -> str:
+    """Apply the edits to the copy; "" or why the mutation is stale."""
+    texts: dict[str, str] = {}
+    for e in m.edits:
+        path = copy / e.path
+        if not path.is_file():
+            return f"{e.path}: no such file"
+        text = texts.get(e.path, path.read_text())
+        count = text.count(e.old)
+        if count != 1:
+            return f"{e.path}: the text to replace occurs {count} times: {e.old.strip()!r}"
+        texts[e.path] = text.replace(e.old, e.new)
+    for p, text in texts.items():
+        (copy / p).write_text(text)
+    return ""
+
+
+def check(m: Mutation, files: list[str], keep: bool) -> Outcome:
+    t0 = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix=f"mutate-{m.name}-"))
+    try:
+        scratch_copy(files, tmp)
+        stale = apply(m, tmp)
+        if stale:
+            return Outcome(m, "STALE", time.perf_counter() - t0, stale)
+        for cmd in m.after:
+            argv = [sys.executable if a == PY else a for a in cmd]
+            p = subprocess.run(argv, cwd=tmp, env=environment(tmp), capture_output=True, text=True)
+            if p.returncode != 0:
+                tail = (p.stdout + p.stderr).strip().splitlines()[-1:]
+                return Outcome(m, "ERROR", time.perf_counter() - t0, f"{' '.join(cmd)}: {tail}")
+        rc, out = run_tests(tmp, m.tests)
+        dt = time.perf_counter() - t0
+        if rc == 0:
+            return Outcome(m, "SURVIVED", dt, "the tests pass on the mutated code")
+        if rc == 1:
+            return Outcome(m, "KILLED", dt, first_failure(out))
+        last = out.strip().splitlines()[-1] if out.strip() else ""
+        return Outcome(m, "ERROR", dt, f"pytest exit status {rc}: {last}")
+    finally:
+        if keep:
+            print(f"  kept {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
+    tests: list[str] = []
+    for m in selected:
+        tests += [t for t in m.tests if t not in tests]
+    t0 = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix="mutate-baseline-"))
+    try:
+        scratch_copy(files, tmp)
+        rc, out = run_tests(tmp, tuple(tests))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return rc, out, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("-k", dest="select", default="", help="only mutations whose name has this")
+    ap.add_argument("-j", dest="jobs", type=int, default=1, help="mutations run in parallel")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
+    ap.add_argument("--keep", action="store_true", help="keep the scratch copies")
+    args = ap.parse_args(argv)
+    selected = [m for m in MUTATIONS if args.select in m.name]
+    if args.list:
+        for m in selected:
+            print(f"{m.name}: {m.mistake}\n    tests: {' '.join(m.tests)}")
+        return 0
+    if not selected:
+        print(f"mutate: no mutation matches {args.select!r}", file=sys.stderr)
+        return 2
+    files = repository_files(ROOT)
+    print(f"mutate: {len(selected)} mutations, each in a scratch copy of {ROOT}", flush=True)
+    if not args.no_baseline:
+        rc, out, dt = baseline(selected, files)
+        if rc != 0:
+            print(f"baseline: the tests fail on the unmutated code ({dt:.0f} s):")
+            print(out[-3000:])
+            return 1
+        print(f"baseline: the tests pass on the unmutated code ({dt:.0f} s)", flush=True)
+    outcomes: list[Outcome] = []
+    width = max(len(m.name) for m in selected)
+
+    def report(i: int, o: Outcome) -> None:
+        print(f"[{i + 1:2d}/{len(selected)}] {o.status:<8} {o.mutation.name:<{width}} "
+              f"{o.seconds:5.1f} s  {o.detail}", flush=True)  # fmt: skip
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = [pool.submit(check, m, files, args.keep) for m in selected]
+        for i, f in enumerate(futures):
+            o = f.result()
+            outcomes.append(o)
+            report(i, o)
+    counts = {
+        s: sum(o.status == s for o in outcomes) for s in ("KILLED", "SURVIVED", "STALE", "ERROR")
+    }
+    print("mutate: " + ", ".join(f"{v} {k.lower()}" for k, v in counts.items()))
+    return 0 if counts["KILLED"] == len(outcomes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
