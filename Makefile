@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test pytest lint format bench clean
+.PHONY: demo test pytest lint format bench mutate clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_models.py
 	$(BIN)/python benchmarks/bench_equilibrium.py
 	$(BIN)/python benchmarks/measure_testbed.py
+
+# Not part of `make test`: applies each mutation of scripts/mutate.py to a scratch copy of the
+# repository and checks that the tests listed for it fail (a few minutes).
+mutate: $(STAMP)
+	$(BIN)/python scripts/mutate.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -1,0 +1,336 @@
+"""The measurement dataset CSV of interfaces.md: read, validate, write.
+
+Columns: `q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,q6_deg` (commanded joints), `x_mm,y_mm,z_mm`
+(probe position in the tracker frame) and `qw,qx,qy,qz` (probe orientation, unit quaternion,
+w first). Other columns are kept as strings. A row whose quaternion cells are empty, or a file
+without quaternion columns, carries a position only. Inside, everything is SI.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import CalibError
+from calib.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
+
+JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")
+POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
+QUAT_COLUMNS = ("qw", "qx", "qy", "qz")
+POSE_COLUMNS = POSITION_COLUMNS + QUAT_COLUMNS
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Measurements at N configurations.
+
+    q: (N, 6) commanded joints [rad]; positions: (N, 3) [m]; rotations: (N, 3, 3), identity where
+    `has_orientation` is False; extra: the other columns, by name, as strings; rows: the 1-based
+    line number of each row in its file (header = line 1); path: where it was read from.
+    """
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    has_orientation: np.ndarray
+    extra: dict[str, list[str]] = field(default_factory=dict)
+    rows: np.ndarray | None = None
+    path: str = ""
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 4, 4) measured probe poses (rotation = identity where there is none)."""
+        return transform_from_rt(self.rotations, self.positions)
+
+    def subset(self, mask: np.ndarray) -> Dataset:
+        idx = np.flatnonzero(mask) if mask.dtype == bool else np.asarray(mask)
+        return Dataset(
+            q=self.q[idx],
+            positions=self.positions[idx],
+            rotations=self.rotations[idx],
+            has_orientation=self.has_orientation[idx],
+            extra={k: [v[i] for i in idx] for k, v in self.extra.items()},
+            rows=None if self.rows is None else self.rows[idx],
+            path=self.path,
+        )
+
+    def split(self, name: str) -> Dataset:
+        """The rows whose `split` column equals `name`; all rows when there is no such column."""
+        if "split" not in self.extra:
+            return self
+        mask = np.array([s.strip() == name for s in self.extra["split"]])
+        if not mask.any():
+            raise CalibError(f"{self.path}: no row has split = {name}")
+        return self.subset(mask)
+
+    def row_label(self, i: int) -> str:
+        """How to name row i in a message: its line in the file and its pose_id if any."""
+        line = f"row {int(self.rows[i])}" if self.rows is not None else f"row {i + 1}"
+        if "pose_id" in self.extra:
+            line += f" (pose_id {self.extra['pose_id'][i]})"
+        return line
+
+
+def _number(text: str, where: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise CalibError(f"{where}: not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise CalibError(f"{where}: not a finite number: {text!r}")
+    return value
+
+
+def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header and the non-empty rows of a CSV, each row with its 1-based line number."""
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file")
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise CalibError(f"{path}: empty file (expected a header row)") from None
+        records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
+    return header, records
+
+
+def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: str) -> bool:
+    """Whether `columns` are there; a partial set is an error naming the first one missing."""
+    present = [c in header for c in columns]
+    if any(present) and not all(present):
+        absent = columns[present.index(False)]
+        raise CalibError(f"{path}: missing column {absent} ({what})")
+    return all(present)
+
+
+def read_dataset(path: str | Path) -> Dataset:
+    """Read and check a dataset CSV. Raises CalibError naming the file, row and column."""
+    path = Path(path)
+    header, records = _read_rows(path)
+    missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (required: "
+            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})"
+        )
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
+    if not records:
+        raise CalibError(f"{path}: no data rows")
+    col = {h: i for i, h in enumerate(header)}
+    n = len(records)
+    q = np.empty((n, 6))
+    pos = np.empty((n, 3))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    has_rot = np.zeros(n, dtype=bool)
+    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
+    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    rows = np.empty(n, dtype=int)
+    for k, (line, row) in enumerate(records):
+        if len(row) != len(header):
+            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+        rows[k] = line
+        for j, c in enumerate(JOINT_COLUMNS):
+            q[k, j] = math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
+        for j, c in enumerate(POSITION_COLUMNS):
+            pos[k, j] = 1e-3 * _number(row[col[c]], f"{path}: row {line}, column {c}")
+        if with_quat:
+            cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
+            if any(cells):
+                if not all(cells):
+                    raise CalibError(f"{path}: row {line}: the quaternion is partly empty")
+                qq = [_number(t, f"{path}: row {line}, column {c}")
+                      for t, c in zip(cells, QUAT_COLUMNS)]  # fmt: skip
+                norm = math.sqrt(sum(v * v for v in qq))
+                if abs(norm - 1.0) > 1e-3:
+                    raise CalibError(
+                        f"{path}: row {line}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
+                    )
+                quat[k] = np.array(qq) / norm
+                has_rot[k] = True
+        for h in extra_names:
+            extra[h].append(row[col[h]])
+    return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
+
+
+def _fmt(value: float) -> str:
+    return repr(float(value))  # shortest string that reads back to the same double
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write a file whole or not at all: a temporary file beside it, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dataset_csv(
+    q: np.ndarray,
+    poses: np.ndarray | None,
+    extra: dict[str, Sequence[object]] | None = None,
+    orientation: bool = True,
+) -> str:
+    """The CSV text of a dataset: q (N, 6) [rad], poses (N, 4, 4) [m] or None (joints only)."""
+    import io
+
+    extra = extra or {}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    pose_cols: tuple[str, ...] = ()
+    if poses is not None:
+        pose_cols = POSE_COLUMNS if orientation else POSITION_COLUMNS
+    w.writerow(list(extra) + list(JOINT_COLUMNS) + list(pose_cols))
+    quats = quat_from_matrix(poses[:, :3, :3]) if poses is not None else None
+    for i in range(q.shape[0]):
+        cells = [str(v[i]) for v in extra.values()]
+        cells += [_fmt(math.degrees(v)) for v in q[i]]
+        if poses is not None:
+            assert quats is not None
+            cells += [_fmt(1e3 * v) for v in poses[i, :3, 3]]
+            if orientation:
+                cells += [_fmt(v) for v in quats[i]]
+        w.writerow(cells)
+    return buf.getvalue()
+
+
+def write_dataset(
+    path: str | Path,
+    q: np.ndarray,
+    poses: np.ndarray | None,
+    extra: dict[str, Sequence[object]] | None = None,
+    orientation: bool = True,
+) -> None:
+    """Write a dataset CSV atomically; numbers are written so that they read back exactly."""
+    atomic_write_text(path, dataset_csv(q, poses, extra, orientation))
+
+
+def read_joints(path: str | Path) -> np.ndarray:
+    """The six `*_deg` joint columns of a CSV, as (N, 6) [rad]."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file")
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        header = reader.fieldnames or []
+        missing = [c for c in JOINT_COLUMNS if c not in header]
+        if missing:
+            raise CalibError(f"{path}: missing column {missing[0]}")
+        out = []
+        for line, row in enumerate(reader, start=2):
+            out.append([math.radians(_number(row[c] or "", f"{path}: row {line}, column {c}"))
+                        for c in JOINT_COLUMNS])  # fmt: skip
+    if not out:
+        raise CalibError(f"{path}: no data rows")
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Target probe poses read leniently: every row that parses, and the others named.
+
+    poses: (N, 4, 4) [m] in the measurement frame (rotation I where there is none);
+    has_orientation: (N,); q: (N, 6) [rad] the nominal program's joints, or None when the file
+    has no joint columns; rows: (N,) 1-based lines; extra: other columns as strings;
+    bad: (line, message) for every row that did not parse; path.
+    """
+
+    poses: np.ndarray
+    has_orientation: np.ndarray
+    q: np.ndarray | None
+    rows: np.ndarray
+    extra: dict[str, list[str]]
+    bad: tuple[tuple[int, str], ...]
+    path: str
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def row_label(self, i: int) -> str:
+        label = f"row {int(self.rows[i])}"
+        if "pose_id" in self.extra:
+            label += f" (pose_id {self.extra['pose_id'][i]})"
+        return label
+
+
+def read_targets(path: str | Path) -> Targets:
+    """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm`, optionally
+    `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the six joint
+    columns (the nominal program). A malformed row is named in `bad` and skipped; a file
+    without the position columns raises CalibError."""
+    path = Path(path)
+    header, records = _read_rows(path)
+    missing = [c for c in POSITION_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)}, "
+            f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
+        )
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
+    with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need all six *_deg columns")
+    if not records:
+        raise CalibError(f"{path}: no data rows")
+    col = {h: i for i, h in enumerate(header)}
+    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
+    poses, has_rot, qs, rows = [], [], [], []
+    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    bad: list[tuple[int, str]] = []
+    for line, row in records:
+        where = f"{path}: row {line}"
+        try:
+            if len(row) != len(header):
+                raise CalibError(f"{where}: {len(row)} cells, the header has {len(header)}")
+            p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
+            quat, rot = [1.0, 0.0, 0.0, 0.0], False
+            if with_quat:
+                cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
+                if any(cells):
+                    if not all(cells):
+                        raise CalibError(f"{where}: the quaternion is partly empty")
+                    quat = [_number(t, f"{where}, column {c}") for t, c in zip(cells, QUAT_COLUMNS)]
+                    norm = math.sqrt(sum(v * v for v in quat))
+                    if abs(norm - 1.0) > 1e-3:
+                        raise CalibError(
+                            f"{where}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
+                        )
+                    quat = [v / norm for v in quat]
+                    rot = True
+            q = None
+            if with_joints:
+                q = [math.radians(_number(row[col[c]], f"{where}, column {c}"))
+                     for c in JOINT_COLUMNS]  # fmt: skip
+        except CalibError as exc:
+            bad.append((line, str(exc)))
+            continue
+        poses.append(transform_from_rt(matrix_from_quat(np.array(quat)), np.array(p)))
+        has_rot.append(rot)
+        qs.append(q)
+        rows.append(line)
+        for h in extra_names:
+            extra[h].append(row[col[h]])
+    return Targets(
+        poses=np.array(poses).reshape(-1, 4, 4),
+        has_orientation=np.array(has_rot, dtype=bool),
+        q=np.array(qs, dtype=float).reshape(-1, 6) if with_joints else None,
+        rows=np.array(rows, dtype=int),
+        extra=extra,
+        bad=tuple(bad),
+        path=str(path),
+    )

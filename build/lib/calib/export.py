@@ -1,0 +1,298 @@
+"""Calibrated parameters out: the identified robot as a description file, and a summary table.
+
+`calibrated_robot` folds the identified deviations into the link values of the description
+(the result is a new nominal: the same model at zero geometric error predicts like the
+calibration). What a robot description cannot hold is kept beside it, in a `[calibration]`
+table of the same TOML file, which `load_robot` ignores: the measurement-from-base frame (with
+the identified base parameters folded in), the flange-from-probe frame, the compliance or gravity
+gains, and the model's parameter list. `load_calibrated_robot` reads both back as a Calibration.
+
+`robot_toml` writes TOML by hand (tomllib only reads): tables, arrays of tables, strings, numbers
+(repr, so they read back to the same double), booleans and arrays of those.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib.description import KINDS, Link, Robot, robot_from_dict, robot_to_dict
+from calib.errors import CalibError
+from calib.identify import Calibration
+from calib.models import make_model
+
+
+def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, float]]:
+    """The description with the identified deviations folded in, the base frame with the base
+    parameters folded in (4x4), and the parameters a description cannot hold: compliance or
+    gravity gains, and the joint-offset deviations of the joints they deflect (the deflection
+    terms are referenced to the nominal offsets, so folding those would change them)."""
+    robot = cal.model.robot
+    s = cal.model.structure
+    links = {lk.name: lk for lk in robot.links}
+    tool_link = robot.tool_link
+    tool_alpha = robot.tool_alpha_last
+    gains: dict[str, float] = {}
+    last = robot.chain[-1]
+    p = robot.parallelogram
+
+    def shifted(lk: Link, kind: str, v: float) -> Link:
+        values = {k: lk.value(k) for k in KINDS}
+        values[kind] += v
+        return replace(lk, **values)  # type: ignore[arg-type]
+
+    def add(name: str, kind: str, v: float) -> None:
+        nonlocal tool_link
+        if name == tool_link.name:
+            tool_link = shifted(tool_link, kind, v)
+        else:
+            links[name] = shifted(links[name], kind, v)
+
+    # the deflection terms are referenced to the nominal offsets of the joints they deflect
+    # (G1 cos(q2 + theta_2 nominal)): those offsets stay nominal, their deviations kept apart
+    deflected = {t.link for t in s.compliance} | set(s.gravity.links if s.gravity else ())
+    for name, v in cal.parameters.items():
+        kind, _, link = name.rpartition("_")
+        if link == "0" or kind not in KINDS or (kind == "theta" and link in deflected):
+            if link != "0":
+                gains[name] = v
+            continue
+        if link == last and kind == "alpha" and s.tool:
+            tool_alpha += v  # with the tool frame, the last link's alpha is tool_alpha_last
+        elif s.kind == "serial" and link == p.upper_arm and kind == "theta":
+            # the serial model's virtual joint angle carries -theta_upper: keep it unchanged
+            add(link, kind, v)
+            forearm = robot.chain[robot.chain.index(p.lever) + 1]
+            add(forearm, kind, v)
+        elif s.kind == "serial" and link == robot.chain[robot.chain.index(p.lever) + 1]:
+            add(link, kind, v)  # the virtual joint 3 is built from the forearm link
+        else:
+            add(link, kind, v)
+    new = replace(
+        robot,
+        links=tuple(links[lk.name] for lk in robot.links),
+        tool_link=tool_link,
+        tool_alpha_last=tool_alpha,
+        title=f"{robot.title}, calibrated ({cal.model.name})",
+    )
+    base = cal.model.evaluate(np.array([robot.home]), cal.x, base_T=cal.base_T).frames["0"][0]
+    return new, np.array(base), gains
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float | np.floating | np.integer):
+        f = float(v)
+        if isinstance(v, int | np.integer):
+            return str(int(v))
+        if math.isnan(f):
+            return "nan"
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        text = repr(f)
+        return text if any(c in text for c in ".en") else text + ".0"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise CalibError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def robot_toml(tables: dict[str, Any], header: str = "") -> str:
+    """TOML text of top-level tables (dicts) and arrays of tables (lists of dicts)."""
+    out = [("# " + line).rstrip() for line in header.splitlines()]
+
+    def table(name: str, body: dict[str, Any], array: bool = False) -> None:
+        out.append("")
+        out.append(f"[[{name}]]" if array else f"[{name}]")
+        subs = []
+        for k, v in body.items():
+            if isinstance(v, dict):
+                subs.append((k, v))
+            else:
+                out.append(f"{_key(k)} = {_toml_value(v)}")
+        for k, v in subs:
+            table(f"{name}.{_key(k)}", v)
+
+    for name, body in tables.items():
+        if isinstance(body, list) and body and all(isinstance(b, dict) for b in body):
+            for b in body:
+                table(name, b, array=True)
+        elif isinstance(body, dict):
+            table(name, body)
+        else:
+            raise CalibError(f"top-level TOML entry {name!r} must be a table")
+    return "\n".join(out) + "\n"
+
+
+def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, float]:
+    """The TOML text of the calibrated robot and how far (m) its predictions, read back, are
+    from the calibration's at 100 configurations."""
+    robot, base_T, gains = calibrated_robot(cal)
+    tables = robot_to_dict(robot)
+    s = cal.model.structure
+    tables["calibration"] = {
+        "model": cal.model.name,
+        "closure": s.closure_kind,
+        "base": s.base,
+        "tool": s.tool,
+        "parameters": list(cal.model.parameters),
+        "dropped": [n for n, _ in cal.dropped],
+        "deviations": gains,
+        "base_T": [list(map(float, row)) for row in base_T],
+        "tool_T": [list(map(float, row)) for row in cal.tool_T],
+        "source": source,
+    }
+    header = (
+        f"{robot.title}: the description of `{robot.path or robot.name}` with the deviations\n"
+        f"identified by model {cal.model.name} folded into its link values"
+        f"{' (' + source + ')' if source else ''}.\n"
+        "Usable as a new nominal: `load_robot(this file)` reads the [robot], [[links]],\n"
+        "[parallelogram], [tool_frame], [limits], [home] and [models] tables as usual.\n"
+        "A robot description has no base frame, no probe frame and no joint compliance, so\n"
+        "[calibration] keeps them (SI, metres and radians; load_robot ignores it): base_T is the\n"
+        "measurement-from-base frame with the identified base parameters folded in, tool_T the\n"
+        "flange-from-probe frame, deviations the compliance (or gravity) gains and the offset\n"
+        "deviations of the joints they deflect (the deflections are referenced to the nominal\n"
+        "offsets, so those stay nominal above), parameters the model's list (dropped: left at\n"
+        "nominal, not identifiable from the data).\n"
+        "calib.export.load_calibrated_robot(this file) reads both back as a Calibration, which\n"
+        "predicts like the calibration to rounding (checked when this file was written)."
+    )
+    text = robot_toml(tables, header)
+    back = calibration_from_toml(text, "written description")
+    q = _check_configurations(cal.model.robot)
+    diff = np.abs(back.predict(q)[:, :3, 3] - cal.predict(q)[:, :3, 3]).max()
+    return text, float(diff)
+
+
+def _check_configurations(robot: Robot, n: int = 100) -> np.ndarray:
+    from calib.sampling import random_configurations
+
+    return random_configurations(robot, n, np.random.default_rng(0))
+
+
+def calibration_from_toml(text: str, where: str = "robot description") -> Calibration:
+    """A Calibration from a calibrated robot description (`calibrated_robot_toml`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibError(f"{where}: not valid TOML: {exc}") from None
+    robot = robot_from_dict(data, where)
+    c = data.get("calibration")
+    if not isinstance(c, dict):
+        raise CalibError(f"{where}: no [calibration] table (not a calibrated description)")
+    try:
+        model = make_model(
+            c["model"], robot, base=bool(c["base"]), tool=bool(c["tool"]),
+            parameters=tuple(c["parameters"]), closure=str(c.get("closure", "planar")),
+        )  # fmt: skip
+        gains = {str(k): float(v) for k, v in c.get("deviations", {}).items()}
+        x = np.array([gains.get(n, 0.0) for n in model.parameters])
+        base_T = np.array(c["base_T"], dtype=float)
+        tool_T = np.array(c["tool_T"], dtype=float)
+    except KeyError as exc:
+        raise CalibError(f"{where}: [calibration] has no {exc.args[0]!r}") from None
+    if base_T.shape != (4, 4) or tool_T.shape != (4, 4):
+        raise CalibError(f"{where}: [calibration] base_T and tool_T must be 4x4")
+    return Calibration(
+        model=model,
+        x=x,
+        cov=np.zeros((len(x), len(x))),
+        base_T=base_T,
+        tool_T=tool_T,
+        iterations=0,
+        converged=True,
+        history=(),
+        sigma_pos=0.05e-3,
+        sigma_rot=math.radians(0.01),
+        variance_factor=1.0,
+        n_poses=0,
+    )
+
+
+def load_calibrated_robot(path: str | Path) -> Calibration:
+    path = Path(path)
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file")
+    return calibration_from_toml(path.read_text(), str(path))
+
+
+def _unit(name: str) -> tuple[float, str]:
+    """Scale and unit for showing a parameter in human units: mm for lengths, degrees else."""
+    kind = name.rpartition("_")[0]
+    if kind in ("a", "b", "d"):
+        return 1e3, "mm"
+    return math.degrees(1.0), "deg"
+
+
+def summary_markdown(cal: Calibration, title: str = "") -> str:
+    """The parameter table (nominal, identified deviation, std in mm / degrees), the dropped
+    parameters and the rejected poses, as markdown."""
+    lines = [f"# {title or 'Calibration: ' + cal.model.name}", ""]
+    status = "converged" if cal.converged else "did NOT converge"
+    last = cal.history[-1] if cal.history else None
+    lines.append(
+        f"Model `{cal.model.name}` ({len(cal.x)} parameters) on {cal.n_poses} poses, {status} in "
+        f"{cal.iterations} iterations"
+        + (
+            f"; residual mean {last.mean_position * 1e3:.4f} mm, rms orientation "
+            f"{math.degrees(last.rms_orientation):.5f} deg"
+            if last
+            else ""
+        )
+        + f"; a-posteriori variance factor {cal.variance_factor:.3g}."
+    )
+    lines += [
+        "",
+        "Deviations from the nominal description; std from the covariance (scaled by the",
+        "variance factor). Lengths in mm, angles in degrees, compliance gains in degrees.",
+        "",
+        "| parameter | nominal | identified deviation | std | unit |",
+        "|---|---:|---:|---:|---|",
+    ]
+    std = cal.std
+    for name, v in cal.parameters.items():
+        k, unit = _unit(name)
+        nominal = cal.model.structure.nominal_value(name) * k
+        lines.append(f"| `{name}` | {nominal:.4f} | {v * k:+.4f} | {std[name] * k:.4f} | {unit} |")
+    if cal.dropped:
+        lines += ["", "Dropped (left at nominal: the data cannot identify them):", ""]
+        lines += [f"- `{n}`: {why}" for n, why in cal.dropped]
+    if cal.robust is not None:
+        rej = cal.robust.rejected
+        lines += [
+            "",
+            f"Outlier rejection: {len(rej)} pose(s) rejected"
+            + (":" if rej else " (threshold from the measurement std).")
+            + "",
+        ]
+        if rej:
+            lines += [
+                "",
+                "| row | pose_id | position residual [mm] | orientation residual [deg] |",
+                "|---|---|---:|---:|",
+            ]
+            for r in rej:
+                o = "" if r.orientation_deg is None else f"{r.orientation_deg:.4f}"
+                lines.append(
+                    f"| {r.row if r.row is not None else r.index} | {r.pose_id or ''} | "
+                    f"{r.position_mm:.3f} | {o} |"
+                )
+    else:
+        lines += ["", "Outlier rejection: off."]
+    return "\n".join(lines) + "\n"
+
+
+def link_of(robot: Robot, name: str) -> Link:
+    return robot.link(name)

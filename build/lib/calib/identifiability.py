@@ -1,0 +1,192 @@
+"""Identifiability of a model for a pose set: rank, conditioning, observability, dependencies.
+
+Everything works on the weighted identification Jacobian (rows divided by the measurement
+standard deviations, so metres and radians become comparable) with unit-norm columns (so that a
+parameter's units do not matter). Rank is decided on the singular values of that matrix with a
+relative tolerance; QR with column pivoting names which parameters are dependent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.linalg
+
+from calib.kinematics import Structure, evaluate
+from calib.models import Model
+
+RANK_RTOL = 1e-9
+SIGMA_POS = 0.05e-3  # [m]  tracker position noise (Leica + TMAC, Sec. 5)
+SIGMA_ROT = math.radians(0.01)  # [rad]
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Identifiability of `parameters` for one pose set.
+
+    rank: numerical rank of the scaled Jacobian; condition: its condition number (largest over
+    smallest singular value; inf when rank deficient); condition_unscaled: of the raw Jacobian
+    (the paper's measure); O1: observability index (prod sigma_i)^(1/n) / sqrt(m) of the scaled
+    Jacobian (Borm and Menq); not_identifiable: parameters with no effect at these poses;
+    dependent: parameters whose columns are combinations of the others (QR pivoting, last
+    pivots), each with the parameters it depends on.
+    """
+
+    parameters: tuple[str, ...]
+    rank: int
+    condition: float
+    condition_unscaled: float
+    singular_values: np.ndarray
+    O1: float
+    not_identifiable: tuple[str, ...]
+    dependent: tuple[tuple[str, tuple[str, ...]], ...]
+
+    @property
+    def full_rank(self) -> bool:
+        return self.rank == len(self.parameters)
+
+    def describe(self) -> str:
+        parts = []
+        if self.not_identifiable:
+            parts.append("no effect: " + ", ".join(self.not_identifiable))
+        dep = [
+            f"{n} (with {', '.join(w)})"
+            for n, w in self.dependent
+            if n not in self.not_identifiable
+        ]
+        if dep:
+            parts.append("dependent: " + "; ".join(dep))
+        return "; ".join(parts) if parts else "all identifiable"
+
+
+def weighted_matrix(
+    J: np.ndarray,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+    has_orientation: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N, 6, P) -> (rows, P), each row divided by its standard deviation; rows of poses without
+    orientation dropped."""
+    w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)
+    Jw = J * w[None, :, None]
+    if has_orientation is not None and not np.all(has_orientation):
+        keep = np.ones(J.shape[:2], dtype=bool)
+        keep[~np.asarray(has_orientation), :3] = False
+        return Jw[keep]
+    return Jw.reshape(-1, J.shape[-1])
+
+
+def analyse_matrix(
+    Jw: np.ndarray, parameters: tuple[str, ...], J_raw: np.ndarray | None = None
+) -> Identifiability:
+    """Identifiability from a weighted Jacobian (rows, P) whose columns are `parameters`."""
+    m, n = Jw.shape
+    norms = np.linalg.norm(Jw, axis=0)
+    scale = np.max(norms) if n else 1.0
+    zero = norms <= RANK_RTOL * scale
+    Js = Jw / np.where(zero, 1.0, norms)
+    Js[:, zero] = 0.0
+    s = np.linalg.svd(Js, compute_uv=False)
+    tol = RANK_RTOL * max(s[0] if s.size else 1.0, 1.0) * max(m, n) ** 0.5
+    rank = int(np.sum(s > tol))
+    condition = float(s[0] / s[-1]) if rank == n and n else math.inf
+    if J_raw is None:
+        J_raw = Jw
+    s_raw = np.linalg.svd(J_raw, compute_uv=False)
+    cond_raw = float(s_raw[0] / s_raw[-1]) if s_raw[-1] > 0 else math.inf
+    O1 = float(np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / math.sqrt(m)) if n else 0.0
+    dependent: list[tuple[str, tuple[str, ...]]] = []
+    if rank < n:
+        _, _, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
+        indep = piv[:rank]
+        for k in piv[rank:]:
+            if zero[k]:
+                continue
+            # the column as a combination of the independent ones
+            coef = np.linalg.lstsq(Js[:, indep], Js[:, k], rcond=None)[0]
+            partners = tuple(parameters[indep[i]] for i in np.flatnonzero(np.abs(coef) > 1e-6))
+            dependent.append((parameters[k], partners))
+    return Identifiability(
+        parameters=parameters,
+        rank=rank,
+        condition=condition,
+        condition_unscaled=cond_raw,
+        singular_values=s,
+        O1=O1,
+        not_identifiable=tuple(parameters[i] for i in np.flatnonzero(zero)),
+        dependent=tuple(dependent),
+    )
+
+
+def analyse(
+    model: Model,
+    q: npt.ArrayLike,
+    x: npt.ArrayLike | None = None,
+    *,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+    has_orientation: np.ndarray | None = None,
+) -> Identifiability:
+    """Identifiability of `model`'s parameters at the poses q (N, 6) [rad], at x (default 0)."""
+    x = np.zeros(len(model.parameters)) if x is None else np.asarray(x, dtype=float)
+    ev = model.evaluate(q, x, base_T=base_T, tool_T=tool_T, jacobian=True)
+    assert ev.jacobian is not None
+    Jw = weighted_matrix(ev.jacobian, sigma_pos, sigma_rot, has_orientation)
+    raw = weighted_matrix(ev.jacobian, 1.0, 1.0, has_orientation)
+    return analyse_matrix(Jw, model.parameters, raw)
+
+
+@dataclass(frozen=True)
+class Completeness:
+    """Is a parameter list complete and minimal for a structure at a pose set?
+
+    minimal: the list's Jacobian has full rank; complete: adding any other candidate of the
+    structure (5 per link, base, tool, gains) does not raise the rank; rank_all: rank of all
+    candidates together; raising: the candidates that would raise the rank (missing from the list).
+    """
+
+    parameters: tuple[str, ...]
+    rank: int
+    rank_all: int
+    minimal: bool
+    complete: bool
+    raising: tuple[str, ...]
+
+
+def check_complete_minimal(
+    structure: Structure,
+    parameters: tuple[str, ...],
+    q: npt.ArrayLike,
+    *,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+) -> Completeness:
+    """Check a parameter list against every candidate parameter of the structure."""
+    cands = structure.candidates
+    ev = evaluate(structure, q, jacobian=cands)
+    assert ev.jacobian is not None
+    Jall = weighted_matrix(ev.jacobian, sigma_pos, sigma_rot)
+    idx = structure.index()
+    sel = [idx[p] for p in parameters]
+    base = analyse_matrix(Jall[:, sel], parameters)
+    rank_all = analyse_matrix(Jall, cands).rank
+    raising = []
+    for name in cands:
+        if name in parameters:
+            continue
+        r = analyse_matrix(Jall[:, [*sel, idx[name]]], (*parameters, name)).rank
+        if r > base.rank:
+            raising.append(name)
+    return Completeness(
+        parameters=parameters,
+        rank=base.rank,
+        rank_all=rank_all,
+        minimal=base.rank == len(parameters),
+        complete=not raising and base.rank == rank_all,
+        raising=tuple(raising),
+    )

@@ -1,0 +1,814 @@
+"""Forward kinematics and its exact parameter Jacobian, vectorised over N poses.
+
+A `Structure` is the kinematic skeleton a model sees: a chain of DH/Hayati links (Eq. 7) from
+the measurement frame to the probe, where each link's joint angle is an actuated variable, a
+linear combination of them (the serial model's virtual joint 3), a constant, or a passive angle
+from the planar four-bar closure of the parallelogram (Sec. 2.2, Appendix A1).
+
+Every candidate error parameter of the structure (5 per link, 6 of the base, the compliance
+gains) has a Jacobian column. The columns are Eq. 9 evaluated at the current (not the nominal)
+frames, and the passive-angle sensitivities come from the implicit-function theorem on the exact
+closure at the current lengths and angles; at zero error they reduce to the paper's Eq. 16-19.
+So the Jacobian is the exact derivative of the exact model, which is what the finite-difference
+tests check and what keeps Gauss-Newton quadratic.
+
+Pose vector convention (Eq. 8): rows [rotation (3); position (3)], both in the measurement
+frame; the rotation row is the small rotation w with R' = (I + [w]x) R.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Literal, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from calib.description import KINDS, Link, Robot
+from calib.errors import CalibError, SingularConfigurationError
+from calib.transforms import dh_transforms_batch, skew
+
+BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+COL_KINDS = ("theta", "alpha", "beta", "d", "a")  # the order of evaluate()'s screw array
+Source = Literal["actuated", "passive", "fixed"]
+
+
+@dataclass(frozen=True)
+class ChainLink:
+    """A link of a structure: nominal geometry and where its joint angle comes from.
+
+    For `actuated` links the joint angle is `link.theta + coeffs . q` (coeffs over the robot's
+    joints: one 1 for a real joint, a combination for a virtual one); `fixed` is `link.theta`;
+    `passive` angles come from the closure.
+    """
+
+    link: Link
+    source: Source
+    coeffs: tuple[float, ...] = ()
+
+    @property
+    def name(self) -> str:
+        return self.link.name
+
+
+@dataclass(frozen=True)
+class Closure:
+    """The planar loop: upper arm (off the chain), crank, coupler and lever (on the chain)."""
+
+    upper_arm: ChainLink
+    crank: str
+    coupler: str
+    lever: str
+    margin: float  # [rad]
+
+
+@dataclass(frozen=True)
+class ComplianceTerm:
+    """A joint deflection `G * f(c . q + c0)`, f = cos or sin, added to link `link`'s angle."""
+
+    gain: str
+    link: str
+    func: Literal["cos", "sin"]
+    coeffs: tuple[float, ...]
+    offset: float
+
+
+class DeflectionModel(Protocol):
+    """Joint deflections linear in their parameters, a sibling of the ComplianceTerm list for
+    bases that are not a single cos/sin (Model 5's gravity regressor, `calib.gravity`).
+
+    gains: the parameter names, one per column; links: the link whose total joint angle each
+    column deflects (as ComplianceTerm.link); basis(q): (N, len(gains)) regressor at joints q
+    (N, n_joints) [rad], independent of the parameters, so the deflection of link L is
+    sum over its columns k of e[gains[k]] * basis[:, k] and its Jacobian column is
+    (angle column of L) x basis[:, k].
+    """
+
+    @property
+    def gains(self) -> tuple[str, ...]: ...
+
+    @property
+    def links(self) -> tuple[str, ...]: ...
+
+    def basis(self, q: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What a model computes with: chain, optional closure, compliance terms, base and tool,
+    and optionally a `DeflectionModel` (gravity) whose gains are candidates too."""
+
+    robot: Robot
+    kind: Literal["serial", "parallelogram"]
+    chain: tuple[ChainLink, ...]
+    closure: Closure | None
+    compliance: tuple[ComplianceTerm, ...]
+    base: bool
+    tool: bool
+    closure_kind: Literal["planar", "spatial"] = "planar"
+    gravity: DeflectionModel | None = None
+    candidates: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        names: list[str] = []
+        if self.base:
+            names += [f"{k}_0" for k in BASE_KINDS]
+        links = list(self.chain)
+        if self.closure is not None:
+            links.insert([c.name for c in links].index(self.closure.crank), self.closure.upper_arm)
+        for cl in links:
+            names += [f"{k}_{cl.name}" for k in KINDS]
+        names += [t.gain for t in self.compliance]
+        if self.gravity is not None:
+            names += list(self.gravity.gains)
+        object.__setattr__(self, "candidates", tuple(dict.fromkeys(names)))
+
+    def index(self) -> dict[str, int]:
+        return self._index
+
+    @cached_property
+    def _index(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.candidates)}
+
+    @cached_property
+    def _gravity_columns(self) -> dict[str, int]:
+        return {} if self.gravity is None else {g: k for k, g in enumerate(self.gravity.gains)}
+
+    @cached_property
+    def _gravity_by_link(self) -> dict[str, np.ndarray]:
+        if self.gravity is None:
+            return {}
+        links = self.gravity.links
+        return {lk: np.flatnonzero([x == lk for x in links]) for lk in dict.fromkeys(links)}
+
+    @cached_property
+    def _plans(self) -> dict[tuple[str, ...], _JacobianPlan]:
+        return {}
+
+    @cached_property
+    def keys(self) -> dict[str, dict[str, str]]:
+        """Parameter names by link and kind: keys["2p"]["a"] == "a_2p"."""
+        return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
+
+    def nominal_value(self, name: str) -> float:
+        """The nominal value of a parameter (0 for base offsets and compliance gains)."""
+        kind, _, link = name.rpartition("_")
+        if not kind or link == "0" or name.startswith("G") or name in self._gravity_columns:
+            return 0.0
+        for cl in self.all_links():
+            if cl.name == link:
+                return cl.link.value(kind)
+        raise CalibError(f"no parameter {name!r}")
+
+    def all_links(self) -> tuple[ChainLink, ...]:
+        extra = (self.closure.upper_arm,) if self.closure is not None else ()
+        return self.chain + extra
+
+
+def _coeffs(robot: Robot, **weights: float) -> tuple[float, ...]:
+    return tuple(float(weights.get(j, 0.0)) for j in robot.joints)
+
+
+def parallelogram_structure(
+    robot: Robot,
+    *,
+    base: bool = True,
+    tool: bool = True,
+    compliance: bool = False,
+    closure: Literal["planar", "spatial"] = "planar",
+    gravity: DeflectionModel | None = None,
+) -> Structure:
+    """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact loop closure (Eq. 2).
+
+    closure: "planar", the paper's four-bar in the loop's plane (lengths a and angles theta
+    only); or "spatial", the testbed's physical closure (frame 4' on the joint-3 axis of
+    frame 2, `calib.spatial_closure`), which also sees the loop's out-of-plane errors.
+    gravity: deflections of the loop's joints from a gravity model (Model 5, `calib.gravity`).
+    """
+    if closure not in ("planar", "spatial"):
+        raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+    p = robot.parallelogram
+    chain = []
+    for link in robot.chain_links(tool):
+        if link.joint == "actuated":
+            assert link.variable is not None
+            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+        elif link.joint == "passive":
+            chain.append(ChainLink(link, "passive"))
+        else:
+            chain.append(ChainLink(link, "fixed"))
+    upper = robot.link(p.upper_arm)
+    crank = robot.link(p.crank)
+    assert upper.variable is not None and crank.variable is not None
+    terms: tuple[ComplianceTerm, ...] = ()
+    if compliance:
+        cu = _coeffs(robot, **{upper.variable: 1.0})
+        cc = _coeffs(robot, **{crank.variable: 1.0})
+        terms = (
+            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
+            ComplianceTerm("G2", crank.name, "cos", cc, crank.theta),
+            ComplianceTerm("G3", crank.name, "sin", cc, crank.theta),
+        )
+    loop = Closure(
+        upper_arm=ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})),
+        crank=p.crank,
+        coupler=p.coupler,
+        lever=p.lever,
+        margin=p.singularity_margin,
+    )
+    return Structure(
+        robot,
+        "parallelogram",
+        tuple(chain),
+        loop,
+        terms,
+        base,
+        tool,
+        closure_kind=closure,
+        gravity=gravity,
+    )
+
+
+def serial_structure(
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+) -> Structure:
+    """The robot as a plain serial chain (Eq. 3): the upper arm, then a virtual joint from the
+    upper arm to the forearm whose angle is pi + q_crank - q_upper + theta_forearm (nominal
+    frames 2 and 4' coincide and the lever is anti-parallel to the crank)."""
+    p = robot.parallelogram
+    upper = robot.link(p.upper_arm)
+    crank = robot.link(p.crank)
+    assert upper.variable is not None and crank.variable is not None
+    links = robot.chain_links(tool)
+    names = [lk.name for lk in links]
+    first_after = names.index(p.lever) + 1  # the forearm link, rigid with the lever
+    forearm = links[first_after]
+    virtual = Link(
+        name=forearm.name,
+        joint="actuated",
+        theta=math.pi + crank.theta - upper.theta + forearm.theta,
+        d=forearm.d,
+        a=forearm.a,
+        alpha=forearm.alpha,
+        beta=forearm.beta,
+    )
+    vc = _coeffs(robot, **{crank.variable: 1.0, upper.variable: -1.0})
+    chain: list[ChainLink] = []
+    for link in links[: names.index(p.crank)]:
+        assert link.variable is not None
+        chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+    chain.append(ChainLink(upper, "actuated", _coeffs(robot, **{upper.variable: 1.0})))
+    chain.append(ChainLink(virtual, "actuated", vc))
+    for link in links[first_after + 1 :]:
+        if link.joint == "actuated":
+            assert link.variable is not None
+            chain.append(ChainLink(link, "actuated", _coeffs(robot, **{link.variable: 1.0})))
+        else:
+            chain.append(ChainLink(link, "fixed"))
+    terms: tuple[ComplianceTerm, ...] = ()
+    if compliance:
+        # As a serial-robot calibration would: joint 2 with cos of its angle, joint 3 with
+        # cos and sin of the forearm's absolute angle in the arm plane (theta_2 + theta_3).
+        cu = _coeffs(robot, **{upper.variable: 1.0})
+        cf = _coeffs(robot, **{crank.variable: 1.0})  # theta_2 + theta_3 = crank + const
+        terms = (
+            ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),
+            ComplianceTerm("G2", virtual.name, "cos", cf, upper.theta + virtual.theta),
+            ComplianceTerm("G3", virtual.name, "sin", cf, upper.theta + virtual.theta),
+        )
+    return Structure(robot, "serial", tuple(chain), None, terms, base, tool)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Forward kinematics of a structure at N poses.
+
+    poses: (N, 4, 4) probe in the measurement frame. frames: name -> (N, 4, 4) link frames
+    (including "0", the base, and the upper arm). passive: name -> (N,) passive angles [rad].
+    jacobian: (N, 6, P) for the requested parameter names, rows [rotation; position].
+    """
+
+    poses: np.ndarray
+    frames: dict[str, np.ndarray]
+    passive: dict[str, np.ndarray]
+    jacobian: np.ndarray | None
+
+
+def _unit(angle: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+
+def solve_closure(
+    phi_u: np.ndarray,
+    phi_c: np.ndarray,
+    a_u: float,
+    a_c: float,
+    a_cp: float,
+    a_l: float,
+    margin: float = 0.0,
+    want_derivatives: bool = False,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The exact planar four-bar (Appendix A1) on the branch of the nominal parallelogram.
+
+    phi_u, phi_c: (N,) absolute angles [rad] of the upper arm and the crank about the common
+    axis; lengths a_u (upper arm), a_c (crank), a_cp (coupler), a_l (lever) [m].
+    Returns the passive joint angles (theta_coupler, theta_lever), each (N,), and, if asked,
+    their derivatives with respect to "phi_u", "phi_c", "a_u", "a_c", "a_cp", "a_l" as arrays
+    of shape (N, 2) (coupler, lever).
+    Raises SingularConfigurationError naming the poses that are within `margin` of folding flat
+    or that the loop cannot close.
+    """
+    gamma = phi_u - phi_c
+    bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(margin), 1e-9))
+    if bad.size:
+        raise SingularConfigurationError(
+            f"pose {bad[0]}: parallelogram within {math.degrees(margin):.1f} deg of folding flat "
+            f"(q_upper - q_crank = {math.degrees(gamma[bad[0]]):.3f} deg)"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        )
+    P = a_c * _unit(phi_c)
+    Q = a_u * _unit(phi_u)
+    D = Q - P
+    L = np.hypot(D[:, 0], D[:, 1])
+    cosb = (L**2 + a_cp**2 - a_l**2) / (2 * L * a_cp)
+    bad = np.flatnonzero(~(np.abs(cosb) <= 1.0))
+    if bad.size:
+        raise SingularConfigurationError(
+            f"pose {bad[0]}: the four-bar cannot close with these lengths"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        )
+    branch = -np.sign(np.sin(gamma))
+    psi3 = np.arctan2(D[:, 1], D[:, 0]) + branch * np.arccos(cosb)
+    E = D - a_cp * _unit(psi3)
+    psi4 = np.arctan2(E[:, 1], E[:, 0])
+    th_cp = psi3 - phi_c
+    th_l = _wrap(psi4 - psi3)
+    th_cp = _wrap(th_cp)
+    derivs: dict[str, np.ndarray] = {}
+    if want_derivatives:
+        # Implicit-function theorem on
+        #   F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0:
+        # d psi3 = -(u(psi4) . dF/dp) / (a_cp sin(psi4 - psi3)),
+        # d psi4 = +(u(psi3) . dF/dp) / (a_l sin(psi4 - psi3)), written out for each p.
+        n = phi_u.shape[0]
+        ang = np.empty((5, n))
+        ang[0], ang[1] = psi4 - phi_c, psi3 - phi_c
+        ang[2], ang[3] = psi4 - phi_u, psi3 - phi_u
+        ang[4] = psi4 - psi3
+        S, C = np.sin(ang), np.cos(ang)
+        d3, d4 = np.empty((6, n)), np.empty((6, n))  # d psi3, d psi4 in the order of `keys`
+        keys = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")
+        d3[0], d3[1], d3[2] = -a_c * S[0], a_u * S[2], -C[0]
+        d3[3], d3[4], d3[5] = -C[4], -1.0, C[2]
+        d4[0], d4[1], d4[2] = a_c * S[1], -a_u * S[3], C[1]
+        d4[3], d4[4], d4[5] = 1.0, C[4], -C[3]
+        d3 /= a_cp * S[4]
+        d4 /= a_l * S[4]
+        out = np.empty((6, n, 2))  # (coupler, lever) = (psi3 - phi_c, psi4 - psi3)
+        out[:, :, 0] = d3
+        out[0, :, 0] -= 1.0
+        np.subtract(d4, d3, out=out[:, :, 1])
+        derivs = dict(zip(keys, out))
+    return th_cp, th_l, derivs
+
+
+def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int = -1) -> None:
+    """out = a x b over `axis` (the components' axis of all three, broadcasting elsewhere),
+    without np.cross's axis handling (much faster here)."""
+    a0, a1, a2 = np.moveaxis(a, axis, 0)
+    b0, b1, b2 = np.moveaxis(b, axis, 0)
+    o = np.moveaxis(out, axis, 0)
+    o[0] = a1 * b2 - a2 * b1
+    o[1] = a2 * b0 - a0 * b2
+    o[2] = a0 * b1 - a1 * b0
+
+
+@dataclass(frozen=True)
+class _JacobianPlan:
+    """Where each requested column comes from (cached per structure and column list)."""
+
+    direct_j: list[int]  # columns that are a chain screw of cols[k, l] ...
+    direct_k: list[int]
+    direct_l: list[int]
+    zero_j: list[int]  # columns with no effect (passive offsets, off-chain d/alpha/beta)
+    other: list[tuple[int, str]]  # compliance, gravity and base columns
+    closure: list[tuple[int, str]]  # columns that also act through the loop closure
+
+
+def _jacobian_plan(
+    structure: Structure, names: tuple[str, ...], slot: dict[str, int]
+) -> _JacobianPlan:
+    cache = structure._plans
+    key = tuple(names)
+    if key in cache:
+        return cache[key]
+    index = structure.index()
+    passive = {cl.name for cl in structure.all_links() if cl.source == "passive"}
+    gains = {t.gain for t in structure.compliance}
+    gcols = structure._gravity_columns
+    loop: set[str] = set()
+    cz = structure.closure
+    if cz is not None:
+        for name in (cz.upper_arm.name, cz.crank, cz.coupler, cz.lever):
+            loop |= {f"{k}_{name}" for k in KINDS}
+    plan = _JacobianPlan([], [], [], [], [], [])
+    for j, pname in enumerate(names):
+        if pname not in index:
+            raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
+        kind, _, link = pname.rpartition("_")
+        if pname in gains or pname in gcols or (link == "0" and structure.base):
+            plan.other.append((j, pname))
+            continue
+        if pname in loop:
+            plan.closure.append((j, pname))
+        if (kind == "theta" and link in passive) or link not in slot:
+            plan.zero_j.append(j)
+        else:
+            plan.direct_j.append(j)
+            plan.direct_k.append(COL_KINDS.index(kind))
+            plan.direct_l.append(slot[link])
+    cache[key] = plan
+    return plan
+
+
+def _spatial_closure_derivatives(
+    structure: Structure,
+    frames: dict[str, np.ndarray],
+    prev: dict[str, np.ndarray],
+    angles: dict[str, np.ndarray],
+) -> dict[str, np.ndarray]:
+    """Passive-angle derivatives (N, 2) by parameter name for the spatial closure.
+
+    The closure r = [x2 . (o4' - o2), y2 . (o4' - o2)] = 0 (frame 4' on the z axis of frame 2)
+    is invariant under motions of the whole arm, so only the loop's own parameters enter:
+    d theta = -(dr/d theta)^-1 dr/dp (implicit-function theorem), with the parameter screws of
+    the crank, coupler and lever moving o4', and those of the upper arm moving frame 2.
+    """
+    cz = structure.closure
+    assert cz is not None
+    ua = cz.upper_arm.name
+    F2, F4 = frames[ua], frames[cz.lever]
+    x2, y2, o2 = F2[:, :3, 0], F2[:, :3, 1], F2[:, :3, 3]
+    o4 = F4[:, :3, 3]
+    rel = o4 - o2
+    n = o4.shape[0]
+
+    def chain_screw(kind: str, name: str) -> tuple[np.ndarray, np.ndarray | None]:
+        Fp, Fi = prev[name], frames[name]
+        th = angles[name][:, None]
+        xp = Fp[:, :3, 0] * np.cos(th) + Fp[:, :3, 1] * np.sin(th)
+        return {
+            "theta": (Fp[:, :3, 2], Fp[:, :3, 3]),
+            "d": (Fp[:, :3, 2], None),
+            "a": (xp, None),
+            "alpha": (xp, Fi[:, :3, 3]),
+            "beta": (Fi[:, :3, 1], Fi[:, :3, 3]),
+        }[kind]
+
+    def point_velocity(axis: np.ndarray, point: np.ndarray | None, at: np.ndarray) -> np.ndarray:
+        if point is None:
+            return axis
+        out = np.empty((n, 3))
+        _cross_into(out, axis, at - point)
+        return out
+
+    def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.einsum("ni,ni->n", a, b)
+
+    # dr / d(passive angles)
+    v3 = point_velocity(*chain_screw("theta", cz.coupler), o4)
+    v4 = point_velocity(*chain_screw("theta", cz.lever), o4)
+    M = np.empty((n, 2, 2))
+    M[:, 0, 0], M[:, 0, 1] = dot(x2, v3), dot(x2, v4)
+    M[:, 1, 0], M[:, 1, 1] = dot(y2, v3), dot(y2, v4)
+    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    out: dict[str, np.ndarray] = {}
+    keys = structure.keys
+    for name in (cz.crank, cz.coupler, cz.lever):
+        for kind in KINDS:
+            if kind == "theta" and name != cz.crank:
+                continue  # passive offsets have no meaning
+            v = point_velocity(*chain_screw(kind, name), o4)
+            out[keys[name][kind]] = _solve2(M, det, dot(x2, v), dot(y2, v))
+    # the upper arm moves frame 2 (x2, y2, o2)
+    for kind in KINDS:
+        axis, point = chain_screw(kind, ua)
+        if point is None:  # translation of frame 2
+            r0, r1 = -dot(x2, axis), -dot(y2, axis)
+        else:
+            w = axis
+            dx2, dy2 = np.empty((n, 3)), np.empty((n, 3))
+            _cross_into(dx2, w, x2)
+            _cross_into(dy2, w, y2)
+            do2 = point_velocity(w, point, o2)
+            r0 = dot(dx2, rel) - dot(x2, do2)
+            r1 = dot(dy2, rel) - dot(y2, do2)
+        out[keys[ua][kind]] = _solve2(M, det, r0, r1)
+    return out
+
+
+def _solve2(M: np.ndarray, det: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """-(M^-1 b) for per-pose 2x2 M, as (N, 2)."""
+    out = np.empty((M.shape[0], 2))
+    out[:, 0] = -(M[:, 1, 1] * b0 - M[:, 0, 1] * b1) / det
+    out[:, 1] = -(-M[:, 1, 0] * b0 + M[:, 0, 0] * b1) / det
+    return out
+
+
+def reframe(
+    poses: np.ndarray, jacobian: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Poses and Jacobian evaluated with identity base and tool frames, re-expressed for
+    `base_T @ pose @ tool_T`: the twists rotate with the base frame and the probe point moves
+    by the tool offset. (N, 4, 4), (N, 6, P) -> the same shapes."""
+    R_B = base_T[:3, :3]
+    r = poses[:, :3, :3] @ tool_T[:3, 3]  # flange-to-probe offset in the base frame, (N, 3)
+    w = jacobian[:, :3, :]  # (N, 3, P): each component a contiguous (N, P) row block
+    v = np.empty_like(w)  # w x r + v
+    _cross_into(v, w, r[:, :, None], axis=1)
+    v += jacobian[:, 3:, :]
+    J = np.empty_like(jacobian)
+    np.matmul(R_B, w, out=J[:, :3, :])
+    np.matmul(R_B, v, out=J[:, 3:, :])
+    return base_T @ poses @ tool_T, J
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
+    """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) and the axes for the
+    Jacobian: each base parameter's (direction, point or None)."""
+    from calib.transforms import rot_x, rot_y, rot_z
+
+    R0 = T[:3, :3]
+    o = T[:3, 3] + R0[:, 0] * e["a"] + R0[:, 1] * e["b"]
+    Ra = R0 @ rot_x(e["alpha"])
+    Rb = Ra @ rot_y(e["beta"])
+    out = np.eye(4)
+    out[:3, :3] = Rb @ rot_z(e["theta"])
+    out[:3, 3] = o + Rb[:, 2] * e["d"]
+    axes = {
+        "a": (R0[:, 0], None),
+        "b": (R0[:, 1], None),
+        "alpha": (R0[:, 0], o),
+        "beta": (Ra[:, 1], o),
+        "theta": (Rb[:, 2], o),
+        "d": (Rb[:, 2], None),
+    }
+    return out, axes
+
+
+def _deflections(
+    structure: Structure, q: np.ndarray, e: dict[str, float], need_gravity_basis: bool = False
+) -> tuple[dict[str, np.ndarray], dict[str, tuple[str, np.ndarray]], np.ndarray | None]:
+    """Joint deflections by link (N,) [rad] from the compliance terms and the gravity model,
+    the compliance bases by gain (link, f (N,)), and the gravity regressor (N, C) when it was
+    computed (asked for, or some gravity parameter is non-zero)."""
+    deflection: dict[str, np.ndarray] = {}
+    basis: dict[str, tuple[str, np.ndarray]] = {}
+    for term in structure.compliance:
+        arg = q @ np.asarray(term.coeffs) + term.offset
+        f = np.cos(arg) if term.func == "cos" else np.sin(arg)
+        basis[term.gain] = (term.link, f)
+        deflection[term.link] = deflection.get(term.link, 0.0) + e.get(term.gain, 0.0) * f
+    Y = None
+    g = structure.gravity
+    if g is not None:
+        x = np.array([e.get(name, 0.0) for name in g.gains])
+        if need_gravity_basis or np.any(x):
+            Y = g.basis(q)
+            for link, cols in structure._gravity_by_link.items():
+                deflection[link] = deflection.get(link, 0.0) + Y[:, cols] @ x[cols]
+    return deflection, basis, Y
+
+
+def joint_deflections(
+    structure: Structure, q: npt.ArrayLike, errors: dict[str, float] | None = None
+) -> dict[str, np.ndarray]:
+    """Deflection (N,) [rad] added to each compliant link's joint angle at joints q (N, n)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    return _deflections(structure, q, errors or {})[0]
+
+
+def evaluate(
+    structure: Structure,
+    q: npt.ArrayLike,
+    errors: dict[str, float] | None = None,
+    *,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    jacobian: tuple[str, ...] | None = None,
+) -> Evaluation:
+    """Probe poses of `structure` at joint values q (N, n_joints) [rad].
+
+    errors: deviations from nominal by parameter name (SI); names not given are 0.
+    base_T: measurement-from-robot-base transform before the base parameters (4x4);
+    tool_T: last-frame-from-probe transform (4x4). jacobian: parameter names for the columns.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    e = errors or {}
+    unknown = [k for k in e if k not in structure.index()]
+    if unknown:
+        raise CalibError(
+            f"unknown parameter {unknown[0]!r} for the {structure.kind} structure "
+            f"(parameters: {', '.join(structure.candidates)})"
+        )
+    base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
+    tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
+
+    keys = structure.keys
+
+    def val(cl: ChainLink, kind: str) -> float:
+        return cl.link.value(kind) + e.get(keys[cl.name][kind], 0.0)
+
+    # Commanded joint angles with compliance deflections, per link (total angle, before errors).
+    def commanded(cl: ChainLink) -> np.ndarray:
+        return cl.link.theta + q @ np.asarray(cl.coeffs) if cl.coeffs else np.full(n, cl.link.theta)
+
+    want = jacobian is not None
+    gcols = structure._gravity_columns
+    need_gravity = want and any(name in gcols for name in jacobian or ())
+    deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity)
+
+    angles: dict[str, np.ndarray] = {}
+    for cl in structure.all_links():
+        if cl.source == "passive":
+            continue
+        angles[cl.name] = (
+            commanded(cl) + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
+        )
+
+    passive: dict[str, np.ndarray] = {}
+    closure_d: dict[str, np.ndarray] = {}
+    cz = structure.closure
+    if cz is not None:
+        links = {cl.name: cl for cl in structure.chain}
+        ua = cz.upper_arm
+        if structure.closure_kind == "spatial":
+            from calib.spatial_closure import solve_spatial_closure
+
+            def dab(cl: ChainLink) -> tuple[float, float, float, float]:
+                return (val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))
+
+            sc = solve_spatial_closure(
+                angles[ua.name],
+                angles[cz.crank],
+                dab(ua),
+                dab(links[cz.crank]),
+                dab(links[cz.coupler]),
+                dab(links[cz.lever]),
+                cz.margin,
+            )
+            th_cp, th_l = sc.coupler, sc.lever
+        else:
+            th_cp, th_l, planar_d = solve_closure(
+                angles[ua.name],
+                angles[cz.crank],
+                val(ua, "a"),
+                val(links[cz.crank], "a"),
+                val(links[cz.coupler], "a"),
+                val(links[cz.lever], "a"),
+                cz.margin,
+                want_derivatives=want,
+            )
+            # passive-angle derivatives by parameter name
+            k = structure.keys
+            closure_d = (
+                {}
+                if not want
+                else {
+                    k[ua.name]["theta"]: planar_d["phi_u"],
+                    k[cz.crank]["theta"]: planar_d["phi_c"],
+                    k[ua.name]["a"]: planar_d["a_u"],
+                    k[cz.crank]["a"]: planar_d["a_c"],
+                    k[cz.coupler]["a"]: planar_d["a_cp"],
+                    k[cz.lever]["a"]: planar_d["a_l"],
+                }
+            )
+        angles[cz.coupler] = th_cp
+        angles[cz.lever] = th_l
+        passive = {cz.coupler: th_cp, cz.lever: th_l}
+
+    # Base.
+    base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
+    B, base_axes = _base_transform(base_T, base_err)
+    links_all = list(structure.chain)
+    if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
+        links_all.append(cz.upper_arm)
+    A_all = dh_transforms_batch(
+        np.stack([angles[cl.name] for cl in links_all]),
+        [(val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")) for cl in links_all],
+    )
+    # Frames 0..L of the chain in one array: F_all[i] is the frame before chain link i.
+    L = len(structure.chain)
+    F_all = np.empty((L + 1, n, 4, 4))
+    F_all[0] = B
+    for i in range(L):
+        np.matmul(F_all[i], A_all[i], out=F_all[i + 1])
+    frames: dict[str, np.ndarray] = {"0": F_all[0]}
+    prev: dict[str, np.ndarray] = {}
+    for i, cl in enumerate(structure.chain):
+        prev[cl.name] = F_all[i]
+        frames[cl.name] = F_all[i + 1]
+    F = F_all[L]
+    if cz is not None:
+        ua = cz.upper_arm
+        crank_prev = prev[cz.crank]
+        prev[ua.name] = crank_prev
+        frames[ua.name] = crank_prev @ A_all[-1]
+    poses = F @ tool_T
+    if not want:
+        return Evaluation(poses, frames, passive, None)
+
+    assert jacobian is not None
+    p = poses[:, :3, 3]
+
+    # Eq. 9 at the current frames, for every chain link at once: arrays (L, N, 6) per kind.
+    chain_names = [cl.name for cl in structure.chain]
+    slot = {name: k for k, name in enumerate(chain_names)}
+    Fp, Fi = F_all[:-1], F_all[1:]
+    th = np.stack([angles[k] for k in chain_names])[..., None]
+    Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
+    # cols[k, l] for kind COL_KINDS[k] of chain link l, one (N, 6) screw each: the rotations
+    # [axis; axis x (p - point)] first, so that one cross product serves all three, then the
+    # translations [0; axis]. Xp: the x axis after the joint rotation (the axis of a and alpha).
+    cols = np.empty((len(COL_KINDS), L, n, 6))
+    Xp = cols[1, ..., :3]
+    np.multiply(Fp[..., :3, 0], np.cos(th), out=Xp)
+    Xp += Fp[..., :3, 1] * np.sin(th)
+    cols[0, ..., :3] = Z
+    cols[2, ..., :3] = Yi
+    lever = np.empty((3, L, n, 3))
+    np.subtract(p, Op, out=lever[0])
+    np.subtract(p, Oi, out=lever[1])
+    lever[2] = lever[1]
+    _cross_into(cols[:3, ..., 3:], cols[:3, ..., :3], lever)
+    cols[3:, ..., :3] = 0.0
+    cols[3, ..., 3:] = Z
+    cols[4, ..., 3:] = Xp
+    theta_k = COL_KINDS.index("theta")
+
+    def direct(kind: str, name: str) -> np.ndarray:
+        return cols[COL_KINDS.index(kind), slot[name]]
+
+    on_chain = {cl.name for cl in structure.chain}
+    zero6 = np.zeros((n, 6))
+
+    if cz is not None and structure.closure_kind == "spatial":
+        closure_d = _spatial_closure_derivatives(structure, frames, prev, angles)
+
+    def through_closure(key: str) -> np.ndarray:
+        d = closure_d[key]
+        assert cz is not None
+        c3, c4 = cols[theta_k, slot[cz.coupler]], cols[theta_k, slot[cz.lever]]
+        return c3 * d[:, 0:1] + c4 * d[:, 1:2]
+
+    angle_columns: dict[str, np.ndarray] = {}
+
+    def angle_column(name: str) -> np.ndarray:
+        """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
+        if name in angle_columns:
+            return angle_columns[name]
+        key = structure.keys[name]["theta"]
+        col = direct("theta", name) if name in on_chain else zero6
+        if key in closure_d:
+            col = col + through_closure(key)
+        angle_columns[name] = col
+        return col
+
+    def base_column(kind: str, out: np.ndarray) -> None:
+        """One base screw (N, 6) into `out`: [0; axis] for a translation, [axis; axis x (p - o)]
+        for a rotation about an axis through o."""
+        axis, point = base_axes[kind]
+        if point is None:
+            out[:, :3] = 0.0
+            out[:, 3:] = axis
+        else:
+            out[:, :3] = axis
+            np.matmul(p - point, skew(axis).T, out=out[:, 3:])  # axis x (p - point), one product
+
+    plan = _jacobian_plan(structure, jacobian, slot)
+    J = np.empty((n, 6, len(jacobian)))
+    if plan.direct_j:  # Eq. 9 columns of the chain, in one gather
+        J[:, :, plan.direct_j] = np.moveaxis(cols[plan.direct_k, plan.direct_l], 0, -1)
+    for j in plan.zero_j:
+        J[:, :, j] = 0.0
+    for j, pname in plan.other:
+        if pname in basis:
+            link, f = basis[pname]
+            J[:, :, j] = angle_column(link) * f[:, None]
+        elif pname in gcols:
+            assert structure.gravity is not None and grav_Y is not None
+            gk = gcols[pname]
+            J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
+        else:
+            base_column(pname.rpartition("_")[0], J[:, :, j])
+    for j, pname in plan.closure:
+        if pname in closure_d:
+            J[:, :, j] += through_closure(pname)
+    return Evaluation(poses, frames, passive, J)

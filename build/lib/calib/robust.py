@@ -1,0 +1,134 @@
+"""Outlier rejection for identification: which measured poses the tracker got wrong.
+
+A pose's score is its squared residual in units of the measurement standard deviations, s2 = sum
+over its rows of (r / sigma)^2, with k = 6 rows for a pose with orientation and 3 without; for a
+correct model and Gaussian noise of the stated std it follows chi2(k) (a little less, by the
+fraction of rows the fit absorbs). A pose is rejected when s2 exceeds the chi2(k) quantile of
+`alpha` (1e-12 by default: 8.3 sigma for k = 6, 7.7 sigma for k = 3) times the robust variance
+factor `v`: the median of s2 / median(chi2(k)) over the kept poses, corrected for the fitted
+degrees of freedom, and never below 1. So the scale comes from the measurement std, and only
+grows when the model leaves more than noise (a serial model on a real arm), where a std-based
+threshold would reject good poses for the model's own error. The threshold is that high because
+model error is heavy-tailed over the poses: at 1e-4 (5.3 sigma) the paper's Model 4 lost 4 and
+Model 1 14 of 90 good testbed rows, and Model 4 predicted worse; tracker blunders worth
+rejecting are mm-sized, tens of sigma (tests/test_robust.py).
+
+Iterative rejection, not an M-estimator: fit, score every pose, reject the ones above the
+threshold, refit from there, until the rejected set no longer changes (poses may come back).
+A clean pose set costs one score computation on the residuals the fit already has.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.special
+
+ALPHA = 1e-12
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A pose the robust fit rejected. index: 0-based in the data given to identify();
+    label: how messages name it (e.g. "row 12 (pose_id 10)"); row: the line in its file and
+    pose_id, when known; position_mm / orientation_deg: its residual at the final fit
+    (orientation None without one); score: sqrt(s2 / threshold), > 1 for a rejected pose."""
+
+    index: int
+    label: str
+    position_mm: float
+    orientation_deg: float | None
+    score: float
+    row: int | None = None
+    pose_id: str | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "index": self.index,
+            "row": self.row,
+            "pose_id": self.pose_id,
+            "label": self.label,
+            "position_residual_mm": self.position_mm,
+            "orientation_residual_deg": self.orientation_deg,
+            "score": self.score,
+        }
+
+
+@dataclass(frozen=True)
+class RobustReport:
+    """What the rejection did: method, alpha, the variance factor v and the per-k thresholds
+    (on s2), the number of refits, the rejected poses."""
+
+    alpha: float
+    variance_factor: float
+    thresholds: dict[int, float]
+    rounds: int
+    rejected: tuple[Rejection, ...]
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "method": "iterative rejection on chi2 pose scores (calib.robust)",
+            "alpha": self.alpha,
+            "variance_factor": self.variance_factor,
+            "threshold_sigma": {
+                str(k): math.sqrt(t * self.variance_factor) for k, t in self.thresholds.items()
+            },
+            "rounds": self.rounds,
+            "rejected": [r.to_dict() for r in self.rejected],
+        }
+
+
+def pose_scores(
+    residuals: np.ndarray, has_orientation: np.ndarray, sigma_pos: float, sigma_rot: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scores s2 (N,) of residuals (N, 6) [rotation; position] and their row counts k (N,)."""
+    rp, rr = residuals[:, 3:], residuals[:, :3]
+    pos = np.einsum("ij,ij->i", rp, rp) / sigma_pos**2
+    rot = np.einsum("ij,ij->i", rr, rr) / sigma_rot**2
+    s2 = pos + np.where(has_orientation, rot, 0.0)
+    k = np.where(has_orientation, 6, 3)
+    return s2, k
+
+
+@functools.lru_cache(maxsize=64)
+def chi2_quantile(k: int, upper_tail: float) -> float:
+    """x with P(chi2(k) > x) = upper_tail."""
+    return float(scipy.special.chdtri(k, upper_tail))
+
+
+def _median(z: np.ndarray) -> float:
+    """np.median of a 1-D array, without its overhead (a partition)."""
+    m = z.size // 2
+    if z.size % 2:
+        return float(np.partition(z, m)[m])
+    part = np.partition(z, (m - 1, m))
+    return 0.5 * float(part[m - 1] + part[m])
+
+
+def outliers(
+    s2: np.ndarray,
+    k: np.ndarray,
+    keep: np.ndarray,
+    n_parameters: int,
+    alpha: float = ALPHA,
+) -> tuple[np.ndarray, float, dict[int, float]]:
+    """Which poses exceed the threshold (N,) bool, the variance factor v, the thresholds by k.
+
+    keep: the poses of the current fit, whose scores set v (the others are scored but do not
+    set the scale)."""
+    k = np.asarray(k, dtype=int)
+    ks = sorted(set(k.tolist()))
+    thr = {kk: chi2_quantile(kk, alpha) for kk in ks}
+    med_of = np.zeros(ks[-1] + 1 if ks else 1)  # by row count, for indexing with k
+    thr_of = np.zeros_like(med_of)
+    for kk in ks:
+        med_of[kk], thr_of[kk] = chi2_quantile(kk, 0.5), thr[kk]
+    kk_keep = k[keep]
+    rows = float(np.sum(kk_keep))
+    dof = max(rows - n_parameters, 1.0) / rows if rows else 1.0
+    z = s2[keep] / med_of[kk_keep] / dof
+    v = max(1.0, _median(z)) if z.size else 1.0
+    return s2 > thr_of[k] * v, v, thr

@@ -1,0 +1,6 @@
+"""testbed: the true robot in MuJoCo, a simulated laser tracker, experiments, and the gymnasium
+environment `H4Calibration-v0` (registered here; MuJoCo loads only when it is made)."""
+
+import gymnasium
+
+gymnasium.register(id="H4Calibration-v0", entry_point="testbed.env:H4CalibrationEnv")

@@ -1,0 +1,234 @@
+"""Exact static equilibrium of a true robot, batched over poses.
+
+Joints 1, 4, 5, 6 are held at their commands. The free degrees of freedom x are joints 2 and 2'
+(springs about their commanded angles), the passive joints 3' and 4' and the pin slide. The
+loop closure c(x) = p(frame 4' origin) - p(pin) = 0 is a hard constraint: a rigid KKT Newton
+
+    [ -K   J^T ] [dx ]     [ f(x) + J^T lambda ]
+    [  J    0  ] [dlam] = -[ c(x)              ]
+
+with f = -qfrc_bias (gravity, at qvel = 0) - K (x - x_cmd), K the joint stiffnesses, and J the
+closure Jacobian rebuilt from MuJoCo's joint axes and anchors (`xaxis`, `xanchor`). MuJoCo's own
+constraints are switched off in the solver's copy of the model: MuJoCo computes the kinematics
+and the gravity forces, one `mujoco.batch.Batch.forward` per iteration for all poses at once.
+The constraint is solved exactly at every step (quadratic convergence in c); the force balance
+converges at the rate |gravity stiffness| / K, about 1e-3 per iteration at the default physics.
+A pose that does not converge raises TestbedError; it is never returned.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import numpy.typing as npt
+
+from calib.transforms import transform_from_rt
+from testbed.model import (
+    ACTUATED_JOINTS,
+    FREE_JOINTS,
+    HELD_JOINTS,
+    PASSIVE_JOINTS,
+    TrueRobot,
+    planar_passive,
+)
+from testbed.parameters import TestbedError
+
+CLOSURE_TOL = 1e-13  # [m]
+FORCE_TOL = 1e-7  # [Nm] (or N on the slide)
+MAX_ITER = 30
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """The static equilibrium at N commanded configurations (world = robot's nominal base).
+
+    q: (N, 6) commanded joints [rad]; qpos: (N, nq) MuJoCo joint values at equilibrium;
+    probe_T, flange_T: (N, 4, 4) [m]; deflection: (N, 2) actual minus commanded angle of
+    joints 2 and 2' [rad]; passive: (N, 2) coupler and lever joint values [rad]; slide: (N,) [m];
+    gravity_torque: (N, 5) MuJoCo's qfrc_bias on the free dofs (FREE_JOINTS order) at the
+    equilibrium; multiplier: (N, 3) closure force [N]; closure_violation: (N,) |c| [m];
+    force_residual: (N,) max |f + J^T lambda| over the free dofs; iterations: Newton steps.
+    """
+
+    q: np.ndarray
+    qpos: np.ndarray
+    probe_T: np.ndarray
+    flange_T: np.ndarray
+    deflection: np.ndarray
+    passive: np.ndarray
+    slide: np.ndarray
+    gravity_torque: np.ndarray
+    multiplier: np.ndarray
+    closure_violation: np.ndarray
+    force_residual: np.ndarray
+    iterations: int
+
+
+def check_configurations(true: TrueRobot, q: npt.ArrayLike, where: str = "joints") -> np.ndarray:
+    """(N, 6) commanded joints [rad] within the limits and away from the singularity, or a
+    TestbedError naming the first bad pose and joint."""
+    robot = true.robot
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != len(robot.joints):
+        raise TestbedError(f"{where}: expected shape (N, {len(robot.joints)}), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        i = int(np.flatnonzero(~np.isfinite(q).all(axis=1))[0])
+        raise TestbedError(f"{where}: pose {i}: joint values must be finite")
+    lo, hi = robot.lower, robot.upper
+    tol = 1e-9
+    bad = (q < lo - tol) | (q > hi + tol)
+    if bad.any():
+        i, j = (int(v) for v in np.argwhere(bad)[0])
+        raise TestbedError(
+            f"{where}: pose {i}: {robot.joints[j]} = {math.degrees(q[i, j]):.4f} deg is outside "
+            f"its limits [{math.degrees(lo[j]):.1f}, {math.degrees(hi[j]):.1f}] deg"
+        )
+    p = robot.parallelogram
+    iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
+    ic = robot.joint_index(robot.link(p.crank).variable or "")
+    gamma = q[:, iu] - q[:, ic]
+    glo, ghi = robot.gamma_limits
+    near = np.abs(np.sin(gamma)) < math.sin(p.singularity_margin)
+    out = (gamma < glo - tol) | (gamma > ghi + tol)
+    for mask, what in ((near, "within the singularity margin"), (out, "outside the limits")):
+        if mask.any():
+            i = int(np.flatnonzero(mask)[0])
+            raise TestbedError(
+                f"{where}: pose {i}: loop angle {robot.joints[iu]} - {robot.joints[ic]} = "
+                f"{math.degrees(gamma[i]):.4f} deg is {what} (limits "
+                f"[{math.degrees(glo):.1f}, {math.degrees(ghi):.1f}] deg, singular at 0 and 180, "
+                f"margin {math.degrees(p.singularity_margin):.1f} deg)"
+            )
+    return q
+
+
+class EquilibriumSolver:
+    """Static equilibrium of one true robot; reuses its batch between calls of the same size."""
+
+    def __init__(self, true: TrueRobot, nthread: int = 0) -> None:
+        self.true = true
+        m = copy.deepcopy(true.model)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        self.model = m
+        self.nthread = nthread
+        self._batch: mujoco.batch.Batch | None = None
+        jid = {name: m.joint(name).id for name in ACTUATED_JOINTS + PASSIVE_JOINTS + ("pin_slide",)}
+        self.jid = jid
+        self.qadr = {n: int(m.jnt_qposadr[j]) for n, j in jid.items()}
+        self.dadr = {n: int(m.jnt_dofadr[j]) for n, j in jid.items()}
+        self.free_q = np.array([self.qadr[n] for n in FREE_JOINTS])
+        self.free_d = np.array([self.dadr[n] for n in FREE_JOINTS])
+        self.held_q = np.array([self.qadr[n] for n in HELD_JOINTS])
+        robot = true.robot
+        self.held_cols = np.array([ACTUATED_JOINTS.index(n) for n in HELD_JOINTS])
+        p = robot.parallelogram
+        self.iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
+        self.ic = robot.joint_index(robot.link(p.crank).variable or "")
+        self.K = np.array(
+            [m.jnt_stiffness[jid["joint_2"]], m.jnt_stiffness[jid["joint_2p"]], 0.0, 0.0, 0.0]
+        ).reshape(5)
+        self.sites = true.ids
+
+    def _get_batch(self, n: int) -> mujoco.batch.Batch:
+        if self._batch is None or self._batch.nsim != n:
+            self._batch = mujoco.batch.Batch(self.model, n, nthread=self.nthread)
+        return self._batch
+
+    def solve(self, q: npt.ArrayLike, check: bool = True) -> Equilibrium:
+        """Equilibrium at commanded joints q (N, 6) [rad]."""
+        true = self.true
+        q = check_configurations(true, q) if check else np.atleast_2d(np.asarray(q, float))
+        n = q.shape[0]
+        m = self.model
+        th_cp, th_l = planar_passive(true.robot, true.errors, q)
+        x_cmd = np.zeros((n, 5))
+        x_cmd[:, 0] = q[:, self.iu]
+        x_cmd[:, 1] = q[:, self.ic]
+        x = x_cmd.copy()
+        x[:, 2], x[:, 3] = th_cp, th_l
+        b = self._get_batch(n)
+        qpos = b.bind("qpos")
+        bias = b.bind("qfrc_bias")
+        xaxis = b.bind("xaxis")
+        xanchor = b.bind("xanchor")
+        site_xpos = b.bind("site_xpos")
+        site_xmat = b.bind("site_xmat")
+        qpos[:] = m.qpos0
+        qpos[:, self.held_q] = q[:, self.held_cols]
+        lam = np.zeros((n, 3))
+        K = self.K
+        s_pin, s_4p = self.sites["pin_site"], self.sites["frame_4p_site"]
+        j = self.jid
+        KKT = np.zeros((n, 8, 8))
+        KKT[:, np.arange(5), np.arange(5)] = -K
+        it = 0
+        while True:
+            qpos[:, self.free_q] = x
+            b.forward(stage=int(mujoco.mjtStage.mjSTAGE_VEL))
+            p_pin = site_xpos[:, s_pin]
+            p_4p = site_xpos[:, s_4p]
+            c = p_4p - p_pin
+            J = np.empty((n, 3, 5))
+            J[:, :, 0] = -np.cross(xaxis[:, j["joint_2"]], p_pin - xanchor[:, j["joint_2"]])
+            for col, name in ((1, "joint_2p"), (2, "joint_3p"), (3, "joint_4p")):
+                J[:, :, col] = np.cross(xaxis[:, j[name]], p_4p - xanchor[:, j[name]])
+            J[:, :, 4] = -xaxis[:, j["pin_slide"]]
+            g = bias[:, self.free_d]
+            f = -g - K * (x - x_cmd)
+            r = f + np.einsum("nij,ni->nj", J, lam)
+            viol = np.linalg.norm(c, axis=1)
+            fres = np.abs(r).max(axis=1)
+            if (viol.max() < CLOSURE_TOL and fres.max() < FORCE_TOL) or it >= MAX_ITER:
+                break
+            KKT[:, :5, 5:] = np.swapaxes(J, 1, 2)
+            KKT[:, 5:, :5] = J
+            rhs = -np.concatenate([r, c], axis=1)
+            step = np.linalg.solve(KKT, rhs[..., None])[..., 0]
+            x = x + step[:, :5]
+            lam = lam + step[:, 5:]
+            it += 1
+        bad = (viol >= CLOSURE_TOL) | (fres >= FORCE_TOL) | ~np.isfinite(viol)
+        # The branch: a Newton step that jumped to the crossed four-bar would be a wrong pose.
+        bad |= np.abs(x[:, 2] - th_cp) > 0.2
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise TestbedError(
+                f"equilibrium did not converge at pose {i} after {it} iterations "
+                f"(closure {viol[i]:.3g} m, force residual {fres[i]:.3g} Nm)"
+                + (f"; {int(bad.sum()) - 1} more poses too" if bad.sum() > 1 else "")
+            )
+        probe = transform_from_rt(
+            site_xmat[:, self.sites["probe_site"]].reshape(n, 3, 3),
+            site_xpos[:, self.sites["probe_site"]],
+        )
+        flange = transform_from_rt(
+            site_xmat[:, self.sites["flange_site"]].reshape(n, 3, 3),
+            site_xpos[:, self.sites["flange_site"]],
+        )
+        return Equilibrium(
+            q=q,
+            qpos=np.array(qpos),
+            probe_T=probe,
+            flange_T=flange,
+            deflection=x[:, :2] - x_cmd[:, :2],
+            passive=x[:, 2:4].copy(),
+            slide=x[:, 4].copy(),
+            gravity_torque=np.array(g),
+            multiplier=lam,
+            closure_violation=viol,
+            force_residual=fres,
+            iterations=it,
+        )
+
+
+def solve_equilibrium(true: TrueRobot, q: npt.ArrayLike, nthread: int = 0) -> Equilibrium:
+    """Static equilibrium of `true` at commanded joints q (N, 6) [rad]; see Equilibrium."""
+    return EquilibriumSolver(true, nthread=nthread).solve(q)

@@ -1,0 +1,270 @@
+"""Compensation in the loop: does the calibrated robot move more accurately?
+
+Calibrate every model on the testbed (90 poses, tracker noise 0.05 mm / 0.01 deg, outlier
+rejection on), take 200 new target poses in the workspace (the nominal program: the poses the
+nominal model, with the registered base and tool frames, gives at 200 new configurations
+facing the tracker), and command the testbed's equilibrium with the nominal joints and with the
+joints each calibrated model computes (`calib.compensation.compensate`). Report the true probe
+errors against the targets (what only the testbed knows: no tracker noise), mean/std/max.
+
+The noise-only floor of each model is the one of the experiments issue, evaluated at the new
+targets: refit the model to its own predictions at the calibration configurations plus the
+campaign's very noise realisation, and take the refit's distance from those noise-free
+predictions at the compensated configurations. A compensation error at its floor means the
+model has no error left; only the tracker's noise in the calibration remains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from calib import models as calib_models
+from calib.compensation import compensate
+from calib.description import load_robot
+from calib.errors import CalibError
+from calib.evaluation import pose_error_stats, public_stats
+from calib.identify import Calibration, identify
+from testbed.equilibrium import EquilibriumSolver
+from testbed.experiments.runner import RunContext, register
+from testbed.model import Physics
+from testbed.recording import (
+    entity_name,
+    log_error_vectors,
+    log_markdown,
+    log_per_pose,
+    log_points,
+    model_color,
+)
+from testbed.simulate import simulate
+from testbed.workspace import sample_configurations
+
+N_CALIBRATION = 90
+N_TARGETS = 200
+NOISE_MM = 0.05
+NOISE_DEG = 0.01
+
+
+def _floor(cal: Calibration, q_cal: np.ndarray, meas: np.ndarray, true: np.ndarray,
+           q_new: np.ndarray) -> dict[str, Any]:  # fmt: skip
+    pred = cal.predict(q_cal)
+    positions = pred[:, :3, 3] + (meas[:, :3, 3] - true[:, :3, 3])
+    rotations = meas[:, :3, :3] @ np.swapaxes(true[:, :3, :3], -1, -2) @ pred[:, :3, :3]
+    refit = identify(
+        cal.model, q_cal, positions, rotations, sigma_pos=cal.sigma_pos, sigma_rot=cal.sigma_rot
+    )
+    ref = cal.predict(q_new)
+    return public_stats(pose_error_stats(refit.predict(q_new), ref[:, :3, 3], ref[:, :3, :3]))
+
+
+def physics_from_options(options: dict[str, Any]) -> Physics:
+    """The testbed's Physics with the options `wrist_kg` (three masses [kg]: links 4, 5, 6) and
+    `payload_kg` in place of the defaults; CalibError naming the option if one is malformed."""
+    kw: dict[str, Any] = {}
+    if "payload_kg" in options:
+        kw["payload_kg"] = _mass(options["payload_kg"], "payload_kg")
+    if "wrist_kg" in options:
+        v = options["wrist_kg"]
+        parts = v.split(",") if isinstance(v, str) else v
+        if not isinstance(parts, list | tuple) or len(parts) != 3:
+            raise CalibError(
+                f"experiment compensation: option wrist_kg={v!r}: expected three masses [kg] "
+                "for links 4, 5, 6, e.g. wrist_kg=60,4,1"
+            )
+        kw["wrist_kg"] = tuple(_mass(x, "wrist_kg") for x in parts)
+    return dataclasses.replace(Physics(), **kw)
+
+
+def _mass(value: Any, name: str) -> float:
+    try:
+        m = float(value)
+    except (TypeError, ValueError):
+        m = math.nan
+    if not (math.isfinite(m) and m >= 0):
+        raise CalibError(
+            f"experiment compensation: option {name}: {value!r} is not a mass [kg] (>= 0)"
+        )
+    return m
+
+
+def run(
+    seed: int, n_targets: int = N_TARGETS, physics: Physics | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The numbers (results.json) and the arrays for the recording. physics: the testbed's
+    masses and stiffnesses (default: testbed.model.Physics())."""
+    robot = load_robot()
+    physics = physics or Physics()
+    sim = simulate(
+        n_poses=N_CALIBRATION,
+        seed=seed,
+        preset="realistic",
+        physics=physics,
+        noise_mm=NOISE_MM,
+        noise_deg=NOISE_DEG,
+        validation_fraction=0.0,
+    )
+    q_cal, meas, true = sim.q, sim.measurement.poses, sim.measurement.true
+    sp, sr = NOISE_MM * 1e-3, math.radians(NOISE_DEG)
+    rng = np.random.default_rng([seed, 6])  # a stream apart from the campaign's
+    q_prog = sample_configurations(robot, n_targets, rng, sim.tracker.position, sim.true.tool_T)
+    nominal = identify(
+        calib_models.make_model("parallelogram", robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
+        sigma_pos=sp, sigma_rot=sr, max_iterations=0, robust=False,
+    )  # fmt: skip
+    targets = nominal.predict(q_prog)
+    solver = EquilibriumSolver(sim.true)
+    base_T = sim.tracker.base_T
+
+    def reached(q: np.ndarray) -> np.ndarray:
+        return base_T @ solver.solve(q).probe_T
+
+    out: dict[str, Any] = {
+        "physics": physics.to_dict(),
+        "errors": {},
+        "floor": {},
+        "skipped": {},
+        "calibration": {},
+    }
+    arrays: dict[str, Any] = {"targets": targets, "base_T": base_T, "reached": {}}
+    r0 = reached(q_prog)
+    out["errors"]["nominal"] = public_stats(
+        pose_error_stats(r0, targets[:, :3, 3], targets[:, :3, :3])
+    )
+    arrays["reached"]["nominal"] = (np.ones(n_targets, bool), r0)
+    for name in calib_models.MODELS:
+        cal = identify(
+            calib_models.make_model(name, robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
+            sigma_pos=sp, sigma_rot=sr,
+        )  # fmt: skip
+        comp = compensate(cal, targets, q_prog)
+        ok = comp.ok
+        r = reached(comp.q[ok])
+        out["errors"][name] = public_stats(
+            pose_error_stats(r, targets[ok, :3, 3], targets[ok, :3, :3])
+        )
+        out["floor"][name] = _floor(cal, q_cal, meas, true, comp.q[ok])
+        out["skipped"][name] = [s for s in comp.reasons if s]
+        out["calibration"][name] = {
+            "parameters": len(cal.x),
+            "iterations": cal.iterations,
+            "rejected_rows": [x.index for x in cal.robust.rejected] if cal.robust else [],
+            "largest_joint_correction_deg": float(
+                np.degrees(np.abs(comp.q[ok] - comp.q_nominal[ok]).max())
+            ),
+        }
+        arrays["reached"][name] = (ok, r)
+    m4 = "parallelogram+compliance"
+    e4, f4 = out["errors"][m4]["position_mm"]["mean"], out["floor"][m4]["position_mm"]["mean"]
+    out["must_show"] = {
+        "model 4 mean position error after compensation [mm]": e4,
+        "model 4 noise-only floor [mm]": f4,
+        "ratio to floor": e4 / f4,
+        "within 2x the floor": bool(e4 <= 2 * f4),
+        "nominal mean position error [mm]": out["errors"]["nominal"]["position_mm"]["mean"],
+    }
+    return out, arrays
+
+
+def _summary(res: dict[str, Any], seed: int) -> list[str]:
+    lines = [
+        f"# Compensation in the loop (seed {seed})",
+        "",
+        f"{N_CALIBRATION} calibration poses, {N_TARGETS} new targets; true probe errors of the "
+        "testbed at the commanded joints against the targets (no tracker noise). Testbed "
+        f"wrist masses (links 4, 5, 6) {', '.join(f'{m:g}' for m in res['physics']['wrist_kg'])}"
+        f" kg, payload {res['physics']['payload_kg']:g} kg.",
+        "",
+        "| model | mean p [mm] | std p | max p | mean o [deg] | std o | max o | floor p [mm] "
+        "| skipped |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, st in res["errors"].items():
+        p, o = st["position_mm"], st["orientation_deg"]
+        fl = res["floor"].get(name)
+        lines.append(
+            f"| {name} | {p['mean']:.4f} | {p['std']:.4f} | {p['max']:.4f} | {o['mean']:.5f} | "
+            f"{o['std']:.5f} | {o['max']:.5f} | "
+            + (f"{fl['position_mm']['mean']:.4f}" if fl else "")
+            + f" | {len(res['skipped'].get(name, []))} |"
+        )
+    ms = res["must_show"]
+    e4 = ms["model 4 mean position error after compensation [mm]"]
+    lines += [
+        "",
+        f"Model 4 after compensation: {e4:.4f}"
+        f" mm, {ms['ratio to floor']:.2f}x its noise-only floor "
+        f"({ms['model 4 noise-only floor [mm]']:.4f} mm); nominal before: "
+        f"{ms['nominal mean position error [mm]']:.3f} mm.",
+    ]
+    return lines
+
+
+@register(
+    "compensation",
+    "calibrate, compensate 200 new targets, command the testbed",
+    options=("n_targets", "wrist_kg", "payload_kg"),
+)
+def compensation(ctx: RunContext) -> None:
+    physics = physics_from_options(ctx.options)
+    ctx.progress("calibrating and compensating")
+    res, arrays = run(ctx.seed, int(ctx.options.get("n_targets", N_TARGETS)), physics)
+    ctx.results.update(res)
+    ctx.summary.extend(_summary(res, ctx.seed))
+    rec = ctx.rec
+    inv = np.linalg.inv(arrays["base_T"])  # draw in the robot's base frame
+    targets = (inv @ arrays["targets"])[:, :3, 3]
+    log_points(rec, "targets", targets, (255, 255, 255), 0.01)
+    arrows: dict[str, str] = {}  # model -> magnification, "x500"
+    for name, (ok, reached) in arrays["reached"].items():
+        ent, color = entity_name(name), model_color(name)
+        p = (inv @ reached)[:, :3, 3]
+        log_points(rec, f"reached/{ent}", p, color, 0.006)
+        arrows[name] = log_error_vectors(
+            rec, f"compensation_error/{ent}", targets[ok], p - targets[ok], color
+        ).rpartition("/")[2]
+        log_per_pose(
+            rec, f"target_error_mm/{ent}", np.linalg.norm(p - targets[ok], axis=1) * 1e3,
+            name, color,
+        )  # fmt: skip
+    log_markdown(rec, "summary", "\n".join(ctx.summary))
+    rec.send_blueprint(_blueprint(arrows))
+
+
+def _blueprint(arrows: dict[str, str]) -> rrb.Blueprint:
+    """One 3D tab per model (targets, where the testbed went, magnified errors), the summary,
+    and the per-target errors of the calibrated models (nominal on its own scale)."""
+    models = list(arrows)
+    tabs = [
+        rrb.Spatial3DView(
+            name=f"{name}: errors {arrows[name]}",
+            origin="/",
+            contents=[
+                "/targets",
+                f"/reached/{entity_name(name)}",
+                f"/compensation_error/{entity_name(name)}/**",
+            ],
+        )
+        for name in models
+    ]
+    calibrated = [m for m in models if m != "nominal"]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(*tabs, active_tab=len(tabs) - 2 if len(tabs) > 1 else 0),
+            rrb.Vertical(
+                rrb.TextDocumentView(origin="/summary", name="summary"),
+                rrb.TimeSeriesView(
+                    name="true error per target [mm], calibrated models",
+                    origin="/target_error_mm",
+                    contents=[f"/target_error_mm/{entity_name(m)}" for m in calibrated],
+                ),
+                row_shares=[2, 3],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed"),
+        collapse_panels=True,
+    )

@@ -1,0 +1,784 @@
+"""Table IV, Fig. 8 and Table V in simulation-in-the-loop: the paper's models against the testbed.
+
+The true robot is the MuJoCo testbed (seeded `realistic` geometric errors, gravity and joint
+compliance, a laser tracker with 0.05 mm / 0.01 deg noise). 90 calibration and 90 held-out
+validation configurations; each model is fitted on the calibration set and evaluated
+
+- `calibration`: against the noisy measurements it was fitted to (what Table IV reports),
+- `validation`: against the noisy measurements of the held-out set (what a user can measure),
+- `validation_true`: against the noise-free held-out poses (what only the testbed knows).
+
+The noise-only floor is defined in FLOOR_DEFINITION below.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from calib import models as calib_models
+from calib.description import Robot, load_robot
+from calib.evaluation import pose_error_stats, public_stats
+from calib.identify import Calibration, identify
+from calib.kinematics import evaluate, parallelogram_structure
+from calib.transforms import invert_transforms
+from testbed import paper
+from testbed.experiments.runner import RunContext, register
+from testbed.model import Physics
+from testbed.recording import (
+    entity_name,
+    log_bars,
+    log_convergence,
+    log_convergence_bars,
+    log_error_vectors,
+    log_markdown,
+    log_per_pose,
+    log_points,
+    log_robot,
+    log_series_style,
+    model_color,
+)
+from testbed.simulate import Simulation, simulate
+
+N_CALIBRATION = 90
+N_VALIDATION = 90
+NOISE_MM = 0.05
+NOISE_DEG = 0.01
+PAPER_MODELS = ("serial", "parallelogram", "serial+compliance", "parallelogram+compliance")
+GRAVITY_MODEL = "parallelogram+gravity"  # Model 5, beyond the paper (once calib has it)
+FLOOR_DEFINITION = (
+    "To compute the noise-only floor of a fitted model, take that calibration's own "
+    "predictions at the same calibration configurations as a truth inside the model class, "
+    "add the same tracker noise (the very noise realisation of the campaign), fit the same "
+    "model again and evaluate on the validation configurations against the noise-free "
+    "predictions of the first fit. What is left is the error the tracker's noise alone causes"
+    " in this fit; a model whose `validation_true` error equals its floor has no model error "
+    "left."
+)
+TABLE4_COLUMNS = ("p", "roll", "pitch", "yaw")
+
+
+def model_names() -> tuple[str, ...]:
+    """The models of Table IV, plus Model 5 once `calib.models` has it."""
+    extra = (GRAVITY_MODEL,) if GRAVITY_MODEL in calib_models.MODELS else ()
+    return PAPER_MODELS + extra
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """One simulated measurement campaign: calibration rows first, then validation rows."""
+
+    sim: Simulation
+    cal: np.ndarray  # (N,) bool
+    val: np.ndarray  # (N,) bool
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.sim.q
+
+    @property
+    def measured(self) -> np.ndarray:
+        """(N, 4, 4) noisy probe poses in the tracker frame [m]."""
+        return self.sim.measurement.poses
+
+    @property
+    def true(self) -> np.ndarray:
+        """(N, 4, 4) noise-free probe poses in the tracker frame [m]."""
+        return self.sim.measurement.true
+
+
+def campaign(
+    seed: int,
+    physics: Physics | None = None,
+    n_calibration: int = N_CALIBRATION,
+    n_validation: int = N_VALIDATION,
+    noise_mm: float = NOISE_MM,
+    noise_deg: float = NOISE_DEG,
+) -> Campaign:
+    n = n_calibration + n_validation
+    sim = simulate(
+        n_poses=n,
+        seed=seed,
+        preset="realistic",
+        physics=physics or Physics(),
+        noise_mm=noise_mm,
+        noise_deg=noise_deg,
+        validation_fraction=n_validation / n,
+    )
+    split = np.array(sim.split)
+    return Campaign(sim, split == "calibration", split == "validation")
+
+
+def _sigmas(camp: Campaign) -> tuple[float, float]:
+    return camp.sim.tracker.noise_mm * 1e-3 or 1e-6, math.radians(
+        camp.sim.tracker.noise_deg
+    ) or 1e-6
+
+
+def fit(
+    name: str, camp: Campaign, closure: str = "planar", robot: Robot | None = None
+) -> Calibration:
+    """Fit model `name` on the calibration rows. "nominal": the nominal geometry with only the
+    rigid registration of base and tool frames (no iteration). closure applies to the
+    parallelogram models."""
+    robot = robot or load_robot()
+    sp, sr = _sigmas(camp)
+    if name == "nominal":
+        model = calib_models.make_model("parallelogram", robot)
+        iterations = 0
+    else:
+        model = calib_models.make_model(
+            name, robot, closure=closure if name.startswith("parallelogram") else "planar"
+        )
+        iterations = 50
+    m = camp.measured[camp.cal]
+    return identify(
+        model,
+        camp.q[camp.cal],
+        m[:, :3, 3],
+        m[:, :3, :3],
+        sigma_pos=sp,
+        sigma_rot=sr,
+        max_iterations=iterations,
+    )
+
+
+def noise_floor(calibration: Calibration, camp: Campaign) -> dict[str, Any]:
+    """Validation error of the same fit when the truth is this calibration's own prediction
+    and only the campaign's tracker noise remains (module docstring)."""
+    q_cal, q_val = camp.q[camp.cal], camp.q[camp.val]
+    pred_cal = calibration.predict(q_cal)
+    pred_val = calibration.predict(q_val)
+    meas, true = camp.measured[camp.cal], camp.true[camp.cal]
+    positions = pred_cal[:, :3, 3] + (meas[:, :3, 3] - true[:, :3, 3])
+    rotations = meas[:, :3, :3] @ np.swapaxes(true[:, :3, :3], -1, -2) @ pred_cal[:, :3, :3]
+    refit = identify(
+        calibration.model,
+        q_cal,
+        positions,
+        rotations,
+        sigma_pos=calibration.sigma_pos,
+        sigma_rot=calibration.sigma_rot,
+    )
+    return pose_error_stats(refit.predict(q_val), pred_val[:, :3, 3], pred_val[:, :3, :3])
+
+
+@dataclass(frozen=True)
+class ModelResult:
+    """A fitted model and its errors (full stats, with per-pose lists)."""
+
+    name: str
+    calibration: Calibration
+    on_calibration: dict[str, Any]
+    validation: dict[str, Any]
+    validation_true: dict[str, Any]
+    floor: dict[str, Any] | None
+
+    def mean(self, which: str = "validation_true") -> float:
+        stats = getattr(self, which)
+        assert stats is not None
+        return float(stats["position_mm"]["mean"])
+
+
+def study(
+    camp: Campaign,
+    closure: str = "planar",
+    names: tuple[str, ...] | None = None,
+    floors: bool = True,
+    robot: Robot | None = None,
+) -> dict[str, ModelResult]:
+    """Fit nominal and each model on a campaign; errors on calibration, validation (noisy)
+    and validation (true); the noise-only floor of each fitted model."""
+    robot = robot or load_robot()
+    out: dict[str, ModelResult] = {}
+    for name in ("nominal", *(names or model_names())):
+        cal = fit(name, camp, closure, robot)
+        mc, mv, tv = camp.measured[camp.cal], camp.measured[camp.val], camp.true[camp.val]
+        pred_v = cal.predict(camp.q[camp.val])
+        out[name] = ModelResult(
+            name=name,
+            calibration=cal,
+            on_calibration=pose_error_stats(
+                cal.predict(camp.q[camp.cal]), mc[:, :3, 3], mc[:, :3, :3]
+            ),
+            validation=pose_error_stats(pred_v, mv[:, :3, 3], mv[:, :3, :3]),
+            validation_true=pose_error_stats(pred_v, tv[:, :3, 3], tv[:, :3, :3]),
+            floor=noise_floor(cal, camp) if floors and name != "nominal" else None,
+        )
+    return out
+
+
+def compliance_form_fit(camp: Campaign) -> dict[str, float]:
+    """How much of the true joint deflections the paper's compliance form can represent:
+    least squares of the 2 deflection on cos q2 and of the 2' deflection on cos q2', sin q2'
+    over all configurations; rms deflection and rms residual [urad], and as torques [Nm]
+    through the testbed's joint stiffness."""
+    q = camp.q
+    d = camp.sim.equilibrium.deflection
+    phys = camp.sim.true.physics
+    out: dict[str, float] = {}
+    for col, key, basis, k in (
+        (0, "joint_2", np.c_[np.cos(q[:, 1])], phys.stiffness_2),
+        (1, "joint_2p", np.c_[np.cos(q[:, 2]), np.sin(q[:, 2])], phys.stiffness_2p),
+    ):
+        coef = np.linalg.lstsq(basis, d[:, col], rcond=None)[0]
+        res = d[:, col] - basis @ coef
+        out[f"{key}_rms_urad"] = float(np.sqrt(np.mean(d[:, col] ** 2)) * 1e6)
+        out[f"{key}_residual_rms_urad"] = float(np.sqrt(np.mean(res**2)) * 1e6)
+        out[f"{key}_torque_max_Nm"] = float(np.max(np.abs(d[:, col])) * k)
+        out[f"{key}_torque_residual_rms_Nm"] = float(np.sqrt(np.mean(res**2)) * k)
+    return out
+
+
+def reference_values(
+    camp: Campaign, calibrations: dict[str, Calibration], robot: Robot | None = None
+) -> dict[str, dict[str, float]]:
+    """The 'true' value of each identified parameter, per model: what the same model
+    identifies from noise-free measurements of the same robot with gravity off (the
+    identifiable combinations of the true geometric errors, as in Table III; exact for the
+    parallelogram models, the best serial approximation for the serial ones), and for G1-G3
+    the least-squares projection of the true deflections on the paper's form. The reference
+    fit starts from the same registered base and tool frames as the calibration, so base
+    parameters, theta_1 and d_1 mean the same in both."""
+    robot = robot or load_robot()
+    # calib's spatial closure reproduces the testbed's rigid loop (tests/test_testbed_closure.py)
+    structure = parallelogram_structure(robot, closure="spatial")
+    rigid = evaluate(structure, camp.q, camp.sim.true.errors, tool_T=camp.sim.true.tool_T)
+    P = camp.sim.tracker.base_T @ rigid.poses
+    q = camp.q[camp.cal]
+    d = camp.sim.equilibrium.deflection[camp.cal]
+    g1 = np.linalg.lstsq(np.c_[np.cos(q[:, 1])], d[:, 0], rcond=None)[0]
+    g23 = np.linalg.lstsq(np.c_[np.cos(q[:, 2]), np.sin(q[:, 2])], d[:, 1], rcond=None)[0]
+    gains = {"G1": float(g1[0]), "G2": float(g23[0]), "G3": float(g23[1])}
+    out: dict[str, dict[str, float]] = {}
+    for name, cal in calibrations.items():
+        if name == "nominal":
+            continue
+        base = name.split("+")[0]
+        model = calib_models.make_model(base, robot)
+        ref = identify(
+            model,
+            q,
+            P[camp.cal, :3, 3],
+            P[camp.cal, :3, :3],
+            sigma_pos=5e-5,
+            sigma_rot=1.7e-4,
+            base_T=cal.base_T,
+            tool_T=cal.tool_T,
+        )
+        vals = dict(ref.parameters)
+        if name.endswith("+compliance"):
+            vals.update(gains)
+        out[name] = vals
+    return out
+
+
+def must_show(seed: int, robot: Robot | None = None) -> dict[str, Any]:
+    """Issue 4's "Must show" relations for one seed, on `validation_true` mean position errors:
+    `holds` (name -> bool) and the numbers they compare (`values`, mm and ratios).
+    Model 5's relations only once calib has it."""
+    robot = robot or load_robot()
+    res = study(campaign(seed), robot=robot)
+    rigid = campaign(seed, Physics(gravity=False))
+    off = {cl: study(rigid, closure=cl, robot=robot) for cl in ("planar", "spatial")}
+    m = {n: r.mean() for n, r in res.items()}
+    ratio = {n: r.mean() / r.mean("floor") for n, r in res.items() if r.floor is not None}
+    orient = {n: r.validation_true["orientation_deg"]["mean"] for n, r in res.items()}
+    holds = {
+        "nominal worst": all(m["nominal"] > v for n, v in m.items() if n != "nominal"),
+        "parallelogram: 1 > 2": m["serial"] > m["parallelogram"],
+        "parallelogram: 3 > 4": m["serial+compliance"] > m["parallelogram+compliance"],
+        "compliance: 1 > 3": m["serial"] > m["serial+compliance"],
+        "compliance: 2 > 4": m["parallelogram"] > m["parallelogram+compliance"],
+        "1 >= 2 x 4": m["serial"] >= 2 * m["parallelogram+compliance"],
+        "4 above its floor (> 1.5x)": ratio["parallelogram+compliance"] > 1.5,
+        "floors below the fits (ratio > 0.9)": min(ratio.values()) > 0.9,
+        "orientation 2, 4 below 0.01 deg": max(
+            orient["parallelogram"], orient["parallelogram+compliance"]
+        )
+        < 0.01,
+    }
+    if GRAVITY_MODEL in res:
+        holds["5 within 1.5x floor"] = ratio[GRAVITY_MODEL] <= 1.5
+        holds["5 beats 4"] = m[GRAVITY_MODEL] < m["parallelogram+compliance"]
+    off_ratio: dict[str, float] = {}
+    for cl, r in off.items():
+        p2, p4 = r["parallelogram"], r["parallelogram+compliance"]
+        off_ratio[cl] = p2.mean() / p2.mean("floor")
+        holds[f"off, {cl}: 2 within 1.2x floor"] = off_ratio[cl] <= 1.2
+        holds[f"off, {cl}: 4 gains nothing on 2 (> 0.95x)"] = p4.mean() > 0.95 * p2.mean()
+    holds["off: 3 stays above 3x its floor"] = off["planar"]["serial+compliance"].mean() > 3 * (
+        off["planar"]["serial+compliance"].mean("floor")
+    )
+    return {
+        "seed": seed,
+        "holds": holds,
+        "values": {
+            "validation_true_mm": m,
+            "ratio_to_floor": ratio,
+            "orientation_true_deg": orient,
+            "off_validation_true_mm": {
+                cl: {n: x.mean() for n, x in r.items()} for cl, r in off.items()
+            },
+            "off_ratio_to_floor_model2": off_ratio,
+        },
+    }
+
+
+# ---------------------------------------------------------------------------- formatting
+
+
+def table4_row(stats: dict[str, Any]) -> list[float]:
+    """Table IV's columns: mean, std of position [mm]; mean, std of roll, pitch, yaw [deg]."""
+    p, r = stats["position_mm"], stats["rpy_deg"]
+    row = [p["mean"], p["std"]]
+    for k in ("roll", "pitch", "yaw"):
+        row += [r[k]["mean"], r[k]["std"]]
+    return row
+
+
+def _fmt_row(values: list[float] | tuple[float, ...]) -> str:
+    return " | ".join(f"{v:.2f}" if i < 2 else f"{v:.3f}" for i, v in enumerate(values))
+
+
+def _label(name: str) -> str:
+    number = {n: i + 1 for i, n in enumerate(calib_models.MODELS)}
+    return f"{number[name]} {name}" if name in number else name
+
+
+def _short(name: str) -> str:
+    """`parallelogram+compliance` -> `4 parallelogram+C` (tab titles)."""
+    return _label(name).replace("compliance", "C").replace("gravity", "G")
+
+
+def _table5_unit(name: str) -> tuple[float, str]:
+    return (1e3, "mm") if name.split("_")[0] in ("a", "d", "b") else (math.degrees(1.0), "deg")
+
+
+# ---------------------------------------------------------------------------- experiments
+
+
+def _main_results(ctx: RunContext) -> tuple[Campaign, dict[str, ModelResult]]:
+    ctx.progress(
+        f"simulating {N_CALIBRATION} + {N_VALIDATION} configurations (seed {ctx.seed}; "
+        f"gravity and compliance on; tracker {NOISE_MM} mm, {NOISE_DEG} deg)"
+    )
+    camp = campaign(ctx.seed)
+    ctx.progress(f"fitting nominal and {', '.join(model_names())}, each with its noise floor")
+    return camp, study(camp)
+
+
+@register("table4", "Table IV / Fig. 8: Models 1-4 (and 5) on the MuJoCo testbed, with floors")
+def table4(ctx: RunContext) -> None:
+    robot = load_robot()
+    camp, res = _main_results(ctx)
+    names = model_names()
+    ctx.progress("compliance off: planar and spatial closures")
+    rigid = campaign(ctx.seed, Physics(gravity=False))
+    off = {cl: study(rigid, closure=cl, robot=robot) for cl in ("planar", "spatial")}
+    form = compliance_form_fit(camp)
+    ctx.progress("reference (true) parameter values and the recording")
+    refs = reference_values(camp, {n: r.calibration for n, r in res.items()}, robot)
+
+    def stats_of(which: str, r: dict[str, ModelResult] = res) -> dict[str, Any]:
+        return {n: public_stats(getattr(m, which)) for n, m in r.items()}
+
+    floors = {n: public_stats(m.floor) for n, m in res.items() if m.floor is not None}
+    ratios = {n: m.mean() / m.mean("floor") for n, m in res.items() if m.floor is not None}
+    ctx.results = {
+        "seed": ctx.seed,
+        "poses": {"calibration": int(camp.cal.sum()), "validation": int(camp.val.sum())},
+        "tracker_noise": {"mm": NOISE_MM, "deg": NOISE_DEG},
+        "models": list(names),
+        "calibration": stats_of("on_calibration"),
+        "validation": stats_of("validation"),
+        "validation_true": stats_of("validation_true"),
+        "noise_floor": floors,
+        "ratio_to_floor": ratios,
+        "iterations": {n: m.calibration.iterations for n, m in res.items()},
+        "converged": {n: m.calibration.converged for n, m in res.items() if n != "nominal"},
+        "paper_table4": {n: list(v) for n, v in paper.TABLE4.items()},
+        "table4_columns": [
+            f"{s} {c}"
+            for c in ("p [mm]", "roll [deg]", "pitch [deg]", "yaw [deg]")
+            for s in ("mean", "std")
+        ],
+        "compliance_form": form,
+        "compliance_off": {
+            cl: {
+                "validation_true": stats_of("validation_true", r),
+                "noise_floor": {
+                    n: public_stats(m.floor) for n, m in r.items() if m.floor is not None
+                },
+                "ratio_to_floor": {
+                    n: m.mean() / m.mean("floor") for n, m in r.items() if m.floor is not None
+                },
+            }
+            for cl, r in off.items()
+        },
+        "table5": _table5_rows(res["parallelogram+compliance"].calibration, refs),
+        "floor_definition": FLOOR_DEFINITION,
+    }
+    lines = _table4_summary(ctx.seed, camp, res, off, form)
+    lines += ["", *_table5_summary(ctx.results["table5"])]
+    ctx.summary = lines
+    _record_table4(ctx, camp, res, refs, "\n".join(lines))
+
+
+def _table5_rows(cal: Calibration, refs: dict[str, dict[str, float]]) -> list[dict[str, Any]]:
+    ref = refs.get(cal.model.name, {})
+    rows = []
+    for name, (pv, ps) in paper.TABLE5.items():
+        scale, unit = _table5_unit(name)
+        have = name in cal.parameters
+        rows.append(
+            {
+                "parameter": name,
+                "unit": unit,
+                "identified": cal.parameters[name] * scale if have else None,
+                "std": cal.std[name] * scale if have else None,
+                "true": ref[name] * scale if have and name in ref else None,
+                "paper": pv,
+                "paper_std": ps,
+                "stands_for": paper.TABLE3_NOTES.get(name, ""),
+            }
+        )
+    return rows
+
+
+def _table5_summary(rows: list[dict[str, Any]]) -> list[str]:
+    def f(v: float | None) -> str:
+        return "—" if v is None else f"{v:+.3f}"
+
+    lines = [
+        "## Table V: parallelogram parameters identified by Model 4",
+        "",
+        "Deviations from nominal (mm, degrees). *true*: the identifiable combination of the "
+        "testbed's true errors (the same model fitted to noise-free, compliance-off "
+        "measurements of the same robot); the paper could not know it.",
+        "",
+        "| parameter | identified | std | true | identified − true | paper | paper std "
+        "| stands for |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    notes = [
+        "",
+        "The std counts only the tracker noise. Where identified − true is several std (the "
+        "loop lengths and d_3 here), the model error of the paper's compliance form (above) "
+        "has moved the geometry too.",
+    ]
+    for r in rows:
+        diff = None if r["identified"] is None or r["true"] is None else r["identified"] - r["true"]
+        std = "—" if r["std"] is None else f"{r['std']:.3f}"
+        note = r["stands_for"] or ("not in Model 4 (Table II)" if r["identified"] is None else "")
+        lines.append(
+            f"| {r['parameter']} [{r['unit']}] | {f(r['identified'])} | {std} | {f(r['true'])} | "
+            f"{f(diff)} | {r['paper']:+.2f} | {r['paper_std']:.3f} | {note} |"
+        )
+    return lines + notes
+
+
+def _table4_summary(
+    seed: int,
+    camp: Campaign,
+    res: dict[str, ModelResult],
+    off: dict[str, dict[str, ModelResult]],
+    form: dict[str, float],
+) -> list[str]:
+    n_cal, n_val = int(camp.cal.sum()), int(camp.val.sum())
+    lines = [
+        "# Table IV in simulation: the paper's models on the MuJoCo testbed",
+        "",
+        f"Seed {seed}. True robot: seeded `realistic` geometric errors, gravity and joint "
+        f"compliance; tracker noise {NOISE_MM} mm, {NOISE_DEG} deg (1 sigma per axis). "
+        f"{n_cal} calibration and {n_val} held-out validation configurations.",
+        "",
+        "## Residuals on the calibration set (as Table IV reports them), beside the paper's",
+        "",
+        "mean/std of the position error [mm] and of the absolute roll, pitch, yaw errors [deg]. "
+        "The paper's numbers are from the real robot, ours from the testbed: the ordering is "
+        "what should agree, not the values.",
+        "",
+        "| model | | mean p | σp | mean θX | σθX | mean θY | σθY | mean θZ | σθZ |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, r in res.items():
+        lines.append(f"| {_label(name)} | sim | {_fmt_row(table4_row(r.on_calibration))} |")
+        if name in paper.TABLE4:
+            lines.append(f"| | paper | {_fmt_row(paper.TABLE4[name])} |")
+    lines += [
+        "",
+        "## Held-out validation and the noise-only floor",
+        "",
+        "Mean position error [mm] on the validation configurations: against the tracker's "
+        "noisy measurements (what a user measures), against the noise-free truth (what only "
+        "the testbed knows), the noise-only floor of that fit, and their ratio; mean "
+        "orientation error [deg] against the truth.",
+        "",
+        "| model | validation | validation (true) | floor | true / floor "
+        "| orientation (true) [deg] |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name, r in res.items():
+        fl = "—" if r.floor is None else f"{r.mean('floor'):.4f}"
+        ratio = "—" if r.floor is None else f"{r.mean() / r.mean('floor'):.2f}"
+        lines.append(
+            f"| {_label(name)} | {r.mean('validation'):.4f} | {r.mean():.4f} | {fl} | {ratio} | "
+            f"{r.validation_true['orientation_deg']['mean']:.4f} |"
+        )
+    m1, m4 = res["serial"].mean(), res["parallelogram+compliance"].mean()
+    f4 = res["parallelogram+compliance"].mean("floor")
+    lines += [
+        "",
+        f"**Noise-only floor.** {FLOOR_DEFINITION}",
+        "",
+        f"**Model 4 stays {m4 / f4:.1f}x above its floor** ({m4:.3f} mm against {f4:.3f} mm; "
+        f"Model 1 is {m1 / m4:.1f}x Model 4). The paper's compliance form "
+        "G2 cos θ2' + G3 sin θ2' assumes the centre of mass of what joint 2' carries is fixed "
+        "in the crank's frame, but the wrist (joints 4-6 and the payload) moves the forearm's "
+        "centre of mass. Over these configurations the true deflection of joint 2' is "
+        f"{form['joint_2p_rms_urad']:.0f} µrad rms, of which "
+        f"{form['joint_2p_residual_rms_urad']:.0f} µrad rms "
+        f"({form['joint_2p_torque_residual_rms_Nm']:.0f} Nm rms of a torque up to "
+        f"{form['joint_2p_torque_max_Nm']:.0f} Nm) lies outside the span of cos θ2', sin θ2'; "
+        "joint 2 fits G1 cos θ2 to "
+        f"{form['joint_2_residual_rms_urad']:.1f} of {form['joint_2_rms_urad']:.0f} µrad rms. "
+        "On a forearm about 1.5 m long, 60 µrad is about 0.09 mm: most of Model 4's excess.",
+        "",
+        "## Compliance off (testbed Physics(gravity=False))",
+        "",
+        "Mean position error [mm] on validation against the truth, and the ratio to each fit's "
+        "noise-only floor; the parallelogram models with the paper's planar closure and with "
+        "calib's spatial closure (frame 4' on the joint-3 axis, the testbed's own loop).",
+        "",
+        "| model | planar: true | planar: / floor | spatial: true | spatial: / floor |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name in res:
+        cells = []
+        for cl in ("planar", "spatial"):
+            r = off[cl][name]
+            cells += [
+                f"{r.mean():.4f}",
+                "—" if r.floor is None else f"{r.mean() / r.mean('floor'):.2f}",
+            ]
+        lines.append(f"| {_label(name)} | {' | '.join(cells)} |")
+    p, sp = off["planar"], off["spatial"]
+    lines += [
+        "",
+        f"Without compliance Model 2 sits on its floor (planar "
+        f"{p['parallelogram'].mean() / p['parallelogram'].mean('floor'):.2f}x, spatial "
+        f"{sp['parallelogram'].mean() / sp['parallelogram'].mean('floor'):.2f}x"
+        "): the planar closure's second-order error is far below the noise for errors of this "
+        "size. Model 4 gains nothing over Model 2 "
+        f"({p['parallelogram+compliance'].mean():.4f} against {p['parallelogram'].mean():.4f} mm). "
+        "Model 3 does lower Model 1's error "
+        f"({p['serial+compliance'].mean():.4f} against {p['serial'].mean():.4f} mm), but not "
+        "through compliance: G1 cos θ2 + G2 cos θ2' + G3 sin θ2' act as extra kinematic terms "
+        "that absorb part of what the serial chain cannot describe of the parallelogram.",
+    ]
+    return lines
+
+
+def _record_table4(
+    ctx: RunContext,
+    camp: Campaign,
+    res: dict[str, ModelResult],
+    refs: dict[str, dict[str, float]],
+    summary: str,
+) -> None:
+    """The recording (entity paths in testbed.recording's docstring)."""
+    rec = ctx.rec
+    robot = load_robot()
+    n_cal = int(camp.cal.sum())
+    base_from_tracker = invert_transforms(camp.sim.tracker.base_T)
+    structure = parallelogram_structure(robot, closure="spatial")
+    truth = evaluate(structure, camp.q, camp.sim.true.errors, tool_T=camp.sim.true.tool_T)
+    order = ["0", *[c.name for c in structure.chain]]
+    frames = dict(truth.frames)
+    frames["probe"] = truth.poses
+    log_robot(rec, "robot", frames, [*order, "probe"], upper_arm="2", joint_radius=0.045)
+    log_points(rec, "tracker", camp.sim.tracker.position[None, :], (255, 200, 0), 0.08, ["tracker"])
+    measured = (base_from_tracker @ camp.measured)[:, :3, 3]
+    true = (base_from_tracker @ camp.true)[:, :3, 3]
+    log_points(rec, "probe/measured", measured, (255, 255, 255), 0.012)
+    log_points(rec, "probe/true", true, (0, 0, 0), 0.006)
+    arrows: dict[str, str] = {}
+    fig8_max = 0.0
+    for name, r in res.items():
+        color = model_color(name)
+        ent = entity_name(name)
+        pred = (base_from_tracker @ r.calibration.predict(camp.q))[:, :3, 3]
+        log_points(rec, f"probe/predicted/{ent}", pred, color, 0.008)
+        arrows[name] = log_error_vectors(rec, f"error_vectors/{ent}", true, pred - true, color)
+        err = np.linalg.norm(
+            camp.measured[:, :3, 3] - r.calibration.predict(camp.q)[:, :3, 3], axis=1
+        )
+        log_per_pose(rec, f"pose_error_mm/{ent}", err * 1e3, name, color)
+        if name != "nominal":
+            fig8_max = max(fig8_max, float(err.max()) * 1e3)
+        if r.calibration.history and name != "nominal":
+            log_series_style(rec, f"convergence/{ent}/log10_cost", f"{name}: log10 cost", color)
+            log_series_style(
+                rec, f"convergence/{ent}/log10_mean_position_mm", f"{name}: log10 mean mm", color
+            )
+            log_convergence(rec, f"convergence/{ent}", r.calibration.history)
+            log_convergence_bars(
+                rec, f"convergence_bars/{ent}/log10_cost", r.calibration.history, color
+            )
+        if name in refs:
+            # gravity mass moments (Model 5) have no simple true value: geometry and G only
+            names = [n for n in r.calibration.model.parameters if n in refs[name]]
+            diff = np.array([r.calibration.parameters[n] - refs[name][n] for n in names])
+            log_bars(rec, f"parameters/{ent}/identified_minus_true_1e-3", names, diff * 1e3)
+    log_markdown(rec, "summary", summary)
+    rec.send_blueprint(
+        table4_blueprint(
+            list(res), [n for n in res if n in refs], arrows, n_cal, len(camp.q), fig8_max
+        )
+    )
+
+
+def table4_blueprint(
+    models: list[str],
+    with_parameters: list[str],
+    arrows: dict[str, str],
+    n_cal: int,
+    n_poses: int,
+    fig8_max: float,
+    active_3d: str = "parallelogram+compliance",
+    active_right: int = 0,
+) -> rrb.Blueprint:
+    """Left: one 3D tab per model (robot on the `pose` timeline, measured and predicted probe
+    positions, magnified error vectors) over Fig. 8; right: summary, convergence and one
+    parameter tab per model."""
+    views_3d = [
+        rrb.Spatial3DView(
+            origin="/",
+            contents=[
+                "robot/**",
+                "tracker/**",
+                "probe/measured",
+                f"probe/predicted/{entity_name(n)}",
+                f"{arrows[n]}",
+            ],
+            name=f"{_short(n)} {arrows[n].rsplit('/', 1)[-1]}",
+            eye_controls=rrb.EyeControls3D(
+                position=(3.8, -3.6, 2.8), look_target=(0.9, 0.0, 0.9), eye_up=(0, 0, 1)
+            ),
+        )
+        for n in models
+    ]
+    parameter_tabs = [
+        rrb.Vertical(
+            rrb.BarChartView(
+                origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3",
+                name=f"{n}: identified − true [1e-3 m, 1e-3 rad]",
+            ),
+            rrb.TextDocumentView(
+                origin=f"parameters/{entity_name(n)}/identified_minus_true_1e-3_legend",
+                name="bars (index. parameter: value)",
+            ),
+            row_shares=[2, 1],
+            name=f"parameters: {n}",
+        )
+        for n in with_parameters
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Tabs(
+                    *views_3d,
+                    active_tab=models.index(active_3d) if active_3d in models else 0,
+                ),
+                rrb.TimeSeriesView(
+                    origin="pose_error_mm",
+                    contents=["$origin/**", "- $origin/nominal"],
+                    name=f"Fig. 8: position error per pose [mm] against the measurements "
+                    f"(calibration 0-{n_cal - 1}, validation {n_cal}-{n_poses - 1}; "
+                    "nominal left out)",
+                    axis_y=rrb.ScalarAxis(range=(0.0, 1.05 * fig8_max)),
+                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                ),
+                row_shares=[3, 2],
+            ),
+            rrb.Tabs(
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                rrb.Vertical(
+                    rrb.Grid(
+                        *[
+                            rrb.BarChartView(
+                                origin=f"convergence_bars/{entity_name(n)}/log10_cost",
+                                name=f"{_short(n)}: log10 cost",
+                            )
+                            for n in models
+                            if n != "nominal"
+                        ],
+                    ),
+                    rrb.TimeSeriesView(
+                        origin="convergence",
+                        name="log10 cost and mean position [mm] per iteration "
+                        "(set the timeline to `iteration`)",
+                        plot_legend=rrb.PlotLegend(corner="RightTop"),
+                    ),
+                    row_shares=[2, 1],
+                    name="Gauss-Newton",
+                ),
+                *parameter_tabs,
+                active_tab=active_right,
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline="pose", play_state="paused", state="collapsed"),
+        collapse_panels=True,
+    )
+
+
+@register("table5", "Table V: Model 4's parallelogram parameters, their std and the true values")
+def table5(ctx: RunContext) -> None:
+    robot = load_robot()
+    ctx.progress(f"simulating and fitting Model 4 (seed {ctx.seed})")
+    camp = campaign(ctx.seed)
+    name = "parallelogram+compliance"
+    cal = fit(name, camp, robot=robot)
+    refs = reference_values(camp, {name: cal}, robot)
+    rows = _table5_rows(cal, refs)
+    ctx.results = {
+        "seed": ctx.seed,
+        "model": name,
+        "iterations": cal.iterations,
+        "converged": cal.converged,
+        "table5": rows,
+        "units": "mm and degrees; deviations from nominal",
+    }
+    lines = [f"# Table V in simulation (seed {ctx.seed})", "", *_table5_summary(rows)]
+    ctx.summary = lines
+    names = [r["parameter"] for r in rows if r["identified"] is not None]
+    diff = np.array([r["identified"] - r["true"] for r in rows if r["identified"] is not None])
+    log_bars(ctx.rec, "parameters/identified_minus_true_mm_deg", names, diff)
+    std = np.array([r["std"] for r in rows if r["identified"] is not None])
+    log_bars(ctx.rec, "parameters/std_mm_deg", names, std)
+    log_convergence(ctx.rec, f"convergence/{entity_name(name)}", cal.history)
+    log_markdown(ctx.rec, "summary", "\n".join(lines))
+    ctx.rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.BarChartView(
+                        origin="parameters/identified_minus_true_mm_deg",
+                        name="identified − true [mm, deg]",
+                    ),
+                    rrb.BarChartView(origin="parameters/std_mm_deg", name="std [mm, deg]"),
+                    rrb.TextDocumentView(
+                        origin="parameters/identified_minus_true_mm_deg_legend", name="bars"
+                    ),
+                ),
+                rrb.TextDocumentView(origin="summary", name="summary"),
+            ),
+            collapse_panels=True,
+        )
+    )

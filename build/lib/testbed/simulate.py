@@ -1,0 +1,211 @@
+"""`h4 simulate`: measurements of the MuJoCo true robot by the simulated laser tracker.
+
+Writes DATA.csv (interfaces.md columns plus `pose_id`, `split`) and DATA.truth.json beside it:
+`errors` (the true error set, parameter names, SI), `base_T` (tracker-from-base, 4x4 m),
+`tool_T` (flange-from-probe, 4x4 m), `true_poses` (noise-free probe poses in the tracker
+frame, N x 4 x 4 m, in row order), and what else was used (seed, preset, physics, noise,
+equilibrium diagnostics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib.dataset import atomic_write_text, dataset_csv, read_joints
+from calib.description import Robot, load_robot
+from calib.errors import CalibError
+from testbed.equilibrium import Equilibrium, EquilibriumSolver
+from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T
+from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
+from testbed.tracker import Measurement, Tracker, place_tracker
+from testbed.workspace import sample_configurations
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Everything one simulated measurement campaign produced."""
+
+    true: TrueRobot
+    tracker: Tracker
+    q: np.ndarray  # (N, 6) commanded [rad]
+    equilibrium: Equilibrium
+    measurement: Measurement
+    split: list[str]
+
+
+def simulate(
+    *,
+    n_poses: int = 90,
+    q: np.ndarray | None = None,
+    seed: int = 0,
+    errors: dict[str, float] | None = None,
+    preset: str = "realistic",
+    physics: Physics | None = None,
+    noise_mm: float = 0.05,
+    noise_deg: float = 0.01,
+    outlier_fraction: float = 0.0,
+    validation_fraction: float = 0.25,
+    robot: Robot | None = None,
+    tool_T: np.ndarray | None = None,
+) -> Simulation:
+    """Build the true robot (explicit `errors`, else the seeded `preset`), place the tracker,
+    sample (or take) configurations, solve the statics and measure. Seeded: independent
+    streams for the errors, the tracker, the configurations and the noise."""
+    robot = robot or load_robot()
+    rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
+    errs = (
+        check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
+    )
+    tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
+    true = build_true_robot(robot, errs, physics or Physics(), tool)
+    tracker = place_tracker(
+        rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg, outlier_fraction=outlier_fraction
+    )
+    if q is None:
+        q = sample_configurations(robot, n_poses, rng_q, tracker.position, tool)
+    eq = EquilibriumSolver(true).solve(q)
+    meas = tracker.measure(eq.probe_T, rng_noise)
+    n = eq.q.shape[0]
+    if not 0.0 <= validation_fraction < 1.0:
+        raise TestbedError(f"validation fraction must be in [0, 1), got {validation_fraction}")
+    n_val = round(validation_fraction * n)
+    split = ["calibration"] * (n - n_val) + ["validation"] * n_val
+    return Simulation(true, tracker, eq.q, eq, meas, split)
+
+
+def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    eq = sim.equilibrium
+    return {
+        "errors": sim.true.errors,
+        "base_T": sim.tracker.base_T.tolist(),
+        "tool_T": sim.true.tool_T.tolist(),
+        "true_poses": sim.measurement.true.tolist(),
+        "pose_id": list(range(len(sim.q))),
+        "split": sim.split,
+        "outlier": sim.measurement.outlier.tolist(),
+        "physics": sim.true.physics.to_dict(),
+        "tracker": {
+            "position_in_base_m": sim.tracker.position.tolist(),
+            "noise_mm": sim.tracker.noise_mm,
+            "noise_deg": sim.tracker.noise_deg,
+            "outlier_fraction": sim.tracker.outlier_fraction,
+        },
+        "equilibrium": {
+            "deflection_rad": eq.deflection.tolist(),
+            "closure_violation_max_m": float(eq.closure_violation.max()),
+            "force_residual_max": float(eq.force_residual.max()),
+            "iterations": eq.iterations,
+        },
+        **(extra or {}),
+    }
+
+
+def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | None = None) -> Path:
+    """Write DATA.csv and DATA.truth.json (both whole or not at all); returns the truth path."""
+    out = Path(out)
+    truth_path = out.with_name(out.stem + ".truth.json")
+    csv_text = dataset_csv(
+        sim.q,
+        sim.measurement.poses,
+        extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
+    )
+    truth_text = json.dumps(truth_dict(sim, extra), indent=1) + "\n"
+    atomic_write_text(out, csv_text)
+    try:
+        atomic_write_text(truth_path, truth_text)
+    except BaseException:
+        out.unlink(missing_ok=True)
+        raise
+    return truth_path
+
+
+def _read_errors(path: str) -> dict[str, float]:
+    p = Path(path)
+    if not p.is_file():
+        raise CalibError(f"{p}: no such file")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise CalibError(f"{p}: not valid JSON: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("errors"), dict):
+        data = data["errors"]
+    if not isinstance(data, dict):
+        raise CalibError(f'{p}: expected an object of parameter errors (or {{"errors": {{...}}}})')
+    return check_errors(load_robot(), data, where=str(p))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of `h4 simulate` (interfaces.md, plus a few)."""
+    parser.add_argument("--out", required=True, help="the dataset CSV to write (DATA.csv)")
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument("--poses", type=int, default=90, help="random configurations (default 90)")
+    src.add_argument("--joints", help="CSV with the six *_deg joint columns instead")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    parser.add_argument("--errors", help="JSON of true parameter errors (SI), else --preset")
+    parser.add_argument(
+        "--preset", choices=PRESETS, default="realistic", help="seeded error preset"
+    )
+    parser.add_argument("--no-gravity", action="store_true", help="no gravity, no deflection")
+    parser.add_argument("--noise-mm", type=float, default=0.05, help="position noise, 1 sigma")
+    parser.add_argument("--noise-deg", type=float, default=0.01, help="orientation noise")
+    parser.add_argument("--outliers", type=float, default=0.0, help="fraction of outliers")
+    parser.add_argument("--payload-kg", type=float, default=Physics().payload_kg)
+    parser.add_argument(
+        "--validation-fraction", type=float, default=0.25, help="rows with split=validation"
+    )
+
+
+def run(args: argparse.Namespace) -> None:
+    """Run `h4 simulate`; raises CalibError (one line) for bad input."""
+    if args.poses is not None and args.poses < 1 and not args.joints:
+        raise TestbedError(f"--poses must be at least 1, got {args.poses}")
+    for name in ("noise_mm", "noise_deg", "payload_kg"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
+    errors = _read_errors(args.errors) if args.errors else None
+    q = read_joints(args.joints) if args.joints else None
+    physics = Physics(gravity=not args.no_gravity, payload_kg=args.payload_kg)
+    try:
+        sim = simulate(
+            n_poses=args.poses or 90,
+            q=q,
+            seed=args.seed,
+            errors=errors,
+            preset=args.preset,
+            physics=physics,
+            noise_mm=args.noise_mm,
+            noise_deg=args.noise_deg,
+            outlier_fraction=args.outliers,
+            validation_fraction=args.validation_fraction,
+        )
+    except TestbedError as exc:
+        if args.errors and str(exc).startswith("error set"):
+            raise TestbedError(f"{args.errors}: {exc}") from None
+        if args.joints:  # name the file and its row (header = row 1)
+            msg = re.sub(r"pose (\d+)", lambda m: f"row {int(m.group(1)) + 2}", str(exc))
+            raise TestbedError(f"{args.joints}: {msg.removeprefix('joints: ')}") from None
+        raise
+    truth = write_simulation(
+        sim,
+        args.out,
+        extra={
+            "seed": args.seed,
+            "preset": None if errors is not None else args.preset,
+            "errors_file": args.errors,
+            "joints_file": args.joints,
+        },
+    )
+    eq = sim.equilibrium
+    print(
+        f"wrote {args.out} ({len(sim.q)} poses) and {truth}; closure <= "
+        f"{eq.closure_violation.max():.1e} m, {eq.iterations} Newton iterations"
+    )

@@ -1,0 +1,102 @@
+"""A simulated laser tracker with a 6-DoF probe (a Leica tracker with a TMAC, Sec. 5).
+
+The tracker frame sits several metres from the robot, rotated; `base_T` is tracker-from-base
+(4x4, metres), so a probe pose T (in the robot's base frame) is measured as base_T @ T, with
+Gaussian noise: position per axis `noise_mm`, orientation a rotation vector per axis
+`noise_deg` applied on the left (R_meas = exp([w]x) R). A fraction of outliers gets a further
+error of `outlier_mm` / `outlier_deg` in a random direction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from calib.transforms import invert_transforms, matrix_from_rotvec, rot_x, rot_y, rot_z
+from testbed.parameters import TestbedError
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """poses: (N, 4, 4) measured probe poses in the tracker frame [m]; true: (N, 4, 4) the
+    same without noise; outlier: (N,) which poses got an outlier error."""
+
+    poses: np.ndarray
+    true: np.ndarray
+    outlier: np.ndarray
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """base_T: tracker-from-base (4x4) [m]; noise in mm and degrees (1 sigma, per axis)."""
+
+    base_T: np.ndarray
+    noise_mm: float = 0.05
+    noise_deg: float = 0.01
+    outlier_fraction: float = 0.0
+    outlier_mm: float = 5.0
+    outlier_deg: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("noise_mm", "noise_deg", "outlier_mm", "outlier_deg"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise TestbedError(f"tracker: {name} must be a finite number >= 0, got {v!r}")
+        if not 0.0 <= self.outlier_fraction <= 1.0:
+            raise TestbedError(
+                f"tracker: outlier fraction must be in [0, 1], got {self.outlier_fraction!r}"
+            )
+
+    @property
+    def position(self) -> np.ndarray:
+        """The tracker's origin in the robot's base frame [m]."""
+        return invert_transforms(self.base_T)[:3, 3]
+
+    def measure(self, probe_T: npt.ArrayLike, rng: np.random.Generator) -> Measurement:
+        """Measure probe poses (N, 4, 4) given in the robot's base frame."""
+        T = np.asarray(probe_T, dtype=float)
+        true = self.base_T @ T
+        n = T.shape[0]
+        pos = true[:, :3, 3] + rng.normal(0.0, 1e-3 * self.noise_mm, (n, 3))
+        w = rng.normal(0.0, math.radians(self.noise_deg), (n, 3))
+        outlier: np.ndarray = np.asarray(rng.random(n) < self.outlier_fraction)
+        if outlier.any():
+            k = int(outlier.sum())
+            dp = rng.normal(size=(k, 3))
+            dw = rng.normal(size=(k, 3))
+            dp *= 1e-3 * self.outlier_mm / np.linalg.norm(dp, axis=1, keepdims=True)
+            dw *= math.radians(self.outlier_deg) / np.linalg.norm(dw, axis=1, keepdims=True)
+            pos[outlier] += dp
+            w[outlier] += dw
+        meas = true.copy()
+        meas[:, :3, :3] = matrix_from_rotvec(w) @ true[:, :3, :3]
+        meas[:, :3, 3] = pos
+        return Measurement(meas, true, outlier)
+
+
+def tracker_pose(position: npt.ArrayLike, yaw: float, tilt: tuple[float, float] = (0.0, 0.0)):
+    """tracker-from-base for a tracker at `position` (base frame) [m], its z axis up tilted by
+    tilt = (about x, about y) [rad] and turned by `yaw` [rad] about it."""
+    T = np.eye(4)
+    T[:3, :3] = rot_x(tilt[0]) @ rot_y(tilt[1]) @ rot_z(yaw)
+    T[:3, 3] = np.asarray(position, dtype=float)
+    return invert_transforms(T)
+
+
+def place_tracker(
+    rng: np.random.Generator,
+    distance: tuple[float, float] = (5.0, 6.0),
+    height: tuple[float, float] = (1.2, 1.8),
+    azimuth_deg: tuple[float, float] = (-40.0, 40.0),
+    **noise: float,
+) -> Tracker:
+    """A tracker on a tripod in front of the robot (around +x of the base), several metres
+    away, at a random yaw and a tilt of up to 2 deg (a tripod is never quite level)."""
+    r = rng.uniform(*distance)
+    az = math.radians(rng.uniform(*azimuth_deg))
+    pos = [r * math.cos(az), r * math.sin(az), rng.uniform(*height)]
+    tilt = tuple(math.radians(v) for v in rng.uniform(-2.0, 2.0, 2))
+    return Tracker(tracker_pose(pos, rng.uniform(-math.pi, math.pi), tilt), **noise)  # type: ignore[arg-type]
