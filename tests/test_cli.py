@@ -168,6 +168,7 @@ def test_missing_file_and_bad_params(tmp_path, dataset):
     _assert_one_line_error(res, r"PARAMS\.json: missing key 'description'")
 
 
+@pytest.mark.slow
 def test_run_refuses_unknown_and_malformed_options(tmp_path):
     out = tmp_path / "run"
     res = h4("run", "table3", "--option", "foo=1", "--out", str(out))
@@ -197,6 +198,7 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
     assert 0.0 < stats["position_mm"]["mean"] < 0.2
 
 
+@pytest.mark.slow
 def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, robot):
     from calib.models import make_model
     from calib.selection import candidate_set, score
@@ -245,6 +247,7 @@ def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path
     assert {"a_0", "b_0"} <= set(deficient["dependent"])
 
 
+@pytest.mark.slow
 def test_run_compensation_refuses_a_malformed_mass(tmp_path: Path) -> None:
     out = tmp_path / "run"
     res = h4("run", "compensation", "--option", "wrist_kg=[60,4]", "--out", str(out))

@@ -164,6 +164,7 @@ def test_h4_calibrate_no_robust_and_position_only(calibrated):
     }  # fmt: skip
 
 
+@pytest.mark.slow
 def test_h4_compensate_names_bad_rows_and_writes_the_others(calibrated, robot):
     d, _, q, _ = calibrated
     cal = load_calibration(str(d / "PARAMS.json"))
@@ -208,6 +209,7 @@ def read_dataset_joints(path):
     }
 
 
+@pytest.mark.slow
 def test_h4_compensate_refuses_another_model_or_robot(calibrated):
     d, _, q, _ = calibrated
     path = d / "T1.csv"

@@ -99,6 +99,7 @@ def test_k_to_reach_interpolates_and_needs_to_stay_below() -> None:
     assert k_to_reach([10, 20, 30], [3.0, 3.0, 2.5], 2.0) is None
 
 
+@pytest.mark.slow
 def test_pose_selection_experiment_small_run(tmp_path) -> None:
     import json
 
