@@ -61,8 +61,11 @@ def test_calibrate_then_evaluate(dataset, tmp_path):
     stats = json.loads(res.stdout)
     assert stats["n"] == 30
     assert set(stats) >= {"n", "position_mm", "orientation_deg"}
-    # against noisy measurements: the noise (0.05 mm per axis, ~0.08 mm in 3D) dominates
-    assert 0.04 < stats["position_mm"]["mean"] < 0.15
+    # Against noisy measurements the noise dominates: N(0, 0.05 mm) per axis has a mean 3D
+    # length of 2 sigma sqrt(2 / pi) = 0.080 mm (Maxwell) and a std of 0.034 mm, so the mean
+    # of 30 rows scatters by 0.006 mm; the fit's own prediction error (noise-only, ~0.02 mm)
+    # adds in quadrature. 0.065-0.10 mm is 2.5 of those std either side.
+    assert 0.065 < stats["position_mm"]["mean"] < 0.10
     assert stats["orientation_deg"]["mean"] < 0.03
 
 
@@ -195,7 +198,9 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
     assert res.returncode == 0, res.stderr
     stats = json.loads(res.stdout, parse_constant=no_nan)
     assert stats["orientation_deg"] == {"mean": None, "std": None, "max": None}
-    assert 0.0 < stats["position_mm"]["mean"] < 0.2
+    # all 90 rows, 60 of them fitted by 31 parameters: the noise's 0.080 mm (see above), a
+    # little less where fitted; the mean of 90 scatters by 0.004 mm
+    assert 0.065 < stats["position_mm"]["mean"] < 0.095
 
 
 @pytest.mark.slow
@@ -221,12 +226,19 @@ def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, r
     assert not (tmp_path / "X.csv").exists()
 
 
-def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path):
+def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path, robot):
     path, _, _ = dataset
     res = h4("identifiability", str(path), "--model", "2", "--json")
     assert res.returncode == 0, res.stderr
     full = json.loads(res.stdout)
     assert full["rank"] == full["parameters"] == 34 and full["dependent"] == {}
+    # what the library computes for these rows, printed (not another field, not unscaled)
+    from calib.identifiability import analyse
+    from calib.models import make_model
+
+    _, q, _ = dataset
+    lib = analyse(make_model("parallelogram", robot), q[:60])  # the calibration split
+    assert full["condition_scaled"] == pytest.approx(lib.condition, rel=1e-6)
     assert 10 < full["condition_scaled"] < 1e4
     # theta_1 constant: the base rotation cannot be told from the waist's
     lines = path.read_text().splitlines()

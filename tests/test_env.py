@@ -75,7 +75,10 @@ def test_greedy_episode_lowers_the_validation_error() -> None:
     errs = [s["validation_error_mm"] for s in steps if s["validation_error_mm"] is not None]
     assert len(errs) >= 3 and errs[-1] < errs[0]
     assert steps[-1]["robot_seed"] == 2
-    assert 0 < errs[-1] < 1.0
+    # Model 4 cannot go below its model error on the testbed (0.11 mm against the truth with
+    # 90 configurations, README Table IV); 24 greedy ones leave some noise on top (measured
+    # 0.145 mm, from 0.40 mm after the first 4 measurements that identify the model)
+    assert 0.08 < errs[-1] < 0.3 and errs[-1] < 0.5 * errs[0]
     assert math.isfinite(sum(s["reward"] for s in steps))
 
 

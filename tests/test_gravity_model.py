@@ -183,7 +183,8 @@ def test_held_out_error_and_parameters_with_noise_match_the_covariance(robot, ph
             @ meas[:, :3, :3]
         )
         cal = identify(model, q, P, R)
-        assert 0.7 < cal.variance_factor < 1.3
+        # chi2 over 540 - 44 = 496 dof, divided by them: std sqrt(2 / dof) = 0.063; 3 std
+        assert 0.8 < cal.variance_factor < 1.2
         err = np.linalg.norm(cal.predict(qv)[:, :3, 3] - held[:, :3, 3], axis=1)
         observed.append(np.mean(err**2))
         C = cal.predicted_position_cov(qv) / cal.variance_factor  # a-priori: noise known

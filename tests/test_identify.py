@@ -102,7 +102,8 @@ def test_held_out_error_with_noise_matches_the_covariance(robot):
         # the a-priori covariance (the noise level is known here)
         C = cal.predicted_position_cov(qv) / cal.variance_factor
         predicted.append(np.mean(np.trace(C, axis1=1, axis2=2)))
-        assert 0.7 < cal.variance_factor < 1.3
+        # chi2 over 540 - 34 = 506 dof, divided by them: std sqrt(2 / dof) = 0.063; 3 std
+        assert 0.8 < cal.variance_factor < 1.2
     ratio = math.sqrt(np.mean(observed) / np.mean(predicted))
     assert 0.8 <= ratio <= 1.2, ratio
 

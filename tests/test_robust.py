@@ -75,7 +75,9 @@ def test_threshold_scales_up_with_a_model_that_leaves_more_than_noise():
     r[7, 3:] = 200 * SIGMA_POS
     s2, k = pose_scores(r, np.ones(90, bool), SIGMA_POS, SIGMA_ROT)
     out, v, _ = outliers(s2, k, np.ones(90, bool), n_parameters=37)
-    assert 300 < v < 600  # ~ 20^2, with the dof correction
+    # 20^2 / (503 / 540 dof correction) = 430 expected; the median of 90 chi2(6) scores
+    # scatters by 8% (measured 430 +- 32 over 200 seeds): 3 std either side
+    assert 330 < v < 530
     assert np.flatnonzero(out).tolist() == [7]
 
 

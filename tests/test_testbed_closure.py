@@ -61,6 +61,16 @@ def test_planar_closure_is_second_order_and_spatial_closure_is_exact(robot, q, p
     planar = evaluate(structure, q, errors, tool_T=true.tool_T).poses
     dp, _ = _pose_errors(eq.probe_T, planar)
     assert lo < dp.max() < hi
+    # Second order, not first: with every error halved the planar closure's miss drops by
+    # 4 (measured 3.98-4.01; the third-order remainder is about 1% at these sizes). Catches
+    # a planar closure off at first order, which the range above would let pass.
+    half = {k: v / 2 for k, v in errors.items()}
+    true_h = build_true_robot(robot, half, Physics(gravity=False))
+    dp_h, _ = _pose_errors(
+        solve_equilibrium(true_h, q).probe_T,
+        evaluate(structure, q, half, tool_T=true_h.tool_T).poses,
+    )
+    assert 3.8 < dp.max() / dp_h.max() < 4.2
     sc = spatial_passive_angles(structure, q, errors)
     np.testing.assert_allclose(sc.slide, eq.slide, atol=1e-12)
     spatial = parallelogram_structure(robot, closure="spatial")

@@ -63,8 +63,11 @@ def test_tool_deflection_distribution(robot, setup):
     q, errors, _, eq = setup
     rigid = solve_equilibrium(build_true_robot(robot, errors, Physics(gravity=False)), q)
     d_mm = 1e3 * np.linalg.norm(eq.probe_T[:, :3, 3] - rigid.probe_T[:, :3, 3], axis=1)
-    assert 0.3 <= np.median(d_mm) <= 2.0
-    assert np.percentile(d_mm, 95) <= 2.5
+    # The stiffness is tuned to about 1 mm at the median (README: 1.13 mm, 95th percentile
+    # 1.90 mm); over four seeds of 200 configurations the median was 0.99-1.13 mm and the
+    # 95th percentile 1.90-2.11 mm.
+    assert 0.9 <= np.median(d_mm) <= 1.35
+    assert np.percentile(d_mm, 95) <= 2.3
     assert eq.closure_violation.max() < 1e-12
     assert eq.force_residual.max() < 1e-6
 
@@ -73,6 +76,14 @@ def test_payload_increases_deflection(robot, setup):
     q, errors, _, eq = setup
     heavy = solve_equilibrium(build_true_robot(robot, errors, Physics(payload_kg=60.0)), q)
     assert np.median(np.abs(heavy.deflection[:, 1])) > 1.2 * np.median(np.abs(eq.deflection[:, 1]))
+    # Statics: the gravity torque is linear in the payload's mass, so the deflections are
+    # affine in it; what bends that line is the deflection moving the lever arms (1e-4 rad,
+    # so 1e-4 of the change). Catches a payload placed off the probe frame or counted twice.
+    mid = solve_equilibrium(build_true_robot(robot, errors, Physics(payload_kg=32.5)), q)
+    change = np.abs(heavy.deflection - eq.deflection).max()
+    np.testing.assert_allclose(
+        mid.deflection, 0.5 * (eq.deflection + heavy.deflection), rtol=0, atol=1e-3 * change
+    )
 
 
 def test_non_convergence_raises(setup, monkeypatch):
