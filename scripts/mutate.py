@@ -125,7 +125,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    greedy_score = score(cands, design.chosen, criterion)\n",
             ),
         ),
-        ("tests/test_search_beats_greedy.py", "tests/test_selection.py"),
+        ("tests/test_search_beats_greedy.py",),
     ),
     Mutation(
         "greedy-policy-picks-at-random",
@@ -137,7 +137,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "        return actions[int(self.rng.integers(len(actions)))]",
             ),
         ),
-        ("tests/test_search_beats_greedy.py", "tests/test_env.py"),
+        ("tests/test_search_beats_greedy.py",),
     ),
     Mutation(
         "spatial-closure-without-branch-guard",
@@ -149,7 +149,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    bad = ~(res < tol)",
             ),
         ),
-        ("tests/test_spatial_branch.py", "tests/test_kinematics.py"),
+        ("tests/test_spatial_branch.py",),
     ),
     Mutation(
         "table1-alpha4-with-xml-regenerated",
