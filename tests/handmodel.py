@@ -108,7 +108,7 @@ class HandRobot:
         iu = self.joints.index(self.table(p["upper_arm"])["variable"])
         ic = self.joints.index(self.table(p["crank"])["variable"])
         glo, ghi = self.gamma_limits
-        out = []
+        out: list[np.ndarray] = []
         while len(out) < n:
             q = rng.uniform(lo, hi)
             if glo + 0.02 < q[iu] - q[ic] < ghi - 0.02:
