@@ -1,11 +1,23 @@
 from __future__ import annotations
 
+import os
+
+# One BLAS thread for the whole run and the `h4` subprocesses it starts (they inherit the
+# environment): the matrices here are small, and with several processes on a 2-core machine
+# multi-threaded BLAS spins (a test of 1.7 s took 90 s under a load of 7). Set before numpy
+# loads its BLAS; threadpoolctl below covers a BLAS that was loaded earlier anyway.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import numpy as np
 import pytest
+import threadpoolctl
 
 from calib.description import Robot, load_robot
 from calib.sampling import random_configurations
 from calib.transforms import matrix_from_rotvec, transform_from_rt
+
+threadpoolctl.threadpool_limits(1, user_api="blas")
 
 
 @pytest.fixture(scope="session")

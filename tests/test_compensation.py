@@ -150,6 +150,7 @@ def test_h4_calibrate_writes_description_summary_and_rejections(calibrated):
     np.testing.assert_allclose(back.predict(q), cal.predict(q), rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_h4_calibrate_no_robust_and_position_only(calibrated):
     d, _, _, _ = calibrated
     out = h4("calibrate", str(d / "DATA.csv"), "--model", "4", "--out", str(d / "P2.json"),

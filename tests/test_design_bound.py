@@ -65,7 +65,6 @@ def test_quadratic_regression_has_the_known_optimum(W: np.ndarray, phi_star: flo
     assert 2 * phi_u - d_u.max() <= phi_u**2 / d_u.max() <= phi_star
 
 
-@pytest.mark.slow
 def test_certificate_is_tight_at_termination(
     cands: sel.CandidateSet, bound: sel.DesignBound
 ) -> None:
@@ -82,7 +81,6 @@ def test_certificate_is_tight_at_termination(
     assert w[bound.support].sum() == pytest.approx(1.0, abs=1e-4)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("k", [20, 40])
 def test_no_selection_beats_the_bound(
     cands: sel.CandidateSet, bound: sel.DesignBound, k: int

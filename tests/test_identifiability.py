@@ -50,7 +50,6 @@ def test_dropping_a_parameter_is_reported_incomplete(robot):
     assert "a_3p" in c.raising
 
 
-@pytest.mark.slow
 def test_adding_a_dependent_parameter_is_not_minimal(robot):
     model = make_model("parallelogram", robot)
     q = random_q(robot, 60, seed=3)
