@@ -16,7 +16,8 @@ Anything but KILLED for every mutation makes the run fail (exit status 1). First
 pass there, or a KILLED would mean nothing.
 
 Each mutation runs only the test files that concern it, so the whole list takes a few minutes.
-Usage: python scripts/mutate.py [--list] [-k SUBSTRING] [-j JOBS] [--no-baseline] [--keep]
+Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING] [-j JOBS] [--no-baseline]
+[--keep]; --stale only checks, in a second, that every mutation still applies to the code.
 """
 
 from __future__ import annotations
@@ -314,21 +315,33 @@ class Outcome:
     detail: str = ""
 
 
-def apply(m: Mutation, copy: Path) -> str:
-    """Apply the edits to the copy; "" or why the mutation is stale."""
+def edited(m: Mutation, root: Path) -> tuple[dict[str, str], str]:
+    """The mutated text of each file the mutation edits under `root`, and "" or why the
+    mutation is stale (its text not exactly once in the file). Nothing is written."""
     texts: dict[str, str] = {}
     for e in m.edits:
-        path = copy / e.path
+        path = root / e.path
         if not path.is_file():
-            return f"{e.path}: no such file"
+            return {}, f"{e.path}: no such file"
         text = texts.get(e.path, path.read_text())
         count = text.count(e.old)
         if count != 1:
-            return f"{e.path}: the text to replace occurs {count} times: {e.old.strip()!r}"
+            return {}, f"{e.path}: the text to replace occurs {count} times: {e.old.strip()!r}"
         texts[e.path] = text.replace(e.old, e.new)
+    return texts, ""
+
+
+def stale_reason(m: Mutation) -> str:
+    """Why the mutation no longer applies to the working tree ("" if it does)."""
+    return edited(m, ROOT)[1]
+
+
+def apply(m: Mutation, copy: Path) -> str:
+    """Apply the edits to the copy; "" or why the mutation is stale."""
+    texts, why = edited(m, copy)
     for p, text in texts.items():
         (copy / p).write_text(text)
-    return ""
+    return why
 
 
 def check(m: Mutation, files: list[str], keep: bool) -> Outcome:
@@ -377,6 +390,9 @@ def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, floa
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument(
+        "--stale", action="store_true", help="only check that every mutation still applies"
+    )
     ap.add_argument("-k", dest="select", default="", help="only mutations whose name has this")
     ap.add_argument("-j", dest="jobs", type=int, default=1, help="mutations run in parallel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
@@ -391,6 +407,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mutate: no mutation matches {args.select!r}", file=sys.stderr)
         return 2
     files = repository_files(ROOT)
+    if args.stale:
+        stale = [(m, why) for m in selected if (why := stale_reason(m))]
+        for m, why in stale:
+            print(f"STALE    {m.name}: {why}")
+        print(f"mutate: {len(selected) - len(stale)} of {len(selected)} mutations apply")
+        return 1 if stale else 0
     print(f"mutate: {len(selected)} mutations, each in a scratch copy of {ROOT}", flush=True)
     if not args.no_baseline:
         rc, out, dt = baseline(selected, files)
