@@ -132,6 +132,45 @@ def test_home_pose_computed_by_hand(robot):
     np.testing.assert_allclose(d.site("frame_4p_site").xpos, [0.2, 0.0, 2.05], atol=XML_ROUNDING)
 
 
+def _shifted(T: np.ndarray, dx: float, dz: float) -> np.ndarray:
+    out = T.copy()
+    out[0, 3] += dx
+    out[2, 3] += dz
+    return out
+
+
+# Two more by hand from the home pose. Waist turned by 90 deg: the whole arm turned about z0
+# (x -> y, y -> -x). Upper arm 20 deg forward (q2 = -70) with the crank kept: the
+# parallelogram keeps the forearm's orientation (it depends on q2' only, Eq. 6), so the
+# flange moves with the end of the upper arm, by 1.05 (sin 20, 0, cos 20 - 1), and turns not.
+OTHER_POSES_BY_HAND = [
+    ((90.0, -90.0, -187.0, 0.0, 0.0, 0.0), None),  # Rz(90) @ HOME_FLANGE, in the test
+    (
+        (0.0, -70.0, -187.0, 0.0, 0.0, 0.0),
+        _shifted(
+            HOME_FLANGE,
+            1.05 * math.sin(math.radians(20)),
+            1.05 * (math.cos(math.radians(20)) - 1.0),
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_other_poses_computed_by_hand(robot, index):
+    """The waist and the parallelogram by hand (the comment above): catches a waist turning
+    the wrong way, and a loop that does not keep the forearm's orientation when the upper arm
+    moves (a wrong passive angle or branch), in calib and in tests/handmodel.py."""
+    q_deg, expected = OTHER_POSES_BY_HAND[index]
+    if expected is None:
+        Rz90 = np.array([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0, 0, 1, 0], [0, 0, 0, 1]])
+        expected = Rz90 @ HOME_FLANGE
+    q = np.radians([q_deg])
+    for structure in (parallelogram_structure(robot), serial_structure(robot)):
+        np.testing.assert_allclose(evaluate(structure, q).poses[0], expected, atol=1e-15)
+    np.testing.assert_allclose(forward(HandRobot.load(), q)[0], expected, atol=1e-15)
+
+
 @pytest.mark.parametrize("kind", ["parallelogram", "serial"])
 def test_calib_kinematics_equals_the_separately_written_model(robot, kind):
     """Every candidate parameter in error (+-4e-3, the paper's simulation), compliance gains,
