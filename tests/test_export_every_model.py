@@ -33,7 +33,8 @@ def _truth(robot, name: str, seed: int) -> Calibration:
 def test_exported_description_predicts_like_the_calibration(robot, tmp_path, name):
     """Catches an identified value that export drops or puts on the wrong link (Model 1's
     theta_2, which the serial virtual joint also carries, folded into link 2 but not into the
-    forearm: the exported robot then predicts 0.1-1 mm off), for every model including the
+    forearm: with these deviations of up to 1e-3 the exported robot predicts 1 mm off; the CLI
+    only prints that mismatch), for every model including the
     plain serial one that the other round-trip test leaves out."""
     cal = _truth(robot, name, seed=2)
     text, diff = calibrated_robot_toml(cal, "PARAMS.json")
