@@ -150,6 +150,7 @@ def test_h4_calibrate_writes_description_summary_and_rejections(calibrated):
     np.testing.assert_allclose(back.predict(q), cal.predict(q), rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_h4_calibrate_no_robust_and_position_only(calibrated):
     d, _, _, _ = calibrated
     out = h4("calibrate", str(d / "DATA.csv"), "--model", "4", "--out", str(d / "P2.json"),
@@ -164,6 +165,7 @@ def test_h4_calibrate_no_robust_and_position_only(calibrated):
     }  # fmt: skip
 
 
+@pytest.mark.slow
 def test_h4_compensate_names_bad_rows_and_writes_the_others(calibrated, robot):
     d, _, q, _ = calibrated
     cal = load_calibration(str(d / "PARAMS.json"))
@@ -208,6 +210,7 @@ def read_dataset_joints(path):
     }
 
 
+@pytest.mark.slow
 def test_h4_compensate_refuses_another_model_or_robot(calibrated):
     d, _, q, _ = calibrated
     path = d / "T1.csv"
