@@ -36,6 +36,7 @@ the usual one (probe z axis within an angle of the line of sight to the tracker)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
@@ -45,6 +46,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
+from calib.blas import single_blas_thread
 from calib.description import Robot
 from calib.errors import CalibError, IdentifiabilityError
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix
@@ -226,6 +228,7 @@ def _check_q(robot: Robot, q: npt.ArrayLike, what: str) -> np.ndarray:
     return q
 
 
+@single_blas_thread
 def candidate_set(
     model: Model,
     q: npt.ArrayLike,
@@ -357,6 +360,7 @@ def value_from_score(criterion: str, score: float) -> float:
     return math.exp(score) if score > -math.inf else 0.0
 
 
+@single_blas_thread
 def score(cands: CandidateSet, indices: npt.ArrayLike, criterion: str = "D") -> float:
     """Score of the candidates `indices` (no ridge): larger is better, -inf if rank deficient."""
     check_criterion(criterion)
@@ -371,10 +375,25 @@ def criterion_value(cands: CandidateSet, indices: npt.ArrayLike, criterion: str 
     return value_from_score(criterion, score(cands, indices, criterion))
 
 
+def score_additions(
+    criterion: str, M: np.ndarray, rows: int, W: np.ndarray, blocks: np.ndarray
+) -> np.ndarray:
+    """The score (as `score_matrix` with singular_rtol=0) of M + B_i^T B_i for every block B_i
+    of blocks (n, r, P), all at once: the one-step look-ahead of adding each candidate to a
+    positive definite information matrix M (P, P) from `rows` rows; W: validation weight."""
+    return _scores_after(criterion, M, rows, W, np.asarray(blocks, dtype=float), +1.0)
+
+
 def _scores_after(
     criterion: str, M: np.ndarray, rows: int, W: np.ndarray, B: np.ndarray, sign: float
 ) -> np.ndarray:
-    """Scores of M + sign * B_i^T B_i for each block B_i of B (n, r, P), batched."""
+    """Scores of M + sign * B_i^T B_i for each block B_i of B (n, r, P), batched.
+
+    Rank-r updates through M's Cholesky factor L (M = L L^T), every candidate in one matrix
+    product V_i = B_i L^-T (r, P): det(M + s B_i^T B_i) = det(M) det(G_i), G_i = I + s V_i V_i^T
+    (the matrix determinant lemma), and (Woodbury) trace(W (M + s B_i^T B_i)^-1) =
+    trace(C) - s trace(G_i^-1 V_i C V_i^T), C = L^-1 W L^-T; only r x r matrices per
+    candidate."""
     n, r, P = B.shape
     if n == 0:
         return np.empty(0)
@@ -384,26 +403,27 @@ def _scores_after(
         ev = np.linalg.eigvalsh(Ms)
         lo = np.maximum(ev[:, 0], 1e-300)
         return np.where(ev[:, 0] > 0, np.log(lo) - 0.5 * np.log(ev[:, -1]), -np.inf)
-    cho = scipy.linalg.cho_factor(M, lower=True)
-    # U = M^-1 B^T (n, P, r): one triangular solve for every block at once
-    U = scipy.linalg.cho_solve(cho, B.reshape(n * r, P).T).T.reshape(n, r, P)
-    U = np.swapaxes(U, 1, 2)
-    G = np.eye(r)[None] + sign * np.matmul(B, U)
+    L = scipy.linalg.cholesky(M, lower=True, check_finite=False)
+    Li = scipy.linalg.solve_triangular(L, np.eye(P), lower=True, check_finite=False)
+    V = (B.reshape(n * r, P) @ Li.T).reshape(n, r, P)  # row j of V_i: L^-1 (row j of B_i)
+    G = np.eye(r)[None] + sign * np.matmul(V, np.swapaxes(V, 1, 2))
+    if criterion == "validation":
+        C = Li @ W @ Li.T  # L^-1 W L^-T
+        H = np.matmul((V.reshape(n * r, P) @ C).reshape(n, r, P), np.swapaxes(V, 1, 2))
+        dt = np.trace(np.linalg.solve(G, H), axis1=1, axis2=2)
+        t = np.maximum(float(np.trace(C)) - sign * dt, 1e-300)
+        scores = -0.5 * np.log(t * 1e6)
+        if sign > 0:  # G = I + V V^T is positive definite: M + B_i^T B_i is
+            return scores
+        return np.where(np.linalg.slogdet(G)[0] > 0, scores, -np.inf)
     sgn, ld = np.linalg.slogdet(G)
-    ld0 = 2.0 * float(np.sum(np.log(np.diag(cho[0]))))
+    ld0 = 2.0 * float(np.sum(np.log(np.diag(L))))
     ldM = np.where(sgn > 0, ld0 + ld, -np.inf)
     if criterion == "D":
         return ldM / P
-    if criterion == "O1":
-        diag = np.diag(M)[None, :] + sign * np.einsum("nrp,nrp->np", B, B)
-        logdiag = np.sum(np.log(np.maximum(diag, 1e-300)), axis=1)
-        return (ldM - logdiag) / (2 * P) - 0.5 * math.log(max(rows2, 1))
-    # validation: trace(W (M + s B^T B)^-1) = trace(W M^-1) - s trace(G^-1 U^T W U)
-    t0 = float(np.trace(scipy.linalg.cho_solve(cho, W)))
-    H = np.matmul(np.swapaxes(U, 1, 2), np.matmul(W[None], U))
-    dt = np.trace(np.linalg.solve(G, H), axis1=1, axis2=2)
-    t = np.maximum(t0 - sign * dt, 1e-300)
-    return np.where(sgn > 0, -0.5 * np.log(t * 1e6), -np.inf)
+    diag = np.diag(M)[None, :] + sign * np.einsum("nrp,nrp->np", B, B)  # O1
+    logdiag = np.sum(np.log(np.maximum(diag, 1e-300)), axis=1)
+    return (ldM - logdiag) / (2 * P) - 0.5 * math.log(max(rows2, 1))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -445,6 +465,12 @@ class _Design:
         self.chosen = list(chosen)
         self.evaluations = 0
         self._recompute()
+
+    def copy(self) -> _Design:
+        """An independent copy (the chosen list, its matrix and the evaluations so far)."""
+        other = copy.copy(self)
+        other.chosen = list(self.chosen)
+        return other
 
     def _recompute(self) -> None:
         self.M = RIDGE * np.eye(self.P) + self.c.information(self.chosen)
@@ -495,6 +521,7 @@ class _Design:
         return out
 
 
+@single_blas_thread
 def select(
     cands: CandidateSet,
     k: int,
@@ -513,7 +540,47 @@ def select(
     score by more than `tolerance` (relative), until none does or max_excursions is reached.
     Each configuration is chosen at most once.
     """
+    return select_each(
+        cands,
+        [k],
+        criterion,
+        fixed=fixed,
+        max_depth=max_depth,
+        max_excursions=max_excursions,
+        tolerance=tolerance,
+    )[0]
+
+
+@single_blas_thread
+def select_each(
+    cands: CandidateSet,
+    ks: Sequence[int],
+    criterion: str = "D",
+    *,
+    fixed: npt.ArrayLike | None = None,
+    max_depth: int = 3,
+    max_excursions: int = 500,
+    tolerance: float = 1e-9,
+) -> list[Selection]:
+    """`select` for each k of ks, in the order given: the same selections as calling `select`
+    once per k, with one greedy pass for all of them (the greedy set of k configurations is
+    the first k of the greedy set of any larger k; DETMAX then starts from each)."""
     check_criterion(criterion)
+    ks = [_check_k(cands, k) for k in ks]
+    fixed_idx = _check_fixed(cands, fixed, min(ks, default=0))
+    design = _Design(cands, criterion, fixed_idx)
+    available = cands.feasible.copy()
+    available[fixed_idx] = False
+    out: dict[int, Selection] = {}
+    for k in sorted(set(ks)):
+        while len(design.chosen) < k:
+            available[design.add_best(available)] = False
+        out[k] = _exchange(design.copy(), k, len(fixed_idx), max_depth, max_excursions, tolerance)
+    return [out[k] for k in ks]
+
+
+def _check_k(cands: CandidateSet, k: object) -> int:
+    """k as an int, or a CalibError when it cannot be chosen from cands."""
     if not isinstance(k, (int, np.integer)) or isinstance(k, bool):
         raise CalibError(f"number of configurations must be an integer, got {k!r}")
     k = int(k)
@@ -530,6 +597,11 @@ def select(
         raise CalibError(
             f"cannot choose {k} configurations from {n_feasible}{extra} feasible candidates"
         )
+    return k
+
+
+def _check_fixed(cands: CandidateSet, fixed: npt.ArrayLike | None, k: int) -> list[int]:
+    """The fixed indices as a list, or a CalibError naming the bad one."""
     fixed_idx = [] if fixed is None else [int(i) for i in np.asarray(fixed, dtype=int).ravel()]
     if len(set(fixed_idx)) != len(fixed_idx):
         raise CalibError("fixed configurations: an index is listed twice")
@@ -538,12 +610,16 @@ def select(
             raise CalibError(f"fixed configuration {i} is not a candidate index")
     if len(fixed_idx) > k:
         raise CalibError(f"{len(fixed_idx)} fixed configurations are more than k = {k}")
+    return fixed_idx
+
+
+def _exchange(
+    design: _Design, k: int, nf: int, max_depth: int, max_excursions: int, tolerance: float
+) -> Selection:
+    """DETMAX from the greedy set of k in `design` (its first nf entries fixed)."""
+    cands, criterion = design.c, design.criterion
     available = cands.feasible.copy()
-    available[fixed_idx] = False
-    design = _Design(cands, criterion, fixed_idx)
-    while len(design.chosen) < k:
-        available[design.add_best(available)] = False
-    nf = len(fixed_idx)
+    available[design.chosen] = False
     best = design.score()
     greedy_score = best
     history = [best]
@@ -585,11 +661,12 @@ def select(
         history=tuple(history),
         evaluations=design.evaluations,
         n_candidates=int(cands.q.shape[0]),
-        n_feasible=n_feasible,
+        n_feasible=int(cands.feasible.sum()),
         refused=dict(cands.refused),
     )
 
 
+@single_blas_thread
 def select_configurations(
     model: Model,
     candidates: npt.ArrayLike,
@@ -736,6 +813,7 @@ def _barrier_newton(
     return w, steps
 
 
+@single_blas_thread
 def design_bound_matrix(
     blocks: npt.ArrayLike,
     W: npt.ArrayLike,
@@ -828,6 +906,7 @@ def design_bound_matrix(
     )
 
 
+@single_blas_thread
 def design_bound(
     cands: CandidateSet,
     criterion: str = "validation",

@@ -38,6 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from calib.blas import single_blas_thread
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats
@@ -50,6 +51,7 @@ from calib.selection import (
     candidate_set,
     check_criterion,
     facing,
+    score_additions,
     score_matrix,
 )
 from calib.transforms import rotvec_from_matrix
@@ -139,6 +141,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # -- campaign ------------------------------------------------------------------------------
 
+    @single_blas_thread
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -203,6 +206,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         a = 2.0 * (np.asarray(q, float) - self.lower) / (self.upper - self.lower) - 1.0
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
+    @single_blas_thread
     def refusal(self, q: np.ndarray) -> list[str]:
         """For configurations q (N, 6): why each would be refused ("" if it would not), from the
         nominal kinematics and the tracker position (what the user knows)."""
@@ -221,6 +225,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
             out.append(", ".join(why))
         return out
 
+    @single_blas_thread
     def expected_rewards(self, actions: np.ndarray) -> np.ndarray:
         """The reward each action (N, 6) would earn if its statics converge (a one-step look-
         ahead on the information matrix; -penalty where the configuration would be refused)."""
@@ -229,14 +234,15 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         out = np.full(q.shape[0], -self.penalty)
         if ok.any():
             B = self.reference.blocks_at(q[ok])
-            M = self.M[None] + np.einsum("nrp,nrq->npq", B, B)
-            out[ok] = [self._score(m, self.rows + B.shape[1]) - self.score for m in M]
+            W = self.reference.validation_weight
+            out[ok] = score_additions(self.criterion, self.M, self.rows, W, B) - self.score
         return out
 
     def _score(self, M: np.ndarray, rows: int) -> float:
         W = self.reference.validation_weight
         return score_matrix(self.criterion, M, max(rows, 1), W, singular_rtol=0.0)
 
+    @single_blas_thread
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._started:
             raise gym.error.ResetNeeded("call reset() before step()")
@@ -337,6 +343,7 @@ class GreedyPolicy:
         self.n_candidates = n_candidates
         self.rng = np.random.default_rng(seed)
 
+    @single_blas_thread
     def __call__(self, env: gym.Env) -> np.ndarray:
         e: H4CalibrationEnv = env.unwrapped  # type: ignore[assignment]
         q = sample_configurations(

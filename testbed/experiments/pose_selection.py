@@ -36,6 +36,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from calib.blas import single_blas_thread
 from calib.description import load_robot
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats
@@ -47,7 +48,7 @@ from calib.selection import (
     check_criterion,
     criterion_value,
     design_bound,
-    select,
+    select_each,
 )
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.runner import RunContext, register
@@ -135,6 +136,7 @@ def _options(ctx: RunContext) -> dict[str, Any]:
         "greedy_candidates",
     ),
 )
+@single_blas_thread
 def pose_selection(ctx: RunContext) -> None:
     opt = _options(ctx)
     robot = load_robot()
@@ -179,11 +181,10 @@ def pose_selection(ctx: RunContext) -> None:
         )
         rng = np.random.default_rng([seed, 5])
         sets: dict[str, list[list[np.ndarray]]] = {"random": [], "optimised": []}
-        for k in ks:
+        for k, s in zip(ks, select_each(cands, ks, opt["criterion"])):
             sets["random"].append(
                 [rng.choice(n_pool, k, replace=False) for _ in range(opt["repeats"])]
             )
-            s = select(cands, k, opt["criterion"])
             sets["optimised"].append([s.indices])
             selection_info.append(
                 {
