@@ -5,25 +5,52 @@ the `realistic` error preset, gravity and joint compliance) and a laser tracker 
 random in front of it. Each step the agent commands one configuration; the environment checks
 it, solves the statics, and the tracker measures the probe (0.05 mm, 0.01 deg noise).
 
-- Action: Box [-1, 1]^6, mapped linearly to the joint limits (q = lo + (a + 1) / 2 (hi - lo)).
-- Observation (float32, fixed size 15 + P for a model of P parameters): the commanded
-  configuration in [-1, 1] (6); the last measurement: probe position in the tracker frame
-  [m] (3) and rotation vector [rad] (3); budget used, fraction of steps that measured, last
-  step measured (3, in [0, 1]); log10 of the eigenvalues (= singular values) of the scaled
-  information matrix of the measurements so far, largest first (P; `calib.selection`
-  scaling, with its tiny ridge so an empty campaign reads log10(RIDGE)).
-- Reward: the gain in the criterion's score (`calib.selection`, log form: D is (1/P) log det)
-  of the information matrix; a configuration that is singular (loop angle outside its limits
-  or within the singularity margin), invisible (probe not facing the tracker within
-  `facing_deg`, or below `min_height`) or whose statics do not converge gives `-penalty` and
-  no measurement. Every step counts towards the budget.
-- Episode: terminates after `budget` steps.
-- info: `q` (commanded, rad), `measured` (bool), `reason` (why not, or ""), `measurement`
-  (`{"position": (3,) m, "rotation": (3, 3)}` in the tracker frame, or None), `n_measured`,
-  `score` (criterion score, ridge included), `validation_error_mm`: mean position error on
-  `n_validation` held-out configurations against the noise-free truth of the model `fit_model`
-  fitted on the measurements so far (None while they cannot identify it; computed every
-  `validate_every` measurements and at the end), `robot_seed`.
+Action: Box [-1, 1]^6, one coordinate per joint, mapped onto the configurations that can be
+measured (`testbed.actions.ActionMap`): the loop angle's limits are built into the
+parameterisation (the crank's coordinate is the loop angle within its limits), and the upper
+arm's and the base joint's coordinates are warped so that most of their range puts the probe
+above `min_height` and facing the tracker; every configuration within the limits stays
+reachable. `q_of_action` / `action_of_q` convert. A random policy gets a measurement on about
+90% of its steps.
+
+Observation: float32, shape (15 + P,) for a criterion model of P parameters:
+
+| index     | meaning                                                           | unit       |
+|-----------|-------------------------------------------------------------------|------------|
+| 0-5       | last commanded joint values, normalised linearly to the joint     | 1, [-1, 1] |
+|           | limits: 2 (q - lower) / (upper - lower) - 1 (0 before a step)     |            |
+| 6-8       | last measurement: probe position, tracker frame (0 before one)    | m, +-20    |
+| 9-11      | last measurement: probe rotation vector, tracker frame            | rad, +-pi  |
+| 12        | budget used: steps / budget                                       | 1, [0, 1]  |
+| 13        | fraction of the steps so far that measured                        | 1, [0, 1]  |
+| 14        | the last step measured (1) or was refused (0)                     | 1, {0, 1}  |
+| 15-(14+P) | log10 of the eigenvalues of the scaled information matrix of the  | 1, [-9, 9] |
+|           | measurements so far, largest first (`calib.selection` scaling,    | (log10)    |
+|           | its ridge included: an empty campaign reads log10(RIDGE) = -8)    |            |
+
+Defaults: criterion `validation` and Model 5 (`parallelogram+gravity`) for both the criterion
+and the fit. The testbed's robot sags under gravity, which Model 5 describes; with Model 4 its
+model error (about 0.11 mm) hides what a choice of configurations gains, and with `D` the
+greedy policy chose sets no better than random ones on the validation error.
+
+Reward: the gain in the criterion's score (`calib.selection`, log form: D is (1/P) log det)
+of the information matrix; a configuration that is singular (loop angle outside its limits or
+within the singularity margin), invisible (probe not facing the tracker within `facing_deg`,
+or below `min_height`) or whose statics do not converge gives `-penalty` and no measurement.
+
+Episode: `budget` steps, every one counts; the episode then ends by truncation (a time limit,
+not a terminal state). Registered with max_episode_steps=30, the default budget: for a longer
+campaign pass both, `gymnasium.make(ENV_ID, budget=50, max_episode_steps=50)`.
+
+info (the same keys and types at every step and at reset, so that gymnasium's vector
+environments can stack them, and no NaN, so that equal episodes compare equal): `q` (6,)
+commanded [rad] (zeros at reset), `measured` bool, `reason` str (why not measured, or ""),
+`measurement` {"position": (3,) [m], "rotation": (3, 3)} in the tracker frame (zeros when not
+measured), `n_measured` int, `score` float (criterion score, ridge included),
+`validation_error_mm` float: mean position error on `n_validation` held-out configurations
+against the noise-free truth of the model `fit_model` fitted on the measurements so far (inf
+while they cannot identify it; computed every `validate_every` measurements and at the end,
+each fit starting from the previous one), `robot_seed` int.
 
 Determinism: `reset(seed=s)` draws the robot seed from the episode's generator, so the same
 seed and actions give the same episode; `reset(options={"robot_seed": r})` picks the robot,
@@ -42,7 +69,7 @@ from calib.blas import single_blas_thread
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats
-from calib.identify import identify
+from calib.identify import Calibration, identify
 from calib.models import make_model
 from calib.selection import (
     RIDGE,
@@ -55,6 +82,7 @@ from calib.selection import (
     score_matrix,
 )
 from calib.transforms import rotvec_from_matrix
+from testbed.actions import ActionMap
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T
 from testbed.parameters import TestbedError, error_preset
@@ -62,6 +90,7 @@ from testbed.tracker import Tracker, place_tracker
 from testbed.workspace import sample_configurations
 
 ENV_ID = "H4Calibration-v0"
+DEFAULT_BUDGET = 30  # also the registered max_episode_steps
 LOG_EIG_RANGE = (-9.0, 9.0)
 POSITION_RANGE = 20.0  # [m] bound of the measured position in the observation
 
@@ -73,9 +102,9 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(
         self,
-        budget: int = 30,
-        criterion: str = "D",
-        model: str = "parallelogram+compliance",
+        budget: int = DEFAULT_BUDGET,
+        criterion: str = "validation",
+        model: str = "parallelogram+gravity",
         fit_model: str | None = None,
         penalty: float = 1.0,
         n_validation: int = 60,
@@ -176,6 +205,15 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         self.constraints = Constraints(
             visible=facing(self.tracker.position, self.facing_deg, self.min_height)
         )
+        self.action_map = ActionMap(
+            self.robot,
+            self.model,
+            self.tool_T,
+            self.tracker.position,
+            self.facing_deg,
+            self.min_height,
+        )
+        self._fit: Calibration | None = None
         P = self.n_parameters
         self.M = RIDGE * np.eye(P)
         self.rows = 0
@@ -186,10 +224,10 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         self.last_q = np.zeros(6)
         self.last_measurement = np.zeros(6)
         self.last_ok = False
-        self.validation_error_mm = math.nan
+        self.validation_error_mm = math.inf
         self.score = self._score(self.M, 0)
         self._started = True
-        return self._observation(), self._info(None, "", None)
+        return self._observation(), self._info(np.zeros(6), "", None)
 
     @property
     def tracker_position(self) -> np.ndarray:
@@ -197,14 +235,24 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.tracker.position
 
     def q_of_action(self, action: np.ndarray) -> np.ndarray:
-        """Joint values (..., 6) [rad] of actions (..., 6) in [-1, 1] (clipped)."""
-        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        return self.lower + 0.5 * (a + 1.0) * (self.upper - self.lower)
+        """Joint values (6,) or (N, 6) [rad] of actions (6,) or (N, 6) in [-1, 1] (clipped),
+        through this episode's `action_map` (module docstring)."""
+        self._need_reset()
+        a = np.asarray(action, dtype=float)
+        q = self.action_map.q_of_action(a.reshape(-1, 6))
+        return q.reshape(a.shape)
 
     def action_of_q(self, q: np.ndarray) -> np.ndarray:
-        """The action (..., 6) that commands joint values q (..., 6) [rad]."""
-        a = 2.0 * (np.asarray(q, float) - self.lower) / (self.upper - self.lower) - 1.0
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        """The actions (6,) or (N, 6), float32, that command joint values q [rad] (the nearest
+        reachable configuration's where q is beyond the joint or loop-angle limits)."""
+        self._need_reset()
+        qa = np.asarray(q, dtype=float)
+        a = self.action_map.action_of_q(qa.reshape(-1, 6))
+        return a.reshape(qa.shape).astype(np.float32)
+
+    def _need_reset(self) -> None:
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
 
     @single_blas_thread
     def refusal(self, q: np.ndarray) -> list[str]:
@@ -229,7 +277,13 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
     def expected_rewards(self, actions: np.ndarray) -> np.ndarray:
         """The reward each action (N, 6) would earn if its statics converge (a one-step look-
         ahead on the information matrix; -penalty where the configuration would be refused)."""
-        q = self.q_of_action(np.atleast_2d(actions))
+        return self.expected_rewards_at(self.q_of_action(np.atleast_2d(actions)))
+
+    @single_blas_thread
+    def expected_rewards_at(self, q: np.ndarray) -> np.ndarray:
+        """`expected_rewards` of configurations q (N, 6) [rad] commanded directly."""
+        self._need_reset()
+        q = np.atleast_2d(np.asarray(q, dtype=float))
         ok = np.array([r == "" for r in self.refusal(q)])
         out = np.full(q.shape[0], -self.penalty)
         if ok.any():
@@ -244,8 +298,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @single_blas_thread
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._started:
-            raise gym.error.ResetNeeded("call reset() before step()")
+        self._need_reset()
         q = self.q_of_action(np.asarray(action, dtype=float).reshape(6))
         self.steps += 1
         self.last_q = q
@@ -274,32 +327,50 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
             self.score = new
             self.last_ok = True
             self.last_measurement = np.concatenate([T[:3, 3], rotvec_from_matrix(T[:3, :3])])
-        terminated = self.steps >= self.budget
+        truncated = self.steps >= self.budget
         n = len(self.q_measured)
-        if meas is not None and (n % self.validate_every == 0 or terminated):
+        if meas is not None and (n % self.validate_every == 0 or truncated):
             self.validation_error_mm = self._validation_error()
-        elif terminated and n and math.isnan(self.validation_error_mm):
+        elif truncated and n and math.isinf(self.validation_error_mm):
             self.validation_error_mm = self._validation_error()
-        return self._observation(), float(reward), terminated, False, self._info(q, reason, meas)
+        return self._observation(), float(reward), False, truncated, self._info(q, reason, meas)
 
     def _validation_error(self) -> float:
+        """Fit `fit_model` on the measurements so far, starting from the previous fit when
+        there is one (its parameters, base and tool frames), and return its mean validation
+        position error [mm]; inf when the measurements cannot identify the model."""
         n = len(self.q_measured)
         if n * 6 < len(self.fit_model.parameters):
-            return math.nan
-        try:
-            cal = identify(
-                self.fit_model,
-                np.array(self.q_measured),
-                np.array(self.positions),
-                np.array(self.rotations),
-                sigma_pos=self.sigma_pos,
-                sigma_rot=self.sigma_rot,
-            )
-        except CalibError:
-            return math.nan
+            return math.inf
+        cal = None
+        if self._fit is not None:
+            try:
+                cal = self._identify(self._fit)
+            except CalibError:
+                cal = None
+        if cal is None:
+            try:
+                cal = self._identify(None)
+            except CalibError:
+                return math.inf
+        self._fit = cal
         V = self.validation_true
         stats = pose_error_stats(cal.predict(self.validation_q), V[:, :3, 3], V[:, :3, :3])
         return float(stats["position_mm"]["mean"])
+
+    def _identify(self, start: Calibration | None) -> Calibration:
+        """fit_model on the measurements so far, from `start`'s parameters and frames."""
+        return identify(
+            self.fit_model,
+            np.array(self.q_measured),
+            np.array(self.positions),
+            np.array(self.rotations),
+            sigma_pos=self.sigma_pos,
+            sigma_rot=self.sigma_rot,
+            x0=None if start is None else start.x,
+            base_T=None if start is None else start.base_T,
+            tool_T=None if start is None else start.tool_T,
+        )
 
     def _observation(self) -> np.ndarray:
         ev = np.linalg.eigvalsh(self.M)[::-1]
@@ -312,25 +383,26 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
             n / self.steps if self.steps else 0.0,
             1.0 if self.last_ok else 0.0,
         ]
+        q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0
         obs = np.concatenate(
-            [self.action_of_q(self.last_q) if self.steps else np.zeros(6), pos, rv, progress, logev]
+            [np.clip(q_norm, -1.0, 1.0) if self.steps else np.zeros(6), pos, rv, progress, logev]
         )
         return obs.astype(np.float32)
 
-    def _info(
-        self, q: np.ndarray | None, reason: str, meas: dict[str, Any] | None
-    ) -> dict[str, Any]:
+    def _info(self, q: np.ndarray, reason: str, meas: dict[str, Any] | None) -> dict[str, Any]:
+        """The step's info, with the same keys and types whatever happened (module docstring)."""
+        measured = meas is not None
+        if meas is None:
+            meas = {"position": np.zeros(3), "rotation": np.zeros((3, 3))}
         return {
-            "q": None if q is None else q.copy(),
-            "measured": meas is not None,
-            "reason": reason,
+            "q": np.array(q, dtype=float),
+            "measured": measured,
+            "reason": str(reason),
             "measurement": meas,
             "n_measured": len(self.q_measured),
-            "score": self.score,
-            "validation_error_mm": (
-                None if math.isnan(self.validation_error_mm) else self.validation_error_mm
-            ),
-            "robot_seed": self.robot_seed,
+            "score": float(self.score),
+            "validation_error_mm": float(self.validation_error_mm),
+            "robot_seed": int(self.robot_seed),
         }
 
 
@@ -349,8 +421,7 @@ class GreedyPolicy:
         q = sample_configurations(
             e.robot, self.n_candidates, self.rng, e.tracker_position, e.tool_T
         )
-        actions = e.action_of_q(q)
-        return actions[int(np.argmax(e.expected_rewards(actions)))]
+        return e.action_of_q(q[int(np.argmax(e.expected_rewards_at(q)))])
 
 
 def run_episode(

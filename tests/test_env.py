@@ -45,7 +45,7 @@ def _episode(seed: int) -> list[tuple]:
 def test_same_seed_same_episode() -> None:
     a, b = _episode(5), _episode(5)
     assert a == b
-    assert a[-1][2] is True  # terminated after the budget
+    assert a[-1][3] is True and a[-1][2] is False  # truncated (not terminated) at the budget
     assert _episode(6)[1:] != a[1:]  # another seed, another campaign
 
 
@@ -56,11 +56,18 @@ def test_penalty_and_no_measurement_for_bad_configurations() -> None:
     q = env.robot.lower.copy()
     q[env.robot.joint_index("q2")] = env.robot.lower[env.robot.joint_index("q2")]
     q[env.robot.joint_index("q2p")] = env.robot.upper[env.robot.joint_index("q2p")]
-    reason = env.refusal(q[None])[0]
-    assert reason
-    obs, r, term, _, info = env.step(env.action_of_q(q))
-    assert r == -2.5 and not info["measured"] and info["measurement"] is None
-    assert info["reason"] == reason and info["n_measured"] == 0 and not term
+    assert "loop-angle limits" in env.refusal(q[None])[0]
+    # no action reaches it: its action commands the nearest configuration within the loop
+    assert "loop-angle" not in env.refusal(env.q_of_action(env.action_of_q(q))[None])[0]
+    # an action whose probe would not face the tracker (the small share of the base joint's
+    # range the map keeps for them) is refused with the penalty and measures nothing
+    actions = np.random.default_rng(0).uniform(-1, 1, (300, 6)).astype(np.float32)
+    reasons = env.refusal(env.q_of_action(actions))
+    bad = next(i for i, r in enumerate(reasons) if r)
+    obs, r, term, trunc, info = env.step(actions[bad])
+    assert r == -2.5 and not info["measured"]
+    assert not info["measurement"]["position"].any()  # zeros: no measurement
+    assert info["reason"] == reasons[bad] and info["n_measured"] == 0 and not (term or trunc)
     # a configuration the greedy policy picks is measured, with a positive reward
     obs, r, term, _, info = env.step(GreedyPolicy(50, 0)(env))
     assert info["measured"] and r > 0 and info["n_measured"] == 1
@@ -72,7 +79,7 @@ def test_penalty_and_no_measurement_for_bad_configurations() -> None:
 def test_greedy_episode_lowers_the_validation_error() -> None:
     env = gymnasium.make("H4Calibration-v0", budget=24, validate_every=4)
     steps = run_episode(env, GreedyPolicy(100, 1), options={"robot_seed": 2})
-    errs = [s["validation_error_mm"] for s in steps if s["validation_error_mm"] is not None]
+    errs = [s["validation_error_mm"] for s in steps if math.isfinite(s["validation_error_mm"])]
     assert len(errs) >= 3 and errs[-1] < errs[0]
     assert steps[-1]["robot_seed"] == 2
     assert 0 < errs[-1] < 1.0
@@ -136,3 +143,116 @@ def test_pose_selection_experiment_small_run(tmp_path) -> None:
     assert "/curves/parallelogram_compliance/optimised" in paths
     assert "/configurations/robot_0/optimised/probe" in paths
     assert "90 random configurations" in (out / "summary.md").read_text()
+
+
+def test_vector_envs_run_with_fixed_info_types() -> None:
+    """Issue 16: gymnasium's vector environments stack each info key; they crashed when one copy
+    measured and another did not (None against a dict). Catches an info key whose type or shape
+    depends on what happened, and an episode end given as termination instead of truncation."""
+    for mode in ("sync", "async"):
+        envs = gymnasium.make_vec(
+            "H4Calibration-v0", num_envs=2, vectorization_mode=mode, validate_every=10
+        )
+        try:
+            envs.reset(seed=3)
+            envs.action_space.seed(3)
+            seen_mixed = truncations = 0
+            for _ in range(70):
+                _, _, term, trunc, info = envs.step(envs.action_space.sample())
+                assert not term.any()
+                truncations += int(trunc.sum())
+                seen_mixed += int(info["measured"][0] != info["measured"][1])
+                assert info["measurement"]["position"].shape == (2, 3)
+                assert info["validation_error_mm"].dtype == np.float64
+            assert truncations == 4  # 30-step episodes (max_episode_steps), two copies
+            assert seen_mixed > 0
+        finally:
+            envs.close()
+
+
+def test_random_actions_mostly_measure() -> None:
+    """Issue 16: a random action used to be refused 9 times in 10 (loop-angle limits, probe
+    facing away). Catches a map that leaves the loop angle free, forgets the facing warp of the
+    base joint or the height and facing warp of the upper arm (each alone drops the measured
+    share below 80%), or that is not a bijection on the feasible configurations."""
+    env = H4CalibrationEnv()
+    shares = []
+    for seed in range(3):
+        env.reset(seed=seed)
+        a = np.random.default_rng(seed).uniform(-1, 1, (300, 6))
+        q = env.q_of_action(a)
+        # the oracle: the environment's own refusal on the nominal model and tracker
+        reasons = env.refusal(q)
+        assert not any("loop-angle" in r or "singularity" in r for r in reasons)
+        shares.append(np.mean([r == "" for r in reasons]))
+        np.testing.assert_allclose(env.action_of_q(q), a, atol=1e-6)
+        assert np.all(q >= env.robot.lower - 1e-12) and np.all(q <= env.robot.upper + 1e-12)
+    assert min(shares) >= 0.85, shares
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    steps = [env.step(env.action_space.sample())[4]["measured"] for _ in range(30)]
+    assert np.mean(steps) >= 0.8
+
+
+def test_greedy_policy_beats_random_at_30_measurements() -> None:
+    """Issue 16: over 10 seeded robots, the greedy policy's validation error after 30
+    measurements is lower than a random policy's on at least 8 and by 10% on the mean. Catches
+    expected rewards that do not rank candidates (a sign, a stale information matrix, the
+    policy commanding another configuration than the one it scored)."""
+
+    def error_at_30(seed: int, greedy: bool) -> float:
+        env = gymnasium.make(
+            "H4Calibration-v0", budget=60, max_episode_steps=60, validate_every=30, n_validation=40
+        )
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        policy = GreedyPolicy(60, seed)
+        while True:
+            a = policy(env) if greedy else env.action_space.sample()
+            _, _, _, trunc, info = env.step(a)
+            if info["n_measured"] == 30:
+                return float(info["validation_error_mm"])
+            assert not trunc, "30 measurements within 60 steps"
+
+    g = np.array([error_at_30(s, True) for s in range(10)])
+    r = np.array([error_at_30(s, False) for s in range(10)])
+    assert np.all(np.isfinite(g)) and np.all(np.isfinite(r))
+    assert np.sum(g < r) >= 8, (g, r)
+    assert g.mean() < 0.9 * r.mean(), (g.mean(), r.mean())
+
+
+def test_validation_fit_starts_from_the_previous_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 16: each validation fit starts from the previous fit. Catches a warm start that is
+    not passed to identify (x0, base and tool frames of the previous fit), and one that changes
+    the answer: the last error equals a cold fit's on the same measurements."""
+    import testbed.env as env_module
+    from calib.evaluation import pose_error_stats
+    from calib.identify import identify
+
+    calls: list[tuple[dict, object]] = []
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        out = identify(*args, **kwargs)  # raises as identify does; then nothing is recorded
+        calls.append((kwargs, out))
+        return out
+
+    monkeypatch.setattr(env_module, "identify", spy)
+    env = H4CalibrationEnv(budget=14, n_validation=20)
+    env.reset(seed=1)
+    policy = GreedyPolicy(40, 1)
+    for _ in range(14):
+        env.step(policy(env))
+    assert len(calls) >= 4 and calls[0][0]["x0"] is None
+    for (kw, _), (_, prev) in zip(calls[1:], calls[:-1]):
+        assert kw["x0"] is prev.x and kw["base_T"] is prev.base_T and kw["tool_T"] is prev.tool_T
+    cold = identify(
+        env.fit_model,
+        np.array(env.q_measured),
+        np.array(env.positions),
+        np.array(env.rotations),
+        sigma_pos=env.sigma_pos,
+        sigma_rot=env.sigma_rot,
+    )
+    V = env.validation_true
+    e = pose_error_stats(cold.predict(env.validation_q), V[:, :3, 3], V[:, :3, :3])
+    assert env.validation_error_mm == pytest.approx(e["position_mm"]["mean"], rel=1e-6)

@@ -211,12 +211,12 @@ def pose_selection(ctx: RunContext) -> None:
         gp: list[np.ndarray] = []
         gR: list[np.ndarray] = []
         while len(gq) < kmax:
-            _, _, term, _, info = env.step(policy(env))
+            _, _, term, trunc, info = env.step(policy(env))
             if info["measured"]:
                 gq.append(info["q"])
                 gp.append(info["measurement"]["position"])
                 gR.append(info["measurement"]["rotation"])
-            if term:
+            if term or trunc:
                 break
         gq_a, gp_a, gR_a = np.array(gq), np.array(gp), np.array(gR)
         for name in ("random", "optimised"):

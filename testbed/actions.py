@@ -1,0 +1,220 @@
+"""The action of `H4Calibration-v0`: a Box [-1, 1]^n mapped onto the configurations that can be
+measured, so that an action drawn at random is mostly one the environment accepts.
+
+Each action coordinate is a fraction u = (a + 1) / 2 in [0, 1] of one joint's range:
+
+- the upper arm of the parallelogram: linearly over the part of its limits where some crank
+  angle closes the loop within the loop-angle and crank limits;
+- the crank, through the loop angle gamma = q_upper - q_crank (+ nominal offsets): linearly
+  over the loop angles inside robot.gamma_limits that keep the crank within its own limits at
+  this upper-arm angle (the loop-angle limits are built into the parameterisation: no action
+  gives a configuration outside them);
+- the base joint (the first joint of the chain, a rotation about the base z axis): by a
+  warped cumulative distribution over its limits whose density is 1 where the probe (nominal
+  kinematics) faces the tracker within the facing angle and is above the minimum height, and
+  `floor` elsewhere, so that most of the action's range lands where the tracker sees the
+  probe while every angle in the limits stays reachable (the map is a bijection);
+- every other joint: linearly over its limits.
+
+The map is computed from the nominal model and the tracker position (what the user knows);
+the environment still checks every configuration, so an action that lands where the true
+robot is not measurable is refused as before.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.description import Robot
+from calib.errors import CalibError
+from calib.models import Model
+from calib.sampling import gamma_of
+
+GRID_DEG = 1.0  # resolution of the base joint's facing map [deg]
+UPPER_GRID_DEG = 2.0  # resolution of the upper arm's map [deg]
+EXISTS_GRID_DEG = 4.0  # base angles tried for "some base angle makes the probe seen" [deg]
+CHUNK = 4096  # poses per block of the facing test (bounds its memory)
+FLOOR = 0.02  # density of the base joint's map where the probe would not be seen
+EDGE = 1e-9  # [rad] kept from the loop-angle and crank limits (refusal compares at 1e-12)
+
+
+@dataclass(frozen=True)
+class ActionMap:
+    """Actions (N, n) in [-1, 1] <-> configurations (N, n) [rad] (module docstring).
+
+    model: evaluates the nominal probe poses (parameters at 0) with tool_T; tracker_position:
+    base frame [m]; facing_deg and min_height [m] as `calib.selection.facing`."""
+
+    robot: Robot
+    model: Model
+    tool_T: np.ndarray
+    tracker_position: np.ndarray
+    facing_deg: float = 60.0
+    min_height: float | None = None
+    floor: float = FLOOR
+
+    def __post_init__(self) -> None:
+        if not 0 < self.floor <= 1:
+            raise CalibError(f"action map: floor must be in (0, 1], got {self.floor!r}")
+
+    # -- joints of the loop ---------------------------------------------------------------------
+
+    @property
+    def _loop(self) -> tuple[int, int, float]:
+        """(upper-arm index, crank index, theta_upper - theta_crank)."""
+        p = self.robot.parallelogram
+        up, cr = self.robot.link(p.upper_arm), self.robot.link(p.crank)
+        assert up.variable is not None and cr.variable is not None
+        return (
+            self.robot.joint_index(up.variable),
+            self.robot.joint_index(cr.variable),
+            up.theta - cr.theta,
+        )
+
+    def _gamma_range(self) -> tuple[float, float]:
+        """The loop angles at which some upper-arm angle keeps both joints within limits."""
+        iu, ic, off = self._loop
+        lo, hi = self.robot.lower, self.robot.upper
+        glo, ghi = self.robot.gamma_limits
+        a = max(glo, lo[iu] - hi[ic] + off) + EDGE
+        b = min(ghi, hi[iu] - lo[ic] + off) - EDGE
+        if a > b:
+            raise CalibError(
+                f"robot {self.robot.name}: no loop angle within its limits closes the loop "
+                "within the upper-arm and crank limits"
+            )
+        return a, b
+
+    def _upper_range(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) upper-arm interval at each loop angle: its limits and the crank's."""
+        iu, ic, off = self._loop
+        lo, hi = self.robot.lower, self.robot.upper
+        a = np.maximum(lo[iu], lo[ic] - off + gamma) + EDGE
+        b = np.minimum(hi[iu], hi[ic] - off + gamma) - EDGE
+        return a, np.maximum(a, b)
+
+    @property
+    def _base(self) -> int | None:
+        """Index of the base joint (first link of the chain, actuated), or None."""
+        v = self.robot.link(self.robot.chain[0]).variable
+        return None if v is None else self.robot.joint_index(v)
+
+    # -- where the probe is seen ----------------------------------------------------------------
+
+    def _probe(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal probe positions and facing directions (z axes), (N, 3) each."""
+        x0 = np.zeros(len(self.model.parameters))
+        T = self.model.evaluate(q, x0, tool_T=self.tool_T).poses
+        return T[:, :3, 3], T[:, :3, 2]
+
+    def _base_grid(self, step_deg: float = GRID_DEG) -> np.ndarray:
+        ib = self._base
+        assert ib is not None
+        lo, hi = self.robot.lower[ib], self.robot.upper[ib]
+        return np.linspace(lo, hi, max(math.ceil(math.degrees(hi - lo) / step_deg) + 1, 2))
+
+    def _seen(self, p: np.ndarray, d: np.ndarray, rel: np.ndarray) -> np.ndarray:
+        """(N, G) whether the probe at p, d (N, 3), turned by rel (N, G) [rad] about the base
+        z axis, faces the tracker and is above the minimum height."""
+        c, s = np.cos(rel), np.sin(rel)
+        t = np.asarray(self.tracker_position, float)
+        # the line of sight in the unturned frame: Rz(-rel) t - p
+        los = np.stack(
+            [
+                c * t[0] + s * t[1] - p[:, :1],
+                -s * t[0] + c * t[1] - p[:, 1:2],
+                np.broadcast_to(t[2] - p[:, 2:3], rel.shape),
+            ]
+        )
+        cosang = np.einsum("kng,nk->ng", los, d) / np.linalg.norm(los, axis=0)
+        ok = cosang > math.cos(math.radians(self.facing_deg))
+        if self.min_height is not None:
+            ok &= (p[:, 2] > self.min_height)[:, None]
+        return np.asarray(ok)
+
+    def _cdf(self, ok: np.ndarray, grid: np.ndarray) -> np.ndarray:
+        """(N, G) warped CDF over grid (N, G) or (G,): density 1 on cells whose ends are both
+        ok, `floor` elsewhere."""
+        g = np.broadcast_to(grid, ok.shape)
+        density = np.where(ok[:, 1:] & ok[:, :-1], 1.0, self.floor) * np.diff(g, axis=1)
+        cdf = np.concatenate([np.zeros((ok.shape[0], 1)), np.cumsum(density, axis=1)], axis=1)
+        return cdf / cdf[:, -1:]
+
+    def _base_cdf(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The base joint's grid (G,) and warped CDF (N, G) at each configuration's other
+        joints: the probe at base angle phi is Rz(phi - q_b) times its pose at q_b."""
+        ib = self._base
+        assert ib is not None
+        grid = self._base_grid()
+        p, d = self._probe(q)
+        return grid, self._cdf(self._seen(p, d, grid[None, :] - q[:, ib : ib + 1]), grid)
+
+    def _upper_cdf(self, q: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The upper-arm grid (N, S) within each configuration's interval at its loop angle,
+        and the warped CDF (N, S): density 1 where some base angle makes the probe seen."""
+        iu, ic, off = self._loop
+        a, b = self._upper_range(gamma)
+        S = max(math.ceil(math.degrees(float(np.max(b - a))) / UPPER_GRID_DEG) + 1, 2)
+        grid = a[:, None] + np.linspace(0.0, 1.0, S)[None, :] * (b - a)[:, None]
+        qs = np.repeat(q, S, axis=0)
+        qs[:, iu] = grid.ravel()
+        qs[:, ic] = qs[:, iu] + off - np.repeat(gamma, S)
+        p, d = self._probe(qs)
+        ib = self._base
+        if ib is None:
+            ok = self._seen(p, d, np.zeros((qs.shape[0], 1)))[:, 0]
+        else:
+            base = self._base_grid(EXISTS_GRID_DEG)
+            ok = np.concatenate(
+                [
+                    self._seen(
+                        p[i : i + CHUNK], d[i : i + CHUNK], base - qs[i : i + CHUNK, ib, None]
+                    ).any(axis=1)
+                    for i in range(0, qs.shape[0], CHUNK)
+                ]
+            )
+        return grid, self._cdf(ok.reshape(-1, S), grid)
+
+    # -- the map --------------------------------------------------------------------------------
+
+    def q_of_action(self, action: np.ndarray) -> np.ndarray:
+        """Joint values (N, n) [rad] of actions (N, n) (clipped to [-1, 1])."""
+        u = 0.5 * (np.clip(np.atleast_2d(np.asarray(action, dtype=float)), -1.0, 1.0) + 1.0)
+        lo, hi = self.robot.lower, self.robot.upper
+        q = lo + u * (hi - lo)
+        iu, ic, off = self._loop
+        ga, gb = self._gamma_range()
+        gamma = ga + u[:, ic] * (gb - ga)
+        grid, cdf = self._upper_cdf(q, gamma)
+        q[:, iu] = [np.interp(ui, ci, gi) for ui, ci, gi in zip(u[:, iu], cdf, grid)]
+        q[:, ic] = q[:, iu] + off - gamma
+        ib = self._base
+        if ib is not None:
+            bgrid, bcdf = self._base_cdf(q)
+            q[:, ib] = [np.interp(ui, ci, bgrid) for ui, ci in zip(u[:, ib], bcdf)]
+        return q
+
+    def action_of_q(self, q: np.ndarray) -> np.ndarray:
+        """The actions (N, n) that command configurations q (N, n) [rad]; where q is outside
+        what the map reaches (beyond the joint or loop-angle limits) the nearest one's."""
+        q = np.atleast_2d(np.asarray(q, dtype=float)).copy()
+        lo, hi = self.robot.lower, self.robot.upper
+        q = np.clip(q, lo, hi)
+        iu, ic, off = self._loop
+        ga, gb = self._gamma_range()
+        gamma = np.clip(gamma_of(self.robot, q), ga, gb)
+        ua, ub = self._upper_range(gamma)
+        q[:, iu] = np.clip(q[:, iu], ua, ub)
+        q[:, ic] = q[:, iu] + off - gamma
+        u = (q - lo) / (hi - lo)
+        u[:, ic] = (gamma - ga) / (gb - ga)
+        grid, cdf = self._upper_cdf(q, gamma)
+        u[:, iu] = [np.interp(qi, gi, ci) for qi, gi, ci in zip(q[:, iu], grid, cdf)]
+        ib = self._base
+        if ib is not None:
+            bgrid, bcdf = self._base_cdf(q)
+            u[:, ib] = [np.interp(qi, bgrid, ci) for qi, ci in zip(q[:, ib], bcdf)]
+        return np.clip(2.0 * u - 1.0, -1.0, 1.0)
