@@ -63,7 +63,15 @@ def test_greedy_policy_beats_random_campaigns(robot_seed):
     Measured on robot 0: greedy 0.26-0.35 over four policy seeds, random -0.43 to -0.03 over
     eight. Catches a GreedyPolicy that returns one of its candidates without looking at the
     expected rewards, which every other env test and the pose-selection run let pass."""
-    env = H4CalibrationEnv(budget=10, validate_every=1000, n_validation=20)
+    # the D criterion of Model 4 explicitly: the environment's defaults moved to the
+    # validation criterion of Model 5, and this test's numbers are D scores
+    env = H4CalibrationEnv(
+        budget=10,
+        criterion="D",
+        model="parallelogram+compliance",
+        validate_every=1000,
+        n_validation=20,
+    )
     greedy = run_episode(env, GreedyPolicy(60, robot_seed), options={"robot_seed": robot_seed})
     assert all(s["measured"] for s in greedy)
     randoms = [
