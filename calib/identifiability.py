@@ -80,10 +80,18 @@ def weighted_matrix(
 
 
 def analyse_matrix(
-    Jw: np.ndarray, parameters: tuple[str, ...], J_raw: np.ndarray | None = None
+    Jw: np.ndarray,
+    parameters: tuple[str, ...],
+    J_raw: np.ndarray | None = None,
+    rows: int | None = None,
 ) -> Identifiability:
-    """Identifiability from a weighted Jacobian (rows, P) whose columns are `parameters`."""
+    """Identifiability from a weighted Jacobian (rows, P) whose columns are `parameters`.
+
+    rows: the number of measurement rows when Jw is a factor R (R^T R = Jw^T Jw) of the
+    Jacobian rather than the Jacobian itself (it sets the rank tolerance and O1)."""
     m, n = Jw.shape
+    if rows is not None:
+        m = rows
     norms = np.linalg.norm(Jw, axis=0)
     scale = np.max(norms) if n else 1.0
     zero = norms <= RANK_RTOL * scale

@@ -14,9 +14,9 @@ import contextlib
 import functools
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -28,6 +28,7 @@ from calib.errors import CalibError, IdentifiabilityError, SingularConfiguration
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.kinematics import reframe
 from calib.models import Model, make_model
+from calib.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
 from calib.robust import ALPHA, Rejection, RobustReport, outliers, pose_scores
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
@@ -319,6 +320,7 @@ def identify(
     robust: bool = True,
     alpha: float = ALPHA,
     drop_unidentifiable: bool | None = None,
+    chunk: int = CHUNK_POSES,
 ) -> Calibration:
     """Identify `model` from measured probe poses.
 
@@ -341,6 +343,10 @@ def identify(
     tool's rotations (theta/alpha/beta of the last two frames) last, each kept if it is
     independent of those kept before it.
 
+    chunk: more poses than this are fitted `chunk` at a time (calib.normal_equations): the
+    normal equations are summed over chunks and only the inputs and residuals are kept, so
+    the memory does not grow with the Jacobian (16 KiB per pose) but with the inputs.
+
     The fit runs with one BLAS thread: its matrices are thin (6N x P, P < 60), where threads
     gain little, and on a busy machine their spinning made a 90-pose fit up to 10x slower.
     """
@@ -348,6 +354,7 @@ def identify(
         has_orientation=has_orientation, sigma_pos=sigma_pos, sigma_rot=sigma_rot,
         base_T=base_T, tool_T=tool_T, x0=x0, max_iterations=max_iterations,
         tolerance=tolerance, labels=labels, drop_unidentifiable=drop_unidentifiable,
+        chunk=chunk,
     )  # fmt: skip
     with _one_blas_thread():
         cal = _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
@@ -403,7 +410,7 @@ def _reject_outliers(
         )
         cal = _identify(cal.model, q[idx], P[idx], None if rotations is None else R[idx], **sub)
         dropped.update(cal.dropped)
-        r = pose_residuals(cal.predict(q), P, R)
+        r = _residuals_at(cal, q, P, R, kwargs["chunk"])
     rejected = []
     deg = math.degrees(1.0)
     for i in np.flatnonzero(~keep):
@@ -419,6 +426,17 @@ def _reject_outliers(
         )
     report = RobustReport(alpha, v, thr, rounds, tuple(rejected))
     return replace(cal, robust=report, residuals=r, dropped=tuple(dropped.items()))
+
+
+def _residuals_at(
+    cal: Calibration, q: np.ndarray, positions: np.ndarray, rotations: np.ndarray, chunk: int
+) -> np.ndarray:
+    """(N, 6) residuals of every pose at the calibration, `chunk` poses at a time."""
+    out = np.empty((q.shape[0], 6))
+    for start in range(0, q.shape[0], chunk):
+        sl = slice(start, start + chunk)
+        out[sl] = pose_residuals(cal.predict(q[sl]), positions[sl], rotations[sl])
+    return out
 
 
 @functools.cache
@@ -444,6 +462,9 @@ def _one_blas_thread() -> Iterator[None]:
                 lib.set_num_threads(k)
 
 
+# the Jacobian at a point: (N, 6, P), or by chunks its normal equations
+_Jacobian: TypeAlias = "np.ndarray | Linearization"
+
 CHORD_FRACTION = 0.1  # steps gaining less than this fraction of the cost end with the chord test
 
 
@@ -463,6 +484,7 @@ def _identify(
     tolerance: float = 1e-10,
     labels: list[str] | None = None,
     drop_unidentifiable: bool | None = None,
+    chunk: int = CHUNK_POSES,
 ) -> Calibration:
     """identify() itself without outlier rejection, with whatever BLAS threading is in force."""
     q = np.asarray(q, dtype=float)
@@ -477,18 +499,22 @@ def _identify(
     _check_inputs(model, q, P, R, has_rot)
     if not (sigma_pos > 0 and sigma_rot > 0):
         raise CalibError("sigma_pos and sigma_rot must be positive")
+    if chunk < 1:
+        raise CalibError(f"chunk must be at least 1 pose, got {chunk}")
     label = (lambda i: labels[i]) if labels is not None else (lambda i: f"pose {i}")
     x = np.zeros(len(model.parameters)) if x0 is None else np.asarray(x0, dtype=float).copy()
     structure = model.structure
+    chunked = n > chunk
     try:
         # one evaluation in the robot's own frames serves the registration and the first step
-        start = model.evaluate(q, x, jacobian=True)
+        # (by chunks: the poses alone, the first step's Jacobian comes with the frames)
+        start = None if chunked else model.evaluate(q, x, jacobian=True)
+        start_poses = chunked_poses(model, q, x, chunk) if start is None else start.poses
     except SingularConfigurationError as exc:
         raise _relabel(exc, label) from None
-    assert start.jacobian is not None
     if base_T is None or tool_T is None:
         if structure.base:
-            B, T = register(start.poses, P, R, has_rot)
+            B, T = register(start_poses, P, R, has_rot)
         else:
             B, T = np.eye(4), np.eye(4)
         if not structure.tool:
@@ -498,38 +524,82 @@ def _identify(
     w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)
     row_w = np.tile(w, (n, 1))
     row_w[~has_rot, :3] = 0.0
+    n_rot = int(np.sum(has_rot))
+    rows = 3 * n + 3 * n_rot  # measurement rows
+    stage = (
+        ChunkedNormals(q, P, R, row_w, np.asarray(base_T), np.asarray(tool_T), chunk,
+                       pose_residuals)
+        if chunked else None
+    )  # fmt: skip
 
     def residual_and_jac(
         xv: np.ndarray, jac: bool
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    ) -> tuple[np.ndarray, _Jacobian | None, np.ndarray]:
+        if stage is not None:
+            if not jac:
+                r, rw = stage.residual(model, xv)
+                return r, None, rw
+            r, lin = stage.linearize(model, xv)
+            return r, lin, lin.rw
         ev = model.evaluate(q, xv, base_T=base_T, tool_T=tool_T, jacobian=jac)
         r = pose_residuals(ev.poses, P, R)
         return r, ev.jacobian, r * row_w
 
-    poses0, J = reframe(start.poses, start.jacobian, np.asarray(base_T), np.asarray(tool_T))
-    r = pose_residuals(poses0, P, R)
-    rw = r * row_w
+    J: _Jacobian
+    if start is None:
+        try:
+            r, J_start, rw = residual_and_jac(x, True)
+        except SingularConfigurationError as exc:
+            raise _relabel(exc, label) from None
+        assert J_start is not None
+        J = J_start
+    else:
+        assert start.jacobian is not None
+        poses0, J = reframe(start.poses, start.jacobian, np.asarray(base_T), np.asarray(tool_T))
+        r = pose_residuals(poses0, P, R)
+        rw = r * row_w
+    del start, start_poses
 
     flat_w = row_w.reshape(-1, 1)
 
     def normal_equations(
-        J: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Column-scaled Gauss-Newton normal matrix A, the column scales, the weighted
-        (unscaled) Jacobian Jw and A's Cholesky factor (None when A is not positive definite):
-        A = D^-1 Jw^T Jw D^-1 with D the column norms of Jw."""
-        Jw = J.reshape(-1, J.shape[-1]) * flat_w
-        A = Jw.T @ Jw
+        J: _Jacobian,
+    ) -> tuple[np.ndarray, np.ndarray, Callable[[np.ndarray], np.ndarray], np.ndarray | None]:
+        """Column-scaled Gauss-Newton normal matrix A, the column scales, the gradient
+        rw -> Jw^T rw of the weighted (unscaled) Jacobian Jw and A's Cholesky factor (None when
+        A is not positive definite): A = D^-1 Jw^T Jw D^-1 with D the column norms of Jw."""
+        if isinstance(J, Linearization):
+            assert stage is not None
+            A = J.N.copy()
+            lin, chunks = J, stage
+
+            def grad(rw: np.ndarray) -> np.ndarray:
+                return chunks.gradient(lin, rw)
+        else:
+            Jw = J.reshape(-1, J.shape[-1]) * flat_w
+            A = Jw.T @ Jw
+
+            def grad(rw: np.ndarray) -> np.ndarray:
+                return Jw.T @ rw.reshape(-1)
+
         norms = np.sqrt(np.diag(A)).copy()
         norms[norms == 0] = 1.0
         A /= np.outer(norms, norms)
-        return A, norms, Jw, _cholesky(A)
+        return A, norms, grad, _cholesky(A)
 
-    A, norms, Jw_flat, chol = normal_equations(J)
+    def weighted(J: _Jacobian) -> np.ndarray:
+        """The weighted Jacobian (rows, P) for the identifiability analysis, or by chunks a
+        factor R of it (R^T R = Jw^T Jw) with the same singular values."""
+        if isinstance(J, Linearization):
+            assert stage is not None
+            return stage.factor(J)
+        return weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
+
+    A, norms, gradient, chol = normal_equations(J)
     dropped: tuple[tuple[str, str], ...] = ()
     if not _clearly_full_rank(A, chol):
-        Jw = weighted_matrix(J, sigma_pos, sigma_rot, has_rot)
-        ident = analyse_matrix(Jw, model.parameters)
+        Jw = weighted(J)
+        ident = analyse_matrix(Jw, model.parameters, rows=rows)
         if not ident.full_rank:
             drop = not bool(np.all(has_rot)) if drop_unidentifiable is None else drop_unidentifiable
             if not drop:
@@ -541,18 +611,16 @@ def _identify(
             sel = [model.parameters.index(n) for n in kept]
             model = Model(model.name, model.structure, kept)
             x = x[sel]
-            J = J[:, :, sel]
-            A, norms, Jw_flat, chol = normal_equations(J)
+            J = J.restrict(sel) if isinstance(J, Linearization) else J[:, :, sel]
+            A, norms, gradient, chol = normal_equations(J)
             if not _clearly_full_rank(A, chol):
-                check = analyse_matrix(weighted_matrix(J, sigma_pos, sigma_rot, has_rot), kept)
+                check = analyse_matrix(weighted(J), kept, rows=rows)
                 if not check.full_rank:  # pragma: no cover - the subset is independent by design
                     raise IdentifiabilityError(
                         f"model {model.name}: no identifiable subset found ({check.describe()})"
                     )
 
     all_rot = bool(has_rot.all())
-    n_rot = int(np.sum(has_rot))
-    rows = 3 * n + 3 * n_rot  # measurement rows
 
     def record(k: int, damping: float, step: float) -> None:
         rp = r[:, 3:]
@@ -584,11 +652,11 @@ def _identify(
         `tolerance` of it, at rounding level, or the residuals are at rounding level."""
         return bool(predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor)
 
-    Jx: np.ndarray | None = J  # the Jacobian at x; None after a step taken without one
+    Jx: _Jacobian | None = J  # the Jacobian at x; None after a step taken without one
     while steps < max_iterations:
         if steps and Jx is not None:
-            A, norms, Jw_flat, chol = normal_equations(Jx)
-        g = (Jw_flat.T @ rw.reshape(-1)) / norms
+            A, norms, gradient, chol = normal_equations(Jx)
+        g = gradient(rw) / norms
         if Jx is None:
             # Chord test: the previous point's Jacobian, with the residual here, predicts what
             # another step would gain, to within the Jacobian's change over the (small) last
@@ -645,7 +713,7 @@ def _identify(
         if Jx is None:
             Jx = residual_and_jac(x, True)[1]
             assert Jx is not None
-        A, norms, Jw_flat, chol = normal_equations(Jx)
+        A, norms, gradient, chol = normal_equations(Jx)
     dof = max(rows - len(x), 1)
     variance_factor = 2.0 * cost / dof
     cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)

@@ -1,0 +1,144 @@
+"""The fit's normal equations accumulated over chunks of poses, for campaigns of any size.
+
+The Jacobian of a fit, with the intermediates of its evaluation, takes about 16 KiB per pose:
+1.5 GiB at 100,000 poses, 15 GiB at a million. `ChunkedNormals` evaluates one chunk of poses at
+a time, folds its weighted Jacobian Jw into the normal matrix Jw^T Jw and the gradient Jw^T rw,
+and drops it; what stays is the inputs, the residuals and one chunk's work. The sums are the
+same as those of the whole Jacobian, up to the order of the additions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from calib.errors import SingularConfigurationError
+from calib.kinematics import Evaluation
+from calib.models import Model
+
+CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """The normal equations at x: N = Jw^T Jw (P x P) and b = Jw^T rw with rw the weighted
+    residuals at x, from `model`'s Jacobian with only its columns `cols` when not None (the
+    parameters kept after dropping unidentifiable ones)."""
+
+    model: Model
+    x: np.ndarray
+    N: np.ndarray
+    b: np.ndarray
+    rw: np.ndarray
+    cols: np.ndarray | None = None
+
+    def restrict(self, sel: list[int]) -> Linearization:
+        """The normal equations of the Jacobian's columns `sel` alone."""
+        idx = np.asarray(sel, dtype=int)
+        cols = idx if self.cols is None else self.cols[idx]
+        return replace(self, N=self.N[np.ix_(idx, idx)], b=self.b[idx], cols=cols)
+
+
+def _spans(n: int, size: int) -> Iterator[slice]:
+    for start in range(0, n, size):
+        yield slice(start, min(start + size, n))
+
+
+def _offset(exc: SingularConfigurationError, start: int) -> SingularConfigurationError:
+    """The error of a chunk's pose i renamed as the campaign's pose start + i."""
+    head, sep, rest = str(exc).partition(":")
+    words = head.split()
+    if sep and len(words) == 2 and words[0] == "pose" and words[1].isdigit():
+        return SingularConfigurationError(f"pose {int(words[1]) + start}:{rest}")
+    return exc
+
+
+def chunked_poses(model: Model, q: np.ndarray, x: np.ndarray, size: int) -> np.ndarray:
+    """(N, 4, 4) probe poses in the robot's own frames (no base or tool frame), by chunks."""
+    out = np.empty((q.shape[0], 4, 4))
+    for sl in _spans(q.shape[0], size):
+        try:
+            out[sl] = model.evaluate(q[sl], x).poses
+        except SingularConfigurationError as exc:
+            raise _offset(exc, sl.start) from None
+    return out
+
+
+@dataclass(frozen=True)
+class ChunkedNormals:
+    """The fit's residuals and normal equations over poses q (N, n_joints), measured positions
+    (N, 3) and rotations (N, 3, 3), row weights row_w (N, 6) (0 for rows not measured), in the
+    base and tool frames base_T, tool_T, `size` poses at a time. residuals(predicted, positions,
+    rotations) -> (n, 6) is the fit's residual function."""
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    row_w: np.ndarray
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    size: int
+    residuals: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+    def _evaluate(self, model: Model, x: np.ndarray, sl: slice, jacobian: bool) -> Evaluation:
+        try:
+            return model.evaluate(
+                self.q[sl], x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian
+            )
+        except SingularConfigurationError as exc:
+            raise _offset(exc, sl.start) from None
+
+    def _weighted(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
+        """The chunk's weighted Jacobian (6 n, P) (zero rows where nothing was measured)."""
+        J = ev.jacobian
+        assert J is not None
+        if cols is not None:
+            J = J[:, :, cols]
+        return (J * self.row_w[sl, :, None]).reshape(-1, J.shape[-1])
+
+    def residual(self, model: Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 6) residuals at x and the weighted ones."""
+        r = np.empty((self.q.shape[0], 6))
+        for sl in _spans(self.q.shape[0], self.size):
+            poses = self._evaluate(model, x, sl, False).poses
+            r[sl] = self.residuals(poses, self.positions[sl], self.rotations[sl])
+        return r, r * self.row_w
+
+    def linearize(self, model: Model, x: np.ndarray) -> tuple[np.ndarray, Linearization]:
+        """The residuals at x and the normal equations there."""
+        n, p = self.q.shape[0], len(x)
+        r = np.empty((n, 6))
+        N = np.zeros((p, p))
+        b = np.zeros(p)
+        for sl in _spans(n, self.size):
+            ev = self._evaluate(model, x, sl, True)
+            r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
+            Jw = self._weighted(ev, sl, None)
+            N += Jw.T @ Jw
+            b += Jw.T @ (r[sl] * self.row_w[sl]).reshape(-1)
+        return r, Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
+
+    def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
+        """Jw^T rw with Jw the Jacobian of `lin` (at its x) and rw weighted residuals from
+        elsewhere: the chord test's gradient, one more pass of Jacobians."""
+        if rw is lin.rw:
+            return lin.b
+        b = np.zeros(len(lin.b))
+        for sl in _spans(self.q.shape[0], self.size):
+            Jw = self._weighted(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+            b += Jw.T @ rw[sl].reshape(-1)
+        return b
+
+    def factor(self, lin: Linearization) -> np.ndarray:
+        """An upper triangular (P, P) R with R^T R = Jw^T Jw for the Jacobian of `lin`, by QR
+        of each chunk stacked under the R so far: it has Jw's singular values and column
+        products to rounding (the normal matrix would square its condition number), for the
+        identifiability analysis of a doubtful pose set."""
+        p = len(lin.b)
+        R = np.zeros((0, p))
+        for sl in _spans(self.q.shape[0], self.size):
+            Jw = self._weighted(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+            R = np.asarray(np.linalg.qr(np.vstack([R, Jw]), mode="r"))
+        return R

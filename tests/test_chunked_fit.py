@@ -1,0 +1,114 @@
+"""The chunked normal-equation stage (calib.normal_equations): the same fit as the whole
+Jacobian, in memory that does not grow with it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.errors import IdentifiabilityError, SingularConfigurationError
+from calib.identify import identify
+from calib.models import make_model
+from tests.conftest import noisy_campaign, random_q
+
+N_POSES = 400
+CHUNK = 64  # 7 chunks, the last one short
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+def _same_fit(chunked, whole) -> None:
+    assert chunked.model.parameters == whole.model.parameters
+    assert chunked.iterations == whole.iterations
+    assert chunked.converged and whole.converged
+    assert _relative(chunked.x, whole.x) <= 1e-12
+    # the covariance is chi2 times the inverse normal matrix: the rounding of the sums (their
+    # order differs) grows by the matrix's condition number
+    assert _relative(chunked.cov, whole.cov) <= 1e-9
+    # residuals are differences of coordinates metres from the tracker: equal to their
+    # rounding (1e-15 m), a part in 1e11 of a residual, as is the chi2 built from them
+    np.testing.assert_allclose(chunked.residuals, whole.residuals, rtol=0, atol=1e-13)
+    assert abs(chunked.variance_factor / whole.variance_factor - 1) <= 1e-10
+    np.testing.assert_allclose(chunked.base_T, whole.base_T, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(chunked.tool_T, whole.tool_T, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["parallelogram", "parallelogram+compliance"])
+def test_chunked_fit_equals_the_whole_jacobian_fit(robot, name):
+    """Several chunks (the last one short) give the unchunked fit to 1e-12 relative: catches a
+    chunk left out of or counted twice in the normal matrix or the gradient (the last, short
+    one above all), residuals written to the wrong rows, and a chord test that uses the wrong
+    point's Jacobian (the iteration count and solution would move)."""
+    model = make_model(name, robot)
+    q, _, meas = noisy_campaign(robot, name, n=N_POSES, seed=3, q_seed=4)
+    P, R = meas[:, :3, 3], meas[:, :3, :3]
+    whole = identify(model, q, P, R)
+    chunked = identify(model, q, P, R, chunk=CHUNK)
+    _same_fit(chunked, whole)
+
+
+def test_chunked_fit_with_outliers_and_mixed_rows(robot):
+    """With rows without orientation and three gross outliers: the same rejected poses and the
+    same fit. Catches row weights of a chunk misaligned with its poses (the zeroed
+    orientation rows would land on other poses) and residuals of the rejection pass taken
+    from the wrong chunk."""
+    model = make_model("parallelogram", robot)
+    q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=5, q_seed=6)
+    P, R = meas[:, :3, 3].copy(), meas[:, :3, :3]
+    P[[10, 150, 333]] += 2e-3  # 2 mm, 40 sigma
+    has_rot = np.arange(N_POSES) % 3 != 0
+    whole = identify(model, q, P, R, has_orientation=has_rot)
+    chunked = identify(model, q, P, R, has_orientation=has_rot, chunk=CHUNK)
+    assert whole.robust is not None and chunked.robust is not None
+    assert [r.index for r in whole.robust.rejected] == [10, 150, 333]
+    assert [r.index for r in chunked.robust.rejected] == [10, 150, 333]
+    _same_fit(chunked, whole)
+
+
+def test_chunked_position_only_drops_the_same_parameters(robot):
+    """Positions alone: the identifiability analysis by chunks (a QR factor of the stacked
+    chunks instead of the Jacobian) drops the same tool rotations with the same reasons, and
+    the restricted normal equations give the same fit. Catches a factor that is not the
+    Jacobian's (other rank or partners) and a restriction of the wrong columns."""
+    model = make_model("parallelogram", robot)
+    q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=7, q_seed=8)
+    whole = identify(model, q, meas[:, :3, 3], None)
+    chunked = identify(model, q, meas[:, :3, 3], None, chunk=CHUNK)
+    assert whole.dropped and chunked.dropped == whole.dropped
+    _same_fit(chunked, whole)
+
+
+def test_chunked_deficient_pose_set_raises_the_same_error(robot):
+    """A pose set that cannot identify the model (joint 1 never moves) is refused by chunks
+    with the same rank as whole (which of the dependent parameters QR names depends on the
+    row order): catches a factor that is not the Jacobian's, or of one chunk only."""
+    model = make_model("parallelogram", robot)
+    q = random_q(robot, N_POSES, seed=5)
+    q[:, 0] = 0.3
+    meas = model.evaluate(q, np.zeros(len(model.parameters))).poses
+    errors = []
+    for chunk in (10_000, CHUNK):
+        with pytest.raises(IdentifiabilityError) as info:
+            identify(model, q, meas[:, :3, 3], meas[:, :3, :3], chunk=chunk)
+        errors.append(str(info.value).partition("(")[0])
+    assert "identifies only" in errors[0]
+    assert errors[0] == errors[1]
+
+
+def test_chunked_singular_pose_is_named_by_its_campaign_index(robot):
+    """A singular configuration in a later chunk is named as the campaign's pose, not the
+    chunk's: catches a missing offset."""
+    model = make_model("parallelogram", robot)
+    q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=9, q_seed=10)
+    bad = 200
+    q = q.copy()
+    q[bad, 2] = q[bad, 1] + np.pi  # the parallelogram folded flat: q3 - q2 = pi
+    messages = []
+    for chunk in (10_000, CHUNK):
+        with pytest.raises(SingularConfigurationError) as info:
+            identify(model, q, meas[:, :3, 3], meas[:, :3, :3], chunk=chunk)
+        messages.append(str(info.value))
+    assert messages[0].startswith(f"pose {bad}:")
+    assert messages[1] == messages[0]
