@@ -420,6 +420,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_run)
 
+    from testbed import sweep
+
+    p = sub.add_parser(
+        "sweep",
+        help="an experiment over seeds and a grid of options, on Dask (h4 sweep -h)",
+        description=(sweep.__doc__ or "").split("\n\n")[0],
+    )
+    sweep.add_arguments(p)
+    p.set_defaults(func=sweep.run)
+
     p = sub.add_parser("view", help="open a run's recording in the rerun viewer")
     p.add_argument("run_dir", help="a run folder or a .rrd file")
     p.add_argument(
