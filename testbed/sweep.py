@@ -476,8 +476,13 @@ def _run_all(
             progress.show()
             if pending:
                 time.sleep(0.25)
-    except BaseException:
+    except BaseException as exc:
         client.cancel(list(pending.values()))
+        if isinstance(exc, KeyboardInterrupt):
+            progress.say(
+                f"[sweep] interrupted with {progress.done} of {progress.total} tasks done: the "
+                "same command runs the rest"
+            )
         progress.finish()
         raise
 

@@ -1,0 +1,29 @@
+"""A probe experiment for the sweep tests: known numbers per seed, a seed that fails on
+demand, and a pause to interrupt a sweep in. Importing this module registers it."""
+
+from __future__ import annotations
+
+import time
+
+from testbed.experiments.runner import RunContext, register
+
+NAME = "sweep-probe"
+
+
+def probe_scores(seed: int, scale: float = 1.0) -> dict[str, float]:
+    """Models a < b always; c is above both on even seeds and below both on odd ones."""
+    return {
+        "a": scale * seed,
+        "b": scale * (seed + 0.5),
+        "c": scale * (100.0 if seed % 2 == 0 else -1.0),
+    }
+
+
+@register(NAME, "test probe for h4 sweep", options=("scale", "fail_seed", "sleep_s"))
+def probe(ctx: RunContext) -> None:
+    time.sleep(float(ctx.options.get("sleep_s", 0.0)))
+    if ctx.seed == ctx.options.get("fail_seed"):
+        raise RuntimeError(f"probe failure at seed {ctx.seed}")
+    scores = probe_scores(ctx.seed, float(ctx.options.get("scale", 1.0)))
+    ctx.results = {"models": list(scores), "score": scores, "started": time.time()}
+    ctx.summary = [f"probe seed {ctx.seed}"]
