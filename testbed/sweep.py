@@ -33,7 +33,7 @@ import re
 import shutil
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -523,23 +523,38 @@ def write_outputs(spec: SweepSpec, records: list[dict[str, Any]]) -> None:
     write_recording(spec, records, table)
 
 
-def model_metrics(results: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """metric -> model -> value of one run's results. With a `models` list in the results,
-    every numeric leaf under results[KEY][MODEL] is the metric `KEY.rest.of.path` of MODEL;
-    without, every numeric leaf (to depth 3) is a metric of the one model `-`."""
-    out: dict[str, dict[str, float]] = {}
+def _models_of(results: dict[str, Any]) -> list[str]:
+    """The results' `models` list, else the calibration models (and `nominal`) that key any
+    of its top-level objects."""
     models = results.get("models")
     if isinstance(models, list) and models and all(isinstance(m, str) for m in models):
-        for key, value in results.items():
-            if not isinstance(value, dict):
-                continue
+        return models
+    from calib.models import MODELS
+
+    known = {"nominal", *MODELS}
+    found: list[str] = []
+    for value in results.values():
+        if isinstance(value, dict):
+            found += [k for k in value if k in known and k not in found]
+    return found
+
+
+def model_metrics(results: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """metric -> model -> value of one run's results: every numeric leaf under
+    results[KEY][MODEL] is the metric `KEY.rest.of.path` of MODEL (models: `_models_of`);
+    the numeric leaves of the other keys (to two levels; not the seed) are metrics of the one
+    model `-`."""
+    out: dict[str, dict[str, float]] = {}
+    models = _models_of(results)
+    for key, value in results.items():
+        if isinstance(value, dict) and any(m in value for m in models):
             for model in models:
                 if model in value:
                     for path, v in _leaves(value[model], key):
                         out.setdefault(path, {})[model] = v
-        return out
-    for path, v in _leaves(results, "", depth=3):
-        out.setdefault(path, {})["-"] = v
+        elif key != "seed":
+            for path, v in _leaves(value, key, depth=1):
+                out.setdefault(path, {})["-"] = v
     return out
 
 
@@ -555,10 +570,12 @@ def _leaves(value: Any, prefix: str, depth: int = 4) -> Iterator[tuple[str, floa
             yield from _leaves(v, f"{prefix}.{k}" if prefix else str(k), depth - 1)
 
 
-def _headline(metric: str) -> bool:
+def _headline(metric: str, models: Iterable[str]) -> bool:
     """The default metrics of summary.md: a model's scalar result (KEY) or its mean errors
-    (KEY.what.mean)."""
+    (KEY.what.mean); of results without a model, those to two levels too."""
     parts = metric.split(".")
+    if list(models) == ["-"] and len(parts) == 2:
+        return True
     return len(parts) == 1 or (len(parts) == 3 and parts[-1] == "mean")
 
 
@@ -575,12 +592,10 @@ def metric_table(spec: SweepSpec, records: list[dict[str, Any]]) -> MetricTable:
     if spec.metrics:
         names = [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in spec.metrics)]
     else:
-        names = [n for n in names if _headline(n)]
+        names = [n for n in names if _headline(n, _models_in(per_task, n))]
     table: MetricTable = {}
     for name in names:
-        models: list[str] = []
-        for m in per_task:
-            models += [k for k in m.get(name, {}) if k not in models]
+        models = _models_in(per_task, name)
         by_point: dict[str, dict[str, list[float | None]]] = {}
         for point in spec.points():
             slug = point_slug(point)
@@ -588,8 +603,17 @@ def metric_table(spec: SweepSpec, records: list[dict[str, Any]]) -> MetricTable:
             by_point[slug] = {
                 model: [m.get(name, {}).get(model) for _, m in rows] for model in models
             }
-        table[name] = by_point
+        values = {v for m in by_point.values() for vs in m.values() for v in vs if v is not None}
+        if spec.metrics or len(values) > 1:  # by default, no constants (the inputs' masses)
+            table[name] = by_point
     return table
+
+
+def _models_in(per_task: list[dict[str, dict[str, float]]], metric: str) -> list[str]:
+    models: list[str] = []
+    for m in per_task:
+        models += [k for k in m.get(metric, {}) if k not in models]
+    return models
 
 
 def _fmt(v: float) -> str:

@@ -213,3 +213,33 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     assert docs[0] == docs[1]
     assert len(docs[0]["tasks"]) == 4
     assert docs[0]["tasks"][0]["results"]["iterations"] >= 1
+
+
+def test_model_metrics_finds_models_by_list_or_by_name():
+    """Per-model metrics from a `models` list (table4: `nominal` not in it) or, without one,
+    from the calibration model names keying an object (compensation); other numbers are
+    results of model `-`, the seed is not. Catches a model's numbers filed under the
+    metric's name, `nominal` counted in table4's orderings, and the seed summarised."""
+    from testbed.sweep import model_metrics
+
+    table4 = {
+        "seed": 3,
+        "models": ["serial", "parallelogram"],
+        "validation_true": {
+            "nominal": {"position_mm": {"mean": 7.0}},
+            "serial": {"position_mm": {"mean": 0.8}, "n": 90},
+            "parallelogram": {"position_mm": {"mean": 0.3}, "n": 90},
+        },
+        "ratio_to_floor": {"serial": 27.0, "parallelogram": 8.7},
+        "converged": {"serial": True},
+    }
+    m = model_metrics(table4)
+    assert m["validation_true.position_mm.mean"] == {"serial": 0.8, "parallelogram": 0.3}
+    assert m["ratio_to_floor"] == {"serial": 27.0, "parallelogram": 8.7}
+    assert "converged" not in m and "seed" not in m
+    compensation = {"errors": {"nominal": {"mean": 5.0}, "serial": {"mean": 0.6}},
+                    "must_show": {"ratio to floor": 3.7, "ok": False}}  # fmt: skip
+    m = model_metrics(compensation)
+    assert m["errors.mean"] == {"nominal": 5.0, "serial": 0.6}
+    assert m["must_show.ratio to floor"] == {"-": 3.7}
+    assert "must_show.ok" not in m
