@@ -405,10 +405,12 @@ def execute(
         with connect(scheduler, workers, timeout, stream) as client:
             _remove_stale_temporaries(spec, [tasks[i] for i in todo])
             (spec.out / "runs").mkdir(parents=True, exist_ok=True)
-            where = scheduler or f"a local cluster of {len(client.scheduler_info()['workers'])}"
+            n = len(client.scheduler_info().get("workers", {}))
+            where = f"the cluster at {scheduler}" if scheduler else "a local cluster"
             progress.say(
-                f"[sweep] {spec.experiment}: {len(todo)} tasks to run on {where} workers "
-                f"({len(records)} already complete); {_dashboard(client)}"
+                f"[sweep] {spec.experiment}: {len(todo)} tasks to run on {where} of {n} "
+                f"worker{'s' if n != 1 else ''} ({len(records)} already complete); "
+                f"{_dashboard(client)}"
             )
             _run_all(client, spec, module, tasks, todo, records, progress)
     else:
