@@ -112,3 +112,27 @@ def test_chunked_singular_pose_is_named_by_its_campaign_index(robot):
         messages.append(str(info.value))
     assert messages[0].startswith(f"pose {bad}:")
     assert messages[1] == messages[0]
+
+
+def test_chunked_fit_never_evaluates_more_than_a_chunk(robot, monkeypatch):
+    """Every evaluation of the chunked fit, with or without the Jacobian, is of at most
+    `chunk` poses (the outlier pass's residuals included), so its memory is bounded by a
+    chunk's: catches any stage (registration, first step, trial points, chord test,
+    rejection) that still evaluates the whole campaign at once."""
+    from calib.models import Model
+
+    model = make_model("parallelogram", robot)
+    q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=11, q_seed=12)
+    P = meas[:, :3, 3].copy()
+    P[5] += 2e-3  # an outlier: the rejection pass runs too
+    sizes: list[int] = []
+    original = Model.evaluate
+
+    def counting(self, q, x, **kw):
+        sizes.append(np.atleast_2d(q).shape[0])
+        return original(self, q, x, **kw)
+
+    monkeypatch.setattr(Model, "evaluate", counting)
+    cal = identify(model, q, P, meas[:, :3, :3], chunk=CHUNK)
+    assert cal.robust is not None and [r.index for r in cal.robust.rejected] == [5]
+    assert sizes and max(sizes) <= CHUNK
