@@ -77,7 +77,15 @@ def test_penalty_and_no_measurement_for_bad_configurations() -> None:
 
 
 def test_greedy_episode_lowers_the_validation_error() -> None:
-    env = gymnasium.make("H4Calibration-v0", budget=24, validate_every=4)
+    # Model 4 and the D criterion explicitly: the thresholds below are Model 4's (the
+    # environment's defaults moved to the validation criterion of Model 5)
+    env = gymnasium.make(
+        "H4Calibration-v0",
+        budget=24,
+        validate_every=4,
+        criterion="D",
+        model="parallelogram+compliance",
+    )
     steps = run_episode(env, GreedyPolicy(100, 1), options={"robot_seed": 2})
     errs = [s["validation_error_mm"] for s in steps if math.isfinite(s["validation_error_mm"])]
     assert len(errs) >= 3 and errs[-1] < errs[0]
