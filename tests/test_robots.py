@@ -430,3 +430,37 @@ def test_gravity_deflections_follow_the_joint_map():
         expected = -expected_dV / K[link]
         assert np.abs(expected).max() > 1e-4
         np.testing.assert_allclose(got[link], expected, atol=1e-8 * np.abs(expected).max())
+
+
+def test_a_seven_joint_arm_from_a_description():
+    """A 7-axis arm (KUKA LBR iiwa-like DH, no loop, written inline): q1..q7 without a
+    `joints` list, the derived serial list of 4 + 7 x 4 + 2 = 34 names is complete and
+    minimal, and a noise-free fit recovers held-out poses. Catches a hard-coded 6 joints."""
+    from calib.identifiability import check_complete_minimal
+
+    links = []
+    for i, (d, alpha) in enumerate(
+        [(0.34, -90), (0.0, 90), (0.4, 90), (0.0, -90), (0.4, -90), (0.0, 90), (0.126, 0)]
+    ):
+        links.append({"name": str(i + 1), "joint": "actuated", "d_m": d, "alpha_deg": alpha})
+    data = {
+        "robot": {"name": "seven", "chain": [str(i) for i in range(1, 8)]},
+        "links": links,
+        "tool_frame": {"alpha_6_deg": -90.0, "alpha_deg": 90.0},
+        "limits": {f"q{i}": [-160.0, 160.0] for i in range(1, 8)},
+    }
+    robot = robot_from_dict(data, "seven.toml")
+    assert robot.joints == tuple(f"q{i}" for i in range(1, 8))
+    m = make_model("serial+compliance", robot)
+    geometric = [n for n in m.parameters if not n.startswith("G")]
+    assert len(geometric) == 34
+    q = random_q(robot, 60, 1)
+    c = check_complete_minimal(make_model("serial", robot).structure, tuple(geometric), q)
+    assert c.minimal and c.complete, c.raising
+    rng = np.random.default_rng(3)
+    errors = {k: rng.uniform(-1e-3, 1e-3) for k in m.structure.candidates}
+    base_T, tool_T = tracker_frame(rng), probe_frame(rng)
+    true = evaluate(m.structure, q, errors, base_T=base_T, tool_T=tool_T).poses
+    cal = identify(m, q[:45], true[:45, :3, 3], true[:45, :3, :3], robust=False)
+    err = np.linalg.norm(cal.predict(q[45:])[:, :3, 3] - true[45:, :3, 3], axis=1)
+    assert err.max() < 1e-7
