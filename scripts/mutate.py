@@ -220,9 +220,9 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/kinematics.py",
-                'ComplianceTerm("G1", upper.name, "cos", cu, upper.theta),\n'
+                'ComplianceTerm("G1", upper.name, "cos", cu, ou),\n'
                 '            ComplianceTerm("G2", crank.name',
-                'ComplianceTerm("G1", upper.name, "sin", cu, upper.theta),\n'
+                'ComplianceTerm("G1", upper.name, "sin", cu, ou),\n'
                 '            ComplianceTerm("G2", crank.name',
             ),
         ),
