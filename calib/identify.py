@@ -14,7 +14,7 @@ import contextlib
 import functools
 import json
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeAlias
 
@@ -48,6 +48,25 @@ class Iteration:
 
 
 @dataclass(frozen=True)
+class TargetOffset:
+    """A measured target on the tool (calib.targets): its name, offset (3,) [m] in the probe
+    frame, the offset's std (3,) [m] (0 where the gauge fixes it), and whether it is a 6-DoF
+    probe (its frame is the probe frame)."""
+
+    name: str
+    offset: np.ndarray
+    std: np.ndarray
+    orientation: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "offset_m": self.offset.tolist(),
+            "std_m": self.std.tolist(),
+            "orientation": self.orientation,
+        }
+
+
+@dataclass(frozen=True)
 class Calibration:
     """An identified model: parameter values (deviations from nominal, SI), their covariance,
     the base and tool frames, the convergence history. Predicts poses for new joint values."""
@@ -72,6 +91,9 @@ class Calibration:
     robust: RobustReport | None = None
     # (N, 6) residuals [rotation; position] of every given pose at the solution (rejected too)
     residuals: np.ndarray | None = field(default=None, repr=False, compare=False)
+    # the targets measured (calib.targets), each at its offset in the probe frame; empty for
+    # a dataset of one probe without a target column
+    targets: tuple[TargetOffset, ...] = ()
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -84,6 +106,23 @@ class Calibration:
     def predict(self, q: npt.ArrayLike) -> np.ndarray:
         """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
         return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
+
+    def predict_targets(self, q: npt.ArrayLike, target: list[str]) -> np.ndarray:
+        """Poses (N, 4, 4) of the named targets (one name per row of q): the probe pose moved
+        to the target's offset. Raises CalibError for a target the calibration does not know."""
+        poses = self.predict(q)
+        if not self.targets:
+            return poses
+        known = {t.name: t.offset for t in self.targets}
+        missing = [t for t in target if t not in known]
+        if missing:
+            raise CalibError(
+                f"target {missing[0]!r} is not one of the calibration's "
+                f"({', '.join(sorted(known))})"
+            )
+        o = np.array([known[t] for t in target]).reshape(-1, 3)
+        poses[:, :3, 3] += np.einsum("nij,nj->ni", poses[:, :3, :3], o)
+        return poses
 
     def predicted_position_cov(self, q: npt.ArrayLike) -> np.ndarray:
         """(N, 3, 3) covariance of predicted probe positions from the parameter covariance."""
@@ -118,6 +157,7 @@ class Calibration:
             if self.robust is None
             else {"enabled": True, **self.robust.to_dict()},
             "description": robot_to_dict(self.model.robot),
+            **({"targets": {t.name: t.to_dict() for t in self.targets}} if self.targets else {}),
             **self.extra,
         }
 
@@ -152,6 +192,15 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
         base_T = np.array(data["base_T"], dtype=float)
         tool_T = np.array(data["tool_T"], dtype=float)
+        targets = tuple(
+            TargetOffset(
+                str(name),
+                np.array(t["offset_m"], dtype=float).reshape(3),
+                np.array(t.get("std_m", [0.0, 0.0, 0.0]), dtype=float).reshape(3),
+                bool(t.get("orientation", False)),
+            )
+            for name, t in dict(data.get("targets", {})).items()
+        )
     except KeyError as exc:
         raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
@@ -176,6 +225,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         variance_factor=float(data.get("variance_factor", 1.0)),
         n_poses=int(data.get("n_poses", 0)),
         dropped=dropped,
+        targets=targets,
     )
 
 
@@ -735,6 +785,18 @@ def _identify(
     )
 
 
+def tool_rotation_parameters(model: Model) -> list[str]:
+    """The tool's rotations: theta, alpha, beta of the last chain frame and of the tool frame
+    (what positions of one point cannot identify), in model order."""
+    s = model.structure
+    last = s.chain[-1].name
+    tool_links = {last, s.chain[-2].name} if s.tool else {last}
+    return [
+        n for n in model.parameters if n.rpartition("_")[0] in ("theta", "alpha", "beta")
+        and n.rpartition("_")[2] in tool_links
+    ]  # fmt: skip
+
+
 def identifiable_subset(
     Jw: np.ndarray, model: Model, rank: int | None = None, rtol: float = 1e-6
 ) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
@@ -746,14 +808,20 @@ def identifiable_subset(
     above `rtol` outside the span of those kept before it. `rank`, when known, caps the count.
     """
     names = model.parameters
-    s = model.structure
-    last = s.chain[-1].name
-    tool_links = {last, s.chain[-2].name} if s.tool else {last}
-    rotational = [
-        n for n in names if n.rpartition("_")[0] in ("theta", "alpha", "beta")
-        and n.rpartition("_")[2] in tool_links
-    ]  # fmt: skip
+    rotational = tool_rotation_parameters(model)
     order = [n for n in names if n not in rotational] + rotational
+    return independent_columns(Jw, names, order, rank, rtol)
+
+
+def independent_columns(
+    Jw: np.ndarray,
+    names: Sequence[str],
+    order: Sequence[str],
+    rank: int | None = None,
+    rtol: float = 1e-6,
+) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """identifiable_subset's greedy on columns `names` of Jw, tried in `order`."""
+    names = tuple(names)
     cols = {n: Jw[:, names.index(n)] for n in names}
     scale = max(float(np.linalg.norm(c)) for c in cols.values()) or 1.0
     basis: list[np.ndarray] = []

@@ -1,0 +1,616 @@
+"""Several targets per configuration and per-row uncertainty (issue 14).
+
+A tracker without a 6-DoF probe measures two to four reflectors (SMRs) on a nest at the flange
+in every configuration. Each measurement row then names its `target`; each target sits at its
+own offset `o_t` in the probe frame, identified with the robot:
+
+    p_row = base_T @ F(q_row, x) @ tool_T @ [o_target; 1]
+
+with F the model's chain. The offsets and the probe frame share six degrees of freedom (move
+the frame, move every offset back), so the probe frame is fixed by the targets (the gauge):
+
+- a 6-DoF probe among the targets (rows with an orientation): the probe frame is its frame
+  (offset 0, its orientation measured); the other targets have three free translations;
+- SMRs only: the nest frame, origin at the first target (names sorted), x axis towards the
+  second, the third in its xy plane (y towards it). So o_1 = 0, o_2 = (x, 0, 0),
+  o_3 = (x, y, 0), every further target three free translations. The testbed's nest
+  (`h4 simulate --targets N`) is defined the same way, so orientations compare with its truth.
+
+With fewer targets than fix the frame (one SMR; two), the orientation parameters no target
+observes are dropped and named as for position-only data. The base and tool start from a
+registration of the points alone (`register_targets`): Kabsch of the nominal flange
+positions for the base rotation, linear least squares for the base translation and every
+target's offset in the flange frame, alternated; no quaternion is needed anywhere.
+
+Per-row uncertainty: `sigma` (N, 6) [rotation rad; position m], one standard deviation per
+row and axis; it weights the fit and scales the outlier scores.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.identifiability import analyse_matrix
+from calib.identify import (
+    Calibration,
+    Iteration,
+    TargetOffset,
+    _one_blas_thread,
+    independent_columns,
+    pose_residuals,
+    tool_rotation_parameters,
+)
+from calib.models import Model
+from calib.robust import ALPHA, Rejection, RobustReport, outliers
+from calib.transforms import kabsch, project_to_rotation, transform_from_rt
+
+# components of each target's offset fixed by the SMR nest's gauge, by rank of its name
+NEST_FIXED = ((True, True, True), (False, True, True), (False, False, True))
+
+
+@dataclass(frozen=True)
+class Rows:
+    """What identify_targets fits: measurement rows, each of one target at one configuration.
+
+    q (N, n) [rad]; positions (N, 3) [m]; rotations (N, 3, 3) (I where none); has_orientation
+    (N,); target (N,) index into `names` (sorted); sigma (N, 6) [rad x3; m x3] per row and
+    axis; labels: how messages name each row."""
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    has_orientation: np.ndarray
+    target: np.ndarray
+    names: tuple[str, ...]
+    sigma: np.ndarray
+    labels: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    def subset(self, idx: np.ndarray) -> Rows:
+        return replace(
+            self,
+            q=self.q[idx],
+            positions=self.positions[idx],
+            rotations=self.rotations[idx],
+            has_orientation=self.has_orientation[idx],
+            target=self.target[idx],
+            sigma=self.sigma[idx],
+            labels=tuple(self.labels[i] for i in idx),
+        )
+
+
+def make_rows(
+    q: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray | None = None,
+    *,
+    has_orientation: np.ndarray | None = None,
+    target: list[str] | None = None,
+    sigma: np.ndarray | None = None,
+    sigma_pos: float = 5e-5,
+    sigma_rot: float = math.radians(0.01),
+    labels: list[str] | None = None,
+) -> Rows:
+    """Rows from arrays: target names per row (None: one probe), sigma (N, 6) or (N, 3)
+    positions only, or the scalar defaults."""
+    q = np.asarray(q, dtype=float)
+    n = q.shape[0]
+    P = np.asarray(positions, dtype=float)
+    R = np.tile(np.eye(3), (n, 1, 1)) if rotations is None else np.asarray(rotations, float)
+    h = (
+        np.full(n, rotations is not None)
+        if has_orientation is None
+        else np.asarray(has_orientation, dtype=bool)
+    )
+    names_per_row = ["probe"] * n if target is None else [str(t) for t in target]
+    names = tuple(sorted(set(names_per_row)))
+    lookup = {nm: i for i, nm in enumerate(names)}
+    idx = np.array([lookup[t] for t in names_per_row], dtype=int)
+    s = np.empty((n, 6))
+    s[:, :3] = sigma_rot
+    s[:, 3:] = sigma_pos
+    if sigma is not None:
+        sig = np.asarray(sigma, dtype=float)
+        if sig.shape == (n, 3):
+            s[:, 3:] = sig
+        elif sig.shape == (n, 6):
+            s[:] = sig
+        else:
+            raise CalibError(f"sigma must have shape ({n}, 3) or ({n}, 6), got {sig.shape}")
+    if not np.all((s > 0) & np.isfinite(s)):
+        bad = int(np.flatnonzero(~np.all((s > 0) & np.isfinite(s), axis=1))[0])
+        raise CalibError(f"{labels[bad] if labels else f'row {bad}'}: sigma must be positive")
+    lab = tuple(labels) if labels is not None else tuple(f"pose {i}" for i in range(n))
+    return Rows(q, P, R, h, idx, names, s, lab)
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """How the probe frame is fixed: `kind` "probe" (a 6-DoF target's frame) or "nest" (the
+    SMRs'), `frame` the defining targets in order, `free` (T, 3) which offset components
+    are parameters."""
+
+    kind: str
+    frame: tuple[int, ...]
+    free: np.ndarray
+
+
+def choose_gauge(rows: Rows, flange_offsets: np.ndarray | None = None) -> Gauge:
+    """The gauge of the module docstring. flange_offsets (T, 3), when known, lets a target
+    collinear with the first two be skipped for the third."""
+    T = len(rows.names)
+    six = [t for t in range(T) if bool(np.any(rows.has_orientation[rows.target == t]))]
+    free = np.ones((T, 3), dtype=bool)
+    if len(six) > 1:
+        raise CalibError(
+            f"targets {', '.join(rows.names[t] for t in six)} all carry an orientation: one "
+            "6-DoF probe per configuration is supported, the others must be reflectors"
+        )
+    if six:
+        free[six[0]] = False
+        return Gauge("probe", (six[0],), free)
+    frame = [0]
+    if T >= 2:
+        frame.append(1)
+    if T >= 3:
+        third = 2
+        if flange_offsets is not None:
+            u = flange_offsets
+            ex = u[1] - u[0]
+            for k in range(2, T):
+                if np.linalg.norm(np.cross(ex, u[k] - u[0])) > 1e-3 * float(ex @ ex):
+                    third = k
+                    break
+            else:
+                third = -1
+        if third >= 0:
+            frame.append(third)
+    for rank, t in enumerate(frame):
+        free[t] = ~np.array(NEST_FIXED[rank])
+    return Gauge("nest", tuple(frame), free)
+
+
+def register_targets(
+    flange: np.ndarray, rows: Rows, iterations: int = 50, tolerance: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """base_T and every target's offset u_t (T, 3) in the flange frame from positions alone:
+    p_row ~ R_B (pF + RF u_t) + t_B. flange: (N, 4, 4) nominal flange poses of the rows."""
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    T = len(rows.names)
+    u = np.zeros((T, 3))
+    B = kabsch(pF, rows.positions)
+    for _ in range(iterations):
+        previous = B
+        t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+        B = kabsch(pF + np.einsum("nij,nj->ni", RF, u[rows.target]), rows.positions)
+        if np.abs(B - previous).max() < tolerance:
+            break
+    t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+    return transform_from_rt(B[:3, :3], t_B), u
+
+
+def _linear_offsets(
+    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, P: np.ndarray, target: np.ndarray, T: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for t_B (3,) and u (T, 3) given R_B: rows [I, R_B RF_i] per target."""
+    n = P.shape[0]
+    A = np.zeros((3 * n, 3 + 3 * T))
+    A[:, :3] = np.tile(np.eye(3), (n, 1))
+    M = R_B @ RF  # (n, 3, 3)
+    for t in range(T):
+        sel = np.flatnonzero(target == t)
+        for i in sel:
+            A[3 * i : 3 * i + 3, 3 + 3 * t : 6 + 3 * t] = M[i]
+    b = (P - pF @ R_B.T).reshape(-1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return sol[:3], sol[3:].reshape(T, 3)
+
+
+def tool_from_offsets(
+    u: np.ndarray, gauge: Gauge, R_probe: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """tool_T (flange from probe frame) and the offsets o (T, 3) in it, from the flange-frame
+    offsets u (T, 3): the gauge's frame. R_probe: a 6-DoF probe's rotation in the flange."""
+    if gauge.kind == "probe":
+        g = gauge.frame[0]
+        R = np.eye(3) if R_probe is None else R_probe
+        origin = u[g]
+    else:
+        origin = u[gauge.frame[0]]
+        R = np.eye(3)
+        if len(gauge.frame) >= 2:
+            ex = u[gauge.frame[1]] - origin
+            ex = ex / np.linalg.norm(ex)
+            if len(gauge.frame) >= 3:
+                ez = np.cross(ex, u[gauge.frame[2]] - origin)
+            else:  # any perpendicular: the one closest to the flange's z
+                ez = np.array([0.0, 0.0, 1.0]) - ex[2] * ex
+                if np.linalg.norm(ez) < 1e-6:
+                    ez = np.array([1.0, 0.0, 0.0]) - ex[0] * ex
+            ez = ez / np.linalg.norm(ez)
+            R = np.column_stack([ex, np.cross(ez, ex), ez])
+    o = (u - origin) @ R
+    o[~gauge.free] = 0.0
+    return transform_from_rt(R, origin), o
+
+
+def _target_poses(
+    poses: np.ndarray, J: np.ndarray | None, o: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Per-row target poses probe @ Tran(o_row), the model's Jacobian moved to the target
+    point (v + w x R o) and d p / d o = R (N, 3, 3)."""
+    R = poses[:, :3, :3]
+    ro = np.einsum("nij,nj->ni", R, o)
+    out = poses.copy()
+    out[:, :3, 3] += ro
+    if J is None:
+        return out, None, None
+    Jt = J.copy()
+    Jt[:, 3:, :] += np.cross(J[:, :3, :], ro[:, :, None], axis=1)
+    return out, Jt, R
+
+
+@dataclass
+class _Problem:
+    """The stacked least squares: model parameters, then the free offset components."""
+
+    model: Model
+    rows: Rows
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    free: np.ndarray  # (T, 3) bool
+    o_fixed: np.ndarray  # (T, 3): the offsets' values where not free
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.model.parameters) + tuple(
+            f"{self.rows.names[t]}_{'xyz'[c]}" for t, c in zip(*np.nonzero(self.free))
+        )
+
+    def offsets(self, x: np.ndarray) -> np.ndarray:
+        o = self.o_fixed.copy()
+        o[self.free] = x[len(self.model.parameters) :]
+        return o
+
+    def evaluate(self, x: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residuals (N, 6) and the Jacobian of the predictions (N, 6, P') or None."""
+        nm = len(self.model.parameters)
+        ev = self.model.evaluate(
+            self.rows.q, x[:nm], base_T=self.base_T, tool_T=self.tool_T, jacobian=jac
+        )
+        o = self.offsets(x)[self.rows.target]
+        poses, Jm, R = _target_poses(ev.poses, ev.jacobian, o)
+        r = pose_residuals(poses, self.rows.positions, self.rows.rotations)
+        if not jac:
+            return r, None
+        assert Jm is not None and R is not None
+        n = len(self.rows)
+        J = np.zeros((n, 6, len(x)))
+        J[:, :, :nm] = Jm
+        col = nm
+        for t, c in zip(*np.nonzero(self.free)):
+            sel = self.rows.target == t
+            J[sel, 3:, col] = R[sel, :, c]
+            col += 1
+        return r, J
+
+
+def _weights(rows: Rows) -> np.ndarray:
+    w = 1.0 / rows.sigma
+    w[~rows.has_orientation, :3] = 0.0
+    return w
+
+
+def _order(model: Model, names: tuple[str, ...]) -> list[str]:
+    """Greedy order for dropping: everything but the tool's rotations, then those."""
+    rot = set(tool_rotation_parameters(model))
+    return [n for n in names if n not in rot] + [n for n in names if n in rot]
+
+
+def _fit(
+    problem: _Problem,
+    x: np.ndarray,
+    max_iterations: int,
+    tolerance: float,
+    drop: bool,
+) -> tuple[_Problem, np.ndarray, np.ndarray, list[Iteration], bool, dict[str, str], np.ndarray]:
+    """Levenberg-Marquardt on the stacked problem; returns the (reduced) problem, x, the
+    column-scaled normal matrix's inverse as a covariance (unit variance), the history,
+    converged, the dropped parameters with their reasons, and the residuals."""
+    rows = problem.rows
+    W = _weights(rows)
+    n_rows = int(np.count_nonzero(W))
+    label = rows.labels
+
+    def run(xv: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        try:
+            return problem.evaluate(xv, jac)
+        except SingularConfigurationError as exc:
+            msg = str(exc)
+            head, _, rest = msg.partition(":")
+            if head.startswith("pose "):
+                try:
+                    raise SingularConfigurationError(f"{label[int(head.split()[1])]}:{rest}")
+                except (ValueError, IndexError):
+                    pass
+            raise
+
+    r, J = run(x, True)
+    assert J is not None
+    dropped: dict[str, str] = {}
+    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+    ident = analyse_matrix(Jw, problem.names, rows=n_rows)
+    if not ident.full_rank:
+        if not drop:
+            raise IdentifiabilityError(
+                f"model {problem.model.name}: the measurements identify only {ident.rank} of "
+                f"{len(problem.names)} parameters ({ident.describe()})"
+            )
+        names = problem.names
+        kept, reasons = independent_columns(Jw, names, _order(problem.model, names), ident.rank)
+        dropped.update(reasons)
+        nm = len(problem.model.parameters)
+        keep_m = [n for n in problem.model.parameters if n in kept]
+        offset_names = names[nm:]
+        free = problem.free.copy()
+        for (t, c), nmx in zip(zip(*np.nonzero(problem.free)), offset_names):
+            if nmx not in kept:
+                free[t, c] = False
+        sel = [names.index(n) for n in keep_m] + [
+            nm + i for i, nmx in enumerate(offset_names) if nmx in kept
+        ]
+        problem = replace(
+            problem, model=Model(problem.model.name, problem.model.structure, tuple(keep_m)),
+            free=free,
+        )  # fmt: skip
+        x = x[sel]
+        J = J[:, :, sel]
+    history: list[Iteration] = []
+    damping = 0.0
+    converged = False
+    rw = r * W
+    cost = 0.5 * float(np.sum(rw**2))
+    floor = 0.5 * n_rows * (64 * np.finfo(float).eps * max(1.0, float(np.abs(rows.positions).max()))
+                            * float(W[:, 3:].max())) ** 2  # fmt: skip
+
+    def record(k: int, d: float, step: float) -> None:
+        rp = r[:, 3:]
+        pos2 = np.einsum("ij,ij->i", rp, rp)
+        hr = rows.has_orientation
+        rr = r[hr, :3]
+        history.append(
+            Iteration(k, cost, math.sqrt(float(pos2.mean())),
+                      math.sqrt(float(np.vdot(rr, rr)) / max(int(hr.sum()), 1)),
+                      float(np.sqrt(pos2).mean()), d, step)
+        )  # fmt: skip
+
+    steps = 0
+    A = norms = None
+    while steps < max_iterations:
+        assert J is not None
+        Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+        A = Jw.T @ Jw
+        norms = np.sqrt(np.diag(A)).copy()
+        norms[norms == 0] = 1.0
+        A /= np.outer(norms, norms)
+        g = (Jw.T @ rw.reshape(-1)) / norms
+        accepted = False
+        while damping <= 1e8:
+            step = np.linalg.solve(A + damping * np.diag(np.diag(A)), g)
+            predicted = float(step @ g - 0.5 * step @ (A @ step))
+            if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
+                converged = True
+                break
+            try:
+                r_new, J_new = run(x + step / norms, True)
+                cost_new = 0.5 * float(np.sum((r_new * W) ** 2))
+            except SingularConfigurationError:
+                cost_new = math.inf
+            if cost_new <= cost:
+                accepted = True
+                break
+            damping = max(1e-6, damping * 10.0)
+        if converged or not accepted:
+            record(steps, damping, 0.0)
+            break
+        record(steps, damping, float(np.linalg.norm(step)))
+        steps += 1
+        x = x + step / norms
+        r, J, cost = r_new, J_new, cost_new
+        rw = r * W
+        damping = damping / 10.0 if damping > 1e-6 else 0.0
+    else:
+        record(steps, damping, 0.0)
+    assert J is not None
+    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+    A = Jw.T @ Jw
+    norms = np.sqrt(np.diag(A)).copy()
+    norms[norms == 0] = 1.0
+    cov_unit = np.linalg.inv(A / np.outer(norms, norms)) / np.outer(norms, norms)
+    return problem, x, cov_unit, history, converged, dropped, r
+
+
+def identify_targets(
+    model: Model,
+    rows: Rows,
+    *,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    max_iterations: int = 50,
+    tolerance: float = 1e-10,
+    robust: bool = True,
+    alpha: float = ALPHA,
+    drop_unidentifiable: bool | None = None,
+    max_rounds: int = 20,
+) -> Calibration:
+    """Identify `model` and every target's offset from measurement rows (`Rows`): the gauge,
+    registration and weighting of the module docstring. robust: iterative rejection of
+    outlying rows (calib.robust) on scores scaled by each row's own sigma."""
+    with _one_blas_thread():
+        return _identify_targets(
+            model, rows, base_T, tool_T, max_iterations, tolerance, robust, alpha,
+            drop_unidentifiable, max_rounds,
+        )  # fmt: skip
+
+
+def _start(
+    model: Model, rows: Rows, base_T: np.ndarray | None, tool_T: np.ndarray | None
+) -> _Problem:
+    """The registration and gauge: a problem at the nominal parameters."""
+    x0 = np.zeros(len(model.parameters))
+    try:
+        flange = model.evaluate(rows.q, x0).poses
+    except SingularConfigurationError as exc:
+        head, _, rest = str(exc).partition(":")
+        try:
+            raise CalibError(f"{rows.labels[int(head.split()[1])]}:{rest}") from None
+        except (ValueError, IndexError):
+            raise exc from None
+    B, u = register_targets(flange, rows)
+    gauge = choose_gauge(rows, u)
+    R_probe = None
+    if gauge.kind == "probe":
+        sel = rows.target == gauge.frame[0]
+        sel &= rows.has_orientation
+        # R_M = R_B R_F R_T: the tool rotation as the average of R_F^T R_B^T R_M
+        R_probe = project_to_rotation(
+            np.einsum("nji,jk,nkl->il", flange[sel, :3, :3], B[:3, :3].T, rows.rotations[sel])
+        )
+    T, o = tool_from_offsets(u, gauge, R_probe)
+    if base_T is not None:
+        B = np.asarray(base_T, float)
+    if tool_T is not None:
+        T = np.asarray(tool_T, float)
+    return _Problem(model, rows, B, T, gauge.free, o)
+
+
+def _identify_targets(
+    model: Model,
+    rows: Rows,
+    base_T: np.ndarray | None,
+    tool_T: np.ndarray | None,
+    max_iterations: int,
+    tolerance: float,
+    robust: bool,
+    alpha: float,
+    drop_unidentifiable: bool | None,
+    max_rounds: int,
+) -> Calibration:
+    n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
+    problem = _start(model, rows, base_T, tool_T)
+    n_par = len(problem.names)
+    if n_meas < n_par:
+        raise CalibError(
+            f"{len(rows)} rows give {n_meas} measurement rows, fewer than the {n_par} "
+            f"parameters of model {model.name} and the target offsets"
+        )
+    drop = (
+        not bool(np.all(rows.has_orientation))
+        if drop_unidentifiable is None
+        else drop_unidentifiable
+    )
+    x = np.concatenate([np.zeros(len(model.parameters)), problem.o_fixed[problem.free]])
+    full = problem
+    fit = _fit(problem, x, max_iterations, tolerance, drop)
+    keep = np.ones(len(rows), dtype=bool)
+    rounds = 0
+    report = None
+    while robust:
+        p, xv = fit[0], fit[1]
+        r_all = replace(p, rows=rows).evaluate(xv, False)[0]
+        W = _weights(rows)
+        s2 = np.sum((r_all * W) ** 2, axis=1)
+        k = np.where(rows.has_orientation, 6, 3)
+        out, v, thr = outliers(s2, k, keep, len(xv), alpha)
+        if np.array_equal(~out, keep) or rounds >= max_rounds:
+            rejected = tuple(
+                Rejection(
+                    index=int(i), label=rows.labels[i],
+                    position_mm=float(np.linalg.norm(r_all[i, 3:]) * 1e3),
+                    orientation_deg=float(np.degrees(np.linalg.norm(r_all[i, :3])))
+                    if rows.has_orientation[i] else None,
+                    score=float(math.sqrt(s2[i] / (thr[int(k[i])] * v))),
+                )
+                for i in np.flatnonzero(~keep)
+            )  # fmt: skip
+            report = RobustReport(alpha, v, thr, rounds, rejected)
+            fit = (*fit[:6], r_all)
+            break
+        kept_rows = int(np.sum(3 * (~out) + 3 * (~out & rows.has_orientation)))
+        if kept_rows < 2 * len(xv):
+            raise CalibError(
+                f"outlier rejection would leave {int(np.sum(~out))} of {len(rows)} rows for "
+                f"{len(xv)} parameters: the model does not fit the data (try without outlier "
+                "rejection, or check the sigma columns / --noise-mm)"
+            )
+        keep = ~out
+        rounds += 1
+        idx = np.flatnonzero(keep)
+        sub = replace(p, rows=rows.subset(idx))
+        prev_dropped = fit[5]
+        fit = _fit(sub, xv, max_iterations, tolerance, drop)
+        fit[5].update(prev_dropped)
+        fit = (fit[0], fit[1], fit[2], fit[3], fit[4], fit[5], fit[6])
+    problem, x, cov_unit, history, converged, dropped, r = fit
+    del full
+    return _calibration(problem, x, cov_unit, history, converged, dropped, r, report, rows)
+
+
+def _calibration(
+    problem: _Problem,
+    x: np.ndarray,
+    cov_unit: np.ndarray,
+    history: list[Iteration],
+    converged: bool,
+    dropped: dict[str, str],
+    r: np.ndarray,
+    report: RobustReport | None,
+    rows: Rows,
+) -> Calibration:
+    used = problem.rows
+    W = _weights(used)
+    n_rows = int(np.count_nonzero(W))
+    ru = problem.evaluate(x, False)[0]
+    chi2 = float(np.sum((ru * W) ** 2))
+    variance_factor = chi2 / max(n_rows - len(x), 1)
+    cov = variance_factor * cov_unit
+    nm = len(problem.model.parameters)
+    o = problem.offsets(x)
+    std = np.zeros_like(o)
+    std[problem.free] = np.sqrt(np.diag(cov)[nm:])
+    targets = tuple(
+        TargetOffset(
+            name=nmx, offset=o[t], std=std[t],
+            orientation=bool(np.any(rows.has_orientation[rows.target == t])),
+        )
+        for t, nmx in enumerate(rows.names)
+    )  # fmt: skip
+    sig_pos = float(np.median(rows.sigma[:, 3:]))
+    sig_rot = float(np.median(rows.sigma[:, :3]))
+    extra: dict[str, Any] = {}
+    return Calibration(
+        model=problem.model,
+        x=x[:nm],
+        cov=cov[:nm, :nm],
+        base_T=problem.base_T,
+        tool_T=problem.tool_T,
+        iterations=len(history) - 1,
+        converged=converged,
+        history=tuple(history),
+        sigma_pos=sig_pos,
+        sigma_rot=sig_rot,
+        variance_factor=variance_factor,
+        n_poses=len(used),
+        extra=extra,
+        dropped=tuple(dropped.items()),
+        robust=report,
+        residuals=r,
+        targets=targets,
+    )
