@@ -913,7 +913,12 @@ def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurati
 
 
 def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
-    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id."""
+    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id. A dataset
+    with a `target` column or per-row sigma columns is fitted by calib.targets."""
+    from calib.targets import has_target_columns, identify_rows_dataset
+
+    if has_target_columns(data):
+        return identify_rows_dataset(model, data, **kwargs)
     labels = [data.row_label(i) for i in range(len(data))]
     cal = identify(
         model,

@@ -338,7 +338,7 @@ def _evaluate(args: argparse.Namespace) -> None:
     from calib.errors import SingularConfigurationError
 
     try:
-        predicted = cal.predict(data.q)
+        predicted = cal.predict_targets(data.q, _row_targets(cal, data))
     except SingularConfigurationError as exc:
         msg = str(exc)
         head, _, rest = msg.partition(":")
@@ -359,6 +359,27 @@ def _evaluate(args: argparse.Namespace) -> None:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+
+
+def _row_targets(cal: Any, data: Any) -> list[str]:
+    """The target each row measured: the dataset's target column, or the calibration's one
+    target; a row naming a target the calibration does not know is refused by row."""
+    known = [t.name for t in cal.targets]
+    if "target" in data.extra:
+        names = [t.strip() for t in data.extra["target"]]
+        for i, t in enumerate(names):
+            if known and t not in known:
+                raise CalibError(
+                    f"{data.path}: {data.row_label(i)}, column target: {t!r} is not a target of "
+                    f"the calibration ({', '.join(known)})"
+                )
+        return names
+    if len(known) > 1:
+        raise CalibError(
+            f"{data.path}: no target column, and the calibration has several targets "
+            f"({', '.join(known)})"
+        )
+    return known * len(data)
 
 
 def _run(args: argparse.Namespace) -> None:

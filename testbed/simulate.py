@@ -25,7 +25,14 @@ from calib.errors import CalibError
 from testbed.equilibrium import Equilibrium, EquilibriumSolver
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
-from testbed.tracker import Measurement, Tracker, place_tracker
+from testbed.tracker import (
+    NEST_OFFSETS,
+    Measurement,
+    PointMeasurement,
+    Tracker,
+    measure_points,
+    place_tracker,
+)
 from testbed.workspace import sample_configurations
 
 
@@ -39,6 +46,9 @@ class Simulation:
     equilibrium: Equilibrium
     measurement: Measurement
     split: list[str]
+    # with targets: the reflectors measured, row by row, and their offsets (T, 3) [m]
+    points: PointMeasurement | None = None
+    offsets: np.ndarray | None = None
 
 
 def simulate(
@@ -55,12 +65,22 @@ def simulate(
     validation_fraction: float = 0.25,
     robot: Robot | None = None,
     tool_T: np.ndarray | None = None,
+    targets: int = 0,
+    noise_ppm: float = 0.0,
+    missing_fraction: float = 0.1,
 ) -> Simulation:
     """Build the true robot (explicit `errors`, else the seeded `preset`), place the tracker,
     sample (or take) configurations, solve the statics and measure. Seeded: independent
-    streams for the errors, the tracker, the configurations and the noise."""
+    streams for the errors, the tracker, the configurations and the noise.
+
+    targets: 0 for the 6-DoF probe, else that many reflectors of the nest (NEST_OFFSETS) in
+    each configuration (a fraction `missing_fraction` out of sight), each point with noise
+    noise_mm + noise_ppm um/m times its distance (a stream of its own: the same
+    configurations, errors and tracker as the probe's campaign of the same seed)."""
     robot = robot or load_robot()
-    rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
+    rng_err, rng_tracker, rng_q, rng_noise, rng_points = np.random.default_rng(seed).spawn(5)
+    if not 0 <= targets <= len(NEST_OFFSETS):
+        raise TestbedError(f"--targets must be 0 to {len(NEST_OFFSETS)}, got {targets}")
     errs = (
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
     )
@@ -78,10 +98,44 @@ def simulate(
         raise TestbedError(f"validation fraction must be in [0, 1), got {validation_fraction}")
     n_val = round(validation_fraction * n)
     split = ["calibration"] * (n - n_val) + ["validation"] * n_val
-    return Simulation(true, tracker, eq.q, eq, meas, split)
+    if not targets:
+        return Simulation(true, tracker, eq.q, eq, meas, split)
+    offsets = np.array(NEST_OFFSETS[:targets])
+    points = measure_points(tracker, eq.probe_T, offsets, rng_points, noise_ppm, missing_fraction)
+    return Simulation(true, tracker, eq.q, eq, meas, split, points, offsets)
+
+
+def target_names(k: int) -> list[str]:
+    return [f"smr{i + 1}" for i in range(k)]
 
 
 def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    eq = sim.equilibrium
+    if sim.points is not None:
+        assert sim.offsets is not None
+        pm = sim.points
+        names = target_names(len(sim.offsets))
+        probe = sim.measurement.true[pm.config]
+        true_poses = probe.copy()
+        true_poses[:, :3, 3] = pm.true
+        extra = {
+            **(extra or {}),
+            "targets": {nm: o.tolist() for nm, o in zip(names, sim.offsets)},
+            "target": [names[t] for t in pm.target],
+            "true_probe_poses": probe.tolist(),
+            "sigma_m": pm.sigma.tolist(),
+        }
+        return {
+            **_truth_common(sim, extra),
+            "true_poses": true_poses.tolist(),
+            "pose_id": pm.config.tolist(),
+            "split": [sim.split[i] for i in pm.config],
+            "outlier": pm.outlier.tolist(),
+        }
+    return _truth_common(sim, extra)
+
+
+def _truth_common(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     eq = sim.equilibrium
     return {
         "errors": sim.true.errors,
@@ -118,6 +172,8 @@ def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | N
         extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
         columns=sim.true.robot.joint_columns,
     )
+    if sim.points is not None:
+        csv_text = points_csv(sim)
     truth_text = json.dumps(truth_dict(sim, extra), indent=1) + "\n"
     atomic_write_text(out, csv_text)
     try:
@@ -126,6 +182,31 @@ def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | N
         out.unlink(missing_ok=True)
         raise
     return truth_path
+
+
+def points_csv(sim: Simulation) -> str:
+    """The CSV of a reflector campaign: pose_id, split, target, the joints, x_mm,y_mm,z_mm and
+    the tracker's sigma_mm of each point, one row per point."""
+    assert sim.points is not None and sim.offsets is not None
+    pm = sim.points
+    names = target_names(len(sim.offsets))
+    poses = np.tile(np.eye(4), (len(pm.config), 1, 1))
+    poses[:, :3, 3] = pm.points
+    text = dataset_csv(
+        sim.q[pm.config],
+        poses,
+        extra={
+            "pose_id": pm.config.tolist(),
+            "split": [sim.split[i] for i in pm.config],
+            "target": [names[t] for t in pm.target],
+        },
+        orientation=False,
+        columns=sim.true.robot.joint_columns,
+    )
+    lines = text.splitlines()
+    out = [lines[0] + ",sigma_mm"]
+    out += [f"{line},{float(1e3 * s)!r}" for line, s in zip(lines[1:], pm.sigma)]
+    return "\n".join(out) + "\n"
 
 
 def _read_errors(path: str, robot: Robot) -> dict[str, float]:
@@ -169,13 +250,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--validation-fraction", type=float, default=0.25, help="rows with split=validation"
     )
+    parser.add_argument(
+        "--targets",
+        type=int,
+        default=0,
+        help="reflectors (SMRs) on a nest instead of the 6-DoF probe: 1 to 4, a row per point",
+    )
+    parser.add_argument(
+        "--noise-ppm",
+        type=float,
+        default=5.0,
+        help="with --targets: noise growing with distance, um per m (added to --noise-mm)",
+    )
+    parser.add_argument(
+        "--missing",
+        type=float,
+        default=0.1,
+        help="with --targets: fraction of points out of the tracker's sight",
+    )
 
 
 def run(args: argparse.Namespace) -> None:
     """Run `h4 simulate`; raises CalibError (one line) for bad input."""
     if args.poses is not None and args.poses < 1 and not args.joints:
         raise TestbedError(f"--poses must be at least 1, got {args.poses}")
-    for name in ("noise_mm", "noise_deg", "payload_kg"):
+    for name in ("noise_mm", "noise_deg", "payload_kg", "noise_ppm"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0):
             raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
@@ -198,6 +297,9 @@ def run(args: argparse.Namespace) -> None:
             noise_deg=args.noise_deg,
             outlier_fraction=args.outliers,
             validation_fraction=args.validation_fraction,
+            targets=args.targets,
+            noise_ppm=args.noise_ppm,
+            missing_fraction=args.missing,
         )
     except TestbedError as exc:
         if args.errors and str(exc).startswith("error set"):
@@ -217,7 +319,8 @@ def run(args: argparse.Namespace) -> None:
         },
     )
     eq = sim.equilibrium
+    rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} targets"
     print(
-        f"wrote {args.out} ({len(sim.q)} poses) and {truth}; closure <= "
+        f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}; closure <= "
         f"{eq.closure_violation.max():.1e} m, {eq.iterations} Newton iterations"
     )

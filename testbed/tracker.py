@@ -100,3 +100,61 @@ def place_tracker(
     pos = [r * math.cos(az), r * math.sin(az), rng.uniform(*height)]
     tilt = tuple(math.radians(v) for v in rng.uniform(-2.0, 2.0, 2))
     return Tracker(tracker_pose(pos, rng.uniform(-math.pi, math.pi), tilt), **noise)  # type: ignore[arg-type]
+
+
+# A reflector nest at the probe frame (issue 14): reflector positions [m] in the probe frame,
+# named smr1.., laid out as calib.targets fixes the nest frame (smr1 at the origin, smr2 on
+# +x, smr3 in the xy plane, a fourth out of it), so the nest frame is the probe frame.
+NEST_OFFSETS = (
+    (0.0, 0.0, 0.0),
+    (0.080, 0.0, 0.0),
+    (0.030, 0.065, 0.0),
+    (0.045, 0.025, 0.035),
+)
+
+
+@dataclass(frozen=True)
+class PointMeasurement:
+    """Reflectors measured per row: row r is target `target[r]` at configuration `config[r]`.
+    points / true: (M, 3) [m] in the tracker frame; sigma: (M,) the per-axis std [m] the
+    tracker reports for each; outlier: (M,)."""
+
+    config: np.ndarray
+    target: np.ndarray
+    points: np.ndarray
+    true: np.ndarray
+    sigma: np.ndarray
+    outlier: np.ndarray
+
+
+def measure_points(
+    tracker: Tracker,
+    probe_T: np.ndarray,
+    offsets: np.ndarray,
+    rng: np.random.Generator,
+    noise_ppm: float = 0.0,
+    missing_fraction: float = 0.0,
+) -> PointMeasurement:
+    """Measure the reflectors at `offsets` (T, 3) [m] in the probe frame of each probe pose
+    (N, 4, 4, robot base frame). Noise per axis: noise_mm + noise_ppm (um per m) times the
+    distance from the tracker, as a tracker's specification states it. A reflector is out of
+    sight with probability `missing_fraction` (one per configuration always stays)."""
+    if not (math.isfinite(noise_ppm) and noise_ppm >= 0):
+        raise TestbedError(f"tracker: noise ppm must be >= 0, got {noise_ppm!r}")
+    if not 0.0 <= missing_fraction < 1.0:
+        raise TestbedError(f"missing fraction must be in [0, 1), got {missing_fraction!r}")
+    true_T = tracker.base_T @ np.asarray(probe_T, float)
+    n, k = true_T.shape[0], offsets.shape[0]
+    seen = rng.random((n, k)) >= missing_fraction
+    seen[np.arange(n), rng.integers(0, k, n)] = True
+    config, target = np.nonzero(seen)
+    true = np.einsum("nij,nj->ni", true_T[config, :3, :3], offsets[target])
+    true += true_T[config, :3, 3]
+    dist = np.linalg.norm(true, axis=1)  # the tracker sits at its frame's origin
+    sigma = 1e-3 * tracker.noise_mm + 1e-6 * noise_ppm * dist
+    pts = true + rng.normal(size=true.shape) * sigma[:, None]
+    outlier = np.asarray(rng.random(len(config)) < tracker.outlier_fraction)
+    if outlier.any():
+        dp = rng.normal(size=(int(outlier.sum()), 3))
+        pts[outlier] += 1e-3 * tracker.outlier_mm * dp / np.linalg.norm(dp, axis=1, keepdims=True)
+    return PointMeasurement(config, target, pts, true, sigma, outlier)
