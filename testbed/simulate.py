@@ -203,6 +203,8 @@ def points_csv(sim: Simulation) -> str:
         orientation=False,
         columns=sim.true.robot.joint_columns,
     )
+    if not np.all(pm.sigma > 0):  # a noise-free campaign: no sigma to report
+        return text
     lines = text.splitlines()
     out = [lines[0] + ",sigma_mm"]
     out += [f"{line},{float(1e3 * s)!r}" for line, s in zip(lines[1:], pm.sigma)]

@@ -1,0 +1,296 @@
+"""Several reflectors per configuration, per-row uncertainty (issue 14): the IRB 120 campaign
+an outside check runs (three SMRs, positions in mm in a tracker frame metres away and turned,
+targets missing in some configurations, a few outliers), the target offsets, the gauge, the
+weighting and the refusals.
+
+Oracles: the MuJoCo testbed's truth file (true probe poses, nest offsets), a kinematic truth of
+calib's own model with errors on every parameter (exact data, so the fit must reach rounding),
+and hand-made bad files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.dataset import read_dataset
+from calib.description import load_robot
+from calib.identify import load_calibration
+from calib.models import make_model
+from calib.targets import identify_targets, make_rows, register_targets
+from calib.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
+from testbed.cli import main
+from tests.conftest import probe_frame, random_q, tracker_frame
+
+IRB120 = "abb_irb120"
+
+
+@pytest.fixture(scope="module")
+def irb120():
+    return load_robot(IRB120)
+
+
+def _simulate(tmp_path: Path, *args: str) -> Path:
+    out = tmp_path / "DATA.csv"
+    assert main(["simulate", "--robot", IRB120, "--targets", "3", "--out", str(out), *args]) == 0
+    return out
+
+
+def _angle_deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    return np.degrees(np.linalg.norm(rotvec_from_matrix(A @ np.swapaxes(B, -1, -2)), axis=-1))
+
+
+def test_three_smrs_noise_free_recover_probe_poses_and_offsets(tmp_path, capsys):
+    """Three SMRs, no orientation in the file, a tracker 5-6 m away at any yaw, 10 % of the
+    points out of sight: held-out probe positions to 1e-4 mm, orientations to 1e-5 deg, the
+    offsets to 1e-6 m. Catches a wrong sign of the target point's velocity (v + w x R o), a
+    registration that assumes one point per configuration, a nest frame defined otherwise
+    than the testbed's (orientations off by the nest's turn) and an offset mis-assigned to a
+    target."""
+    data = _simulate(
+        tmp_path, "--poses", "70", "--validation-fraction", "0.4", "--no-gravity",
+        "--noise-mm", "0", "--noise-deg", "0", "--noise-ppm", "0", "--seed", "4",
+    )  # fmt: skip
+    header = data.read_text().splitlines()[0].split(",")
+    assert "target" in header and "qw" not in header
+    params = tmp_path / "PARAMS.json"
+    cmd = ["calibrate", str(data), "--robot", IRB120, "--model", "serial", "--out", str(params)]
+    assert main(cmd) == 0
+    cal = load_calibration(str(params))
+    assert cal.dropped == ()  # three targets fix the tool's orientation
+    truth = json.loads(data.with_name("DATA.truth.json").read_text())
+    d = read_dataset(data, cal.model.robot.joint_columns)
+    val = np.array([s == "validation" for s in d.extra["split"]])
+    assert len(set(d.extra["pose_id"])) * 3 > len(d)  # some targets are missing
+    predicted = cal.predict(d.q[val])
+    true = np.array(truth["true_probe_poses"])[val]
+    assert np.abs(predicted[:, :3, 3] - true[:, :3, 3]).max() * 1e3 < 1e-4
+    assert _angle_deg(predicted[:, :3, :3], true[:, :3, :3]).max() < 1e-5
+    stored = json.loads(params.read_text())["targets"]
+    assert sorted(stored) == ["smr1", "smr2", "smr3"]
+    for name, offset in truth["targets"].items():
+        assert np.abs(np.array(stored[name]["offset_m"]) - offset).max() < 1e-6
+    assert main(["evaluate", str(params), str(data), "--split", "validation", "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert stats["position_mm"]["max"] < 1e-4
+
+
+def test_irb120_campaign_with_noise_and_outliers_names_the_outliers(tmp_path, capsys):
+    """The outside check's path with a real tracker's noise (per-point sigma growing with
+    distance, written as sigma_mm) and 3 % outliers of 5 mm: every outlier and nothing else is
+    rejected, and the held-out points are predicted to the noise level. Catches an outlier
+    test that ignores the per-row sigma (the threshold would be off by the ratio) and rows
+    mislabelled after rejection."""
+    data = _simulate(
+        tmp_path, "--poses", "120", "--validation-fraction", "0.5", "--outliers", "0.03",
+        "--seed", "7",
+    )  # fmt: skip
+    params = tmp_path / "PARAMS.json"
+    cmd = ["calibrate", str(data), "--robot", IRB120, "--model", "serial+compliance"]
+    assert main([*cmd, "--out", str(params)]) == 0
+    truth = json.loads(data.with_name("DATA.truth.json").read_text())
+    stored = json.loads(params.read_text())
+    rows = np.array([r["row"] for r in stored["robust"]["rejected"]])
+    split = np.array(truth["split"])
+    outlier = np.array(truth["outlier"]) & (split == "calibration")
+    assert outlier.sum() >= 3
+    lines = np.flatnonzero(split == "calibration") + 2  # file lines of the calibration rows
+    assert sorted(rows.tolist()) == sorted(lines[outlier[split == "calibration"]].tolist())
+    cal = load_calibration(str(params))
+    d = read_dataset(data, cal.model.robot.joint_columns)
+    val = (np.array(truth["split"]) == "validation") & ~np.array(truth["outlier"])
+    pred = cal.predict_targets(d.q[val], [t for t, v in zip(d.extra["target"], val) if v])
+    err = np.linalg.norm(pred[:, :3, 3] - np.array(truth["true_poses"])[val, :3, 3], axis=1)
+    assert err.mean() * 1e3 < 0.05, err.mean() * 1e3  # noise is ~0.08 mm per axis
+
+
+def _kinematic_truth(robot, seed, n=60, model="serial"):
+    m = make_model(model, robot)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1e-3, 1e-3, len(m.parameters))
+    B, T = tracker_frame(rng), probe_frame(rng)
+    return m, x, B, T, random_q(robot, n, 100 + seed)
+
+
+def _points(model, x, B, T, q, offsets, rng, missing=0.0):
+    probe = model.evaluate(q, x, base_T=B, tool_T=T).poses
+    Q, P, names, cfg = [], [], [], []
+    for i in range(len(q)):
+        for name, o in offsets.items():
+            if rng.random() < missing:
+                continue
+            Q.append(q[i])
+            P.append(probe[i, :3, :3] @ o + probe[i, :3, 3])
+            names.append(name)
+            cfg.append(i)
+    return np.array(Q), np.array(P), names, np.array(cfg)
+
+
+NEST = {"a": np.zeros(3), "b": np.array([0.07, 0, 0]), "c": np.array([0.02, 0.06, 0])}
+
+
+def test_registration_finds_base_and_flange_offsets_from_points_alone(irb120):
+    """Exact points of three targets from the nominal robot, a tracker turned by up to 180
+    deg: the registration alone (no Gauss-Newton) returns the base and each target's offset in
+    the flange frame to rounding. Catches a registration that starts from the identity
+    rotation (fails for large turns) or solves offsets per row instead of per target."""
+    m = make_model("serial", irb120)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        B = transform_from_rt(matrix_from_rotvec(rng.normal(size=3) * 2), rng.normal(size=3) * 4)
+        flange_off = {k: rng.normal(scale=0.08, size=3) for k in "xyz"}
+        q = random_q(irb120, 40, 9)
+        Q, P, names, _ = _points(m, np.zeros(len(m.parameters)), B, np.eye(4), q, flange_off, rng)
+        rows = make_rows(Q, P, target=names)
+        base, u = register_targets(m.evaluate(Q, np.zeros(len(m.parameters))).poses, rows)
+        assert np.abs(base - B).max() < 1e-9
+        for k, name in enumerate(rows.names):
+            assert np.abs(u[k] - flange_off[name]).max() < 1e-9
+
+
+def test_two_targets_drop_the_rotation_about_their_line(irb120):
+    """Two SMRs cannot see the turn about the line through them: exactly one tool rotation is
+    dropped and named, the points are still predicted exactly. One SMR: three, as for
+    position-only data. Catches a gauge that leaves the frame's freedom in the offsets (a
+    singular fit) or fixes more than the targets define (a wrong fit)."""
+    m, x, B, T, q = _kinematic_truth(irb120, 1)
+    rng = np.random.default_rng(0)
+    for offsets, n_dropped in (({k: NEST[k] for k in "ab"}, 1), ({"a": NEST["a"]}, 3)):
+        Q, P, names, _ = _points(m, x, B, T, q, offsets, rng)
+        cal = identify_targets(m, make_rows(Q, P, target=names), robust=False)
+        assert len(cal.dropped) == n_dropped, cal.dropped
+        assert all(r.startswith("a combination of") for _, r in cal.dropped)
+        pred = cal.predict_targets(Q, names)
+        assert np.abs(pred[:, :3, 3] - P).max() < 1e-9
+
+
+def test_a_6dof_probe_among_smrs_keeps_its_frame(irb120):
+    """A 6-DoF probe target (rows with orientation) and two SMRs: the probe frame is the
+    probe's, the SMRs' offsets are free in it and come out exactly. Catches a gauge that puts
+    the nest frame over a measured probe frame."""
+    m, x, B, T, q = _kinematic_truth(irb120, 2)
+    probe = m.evaluate(q, x, base_T=B, tool_T=T).poses
+    smr = {"s1": np.array([0.03, -0.02, 0.01]), "s2": np.array([-0.05, 0.04, 0.02])}
+    Q, P, names, cfg = _points(m, x, B, T, q, smr, np.random.default_rng(1))
+    Q = np.concatenate([q, Q])
+    P = np.concatenate([probe[:, :3, 3], P])
+    R = np.concatenate([probe[:, :3, :3], np.tile(np.eye(3), (len(names), 1, 1))])
+    has = np.arange(len(Q)) < len(q)
+    rows = make_rows(Q, P, R, has_orientation=has, target=["tmac"] * len(q) + names)
+    cal = identify_targets(m, rows, robust=False)
+    assert cal.dropped == ()
+    qv = random_q(irb120, 30, 77)
+    held = m.evaluate(qv, x, base_T=B, tool_T=T).poses
+    pred = cal.predict(qv)
+    assert np.abs(pred[:, :3, 3] - held[:, :3, 3]).max() < 1e-9
+    assert _angle_deg(pred[:, :3, :3], held[:, :3, :3]).max() < 1e-7
+    off = {t.name: t.offset for t in cal.targets}
+    for k, o in smr.items():
+        assert np.abs(off[k] - o).max() < 1e-9
+
+
+def test_per_row_sigma_fits_closer_than_one_global_sigma(irb120):
+    """A quarter of the points has 4x the noise, given per row: weighting by it predicts the
+    held-out truth clearly better than one global sigma (by theory ~1.9x in RMS; required
+    1.4x over five campaigns, which a fit ignoring the per-row sigma, ratio 1, cannot meet).
+    Catches sigma read but not applied, applied squared twice or inverted."""
+    ratios = []
+    for seed in range(5):
+        m, x, B, T, q = _kinematic_truth(irb120, 10 + seed, n=50)
+        rng = np.random.default_rng(seed)
+        Q, P, names, _ = _points(m, x, B, T, q, NEST, rng)
+        sig = np.where(rng.random(len(P)) < 0.25, 0.2e-3, 0.05e-3)
+        noisy = P + rng.normal(size=P.shape) * sig[:, None]
+        qv = random_q(irb120, 40, 500 + seed)
+        held = m.evaluate(qv, x, base_T=B, tool_T=T).poses[:, :3, 3]
+        errs = []
+        for sigma in (np.repeat(sig[:, None], 3, axis=1), None):
+            rows = make_rows(Q, noisy, target=names, sigma=sigma, sigma_pos=float(sig.mean()))
+            cal = identify_targets(m, rows, robust=False)
+            errs.append(np.sqrt(np.mean(np.sum((cal.predict(qv)[:, :3, 3] - held) ** 2, 1))))
+        ratios.append(errs[1] / errs[0])
+    assert np.mean(ratios) > 1.4, ratios
+
+
+def test_outlier_test_scales_by_each_rows_sigma(irb120):
+    """Points with a stated sigma of 0.5 mm and noise to match are kept; the same residuals
+    judged by a global 0.02 mm would be rejected. Catches an outlier score that uses the
+    global sigma when the file gives one per row."""
+    m, x, B, T, q = _kinematic_truth(irb120, 3, n=60)
+    rng = np.random.default_rng(3)
+    Q, P, names, _ = _points(m, x, B, T, q, NEST, rng)
+    sig = np.where(np.arange(len(P)) % 5 == 0, 0.5e-3, 0.02e-3)
+    noisy = P + rng.normal(size=P.shape) * sig[:, None]
+    rows = make_rows(Q, noisy, target=names, sigma=np.repeat(sig[:, None], 3, axis=1))
+    cal = identify_targets(m, rows)
+    assert cal.robust is not None and cal.robust.rejected == ()
+    glob = identify_targets(m, make_rows(Q, noisy, target=names, sigma_pos=0.02e-3))
+    assert glob.robust is not None and len(glob.robust.rejected) > 0
+
+
+def _write(path: Path, header: list[str], rows: list[list[str]]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+@pytest.fixture(scope="module")
+def good_file(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("t")
+    out = tmp / "GOOD.csv"
+    args = ["--poses", "30", "--validation-fraction", "0", "--missing", "0"]
+    assert main(["simulate", "--robot", IRB120, "--targets", "3", "--out", str(out), *args]) == 0
+    with out.open() as fh:
+        r = list(csv.reader(fh))
+    return r[0], r[1:]
+
+
+@pytest.mark.parametrize(
+    ("column", "row", "value", "says"),
+    [
+        ("target", 3, "", "empty target name"),
+        ("target", 3, "smr1", "twice in one configuration"),
+        ("sigma_mm", 5, "0", "sigma must be a positive number"),
+        ("sigma_mm", 5, "-0.01", "sigma must be a positive number"),
+        ("sigma_mm", 6, "", "missing sigma"),
+    ],
+)
+def test_bad_target_and_sigma_cells_are_refused_by_row_and_column(
+    tmp_path, capsys, good_file, column, row, value, says
+):
+    """One line naming the file, row (file line) and column; exit 2; no PARAMS.json. Catches
+    a sigma of zero turned into an infinite weight, an empty target becoming a target of its
+    own, a duplicate silently averaged."""
+    header, rows = good_file
+    rows = [list(r) for r in rows]
+    rows[row - 2][header.index(column)] = value
+    bad = tmp_path / "BAD.csv"
+    _write(bad, header, rows)
+    out = tmp_path / "P.json"
+    code = main(["calibrate", str(bad), "--robot", IRB120, "--model", "serial", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert f"row {row}, column {column}" in err[0] and says in err[0], err[0]
+    assert not out.exists()
+
+
+def test_evaluate_refuses_a_target_the_calibration_does_not_know(tmp_path, capsys, good_file):
+    """A held-out file naming a reflector the calibration never saw: refused by row."""
+    header, rows = good_file
+    data = tmp_path / "D.csv"
+    _write(data, header, rows)
+    params = tmp_path / "P.json"
+    assert main(["calibrate", str(data), "--robot", IRB120, "--out", str(params),
+                 "--model", "serial"]) == 0  # fmt: skip
+    rows = [list(r) for r in rows]
+    rows[0][header.index("target")] = "smr9"
+    _write(data, header, rows)
+    capsys.readouterr()
+    assert main(["evaluate", str(params), str(data)]) == 2
+    err = capsys.readouterr().err
+    assert "row 2" in err and "smr9" in err
