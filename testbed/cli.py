@@ -319,6 +319,19 @@ def _identifiability(args: argparse.Namespace) -> None:
     print(f"  {a.describe()}")
 
 
+def _check(args: argparse.Namespace) -> None:
+    from calib.check import check_dataset
+    from calib.description import load_robot
+    from calib.models import make_model
+
+    robot = load_robot(args.robot)
+    model = make_model(args.model, robot) if args.model else None
+    report = check_dataset(args.data, robot, model)
+    print(json.dumps(report.to_dict()) if args.json else report.text())
+    if not report.usable:
+        raise SystemExit(2)
+
+
 def _positive(value: float, flag: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise CalibError(f"{flag} must be a positive number, got {value}")
@@ -564,6 +577,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", help="only rows with this split value (e.g. validation)")
     p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
     p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser(
+        "check", help="what a dataset holds and what is wrong with it (exit 2: not usable)"
+    )
+    p.add_argument("data", help="dataset CSV")
+    p.add_argument("--robot", default="smart_h4", help="robot description (name or TOML)")
+    p.add_argument("--model", help="also the model's identifiability from the file")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_check)
 
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
     p.add_argument("experiment", nargs="?", help="experiment name")

@@ -1,0 +1,264 @@
+"""`h4 check DATA.csv --robot R`: what a dataset holds, what a model can identify from it, and
+everything wrong with it, each finding with its rows, before any fit.
+
+Every cell is looked at (a bad number does not hide the others); a file with a fatal finding
+is not usable (exit status 2 on the command line). Findings that only deserve attention
+(configurations near a singularity, duplicates, parameters the data cannot identify and a fit
+would drop) are listed but do not make the file unusable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib.dataset import QUAT_COLUMNS, Dataset, read_dataset
+from calib.description import Robot
+from calib.errors import CalibError
+from calib.identifiability import analyse_matrix
+from calib.models import Model
+from calib.sampling import chain_angle
+from calib.targets import (
+    Finding,
+    _start,
+    _weights,
+    configuration_keys,
+    rows_from_dataset,
+    target_findings,
+)
+
+WRIST_MARGIN_DEG = 5.0  # a wrist angle this close to 0 or 180 deg is near its singularity
+MAX_LISTED = 12  # rows named per finding in the text report
+
+
+@dataclass
+class Report:
+    """What `check_dataset` found: `holds` (facts, JSON-ready), `identifiability` (None when
+    the file could not be read far enough), `findings`."""
+
+    path: str
+    holds: dict[str, Any] = field(default_factory=dict)
+    identifiability: dict[str, Any] | None = None
+    findings: list[Finding] = field(default_factory=list)
+
+    @property
+    def usable(self) -> bool:
+        return not any(f.fatal for f in self.findings)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "usable": self.usable,
+            "holds": self.holds,
+            "identifiability": self.identifiability,
+            "findings": [
+                {"row": f.row, "column": f.column, "message": f.message, "fatal": f.fatal}
+                for f in self.findings
+            ],
+        }
+
+    def text(self) -> str:
+        lines = [f"{self.path}: {'usable' if self.usable else 'NOT usable'}"]
+        for k, v in self.holds.items():
+            if k == "joint_range_deg":
+                lines.append("  joint range [deg] (limits):")
+                lines += [
+                    f"    {j}: {r['min']:.1f} .. {r['max']:.1f} "
+                    f"({r['limits'][0]:.1f} .. {r['limits'][1]:.1f})"
+                    for j, r in v.items()
+                ]
+            elif k == "tracker_distance_m":
+                lines.append(f"  tracker distance: {v['min']:.3f} .. {v['max']:.3f} m")
+            else:
+                lines.append(f"  {k.replace('_', ' ')}: {v}")
+        if self.identifiability is not None:
+            a = self.identifiability
+            lines.append(
+                f"  model {a['model']}: rank {a['rank']} of {a['parameters']}, condition "
+                f"{a['condition']:.4g}" if a["condition"] is not None else
+                f"  model {a['model']}: rank {a['rank']} of {a['parameters']}"
+            )  # fmt: skip
+            if a["dependent"]:
+                lines.append("    not identifiable (a fit drops them): " + ", ".join(a["dependent"]))
+        for f in self.findings:
+            tag = "error" if f.fatal else "note"
+            lines.append(f"  {tag}: {f.line(self.path).removeprefix(self.path + ': ')}")
+        return "\n".join(lines)
+
+
+def _cell_findings(path: Path, robot: Robot) -> tuple[list[Finding], Any]:
+    """Every cell of the joint and pose columns that is not a finite number (quaternion cells
+    may be empty), every row with the wrong number of cells; and the table as a Dataset with
+    NaN in those cells (None without the required columns), for the other checks."""
+    from calib import dataset
+
+    header, records = dataset._read_rows(path)
+    out: list[Finding] = []
+    numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
+    missing = [c for c in numeric if c not in header]
+    for c in missing:
+        out.append(Finding(None, c, "missing column"))
+    if not records:
+        out.append(Finding(None, None, "no data rows"))
+    col = {h: i for i, h in enumerate(header)}
+    quat = [c for c in QUAT_COLUMNS if c in header]
+    values = np.full((len(records), len(numeric)), np.nan)
+    has_rot = np.zeros(len(records), dtype=bool)
+    extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
+    lines = []
+    for k, (line, row) in enumerate(records):
+        lines.append(line)
+        if len(row) != len(header):
+            out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
+            row = (row + [""] * len(header))[: len(header)]
+        for h in extra:
+            extra[h].append(row[col[h]])
+        has_rot[k] = any(row[col[c]].strip() for c in quat)
+        for c in [c for c in numeric if c in col] + quat:
+            text = row[col[c]].strip()
+            if c in quat and not text:
+                continue
+            try:
+                v = float(text)
+                ok = math.isfinite(v)
+            except ValueError:
+                ok = False
+            if not ok:
+                out.append(Finding(line, c, f"not a finite number: {text!r}"))
+            elif c in numeric:
+                values[k, numeric.index(c)] = v
+    if missing or not records:
+        return out, None
+    nj = len(robot.joint_columns)
+    table = Dataset(
+        q=np.radians(values[:, :nj]), positions=1e-3 * values[:, nj:],
+        rotations=np.tile(np.eye(3), (len(records), 1, 1)), has_orientation=has_rot,
+        extra=extra, rows=np.array(lines, dtype=int), path=str(path),
+    )  # fmt: skip
+    return out, table
+
+
+def check_dataset(path: str | Path, robot: Robot, model: Model | None = None) -> Report:
+    """The report of the module docstring for the file at `path` and `robot` (`model`: what to
+    analyse identifiability for; default none)."""
+    path = Path(path)
+    report = Report(str(path))
+    try:
+        cells, table = _cell_findings(path, robot)
+    except CalibError as exc:  # unreadable as a table at all
+        report.findings.append(Finding(None, None, str(exc).removeprefix(f"{path}: ")))
+        return report
+    report.findings += cells
+    if cells:
+        if table is not None:
+            report.findings += target_findings(table)
+        return report
+    try:
+        data = read_dataset(path, robot.joint_columns)
+    except CalibError as exc:
+        report.findings.append(Finding(None, None, str(exc).removeprefix(f"{path}: ")))
+        return report
+    report.findings += target_findings(data)
+    _holds(report, data, robot)
+    _joint_findings(report, data, robot)
+    if model is not None and report.usable:
+        _identifiability(report, data, model)
+    return report
+
+
+def _holds(report: Report, data: Any, robot: Robot) -> None:
+    keys = configuration_keys(data)
+    h = report.holds
+    h["rows"] = len(data)
+    h["configurations"] = len(set(keys))
+    if "target" in data.extra:
+        h["targets"] = dict(sorted(Counter(t.strip() for t in data.extra["target"]).items()))
+    h["rows_with_orientation"] = int(data.has_orientation.sum())
+    if "split" in data.extra:
+        h["rows_per_split"] = dict(sorted(Counter(s.strip() for s in data.extra["split"]).items()))
+    d = np.linalg.norm(data.positions, axis=1)
+    h["tracker_distance_m"] = {"min": float(d.min()), "max": float(d.max())}
+    lo, hi = np.degrees(data.q.min(axis=0)), np.degrees(data.q.max(axis=0))
+    h["joint_range_deg"] = {
+        j: {"min": float(a), "max": float(b), "limits": [float(x), float(y)]}
+        for j, a, b, x, y in zip(
+            robot.joints, lo, hi, np.degrees(robot.lower), np.degrees(robot.upper)
+        )
+    }
+
+
+def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
+    lines = data.rows if data.rows is not None else np.arange(len(data)) + 2
+    for j, (name, c) in enumerate(zip(robot.joints, robot.joint_columns)):
+        out = np.flatnonzero((data.q[:, j] < robot.lower[j] - 1e-9)
+                             | (data.q[:, j] > robot.upper[j] + 1e-9))  # fmt: skip
+        for i in out[:MAX_LISTED]:
+            report.findings.append(
+                Finding(
+                    int(lines[i]), c,
+                    f"{name} = {math.degrees(data.q[i, j]):.3f} deg outside its limits "
+                    f"[{math.degrees(robot.lower[j]):.1f}, {math.degrees(robot.upper[j]):.1f}]",
+                    fatal=False,
+                )
+            )  # fmt: skip
+    actuated = [n for n in robot.chain if robot.link(n).joint == "actuated"]
+    if len(actuated) >= 5:
+        wrist = chain_angle(robot, actuated[-2], data.q)
+        near = np.flatnonzero(np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG)))
+        if near.size:
+            listed = ", ".join(str(int(lines[i])) for i in near[:MAX_LISTED])
+            more = f" and {near.size - MAX_LISTED} more" if near.size > MAX_LISTED else ""
+            report.findings.append(
+                Finding(None, None, f"{near.size} rows within {WRIST_MARGIN_DEG:g} deg of the "
+                        f"wrist singularity: rows {listed}{more}", fatal=False)
+            )  # fmt: skip
+    # the same joint values under different configuration keys: a configuration twice
+    keys = configuration_keys(data)
+    first: dict[bytes, tuple[str, int]] = {}
+    for i, (q, k) in enumerate(zip(data.q, keys)):
+        b = np.round(q, 12).tobytes()
+        if b in first and first[b][0] != k:
+            report.findings.append(
+                Finding(int(lines[i]), None, f"the same joints as row {first[b][1]} (another "
+                        "configuration: measured twice?)", fatal=False)
+            )  # fmt: skip
+        first.setdefault(b, (k, int(lines[i])))
+
+
+def _identifiability(report: Report, data: Any, model: Model) -> None:
+    fit = data.split("calibration") if "split" in data.extra else data
+    rows = rows_from_dataset(fit)
+    try:
+        problem = _start(model, rows, None, None)
+        x = np.concatenate([np.zeros(len(model.parameters)), problem.o_fixed[problem.free]])
+        _, J = problem.evaluate(x, True)
+    except CalibError as exc:
+        report.findings.append(Finding(None, None, str(exc)))
+        return
+    assert J is not None
+    W = _weights(rows)
+    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+    n_rows = int(np.count_nonzero(W))
+    a = analyse_matrix(Jw[np.any(Jw != 0, axis=1)], problem.names, rows=n_rows)
+    report.identifiability = {
+        "model": model.name,
+        "rows": n_rows,
+        "parameters": len(problem.names),
+        "rank": a.rank,
+        "condition": a.condition if math.isfinite(a.condition) else None,
+        "dependent": [n for n, _ in a.dependent] + list(a.not_identifiable),
+    }
+    if a.rank < len(problem.names) and bool(np.all(rows.has_orientation)):
+        report.findings.append(
+            Finding(None, None, f"model {model.name}: the rows identify only {a.rank} of "
+                    f"{len(problem.names)} parameters ({a.describe()})")
+        )  # fmt: skip
+    if n_rows < len(problem.names):
+        report.findings.append(
+            Finding(None, None, f"{n_rows} measurement rows for {len(problem.names)} parameters")
+        )
