@@ -84,7 +84,8 @@ class Report:
                 f"  model {a['model']}: rank {a['rank']} of {a['parameters']}"
             )  # fmt: skip
             if a["dependent"]:
-                lines.append("    not identifiable (a fit drops them): " + ", ".join(a["dependent"]))
+                dep = ", ".join(a["dependent"])
+                lines.append(f"    not identifiable (a fit drops them): {dep}")
         for f in self.findings:
             tag = "error" if f.fatal else "note"
             lines.append(f"  {tag}: {f.line(self.path).removeprefix(self.path + ': ')}")

@@ -646,9 +646,7 @@ class Finding:
 def has_target_columns(data: Any) -> bool:
     """Whether a dataset needs calib.targets: a target column or per-row sigma columns."""
     cols = set(data.extra)
-    return bool(
-        {TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES} & cols
-    )
+    return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES} & cols)
 
 
 def configuration_keys(data: Any) -> list[str]:
@@ -690,7 +688,7 @@ def target_findings(data: Any) -> list[Finding]:
             Finding(None, SIGMA_COLUMN, f"both {SIGMA_COLUMN} and {axes[0]}: give one or the other")
         )
     if axes and len(axes) != 3:
-        absent = [c for c in SIGMA_AXES if c not in ex][0]
+        absent = next(c for c in SIGMA_AXES if c not in ex)
         out.append(Finding(None, absent, "per-axis sigma needs sigma_x_mm,sigma_y_mm,sigma_z_mm"))
     for c in [SIGMA_COLUMN, SIGMA_ROT_COLUMN, *axes]:
         if c not in ex:

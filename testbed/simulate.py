@@ -110,7 +110,6 @@ def target_names(k: int) -> list[str]:
 
 
 def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    eq = sim.equilibrium
     if sim.points is not None:
         assert sim.offsets is not None
         pm = sim.points
@@ -321,7 +320,7 @@ def run(args: argparse.Namespace) -> None:
         },
     )
     eq = sim.equilibrium
-    rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} targets"
+    rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} SMRs"
     print(
         f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}; closure <= "
         f"{eq.closure_violation.max():.1e} m, {eq.iterations} Newton iterations"

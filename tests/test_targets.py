@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -175,7 +174,7 @@ def test_a_6dof_probe_among_smrs_keeps_its_frame(irb120):
     m, x, B, T, q = _kinematic_truth(irb120, 2)
     probe = m.evaluate(q, x, base_T=B, tool_T=T).poses
     smr = {"s1": np.array([0.03, -0.02, 0.01]), "s2": np.array([-0.05, 0.04, 0.02])}
-    Q, P, names, cfg = _points(m, x, B, T, q, smr, np.random.default_rng(1))
+    Q, P, names, _ = _points(m, x, B, T, q, smr, np.random.default_rng(1))
     Q = np.concatenate([q, Q])
     P = np.concatenate([probe[:, :3, 3], P])
     R = np.concatenate([probe[:, :3, :3], np.tile(np.eye(3), (len(names), 1, 1))])
@@ -294,3 +293,21 @@ def test_evaluate_refuses_a_target_the_calibration_does_not_know(tmp_path, capsy
     assert main(["evaluate", str(params), str(data)]) == 2
     err = capsys.readouterr().err
     assert "row 2" in err and "smr9" in err
+
+
+def test_experiment_targets_three_smrs_reach_the_probe_within_1_3x():
+    """`h4 run targets`: the same configurations measured by three SMRs and by the 6-DoF
+    probe; the compliance-aware models' held-out position error against the truth with three
+    SMRs is within 1.3x the probe's, and one SMR loses the tool orientation (named). Catches
+    campaigns on different configurations (the comparison would be noise), a nest frame other
+    than the probe's (orientation errors of the nest's turn), sigma_mm ignored."""
+    from testbed.experiments.targets import run
+
+    res = run(seed=0, models=("parallelogram+compliance", "parallelogram+gravity"))
+    for m in res["models"]:
+        assert res["smr3_over_probe"][m] < 1.3, res["smr3_over_probe"]
+        c = res["campaigns"]
+        assert c["smr3"][m]["dropped"] == [] and c["probe6dof"][m]["dropped"] == []
+        assert len(c["smr1"][m]["dropped"]) == 3
+        o3 = c["smr3"][m]["validation_true"]["orientation_deg"]["mean"]
+        assert o3 < 0.05  # the nest frame is the probe frame
