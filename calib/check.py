@@ -92,18 +92,21 @@ class Report:
         return "\n".join(lines)
 
 
-def _cell_findings(path: Path, robot: Robot) -> tuple[list[Finding], Any]:
+def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[list[Finding], Any]:
     """Every cell of the joint and pose columns that is not a finite number (quaternion cells
     may be empty), every row with the wrong number of cells; and the table as a Dataset with
     NaN in those cells (None without the required columns), for the other checks."""
     from calib import dataset
 
     header, records = dataset._read_rows(path)
+    u = dataset.resolve_units(path, header, robot.joint_columns, units)
+    spelled = dict(u.names)
+    header = dataset._canonical_header(header, u)
     out: list[Finding] = []
     numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
     missing = [c for c in numeric if c not in header]
     for c in missing:
-        out.append(Finding(None, c, "missing column"))
+        out.append(Finding(None, spelled.get(c, c), "missing column"))
     if not records:
         out.append(Finding(None, None, "no data rows"))
     col = {h: i for i, h in enumerate(header)}
@@ -130,27 +133,29 @@ def _cell_findings(path: Path, robot: Robot) -> tuple[list[Finding], Any]:
             except ValueError:
                 ok = False
             if not ok:
-                out.append(Finding(line, c, f"not a finite number: {text!r}"))
+                out.append(Finding(line, spelled.get(c, c), f"not a finite number: {text!r}"))
             elif c in numeric:
                 values[k, numeric.index(c)] = v
     if missing or not records:
         return out, None
     nj = len(robot.joint_columns)
     table = Dataset(
-        q=np.radians(values[:, :nj]), positions=1e-3 * values[:, nj:],
+        q=u.joint * values[:, :nj], positions=u.position * values[:, nj:],
         rotations=np.tile(np.eye(3), (len(records), 1, 1)), has_orientation=has_rot,
         extra=extra, rows=np.array(lines, dtype=int), path=str(path),
     )  # fmt: skip
     return out, table
 
 
-def check_dataset(path: str | Path, robot: Robot, model: Model | None = None) -> Report:
+def check_dataset(
+    path: str | Path, robot: Robot, model: Model | None = None, units: str | None = None
+) -> Report:
     """The report of the module docstring for the file at `path` and `robot` (`model`: what to
-    analyse identifiability for; default none)."""
+    analyse identifiability for; default none; `units`: as `read_dataset`'s)."""
     path = Path(path)
     report = Report(str(path))
     try:
-        cells, table = _cell_findings(path, robot)
+        cells, table = _cell_findings(path, robot, units)
     except CalibError as exc:  # unreadable as a table at all
         report.findings.append(Finding(None, None, str(exc).removeprefix(f"{path}: ")))
         return report
@@ -160,7 +165,7 @@ def check_dataset(path: str | Path, robot: Robot, model: Model | None = None) ->
             report.findings += target_findings(table)
         return report
     try:
-        data = read_dataset(path, robot.joint_columns)
+        data = read_dataset(path, robot.joint_columns, units)
     except CalibError as exc:
         report.findings.append(Finding(None, None, str(exc).removeprefix(f"{path}: ")))
         return report

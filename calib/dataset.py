@@ -116,12 +116,85 @@ def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: 
     return all(present)
 
 
-def read_dataset(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Dataset:
+UNITS = ("m", "mm")
+
+
+@dataclass(frozen=True)
+class Units:
+    """How a file's numbers turn into SI: `position` (metres per unit), `joint` (radians per
+    unit), and which header name stands for each canonical column (`x_mm`, `q1_deg`, ...)."""
+
+    position: float
+    joint: float
+    names: dict[str, str]
+
+
+def resolve_units(
+    path: Path, header: list[str], joint_columns: Sequence[str], units: str | None = None
+) -> Units:
+    """The units of a file from its column names: positions `x_mm,y_mm,z_mm` or
+    `x_m,y_m,z_m` (or bare `x,y,z` with `units`), joints `*_deg` or `*_rad`. Refused with one
+    line: one file mixing units, two spellings of one column, `units` contradicting a header."""
+    if units is not None and units not in UNITS:
+        raise CalibError(f"--units must be one of {', '.join(UNITS)}, got {units!r}")
+    names: dict[str, str] = {}
+    pos_units: dict[str, str] = {}
+    for axis in "xyz":
+        found = [u for u in ("mm", "m") if f"{axis}_{u}" in header]
+        if axis in header:
+            found.append("")
+        if len(found) > 1:
+            cols = ", ".join(f"{axis}_{u}" if u else axis for u in found)
+            raise CalibError(f"{path}: mixed units: columns {cols} for one coordinate")
+        if found:
+            pos_units[axis] = found[0]
+            names[f"{axis}_mm"] = f"{axis}_{found[0]}" if found[0] else axis
+    kinds = set(pos_units.values())
+    if len(kinds) > 1:
+        cols = ", ".join(names[f"{a}_mm"] for a in pos_units)
+        raise CalibError(f"{path}: mixed units: positions in columns {cols}")
+    unit = kinds.pop() if kinds else "mm"
+    if unit == "":
+        if units is None:
+            raise CalibError(
+                f"{path}: columns x,y,z carry no unit: give --units m or --units mm "
+                "(or name them x_mm,y_mm,z_mm / x_m,y_m,z_m)"
+            )
+        unit = units
+    elif units is not None and units != unit:
+        raise CalibError(
+            f"{path}: --units {units} but the columns are {names.get('x_mm', 'x_' + unit)}, "
+            f"... (positions in {unit})"
+        )
+    joint_units: dict[str, str] = {}
+    for c in joint_columns:
+        stem = c.removesuffix("_deg")
+        found = [u for u in ("deg", "rad") if f"{stem}_{u}" in header]
+        if len(found) > 1:
+            raise CalibError(f"{path}: mixed units: columns {stem}_deg and {stem}_rad")
+        if found:
+            joint_units[stem] = found[0]
+            names[c] = f"{stem}_{found[0]}"
+    if len(set(joint_units.values())) > 1:
+        deg = next(j for j, u in joint_units.items() if u == "deg")
+        rad = next(j for j, u in joint_units.items() if u == "rad")
+        raise CalibError(f"{path}: mixed units: joint columns {deg}_deg and {rad}_rad")
+    jrad = set(joint_units.values()) == {"rad"}
+    return Units(1.0 if unit == "m" else 1e-3, 1.0 if jrad else math.pi / 180.0, names)
+
+
+def read_dataset(
+    path: str | Path, columns: Sequence[str] = JOINT_COLUMNS, units: str | None = None
+) -> Dataset:
     """Read and check a dataset CSV whose joint columns are `columns` (the robot's
-    `joint_columns`). Raises CalibError naming the file, row and column."""
+    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
+    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
+    row and column."""
     JOINT_COLUMNS = tuple(columns)
     path = Path(path)
     header, records = _read_rows(path)
+    u = resolve_units(path, header, JOINT_COLUMNS, units)
+    header = _canonical_header(header, u)
     missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
@@ -145,9 +218,11 @@ def read_dataset(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Da
             raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
         rows[k] = line
         for j, c in enumerate(JOINT_COLUMNS):
-            q[k, j] = math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
+            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
+            q[k, j] = math.radians(v) if u.joint != 1.0 else v
         for j, c in enumerate(POSITION_COLUMNS):
-            pos[k, j] = 1e-3 * _number(row[col[c]], f"{path}: row {line}, column {c}")
+            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
+            pos[k, j] = 1e-3 * v if u.position != 1.0 else v
         if with_quat:
             cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
             if any(cells):
@@ -165,6 +240,13 @@ def read_dataset(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Da
         for h in extra_names:
             extra[h].append(row[col[h]])
     return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
+
+
+def _canonical_header(header: list[str], u: Units) -> list[str]:
+    """The header with each column's own spelling (`x_m`, `q1_rad`) replaced by the canonical
+    name the reader looks up (`x_mm`, `q1_deg`); the units say how to scale."""
+    back = {v: k for k, v in u.names.items()}
+    return [back.get(h, h) for h in header]
 
 
 def _fmt(value: float) -> str:

@@ -35,7 +35,7 @@ def _calibrate(args: argparse.Namespace) -> None:
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
-    data = read_dataset(args.data, robot.joint_columns).split("calibration")
+    data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
     cal = identify_dataset(
         model,
         data,
@@ -319,17 +319,16 @@ def _identifiability(args: argparse.Namespace) -> None:
     print(f"  {a.describe()}")
 
 
-def _check(args: argparse.Namespace) -> None:
+def _check(args: argparse.Namespace) -> int:
     from calib.check import check_dataset
     from calib.description import load_robot
     from calib.models import make_model
 
     robot = load_robot(args.robot)
     model = make_model(args.model, robot) if args.model else None
-    report = check_dataset(args.data, robot, model)
+    report = check_dataset(args.data, robot, model, args.units)
     print(json.dumps(report.to_dict()) if args.json else report.text())
-    if not report.usable:
-        raise SystemExit(2)
+    return 0 if report.usable else 2
 
 
 def _positive(value: float, flag: str) -> float:
@@ -345,7 +344,7 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     cal = load_calibration(args.params)
     _check_robot(args, cal)
-    data = read_dataset(args.data, cal.model.robot.joint_columns)
+    data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
     if args.split:
         data = data.split(args.split)
     from calib.errors import SingularConfigurationError
@@ -458,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
         "parallelogram+gravity (aliases 1-5)",
     )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
     p.add_argument(
         "--robot",
         default="smart_h4",
@@ -576,6 +578,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     p.add_argument("--split", help="only rows with this split value (e.g. validation)")
     p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser(
@@ -585,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="smart_h4", help="robot description (name or TOML)")
     p.add_argument("--model", help="also the model's identifiability from the file")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
     p.set_defaults(func=_check)
 
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
@@ -640,7 +648,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        args.func(args)
+        code = args.func(args)  # a command may return its exit status (h4 check)
     except CalibError as exc:
         print(f"h4: error: {exc}", file=sys.stderr)
         return 2
@@ -650,7 +658,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("h4: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return int(code or 0)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -311,3 +312,118 @@ def test_experiment_targets_three_smrs_reach_the_probe_within_1_3x():
         assert len(c["smr1"][m]["dropped"]) == 3
         o3 = c["smr3"][m]["validation_true"]["orientation_deg"]["mean"]
         assert o3 < 0.05  # the nest frame is the probe frame
+
+
+def _to_si_file(src: Path, dst: Path, robot) -> None:
+    """The same campaign in m and rad: every number converted exactly as the reader converts
+    the mm/deg file (1e-3 * v, math.radians(v)), so the SI values are the same doubles."""
+    with src.open() as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    joint = set(robot.joint_columns)
+    new_header = []
+    for h in header:
+        if h in joint:
+            new_header.append(h.removesuffix("_deg") + "_rad")
+        elif h in ("x_mm", "y_mm", "z_mm"):
+            new_header.append(h.removesuffix("_mm") + "_m")
+        else:
+            new_header.append(h)
+    out = [new_header]
+    for r in rows[1:]:
+        cells = []
+        for h, c in zip(header, r):
+            if h in joint:
+                cells.append(repr(math.radians(float(c))))
+            elif h in ("x_mm", "y_mm", "z_mm"):
+                cells.append(repr(1e-3 * float(c)))
+            else:
+                cells.append(c)
+        out.append(cells)
+    _write(dst, out[0], out[1:])
+
+
+def test_the_same_campaign_in_m_rad_and_mm_deg_gives_the_same_params(tmp_path, irb120):
+    """PARAMS.json from the m/rad file equals the mm/deg one's to 1e-12 relative, every key
+    (parameters, std, frames, targets). Catches a scale applied twice or not at all, the
+    joints of a *_rad column converted again, metres read as millimetres."""
+    mm = _simulate(tmp_path, "--poses", "40", "--seed", "2")
+    si = tmp_path / "SI.csv"
+    _to_si_file(mm, si, irb120)
+    assert "x_m" in si.read_text().splitlines()[0].split(",")
+    outs = []
+    for src in (mm, si):
+        out = tmp_path / f"{src.stem}.json"
+        cmd = ["calibrate", str(src), "--robot", IRB120, "--model", "serial", "--out", str(out)]
+        assert main(cmd) == 0
+        outs.append(json.loads(out.read_text()))
+    a, b = outs
+    for key in ("parameters", "std"):
+        for n, v in a[key].items():
+            assert abs(b[key][n] - v) <= 1e-12 * max(abs(v), 1e-9), (key, n, v, b[key][n])
+    for key in ("base_T", "tool_T"):
+        assert np.allclose(a[key], b[key], rtol=1e-12, atol=1e-15)
+    for t in a["targets"]:
+        assert np.allclose(a["targets"][t]["offset_m"], b["targets"][t]["offset_m"], atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("rename", "units", "says"),
+    [
+        ({"x_mm": "x_m"}, None, "mixed units"),
+        ({"q2_deg": "q2_rad"}, None, "mixed units"),
+        ({"x_mm": "x", "y_mm": "y", "z_mm": "z"}, None, "carry no unit"),
+        ({}, "m", "--units m but the columns are x_mm"),
+    ],
+)
+def test_mixed_or_missing_units_are_refused(tmp_path, capsys, good_file, rename, units, says):
+    """One file mixing m and mm (or deg and rad), bare x,y,z without --units, --units against
+    the header: one line, exit 2, nothing written. Catches a reader that picks one of two
+    spellings silently."""
+    header, rows = good_file
+    bad = tmp_path / "BAD.csv"
+    _write(bad, [rename.get(h, h) for h in header], rows)
+    out = tmp_path / "P.json"
+    cmd = ["calibrate", str(bad), "--robot", IRB120, "--model", "serial", "--out", str(out)]
+    code = main(cmd + (["--units", units] if units else []))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and says in err[0], err
+    assert not out.exists()
+
+
+def test_bare_xyz_with_units_m_reads_metres(tmp_path, good_file, irb120):
+    """x,y,z with --units m: the same SI positions as x_m,y_m,z_m."""
+    header, rows = good_file
+    f = tmp_path / "B.csv"
+    ix = [header.index(c) for c in ("x_mm", "y_mm", "z_mm")]
+    rows = [[repr(1e-3 * float(c)) if j in ix else c for j, c in enumerate(r)] for r in rows]
+    _write(f, [{"x_mm": "x", "y_mm": "y", "z_mm": "z"}.get(h, h) for h in header], rows)
+    d = read_dataset(f, irb120.joint_columns, "m")
+    assert np.allclose(d.positions, np.array([[float(r[j]) for j in ix] for r in rows]), 0, 0)
+
+
+def test_check_lists_every_finding_at_once(tmp_path, capsys, good_file):
+    """h4 check on a file with five different mistakes names all five with their rows and
+    exits 2; on the good file it exits 0 and reports the targets and the model's rank. Catches
+    a checker that stops at the first problem (as calibrate does)."""
+    header, rows = good_file
+    rows = [list(r) for r in rows]
+    rows[1][header.index("target")] = ""  # line 3
+    rows[4][header.index("target")] = rows[3][header.index("target")]  # line 6 = line 5's
+    rows[4][header.index("pose_id")] = rows[3][header.index("pose_id")]
+    rows[6][header.index("x_mm")] = "abc"  # line 8
+    rows[8][header.index("sigma_mm")] = "-1"  # line 10
+    rows[9][header.index("sigma_mm")] = ""  # line 11
+    bad = tmp_path / "BAD.csv"
+    _write(bad, header, rows)
+    assert main(["check", str(bad), "--robot", IRB120, "--json"]) == 2
+    rep = json.loads(capsys.readouterr().out)
+    found = {(f["row"], f["column"]) for f in rep["findings"] if f["fatal"]}
+    assert found == {(3, "target"), (6, "target"), (8, "x_mm"), (10, "sigma_mm"),
+                     (11, "sigma_mm")}, found  # fmt: skip
+    good = tmp_path / "GOOD.csv"
+    _write(good, header, good_file[1])
+    assert main(["check", str(good), "--robot", IRB120, "--model", "serial", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["usable"] and set(rep["holds"]["targets"]) == {"smr1", "smr2", "smr3"}
+    assert rep["identifiability"]["rank"] == rep["identifiability"]["parameters"]
