@@ -20,13 +20,11 @@ import numpy as np
 from calib.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.description import Robot
 from calib.errors import CalibError
-from calib.identifiability import analyse_matrix
 from calib.models import Model
 from calib.sampling import chain_angle
 from calib.targets import (
     Finding,
-    _start,
-    _weights,
+    analyse_rows,
     configuration_keys,
     rows_from_dataset,
     target_findings,
@@ -240,31 +238,25 @@ def _identifiability(report: Report, data: Any, model: Model) -> None:
     fit = data.split("calibration") if "split" in data.extra else data
     rows = rows_from_dataset(fit)
     try:
-        problem = _start(model, rows, None, None)
-        x = np.concatenate([np.zeros(len(model.parameters)), problem.o_fixed[problem.free]])
-        _, J = problem.evaluate(x, True)
+        names, a = analyse_rows(model, rows)
     except CalibError as exc:
         report.findings.append(Finding(None, None, str(exc)))
         return
-    assert J is not None
-    W = _weights(rows)
-    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
-    n_rows = int(np.count_nonzero(W))
-    a = analyse_matrix(Jw[np.any(Jw != 0, axis=1)], problem.names, rows=n_rows)
+    n_rows = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
     report.identifiability = {
         "model": model.name,
         "rows": n_rows,
-        "parameters": len(problem.names),
+        "parameters": len(names),
         "rank": a.rank,
         "condition": a.condition if math.isfinite(a.condition) else None,
         "dependent": [n for n, _ in a.dependent] + list(a.not_identifiable),
     }
-    if a.rank < len(problem.names) and bool(np.all(rows.has_orientation)):
+    if a.rank < len(names) and bool(np.all(rows.has_orientation)):
         report.findings.append(
             Finding(None, None, f"model {model.name}: the rows identify only {a.rank} of "
-                    f"{len(problem.names)} parameters ({a.describe()})")
+                    f"{len(names)} parameters ({a.describe()})")
         )  # fmt: skip
-    if n_rows < len(problem.names):
+    if n_rows < len(names):
         report.findings.append(
-            Finding(None, None, f"{n_rows} measurement rows for {len(problem.names)} parameters")
+            Finding(None, None, f"{n_rows} measurement rows for {len(names)} parameters")
         )

@@ -768,3 +768,16 @@ def identify_rows_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration
         for r in cal.robust.rejected
     )
     return replace(cal, robust=replace(cal.robust, rejected=rejected))
+
+
+def analyse_rows(model: Model, rows: Rows) -> tuple[tuple[str, ...], Any]:
+    """The parameters (the model's and the free target offsets') and their identifiability
+    (calib.identifiability.Identifiability) at the nominal robot and registered frames."""
+    problem = _start(model, rows, None, None)
+    x = np.concatenate([np.zeros(len(model.parameters)), problem.o_fixed[problem.free]])
+    _, J = problem.evaluate(x, True)
+    assert J is not None
+    W = _weights(rows)
+    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+    Jw = Jw[np.any(Jw != 0, axis=1)]
+    return problem.names, analyse_matrix(Jw, problem.names, rows=Jw.shape[0])

@@ -293,11 +293,16 @@ def _identifiability(args: argparse.Namespace) -> None:
     robot = load_robot(args.robot)
     model = make_model(args.model, robot, closure=args.closure)
     data = read_dataset(args.data, robot.joint_columns).split("calibration")
-    a = analyse(model, data.q, has_orientation=data.has_orientation)
+    from calib.targets import analyse_rows, has_target_columns, rows_from_dataset
+
+    if has_target_columns(data):  # several targets: their offsets are parameters too
+        names, a = analyse_rows(model, rows_from_dataset(data))
+    else:
+        names, a = model.parameters, analyse(model, data.q, has_orientation=data.has_orientation)
     result = {
         "model": model.name,
         "poses": len(data),
-        "parameters": len(model.parameters),
+        "parameters": len(names),
         "rank": a.rank,
         # JSON has no infinity: a rank-deficient pose set's condition number is null
         "condition_scaled": a.condition if math.isfinite(a.condition) else None,
@@ -312,7 +317,7 @@ def _identifiability(args: argparse.Namespace) -> None:
         print(json.dumps(result))
         return
     print(
-        f"{model.name} on {len(data)} poses: rank {a.rank} of {len(model.parameters)}; "
+        f"{model.name} on {len(data)} poses: rank {a.rank} of {len(names)}; "
         f"condition number {a.condition:.4g} (column-scaled), {a.condition_unscaled:.4g} "
         f"(unscaled); observability index O1 {a.O1:.4g}"
     )
