@@ -650,10 +650,13 @@ def has_target_columns(data: Any) -> bool:
 
 
 def configuration_keys(data: Any) -> list[str]:
-    """Which configuration each row belongs to: its pose_id, else its joint values."""
+    """Which configuration each row belongs to: the same joint values and, when the file has
+    one, the same pose_id (a pose_id reused for other joints is another configuration, and
+    joints read anew for each point leave each point a configuration of its own)."""
+    joints = [",".join(repr(float(v)) for v in row) for row in data.q]
     if "pose_id" in data.extra:
-        return [s.strip() for s in data.extra["pose_id"]]
-    return [",".join(repr(float(v)) for v in row) for row in data.q]
+        return [f"{p.strip()}|{j}" for p, j in zip(data.extra["pose_id"], joints)]
+    return joints
 
 
 def _line(data: Any, i: int) -> int:

@@ -47,6 +47,13 @@ def _calibrate(args: argparse.Namespace) -> None:
     summary_path = _side_path(args.out, ".summary.md")
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    if cal.targets:
+        summary += "\n| target | offset x, y, z [mm] (probe frame) | std [mm] |\n|---|---|---|\n"
+        summary += "".join(
+            f"| {t.name} | {', '.join(f'{1e3 * v:.4f}' for v in t.offset)} | "
+            f"{', '.join(f'{1e3 * v:.4f}' for v in t.std)} |\n"
+            for t in cal.targets
+        )
     summary += (
         f"\nIdentified robot description: `{robot_path.name}` (predicts like "
         f"`{Path(args.out).name}` to {mismatch * 1e3:.1e} mm).\n"

@@ -427,3 +427,41 @@ def test_check_lists_every_finding_at_once(tmp_path, capsys, good_file):
     rep = json.loads(capsys.readouterr().out)
     assert rep["usable"] and set(rep["holds"]["targets"]) == {"smr1", "smr2", "smr3"}
     assert rep["identifiability"]["rank"] == rep["identifiability"]["parameters"]
+
+
+def test_a_tracker_frame_far_away_and_turned_any_way_changes_nothing(tmp_path, capsys):
+    """The outside check's file with its positions moved 20 m and turned upside down (a rigid
+    transform of the tracker frame), no split column, pose_id per configuration: calibrate
+    and evaluate give the same held-out statistics as the original file. Catches a
+    registration that needs a tracker near the robot or roughly aligned with it."""
+    data = _simulate(tmp_path, "--poses", "60", "--validation-fraction", "0.5", "--seed", "9")
+    with data.open() as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    ix = [header.index(c) for c in ("x_mm", "y_mm", "z_mm")]
+    isplit = header.index("split")
+    R = matrix_from_rotvec([2.9, 0.4, -0.3])
+    t = np.array([-20000.0, 13000.0, 4000.0])
+    files = {}
+    for name, move in (("A", False), ("B", True)):
+        cal_rows, val_rows = [], []
+        for r in rows[1:]:
+            r = list(r)
+            if move:
+                p = R @ np.array([float(r[j]) for j in ix]) + t
+                for j, v in zip(ix, p):
+                    r[j] = repr(float(v))
+            split = r.pop(isplit)
+            (cal_rows if split == "calibration" else val_rows).append(r)
+        h = [c for c in header if c != "split"]
+        _write(tmp_path / f"{name}.csv", h, cal_rows)
+        _write(tmp_path / f"{name}_val.csv", h, val_rows)
+        params = tmp_path / f"{name}.json"
+        cmd = ["calibrate", str(tmp_path / f"{name}.csv"), "--robot", IRB120, "--model", "serial"]
+        assert main([*cmd, "--out", str(params)]) == 0
+        capsys.readouterr()
+        assert main(["evaluate", str(params), str(tmp_path / f"{name}_val.csv"), "--json"]) == 0
+        files[name] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    a, b = files["A"]["position_mm"], files["B"]["position_mm"]
+    assert a["mean"] < 0.2
+    assert abs(a["mean"] - b["mean"]) < 1e-6 and abs(a["max"] - b["max"]) < 1e-6
