@@ -403,7 +403,7 @@ def _fit(
         g = (Jw.T @ rw.reshape(-1)) / norms
         accepted = False
         while damping <= 1e8:
-            step = np.linalg.solve(A + damping * np.diag(np.diag(A)), g)
+            step = _solve(A + damping * np.diag(np.diag(A)), g)
             predicted = float(step @ g - 0.5 * step @ (A @ step))
             if predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor:
                 converged = True
@@ -433,8 +433,19 @@ def _fit(
     A = Jw.T @ Jw
     norms = np.sqrt(np.diag(A)).copy()
     norms[norms == 0] = 1.0
-    cov_unit = np.linalg.inv(A / np.outer(norms, norms)) / np.outer(norms, norms)
+    As = A / np.outer(norms, norms)
+    try:
+        cov_unit = np.linalg.inv(As) / np.outer(norms, norms)
+    except np.linalg.LinAlgError:  # a singular normal matrix: no finite std in some direction
+        cov_unit = np.linalg.pinv(As) / np.outer(norms, norms)
     return problem, x, cov_unit, history, converged, dropped, r
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
 def identify_targets(

@@ -195,8 +195,9 @@ def test_a_6dof_probe_among_smrs_keeps_its_frame(irb120):
 
 def test_per_row_sigma_fits_closer_than_one_global_sigma(irb120):
     """A quarter of the points has 4x the noise, given per row: weighting by it predicts the
-    held-out truth clearly better than one global sigma (by theory ~1.9x in RMS; required
-    1.4x over five campaigns, which a fit ignoring the per-row sigma, ratio 1, cannot meet).
+    held-out truth clearly better than one global sigma (by theory ~1.9x in RMS; measured
+    1.43-2.55, mean 1.84, over five campaigns; required mean 1.4x, which a fit ignoring the
+    per-row sigma cannot meet: it gives exactly 1.0).
     Catches sigma read but not applied, applied squared twice or inverted."""
     ratios = []
     for seed in range(5):
