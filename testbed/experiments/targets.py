@@ -20,10 +20,11 @@ from calib.evaluation import pose_error_stats, public_stats
 from calib.identify import identify_dataset
 from calib.models import make_model, models_for
 from testbed.experiments.runner import RunContext, register
-from testbed.recording import log_bars, log_markdown
+from testbed.recording import log_bars, log_markdown, log_points
 from testbed.simulate import Simulation, simulate, target_names
 
 CAMPAIGNS = {"smr1": 1, "smr3": 3, "probe6dof": 0}
+TARGET_COLOURS = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (220, 190, 60))
 N_POSES = 120
 
 
@@ -83,6 +84,14 @@ def run(
                 "targets": {t.name: t.to_dict() for t in cal.targets},
             }
         out["campaigns"][campaign] = res
+    pm = sims["smr3"].points
+    assert pm is not None
+    base_inv = np.linalg.inv(first.tracker.base_T)
+    out_points = {  # the measured points in the robot's base frame, by target (recording)
+        name: (pm.points[pm.target == t] @ base_inv[:3, :3].T + base_inv[:3, 3]).tolist()
+        for t, name in enumerate(target_names(3))
+    }
+    out["_points"] = out_points
     out["smr3_over_probe"] = {
         n: out["campaigns"]["smr3"][n]["validation_true"]["position_mm"]["mean"]
         / out["campaigns"]["probe6dof"][n]["validation_true"]["position_mm"]["mean"]
@@ -125,8 +134,11 @@ def targets(ctx: RunContext) -> None:
         int(ctx.options.get("n_poses", N_POSES)),
         float(ctx.options.get("noise_ppm", 0.0)),
     )
+    points = res.pop("_points")
     ctx.results.update(res)
     ctx.summary.extend(_summary(res, ctx.seed))
+    for (name, p), colour in zip(points.items(), TARGET_COLOURS):  # each target its own colour
+        log_points(ctx.rec, f"measured/smr3/{name}", np.array(p), colour, 0.006)
     log_markdown(ctx.rec, "summary", "\n".join(ctx.summary))
     for campaign, c in res["campaigns"].items():
         values = [c[m]["validation_true"]["position_mm"]["mean"] for m in res["models"]]
