@@ -168,11 +168,35 @@ def check_dataset(
         report.findings.append(Finding(None, None, str(exc).removeprefix(f"{path}: ")))
         return report
     report.findings += target_findings(data)
+    radians = joint_units_finding(data, robot)
+    if radians is not None:
+        report.findings.append(radians)
     _holds(report, data, robot)
     _joint_findings(report, data, robot)
     if model is not None and report.usable:
         _identifiability(report, data, model)
     return report
+
+
+RADIAN_ROWS = 10  # fewer rows than this never look like radians (a few poses near home may)
+
+
+def joint_units_finding(data: Any, robot: Robot) -> Finding | None:
+    """A file whose joints read as degrees (`*_deg` columns) all lie within their limits taken
+    in radians (|v| <= the largest |limit| [rad], 2 pi for a joint of one turn either way): a
+    calibration campaign moves its joints further, so the numbers are radians under a degree
+    header. None when that is not so (a *_rad file's values are
+    radians already, so they read as whole degrees here)."""
+    deg = np.degrees(data.q)  # the numbers as written
+    bound = np.maximum(np.abs(robot.lower), np.abs(robot.upper))
+    if len(data) < RADIAN_ROWS or not bool(np.all(np.abs(deg) <= bound + 1e-9)):
+        return None
+    return Finding(
+        None, robot.joint_columns[0],
+        f"every joint value of the {len(data)} rows lies within its limits taken in radians: "
+        "they look like radians under *_deg columns (name the columns *_rad, or convert them "
+        "to degrees)",
+    )  # fmt: skip
 
 
 def _holds(report: Report, data: Any, robot: Robot) -> None:

@@ -36,6 +36,11 @@ def _calibrate(args: argparse.Namespace) -> None:
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
     data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
+    from calib.check import joint_units_finding
+
+    radians = joint_units_finding(data, robot)
+    if radians is not None:
+        raise CalibError(radians.line(data.path))
     cal = identify_dataset(
         model,
         data,

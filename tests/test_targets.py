@@ -466,3 +466,22 @@ def test_a_tracker_frame_far_away_and_turned_any_way_changes_nothing(tmp_path, c
     a, b = files["A"]["position_mm"], files["B"]["position_mm"]
     assert a["mean"] < 0.2
     assert abs(a["mean"] - b["mean"]) < 1e-6 and abs(a["max"] - b["max"]) < 1e-6
+
+
+def test_radians_under_a_degree_header_are_refused(tmp_path, capsys, good_file):
+    """Joint values written in radians in *_deg columns: calibrate refuses with the cause
+    named, nothing written; h4 check lists it. Catches a reader that takes them as tiny
+    degrees (the fit would then wander far from any robot)."""
+    header, rows = good_file
+    jc = [i for i, h in enumerate(header) if h.endswith("_deg")]
+    rows = [[repr(math.radians(float(c))) if j in jc else c for j, c in enumerate(r)]
+            for r in rows]  # fmt: skip
+    bad = tmp_path / "RAD.csv"
+    _write(bad, header, rows)
+    out = tmp_path / "P.json"
+    code = main(["calibrate", str(bad), "--robot", IRB120, "--model", "serial", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "look like radians" in err[0], err
+    assert not out.exists()
+    assert main(["check", str(bad), "--robot", IRB120]) == 2
+    assert "look like radians" in capsys.readouterr().out
