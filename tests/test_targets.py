@@ -485,3 +485,21 @@ def test_radians_under_a_degree_header_are_refused(tmp_path, capsys, good_file):
     assert not out.exists()
     assert main(["check", str(bad), "--robot", IRB120]) == 2
     assert "look like radians" in capsys.readouterr().out
+
+
+def test_identifiability_counts_the_target_offsets(tmp_path, capsys, good_file):
+    """h4 identifiability on a three-SMR file: the model's 30 parameters plus the nest's 3
+    free offset components, all identifiable; the same file with one target: 30 parameters,
+    the tool's 3 rotations dependent. Catches offsets left out of the analysis (it would
+    report the three-SMR file like a one-SMR one)."""
+    header, rows = good_file
+    f = tmp_path / "T.csv"
+    _write(f, header, rows)
+    assert main(["identifiability", str(f), "--robot", IRB120, "--model", "serial", "--json"]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert (a["parameters"], a["rank"]) == (33, 33)
+    it = header.index("target")
+    _write(f, header, [r for r in rows if r[it] == "smr2"])
+    assert main(["identifiability", str(f), "--robot", IRB120, "--model", "serial", "--json"]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert (a["parameters"], a["rank"]) == (30, 27)
