@@ -84,7 +84,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         "compensation-accepts-singular-configurations",
         "joints at a singular arm configuration go to the robot (item 3)",
         (Edit("calib/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
-        ("tests/test_compensation_refusals.py",),
+        (
+            "tests/test_compensation_refusals.py::"
+            "test_a_target_where_the_position_jacobian_is_singular_is_refused",
+        ),
     ),
     Mutation(
         "compensation-ignores-loop-angle-limits",

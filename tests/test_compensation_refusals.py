@@ -1,14 +1,17 @@
 """What compensation must refuse before a joint file goes to a real robot (a configuration
-where the arm is singular, one outside the loop-angle limits), and the joint Jacobian its
-Newton steps use, against central differences of a separately written forward model."""
+where the position Jacobian is singular, one outside the loop-angle limits), what it must
+solve instead of refusing (a singular wrist: position exact, orientation residual reported),
+and the joint Jacobian its Newton steps use, against central differences of a separately
+written forward model."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
+from scipy.optimize import brentq, least_squares
 
 from calib.compensation import compensate, joint_jacobian
 from calib.identify import Calibration
@@ -121,12 +124,28 @@ def _singular_configuration(hand: HandRobot) -> np.ndarray:
     raise AssertionError("no singular configuration found")
 
 
-def test_a_target_at_a_singular_configuration_is_refused(robot):
-    """A target the nominal arm reaches only at a singular configuration (joint Jacobian of
-    rank 5), beside two ordinary ones: compensate refuses it, naming the singularity, and
-    solves the others. Catches the condition-number refusal disabled (joints at a singular
-    configuration would go to the robot, where a millimetre of model change moves them by
-    radians)."""
+def _angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Rotation angle [rad] between rotation stacks from the chord |Ra - Rb|_F = 2 sqrt(2)
+    sin(angle / 2) (not calib's log map)."""
+    chord = np.linalg.norm(Ra - Rb, axis=(1, 2)) / (2.0 * math.sqrt(2.0))
+    return 2.0 * np.arcsin(np.clip(chord, 0.0, 1.0))
+
+
+def test_a_target_at_a_singular_wrist_is_solved_near_the_nominal_joints(robot):
+    """A target the nominal arm reaches only at a configuration where the 6 x 6 joint
+    Jacobian has rank 5 (a wrist singularity, found along q5 by the hand model), beside two
+    ordinary ones: compensate solves all three (issue 11), every position within 1e-6 mm of
+    the target on tests/handmodel.py's forward model of the truth, the ordinary orientations
+    exact, the singular one's residual reported as the hand model's own and no worse (by 1%)
+    than scipy's least_squares on the hand model finds from the nominal joints (position
+    weighted 1e4), and the joints within 1 deg of the nominal ones. The bound: the truth's
+    errors of 1e-3 (rad, m) need corrections of about 0.1 deg (measured up to 0.16 here); a
+    solve that chases the orientation the singular wrist cannot give swings q4/q6 by the
+    lost rotation over a singular value near zero, degrees and more (a wrist flip: 180).
+    Catches a solver that refuses or gives up at the singularity, a residual reported from
+    the wrong iterate or the wrong model, and an undamped solve that wanders off."""
+    from scipy.optimize import least_squares
+
     hand = HandRobot.load()
     qs = _singular_configuration(hand)
     cal = _truth(robot)
@@ -134,8 +153,88 @@ def test_a_target_at_a_singular_configuration_is_refused(robot):
     zero = np.zeros(len(cal.x))
     targets = cal.model.evaluate(q, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
     res = compensate(cal, targets, q)
-    assert res.ok.tolist() == [True, True, False], res.reasons
-    assert "singular configuration" in res.reasons[2], res.reasons[2]
+    assert res.ok.all(), res.reasons
+    reached = forward(hand, res.q, cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+    assert np.abs(reached[:, :3, 3] - targets[:, :3, 3]).max() < 1e-9  # m: 1e-6 mm
+    err = _angle(reached[:, :3, :3], targets[:, :3, :3])
+    np.testing.assert_allclose(res.orientation_error, err, rtol=0, atol=1e-9)
+    assert err[:2].max() < 1e-9
+    assert res.orientation_limited.tolist() == [False, False, True]
+    assert np.degrees(np.abs(res.corrections)).max() < 1.0
+
+    def residual(qq: np.ndarray) -> np.ndarray:
+        T = forward(hand, qq[None], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)[0]
+        dR = (T[:3, :3] - targets[2, :3, :3]).ravel() / 2.0
+        return np.concatenate([1e4 * (T[:3, 3] - targets[2, :3, 3]), dR])
+
+    best = least_squares(residual, q[2], xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    T = forward(hand, best[None], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+    assert err[2] <= 1.01 * _angle(T[:, :3, :3], targets[2:, :3, :3])[0]
+
+
+def _position_jacobian(hand: HandRobot, q: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    """d flange position / d q (3, n) of tests/handmodel.py by fourth-order central
+    differences (truncation ~h^4 = 1e-12, rounding ~1e-16 * 4 m / 1e-3 = 4e-13)."""
+    E = np.eye(len(q)) * h
+    P = forward(hand, np.vstack([q + 2 * E, q + E, q - E, q - 2 * E]))[:, :3, 3]
+    a, b, c, d = np.split(P, 4)
+    return ((-a + 8 * b - 8 * c + d) / (12 * h)).T
+
+
+def _position_singular_configuration(hand: HandRobot) -> np.ndarray:
+    """A configuration inside every limit where the flange's position Jacobian (3 x 6) of
+    tests/handmodel.py has rank 2, not by calib: scipy's least_squares on (q, n) with
+    J(q)^T n = 0, |n| = 1 (n: the direction the flange cannot move in), q2, q2' and q5
+    kept 0.5 deg inside their limits, from the wrist folded back into the arm's plane
+    (q4 = 180 deg, q5 = 0) with upper arm and crank near their lower limits. There the
+    singular set (q4 = 180, q5 = 0, the loop angle a function of q2) crosses the limits
+    only in that corner: elsewhere in the limits the smallest singular value stays above
+    1% of the largest (a grid and scipy searches, for the flange and for a probe bracket)."""
+    lo, hi = hand.limits
+    margin = math.radians(0.5)
+    q0 = np.radians([0.0, -147.5, -249.0, 180.0, 0.0, 0.0])
+    n0 = np.linalg.svd(_position_jacobian(hand, q0))[0][:, -1]
+    free = np.array([True, False, False, True, False, True])  # full turns: wrapped after
+    qlo = np.where(free, -np.inf, lo + margin)
+    qhi = np.where(free, np.inf, hi - margin)
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        J = _position_jacobian(hand, z[:6])
+        return np.concatenate([J.T @ z[6:], [z[6:] @ z[6:] - 1.0]])
+
+    z = least_squares(
+        residual, np.concatenate([q0, n0]), bounds=(np.r_[qlo, [-2.0] * 3], np.r_[qhi, [2.0] * 3]),
+        xtol=1e-15, ftol=1e-15, gtol=1e-15,
+    ).x  # fmt: skip
+    q = np.where(z[:6] > hi, z[:6] - 2 * math.pi, z[:6])
+    q = np.where(q < lo, q + 2 * math.pi, q)
+    s = np.linalg.svd(_position_jacobian(hand, q), compute_uv=False)
+    assert s[-1] < 1e-10 * s[0], s
+    glo, ghi = hand.gamma_limits
+    assert np.all((q >= lo) & (q <= hi)) and glo < q[1] - q[2] < ghi, np.degrees(q)
+    return q
+
+
+def test_a_target_where_the_position_jacobian_is_singular_is_refused(robot):
+    """A flange target (tool frame identity) the nominal arm reaches only where the position
+    Jacobian has rank 2 (found by the hand model), position-only and with its orientation,
+    beside two ordinary targets: compensate refuses both singular ones, naming "at a
+    singular configuration", and solves the others. Catches the condition-number refusal
+    disabled (MAX_CONDITION = 1e300, issue 12 item 3): joints where a micrometre of target
+    needs radians of joint motion would go to the robot. (Not merely "singular
+    configuration": an out-of-reach reason says "near a singular configuration".)"""
+    hand = HandRobot.load()
+    qs = _position_singular_configuration(hand)
+    cal = replace(_truth(robot), tool_T=np.eye(4))
+    q = np.vstack([hand.configurations(2, 13), qs[None], qs[None]])
+    zero = np.zeros(len(cal.x))
+    targets = cal.model.evaluate(q, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
+    res = compensate(cal, targets, q, has_orientation=[True, True, False, True])
+    assert res.ok.tolist() == [True, True, False, False], res.reasons
+    for i in (2, 3):
+        assert "at a singular configuration" in res.reasons[i], res.reasons[i]
+    reached = forward(hand, res.q[:2], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+    assert np.abs(reached[:, :3, 3] - targets[:2, :3, 3]).max() < 1e-9
 
 
 def test_joints_outside_the_loop_angle_limits_are_refused(robot):
