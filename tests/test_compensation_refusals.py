@@ -186,10 +186,11 @@ def _position_singular_configuration(hand: HandRobot) -> np.ndarray:
     tests/handmodel.py has rank 2, not by calib: scipy's least_squares on (q, n) with
     J(q)^T n = 0, |n| = 1 (n: the direction the flange cannot move in), q2, q2' and q5
     kept 0.5 deg inside their limits, from the wrist folded back into the arm's plane
-    (q4 = 180 deg, q5 = 0) with upper arm and crank near their lower limits. There the
-    singular set (q4 = 180, q5 = 0, the loop angle a function of q2) crosses the limits
-    only in that corner: elsewhere in the limits the smallest singular value stays above
-    1% of the largest (a grid and scipy searches, for the flange and for a probe bracket)."""
+    (q4 = 180 deg, q5 = 0) with upper arm and crank near their lower limits. The singular
+    set (q4 = 180, q5 = 0, the loop angle a function of q2) enters the limits only in that
+    corner, and for the other tests' probe bracket (10-20 cm off the flange axis) not at
+    all: there the smallest singular value stays above 0.7% of the largest (a grid and
+    scipy searches), so no such test can use that bracket."""
     lo, hi = hand.limits
     margin = math.radians(0.5)
     q0 = np.radians([0.0, -147.5, -249.0, 180.0, 0.0, 0.0])
