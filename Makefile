@@ -43,9 +43,13 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py
+	$(BIN)/python benchmarks/bench_scale.py
 	$(BIN)/python benchmarks/bench_models.py
+	$(BIN)/python benchmarks/bench_sweep.py
 	$(BIN)/python benchmarks/bench_equilibrium.py
 	$(BIN)/python benchmarks/bench_compensate.py
+	$(BIN)/python benchmarks/bench_pose_selection.py
+	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
 
 # Not part of `make test`: applies each mutation of scripts/mutate.py to a scratch copy of the

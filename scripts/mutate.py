@@ -137,8 +137,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/env.py",
-                "        return actions[int(np.argmax(e.expected_rewards(actions)))]",
-                "        return actions[int(self.rng.integers(len(actions)))]",
+                "        return e.action_of_q(q[int(np.argmax(e.expected_rewards_at(q)))])",
+                "        return e.action_of_q(q[int(self.rng.integers(len(q)))])",
             ),
         ),
         ("tests/test_search_beats_greedy.py",),

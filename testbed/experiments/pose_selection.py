@@ -36,6 +36,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from calib.blas import single_blas_thread
 from calib.description import load_robot
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats
@@ -47,7 +48,7 @@ from calib.selection import (
     check_criterion,
     criterion_value,
     design_bound,
-    select,
+    select_each,
 )
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.runner import RunContext, register
@@ -177,6 +178,7 @@ def _options(ctx: RunContext) -> dict[str, Any]:
         "greedy_candidates",
     ),
 )
+@single_blas_thread
 def pose_selection(ctx: RunContext) -> None:
     opt = _options(ctx)
     robot = load_robot()
@@ -221,11 +223,10 @@ def pose_selection(ctx: RunContext) -> None:
         )
         rng = np.random.default_rng([seed, 5])
         sets: dict[str, list[list[np.ndarray]]] = {"random": [], "optimised": []}
-        for k in ks:
+        for k, s in zip(ks, select_each(cands, ks, opt["criterion"])):
             sets["random"].append(
                 [rng.choice(n_pool, k, replace=False) for _ in range(opt["repeats"])]
             )
-            s = select(cands, k, opt["criterion"])
             sets["optimised"].append([s.indices])
             selection_info.append(
                 {
@@ -252,12 +253,12 @@ def pose_selection(ctx: RunContext) -> None:
         gp: list[np.ndarray] = []
         gR: list[np.ndarray] = []
         while len(gq) < kmax:
-            _, _, term, _, info = env.step(policy(env))
+            _, _, term, trunc, info = env.step(policy(env))
             if info["measured"]:
                 gq.append(info["q"])
                 gp.append(info["measurement"]["position"])
                 gR.append(info["measurement"]["rotation"])
-            if term:
+            if term or trunc:
                 break
         gq_a, gp_a, gR_a = np.array(gq), np.array(gp), np.array(gR)
         for name in ("random", "optimised"):
