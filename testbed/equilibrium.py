@@ -21,6 +21,7 @@ A pose that does not converge raises TestbedError; it is never returned.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -31,6 +32,7 @@ import numpy.typing as npt
 
 from calib.sampling import gamma_of
 from calib.transforms import transform_from_rt
+from testbed.effects import extra_free_joints
 from testbed.model import SLIDE_JOINT, TrueRobot, joint_values, layout, planar_passive
 from testbed.parameters import TestbedError
 
@@ -63,6 +65,10 @@ class Equilibrium:
     closure_violation: np.ndarray
     force_residual: np.ndarray
     iterations: int
+    # qfrc_bias at the actuated dofs (N, n) and the hinge offsets the effects applied (N, n)
+    # (`testbed.effects`; zero without them)
+    actuated_bias: np.ndarray | None = None
+    offsets: np.ndarray | None = None
 
 
 def check_configurations(true: TrueRobot, q: npt.ArrayLike, where: str = "joints") -> np.ndarray:
@@ -122,38 +128,72 @@ class EquilibriumSolver:
         lay = layout(robot)
         self.layout = lay
         slide = (SLIDE_JOINT,) if robot.has_loop else ()
-        jid = {name: m.joint(name).id for name in lay.actuated + lay.passive + slide}
+        # the unknowns the effects add (compliant held joints, bending hinges), after the rest
+        self.extra = extra_free_joints(true.physics.effects)
+        jid = {name: m.joint(name).id for name in lay.actuated + lay.passive + slide + self.extra}
         self.jid = jid
         self.qadr = {n: int(m.jnt_qposadr[j]) for n, j in jid.items()}
         self.dadr = {n: int(m.jnt_dofadr[j]) for n, j in jid.items()}
-        self.free_q = np.array([self.qadr[n] for n in lay.free])
-        self.free_d = np.array([self.dadr[n] for n in lay.free])
-        self.held_q = np.array([self.qadr[n] for n in lay.held])
-        self.held_cols = np.array([lay.actuated.index(n) for n in lay.held])
+        free = lay.free + self.extra
+        held = tuple(n for n in lay.held if n not in self.extra)
+        self.free_q = np.array([self.qadr[n] for n in free])
+        self.free_d = np.array([self.dadr[n] for n in free])
+        self.held_q = np.array([self.qadr[n] for n in held], dtype=int)
+        self.held_cols = np.array([lay.actuated.index(n) for n in held], dtype=int)
+        self.act_d = np.array([self.dadr[n] for n in lay.actuated])
+        # extra unknowns that are actuated joints: their commands are their references
+        self.extra_cols = [(k, lay.actuated.index(n)) for k, n in enumerate(self.extra)
+                           if n in lay.actuated]  # fmt: skip
         # the springs' columns of the actuated joints (the loop's upper arm and crank first)
         self.iu, self.ic = (lay.actuated.index(n) for n in lay.springs)
         K = [m.jnt_stiffness[jid[n]] for n in lay.springs]
-        self.K = np.array(K + [0.0] * (len(lay.free) - len(K)))
+        K = K + [0.0] * (len(lay.free) - len(K)) + [m.jnt_stiffness[jid[n]] for n in self.extra]
+        self.K = np.array(K)
+        self.extra_sign = self._closure_signs(m) if robot.has_loop else np.zeros((0, 2))
         self.sites = true.ids
+
+    def _closure_signs(self, m: mujoco.MjModel) -> np.ndarray:
+        """(E, 2) per extra unknown: does it move frame 4' (+1) and the pin (-1)?"""
+
+        def ancestors(body: int) -> set[int]:
+            out = set()
+            while body > 0:
+                out.add(body)
+                body = int(m.body_parentid[body])
+            return out
+
+        a4 = ancestors(int(m.site_bodyid[self.true.ids["frame_4p_site"]]))
+        ap = ancestors(int(m.site_bodyid[self.true.ids["pin_site"]]))
+        bodies = [int(m.jnt_bodyid[self.jid[n]]) for n in self.extra]
+        return np.array([[float(b in a4), -float(b in ap)] for b in bodies]).reshape(-1, 2)
 
     def _get_batch(self, n: int) -> mujoco.batch.Batch:
         if self._batch is None or self._batch.nsim != n:
             self._batch = mujoco.batch.Batch(self.model, n, nthread=self.nthread)
         return self._batch
 
-    def solve(self, q: npt.ArrayLike, check: bool = True) -> Equilibrium:
-        """Equilibrium at commanded joints q (N, 6) [rad]."""
+    def solve(
+        self, q: npt.ArrayLike, check: bool = True, offsets: np.ndarray | None = None
+    ) -> Equilibrium:
+        """Equilibrium at commanded joints q (N, 6) [rad]; offsets (N, 6) [rad] added to the
+        commanded hinge values (the effects' transmission errors and backlash, which also move
+        the springs' references)."""
         true = self.true
         q = check_configurations(true, q) if check else np.atleast_2d(np.asarray(q, float))
         if not true.robot.has_loop:
-            return self._solve_serial(q)
+            return self._solve_serial(q, offsets)
         n = q.shape[0]
         m = self.model
         th_cp, th_l = planar_passive(true.robot, true.errors, q)
         v = joint_values(true.robot, q)  # MuJoCo's hinge values (the joint map applied)
-        x_cmd = np.zeros((n, 5))
+        if offsets is not None:
+            v = v + offsets
+        nf = len(self.free_q)
+        x_cmd = np.zeros((n, nf))
         x_cmd[:, 0] = v[:, self.iu]
         x_cmd[:, 1] = v[:, self.ic]
+        for k, col in self.extra_cols:
+            x_cmd[:, 5 + k] = v[:, col]
         x = x_cmd.copy()
         x[:, 2], x[:, 3] = th_cp, th_l
         b = self._get_batch(n)
@@ -170,8 +210,8 @@ class EquilibriumSolver:
         s_pin, s_4p = self.sites["pin_site"], self.sites["frame_4p_site"]
         j = self.jid
         ju, jc, jcp, jl = self.layout.springs + self.layout.passive
-        KKT = np.zeros((n, 8, 8))
-        KKT[:, np.arange(5), np.arange(5)] = -K
+        KKT = np.zeros((n, nf + 3, nf + 3))
+        KKT[:, np.arange(nf), np.arange(nf)] = -K
         it = 0
         while True:
             qpos[:, self.free_q] = x
@@ -179,11 +219,15 @@ class EquilibriumSolver:
             p_pin = site_xpos[:, s_pin]
             p_4p = site_xpos[:, s_4p]
             c = p_4p - p_pin
-            J = np.empty((n, 3, 5))
+            J = np.empty((n, 3, nf))
             J[:, :, 0] = -np.cross(xaxis[:, j[ju]], p_pin - xanchor[:, j[ju]])
             for col, name in ((1, jc), (2, jcp), (3, jl)):
                 J[:, :, col] = np.cross(xaxis[:, j[name]], p_4p - xanchor[:, j[name]])
             J[:, :, 4] = -xaxis[:, j[SLIDE_JOINT]]
+            for k, name in enumerate(self.extra):  # hinges: through whichever end they move
+                ax, an = xaxis[:, j[name]], xanchor[:, j[name]]
+                s4, sp = self.extra_sign[k]
+                J[:, :, 5 + k] = s4 * np.cross(ax, p_4p - an) + sp * np.cross(ax, p_pin - an)
             g = bias[:, self.free_d]
             f = -g - K * (x - x_cmd)
             r = f + np.einsum("nij,ni->nj", J, lam)
@@ -191,12 +235,12 @@ class EquilibriumSolver:
             fres = np.abs(r).max(axis=1)
             if (viol.max() < CLOSURE_TOL and fres.max() < FORCE_TOL) or it >= MAX_ITER:
                 break
-            KKT[:, :5, 5:] = np.swapaxes(J, 1, 2)
-            KKT[:, 5:, :5] = J
+            KKT[:, :nf, nf:] = np.swapaxes(J, 1, 2)
+            KKT[:, nf:, :nf] = J
             rhs = -np.concatenate([r, c], axis=1)
             step = np.linalg.solve(KKT, rhs[..., None])[..., 0]
-            x = x + step[:, :5]
-            lam = lam + step[:, 5:]
+            x = x + step[:, :nf]
+            lam = lam + step[:, nf:]
             it += 1
         bad = (viol >= CLOSURE_TOL) | (fres >= FORCE_TOL) | ~np.isfinite(viol)
         # The branch: a Newton step that jumped to the crossed four-bar would be a wrong pose.
@@ -222,6 +266,8 @@ class EquilibriumSolver:
             closure_violation=viol,
             force_residual=fres,
             iterations=it,
+            actuated_bias=np.array(bias[:, self.act_d]),
+            offsets=np.zeros_like(v) if offsets is None else offsets,
         )
 
     def _site_poses(
@@ -233,13 +279,15 @@ class EquilibriumSolver:
             out.append(transform_from_rt(site_xmat[:, i].reshape(n, 3, 3), site_xpos[:, i]))
         return out[0], out[1]
 
-    def _solve_serial(self, q: np.ndarray) -> Equilibrium:
+    def _solve_serial(self, q: np.ndarray, offsets: np.ndarray | None = None) -> Equilibrium:
         """A plain arm: no loop, so no constraint; Newton on the springs' balance
         f = -qfrc_bias - K (x - x_cmd) = 0 with the springs' stiffness as the Jacobian (the
         gravity torques' own derivative, |dg/dx| / K, sets the rate, as for the loop)."""
         n = q.shape[0]
         m = self.model
         v = joint_values(self.true.robot, q)
+        if offsets is not None:
+            v = v + offsets
         x_cmd = v[:, [self.iu, self.ic]]
         x = x_cmd.copy()
         b = self._get_batch(n)
@@ -283,7 +331,29 @@ class EquilibriumSolver:
             closure_violation=np.zeros(n),
             force_residual=fres,
             iterations=it,
+            actuated_bias=np.array(bias[:, self.act_d]),
+            offsets=np.zeros_like(v) if offsets is None else offsets,
         )
+
+
+def concatenate(n: int, parts: list[tuple[np.ndarray, Equilibrium]]) -> Equilibrium:
+    """One Equilibrium of n poses from solves of subsets (row indices, result) of them (the
+    thermal growth's robots, one per time stamp)."""
+    first = parts[0][1]
+    out: dict[str, object] = {}
+    for f in dataclasses.fields(Equilibrium):
+        if f.name == "iterations":
+            out[f.name] = max(e.iterations for _, e in parts)
+            continue
+        v0 = getattr(first, f.name)
+        if v0 is None:
+            out[f.name] = None
+            continue
+        arr = np.empty((n, *np.shape(v0)[1:]), dtype=np.asarray(v0).dtype)
+        for idx, e in parts:
+            arr[idx] = getattr(e, f.name)
+        out[f.name] = arr
+    return Equilibrium(**out)  # type: ignore[arg-type]
 
 
 def solve_equilibrium(true: TrueRobot, q: npt.ArrayLike, nthread: int = 0) -> Equilibrium:

@@ -27,6 +27,7 @@ from calib.description import JointMap, Link, Robot, load_robot
 from calib.errors import SingularConfigurationError
 from calib.kinematics import solve_closure
 from calib.transforms import dh_transforms, quat_from_matrix, rot_x, rot_y, rot_z
+from testbed import effects as fx
 from testbed.parameters import TestbedError, check_errors
 
 MJCF_ROOT = Path(__file__).resolve().parent.parent / "mjcf"
@@ -119,6 +120,8 @@ class Physics:
     # weight-carrying joints by link [Nm/rad], from its description's [testbed] table.
     link_kg: tuple[tuple[str, float], ...] = ()
     spring_stiffness: tuple[tuple[str, float], ...] = ()
+    # Unmodelled effects (testbed.effects), all off unless asked for.
+    effects: fx.Effects = field(default_factory=fx.Effects)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -127,6 +130,9 @@ class Physics:
                 del d[k]
             else:
                 d[k] = dict(d[k])
+        del d["effects"]
+        if self.effects.any():
+            d["effects"] = self.effects.to_dict()
         return d
 
 
@@ -138,7 +144,7 @@ def physics_for(robot: Robot, **overrides: object) -> Physics:
     import json
 
     table = json.loads(robot.testbed_json) if robot.testbed_json else {}
-    names = {f.name for f in dataclasses.fields(Physics)}
+    names = {f.name for f in dataclasses.fields(Physics)} - {"effects"}
     kw: dict[str, object] = {}
     for key, value in table.items():
         if key not in names:
@@ -261,6 +267,7 @@ def build_spec(
     errors = check_errors(robot, errors or {})
     physics = physics or Physics()
     tool_T = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
+    fx.check_effects(robot, physics.effects)
     if robot.parallelogram is None:
         return _build_serial_spec(robot, errors, physics, tool_T)
     T = link_transforms(robot, errors)
@@ -331,8 +338,13 @@ def build_spec(
     l2 = child(l1, f"link_{p.upper_arm}", T[first], joint=f"joint_{p.upper_arm}")
     o2 = origin(nominal[p.upper_arm])
     rod(l2, [0, 0, 0.25], [o2[0], o2[1], 0.25], 0.12)
-    _rod_inertial(l2, physics.upper_arm_kg, [0, 0, 0], o2, 0.12)
-    pin = child(l2, "pin", T[p.upper_arm], mujoco.mjtJoint.mjJNT_SLIDE, joint="pin_slide")
+    bends = fx.bending_of(physics.effects)
+    pin_parent, pin_T = l2, T[p.upper_arm]
+    if p.upper_arm in bends:
+        pin_parent, pin_T = _bent(l2, p.upper_arm, o2, bends, physics.upper_arm_kg, 0.12, pin_T)
+    else:
+        _rod_inertial(l2, physics.upper_arm_kg, [0, 0, 0], o2, 0.12)
+    pin = child(pin_parent, "pin", pin_T, mujoco.mjtJoint.mjJNT_SLIDE, joint="pin_slide")
     pin.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.03, 0, 0],
                  rgba=[0.2, 0.2, 0.9, 1])  # fmt: skip
     pin.add_site(name="pin_site")
@@ -375,8 +387,11 @@ def build_spec(
         on = origin(nominal[lname])
         if np.linalg.norm(on) > 1e-9:
             rod(b, [0, 0, 0], on, 0.09 - 0.02 * k, collision=k < 2)
-        _rod_inertial(b, physics.wrist_kg[k], [0, 0, 0], on if any(on) else [0, 0, 0.05], 0.08)
         parent, prevT = b, T[lname]
+        if lname in bends:
+            parent, prevT = _bent(b, lname, on, bends, physics.wrist_kg[k], 0.08, prevT)
+        else:
+            _rod_inertial(b, physics.wrist_kg[k], [0, 0, 0], on if any(on) else [0, 0, 0.05], 0.08)
     flange = child(parent, "flange", prevT @ T[after_lever[4]])
     flange.add_site(name="flange_site")
     flange.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.06, 0.01, 0],
@@ -421,6 +436,10 @@ def build_spec(
     j2p = s.joint(lay.springs[1])
     j2p.stiffness = [physics.stiffness_2p, 0.0, 0.0]
     j2p.springref = home[lay.springs[1]]
+    for link, k_c in physics.effects.compliance:  # the effects' springs at the held joints
+        jc = s.joint(f"joint_{link}")
+        jc.stiffness = [k_c, 0.0, 0.0]
+        jc.springref = home[f"joint_{link}"]
 
     # The loop closure: the pin (end of the upper arm, free to slide along the joint-3 axis)
     # is held at the origin of frame 4' on the forearm.
@@ -447,6 +466,27 @@ def build_spec(
     ctrl = [qhome[a.target] for a in s.actuators]
     s.add_key(name="home", qpos=qpos.tolist(), ctrl=ctrl)
     return s
+
+
+def _bent(
+    body: mujoco.MjsBody,
+    link: str,
+    end: list[float],
+    bends: dict[str, tuple[float, float]],
+    mass: float,
+    radius: float,
+    child_T: np.ndarray,
+) -> tuple[mujoco.MjsBody, np.ndarray]:
+    """Link `link` as a beam (testbed.effects.add_bend): its rod's mass split at the hinges,
+    the part beyond them on the new body; returns that body and the pose `child_T` (of the
+    link's child in `body`) re-expressed in it."""
+    e = np.asarray(end, float)
+    bend, Tb = fx.add_bend(body, link, e, bends[link])
+    _rod_inertial(body, fx.BEND_AT * mass, [0, 0, 0], fx.BEND_AT * e, radius)
+    _rod_inertial(bend, (1 - fx.BEND_AT) * mass, [0, 0, 0], (1 - fx.BEND_AT) * e, radius)
+    out = child_T.copy()
+    out[:3, 3] -= Tb[:3, 3]
+    return bend, out
 
 
 def _reach(nominal: dict[str, np.ndarray]) -> float:

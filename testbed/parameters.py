@@ -18,7 +18,7 @@ from calib.description import KINDS, Robot
 from calib.errors import CalibError
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
-PRESETS = ("realistic", "paper")
+PRESETS = ("realistic", "paper", "field")
 
 
 class TestbedError(CalibError):
@@ -127,11 +127,13 @@ def realistic_errors(robot: Robot, rng: np.random.Generator) -> dict:
 
 
 def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -> dict:
-    """A seeded error set by preset name: `realistic` (default elsewhere) or `paper`."""
+    """A seeded error set by preset name: `realistic` (default elsewhere) or `paper`; `field`
+    is `realistic`'s errors with the unmodelled effects on (`testbed.effects.field_effects`,
+    which `testbed.simulate.simulate` adds to the physics)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if name == "paper":
         return paper_errors(robot, rng)
-    if name == "realistic":
+    if name in ("realistic", "field"):
         return realistic_errors(robot, rng)
     raise TestbedError(f"unknown error preset {name!r} (presets: {', '.join(PRESETS)})")
 

@@ -22,7 +22,8 @@ import numpy as np
 from calib.dataset import atomic_write_text, dataset_csv, read_joints
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
-from testbed.equilibrium import Equilibrium, EquilibriumSolver
+from testbed.effects import approach_directions, campaign_times, field_effects, solve_equilibrium
+from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
 from testbed.tracker import Measurement, Tracker, place_tracker
@@ -39,6 +40,9 @@ class Simulation:
     equilibrium: Equilibrium
     measurement: Measurement
     split: list[str]
+    # the poses' time stamps [s] and approach directions (N, n) +-1 (testbed.effects)
+    time_s: np.ndarray | None = None
+    approach: np.ndarray | None = None
 
 
 def simulate(
@@ -60,25 +64,31 @@ def simulate(
     sample (or take) configurations, solve the statics and measure. Seeded: independent
     streams for the errors, the tracker, the configurations and the noise."""
     robot = robot or load_robot()
-    rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
+    rng_err, rng_tracker, rng_q, rng_noise, rng_fx = np.random.default_rng(seed).spawn(5)
     errs = (
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
     )
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
-    true = build_true_robot(robot, errs, physics or physics_for(robot), tool)
+    physics = physics or physics_for(robot)
+    if preset == "field" and not physics.effects.any():
+        physics = replace(physics, effects=field_effects(robot, rng_fx))
+    true = build_true_robot(robot, errs, physics, tool)
     tracker = place_tracker(
         rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg, outlier_fraction=outlier_fraction
     )
     if q is None:
         q = sample_configurations(robot, n_poses, rng_q, tracker.position, tool)
-    eq = EquilibriumSolver(true).solve(q)
+    q = check_configurations(true, q)
+    time_s = campaign_times(len(q), physics.effects)
+    approach = approach_directions(robot, q)
+    eq = solve_equilibrium(true, q, time_s, approach)
     meas = tracker.measure(eq.probe_T, rng_noise)
     n = eq.q.shape[0]
     if not 0.0 <= validation_fraction < 1.0:
         raise TestbedError(f"validation fraction must be in [0, 1), got {validation_fraction}")
     n_val = round(validation_fraction * n)
     split = ["calibration"] * (n - n_val) + ["validation"] * n_val
-    return Simulation(true, tracker, eq.q, eq, meas, split)
+    return Simulation(true, tracker, eq.q, eq, meas, split, time_s, approach)
 
 
 def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -105,6 +115,19 @@ def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str
             "iterations": eq.iterations,
         },
         **(extra or {}),
+        **(_effects_truth(sim) if sim.true.physics.effects.any() else {}),
+    }
+
+
+def _effects_truth(sim: Simulation) -> dict[str, Any]:
+    """What the effects need of the campaign: each pose's time stamp and approach directions,
+    and the hinge offsets (transmission error, backlash) they applied."""
+    eq = sim.equilibrium
+    assert sim.time_s is not None and sim.approach is not None
+    return {
+        "time_s": sim.time_s.tolist(),
+        "approach": sim.approach.astype(int).tolist(),
+        "joint_offsets_rad": None if eq.offsets is None else eq.offsets.tolist(),
     }
 
 
