@@ -207,3 +207,22 @@ def test_bad_effects_are_refused_by_name(robot):
     with pytest.raises(TestbedError, match="unknown effect"):
         fx.Effects().only("wind")
     assert math.isfinite(fx.FIELD["thermal_strain"])
+
+
+def test_unmodelled_experiment_rows(tmp_path):
+    """Catches the experiment's rigid row carrying an effect (it must be table4's numbers) and
+    an `all` row missing one: results.json's rigid row equals table4's study of the same seed,
+    and every model's error under all effects exceeds its rigid error."""
+    import json
+
+    from testbed.experiments import run_experiment
+    from testbed.experiments.table4 import campaign, study
+
+    out = run_experiment("unmodelled", seed=0, out=tmp_path / "run")
+    res = json.loads((out / "results.json").read_text())
+    ref = {n: r.mean() for n, r in study(campaign(0)).items()}
+    assert res["validation_true_mm"]["rigid"] == pytest.approx(ref, rel=1e-12)
+    for n in res["models"]:
+        assert res["validation_true_mm"]["all"][n] > res["validation_true_mm"]["rigid"][n]
+    assert set(res["dominant_effect"].values()) <= set(fx.EFFECT_NAMES)
+    assert (out / "recording.rrd").stat().st_size > 0

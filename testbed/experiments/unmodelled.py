@@ -1,0 +1,184 @@
+"""Table IV with a truth the models do not contain (issue 17): each unmodelled effect of the
+`field` preset alone (`testbed.effects`), then all together, on the same seeded robot,
+tracker and configurations as `table4`. Per effect and model: the validation error against
+the truth, the model's noise-only floor (table4's FLOOR_DEFINITION) and their ratio; which
+model absorbs what (the increase over the rigid robot's error), and which effect dominates
+what is left (the effect whose alone-row is furthest above the floor, per model).
+
+The campaigns and fits are table4's (`campaign`, `study`); only the physics differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from calib.evaluation import public_stats
+from testbed.effects import EFFECT_NAMES, field_effects
+from testbed.experiments.runner import RunContext, register
+from testbed.experiments.table4 import (
+    FLOOR_DEFINITION,
+    NOISE_DEG,
+    NOISE_MM,
+    ModelResult,
+    _label,
+    _robot_option,
+    campaign,
+    model_names,
+    study,
+)
+from testbed.model import physics_for
+from testbed.recording import entity_name, log_markdown, log_per_pose, model_color
+
+VARIANTS = ("rigid", *EFFECT_NAMES, "all")
+
+
+def variant_effects(robot, seed: int):
+    """name -> Effects: none (`rigid`, table4's robot), each effect of `field` alone, `all`."""
+    full = field_effects(robot, np.random.default_rng(seed).spawn(5)[4])
+    out = {"rigid": dataclasses.replace(full, **_off()), "all": full}
+    for name in EFFECT_NAMES:
+        out[name] = full.only(name)
+    return {k: out[k] for k in VARIANTS}
+
+
+def _off() -> dict[str, Any]:
+    return {
+        "compliance": (),
+        "bending": (),
+        "transmission": (),
+        "backlash": (),
+        "thermal_strain": 0.0,
+    }
+
+
+def dominant(rows: dict[str, dict[str, ModelResult]], model: str) -> str:
+    """The effect whose alone-campaign leaves `model` furthest above its rigid error."""
+    base = rows["rigid"][model].mean()
+    return max(EFFECT_NAMES, key=lambda e: rows[e][model].mean() - base)
+
+
+@register(
+    "unmodelled",
+    "Table IV with each unmodelled effect of the `field` preset alone and all together",
+    options=("robot",),
+)
+def unmodelled(ctx: RunContext) -> None:
+    robot = _robot_option(ctx)
+    names = model_names(robot)
+    rows: dict[str, dict[str, ModelResult]] = {}
+    camps = {}
+    for variant, eff in variant_effects(robot, ctx.seed).items():
+        ctx.progress(f"{variant}: simulating and fitting nominal and {len(names)} models")
+        camp = campaign(ctx.seed, dataclasses.replace(physics_for(robot), effects=eff), robot=robot)
+        camps[variant] = camp
+        rows[variant] = study(camp, robot=robot)
+    ctx.results = _results(ctx.seed, rows, names)
+    ctx.summary = _summary(ctx.seed, rows, names, robot.title)
+    _record(ctx, camps, rows, names)
+
+
+def _results(seed: int, rows, names) -> dict[str, Any]:
+    return {
+        "seed": seed,
+        "tracker_noise": {"mm": NOISE_MM, "deg": NOISE_DEG},
+        "models": list(names),
+        "variants": list(VARIANTS),
+        "validation_true_mm": {v: {n: r.mean() for n, r in res.items()} for v, res in rows.items()},
+        "noise_floor_mm": {
+            v: {n: r.mean("floor") for n, r in res.items() if r.floor is not None}
+            for v, res in rows.items()
+        },
+        "ratio_to_floor": {
+            v: {n: r.mean() / r.mean("floor") for n, r in res.items() if r.floor is not None}
+            for v, res in rows.items()
+        },
+        "calibration_residual_mm": {
+            v: {n: r.on_calibration["position_mm"]["mean"] for n, r in res.items()}
+            for v, res in rows.items()
+        },
+        "validation_true": {
+            v: {n: public_stats(r.validation_true) for n, r in res.items()}
+            for v, res in rows.items()
+        },
+        "dominant_effect": {n: dominant(rows, n) for n in names},
+        "floor_definition": FLOOR_DEFINITION,
+    }
+
+
+def _summary(seed: int, rows, names, title: str) -> list[str]:
+    lines = [
+        f"# Unmodelled effects: Table IV of {title} with a truth the models do not contain",
+        "",
+        f"Seed {seed}; table4's campaign (90 + 90 configurations, tracker {NOISE_MM} mm, "
+        f"{NOISE_DEG} deg) with each effect of the `field` preset alone, then all.",
+        "",
+        "## Validation error against the truth [mm] (× the model's noise-only floor)",
+        "",
+        "| effect | " + " | ".join(_label(n) for n in names) + " |",
+        "|---|" + "---:|" * len(names),
+    ]
+    for v, res in rows.items():
+        cells = [
+            f"{res[n].mean():.4f} ({res[n].mean() / res[n].mean('floor'):.2f}×)" for n in names
+        ]
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "## Calibration residual against the measurements [mm] (what a user sees)",
+        "",
+        "| effect | " + " | ".join(_label(n) for n in names) + " |",
+        "|---|" + "---:|" * len(names),
+    ]
+    for v, res in rows.items():
+        cells = [f"{res[n].on_calibration['position_mm']['mean']:.4f}" for n in names]
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    lines += ["", "## What each effect adds over the rigid robot, and what dominates", ""]
+    for n in names:
+        base = rows["rigid"][n].mean()
+        adds = ", ".join(f"{e} +{rows[e][n].mean() - base:.4f}" for e in EFFECT_NAMES)
+        lines.append(f"- {_label(n)}: {adds} mm; dominant: **{dominant(rows, n)}**.")
+    lines += ["", f"**Noise-only floor.** {FLOOR_DEFINITION}"]
+    return lines
+
+
+def _record(ctx: RunContext, camps, rows, names) -> None:
+    """Per effect and model: the validation error against the truth per configuration (the
+    `pose` timeline, validation configurations in campaign order), and the configurations'
+    joint angles [deg] on the same timeline, to read the errors against."""
+    rec = ctx.rec
+    first = next(iter(camps.values()))
+    qv = np.degrees(first.q[first.val])
+    for j, joint in enumerate(first.sim.true.robot.joints):
+        log_per_pose(rec, f"configuration/{joint}_deg", qv[:, j], joint, (120, 120, 120))
+    for v, res in rows.items():
+        camp = camps[v]
+        tv = camp.true[camp.val]
+        for n in names:
+            pred = res[n].calibration.predict(camp.q[camp.val])
+            err = np.linalg.norm(pred[:, :3, 3] - tv[:, :3, 3], axis=1) * 1e3
+            log_per_pose(rec, f"error_mm/{v}/{entity_name(n)}", err, f"{v}: {n}", model_color(n))
+    log_markdown(rec, "summary", "\n".join(ctx.summary))
+    rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Tabs(
+                    *[
+                        rrb.TimeSeriesView(
+                            origin=f"error_mm/{v}",
+                            name=f"{v}: validation error vs truth per configuration [mm]",
+                        )
+                        for v in rows
+                    ],
+                    rrb.TimeSeriesView(origin="configuration", name="joint angles [deg]"),
+                ),
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(timeline="pose", play_state="paused", state="collapsed"),
+            collapse_panels=True,
+        )
+    )
