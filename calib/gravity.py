@@ -174,6 +174,18 @@ def _loop_joints(robot: Robot) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
+def _gravity_joints(robot: Robot, all_joints: bool) -> tuple[str, ...]:
+    """The joints whose deflections the model carries: the loop's two, and with all_joints
+    every other actuated link of the chain (joint 1, the wrist), in chain order."""
+    loop = tuple(name for name, _ in _loop_joints(robot))
+    if not all_joints:
+        return loop
+    others = [n for n in robot.chain if robot.link(n).joint == "actuated" and n not in loop]
+    order = [n for n in robot.chain if n in loop or n in others]
+    p = robot.loop
+    return tuple(dict.fromkeys([*order[: order.index(p.crank)], p.upper_arm, *order]))
+
+
 def body_frames(robot: Robot) -> tuple[str, ...]:
     """The frames bodies ride on: the upper arm, then the moving chain links from the crank."""
     p = robot.loop
@@ -234,7 +246,7 @@ def regressor(
             )
         return 0.0
 
-    by_joint = {u_name: u_name, c_name: c_name}
+    by_joint = {c.joint: c.joint for c in columns}
     motions: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
     for frame, var in dict.fromkeys((c.frame, by_joint[c.joint]) for c in columns):
         # d omega_f / d q_var = sum_k s_k z_k; d up.o_f / d q_var = up . sum_k s_k z_k x (o_f - p_k)
@@ -293,12 +305,16 @@ def _select(Y: np.ndarray, rtol: float) -> list[int]:
 
 
 @lru_cache(maxsize=8)
-def gravity_model(robot: Robot) -> GravityModel:
-    """The gravity model of a robot: all candidate columns and the selected minimal set."""
+def gravity_model(robot: Robot, all_joints: bool = False) -> GravityModel:
+    """The gravity model of a robot: all candidate columns and the selected minimal set.
+    all_joints: the deflections of every actuated joint (joint 1, the wrist) too, not only the
+    loop's two (the all-joint compliance option, `+joints`); a joint gravity gives no torque
+    (a vertical joint 1) gets no parameter."""
     frames = body_frames(robot)
+    joints = _gravity_joints(robot, all_joints)
     columns = tuple(
         GravityColumn(f"K{joint}_{comp}_{frame}", joint, frame, comp)
-        for joint, _ in _loop_joints(robot)
+        for joint in joints
         for frame in frames
         for comp in COMPONENTS
     )
@@ -306,9 +322,13 @@ def gravity_model(robot: Robot) -> GravityModel:
     Y = regressor(robot, columns, q)
     selected: list[str] = []
     reduction: dict[str, tuple[tuple[str, ...], np.ndarray]] = {}
-    for joint, _ in _loop_joints(robot):
+    overall = max(float(np.linalg.norm(Y, axis=0).max()), 1e-300)
+    for joint in joints:
         idx = [i for i, c in enumerate(columns) if c.joint == joint]
-        kept = [idx[k] for k in _select(Y[:, idx], SELECTION_RTOL)]
+        if float(np.linalg.norm(Y[:, idx], axis=0).max()) <= 1e-9 * overall:
+            kept: list[int] = []  # no gravity torque at this joint (rounding only)
+        else:
+            kept = [idx[k] for k in _select(Y[:, idx], SELECTION_RTOL)]
         names = tuple(columns[i].name for i in kept)
         selected += names
         A = np.column_stack([np.ones(len(q)), Y[:, kept]])

@@ -158,6 +158,8 @@ class Structure:
         kind, _, link = name.rpartition("_")
         if not kind or link == "0" or name.startswith("G") or name in self._gravity_columns:
             return 0.0
+        if any(t.gain == name for t in self.compliance):  # transmission terms
+            return 0.0
         for cl in self.all_links():
             if cl.name == link:
                 return cl.link.value(kind)
@@ -166,6 +168,29 @@ class Structure:
     def all_links(self) -> tuple[ChainLink, ...]:
         extra = (self.closure.upper_arm,) if self.closure is not None else ()
         return self.chain + extra
+
+
+TRANSMISSION_PREFIX = "TE"
+
+
+def transmission_terms(chain: tuple[ChainLink, ...], harmonics: int) -> tuple[ComplianceTerm, ...]:
+    """The transmission-error option: each link driven by a single joint variable gets
+    `TE{h}c_{link} cos(h v) + TE{h}s_{link} sin(h v)`, h = 1..harmonics, added to its angle;
+    v = coeffs . q + offset is the joint's own (controller, joint-mapped) angle, so the terms
+    are the Fourier series of a periodic error of the joint with its own angle (gear and
+    encoder eccentricity). Links driven by a combination (the serial model's virtual joint)
+    get none."""
+    out: list[ComplianceTerm] = []
+    for cl in chain:
+        if cl.source != "actuated" or sum(1 for c in cl.coeffs if c) != 1:
+            continue
+        for h in range(1, harmonics + 1):
+            c = tuple(h * x for x in cl.coeffs)
+            o = h * cl.offset
+            for func, tag in (("cos", "c"), ("sin", "s")):
+                gain = f"{TRANSMISSION_PREFIX}{h}{tag}_{cl.name}"
+                out.append(ComplianceTerm(gain, cl.name, func, c, o))  # type: ignore[arg-type]
+    return tuple(out)
 
 
 def _coeffs(robot: Robot, **weights: float) -> tuple[float, ...]:
@@ -187,6 +212,7 @@ def parallelogram_structure(
     compliance: bool = False,
     closure: Literal["planar", "spatial"] = "planar",
     gravity: DeflectionModel | None = None,
+    transmission: int = 0,
 ) -> Structure:
     """The paper's branch 1-2'-3'-4'-3-4-5-6(-7) with the exact loop closure (Eq. 2).
 
@@ -219,6 +245,8 @@ def parallelogram_structure(
             ComplianceTerm("G2", crank.name, "cos", cc, oc),
             ComplianceTerm("G3", crank.name, "sin", cc, oc),
         )
+    if transmission:
+        terms += transmission_terms((upper_cl, *chain), transmission)
     loop = Closure(
         upper_arm=upper_cl,
         crank=p.crank,
@@ -240,13 +268,22 @@ def parallelogram_structure(
 
 
 def serial_structure(
-    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+    robot: Robot,
+    *,
+    base: bool = True,
+    tool: bool = True,
+    compliance: bool = False,
+    transmission: int = 0,
 ) -> Structure:
     """The robot as a plain serial chain (Eq. 3). A robot without a loop is its chain, each
     actuated link driven through the joint map; a parallelogram robot becomes the upper arm,
     then a virtual joint from the upper arm to the forearm (`_loop_as_serial`)."""
     if robot.parallelogram is not None:
-        return _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
+        s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
+        if not transmission:
+            return s
+        terms_t = s.compliance + transmission_terms(s.chain, transmission)
+        return Structure(robot, "serial", s.chain, None, terms_t, base, tool)
     chain = tuple(
         _driven(robot, link) if link.joint == "actuated" else ChainLink(link, "fixed")
         for link in robot.chain_links(tool)
@@ -269,6 +306,8 @@ def serial_structure(
             ComplianceTerm("G2", elbow, "cos", ce, oe),
             ComplianceTerm("G3", elbow, "sin", ce, oe),
         )
+    if transmission:
+        terms += transmission_terms(chain, transmission)
     return Structure(robot, "serial", chain, None, terms, base, tool)
 
 

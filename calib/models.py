@@ -48,6 +48,12 @@ MODELS = (
 )
 ALIASES = {str(i + 1): name for i, name in enumerate(MODELS)}
 GAINS = ("G1", "G2", "G3")
+# Options of the models, written as suffixes of the name (`parallelogram+gravity+joints`,
+# `4+transmission`): `joints`, Model 5's gravity deflections at every actuated joint (the wrist,
+# joint 1), not only the loop's; `transmission`, a periodic error of each joint with its own
+# angle, TRANSMISSION_HARMONICS harmonics (`calib.kinematics.transmission_terms`).
+OPTIONS = ("joints", "transmission")
+TRANSMISSION_HARMONICS = 2
 
 
 class ModelNotApplicableError(CalibError):
@@ -65,13 +71,36 @@ def models_for(robot: Robot) -> tuple[str, ...]:
 
 
 def canonical_name(name: str) -> str:
-    """`"4"` -> `"parallelogram+compliance"`; raises CalibError for an unknown name."""
-    name = ALIASES.get(name.strip(), name.strip())
-    if name not in MODELS:
+    """`"4"` -> `"parallelogram+compliance"`, `"5+transmission"` ->
+    `"parallelogram+gravity+transmission"`; raises CalibError for an unknown name or option."""
+    base, options = split_options(name)
+    return "+".join((base, *options))
+
+
+def split_options(name: str) -> tuple[str, tuple[str, ...]]:
+    """A model name -> (one of MODELS, its options in OPTIONS order)."""
+    name = name.strip()
+    parts = name.split("+")
+    for k in range(len(parts), 0, -1):
+        head = "+".join(parts[:k])
+        base = ALIASES.get(head, head)
+        if base in MODELS:
+            opts = parts[k:]
+            break
+    else:
         raise CalibError(
-            f"unknown model {name!r} (models: {', '.join(MODELS)}; aliases 1-{len(MODELS)})"
+            f"unknown model {name!r} (models: {', '.join(MODELS)}; aliases 1-{len(MODELS)}; "
+            f"options +{', +'.join(OPTIONS)})"
         )
-    return name
+    bad = [o for o in opts if o not in OPTIONS]
+    if bad or len(set(opts)) != len(opts):
+        raise CalibError(
+            f"model {name!r}: unknown or repeated option {(bad or opts)[0]!r} "
+            f"(options: {', '.join(OPTIONS)})"
+        )
+    if "joints" in opts and base != "parallelogram+gravity":
+        raise CalibError(f"model {name!r}: option joints needs parallelogram+gravity (Model 5)")
+    return base, tuple(o for o in OPTIONS if o in opts)
 
 
 @dataclass(frozen=True)
@@ -132,6 +161,8 @@ def make_model(
     Table I's flange. `parameters` overrides the description's list. closure: "planar" (the
     paper's) or "spatial" (the testbed's physical loop), for the parallelogram models."""
     name = canonical_name(name)
+    base_name, options = split_options(name)
+    harmonics = TRANSMISSION_HARMONICS if "transmission" in options else 0
     kind = "parallelogram" if name.startswith("parallelogram") else "serial"
     if kind == "parallelogram" and not robot.has_loop:
         raise ModelNotApplicableError(
@@ -140,8 +171,10 @@ def make_model(
             model=name,
             robot=robot.name,
         )
-    compliance = name.endswith("+compliance")
-    gravity = gravity_model(robot) if name.endswith("+gravity") else None
+    compliance = base_name.endswith("+compliance")
+    gravity = (
+        gravity_model(robot, "joints" in options) if base_name.endswith("+gravity") else None
+    )
     if kind == "parallelogram":
         if closure not in ("planar", "spatial"):
             raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
@@ -152,11 +185,14 @@ def make_model(
             compliance=compliance or gravity is not None,
             closure="spatial" if closure == "spatial" else "planar",
             gravity=gravity,
+            transmission=harmonics,
         )
     else:
         if closure != "planar":
             raise CalibError(f"model {name} has no loop, so no {closure!r} closure")
-        structure = serial_structure(robot, base=base, tool=tool, compliance=compliance)
+        structure = serial_structure(
+            robot, base=base, tool=tool, compliance=compliance, transmission=harmonics
+        )
     if parameters is None:
         names = list(robot.parameter_list(kind))
         if not base:
@@ -167,6 +203,8 @@ def make_model(
             names += list(GAINS)
         if gravity is not None:
             names += list(gravity.selected)
+        if harmonics:
+            names += identifiable_transmission(structure, tuple(names))
         parameters = tuple(names)
     unknown = [n for n in parameters if n not in structure.index()]
     if unknown:
@@ -177,6 +215,31 @@ def make_model(
     if len(set(parameters)) != len(parameters):
         raise CalibError(f"model {name}: a parameter is listed twice")
     return Model(name, structure, tuple(parameters))
+
+
+_TRANSMISSION_CACHE: dict[tuple, list[str]] = {}
+
+
+def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> list[str]:
+    """The transmission terms of `structure` that raise the rank of the model's Jacobian
+    (`names` first) at DERIVE_POSES random configurations within the limits: a first harmonic
+    of a loop joint is the gravity or compliance term of that joint (cos and sin of its angle),
+    a term of a joint whose angle the model cannot see is nothing; both are left out."""
+    from calib.identifiability import weighted_matrix
+    from calib.sampling import random_configurations
+
+    gains = set(GAINS)
+    terms = [t.gain for t in structure.compliance if t.gain not in gains]
+    key = (structure.robot, structure.kind, structure.closure_kind, names, tuple(terms))
+    if key not in _TRANSMISSION_CACHE:
+        q = random_configurations(structure.robot, DERIVE_POSES, np.random.default_rng(0))
+        order = [*names, *terms]
+        ev = evaluate(structure, q, jacobian=tuple(order))
+        assert ev.jacobian is not None
+        J = weighted_matrix(ev.jacobian)
+        kept = set(derive_from_jacobian(J, order, {n: i for i, n in enumerate(order)}))
+        _TRANSMISSION_CACHE[key] = [t for t in terms if t in kept]
+    return list(_TRANSMISSION_CACHE[key])
 
 
 # The paper's naming (Sec. 2.3-2.4, Table II, Model 1): per link theta, d, a, alpha, with

@@ -34,6 +34,19 @@ from testbed.model import physics_for
 from testbed.recording import entity_name, log_markdown, log_per_pose, model_color
 
 VARIANTS = ("rigid", *EFFECT_NAMES, "all")
+# The cheap model terms (calib.models OPTIONS): Model 5 with the wrist's gravity deflections,
+# with harmonic transmission errors, and with both (a robot without a loop: Model 1's
+# transmission option).
+ADDED_TERMS = (
+    "parallelogram+gravity+joints",
+    "parallelogram+gravity+transmission",
+    "parallelogram+gravity+joints+transmission",
+)
+SERIAL_ADDED_TERMS = ("serial+transmission",)
+
+
+def added_terms(robot) -> tuple[str, ...]:
+    return ADDED_TERMS if robot.has_loop else SERIAL_ADDED_TERMS
 
 
 def variant_effects(robot, seed: int):
@@ -69,19 +82,41 @@ def dominant(rows: dict[str, dict[str, ModelResult]], model: str) -> str:
 def unmodelled(ctx: RunContext) -> None:
     robot = _robot_option(ctx)
     names = model_names(robot)
+    extra = added_terms(robot)
     rows: dict[str, dict[str, ModelResult]] = {}
     camps = {}
     for variant, eff in variant_effects(robot, ctx.seed).items():
         ctx.progress(f"{variant}: simulating and fitting nominal and {len(names)} models")
         camp = campaign(ctx.seed, dataclasses.replace(physics_for(robot), effects=eff), robot=robot)
         camps[variant] = camp
-        rows[variant] = study(camp, robot=robot)
-    ctx.results = _results(ctx.seed, rows, names)
-    ctx.summary = _summary(ctx.seed, rows, names, robot.title)
-    _record(ctx, camps, rows, names)
+        rows[variant] = study(camp, names=names + extra, robot=robot)
+    ctx.results = _results(ctx.seed, rows, names, extra)
+    ctx.summary = _summary(ctx.seed, rows, names, robot.title, extra)
+    _record(ctx, camps, rows, names + extra)
 
 
-def _results(seed: int, rows, names) -> dict[str, Any]:
+def _pick(rows, keep) -> dict[str, dict[str, ModelResult]]:
+    return {v: {n: r for n, r in res.items() if n in keep} for v, res in rows.items()}
+
+
+def _results(seed: int, rows, names, extra) -> dict[str, Any]:
+    out = _tables(seed, _pick(rows, ("nominal", *names)), names)
+    out["added_terms"] = {
+        "models": list(extra),
+        **{
+            k: v
+            for k, v in _tables(seed, _pick(rows, extra), extra).items()
+            if k in ("validation_true_mm", "noise_floor_mm", "ratio_to_floor")
+        },
+        "dominant_effect": {n: dominant(rows, n) for n in extra},
+        "parameters": {
+            n: len(next(iter(rows.values()))[n].calibration.model.parameters) for n in extra
+        },
+    }
+    return out
+
+
+def _tables(seed: int, rows, names) -> dict[str, Any]:
     return {
         "seed": seed,
         "tracker_noise": {"mm": NOISE_MM, "deg": NOISE_DEG},
@@ -109,7 +144,7 @@ def _results(seed: int, rows, names) -> dict[str, Any]:
     }
 
 
-def _summary(seed: int, rows, names, title: str) -> list[str]:
+def _summary(seed: int, rows, names, title: str, extra) -> list[str]:
     lines = [
         f"# Unmodelled effects: Table IV of {title} with a truth the models do not contain",
         "",
@@ -141,6 +176,19 @@ def _summary(seed: int, rows, names, title: str) -> list[str]:
         base = rows["rigid"][n].mean()
         adds = ", ".join(f"{e} +{rows[e][n].mean() - base:.4f}" for e in EFFECT_NAMES)
         lines.append(f"- {_label(n)}: {adds} mm; dominant: **{dominant(rows, n)}**.")
+    lines += [
+        "",
+        "## Added model terms (calib's options): validation error against the truth [mm] (× floor)",
+        "",
+        "| effect | " + " | ".join([_label(names[-1]), *extra]) + " |",
+        "|---|" + "---:|" * (len(extra) + 1),
+    ]
+    for v, res in rows.items():
+        cells = [
+            f"{r.mean():.4f} ({r.mean() / r.mean('floor'):.2f}×)"
+            for r in (res[n] for n in (names[-1], *extra))
+        ]
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
     lines += ["", f"**Noise-only floor.** {FLOOR_DEFINITION}"]
     return lines
 
