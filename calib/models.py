@@ -172,9 +172,7 @@ def make_model(
             robot=robot.name,
         )
     compliance = base_name.endswith("+compliance")
-    gravity = (
-        gravity_model(robot, "joints" in options) if base_name.endswith("+gravity") else None
-    )
+    gravity = gravity_model(robot, "joints" in options) if base_name.endswith("+gravity") else None
     if kind == "parallelogram":
         if closure not in ("planar", "spatial"):
             raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")

@@ -287,7 +287,7 @@ def solve_equilibrium(
     growth; default `campaign_times`); approach: (N, n) approach directions (backlash; default
     `approach_directions`)."""
     from testbed.equilibrium import EquilibriumSolver, check_configurations, concatenate
-    from testbed.model import build_true_robot, joint_values, layout
+    from testbed.model import build_true_robot, layout
 
     eff = true.physics.effects
     if not eff.any():
@@ -307,7 +307,6 @@ def solve_equilibrium(
             hot = build_true_robot(robot, grown, true.physics, true.tool_T)
             parts.append((idx, _solve_offsets(hot, q[idx], s[idx], actuated)))
         return concatenate(n, parts)
-    del joint_values
     return _solve_offsets(true, q, s, actuated)
 
 
@@ -370,7 +369,6 @@ def field_effects(robot: Robot, rng: np.random.Generator) -> Effects:
     """The `field` preset: every effect at FIELD's sizes, the transmission errors' phases
     uniform from rng. A plain arm (no loop) gets the effects the statics offers it:
     transmission, backlash and thermal growth."""
-    actuated = [lk.name for lk in robot.links if lk.joint == "actuated" and lk.variable]
     by_var = {lk.variable: lk.name for lk in robot.links if lk.variable}
     actuated = [by_var[v] for v in robot.joints]
     a1, a2 = FIELD["transmission"]

@@ -17,7 +17,7 @@ import numpy as np
 import rerun.blueprint as rrb
 
 from calib.evaluation import public_stats
-from testbed.effects import EFFECT_NAMES, field_effects
+from testbed.effects import EFFECT_NAMES, Effects, field_effects
 from testbed.experiments.runner import RunContext, register
 from testbed.experiments.table4 import (
     FLOOR_DEFINITION,
@@ -52,20 +52,10 @@ def added_terms(robot) -> tuple[str, ...]:
 def variant_effects(robot, seed: int):
     """name -> Effects: none (`rigid`, table4's robot), each effect of `field` alone, `all`."""
     full = field_effects(robot, np.random.default_rng(seed).spawn(5)[4])
-    out = {"rigid": dataclasses.replace(full, **_off()), "all": full}
+    out = {"rigid": Effects(), "all": full}
     for name in EFFECT_NAMES:
         out[name] = full.only(name)
     return {k: out[k] for k in VARIANTS}
-
-
-def _off() -> dict[str, Any]:
-    return {
-        "compliance": (),
-        "bending": (),
-        "transmission": (),
-        "backlash": (),
-        "thermal_strain": 0.0,
-    }
 
 
 def dominant(rows: dict[str, dict[str, ModelResult]], model: str) -> str:
