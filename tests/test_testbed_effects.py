@@ -226,3 +226,23 @@ def test_unmodelled_experiment_rows(tmp_path):
         assert res["validation_true_mm"]["all"][n] > res["validation_true_mm"]["rigid"][n]
     assert set(res["dominant_effect"].values()) <= set(fx.EFFECT_NAMES)
     assert (out / "recording.rrd").stat().st_size > 0
+
+
+def test_field_preset_switches_every_effect_on_and_records_the_campaign(tmp_path):
+    """Catches the `field` preset leaving an effect off, or a campaign that does not record
+    its time stamps and approach directions: simulate(preset="field") has all five effects,
+    the realistic preset's errors, and DATA.truth.json carries time_s at the steady rate
+    (duration / N) and an approach direction per row and joint."""
+    import json
+
+    from testbed.simulate import write_simulation
+
+    sim = simulate(n_poses=12, seed=4, preset="field")
+    eff = sim.true.physics.effects
+    assert eff.compliance and eff.bending and eff.transmission and eff.backlash
+    assert eff.thermal_strain > 0
+    assert sim.true.errors == simulate(n_poses=12, seed=4).true.errors
+    truth = json.loads(write_simulation(sim, tmp_path / "d.csv").read_text())
+    np.testing.assert_allclose(np.diff(truth["time_s"]), eff.duration_s / 12)
+    assert np.array(truth["approach"]).shape == (12, 6)
+    assert set(np.unique(truth["approach"])) <= {-1, 1}
