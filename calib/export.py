@@ -300,3 +300,184 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
 
 def link_of(robot: Robot, name: str) -> Link:
     return robot.link(name)
+
+
+# ---------------------------------------------------------------------------------------------
+# Controller table and URDF (issue 15): the calibrated description in other programs' terms.
+
+TABLE_COLUMNS = (
+    "link",
+    "joint",
+    "zero_offset_deg",
+    "zero_offset_std_deg",
+    "d_mm",
+    "d_std_mm",
+    "a_mm",
+    "a_std_mm",
+    "alpha_deg",
+    "alpha_std_deg",
+    "beta_deg",
+    "beta_std_deg",
+)
+_TABLE_KINDS = (("theta", math.degrees(1.0)), ("d", 1e3), ("a", 1e3), ("alpha", math.degrees(1.0)),
+                ("beta", math.degrees(1.0)))  # fmt: skip
+
+
+def parameter_table(cal: Calibration) -> list[dict[str, str]]:
+    """Per link of the calibrated description (`calibrated_robot`): its joint variable, zero
+    offset (theta), lengths d, a [mm] and twists alpha, beta [deg], each with the std of the
+    identified deviation (empty: not identified, the nominal value). The loop's upper arm after
+    the chain's links; the tool frame last (link `tool`)."""
+    robot, _, _ = calibrated_robot(cal)
+    std = cal.std
+    links = list(robot.chain_links(tool=True))
+    if robot.parallelogram is not None:
+        links.insert(1, robot.link(robot.parallelogram.upper_arm))
+    rows = []
+    for lk in links:
+        name = "tool" if lk.name == robot.tool_link.name else lk.name
+        row = {"link": name, "joint": lk.variable or lk.joint}
+        for (kind, k), col in zip(_TABLE_KINDS, TABLE_COLUMNS[2::2], strict=True):
+            row[col] = f"{lk.value(kind) * k:.6f}"
+            s = std.get(f"{kind}_{lk.name}")
+            row[col.replace("_deg", "_std_deg").replace("_mm", "_std_mm")] = (
+                "" if s is None else f"{s * k:.6f}"
+            )
+        rows.append(row)
+    return rows
+
+
+def parameter_table_csv(cal: Calibration) -> str:
+    rows = parameter_table(cal)
+    return "\n".join([",".join(TABLE_COLUMNS), *(",".join(r[c] for c in TABLE_COLUMNS)
+                                                 for r in rows)]) + "\n"  # fmt: skip
+
+
+def parameter_table_markdown(cal: Calibration) -> str:
+    """The same table in Markdown, with the base and probe frames and what is not a link."""
+    robot, base, gains = calibrated_robot(cal)
+    lines = [
+        f"# {robot.title}: parameters for the controller",
+        "",
+        "Per link T = Rz(zero offset + joint) Tz(d) Tx(a) Rx(alpha) Ry(beta); values are the "
+        "nominal description plus the identified deviation; std of the deviation (empty: not "
+        "identified).",
+        "",
+        "| " + " | ".join(TABLE_COLUMNS) + " |",
+        "|" + "---|" * len(TABLE_COLUMNS),
+    ]
+    lines += ["| " + " | ".join(r[c] for c in TABLE_COLUMNS) + " |" for r in parameter_table(cal)]
+    lines += ["", "| frame | x [mm] | y [mm] | z [mm] | roll [deg] | pitch [deg] | yaw [deg] |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, T in (("measurement from base", base), ("flange from probe", cal.tool_T)):
+        from calib.transforms import rpy_from_matrix
+
+        rpy = np.degrees(rpy_from_matrix(T[:3, :3]))
+        xyz = 1e3 * T[:3, 3]
+        lines.append(f"| {name} | " + " | ".join(f"{v:.6f}" for v in [*xyz, *rpy]) + " |")
+    if gains:
+        lines += ["", "Not link values (compliance or gravity gains, deflected joints' offset "
+                  "deviations), SI (rad, rad/m):", ""]  # fmt: skip
+        lines += [f"- `{n}` = {v:.6g}" for n, v in gains.items()]
+    return "\n".join(lines) + "\n"
+
+
+def urdf_text(cal: Calibration, source: str = "") -> str:
+    """The calibrated plain serial arm as URDF, exactly: root link `base_link` (the robot's
+    base frame), link `tracker` (the measurement frame) and link `probe` (the probe frame) on
+    fixed joints, one revolute joint per actuated link whose origin is the previous link's
+    constant transform as a full 6-D origin (no DH re-parametrisation, so near-parallel axes
+    need no special case) and whose axis carries the joint map's sign; the joint map's offset
+    is folded into the origin, so a URDF joint's value is the controller's joint value.
+
+    Raises CalibError for what a URDF cannot hold exactly: a loop, compliance or gravity
+    gains (named), a coupled joint."""
+    robot, base, gains = calibrated_robot(cal)
+    if robot.parallelogram is not None:
+        raise CalibError(
+            f"urdf: robot {robot.name} has a parallelogram loop; the URDF export writes plain "
+            "serial arms only (use --format mjcf for the loop, or --format table)"
+        )
+    if gains:
+        raise CalibError(
+            f"urdf: model {cal.model.name} has terms a URDF cannot hold, it would leave out "
+            f"{', '.join(sorted(gains))} (use --format mjcf or table, or a rigid model)"
+        )
+    for var in robot.joints:
+        if robot.map_of(var).coupling:
+            raise CalibError(f"urdf: joint {var} is coupled to another; URDF has no such joint")
+    from calib.transforms import rpy_from_matrix
+
+    def origin(T: np.ndarray) -> str:
+        xyz = " ".join(repr(float(v)) for v in T[:3, 3])
+        rpy = " ".join(repr(float(v)) for v in rpy_from_matrix(T[:3, :3]))
+        return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+    def joint(name: str, kind: str, parent: str, child: str, T: np.ndarray, tail: str = "") -> str:
+        """A joint, split in two by a fixed joint where the origin's pitch is near +-90 deg
+        (arcsin there would lose half the digits): first Rx(90 deg) at the translation."""
+        head = ""
+        if abs(T[2, 0]) > 0.7:
+            A = np.eye(4)
+            A[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # Rx(pi/2) exactly
+            A[:3, 3] = T[:3, 3]
+            mid = f"{child}_origin"
+            head = (
+                f'  <link name="{mid}"/>\n  <joint name="{name}_origin" type="fixed">'
+                f'<parent link="{parent}"/><child link="{mid}"/>'
+                f'<origin xyz="{" ".join(repr(float(v)) for v in T[:3, 3])}" '
+                f'rpy="{math.pi / 2!r} 0 0"/></joint>\n'
+            )
+            parent, T = mid, np.linalg.inv(A) @ T
+        return (
+            f'{head}  <joint name="{name}" type="{kind}"><parent link="{parent}"/>'
+            f'<child link="{child}"/>{origin(T)}{tail}</joint>'
+        )
+
+    def const(lk: Link, extra: float = 0.0) -> np.ndarray:
+        from calib.transforms import dh_transforms
+
+        return dh_transforms(np.array([lk.theta + extra]), lk.d, lk.a, lk.alpha, lk.beta)[0]
+
+    lims = dict(zip(robot.joints, zip(robot.lower, robot.upper, strict=True), strict=True))
+    out = [
+        '<?xml version="1.0"?>',
+        "<!--",
+        f"  {robot.title}: calibrated with model {cal.model.name}"
+        + (f" ({source})" if source else "")
+        + ". Exact: the URDF chain's probe pose in",
+        "  link `tracker` equals the calibration's prediction at the same controller joints.",
+        "  GENERATED by `h4 export PARAMS.json --format urdf`; joint values are the controller's, in rad.",
+        "-->",
+        f'<robot name="{robot.name}_calibrated">',
+        '  <link name="base_link"/>',
+        '  <link name="tracker"/>',
+        joint("tracker_frame", "fixed", "base_link", "tracker", np.linalg.inv(base)),
+    ]
+    parent, pending = "base_link", np.eye(4)
+    links = robot.chain_links(tool=True)
+    for lk in links[:-1]:
+        child = f"link_{lk.name}"
+        out.append(f'  <link name="{child}"/>')
+        if lk.variable is not None:
+            m = robot.map_of(lk.variable)
+            lo, hi = lims[lk.variable]
+            tail = (
+                f'<axis xyz="0 0 {m.sign:g}"/>'
+                f'<limit lower="{float(lo)!r}" upper="{float(hi)!r}" effort="0" velocity="0"/>'
+            )
+            out.append(joint(f"joint_{lk.name}", "revolute", parent, child, pending, tail))
+            pending = const(lk, m.offset)
+        else:
+            out.append(joint(f"joint_{lk.name}", "fixed", parent, child, pending))
+            pending = const(lk)
+        parent = child
+    pending = pending @ const(links[-1])
+    out += [
+        '  <link name="flange"/>',
+        joint("flange_frame", "fixed", parent, "flange", pending),
+        '  <link name="probe"/>',
+        joint("probe_frame", "fixed", "flange", "probe", cal.tool_T),
+        "</robot>",
+    ]
+    return "\n".join(out) + "\n"

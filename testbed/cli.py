@@ -262,6 +262,49 @@ def _evaluate(args: argparse.Namespace) -> None:
     )
 
 
+def _export(args: argparse.Namespace) -> None:
+    from calib.identify import load_calibration
+
+    cal = load_calibration(args.params)
+    _check_robot(args, cal)
+    if Path(args.out).resolve() == Path(args.params).resolve():
+        raise CalibError(f"{args.out}: would replace the input PARAMS.json")
+    if args.format == "mjcf":
+        from testbed.export_mjcf import write_mjcf
+
+        written = write_mjcf(cal, args.out, source=args.params)
+    else:
+        from calib import export
+        from calib.dataset import atomic_write_text
+
+        if args.format == "urdf":
+            atomic_write_text(args.out, export.urdf_text(cal, source=args.params))
+            written = [Path(args.out)]
+        else:
+            md = Path(args.out).with_suffix(".md")
+            csv_path = Path(args.out).with_suffix(".csv")
+            texts = (export.parameter_table_csv(cal), export.parameter_table_markdown(cal))
+            atomic_write_text(csv_path, texts[0])
+            atomic_write_text(md, texts[1])
+            written = [csv_path, md]
+    print(f"{cal.model.name} of {cal.model.robot.name}: wrote {', '.join(map(str, written))}")
+
+
+def _iso9283(args: argparse.Namespace) -> None:
+    from calib.dataset import read_dataset
+    from calib.identify import load_calibration
+    from calib.iso9283 import figures_from_dataset, figures_table_markdown
+
+    cal = load_calibration(args.params)
+    _check_robot(args, cal)
+    data = read_dataset(args.data, cal.model.robot.joint_columns)
+    figs = figures_from_dataset(data, cal)
+    if args.json:
+        print(json.dumps({p: f.to_dict() for p, f in figs.items()}))
+        return
+    print(figures_table_markdown(figs, f"ISO 9283 pose accuracy and repeatability: {data.path}"))
+
+
 def _run(args: argparse.Namespace) -> None:
     from testbed.experiments import EXPERIMENTS, run_experiment
 
@@ -436,6 +479,22 @@ def build_parser() -> argparse.ArgumentParser:
         "TOML path (default the Smart H4)",
     )
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("export", help="the calibrated robot as MJCF, URDF or a parameter table")
+    p.add_argument("params", help="PARAMS.json of h4 calibrate")
+    p.add_argument("--format", required=True, choices=["mjcf", "urdf", "table"])
+    p.add_argument("--out", required=True, help="file to write (table: FILE.csv and FILE.md)")
+    p.add_argument("--robot", default=None, help="refuse a PARAMS.json of another robot")
+    p.set_defaults(func=_export)
+
+    p = sub.add_parser("iso9283", help="ISO 9283 AP and RP from measured cycles")
+    p.add_argument("data", help="dataset CSV with pose_id (P1-P5) and cycle columns")
+    p.add_argument(
+        "params", help="PARAMS.json: its prediction at the commanded joints is the command pose"
+    )
+    p.add_argument("--robot", default=None, help="refuse a PARAMS.json of another robot")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON (mm, deg)")
+    p.set_defaults(func=_iso9283)
 
     p = sub.add_parser("view", help="open a run's recording in the rerun viewer")
     p.add_argument("run_dir", help="a run folder or a .rrd file")

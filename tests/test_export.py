@@ -1,0 +1,218 @@
+"""h4 export: the MJCF twin, the URDF and the controller table against oracles of their own.
+
+The MJCF twin is checked by MuJoCo's kinematics (the loop solved here by a Newton on the
+twin's own closure sites), the URDF by a 4x4 product written here from the parsed XML, the
+table by the description's own link values read back from the CSV.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from calib.description import load_robot
+from calib.identify import Calibration, load_calibration
+from calib.models import make_model
+from calib.sampling import random_configurations
+from testbed.cli import main
+from tests.conftest import probe_frame, tracker_frame
+
+RIGID = [("abb_irb120", "serial"), ("smart_h4", "parallelogram"), ("abb_irb4400l", "parallelogram")]
+
+
+def _params(tmp_path: Path, robot_name: str, model_name: str, seed: int = 0, **kw) -> Path:
+    """PARAMS.json of a known calibration: every parameter of the model off nominal by up to
+    1 mm / 1 mrad, a tracker frame metres away and a probe on a bracket."""
+    robot = load_robot(robot_name)
+    model = make_model(model_name, robot, **kw)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
+    cov = np.diag(rng.uniform(1e-10, 1e-8, len(x)))
+    cal = Calibration(
+        model, x, cov, tracker_frame(rng), probe_frame(rng), 3, True, (), 5e-5, 1.7e-4, 1.0, 50
+    )
+    path = tmp_path / f"{robot_name}.json"
+    path.write_text(cal.to_json())
+    return path
+
+
+def _hinges(robot, q: np.ndarray) -> np.ndarray:
+    """MuJoCo hinge values of the actuated joints: the joint map, from the description."""
+    C = np.array([robot.drive(v)[0] for v in robot.joints])
+    o = np.array([robot.drive(v)[1] for v in robot.joints])
+    return q @ C.T + o
+
+
+def _site(d: mujoco.MjData, name: str) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = d.site(name).xmat.reshape(3, 3)
+    T[:3, 3] = d.site(name).xpos
+    return T
+
+
+def _twin_poses(xml: Path, robot, q: np.ndarray) -> np.ndarray:
+    """Probe in tracker of the twin at controller joints q: actuated hinges set; the loop's
+    free joints (all joints not actuated) solved by Newton on the distance of the builder's
+    closure sites, continued from the twin's closed `home` keyframe in 8 steps (so it stays
+    on the assembly branch of the real robot)."""
+    m = mujoco.MjModel.from_xml_path(str(xml))
+    d = mujoco.MjData(m)
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    act = [m.jnt_qposadr[m.joint(f"joint_{by_var[v]}").id] for v in robot.joints]
+    free = [j for j in range(m.njnt) if m.jnt_qposadr[j] not in act]
+    dofs = [m.jnt_dofadr[j] for j in free]
+    adr = [m.jnt_qposadr[j] for j in free]
+    home = m.key("home").qpos.copy()
+    out = np.empty((len(q), 4, 4))
+    for i, qi in enumerate(_hinges(robot, q)):
+        d.qpos[:] = home
+        for t in np.linspace(0.0, 1.0, 9)[1:] if free else [1.0]:
+            d.qpos[act] = (1 - t) * home[act] + t * qi
+            for _ in range(30 if free else 0):
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_comPos(m, d)
+                r = d.site("pin_site").xpos - d.site("frame_4p_site").xpos
+                if np.abs(r).max() < 1e-15:
+                    break
+                ja, jb = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+                mujoco.mj_jacSite(m, d, ja, None, m.site("pin_site").id)
+                mujoco.mj_jacSite(m, d, jb, None, m.site("frame_4p_site").id)
+                d.qpos[adr] -= np.linalg.solve((ja - jb)[:, dofs], r)
+        mujoco.mj_kinematics(m, d)
+        out[i] = np.linalg.inv(_site(d, "tracker")) @ _site(d, "probe")
+    return out
+
+
+@pytest.mark.parametrize(("robot_name", "model_name"), RIGID)
+def test_mjcf_twin_kinematics_equals_the_calibration(tmp_path, robot_name, model_name):
+    """MuJoCo's kinematics of the exported twin (loop solved) equals load_calibration(PARAMS)
+    .predict to 1e-9 m and 1e-9 rad at 200 configurations, and scene.xml loads beside it.
+    Catches deviations not folded into the twin, a tracker site at base_T instead of its
+    inverse, a probe site not at tool_T, a joint map not applied, the planar closure's
+    difference (the loop models use the spatial closure the builder has)."""
+    kw = {"closure": "spatial"} if model_name == "parallelogram" else {}
+    params = _params(tmp_path, robot_name, model_name, **kw)
+    out = tmp_path / "twin" / "calibrated.xml"
+    out.parent.mkdir()
+    assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
+    mujoco.MjModel.from_xml_path(str(out.with_name("scene.xml")))
+    cal = load_calibration(str(params))
+    robot = cal.model.robot
+    q = random_configurations(robot, 200, np.random.default_rng(7))
+    twin = _twin_poses(out, robot, q)
+    want = cal.predict(q)
+    assert np.abs(twin[:, :3, 3] - want[:, :3, 3]).max() < 1e-9
+    assert np.abs(twin[:, :3, :3] - want[:, :3, :3]).max() < 1e-9
+
+
+def _rpy(r: float, p: float, y: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), (
+        math.sin(y)
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    k = axis / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+def _urdf_fk(path: Path, values: dict[str, float], link: str) -> np.ndarray:
+    """Pose of `link` in the root link: the URDF's joints as a 4x4 product, from the XML."""
+    root = ET.parse(path).getroot()
+    joints = {j.find("child").get("link"): j for j in root.findall("joint")}
+    T = np.eye(4)
+    while link in joints:
+        j = joints[link]
+        o = j.find("origin")
+        A = np.eye(4)
+        A[:3, :3] = _rpy(*map(float, o.get("rpy").split()))
+        A[:3, 3] = list(map(float, o.get("xyz").split()))
+        if j.get("type") == "revolute":
+            R = np.eye(4)
+            R[:3, :3] = _axis_angle(np.array(list(map(float, j.find("axis").get("xyz").split()))),
+                                    values[j.get("name")])  # fmt: skip
+            A = A @ R
+        T = A @ T
+        link = j.find("parent").get("link")
+    return T
+
+
+def test_urdf_of_the_irb120_equals_the_calibration(tmp_path):
+    """The IRB 120's URDF, parsed here and chained as 4x4 products, puts `probe` in `tracker`
+    where the calibration predicts it, to 1e-9 m and 1e-9 rad at 200 configurations; it also
+    loads in yourdfpy where installed. Catches an rpy convention other than URDF's fixed
+    axes, an origin rounded or losing digits at 90 deg pitch, a joint offset not folded in,
+    a tracker frame placed the wrong way round."""
+    params = _params(tmp_path, "abb_irb120", "serial", seed=2)
+    out = tmp_path / "irb120.urdf"
+    assert main(["export", str(params), "--format", "urdf", "--out", str(out)]) == 0
+    cal = load_calibration(str(params))
+    robot = cal.model.robot
+    q = random_configurations(robot, 200, np.random.default_rng(3))
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    for qi, want in zip(q, cal.predict(q), strict=True):
+        values = {f"joint_{by_var[v]}": float(x) for v, x in zip(robot.joints, qi, strict=True)}
+        got = np.linalg.inv(_urdf_fk(out, values, "tracker")) @ _urdf_fk(out, values, "probe")
+        assert np.abs(got[:3, 3] - want[:3, 3]).max() < 1e-9
+        assert np.abs(got[:3, :3] - want[:3, :3]).max() < 1e-9
+    yourdfpy = pytest.importorskip("yourdfpy")
+    u = yourdfpy.URDF.load(str(out), load_meshes=False, build_scene_graph=True)
+    assert len(u.actuated_joint_names) == len(robot.joints)
+
+
+def test_table_holds_the_calibrated_link_values(tmp_path):
+    """The CSV's values are the nominal description plus the identified deviation in mm and
+    deg, with the deviation's std. Catches a deviation not added, a unit slip (m or rad in a
+    mm or deg column), a std from another parameter."""
+    params = _params(tmp_path, "abb_irb120", "serial", seed=5)
+    out = tmp_path / "table"
+    assert main(["export", str(params), "--format", "table", "--out", str(out)]) == 0
+    data = json.loads(params.read_text())
+    rows = {r["link"]: r for r in csv.DictReader(out.with_suffix(".csv").open())}
+    robot = load_robot("abb_irb120")
+    for name, kind, col, k in (("2", "a", "a_mm", 1e3), ("3", "d", "d_mm", 1e3),
+                               ("4", "alpha", "alpha_deg", 180 / math.pi)):  # fmt: skip
+        nominal = getattr(robot.link(name), kind)
+        dev = data["parameters"][f"{kind}_{name}"]
+        assert float(rows[name][col]) == pytest.approx((nominal + dev) * k, abs=1e-6)
+        std = data["std"][f"{kind}_{name}"]
+        assert float(rows[name][col.replace("_mm", "_std_mm").replace("_deg", "_std_deg")]) == (
+            pytest.approx(std * k, abs=1e-6)
+        )
+    assert "| link |" in out.with_suffix(".md").read_text()
+
+
+def test_bad_exports_say_one_line_and_write_nothing(tmp_path, capsys):
+    """A compliance model to URDF names what it would leave out; a PARAMS.json of another
+    robot (--robot) or a truncated one: one line, exit 2, no file. Catches a URDF silently
+    dropping the compliance gains, a traceback, a half-written output."""
+    comp = _params(tmp_path, "abb_irb120", "serial+compliance")
+    out = tmp_path / "x.urdf"
+    assert main(["export", str(comp), "--format", "urdf", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "leave out" in err and "G1" in err
+    assert main(["export", str(comp), "--format", "urdf", "--out", str(out),
+                 "--robot", "smart_h4"]) == 2  # fmt: skip
+    assert "not 'smart_h4'" in capsys.readouterr().err
+    cut = tmp_path / "cut.json"
+    cut.write_text(comp.read_text()[:200])
+    for fmt in ("urdf", "mjcf", "table"):
+        assert main(["export", str(cut), "--format", fmt, "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "cut.json" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["abb_irb120.json", "cut.json"]
