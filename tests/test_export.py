@@ -208,7 +208,7 @@ def test_bad_exports_say_one_line_and_write_nothing(tmp_path, capsys):
     assert "\n" not in err and "leave out" in err and "G1" in err
     assert main(["export", str(comp), "--format", "urdf", "--out", str(out),
                  "--robot", "smart_h4"]) == 2  # fmt: skip
-    assert "not 'smart_h4'" in capsys.readouterr().err
+    assert "not 'comau_smart_h4'" in capsys.readouterr().err
     cut = tmp_path / "cut.json"
     cut.write_text(comp.read_text()[:200])
     for fmt in ("urdf", "mjcf", "table"):
