@@ -278,7 +278,9 @@ def _export(args: argparse.Namespace) -> None:
         from calib.dataset import atomic_write_text
 
         if args.format == "urdf":
-            atomic_write_text(args.out, export.urdf_text(cal, source=args.params))
+            from calib.urdf import urdf_text
+
+            atomic_write_text(args.out, urdf_text(cal, source=args.params))
             written = [Path(args.out)]
         else:
             md = Path(args.out).with_suffix(".md")

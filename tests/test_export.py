@@ -113,8 +113,13 @@ def test_mjcf_twin_kinematics_equals_the_calibration(tmp_path, robot_name, model
 
 
 def _rpy(r: float, p: float, y: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), (
-        math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        (math.sin(y)),
     )
     return np.array(
         [
@@ -143,9 +148,16 @@ def _urdf_fk(path: Path, values: dict[str, float], link: str) -> np.ndarray:
         A[:3, :3] = _rpy(*map(float, o.get("rpy").split()))
         A[:3, 3] = list(map(float, o.get("xyz").split()))
         if j.get("type") == "revolute":
+            mimic = j.find("mimic")
+            if mimic is None:
+                v = values[j.get("name")]
+            else:
+                v = values[mimic.get("joint")] * float(mimic.get("multiplier")) + float(
+                    mimic.get("offset")
+                )
             R = np.eye(4)
-            R[:3, :3] = _axis_angle(np.array(list(map(float, j.find("axis").get("xyz").split()))),
-                                    values[j.get("name")])  # fmt: skip
+            axis = np.array(list(map(float, j.find("axis").get("xyz").split())))
+            R[:3, :3] = _axis_angle(axis, v)
             A = A @ R
         T = A @ T
         link = j.find("parent").get("link")
@@ -173,6 +185,44 @@ def test_urdf_of_the_irb120_equals_the_calibration(tmp_path):
     yourdfpy = pytest.importorskip("yourdfpy")
     u = yourdfpy.URDF.load(str(out), load_meshes=False, build_scene_graph=True)
     assert len(u.actuated_joint_names) == len(robot.joints)
+
+
+def test_urdf_of_the_h4_states_its_approximation_error(tmp_path):
+    """The Smart H4's URDF (ideal parallelogram, mimic joints) states in its header the
+    largest error of that approximation over the sampled workspace, and that equals the error
+    measured here with a 4x4 chain of the parsed file (values: the loop joint = crank's minus
+    upper arm's chain angle, from the description's joint map), at the same configurations.
+    At home, where the origins were taken, the URDF is exact. Catches an error assumed instead
+    of computed, one computed on other configurations, a loop joint value of the wrong sign."""
+    params = _params(tmp_path, "smart_h4", "parallelogram", seed=4)
+    out = tmp_path / "h4.urdf"
+    assert main(["export", str(params), "--format", "urdf", "--out", str(out)]) == 0
+    text = out.read_text()
+    stated = float(text.split("approximation_error_mm = ")[1].split()[0])
+    n = int(text.split("largest over ")[1].split()[0])
+    seed = int(text.split("seed ")[1].split(",")[0])
+    cal = load_calibration(str(params))
+    robot = cal.model.robot
+    p = robot.parallelogram
+    q = random_configurations(robot, n, np.random.default_rng(seed))
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    cu, ou = robot.drive(robot.link(p.upper_arm).variable)
+    cc, oc = robot.drive(robot.link(p.crank).variable)
+    want = cal.predict(q)
+    worst = 0.0
+    for qi, wi in zip(q, want, strict=True):
+        values = {f"joint_{by_var[v]}": float(x) for v, x in zip(robot.joints, qi, strict=True)}
+        values[f"joint_{p.lever}"] = float(np.dot(cc, qi) + oc - np.dot(cu, qi) - ou)
+        got = np.linalg.inv(_urdf_fk(out, values, "tracker")) @ _urdf_fk(out, values, "probe")
+        worst = max(worst, float(np.linalg.norm(got[:3, 3] - wi[:3, 3])))
+    assert stated == pytest.approx(worst * 1e3, rel=1e-6)
+    assert stated > 1e-3  # 1 mm deviations on the loop's links: not an exact parallelogram
+    home = np.array([robot.home])
+    values = {f"joint_{by_var[v]}": float(x) for v, x in zip(robot.joints, home[0], strict=True)}
+    values[f"joint_{p.lever}"] = float(np.dot(cc, home[0]) + oc - np.dot(cu, home[0]) - ou)
+    got = np.linalg.inv(_urdf_fk(out, values, "tracker")) @ _urdf_fk(out, values, "probe")
+    assert np.abs(got - cal.predict(home)[0]).max() < 1e-9
+    pytest.importorskip("yourdfpy").URDF.load(str(out), load_meshes=False)
 
 
 def test_table_holds_the_calibrated_link_values(tmp_path):

@@ -1,0 +1,271 @@
+"""The calibrated robot as URDF (issue 15): exact for a plain serial arm, the ideal
+parallelogram (mimic joints) for a loop, with the largest error of that approximation stated.
+
+Joints are records (`UrdfJoint`): an origin (full 6-D, written as xyz + fixed-axis rpy, split
+by a fixed joint where the pitch would be near ±90 deg), a type, an axis sign, a mimic. The
+same records are written as XML (`urdf_text`) and chained here (`urdf_poses`) to measure the
+approximation; tests chain the written file with a forward model of their own.
+
+Plain arm: root `base_link` (the robot's base frame), link `tracker` (the measurement frame),
+`link_<L>` after each joint, `flange`, `probe`; joint `joint_<L>` turns link L by the
+controller's joint value (the joint map's sign on the axis, its offset in the origin).
+
+Loop robot: the chain runs base -> link 1 -> the upper arm -> joint `joint_<lever>` -> the
+forearm -> the wrist: the loop's lever joint moved to the end of the upper arm (frame 2 and
+frame 4' coincide when the loop is closed), its value the crank's chain angle minus the upper
+arm's (`urdf_joint_values`), its origin taken from the calibrated loop at the home
+configuration. The crank and the coupler hang off as `mimic` joints of it (the ideal
+parallelogram: coupler parallel to the upper arm). Where the identified loop is not an exact
+parallelogram the forearm's angle differs from the ideal one: `approximation_error` samples
+the workspace and the header states the largest difference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.description import Link, Robot
+from calib.errors import CalibError
+from calib.export import calibrated_robot
+from calib.identify import Calibration
+from calib.sampling import random_configurations
+from calib.transforms import dh_transforms, rot_z, rpy_from_matrix
+
+SAMPLES = 2000  # configurations the approximation error is measured at
+SAMPLE_SEED = 0
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    name: str
+    kind: str  # "revolute" or "fixed"
+    parent: str
+    child: str
+    origin: np.ndarray  # 4x4, child's frame at zero joint value in the parent's
+    sign: float = 1.0  # axis = (0, 0, sign)
+    mimic: tuple[str, float, float] | None = None  # (joint, multiplier, offset)
+    limits: tuple[float, float] | None = None
+
+
+def _const(lk: Link, extra: float = 0.0) -> np.ndarray:
+    return dh_transforms(np.array([lk.theta + extra]), lk.d, lk.a, lk.alpha, lk.beta)[0]
+
+
+def _lever_value_map(robot: Robot) -> tuple[np.ndarray, float]:
+    """(coefficients over the controller joints, offset): the loop joint's URDF value, the
+    crank's chain angle minus the upper arm's (without their thetas)."""
+    p = robot.loop
+    cu, ou = robot.drive(robot.link(p.upper_arm).variable or "")
+    cc, oc = robot.drive(robot.link(p.crank).variable or "")
+    return np.array(cc) - np.array(cu), oc - ou
+
+
+def urdf_joints(cal: Calibration) -> list[UrdfJoint]:
+    """The URDF's joints, root first. Raises CalibError for what a URDF cannot hold: a
+    compliance or gravity model's gains (named), a coupled joint on the serial chain."""
+    robot, base, gains = calibrated_robot(cal)
+    if gains:
+        raise CalibError(
+            f"urdf: model {cal.model.name} has terms a URDF cannot hold, it would leave out "
+            f"{', '.join(sorted(gains))} (use --format mjcf or table, or a rigid model)"
+        )
+    p = robot.parallelogram
+    if p is not None and cal.model.structure.kind == "serial":
+        raise CalibError(
+            f"urdf: model {cal.model.name} of loop robot {robot.name} is not written as URDF "
+            "(export a parallelogram model, or --format table)"
+        )
+    crank = robot.link(p.crank).variable if p is not None else None
+    for var in robot.joints:
+        if var != crank and robot.map_of(var).coupling:
+            raise CalibError(f"urdf: joint {var} is coupled to another; URDF has no such joint")
+    lims = dict(zip(robot.joints, zip(robot.lower, robot.upper, strict=True), strict=True))
+    out = [UrdfJoint("tracker_frame", "fixed", "base_link", "tracker", np.linalg.inv(base))]
+    links = list(robot.chain_links(tool=True))
+    parent, pending = "base_link", np.eye(4)
+
+    def actuated(lk: Link) -> None:
+        nonlocal parent, pending
+        assert lk.variable is not None
+        m = robot.map_of(lk.variable)
+        child = f"link_{lk.name}"
+        out.append(UrdfJoint(f"joint_{lk.name}", "revolute", parent, child, pending, m.sign,
+                             None, lims[lk.variable]))  # fmt: skip
+        parent, pending = child, _const(lk, m.offset)
+
+    if p is None:
+        rest = links[:-1]
+    else:
+        actuated(links[0])  # link 1
+        actuated(robot.link(p.upper_arm))
+        upper = parent
+        q_ref = np.array([robot.home])
+        ev = cal.model.evaluate(q_ref, cal.x, base_T=cal.base_T, tool_T=cal.tool_T).frames
+        c, o = _lever_value_map(robot)
+        v_ref = float(c @ q_ref[0] + o)
+        F2, F4p = ev[p.upper_arm][0], ev[p.lever][0]
+        origin = pending @ np.linalg.inv(F2) @ F4p @ _rz(-v_ref)  # link 2 = F2 pending^-1
+        lever = f"link_{p.lever}"
+        out.append(UrdfJoint(f"joint_{p.lever}", "revolute", upper, lever, origin))
+        # the crank about the upper arm's axis, the coupler parallel to the upper arm
+        ou = robot.map_of(robot.link(p.upper_arm).variable or "").offset
+        out.append(UrdfJoint(f"joint_{p.crank}", "revolute", f"link_{p.upper_arm}",
+                             f"link_{p.crank}", np.eye(4), 1.0,
+                             (f"joint_{p.lever}", 1.0, ou)))  # fmt: skip
+        cp = robot.link(p.coupler)
+        R = np.linalg.inv(ev[p.crank][0]) @ ev[p.coupler][0] @ np.linalg.inv(_const(cp, -cp.theta))
+        hinge_cp = math.atan2(R[1, 0], R[0, 0])  # the whole angle: the coupler has no children
+        out.append(UrdfJoint(f"joint_{p.coupler}", "revolute", f"link_{p.crank}",
+                             f"link_{p.coupler}", _const(robot.link(p.crank)), 1.0,
+                             (f"joint_{p.lever}", -1.0, hinge_cp + v_ref)))  # fmt: skip
+        parent, pending = lever, np.eye(4)
+        rest = links[links.index(robot.link(p.lever)) + 1 : -1]
+    for lk in rest:
+        if lk.variable is not None:
+            actuated(lk)
+        else:
+            child = f"link_{lk.name}"
+            out.append(UrdfJoint(f"joint_{lk.name}", "fixed", parent, child, pending))
+            parent, pending = child, _const(lk)
+    out.append(UrdfJoint("flange_frame", "fixed", parent, "flange", pending @ _const(links[-1])))
+    out.append(UrdfJoint("probe_frame", "fixed", "flange", "probe", cal.tool_T))
+    return out
+
+
+def _rz(angle: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rot_z(angle)
+    return T
+
+
+def urdf_joint_values(robot: Robot, q: np.ndarray) -> dict[str, np.ndarray]:
+    """URDF values (N,) of the actuated joints at controller joints q (N, n) [rad]: a plain
+    arm's are the controller's; a loop robot's crank joint is replaced by the lever joint."""
+    q = np.atleast_2d(q)
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    p = robot.parallelogram
+    out = {}
+    for j, var in enumerate(robot.joints):
+        if p is not None and by_var[var] == p.crank:
+            c, o = _lever_value_map(robot)
+            out[f"joint_{p.lever}"] = q @ c + o
+        else:
+            out[f"joint_{by_var[var]}"] = q[:, j]
+    return out
+
+
+def urdf_poses(joints: list[UrdfJoint], values: dict[str, np.ndarray], link: str) -> np.ndarray:
+    """(N, 4, 4) pose of `link` in the root link from the joint records."""
+    by_child = {j.child: j for j in joints}
+    n = len(next(iter(values.values())))
+    T = np.tile(np.eye(4), (n, 1, 1))
+    while link in by_child:
+        j = by_child[link]
+        A = np.tile(j.origin, (n, 1, 1))
+        if j.kind == "revolute":
+            v = values[j.mimic[0]] * j.mimic[1] + j.mimic[2] if j.mimic else values[j.name]
+            R = np.tile(np.eye(4), (n, 1, 1))
+            c, s = np.cos(j.sign * v), np.sin(j.sign * v)
+            R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
+            A = A @ R
+        T = A @ T
+        link = j.parent
+    return T
+
+
+def approximation_error(cal: Calibration, joints: list[UrdfJoint]) -> tuple[float, float, int]:
+    """Largest position [m] and orientation [rad] difference between the URDF's probe (in
+    `tracker`) and the calibration's at SAMPLES configurations of calib.sampling's workspace
+    sample (seed SAMPLE_SEED), and the sample size."""
+    robot = cal.model.robot
+    q = random_configurations(robot, SAMPLES, np.random.default_rng(SAMPLE_SEED))
+    values = urdf_joint_values(robot, q)
+    got = np.linalg.inv(urdf_poses(joints, values, "tracker")) @ urdf_poses(joints, values, "probe")
+    want = cal.predict(q)
+    pos = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).max())
+    dR = np.swapaxes(want[:, :3, :3], 1, 2) @ got[:, :3, :3]
+    cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return pos, float(np.arccos(cos).max()), len(q)
+
+
+def _origin(T: np.ndarray) -> str:
+    xyz = " ".join(repr(float(v)) for v in T[:3, 3])
+    rpy = " ".join(repr(float(v)) for v in rpy_from_matrix(T[:3, :3]))
+    return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+
+def _joint_xml(j: UrdfJoint) -> list[str]:
+    """A joint, split in two by a fixed joint where the origin's pitch is near ±90 deg
+    (arcsin there would lose half the digits): first Rx(90 deg) at the translation."""
+    lines, parent, T = [], j.parent, j.origin
+    if abs(T[2, 0]) > 0.7:
+        A = np.eye(4)
+        A[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # Rx(pi/2) exactly
+        A[:3, 3] = T[:3, 3]
+        mid = f"{j.child}_origin"
+        xyz = " ".join(repr(float(v)) for v in T[:3, 3])
+        lines += [
+            f'  <link name="{mid}"/>',
+            f'  <joint name="{j.name}_origin" type="fixed"><parent link="{parent}"/>'
+            f'<child link="{mid}"/><origin xyz="{xyz}" rpy="{math.pi / 2!r} 0 0"/></joint>',
+        ]
+        parent, T = mid, np.linalg.inv(A) @ T
+    tail = ""
+    if j.kind == "revolute":
+        tail = f'<axis xyz="0 0 {j.sign:g}"/>'
+        lo, hi = j.limits if j.limits else (-2 * math.pi, 2 * math.pi)
+        tail += f'<limit lower="{float(lo)!r}" upper="{float(hi)!r}" effort="0" velocity="0"/>'
+        if j.mimic:
+            tail += (
+                f'<mimic joint="{j.mimic[0]}" multiplier="{j.mimic[1]!r}" '
+                f'offset="{float(j.mimic[2])!r}"/>'
+            )
+    lines.append(
+        f'  <joint name="{j.name}" type="{j.kind}"><parent link="{parent}"/>'
+        f'<child link="{j.child}"/>{_origin(T)}{tail}</joint>'
+    )
+    return lines
+
+
+def urdf_text(cal: Calibration, source: str = "") -> str:
+    """The URDF file (see the module docstring); a loop robot's header states the largest
+    error of the ideal parallelogram over the sampled workspace."""
+    joints = urdf_joints(cal)
+    robot = cal.model.robot
+    head = [
+        f"  {robot.title}: calibrated with model {cal.model.name}"
+        + (f" ({source})" if source else "")
+        + ".",
+        "  GENERATED by `h4 export PARAMS.json` (format urdf). Joint values in rad; link",
+        "  `tracker` is the measurement frame, link `probe` the probe frame.",
+    ]
+    if robot.parallelogram is None:
+        head.append(
+            "  Exact: the probe's pose in `tracker` equals the calibration's prediction at the"
+        )
+        head.append("  same controller joints.")
+    else:
+        pos, rot, n = approximation_error(cal, joints)
+        p = robot.parallelogram
+        c, o = _lever_value_map(robot)
+        terms = " ".join(f"{k:+g}*{v}" for k, v in zip(c, robot.joints, strict=True) if k)
+        head += [
+            f"  Loop: joint_{p.lever} = {terms}{'' if o == 0 else f' {o:+.12g}'} (controller"
+            " joints); the",
+            f"  crank (joint_{p.crank}) and coupler (joint_{p.coupler}) are mimic joints of the "
+            "ideal parallelogram.",
+            f"  approximation_error_mm = {pos * 1e3:.9g}",
+            f"  approximation_error_deg = {math.degrees(rot):.9g}",
+            f"  (largest over {n} configurations of calib.sampling.random_configurations, seed "
+            f"{SAMPLE_SEED}, against the calibration's prediction)",
+        ]
+    out = ['<?xml version="1.0"?>', "<!--", *head, "-->", f'<robot name="{robot.name}_calibrated">']
+    links = ["base_link"] + [j.child for j in joints]
+    lines: list[str] = []
+    for j in joints:
+        lines += _joint_xml(j)
+    out += [f'  <link name="{n}"/>' for n in links] + lines + ["</robot>"]
+    return "\n".join(out) + "\n"
