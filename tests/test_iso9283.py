@@ -1,0 +1,127 @@
+"""ISO 9283 pose accuracy and repeatability: the formulas against a hand-computed example,
+the test cube against its geometry, `h4 iso9283` on measured cycles and its bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from calib.dataset import write_dataset
+from calib.iso9283 import POSE_IDS, cube_poses, pose_figures
+from calib.transforms import rot_x
+from testbed.cli import main
+from tests.test_export import _params
+
+
+def _pose(p_mm, roll_deg=0.0):
+    T = np.eye(4)
+    T[:3, :3] = rot_x(math.radians(roll_deg))
+    T[:3, 3] = np.array(p_mm) * 1e-3
+    return T
+
+
+def test_figures_equal_a_hand_computed_example():
+    """4 cycles at (0,0,0), (2,0,0), (0,0,0), (0,0,0) mm, rolls 0.1, 0.3, 0.2, 0.2 deg, command
+    at the origin with roll 0.1 deg. By hand: barycentre (0.5, 0, 0) -> AP = 0.5 mm; l_j =
+    0.5, 1.5, 0.5, 0.5 -> mean 0.75, S_l = sqrt(0.75 / 3) = 0.5 -> RP = 0.75 + 3 * 0.5 = 2.25 mm;
+    APa = 0.2 - 0.1 = 0.1 deg, S_a = sqrt(0.02 / 3) deg -> RPa = 3 S_a = 0.244949 deg.
+    Catches a population std (n instead of n - 1), RP as 3 S_l alone, AP from the mean of
+    distances instead of the distance of the mean, the orientation not relative to the
+    command."""
+    attained = np.array([_pose([0, 0, 0], 0.1), _pose([2, 0, 0], 0.3), _pose([0, 0, 0], 0.2),
+                         _pose([0, 0, 0], 0.2)])  # fmt: skip
+    f = pose_figures(attained, _pose([0, 0, 0], 0.1), "P1")
+    d = f.to_dict()
+    assert d["AP_mm"] == pytest.approx(0.5, abs=1e-12)
+    assert d["RP_mm"] == pytest.approx(2.25, abs=1e-12)
+    assert d["APa_deg"] == pytest.approx(0.1, abs=1e-12)
+    assert d["APb_deg"] == pytest.approx(0.0, abs=1e-12)
+    assert d["RPa_deg"] == pytest.approx(3 * math.sqrt(0.02 / 3), abs=1e-12)
+
+
+def test_cube_poses_lie_on_the_diagonal_plane_at_ten_percent():
+    """P1 at the centre; P2-P5 on the plane C1-C2-C7-C8 (y - z = const for this cube), each
+    at 10 % of the plane's diagonal from a corner, hand-computed for edge 1 at the origin:
+    (-0.4, -0.4, -0.4), (0.4, -0.4, -0.4), (0.4, 0.4, 0.4), (-0.4, 0.4, 0.4). Catches 10 % of
+    the edge instead of the diagonal, poses on a face instead of the diagonal plane."""
+    c = cube_poses(np.zeros(3), 1.0)
+    want = [[0, 0, 0], [-0.4, -0.4, -0.4], [0.4, -0.4, -0.4], [0.4, 0.4, 0.4], [-0.4, 0.4, 0.4]]
+    np.testing.assert_allclose(c["poses"], want, atol=1e-15)
+    assert c["corners"].shape == (8, 3)
+    assert np.ptp(c["corners"], axis=0) == pytest.approx([1, 1, 1])
+
+
+def _cycles(tmp_path, drop=None, sigma=3e-5, n=30):
+    """A dataset of n cycles at 5 poses of the IRB 120's calibration: attained = predicted
+    + a known bias + Gaussian scatter (sigma per axis)."""
+    from calib.identify import load_calibration
+    from calib.sampling import random_configurations
+
+    params = _params(tmp_path, "abb_irb120", "serial")
+    cal = load_calibration(str(params))
+    robot = cal.model.robot
+    q5 = random_configurations(robot, 5, np.random.default_rng(1))
+    rng = np.random.default_rng(2)
+    q, poses, pid, cyc = [], [], [], []
+    for k, pose in enumerate(POSE_IDS):
+        target = cal.predict(q5[k : k + 1])[0]
+        for c in range(1, n + 1):
+            if drop == (pose, c):
+                continue
+            T = target.copy()
+            T[:3, 3] += np.array([1e-4, 0.0, 0.0]) + rng.normal(scale=sigma, size=3)
+            q.append(q5[k])
+            poses.append(T)
+            pid.append(pose)
+            cyc.append(c)
+    data = tmp_path / "cycles.csv"
+    write_dataset(data, np.array(q), np.array(poses), {"pose_id": pid, "cycle": cyc},
+                  columns=robot.joint_columns)  # fmt: skip
+    return data, params
+
+
+def test_h4_iso9283_from_measured_cycles(tmp_path, capsys):
+    """A known 0.1 mm bias along x and 0.03 mm scatter: AP = 0.1 mm (to the scatter's mean
+    error, 0.03 / sqrt(30) * 3), RP about the 3-D Maxwell figure 0.03 * (1.596 + 3 * 0.673) mm
+    = 0.108 mm (within 25 % at 30 cycles), APa = 0 (no rotation added). Catches the command
+    pose taken from another row, AP relative to the barycentre of all poses, mm / m slips."""
+    data, params = _cycles(tmp_path)
+    assert main(["iso9283", str(data), str(params), "--json"]) == 0
+    figs = json.loads(capsys.readouterr().out)
+    assert sorted(figs) == list(POSE_IDS)
+    for f in figs.values():
+        assert f["n"] == 30
+        assert f["AP_mm"] == pytest.approx(0.1, abs=0.02)
+        assert f["RP_mm"] == pytest.approx(0.03 * (1.596 + 3 * 0.673), rel=0.25)
+        assert abs(f["APa_deg"]) < 1e-9
+
+
+@pytest.mark.parametrize(
+    ("drop", "words"), [(("P3", 7), "pose P3 misses cycle 7"), (("P1", 30), "pose P1 misses")]
+)
+def test_missing_cycles_say_one_line(tmp_path, capsys, drop, words):
+    """A pose that misses a cycle the others have: one line naming the pose and cycle, exit
+    2. Catches figures computed from unequal cycle sets without a word."""
+    data, params = _cycles(tmp_path, drop=drop)
+    assert main(["iso9283", str(data), str(params)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and words in err and "cycles.csv" in err
+
+
+def test_missing_pose_and_columns_say_one_line(tmp_path, capsys):
+    """No rows of P5, no cycle column: one line each naming it."""
+    data, params = _cycles(tmp_path)
+    lines = data.read_text().splitlines()
+    head = lines[0].split(",")
+    i = head.index("pose_id")
+    data.write_text("\n".join([lines[0]] + [r for r in lines[1:] if r.split(",")[i] != "P5"]))
+    assert main(["iso9283", str(data), str(params)]) == 2
+    assert "no rows of pose P5" in capsys.readouterr().err
+    j = head.index("cycle")
+    data.write_text("\n".join(",".join(c for k, c in enumerate(r.split(",")) if k != j)
+                              for r in lines))  # fmt: skip
+    assert main(["iso9283", str(data), str(params)]) == 2
+    assert "missing column cycle" in capsys.readouterr().err
