@@ -11,6 +11,6 @@ from testbed.experiments.runner import EXPERIMENTS, Experiment, RunContext, regi
 
 # Importing the modules registers their experiments.
 from testbed.experiments import paper_sim, pose_selection, table4  # noqa: F401  (isort: skip)
-from testbed.experiments import compensation  # noqa: F401  (isort: skip)
+from testbed.experiments import compensation, iso9283  # noqa: F401  (isort: skip)
 
 __all__ = ["EXPERIMENTS", "Experiment", "RunContext", "register", "run_experiment"]

@@ -1,0 +1,300 @@
+"""ISO 9283 pose accuracy and repeatability on the testbed, before and after calibration.
+
+The test cube (clause 6.2, `calib.iso9283.cube_poses`): edges along the base frame's axes,
+centred where the workspace is most used (on one of the five calibration-campaign poses
+nearest their median probe position: the campaign samples the working volume facing the
+tracker), at that pose's orientation, with the largest edge for which every corner and P1-P5
+can be reached at that orientation (bisection, the nominal model's inverse kinematics within
+the joint limits and away from the loop's singularity); of the five, the largest cube.
+
+Each model (nominal = the nominal geometry with registered base and tool; then every model
+of table4 fitted on the same campaign) turns P1-P5 into joints (`calib.compensation`); the
+testbed's static equilibrium (gravity and compliance on) gives where the robot goes. Each of
+`cycles` cycles visits P1 -> P5 in order; every visit is approached from the same side, and the
+testbed (static, no backlash) has no approach-direction effect. The robot's own repeatability
+is simulated as a Gaussian position scatter per visit whose ISO RP is `repeatability_mm`
+(sigma per axis = RP / (2 sqrt(2/pi) + 3 sqrt(3 - 8/pi)), the mean + 3 std of a 3-D
+Gaussian's radius); the tracker measures each visit with `tracker_noise_mm` (an ISO
+instrument's uncertainty is small against the figures). AP, RP and APa/b/c per pose from
+`calib.iso9283.pose_figures`, with the command pose the target in the tracker frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from calib.compensation import compensate
+from calib.description import Robot, load_robot
+from calib.errors import CalibError
+from calib.identify import Calibration
+from calib.iso9283 import POSE_IDS, PoseFigures, cube_poses, figures_table_markdown, pose_figures
+from testbed.equilibrium import EquilibriumSolver
+from testbed.experiments import table4
+from testbed.experiments.runner import RunContext, register
+from testbed.recording import (
+    entity_name,
+    legend_markdown,
+    log_markdown,
+    log_mujoco_robot,
+    log_points,
+    model_color,
+)
+from testbed.tracker import Tracker
+
+CYCLES = 30
+REPEATABILITY_MM = 0.03
+TRACKER_NOISE_MM = 0.001
+TRACKER_NOISE_DEG = 0.0001
+# the ISO RP of an isotropic 3-D Gaussian scatter, in units of its per-axis sigma
+RP_PER_SIGMA = 2.0 * math.sqrt(2.0 / math.pi) + 3.0 * math.sqrt(3.0 - 8.0 / math.pi)
+
+
+def _float_option(ctx: RunContext, name: str, default: float) -> float:
+    v = ctx.options.get(name, default)
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        f = math.nan
+    if not (math.isfinite(f) and f >= 0):
+        raise CalibError(f"experiment iso9283: option {name}={v!r}: expected a number >= 0")
+    return f
+
+
+def _reachable(cal: Calibration, targets: np.ndarray, q_start: np.ndarray) -> np.ndarray | None:
+    """Joints reaching every target (tracker frame) with `cal`, or None."""
+    comp = compensate(cal, targets, np.repeat(q_start[None, :], len(targets), axis=0))
+    return comp.q if bool(comp.ok.all()) else None
+
+
+def place_cube(
+    nominal: Calibration, q: np.ndarray, candidates: int = 5, steps: int = 14
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The test cube (base frame), the probe orientation (3x3, base frame) and the seed joints,
+    from the campaign's configurations `q`: centred on one of the `candidates` campaign poses
+    nearest the median probe position (the most-used part of the workspace), at that pose's
+    orientation, with the largest edge reachable (bisection); the candidate with the largest."""
+    inv = np.linalg.inv(nominal.base_T)
+    poses = inv @ nominal.predict(q)  # the nominal model's probe poses in the base frame
+    median = np.median(poses[:, :3, 3], axis=0)
+    order = np.argsort(np.linalg.norm(poses[:, :3, 3] - median, axis=1))[:candidates]
+    best: tuple[float, int] = (0.0, -1)
+    for k in order:
+        centre, R, q0 = poses[k, :3, 3], poses[k, :3, :3], q[k]
+
+        def targets(edge: float, centre=centre, R=R) -> np.ndarray:
+            c = cube_poses(centre, edge)
+            pts = np.vstack([c["corners"], c["poses"]])
+            T = np.tile(np.eye(4), (len(pts), 1, 1))
+            T[:, :3, :3] = R
+            T[:, :3, 3] = pts
+            return nominal.base_T @ T
+
+        lo, hi = 0.0, float(np.ptp(poses[:, :3, 3], axis=0).min())
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if _reachable(nominal, targets(mid), q0) is not None:
+                lo = mid
+            else:
+                hi = mid
+        if lo > best[0]:
+            best = (lo, int(k))
+    edge, k = best
+    if k < 0:
+        raise CalibError("experiment iso9283: no test cube is reachable at the workspace centre")
+    return cube_poses(poses[k, :3, 3], edge), poses[k, :3, :3], q[k]
+
+
+def _cycles(
+    reached: np.ndarray, cycles: int, sigma: float, tracker: Tracker, rng: np.random.Generator
+) -> np.ndarray:
+    """(5, cycles, 4, 4) measured poses (tracker frame) of the visits: cycle by cycle, P1..P5,
+    each visit the equilibrium pose plus the robot's scatter, then the tracker's noise."""
+    out = np.empty((len(reached), cycles, 4, 4))
+    for c in range(cycles):
+        T = reached.copy()
+        T[:, :3, 3] += rng.normal(0.0, sigma, (len(reached), 3))
+        out[:, c] = tracker.measure(T, rng).poses
+    return out
+
+
+def run(
+    seed: int,
+    robot: Robot,
+    cycles: int = CYCLES,
+    repeatability_mm: float = REPEATABILITY_MM,
+    tracker_noise_mm: float = TRACKER_NOISE_MM,
+    progress: Any = print,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """results.json's numbers and the recording's arrays."""
+    progress(f"campaign and fits of {robot.title} (seed {seed}), as table4")
+    camp = table4.campaign(seed, robot=robot)
+    res = table4.study(camp, floors=False, robot=robot)
+    nominal = res["nominal"].calibration
+    progress("placing the test cube")
+    cube, R, q0 = place_cube(nominal, camp.q[camp.cal])
+    targets = np.tile(np.eye(4), (5, 1, 1))
+    targets[:, :3, :3] = R
+    targets[:, :3, 3] = cube["poses"]
+    base_T = camp.sim.tracker.base_T
+    command = base_T @ targets  # the command poses in the tracker frame
+    solver = EquilibriumSolver(camp.sim.true)
+    tracker = Tracker(base_T, noise_mm=tracker_noise_mm, noise_deg=TRACKER_NOISE_DEG)
+    sigma = 1e-3 * repeatability_mm / RP_PER_SIGMA
+    rng = np.random.default_rng([seed, 9283])
+    out: dict[str, Any] = {
+        "robot": robot.name,
+        "cycles": cycles,
+        "repeatability_mm": repeatability_mm,
+        "tracker_noise_mm": tracker_noise_mm,
+        "cube": {
+            "centre_mm": (1e3 * cube["corners"].mean(axis=0)).tolist(),
+            "edge_mm": float(1e3 * np.ptp(cube["corners"][:, 0])),
+            "poses_mm": (1e3 * cube["poses"]).tolist(),
+            "frame": "robot base",
+        },
+        "models": {},
+        "mean_AP_mm": {},
+        "mean_RP_mm": {},
+        "table4_factor": {},
+    }
+    arrays: dict[str, Any] = {"cube": cube, "base_T": base_T, "clusters": {}}
+    for name, r in res.items():
+        progress(f"{name}: {cycles} cycles of P1-P5")
+        q = _reachable(r.calibration, command, q0)
+        if q is None:
+            raise CalibError(f"experiment iso9283: model {name} cannot reach P1-P5")
+        eq = solver.solve(q)
+        meas = _cycles(eq.probe_T, cycles, sigma, tracker, rng)
+        figs: dict[str, PoseFigures] = {
+            pid: pose_figures(meas[k], command[k], pid) for k, pid in enumerate(POSE_IDS)
+        }
+        out["models"][name] = {pid: f.to_dict() for pid, f in figs.items()}
+        out["mean_AP_mm"][name] = float(np.mean([1e3 * f.AP for f in figs.values()]))
+        out["mean_RP_mm"][name] = float(np.mean([1e3 * f.RP for f in figs.values()]))
+        if name != "nominal":
+            out["table4_factor"][name] = res["nominal"].mean() / r.mean()
+        arrays["clusters"][name] = (np.linalg.inv(base_T) @ meas.reshape(-1, 4, 4))[:, :3, 3]
+        arrays.setdefault("qpos", eq.qpos[0])
+    arrays["model"] = camp.sim.true.model
+    ap0 = out["mean_AP_mm"]["nominal"]
+    out["must_show"] = {
+        "RP / simulated repeatability (mean over poses and models)": float(
+            np.mean(list(out["mean_RP_mm"].values())) / repeatability_mm
+        ),
+        "AP factor (nominal / model) vs table4's validation factor": {
+            n: {
+                "AP_factor": ap0 / out["mean_AP_mm"][n],
+                "table4_factor": f,
+                "at_least": bool(ap0 / out["mean_AP_mm"][n] >= f),
+            }
+            for n, f in out["table4_factor"].items()
+        },
+    }
+    return out, arrays
+
+
+def _summary(res: dict[str, Any], seed: int) -> list[str]:
+    cube = res["cube"]
+    lines = [
+        f"# ISO 9283 pose accuracy and repeatability: {res['robot']} (seed {seed})",
+        "",
+        f"Test cube: edge {cube['edge_mm']:.1f} mm, centre "
+        f"({', '.join(f'{v:.1f}' for v in cube['centre_mm'])}) mm in the base frame; "
+        f"{res['cycles']} cycles P1 -> P5; simulated robot repeatability (RP) "
+        f"{res['repeatability_mm']} mm; tracker noise {res['tracker_noise_mm']} mm.",
+        "",
+        "| model | mean AP [mm] | mean RP [mm] | AP factor vs nominal | table4 factor |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    ap0 = res["mean_AP_mm"]["nominal"]
+    for name, ap in res["mean_AP_mm"].items():
+        f = res["table4_factor"].get(name)
+        lines.append(
+            f"| {name} | {ap:.4f} | {res['mean_RP_mm'][name]:.4f} | {ap0 / ap:.2f} | "
+            + ("—" if f is None else f"{f:.2f}")
+            + " |"
+        )
+    for name, figs in res["models"].items():
+        lines += ["", f"## {name}", "", *_pose_table(figs)]
+    return lines
+
+
+def _pose_table(figs: dict[str, dict[str, Any]]) -> list[str]:
+    lines = ["| pose | AP [mm] | RP [mm] | APa [deg] | APb [deg] | APc [deg] |",
+             "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for pid, d in figs.items():
+        lines.append(
+            f"| {pid} | {d['AP_mm']:.4f} | {d['RP_mm']:.4f} | {d['APa_deg']:.5f} | "
+            f"{d['APb_deg']:.5f} | {d['APc_deg']:.5f} |"
+        )
+    return lines
+
+
+CUBE_EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4),
+              (0, 4), (1, 5), (2, 6), (3, 7)]  # fmt: skip
+
+
+def _record(ctx: RunContext, arrays: dict[str, Any]) -> None:
+    import rerun as rr
+
+    rec = ctx.rec
+    cube = arrays["cube"]
+    log_mujoco_robot(rec, "robot/geometry", arrays["model"], arrays["qpos"])
+    c = cube["corners"]
+    edges = rr.LineStrips3D(
+        [[c[a], c[b]] for a, b in CUBE_EDGES], colors=[(180, 180, 180)], radii=0.002
+    )
+    rec.log("cube/edges", edges, static=True)
+    p = cube["plane"]
+    plane = rr.LineStrips3D([[*p, p[0]]], colors=[(120, 120, 255)], radii=0.002)
+    rec.log("cube/diagonal_plane", plane, static=True)
+    log_points(rec, "cube/poses", cube["poses"], (255, 255, 255), 0.004, list(POSE_IDS))
+    entries = [("the test cube and P1-P5", (255, 255, 255), "`cube`")]
+    for name, pts in arrays["clusters"].items():
+        log_points(rec, f"attained/{entity_name(name)}", pts, model_color(name), 0.0015)
+        entries.append((name, model_color(name), "measured attained poses, every cycle"))
+    log_markdown(rec, "legend/colours", legend_markdown("What each colour is", entries))
+    log_markdown(rec, "summary", "\n".join(ctx.summary))
+    rec.send_blueprint(
+        rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(name="cube, poses, attained clusters", origin="/"),
+                rrb.Vertical(
+                    rrb.TextDocumentView(origin="/summary", name="summary"),
+                    rrb.TextDocumentView(origin="/legend/colours", name="legend"),
+                ),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=True,
+        )
+    )
+
+
+@register(
+    "iso9283",
+    "ISO 9283 AP / RP per pose of the standard's cube, before and after each model",
+    options=("robot", "cycles", "repeatability_mm", "tracker_noise_mm"),
+)
+def iso9283(ctx: RunContext) -> None:
+    robot = load_robot(str(ctx.options.get("robot", "smart_h4")))
+    cycles = int(_float_option(ctx, "cycles", CYCLES))
+    if cycles < 2:
+        raise CalibError(f"experiment iso9283: option cycles={cycles}: at least 2 (ISO: 30)")
+    res, arrays = run(
+        ctx.seed,
+        robot,
+        cycles,
+        _float_option(ctx, "repeatability_mm", REPEATABILITY_MM),
+        _float_option(ctx, "tracker_noise_mm", TRACKER_NOISE_MM),
+        ctx.progress,
+    )
+    ctx.results.update(res)
+    ctx.summary.extend(_summary(res, ctx.seed))
+    _record(ctx, arrays)
+
+
+__all__ = ["figures_table_markdown", "iso9283", "place_cube", "run"]
