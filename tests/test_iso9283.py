@@ -125,3 +125,32 @@ def test_missing_pose_and_columns_say_one_line(tmp_path, capsys):
                               for r in lines))  # fmt: skip
     assert main(["iso9283", str(data), str(params)]) == 2
     assert "missing column cycle" in capsys.readouterr().err
+
+
+def test_experiment_on_the_irb120_recovers_the_simulated_repeatability(tmp_path):
+    """`h4 run iso9283 --option robot=abb_irb120`: the measured RP (mean over poses and
+    models) is within 10 % of the simulated 0.03 mm; every calibrated model's AP is below
+    the nominal one by more than 3x (table4's own factors on this robot: 7.9 and 30; the
+    AP factors at the cube are reported beside them, not asserted equal: the nominal model
+    is better at the workspace's centre than on table4's validation poses); the cube's P2-P5
+    sit 10 % of the plane's diagonal from the corners. Catches a scatter sigma taken as the
+    RP itself (RP 3.6x too large), a command pose in the base frame instead of the tracker
+    frame (AP of metres), the nominal joints sent for every model (factor 1)."""
+    from testbed.experiments import run_experiment
+
+    out = run_experiment("iso9283", seed=0, out=tmp_path / "run", robot="abb_irb120")
+    res = json.loads((out / "results.json").read_text())
+    ms = res["must_show"]
+    assert abs(ms["RP / simulated repeatability (mean over poses and models)"] - 1.0) < 0.10
+    for name, f in ms["AP factor (nominal / model) vs table4's validation factor"].items():
+        assert f["AP_factor"] > 3.0, name
+    cube = res["cube"]
+    assert cube["edge_mm"] > 50.0
+    P = np.array(cube["poses_mm"])
+    diag = cube["edge_mm"] * math.sqrt(3)  # the plane C1-C2-C7-C8 is edge x edge sqrt(2)
+    centre = np.array(cube["centre_mm"])
+    np.testing.assert_allclose(P[0], centre, atol=1e-9)
+    for p in P[1:]:
+        assert np.linalg.norm(p - centre) == pytest.approx(0.4 * diag, rel=1e-9)
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert "| P5 |" in (out / "summary.md").read_text()
