@@ -32,7 +32,7 @@ from calib.errors import CalibError
 from calib.export import calibrated_robot
 from calib.identify import Calibration
 from calib.sampling import random_configurations
-from calib.transforms import dh_transforms, rot_z, rpy_from_matrix
+from calib.transforms import dh_transforms, rot_z, rotvec_from_matrix, rpy_from_matrix
 
 SAMPLES = 2000  # configurations the approximation error is measured at
 SAMPLE_SEED = 0
@@ -187,8 +187,7 @@ def approximation_error(cal: Calibration, joints: list[UrdfJoint]) -> tuple[floa
     want = cal.predict(q)
     pos = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).max())
     dR = np.swapaxes(want[:, :3, :3], 1, 2) @ got[:, :3, :3]
-    cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    return pos, float(np.arccos(cos).max()), len(q)
+    return pos, float(np.linalg.norm(rotvec_from_matrix(dR), axis=1).max()), len(q)
 
 
 def _origin(T: np.ndarray) -> str:

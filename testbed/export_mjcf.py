@@ -9,11 +9,13 @@ compliance or gravity model's gains have no stiffness of the builder to go to ye
 refused with what they would leave out.
 
 The builder closes a loop spatially; a calibration with the planar closure is reproduced to the
-difference between the two closures, which `write_mjcf` measures and states in the header.
+difference between the two closures, which `write_mjcf` measures (`twin_difference`) and states
+in the header. The serial model of a loop robot (an ideal parallelogram) is refused.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import mujoco
@@ -22,12 +24,18 @@ import numpy as np
 from calib.errors import CalibError
 from calib.export import calibrated_robot
 from calib.identify import Calibration
-from calib.transforms import invert_transforms, quat_from_matrix
+from calib.transforms import invert_transforms, quat_from_matrix, rotvec_from_matrix
 from testbed.model import build_spec, layout, physics_for, scene_xml
 
 
 def calibrated_spec(cal: Calibration) -> mujoco.MjSpec:
     robot, base, gains = calibrated_robot(cal)
+    if robot.has_loop and cal.model.structure.kind == "serial":
+        raise CalibError(
+            f"mjcf: model {cal.model.name} of loop robot {robot.name}: the builder closes the "
+            "real loop, not the serial model's ideal one (export a parallelogram model, or "
+            "--format table)"
+        )
     if gains:
         raise CalibError(
             f"mjcf: model {cal.model.name} has compliance or gravity terms the twin would leave "
@@ -60,10 +68,15 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
         raise CalibError(f"mjcf: the calibrated twin does not compile: {exc}") from None
     robot = cal.model.robot
     closure = cal.model.structure.closure_kind if robot.has_loop else "none"
+    pos, rot, n = twin_difference(cal)
     note = (
         "  The loop is closed spatially; this calibration used the planar closure.\n"
         if closure == "planar"
         else ""
+    ) + (
+        f"  The twin's probe differs from the calibration's prediction by at most\n"
+        f"  {pos * 1e3:.3g} mm and {math.degrees(rot):.3g} deg over {n} configurations "
+        "(calib.sampling.random_configurations, seed 0).\n"
     )
     header = (
         f"<!--\n  {robot.title}: calibrated twin, model {cal.model.name}"
@@ -81,6 +94,24 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
     atomic_write_text(out, header + full_precision_xml(spec))
     atomic_write_text(scene_path, scene)
     return [out, scene_path]
+
+
+def twin_difference(cal: Calibration, n: int = 200) -> tuple[float, float, int]:
+    """Largest position [m] and orientation [rad] difference between the twin's probe (the
+    testbed's statics with gravity off: the loop closed by the builder's equality) and the
+    calibration's prediction at n random configurations."""
+    from calib.sampling import random_configurations
+    from testbed.equilibrium import EquilibriumSolver
+    from testbed.model import build_true_robot
+
+    robot, base, _ = calibrated_robot(cal)
+    true = build_true_robot(robot, {}, physics_for(robot, gravity=False), cal.tool_T)
+    q = random_configurations(robot, n, np.random.default_rng(0))
+    got = base @ EquilibriumSolver(true).solve(q).probe_T
+    want = cal.predict(q)
+    dR = np.swapaxes(want[:, :3, :3], 1, 2) @ got[:, :3, :3]
+    pos = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).max())
+    return pos, float(np.linalg.norm(rotvec_from_matrix(dR), axis=1).max()), n
 
 
 def full_precision_xml(spec: mujoco.MjSpec) -> str:
