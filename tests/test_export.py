@@ -90,6 +90,7 @@ def _twin_poses(xml: Path, robot, q: np.ndarray) -> np.ndarray:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("robot_name", "model_name"), RIGID)
 def test_mjcf_twin_kinematics_equals_the_calibration(tmp_path, robot_name, model_name):
     """MuJoCo's kinematics of the exported twin (loop solved) equals load_calibration(PARAMS)
@@ -187,6 +188,7 @@ def test_urdf_of_the_irb120_equals_the_calibration(tmp_path):
     assert len(u.actuated_joint_names) == len(robot.joints)
 
 
+@pytest.mark.slow
 def test_urdf_of_the_h4_states_its_approximation_error(tmp_path):
     """The Smart H4's URDF (ideal parallelogram, mimic joints) states in its header the
     largest error of that approximation over the sampled workspace, and that equals the error

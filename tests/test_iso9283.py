@@ -127,6 +127,7 @@ def test_missing_pose_and_columns_say_one_line(tmp_path, capsys):
     assert "missing column cycle" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_experiment_on_the_irb120_recovers_the_simulated_repeatability(tmp_path):
     """`h4 run iso9283 --option robot=abb_irb120`: the measured RP (mean over poses and
     models) is within 10 % of the simulated 0.03 mm; every calibrated model's AP is below
