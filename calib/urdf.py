@@ -1,8 +1,8 @@
 """The calibrated robot as URDF (issue 15): exact for a plain serial arm, the ideal
 parallelogram (mimic joints) for a loop, with the largest error of that approximation stated.
 
-Joints are records (`UrdfJoint`): an origin (full 6-D, written as xyz + fixed-axis rpy, split
-by a fixed joint where the pitch would be near ±90 deg), a type, an axis sign, a mimic. The
+Joints are records (`UrdfJoint`): an origin (full 6-D, written as xyz + fixed-axis rpy at full
+precision), a type, an axis sign, a mimic. The
 same records are written as XML (`urdf_text`) and chained here (`urdf_poses`) to measure the
 approximation; tests chain the written file with a forward model of their own.
 
@@ -197,21 +197,9 @@ def _origin(T: np.ndarray) -> str:
 
 
 def _joint_xml(j: UrdfJoint) -> list[str]:
-    """A joint, split in two by a fixed joint where the origin's pitch is near ±90 deg
-    (arcsin there would lose half the digits): first Rx(90 deg) at the translation."""
-    lines, parent, T = [], j.parent, j.origin
-    if abs(T[2, 0]) > 0.7:
-        A = np.eye(4)
-        A[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # Rx(pi/2) exactly
-        A[:3, 3] = T[:3, 3]
-        mid = f"{j.child}_origin"
-        xyz = " ".join(repr(float(v)) for v in T[:3, 3])
-        lines += [
-            f'  <link name="{mid}"/>',
-            f'  <joint name="{j.name}_origin" type="fixed"><parent link="{parent}"/>'
-            f'<child link="{mid}"/><origin xyz="{xyz}" rpy="{math.pi / 2!r} 0 0"/></joint>',
-        ]
-        parent, T = mid, np.linalg.inv(A) @ T
+    """A joint; its origin as xyz and fixed-axis rpy (which reproduce the 4x4 to rounding even
+    at pitch ±90 deg, tested)."""
+    parent, T = j.parent, j.origin
     tail = ""
     if j.kind == "revolute":
         tail = f'<axis xyz="0 0 {j.sign:g}"/>'
@@ -222,11 +210,10 @@ def _joint_xml(j: UrdfJoint) -> list[str]:
                 f'<mimic joint="{j.mimic[0]}" multiplier="{j.mimic[1]!r}" '
                 f'offset="{float(j.mimic[2])!r}"/>'
             )
-    lines.append(
+    return [
         f'  <joint name="{j.name}" type="{j.kind}"><parent link="{parent}"/>'
         f'<child link="{j.child}"/>{_origin(T)}{tail}</joint>'
-    )
-    return lines
+    ]
 
 
 def urdf_text(cal: Calibration, source: str = "") -> str:

@@ -27,17 +27,18 @@ from tests.conftest import probe_frame, tracker_frame
 RIGID = [("abb_irb120", "serial"), ("smart_h4", "parallelogram"), ("abb_irb4400l", "parallelogram")]
 
 
-def _params(tmp_path: Path, robot_name: str, model_name: str, seed: int = 0, **kw) -> Path:
+def _params(
+    tmp_path: Path, robot_name: str, model_name: str, seed: int = 0, tool_T=None, **kw
+) -> Path:
     """PARAMS.json of a known calibration: every parameter of the model off nominal by up to
-    1 mm / 1 mrad, a tracker frame metres away and a probe on a bracket."""
+    1 mm / 1 mrad, a tracker frame metres away and a probe on a bracket (or `tool_T`)."""
     robot = load_robot(robot_name)
     model = make_model(model_name, robot, **kw)
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
     cov = np.diag(rng.uniform(1e-10, 1e-8, len(x)))
-    cal = Calibration(
-        model, x, cov, tracker_frame(rng), probe_frame(rng), 3, True, (), 5e-5, 1.7e-4, 1.0, 50
-    )
+    tool = probe_frame(rng) if tool_T is None else tool_T
+    cal = Calibration(model, x, cov, tracker_frame(rng), tool, 3, True, (), 5e-5, 1.7e-4, 1.0, 50)
     path = tmp_path / f"{robot_name}.json"
     path.write_text(cal.to_json())
     return path
@@ -169,9 +170,17 @@ def test_urdf_of_the_irb120_equals_the_calibration(tmp_path):
     """The IRB 120's URDF, parsed here and chained as 4x4 products, puts `probe` in `tracker`
     where the calibration predicts it, to 1e-9 m and 1e-9 rad at 200 configurations; it also
     loads in yourdfpy where installed. Catches an rpy convention other than URDF's fixed
-    axes, an origin rounded or losing digits at 90 deg pitch, a joint offset not folded in,
+    axes, an origin rounded or wrong at 90 deg pitch (the probe's bracket), a joint offset
+    not folded in,
     a tracker frame placed the wrong way round."""
-    params = _params(tmp_path, "abb_irb120", "serial", seed=2)
+    from calib.transforms import rot_y, rot_z
+
+    tool = np.eye(4)  # a bracket turning the probe 90 deg about the flange's y axis: an origin
+    tool[:3, :3] = rot_y(math.pi / 2 - 1e-7) @ rot_z(
+        0.3
+    )  # at pitch 90 deg, where arcsin loses digits
+    tool[:3, 3] = [0.1, 0.0, 0.15]
+    params = _params(tmp_path, "abb_irb120", "serial", seed=2, tool_T=tool)
     out = tmp_path / "irb120.urdf"
     assert main(["export", str(params), "--format", "urdf", "--out", str(out)]) == 0
     cal = load_calibration(str(params))
