@@ -1,12 +1,15 @@
 """The calibrated robot as an MJCF digital twin, built by the testbed's own MjSpec builder.
 
 `calibrated_spec(cal)` folds the identified deviations into the description
-(`calib.export.calibrated_robot`) and builds it with `testbed.model.build_spec` with gravity off:
+(`calib.export.calibrated_robot`) and builds it with `testbed.model.build_spec`, gravity off:
 the joints named as the description names them (`joint_<link>`), the loop closed by the
 builder's equality, the probe frame at the calibration's tool frame (site `probe`), and a site
-`tracker` at the measurement frame (world = the robot's base frame). Rigid models only: a
-compliance or gravity model's gains have no stiffness of the builder to go to yet, and are
-refused with what they would leave out.
+`tracker` at the measurement frame (world = the robot's base frame). A loop robot's
+parallelogram+compliance model becomes joint stiffness with gravity on (`compliance_physics`):
+in a parallelogram whose wrist and probe weigh nothing, the generalized gravity forces on the
+upper arm's and crank's angles have exactly the model's form G1 cos(th_u), G2 cos(th_c) +
+G3 sin(th_c), so masses fixing the phase and stiffnesses fixing the size reproduce it. A plain
+arm's compliance form and the gravity model's terms are refused with what they leave out.
 
 The builder closes a loop spatially; a calibration with the planar closure is reproduced to the
 difference between the two closures, which `write_mjcf` measures (`twin_difference`) and states
@@ -16,32 +19,57 @@ in the header. The serial model of a loop robot (an ideal parallelogram) is refu
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from calib.description import Robot
 from calib.errors import CalibError
 from calib.export import calibrated_robot
 from calib.identify import Calibration
 from calib.transforms import invert_transforms, quat_from_matrix, rotvec_from_matrix
-from testbed.model import build_spec, layout, physics_for, scene_xml
+from testbed.model import Physics, build_spec, layout, physics_for, scene_xml
 
 
-def calibrated_spec(cal: Calibration) -> mujoco.MjSpec:
+def twin_inputs(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, float], Physics]:
+    """What the twin is built from: the calibrated description, the measurement-from-base
+    frame, the errors it still carries (the deflected joints' offset deviations) and its
+    Physics (rigid: gravity off; parallelogram+compliance: `compliance_physics`)."""
     robot, base, gains = calibrated_robot(cal)
-    if robot.has_loop and cal.model.structure.kind == "serial":
+    s = cal.model.structure
+    if robot.has_loop and s.kind == "serial":
         raise CalibError(
             f"mjcf: model {cal.model.name} of loop robot {robot.name}: the builder closes the "
             "real loop, not the serial model's ideal one (export a parallelogram model, or "
             "--format table)"
         )
-    if gains:
-        raise CalibError(
-            f"mjcf: model {cal.model.name} has compliance or gravity terms the twin would leave "
-            f"out ({', '.join(sorted(gains))}); export a rigid model, or --format table"
+    compliance = {k: v for k, v in gains.items() if k in COMPLIANCE_GAINS}
+    errors = {k: v for k, v in gains.items() if k.startswith("theta_")}
+    left = sorted(set(gains) - set(compliance) - set(errors))
+    if left or (compliance and not robot.has_loop):
+        what = left or sorted(compliance)
+        why = (
+            "the gravity model's terms"
+            if left
+            else "a plain arm's compliance form (joint 2 deflected by its own angle only) is "
+            "not the statics of any mass distribution"
         )
-    spec = build_spec(robot, {}, physics_for(robot, gravity=False), cal.tool_T)
+        raise CalibError(
+            f"mjcf: model {cal.model.name}: the twin would leave out {', '.join(what)} ({why}); "
+            "export a rigid model, or --format table"
+        )
+    if compliance:
+        physics, _ = compliance_physics(robot, errors, compliance, cal.tool_T)
+    else:
+        physics = physics_for(robot, gravity=False)
+    return robot, base, errors, physics
+
+
+def calibrated_spec(cal: Calibration) -> mujoco.MjSpec:
+    robot, base, errors, physics = twin_inputs(cal)
+    spec = build_spec(robot, errors, physics, cal.tool_T)
     spec.modelname = f"{cal.model.robot.name}_calibrated"
     probe = spec.body("probe")
     probe.add_site(name="probe", size=[0.005, 0, 0])
@@ -69,6 +97,15 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
     robot = cal.model.robot
     closure = cal.model.structure.closure_kind if robot.has_loop else "none"
     pos, rot, n = twin_difference(cal)
+    springs = ", ".join(layout(robot).springs)
+    comp = any(k in COMPLIANCE_GAINS for k in cal.model.parameters)
+    gravity = (
+        f"gravity on; the compliance is the stiffness of {springs}, springs about their\n"
+        "  springref: set it to the commanded angle (as the testbed does) for the statics, and\n"
+        "  the wrist and probe are weightless (their weight is not in the model's form).\n"
+        if comp
+        else "gravity off.\n"
+    )
     note = (
         "  The loop is closed spatially; this calibration used the planar closure.\n"
         if closure == "planar"
@@ -81,8 +118,9 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
     header = (
         f"<!--\n  {robot.title}: calibrated twin, model {cal.model.name}"
         + (f" ({source})" if source else "")
-        + ".\n  GENERATED by `h4 export` (format mjcf) through testbed.model.build_spec; "
-        "gravity off.\n  Site `probe`: the probe frame; site `tracker`: the measurement frame "
+        + ".\n  GENERATED by `h4 export` (format mjcf) through testbed.model.build_spec;\n  "
+        + gravity
+        + "  Site `probe`: the probe frame; site `tracker`: the measurement frame "
         "(PARAMS.json's predictions\n  are the probe's pose relative to it).\n" + note + "-->\n"
     )
     scene = scene_xml(robot).replace(
@@ -98,14 +136,15 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
 
 def twin_difference(cal: Calibration, n: int = 200) -> tuple[float, float, int]:
     """Largest position [m] and orientation [rad] difference between the twin's probe (the
-    testbed's statics with gravity off: the loop closed by the builder's equality) and the
-    calibration's prediction at n random configurations."""
+    testbed's statics, springs about the commanded angles: the loop closed by the builder's
+    equality, gravity on for a compliance model) and the calibration's prediction at n random
+    configurations."""
     from calib.sampling import random_configurations
     from testbed.equilibrium import EquilibriumSolver
     from testbed.model import build_true_robot
 
-    robot, base, _ = calibrated_robot(cal)
-    true = build_true_robot(robot, {}, physics_for(robot, gravity=False), cal.tool_T)
+    robot, base, errors, physics = twin_inputs(cal)
+    true = build_true_robot(robot, errors, physics, cal.tool_T)
     q = random_configurations(robot, n, np.random.default_rng(0))
     got = base @ EquilibriumSolver(true).solve(q).probe_T
     want = cal.predict(q)
@@ -142,3 +181,118 @@ def twin_probe_in_tracker(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndar
         return T
 
     return np.linalg.inv(pose("tracker")) @ pose("probe")
+
+
+# ------------------------------------------------------------------------------------------
+# Compliance as joint stiffness (a loop robot's parallelogram+compliance model)
+
+COMPLIANCE_GAINS = ("G1", "G2", "G3")
+_WEIGHTLESS = 1e-6  # kg: the wrist and the probe in the twin (their weight breaks the form)
+
+
+def _chain_angles(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The compliance terms' angles: chain angles of the upper arm and crank (+ their theta)."""
+    p = robot.loop
+    out = []
+    for name in (p.upper_arm, p.crank):
+        c, o = robot.drive(robot.link(name).variable or "")
+        out.append(q @ np.array(c) + o + robot.link(name).theta)
+    return out[0], out[1]
+
+
+def gravity_amplitudes(
+    robot: Robot, errors: dict[str, float], physics: Physics, tool_T: np.ndarray, n: int = 12
+) -> tuple[np.ndarray, float]:
+    """(A_u, A_c, B_c) of the twin's generalized gravity forces on the upper arm's and the
+    crank's chain angles, Q_u = A_u cos(th_u), Q_c = A_c cos(th_c) + B_c sin(th_c) [Nm]
+    (the loop closed, gravity as physics says), from central differences of the potential,
+    and the largest relative residual of that form over the n sample configurations."""
+    from calib.sampling import random_configurations
+    from testbed.equilibrium import EquilibriumSolver
+    from testbed.model import build_true_robot
+
+    rigid = replace(physics, gravity=False)
+    true = build_true_robot(robot, errors, rigid, tool_T)
+    solver = EquilibriumSolver(true)
+    m = true.model
+    d = mujoco.MjData(m)
+    g = 9.81 if physics.gravity else 0.0
+    q = random_configurations(robot, n, np.random.default_rng(1))
+    C = np.array([robot.drive(v)[0] for v in robot.joints])
+    p = robot.loop
+    idx = [robot.joint_index(robot.link(k).variable or "") for k in (p.upper_arm, p.crank)]
+    h = 1e-5
+
+    def potential(qq: np.ndarray) -> np.ndarray:
+        qpos = solver.solve(qq).qpos
+        V = np.empty(len(qq))
+        for i, row in enumerate(qpos):
+            d.qpos[:] = row
+            mujoco.mj_kinematics(m, d)
+            V[i] = g * float(m.body_mass @ d.xipos[:, 2])
+        return V
+
+    Q = []
+    for k in idx:  # move one chain angle by h, the others still (through the joint map)
+        e = np.zeros(len(robot.joints))
+        e[k] = h
+        dq = np.linalg.solve(C, e)
+        Q.append(-(potential(q + dq) - potential(q - dq)) / (2 * h))
+    th_u, th_c = _chain_angles(robot, q)
+    A_u = float(np.linalg.lstsq(np.cos(th_u)[:, None], Q[0], rcond=None)[0][0])
+    AB = np.linalg.lstsq(np.stack([np.cos(th_c), np.sin(th_c)], axis=1), Q[1], rcond=None)[0]
+    fit_u = A_u * np.cos(th_u)
+    fit_c = AB[0] * np.cos(th_c) + AB[1] * np.sin(th_c)
+    resid = max(
+        float(np.abs(fit_u - Q[0]).max() / max(np.abs(Q[0]).max(), 1e-12)),
+        float(np.abs(fit_c - Q[1]).max() / max(np.abs(Q[1]).max(), 1e-12)),
+    )
+    return np.array([A_u, AB[0], AB[1]]), resid
+
+
+def compliance_physics(
+    robot: Robot, errors: dict[str, float], gains: dict[str, float], tool_T: np.ndarray
+) -> tuple[Physics, float]:
+    """The twin's Physics whose statics has the calibration's deflections: wrist and probe
+    weightless, the counterweight (or, if that would need a negative mass, the forearm) mass
+    chosen so that the crank's gravity force has the phase of (G2, G3), the stiffnesses of
+    the upper arm and crank joints A_u / G1 and |(A_c, B_c)| / |(G2, G3)|. Also the form's
+    residual (gravity_amplitudes). CalibError if the gains need a negative mass or stiffness."""
+    G1, G2, G3 = (gains.get(k, 0.0) for k in COMPLIANCE_GAINS)
+    base = replace(
+        physics_for(robot, gravity=True),
+        wrist_kg=(_WEIGHTLESS,) * 3,
+        payload_kg=_WEIGHTLESS,
+    )
+    v0, _ = gravity_amplitudes(robot, errors, base, tool_T)
+    chosen = None
+    for field_name in ("counterweight_kg", "forearm_kg"):
+        unit = replace(base, **{field_name: getattr(base, field_name) + 1.0})
+        v1, _ = gravity_amplitudes(robot, errors, unit, tool_T)
+        dv = v1 - v0
+        # cross((G2, G3), v0[1:] + t dv[1:]) = 0
+        den = G2 * dv[2] - G3 * dv[1]
+        if abs(den) < 1e-12:
+            continue
+        t = -(G2 * v0[2] - G3 * v0[1]) / den
+        mass = getattr(base, field_name) + t
+        if mass > 0:
+            chosen = replace(base, **{field_name: mass})
+            break
+    if chosen is None:
+        raise CalibError(
+            f"mjcf: G2 = {G2:.3g}, G3 = {G3:.3g} rad need a negative mass in the twin "
+            "(no counterweight or forearm mass gives that phase)"
+        )
+    v, resid = gravity_amplitudes(robot, errors, chosen, tool_T)
+    k_u = v[0] / G1 if G1 else math.inf
+    k_c = float(np.hypot(v[1], v[2]) / np.hypot(G2, G3)) if (G2 or G3) else math.inf
+    if v[1:] @ np.array([G2, G3]) < 0:
+        k_c = -k_c
+    if not (k_u > 0 and k_c > 0):
+        raise CalibError(
+            f"mjcf: the deflections G1 = {G1:.3g}, (G2, G3) = ({G2:.3g}, {G3:.3g}) rad point "
+            "against gravity; no positive joint stiffness gives them"
+        )
+    big = 1e12  # a gain of 0: a joint that does not deflect
+    return replace(chosen, stiffness_2=min(k_u, big), stiffness_2p=min(k_c, big)), resid

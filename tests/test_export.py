@@ -277,3 +277,57 @@ def test_bad_exports_say_one_line_and_write_nothing(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and "cut.json" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["abb_irb120.json", "cut.json"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot_name", ["smart_h4", "abb_irb4400l"])
+def test_mjcf_compliance_twin_statics_reproduce_the_deflections(tmp_path, robot_name):
+    """A parallelogram+compliance calibration of testbed data, exported: the file's static
+    equilibrium with gravity (MuJoCo's forces, the testbed's Newton, springs about the
+    commanded angles) reproduces the calibration's prediction to 1 % of the deflection's size
+    (prediction with the compliance gains minus without) at 100 configurations. Catches a
+    stiffness of A / G taken the wrong way up, the counterweight giving the wrong phase of
+    (G2, G3), the wrist's weight left in (the model's form cannot follow it), the deflected
+    joints' offset deviations dropped."""
+    from calib.export import calibrated_robot
+    from testbed.equilibrium import EquilibriumSolver
+    from testbed.model import TrueRobot, layout
+
+    data, params = tmp_path / "data.csv", tmp_path / "params.json"
+    assert main(["simulate", "--robot", robot_name, "--out", str(data), "--poses", "120",
+                 "--seed", "0"]) == 0  # fmt: skip
+    assert main(["calibrate", str(data), "--robot", robot_name, "--out", str(params),
+                 "--model", "parallelogram+compliance", "--closure", "spatial"]) == 0  # fmt: skip
+    out = tmp_path / "twin.xml"
+    assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
+    cal = load_calibration(str(params))
+    robot, _, gains = calibrated_robot(cal)
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.opt.gravity[2] < 0
+    errors = {k: v for k, v in gains.items() if k.startswith("theta_")}
+    sites = ("pin_site", "frame_4p_site", "probe_site", "flange_site")
+    true = TrueRobot(robot, errors, None, None, m, cal.tool_T,  # type: ignore[arg-type]
+                     {s: m.site(s).id for s in sites})  # fmt: skip
+    q = random_configurations(robot, 100, np.random.default_rng(11))
+    eq = EquilibriumSolver(true).solve(q)
+    twin = np.linalg.inv(_site_T(m, "tracker")) @ eq.probe_T
+    want = cal.predict(q)
+    x0 = cal.x.copy()
+    for k, name in enumerate(cal.model.parameters):
+        if name in ("G1", "G2", "G3"):
+            x0[k] = 0.0
+    rigid = cal.model.evaluate(q, x0, base_T=cal.base_T, tool_T=cal.tool_T).poses
+    deflection = np.linalg.norm(want[:, :3, 3] - rigid[:, :3, 3], axis=1).max()
+    assert deflection > 1e-4  # the compliance moves the probe by a tenth of a millimetre or more
+    assert np.linalg.norm(twin[:, :3, 3] - want[:, :3, 3], axis=1).max() < 0.01 * deflection
+    assert len(layout(robot).springs) == 2
+
+
+def _site_T(m: mujoco.MjModel, name: str) -> np.ndarray:
+    """A worldbody site's pose from the model's fields."""
+    T = np.eye(4)
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, m.site(name).quat)
+    T[:3, :3] = mat.reshape(3, 3)
+    T[:3, 3] = m.site(name).pos
+    return T
