@@ -8,7 +8,8 @@ builder's equality, the probe frame at the calibration's tool frame (site `probe
 parallelogram+compliance model becomes joint stiffness with gravity on (`compliance_physics`):
 in a parallelogram whose wrist and probe weigh nothing, the generalized gravity forces on the
 upper arm's and crank's angles have exactly the model's form G1 cos(th_u), G2 cos(th_c) +
-G3 sin(th_c), so masses fixing the phase and stiffnesses fixing the size reproduce it. A plain
+G3 sin(th_c), so a point mass on the crank fixing the crank's phase and stiffnesses fixing
+the sizes reproduce it. A plain
 arm's compliance form and the gravity model's terms are refused with what they leave out.
 
 The builder closes a loop spatially; a calibration with the planar closure is reproduced to the
@@ -32,8 +33,12 @@ from calib.identify import Calibration
 from calib.transforms import invert_transforms, quat_from_matrix, rotvec_from_matrix
 from testbed.model import Physics, build_spec, layout, physics_for, scene_xml
 
+Balance = tuple[float, float, float] | None  # (kg, x, y [m]): a point mass on the crank
 
-def twin_inputs(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, float], Physics]:
+
+def twin_inputs(
+    cal: Calibration,
+) -> tuple[Robot, np.ndarray, dict[str, float], Physics, Balance]:
     """What the twin is built from: the calibrated description, the measurement-from-base
     frame, the errors it still carries (the deflected joints' offset deviations) and its
     Physics (rigid: gravity off; parallelogram+compliance: `compliance_physics`)."""
@@ -60,16 +65,45 @@ def twin_inputs(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, float], 
             f"mjcf: model {cal.model.name}: the twin would leave out {', '.join(what)} ({why}); "
             "export a rigid model, or --format table"
         )
+    balance: Balance = None
     if compliance:
-        physics, _ = compliance_physics(robot, errors, compliance, cal.tool_T)
+        physics, balance, _ = compliance_physics(robot, errors, compliance, cal.tool_T)
     else:
         physics = physics_for(robot, gravity=False)
-    return robot, base, errors, physics
+    return robot, base, errors, physics, balance
+
+
+def twin_spec(
+    robot: Robot, errors: dict[str, float], physics: Physics, tool_T: np.ndarray, balance: Balance
+) -> mujoco.MjSpec:
+    """build_spec, plus the balance mass (a small sphere) on the crank's body."""
+    spec = build_spec(robot, errors, physics, tool_T)
+    if balance is not None:
+        mass, x, y = balance
+        b = spec.body(f"link_{robot.loop.crank}").add_body(name="compliance_balance", pos=[x, y, 0])
+        b.explicitinertial = True
+        b.mass = mass
+        b.ipos = [0.0, 0.0, 0.0]
+        b.inertia = [1e-6, 1e-6, 1e-6]
+    return spec
+
+
+def twin_true_robot(
+    robot: Robot, errors: dict[str, float], physics: Physics, tool_T: np.ndarray, balance: Balance
+):
+    """The twin as a testbed TrueRobot (for the testbed's statics)."""
+    from testbed.model import TrueRobot
+
+    spec = twin_spec(robot, errors, physics, tool_T, balance)
+    m = spec.compile()
+    sites = ("pin_site", "frame_4p_site") if robot.has_loop else ()
+    ids = {name: m.site(name).id for name in (*sites, "probe_site", "flange_site")}
+    return TrueRobot(robot, errors, physics, spec, m, tool_T, ids)
 
 
 def calibrated_spec(cal: Calibration) -> mujoco.MjSpec:
-    robot, base, errors, physics = twin_inputs(cal)
-    spec = build_spec(robot, errors, physics, cal.tool_T)
+    robot, base, errors, physics, balance = twin_inputs(cal)
+    spec = twin_spec(robot, errors, physics, cal.tool_T, balance)
     spec.modelname = f"{cal.model.robot.name}_calibrated"
     probe = spec.body("probe")
     probe.add_site(name="probe", size=[0.005, 0, 0])
@@ -141,10 +175,9 @@ def twin_difference(cal: Calibration, n: int = 200) -> tuple[float, float, int]:
     configurations."""
     from calib.sampling import random_configurations
     from testbed.equilibrium import EquilibriumSolver
-    from testbed.model import build_true_robot
 
-    robot, base, errors, physics = twin_inputs(cal)
-    true = build_true_robot(robot, errors, physics, cal.tool_T)
+    robot, base, errors, physics, balance = twin_inputs(cal)
+    true = twin_true_robot(robot, errors, physics, cal.tool_T, balance)
     q = random_configurations(robot, n, np.random.default_rng(0))
     got = base @ EquilibriumSolver(true).solve(q).probe_T
     want = cal.predict(q)
@@ -201,7 +234,12 @@ def _chain_angles(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def gravity_amplitudes(
-    robot: Robot, errors: dict[str, float], physics: Physics, tool_T: np.ndarray, n: int = 12
+    robot: Robot,
+    errors: dict[str, float],
+    physics: Physics,
+    tool_T: np.ndarray,
+    balance: Balance = None,
+    n: int = 12,
 ) -> tuple[np.ndarray, float]:
     """(A_u, A_c, B_c) of the twin's generalized gravity forces on the upper arm's and the
     crank's chain angles, Q_u = A_u cos(th_u), Q_c = A_c cos(th_c) + B_c sin(th_c) [Nm]
@@ -209,10 +247,8 @@ def gravity_amplitudes(
     and the largest relative residual of that form over the n sample configurations."""
     from calib.sampling import random_configurations
     from testbed.equilibrium import EquilibriumSolver
-    from testbed.model import build_true_robot
 
-    rigid = replace(physics, gravity=False)
-    true = build_true_robot(robot, errors, rigid, tool_T)
+    true = twin_true_robot(robot, errors, replace(physics, gravity=False), tool_T, balance)
     solver = EquilibriumSolver(true)
     m = true.model
     d = mujoco.MjData(m)
@@ -252,47 +288,33 @@ def gravity_amplitudes(
 
 def compliance_physics(
     robot: Robot, errors: dict[str, float], gains: dict[str, float], tool_T: np.ndarray
-) -> tuple[Physics, float]:
-    """The twin's Physics whose statics has the calibration's deflections: wrist and probe
-    weightless, the counterweight (or, if that would need a negative mass, the forearm) mass
-    chosen so that the crank's gravity force has the phase of (G2, G3), the stiffnesses of
-    the upper arm and crank joints A_u / G1 and |(A_c, B_c)| / |(G2, G3)|. Also the form's
-    residual (gravity_amplitudes). CalibError if the gains need a negative mass or stiffness."""
+) -> tuple[Physics, Balance, float]:
+    """The twin's Physics and balance mass whose statics has the calibration's deflections:
+    wrist and probe weightless; the crank's stiffness the testbed's, a point mass on the crank
+    (mass and place in the loop's plane) making its generalized gravity force k (G2, G3); the
+    upper arm's stiffness A_u / G1. Also the form's residual (gravity_amplitudes). CalibError
+    if G1 would need a negative stiffness (a deflection against gravity)."""
     G1, G2, G3 = (gains.get(k, 0.0) for k in COMPLIANCE_GAINS)
     base = replace(
         physics_for(robot, gravity=True),
         wrist_kg=(_WEIGHTLESS,) * 3,
         payload_kg=_WEIGHTLESS,
     )
+    r = max(abs(robot.link(robot.loop.crank).a), 0.1)
     v0, _ = gravity_amplitudes(robot, errors, base, tool_T)
-    chosen = None
-    for field_name in ("counterweight_kg", "forearm_kg"):
-        unit = replace(base, **{field_name: getattr(base, field_name) + 1.0})
-        v1, _ = gravity_amplitudes(robot, errors, unit, tool_T)
-        dv = v1 - v0
-        # cross((G2, G3), v0[1:] + t dv[1:]) = 0
-        den = G2 * dv[2] - G3 * dv[1]
-        if abs(den) < 1e-12:
-            continue
-        t = -(G2 * v0[2] - G3 * v0[1]) / den
-        mass = getattr(base, field_name) + t
-        if mass > 0:
-            chosen = replace(base, **{field_name: mass})
-            break
-    if chosen is None:
-        raise CalibError(
-            f"mjcf: G2 = {G2:.3g}, G3 = {G3:.3g} rad need a negative mass in the twin "
-            "(no counterweight or forearm mass gives that phase)"
-        )
-    v, resid = gravity_amplitudes(robot, errors, chosen, tool_T)
+    vx, _ = gravity_amplitudes(robot, errors, base, tool_T, (1.0, r, 0.0))
+    vy, _ = gravity_amplitudes(robot, errors, base, tool_T, (1.0, 0.0, r))
+    k_c = base.stiffness_2p
+    need = k_c * np.array([G2, G3]) - v0[1:]
+    mx, my = np.linalg.solve(np.stack([vx[1:] - v0[1:], vy[1:] - v0[1:]], axis=1), need)
+    mass = float(np.hypot(mx, my))  # kg at radius r: mx, my are kg at (r, 0) and (0, r)
+    balance: Balance = (mass, r * mx / mass, r * my / mass) if mass > 1e-9 else None
+    v, resid = gravity_amplitudes(robot, errors, base, tool_T, balance)
     k_u = v[0] / G1 if G1 else math.inf
-    k_c = float(np.hypot(v[1], v[2]) / np.hypot(G2, G3)) if (G2 or G3) else math.inf
-    if v[1:] @ np.array([G2, G3]) < 0:
-        k_c = -k_c
-    if not (k_u > 0 and k_c > 0):
+    if not k_u > 0:
         raise CalibError(
-            f"mjcf: the deflections G1 = {G1:.3g}, (G2, G3) = ({G2:.3g}, {G3:.3g}) rad point "
-            "against gravity; no positive joint stiffness gives them"
+            f"mjcf: G1 = {G1:.3g} rad deflects the upper arm against gravity; no positive "
+            "joint stiffness gives it"
         )
     big = 1e12  # a gain of 0: a joint that does not deflect
-    return replace(chosen, stiffness_2=min(k_u, big), stiffness_2p=min(k_c, big)), resid
+    return replace(base, stiffness_2=min(k_u, big), stiffness_2p=k_c), balance, resid

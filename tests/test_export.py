@@ -286,8 +286,9 @@ def test_mjcf_compliance_twin_statics_reproduce_the_deflections(tmp_path, robot_
     equilibrium with gravity (MuJoCo's forces, the testbed's Newton, springs about the
     commanded angles) reproduces the calibration's prediction to 1 % of the deflection's size
     (prediction with the compliance gains minus without) at 100 configurations. Catches a
-    stiffness of A / G taken the wrong way up, the counterweight giving the wrong phase of
-    (G2, G3), the wrist's weight left in (the model's form cannot follow it), the deflected
+    stiffness of A / G taken the wrong way up, the balance mass on the crank left out (the
+    IRB 4400L's identified (G2, G3) has a phase no default mass gives), the wrist's weight
+    left in (the model's form cannot follow it; caught on the IRB 4400L), the deflected
     joints' offset deviations dropped."""
     from calib.export import calibrated_robot
     from testbed.equilibrium import EquilibriumSolver
