@@ -292,7 +292,7 @@ def test_mjcf_compliance_twin_statics_reproduce_the_deflections(tmp_path, robot_
     joints' offset deviations dropped."""
     from calib.export import calibrated_robot
     from testbed.equilibrium import EquilibriumSolver
-    from testbed.model import TrueRobot, layout
+    from testbed.model import Physics, TrueRobot, layout
 
     data, params = tmp_path / "data.csv", tmp_path / "params.json"
     assert main(["simulate", "--robot", robot_name, "--out", str(data), "--poses", "120",
@@ -307,7 +307,9 @@ def test_mjcf_compliance_twin_statics_reproduce_the_deflections(tmp_path, robot_
     assert m.opt.gravity[2] < 0
     errors = {k: v for k, v in gains.items() if k.startswith("theta_")}
     sites = ("pin_site", "frame_4p_site", "probe_site", "flange_site")
-    true = TrueRobot(robot, errors, None, None, m, cal.tool_T,  # type: ignore[arg-type]
+    # the solver reads only the effects from the physics (none in a twin): the twin's
+    # springs and masses are in its own MjModel
+    true = TrueRobot(robot, errors, Physics(), None, m, cal.tool_T,  # type: ignore[arg-type]
                      {s: m.site(s).id for s in sites})  # fmt: skip
     q = random_configurations(robot, 100, np.random.default_rng(11))
     eq = EquilibriumSolver(true).solve(q)
