@@ -314,16 +314,30 @@ def _order(model: Model, names: tuple[str, ...]) -> list[str]:
     return [n for n in names if n not in rot] + [n for n in names if n in rot]
 
 
+@dataclass
+class _Fit:
+    """One Levenberg-Marquardt fit: the problem (reduced by what was dropped), the solution x,
+    the covariance for unit variance, the history, whether it converged, the dropped
+    parameters with their reasons, the residuals (N, 6) of the problem's rows."""
+
+    problem: _Problem
+    x: np.ndarray
+    cov_unit: np.ndarray
+    history: list[Iteration]
+    converged: bool
+    dropped: dict[str, str]
+    residuals: np.ndarray
+
+
 def _fit(
     problem: _Problem,
     x: np.ndarray,
     max_iterations: int,
     tolerance: float,
     drop: bool,
-) -> tuple[_Problem, np.ndarray, np.ndarray, list[Iteration], bool, dict[str, str], np.ndarray]:
-    """Levenberg-Marquardt on the stacked problem; returns the (reduced) problem, x, the
-    column-scaled normal matrix's inverse as a covariance (unit variance), the history,
-    converged, the dropped parameters with their reasons, and the residuals."""
+) -> _Fit:
+    """Levenberg-Marquardt on the stacked problem, column-scaled, from x; parameters the rows
+    cannot identify are dropped (`drop`) or refused (IdentifiabilityError)."""
     rows = problem.rows
     W = _weights(rows)
     n_rows = int(np.count_nonzero(W))
@@ -438,7 +452,7 @@ def _fit(
         cov_unit = np.linalg.inv(As) / np.outer(norms, norms)
     except np.linalg.LinAlgError:  # a singular normal matrix: no finite std in some direction
         cov_unit = np.linalg.pinv(As) / np.outer(norms, norms)
-    return problem, x, cov_unit, history, converged, dropped, r
+    return _Fit(problem, x, cov_unit, history, converged, dropped, r)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -528,70 +542,75 @@ def _identify_targets(
         else drop_unidentifiable
     )
     x = np.concatenate([np.zeros(len(model.parameters)), problem.o_fixed[problem.free]])
-    full = problem
     fit = _fit(problem, x, max_iterations, tolerance, drop)
+    report = (
+        _reject_outliers(fit, rows, alpha, max_iterations, tolerance, drop, max_rounds)
+        if robust
+        else None
+    )
+    return _calibration(fit, report, rows)
+
+
+def _reject_outliers(
+    fit: _Fit,
+    rows: Rows,
+    alpha: float,
+    max_iterations: int,
+    tolerance: float,
+    drop: bool,
+    max_rounds: int,
+) -> RobustReport:
+    """Iterative rejection (calib.robust) on scores scaled by each row's sigma: refit without
+    the rows above the threshold until the rejected set is stable. Updates `fit` in place to
+    the last fit, its residuals those of every row."""
     keep = np.ones(len(rows), dtype=bool)
+    W = _weights(rows)
+    k = np.where(rows.has_orientation, 6, 3)
     rounds = 0
-    report = None
-    while robust:
-        p, xv = fit[0], fit[1]
-        r_all = replace(p, rows=rows).evaluate(xv, False)[0]
-        W = _weights(rows)
+    while True:
+        r_all = replace(fit.problem, rows=rows).evaluate(fit.x, False)[0]
         s2 = np.sum((r_all * W) ** 2, axis=1)
-        k = np.where(rows.has_orientation, 6, 3)
-        out, v, thr = outliers(s2, k, keep, len(xv), alpha)
+        out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
         if np.array_equal(~out, keep) or rounds >= max_rounds:
-            rejected = tuple(
-                Rejection(
-                    index=int(i), label=rows.labels[i],
-                    position_mm=float(np.linalg.norm(r_all[i, 3:]) * 1e3),
-                    orientation_deg=float(np.degrees(np.linalg.norm(r_all[i, :3])))
-                    if rows.has_orientation[i] else None,
-                    score=float(math.sqrt(s2[i] / (thr[int(k[i])] * v))),
-                )
-                for i in np.flatnonzero(~keep)
-            )  # fmt: skip
-            report = RobustReport(alpha, v, thr, rounds, rejected)
-            fit = (*fit[:6], r_all)
             break
         kept_rows = int(np.sum(3 * (~out) + 3 * (~out & rows.has_orientation)))
-        if kept_rows < 2 * len(xv):
+        if kept_rows < 2 * len(fit.x):
             raise CalibError(
                 f"outlier rejection would leave {int(np.sum(~out))} of {len(rows)} rows for "
-                f"{len(xv)} parameters: the model does not fit the data (try without outlier "
-                "rejection, or check the sigma columns / --noise-mm)"
+                f"{len(fit.x)} parameters: the model does not fit the data (try without "
+                "outlier rejection, or check the sigma columns / --noise-mm)"
             )
         keep = ~out
         rounds += 1
-        idx = np.flatnonzero(keep)
-        sub = replace(p, rows=rows.subset(idx))
-        prev_dropped = fit[5]
-        fit = _fit(sub, xv, max_iterations, tolerance, drop)
-        fit[5].update(prev_dropped)
-        fit = (fit[0], fit[1], fit[2], fit[3], fit[4], fit[5], fit[6])
-    problem, x, cov_unit, history, converged, dropped, r = fit
-    del full
-    return _calibration(problem, x, cov_unit, history, converged, dropped, r, report, rows)
+        sub = replace(fit.problem, rows=rows.subset(np.flatnonzero(keep)))
+        refit = _fit(sub, fit.x, max_iterations, tolerance, drop)
+        refit.dropped = {**fit.dropped, **refit.dropped}
+        fit.__dict__.update(refit.__dict__)
+    fit.residuals = r_all
+    rejected = tuple(
+        Rejection(
+            index=int(i), label=rows.labels[i],
+            position_mm=float(np.linalg.norm(r_all[i, 3:]) * 1e3),
+            orientation_deg=float(np.degrees(np.linalg.norm(r_all[i, :3])))
+            if rows.has_orientation[i] else None,
+            score=float(math.sqrt(s2[i] / (thr[int(k[i])] * v))),
+        )
+        for i in np.flatnonzero(~keep)
+    )  # fmt: skip
+    return RobustReport(alpha, v, thr, rounds, rejected)
 
 
-def _calibration(
-    problem: _Problem,
-    x: np.ndarray,
-    cov_unit: np.ndarray,
-    history: list[Iteration],
-    converged: bool,
-    dropped: dict[str, str],
-    r: np.ndarray,
-    report: RobustReport | None,
-    rows: Rows,
-) -> Calibration:
+def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibration:
+    """The Calibration of a fit: the model's parameters and covariance (a-posteriori variance
+    factor), the frames, every target's offset and std."""
+    problem, x, history = fit.problem, fit.x, fit.history
     used = problem.rows
     W = _weights(used)
     n_rows = int(np.count_nonzero(W))
     ru = problem.evaluate(x, False)[0]
     chi2 = float(np.sum((ru * W) ** 2))
     variance_factor = chi2 / max(n_rows - len(x), 1)
-    cov = variance_factor * cov_unit
+    cov = variance_factor * fit.cov_unit
     nm = len(problem.model.parameters)
     o = problem.offsets(x)
     std = np.zeros_like(o)
@@ -613,16 +632,16 @@ def _calibration(
         base_T=problem.base_T,
         tool_T=problem.tool_T,
         iterations=len(history) - 1,
-        converged=converged,
+        converged=fit.converged,
         history=tuple(history),
         sigma_pos=sig_pos,
         sigma_rot=sig_rot,
         variance_factor=variance_factor,
         n_poses=len(used),
         extra=extra,
-        dropped=tuple(dropped.items()),
+        dropped=tuple(fit.dropped.items()),
         robust=report,
-        residuals=r,
+        residuals=fit.residuals,
         targets=targets,
     )
 
