@@ -509,6 +509,14 @@ def _start(
             np.einsum("nji,jk,nkl->il", flange[sel, :3, :3], B[:3, :3].T, rows.rotations[sel])
         )
     T, o = tool_from_offsets(u, gauge, R_probe)
+    if not model.structure.tool:  # no tool parameters: the offsets carry the whole tool
+        gauge = Gauge(gauge.kind, gauge.frame, np.ones_like(gauge.free))
+        if gauge.kind == "probe":
+            gauge.free[gauge.frame[0]] = False
+        T = transform_from_rt(np.eye(3) if R_probe is None else R_probe, np.zeros(3))
+        o = u
+    if not model.structure.base:  # measured in the robot's base frame
+        B = np.eye(4)
     if base_T is not None:
         B = np.asarray(base_T, float)
     if tool_T is not None:
