@@ -9,6 +9,7 @@ without quaternion columns, carries a position only. Inside, everything is SI.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import tempfile
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import CalibError
+from calib.errors import CalibError, InputFormatError
 from calib.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
 
 JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")
@@ -82,6 +83,8 @@ class Dataset:
 
 
 def _number(text: str, where: str) -> float:
+    if "_" in text:  # float() reads "1_000" as 1000: not a number a tracker writes
+        raise CalibError(f"{where}: not a number: {text!r}")
     try:
         value = float(text)
     except ValueError:
@@ -91,18 +94,85 @@ def _number(text: str, where: str) -> float:
     return value
 
 
-def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """The header and the non-empty rows of a CSV, each row with its 1-based line number."""
+SPLIT_VALUES = ("calibration", "validation")
+_SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "vertical bars"}
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a file that must be UTF-8 (a UTF-8 byte-order mark is accepted and dropped);
+    anything else is refused, naming the encoding it looks like."""
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise InputFormatError(
+            f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
+            path=str(path), detail="encoding",
+        )  # fmt: skip
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputFormatError(
+            f"{path}: row {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}; Latin-1 or "
+            "Windows-1252?): save the file as UTF-8",
+            path=str(path), detail="encoding", row=line,
+        ) from None  # fmt: skip
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
+    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
+    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
+    path = Path(path)
     if not path.is_file():
-        raise CalibError(f"{path}: no such file")
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
+        raise CalibError(f"{path}: no such file", path=str(path))
+    text = _decode(path, path.read_bytes())
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
-            raise CalibError(f"{path}: empty file (expected a header row)") from None
-        records = [(i + 2, row) for i, row in enumerate(reader) if any(c.strip() for c in row)]
+            msg = f"{path}: empty file (expected a header row)"
+            raise CalibError(msg, path=str(path)) from None
+        records = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
+    except csv.Error as exc:
+        raise InputFormatError(
+            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
+            path=str(path), detail="csv", row=reader.line_num,
+        ) from None  # fmt: skip
+    if len(header) == 1:
+        for sep, name in _SEPARATORS.items():
+            if sep in header[0]:
+                raise InputFormatError(
+                    f"{path}: the columns are separated by {name} ({sep!r}), not commas: "
+                    "save the file as comma-separated values",
+                    path=str(path), detail="separator",
+                )  # fmt: skip
+    seen: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if h in seen:
+            raise InputFormatError(
+                f"{path}: column {h} appears twice in the header (columns {seen[h] + 1} and "
+                f"{j + 1}): which one holds the data is ambiguous",
+                path=str(path), detail="duplicate column", column=h,
+            )  # fmt: skip
+        seen[h] = j
     return header, records
+
+
+def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    return read_table(path)
+
+
+def _check_split(path: Path, values: list[str], lines: list[int]) -> None:
+    """Every `split` cell is one of SPLIT_VALUES: another value would drop its row unseen."""
+    for value, line in zip(values, lines):
+        if value.strip() not in SPLIT_VALUES:
+            others = sorted({v.strip() for v in values if v.strip() not in SPLIT_VALUES})
+            raise InputFormatError(
+                f"{path}: row {line}: split = {value.strip()!r} is not one of "
+                f"{', '.join(SPLIT_VALUES)} (unknown values in the file: "
+                f"{', '.join(repr(v) for v in others)})",
+                path=str(path), detail="split value", row=line, column="split",
+            )  # fmt: skip
 
 
 def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: str) -> bool:
@@ -160,6 +230,8 @@ def read_dataset(path: str | Path) -> Dataset:
                 has_rot[k] = True
         for h in extra_names:
             extra[h].append(row[col[h]])
+    if "split" in extra:
+        _check_split(path, extra["split"], rows.tolist())
     return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
 
 
@@ -223,23 +295,27 @@ def write_dataset(
 
 
 def read_joints(path: str | Path) -> np.ndarray:
-    """The six `*_deg` joint columns of a CSV, as (N, 6) [rad]."""
+    """The six `*_deg` joint columns of a CSV, as (N, 6) [rad] (blank rows skipped)."""
+    return read_joint_table(path)[0]
+
+
+def read_joint_table(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """read_joints, and each row's 1-based line in the file (header = line 1)."""
     path = Path(path)
-    if not path.is_file():
-        raise CalibError(f"{path}: no such file")
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = reader.fieldnames or []
-        missing = [c for c in JOINT_COLUMNS if c not in header]
-        if missing:
-            raise CalibError(f"{path}: missing column {missing[0]}")
-        out = []
-        for line, row in enumerate(reader, start=2):
-            out.append([math.radians(_number(row[c] or "", f"{path}: row {line}, column {c}"))
-                        for c in JOINT_COLUMNS])  # fmt: skip
-    if not out:
-        raise CalibError(f"{path}: no data rows")
-    return np.array(out)
+    header, records = read_table(path)
+    missing = [c for c in JOINT_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(f"{path}: missing column {missing[0]}", path=str(path), column=missing[0])
+    if not records:
+        raise CalibError(f"{path}: no data rows", path=str(path))
+    col = {h: i for i, h in enumerate(header)}
+    out = []
+    for line, row in records:
+        if len(row) != len(header):
+            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+        out.append([math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
+                    for c in JOINT_COLUMNS])  # fmt: skip
+    return np.array(out), np.array([line for line, _ in records], dtype=int)
 
 
 @dataclass(frozen=True)

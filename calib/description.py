@@ -79,6 +79,9 @@ class Robot:
     home: tuple[float, ...]  # [rad]
     model_parameters: tuple[tuple[str, tuple[str, ...]], ...] = ()  # identifiable sets
     path: str = ""
+    # bounds on identified link deviations a manufactured robot can have: length [m], angle
+    # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.plausibility)
+    deviation_bounds: tuple[float, float] = (0.05, math.radians(10.0))
 
     def parameter_list(self, structure: str) -> tuple[str, ...]:
         """The identifiable parameters of `structure` ("serial" or "parallelogram")."""
@@ -170,14 +173,86 @@ def load_robot(name_or_path: str | Path = "smart_h4") -> Robot:
         known = ", ".join(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))
         raise CalibError(f"{path}: no such robot description (known robots: {known})")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise CalibError(f"{path}: not UTF-8 text: save the description as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise CalibError(f"{path}: not valid TOML: {exc}") from None
     return robot_from_dict(data, str(path))
 
 
+def _malformed(where: str, key: str, expected: str, value: object) -> CalibError:
+    return CalibError(f"{where}: {key} must be {expected}, got {value!r}")
+
+
+def _check_shape(data: Any, where: str) -> None:
+    """The types of the description's fields, so that a malformed one is named, not a
+    traceback further on."""
+    if not isinstance(data, dict):
+        raise _malformed(where, "the description", "a table", type(data).__name__)
+    for key in ("robot", "parallelogram", "tool_frame", "limits"):
+        if key in data and not isinstance(data[key], dict):
+            raise _malformed(where, f"[{key}]", "a table", data[key])
+    links = data.get("links", [])
+    if not isinstance(links, list) or not all(isinstance(t, dict) for t in links):
+        raise _malformed(where, "links", "an array of tables ([[links]])", links)
+    head = data.get("robot", {})
+    for key in ("joints", "chain"):
+        v = head.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+            raise _malformed(where, f"robot.{key}", "an array of names", v)
+    if "chain" in head and not head["chain"]:
+        raise _malformed(where, "robot.chain", "a non-empty array of link names", head["chain"])
+    if "name" in head and not isinstance(head["name"], str):
+        raise _malformed(where, "robot.name", "a string", head["name"])
+    para = data.get("parallelogram", {})
+    for key in ("upper_arm", "crank", "coupler", "lever"):
+        if key in para and not isinstance(para[key], str):
+            raise _malformed(where, f"parallelogram.{key}", "a link name", para[key])
+    margin = para.get("singularity_margin_deg", 5.0)
+    if not _finite_number(margin) or not 0 <= margin < 90:
+        raise _malformed(where, "parallelogram.singularity_margin_deg", "in [0, 90)", margin)
+    for j, v in data.get("limits", {}).items():
+        if not (isinstance(v, list) and len(v) == 2 and all(_finite_number(x) for x in v)):
+            raise _malformed(where, f"limits.{j}", "[lower, upper] in degrees", v)
+    home = data.get("home", {})
+    q_home = home.get("q_deg", []) if isinstance(home, dict) else home
+    n = len(head.get("joints", []))
+    if not (isinstance(q_home, list) and all(_finite_number(x) for x in q_home)) or (
+        "q_deg" in home and len(q_home) != n
+    ):
+        raise _malformed(where, "home.q_deg", f"{n} joint angles in degrees", q_home)
+    models = data.get("models", {})
+    if not isinstance(models, dict) or not all(
+        isinstance(v, list) and all(isinstance(x, str) for x in v) for v in models.values()
+    ):
+        raise _malformed(where, "[models]", "arrays of parameter names", models)
+    plaus = data.get("plausibility", {})
+    if not isinstance(plaus, dict):
+        raise _malformed(where, "[plausibility]", "a table", plaus)
+    for key in ("max_length_deviation_m", "max_angle_deviation_deg"):
+        if key in plaus and not (_finite_number(plaus[key]) and plaus[key] > 0):
+            raise _malformed(where, f"plausibility.{key}", "a positive number", plaus[key])
+
+
+def _finite_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     """Build a Robot from the parsed TOML tables (also used for descriptions in PARAMS.json)."""
+    _check_shape(data, where)
+    try:
+        return _robot_from_dict(data, where)
+    except CalibError:
+        raise
+    except KeyError as exc:
+        raise CalibError(f"{where}: missing table or key {exc.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise CalibError(f"{where}: malformed description: {exc}") from None
+
+
+def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
     try:
         head = data["robot"]
         links = tuple(
@@ -208,6 +283,7 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     glo, ghi = (math.radians(v) for v in limits.get("gamma", [1.0, 179.0]))
     home = tuple(math.radians(v) for v in data.get("home", {}).get("q_deg", [0.0] * len(joints)))
     tool_where = f"{where}: tool_frame"
+    plaus = data.get("plausibility", {})
     return Robot(
         name=str(head["name"]),
         title=str(head.get("title", head["name"])),
@@ -239,6 +315,10 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
             (str(k), tuple(str(n) for n in v)) for k, v in data.get("models", {}).items()
         ),
         path=where,
+        deviation_bounds=(
+            float(plaus.get("max_length_deviation_m", 0.05)),
+            math.radians(plaus.get("max_angle_deviation_deg", 10.0)),
+        ),
     )
 
 
@@ -287,4 +367,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "limits": limits,
         "home": {"q_deg": [math.degrees(v) for v in robot.home]},
         "models": {k: list(v) for k, v in robot.model_parameters},
+        "plausibility": {
+            "max_length_deviation_m": robot.deviation_bounds[0],
+            "max_angle_deviation_deg": math.degrees(robot.deviation_bounds[1]),
+        },
     }

@@ -1,14 +1,31 @@
-"""The one exception type that `calib` raises for bad input.
+"""The exception types that `calib` raises for bad input.
 
 Every message is one line that names what is wrong (the file, row, pose, column or parameter),
-so that the command line can print it as it is and exit non-zero without a traceback.
+so that the command line can print it as it is and exit non-zero without a traceback. The data
+a caller may want to act on is carried as attributes (`path`, `row`, `column`, and the fields of
+each subclass), so that nothing has to be parsed back out of the text.
 """
 
 from __future__ import annotations
 
 
 class CalibError(ValueError):
-    """Bad input to calib: the message names the file, row, pose or parameter at fault."""
+    """Bad input to calib: the message names the file, row, pose or parameter at fault.
+
+    path, row (1-based line in its file), column: where, when known (else None)."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | None = None,
+        row: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.path = path
+        self.row = row
+        self.column = column
 
 
 class SingularConfigurationError(CalibError):
@@ -17,3 +34,91 @@ class SingularConfigurationError(CalibError):
 
 class IdentifiabilityError(CalibError):
     """A pose set that does not identify every parameter of the model."""
+
+
+class OutputOverlapError(CalibError):
+    """An output path of a command that is one of its inputs, or another of its outputs.
+
+    output / output_role: the path and what it was to hold; other / other_role: the input (or
+    output) it would replace."""
+
+    def __init__(
+        self, message: str, *, output: str, output_role: str, other: str, other_role: str
+    ) -> None:
+        super().__init__(message, path=output)
+        self.output = output
+        self.output_role = output_role
+        self.other = other
+        self.other_role = other_role
+
+
+class InputFormatError(CalibError):
+    """A file that cannot be read exactly: its encoding, separator, header or a cell.
+
+    detail: a short name of the problem (`encoding`, `separator`, `duplicate column`,
+    `split value`, `csv`)."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str,
+        detail: str,
+        row: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        super().__init__(message, path=path, row=row, column=column)
+        self.detail = detail
+
+
+class UnitsError(CalibError):
+    """Measured positions whose scale does not fit the robot: ratio = measured / nominal spread;
+    factor, unit: the known units mistake it matches (e.g. 25.4, "inches"), None if none."""
+
+    def __init__(
+        self, message: str, *, path: str | None, ratio: float, factor: float | None,
+        unit: str | None,
+    ) -> None:  # fmt: skip
+        super().__init__(message, path=path)
+        self.ratio = ratio
+        self.factor = factor
+        self.unit = unit
+
+
+class QuaternionConventionError(CalibError):
+    """Orientations that fit the robot only under another quaternion convention (`convention`,
+    e.g. "qx,qy,qz,qw conjugate"). misfit_deg: median angle after
+    registration, by convention."""
+
+    def __init__(
+        self, message: str, *, path: str | None, convention: str,
+        misfit_deg: dict[str, float],
+    ) -> None:  # fmt: skip
+        super().__init__(message, path=path)
+        self.convention = convention
+        self.misfit_deg = misfit_deg
+
+
+class JointLimitError(CalibError):
+    """A joint value with no representative (value + k * 360 deg) inside its limits.
+
+    joint: the joint variable; value_deg; limits_deg (lower, upper); radians: whether the
+    values given look like radians."""
+
+    def __init__(
+        self, message: str, *, path: str | None, row: int | None, joint: str, value_deg: float,
+        limits_deg: tuple[float, float], radians: bool,
+    ) -> None:  # fmt: skip
+        super().__init__(message, path=path, row=row, column=f"{joint}_deg")
+        self.joint = joint
+        self.value_deg = value_deg
+        self.limits_deg = limits_deg
+        self.radians = radians
+
+
+class DoubtfulResultError(CalibError):
+    """A result the tool doubts, refused under --strict; reasons: the named doubts."""
+
+    def __init__(self, message: str, *, reasons: tuple[str, ...]) -> None:
+        super().__init__(message)
+        self.reasons = reasons

@@ -148,6 +148,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             raise CalibError(f"{where}: {exc}") from None
         x = np.array([float(data["parameters"][n]) for n in model.parameters])
         dropped = tuple((str(k), str(v)) for k, v in dict(data.get("dropped", {})).items())
+        _check_complete(data, model, dropped, where)
         cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
         base_T = np.array(data["base_T"], dtype=float)
         tool_T = np.array(data["tool_T"], dtype=float)
@@ -178,12 +179,39 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
     )
 
 
+def _check_complete(
+    data: dict[str, Any], model: Model, dropped: tuple[tuple[str, str], ...], where: str
+) -> None:
+    """Every parameter of the model is in the file, or listed as dropped: a parameter that is
+    neither would be used at nominal without a word."""
+    full = make_model(
+        model.name,
+        model.robot,
+        base=model.structure.base,
+        tool=model.structure.tool,
+        closure=model.structure.closure_kind,
+    ).parameters
+    gone = {n for n, _ in dropped}
+    missing = [n for n in full if n not in model.parameters and n not in gone]
+    if missing:
+        raise CalibError(
+            f"{where}: parameters has no value for {', '.join(missing)} of model {model.name} "
+            "(and does not list it under dropped): the file is incomplete",
+            path=where,
+            column=missing[0],
+        )
+
+
 def load_calibration(path: str) -> Calibration:
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
     except FileNotFoundError:
         raise CalibError(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise CalibError(f"{path}: not UTF-8 text (a PARAMS.json is UTF-8 JSON)") from None
+    except IsADirectoryError:
+        raise CalibError(f"{path}: is a folder, not a PARAMS.json") from None
     except json.JSONDecodeError as exc:
         raise CalibError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
     if not isinstance(data, dict):
@@ -381,7 +409,8 @@ def _reject_outliers(
     while True:
         s2, k = pose_scores(r, has_rot, cal.sigma_pos, cal.sigma_rot)
         out, v, thr = outliers(s2, k, keep, len(cal.x), alpha)
-        if np.array_equal(~out, keep) or rounds >= max_rounds:
+        stable = bool(np.array_equal(~out, keep))
+        if stable or rounds >= max_rounds:
             break
         rows = 3 * int(np.sum(~out)) + 3 * int(np.sum(has_rot & ~out))
         if rows < 2 * len(cal.x):  # no longer a fit; say so rather than reject the data
@@ -417,7 +446,7 @@ def _reject_outliers(
                 score=float(math.sqrt(s2[i] / limit)),
             )
         )
-    report = RobustReport(alpha, v, thr, rounds, tuple(rejected))
+    report = RobustReport(alpha, v, thr, rounds, tuple(rejected), stable)
     return replace(cal, robust=report, residuals=r, dropped=tuple(dropped.items()))
 
 

@@ -67,6 +67,7 @@ class RobustReport:
     thresholds: dict[int, float]
     rounds: int
     rejected: tuple[Rejection, ...]
+    stable: bool = True  # False: the rejected set still changed when the refits ran out
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -77,6 +78,7 @@ class RobustReport:
                 str(k): math.sqrt(t * self.variance_factor) for k, t in self.thresholds.items()
             },
             "rounds": self.rounds,
+            "stable": self.stable,
             "rejected": [r.to_dict() for r in self.rejected],
         }
 

@@ -22,18 +22,41 @@ def _side_path(out: str, suffix: str) -> Path:
     return p.with_name(p.stem + suffix) if p.suffix == ".json" else p.with_name(p.name + suffix)
 
 
-def _calibrate(args: argparse.Namespace) -> None:
-    from calib.dataset import atomic_write_text, read_dataset
+def _robot_input(name: str | None) -> Path | None:
+    """The robot description file a --robot value names, when it is a path (for the overlap
+    check of inputs and outputs)."""
+    return Path(name) if name is not None and Path(name).suffix else None
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from calib.dataset import read_dataset
     from calib.description import load_robot
     from calib.export import calibrated_robot_toml, summary_markdown
     from calib.identify import identify_dataset
     from calib.models import make_model
+    from calib.outputs import plan_outputs
+    from calib.plausibility import (
+        check_measurements,
+        dataset_into_limits,
+        deviation_bounds,
+        doubts,
+        refuse_doubtful,
+    )
 
-    data = read_dataset(args.data).split("calibration")
+    robot_path = _side_path(args.out, ".robot.toml")
+    summary_path = _side_path(args.out, ".summary.md")
+    plan = plan_outputs(
+        {"dataset": args.data, "robot description": _robot_input(args.robot)},
+        {"parameters": args.out, "robot description": robot_path, "summary": summary_path},
+    )
     robot = load_robot(args.robot)
+    data = dataset_into_limits(robot, read_dataset(args.data).split("calibration"))
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
+    check_measurements(model, data)
     cal = identify_dataset(
         model,
         data,
@@ -41,17 +64,30 @@ def _calibrate(args: argparse.Namespace) -> None:
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
     )
-    robot_path = _side_path(args.out, ".robot.toml")
-    summary_path = _side_path(args.out, ".summary.md")
+    bounds = deviation_bounds(
+        robot,
+        None if args.max_deviation_mm is None else
+        _positive(args.max_deviation_mm, "--max-deviation-mm") * 1e-3,
+        None if args.max_deviation_deg is None else
+        math.radians(_positive(args.max_deviation_deg, "--max-deviation-deg")),
+    )  # fmt: skip
+    found = doubts(cal, data.has_orientation, bounds=bounds)
+    if args.strict:
+        refuse_doubtful(found)
+    cal = replace(cal, extra={**cal.extra, "doubtful": [d.message for d in found]})
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
     summary += (
         f"\nIdentified robot description: `{robot_path.name}` (predicts like "
         f"`{Path(args.out).name}` to {mismatch * 1e3:.1e} mm).\n"
     )
-    atomic_write_text(args.out, cal.to_json())
-    atomic_write_text(robot_path, toml_text)
-    atomic_write_text(summary_path, summary)
+    if found:
+        summary += "\n**Doubtful result** (exit status 3):\n\n" + "".join(
+            f"- {d.message}\n" for d in found
+        )
+    plan.write(
+        {"parameters": cal.to_json(), "robot description": toml_text, "summary": summary}
+    )
     status = "converged" if cal.converged else "did NOT converge"
     last = cal.history[-1]
     print(
@@ -71,17 +107,37 @@ def _calibrate(args: argparse.Namespace) -> None:
         for r in cal.robust.rejected:
             o = "" if r.orientation_deg is None else f", {r.orientation_deg:.4f} deg"
             print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
+    return _report_doubts(found)
+
+
+def _report_doubts(found: Sequence[object]) -> int:
+    """A warning line per doubt on stderr; exit status 3 if any (DOUBTFUL), else 0."""
+    for d in found:
+        print(f"h4: warning: doubtful: {getattr(d, 'message', d)}", file=sys.stderr)
+    return DOUBTFUL if found else 0
+
+
+DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
 
 
 def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from calib.compensation import compensate
-    from calib.dataset import JOINT_COLUMNS, atomic_write_text, read_targets
+    from calib.dataset import JOINT_COLUMNS, read_targets
     from calib.description import load_robot
     from calib.identify import load_calibration
     from calib.models import canonical_name
+    from calib.outputs import plan_outputs
 
+    plan = plan_outputs(
+        {
+            "parameters": args.params,
+            "targets": args.targets,
+            "robot description": _robot_input(args.robot),
+        },
+        {"joints": args.out},
+    )
     cal = load_calibration(args.params)
     if args.robot is not None:
         robot = load_robot(args.robot)
@@ -127,7 +183,7 @@ def _compensate(args: argparse.Namespace) -> None:
     lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in JOINT_COLUMNS)
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
-    atomic_write_text(args.out, "\n".join(lines) + "\n")
+    plan.write({"joints": "\n".join(lines) + "\n"})
     moved = np.degrees(np.abs(result.q[idx] - result.q_nominal[idx]).max())
     print(
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
@@ -144,29 +200,39 @@ def _select(args: argparse.Namespace) -> None:
     import csv
     import io
 
-    from calib.dataset import atomic_write_text, read_joints
+    from calib.dataset import JOINT_COLUMNS, read_joint_table, read_table
     from calib.description import load_robot
     from calib.models import make_model
+    from calib.outputs import plan_outputs
+    from calib.plausibility import joints_into_limits
     from calib.selection import select_configurations
 
-    q = read_joints(args.candidates)
+    plan = plan_outputs(
+        {"candidates": args.candidates, "robot description": _robot_input(args.robot)},
+        {"chosen configurations": args.out},
+    )
     robot = load_robot(args.robot)
+    q_read, lines = read_joint_table(args.candidates)
+    q = joints_into_limits(robot, q_read, args.candidates, lines)
     model = make_model(args.model, robot)
     if args.k < 1:
         raise CalibError(f"--k must be at least 1, got {args.k}")
     sel = select_configurations(
         model, q, args.k, args.criterion, orientation=not args.position_only
     )
-    with open(args.candidates, newline="") as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        rows = [r for r in reader if any(c.strip() for c in r)]
+    header, records = read_table(args.candidates)
+    col = [header.index(c) for c in JOINT_COLUMNS]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["selection_rank", "candidate_row", *header])
     for rank, i in enumerate(sel.indices.tolist()):
-        w.writerow([rank, i + 2, *rows[i]])
-    atomic_write_text(args.out, buf.getvalue())
+        line, row = records[i]
+        cells = list(row)
+        for j, c in enumerate(col):  # the representative inside the limits (the joint rule)
+            if q[i, j] != q_read[i, j]:
+                cells[c] = repr(math.degrees(q[i, j]))
+        w.writerow([rank, line, *cells])
+    plan.write({"chosen configurations": buf.getvalue()})
     refused = ", ".join(f"{v} {k}" for k, v in sel.refused.items() if v)
     print(
         f"chose {len(sel.indices)} of {sel.n_feasible} feasible candidates "
@@ -181,9 +247,12 @@ def _identifiability(args: argparse.Namespace) -> None:
     from calib.description import load_robot
     from calib.identifiability import analyse
     from calib.models import make_model
+    from calib.outputs import finite_json
+    from calib.plausibility import dataset_into_limits
 
-    data = read_dataset(args.data).split("calibration")
-    model = make_model(args.model, load_robot(args.robot), closure=args.closure)
+    robot = load_robot(args.robot)
+    data = dataset_into_limits(robot, read_dataset(args.data).split("calibration"))
+    model = make_model(args.model, robot, closure=args.closure)
     a = analyse(model, data.q, has_orientation=data.has_orientation)
     result = {
         "model": model.name,
@@ -200,7 +269,7 @@ def _identifiability(args: argparse.Namespace) -> None:
         "dependent": {name: list(partners) for name, partners in a.dependent},
     }
     if args.json:
-        print(json.dumps(result))
+        print(finite_json(result))
         return
     print(
         f"{model.name} on {len(data)} poses: rank {a.rank} of {len(model.parameters)}; "
@@ -220,11 +289,14 @@ def _evaluate(args: argparse.Namespace) -> None:
     from calib.dataset import read_dataset
     from calib.evaluation import pose_error_stats, public_stats
     from calib.identify import load_calibration
+    from calib.outputs import finite_json
+    from calib.plausibility import dataset_into_limits
 
     cal = load_calibration(args.params)
     data = read_dataset(args.data)
     if args.split:
         data = data.split(args.split)
+    data = dataset_into_limits(cal.model.robot, data)
     from calib.errors import SingularConfigurationError
 
     try:
@@ -239,7 +311,7 @@ def _evaluate(args: argparse.Namespace) -> None:
         pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
     )
     if args.json:
-        print(json.dumps(stats))
+        print(finite_json(stats))
         return
     p, o = stats["position_mm"], stats["orientation_deg"]
     print(f"{cal.model.name} on {data.path} ({stats['n']} poses)")
@@ -345,6 +417,21 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
     )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="a doubtful result (exit status 3 otherwise) is an error: exit 2, nothing written",
+    )
+    p.add_argument(
+        "--max-deviation-mm",
+        type=float,
+        help="largest plausible identified link length deviation (default: the description's)",
+    )
+    p.add_argument(
+        "--max-deviation-deg",
+        type=float,
+        help="largest plausible identified link angle deviation (default: the description's)",
+    )
     p.set_defaults(func=_calibrate)
 
     p = sub.add_parser(
@@ -436,7 +523,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        args.func(args)
+        status = args.func(args)
     except CalibError as exc:
         print(f"h4: error: {exc}", file=sys.stderr)
         return 2
@@ -446,7 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("h4: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return int(status or 0)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset import atomic_write_text, dataset_csv, read_joints
+from calib.dataset import dataset_csv, read_joint_table
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
+from calib.outputs import finite_json, plan_outputs, write_group
+from calib.plausibility import joints_into_limits
 from testbed.equilibrium import Equilibrium, EquilibriumSolver
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
@@ -60,6 +62,8 @@ def simulate(
     sample (or take) configurations, solve the statics and measure. Seeded: independent
     streams for the errors, the tracker, the configurations and the noise."""
     robot = robot or load_robot()
+    if isinstance(seed, int | np.integer) and seed < 0:
+        raise TestbedError(f"the seed must be a whole number >= 0, got {seed!r}")
     rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
     errs = (
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
@@ -111,20 +115,22 @@ def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str
 def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | None = None) -> Path:
     """Write DATA.csv and DATA.truth.json (both whole or not at all); returns the truth path."""
     out = Path(out)
-    truth_path = out.with_name(out.stem + ".truth.json")
+    truth_path = truth_path_of(out)
     csv_text = dataset_csv(
         sim.q,
         sim.measurement.poses,
         extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
     )
-    truth_text = json.dumps(truth_dict(sim, extra), indent=1) + "\n"
-    atomic_write_text(out, csv_text)
-    try:
-        atomic_write_text(truth_path, truth_text)
-    except BaseException:
-        out.unlink(missing_ok=True)
-        raise
+    truth_text = finite_json(truth_dict(sim, extra), indent=1) + "\n"
+    # both or neither; a file that was there before is restored, never deleted
+    write_group({out: csv_text, truth_path: truth_text})
     return truth_path
+
+
+def truth_path_of(out: str | Path) -> Path:
+    """DATA.csv -> DATA.truth.json beside it."""
+    out = Path(out)
+    return out.with_name(out.stem + ".truth.json")
 
 
 def _read_errors(path: str) -> dict[str, float]:
@@ -132,7 +138,9 @@ def _read_errors(path: str) -> dict[str, float]:
     if not p.is_file():
         raise CalibError(f"{p}: no such file")
     try:
-        data = json.loads(p.read_text())
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise CalibError(f"{p}: not UTF-8 text") from None
     except json.JSONDecodeError as exc:
         raise CalibError(f"{p}: not valid JSON: {exc}") from None
     if isinstance(data, dict) and isinstance(data.get("errors"), dict):
@@ -171,8 +179,17 @@ def run(args: argparse.Namespace) -> None:
         v = getattr(args, name)
         if not (math.isfinite(v) and v >= 0):
             raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
+    if args.seed < 0:
+        raise TestbedError(f"--seed must be a whole number >= 0, got {args.seed}")
+    plan_outputs(
+        {"joints": args.joints, "errors": args.errors},
+        {"dataset": args.out, "truth": truth_path_of(args.out)},
+    )
     errors = _read_errors(args.errors) if args.errors else None
-    q = read_joints(args.joints) if args.joints else None
+    q = None
+    if args.joints:  # the one joint rule: a value is taken by whole turns into its limits
+        q_read, lines = read_joint_table(args.joints)
+        q = joints_into_limits(load_robot(), q_read, args.joints, lines)
     physics = Physics(gravity=not args.no_gravity, payload_kg=args.payload_kg)
     try:
         sim = simulate(

@@ -154,7 +154,9 @@ def test_h4_calibrate_no_robust_and_position_only(calibrated):
     d, _, _, _ = calibrated
     out = h4("calibrate", str(d / "DATA.csv"), "--model", "4", "--out", str(d / "P2.json"),
              "--no-robust")  # fmt: skip
-    assert out.returncode == 0 and "rejected" not in out.stdout
+    # the three blunders kept inflate the variance factor: a doubtful result, exit status 3
+    assert out.returncode == 3 and "rejected" not in out.stdout
+    assert "doubtful: variance factor" in out.stderr
     assert json.loads((d / "P2.json").read_text())["robust"] == {"enabled": False}
     out = h4("calibrate", str(d / "POS.csv"), "--model", "4", "--out", str(d / "P3.json"))
     assert out.returncode == 0, out.stderr

@@ -211,7 +211,7 @@ def _summary(res: dict[str, Any], seed: int) -> list[str]:
 def compensation(ctx: RunContext) -> None:
     physics = physics_from_options(ctx.options)
     ctx.progress("calibrating and compensating")
-    res, arrays = run(ctx.seed, int(ctx.options.get("n_targets", N_TARGETS)), physics)
+    res, arrays = run(ctx.seed, ctx.option("n_targets", N_TARGETS, int, minimum=1), physics)
     ctx.results.update(res)
     ctx.summary.extend(_summary(res, ctx.seed))
     rec = ctx.rec

@@ -110,14 +110,14 @@ def _options(ctx: RunContext) -> dict[str, Any]:
         fits = [f for f in fits.split(",") if f]
     return {
         "quick": quick,
-        "robots": int(o.get("robots", 2 if quick else 4)),
-        "repeats": int(o.get("repeats", 2 if quick else 5)),
-        "pool": int(o.get("pool", 600 if quick else 1500)),
+        "robots": ctx.option("robots", 2 if quick else 4, int, minimum=1),
+        "repeats": ctx.option("repeats", 2 if quick else 5, int, minimum=1),
+        "pool": ctx.option("pool", 600 if quick else 1500, int, minimum=1),
         "criterion": check_criterion(str(o.get("criterion", "validation"))),
         "model": canonical_name(str(o.get("model", "parallelogram+compliance"))),
         "fit_models": [canonical_name(f) for f in fits],
         "k_grid": list(K_GRID_QUICK if quick else K_GRID),
-        "greedy_candidates": int(o.get("greedy_candidates", 150 if quick else 300)),
+        "greedy_candidates": ctx.option("greedy_candidates", 150 if quick else 300, int, minimum=1),
     }
 
 

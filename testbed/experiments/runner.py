@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
+import os
 import platform
 import shutil
 import subprocess
@@ -38,6 +40,34 @@ class RunContext:
 
     def progress(self, message: str) -> None:
         print(f"[{self.name}] {message}", file=sys.stderr, flush=True)
+
+    def option(self, key: str, default: Any, kind: type = int, minimum: float | None = None) -> Any:
+        """ctx.options[key] as `kind` (int, float, str; default when absent); a value of
+        another type (`--option robots=abc`) or below `minimum` is a CalibError naming it."""
+        if key not in self.options:
+            return default
+        return option_value(self.name, key, self.options[key], kind, minimum)
+
+
+def option_value(
+    experiment: str, key: str, value: Any, kind: type = int, minimum: float | None = None
+) -> Any:
+    """`value` as `kind`; CalibError `experiment NAME: --option KEY=VALUE: expected ...`."""
+    what = {int: "a whole number", float: "a number", str: "a string"}.get(kind, kind.__name__)
+    ok = (
+        (kind is int and isinstance(value, int) and not isinstance(value, bool))
+        or (kind is float and isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value))
+        or (kind is str and isinstance(value, str))
+    )  # fmt: skip
+    if ok and minimum is not None and value < minimum:
+        what += f" >= {minimum:g}"
+        ok = False
+    if not ok:
+        raise CalibError(
+            f"experiment {experiment}: --option {key}={value!r}: expected {what}"
+        )
+    return kind(value)
 
 
 @dataclass(frozen=True)
@@ -97,11 +127,10 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
     if unknown:
         valid = ", ".join(exp.options) if exp.options else "none"
         raise CalibError(f"experiment {name}: unknown option {unknown[0]!r} (options: {valid})")
+    if not (isinstance(seed, int) and seed >= 0):
+        raise CalibError(f"--seed must be a whole number >= 0, got {seed!r}")
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    final = Path(out) if out else REPO / "runs" / name / stamp
-    if final.exists() and any(final.iterdir()):
-        raise CalibError(f"{final}: run folder exists and is not empty")
-    final.parent.mkdir(parents=True, exist_ok=True)
+    final, reserved = _reserve_folder(Path(out) if out else None, REPO / "runs" / name, stamp)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
         rec = rr.RecordingStream(f"h4_{name}", recording_id=f"{name}-{seed}-{stamp}")
@@ -128,10 +157,52 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
         for f in tmp.iterdir():
             f.chmod(0o644)
         tmp.chmod(0o755)
-        if final.exists():
-            final.rmdir()
-        tmp.rename(final)
+        # the finished run replaces the empty folder reserved for it (rename onto an empty
+        # folder is atomic); were it no longer empty, the run stays in a folder of its own
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            final = _unique_folder(final.parent, final.name, create=False)
+            os.rename(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if reserved:
+            try:
+                final.rmdir()
+            except OSError:
+                pass
         raise
     return final
+
+
+def _unique_folder(parent: Path, name: str, create: bool = True) -> Path:
+    """parent/name, or parent/name-2, -3, ...: the first that does not exist, created at once
+    (mkdir is atomic: two runs started in the same second get different folders)."""
+    parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 10_000):
+        path = parent / (name if k == 1 else f"{name}-{k}")
+        if not create:
+            if not path.exists():
+                return path
+            continue
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        return path
+    raise CalibError(f"{parent}: no free run folder name for {name}")
+
+
+def _reserve_folder(out: Path | None, runs: Path, stamp: str) -> tuple[Path, bool]:
+    """The run folder and whether this run created it: the given --out (refused if it exists
+    and is not empty) or a new unique runs/<name>/<stamp>[-k]."""
+    if out is None:
+        return _unique_folder(runs, stamp), True
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise CalibError(f"{out}: run folder exists and is not empty")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir()
+    except FileExistsError:
+        return out, False
+    return out, True

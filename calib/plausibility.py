@@ -1,0 +1,363 @@
+"""Plausibility before trust: what a command checks before it believes a dataset or a fit.
+
+- `joints_into_limits`: THE joint rule of every command. A revolute joint's value is taken
+  modulo 360 deg into its limit range: a value inside stays as it is; one outside is replaced by
+  the representative value + k * 360 deg inside the limits (the smallest |k|), and commands carry
+  that representative on; a value with no representative inside is refused (JointLimitError),
+  with a hint when the values look like radians. So 155.35 and -204.65 deg are the same command
+  for a joint limited to [-250, -100].
+- `check_measurements`: after a rigid registration of the measurements on the nominal robot,
+  the scale of the positions (a units mistake is named with its factor: inches 25.4, metres
+  1000, ...) and the quaternion convention (w first as the dataset says, or written x,y,z,w, or
+  conjugated: each alternative is tried on the registration and the one that fits is named).
+- `doubts`: what makes a fit doubtful (`Doubt`): not converged, a variance factor far above 1,
+  robust rejection at its breakdown or unstable, too few measurement rows per parameter,
+  identified deviations beyond what a manufactured robot can have (bounds in the robot
+  description's `[plausibility]` table, overridable).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from calib.description import Robot
+from calib.errors import (
+    CalibError,
+    JointLimitError,
+    QuaternionConventionError,
+    SingularConfigurationError,
+    UnitsError,
+)
+from calib.transforms import matrix_from_quat, quat_from_matrix, rotvec_from_matrix
+
+TURN = 2.0 * math.pi
+LIMIT_TOLERANCE = 1e-9  # [rad] a value this close outside its limit is inside
+
+
+def looks_like_radians(q_deg: np.ndarray) -> bool:
+    """Whether joint values read as degrees all lie within one turn in radians (|v| <= 2 pi)."""
+    return bool(q_deg.size) and bool(np.all(np.abs(q_deg) <= TURN + 1e-9))
+
+
+def joints_into_limits(
+    robot: Robot,
+    q: np.ndarray,
+    where: str = "joints",
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """The joint rule (module docstring): (N, J) joints [rad] with each value replaced by its
+    representative inside the limits; values already inside are returned bit for bit.
+
+    where: the file (or "joints") to name in the error; rows: each row's line in it."""
+    q = np.asarray(q, dtype=float)
+    lo, hi = robot.lower, robot.upper
+    k_low = np.ceil((lo - LIMIT_TOLERANCE - q) / TURN)  # the smallest k with q + k turn >= lo
+    k_high = np.floor((hi + LIMIT_TOLERANCE - q) / TURN)
+    inside = (q >= lo - LIMIT_TOLERANCE) & (q <= hi + LIMIT_TOLERANCE)
+    ok = inside | (k_low <= k_high)
+    if not ok.all():
+        i, j = (int(v) for v in np.argwhere(~ok)[0])
+        name = robot.joints[j]
+        value = math.degrees(q[i, j])
+        limits = (math.degrees(lo[j]), math.degrees(hi[j]))
+        radians = looks_like_radians(np.degrees(q))
+        row = int(rows[i]) if rows is not None else i + 1
+        hint = (
+            "; every joint value given lies within +-6.29 (one turn in radians): they look like "
+            "radians, but the *_deg columns are in degrees"
+            if radians
+            else ""
+        )
+        raise JointLimitError(
+            f"{where}: row {row}, column {name}_deg: {value:.6g} deg is outside the limits "
+            f"[{limits[0]:g}, {limits[1]:g}] deg of {name}, also after any number of whole "
+            f"turns{hint}",
+            path=where, row=row, joint=name, value_deg=value, limits_deg=limits,
+            radians=radians,
+        )  # fmt: skip
+    k = np.clip(0.0, k_low, k_high)
+    return np.where(inside, q, q + k * TURN)
+
+
+def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
+    """SingularConfigurationError for the first configuration whose parallelogram is within the
+    description's margin of folding flat (whole turns do not change that, so it is named before
+    the joint rule); label(i) names row i."""
+    p = robot.parallelogram
+    up, crank = robot.link(p.upper_arm), robot.link(p.crank)
+    iu = robot.joint_index(up.variable or "")
+    ic = robot.joint_index(crank.variable or "")
+    gamma = (q[:, iu] + up.theta) - (q[:, ic] + crank.theta)
+    bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(p.singularity_margin), 1e-9))
+    if bad.size:
+        i = int(bad[0])
+        raise SingularConfigurationError(
+            f"{label(i) if label else f'pose {i}'}: parallelogram within "
+            f"{math.degrees(p.singularity_margin):.1f} deg of folding flat (q_upper - q_crank = "
+            f"{math.degrees(gamma[i]):.3f} deg)"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        )
+
+
+def dataset_into_limits(robot: Robot, data: Any) -> Any:
+    """A calib.dataset.Dataset with its joints by the joint rule (the same object if none
+    moved), after the loop's singularity (`check_loop`)."""
+    where = data.path or "dataset"
+    check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
+    q = joints_into_limits(robot, data.q, where, data.rows)
+    if np.array_equal(q, data.q):
+        return data
+    return replace(data, q=q)
+
+
+# ---- the measurements against the robot --------------------------------------------------
+
+UNITS = ((25.4, "inches"), (1000.0, "metres"), (10.0, "centimetres"), (304.8, "feet"))
+SCALE_RANGE = (0.5, 2.0)  # measured / nominal spread of positions accepted as millimetres
+MIN_SPREAD = 0.25  # [m] nominal spread below which the scale cannot be judged
+ROTATION_MISFIT_DEG = 2.0  # median orientation misfit after registration that is a mistake
+
+
+def _spread(p: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))))
+
+
+def check_scale(flange: np.ndarray, positions: np.ndarray, where: str = "dataset") -> float:
+    """The ratio of the measured positions' spread to the nominal flange positions' spread;
+    UnitsError when it is outside SCALE_RANGE, naming the units mistake it matches."""
+    nominal = _spread(flange[:, :3, 3])
+    if positions.shape[0] < 3 or nominal < MIN_SPREAD:
+        return 1.0
+    ratio = _spread(positions) / nominal
+    if SCALE_RANGE[0] <= ratio <= SCALE_RANGE[1]:
+        return ratio
+    factor, unit = None, None
+    for f, u in UNITS:
+        if abs(math.log(ratio * f)) < math.log(1.3):  # positions f times too small
+            factor, unit = f, u
+    small = ratio < 1
+    how = f"{1 / ratio:.3g} times smaller" if small else f"{ratio:.3g} times larger"
+    msg = (
+        f"{where}: the measured positions spread {how} than the robot's reach over the same "
+        f"configurations ({_spread(positions) * 1e3:.4g} mm against {nominal * 1e3:.4g} mm)"
+    )
+    if unit is not None:
+        msg += (
+            f": x_mm,y_mm,z_mm look like {unit}; multiply them by {factor:g} to get millimetres"
+        )
+    else:
+        msg += ": x_mm,y_mm,z_mm must be millimetres"
+    raise UnitsError(msg, path=where, ratio=ratio, factor=factor, unit=unit)
+
+
+CONVENTIONS = ("qw,qx,qy,qz", "qx,qy,qz,qw", "conjugate", "qx,qy,qz,qw conjugate")
+
+
+def _reinterpret(rotations: np.ndarray, convention: str) -> np.ndarray:
+    """Rotations as they would be had the file's four quaternion cells meant `convention`."""
+    c = quat_from_matrix(rotations)  # the cells as read: w, x, y, z
+    if convention.startswith("qx,qy,qz,qw"):
+        c = c[:, [3, 0, 1, 2]]
+    if convention.endswith("conjugate"):
+        c = c * np.array([1.0, -1.0, -1.0, -1.0])
+    return matrix_from_quat(c)
+
+
+def _rotation_misfit(flange: np.ndarray, positions: np.ndarray, rotations: np.ndarray) -> float:
+    """Median angle [deg] of R_meas against R_B R_F R_T after the registration."""
+    from calib.identify import register
+
+    B, T = register(flange, positions, rotations, np.ones(len(rotations), bool))
+    pred = B[:3, :3] @ flange[:, :3, :3] @ T[:3, :3]
+    dR = rotations @ np.swapaxes(pred, -1, -2)
+    return float(np.degrees(np.median(np.linalg.norm(rotvec_from_matrix(dR), axis=1))))
+
+
+def check_quaternions(
+    flange: np.ndarray, positions: np.ndarray, rotations: np.ndarray, where: str = "dataset"
+) -> dict[str, float]:
+    """Median orientation misfit [deg] by quaternion convention (CONVENTIONS), the dataset's
+    own first; QuaternionConventionError when it does not fit and another convention does."""
+    if rotations.shape[0] < 3:
+        return {}
+    misfit = {CONVENTIONS[0]: _rotation_misfit(flange, positions, rotations)}
+    if misfit[CONVENTIONS[0]] <= ROTATION_MISFIT_DEG:
+        return misfit
+    for conv in CONVENTIONS[1:]:
+        misfit[conv] = _rotation_misfit(flange, positions, _reinterpret(rotations, conv))
+    best = min(misfit, key=misfit.__getitem__)
+    own = misfit[CONVENTIONS[0]]
+    if best != CONVENTIONS[0] and misfit[best] <= ROTATION_MISFIT_DEG:
+        what = {
+            "qx,qy,qz,qw": "written x,y,z,w (w last)",
+            "conjugate": "conjugated (the inverse rotation: x,y,z negated)",
+            "qx,qy,qz,qw conjugate": "written x,y,z,w and conjugated",
+        }[best]
+        raise QuaternionConventionError(
+            f"{where}: the orientations fit the robot ({misfit[best]:.3g} deg median) only if "
+            f"the quaternions are {what}, not as qw,qx,qy,qz with w first ({own:.3g} deg): "
+            "rewrite the columns qw,qx,qy,qz",
+            path=where, convention=best, misfit_deg=misfit,
+        )  # fmt: skip
+    # no convention fits: not a convention mistake (the joints may be wrong, or the model); the
+    # fit and its doubts say the rest
+    return misfit
+
+
+def check_measurements(model: Any, data: Any) -> None:
+    """Units and quaternion convention of a Dataset against `model`'s nominal robot (module
+    docstring). Configurations the model cannot evaluate are left to the fit to name."""
+    where = data.path or "dataset"
+    try:
+        flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
+    except SingularConfigurationError:
+        return
+    check_scale(flange, data.positions, where)
+    m = np.asarray(data.has_orientation, bool)
+    if m.sum() >= 3:
+        check_quaternions(flange[m], data.positions[m], data.rotations[m], where)
+
+
+# ---- doubts about a fit --------------------------------------------------------------------
+
+MAX_VARIANCE_FACTOR = 25.0  # residuals 5x the stated noise
+ROBUST_BREAKDOWN = 0.25  # more than this fraction of rows rejected
+MIN_ROWS_PER_PARAMETER = 3.0
+
+
+@dataclass(frozen=True)
+class Doubt:
+    """A named reason to doubt a fit: code (a short name) and a one-line message."""
+
+    code: str
+    message: str
+
+
+def deviation_bounds(
+    robot: Robot, max_length: float | None = None, max_angle: float | None = None
+) -> tuple[float, float]:
+    """(length [m], angle [rad]) bounds on identified link deviations: the description's
+    `[plausibility]` values unless given."""
+    length, angle = robot.deviation_bounds
+    return (length if max_length is None else max_length, angle if max_angle is None else max_angle)
+
+
+def implausible_deviations(cal: Any, bounds: tuple[float, float]) -> list[tuple[str, float]]:
+    """The link parameters (d, a lengths; theta, alpha, beta angles; not the base frame, the
+    tool frame or gains) whose identified deviation exceeds the bound, with their values."""
+    robot = cal.model.robot
+    links = set(robot.all_link_names(tool=False))
+    out = []
+    for name, value in cal.parameters.items():
+        kind, _, link = name.rpartition("_")
+        if link not in links:
+            continue
+        if kind in ("d", "a") and abs(value) > bounds[0]:
+            out.append((name, value))
+        elif kind in ("theta", "alpha", "beta") and abs(value) > bounds[1]:
+            out.append((name, value))
+    return out
+
+
+def doubts(
+    cal: Any,
+    has_orientation: np.ndarray,
+    *,
+    bounds: tuple[float, float] | None = None,
+    max_variance_factor: float = MAX_VARIANCE_FACTOR,
+    breakdown: float = ROBUST_BREAKDOWN,
+    min_rows_per_parameter: float = MIN_ROWS_PER_PARAMETER,
+) -> list[Doubt]:
+    """Every reason to doubt a Calibration fitted to poses with `has_orientation` (N,)."""
+    out: list[Doubt] = []
+    has_rot = np.asarray(has_orientation, bool)
+    n = has_rot.size
+    keep = np.ones(n, bool)
+    if cal.robust is not None:
+        keep[[r.index for r in cal.robust.rejected]] = False
+    if not cal.converged:
+        out.append(Doubt("not converged", f"not converged: Gauss-Newton stopped after "
+                         f"{cal.iterations} iterations without meeting its tolerance"))  # fmt: skip
+    if cal.variance_factor > max_variance_factor:
+        out.append(
+            Doubt(
+                "variance factor",
+                f"variance factor {cal.variance_factor:.4g} (limit {max_variance_factor:g}): "
+                f"the residuals are {math.sqrt(cal.variance_factor):.3g} times the stated "
+                "noise (a model that does not describe the robot, outliers the rejection did "
+                "not catch, or --noise-mm / --noise-deg too small)",
+            )
+        )
+    if cal.robust is not None:
+        rejected = int(n - keep.sum())
+        if n and rejected > breakdown * n:
+            out.append(
+                Doubt(
+                    "robust breakdown",
+                    f"robust rejection at its breakdown: {rejected} of {n} rows rejected "
+                    f"({100 * rejected / n:.0f}%, more than {100 * breakdown:.0f}%)",
+                )
+            )
+        if not getattr(cal.robust, "stable", True):
+            out.append(
+                Doubt(
+                    "robust unstable",
+                    f"robust rejection unstable: the rejected set still changed after "
+                    f"{cal.robust.rounds} refits",
+                )
+            )
+    rows = 3 * int(keep.sum()) + 3 * int((has_rot & keep).sum())
+    p = len(cal.x)
+    if rows < min_rows_per_parameter * p:
+        out.append(
+            Doubt(
+                "few measurements",
+                f"too few measurements: {rows} rows for {p} parameters ({rows / p:.2g} per "
+                f"parameter, fewer than {min_rows_per_parameter:g}): the fit can follow the "
+                "noise and predict badly elsewhere",
+            )
+        )
+    b = bounds if bounds is not None else deviation_bounds(cal.model.robot)
+    bad = implausible_deviations(cal, b)
+    if bad:
+        shown = ", ".join(
+            f"{k} = {v * 1e3:.4g} mm" if k.rpartition("_")[0] in ("d", "a")
+            else f"{k} = {math.degrees(v):.4g} deg"
+            for k, v in bad[:4]
+        )  # fmt: skip
+        out.append(
+            Doubt(
+                "implausible deviation",
+                f"implausible deviations from the nominal robot: {shown}"
+                f"{' and more' if len(bad) > 4 else ''} (bounds {b[0] * 1e3:g} mm, "
+                f"{math.degrees(b[1]):g} deg: the description's [plausibility], "
+                "--max-deviation-mm / --max-deviation-deg)",
+            )
+        )
+    return out
+
+
+def refuse_doubtful(found: list[Doubt]) -> None:
+    """Raise DoubtfulResultError for --strict when there is any doubt."""
+    from calib.errors import DoubtfulResultError
+
+    if found:
+        raise DoubtfulResultError(
+            f"doubtful result (--strict: nothing written): {found[0].message}"
+            + (f"; and {len(found) - 1} more" if len(found) > 1 else ""),
+            reasons=tuple(d.code for d in found),
+        )
+
+
+__all__ = [
+    "CalibError",
+    "Doubt",
+    "check_measurements",
+    "dataset_into_limits",
+    "doubts",
+    "joints_into_limits",
+]
