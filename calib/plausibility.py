@@ -38,6 +38,12 @@ TURN = 2.0 * math.pi
 LIMIT_TOLERANCE = 1e-9  # [rad] a value this close outside its limit is inside
 
 
+RADIANS_HINT = (
+    "; every joint value given lies within +-6.29 (one turn in radians): they look like "
+    "radians, but the *_deg columns are in degrees"
+)
+
+
 def looks_like_radians(q_deg: np.ndarray) -> bool:
     """Whether joint values read as degrees all lie within one turn in radians (|v| <= 2 pi)."""
     return bool(q_deg.size) and bool(np.all(np.abs(q_deg) <= TURN + 1e-9))
@@ -66,12 +72,7 @@ def joints_into_limits(
         limits = (math.degrees(lo[j]), math.degrees(hi[j]))
         radians = looks_like_radians(np.degrees(q))
         row = int(rows[i]) if rows is not None else i + 1
-        hint = (
-            "; every joint value given lies within +-6.29 (one turn in radians): they look like "
-            "radians, but the *_deg columns are in degrees"
-            if radians
-            else ""
-        )
+        hint = RADIANS_HINT if radians else ""
         raise JointLimitError(
             f"{where}: row {row}, column {name}_deg: {value:.6g} deg is outside the limits "
             f"[{limits[0]:g}, {limits[1]:g}] deg of {name}, also after any number of whole "
@@ -100,6 +101,7 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
             f"{math.degrees(p.singularity_margin):.1f} deg of folding flat (q_upper - q_crank = "
             f"{math.degrees(gamma[i]):.3f} deg)"
             + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+            + (RADIANS_HINT if looks_like_radians(np.degrees(q)) else "")
         )
 
 
@@ -146,9 +148,7 @@ def check_scale(flange: np.ndarray, positions: np.ndarray, where: str = "dataset
         f"configurations ({_spread(positions) * 1e3:.4g} mm against {nominal * 1e3:.4g} mm)"
     )
     if unit is not None:
-        msg += (
-            f": x_mm,y_mm,z_mm look like {unit}; multiply them by {factor:g} to get millimetres"
-        )
+        msg += f": x_mm,y_mm,z_mm look like {unit}; multiply them by {factor:g} to get millimetres"
     else:
         msg += ": x_mm,y_mm,z_mm must be millimetres"
     raise UnitsError(msg, path=where, ratio=ratio, factor=factor, unit=unit)
@@ -167,12 +167,16 @@ def _reinterpret(rotations: np.ndarray, convention: str) -> np.ndarray:
     return matrix_from_quat(c)
 
 
-def _rotation_misfit(flange: np.ndarray, positions: np.ndarray, rotations: np.ndarray) -> float:
-    """Median angle [deg] of R_meas against R_B R_F R_T after the registration."""
-    from calib.identify import register
+def _rotation_misfit(base: np.ndarray, flange: np.ndarray, rotations: np.ndarray) -> float:
+    """Median angle [deg] of R_meas against R_B R_F R_T, R_B registered from the positions
+    and R_T the rotation average. The base rotation must come from the positions: with both
+    rotations free, a quaternion written x,y,z,w is indistinguishable from a conjugated one
+    (each is the other composed with fixed base and tool rotations)."""
+    from calib.transforms import project_to_rotation
 
-    B, T = register(flange, positions, rotations, np.ones(len(rotations), bool))
-    pred = B[:3, :3] @ flange[:, :3, :3] @ T[:3, :3]
+    RB = base[:3, :3]
+    RT = project_to_rotation(np.einsum("nji,jk,nkl->il", flange[:, :3, :3], RB.T, rotations))
+    pred = RB @ flange[:, :3, :3] @ RT
     dR = rotations @ np.swapaxes(pred, -1, -2)
     return float(np.degrees(np.median(np.linalg.norm(rotvec_from_matrix(dR), axis=1))))
 
@@ -184,11 +188,14 @@ def check_quaternions(
     own first; QuaternionConventionError when it does not fit and another convention does."""
     if rotations.shape[0] < 3:
         return {}
-    misfit = {CONVENTIONS[0]: _rotation_misfit(flange, positions, rotations)}
+    from calib.identify import register
+
+    base, _ = register(flange, positions)
+    misfit = {CONVENTIONS[0]: _rotation_misfit(base, flange, rotations)}
     if misfit[CONVENTIONS[0]] <= ROTATION_MISFIT_DEG:
         return misfit
     for conv in CONVENTIONS[1:]:
-        misfit[conv] = _rotation_misfit(flange, positions, _reinterpret(rotations, conv))
+        misfit[conv] = _rotation_misfit(base, flange, _reinterpret(rotations, conv))
     best = min(misfit, key=misfit.__getitem__)
     own = misfit[CONVENTIONS[0]]
     if best != CONVENTIONS[0] and misfit[best] <= ROTATION_MISFIT_DEG:

@@ -85,9 +85,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         summary += "\n**Doubtful result** (exit status 3):\n\n" + "".join(
             f"- {d.message}\n" for d in found
         )
-    plan.write(
-        {"parameters": cal.to_json(), "robot description": toml_text, "summary": summary}
-    )
+    plan.write({"parameters": cal.to_json(), "robot description": toml_text, "summary": summary})
     status = "converged" if cal.converged else "did NOT converge"
     last = cal.history[-1]
     print(

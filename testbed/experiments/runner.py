@@ -64,9 +64,7 @@ def option_value(
         what += f" >= {minimum:g}"
         ok = False
     if not ok:
-        raise CalibError(
-            f"experiment {experiment}: --option {key}={value!r}: expected {what}"
-        )
+        raise CalibError(f"experiment {experiment}: --option {key}={value!r}: expected {what}")
     return kind(value)
 
 
