@@ -83,7 +83,8 @@ class Dataset:
 
 
 def _number(text: str, where: str) -> float:
-    if "_" in text:  # float() reads "1_000" as 1000: not a number a tracker writes
+    if "_" in text or not text.strip().isascii():
+        # float() reads "1_000" as 1000 and Arabic-Indic digits: not numbers a file carries
         raise CalibError(f"{where}: not a number: {text!r}")
     try:
         value = float(text)
@@ -105,6 +106,12 @@ def _decode(path: Path, raw: bytes) -> str:
         raise InputFormatError(
             f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
             path=str(path), detail="encoding",
+        )  # fmt: skip
+    if b"\x00" in raw:
+        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
+        raise InputFormatError(
+            f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its mark)",
+            path=str(path), detail="encoding", row=line,
         )  # fmt: skip
     try:
         return raw.decode("utf-8-sig")

@@ -294,8 +294,12 @@ def test_joints_in_radians_are_refused_with_a_hint(capsys, data, tmp_path):
         return r
 
     bad = rewrite(data, tmp_path / "RAD.csv", fn)
-    for cmd in (["calibrate", bad, "--model", "2", "--out", tmp_path / "P.json"],
-                ["identifiability", bad], ["select", bad, "--k", "5", "--out", tmp_path / "C"]):  # fmt: skip
+    commands = [
+        ["calibrate", bad, "--model", "2", "--out", tmp_path / "P.json"],
+        ["identifiability", bad],
+        ["select", bad, "--k", "5", "--out", tmp_path / "C"],
+    ]
+    for cmd in commands:
         rc, _, err = h4(capsys, *cmd)
         assert rc == 2, cmd
         one_line(err, "RAD.csv", "look like radians")
