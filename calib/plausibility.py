@@ -74,9 +74,9 @@ def joints_into_limits(
         row = int(rows[i]) if rows is not None else i + 1
         hint = RADIANS_HINT if radians else ""
         raise JointLimitError(
-            f"{where}: row {row}, column {name}_deg: {value:.6g} deg is outside the limits "
-            f"[{limits[0]:g}, {limits[1]:g}] deg of {name}, also after any number of whole "
-            f"turns{hint}",
+            f"{where}: row {row}: {name} = {value:.4f} deg is outside its limits "
+            f"[{limits[0]:.1f}, {limits[1]:.1f}] deg, also after any number of whole turns "
+            f"(column {name}_deg){hint}",
             path=where, row=row, joint=name, value_deg=value, limits_deg=limits,
             radians=radians,
         )  # fmt: skip

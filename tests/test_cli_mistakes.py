@@ -319,7 +319,7 @@ def test_joint_with_no_representative_inside_is_refused(capsys, data, tmp_path):
     bad = rewrite(data, tmp_path / "BAD.csv", fn)
     rc, _, err = h4(capsys, "calibrate", bad, "--model", "2", "--out", tmp_path / "P.json")
     assert rc == 2
-    one_line(err, "BAD.csv: row 5, column q5_deg: 130 deg is outside the limits [-120, 120]")
+    one_line(err, "BAD.csv: row 5: q5 = 130.0000 deg is outside its limits [-120.0, 120.0]")
 
 
 def test_not_converged_exits_3_and_says_so_in_params(capsys, data, tmp_path, monkeypatch):
