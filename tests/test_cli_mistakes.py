@@ -396,6 +396,19 @@ def test_implausible_deviations_are_doubtful_with_overridable_bounds(params):
     assert "a_2 = 300 mm" in found[0].message
     assert doubts(bad, has_rot, bounds=(0.5, 1.0)) == []
     assert doubts(cal, has_rot) == []
+    text = (
+        Path(load_robot().path)
+        .read_text()
+        .replace("max_length_deviation_m = 0.05", "max_length_deviation_m = 0.5")
+    )
+    wide = params.parent / "WIDE.toml"
+    wide.write_text(text)
+    robot = load_robot(wide)
+    assert robot.deviation_bounds == (0.5, math.radians(10.0))
+    moved = replace(
+        bad, model=replace(bad.model, structure=replace(bad.model.structure, robot=robot))
+    )
+    assert doubts(moved, has_rot) == []  # the description's bound is the default
 
 
 # ---- silently dropped or ambiguous input ----------------------------------------------------
