@@ -176,6 +176,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         variance_factor=float(data.get("variance_factor", 1.0)),
         n_poses=int(data.get("n_poses", 0)),
         dropped=dropped,
+        extra={"doubtful": [str(r) for r in data.get("doubtful", []) or []]},
     )
 
 

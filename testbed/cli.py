@@ -283,7 +283,7 @@ def _positive(value: float, flag: str) -> float:
     return value
 
 
-def _evaluate(args: argparse.Namespace) -> None:
+def _evaluate(args: argparse.Namespace) -> int:
     from calib.dataset import read_dataset
     from calib.evaluation import pose_error_stats, public_stats
     from calib.identify import load_calibration
@@ -308,9 +308,11 @@ def _evaluate(args: argparse.Namespace) -> None:
     stats = public_stats(
         pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
     )
+    # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
+    doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
     if args.json:
         print(finite_json(stats))
-        return
+        return _report_doubts(doubtful)
     p, o = stats["position_mm"], stats["orientation_deg"]
     print(f"{cal.model.name} on {data.path} ({stats['n']} poses)")
     print(f"  position error [mm]:    mean {p['mean']:.4f}  std {p['std']:.4f}  max {p['max']:.4f}")
@@ -319,6 +321,7 @@ def _evaluate(args: argparse.Namespace) -> None:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+    return _report_doubts(doubtful)
 
 
 def _run(args: argparse.Namespace) -> None:

@@ -285,6 +285,25 @@ def test_the_joint_rule_is_the_same_in_simulate_and_calibrate(capsys, tmp_path, 
     assert joints_into_limits(robot, inside).tobytes() == inside.tobytes()  # bit for bit
 
 
+def test_select_writes_the_representative_inside_the_limits(capsys, data, tmp_path):
+    """Catches select copying a candidate's joint cell as given (155.35) instead of the
+    representative inside the limits that it chose from (-204.65)."""
+
+    def fn(h, r):
+        if r[h.index("pose_id")] in ("p0", "p1"):
+            r[h.index("q2p_deg")] = repr(float(r[h.index("q2p_deg")]) + 360.0)
+        return r
+
+    wrapped = rewrite(data, tmp_path / "CAND.csv", fn)
+    rc, _, err = h4(capsys, "select", wrapped, "--k", "90", "--out", tmp_path / "C.csv")
+    assert rc == 0, err
+    chosen = read_dataset(tmp_path / "C.csv")
+    original = read_dataset(data)
+    for i, pid in enumerate(chosen.extra["pose_id"]):
+        k = original.extra["pose_id"].index(pid)
+        np.testing.assert_allclose(chosen.q[i], original.q[k], rtol=0, atol=1e-12)
+
+
 def test_joints_in_radians_are_refused_with_a_hint(capsys, data, tmp_path):
     """Catches joints in radians fitted as degrees (2 m residual, exit 0)."""
 
@@ -374,13 +393,17 @@ def test_rejection_beyond_its_breakdown_is_doubtful(capsys, campaign, tmp_path):
 
 def test_seven_poses_are_doubtful(capsys, data, tmp_path):
     """Catches seven poses fitting 34 parameters to 0.001 mm with exit 0 (they validate at
-    3-7 mm)."""
+    3-7 mm), and an evaluation of that calibration with exit 0."""
     lines = data.read_text().splitlines()
     few = tmp_path / "FEW.csv"
     few.write_text("\n".join(lines[:8]) + "\n")
-    rc, _, err = h4(capsys, "calibrate", few, "--model", "2", "--out", tmp_path / "P.json")
+    out = tmp_path / "P.json"
+    rc, _, err = h4(capsys, "calibrate", few, "--model", "2", "--out", out)
     assert rc == 3
     assert "doubtful: too few measurements: 42 rows for 34 parameters" in err
+    rc, stdout, err = h4(capsys, "evaluate", out, data, "--json")
+    assert rc == 3 and json.loads(stdout)["n"] == 90
+    assert "P.json: too few measurements" in err
 
 
 def test_implausible_deviations_are_doubtful_with_overridable_bounds(params):
