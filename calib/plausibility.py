@@ -154,6 +154,23 @@ def check_scale(flange: np.ndarray, positions: np.ndarray, where: str = "dataset
     raise UnitsError(msg, path=where, ratio=ratio, factor=factor, unit=unit)
 
 
+BASE_FRAME_MISFIT = 0.5  # [m] median distance from the nominal flange: not the base frame
+
+
+def check_base_frame(flange: np.ndarray, positions: np.ndarray, where: str = "dataset") -> None:
+    """Without base parameters (--no-base) the measurements must be in the robot base frame:
+    CalibError when their median distance from the nominal flange positions exceeds
+    BASE_FRAME_MISFIT (a tracker frame metres away, where the fit would wander off)."""
+    d = float(np.median(np.linalg.norm(positions - flange[:, :3, 3], axis=1)))
+    if d > BASE_FRAME_MISFIT:
+        raise CalibError(
+            f"{where}: without base parameters (--no-base) the positions must be in the robot "
+            f"base frame, but they lie {d * 1e3:.4g} mm (median) from the nominal robot's: "
+            "they look like tracker coordinates (leave out --no-base)",
+            path=where,
+        )
+
+
 CONVENTIONS = ("qw,qx,qy,qz", "qx,qy,qz,qw", "conjugate", "qx,qy,qz,qw conjugate")
 
 
@@ -224,6 +241,8 @@ def check_measurements(model: Any, data: Any) -> None:
     except SingularConfigurationError:
         return
     check_scale(flange, data.positions, where)
+    if not model.structure.base:
+        check_base_frame(flange, data.positions, where)
     m = np.asarray(data.has_orientation, bool)
     if m.sum() >= 3:
         check_quaternions(flange[m], data.positions[m], data.rotations[m], where)

@@ -262,6 +262,25 @@ def test_quaternion_order_or_conjugation_is_named(capsys, data, tmp_path, order,
     assert exc.value.convention == ("conjugate" if order == "conj" else "qx,qy,qz,qw")
 
 
+def test_no_base_on_tracker_coordinates_is_named(capsys, data, tmp_path):
+    """Catches --no-base on measurements in the tracker frame (metres from the robot's base):
+    the fit wandered into configurations the loop cannot close instead of naming the frame."""
+    rc, _, err = h4(capsys, "calibrate", data, "--model", "2", "--no-base", "--out",
+                    tmp_path / "P.json")  # fmt: skip
+    assert rc == 2
+    one_line(err, "DATA.csv", "--no-base", "robot base frame")
+    from calib.models import make_model
+
+    q = campaign_q = read_dataset(data).q
+    model = make_model("2", load_robot(), base=False)
+    x = np.full(len(model.parameters), 2e-4)
+    in_base = tmp_path / "BASE.csv"
+    write_dataset(in_base, campaign_q, model.evaluate(q, x).poses)
+    rc, _, err = h4(capsys, "calibrate", in_base, "--model", "2", "--no-base", "--out",
+                    tmp_path / "P.json")  # fmt: skip
+    assert rc == 0, err  # measurements in the base frame pass
+
+
 def test_the_joint_rule_is_the_same_in_simulate_and_calibrate(capsys, tmp_path, robot):
     """Catches commands that disagree on a joint value outside its limits: 155.35 and -204.65
     deg are the same command for q2p limited to [-250, -100]; simulate refused the first."""
