@@ -271,11 +271,11 @@ def test_no_base_on_tracker_coordinates_is_named(capsys, data, tmp_path):
     one_line(err, "DATA.csv", "--no-base", "robot base frame")
     from calib.models import make_model
 
-    q = campaign_q = read_dataset(data).q
+    q = read_dataset(data).q
     model = make_model("2", load_robot(), base=False)
     x = np.full(len(model.parameters), 2e-4)
     in_base = tmp_path / "BASE.csv"
-    write_dataset(in_base, campaign_q, model.evaluate(q, x).poses)
+    write_dataset(in_base, q, model.evaluate(q, x).poses)
     rc, _, err = h4(capsys, "calibrate", in_base, "--model", "2", "--no-base", "--out",
                     tmp_path / "P.json")  # fmt: skip
     assert rc == 0, err  # measurements in the base frame pass
