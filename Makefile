@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test pytest lint format bench clean
+.PHONY: demo test pytest lint format bench mutate clean
 
 # Each step prints what it does; pip shows its own progress (the first install downloads about
 # 1 GB: numpy, scipy, mujoco, rerun-sdk, gymnasium; a few minutes on a fresh machine).
@@ -45,7 +45,15 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py
 	$(BIN)/python benchmarks/bench_models.py
 	$(BIN)/python benchmarks/bench_equilibrium.py
+	$(BIN)/python benchmarks/bench_compensate.py
+	$(BIN)/python benchmarks/bench_pose_selection.py
+	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
+
+# Not part of `make test`: applies each mutation of scripts/mutate.py to a scratch copy of the
+# repository and checks that the tests listed for it fail (a few minutes).
+mutate: $(STAMP)
+	$(BIN)/python scripts/mutate.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
