@@ -165,7 +165,7 @@ def _eval(
 def _loop_ok(model: Model, q: np.ndarray) -> np.ndarray:
     """(N,) False where the commanded loop angle is within the singularity margin (+1 deg)."""
     robot = model.robot
-    p = robot.parallelogram
+    p = robot.loop
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
     gamma = q[:, iu] - q[:, ic]
@@ -440,6 +440,8 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
                 f"(limits {math.degrees(lo):g} to {math.degrees(hi):g})"
             )
     p = robot.parallelogram
+    if p is None:  # a plain serial arm has no loop angle
+        return ""
     iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
     ic = robot.joint_index(robot.link(p.crank).variable or "")
     gamma = q[iu] - q[ic]

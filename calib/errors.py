@@ -122,3 +122,14 @@ class DoubtfulResultError(CalibError):
     def __init__(self, message: str, *, reasons: tuple[str, ...]) -> None:
         super().__init__(message)
         self.reasons = reasons
+
+
+class DescriptionError(CalibError):
+    """A robot description that cannot be used; `path` (the file), `table` (e.g. "limits",
+    "[links] 3") and `key` (or None for the whole table) say where."""
+
+    def __init__(self, message: str, *, path: str, table: str, key: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.table = table
+        self.key = key

@@ -68,6 +68,7 @@ def joints_into_limits(
     if not ok.all():
         i, j = (int(v) for v in np.argwhere(~ok)[0])
         name = robot.joints[j]
+        column = robot.joint_columns[j]
         value = math.degrees(q[i, j])
         limits = (math.degrees(lo[j]), math.degrees(hi[j]))
         radians = looks_like_radians(np.degrees(q))
@@ -76,7 +77,7 @@ def joints_into_limits(
         raise JointLimitError(
             f"{where}: row {row}: {name} = {value:.4f} deg is outside its limits "
             f"[{limits[0]:.1f}, {limits[1]:.1f}] deg, also after any number of whole turns "
-            f"(column {name}_deg){hint}",
+            f"(column {column}){hint}",
             path=where, row=row, joint=name, value_deg=value, limits_deg=limits,
             radians=radians,
         )  # fmt: skip
@@ -89,6 +90,8 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
     description's margin of folding flat (whole turns do not change that, so it is named before
     the joint rule); label(i) names row i."""
     p = robot.parallelogram
+    if p is None:  # a plain serial arm has no loop to fold
+        return
     up, crank = robot.link(p.upper_arm), robot.link(p.crank)
     iu = robot.joint_index(up.variable or "")
     ic = robot.joint_index(crank.variable or "")

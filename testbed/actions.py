@@ -65,7 +65,7 @@ class ActionMap:
     @property
     def _loop(self) -> tuple[int, int, float]:
         """(upper-arm index, crank index, theta_upper - theta_crank)."""
-        p = self.robot.parallelogram
+        p = self.robot.loop
         up, cr = self.robot.link(p.upper_arm), self.robot.link(p.crank)
         assert up.variable is not None and cr.variable is not None
         return (

@@ -54,10 +54,11 @@ def _calibrate(args: argparse.Namespace) -> int:
         {"parameters": args.out, "robot description": robot_path, "summary": summary_path},
     )
     robot = load_robot(args.robot)
-    data = dataset_into_limits(robot, read_dataset(args.data).split("calibration"))
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
+    data = read_dataset(args.data, robot.joint_columns).split("calibration")
+    data = dataset_into_limits(robot, data)
     check_measurements(model, data)
     cal = identify_dataset(
         model,
@@ -120,12 +121,26 @@ def _report_doubts(found: Sequence[object]) -> int:
 DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
 
 
+def _check_robot(args: argparse.Namespace, cal: object) -> None:
+    """With --robot, refuse a PARAMS.json that calibrates another robot."""
+    from calib.description import load_robot
+
+    if getattr(args, "robot", None) is None:
+        return
+    robot = load_robot(args.robot)
+    have = cal.model.robot.name  # type: ignore[attr-defined]
+    if robot.name != have:
+        raise CalibError(
+            f"{args.params}: calibrated for robot {have!r}, not {robot.name!r} "
+            f"(--robot {args.robot})"
+        )
+
+
 def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from calib.compensation import compensate, largest_jump, program_gaps
-    from calib.dataset import JOINT_COLUMNS, read_targets
-    from calib.description import load_robot
+    from calib.dataset import read_targets
     from calib.identify import load_calibration
     from calib.models import canonical_name
     from calib.outputs import plan_outputs
@@ -139,20 +154,14 @@ def _compensate(args: argparse.Namespace) -> None:
         {"joints": args.out},
     )
     cal = load_calibration(args.params)
-    if args.robot is not None:
-        robot = load_robot(args.robot)
-        if robot.name != cal.model.robot.name:
-            raise CalibError(
-                f"{args.params}: calibrated for robot {cal.model.robot.name!r}, not "
-                f"{robot.name!r} (--robot {args.robot})"
-            )
+    _check_robot(args, cal)
     if args.model is not None and canonical_name(args.model) != cal.model.name:
         raise CalibError(
             f"{args.params}: a calibration of model {cal.model.name!r}, not "
             f"{canonical_name(args.model)!r} (--model {args.model})"
         )
     cal, payload_note = _payload_calibration(cal, args)
-    targets = read_targets(args.targets)
+    targets = read_targets(args.targets, cal.model.robot.joint_columns)
     skipped = [msg for _, msg in targets.bad]
     program = args.program or _ordered(targets.extra.get("pose_id"))
     labels = [f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))]
@@ -182,10 +191,11 @@ def _compensate(args: argparse.Namespace) -> None:
     idx = np.flatnonzero(ok)
     extra: dict[str, Sequence[object]] = {k: [v[i] for i in idx] for k, v in targets.extra.items()}
     extra["target_row"] = [int(targets.rows[i]) for i in idx]
-    text = dataset_csv(result.q[idx], None, extra)
+    columns = cal.model.robot.joint_columns
+    text = dataset_csv(result.q[idx], None, extra, columns=columns)
     # the nominal solution too, for comparison (h4 simulate --joints reads the *_deg columns)
     lines = text.splitlines()
-    lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in JOINT_COLUMNS)
+    lines[0] += "," + ",".join(c.replace("_deg", "_nominal_deg") for c in columns)
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     plan.write({"joints": "\n".join(lines) + "\n"})
@@ -297,7 +307,7 @@ def _select(args: argparse.Namespace) -> None:
     import csv
     import io
 
-    from calib.dataset import JOINT_COLUMNS, read_joint_table, read_table
+    from calib.dataset import read_joint_table, read_table
     from calib.description import load_robot
     from calib.models import make_model
     from calib.outputs import plan_outputs
@@ -309,16 +319,16 @@ def _select(args: argparse.Namespace) -> None:
         {"chosen configurations": args.out},
     )
     robot = load_robot(args.robot)
-    q_read, lines = read_joint_table(args.candidates)
-    q = joints_into_limits(robot, q_read, args.candidates, lines)
     model = make_model(args.model, robot)
+    q_read, lines = read_joint_table(args.candidates, robot.joint_columns)
+    q = joints_into_limits(robot, q_read, args.candidates, lines)
     if args.k < 1:
         raise CalibError(f"--k must be at least 1, got {args.k}")
     sel = select_configurations(
         model, q, args.k, args.criterion, orientation=not args.position_only
     )
     header, records = read_table(args.candidates)
-    col = [header.index(c) for c in JOINT_COLUMNS]
+    col = [header.index(c) for c in robot.joint_columns]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["selection_rank", "candidate_row", *header])
@@ -348,8 +358,9 @@ def _identifiability(args: argparse.Namespace) -> None:
     from calib.plausibility import dataset_into_limits
 
     robot = load_robot(args.robot)
-    data = dataset_into_limits(robot, read_dataset(args.data).split("calibration"))
     model = make_model(args.model, robot, closure=args.closure)
+    data = read_dataset(args.data, robot.joint_columns).split("calibration")
+    data = dataset_into_limits(robot, data)
     a = analyse(model, data.q, has_orientation=data.has_orientation)
     result = {
         "model": model.name,
@@ -390,7 +401,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from calib.plausibility import dataset_into_limits
 
     cal = load_calibration(args.params)
-    data = read_dataset(args.data)
+    _check_robot(args, cal)
+    data = read_dataset(args.data, cal.model.robot.joint_columns)
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
@@ -434,6 +446,8 @@ def _run(args: argparse.Namespace) -> None:
     options = _options(args.option or [])
     if args.quick:
         options["quick"] = True
+    if args.robot is not None:
+        options["robot"] = args.robot
     out = run_experiment(args.experiment, seed=args.seed, out=args.out, **options)
     print(f"wrote {out}/results.json, summary.md, recording.rrd")
     print(f"open the recording with: h4 view {out}   (or: rerun {out}/recording.rrd)")
@@ -484,7 +498,11 @@ def build_parser() -> argparse.ArgumentParser:
         "parallelogram+gravity (aliases 1-5)",
     )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
+    )
     p.add_argument("--noise-mm", type=float, default=0.05, help="position std for weighting")
     p.add_argument("--noise-deg", type=float, default=0.01, help="orientation std for weighting")
     p.add_argument(
@@ -578,7 +596,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("data", help="dataset CSV (its joint columns; split=calibration rows if any)")
     p.add_argument("--model", default="parallelogram+compliance")
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
+    )
     p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
     p.set_defaults(func=_identifiability)
@@ -594,7 +616,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="D",
         help="D (D-optimal), O1, O5 (noise amplification) or validation (expected error)",
     )
-    p.add_argument("--robot", default="smart_h4", help="robot description name or TOML path")
+    p.add_argument(
+        "--robot",
+        default="smart_h4",
+        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
+    )
     p.add_argument("--position-only", action="store_true", help="the tracker measures positions")
     p.add_argument("--out", required=True, help="CSV of the chosen rows, in the order chosen")
     p.set_defaults(func=_select)
@@ -604,6 +630,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", help="dataset CSV")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     p.add_argument("--split", help="only rows with this split value (e.g. validation)")
+    p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
@@ -620,7 +647,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="an experiment option (repeatable), e.g. --option robots=2 (see h4 run --list)",
     )
+    p.add_argument(
+        "--robot",
+        help="the robot of an experiment that takes one (table4): a name in calib/robots/ or a "
+        "TOML path (default the Smart H4)",
+    )
     p.set_defaults(func=_run)
+
+    from testbed import sweep
+
+    p = sub.add_parser(
+        "sweep",
+        help="an experiment over seeds and a grid of options, on Dask (h4 sweep -h)",
+        description=(sweep.__doc__ or "").split("\n\n")[0],
+    )
+    sweep.add_arguments(p)
+    p.set_defaults(func=sweep.run)
 
     p = sub.add_parser("view", help="open a run's recording in the rerun viewer")
     p.add_argument("run_dir", help="a run folder or a .rrd file")

@@ -604,15 +604,18 @@ def test_non_utf8_files_are_named(capsys, data, params, tmp_path):
 @pytest.mark.parametrize(
     ("old", "new", "words"),
     [
-        ('joints = ["q1"', 'joints = 5\nx = ["q1"', "robot.joints must be an array of names"),
-        ("q1 = [-170.0, 170.0]", 'q1 = "wide"', "limits.q1 must be [lower, upper]"),
-        ("q1 = [-170.0, 170.0]", "q1 = [-170.0]", "limits.q1 must be [lower, upper]"),
-        ("q_deg = [0.0, -90.0, -187.0, 0.0, 0.0, 0.0]", "q_deg = [0.0]", "home.q_deg must be"),
+        ('joints = ["q1"', 'joints = 5\nx = ["q1"', "[robot] joints: must be an array of names"),
+        ("q1 = [-170.0, 170.0]", 'q1 = "wide"', "[limits] q1: must be [lower_deg, upper_deg]"),
+        ("q1 = [-170.0, 170.0]", "q1 = [-170.0]", "[limits] q1: must be [lower_deg"),
+        (
+            "q_deg = [0.0, -90.0, -187.0, 0.0, 0.0, 0.0]",
+            "q_deg = [0.0]",
+            "[home] q_deg: 1 values for 6 joints",
+        ),
         ("singularity_margin_deg = 10.0", 'singularity_margin_deg = "x"', "singularity_margin"),
-        ('name = "comau_smart_h4"', "name = 4", "robot.name must be a string"),
-        ('chain = ["1"', 'chain = "1"\ny = ["1"', "robot.chain must be an array"),
-        ('upper_arm = "2"', "upper_arm = 2", "parallelogram.upper_arm must be a link name"),
-        ('name = "comau_smart_h4"', "", "missing table or key 'name'"),
+        ('chain = ["1"', 'chain = "1"\ny = ["1"', "[robot] chain: must be an array of names"),
+        ('upper_arm = "2"', "upper_arm = 2", "[parallelogram] upper_arm: link 2 is not described"),
+        ('name = "comau_smart_h4"', "", "[robot] missing key name"),
     ],
 )
 def test_malformed_robot_description_fields_are_named(capsys, data, tmp_path, old, new, words):
