@@ -300,3 +300,83 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
 
 def link_of(robot: Robot, name: str) -> Link:
     return robot.link(name)
+
+
+# ---------------------------------------------------------------------------------------------
+# Controller table and URDF (issue 15): the calibrated description in other programs' terms.
+
+TABLE_COLUMNS = (
+    "link",
+    "joint",
+    "zero_offset_deg",
+    "zero_offset_std_deg",
+    "d_mm",
+    "d_std_mm",
+    "a_mm",
+    "a_std_mm",
+    "alpha_deg",
+    "alpha_std_deg",
+    "beta_deg",
+    "beta_std_deg",
+)
+_TABLE_KINDS = (("theta", math.degrees(1.0)), ("d", 1e3), ("a", 1e3), ("alpha", math.degrees(1.0)),
+                ("beta", math.degrees(1.0)))  # fmt: skip
+
+
+def parameter_table(cal: Calibration) -> list[dict[str, str]]:
+    """Per link of the calibrated description (`calibrated_robot`): its joint variable, zero
+    offset (theta), lengths d, a [mm] and twists alpha, beta [deg], each with the std of the
+    identified deviation (empty: not identified, the nominal value). The loop's upper arm after
+    the chain's links; the tool frame last (link `tool`)."""
+    robot, _, _ = calibrated_robot(cal)
+    std = cal.std
+    links = list(robot.chain_links(tool=True))
+    if robot.parallelogram is not None:
+        links.insert(1, robot.link(robot.parallelogram.upper_arm))
+    rows = []
+    for lk in links:
+        name = "tool" if lk.name == robot.tool_link.name else lk.name
+        row = {"link": name, "joint": lk.variable or lk.joint}
+        for (kind, k), col in zip(_TABLE_KINDS, TABLE_COLUMNS[2::2], strict=True):
+            row[col] = f"{lk.value(kind) * k:.6f}"
+            s = std.get(f"{kind}_{lk.name}")
+            row[col.replace("_deg", "_std_deg").replace("_mm", "_std_mm")] = (
+                "" if s is None else f"{s * k:.6f}"
+            )
+        rows.append(row)
+    return rows
+
+
+def parameter_table_csv(cal: Calibration) -> str:
+    rows = parameter_table(cal)
+    return "\n".join([",".join(TABLE_COLUMNS), *(",".join(r[c] for c in TABLE_COLUMNS)
+                                                 for r in rows)]) + "\n"  # fmt: skip
+
+
+def parameter_table_markdown(cal: Calibration) -> str:
+    """The same table in Markdown, with the base and probe frames and what is not a link."""
+    robot, base, gains = calibrated_robot(cal)
+    lines = [
+        f"# {robot.title}: parameters for the controller",
+        "",
+        "Per link T = Rz(zero offset + joint) Tz(d) Tx(a) Rx(alpha) Ry(beta); values are the "
+        "nominal description plus the identified deviation; std of the deviation (empty: not "
+        "identified).",
+        "",
+        "| " + " | ".join(TABLE_COLUMNS) + " |",
+        "|" + "---|" * len(TABLE_COLUMNS),
+    ]
+    lines += ["| " + " | ".join(r[c] for c in TABLE_COLUMNS) + " |" for r in parameter_table(cal)]
+    lines += ["", "| frame | x [mm] | y [mm] | z [mm] | roll [deg] | pitch [deg] | yaw [deg] |",
+              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, T in (("measurement from base", base), ("flange from probe", cal.tool_T)):
+        from calib.transforms import rpy_from_matrix
+
+        rpy = np.degrees(rpy_from_matrix(T[:3, :3]))
+        xyz = 1e3 * T[:3, 3]
+        lines.append(f"| {name} | " + " | ".join(f"{v:.6f}" for v in [*xyz, *rpy]) + " |")
+    if gains:
+        lines += ["", "Not link values (compliance or gravity gains, deflected joints' offset "
+                  "deviations), SI (rad, rad/m):", ""]  # fmt: skip
+        lines += [f"- `{n}` = {v:.6g}" for n, v in gains.items()]
+    return "\n".join(lines) + "\n"

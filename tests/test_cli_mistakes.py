@@ -133,6 +133,22 @@ def test_compensate_out_equal_to_targets_or_params_is_refused(capsys, params, da
     unchanged(before)
 
 
+def test_export_out_equal_to_params_is_refused(capsys, params):
+    """Catches h4 export writing its table or URDF over PARAMS.json (its .md side file too)."""
+    before = snapshot(params)
+    rc, _, err = h4(capsys, "export", params, "--format", "urdf", "--out", params)
+    assert rc == 2
+    one_line(err, "would replace the parameters input")
+    md = params.with_suffix(".md")  # a PARAMS.json named PARAMS.md: the table's side file
+    md.write_bytes(params.read_bytes())
+    before = snapshot(params, md)
+    rc, _, err = h4(capsys, "export", md, "--format", "table", "--out", params.with_suffix(".t"))
+    assert rc == 2
+    one_line(err, "PARAMS.md", "would replace the parameters input")
+    unchanged(before)
+    assert not params.with_suffix(".csv").exists()
+
+
 def test_select_out_equal_to_candidates_is_refused(capsys, data):
     """Catches select writing its chosen rows over the candidate list."""
     before = snapshot(data)
