@@ -92,10 +92,9 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
     p = robot.parallelogram
     if p is None:  # a plain serial arm has no loop to fold
         return
-    up, crank = robot.link(p.upper_arm), robot.link(p.crank)
-    iu = robot.joint_index(up.variable or "")
-    ic = robot.joint_index(crank.variable or "")
-    gamma = (q[:, iu] + up.theta) - (q[:, ic] + crank.theta)
+    from calib.sampling import gamma_of
+
+    gamma = gamma_of(robot, q)  # offsets and the joint map included, as the kinematics
     bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(p.singularity_margin), 1e-9))
     if bad.size:
         i = int(bad[0])
