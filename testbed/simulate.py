@@ -19,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset import atomic_write_text, dataset_csv, read_joints
+from calib.dataset import dataset_csv, read_joint_table
 from calib.description import Robot, load_robot
 from calib.errors import CalibError
+from calib.outputs import finite_json, plan_outputs, write_group
+from calib.plausibility import joints_into_limits
 from testbed.effects import approach_directions, campaign_times, field_effects, solve_equilibrium
 from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
@@ -64,6 +66,8 @@ def simulate(
     sample (or take) configurations, solve the statics and measure. Seeded: independent
     streams for the errors, the tracker, the configurations and the noise."""
     robot = robot or load_robot()
+    if isinstance(seed, int | np.integer) and seed < 0:
+        raise TestbedError(f"the seed must be a whole number >= 0, got {seed!r}")
     rng_err, rng_tracker, rng_q, rng_noise, rng_fx = np.random.default_rng(seed).spawn(5)
     errs = (
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
@@ -134,21 +138,23 @@ def _effects_truth(sim: Simulation) -> dict[str, Any]:
 def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | None = None) -> Path:
     """Write DATA.csv and DATA.truth.json (both whole or not at all); returns the truth path."""
     out = Path(out)
-    truth_path = out.with_name(out.stem + ".truth.json")
+    truth_path = truth_path_of(out)
     csv_text = dataset_csv(
         sim.q,
         sim.measurement.poses,
         extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
         columns=sim.true.robot.joint_columns,
     )
-    truth_text = json.dumps(truth_dict(sim, extra), indent=1) + "\n"
-    atomic_write_text(out, csv_text)
-    try:
-        atomic_write_text(truth_path, truth_text)
-    except BaseException:
-        out.unlink(missing_ok=True)
-        raise
+    truth_text = finite_json(truth_dict(sim, extra), indent=1) + "\n"
+    # both or neither; a file that was there before is restored, never deleted
+    write_group({out: csv_text, truth_path: truth_text})
     return truth_path
+
+
+def truth_path_of(out: str | Path) -> Path:
+    """DATA.csv -> DATA.truth.json beside it."""
+    out = Path(out)
+    return out.with_name(out.stem + ".truth.json")
 
 
 def _read_errors(path: str, robot: Robot) -> dict[str, float]:
@@ -156,7 +162,9 @@ def _read_errors(path: str, robot: Robot) -> dict[str, float]:
     if not p.is_file():
         raise CalibError(f"{p}: no such file")
     try:
-        data = json.loads(p.read_text())
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise CalibError(f"{p}: not UTF-8 text") from None
     except json.JSONDecodeError as exc:
         raise CalibError(f"{p}: not valid JSON: {exc}") from None
     if isinstance(data, dict) and isinstance(data.get("errors"), dict):
@@ -194,6 +202,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _robot_file(args: argparse.Namespace) -> str | None:
+    """The --robot value when it names a file (an input the outputs must not replace)."""
+    robot = getattr(args, "robot", None)
+    return robot if robot is not None and Path(robot).suffix else None
+
+
 def run(args: argparse.Namespace) -> None:
     """Run `h4 simulate`; raises CalibError (one line) for bad input."""
     if args.poses is not None and args.poses < 1 and not args.joints:
@@ -202,9 +216,18 @@ def run(args: argparse.Namespace) -> None:
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0):
             raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
+    if args.seed < 0:
+        raise TestbedError(f"--seed must be a whole number >= 0, got {args.seed}")
+    plan_outputs(
+        {"joints": args.joints, "errors": args.errors, "robot description": _robot_file(args)},
+        {"dataset": args.out, "truth": truth_path_of(args.out)},
+    )
     robot = load_robot(args.robot)
     errors = _read_errors(args.errors, robot) if args.errors else None
-    q = read_joints(args.joints, robot.joint_columns) if args.joints else None
+    q = None
+    if args.joints:  # the one joint rule: a value is taken by whole turns into its limits
+        q_read, lines = read_joint_table(args.joints, robot.joint_columns)
+        q = joints_into_limits(robot, q_read, args.joints, lines)
     physics = physics_for(robot, gravity=not args.no_gravity)
     if args.payload_kg is not None:
         physics = replace(physics, payload_kg=args.payload_kg)
