@@ -117,6 +117,9 @@ class Robot:
     path: str = ""
     joint_map: tuple[JointMap, ...] = ()
     testbed_json: str = ""  # the [testbed] table (masses, springs of the MuJoCo twin), as JSON
+    # bounds on identified link deviations a manufactured robot can have: length [m], angle
+    # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.plausibility)
+    deviation_bounds: tuple[float, float] = (0.05, math.radians(10.0))
 
     @property
     def has_loop(self) -> bool:
@@ -280,7 +283,9 @@ def load_robot(name_or_path: str | Path = "smart_h4") -> Robot:
         known = ", ".join(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))
         raise CalibError(f"{path}: no such robot description (known robots: {known})")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise CalibError(f"{path}: not UTF-8 text: save the description as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise CalibError(f"{path}: not valid TOML: {exc}") from None
     return robot_from_dict(data, str(path))
@@ -385,11 +390,48 @@ def _limit_pair(limits: dict[str, Any], key: str, where: str) -> tuple[float, fl
     return lo, hi
 
 
+def _plausibility(data: dict[str, Any], where: str) -> tuple[float, float]:
+    """The `[plausibility]` bounds (length [m], angle [rad]), defaults where absent."""
+    t = data.get("plausibility", {})
+    if not isinstance(t, dict):
+        raise Where(where, "plausibility").error("must be a table")
+    out = []
+    for key, default in (("max_length_deviation_m", 0.05), ("max_angle_deviation_deg", 10.0)):
+        v = t.get(key, default)
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, int | float)
+            or not (math.isfinite(v) and v > 0)
+        ):
+            raise Where(where, "plausibility", key).error(f"must be positive, got {v!r}")
+        out.append(math.radians(v) if key.endswith("_deg") else float(v))
+    return out[0], out[1]
+
+
 def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     """Build a Robot from the parsed TOML tables (also used for descriptions in PARAMS.json).
 
-    Raises CalibError naming `where` (the file), the table and the key of a bad entry."""
+    Raises CalibError naming `where` (the file), the table and the key of a bad entry; a
+    field of the wrong type that the checks below do not name is still one line."""
+    if not isinstance(data, dict):
+        raise CalibError(f"{where}: a robot description must be a table")
+    try:
+        robot = _robot_from_dict(data, where)
+    except CalibError:
+        raise
+    except KeyError as exc:
+        raise CalibError(f"{where}: missing table or key {exc.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise CalibError(f"{where}: malformed description: {exc}") from None
+    return replace(robot, deviation_bounds=_plausibility(data, where))
+
+
+def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
     head = _table(data, "robot", where)
+    for key in ("joints", "chain"):  # arrays of names (a string would iterate by character)
+        v = head.get(key, ["?"])
+        if not (isinstance(v, list) and v and all(isinstance(x, str) and x for x in v)):
+            raise Where(where, "robot", key).error(f"must be an array of names, got {v!r}")
     for key in ("name", "chain"):
         if key not in head:
             raise DescriptionError(
@@ -552,6 +594,10 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "limits": limits,
         "home": {"q_deg": [math.degrees(v) for v in robot.home]},
         "models": {k: list(v) for k, v in robot.model_parameters},
+        "plausibility": {
+            "max_length_deviation_m": robot.deviation_bounds[0],
+            "max_angle_deviation_deg": math.degrees(robot.deviation_bounds[1]),
+        },
     }
     if p is not None:
         out["parallelogram"] = {
