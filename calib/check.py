@@ -20,7 +20,7 @@ import numpy as np
 from calib.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.description import Robot
 from calib.errors import CalibError
-from calib.models import Model
+from calib.models import Model, make_model
 from calib.sampling import chain_angle
 from calib.targets import (
     Finding,
@@ -171,6 +171,8 @@ def check_dataset(
     radians = joint_units_finding(data, robot)
     if radians is not None:
         report.findings.append(radians)
+    else:
+        _measurement_findings(report, data, model or make_model("serial", robot))
     _holds(report, data, robot)
     _joint_findings(report, data, robot)
     if model is not None and report.usable:
@@ -197,6 +199,17 @@ def joint_units_finding(data: Any, robot: Robot) -> Finding | None:
         "they look like radians under *_deg columns (name the columns *_rad, or convert them "
         "to degrees)",
     )  # fmt: skip
+
+
+def _measurement_findings(report: Report, data: Any, model: Model) -> None:
+    """The units and quaternion checks of calib.plausibility (positions a thousand times too
+    small for the robot's reach, quaternions written in another order), as findings."""
+    from calib.plausibility import check_measurements
+
+    try:
+        check_measurements(model, data)
+    except CalibError as exc:
+        report.findings.append(Finding(None, None, str(exc).removeprefix(f"{report.path}: ")))
 
 
 def _holds(report: Report, data: Any, robot: Robot) -> None:

@@ -579,7 +579,8 @@ def _reject_outliers(
         r_all = replace(fit.problem, rows=rows).evaluate(fit.x, False)[0]
         s2 = np.sum((r_all * W) ** 2, axis=1)
         out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
-        if np.array_equal(~out, keep) or rounds >= max_rounds:
+        stable = bool(np.array_equal(~out, keep))
+        if stable or rounds >= max_rounds:
             break
         kept_rows = int(np.sum(3 * (~out) + 3 * (~out & rows.has_orientation)))
         if kept_rows < 2 * len(fit.x):
@@ -605,7 +606,7 @@ def _reject_outliers(
         )
         for i in np.flatnonzero(~keep)
     )  # fmt: skip
-    return RobustReport(alpha, v, thr, rounds, rejected)
+    return RobustReport(alpha, v, thr, rounds, rejected, stable)
 
 
 def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibration:

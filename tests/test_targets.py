@@ -503,3 +503,21 @@ def test_identifiability_counts_the_target_offsets(tmp_path, capsys, good_file):
     assert main(["identifiability", str(f), "--robot", IRB120, "--model", "serial", "--json"]) == 0
     a = json.loads(capsys.readouterr().out)
     assert (a["parameters"], a["rank"]) == (30, 27)
+
+
+def test_a_file_in_metres_labelled_mm_is_refused_with_the_cause(tmp_path, capsys, good_file):
+    """The three-SMR file's positions divided by 1000 under x_mm,y_mm,z_mm: calibrate
+    refuses naming metres (nothing written), h4 check lists it. Catches the units check
+    skipped on the target path (the fit would return a robot a thousand times too small)."""
+    header, rows = good_file
+    ix = [header.index(c) for c in ("x_mm", "y_mm", "z_mm")]
+    rows = [[repr(1e-3 * float(c)) if j in ix else c for j, c in enumerate(r)] for r in rows]
+    bad = tmp_path / "M.csv"
+    _write(bad, header, rows)
+    out = tmp_path / "P.json"
+    code = main(["calibrate", str(bad), "--robot", IRB120, "--model", "serial", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "metres" in err[0], err
+    assert not out.exists()
+    assert main(["check", str(bad), "--robot", IRB120]) == 2
+    assert "metres" in capsys.readouterr().out
