@@ -104,7 +104,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     status = "converged" if cal.converged else "did NOT converge"
     last = cal.history[-1]
     print(
-        f"{model.name}: {len(cal.model.parameters)} parameters from {cal.n_poses} poses, {status} "
+        f"{model.name}: {len(cal.model.parameters)} parameters from {cal.n_poses} "
+        + (f"rows of {len(cal.targets)} targets, " if cal.targets else "poses, ")
+        + f"{status} "
         f"in {cal.iterations} iterations; mean position residual "
         f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
