@@ -53,6 +53,7 @@ from calib.gravity import GravityModel, body_frames, gravity_model, parameters_f
 from calib.identify import Calibration, _one_blas_thread, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
+from calib.plausibility import representatives
 from calib.sampling import random_configurations
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
@@ -420,14 +421,9 @@ def _evaluate_rows_poses(
 
 
 def _wrap_into_limits(model: Model, q: np.ndarray) -> np.ndarray:
-    """Revolute joints moved by a full turn where that brings them inside their limits."""
-    q = q.copy()
-    lo, hi = model.robot.lower, model.robot.upper
-    for turn in (2 * math.pi, -2 * math.pi):
-        moved = q + turn
-        better = ((q < lo) | (q > hi)) & (moved >= lo) & (moved <= hi)
-        q[better] = moved[better]
-    return q
+    """Revolute joints moved by whole turns where that brings them inside their limits: the
+    joint rule every command uses (calib.plausibility.representatives)."""
+    return representatives(model.robot, q)[0]
 
 
 def _outside_limits(model: Model, q: np.ndarray) -> str:

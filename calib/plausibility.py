@@ -61,10 +61,7 @@ def joints_into_limits(
     where: the file (or "joints") to name in the error; rows: each row's line in it."""
     q = np.asarray(q, dtype=float)
     lo, hi = robot.lower, robot.upper
-    k_low = np.ceil((lo - LIMIT_TOLERANCE - q) / TURN)  # the smallest k with q + k turn >= lo
-    k_high = np.floor((hi + LIMIT_TOLERANCE - q) / TURN)
-    inside = (q >= lo - LIMIT_TOLERANCE) & (q <= hi + LIMIT_TOLERANCE)
-    ok = inside | (k_low <= k_high)
+    wrapped, ok = representatives(robot, q)
     if not ok.all():
         i, j = (int(v) for v in np.argwhere(~ok)[0])
         name = robot.joints[j]
@@ -81,8 +78,21 @@ def joints_into_limits(
             path=where, row=row, joint=name, value_deg=value, limits_deg=limits,
             radians=radians,
         )  # fmt: skip
-    k = np.clip(0.0, k_low, k_high)
-    return np.where(inside, q, q + k * TURN)
+    return wrapped
+
+
+def representatives(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint rule without refusing: (N, J) joints [rad] with each value moved by the
+    fewest whole turns into its limits (values inside returned bit for bit, values with no
+    representative inside left as they are), and (N, J) bool, True where a value is inside."""
+    q = np.asarray(q, dtype=float)
+    lo, hi = robot.lower, robot.upper
+    k_low = np.ceil((lo - LIMIT_TOLERANCE - q) / TURN)  # the smallest k with q + k turn >= lo
+    k_high = np.floor((hi + LIMIT_TOLERANCE - q) / TURN)
+    inside = (q >= lo - LIMIT_TOLERANCE) & (q <= hi + LIMIT_TOLERANCE)
+    ok = inside | (k_low <= k_high)
+    k = np.where(ok, np.clip(0.0, k_low, k_high), 0.0)
+    return np.where(inside, q, q + k * TURN), ok
 
 
 def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
