@@ -444,32 +444,31 @@ def _export(args: argparse.Namespace) -> None:
         "mjcf": {"twin": out, "scene": out.with_name("scene.xml")},
         "urdf": {"urdf": out},
     }.get(args.format, {"table": out.with_suffix(".csv"), "table text": out.with_suffix(".md")})
-    plan_outputs(
+    plan = plan_outputs(
         {"parameters": args.params, "robot description": _robot_input(args.robot)}, outputs
     )
     cal = load_calibration(args.params)
     _check_robot(args, cal)
+    texts: dict[str, str]
     if args.format == "mjcf":
-        from testbed.export_mjcf import write_mjcf
+        from testbed.export_mjcf import mjcf_texts
 
-        written = write_mjcf(cal, args.out, source=args.params)
+        twin, scene = mjcf_texts(cal, args.out, source=args.params).values()
+        texts = {"twin": twin, "scene": scene}
+    elif args.format == "urdf":
+        from calib.urdf import urdf_text
+
+        texts = {"urdf": urdf_text(cal, source=args.params)}
     else:
         from calib import export
-        from calib.dataset import atomic_write_text
 
-        if args.format == "urdf":
-            from calib.urdf import urdf_text
-
-            atomic_write_text(args.out, urdf_text(cal, source=args.params))
-            written = [Path(args.out)]
-        else:
-            md = Path(args.out).with_suffix(".md")
-            csv_path = Path(args.out).with_suffix(".csv")
-            texts = (export.parameter_table_csv(cal), export.parameter_table_markdown(cal))
-            atomic_write_text(csv_path, texts[0])
-            atomic_write_text(md, texts[1])
-            written = [csv_path, md]
-    print(f"{cal.model.name} of {cal.model.robot.name}: wrote {', '.join(map(str, written))}")
+        texts = {
+            "table": export.parameter_table_csv(cal),
+            "table text": export.parameter_table_markdown(cal),
+        }
+    plan.write(texts)  # all or none
+    written = ", ".join(str(plan[role]) for role in texts)
+    print(f"{cal.model.name} of {cal.model.robot.name}: wrote {written}")
 
 
 def _iso9283(args: argparse.Namespace) -> None:

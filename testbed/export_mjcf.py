@@ -118,10 +118,18 @@ def calibrated_spec(cal: Calibration) -> mujoco.MjSpec:
 
 
 def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path]:
-    """Write OUT (the twin) and scene.xml beside it (`testbed.model.scene_xml`, including OUT).
-    Returns the files written; nothing is written if the twin does not compile."""
-    from calib.dataset import atomic_write_text
+    """Write OUT (the twin) and scene.xml beside it (`testbed.model.scene_xml`, including OUT),
+    as one group (all or none). Returns the files written; nothing is written if the twin
+    does not compile."""
+    from calib.outputs import write_group
 
+    texts = mjcf_texts(cal, out, source)
+    write_group(texts)
+    return list(texts)
+
+
+def mjcf_texts(cal: Calibration, out: str | Path, source: str = "") -> dict[Path, str]:
+    """The twin's XML at OUT and its scene.xml beside it, by path (nothing written)."""
     out = Path(out)
     spec = calibrated_spec(cal)
     try:
@@ -163,9 +171,7 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
     scene_path = out.with_name("scene.xml")
     if scene_path.resolve() == out.resolve():
         raise CalibError(f"{out}: the twin cannot be called scene.xml (the scene goes there)")
-    atomic_write_text(out, header + full_precision_xml(spec))
-    atomic_write_text(scene_path, scene)
-    return [out, scene_path]
+    return {out: header + full_precision_xml(spec), scene_path: scene}
 
 
 def twin_difference(cal: Calibration, n: int = 200) -> tuple[float, float, int]:

@@ -334,3 +334,35 @@ def _site_T(m: mujoco.MjModel, name: str) -> np.ndarray:
     T[:3, :3] = mat.reshape(3, 3)
     T[:3, 3] = m.site(name).pos
     return T
+
+
+def test_mjcf_export_writes_twin_and_scene_all_or_none(tmp_path, monkeypatch, capsys):
+    """The twin and its scene.xml are one group: when the scene cannot be put in place, an
+    existing twin file keeps its old bytes and no new file is left behind. Catches the twin
+    written on its own before the scene (a twin without its scene, or an old one replaced by
+    half of a new export)."""
+    import os
+
+    import calib.outputs
+
+    params = _params(tmp_path, "abb_irb120", "serial")
+    out = tmp_path / "twin" / "irb120.xml"
+    out.parent.mkdir()
+    out.write_text("old twin")
+    real_replace = os.replace
+
+    def failing_replace(src, dst):
+        if Path(dst).name == "scene.xml":
+            raise OSError("disk full")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(calib.outputs.os, "replace", failing_replace)
+    assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "disk full" in err
+    assert out.read_text() == "old twin"
+    assert sorted(p.name for p in out.parent.iterdir()) == ["irb120.xml"]
+    monkeypatch.setattr(calib.outputs.os, "replace", real_replace)
+    assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.parent.iterdir()) == ["irb120.xml", "scene.xml"]
+    assert "irb120.xml" in (out.parent / "scene.xml").read_text()
