@@ -521,3 +521,26 @@ def test_a_file_in_metres_labelled_mm_is_refused_with_the_cause(tmp_path, capsys
     assert not out.exists()
     assert main(["check", str(bad), "--robot", IRB120]) == 2
     assert "metres" in capsys.readouterr().out
+
+
+def test_per_axis_sigma_columns_weight_like_sigma_mm(tmp_path, good_file):
+    """sigma_x_mm,sigma_y_mm,sigma_z_mm equal to sigma_mm give the same parameters to
+    rounding; doubling sigma_z_mm alone changes them. Catches the per-axis columns read but
+    not used, or used for the wrong axis."""
+    header, rows = good_file
+    js = header.index("sigma_mm")
+    h3 = [h for h in header if h != "sigma_mm"] + ["sigma_x_mm", "sigma_y_mm", "sigma_z_mm"]
+    same = [[c for j, c in enumerate(r) if j != js] + [r[js]] * 3 for r in rows]
+    zbig = [[c for j, c in enumerate(r) if j != js] + [r[js], r[js], repr(4 * float(r[js]))]
+            for r in rows]  # fmt: skip
+    out = {}
+    for name, hh, rr in (("one", header, rows), ("same", h3, same), ("zbig", h3, zbig)):
+        f = tmp_path / f"{name}.csv"
+        _write(f, hh, rr)
+        p = tmp_path / f"{name}.json"
+        cmd = ["calibrate", str(f), "--robot", IRB120, "--model", "serial", "--out", str(p)]
+        assert main(cmd) == 0
+        out[name] = json.loads(p.read_text())["parameters"]
+    for n, v in out["one"].items():
+        assert abs(out["same"][n] - v) <= 1e-12 * max(abs(v), 1e-9)
+    assert max(abs(out["zbig"][n] - v) for n, v in out["one"].items()) > 1e-7
