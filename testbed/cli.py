@@ -57,7 +57,12 @@ def _calibrate(args: argparse.Namespace) -> int:
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
-    data = read_dataset(args.data, robot.joint_columns).split("calibration")
+    data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
+    from calib.check import joint_units_finding
+
+    radians = joint_units_finding(data, robot)
+    if radians is not None:
+        raise CalibError(radians.line(data.path))
     data = dataset_into_limits(robot, data)
     check_measurements(model, data)
     cal = identify_dataset(
@@ -80,6 +85,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     cal = replace(cal, extra={**cal.extra, "doubtful": [d.message for d in found]})
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    if cal.targets:
+        summary += "\n| target | offset x, y, z [mm] (probe frame) | std [mm] |\n|---|---|---|\n"
+        summary += "".join(
+            f"| {t.name} | {', '.join(f'{1e3 * v:.4f}' for v in t.offset)} | "
+            f"{', '.join(f'{1e3 * v:.4f}' for v in t.std)} |\n"
+            for t in cal.targets
+        )
     summary += (
         f"\nIdentified robot description: `{robot_path.name}` (predicts like "
         f"`{Path(args.out).name}` to {mismatch * 1e3:.1e} mm).\n"
@@ -92,7 +104,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     status = "converged" if cal.converged else "did NOT converge"
     last = cal.history[-1]
     print(
-        f"{model.name}: {len(cal.model.parameters)} parameters from {cal.n_poses} poses, {status} "
+        f"{model.name}: {len(cal.model.parameters)} parameters from {cal.n_poses} "
+        + (f"rows of {len(cal.targets)} targets, " if cal.targets else "poses, ")
+        + f"{status} "
         f"in {cal.iterations} iterations; mean position residual "
         f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
@@ -361,11 +375,16 @@ def _identifiability(args: argparse.Namespace) -> None:
     model = make_model(args.model, robot, closure=args.closure)
     data = read_dataset(args.data, robot.joint_columns).split("calibration")
     data = dataset_into_limits(robot, data)
-    a = analyse(model, data.q, has_orientation=data.has_orientation)
+    from calib.targets import analyse_rows, has_target_columns, rows_from_dataset
+
+    if has_target_columns(data):  # several targets: their offsets are parameters too
+        names, a = analyse_rows(model, rows_from_dataset(data))
+    else:
+        names, a = model.parameters, analyse(model, data.q, has_orientation=data.has_orientation)
     result = {
         "model": model.name,
         "poses": len(data),
-        "parameters": len(model.parameters),
+        "parameters": len(names),
         "rank": a.rank,
         # JSON has no infinity: a rank-deficient pose set's condition number is null
         "condition_scaled": a.condition if math.isfinite(a.condition) else None,
@@ -380,11 +399,23 @@ def _identifiability(args: argparse.Namespace) -> None:
         print(finite_json(result))
         return
     print(
-        f"{model.name} on {len(data)} poses: rank {a.rank} of {len(model.parameters)}; "
+        f"{model.name} on {len(data)} poses: rank {a.rank} of {len(names)}; "
         f"condition number {a.condition:.4g} (column-scaled), {a.condition_unscaled:.4g} "
         f"(unscaled); observability index O1 {a.O1:.4g}"
     )
     print(f"  {a.describe()}")
+
+
+def _check(args: argparse.Namespace) -> int:
+    from calib.check import check_dataset
+    from calib.description import load_robot
+    from calib.models import make_model
+
+    robot = load_robot(args.robot)
+    model = make_model(args.model, robot) if args.model else None
+    report = check_dataset(args.data, robot, model, args.units)
+    print(json.dumps(report.to_dict()) if args.json else report.text())
+    return 0 if report.usable else 2
 
 
 def _positive(value: float, flag: str) -> float:
@@ -402,14 +433,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     cal = load_calibration(args.params)
     _check_robot(args, cal)
-    data = read_dataset(args.data, cal.model.robot.joint_columns)
+    data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
     from calib.errors import SingularConfigurationError
 
     try:
-        predicted = cal.predict(data.q)
+        predicted = cal.predict_targets(data.q, _row_targets(cal, data))
     except SingularConfigurationError as exc:
         msg = str(exc)
         head, _, rest = msg.partition(":")
@@ -433,6 +464,27 @@ def _evaluate(args: argparse.Namespace) -> int:
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
     return _report_doubts(doubtful)
+
+
+def _row_targets(cal: Any, data: Any) -> list[str]:
+    """The target each row measured: the dataset's target column, or the calibration's one
+    target; a row naming a target the calibration does not know is refused by row."""
+    known = [t.name for t in cal.targets]
+    if "target" in data.extra:
+        names = [t.strip() for t in data.extra["target"]]
+        for i, t in enumerate(names):
+            if known and t not in known:
+                raise CalibError(
+                    f"{data.path}: {data.row_label(i)}, column target: {t!r} is not a target of "
+                    f"the calibration ({', '.join(known)})"
+                )
+        return names
+    if len(known) > 1:
+        raise CalibError(
+            f"{data.path}: no target column, and the calibration has several targets "
+            f"({', '.join(known)})"
+        )
+    return known * len(data)
 
 
 def _export(args: argparse.Namespace) -> None:
@@ -551,6 +603,9 @@ def build_parser() -> argparse.ArgumentParser:
         "parallelogram+gravity (aliases 1-5)",
     )
     p.add_argument("--out", required=True, help="PARAMS.json to write")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
     p.add_argument(
         "--robot",
         default="smart_h4",
@@ -684,7 +739,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
     p.add_argument("--split", help="only rows with this split value (e.g. validation)")
     p.add_argument("--robot", help="fail unless PARAMS.json is a calibration of this robot")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
     p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser(
+        "check", help="what a dataset holds and what is wrong with it (exit 2: not usable)"
+    )
+    p.add_argument("data", help="dataset CSV")
+    p.add_argument("--robot", default="smart_h4", help="robot description (name or TOML)")
+    p.add_argument("--model", help="also the model's identifiability from the file")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument(
+        "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
+    )
+    p.set_defaults(func=_check)
 
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
     p.add_argument("experiment", nargs="?", help="experiment name")
