@@ -267,6 +267,66 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_identifiability.py::test_condition_number_is_moderate",),
     ),
+    Mutation(
+        "per-row-sigma-ignored",
+        "the fit weights every row by the campaign's median sigma instead of its own (issue 14)",
+        (
+            Edit(
+                "calib/targets.py",
+                "    w = 1.0 / rows.sigma\n",
+                "    w = 1.0 / np.median(rows.sigma, axis=0)\n",
+            ),
+        ),
+        ("tests/test_targets.py",),
+    ),
+    Mutation(
+        "variance-factor-never-doubtful",
+        "a fit whose residuals are far above the stated noise is presented as good (issue 10)",
+        (
+            Edit(
+                "calib/plausibility.py",
+                "    if cal.variance_factor > max_variance_factor:",
+                "    if False and cal.variance_factor > max_variance_factor:",
+            ),
+        ),
+        ("tests/test_cli_mistakes.py",),
+    ),
+    Mutation(
+        "output-group-without-restore",
+        "a failed group write leaves a half-replaced output instead of restoring it (issue 10)",
+        (
+            Edit(
+                "calib/outputs.py",
+                "                os.replace(backups.pop(path), path)",
+                "                backups.pop(path)",
+            ),
+        ),
+        ("tests/test_cli_mistakes.py", "tests/test_export.py"),
+    ),
+    Mutation(
+        "joint-rule-without-turns",
+        "joint values a whole turn outside their limits are refused, not taken inside (issue 10)",
+        (
+            Edit(
+                "calib/plausibility.py",
+                "    return np.where(inside, q, q + k * TURN), ok",
+                "    return q, inside",
+            ),
+        ),
+        ("tests/test_cli_mistakes.py",),
+    ),
+    Mutation(
+        "units-check-off",
+        "positions in metres or inches under x_mm columns are fitted instead of refused (issue 10)",
+        (
+            Edit(
+                "calib/plausibility.py",
+                "    if SCALE_RANGE[0] <= ratio <= SCALE_RANGE[1]:\n        return ratio",
+                "    if True:\n        return ratio",
+            ),
+        ),
+        ("tests/test_cli_mistakes.py", "tests/test_targets.py"),
+    ),
 )
 
 
