@@ -153,16 +153,6 @@ class Robot:
             c[self.joint_index(joint)] += k
         return tuple(c), m.offset
 
-    def parameter_list(self, structure: str) -> tuple[str, ...]:
-        """The identifiable parameters of `structure` ("serial" or "parallelogram"): the
-        description's `[models]` list, else the list derived from the chain."""
-        for name, names in self.model_parameters:
-            if name == structure:
-                return names
-        from calib.models import derived_parameters
-
-        return derived_parameters(self, structure)
-
     def link(self, name: str) -> Link:
         for link in self.links:
             if link.name == name:

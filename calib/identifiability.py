@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
 from calib.kinematics import Structure, evaluate
-from calib.models import Model
+
+if TYPE_CHECKING:  # models imports this module (weighted_matrix); Model is a type here only
+    from calib.models import Model
 
 RANK_RTOL = 1e-9
 SIGMA_POS = 0.05e-3  # [m]  tracker position noise (Leica + TMAC, Sec. 5)

@@ -27,7 +27,8 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.description import KINDS, Link, Robot
-from calib.errors import CalibError, SingularConfigurationError
+from calib.errors import CalibError
+from calib.four_bar import solve_closure, solve_spatial_closure
 from calib.transforms import dh_transforms_batch, skew
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
@@ -386,84 +387,6 @@ class Evaluation:
     jacobian: np.ndarray | None
 
 
-def _unit(angle: np.ndarray) -> np.ndarray:
-    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-
-
-def solve_closure(
-    phi_u: np.ndarray,
-    phi_c: np.ndarray,
-    a_u: float,
-    a_c: float,
-    a_cp: float,
-    a_l: float,
-    margin: float = 0.0,
-    want_derivatives: bool = False,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """The exact planar four-bar (Appendix A1) on the branch of the nominal parallelogram.
-
-    phi_u, phi_c: (N,) absolute angles [rad] of the upper arm and the crank about the common
-    axis; lengths a_u (upper arm), a_c (crank), a_cp (coupler), a_l (lever) [m].
-    Returns the passive joint angles (theta_coupler, theta_lever), each (N,), and, if asked,
-    their derivatives with respect to "phi_u", "phi_c", "a_u", "a_c", "a_cp", "a_l" as arrays
-    of shape (N, 2) (coupler, lever).
-    Raises SingularConfigurationError naming the poses that are within `margin` of folding flat
-    or that the loop cannot close.
-    """
-    gamma = phi_u - phi_c
-    bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(margin), 1e-9))
-    if bad.size:
-        raise SingularConfigurationError(
-            f"pose {bad[0]}: parallelogram within {math.degrees(margin):.1f} deg of folding flat "
-            f"(q_upper - q_crank = {math.degrees(gamma[bad[0]]):.3f} deg)"
-            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
-        )
-    P = a_c * _unit(phi_c)
-    Q = a_u * _unit(phi_u)
-    D = Q - P
-    L = np.hypot(D[:, 0], D[:, 1])
-    cosb = (L**2 + a_cp**2 - a_l**2) / (2 * L * a_cp)
-    bad = np.flatnonzero(~(np.abs(cosb) <= 1.0))
-    if bad.size:
-        raise SingularConfigurationError(
-            f"pose {bad[0]}: the four-bar cannot close with these lengths"
-            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
-        )
-    branch = -np.sign(np.sin(gamma))
-    psi3 = np.arctan2(D[:, 1], D[:, 0]) + branch * np.arccos(cosb)
-    E = D - a_cp * _unit(psi3)
-    psi4 = np.arctan2(E[:, 1], E[:, 0])
-    th_cp = psi3 - phi_c
-    th_l = _wrap(psi4 - psi3)
-    th_cp = _wrap(th_cp)
-    derivs: dict[str, np.ndarray] = {}
-    if want_derivatives:
-        # Implicit-function theorem on
-        #   F(psi3, psi4; p) = a_c u(phi_c) + a_cp u(psi3) + a_l u(psi4) - a_u u(phi_u) = 0:
-        # d psi3 = -(u(psi4) . dF/dp) / (a_cp sin(psi4 - psi3)),
-        # d psi4 = +(u(psi3) . dF/dp) / (a_l sin(psi4 - psi3)), written out for each p.
-        n = phi_u.shape[0]
-        ang = np.empty((5, n))
-        ang[0], ang[1] = psi4 - phi_c, psi3 - phi_c
-        ang[2], ang[3] = psi4 - phi_u, psi3 - phi_u
-        ang[4] = psi4 - psi3
-        S, C = np.sin(ang), np.cos(ang)
-        d3, d4 = np.empty((6, n)), np.empty((6, n))  # d psi3, d psi4 in the order of `keys`
-        keys = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")
-        d3[0], d3[1], d3[2] = -a_c * S[0], a_u * S[2], -C[0]
-        d3[3], d3[4], d3[5] = -C[4], -1.0, C[2]
-        d4[0], d4[1], d4[2] = a_c * S[1], -a_u * S[3], C[1]
-        d4[3], d4[4], d4[5] = 1.0, C[4], -C[3]
-        d3 /= a_cp * S[4]
-        d4 /= a_l * S[4]
-        out = np.empty((6, n, 2))  # (coupler, lever) = (psi3 - phi_c, psi4 - psi3)
-        out[:, :, 0] = d3
-        out[0, :, 0] -= 1.0
-        np.subtract(d4, d3, out=out[:, :, 1])
-        derivs = dict(zip(keys, out))
-    return th_cp, th_l, derivs
-
-
 def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int = -1) -> None:
     """out = a x b over `axis` (the components' axis of all three, broadcasting elsewhere),
     without np.cross's axis handling (much faster here)."""
@@ -625,10 +548,6 @@ def reframe(
     return base_T @ poses @ tool_T, J
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
 def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
     """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) and the axes for the
     Jacobian: each base parameter's (direction, point or None)."""
@@ -744,7 +663,6 @@ def evaluate(
         links = {cl.name: cl for cl in structure.chain}
         ua = cz.upper_arm
         if structure.closure_kind == "spatial":
-            from calib.spatial_closure import solve_spatial_closure
 
             def dab(cl: ChainLink) -> tuple[float, float, float, float]:
                 return (val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))

@@ -192,7 +192,7 @@ def make_model(
             robot, base=base, tool=tool, compliance=compliance, transmission=harmonics
         )
     if parameters is None:
-        names = list(robot.parameter_list(kind))
+        names = list(parameter_list(robot, kind))
         if not base:
             names = [n for n in names if not n.endswith("_0")]
         if not tool:
@@ -302,6 +302,16 @@ def derive_from_jacobian(J: np.ndarray, order: list[str], index: dict[str, int])
 
 
 @lru_cache(maxsize=16)
+def parameter_list(robot: Robot, structure: str) -> tuple[str, ...]:
+    """The identifiable parameters of `structure` ("serial" or "parallelogram") of `robot`: the
+    description's `[models]` list, else the list derived from the chain (`derived_parameters`).
+    """
+    for name, names in robot.model_parameters:
+        if name == structure:
+            return names
+    return derived_parameters(robot, structure)
+
+
 def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     """The complete and minimal geometric parameters of `structure` ("serial" or
     "parallelogram") with base and tool, named as the paper does, from the Jacobian of all

@@ -14,85 +14,14 @@ Pure numpy; vectorised over N poses.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
-from calib.kinematics import ChainLink, Structure, joint_deflections, solve_closure
-from calib.transforms import dh_transforms
+from calib.four_bar import LinkValues, SpatialClosure, solve_spatial_closure
+from calib.kinematics import ChainLink, Structure, joint_deflections
 
-LinkValues = tuple[float, float, float, float]  # (d, a, alpha, beta) [m, m, rad, rad]
-
-
-@dataclass(frozen=True)
-class SpatialClosure:
-    """coupler, lever: (N,) passive joint angles [rad] (the whole DH theta of those links, as
-    `solve_closure` returns them); slide: (N,) position of frame 4' along z2 from the origin of
-    frame 2 [m]; residual: (N,) distance of frame 4' from the z2 line [m]; iterations."""
-
-    coupler: np.ndarray
-    lever: np.ndarray
-    slide: np.ndarray
-    residual: np.ndarray
-    iterations: int
-
-
-def solve_spatial_closure(
-    phi_u: npt.ArrayLike,
-    phi_c: npt.ArrayLike,
-    upper: LinkValues,
-    crank: LinkValues,
-    coupler: LinkValues,
-    lever: LinkValues,
-    margin: float = 0.0,
-    tol: float = 1e-14,
-    max_iter: int = 20,
-) -> SpatialClosure:
-    """Passive angles putting the origin of frame 4' on the z axis of frame 2.
-
-    phi_u, phi_c: (N,) total joint angles [rad] of the upper arm and the crank (both about z of
-    the frame before them); upper, crank, coupler, lever: each link's (d, a, alpha, beta) with
-    errors. Starts from the planar four-bar on the nominal branch (`solve_closure`, which also
-    raises SingularConfigurationError near the fold or when the lengths cannot close) and
-    raises SingularConfigurationError naming the first pose where Newton does not converge.
-    """
-    phi_u = np.atleast_1d(np.asarray(phi_u, dtype=float))
-    phi_c = np.atleast_1d(np.asarray(phi_c, dtype=float))
-    th_cp, th_l, _ = solve_closure(phi_u, phi_c, upper[1], crank[1], coupler[1], lever[1], margin)
-    F2 = dh_transforms(phi_u, *upper)  # frame 2 in the frame before the crank
-    F2p = dh_transforms(phi_c, *crank)
-    x2, y2, z2, o2 = F2[:, :3, 0], F2[:, :3, 1], F2[:, :3, 2], F2[:, :3, 3]
-    th = np.stack([th_cp, th_l], axis=1)
-    it = 0
-    while True:
-        F3p = F2p @ dh_transforms(th[:, 0], *coupler)
-        F4p = F3p @ dh_transforms(th[:, 1], *lever)
-        o4 = F4p[:, :3, 3]
-        rel = o4 - o2
-        r = np.stack([np.einsum("ni,ni->n", x2, rel), np.einsum("ni,ni->n", y2, rel)], axis=1)
-        res = np.linalg.norm(r, axis=1)
-        if res.max() < tol or it >= max_iter:
-            break
-        c1 = np.cross(F2p[:, :3, 2], o4 - F2p[:, :3, 3])
-        c2 = np.cross(F3p[:, :3, 2], o4 - F3p[:, :3, 3])
-        J = np.empty((len(phi_u), 2, 2))
-        J[:, 0, 0] = np.einsum("ni,ni->n", x2, c1)
-        J[:, 0, 1] = np.einsum("ni,ni->n", x2, c2)
-        J[:, 1, 0] = np.einsum("ni,ni->n", y2, c1)
-        J[:, 1, 1] = np.einsum("ni,ni->n", y2, c2)
-        th = th - np.linalg.solve(J, r[..., None])[..., 0]
-        it += 1
-    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise SingularConfigurationError(
-            f"pose {i}: the spatial loop closure did not converge "
-            f"(frame 4' is {res[i]:.3g} m from the joint-3 axis)"
-        )
-    slide = np.einsum("ni,ni->n", z2, rel)
-    return SpatialClosure(th[:, 0], th[:, 1], slide, res, it)
+__all__ = ["LinkValues", "SpatialClosure", "solve_spatial_closure", "spatial_passive_angles"]
 
 
 def spatial_passive_angles(

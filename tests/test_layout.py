@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 
 def test_calib_imports_neither_mujoco_nor_testbed():
@@ -26,3 +28,105 @@ def test_importing_testbed_does_not_load_mujoco():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def _runtime_nodes(tree: ast.AST) -> list[ast.AST]:
+    """All nodes of `tree` but those inside `if TYPE_CHECKING:` (or `typing.TYPE_CHECKING`)."""
+    out: list[ast.AST] = []
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        out.append(node)
+        if isinstance(node, ast.If) and ast.unparse(node.test) in (
+            "TYPE_CHECKING",
+            "typing.TYPE_CHECKING",
+        ):
+            todo.extend(node.orelse)
+            continue
+        todo.extend(ast.iter_child_nodes(node))
+    return out
+
+
+def _module_imports(package_dir: Path, package: str) -> dict[str, set[str]]:
+    """Each module of `package` (a folder) and the modules of the same package it imports, at
+    any depth of the file (a lazy import inside a function still ties the two modules), except
+    under `if TYPE_CHECKING:` (annotations only, never run)."""
+    modules: dict[str, Path] = {}
+    for path in sorted(package_dir.rglob("*.py")):
+        parts = path.relative_to(package_dir).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        modules[".".join((package, *parts))] = path
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        is_pkg = path.name == "__init__.py"
+        here = name.split(".") if is_pkg else name.split(".")[:-1]
+        targets: set[str] = set()
+        for node in _runtime_nodes(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                targets.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base_parts = here[: len(here) - node.level + 1] if node.level else []
+                base = ".".join([*base_parts, *([node.module] if node.module else [])])
+                targets.add(base)
+                targets.update(f"{base}.{alias.name}" for alias in node.names)
+        graph[name] = {t for t in targets if t in modules and t != name and t != package}
+    return graph
+
+
+def _find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of `graph` as a list of modules (first repeated last), or None."""
+    state: dict[str, int] = {}  # 1 on the current path, 2 finished
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)) is not None:
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state and (found := visit(start)) is not None:
+            return found
+    return None
+
+
+def test_import_cycle_finder_sees_a_lazy_cycle(tmp_path):
+    """The walker itself: a package whose a imports b at the top and b imports a inside a
+    function (the lazy kind) has a cycle, and one without the lazy import has none. Catches a
+    walker that only reads top-level imports, misreads `from pkg import mod` or relative
+    imports, counts a type-only import, or never reports anything (which would make the calib
+    test below vacuous)."""
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.b import f\n")
+    (pkg / "b.py").write_text("def f():\n    from . import a\n    return a\n")
+    (pkg / "c.py").write_text("from pkg import b\n")
+    (pkg / "d.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import pkg.c\n"
+    )
+    graph = _module_imports(pkg, "pkg")
+    assert graph["pkg.c"] == {"pkg.b"}
+    assert graph["pkg.d"] == set()  # a type-only import runs never
+    cycle = _find_cycle(graph)
+    assert cycle is not None and set(cycle) == {"pkg.a", "pkg.b"}
+    (pkg / "b.py").write_text("def f():\n    return 1\n")
+    assert _find_cycle(_module_imports(pkg, "pkg")) is None
+
+
+def test_calib_has_no_import_cycles():
+    """No module of calib imports (even lazily, inside a function) a module that imports it
+    back. Catches a stage moved into the wrong module, e.g. kinematics importing
+    spatial_closure inside evaluate() while spatial_closure imports kinematics."""
+    calib_dir = Path(__file__).resolve().parent.parent / "calib"
+    graph = _module_imports(calib_dir, "calib")
+    assert graph.get("calib.kinematics"), "the walker found nothing"
+    cycle = _find_cycle(graph)
+    assert cycle is None, "import cycle in calib: " + " -> ".join(cycle or [])
