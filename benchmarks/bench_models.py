@@ -4,7 +4,7 @@
 
 For each seed: the testbed campaign of `h4 run table4` (90 + 90 configurations, gravity and
 compliance, tracker noise), every model fitted, its noise-only floor, and the compliance-off
-runs with both closures (`testbed.experiments.table4.must_show`). Prints how many seeds satisfy
+runs with both closures (`testbed.experiments.campaign.must_show`). Prints how many seeds satisfy
 each relation and writes the per-seed numbers as JSON (machine and date included).
 """
 
@@ -17,7 +17,7 @@ import platform
 import time
 from pathlib import Path
 
-from testbed.experiments.table4 import must_show
+from testbed.experiments.campaign import must_show
 
 
 def main() -> None:

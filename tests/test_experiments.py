@@ -11,7 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from testbed.experiments import run_experiment
-from testbed.experiments.table4 import GRAVITY_MODEL, model_names, must_show
+from testbed.experiments.campaign import GRAVITY_MODEL, model_names, must_show
 from testbed.recording import entity_name
 
 SEEDS = (0, 1, 2, 3)

@@ -130,3 +130,23 @@ def test_calib_has_no_import_cycles():
     assert graph.get("calib.kinematics"), "the walker found nothing"
     cycle = _find_cycle(graph)
     assert cycle is None, "import cycle in calib: " + " -> ".join(cycle or [])
+
+
+def test_campaign_science_is_apart_from_its_presentation():
+    """testbed/experiments/campaign.py (simulate, fit, floors) imports neither rerun nor the
+    recording helpers, and table4's re-exported science names are campaign's own objects.
+    Catches presentation code moved back into the science (which every experiment imports)
+    and a second copy of a science function in table4 that could drift from the first."""
+    from testbed.experiments import campaign, table4
+
+    path = Path(campaign.__file__)
+    imported: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            imported.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            imported.add(node.module)
+    shown = sorted(m for m in imported if m.split(".")[0] == "rerun" or m == "testbed.recording")
+    assert not shown, f"campaign.py imports presentation modules: {shown}"
+    for name in ("campaign", "study", "fit", "noise_floor", "compliance_off", "must_show"):
+        assert getattr(table4, name) is getattr(campaign, name), name

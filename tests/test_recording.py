@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from calib.description import load_robot
 from calib.models import make_model
 from testbed.experiments import run_experiment
-from testbed.experiments.table4 import campaign, model_names
+from testbed.experiments.campaign import campaign, model_names
 from testbed.recording import entity_name, log_grouped_bars
 
 

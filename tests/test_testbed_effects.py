@@ -216,7 +216,7 @@ def test_unmodelled_experiment_rows(tmp_path):
     import json
 
     from testbed.experiments import run_experiment
-    from testbed.experiments.table4 import campaign, study
+    from testbed.experiments.campaign import campaign, study
 
     out = run_experiment("unmodelled", seed=0, out=tmp_path / "run")
     res = json.loads((out / "results.json").read_text())

@@ -33,7 +33,7 @@ from calib.errors import CalibError
 from calib.identify import Calibration
 from calib.iso9283 import POSE_IDS, PoseFigures, cube_poses, figures_table_markdown, pose_figures
 from testbed.equilibrium import EquilibriumSolver
-from testbed.experiments import table4
+from testbed.experiments import campaign
 from testbed.experiments.runner import RunContext, register
 from testbed.recording import (
     entity_name,
@@ -131,8 +131,8 @@ def run(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """results.json's numbers and the recording's arrays."""
     progress(f"campaign and fits of {robot.title} (seed {seed}), as table4")
-    camp = table4.campaign(seed, robot=robot)
-    res = table4.study(camp, floors=False, robot=robot)
+    camp = campaign.campaign(seed, robot=robot)
+    res = campaign.study(camp, floors=False, robot=robot)
     nominal = res["nominal"].calibration
     progress("placing the test cube")
     cube, R, q0 = place_cube(nominal, camp.q[camp.cal])

@@ -5,7 +5,8 @@ the truth, the model's noise-only floor (table4's FLOOR_DEFINITION) and their ra
 model absorbs what (the increase over the rigid robot's error), and which effect dominates
 what is left (the effect whose alone-row is furthest above the floor, per model).
 
-The campaigns and fits are table4's (`campaign`, `study`); only the physics differs.
+The campaigns and fits are table4's (`testbed.experiments.campaign`: `campaign`, `study`); only
+the physics differs.
 """
 
 from __future__ import annotations
@@ -18,18 +19,17 @@ import rerun.blueprint as rrb
 
 from calib.evaluation import public_stats
 from testbed.effects import EFFECT_NAMES, Effects, field_effects
-from testbed.experiments.runner import RunContext, register
-from testbed.experiments.table4 import (
+from testbed.experiments.campaign import (
     FLOOR_DEFINITION,
     NOISE_DEG,
     NOISE_MM,
     ModelResult,
-    _label,
-    _robot_option,
     campaign,
     model_names,
     study,
 )
+from testbed.experiments.runner import RunContext, register
+from testbed.experiments.table4 import _label, _robot_option
 from testbed.model import physics_for
 from testbed.recording import entity_name, log_markdown, log_per_pose, model_color
 
