@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from calib.description import KINDS, Link, Robot
 from calib.errors import CalibError
-from calib.four_bar import solve_closure, solve_spatial_closure
+from calib.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.transforms import dh_transforms_batch, skew
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
@@ -617,106 +617,154 @@ def evaluate(
     errors: deviations from nominal by parameter name (SI); names not given are 0.
     base_T: measurement-from-robot-base transform before the base parameters (4x4);
     tool_T: last-frame-from-probe transform (4x4). jacobian: parameter names for the columns.
+
+    The stages: the joints' deflections (`_deflections`), the driven links' angles
+    (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
+    (`_chain_frames`), then, if asked, the Jacobian (`_jacobian`).
     """
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    n = q.shape[0]
     e = errors or {}
+    _check_parameters(structure, e)
+    base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
+    tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
+    want = jacobian is not None
+    gcols = structure._gravity_columns
+    need_gravity = want and any(name in gcols for name in jacobian or ())
+    deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity)
+    angles = _driven_angles(structure, q, e, deflection)
+    passive, closure_d = _close_loop(structure, angles, e, want)
+    angles.update(passive)
+    chain = _chain_frames(structure, angles, e, base_T)
+    poses = chain.F_all[-1] @ tool_T
+    if jacobian is None:
+        return Evaluation(poses, chain.frames, passive, None)
+    if structure.closure is not None and structure.closure_kind == "spatial":
+        closure_d = _spatial_closure_derivatives(structure, chain.frames, chain.prev, angles)
+    J = _jacobian(structure, jacobian, angles, chain, poses[:, :3, 3], closure_d, basis, grav_Y)
+    return Evaluation(poses, chain.frames, passive, J)
+
+
+def _check_parameters(structure: Structure, e: dict[str, float]) -> None:
+    """CalibError naming the first parameter of `e` that `structure` does not have."""
     unknown = [k for k in e if k not in structure.index()]
     if unknown:
         raise CalibError(
             f"unknown parameter {unknown[0]!r} for the {structure.kind} structure "
             f"(parameters: {', '.join(structure.candidates)})"
         )
-    base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
-    tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
 
+
+def _value(structure: Structure, e: dict[str, float], cl: ChainLink, kind: str) -> float:
+    """Link `cl`'s DH value of `kind` with its error from `e` [m or rad]."""
+    return cl.link.value(kind) + e.get(structure.keys[cl.name][kind], 0.0)
+
+
+def _dab(structure: Structure, e: dict[str, float], cl: ChainLink) -> LinkValues:
+    """Link `cl`'s (d, a, alpha, beta) with errors."""
+    return (
+        _value(structure, e, cl, "d"),
+        _value(structure, e, cl, "a"),
+        _value(structure, e, cl, "alpha"),
+        _value(structure, e, cl, "beta"),
+    )
+
+
+def _driven_angles(
+    structure: Structure, q: np.ndarray, e: dict[str, float], deflection: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """Total joint angle (N,) [rad] of every link but the loop's passive ones: the commanded
+    angle through the joint map (theta, offset), plus the theta error and the deflection."""
+    n = q.shape[0]
     keys = structure.keys
-
-    def val(cl: ChainLink, kind: str) -> float:
-        return cl.link.value(kind) + e.get(keys[cl.name][kind], 0.0)
-
-    # Commanded joint angles with compliance deflections, per link (total angle, before errors).
-    def commanded(cl: ChainLink) -> np.ndarray:
-        if not cl.coeffs:
-            return np.full(n, cl.link.theta)
-        angle = q @ np.asarray(cl.coeffs)
-        angle += cl.link.theta + cl.offset
-        return angle
-
-    want = jacobian is not None
-    gcols = structure._gravity_columns
-    need_gravity = want and any(name in gcols for name in jacobian or ())
-    deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity)
-
     angles: dict[str, np.ndarray] = {}
     for cl in structure.all_links():
         if cl.source == "passive":
             continue
-        angles[cl.name] = (
-            commanded(cl) + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
-        )
-
-    passive: dict[str, np.ndarray] = {}
-    closure_d: dict[str, np.ndarray] = {}
-    cz = structure.closure
-    if cz is not None:
-        links = {cl.name: cl for cl in structure.chain}
-        ua = cz.upper_arm
-        if structure.closure_kind == "spatial":
-
-            def dab(cl: ChainLink) -> tuple[float, float, float, float]:
-                return (val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta"))
-
-            sc = solve_spatial_closure(
-                angles[ua.name],
-                angles[cz.crank],
-                dab(ua),
-                dab(links[cz.crank]),
-                dab(links[cz.coupler]),
-                dab(links[cz.lever]),
-                cz.margin,
-            )
-            th_cp, th_l = sc.coupler, sc.lever
+        if cl.coeffs:
+            angle = q @ np.asarray(cl.coeffs)
+            angle += cl.link.theta + cl.offset
         else:
-            th_cp, th_l, planar_d = solve_closure(
-                angles[ua.name],
-                angles[cz.crank],
-                val(ua, "a"),
-                val(links[cz.crank], "a"),
-                val(links[cz.coupler], "a"),
-                val(links[cz.lever], "a"),
-                cz.margin,
-                want_derivatives=want,
-            )
-            # passive-angle derivatives by parameter name
-            k = structure.keys
-            closure_d = (
-                {}
-                if not want
-                else {
-                    k[ua.name]["theta"]: planar_d["phi_u"],
-                    k[cz.crank]["theta"]: planar_d["phi_c"],
-                    k[ua.name]["a"]: planar_d["a_u"],
-                    k[cz.crank]["a"]: planar_d["a_c"],
-                    k[cz.coupler]["a"]: planar_d["a_cp"],
-                    k[cz.lever]["a"]: planar_d["a_l"],
-                }
-            )
-        angles[cz.coupler] = th_cp
-        angles[cz.lever] = th_l
-        passive = {cz.coupler: th_cp, cz.lever: th_l}
+            angle = np.full(n, cl.link.theta)
+        angles[cl.name] = angle + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
+    return angles
 
-    # Base.
+
+def _close_loop(
+    structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float], want: bool
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The passive angles of the loop (coupler, lever -> (N,) [rad]; none without a loop) and,
+    for the planar closure when the Jacobian is wanted, their derivatives (N, 2) by parameter
+    name (the spatial closure's come later, from the frames)."""
+    cz = structure.closure
+    if cz is None:
+        return {}, {}
+    links = {cl.name: cl for cl in structure.chain}
+    ua, crank = cz.upper_arm, links[cz.crank]
+    coupler, lever = links[cz.coupler], links[cz.lever]
+    closure_d: dict[str, np.ndarray] = {}
+    if structure.closure_kind == "spatial":
+        sc = solve_spatial_closure(
+            angles[ua.name],
+            angles[cz.crank],
+            _dab(structure, e, ua),
+            _dab(structure, e, crank),
+            _dab(structure, e, coupler),
+            _dab(structure, e, lever),
+            cz.margin,
+        )
+        th_cp, th_l = sc.coupler, sc.lever
+    else:
+        th_cp, th_l, planar_d = solve_closure(
+            angles[ua.name],
+            angles[cz.crank],
+            _value(structure, e, ua, "a"),
+            _value(structure, e, crank, "a"),
+            _value(structure, e, coupler, "a"),
+            _value(structure, e, lever, "a"),
+            cz.margin,
+            want_derivatives=want,
+        )
+        if want:  # passive-angle derivatives by parameter name
+            k = structure.keys
+            closure_d = {
+                k[ua.name]["theta"]: planar_d["phi_u"],
+                k[cz.crank]["theta"]: planar_d["phi_c"],
+                k[ua.name]["a"]: planar_d["a_u"],
+                k[cz.crank]["a"]: planar_d["a_c"],
+                k[cz.coupler]["a"]: planar_d["a_cp"],
+                k[cz.lever]["a"]: planar_d["a_l"],
+            }
+    return {cz.coupler: th_cp, cz.lever: th_l}, closure_d
+
+
+@dataclass(frozen=True)
+class _ChainFrames:
+    """F_all (L + 1, N, 4, 4): F_all[i] the frame before chain link i, F_all[L] the flange;
+    frames: by link name (and "0"), the frame after it; prev: the frame before it; base_axes:
+    each base parameter's (direction, point or None)."""
+
+    F_all: np.ndarray
+    frames: dict[str, np.ndarray]
+    prev: dict[str, np.ndarray]
+    base_axes: dict[str, tuple]
+
+
+def _chain_frames(
+    structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float], base_T: np.ndarray
+) -> _ChainFrames:
+    """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
+    after the base transform with its errors."""
+    n = next(iter(angles.values())).shape[0]
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
+    cz = structure.closure
     links_all = list(structure.chain)
     if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
         links_all.append(cz.upper_arm)
     A_all = dh_transforms_batch(
         np.stack([angles[cl.name] for cl in links_all]),
-        [(val(cl, "d"), val(cl, "a"), val(cl, "alpha"), val(cl, "beta")) for cl in links_all],
+        [_dab(structure, e, cl) for cl in links_all],
     )
-    # Frames 0..L of the chain in one array: F_all[i] is the frame before chain link i.
     L = len(structure.chain)
     F_all = np.empty((L + 1, n, 4, 4))
     F_all[0] = B
@@ -727,28 +775,25 @@ def evaluate(
     for i, cl in enumerate(structure.chain):
         prev[cl.name] = F_all[i]
         frames[cl.name] = F_all[i + 1]
-    F = F_all[L]
     if cz is not None:
-        ua = cz.upper_arm
         crank_prev = prev[cz.crank]
-        prev[ua.name] = crank_prev
-        frames[ua.name] = crank_prev @ A_all[-1]
-    poses = F @ tool_T
-    if not want:
-        return Evaluation(poses, frames, passive, None)
+        prev[cz.upper_arm.name] = crank_prev
+        frames[cz.upper_arm.name] = crank_prev @ A_all[-1]
+    return _ChainFrames(F_all, frames, prev, base_axes)
 
-    assert jacobian is not None
-    p = poses[:, :3, 3]
 
-    # Eq. 9 at the current frames, for every chain link at once: arrays (L, N, 6) per kind.
-    chain_names = [cl.name for cl in structure.chain]
-    slot = {name: k for k, name in enumerate(chain_names)}
+def _chain_screws(
+    structure: Structure, angles: dict[str, np.ndarray], F_all: np.ndarray, p: np.ndarray
+) -> np.ndarray:
+    """Eq. 9 at the current frames for every chain link at once: (len(COL_KINDS), L, N, 6),
+    [k, l] the screw of kind COL_KINDS[k] of chain link l at the probe point p (N, 3)."""
+    L, n = F_all.shape[0] - 1, F_all.shape[1]
     Fp, Fi = F_all[:-1], F_all[1:]
-    th = np.stack([angles[k] for k in chain_names])[..., None]
+    th = np.stack([angles[cl.name] for cl in structure.chain])[..., None]
     Z, Op, Oi, Yi = Fp[..., :3, 2], Fp[..., :3, 3], Fi[..., :3, 3], Fi[..., :3, 1]
-    # cols[k, l] for kind COL_KINDS[k] of chain link l, one (N, 6) screw each: the rotations
-    # [axis; axis x (p - point)] first, so that one cross product serves all three, then the
-    # translations [0; axis]. Xp: the x axis after the joint rotation (the axis of a and alpha).
+    # The rotations [axis; axis x (p - point)] first, so that one cross product serves all
+    # three, then the translations [0; axis]. Xp: the x axis after the joint rotation (the
+    # axis of a and alpha).
     cols = np.empty((len(COL_KINDS), L, n, 6))
     Xp = cols[1, ..., :3]
     np.multiply(Fp[..., :3, 0], np.cos(th), out=Xp)
@@ -763,16 +808,43 @@ def evaluate(
     cols[3:, ..., :3] = 0.0
     cols[3, ..., 3:] = Z
     cols[4, ..., 3:] = Xp
+    return cols
+
+
+def _base_column(
+    axis: np.ndarray, point: np.ndarray | None, p: np.ndarray, out: np.ndarray
+) -> None:
+    """One base screw (N, 6) into `out`: [0; axis] for a translation, [axis; axis x (p - o)]
+    for a rotation about an axis through o."""
+    if point is None:
+        out[:, :3] = 0.0
+        out[:, 3:] = axis
+    else:
+        out[:, :3] = axis
+        np.matmul(p - point, skew(axis).T, out=out[:, 3:])  # axis x (p - point), one product
+
+
+def _jacobian(
+    structure: Structure,
+    jacobian: tuple[str, ...],
+    angles: dict[str, np.ndarray],
+    chain: _ChainFrames,
+    p: np.ndarray,
+    closure_d: dict[str, np.ndarray],
+    basis: dict[str, tuple[str, np.ndarray]],
+    grav_Y: np.ndarray | None,
+) -> np.ndarray:
+    """(N, 6, len(jacobian)): the chain's screws (Eq. 9) gathered by the plan, the gains'
+    columns through their joint angles, the base screws, and the passive angles' share through
+    the closure (closure_d: their derivatives (N, 2) by parameter name)."""
+    n = p.shape[0]
+    cols = _chain_screws(structure, angles, chain.F_all, p)
+    slot = {cl.name: k for k, cl in enumerate(structure.chain)}
     theta_k = COL_KINDS.index("theta")
-
-    def direct(kind: str, name: str) -> np.ndarray:
-        return cols[COL_KINDS.index(kind), slot[name]]
-
-    on_chain = {cl.name for cl in structure.chain}
+    on_chain = set(slot)
     zero6 = np.zeros((n, 6))
-
-    if cz is not None and structure.closure_kind == "spatial":
-        closure_d = _spatial_closure_derivatives(structure, frames, prev, angles)
+    cz = structure.closure
+    gcols = structure._gravity_columns
 
     def through_closure(key: str) -> np.ndarray:
         d = closure_d[key]
@@ -787,22 +859,11 @@ def evaluate(
         if name in angle_columns:
             return angle_columns[name]
         key = structure.keys[name]["theta"]
-        col = direct("theta", name) if name in on_chain else zero6
+        col = cols[theta_k, slot[name]] if name in on_chain else zero6
         if key in closure_d:
             col = col + through_closure(key)
         angle_columns[name] = col
         return col
-
-    def base_column(kind: str, out: np.ndarray) -> None:
-        """One base screw (N, 6) into `out`: [0; axis] for a translation, [axis; axis x (p - o)]
-        for a rotation about an axis through o."""
-        axis, point = base_axes[kind]
-        if point is None:
-            out[:, :3] = 0.0
-            out[:, 3:] = axis
-        else:
-            out[:, :3] = axis
-            np.matmul(p - point, skew(axis).T, out=out[:, 3:])  # axis x (p - point), one product
 
     plan = _jacobian_plan(structure, jacobian, slot)
     J = np.empty((n, 6, len(jacobian)))
@@ -819,8 +880,9 @@ def evaluate(
             gk = gcols[pname]
             J[:, :, j] = angle_column(structure.gravity.links[gk]) * grav_Y[:, gk, None]
         else:
-            base_column(pname.rpartition("_")[0], J[:, :, j])
+            axis, point = chain.base_axes[pname.rpartition("_")[0]]
+            _base_column(axis, point, p, J[:, :, j])
     for j, pname in plan.closure:
         if pname in closure_d:
             J[:, :, j] += through_closure(pname)
-    return Evaluation(poses, frames, passive, J)
+    return J

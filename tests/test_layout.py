@@ -150,3 +150,27 @@ def test_campaign_science_is_apart_from_its_presentation():
     assert not shown, f"campaign.py imports presentation modules: {shown}"
     for name in ("campaign", "study", "fit", "noise_floor", "compliance_off", "must_show"):
         assert getattr(table4, name) is getattr(campaign, name), name
+
+
+def test_kinematics_functions_are_named_stages():
+    """calib/kinematics.py's functions stay short enough to hold (at most 80 lines each, with
+    their docstrings) and `evaluate` calls its stages. Catches evaluate growing back into one
+    long body, or a stage inlined into it again."""
+    path = Path(__file__).resolve().parent.parent / "calib" / "kinematics.py"
+    tree = ast.parse(path.read_text())
+    long = {
+        node.name: node.end_lineno - node.lineno + 1
+        for node in ast.walk(tree)
+        if isinstance(node, ast.FunctionDef)
+        and node.end_lineno is not None
+        and node.end_lineno - node.lineno + 1 > 80
+    }
+    assert not long, f"long functions in calib/kinematics.py: {long}"
+    evaluate = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "evaluate")
+    called = {
+        n.func.id
+        for n in ast.walk(evaluate)
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+    }
+    stages = {"_deflections", "_driven_angles", "_close_loop", "_chain_frames", "_jacobian"}
+    assert stages <= called, f"evaluate no longer calls {sorted(stages - called)}"
