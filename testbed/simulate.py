@@ -28,7 +28,14 @@ from testbed.effects import approach_directions, campaign_times, field_effects, 
 from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
-from testbed.tracker import Measurement, Tracker, place_tracker
+from testbed.tracker import (
+    NEST_OFFSETS,
+    Measurement,
+    PointMeasurement,
+    Tracker,
+    measure_points,
+    place_tracker,
+)
 from testbed.workspace import sample_configurations
 
 
@@ -45,6 +52,9 @@ class Simulation:
     # the poses' time stamps [s] and approach directions (N, n) +-1 (testbed.effects)
     time_s: np.ndarray | None = None
     approach: np.ndarray | None = None
+    # with targets: the reflectors measured, row by row, and their offsets (T, 3) [m]
+    points: PointMeasurement | None = None
+    offsets: np.ndarray | None = None
 
 
 def simulate(
@@ -61,14 +71,25 @@ def simulate(
     validation_fraction: float = 0.25,
     robot: Robot | None = None,
     tool_T: np.ndarray | None = None,
+    targets: int = 0,
+    noise_ppm: float = 0.0,
+    missing_fraction: float = 0.1,
 ) -> Simulation:
     """Build the true robot (explicit `errors`, else the seeded `preset`), place the tracker,
     sample (or take) configurations, solve the statics and measure. Seeded: independent
-    streams for the errors, the tracker, the configurations and the noise."""
+    streams for the errors, the tracker, the configurations and the noise.
+
+    targets: 0 for the 6-DoF probe, else that many reflectors of the nest (NEST_OFFSETS) in
+    each configuration (a fraction `missing_fraction` out of sight), each point with noise
+    noise_mm + noise_ppm um/m times its distance (a stream of its own: the same
+    configurations, errors and tracker as the probe's campaign of the same seed)."""
     robot = robot or load_robot()
     if isinstance(seed, int | np.integer) and seed < 0:
         raise TestbedError(f"the seed must be a whole number >= 0, got {seed!r}")
-    rng_err, rng_tracker, rng_q, rng_noise, rng_fx = np.random.default_rng(seed).spawn(5)
+    streams = np.random.default_rng(seed).spawn(6)
+    rng_err, rng_tracker, rng_q, rng_noise, rng_fx, rng_points = streams
+    if not 0 <= targets <= len(NEST_OFFSETS):
+        raise TestbedError(f"--targets must be 0 to {len(NEST_OFFSETS)}, got {targets}")
     errs = (
         check_errors(robot, errors) if errors is not None else error_preset(robot, preset, rng_err)
     )
@@ -92,10 +113,43 @@ def simulate(
         raise TestbedError(f"validation fraction must be in [0, 1), got {validation_fraction}")
     n_val = round(validation_fraction * n)
     split = ["calibration"] * (n - n_val) + ["validation"] * n_val
-    return Simulation(true, tracker, eq.q, eq, meas, split, time_s, approach)
+    if not targets:
+        return Simulation(true, tracker, eq.q, eq, meas, split, time_s, approach)
+    offsets = np.array(NEST_OFFSETS[:targets])
+    points = measure_points(tracker, eq.probe_T, offsets, rng_points, noise_ppm, missing_fraction)
+    return Simulation(true, tracker, eq.q, eq, meas, split, time_s, approach, points, offsets)
+
+
+def target_names(k: int) -> list[str]:
+    return [f"smr{i + 1}" for i in range(k)]
 
 
 def truth_dict(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    if sim.points is not None:
+        assert sim.offsets is not None
+        pm = sim.points
+        names = target_names(len(sim.offsets))
+        probe = sim.measurement.true[pm.config]
+        true_poses = probe.copy()
+        true_poses[:, :3, 3] = pm.true
+        extra = {
+            **(extra or {}),
+            "targets": {nm: o.tolist() for nm, o in zip(names, sim.offsets)},
+            "target": [names[t] for t in pm.target],
+            "true_probe_poses": probe.tolist(),
+            "sigma_m": pm.sigma.tolist(),
+        }
+        return {
+            **_truth_common(sim, extra),
+            "true_poses": true_poses.tolist(),
+            "pose_id": pm.config.tolist(),
+            "split": [sim.split[i] for i in pm.config],
+            "outlier": pm.outlier.tolist(),
+        }
+    return _truth_common(sim, extra)
+
+
+def _truth_common(sim: Simulation, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     eq = sim.equilibrium
     return {
         "errors": sim.true.errors,
@@ -145,6 +199,8 @@ def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | N
         extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
         columns=sim.true.robot.joint_columns,
     )
+    if sim.points is not None:
+        csv_text = points_csv(sim)
     truth_text = finite_json(truth_dict(sim, extra), indent=1) + "\n"
     # both or neither; a file that was there before is restored, never deleted
     write_group({out: csv_text, truth_path: truth_text})
@@ -155,6 +211,33 @@ def truth_path_of(out: str | Path) -> Path:
     """DATA.csv -> DATA.truth.json beside it."""
     out = Path(out)
     return out.with_name(out.stem + ".truth.json")
+
+
+def points_csv(sim: Simulation) -> str:
+    """The CSV of a reflector campaign: pose_id, split, target, the joints, x_mm,y_mm,z_mm and
+    the tracker's sigma_mm of each point, one row per point."""
+    assert sim.points is not None and sim.offsets is not None
+    pm = sim.points
+    names = target_names(len(sim.offsets))
+    poses = np.tile(np.eye(4), (len(pm.config), 1, 1))
+    poses[:, :3, 3] = pm.points
+    text = dataset_csv(
+        sim.q[pm.config],
+        poses,
+        extra={
+            "pose_id": pm.config.tolist(),
+            "split": [sim.split[i] for i in pm.config],
+            "target": [names[t] for t in pm.target],
+        },
+        orientation=False,
+        columns=sim.true.robot.joint_columns,
+    )
+    if not np.all(pm.sigma > 0):  # a noise-free campaign: no sigma to report
+        return text
+    lines = text.splitlines()
+    out = [lines[0] + ",sigma_mm"]
+    out += [f"{line},{float(1e3 * s)!r}" for line, s in zip(lines[1:], pm.sigma)]
+    return "\n".join(out) + "\n"
 
 
 def _read_errors(path: str, robot: Robot) -> dict[str, float]:
@@ -200,6 +283,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--validation-fraction", type=float, default=0.25, help="rows with split=validation"
     )
+    parser.add_argument(
+        "--targets",
+        type=int,
+        default=0,
+        help="reflectors (SMRs) on a nest instead of the 6-DoF probe: 1 to 4, a row per point",
+    )
+    parser.add_argument(
+        "--noise-ppm",
+        type=float,
+        default=5.0,
+        help="with --targets: noise growing with distance, um per m (added to --noise-mm)",
+    )
+    parser.add_argument(
+        "--missing",
+        type=float,
+        default=0.1,
+        help="with --targets: fraction of points out of the tracker's sight",
+    )
 
 
 def _robot_file(args: argparse.Namespace) -> str | None:
@@ -212,7 +313,7 @@ def run(args: argparse.Namespace) -> None:
     """Run `h4 simulate`; raises CalibError (one line) for bad input."""
     if args.poses is not None and args.poses < 1 and not args.joints:
         raise TestbedError(f"--poses must be at least 1, got {args.poses}")
-    for name in ("noise_mm", "noise_deg", "payload_kg"):
+    for name in ("noise_mm", "noise_deg", "payload_kg", "noise_ppm"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v >= 0):
             raise TestbedError(f"--{name.replace('_', '-')} must be >= 0, got {v}")
@@ -244,6 +345,9 @@ def run(args: argparse.Namespace) -> None:
             noise_deg=args.noise_deg,
             outlier_fraction=args.outliers,
             validation_fraction=args.validation_fraction,
+            targets=args.targets,
+            noise_ppm=args.noise_ppm,
+            missing_fraction=args.missing,
         )
     except TestbedError as exc:
         if args.errors and str(exc).startswith("error set"):
@@ -263,7 +367,8 @@ def run(args: argparse.Namespace) -> None:
         },
     )
     eq = sim.equilibrium
+    rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} SMRs"
     print(
-        f"wrote {args.out} ({len(sim.q)} poses) and {truth}; closure <= "
+        f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}; closure <= "
         f"{eq.closure_violation.max():.1e} m, {eq.iterations} Newton iterations"
     )

@@ -13,5 +13,6 @@ from testbed.experiments.runner import EXPERIMENTS, Experiment, RunContext, regi
 from testbed.experiments import paper_sim, pose_selection, table4  # noqa: F401  (isort: skip)
 from testbed.experiments import compensation, iso9283  # noqa: F401  (isort: skip)
 from testbed.experiments import unmodelled  # noqa: F401  (isort: skip)
+from testbed.experiments import targets  # noqa: F401  (isort: skip)
 
 __all__ = ["EXPERIMENTS", "Experiment", "RunContext", "register", "run_experiment"]
