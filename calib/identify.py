@@ -940,34 +940,3 @@ def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurati
         except (ValueError, IndexError):
             pass
     return exc
-
-
-def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
-    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id. A dataset
-    with a `target` column or per-row sigma columns is fitted by calib.targets."""
-    from calib.targets import has_target_columns, identify_rows_dataset
-
-    if has_target_columns(data):
-        return identify_rows_dataset(model, data, **kwargs)
-    labels = [data.row_label(i) for i in range(len(data))]
-    cal = identify(
-        model,
-        data.q,
-        data.positions,
-        data.rotations,
-        has_orientation=data.has_orientation,
-        labels=labels,
-        **kwargs,
-    )
-    if cal.robust is None or not cal.robust.rejected:
-        return cal
-    ids = data.extra.get("pose_id")
-    rejected = tuple(
-        replace(
-            r,
-            row=None if data.rows is None else int(data.rows[r.index]),
-            pose_id=None if ids is None else ids[r.index],
-        )
-        for r in cal.robust.rejected
-    )
-    return replace(cal, robust=replace(cal.robust, rejected=rejected))

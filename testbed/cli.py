@@ -36,7 +36,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from calib.dataset import read_dataset
     from calib.description import load_robot
     from calib.export import calibrated_robot_toml, summary_markdown
-    from calib.identify import identify_dataset
+    from calib.fit_dataset import identify_dataset
     from calib.models import make_model
     from calib.outputs import plan_outputs
     from calib.plausibility import (

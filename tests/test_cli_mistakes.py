@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import calib.fit_dataset
 import calib.identify
 from calib.dataset import read_dataset, write_dataset
 from calib.description import load_robot
@@ -378,9 +379,9 @@ def test_joint_with_no_representative_inside_is_refused(capsys, data, tmp_path):
 
 def test_not_converged_exits_3_and_says_so_in_params(capsys, data, tmp_path, monkeypatch):
     """Catches "did NOT converge" with exit status 0."""
-    real = calib.identify.identify_dataset
+    real = calib.fit_dataset.identify_dataset
     monkeypatch.setattr(
-        calib.identify, "identify_dataset", lambda *a, **k: real(*a, max_iterations=1, **k)
+        calib.fit_dataset, "identify_dataset", lambda *a, **k: real(*a, max_iterations=1, **k)
     )
     out = tmp_path / "P.json"
     rc, stdout, err = h4(capsys, "calibrate", data, "--model", "2", "--out", out)

@@ -121,10 +121,9 @@ def test_import_cycle_finder_sees_a_lazy_cycle(tmp_path):
     assert _find_cycle(_module_imports(pkg, "pkg")) is None
 
 
-# Lazy imports that still close a cycle, each to be removed by the change that owns the file:
-# identify_dataset (calib/identify.py) dispatches to calib.targets, which imports identify
-# (issue 14's merge). The fix is to move that dispatch out of identify.py.
-KNOWN_CYCLE_EDGES = (("calib.identify", "calib.targets"),)
+# Lazy imports that still close a cycle, each to be removed by the change that owns the file
+# (none left: identify_dataset's dispatch to calib.targets moved to calib.fit_dataset).
+KNOWN_CYCLE_EDGES: tuple[tuple[str, str], ...] = ()
 
 
 def test_calib_has_no_import_cycles():

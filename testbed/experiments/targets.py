@@ -17,7 +17,7 @@ import numpy as np
 
 from calib.dataset import Dataset
 from calib.evaluation import pose_error_stats, public_stats
-from calib.identify import identify_dataset
+from calib.fit_dataset import identify_dataset
 from calib.models import make_model, models_for
 from testbed.experiments.runner import RunContext, register
 from testbed.recording import log_bars, log_markdown, log_points

@@ -1,0 +1,41 @@
+"""Fitting a dataset file: the one-probe path of calib.identify, or calib.targets where the
+file has a `target` column or per-row sigma columns. It sits above both, so that neither
+imports the other back."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from calib.identify import Calibration, identify
+from calib.models import Model
+from calib.targets import has_target_columns, identify_rows_dataset
+
+
+def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
+    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id. A dataset
+    with a `target` column or per-row sigma columns is fitted by calib.targets."""
+    if has_target_columns(data):
+        return identify_rows_dataset(model, data, **kwargs)
+    labels = [data.row_label(i) for i in range(len(data))]
+    cal = identify(
+        model,
+        data.q,
+        data.positions,
+        data.rotations,
+        has_orientation=data.has_orientation,
+        labels=labels,
+        **kwargs,
+    )
+    if cal.robust is None or not cal.robust.rejected:
+        return cal
+    ids = data.extra.get("pose_id")
+    rejected = tuple(
+        replace(
+            r,
+            row=None if data.rows is None else int(data.rows[r.index]),
+            pose_id=None if ids is None else ids[r.index],
+        )
+        for r in cal.robust.rejected
+    )
+    return replace(cal, robust=replace(cal.robust, rejected=rejected))
