@@ -29,7 +29,47 @@ class CalibError(ValueError):
 
 
 class SingularConfigurationError(CalibError):
-    """A configuration at or near the parallelogram singularity, or one the loop cannot close."""
+    """A configuration at or near the parallelogram singularity, or one the loop cannot close.
+
+    pose: the index of the configuration in the batch that was evaluated (None when unknown);
+    detail: what is wrong with it, without the name of the pose. `named` and `shifted` rename
+    the pose (a file's row label, a chunk's offset) without parsing the message."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        pose: int | None = None,
+        detail: str | None = None,
+        path: str | None = None,
+        row: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        super().__init__(message, path=path, row=row, column=column)
+        self.pose = pose
+        self.detail = message if detail is None else detail
+
+    @classmethod
+    def at_pose(cls, pose: int, detail: str) -> SingularConfigurationError:
+        """The error of configuration `pose` of a batch: "pose N: detail"."""
+        return cls(f"pose {pose}: {detail}", pose=pose, detail=detail)
+
+    def named(self, label: str) -> SingularConfigurationError:
+        """The same error with its pose called `label` (e.g. "DATA.csv: row 5 (pose_id 3)")."""
+        return SingularConfigurationError(
+            f"{label}: {self.detail}",
+            pose=self.pose,
+            detail=self.detail,
+            path=self.path,
+            row=self.row,
+            column=self.column,
+        )
+
+    def shifted(self, start: int) -> SingularConfigurationError:
+        """The error of a chunk's pose i as pose start + i of the whole batch."""
+        if self.pose is None:
+            return self
+        return SingularConfigurationError.at_pose(self.pose + start, self.detail)
 
 
 class IdentifiabilityError(CalibError):

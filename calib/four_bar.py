@@ -50,10 +50,11 @@ def solve_closure(
     gamma = phi_u - phi_c
     bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(margin), 1e-9))
     if bad.size:
-        raise SingularConfigurationError(
-            f"pose {bad[0]}: parallelogram within {math.degrees(margin):.1f} deg of folding flat "
+        raise SingularConfigurationError.at_pose(
+            int(bad[0]),
+            f"parallelogram within {math.degrees(margin):.1f} deg of folding flat "
             f"(q_upper - q_crank = {math.degrees(gamma[bad[0]]):.3f} deg)"
-            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else ""),
         )
     P = a_c * _unit(phi_c)
     Q = a_u * _unit(phi_u)
@@ -62,9 +63,10 @@ def solve_closure(
     cosb = (L**2 + a_cp**2 - a_l**2) / (2 * L * a_cp)
     bad = np.flatnonzero(~(np.abs(cosb) <= 1.0))
     if bad.size:
-        raise SingularConfigurationError(
-            f"pose {bad[0]}: the four-bar cannot close with these lengths"
-            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
+        raise SingularConfigurationError.at_pose(
+            int(bad[0]),
+            "the four-bar cannot close with these lengths"
+            + (f"; {bad.size - 1} more poses too" if bad.size > 1 else ""),
         )
     branch = -np.sign(np.sin(gamma))
     psi3 = np.arctan2(D[:, 1], D[:, 0]) + branch * np.arccos(cosb)
@@ -165,9 +167,10 @@ def solve_spatial_closure(
     bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise SingularConfigurationError(
-            f"pose {i}: the spatial loop closure did not converge "
-            f"(frame 4' is {res[i]:.3g} m from the joint-3 axis)"
+        raise SingularConfigurationError.at_pose(
+            i,
+            "the spatial loop closure did not converge "
+            f"(frame 4' is {res[i]:.3g} m from the joint-3 axis)",
         )
     slide = np.einsum("ni,ni->n", z2, rel)
     return SpatialClosure(th[:, 0], th[:, 1], slide, res, it)

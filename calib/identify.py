@@ -932,11 +932,10 @@ def _clearly_full_rank(A: np.ndarray, chol: np.ndarray | None, max_condition: fl
 
 
 def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:
-    msg = str(exc)
-    if msg.startswith("pose "):
-        head, _, rest = msg.partition(":")
-        try:
-            return SingularConfigurationError(f"{label(int(head.split()[1]))}:{rest}")
-        except (ValueError, IndexError):
-            pass
-    return exc
+    """The error with its pose named by label(pose) (the file's row), where it names one."""
+    if exc.pose is None:
+        return exc
+    try:
+        return exc.named(label(exc.pose))
+    except (ValueError, IndexError):
+        return exc

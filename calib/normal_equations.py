@@ -48,11 +48,7 @@ def _spans(n: int, size: int) -> Iterator[slice]:
 
 def _offset(exc: SingularConfigurationError, start: int) -> SingularConfigurationError:
     """The error of a chunk's pose i renamed as the campaign's pose start + i."""
-    head, sep, rest = str(exc).partition(":")
-    words = head.split()
-    if sep and len(words) == 2 and words[0] == "pose" and words[1].isdigit():
-        return SingularConfigurationError(f"pose {int(words[1]) + start}:{rest}")
-    return exc
+    return exc.shifted(start)
 
 
 def chunked_poses(model: Model, q: np.ndarray, x: np.ndarray, size: int) -> np.ndarray:

@@ -347,13 +347,8 @@ def _fit(
         try:
             return problem.evaluate(xv, jac)
         except SingularConfigurationError as exc:
-            msg = str(exc)
-            head, _, rest = msg.partition(":")
-            if head.startswith("pose "):
-                try:
-                    raise SingularConfigurationError(f"{label[int(head.split()[1])]}:{rest}")
-                except (ValueError, IndexError):
-                    pass
+            if exc.pose is not None and 0 <= exc.pose < len(label):
+                raise exc.named(label[exc.pose]) from None
             raise
 
     r, J = run(x, True)
@@ -493,11 +488,9 @@ def _start(
     try:
         flange = model.evaluate(rows.q, x0).poses
     except SingularConfigurationError as exc:
-        head, _, rest = str(exc).partition(":")
-        try:
-            raise CalibError(f"{rows.labels[int(head.split()[1])]}:{rest}") from None
-        except (ValueError, IndexError):
-            raise exc from None
+        if exc.pose is not None and 0 <= exc.pose < len(rows.labels):
+            raise exc.named(rows.labels[exc.pose]) from None
+        raise
     B, u = register_targets(flange, rows)
     gauge = choose_gauge(rows, u)
     R_probe = None

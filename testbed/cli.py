@@ -442,11 +442,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     try:
         predicted = cal.predict_targets(data.q, _row_targets(cal, data))
     except SingularConfigurationError as exc:
-        msg = str(exc)
-        head, _, rest = msg.partition(":")
-        if head.startswith("pose "):
-            msg = f"{data.path}: {data.row_label(int(head.split()[1]))}:{rest}"
-        raise CalibError(msg) from None
+        if exc.pose is None:
+            raise
+        raise exc.named(f"{data.path}: {data.row_label(exc.pose)}") from None
     stats = public_stats(
         pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
     )
