@@ -14,17 +14,28 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import rerun.blueprint as rrb
 
 from calib.dataset import Dataset
 from calib.evaluation import pose_error_stats, public_stats
 from calib.fit_dataset import identify_dataset
 from calib.models import make_model, models_for
 from testbed.experiments.runner import RunContext, register
-from testbed.recording import log_bars, log_markdown, log_points
+from testbed.recording import (
+    frame_scene,
+    legend_markdown,
+    log_grouped_bars,
+    log_legend_points,
+    log_markdown,
+    log_points,
+)
 from testbed.simulate import Simulation, simulate, target_names
 
 CAMPAIGNS = {"smr1": 1, "smr3": 3, "probe6dof": 0}
+CAMPAIGN_LABELS = {"smr1": "one SMR", "smr3": "three SMRs", "probe6dof": "6-DoF probe"}
+CAMPAIGN_COLOURS = {"smr1": (230, 85, 13), "smr3": (49, 130, 189), "probe6dof": (49, 163, 84)}
 TARGET_COLOURS = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (220, 190, 60))
+TRACKER_COLOUR = (255, 200, 0)
 N_POSES = 120
 
 
@@ -92,6 +103,7 @@ def run(
         for t, name in enumerate(target_names(3))
     }
     out["_points"] = out_points
+    out["_tracker"] = first.tracker.position.tolist()  # base frame [m] (recording)
     out["smr3_over_probe"] = {
         n: out["campaigns"]["smr3"][n]["validation_true"]["position_mm"]["mean"]
         / out["campaigns"]["probe6dof"][n]["validation_true"]["position_mm"]["mean"]
@@ -135,11 +147,109 @@ def targets(ctx: RunContext) -> None:
         float(ctx.options.get("noise_ppm", 0.0)),
     )
     points = res.pop("_points")
+    tracker = np.array(res.pop("_tracker"))
     ctx.results.update(res)
     ctx.summary.extend(_summary(res, ctx.seed))
+    _record(ctx, res, {n: np.array(p) for n, p in points.items()}, tracker)
+
+
+def _record(
+    ctx: RunContext, res: dict[str, Any], points: dict[str, np.ndarray], tracker: np.ndarray
+) -> None:
+    """The recording (all static): `measured/smr3/<target>` the three SMRs' measured points in
+    the base frame [m], each target its own colour; `tracker`; `legend/points` a labelled dot
+    per colour of the 3D view; `held_out_position_mm/<campaign>` one bar chart, x = the
+    model's number (1 = the first of `models`), the campaigns side by side; `legend/colours`
+    and `summary` as markdown."""
+    rec = ctx.rec
+    entries: list[tuple[str, tuple[int, int, int]]] = []
     for (name, p), colour in zip(points.items(), TARGET_COLOURS):  # each target its own colour
-        log_points(ctx.rec, f"measured/smr3/{name}", np.array(p), colour, 0.006)
-    log_markdown(ctx.rec, "summary", "\n".join(ctx.summary))
-    for campaign, c in res["campaigns"].items():
-        values = [c[m]["validation_true"]["position_mm"]["mean"] for m in res["models"]]
-        log_bars(ctx.rec, f"held_out_position_mm/{campaign}", res["models"], np.array(values))
+        log_points(rec, f"measured/smr3/{name}", p, colour, 0.015)
+        entries.append((f"{name}: its measured points ({len(p)})", colour))
+    log_points(rec, "tracker", tracker[None, :], TRACKER_COLOUR, 0.08, ["laser tracker"])
+    entries.append(("laser tracker", TRACKER_COLOUR))
+    eye = frame_scene(np.vstack([*points.values(), tracker[None, :]]), tracker)
+    log_legend_points(rec, "legend/points", eye["legend_at"], entries, step=float(eye["step"]))
+    models = res["models"]
+    x = np.arange(1, len(models) + 1, dtype=float)
+    log_grouped_bars(
+        rec,
+        {
+            f"held_out_position_mm/{c}": (
+                x,
+                [res["campaigns"][c][m]["validation_true"]["position_mm"]["mean"] for m in models],
+                CAMPAIGN_COLOURS[c],
+            )
+            for c in res["campaigns"]
+        },
+        spacing=1.0,
+    )
+    log_markdown(rec, "legend/colours", _legend_text(models, list(points)))
+    log_markdown(rec, "summary", "\n".join(ctx.summary))
+    rec.send_blueprint(_blueprint(models, eye))
+
+
+def _model_key(models: list[str], short: bool = False) -> str:
+    """`1 serial, 2 parallelogram, ...`; short: `compliance` as C, `gravity` as G (titles)."""
+
+    def name(m: str) -> str:
+        return m.replace("compliance", "C").replace("gravity", "G") if short else m
+
+    return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models, 1))
+
+
+def _legend_text(models: list[str], targets: list[str]) -> str:
+    entries: list[tuple[str, Any, str]] = [
+        (f"{CAMPAIGN_LABELS[c]} (`{c}`)", CAMPAIGN_COLOURS[c], "bars") for c in CAMPAIGN_LABELS
+    ]
+    entries += [
+        (f"three SMRs: target `{t}`'s measured points", c, "3D")
+        for t, c in zip(targets, TARGET_COLOURS)
+    ]
+    entries.append(("laser tracker", TRACKER_COLOUR, "3D"))
+    return "\n".join(
+        [
+            legend_markdown("What each colour is", entries),
+            "",
+            "**Bars**: the mean held-out position error of the predicted probe frame against "
+            "the truth [mm], per model; at each model the three campaigns stand side by side "
+            "(one SMR, three SMRs, the 6-DoF probe). x is the model's number: "
+            f"{_model_key(models)}.",
+            "",
+            "**3D**: the points the tracker measured on the three SMRs of the nest, in the "
+            "robot's base frame [m], each target its own colour, and the tracker.",
+        ]
+    )
+
+
+def _blueprint(models: list[str], eye: dict[str, np.ndarray]) -> rrb.Blueprint:
+    """Left: the 3D view over the chart; right: summary and colours."""
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(
+                    origin="/",
+                    contents=["measured/**", "tracker", "legend/points"],
+                    name="three SMRs: measured points by target, and the tracker [m]",
+                    eye_controls=rrb.EyeControls3D(
+                        position=tuple(eye["position"]),
+                        look_target=tuple(eye["target"]),
+                        eye_up=(0, 0, 1),
+                    ),
+                ),
+                rrb.BarChartView(
+                    origin="held_out_position_mm",
+                    name="held-out position error [mm] per model, by campaign (x: "
+                    f"{_model_key(models, short=True)})",
+                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                ),
+                row_shares=[3, 2],
+            ),
+            rrb.Tabs(
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                rrb.TextDocumentView(origin="legend/colours", name="colours"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
