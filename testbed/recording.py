@@ -35,6 +35,11 @@ table4 (static unless said; only `pose` is a timeline, so no view blanks on anot
   [µrad]): identified minus true, true = the identifiable combination of the testbed's
   errors; `.../table`: markdown naming every bar
 
+targets (static): `measured/smr3/<target>` the three SMRs' measured points, each target its own
+colour; `tracker`; `legend/points` a labelled dot per colour of the 3D view;
+`held_out_position_mm/<campaign>` (`smr1`, `smr3`, `probe6dof`) one bar chart, x = the model's
+number, the campaigns side by side; `legend/colours`; `summary`.
+
 pose-selection: `curves/<fit>/<method>`, `curves/noise_only/<method|bound>` as bar charts over
 K (a real axis); `configurations/robot_<seed>/...`; `legend/colours`; `summary`.
 """

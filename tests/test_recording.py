@@ -1,6 +1,7 @@
 """Issue 15: what the table4 recording shows, read back from the .rrd (rerun's RrdReader):
 one arrow scale for all models, a label for every colour, parameters by name and unit,
-before/after error distributions, the robot in its MJCF's geometry. Rendering is not tested
+before/after error distributions, the robot in its MJCF's geometry; and the targets
+recording's labelled points and grouped chart. Rendering is not tested
 here (scripts/screenshot_rrd.py does that by eye)."""
 
 from __future__ import annotations
@@ -217,3 +218,41 @@ def test_grouped_bars_put_each_series_on_the_real_x_axis(tmp_path: Path) -> None
     np.testing.assert_allclose(xa, [8.75, 13.75, 28.75])
     np.testing.assert_allclose(xb, [11.25, 16.25, 21.25, 31.25])
     np.testing.assert_allclose(_bars(ents["/curves/a"]), [1.0, 2.0, 4.0])
+
+
+@pytest.fixture(scope="module")
+def targets_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
+    out = run_experiment("targets", seed=0, out=tmp_path_factory.mktemp("tgrec") / "run")
+    return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
+
+
+def test_targets_points_have_labelled_legend_and_one_series_per_campaign(targets_run) -> None:
+    """Catches: a target's points drawn in a colour no labelled legend dot carries (or two
+    targets in one colour), the legend's labels hidden or not naming the target, the chart
+    split into one panel per campaign again (bars indexed by model, no campaign series), a
+    campaign missing, or bars not on the model's number. Oracle: results.json's held-out
+    means and the target names the simulation writes (smr1..smr3)."""
+    ents, res = targets_run
+    legend = ents["/legend/points"]
+    labels = legend["Points3D:labels"]
+    colours = [int(c) for c in legend["Points3D:colors"]]
+    assert legend["Points3D:show_labels"][0] is True and len(labels) == len(colours)
+    drawn = {p: _colour(e, "Points3D") for p, e in ents.items() if p.startswith("/measured/")}
+    assert sorted(drawn) == [f"/measured/smr3/smr{k}" for k in (1, 2, 3)]
+    assert len(set(drawn.values())) == 3  # each target its own colour
+    for path, colour in drawn.items():
+        label = labels[colours.index(colour)]
+        assert path.rsplit("/", 1)[1] in label, (path, label)
+    assert "laser tracker" in labels[colours.index(_colour(ents["/tracker"], "Points3D"))]
+    chart = {p: e for p, e in ents.items() if p.startswith("/held_out_position_mm/")}
+    assert sorted(chart) == sorted(f"/held_out_position_mm/{c}" for c in res["campaigns"])
+    models = res["models"]
+    for campaign, c in res["campaigns"].items():
+        entry = chart[f"/held_out_position_mm/{campaign}"]
+        expected = [c[m]["validation_true"]["position_mm"]["mean"] for m in models]
+        np.testing.assert_allclose(_bars(entry), expected, rtol=1e-6)
+        np.testing.assert_allclose(
+            np.round(_tensor(entry, "abscissa")), np.arange(1, len(models) + 1)
+        )
+    text = ents["/legend/colours"]["TextDocument:text"][0]
+    assert all(f"{k} {m}" in text for k, m in enumerate(models, 1))
