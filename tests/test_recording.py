@@ -247,8 +247,8 @@ def test_targets_points_have_labelled_legend_and_one_series_per_campaign(targets
     chart = {p: e for p, e in ents.items() if p.startswith("/held_out_position_mm/")}
     assert sorted(chart) == sorted(f"/held_out_position_mm/{c}" for c in res["campaigns"])
     models = res["models"]
-    for campaign, c in res["campaigns"].items():
-        entry = chart[f"/held_out_position_mm/{campaign}"]
+    for camp_name, c in res["campaigns"].items():
+        entry = chart[f"/held_out_position_mm/{camp_name}"]
         expected = [c[m]["validation_true"]["position_mm"]["mean"] for m in models]
         np.testing.assert_allclose(_bars(entry), expected, rtol=1e-6)
         np.testing.assert_allclose(
