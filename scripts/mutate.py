@@ -148,7 +148,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the spatial closure may converge on the other assembly of the loop (item 8)",
         (
             Edit(
-                "calib/spatial_closure.py",
+                "calib/four_bar.py",
                 "    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)",
                 "    bad = ~(res < tol)",
             ),
@@ -236,7 +236,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the planar four-bar on the crossed assembly instead of the parallelogram",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/four_bar.py",
                 "    branch = -np.sign(np.sin(gamma))",
                 "    branch = np.sign(np.sin(gamma))",
             ),
