@@ -4,8 +4,9 @@ The matrices of calibration (P ~ 40 parameters, a few thousand rows) are far too
 multi-threaded BLAS to pay: on a 2-core machine two OpenBLAS threads made the pose-selection
 experiment about 3x slower in wall time (and `design_bound` 5-30x) than one, with identical
 results. `one_blas_thread` limits the BLAS libraries numpy and scipy loaded to one thread for
-the duration of a block, as `calib.identify` does for the fit; `single_blas_thread` is the
-same as a decorator. Nesting is free (an inner block finds one thread already and does nothing).
+the duration of a block (the fit, compensation, selection, the environment);
+`single_blas_thread` is the same as a decorator. Nesting is free (an inner block finds one
+thread already and does nothing).
 """
 
 from __future__ import annotations

@@ -48,9 +48,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
+from calib.blas import one_blas_thread
 from calib.errors import CalibError, SingularConfigurationError
 from calib.gravity import GravityModel, body_frames, gravity_model, parameters_from_bodies
-from calib.identify import Calibration, _one_blas_thread, pose_residuals
+from calib.identify import Calibration, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
 from calib.plausibility import representatives
@@ -525,7 +526,7 @@ def compensate(
     A calibration that left orientation parameters at nominal (`Calibration.dropped`) refuses
     orientation targets unless position_only is given: its orientations are not calibrated.
     """
-    with _one_blas_thread():  # thin batched products: threads gain nothing, spin on a busy host
+    with one_blas_thread():  # thin batched products: threads gain nothing, spin on a busy host
         return _compensate(
             calibration, targets, q_start, has_orientation, labels, max_iterations, program,
             position_only,

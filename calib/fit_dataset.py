@@ -16,7 +16,7 @@ def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
     """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id. A dataset
     with a `target` column or per-row sigma columns is fitted by calib.targets."""
     if has_target_columns(data):
-        return identify_rows_dataset(model, data, **kwargs)
+        return _name_rejected(identify_rows_dataset(model, data, **kwargs), data)
     labels = [data.row_label(i) for i in range(len(data))]
     cal = identify(
         model,
@@ -27,6 +27,11 @@ def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
         labels=labels,
         **kwargs,
     )
+    return _name_rejected(cal, data)
+
+
+def _name_rejected(cal: Calibration, data: Any) -> Calibration:
+    """The calibration with its rejected rows named by their line and pose_id in the file."""
     if cal.robust is None or not cal.robust.rejected:
         return cal
     ids = data.extra.get("pose_id")

@@ -10,19 +10,17 @@ hand-made guess; the base and tool parameters are then small corrections to thos
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import json
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
-import threadpoolctl
 from scipy.linalg import lapack
 
+from calib.blas import one_blas_thread
 from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
@@ -435,7 +433,7 @@ def identify(
         tolerance=tolerance, labels=labels, drop_unidentifiable=drop_unidentifiable,
         chunk=chunk,
     )  # fmt: skip
-    with _one_blas_thread():
+    with one_blas_thread():
         cal = _identify(model, q, positions, rotations, **kwargs)  # type: ignore[arg-type]
         if robust:
             cal = _reject_outliers(cal, q, positions, rotations, alpha, kwargs)
@@ -517,29 +515,6 @@ def _residuals_at(
         sl = slice(start, start + chunk)
         out[sl] = pose_residuals(cal.predict(q[sl]), positions[sl], rotations[sl])
     return out
-
-
-@functools.cache
-def _blas_libraries() -> tuple[Any, ...]:
-    """threadpoolctl's controllers of the BLAS libraries loaded (numpy's and scipy's)."""
-    ctl = threadpoolctl.ThreadpoolController()
-    return tuple(lib for lib in ctl.lib_controllers if lib.user_api == "blas")
-
-
-@contextlib.contextmanager
-def _one_blas_thread() -> Iterator[None]:
-    """threadpoolctl's limit(1) for BLAS, without its per-call introspection."""
-    libs = _blas_libraries()
-    before = [lib.get_num_threads() for lib in libs]
-    for lib, k in zip(libs, before):
-        if k != 1:
-            lib.set_num_threads(1)
-    try:
-        yield
-    finally:
-        for lib, k in zip(libs, before):
-            if k != 1:
-                lib.set_num_threads(k)
 
 
 # the Jacobian at a point: (N, 6, P), or by chunks its normal equations

@@ -34,13 +34,13 @@ from typing import Any
 
 import numpy as np
 
+from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.identifiability import analyse_matrix
 from calib.identify import (
     Calibration,
     Iteration,
     TargetOffset,
-    _one_blas_thread,
     independent_columns,
     pose_residuals,
     tool_rotation_parameters,
@@ -473,7 +473,7 @@ def identify_targets(
     """Identify `model` and every target's offset from measurement rows (`Rows`): the gauge,
     registration and weighting of the module docstring. robust: iterative rejection of
     outlying rows (calib.robust) on scores scaled by each row's own sigma."""
-    with _one_blas_thread():
+    with one_blas_thread():
         return _identify_targets(
             model, rows, base_T, tool_T, max_iterations, tolerance, robust, alpha,
             drop_unidentifiable, max_rounds,
@@ -785,24 +785,12 @@ def rows_from_dataset(
 
 
 def identify_rows_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
-    """identify_targets on a dataset, the rejected rows named by line and pose_id."""
+    """identify_targets on a dataset (calib.fit_dataset names its rejected rows)."""
     sigma_pos = kwargs.pop("sigma_pos", 5e-5)
     sigma_rot = kwargs.pop("sigma_rot", math.radians(0.01))
     kwargs.pop("chunk", None)
     rows = rows_from_dataset(data, sigma_pos, sigma_rot)
-    cal = identify_targets(model, rows, **kwargs)
-    if cal.robust is None or not cal.robust.rejected:
-        return cal
-    ids = data.extra.get("pose_id")
-    rejected = tuple(
-        replace(
-            r,
-            row=None if data.rows is None else int(data.rows[r.index]),
-            pose_id=None if ids is None else ids[r.index],
-        )
-        for r in cal.robust.rejected
-    )
-    return replace(cal, robust=replace(cal.robust, rejected=rejected))
+    return identify_targets(model, rows, **kwargs)
 
 
 def analyse_rows(model: Model, rows: Rows) -> tuple[tuple[str, ...], Any]:
