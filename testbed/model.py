@@ -19,6 +19,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -256,6 +257,29 @@ def _box_part(mass: float, c, half) -> tuple[float, np.ndarray, np.ndarray]:
     return mass, np.asarray(c, float), Ii
 
 
+def _new_spec(robot: Robot, physics: Physics, lay: Layout) -> tuple[mujoco.MjSpec, Any, Any]:
+    """An empty spec with the options every twin shares (radians, implicit-fast integrator,
+    gravity as `physics` says) and its main default class with the `visual` class (geoms
+    that neither collide nor weigh); returns the spec, the main class and the visual class."""
+    s = mujoco.MjSpec()
+    s.modelname = robot.name
+    s.compiler.degree = False
+    s.compiler.autolimits = True
+    s.option.timestep = 0.002
+    s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]
+    main = s.add_default(lay.xml.stem, s.default)
+    main.joint.damping = [2.0e3, 0.0, 0.0]
+    main.joint.armature = 5.0
+    main.geom.rgba = [0.95, 0.45, 0.1, 1.0]  # Comau orange
+    vis = s.add_default("visual", main)
+    vis.geom.contype = 0
+    vis.geom.conaffinity = 0
+    vis.geom.group = 2
+    vis.geom.density = 0.0
+    return s, main, vis
+
+
 def build_spec(
     robot: Robot | None = None,
     errors: Mapping[str, float] | None = None,
@@ -276,23 +300,7 @@ def build_spec(
     lay = layout(robot)
     first = robot.chain[0]
 
-    s = mujoco.MjSpec()
-    s.modelname = robot.name
-    s.compiler.degree = False
-    s.compiler.autolimits = True
-    s.option.timestep = 0.002
-    s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]
-
-    main = s.add_default(lay.xml.stem, s.default)
-    main.joint.damping = [2.0e3, 0.0, 0.0]
-    main.joint.armature = 5.0
-    main.geom.rgba = [0.95, 0.45, 0.1, 1.0]  # Comau orange
-    vis = s.add_default("visual", main)
-    vis.geom.contype = 0
-    vis.geom.conaffinity = 0
-    vis.geom.group = 2
-    vis.geom.density = 0.0
+    s, main, vis = _new_spec(robot, physics, lay)
     col = s.add_default("collision", main)
     col.geom.group = 3
     col.geom.density = 0.0
@@ -508,22 +516,7 @@ def _build_serial_spec(
     reach = _reach(nominal)
     r0 = 0.05 * reach  # rod radius of the first link, thinner along the chain
 
-    s = mujoco.MjSpec()
-    s.modelname = robot.name
-    s.compiler.degree = False
-    s.compiler.autolimits = True
-    s.option.timestep = 0.002
-    s.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]
-    main = s.add_default(lay.xml.stem, s.default)
-    main.joint.damping = [2.0e3, 0.0, 0.0]
-    main.joint.armature = 5.0
-    main.geom.rgba = [0.95, 0.45, 0.1, 1.0]
-    vis = s.add_default("visual", main)
-    vis.geom.contype = 0
-    vis.geom.conaffinity = 0
-    vis.geom.group = 2
-    vis.geom.density = 0.0
+    s, main, vis = _new_spec(robot, physics, lay)
     held = s.add_default("held", main)
     held.actuator.set_to_position(kp=1.0e6, dampratio=1.0)
     held_wrist = s.add_default("held_wrist", main)
