@@ -14,6 +14,8 @@ import pytest
 import threadpoolctl
 
 from calib.description import Robot, load_robot
+from calib.identify import Calibration
+from calib.models import make_model
 from calib.sampling import random_configurations
 from calib.transforms import matrix_from_rotvec, transform_from_rt
 
@@ -69,3 +71,18 @@ def noisy_campaign(
     noise = matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(n, 3)))
     noisy[:, :3, :3] = noise @ true[:, :3, :3]
     return q, true, noisy
+
+
+def kinematic_truth(
+    robot: Robot, name: str = "parallelogram+compliance", seed: int = 0
+) -> Calibration:
+    """A kinematic truth as a Calibration: the model with deviations of +-1e-3 on every
+    parameter (compliance gains of Model 4's size, 1e-3 rad), a tracker 3-5 m away turned any
+    way, a probe bracket; no covariance."""
+    model = make_model(name, robot)
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
+    return Calibration(
+        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
+        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
+    )  # fmt: skip

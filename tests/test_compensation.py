@@ -15,9 +15,10 @@ from calib.compensation import compensate
 from calib.dataset import write_dataset
 from calib.description import load_robot
 from calib.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
-from calib.identify import Calibration, load_calibration
+from calib.identify import load_calibration
 from calib.models import make_model
-from tests.conftest import noisy_campaign, probe_frame, random_q, tracker_frame
+from tests.conftest import kinematic_truth as _truth
+from tests.conftest import noisy_campaign, random_q
 
 
 def h4(*args: str) -> subprocess.CompletedProcess[str]:
@@ -38,18 +39,6 @@ def _workspace_q(robot, n, seed):
     model = make_model("parallelogram", robot)
     _, J = joint_jacobian(model, q, np.zeros(len(model.parameters)), np.eye(4), np.eye(4))
     return q[_condition(J, np.ones(len(q), bool)) < 100][:n]
-
-
-def _truth(robot, name="parallelogram+compliance", seed=0):
-    """A kinematic truth: the model with known parameters (compliance gains of Model 4's size)."""
-    model = make_model(name, robot)
-    rng = np.random.default_rng(seed)
-    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
-    cal = Calibration(
-        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
-        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
-    )  # fmt: skip
-    return cal
 
 
 @pytest.mark.parametrize("name", ["parallelogram+compliance", "serial+compliance"])

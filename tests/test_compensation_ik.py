@@ -10,21 +10,10 @@ import pytest
 
 from calib.compensation import Payload, compensate, largest_jump, program_gaps, with_payload
 from calib.errors import CalibError
-from calib.identify import Calibration, identify
+from calib.identify import identify
 from calib.kinematics import joint_deflections
-from calib.models import make_model
-from tests.conftest import probe_frame, random_q, tracker_frame
-
-
-def _truth(robot, name="parallelogram+compliance", seed=0):
-    """A kinematic truth: the model with errors of +-1e-3 on every parameter."""
-    model = make_model(name, robot)
-    rng = np.random.default_rng(seed)
-    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
-    return Calibration(
-        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
-        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
-    )  # fmt: skip
+from tests.conftest import kinematic_truth as _truth
+from tests.conftest import random_q
 
 
 def _nominal_poses(cal, q):

@@ -14,23 +14,9 @@ import pytest
 from scipy.optimize import brentq, least_squares
 
 from calib.compensation import compensate, joint_jacobian
-from calib.identify import Calibration
-from calib.models import make_model
 from calib.transforms import rotvec_from_matrix
-from tests.conftest import probe_frame, tracker_frame
+from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
-
-
-def _truth(robot, name: str = "parallelogram+compliance", seed: int = 0) -> Calibration:
-    """A kinematic truth: the model with +-1e-3 on every parameter (compliance gains of
-    Model 4's size, 1e-3 rad), a tracker 3-5 m away, a probe bracket."""
-    model = make_model(name, robot)
-    rng = np.random.default_rng(seed)
-    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
-    return Calibration(
-        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
-        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
-    )  # fmt: skip
 
 
 def _hand_jacobian(hand: HandRobot, q: np.ndarray, errors: dict, serial: bool, base_T, tool_T,

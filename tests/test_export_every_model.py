@@ -12,21 +12,9 @@ import pytest
 
 from calib.description import load_robot
 from calib.export import calibrated_robot_toml, load_calibrated_robot
-from calib.identify import Calibration
 from calib.models import MODELS, make_model
-from tests.conftest import probe_frame, tracker_frame
+from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
-
-
-def _truth(robot, name: str, seed: int) -> Calibration:
-    """A calibration with known deviations of +-1e-3 in every parameter of the model."""
-    model = make_model(name, robot)
-    rng = np.random.default_rng(seed)
-    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
-    return Calibration(
-        model, x, np.zeros((len(x), len(x))), tracker_frame(rng), probe_frame(rng),
-        0, True, (), 5e-5, 1.7e-4, 1.0, 0,
-    )  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODELS)
