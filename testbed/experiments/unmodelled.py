@@ -164,7 +164,7 @@ def _summary(seed: int, rows, names, title: str, extra) -> list[str]:
     lines += ["", "## What each effect adds over the rigid robot, and what dominates", ""]
     for n in names:
         base = rows["rigid"][n].mean()
-        adds = ", ".join(f"{e} +{rows[e][n].mean() - base:.4f}" for e in EFFECT_NAMES)
+        adds = ", ".join(f"{e} {rows[e][n].mean() - base:+.4f}" for e in EFFECT_NAMES)
         lines.append(f"- {_label(n)}: {adds} mm; dominant: **{dominant(rows, n)}**.")
     lines += [
         "",
