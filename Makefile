@@ -4,28 +4,49 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements.lock
 
-.PHONY: demo test pytest lint format bench mutate clean
+.PHONY: demo test pytest lint format bench mutate clean lock upgrade
 
 # Each step prints what it does; pip shows its own progress (the first install downloads about
 # 1 GB: numpy, scipy, mujoco, rerun-sdk, gymnasium; a few minutes on a fresh machine).
-$(STAMP): pyproject.toml
+# Everything is installed at the exact versions of requirements.lock, the ones CI tested, so a
+# new release of any tool cannot break a fresh clone; `make upgrade` moves the lock forward.
+$(STAMP): pyproject.toml $(LOCK)
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
 		{ echo "make: $(PYTHON) is older than Python 3.11, which mujoco 4 and scipy 1.17 need;" \
-		"give another one: make PYTHON=python3.12 ..."; exit 1; }
+		"give another one: make PYTHON=python3.11 ..."; exit 1; }
 	@echo "==> creating the virtual environment $(VENV) ($(PYTHON) -m venv)"
 	$(PYTHON) -m venv $(VENV)
-	@echo "==> upgrading pip in $(VENV)"
-	$(BIN)/pip install --upgrade --progress-bar on pip
-	@echo "==> installing h4-calib and its dependencies into $(VENV) (about 1 GB on a first install)"
-	$(BIN)/pip install --progress-bar on -e '.[dev]'
+	@echo "==> installing pip at the locked version into $(VENV)"
+	$(BIN)/pip install --progress-bar on "$$(grep '^pip==' $(LOCK))"
+	@echo "==> installing the locked dependencies ($(LOCK)) into $(VENV) (about 1 GB on a first install)"
+	$(BIN)/pip install --progress-bar on -r $(LOCK)
+	@echo "==> installing h4-calib itself (editable, no further dependencies)"
+	$(BIN)/pip install --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 	@echo "==> environment ready: $(BIN)/h4"
+
+# requirements.lock: every package at one version, resolved from pyproject.toml's ranges.
+# `make lock` adds what pyproject.toml newly names and keeps every other pin; `make upgrade`
+# re-resolves everything to the newest versions: commit it alone, so its CI run shows what broke.
+PIP_COMPILE = $(BIN)/pip-compile --quiet --extra dev --strip-extras --allow-unsafe \
+	--no-emit-index-url --no-emit-find-links --output-file $(LOCK) pyproject.toml
+
+lock: $(STAMP)
+	@echo "==> resolving $(LOCK) from pyproject.toml, keeping the existing pins"
+	$(PIP_COMPILE)
+
+upgrade: $(STAMP)
+	@echo "==> re-resolving $(LOCK) to the newest versions pyproject.toml allows"
+	$(PIP_COMPILE) --upgrade
 
 demo: $(STAMP)
 	@echo "==> running the main experiment: h4 run table4 (simulates 90 + 90 tracker measurements" \
 		"of the MuJoCo robot, fits the nominal robot and Models 1-5, writes runs/table4/<time>/)"
 	$(BIN)/h4 run table4
+	@echo "==> done. From a new shell, call h4 as $(BIN)/h4 (e.g. $(BIN)/h4 --help)," \
+		"or first: source $(BIN)/activate"
 
 test: lint pytest
 

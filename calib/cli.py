@@ -88,7 +88,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     cal, found = calibrate_dataset(model, data, _fit_options(args), _bounds(args, robot))
     if args.strict:
         refuse_doubtful(found)
-    cal = replace(cal, extra={**cal.extra, "doubtful": [d.message for d in found], **payload})
+    from calib.provenance import git_commit, versions
+
+    made_by = {"versions": versions(), "git_commit": git_commit()}  # to reproduce it later
+    extra = {**cal.extra, "doubtful": [d.message for d in found], **payload, **made_by}
+    cal = replace(cal, extra=extra)
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
     if payload:
@@ -1140,12 +1144,30 @@ def _describe(args: argparse.Namespace) -> int:
     return 0
 
 
+class _VersionAction(argparse.Action):
+    """`h4 --version`: the versions are looked up only when asked for (a git call costs time)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        from calib.provenance import version_text
+
+        print(version_text())
+        parser.exit()
+
+
 def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
     """The calibration commands, and those each plugin adds (a plugin that cannot import what it
     needs adds nothing, and the parser's epilog says so)."""
     parser = argparse.ArgumentParser(
         prog="h4",
         description="Calibrate parallelogram robots (To & Webb 2012) against a MuJoCo testbed.",
+    )
+    parser.add_argument(
+        "--version",
+        action=_VersionAction,
+        help="print the h4 version, its git commit (from a checkout) and the library versions",
     )
     commands = Commands(parser.add_subparsers(dest="command", required=True), dict(EXPORTERS))
     for add in (_add_calibrate, _add_compensate, _add_identifiability, _add_select, _add_evaluate):

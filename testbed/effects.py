@@ -451,7 +451,10 @@ def field_effects(robot: Robot, rng: np.random.Generator) -> Effects:
 
         ei_upper = (tube_EI(2.0 * serial_link_radius(robot, upper)),) * 2
         ei_forearm = (tube_EI(2.0 * serial_link_radius(robot, forearm)),) * 2
-    bending = ((upper, *ei_upper), (forearm, *ei_forearm))
+    bending = (
+        (upper, float(ei_upper[0]), float(ei_upper[1])),
+        (forearm, float(ei_forearm[0]), float(ei_forearm[1])),
+    )
     return Effects(
         compliance=compliance,
         bending=bending,

@@ -120,7 +120,7 @@ def default_model(robot: Robot) -> str:
 class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
     """Choose calibration configurations one at a time (module docstring)."""
 
-    metadata = {"render_modes": []}  # noqa: RUF012  (gymnasium declares it so)
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (gymnasium declares it so)
 
     def __init__(
         self,
@@ -453,7 +453,8 @@ class GreedyPolicy:
 
     @single_blas_thread
     def __call__(self, env: gym.Env) -> np.ndarray:
-        e: H4CalibrationEnv = env.unwrapped  # type: ignore[assignment]
+        e = env.unwrapped
+        assert isinstance(e, H4CalibrationEnv)
         q = sample_configurations(
             e.robot, self.n_candidates, self.rng, e.tracker_position, e.tool_T
         )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,10 @@ def test_calibrate_then_evaluate(dataset, tmp_path):
     assert set(params["parameters"]) == set(params["std"]) and len(params["parameters"]) == 37
     assert params["converged"] and params["iterations"] >= 1
     assert params["n_poses"] == 60  # only the calibration split
+    # what made it, to reproduce it later (the installed versions, not the code's own idea)
+    assert params["versions"]["numpy"] == np.__version__
+    assert params["versions"]["h4-calib"] == metadata.version("h4-calib")
+    assert {"scipy", "python"} <= set(params["versions"]) and "git_commit" in params
     res = h4("evaluate", str(out), str(path), "--json", "--split", "validation")
     assert res.returncode == 0, res.stderr
     stats = json.loads(res.stdout)
@@ -84,6 +89,18 @@ def _assert_one_line_error(res: subprocess.CompletedProcess[str], pattern: str) 
     import re
 
     assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_version_names_the_package_version_and_libraries():
+    res = h4("--version")
+    assert res.returncode == 0, res.stderr
+    first, libs = res.stdout.splitlines()[:2]
+    assert first.startswith(f"h4 {metadata.version('h4-calib')}")
+    assert f"numpy {np.__version__}" in libs and "scipy " in libs
+    # run from this checkout: the commit is named (a wheel install names none)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:
+        assert f"git {head.stdout.strip()}" in first
 
 
 def test_missing_column(tmp_path):

@@ -594,8 +594,9 @@ def test_two_runs_in_the_same_second_both_keep_their_work(tmp_path, monkeypatch)
     a = runner.run_experiment("noop", seed=1)
     b = runner.run_experiment("noop", seed=2)
     assert a != b and a.parent == b.parent
-    assert json.loads((a / "results.json").read_text()) == {"seed": 1}
-    assert json.loads((b / "results.json").read_text()) == {"seed": 2}
+    ra, rb = (json.loads((f / "results.json").read_text()) for f in (a, b))
+    assert ra.pop("versions")["h4-calib"] == rb.pop("versions")["h4-calib"]
+    assert ra == {"seed": 1} and rb == {"seed": 2}
 
     def squatter(ctx):  # another process fills the reserved folder meanwhile
         (ctx.out.parent / "20260101-120000-3" / "x").write_text("theirs")

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
@@ -50,7 +52,14 @@ def test_table4_results_have_the_interface_keys(table4_run: Path) -> None:
     assert res["calibration"]["serial"]["n"] == 90 and res["validation"]["serial"]["n"] == 90
     assert set(res["compliance_off"]) == {"planar", "spatial"}
     assert "floor" in (table4_run / "summary.md").read_text()
-    assert set(json.loads((table4_run / "config.json").read_text())) >= {"seed", "git_commit"}
+    config = json.loads((table4_run / "config.json").read_text())
+    assert set(config) >= {"seed", "git_commit", "versions"}
+    # the installed versions, in both files (results.json without the commit, so that it stays
+    # byte-identical across commits that change no number)
+    for versions in (config["versions"], res["versions"]):
+        assert versions["numpy"] == np.__version__ and versions["mujoco"] == metadata.version(
+            "mujoco"
+        )
 
 
 def test_table4_recording_holds_every_pose_and_iteration(table4_run: Path) -> None:

@@ -8,13 +8,11 @@ import math
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +20,7 @@ import rerun as rr
 
 from calib.dataset import atomic_write_text
 from calib.errors import CalibError
+from calib.provenance import git_commit, versions
 
 if TYPE_CHECKING:
     from calib.description import Robot
@@ -119,26 +118,6 @@ def register(
     return deco
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("numpy", "scipy", "mujoco", "rerun-sdk", "gymnasium", "h4-calib"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
-
 def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **options: Any) -> Path:
     """Run experiment `name` into `out` (default runs/<name>/<timestamp>); returns the folder.
 
@@ -168,14 +147,16 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
             "experiment": name,
             "seed": seed,
             "options": options,
-            "versions": _versions(),
-            "git_commit": _git_commit(),
+            "versions": versions(),
+            "git_commit": git_commit() or "unknown",
             "machine": {"platform": platform.platform(), "processor": platform.machine()},
             "started": stamp,
             "elapsed_s": elapsed,
         }
         atomic_write_text(tmp / "config.json", json.dumps(config, indent=2) + "\n")
-        atomic_write_text(tmp / "results.json", json.dumps(ctx.results, indent=2) + "\n")
+        # the versions, but not the commit: results.json stays byte-identical across commits
+        results = {**ctx.results, "versions": versions()}
+        atomic_write_text(tmp / "results.json", json.dumps(results, indent=2) + "\n")
         atomic_write_text(tmp / "summary.md", "\n".join(ctx.summary) + "\n")
         rec.flush()
         rec.disconnect()
