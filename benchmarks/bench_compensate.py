@@ -1,4 +1,4 @@
-"""Benchmark: compensation throughput (`calib.compensation.compensate`) of
+"""Benchmark: compensation throughput (`calib.use.compensation.compensate`) of
 `parallelogram+compliance` for 1,000 targets, with joint columns (a nominal program) and
 without, against scipy's least_squares per target on the same residual, in one run.
 
@@ -29,12 +29,12 @@ import scipy
 import scipy.optimize
 from threadpoolctl import threadpool_limits
 
-from calib.compensation import compensate
-from calib.description import load_robot
-from calib.identify import Calibration, pose_residuals
-from calib.models import make_model
-from calib.sampling import random_configurations
-from calib.transforms import matrix_from_rotvec, transform_from_rt
+from calib.fit.identify import Calibration, pose_residuals
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.robot.sampling import random_configurations
+from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
+from calib.use.compensation import compensate
 
 N_TARGETS = 1000
 

@@ -19,7 +19,7 @@ import time
 import mujoco
 import numpy as np
 
-from calib.description import load_robot
+from calib.robot.description import load_robot
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import build_true_robot, layout, planar_passive
 from testbed.parameters import error_preset

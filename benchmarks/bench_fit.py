@@ -26,13 +26,13 @@ import scipy.optimize
 from campaigns import SIGMA_POS, SIGMA_ROT, campaign  # benchmarks/campaigns.py
 from threadpoolctl import threadpool_limits
 
-from calib.identify import identify, pose_residuals, register
+from calib.fit.identify import identify, pose_residuals, register
 
 
 def scipy_fit(model, q, P, R, analytic: bool = False):
     """least_squares (trf) on the same weighted residual, from the same registered base and
     tool frames: with a 2-point finite-difference Jacobian (what a user would otherwise do),
-    or with `analytic` the Jacobian calib.kinematics computes (the one identify() uses), so
+    or with `analytic` the Jacobian calib.robot.kinematics computes (the one identify() uses), so
     the two differ only in the solver."""
     nominal = model.evaluate(q, np.zeros(len(model.parameters))).poses
     w = np.array([1 / SIGMA_ROT] * 3 + [1 / SIGMA_POS] * 3)

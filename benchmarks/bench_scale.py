@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from campaigns import campaign  # benchmarks/campaigns.py
 
-from calib.identify import identify
-from calib.normal_equations import CHUNK_POSES
+from calib.fit.identify import identify
+from calib.fit.normal_equations import CHUNK_POSES
 
 WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this machine's memory
 

@@ -13,11 +13,11 @@ import math
 
 import numpy as np
 
-from calib.description import load_robot
-from calib.kinematics import evaluate
-from calib.models import Model, make_model
-from calib.sampling import random_configurations
-from calib.transforms import matrix_from_rotvec, transform_from_rt
+from calib.fit.models import Model, make_model
+from calib.robot.description import load_robot
+from calib.robot.kinematics import evaluate
+from calib.robot.sampling import random_configurations
+from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 SIGMA_POS, SIGMA_ROT = 0.05e-3, math.radians(0.01)
 PIECE = 10_000  # poses made at a time

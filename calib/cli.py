@@ -64,13 +64,13 @@ def _robot_input(name: str | None) -> Path | None:
 def _calibrate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from calib.dataset import read_dataset
-    from calib.description import load_robot
-    from calib.export import calibrated_robot_toml, summary_markdown, targets_markdown
-    from calib.fit_dataset import calibrate_dataset
-    from calib.models import make_model
-    from calib.outputs import plan_outputs
-    from calib.plausibility import refuse_doubtful
+    from calib.data.dataset import read_dataset
+    from calib.data.outputs import plan_outputs
+    from calib.fit.fit_dataset import calibrate_dataset
+    from calib.fit.models import make_model
+    from calib.fit.plausibility import refuse_doubtful
+    from calib.robot.description import load_robot
+    from calib.use.export import calibrated_robot_toml, summary_markdown, targets_markdown
 
     payload = _carried_payload(args)
     robot_path = _side_path(args.out, ".robot.toml")
@@ -139,8 +139,8 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
     """The rows a fit takes, as `h4 calibrate` checks them: joints not in radians under
     *_deg names, taken into the limits, measurements against the nominal robot."""
-    from calib.check import joint_units_finding
-    from calib.plausibility import check_measurements, dataset_into_limits
+    from calib.fit.check import joint_units_finding
+    from calib.fit.plausibility import check_measurements, dataset_into_limits
 
     radians = joint_units_finding(data, robot)
     if radians is not None:
@@ -151,10 +151,10 @@ def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
 
 
 def _crossvalidate(args: argparse.Namespace) -> int:
-    from calib.crossvalidation import crossvalidate, report_markdown
-    from calib.description import load_robot
-    from calib.models import make_model
-    from calib.outputs import finite_json, plan_outputs
+    from calib.data.outputs import finite_json, plan_outputs
+    from calib.fit.crossvalidation import crossvalidate, report_markdown
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
 
     outputs = {}
     if args.out:
@@ -189,7 +189,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
 def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tuple[str, ...]]:
     """The rows to cross-validate: every row (a split column is ignored, with a note), or
     with --split NAME those of that split only."""
-    from calib.dataset import read_dataset
+    from calib.data.dataset import read_dataset
 
     data = read_dataset(args.data, robot.joint_columns, args.units)
     if args.split:
@@ -218,7 +218,7 @@ def _fold_progress(result: Any, k: int) -> None:
 
 def _fit_options(args: argparse.Namespace) -> Any:
     """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust)."""
-    from calib.identify import FitOptions
+    from calib.fit.identify import FitOptions
 
     return FitOptions(
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
@@ -229,7 +229,7 @@ def _fit_options(args: argparse.Namespace) -> Any:
 
 def _bounds(args: argparse.Namespace, robot: Any) -> tuple[float, float]:
     """The plausible link deviations (m, rad): --max-deviation-mm/-deg, else the robot's."""
-    from calib.plausibility import deviation_bounds
+    from calib.fit.plausibility import deviation_bounds
 
     return deviation_bounds(
         robot,
@@ -243,7 +243,7 @@ def _bounds(args: argparse.Namespace, robot: Any) -> tuple[float, float]:
 def _carried_payload(args: argparse.Namespace) -> dict[str, Any]:
     """PARAMS.json's `payload` entry from `h4 calibrate --payload-kg [--payload-com-mm]`: what
     the robot carried while measured ({} without the flag: unknown)."""
-    from calib.compensation import Payload
+    from calib.use.compensation import Payload
 
     if args.payload_kg is None:
         if args.payload_com_mm is not None:
@@ -276,7 +276,7 @@ DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces
 
 def _check_robot(args: argparse.Namespace, cal: object) -> None:
     """With --robot, refuse a PARAMS.json that calibrates another robot."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     if getattr(args, "robot", None) is None:
         return
@@ -292,11 +292,11 @@ def _check_robot(args: argparse.Namespace, cal: object) -> None:
 def _compensate(args: argparse.Namespace) -> None:
     import numpy as np
 
-    from calib.compensation import compensate, largest_jump, program_gaps
-    from calib.dataset import read_targets
-    from calib.identify import load_calibration
-    from calib.models import canonical_name
-    from calib.outputs import plan_outputs
+    from calib.data.dataset import read_targets
+    from calib.data.outputs import plan_outputs
+    from calib.fit.identify import load_calibration
+    from calib.fit.models import canonical_name
+    from calib.use.compensation import compensate, largest_jump, program_gaps
 
     plan = plan_outputs(
         {
@@ -339,7 +339,7 @@ def _compensate(args: argparse.Namespace) -> None:
             f"{args.targets}: no target could be compensated"
             + (f"; first: {skipped[0]}" if skipped else "")
         )
-    from calib.dataset import dataset_csv
+    from calib.data.dataset import dataset_csv
 
     idx = np.flatnonzero(ok)
     extra: dict[str, Sequence[object]] = {k: [v[i] for i in idx] for k, v in targets.extra.items()}
@@ -407,7 +407,7 @@ def _payload_calibration(cal: Any, args: argparse.Namespace) -> tuple[Any, str]:
     """The calibration for --payload-kg (and what it says), or as it is without the flag. The
     payload carried during calibration and the joint stiffnesses come from the flags, else from
     PARAMS.json and the robot description."""
-    from calib.compensation import Payload, payload_joints, with_payload
+    from calib.use.compensation import Payload, payload_joints, with_payload
 
     if args.payload_kg is None:
         options = (
@@ -442,7 +442,7 @@ def _payload_calibration(cal: Any, args: argparse.Namespace) -> tuple[Any, str]:
 def _calibrated_with(cal: Any, args: argparse.Namespace) -> tuple[Any, bool]:
     """The payload the robot carried when calibrated: --calibration-payload-kg, else the one
     PARAMS.json records (True); neither is an error."""
-    from calib.compensation import Payload, recorded_payload
+    from calib.use.compensation import Payload, recorded_payload
 
     if args.calibration_payload_kg is not None:
         return Payload(args.calibration_payload_kg), False
@@ -460,7 +460,7 @@ def _joint_stiffness(
 ) -> tuple[dict[str, float], str]:
     """The stiffness [Nm/rad] of each joint link in `joints`: --joint-stiffness, else the robot
     description's (--robot's file, else the one in PARAMS.json), and which came from where."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     robot = load_robot(args.robot) if args.robot is not None else cal.model.robot
     given = _stiffness_flag(args.joint_stiffness, joints) if args.joint_stiffness else {}
@@ -511,13 +511,13 @@ def _select(args: argparse.Namespace) -> None:
     import csv
     import io
 
-    from calib.dataset import read_joint_table, read_table
-    from calib.description import load_robot
-    from calib.models import make_model
-    from calib.outputs import plan_outputs
-    from calib.plausibility import joints_into_limits
-    from calib.selection import select_configurations
-    from calib.target_selection import is_target_header, select_from_file
+    from calib.data.dataset import read_joint_table, read_table
+    from calib.data.outputs import plan_outputs
+    from calib.design.selection import select_configurations
+    from calib.design.target_selection import is_target_header, select_from_file
+    from calib.fit.models import make_model
+    from calib.fit.plausibility import joints_into_limits
+    from calib.robot.description import load_robot
 
     plan = plan_outputs(
         {"candidates": args.candidates, "robot description": _robot_input(args.robot)},
@@ -568,12 +568,12 @@ def _select(args: argparse.Namespace) -> None:
 def _identifiability(args: argparse.Namespace) -> None:
     import numpy as np
 
-    from calib.dataset import read_dataset
-    from calib.description import load_robot
-    from calib.identifiability import analyse, least_determined
-    from calib.models import make_model
-    from calib.outputs import finite_json
-    from calib.plausibility import dataset_into_limits
+    from calib.data.dataset import read_dataset
+    from calib.data.outputs import finite_json
+    from calib.fit.identifiability import analyse, least_determined
+    from calib.fit.models import make_model
+    from calib.fit.plausibility import dataset_into_limits
+    from calib.robot.description import load_robot
 
     robot = load_robot(args.robot)
     model = make_model(args.model, robot, closure=args.closure)
@@ -585,14 +585,14 @@ def _identifiability(args: argparse.Namespace) -> None:
     else:
         data = read_dataset(args.data, robot.joint_columns).split("calibration")
         data = dataset_into_limits(robot, data)
-        from calib.targets import analyse_rows, has_target_columns, rows_from_dataset
+        from calib.fit.targets import analyse_rows, has_target_columns, rows_from_dataset
 
         n, rows_text = len(data), _rows_text(data)
         if has_target_columns(data):  # several targets: their offsets are parameters too
             names, a = analyse_rows(model, rows_from_dataset(data))
         else:  # at the base and tool registered from the measurements, as a fit starts:
             # a probe's offset from the flange decides what positions identify
-            from calib.identify import register
+            from calib.fit.identify import register
 
             flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
             base_T, tool_T = register(flange, data.positions, data.rotations, data.has_orientation)
@@ -646,9 +646,9 @@ def _identifiability(args: argparse.Namespace) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from calib.check import check_dataset
-    from calib.description import load_robot
-    from calib.models import make_model
+    from calib.fit.check import check_dataset
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
 
     robot = load_robot(args.robot)
     model = make_model(args.model, robot) if args.model else None
@@ -674,11 +674,11 @@ def _in_order(command: str, usage: str, params: str, data: str) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from calib.dataset import read_dataset
-    from calib.evaluation import pose_error_stats, public_stats
-    from calib.identify import load_calibration
-    from calib.outputs import finite_json
-    from calib.plausibility import dataset_into_limits
+    from calib.data.dataset import read_dataset
+    from calib.data.outputs import finite_json
+    from calib.fit.evaluation import pose_error_stats, public_stats
+    from calib.fit.identify import load_calibration
+    from calib.fit.plausibility import dataset_into_limits
 
     _in_order("evaluate", "PARAMS.json DATA.csv", args.params, args.data)
     cal = load_calibration(args.params)
@@ -717,8 +717,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _joints_only(path: str, robot: Any) -> Any:
     """A candidate file's joints [rad] by the joint rule (the robot's `*_deg` columns and no
     measured positions, as `h4 select` takes), or None for a dataset with measurements."""
-    from calib.dataset import read_joint_table, read_table
-    from calib.plausibility import check_loop, joints_into_limits
+    from calib.data.dataset import read_joint_table, read_table
+    from calib.fit.plausibility import check_loop, joints_into_limits
 
     header, _ = read_table(path)
     if any(c in header for c in ("x_mm", "x_m", "x")):
@@ -738,8 +738,8 @@ def _rows_text(data: Any) -> str:
 
 
 def _configurations(data: Any) -> int:
-    """How many configurations a dataset's rows measure (calib.targets.configuration_keys)."""
-    from calib.targets import configuration_keys
+    """How many configurations a dataset's rows measure (calib.fit.targets.configuration_keys)."""
+    from calib.fit.targets import configuration_keys
 
     return len(set(configuration_keys(data)))
 
@@ -766,8 +766,8 @@ def _row_targets(cal: Any, data: Any) -> list[str]:
 
 
 def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
-    from calib.identify import load_calibration
-    from calib.outputs import plan_outputs
+    from calib.data.outputs import plan_outputs
+    from calib.fit.identify import load_calibration
 
     exporter = formats.get(args.format)
     if exporter is None:
@@ -787,13 +787,13 @@ def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
 
 
 def _urdf_texts(cal: Any, out: str, source: str) -> dict[str, str]:
-    from calib.urdf import urdf_text
+    from calib.use.urdf import urdf_text
 
     return {"urdf": urdf_text(cal, source=source)}
 
 
 def _table_texts(cal: Any, out: str, source: str) -> dict[str, str]:
-    from calib import export
+    from calib.use import export
 
     return {
         "table": export.parameter_table_csv(cal),
@@ -811,9 +811,9 @@ EXPORTERS = {
 
 
 def _iso9283(args: argparse.Namespace) -> None:
-    from calib.dataset import read_dataset
-    from calib.identify import load_calibration
-    from calib.iso9283 import figures_from_dataset, figures_table_markdown
+    from calib.data.dataset import read_dataset
+    from calib.fit.identify import load_calibration
+    from calib.use.iso9283 import figures_from_dataset, figures_table_markdown
 
     _in_order("iso9283", "CYCLES.csv PARAMS.json", args.params, args.data)
     cal = load_calibration(args.params)
@@ -821,7 +821,7 @@ def _iso9283(args: argparse.Namespace) -> None:
     data = read_dataset(args.data, cal.model.robot.joint_columns)
     figs = figures_from_dataset(data, cal)
     if args.json:
-        from calib.outputs import finite_json
+        from calib.data.outputs import finite_json
 
         print(finite_json({p: f.to_dict() for p, f in figs.items()}))
         return
@@ -1088,12 +1088,12 @@ def _add_describe(sub: Any) -> None:
 
 
 def _describe(args: argparse.Namespace) -> int:
-    from calib import describe
+    from calib.robot import describe
 
     if args.check:
         if len(args.files) != 2 or args.out:
             raise CalibError("h4 describe --check ROBOT.toml ROBOT.urdf (and no --out)")
-        from calib.description import load_robot
+        from calib.robot.description import load_robot
 
         robot = load_robot(args.files[0])
         chain = describe.serial_chain(describe.read_urdf(args.files[1]), args.base, args.tip)
@@ -1130,7 +1130,7 @@ def _describe(args: argparse.Namespace) -> int:
         return 2
     if len(args.files) != 1 or not args.out:
         raise CalibError("h4 describe ROBOT.urdf --out ROBOT.toml")
-    from calib.outputs import plan_outputs
+    from calib.data.outputs import plan_outputs
 
     plan = plan_outputs({"URDF": args.files[0]}, {"robot description": args.out})
     urdf = describe.read_urdf(args.files[0])

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from calib.description import load_robot
+from calib.robot.description import load_robot
 from testbed.effects import field_effects
 from testbed.experiments.campaign import campaign, study
 from testbed.model import physics_for

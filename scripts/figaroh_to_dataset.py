@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from calib.data.outputs import plan_outputs
 from calib.errors import CalibError
-from calib.outputs import plan_outputs
-from calib.transforms import matrix_from_rpy, quat_from_matrix
+from calib.robot.transforms import matrix_from_rpy, quat_from_matrix
 
 POSITION = ("x1", "y1", "z1")
 RPY = ("phix1", "phiy1", "phiz1")

@@ -64,7 +64,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "PARAMS.json's std and summary.md ignore how well the model fits (issue 12, item 1)",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "    cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)",
                 "    cov = _inverse(A, chol) / np.outer(norms, norms)",
             ),
@@ -74,7 +74,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "export-serial-forearm-theta",
         "Model 1's exported description loses the forearm's share of theta_2 (item 2)",
-        (Edit("calib/export.py", "            add(forearm, kind, v)", "            pass"),),
+        (Edit("calib/use/export.py", "            add(forearm, kind, v)", "            pass"),),
         (
             "tests/test_export_every_model.py",
             "tests/test_compensation.py::test_calibrated_description_is_a_new_nominal",
@@ -83,7 +83,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "compensation-accepts-singular-configurations",
         "joints at a singular arm configuration go to the robot (item 3)",
-        (Edit("calib/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
+        (Edit("calib/use/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
         (
             "tests/test_compensation_refusals.py::"
             "test_a_target_where_the_position_jacobian_is_singular_is_refused",
@@ -94,7 +94,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets joints outside the loop's limits (item 4)",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "    if not glo - 1e-9 <= gamma <= ghi + 1e-9:",
                 "    if False:",
             ),
@@ -106,7 +106,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "compensation's Newton uses a Jacobian without d(deflection)/dq (item 5)",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
                 "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
             ),
@@ -118,13 +118,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         "`h4 select` returns the greedy set, DETMAX never improves it (item 6)",
         (
             Edit(
-                "calib/selection.py",
+                "calib/design/selection.py",
                 "        if new > best + tolerance * max(abs(best), 1.0) and",
                 "        if False and new > best + tolerance * max(abs(best), 1.0) and",
             ),
             # as the docstring says: the reported greedy score without the ridge
             Edit(
-                "calib/selection.py",
+                "calib/design/selection.py",
                 "    greedy_score = best\n",
                 "    greedy_score = score(cands, design.chosen, criterion)\n",
             ),
@@ -148,7 +148,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the spatial closure may converge on the other assembly of the loop (item 8)",
         (
             Edit(
-                "calib/four_bar.py",
+                "calib/robot/four_bar.py",
                 "    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)",
                 "    bad = ~(res < tol)",
             ),
@@ -168,7 +168,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the fit's Levenberg-Marquardt takes a step that raised the cost (issue 13: the one loop)",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "        if cost_new <= cost:\n",
                 "        if cost_new <= 10 * cost:\n",
             ),
@@ -180,7 +180,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the a-posteriori variance factor divides by the rows, not the degrees of freedom",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "    dof = max(rows - len(norms), 1)",
                 "    dof = max(rows, 1)",
             ),
@@ -192,7 +192,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "PARAMS.json's std without the square root",
         (
             Edit(
-                "calib/identify.py",
+                "calib/fit/identify.py",
                 "np.sqrt(np.diag(self.cov)).tolist()",
                 "np.diag(self.cov).tolist()",
             ),
@@ -202,7 +202,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "summary-std-in-si",
         "summary.md prints the std in m and rad under a mm / deg heading",
-        (Edit("calib/export.py", "{std[name] * k:.4f}", "{std[name]:.4f}"),),
+        (Edit("calib/use/export.py", "{std[name] * k:.4f}", "{std[name]:.4f}"),),
         ("tests/test_reported_std.py",),
     ),
     Mutation(
@@ -210,7 +210,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 7 with Rot(y, beta) before Rot(x, alpha), in calib and so in the testbed",
         (
             Edit(
-                "calib/transforms.py",
+                "calib/robot/transforms.py",
                 "M = rot_x(alpha) @ rot_y(beta)",
                 "M = rot_y(beta) @ rot_x(alpha)",
             ),
@@ -234,7 +234,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 4's G1 term as the sine of theta_2 (measured from the other axis)",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 'ComplianceTerm("G1", upper.name, "cos", cu, ou),\n'
                 '            ComplianceTerm("G2", crank.name',
                 'ComplianceTerm("G1", upper.name, "sin", cu, ou),\n'
@@ -248,7 +248,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the planar four-bar on the crossed assembly instead of the parallelogram",
         (
             Edit(
-                "calib/four_bar.py",
+                "calib/robot/four_bar.py",
                 "    branch = -np.sign(np.sin(gamma))",
                 "    branch = np.sign(np.sin(gamma))",
             ),
@@ -260,7 +260,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets a joint beyond its limit",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "        if not lo - 1e-9 <= q[j] <= hi + 1e-9:",
                 "        if False:",
             ),
@@ -272,7 +272,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the observability index O1 not divided by sqrt(rows)",
         (
             Edit(
-                "calib/identifiability.py",
+                "calib/fit/identifiability.py",
                 "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / math.sqrt(m))",
                 "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))))",
             ),
@@ -284,7 +284,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the fit weights every row by the campaign's median sigma instead of its own (issue 14)",
         (
             Edit(
-                "calib/targets.py",
+                "calib/fit/targets.py",
                 "    w = 1.0 / rows.sigma\n",
                 "    w = 1.0 / np.median(rows.sigma, axis=0)\n",
             ),
@@ -296,7 +296,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a fit whose residuals are far above the stated noise is presented as good (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    if cal.variance_factor > max_variance_factor:",
                 "    if False and cal.variance_factor > max_variance_factor:",
             ),
@@ -308,7 +308,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a failed group write leaves a half-replaced output instead of restoring it (issue 10)",
         (
             Edit(
-                "calib/outputs.py",
+                "calib/data/outputs.py",
                 "                os.replace(backups.pop(path), path)",
                 "                backups.pop(path)",
             ),
@@ -320,7 +320,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "joint values a whole turn outside their limits are refused, not taken inside (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    return np.where(inside, q, q + k * TURN), ok",
                 "    return q, inside",
             ),
@@ -332,7 +332,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "positions in metres or inches under x_mm columns are fitted instead of refused (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    if SCALE_RANGE[0] <= ratio <= SCALE_RANGE[1]:\n        return ratio",
                 "    if True:\n        return ratio",
             ),
@@ -375,7 +375,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a further 6-DoF probe's rotation column with the wrong sign (exp(-d) for exp(d))",
         (
             Edit(
-                "calib/targets.py",
+                "calib/fit/targets.py",
                 "            J[sel, :3, col] = Jl[sel, :, c]",
                 "            J[sel, :3, col] = -Jl[sel, :, c]",
             ),
@@ -387,7 +387,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a joint map's coupling coefficient subtracted instead of added (FANUC's J2/J3)",
         (
             Edit(
-                "calib/description.py",
+                "calib/robot/description.py",
                 "            c[self.joint_index(joint)] += k",
                 "            c[self.joint_index(joint)] -= k",
             ),
@@ -399,7 +399,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the wrong-joint-map check compares against a misfit no dataset reaches",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "CONVENTION_MISFIT = 0.025  #",
                 "CONVENTION_MISFIT = 25.0  #",
             ),
@@ -412,7 +412,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a URDF axis along -y or -z taken as +y / +z: the chain angles turn the wrong way",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "F[:3, :3] @ j.axis) for F, j in zip(frames",
                 "F[:3, :3] @ np.abs(j.axis)) for F, j in zip(frames",
             ),
@@ -424,7 +424,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "nearly parallel axes described with beta of the wrong sign",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "        beta = math.asin(max(-1.0, min(1.0, float(v[0]))))",
                 "        beta = -math.asin(max(-1.0, min(1.0, float(v[0]))))",
             ),
@@ -436,7 +436,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check passes a description that misses the URDF",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "TOLERANCE_M = 1e-9  #",
                 "TOLERANCE_M = 1e9  #",
             ),
@@ -449,7 +449,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a forgotten FANUC J2/J3 coupling on a 3-SMR campaign passes and fits to garbage",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "check_joint_convention(model, data.q, flange, data.positions, where, names)",
                 "check_joint_convention(model, data.q, flange, data.positions, where, None)",
             ),
@@ -461,7 +461,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 3's forearm term follows theta_2 + theta_3 on a chain whose elbow axis is reversed",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 "        turn = _axis_direction(s_cl.link)",
                 "        turn = 1.0",
             ),
@@ -473,7 +473,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "quaternions made from roll-pitch-yaw by the wrong convention are fitted, not refused",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 '    if fit <= ROTATION_MISFIT_DEG:\n        misfit[f"{made} -> {meant}"] = fit',
                 '    if False:\n        misfit[f"{made} -> {meant}"] = fit',
             ),
@@ -491,7 +491,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 identifiability's least-determined stds are those of the scaled columns",
         (
             Edit(
-                "calib/identifiability.py",
+                "calib/fit/identifiability.py",
                 "np.sqrt(np.sum((Vt / s[:, None]) ** 2, axis=0)) / norms",
                 "np.sqrt(np.sum((Vt / s[:, None]) ** 2, axis=0))",
             ),
@@ -504,7 +504,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the nominal baseline registered on the held-out rows too: it looks better than it is",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "nominal = registered_nominal_dataset(model, train, options)",
                 "nominal = registered_nominal_dataset(model, data, options)",
             ),
@@ -516,7 +516,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 crossvalidate fits with the default noise, not calibrate's --noise-mm/--noise-deg",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "cal, found = calibrate_dataset(model, train, options, bounds)",
                 "cal, found = calibrate_dataset(model, train, FitOptions(), bounds)",
             ),
@@ -528,7 +528,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the SMR rows of one configuration dealt into different folds",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "    return fold_of_configuration[of_row]",
                 "    return np.arange(len(of_row)) % n_folds",
             ),
@@ -540,7 +540,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a held-out target no training row measured is not refused",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "        seen = set(names[folds != f].tolist())",
                 "        seen = set(names.tolist())",
             ),
@@ -552,7 +552,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 evaluate's error_rpy_deg turns the error into the probe's frame, not the tracker's",
         (
             Edit(
-                "calib/evaluation.py",
+                "calib/fit/evaluation.py",
                 "    erpy = np.abs(rpy_from_matrix(dR))",
                 "    erpy = np.abs(rpy_from_matrix(np.swapaxes(predicted[has_rot, :3, :3], -1, -2)"
                 " @ rotations[has_rot]))",

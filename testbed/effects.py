@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from calib.description import Robot
+from calib.robot.description import Robot
 from testbed.parameters import TestbedError
 
 if TYPE_CHECKING:
@@ -137,7 +137,7 @@ def check_effects(robot: Robot, effects: Effects) -> None:
 def spring_links(robot: Robot) -> tuple[str, str]:
     """The links whose joints already carry the testbed's springs (`testbed.model.Layout`):
     the loop's upper arm and crank, or a plain arm's shoulder and elbow."""
-    from calib.kinematics import weight_carrying_links
+    from calib.robot.kinematics import weight_carrying_links
 
     p = robot.parallelogram
     return (p.upper_arm, p.crank) if p is not None else weight_carrying_links(robot)

@@ -29,18 +29,19 @@ Observation: float32, shape (n + 9 + P,) for n joints and a criterion model of P
 | 13        | fraction of the steps so far that measured                        | 1, [0, 1]  |
 | 14        | the last step measured (1) or was refused (0)                     | 1, {0, 1}  |
 | 15-(14+P) | log10 of the eigenvalues of the scaled information matrix of the  | 1, [-9, 9] |
-|           | measurements so far, largest first (`calib.selection` scaling,    | (log10)    |
-|           | its ridge included: an empty campaign reads log10(RIDGE) = -8)    |            |
+|           | measurements so far, largest first (`calib.design.selection`      | (log10)    |
+|           | scaling, its ridge included: an empty campaign reads log10(RIDGE) |            |
+|           | = -8)                                                             |            |
 
 Defaults: criterion `validation`, and for both the criterion and the fit the richest model
 that applies to the robot (`default_model`): Model 5 (`parallelogram+gravity`) where there is a
 loop, else the plain arm's `serial+compliance` (Model 3; a serial gravity model where
-`calib.models` has one). The testbed's robot sags under gravity, which Model 5 describes; with
+`calib.fit.models` has one). The testbed's robot sags under gravity, which Model 5 describes; with
 Model 4 its model error (about 0.11 mm on the H4) hides what a choice of configurations gains,
 and with `D` the greedy policy chose sets no better than random ones on the validation
 error.
 
-Reward: the gain in the criterion's score (`calib.selection`, log form: D is (1/P) log det)
+Reward: the gain in the criterion's score (`calib.design.selection`, log form: D is (1/P) log det)
 of the information matrix; a configuration that is singular (loop angle outside its limits or
 within the singularity margin), invisible (probe not facing the tracker within `facing_deg`,
 or below `min_height`) or whose statics do not converge gives `-penalty` and no measurement.
@@ -73,12 +74,7 @@ import gymnasium as gym
 import numpy as np
 
 from calib.blas import single_blas_thread
-from calib.description import Robot, load_robot
-from calib.errors import CalibError
-from calib.evaluation import pose_error_stats
-from calib.identify import Calibration, identify
-from calib.models import make_model, models_for
-from calib.selection import (
+from calib.design.selection import (
     RIDGE,
     CandidateSet,
     Constraints,
@@ -88,7 +84,12 @@ from calib.selection import (
     score_additions,
     score_matrix,
 )
-from calib.transforms import rotvec_from_matrix
+from calib.errors import CalibError
+from calib.fit.evaluation import pose_error_stats
+from calib.fit.identify import Calibration, identify
+from calib.fit.models import make_model, models_for
+from calib.robot.description import Robot, load_robot
+from calib.robot.transforms import rotvec_from_matrix
 from testbed.actions import ActionMap
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
@@ -105,7 +106,7 @@ DEFAULT_MODELS = ("parallelogram+gravity", "serial+gravity", "serial+compliance"
 
 
 def default_model(robot: Robot) -> str:
-    """The richest model of DEFAULT_MODELS that applies to `robot` (`calib.models.models_for`):
+    """The richest model of DEFAULT_MODELS that applies to `robot` (`calib.fit.models.models_for`):
     the loop's gravity model where there is a loop, else the plain arm's."""
     applicable = models_for(robot)
     for name in DEFAULT_MODELS:
@@ -218,7 +219,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         eq = EquilibriumSolver(self.true).solve(self.validation_q)
         self.validation_true = self.tracker.base_T @ eq.probe_T
-        # the scaling and the validation weight of calib.selection, from the validation set
+        # the scaling and the validation weight of calib.design.selection, from the validation set
         self.reference: CandidateSet = candidate_set(
             self.model,
             self.validation_q,

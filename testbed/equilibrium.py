@@ -31,8 +31,8 @@ import mujoco.batch
 import numpy as np
 import numpy.typing as npt
 
-from calib.sampling import gamma_of
-from calib.transforms import transform_from_rt
+from calib.robot.sampling import gamma_of
+from calib.robot.transforms import transform_from_rt
 from testbed.effects import extra_free_joints
 from testbed.model import SLIDE_JOINT, TrueRobot, joint_values, layout, planar_passive
 from testbed.parameters import TestbedError

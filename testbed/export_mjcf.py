@@ -1,7 +1,7 @@
 """The calibrated robot as an MJCF digital twin, built by the testbed's own MjSpec builder.
 
 `calibrated_spec(cal)` folds the identified deviations into the description
-(`calib.export.calibrated_robot`) and builds it with `testbed.model.build_spec`, gravity off:
+(`calib.use.export.calibrated_robot`) and builds it with `testbed.model.build_spec`, gravity off:
 the joints named as the description names them (`joint_<link>`), the loop closed by the
 builder's equality, the probe frame at the calibration's tool frame (site `probe`), and a site
 `tracker` at the measurement frame (world = the robot's base frame).
@@ -9,14 +9,14 @@ builder's equality, the probe frame at the calibration's tool frame (site `probe
 What each model becomes (`twin_for`):
 - rigid models: the geometry, gravity off.
 - a serial model (`serial`) of a loop robot: what the model is, a plain serial chain
-  (`calib.export.serial_chain`) whose joints are the model's chain angles; its virtual joint
+  (`calib.use.export.serial_chain`) whose joints are the model's chain angles; its virtual joint
   (e.g. `joint_3 = q2p - q2`) is no hinge of the real robot. The header states the joint map.
 - a loop robot's parallelogram+compliance model (Model 4): joint stiffness with gravity on
   (`compliance_physics`): in a parallelogram whose wrist and probe weigh nothing, the
   generalized gravity forces on the upper arm's and crank's angles have exactly the model's
   form G1 cos(th_u), G2 cos(th_c) + G3 sin(th_c), so a point mass on the crank
   (`compliance_balance`) fixing the crank's phase and stiffnesses fixing the sizes reproduce it.
-- the parallelogram+gravity model (Model 5, `calib.gravity`): the testbed's stiffnesses, the
+- the parallelogram+gravity model (Model 5, `calib.robot.gravity`): the testbed's stiffnesses, the
   links weightless, and one point mass per body frame of the model (`gravity_mass_<link>`),
   placed so that the twin's gravity deflections are the model's (a least-squares fit of the
   masses' moments through the twin's own regressor); the constant part of the twin's
@@ -38,16 +38,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from calib.description import Robot
 from calib.errors import CalibError
-from calib.export import SerialChain, calibrated_robot, joint_map_lines, serial_chain
-from calib.identify import Calibration
-from calib.transforms import (
+from calib.fit.identify import Calibration
+from calib.robot.description import Robot
+from calib.robot.transforms import (
     dh_transforms,
     invert_transforms,
     quat_from_matrix,
     rotvec_from_matrix,
 )
+from calib.use.export import SerialChain, calibrated_robot, joint_map_lines, serial_chain
 from testbed.model import Physics, TrueRobot, build_spec, layout, physics_for, scene_xml
 from testbed.parameters import TestbedError
 
@@ -194,7 +194,7 @@ def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path
     """Write OUT (the twin) and scene.xml beside it (`testbed.model.scene_xml`, including OUT),
     as one group (all or none). Returns the files written; nothing is written if the twin
     does not compile."""
-    from calib.outputs import write_group
+    from calib.data.outputs import write_group
 
     texts = mjcf_texts(cal, out, source)
     write_group(texts)
@@ -265,7 +265,7 @@ def mjcf_texts(cal: Calibration, out: str | Path, source: str = "") -> dict[Path
     ) + _wrap(
         f"The twin's probe differs from the calibration's prediction by at most "
         f"{pos * 1e3:.3g} mm and {math.degrees(rot):.3g} deg over {n} configurations "
-        "(calib.sampling.random_configurations, seed 0"
+        "(calib.robot.sampling.random_configurations, seed 0"
         + (
             f"; the twin's static equilibrium: {pos / size:.2%} of the {size * 1e3:.3g} mm the "
             "model's deflection terms move the probe by"
@@ -299,7 +299,7 @@ def twin_difference(
     testbed's statics, springs about the commanded angles: the loop closed by the builder's
     equality, gravity on for a compliance or gravity model) and the calibration's prediction
     at n random configurations of the controller's joints (a chain twin's joints by its map)."""
-    from calib.sampling import random_configurations
+    from calib.robot.sampling import random_configurations
     from testbed.equilibrium import EquilibriumSolver
 
     twin = twin or twin_for(cal)
@@ -315,7 +315,7 @@ def twin_difference(
 def deflection_size(cal: Calibration, n: int = 200) -> float:
     """The largest probe move [m] the calibration's deflection terms (compliance or gravity
     gains) make in its prediction, at the n configurations of `twin_difference`."""
-    from calib.sampling import random_configurations
+    from calib.robot.sampling import random_configurations
 
     s = cal.model.structure
     terms = {t.gain for t in s.compliance} | set(s.gravity.gains if s.gravity else ())
@@ -384,7 +384,7 @@ def gravity_amplitudes(
     crank's chain angles, Q_u = A_u cos(th_u), Q_c = A_c cos(th_c) + B_c sin(th_c) [Nm]
     (the loop closed, gravity as physics says), from central differences of the potential,
     and the largest relative residual of that form over the n sample configurations."""
-    from calib.sampling import random_configurations
+    from calib.robot.sampling import random_configurations
     from testbed.equilibrium import EquilibriumSolver
 
     true = _true_robot(robot, errors, replace(physics, gravity=False), tool_T, masses)
@@ -513,8 +513,8 @@ def gravity_physics(
 ) -> tuple[Physics, tuple[PointMass, ...], dict[str, float]]:
     """The twin's Physics, point masses and errors realising Model 5's identified terms.
 
-    Model 5's deflection of joint j is Y_j(q) . p_j (`calib.gravity`: p_j = g (m_f, mu_f) / k_j
-    reduced to the identified set, Y from the NOMINAL kinematics). The twin has the testbed's
+    Model 5's deflection of joint j is Y_j(q) . p_j (`calib.robot.gravity`: p_j = g (m_f, mu_f) /
+    k_j reduced to the identified set, Y from the NOMINAL kinematics). The twin has the testbed's
     stiffnesses, its links weightless, and one point mass per body frame. Its deflections are,
     to first order, Y'_j(q) . p'_j with Y' the regressor of the twin's own (calibrated)
     geometry and p' its masses' values (`twin_bodies`, `parameters_from_bodies`): linear in the
@@ -528,8 +528,13 @@ def gravity_physics(
     (the regressor at commanded, not deflected, joints): about 0.2 % of the deflection on the
     shipped loop robots. Raises CalibError for what masses and two springs cannot give:
     deflections of other joints (`+joints`: `_joints_evidence`), or a fit worse than 5 %."""
-    from calib.gravity import STANDARD_GRAVITY, GravityModel, parameters_from_bodies, regressor
-    from calib.sampling import random_configurations
+    from calib.robot.gravity import (
+        STANDARD_GRAVITY,
+        GravityModel,
+        parameters_from_bodies,
+        regressor,
+    )
+    from calib.robot.sampling import random_configurations
 
     gm = cal.model.structure.gravity
     assert isinstance(gm, GravityModel)

@@ -14,8 +14,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from calib.description import KINDS, Robot
 from calib.errors import CalibError
+from calib.robot.description import KINDS, Robot
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 PRESETS = ("realistic", "paper", "field")

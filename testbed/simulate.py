@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset import dataset_csv, read_joint_table
-from calib.description import Robot, load_robot
+from calib.data.dataset import dataset_csv, read_joint_table
+from calib.data.outputs import finite_json, plan_outputs, write_group
 from calib.errors import CalibError
-from calib.outputs import finite_json, plan_outputs, write_group
-from calib.plausibility import joints_into_limits
+from calib.fit.plausibility import joints_into_limits
+from calib.robot.description import Robot, load_robot
 from testbed.effects import approach_directions, campaign_times, field_effects, solve_equilibrium
 from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for

@@ -38,9 +38,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from calib.dataset import atomic_write_text
+from calib.data.dataset import atomic_write_text
 from calib.errors import CalibError
-from calib.statistics import (
+from calib.fit.statistics import (
     complete_count,
     mean_interval,
     ordering_frequencies,
@@ -531,7 +531,7 @@ def _models_of(results: dict[str, Any]) -> list[str]:
     models = results.get("models")
     if isinstance(models, list) and models and all(isinstance(m, str) for m in models):
         return models
-    from calib.models import MODELS
+    from calib.fit.models import MODELS
 
     known = {"nominal", *MODELS}
     found: list[str] = []

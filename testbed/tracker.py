@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from calib.transforms import invert_transforms, matrix_from_rotvec, rot_x, rot_y, rot_z
+from calib.robot.transforms import invert_transforms, matrix_from_rotvec, rot_x, rot_y, rot_z
 from testbed.parameters import TestbedError
 
 
@@ -103,7 +103,7 @@ def place_tracker(
 
 
 # A reflector nest at the probe frame (issue 14): reflector positions [m] in the probe frame,
-# named smr1.., laid out as calib.targets fixes the nest frame (smr1 at the origin, smr2 on
+# named smr1.., laid out as calib.fit.targets fixes the nest frame (smr1 at the origin, smr2 on
 # +x, smr3 in the xy plane, a fourth out of it), so the nest frame is the probe frame.
 NEST_OFFSETS = (
     (0.0, 0.0, 0.0),
@@ -115,7 +115,7 @@ NEST_OFFSETS = (
 
 # 6-DoF probes on the bracket beside the nest (`h4 simulate --probes M`): each probe's frame
 # in the probe frame (rotation vector [rad], translation [m]). The first is the probe frame
-# itself (calib.targets takes the first 6-DoF probe by name as the probe frame, so the nest
+# itself (calib.fit.targets takes the first 6-DoF probe by name as the probe frame, so the nest
 # frame and the probe frame coincide, as with reflectors alone); the second is turned.
 PROBE_FRAMES = (
     ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),

@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 
-from calib.description import Robot
-from calib.kinematics import evaluate, parallelogram_structure, serial_structure
-from calib.sampling import chain_angle, crank_for_gamma
+from calib.robot.description import Robot
+from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.sampling import chain_angle, crank_for_gamma
 from testbed.parameters import TestbedError
 
 

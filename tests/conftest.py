@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-from calib.description import Robot, load_robot
-from calib.identify import Calibration
-from calib.models import make_model
-from calib.sampling import random_configurations
-from calib.transforms import matrix_from_rotvec, transform_from_rt
+from calib.fit.identify import Calibration
+from calib.fit.models import make_model
+from calib.robot.description import Robot, load_robot
+from calib.robot.sampling import random_configurations
+from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 threadpoolctl.threadpool_limits(1, user_api="blas")
 
@@ -60,8 +60,8 @@ def noisy_campaign(
     (q (n, 6), true poses, measured poses)."""
     import math
 
-    from calib.kinematics import evaluate
-    from calib.models import make_model
+    from calib.fit.models import make_model
+    from calib.robot.kinematics import evaluate
 
     rng = np.random.default_rng(seed)
     s = make_model(model_name, robot).structure
@@ -114,7 +114,7 @@ def simulated_irb120_smrs(out: Path, *args: str) -> tuple[list[str], list[list[s
 
 def seven_joint_arm() -> Robot:
     """A 7-axis arm (KUKA LBR iiwa-like DH, no loop), written inline."""
-    from calib.description import robot_from_dict
+    from calib.robot.description import robot_from_dict
 
     links = []
     for i, (d, alpha) in enumerate(
@@ -130,7 +130,8 @@ def seven_joint_arm() -> Robot:
     return robot_from_dict(data, "seven.toml")
 
 
-# Rotations about the fixed x, y, z axes, written out by hand: an oracle outside calib.transforms.
+# Rotations about the fixed x, y, z axes, written out by hand: an oracle outside
+# calib.robot.transforms.
 def rx(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])

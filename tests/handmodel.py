@@ -1,7 +1,7 @@
 """A forward model of the robot written apart from calib, as an oracle for the tests.
 
-It reads the description TOML with tomllib (not `calib.description`), builds every link with
-plain 4x4 products of elementary transforms written here (not `calib.transforms`), one pose at
+It reads the description TOML with tomllib (not `calib.robot.description`), builds every link with
+plain 4x4 products of elementary transforms written here (not `calib.robot.transforms`), one pose at
 a time, and solves the paper's planar four-bar by the law of cosines, choosing the assembly
 branch by closeness to the nominal parallelogram (not by calib's sign rule). If calib's Eq. 7,
 base (Eq. 21), tool frame (Sec. 2.4), serial virtual joint (Eq. 3), compliance (Eq. 23-25) or

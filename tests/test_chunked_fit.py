@@ -1,4 +1,4 @@
-"""The chunked normal-equation stage (calib.normal_equations): the same fit as the whole
+"""The chunked normal-equation stage (calib.fit.normal_equations): the same fit as the whole
 Jacobian, in memory that does not grow with it."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError, SingularConfigurationError
-from calib.identify import identify
-from calib.models import make_model
+from calib.fit.identify import identify
+from calib.fit.models import make_model
 from tests.conftest import noisy_campaign, random_q
 
 N_POSES = 400
@@ -119,7 +119,7 @@ def test_chunked_fit_never_evaluates_more_than_a_chunk(robot, monkeypatch):
     `chunk` poses (the outlier pass's residuals included), so its memory is bounded by a
     chunk's: catches any stage (registration, first step, trial points, chord test,
     rejection) that still evaluates the whole campaign at once."""
-    from calib.models import Model
+    from calib.fit.models import Model
 
     model = make_model("parallelogram", robot)
     q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=11, q_seed=12)

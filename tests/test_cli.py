@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset, write_dataset
+from calib.data.dataset import read_dataset, write_dataset
 from tests.conftest import noisy_campaign
 
 
@@ -222,8 +222,8 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
 
 @pytest.mark.slow
 def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, robot):
-    from calib.models import make_model
-    from calib.selection import candidate_set, score
+    from calib.design.selection import candidate_set, score
+    from calib.fit.models import make_model
 
     path, q, _ = dataset
     out = tmp_path / "CHOSEN.csv"
@@ -250,10 +250,10 @@ def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path
     full = json.loads(res.stdout)
     assert full["rank"] == full["parameters"] == 34 and full["dependent"] == {}
     # what the library computes for these rows, printed (not another field, not unscaled)
-    from calib.dataset import read_dataset
-    from calib.identifiability import analyse
-    from calib.identify import register
-    from calib.models import make_model
+    from calib.data.dataset import read_dataset
+    from calib.fit.identifiability import analyse
+    from calib.fit.identify import register
+    from calib.fit.models import make_model
 
     _, q, _ = dataset
     model = make_model("parallelogram", robot)

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import calib.fit_dataset
-import calib.identify
-from calib.dataset import read_dataset, write_dataset
-from calib.description import load_robot
+import calib.fit.fit_dataset
+import calib.fit.identify
+from calib.data.dataset import read_dataset, write_dataset
+from calib.data.outputs import finite_json, plan_outputs, write_group
 from calib.errors import (
     CalibError,
     JointLimitError,
@@ -29,8 +29,8 @@ from calib.errors import (
     QuaternionConventionError,
     UnitsError,
 )
-from calib.outputs import finite_json, plan_outputs, write_group
-from calib.plausibility import doubts, joints_into_limits
+from calib.fit.plausibility import doubts, joints_into_limits
+from calib.robot.description import load_robot
 from testbed.cli import main
 from tests.conftest import noisy_campaign
 
@@ -252,8 +252,8 @@ def test_positions_in_inches_or_metres_are_named(capsys, data, tmp_path, factor,
     one_line(err, "BAD.csv", unit, f"multiply them by {factor:g}")
     unchanged(before)
     assert not (tmp_path / "P.json").exists()
-    from calib.models import make_model
-    from calib.plausibility import check_measurements
+    from calib.fit.models import make_model
+    from calib.fit.plausibility import check_measurements
 
     with pytest.raises(UnitsError) as exc:
         check_measurements(make_model("2", load_robot()), read_dataset(bad))
@@ -284,8 +284,8 @@ def test_quaternion_order_or_conjugation_is_named(capsys, data, tmp_path, order,
     assert rc == 2
     one_line(err, "BAD.csv", word)
     assert not (tmp_path / "P.json").exists()
-    from calib.models import make_model
-    from calib.plausibility import check_measurements
+    from calib.fit.models import make_model
+    from calib.fit.plausibility import check_measurements
 
     with pytest.raises(QuaternionConventionError) as exc:
         check_measurements(make_model("2", load_robot()), read_dataset(bad))
@@ -299,7 +299,7 @@ def test_no_base_on_tracker_coordinates_is_named(capsys, data, tmp_path):
                     tmp_path / "P.json")  # fmt: skip
     assert rc == 2
     one_line(err, "DATA.csv", "--no-base", "robot base frame")
-    from calib.models import make_model
+    from calib.fit.models import make_model
 
     q = read_dataset(data).q
     model = make_model("2", load_robot(), base=False)
@@ -392,9 +392,9 @@ def test_joint_with_no_representative_inside_is_refused(capsys, data, tmp_path):
 
 def test_not_converged_exits_3_and_says_so_in_params(capsys, data, tmp_path, monkeypatch):
     """Catches "did NOT converge" with exit status 0."""
-    real = calib.fit_dataset.identify_dataset
+    real = calib.fit.fit_dataset.identify_dataset
     monkeypatch.setattr(
-        calib.fit_dataset, "identify_dataset", lambda *a, **k: real(*a, max_iterations=1, **k)
+        calib.fit.fit_dataset, "identify_dataset", lambda *a, **k: real(*a, max_iterations=1, **k)
     )
     out = tmp_path / "P.json"
     rc, stdout, err = h4(capsys, "calibrate", data, "--model", "2", "--out", out)
@@ -458,7 +458,7 @@ def test_seven_poses_are_doubtful(capsys, data, tmp_path):
 def test_implausible_deviations_are_doubtful_with_overridable_bounds(params):
     """Catches a fit whose link deviations are beyond a manufactured robot's (a metre), and
     bounds that cannot be set."""
-    cal = calib.identify.load_calibration(str(params))
+    cal = calib.fit.identify.load_calibration(str(params))
     x = cal.x.copy()
     x[cal.model.parameters.index("a_2")] = 0.3
     bad = replace(cal, x=x)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from calib import cli
-from calib.dataset import write_dataset
+from calib.data.dataset import write_dataset
 from tests.conftest import noisy_campaign
 
 ROOT = Path(__file__).resolve().parent.parent

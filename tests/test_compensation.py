@@ -11,12 +11,12 @@ import sys
 import numpy as np
 import pytest
 
-from calib.compensation import compensate
-from calib.dataset import write_dataset
-from calib.description import load_robot
-from calib.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
-from calib.identify import load_calibration
-from calib.models import make_model
+from calib.data.dataset import write_dataset
+from calib.fit.identify import load_calibration
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.use.compensation import compensate
+from calib.use.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
 from tests.conftest import kinematic_truth as _truth
 from tests.conftest import noisy_campaign, random_q
 
@@ -32,7 +32,7 @@ def _workspace_q(robot, n, seed):
     the wrist away from their singular configurations (testbed.workspace), and a joint
     Jacobian condition number below 100 (near a singular configuration, millimetres of model
     change can put a pose out of reach, which compensate() then reports)."""
-    from calib.compensation import _condition, joint_jacobian
+    from calib.use.compensation import _condition, joint_jacobian
     from testbed.workspace import sample_configurations
 
     q = sample_configurations(robot, 3 * n, np.random.default_rng(seed), limit_margin_deg=5.0)
@@ -231,7 +231,7 @@ def test_h4_compensate_refuses_another_model_or_robot(calibrated):
 def _targets_csv(path, poses, quat_rows=None, ids=None):
     """A joint-free targets file: x_mm,y_mm,z_mm,qw,qx,qy,qz (the quaternion left empty on
     rows not in quat_rows), pose_id if given."""
-    from calib.transforms import quat_from_matrix
+    from calib.robot.transforms import quat_from_matrix
 
     n = len(poses)
     rows = set(range(n)) if quat_rows is None else set(quat_rows)

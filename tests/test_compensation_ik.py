@@ -1,5 +1,5 @@
 """Compensation's inverse kinematics at and near singular configurations, along programs, and
-for another payload (`calib.compensation`)."""
+for another payload (`calib.use.compensation`)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from calib.compensation import Payload, compensate, largest_jump, program_gaps, with_payload
 from calib.errors import CalibError
-from calib.identify import identify
-from calib.kinematics import joint_deflections
+from calib.fit.identify import identify
+from calib.robot.kinematics import joint_deflections
+from calib.use.compensation import Payload, compensate, largest_jump, program_gaps, with_payload
 from tests.conftest import kinematic_truth as _truth
 from tests.conftest import random_q
 
@@ -271,7 +271,7 @@ def test_a_stalled_target_stops_early_and_the_others_converge(robot):
     """A target 10 m away stops after STALL_ITERATIONS without progress instead of running
     all 50 iterations (the issue: stalled targets took most of the time), and does not hold
     back the reachable ones."""
-    from calib.compensation import STALL_ITERATIONS, solve_joints
+    from calib.use.compensation import STALL_ITERATIONS, solve_joints
 
     cal = _truth(robot)
     q = random_q(robot, 5, 8)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, least_squares
 
-from calib.compensation import compensate, joint_jacobian
-from calib.transforms import rotvec_from_matrix
+from calib.robot.transforms import rotvec_from_matrix
+from calib.use.compensation import compensate, joint_jacobian
 from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
 

@@ -1,11 +1,11 @@
-"""`h4 crossvalidate` (calib.crossvalidation): held-out errors by configuration folds against
+"""`h4 crossvalidate` (calib.fit.crossvalidation): held-out errors by configuration folds against
 the nominal robot with its frames registered.
 
 Oracles from outside the code under test: a kinematic truth of calib's serial model with errors
 on every parameter (exact data: the true model class must predict held-out rows to rounding,
 the nominal robot cannot), pose_ids written by the test (the folds must keep each one's rows
 together), a hand-run `h4 calibrate` + `h4 evaluate` on the fold's training and held-out
-rows, a hand registration of the nominal robot (calib.identify.register) on the training
+rows, a hand registration of the nominal robot (calib.fit.identify.register) on the training
 rows, and hand-made bad files."""
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import crossvalidation
 from calib.cli import main
-from calib.dataset import read_dataset
-from calib.description import load_robot
+from calib.data.dataset import read_dataset
 from calib.errors import CalibError
-from calib.identify import register
-from calib.transforms import transform_from_rt
+from calib.fit import crossvalidation
+from calib.fit.identify import register
+from calib.robot.description import load_robot
+from calib.robot.transforms import transform_from_rt
 from tests.conftest import kinematic_truth, random_q, write_csv
 
 ROBOT = "abb_irb120"
@@ -60,7 +60,7 @@ def _campaign(
                 p = 1e3 * p[:3] + rng.normal(scale=noise_mm, size=3)
                 rows.append([f"k{i:02d}", f"smr{t + 1}", *_cells(p), *cells_q])
         else:
-            from calib.transforms import matrix_from_rotvec, quat_from_matrix
+            from calib.robot.transforms import matrix_from_rotvec, quat_from_matrix
 
             R = matrix_from_rotvec(rng.normal(scale=math.radians(noise_mm / 5), size=3))
             quat = quat_from_matrix(R @ poses[i, :3, :3])
@@ -136,7 +136,7 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     """Fold 2's held-out statistics are `h4 calibrate` on the other rows and `h4 evaluate
     --split validation` on its rows, with the same fit flags (a 6-DoF probe with noise, where
     --noise-mm / --noise-deg weigh positions against angles); the fit residual is evaluate on
-    the training rows; the baseline is the nominal robot registered (calib.identify.register)
+    the training rows; the baseline is the nominal robot registered (calib.fit.identify.register)
     on the training rows. Catches fit options not passed on, another fit than calibrate's,
     and a baseline registered on all rows or on the held-out ones."""
     data = _campaign(tmp_path / "probe.csv", robot, n=24, smrs=False, noise_mm=0.03)
@@ -163,7 +163,7 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     # the baseline by hand: the nominal robot, base and tool registered on the training rows
     ds = read_dataset(tmp_path / "split.csv", robot.joint_columns)
     train, test = ds.split("calibration"), ds.split("validation")
-    from calib.models import make_model
+    from calib.fit.models import make_model
 
     nominal = make_model("serial", robot)
     zero = np.zeros(len(nominal.parameters))
@@ -286,13 +286,13 @@ def test_split_column_is_ignored_with_a_note_and_out_writes_a_report(
 
 
 def test_registered_nominal_is_the_fits_start(robot):
-    """calib.identify.registered_nominal predicts base_T @ F(q, 0) @ tool_T with the frames
+    """calib.fit.identify.registered_nominal predicts base_T @ F(q, 0) @ tool_T with the frames
     of register(): on exact data of the nominal robot in a turned tracker frame, it
     reproduces the measurements (to register()'s tolerance). Catches frames swapped or left
     at identity."""
-    from calib.identify import FitOptions, measurements, registered_nominal
-    from calib.models import make_model
-    from calib.transforms import matrix_from_rotvec
+    from calib.fit.identify import FitOptions, measurements, registered_nominal
+    from calib.fit.models import make_model
+    from calib.robot.transforms import matrix_from_rotvec
 
     model = make_model("serial", robot)
     q = random_q(robot, 12, 3)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset, write_dataset
+from calib.data.dataset import read_dataset, write_dataset
 from calib.errors import CalibError
 from tests.conftest import noisy_campaign
 

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.description import load_robot
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 
 DATA = Path(__file__).resolve().parent / "data"
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"

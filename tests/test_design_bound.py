@@ -1,6 +1,6 @@
-"""Issue 5: the optimal approximate design (calib.selection.design_bound) is the known optimum on a
-toy regression, its certificate is tight, and its bound holds for every selection from the pool:
-no DETMAX or random set of K configurations has a `validation` variance below phi* / K."""
+"""Issue 5: the optimal approximate design (calib.design.selection.design_bound) is the known
+optimum on a toy regression, its certificate is tight, and its bound holds for every selection from
+the pool: no DETMAX or random set of K configurations has a `validation` variance below phi* / K."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from calib import selection as sel
-from calib.description import Robot
+from calib.design import selection as sel
 from calib.errors import CalibError
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import Robot
 from tests.conftest import random_q
 
 N_CANDIDATES = 400

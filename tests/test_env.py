@@ -238,8 +238,8 @@ def test_validation_fit_starts_from_the_previous_one(monkeypatch: pytest.MonkeyP
     not passed to identify (x0, base and tool frames of the previous fit), and one that changes
     the answer: the last error equals a cold fit's on the same measurements."""
     import testbed.env as env_module
-    from calib.evaluation import pose_error_stats
-    from calib.identify import identify
+    from calib.fit.evaluation import pose_error_stats
+    from calib.fit.identify import identify
 
     calls: list[tuple[dict, object]] = []
 

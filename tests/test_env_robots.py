@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import testbed  # noqa: F401  (registers H4Calibration-v0)
-from calib.description import load_robot, robot_from_dict
 from calib.errors import CalibError
-from calib.models import ModelNotApplicableError, make_model
+from calib.fit.models import ModelNotApplicableError, make_model
+from calib.robot.description import load_robot, robot_from_dict
 from testbed.env import ENV_ID, GreedyPolicy, H4CalibrationEnv, default_model, run_episode
 from testbed.model import physics_for
 from tests.conftest import seven_joint_arm
@@ -32,7 +32,7 @@ def test_default_model_is_the_one_that_applies() -> None:
 
 def test_irb120_episode_measures_and_lowers_the_validation_error() -> None:
     """gym.make(..., robot=IRB 120): spaces sized by its joints and its default model's
-    parameters (P from calib.models, not the env), the greedy policy measures nearly every
+    parameters (P from calib.fit.models, not the env), the greedy policy measures nearly every
     step, each commanded q is within the IRB 120's limits, and the validation error of the
     fit falls as measurements accumulate. Catches an env that still builds the H4 (its limits,
     its loop constraints) or a fit that does not improve with data."""
@@ -101,7 +101,7 @@ def test_the_base_warp_follows_the_joint_maps_sign() -> None:
     about each configuration's own base angle)."""
     import tomllib
 
-    from calib.description import ROBOTS_DIR
+    from calib.robot.description import ROBOTS_DIR
 
     data = tomllib.loads((ROBOTS_DIR / "abb_irb120.toml").read_text())
     data["joint_map"] = {"q1": {"sign": -1.0}}

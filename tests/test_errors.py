@@ -4,10 +4,10 @@ file's row can be named without parsing the message back."""
 import numpy as np
 import pytest
 
-from calib.description import load_robot
 from calib.errors import SingularConfigurationError
-from calib.models import make_model
-from calib.sampling import crank_for_gamma
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.robot.sampling import crank_for_gamma
 
 
 def test_a_folded_loop_names_its_pose_as_data():

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.dataset import write_dataset
-from calib.description import load_robot
-from calib.models import make_model
+from calib.data.dataset import write_dataset
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 from tests.conftest import probe_frame, random_q, tracker_frame
 
 NEST = {"a": np.zeros(3), "b": np.array([0.07, 0, 0]), "c": np.array([0.02, 0.06, 0])}

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from calib.evaluation import pose_error_stats
+from calib.fit.evaluation import pose_error_stats
 from tests.conftest import rx, ry, rz
 
 

@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from calib.description import load_robot
 from calib.errors import CalibError
+from calib.robot.description import load_robot
 from testbed.experiments import campaign as campaign_module
 from testbed.experiments import run_experiment
 

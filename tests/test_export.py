@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.description import load_robot
-from calib.identify import Calibration, load_calibration
-from calib.models import make_model
-from calib.sampling import random_configurations
+from calib.fit.identify import Calibration, load_calibration
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.robot.sampling import random_configurations
 from testbed.cli import main
 from tests.conftest import probe_frame, tracker_frame
 
@@ -173,7 +173,7 @@ def test_urdf_of_the_irb120_equals_the_calibration(tmp_path):
     axes, an origin rounded or wrong at 90 deg pitch (the probe's bracket), a joint offset
     not folded in,
     a tracker frame placed the wrong way round."""
-    from calib.transforms import rot_y, rot_z
+    from calib.robot.transforms import rot_y, rot_z
 
     tool = np.eye(4)  # a bracket turning the probe 90 deg about the flange's y axis: an origin
     tool[:3, :3] = rot_y(math.pi / 2 - 1e-7) @ rot_z(
@@ -290,7 +290,7 @@ def test_mjcf_compliance_twin_statics_reproduce_the_deflections(tmp_path, robot_
     IRB 4400L's identified (G2, G3) has a phase no default mass gives), the wrist's weight
     left in (the model's form cannot follow it; caught on the IRB 4400L), the deflected
     joints' offset deviations dropped."""
-    from calib.export import calibrated_robot
+    from calib.use.export import calibrated_robot
     from testbed.equilibrium import EquilibriumSolver
     from testbed.model import Physics, TrueRobot, layout
 
@@ -343,7 +343,7 @@ def test_mjcf_export_writes_twin_and_scene_all_or_none(tmp_path, monkeypatch, ca
     half of a new export)."""
     import os
 
-    import calib.outputs
+    import calib.data.outputs
 
     params = _params(tmp_path, "abb_irb120", "serial")
     out = tmp_path / "twin" / "irb120.xml"
@@ -356,13 +356,13 @@ def test_mjcf_export_writes_twin_and_scene_all_or_none(tmp_path, monkeypatch, ca
             raise OSError("disk full")
         return real_replace(src, dst)
 
-    monkeypatch.setattr(calib.outputs.os, "replace", failing_replace)
+    monkeypatch.setattr(calib.data.outputs.os, "replace", failing_replace)
     assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) != 0
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "disk full" in err
     assert out.read_text() == "old twin"
     assert sorted(p.name for p in out.parent.iterdir()) == ["irb120.xml"]
-    monkeypatch.setattr(calib.outputs.os, "replace", real_replace)
+    monkeypatch.setattr(calib.data.outputs.os, "replace", real_replace)
     assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.parent.iterdir()) == ["irb120.xml", "scene.xml"]
     assert "irb120.xml" in (out.parent / "scene.xml").read_text()

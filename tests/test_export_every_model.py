@@ -10,9 +10,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from calib.description import load_robot
-from calib.export import calibrated_robot_toml, load_calibrated_robot
-from calib.models import MODELS, make_model
+from calib.fit.models import MODELS, make_model
+from calib.robot.description import load_robot
+from calib.use.export import calibrated_robot_toml, load_calibrated_robot
 from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
 
@@ -43,7 +43,7 @@ def test_exported_description_predicts_like_the_calibration(robot, tmp_path, nam
     if name == "parallelogram+gravity":
         # Model 5's regressor comes from the description's nominal kinematics, which the
         # export changes by the identified deviations (1e-3 here): the deflections change by
-        # about 1e-3 of themselves (calib/gravity.py), micrometres at the probe. The summary
+        # about 1e-3 of themselves (calib/robot/gravity.py), micrometres at the probe. The summary
         # prints that mismatch; it must be the one the writer measured, to a factor 2.
         mismatch = np.abs(back - want)[:, :3, 3].max()
         assert mismatch < 3e-5 and 0.5 < mismatch / diff < 2.0, (mismatch, diff)

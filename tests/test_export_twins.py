@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.description import load_robot
-from calib.identify import load_calibration
-from calib.sampling import random_configurations
+from calib.fit.identify import load_calibration
+from calib.robot.description import load_robot
+from calib.robot.sampling import random_configurations
 from testbed.cli import main
 from tests.test_export import _params, _site, _site_T, _urdf_fk
 
@@ -127,8 +127,8 @@ def test_chain_rules_carry_mimic_and_user_joints():
     the coefficient), a combination is set by the user. Catches a mimic of a joint that does
     not carry the controller joint, a second carrier of the same controller joint, a
     combination written as a mimic."""
-    from calib.export import ChainJoint, SerialChain
-    from calib.urdf import chain_rules
+    from calib.use.export import ChainJoint, SerialChain
+    from calib.use.urdf import chain_rules
 
     robot = load_robot("abb_irb120")
     joints = (
@@ -273,10 +273,10 @@ def test_urdf_of_a_coupled_plain_arm_states_its_joint_map(tmp_path):
     where the calibration predicts at 200 configurations, to 1e-9 m. Catches the map's sign
     applied twice (on the axis and in the value), the offset left out of the origin, the
     coupling dropped."""
-    from calib.description import robot_from_dict, robot_to_dict
-    from calib.identify import Calibration
-    from calib.models import make_model
-    from calib.urdf import urdf_text
+    from calib.fit.identify import Calibration
+    from calib.fit.models import make_model
+    from calib.robot.description import robot_from_dict, robot_to_dict
+    from calib.use.urdf import urdf_text
     from tests.conftest import probe_frame, tracker_frame
     from tests.test_robots import _coupled
 

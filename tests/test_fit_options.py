@@ -1,5 +1,5 @@
 """FitOptions, built once, reach every stage and both fit paths; the one Gauss-Newton loop
-(calib.gauss_newton) solves the same least squares whichever problem object drives it.
+(calib.fit.gauss_newton) solves the same least squares whichever problem object drives it.
 
 Oracles: a kinematic truth of calib's own model (exact or noisy data), the refit of the clean
 poses alone, and the other fit path on the same data."""
@@ -11,14 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from calib.dataset import Dataset
+from calib.data.dataset import Dataset
 from calib.errors import CalibError
-from calib.fit_dataset import identify_dataset
-from calib.identify import identify
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.targets import identify_targets, make_rows
-from calib.transforms import matrix_from_rotvec
+from calib.fit.fit_dataset import identify_dataset
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.fit.targets import identify_targets, make_rows
+from calib.robot.kinematics import evaluate
+from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import probe_frame, random_q, tracker_frame
 
 
@@ -60,7 +60,7 @@ def test_outlier_refits_keep_the_callers_sigma(robot):
 
 def test_identify_dataset_passes_every_option_to_either_path(robot):
     """identify_dataset's keywords reach identify's stages (max_iterations=0: the nominal
-    robot in the registered frames, no step) and calib.targets' (its rows without sigma
+    robot in the registered frames, no step) and calib.fit.targets' (its rows without sigma
     columns weighted by sigma_pos / sigma_rot, so the reported sigma is the caller's). Catches
     a keyword dropped on the way to either path, or the targets path weighting by its own
     defaults; and x0, which the targets fit does not take, is refused, not ignored."""
@@ -80,8 +80,8 @@ def test_identify_dataset_passes_every_option_to_either_path(robot):
 
 @pytest.mark.parametrize("orientation", [True, False])
 def test_one_probe_fits_the_same_through_either_problem(robot, orientation):
-    """One probe measured at every pose is the same least squares for calib.identify's pose
-    problem and calib.targets' stacked one (no free offset with a 6-DoF probe; with positions
+    """One probe measured at every pose is the same least squares for calib.fit.identify's pose
+    problem and calib.fit.targets' stacked one (no free offset with a 6-DoF probe; with positions
     only, the probe point's offset is the tool's translation): the same prediction, variance
     factor and std, from different registrations. Catches a weighting, a Jacobian column or a
     covariance scaling wrong in one of the two problems the one loop drives."""

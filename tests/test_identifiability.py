@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError
-from calib.identifiability import analyse, check_complete_minimal
-from calib.identify import identify
-from calib.kinematics import evaluate
-from calib.models import make_model
+from calib.fit.identifiability import analyse, check_complete_minimal
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.robot.kinematics import evaluate
 from tests.conftest import random_q
 
 EXPECTED = {

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError, SingularConfigurationError
-from calib.identify import calibration_from_dict, identify, register
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.transforms import matrix_from_rotvec
+from calib.fit.identify import calibration_from_dict, identify, register
+from calib.fit.models import make_model
+from calib.robot.kinematics import evaluate
+from calib.robot.transforms import matrix_from_rotvec
 from testbed import paper
 from testbed.experiments.paper_sim import table3_fit
 from tests.conftest import probe_frame, random_q, tracker_frame
@@ -113,7 +113,7 @@ def test_chord_test_ends_at_the_gauss_newton_solution(robot, monkeypatch, fracti
     """Ending with the chord test (the previous Jacobian, the new residual) gives the same fit
     as taking the Jacobian at every point (fraction 0), and so does chord-testing every step
     (fraction 1, which exercises the fall-back to a fresh Jacobian when the test fails)."""
-    import calib.gauss_newton as gn
+    import calib.fit.gauss_newton as gn
 
     model = make_model("parallelogram+compliance", robot)
     rng, q, meas, _, _ = _scenario(robot, model, 2e-3, 4)

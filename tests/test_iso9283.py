@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from calib.dataset import write_dataset
-from calib.iso9283 import POSE_IDS, cube_poses, pose_figures
-from calib.transforms import rot_x
+from calib.data.dataset import write_dataset
+from calib.robot.transforms import rot_x
+from calib.use.iso9283 import POSE_IDS, cube_poses, pose_figures
 from testbed.cli import main
 from tests.test_export import _params
 
@@ -57,8 +57,8 @@ def test_cube_poses_lie_on_the_diagonal_plane_at_ten_percent():
 def _cycles(tmp_path, drop=None, sigma=3e-5, n=30):
     """A dataset of n cycles at 5 poses of the IRB 120's calibration: attained = predicted
     + a known bias + Gaussian scatter (sigma per axis)."""
-    from calib.identify import load_calibration
-    from calib.sampling import random_configurations
+    from calib.fit.identify import load_calibration
+    from calib.robot.sampling import random_configurations
 
     params = _params(tmp_path, "abb_irb120", "serial")
     cal = load_calibration(str(params))
@@ -164,7 +164,7 @@ def test_mean_ap_draws_match_the_hand_computed_scatter():
     radius of a 3-D Gaussian: mean 0.02 * 2 sqrt(2 / pi) = 0.0319 mm. Catches the scatter not
     divided by sqrt(cycles), the norm taken over the poses instead of the axes, the mean over
     poses left out."""
-    from calib.iso9283 import mean_ap_draws
+    from calib.use.iso9283 import mean_ap_draws
 
     rng = np.random.default_rng(0)
     bias = np.tile([1e-3, 0.0, 0.0], (4, 1))
@@ -180,7 +180,7 @@ def test_mean_ap_draws_match_the_hand_computed_scatter():
 def h4_seed2():
     """`iso9283.run` on the Smart H4, seed 2: the seed whose AP factors sit furthest below
     table4's (README)."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
     from testbed.experiments import iso9283
 
     return iso9283.run(2, load_robot("smart_h4"), progress=lambda _: None)

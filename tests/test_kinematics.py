@@ -9,9 +9,14 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError, SingularConfigurationError
-from calib.kinematics import evaluate, parallelogram_structure, serial_structure, solve_closure
-from calib.models import MODELS, make_model
-from calib.transforms import rotvec_from_matrix
+from calib.fit.models import MODELS, make_model
+from calib.robot.kinematics import (
+    evaluate,
+    parallelogram_structure,
+    serial_structure,
+    solve_closure,
+)
+from calib.robot.transforms import rotvec_from_matrix
 from tests.conftest import probe_frame, random_q, tracker_frame
 
 STRUCTURES = {
@@ -185,7 +190,7 @@ def test_unknown_closure_is_refused(robot):
 
 
 def test_batched_dh_transforms_equal_single_links():
-    from calib.transforms import dh_transforms, dh_transforms_batch
+    from calib.robot.transforms import dh_transforms, dh_transforms_batch
 
     rng = np.random.default_rng(0)
     theta = rng.uniform(-3, 3, size=(4, 7))
@@ -198,7 +203,7 @@ def test_batched_dh_transforms_equal_single_links():
 def test_rotation_vector_round_trip_from_zero_to_pi():
     """The log map inverts the exponential over the whole range, including the series branch
     near 0 and the quaternion branch near pi, and projections stay rotations."""
-    from calib.transforms import matrix_from_rotvec, project_to_rotation
+    from calib.robot.transforms import matrix_from_rotvec, project_to_rotation
 
     rng = np.random.default_rng(3)
     axes = rng.normal(size=(7, 3))
@@ -225,8 +230,8 @@ def test_joint_terms_give_the_evaluation_without_them(robot_name, model_name):
     the structure's (compliance factors matched to the wrong gains, a commanded angle under
     another link's name), a gravity basis of other joints, and terms of other joints
     silently used for these."""
-    from calib.description import load_robot
-    from calib.kinematics import joint_terms
+    from calib.robot.description import load_robot
+    from calib.robot.kinematics import joint_terms
 
     model = make_model(model_name, load_robot(robot_name))
     rng = np.random.default_rng(3)

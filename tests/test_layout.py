@@ -11,8 +11,8 @@ from pathlib import Path
 def test_calib_imports_neither_mujoco_nor_testbed():
     code = (
         "import importlib, pkgutil, sys, calib\n"
-        "for m in pkgutil.iter_modules(calib.__path__):\n"
-        "    importlib.import_module('calib.' + m.name)\n"
+        "for m in pkgutil.walk_packages(calib.__path__, 'calib.'):\n"
+        "    importlib.import_module(m.name)\n"
         "roots = ('mujoco', 'testbed', 'rerun')\n"
         "bad = sorted(k for k in sys.modules if k.split('.')[0] in roots)\n"
         "print(','.join(bad))\n"
@@ -122,7 +122,7 @@ def test_import_cycle_finder_sees_a_lazy_cycle(tmp_path):
 
 
 # Lazy imports that still close a cycle, each to be removed by the change that owns the file
-# (none left: identify_dataset's dispatch to calib.targets moved to calib.fit_dataset).
+# (none left: identify_dataset's dispatch to calib.fit.targets moved to calib.fit.fit_dataset).
 KNOWN_CYCLE_EDGES: tuple[tuple[str, str], ...] = ()
 
 
@@ -133,7 +133,7 @@ def test_calib_has_no_import_cycles():
     KNOWN_CYCLE_EDGES is set aside, and the test fails once it is gone (so the list shrinks)."""
     calib_dir = Path(__file__).resolve().parent.parent / "calib"
     graph = _module_imports(calib_dir, "calib")
-    assert graph.get("calib.kinematics"), "the walker found nothing"
+    assert graph.get("calib.robot.kinematics"), "the walker found nothing"
     for importer, imported in KNOWN_CYCLE_EDGES:
         assert imported in graph[importer], (
             f"{importer} no longer imports {imported}: remove it from KNOWN_CYCLE_EDGES"
@@ -164,10 +164,10 @@ def test_campaign_science_is_apart_from_its_presentation():
 
 
 def test_kinematics_functions_are_named_stages():
-    """calib/kinematics.py's functions stay short enough to hold (at most 80 lines each, with
+    """calib/robot/kinematics.py's functions stay short enough to hold (at most 80 lines each, with
     their docstrings) and `evaluate` calls its stages. Catches evaluate growing back into one
     long body, or a stage inlined into it again."""
-    path = Path(__file__).resolve().parent.parent / "calib" / "kinematics.py"
+    path = Path(__file__).resolve().parent.parent / "calib" / "robot" / "kinematics.py"
     tree = ast.parse(path.read_text())
     long = {
         node.name: node.end_lineno - node.lineno + 1
@@ -176,7 +176,7 @@ def test_kinematics_functions_are_named_stages():
         and node.end_lineno is not None
         and node.end_lineno - node.lineno + 1 > 80
     }
-    assert not long, f"long functions in calib/kinematics.py: {long}"
+    assert not long, f"long functions in calib/robot/kinematics.py: {long}"
     evaluate = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "evaluate")
     called = {
         n.func.id
@@ -221,13 +221,13 @@ def test_calib_never_imports_the_testbed_even_lazily(tmp_path):
 
 
 def test_the_fit_is_named_stages_around_one_loop():
-    """calib/identify.py, calib/targets.py and calib/gauss_newton.py keep functions a reader
-    can hold (at most 70 lines with their docstrings); identify's fit calls its stages; and
-    the Levenberg-Marquardt damping appears in calib/gauss_newton.py alone. Catches _identify
+    """calib/fit/identify.py, calib/fit/targets.py and calib/fit/gauss_newton.py keep functions a
+    reader can hold (at most 70 lines with their docstrings); identify's fit calls its stages; and
+    the Levenberg-Marquardt damping appears in calib/fit/gauss_newton.py alone. Catches _identify
     growing back into one long body, or a second copy of the Gauss-Newton loop (as targets had)
     coming back beside the one both fits drive."""
-    calib = Path(__file__).resolve().parent.parent / "calib"
-    trees = {name: ast.parse((calib / name).read_text()) for name in FIT_MODULES}
+    fit_dir = Path(__file__).resolve().parent.parent / "calib" / "fit"
+    trees = {name: ast.parse((fit_dir / name).read_text()) for name in FIT_MODULES}
     for name, tree in trees.items():
         long = {
             node.name: node.end_lineno - node.lineno + 1
@@ -236,9 +236,9 @@ def test_the_fit_is_named_stages_around_one_loop():
             and node.end_lineno is not None
             and node.end_lineno - node.lineno + 1 > 70
         }
-        assert not long, f"long functions in calib/{name}: {long}"
+        assert not long, f"long functions in calib/fit/{name}: {long}"
         damping = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id == "damping"}
-        assert name == "gauss_newton.py" or not damping, f"calib/{name} has its own LM loop"
+        assert name == "gauss_newton.py" or not damping, f"calib/fit/{name} has its own LM loop"
     fit = next(
         n
         for n in trees["identify.py"].body

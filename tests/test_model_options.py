@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError
-from calib.gravity import gravity_model
-from calib.identifiability import weighted_matrix
-from calib.models import canonical_name, make_model
-from calib.sampling import random_configurations
+from calib.fit.identifiability import weighted_matrix
+from calib.fit.models import canonical_name, make_model
+from calib.robot.gravity import gravity_model
+from calib.robot.sampling import random_configurations
 
 OPTION_MODELS = (
     "parallelogram+transmission",

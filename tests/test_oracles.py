@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.identify import identify
-from calib.kinematics import evaluate, parallelogram_structure, serial_structure
-from calib.models import make_model
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
 from tests.conftest import probe_frame, tracker_frame
 from tests.handmodel import HandRobot, base, forward, link, planar_passive, rot_x
 

@@ -3,7 +3,7 @@ calibration (recorded by `h4 calibrate --payload-kg`, or --calibration-payload-k
 stiffnesses (the robot description's `stiffness_nm_per_rad`, or --joint-stiffness), the flags
 overriding.
 
-Oracle: calib.compensation.with_payload and compensate called here with the values written by
+Oracle: calib.use.compensation.with_payload and compensate called here with the values written by
 hand (their physics is checked against a hand-computed torque in test_compensation_ik.py); what
 is under test is which values reach them. The stiffnesses of the two joints differ threefold,
 so a swap of joints changes the joints written."""
@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.compensation import Payload, compensate, with_payload
-from calib.dataset import write_dataset
-from calib.description import ROBOTS_DIR, load_robot, robot_from_dict, robot_to_dict
+from calib.data.dataset import write_dataset
 from calib.errors import DescriptionError
-from calib.identify import load_calibration
+from calib.fit.identify import load_calibration
+from calib.robot.description import ROBOTS_DIR, load_robot, robot_from_dict, robot_to_dict
+from calib.use.compensation import Payload, compensate, with_payload
 from tests.conftest import noisy_campaign
 
 # the Smart H4's loop joints (this test's robot), with stiffnesses [Nm/rad] that differ

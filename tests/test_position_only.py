@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError
-from calib.identify import calibration_from_dict, identify
-from calib.kinematics import evaluate
-from calib.models import make_model
+from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.models import make_model
+from calib.robot.kinematics import evaluate
 from tests.conftest import probe_frame, random_q, tracker_frame
 
 TOOL_ROTATIONS = {"theta_6", "alpha_6", "theta_7"}

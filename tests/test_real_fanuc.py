@@ -3,8 +3,8 @@ fanuc-boby-klimchik.md, on a synthetic campaign in the layout of Boby & Klimchik
 
 The oracle is the ROS-Industrial URDF (tests/data/fanuc_r2000ic165f.urdf, expanded from
 fanuc_r2000ic_support's xacro) chained by a forward model written here from the XML
-(ElementTree, Rodrigues rotations about the signed axes: neither calib.describe nor
-calib.transforms), fed fanuc_driver's mapping (URDF joint_3 = J3 + J2, J23_factor = 1), and
+(ElementTree, Rodrigues rotations about the signed axes: neither calib.robot.describe nor
+calib.robot.transforms), fed fanuc_driver's mapping (URDF joint_3 = J3 + J2, J23_factor = 1), and
 hand computations of two flange positions. The real data (no licence, not in this repository)
 is used only where a copy is found on the machine (`H4_BOBY_KLIMCHIK` or the default mirror
 path); the test skips cleanly otherwise.
@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.description import load_robot
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF = ROOT / "tests" / "data" / "fanuc_r2000ic165f.urdf"
@@ -234,7 +234,7 @@ def test_a_forgotten_coupling_on_a_three_smr_campaign_is_named(tmp_path, capsys)
     """The description without its J2/J3 coupling (what `h4 describe` writes before the user
     sets the joint map) on the 3-SMR campaign: `h4 check` says NOT usable and `h4 calibrate`
     refuses (exit 2, nothing written), both naming `q3 = { sign = 1, coupling = { q2 = 1 } }`.
-    Catches calib.plausibility registering one tool offset for every row of a target
+    Catches calib.fit.plausibility registering one tool offset for every row of a target
     campaign: the nest's 245 mm spread then hides the convention mistake (the check passed
     and calibrate wrote a fit 54 mm off with a_1 1.9 m from nominal)."""
     src, data = tmp_path / "src.csv", tmp_path / "fanuc.csv"
@@ -319,7 +319,7 @@ def test_expected_std_by_hand():
     least_determined lists lengths (a/b/d, target offsets) in mm and angles in degrees.
     Catches the column scaling left in (std of the scaled Jacobian), a missing square root or
     the diagonal of J^T J instead of its inverse."""
-    from calib.identifiability import analyse_matrix, least_determined
+    from calib.fit.identifiability import analyse_matrix, least_determined
 
     a = analyse_matrix(np.array([[2.0, 0.0], [0.0, 4.0], [0.0, 0.0]]), ("d_1", "theta_2"))
     np.testing.assert_allclose(a.expected_std, [0.5, 0.25], rtol=1e-12)
@@ -358,7 +358,7 @@ def test_forearm_compliance_term_follows_the_forearms_angle():
     from the URDF frames (joint_4 to joint_5) by this file's forward model. Catches the
     argument summed as theta_2 + theta_3 regardless of the axes (here -90 + 2 J2 + J3 deg, not
     the forearm's -J3: the deflection would follow the wrong angle)."""
-    from calib.kinematics import serial_structure
+    from calib.robot.kinematics import serial_structure
 
     robot = load_robot("fanuc_r2000ic165f")
     terms = {t.gain: t for t in serial_structure(robot, compliance=True).compliance}
@@ -405,7 +405,7 @@ def test_check_notes_a_description_of_another_family_member(tmp_path, capsys):
     assert main(["check", str(data), "--robot", "fanuc_r2000ic165f"]) == 0
     assert "misses the measurements" not in capsys.readouterr().out
     from calib.errors import UnitsError
-    from calib.plausibility import check_scale
+    from calib.fit.plausibility import check_scale
 
     flange = _nominal(load_robot("fanuc_r2000ic165f"), np.array(SWEEPS, float))
     for factor, size in ((2.9, "smaller"), (0.4, "larger")):  # no units factor near either

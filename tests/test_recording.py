@@ -18,8 +18,8 @@ import pytest
 from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
-from calib.description import load_robot
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 from testbed.experiments import run_experiment
 from testbed.experiments.campaign import campaign, model_names
 from testbed.recording import entity_name, log_grouped_bars

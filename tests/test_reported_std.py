@@ -12,10 +12,10 @@ import re
 import numpy as np
 import pytest
 
-from calib.export import summary_markdown
-from calib.identify import identify
-from calib.models import make_model
-from calib.transforms import matrix_from_rotvec
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.robot.transforms import matrix_from_rotvec
+from calib.use.export import summary_markdown
 from tests.conftest import probe_frame, tracker_frame
 from tests.handmodel import HandRobot, forward
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset, write_dataset
-from calib.description import load_robot, robot_from_dict, robot_to_dict
+from calib.data.dataset import read_dataset, write_dataset
 from calib.errors import CalibError
-from calib.identify import identify
-from calib.kinematics import evaluate
-from calib.models import derived_parameters, make_model, models_for
+from calib.fit.identify import identify
+from calib.fit.models import derived_parameters, make_model, models_for
+from calib.robot.description import load_robot, robot_from_dict, robot_to_dict
+from calib.robot.kinematics import evaluate
 from tests.conftest import probe_frame, random_q, seven_joint_arm, tracker_frame
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
@@ -166,7 +166,7 @@ def test_irb120_serial_list_is_complete_and_minimal():
     """The IRB 120's derived serial list has 30 names, with beta_2 (axes 2, 3 parallel) and no
     d_2, and the completeness check over all candidates agrees (an outside check of the greedy
     rank selection)."""
-    from calib.identifiability import check_complete_minimal
+    from calib.fit.identifiability import check_complete_minimal
 
     robot = load_robot("abb_irb120")
     m = make_model("serial", robot)
@@ -309,7 +309,7 @@ def test_bad_descriptions_name_table_and_key(tmp_path, edit, expect):
     """Each broken description is refused by load_robot with one line naming the file, the
     table and the key, which the error also carries as attributes (an unchecked reference
     would surface later as a KeyError traceback)."""
-    from calib.export import robot_toml
+    from calib.use.export import robot_toml
 
     d = _h4_dict()
     edit(d)
@@ -329,7 +329,7 @@ def test_bad_descriptions_name_table_and_key(tmp_path, edit, expect):
 
 def test_bad_description_on_the_cli_writes_nothing(tmp_path):
     """`h4 calibrate --robot BAD.toml`: exit 2, one line, no PARAMS.json."""
-    from calib.export import robot_toml
+    from calib.use.export import robot_toml
 
     d = _h4_dict()
     d["limits"]["q1"] = [170.0, -170.0]
@@ -392,8 +392,8 @@ def test_gravity_deflections_follow_the_joint_map():
     differences over the controller's joints, combined by hand through the joint map:
     d/d(upper arm) = d/dq2 - d/dq3, d/d(crank) = d/dq3. Catches a regressor that takes
     controller values for chain angles (it would differentiate with respect to q2 alone)."""
-    from calib.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
-    from calib.kinematics import joint_deflections
+    from calib.robot.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
+    from calib.robot.kinematics import joint_deflections
 
     robot = load_robot("abb_irb4400l")
     K = {"2": 1.5e6, "2p": 1.5e6}
@@ -436,7 +436,7 @@ def test_a_seven_joint_arm_from_a_description():
     """A 7-axis arm (KUKA LBR iiwa-like DH, no loop, written inline): q1..q7 without a
     `joints` list, the derived serial list of 4 + 7 x 4 + 2 = 34 names is complete and
     minimal, and a noise-free fit recovers held-out poses. Catches a hard-coded 6 joints."""
-    from calib.identifiability import check_complete_minimal
+    from calib.fit.identifiability import check_complete_minimal
 
     robot = seven_joint_arm()
     assert robot.joints == tuple(f"q{i}" for i in range(1, 8))

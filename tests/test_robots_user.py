@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.description import load_robot, robot_from_dict
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import load_robot, robot_from_dict
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
 
@@ -281,11 +281,11 @@ def test_a_wrong_joint_map_is_named_before_the_fit(tmp_path, name, edit, joint, 
 
 
 def test_the_convention_check_suggests_from_the_descriptions_own_map():
-    """calib.plausibility.check_joint_convention on positions alone: the error carries the
+    """calib.fit.plausibility.check_joint_convention on positions alone: the error carries the
     joint, the change and both misfits as data; a correct description passes with its misfit
     (the simulated robot's realistic errors: below a millimetre or so)."""
     from calib.errors import JointConventionError
-    from calib.plausibility import check_joint_convention
+    from calib.fit.plausibility import check_joint_convention
     from tests.conftest import tracker_frame
 
     good = load_robot("fanuc_lrmate200id")
@@ -352,8 +352,8 @@ def test_identifiability_of_candidate_joints_alone(tmp_path):
     # the measured file is analysed at the base and tool registered from its measurements (the
     # probe's offset), the candidates at the flange: the candidates' numbers are the library's
     # for full poses at the flange, at those configurations
-    from calib.dataset import read_dataset
-    from calib.identifiability import analyse
+    from calib.data.dataset import read_dataset
+    from calib.fit.identifiability import analyse
 
     robot = load_robot("kuka_kr6r900sixx")
     q = read_dataset(data, robot.joint_columns).q

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.identify import identify
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.robust import outliers, pose_scores
-from calib.transforms import matrix_from_rotvec
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.fit.robust import outliers, pose_scores
+from calib.robot.kinematics import evaluate
+from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import probe_frame, random_q, tracker_frame
 
 SIGMA_POS, SIGMA_ROT = 0.05e-3, np.radians(0.01)
@@ -106,7 +106,7 @@ def test_model_error_alone_is_not_mistaken_for_outliers(seed):
 
 
 def test_shared_rejection_loop_on_a_mean_of_points():
-    """calib.robust.reject_iteratively with a toy fit written here (x = the mean of 3-D points,
+    """calib.fit.robust.reject_iteratively with a toy fit written here (x = the mean of 3-D points,
     residuals = points - x, scores by a known sigma): two blunders of 40 sigma are rejected
     after one refit, the refit sees exactly the other points (its mean is theirs), the final
     residuals are of every point at the last fit, the report names the rejected ones by
@@ -118,7 +118,7 @@ def test_shared_rejection_loop_on_a_mean_of_points():
     from dataclasses import dataclass
 
     from calib.errors import CalibError
-    from calib.robust import reject_iteratively
+    from calib.fit.robust import reject_iteratively
 
     rng = np.random.default_rng(3)
     sigma = 1e-4

@@ -9,8 +9,8 @@ import itertools
 import numpy as np
 import pytest
 
-from calib import selection as sel
-from calib.models import make_model
+from calib.design import selection as sel
+from calib.fit.models import make_model
 from testbed.env import GreedyPolicy, H4CalibrationEnv, run_episode
 from testbed.workspace import sample_configurations
 from tests.conftest import random_q

@@ -1,6 +1,6 @@
-"""Issue 5: pose selection (calib.selection): optimised sets beat random ones on the criterion,
-the criteria agree with calib.identifiability and with their fast updates, constraints and
-bad input give clear errors."""
+"""Issue 5: pose selection (calib.design.selection): optimised sets beat random ones on the
+criterion, the criteria agree with calib.fit.identifiability and with their fast updates,
+constraints and bad input give clear errors."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from calib import selection as sel
-from calib.description import Robot
+from calib.design import selection as sel
 from calib.errors import CalibError, IdentifiabilityError
-from calib.identifiability import analyse
-from calib.models import make_model
+from calib.fit.identifiability import analyse
+from calib.fit.models import make_model
+from calib.robot.description import Robot
 from tests.conftest import random_q
 
 N_CANDIDATES = 400

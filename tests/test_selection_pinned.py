@@ -1,9 +1,9 @@
-"""Issue 16 item 0: the batched rank-one scoring (calib.selection `_scores_after`,
+"""Issue 16 item 0: the batched rank-one scoring (calib.design.selection `_scores_after`,
 `score_additions`) and the shared greedy pass (`select_each`) choose exactly the configurations
 the per-candidate code chose before them.
 
-PINNED holds the indices and accepted DETMAX exchanges that calib.selection returned at commit
-a5867b4 (before the change: one Cholesky solve per step, a separate `select` per K) for 250
+PINNED holds the indices and accepted DETMAX exchanges that calib.design.selection returned at
+commit a5867b4 (before the change: one Cholesky solve per step, a separate `select` per K) for 250
 seeded candidates, every criterion, K = 8 (greedy start under the ridge) and 25, and K = 20
 with three fixed configurations. The numbers come from that older code, not from the code under
 test."""
@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib import selection as sel
-from calib.description import Robot
-from calib.models import make_model
+from calib.design import selection as sel
+from calib.fit.models import make_model
+from calib.robot.description import Robot
 from tests.conftest import random_q
 
 PINNED: dict[str, tuple[list[int], int]] = {

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from calib.errors import SingularConfigurationError
-from calib.kinematics import solve_closure
-from calib.spatial_closure import solve_spatial_closure
+from calib.robot.kinematics import solve_closure
+from calib.robot.spatial_closure import solve_spatial_closure
 from tests.handmodel import link, planar_passive
 
 # A loop 1.6 deg from folding flat (below any robot's singularity margin, but

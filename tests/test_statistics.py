@@ -1,4 +1,4 @@
-"""calib.statistics against hand computations."""
+"""calib.fit.statistics against hand computations."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from calib.statistics import (
+from calib.fit.statistics import (
     complete_count,
     mean_interval,
     ordering_frequencies,

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset
-from calib.description import load_robot
-from calib.identify import load_calibration
-from calib.models import make_model
-from calib.targets import identify_targets, make_rows, register_targets
-from calib.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
+from calib.data.dataset import read_dataset
+from calib.fit.identify import load_calibration
+from calib.fit.models import make_model
+from calib.fit.targets import identify_targets, make_rows, register_targets
+from calib.robot.description import load_robot
+from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
 from testbed.cli import main
 from tests.conftest import probe_frame, random_q, simulated_irb120_smrs, tracker_frame, write_csv
 

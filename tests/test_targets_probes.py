@@ -4,7 +4,7 @@ several 6-DoF probes per configuration.
 
 Oracles: hand-made bad files; an information matrix built here from finite differences of the
 target points' positions (the model's forward poses moved by hand to each target, offsets as
-separate unknowns), not from calib.targets' Jacobian; a kinematic truth of calib's own model
+separate unknowns), not from calib.fit.targets' Jacobian; a kinematic truth of calib's own model
 with errors on every parameter (exact data, so the fit must reach rounding)."""
 
 from __future__ import annotations
@@ -16,14 +16,14 @@ import math
 import numpy as np
 import pytest
 
-from calib.dataset import Dataset, read_dataset
-from calib.description import load_robot
-from calib.identify import calibration_from_dict
-from calib.models import make_model
-from calib.selection import design_bound
-from calib.target_selection import select_target_configurations
-from calib.targets import identify_targets, make_rows
-from calib.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
+from calib.data.dataset import Dataset, read_dataset
+from calib.design.selection import design_bound
+from calib.design.target_selection import select_target_configurations
+from calib.fit.identify import calibration_from_dict
+from calib.fit.models import make_model
+from calib.fit.targets import identify_targets, make_rows
+from calib.robot.description import load_robot
+from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
 from testbed.cli import main
 from tests.conftest import probe_frame, random_q, simulated_irb120_smrs, tracker_frame, write_csv
 
@@ -119,7 +119,7 @@ def _smr_pool(robot, n=40, seed=0, missing=0.25):
 def _oracle_blocks(model, data, B, T, sig, free):
     """Per configuration (pose_id), the stacked weighted position rows of every target seen
     there by central differences of p = (B F(q, x) T) [o_t; 1] in (x, free offset components):
-    written here, independent of calib.targets' analytic Jacobian and of its grouping. Also
+    written here, independent of calib.fit.targets' analytic Jacobian and of its grouping. Also
     every row's unweighted Jacobian (for the validation weight)."""
     nx = len(model.parameters)
     names = list(model.parameters) + [f"{t}_{'xyz'[c]}" for t, c in free]

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.kinematics import evaluate, parallelogram_structure
-from calib.spatial_closure import spatial_passive_angles
-from calib.transforms import rotvec_from_matrix
+from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.spatial_closure import spatial_passive_angles
+from calib.robot.transforms import rotvec_from_matrix
 from testbed.equilibrium import solve_equilibrium
 from testbed.model import Physics, build_true_robot
 from testbed.parameters import error_preset, planar_loop_only

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate, parallelogram_structure
 from testbed import effects as fx
 from testbed.model import Physics, build_true_robot, nominal_xml
 from testbed.parameters import TestbedError, error_preset

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.description import load_robot
+from calib.robot.description import load_robot
 from testbed import effects as fx
 from testbed.model import build_true_robot, physics_for
 from testbed.parameters import TestbedError, error_preset

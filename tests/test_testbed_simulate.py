@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset
+from calib.data.dataset import read_dataset
 from calib.errors import CalibError
 from testbed import simulate
 

@@ -22,13 +22,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from calib.cli import main
-from calib.dataset import read_dataset
-from calib.description import load_robot
+from calib.data.dataset import read_dataset
 from calib.errors import OrientationMisfitError, QuaternionConventionError
-from calib.identifiability import analyse_matrix, poorly_determined_from_covariance
-from calib.models import make_model
-from calib.plausibility import check_quaternions
-from calib.transforms import matrix_from_rpy
+from calib.fit.identifiability import analyse_matrix, poorly_determined_from_covariance
+from calib.fit.models import make_model
+from calib.fit.plausibility import check_quaternions
+from calib.robot.description import load_robot
+from calib.robot.transforms import matrix_from_rpy
 from tests.conftest import rx, ry, rz
 
 REPO = Path(__file__).resolve().parents[1]

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import CalibError, InputFormatError
-from calib.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
+from calib.robot.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
 
 JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")  # the Smart H4's
 POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")

@@ -5,7 +5,7 @@ criterion of a model's identification Jacobian, by a greedy pass and a DETMAX ex
 (Mitchell 1974: excursions that add d points and remove d, d = 1, 2, ... until one improves).
 
 Scaling. Each pose's block of the Jacobian (rows [rotation; position], N x 6 x P) is divided by
-the measurement standard deviations (`calib.identifiability.weighted_matrix`), and each column
+the measurement standard deviations (`calib.fit.identifiability.weighted_matrix`), and each column
 by a fixed parameter scale: its RMS norm per pose over the feasible candidates. The information
 matrix M = sum_i A_i^T A_i of a set is then dimensionless, ~ K on its diagonal, and the same
 scaling applies to every set, so criteria compare sets of any size.
@@ -15,7 +15,7 @@ Criteria (`CRITERIA`; the score is what the search maximises, larger is better):
 | name         | value                                                        | score           |
 |--------------|--------------------------------------------------------------|-----------------|
 | `D`          | (1/P) log det M (D-optimality)                               | value           |
-| `O1`         | Borm-Menq O1 as `calib.identifiability.analyse` computes it  | log O1          |
+| `O1`         | Borm-Menq O1 as `calib.fit.identifiability.analyse` computes | log O1          |
 | `O5`         | noise amplification index sigma_min^2 / sigma_max (Nahvi)    | log O5          |
 | `validation` | expected RMS position error [mm] on the validation poses     | -log value      |
 
@@ -47,11 +47,11 @@ import numpy.typing as npt
 import scipy.linalg
 
 from calib.blas import single_blas_thread
-from calib.description import Robot
 from calib.errors import CalibError, IdentifiabilityError
-from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix
-from calib.models import Model
-from calib.sampling import gamma_of
+from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix
+from calib.fit.models import Model
+from calib.robot.description import Robot
+from calib.robot.sampling import gamma_of
 
 CRITERIA = ("D", "O1", "O5", "validation")
 RIDGE = 1e-8  # of the scaled information matrix, whose diagonal is ~1 per pose
@@ -176,7 +176,7 @@ class CandidateSet:
     tool_T: np.ndarray | None = None
     base_T: np.ndarray | None = None
     x: np.ndarray | None = None
-    # a campaign of several targets (calib.target_selection): the parameters (the model's and
+    # a campaign of several targets (calib.design.target_selection): the parameters (the model's and
     # the target offsets' the fit identifies) and each configuration's measurement rows (its
     # block's other rows are zero); None: the model's parameters, `rows` rows everywhere
     names: tuple[str, ...] | None = None
@@ -217,7 +217,7 @@ class CandidateSet:
         if self.names is not None:
             raise CalibError(
                 "blocks at new configurations: a target campaign's blocks need its rows "
-                "(calib.target_selection)"
+                "(calib.design.target_selection)"
             )
         J = _jacobian(self.model, np.atleast_2d(np.asarray(q, float)), self.x, self.tool_T)
         return _weighted_blocks(J, self.sigma_pos, self.sigma_rot, self.orientation) / self.scale

@@ -1,6 +1,6 @@
 """Pose selection for a campaign of several targets (issue 14): configurations, not rows.
 
-In a campaign of reflectors (calib.targets) one configuration is measured as the rows of every
+In a campaign of reflectors (calib.fit.targets) one configuration is measured as the rows of every
 target seen there. Choosing where to measure means choosing configurations, each bringing all
 of its rows, so a candidate's information block is its rows' Jacobian stacked: the position
 rows of each SMR seen there (three each), the pose rows of a 6-DoF probe (six), each row
@@ -8,10 +8,10 @@ divided by its own sigma, with the parameters as the fit has them (the model's a
 target offsets', less what the pool cannot identify and the fit would drop).
 
 The pool is a target dataset (a simulated or earlier campaign): its points register the base,
-the tool and the offsets (calib.targets.register_targets), which a joints-only candidate list
+the tool and the offsets (calib.fit.targets.register_targets), which a joints-only candidate list
 cannot. Blocks of configurations with fewer targets are padded with zero rows (which add no
 information); `CandidateSet.row_counts` holds each configuration's real row count. The result is
-a calib.selection.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
+a calib.design.selection.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
 the `validation` criterion is the expected RMS error of the targets' predicted positions over
 the feasible configurations' rows.
 """
@@ -25,12 +25,12 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.blas import single_blas_thread
-from calib.dataset import Dataset, read_dataset
+from calib.data.dataset import Dataset, read_dataset
+from calib.design.selection import CandidateSet, Constraints, Selection, check_criterion, select
 from calib.errors import CalibError
-from calib.identifiability import SIGMA_POS, SIGMA_ROT
-from calib.models import Model
-from calib.selection import CandidateSet, Constraints, Selection, check_criterion, select
-from calib.targets import (
+from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT
+from calib.fit.models import Model
+from calib.fit.targets import (
     SIGMA_AXES,
     SIGMA_COLUMN,
     SIGMA_ROT_COLUMN,
@@ -73,7 +73,7 @@ def configuration_candidates(
     *,
     constraints: Constraints | None = None,
 ) -> TargetCandidates:
-    """Candidates of a target campaign: `rows` (calib.targets.Rows) and each row's configuration
+    """Candidates of a target campaign: `rows` (calib.fit.targets.Rows) and each row's configuration
     index `config` (N,) (0..C-1; rows of one configuration share their joints). constraints:
     which configurations may be chosen (joint limits, loop-angle limits, singularity margin;
     a `visible` mask is over the configurations; a target out of sight is simply absent).
@@ -149,7 +149,7 @@ def dataset_candidates(
 ) -> TargetCandidates:
     """`configuration_candidates` of a target dataset: its rows (target and sigma columns;
     sigma_pos / sigma_rot [m, rad] where it has none) grouped into configurations by
-    calib.targets.configuration_keys."""
+    calib.fit.targets.configuration_keys."""
     rows = rows_from_dataset(data, sigma_pos, sigma_rot)
     config, _ = group_configurations(configuration_keys(data))
     return configuration_candidates(model, rows, config, constraints=constraints)
@@ -168,8 +168,9 @@ def select_target_configurations(
     fixed: npt.ArrayLike | None = None,
     max_depth: int = 3,
 ) -> tuple[Selection, TargetCandidates]:
-    """k configurations of a target dataset (`dataset_candidates` then calib.selection.select);
-    the selection's indices are configurations, `TargetCandidates.rows_of` their rows."""
+    """k configurations of a target dataset (`dataset_candidates` then
+    calib.design.selection.select); the selection's indices are configurations,
+    `TargetCandidates.rows_of` their rows."""
     check_criterion(criterion)
     tc = dataset_candidates(
         model, data, constraints=constraints, sigma_pos=sigma_pos, sigma_rot=sigma_rot
@@ -201,7 +202,7 @@ def select_from_file(
     """`select_target_configurations` on a target dataset CSV, its joints by the joint rule."""
     from dataclasses import replace
 
-    from calib.plausibility import joints_into_limits
+    from calib.fit.plausibility import joints_into_limits
 
     data = read_dataset(path, model.robot.joint_columns, units)
     q = joints_into_limits(model.robot, data.q, path, data.rows)

@@ -17,19 +17,19 @@ from typing import Any
 
 import numpy as np
 
-from calib.dataset import QUAT_COLUMNS, Dataset, read_dataset
-from calib.description import Robot
+from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.errors import CalibError
-from calib.identifiability import POOR_INFLATION
-from calib.models import Model, make_model
-from calib.sampling import chain_angle
-from calib.targets import (
+from calib.fit.identifiability import POOR_INFLATION
+from calib.fit.models import Model, make_model
+from calib.fit.targets import (
     Finding,
     analyse_rows,
     configuration_keys,
     rows_from_dataset,
     target_findings,
 )
+from calib.robot.description import Robot
+from calib.robot.sampling import chain_angle
 
 WRIST_MARGIN_DEG = 5.0  # a wrist angle this close to 0 or 180 deg is near its singularity
 MAX_LISTED = 12  # rows named per finding in the text report
@@ -113,7 +113,7 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
     """Every cell of the joint and pose columns that is not a finite number (quaternion cells
     may be empty), every row with the wrong number of cells; and the table as a Dataset with
     NaN in those cells (None without the required columns), for the other checks."""
-    from calib import dataset
+    from calib.data import dataset
 
     header, records = dataset._read_rows(path)
     u = dataset.resolve_units(path, header, robot.joint_columns, units)
@@ -227,11 +227,11 @@ def joint_units_finding(data: Any, robot: Robot) -> Finding | None:
 
 
 def _measurement_findings(report: Report, data: Any, model: Model) -> float | None:
-    """The units, joint-convention and quaternion checks of calib.plausibility (positions a
+    """The units, joint-convention and quaternion checks of calib.fit.plausibility (positions a
     thousand times too small for the robot's reach, a joint map that reads a column the wrong
     way, quaternions written in another order), as findings; the nominal robot's median misfit
     [m] after registration when the checks pass (None otherwise)."""
-    from calib.plausibility import check_measurements
+    from calib.fit.plausibility import check_measurements
 
     try:
         return check_measurements(model, data)
@@ -242,11 +242,11 @@ def _measurement_findings(report: Report, data: Any, model: Model) -> float | No
 
 def _misfit_findings(misfit: float, robot: Robot) -> list[Finding]:
     """A note where the nominal robot misses the measurements by more than a convention
-    mistake would leave unexplained (calib.plausibility.CONVENTION_MISFIT) and no single
+    mistake would leave unexplained (calib.fit.plausibility.CONVENTION_MISFIT) and no single
     joint reading explained it: the description may be of another robot (a smaller or larger
     model of the family, another maker's), which a fit would turn into link "deviations" of
     that size and call doubtful."""
-    from calib.plausibility import CONVENTION_MISFIT
+    from calib.fit.plausibility import CONVENTION_MISFIT
 
     if misfit <= CONVENTION_MISFIT:
         return []
@@ -264,10 +264,10 @@ def _misfit_findings(misfit: float, robot: Robot) -> list[Finding]:
 
 def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     """holds["nominal_misfit"]: the errors of the nominal robot (the model at zero deviations)
-    after the rigid registration of base and tool that a fit starts from (calib.identify.
+    after the rigid registration of base and tool that a fit starts from (calib.fit.identify.
     register), as `h4 evaluate` states them: what a calibration has to explain."""
-    from calib.evaluation import pose_error_stats, public_stats
-    from calib.identify import register
+    from calib.fit.evaluation import pose_error_stats, public_stats
+    from calib.fit.identify import register
 
     try:
         flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses

@@ -2,14 +2,14 @@
 
 An integrator with one measurement campaign wants to know how well a calibration predicts
 configurations it was not fitted on, and how much better than the nominal robot. The
-configurations (calib.targets.configuration_keys: every row of one configuration, several
+configurations (calib.fit.targets.configuration_keys: every row of one configuration, several
 SMRs or probes, stays together) are dealt into K folds, seeded (`assign_folds`). For each
 fold the model is fitted on the other folds' rows exactly as `h4 calibrate` fits a file
-(calib.fit_dataset.calibrate_dataset: the same FitOptions, outlier rejection and doubts), and
+(calib.fit.fit_dataset.calibrate_dataset: the same FitOptions, outlier rejection and doubts), and
 it predicts the held-out rows with the base, tool and target offsets identified in that fit.
 The baseline is the nominal robot with only its frames (base, tool, target offsets)
-registered on the same training rows (calib.fit_dataset.registered_nominal_dataset: where the
-fit starts). Both are scored as `h4 evaluate` scores a file (calib.evaluation).
+registered on the same training rows (calib.fit.fit_dataset.registered_nominal_dataset: where the
+fit starts). Both are scored as `h4 evaluate` scores a file (calib.fit.evaluation).
 
 A fold whose fit fails (CalibError: too few rows, a singular configuration, ...) is kept with
 its error; a held-out target that no training row measured is refused before any fit
@@ -25,12 +25,12 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
-from calib.evaluation import pose_error_stats, public_stats
-from calib.fit_dataset import calibrate_dataset, registered_nominal_dataset
-from calib.identify import Calibration, FitOptions
-from calib.models import Model
-from calib.targets import TARGET_COLUMN, configuration_keys
-from calib.transforms import rotvec_from_matrix
+from calib.fit.evaluation import pose_error_stats, public_stats
+from calib.fit.fit_dataset import calibrate_dataset, registered_nominal_dataset
+from calib.fit.identify import Calibration, FitOptions
+from calib.fit.models import Model
+from calib.fit.targets import TARGET_COLUMN, configuration_keys
+from calib.robot.transforms import rotvec_from_matrix
 
 
 class UnseenTargetError(CalibError):

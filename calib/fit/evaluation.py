@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.transforms import rotvec_from_matrix, rpy_from_matrix
+from calib.robot.transforms import rotvec_from_matrix, rpy_from_matrix
 
 
 def _stats(values: np.ndarray, scale: float) -> dict[str, float | None]:

@@ -1,4 +1,4 @@
-"""Fitting a dataset file: the one-probe path of calib.identify, or calib.targets where the
+"""Fitting a dataset file: the one-probe path of calib.fit.identify, or calib.fit.targets where the
 file has a `target` column or per-row sigma columns. It sits above both, so that neither
 imports the other back."""
 
@@ -7,10 +7,10 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any
 
-from calib.identify import Calibration, FitOptions, fit, measurements, registered_nominal
-from calib.models import Model
-from calib.plausibility import Doubt, doubts
-from calib.targets import (
+from calib.fit.identify import Calibration, FitOptions, fit, measurements, registered_nominal
+from calib.fit.models import Model
+from calib.fit.plausibility import Doubt, doubts
+from calib.fit.targets import (
     has_target_columns,
     identify_rows_dataset,
     registered_nominal_rows,
@@ -19,9 +19,9 @@ from calib.targets import (
 
 
 def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:
-    """identify() on a calib.dataset.Dataset, naming rows by their line and pose_id. A dataset
-    with a `target` column or per-row sigma columns is fitted by calib.targets. The keywords
-    are the fields of calib.identify.FitOptions, as identify() takes them."""
+    """identify() on a calib.data.dataset.Dataset, naming rows by their line and pose_id. A dataset
+    with a `target` column or per-row sigma columns is fitted by calib.fit.targets. The keywords
+    are the fields of calib.fit.identify.FitOptions, as identify() takes them."""
     return _fit_options(model, data, FitOptions(**kwargs))
 
 
@@ -29,7 +29,7 @@ def calibrate_dataset(
     model: Model, data: Any, options: FitOptions, bounds: tuple[float, float]
 ) -> tuple[Calibration, list[Doubt]]:
     """What `h4 calibrate` does with a checked dataset: the fit (identify_dataset with
-    `options`) and every reason to doubt it (calib.plausibility.doubts, link deviation
+    `options`) and every reason to doubt it (calib.fit.plausibility.doubts, link deviation
     `bounds` (m, rad))."""
     cal = identify_dataset(model, data, **_keywords(options))
     return cal, doubts(cal, data.has_orientation, bounds=bounds)

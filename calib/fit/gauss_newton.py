@@ -1,7 +1,7 @@
 """The one Gauss-Newton iteration with Levenberg-Marquardt damping of every fit.
 
-`calib.identify` (one probe, the whole Jacobian or its normal equations by chunks) and
-`calib.targets` (several targets, their offsets stacked after the model's parameters) each
+`calib.fit.identify` (one probe, the whole Jacobian or its normal equations by chunks) and
+`calib.fit.targets` (several targets, their offsets stacked after the model's parameters) each
 state their least squares as a `Problem`: weighted residuals and a Jacobian at a parameter
 vector, and the column-scaled normal equations of that Jacobian. `iterate` drives any of them:
 

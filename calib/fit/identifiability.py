@@ -16,10 +16,10 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from calib.kinematics import Structure, evaluate
+from calib.robot.kinematics import Structure, evaluate
 
 if TYPE_CHECKING:  # models imports this module (weighted_matrix); Model is a type here only
-    from calib.models import Model
+    from calib.fit.models import Model
 
 RANK_RTOL = 1e-9
 POOR_INFLATION = 10.0  # std this many times what the parameter would have alone: poorly determined

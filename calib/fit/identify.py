@@ -9,8 +9,8 @@ hand-made guess; the base and tool parameters are then small corrections to thos
 
 `identify` builds its `FitOptions` and `Measurements` once and runs the stages: `_set_up`
 (`_frames`, the registration; `_pose_problem`, the weights), `_identifiable` (which parameters
-the poses identify), `calib.gauss_newton.iterate` (the one iteration, which calib.targets
-drives too), `calib.gauss_newton.covariance`, then `_reject_outliers` around it.
+the poses identify), `calib.fit.gauss_newton.iterate` (the one iteration, which calib.fit.targets
+drives too), `calib.fit.gauss_newton.covariance`, then `_reject_outliers` around it.
 """
 
 from __future__ import annotations
@@ -26,9 +26,8 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 
 from calib.blas import one_blas_thread
-from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
-from calib.gauss_newton import (
+from calib.fit.gauss_newton import (
     Iteration,
     Normals,
     Solution,
@@ -38,17 +37,23 @@ from calib.gauss_newton import (
     iterate,
     scaled,
 )
-from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
-from calib.kinematics import JointTerms, joint_terms, reframe
-from calib.models import Model, make_model
-from calib.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
-from calib.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
-from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
+from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
+from calib.fit.models import Model, make_model
+from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
+from calib.fit.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
+from calib.robot.description import robot_from_dict, robot_to_dict
+from calib.robot.kinematics import JointTerms, joint_terms, reframe
+from calib.robot.transforms import (
+    kabsch,
+    project_to_rotation,
+    rotvec_from_matrix,
+    transform_from_rt,
+)
 
 
 @dataclass(frozen=True)
 class TargetOffset:
-    """A measured target on the tool (calib.targets): its name, offset (3,) [m] in the probe
+    """A measured target on the tool (calib.fit.targets): its name, offset (3,) [m] in the probe
     frame, the offset's std (3,) [m] (0 where the gauge fixes it), and whether it is a 6-DoF
     probe. The first 6-DoF probe's frame is the probe frame; every other one has its own
     `rotation` (3, 3) in it, with `rotation_std` (3,) [rad] (about the probe frame's axes);
@@ -106,7 +111,7 @@ class Calibration:
     robust: RobustReport | None = None
     # (N, 6) residuals [rotation; position] of every given pose at the solution (rejected too)
     residuals: np.ndarray | None = field(default=None, repr=False, compare=False)
-    # the targets measured (calib.targets), each at its offset in the probe frame; empty for
+    # the targets measured (calib.fit.targets), each at its offset in the probe frame; empty for
     # a dataset of one probe without a target column
     targets: tuple[TargetOffset, ...] = ()
 
@@ -237,7 +242,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         targets=targets,
         extra={
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
-            # what the robot carried during the measurements (calib.compensation reads it)
+            # what the robot carried during the measurements (calib.use.compensation reads it)
             **({"payload": data["payload"]} if data.get("payload") is not None else {}),
         },
     )
@@ -414,20 +419,20 @@ def _check_inputs(
 @dataclass(frozen=True, eq=False)
 class FitOptions:
     """How a fit runs: one object, built once, for identify(), its refits without the rejected
-    poses, calib.targets and calib.fit_dataset (each keyword of identify() is a field).
+    poses, calib.fit.targets and calib.fit.fit_dataset (each keyword of identify() is a field).
 
     sigma_pos [m], sigma_rot [rad]: the measurement standard deviations (the weights and the
-    outlier scores; calib.targets takes them per row from its Rows instead).
+    outlier scores; calib.fit.targets takes them per row from its Rows instead).
     base_T / tool_T: fixed frames to start from (None: registered from the data when the model
     has base or tool parameters, identity otherwise); x0: the starting parameters (None:
     nominal).
     max_iterations, tolerance: Gauss-Newton stops when a step would lower the cost by less
-    than `tolerance` of it (calib.gauss_newton).
-    robust, alpha, max_rounds: outlier rejection (calib.robust) with upper-tail probability
+    than `tolerance` of it (calib.fit.gauss_newton).
+    robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
     alpha, at most max_rounds refits.
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
-    chunk: more poses than this are fitted by chunks (calib.normal_equations).
+    chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -530,10 +535,10 @@ def identify(
 
     Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it;
     after a step that gained less than CHORD_FRACTION of the cost, that is judged with the
-    previous point's Jacobian (a chord test, calib.gauss_newton), and the final Jacobian is not
+    previous point's Jacobian (a chord test, calib.fit.gauss_newton), and the final Jacobian is not
     computed.
 
-    robust: reject outlying poses (`calib.robust`: chi2 scores from sigma_pos / sigma_rot,
+    robust: reject outlying poses (`calib.fit.robust`: chi2 scores from sigma_pos / sigma_rot,
     upper-tail probability `alpha`), refitting until the rejected set is stable; the result's
     `robust` lists them. Costs nothing measurable when no pose is rejected.
     drop_unidentifiable: when the poses do not identify every parameter, leave the dependent
@@ -543,7 +548,7 @@ def identify(
     tool's rotations (theta/alpha/beta of the last two frames) last, each kept if it is
     independent of those kept before it.
 
-    chunk: more poses than this are fitted `chunk` at a time (calib.normal_equations): the
+    chunk: more poses than this are fitted `chunk` at a time (calib.fit.normal_equations): the
     normal equations are summed over chunks and only the inputs and residuals are kept, so
     the memory does not grow with the Jacobian (16 KiB per pose) but with the inputs.
 
@@ -586,7 +591,7 @@ def _identify(model: Model, data: Measurements, options: FitOptions) -> Calibrat
 def _calibration(
     problem: _PoseProblem, solution: Solution, dropped: tuple[tuple[str, str], ...]
 ) -> Calibration:
-    """The result: the solution, its covariance (calib.gauss_newton.covariance), the frames,
+    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance), the frames,
     the weights' sigma, the dropped parameters, the residuals of the poses fitted."""
     cov, variance_factor = covariance(final_normals(problem, solution), solution.cost, problem.rows)
     return Calibration(
@@ -615,7 +620,7 @@ _Point: TypeAlias = "tuple[np.ndarray, np.ndarray, _Jacobian | None]"
 
 @dataclass(frozen=True)
 class _PoseProblem:
-    """identify's least squares (a calib.gauss_newton.Problem): the model's parameters against
+    """identify's least squares (a calib.fit.gauss_newton.Problem): the model's parameters against
     the measured probe poses in the frames base_T, tool_T, each row weighted by row_w (N, 6)
     (0 where nothing was measured). With `chunks` the Jacobian is its normal equations summed
     over chunks of poses (a Linearization), else the whole (N, 6, P)."""
@@ -787,7 +792,7 @@ def _identifiable(
 
 
 def _reject_outliers(cal: Calibration, data: Measurements, options: FitOptions) -> Calibration:
-    """Iterative rejection (calib.robust.reject_iteratively) around a first fit `cal` of all
+    """Iterative rejection (calib.fit.robust.reject_iteratively) around a first fit `cal` of all
     poses, on their chi2 scores by the fit's sigma_pos and sigma_rot; each refit starts from
     the last fit's frames and parameters, and the parameters any fit dropped stay named."""
 

@@ -6,12 +6,12 @@
 | `parallelogram`            | 2     | exact closure | 34 (Table II)                   |
 | `serial+compliance`        | 3     | serial chain  | 30 + G1, G2, G3                 |
 | `parallelogram+compliance` | 4     | exact closure | 34 + G1, G2, G3 (Eq. 23-25)     |
-| `parallelogram+gravity`    | 5     | exact closure | 34 + gravity (`calib.gravity`)  |
+| `parallelogram+gravity`    | 5     | exact closure | 34 + gravity (`calib.robot.gravity`)  |
 
 The aliases follow Table IV's numbering; Model 5 is beyond the paper: the deflections of the
 loop's joints from a static gravity model of the whole arm (wrist and payload included), its
 parameters (10 for the Smart H4: `K2_mx_2`, ..., `K2p_my_6`) chosen numerically as a minimal
-identifiable set of the regressor (`calib.gravity.gravity_model`). Its structure also carries
+identifiable set of the regressor (`calib.robot.gravity.gravity_model`). Its structure also carries
 G1-G3 and every gravity candidate, so completeness checks see them; it identifies neither.
 The geometric parameter lists come from the robot description (`[models]` in its TOML), or,
 when it has none, from `derived_parameters`: the identifiability analysis of the full chain,
@@ -28,10 +28,10 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from calib.description import KINDS, Robot
 from calib.errors import CalibError
-from calib.gravity import gravity_model
-from calib.kinematics import (
+from calib.robot.description import KINDS, Robot
+from calib.robot.gravity import gravity_model
+from calib.robot.kinematics import (
     Evaluation,
     JointTerms,
     Structure,
@@ -52,7 +52,7 @@ GAINS = ("G1", "G2", "G3")
 # Options of the models, written as suffixes of the name (`parallelogram+gravity+joints`,
 # `4+transmission`): `joints`, Model 5's gravity deflections at every actuated joint (the wrist,
 # joint 1), not only the loop's; `transmission`, a periodic error of each joint with its own
-# angle, TRANSMISSION_HARMONICS harmonics (`calib.kinematics.transmission_terms`).
+# angle, TRANSMISSION_HARMONICS harmonics (`calib.robot.kinematics.transmission_terms`).
 OPTIONS = ("joints", "transmission")
 TRANSMISSION_HARMONICS = 2
 
@@ -139,7 +139,8 @@ class Model:
         terms: JointTerms | None = None,
     ) -> Evaluation:
         """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
-        terms: `calib.kinematics.joint_terms` of this q, for many evaluations at the same q."""
+        terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
+        q."""
         return evaluate(
             self.structure,
             q,
@@ -227,8 +228,8 @@ def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> l
     (`names` first) at DERIVE_POSES random configurations within the limits: a first harmonic
     of a loop joint is the gravity or compliance term of that joint (cos and sin of its angle),
     a term of a joint whose angle the model cannot see is nothing; both are left out."""
-    from calib.identifiability import weighted_matrix
-    from calib.sampling import random_configurations
+    from calib.fit.identifiability import weighted_matrix
+    from calib.robot.sampling import random_configurations
 
     gains = set(GAINS)
     terms = [t.gain for t in structure.compliance if t.gain not in gains]
@@ -320,8 +321,8 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     """The complete and minimal geometric parameters of `structure` ("serial" or
     "parallelogram") with base and tool, named as the paper does, from the Jacobian of all
     candidates at random configurations within the limits (nominal geometry)."""
-    from calib.identifiability import weighted_matrix
-    from calib.sampling import random_configurations
+    from calib.fit.identifiability import weighted_matrix
+    from calib.robot.sampling import random_configurations
 
     if structure == "parallelogram":
         s = parallelogram_structure(robot, base=True, tool=True)

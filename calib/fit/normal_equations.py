@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.errors import SingularConfigurationError
-from calib.kinematics import Evaluation
-from calib.models import Model
+from calib.fit.models import Model
+from calib.robot.kinematics import Evaluation
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
 

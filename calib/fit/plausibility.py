@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from calib.description import Robot
 from calib.errors import (
     CalibError,
     JointConventionError,
@@ -37,7 +36,8 @@ from calib.errors import (
     SingularConfigurationError,
     UnitsError,
 )
-from calib.transforms import (
+from calib.robot.description import Robot
+from calib.robot.transforms import (
     matrix_from_quat,
     matrix_from_rotvec,
     matrix_from_rpy,
@@ -114,7 +114,7 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
     p = robot.parallelogram
     if p is None:  # a plain serial arm has no loop to fold
         return
-    from calib.sampling import gamma_of
+    from calib.robot.sampling import gamma_of
 
     gamma = gamma_of(robot, q)  # offsets and the joint map included, as the kinematics
     bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(p.singularity_margin), 1e-9))
@@ -130,7 +130,7 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
 
 
 def dataset_into_limits(robot: Robot, data: Any) -> Any:
-    """A calib.dataset.Dataset with its joints by the joint rule (the same object if none
+    """A calib.data.dataset.Dataset with its joints by the joint rule (the same object if none
     moved), after the loop's singularity (`check_loop`)."""
     where = data.path or "dataset"
     check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
@@ -216,7 +216,7 @@ def _rotation_misfit(base: np.ndarray, flange: np.ndarray, rotations: np.ndarray
     and R_T the rotation average. The base rotation must come from the positions: with both
     rotations free, a quaternion written x,y,z,w is indistinguishable from a conjugated one
     (each is the other composed with fixed base and tool rotations)."""
-    from calib.transforms import project_to_rotation
+    from calib.robot.transforms import project_to_rotation
 
     RB = base[:3, :3]
     RT = project_to_rotation(np.einsum("nji,jk,nkl->il", flange[:, :3, :3], RB.T, rotations))
@@ -281,7 +281,7 @@ def check_quaternions(
     ORIENTATION_REFUSAL_DEG whatever the reading (not the orientation of the probe frame)."""
     if rotations.shape[0] < 3:
         return {}
-    from calib.identify import register
+    from calib.fit.identify import register
 
     base, _ = register(flange, positions)
     misfit = {CONVENTIONS[0]: _rotation_misfit(base, flange, rotations)}
@@ -350,7 +350,7 @@ def _position_misfit(
     `targets` (N,) gives each row's target (several reflectors on a nest: one offset for all
     would miss by the nest's size whatever the joints)."""
     if targets is not None:
-        from calib.targets import make_rows, register_targets
+        from calib.fit.targets import make_rows, register_targets
 
         names = [str(t) for t in targets]
         rows = make_rows(np.zeros((len(names), 1)), positions, target=names)
@@ -358,7 +358,7 @@ def _position_misfit(
         points = flange[:, :3, 3] + np.einsum("nij,nj->ni", flange[:, :3, :3], u[rows.target])
         pred = points @ base[:3, :3].T + base[:3, 3]
         return float(np.median(np.linalg.norm(positions - pred, axis=1)))
-    from calib.identify import register
+    from calib.fit.identify import register
 
     base, tool = register(flange, positions)
     pred = np.einsum("ij,njk,k->ni", base, flange, tool[:, 3])[:, :3]

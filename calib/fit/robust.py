@@ -16,8 +16,8 @@ rejecting are mm-sized, tens of sigma (tests/test_robust.py).
 Iterative rejection, not an M-estimator: fit, score every pose, reject the ones above the
 threshold, refit from there, until the rejected set no longer changes (poses may come back).
 A clean pose set costs one score computation on the residuals the fit already has. The loop is
-`reject_iteratively`, shared by calib.identify (poses, scored by one sigma_pos / sigma_rot) and
-calib.targets (rows, scored by each row's own sigma): each passes its scoring and its refit.
+`reject_iteratively`, shared by calib.fit.identify (poses, scored by one sigma_pos / sigma_rot) and
+calib.fit.targets (rows, scored by each row's own sigma): each passes its scoring and its refit.
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ class RobustReport:
 
     def to_dict(self) -> dict[str, object]:
         return {
-            "method": "iterative rejection on chi2 pose scores (calib.robust)",
+            "method": "iterative rejection on chi2 pose scores (calib.fit.robust)",
             "alpha": self.alpha,
             "variance_factor": self.variance_factor,
             "threshold_sigma": {

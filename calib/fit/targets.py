@@ -37,9 +37,16 @@ import numpy as np
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
-from calib.gauss_newton import Iteration, Normals, covariance, dense_normals, final_normals, iterate
-from calib.identifiability import analyse_matrix
-from calib.identify import (
+from calib.fit.gauss_newton import (
+    Iteration,
+    Normals,
+    covariance,
+    dense_normals,
+    final_normals,
+    iterate,
+)
+from calib.fit.identifiability import analyse_matrix
+from calib.fit.identify import (
     Calibration,
     FitOptions,
     TargetOffset,
@@ -47,9 +54,9 @@ from calib.identify import (
     pose_residuals,
     tool_rotation_parameters,
 )
-from calib.models import Model
-from calib.robust import ALPHA, RobustReport, reject_iteratively
-from calib.transforms import (
+from calib.fit.models import Model
+from calib.fit.robust import ALPHA, RobustReport, reject_iteratively
+from calib.robot.transforms import (
     kabsch,
     matrix_from_rotvec,
     project_to_rotation,
@@ -273,7 +280,7 @@ def _target_poses(
 
 @dataclass
 class _Problem:
-    """The stacked least squares (a calib.gauss_newton.Problem): model parameters, then the
+    """The stacked least squares (a calib.fit.gauss_newton.Problem): model parameters, then the
     free offset components, then the free rotation components of the 6-DoF probes that have a
     frame of their own (each R_t = exp(d_t) R0_t in the probe frame, d_t the parameters); each
     row weighted by its own sigma."""
@@ -425,7 +432,7 @@ class _Fit:
 
 
 def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _Fit:
-    """Levenberg-Marquardt on the stacked problem (calib.gauss_newton, column-scaled) from x;
+    """Levenberg-Marquardt on the stacked problem (calib.fit.gauss_newton, column-scaled) from x;
     parameters the rows cannot identify are dropped (`drop`) or refused."""
     start = problem.evaluate(x, True)
     problem, x, start, dropped = _identifiable(problem, x, start, drop)
@@ -492,8 +499,8 @@ def identify_targets(
 ) -> Calibration:
     """Identify `model` and every target's offset from measurement rows (`Rows`): the gauge,
     registration and weighting of the module docstring. robust: iterative rejection of
-    outlying rows (calib.robust) on scores scaled by each row's own sigma. The keywords are
-    those of calib.identify.FitOptions (`fit_rows` takes one directly)."""
+    outlying rows (calib.fit.robust) on scores scaled by each row's own sigma. The keywords are
+    those of calib.fit.identify.FitOptions (`fit_rows` takes one directly)."""
     options = FitOptions(
         base_T=base_T, tool_T=tool_T, max_iterations=max_iterations, tolerance=tolerance,
         robust=robust, alpha=alpha, drop_unidentifiable=drop_unidentifiable,
@@ -584,7 +591,7 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
 def _reject_outliers(
     fit: _Fit, rows: Rows, options: FitOptions, drop: bool
 ) -> tuple[_Fit, RobustReport]:
-    """Iterative rejection (calib.robust.reject_iteratively) on scores scaled by each row's
+    """Iterative rejection (calib.fit.robust.reject_iteratively) on scores scaled by each row's
     sigma: refit without the rows above the threshold until the rejected set is stable. The
     last fit (its residuals those of every row) and the report."""
     W = _weights(rows)
@@ -680,7 +687,7 @@ class Finding:
 
 
 def has_target_columns(data: Any) -> bool:
-    """Whether a dataset needs calib.targets: a target column or per-row sigma columns."""
+    """Whether a dataset needs calib.fit.targets: a target column or per-row sigma columns."""
     cols = set(data.extra)
     return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES} & cols)
 
@@ -757,7 +764,7 @@ def _sigma_problem(text: str) -> str | None:
 def rows_from_dataset(
     data: Any, sigma_pos: float = 5e-5, sigma_rot: float = math.radians(0.01)
 ) -> Rows:
-    """A dataset (calib.dataset.Dataset) as fit rows: its target column (default one target,
+    """A dataset (calib.data.dataset.Dataset) as fit rows: its target column (default one target,
     "probe") and sigma columns (default the scalars). Raises CalibError with the first
     finding of `target_findings`."""
     problems = target_findings(data)
@@ -790,7 +797,7 @@ def rows_from_dataset(
 
 def identify_rows_dataset(model: Model, data: Any, options: FitOptions) -> Calibration:
     """fit_rows on a dataset, its rows without sigma columns weighted by the options'
-    sigma_pos and sigma_rot (calib.fit_dataset names its rejected rows)."""
+    sigma_pos and sigma_rot (calib.fit.fit_dataset names its rejected rows)."""
     rows = rows_from_dataset(data, options.sigma_pos, options.sigma_rot)
     return fit_rows(model, rows, options)
 
@@ -835,7 +842,7 @@ def fit_jacobian(model: Model, rows: Rows, drop: bool | None = None) -> FitJacob
 
 def analyse_rows(model: Model, rows: Rows) -> tuple[tuple[str, ...], Any]:
     """The parameters (the model's and the free target offsets') and their identifiability
-    (calib.identifiability.Identifiability) at the nominal robot and registered frames."""
+    (calib.fit.identifiability.Identifiability) at the nominal robot and registered frames."""
     names, _, _, Jw = _nominal_jacobian(model, rows)
     return names, analyse_matrix(Jw, names, rows=Jw.shape[0])
 

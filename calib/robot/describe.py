@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.description import Robot
 from calib.errors import CalibError
+from calib.robot.description import Robot
 
 PARALLEL_DEG = 1.0  # consecutive axes closer than this to parallel get Hayati's beta
 TOLERANCE_M = 1e-9  # `h4 describe --check`: 1e-6 mm
@@ -441,7 +441,7 @@ def description_text(chain: SerialChain, urdf: Urdf, name: str, today: str | Non
         "# " + ", ".join(f"q{k + 1} = {j.name}" for k, j in enumerate(chain.joints)) + ".",
         "# Before calibrating data from the robot's controller, set [joint_map] below to the",
         "# controller's convention (sign, offset_deg, coupling per joint; see the docstring of",
-        f"# calib/description.py and {README_SECTION}), and check the result with",
+        f"# calib/robot/description.py and {README_SECTION}), and check the result with",
         "# `h4 describe --check` against this URDF and a few poses on the real robot. [limits]",
         "# are then the controller's values: restate them where the map moves a zero or a sign.",
         "",
@@ -609,7 +609,7 @@ def check_description(
 
 
 def _compare(robot: Robot, chain: SerialChain, q: np.ndarray, u: np.ndarray) -> CheckResult:
-    from calib.models import make_model
+    from calib.fit.models import make_model
 
     model = make_model("serial", robot, base=False, tool=False)
     ev = model.evaluate(q, np.zeros(len(model.parameters)))

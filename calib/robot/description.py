@@ -29,13 +29,13 @@ Tables of a description:
 - `[parallelogram]` (optional): the one planar loop (upper arm, crank, coupler, lever). A plain
   serial chain has none. A second loop (the double parallelogram of 4-axis palletizers) would
   be an array of tables `[[loops]]` with the same keys, each closing on its own chain links:
-  `Robot.loops` would become a tuple, and the closure stage of `calib.kinematics.evaluate` would
-  solve the loops in chain order (each loop's passive angles depend only on links before it).
+  `Robot.loops` would become a tuple, and the closure stage of `calib.robot.kinematics.evaluate`
+  would solve the loops in chain order (each loop's passive angles depend only on links before it).
 - `[testbed]` (optional, read by the MuJoCo testbed only): masses and joint stiffnesses of
   the robot's true twin (`testbed.model.physics_for`).
 - `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
   `[home]`, and optionally `[models]` (identifiable parameter lists; derived from the chain when
-  absent, `calib.models.derived_parameters`).
+  absent, `calib.fit.models.derived_parameters`).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ import numpy as np
 
 from calib.errors import CalibError, DescriptionError
 
-ROBOTS_DIR = Path(__file__).parent / "robots"
+ROBOTS_DIR = Path(__file__).parent.parent / "robots"  # calib/robots/
 
 JointKind = Literal["actuated", "passive", "fixed"]
 KINDS = ("theta", "d", "a", "alpha", "beta")
@@ -129,7 +129,7 @@ class Robot:
     joint_map: tuple[JointMap, ...] = ()
     testbed_json: str = ""  # the [testbed] table (masses, springs of the MuJoCo twin), as JSON
     # bounds on identified link deviations a manufactured robot can have: length [m], angle
-    # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.plausibility)
+    # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.fit.plausibility)
     deviation_bounds: tuple[float, float] = (0.05, math.radians(10.0))
 
     @property

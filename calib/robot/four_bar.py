@@ -1,10 +1,10 @@
 """The parallelogram's loop closures, from the link values alone: the paper's planar four-bar
 (Appendix A1, `solve_closure`) and the testbed's spatial closure (`solve_spatial_closure`,
-frame 4' on the joint-3 axis; `calib.spatial_closure` explains the choice).
+frame 4' on the joint-3 axis; `calib.robot.spatial_closure` explains the choice).
 
-Both `calib.kinematics` (which closes the loop inside `evaluate`) and `calib.spatial_closure`
-(which closes it for a structure) import this module; it imports neither, so the two need not
-import each other. Pure numpy; vectorised over N poses.
+Both `calib.robot.kinematics` (which closes the loop inside `evaluate`) and
+`calib.robot.spatial_closure` (which closes it for a structure) import this module; it imports
+neither, so the two need not import each other. Pure numpy; vectorised over N poses.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
-from calib.transforms import dh_transforms
+from calib.robot.transforms import dh_transforms
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:

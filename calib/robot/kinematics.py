@@ -26,10 +26,10 @@ from typing import Literal, NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from calib.description import KINDS, Link, Robot
 from calib.errors import CalibError
-from calib.four_bar import LinkValues, solve_closure, solve_spatial_closure
-from calib.transforms import dh_transforms_batch
+from calib.robot.description import KINDS, Link, Robot
+from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
+from calib.robot.transforms import dh_transforms_batch
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 COL_KINDS = ("theta", "alpha", "beta", "d", "a")  # the order of evaluate()'s screw array
@@ -79,7 +79,7 @@ class ComplianceTerm:
 
 class DeflectionModel(Protocol):
     """Joint deflections linear in their parameters, a sibling of the ComplianceTerm list for
-    bases that are not a single cos/sin (Model 5's gravity regressor, `calib.gravity`).
+    bases that are not a single cos/sin (Model 5's gravity regressor, `calib.robot.gravity`).
 
     gains: the parameter names, one per column; links: the link whose total joint angle each
     column deflects (as ComplianceTerm.link); basis(q): (N, len(gains)) regressor at joints q
@@ -219,8 +219,8 @@ def parallelogram_structure(
 
     closure: "planar", the paper's four-bar in the loop's plane (lengths a and angles theta
     only); or "spatial", the testbed's physical closure (frame 4' on the joint-3 axis of
-    frame 2, `calib.spatial_closure`), which also sees the loop's out-of-plane errors.
-    gravity: deflections of the loop's joints from a gravity model (Model 5, `calib.gravity`).
+    frame 2, `calib.robot.spatial_closure`), which also sees the loop's out-of-plane errors.
+    gravity: deflections of the loop's joints from a gravity model (Model 5, `calib.robot.gravity`).
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
@@ -587,7 +587,7 @@ def reframe(
 def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
     """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) and the axes for the
     Jacobian: each base parameter's (direction, point or None)."""
-    from calib.transforms import rot_x, rot_y, rot_z
+    from calib.robot.transforms import rot_x, rot_y, rot_z
 
     R0 = T[:3, :3]
     o = T[:3, 3] + R0[:, 0] * e["a"] + R0[:, 1] * e["b"]

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.description import Robot
 from calib.errors import CalibError
+from calib.robot.description import Robot
 
 
 def chain_angle(robot: Robot, link: str, q: np.ndarray) -> np.ndarray:

@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
-from calib.four_bar import LinkValues, SpatialClosure, solve_spatial_closure
-from calib.kinematics import ChainLink, Structure, joint_deflections
+from calib.robot.four_bar import LinkValues, SpatialClosure, solve_spatial_closure
+from calib.robot.kinematics import ChainLink, Structure, joint_deflections
 
 __all__ = ["LinkValues", "SpatialClosure", "solve_spatial_closure", "spatial_passive_angles"]
 
@@ -29,7 +29,7 @@ def spatial_passive_angles(
 ) -> SpatialClosure:
     """The spatial closure for a parallelogram structure at joints q (N, n_joints) [rad] with
     `errors` (parameter names, SI): the joint angles of the upper arm and the crank are those
-    `calib.kinematics.evaluate` uses (offsets, theta errors and compliance deflections)."""
+    `calib.robot.kinematics.evaluate` uses (offsets, theta errors and compliance deflections)."""
     cz = structure.closure
     if cz is None:
         raise SingularConfigurationError(f"the {structure.kind} structure has no closure")

@@ -4,7 +4,7 @@ Inverse kinematics on the model's exact forward kinematics: the passive angles f
 four-bar closure at every step, the compliance (or gravity) deflections of the joints
 included, so the solution is exact to the model to far below a micrometre. The joint Jacobian
 is the model's own joint-angle columns (the `theta_*` parameter columns of
-`calib.kinematics.evaluate`, which already pass through the closure) times d(joint
+`calib.robot.kinematics.evaluate`, which already pass through the closure) times d(joint
 angle)/d(command): 1 plus the derivative of the deflection, by central differences.
 
 `solve_joints`: Levenberg-Marquardt on the pose residuals, all targets at once (no Python loop
@@ -50,12 +50,12 @@ import numpy.typing as npt
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, SingularConfigurationError
-from calib.gravity import GravityModel, body_frames, gravity_model, parameters_from_bodies
-from calib.identify import Calibration, pose_residuals
-from calib.kinematics import Evaluation, evaluate, joint_deflections
-from calib.models import Model
-from calib.plausibility import representatives
-from calib.sampling import random_configurations
+from calib.fit.identify import Calibration, pose_residuals
+from calib.fit.models import Model
+from calib.fit.plausibility import representatives
+from calib.robot.gravity import GravityModel, body_frames, gravity_model, parameters_from_bodies
+from calib.robot.kinematics import Evaluation, evaluate, joint_deflections
+from calib.robot.sampling import random_configurations
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
@@ -423,7 +423,7 @@ def _evaluate_rows_poses(
 
 def _wrap_into_limits(model: Model, q: np.ndarray) -> np.ndarray:
     """Revolute joints moved by whole turns where that brings them inside their limits: the
-    joint rule every command uses (calib.plausibility.representatives)."""
+    joint rule every command uses (calib.fit.plausibility.representatives)."""
     return representatives(model.robot, q)[0]
 
 
@@ -850,7 +850,7 @@ def with_payload(
     carried during calibration (`calibrated_with`), and the part of the change the model
     cannot express (RMS over the workspace [rad], 0 for Model 5).
 
-    The payload rides on the last body frame of the gravity model (`calib.gravity`: the
+    The payload rides on the last body frame of the gravity model (`calib.robot.gravity`: the
     flange), at tool_T @ com; its change of mass and first moment changes the candidate
     columns by g (dm, d mu) / k_j (stiffness: joint link -> [Nm/rad], for the loop's two
     joints). Model 5 (a gravity structure) takes them through `GravityModel.reduce` exactly;

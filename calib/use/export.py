@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from calib.description import KINDS, Link, Robot, robot_from_dict, robot_to_dict
 from calib.errors import CalibError
-from calib.identifiability import POOR_INFLATION, poorly_determined_from_covariance
-from calib.identify import Calibration, TargetOffset
-from calib.models import make_model
-from calib.transforms import rotvec_from_matrix
+from calib.fit.identifiability import POOR_INFLATION, poorly_determined_from_covariance
+from calib.fit.identify import Calibration, TargetOffset
+from calib.fit.models import make_model
+from calib.robot.description import KINDS, Link, Robot, robot_from_dict, robot_to_dict
+from calib.robot.transforms import rotvec_from_matrix
 
 
 def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, float]]:
@@ -172,7 +172,8 @@ def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, floa
         "deviations of the joints they deflect (the deflections are referenced to the nominal\n"
         "offsets, so those stay nominal above), parameters the model's list (dropped: left at\n"
         "nominal, not identifiable from the data).\n"
-        "calib.export.load_calibrated_robot(this file) reads both back as a Calibration, which\n"
+        "calib.use.export.load_calibrated_robot(this file) reads both back as a Calibration, "
+        "which\n"
         "predicts like the calibration to rounding (checked when this file was written)."
     )
     text = robot_toml(tables, header)
@@ -183,7 +184,7 @@ def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, floa
 
 
 def _check_configurations(robot: Robot, n: int = 100) -> np.ndarray:
-    from calib.sampling import random_configurations
+    from calib.robot.sampling import random_configurations
 
     return random_configurations(robot, n, np.random.default_rng(0))
 
@@ -419,7 +420,7 @@ def parameter_table_markdown(cal: Calibration) -> str:
     lines += ["", "| frame | x [mm] | y [mm] | z [mm] | roll [deg] | pitch [deg] | yaw [deg] |",
               "|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, T in (("measurement from base", base), ("flange from probe", cal.tool_T)):
-        from calib.transforms import rpy_from_matrix
+        from calib.robot.transforms import rpy_from_matrix
 
         rpy = np.degrees(rpy_from_matrix(T[:3, :3]))
         xyz = 1e3 * T[:3, 3]
@@ -483,13 +484,13 @@ class SerialChain:
 
 
 def serial_chain(cal: Calibration) -> SerialChain:
-    """The calibrated serial model's chain (`calib.kinematics.serial_structure` of the
+    """The calibrated serial model's chain (`calib.robot.kinematics.serial_structure` of the
     calibrated description): for a loop robot the upper arm then the model's virtual joint
     (driven by a combination of the controller's joints, e.g. crank minus upper arm), for a
     plain arm its own chain with the joint map folded in. Each actuated link keeps its name
     and gets the variable `joint_<link>`; the joint map's offset goes into its theta. Limits:
     the range of the joint's combination over the controller's limits (interval arithmetic)."""
-    from calib.kinematics import serial_structure
+    from calib.robot.kinematics import serial_structure
 
     if cal.model.structure.kind != "serial":
         raise CalibError(f"model {cal.model.name} is not a serial model")

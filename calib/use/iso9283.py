@@ -11,7 +11,7 @@ For one pose, n attained poses (x_j, y_j, z_j; a_j, b_j, c_j) and the command po
 - pose repeatability, orientation: RP_a = ±3 S_a, S_a = sqrt(Σ (a_j - ā)² / (n - 1)).
 
 a, b, c are the rotations about the x, y, z axes of the frame the poses are given in
-(R = Rz(c) Ry(b) Rx(a), `calib.transforms.rpy_from_matrix`); differences are wrapped to
+(R = Rz(c) Ry(b) Rx(a), `calib.robot.transforms.rpy_from_matrix`); differences are wrapped to
 (-π, π]. Everything in SI (m, rad); the edges convert.
 
 `cube_poses(centre, edge)` places the standard's cube (clause 6.2): P1 at its centre, P2-P5 on
@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.dataset import Dataset
+from calib.data.dataset import Dataset
 from calib.errors import CalibError
-from calib.identify import Calibration
-from calib.transforms import rpy_from_matrix
+from calib.fit.identify import Calibration
+from calib.robot.transforms import rpy_from_matrix
 
 POSE_IDS = ("P1", "P2", "P3", "P4", "P5")
 CORNER_FRACTION = 0.10  # P2-P5 from the corners of the diagonal plane, fraction of its diagonal

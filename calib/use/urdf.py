@@ -7,7 +7,7 @@ same records are written as XML (`urdf_text`) and chained here (`urdf_poses`) to
 approximation; tests chain the written file with a forward model of their own.
 
 Plain arm, and the serial model (`serial`) of a loop robot: the model's chain
-(`calib.export.serial_chain`: for a loop robot the upper arm then the model's virtual joint,
+(`calib.use.export.serial_chain`: for a loop robot the upper arm then the model's virtual joint,
 e.g. q2p - q2 on the Smart H4); root `base_link` (the robot's base frame), link `tracker` (the
 measurement frame), `link_<L>` after each joint, `flange`, `probe`. Joint `joint_<L>` turns
 link L by its chain angle; how its value comes from the controller's joints is stated in the
@@ -33,12 +33,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.description import Link, Robot
 from calib.errors import CalibError
-from calib.export import SerialChain, calibrated_robot, serial_chain
-from calib.identify import Calibration
-from calib.sampling import random_configurations
-from calib.transforms import dh_transforms, rot_z, rotvec_from_matrix, rpy_from_matrix
+from calib.fit.identify import Calibration
+from calib.robot.description import Link, Robot
+from calib.robot.sampling import random_configurations
+from calib.robot.transforms import dh_transforms, rot_z, rotvec_from_matrix, rpy_from_matrix
+from calib.use.export import SerialChain, calibrated_robot, serial_chain
 
 SAMPLES = 2000  # configurations the approximation error is measured at
 SAMPLE_SEED = 0
@@ -259,7 +259,7 @@ def urdf_poses(joints: list[UrdfJoint], values: dict[str, np.ndarray], link: str
 
 def approximation_error(cal: Calibration, joints: list[UrdfJoint]) -> tuple[float, float, int]:
     """Largest position [m] and orientation [rad] difference between the URDF's probe (in
-    `tracker`) and the calibration's at SAMPLES configurations of calib.sampling's workspace
+    `tracker`) and the calibration's at SAMPLES configurations of calib.robot.sampling's workspace
     sample (seed SAMPLE_SEED), and the sample size."""
     robot = cal.model.robot
     q = random_configurations(robot, SAMPLES, np.random.default_rng(SAMPLE_SEED))
@@ -338,7 +338,8 @@ def urdf_text(cal: Calibration, source: str = "") -> str:
             "ideal parallelogram.",
             f"  approximation_error_mm = {pos * 1e3:.9g}",
             f"  approximation_error_deg = {math.degrees(rot):.9g}",
-            f"  (largest over {n} configurations of calib.sampling.random_configurations, seed "
+            f"  (largest over {n} configurations of "
+            "calib.robot.sampling.random_configurations, seed "
             f"{SAMPLE_SEED}, against the calibration's prediction)",
         ]
     out = ['<?xml version="1.0"?>', "<!--", *head, "-->", f'<robot name="{robot.name}_calibrated">']

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from calib import models as calib_models
-from calib.description import Robot, load_robot
-from calib.evaluation import pose_error_stats
-from calib.identify import Calibration, identify
-from calib.kinematics import Structure, evaluate, parallelogram_structure, serial_structure
+from calib.fit import models as calib_models
+from calib.fit.evaluation import pose_error_stats
+from calib.fit.identify import Calibration, identify
+from calib.robot.description import Robot, load_robot
+from calib.robot.kinematics import Structure, evaluate, parallelogram_structure, serial_structure
 from testbed.model import Physics, layout, physics_for
 from testbed.simulate import Simulation, simulate
 
@@ -50,7 +50,7 @@ FLOOR_DEFINITION = (
 
 def model_names(robot: Robot | None = None) -> tuple[str, ...]:
     """The models of Table IV that apply to `robot` (the loop's only where there is one),
-    plus Model 5 once `calib.models` has it."""
+    plus Model 5 once `calib.fit.models` has it."""
     extra = (GRAVITY_MODEL,) if GRAVITY_MODEL in calib_models.MODELS else ()
     names = PAPER_MODELS + extra
     if robot is None:
@@ -222,7 +222,7 @@ def study(
 def compliance_bases(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The paper's compliance form at joints q, per spring joint (`testbed.model.Layout`):
     (N, 1) cos of the first spring's angle (G1), (N, 2) cos and sin of the second's
-    (G2, G3), from the compliance model's own terms (`calib.kinematics`), so that the form
+    (G2, G3), from the compliance model's own terms (`calib.robot.kinematics`), so that the form
     follows the joint map and the theta offsets."""
     s = calib_models.make_model(rigid_model(robot) + "+compliance", robot).structure
     cols = []

@@ -4,7 +4,7 @@ Calibrate every model on the testbed (90 poses, tracker noise 0.05 mm / 0.01 deg
 rejection on), take 200 new target poses in the workspace (the nominal program: the poses the
 nominal model, with the registered base and tool frames, gives at 200 new configurations
 facing the tracker), and command the testbed's equilibrium with the nominal joints and with the
-joints each calibrated model computes (`calib.compensation.compensate`). Report the true probe
+joints each calibrated model computes (`calib.use.compensation.compensate`). Report the true probe
 errors against the targets (what only the testbed knows: no tracker noise), mean/std/max.
 
 The noise-only floor of each model is the one of the experiments issue, evaluated at the new
@@ -14,7 +14,7 @@ predictions at the compensated configurations. A compensation error at its floor
 model has no error left; only the tracker's noise in the calibration remains.
 
 Any robot (`--robot NAME` / `--option robot=NAME`, default the Smart H4): its twin's own
-physics (`testbed.model.physics_for`), the models that apply to it (`calib.models.models_for`),
+physics (`testbed.model.physics_for`), the models that apply to it (`calib.fit.models.models_for`),
 the nominal program from its rigid model; `must_show` reads the compliance-aware model of its
 structure (Model 4 with a loop, Model 3 on a plain arm).
 
@@ -22,7 +22,7 @@ The payload case (robots with a loop: it needs a gravity-aware loop model): the 
 calibrated with its probe (`payload_kg`, 5 kg by default) is then given a 60 kg tool (at
 the probe frame, as the testbed places its payload): a second testbed with the same errors
 and that payload is commanded with Model 5's (and Model 4's) joints compensated for the 60 kg
-(`calib.compensation.with_payload`, from the testbed's joint stiffnesses) and, naively, as if
+(`calib.use.compensation.with_payload`, from the testbed's joint stiffnesses) and, naively, as if
 it still carried the calibration payload. The noise-only floor is the calibration's (the
 payload change shifts the parameters by a constant).
 """
@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
-from calib import models as calib_models
-from calib.compensation import Payload, compensate, with_payload
-from calib.description import Robot, load_robot
 from calib.errors import CalibError
-from calib.evaluation import pose_error_stats, public_stats
-from calib.identify import Calibration, identify
+from calib.fit import models as calib_models
+from calib.fit.evaluation import pose_error_stats, public_stats
+from calib.fit.identify import Calibration, identify
+from calib.robot.description import Robot, load_robot
+from calib.use.compensation import Payload, compensate, with_payload
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.campaign import rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
@@ -339,7 +339,7 @@ def _summary(res: dict[str, Any], seed: int, robot: Robot | None = None) -> list
         lines += [
             "",
             f"No payload case: {robot.title} has no loop, and a payload change needs a loop "
-            "model with gravity-aware deflections (4 or 5, `calib.compensation.with_payload`).",
+            "model with gravity-aware deflections (4 or 5, `calib.use.compensation.with_payload`).",
         ]
     return lines
 

@@ -1,6 +1,6 @@
 """ISO 9283 pose accuracy and repeatability on the testbed, before and after calibration.
 
-The test cube (clause 6.2, `calib.iso9283.cube_poses`): edges along the base frame's axes,
+The test cube (clause 6.2, `calib.use.iso9283.cube_poses`): edges along the base frame's axes,
 centred where the workspace is most used (on one of the five calibration-campaign poses
 nearest their median probe position: the campaign samples the working volume facing the
 tracker), at that pose's orientation, with the largest edge for which every corner and P1-P5
@@ -8,7 +8,7 @@ can be reached at that orientation (bisection, the nominal model's inverse kinem
 the joint limits and away from the loop's singularity); of the five, the largest cube.
 
 Each model (nominal = the nominal geometry with registered base and tool; then every model
-of table4 fitted on the same campaign) turns P1-P5 into joints (`calib.compensation`); the
+of table4 fitted on the same campaign) turns P1-P5 into joints (`calib.use.compensation`); the
 testbed's static equilibrium (gravity and compliance on) gives where the robot goes. Each of
 `cycles` cycles visits P1 -> P5 in order; every visit is approached from the same side, and the
 testbed (static, no backlash) has no approach-direction effect. The robot's own repeatability
@@ -16,7 +16,7 @@ is simulated as a Gaussian position scatter per visit whose ISO RP is `repeatabi
 (sigma per axis = RP / (2 sqrt(2/pi) + 3 sqrt(3 - 8/pi)), the mean + 3 std of a 3-D
 Gaussian's radius); the tracker measures each visit with `tracker_noise_mm` (an ISO
 instrument's uncertainty is small against the figures). AP, RP and APa/b/c per pose from
-`calib.iso9283.pose_figures`, with the command pose the target in the tracker frame.
+`calib.use.iso9283.pose_figures`, with the command pose the target in the tracker frame.
 
 Beside the figures, what judges them against table4 (README, "ISO 9283 on the testbed"): the
 noise-free AP (the true equilibrium at each model's joints against the command), the band in
@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
-from calib.compensation import compensate
-from calib.description import Robot
 from calib.errors import CalibError
-from calib.identify import Calibration
-from calib.iso9283 import (
+from calib.fit.identify import Calibration
+from calib.robot.description import Robot
+from calib.use.compensation import compensate
+from calib.use.iso9283 import (
     POSE_IDS,
     PoseFigures,
     cube_poses,

@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
-from calib.description import load_robot
-from calib.evaluation import pose_error_stats, public_stats
-from calib.identify import Calibration, identify
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.sampling import random_configurations
+from calib.fit.evaluation import pose_error_stats, public_stats
+from calib.fit.identify import Calibration, identify
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.robot.kinematics import evaluate
+from calib.robot.sampling import random_configurations
 from testbed import paper
 from testbed.equilibrium import solve_equilibrium
 from testbed.experiments.runner import RunContext, paper_robot_only, register

@@ -6,18 +6,18 @@ truth on held-out configurations) against the number K of calibration configurat
 
 - `random`: K drawn at random from a pool of candidates in front of the tracker (`repeats`
   draws per K),
-- `optimised`: K chosen from the same pool by `calib.selection` (greedy + DETMAX) on the
+- `optimised`: K chosen from the same pool by `calib.design.selection` (greedy + DETMAX) on the
   criterion model's scaled Jacobian (default Model 4, criterion `validation`),
 - `greedy_env`: one `H4Calibration-v0` episode per robot driven by the one-step greedy policy
   (`testbed.env.GreedyPolicy`, fresh candidates each step), its first K measurements.
 
 Each set is fitted with each `fit_models` entry. The answer: for each method, the K at which
 its mean curve (over robots) reaches the mean error of 90 random configurations (linear
-interpolation on the K grid). `expected_noise_only_mm` is calib.selection's `validation`
+interpolation on the K grid). `expected_noise_only_mm` is calib.design.selection's `validation`
 criterion of the same sets: what the tracker noise alone leaves, model error excluded.
 
 `design_bound`: per robot, the optimal approximate design of the pool for the `validation`
-criterion (`calib.selection.design_bound`) certifies phi*: no K configurations from the pool,
+criterion (`calib.design.selection.design_bound`) certifies phi*: no K configurations from the pool,
 chosen by any method, have a noise-only expected error below sqrt(phi* / K), so matching the
 noise-only error e_90 of 90 random configurations (mean over the draws) needs at least
 phi* / e_90^2 of them. Over robots, for the mean curves: (mean sqrt(phi*))^2 / (mean e_90)^2.
@@ -40,19 +40,19 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from calib.blas import single_blas_thread
-from calib.description import Robot, load_robot
-from calib.errors import CalibError
-from calib.evaluation import pose_error_stats
-from calib.identify import identify
-from calib.kinematics import evaluate, parallelogram_structure, serial_structure
-from calib.models import canonical_name, make_model, models_for
-from calib.selection import (
+from calib.design.selection import (
     candidate_set,
     check_criterion,
     criterion_value,
     design_bound,
     select_each,
 )
+from calib.errors import CalibError
+from calib.fit.evaluation import pose_error_stats
+from calib.fit.identify import identify
+from calib.fit.models import canonical_name, make_model, models_for
+from calib.robot.description import Robot, load_robot
+from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.campaign import GRAVITY_MODEL, rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
@@ -91,7 +91,11 @@ def _eye(sim: Simulation) -> rrb.EyeControls3D:
 def _legend_text() -> str:
     entries = [
         ("random: K drawn at random from the pool", COLORS["random"], "bars, probes"),
-        ("optimised: calib.selection (greedy + DETMAX)", COLORS["optimised"], "bars, probes"),
+        (
+            "optimised: calib.design.selection (greedy + DETMAX)",
+            COLORS["optimised"],
+            "bars, probes",
+        ),
         ("greedy_env: the gymnasium environment's policy", COLORS["greedy_env"], "bars, probes"),
         ("bound: no selection from the pool does better", BOUND_COLOR, "noise-only bars"),
         ("laser tracker", TRACKER_COLOR, "3D"),
@@ -421,10 +425,11 @@ def _summarise(ctx, opt, ks, errors, expected, seeds, bounds) -> dict[str, Any]:
     bound_curve = [float(np.mean(np.sqrt(lb / k))) for k in ks]
     out["noise_only_bound_mm"] = bound_curve
     lines += [
-        "## noise only (calib.selection `validation` criterion, model error excluded)",
+        "## noise only (calib.design.selection `validation` criterion, model error excluded)",
         "",
         "`bound`: the least any K configurations from the pool can have (optimal approximate "
-        "design, `calib.selection.design_bound`; greedy_env draws fresh candidates, outside it).",
+        "design, `calib.design.selection.design_bound`; greedy_env draws fresh candidates, "
+        "outside it).",
         "",
         "| K | " + " | ".join(METHODS) + " | bound |",
         "|---|" + "---|" * (len(METHODS) + 1),

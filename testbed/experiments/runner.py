@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING, Any
 
 import rerun as rr
 
-from calib.dataset import atomic_write_text
+from calib.data.dataset import atomic_write_text
 from calib.errors import CalibError
 from calib.provenance import git_commit, versions
 
 if TYPE_CHECKING:
-    from calib.description import Robot
+    from calib.robot.description import Robot
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -73,7 +73,7 @@ def option_value(
 def robot_option(ctx: RunContext) -> Robot:
     """The `robot` option (`--robot NAME|FILE.toml` or `--option robot=...`: a name in
     calib/robots/ or a TOML path), default the Smart H4."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     return load_robot(str(ctx.options.get("robot", "smart_h4")))
 
@@ -81,7 +81,7 @@ def robot_option(ctx: RunContext) -> Robot:
 def paper_robot_only(ctx: RunContext) -> None:
     """Refuse a `robot` option other than the paper's robot (the default description) in an
     experiment that reproduces the paper: CalibError naming the experiment and the value."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     if "robot" not in ctx.options:
         return

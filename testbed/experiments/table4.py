@@ -23,11 +23,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from calib import models as calib_models
-from calib.description import Robot, load_robot
-from calib.evaluation import public_stats
-from calib.identify import Calibration
-from calib.transforms import invert_transforms
+from calib.fit import models as calib_models
+from calib.fit.evaluation import public_stats
+from calib.fit.identify import Calibration
+from calib.robot.description import Robot, load_robot
+from calib.robot.transforms import invert_transforms
 from testbed import paper
 from testbed.experiments.campaign import (
     FLOOR_DEFINITION,

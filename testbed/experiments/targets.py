@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
-from calib.dataset import Dataset
-from calib.evaluation import pose_error_stats, public_stats
-from calib.fit_dataset import identify_dataset
-from calib.models import make_model, models_for
+from calib.data.dataset import Dataset
+from calib.fit.evaluation import pose_error_stats, public_stats
+from calib.fit.fit_dataset import identify_dataset
+from calib.fit.models import make_model, models_for
 from testbed.experiments.runner import RunContext, register
 from testbed.recording import (
     frame_scene,

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
-from calib.description import load_robot
-from calib.evaluation import public_stats
+from calib.fit.evaluation import public_stats
+from calib.robot.description import load_robot
 from testbed import paper
 from testbed.effects import EFFECT_NAMES, Effects, field_effects
 from testbed.experiments.campaign import (
@@ -42,7 +42,7 @@ from testbed.recording import (
 )
 
 VARIANTS = ("rigid", *EFFECT_NAMES, "all")
-# The cheap model terms (calib.models OPTIONS): Model 5 with the wrist's gravity deflections,
+# The cheap model terms (calib.fit.models OPTIONS): Model 5 with the wrist's gravity deflections,
 # with harmonic transmission errors, and with both (a robot without a loop: Model 1's
 # transmission option).
 ADDED_TERMS = (
