@@ -16,17 +16,16 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
+from calib.fit.weights import SIGMA_POS, SIGMA_ROT, weighted_matrix
 from calib.robot.kinematics import Structure, evaluate
 
-if TYPE_CHECKING:  # models imports this module (weighted_matrix); Model is a type here only
+if TYPE_CHECKING:  # Model is an annotation here only
     from calib.fit.models import Model
 
 RANK_RTOL = 1e-9
 POOR_INFLATION = 10.0  # std this many times what the parameter would have alone: poorly determined
 PARTNER_CORRELATION = 0.9  # |correlation| that names a partner of a poorly determined parameter
 MAX_PARTNERS = 3
-SIGMA_POS = 0.05e-3  # [m]  tracker position noise (Leica + TMAC, Sec. 5)
-SIGMA_ROT = math.radians(0.01)  # [rad]
 
 
 @dataclass(frozen=True)
@@ -87,23 +86,6 @@ class Identifiability:
                 f"alone; the parameters it moves with): {'; '.join(poor)}"
             )
         return text
-
-
-def weighted_matrix(
-    J: np.ndarray,
-    sigma_pos: float = SIGMA_POS,
-    sigma_rot: float = SIGMA_ROT,
-    has_orientation: np.ndarray | None = None,
-) -> np.ndarray:
-    """(N, 6, P) -> (rows, P), each row divided by its standard deviation; rows of poses without
-    orientation dropped."""
-    w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)
-    Jw = J * w[None, :, None]
-    if has_orientation is not None and not np.all(has_orientation):
-        keep = np.ones(J.shape[:2], dtype=bool)
-        keep[~np.asarray(has_orientation), :3] = False
-        return Jw[keep]
-    return Jw.reshape(-1, J.shape[-1])
 
 
 def analyse_matrix(

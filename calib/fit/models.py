@@ -228,7 +228,7 @@ def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> l
     (`names` first) at DERIVE_POSES random configurations within the limits: a first harmonic
     of a loop joint is the gravity or compliance term of that joint (cos and sin of its angle),
     a term of a joint whose angle the model cannot see is nothing; both are left out."""
-    from calib.fit.identifiability import weighted_matrix
+    from calib.fit.weights import weighted_matrix
     from calib.robot.sampling import random_configurations
 
     gains = set(GAINS)
@@ -321,7 +321,7 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     """The complete and minimal geometric parameters of `structure` ("serial" or
     "parallelogram") with base and tool, named as the paper does, from the Jacobian of all
     candidates at random configurations within the limits (nominal geometry)."""
-    from calib.fit.identifiability import weighted_matrix
+    from calib.fit.weights import weighted_matrix
     from calib.robot.sampling import random_configurations
 
     if structure == "parallelogram":

@@ -609,10 +609,11 @@ def check_description(
 
 
 def _compare(robot: Robot, chain: SerialChain, q: np.ndarray, u: np.ndarray) -> CheckResult:
-    from calib.fit.models import make_model
+    # the nominal chain as the serial model computes it (no base or tool frame), from the
+    # kinematics itself: calib.robot imports nothing of calib.fit
+    from calib.robot.kinematics import evaluate, serial_structure
 
-    model = make_model("serial", robot, base=False, tool=False)
-    ev = model.evaluate(q, np.zeros(len(model.parameters)))
+    ev = evaluate(serial_structure(robot, base=False, tool=False), q)
     before: list[str | None] = []
     prev = None
     for name in robot.chain:
