@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from calib.robot.description import load_robot
-from testbed.effects import field_effects
+from testbed.effects_field import field_effects
 from testbed.experiments.campaign import campaign, study
 from testbed.model import physics_for
 

@@ -128,7 +128,7 @@ def realistic_errors(robot: Robot, rng: np.random.Generator) -> dict:
 
 def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -> dict:
     """A seeded error set by preset name: `realistic` (default elsewhere) or `paper`; `field`
-    is `realistic`'s errors with the unmodelled effects on (`testbed.effects.field_effects`,
+    is `realistic`'s errors with the unmodelled effects on (`testbed.effects_field.field_effects`,
     which `testbed.simulate.simulate` adds to the physics)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if name == "paper":

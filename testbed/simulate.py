@@ -24,7 +24,9 @@ from calib.data.outputs import finite_json, plan_outputs, write_group
 from calib.errors import CalibError
 from calib.fit.plausibility import joints_into_limits
 from calib.robot.description import Robot, load_robot
-from testbed.effects import approach_directions, campaign_times, field_effects, solve_equilibrium
+from testbed.effects import approach_directions, campaign_times
+from testbed.effects_field import field_effects
+from testbed.effects_statics import solve_equilibrium
 from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
 from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset

@@ -14,6 +14,8 @@ import pytest
 
 from calib.robot.kinematics import evaluate, parallelogram_structure
 from testbed import effects as fx
+from testbed.effects_field import FIELD, field_effects
+from testbed.effects_statics import solve_equilibrium
 from testbed.model import Physics, build_true_robot, nominal_xml
 from testbed.parameters import TestbedError, error_preset
 from testbed.simulate import simulate
@@ -24,7 +26,7 @@ N = 60
 
 @pytest.fixture(scope="module")
 def field(robot):
-    return fx.field_effects(robot, np.random.default_rng(0))
+    return field_effects(robot, np.random.default_rng(0))
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +37,7 @@ def q(robot):
 def _solve(robot, effects, q, gravity=True, errors=None):
     errors = error_preset(robot, "realistic", 5) if errors is None else errors
     true = build_true_robot(robot, errors, Physics(gravity=gravity, effects=effects))
-    return true, fx.solve_equilibrium(true, q)
+    return true, solve_equilibrium(true, q)
 
 
 def test_effects_off_change_nothing(robot, q):
@@ -206,7 +208,7 @@ def test_bad_effects_are_refused_by_name(robot):
         build_true_robot(robot, {}, Physics(effects=fx.Effects(bending=(("x", 1e6, 1e6),))))
     with pytest.raises(TestbedError, match="unknown effect"):
         fx.Effects().only("wind")
-    assert math.isfinite(fx.FIELD["thermal_strain"])
+    assert math.isfinite(FIELD["thermal_strain"])
 
 
 def test_unmodelled_experiment_rows(tmp_path):

@@ -15,6 +15,8 @@ import pytest
 
 from calib.robot.description import load_robot
 from testbed import effects as fx
+from testbed.effects_field import field_effects
+from testbed.effects_statics import solve_equilibrium
 from testbed.model import build_true_robot, physics_for
 from testbed.parameters import TestbedError, error_preset
 from testbed.simulate import simulate
@@ -30,7 +32,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def field(arm):
-    return fx.field_effects(arm, np.random.default_rng(0))
+    return field_effects(arm, np.random.default_rng(0))
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +43,7 @@ def q(arm):
 def _solve(arm, effects, q):
     phys = dataclasses.replace(physics_for(arm), effects=effects)
     true = build_true_robot(arm, error_preset(arm, "realistic", 5), phys)
-    return true, fx.solve_equilibrium(true, q)
+    return true, solve_equilibrium(true, q)
 
 
 def _bias(true, qpos: np.ndarray) -> np.ndarray:

@@ -20,7 +20,8 @@ import rerun.blueprint as rrb
 from calib.fit.evaluation import public_stats
 from calib.robot.description import load_robot
 from testbed import paper
-from testbed.effects import EFFECT_NAMES, Effects, field_effects
+from testbed.effects import EFFECT_NAMES, Effects
+from testbed.effects_field import field_effects
 from testbed.experiments.campaign import (
     FLOOR_DEFINITION,
     NOISE_DEG,
