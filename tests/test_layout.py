@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import ast
+import importlib
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 
 def test_calib_imports_neither_mujoco_nor_testbed():
@@ -68,8 +72,12 @@ def _module_imports(package_dir: Path, package: str) -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 base_parts = here[: len(here) - node.level + 1] if node.level else []
                 base = ".".join([*base_parts, *([node.module] if node.module else [])])
-                targets.add(base)
-                targets.update(f"{base}.{alias.name}" for alias in node.names)
+                subs = {f"{base}.{alias.name}" for alias in node.names}
+                targets.update(subs)
+                # `from pkg import mod` ties to mod, and to pkg's __init__ only for a name
+                # defined there (a registry's __init__ importing its modules is no circle)
+                if not subs <= set(modules):
+                    targets.add(base)
         graph[name] = {t for t in targets if t in modules and t != name and t != package}
     return graph
 
@@ -252,3 +260,213 @@ def test_the_fit_is_named_stages_around_one_loop():
 
 
 FIT_MODULES = ("identify.py", "targets.py", "gauss_newton.py")
+
+
+def test_testbed_has_no_import_cycles():
+    """No module of testbed imports (even lazily) a module that imports it back. Catches the
+    effects' solving half moved back into testbed/effects.py, whose description the model and
+    the equilibrium solver import (effects -> equilibrium -> model -> effects, issue 27)."""
+    testbed_dir = Path(__file__).resolve().parent.parent / "testbed"
+    graph = _module_imports(testbed_dir, "testbed")
+    assert graph.get("testbed.equilibrium"), "the walker found nothing"
+    cycle = _find_cycle(graph)
+    assert cycle is None, "import cycle in testbed: " + " -> ".join(cycle or [])
+
+
+# --------------------------------------------------------------- calib's rooms and their order
+
+CALIB_DIR = Path(__file__).resolve().parent.parent / "calib"
+# calib's floor: the modules directly in calib/ that every room may use; they use no room
+FLOOR = ("calib.errors", "calib.blas", "calib.provenance", "calib._moved")
+
+
+def _rooms() -> dict[str, set[str]]:
+    """Each subpackage of calib (a room) and the rooms its __init__ docstring's `May import:`
+    paragraph names (calib.X for X a room; the floor is always allowed)."""
+    rooms = sorted(p.parent.name for p in CALIB_DIR.glob("*/__init__.py"))
+    allowed: dict[str, set[str]] = {}
+    for room in rooms:
+        doc = ast.get_docstring(ast.parse((CALIB_DIR / room / "__init__.py").read_text()))
+        assert doc, f"calib/{room}/__init__.py has no docstring (what lives there, may import)"
+        para = doc.split("May import:", 1)
+        assert len(para) == 2, f"calib/{room}/__init__.py's docstring has no 'May import:'"
+        text = para[1].split("\n\n", 1)[0]
+        named = set(re.findall(r"calib\.(\w+)", text))
+        allowed[f"calib.{room}"] = {f"calib.{r}" for r in named if r in rooms}
+    return allowed
+
+
+def _room_of(module: str) -> str:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if len(parts) >= 2 else module
+
+
+def _stage_violations(
+    graph: dict[str, set[str]], allowed: dict[str, set[str]], floor: tuple[str, ...]
+) -> list[str]:
+    """Imports that break the order: a room's module importing a room its docstring does not
+    allow, a floor module importing any room, anything but the package itself importing the
+    command line (calib.cli)."""
+    bad = []
+    for importer, targets in sorted(graph.items()):
+        here = _room_of(importer)
+        for t in sorted(targets):
+            there = _room_of(t)
+            if there == "calib.cli" and here != "calib.cli":
+                bad.append(f"{importer} -> {t} (nothing imports the command line)")
+            elif here in allowed and there in allowed and there != here:
+                if there not in allowed[here]:
+                    bad.append(f"{importer} -> {t} ({here} may import {sorted(allowed[here])})")
+            elif importer in floor and there in allowed:
+                bad.append(f"{importer} -> {t} (the floor imports no room)")
+    return bad
+
+
+def test_stage_order_checker_sees_a_room_importing_a_later_one():
+    """The checker itself, on a made-up graph: a robot module importing the fit (lazily or
+    not: the walker has made no difference by then), the floor importing a room, a room
+    importing the command line are each found; allowed imports and a room's own are not.
+    Catches a checker that never reports (which would make the test below vacuous)."""
+    allowed = {"calib.robot": set(), "calib.fit": {"calib.robot"}}
+    graph = {
+        "calib.robot.kinematics": {"calib.robot.four_bar", "calib.errors"},
+        "calib.fit.models": {"calib.robot.kinematics", "calib.fit.weights"},
+        "calib.cli": {"calib.fit.models"},
+    }
+    assert _stage_violations(graph, allowed, FLOOR) == []
+    graph["calib.robot.describe"] = {"calib.fit.models"}
+    graph["calib.errors"] = {"calib.robot.description"}
+    graph["calib.fit.check"] = {"calib.cli"}
+    bad = _stage_violations(graph, allowed, FLOOR)
+    assert [b.split(" (")[0] for b in bad] == [
+        "calib.errors -> calib.robot.description",
+        "calib.fit.check -> calib.cli",
+        "calib.robot.describe -> calib.fit.models",
+    ]
+
+
+def test_calib_rooms_import_only_earlier_rooms():
+    """Each room of calib (robot, data, fit, design, use) imports, even lazily, only the rooms
+    its __init__ docstring allows, and those allowances have no circle (so they are an order:
+    robot, then data, fit, then design and use); the floor (errors, blas, provenance) imports
+    no room, and nothing imports calib.cli. Catches, e.g., calib.robot.describe building a
+    calib.fit model again, or calib.fit reaching into calib.design."""
+    allowed = _rooms()
+    assert set(allowed) >= {"calib.robot", "calib.data", "calib.fit", "calib.design", "calib.use"}
+    assert allowed["calib.robot"] == set(), allowed["calib.robot"]
+    # the allowances are an order: no room may import, through others, itself
+    cycle = _find_cycle(allowed)
+    assert cycle is None, "rooms that may import each other: " + " -> ".join(cycle or [])
+    graph = _module_imports(CALIB_DIR, "calib")
+    bad = _stage_violations(graph, allowed, FLOOR)
+    assert not bad, "imports against calib's order (docs/layout.md):\n" + "\n".join(bad)
+
+
+def test_calib_keeps_few_modules_on_its_floor():
+    """At most 12 modules directly in calib/ (issue 27): the rest live in the rooms. Catches a
+    new module dropped beside cli.py instead of into the room of its stage."""
+    top = sorted(p.name for p in CALIB_DIR.glob("*.py"))
+    assert len(top) <= 12, top
+
+
+def _old_path_imports(path: Path) -> list[str]:
+    """The imports in the file at `path` of a module path of before the layout (calib._moved)."""
+    from calib._moved import MOVED
+
+    found = []
+    for node in _runtime_nodes(ast.parse(path.read_text(), filename=str(path))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module]
+            if node.module == "calib":
+                names += [f"calib.{alias.name}" for alias in node.names]
+        found += [n for n in names if n in MOVED]
+    return found
+
+
+def test_the_repository_imports_only_the_new_paths(tmp_path):
+    """No file of calib, testbed, tests, scripts or benchmarks imports a module by its path of
+    before the layout: the old paths are for other people's code, for one release. Catches a
+    merge bringing `from calib.identify import fit` back (move it to calib.fit.identify, table
+    in docs/layout.md). The scanner is checked on both spellings first."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("import calib.kinematics\nfrom calib import selection, Robot\n")
+    assert sorted(_old_path_imports(probe)) == ["calib.kinematics", "calib.selection"]
+    root = Path(__file__).resolve().parent.parent
+    files = [p for d in ("calib", "testbed", "tests", "scripts", "benchmarks")
+             for p in sorted((root / d).rglob("*.py"))]  # fmt: skip
+    bad = {str(p.relative_to(root)): _old_path_imports(p) for p in files}
+    assert not {k: v for k, v in bad.items() if v}, bad
+
+
+def test_the_old_module_paths_still_import_as_the_same_modules():
+    """Every path of before the layout (calib._moved.MOVED) imports, in a fresh interpreter and
+    before its new path, as the very module of its new path (same object, same functions),
+    keeping its own name and spec; `from calib import selection` too; no file is left at an old
+    path and every new path exists; the documented `from calib import ...` still works.
+    Catches a finder that copies modules (two Calibration classes: isinstance fails across
+    them), one that overwrites the module's spec, and a moved module missing from the table."""
+    code = (
+        "import importlib, sys\n"
+        "from calib._moved import MOVED\n"
+        "for old, new in MOVED.items():\n"
+        "    a = importlib.import_module(old)\n"
+        "    b = importlib.import_module(new)\n"
+        "    assert a is b and sys.modules[old] is b, old\n"
+        "    assert b.__name__ == new and b.__spec__.name == new, (old, b.__spec__.name)\n"
+        "from calib.identify import fit, Calibration\n"
+        "import calib.fit.identify as new\n"
+        "assert fit is new.fit and Calibration is new.Calibration\n"
+        "from calib import selection\n"
+        "import calib.design.selection as sel\n"
+        "assert selection is sel\n"
+        "from calib import CalibError, IdentifiabilityError, Robot, SingularConfigurationError\n"
+        "from calib import load_robot\n"
+        "assert load_robot().name and issubclass(IdentifiabilityError, CalibError)\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+    from calib._moved import MOVED
+
+    for old, new in MOVED.items():
+        old_file = CALIB_DIR.joinpath(*old.split(".")[1:]).with_suffix(".py")
+        new_file = CALIB_DIR.joinpath(*new.split(".")[1:]).with_suffix(".py")
+        assert not old_file.exists(), f"a file is left at the old path {old_file}"
+        assert new_file.exists(), f"{old} -> {new}: no {new_file}"
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("calib.no_such_module")
+
+
+# Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
+# (docs/layout.md); the test fails once one is short, so that the list shrinks.
+KNOWN_LONG = (
+    "calib/cli.py",
+    "calib/robot/kinematics.py",
+    "calib/design/selection.py",
+    "calib/fit/identify.py",
+    "calib/use/compensation.py",
+    "calib/fit/targets.py",
+    "testbed/sweep.py",
+    "testbed/model.py",
+    "testbed/experiments/table4.py",
+)
+
+
+def test_no_new_module_over_700_lines():
+    """No module of calib or testbed over 700 lines but those of KNOWN_LONG (issue 27), and
+    each of those still long. Catches a module growing past the limit, and a split one left
+    on the list."""
+    root = Path(__file__).resolve().parent.parent
+    lengths = {
+        str(p.relative_to(root)): len(p.read_text().splitlines())
+        for d in ("calib", "testbed")
+        for p in (root / d).rglob("*.py")
+    }
+    long = {k for k, n in lengths.items() if n > 700}
+    assert long <= set(KNOWN_LONG), sorted(long - set(KNOWN_LONG))
+    short = [k for k in KNOWN_LONG if lengths.get(k, 0) <= 700]
+    assert not short, f"no longer over 700 lines: remove from KNOWN_LONG: {short}"
