@@ -470,3 +470,26 @@ def test_no_new_module_over_700_lines():
     assert long <= set(KNOWN_LONG), sorted(long - set(KNOWN_LONG))
     short = [k for k in KNOWN_LONG if lengths.get(k, 0) <= 700]
     assert not short, f"no longer over 700 lines: remove from KNOWN_LONG: {short}"
+
+
+def test_relayout_rewrites_old_paths_once():
+    """scripts/relayout.py (for branches written before the move) rewrites the three spellings
+    of an old path by calib._moved's table and leaves new paths, other names and a second run
+    alone. Catches a rewrite that nests (calib.fit.fit.identify) or misses `from calib import`."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    try:
+        from relayout import rewrite
+    finally:
+        sys.path.pop(0)
+    old = (
+        "from calib.identify import fit\nimport calib.kinematics as k\n"
+        "    from calib import selection as sel\nsee calib/fit_dataset.py, calib.errors, "
+        "calib.fit.models, testbed.calib.models\n"
+    )
+    new = (
+        "from calib.fit.identify import fit\nimport calib.robot.kinematics as k\n"
+        "    from calib.design import selection as sel\nsee calib/fit/fit_dataset.py, "
+        "calib.errors, calib.fit.models, testbed.calib.models\n"
+    )
+    assert rewrite(old) == new
+    assert rewrite(new) == new
