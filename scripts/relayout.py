@@ -1,8 +1,8 @@
 """Rewrite the module paths of before calib's layout by stage (issue 27) to the new ones.
 
 For a branch written before the move: after `git merge main`, take your side of a conflicted
-file (e.g. `git checkout --theirs -- calib/fit/identify.py` when merging your branch into
-layout, `--ours` when merging main into yours: check which side holds your edits), then
+file that main changed only by the layout (`git checkout --ours -- calib/fit/identify.py` when
+merging main into your branch; `--theirs` when merging your branch into main), then
 `python scripts/relayout.py FILE...` (no FILE: every tracked file) and `make format`. It
 rewrites `calib.identify` -> `calib.fit.identify` in imports and text, `calib/identify.py` ->
 `calib/fit/identify.py`, and `from calib import identify` -> `from calib.fit import identify`,
