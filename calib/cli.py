@@ -271,6 +271,12 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
+REGISTER_HELP = (
+    "a later set-up: fit these frames to the file, the robot's parameters kept: base, tool "
+    "(either or both) or targets (the target offsets only), e.g. base,tool; on its "
+    "split=calibration rows when it has a split column (the statistics then on --split, "
+    "default validation), else on every row"
+)
 DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
 
 
@@ -684,13 +690,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     cal = load_calibration(args.params)
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
+    if args.register:  # issue 30: a later set-up's frames fitted, the robot kept
+        return _evaluate_registered(args, cal, dataset_into_limits(cal.model.robot, data))
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
     from calib.errors import SingularConfigurationError
+    from calib.fit.registration import check_same_set_up
 
     try:
         predicted = cal.predict_targets(data.q, _row_targets(cal, data))
+        check_same_set_up(cal, data)
     except SingularConfigurationError as exc:
         if exc.pose is None:
             raise
@@ -711,6 +721,31 @@ def _evaluate(args: argparse.Namespace) -> int:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+    return _report_doubts(doubtful)
+
+
+def _evaluate_registered(args: argparse.Namespace, cal: Any, data: Any) -> int:
+    """`h4 evaluate --register FRAMES` (calib.fit.registration.evaluate_registered)."""
+    from calib.data.outputs import finite_json
+    from calib.fit.registration import evaluate_registered, parse_frames
+
+    _row_targets(cal, data)  # a target the calibration does not know, refused by row
+    result = evaluate_registered(cal, data, parse_frames(args.register), args.split)
+    doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
+    if not result.registration.converged:
+        doubtful.append(f"{data.path}: the registration did not converge")
+    if args.json:
+        print(finite_json(result.to_dict()))
+        return _report_doubts(doubtful)
+    p, o = result.stats["position_mm"], result.stats["orientation_deg"]
+    print(f"{cal.model.name} on {data.path} ({_rows_text(result.scored)})")
+    print(f"  {result.note()}")
+    print(f"  position error [mm]:    mean {p['mean']:.4f}  std {p['std']:.4f}  max {p['max']:.4f}")
+    if o["mean"] is not None:
+        print(
+            f"  orientation error [deg]: mean {o['mean']:.5f}  std {o['std']:.5f}  "
+            f"max {o['max']:.5f}"
+        )
     return _report_doubts(doubtful)
 
 
@@ -819,13 +854,29 @@ def _iso9283(args: argparse.Namespace) -> None:
     cal = load_calibration(args.params)
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns)
-    figs = figures_from_dataset(data, cal)
+    note = ""
+    if args.register:  # issue 30: the frames of the cycles' set-up, the robot kept
+        from calib.fit.registration import parse_frames
+        from calib.use.iso9283 import figures_registered
+
+        figs, reg = figures_registered(data, cal, parse_frames(args.register))
+        where = "" if "split" in data.extra else " (the cycles themselves: AP partly absorbed)"
+        note = (
+            f"registered {' and '.join(reg.frames)} ({reg.dof} degrees of freedom, the robot "
+            f"kept) on {reg.rows} rows{where}: median misfit {1e3 * reg.misfit_after:.3f} mm"
+        )
+    else:
+        figs = figures_from_dataset(data, cal)
     if args.json:
         from calib.data.outputs import finite_json
 
         print(finite_json({p: f.to_dict() for p, f in figs.items()}))
+        if note:
+            print(f"h4: {note}", file=sys.stderr)
         return
     print(figures_table_markdown(figs, f"ISO 9283 pose accuracy and repeatability: {data.path}"))
+    if note:
+        print(note)
 
 
 def _add_calibrate(sub: Any) -> None:
@@ -1031,6 +1082,7 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument(
         "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
     )
+    p.add_argument("--register", metavar="FRAMES", help=REGISTER_HELP)
     p.set_defaults(func=_evaluate)
 
 
@@ -1065,6 +1117,13 @@ def _add_iso9283(sub: Any) -> None:
     )
     p.add_argument("--robot", default=None, help="refuse a PARAMS.json of another robot")
     p.add_argument("--json", action="store_true", help="print the figures as JSON (mm, deg)")
+    p.add_argument(
+        "--register",
+        metavar="FRAMES",
+        help="the cycles measured in another set-up: fit these frames (base, tool, targets) "
+        "on the file's split=calibration rows, the robot's parameters kept; the cycles are "
+        "the other rows",
+    )
     p.set_defaults(func=_iso9283)
 
 

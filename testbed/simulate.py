@@ -85,6 +85,7 @@ def simulate(
     noise_ppm: float = 0.0,
     missing_fraction: float = 0.1,
     probes: int = 0,
+    session: int = 1,
 ) -> Simulation:
     """Build the true robot (explicit `errors`, else the seeded `preset`), place the tracker,
     sample (or take) configurations, solve the statics and measure. Seeded: independent
@@ -95,12 +96,22 @@ def simulate(
     noise_mm + noise_ppm um/m times its distance (a stream of its own: the same
     configurations, errors and tracker as the probe's campaign of the same seed).
     probes: that many 6-DoF probes (PROBE_FRAMES, probe1 the probe frame) measured beside the
-    reflectors, each out of sight as often, a stream of their own."""
+    reflectors, each out of sight as often, a stream of their own.
+    session: 1 the calibration's set-up; 2 and up a later one (`session_set_up`): the same
+    true robot (errors and effects of the seed), the tracker placed anew, the probe mounted
+    again by a few mm and a fraction of a degree, every length grown by another day's
+    thermal strain, other configurations and noise (streams of the seed and the session)."""
     robot = robot or load_robot()
     if isinstance(seed, int | np.integer) and seed < 0:
         raise TestbedError(f"the seed must be a whole number >= 0, got {seed!r}")
     streams = np.random.default_rng(seed).spawn(7)  # the first six as before a seventh
     rng_err, rng_tracker, rng_q, rng_noise, rng_fx, rng_points, rng_probes = streams
+    if session < 1:
+        raise TestbedError(f"--session must be 1 or more, got {session}")
+    rng_mount = None
+    if session > 1:  # the same robot; everything of the set-up and the day drawn anew
+        later = np.random.default_rng([seed, session]).spawn(6)
+        rng_tracker, rng_q, rng_noise, rng_points, rng_probes, rng_mount = later
     if not 0 <= targets <= len(NEST_OFFSETS):
         raise TestbedError(f"--targets must be 0 to {len(NEST_OFFSETS)}, got {targets}")
     if not 0 <= probes <= len(PROBE_FRAMES):
@@ -112,6 +123,8 @@ def simulate(
     physics = physics or physics_for(robot)
     if preset == "field" and not physics.effects.any():
         physics = replace(physics, effects=field_effects(robot, rng_fx))
+    if rng_mount is not None:
+        tool, errs = session_set_up(robot, tool, errs, rng_mount)
     true = build_true_robot(robot, errs, physics, tool)
     tracker = place_tracker(
         rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg, outlier_fraction=outlier_fraction
@@ -149,6 +162,30 @@ def simulate(
         true, tracker, eq.q, eq, meas, split, time_s, approach, points, frames[:, :3, 3],
         names, frames,
     )  # fmt: skip
+
+
+# A later session (`h4 simulate --session 2`): the probe mounted again, moved by SESSION_MOUNT_MM
+# and turned by SESSION_MOUNT_DEG (random directions), and every length grown by a strain
+# uniform in +-SESSION_DAY_STRAIN (another day: +-1.7 K on steel at 11.5e-6 / K)
+SESSION_MOUNT_MM = 3.0
+SESSION_MOUNT_DEG = 0.5
+SESSION_DAY_STRAIN = 2.0e-5
+
+
+def session_set_up(
+    robot: Robot, tool_T: np.ndarray, errors: dict[str, float], rng: np.random.Generator
+) -> tuple[np.ndarray, dict[str, float]]:
+    """A later session's probe mount (tool_T moved in the flange frame) and the day's errors
+    (`thermal_errors` of a random strain); the tracker is placed anew by the caller."""
+    from calib.robot.transforms import matrix_from_rotvec
+    from testbed.effects import thermal_errors
+
+    u, w = rng.normal(size=3), rng.normal(size=3)
+    mount = np.eye(4)
+    mount[:3, :3] = matrix_from_rotvec(math.radians(SESSION_MOUNT_DEG) * w / np.linalg.norm(w))
+    mount[:3, 3] = 1e-3 * SESSION_MOUNT_MM * u / np.linalg.norm(u)
+    strain = float(rng.uniform(-SESSION_DAY_STRAIN, SESSION_DAY_STRAIN))
+    return np.asarray(tool_T, float) @ mount, thermal_errors(robot, errors, strain)
 
 
 def target_names(k: int) -> list[str]:
@@ -362,6 +399,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="6-DoF probes measured beside the --targets reflectors (1 or 2; probe1 is the "
         "probe frame, probe2 a frame of its own on the bracket)",
     )
+    parser.add_argument(
+        "--session",
+        type=int,
+        default=1,
+        help="1: the calibration's set-up; 2 and up: a later one of the same robot (same "
+        f"--seed): the tracker elsewhere, the probe mounted again ({SESSION_MOUNT_MM:g} mm, "
+        f"{SESSION_MOUNT_DEG:g} deg), another day's thermal growth, other configurations",
+    )
 
 
 def _robot_file(args: argparse.Namespace) -> str | None:
@@ -410,6 +455,7 @@ def run(args: argparse.Namespace) -> None:
             noise_ppm=args.noise_ppm,
             missing_fraction=args.missing,
             probes=args.probes,
+            session=args.session,
         )
     except TestbedError as exc:
         if args.errors and str(exc).startswith("error set"):
@@ -426,6 +472,7 @@ def run(args: argparse.Namespace) -> None:
             "preset": None if errors is not None else args.preset,
             "errors_file": args.errors,
             "joints_file": args.joints,
+            "session": args.session,
         },
     )
     eq = sim.equilibrium

@@ -21,6 +21,7 @@ the diagonal plane C1-C2-C7-C8 at 10 % of that plane's diagonal from its corners
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from calib.data.dataset import Dataset
 from calib.errors import CalibError
 from calib.fit.identify import Calibration
 from calib.robot.transforms import rpy_from_matrix
+
+if TYPE_CHECKING:
+    from calib.fit.registration import Registration
 
 POSE_IDS = ("P1", "P2", "P3", "P4", "P5")
 CORNER_FRACTION = 0.10  # P2-P5 from the corners of the diagonal plane, fraction of its diagonal
@@ -224,3 +228,24 @@ def figures_table_markdown(figures: dict[str, PoseFigures], title: str = "") -> 
             f"{cell('APb_deg')} | {cell('APc_deg')} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def figures_registered(
+    data: Dataset, cal: Calibration, frames: tuple[str, ...]
+) -> tuple[dict[str, PoseFigures], Registration]:
+    """`h4 iso9283 --register`: the calibration's `frames` registered on the file's
+    `split=calibration` rows (configurations measured in the same set-up as the cycles; the
+    robot's parameters kept, calib.fit.registration), the figures of the other rows' cycles in
+    those frames. A file without a split column: registered on the cycles themselves, which
+    then absorb up to the registration's degrees of freedom of the AP (said by the caller)."""
+    from calib.fit.registration import register_dataset
+
+    if "split" in data.extra:
+        fit_rows = data.split("calibration")
+        cycles = data.subset(np.array([s.strip() != "calibration" for s in data.extra["split"]]))
+        if not len(cycles):
+            raise CalibError(f"{data.path}: every row has split = calibration: no cycles left")
+    else:
+        fit_rows = cycles = data
+    reg = register_dataset(cal, fit_rows, frames)
+    return figures_from_dataset(cycles, reg.calibration), reg

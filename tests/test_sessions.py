@@ -1,0 +1,206 @@
+"""Verifying a calibration later (issue 30): a calibration of session 1 judged on a session 2 of
+the testbed (the tracker elsewhere, the probe mounted again, another day), against the truth.
+
+The oracle of the calibrated model's error in session 2 comes from the truth files alone: the
+calibration predicts in session 1's frames, and the true set-ups say how those map to session
+2's (tracker: B2 B1^-1 on the left; probe: T1^-1 T2 on the right), so the prediction in session
+2 is B2 B1^-1 cal.predict(q) T1^-1 T2, compared with session 2's true and measured poses. No
+registration code takes part in it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.data.dataset import read_dataset
+from calib.errors import CalibError
+from calib.fit.identify import load_calibration
+from calib.fit.registration import (
+    NewSetUpError,
+    check_same_set_up,
+    evaluate_registered,
+    parse_frames,
+)
+from testbed.cli import main
+
+SEED = 3
+NOISE_MM = 0.05
+
+
+def _sim(out: Path, *args: object) -> Path:
+    assert main(["simulate", "--out", str(out), "--seed", str(SEED), *map(str, args)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def sessions(tmp_path_factory):
+    """Session 1 and 2 of one robot (seed 3, 90 poses each), Model 4 calibrated on session 1."""
+    d = tmp_path_factory.mktemp("sessions")
+    s1 = _sim(d / "s1.csv")
+    s2 = _sim(d / "s2.csv", "--session", 2)
+    params = d / "p4.json"
+    assert main(["calibrate", str(s1), "--model", "4", "--out", str(params)]) == 0
+    return d, s1, s2, params
+
+
+def _truth(path: Path) -> dict:
+    return json.loads(path.with_name(path.stem + ".truth.json").read_text())
+
+
+def _oracle(cal, t1: dict, t2: dict, q: np.ndarray) -> np.ndarray:
+    """The calibration's prediction in session 2's frames, from the true set-ups alone."""
+    B1, T1 = np.array(t1["base_T"]), np.array(t1["tool_T"])
+    B2, T2 = np.array(t2["base_T"]), np.array(t2["tool_T"])
+    return B2 @ np.linalg.inv(B1) @ cal.predict(q) @ np.linalg.inv(T1) @ T2
+
+
+def _json(capsys) -> dict:
+    return json.loads(capsys.readouterr().out)
+
+
+def test_session_2_is_another_set_up_of_the_same_robot(sessions):
+    """The tracker moved by metres and turned, the probe re-mounted by SESSION_MOUNT_MM, the
+    lengths grown by another day's strain; the robot's own errors otherwise the same."""
+    d, s1, s2, _ = sessions
+    t1, t2 = _truth(s1), _truth(s2)
+    B1, B2 = np.array(t1["base_T"]), np.array(t2["base_T"])
+    assert np.linalg.norm(B1[:3, 3] - B2[:3, 3]) > 0.5
+    T = np.linalg.inv(np.array(t1["tool_T"])) @ np.array(t2["tool_T"])
+    assert np.linalg.norm(T[:3, 3]) == pytest.approx(3e-3, rel=1e-9)
+    angle = np.degrees(np.arccos((np.trace(T[:3, :3]) - 1) / 2))
+    assert angle == pytest.approx(0.5, rel=1e-6)
+    e1, e2 = t1["errors"], t2["errors"]
+    assert e1["theta_2"] == e2["theta_2"]  # an angle: no thermal growth
+    assert e1["a_2"] != e2["a_2"]  # a length: another day's
+    assert abs(e2["a_2"] - e1["a_2"]) < 2e-5 * 1.5  # the strain times the nominal length
+
+
+def test_evaluate_register_gives_the_true_error_of_session_2(sessions, capsys):
+    """Registered on session 2's calibration rows, scored on its validation rows: the mean
+    position error equals the oracle's against the measurements within a fraction of the noise,
+    and the true error (against the noise-free poses) within the noise. Catches the robot's
+    parameters left out or refitted, the frames fitted on the rows scored, a wrong frame
+    order."""
+    d, s1, s2, params = sessions
+    assert main(["evaluate", str(params), str(s2), "--register", "base,tool", "--json"]) == 0
+    out = _json(capsys)
+    cal = load_calibration(str(params))
+    data = read_dataset(s2, cal.model.robot.joint_columns)
+    val = data.split("validation")
+    t2 = _truth(s2)
+    idx = [i for i, s in enumerate(t2["split"]) if s == "validation"]
+    pred = _oracle(cal, _truth(s1), t2, val.q)
+    measured = np.linalg.norm(pred[:, :3, 3] - val.positions, axis=1).mean() * 1e3
+    true = np.linalg.norm(pred[:, :3, 3] - np.array(t2["true_poses"])[idx, :3, 3], axis=1)
+    got = out["position_mm"]["mean"]
+    assert out["n"] == len(idx)
+    assert got == pytest.approx(measured, abs=0.2 * NOISE_MM)
+    assert abs(got - true.mean() * 1e3) < np.sqrt(3) * NOISE_MM
+    reg = out["registration"]
+    assert reg["rows"] == len(data.split("calibration")) and reg["degrees_of_freedom"] == 12
+    assert not reg["scored_in_sample"]
+    # the registered frames are session 2's true ones, up to the calibration's own base and
+    # tool parameters: compare where they put the probe, not the matrices
+    assert reg["median_misfit_before_mm"] > 1000 and reg["median_misfit_after_mm"] < 0.2
+
+
+def test_evaluate_without_register_is_refused_with_the_hint(sessions, capsys):
+    d, s1, s2, params = sessions
+    assert main(["evaluate", str(params), str(s2)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(s2) in err and "--register base,tool" in err
+    # the calibration's own session is not refused
+    assert main(["evaluate", str(params), str(s1), "--split", "validation", "--json"]) == 0
+    assert _json(capsys)["position_mm"]["mean"] < 0.3
+
+
+def test_a_remounted_probe_is_refused_and_a_robot_error_is_not(sessions):
+    """A probe moved by 30 mm in its own frame (a few centimetres: a rigid change) is refused;
+    20 mm errors that vary with the joints (no registration removes them) are not: those are
+    the statistics' to show. Catches the threshold in millimetres instead of metres."""
+    d, s1, s2, params = sessions
+    cal = load_calibration(str(params))
+    data = read_dataset(s1, cal.model.robot.joint_columns)
+    moved = data.positions + np.einsum("nij,j->ni", data.rotations, [0.03, 0.0, 0.0])
+    with pytest.raises(NewSetUpError) as exc:
+        check_same_set_up(cal, _with_positions(data, moved))
+    assert exc.value.misfit == pytest.approx(0.03, rel=0.05)
+    assert exc.value.registered < 0.5e-3
+    wavy = data.positions + 0.02 * np.sin(5 * data.q[:, :3])
+    check_same_set_up(cal, _with_positions(data, wavy))  # not refused
+    check_same_set_up(cal, data)
+
+
+def _with_positions(data, positions):
+    from dataclasses import replace
+
+    return replace(data, positions=positions)
+
+
+def test_frames_are_fitted_on_the_calibration_rows(sessions):
+    """A 1 mm shift of the validation rows alone shows as a 1 mm error: the frames were fitted
+    on the calibration rows. Fitted on the rows scored, the shift would vanish."""
+    d, s1, s2, params = sessions
+    cal = load_calibration(str(params))
+    data = read_dataset(s2, cal.model.robot.joint_columns)
+    val = np.array([s == "validation" for s in data.extra["split"]])
+    shifted = data.positions + np.where(val[:, None], [1e-3, 0.0, 0.0], 0.0)
+    res = evaluate_registered(cal, _with_positions(data, shifted), ("base", "tool"))
+    assert res.stats["position_mm"]["mean"] > 0.8
+    assert not res.in_sample and res.registration.rows == int((~val).sum())
+    assert np.array_equal(res.registration.calibration.x, cal.x)
+
+
+def test_without_a_split_column_the_output_says_what_was_absorbed(sessions, tmp_path, capsys):
+    d, s1, s2, params = sessions
+    rows = list(csv.reader(s2.open()))
+    k = rows[0].index("split")
+    plain = tmp_path / "plain.csv"
+    with plain.open("w", newline="") as fh:
+        csv.writer(fh).writerows([r[:k] + r[k + 1 :] for r in rows])
+    assert main(["evaluate", str(params), str(plain), "--register", "base"]) == 0
+    out = capsys.readouterr().out
+    assert "on 90 rows" in out and "6 degrees of freedom" in out and "absorbed" in out
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [("base,elbow", "'elbow' is not a frame"), ("tool,targets", "tool and targets together"),
+     ("", "is not a frame")],
+)  # fmt: skip
+def test_bad_frames_say_one_line(text, words):
+    with pytest.raises(CalibError, match=words):
+        parse_frames(text)
+
+
+def test_register_targets_needs_targets(sessions, capsys):
+    d, s1, s2, params = sessions
+    assert main(["evaluate", str(params), str(s2), "--register", "targets"]) == 2
+    assert "has no targets" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_reflectors_re_set_are_registered_by_their_offsets(tmp_path, capsys):
+    """SMRs: calibrated on session 1's three reflectors; in session 2 the nest is mounted
+    again. Registering the base and every target's offset (positions only: the offsets
+    absorb the nest's move) gives the same error as registering base and tool, and the true
+    one within the noise."""
+    s1 = _sim(tmp_path / "r1.csv", "--targets", 3)
+    s2 = _sim(tmp_path / "r2.csv", "--targets", 3, "--session", 2)
+    params = tmp_path / "r.json"
+    assert main(["calibrate", str(s1), "--model", "4", "--out", str(params)]) == 0
+    capsys.readouterr()
+    means = {}
+    for frames in ("base,targets", "base,tool"):
+        assert main(["evaluate", str(params), str(s2), "--register", frames, "--json"]) == 0
+        out = _json(capsys)
+        means[frames] = out["position_mm"]["mean"]
+        dof = out["registration"]["degrees_of_freedom"]
+        assert dof == (6 + 9 if frames == "base,targets" else 12)
+    assert means["base,targets"] == pytest.approx(means["base,tool"], abs=0.2 * NOISE_MM)
+    assert means["base,tool"] < 0.25
