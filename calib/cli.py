@@ -866,6 +866,9 @@ def _iso9283(args: argparse.Namespace) -> None:
             f"kept) on {reg.rows} rows{where}: median misfit {1e3 * reg.misfit_after:.3f} mm"
         )
     else:
+        from calib.fit.registration import check_same_set_up
+
+        check_same_set_up(cal, data)
         figs = figures_from_dataset(data, cal)
     if args.json:
         from calib.data.outputs import finite_json

@@ -204,3 +204,61 @@ def test_reflectors_re_set_are_registered_by_their_offsets(tmp_path, capsys):
         assert dof == (6 + 9 if frames == "base,targets" else 12)
     assert means["base,targets"] == pytest.approx(means["base,tool"], abs=0.2 * NOISE_MM)
     assert means["base,tool"] < 0.25
+
+
+CYCLES = 10
+
+
+def _iso_file(d: Path, s1: Path) -> Path:
+    """A verification campaign of session 2: 40 configurations (split=calibration, for the
+    registration) and 10 cycles of five poses P1-P5 (split=validation), at joints of
+    session 1's file."""
+    rows = list(csv.reader(s1.open()))
+    head, body = rows[0], rows[1:]
+    joints = [c for c in head if c.endswith("_deg")]
+    cols = [head.index(c) for c in joints]
+    picked = body[:40] + [body[40 + k] for _ in range(CYCLES) for k in range(5)]
+    jfile = d / "iso_joints.csv"
+    with jfile.open("w", newline="") as fh:
+        csv.writer(fh).writerows([joints] + [[r[c] for c in cols] for r in picked])
+    out = _sim(d / "iso.csv", "--session", 2, "--joints", jfile, "--validation-fraction", 50 / 90)
+    rows = list(csv.reader(out.open()))
+    head, body = rows[0], rows[1:]
+    k_id, k_split = head.index("pose_id"), head.index("split")
+    for i, r in enumerate(body[40:]):
+        assert r[k_split] == "validation"
+        r[k_id] = f"P{i % 5 + 1}"
+        r.append(str(i // 5))
+    for r in body[:40]:
+        r.append("")
+    with out.open("w", newline="") as fh:
+        csv.writer(fh).writerows([head + ["cycle"]] + body)
+    return out
+
+
+def test_iso9283_register_reproduces_the_ap_of_the_truth(sessions, capsys):
+    """The AP of each pose as h4 iso9283 --register reports it (frames registered on the
+    file's calibration rows) against the truth's: the distance of the pose's noise-free
+    attained position from the calibration's command in session 2's true frames. The 10
+    cycles' barycentre carries sqrt(3) 0.05 / sqrt(10) = 0.027 mm of noise. Catches the frames
+    fitted on the cycles (the AP absorbed), the robot's parameters not kept."""
+    d, s1, s2, params = sessions
+    iso = _iso_file(d, s1)
+    capsys.readouterr()
+    assert main(["iso9283", str(iso), str(params), "--register", "base,tool", "--json"]) == 0
+    figs = _json(capsys)
+    cal = load_calibration(str(params))
+    data = read_dataset(iso, cal.model.robot.joint_columns)
+    t2 = _truth(iso)
+    true = np.array(t2["true_poses"])
+    command = _oracle(cal, _truth(s1), t2, data.q)
+    ap_true = {f"P{k + 1}": np.linalg.norm(true[40 + k, :3, 3] - command[40 + k, :3, 3]) * 1e3
+               for k in range(5)}  # fmt: skip
+    got = {p: f["AP_mm"] for p, f in figs.items()}
+    assert min(ap_true.values()) > 0.02  # the calibration's error there is worth measuring
+    for p in got:
+        assert got[p] == pytest.approx(ap_true[p], abs=0.06), p
+    assert np.mean(list(got.values())) == pytest.approx(np.mean(list(ap_true.values())), abs=0.03)
+    # without --register: refused with the hint, not an AP of metres
+    assert main(["iso9283", str(iso), str(params)]) == 2
+    assert "--register base,tool" in capsys.readouterr().err
