@@ -168,10 +168,17 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     )
     data, notes = _crossvalidation_rows(args, robot)
     data = _checked_rows(data, robot, model)
+    register = _register_frames(args)
+    if register:
+        notes += (
+            f"--register {','.join(register)}: each fold's held-out configurations are scored "
+            "in a set-up registered on the other half of them, the calibration and the "
+            "baseline alike (the robot's parameters kept)",
+        )
     cv = crossvalidate(
         model, data, _fit_options(args), _bounds(args, robot),
         k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
-        progress=_fold_progress, notes=notes,
+        progress=_fold_progress, notes=notes, register=register,
     )  # fmt: skip
     if not cv.fitted:
         raise CalibError(f"{data.path}: every fold failed; fold 1: {cv.folds[0].error}")
@@ -184,6 +191,13 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     warnings = [f"fold {f.fold}: {d}" for f in cv.doubtful for d in f.doubts]
     warnings += [f"fold {f.fold} failed: {f.error}" for f in cv.failed]
     return _report_doubts(warnings)
+
+
+def _register_frames(args: argparse.Namespace) -> tuple[str, ...]:
+    """--register's frames (calib.fit.registration.parse_frames), () without it."""
+    from calib.fit.registration import parse_frames
+
+    return parse_frames(args.register) if getattr(args, "register", None) else ()
 
 
 def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tuple[str, ...]]:
@@ -971,6 +985,13 @@ def _add_crossvalidate(sub: Any) -> None:
     p.add_argument("--split", help="only the rows with this split value (e.g. calibration)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--out", help="folder for crossvalidation.json and crossvalidation.md")
+    p.add_argument(
+        "--register",
+        metavar="FRAMES",
+        help="score each fold as after a new set-up: these frames (base, tool, targets) "
+        "registered on half of its held-out configurations predict the other half, the "
+        "calibration and the baseline alike",
+    )
     _add_fit_flags(p)
     p.set_defaults(func=_crossvalidate)
 

@@ -262,3 +262,32 @@ def test_iso9283_register_reproduces_the_ap_of_the_truth(sessions, capsys):
     # without --register: refused with the hint, not an AP of metres
     assert main(["iso9283", str(iso), str(params)]) == 2
     assert "--register base,tool" in capsys.readouterr().err
+
+
+def test_cross_registered_never_registers_on_the_rows_it_scores(sessions):
+    """Every other configuration shifted by 1 mm: each half is predicted in frames registered
+    on the other, so every row shows the 1 mm (registered on the rows scored, the shift
+    would vanish). Catches an in-sample registration in h4 crossvalidate --register."""
+    from calib.fit.registration import cross_registered
+
+    d, s1, s2, params = sessions
+    cal = load_calibration(str(params))
+    data = read_dataset(s2, cal.model.robot.joint_columns)
+    odd = np.arange(len(data)) % 2 == 1  # one row per configuration, in file order
+    shifted = _with_positions(data, data.positions + np.where(odd[:, None], [0, 1e-3, 0], 0.0))
+    pred = cross_registered(cal, shifted, ("base", "tool"))
+    err = np.linalg.norm(pred[:, :3, 3] - shifted.positions, axis=1)
+    assert np.median(err) > 0.8e-3
+    plain = cross_registered(cal, data, ("base", "tool"))
+    assert np.median(np.linalg.norm(plain[:, :3, 3] - data.positions, axis=1)) < 0.2e-3
+
+
+def test_crossvalidate_register_scores_both_alike(sessions, capsys):
+    d, s1, s2, params = sessions
+    args = ["crossvalidate", str(s2), "--model", "4", "--folds", "3", "--json"]
+    assert main([*args, "--register", "base,tool"]) == 0
+    out = _json(capsys)
+    assert any("--register base,tool" in n for n in out["notes"])
+    pooled = out["pooled"]
+    assert pooled["held_out"]["position_mm"]["mean"] < 0.3
+    assert pooled["baseline"]["position_mm"]["mean"] > 1.0  # the nominal robot, registered too

@@ -144,9 +144,15 @@ def row_targets(cal: Calibration, data: Any) -> list[str]:
     return [t.name for t in cal.targets[:1]] * len(data)
 
 
-def errors(cal: Calibration, data: Any) -> Errors:
-    """How `cal` predicts the rows of `data` (as `h4 evaluate` scores them)."""
-    predicted = cal.predict_targets(data.q, row_targets(cal, data))
+def errors(cal: Calibration, data: Any, register: tuple[str, ...] = ()) -> Errors:
+    """How `cal` predicts the rows of `data` (as `h4 evaluate` scores them); with `register`
+    (frames, calib.fit.registration) in a set-up registered on the other half of them."""
+    if register:
+        from calib.fit.registration import cross_registered
+
+        predicted = cross_registered(cal, data, register)
+    else:
+        predicted = cal.predict_targets(data.q, row_targets(cal, data))
     stats = pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
     h = data.has_orientation
     dR = data.rotations[h] @ np.swapaxes(predicted[h, :3, :3], -1, -2)
@@ -204,8 +210,10 @@ def run_fold(
     fold: int,
     options: FitOptions,
     bounds: tuple[float, float],
+    register: tuple[str, ...] = (),
 ) -> FoldResult:
-    """Fit on the rows not `held` (bool (N,)), score the held-out ones, and the baseline."""
+    """Fit on the rows not `held` (bool (N,)), score the held-out ones, and the baseline (both
+    with the `register` frames registered anew, `errors`)."""
     names = tuple(dict.fromkeys(configuration_name(data, int(i)) for i in np.flatnonzero(held)))
     train, test = data.subset(~held), data.subset(held)
     base = FoldResult(fold, names, int(held.sum()), int((~held).sum()))
@@ -213,7 +221,8 @@ def run_fold(
         cal, found = calibrate_dataset(model, train, options, bounds)
         nominal = registered_nominal_dataset(model, train, options)
         return replace(
-            base, held_out=errors(cal, test), baseline=errors(nominal, test),
+            base, held_out=errors(cal, test, register),
+            baseline=errors(nominal, test, register),
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
             doubts=tuple(d.message for d in found),
@@ -308,6 +317,7 @@ def crossvalidate(
     in_order: bool = False,
     progress: Callable[[FoldResult, int], None] | None = None,
     notes: tuple[str, ...] = (),
+    register: tuple[str, ...] = (),
 ) -> CrossValidation:
     """K-fold cross-validation of `model` on a checked dataset (read, in the joint limits,
     its measurements checked, as `h4 calibrate` has them before fitting): the folds of
@@ -318,7 +328,7 @@ def crossvalidate(
     n = int(folds.max()) + 1
     results = []
     for f in range(n):
-        result = run_fold(model, data, folds == f, f + 1, options, bounds)
+        result = run_fold(model, data, folds == f, f + 1, options, bounds, register)
         if progress is not None:
             progress(result, n)
         results.append(result)

@@ -189,6 +189,12 @@ def register_frames(
             "--register targets: the calibration has no targets (one probe): register its tool"
         )
     problem = _problem(cal, q, positions, rotations, has_orientation, frames, target, sigma)
+    measured = int(np.count_nonzero(problem.weights))
+    if measured < int(problem.free.sum()):
+        raise CalibError(
+            f"{len(q)} rows give {measured} measurements, fewer than the "
+            f"{int(problem.free.sum())} degrees of freedom of registering {' and '.join(frames)}"
+        )
     before = _median_misfit(replace(problem, B0=cal.base_T), np.zeros(int(problem.free.sum())))
     x, converged, dof = _gauss_newton(problem)
     B, T, o = problem.frames(x)
@@ -363,6 +369,28 @@ def evaluate_registered(
     stats = pose_error_stats(predicted, scored.positions, scored.rotations, scored.has_orientation)
     in_sample = not has_split or (split or "validation") == "calibration"
     return RegisteredEvaluation(reg, public_stats(stats), scored, in_sample)
+
+
+def cross_registered(cal: Calibration, data: Any, frames: Sequence[str]) -> np.ndarray:
+    """(N, 4, 4) a prediction of every row of `data` by `cal` in a set-up registered without
+    it: the configurations (calib.fit.targets.configuration_keys) dealt alternately into two
+    halves, the frames registered on one half predict the other, and the other way round (how
+    `h4 crossvalidate --register` scores a fold: as if its configurations were measured in a
+    new set-up, the registration never fitted on the rows it scores)."""
+    from calib.fit.targets import configuration_keys
+
+    keys = configuration_keys(data)
+    index = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+    if len(index) < 2:
+        raise CalibError(f"{data.path}: one configuration: no half left to register on")
+    half = np.array([index[k] % 2 for k in keys])
+    out = np.empty((len(data), 4, 4))
+    for h in (0, 1):
+        scored = half == h
+        reg = register_dataset(cal, data.subset(~scored), frames)
+        rows = data.subset(scored)
+        out[scored] = reg.calibration.predict_targets(rows.q, dataset_targets(cal, rows) or [])
+    return out
 
 
 def check_same_set_up(cal: Calibration, data: Any, where: str | None = None) -> None:
