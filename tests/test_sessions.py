@@ -291,3 +291,27 @@ def test_crossvalidate_register_scores_both_alike(sessions, capsys):
     pooled = out["pooled"]
     assert pooled["held_out"]["position_mm"]["mean"] < 0.3
     assert pooled["baseline"]["position_mm"]["mean"] > 1.0  # the nominal robot, registered too
+
+
+@pytest.mark.slow
+def test_h4_run_sessions_scores_every_model_in_both_sessions(tmp_path):
+    """Two seeds of 40 configurations: every model, nominal included, has its error in its own
+    session and after the new set-up; the calibrated models keep theirs (the frames are what
+    changed, and the registration takes them), the nominal robot stays millimetres off. Catches
+    the set-up left unregistered (metres), the nominal left out or fitted."""
+    from testbed.experiments import run_experiment
+
+    out = run_experiment("sessions", seed=0, out=tmp_path / "run", seeds=2, n_poses=40)
+    res = json.loads((out / "results.json").read_text())
+    assert res["seeds"] == [0, 1] and res["models"][0] == "nominal"
+    stats = res["statistics"]
+    for m in res["models"]:
+        for case in ("own", "later"):
+            assert stats[m][case]["position_mm_true"]["mean"] > 0
+    assert stats["nominal"]["later"]["position_mm_true"]["mean"] > 1.0
+    model4 = stats["parallelogram+compliance"]
+    assert model4["later"]["position_mm_true"]["mean"] < 0.3
+    assert 0.7 < model4["later_over_own"] < 1.5
+    assert all(s[m]["registration_dof"] == 12 for s in res["per_seed"] for m in res["models"])
+    assert "after a new set-up" in (out / "summary.md").read_text()
+    assert (out / "recording.rrd").stat().st_size > 0
