@@ -560,6 +560,90 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- issue 30: verifying a calibration later (calib/fit/registration.py) ------------------
+    Mutation(
+        "register-on-the-validation-rows",
+        "h4 evaluate --register fits the frames on the rows it scores (a split file's "
+        "validation rows), so the statistics are lowered by the degrees of freedom absorbed",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                '    fit_rows = data.split("calibration") if has_split else data',
+                '    fit_rows = data.split(split or "validation") if has_split else data',
+            ),
+        ),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "register-with-the-nominal-robot",
+        "h4 evaluate --register drops the calibrated parameters: it judges the nominal robot",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    P = cal.model.evaluate(q, cal.x).poses",
+                "    P = cal.model.evaluate(q, 0 * cal.x).poses",
+            ),
+        ),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "register-refits-the-robot",
+        "h4 evaluate --register refits the robot's parameters on the verification file too, "
+        "so a calibration gone wrong reads as a good one",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+                "    from calib.fit.fit_dataset import identify_dataset\n\n"
+                "    cal = replace(cal, x=identify_dataset(cal.model, fit_rows).x)\n"
+                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+            ),
+        ),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "new-set-up-threshold-in-millimetres",
+        "the refusal of a file of another set-up compares metres with 10 (mm meant): a probe "
+        "mounted again 30 mm off is scored as a robot error of 30 mm instead of refused",
+        (Edit("calib/fit/registration.py", "REFUSE_MISFIT = 0.01", "REFUSE_MISFIT = 10.0"),),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "iso9283-register-on-the-cycles",
+        "h4 iso9283 --register fits the frames on the cycles themselves: the AP is absorbed",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "    reg = register_dataset(cal, fit_rows, frames)",
+                "    reg = register_dataset(cal, cycles, frames)",
+            ),
+        ),
+        ("tests/test_sessions.py::test_iso9283_register_reproduces_the_ap_of_the_truth",),
+    ),
+    Mutation(
+        "crossvalidate-register-in-sample",
+        "h4 crossvalidate --register registers each half on the rows it scores",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "        reg = register_dataset(cal, data.subset(~scored), frames)",
+                "        reg = register_dataset(cal, data.subset(scored), frames)",
+            ),
+        ),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "session-2-same-tracker",
+        "h4 simulate --session 2 leaves the tracker where session 1 had it",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "        rng_tracker, rng_q, rng_noise, rng_points, rng_probes, rng_mount = later",
+                "        _, rng_q, rng_noise, rng_points, rng_probes, rng_mount = later",
+            ),
+        ),
+        ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
+    ),
 )
 
 

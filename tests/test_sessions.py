@@ -315,3 +315,20 @@ def test_h4_run_sessions_scores_every_model_in_both_sessions(tmp_path):
     assert all(s[m]["registration_dof"] == 12 for s in res["per_seed"] for m in res["models"])
     assert "after a new set-up" in (out / "summary.md").read_text()
     assert (out / "recording.rrd").stat().st_size > 0
+
+
+def test_a_calibration_gone_wrong_shows_after_registration(sessions):
+    """The robot's parameters are kept, not refitted: a calibration whose a_2 is 0.5 mm off
+    shows an error that grows with it on session 2 (refitted on the file, it would read as
+    good as the right one)."""
+    from dataclasses import replace
+
+    d, s1, s2, params = sessions
+    cal = load_calibration(str(params))
+    x = cal.x.copy()
+    x[cal.model.parameters.index("a_2")] += 0.5e-3
+    data = read_dataset(s2, cal.model.robot.joint_columns)
+    good = evaluate_registered(cal, data, ("base", "tool")).stats["position_mm"]["mean"]
+    bad = evaluate_registered(replace(cal, x=x), data, ("base", "tool"))
+    assert bad.stats["position_mm"]["mean"] > good + 0.1
+    assert np.array_equal(bad.registration.calibration.x, x)
