@@ -633,6 +633,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_sessions.py",),
     ),
     Mutation(
+        "register-without-outlier-rejection",
+        "h4 evaluate --register lets a tracker blunder move the frames (the real FANUC file's "
+        "configuration c12, 2 mm off, shifts them)",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    for _ in range(MAX_ROUNDS):",
+                "    for _ in range(0):",
+            ),
+        ),
+        ("tests/test_sessions.py", "tests/test_sessions_real.py"),
+    ),
+    Mutation(
         "session-2-same-tracker",
         "h4 simulate --session 2 leaves the tracker where session 1 had it",
         (

@@ -282,6 +282,7 @@ def test_cross_registered_never_registers_on_the_rows_it_scores(sessions):
     assert np.median(np.linalg.norm(plain[:, :3, 3] - data.positions, axis=1)) < 0.2e-3
 
 
+@pytest.mark.slow
 def test_crossvalidate_register_scores_both_alike(sessions, capsys):
     d, s1, s2, params = sessions
     args = ["crossvalidate", str(s2), "--model", "4", "--folds", "3", "--json"]
@@ -332,3 +333,20 @@ def test_a_calibration_gone_wrong_shows_after_registration(sessions):
     bad = evaluate_registered(replace(cal, x=x), data, ("base", "tool"))
     assert bad.stats["position_mm"]["mean"] > good + 0.1
     assert np.array_equal(bad.registration.calibration.x, x)
+
+
+def test_a_tracker_blunder_does_not_move_the_frames(sessions):
+    """Three calibration rows 5 mm off (tracker blunders) are left out of the registration, as
+    the fit leaves them out: the validation rows' error stays what it was. Without the
+    rejection the frames follow the blunders."""
+    d, s1, s2, params = sessions
+    cal = load_calibration(str(params))
+    data = read_dataset(s2, cal.model.robot.joint_columns)
+    clean = evaluate_registered(cal, data, ("base", "tool"))
+    bad = data.positions.copy()
+    bad[:3] += [5e-3, -5e-3, 5e-3]  # rows 0-2 are calibration rows
+    res = evaluate_registered(cal, _with_positions(data, bad), ("base", "tool"))
+    assert res.registration.rejected == (0, 1, 2)
+    assert res.stats["position_mm"]["mean"] == pytest.approx(
+        clean.stats["position_mm"]["mean"], abs=0.01
+    )

@@ -34,7 +34,8 @@ import numpy as np
 
 from calib.errors import CalibError
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.identify import Calibration, TargetOffset, pose_residuals
+from calib.fit.identify import Calibration, pose_residuals
+from calib.fit.robust import ALPHA, outliers
 from calib.fit.targets import TARGET_COLUMN, has_target_columns, rows_from_dataset
 from calib.robot.transforms import kabsch, matrix_from_rotvec
 
@@ -44,6 +45,7 @@ FRAMES = ("base", "tool", "targets")
 REFUSE_MISFIT = 0.01
 REFUSE_GAIN = 5.0
 MAX_ITERATIONS = 30
+MAX_ROUNDS = 10  # refits of the outlier rejection
 STEP = 1e-7  # central differences of the residuals [m, rad]: exact to ~1e-12 at these sizes
 
 
@@ -91,6 +93,7 @@ class Registration:
     misfit_before: float
     misfit_after: float
     converged: bool
+    rejected: tuple[int, ...] = ()  # rows left out as outliers (calib.fit.robust), 0-based
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -100,6 +103,7 @@ class Registration:
             "median_misfit_before_mm": 1e3 * self.misfit_before,
             "median_misfit_after_mm": 1e3 * self.misfit_after,
             "converged": self.converged,
+            "rejected_rows": len(self.rejected),
             "base_T": self.calibration.base_T.tolist(),
             "tool_T": self.calibration.tool_T.tolist(),
             **(
@@ -126,6 +130,20 @@ class _Problem:
     rotations: np.ndarray
     weights: np.ndarray
     free: np.ndarray  # (12 + 3 T,) bool: base (w, v), tool (w, v), every target's offset
+
+    def subset(self, keep: np.ndarray) -> _Problem:
+        """The problem of the rows `keep` (N,) bool."""
+        return replace(
+            self, P=self.P[keep], target=None if self.target is None else self.target[keep],
+            turns=None if self.turns is None else self.turns[keep],
+            positions=self.positions[keep], rotations=self.rotations[keep],
+            weights=self.weights[keep],
+        )  # fmt: skip
+
+    def scores(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each row's squared weighted residual s2 (N,) and its measurement count k (N,)."""
+        r = self.residuals(x).reshape(-1, 6)
+        return np.sum(r**2, axis=1), np.count_nonzero(self.weights, axis=1)
 
     def frames(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         full = np.zeros(self.free.size)
@@ -196,11 +214,29 @@ def register_frames(
             f"{int(problem.free.sum())} degrees of freedom of registering {' and '.join(frames)}"
         )
     before = _median_misfit(replace(problem, B0=cal.base_T), np.zeros(int(problem.free.sum())))
-    x, converged, dof = _gauss_newton(problem)
+    x, converged, dof, rejected = _robust_fit(problem)
     B, T, o = problem.frames(x)
     targets = tuple(replace(t, offset=o[k]) for k, t in enumerate(cal.targets))
     new = replace(cal, base_T=B, tool_T=T, targets=targets)
-    return Registration(new, frames, dof, len(q), before, _median_misfit(problem, x), converged)
+    after = _median_misfit(problem, x)
+    return Registration(new, frames, dof, len(q), before, after, converged, rejected)
+
+
+def _robust_fit(problem: _Problem) -> tuple[np.ndarray, bool, int, tuple[int, ...]]:
+    """Gauss-Newton on every row, then without the rows whose chi2 score exceeds the threshold
+    of calib.fit.robust (as `h4 calibrate` rejects them: a tracker blunder must not move the
+    frames), refitted until the rejected set is stable. The solution, converged, the rank,
+    the rejected rows' indices."""
+    x, converged, dof = _gauss_newton(problem, np.zeros(int(problem.free.sum())))
+    keep = np.ones(len(problem.P), dtype=bool)
+    for _ in range(MAX_ROUNDS):
+        s2, k = problem.scores(x)
+        out, _, _ = outliers(s2, k, keep, x.size, ALPHA)
+        if np.array_equal(~out, keep) or int((~out).sum()) * 3 < x.size:
+            break
+        keep = ~out
+        x, converged, dof = _gauss_newton(problem.subset(keep), x)
+    return x, converged, dof, tuple(int(i) for i in np.flatnonzero(~keep))
 
 
 def _problem(
@@ -266,10 +302,9 @@ def _targets(
     return idx, offsets, R[idx]
 
 
-def _gauss_newton(problem: _Problem) -> tuple[np.ndarray, bool, int]:
-    """Gauss-Newton with step halving from x = 0; minimum-norm steps, so a direction the rows
-    do not determine stays where it started. The solution, converged, the rank."""
-    x = np.zeros(int(problem.free.sum()))
+def _gauss_newton(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, bool, int]:
+    """Gauss-Newton with step halving from x; minimum-norm steps, so a direction the rows do
+    not determine stays where it started. The solution, converged, the rank."""
     r = problem.residuals(x)
     cost = float(r @ r)
     rank = 0
@@ -340,6 +375,7 @@ class RegisteredEvaluation:
             f"registered {what} ({r.dof} degrees of freedom; the robot's parameters kept) on "
             f"{r.rows} rows: median position misfit {1e3 * r.misfit_before:.3f} mm -> "
             f"{1e3 * r.misfit_after:.3f} mm"
+            + (f" ({len(r.rejected)} outlying rows left out)" if r.rejected else "")
         )
         if self.in_sample:
             return head + (
