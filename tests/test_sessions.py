@@ -66,7 +66,7 @@ def _json(capsys) -> dict:
 def test_session_2_is_another_set_up_of_the_same_robot(sessions):
     """The tracker moved by metres and turned, the probe re-mounted by SESSION_MOUNT_MM, the
     lengths grown by another day's strain; the robot's own errors otherwise the same."""
-    d, s1, s2, _ = sessions
+    _d, s1, s2, _ = sessions
     t1, t2 = _truth(s1), _truth(s2)
     B1, B2 = np.array(t1["base_T"]), np.array(t2["base_T"])
     assert np.linalg.norm(B1[:3, 3] - B2[:3, 3]) > 0.5
@@ -86,7 +86,7 @@ def test_evaluate_register_gives_the_true_error_of_session_2(sessions, capsys):
     and the true error (against the noise-free poses) within the noise. Catches the robot's
     parameters left out or refitted, the frames fitted on the rows scored, a wrong frame
     order."""
-    d, s1, s2, params = sessions
+    _d, s1, s2, params = sessions
     assert main(["evaluate", str(params), str(s2), "--register", "base,tool", "--json"]) == 0
     out = _json(capsys)
     cal = load_calibration(str(params))
@@ -110,7 +110,7 @@ def test_evaluate_register_gives_the_true_error_of_session_2(sessions, capsys):
 
 
 def test_evaluate_without_register_is_refused_with_the_hint(sessions, capsys):
-    d, s1, s2, params = sessions
+    _d, s1, s2, params = sessions
     assert main(["evaluate", str(params), str(s2)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(s2) in err and "--register base,tool" in err
@@ -123,7 +123,7 @@ def test_a_remounted_probe_is_refused_and_a_robot_error_is_not(sessions):
     """A probe moved by 30 mm in its own frame (a few centimetres: a rigid change) is refused;
     20 mm errors that vary with the joints (no registration removes them) are not: those are
     the statistics' to show. Catches the threshold in millimetres instead of metres."""
-    d, s1, s2, params = sessions
+    _d, s1, _s2, params = sessions
     cal = load_calibration(str(params))
     data = read_dataset(s1, cal.model.robot.joint_columns)
     moved = data.positions + np.einsum("nij,j->ni", data.rotations, [0.03, 0.0, 0.0])
@@ -145,7 +145,7 @@ def _with_positions(data, positions):
 def test_frames_are_fitted_on_the_calibration_rows(sessions):
     """A 1 mm shift of the validation rows alone shows as a 1 mm error: the frames were fitted
     on the calibration rows. Fitted on the rows scored, the shift would vanish."""
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     cal = load_calibration(str(params))
     data = read_dataset(s2, cal.model.robot.joint_columns)
     val = np.array([s == "validation" for s in data.extra["split"]])
@@ -157,7 +157,7 @@ def test_frames_are_fitted_on_the_calibration_rows(sessions):
 
 
 def test_without_a_split_column_the_output_says_what_was_absorbed(sessions, tmp_path, capsys):
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     rows = list(csv.reader(s2.open()))
     k = rows[0].index("split")
     plain = tmp_path / "plain.csv"
@@ -179,7 +179,7 @@ def test_bad_frames_say_one_line(text, words):
 
 
 def test_register_targets_needs_targets(sessions, capsys):
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     assert main(["evaluate", str(params), str(s2), "--register", "targets"]) == 2
     assert "has no targets" in capsys.readouterr().err
 
@@ -242,7 +242,7 @@ def test_iso9283_register_reproduces_the_ap_of_the_truth(sessions, capsys):
     attained position from the calibration's command in session 2's true frames. The 10
     cycles' barycentre carries sqrt(3) 0.05 / sqrt(10) = 0.027 mm of noise. Catches the frames
     fitted on the cycles (the AP absorbed), the robot's parameters not kept."""
-    d, s1, s2, params = sessions
+    d, s1, _s2, params = sessions
     iso = _iso_file(d, s1)
     capsys.readouterr()
     assert main(["iso9283", str(iso), str(params), "--register", "base,tool", "--json"]) == 0
@@ -270,7 +270,7 @@ def test_cross_registered_never_registers_on_the_rows_it_scores(sessions):
     would vanish). Catches an in-sample registration in h4 crossvalidate --register."""
     from calib.fit.registration import cross_registered
 
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     cal = load_calibration(str(params))
     data = read_dataset(s2, cal.model.robot.joint_columns)
     odd = np.arange(len(data)) % 2 == 1  # one row per configuration, in file order
@@ -284,7 +284,7 @@ def test_cross_registered_never_registers_on_the_rows_it_scores(sessions):
 
 @pytest.mark.slow
 def test_crossvalidate_register_scores_both_alike(sessions, capsys):
-    d, s1, s2, params = sessions
+    _d, _s1, s2, _params = sessions
     args = ["crossvalidate", str(s2), "--model", "4", "--folds", "3", "--json"]
     assert main([*args, "--register", "base,tool"]) == 0
     out = _json(capsys)
@@ -324,7 +324,7 @@ def test_a_calibration_gone_wrong_shows_after_registration(sessions):
     good as the right one)."""
     from dataclasses import replace
 
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     cal = load_calibration(str(params))
     x = cal.x.copy()
     x[cal.model.parameters.index("a_2")] += 0.5e-3
@@ -339,7 +339,7 @@ def test_a_tracker_blunder_does_not_move_the_frames(sessions):
     """Three calibration rows 5 mm off (tracker blunders) are left out of the registration, as
     the fit leaves them out: the validation rows' error stays what it was. Without the
     rejection the frames follow the blunders."""
-    d, s1, s2, params = sessions
+    _d, _s1, s2, params = sessions
     cal = load_calibration(str(params))
     data = read_dataset(s2, cal.model.robot.joint_columns)
     clean = evaluate_registered(cal, data, ("base", "tool"))

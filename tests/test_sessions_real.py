@@ -80,7 +80,7 @@ def test_base_and_targets_agree_with_an_independent_fit(real, capsys):
     """Base and the three SMR offsets registered on the moved real file, h4 against scipy's
     least_squares on the same 15 unknowns (the calibrated robot's flange-side poses from its
     model, everything else written here): the same mean error to 1e-5 mm."""
-    data, moved, params = real
+    _data, moved, params = real
     capsys.readouterr()
     args = ["evaluate", str(params), str(moved), "--register", "base,targets", "--json"]
     assert main(args) == 0

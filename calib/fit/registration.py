@@ -310,7 +310,7 @@ def _gauss_newton(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, bool, i
     rank = 0
     for _ in range(MAX_ITERATIONS):
         J = problem.jacobian(x)
-        step, _, rank, sv = np.linalg.lstsq(J, -r, rcond=1e-9)
+        step, _, rank, _sv = np.linalg.lstsq(J, -r, rcond=1e-9)
         t = 1.0
         while t > 1e-4:
             x_new = x + t * step

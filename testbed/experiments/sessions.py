@@ -74,8 +74,8 @@ def one_seed(
 ) -> dict[str, Any]:
     """Per model: its errors `own` and `later` (module docstring) for one seed's robot."""
     kw = dict(robot=robot, n_poses=n_poses, seed=seed, validation_fraction=0.5, preset=preset)
-    cal1, val1, true1 = _datasets(simulate(**kw))  # type: ignore[arg-type]
-    cal2, val2, true2 = _datasets(simulate(session=2, **kw))  # type: ignore[arg-type]
+    cal1, val1, true1 = _datasets(simulate(**kw))
+    cal2, val2, true2 = _datasets(simulate(session=2, **kw))
     out: dict[str, Any] = {}
     for name in ("nominal", *names):
         exact = "parallelogram" if robot.has_loop else "serial"  # the nominal's structure
@@ -132,7 +132,9 @@ def run(
     per_seed = []
     for k, seed in enumerate(seeds):
         if progress is not None:
-            progress(f"seed {seed} ({k + 1} of {len(seeds)}): two sessions, {len(names) + 1} models")
+            progress(
+                f"seed {seed} ({k + 1} of {len(seeds)}): two sessions, {len(names) + 1} models"
+            )
         per_seed.append(one_seed(seed, robot, n_poses, names, preset))
     return {
         "models": ["nominal", *names],
@@ -229,10 +231,11 @@ def _record(ctx: RunContext, res: dict[str, Any]) -> None:
             {
                 f"{root}/{case}": (
                     x[len(models) - len(keep) :],
-                    [s[m][case]["position_mm_true"]["mean"] for m in keep], COLOURS[case],
+                    [s[m][case]["position_mm_true"]["mean"] for m in keep],
+                    COLOURS[case],
                 )
                 for case in ("own", "later")
-            },  # fmt: skip
+            },
             spacing=1.0,
         )
     key = ", ".join(f"{k} {m}" for k, m in enumerate(models))
