@@ -253,6 +253,9 @@ def _problem(
     the weights and the free components."""
     n = len(q)
     P = cal.model.evaluate(q, cal.x).poses
+    if not np.all(np.isfinite(P)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(P.reshape(n, -1)), axis=1))[0])
+        raise CalibError(f"pose {bad}: the calibration predicts no finite pose to register")
     idx, offsets0, turns = _targets(cal, target, n)
     s = np.empty((n, 6))
     s[:, :3], s[:, 3:] = cal.sigma_rot, cal.sigma_pos
@@ -435,8 +438,8 @@ def check_same_set_up(cal: Calibration, data: Any, where: str | None = None) -> 
     a calibration with targets) are registered; the message hints at --register."""
     predicted = cal.predict_targets(data.q, dataset_targets(cal, data) or [])
     misfit = float(np.median(np.linalg.norm(predicted[:, :3, 3] - data.positions, axis=1)))
-    if not misfit > REFUSE_MISFIT:
-        return
+    if not (np.isfinite(misfit) and misfit > REFUSE_MISFIT):
+        return  # a calibration that predicts no finite pose: the statistics say so
     frames = ("base", "tool")
     reg = register_dataset(cal, data, frames)
     if reg.misfit_after * REFUSE_GAIN >= misfit:
