@@ -381,9 +381,14 @@ class RegisteredEvaluation:
             + (f" ({len(r.rejected)} outlying rows left out)" if r.rejected else "")
         )
         if self.in_sample:
+            avoid = (
+                "--split validation scores other rows"
+                if "split" in self.scored.extra
+                else "a split column with calibration and validation rows avoids it"
+            )
             return head + (
                 f"; scored on the same rows, so the {r.dof} degrees of freedom absorbed some of "
-                "the error (a split column with calibration and validation rows avoids it)"
+                f"the error ({avoid})"
             )
         return head + f"; scored on {len(self.scored)} other rows"
 
