@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements.lock
 
-.PHONY: demo test pytest lint format bench mutate clean lock upgrade
+.PHONY: demo test pytest lint docs format bench mutate clean lock upgrade
 
 # Each step prints what it does; pip shows its own progress (the first install downloads about
 # 1 GB: numpy, scipy, mujoco, rerun-sdk, gymnasium; a few minutes on a fresh machine).
@@ -48,7 +48,12 @@ demo: $(STAMP)
 	@echo "==> done. From a new shell, call h4 as $(BIN)/h4 (e.g. $(BIN)/h4 --help)," \
 		"or first: source $(BIN)/activate"
 
-test: lint pytest
+test: lint docs pytest
+
+# The documentation site (mkdocs.yml, pages in docs/) into site/; --strict: a warning (a broken
+# link or anchor, a page left out of the nav, a docstring mkdocstrings cannot render) is an error.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 pytest: $(STAMP)
 	$(BIN)/python -m pytest
@@ -79,4 +84,4 @@ mutate: $(STAMP)
 	$(BIN)/python scripts/mutate.py
 
 clean:
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache site

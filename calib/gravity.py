@@ -144,8 +144,8 @@ def parameters_from_bodies(
     stiffness: Mapping[str, float],
     g: float = STANDARD_GRAVITY,
 ) -> dict[str, float]:
-    """Physical candidate values from masses: bodies[frame] = [(mass [kg], centre of mass in
-    that frame (3,) [m]), ...]; stiffness[joint link] [Nm/rad]. Every column of every joint."""
+    """Physical candidate values from masses: `bodies[frame] = [(mass [kg], centre of mass in
+    that frame (3,) [m]), ...]`; `stiffness[joint link]` in Nm/rad. Every column of every joint."""
     frames = {c.frame for c in model.columns}
     for f in bodies:
         if f not in frames:

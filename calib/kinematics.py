@@ -151,7 +151,7 @@ class Structure:
 
     @cached_property
     def keys(self) -> dict[str, dict[str, str]]:
-        """Parameter names by link and kind: keys["2p"]["a"] == "a_2p"."""
+        """Parameter names by link and kind: `keys["2p"]["a"] == "a_2p"`."""
         return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
 
     def nominal_value(self, name: str) -> float:

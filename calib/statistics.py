@@ -70,7 +70,7 @@ def _complete_samples(table: Mapping[str, Sequence[float | None]]) -> list[dict[
 def ordering_frequencies(
     table: Mapping[str, Sequence[float | None]],
 ) -> list[tuple[tuple[str, ...], int]]:
-    """How often each ordering of the models holds, smallest value first: table[model][k] is
+    """How often each ordering of the models holds, smallest value first: `table[model][k]` is
     the model's value in sample k (a seed). Samples where a model has no value are left out;
     equal values keep the models' order in `table`. Most frequent ordering first (ties in
     the order first seen)."""

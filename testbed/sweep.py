@@ -543,7 +543,7 @@ def _models_of(results: dict[str, Any]) -> list[str]:
 
 def model_metrics(results: dict[str, Any]) -> dict[str, dict[str, float]]:
     """metric -> model -> value of one run's results: every numeric leaf under
-    results[KEY][MODEL] is the metric `KEY.rest.of.path` of MODEL (models: `_models_of`);
+    `results[KEY][MODEL]` is the metric `KEY.rest.of.path` of MODEL (models: `_models_of`);
     the numeric leaves of the other keys (to two levels; not the seed) are metrics of the one
     model `-`."""
     out: dict[str, dict[str, float]] = {}
