@@ -53,7 +53,7 @@ test: lint docs pytest
 # The documentation site (mkdocs.yml, pages in docs/) into site/; --strict: a warning (a broken
 # link or anchor, a page left out of the nav, a docstring mkdocstrings cannot render) is an error.
 docs: $(STAMP)
-	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 pytest: $(STAMP)
 	$(BIN)/python -m pytest

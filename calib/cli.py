@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from calib import campaign
 from calib.errors import CalibError
 
 PLUGIN_GROUP = "h4.commands"  # entry points: functions that add commands to `h4` (pyproject.toml)
@@ -653,6 +654,7 @@ def _check(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     model = make_model(args.model, robot) if args.model else None
     report = check_dataset(args.data, robot, model, args.units)
+    campaign.hint_check(report, args.data, robot, args.robot)
     print(json.dumps(report.to_dict()) if args.json else report.text())
     return 0 if report.usable else 2
 
@@ -1157,10 +1159,13 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
+def build_parser(
+    plugins: Sequence[Plugin] = (), settings: campaign.Campaign | None = None
+) -> argparse.ArgumentParser:
     """The calibration commands, and those each plugin adds (a plugin that cannot import what it
-    needs adds nothing, and the parser's epilog says so)."""
-    parser = argparse.ArgumentParser(
+    needs adds nothing, and the parser's epilog says so); `settings` (an h4.toml) fill the
+    options the command line leaves out (calib.campaign)."""
+    parser = campaign.CampaignParser(
         prog="h4",
         description="Calibrate parallelogram robots (To & Webb 2012) against a MuJoCo testbed.",
     )
@@ -1177,6 +1182,7 @@ def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
     _add_export(commands.sub, commands.exporters)
     _add_iso9283(commands.sub)
     _add_describe(commands.sub)
+    campaign.add_init(commands.sub)
     missing = []
     for plugin in plugins:
         try:
@@ -1185,6 +1191,7 @@ def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
             missing.append(str(exc))
     if missing:
         parser.epilog = "Commands not available here: " + "; ".join(missing)
+    campaign.install(parser, settings or campaign.Campaign())
     return parser
 
 
@@ -1204,12 +1211,15 @@ def _load_and_register(entry_point: Any, commands: Commands) -> None:
 def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = None) -> int:
     """`h4`: parse `argv` with the calibration commands and those of `plugins` (default: the
     installed ones) and run the command; its CalibError or OSError is one line and status 2."""
-    parser = build_parser(installed_plugins() if plugins is None else plugins)
-    args = parser.parse_args(argv)
+    args = None
     try:
+        settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(installed_plugins() if plugins is None else plugins, settings)
+        args = parser.parse_args(argv)
         status = args.func(args)
+        campaign.say_default_robot(args, settings)
     except CalibError as exc:
-        print(f"h4: error: {exc}", file=sys.stderr)
+        print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)

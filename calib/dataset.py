@@ -277,8 +277,9 @@ def read_dataset(
     if missing:
         raise CalibError(
             f"{path}: missing column {missing[0]} (required: "
-            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})"
-        )
+            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})",
+            path=str(path), column=missing[0],
+        )  # fmt: skip
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
     if not records:
         raise CalibError(f"{path}: no data rows")

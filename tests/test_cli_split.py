@@ -133,7 +133,7 @@ def _commands(parser: argparse.ArgumentParser) -> set[str]:
 
 
 CALIBRATION = {"calibrate", "compensate", "identifiability", "select", "evaluate", "check"}
-CALIBRATION |= {"export", "iso9283", "describe", "crossvalidate"}
+CALIBRATION |= {"export", "iso9283", "describe", "crossvalidate", "init"}
 TESTBED = {"simulate", "run", "sweep", "view"}
 
 
