@@ -75,4 +75,5 @@ nav:
       - Interfaces: interfaces.md
       - API: api.md
       - Figures: figures/README.md
+      - Example files: examples/README.md
       - Development: development.md

@@ -779,22 +779,74 @@ def scene_xml(robot: Robot) -> str:
 """
 
 
-def write_nominal_xml(robot: Robot | None = None) -> Path:
-    """Write the robot's generated XML (and, where there is none, its generated scene)."""
+def write_nominal_xml(robot: Robot | None = None, folder: Path | None = None) -> Path:
+    """Write the robot's generated XML (and, where there is none, its generated scene) into
+    `folder` (default: the robot's folder of the repository's mjcf/, layout(robot).folder)."""
     from calib.dataset import atomic_write_text
 
     robot = robot or load_robot()
     lay = layout(robot)
-    lay.folder.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(lay.xml, nominal_xml(robot))
-    scene = lay.folder / "scene.xml"
+    text = scene_xml(robot)
+    if folder is None:
+        folder = lay.folder
+    else:  # the scene's comment names where it is viewed from
+        text = text.replace(f"mjcf/{robot.name}/", f"{folder}/")
+    xml = folder / lay.xml.name
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(xml, nominal_xml(robot))
+    scene = folder / "scene.xml"
     if not scene.exists() or "GENERATED" in scene.read_text():
-        atomic_write_text(scene, scene_xml(robot))
-    return lay.xml
+        atomic_write_text(scene, text)
+    return xml
+
+
+SHIPPED = Path(__file__).resolve().parent.parent / "calib" / "robots"
+
+
+def _shipped(robot: Robot) -> bool:
+    """Whether a description is one of calib/robots/ (its twin lives in the repository)."""
+    return Path(robot.path).resolve().parent == SHIPPED
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m testbed.model ROBOT... [--out DIR]`: write each robot's MuJoCo twin (XML and
+    scene). A shipped robot's go to the repository's mjcf/<name>/ (where the tests read them);
+    a description of your own needs --out, so nothing lands in the repository unasked."""
+    import argparse
+    import sys
+
+    from calib.errors import CalibError
+
+    ap = argparse.ArgumentParser(
+        prog="python -m testbed.model",
+        description="Write the MuJoCo twin (ROBOT.xml and scene.xml) of robot descriptions.",
+    )
+    ap.add_argument(
+        "robots", nargs="*", default=["smart_h4"], help="names in calib/robots/ or TOML paths"
+    )
+    ap.add_argument(
+        "--out", type=Path, help="folder to write into (default: mjcf/<name>/, shipped robots only)"
+    )
+    args = ap.parse_args(argv)
+    try:
+        for name in args.robots:
+            robot = load_robot(name)
+            if args.out is None and not _shipped(robot):
+                raise CalibError(
+                    f"{name}: not a description of calib/robots/: give --out DIR (the twin is "
+                    f"written there, not into the repository's mjcf/{robot.name}/)"
+                )
+            xml = write_nominal_xml(robot, args.out)
+            print(f"wrote {xml} and {xml.with_name('scene.xml')}")
+            print(f"view it with: python -m mujoco.viewer --mjcf {xml.with_name('scene.xml')}")
+    except CalibError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    import sys
-
-    for name in sys.argv[1:] or ["smart_h4"]:
-        print(f"wrote {write_nominal_xml(load_robot(name))}")
+    raise SystemExit(main())

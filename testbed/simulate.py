@@ -230,14 +230,24 @@ def _effects_truth(sim: Simulation) -> dict[str, Any]:
     }
 
 
-def write_simulation(sim: Simulation, out: str | Path, extra: dict[str, Any] | None = None) -> Path:
-    """Write DATA.csv and DATA.truth.json (both whole or not at all); returns the truth path."""
+def write_simulation(
+    sim: Simulation,
+    out: str | Path,
+    extra: dict[str, Any] | None = None,
+    columns: dict[str, list[str]] | None = None,
+) -> Path:
+    """Write DATA.csv and DATA.truth.json (both whole or not at all); returns the truth path.
+    `columns`: other columns of the rows, kept as they are (e.g. a joints file's `pose_id`,
+    `cycle`; a `pose_id` or `split` among them replaces the simulated one)."""
     out = Path(out)
     truth_path = truth_path_of(out)
+    kept = dict(columns or {})
+    first = {"pose_id": kept.pop("pose_id", list(range(len(sim.q))))}
+    last = {"split": kept.pop("split", sim.split)}
     csv_text = dataset_csv(
         sim.q,
         sim.measurement.poses,
-        extra={"pose_id": list(range(len(sim.q))), "split": sim.split},
+        extra={**first, **kept, **last},
         columns=sim.true.robot.joint_columns,
     )
     if sim.points is not None:
@@ -314,7 +324,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="the dataset CSV to write (DATA.csv)")
     src = parser.add_mutually_exclusive_group()
     src.add_argument("--poses", type=int, default=90, help="random configurations (default 90)")
-    src.add_argument("--joints", help="CSV with the robot's *_deg joint columns instead")
+    src.add_argument(
+        "--joints",
+        help="CSV with the robot's *_deg joint columns instead (its other columns, e.g. "
+        "pose_id, are kept in the output)",
+    )
+    parser.add_argument(
+        "--cycles",
+        type=int,
+        help="with --joints: command its rows again in each of N cycles (a cycle column "
+        "1..N), e.g. an ISO 9283 test (h4 iso9283) (default: each row once)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
     parser.add_argument("--errors", help="JSON of true parameter errors (SI), else --preset")
     parser.add_argument(
@@ -362,6 +382,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# columns of a joints file that a simulation writes anew (the measurement and its std)
+MEASURED = {"x_mm", "y_mm", "z_mm", "x_m", "y_m", "z_m", "x", "y", "z", "qw", "qx", "qy", "qz"}
+
+
+def _other_columns(path: str, robot: Robot, lines: np.ndarray) -> dict[str, list[str]]:
+    """The columns of a joints file other than the robot's joints and the measurement, cell by
+    cell for the rows read (their file lines `lines`): kept in the simulated dataset."""
+    from calib.dataset import read_table
+
+    header, records = read_table(path)
+    by_line = {line: cells for line, cells in records}
+    skip = set(robot.joint_columns) | MEASURED
+    keep = [
+        (i, h) for i, h in enumerate(header) if h and h not in skip and not h.startswith("sigma")
+    ]
+    return {
+        h: [by_line[int(n)][i] if i < len(by_line[int(n)]) else "" for n in lines] for i, h in keep
+    }
+
+
+def _cycles(
+    q: np.ndarray, kept: dict[str, list[str]], cycles: int
+) -> tuple[np.ndarray, dict[str, list[str]]]:
+    """Every row commanded again in each cycle, cycle by cycle, with a `cycle` column 1..N."""
+    n = len(q)
+    out = {k: v * cycles for k, v in kept.items()}
+    out["cycle"] = [str(c + 1) for c in range(cycles) for _ in range(n)]
+    return np.tile(q, (cycles, 1)), out
+
+
 def _robot_file(args: argparse.Namespace) -> str | None:
     """The --robot value when it names a file (an input the outputs must not replace)."""
     robot = getattr(args, "robot", None)
@@ -385,9 +435,15 @@ def run(args: argparse.Namespace) -> None:
     robot = load_robot(args.robot)
     errors = _read_errors(args.errors, robot) if args.errors else None
     q = None
+    kept: dict[str, list[str]] = {}
+    if args.cycles is not None and (not args.joints or args.cycles < 1):
+        raise TestbedError(f"--cycles {args.cycles}: needs --joints and at least 1 cycle")
     if args.joints:  # the one joint rule: a value is taken by whole turns into its limits
         q_read, lines = read_joint_table(args.joints, robot.joint_columns)
         q = joints_into_limits(robot, q_read, args.joints, lines)
+        kept = _other_columns(args.joints, robot, lines)
+        if args.cycles is not None:
+            q, kept = _cycles(q, kept, args.cycles)
     physics = physics_for(robot, gravity=not args.no_gravity)
     if args.payload_kg is not None:
         physics = replace(physics, payload_kg=args.payload_kg)
@@ -424,7 +480,9 @@ def run(args: argparse.Namespace) -> None:
             "preset": None if errors is not None else args.preset,
             "errors_file": args.errors,
             "joints_file": args.joints,
+            "cycles": args.cycles,
         },
+        columns=kept if sim.points is None else None,
     )
     eq = sim.equilibrium
     rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} SMRs"

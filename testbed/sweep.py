@@ -279,10 +279,14 @@ def _duration(seconds: float) -> str:
     return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
+HEARTBEAT_S = 30.0  # a log's progress line at least this often
+
+
 @dataclass
 class Progress:
     """The progress of a sweep on a terminal (one line rewritten in place) or a log (a line
-    per finished task)."""
+    per finished task, and one every HEARTBEAT_S seconds while none finishes, so that a log
+    never goes quiet for minutes)."""
 
     total: int
     skipped: int
@@ -292,10 +296,12 @@ class Progress:
     failed: int = 0
     running: int = 0
     _width: int = 0
+    _logged: tuple[int, float] = (-1, 0.0)  # a log's last line: tasks done, when
 
     def __post_init__(self) -> None:
         self.done = self.skipped
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._logged = (self.done, time.perf_counter())
 
     def left_s(self) -> float | None:
         ran = self.done - self.skipped
@@ -314,8 +320,11 @@ class Progress:
             self.stream.write("\r" + text.ljust(self._width))
             self._width = len(text)
             self.stream.flush()
-        elif force:
-            print(f"[sweep] {self.line()}", file=self.stream, flush=True)
+        else:
+            now = time.perf_counter()
+            if force or self.done != self._logged[0] or now - self._logged[1] >= HEARTBEAT_S:
+                print(f"[sweep] {self.line()}", file=self.stream, flush=True)
+                self._logged = (self.done, now)
 
     def say(self, message: str) -> None:
         """A message on its own line (above the progress line on a terminal)."""
@@ -384,7 +393,7 @@ def execute(
     scheduler: str | None = None,
     workers: int | None = None,
     timeout: float = DEFAULT_TIMEOUT_S,
-    stream: TextIO = sys.stderr,
+    stream: TextIO | None = None,
 ) -> list[dict[str, Any]]:
     """Run the sweep's tasks that are not complete yet and write sweep.json, summary.md and
     recording.rrd; returns the task records (sweep.json's tasks). Bad arguments and a
@@ -392,6 +401,7 @@ def execute(
     from testbed.experiments import EXPERIMENTS
 
     check_spec(spec)
+    stream = sys.stderr if stream is None else stream  # looked up now: stderr may be replaced
     module = EXPERIMENTS[spec.experiment].func.__module__
     tasks = spec.tasks()
     records: dict[int, dict[str, Any]] = {}
