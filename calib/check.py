@@ -343,6 +343,24 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
         first.setdefault(b, (k, int(lines[i])))
 
 
+CONDITION_HIGH = 1000.0  # a column-scaled condition number above this deserves other poses
+
+
+def _worry(a: Any) -> str:
+    """Whether poorly determined parameters (listed at full rank only) are a reason to worry
+    (`a`: calib.identifiability.Identifiability)."""
+    if math.isfinite(a.condition) and a.condition > CONDITION_HIGH:
+        return (
+            f"with a condition number of {a.condition:.3g} (over {CONDITION_HIGH:g}) more "
+            "varied configurations would help (h4 select)"
+        )
+    return (
+        "usual for a full model, even on ideal data: the fit is still unique, the predictions "
+        "are determined far better than these parameters, and the held-out error judges them "
+        "(h4 evaluate --split validation, h4 crossvalidate)"
+    )
+
+
 def _identifiability(report: Report, data: Any, model: Model) -> None:
     fit = data.split("calibration") if "split" in data.extra else data
     rows = rows_from_dataset(fit)
@@ -367,7 +385,7 @@ def _identifiability(report: Report, data: Any, model: Model) -> None:
         report.findings.append(
             Finding(None, None, f"model {model.name}: poorly determined parameters (std over "
                     f"{POOR_INFLATION:g}x what each would have alone; `h4 identifiability` names "
-                    f"the parameters each moves with): {worst}", fatal=False)
+                    f"the parameters each moves with): {worst}; {_worry(a)}", fatal=False)
         )  # fmt: skip
     if a.rank < len(names) and bool(np.all(rows.has_orientation)):
         report.findings.append(
@@ -376,5 +394,10 @@ def _identifiability(report: Report, data: Any, model: Model) -> None:
         )  # fmt: skip
     if n_rows < len(names):
         report.findings.append(
-            Finding(None, None, f"{n_rows} measurement rows for {len(names)} parameters")
+            Finding(
+                None,
+                None,
+                f"{n_rows} residuals ({len(rows)} rows of the CSV, 3 per position "
+                f"and 3 per orientation) for {len(names)} parameters",
+            )
         )

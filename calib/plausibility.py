@@ -568,9 +568,10 @@ def doubts(
         out.append(
             Doubt(
                 "few measurements",
-                f"too few measurements: {rows} rows for {p} parameters ({rows / p:.2g} per "
+                f"too few measurements: {int(keep.sum())} rows of the CSV give {rows} residuals "
+                f"(3 per position, 3 per orientation) for {p} parameters ({rows / p:.2g} per "
                 f"parameter, fewer than {min_rows_per_parameter:g}): the fit can follow the "
-                "noise and predict badly elsewhere",
+                "noise and predict badly elsewhere; measure more configurations",
             )
         )
     b = bounds if bounds is not None else deviation_bounds(cal.model.robot)

@@ -626,7 +626,8 @@ def _check_k(cands: CandidateSet, k: object) -> int:
         P = len(cands.parameters)
         raise CalibError(
             f"{k} configurations give {'at most ' if cands.row_counts is not None else ''}"
-            f"{k * cands.rows} rows for the {P} parameters of model "
+            f"{k * cands.rows} residuals (3 per position, 3 per orientation) for the {P} "
+            f"parameters of model "
             f"{cands.model.name}: choose at least {cands.min_configurations}"
         )
     if k > n_feasible:

@@ -134,7 +134,7 @@ def configuration_candidates(
     if int(counts[feasible].sum()) < P:
         raise CalibError(
             f"candidates: the {n_ok} feasible configurations give {int(counts[feasible].sum())} "
-            f"measurement rows for the {P} parameters of model {model.name} and the offsets"
+            f"residuals (3 per point) for the {P} parameters of model {model.name} and the offsets"
         )
     return TargetCandidates(cands, members, fj.dropped)
 

@@ -75,9 +75,14 @@ def urdf_joints(cal: Calibration) -> list[UrdfJoint]:
     a loop robot's chain outside the loop."""
     robot, base, gains = calibrated_robot(cal)
     if gains:
+        loop = cal.model.structure.kind != "serial"
+        rigid = "parallelogram" if loop else "serial"
+        twin = " or --format mjcf (a twin with joint stiffness and masses, gravity on)"
         raise CalibError(
-            f"urdf: model {cal.model.name} has terms a URDF cannot hold, it would leave out "
-            f"{', '.join(sorted(gains))} (use --format mjcf or table, or a rigid model)"
+            f"urdf: model {cal.model.name} has terms a URDF cannot hold (a URDF has no joint "
+            f"compliance or gravity), it would leave out {', '.join(sorted(gains))}: for a "
+            f"URDF calibrate the rigid model of the same data (h4 calibrate --model {rigid}); "
+            f"to keep the gains, --format table{twin if loop else ''}"
         )
     if cal.model.structure.kind == "serial":
         return chain_joints(cal, serial_chain(cal))[0]

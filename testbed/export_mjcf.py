@@ -114,10 +114,13 @@ def twin_for(cal: Calibration) -> Twin:
     groups = _gain_groups(cal, gains)
     name = cal.model.name
 
+    rigid = "serial" if s.kind == "serial" else "parallelogram"
+
     def refuse(what: list[str], why: str) -> CalibError:
         return CalibError(
             f"mjcf: model {name}: the twin would leave out {', '.join(sorted(what))} ({why}); "
-            "export a rigid model, or --format table"
+            f"for a twin calibrate the rigid model of the same data (h4 calibrate --model "
+            f"{rigid}); to keep these terms, --format table (a URDF cannot hold them either)"
         )
 
     if groups["other"]:

@@ -412,6 +412,25 @@ def _cycles(
     return np.tile(q, (cycles, 1)), out
 
 
+def statics_line(eq: Equilibrium, loop: bool, gravity: bool = True) -> str:
+    """What the testbed's static solve did, in words: the Newton iterations of the equilibrium
+    (under gravity and the joint springs, or of the loop's closure alone) and, on a loop robot,
+    the largest gap left in the closed parallelogram."""
+    its = f"{eq.iterations} Newton iteration" + ("" if eq.iterations == 1 else "s")
+    if gravity:
+        text = f"the true robot's static equilibrium under gravity and joint springs: {its}"
+    elif loop:
+        text = f"no gravity: the true robot's loop closed in {its}"
+    else:
+        text = "no gravity: the true robot stands at its commanded joints"
+    if loop:
+        gap = float(eq.closure_violation.max())
+        text += f"; the largest gap left in the loop {gap:.1e} m" + (
+            " (round-off: closed)" if gap < 1e-12 else ""
+        )
+    return text
+
+
 def _robot_file(args: argparse.Namespace) -> str | None:
     """The --robot value when it names a file (an input the outputs must not replace)."""
     robot = getattr(args, "robot", None)
@@ -488,9 +507,5 @@ def run(args: argparse.Namespace) -> None:
     rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} SMRs"
     if sim.points is not None and args.probes:
         rows += f" and {args.probes} 6-DoF probes"
-    # a plain arm has no loop to close: its statics report only the Newton iterations
-    closure = f"closure <= {eq.closure_violation.max():.1e} m, " if robot.has_loop else ""
-    print(
-        f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}; {closure}"
-        f"{eq.iterations} Newton iterations"
-    )
+    print(f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}")
+    print(f"  {statics_line(eq, robot.has_loop, gravity=not args.no_gravity)}")

@@ -449,7 +449,8 @@ def test_seven_poses_are_doubtful(capsys, data, tmp_path):
     out = tmp_path / "P.json"
     rc, _, err = h4(capsys, "calibrate", few, "--model", "2", "--out", out)
     assert rc == 3
-    assert "doubtful: too few measurements: 42 rows for 34 parameters" in err
+    assert "doubtful: too few measurements: 7 rows of the CSV give 42 residuals" in err
+    assert "for 34 parameters" in err
     rc, stdout, err = h4(capsys, "evaluate", out, data, "--json")
     assert rc == 3 and json.loads(stdout)["n"] == 90
     assert "P.json: too few measurements" in err
