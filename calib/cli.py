@@ -116,7 +116,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         + (
             f"rows of {_configurations(data)} configurations, {len(cal.targets)} targets, "
             if cal.targets
-            else "poses, "
+            else "configurations, "
         )
         + f"{status} "
         f"in {cal.iterations} iterations; mean position residual "
@@ -734,7 +734,7 @@ def _rows_text(data: Any) -> str:
     """What a dataset's rows are: `N poses` (one per configuration), or with a target column
     `N rows of C configurations, T targets` (a row is one target at one configuration)."""
     if "target" not in data.extra:
-        return f"{len(data)} poses"
+        return f"{len(data)} configurations"
     targets = len({t.strip() for t in data.extra["target"]})
     return f"{len(data)} rows of {_configurations(data)} configurations, {targets} targets"
 
@@ -990,13 +990,23 @@ def _add_identifiability(sub: Any) -> None:
         help="dataset CSV (its joint columns; split=calibration rows if any), or candidate "
         "configurations (the robot's joint columns only: full poses assumed measured)",
     )
-    p.add_argument("--model", default="parallelogram+compliance")
+    p.add_argument(
+        "--model",
+        default="parallelogram+compliance",
+        help="model whose parameters are analysed (serial, parallelogram, serial+compliance, "
+        "parallelogram+compliance, parallelogram+gravity; aliases 1-5)",
+    )
     p.add_argument(
         "--robot",
         default="smart_h4",
         help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
-    p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
+    p.add_argument(
+        "--closure",
+        default="planar",
+        choices=["planar", "spatial"],
+        help="loop closure of the parallelogram models (as h4 calibrate --closure)",
+    )
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
     p.set_defaults(func=_identifiability)
 
@@ -1053,7 +1063,14 @@ def _add_check(sub: Any) -> None:
 def _add_export(sub: Any, formats: dict[str, Exporter]) -> None:
     p = sub.add_parser("export", help="the calibrated robot as MJCF, URDF or a parameter table")
     p.add_argument("params", help="PARAMS.json of h4 calibrate")
-    p.add_argument("--format", required=True, choices=["mjcf", "urdf", "table"])
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=["mjcf", "urdf", "table"],
+        help="mjcf: a MuJoCo twin (and scene.xml); urdf: a serial chain for ROS; table: the "
+        "parameters per link as CSV and Markdown, for a controller (docs/export.md says which "
+        "model goes where)",
+    )
     p.add_argument("--out", required=True, help="file to write (table: FILE.csv and FILE.md)")
     p.add_argument("--robot", default=None, help="refuse a PARAMS.json of another robot")
     p.set_defaults(func=functools.partial(_export, formats=formats))

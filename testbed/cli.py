@@ -54,8 +54,10 @@ def _run(args: argparse.Namespace) -> None:
 
     if args.list or not args.experiment:
         for name, exp in EXPERIMENTS.items():
-            opts = f" [options: {', '.join(exp.options)}]" if exp.options else ""
-            print(f"{name:20s} {exp.summary}{opts}")
+            listed = exp.listed_options()
+            opts = f" [options: {', '.join(listed)}]" if listed else ""
+            only = " (the paper's Smart H4 only)" if exp.paper_only else ""
+            print(f"{name:20s} {exp.summary}{only}{opts}")
         return
     options = _options(args.option or [])
     if args.quick:
@@ -91,7 +93,9 @@ def _add_run(sub: Any) -> None:
     p = sub.add_parser("run", help="a scripted experiment (h4 run --list)")
     p.add_argument("experiment", nargs="?", help="experiment name")
     p.add_argument("--list", action="store_true", help="list the experiments")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the true robot's errors, the poses and noise"
+    )
     p.add_argument("--out", help="run folder (default runs/<experiment>/<timestamp>)")
     p.add_argument(
         "--quick", action="store_true", help="a smaller run, where the experiment has one"

@@ -323,7 +323,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `h4 simulate` (interfaces.md, plus a few)."""
     parser.add_argument("--out", required=True, help="the dataset CSV to write (DATA.csv)")
     src = parser.add_mutually_exclusive_group()
-    src.add_argument("--poses", type=int, default=90, help="random configurations (default 90)")
+    src.add_argument(
+        "--poses",
+        type=int,
+        default=90,
+        help="random configurations to measure: a row of the CSV each (with --targets, a row "
+        "per reflector seen) (default 90)",
+    )
     src.add_argument(
         "--joints",
         help="CSV with the robot's *_deg joint columns instead (its other columns, e.g. "
@@ -353,7 +359,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
     parser.add_argument(
-        "--validation-fraction", type=float, default=0.25, help="rows with split=validation"
+        "--validation-fraction",
+        type=float,
+        default=0.25,
+        help="share of the configurations marked split=validation: held out of h4 calibrate, "
+        "for h4 evaluate --split validation (0: every configuration is fitted)",
     )
     parser.add_argument(
         "--targets",
@@ -507,5 +517,7 @@ def run(args: argparse.Namespace) -> None:
     rows = "" if sim.points is None else f", {len(sim.points.config)} points of {args.targets} SMRs"
     if sim.points is not None and args.probes:
         rows += f" and {args.probes} 6-DoF probes"
-    print(f"wrote {args.out} ({len(sim.q)} poses{rows}) and {truth}")
+    n_val = sum(1 for s in sim.split if s == "validation")
+    split = f": {len(sim.q) - n_val} for calibration, {n_val} for validation" if n_val else ""
+    print(f"wrote {args.out} ({len(sim.q)} configurations{split}{rows}) and {truth}")
     print(f"  {statics_line(eq, robot.has_loop, gravity=not args.no_gravity)}")

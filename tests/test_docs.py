@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 
 from calib import cli
+from calib.errors import CalibError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
@@ -168,9 +169,9 @@ def test_every_h4_command_parses(page, capsys):
         try:
             parser.parse_args(argv[1:])
         except SystemExit as exc:
-            if exc.code:
-                raise AssertionError(f"{c.page}:{c.line}: {c.text}: {capsys.readouterr().err}")
-        except Exception:  # noqa: BLE001  (settling the campaign's settings: not parsing)
+            err = capsys.readouterr().err
+            assert not exc.code, f"{c.page}:{c.line}: {c.text}: {err}"
+        except CalibError:  # the campaign's settings (an --config not here): parsed
             pass
 
 

@@ -88,7 +88,7 @@ def test_evaluate_of_one_probe_still_says_poses(tmp_path, robot, capsys):
     assert main(["calibrate", str(data), "--model", "parallelogram", "--out", str(params)]) == 0
     capsys.readouterr()
     assert main(["evaluate", str(params), str(data)]) == 0
-    assert capsys.readouterr().out.splitlines()[0].endswith("(40 poses)")
+    assert capsys.readouterr().out.splitlines()[0].endswith("(40 configurations)")
 
 
 def test_identifiability_counts_configurations_and_rows(campaign, capsys):

@@ -119,7 +119,7 @@ def _table3_rows(cal: Calibration) -> list[dict[str, Any]]:
 @register(
     "table3",
     "Table III: identified loop and chain errors in the paper's simulation",
-    options=("robot",),
+    paper_only=True,
 )
 def table3(ctx: RunContext) -> None:
     paper_robot_only(ctx)
@@ -207,9 +207,7 @@ def table3(ctx: RunContext) -> None:
     )
 
 
-@register(
-    "fig5", "Fig. 5: convergence of Gauss-Newton on the paper's simulation", options=("robot",)
-)
+@register("fig5", "Fig. 5: convergence of Gauss-Newton on the paper's simulation", paper_only=True)
 def fig5(ctx: RunContext) -> None:
     paper_robot_only(ctx)
     ctx.progress("fitting and recording the convergence history")

@@ -336,13 +336,20 @@ def pose_selection(ctx: RunContext) -> None:
     _record(ctx, robot, ks, results, chosen, sims)
 
 
+def nanmean_columns(a: Any) -> list[float]:
+    """The mean of each column over its finite values, NaN where a column has none (without
+    numpy's 'Mean of empty slice' warning, which np.errstate does not silence)."""
+    a = np.atleast_2d(np.asarray(a, float))
+    ok = np.isfinite(a)
+    n = ok.sum(axis=0)
+    total = np.where(ok, a, 0.0).sum(axis=0)
+    return [float(t / k) if k else math.nan for t, k in zip(total, n)]
+
+
 def _mean_curve(per_robot: list[list[list[float]]]) -> list[float]:
     """Mean over robots of the mean over repeats, per K (NaN-aware)."""
-    a = np.array(
-        [[np.nanmean(v) if np.isfinite(v).any() else np.nan for v in rob] for rob in per_robot]
-    )
-    with np.errstate(all="ignore"):
-        return [float(x) for x in np.nanmean(a, axis=0)]
+    a = np.array([[nanmean_columns(np.reshape(v, (-1, 1)))[0] for v in rob] for rob in per_robot])
+    return nanmean_columns(a)
 
 
 def _needed(method: str, k: float | None) -> str:
@@ -364,10 +371,7 @@ def _summarise(ctx, opt, ks, errors, expected, seeds, bounds) -> dict[str, Any]:
         "per_robot_mm": {},
         "failed_fits": {},
         "configurations_to_match_random_90": {},
-        "expected_noise_only_mm": {
-            m: [float(x) for x in np.nanmean(np.array(v, float), axis=0)]
-            for m, v in expected.items()
-        },
+        "expected_noise_only_mm": {m: nanmean_columns(v) for m, v in expected.items()},
     }
     ref_i = ks.index(REFERENCE_K) if REFERENCE_K in ks else None
     paper_robot = opt["robot"] == load_robot().name

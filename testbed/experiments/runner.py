@@ -100,19 +100,29 @@ class Experiment:
     summary: str
     func: Callable[[RunContext], None]
     options: tuple[str, ...] = ()  # the keyword options it reads from ctx.options
+    paper_only: bool = False  # reproduces the paper on its Smart H4: a robot option is refused
+
+    def listed_options(self) -> tuple[str, ...]:
+        """The options `h4 run --list` offers (not the robot of a paper-only experiment,
+        which it accepts only to refuse another robot by name)."""
+        return tuple(o for o in self.options if not (self.paper_only and o == "robot"))
 
 
 EXPERIMENTS: dict[str, Experiment] = {}
 
 
 def register(
-    name: str, summary: str, options: tuple[str, ...] = ()
+    name: str, summary: str, options: tuple[str, ...] = (), paper_only: bool = False
 ) -> Callable[[Callable[[RunContext], None]], Callable[[RunContext], None]]:
     """Register an experiment under `name`; `options` are the keyword options it reads from
-    ctx.options (anything else given to run_experiment is refused by name)."""
+    ctx.options (anything else given to run_experiment is refused by name). `paper_only`: it
+    reproduces the paper on its robot (a robot option is accepted, to be refused by
+    paper_robot_only when it names another robot, and not listed)."""
+    if paper_only and "robot" not in options:
+        options = ("robot", *options)
 
     def deco(func: Callable[[RunContext], None]) -> Callable[[RunContext], None]:
-        EXPERIMENTS[name] = Experiment(name, summary, func, options)
+        EXPERIMENTS[name] = Experiment(name, summary, func, options, paper_only)
         return func
 
     return deco

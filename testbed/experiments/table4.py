@@ -727,7 +727,7 @@ def table4_blueprint(
 @register(
     "table5",
     "Table V: Model 4's parallelogram parameters, their std and the true values",
-    options=("robot",),
+    paper_only=True,
 )
 def table5(ctx: RunContext) -> None:
     paper_robot_only(ctx)

@@ -1,0 +1,339 @@
+"""A new user's first hour (issue 26): a campaign folder that remembers its robot (`h4 init`,
+h4.toml), help that states every default and describes every option, and each rough edge the
+issue found, through the command line as a user meets it.
+
+Oracles are the files the commands write (their columns, PARAMS.json's robot and model), the
+parser's own option lists, and the repository's mjcf/ folder before and after."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from calib import campaign, cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def h4(capsys, *argv: object) -> tuple[int, str, str]:
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse's refusals
+        rc = int(exc.code or 0)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def header(path: Path) -> list[str]:
+    with path.open(newline="") as fh:
+        return next(csv.reader(fh))
+
+
+# ------------------------------------------------------------------ the campaign folder
+
+
+@pytest.mark.slow
+def test_a_campaign_gives_robot_and_model_once(tmp_path, monkeypatch, capsys):
+    """`h4 init --robot abb_irb120 --model serial` once: simulate writes the IRB 120's joint
+    columns, calibrate fits its serial model without --model or --robot, says where the robot
+    came from, and a flag overrides the setting. Catches h4.toml read but not applied, applied
+    over an explicit flag, or applied silently."""
+    monkeypatch.chdir(tmp_path)
+    rc, _, _ = h4(capsys, "init", "--robot", "abb_irb120", "--model", "serial")
+    assert rc == 0 and (tmp_path / "h4.toml").is_file()
+    rc, _, err = h4(capsys, "simulate", "--poses", "30", "--out", "data.csv")
+    assert rc == 0, err
+    assert "robot abb_irb120 (from h4.toml in this folder" in err
+    cols = header(tmp_path / "data.csv")
+    assert "q3_deg" in cols and "q2p_deg" not in cols  # the IRB 120's joints, not the H4's
+    rc, _, err = h4(capsys, "calibrate", "data.csv", "--out", "p.json")
+    assert rc == 0, err
+    params = json.loads((tmp_path / "p.json").read_text())
+    assert params["model"] == "serial"
+    assert "abb_irb120" in json.dumps(params["robot"])[:2000]
+    rc, _, err = h4(capsys, "calibrate", "data.csv", "--model", "3", "--out", "c.json")
+    assert rc == 0, err
+    assert json.loads((tmp_path / "c.json").read_text())["model"] == "serial+compliance"
+    rc, _, err = h4(capsys, "crossvalidate", "data.csv", "--folds", "3")
+    assert rc == 0, err
+
+
+def test_config_flag_and_its_refusals(tmp_path, monkeypatch, capsys):
+    """--config FILE from another folder; a refusal of a replaced h4.toml, an unknown key and
+    a wrong type, each in one line naming the file (and the key). Catches a settings file that
+    is silently ignored, or a typo in it that changes nothing."""
+    monkeypatch.chdir(tmp_path)
+    assert h4(capsys, "init", "--robot", "abb_irb120")[0] == 0
+    rc, _, err = h4(capsys, "init", "--robot", "smart_h4")
+    assert rc == 2 and "exists" in err and len(err.strip().splitlines()) == 1
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    monkeypatch.chdir(other)
+    _, _, err = h4(
+        capsys, "check", ROOT / "docs/examples/iso9283-poses.csv", "--config", "../h4.toml"
+    )
+    assert "robot abb_irb120 (from " in err  # the file is the H4's: refused, but by the IRB's
+    bad = tmp_path / "bad.toml"
+    bad.write_text('robot = "abb_irb120"\nmodle = "serial"\n')
+    rc, _, err = h4(capsys, "check", "x.csv", "--config", bad)
+    assert rc == 2 and "unknown key 'modle'" in err and str(bad) in err
+    bad.write_text("noise_mm = -1\n")
+    rc, _, err = h4(capsys, "check", "x.csv", "--config", bad)
+    assert rc == 2 and "noise_mm" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_required_model_may_come_from_the_campaign(tmp_path, monkeypatch, capsys):
+    """Without h4.toml, `h4 calibrate` without --model is refused naming the flag and the
+    setting (it was argparse's `required`, which a setting must be able to satisfy)."""
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = h4(capsys, "calibrate", "x.csv", "--out", "p.json")
+    assert rc == 2 and "--model is required" in err and "h4.toml" in err
+
+
+def test_another_robots_joint_columns_name_the_robot(tmp_path, monkeypatch, capsys):
+    """A q1..q6 file checked and calibrated as the default Smart H4 names the robots whose
+    joints these are and the --robot to pass; a file fitting no robot says so; a file of the
+    H4 missing one joint column stays a missing column. Catches the bare 'missing column
+    q2p_deg' of the issue."""
+    monkeypatch.chdir(tmp_path)
+    rc, _, _ = h4(capsys, "simulate", "--robot", "abb_irb120", "--poses", "5", "--out", "irb.csv")
+    assert rc == 0
+    rc, out, _ = h4(capsys, "check", "irb.csv")
+    assert rc == 2 and "abb_irb120" in out and "--robot" in out
+    rc, _, err = h4(capsys, "calibrate", "irb.csv", "--model", "1", "--out", "p.json")
+    assert rc == 2 and "abb_irb120" in err and "pass --robot" in err
+    assert len(err.strip().splitlines()) == 1
+    odd = tmp_path / "odd.csv"
+    odd.write_text("a_deg,b_deg,x_mm,y_mm,z_mm\n1,2,3,4,5\n")
+    rc, _, err = h4(capsys, "calibrate", odd, "--model", "1", "--out", "p.json")
+    assert rc == 2 and "fit no shipped robot" in err
+    h4_file = tmp_path / "h4.csv"
+    h4_file.write_text(
+        "q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,x_mm,y_mm,z_mm\n0,-90,-180,0,30,1,2,3\n"
+    )
+    rc, _, err = h4(capsys, "calibrate", h4_file, "--model", "1", "--out", "p.json")
+    assert rc == 2 and "q6_deg" in err and "--robot" not in err
+
+
+# ------------------------------------------------------------------ help that guides
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    return campaign.subcommands(cli.build_parser(cli.installed_plugins()))
+
+
+def test_every_option_is_described_and_states_its_default():
+    """Every option of every command has a help text, and every option with a default shows
+    it (or says in words what happens without it). Catches a new option added without help,
+    and a silent default like simulate's --validation-fraction 0.25."""
+    subs = _subcommands()
+    assert {"init", "calibrate", "simulate", "run", "export", "identifiability"} <= set(subs)
+    for name, sub in subs.items():
+        formatter = sub._get_formatter()
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            assert action.help, f"h4 {name} {action.option_strings or action.dest}: no help"
+            default = action.default
+            if isinstance(default, campaign.Default):
+                default = default.value
+            if action.option_strings and default not in (None, False, argparse.SUPPRESS):
+                text = formatter._get_help_string(action) or ""
+                assert "default" in text.lower(), f"h4 {name} {action.option_strings}: {text}"
+    assert "(default: 0.25)" in subs["simulate"].format_help()
+
+
+def test_top_level_help_has_the_workflow_and_exit_statuses(capsys):
+    """`h4 --help`: the campaign's commands in order and the exit statuses 0, 2, 3, 130."""
+    rc, out, _ = h4(capsys, "--help")
+    assert rc == 0
+    order = [out.index(f"h4 {c}") for c in ("init", "check", "calibrate", "evaluate", "export")]
+    assert order == sorted(order)
+    for status in ("0 ", "2 ", "3 ", "130"):
+        assert f"\n  {status}" in out
+
+
+@pytest.mark.slow
+def test_run_list_offers_robot_only_where_it_is_taken(capsys):
+    """table3, fig5 and table5 reproduce the paper on its robot: --list does not offer them a
+    robot option (they refuse any other robot), table4 does."""
+    _, out, _ = h4(capsys, "run", "--list")
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.strip()}
+    for name in ("table3", "fig5", "table5"):
+        assert "robot" not in lines[name].split("[options:")[-1] or "[options:" not in lines[name]
+        assert "Smart H4 only" in lines[name]
+    assert "options: robot" in lines["table4"]
+
+
+# ------------------------------------------------------------------ rough edges
+
+
+@pytest.mark.slow
+def test_testbed_model_of_your_own_description(tmp_path):
+    """`python -m testbed.model my_arm` (the README's old step 4) is one line, no traceback;
+    a description of one's own without --out is refused and writes nothing into the
+    repository's mjcf/; with --out the twin is written there and MuJoCo loads its scene."""
+    before = sorted(p for p in (ROOT / "mjcf").rglob("*") if p.is_file())
+    stamps = {p: p.stat().st_mtime_ns for p in before}
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "testbed.model", *args],
+            cwd=tmp_path, capture_output=True, text=True,
+        )  # fmt: skip
+
+    res = run("my_arm")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "my_arm" in res.stderr
+    own = tmp_path / "my_arm.toml"
+    own.write_text((ROOT / "calib/robots/abb_irb120.toml").read_text())
+    res = run("my_arm.toml")
+    assert res.returncode == 2 and "--out" in res.stderr
+    res = run("my_arm.toml", "--out", "twin")
+    assert res.returncode == 0, res.stderr
+    after = sorted(p for p in (ROOT / "mjcf").rglob("*") if p.is_file())
+    assert after == before and all(p.stat().st_mtime_ns == stamps[p] for p in after)
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "twin" / "scene.xml"))
+    assert model.njnt >= 6
+
+
+@pytest.fixture(scope="module")
+def plain_arm_calibration(tmp_path_factory):
+    """A serial+compliance calibration of the IRB 120 twin (30 configurations)."""
+    d = tmp_path_factory.mktemp("plain")
+    for argv in (
+        ["simulate", "--robot", "abb_irb120", "--poses", "30", "--out", d / "data.csv"],
+        ["calibrate", d / "data.csv", "--robot", "abb_irb120", "--model", "3",
+         "--out", d / "p.json"],
+    ):  # fmt: skip
+        assert cli.main([str(a) for a in argv]) == 0
+    return d
+
+
+@pytest.mark.slow
+def test_export_advice_for_a_plain_arms_compliance_model_leads_somewhere(
+    plain_arm_calibration, capsys
+):
+    """URDF and MJCF both refuse serial+compliance; neither may send the user to the other
+    (the circle of the issue): both name the rigid model to calibrate and the table, which
+    must then work."""
+    d = plain_arm_calibration
+    rc, _, urdf = h4(capsys, "export", d / "p.json", "--format", "urdf", "--out", d / "x.urdf")
+    assert rc == 2 and "--model serial" in urdf and "--format table" in urdf
+    assert "--format mjcf" not in urdf
+    rc, _, mjcf = h4(capsys, "export", d / "p.json", "--format", "mjcf", "--out", d / "t/x.xml")
+    assert rc == 2 and "--model serial" in mjcf and "--format table" in mjcf
+    assert "--format urdf" not in mjcf
+    rc, _, err = h4(capsys, "export", d / "p.json", "--format", "table", "--out", d / "params")
+    assert rc == 0, err and (d / "params.csv").is_file()
+
+
+@pytest.mark.slow
+def test_counts_are_rows_of_the_csv_and_residuals(tmp_path, capsys):
+    """Six configurations fitting the IRB 120's 30 serial parameters: the doubt says 6 rows of
+    the CSV give 36 residuals (the issue's '36 rows for 30 parameters' counted residuals as
+    rows); simulate's output counts configurations and the validation split."""
+    rc, out, _ = h4(
+        capsys, "simulate", "--robot", "abb_irb120", "--poses", "8",
+        "--validation-fraction", "0.25", "--out", tmp_path / "few.csv",
+    )  # fmt: skip
+    assert rc == 0 and "8 configurations: 6 for calibration, 2 for validation" in out
+    rc, _, err = h4(
+        capsys, "calibrate", tmp_path / "few.csv", "--robot", "abb_irb120", "--model", "1",
+        "--out", tmp_path / "p.json",
+    )  # fmt: skip
+    assert rc == 3
+    assert "6 rows of the CSV give 36 residuals" in err and "30 parameters" in err
+
+
+@pytest.mark.slow
+def test_check_says_whether_poorly_determined_parameters_are_a_worry(tmp_path, capsys):
+    """The ideal 3-SMR simulation lists poorly determined parameters (issue: without saying
+    whether to worry): the note says it is usual and what judges the fit."""
+    data = tmp_path / "smr.csv"
+    assert h4(capsys, "simulate", "--poses", "40", "--targets", "3", "--out", data)[0] == 0
+    rc, out, _ = h4(capsys, "check", data, "--model", "4")
+    assert rc == 0 and "poorly determined" in out
+    note = next(ln for ln in out.splitlines() if "poorly determined" in ln)
+    assert "usual for a full model" in note and "crossvalidate" in note
+
+
+def test_simulate_explains_its_statics_line(tmp_path, capsys):
+    """The unexplained `closure <= 1.5e-15 m, 4 Newton iterations`: now in words, what was
+    solved and what the number is."""
+    rc, out, _ = h4(capsys, "simulate", "--poses", "5", "--out", tmp_path / "d.csv")
+    assert rc == 0 and "closure <=" not in out
+    assert "static equilibrium under gravity and joint springs" in out
+    assert "the largest gap left in the loop" in out and "round-off" in out
+
+
+@pytest.mark.slow
+def test_joints_keep_their_columns_and_cycles_feed_iso9283(tmp_path, capsys):
+    """`h4 simulate --joints` keeps the file's other columns (pose_id, a note) and --cycles N
+    writes N cycles with a cycle column, which `h4 iso9283` takes as it is. Catches the
+    issue's dropped pose_id and cycle columns (nothing could write a cycles file)."""
+    joints = ROOT / "docs/examples/iso9283-poses.csv"
+    cycles = tmp_path / "cycles.csv"
+    rc, _, err = h4(capsys, "simulate", "--joints", joints, "--cycles", "4", "--out", cycles)
+    assert rc == 0, err
+    rows = list(csv.DictReader(io.StringIO(cycles.read_text())))
+    assert len(rows) == 20
+    assert [r["pose_id"] for r in rows[:5]] == ["P1", "P2", "P3", "P4", "P5"]
+    assert sorted({r["cycle"] for r in rows}) == ["1", "2", "3", "4"]
+    data = tmp_path / "data.csv"
+    assert h4(capsys, "simulate", "--poses", "40", "--out", data)[0] == 0
+    assert h4(capsys, "calibrate", data, "--model", "2", "--out", tmp_path / "p.json")[0] == 0
+    rc, out, err = h4(capsys, "iso9283", cycles, tmp_path / "p.json", "--json")
+    assert rc == 0, err
+    assert "P5" in out
+    x = tmp_path / "x.csv"
+    rc, _, err = h4(capsys, "simulate", "--poses", "5", "--cycles", "2", "--out", x)
+    assert rc == 2 and "--cycles" in err
+
+
+def test_a_sweeps_log_never_goes_quiet(monkeypatch):
+    """On a log (not a terminal) the sweep prints a line per finished task and one every
+    HEARTBEAT_S seconds while none finishes (the issue: minutes of silence)."""
+    from testbed import sweep
+
+    now = [0.0]
+    monkeypatch.setattr(sweep.time, "perf_counter", lambda: now[0])
+    log = io.StringIO()
+    progress = sweep.Progress(total=3, skipped=0, stream=log)
+    progress.show()
+    assert log.getvalue() == ""  # nothing new yet
+    now[0] = sweep.HEARTBEAT_S + 1
+    progress.show()
+    assert log.getvalue().count("\n") == 1  # the heartbeat
+    progress.done = 1
+    progress.show()
+    assert log.getvalue().count("\n") == 2  # a task finished
+    progress.show()
+    assert log.getvalue().count("\n") == 2
+
+
+def test_pose_selection_means_skip_empty_columns_without_a_warning():
+    """The pose-selection curves average over robots and repeats where a value exists: a K no
+    selection reached is NaN, not numpy's 'Mean of empty slice' RuntimeWarning leaking to the
+    user (the oracle: numpy's nanmean on the columns that have values)."""
+    import warnings
+
+    import numpy as np
+
+    from testbed.experiments.pose_selection import nanmean_columns
+
+    a = np.array([[1.0, np.nan, 2.0], [3.0, np.nan, np.nan]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = nanmean_columns(a)
+    assert got[0] == np.nanmean(a[:, 0]) and got[2] == np.nanmean(a[:, 2])
+    assert np.isnan(got[1])
