@@ -100,9 +100,9 @@ def _containers_in_order(blueprint: dict[str, Any]) -> list[str]:
         if entry is None or key in order:
             return
         order.append(key)
-        for child in entry.get("contents", []):
-            if child.startswith("container/"):
-                visit(f"/{child}")
+        for child in entry.get("contents", []):  # `container/<id>` or, from the viewer, `/...`
+            if child.lstrip("/").startswith("container/"):
+                visit("/" + child.lstrip("/"))
 
     if root:
         visit(f"/container/{root}")
@@ -125,14 +125,25 @@ def tab_variants(blueprint: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
-def _tab_name(child: str, blueprint: dict[str, Any], names: dict[str, str]) -> str:
-    kind, _, ident = child.partition("/")
+def _display_name(child: str, blueprint: dict[str, Any], names: dict[str, str]) -> str:
+    """A tab's name as the viewer shows it: a view's display name (from the blueprint, else the
+    viewer's state), a container's display name, else the names of the views it holds."""
+    key = "/" + child.lstrip("/")  # the blueprint names children `/view/<id>` (or `view/<id>`)
+    kind, _, ident = key.lstrip("/").partition("/")
+    entry = blueprint.get(key, {})
     if kind == "view":
-        name = names.get(ident, ident)
-    else:
-        cont = blueprint.get(f"/{child}", {}).get("ContainerBlueprint", {})
-        name = cont.get("display_name") or ident
-    return re.sub(r"[^A-Za-z0-9+.-]+", "_", name).strip("_")[:60] or ident
+        return str(entry.get("ViewBlueprint", {}).get("display_name") or names.get(ident, ""))
+    cont = entry.get("ContainerBlueprint", {})
+    if cont.get("display_name"):
+        return str(cont["display_name"])
+    inner = [_display_name(c, blueprint, names) for c in cont.get("contents", [])]
+    return " + ".join(n for n in inner if n)
+
+
+def _tab_name(child: str, blueprint: dict[str, Any], names: dict[str, str]) -> str:
+    """The tab's name made a file name (never the random id: `tab` when it has no name)."""
+    name = _display_name(child, blueprint, names)
+    return re.sub(r"[^A-Za-z0-9+.-]+", "_", name).strip("_")[:60] or "tab"
 
 
 def free_port() -> int:
@@ -148,6 +159,15 @@ def port_in_use(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+NOTICE_S = 8.0  # the viewer's start-up notifications (software rasterizer, ...) last this long
+
+
+def _after_notices(started: float) -> None:
+    """Wait until the viewer's start-up notifications are gone: they stand still while shown,
+    so two equal screenshots do not tell that they will go (they covered the first shot)."""
+    time.sleep(max(0.0, started + NOTICE_S - time.monotonic()))
+
+
 def capture(
     rrd: Path, png: Path, all_tabs: bool, port: int, timeout: float, max_size: int | None = None
 ) -> None:
@@ -155,6 +175,7 @@ def capture(
 
     check_vulkan()
     os.environ.setdefault("WGPU_BACKEND", "vulkan")
+    started = time.monotonic()
     try:
         viewer = ViewerClient.spawn(headless=True, port=port, hide_welcome_screen=True)
     except Exception as exc:  # the viewer binary failed to start (driver, port, ...)
@@ -162,6 +183,7 @@ def capture(
     try:
         viewer.open(str(rrd))
         _wait_loaded(viewer, timeout)
+        _after_notices(started)
         if not all_tabs:
             png.write_bytes(_settled(viewer, timeout, max_size))
             print(f"wrote {png}")

@@ -337,3 +337,28 @@ def test_pose_selection_means_skip_empty_columns_without_a_warning():
         got = nanmean_columns(a)
     assert got[0] == np.nanmean(a[:, 0]) and got[2] == np.nanmean(a[:, 2])
     assert np.isnan(got[1])
+
+
+def test_screenshot_files_are_named_after_their_tabs():
+    """`screenshot_rrd.py --all-tabs` names each file after the tab the viewer shows, in the
+    blueprint as the viewer returns it (children `/view/<uuid>`, names in ViewBlueprint), not
+    by the random id (the issue's UUID file names); a container tab after its views."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        from screenshot_rrd import _tab_name, tab_variants
+    finally:
+        sys.path.pop(0)
+    u1, u2, u3 = "0f1e-aa", "9c2d-bb", "77ab-cc"
+    bp = {
+        "/viewport": {"ViewportBlueprint": {"root_container": "root"}},
+        "/container/root": {"ContainerBlueprint": {"container_kind": "Tabs",
+                            "contents": [f"/view/{u1}", "/container/inner"]}},
+        "/container/inner": {"ContainerBlueprint": {"container_kind": "Vertical",
+                             "contents": [f"/view/{u2}", f"/view/{u3}"]}},
+        f"/view/{u1}": {"ViewBlueprint": {"display_name": "summary"}},
+        f"/view/{u2}": {"ViewBlueprint": {"display_name": "3D: the robot [m]"}},
+        f"/view/{u3}": {"ViewBlueprint": {}},
+    }  # fmt: skip
+    names = [_tab_name(child, bp, {u3: "errors"}) for child, _ in tab_variants(bp)]
+    assert names == ["summary", "3D_the_robot_m_+_errors"]
+    assert _tab_name("/view/ffff", {}, {}) == "tab"

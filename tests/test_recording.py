@@ -245,6 +245,10 @@ def test_targets_points_have_labelled_legend_and_one_series_per_campaign(targets
         label = labels[colours.index(colour)]
         assert path.rsplit("/", 1)[1] in label, (path, label)
     assert "laser tracker" in labels[colours.index(_colour(ents["/tracker"], "Points3D"))]
+    # one label for the tracker (the legend's), and the robot drawn from its MJCF (issue 26)
+    assert not ents["/tracker"].get("Points3D:labels")
+    assert sum("laser tracker" in str(label) for label in labels) == 1
+    assert any(p.startswith("/robot/geometry/") for p in ents)
     chart = {p: e for p, e in ents.items() if p.startswith("/held_out_position_mm/")}
     assert sorted(chart) == sorted(f"/held_out_position_mm/{c}" for c in res["campaigns"])
 

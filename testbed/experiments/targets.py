@@ -23,11 +23,14 @@ from calib.models import make_model, models_for
 from testbed.experiments.runner import RunContext, register
 from testbed.recording import (
     frame_scene,
+    geom_archetypes,
     legend_markdown,
     log_grouped_bars,
     log_legend_points,
     log_markdown,
     log_points,
+    robot_colors,
+    visual_geoms,
 )
 from testbed.simulate import Simulation, simulate, target_names
 
@@ -105,6 +108,7 @@ def run(
     }
     out["_points"] = out_points
     out["_tracker"] = first.tracker.position.tolist()  # base frame [m] (recording)
+    out["_robot"] = (first.true.model, first.equilibrium.qpos[0])  # drawn at configuration 0
     out["smr3_over_probe"] = {
         n: out["campaigns"]["smr3"][n]["validation_true"]["position_mm"]["mean"]
         / out["campaigns"]["probe6dof"][n]["validation_true"]["position_mm"]["mean"]
@@ -149,27 +153,51 @@ def targets(ctx: RunContext) -> None:
     )
     points = res.pop("_points")
     tracker = np.array(res.pop("_tracker"))
+    model, qpos = res.pop("_robot")
     ctx.results.update(res)
     ctx.summary.extend(_summary(res, ctx.seed))
-    _record(ctx, res, {n: np.array(p) for n, p in points.items()}, tracker)
+    _record(ctx, res, {n: np.array(p) for n, p in points.items()}, tracker, (model, qpos))
+
+
+def _log_robot(rec: Any, model: Any, qpos: np.ndarray) -> tuple[int, int, int]:
+    """The true robot drawn static from its MJCF's own geoms at one configuration (`robot/
+    geometry/<kind>`, the base frame); its colour drawn on most geoms, for the legend."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    geoms = visual_geoms(model)
+    for kind, arche in geom_archetypes(model, data, geoms).items():
+        rec.log(f"robot/geometry/{kind}", arche, static=True)
+    rgb = [tuple(int(v) for v in np.clip(model.geom_rgba[g, :3] * 255, 0, 255)) for g in geoms]
+    return max(robot_colors(model), key=rgb.count)
 
 
 def _record(
-    ctx: RunContext, res: dict[str, Any], points: dict[str, np.ndarray], tracker: np.ndarray
+    ctx: RunContext,
+    res: dict[str, Any],
+    points: dict[str, np.ndarray],
+    tracker: np.ndarray,
+    robot: tuple[Any, np.ndarray],
 ) -> None:
-    """The recording (all static): `measured/smr3/<target>` the three SMRs' measured points in
-    the base frame [m], each target its own colour; `tracker`; `legend/points` a labelled dot
-    per colour of the 3D view; `held_out_position_mm/<campaign>` one bar chart, x = the
-    model's number (1 = the first of `models`), the campaigns side by side; `legend/colours`
-    and `summary` as markdown."""
+    """The recording (all static): `robot/geometry` the true robot at the first configuration
+    (its MJCF's geoms); `measured/smr3/<target>` the three SMRs' measured points in the base
+    frame [m], each target its own colour; `tracker` (its one label is the legend's);
+    `legend/points` a labelled dot per colour of the 3D view; `held_out_position_mm/<campaign
+    label>` one bar chart, x = the model's number (1 = the first of `models`), the campaigns
+    side by side, each named in words (the chart's legend shows the entity's name);
+    `legend/colours` and `summary` as markdown."""
     rec = ctx.rec
     entries: list[tuple[str, tuple[int, int, int]]] = []
+    robot_colour = _log_robot(rec, *robot)
+    entries.append(("the robot, at the first configuration", robot_colour))
     for (name, p), colour in zip(points.items(), TARGET_COLOURS):  # each target its own colour
         log_points(rec, f"measured/smr3/{name}", p, colour, 0.015)
         entries.append((f"{name}: its measured points ({len(p)})", colour))
-    log_points(rec, "tracker", tracker[None, :], TRACKER_COLOUR, 0.08, ["laser tracker"])
+    log_points(rec, "tracker", tracker[None, :], TRACKER_COLOUR, 0.08)
     entries.append(("laser tracker", TRACKER_COLOUR))
-    eye = frame_scene(np.vstack([*points.values(), tracker[None, :]]), tracker)
+    eye = frame_scene(np.vstack([*points.values(), tracker[None, :], np.zeros((1, 3))]), tracker)
     log_legend_points(rec, "legend/points", eye["legend_at"], entries, step=float(eye["step"]))
     models = res["models"]
     x = np.arange(1, len(models) + 1, dtype=float)
@@ -185,9 +213,12 @@ def _record(
         },
         spacing=1.0,
     )
-    log_markdown(rec, "legend/colours", _legend_text(models, list(points)))
+    log_markdown(rec, "legend/colours", _legend_text(models, list(points), robot_colour))
     log_markdown(rec, "summary", "\n".join(ctx.summary))
     rec.send_blueprint(_blueprint(models, eye))
+
+
+CAMPAIGN_COLOUR_WORDS = {"smr1": "purple", "smr3": "pink", "probe6dof": "grey"}
 
 
 def _model_key(models: list[str], short: bool = False) -> str:
@@ -199,7 +230,7 @@ def _model_key(models: list[str], short: bool = False) -> str:
     return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models, 1))
 
 
-def _legend_text(models: list[str], targets: list[str]) -> str:
+def _legend_text(models: list[str], targets: list[str], robot: tuple[int, int, int]) -> str:
     entries: list[tuple[str, Any, str]] = [
         (f"{CAMPAIGN_LABELS[c]} (`{c}`)", CAMPAIGN_COLOURS[c], "bars") for c in CAMPAIGN_LABELS
     ]
@@ -208,6 +239,7 @@ def _legend_text(models: list[str], targets: list[str]) -> str:
         for t, c in zip(targets, TARGET_COLOURS)
     ]
     entries.append(("laser tracker", TRACKER_COLOUR, "3D"))
+    entries.append(("the robot (its MJCF geometry) at the first configuration", robot, "3D"))
     return "\n".join(
         [
             legend_markdown("What each colour is", entries),
@@ -218,7 +250,8 @@ def _legend_text(models: list[str], targets: list[str]) -> str:
             f"{_model_key(models)}.",
             "",
             "**3D**: the points the tracker measured on the three SMRs of the nest, in the "
-            "robot's base frame [m], each target its own colour, and the tracker.",
+            "robot's base frame [m], each target its own colour, the tracker, and the robot "
+            "(the testbed's MJCF geometry) at the first configuration.",
         ]
     )
 
@@ -230,8 +263,8 @@ def _blueprint(models: list[str], eye: dict[str, np.ndarray]) -> rrb.Blueprint:
             rrb.Vertical(
                 rrb.Spatial3DView(
                     origin="/",
-                    contents=["measured/**", "tracker", "legend/points"],
-                    name="three SMRs: measured points by target, and the tracker [m]",
+                    contents=["robot/**", "measured/**", "tracker", "legend/points"],
+                    name="three SMRs: measured points by target, the robot and the tracker [m]",
                     eye_controls=rrb.EyeControls3D(
                         position=tuple(eye["position"]),
                         look_target=tuple(eye["target"]),
@@ -240,9 +273,13 @@ def _blueprint(models: list[str], eye: dict[str, np.ndarray]) -> rrb.Blueprint:
                 ),
                 rrb.BarChartView(
                     origin="held_out_position_mm",
-                    name="held-out position error [mm] per model, by campaign (x: "
-                    f"{_model_key(models, short=True)})",
-                    plot_legend=rrb.PlotLegend(corner="RightTop"),
+                    name="held-out position error [mm] per model: "
+                    + ", ".join(
+                        f"{CAMPAIGN_LABELS[c]} {CAMPAIGN_COLOUR_WORDS[c]}" for c in CAMPAIGN_LABELS
+                    )
+                    + f" (x: {_model_key(models, short=True)})",
+                    # rerun's legend would name the bars by entity path: the title names them
+                    plot_legend=rrb.PlotLegend(visible=False),
                 ),
                 row_shares=[3, 2],
             ),
