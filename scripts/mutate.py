@@ -560,6 +560,56 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- the first hour (issue 26) ---------------------------------------------------------------
+    Mutation(
+        "campaign-settings-ignored",
+        "h4.toml is written by h4 init but no command reads it: --robot on every command again",
+        (Edit("calib/campaign.py", "        if dest in campaign.values:", "        if False:"),),
+        ("tests/test_first_hour.py::test_a_campaign_gives_robot_and_model_once",),
+    ),
+    Mutation(
+        "campaign-settings-over-flags",
+        "a setting of h4.toml wins over the flag the user typed",
+        (
+            Edit(
+                "calib/campaign.py",
+                "        if not isinstance(value, Default):\n            if dest in SETTINGS:",
+                "        if not isinstance(value, Default) and dest not in campaign.values:\n"
+                "            if dest in SETTINGS:",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_campaign_gives_robot_and_model_once",),
+    ),
+    Mutation(
+        "no-robot-hint",
+        "a q1..q6 file checked as the Smart H4 says only 'missing column q2p_deg' (issue 26)",
+        (Edit("calib/campaign.py", "    if fits:", "    if fits and False:"),),
+        ("tests/test_first_hour.py::test_another_robots_joint_columns_name_the_robot",),
+    ),
+    Mutation(
+        "help-hides-defaults",
+        "h4 COMMAND --help leaves out the defaults (--validation-fraction 0.25 silent again)",
+        (
+            Edit(
+                "calib/campaign.py",
+                '        return text + " (default: %(default)s)"',
+                "        return text",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_every_option_is_described_and_states_its_default",),
+    ),
+    Mutation(
+        "own-twin-into-the-repository",
+        "python -m testbed.model my_arm.toml writes into the repository's mjcf/ (issue 26)",
+        (
+            Edit(
+                "testbed/model.py",
+                "            if args.out is None and not _shipped(robot):",
+                "            if False:",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_testbed_model_of_your_own_description",),
+    ),
 )
 
 
