@@ -2,7 +2,8 @@
 of README.md and docs/ is run, page by page in a scratch folder, in the order shown, through
 `h4`'s own entry point (calib.cli.main with the installed plugins), and must exit with the
 status the page states (`# exit N` in its comment, else 0). Other lines of a block (`mkdir`,
-`cd`, `cp`, `python ...`) run in a shell in the same folder. The folder holds links to the
+`cd`, `cp`, `python ...`) run as programs in the same folder, and so does every ```python
+block. The folder holds links to the
 repository's calib/, docs/, scripts/ and tests/, so that a page may name a shipped file by its
 repository path; what the commands write stays in the scratch folder.
 
@@ -54,6 +55,7 @@ class Command:
     text: str
     status: int
     run: bool
+    python: bool = False  # a ```python block, run as a program
 
 
 def _blocks(path: Path) -> list[tuple[int, str, list[str], bool]]:
@@ -81,6 +83,10 @@ def commands(path: Path) -> list[Command]:
     page = str(path.relative_to(ROOT))
     out = []
     for first, lang, lines, marked in _blocks(path):
+        if lang == "python":  # a whole block is one program, run where the commands ran
+            run = page not in PARSE_ONLY and not marked
+            out.append(Command(page, first, "\n".join(lines), 0, run, python=True))
+            continue
         if lang not in SHELL:
             continue
         k = 0
@@ -125,6 +131,12 @@ def test_every_command_of_a_page_runs(page, tmp_path, monkeypatch, capsys):
     for c in ALL[page]:
         if not c.run:
             continue
+        if c.python:
+            done = subprocess.run(
+                [sys.executable, "-c", c.text], cwd=cwd, env=env, capture_output=True, text=True
+            )
+            assert done.returncode == 0, f"{c.page}:{c.line}: python block\n{done.stderr}"
+            continue
         words = shlex.split(c.text, comments=True)
         parts: list[list[str]] = [[]]
         for w in words:
@@ -154,7 +166,7 @@ def test_mkdir_and_cd_lines_are_single_commands():
     mkdir followed by one cd (so the runner's split is exact)."""
     for cmds in ALL.values():
         for c in cmds:
-            if "&&" in c.text:
+            if "&&" in c.text and not c.python:
                 assert re.fullmatch(r"mkdir (-p )?\S+ && cd \S+(\s+#.*)?", c.text), c
 
 
@@ -163,6 +175,8 @@ def test_every_h4_command_parses(page, capsys):
     """Every `h4` command of every page, run or not, names a command and flags `h4` has."""
     parser = cli.build_parser(cli.installed_plugins())
     for c in ALL[page]:
+        if c.python:
+            continue
         argv = shlex.split(c.text, comments=True)
         if argv[0] != "h4":
             continue
