@@ -130,6 +130,8 @@ def read_settings(path: Path) -> dict[str, Any]:
 def find_campaign(argv: Sequence[str]) -> Campaign:
     """The campaign of a command line: `--config FILE` (`--config=FILE`) if given, else the
     h4.toml of the current folder if there is one (a missing --config file is an error)."""
+    if list(argv[:1]) == ["init"]:
+        return Campaign()  # init writes the settings (its --config is the file to write)
     given: str | None = None
     for i, arg in enumerate(argv):
         if arg == "--":
@@ -303,6 +305,10 @@ def _init(args: argparse.Namespace) -> int:
     write_settings(path, values, args.force)
     said = ", ".join(f"{k} {v}" for k, v in values.items())
     print(f"wrote {path}: {said} ({robot.name}); every h4 command in this folder now uses them")
+    print(
+        "next: measure (or h4 simulate --out data.csv), then h4 check data.csv, "
+        "h4 calibrate data.csv --out params.json, h4 evaluate params.json data.csv"
+    )
     return 0
 
 
@@ -349,6 +355,29 @@ def shipped_robots() -> dict[str, tuple[str, ...]]:
     return out
 
 
+def misfits(path: str | Path, names: Sequence[str]) -> list[tuple[str, float]]:
+    """The nominal misfit [mm] (after registering base and tool, as h4 check states it: the
+    median, or a probe's mean position error) of each robot `names` on the file, smallest
+    first; robots the file cannot be read as are left out."""
+    import numpy as np
+
+    from calib.check import check_dataset
+    from calib.description import load_robot
+
+    out = []
+    for name in names:
+        try:
+            holds = check_dataset(str(path), load_robot(name), None).holds
+        except (CalibError, ValueError, np.linalg.LinAlgError):
+            continue
+        value = holds.get("nominal_misfit_mm", {}).get("median")
+        if value is None:  # a 6-DoF probe's file: the mean position error of the same fit
+            value = holds.get("nominal_misfit", {}).get("position_mm", {}).get("mean")
+        if value is not None and math.isfinite(value):
+            out.append((name, float(value)))
+    return sorted(out, key=lambda nv: nv[1])
+
+
 def joint_hint(path: str | Path, robot: str | None) -> str | None:
     """When a CSV lacks the joint columns of `robot`: which shipped robots' joints it has (the
     --robot to pass), or that none has them; None when the file cannot be read or does have
@@ -365,6 +394,15 @@ def joint_hint(path: str | Path, robot: str | None) -> str | None:
     if not fits and len(own & names) >= len(own) / 2:
         return None  # most of the robot's joints are there: a column is missing, not a robot
     if fits:
+        ranked = misfits(path, fits)
+        if ranked:
+            best, mm = ranked[0]
+            nxt = f"; next {ranked[1][0]}, {ranked[1][1]:.4g} mm" if len(ranked) > 1 else ""
+            return (
+                f"its joint columns are those of {', '.join(fits)}, and the measurements fit "
+                f"{best} best ({mm:.4g} mm after registration{nxt}): pass --robot {best} "
+                f"(or h4 init --robot {best} once in the campaign folder)"
+            )
         return (
             f"its joint columns are those of {', '.join(fits)}: pass --robot NAME "
             f"(or h4 init --robot NAME once in the campaign folder)"

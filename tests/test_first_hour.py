@@ -71,6 +71,8 @@ def test_config_flag_and_its_refusals(tmp_path, monkeypatch, capsys):
     is silently ignored, or a typo in it that changes nothing."""
     monkeypatch.chdir(tmp_path)
     assert h4(capsys, "init", "--robot", "abb_irb120")[0] == 0
+    assert h4(capsys, "init", "--robot", "ur10e", "--config", "other.toml")[0] == 0
+    assert 'robot = "ur10e"' in (tmp_path / "other.toml").read_text()
     rc, _, err = h4(capsys, "init", "--robot", "smart_h4")
     assert rc == 2 and "exists" in err and len(err.strip().splitlines()) == 1
     other = tmp_path / "elsewhere"
@@ -106,7 +108,7 @@ def test_another_robots_joint_columns_name_the_robot(tmp_path, monkeypatch, caps
     rc, _, _ = h4(capsys, "simulate", "--robot", "abb_irb120", "--poses", "5", "--out", "irb.csv")
     assert rc == 0
     rc, out, _ = h4(capsys, "check", "irb.csv")
-    assert rc == 2 and "abb_irb120" in out and "--robot" in out
+    assert rc == 2 and "pass --robot abb_irb120 " in out  # the one of six q1..q6 robots it fits
     rc, _, err = h4(capsys, "calibrate", "irb.csv", "--model", "1", "--out", "p.json")
     assert rc == 2 and "abb_irb120" in err and "pass --robot" in err
     assert len(err.strip().splitlines()) == 1
