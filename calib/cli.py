@@ -272,7 +272,7 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
-DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
+DOUBTFUL = 3  # exit status of a result the tool doubts (docs/getting-started.md, interfaces.md)
 
 
 def _check_robot(args: argparse.Namespace, cal: object) -> None:
@@ -1158,7 +1158,7 @@ def _describe(args: argparse.Namespace) -> int:
     plan.write({"robot description": text})
     print(
         f"{len(chain.joints)} joints {chain.base} -> {chain.tip}: wrote {args.out} (joint map: "
-        'the identity; set it to your controller\'s convention, README "Your own robot")'
+        "the identity; set it to your controller's convention, docs/own-robot.md)"
     )
     return 0
 

@@ -40,7 +40,7 @@ from calib.errors import CalibError
 
 PARALLEL_DEG = 1.0  # consecutive axes closer than this to parallel get Hayati's beta
 TOLERANCE_M = 1e-9  # `h4 describe --check`: 1e-6 mm
-README_SECTION = 'README.md, "Your own robot"'
+README_SECTION = "docs/own-robot.md"
 
 
 class UrdfError(CalibError):

@@ -1,6 +1,6 @@
 """Logging helpers for the rerun recordings of experiments.
 
-Entity paths (documented in the README). `<model>` is the model name with `+` as `_`
+Entity paths (documented in docs/experiments.md). `<model>` is the model name with `+` as `_`
 (`nominal`, `serial`, `parallelogram`, `serial_compliance`, `parallelogram_compliance`,
 `parallelogram_gravity`). All 3D entities are in the robot's base frame [m], z up.
 

@@ -178,7 +178,7 @@ def test_run_list_offers_robot_only_where_it_is_taken(capsys):
 
 
 @pytest.mark.slow
-def test_testbed_model_of_your_own_description(tmp_path):
+def test_testbed_model_of_your_own_description(tmp_path, monkeypatch, capsys):
     """`python -m testbed.model my_arm` (the README's old step 4) is one line, no traceback;
     a description of one's own without --out is refused and writes nothing into the
     repository's mjcf/; with --out the twin is written there and MuJoCo loads its scene."""
@@ -191,15 +191,17 @@ def test_testbed_model_of_your_own_description(tmp_path):
             cwd=tmp_path, capture_output=True, text=True,
         )  # fmt: skip
 
-    res = run("my_arm")
+    res = run("my_arm")  # as the user ran it: a process, whose traceback would show
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "my_arm" in res.stderr
+    from testbed import model as twin_model
+
     own = tmp_path / "my_arm.toml"
     own.write_text((ROOT / "calib/robots/abb_irb120.toml").read_text())
-    res = run("my_arm.toml")
-    assert res.returncode == 2 and "--out" in res.stderr
-    res = run("my_arm.toml", "--out", "twin")
-    assert res.returncode == 0, res.stderr
+    monkeypatch.chdir(tmp_path)
+    assert twin_model.main(["my_arm.toml"]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert twin_model.main(["my_arm.toml", "--out", "twin"]) == 0
     after = sorted(p for p in (ROOT / "mjcf").rglob("*") if p.is_file())
     assert after == before and all(p.stat().st_mtime_ns == stamps[p] for p in after)
     import mujoco
