@@ -162,7 +162,10 @@ class GuidingFormatter(argparse.HelpFormatter):
             return text
         value = action.default.value if isinstance(action.default, Default) else action.default
         shown = action.default.setting if isinstance(action.default, Default) else None
+        empty = isinstance(value, list | tuple) and not value  # an append option given no value
         if (value is None and shown is None) or value is False or value is argparse.SUPPRESS:
+            return text
+        if empty:
             return text
         return text + " (default: %(default)s)"
 

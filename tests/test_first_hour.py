@@ -146,7 +146,8 @@ def test_every_option_is_described_and_states_its_default():
             default = action.default
             if isinstance(default, campaign.Default):
                 default = default.value
-            if action.option_strings and default not in (None, False, argparse.SUPPRESS):
+            empty = isinstance(default, list | tuple) and not default  # repeatable, none given
+            if action.option_strings and not empty and default not in (None, False):
                 text = formatter._get_help_string(action) or ""
                 assert "default" in text.lower(), f"h4 {name} {action.option_strings}: {text}"
     assert "(default: 0.25)" in subs["simulate"].format_help()
