@@ -284,14 +284,14 @@ def write_settings(path: Path, values: dict[str, Any], force: bool) -> None:
     ]
     for key, value in values.items():
         lines.append(f"{key} = {value!r}" if isinstance(value, float) else f'{key} = "{value}"')
-    from calib.outputs import write_group
+    from calib.data.outputs import write_group
 
     write_group({path: "\n".join(lines) + "\n"})
 
 
 def _init(args: argparse.Namespace) -> int:
-    from calib.description import load_robot
-    from calib.models import canonical_name, make_model
+    from calib.robot.description import load_robot
+    from calib.fit.models import canonical_name, make_model
 
     robot = load_robot(args.robot)
     values: dict[str, Any] = {"robot": args.robot}
@@ -347,7 +347,7 @@ def _header(path: Path) -> list[str] | None:
 
 def shipped_robots() -> dict[str, tuple[str, ...]]:
     """The joint names (without unit) of each robot in calib/robots/."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     out = {}
     for toml in sorted((Path(__file__).parent / "robots").glob("*.toml")):
@@ -364,8 +364,8 @@ def misfits(path: str | Path, names: Sequence[str]) -> list[tuple[str, float]]:
     first; robots the file cannot be read as are left out."""
     import numpy as np
 
-    from calib.check import check_dataset
-    from calib.description import load_robot
+    from calib.fit.check import check_dataset
+    from calib.robot.description import load_robot
 
     out = []
     for name in names:
@@ -428,8 +428,8 @@ def explained(exc: CalibError, args: argparse.Namespace | None) -> str:
 
 def hint_check(report: Any, path: str, robot: Any, name: str | None) -> None:
     """`h4 check`: after the robot's joint columns found missing, a finding naming the --robot
-    to pass (calib.check.Report, its findings calib.targets.Finding)."""
-    from calib.targets import Finding
+    to pass (calib.fit.check.Report, its findings calib.fit.targets.Finding)."""
+    from calib.fit.targets import Finding
 
     joints = set(robot.joint_columns)
     if any(f.row is None and f.column in joints for f in report.findings):

@@ -1,0 +1,940 @@
+"""Identification (Fig. 4): Gauss-Newton with Levenberg-Marquardt damping on the exact model.
+
+Each iteration computes the passive angles from the exact closure and the analytic Jacobian at
+the current parameters, weighs position and orientation rows by their measurement standard
+deviations, and solves the column-scaled normal equations. A step that does not lower the cost
+is retried with damping. The base and tool frames start from a rigid registration of the
+measurements against the nominal robot, so a tracker metres away and turned any way needs no
+hand-made guess; the base and tool parameters are then small corrections to those frames.
+
+`identify` builds its `FitOptions` and `Measurements` once and runs the stages: `_set_up`
+(`_frames`, the registration; `_pose_problem`, the weights), `_identifiable` (which parameters
+the poses identify), `calib.fit.gauss_newton.iterate` (the one iteration, which calib.fit.targets
+drives too), `calib.fit.gauss_newton.covariance`, then `_reject_outliers` around it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, TypeAlias
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+from calib.blas import one_blas_thread
+from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.fit.gauss_newton import (
+    Iteration,
+    Normals,
+    Solution,
+    covariance,
+    dense_normals,
+    final_normals,
+    iterate,
+    scaled,
+)
+from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
+from calib.fit.models import Model, make_model
+from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
+from calib.fit.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
+from calib.robot.description import robot_from_dict, robot_to_dict
+from calib.robot.kinematics import JointTerms, joint_terms, reframe
+from calib.robot.transforms import (
+    kabsch,
+    project_to_rotation,
+    rotvec_from_matrix,
+    transform_from_rt,
+)
+
+
+@dataclass(frozen=True)
+class TargetOffset:
+    """A measured target on the tool (calib.fit.targets): its name, offset (3,) [m] in the probe
+    frame, the offset's std (3,) [m] (0 where the gauge fixes it), and whether it is a 6-DoF
+    probe. The first 6-DoF probe's frame is the probe frame; every other one has its own
+    `rotation` (3, 3) in it, with `rotation_std` (3,) [rad] (about the probe frame's axes);
+    None for a reflector and for the probe that defines the frame."""
+
+    name: str
+    offset: np.ndarray
+    std: np.ndarray
+    orientation: bool = False
+    rotation: np.ndarray | None = None
+    rotation_std: np.ndarray | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "offset_m": self.offset.tolist(),
+            "std_m": self.std.tolist(),
+            "orientation": self.orientation,
+        }
+        if self.rotation is not None:
+            out["rotation"] = self.rotation.tolist()
+            std = np.zeros(3) if self.rotation_std is None else self.rotation_std
+            out["rotation_std_rad"] = std.tolist()
+        return out
+
+    def pose(self) -> np.ndarray:
+        """(4, 4) the target's frame in the probe frame."""
+        R = np.eye(3) if self.rotation is None else self.rotation
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, self.offset
+        return T
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """An identified model: parameter values (deviations from nominal, SI), their covariance,
+    the base and tool frames, the convergence history. Predicts poses for new joint values."""
+
+    model: Model
+    x: np.ndarray
+    cov: np.ndarray
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    iterations: int
+    converged: bool
+    history: tuple[Iteration, ...]
+    sigma_pos: float
+    sigma_rot: float
+    variance_factor: float  # a-posteriori: chi2 / (rows - parameters)
+    n_poses: int
+    extra: dict[str, Any] = field(default_factory=dict)
+    # parameters of the requested model left at nominal because the data cannot identify them,
+    # each with the reason (position-only rows: the tool orientation and what depends on it)
+    dropped: tuple[tuple[str, str], ...] = ()
+    # what the outlier rejection did (None: off); the fit used the other poses
+    robust: RobustReport | None = None
+    # (N, 6) residuals [rotation; position] of every given pose at the solution (rejected too)
+    residuals: np.ndarray | None = field(default=None, repr=False, compare=False)
+    # the targets measured (calib.fit.targets), each at its offset in the probe frame; empty for
+    # a dataset of one probe without a target column
+    targets: tuple[TargetOffset, ...] = ()
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        return dict(zip(self.model.parameters, self.x.tolist()))
+
+    @property
+    def std(self) -> dict[str, float]:
+        return dict(zip(self.model.parameters, np.sqrt(np.diag(self.cov)).tolist()))
+
+    def predict(self, q: npt.ArrayLike) -> np.ndarray:
+        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
+        return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
+
+    def predict_targets(self, q: npt.ArrayLike, target: list[str]) -> np.ndarray:
+        """Poses (N, 4, 4) of the named targets (one name per row of q): the probe pose moved
+        to the target's offset. Raises CalibError for a target the calibration does not know."""
+        poses = self.predict(q)
+        if not self.targets:
+            return poses
+        known = {t.name: t.pose() for t in self.targets}
+        missing = [t for t in target if t not in known]
+        if missing:
+            raise CalibError(
+                f"target {missing[0]!r} is not one of the calibration's "
+                f"({', '.join(sorted(known))})"
+            )
+        return poses @ np.array([known[t] for t in target]).reshape(-1, 4, 4)
+
+    def predicted_position_cov(self, q: npt.ArrayLike) -> np.ndarray:
+        """(N, 3, 3) covariance of predicted probe positions from the parameter covariance."""
+        ev = self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T, jacobian=True)
+        assert ev.jacobian is not None
+        Jp = ev.jacobian[:, 3:, :]
+        return np.einsum("nip,pq,njq->nij", Jp, self.cov, Jp)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.name,
+            "robot": self.model.robot.name,
+            "base": self.model.structure.base,
+            "tool": self.model.structure.tool,
+            "closure": self.model.structure.closure_kind,
+            "parameters": self.parameters,
+            "std": self.std,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "units": "SI: m, rad; parameters are deviations from the nominal description",
+            "nominal": {n: self.model.structure.nominal_value(n) for n in self.model.parameters},
+            "base_T": self.base_T.tolist(),
+            "tool_T": self.tool_T.tolist(),
+            "covariance": self.cov.tolist(),
+            "sigma_position_m": self.sigma_pos,
+            "sigma_orientation_rad": self.sigma_rot,
+            "variance_factor": self.variance_factor,
+            "n_poses": self.n_poses,
+            "history": [vars(h) for h in self.history],
+            "dropped": dict(self.dropped),
+            "robust": {"enabled": False}
+            if self.robust is None
+            else {"enabled": True, **self.robust.to_dict()},
+            "description": robot_to_dict(self.model.robot),
+            **({"targets": {t.name: t.to_dict() for t in self.targets}} if self.targets else {}),
+            **self.extra,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+
+def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> Calibration:
+    """Read back what `Calibration.to_dict` wrote. Raises CalibError on a malformed file."""
+    try:
+        robot = robot_from_dict(data["description"], where)
+        if "robot" in data and data["robot"] != robot.name:
+            raise CalibError(
+                f"{where}: calibrated for robot {data['robot']!r} but its description is of "
+                f"{robot.name!r}"
+            )
+        if not isinstance(data["parameters"], dict):
+            raise CalibError(f"{where}: parameters must be an object of values by name")
+        try:
+            model = make_model(
+                data["model"],
+                robot,
+                base=bool(data.get("base", True)),
+                tool=bool(data.get("tool", True)),
+                parameters=tuple(data["parameters"]),
+                closure=str(data.get("closure", "planar")),
+            )
+        except CalibError as exc:
+            raise CalibError(f"{where}: {exc}") from None
+        x = np.array([float(data["parameters"][n]) for n in model.parameters])
+        dropped = tuple((str(k), str(v)) for k, v in dict(data.get("dropped", {})).items())
+        _check_complete(data, model, dropped, where)
+        cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
+        base_T = np.array(data["base_T"], dtype=float)
+        tool_T = np.array(data["tool_T"], dtype=float)
+        targets = tuple(
+            _target_from_dict(str(name), t, where)
+            for name, t in dict(data.get("targets", {})).items()
+        )
+    except KeyError as exc:
+        raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, CalibError):
+            raise
+        raise CalibError(f"{where}: malformed: {exc}") from None
+    if base_T.shape != (4, 4) or tool_T.shape != (4, 4) or cov.shape != (len(x), len(x)):
+        raise CalibError(f"{where}: base_T and tool_T must be 4x4 and covariance P x P")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(base_T)) and np.all(np.isfinite(tool_T))):
+        raise CalibError(f"{where}: parameters and frames must be finite numbers")
+    return Calibration(
+        model=model,
+        x=x,
+        cov=cov,
+        base_T=base_T,
+        tool_T=tool_T,
+        iterations=int(data.get("iterations", 0)),
+        converged=bool(data.get("converged", True)),
+        history=(),
+        sigma_pos=float(data.get("sigma_position_m", SIGMA_POS)),
+        sigma_rot=float(data.get("sigma_orientation_rad", SIGMA_ROT)),
+        variance_factor=float(data.get("variance_factor", 1.0)),
+        n_poses=int(data.get("n_poses", 0)),
+        dropped=dropped,
+        targets=targets,
+        extra={
+            "doubtful": [str(r) for r in data.get("doubtful", []) or []],
+            # what the robot carried during the measurements (calib.use.compensation reads it)
+            **({"payload": data["payload"]} if data.get("payload") is not None else {}),
+        },
+    )
+
+
+def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
+    """A TargetOffset read back from PARAMS.json's `targets`."""
+    rotation = rotation_std = None
+    if t.get("rotation") is not None:
+        rotation = np.array(t["rotation"], dtype=float).reshape(3, 3)
+        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
+            raise CalibError(f"{where}: targets.{name}.rotation is not a rotation matrix")
+        rotation_std = np.array(t.get("rotation_std_rad", [0.0] * 3), dtype=float).reshape(3)
+    return TargetOffset(
+        name,
+        np.array(t["offset_m"], dtype=float).reshape(3),
+        np.array(t.get("std_m", [0.0, 0.0, 0.0]), dtype=float).reshape(3),
+        bool(t.get("orientation", False)),
+        rotation,
+        rotation_std,
+    )
+
+
+def _check_complete(
+    data: dict[str, Any], model: Model, dropped: tuple[tuple[str, str], ...], where: str
+) -> None:
+    """Every parameter of the model is in the file, or listed as dropped: a parameter that is
+    neither would be used at nominal without a word."""
+    full = make_model(
+        model.name,
+        model.robot,
+        base=model.structure.base,
+        tool=model.structure.tool,
+        closure=model.structure.closure_kind,
+    ).parameters
+    gone = {n for n, _ in dropped}
+    missing = [n for n in full if n not in model.parameters and n not in gone]
+    if missing:
+        raise CalibError(
+            f"{where}: parameters has no value for {', '.join(missing)} of model {model.name} "
+            "(and does not list it under dropped): the file is incomplete",
+            path=where,
+            column=missing[0],
+        )
+
+
+def load_calibration(path: str) -> Calibration:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise CalibError(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise CalibError(f"{path}: not UTF-8 text (a PARAMS.json is UTF-8 JSON)") from None
+    except IsADirectoryError:
+        raise CalibError(f"{path}: is a folder, not a PARAMS.json") from None
+    except json.JSONDecodeError as exc:
+        raise CalibError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(data, dict):
+        raise CalibError(f"{path}: expected a JSON object")
+    return calibration_from_dict(data, path)
+
+
+def pose_residuals(
+    predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
+    """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
+    dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
+    out = np.empty((predicted.shape[0], 6))
+    out[:, :3] = rotvec_from_matrix(dR)
+    np.subtract(positions, predicted[:, :3, 3], out=out[:, 3:])
+    return out
+
+
+def register(
+    flange: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray | None = None,
+    has_orientation: np.ndarray | None = None,
+    iterations: int = 20,
+    tolerance: float = 1e-5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
+
+    flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
+    rotations (N, 3, 3) measured in the tracker frame. With orientations: Kabsch on positions
+    for a first base rotation, then alternating rotation averages for the base and tool
+    rotations (rows with orientation only) until they move by less than `tolerance`, then
+    linear least squares for both translations. Without: alternating Kabsch and the
+    translations, the tool rotation I. A starting point for Gauss-Newton, which refines both.
+    """
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    use_rot = (
+        rotations is not None and has_orientation is not None and bool(np.any(has_orientation))
+    )
+    t_T = np.zeros(3)
+    R_T = np.eye(3)
+    B = kabsch(pF, positions)
+    R_B = B[:3, :3]
+    if use_rot:
+        # Rotations alone: R_M = R_B R_F R_T; alternate the two rotation averages.
+        assert rotations is not None and has_orientation is not None
+        m = np.asarray(has_orientation)
+        RFm, RMm = RF[m], rotations[m]
+        # Both sums are linear in the other rotation: contract the poses out once.
+        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
+        # are arrangements of C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] (one 9 x 9 product).
+        k = RFm.shape[0]
+        C = (RFm.reshape(k, 9).T @ RMm.reshape(k, 9)).reshape(3, 3, 3, 3)
+        K_T = np.einsum("bacd->adcb", C)
+        K_B = np.einsum("dcab->adcb", C)
+        for _ in range(iterations):
+            R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
+            R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))
+            done = np.abs(R_new - R_B).max() < tolerance
+            R_B = R_new
+            if done:
+                break
+        t_B, t_T = _translations(R_B, RF, pF, positions)
+        return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
+    for _ in range(iterations):
+        previous = B
+        _, t_T = _translations(B[:3, :3], RF, pF, positions)
+        B = kabsch(pF + RF @ t_T, positions)
+        if np.abs(B - previous).max() < tolerance:
+            break
+    return B, transform_from_rt(R_T, t_T)
+
+
+def _translations(
+    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B."""
+    # Rows [I, R_B RF_i]: the normal matrix is [[n I, S], [S^T, n I]] with S = R_B sum RF_i,
+    # since each R_B RF_i is a rotation; a 6 x 6 solve instead of a 3n x 6 least squares.
+    n = RF.shape[0]
+    b = positions - pF @ R_B.T
+    S = R_B @ RF.sum(axis=0)
+    N = np.empty((6, 6))
+    N[:3, :3] = N[3:, 3:] = n * np.eye(3)
+    N[:3, 3:] = S
+    N[3:, :3] = S.T
+    rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
+    sol = np.linalg.solve(N, rhs)
+    return sol[:3], sol[3:]
+
+
+def _check_inputs(
+    model: Model, q: np.ndarray, positions: np.ndarray, rotations: np.ndarray, has_rot: np.ndarray
+) -> None:
+    nj = len(model.robot.joints)
+    n = q.shape[0] if q.ndim == 2 else -1
+    if q.ndim != 2 or q.shape[1] != nj:
+        raise CalibError(f"joints must have shape (N, {nj}), got {q.shape}")
+    if positions.shape != (n, 3):
+        raise CalibError(f"positions must have shape ({n}, 3), got {positions.shape}")
+    if rotations.shape != (n, 3, 3):
+        raise CalibError(f"rotations must have shape ({n}, 3, 3), got {rotations.shape}")
+    if has_rot.shape != (n,):
+        raise CalibError(f"has_orientation must have shape ({n},), got {has_rot.shape}")
+    for what, arr in (("joints", q), ("positions", positions), ("rotations", rotations)):
+        if np.isfinite(arr).all():
+            continue
+        bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))
+        raise CalibError(f"pose {bad[0]}: {what} contain NaN or inf")
+    rows = 3 * n + 3 * int(np.sum(has_rot))
+    if rows < len(model.parameters):
+        raise CalibError(
+            f"{n} poses give {rows} measurement rows, fewer than the {len(model.parameters)} "
+            f"parameters of model {model.name}"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class FitOptions:
+    """How a fit runs: one object, built once, for identify(), its refits without the rejected
+    poses, calib.fit.targets and calib.fit.fit_dataset (each keyword of identify() is a field).
+
+    sigma_pos [m], sigma_rot [rad]: the measurement standard deviations (the weights and the
+    outlier scores; calib.fit.targets takes them per row from its Rows instead).
+    base_T / tool_T: fixed frames to start from (None: registered from the data when the model
+    has base or tool parameters, identity otherwise); x0: the starting parameters (None:
+    nominal).
+    max_iterations, tolerance: Gauss-Newton stops when a step would lower the cost by less
+    than `tolerance` of it (calib.fit.gauss_newton).
+    robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
+    alpha, at most max_rounds refits.
+    drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
+    some pose has no orientation) instead of raising IdentifiabilityError.
+    chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
+    Raises CalibError for a non-positive sigma or chunk."""
+
+    sigma_pos: float = SIGMA_POS
+    sigma_rot: float = SIGMA_ROT
+    base_T: np.ndarray | None = None
+    tool_T: np.ndarray | None = None
+    x0: npt.ArrayLike | None = None
+    max_iterations: int = 50
+    tolerance: float = 1e-10
+    robust: bool = True
+    alpha: float = ALPHA
+    max_rounds: int = 20
+    drop_unidentifiable: bool | None = None
+    chunk: int = CHUNK_POSES
+
+    def __post_init__(self) -> None:
+        if not (self.sigma_pos > 0 and self.sigma_rot > 0):
+            raise CalibError("sigma_pos and sigma_rot must be positive")
+        if self.chunk < 1:
+            raise CalibError(f"chunk must be at least 1 pose, got {self.chunk}")
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """What identify() fits: joints q (N, n) [rad], measured positions (N, 3) [m] and
+    rotations (N, 3, 3) in the tracker frame (I where a pose has none), has_orientation (N,),
+    labels: how messages name each pose (None: "pose i")."""
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    has_orientation: np.ndarray
+    labels: tuple[str, ...] | None = None
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    def label(self, i: int) -> str:
+        return self.labels[i] if self.labels is not None else f"pose {i}"
+
+    def subset(self, idx: np.ndarray) -> Measurements:
+        return Measurements(
+            self.q[idx],
+            self.positions[idx],
+            self.rotations[idx],
+            self.has_orientation[idx],
+            None if self.labels is None else tuple(self.labels[i] for i in idx),
+        )
+
+
+def measurements(
+    model: Model,
+    q: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    rotations: npt.ArrayLike | None = None,
+    has_orientation: npt.ArrayLike | None = None,
+    labels: Sequence[str] | None = None,
+) -> Measurements:
+    """identify()'s arrays as Measurements, checked against the model (CalibError: a shape, a
+    NaN naming its pose, fewer measurement rows than parameters)."""
+    q = np.asarray(q, dtype=float)
+    P = np.asarray(positions, dtype=float)
+    n = q.shape[0] if q.ndim >= 1 else 0
+    R = np.tile(np.eye(3), (max(n, 0), 1, 1)) if rotations is None else np.asarray(rotations, float)
+    has_rot = (
+        np.full(n, rotations is not None)
+        if has_orientation is None
+        else np.asarray(has_orientation, dtype=bool)
+    )
+    _check_inputs(model, q, P, R, has_rot)
+    return Measurements(q, P, R, has_rot, None if labels is None else tuple(labels))
+
+
+def identify(
+    model: Model,
+    q: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    rotations: npt.ArrayLike | None = None,
+    *,
+    has_orientation: npt.ArrayLike | None = None,
+    sigma_pos: float = SIGMA_POS,
+    sigma_rot: float = SIGMA_ROT,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    x0: npt.ArrayLike | None = None,
+    max_iterations: int = 50,
+    tolerance: float = 1e-10,
+    labels: list[str] | None = None,
+    robust: bool = True,
+    alpha: float = ALPHA,
+    drop_unidentifiable: bool | None = None,
+    chunk: int = CHUNK_POSES,
+) -> Calibration:
+    """Identify `model` from measured probe poses.
+
+    q: (N, 6) commanded joints [rad]; positions: (N, 3) [m] and rotations: (N, 3, 3) measured
+    in the tracker frame; has_orientation: (N,) which rows carry a rotation (default: all if
+    rotations are given). labels: how to name each pose in error messages (default "pose i").
+    The other keywords are the fields of `FitOptions` (`fit` takes one directly).
+
+    Converged when a Gauss-Newton step would lower the cost by less than `tolerance` of it;
+    after a step that gained less than CHORD_FRACTION of the cost, that is judged with the
+    previous point's Jacobian (a chord test, calib.fit.gauss_newton), and the final Jacobian is not
+    computed.
+
+    robust: reject outlying poses (`calib.fit.robust`: chi2 scores from sigma_pos / sigma_rot,
+    upper-tail probability `alpha`), refitting until the rejected set is stable; the result's
+    `robust` lists them. Costs nothing measurable when no pose is rejected.
+    drop_unidentifiable: when the poses do not identify every parameter, leave the dependent
+    ones at nominal (the result's `dropped` says which and why) instead of raising
+    IdentifiabilityError; default: only when some pose has no orientation (positions alone
+    never identify the tool orientation). The parameters kept are chosen in model order, the
+    tool's rotations (theta/alpha/beta of the last two frames) last, each kept if it is
+    independent of those kept before it.
+
+    chunk: more poses than this are fitted `chunk` at a time (calib.fit.normal_equations): the
+    normal equations are summed over chunks and only the inputs and residuals are kept, so
+    the memory does not grow with the Jacobian (16 KiB per pose) but with the inputs.
+
+    The fit runs with one BLAS thread: its matrices are thin (6N x P, P < 60), where threads
+    gain little, and on a busy machine their spinning made a 90-pose fit up to 10x slower.
+    """
+    options = FitOptions(
+        sigma_pos=sigma_pos, sigma_rot=sigma_rot, base_T=base_T, tool_T=tool_T, x0=x0,
+        max_iterations=max_iterations, tolerance=tolerance, robust=robust, alpha=alpha,
+        drop_unidentifiable=drop_unidentifiable, chunk=chunk,
+    )  # fmt: skip
+    data = measurements(model, q, positions, rotations, has_orientation, labels)
+    return fit(model, data, options)
+
+
+def fit(model: Model, data: Measurements, options: FitOptions) -> Calibration:
+    """identify() on Measurements with FitOptions: the fit, then the outlier rejection."""
+    with one_blas_thread():
+        cal = _identify(model, data, options)
+        if options.robust:
+            cal = _reject_outliers(cal, data, options)
+        return cal
+
+
+# --- the fit's stages -------------------------------------------------------------------------
+
+
+def _identify(model: Model, data: Measurements, options: FitOptions) -> Calibration:
+    """identify() without outlier rejection, with whatever BLAS threading is in force: set-up
+    (registration, weights, the first Jacobian), the identifiable parameters, Gauss-Newton,
+    the result with its covariance."""
+    problem, x, start = _set_up(model, data, options)
+    problem, x, start, normals, dropped = _identifiable(
+        problem, x, start, options.drop_unidentifiable
+    )
+    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
+    return _calibration(problem, solution, dropped)
+
+
+def _calibration(
+    problem: _PoseProblem, solution: Solution, dropped: tuple[tuple[str, str], ...]
+) -> Calibration:
+    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance), the frames,
+    the weights' sigma, the dropped parameters, the residuals of the poses fitted."""
+    cov, variance_factor = covariance(final_normals(problem, solution), solution.cost, problem.rows)
+    return Calibration(
+        model=problem.model,
+        x=solution.x,
+        cov=cov,
+        base_T=problem.base_T,
+        tool_T=problem.tool_T,
+        iterations=solution.steps,
+        converged=solution.converged,
+        history=solution.history,
+        sigma_pos=problem.sigma[0],
+        sigma_rot=problem.sigma[1],
+        variance_factor=variance_factor,
+        n_poses=len(problem.data),
+        dropped=dropped,
+        residuals=solution.r,
+    )
+
+
+# the Jacobian at a point: (N, 6, P), or by chunks its normal equations
+_Jacobian: TypeAlias = "np.ndarray | Linearization"
+# a point of the fit: residuals (N, 6), weighted residuals, the Jacobian (None: not taken)
+_Point: TypeAlias = "tuple[np.ndarray, np.ndarray, _Jacobian | None]"
+
+
+@dataclass(frozen=True)
+class _PoseProblem:
+    """identify's least squares (a calib.fit.gauss_newton.Problem): the model's parameters against
+    the measured probe poses in the frames base_T, tool_T, each row weighted by row_w (N, 6)
+    (0 where nothing was measured). With `chunks` the Jacobian is its normal equations summed
+    over chunks of poses (a Linearization), else the whole (N, 6, P)."""
+
+    model: Model
+    data: Measurements
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    row_w: np.ndarray
+    sigma: tuple[float, float]  # (position [m], orientation [rad])
+    rows: int  # measurement rows
+    floor: float  # a cost at rounding level of the measured coordinates
+    chunks: ChunkedNormals | None
+    terms: JointTerms | None = None  # the joints' share of every evaluation (not by chunks)
+
+    @property
+    def has_orientation(self) -> np.ndarray:
+        return self.data.has_orientation
+
+    def evaluate(self, x: np.ndarray, jac: bool) -> _Point:
+        if self.chunks is not None:
+            if not jac:
+                r, rw = self.chunks.residual(self.model, x)
+                return r, rw, None
+            r, lin = self.chunks.linearize(self.model, x)
+            return r, lin.rw, lin
+        d = self.data
+        ev = self.model.evaluate(
+            d.q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jac, terms=self.terms
+        )
+        r = pose_residuals(ev.poses, d.positions, d.rotations)
+        return r, r * self.row_w, ev.jacobian
+
+    def normals(self, J: _Jacobian) -> Normals:
+        if isinstance(J, Linearization):
+            assert self.chunks is not None
+            chunks = self.chunks
+            return scaled(J.N.copy(), lambda rw: chunks.gradient(J, rw))
+        return dense_normals(J, self.row_w)
+
+    def weighted(self, J: _Jacobian) -> np.ndarray:
+        """The weighted Jacobian (rows, P) for the identifiability analysis, or by chunks a
+        factor R of it (R^T R = Jw^T Jw) with the same singular values."""
+        if isinstance(J, Linearization):
+            assert self.chunks is not None
+            return self.chunks.factor(J)
+        return weighted_matrix(J, self.sigma[0], self.sigma[1], self.has_orientation)
+
+
+def _set_up(
+    model: Model, data: Measurements, options: FitOptions
+) -> tuple[_PoseProblem, np.ndarray, _Point]:
+    """The problem and its starting point: x0 (default nominal), the frames (`_frames`), the
+    residuals and Jacobian there. One evaluation in the robot's own frames serves the
+    registration and the first step (by chunks: the poses alone; the first step's Jacobian
+    comes with the frames). Unless by chunks, the joints' share of the evaluations is computed
+    once (`joint_terms`)."""
+    x = np.zeros(len(model.parameters)) if options.x0 is None else np.array(options.x0, float)
+    chunked = len(data) > options.chunk
+    terms = None if chunked else joint_terms(model.structure, data.q)
+    try:
+        start = None if chunked else model.evaluate(data.q, x, jacobian=True, terms=terms)
+        flange = chunked_poses(model, data.q, x, options.chunk) if start is None else start.poses
+    except SingularConfigurationError as exc:
+        raise _relabel(exc, data.label) from None
+    base_T, tool_T = _frames(model, data, options, flange)
+    problem = _pose_problem(model, data, options, base_T, tool_T, terms)
+    if start is None:
+        try:
+            return problem, x, problem.evaluate(x, True)
+        except SingularConfigurationError as exc:
+            raise _relabel(exc, data.label) from None
+    assert start.jacobian is not None
+    poses, J = reframe(start.poses, start.jacobian, base_T, tool_T)
+    r = pose_residuals(poses, data.positions, data.rotations)
+    return problem, x, (r, r * problem.row_w, J)
+
+
+def _frames(
+    model: Model, data: Measurements, options: FitOptions, flange: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The base and tool frames to fit in: the options' where given, else a registration of
+    the measurements against the flange poses (N, 4, 4) when the model has base parameters
+    (identity otherwise), the tool identity when it has no tool parameters."""
+    base_T, tool_T = options.base_T, options.tool_T
+    if base_T is None or tool_T is None:
+        if model.structure.base:
+            B, T = register(flange, data.positions, data.rotations, data.has_orientation)
+        else:
+            B, T = np.eye(4), np.eye(4)
+        if not model.structure.tool:
+            T = np.eye(4)
+        base_T = B if base_T is None else base_T
+        tool_T = T if tool_T is None else tool_T
+    return np.asarray(base_T, dtype=float), np.asarray(tool_T, dtype=float)
+
+
+def _pose_problem(
+    model: Model,
+    data: Measurements,
+    options: FitOptions,
+    base_T: np.ndarray,
+    tool_T: np.ndarray,
+    terms: JointTerms | None,
+) -> _PoseProblem:
+    """The weights (1 / sigma per row, 0 for the rotation of a pose without one), the number
+    of measurement rows, the rounding floor of the cost, the chunks (when there are no joint
+    terms: more poses than a chunk)."""
+    n = len(data)
+    sigma_pos, sigma_rot = options.sigma_pos, options.sigma_rot
+    w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)
+    row_w = np.tile(w, (n, 1))
+    row_w[~data.has_orientation, :3] = 0.0
+    rows = 3 * n + 3 * int(np.sum(data.has_orientation))
+    # residuals at rounding level of the measured coordinates: nothing left to fit
+    coordinate = max(1.0, float(np.abs(data.positions).max()))
+    floor = 0.5 * rows * (64 * np.finfo(float).eps * coordinate / sigma_pos) ** 2
+    d = data
+    chunks = (
+        ChunkedNormals(d.q, d.positions, d.rotations, row_w, base_T, tool_T, options.chunk,
+                       pose_residuals)
+        if terms is None else None
+    )  # fmt: skip
+    return _PoseProblem(
+        model, data, base_T, tool_T, row_w, (sigma_pos, sigma_rot), rows, floor, chunks, terms
+    )
+
+
+def _identifiable(
+    problem: _PoseProblem, x: np.ndarray, start: _Point, drop: bool | None
+) -> tuple[_PoseProblem, np.ndarray, _Point, Normals, tuple[tuple[str, str], ...]]:
+    """The parameters the poses identify, and the normal equations at the start. All of them
+    when the scaled normal matrix is clearly well conditioned or the SVD analysis finds full
+    rank; else with `drop` (default: when some pose has no orientation) the independent ones
+    of `identifiable_subset`, the others left at nominal and returned with their reasons;
+    else IdentifiabilityError."""
+    r, rw, J = start
+    assert J is not None
+    normals = problem.normals(J)
+    if _clearly_full_rank(normals.A, normals.chol):
+        return problem, x, start, normals, ()
+    model = problem.model
+    Jw = problem.weighted(J)
+    ident = analyse_matrix(Jw, model.parameters, rows=problem.rows)
+    if ident.full_rank:
+        return problem, x, start, normals, ()
+    if drop is None:  # positions alone never identify the tool's orientation
+        drop = not bool(np.all(problem.has_orientation))
+    if not drop:
+        raise IdentifiabilityError(
+            f"model {model.name}: the pose set identifies only {ident.rank} of "
+            f"{len(model.parameters)} parameters ({ident.describe()})"
+        )
+    kept, dropped = identifiable_subset(Jw, model, ident.rank)
+    sel = [model.parameters.index(n) for n in kept]
+    problem = replace(problem, model=Model(model.name, model.structure, kept))
+    J = J.restrict(sel) if isinstance(J, Linearization) else J[:, :, sel]
+    normals = problem.normals(J)
+    if not _clearly_full_rank(normals.A, normals.chol):
+        check = analyse_matrix(problem.weighted(J), kept, rows=problem.rows)
+        if not check.full_rank:  # pragma: no cover - the subset is independent by design
+            raise IdentifiabilityError(
+                f"model {model.name}: no identifiable subset found ({check.describe()})"
+            )
+    return problem, x[sel], (r, rw, J), normals, dropped
+
+
+# --- outlier rejection ------------------------------------------------------------------------
+
+
+def _reject_outliers(cal: Calibration, data: Measurements, options: FitOptions) -> Calibration:
+    """Iterative rejection (calib.fit.robust.reject_iteratively) around a first fit `cal` of all
+    poses, on their chi2 scores by the fit's sigma_pos and sigma_rot; each refit starts from
+    the last fit's frames and parameters, and the parameters any fit dropped stay named."""
+
+    def score(c: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        assert c.residuals is not None
+        s2, k = pose_scores(c.residuals, data.has_orientation, c.sigma_pos, c.sigma_rot)
+        return c.residuals, s2, k
+
+    def refit(c: Calibration, kept: np.ndarray) -> Calibration:
+        start = replace(options, base_T=c.base_T, tool_T=c.tool_T, x0=c.x)
+        new = _identify(c.model, data.subset(kept), start)
+        dropped = {**dict(c.dropped), **dict(new.dropped)}
+        residuals = _residuals_at(new, data, options.chunk)  # of every pose
+        return replace(new, dropped=tuple(dropped.items()), residuals=residuals)
+
+    done = reject_iteratively(cal, score, refit, options.alpha, options.max_rounds)
+    return replace(done.fit, robust=done.report(options.alpha, data.label))
+
+
+def _residuals_at(cal: Calibration, data: Measurements, chunk: int) -> np.ndarray:
+    """(N, 6) residuals of every pose at the calibration, `chunk` poses at a time."""
+    out = np.empty((len(data), 6))
+    for start in range(0, len(data), chunk):
+        sl = slice(start, start + chunk)
+        out[sl] = pose_residuals(cal.predict(data.q[sl]), data.positions[sl], data.rotations[sl])
+    return out
+
+
+def tool_rotation_parameters(model: Model) -> list[str]:
+    """The tool's rotations: theta, alpha, beta of the last chain frame and of the tool frame
+    (what positions of one point cannot identify), in model order."""
+    s = model.structure
+    last = s.chain[-1].name
+    tool_links = {last, s.chain[-2].name} if s.tool else {last}
+    return [
+        n for n in model.parameters if n.rpartition("_")[0] in ("theta", "alpha", "beta")
+        and n.rpartition("_")[2] in tool_links
+    ]  # fmt: skip
+
+
+def identifiable_subset(
+    Jw: np.ndarray, model: Model, rank: int | None = None, rtol: float = 1e-6
+) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """The parameters of `model` that a weighted Jacobian Jw (rows, P) identifies, and the
+    others with the reason each is dropped.
+
+    Greedy in model order with the tool's rotations (theta, alpha, beta of the last chain frame
+    and of the tool frame) last: a parameter is kept when its unit column keeps a part of norm
+    above `rtol` outside the span of those kept before it. `rank`, when known, caps the count.
+    """
+    names = model.parameters
+    rotational = tool_rotation_parameters(model)
+    order = [n for n in names if n not in rotational] + rotational
+    return independent_columns(Jw, names, order, rank, rtol)
+
+
+def independent_columns(
+    Jw: np.ndarray,
+    names: Sequence[str],
+    order: Sequence[str],
+    rank: int | None = None,
+    rtol: float = 1e-6,
+) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """identifiable_subset's greedy on columns `names` of Jw, tried in `order`."""
+    names = tuple(names)
+    cols = {n: Jw[:, names.index(n)] for n in names}
+    scale = max(float(np.linalg.norm(c)) for c in cols.values()) or 1.0
+    basis: list[np.ndarray] = []
+    kept: list[str] = []
+    reasons: dict[str, str] = {}
+    for n in order:
+        c = cols[n]
+        norm = float(np.linalg.norm(c))
+        if norm <= 1e-9 * scale:
+            reasons[n] = "no effect on these measurements"
+            continue
+        u = c / norm
+        for _ in range(2):  # Gram-Schmidt, twice for orthogonality
+            for b in basis:
+                u = u - (b @ u) * b
+        rest = float(np.linalg.norm(u))
+        if rest > rtol and (rank is None or len(kept) < rank):
+            basis.append(u / rest)
+            kept.append(n)
+            continue
+        K = np.stack([cols[m] / np.linalg.norm(cols[m]) for m in kept], axis=1)
+        coef = np.linalg.lstsq(K, c / norm, rcond=None)[0]
+        partners = [kept[i] for i in np.argsort(-np.abs(coef)) if abs(coef[i]) > 1e-3][:4]
+        reasons[n] = "a combination of " + ", ".join(partners) if partners else "dependent"
+    keep = tuple(n for n in names if n in kept)
+    return keep, tuple((n, reasons[n]) for n in names if n in reasons)
+
+
+# How far inside the condition limit LAPACK's 1-norm estimate must be to be trusted alone
+CONDITION_ESTIMATE_MARGIN = 1e3
+
+
+def _clearly_full_rank(A: np.ndarray, chol: np.ndarray | None, max_condition: float = 1e6) -> bool:
+    """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
+    condition number (the square root of A's) is certainly below `max_condition`, so the full
+    SVD analysis of `analyse_matrix` is needed only for doubtful pose sets.
+
+    First LAPACK's estimate of A's 1-norm condition number from its Cholesky factor (an upper
+    bound of the 2-norm one for a symmetric matrix, and estimated to well within a factor of
+    10): when it is CONDITION_ESTIMATE_MARGIN inside the limit, that settles it. Otherwise the
+    eigenvalues, which resolve the condition far better than the limit needs, decide.
+    chol: A's lower Cholesky factor (`_cholesky`), None when A is not positive definite."""
+    if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
+        return False
+    if chol is None:  # not positive definite
+        return False
+    limit = max_condition**2
+    rcond, info = lapack.dpocon(chol, float(np.abs(A).sum(axis=0).max()), uplo="L")
+    if info == 0 and rcond * limit > CONDITION_ESTIMATE_MARGIN:
+        return True
+    ev = np.linalg.eigvalsh(A)  # squared singular values of the scaled Jacobian
+    return bool(ev[0] > 0 and ev[-1] / ev[0] < limit)
+
+
+def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:
+    """The error with its pose named by label(pose) (the file's row), where it names one."""
+    if exc.pose is None:
+        return exc
+    try:
+        return exc.named(label(exc.pose))
+    except (ValueError, IndexError):
+        return exc
+
+
+def registered_nominal(model: Model, data: Measurements, options: FitOptions) -> Calibration:
+    """The nominal robot where fit() starts: every parameter at nominal, the base and tool
+    frames as `_frames` registers them on `data` (`register`, or the options' frames). A
+    Calibration, so that it predicts like a fitted one (a baseline for held-out errors);
+    its covariance is zero and its variance factor NaN (nothing was fitted)."""
+    x = np.zeros(len(model.parameters))
+    try:
+        flange = model.evaluate(data.q, x).poses
+    except SingularConfigurationError as exc:
+        raise _relabel(exc, data.label) from None
+    base_T, tool_T = _frames(model, data, options, flange)
+    return Calibration(
+        model=model, x=x, cov=np.zeros((x.size, x.size)), base_T=base_T, tool_T=tool_T,
+        iterations=0, converged=True, history=(), sigma_pos=options.sigma_pos,
+        sigma_rot=options.sigma_rot, variance_factor=math.nan, n_poses=len(data),
+    )  # fmt: skip
