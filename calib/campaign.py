@@ -290,8 +290,8 @@ def write_settings(path: Path, values: dict[str, Any], force: bool) -> None:
 
 
 def _init(args: argparse.Namespace) -> int:
-    from calib.robot.description import load_robot
     from calib.fit.models import canonical_name, make_model
+    from calib.robot.description import load_robot
 
     robot = load_robot(args.robot)
     values: dict[str, Any] = {"robot": args.robot}

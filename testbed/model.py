@@ -24,8 +24,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from calib.robot.description import JointMap, Link, Robot, load_robot
 from calib.errors import SingularConfigurationError
+from calib.robot.description import JointMap, Link, Robot, load_robot
 from calib.robot.kinematics import solve_closure
 from calib.robot.transforms import dh_transforms, quat_from_matrix, rot_x, rot_y, rot_z
 from testbed import effects as fx
