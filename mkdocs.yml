@@ -1,7 +1,7 @@
 # The documentation site: `make docs` builds it into site/ (mkdocs build --strict: a warning is an
 # error), `.venv/bin/mkdocs serve` serves it while editing. Pages are the Markdown files of docs/;
-# a page another helper adds to docs/ appears on the site when it is listed under nav below
-# (tests/test_docs.py fails while a page is left out).
+# a page the nav below does not list is added under "More pages" by scripts/mkdocs_hooks.py (so
+# a page another branch adds is on the site at once); list it below to give it its place.
 site_name: h4-calib
 site_description: Calibrating robots with a parallelogram, with MuJoCo in the loop
 docs_dir: docs
@@ -27,6 +27,8 @@ markdown_extensions:
 extra_javascript:
   - javascripts/mathjax.js
   - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+hooks:
+  - scripts/mkdocs_hooks.py
 plugins:
   - search
   - mkdocstrings:
@@ -76,4 +78,5 @@ nav:
       - API: api.md
       - Figures: figures/README.md
       - Example files: examples/README.md
+      - The layout of calib/: layout.md
       - Development: development.md

@@ -207,12 +207,30 @@ def test_readme_is_short_and_keeps_its_promises():
     assert first.index("calibrate") < first.index("evaluate") < first.index("export")
 
 
-def test_every_page_of_docs_is_on_the_site():
-    """mkdocs.yml's nav lists every Markdown page of docs/ (mkdocs --strict also warns, this
-    says which page)."""
-    nav = (ROOT / "mkdocs.yml").read_text()
-    for path in (ROOT / "docs").rglob("*.md"):
-        assert str(path.relative_to(ROOT / "docs")) in nav, path
+def test_every_page_of_docs_is_on_the_site(tmp_path):
+    """A page of docs/ that mkdocs.yml's nav leaves out goes under "More pages" with its
+    title (scripts/mkdocs_hooks.py), so another branch's new page is on the site at once;
+    every page the repository has is on it. Catches the hook missing a nested page or adding
+    one the nav lists."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import mkdocs_hooks as hooks
+    finally:
+        sys.path.pop(0)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "a.md").write_text("# Page A\n")
+    (tmp_path / "sub" / "b.md").write_text("text\n")
+    nav = ["index.md", {"Part": [{"A": "a.md"}]}]
+    (tmp_path / "index.md").write_text("# Home\n")
+    assert hooks.missing_pages(tmp_path, nav) == [{"b": "sub/b.md"}]
+    config = hooks.on_config({"nav": nav, "docs_dir": str(tmp_path)})
+    assert config["nav"][-1] == {hooks.MORE: [{"b": "sub/b.md"}]}
+    import yaml
+
+    site = yaml.safe_load((ROOT / "mkdocs.yml").read_text().replace("!!python", "#"))
+    pages = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*.md")}
+    added = {next(iter(d.values())) for d in hooks.missing_pages(ROOT / "docs", site["nav"])}
+    assert pages == (hooks.listed(site["nav"]) & pages) | added
 
 
 def test_commands_are_found():
