@@ -180,6 +180,25 @@ def check_spec(spec: SweepSpec) -> None:
 # ------------------------------------------------------------------ run folders, resuming
 
 
+def check_own_folder(out: Path) -> None:
+    """A CalibError when `out` holds anything but a sweep's own files: a sweep writes its
+    sweep.json, summary.md and recording.rrd there and its run folders under runs/, and must
+    never replace another command's files (an `h4 run` folder's summary.md, say). The sweep's
+    own folder is one that does not exist yet, is empty, holds a sweep.json, or holds only
+    runs/ (a sweep interrupted before its first sweep.json)."""
+    if not out.is_dir():
+        return
+    names = sorted(p.name for p in out.iterdir())
+    if not names or "sweep.json" in names or names == ["runs"]:
+        return
+    foreign = [n for n in names if n != "runs"]
+    raise CalibError(
+        f"--out {out}: not a sweep folder (it holds {', '.join(foreign[:4])}"
+        f"{', ...' if len(foreign) > 4 else ''} and no sweep.json); a sweep writes its files "
+        "only into an empty or new folder or one of its own: use another --out"
+    )
+
+
 def _config_matches(config: dict[str, Any], spec: SweepSpec, task: Task) -> bool:
     return (
         config.get("experiment") == spec.experiment
@@ -392,6 +411,7 @@ def execute(
     from testbed.experiments import EXPERIMENTS
 
     check_spec(spec)
+    check_own_folder(spec.out)
     module = EXPERIMENTS[spec.experiment].func.__module__
     tasks = spec.tasks()
     records: dict[int, dict[str, Any]] = {}
@@ -802,6 +822,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     check_spec(spec)
     if out.exists() and not out.is_dir():
         raise CalibError(f"--out {out}: exists and is not a folder")
+    check_own_folder(out)
     return spec
 
 
