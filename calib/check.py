@@ -200,6 +200,7 @@ def check_dataset(
     if radians is None and report.usable and "target" not in data.extra:
         _nominal_misfit(report, data, model or make_model("serial", robot))
     _joint_findings(report, data, robot)
+    _repeat_findings(report, data)
     if model is not None and report.usable:
         _identifiability(report, data, model)
     return report
@@ -341,6 +342,26 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
                         "configuration: measured twice?)", fatal=False)
             )  # fmt: skip
         first.setdefault(b, (k, int(lines[i])))
+
+
+def _repeat_findings(report: Report, data: Any) -> None:
+    """holds["distinct_configurations"], and a note when rows repeat the joints (and target)
+    of another row: a fit counts each configuration once, whatever the pose_id says."""
+    from calib.plausibility import distinct_configurations
+
+    distinct = int(distinct_configurations(data.q, data.extra.get("target")).max()) + 1
+    report.holds["distinct_configurations"] = distinct
+    if distinct < len(data):
+        report.findings.append(
+            Finding(
+                None, None,
+                f"{len(data)} rows hold only {distinct} distinct configurations (the same "
+                f"joints{' and target' if 'target' in data.extra else ''}): the "
+                f"{len(data) - distinct} repeats average the noise but add no information "
+                f"about the robot, and a fit counts {distinct} configurations",
+                fatal=False,
+            )
+        )  # fmt: skip
 
 
 def _identifiability(report: Report, data: Any, model: Model) -> None:

@@ -9,8 +9,9 @@ from typing import Any
 
 from calib.identify import Calibration, FitOptions, fit, measurements, registered_nominal
 from calib.models import Model
-from calib.plausibility import Doubt, doubts
+from calib.plausibility import Doubt, distinct_configurations, doubts
 from calib.targets import (
+    TARGET_COLUMN,
     has_target_columns,
     identify_rows_dataset,
     registered_nominal_rows,
@@ -32,7 +33,8 @@ def calibrate_dataset(
     `options`) and every reason to doubt it (calib.plausibility.doubts, link deviation
     `bounds` (m, rad))."""
     cal = identify_dataset(model, data, **_keywords(options))
-    return cal, doubts(cal, data.has_orientation, bounds=bounds)
+    configurations = distinct_configurations(data.q, data.extra.get(TARGET_COLUMN))
+    return cal, doubts(cal, data.has_orientation, configurations=configurations, bounds=bounds)
 
 
 def _keywords(options: FitOptions) -> dict[str, Any]:

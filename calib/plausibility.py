@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -515,16 +516,47 @@ def implausible_deviations(cal: Any, bounds: tuple[float, float]) -> list[tuple[
     return out
 
 
+def distinct_configurations(q: np.ndarray, targets: Sequence[str] | None = None) -> np.ndarray:
+    """(N,) int: which distinct measured configuration each row is, by its joint values (to
+    1e-9 rad) and, where the rows have one, its target. Rows of the same joints and target
+    measure the same thing again: they average the noise but add nothing about the robot,
+    whatever their pose_id says."""
+    keys = np.round(np.asarray(q, float), 9) + 0.0  # -0.0 and 0.0 alike
+    index: dict[tuple[bytes, str], int] = {}
+    out = np.empty(len(keys), int)
+    for i, row in enumerate(keys):
+        k = (row.tobytes(), "" if targets is None else str(targets[i]).strip())
+        out[i] = index.setdefault(k, len(index))
+    return out
+
+
+def _distinct_rows(
+    keep: np.ndarray, has_rot: np.ndarray, configurations: np.ndarray | None
+) -> tuple[int, int]:
+    """(measurement rows, distinct configurations) of the kept rows: 3 per configuration
+    (position) and 3 more where one of its rows has an orientation, each configuration once."""
+    if configurations is None:
+        n = int(keep.sum())
+        return 3 * n + 3 * int((has_rot & keep).sum()), n
+    c = np.asarray(configurations)
+    kept = set(c[keep].tolist())
+    rotated = set(c[keep & has_rot].tolist())
+    return 3 * len(kept) + 3 * len(rotated), len(kept)
+
+
 def doubts(
     cal: Any,
     has_orientation: np.ndarray,
     *,
+    configurations: np.ndarray | None = None,
     bounds: tuple[float, float] | None = None,
     max_variance_factor: float = MAX_VARIANCE_FACTOR,
     breakdown: float = ROBUST_BREAKDOWN,
     min_rows_per_parameter: float = MIN_ROWS_PER_PARAMETER,
 ) -> list[Doubt]:
-    """Every reason to doubt a Calibration fitted to poses with `has_orientation` (N,)."""
+    """Every reason to doubt a Calibration fitted to poses with `has_orientation` (N,).
+    `configurations` (N,): distinct_configurations of the poses, so that the same joints
+    measured again count once (default: every pose a configuration of its own)."""
     out: list[Doubt] = []
     has_rot = np.asarray(has_orientation, bool)
     n = has_rot.size
@@ -562,15 +594,22 @@ def doubts(
                     f"{cal.robust.rounds} refits",
                 )
             )
-    rows = 3 * int(keep.sum()) + 3 * int((has_rot & keep).sum())
+    rows, distinct = _distinct_rows(keep, has_rot, configurations)
     p = len(cal.x)
     if rows < min_rows_per_parameter * p:
+        repeats = int(keep.sum()) - distinct
+        again = (
+            f" ({int(keep.sum())} poses of only {distinct} distinct configurations: the "
+            f"{repeats} repeats of the same joints add no information about the robot)"
+            if repeats
+            else ""
+        )
         out.append(
             Doubt(
                 "few measurements",
                 f"too few measurements: {rows} rows for {p} parameters ({rows / p:.2g} per "
-                f"parameter, fewer than {min_rows_per_parameter:g}): the fit can follow the "
-                "noise and predict badly elsewhere",
+                f"parameter, fewer than {min_rows_per_parameter:g}){again}: the fit can follow "
+                "the noise and predict badly elsewhere",
             )
         )
     b = bounds if bounds is not None else deviation_bounds(cal.model.robot)
@@ -610,6 +649,7 @@ __all__ = [
     "Doubt",
     "check_measurements",
     "dataset_into_limits",
+    "distinct_configurations",
     "doubts",
     "joints_into_limits",
 ]

@@ -560,6 +560,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- trust round 3 (issue 24) -------------------------------------------------------------
+    Mutation(
+        "sweep-into-any-folder",
+        "h4 sweep writes over an h4 run folder's summary.md and recording.rrd (issue 24 #1)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '    if not names or "sweep.json" in names or names == ["runs"]:',
+                "    if True:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
+    Mutation(
+        "count-rows-not-configurations",
+        "seven configurations measured eight times over pass as 56 (issue 24 #2)",
+        (
+            Edit(
+                "calib/fit_dataset.py",
+                "configurations=configurations, bounds=bounds)",
+                "bounds=bounds)",
+            ),
+        ),
+        ("tests/test_repeated_configurations.py",),
+    ),
 )
 
 
