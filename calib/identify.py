@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
+from calib import params_check as pc
 from calib.blas import one_blas_thread
 from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
@@ -193,19 +194,26 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             model = make_model(
                 data["model"],
                 robot,
-                base=bool(data.get("base", True)),
-                tool=bool(data.get("tool", True)),
+                base=pc.flag(data.get("base", True), "base", where),
+                tool=pc.flag(data.get("tool", True), "tool", where),
                 parameters=tuple(data["parameters"]),
                 closure=str(data.get("closure", "planar")),
             )
         except CalibError as exc:
             raise CalibError(f"{where}: {exc}") from None
-        x = np.array([float(data["parameters"][n]) for n in model.parameters])
+        nominal = {n: model.structure.nominal_value(n) for n in model.parameters}
+        x = pc.parameter_values(
+            data["parameters"], model.parameters, pc.robot_extent(nominal), where
+        )
         dropped = tuple((str(k), str(v)) for k, v in dict(data.get("dropped", {})).items())
         _check_complete(data, model, dropped, where)
-        cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
-        base_T = np.array(data["base_T"], dtype=float)
-        tool_T = np.array(data["tool_T"], dtype=float)
+        cov = (
+            pc.numbers(data["covariance"], (len(x), len(x)), "covariance", where)
+            if "covariance" in data
+            else np.zeros((len(x), len(x)))
+        )
+        base_T = pc.rigid_transform(data["base_T"], "base_T", where)
+        tool_T = pc.rigid_transform(data["tool_T"], "tool_T", where)
         targets = tuple(
             _target_from_dict(str(name), t, where)
             for name, t in dict(data.get("targets", {})).items()
@@ -226,13 +234,8 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         cov=cov,
         base_T=base_T,
         tool_T=tool_T,
-        iterations=int(data.get("iterations", 0)),
-        converged=bool(data.get("converged", True)),
         history=(),
-        sigma_pos=float(data.get("sigma_position_m", SIGMA_POS)),
-        sigma_rot=float(data.get("sigma_orientation_rad", SIGMA_ROT)),
-        variance_factor=float(data.get("variance_factor", 1.0)),
-        n_poses=int(data.get("n_poses", 0)),
+        **_fit_record(data, where),
         dropped=dropped,
         targets=targets,
         extra={
@@ -243,6 +246,24 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
     )
 
 
+def _fit_record(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """Calibration's iterations, converged, sigmas, variance factor and n_poses from a
+    PARAMS.json, each checked (calib.params_check)."""
+    get = data.get
+    return {
+        "iterations": pc.whole(get("iterations", 0), "iterations", where),
+        "converged": pc.flag(get("converged", True), "converged", where),
+        "sigma_pos": pc.positive(get("sigma_position_m", SIGMA_POS), "sigma_position_m", where),
+        "sigma_rot": pc.positive(
+            get("sigma_orientation_rad", SIGMA_ROT), "sigma_orientation_rad", where
+        ),
+        "variance_factor": pc.positive(
+            get("variance_factor", 1.0), "variance_factor", where, zero=True
+        ),
+        "n_poses": pc.whole(get("n_poses", 0), "n_poses", where),
+    }
+
+
 def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
     """A TargetOffset read back from PARAMS.json's `targets`."""
     rotation = rotation_std = None
@@ -251,11 +272,15 @@ def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
         if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
             raise CalibError(f"{where}: targets.{name}.rotation is not a rotation matrix")
         rotation_std = np.array(t.get("rotation_std_rad", [0.0] * 3), dtype=float).reshape(3)
+    key = f"targets.{name}"
+    offset = pc.numbers(t["offset_m"], (3,), f"{key}.offset_m", where)
+    if np.abs(offset).max() > pc.MAX_TRANSLATION:
+        raise CalibError(f"{where}: {key}.offset_m is over {pc.MAX_TRANSLATION:g} m")
     return TargetOffset(
         name,
-        np.array(t["offset_m"], dtype=float).reshape(3),
-        np.array(t.get("std_m", [0.0, 0.0, 0.0]), dtype=float).reshape(3),
-        bool(t.get("orientation", False)),
+        offset,
+        pc.numbers(t.get("std_m", [0.0, 0.0, 0.0]), (3,), f"{key}.std_m", where),
+        pc.flag(t.get("orientation", False), f"{key}.orientation", where),
         rotation,
         rotation_std,
     )
@@ -296,6 +321,8 @@ def load_calibration(path: str) -> Calibration:
         raise CalibError(f"{path}: is a folder, not a PARAMS.json") from None
     except json.JSONDecodeError as exc:
         raise CalibError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    except RecursionError:
+        raise CalibError(f"{path}: not a PARAMS.json (JSON nested too deeply)") from None
     if not isinstance(data, dict):
         raise CalibError(f"{path}: expected a JSON object")
     return calibration_from_dict(data, path)

@@ -585,6 +585,24 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_repeated_configurations.py",),
     ),
+    Mutation(
+        "params-true-is-one",
+        "a hand-edited PARAMS.json's `true` is read as 1.0 (issue 24 #5)",
+        (
+            Edit(
+                "calib/params_check.py",
+                "    if isinstance(value, bool) or not isinstance(value, int | float):",
+                "    if not isinstance(value, int | float):",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-any-deviation",
+        "a PARAMS.json parameter of 1e308 evaluates to exit 0 and null statistics (issue 24 #5)",
+        (Edit("calib/params_check.py", "        if abs(v) > bound:", "        if False:"),),
+        ("tests/test_params_load.py",),
+    ),
 )
 
 
