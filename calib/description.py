@@ -356,7 +356,35 @@ def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tup
                 coupling=tuple(coupling),
             )
         )
+    _check_invertible(tuple(out), joints, where)
     return tuple(out)
+
+
+MAX_JOINT_MAP_CONDITION = 1e8
+
+
+def _check_invertible(maps: tuple[JointMap, ...], joints: tuple[str, ...], where: str) -> None:
+    """A DescriptionError when the joint map is singular: no controller values reach some
+    chain angles (the map from controller joints to chain angles has no inverse), so a fit
+    or a compensation could never command them."""
+    by_var = {m.variable: m for m in maps}
+    C = np.eye(len(joints))
+    for i, var in enumerate(joints):
+        m = by_var.get(var)
+        if m is None:
+            continue
+        C[i, i] = m.sign
+        for other, k in m.coupling:
+            C[i, joints.index(other)] += k
+    _, s, vt = np.linalg.svd(C)
+    if s[-1] > s[0] / MAX_JOINT_MAP_CONDITION:
+        return
+    moved = [j for j, v in zip(joints, vt[-1]) if abs(v) > 1e-6]
+    raise Where(where, "joint_map").error(
+        f"singular: the controller joints {', '.join(moved)} can move without moving any "
+        "chain angle (the map from controller values to chain angles has no inverse, so "
+        "some poses could never be commanded); check the signs and couplings"
+    )
 
 
 def _parallelogram(

@@ -603,6 +603,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("calib/params_check.py", "        if abs(v) > bound:", "        if False:"),),
         ("tests/test_params_load.py",),
     ),
+    Mutation(
+        "singular-joint-map-accepted",
+        "a singular [joint_map] loads, and compensate later says out of reach (issue 24 #4)",
+        (
+            Edit(
+                "calib/description.py",
+                "    if s[-1] > s[0] / MAX_JOINT_MAP_CONDITION:",
+                "    if True:",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
 )
 
 
