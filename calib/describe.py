@@ -209,6 +209,7 @@ def serial_chain(urdf: Urdf, base: str | None = None, tip: str | None = None) ->
                 element=j.child,
             )
         parent_of[j.child] = j
+    _check_acyclic(parent_of, p)
     for name in (base, tip):
         if name is not None and name not in urdf.links:
             raise UrdfError(
@@ -244,6 +245,29 @@ def serial_chain(urdf: Urdf, base: str | None = None, tip: str | None = None) ->
         link = parent_of[link].parent
     path_joints.reverse()
     return _fold_fixed(urdf, base, tip, path_joints)
+
+
+def _check_acyclic(parent_of: dict[str, UrdfJoint], p: str) -> None:
+    """A UrdfError naming the joints of a cycle (a link its own ancestor: a joint from a link
+    to itself, or a ring of joints no root reaches), which would make every walk up or down
+    the tree endless."""
+    done: set[str] = set()
+    for start in parent_of:
+        seen: list[str] = []
+        link = start
+        while link in parent_of and link not in done and link not in seen:
+            seen.append(link)
+            link = parent_of[link].parent
+        if link in seen:
+            ring = seen[seen.index(link) :]
+            names = ", ".join(repr(parent_of[lk].name) for lk in reversed(ring))
+            raise UrdfError(
+                f"{p}: joints {names} form a cycle (link {link!r} is its own ancestor): a "
+                "URDF is a tree",
+                path=p,
+                element=link,
+            )
+        done.update(seen)
 
 
 def _fold_fixed(urdf: Urdf, base: str, tip: str, path: list[UrdfJoint]) -> SerialChain:

@@ -615,6 +615,12 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_description_trust.py",),
     ),
+    Mutation(
+        "urdf-cycle-walked",
+        "h4 describe on a URDF with a cycle loops forever (issue 24 #6)",
+        (Edit("calib/describe.py", "    _check_acyclic(parent_of, p)\n", ""),),
+        ("tests/test_description_trust.py",),
+    ),
 )
 
 

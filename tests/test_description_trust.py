@@ -55,3 +55,53 @@ def test_calibrate_refuses_a_singular_joint_map_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "singular" in err[0] and str(robot) in err[0], err
     assert not (tmp_path / "P.json").exists()
+
+
+def _urdf(links: list[str], joints: list[tuple[str, str, str]]) -> str:
+    body = "".join(f'<link name="{lk}"/>' for lk in links)
+    for name, parent, child in joints:
+        body += (
+            f'<joint name="{name}" type="revolute"><parent link="{parent}"/>'
+            f'<child link="{child}"/><origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>'
+            '<limit lower="-1" upper="1" effort="0" velocity="1"/></joint>'
+        )
+    return f'<?xml version="1.0"?><robot name="r">{body}</robot>'
+
+
+CHAIN = [("j1", "base", "l1"), ("j2", "l1", "l2")]
+CYCLES = {
+    # a joint from a link to itself, the walk down from it endless
+    "self": (["x"], [("jx", "x", "x")], ["--base", "x"], "'jx' form a cycle"),
+    # a ring of two beside the chain, the walk up from its link endless
+    "ring of two": (["c", "d"], [("jc", "c", "d"), ("jd", "d", "c")], ["--tip", "c"],
+                    "form a cycle"),
+    # a ring of three, the walk down from its link endless
+    "ring of three": (["e", "f", "g"], [("je", "e", "f"), ("jf", "f", "g"), ("jg", "g", "e")],
+                      ["--base", "e"], "form a cycle"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("shape", list(CYCLES))
+def test_a_urdf_with_a_cycle_is_refused_not_walked_forever(tmp_path, shape):
+    """Issue 24 #6: three shapes of cycle made `h4 describe` (and --check) loop forever. Each
+    now: exit 2 within the timeout, one line naming the joints of the cycle, no output file.
+    Run as a process, so that the old endless walk fails the test instead of hanging it."""
+    import subprocess
+    import sys
+
+    extra_links, extra_joints, flags, message = CYCLES[shape]
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text(_urdf(["base", "l1", "l2", *extra_links], CHAIN + extra_joints))
+    out = tmp_path / "r.toml"
+    for args in (
+        [str(urdf), "--out", str(out), *flags],
+        ["--check", str(ROBOTS / "abb_irb120.toml"), str(urdf), *flags],
+    ):
+        res = subprocess.run(
+            [sys.executable, "-m", "calib.cli", "describe", *args],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        err = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(err) == 1, res.stderr
+        assert message in err[0] and str(urdf) in err[0], err
+        assert not out.exists()
