@@ -621,6 +621,12 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("calib/describe.py", "    _check_acyclic(parent_of, p)\n", ""),),
         ("tests/test_description_trust.py",),
     ),
+    Mutation(
+        "sweep-slug-collides",
+        "two grid points that sanitise alike share one folder and Dask key (issue 24 #3)",
+        (Edit("testbed/sweep.py", "    if slug != text:\n", "    if False:\n"),),
+        ("tests/test_sweep_trust.py",),
+    ),
 )
 
 

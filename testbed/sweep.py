@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import datetime as dt
 import fnmatch
+import hashlib
 import importlib
 import io
 import itertools
@@ -94,12 +95,30 @@ class SweepSpec:
         return {**self.options, **task.grid}
 
 
+_SAFE = r"[A-Za-z0-9_.=,+-]"
+
+
+def _value_text(value: Any) -> str:
+    """A grid value as written in a folder name: a string bare (as --grid takes it), where
+    --grid would read it back as that string, anything else as JSON."""
+    if isinstance(value, str) and value and parse_value(value) == value:
+        return value
+    return json.dumps(value, separators=(",", ":"))
+
+
 def point_slug(point: dict[str, Any]) -> str:
-    """A grid point as a folder name: `default` for none, else key=value joined by `,`."""
+    """A grid point as a folder name (and Dask key): `default` for none, else key=value
+    joined by `,`. Where a character had to be replaced (a path's `/`, a quote), a hash of
+    the point follows, so that two points never share a folder: `robot=/a/h4.toml` and
+    `robot=/a_h4.toml` read alike but are different robots."""
     if not point:
         return "default"
-    text = ",".join(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in point.items())
-    return re.sub(r"[^A-Za-z0-9_.=,+-]", "_", text)
+    text = ",".join(f"{k}={_value_text(v)}" for k, v in point.items())
+    slug = re.sub(f"[^{_SAFE[1:-1]}]", "_", text)
+    if slug != text:
+        exact = json.dumps(point, sort_keys=True, separators=(",", ":"))
+        slug += "-" + hashlib.sha256(exact.encode()).hexdigest()[:10]
+    return slug
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -139,7 +158,11 @@ def parse_grid(pairs: Sequence[str]) -> dict[str, list[Any]]:
             raise CalibError(f"--grid {pair!r}: expected KEY=V1,V2,... with no empty value")
         if key in grid:
             raise CalibError(f"--grid {pair!r}: {key} is already on the grid")
-        grid[key] = [parse_value(v) for v in values]
+        parsed = [parse_value(v) for v in values]
+        for i, v in enumerate(parsed):
+            if v in parsed[:i]:
+                raise CalibError(f"--grid {pair!r}: the value {values[i]} twice")
+        grid[key] = parsed
     return grid
 
 
@@ -175,6 +198,11 @@ def check_spec(spec: SweepSpec) -> None:
     both = sorted(set(spec.grid) & set(spec.options))
     if both:
         raise CalibError(f"option {both[0]!r} is both fixed (--option) and on the --grid")
+    slugs: dict[str, dict[str, Any]] = {}
+    for point in spec.points():
+        other = slugs.setdefault(point_slug(point), point)
+        if other != point:  # pragma: no cover - the hash keeps them apart
+            raise CalibError(f"--grid: the points {other} and {point} share a folder name")
 
 
 # ------------------------------------------------------------------ run folders, resuming

@@ -19,11 +19,13 @@ def probe_scores(seed: int, scale: float = 1.0) -> dict[str, float]:
     }
 
 
-@register(NAME, "test probe for h4 sweep", options=("scale", "fail_seed", "sleep_s"))
+@register(NAME, "test probe for h4 sweep", options=("scale", "fail_seed", "sleep_s", "label"))
 def probe(ctx: RunContext) -> None:
     time.sleep(float(ctx.options.get("sleep_s", 0.0)))
     if ctx.seed == ctx.options.get("fail_seed"):
         raise RuntimeError(f"probe failure at seed {ctx.seed}")
     scores = probe_scores(ctx.seed, float(ctx.options.get("scale", 1.0)))
     ctx.results = {"models": list(scores), "score": scores, "started": time.time()}
+    if "label" in ctx.options:  # any value, echoed: which grid point this run was
+        ctx.results["label"] = ctx.options["label"]
     ctx.summary = [f"probe seed {ctx.seed}"]

@@ -43,3 +43,42 @@ def test_a_sweep_folder_of_its_own_is_accepted(tmp_path):
     (done / "summary.md").write_text("")
     check_own_folder(done)
     assert Path(done / "sweep.json").exists()
+
+
+def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
+    """Issue 24 #3: `--grid robot=/a/h4.toml,/a_h4.toml` sanitised both points to one folder
+    name and Dask key: one task ran and sweep.json gave both its results. Now two folders,
+    each run with its own value (the probe echoes it), and the same command resumes with
+    both complete. Catches a slug that drops what it replaced."""
+    from tests.test_sweep import h4
+
+    out = tmp_path / "sweep"
+    args = ["sweep", "sweep-probe", "--seeds", "0", "--grid", "label=/a/h4.toml,/a_h4.toml",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
+    res = h4(*args)
+    assert res.returncode == 0, res.stderr
+    tasks = json.loads((out / "sweep.json").read_text())["tasks"]
+    assert [t["grid"]["label"] for t in tasks] == ["/a/h4.toml", "/a_h4.toml"]
+    assert tasks[0]["run"] != tasks[1]["run"]
+    for t in tasks:
+        assert t["results"]["label"] == t["grid"]["label"]
+        config = json.loads((out / t["run"] / "config.json").read_text())
+        assert config["options"]["label"] == t["grid"]["label"]
+    res = h4(*args)
+    assert res.returncode == 0 and "all 2 tasks already complete" in res.stderr, res.stderr
+
+
+def test_slugs_by_hand():
+    """Plain values stay readable; a replaced character adds a hash, so points differing only
+    there differ; a value twice on the grid is refused. Catches the collision coming back."""
+    import pytest
+
+    from calib.errors import CalibError
+    from testbed.sweep import parse_grid, point_slug
+
+    assert point_slug({"robot": "smart_h4", "n": 50}) == "robot=smart_h4,n=50"
+    a, b = point_slug({"robot": "/a/h4.toml"}), point_slug({"robot": "/a_h4.toml"})
+    assert a != b and a.startswith("robot=_a_h4.toml-") and "/" not in a + b
+    assert point_slug({"m": "2"}) != point_slug({"m": 2})
+    with pytest.raises(CalibError, match="twice"):
+        parse_grid(["scale=1,1.0"])
