@@ -627,6 +627,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("testbed/sweep.py", "    if slug != text:\n", "    if False:\n"),),
         ("tests/test_sweep_trust.py",),
     ),
+    Mutation(
+        "sweep-dashboard-on-all-interfaces",
+        "h4 sweep's dashboard is reachable from other machines on 0.0.0.0:8787 (issue 24 #8)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '            dashboard_address=f"{LOOPBACK}:8787",',
+                '            dashboard_address=":8787",',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
+    ),
 )
 
 

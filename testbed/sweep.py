@@ -52,6 +52,7 @@ DEFAULT_TIMEOUT_S = 10.0  # how long a --scheduler gets to answer
 DEFAULT_OUT = Path("runs") / "sweeps"
 RUN_FILES = ("config.json", "results.json", "summary.md", "recording.rrd")
 LEVEL = 0.95  # of the confidence intervals in summary.md
+LOOPBACK = "127.0.0.1"  # where the local cluster listens
 
 # ------------------------------------------------------------------------------ the spec
 
@@ -411,7 +412,10 @@ def connect(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":8787",
+            # loopback only: the scheduler, the workers and the dashboard take no connection
+            # from another machine (a scheduler runs what it is sent: docs/sweep-security.md)
+            host=LOOPBACK,
+            dashboard_address=f"{LOOPBACK}:8787",
             silence_logs=logging.ERROR,
         )
     with cluster, Client(cluster) as client:

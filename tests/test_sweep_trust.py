@@ -82,3 +82,53 @@ def test_slugs_by_hand():
     assert point_slug({"m": "2"}) != point_slug({"m": 2})
     with pytest.raises(CalibError, match="twice"):
         parse_grid(["scale=1,1.0"])
+
+
+def _listening(pid: int) -> set[tuple[str, int]]:
+    """The (address, port) pairs the process `pid` and its children listen on (TCP)."""
+    import psutil
+
+    root = psutil.Process(pid)
+    out = set()
+    for proc in [root, *root.children(recursive=True)]:
+        try:
+            conns = proc.net_connections(kind="inet")
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        out |= {(c.laddr.ip, c.laddr.port) for c in conns if c.status == psutil.CONN_LISTEN}
+    return out
+
+
+def test_a_local_sweep_listens_on_loopback_only(tmp_path):
+    """Issue 24 #8: the local cluster's dashboard listened on 0.0.0.0:8787, reachable from
+    other machines. While a sweep runs, every listening socket of it and its workers is on
+    127.0.0.1 or ::1 (the scheduler, the dashboard, the workers and nannies: at least three
+    are seen, so the test looks at a running cluster). Catches any part bound to all
+    interfaces."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from tests.test_sweep import PROBE, REPO
+
+    out = tmp_path / "sweep"
+    args = ["sweep", "sweep-probe", "--seeds", "0-1", "--option", "sleep_s=4",
+            "--workers", "1", "--out", str(out)]  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    seen: set[tuple[str, int]] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            seen |= _listening(proc.pid)
+            time.sleep(0.2)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert len(seen) >= 3, seen
+    assert {ip for ip, _ in seen} <= {"127.0.0.1", "::1"}, seen
+    assert "dashboard: http://127.0.0.1:" in err
