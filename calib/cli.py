@@ -1135,7 +1135,10 @@ def _describe(args: argparse.Namespace) -> int:
     plan = plan_outputs({"URDF": args.files[0]}, {"robot description": args.out})
     urdf = describe.read_urdf(args.files[0])
     chain = describe.serial_chain(urdf, args.base, args.tip)
-    text = describe.description_text(chain, urdf, args.name or Path(args.out).stem)
+    from calib.description import Where, robot_name
+
+    name = robot_name(args.name or Path(args.out).stem, Where("--name", "robot", "name"))
+    text = describe.description_text(chain, urdf, name)
     plan.write({"robot description": text})
     print(
         f"{len(chain.joints)} joints {chain.base} -> {chain.tip}: wrote {args.out} (joint map: "

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -481,6 +482,20 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
     return replace(robot, deviation_bounds=_plausibility(data, where))
 
 
+ROBOT_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]{0,63}")
+
+
+def robot_name(name: Any, where: Where) -> str:
+    """`name` when it is an identifier (a letter or `_`, then letters, digits, `_` or `-`; at
+    most 64), else a DescriptionError at `where`: the name becomes folder and file names
+    (mjcf/<name>/) and XML names, so a path (`/abs`, `../x`) or markup is never one."""
+    if not (isinstance(name, str) and ROBOT_NAME.fullmatch(name)):
+        raise where.error(
+            f"must be an identifier (a letter or _, then letters, digits, _ or -), got {name!r}"
+        )
+    return name
+
+
 def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
     head = _table(data, "robot", where)
     for key in ("joints", "chain"):  # arrays of names (a string would iterate by character)
@@ -492,6 +507,7 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
             raise DescriptionError(
                 f"{where}: [robot] missing key {key}", path=where, table="robot", key=key
             )
+    robot_name(head["name"], Where(where, "robot", "name"))
     if "links" not in data or not isinstance(data["links"], list):
         raise DescriptionError(f"{where}: missing table [[links]]", path=where, table="links")
     links = tuple(

@@ -639,6 +639,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
     ),
+    Mutation(
+        "robot-name-a-path",
+        "a robot named ../../x makes python -m testbed.model write outside mjcf/ (issue 24 #10)",
+        (
+            Edit(
+                "calib/description.py",
+                '    robot_name(head["name"], Where(where, "robot", "name"))\n',
+                "",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
 )
 
 

@@ -70,6 +70,8 @@ def layout(robot: Robot) -> Layout:
         free = springs
     held = tuple(j for j in actuated if j not in springs)
     folder = MJCF_ROOT / robot.name
+    if folder.resolve().parent != MJCF_ROOT.resolve():  # load_robot refuses such names
+        raise TestbedError(f"{robot.path}: robot name {robot.name!r} is not a folder name")
     stem = Path(robot.path).stem if robot.path.endswith(".toml") else robot.name
     return Layout(actuated, passive, springs, free, held, folder, folder / f"{stem}.xml")
 
@@ -796,5 +798,11 @@ def write_nominal_xml(robot: Robot | None = None) -> Path:
 if __name__ == "__main__":
     import sys
 
-    for name in sys.argv[1:] or ["smart_h4"]:
-        print(f"wrote {write_nominal_xml(load_robot(name))}")
+    from calib.errors import CalibError
+
+    try:
+        for name in sys.argv[1:] or ["smart_h4"]:
+            print(f"wrote {write_nominal_xml(load_robot(name))}")
+    except CalibError as exc:
+        print(f"testbed.model: error: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -105,3 +105,39 @@ def test_a_urdf_with_a_cycle_is_refused_not_walked_forever(tmp_path, shape):
         assert res.returncode == 2 and len(err) == 1, res.stderr
         assert message in err[0] and str(urdf) in err[0], err
         assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "name", ["/abs/path", "../../x", "a/b", "", "x y", "<r>", "1abc", "a" * 65]
+)
+def test_a_robot_name_that_is_not_an_identifier_is_refused(tmp_path, name):
+    """Issue 24 #10: `name = "/abs/path"` or `"../../x"` made `python -m testbed.model FILE`
+    write outside mjcf/. Now load_robot refuses it naming [robot] name, and the command
+    exits 2 in one line, writing nothing anywhere. Catches a name taken as a path."""
+    import subprocess
+    import sys
+
+    text = (
+        (ROBOTS / "abb_irb120.toml").read_text().replace('name = "abb_irb120"', f"name = {name!r}")
+    )
+    path = tmp_path / "sub" / "robot.toml"
+    path.parent.mkdir()
+    path.write_text(text)
+    with pytest.raises(CalibError, match=r"\[robot\] name: must be an identifier"):
+        load_robot(path)
+    before = sorted(tmp_path.rglob("*"))
+    res = subprocess.run([sys.executable, "-m", "testbed.model", str(path)], capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path / "sub")  # fmt: skip
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "must be an identifier" in res.stderr
+    assert sorted(tmp_path.rglob("*")) == before
+    assert not Path("/abs").exists()
+
+
+def test_identifier_names_load():
+    """Every shipped robot's name, and a name with - and _, load."""
+    for toml in ROBOTS.glob("*.toml"):
+        load_robot(toml)
+    from calib.description import Where, robot_name
+
+    assert robot_name("my-robot_2", Where("x", "robot", "name")) == "my-robot_2"
