@@ -1207,15 +1207,16 @@ def _load_and_register(entry_point: Any, commands: Commands) -> None:
 def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = None) -> int:
     """`h4`: parse `argv` with the calibration commands and those of `plugins` (default: the
     installed ones) and run the command; its CalibError or OSError is one line and status 2."""
-    parser = build_parser(installed_plugins() if plugins is None else plugins)
-    args = parser.parse_args(argv)
-    try:
+    try:  # the parser too: building it imports the plugins, which a Ctrl-C may interrupt
+        parser = build_parser(installed_plugins() if plugins is None else plugins)
+        args = parser.parse_args(argv)
         status = args.func(args)
     except CalibError as exc:
         print(f"h4: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"h4: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("h4: interrupted", file=sys.stderr)

@@ -111,7 +111,7 @@ def check_targets(data: Any, folds: np.ndarray) -> None:
         seen = set(names[folds != f].tolist())
         for i in np.flatnonzero((folds == f) & ~np.isin(names, list(seen))):
             raise UnseenTargetError(
-                f"{data.path}: {data.row_label(int(i))}, column target: target {names[i]!r} "
+                f"{data.path}: {data.row_label(int(i))}, column target: target {str(names[i])!r} "
                 f"is measured only in configurations fold {f + 1} holds out: no fit without "
                 "them can place it (measure it in more configurations, or leave its rows out)",
                 target=str(names[i]), fold=int(f) + 1, path=data.path,

@@ -240,9 +240,30 @@ def _deg(
             raise _err(where, f"missing {key}", key)
         return default
     value = table[key]
-    if not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise _err(where, f"{key} must be a finite number, got {value!r}", key)
+    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:
+        raise _err(
+            where, f"{key} = {value:g} m: no robot's link is longer than {MAX_LENGTH_M:g} m "
+            "(lengths are in metres)", key,
+        )  # fmt: skip
     return math.radians(value) if key.endswith("_deg") else float(value)
+
+
+MAX_LENGTH_M = 100.0  # [m] longer than any robot's link
+MIN_EXTENT_M = 0.01  # [m] the sum of a robot's link lengths: no arm is smaller
+
+
+def _check_extent(links: tuple[Link, ...], where: str) -> None:
+    """A DescriptionError when the links' lengths sum to less than MIN_EXTENT_M: a robot of
+    micrometres is one written in the wrong unit (or not at all), which the simulation and
+    the fit's plausibility checks cannot take."""
+    extent = sum(abs(lk.d) + abs(lk.a) for lk in links)
+    if extent < MIN_EXTENT_M:
+        raise Where(where, "[[links]]").error(
+            f"the link lengths sum to {extent:.3g} m, under {MIN_EXTENT_M * 1e3:g} mm: no "
+            "robot is that small (lengths are in metres)"
+        )
 
 
 def _err(where: str | Where, text: str, key: str | None = None) -> CalibError:
@@ -514,6 +535,7 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         _link(t, Where(where, f"[[links]] {i} ({t.get('name', '?')})"))
         for i, t in enumerate(data["links"])
     )
+    _check_extent(links, where)
     names = [lk.name for lk in links]
     dup = [n for n in names if names.count(n) > 1]
     if dup:

@@ -133,7 +133,7 @@ class Calibration:
         missing = [t for t in target if t not in known]
         if missing:
             raise CalibError(
-                f"target {missing[0]!r} is not one of the calibration's "
+                f"target {str(missing[0])!r} is not one of the calibration's "
                 f"({', '.join(sorted(known))})"
             )
         return poses @ np.array([known[t] for t in target]).reshape(-1, 4, 4)

@@ -102,14 +102,27 @@ def _make_parents(path: Path, created: list[Path]) -> None:
         created.append(folder)
 
 
+def named(exc: OSError, path: Path) -> OSError:
+    """`exc` with the file name it is about: an error of a write to a file descriptor (a
+    full disk, say) names no file, and "h4: error: : No space left on device" helps no one."""
+    if exc.filename is not None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror or str(exc), str(path))
+
+
 def _temporary(path: Path, text: str) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise named(exc, path) from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.chmod(tmp, 0o644)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise named(exc, path) from None
         raise
     return Path(tmp)
 

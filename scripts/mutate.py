@@ -651,6 +651,57 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_description_trust.py",),
     ),
+    Mutation(
+        "parser-outside-try",
+        "a Ctrl-C while h4 imports its plugins prints a traceback (issue 24 #12)",
+        (
+            Edit(
+                "calib/cli.py",
+                "    try:  # the parser too: building it imports the plugins, which a Ctrl-C may "
+                "interrupt\n        parser = build_parser(installed_plugins() if plugins is None "
+                "else plugins)\n        args = parser.parse_args(argv)\n",
+                "    parser = build_parser(installed_plugins() if plugins is None else plugins)\n"
+                "    args = parser.parse_args(argv)\n    try:\n",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_ctrl_c_while_h4_starts_is_one_line",),
+    ),
+    Mutation(
+        "sweep-interrupt-logs-tracebacks",
+        "a Ctrl-C on a sweep prints its workers' nanny tracebacks (issue 24 #12)",
+        (Edit("testbed/sweep.py", "            _quiet_shutdown()\n", ""),),
+        ("tests/test_cli_trust.py::test_ctrl_c_on_a_sweep_prints_no_worker_traceback",),
+    ),
+    Mutation(
+        "full-disk-names-no-file",
+        "a full disk says `h4: error: : No space left on device` (issue 24 #13)",
+        (Edit("calib/outputs.py", "    if exc.filename is not None:\n", "    if True:\n"),),
+        ("tests/test_cli_trust.py::test_a_full_disk_names_the_file",),
+    ),
+    Mutation(
+        "link-of-1e300-m",
+        "a robot of 1e300 m links gives MuJoCo ValueErrors (issue 24 #12)",
+        (
+            Edit(
+                "calib/description.py",
+                '    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:',
+                "    if False:",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_absurd_link_lengths_are_one_line",),
+    ),
+    Mutation(
+        "stale-temporaries-of-todo-only",
+        "a killed worker's .seed-1.* folder stays once its task completes (issue 24 #13)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '_remove_stale_temporaries(spec, tasks), "a killed run")',
+                '0, "a killed run")',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_killed_workers_temporary_folder_is_removed_and_said",),
+    ),
 )
 
 

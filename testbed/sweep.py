@@ -260,13 +260,17 @@ def completed_results(spec: SweepSpec, task: Task) -> dict[str, Any] | None:
     return results if isinstance(results, dict) else {"value": results}
 
 
-def _remove_stale_temporaries(spec: SweepSpec, tasks: Sequence[Task]) -> None:
-    """run_experiment's temporary folders (.seed-S.*) left by a sweep killed mid-task."""
+def _remove_stale_temporaries(spec: SweepSpec, tasks: Sequence[Task]) -> int:
+    """run_experiment's temporary folders (.seed-S.*) left by a sweep or a worker killed
+    mid-task (no task of this sweep runs when it is called); returns how many."""
+    removed = 0
     for task in tasks:
         run = spec.out / task.run
         if run.parent.is_dir():
             for tmp in run.parent.glob(f".{run.name}.*"):
                 shutil.rmtree(tmp, ignore_errors=True)
+                removed += 1
+    return removed
 
 
 # ----------------------------------------------------------------------- the task itself
@@ -419,7 +423,21 @@ def connect(
             silence_logs=logging.ERROR,
         )
     with cluster, Client(cluster) as client:
-        yield client
+        try:
+            yield client
+        except BaseException:
+            _quiet_shutdown()
+            raise
+
+
+def _quiet_shutdown() -> None:
+    """Nothing more from Dask's loggers: a Ctrl-C closes the cluster while its tasks run, and
+    its nannies log each cancelled close as an ERROR with a traceback (issue 24 #12), where
+    the user should read the sweep's one line and "h4: interrupted" alone."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def _dashboard(client: Any) -> str:
@@ -435,13 +453,14 @@ def execute(
     scheduler: str | None = None,
     workers: int | None = None,
     timeout: float = DEFAULT_TIMEOUT_S,
-    stream: TextIO = sys.stderr,
+    stream: TextIO | None = None,
 ) -> list[dict[str, Any]]:
     """Run the sweep's tasks that are not complete yet and write sweep.json, summary.md and
     recording.rrd; returns the task records (sweep.json's tasks). Bad arguments and a
     scheduler that does not answer raise CalibError before any task starts."""
     from testbed.experiments import EXPERIMENTS
 
+    stream = stream or sys.stderr  # the stderr of the call, not of the import
     check_spec(spec)
     check_own_folder(spec.out)
     module = EXPERIMENTS[spec.experiment].func.__module__
@@ -453,9 +472,9 @@ def execute(
             records[i] = _record(task, results, None, None)
     todo = [i for i in range(len(tasks)) if i not in records]
     progress = Progress(len(tasks), len(records), stream)
+    _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed run")
     if todo:
         with connect(scheduler, workers, timeout, stream) as client:
-            _remove_stale_temporaries(spec, [tasks[i] for i in todo])
             (spec.out / "runs").mkdir(parents=True, exist_ok=True)
             n = len(client.scheduler_info().get("workers", {}))
             where = f"the cluster at {scheduler}" if scheduler else "a local cluster"
@@ -465,6 +484,8 @@ def execute(
                 f"{_dashboard(client)}"
             )
             _run_all(client, spec, module, tasks, todo, records, progress)
+        # a worker killed mid-task leaves its temporary folder; Dask ran the task again
+        _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed worker")
     else:
         progress.say(f"[sweep] {spec.experiment}: all {len(tasks)} tasks already complete")
     progress.show(force=True)
@@ -472,6 +493,14 @@ def execute(
     ordered = [records[i] for i in range(len(tasks))]
     write_outputs(spec, ordered)
     return ordered
+
+
+def _say_removed(progress: Progress, removed: int, by: str) -> None:
+    if removed:
+        progress.say(
+            f"[sweep] removed {removed} temporary run folder{'s' if removed != 1 else ''} "
+            f"left by {by} (.seed-*)"
+        )
 
 
 def _record(

@@ -138,12 +138,12 @@ TESTBED = {"simulate", "run", "sweep", "view"}
 
 
 def test_pyproject_wires_one_h4_to_calib_and_the_testbed_plugin():
-    """pyproject.toml's `h4` is calib.cli:main and its `h4.commands` plugin, resolved by name,
-    adds the testbed's commands and the MJCF export. Catches the entry point left at
-    testbed.cli:main (then `h4 calibrate` needs the testbed), a plugin name that does not
-    resolve, and a plugin that forgets a command."""
+    """pyproject.toml's `h4` is calib.entry:main (calib.cli.main imported in a try) and its
+    `h4.commands` plugin, resolved by name, adds the testbed's commands and the MJCF export.
+    Catches the entry point left at testbed.cli:main (then `h4 calibrate` needs the
+    testbed), a plugin name that does not resolve, and a plugin that forgets a command."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    assert project["scripts"]["h4"] == "calib.cli:main"
+    assert project["scripts"]["h4"] == "calib.entry:main"
     plugins = project["entry-points"][cli.PLUGIN_GROUP]
     assert list(plugins) == ["testbed"]
     module, _, name = plugins["testbed"].partition(":")

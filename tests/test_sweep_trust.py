@@ -132,3 +132,26 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
     assert len(seen) >= 3, seen
     assert {ip for ip, _ in seen} <= {"127.0.0.1", "::1"}, seen
     assert "dashboard: http://127.0.0.1:" in err
+
+
+def test_a_killed_workers_temporary_folder_is_removed_and_said(tmp_path, capsys):
+    """Issue 24 #13: a SIGKILLed worker's `.seed-1.*` temporary folder stayed (Dask ran the
+    task again elsewhere, so it was complete and its folder never looked at again). The next
+    run removes it and says so, even with every task complete. Catches the clean-up limited
+    to the tasks still to run."""
+    import tests.sweep_experiments  # noqa: F401  (registers the probe experiment)
+
+    out = tmp_path / "sweep"
+    for seed in (0, 1):  # both tasks complete, as the sweep would have left them
+        run = out / "runs" / "default" / f"seed-{seed}"
+        assert main(["run", "sweep-probe", "--seed", str(seed), "--out", str(run)]) == 0
+    stale = out / "runs" / "default" / ".seed-1.k1ll3d"
+    stale.mkdir()
+    (stale / "recording.rrd").write_bytes(b"half")
+    capsys.readouterr()
+    assert main(["sweep", "sweep-probe", "--seeds", "0-1", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "removed 1 temporary run folder left by a killed run" in err, err
+    assert "all 2 tasks already complete" in err
+    assert not stale.exists()
+    assert sorted(p.name for p in (out / "runs" / "default").iterdir()) == ["seed-0", "seed-1"]
