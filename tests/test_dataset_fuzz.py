@@ -232,3 +232,89 @@ def test_fuzz_through_the_command_line(tmp_path, base):
             assert len(res.stderr.strip().splitlines()) == 1, res.stderr
             assert not (tmp_path / f"P{k}.json").exists()
         assert path.read_bytes() == bytes(b)
+
+
+def test_fuzz_duplicated_configurations_are_counted_once(tmp_path, base):
+    """Issue 24 #2: rows repeated (whole or with a new pose_id, anywhere in the file) are the
+    same configuration. For random repeats of random rows, the distinct configurations
+    calib counts (the measurement doubt's and `h4 check`'s) equal the oracle's count of
+    distinct joint tuples read independently. Catches counting rows or pose_ids."""
+    from calib.plausibility import distinct_configurations
+
+    rng = np.random.default_rng(2)
+    rows = _cells(base)
+    header, body = rows[0], rows[1:]
+    pid = header.index("pose_id")
+    path = tmp_path / "F.csv"
+    for case in range(200):
+        picked = [
+            list(body[int(i)]) for i in rng.integers(len(body), size=int(rng.integers(1, 30)))
+        ]
+        for r in picked:
+            if rng.random() < 0.5:
+                r[pid] = f"again{case}-{rng.integers(1_000_000)}"
+        mixed = [list(r) for r in body] + picked
+        order = rng.permutation(len(mixed))
+        raw = _join([header] + [mixed[i] for i in order])
+        expected = oracle(raw)
+        path.write_bytes(raw)
+        d = read_dataset(path)
+        assert int(distinct_configurations(d.q).max()) + 1 == len({tuple(q) for q in expected["q"]})
+
+
+PARAM_VALUES = [True, False, "0.001", None, [], {}, float("nan"), float("inf"), -float("inf"),
+                1e308, -1e308, 1e3, 7.0, 1e-4, 0, -2e-3]  # fmt: skip
+
+
+def _params_oracle(key: str, value: object, extent: float) -> bool:
+    """Whether a PARAMS.json parameter of that name and value is loadable, by the contract of
+    docs/interfaces.md read independently: a JSON number (not a bool), finite, a length at
+    most the robot's extent (>= 1 m), an angle at most 2 pi, anything else at most 1."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return False
+    kind = key.split("_")[0]
+    bound = max(extent, 1.0) if kind in ("d", "a", "b") else (
+        2 * math.pi if kind in ("theta", "alpha", "beta") else 1.0)  # fmt: skip
+    return abs(value) <= bound
+
+
+def test_fuzz_hand_edited_params(tmp_path, base):
+    """Issue 24 #5: random hand edits of a PARAMS.json's parameters (booleans, strings, null,
+    non-finite, absurd and plausible numbers, one to three at a time). load_calibration
+    either refuses with CalibError exactly when the oracle calls an edit invalid, or reads
+    every parameter as written. Catches `true` read as 1.0, a string parsed, 1e308 or NaN
+    loaded, and any other exception."""
+    import json
+
+    from calib.cli import main
+    from calib.identify import load_calibration
+
+    data = tmp_path / "D.csv"
+    data.write_bytes(base)
+    params = tmp_path / "P.json"
+    assert main(["calibrate", str(data), "--model", "2", "--out", str(params)]) in (0, 3)
+    doc = json.loads(params.read_text())
+    names = list(doc["parameters"])
+    extent = sum(abs(v) for k, v in doc["nominal"].items() if k.split("_")[0] in ("d", "a", "b"))
+    rng = np.random.default_rng(3)
+    edited = tmp_path / "E.json"
+    n_valid = 0
+    for _ in range(300):
+        new = json.loads(json.dumps(doc))
+        edits = {}
+        for _ in range(int(rng.integers(1, 4))):
+            key = names[int(rng.integers(len(names)))]
+            edits[key] = PARAM_VALUES[int(rng.integers(len(PARAM_VALUES)))]
+        new["parameters"].update(edits)
+        edited.write_text(json.dumps(new))
+        valid = all(_params_oracle(k, v, extent) for k, v in edits.items())
+        try:
+            cal = load_calibration(str(edited))
+        except CalibError:
+            assert not valid, edits
+            continue
+        assert valid, edits
+        n_valid += 1
+        for k, v in edits.items():
+            assert cal.parameters[k] == float(v)  # type: ignore[arg-type]
+    assert 20 < n_valid < 280  # both outcomes are exercised
