@@ -702,6 +702,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sweep_trust.py::test_a_killed_workers_temporary_folder_is_removed_and_said",),
     ),
+    Mutation(
+        "viewer-outlives-h4",
+        "after a SIGKILL of h4 view its rerun server keeps running with no parent (issue 24 #7)",
+        (
+            Edit(
+                "testbed/view.py",
+                "preexec_fn=_die_with_parent if on_linux else None",
+                "preexec_fn=None",
+            ),
+        ),
+        ("tests/test_view_lifetime.py",),
+    ),
 )
 
 

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 from urllib.parse import quote
 
 from calib.errors import CalibError
@@ -101,6 +102,54 @@ def viewer_command(
     ]
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child, before exec
+    """The viewer gets SIGTERM when `h4 view` dies, SIGKILL included (Linux's
+    PR_SET_PDEATHSIG; elsewhere the signal handlers of run_viewer only)."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:  # the parent died before the prctl: do not outlive it
+        os._exit(1)
+
+
+class _Stopped(Exception):
+    """SIGTERM or SIGHUP (args[0]) reached `h4 view`: stop the viewer, exit 128 + it."""
+
+
+def run_viewer(cmd: list[str], log: Any) -> int:
+    """Run the viewer until it exits; its status. The viewer dies with `h4 view`: a SIGTERM
+    or SIGHUP to h4 stops it (and h4 exits 128 + the signal), a Ctrl-C stops both, and a SIGKILL
+    of h4 ends it too (issue 24 #7: it kept serving, and burning CPU, with no parent)."""
+    import signal
+
+    def stop(signum: int, frame: Any) -> None:
+        raise _Stopped(signum)
+
+    on_linux = sys.platform.startswith("linux")
+    proc = subprocess.Popen(cmd, stderr=log, preexec_fn=_die_with_parent if on_linux else None)
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return proc.wait()
+    except (_Stopped, KeyboardInterrupt) as exc:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise SystemExit(128 + int(exc.args[0])) from None  # as a shell reports the signal
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _last_line(text: str) -> str:
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
     return lines[-1][:300] if lines else ""
@@ -138,7 +187,7 @@ def view(
     cmd = viewer_command(exe, rrd, web, web_port, grpc_port, bind)
     # The viewer's own log goes to a file: on failure its last line is what went wrong.
     with tempfile.TemporaryFile(mode="w+") as log:
-        status = subprocess.run(cmd, stderr=log, check=False).returncode
+        status = run_viewer(cmd, log)
         if status in (0, -2, 130):  # closed, or stopped with Ctrl-C
             return
         log.seek(0)
