@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import atomic_write_text, read_dataset, write_dataset
-from calib.description import load_robot
+from calib.data.dataset import atomic_write_text, read_dataset, write_dataset
 from calib.errors import CalibError
+from calib.robot.description import load_robot
 from testbed.cli import main
 from tests.conftest import noisy_campaign
 
@@ -92,7 +92,7 @@ def test_a_full_disk_names_the_file(tmp_path, capsys, monkeypatch, robot):
 def test_a_target_is_named_as_written(tmp_path):
     """Issue 24 #13: an unseen target was named `np.str_('smr9')`. Catches a numpy string's
     repr in the message."""
-    from calib import crossvalidation
+    from calib.fit import crossvalidation
 
     cols = list(load_robot("smart_h4").joint_columns)
     lines = [",".join(["pose_id", "target", *cols, "x_mm", "y_mm", "z_mm"])]

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.dataset import read_dataset, write_dataset
+from calib.data.dataset import read_dataset, write_dataset
 from calib.errors import CalibError
 from tests.conftest import noisy_campaign
 
@@ -239,7 +239,7 @@ def test_fuzz_duplicated_configurations_are_counted_once(tmp_path, base):
     same configuration. For random repeats of random rows, the distinct configurations
     calib counts (the measurement doubt's and `h4 check`'s) equal the oracle's count of
     distinct joint tuples read independently. Catches counting rows or pose_ids."""
-    from calib.plausibility import distinct_configurations
+    from calib.fit.plausibility import distinct_configurations
 
     rng = np.random.default_rng(2)
     rows = _cells(base)
@@ -287,7 +287,7 @@ def test_fuzz_hand_edited_params(tmp_path, base):
     import json
 
     from calib.cli import main
-    from calib.identify import load_calibration
+    from calib.fit.identify import load_calibration
 
     data = tmp_path / "D.csv"
     data.write_bytes(base)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.dataset import write_dataset
-from calib.description import load_robot
+from calib.data.dataset import write_dataset
 from calib.errors import CalibError
+from calib.robot.description import load_robot
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
 
@@ -138,6 +138,6 @@ def test_identifier_names_load():
     """Every shipped robot's name, and a name with - and _, load."""
     for toml in ROBOTS.glob("*.toml"):
         load_robot(toml)
-    from calib.description import Where, robot_name
+    from calib.robot.description_checks import robot_name
 
-    assert robot_name("my-robot_2", Where("x", "robot", "name")) == "my-robot_2"
+    assert robot_name("my-robot_2", "x.toml") == "my-robot_2"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from calib.cli import main
-from calib.dataset import write_dataset
+from calib.data.dataset import write_dataset
 from tests.conftest import noisy_campaign
 
 

@@ -9,8 +9,8 @@ import json
 import numpy as np
 
 from calib.cli import main
-from calib.dataset import write_dataset
-from calib.plausibility import distinct_configurations
+from calib.data.dataset import write_dataset
+from calib.fit.plausibility import distinct_configurations
 from tests.conftest import noisy_campaign
 
 
