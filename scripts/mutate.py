@@ -714,6 +714,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_view_lifetime.py",),
     ),
+    Mutation(
+        "group-without-journal",
+        "SIGKILL between a group's renames leaves files of two fits side by side (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            notes.append(_finish(journal))",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
+    Mutation(
+        "group-without-lock",
+        "two h4 calibrate on one --out leave files of both fits (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            fcntl.flock(handle, fcntl.LOCK_EX)",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
 )
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from calib.data import group_journal as journal
 from calib.errors import OutputOverlapError
 
 PathLike = str | os.PathLike[str]
@@ -87,6 +88,9 @@ def plan_outputs(
                 output=str(out), output_role=role, other=str(out), other_role="folder",
             )  # fmt: skip
         seen.append((role, out))
+    folders = {out.parent for out in outs.values()}
+    with journal.locked(folders):  # a run killed mid-write: finished before this one works
+        journal.say(journal.recover(folders, [out.name for out in outs.values()]))
     return OutputPlan(outs)
 
 
@@ -118,6 +122,8 @@ def _temporary(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())  # on disk before any rename (issue 24 #11)
         os.chmod(tmp, 0o644)
     except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
@@ -141,11 +147,21 @@ def _backup(path: Path) -> Path:
 
 
 def write_group(texts: Mapping[Path, str]) -> None:
-    """Write every text to its path, all or none; see the module docstring."""
+    """Write every text to its path, all or none, across a crash too (calib.data.
+    group_journal: fsync, a lock on the folders, a journal of the renames); see the module
+    docstring."""
+    folders = {path.parent for path in texts}
+    with journal.locked(folders):
+        journal.say(journal.recover(folders, [p.name for p in texts]))
+        _write_group(texts)
+
+
+def _write_group(texts: Mapping[Path, str]) -> None:
     created: list[Path] = []
     temps: dict[Path, Path] = {}
     backups: dict[Path, Path] = {}
     done: list[Path] = []
+    log: Path | None = None
     try:
         for path in texts:
             _make_parents(path, created)
@@ -154,16 +170,25 @@ def write_group(texts: Mapping[Path, str]) -> None:
         for path in texts:
             if path.exists():
                 backups[path] = _backup(path)
+        entries: list[dict[str, str | None]] = [
+            {"target": str(p.resolve()), "tmp": str(t.resolve()),
+             "backup": str(backups[p].resolve()) if p in backups else None}
+            for p, t in temps.items()
+        ]  # fmt: skip
+        log = journal.write_journal(next(iter(texts)).parent, entries)
         for path, tmp in temps.items():
             os.replace(tmp, path)
             done.append(path)
+        for folder in {path.parent for path in texts}:
+            journal.fsync_folder(folder)
+        log.unlink()
     except BaseException:
         for path in reversed(done):
             if path in backups:
                 os.replace(backups.pop(path), path)
             else:
                 path.unlink(missing_ok=True)
-        for p in [*temps.values(), *backups.values()]:
+        for p in [*temps.values(), *backups.values(), *([log] if log else [])]:
             p.unlink(missing_ok=True)
         for folder in reversed(created):
             try:
