@@ -738,6 +738,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_atomic_groups.py",),
     ),
+    Mutation(
+        "tls-without-security",
+        "h4 sweep --scheduler tls://... connects without Dask's TLS configuration (issue 24 #9)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    return Security(require_encryption=True)",
+                "    return None",
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_sweep_on_a_tls_scheduler",),
+    ),
+    Mutation(
+        "any-scheduler-scheme",
+        "--scheduler inproc://x or ucx://... gives a traceback (issue 24 #9, #12)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not sep or scheme not in SCHEDULER_SCHEMES:",
+                "    if not sep:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
 )
 
 

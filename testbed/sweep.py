@@ -386,6 +386,60 @@ class Progress:
 # ------------------------------------------------------------------------------ running
 
 
+SCHEDULER_SCHEMES = ("tcp", "tls")
+TLS_KEYS = ("distributed.comm.tls.ca-file", "distributed.comm.tls.client.cert")
+
+
+def check_scheduler(address: str) -> str:
+    """`address` when it is tcp://HOST:PORT or tls://HOST:PORT, else a CalibError in one
+    line: Dask's other schemes (inproc, ucx, ws) and anything else are refused before any
+    connection. What connecting to a scheduler means: docs/sweep-security.md."""
+    from urllib.parse import urlsplit
+
+    expected = "expected tcp://HOST:PORT or tls://HOST:PORT"
+    scheme, sep, _ = address.partition("://")
+    if not sep or scheme not in SCHEDULER_SCHEMES:
+        what = f"the scheme {scheme}:// is not supported" if sep else "no scheme"
+        raise CalibError(f"--scheduler {address!r}: {what} ({expected})")
+    try:
+        parts = urlsplit(address)
+        port = parts.port
+    except ValueError as exc:
+        raise CalibError(f"--scheduler {address!r}: {exc} ({expected})") from None
+    if not parts.hostname or port is None or parts.path not in ("", "/") or parts.query:
+        raise CalibError(f"--scheduler {address!r}: {expected}")
+    return address
+
+
+def scheduler_security(address: str) -> Any:
+    """The Dask Security for `address` (checked): none for tcp://, for tls:// Dask's TLS
+    configuration (distributed.comm.tls.ca-file, .client.cert, .client.key: a Dask YAML or
+    DASK_DISTRIBUTED__COMM__TLS__... variables), encryption required; a CalibError naming
+    the keys when they are not set."""
+    check_scheduler(address)
+    if not address.startswith("tls://"):
+        return None
+    import dask
+    from distributed import Security
+
+    missing = [k for k in TLS_KEYS if not dask.config.get(k, None)]
+    if missing:
+        raise CalibError(
+            f"--scheduler {address}: tls:// needs Dask's TLS configuration, and "
+            f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not set (e.g. "
+            "DASK_DISTRIBUTED__COMM__TLS__CA_FILE=ca.pem DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT"
+            "=me.pem; docs/sweep-security.md)"
+        )
+    return Security(require_encryption=True)
+
+
+def _loopback(address: str) -> bool:
+    from urllib.parse import urlsplit
+
+    host = urlsplit(address).hostname or ""
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 @contextlib.contextmanager
 def connect(
     scheduler: str | None, workers: int | None, timeout: float, stream: TextIO
@@ -398,8 +452,16 @@ def connect(
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        security = scheduler_security(scheduler)
+        if scheduler.startswith("tcp://") and not _loopback(scheduler):
+            print(
+                f"[sweep] warning: --scheduler {scheduler}: tcp:// is neither encrypted nor "
+                "authenticated, and a scheduler can run code in this process: use tls:// "
+                "with Dask's TLS configuration (docs/sweep-security.md)",
+                file=stream,
+            )
         try:
-            client = Client(scheduler, timeout=timeout)
+            client = Client(scheduler, timeout=timeout, security=security)
         except (OSError, TimeoutError) as exc:
             raise CalibError(
                 f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
@@ -839,7 +901,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="the experiment's smaller run")
     p.add_argument(
         "--scheduler",
-        help="address of a running Dask scheduler (tcp://HOST:8786); default: a local cluster",
+        help="address of a running Dask scheduler (tcp://HOST:8786, or tls:// with Dask's TLS "
+        "configuration: docs/sweep-security.md); default: a local cluster",
     )
     p.add_argument("--workers", type=int, help="local cluster's worker processes (default: cores)")
     p.add_argument(
@@ -870,6 +933,8 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         raise CalibError(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler is not None:
         raise CalibError("--workers is for the local cluster; with --scheduler the cluster's run")
+    if args.scheduler is not None:
+        scheduler_security(args.scheduler)  # a bad address or TLS set-up: before anything
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise CalibError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.out:

@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from testbed.cli import main
 
 
@@ -155,3 +157,87 @@ def test_a_killed_workers_temporary_folder_is_removed_and_said(tmp_path, capsys)
     assert "all 2 tasks already complete" in err
     assert not stale.exists()
     assert sorted(p.name for p in (out / "runs" / "default").iterdir()) == ["seed-0", "seed-1"]
+
+
+BAD_SCHEDULERS = ["http://h:80", "inproc://x", "ucx://10.0.0.1:13337", "garbage", "tcp://[::1",
+                  "tcp://h", "tls://127.0.0.1:8786"]  # fmt: skip
+
+
+@pytest.mark.parametrize("address", BAD_SCHEDULERS)
+def test_a_bad_scheduler_address_is_one_line_and_starts_nothing(tmp_path, capsys, address):
+    """Issue 24 #9/#12: these gave tracebacks (or an attempt to connect). Each: exit 2, one
+    line naming the address, before any connection or folder; tls:// without Dask's TLS
+    configuration names the keys to set."""
+    out = tmp_path / "sweep"
+    code = main(["sweep", "sweep-probe", "--seeds", "0", "--scheduler", address, "--out", str(out)])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and address in err[0] and "Traceback" not in err[0], err
+    if address.startswith("tls://"):
+        assert "distributed.comm.tls.ca-file" in err[0]
+    assert not out.exists()
+
+
+def _certificate(folder: Path) -> tuple[Path, Path]:
+    """A self-signed certificate for 127.0.0.1 (its own CA) and its key, made by openssl."""
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    cert, key = folder / "cert.pem", folder / "key.pem"
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key),
+         "-out", str(cert), "-days", "1", "-subj", "/CN=127.0.0.1",
+         "-addext", "subjectAltName=IP:127.0.0.1"],
+        check=True, capture_output=True, timeout=60,
+    )  # fmt: skip
+    return cert, key
+
+
+@pytest.mark.slow
+def test_a_sweep_on_a_tls_scheduler(tmp_path):
+    """Issue 24 #9: `tls://` gave a traceback. A scheduler and worker that speak TLS only
+    (certificates required both ways); `h4 sweep --scheduler tls://...` with Dask's TLS
+    configuration in the environment runs the tasks there, and without it is refused.
+    Catches the security configuration not passed to the Client."""
+    import os
+
+    from distributed import LocalCluster, Security
+
+    import tests.sweep_experiments  # noqa: F401  (the worker runs the probe in this process)
+    from tests.test_sweep import h4
+
+    cert, key = _certificate(tmp_path)
+    security = Security(tls_ca_file=str(cert), tls_scheduler_cert=str(cert),
+                        tls_scheduler_key=str(key), tls_worker_cert=str(cert),
+                        tls_worker_key=str(key), tls_client_cert=str(cert),
+                        tls_client_key=str(key), require_encryption=True)  # fmt: skip
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tls://",
+                           host="127.0.0.1", security=security, dashboard_address=None)  # fmt: skip
+    with cluster:
+        address = cluster.scheduler_address
+        assert address.startswith("tls://")
+        out = tmp_path / "sweep"
+        env = {
+            "DASK_DISTRIBUTED__COMM__TLS__CA_FILE": str(cert),
+            "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT": str(cert),
+            "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY": str(key),
+        }
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        try:
+            res = h4("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
+                     "--timeout", "30", "--out", str(out))  # fmt: skip
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        assert res.returncode == 0, res.stderr
+        tasks = json.loads((out / "sweep.json").read_text())["tasks"]
+        assert [t["results"]["score"]["a"] for t in tasks] == [0.0, 1.0]
+        res = h4("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
+                 "--out", str(tmp_path / "other"))  # fmt: skip
+        assert res.returncode == 2 and "needs Dask's TLS configuration" in res.stderr
