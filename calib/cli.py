@@ -1154,7 +1154,10 @@ def _describe(args: argparse.Namespace) -> int:
     plan = plan_outputs({"URDF": args.files[0]}, {"robot description": args.out})
     urdf = describe.read_urdf(args.files[0])
     chain = describe.serial_chain(urdf, args.base, args.tip)
-    text = describe.description_text(chain, urdf, args.name or Path(args.out).stem)
+    from calib.robot.description_checks import robot_name
+
+    name = robot_name(args.name or Path(args.out).stem, "--name")
+    text = describe.description_text(chain, urdf, name)
     plan.write({"robot description": text})
     print(
         f"{len(chain.joints)} joints {chain.base} -> {chain.tip}: wrote {args.out} (joint map: "
@@ -1229,7 +1232,7 @@ def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = N
     """`h4`: parse `argv` with the calibration commands and those of `plugins` (default: the
     installed ones) and run the command; its CalibError or OSError is one line and status 2."""
     args = None
-    try:
+    try:  # the parser too: building it imports the plugins, which a Ctrl-C may interrupt
         settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)
         parser = build_parser(installed_plugins() if plugins is None else plugins, settings)
         args = parser.parse_args(argv)
@@ -1239,7 +1242,8 @@ def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = N
         print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"h4: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("h4: interrupted", file=sys.stderr)

@@ -610,6 +610,210 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_first_hour.py::test_testbed_model_of_your_own_description",),
     ),
+    # --- trust round 3 (issue 24) -------------------------------------------------------------
+    Mutation(
+        "sweep-into-any-folder",
+        "h4 sweep writes over an h4 run folder's summary.md and recording.rrd (issue 24 #1)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '    if not names or "sweep.json" in names or names == ["runs"]:',
+                "    if True:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
+    Mutation(
+        "count-rows-not-configurations",
+        "seven configurations measured eight times over pass as 56 (issue 24 #2)",
+        (
+            Edit(
+                "calib/fit/fit_dataset.py",
+                "configurations=configurations, bounds=bounds)",
+                "bounds=bounds)",
+            ),
+        ),
+        ("tests/test_repeated_configurations.py",),
+    ),
+    Mutation(
+        "params-true-is-one",
+        "a hand-edited PARAMS.json's `true` is read as 1.0 (issue 24 #5)",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                "    if isinstance(value, bool) or not isinstance(value, int | float):",
+                "    if not isinstance(value, int | float):",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-any-deviation",
+        "a PARAMS.json parameter of 1e308 evaluates to exit 0 and null statistics (issue 24 #5)",
+        (Edit("calib/fit/params_check.py", "        if abs(v) > bound:", "        if False:"),),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "singular-joint-map-accepted",
+        "a singular [joint_map] loads, and compensate later says out of reach (issue 24 #4)",
+        (
+            Edit(
+                "calib/robot/description_checks.py",
+                "    if s[-1] > s[0] / MAX_JOINT_MAP_CONDITION:",
+                "    if True:",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "urdf-cycle-walked",
+        "h4 describe on a URDF with a cycle loops forever (issue 24 #6)",
+        (Edit("calib/robot/describe.py", "    _check_acyclic(parent_of, p)\n", ""),),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "sweep-slug-collides",
+        "two grid points that sanitise alike share one folder and Dask key (issue 24 #3)",
+        (Edit("testbed/sweep.py", "    if slug != text:\n", "    if False:\n"),),
+        ("tests/test_sweep_trust.py",),
+    ),
+    Mutation(
+        "sweep-dashboard-on-all-interfaces",
+        "h4 sweep's dashboard is reachable from other machines on 0.0.0.0:8787 (issue 24 #8)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '            dashboard_address=f"{LOOPBACK}:8787",',
+                '            dashboard_address=":8787",',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
+    ),
+    Mutation(
+        "robot-name-a-path",
+        "a robot named ../../x makes python -m testbed.model write outside mjcf/ (issue 24 #10)",
+        (
+            Edit(
+                "calib/robot/description.py",
+                '    robot_name(head["name"], where)\n',
+                "",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "parser-outside-try",
+        "a Ctrl-C while h4 imports its plugins prints a traceback (issue 24 #12)",
+        (
+            Edit(
+                "calib/cli.py",
+                "    try:  # the parser too: building it imports the plugins, which a Ctrl-C may "
+                "interrupt\n        settings = campaign.find_campaign(sys.argv[1:] if argv is None "
+                "else argv)\n        parser = build_parser(installed_plugins() if plugins is None "
+                "else plugins, settings)\n        args = parser.parse_args(argv)\n",
+                "    settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)\n"
+                "    parser = build_parser(installed_plugins() if plugins is None else plugins, "
+                "settings)\n    args = parser.parse_args(argv)\n    try:\n",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_ctrl_c_while_h4_starts_is_one_line",),
+    ),
+    Mutation(
+        "sweep-interrupt-logs-tracebacks",
+        "a Ctrl-C on a sweep prints its workers' nanny tracebacks (issue 24 #12)",
+        (Edit("testbed/sweep.py", "            _quiet_shutdown()\n", ""),),
+        ("tests/test_cli_trust.py::test_ctrl_c_on_a_sweep_prints_no_worker_traceback",),
+    ),
+    Mutation(
+        "full-disk-names-no-file",
+        "a full disk says `h4: error: : No space left on device` (issue 24 #13)",
+        (Edit("calib/data/outputs.py", "    if exc.filename is not None:\n", "    if True:\n"),),
+        ("tests/test_cli_trust.py::test_a_full_disk_names_the_file",),
+    ),
+    Mutation(
+        "link-of-1e300-m",
+        "a robot of 1e300 m links gives MuJoCo ValueErrors (issue 24 #12)",
+        (
+            Edit(
+                "calib/robot/description.py",
+                '    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:',
+                "    if False:",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_absurd_link_lengths_are_one_line",),
+    ),
+    Mutation(
+        "stale-temporaries-of-todo-only",
+        "a killed worker's .seed-1.* folder stays once its task completes (issue 24 #13)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '_remove_stale_temporaries(spec, tasks), "a killed run")',
+                '0, "a killed run")',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_killed_workers_temporary_folder_is_removed_and_said",),
+    ),
+    Mutation(
+        "viewer-outlives-h4",
+        "after a SIGKILL of h4 view its rerun server keeps running with no parent (issue 24 #7)",
+        (
+            Edit(
+                "testbed/view.py",
+                "preexec_fn=_die_with_parent if on_linux else None",
+                "preexec_fn=None",
+            ),
+        ),
+        ("tests/test_view_lifetime.py",),
+    ),
+    Mutation(
+        "group-without-journal",
+        "SIGKILL between a group's renames leaves files of two fits side by side (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            notes.append(_finish(journal))",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
+    Mutation(
+        "group-without-lock",
+        "two h4 calibrate on one --out leave files of both fits (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            fcntl.flock(handle, fcntl.LOCK_EX)",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
+    Mutation(
+        "tls-without-security",
+        "h4 sweep --scheduler tls://... connects without Dask's TLS configuration (issue 24 #9)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    return Security(require_encryption=True)",
+                "    return None",
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_sweep_on_a_tls_scheduler",),
+    ),
+    Mutation(
+        "any-scheduler-scheme",
+        "--scheduler inproc://x or ucx://... gives a traceback (issue 24 #9, #12)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not sep or scheme not in SCHEDULER_SCHEMES:",
+                "    if not sep:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
 )
 
 

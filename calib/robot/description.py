@@ -50,6 +50,12 @@ from typing import Any, Literal
 import numpy as np
 
 from calib.errors import CalibError, DescriptionError
+from calib.robot.description_checks import (
+    MAX_LENGTH_M,
+    check_extent,
+    check_invertible,
+    robot_name,
+)
 
 ROBOTS_DIR = Path(__file__).parent.parent / "robots"  # calib/robots/
 
@@ -239,8 +245,13 @@ def _deg(
             raise _err(where, f"missing {key}", key)
         return default
     value = table[key]
-    if not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise _err(where, f"{key} must be a finite number, got {value!r}", key)
+    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:
+        raise _err(
+            where, f"{key} = {value:g} m: no robot's link is longer than {MAX_LENGTH_M:g} m "
+            "(lengths are in metres)", key,
+        )  # fmt: skip
     return math.radians(value) if key.endswith("_deg") else float(value)
 
 
@@ -356,6 +367,7 @@ def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tup
                 coupling=tuple(coupling),
             )
         )
+    check_invertible(out, joints, where)
     return tuple(out)
 
 
@@ -464,12 +476,14 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
             raise DescriptionError(
                 f"{where}: [robot] missing key {key}", path=where, table="robot", key=key
             )
+    robot_name(head["name"], where)
     if "links" not in data or not isinstance(data["links"], list):
         raise DescriptionError(f"{where}: missing table [[links]]", path=where, table="links")
     links = tuple(
         _link(t, Where(where, f"[[links]] {i} ({t.get('name', '?')})"))
         for i, t in enumerate(data["links"])
     )
+    check_extent(links, where)
     names = [lk.name for lk in links]
     dup = [n for n in names if names.count(n) > 1]
     if dup:
