@@ -98,6 +98,7 @@ class GravityModel:
     selected: tuple[str, ...]
     reduction: dict[str, tuple[tuple[str, ...], np.ndarray]]
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    kind: str = "parallelogram"  # whose statics: the loop's (Model 5) or a plain chain's
     _cache: dict[bytes, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -108,13 +109,24 @@ class GravityModel:
     def links(self) -> tuple[str, ...]:
         return tuple(c.joint for c in self.columns)
 
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """The body frames, from the base out (the last one carries the flange and payload)."""
+        return tuple(dict.fromkeys(c.frame for c in self.columns))
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The joint links that have an identified gravity term (a torque gravity gives)."""
+        return tuple(j for j, (kept, _) in self.reduction.items() if kept)
+
     def basis(self, q: np.ndarray) -> np.ndarray:
         """(N, C) regressor at joints q (N, n_joints) [rad]; cached for the last few q."""
         q = np.ascontiguousarray(q, dtype=float)
         key = q.shape[0].to_bytes(8, "little") + q.tobytes()
         Y = self._cache.get(key)
         if Y is None:
-            Y = regressor(self.robot, self.columns, q, self.up)
+            compute = serial_regressor if self.kind == "serial" else regressor
+            Y = compute(self.robot, self.columns, q, self.up)
             Y.setflags(write=False)
             if len(self._cache) >= _CACHE_SIZE:
                 self._cache.pop(next(iter(self._cache)))
@@ -310,8 +322,16 @@ def gravity_model(robot: Robot, all_joints: bool = False) -> GravityModel:
     all_joints: the deflections of every actuated joint (joint 1, the wrist) too, not only the
     loop's two (the all-joint compliance option, `+joints`); a joint gravity gives no torque
     (a vertical joint 1) gets no parameter."""
-    frames = body_frames(robot)
-    joints = _gravity_joints(robot, all_joints)
+    return _selected_model(
+        robot, body_frames(robot), _gravity_joints(robot, all_joints), "parallelogram"
+    )
+
+
+def _selected_model(
+    robot: Robot, frames: tuple[str, ...], joints: tuple[str, ...], kind: str
+) -> GravityModel:
+    """Every (joint, frame, component) candidate and, per joint, its minimal identifiable set
+    and the reduction of every candidate into it (module docstring)."""
     columns = tuple(
         GravityColumn(f"K{joint}_{comp}_{frame}", joint, frame, comp)
         for joint in joints
@@ -319,7 +339,7 @@ def gravity_model(robot: Robot, all_joints: bool = False) -> GravityModel:
         for comp in COMPONENTS
     )
     q = random_configurations(robot, SELECTION_POSES, np.random.default_rng(SELECTION_SEED))
-    Y = regressor(robot, columns, q)
+    Y = (serial_regressor if kind == "serial" else regressor)(robot, columns, q)
     selected: list[str] = []
     reduction: dict[str, tuple[tuple[str, ...], np.ndarray]] = {}
     overall = max(float(np.linalg.norm(Y, axis=0).max()), 1e-300)
@@ -336,4 +356,65 @@ def gravity_model(robot: Robot, all_joints: bool = False) -> GravityModel:
         C[:, [i for i, c in enumerate(columns) if c.joint != joint]] = 0.0
         C[np.abs(C) < 1e-10] = 0.0
         reduction[joint] = (names, C)
-    return GravityModel(robot, columns, tuple(selected), reduction)
+    return GravityModel(robot, columns, tuple(selected), reduction, kind=kind)
+
+
+# --- a plain serial arm's statics (`serial+gravity`) -------------------------------------------
+
+
+def serial_body_frames(robot: Robot) -> tuple[str, ...]:
+    """A plain arm's body frames: every actuated link of its chain (a fixed link rides on the
+    frame before it), from the base out; the last carries the flange, probe and payload."""
+    return tuple(n for n in robot.chain if robot.link(n).joint == "actuated")
+
+
+@lru_cache(maxsize=8)
+def serial_gravity_model(robot: Robot) -> GravityModel:
+    """The statics of a plain serial chain (`serial+gravity`): the deflection of every actuated
+    joint (its link's angle) from the gravity torque of the masses on its own and every later
+    body frame, over its stiffness; the candidates and their minimal identifiable set chosen as
+    for Model 5 (a joint gravity gives no torque, a vertical joint 1, gets no parameter).
+    CalibError for a robot with a loop (its statics is Model 5's)."""
+    if robot.has_loop:
+        raise CalibError(
+            f"{robot.path}: robot {robot.name} has a parallelogram: the statics of its loop is "
+            "parallelogram+gravity (Model 5), not a plain chain's (serial+gravity)"
+        )
+    frames = serial_body_frames(robot)
+    return _selected_model(robot, frames, frames, "serial")
+
+
+@lru_cache(maxsize=8)
+def _nominal_serial(robot: Robot) -> Structure:
+    from calib.kinematics import serial_structure
+
+    return serial_structure(robot, base=False, tool=False)
+
+
+def serial_regressor(
+    robot: Robot,
+    columns: Sequence[GravityColumn],
+    q: np.ndarray,
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> np.ndarray:
+    """(N, len(columns)) deflection regressor of a plain chain at joints q (N, n_joints) from
+    the nominal kinematics: link j's angle turns every frame from j on about the z axis of the
+    frame before j, through its origin p, so d omega_f / d theta_j = z and d o_f / d theta_j =
+    z x (o_f - p) for frames f at or after j (zero before it); then as `regressor`."""
+    s = _nominal_serial(robot)
+    fr = evaluate(s, q).frames
+    order = [cl.name for cl in s.chain]
+    before = {name: (order[i - 1] if i else "0") for i, name in enumerate(order)}
+    upv = np.asarray(up, dtype=float)
+    Y = np.zeros((q.shape[0], len(columns)))
+    for j, c in enumerate(columns):
+        if order.index(c.frame) < order.index(c.joint):
+            continue  # a body before the joint does not hang from it
+        P, F = fr[before[c.joint]], fr[c.frame]
+        z = P[:, :3, 2]
+        if c.component == "m":
+            Y[:, j] = -(_cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv)
+        else:
+            Y[:, j] = -np.einsum("ni,ni->n", F[:, :3, "xyz".index(c.component[1])],
+                                 _cross(upv, z))  # fmt: skip
+    return Y

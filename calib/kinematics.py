@@ -275,11 +275,16 @@ def serial_structure(
     tool: bool = True,
     compliance: bool = False,
     transmission: int = 0,
+    gravity: DeflectionModel | None = None,
 ) -> Structure:
     """The robot as a plain serial chain (Eq. 3). A robot without a loop is its chain, each
     actuated link driven through the joint map; a parallelogram robot becomes the upper arm,
-    then a virtual joint from the upper arm to the forearm (`_loop_as_serial`)."""
+    then a virtual joint from the upper arm to the forearm (`_loop_as_serial`). gravity: the
+    joints' deflections from a plain chain's statics (`serial+gravity`,
+    `calib.gravity.serial_gravity_model`; a plain arm only)."""
     if robot.parallelogram is not None:
+        if gravity is not None:
+            raise CalibError(f"{robot.path}: a loop robot's statics is not a plain chain's")
         s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
         if not transmission:
             return s
@@ -314,7 +319,7 @@ def serial_structure(
         )
     if transmission:
         terms += transmission_terms(chain, transmission)
-    return Structure(robot, "serial", chain, None, terms, base, tool)
+    return Structure(robot, "serial", chain, None, terms, base, tool, gravity=gravity)
 
 
 def _axis_direction(link: Link) -> float:

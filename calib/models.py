@@ -7,12 +7,17 @@
 | `serial+compliance`        | 3     | serial chain  | 30 + G1, G2, G3                 |
 | `parallelogram+compliance` | 4     | exact closure | 34 + G1, G2, G3 (Eq. 23-25)     |
 | `parallelogram+gravity`    | 5     | exact closure | 34 + gravity (`calib.gravity`)  |
+| `serial+gravity`           | 6     | serial chain  | 30 + a plain chain's gravity    |
 
 The aliases follow Table IV's numbering; Model 5 is beyond the paper: the deflections of the
 loop's joints from a static gravity model of the whole arm (wrist and payload included), its
 parameters (10 for the Smart H4: `K2_mx_2`, ..., `K2p_my_6`) chosen numerically as a minimal
 identifiable set of the regressor (`calib.gravity.gravity_model`). Its structure also carries
 G1-G3 and every gravity candidate, so completeness checks see them; it identifies neither.
+`serial+gravity` (6) is the same idea for a plain arm (no loop): the deflection of every
+actuated joint from the gravity torque of the masses beyond it, over its stiffness
+(`calib.gravity.serial_gravity_model`; e.g. 11 terms for the IRB 120). A loop robot has no
+`serial+gravity` (its statics is Model 5's).
 The geometric parameter lists come from the robot description (`[models]` in its TOML), or,
 when it has none, from `derived_parameters`: the identifiability analysis of the full chain,
 which for the Smart H4 gives Table II's 34 and Model 1's 30. A robot without a parallelogram
@@ -30,7 +35,7 @@ import numpy.typing as npt
 
 from calib.description import KINDS, Robot
 from calib.errors import CalibError
-from calib.gravity import gravity_model
+from calib.gravity import GravityModel, gravity_model, serial_gravity_model
 from calib.kinematics import (
     Evaluation,
     JointTerms,
@@ -46,6 +51,7 @@ MODELS = (
     "serial+compliance",
     "parallelogram+compliance",
     "parallelogram+gravity",
+    "serial+gravity",
 )
 ALIASES = {str(i + 1): name for i, name in enumerate(MODELS)}
 GAINS = ("G1", "G2", "G3")
@@ -67,8 +73,11 @@ class ModelNotApplicableError(CalibError):
 
 
 def models_for(robot: Robot) -> tuple[str, ...]:
-    """The models that apply to `robot`: the loop's only where there is one."""
-    return MODELS if robot.has_loop else tuple(m for m in MODELS if m.startswith("serial"))
+    """The models that apply to `robot`: the loop's only where there is one, a plain chain's
+    statics (`serial+gravity`) only where there is none."""
+    if robot.has_loop:
+        return tuple(m for m in MODELS if m != "serial+gravity")
+    return tuple(m for m in MODELS if m.startswith("serial"))
 
 
 def canonical_name(name: str) -> str:
@@ -176,7 +185,19 @@ def make_model(
             robot=robot.name,
         )
     compliance = base_name.endswith("+compliance")
-    gravity = gravity_model(robot, "joints" in options) if base_name.endswith("+gravity") else None
+    if base_name == "serial+gravity" and robot.has_loop:
+        raise ModelNotApplicableError(
+            f"{robot.path}: model {name} is the statics of a plain chain and robot "
+            f"{robot.name} has a parallelogram: use parallelogram+gravity (5) "
+            f"(its models: {', '.join(models_for(robot))})",
+            model=name,
+            robot=robot.name,
+        )
+    gravity: GravityModel | None = None
+    if base_name == "serial+gravity":
+        gravity = serial_gravity_model(robot)
+    elif base_name.endswith("+gravity"):
+        gravity = gravity_model(robot, "joints" in options)
     if kind == "parallelogram":
         if closure not in ("planar", "spatial"):
             raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
@@ -193,7 +214,12 @@ def make_model(
         if closure != "planar":
             raise CalibError(f"model {name} has no loop, so no {closure!r} closure")
         structure = serial_structure(
-            robot, base=base, tool=tool, compliance=compliance, transmission=harmonics
+            robot,
+            base=base,
+            tool=tool,
+            compliance=compliance,
+            transmission=harmonics,
+            gravity=gravity,
         )
     if parameters is None:
         names = list(parameter_list(robot, kind))
