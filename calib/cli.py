@@ -163,6 +163,8 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     plan = plan_outputs({"dataset": args.data, "robot description": _robot_input(args.robot)},
                         outputs)  # fmt: skip
     robot = load_robot(args.robot)
+    if "," in args.model:
+        return _compare_models(args, robot, plan, outputs)
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
@@ -186,6 +188,54 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     return _report_doubts(warnings)
 
 
+def _compare_models(args: argparse.Namespace, robot: Any, plan: Any, outputs: dict) -> int:
+    """`h4 crossvalidate --model A,B,...`: every model on the same folds, one comparison table
+    and the model to use (calib.model_choice); exit status as for one model, over all of them
+    (2 only when no model fitted any fold)."""
+    from calib.model_choice import compare, comparison_markdown
+    from calib.models import make_model
+    from calib.outputs import finite_json
+
+    names = [n.strip() for n in args.model.split(",")]
+    if not all(names):
+        raise CalibError(f"--model {args.model!r}: an empty model name in the list")
+    models = [
+        make_model(n, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure)
+        for n in names
+    ]
+    data, notes = _crossvalidation_rows(args, robot)
+    for model in models:
+        data = _checked_rows(data, robot, model)
+    c = compare(
+        models, data, _fit_options(args), _bounds(args, robot),
+        k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
+        progress=_model_fold_progress, notes=notes,
+    )  # fmt: skip
+    if not any(cv.fitted for cv in c.results):
+        first = c.results[0]
+        raise CalibError(f"{data.path}: every fold of every model failed; {first.model} fold 1: "
+                         f"{first.folds[0].error}")  # fmt: skip
+    order = "in file order" if c.in_order else f"seed {c.seed}"
+    how = "leave one configuration out" if c.leave_one_out else f"{c.k} folds, {order}"
+    text = comparison_markdown(c, f"Models compared by cross-validation on {data.path} ({how})")
+    if outputs:
+        plan.write({"report": finite_json(c.to_dict(), indent=2) + "\n", "report text": text})
+    print(finite_json(c.to_dict()) if args.json else text, end="" if not args.json else "\n")
+    warnings = []
+    for cv in c.results:
+        if not cv.fitted:
+            warnings.append(f"{cv.model}: every fold failed; fold 1: {cv.folds[0].error}")
+            continue
+        warnings += [f"{cv.model}: fold {f.fold}: {d}" for f in cv.doubtful for d in f.doubts]
+        warnings += [f"{cv.model}: fold {f.fold} failed: {f.error}" for f in cv.failed]
+    return _report_doubts(warnings)
+
+
+def _model_fold_progress(name: str, result: Any, k: int) -> None:
+    """`_fold_progress` with the model named: `h4: serial: fold I/K: ...`."""
+    _fold_progress(result, k, f"{name}: ")
+
+
 def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tuple[str, ...]]:
     """The rows to cross-validate: every row (a split column is ignored, with a note), or
     with --split NAME those of that split only."""
@@ -202,9 +252,9 @@ def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tu
     return data, ()
 
 
-def _fold_progress(result: Any, k: int) -> None:
+def _fold_progress(result: Any, k: int, prefix: str = "") -> None:
     """One stderr line per fold as it is done."""
-    head = f"h4: fold {result.fold}/{k}: {result.held_out_rows} rows held out"
+    head = f"h4: {prefix}fold {result.fold}/{k}: {result.held_out_rows} rows held out"
     if result.error is not None:
         print(f"{head}: FAILED: {result.error}", file=sys.stderr, flush=True)
         return
@@ -854,7 +904,8 @@ def _add_fit_flags(p: Any) -> None:
         "--model",
         required=True,
         help="serial, parallelogram, serial+compliance, parallelogram+compliance, "
-        "parallelogram+gravity (aliases 1-5)",
+        "parallelogram+gravity, serial+gravity (aliases 1-6); crossvalidate also takes a "
+        "comma-separated list (A,B,...) to compare them on the same folds",
     )
     p.add_argument(
         "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"

@@ -308,12 +308,16 @@ def crossvalidate(
     in_order: bool = False,
     progress: Callable[[FoldResult, int], None] | None = None,
     notes: tuple[str, ...] = (),
+    folds: np.ndarray | None = None,
 ) -> CrossValidation:
     """K-fold cross-validation of `model` on a checked dataset (read, in the joint limits,
     its measurements checked, as `h4 calibrate` has them before fitting): the folds of
     assign_folds(data, k, seed, in_order) (k None: leave one configuration out), refused by
-    check_targets, then run_fold for each, `progress(result, K)` after each."""
-    folds = assign_folds(data, k, seed, in_order)
+    check_targets, then run_fold for each, `progress(result, K)` after each. folds: each
+    row's fold, already made by assign_folds with these k, seed and in_order (a comparison of
+    models runs every model on the very same folds, `calib.model_choice`)."""
+    if folds is None:
+        folds = assign_folds(data, k, seed, in_order)
     check_targets(data, folds)
     n = int(folds.max()) + 1
     results = []
