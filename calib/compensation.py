@@ -50,7 +50,7 @@ import numpy.typing as npt
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, SingularConfigurationError
-from calib.gravity import GravityModel, body_frames, gravity_model, parameters_from_bodies
+from calib.gravity import GravityModel, gravity_model, parameters_from_bodies
 from calib.identify import Calibration, pose_residuals
 from calib.kinematics import Evaluation, evaluate, joint_deflections
 from calib.models import Model
@@ -831,12 +831,16 @@ def payload_joints(model: Model) -> tuple[str, ...]:
     """The joint links whose stiffness a payload change of `model` needs (the gravity model's
     joints), in name order. CalibError for a model without gravity-aware joint deflections."""
     s = model.structure
-    if s.closure is None or (s.gravity is None and not s.compliance):
+    serial = isinstance(s.gravity, GravityModel) and s.gravity.kind == "serial"
+    if not serial and (s.closure is None or (s.gravity is None and not s.compliance)):
         raise CalibError(
             f"model {model.name}: no gravity-aware joint deflections, so no payload to change "
-            "(a payload needs parallelogram+compliance (4) or parallelogram+gravity (5))"
+            "(a payload needs parallelogram+compliance (4), parallelogram+gravity (5) or "
+            "serial+gravity (6))"
         )
     gm = s.gravity if isinstance(s.gravity, GravityModel) else gravity_model(model.robot)
+    if serial:  # every joint gravity turns (not a vertical joint 1)
+        return tuple(sorted(gm.joints))
     return tuple(sorted({c.joint for c in gm.columns}))
 
 
@@ -853,7 +857,8 @@ def with_payload(
     The payload rides on the last body frame of the gravity model (`calib.gravity`: the
     flange), at tool_T @ com; its change of mass and first moment changes the candidate
     columns by g (dm, d mu) / k_j (stiffness: joint link -> [Nm/rad], for the loop's two
-    joints). Model 5 (a gravity structure) takes them through `GravityModel.reduce` exactly;
+    joints; serial+gravity: every joint gravity turns, `payload_joints`). Model 5 and
+    serial+gravity (gravity structures) take them through `GravityModel.reduce` exactly;
     Model 4 (the paper's cosine terms) gets the least-squares fit of its gains and of the
     joints' constant offsets to the deflection change over seeded configurations ("where it
     applies": the rest is returned). Other models have no gravity deflection: CalibError."""
@@ -872,7 +877,7 @@ def with_payload(
             f"a payload change needs the stiffness of joint link {missing[0]!r} [Nm/rad] "
             f"(links {', '.join(joints)})"
         )
-    frame = body_frames(robot)[-1]
+    frame = gm.frames[-1]
     R, t = cal.tool_T[:3, :3], cal.tool_T[:3, 3]
     bodies = {
         frame: [
@@ -880,7 +885,9 @@ def with_payload(
             (-calibrated_with.mass_kg, R @ np.asarray(calibrated_with.com) + t),
         ]
     }
-    values = parameters_from_bodies(gm, bodies, stiffness)
+    # a joint gravity does not turn (a plain arm's vertical joint 1) has no terms to change
+    k = {c.joint: stiffness.get(c.joint, 0.0) or 1.0 for c in gm.columns}
+    values = parameters_from_bodies(gm, bodies, k)
     if s.gravity is not None:
         delta, left = gm.reduce(values), 0.0
     else:

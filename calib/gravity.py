@@ -352,8 +352,8 @@ def _selected_model(
         names = tuple(columns[i].name for i in kept)
         selected += names
         A = np.column_stack([np.ones(len(q)), Y[:, kept]])
-        C = np.linalg.lstsq(A, Y, rcond=None)[0]  # every column in the kept ones
-        C[:, [i for i, c in enumerate(columns) if c.joint != joint]] = 0.0
+        C = np.zeros((1 + len(kept), len(columns)))  # the joint's columns in its kept ones
+        C[:, idx] = np.linalg.lstsq(A, Y[:, idx], rcond=None)[0]
         C[np.abs(C) < 1e-10] = 0.0
         reduction[joint] = (names, C)
     return GravityModel(robot, columns, tuple(selected), reduction, kind=kind)

@@ -100,8 +100,9 @@ ENV_ID = "H4Calibration-v0"
 DEFAULT_BUDGET = 30  # also the registered max_episode_steps
 LOG_EIG_RANGE = (-9.0, 9.0)
 POSITION_RANGE = 20.0  # [m] bound of the measured position in the observation
-# The default criterion and fit model: the first of these that applies to the robot.
-DEFAULT_MODELS = ("parallelogram+gravity", "serial+gravity", "serial+compliance")
+# The default criterion and fit model: the first of these that applies to the robot
+# (not serial+gravity: its 60 parameters need more configurations than an episode's budget).
+DEFAULT_MODELS = ("parallelogram+gravity", "serial+compliance")
 
 
 def default_model(robot: Robot) -> str:

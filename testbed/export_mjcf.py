@@ -23,6 +23,8 @@ What each model becomes (`twin_for`):
   deflection goes into the deflected joints' offsets (`gravity_physics`).
 - a serial compliance form (`serial+compliance`, plain arm or loop robot): refused, it is not
   the statics of any MJCF (`SERIAL_COMPLIANCE_PROOF`).
+- a plain chain's statics (`serial+gravity`): refused, as Model 5's `+joints`: its per-joint
+  terms are fitted independently, a twin's masses are shared by every joint they hang from.
 
 The builder closes a loop spatially; a calibration with the planar closure is reproduced to the
 difference between the two closures, which `write_mjcf` measures (`twin_difference`) and states
@@ -130,6 +132,13 @@ def twin_for(cal: Calibration) -> Twin:
         )
     if groups["compliance"] and groups["gravity"]:
         raise refuse(groups["compliance"], "the twin realises the gravity terms or G1-G3, not both")
+    if groups["gravity"] and s.kind == "serial":
+        raise refuse(
+            groups["gravity"][:3] + ["..."],
+            "serial+gravity identifies each joint's gravity terms independently, and a twin's "
+            "mass deflects every joint it hangs from in the ratio of their stiffnesses, so no "
+            "masses and springs give them in general",
+        )
     errors = {k: gains[k] for k in groups["theta"]}
     if s.kind == "serial" and robot.has_loop:
         chain = serial_chain(cal)

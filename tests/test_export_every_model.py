@@ -12,12 +12,13 @@ import pytest
 
 from calib.description import load_robot
 from calib.export import calibrated_robot_toml, load_calibrated_robot
-from calib.models import MODELS, make_model
+from calib.models import make_model, models_for
 from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", models_for(load_robot()))  # the H4's (serial+gravity:
+# tests/test_serial_gravity.py)
 def test_exported_description_predicts_like_the_calibration(robot, tmp_path, name):
     """Catches an identified value that export drops or puts on the wrong link (Model 1's
     theta_2, which the serial virtual joint also carries, folded into link 2 but not into the

@@ -10,7 +10,10 @@ import pytest
 
 from calib.errors import CalibError, SingularConfigurationError
 from calib.kinematics import evaluate, parallelogram_structure, serial_structure, solve_closure
-from calib.models import MODELS, make_model
+from calib.description import load_robot as _load_robot
+from calib.models import make_model, models_for
+
+H4_MODELS = models_for(_load_robot())  # serial+gravity is a plain arm's (tested on one below)
 from calib.transforms import rotvec_from_matrix
 from tests.conftest import probe_frame, random_q, tracker_frame
 
@@ -52,7 +55,7 @@ def test_jacobian_matches_finite_differences_for_every_candidate(robot, kind):
         assert np.abs(col - fd).max() <= 1e-6 * ref, name
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", H4_MODELS)
 def test_model_jacobian_is_the_structure_jacobian_in_parameter_order(robot, name):
     model = make_model(name, robot)
     rng = np.random.default_rng(2)
@@ -216,7 +219,8 @@ def test_rotation_vector_round_trip_from_zero_to_pi():
 
 @pytest.mark.parametrize(
     "robot_name, model_name",
-    [("smart_h4", m) for m in MODELS] + [("abb_irb120", "serial+compliance")],
+    [("smart_h4", m) for m in H4_MODELS]
+    + [("abb_irb120", "serial+compliance"), ("abb_irb120", "serial+gravity")],
 )
 def test_joint_terms_give_the_evaluation_without_them(robot_name, model_name):
     """The fit computes the joints' share of an evaluation once (`joint_terms`) and passes it

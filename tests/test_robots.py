@@ -174,7 +174,7 @@ def test_irb120_serial_list_is_complete_and_minimal():
     assert "beta_2" in m.parameters and "d_2" not in m.parameters
     c = check_complete_minimal(m.structure, m.parameters, random_q(robot, 40, 5))
     assert c.minimal and c.complete, c.raising
-    assert models_for(robot) == ("serial", "serial+compliance")
+    assert models_for(robot) == ("serial", "serial+compliance", "serial+gravity")
 
 
 def _coupled(robot_dict: dict) -> dict:
