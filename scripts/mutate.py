@@ -560,6 +560,107 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- model choice and serial+gravity (issue 31, items 2 and 3) ----------------------------
+    Mutation(
+        "serial-gravity-torque-sign",
+        "serial+gravity deflects every joint against gravity (the torque's sign flipped)",
+        (
+            Edit(
+                "calib/gravity.py",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv)",
+                "            Y[:, j] = _cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv",
+            ),
+            Edit(
+                "calib/gravity.py",
+                '            Y[:, j] = -np.einsum("ni,ni->n", F[:, :3, "xyz".index(c.component[1])],',
+                '            Y[:, j] = np.einsum("ni,ni->n", F[:, :3, "xyz".index(c.component[1])],',
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-lever-from-the-base",
+        "serial+gravity measures a mass's lever from the base's origin, not the joint's axis",
+        (
+            Edit(
+                "calib/gravity.py",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv)",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3]) @ upv)",
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-bodies-before-the-joint",
+        "serial+gravity counts the masses before a joint in its torque",
+        (
+            Edit(
+                "calib/gravity.py",
+                "        if order.index(c.frame) < order.index(c.joint):",
+                "        if order.index(c.frame) < order.index(c.joint) - 1:",
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-wrist-left-out",
+        "serial+gravity deflects the shoulder and elbow only (the wrist's joints stay rigid)",
+        (
+            Edit(
+                "calib/gravity.py",
+                "    return _selected_model(robot, frames, frames, \"serial\")",
+                "    return _selected_model(robot, frames, frames[:3], \"serial\")",
+            ),
+        ),
+        (
+            "tests/test_serial_gravity.py::test_recovers_the_twins_statics_from_exact_data",
+            "tests/test_serial_gravity.py::test_parameter_list_is_complete_and_minimal",
+        ),
+    ),
+    Mutation(
+        "model-choice-largest-error",
+        "h4 crossvalidate --model A,B names the model with the largest held-out error",
+        (
+            Edit(
+                "calib/model_choice.py",
+                "    best = min(ok, key=lambda s: s.held_out_mean_mm)",
+                "    best = max(ok, key=lambda s: s.held_out_mean_mm)",
+            ),
+        ),
+        ("tests/test_model_choice.py",),
+    ),
+    Mutation(
+        "model-choice-richest-within-the-band",
+        "the one-standard-error rule takes the model with the most parameters in its band",
+        (
+            Edit(
+                "calib/model_choice.py",
+                "    chosen = min(within, key=lambda s: s.parameters)",
+                "    chosen = max(within, key=lambda s: s.parameters)",
+            ),
+        ),
+        ("tests/test_model_choice.py::test_one_standard_error_rule_by_hand",),
+    ),
+    Mutation(
+        "model-choice-folds-differ",
+        "h4 crossvalidate --model A,B draws other folds for each model",
+        (
+            Edit(
+                "calib/model_choice.py",
+                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed, in_order=in_order,\n"
+                "                           progress=each, notes=notes, folds=folds)",
+                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed + len(results),\n"
+                "                           in_order=in_order, progress=each, notes=notes)",
+            ),
+        ),
+        ("tests/test_model_choice.py::test_every_model_is_cross_validated_on_the_same_folds",),
+    ),
+    Mutation(
+        "payload-change-on-the-wrong-frame",
+        "h4 compensate --payload-kg hangs the new payload on the frame before the flange",
+        (Edit("calib/compensation.py", "    frame = gm.frames[-1]", "    frame = gm.frames[-2]"),),
+        ("tests/test_serial_gravity.py::test_payload_change_moves_the_flange_terms_exactly",),
+    ),
 )
 
 

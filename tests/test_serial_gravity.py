@@ -273,3 +273,31 @@ def test_exported_description_and_table_keep_the_gravity_terms(tmp_path):
     np.testing.assert_allclose(back.predict(qq), cal.predict(qq), atol=1e-7)
     table = parameter_table_markdown(cal)
     assert "K2_mx_2" in table and "K6_my_6" in table
+
+
+@pytest.mark.slow
+def test_compensation_with_serial_gravity_reaches_the_twins_targets():
+    """Compensate 15 reachable targets with serial+gravity fitted on noise-free twin data (the
+    IRB 120 with compliant joints), then command the twin (MuJoCo's statics) at the
+    compensated joints: it lands within 2 um of the targets (0.13 um), where serial+compliance's
+    compensation lands 26 um off (its form misses the wrist's and the forearm's torques).
+    Catches compensation that ignores the gravity deflections (the inverse of the model)."""
+    from calib.compensation import compensate
+    from testbed.simulate import simulate
+
+    robot, physics, sim, c, v = _simulate("abb_irb120", 6, 0.0, 0.0, n=100)
+    true = sim.measurement.true
+    targets = true[v][:15]
+    miss = {}
+    for m in ("serial+compliance", "serial+gravity"):
+        cal = identify(make_model(m, robot), sim.q[c], true[c, :3, 3], true[c, :3, :3],
+                       sigma_pos=1e-6, sigma_rot=1e-6)  # fmt: skip
+        comp = compensate(cal, targets, sim.q[v][:15])
+        ok = comp.ok  # a target near the joint limits may be skipped (named in comp.reasons)
+        assert ok.sum() >= 12 and comp.position_error[ok].max() < 1e-9
+        again = simulate(robot=robot, q=comp.q[ok], seed=6, physics=physics, noise_mm=0.0,
+                         noise_deg=0.0, validation_fraction=0.0)  # fmt: skip
+        reached = again.measurement.true[:, :3, 3]
+        miss[m] = float(np.linalg.norm(reached - targets[ok, :3, 3], axis=1).mean())
+    assert miss["serial+gravity"] < 2e-6, miss
+    assert miss["serial+compliance"] > 5 * miss["serial+gravity"], miss
