@@ -1,4 +1,4 @@
-"""Model 5 (beyond the paper): deflections of the loop's joints from a static gravity model.
+"""Models 5 and 6 (beyond the paper): joint deflections from a static gravity model.
 
 The paper's compliance terms (Eq. 22-25) assume each joint's gravity torque is a fixed sine
 wave of one joint angle; but the wrist moves the forearm's centre of mass, and the payload with
@@ -45,6 +45,14 @@ physical value plus what the dependent columns fold into it (`GravityModel.reduc
 Smart H4: 56 candidates, 10 kept: K2_mx_2, K2_my_2 (joint 2 sees cos and sin of the upper
 arm's angle only: the forearm translates with it), K2p_mx_2p, K2p_my_2p (the forearm's angle),
 and K2p_mx/my of frames 4, 5 and 6 (each wrist frame turning about its own axis).
+
+A plain arm (`serial+gravity`, Model 6, `serial_gravity_model`): the same physics on the
+serial chain, without a loop. Every actuated link of the chain is a body frame and a deflected
+joint; link j's angle turns every frame f from j on about the z axis of the frame before j
+(origin p), so d omega_f / d q_j = z and d o_f / d q_j = z x (o_f - p), and frames before j do
+not enter its torque (`serial_regressor`). The candidates and their minimal set are chosen per
+joint as above: 30 terms on the shipped 6-axis arms (joint j keeps two moments of each frame
+from j on; a vertical joint 1 gets none). The payload rides on the last frame (the flange).
 
 Cost: the regressor takes about 1.7 ms at 90 poses and is computed once per pose set; a 90-pose
 fit of Model 5 takes about 5 ms against 4.3 ms for Model 4 (6.5 ms when the regressor of those

@@ -572,8 +572,10 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
             Edit(
                 "calib/gravity.py",
-                '            Y[:, j] = -np.einsum("ni,ni->n", F[:, :3, "xyz".index(c.component[1])],',
-                '            Y[:, j] = np.einsum("ni,ni->n", F[:, :3, "xyz".index(c.component[1])],',
+                '            Y[:, j] = -np.einsum("ni,ni->n", '
+                'F[:, :3, "xyz".index(c.component[1])],',
+                '            Y[:, j] = np.einsum("ni,ni->n", '
+                'F[:, :3, "xyz".index(c.component[1])],',
             ),
         ),
         ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
@@ -608,8 +610,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/gravity.py",
-                "    return _selected_model(robot, frames, frames, \"serial\")",
-                "    return _selected_model(robot, frames, frames[:3], \"serial\")",
+                '    return _selected_model(robot, frames, frames, "serial")',
+                '    return _selected_model(robot, frames, frames[:3], "serial")',
             ),
         ),
         (
@@ -647,9 +649,11 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/model_choice.py",
-                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed, in_order=in_order,\n"
+                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed, "
+                "in_order=in_order,\n"
                 "                           progress=each, notes=notes, folds=folds)",
-                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed + len(results),\n"
+                "        cv = crossvalidate(m, data, options, bounds, k=k, "
+                "seed=seed + len(results),\n"
                 "                           in_order=in_order, progress=each, notes=notes)",
             ),
         ),

@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
+from calib.description import load_robot as _load_robot
 from calib.errors import CalibError, SingularConfigurationError
 from calib.kinematics import evaluate, parallelogram_structure, serial_structure, solve_closure
-from calib.description import load_robot as _load_robot
 from calib.models import make_model, models_for
-
-H4_MODELS = models_for(_load_robot())  # serial+gravity is a plain arm's (tested on one below)
 from calib.transforms import rotvec_from_matrix
 from tests.conftest import probe_frame, random_q, tracker_frame
+
+H4_MODELS = models_for(_load_robot())  # serial+gravity is a plain arm's (tested on one below)
 
 STRUCTURES = {
     "parallelogram": lambda r: parallelogram_structure(r, compliance=True),

@@ -28,9 +28,10 @@ def test_one_standard_error_rule_by_hand():
     """Smallest mean 0.20 +- 0.03 (C, 60 parameters): B (33) at 0.22 is within one standard
     error, A (30) at 0.25 is not, so B, "simplest within one standard error"; with B at 0.24
     nothing simpler is within it: C, "smallest held-out error"; a model with a failed fold is
-    never chosen, even with the smallest mean (then B is the best, A within its band); a tie in parameters goes to the one listed
-    first. Catches the largest error chosen, the richest model within the band, the band
-    measured from another model's error or standard error, failed models competing."""
+    never chosen, even with the smallest mean (then B is the best, A within its band); a tie
+    in parameters goes to the one listed first. Catches the largest error chosen, the
+    richest model within the band, the band measured from another model's error or standard
+    error, failed models competing."""
     a, c = _score("A", 30, 0.25, 0.01), _score("C", 60, 0.20, 0.03)
     got = choose([a, _score("B", 33, 0.22, 0.05), c])
     assert got is not None and (got.model, got.best) == ("B", "C")
@@ -87,9 +88,10 @@ def test_h4_crossvalidate_compares_models(twin_campaign, capsys, tmp_path):
     """`h4 crossvalidate --model serial,serial+gravity`: one table (a line per model, with its
     parameter count), the choice and its rule; --json has the comparison, the choice and each
     model's cross-validation; serial+gravity (the twin's statics) is chosen over serial (which
-    misses the deflections: 0.159 against 0.105 mm held out, the noise included). --out writes both files.
-    A list with an unknown or a repeated model is one line, exit 2, nothing written."""
-    robot, path = twin_campaign
+    misses the deflections: 0.159 against 0.105 mm held out, the noise included). --out
+    writes both files. A list with an unknown or a repeated model is one line, exit 2,
+    nothing written."""
+    _, path = twin_campaign
     cmd = ["crossvalidate", str(path), "--robot", "abb_irb120", "--folds", "3"]
     assert main([*cmd, "--model", "serial,serial+gravity", "--out", str(tmp_path / "o")]) == 0
     text = capsys.readouterr().out
@@ -130,4 +132,3 @@ def test_real_fanuc_campaign_prefers_serial_gravity(tmp_path, capsys):
     held = {c["model"]: c["held_out"]["position_mm"]["mean"] for c in d["comparison"]}
     assert held["serial+gravity"] < held["serial+compliance"], held
     assert d["choice"]["model"] == "serial+gravity"
-

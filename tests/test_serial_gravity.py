@@ -255,7 +255,7 @@ def test_exported_description_and_table_keep_the_gravity_terms(tmp_path):
     """The calibrated description (TOML) of serial+gravity reads back predicting like the
     calibration (its gravity terms and the deflected joints' offsets in [calibration]), and the
     parameter table lists the gravity terms apart from the link values."""
-    from calib.export import calibration_from_toml, calibrated_robot_toml, parameter_table_markdown
+    from calib.export import calibrated_robot_toml, calibration_from_toml, parameter_table_markdown
 
     robot = load_robot("kuka_kr6r900sixx")
     model = make_model("serial+gravity", robot)
