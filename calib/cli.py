@@ -1013,7 +1013,7 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument(
         "--payload-kg",
         type=float,
-        help="the payload the robot will carry (Models 4 and 5): its joint deflections are "
+        help="the payload the robot will carry (Models 4, 5 and 6): its joint deflections are "
         "recomputed from the one it carried when calibrated",
     )
     p.add_argument("--payload-com-mm", help="its centre of mass X,Y,Z in the probe frame")

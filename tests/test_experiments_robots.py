@@ -92,7 +92,8 @@ def test_pose_selection_runs_on_the_irb120(tmp_path, capsys) -> None:
 
 def test_compensation_runs_on_the_irb120(tmp_path) -> None:
     """`h4 run compensation --robot abb_irb120` at 10 targets: the plain arm's models only, each
-    compensation closer to the targets than the last (nominal > serial > serial+compliance,
+    compensation closer to the targets than the last (nominal > serial > serial+compliance;
+    serial+gravity well below serial,
     true errors of the IRB 120's twin), must_show on Model 3 (its compliance model), and no
     payload case (it needs a loop). Catches the experiment commanding the H4's twin or asking
     for the loop models."""
@@ -102,8 +103,10 @@ def test_compensation_runs_on_the_irb120(tmp_path) -> None:
     res = json.loads((out / "results.json").read_text())
     assert res["robot"] == "abb_irb120" and res["physics"]["payload_kg"] == 1.0
     e = {k: v["position_mm"]["mean"] for k, v in res["errors"].items()}
-    assert list(e) == ["nominal", "serial", "serial+compliance"]
+    assert list(e) == ["nominal", "serial", "serial+compliance", "serial+gravity"]
     assert e["nominal"] > e["serial"] > e["serial+compliance"], e
+    # the twin's own springs (joints 2, 3) only: Model 6 is as good as 3 (0.032 mm), not better
+    assert e["serial+gravity"] < 0.5 * e["serial"], e
     ms = res["must_show"]
     assert ms["model 3 mean position error after compensation [mm]"] == e["serial+compliance"]
     assert "payload" not in res
