@@ -1,4 +1,4 @@
-"""Model choice by held-out error (calib.model_choice, `h4 crossvalidate --model A,B,...`):
+"""Model choice by held-out error (calib.fit.model_choice, `h4 crossvalidate --model A,B,...`):
 the one-standard-error rule on hand-made scores, every model on the very same folds, the
 command's table, JSON and exit status on a campaign of the MuJoCo twin, and on the real FANUC
 campaign where a copy is on the machine."""
@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.crossvalidation import assign_folds
-from calib.dataset import read_dataset, write_dataset
-from calib.identify import FitOptions
-from calib.model_choice import ModelScore, choose, compare
-from calib.models import make_model
-from calib.plausibility import deviation_bounds
+from calib.data.dataset import read_dataset, write_dataset
+from calib.fit.crossvalidation import assign_folds
+from calib.fit.identify import FitOptions
+from calib.fit.model_choice import ModelScore, choose, compare
+from calib.fit.models import make_model
+from calib.fit.plausibility import deviation_bounds
 
 
 def _score(name, parameters, mean, se, failed=()):

@@ -13,13 +13,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.description import load_robot
 from calib.errors import CalibError
-from calib.gravity import parameters_from_bodies, serial_gravity_model
-from calib.identifiability import check_complete_minimal
-from calib.identify import calibration_from_dict, identify
-from calib.kinematics import evaluate, joint_deflections
-from calib.models import ModelNotApplicableError, make_model, models_for
+from calib.fit.identifiability import check_complete_minimal
+from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.models import ModelNotApplicableError, make_model, models_for
+from calib.robot.description import load_robot
+from calib.robot.gravity import parameters_from_bodies, serial_gravity_model
+from calib.robot.kinematics import evaluate, joint_deflections
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.test_kinematics import finite_difference
 
@@ -29,7 +29,8 @@ PLAIN_ARMS = ("abb_irb120", "fanuc_lrmate200id", "kuka_kr6r900sixx")
 def _compliant_physics(robot):
     """The twin's own physics plus the `field` preset's joint compliance alone: springs at
     joint 1 and the wrist (FIELD's multiples of the shoulder spring), no other effect."""
-    from testbed.effects import Effects, field_effects
+    from testbed.effects import Effects
+    from testbed.effects_field import field_effects
     from testbed.model import physics_for
 
     comp = field_effects(robot, np.random.default_rng(0)).compliance
@@ -124,7 +125,7 @@ def test_parameter_list_is_complete_and_minimal(name):
 
 
 def canonical(alias: str) -> str:
-    from calib.models import canonical_name
+    from calib.fit.models import canonical_name
 
     return canonical_name(alias)
 
@@ -192,7 +193,7 @@ def test_payload_change_moves_the_flange_terms_exactly():
     joint's deflection by exactly the payload's gravity torque over the joint's stiffness
     (computed here from the frames: (o_flange + R com - o_axis) x up . z over k), and nothing
     else of the pose at zero payload change."""
-    from calib.compensation import Payload, payload_joints, with_payload
+    from calib.use.compensation import Payload, payload_joints, with_payload
 
     robot = load_robot("abb_irb120")
     model = make_model("serial+gravity", robot)
@@ -230,7 +231,7 @@ def test_params_json_round_trips_and_mjcf_refuses():
     """PARAMS.json of serial+gravity reads back to the same predictions; the MJCF twin is
     refused in one line that says why (a twin's mass deflects every joint it hangs from in
     the ratio of their stiffnesses), the URDF names the terms it cannot hold."""
-    from calib.urdf import urdf_text
+    from calib.use.urdf import urdf_text
     from testbed.export_mjcf import twin_for
 
     robot = load_robot("abb_irb120")
@@ -255,7 +256,11 @@ def test_exported_description_and_table_keep_the_gravity_terms(tmp_path):
     """The calibrated description (TOML) of serial+gravity reads back predicting like the
     calibration (its gravity terms and the deflected joints' offsets in [calibration]), and the
     parameter table lists the gravity terms apart from the link values."""
-    from calib.export import calibrated_robot_toml, calibration_from_toml, parameter_table_markdown
+    from calib.use.export import (
+        calibrated_robot_toml,
+        calibration_from_toml,
+        parameter_table_markdown,
+    )
 
     robot = load_robot("kuka_kr6r900sixx")
     model = make_model("serial+gravity", robot)
@@ -282,7 +287,7 @@ def test_compensation_with_serial_gravity_reaches_the_twins_targets():
     compensated joints: it lands within 2 um of the targets (0.13 um), where serial+compliance's
     compensation lands 26 um off (its form misses the wrist's and the forearm's torques).
     Catches compensation that ignores the gravity deflections (the inverse of the model)."""
-    from calib.compensation import compensate
+    from calib.use.compensation import compensate
     from testbed.simulate import simulate
 
     robot, physics, sim, c, v = _simulate("abb_irb120", 6, 0.0, 0.0, n=100)
