@@ -64,12 +64,14 @@ MAX_CONDITION = 1e7  # position Jacobian (3 x n_joints, m/rad): beyond this, sin
 NEAR_SINGULAR = 300.0  # an out-of-reach pose with a worse condition number is said to be near one
 MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
 LM_RETRIES = 12  # damping increases per iteration before a target's step is given up
+LM_LAMBDA = 1e-6  # the starting damping (relative to the diagonal of J^T J) ...
+LM_LAMBDA_MIN, LM_LAMBDA_MAX = 1e-12, 1e12  # ... and its range
 POSITION_WEIGHT = 1e3  # damped solve: 1 um of position weighs as 1 mrad of orientation
 WRIST_BAND = 1e-2  # the joint Jacobian's smallest singular value below which it is damped
 POLISH_ITERATIONS = 4
 POLISH_FROM = 1e-4  # [m]  a damped solve this near the position is polished
-STALL_ITERATIONS = 12  # a target whose error has not halved in this many iterations stops
-STALL_GAIN = 0.5
+STALL_ITERATIONS = 8  # a target whose error has not dropped by 10% in this many iterations stops
+STALL_GAIN = 0.9  # (a slow descent along a valley near a singular wrist still goes on)
 PROGRAM_DAMPING = 0.1  # sqrt(mu) at a singular configuration: damped solve, and programs
 MAX_CORRECTION = 0.5  # [rad]  an exact solution further from the nominal one is not taken
 
@@ -82,7 +84,10 @@ class JointSolution:
     position_error [m] and orientation_error [rad]: (N,) what the model leaves at q (nan where
     it could not be evaluated); iterations: (N,); reasons: why each failed pose failed ("" if
     ok); orientation_limited: (N,) solved with an orientation residual above ORIENTATION_TOL
-    (at or near a singular wrist: as close as the wrist allows near the anchor).
+    (at or near a singular wrist: as close as the wrist allows near the anchor); stalled:
+    (N,) not solved because the error stopped dropping (a local minimum or a slow descent:
+    nothing proven), rather than refused (limits, singular, out of the reach sphere);
+    beyond_reach: (N,) the target lies beyond the model's reach sphere (out of reach, shown).
     """
 
     q: np.ndarray
@@ -92,6 +97,8 @@ class JointSolution:
     iterations: np.ndarray
     reasons: tuple[str, ...]
     orientation_limited: np.ndarray
+    stalled: np.ndarray
+    beyond_reach: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -100,7 +107,11 @@ class Compensation:
     from `q_nominal` (both (N, n_joints) [rad]), `ok` (N,) and the reason for each skipped
     target (labelled as given), the calibrated model's residual at q (orientation nan for a
     position-only solve), and `orientation_limited` (N,): solved, the position exactly, the
-    orientation only as closely as the wrist allows (its residual in orientation_error)."""
+    orientation only as closely as the wrist allows (its residual in orientation_error);
+    `start` (N,): the start the calibrated solve succeeded from ("the nominal solution", "the
+    given joints", "the previous program point", "a configuration of the pool"; "" where
+    none did); `nominal_ok` (N,): the nominal model reaches the target (elsewhere q_nominal
+    is the given joints, or the nominal search's best)."""
 
     q: np.ndarray
     q_nominal: np.ndarray
@@ -110,6 +121,8 @@ class Compensation:
     orientation_error: np.ndarray
     iterations: np.ndarray
     orientation_limited: np.ndarray
+    start: tuple[str, ...] = ()
+    nominal_ok: np.ndarray | None = None
 
     @property
     def skipped(self) -> list[tuple[int, str]]:
@@ -215,124 +228,258 @@ def solve_joints(
     joint motion, so the solution stays near q0).
 
     Levenberg-Marquardt, all targets at once, on the residuals [orientation (rad x 1 m);
-    position (m)]. With damping > 0 (anchor (N, n_joints) then given) the position rows are
-    weighted by POSITION_WEIGHT and the objective adds mu |q - anchor|^2, mu from the
-    Jacobian at q0 (`_mu`, fixed for the solve: zero where the Jacobian is well conditioned,
-    up to damping^2 at a singular configuration), then a few least-norm Newton steps on the
-    position alone (`_polish_position`): the position exact wherever the arm is not singular,
-    the orientation exact wherever the Jacobian's smallest singular value is above WRIST_BAND
-    and, nearer a singular configuration, as close as staying near the anchor allows. The
-    Jacobian's singular values decide, so no joint is named. A target stops when converged
-    (both errors below POSITION_TOL / ORIENTATION_TOL, or, damped, its step below STEP_TOL),
-    or when its merit has not halved in STALL_ITERATIONS iterations (out of reach).
-    within_limits: every step is brought inside the joint limits (a search from a seed)."""
-    x = np.asarray(x, dtype=float)
-    T = np.asarray(targets, dtype=float)
-    q = np.array(q0, dtype=float, copy=True)
-    n, nj = q.shape
-    base_T = np.eye(4) if base_T is None else np.asarray(base_T, float)
-    tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, float)
-    has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
-    lo, hi = model.robot.lower, model.robot.upper
-    ref = q.copy() if anchor is None else np.asarray(anchor, dtype=float)
-    damped = damping > 0.0
-    w = np.concatenate([np.where(has_rot, 1.0, 0.0)[:, None] * np.ones((n, 3)),
-                        np.full((n, 3), POSITION_WEIGHT if damped else 1.0)], axis=1)  # fmt: skip
-    reasons = [""] * n
-    active = np.ones(n, bool)
-    done = np.zeros(n, bool)
-    iterations = np.zeros(n, int)
-    pos_err = np.full(n, np.nan)
-    rot_err = np.full(n, np.nan)
-    cond = np.full(n, np.nan)
-    lam = np.full(n, 1e-6)
-    best = np.full(n, np.inf)  # the progress measure at its last halving, and when
-    best_at = np.zeros(n, int)
-    last_step = np.full(n, np.inf)
-    mu_of = np.zeros(n)
-    eye = np.eye(nj)
+    position (m)], in named stages: `_Solve.start` (the problem, and targets beyond the
+    model's reach sphere refused: out of reach, shown), then per iteration `_evaluate_stage`
+    (poses and Jacobians; a configuration the loop closure refuses is named),
+    `_progress_stage` (converged, or stalled: the merit has not dropped by STALL_GAIN in
+    STALL_ITERATIONS iterations) and `_lm_stage` (a damped step per target, the damping
+    adapted by the gain ratio), then `_polish_position` (damped solves) and `_conclude`
+    (reasons, the singular and limit refusals).
 
-    def residual_of(rows: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        return pose_residuals(poses, T[rows, :3, 3], T[rows, :3, :3]) * w[rows]
-
-    def merit(rows: np.ndarray, r: np.ndarray, qq: np.ndarray, mu: np.ndarray) -> np.ndarray:
-        return np.sum(r**2, axis=1) + mu * np.sum((qq - ref[rows]) ** 2, axis=1)
-
+    With damping > 0 (anchor (N, n_joints) then given) the position rows are weighted by
+    POSITION_WEIGHT and the objective adds mu |q - anchor|^2 (wrapped), mu from the Jacobian
+    at q0 (`_mu`, fixed for the solve: zero where the Jacobian is well conditioned, up to
+    damping^2 at a singular configuration), then a few least-norm Newton steps on the position
+    alone: the position exact wherever the arm is not singular, the orientation exact wherever
+    the Jacobian's smallest singular value is above WRIST_BAND and, nearer a singular
+    configuration, as close as staying near the anchor allows. The Jacobian's singular values
+    decide, so no joint is named. A target stops when converged (both errors below
+    POSITION_TOL / ORIENTATION_TOL, or, damped, its step below STEP_TOL) or stalled; a stalled
+    target is reported as "stalled at X mm from the target", not as out of reach (a local
+    minimum proves nothing: `compensate` tries other starts). within_limits: every step is
+    brought inside the joint limits (a search from a seed)."""
+    st = _Solve.start(model, x, targets, q0, base_T, tool_T, has_orientation, anchor, damping,
+                      within_limits)  # fmt: skip
     for it in range(max_iterations + 1):
-        idx = np.flatnonzero(active)
+        idx, r, J = _evaluate_stage(st)
         if idx.size == 0:
             break
-        poses, J, good = _evaluate_rows(model, q[idx], x, base_T, tool_T)
-        for i in idx[~good]:
-            reasons[i] = "at or too near the parallelogram singularity (the loop folds flat)"
-            active[i] = False
-        idx = idx[good]
-        if idx.size == 0:
+        keep = _progress_stage(st, idx, r, J, it)
+        if it == max_iterations or not keep.any():
             break
-        r = residual_of(idx, poses)
-        pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1) / w[idx, 3]
-        rot_err[idx] = np.linalg.norm(r[:, :3], axis=1)
-        cond[idx] = _condition(J)
-        progress = pos_err[idx] + np.minimum(rot_err[idx], last_step[idx])
-        conv = (pos_err[idx] < POSITION_TOL) & (
-            (rot_err[idx] < ORIENTATION_TOL) | (damped & (last_step[idx] < STEP_TOL))
+        _lm_stage(st, idx[keep], r[keep], J[keep], first=it == 0)
+    if st.damped:  # a damped minimum, settled or slow: its position exact
+        near = np.flatnonzero(st.pos_err < POLISH_FROM)
+        _polish_position(model, st.x, st.base_T, st.tool_T, st.T, st.q, near, st.pos_err,
+                         st.rot_err, st.has_rot)  # fmt: skip
+        st.done[near] = st.pos_err[near] < POSITION_TOL
+    return _conclude(st, check_limits)
+
+
+@dataclass
+class _Solve:
+    """One `solve_joints` call: the problem (model, x, targets T, frames, which rows have an
+    orientation, the anchor, the residual weights w) and the iterates, updated in place by the
+    stages: q, reasons, active / done / stalled rows, errors, the Jacobian's condition number,
+    the LM damping lam and its growth nu, the progress mark (best, best_at), the last step."""
+
+    model: Model
+    x: np.ndarray
+    T: np.ndarray
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    has_rot: np.ndarray
+    ref: np.ndarray
+    damping: float
+    within_limits: bool
+    w: np.ndarray
+    q: np.ndarray
+    reasons: list[str]
+    active: np.ndarray
+    done: np.ndarray
+    stalled: np.ndarray
+    iterations: np.ndarray
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    cond: np.ndarray
+    lam: np.ndarray
+    nu: np.ndarray
+    best: np.ndarray
+    best_at: np.ndarray
+    last_step: np.ndarray
+    mu_of: np.ndarray
+    beyond: np.ndarray
+
+    @property
+    def damped(self) -> bool:
+        return self.damping > 0.0
+
+    @classmethod
+    def start(
+        cls, model: Model, x: npt.ArrayLike, targets: npt.ArrayLike, q0: npt.ArrayLike,
+        base_T: np.ndarray | None, tool_T: np.ndarray | None,
+        has_orientation: npt.ArrayLike | None, anchor: npt.ArrayLike | None, damping: float,
+        within_limits: bool,
+    ) -> _Solve:  # fmt: skip
+        """The problem and the first iterate; rows beyond the reach sphere are refused."""
+        q = np.array(q0, dtype=float, copy=True)
+        n = q.shape[0]
+        base = np.eye(4) if base_T is None else np.asarray(base_T, float)
+        tool = np.eye(4) if tool_T is None else np.asarray(tool_T, float)
+        has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
+        ref = q.copy() if anchor is None else np.asarray(anchor, dtype=float)
+        pw = POSITION_WEIGHT if damping > 0.0 else 1.0
+        w = np.concatenate([np.where(has_rot, 1.0, 0.0)[:, None] * np.ones((n, 3)),
+                            np.full((n, 3), pw)], axis=1)  # fmt: skip
+        st = cls(
+            model, np.asarray(x, dtype=float), np.asarray(targets, dtype=float), base, tool,
+            has_rot, ref, damping, within_limits, w, q, [""] * n, np.ones(n, bool),
+            np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, int), np.full(n, np.nan),
+            np.full(n, np.nan), np.full(n, np.nan), np.full(n, LM_LAMBDA), np.full(n, 2.0),
+            np.full(n, np.inf), np.zeros(n, int), np.full(n, np.inf), np.zeros(n),
+            np.zeros(n, bool),
+        )  # fmt: skip
+        _refuse_beyond_reach(st)
+        return st
+
+    def residual(self, rows: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        return pose_residuals(poses, self.T[rows, :3, 3], self.T[rows, :3, :3]) * self.w[rows]
+
+    def merit(self, rows: np.ndarray, r: np.ndarray, q: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        off = wrap_angle(q - self.ref[rows])
+        return np.sum(r**2, axis=1) + mu * np.sum(off**2, axis=1)
+
+
+def reach_radius(model: Model, x: npt.ArrayLike, base_T: np.ndarray, tool_T: np.ndarray) -> tuple[np.ndarray, float]:
+    """The model's reach sphere in the measurement frame: its centre (3,) [m] (the base frame's
+    origin) and a radius [m] no probe position can exceed: the sum of the distances between
+    consecutive frames of the chain and from the last to the probe. Each is fixed by the
+    link's parameters (a revolute joint turns a frame about its own origin's axis, a
+    deflection only changes angles), so the bound holds at every joint value; it is
+    evaluated at home and checked at a second configuration."""
+    x = np.asarray(x, dtype=float)
+    robot = model.robot
+    home = np.array(robot.home, dtype=float)
+    q = np.vstack([home, 0.5 * (np.asarray(robot.lower) + np.asarray(robot.upper))])
+    ev = _eval(model, q, x, base_T, tool_T)
+    names = ["0"] + [cl.name for cl in model.structure.chain]
+    origins = np.stack([ev.frames[k][:, :3, 3] for k in names] + [ev.poses[:, :3, 3]], axis=1)
+    lengths = np.linalg.norm(np.diff(origins, axis=1), axis=2)  # (2, L)
+    return origins[0, 0], float(np.max(np.sum(lengths, axis=1)))
+
+
+def _refuse_beyond_reach(st: _Solve) -> None:
+    """Rows whose target position lies beyond the reach sphere: out of reach, shown."""
+    try:
+        centre, radius = reach_radius(st.model, st.x, st.base_T, st.tool_T)
+    except (CalibError, KeyError):  # pragma: no cover - a structure without chain frames
+        return
+    dist = np.linalg.norm(st.T[:, :3, 3] - centre, axis=1)
+    for i in np.flatnonzero(dist > radius * (1 + 1e-9)):
+        st.reasons[i] = (
+            f"out of reach: {dist[i] * 1e3:.1f} mm from the base, beyond the model's reach "
+            f"sphere of {radius * 1e3:.1f} mm"
         )
-        if damped:  # the damped minimum: its step settles, the position is polished after
-            conv |= last_step[idx] < STEP_TOL
-        improved = progress < STALL_GAIN * best[idx]
-        best_at[idx[improved]] = it
-        best[idx[improved]] = progress[improved]
-        stalled = ~conv & (it - best_at[idx] >= STALL_ITERATIONS)
-        done[idx[conv]] = True
-        active[idx[conv | stalled]] = False
-        if it == max_iterations:
+        st.active[i] = False
+        st.beyond[i] = True
+        st.pos_err[i] = dist[i] - radius
+
+
+def _evaluate_stage(st: _Solve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses and Jacobians of the active rows: (rows, weighted residuals, J); a row the loop
+    closure refuses is named and stops. The errors and condition numbers are updated."""
+    idx = np.flatnonzero(st.active)
+    if idx.size == 0:
+        return idx, np.empty((0, 6)), np.empty((0, 6, st.q.shape[1]))
+    poses, J, good = _evaluate_rows(st.model, st.q[idx], st.x, st.base_T, st.tool_T)
+    for i in idx[~good]:
+        st.reasons[i] = "at or too near the parallelogram singularity (the loop folds flat)"
+        st.active[i] = False
+    idx = idx[good]
+    r = st.residual(idx, poses)
+    st.pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1) / st.w[idx, 3]
+    st.rot_err[idx] = np.linalg.norm(r[:, :3], axis=1)
+    st.cond[idx] = _condition(J)
+    return idx, r, J
+
+
+def _progress_stage(
+    st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, it: int
+) -> np.ndarray:
+    """Which of the rows idx go on: not converged and not stalled (the others stop)."""
+    pos, rot, last = st.pos_err[idx], st.rot_err[idx], st.last_step[idx]
+    progress = pos + np.minimum(rot, last)
+    conv = (pos < POSITION_TOL) & ((rot < ORIENTATION_TOL) | (st.damped & (last < STEP_TOL)))
+    if st.damped:  # the damped minimum: its step settles, the position is polished after
+        conv |= last < STEP_TOL
+    improved = progress < STALL_GAIN * st.best[idx]
+    st.best_at[idx[improved]] = it
+    st.best[idx[improved]] = progress[improved]
+    stalled = ~conv & (it - st.best_at[idx] >= STALL_ITERATIONS)
+    st.done[idx[conv]] = True
+    st.stalled[idx[stalled]] = True
+    st.active[idx[conv | stalled]] = False
+    return ~(conv | stalled)
+
+
+def _lm_stage(st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, first: bool) -> None:
+    """One Levenberg-Marquardt step for each row idx, in place: (H + lam D) dq = g with D the
+    diagonal of H (Marquardt's scaling), the step capped at MAX_STEP, accepted where the
+    merit drops; lam follows the gain ratio rho of the actual to the predicted drop
+    (Nielsen: lam x max(1/3, 1 - (2 rho - 1)^3) on success, x nu, nu doubling, on failure),
+    retried up to LM_RETRIES times within the iteration."""
+    nj = st.q.shape[1]
+    eye = np.eye(nj)
+    st.iterations[idx] += 1
+    Jw = J * st.w[idx, :, None]
+    if first and st.damped:  # the weight from the start (the anchor): one objective
+        st.mu_of[idx] = _mu(J, st.has_rot[idx], st.damping)
+    mu = st.mu_of[idx]
+    off = wrap_angle(st.q[idx] - st.ref[idx])
+    H = np.einsum("nri,nrj->nij", Jw, Jw) + mu[:, None, None] * eye
+    g = np.einsum("nri,nr->ni", Jw, r) - mu[:, None] * off
+    cost = st.merit(idx, r, st.q[idx], mu)
+    diag = np.einsum("nii->ni", H) + 1e-12
+    pending = np.arange(idx.size)
+    step = np.zeros(idx.size)
+    lo, hi = st.model.robot.lower, st.model.robot.upper
+    for _ in range(LM_RETRIES):
+        rows = idx[pending]
+        lam = st.lam[rows]
+        A = H[pending] + (lam[:, None] * diag[pending])[:, :, None] * eye
+        dq = np.linalg.solve(A, g[pending][..., None])[..., 0]
+        size = np.max(np.abs(dq), axis=1)
+        scale = 1.0 / np.maximum(1.0, size / MAX_STEP)
+        dq *= scale[:, None]
+        # the drop the linear model predicts for the (capped) step: 2 dq.g - dq.H dq
+        predicted = 2.0 * np.einsum("ni,ni->n", dq, g[pending]) - np.einsum(
+            "ni,nij,nj->n", dq, H[pending], dq
+        )
+        trial = st.q[rows] + dq
+        if st.within_limits:
+            trial = np.clip(_wrap_into_limits(st.model, trial), lo, hi)
+        tp, _, tg = _evaluate_rows_poses(st.model, trial, st.x, st.base_T, st.tool_T)
+        new = np.full(rows.size, np.inf)
+        if tp.shape[0]:
+            new[tg] = st.merit(rows[tg], st.residual(rows[tg], tp), trial[tg], mu[pending][tg])
+        drop = cost[pending] - new
+        better = new <= cost[pending] * (1 + 1e-12) + 1e-30
+        rho = np.where(predicted > 0, drop / np.maximum(predicted, 1e-300), 0.0)
+        acc = rows[better]
+        st.q[acc] = trial[better]
+        step[pending[better]] = size[better] * scale[better]
+        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * np.clip(rho[better], 0.0, 1.0) - 1.0) ** 3)
+        st.lam[acc] = np.maximum(st.lam[acc] * shrink, LM_LAMBDA_MIN)
+        st.nu[acc] = 2.0
+        bad = rows[~better]
+        st.lam[bad] = np.minimum(st.lam[bad] * st.nu[bad], LM_LAMBDA_MAX)
+        st.nu[bad] *= 2.0
+        pending = pending[~better]
+        if pending.size == 0:
             break
-        keep = ~(conv | stalled)
-        idx, r, J = idx[keep], r[keep], J[keep]
-        if idx.size == 0:
-            break
-        iterations[idx] += 1
-        Jw = J * w[idx, :, None]
-        if it == 0 and damped:  # the weight from the start (the anchor): one objective
-            mu_of[idx] = _mu(J, has_rot[idx], damping)
-        mu = mu_of[idx]
-        off = q[idx] - ref[idx]
-        H = np.einsum("nri,nrj->nij", Jw, Jw) + mu[:, None, None] * eye
-        g = np.einsum("nri,nr->ni", Jw, r) - mu[:, None] * off
-        cost = merit(idx, r, q[idx], mu)
-        diag = np.einsum("nii->ni", H)
-        pending = np.arange(idx.size)
-        step = np.zeros(idx.size)
-        for _ in range(LM_RETRIES):
-            rows = idx[pending]
-            A = H[pending] + (lam[rows, None] * (diag[pending] + 1e-12))[:, :, None] * eye
-            dq = np.linalg.solve(A, g[pending][..., None])[..., 0]
-            size = np.max(np.abs(dq), axis=1)
-            trial = q[rows] + dq / np.maximum(1.0, size / MAX_STEP)[:, None]
-            if within_limits:
-                trial = np.clip(_wrap_into_limits(model, trial), lo, hi)
-            tp, _, tg = _evaluate_rows_poses(model, trial, x, base_T, tool_T)
-            new = np.full(rows.size, np.inf)
-            if tp.shape[0]:
-                new[tg] = merit(rows[tg], residual_of(rows[tg], tp), trial[tg], mu[pending][tg])
-            better = new <= cost[pending] * (1 + 1e-12) + 1e-30
-            acc = rows[better]
-            q[acc] = trial[better]
-            step[pending[better]] = np.minimum(size[better], MAX_STEP)
-            lam[acc] = np.maximum(lam[acc] / 10.0, 1e-12)
-            lam[rows[~better]] *= 10.0
-            pending = pending[~better]
-            if pending.size == 0:
-                break
-        last_step[idx] = step  # 0 where no step was accepted: the minimum (or stuck)
-    if damped:  # a damped minimum, settled or slow: its position exact
-        near = np.flatnonzero(pos_err < POLISH_FROM)
-        _polish_position(model, x, base_T, tool_T, T, q, near, pos_err, rot_err, has_rot)
-        done[near] = pos_err[near] < POSITION_TOL
-    for i in np.flatnonzero(~done & (np.array(reasons) == "")):
+    st.last_step[idx] = step  # 0 where no step was accepted: the minimum (or stuck)
+
+
+def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
+    """The solution: each row that did not converge named (stalled, with its distance), the
+    converged ones refused at a singular configuration or outside the limits."""
+    reasons, pos_err, rot_err, cond = st.reasons, st.pos_err, st.rot_err, st.cond
+    ok = st.done & (pos_err < POSITION_TOL)
+    for i in np.flatnonzero(~ok & (np.array(reasons) == "")):
         reasons[i] = (
-            f"out of reach: the model gets no closer than {pos_err[i] * 1e3:.4g} mm"
-            + (f", {math.degrees(rot_err[i]):.4g} deg" if has_rot[i] else "")
+            f"stalled at {pos_err[i] * 1e3:.4g} mm"
+            + (f", {math.degrees(rot_err[i]):.4g} deg" if st.has_rot[i] else "")
+            + " from the target"
             + (
                 f" (near a singular configuration: position Jacobian condition number "
                 f"{cond[i]:.3g})"
@@ -340,24 +487,26 @@ def solve_joints(
                 else ""
             )
         )
-    ok = done & (pos_err < POSITION_TOL)
-    for i in np.flatnonzero(done & ~ok & (np.array(reasons) == "")):
-        reasons[i] = f"out of reach: the model gets no closer than {pos_err[i] * 1e3:.4g} mm"
+        st.stalled[i] = True
     for i in np.flatnonzero(ok):
         if cond[i] > MAX_CONDITION:
             reasons[i] = (
                 f"at a singular configuration (position Jacobian condition number {cond[i]:.2g})"
             )
             ok[i] = False
+    q = st.q
     if check_limits:
-        q = _wrap_into_limits(model, q)
+        q = _wrap_into_limits(st.model, q)
         for i in np.flatnonzero(ok):
-            why = _outside_limits(model, q[i])
+            why = _outside_limits(st.model, q[i])
             if why:
                 reasons[i] = why
                 ok[i] = False
-    limited = ok & has_rot & (rot_err >= ORIENTATION_TOL)
-    return JointSolution(q, ok, pos_err, rot_err, iterations, tuple(reasons), limited)
+    limited = ok & st.has_rot & (rot_err >= ORIENTATION_TOL)
+    return JointSolution(
+        q, ok, pos_err, rot_err, st.iterations, tuple(reasons), limited, st.stalled & ~ok,
+        st.beyond.copy(),
+    )  # fmt: skip
 
 
 def _mu(J: np.ndarray, has_rot: np.ndarray, damping: float) -> np.ndarray:
@@ -454,6 +603,7 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
 RANDOM_SEEDS = 12  # workspace seeds tried for targets the home seed does not solve
 POOL_SIZE = 4096  # configurations the workspace seeds are chosen from (nearest first)
 POOL_SEED = 0
+SAME_DISTANCE = 1e-3  # relative: starts that all stall this close together show out of reach
 PROGRAM_BLOCK = 8  # a joint-free program: points solved at once from the last solution
 PROGRAM_JUMP = 0.5  # [rad]  a larger move between neighbours is not taken as continuation
 
@@ -543,6 +693,9 @@ def _compensate(
     program: bool,
     position_only: bool,
 ) -> Compensation:
+    """The stages: the inputs checked, the nominal solution (`_nominal_stage`), the targets
+    of the calibrated solve (`_calibrated_targets`), the multi-start calibrated solve
+    (`_multi_start_stage`) and the reasons of what is left (`_failure_reason`)."""
     T = np.asarray(targets, dtype=float)
     if T.ndim != 3 or T.shape[1:] != (4, 4):
         raise CalibError(f"targets must have shape (N, 4, 4), got {T.shape}")
@@ -552,83 +705,204 @@ def _compensate(
     has_rot = np.ones(n, bool) if has_orientation is None else np.asarray(has_orientation, bool)
     name = (lambda i: labels[i]) if labels is not None else (lambda i: f"target {i}")
     _check_orientation_calibrated(cal, has_rot, position_only, name)
-    solve_rot = has_rot & (not position_only)
-    zero = np.zeros(len(cal.x))
-    if q_start is None:
-        if program:
-            nominal = _program_nominal(model, zero, cal, T, has_rot, max_iterations)
-        else:
-            nominal = _seeded_nominal(model, zero, cal, T, has_rot, max_iterations)
-    else:
-        q0 = np.asarray(q_start, dtype=float)
-        if q0.shape != (n, nj):
-            raise CalibError(f"q_start must have shape ({n}, {nj}), got {q0.shape}")
-        nominal = solve_joints(
-            model, zero, T, q0, base_T=cal.base_T, tool_T=cal.tool_T,
-            has_orientation=has_rot, max_iterations=max_iterations,
-        )  # fmt: skip
-    Tc = T.copy()
-    ok_nom = nominal.ok
-    k = np.flatnonzero(ok_nom & ~has_rot)
-    if k.size:  # position-only targets keep the orientation of the nominal solution
-        Tc[k, :3, :3] = _eval(model, nominal.q[k], zero, cal.base_T, cal.tool_T).poses[:, :3, :3]
-    reasons = [
-        f"{name(i)}: nominal solution: {r}" if r else "" for i, r in enumerate(nominal.reasons)
-    ]
-    q = nominal.q.copy()
-    pos = np.full(n, np.nan)
-    rot = np.full(n, np.nan)
-    its = np.zeros(n, int)
-    limited = np.zeros(n, bool)
-    idx = np.flatnonzero(ok_nom)
-    ok = np.zeros(n, bool)
-    if idx.size:
-        sol = _calibrated_solve(
-            cal, Tc[idx], nominal.q[idx], not position_only, program, max_iterations
-        )
-        q[idx] = sol.q
-        ok[idx] = sol.ok
-        pos[idx], rot[idx], its[idx] = sol.position_error, sol.orientation_error, sol.iterations
-        limited[idx] = sol.orientation_limited & solve_rot[idx]
-        for j, row in enumerate(idx.tolist()):
-            if sol.reasons[j]:
-                reasons[row] = f"{name(row)}: {sol.reasons[j]}"
-    if position_only:
-        rot[:] = np.nan
-    return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its, limited)
+    q0 = None if q_start is None else np.asarray(q_start, dtype=float)
+    if q0 is not None and q0.shape != (n, nj):
+        raise CalibError(f"q_start must have shape ({n}, {nj}), got {q0.shape}")
+    nominal = _nominal_stage(cal, T, q0, has_rot, program, max_iterations)
+    Tc = _calibrated_targets(cal, T, nominal.q, has_rot)
+    sol, start, attempts = _multi_start_stage(
+        cal, Tc, nominal, q0, not position_only, program, max_iterations
+    )
+    reasons = tuple(
+        "" if sol.ok[i] else f"{name(i)}: {_failure_reason(attempts[i])}" for i in range(n)
+    )
+    q_nominal = nominal.q.copy()
+    if q0 is not None:  # where the nominal model does not reach the target: the given joints
+        q_nominal[~nominal.ok] = q0[~nominal.ok]
+    rot = np.full(n, np.nan) if position_only else sol.orientation_error
+    limited = sol.orientation_limited & has_rot & (not position_only)
+    return Compensation(
+        sol.q, q_nominal, sol.ok, reasons, sol.position_error, rot, sol.iterations, limited,
+        start, nominal.ok.copy(),
+    )  # fmt: skip
 
 
-def _calibrated_solve(
-    cal: Calibration,
-    T: np.ndarray,
-    q_nominal: np.ndarray,
-    orientation: bool,
-    program: bool,
+def _nominal_stage(
+    cal: Calibration, T: np.ndarray, q0: np.ndarray | None, has_rot: np.ndarray, program: bool,
     max_iterations: int,
-) -> JointSolution:
-    """The calibrated model's joints for targets T from their nominal solutions, anchored to
-    them. A point list: first exactly (no damping), kept where that converges with the
-    orientation reached and no joint further than MAX_CORRECTION from the nominal solution;
-    the others (near a singular wrist, where the exact solution is far or does not exist
-    nearby) and a whole program: with the orientation damped by PROGRAM_DAMPING, which keeps
-    the solution near the nominal one and continuous along a path, the position exact and the
-    orientation residual reported."""
+) -> JointSolution:  # fmt: skip
+    """The nominal model's solution (what the uncalibrated controller commands): near the given
+    joints (`_near_solve`), or searched (`_program_nominal`, `_seeded_nominal`). Where it
+    fails the calibrated solve still starts from the given joints and the other starts."""
+    model = cal.model
+    zero = np.zeros(len(cal.x))
+    if q0 is not None:
+        return _near_solve(model, zero, cal, T, q0, has_rot, False, max_iterations)
+    if program:
+        return _program_nominal(model, zero, cal, T, has_rot, max_iterations)
+    return _seeded_nominal(model, zero, cal, T, has_rot, max_iterations)
+
+
+def _calibrated_targets(
+    cal: Calibration, T: np.ndarray, q_nominal: np.ndarray, has_rot: np.ndarray
+) -> np.ndarray:
+    """The targets of the calibrated solve: position-only targets keep the orientation of the
+    nominal solution (its best iterate where it did not converge)."""
+    Tc = T.copy()
+    k = np.flatnonzero(~has_rot)
+    if k.size:
+        zero = np.zeros(len(cal.x))
+        q = q_nominal[k]
+        good = _loop_ok(cal.model, q) if cal.model.structure.closure is not None else None
+        if good is not None:
+            k, q = k[good], q[good]
+        if k.size:
+            Tc[k, :3, :3] = _eval(cal.model, q, zero, cal.base_T, cal.tool_T).poses[:, :3, :3]
+    return Tc
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """One start's outcome for one target: where it started from, why it failed, whether it
+    stalled (rather than being refused), beyond the reach sphere, and what it left."""
+
+    start: str
+    reason: str
+    stalled: bool
+    beyond_reach: bool
+    position_error: float
+    orientation_error: float
+
+
+def _multi_start_stage(
+    cal: Calibration, T: np.ndarray, nominal: JointSolution, q0: np.ndarray | None,
+    orientation: bool, program: bool, max_iterations: int,
+) -> tuple[JointSolution, tuple[str, ...], list[list[_Attempt]]]:  # fmt: skip
+    """The calibrated model's joints for targets T, from one start after another until each
+    target is solved: the nominal solution (near it, `_near_solve`), the given joints, the
+    previous program point's solution (a program), then the POOL configurations whose poses
+    are nearest the target (the other inverse-kinematics branches: other shoulder, elbow and
+    wrist configurations), inside the joint limits. Returns the solution, which start solved
+    each target ("" where none did), and each target's failed attempts."""
     n = T.shape[0]
     m = cal.model
+    has_rot = np.full(n, orientation)
+    every = np.arange(n)
+    sol = _near_solve(m, cal.x, cal, T, nominal.q, has_rot, program, max_iterations)
+    start = ["the nominal solution" if ok else "" for ok in sol.ok]
+    attempts: list[list[_Attempt]] = [[] for _ in range(n)]
+    _record(attempts, every, sol, "the nominal solution")
+
+    def open_rows() -> np.ndarray:
+        return np.flatnonzero(~sol.ok & ~_beyond(attempts))
+
+    def run(label: str, rows: np.ndarray, q: np.ndarray, near: bool) -> None:
+        nonlocal sol
+        if rows.size == 0:
+            return
+        if near:
+            s = _near_solve(m, cal.x, cal, T[rows], q, has_rot[rows], program, max_iterations)
+        else:
+            s = solve_joints(m, cal.x, T[rows], q, base_T=cal.base_T, tool_T=cal.tool_T,
+                             has_orientation=has_rot[rows], max_iterations=max_iterations,
+                             within_limits=True)  # fmt: skip
+        _record(attempts, rows, s, label)
+        sol = _merge(sol, s, rows)
+        for k, i in enumerate(rows):
+            if s.ok[k]:
+                start[i] = label
+
+    if q0 is not None:
+        rows = open_rows()
+        rows = rows[np.max(np.abs(wrap_angle(q0[rows] - nominal.q[rows])), axis=1) > 1e-9]
+        run("the given joints", rows, q0[rows], True)
+    if program:
+        rows = open_rows()
+        rows = rows[(rows > 0) & sol.ok[np.maximum(rows - 1, 0)]]
+        run("the previous program point", rows, sol.q[rows - 1], True)
+    rows = open_rows()
+    if rows.size:
+        pool_q, order = _nearest_in_pool(m, cal.x, cal, T[rows], has_rot[rows])
+        for k in range(order.shape[1]):
+            rows_k = open_rows()
+            pick = np.isin(rows, rows_k)
+            run("a configuration of the pool", rows[pick], pool_q[order[pick, k]], False)
+    return sol, tuple(start), attempts
+
+
+def _record(attempts: list[list[_Attempt]], rows: np.ndarray, s: JointSolution, label: str) -> None:
+    for k, i in enumerate(rows):
+        if not s.ok[k]:
+            attempts[i].append(
+                _Attempt(label, s.reasons[k], bool(s.stalled[k]), bool(s.beyond_reach[k]),
+                         float(s.position_error[k]), float(s.orientation_error[k]))
+            )  # fmt: skip
+
+
+def _beyond(attempts: list[list[_Attempt]]) -> np.ndarray:
+    return np.array([any(a.beyond_reach for a in att) for att in attempts], dtype=bool)
+
+
+def _failure_reason(attempts: list[_Attempt]) -> str:
+    """Why a target is not solved, from its failed attempts: out of reach only where shown
+    (beyond the reach sphere; or every start, two or more, stalled at the same distance,
+    within SAME_DISTANCE), otherwise the first start's reason ("not solved: stalled at X mm
+    from the target, from the nominal solution" or a refusal), with how the others ended."""
+    beyond = [a for a in attempts if a.beyond_reach]
+    if beyond:
+        return beyond[0].reason
+    first = attempts[0]
+    others = attempts[1:]
+    pos = np.array([a.position_error for a in attempts])
+    rot = np.nan_to_num(np.array([a.orientation_error for a in attempts]))
+    same = len(attempts) >= 2 and all(a.stalled for a in attempts) and bool(
+        np.ptp(pos) <= SAME_DISTANCE * np.max(pos) + 1e-9
+        and np.ptp(rot) <= SAME_DISTANCE * np.max(rot) + 1e-9
+    )
+    starts = ", ".join(dict.fromkeys(a.start for a in attempts))
+    if same:
+        deg = f", {math.degrees(rot.min()):.4g} deg" if rot.max() > 0 else ""
+        return (
+            f"out of reach: every one of {len(attempts)} starts ({starts}) stalls at "
+            f"{pos.min() * 1e3:.4g} mm{deg} from the target"
+        )
+    head = f"not solved: {first.reason}" if first.stalled else first.reason
+    head += f" (from {first.start}"
+    if not others:
+        return head + ")"
+    stalls = [a.position_error for a in others if a.stalled]
+    tail = f"; {len(others)} other starts did not solve it either"
+    if stalls:
+        tail += f", the closest stalling at {min(stalls) * 1e3:.4g} mm"
+    return head + tail + ")"
+
+
+def _near_solve(
+    m: Model, x: np.ndarray, cal: Calibration, T: np.ndarray, q_anchor: np.ndarray,
+    has_rot: np.ndarray, program: bool, max_iterations: int,
+) -> JointSolution:  # fmt: skip
+    """The model's joints (parameters x, cal's frames) for targets T near q_anchor, anchored
+    to it. A point list: first exactly (no damping), kept where that converges with the
+    orientation reached and no joint further than MAX_CORRECTION from the anchor; the others
+    (near a singular wrist, where the exact solution is far or does not exist nearby) and a
+    whole program: with the orientation damped by PROGRAM_DAMPING, which keeps the solution
+    near the anchor and continuous along a path, the position exact and the orientation
+    residual reported."""
+    n = T.shape[0]
 
     def solve(rows: np.ndarray, damping: float) -> JointSolution:
         return solve_joints(
-            m, cal.x, T[rows], q_nominal[rows], base_T=cal.base_T, tool_T=cal.tool_T,
-            has_orientation=np.full(rows.size, orientation), anchor=q_nominal[rows],
-            damping=damping, max_iterations=max_iterations,
+            m, x, T[rows], q_anchor[rows], base_T=cal.base_T, tool_T=cal.tool_T,
+            has_orientation=has_rot[rows], anchor=q_anchor[rows], damping=damping,
+            max_iterations=max_iterations,
         )  # fmt: skip
 
     every = np.arange(n)
     if program:
         return solve(every, PROGRAM_DAMPING)
     sol = solve(every, 0.0)
-    far = np.max(np.abs(wrap_angle(sol.q - q_nominal)), axis=1) > MAX_CORRECTION
-    again = np.flatnonzero(~sol.ok | sol.orientation_limited | far)
+    far = np.max(np.abs(wrap_angle(sol.q - q_anchor)), axis=1) > MAX_CORRECTION
+    again = np.flatnonzero((~sol.ok & ~sol.beyond_reach) | sol.orientation_limited | far)
     if again.size == 0:
         return sol
     damped = solve(again, PROGRAM_DAMPING)
@@ -717,6 +991,8 @@ def _program_nominal(
     ok = np.zeros(n, bool)
     pe, oe = np.full(n, np.nan), np.full(n, np.nan)
     its = np.zeros(n, int)
+    stalled = np.zeros(n, bool)
+    beyond = np.zeros(n, bool)
     reasons = [""] * n
     prev: np.ndarray | None = None
     i = 0
@@ -724,7 +1000,7 @@ def _program_nominal(
         if prev is None:
             first = _seeded_nominal(model, zero, cal, T[i : i + 1], has_rot[i : i + 1],
                                     max_iterations)  # fmt: skip
-            _put(first, 0, i, q, ok, pe, oe, its, reasons)
+            _put(first, 0, i, q, ok, pe, oe, its, stalled, beyond, reasons)
             prev = first.q[0] if first.ok[0] else None
             i += 1
             continue
@@ -738,7 +1014,7 @@ def _program_nominal(
         good = block.ok & (jumps <= PROGRAM_JUMP)
         take = int(np.argmin(good)) if not good.all() else good.size
         for k in range(take):
-            _put(block, k, i + k, q, ok, pe, oe, its, reasons)
+            _put(block, k, i + k, q, ok, pe, oe, its, stalled, beyond, reasons)
         if take:
             prev = block.q[take - 1]
             i += take
@@ -747,7 +1023,7 @@ def _program_nominal(
         alone = _seeded_nominal(model, zero, cal, T[i:stop], has_rot[i:stop], max_iterations)
         if block.ok[0] and not alone.ok[0]:
             alone = _merge(alone, block, np.array([0]))  # the jump, since nothing else solves
-        _put(alone, 0, i, q, ok, pe, oe, its, reasons)
+        _put(alone, 0, i, q, ok, pe, oe, its, stalled, beyond, reasons)
         if alone.ok[0]:
             prev = alone.q[0]
             i += 1
@@ -755,23 +1031,26 @@ def _program_nominal(
         # a stretch nothing reaches: named, and the program goes on after it
         k = 1
         while k < stop - i and not alone.ok[k] and not block.ok[k]:
-            _put(alone, k, i + k, q, ok, pe, oe, its, reasons)
+            _put(alone, k, i + k, q, ok, pe, oe, its, stalled, beyond, reasons)
             k += 1
         i += k
-    return JointSolution(q, ok, pe, oe, its, tuple(reasons), np.zeros(n, bool))
+    return JointSolution(q, ok, pe, oe, its, tuple(reasons), np.zeros(n, bool), stalled, beyond)
 
 
 def _put(
     s: JointSolution, k: int, i: int, q: np.ndarray, ok: np.ndarray, pe: np.ndarray,
-    oe: np.ndarray, its: np.ndarray, reasons: list[str],
+    oe: np.ndarray, its: np.ndarray, stalled: np.ndarray, beyond: np.ndarray,
+    reasons: list[str],
 ) -> None:  # fmt: skip
     """Row k of s into row i of the arrays."""
-    q[i], ok[i], pe[i], oe[i], its[i] = (
+    beyond[i] = s.beyond_reach[k]
+    q[i], ok[i], pe[i], oe[i], its[i], stalled[i] = (
         s.q[k],
         s.ok[k],
         s.position_error[k],
         s.orientation_error[k],
         s.iterations[k],
+        s.stalled[k],
     )
     reasons[i] = s.reasons[k]
 
@@ -783,14 +1062,15 @@ def _merge(
     says so, solved or not: with b's reason)."""
     q, ok = a.q.copy(), a.ok.copy()
     pe, oe, it = a.position_error.copy(), a.orientation_error.copy(), a.iterations.copy()
-    lim = a.orientation_limited.copy()
+    lim, stalled, beyond = a.orientation_limited.copy(), a.stalled.copy(), a.beyond_reach.copy()
     reasons = list(a.reasons)
     for k, i in enumerate(idx):
         if b.ok[k] or (force is not None and force[k]):
             q[i], ok[i], pe[i], oe[i] = b.q[k], b.ok[k], b.position_error[k], b.orientation_error[k]
-            it[i], lim[i] = b.iterations[k], b.orientation_limited[k]
+            it[i], lim[i], stalled[i] = b.iterations[k], b.orientation_limited[k], b.stalled[k]
+            beyond[i] = b.beyond_reach[k]
             reasons[i] = b.reasons[k]
-    return JointSolution(q, ok, pe, oe, it, tuple(reasons), lim)
+    return JointSolution(q, ok, pe, oe, it, tuple(reasons), lim, stalled, beyond)
 
 
 @dataclass(frozen=True)

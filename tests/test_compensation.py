@@ -84,13 +84,18 @@ def test_bad_targets_are_named_and_the_others_solved(robot):
     targets[1, :3, 3] += [10.0, 0.0, 0.0]  # 10 m away: out of reach
     labels = [f"row {i + 2}" for i in range(6)]
     res = compensate(cal, targets, q, labels=labels)
-    assert res.ok.tolist() == [True, False, False, False, True, True]
-    assert res.reasons[1].startswith("row 3: nominal solution: out of reach: the model gets")
-    assert res.reasons[2] == (
-        "row 4: nominal solution: at or too near the parallelogram singularity (the loop folds "
-        "flat)"
+    assert res.ok.tolist() == [True, False, False, True, True, True], res.reasons
+    assert res.reasons[1].startswith("row 3: out of reach: ")
+    assert "beyond the model's reach sphere" in res.reasons[1]
+    assert res.reasons[2].startswith(
+        "row 4: at or too near the parallelogram singularity (the loop folds flat) (from the "
+        "nominal solution; "
     )
-    assert res.reasons[3].startswith("row 5: nominal solution: outside the joint limits: q2 = ")
+    # beyond the q2 limit near the nominal joints: solved on another branch, inside the limits
+    assert res.start[3] == "a configuration of the pool"
+    assert np.all(res.q[3] >= robot.lower) and np.all(res.q[3] <= robot.upper), res.q[3]
+    reached = cal.predict(res.q[res.ok])
+    assert np.abs(reached[:, :3, 3] - targets[res.ok, :3, 3]).max() < 1e-9
 
 
 def test_calibrated_description_is_a_new_nominal(robot, tmp_path):
@@ -175,7 +180,7 @@ def test_h4_compensate_names_bad_rows_and_writes_the_others(calibrated, robot):
     assert out.returncode == 0, out.stderr
     assert "compensated 6 of 8 targets" in out.stdout
     assert f"{path}: row 4, column z_mm: not a number: 'abc'" in out.stdout
-    assert f"{path}: row 6 (pose_id t4): nominal solution: out of reach" in out.stdout
+    assert f"{path}: row 6 (pose_id t4): out of reach: " in out.stdout
     assert out.stderr.count("h4: warning: skipped") == 2
     joints = read_dataset_joints(d / "JOINTS.csv")
     assert joints["target_row"] == ["2", "3", "5", "7", "8", "9"]
@@ -303,7 +308,7 @@ def test_h4_compensate_program_reports_jumps_and_gaps(calibrated, robot):
     assert "program of 40 points: largest joint jump between neighbours" in out.stdout
     assert (
         f"program gap: {path}: row 17 (pose_id p16) to row 19 (pose_id p18) (3 points) not "
-        "solved, the program goes on either side; first: nominal solution: out of reach"
+        "solved, the program goes on either side; first: out of reach: "
     ) in out.stdout
     joints = read_dataset_joints(d / "J_PROG.csv")
     assert joints["target_row"] == [str(r) for r in range(2, 17)] + [str(r) for r in range(20, 42)]

@@ -198,7 +198,7 @@ def test_a_program_with_an_unreachable_stretch_is_solved_on_both_sides(robot):
         res = compensate(cal, targets, q_start, program=True)
         assert res.ok.tolist() == [True] * 20 + [False] * 10 + [True] * 30
         assert program_gaps(res.ok) == [(20, 29)]
-        assert res.reasons[20].startswith("target 20: nominal solution: out of reach")
+        assert res.reasons[20].startswith("target 20: out of reach: "), res.reasons[20]
 
 
 def test_wrapped_corrections(robot):
@@ -268,18 +268,29 @@ def test_experiment_payload_case_reaches_the_floor_only_when_payload_aware():
 
 
 def test_a_stalled_target_stops_early_and_the_others_converge(robot):
-    """A target 10 m away stops after STALL_ITERATIONS without progress instead of running
-    all 50 iterations (the issue: stalled targets took most of the time), and does not hold
-    back the reachable ones."""
-    from calib.compensation import STALL_ITERATIONS, solve_joints
+    """A target 10 m away is refused at once as beyond the reach sphere (out of reach, shown:
+    no iteration), one 1 m beyond the arm's workspace but inside that loose sphere stops after
+    STALL_ITERATIONS without progress instead of running all 50 iterations (the issue:
+    stalled targets took most of the time) and is called stalled, not out of reach (a local
+    minimum proves nothing); neither holds back the reachable ones."""
+    from calib.compensation import STALL_ITERATIONS, reach_radius, solve_joints
 
     cal = _truth(robot)
     q = random_q(robot, 5, 8)
     q[:, robot.joint_index("q5")] = math.radians(45.0)
     targets = cal.predict(q)
-    targets[2, :3, 3] += [10.0, 0.0, 0.0]
+    centre, radius = reach_radius(cal.model, cal.x, cal.base_T, cal.tool_T)
+    out = targets[2, :3, 3] - centre
+    targets[2, :3, 3] = centre + out / np.linalg.norm(out) * 10.0
+    targets[3, :3, 3] += (targets[3, :3, 3] - centre) / np.linalg.norm(out) * 1.0
     sol = solve_joints(cal.model, cal.x, targets, q + 0.01, base_T=cal.base_T,
                        tool_T=cal.tool_T, max_iterations=50)  # fmt: skip
-    assert sol.ok.tolist() == [True, True, False, True, True]
-    assert sol.iterations[2] <= STALL_ITERATIONS + 2
-    assert sol.reasons[2].startswith("out of reach: the model gets no closer than")
+    assert sol.ok.tolist() == [True, True, False, False, True]
+    assert sol.iterations[2] == 0
+    assert sol.reasons[2] == (
+        f"out of reach: 10000.0 mm from the base, beyond the model's reach sphere of "
+        f"{radius * 1e3:.1f} mm"
+    )
+    assert sol.iterations[3] <= 30
+    assert sol.reasons[3].startswith("stalled at "), sol.reasons[3]
+    assert sol.stalled.tolist() == [False, False, False, True, False]

@@ -217,11 +217,40 @@ def test_a_target_where_the_position_jacobian_is_singular_is_refused(robot):
     zero = np.zeros(len(cal.x))
     targets = cal.model.evaluate(q, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
     res = compensate(cal, targets, q, has_orientation=[True, True, False, True])
-    assert res.ok.tolist() == [True, True, False, False], res.reasons
+    assert res.ok[:2].all(), res.reasons
+    # the singular ones: refused from the nominal solution, naming the singularity; another
+    # start may solve them elsewhere, but never with joints where the position Jacobian (by
+    # the hand model's finite differences) is that ill-conditioned
     for i in (2, 3):
-        assert "at a singular configuration" in res.reasons[i], res.reasons[i]
-    reached = forward(hand, res.q[:2], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
-    assert np.abs(reached[:, :3, 3] - targets[:2, :3, 3]).max() < 1e-9
+        if not res.ok[i]:
+            assert "at a singular configuration" in res.reasons[i], res.reasons[i]
+        else:  # the calibrated model reaches it elsewhere, well-conditioned
+            assert _hand_condition(hand, cal, res.q[i]) < 1e7
+    # the nominal model started at the singular configuration itself, on its own pose there:
+    # converged at once, and refused
+    from calib.compensation import solve_joints
+
+    own = targets[2:3]
+    for rot in (True, False):
+        sol = solve_joints(cal.model, zero, own, qs[None], base_T=cal.base_T,
+                           tool_T=cal.tool_T, has_orientation=[rot])  # fmt: skip
+        assert not sol.ok[0] and "at a singular configuration" in sol.reasons[0], sol.reasons
+    reached = forward(hand, res.q[res.ok], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+    assert np.abs(reached[:, :3, 3] - targets[res.ok, :3, 3]).max() < 1e-9
+
+
+def _hand_condition(hand, cal, q, h=1e-6):
+    """Condition number of the hand model's 3 x 6 position Jacobian at q, central differences."""
+    J = np.empty((3, q.size))
+    for j in range(q.size):
+        qp, qm = q.copy(), q.copy()
+        qp[j] += h
+        qm[j] -= h
+        fp = forward(hand, qp[None], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+        fm = forward(hand, qm[None], cal.parameters, base_T=cal.base_T, tool_T=cal.tool_T)
+        J[:, j] = (fp[0, :3, 3] - fm[0, :3, 3]) / (2 * h)
+    s = np.linalg.svd(J, compute_uv=False)
+    return s[0] / s[-1]
 
 
 def test_joints_outside_the_loop_angle_limits_are_refused(robot):
@@ -242,6 +271,13 @@ def test_joints_outside_the_loop_angle_limits_are_refused(robot):
     zero = np.zeros(len(cal.x))
     targets = cal.model.evaluate(q, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
     res = compensate(cal, targets, q)
-    assert res.ok.tolist() == [True, False, False], res.reasons
+    assert res.ok[0], res.reasons
+    # refused near the nominal joints by that limit; where another start solves one, its
+    # loop angle (written out here) is inside the limits
     for i in (1, 2):
-        assert "loop-angle limits" in res.reasons[i], res.reasons[i]
+        if not res.ok[i]:
+            assert "loop-angle limits" in res.reasons[i], res.reasons[i]
+        else:
+            assert res.start[i] != "the nominal solution"
+    g = res.q[res.ok, 1] - res.q[res.ok, 2]
+    assert np.all((g >= glo) & (g <= ghi)), np.degrees(g)
