@@ -316,7 +316,8 @@ def _compensate(args: argparse.Namespace) -> None:
     cal, payload_note = _payload_calibration(cal, args)
     targets = read_targets(args.targets, cal.model.robot.joint_columns)
     skipped = [msg for _, msg in targets.bad]
-    program = args.program or _ordered(targets.extra.get("pose_id"))
+    program = bool(args.program)
+    counts_up = not program and _ordered(targets.extra.get("pose_id"))
     labels = [f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))]
     if len(targets):
         result = compensate(
@@ -352,13 +353,26 @@ def _compensate(args: argparse.Namespace) -> None:
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     plan.write({"joints": "\n".join(lines) + "\n"})
-    moved = np.degrees(np.abs(result.corrections[idx]).max())
+    near = [i for i in idx if result.start[i] == "the nominal solution"]
+    moved = np.degrees(np.abs(result.corrections[near]).max()) if near else 0.0
     print(
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
     if payload_note:
         print(payload_note)
+    if counts_up:
+        print(
+            f"note: {args.targets}: pose_id counts up from row to row; if the rows are an "
+            "ordered program (each point continuing from the previous one), give --program"
+        )
+    elsewhere = [i for i in idx if result.start[i] not in ("", "the nominal solution")]
+    if elsewhere:
+        print(
+            f"{len(elsewhere)} targets solved from another start than the nominal solution "
+            f"(another configuration of the arm; first: {labels[elsewhere[0]]}, from "
+            f"{result.start[elsewhere[0]]})"
+        )
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -949,9 +963,9 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument(
         "--program",
         action="store_true",
-        help="the rows are an ordered program (also when pose_id values end in increasing "
-        "numbers): each point continues from the previous one, smooth through singular "
-        "configurations; reports the largest joint jump and any gap",
+        help="the rows are an ordered program: each point continues from the previous one, "
+        "smooth through singular configurations; reports the largest joint jump (wrapped) and "
+        "any gap (only with this flag: a file whose pose_id counts up gets a note)",
     )
     p.add_argument(
         "--position-only",

@@ -358,12 +358,26 @@ def reach_radius(model: Model, x: npt.ArrayLike, base_T: np.ndarray, tool_T: np.
     return origins[0, 0], float(np.max(np.sum(lengths, axis=1)))
 
 
+_REACH_CACHE: dict[tuple[int, bytes], tuple[Model, np.ndarray, float]] = {}
+
+
+def _cached_reach(model: Model, x: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
+                  ) -> tuple[np.ndarray, float]:  # fmt: skip
+    """reach_radius, kept for the last few (model, x, frames): every solve of a compensation
+    asks it of the same ones."""
+    key = (id(model), x.tobytes() + base_T.tobytes() + tool_T.tobytes())
+    hit = _REACH_CACHE.get(key)
+    if hit is None or hit[0] is not model:
+        if len(_REACH_CACHE) > 16:
+            _REACH_CACHE.clear()
+        hit = (model, *reach_radius(model, x, base_T, tool_T))
+        _REACH_CACHE[key] = hit
+    return hit[1], hit[2]
+
+
 def _refuse_beyond_reach(st: _Solve) -> None:
     """Rows whose target position lies beyond the reach sphere: out of reach, shown."""
-    try:
-        centre, radius = reach_radius(st.model, st.x, st.base_T, st.tool_T)
-    except (CalibError, KeyError):  # pragma: no cover - a structure without chain frames
-        return
+    centre, radius = _cached_reach(st.model, st.x, st.base_T, st.tool_T)
     dist = np.linalg.norm(st.T[:, :3, 3] - centre, axis=1)
     for i in np.flatnonzero(dist > radius * (1 + 1e-9)):
         st.reasons[i] = (
@@ -405,7 +419,9 @@ def _progress_stage(
     improved = progress < STALL_GAIN * st.best[idx]
     st.best_at[idx[improved]] = it
     st.best[idx[improved]] = progress[improved]
-    stalled = ~conv & (it - st.best_at[idx] >= STALL_ITERATIONS)
+    # stalled: no progress for STALL_ITERATIONS, or no step at all was accepted in the last
+    # iteration (LM_RETRIES damping increases: a local minimum of the merit)
+    stalled = ~conv & ((it - st.best_at[idx] >= STALL_ITERATIONS) | (last == 0.0))
     st.done[idx[conv]] = True
     st.stalled[idx[stalled]] = True
     st.active[idx[conv | stalled]] = False
@@ -475,7 +491,8 @@ def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
     converged ones refused at a singular configuration or outside the limits."""
     reasons, pos_err, rot_err, cond = st.reasons, st.pos_err, st.rot_err, st.cond
     ok = st.done & (pos_err < POSITION_TOL)
-    for i in np.flatnonzero(~ok & (np.array(reasons) == "")):
+    stalled = ~ok & (np.array(reasons) == "")
+    for i in np.flatnonzero(stalled):
         reasons[i] = (
             f"stalled at {pos_err[i] * 1e3:.4g} mm"
             + (f", {math.degrees(rot_err[i]):.4g} deg" if st.has_rot[i] else "")
@@ -487,7 +504,6 @@ def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
                 else ""
             )
         )
-        st.stalled[i] = True
     for i in np.flatnonzero(ok):
         if cond[i] > MAX_CONDITION:
             reasons[i] = (
@@ -504,7 +520,7 @@ def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
                 ok[i] = False
     limited = ok & st.has_rot & (rot_err >= ORIENTATION_TOL)
     return JointSolution(
-        q, ok, pos_err, rot_err, st.iterations, tuple(reasons), limited, st.stalled & ~ok,
+        q, ok, pos_err, rot_err, st.iterations, tuple(reasons), limited, stalled,
         st.beyond.copy(),
     )  # fmt: skip
 
@@ -603,6 +619,8 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
 RANDOM_SEEDS = 12  # workspace seeds tried for targets the home seed does not solve
 POOL_SIZE = 4096  # configurations the workspace seeds are chosen from (nearest first)
 POOL_SEED = 0
+POOL_STARTS = 6  # pool configurations a target the other starts miss is tried from
+POOL_ITERATIONS = 15  # a pool start converges in fewer (its pose is near the target's) or not
 SAME_DISTANCE = 1e-3  # relative: starts that all stall this close together show out of reach
 PROGRAM_BLOCK = 8  # a joint-free program: points solved at once from the last solution
 PROGRAM_JUMP = 0.5  # [rad]  a larger move between neighbours is not taken as continuation
@@ -821,13 +839,37 @@ def _multi_start_stage(
         rows = rows[(rows > 0) & sol.ok[np.maximum(rows - 1, 0)]]
         run("the previous program point", rows, sol.q[rows - 1], True)
     rows = open_rows()
-    if rows.size:
+    if rows.size:  # every pool start of every open target in one batch, the nearest kept
         pool_q, order = _nearest_in_pool(m, cal.x, cal, T[rows], has_rot[rows])
-        for k in range(order.shape[1]):
-            rows_k = open_rows()
-            pick = np.isin(rows, rows_k)
-            run("a configuration of the pool", rows[pick], pool_q[order[pick, k]], False)
+        k = min(order.shape[1], POOL_STARTS)
+        order = order[:, :k]
+        rep = np.repeat(rows, k)
+        s = solve_joints(m, cal.x, T[rep], pool_q[order.ravel()], base_T=cal.base_T,
+                         tool_T=cal.tool_T, has_orientation=has_rot[rep],
+                         max_iterations=min(max_iterations, POOL_ITERATIONS),
+                         within_limits=True)  # fmt: skip
+        solved = s.ok.reshape(-1, k)
+        pick = np.where(solved.any(axis=1), np.argmax(solved, axis=1), 0)
+        best = np.arange(rows.size) * k + pick
+        label = "a configuration of the pool"
+        for j, i in enumerate(rows):
+            if not solved[j].any():
+                _record(attempts, np.repeat(i, k), _take(s, slice(j * k, (j + 1) * k)), label)
+        one = _take(s, best)
+        sol = _merge(sol, one, rows)
+        for j, i in enumerate(rows):
+            if one.ok[j]:
+                start[i] = label
     return sol, tuple(start), attempts
+
+
+def _take(s: JointSolution, rows: np.ndarray | slice) -> JointSolution:
+    """The rows of a solution."""
+    return JointSolution(
+        s.q[rows], s.ok[rows], s.position_error[rows], s.orientation_error[rows],
+        s.iterations[rows], tuple(np.array(s.reasons, dtype=object)[rows]),
+        s.orientation_limited[rows], s.stalled[rows], s.beyond_reach[rows],
+    )  # fmt: skip
 
 
 def _record(attempts: list[list[_Attempt]], rows: np.ndarray, s: JointSolution, label: str) -> None:

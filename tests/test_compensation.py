@@ -290,9 +290,11 @@ def test_h4_compensate_joint_free_file_with_position_only_rows(calibrated):
 
 
 def test_h4_compensate_program_reports_jumps_and_gaps(calibrated, robot):
-    """pose_id in order makes a program: the largest joint jump against the nominal
-    program's, and an unreachable stretch in the middle named as a gap with both sides
-    written. Catches a program mode that stops at the gap or reports nothing."""
+    """--program: the largest joint jump against the nominal program's, and an unreachable
+    stretch in the middle named as a gap with both sides written. Without the flag, pose_id
+    counting up only earns a note (issue 23: every campaign file was treated as a program).
+    Catches a program mode that stops at the gap or reports nothing, and one that switches
+    itself on."""
     d, _, _, _ = calibrated
     cal = load_calibration(str(d / "PARAMS.json"))
     qp = np.tile(np.array(robot.home) + np.radians([0, 5, -5, 10, 30, 0]), (40, 1))
@@ -302,8 +304,17 @@ def test_h4_compensate_program_reports_jumps_and_gaps(calibrated, robot):
     targets[15:18, :3, 3] += [6.0, 0.0, 0.0]
     path = d / "PROG.csv"
     write_dataset(path, qp, targets, {"pose_id": [f"p{i + 1}" for i in range(40)]})
-    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_PROG.csv"))
+    plain = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_PLAIN.csv"))
+    assert plain.returncode == 0, plain.stderr
+    assert "program" not in plain.stdout.replace("ordered program", "").replace("--program", "")
+    assert (
+        f"note: {path}: pose_id counts up from row to row; if the rows are an ordered program "
+        "(each point continuing from the previous one), give --program"
+    ) in plain.stdout
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J_PROG.csv"),
+             "--program")  # fmt: skip
     assert out.returncode == 0, out.stderr
+    assert "note:" not in out.stdout
     assert "compensated 37 of 40 targets" in out.stdout
     assert "program of 40 points: largest joint jump between neighbours" in out.stdout
     assert (
@@ -343,3 +354,49 @@ def test_h4_compensate_payload_options(calibrated):
     light = compensate(cal, cal.predict(q[:5]), q[:5]).q
     moved = np.abs(heavy - light).max()
     assert 1e-5 < moved < 1e-2  # the 55 kg's deflection: about 0.3 mrad at joint 2
+
+
+def test_h4_compensate_program_across_180_reports_the_true_largest_jump(calibrated, robot):
+    """A program whose q4 and q6 cross +-180 deg (written wrapped, as a user's file has them:
+    q4 175 -> -175, q6 -175 -> 175): the reported largest jump between neighbours is the
+    wrapped one, computed here by hand from the written joints (about 0.7 deg, not 359), and
+    so is the nominal program's. Catches an unwrapped largest_jump (issue 25, item 4)."""
+    d, _, _, _ = calibrated
+    cal = load_calibration(str(d / "PARAMS.json"))
+    n = 30
+    qp = np.tile(np.array(robot.home) + np.radians([20, 5, -5, 0, 35, 0]), (n, 1))
+    qp[:, 3] = np.radians(np.linspace(170.0, 190.0, n))
+    qp[:, 5] = np.radians(np.linspace(-170.0, -190.0, n))
+    qp = np.radians((np.degrees(qp) + 180.0) % 360.0 - 180.0)  # into (-180, 180]
+    assert qp[:, 3].min() < -3.0 and qp[:, 3].max() > 3.0  # it does cross
+    zero = np.zeros(len(cal.x))
+    targets = cal.model.evaluate(qp, zero, base_T=cal.base_T, tool_T=cal.tool_T).poses
+    path = d / "PROG180.csv"
+    write_dataset(path, qp, targets, {"pose_id": [f"p{i + 1}" for i in range(n)]})
+    out = h4("compensate", str(d / "PARAMS.json"), str(path), "--out", str(d / "J180.csv"),
+             "--program")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert f"compensated {n} of {n} targets" in out.stdout
+    joints = read_dataset_joints(d / "J180.csv")["q"]  # degrees
+    step = np.diff(joints, axis=0)
+    true_jump = np.abs((step + 180.0) % 360.0 - 180.0).max()
+    nominal_step = np.diff(np.degrees(qp), axis=0)
+    nominal_jump = np.abs((nominal_step + 180.0) % 360.0 - 180.0).max()
+    assert 0.5 < true_jump < 2.0 and abs(nominal_jump - 20.0 / (n - 1)) < 1e-9
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("program of"))
+    assert line == (
+        f"program of {n} points: largest joint jump between neighbours {true_jump:.4f} deg "
+        f"(nominal program {nominal_jump:.4f} deg)"
+    )
+
+
+def test_largest_jump_wraps_across_180():
+    """179 -> -179 deg is a 2 deg move; 0 -> 90 -> 180 steps of 90."""
+    from calib.compensation import largest_jump
+
+    q = np.radians([[179.0, 0.0], [-179.0, 90.0], [-178.0, 180.0], [0.0, 0.0]])
+    assert largest_jump(q[:2], np.ones(2, bool)) == pytest.approx(math.radians(90.0))
+    assert largest_jump(q[:3, :1], np.ones(3, bool)) == pytest.approx(math.radians(2.0))
+    assert largest_jump(q[:3, :1], np.array([True, False, True])) == pytest.approx(
+        math.radians(3.0)
+    )
