@@ -113,6 +113,91 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_compensation_refusals.py",),
     ),
+    # --- compensation (issue 23, and issue 25 items 4-6) --------------------------------------
+    Mutation(
+        "compensation-largest-jump-unwrapped",
+        "a 179 -> -179 deg move reported as 358 deg (issue 25, item 4)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "    return float(np.max(np.abs(wrap_angle(np.diff(q[k], axis=0)))))",
+                "    return float(np.max(np.abs(np.diff(q[k], axis=0))))",
+            ),
+        ),
+        (
+            "tests/test_compensation.py::"
+            "test_h4_compensate_program_across_180_reports_the_true_largest_jump",
+        ),
+    ),
+    Mutation(
+        "seed-joints-base-rotation-untransposed",
+        "last-resort seeds point the waist wrong under a rotated base (issue 25, item 5)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "    p = targets[:, :3, 3] @ inv[:3, :3].T + inv[:3, 3]",
+                "    p = targets[:, :3, 3] @ inv[:3, :3] + inv[:3, 3]",
+            ),
+        ),
+        ("tests/test_compensation_starts.py",),
+    ),
+    Mutation(
+        "compensation-position-tol-loose",
+        "solutions 1000x less exact than documented (issue 25, item 6)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "POSITION_TOL = 1e-10  # [m]",
+                "POSITION_TOL = 1e-7  # [m]",
+            ),
+            Edit(
+                "tests/test_compensation_starts.py",
+                "    assert POSITION_TOL == 1e-10\n",
+                "",
+            ),
+        ),
+        ("tests/test_compensation_starts.py::test_the_position_is_exact_to_position_tol",),
+    ),
+    Mutation(
+        "compensation-only-from-the-nominal-solution",
+        "a target the nominal solve misses is skipped though the given joints reach it (#23)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "    def open_rows() -> np.ndarray:\n        return np.flatnonzero(",
+                "    def open_rows() -> np.ndarray:\n        return np.flatnonzero(False & ",
+            ),
+        ),
+        (
+            "tests/test_compensation_oracle.py::"
+            "test_every_target_scipy_reaches_is_compensated_model_2",
+            "tests/test_compensation.py::test_bad_targets_are_named_and_the_others_solved",
+        ),
+    ),
+    Mutation(
+        "compensation-one-stall-called-out-of-reach",
+        "a target one start fails to reach is said to be out of reach (issue 23)",
+        (
+            Edit(
+                "calib/compensation.py",
+                "    same = len(attempts) >= 2 and all(",
+                "    same = len(attempts) >= 1 and all(",
+            ),
+        ),
+        ("tests/test_compensation_starts.py",),
+    ),
+    Mutation(
+        "compensate-program-mode-by-itself",
+        "every campaign file whose pose_id counts up is treated as a program (issue 23)",
+        (
+            Edit(
+                "calib/cli.py",
+                "    program = bool(args.program)\n",
+                '    program = bool(args.program) or _ordered(targets.extra.get("pose_id"))\n',
+            ),
+        ),
+        ("tests/test_compensation.py::test_h4_compensate_program_reports_jumps_and_gaps",),
+    ),
     Mutation(
         "detmax-never-exchanges",
         "`h4 select` returns the greedy set, DETMAX never improves it (item 6)",

@@ -91,7 +91,13 @@ def test_bad_targets_are_named_and_the_others_solved(robot):
         "row 4: at or too near the parallelogram singularity (the loop folds flat) (from the "
         "nominal solution; "
     )
-    # beyond the q2 limit near the nominal joints: solved on another branch, inside the limits
+    # beyond the q2 limit near the nominal joints: refused there, naming the joint, and
+    # solved on another branch, inside the limits
+    from calib.compensation import solve_joints
+
+    near = solve_joints(cal.model, cal.x, targets[3:4], q[3:4], base_T=cal.base_T,
+                        tool_T=cal.tool_T)  # fmt: skip
+    assert near.reasons[0].startswith("outside the joint limits: q2 = "), near.reasons
     assert res.start[3] == "a configuration of the pool"
     assert np.all(res.q[3] >= robot.lower) and np.all(res.q[3] <= robot.upper), res.q[3]
     reached = cal.predict(res.q[res.ok])
