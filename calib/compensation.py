@@ -66,6 +66,8 @@ MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
 LM_RETRIES = 12  # damping increases per iteration before a target's step is given up
 LM_LAMBDA = 1e-6  # the starting damping (relative to the diagonal of J^T J) ...
 LM_LAMBDA_MIN, LM_LAMBDA_MAX = 1e-12, 1e12  # ... and its range
+LM_SHRINK = 1.0 / 3.0  # the most a good step (gain ratio near 1) divides it by (Nielsen)
+LM_GROW = 5.0  # a rejected step multiplies it by LM_GROW nu, nu doubling (Nielsen: nu)
 POSITION_WEIGHT = 1e3  # damped solve: 1 um of position weighs as 1 mrad of orientation
 WRIST_BAND = 1e-2  # the joint Jacobian's smallest singular value below which it is damped
 POLISH_ITERATIONS = 4
@@ -474,11 +476,11 @@ def _lm_stage(st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, first: 
         acc = rows[better]
         st.q[acc] = trial[better]
         step[pending[better]] = size[better] * scale[better]
-        shrink = np.maximum(1.0 / 3.0, 1.0 - (2.0 * np.clip(rho[better], 0.0, 1.0) - 1.0) ** 3)
+        shrink = np.maximum(LM_SHRINK, 1.0 - (2.0 * np.clip(rho[better], 0.0, 1.0) - 1.0) ** 3)
         st.lam[acc] = np.maximum(st.lam[acc] * shrink, LM_LAMBDA_MIN)
         st.nu[acc] = 2.0
         bad = rows[~better]
-        st.lam[bad] = np.minimum(st.lam[bad] * st.nu[bad], LM_LAMBDA_MAX)
+        st.lam[bad] = np.minimum(st.lam[bad] * LM_GROW * st.nu[bad], LM_LAMBDA_MAX)
         st.nu[bad] *= 2.0
         pending = pending[~better]
         if pending.size == 0:
@@ -839,28 +841,48 @@ def _multi_start_stage(
         rows = rows[(rows > 0) & sol.ok[np.maximum(rows - 1, 0)]]
         run("the previous program point", rows, sol.q[rows - 1], True)
     rows = open_rows()
-    if rows.size:  # every pool start of every open target in one batch, the nearest kept
-        pool_q, order = _nearest_in_pool(m, cal.x, cal, T[rows], has_rot[rows])
-        k = min(order.shape[1], POOL_STARTS)
-        order = order[:, :k]
-        rep = np.repeat(rows, k)
-        s = solve_joints(m, cal.x, T[rep], pool_q[order.ravel()], base_T=cal.base_T,
-                         tool_T=cal.tool_T, has_orientation=has_rot[rep],
-                         max_iterations=min(max_iterations, POOL_ITERATIONS),
-                         within_limits=True)  # fmt: skip
-        solved = s.ok.reshape(-1, k)
-        pick = np.where(solved.any(axis=1), np.argmax(solved, axis=1), 0)
-        best = np.arange(rows.size) * k + pick
-        label = "a configuration of the pool"
-        for j, i in enumerate(rows):
-            if not solved[j].any():
-                _record(attempts, np.repeat(i, k), _take(s, slice(j * k, (j + 1) * k)), label)
-        one = _take(s, best)
-        sol = _merge(sol, one, rows)
-        for j, i in enumerate(rows):
-            if one.ok[j]:
-                start[i] = label
+    if rows.size:
+        sol = _pool_starts(cal, T, has_rot, rows, sol, start, attempts, max_iterations)
     return sol, tuple(start), attempts
+
+
+def _pool_starts(
+    cal: Calibration, T: np.ndarray, has_rot: np.ndarray, rows: np.ndarray, sol: JointSolution,
+    start: list[str], attempts: list[list[_Attempt]], max_iterations: int,
+) -> JointSolution:  # fmt: skip
+    """The rows' solves from the pool configurations whose poses are nearest their targets,
+    other branches only (a configuration within MAX_CORRECTION of the failed solution on
+    every joint would end where it did), up to POOL_STARTS each, all in one batch; the
+    nearest start that solves a row is kept, in `start` too; the failures in `attempts`."""
+    m = cal.model
+    pool_q, order = _nearest_in_pool(m, cal.x, cal, T[rows], has_rot[rows])
+    near = np.max(np.abs(wrap_angle(pool_q[order] - sol.q[rows][:, None, :])), axis=2)
+    other = near > MAX_CORRECTION
+    keep = other & (np.cumsum(other, axis=1) <= POOL_STARTS)
+    j, k = np.nonzero(keep)  # row-major: each row's starts nearest first
+    if j.size == 0:
+        return sol
+    rep = rows[j]
+    s = solve_joints(m, cal.x, T[rep], pool_q[order[j, k]], base_T=cal.base_T,
+                     tool_T=cal.tool_T, has_orientation=has_rot[rep],
+                     max_iterations=min(max_iterations, POOL_ITERATIONS),
+                     within_limits=True)  # fmt: skip
+    label = "a configuration of the pool"
+    first = {}
+    for t in range(j.size):
+        if s.ok[t] and int(j[t]) not in first:
+            first[int(j[t])] = t
+    for r in range(rows.size):
+        if r not in first:
+            mine = np.flatnonzero(j == r)
+            _record(attempts, rows[j[mine]], _take(s, mine), label)
+    if not first:
+        return sol
+    picked = np.array(sorted(first))
+    sol = _merge(sol, _take(s, np.array([first[r] for r in picked])), rows[picked])
+    for r in picked:
+        start[rows[r]] = label
+    return sol
 
 
 def _take(s: JointSolution, rows: np.ndarray | slice) -> JointSolution:
