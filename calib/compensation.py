@@ -8,30 +8,35 @@ is the model's own joint-angle columns (the `theta_*` parameter columns of
 angle)/d(command): 1 plus the derivative of the deflection, by central differences.
 
 `solve_joints`: Levenberg-Marquardt on the pose residuals, all targets at once (no Python loop
-per target in the steps); a target whose error stops dropping is given up after
-STALL_ITERATIONS. Where no exact solution lies near the nominal one (at or near a singular
-configuration: the joint Jacobian's smallest singular value s below WRIST_BAND, whichever
-joints make it, nothing here names a joint) the solve is damped: it minimises the orientation
-residual plus mu(s) times the squared distance from the nominal solution, then the position is
-polished exact. So the position is reached exactly everywhere the arm is not singular, the
-orientation exactly where the wrist is well conditioned, and near a singular wrist as closely
-as staying near the nominal solution allows, with the residual reported
+per target in the steps), in named stages (`_Solve.start`, `_evaluate_stage`,
+`_progress_stage`, `_lm_stage`, `_conclude`); a target whose error stops dropping is
+"stalled" (nothing proven). Where no exact solution lies near the nominal one (at or near a
+singular configuration: the joint Jacobian's smallest singular value s below WRIST_BAND,
+whichever joints make it, nothing here names a joint) the solve is damped: it minimises the
+orientation residual plus mu(s) times the squared distance from the nominal solution, then
+the position is polished exact. So the position is reached exactly everywhere the arm is not
+singular, the orientation exactly where the wrist is well conditioned, and near a singular
+wrist as closely as staying near the nominal solution allows, with the residual reported
 (`Compensation.orientation_limited`).
 
 `compensate` first solves the nominal model (the same structure and base/tool frames at zero
-error: what the uncalibrated controller commands, the "nominal solution"), then starts the
-calibrated solve from it (`_calibrated_solve`): compensation moves the joints by milliradians,
-so it converges in a few steps and keeps the nominal configuration (shoulder, elbow, wrist).
-Without a nominal program the nominal solve starts from the configurations of a seeded pool
-whose poses are nearest the target, then from home with the waist turned to it, keeping the
-first that converges inside the limits; an ordered program (`program=True`) continues from
-each point's solution to the next, and its calibrated solve is damped throughout so that it
-stays as smooth as the nominal program through a singular configuration. A position-only
-target keeps the probe orientation of the nominal solution.
+error: what the uncalibrated controller commands, the "nominal solution"), then the
+calibrated model from one start after another (`_multi_start_stage`): the nominal solution
+(`_near_solve`: compensation moves the joints by milliradians, so it converges in a few
+steps and keeps the nominal configuration), the given joints, the previous program point,
+then nearby configurations of a seeded pool on other branches (`_pool_starts`). A nominal
+solve that fails does not skip the target. Without a nominal program the nominal solve
+starts from the configurations of the seeded pool whose poses are nearest the target, then
+from home with the waist turned to it; an ordered program (`program=True`, only when asked)
+continues from each point's solution to the next, and its calibrated solve is damped
+throughout so that it stays as smooth as the nominal program through a singular
+configuration. A position-only target keeps the probe orientation of the nominal solution.
 
-Poses that cannot be solved are named and skipped, the others are solved: out of reach, at or
-near the parallelogram singularity, at a singular configuration of the arm (the position
-Jacobian's condition number), outside the joint or loop-angle limits.
+Targets that cannot be solved are named and skipped (`_failure_reason`): out of reach only
+where shown (beyond the reach sphere, `reach_radius`; or every start stalled at the same
+distance), else "not solved: stalled at X mm from the target" or the refusal: at or near the
+parallelogram singularity, at a singular configuration of the arm (the position Jacobian's
+condition number), outside the joint or loop-angle limits. docs/compensation.md has more.
 
 `with_payload` turns a calibration of the gravity-aware models (Model 5, and Model 4 as far as
 its cosine terms express it) into the parameters for another payload.
@@ -342,7 +347,9 @@ class _Solve:
         return np.sum(r**2, axis=1) + mu * np.sum(off**2, axis=1)
 
 
-def reach_radius(model: Model, x: npt.ArrayLike, base_T: np.ndarray, tool_T: np.ndarray) -> tuple[np.ndarray, float]:
+def reach_radius(
+    model: Model, x: npt.ArrayLike, base_T: np.ndarray, tool_T: np.ndarray
+) -> tuple[np.ndarray, float]:
     """The model's reach sphere in the measurement frame: its centre (3,) [m] (the base frame's
     origin) and a radius [m] no probe position can exceed: the sum of the distances between
     consecutive frames of the chain and from the last to the probe. Each is fixed by the
@@ -919,9 +926,13 @@ def _failure_reason(attempts: list[_Attempt]) -> str:
     others = attempts[1:]
     pos = np.array([a.position_error for a in attempts])
     rot = np.nan_to_num(np.array([a.orientation_error for a in attempts]))
-    same = len(attempts) >= 2 and all(a.stalled for a in attempts) and bool(
-        np.ptp(pos) <= SAME_DISTANCE * np.max(pos) + 1e-9
-        and np.ptp(rot) <= SAME_DISTANCE * np.max(rot) + 1e-9
+    same = (
+        len(attempts) >= 2
+        and all(a.stalled for a in attempts)
+        and bool(
+            np.ptp(pos) <= SAME_DISTANCE * np.max(pos) + 1e-9
+            and np.ptp(rot) <= SAME_DISTANCE * np.max(rot) + 1e-9
+        )
     )
     starts = ", ".join(dict.fromkeys(a.start for a in attempts))
     if same:

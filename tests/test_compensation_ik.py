@@ -273,7 +273,7 @@ def test_a_stalled_target_stops_early_and_the_others_converge(robot):
     STALL_ITERATIONS without progress instead of running all 50 iterations (the issue:
     stalled targets took most of the time) and is called stalled, not out of reach (a local
     minimum proves nothing); neither holds back the reachable ones."""
-    from calib.compensation import STALL_ITERATIONS, reach_radius, solve_joints
+    from calib.compensation import reach_radius, solve_joints
 
     cal = _truth(robot)
     q = random_q(robot, 5, 8)

@@ -71,9 +71,10 @@ def _in_limits(robot, q):
     ok = bool(np.all((q >= lo - 1e-9) & (q <= hi + 1e-9)))
     if robot.parallelogram is not None:
         p = robot.parallelogram
-        g = q[robot.joint_index(robot.link(p.upper_arm).variable)] - q[
-            robot.joint_index(robot.link(p.crank).variable)
-        ]
+        g = (
+            q[robot.joint_index(robot.link(p.upper_arm).variable)]
+            - q[robot.joint_index(robot.link(p.crank).variable)]
+        )
         ok &= bool(robot.gamma_limits[0] - 1e-9 <= g <= robot.gamma_limits[1] + 1e-9)
     return q, ok
 

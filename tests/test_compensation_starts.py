@@ -80,14 +80,15 @@ def test_a_stalled_target_is_not_called_out_of_reach_unless_every_start_agrees(r
     def stall(start, mm, deg=0.0):
         return _Attempt(start, f"stalled at {mm} mm", True, False, mm * 1e-3, math.radians(deg))
 
-    same = [stall("the nominal solution", 12.5, 1.0), stall("a configuration of the pool", 12.5, 1.0),
-            stall("a configuration of the pool", 12.5 * (1 + 1e-4), 1.0)]  # fmt: skip
+    pool = "a configuration of the pool"
+    same = [stall("the nominal solution", 12.5, 1.0), stall(pool, 12.5, 1.0),
+            stall(pool, 12.5 * (1 + 1e-4), 1.0)]  # fmt: skip
     assert _failure_reason(same) == (
         "out of reach: every one of 3 starts (the nominal solution, a configuration of the "
         "pool) stalls at 12.5 mm, 1 deg from the target"
     )
     assert _failure_reason(same[:1]) == "not solved: stalled at 12.5 mm (from the nominal solution)"
-    differ = [same[0], stall("a configuration of the pool", 14.0, 1.0)]
+    differ = [same[0], stall(pool, 14.0, 1.0)]
     assert _failure_reason(differ).startswith("not solved: stalled at 12.5 mm (from the nominal ")
     limits = _Attempt("the nominal solution", "outside the joint limits: q2 = -151 deg", False,
                       False, 0.0, 0.0)  # fmt: skip
