@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from calib.compensation import compensate
-from calib.description import load_robot
+from calib.robot.description import load_robot
+from calib.use.compensation import compensate
 from tests.conftest import kinematic_truth
 from tests.conftest import random_q as _random_q
 

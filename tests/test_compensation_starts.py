@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from calib.compensation import POSITION_TOL, compensate, seed_joints, solve_joints
+from calib.use.compensation import POSITION_TOL, compensate, seed_joints, solve_joints
 from tests.conftest import kinematic_truth as _truth
 from tests.conftest import random_q, rz
 
@@ -63,7 +63,7 @@ def test_a_stalled_target_is_not_called_out_of_reach_unless_every_start_agrees(r
     never called out of reach; the others are solved. Then the rule itself on attempts
     written here: the same distance from every start (two or more) is out of reach, shown;
     one start, or distances that differ, or a refusal among them, is not."""
-    from calib.compensation import _Attempt, _failure_reason
+    from calib.use.compensation import _Attempt, _failure_reason
 
     cal = _truth(robot)
     q = random_q(robot, 3, 2)

@@ -1,0 +1,516 @@
+"""The measurement dataset CSV of interfaces.md: read, validate, write.
+
+Columns: the robot's joints in degrees (`Robot.joint_columns`; the Smart H4's
+`q1_deg,q2_deg,q2p_deg,q4_deg,q5_deg,q6_deg`, a plain arm's `q1_deg`..`q6_deg`: the
+controller's values, which the robot's joint map turns into chain angles), `x_mm,y_mm,z_mm`
+(probe position in the tracker frame) and `qw,qx,qy,qz` (probe orientation, unit quaternion,
+w first). Other columns are kept as strings. A row whose quaternion cells are empty, or a file
+without quaternion columns, carries a position only. Inside, everything is SI.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import CalibError, InputFormatError
+from calib.robot.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
+
+JOINT_COLUMNS = ("q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg")  # the Smart H4's
+POSITION_COLUMNS = ("x_mm", "y_mm", "z_mm")
+QUAT_COLUMNS = ("qw", "qx", "qy", "qz")
+POSE_COLUMNS = POSITION_COLUMNS + QUAT_COLUMNS
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Measurements at N configurations.
+
+    q: (N, 6) commanded joints [rad]; positions: (N, 3) [m]; rotations: (N, 3, 3), identity where
+    `has_orientation` is False; extra: the other columns, by name, as strings; rows: the 1-based
+    line number of each row in its file (header = line 1); path: where it was read from.
+    """
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    has_orientation: np.ndarray
+    extra: dict[str, list[str]] = field(default_factory=dict)
+    rows: np.ndarray | None = None
+    path: str = ""
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 4, 4) measured probe poses (rotation = identity where there is none)."""
+        return transform_from_rt(self.rotations, self.positions)
+
+    def subset(self, mask: np.ndarray) -> Dataset:
+        idx = np.flatnonzero(mask) if mask.dtype == bool else np.asarray(mask)
+        return Dataset(
+            q=self.q[idx],
+            positions=self.positions[idx],
+            rotations=self.rotations[idx],
+            has_orientation=self.has_orientation[idx],
+            extra={k: [v[i] for i in idx] for k, v in self.extra.items()},
+            rows=None if self.rows is None else self.rows[idx],
+            path=self.path,
+        )
+
+    def split(self, name: str) -> Dataset:
+        """The rows whose `split` column equals `name`; all rows when there is no such column."""
+        if "split" not in self.extra:
+            return self
+        mask = np.array([s.strip() == name for s in self.extra["split"]])
+        if not mask.any():
+            raise CalibError(f"{self.path}: no row has split = {name}")
+        return self.subset(mask)
+
+    def row_label(self, i: int) -> str:
+        """How to name row i in a message: its line in the file and its pose_id if any."""
+        line = f"row {int(self.rows[i])}" if self.rows is not None else f"row {i + 1}"
+        if "pose_id" in self.extra:
+            line += f" (pose_id {self.extra['pose_id'][i]})"
+        return line
+
+
+def _number(text: str, where: str) -> float:
+    if "_" in text or not text.strip().isascii():
+        # float() reads "1_000" as 1000 and Arabic-Indic digits: not numbers a file carries
+        raise CalibError(f"{where}: not a number: {text!r}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise CalibError(f"{where}: not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise CalibError(f"{where}: not a finite number: {text!r}")
+    return value
+
+
+SPLIT_VALUES = ("calibration", "validation")
+_SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "vertical bars"}
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a file that must be UTF-8 (a UTF-8 byte-order mark is accepted and dropped);
+    anything else is refused, naming the encoding it looks like."""
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise InputFormatError(
+            f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
+            path=str(path), detail="encoding",
+        )  # fmt: skip
+    if b"\x00" in raw:
+        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
+        raise InputFormatError(
+            f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its mark)",
+            path=str(path), detail="encoding", row=line,
+        )  # fmt: skip
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputFormatError(
+            f"{path}: row {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}; Latin-1 or "
+            "Windows-1252?): save the file as UTF-8",
+            path=str(path), detail="encoding", row=line,
+        ) from None  # fmt: skip
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
+    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
+    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file", path=str(path))
+    text = _decode(path, path.read_bytes())
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            msg = f"{path}: empty file (expected a header row)"
+            raise CalibError(msg, path=str(path)) from None
+        records = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
+    except csv.Error as exc:
+        raise InputFormatError(
+            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
+            path=str(path), detail="csv", row=reader.line_num,
+        ) from None  # fmt: skip
+    if len(header) == 1:
+        for sep, name in _SEPARATORS.items():
+            if sep in header[0]:
+                raise InputFormatError(
+                    f"{path}: the columns are separated by {name} ({sep!r}), not commas: "
+                    "save the file as comma-separated values",
+                    path=str(path), detail="separator",
+                )  # fmt: skip
+    seen: dict[str, int] = {}
+    for j, h in enumerate(header):
+        if h in seen:
+            raise InputFormatError(
+                f"{path}: column {h} appears twice in the header (columns {seen[h] + 1} and "
+                f"{j + 1}): which one holds the data is ambiguous",
+                path=str(path), detail="duplicate column", column=h,
+            )  # fmt: skip
+        seen[h] = j
+    return header, records
+
+
+def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    return read_table(path)
+
+
+def _check_split(path: Path, values: list[str], lines: list[int]) -> None:
+    """Every `split` cell is one of SPLIT_VALUES: another value would drop its row unseen."""
+    for value, line in zip(values, lines):
+        if value.strip() not in SPLIT_VALUES:
+            others = sorted({v.strip() for v in values if v.strip() not in SPLIT_VALUES})
+            raise InputFormatError(
+                f"{path}: row {line}: split = {value.strip()!r} is not one of "
+                f"{', '.join(SPLIT_VALUES)} (unknown values in the file: "
+                f"{', '.join(repr(v) for v in others)})",
+                path=str(path), detail="split value", row=line, column="split",
+            )  # fmt: skip
+
+
+def _all_or_none(path: Path, header: list[str], columns: tuple[str, ...], what: str) -> bool:
+    """Whether `columns` are there; a partial set is an error naming the first one missing."""
+    present = [c in header for c in columns]
+    if any(present) and not all(present):
+        absent = columns[present.index(False)]
+        raise CalibError(f"{path}: missing column {absent} ({what})")
+    return all(present)
+
+
+UNITS = ("m", "mm")
+
+
+@dataclass(frozen=True)
+class Units:
+    """How a file's numbers turn into SI: `position` (metres per unit), `joint` (radians per
+    unit), and which header name stands for each canonical column (`x_mm`, `q1_deg`, ...)."""
+
+    position: float
+    joint: float
+    names: dict[str, str]
+
+
+def resolve_units(
+    path: Path, header: list[str], joint_columns: Sequence[str], units: str | None = None
+) -> Units:
+    """The units of a file from its column names: positions `x_mm,y_mm,z_mm` or
+    `x_m,y_m,z_m` (or bare `x,y,z` with `units`), joints `*_deg` or `*_rad`. Refused with one
+    line: one file mixing units, two spellings of one column, `units` contradicting a header."""
+    if units is not None and units not in UNITS:
+        raise CalibError(f"--units must be one of {', '.join(UNITS)}, got {units!r}")
+    names: dict[str, str] = {}
+    pos_units: dict[str, str] = {}
+    for axis in "xyz":
+        found = [u for u in ("mm", "m") if f"{axis}_{u}" in header]
+        if axis in header:
+            found.append("")
+        if len(found) > 1:
+            cols = ", ".join(f"{axis}_{u}" if u else axis for u in found)
+            raise CalibError(f"{path}: mixed units: columns {cols} for one coordinate")
+        if found:
+            pos_units[axis] = found[0]
+            names[f"{axis}_mm"] = f"{axis}_{found[0]}" if found[0] else axis
+    kinds = set(pos_units.values())
+    if len(kinds) > 1:
+        cols = ", ".join(names[f"{a}_mm"] for a in pos_units)
+        raise CalibError(f"{path}: mixed units: positions in columns {cols}")
+    # no position column at all: the missing column is named later, not a units contradiction
+    unit = kinds.pop() if kinds else (units or "mm")
+    if unit == "":
+        if units is None:
+            raise CalibError(
+                f"{path}: columns x,y,z carry no unit: give --units m or --units mm "
+                "(or name them x_mm,y_mm,z_mm / x_m,y_m,z_m)"
+            )
+        unit = units
+    elif units is not None and units != unit:
+        raise CalibError(
+            f"{path}: --units {units} but the columns are {names.get('x_mm', 'x_' + unit)}, "
+            f"... (positions in {unit})"
+        )
+    joint_units: dict[str, str] = {}
+    for c in joint_columns:
+        stem = c.removesuffix("_deg")
+        found = [u for u in ("deg", "rad") if f"{stem}_{u}" in header]
+        if len(found) > 1:
+            raise CalibError(f"{path}: mixed units: columns {stem}_deg and {stem}_rad")
+        if found:
+            joint_units[stem] = found[0]
+            names[c] = f"{stem}_{found[0]}"
+    if len(set(joint_units.values())) > 1:
+        deg = next(j for j, u in joint_units.items() if u == "deg")
+        rad = next(j for j, u in joint_units.items() if u == "rad")
+        raise CalibError(f"{path}: mixed units: joint columns {deg}_deg and {rad}_rad")
+    jrad = set(joint_units.values()) == {"rad"}
+    return Units(1.0 if unit == "m" else 1e-3, 1.0 if jrad else math.pi / 180.0, names)
+
+
+def read_dataset(
+    path: str | Path, columns: Sequence[str] = JOINT_COLUMNS, units: str | None = None
+) -> Dataset:
+    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
+    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
+    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
+    row and column."""
+    JOINT_COLUMNS = tuple(columns)
+    path = Path(path)
+    header, records = _read_rows(path)
+    u = resolve_units(path, header, JOINT_COLUMNS, units)
+    header = _canonical_header(header, u)
+    missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (required: "
+            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})"
+        )
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
+    if not records:
+        raise CalibError(f"{path}: no data rows")
+    col = {h: i for i, h in enumerate(header)}
+    n = len(records)
+    q = np.empty((n, len(JOINT_COLUMNS)))
+    pos = np.empty((n, 3))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    has_rot = np.zeros(n, dtype=bool)
+    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
+    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    rows = np.empty(n, dtype=int)
+    for k, (line, row) in enumerate(records):
+        if len(row) != len(header):
+            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+        rows[k] = line
+        for j, c in enumerate(JOINT_COLUMNS):
+            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
+            q[k, j] = math.radians(v) if u.joint != 1.0 else v
+        for j, c in enumerate(POSITION_COLUMNS):
+            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
+            pos[k, j] = 1e-3 * v if u.position != 1.0 else v
+        if with_quat:
+            cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
+            if any(cells):
+                if not all(cells):
+                    raise CalibError(f"{path}: row {line}: the quaternion is partly empty")
+                qq = [_number(t, f"{path}: row {line}, column {c}")
+                      for t, c in zip(cells, QUAT_COLUMNS)]  # fmt: skip
+                norm = math.sqrt(sum(v * v for v in qq))
+                if abs(norm - 1.0) > 1e-3:
+                    raise CalibError(
+                        f"{path}: row {line}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
+                    )
+                quat[k] = np.array(qq) / norm
+                has_rot[k] = True
+        for h in extra_names:
+            extra[h].append(row[col[h]])
+    if "split" in extra:
+        _check_split(path, extra["split"], rows.tolist())
+    return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
+
+
+def _canonical_header(header: list[str], u: Units) -> list[str]:
+    """The header with each column's own spelling (`x_m`, `q1_rad`) replaced by the canonical
+    name the reader looks up (`x_mm`, `q1_deg`); the units say how to scale."""
+    back = {v: k for k, v in u.names.items()}
+    return [back.get(h, h) for h in header]
+
+
+def _fmt(value: float) -> str:
+    return repr(float(value))  # shortest string that reads back to the same double
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write a file whole or not at all: a temporary file beside it, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dataset_csv(
+    q: np.ndarray,
+    poses: np.ndarray | None,
+    extra: dict[str, Sequence[object]] | None = None,
+    orientation: bool = True,
+    columns: Sequence[str] = JOINT_COLUMNS,
+) -> str:
+    """The CSV text of a dataset: q (N, n) [rad] under the joint `columns`, poses (N, 4, 4)
+    [m] or None (joints only)."""
+    import io
+
+    JOINT_COLUMNS = tuple(columns)
+    if q.shape[1] != len(JOINT_COLUMNS):
+        raise CalibError(f"{q.shape[1]} joint values per row for columns {JOINT_COLUMNS}")
+    extra = extra or {}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    pose_cols: tuple[str, ...] = ()
+    if poses is not None:
+        pose_cols = POSE_COLUMNS if orientation else POSITION_COLUMNS
+    w.writerow(list(extra) + list(JOINT_COLUMNS) + list(pose_cols))
+    quats = quat_from_matrix(poses[:, :3, :3]) if poses is not None else None
+    for i in range(q.shape[0]):
+        cells = [str(v[i]) for v in extra.values()]
+        cells += [_fmt(math.degrees(v)) for v in q[i]]
+        if poses is not None:
+            assert quats is not None
+            cells += [_fmt(1e3 * v) for v in poses[i, :3, 3]]
+            if orientation:
+                cells += [_fmt(v) for v in quats[i]]
+        w.writerow(cells)
+    return buf.getvalue()
+
+
+def write_dataset(
+    path: str | Path,
+    q: np.ndarray,
+    poses: np.ndarray | None,
+    extra: dict[str, Sequence[object]] | None = None,
+    orientation: bool = True,
+    columns: Sequence[str] = JOINT_COLUMNS,
+) -> None:
+    """Write a dataset CSV atomically; numbers are written so that they read back exactly."""
+    atomic_write_text(path, dataset_csv(q, poses, extra, orientation, columns))
+
+
+def read_joints(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> np.ndarray:
+    """The joint `columns` (`*_deg`) of a CSV, as (N, n) [rad] (blank rows skipped)."""
+    return read_joint_table(path, columns)[0]
+
+
+def read_joint_table(
+    path: str | Path, columns: Sequence[str] = JOINT_COLUMNS
+) -> tuple[np.ndarray, np.ndarray]:
+    """read_joints, and each row's 1-based line in the file (header = line 1)."""
+    joint_columns = tuple(columns)
+    path = Path(path)
+    header, records = read_table(path)
+    missing = [c for c in joint_columns if c not in header]
+    if missing:
+        raise CalibError(f"{path}: missing column {missing[0]}", path=str(path), column=missing[0])
+    if not records:
+        raise CalibError(f"{path}: no data rows", path=str(path))
+    col = {h: i for i, h in enumerate(header)}
+    out = []
+    for line, row in records:
+        if len(row) != len(header):
+            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+        out.append([math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
+                    for c in joint_columns])  # fmt: skip
+    return np.array(out), np.array([line for line, _ in records], dtype=int)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Target probe poses read leniently: every row that parses, and the others named.
+
+    poses: (N, 4, 4) [m] in the measurement frame (rotation I where there is none);
+    has_orientation: (N,); q: (N, 6) [rad] the nominal program's joints, or None when the file
+    has no joint columns; rows: (N,) 1-based lines; extra: other columns as strings;
+    bad: (line, message) for every row that did not parse; path.
+    """
+
+    poses: np.ndarray
+    has_orientation: np.ndarray
+    q: np.ndarray | None
+    rows: np.ndarray
+    extra: dict[str, list[str]]
+    bad: tuple[tuple[int, str], ...]
+    path: str
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    def row_label(self, i: int) -> str:
+        label = f"row {int(self.rows[i])}"
+        if "pose_id" in self.extra:
+            label += f" (pose_id {self.extra['pose_id'][i]})"
+        return label
+
+
+def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Targets:
+    """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm`, optionally
+    `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the six joint
+    columns (the nominal program). A malformed row is named in `bad` and skipped; a file
+    without the position columns raises CalibError."""
+    JOINT_COLUMNS = tuple(columns)
+    path = Path(path)
+    header, records = _read_rows(path)
+    missing = [c for c in POSITION_COLUMNS if c not in header]
+    if missing:
+        raise CalibError(
+            f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)}, "
+            f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
+        )
+    with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
+    with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need every *_deg column")
+    if not records:
+        raise CalibError(f"{path}: no data rows")
+    col = {h: i for i, h in enumerate(header)}
+    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
+    poses, has_rot, qs, rows = [], [], [], []
+    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    bad: list[tuple[int, str]] = []
+    for line, row in records:
+        where = f"{path}: row {line}"
+        try:
+            if len(row) != len(header):
+                raise CalibError(f"{where}: {len(row)} cells, the header has {len(header)}")
+            p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
+            quat, rot = [1.0, 0.0, 0.0, 0.0], False
+            if with_quat:
+                cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
+                if any(cells):
+                    if not all(cells):
+                        raise CalibError(f"{where}: the quaternion is partly empty")
+                    quat = [_number(t, f"{where}, column {c}") for t, c in zip(cells, QUAT_COLUMNS)]
+                    norm = math.sqrt(sum(v * v for v in quat))
+                    if abs(norm - 1.0) > 1e-3:
+                        raise CalibError(
+                            f"{where}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
+                        )
+                    quat = [v / norm for v in quat]
+                    rot = True
+            q = None
+            if with_joints:
+                q = [math.radians(_number(row[col[c]], f"{where}, column {c}"))
+                     for c in JOINT_COLUMNS]  # fmt: skip
+        except CalibError as exc:
+            bad.append((line, str(exc)))
+            continue
+        poses.append(transform_from_rt(matrix_from_quat(np.array(quat)), np.array(p)))
+        has_rot.append(rot)
+        qs.append(q)
+        rows.append(line)
+        for h in extra_names:
+            extra[h].append(row[col[h]])
+    return Targets(
+        poses=np.array(poses).reshape(-1, 4, 4),
+        has_orientation=np.array(has_rot, dtype=bool),
+        q=np.array(qs, dtype=float).reshape(-1, len(JOINT_COLUMNS)) if with_joints else None,
+        rows=np.array(rows, dtype=int),
+        extra=extra,
+        bad=tuple(bad),
+        path=str(path),
+    )

@@ -1,0 +1,339 @@
+"""The paper's calibration models: a structure plus the list of parameters it identifies.
+
+| name                       | alias | structure     | parameters (base and tool on)   |
+|----------------------------|-------|---------------|---------------------------------|
+| `serial`                   | 1     | serial chain  | 30 (Sec. 5, Model 1)            |
+| `parallelogram`            | 2     | exact closure | 34 (Table II)                   |
+| `serial+compliance`        | 3     | serial chain  | 30 + G1, G2, G3                 |
+| `parallelogram+compliance` | 4     | exact closure | 34 + G1, G2, G3 (Eq. 23-25)     |
+| `parallelogram+gravity`    | 5     | exact closure | 34 + gravity (`calib.robot.gravity`)  |
+
+The aliases follow Table IV's numbering; Model 5 is beyond the paper: the deflections of the
+loop's joints from a static gravity model of the whole arm (wrist and payload included), its
+parameters (10 for the Smart H4: `K2_mx_2`, ..., `K2p_my_6`) chosen numerically as a minimal
+identifiable set of the regressor (`calib.robot.gravity.gravity_model`). Its structure also carries
+G1-G3 and every gravity candidate, so completeness checks see them; it identifies neither.
+The geometric parameter lists come from the robot description (`[models]` in its TOML), or,
+when it has none, from `derived_parameters`: the identifiability analysis of the full chain,
+which for the Smart H4 gives Table II's 34 and Model 1's 30. A robot without a parallelogram
+has the serial models only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from calib.errors import CalibError
+from calib.robot.description import KINDS, Robot
+from calib.robot.gravity import gravity_model
+from calib.robot.kinematics import (
+    Evaluation,
+    JointTerms,
+    Structure,
+    evaluate,
+    parallelogram_structure,
+    serial_structure,
+)
+
+MODELS = (
+    "serial",
+    "parallelogram",
+    "serial+compliance",
+    "parallelogram+compliance",
+    "parallelogram+gravity",
+)
+ALIASES = {str(i + 1): name for i, name in enumerate(MODELS)}
+GAINS = ("G1", "G2", "G3")
+# Options of the models, written as suffixes of the name (`parallelogram+gravity+joints`,
+# `4+transmission`): `joints`, Model 5's gravity deflections at every actuated joint (the wrist,
+# joint 1), not only the loop's; `transmission`, a periodic error of each joint with its own
+# angle, TRANSMISSION_HARMONICS harmonics (`calib.robot.kinematics.transmission_terms`).
+OPTIONS = ("joints", "transmission")
+TRANSMISSION_HARMONICS = 2
+
+
+class ModelNotApplicableError(CalibError):
+    """A model that needs a structure the robot does not have (a loop on a serial arm)."""
+
+    def __init__(self, message: str, *, model: str, robot: str) -> None:
+        super().__init__(message)
+        self.model = model
+        self.robot = robot
+
+
+def models_for(robot: Robot) -> tuple[str, ...]:
+    """The models that apply to `robot`: the loop's only where there is one."""
+    return MODELS if robot.has_loop else tuple(m for m in MODELS if m.startswith("serial"))
+
+
+def canonical_name(name: str) -> str:
+    """`"4"` -> `"parallelogram+compliance"`, `"5+transmission"` ->
+    `"parallelogram+gravity+transmission"`; raises CalibError for an unknown name or option."""
+    base, options = split_options(name)
+    return "+".join((base, *options))
+
+
+def split_options(name: str) -> tuple[str, tuple[str, ...]]:
+    """A model name -> (one of MODELS, its options in OPTIONS order)."""
+    name = name.strip()
+    parts = name.split("+")
+    for k in range(len(parts), 0, -1):
+        head = "+".join(parts[:k])
+        base = ALIASES.get(head, head)
+        if base in MODELS:
+            opts = parts[k:]
+            break
+    else:
+        raise CalibError(
+            f"unknown model {name!r} (models: {', '.join(MODELS)}; aliases 1-{len(MODELS)}; "
+            f"options +{', +'.join(OPTIONS)})"
+        )
+    bad = [o for o in opts if o not in OPTIONS]
+    if bad or len(set(opts)) != len(opts):
+        raise CalibError(
+            f"model {name!r}: unknown or repeated option {(bad or opts)[0]!r} "
+            f"(options: {', '.join(OPTIONS)})"
+        )
+    if "joints" in opts and base != "parallelogram+gravity":
+        raise CalibError(f"model {name!r}: option joints needs parallelogram+gravity (Model 5)")
+    return base, tuple(o for o in OPTIONS if o in opts)
+
+
+@dataclass(frozen=True)
+class Model:
+    """A calibration model: what it computes with and which parameters it identifies.
+
+    Parameter values are deviations from the nominal description, SI (m, rad; G in rad).
+    """
+
+    name: str
+    structure: Structure
+    parameters: tuple[str, ...]
+
+    @property
+    def robot(self) -> Robot:
+        return self.structure.robot
+
+    def errors(self, x: npt.ArrayLike) -> dict[str, float]:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (len(self.parameters),):
+            raise CalibError(
+                f"model {self.name}: expected {len(self.parameters)} parameter values, "
+                f"got shape {x.shape}"
+            )
+        return dict(zip(self.parameters, x.tolist()))
+
+    def evaluate(
+        self,
+        q: npt.ArrayLike,
+        x: npt.ArrayLike,
+        *,
+        base_T: np.ndarray | None = None,
+        tool_T: np.ndarray | None = None,
+        jacobian: bool = False,
+        terms: JointTerms | None = None,
+    ) -> Evaluation:
+        """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
+        terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
+        q."""
+        return evaluate(
+            self.structure,
+            q,
+            self.errors(x),
+            base_T=base_T,
+            tool_T=tool_T,
+            jacobian=self.parameters if jacobian else None,
+            terms=terms,
+        )
+
+
+def make_model(
+    name: str,
+    robot: Robot,
+    *,
+    base: bool = True,
+    tool: bool = True,
+    parameters: tuple[str, ...] | None = None,
+    closure: str = "planar",
+) -> Model:
+    """Build a model by name or alias. base/tool: identify the base (a_0, b_0, alpha_0, beta_0)
+    and the tool (frame 7: theta_7, d_7) parameters; without the tool frame the chain ends at
+    Table I's flange. `parameters` overrides the description's list. closure: "planar" (the
+    paper's) or "spatial" (the testbed's physical loop), for the parallelogram models."""
+    name = canonical_name(name)
+    base_name, options = split_options(name)
+    harmonics = TRANSMISSION_HARMONICS if "transmission" in options else 0
+    kind = "parallelogram" if name.startswith("parallelogram") else "serial"
+    if kind == "parallelogram" and not robot.has_loop:
+        raise ModelNotApplicableError(
+            f"{robot.path}: [parallelogram]: model {name} needs a loop and robot "
+            f"{robot.name} has none (its models: {', '.join(models_for(robot))})",
+            model=name,
+            robot=robot.name,
+        )
+    compliance = base_name.endswith("+compliance")
+    gravity = gravity_model(robot, "joints" in options) if base_name.endswith("+gravity") else None
+    if kind == "parallelogram":
+        if closure not in ("planar", "spatial"):
+            raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+        structure = parallelogram_structure(
+            robot,
+            base=base,
+            tool=tool,
+            compliance=compliance or gravity is not None,
+            closure="spatial" if closure == "spatial" else "planar",
+            gravity=gravity,
+            transmission=harmonics,
+        )
+    else:
+        if closure != "planar":
+            raise CalibError(f"model {name} has no loop, so no {closure!r} closure")
+        structure = serial_structure(
+            robot, base=base, tool=tool, compliance=compliance, transmission=harmonics
+        )
+    if parameters is None:
+        names = list(parameter_list(robot, kind))
+        if not base:
+            names = [n for n in names if not n.endswith("_0")]
+        if not tool:
+            names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
+        if compliance:
+            names += list(GAINS)
+        if gravity is not None:
+            names += list(gravity.selected)
+        if harmonics:
+            names += identifiable_transmission(structure, tuple(names))
+        parameters = tuple(names)
+    unknown = [n for n in parameters if n not in structure.index()]
+    if unknown:
+        raise CalibError(
+            f"model {name}: unknown parameter {unknown[0]!r} "
+            f"(parameters: {', '.join(structure.candidates)})"
+        )
+    if len(set(parameters)) != len(parameters):
+        raise CalibError(f"model {name}: a parameter is listed twice")
+    return Model(name, structure, tuple(parameters))
+
+
+_TRANSMISSION_CACHE: dict[tuple, list[str]] = {}
+
+
+def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> list[str]:
+    """The transmission terms of `structure` that raise the rank of the model's Jacobian
+    (`names` first) at DERIVE_POSES random configurations within the limits: a first harmonic
+    of a loop joint is the gravity or compliance term of that joint (cos and sin of its angle),
+    a term of a joint whose angle the model cannot see is nothing; both are left out."""
+    from calib.fit.weights import weighted_matrix
+    from calib.robot.sampling import random_configurations
+
+    gains = set(GAINS)
+    terms = [t.gain for t in structure.compliance if t.gain not in gains]
+    key = (structure.robot, structure.kind, structure.closure_kind, names, tuple(terms))
+    if key not in _TRANSMISSION_CACHE:
+        q = random_configurations(structure.robot, DERIVE_POSES, np.random.default_rng(0))
+        order = [*names, *terms]
+        ev = evaluate(structure, q, jacobian=tuple(order))
+        assert ev.jacobian is not None
+        J = weighted_matrix(ev.jacobian)
+        kept = set(derive_from_jacobian(J, order, {n: i for i, n in enumerate(order)}))
+        _TRANSMISSION_CACHE[key] = [t for t in terms if t in kept]
+    return list(_TRANSMISSION_CACHE[key])
+
+
+# The paper's naming (Sec. 2.3-2.4, Table II, Model 1): per link theta, d, a, alpha, with
+# Hayati's beta in place of d where the link's two joint axes are parallel (alpha = 0 mod pi);
+# no theta for a passive link (the closure gives its angle); only the length of the loop's
+# lever (rigid with the forearm, whose link carries its tilts); the base's a, b, alpha, beta;
+# the tool frame's theta, d. Kept in this order of preference as
+# long as each raises the rank of the Jacobian of the full chain; the other candidates come
+# last, so that they enter only where the preferred ones leave a direction unidentified.
+DERIVE_POSES = 60
+PARALLEL_TOL = 0.01  # |sin(alpha)| below which a link's axes count as parallel (a calibrated
+# description keeps its nominal's naming)
+DERIVE_TOL = 1e-7  # residual norm of a unit column outside the span of the kept ones
+
+
+def _preference(structure: Structure) -> list[str]:
+    """Every candidate of `structure`, the paper's preferred names first."""
+    first: list[str] = [f"{k}_0" for k in ("a", "b", "alpha", "beta")]
+    rest: list[str] = []
+    tool = structure.robot.tool_link.name if structure.tool else None
+    links = list(structure.chain)
+    if structure.closure is not None:
+        links.insert(
+            [c.name for c in links].index(structure.closure.crank), structure.closure.upper_arm
+        )
+    for cl in links:
+        k = structure.keys[cl.name]
+        if cl.name == tool:
+            first += [k["theta"], k["d"]]
+            rest += [k["a"], k["alpha"], k["beta"]]
+            continue
+        parallel = abs(math.sin(cl.link.alpha)) < PARALLEL_TOL
+        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
+        if cl.source == "passive":
+            kinds.remove("theta")  # the closure gives the angle: no offset of its own
+        if structure.closure is not None and cl.name == structure.closure.lever:
+            kinds = ["a"]  # rigid with the forearm: its tilts are the forearm link's
+        first += [k[x] for x in kinds]
+        rest += [k[x] for x in KINDS if x not in kinds]
+    rest += [n for n in structure.candidates if n not in first and n not in rest]
+    return first + [n for n in rest if n in structure.index()]
+
+
+def derive_from_jacobian(J: np.ndarray, order: list[str], index: dict[str, int]) -> list[str]:
+    """Greedy: the names of `order` whose unit columns of J (rows, P) are not in the span of
+    the columns kept before them."""
+    basis = np.zeros((J.shape[0], 0))
+    kept: list[str] = []
+    for name in order:
+        c = J[:, index[name]]
+        norm = float(np.linalg.norm(c))
+        if norm == 0.0:
+            continue
+        c = c / norm
+        for _ in range(2):  # twice: Gram-Schmidt that stays orthogonal
+            c = c - basis @ (basis.T @ c)
+        r = float(np.linalg.norm(c))
+        if r > DERIVE_TOL:
+            basis = np.column_stack([basis, c / r])
+            kept.append(name)
+    return kept
+
+
+@lru_cache(maxsize=16)
+def parameter_list(robot: Robot, structure: str) -> tuple[str, ...]:
+    """The identifiable parameters of `structure` ("serial" or "parallelogram") of `robot`: the
+    description's `[models]` list, else the list derived from the chain (`derived_parameters`).
+    """
+    for name, names in robot.model_parameters:
+        if name == structure:
+            return names
+    return derived_parameters(robot, structure)
+
+
+def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
+    """The complete and minimal geometric parameters of `structure` ("serial" or
+    "parallelogram") with base and tool, named as the paper does, from the Jacobian of all
+    candidates at random configurations within the limits (nominal geometry)."""
+    from calib.fit.weights import weighted_matrix
+    from calib.robot.sampling import random_configurations
+
+    if structure == "parallelogram":
+        s = parallelogram_structure(robot, base=True, tool=True)
+    elif structure == "serial":
+        s = serial_structure(robot, base=True, tool=True)
+    else:
+        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
+    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
+    ev = evaluate(s, q, jacobian=s.candidates)
+    assert ev.jacobian is not None
+    J = weighted_matrix(ev.jacobian)
+    order = _preference(s)
+    kept = set(derive_from_jacobian(J, order, s.index()))
+    return tuple(n for n in order if n in kept)
