@@ -12,8 +12,9 @@ joints, the wrist flipped, eight configurations inside the limits) fails too.
 
 The oracle's residual is written here (rotation as |R - R_target|_F / 2, position), its
 Jacobian by central differences of the calibrated model's forward kinematics in one batched
-call per iteration; nothing of calib's solver is used. Quick: Model 2 on 150 targets; slow:
-every model on 500.
+call per iteration; nothing of calib's solver is used. scipy runs on every target compensate
+does not solve and on a sample of those it does (`_check`). Quick: Model 2 on 150 targets;
+slow: every model on 500.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from tests.conftest import kinematic_truth
 from tests.conftest import random_q as _random_q
 
 H = 1e-7  # [rad] central differences of the oracle's Jacobian
+SANITY = 40  # solved targets the oracle is also run on
 
 
 def _targets(robot, cal, n, seed):
@@ -119,28 +121,34 @@ def _multi_start_reaches(cal, T, q0, seed):
 
 
 def _check(robot_name, model, n, seed):
+    """The two assertions. scipy runs where they need it: on every target compensate did not
+    solve (the implication "scipy exact => compensated" can only fail there), and on a
+    seeded sample of SANITY solved ones, where it must be exact nine times in ten (the
+    oracle works on this model, so its silence elsewhere means something)."""
     robot = load_robot(robot_name) if robot_name else load_robot()
     cal = kinematic_truth(robot, model, seed)
     q, T = _targets(robot, cal, n, seed)
     res = compensate(cal, T, q)
     reached = cal.predict(res.q)
     pos = np.linalg.norm(reached[:, :3, 3] - T[:, :3, 3], axis=1)
-    exact = np.array([_scipy_exact(cal, T[i], q[i])[1] for i in range(n)])
-    assert exact.sum() > 0.9 * n, (model, exact.sum())  # the oracle works here
-    miss = np.flatnonzero(exact & ~(res.ok & (pos < 1e-9)))
-    assert miss.size == 0, [(int(i), res.reasons[i], pos[i]) for i in miss[:5]]
+    solved = res.ok & (pos < 1e-9)
+    assert solved.sum() > 0.9 * n, (model, solved.sum())
+    sample = np.random.default_rng(seed).choice(np.flatnonzero(solved), SANITY, replace=False)
+    sane = sum(_scipy_exact(cal, T[i], q[i])[1] for i in sample)
+    assert sane >= 0.9 * SANITY, (model, sane)
+    miss = [int(i) for i in np.flatnonzero(~solved) if _scipy_exact(cal, T[i], q[i])[1]]
+    assert not miss, [(i, res.reasons[i], pos[i]) for i in miss[:5]]
     for i in np.flatnonzero(~res.ok):
         if "out of reach" in res.reasons[i]:
             assert not _multi_start_reaches(cal, T[i], q[i], seed + i), res.reasons[i]
-    return exact, res
+    return solved, res
 
 
 def test_every_target_scipy_reaches_is_compensated_model_2(robot):
     """Quick: Model 2 on 150 targets (home, 30 with |q5| < 10 deg). Catches a compensation
     that skips a target whose nominal solve stalls (issue 23: "nominal solution: out of
     reach" at q5 = 2.3 deg, which scipy reaches from the given joints)."""
-    exact, res = _check(None, "parallelogram", 150, 1)
-    assert res.ok[exact].all()
+    _check(None, "parallelogram", 150, 1)
 
 
 @pytest.mark.slow
