@@ -555,12 +555,12 @@ def _polish_position(
         if idx.size == 0:
             return
         poses, J, good = _evaluate_rows(model, q[idx], x, base_T, tool_T)
-        idx = idx[good]
-        r = pose_residuals(poses[good], T[idx, :3, 3], T[idx, :3, :3])
+        idx = idx[good]  # poses and J are of the good rows only
+        r = pose_residuals(poses, T[idx, :3, 3], T[idx, :3, :3])
         pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1)
         rot_err[idx] = np.where(has_rot[idx], np.linalg.norm(r[:, :3], axis=1), 0.0)
         far = pos_err[idx] >= POSITION_TOL * 1e-2
-        idx, J, r = idx[far], J[good][far], r[far]
+        idx, J, r = idx[far], J[far], r[far]
         if idx.size:
             q[idx] += np.einsum("nij,nj->ni", np.linalg.pinv(J[:, 3:, :]), r[:, 3:])
 
