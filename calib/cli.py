@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from calib import campaign
 from calib.errors import CalibError
 
 PLUGIN_GROUP = "h4.commands"  # entry points: functions that add commands to `h4` (pyproject.toml)
@@ -115,7 +116,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         + (
             f"rows of {_configurations(data)} configurations, {len(cal.targets)} targets, "
             if cal.targets
-            else "poses, "
+            else "configurations, "
         )
         + f"{status} "
         f"in {cal.iterations} iterations; mean position residual "
@@ -271,7 +272,7 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
-DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
+DOUBTFUL = 3  # exit status of a result the tool doubts (docs/getting-started.md, interfaces.md)
 
 
 def _check_robot(args: argparse.Namespace, cal: object) -> None:
@@ -667,6 +668,7 @@ def _check(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     model = make_model(args.model, robot) if args.model else None
     report = check_dataset(args.data, robot, model, args.units)
+    campaign.hint_check(report, args.data, robot, args.robot)
     print(json.dumps(report.to_dict()) if args.json else report.text())
     return 0 if report.usable else 2
 
@@ -746,7 +748,7 @@ def _rows_text(data: Any) -> str:
     """What a dataset's rows are: `N poses` (one per configuration), or with a target column
     `N rows of C configurations, T targets` (a row is one target at one configuration)."""
     if "target" not in data.extra:
-        return f"{len(data)} poses"
+        return f"{len(data)} configurations"
     targets = len({t.strip() for t in data.extra["target"]})
     return f"{len(data)} rows of {_configurations(data)} configurations, {targets} targets"
 
@@ -1002,13 +1004,23 @@ def _add_identifiability(sub: Any) -> None:
         help="dataset CSV (its joint columns; split=calibration rows if any), or candidate "
         "configurations (the robot's joint columns only: full poses assumed measured)",
     )
-    p.add_argument("--model", default="parallelogram+compliance")
+    p.add_argument(
+        "--model",
+        default="parallelogram+compliance",
+        help="model whose parameters are analysed (serial, parallelogram, serial+compliance, "
+        "parallelogram+compliance, parallelogram+gravity; aliases 1-5)",
+    )
     p.add_argument(
         "--robot",
         default="smart_h4",
         help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
     )
-    p.add_argument("--closure", default="planar", choices=["planar", "spatial"])
+    p.add_argument(
+        "--closure",
+        default="planar",
+        choices=["planar", "spatial"],
+        help="loop closure of the parallelogram models (as h4 calibrate --closure)",
+    )
     p.add_argument("--json", action="store_true", help="print the analysis as JSON")
     p.set_defaults(func=_identifiability)
 
@@ -1065,7 +1077,14 @@ def _add_check(sub: Any) -> None:
 def _add_export(sub: Any, formats: dict[str, Exporter]) -> None:
     p = sub.add_parser("export", help="the calibrated robot as MJCF, URDF or a parameter table")
     p.add_argument("params", help="PARAMS.json of h4 calibrate")
-    p.add_argument("--format", required=True, choices=["mjcf", "urdf", "table"])
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=["mjcf", "urdf", "table"],
+        help="mjcf: a MuJoCo twin (and scene.xml); urdf: a serial chain for ROS; table: the "
+        "parameters per link as CSV and Markdown, for a controller (docs/export.md says which "
+        "model goes where)",
+    )
     p.add_argument("--out", required=True, help="file to write (table: FILE.csv and FILE.md)")
     p.add_argument("--robot", default=None, help="refuse a PARAMS.json of another robot")
     p.set_defaults(func=functools.partial(_export, formats=formats))
@@ -1153,7 +1172,7 @@ def _describe(args: argparse.Namespace) -> int:
     plan.write({"robot description": text})
     print(
         f"{len(chain.joints)} joints {chain.base} -> {chain.tip}: wrote {args.out} (joint map: "
-        'the identity; set it to your controller\'s convention, README "Your own robot")'
+        "the identity; set it to your controller's convention, docs/own-robot.md)"
     )
     return 0
 
@@ -1171,10 +1190,13 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
-def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
+def build_parser(
+    plugins: Sequence[Plugin] = (), settings: campaign.Campaign | None = None
+) -> argparse.ArgumentParser:
     """The calibration commands, and those each plugin adds (a plugin that cannot import what it
-    needs adds nothing, and the parser's epilog says so)."""
-    parser = argparse.ArgumentParser(
+    needs adds nothing, and the parser's epilog says so); `settings` (an h4.toml) fill the
+    options the command line leaves out (calib.campaign)."""
+    parser = campaign.CampaignParser(
         prog="h4",
         description="Calibrate parallelogram robots (To & Webb 2012) against a MuJoCo testbed.",
     )
@@ -1191,6 +1213,7 @@ def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
     _add_export(commands.sub, commands.exporters)
     _add_iso9283(commands.sub)
     _add_describe(commands.sub)
+    campaign.add_init(commands.sub)
     missing = []
     for plugin in plugins:
         try:
@@ -1199,6 +1222,7 @@ def build_parser(plugins: Sequence[Plugin] = ()) -> argparse.ArgumentParser:
             missing.append(str(exc))
     if missing:
         parser.epilog = "Commands not available here: " + "; ".join(missing)
+    campaign.install(parser, settings or campaign.Campaign())
     return parser
 
 
@@ -1218,12 +1242,15 @@ def _load_and_register(entry_point: Any, commands: Commands) -> None:
 def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = None) -> int:
     """`h4`: parse `argv` with the calibration commands and those of `plugins` (default: the
     installed ones) and run the command; its CalibError or OSError is one line and status 2."""
-    parser = build_parser(installed_plugins() if plugins is None else plugins)
-    args = parser.parse_args(argv)
+    args = None
     try:
+        settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(installed_plugins() if plugins is None else plugins, settings)
+        args = parser.parse_args(argv)
         status = args.func(args)
+        campaign.say_default_robot(args, settings)
     except CalibError as exc:
-        print(f"h4: error: {exc}", file=sys.stderr)
+        print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stderr)
         return 2
     except OSError as exc:
         print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
