@@ -7,8 +7,18 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any
 
-from calib.identify import Calibration, FitOptions, fit, measurements, registered_nominal
-from calib.models import Model
+import numpy as np
+
+from calib.blas import one_blas_thread
+from calib.identify import (
+    Calibration,
+    FitOptions,
+    fit,
+    measurements,
+    pose_residuals,
+    registered_nominal,
+)
+from calib.models import Model, has_residual
 from calib.plausibility import Doubt, doubts
 from calib.targets import (
     has_target_columns,
@@ -32,7 +42,49 @@ def calibrate_dataset(
     `options`) and every reason to doubt it (calib.plausibility.doubts, link deviation
     `bounds` (m, rad))."""
     cal = identify_dataset(model, data, **_keywords(options))
+    if has_residual(model.name):
+        cal = with_correction(cal, data, options)
     return cal, doubts(cal, data.has_orientation, bounds=bounds)
+
+
+def correction_rows(cal: Calibration, data: Any, options: FitOptions) -> Any:
+    """calib.residual.Rows of the rows `cal` kept (not rejected): their residuals at the
+    calibrated model (no correction), weights 1 / sigma (the dataset's sigma columns, else the
+    options'), lever arms (target minus probe position, predicted)."""
+    from calib.residual import Rows
+
+    keep = np.ones(len(data), dtype=bool)
+    if cal.robust is not None:
+        keep[[r.index for r in cal.robust.rejected]] = False
+    d = data.subset(keep)
+    bare = replace(cal, correction=None)
+    names = _row_targets(bare, d)
+    probe = bare.predict(d.q)
+    target = bare.predict_targets(d.q, names) if names else probe
+    y = pose_residuals(target, d.positions, d.rotations)
+    if has_target_columns(d):
+        sigma = rows_from_dataset(d, options.sigma_pos, options.sigma_rot).sigma
+    else:
+        sigma = np.tile([options.sigma_rot] * 3 + [options.sigma_pos] * 3, (len(d), 1))
+    w = 1.0 / sigma
+    w[~d.has_orientation, :3] = 0.0
+    return Rows(d.q, y, w, target[:, :3, 3] - probe[:, :3, 3])
+
+
+def with_correction(cal: Calibration, data: Any, options: FitOptions) -> Calibration:
+    """`cal` with the residual correction learned from its kept rows (calib.residual.learn)."""
+    from calib.residual import learn
+
+    with one_blas_thread():
+        return replace(cal, correction=learn(correction_rows(cal, data, options)))
+
+
+def _row_targets(cal: Calibration, data: Any) -> list[str]:
+    from calib.targets import TARGET_COLUMN
+
+    if TARGET_COLUMN in data.extra:
+        return [t.strip() for t in data.extra[TARGET_COLUMN]]
+    return [t.name for t in cal.targets[:1]] * len(data)
 
 
 def _keywords(options: FitOptions) -> dict[str, Any]:

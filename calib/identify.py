@@ -109,6 +109,9 @@ class Calibration:
     # the targets measured (calib.targets), each at its offset in the probe frame; empty for
     # a dataset of one probe without a target column
     targets: tuple[TargetOffset, ...] = ()
+    # the learned residual correction of a `+residual` model (calib.residual.Correction),
+    # applied to every prediction; None for the others (and while the model is fitted)
+    correction: Any = field(default=None, repr=False, compare=False)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -119,7 +122,19 @@ class Calibration:
         return dict(zip(self.model.parameters, np.sqrt(np.diag(self.cov)).tolist()))
 
     def predict(self, q: npt.ArrayLike) -> np.ndarray:
-        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
+        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad], the
+        residual correction applied where the calibration has one (`predict_parametric`:
+        without it)."""
+        poses = self.predict_parametric(q)
+        if self.correction is None:
+            return poses
+        from calib.residual import apply
+
+        return apply(poses, self.correction.predict(q).f)
+
+    def predict_parametric(self, q: npt.ArrayLike) -> np.ndarray:
+        """Probe poses (N, 4, 4) of the model's parameters alone (no residual correction):
+        what an exported description or a controller can reproduce."""
         return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
 
     def predict_targets(self, q: npt.ArrayLike, target: list[str]) -> np.ndarray:
@@ -171,6 +186,11 @@ class Calibration:
             else {"enabled": True, **self.robust.to_dict()},
             "description": robot_to_dict(self.model.robot),
             **({"targets": {t.name: t.to_dict() for t in self.targets}} if self.targets else {}),
+            **(
+                {"residual_correction": self.correction.to_dict()}
+                if self.correction is not None
+                else {}
+            ),
             **self.extra,
         }
 
@@ -210,6 +230,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             _target_from_dict(str(name), t, where)
             for name, t in dict(data.get("targets", {})).items()
         )
+        correction = _correction_from_dict(data, model, where)
     except KeyError as exc:
         raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
@@ -235,12 +256,41 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         n_poses=int(data.get("n_poses", 0)),
         dropped=dropped,
         targets=targets,
+        correction=correction,
         extra={
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
             # what the robot carried during the measurements (calib.compensation reads it)
             **({"payload": data["payload"]} if data.get("payload") is not None else {}),
         },
     )
+
+
+def _correction_from_dict(data: dict[str, Any], model: Model, where: str) -> Any:
+    """PARAMS.json's residual_correction (calib.residual), checked: present exactly when the
+    model is a `+residual` one, its weights reproduced from its rows."""
+    from calib.models import has_residual
+    from calib.residual import correction_from_dict
+
+    entry = data.get("residual_correction")
+    if not has_residual(model.name):
+        if entry is not None:
+            raise CalibError(
+                f"{where}: residual_correction given for model {model.name}, which has no "
+                "+residual (the model name and the correction disagree)"
+            )
+        return None
+    if not isinstance(entry, dict):
+        raise CalibError(
+            f"{where}: model {model.name} needs its residual_correction (an object), "
+            "missing or malformed"
+        )
+    correction = correction_from_dict(entry, where)
+    if correction.rows.q.shape[1:] != (len(model.robot.joints),):
+        raise CalibError(
+            f"{where}: residual_correction.joints_rad has {correction.rows.q.shape[1:]} "
+            f"columns, the robot {len(model.robot.joints)} joints"
+        )
+    return correction
 
 
 def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:

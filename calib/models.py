@@ -52,8 +52,10 @@ GAINS = ("G1", "G2", "G3")
 # Options of the models, written as suffixes of the name (`parallelogram+gravity+joints`,
 # `4+transmission`): `joints`, Model 5's gravity deflections at every actuated joint (the wrist,
 # joint 1), not only the loop's; `transmission`, a periodic error of each joint with its own
-# angle, TRANSMISSION_HARMONICS harmonics (`calib.kinematics.transmission_terms`).
-OPTIONS = ("joints", "transmission")
+# angle, TRANSMISSION_HARMONICS harmonics (`calib.kinematics.transmission_terms`);
+# `residual`, a correction learned from the calibrated model's residuals (`calib.residual`),
+# on any model: it changes no parameter, only the predictions.
+OPTIONS = ("joints", "transmission", "residual")
 TRANSMISSION_HARMONICS = 2
 
 
@@ -76,6 +78,11 @@ def canonical_name(name: str) -> str:
     `"parallelogram+gravity+transmission"`; raises CalibError for an unknown name or option."""
     base, options = split_options(name)
     return "+".join((base, *options))
+
+
+def has_residual(name: str) -> bool:
+    """Whether model `name` carries the learned residual correction (`+residual`)."""
+    return "residual" in split_options(name)[1]
 
 
 def split_options(name: str) -> tuple[str, tuple[str, ...]]:
