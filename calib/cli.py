@@ -121,6 +121,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"in {cal.iterations} iterations; mean position residual "
         f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
+    if cal.correction is not None:
+        print(_correction_line(cal.correction))
     if cal.dropped:
         n_pos = int((~data.has_orientation).sum())
         print(
@@ -134,6 +136,25 @@ def _calibrate(args: argparse.Namespace) -> int:
             o = "" if r.orientation_deg is None else f", {r.orientation_deg:.4f} deg"
             print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
     return _report_doubts(found)
+
+
+def _correction_line(c: Any) -> str:
+    """calibrate's line on the learned residual correction: what the inner cross-validation
+    chose, against the model alone."""
+    none = c.tried[0].score if c.tried else float("nan")
+    if not c.active:
+        return (
+            f"residual correction: none (inner leave-one-configuration-out: no length scale and "
+            f"regularisation lowers the held-out error, {none:.3g} sigma, by "
+            f"{100 * 0.02:g}%): predictions are the model's alone"
+        )
+    best = min(t.score for t in c.tried)
+    return (
+        f"residual correction: length scale {c.length:g} rad, regularisation {c.rho:.3g} "
+        f"(inner leave-one-configuration-out: held-out error {best:.3g} sigma against {none:.3g} "
+        f"without); from {len(c.centres)} configurations, zero beyond "
+        "3 length scales from them; not writable to a controller"
+    )
 
 
 def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
@@ -359,6 +380,8 @@ def _compensate(args: argparse.Namespace) -> None:
     )
     if payload_note:
         print(payload_note)
+    if cal.correction is not None:
+        print(_compensation_correction_line(cal, result, labels, idx))
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -385,6 +408,26 @@ def _compensate(args: argparse.Namespace) -> None:
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
+    """compensate's line on the residual correction: applied, and the targets where it was
+    reduced or zero (too far from every calibration configuration)."""
+    import numpy as np
+
+    if not cal.correction.active or result.outside is None:
+        return "residual correction: none (the calibration chose none): the model alone"
+    zero = [labels[i] for i in idx if result.zeroed[i]]
+    reduced = [labels[i] for i in idx if result.outside[i] and not result.zeroed[i]]
+    if not zero and not reduced:
+        return f"residual correction applied at all {len(idx)} targets"
+    shown = ", ".join((zero + reduced)[:4]) + (" ..." if len(zero + reduced) > 4 else "")
+    n_ok = int(np.size(idx)) - len(zero) - len(reduced)
+    return (
+        f"residual correction applied in full at {n_ok} targets; returned to zero at "
+        f"{len(zero)} and reduced at {len(reduced)} (too far from every calibration "
+        f"configuration): {shown}"
+    )
 
 
 def _ordered(ids: Sequence[str] | None) -> bool:
@@ -700,6 +743,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
+    correction = _correction_report(cal, data)
+    if correction is not None:
+        stats["residual_correction"] = correction
     if args.json:
         print(finite_json(stats))
         return _report_doubts(doubtful)
@@ -711,7 +757,45 @@ def _evaluate(args: argparse.Namespace) -> int:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+    if correction is not None:
+        print("  " + correction["text"])
     return _report_doubts(doubtful)
+
+
+def _correction_report(cal: Any, data: Any) -> dict[str, Any] | None:
+    """What a +residual calibration's correction did on `data`'s rows: chosen or not, its
+    size and std, the rows where it was reduced or returned to zero (far from every
+    calibration configuration); None without a correction."""
+    import numpy as np
+
+    from calib.residual import D_INSIDE, D_OUTSIDE
+
+    c = cal.correction
+    if c is None:
+        return None
+    if not c.active:
+        return {"active": False, "text": "residual correction: none (the calibration's inner "
+                "cross-validation chose none: the model alone)", "outside": [], "zero": []}  # fmt: skip
+    p = c.predict(data.q, std=True)
+    size = np.linalg.norm(p.f[:, 3:], axis=1) * 1e3
+    std = np.linalg.norm(p.std[:, 3:], axis=1) * 1e3
+    outside = [data.row_label(int(i)) for i in np.flatnonzero(p.outside & ~p.zeroed)]
+    zero = [data.row_label(int(i)) for i in np.flatnonzero(p.zeroed)]
+    text = (
+        f"residual correction: position mean {size.mean():.4f} max {size.max():.4f} mm "
+        f"(std mean {std.mean():.4f} mm); "
+    )
+    if not outside and not zero:
+        text += f"every row within {D_INSIDE:g} length scales of a calibration configuration"
+    else:
+        text += (
+            f"returned to zero at {len(zero)} rows (over {D_OUTSIDE:g} length scales from every "
+            f"calibration configuration), reduced at {len(outside)}: "
+            + ", ".join((zero + outside)[:6]) + (" ..." if len(zero + outside) > 6 else "")
+        )
+    return {"active": True, "text": text, "position_mm_mean": float(size.mean()),
+            "position_mm_max": float(size.max()), "std_mm_mean": float(std.mean()),
+            "outside": outside, "zero": zero}  # fmt: skip
 
 
 def _joints_only(path: str, robot: Any) -> Any:
@@ -780,10 +864,41 @@ def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
     )
     cal = load_calibration(args.params)
     _check_robot(args, cal)
+    corrected = cal.correction is not None
+    if corrected:
+        from dataclasses import replace
+
+        cal = replace(cal, correction=None)
     texts = exporter.texts(cal, args.out, args.params)
+    if corrected:
+        texts = {role: _without_correction(role, t, plan[role]) for role, t in texts.items()}
     plan.write(texts)  # all or none
     written = ", ".join(str(plan[role]) for role in texts)
     print(f"{cal.model.name} of {cal.model.robot.name}: wrote {written}")
+    if corrected:
+        print(
+            f"h4: warning: {args.params}'s residual correction (+residual) cannot be written to "
+            f"a controller: {args.format} has the model's parameters alone",
+            file=sys.stderr,
+        )
+
+
+def _without_correction(role: str, text: str, path: Path) -> str:
+    """An export's text with the plain statement that the residual correction is not in it
+    (markdown: a paragraph; XML: a comment after the declaration; TOML: comment lines)."""
+    from calib.export import CORRECTION_NOT_EXPORTED
+
+    if path.suffix == ".md":
+        return text.rstrip() + "\n\n" + CORRECTION_NOT_EXPORTED.replace("\n", " ") + "\n"
+    if path.suffix in (".urdf", ".xml"):
+        note = "<!-- " + CORRECTION_NOT_EXPORTED.replace("--", "-") + " -->\n"
+        if text.startswith("<?xml"):
+            head, _, rest = text.partition("\n")
+            return head + "\n" + note + rest
+        return note + text
+    if path.suffix == ".toml":
+        return "".join(f"# {line}\n" for line in CORRECTION_NOT_EXPORTED.splitlines()) + text
+    return text  # a CSV table: its .md says it
 
 
 def _urdf_texts(cal: Any, out: str, source: str) -> dict[str, str]:

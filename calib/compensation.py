@@ -110,6 +110,10 @@ class Compensation:
     orientation_error: np.ndarray
     iterations: np.ndarray
     orientation_limited: np.ndarray
+    # +residual: (N,) targets whose solution is too far from every calibration configuration
+    # for the learned correction (reduced there; `zeroed`: none at all)
+    outside: np.ndarray | None = None
+    zeroed: np.ndarray | None = None
 
     @property
     def skipped(self) -> list[tuple[int, str]]:
@@ -582,10 +586,17 @@ def _compensate(
     limited = np.zeros(n, bool)
     idx = np.flatnonzero(ok_nom)
     ok = np.zeros(n, bool)
+    outside = zeroed = None
     if idx.size:
         sol = _calibrated_solve(
             cal, Tc[idx], nominal.q[idx], not position_only, program, max_iterations
         )
+        if cal.correction is not None and cal.correction.active:
+            sol, far, none = _corrected_solve(
+                cal, Tc[idx], nominal.q[idx], sol, not position_only, program, max_iterations
+            )
+            outside, zeroed = np.zeros(n, bool), np.zeros(n, bool)
+            outside[idx], zeroed[idx] = far, none
         q[idx] = sol.q
         ok[idx] = sol.ok
         pos[idx], rot[idx], its[idx] = sol.position_error, sol.orientation_error, sol.iterations
@@ -595,7 +606,36 @@ def _compensate(
                 reasons[row] = f"{name(row)}: {sol.reasons[j]}"
     if position_only:
         rot[:] = np.nan
-    return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its, limited)
+    return Compensation(
+        q, nominal.q, ok, tuple(reasons), pos, rot, its, limited, outside, zeroed
+    )
+
+
+CORRECTION_ROUNDS = 3  # re-solves with the targets moved by the correction at the solution
+
+
+def _corrected_solve(
+    cal: Calibration,
+    T: np.ndarray,
+    q_nominal: np.ndarray,
+    sol: JointSolution,
+    orientation: bool,
+    program: bool,
+    max_iterations: int,
+) -> tuple[JointSolution, np.ndarray, np.ndarray]:
+    """The calibrated solve with the residual correction: the corrected model puts the probe
+    at exp(dtheta) R, p + dp, so the model alone must reach the target moved back by the
+    correction at the solution; the correction changes little with the joints, so a few
+    re-solves from the nominal solution settle it. Also which targets are outside the
+    correction's support (reduced there) and where it is zero."""
+    from calib.residual import apply
+
+    for _ in range(CORRECTION_ROUNDS):
+        f = cal.correction.predict(sol.q).f
+        moved = apply(T, -f)  # first order: exp(-dtheta) R, p - dp
+        sol = _calibrated_solve(cal, moved, q_nominal, orientation, program, max_iterations)
+    p = cal.correction.predict(sol.q)
+    return sol, p.outside, p.zeroed
 
 
 def _calibrated_solve(

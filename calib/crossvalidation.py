@@ -173,6 +173,11 @@ class FoldResult:
     rejected: tuple[str, ...] = ()
     doubts: tuple[str, ...] = ()
     error: str | None = None
+    # +residual: what the fold's inner cross-validation chose ("none", or its length scale and
+    # regularisation) and the held-out rows where the correction was reduced or zero (far
+    # from every training configuration); None for a model without it
+    correction: str | None = None
+    outside: tuple[str, ...] = ()
 
     @property
     def ratio(self) -> float | None:
@@ -194,6 +199,8 @@ class FoldResult:
             "rejected": list(self.rejected),
             "doubtful": list(self.doubts),
             "error": self.error,
+            "residual_correction": self.correction,
+            "outside_correction": list(self.outside),
         }
 
 
@@ -217,9 +224,25 @@ def run_fold(
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
             doubts=tuple(d.message for d in found),
+            **_correction_fields(cal, test),
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))
+
+
+def correction_text(correction: Any) -> str:
+    """How a report names a residual correction's choice."""
+    if not correction.active:
+        return "none"
+    return f"l {correction.length:g} rad, rho {correction.rho:.3g}"
+
+
+def _correction_fields(cal: Calibration, test: Any) -> dict[str, Any]:
+    if cal.correction is None:
+        return {}
+    p = cal.correction.predict(test.q)
+    outside = tuple(test.row_label(int(i)) for i in np.flatnonzero(p.outside))
+    return {"correction": correction_text(cal.correction), "outside": outside}
 
 
 # --- all folds --------------------------------------------------------------------------------
@@ -386,6 +409,19 @@ def report_markdown(cv: CrossValidation, title: str) -> str:
             f" Orientation: calibrated {_pair(p['held_out']['orientation_deg'], 4)} deg, nominal "
             f"{_pair(p['baseline']['orientation_deg'], 4)} deg."
         )
+    chosen = [f for f in cv.fitted if f.correction is not None]
+    if chosen:
+        on = [f for f in chosen if f.correction != "none"]
+        far = sum(len(f.outside) for f in chosen)
+        lines += [
+            "",
+            f"Residual correction: chosen by the inner cross-validation in {len(on)} of "
+            f"{len(chosen)} folds"
+            + (f" (fold {', '.join(str(f.fold) for f in on[:8])}{', ...' if len(on) > 8 else ''})"
+               if on and len(on) < len(chosen) else "")
+            + f"; {far} held-out rows were too far from their fold's calibration configurations "
+            "for it (reduced or zero there).",
+        ]  # fmt: skip
     lines += [""] + [f"- fold {f.fold}: {_status(f)}" for f in cv.folds if f.error or f.doubts]
     lines += [f"- note: {n}" for n in cv.notes]
     return "\n".join(lines).rstrip() + "\n"

@@ -174,12 +174,20 @@ def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, floa
         "nominal, not identifiable from the data).\n"
         "calib.export.load_calibrated_robot(this file) reads both back as a Calibration, which\n"
         "predicts like the calibration to rounding (checked when this file was written)."
-    )
+    ) + (f"\n{CORRECTION_NOT_EXPORTED}" if cal.correction is not None else "")
     text = robot_toml(tables, header)
     back = calibration_from_toml(text, "written description")
     q = _check_configurations(cal.model.robot)
-    diff = np.abs(back.predict(q)[:, :3, 3] - cal.predict(q)[:, :3, 3]).max()
+    diff = np.abs(back.predict(q)[:, :3, 3] - cal.predict_parametric(q)[:, :3, 3]).max()
     return text, float(diff)
+
+
+CORRECTION_NOT_EXPORTED = (
+    "NOT INCLUDED: the learned residual correction (+residual) of the calibration. It is a\n"
+    "table of joint-space kernel weights, not a link value, and cannot be written to a robot\n"
+    "controller or a description: this file predicts like the model's parameters alone.\n"
+    "Only h4 evaluate / crossvalidate / compensate apply the correction (from PARAMS.json)."
+)
 
 
 def _check_configurations(robot: Robot, n: int = 100) -> np.ndarray:
@@ -265,6 +273,8 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
         f"{cal.iterations} iterations{residual}"
         f"; a-posteriori variance factor {cal.variance_factor:.3g}."
     )
+    if cal.correction is not None:
+        lines += ["", correction_markdown(cal.correction)]
     lines += [
         "",
         "Deviations from the nominal description; std from the covariance (scaled by the",
@@ -315,6 +325,23 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
     else:
         lines += ["", "Outlier rejection: off."]
     return "\n".join(lines) + "\n"
+
+
+def correction_markdown(c: Any) -> str:
+    """The summary's paragraph on a learned residual correction."""
+    if not c.active:
+        return (
+            "Residual correction (`+residual`): **none**. The inner leave-one-configuration-out "
+            "found no length scale and regularisation that lowers the held-out error: "
+            "predictions are the model's alone."
+        )
+    return (
+        f"Residual correction (`+residual`): kernel ridge regression in joint space, length "
+        f"scale {c.length:g} rad, regularisation {c.rho:.3g}, from {len(c.centres)} "
+        "configurations (chosen by leave-one-configuration-out inside the calibration rows); "
+        "zero beyond 3 length scales from every calibration configuration. "
+        "It **cannot be written to a controller** (exports carry the parameters alone)."
+    )
 
 
 def targets_markdown(targets: tuple[TargetOffset, ...] | list[TargetOffset]) -> str:

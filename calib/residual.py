@@ -16,7 +16,7 @@ on the calibration rows' residuals, each row whitened by its measurement sigma:
 - l and rho are chosen by leave-one-configuration-out inside the calibration rows (closed form,
   every target of a configuration held out together), among LENGTHS x RHOS and "no correction":
   the choice with the smallest mean whitened error of the held-out rows. When no correction
-  beats none, the correction is zero (`active` False), and says so.
+  beats none by MIN_GAIN, the correction is zero (`active` False), and says so.
 - it never extrapolates: the correction is multiplied by a taper of the distance d (in units of
   l) from the query to the nearest calibration configuration, 1 up to D_INSIDE, 0 from D_OUTSIDE
   (a half cosine between). Queries beyond D_INSIDE are reported (`Correction.outside`).
@@ -45,6 +45,7 @@ RHOS = tuple(float(r) for r in np.logspace(-2, 3, 11))  # regularisations tried
 D_INSIDE = 2.0  # full correction within this many length scales of a calibration configuration
 D_OUTSIDE = 3.0  # none beyond this
 MAX_MEASUREMENTS = 4000  # whitened scalars a correction is learned from (a Cholesky of that size)
+MIN_GAIN = 0.02  # a correction is chosen only when it lowers the inner held-out error by this
 LOAD_RTOL = 1e-6  # how closely PARAMS.json's weights must be reproduced from its rows
 
 
@@ -202,6 +203,8 @@ def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
             e, _ = _block_loo(w, U, lam, rho, t_self)
             tried.append(Choice(length, rho, float(stat(_row_errors(w, e)))))
     best = min(tried, key=lambda c: c.score)
+    if best.score > (1.0 - MIN_GAIN) * none.score:  # not worth its variance: none
+        best = none
     return best, tried
 
 
@@ -227,7 +230,7 @@ class Prediction:
     @property
     def zeroed(self) -> np.ndarray:
         """(N,) rows where the correction returned to zero (beyond D_OUTSIDE)."""
-        return self.taper == 0.0
+        return self.distance >= D_OUTSIDE
 
 
 @dataclass(frozen=True)
@@ -251,9 +254,8 @@ class Correction:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n = q.shape[0]
         if not self.active:
-            zero = np.zeros((n, 6))
-            d = np.full(n, np.inf)
-            return Prediction(zero, zero.copy(), d, np.zeros(n))
+            zero = np.zeros((n, 6))  # nothing to reduce: no row is "outside"
+            return Prediction(zero, zero.copy(), np.full(n, np.nan), np.zeros(n))
         assert self.length is not None
         d2 = chord(q, self.centres)
         d = np.sqrt(np.min(d2, axis=1)) / self.length
