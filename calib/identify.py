@@ -42,7 +42,15 @@ from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted
 from calib.kinematics import JointTerms, joint_terms, reframe
 from calib.models import Model, make_model
 from calib.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
-from calib.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
+from calib.robust import (
+    ALPHA,
+    REJECTIONS,
+    RobustReport,
+    blunder_scores,
+    neighbour_scores,
+    pose_scores,
+    reject_iteratively,
+)
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
 
 
@@ -474,7 +482,8 @@ class FitOptions:
     max_iterations, tolerance: Gauss-Newton stops when a step would lower the cost by less
     than `tolerance` of it (calib.gauss_newton).
     robust, alpha, max_rounds: outlier rejection (calib.robust) with upper-tail probability
-    alpha, at most max_rounds refits.
+    alpha, at most max_rounds refits; rejection: what a row's score measures (calib.robust
+    REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.normal_equations).
@@ -490,6 +499,7 @@ class FitOptions:
     robust: bool = True
     alpha: float = ALPHA
     max_rounds: int = 20
+    rejection: str = "neighbours"
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
 
@@ -498,6 +508,10 @@ class FitOptions:
             raise CalibError("sigma_pos and sigma_rot must be positive")
         if self.chunk < 1:
             raise CalibError(f"chunk must be at least 1 pose, got {self.chunk}")
+        if self.rejection not in REJECTIONS:
+            raise CalibError(
+                f"unknown rejection {self.rejection!r} (rejections: {', '.join(REJECTIONS)})"
+            )
 
 
 @dataclass(frozen=True)
@@ -841,9 +855,15 @@ def _reject_outliers(cal: Calibration, data: Measurements, options: FitOptions) 
     poses, on their chi2 scores by the fit's sigma_pos and sigma_rot; each refit starts from
     the last fit's frames and parameters, and the parameters any fit dropped stay named."""
 
+    w = np.tile([1 / options.sigma_rot] * 3 + [1 / options.sigma_pos] * 3, (len(data), 1))
+    w[~data.has_orientation, :3] = 0.0
+
     def score(c: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         assert c.residuals is not None
         s2, k = pose_scores(c.residuals, data.has_orientation, c.sigma_pos, c.sigma_rot)
+        if options.rejection == "neighbours":
+            near, _ = neighbour_scores(data.q, c.residuals, w, np.zeros((len(data), 3)))
+            s2 = blunder_scores(near, s2, k, options.alpha)
         return c.residuals, s2, k
 
     def refit(c: Calibration, kept: np.ndarray) -> Calibration:

@@ -132,10 +132,36 @@ class _Whitened:
             sizes.setdefault(len(b), []).append(k)
         self.by_size = {s: np.array(ks) for s, ks in sizes.items()}
 
-    def kernel(self, length: float, centres: np.ndarray | None = None) -> np.ndarray:
-        """K~ (n, n) of the whitened measurements (tau = 1), or (Mq, n) against `centres`."""
+    def kernel(self, length: float) -> np.ndarray:
+        """K~ (n, n) of the whitened measurements (tau = 1)."""
         Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
         return Kc[np.ix_(self.g, self.g)] * (self.P @ self.P.T)
+
+    def eig(self, length: float) -> tuple[np.ndarray, np.ndarray]:
+        """K~ = U diag(lam) U^T. Without lever arms (one probe) the six components are
+        independent: one eigendecomposition per component (36 times cheaper than the whole)."""
+        K = self.kernel(length)
+        if np.any(self.P[:, :3] != 0.0) and np.any(self.P[:, 3:] != 0.0):
+            rows_rot = np.any(self.P[:, :3] != 0.0, axis=1)
+            coupled = np.any(rows_rot & np.any(self.P[:, 3:] != 0.0, axis=1))
+        else:
+            coupled = False
+        if coupled:
+            lam, U = np.linalg.eigh(K)
+            return np.maximum(lam, 0.0), U
+        n = len(self.z)
+        U = np.zeros((n, n))
+        lam = np.zeros(n)
+        col = 0
+        for c in range(6):
+            m = np.flatnonzero(self.comp == c)
+            if m.size == 0:
+                continue
+            lc, Uc = np.linalg.eigh(K[np.ix_(m, m)])
+            U[m, col : col + m.size] = Uc
+            lam[col : col + m.size] = np.maximum(lc, 0.0)
+            col += m.size
+        return lam, U
 
 
 def _nearest(centres: np.ndarray, q: np.ndarray, skip_self: bool = False) -> np.ndarray:
@@ -195,9 +221,7 @@ def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
     none = Choice(None, None, float(stat(_row_errors(w, w.z))))
     tried = [none]
     for length in LENGTHS:
-        K = w.kernel(length)
-        lam, U = np.linalg.eigh(K)
-        lam = np.maximum(lam, 0.0)
+        lam, U = w.eig(length)
         t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / length)
         for rho in RHOS:
             e, _ = _block_loo(w, U, lam, rho, t_self)
@@ -403,9 +427,7 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
         np.add.at(s2, w.row, w.z**2)
         return s2, k_row, best
     assert best.rho is not None
-    K = w.kernel(best.length)
-    lam, U = np.linalg.eigh(K)
-    lam = np.maximum(lam, 0.0)
+    lam, U = w.eig(best.length)
     t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / best.length)
     _, hinv = _block_loo(w, U, lam, best.rho, t_self)
     inv = 1.0 / (lam + best.rho)

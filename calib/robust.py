@@ -34,6 +34,10 @@ import scipy.special
 from calib.errors import CalibError
 
 ALPHA = 1e-12
+# what a row's score measures: "neighbours", its disagreement with the rows near it in joint
+# space and the other targets of its configuration (`neighbour_scores`); "misfit", its
+# residual alone (the model fits it worse than the rest: a sweep's end too)
+REJECTIONS = ("neighbours", "misfit")
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,46 @@ def pose_scores(
     s2 = pos + np.where(has_orientation, rot, 0.0)
     k = np.where(has_orientation, 6, 3)
     return s2, k
+
+
+def neighbour_scores(
+    q: np.ndarray, residuals: np.ndarray, weights: np.ndarray, lever: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scores s2 (N,) and row counts k (N,) of how much each row disagrees with its
+    neighbours: calib.residual.neighbour_scores on the residuals (N, 6) [rotation; position]
+    weighted by `weights` (N, 6) (1 / sigma, 0 where not measured), lever (N, 3) [m] each
+    target's offset from the probe. A smooth misfit (the model's own error growing along a
+    sweep) is predicted by the rows around it, or uncertain at a sweep's end; a blunder among
+    close neighbours, or one target of a configuration off its rigid fellows, is not. Where no
+    smooth part helps (the regression chooses none), the scores are the residuals' own."""
+    from calib.blas import one_blas_thread
+    from calib.residual import Rows
+    from calib.residual import neighbour_scores as scores
+
+    with one_blas_thread():
+        s2, k, _ = scores(Rows(q, residuals, weights, lever))
+    return s2, k
+
+
+def blunder_scores(
+    s2_neighbours: np.ndarray, s2_misfit: np.ndarray, k: np.ndarray, alpha: float = ALPHA
+) -> np.ndarray:
+    """Scores (N,) on which `outliers` rejects a row only when both its neighbour score and
+    its misfit score exceed their thresholds (each chi2(k) quantile of alpha times its own
+    robust variance factor over all rows): a blunder is far from its neighbours and from the
+    model; a misfit the neighbours share (or, at a sweep's end, cannot judge) is kept, and so
+    is a row that only breaks a trend while the model fits it as well as the rest. The
+    result is the smaller of the two ratios to the threshold, times chi2(k)'s quantile (so
+    `outliers` finds a variance factor of 1 and rejects the rows whose ratio exceeds 1)."""
+    k = np.asarray(k, dtype=int)
+    q = np.array([chi2_quantile(int(kk), alpha) for kk in k])
+    med = np.array([chi2_quantile(int(kk), 0.5) for kk in k])
+
+    def ratio(s2: np.ndarray) -> np.ndarray:
+        v = max(1.0, _median(s2 / med)) if s2.size else 1.0
+        return s2 / (q * v)
+
+    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q
 
 
 @functools.lru_cache(maxsize=64)

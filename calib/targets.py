@@ -48,7 +48,13 @@ from calib.identify import (
     tool_rotation_parameters,
 )
 from calib.models import Model
-from calib.robust import ALPHA, RobustReport, reject_iteratively
+from calib.robust import (
+    ALPHA,
+    RobustReport,
+    blunder_scores,
+    neighbour_scores,
+    reject_iteratively,
+)
 from calib.transforms import (
     kabsch,
     matrix_from_rotvec,
@@ -591,8 +597,17 @@ def _reject_outliers(
     k = np.where(rows.has_orientation, 6, 3)
 
     def score(f: _Fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        r = replace(f.problem, rows=rows).evaluate(f.x, False)[0]
-        return r, np.sum((r * W) ** 2, axis=1), k
+        problem = replace(f.problem, rows=rows)
+        r = problem.evaluate(f.x, False)[0]
+        if options.rejection != "neighbours":
+            return r, np.sum((r * W) ** 2, axis=1), k
+        nm = len(problem.model.parameters)
+        probe = problem.model.evaluate(
+            rows.q, f.x[:nm], base_T=problem.base_T, tool_T=problem.tool_T
+        ).poses
+        lever = np.einsum("nij,nj->ni", probe[:, :3, :3], problem.offsets(f.x)[rows.target])
+        near, _ = neighbour_scores(rows.q, r, W, lever)
+        return r, blunder_scores(near, np.sum((r * W) ** 2, axis=1), k, options.alpha), k
 
     def refit(f: _Fit, kept: np.ndarray) -> _Fit:
         new = _fit(replace(f.problem, rows=rows.subset(kept)), f.x, options, drop)
