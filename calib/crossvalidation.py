@@ -178,6 +178,9 @@ class FoldResult:
     # from every training configuration); None for a model without it
     correction: str | None = None
     outside: tuple[str, ...] = ()
+    # a fold whose fit rejected rows: the held-out errors of the same fit without rejection
+    # (None: nothing rejected, the two are the same fit)
+    without_rejection: Errors | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -199,6 +202,9 @@ class FoldResult:
             "rejected": list(self.rejected),
             "doubtful": list(self.doubts),
             "error": self.error,
+            "held_out_without_rejection": None
+            if self.without_rejection is None
+            else self.without_rejection.stats,
             "residual_correction": self.correction,
             "outside_correction": list(self.outside),
         }
@@ -225,9 +231,36 @@ def run_fold(
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
             doubts=tuple(d.message for d in found),
             **_correction_fields(cal, test),
+            without_rejection=_without_rejection(cal, model, train, test, options, bounds),
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))
+
+
+def _without_rejection(
+    cal: Calibration, model: Model, train: Any, test: Any, options: FitOptions,
+    bounds: tuple[float, float],
+) -> Errors | None:
+    """The held-out errors of the fold's fit with every training row kept, when its outlier
+    rejection dropped some (so a report can say whether the rejection helped)."""
+    if cal.robust is None or not cal.robust.rejected:
+        return None
+    plain, _ = calibrate_dataset(model, train, replace(options, robust=False), bounds)
+    return errors(plain, test)
+
+
+def rejection_effect(cv: CrossValidation) -> dict[str, Any] | None:
+    """Over the folds whose fit rejected rows: how many, and their held-out mean with the
+    rejection and without (the same rows); None when no fold rejected any."""
+    folds = [f for f in cv.fitted if f.without_rejection is not None]
+    if not folds:
+        return None
+    assert all(f.held_out is not None for f in folds)
+    rows = sum(f.held_out_rows for f in folds)
+    on = sum(float(f.held_out.position_mm.sum()) for f in folds if f.held_out is not None)
+    off = sum(float(f.without_rejection.position_mm.sum()) for f in folds
+              if f.without_rejection is not None)  # fmt: skip
+    return {"folds": len(folds), "rows": rows, "with_mm": on / rows, "without_mm": off / rows}
 
 
 def correction_text(correction: Any) -> str:
@@ -315,6 +348,7 @@ class CrossValidation:
             "pooled": self.pooled(),
             "fold_results": [f.to_dict() for f in self.folds],
             "doubtful_folds": [f.fold for f in self.doubtful],
+            "rejection_effect": rejection_effect(self),
             "failed_folds": [f.fold for f in self.failed],
             "notes": list(self.notes),
         }
@@ -409,6 +443,20 @@ def report_markdown(cv: CrossValidation, title: str) -> str:
             f" Orientation: calibrated {_pair(p['held_out']['orientation_deg'], 4)} deg, nominal "
             f"{_pair(p['baseline']['orientation_deg'], 4)} deg."
         )
+    effect = rejection_effect(cv)
+    if effect is not None:
+        better = effect["with_mm"] < effect["without_mm"]
+        same = abs(effect["with_mm"] - effect["without_mm"]) < 5e-4
+        verdict = "no different" if same else ("better" if better else "WORSE")
+        lines += [
+            "",
+            f"Outlier rejection dropped rows in {effect['folds']} of {len(cv.fitted)} folds; on "
+            f"their {effect['rows']} held-out rows it predicts {verdict} than keeping every row "
+            f"(mean {effect['with_mm']:.3f} mm with the rejection, {effect['without_mm']:.3f} mm "
+            "without; --no-robust keeps every row).",
+        ]
+    elif cv.fitted and any(f.rejected == () for f in cv.fitted):
+        lines += ["", "Outlier rejection dropped no row in any fold."]
     chosen = [f for f in cv.fitted if f.correction is not None]
     if chosen:
         on = [f for f in chosen if f.correction != "none"]

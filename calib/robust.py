@@ -243,16 +243,28 @@ def reject_iteratively(
     """Iterative rejection around a first `fit` of all N rows (or poses): score every row at
     the current fit (`score(fit)` -> residuals (N, 6), s2 (N,), k (N,) rows each), refit
     without those above the threshold (`refit(fit, kept indices)`, from that fit), until the
-    rejected set is stable or `max_rounds` refits ran. CalibError when a refit would have
+    rejected set is stable or `max_rounds` refits ran. When the sets repeat (a row's score
+    crossing the threshold back and forth as it leaves and rejoins the fit), the rows any set
+    of the cycle kept are kept, and that fit is the last. CalibError when a refit would have
     fewer than twice as many measurement rows as parameters (`what` names the rows, `check`
     what to check, in its message)."""
     r, s2, k = score(fit)
     keep = np.ones(len(s2), dtype=bool)
+    seen = [keep]
     rounds = 0
     while True:
         out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
         stable = bool(np.array_equal(~out, keep))
         if stable or rounds >= max_rounds:
+            break
+        cycle = [i for i, s in enumerate(seen) if np.array_equal(s, ~out)]
+        if cycle:  # the sets repeat: keep every row some set of the cycle kept, and settle
+            keep = np.logical_or.reduce(seen[cycle[0] :])
+            rounds += 1
+            fit = refit(fit, np.flatnonzero(keep))
+            r, s2, k = score(fit)
+            out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
+            stable = True
             break
         if int(np.sum(k[~out])) < 2 * len(fit.x):  # no longer a fit; say so, keep the data
             raise CalibError(
@@ -261,6 +273,7 @@ def reject_iteratively(
                 f"outlier rejection, or check {check})"
             )
         keep = ~out
+        seen.append(keep)
         rounds += 1
         fit = refit(fit, np.flatnonzero(keep))
         r, s2, k = score(fit)
