@@ -27,6 +27,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.evaluation import pose_error_stats, public_stats
 from calib.fit_dataset import calibrate_dataset, registered_nominal_dataset
+from calib.guard import held_out_doubts, plain_fits
 from calib.identify import Calibration, FitOptions
 from calib.models import Model
 from calib.targets import TARGET_COLUMN, configuration_keys
@@ -229,12 +230,22 @@ def run_fold(
             base, held_out=errors(cal, test), baseline=errors(nominal, test),
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
-            doubts=tuple(d.message for d in found),
+            doubts=tuple(d.message for d in [*found, *_guard(cal, model, train, test, options,
+                                                              bounds)]),
             **_correction_fields(cal, test),
             without_rejection=_without_rejection(cal, model, train, test, options, bounds),
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))
+
+
+def _guard(
+    cal: Calibration, model: Model, train: Any, test: Any, options: FitOptions,
+    bounds: tuple[float, float],
+) -> list[Any]:
+    """calib.guard on the fold: held-out rows where an option moves the prediction by more
+    than the training rows supported."""
+    return held_out_doubts(cal, plain_fits(model, train, options, bounds), train, test)
 
 
 def _without_rejection(
