@@ -179,6 +179,7 @@ class FoldResult:
     # from every training configuration); None for a model without it
     correction: str | None = None
     outside: tuple[str, ...] = ()
+    learned_from: int = 0  # the configurations the fold's correction was learned from
     # a fold whose fit rejected rows: the held-out errors of the same fit without rejection
     # (None: nothing rejected, the two are the same fit)
     without_rejection: Errors | None = None
@@ -208,6 +209,7 @@ class FoldResult:
             else self.without_rejection.stats,
             "residual_correction": self.correction,
             "outside_correction": list(self.outside),
+            "correction_configurations": self.learned_from,
         }
 
 
@@ -286,7 +288,8 @@ def _correction_fields(cal: Calibration, test: Any) -> dict[str, Any]:
         return {}
     p = cal.correction.predict(test.q)
     outside = tuple(test.row_label(int(i)) for i in np.flatnonzero(p.outside))
-    return {"correction": correction_text(cal.correction), "outside": outside}
+    return {"correction": correction_text(cal.correction), "outside": outside,
+            "learned_from": len(np.unique(np.round(cal.correction.rows.q, 12), axis=0))}  # fmt: skip
 
 
 # --- all folds --------------------------------------------------------------------------------
