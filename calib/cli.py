@@ -249,6 +249,7 @@ def _fit_options(args: argparse.Namespace) -> Any:
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
+        rejection=args.rejection,
     )
 
 
@@ -1000,6 +1001,14 @@ def _add_fit_flags(p: Any) -> None:
         "--no-robust",
         action="store_true",
         help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
+    )
+    p.add_argument(
+        "--rejection",
+        choices=["neighbours", "misfit"],
+        default="neighbours",
+        help="what makes a row an outlier: neighbours (default), fitting worse than the rest AND "
+        "disagreeing with the rows near it in joint space or its configuration's other targets; "
+        "misfit, fitting worse alone (rejects a sweep's end the model merely fits badly)",
     )
     p.add_argument(
         "--max-deviation-mm",

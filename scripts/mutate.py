@@ -593,8 +593,11 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "residual-never-chooses-none",
         "the inner cross-validation always takes a correction, learning the noise (item 4)",
-        (Edit("calib/residual.py", "    best = min(tried, key=lambda c: c.score)",
-              "    best = min(tried[1:], key=lambda c: c.score)"),),  # fmt: skip
+        (
+            Edit("calib/residual.py", "    best = min(tried, key=lambda c: c.score)",
+                 "    best = min(tried[1:], key=lambda c: c.score)"),
+            Edit("calib/residual.py", "MIN_GAIN = 0.02 ", "MIN_GAIN = -1.0 "),
+        ),  # fmt: skip
         ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
     ),
     Mutation(
@@ -615,12 +618,12 @@ MUTATIONS: tuple[Mutation, ...] = (
          "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",),
     ),
     Mutation(
-        "rejection-ignores-neighbours",
-        "a blunder among close neighbours is judged by its misfit alone (item 5)",
+        "rejection-by-neighbours-only",
+        "a row that breaks a trend but fits as well as the rest is rejected (item 5; FANUC c06)",
         (Edit("calib/robust.py", "    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q",
               "    return ratio(s2_neighbours) * q"),),  # fmt: skip
         ("tests/test_residual.py::"
-         "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",),
+         "test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection",),
     ),
     Mutation(
         "guard-off",

@@ -358,7 +358,9 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     """On Boby & Klimchik's R-2000iC/165F campaign (when present), leave one configuration
     out: serial+residual is below serial (held-out mean, and its max no higher); serial with
     the new rejection is no worse than serial without rejection (the misfit-only rule was
-    0.341 against 0.329 mm); serial+compliance+residual within 5% of serial+compliance."""
+    0.341 against 0.329 mm; rejecting by neighbours alone drops c06, the J1 sweep's end 4 deg
+    from the J1 = 47 deg rows of other sweeps: 0.331). serial+compliance(+residual) is in the
+    walkthrough, not here (the time)."""
     from tests.test_real_fanuc import _convert, _real_source
 
     path = tmp_path / "fanuc.csv"
@@ -376,5 +378,3 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     res = loo("serial+residual")
     assert res["mean"] < serial["mean"] and res["max"] <= serial["max"] + 1e-9
     assert serial["mean"] <= plain["mean"] + 1e-9
-    comp, comp_res = loo("serial+compliance"), loo("serial+compliance+residual")
-    assert comp_res["mean"] <= 1.05 * comp["mean"] and comp_res["max"] <= comp["max"] + 1e-3
