@@ -779,8 +779,8 @@ def _correction_report(cal: Any, data: Any) -> dict[str, Any] | None:
     if c is None:
         return None
     if not c.active:
-        return {"active": False, "text": "residual correction: none (the calibration's inner "
-                "cross-validation chose none: the model alone)", "outside": [], "zero": []}  # fmt: skip
+        text = "residual correction: none (the calibration's inner cross-validation chose none)"
+        return {"active": False, "text": text, "outside": [], "zero": []}
     p = c.predict(data.q, std=True)
     size = np.linalg.norm(p.f[:, 3:], axis=1) * 1e3
     std = np.linalg.norm(p.std[:, 3:], axis=1) * 1e3
@@ -796,7 +796,8 @@ def _correction_report(cal: Any, data: Any) -> dict[str, Any] | None:
         text += (
             f"returned to zero at {len(zero)} rows (over {D_OUTSIDE:g} length scales from every "
             f"calibration configuration), reduced at {len(outside)}: "
-            + ", ".join((zero + outside)[:6]) + (" ..." if len(zero + outside) > 6 else "")
+            + ", ".join((zero + outside)[:6])
+            + (" ..." if len(zero + outside) > 6 else "")
         )
     return {"active": True, "text": text, "position_mm_mean": float(size.mean()),
             "position_mm_max": float(size.max()), "std_mm_mean": float(std.mean()),

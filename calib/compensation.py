@@ -606,9 +606,7 @@ def _compensate(
                 reasons[row] = f"{name(row)}: {sol.reasons[j]}"
     if position_only:
         rot[:] = np.nan
-    return Compensation(
-        q, nominal.q, ok, tuple(reasons), pos, rot, its, limited, outside, zeroed
-    )
+    return Compensation(q, nominal.q, ok, tuple(reasons), pos, rot, its, limited, outside, zeroed)
 
 
 CORRECTION_ROUNDS = 3  # re-solves with the targets moved by the correction at the solution

@@ -242,7 +242,11 @@ def run_fold(
 
 
 def _guard(
-    cal: Calibration, model: Model, train: Any, test: Any, options: FitOptions,
+    cal: Calibration,
+    model: Model,
+    train: Any,
+    test: Any,
+    options: FitOptions,
     bounds: tuple[float, float],
 ) -> list[Any]:
     """calib.guard on the fold: held-out rows where an option moves the prediction by more
@@ -251,7 +255,11 @@ def _guard(
 
 
 def _without_rejection(
-    cal: Calibration, model: Model, train: Any, test: Any, options: FitOptions,
+    cal: Calibration,
+    model: Model,
+    train: Any,
+    test: Any,
+    options: FitOptions,
     bounds: tuple[float, float],
 ) -> Errors | None:
     """The held-out errors of the fold's fit with every training row kept, when its outlier
@@ -288,8 +296,9 @@ def _correction_fields(cal: Calibration, test: Any) -> dict[str, Any]:
         return {}
     p = cal.correction.predict(test.q)
     outside = tuple(test.row_label(int(i)) for i in np.flatnonzero(p.outside))
+    learned = len(np.unique(np.round(cal.correction.rows.q, 12), axis=0))
     return {"correction": correction_text(cal.correction), "outside": outside,
-            "learned_from": len(np.unique(np.round(cal.correction.rows.q, 12), axis=0))}  # fmt: skip
+            "learned_from": learned}  # fmt: skip
 
 
 # --- all folds --------------------------------------------------------------------------------

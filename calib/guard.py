@@ -85,9 +85,7 @@ class Excess:
     supported: float
 
 
-def excesses(
-    cal: Any, plain: dict[str, Any], q_train: np.ndarray, q: np.ndarray
-) -> list[Excess]:
+def excesses(cal: Any, plain: dict[str, Any], q_train: np.ndarray, q: np.ndarray) -> list[Excess]:
     """The options whose correction at any of `q` exceeds GUARD_FACTOR x its largest at
     `q_train` + GUARD_FLOOR_SIGMA x the calibration's sigma_pos."""
     sigma = cal.sigma_pos
@@ -130,9 +128,7 @@ def range_doubts(cal: Any, plain: dict[str, Any], q_train: np.ndarray) -> list[D
     rng = np.random.default_rng(GUARD_SEED)
     lo, hi = q_train.min(axis=0), q_train.max(axis=0)
     q = lo + (hi - lo) * rng.random((GUARD_SAMPLES, q_train.shape[1]))
-    names = [
-        "joints (" + ", ".join(f"{math.degrees(v):.1f}" for v in row) + ") deg" for row in q
-    ]
+    names = ["joints (" + ", ".join(f"{math.degrees(v):.1f}" for v in row) + ") deg" for row in q]
     return [
         _doubt(e, names, f"configurations within the calibration's joint ranges ({GUARD_SAMPLES}"
                " drawn)")

@@ -141,11 +141,9 @@ class _Whitened:
         """K~ = U diag(lam) U^T. Without lever arms (one probe) the six components are
         independent: one eigendecomposition per component (36 times cheaper than the whole)."""
         K = self.kernel(length)
-        if np.any(self.P[:, :3] != 0.0) and np.any(self.P[:, 3:] != 0.0):
-            rows_rot = np.any(self.P[:, :3] != 0.0, axis=1)
-            coupled = np.any(rows_rot & np.any(self.P[:, 3:] != 0.0, axis=1))
-        else:
-            coupled = False
+        # a measurement that sees both the turn and the shift (a lever arm) couples them
+        coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
+                              & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
         if coupled:
             lam, U = np.linalg.eigh(K)
             return np.maximum(lam, 0.0), U
@@ -195,7 +193,7 @@ def _block_loo(
     alpha = U @ (inv * (U.T @ w.z))
     e = np.empty_like(w.z)
     hinv_blocks: list[np.ndarray] = [np.empty((0, 0))] * len(w.blocks)
-    for size, ks in w.by_size.items():
+    for _size, ks in w.by_size.items():
         idx = np.stack([w.blocks[k] for k in ks])  # (b, s)
         UB = U[idx]  # (b, s, n)
         HB = np.einsum("bsn,n,btn->bst", UB, inv, UB)

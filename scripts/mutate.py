@@ -563,17 +563,32 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "residual-no-decay-far-away",
         "the learned residual correction extrapolates far from the calibration (issue 31, 4)",
-        (Edit("calib/residual.py", "    return 0.5 * (1.0 + np.cos(math.pi * t))",
-              "    return np.ones_like(d)"),),  # fmt: skip
-        ("tests/test_residual.py::"
-         "test_far_from_the_calibration_configurations_the_correction_is_zero_and_says_so",),
+        (
+            Edit(
+                "calib/residual.py",
+                "    return 0.5 * (1.0 + np.cos(math.pi * t))",
+                "    return np.ones_like(d)",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_far_from_the_calibration_configurations_the_correction_is_zero_and_says_so",
+        ),
     ),
     Mutation(
         "residual-sign-flipped",
         "the correction is applied against the residuals it learned (issue 31, item 4)",
-        (Edit("calib/residual.py", "    out[:, :3, 3] += f[:, 3:]", "    out[:, :3, 3] -= f[:, 3:]"),),
-        ("tests/test_residual.py::"
-         "test_the_correction_beats_the_model_alone_on_new_rows_and_stops_far_away",),
+        (
+            Edit(
+                "calib/residual.py",
+                "    out[:, :3, 3] += f[:, 3:]",
+                "    out[:, :3, 3] -= f[:, 3:]",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_the_correction_beats_the_model_alone_on_new_rows_and_stops_far_away",
+        ),
     ),
     Mutation(
         "residual-trained-on-held-out-rows",
@@ -588,58 +603,93 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "            cal = with_correction(cal, data, options)\n",
             ),
         ),
-        ("tests/test_residual.py::test_each_fold_learns_its_correction_from_its_training_rows_only",),
+        (
+            "tests/test_residual.py::test_each_fold_learns_its_correction_from_its_training_rows_only",
+        ),
     ),
     Mutation(
         "residual-never-chooses-none",
         "the inner cross-validation always takes a correction, learning the noise (item 4)",
         (
-            Edit("calib/residual.py", "    best = min(tried, key=lambda c: c.score)",
-                 "    best = min(tried[1:], key=lambda c: c.score)"),
+            Edit(
+                "calib/residual.py",
+                "    best = min(tried, key=lambda c: c.score)",
+                "    best = min(tried[1:], key=lambda c: c.score)",
+            ),
             Edit("calib/residual.py", "MIN_GAIN = 0.02 ", "MIN_GAIN = -1.0 "),
-        ),  # fmt: skip
+        ),
         ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
     ),
     Mutation(
         "residual-not-checked-on-load",
         "an edited PARAMS.json correction is used as it is (item 4)",
-        (Edit("calib/residual.py",
-              "    if cal.weights.shape != stored.shape or np.abs(cal.weights - stored).max() > "
-              "LOAD_RTOL * scale:",
-              "    if cal.weights.shape != stored.shape:"),),  # fmt: skip
-        ("tests/test_residual.py::"
-         "test_params_json_reproduces_the_predictions_and_refuses_a_tampered_correction",),
+        (
+            Edit(
+                "calib/residual.py",
+                "    if cal.weights.shape != stored.shape or np.abs(cal.weights - stored).max() > "
+                "LOAD_RTOL * scale:",
+                "    if cal.weights.shape != stored.shape:",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_params_json_reproduces_the_predictions_and_refuses_a_tampered_correction",
+        ),
     ),
     Mutation(
         "rejection-by-misfit-only",
         "rows the model merely fits badly (a sweep's end) are rejected as blunders (item 5)",
-        (Edit("calib/identify.py", '    rejection: str = "neighbours"', '    rejection: str = "misfit"'),),
-        ("tests/test_residual.py::"
-         "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",),
+        (
+            Edit(
+                "calib/identify.py",
+                '    rejection: str = "neighbours"',
+                '    rejection: str = "misfit"',
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",
+        ),
     ),
     Mutation(
         "rejection-by-neighbours-only",
         "a row that breaks a trend but fits as well as the rest is rejected (item 5; FANUC c06)",
-        (Edit("calib/robust.py", "    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q",
-              "    return ratio(s2_neighbours) * q"),),  # fmt: skip
-        ("tests/test_residual.py::"
-         "test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection",),
+        (
+            Edit(
+                "calib/robust.py",
+                "    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q",
+                "    return ratio(s2_neighbours) * q",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection",
+        ),
     ),
     Mutation(
         "guard-off",
         "an option that extrapolates wildly at a held-out configuration passes (item 6)",
         (Edit("calib/guard.py", "GUARD_FACTOR = 2.0", "GUARD_FACTOR = 1e9"),),
-        ("tests/test_residual.py::"
-         "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",),
+        (
+            "tests/test_residual.py::"
+            "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",
+        ),
     ),
     Mutation(
         "guard-blind-to-parametric-options",
         "the guard sees +residual only, not what +transmission adds (item 6)",
-        (Edit("calib/guard.py",
-              "            out[name] = np.linalg.norm(full - other.predict_parametric(q)[:, :3, 3], axis=1)",
-              "            out[name] = np.zeros(len(q))"),),  # fmt: skip
-        ("tests/test_residual.py::"
-         "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",),
+        (
+            Edit(
+                "calib/guard.py",
+                "            out[name] = np.linalg.norm(full - other.predict_parametric(q)"
+                "[:, :3, 3], axis=1)",
+                "            out[name] = np.zeros(len(q))",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",
+        ),
     ),
 )
 

@@ -142,10 +142,10 @@ def fielded(tmp_path_factory):
 
 def test_the_correction_beats_the_model_alone_on_new_rows_and_stops_far_away(fielded, capsys):
     """`h4 evaluate` of serial+residual on 30 new configurations of the field's region: the
-    mean position error is below the plain serial model's by a fifth (0.089 against 0.131 mm); the 5 far ones (placed
-    by hand, half a turn away in three joints) are named as returned to zero and predicted
-    exactly as the plain model predicts them. Catches the correction not applied by evaluate,
-    applied with the wrong sign, or extrapolated."""
+    mean position error is below the plain serial model's by a fifth (0.089 against 0.131
+    mm); the 5 far ones (placed by hand, half a turn away in three joints) are named as
+    returned to zero and predicted exactly as the plain model predicts them. Catches the
+    correction not applied by evaluate, applied with the wrong sign, or extrapolated."""
     robot, _, test, params = fielded
     data = read_dataset(str(test), robot.joint_columns)
     per = {m: crossvalidation.errors(load_calibration(str(p)), data).position_mm
@@ -274,7 +274,9 @@ def test_one_target_off_its_fellows_is_rejected(tmp_path):
     path.write_text("\n".join(lines) + "\n")
     from calib.fit_dataset import identify_dataset
 
-    cal = identify_dataset(make_model("serial", robot), read_dataset(str(path), robot.joint_columns))
+    cal = identify_dataset(
+        make_model("serial", robot), read_dataset(str(path), robot.joint_columns)
+    )
     assert [r.pose_id for r in cal.robust.rejected] == ["c09"]
     assert len(cal.robust.rejected) == 1
 
@@ -311,7 +313,7 @@ def test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged(tmp_
                  "--folds", "4", "--json"])  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert code == 3
-    far = [f for f in out["fold_results"] if "far" in f["configurations"]][0]
+    far = next(f for f in out["fold_results"] if "far" in f["configurations"])
     guard = [d for d in far["doubtful"] if "+transmission moves held-out rows" in d]
     assert guard and "pose_id far" in guard[0]
     others = [f for f in out["fold_results"] if "far" not in f["configurations"]]
