@@ -1,6 +1,6 @@
-"""The learned residual correction (`+residual`, calib.residual), the rejection that tells a
-blunder from a misfit (calib.robust.neighbour_scores) and the guard of model options
-(calib.guard).
+"""The learned residual correction (`+residual`, calib.fit.residual), the rejection that tells a
+blunder from a misfit (calib.fit.robust.neighbour_scores) and the guard of model options
+(calib.fit.guard).
 
 Oracles from outside the code under test: smooth error fields written here (a function of the
 joints added to exact data: what the correction must learn back, and nothing where they are
@@ -19,15 +19,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import crossvalidation
 from calib.cli import main
-from calib.dataset import dataset_csv, read_dataset
-from calib.description import load_robot
-from calib.guard import excesses
-from calib.identify import FitOptions, fit, load_calibration, measurements
-from calib.models import make_model
-from calib.residual import D_OUTSIDE, Rows, learn
-from calib.transforms import matrix_from_rotvec
+from calib.data.dataset import dataset_csv, read_dataset
+from calib.fit import crossvalidation
+from calib.fit.guard import excesses
+from calib.fit.identify import FitOptions, fit, load_calibration, measurements
+from calib.fit.models import make_model
+from calib.fit.residual import D_OUTSIDE, Rows, learn
+from calib.robot.description import load_robot
+from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import kinematic_truth, random_q
 
 ROBOT = "abb_irb120"
@@ -174,7 +174,7 @@ def test_params_json_reproduces_the_predictions_and_refuses_a_tampered_correctio
     q = _near(robot, 20, 13)
     data = json.loads(params["serial+residual"].read_text())
     stored = np.array(data["residual_correction"]["weights"])
-    from calib.residual import _fitted, _Whitened
+    from calib.fit.residual import _fitted, _Whitened
 
     c = cal.correction
     again = _fitted(c.rows, _Whitened(c.rows), c.length, c.rho, ())
@@ -272,7 +272,7 @@ def test_one_target_off_its_fellows_is_rejected(tmp_path):
             lines.append(",".join(map(str, cells)))
     path = tmp_path / "smrs.csv"
     path.write_text("\n".join(lines) + "\n")
-    from calib.fit_dataset import identify_dataset
+    from calib.fit.fit_dataset import identify_dataset
 
     cal = identify_dataset(
         make_model("serial", robot), read_dataset(str(path), robot.joint_columns)
