@@ -127,13 +127,32 @@ def range_doubts(cal: Any, plain: dict[str, Any], q_train: np.ndarray) -> list[D
     the calibration rows cover; the flagged ones named by their joints [deg]."""
     rng = np.random.default_rng(GUARD_SEED)
     lo, hi = q_train.min(axis=0), q_train.max(axis=0)
-    q = lo + (hi - lo) * rng.random((GUARD_SAMPLES, q_train.shape[1]))
+    q = _evaluable(cal, plain, lo + (hi - lo) * rng.random((GUARD_SAMPLES, q_train.shape[1])))
     names = ["joints (" + ", ".join(f"{math.degrees(v):.1f}" for v in row) + ") deg" for row in q]
     return [
         _doubt(e, names, f"configurations within the calibration's joint ranges ({GUARD_SAMPLES}"
                " drawn)")
         for e in excesses(cal, plain, q_train, q)
     ]  # fmt: skip
+
+
+def _evaluable(cal: Any, plain: dict[str, Any], q: np.ndarray) -> np.ndarray:
+    """The configurations of q every calibration can evaluate (a drawn one may fold a
+    parallelogram flat: left out)."""
+    from calib.errors import SingularConfigurationError
+
+    good = np.ones(len(q), dtype=bool)
+    for c in (cal, *plain.values()):
+        while good.any():
+            idx = np.flatnonzero(good)
+            try:
+                c.predict_parametric(q[idx])
+                break
+            except SingularConfigurationError as exc:
+                if exc.pose is None:
+                    return q[:0]
+                good[idx[int(exc.pose)]] = False
+    return q[good]
 
 
 def plain_fits(model: Any, data: Any, options: Any, bounds: tuple[float, float]) -> dict[str, Any]:
