@@ -591,6 +591,20 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
+        "compensate-ignores-residual",
+        "h4 compensate solves the model alone for a +residual calibration (item 4)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "        if cal.correction is not None and cal.correction.active:",
+                "        if False:",
+            ),
+        ),
+        (
+            "tests/test_residual.py::test_compensate_with_the_correction_lands_nearer_the_true_joints",
+        ),
+    ),
+    Mutation(
         "residual-trained-on-held-out-rows",
         "crossvalidate's folds learn the correction from the rows they hold out (item 4)",
         (

@@ -380,3 +380,29 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     res = loo("serial+residual")
     assert res["mean"] < serial["mean"] and res["max"] <= serial["max"] + 1e-9
     assert serial["mean"] <= plain["mean"] + 1e-9
+
+
+def test_compensate_with_the_correction_lands_nearer_the_true_joints(fielded):
+    """`compensate` fed the measured poses of 30 new configurations of the field's region (the
+    truth: the joints the test commanded) returns joints nearer those with serial+residual
+    than with serial alone (position error of the truth's forward model at the returned
+    joints, mean), and reports no target outside the correction. Catches compensate ignoring
+    the correction or moving the target the wrong way."""
+    from calib.use.compensation import compensate
+
+    robot, _, test, params = fielded
+    data = read_dataset(str(test), robot.joint_columns)
+    q_true, poses = data.q[:30], np.tile(np.eye(4), (30, 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = data.rotations[:30], data.positions[:30]
+    truth = kinematic_truth(robot, "serial", seed=0)
+    moved = {}
+    for model, p in params.items():
+        cal = load_calibration(str(p))
+        result = compensate(cal, poses, q_true, position_only=True)
+        assert result.ok.all()
+        reached = truth.predict(result.q)[:, :3, 3]
+        f = 3.0 * field(result.q - (robot.lower + robot.upper) / 2)[:, 3:]
+        moved[model] = float(np.linalg.norm(reached + f - poses[:, :3, 3], axis=1).mean())
+        if model == "serial+residual":
+            assert result.outside is not None and not result.zeroed.any()
+    assert moved["serial+residual"] < 0.85 * moved["serial"], moved
