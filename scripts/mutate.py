@@ -671,8 +671,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/robust.py",
-                "    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q",
-                "    return ratio(s2_neighbours) * q",
+                "    return np.minimum(ratio(s2_neighbours, 1e-12), ratio(s2_misfit, 1.0)) * q",
+                "    return ratio(s2_neighbours, 1e-12) * q",
             ),
         ),
         (

@@ -17,7 +17,9 @@ GUARD_FLOOR_SIGMA times the position sigma (so that options at the noise are lef
 
 `h4 crossvalidate` checks every fold's held-out rows (naming them); `h4 calibrate` checks
 GUARD_SAMPLES configurations drawn within the joint ranges the calibration rows cover (naming
-the worst one by its joints).
+the worst by their joints). Both flag a correction only where it is also poorly determined by
+the option's own parameters (their covariance leaves it a std over a third of its size): a
+physical option fitted well may rightly move a configuration unlike the rows more than any.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ def held_out_doubts(cal: Any, plain: dict[str, Any], train: Any, test: Any) -> l
     """crossvalidate's guard: the held-out rows (named by their labels) where an option's
     correction exceeds what the fold's training rows supported."""
     names = [test.row_label(i) for i in range(len(test))]
-    return [_doubt(e, names, "held-out rows") for e in excesses(cal, plain, train.q, test.q)]
+    return [_doubt(e, names, "held-out rows") for e in _loose(cal, plain, train.q, test.q)]
 
 
 def range_doubts(cal: Any, plain: dict[str, Any], q_train: np.ndarray) -> list[Doubt]:
@@ -129,11 +131,38 @@ def range_doubts(cal: Any, plain: dict[str, Any], q_train: np.ndarray) -> list[D
     lo, hi = q_train.min(axis=0), q_train.max(axis=0)
     q = _evaluable(cal, plain, lo + (hi - lo) * rng.random((GUARD_SAMPLES, q_train.shape[1])))
     names = ["joints (" + ", ".join(f"{math.degrees(v):.1f}" for v in row) + ") deg" for row in q]
-    return [
-        _doubt(e, names, f"configurations within the calibration's joint ranges ({GUARD_SAMPLES}"
-               " drawn)")
-        for e in excesses(cal, plain, q_train, q)
-    ]  # fmt: skip
+    where = f"configurations within the calibration's joint ranges ({GUARD_SAMPLES} drawn)"
+    return [_doubt(e, names, where) for e in _loose(cal, plain, q_train, q)]
+
+
+def _loose(cal: Any, plain: dict[str, Any], q_train: np.ndarray, q: np.ndarray) -> list[Excess]:
+    """`excesses`, each kept to the queries where the option's own parameters leave its
+    correction undetermined (std over a third of it): beyond the rows a physical option
+    fitted well (gravity, compliance) may rightly move a prediction more than at any row."""
+    out = []
+    for e in excesses(cal, plain, q_train, q):
+        loose = [i for i, v in zip(e.index, e.value)
+                 if _option_std(cal, plain.get(e.option), q[i : i + 1]) > v / 3]  # fmt: skip
+        if loose:
+            value = tuple(e.value[e.index.index(i)] for i in loose)
+            out.append(Excess(e.option, tuple(loose), value, e.limit, e.supported))
+    return out
+
+
+def _option_std(cal: Any, other: Any, q: np.ndarray) -> float:
+    """The std [m] of the probe position that the option's own parameters (those of `cal`
+    that `other`, the fit without the option, lacks) leave at q, from cal's covariance;
+    infinite for +residual (not a parameter) and when unknown."""
+    if other is None:
+        return math.inf
+    names = cal.model.parameters
+    idx = [i for i, n in enumerate(names) if n not in set(other.model.parameters)]
+    if not idx:
+        return math.inf
+    ev = cal.model.evaluate(q, cal.x, base_T=cal.base_T, tool_T=cal.tool_T, jacobian=True)
+    J = ev.jacobian[0][3:][:, idx]  # (3, k)
+    C = cal.cov[np.ix_(idx, idx)]
+    return float(math.sqrt(max(np.trace(J @ C @ J.T), 0.0)))
 
 
 def _evaluable(cal: Any, plain: dict[str, Any], q: np.ndarray) -> np.ndarray:

@@ -138,11 +138,13 @@ def blunder_scores(
     q = np.array([chi2_quantile(int(kk), alpha) for kk in k])
     med = np.array([chi2_quantile(int(kk), 0.5) for kk in k])
 
-    def ratio(s2: np.ndarray) -> np.ndarray:
-        v = max(1.0, _median(s2 / med)) if s2.size else 1.0
+    def ratio(s2: np.ndarray, floor: float) -> np.ndarray:
+        v = max(floor, _median(s2 / med)) if s2.size else 1.0
         return s2 / (q * v)
 
-    return np.minimum(ratio(s2_neighbours), ratio(s2_misfit)) * q
+    # the neighbour scores are in units of the regression's own scale, which blunders inflate
+    # (a third of the rows 3 mm off): their median sets it, below 1 too
+    return np.minimum(ratio(s2_neighbours, 1e-12), ratio(s2_misfit, 1.0)) * q
 
 
 @functools.lru_cache(maxsize=64)
