@@ -336,7 +336,8 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     out reproduce the walkthrough's hand-made splits (docs/real-data/fanuc-boby-klimchik.md:
     serial 0.226 / 0.717 mm and 0.328 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
     0.233, 1.03). The serial leave-one-out mean was 0.341 with the former rejection by misfit
-    alone (c12 dropped in 32 of 36 folds); issue 31's rejection keeps it in 33 (0.328). Catches folds other than the documented ones on real data, a fold fitted
+    alone (c12 dropped in 32 of 36 folds); issue 31's rejection keeps it in 33 (0.328).
+    Catches folds other than the documented ones on real data, a fold fitted
     otherwise than h4 calibrate fits the hand-made split."""
     from tests.test_real_fanuc import _convert as convert_fanuc
     from tests.test_real_fanuc import _real_source
