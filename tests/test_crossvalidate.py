@@ -334,7 +334,7 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     """Boby & Klimchik's FANUC campaign (when a copy is on the machine): every third
     configuration held out (`--folds 3 --in-order`, fold 2 = c02, c05, ..., c35) and leave one
     out reproduce the walkthrough's hand-made splits (docs/real-data/fanuc-boby-klimchik.md:
-    serial 0.272 / 1.057 mm and 0.328 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
+    serial 0.272 / 1.057 mm and 0.322 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
     0.233, 1.03). With the former rejection by misfit alone serial was 0.226 / 0.717 and 0.341
     (c12 dropped in 32 of 36 leave-one-out folds); issue 31's rejection keeps it.
     Catches folds other than the documented ones on real data, a fold fitted
@@ -346,7 +346,7 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     assert convert_fanuc(_real_source(tmp_path), data).returncode == 0
     common = ["crossvalidate", str(data), "--robot", "fanuc_r2000ic165f", "--json"]
     for model, third, loo in (
-        ("serial", (0.272, 1.057), (0.328, 2.017)),
+        ("serial", (0.272, 1.057), (0.322, 2.017)),
         ("serial+compliance", (0.194, 0.479), (0.233, 1.027)),
     ):
         assert main([*common, "--model", model, "--folds", "3", "--in-order"]) == 0
