@@ -361,8 +361,8 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     out: serial+residual is below serial (held-out mean, and its max no higher); serial with
     the new rejection is no worse than serial without rejection (the misfit-only rule was
     0.341 against 0.329 mm; now 0.322; rejecting by neighbours alone drops c06, the J1 sweep's
-    end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331). serial+compliance(+residual) is in the
-    walkthrough, not here (the time)."""
+    end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331). serial+compliance(+residual)
+    is in the walkthrough, not here (the time)."""
     from tests.test_real_fanuc import _convert, _real_source
 
     path = tmp_path / "fanuc.csv"
