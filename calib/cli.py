@@ -87,6 +87,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
     data = _checked_rows(data, robot, model)
     cal, found = calibrate_dataset(model, data, _fit_options(args), _bounds(args, robot))
+    from calib.fit.guard import plain_fits, range_doubts
+
+    plain = plain_fits(model, data, _fit_options(args), _bounds(args, robot))
+    found = [*found, *range_doubts(cal, plain, data.q)]
     if args.strict:
         refuse_doubtful(found)
     from calib.provenance import git_commit, versions
@@ -122,6 +126,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"in {cal.iterations} iterations; mean position residual "
         f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
+    if cal.correction is not None:
+        print(_correction_line(cal.correction))
     if cal.dropped:
         n_pos = int((~data.has_orientation).sum())
         print(
@@ -135,6 +141,25 @@ def _calibrate(args: argparse.Namespace) -> int:
             o = "" if r.orientation_deg is None else f", {r.orientation_deg:.4f} deg"
             print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
     return _report_doubts(found)
+
+
+def _correction_line(c: Any) -> str:
+    """calibrate's line on the learned residual correction: what the inner cross-validation
+    chose, against the model alone."""
+    none = c.tried[0].score if c.tried else float("nan")
+    if not c.active:
+        return (
+            f"residual correction: none (inner leave-one-configuration-out: no length scale and "
+            f"regularisation lowers the held-out error, {none:.3g} sigma, by "
+            f"{100 * 0.02:g}%): predictions are the model's alone"
+        )
+    best = min(t.score for t in c.tried)
+    return (
+        f"residual correction: length scale {c.length:g} rad, regularisation {c.rho:.3g} "
+        f"(inner leave-one-configuration-out: held-out error {best:.3g} sigma against {none:.3g} "
+        f"without); from {len(c.centres)} configurations, zero beyond "
+        "3 length scales from them; not writable to a controller"
+    )
 
 
 def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
@@ -275,6 +300,7 @@ def _fit_options(args: argparse.Namespace) -> Any:
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
+        rejection=args.rejection,
     )
 
 
@@ -424,6 +450,8 @@ def _compensate(args: argparse.Namespace) -> None:
             f"(another configuration of the arm; first: {labels[elsewhere[0]]}, from "
             f"{result.start[elsewhere[0]]})"
         )
+    if cal.correction is not None:
+        print(_compensation_correction_line(cal, result, labels, idx))
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -450,6 +478,26 @@ def _compensate(args: argparse.Namespace) -> None:
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
+    """compensate's line on the residual correction: applied, and the targets where it was
+    reduced or zero (too far from every calibration configuration)."""
+    import numpy as np
+
+    if not cal.correction.active or result.outside is None:
+        return "residual correction: none (the calibration chose none): the model alone"
+    zero = [labels[i] for i in idx if result.zeroed[i]]
+    reduced = [labels[i] for i in idx if result.outside[i] and not result.zeroed[i]]
+    if not zero and not reduced:
+        return f"residual correction applied at all {len(idx)} targets"
+    shown = ", ".join((zero + reduced)[:4]) + (" ..." if len(zero + reduced) > 4 else "")
+    n_ok = int(np.size(idx)) - len(zero) - len(reduced)
+    return (
+        f"residual correction applied in full at {n_ok} targets; returned to zero at "
+        f"{len(zero)} and reduced at {len(reduced)} (too far from every calibration "
+        f"configuration): {shown}"
+    )
 
 
 def _ordered(ids: Sequence[str] | None) -> bool:
@@ -766,6 +814,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
+    correction = _correction_report(cal, data)
+    if correction is not None:
+        stats["residual_correction"] = correction
     if args.json:
         print(finite_json(stats))
         return _report_doubts(doubtful)
@@ -777,7 +828,46 @@ def _evaluate(args: argparse.Namespace) -> int:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+    if correction is not None:
+        print("  " + correction["text"])
     return _report_doubts(doubtful)
+
+
+def _correction_report(cal: Any, data: Any) -> dict[str, Any] | None:
+    """What a +residual calibration's correction did on `data`'s rows: chosen or not, its
+    size and std, the rows where it was reduced or returned to zero (far from every
+    calibration configuration); None without a correction."""
+    import numpy as np
+
+    from calib.fit.residual import D_INSIDE, D_OUTSIDE
+
+    c = cal.correction
+    if c is None:
+        return None
+    if not c.active:
+        text = "residual correction: none (the calibration's inner cross-validation chose none)"
+        return {"active": False, "text": text, "outside": [], "zero": []}
+    p = c.predict(data.q, std=True)
+    size = np.linalg.norm(p.f[:, 3:], axis=1) * 1e3
+    std = np.linalg.norm(p.std[:, 3:], axis=1) * 1e3
+    outside = [data.row_label(int(i)) for i in np.flatnonzero(p.outside & ~p.zeroed)]
+    zero = [data.row_label(int(i)) for i in np.flatnonzero(p.zeroed)]
+    text = (
+        f"residual correction: position mean {size.mean():.4f} max {size.max():.4f} mm "
+        f"(std mean {std.mean():.4f} mm); "
+    )
+    if not outside and not zero:
+        text += f"every row within {D_INSIDE:g} length scales of a calibration configuration"
+    else:
+        text += (
+            f"returned to zero at {len(zero)} rows (over {D_OUTSIDE:g} length scales from every "
+            f"calibration configuration), reduced at {len(outside)}: "
+            + ", ".join((zero + outside)[:6])
+            + (" ..." if len(zero + outside) > 6 else "")
+        )
+    return {"active": True, "text": text, "position_mm_mean": float(size.mean()),
+            "position_mm_max": float(size.max()), "std_mm_mean": float(std.mean()),
+            "outside": outside, "zero": zero}  # fmt: skip
 
 
 def _joints_only(path: str, robot: Any) -> Any:
@@ -846,10 +936,41 @@ def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
     )
     cal = load_calibration(args.params)
     _check_robot(args, cal)
+    corrected = cal.correction is not None
+    if corrected:
+        from dataclasses import replace
+
+        cal = replace(cal, correction=None)
     texts = exporter.texts(cal, args.out, args.params)
+    if corrected:
+        texts = {role: _without_correction(role, t, plan[role]) for role, t in texts.items()}
     plan.write(texts)  # all or none
     written = ", ".join(str(plan[role]) for role in texts)
     print(f"{cal.model.name} of {cal.model.robot.name}: wrote {written}")
+    if corrected:
+        print(
+            f"h4: warning: {args.params}'s residual correction (+residual) cannot be written to "
+            f"a controller: {args.format} has the model's parameters alone",
+            file=sys.stderr,
+        )
+
+
+def _without_correction(role: str, text: str, path: Path) -> str:
+    """An export's text with the plain statement that the residual correction is not in it
+    (markdown: a paragraph; XML: a comment after the declaration; TOML: comment lines)."""
+    from calib.use.export import CORRECTION_NOT_EXPORTED
+
+    if path.suffix == ".md":
+        return text.rstrip() + "\n\n" + CORRECTION_NOT_EXPORTED.replace("\n", " ") + "\n"
+    if path.suffix in (".urdf", ".xml"):
+        note = "<!-- " + CORRECTION_NOT_EXPORTED.replace("--", "-") + " -->\n"
+        if text.startswith("<?xml"):
+            head, _, rest = text.partition("\n")
+            return head + "\n" + note + rest
+        return note + text
+    if path.suffix == ".toml":
+        return "".join(f"# {line}\n" for line in CORRECTION_NOT_EXPORTED.splitlines()) + text
+    return text  # a CSV table: its .md says it
 
 
 def _urdf_texts(cal: Any, out: str, source: str) -> dict[str, str]:
@@ -948,6 +1069,14 @@ def _add_fit_flags(p: Any) -> None:
         "--no-robust",
         action="store_true",
         help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
+    )
+    p.add_argument(
+        "--rejection",
+        choices=["neighbours", "misfit"],
+        default="neighbours",
+        help="what makes a row an outlier: neighbours (default), fitting worse than the rest AND "
+        "disagreeing with the rows near it in joint space or its configuration's other targets; "
+        "misfit, fitting worse alone (rejects a sweep's end the model merely fits badly)",
     )
     p.add_argument(
         "--max-deviation-mm",

@@ -27,6 +27,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.fit_dataset import calibrate_dataset, registered_nominal_dataset
+from calib.fit.guard import held_out_doubts, plain_fits
 from calib.fit.identify import Calibration, FitOptions
 from calib.fit.models import Model
 from calib.fit.targets import TARGET_COLUMN, configuration_keys
@@ -173,6 +174,15 @@ class FoldResult:
     rejected: tuple[str, ...] = ()
     doubts: tuple[str, ...] = ()
     error: str | None = None
+    # +residual: what the fold's inner cross-validation chose ("none", or its length scale and
+    # regularisation) and the held-out rows where the correction was reduced or zero (far
+    # from every training configuration); None for a model without it
+    correction: str | None = None
+    outside: tuple[str, ...] = ()
+    learned_from: int = 0  # the configurations the fold's correction was learned from
+    # a fold whose fit rejected rows: the held-out errors of the same fit without rejection
+    # (None: nothing rejected, the two are the same fit)
+    without_rejection: Errors | None = None
 
     @property
     def ratio(self) -> float | None:
@@ -194,6 +204,12 @@ class FoldResult:
             "rejected": list(self.rejected),
             "doubtful": list(self.doubts),
             "error": self.error,
+            "held_out_without_rejection": None
+            if self.without_rejection is None
+            else self.without_rejection.stats,
+            "residual_correction": self.correction,
+            "outside_correction": list(self.outside),
+            "correction_configurations": self.learned_from,
         }
 
 
@@ -216,10 +232,73 @@ def run_fold(
             base, held_out=errors(cal, test), baseline=errors(nominal, test),
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
-            doubts=tuple(d.message for d in found),
+            doubts=tuple(d.message for d in [*found, *_guard(cal, model, train, test, options,
+                                                              bounds)]),
+            **_correction_fields(cal, test),
+            without_rejection=_without_rejection(cal, model, train, test, options, bounds),
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))
+
+
+def _guard(
+    cal: Calibration,
+    model: Model,
+    train: Any,
+    test: Any,
+    options: FitOptions,
+    bounds: tuple[float, float],
+) -> list[Any]:
+    """calib.fit.guard on the fold: held-out rows where an option moves the prediction by more
+    than the training rows supported."""
+    return held_out_doubts(cal, plain_fits(model, train, options, bounds), train, test)
+
+
+def _without_rejection(
+    cal: Calibration,
+    model: Model,
+    train: Any,
+    test: Any,
+    options: FitOptions,
+    bounds: tuple[float, float],
+) -> Errors | None:
+    """The held-out errors of the fold's fit with every training row kept, when its outlier
+    rejection dropped some (so a report can say whether the rejection helped)."""
+    if cal.robust is None or not cal.robust.rejected:
+        return None
+    plain, _ = calibrate_dataset(model, train, replace(options, robust=False), bounds)
+    return errors(plain, test)
+
+
+def rejection_effect(cv: CrossValidation) -> dict[str, Any] | None:
+    """Over the folds whose fit rejected rows: how many, and their held-out mean with the
+    rejection and without (the same rows); None when no fold rejected any."""
+    folds = [f for f in cv.fitted if f.without_rejection is not None]
+    if not folds:
+        return None
+    assert all(f.held_out is not None for f in folds)
+    rows = sum(f.held_out_rows for f in folds)
+    on = sum(float(f.held_out.position_mm.sum()) for f in folds if f.held_out is not None)
+    off = sum(float(f.without_rejection.position_mm.sum()) for f in folds
+              if f.without_rejection is not None)  # fmt: skip
+    return {"folds": len(folds), "rows": rows, "with_mm": on / rows, "without_mm": off / rows}
+
+
+def correction_text(correction: Any) -> str:
+    """How a report names a residual correction's choice."""
+    if not correction.active:
+        return "none"
+    return f"l {correction.length:g} rad, rho {correction.rho:.3g}"
+
+
+def _correction_fields(cal: Calibration, test: Any) -> dict[str, Any]:
+    if cal.correction is None:
+        return {}
+    p = cal.correction.predict(test.q)
+    outside = tuple(test.row_label(int(i)) for i in np.flatnonzero(p.outside))
+    learned = len(np.unique(np.round(cal.correction.rows.q, 12), axis=0))
+    return {"correction": correction_text(cal.correction), "outside": outside,
+            "learned_from": learned}  # fmt: skip
 
 
 # --- all folds --------------------------------------------------------------------------------
@@ -292,6 +371,7 @@ class CrossValidation:
             "pooled": self.pooled(),
             "fold_results": [f.to_dict() for f in self.folds],
             "doubtful_folds": [f.fold for f in self.doubtful],
+            "rejection_effect": rejection_effect(self),
             "failed_folds": [f.fold for f in self.failed],
             "notes": list(self.notes),
         }
@@ -390,6 +470,33 @@ def report_markdown(cv: CrossValidation, title: str) -> str:
             f" Orientation: calibrated {_pair(p['held_out']['orientation_deg'], 4)} deg, nominal "
             f"{_pair(p['baseline']['orientation_deg'], 4)} deg."
         )
+    effect = rejection_effect(cv)
+    if effect is not None:
+        better = effect["with_mm"] < effect["without_mm"]
+        same = abs(effect["with_mm"] - effect["without_mm"]) < 5e-4
+        verdict = "no different" if same else ("better" if better else "WORSE")
+        lines += [
+            "",
+            f"Outlier rejection dropped rows in {effect['folds']} of {len(cv.fitted)} folds; on "
+            f"their {effect['rows']} held-out rows it predicts {verdict} than keeping every row "
+            f"(mean {effect['with_mm']:.3f} mm with the rejection, {effect['without_mm']:.3f} mm "
+            "without; --no-robust keeps every row).",
+        ]
+    elif cv.fitted and any(f.rejected == () for f in cv.fitted):
+        lines += ["", "Outlier rejection dropped no row in any fold."]
+    chosen = [f for f in cv.fitted if f.correction is not None]
+    if chosen:
+        on = [f for f in chosen if f.correction != "none"]
+        far = sum(len(f.outside) for f in chosen)
+        lines += [
+            "",
+            f"Residual correction: chosen by the inner cross-validation in {len(on)} of "
+            f"{len(chosen)} folds"
+            + (f" (fold {', '.join(str(f.fold) for f in on[:8])}{', ...' if len(on) > 8 else ''})"
+               if on and len(on) < len(chosen) else "")
+            + f"; {far} held-out rows were too far from their fold's calibration configurations "
+            "for it (reduced or zero there).",
+        ]  # fmt: skip
     lines += [""] + [f"- fold {f.fold}: {_status(f)}" for f in cv.folds if f.error or f.doubts]
     lines += [f"- note: {n}" for n in cv.notes]
     return "\n".join(lines).rstrip() + "\n"

@@ -41,7 +41,15 @@ from calib.fit.gauss_newton import (
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.fit.models import Model, make_model
 from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
-from calib.fit.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
+from calib.fit.robust import (
+    ALPHA,
+    REJECTIONS,
+    RobustReport,
+    blunder_scores,
+    neighbour_scores,
+    pose_scores,
+    reject_iteratively,
+)
 from calib.robot.description import robot_from_dict, robot_to_dict
 from calib.robot.kinematics import JointTerms, joint_terms, reframe
 from calib.robot.transforms import (
@@ -115,6 +123,9 @@ class Calibration:
     # the targets measured (calib.fit.targets), each at its offset in the probe frame; empty for
     # a dataset of one probe without a target column
     targets: tuple[TargetOffset, ...] = ()
+    # the learned residual correction of a `+residual` model (calib.fit.residual.Correction),
+    # applied to every prediction; None for the others (and while the model is fitted)
+    correction: Any = field(default=None, repr=False, compare=False)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -125,7 +136,19 @@ class Calibration:
         return dict(zip(self.model.parameters, np.sqrt(np.diag(self.cov)).tolist()))
 
     def predict(self, q: npt.ArrayLike) -> np.ndarray:
-        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
+        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad], the
+        residual correction applied where the calibration has one (`predict_parametric`:
+        without it)."""
+        poses = self.predict_parametric(q)
+        if self.correction is None:
+            return poses
+        from calib.fit.residual import apply
+
+        return apply(poses, self.correction.predict(q).f)
+
+    def predict_parametric(self, q: npt.ArrayLike) -> np.ndarray:
+        """Probe poses (N, 4, 4) of the model's parameters alone (no residual correction):
+        what an exported description or a controller can reproduce."""
         return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
 
     def predict_targets(self, q: npt.ArrayLike, target: list[str]) -> np.ndarray:
@@ -177,6 +200,11 @@ class Calibration:
             else {"enabled": True, **self.robust.to_dict()},
             "description": robot_to_dict(self.model.robot),
             **({"targets": {t.name: t.to_dict() for t in self.targets}} if self.targets else {}),
+            **(
+                {"residual_correction": self.correction.to_dict()}
+                if self.correction is not None
+                else {}
+            ),
             **self.extra,
         }
 
@@ -223,6 +251,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             _target_from_dict(str(name), t, where)
             for name, t in dict(data.get("targets", {})).items()
         )
+        correction = _correction_from_dict(data, model, where)
     except KeyError as exc:
         raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
@@ -243,6 +272,7 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         **_fit_record(data, where),
         dropped=dropped,
         targets=targets,
+        correction=correction,
         extra={
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
             # what the robot carried during the measurements (calib.use.compensation reads it)
@@ -267,6 +297,34 @@ def _fit_record(data: dict[str, Any], where: str) -> dict[str, Any]:
         ),
         "n_poses": pc.whole(get("n_poses", 0), "n_poses", where),
     }
+
+
+def _correction_from_dict(data: dict[str, Any], model: Model, where: str) -> Any:
+    """PARAMS.json's residual_correction (calib.fit.residual), checked: present exactly when the
+    model is a `+residual` one, its weights reproduced from its rows."""
+    from calib.fit.models import has_residual
+    from calib.fit.residual import correction_from_dict
+
+    entry = data.get("residual_correction")
+    if not has_residual(model.name):
+        if entry is not None:
+            raise CalibError(
+                f"{where}: residual_correction given for model {model.name}, which has no "
+                "+residual (the model name and the correction disagree)"
+            )
+        return None
+    if not isinstance(entry, dict):
+        raise CalibError(
+            f"{where}: model {model.name} needs its residual_correction (an object), "
+            "missing or malformed"
+        )
+    correction = correction_from_dict(entry, where)
+    if correction.rows.q.shape[1:] != (len(model.robot.joints),):
+        raise CalibError(
+            f"{where}: residual_correction.joints_rad has {correction.rows.q.shape[1:]} "
+            f"columns, the robot {len(model.robot.joints)} joints"
+        )
+    return correction
 
 
 def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
@@ -456,7 +514,8 @@ class FitOptions:
     max_iterations, tolerance: Gauss-Newton stops when a step would lower the cost by less
     than `tolerance` of it (calib.fit.gauss_newton).
     robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
-    alpha, at most max_rounds refits.
+    alpha, at most max_rounds refits; rejection: what a row's score measures (calib.fit.robust
+    REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
@@ -472,6 +531,7 @@ class FitOptions:
     robust: bool = True
     alpha: float = ALPHA
     max_rounds: int = 20
+    rejection: str = "neighbours"
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
 
@@ -480,6 +540,10 @@ class FitOptions:
             raise CalibError("sigma_pos and sigma_rot must be positive")
         if self.chunk < 1:
             raise CalibError(f"chunk must be at least 1 pose, got {self.chunk}")
+        if self.rejection not in REJECTIONS:
+            raise CalibError(
+                f"unknown rejection {self.rejection!r} (rejections: {', '.join(REJECTIONS)})"
+            )
 
 
 @dataclass(frozen=True)
@@ -823,9 +887,15 @@ def _reject_outliers(cal: Calibration, data: Measurements, options: FitOptions) 
     poses, on their chi2 scores by the fit's sigma_pos and sigma_rot; each refit starts from
     the last fit's frames and parameters, and the parameters any fit dropped stay named."""
 
+    w = np.tile([1 / options.sigma_rot] * 3 + [1 / options.sigma_pos] * 3, (len(data), 1))
+    w[~data.has_orientation, :3] = 0.0
+
     def score(c: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         assert c.residuals is not None
         s2, k = pose_scores(c.residuals, data.has_orientation, c.sigma_pos, c.sigma_rot)
+        if options.rejection == "neighbours":
+            near, _ = neighbour_scores(data.q, c.residuals, w, np.zeros((len(data), 3)))
+            s2 = blunder_scores(near, s2, k, options.alpha)
         return c.residuals, s2, k
 
     def refit(c: Calibration, kept: np.ndarray) -> Calibration:

@@ -34,6 +34,10 @@ import scipy.special
 from calib.errors import CalibError
 
 ALPHA = 1e-12
+# what a row's score measures: "neighbours", its disagreement with the rows near it in joint
+# space and the other targets of its configuration (`neighbour_scores`); "misfit", its
+# residual alone (the model fits it worse than the rest: a sweep's end too)
+REJECTIONS = ("neighbours", "misfit")
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,48 @@ def pose_scores(
     s2 = pos + np.where(has_orientation, rot, 0.0)
     k = np.where(has_orientation, 6, 3)
     return s2, k
+
+
+def neighbour_scores(
+    q: np.ndarray, residuals: np.ndarray, weights: np.ndarray, lever: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Scores s2 (N,) and row counts k (N,) of how much each row disagrees with its
+    neighbours: calib.fit.residual.neighbour_scores on the residuals (N, 6) [rotation; position]
+    weighted by `weights` (N, 6) (1 / sigma, 0 where not measured), lever (N, 3) [m] each
+    target's offset from the probe. A smooth misfit (the model's own error growing along a
+    sweep) is predicted by the rows around it, or uncertain at a sweep's end; a blunder among
+    close neighbours, or one target of a configuration off its rigid fellows, is not. Where no
+    smooth part helps (the regression chooses none), the scores are the residuals' own."""
+    from calib.blas import one_blas_thread
+    from calib.fit.residual import Rows
+    from calib.fit.residual import neighbour_scores as scores
+
+    with one_blas_thread():
+        s2, k, _ = scores(Rows(q, residuals, weights, lever))
+    return s2, k
+
+
+def blunder_scores(
+    s2_neighbours: np.ndarray, s2_misfit: np.ndarray, k: np.ndarray, alpha: float = ALPHA
+) -> np.ndarray:
+    """Scores (N,) on which `outliers` rejects a row only when both its neighbour score and
+    its misfit score exceed their thresholds (each chi2(k) quantile of alpha times its own
+    robust variance factor over all rows): a blunder is far from its neighbours and from the
+    model; a misfit the neighbours share (or, at a sweep's end, cannot judge) is kept, and so
+    is a row that only breaks a trend while the model fits it as well as the rest. The
+    result is the smaller of the two ratios to the threshold, times chi2(k)'s quantile (so
+    `outliers` finds a variance factor of 1 and rejects the rows whose ratio exceeds 1)."""
+    k = np.asarray(k, dtype=int)
+    q = np.array([chi2_quantile(int(kk), alpha) for kk in k])
+    med = np.array([chi2_quantile(int(kk), 0.5) for kk in k])
+
+    def ratio(s2: np.ndarray, floor: float) -> np.ndarray:
+        v = max(floor, _median(s2 / med)) if s2.size else 1.0
+        return s2 / (q * v)
+
+    # the neighbour scores are in units of the regression's own scale, which blunders inflate
+    # (a third of the rows 3 mm off): their median sets it, below 1 too
+    return np.minimum(ratio(s2_neighbours, 1e-12), ratio(s2_misfit, 1.0)) * q
 
 
 @functools.lru_cache(maxsize=64)
@@ -199,16 +245,28 @@ def reject_iteratively(
     """Iterative rejection around a first `fit` of all N rows (or poses): score every row at
     the current fit (`score(fit)` -> residuals (N, 6), s2 (N,), k (N,) rows each), refit
     without those above the threshold (`refit(fit, kept indices)`, from that fit), until the
-    rejected set is stable or `max_rounds` refits ran. CalibError when a refit would have
+    rejected set is stable or `max_rounds` refits ran. When the sets repeat (a row's score
+    crossing the threshold back and forth as it leaves and rejoins the fit), the rows any set
+    of the cycle kept are kept, and that fit is the last. CalibError when a refit would have
     fewer than twice as many measurement rows as parameters (`what` names the rows, `check`
     what to check, in its message)."""
     r, s2, k = score(fit)
     keep = np.ones(len(s2), dtype=bool)
+    seen = [keep]
     rounds = 0
     while True:
         out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
         stable = bool(np.array_equal(~out, keep))
         if stable or rounds >= max_rounds:
+            break
+        cycle = [i for i, s in enumerate(seen) if np.array_equal(s, ~out)]
+        if cycle:  # the sets repeat: keep every row some set of the cycle kept, and settle
+            keep = np.logical_or.reduce(seen[cycle[0] :])
+            rounds += 1
+            fit = refit(fit, np.flatnonzero(keep))
+            r, s2, k = score(fit)
+            out, v, thr = outliers(s2, k, keep, len(fit.x), alpha)
+            stable = True
             break
         if int(np.sum(k[~out])) < 2 * len(fit.x):  # no longer a fit; say so, keep the data
             raise CalibError(
@@ -217,6 +275,7 @@ def reject_iteratively(
                 f"outlier rejection, or check {check})"
             )
         keep = ~out
+        seen.append(keep)
         rounds += 1
         fit = refit(fit, np.flatnonzero(keep))
         r, s2, k = score(fit)

@@ -130,6 +130,10 @@ class Compensation:
     orientation_limited: np.ndarray
     start: tuple[str, ...] = ()
     nominal_ok: np.ndarray | None = None
+    # +residual: (N,) targets whose solution is too far from every calibration configuration
+    # for the learned correction (reduced there; `zeroed`: none at all)
+    outside: np.ndarray | None = None
+    zeroed: np.ndarray | None = None
 
     @property
     def skipped(self) -> list[tuple[int, str]]:
@@ -740,6 +744,11 @@ def _compensate(
     sol, start, attempts = _multi_start_stage(
         cal, Tc, nominal, q0, not position_only, program, max_iterations
     )
+    outside = zeroed = None
+    if cal.correction is not None and cal.correction.active:
+        sol, outside, zeroed = _corrected_solve(
+            cal, Tc, sol, not position_only, program, max_iterations
+        )
     reasons = tuple(
         "" if sol.ok[i] else f"{name(i)}: {_failure_reason(attempts[i])}" for i in range(n)
     )
@@ -750,8 +759,38 @@ def _compensate(
     limited = sol.orientation_limited & has_rot & (not position_only)
     return Compensation(
         sol.q, q_nominal, sol.ok, reasons, sol.position_error, rot, sol.iterations, limited,
-        start, nominal.ok.copy(),
+        start, nominal.ok.copy(), outside, zeroed,
     )  # fmt: skip
+
+
+CORRECTION_ROUNDS = 3  # re-solves with the targets moved by the correction at the solution
+
+
+def _corrected_solve(
+    cal: Calibration,
+    T: np.ndarray,
+    sol: JointSolution,
+    orientation: bool,
+    program: bool,
+    max_iterations: int,
+) -> tuple[JointSolution, np.ndarray, np.ndarray]:
+    """The calibrated solve with the residual correction: the corrected model puts the probe
+    at exp(dtheta) R, p + dp, so the model alone must reach the target moved back by the
+    correction at the solution; the correction changes little with the joints, so a few
+    re-solves near the solution found without it settle it (each replaces that solution,
+    solved or not). Also which targets are outside the correction's support (reduced there)
+    and where it is zero."""
+    from calib.fit.residual import apply
+
+    assert cal.correction is not None
+    rows = np.flatnonzero(sol.ok)
+    has_rot = np.full(rows.size, orientation)
+    for _ in range(CORRECTION_ROUNDS if rows.size else 0):
+        moved = apply(T[rows], -cal.correction.predict(sol.q[rows]).f)  # first order
+        s = _near_solve(cal.model, cal.x, cal, moved, sol.q[rows], has_rot, program, max_iterations)
+        sol = _merge(sol, s, rows, force=np.ones(rows.size, dtype=bool))
+    p = cal.correction.predict(sol.q)
+    return sol, p.outside, p.zeroed
 
 
 def _nominal_stage(
