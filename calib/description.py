@@ -131,6 +131,9 @@ class Robot:
     # bounds on identified link deviations a manufactured robot can have: length [m], angle
     # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.plausibility)
     deviation_bounds: tuple[float, float] = (0.05, math.radians(10.0))
+    # the MAP fit's prior on the chain's link deviations: length [m], angle [rad] sigmas
+    # (`[plausibility]` prior_length_m, prior_angle_deg; calib.prior)
+    prior_sizes: tuple[float, float] = (2e-3, math.radians(0.2))
 
     @property
     def has_loop(self) -> bool:
@@ -417,13 +420,17 @@ def _limit_pair(limits: dict[str, Any], key: str, where: str) -> tuple[float, fl
     return lo, hi
 
 
-def _plausibility(data: dict[str, Any], where: str) -> tuple[float, float]:
-    """The `[plausibility]` bounds (length [m], angle [rad]), defaults where absent."""
+def _plausibility(
+    data: dict[str, Any], where: str, keys: tuple[tuple[str, float], ...] = (
+        ("max_length_deviation_m", 0.05), ("max_angle_deviation_deg", 10.0))
+) -> tuple[float, float]:
+    """The `[plausibility]` bounds (length [m], angle [rad]) of `keys`, defaults where
+    absent."""
     t = data.get("plausibility", {})
     if not isinstance(t, dict):
         raise Where(where, "plausibility").error("must be a table")
     out = []
-    for key, default in (("max_length_deviation_m", 0.05), ("max_angle_deviation_deg", 10.0)):
+    for key, default in keys:
         v = t.get(key, default)
         if (
             isinstance(v, bool)
@@ -450,7 +457,8 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
         raise CalibError(f"{where}: missing table or key {exc.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError, IndexError) as exc:
         raise CalibError(f"{where}: malformed description: {exc}") from None
-    return replace(robot, deviation_bounds=_plausibility(data, where))
+    prior = _plausibility(data, where, (("prior_length_m", 2e-3), ("prior_angle_deg", 0.2)))
+    return replace(robot, deviation_bounds=_plausibility(data, where), prior_sizes=prior)
 
 
 def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
@@ -632,6 +640,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "plausibility": {
             "max_length_deviation_m": robot.deviation_bounds[0],
             "max_angle_deviation_deg": math.degrees(robot.deviation_bounds[1]),
+            "prior_length_m": robot.prior_sizes[0],
+            "prior_angle_deg": math.degrees(robot.prior_sizes[1]),
         },
     }
     if p is not None:

@@ -1,20 +1,30 @@
-"""The one Gauss-Newton iteration with Levenberg-Marquardt damping of every fit.
+"""The one Levenberg-Marquardt iteration of every fit, on the exact model's Jacobian.
 
 `calib.identify` (one probe, the whole Jacobian or its normal equations by chunks) and
 `calib.targets` (several targets, their offsets stacked after the model's parameters) each
 state their least squares as a `Problem`: weighted residuals and a Jacobian at a parameter
-vector, and the column-scaled normal equations of that Jacobian. `iterate` drives any of them:
+vector, and the column-scaled normal equations of that Jacobian. `iterate` drives any of them,
+optionally with a Gaussian `Prior` on the parameters (a MAP fit: calib.prior says which
+parameters get one and how wide). Its stages:
 
-- the step solves the scaled normal equations (through their Cholesky factor); a step that
-  does not lower the cost is retried with damping (x10 each time, /10 after a success);
-- converged when a step is predicted to gain less than `tolerance` of the cost, at rounding
-  level, or the residuals are at rounding level of the measured coordinates (`floor`);
+- `_system`: the column-scaled normal equations with the prior's precision on the diagonal
+  and its pull in the gradient;
+- `_stopping`: converged when the undamped (Gauss-Newton) step would gain less than
+  `tolerance` of the cost, at rounding level, or the residuals are at rounding level of the
+  measured coordinates (`floor`); or when that step moves every parameter by less than
+  STEP_FRACTION of its standard deviation (a long, flat valley: the remaining steps would
+  wander along directions the data do not determine);
+- `_damped_step`: Levenberg-Marquardt in trust-region form (Nielsen's update): the step
+  solves (A + mu diag(A)) s = g; the gain ratio rho (actual over predicted decrease) sets the
+  next damping (mu * max(1/3, 1 - (2 rho - 1)^3) after a success, mu * nu, nu doubling,
+  after a failure), so a good model of the cost lets the steps grow to full Gauss-Newton
+  steps and a poor one shrinks them at once;
 - after a step that gained less than CHORD_FRACTION of the cost, the next point's Jacobian is
-  not computed: the previous one with the new residual predicts what another step would gain
-  (a chord test), and only when that is something is the Jacobian taken there after all.
+  not computed: the previous one with the new residual judges convergence (a chord test),
+  and only when that fails is the Jacobian taken there after all.
 
 `covariance` is the parameters' covariance at the solution with the a-posteriori variance
-factor (chi2 over the degrees of freedom).
+factor (chi2 over the degrees of freedom), the prior's information added when there is one.
 """
 
 from __future__ import annotations
@@ -31,12 +41,17 @@ from calib.errors import SingularConfigurationError
 
 CHORD_FRACTION = 0.1  # steps gaining less than this fraction of the cost end with the chord test
 MAX_DAMPING = 1e8  # beyond this no step lowers the cost: the fit stops where it is
+INITIAL_DAMPING = 1e-6  # mu at the start, relative to the (scaled) diagonal
+# converged when the Gauss-Newton step moves every parameter by less than this fraction of
+# its standard deviation
+STEP_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
 class Iteration:
-    """One Gauss-Newton iteration: cost (half the weighted sum of squares) before the step,
-    RMS position [m] and orientation [rad] residuals, damping used, scaled step norm."""
+    """One iteration: cost (half the weighted sum of squares, plus the prior's term) before
+    the step, RMS position [m] and orientation [rad] residuals, damping mu used, scaled step
+    norm, gain ratio of the accepted step (actual over predicted decrease; 0 when none)."""
 
     iteration: int
     cost: float
@@ -45,6 +60,7 @@ class Iteration:
     mean_position: float
     damping: float
     step: float
+    gain_ratio: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -62,7 +78,8 @@ class Normals:
 class Problem(Protocol):
     """A weighted least squares the iteration can drive: `floor`, a cost at rounding level of
     the measured coordinates; `has_orientation` (N,), which of the N residual rows (N, 6)
-    [rotation; position] carry a rotation (for the progress shown in the history)."""
+    [rotation; position] carry a rotation (for the progress shown in the history); `n_rows`,
+    the measurement rows (for the degrees of freedom of the step criterion)."""
 
     @property
     def floor(self) -> float: ...
@@ -70,12 +87,38 @@ class Problem(Protocol):
     @property
     def has_orientation(self) -> np.ndarray: ...
 
+    @property
+    def n_rows(self) -> int: ...
+
     def evaluate(self, x: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray, Any]:
         """Residuals r (N, 6) at x, the weighted ones rw, and (jac) the Jacobian in whatever
         form `normals` takes, else None. Raises SingularConfigurationError."""
         ...
 
     def normals(self, J: Any) -> Normals: ...
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A Gaussian prior on the parameters x (deviations from nominal): x_k ~ N(0, 1 /
+    precision_k); precision 0 where a parameter has none. The fit minimises the data's cost
+    plus 0.5 sum(precision x^2)."""
+
+    precision: np.ndarray
+
+    def cost(self, x: np.ndarray) -> float:
+        return 0.5 * float(np.sum(self.precision * x**2))
+
+    def select(self, idx: Any) -> Prior:
+        return Prior(self.precision[idx])
+
+    @property
+    def active(self) -> bool:
+        return bool(np.any(self.precision > 0))
+
+
+def no_prior(n: int) -> Prior:
+    return Prior(np.zeros(n))
 
 
 def dense_normals(J: np.ndarray, row_w: np.ndarray) -> Normals:
@@ -99,10 +142,12 @@ def scaled(A: np.ndarray, gradient: Callable[[np.ndarray], np.ndarray]) -> Norma
 
 @dataclass(frozen=True)
 class Solution:
-    """Where `iterate` ended: x, its residuals r (N, 6) and weighted rw, the cost there; J:
-    the Jacobian at x (None when the chord test ended the fit, or the last step was taken
-    without one); `normals`: the last normal equations built (at x, or after the chord test
-    at the point before); the accepted steps and the history."""
+    """Where `iterate` ended: x, its residuals r (N, 6) and weighted rw, the data's cost there
+    (without the prior's term, `prior_cost`); J: the Jacobian at x (None when the chord test
+    ended the fit, or the last step was taken without one); `normals`: the last normal
+    equations of the data built (at x, or after the chord test at the point before); the
+    accepted steps, the history, and why it stopped (`reason`: "gain", "step", "floor",
+    "damping", "iterations")."""
 
     x: np.ndarray
     r: np.ndarray
@@ -113,18 +158,73 @@ class Solution:
     converged: bool
     steps: int
     history: tuple[Iteration, ...]
+    prior_cost: float = 0.0
+    reason: str = "gain"
+
+
+@dataclass(frozen=True)
+class _System:
+    """The scaled system at a point: A with the prior (scaled), its Cholesky factor, the
+    scaled gradient g (descent direction), the column norms."""
+
+    A: np.ndarray
+    chol: np.ndarray | None
+    g: np.ndarray
+    norms: np.ndarray
 
 
 @dataclass(frozen=True)
 class _Trial:
     """A step that lowered the cost: the scaled step, the new point's residuals, weighted
-    residuals, Jacobian (None: not taken) and cost."""
+    residuals, Jacobian (None: not taken), data cost, prior cost, gain ratio."""
 
     step: np.ndarray
     r: np.ndarray
     rw: np.ndarray
     J: Any
     cost: float
+    prior_cost: float
+    rho: float
+
+
+def _system(normals: Normals, rw: np.ndarray, x: np.ndarray, prior: Prior) -> _System:
+    """The damped step's system: the data's scaled normal equations plus the prior's
+    precision (scaled by the column norms), the gradient with the prior's pull to 0."""
+    norms = normals.norms
+    g = normals.gradient(rw) / norms
+    if not prior.active:
+        return _System(normals.A, normals.chol, g, norms)
+    A = normals.A + np.diag(prior.precision / norms**2)
+    g = g - prior.precision * x / norms
+    return _System(A, _cholesky(A), g, norms)
+
+
+class _Stop:
+    """The convergence tests at a point (module docstring): the Gauss-Newton step's predicted
+    gain against the cost, and the step against each parameter's standard deviation (from the
+    system's inverse and the variance factor of the data's cost over `dof`)."""
+
+    def __init__(self, tolerance: float, floor: float, dof: int) -> None:
+        self.tolerance, self.floor, self.dof = tolerance, floor, max(dof, 1)
+
+    def gains_nothing(self, predicted: float, cost: float, data_cost: float) -> bool:
+        return bool(
+            predicted <= self.tolerance * cost or predicted <= 1e-30 or data_cost <= self.floor
+        )
+
+    def reason(self, system: _System, cost: float, data_cost: float) -> str | None:
+        """Why the fit has converged here (None: it has not)."""
+        step = _solve(system.A, system.chol, system.g)
+        predicted = _predicted_gain(system.A, step, system.g)
+        if data_cost <= self.floor:
+            return "floor"
+        if self.gains_nothing(predicted, cost, data_cost):
+            return "gain"
+        variance_factor = 2.0 * data_cost / self.dof
+        std = np.sqrt(variance_factor * np.clip(np.diag(_inverse(system.A, system.chol)), 0, None))
+        if np.all(np.abs(step) <= STEP_FRACTION * std):  # both scaled by the column norms
+            return "step"
+        return None
 
 
 def iterate(
@@ -134,80 +234,83 @@ def iterate(
     normals: Normals,
     max_iterations: int,
     tolerance: float,
+    prior: Prior | None = None,
 ) -> Solution:
-    """Gauss-Newton / Levenberg-Marquardt from x, whose residuals, weighted residuals and
-    Jacobian are `start` and normal equations `normals` (module docstring)."""
+    """Levenberg-Marquardt from x, whose residuals, weighted residuals and Jacobian are
+    `start` and normal equations `normals` (module docstring), with `prior` (None: none)."""
     r, rw, J = start
-    cost = 0.5 * float(np.sum(rw**2))
+    prior = prior if prior is not None else no_prior(len(x))
+    data_cost = 0.5 * float(np.sum(rw**2))
+    prior_cost = prior.cost(x)
     progress = _Progress(problem.has_orientation)
-    floor = problem.floor
-
-    def gains_nothing(predicted: float, cost: float) -> bool:
-        return bool(predicted <= tolerance * cost or predicted <= 1e-30 or cost <= floor)
-
-    damping, steps, converged = 0.0, 0, False
+    stop = _Stop(tolerance, problem.floor, problem.n_rows - len(x))
+    mu, steps, reason = INITIAL_DAMPING, 0, None
     while steps < max_iterations:
         if steps and J is not None:
             normals = problem.normals(J)
-        g = normals.gradient(rw) / normals.norms
-        if J is None:  # the chord test: the previous point's Jacobian, the residual here
-            step = _solve(normals.A, normals.chol, g)
-            if gains_nothing(_predicted_gain(normals.A, step, g), cost):
-                converged = True
-                progress.record(steps, cost, r, damping, 0.0)
-                break
+        system = _system(normals, rw, x, prior)
+        cost = data_cost + prior_cost
+        reason = stop.reason(system, cost, data_cost)
+        if reason is not None:
+            progress.record(steps, cost, r, mu, 0.0)
+            break
+        if J is None:  # the chord test failed: the Jacobian here after all
             J = problem.evaluate(x, True)[2]
             continue  # the loop's head builds the normal equations at x
-        trial, damping, converged = _damped_step(
-            problem, x, normals, g, cost, damping, gains_nothing
-        )
+        trial, mu = _damped_step(problem, x, system, prior, cost, mu, stop)
         if trial is None:
-            progress.record(steps, cost, r, damping, 0.0)
+            reason = "damping"
+            progress.record(steps, cost, r, mu, 0.0)
             break
-        progress.record(steps, cost, r, damping, float(np.linalg.norm(trial.step)))
+        progress.record(steps, cost, r, mu, float(np.linalg.norm(trial.step)), trial.rho)
         steps += 1
-        x = x + trial.step / normals.norms
-        r, J, rw, cost = trial.r, trial.J, trial.rw, trial.cost
-        damping = damping / 10.0 if damping > 1e-6 else 0.0
+        x = x + trial.step / system.norms
+        r, J, rw, data_cost, prior_cost = trial.r, trial.J, trial.rw, trial.cost, trial.prior_cost
     else:
-        progress.record(steps, cost, r, damping, 0.0)
-    return Solution(x, r, rw, cost, J, normals, converged, steps, tuple(progress.history))
+        reason = "iterations"
+        progress.record(steps, data_cost + prior_cost, r, mu, 0.0)
+    return Solution(
+        x, r, rw, data_cost, J, normals, reason in ("gain", "step", "floor"), steps,
+        tuple(progress.history), prior_cost, reason,
+    )  # fmt: skip
 
 
 def _damped_step(
     problem: Problem,
     x: np.ndarray,
-    normals: Normals,
-    g: np.ndarray,
+    system: _System,
+    prior: Prior,
     cost: float,
-    damping: float,
-    gains_nothing: Callable[[float, float], bool],
-) -> tuple[_Trial | None, float, bool]:
-    """The step from x, damped more until it lowers the cost: the trial (None when no step
-    gains anything, or none lowers the cost up to MAX_DAMPING), the damping, converged."""
-    A = normals.A
-    while damping <= MAX_DAMPING:
-        step = (
-            _solve(A + damping * np.diag(np.diag(A)), None, g)
-            if damping
-            else _solve(A, normals.chol, g)
-        )
+    mu: float,
+    stop: _Stop,
+) -> tuple[_Trial | None, float]:
+    """The step from x, damped by mu (relative to the diagonal) and retried with more
+    damping until it lowers the cost: the trial (None when none does up to MAX_DAMPING) and
+    the damping for the next iteration from the gain ratio (Nielsen's update)."""
+    A, g = system.A, system.g
+    diagonal = np.diag(np.diag(A))
+    nu = 2.0
+    while mu <= MAX_DAMPING:
+        step = _solve(A + mu * diagonal, None, g)
         predicted = _predicted_gain(A, step, g)
-        if gains_nothing(predicted, cost):
-            return None, damping, True
-        # A step that gains a large part of the cost moves far enough that the next one needs
-        # a Jacobian there; after a smaller one, the chord test may end the fit with the
-        # residual alone.
-        want_jac = predicted > CHORD_FRACTION * cost
+        if predicted <= 1e-30 * max(cost, 1e-300):  # damped to nothing
+            return None, mu
+        x_new = x + step / system.norms
         try:
-            r, rw, J = problem.evaluate(x + step / normals.norms, want_jac)
-            cost_new = 0.5 * float(np.sum(rw**2))
+            # a step gaining a large part of the cost moves far enough that the next one
+            # needs a Jacobian there; after a smaller one, the chord test may end the fit
+            r, rw, J = problem.evaluate(x_new, predicted > CHORD_FRACTION * cost)
+            data_cost = 0.5 * float(np.sum(rw**2))
         except SingularConfigurationError:
-            cost_new = math.inf
-        if cost_new <= cost:
-            return _Trial(step, r, rw, J, cost_new), damping, False
-        damping = max(1e-6, damping * 10.0)
-    return None, damping, False
+            data_cost = math.inf
+        prior_cost = prior.cost(x_new)
+        rho = (cost - data_cost - prior_cost) / predicted
+        if rho > 0.0:
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            return _Trial(step, r, rw, J, data_cost, prior_cost, rho), max(mu, 1e-12)
+        mu *= nu
+        nu *= 2.0
+    return None, mu
 
 
 def _predicted_gain(A: np.ndarray, step: np.ndarray, g: np.ndarray) -> float:
@@ -224,7 +327,9 @@ class _Progress:
         self.n_rot = int(np.sum(has_orientation))
         self.history: list[Iteration] = []
 
-    def record(self, k: int, cost: float, r: np.ndarray, damping: float, step: float) -> None:
+    def record(
+        self, k: int, cost: float, r: np.ndarray, damping: float, step: float, rho: float = 0.0
+    ) -> None:
         n = r.shape[0]
         rp = r[:, 3:]
         pos2 = np.einsum("ij,ij->i", rp, rp)
@@ -240,6 +345,7 @@ class _Progress:
                 mean_position=float(np.sqrt(pos2).sum()) / n,
                 damping=damping,
                 step=step,
+                gain_ratio=rho,
             )
         )
 
@@ -255,14 +361,28 @@ def final_normals(problem: Problem, solution: Solution) -> Normals:
     return problem.normals(J)
 
 
-def covariance(normals: Normals, cost: float, rows: int) -> tuple[np.ndarray, float]:
+def covariance(
+    normals: Normals, cost: float, rows: int, prior: Prior | None = None
+) -> tuple[np.ndarray, float]:
     """The parameters' covariance (P, P) and the a-posteriori variance factor chi2 / (rows -
-    P) (chi2 = 2 cost), from the scaled normal equations."""
+    P) (chi2 = 2 cost, the data's), from the scaled normal equations. With a prior, the
+    posterior covariance: (Jw^T Jw / vf + precision)^-1, i.e. vf (Jw^T Jw + vf precision)^-1."""
     A, chol, norms = normals.A, normals.chol, normals.norms
     dof = max(rows - len(norms), 1)
     variance_factor = 2.0 * cost / dof
+    if prior is not None and prior.active:
+        A = A + np.diag(variance_factor * prior.precision / norms**2)
+        chol = _cholesky(A)
     cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)
     return cov, variance_factor
+
+
+def data_covariance(normals: Normals, variance_factor: float) -> np.ndarray:
+    """The covariance the data alone give (no prior): vf (Jw^T Jw)^-1, the pseudo-inverse
+    where they do not determine a direction."""
+    return variance_factor * _inverse(normals.A, normals.chol) / np.outer(
+        normals.norms, normals.norms
+    )
 
 
 def _cholesky(A: np.ndarray) -> np.ndarray | None:

@@ -31,6 +31,7 @@ from calib.errors import CalibError, IdentifiabilityError, SingularConfiguration
 from calib.gauss_newton import (
     Iteration,
     Normals,
+    Prior,
     Solution,
     covariance,
     dense_normals,
@@ -41,6 +42,7 @@ from calib.gauss_newton import (
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.kinematics import JointTerms, joint_terms, reframe
 from calib.models import Model, make_model
+from calib.prior import make_prior, prior_report
 from calib.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
 from calib.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
@@ -428,6 +430,7 @@ class FitOptions:
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.normal_equations).
+    prior: a MAP fit, the chain's link deviations under the description's prior (calib.prior).
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -442,6 +445,7 @@ class FitOptions:
     max_rounds: int = 20
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
+    prior: bool = False
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -579,16 +583,27 @@ def _identify(model: Model, data: Measurements, options: FitOptions) -> Calibrat
     problem, x, start, normals, dropped = _identifiable(
         problem, x, start, options.drop_unidentifiable
     )
-    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
-    return _calibration(problem, solution, dropped)
+    prior = make_prior(model.robot, problem.model.parameters) if options.prior else None
+    solution = iterate(
+        problem, x, start, normals, options.max_iterations, options.tolerance, prior
+    )
+    return _calibration(problem, solution, dropped, prior)
 
 
 def _calibration(
-    problem: _PoseProblem, solution: Solution, dropped: tuple[tuple[str, str], ...]
+    problem: _PoseProblem,
+    solution: Solution,
+    dropped: tuple[tuple[str, str], ...],
+    prior: Prior | None = None,
 ) -> Calibration:
-    """The result: the solution, its covariance (calib.gauss_newton.covariance), the frames,
-    the weights' sigma, the dropped parameters, the residuals of the poses fitted."""
-    cov, variance_factor = covariance(final_normals(problem, solution), solution.cost, problem.rows)
+    """The result: the solution, its covariance (calib.gauss_newton.covariance, with the
+    prior), the frames, the weights' sigma, the dropped parameters, the residuals of the poses
+    fitted, what the prior held (calib.prior) and why the iteration stopped."""
+    normals = final_normals(problem, solution)
+    cov, variance_factor = covariance(normals, solution.cost, problem.rows, prior)
+    names = problem.model.parameters
+    report = prior_report(problem.model.robot, names, solution.x, prior, normals, cov,
+                          variance_factor)  # fmt: skip
     return Calibration(
         model=problem.model,
         x=solution.x,
@@ -604,6 +619,7 @@ def _calibration(
         n_poses=len(problem.data),
         dropped=dropped,
         residuals=solution.r,
+        extra={"prior": report, "stopped": solution.reason},
     )
 
 
@@ -634,6 +650,10 @@ class _PoseProblem:
     @property
     def has_orientation(self) -> np.ndarray:
         return self.data.has_orientation
+
+    @property
+    def n_rows(self) -> int:
+        return self.rows
 
     def evaluate(self, x: np.ndarray, jac: bool) -> _Point:
         if self.chunks is not None:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,7 @@ from calib.identify import (
     tool_rotation_parameters,
 )
 from calib.models import Model
+from calib.prior import make_prior, prior_report
 from calib.robust import ALPHA, RobustReport, reject_iteratively
 from calib.transforms import (
     kabsch,
@@ -422,6 +423,8 @@ class _Fit:
     converged: bool
     dropped: dict[str, str]
     residuals: np.ndarray
+    prior: dict[str, Any] = field(default_factory=dict)  # calib.prior.prior_report
+    stopped: str = ""  # why the iteration stopped (calib.gauss_newton.Solution.reason)
 
 
 def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _Fit:
@@ -430,13 +433,17 @@ def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _
     start = problem.evaluate(x, True)
     problem, x, start, dropped = _identifiable(problem, x, start, drop)
     normals = problem.normals(start[2])
-    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
-    cov, variance_factor = covariance(
-        final_normals(problem, solution), solution.cost, problem.n_rows
+    robot = problem.model.robot
+    prior = make_prior(robot, problem.names) if options.prior else None
+    solution = iterate(
+        problem, x, start, normals, options.max_iterations, options.tolerance, prior
     )
+    final = final_normals(problem, solution)
+    cov, variance_factor = covariance(final, solution.cost, problem.n_rows, prior)
+    report = prior_report(robot, problem.names, solution.x, prior, final, cov, variance_factor)
     return _Fit(
         problem, solution.x, cov, variance_factor, solution.history, solution.converged,
-        dropped, solution.r,
+        dropped, solution.r, report, solution.reason,
     )  # fmt: skip
 
 
@@ -630,7 +637,7 @@ def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibrat
     )  # fmt: skip
     sig_pos = float(np.median(rows.sigma[:, 3:]))
     sig_rot = float(np.median(rows.sigma[:, :3]))
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = {"prior": fit.prior, "stopped": fit.stopped}
     return Calibration(
         model=problem.model,
         x=x[:nm],
