@@ -173,6 +173,12 @@ class FoldResult:
     rejected: tuple[str, ...] = ()
     doubts: tuple[str, ...] = ()
     error: str | None = None
+    # the fit's iterations, whether it converged and why it stopped (calib.gauss_newton)
+    iterations: int | None = None
+    converged: bool | None = None
+    stopped: str | None = None
+    # the fold's calibration itself (not written to the report)
+    calibration: Calibration | None = field(default=None, repr=False, compare=False)
 
     @property
     def ratio(self) -> float | None:
@@ -194,6 +200,9 @@ class FoldResult:
             "rejected": list(self.rejected),
             "doubtful": list(self.doubts),
             "error": self.error,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "stopped": self.stopped,
         }
 
 
@@ -216,7 +225,8 @@ def run_fold(
             base, held_out=errors(cal, test), baseline=errors(nominal, test),
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
-            doubts=tuple(d.message for d in found),
+            doubts=tuple(d.message for d in found), iterations=cal.iterations,
+            converged=cal.converged, stopped=cal.extra.get("stopped"), calibration=cal,
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))

@@ -14,11 +14,14 @@ parameters get one and how wide). Its stages:
   measured coordinates (`floor`); or when that step moves every parameter by less than
   STEP_FRACTION of its standard deviation (a long, flat valley: the remaining steps would
   wander along directions the data do not determine);
-- `_damped_step`: Levenberg-Marquardt in trust-region form (Nielsen's update): the step
-  solves (A + mu diag(A)) s = g; the gain ratio rho (actual over predicted decrease) sets the
+- `_damped_step`: Levenberg-Marquardt in trust-region form (Nielsen's update): the velocity
+  solves (A + mu diag(A)) v = g; the gain ratio rho (actual over predicted decrease) sets the
   next damping (mu * max(1/3, 1 - (2 rho - 1)^3) after a success, mu * nu, nu doubling,
   after a failure), so a good model of the cost lets the steps grow to full Gauss-Newton
-  steps and a poor one shrinks them at once;
+  steps and a poor one shrinks them at once. The step is v plus half the geodesic
+  acceleration (`_acceleration`, Transtrum & Sethna 2012): along a long curved valley (a
+  narrow campaign) straight Gauss-Newton steps gain ~0.1% of the cost each and crept for
+  hundreds of iterations; bent, they reach its end in a dozen;
 - after a step that gained less than CHORD_FRACTION of the cost, the next point's Jacobian is
   not computed: the previous one with the new residual judges convergence (a chord test),
   and only when that fails is the Jacobian taken there after all.
@@ -45,6 +48,10 @@ INITIAL_DAMPING = 1e-6  # mu at the start, relative to the (scaled) diagonal
 # converged when the Gauss-Newton step moves every parameter by less than this fraction of
 # its standard deviation
 STEP_FRACTION = 0.01
+# the geodesic acceleration: its finite-difference step (of the velocity), and the largest
+# ratio of its norm to the velocity's for a step to be tried
+ACCELERATION_STEP = 0.1
+ACCELERATION_RATIO = 0.75
 
 
 @dataclass(frozen=True)
@@ -165,12 +172,15 @@ class Solution:
 @dataclass(frozen=True)
 class _System:
     """The scaled system at a point: A with the prior (scaled), its Cholesky factor, the
-    scaled gradient g (descent direction), the column norms."""
+    scaled gradient g (descent direction), the column norms, the data's scaled normal
+    matrix and scaled gradient rw -> Jw^T rw / norms (for the geodesic acceleration)."""
 
     A: np.ndarray
     chol: np.ndarray | None
     g: np.ndarray
     norms: np.ndarray
+    data_A: np.ndarray
+    gradient: Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -191,12 +201,16 @@ def _system(normals: Normals, rw: np.ndarray, x: np.ndarray, prior: Prior) -> _S
     """The damped step's system: the data's scaled normal equations plus the prior's
     precision (scaled by the column norms), the gradient with the prior's pull to 0."""
     norms = normals.norms
-    g = normals.gradient(rw) / norms
+
+    def gradient(rw: np.ndarray) -> np.ndarray:
+        return normals.gradient(rw) / norms
+
+    g = gradient(rw)
     if not prior.active:
-        return _System(normals.A, normals.chol, g, norms)
+        return _System(normals.A, normals.chol, g, norms, normals.A, gradient)
     A = normals.A + np.diag(prior.precision / norms**2)
     g = g - prior.precision * x / norms
-    return _System(A, _cholesky(A), g, norms)
+    return _System(A, _cholesky(A), g, norms, normals.A, gradient)
 
 
 class _Stop:
@@ -257,7 +271,7 @@ def iterate(
         if J is None:  # the chord test failed: the Jacobian here after all
             J = problem.evaluate(x, True)[2]
             continue  # the loop's head builds the normal equations at x
-        trial, mu = _damped_step(problem, x, system, prior, cost, mu, stop)
+        trial, mu = _damped_step(problem, x, system, prior, cost, mu, rw)
         if trial is None:
             reason = "damping"
             progress.record(steps, cost, r, mu, 0.0)
@@ -282,35 +296,78 @@ def _damped_step(
     prior: Prior,
     cost: float,
     mu: float,
-    stop: _Stop,
+    rw: np.ndarray,
 ) -> tuple[_Trial | None, float]:
     """The step from x, damped by mu (relative to the diagonal) and retried with more
     damping until it lowers the cost: the trial (None when none does up to MAX_DAMPING) and
-    the damping for the next iteration from the gain ratio (Nielsen's update)."""
+    the damping for the next iteration from the gain ratio (Nielsen's update). Each step is
+    the damped Gauss-Newton velocity v plus half the geodesic acceleration (`_acceleration`);
+    v alone where the acceleration is more than ACCELERATION_RATIO of v (then no more than
+    rounding: near the solution, where v is small, or beyond what the model can bend)."""
     A, g = system.A, system.g
     diagonal = np.diag(np.diag(A))
     nu = 2.0
     while mu <= MAX_DAMPING:
-        step = _solve(A + mu * diagonal, None, g)
-        predicted = _predicted_gain(A, step, g)
+        damped = A + mu * diagonal
+        v = _solve(damped, None, g)
+        predicted = _predicted_gain(A, v, g)
         if predicted <= 1e-30 * max(cost, 1e-300):  # damped to nothing
             return None, mu
-        x_new = x + step / system.norms
-        try:
-            # a step gaining a large part of the cost moves far enough that the next one
-            # needs a Jacobian there; after a smaller one, the chord test may end the fit
-            r, rw, J = problem.evaluate(x_new, predicted > CHORD_FRACTION * cost)
-            data_cost = 0.5 * float(np.sum(rw**2))
-        except SingularConfigurationError:
-            data_cost = math.inf
-        prior_cost = prior.cost(x_new)
-        rho = (cost - data_cost - prior_cost) / predicted
-        if rho > 0.0:
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            return _Trial(step, r, rw, J, data_cost, prior_cost, rho), max(mu, 1e-12)
+        a = _acceleration(problem, x, system, damped, v, rw)
+        bent = a is not None and np.linalg.norm(a) <= ACCELERATION_RATIO * np.linalg.norm(v)
+        trial = _try(problem, x, system, prior, v + 0.5 * a if bent else v, cost, predicted)
+        if trial is not None and trial.rho > 0.0:
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * trial.rho - 1.0) ** 3)
+            return trial, max(mu, 1e-12)
         mu *= nu
         nu *= 2.0
     return None, mu
+
+
+def _try(
+    problem: Problem,
+    x: np.ndarray,
+    system: _System,
+    prior: Prior,
+    step: np.ndarray,
+    cost: float,
+    predicted: float,
+) -> _Trial | None:
+    """The point x + step (scaled), its costs and gain ratio; None at a singular
+    configuration. A step gaining a large part of the cost moves far enough that the next
+    one needs a Jacobian there; after a smaller one the chord test may end the fit."""
+    x_new = x + step / system.norms
+    try:
+        r, rw, J = problem.evaluate(x_new, predicted > CHORD_FRACTION * cost)
+    except SingularConfigurationError:
+        return None
+    data_cost = 0.5 * float(np.sum(rw**2))
+    prior_cost = prior.cost(x_new)
+    rho = (cost - data_cost - prior_cost) / predicted
+    return _Trial(step, r, rw, J, data_cost, prior_cost, rho)
+
+
+def _acceleration(
+    problem: Problem,
+    x: np.ndarray,
+    system: _System,
+    damped: np.ndarray,
+    v: np.ndarray,
+    rw: np.ndarray,
+) -> np.ndarray | None:
+    """The geodesic acceleration (Transtrum & Sethna 2012) of the scaled step v: the
+    residuals' second directional derivative along v by a finite difference of step h,
+    f_vv = (2 / h) ((f(x + h v) - f(x)) / h - J v), f = -rw, projected as the step is:
+    a = -(A + mu D)^-1 J^T f_vv (scaled). It bends the step along a curved valley, where
+    Gauss-Newton's straight steps gain a little each. None at a singular configuration."""
+    h = ACCELERATION_STEP
+    try:
+        rw_h = problem.evaluate(x + h * v / system.norms, False)[1]
+    except SingularConfigurationError:
+        return None
+    gradient = system.gradient
+    jt_fvv = (2.0 / h) * ((gradient(rw) - gradient(rw_h)) / h - system.data_A @ v)
+    return -_solve(damped, None, jt_fvv)
 
 
 def _predicted_gain(A: np.ndarray, step: np.ndarray, g: np.ndarray) -> float:
