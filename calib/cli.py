@@ -217,13 +217,15 @@ def _fold_progress(result: Any, k: int) -> None:
 
 
 def _fit_options(args: argparse.Namespace) -> Any:
-    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust)."""
+    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust,
+    --prior)."""
     from calib.identify import FitOptions
 
     return FitOptions(
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
+        prior=args.prior != "none",
     )
 
 
@@ -881,6 +883,15 @@ def _add_fit_flags(p: Any) -> None:
         "--no-robust",
         action="store_true",
         help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
+    )
+    p.add_argument(
+        "--prior",
+        choices=["description", "none"],
+        default="description",
+        help="MAP fit with a Gaussian prior on the chain's link deviations, its sizes from the "
+        "description's [plausibility] prior_length_m / prior_angle_deg (default 2 mm, 0.2 deg), "
+        "so a direction the data barely determine moves only as far as they pay for; none: "
+        "plain least squares (docs/real-campaigns.md)",
     )
     p.add_argument(
         "--max-deviation-mm",

@@ -445,7 +445,7 @@ class FitOptions:
     max_rounds: int = 20
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
-    prior: bool = False
+    prior: bool = True
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
