@@ -66,7 +66,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from calib.dataset import read_dataset
     from calib.description import load_robot
+    from calib.coverage import coverage_markdown
     from calib.export import calibrated_robot_toml, summary_markdown, targets_markdown
+    from calib.prior import report_markdown
     from calib.fit_dataset import calibrate_dataset
     from calib.models import make_model
     from calib.outputs import plan_outputs
@@ -95,6 +97,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     cal = replace(cal, extra=extra)
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    summary += coverage_markdown(cal.extra.get("coverage") or {})
+    summary += report_markdown(cal.extra.get("prior") or {})
     if payload:
         summary += _payload_line(payload["payload"])
     if cal.targets:
@@ -273,6 +277,16 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
+def _warn_outside(cal: Any, q: Any, labels: list[str], what: str) -> None:
+    """One warning line on stderr naming the rows whose joints leave the ranges the
+    calibration covered (calib.coverage); the exit status is not changed."""
+    from calib.coverage import outside_warning
+
+    line = outside_warning(cal, q, labels, what)
+    if line is not None:
+        print(f"h4: warning: {line}", file=sys.stderr)
+
+
 DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
 
 
@@ -354,6 +368,7 @@ def _compensate(args: argparse.Namespace) -> None:
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     plan.write({"joints": "\n".join(lines) + "\n"})
+    _warn_outside(cal, result.q[idx], [targets.row_label(int(i)) for i in idx], targets.path)
     moved = np.degrees(np.abs(result.corrections[idx]).max())
     print(
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
@@ -689,6 +704,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
+    _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
     from calib.errors import SingularConfigurationError
 
     try:

@@ -242,6 +242,15 @@ def _unit(name: str) -> tuple[float, str]:
     return math.degrees(1.0), "deg"
 
 
+def _poorly_determined(cal: Calibration) -> list[tuple[str, float, tuple[str, ...]]]:
+    """The combinations the data alone determine poorly: PARAMS.json's coverage (the data's
+    own covariance, without the prior), else from the calibration's covariance."""
+    entry = (cal.extra.get("coverage") or {}).get("poorly_determined")
+    if entry is not None:
+        return [(p["parameter"], p["inflation"], tuple(p["with"])) for p in entry]
+    return list(poorly_determined_from_covariance(cal.cov, tuple(cal.parameters)))
+
+
 def summary_markdown(cal: Calibration, title: str = "") -> str:
     """The parameter table (nominal, identified deviation, std in mm / degrees), the dropped
     parameters and the rejected poses, as markdown."""
@@ -278,13 +287,13 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
         k, unit = _unit(name)
         nominal = cal.model.structure.nominal_value(name) * k
         lines.append(f"| `{name}` | {nominal:.4f} | {v * k:+.4f} | {std[name] * k:.4f} | {unit} |")
-    poor = poorly_determined_from_covariance(cal.cov, tuple(cal.parameters))
+    poor = _poorly_determined(cal)
     if poor:
         lines += [
             "",
-            f"Poorly determined (std over {POOR_INFLATION:g}x what the parameter would have "
-            "alone; the parameters it moves with): their values are held by the others being "
-            "right, not by the data.",
+            f"Poorly determined by the data (std over {POOR_INFLATION:g}x what the parameter "
+            "would have alone; the parameters it moves with): their values are held by the "
+            "others being right (and by the prior, where on), not by the data.",
             "",
         ]
         lines += [f"- `{n}`: {f:.3g}x" + (f", with {', '.join(w)}" if w else "")

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import fields, replace
 from typing import Any
 
+from calib.coverage import coverage
 from calib.identify import Calibration, FitOptions, fit, measurements, registered_nominal
 from calib.models import Model
 from calib.plausibility import Doubt, doubts
@@ -32,6 +33,9 @@ def calibrate_dataset(
     `options`) and every reason to doubt it (calib.plausibility.doubts, link deviation
     `bounds` (m, rad))."""
     cal = identify_dataset(model, data, **_keywords(options))
+    extra = dict(cal.extra)
+    poor = extra.pop("poorly_determined", [])
+    cal = replace(cal, extra={**extra, "coverage": coverage(model.robot, data.q, poor)})
     return cal, doubts(cal, data.has_orientation, bounds=bounds)
 
 

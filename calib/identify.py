@@ -26,6 +26,7 @@ import numpy.typing as npt
 from scipy.linalg import lapack
 
 from calib.blas import one_blas_thread
+from calib.coverage import checked_coverage
 from calib.description import robot_from_dict, robot_to_dict
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.gauss_newton import (
@@ -42,7 +43,7 @@ from calib.gauss_newton import (
 from calib.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.kinematics import JointTerms, joint_terms, reframe
 from calib.models import Model, make_model
-from calib.prior import make_prior, prior_report
+from calib.prior import data_poorly_determined, make_prior, prior_report
 from calib.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
 from calib.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
 from calib.transforms import kabsch, project_to_rotation, rotvec_from_matrix, transform_from_rt
@@ -241,6 +242,9 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
             # what the robot carried during the measurements (calib.compensation reads it)
             **({"payload": data["payload"]} if data.get("payload") is not None else {}),
+            # the joint ranges measured (calib.coverage: evaluate and compensate warn)
+            **({"coverage": checked_coverage(data["coverage"], where)}
+               if data.get("coverage") is not None else {}),
         },
     )
 
@@ -430,7 +434,9 @@ class FitOptions:
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.normal_equations).
-    prior: a MAP fit, the chain's link deviations under the description's prior (calib.prior).
+    prior: a MAP fit, the chain's link deviations under the description's prior (calib.prior);
+    off in the library (the paper's plain least squares, which its reproductions check), on
+    in `h4 calibrate` and `h4 crossvalidate` (`--prior none` turns it off there).
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -445,7 +451,7 @@ class FitOptions:
     max_rounds: int = 20
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
-    prior: bool = True
+    prior: bool = False
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -619,7 +625,8 @@ def _calibration(
         n_poses=len(problem.data),
         dropped=dropped,
         residuals=solution.r,
-        extra={"prior": report, "stopped": solution.reason},
+        extra={"prior": report, "stopped": solution.reason,
+               "poorly_determined": data_poorly_determined(normals, variance_factor, names)},
     )
 
 

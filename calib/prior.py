@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.gauss_newton import Prior
+from calib.gauss_newton import Prior, data_covariance
 
 DEFAULT_LENGTH_M = 2e-3
 DEFAULT_ANGLE_DEG = 0.2
@@ -157,6 +157,17 @@ def held_markdown(items: tuple[Held, ...], sizes: tuple[float, float]) -> str:
         "| parameter | value | std, data alone | std, with prior | held by |\n"
         "|---|---:|---:|---:|---:|\n" + rows
     )
+
+
+def data_poorly_determined(
+    normals: Any, variance_factor: float, names: tuple[str, ...]
+) -> list[dict[str, Any]]:
+    """calib.coverage.poorly_determined of the data's own covariance (no prior) from their
+    scaled normal equations; [] when they do not determine every parameter (singular)."""
+    from calib.coverage import poorly_determined
+
+    vf = variance_factor if variance_factor > 0 and math.isfinite(variance_factor) else 1.0
+    return poorly_determined(data_covariance(normals, vf), names)
 
 
 def prior_report(

@@ -48,7 +48,7 @@ from calib.identify import (
     tool_rotation_parameters,
 )
 from calib.models import Model
-from calib.prior import make_prior, prior_report
+from calib.prior import data_poorly_determined, make_prior, prior_report
 from calib.robust import ALPHA, RobustReport, reject_iteratively
 from calib.transforms import (
     kabsch,
@@ -425,6 +425,7 @@ class _Fit:
     residuals: np.ndarray
     prior: dict[str, Any] = field(default_factory=dict)  # calib.prior.prior_report
     stopped: str = ""  # why the iteration stopped (calib.gauss_newton.Solution.reason)
+    poor: list[dict[str, Any]] = field(default_factory=list)  # the data's poorly determined
 
 
 def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _Fit:
@@ -444,6 +445,7 @@ def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _
     return _Fit(
         problem, solution.x, cov, variance_factor, solution.history, solution.converged,
         dropped, solution.r, report, solution.reason,
+        data_poorly_determined(final, variance_factor, problem.names),
     )  # fmt: skip
 
 
@@ -637,7 +639,9 @@ def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibrat
     )  # fmt: skip
     sig_pos = float(np.median(rows.sigma[:, 3:]))
     sig_rot = float(np.median(rows.sigma[:, :3]))
-    extra: dict[str, Any] = {"prior": fit.prior, "stopped": fit.stopped}
+    extra: dict[str, Any] = {
+        "prior": fit.prior, "stopped": fit.stopped, "poorly_determined": fit.poor
+    }
     return Calibration(
         model=problem.model,
         x=x[:nm],
