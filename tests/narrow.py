@@ -1,0 +1,144 @@
+"""Simulated narrow campaigns (issue 31), shared by tests/test_real_campaigns.py and the
+numbers of docs/real-campaigns.md (`python -m tests.narrow` prints them).
+
+A campaign: the testbed's ABB IRB 120 with the `field` effects (compliance, bending,
+transmission errors, backlash, thermal growth) beside its `realistic` geometric errors, one
+reflector, tracker noise 0.01 mm; 216 configurations, joints 1-3 on a 6 x 6 x 6 grid within
++-15 deg of one configuration (one the testbed samples in front of the tracker), the wrist
+within +-3 deg of it (held so that the reflector keeps facing the tracker). The whole
+workspace: 300 configurations the testbed samples anywhere in the tracker's view, measured
+without noise (the truth). The reference fit: tests/reference_fit.py on the MuJoCo model's
+own joint axes (mj_kinematics at the zero configuration).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from calib.crossvalidation import CrossValidation, assign_folds, crossvalidate
+from calib.dataset import read_dataset
+from calib.description import load_robot
+from calib.identify import FitOptions
+from calib.models import make_model
+from testbed.model import joint_values, nominal_xml
+from testbed.simulate import simulate, write_simulation
+from tests.reference_fit import fit_reference, screws_from_axes
+
+ROBOT = "abb_irb120"
+NOISE_MM = 0.01
+HALF_DEG = 15.0
+WRIST_DEG = 3.0
+FOLDS = 5
+
+
+@dataclass
+class Campaign:
+    seed: int
+    data: Any  # calib.dataset.Dataset
+    wide_q: np.ndarray  # (M, 6) [rad], anywhere in the tracker's view
+    wide_true: np.ndarray  # (M, 3) [m] the reflector there, noise-free
+
+
+def grid(centre: np.ndarray, seed: int) -> np.ndarray:
+    """(216, 6) joints: 1-3 on the 6 x 6 x 6 grid, the wrist uniform within WRIST_DEG."""
+    v = np.radians(np.linspace(-HALF_DEG, HALF_DEG, 6))
+    g = np.array(list(itertools.product(v, v, v)))
+    w = np.random.default_rng(seed).uniform(-1.0, 1.0, (len(g), 3)) * math.radians(WRIST_DEG)
+    return centre + np.concatenate([g, w], axis=1)
+
+
+def campaign(seed: int, folder: Path) -> Campaign:
+    robot = load_robot(ROBOT)
+    centre = simulate(n_poses=1, seed=seed, robot=robot, preset="field").q[0]
+    margin = math.radians(HALF_DEG + 2.0)
+    q = grid(np.clip(centre, robot.lower + margin, robot.upper - margin), seed)
+    common = dict(seed=seed, robot=robot, preset="field", targets=1, missing_fraction=0.0,
+                  validation_fraction=0.0)  # fmt: skip
+    sim = simulate(q=q, noise_mm=NOISE_MM, **common)
+    path = folder / f"narrow_{seed}.csv"
+    write_simulation(sim, path)
+    wide = simulate(n_poses=300, noise_mm=0.0, noise_deg=0.0, **common)
+    assert wide.points is not None
+    return Campaign(seed, read_dataset(path, robot.joint_columns), wide.q, wide.points.points)
+
+
+def h4_folds(c: Campaign, prior: bool) -> CrossValidation:
+    robot = load_robot(ROBOT)
+    options = FitOptions(sigma_pos=NOISE_MM * 1e-3, prior=prior)
+    return crossvalidate(make_model("serial", robot), c.data, options,
+                         (0.05, math.radians(10.0)), k=FOLDS, seed=0)  # fmt: skip
+
+
+def workspace_mm(cv: CrossValidation, c: Campaign) -> np.ndarray:
+    """(folds,) each fold's mean error over the whole workspace [mm]."""
+    out = []
+    for f in cv.folds:
+        assert f.calibration is not None
+        p = f.calibration.predict_targets(c.wide_q, ["smr1"] * len(c.wide_q))[:, :3, 3]
+        out.append(np.linalg.norm(p - c.wide_true, axis=1).mean() * 1e3)
+    return np.array(out)
+
+
+def screws() -> tuple[np.ndarray, np.ndarray]:
+    """The nominal IRB 120's joint screws and flange origin at zero, from MuJoCo."""
+    m = mujoco.MjModel.from_xml_string(nominal_xml(load_robot(ROBOT)))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    S = screws_from_axes(d.xaxis.copy(), d.xanchor.copy())
+    return S, d.site_xpos[m.site("flange_site").id].copy()
+
+
+def reference_folds(c: Campaign) -> tuple[np.ndarray, np.ndarray]:
+    """(folds,) the reference fit's held-out mean [mm] on h4's folds, and its whole-workspace
+    mean [mm]."""
+    robot = load_robot(ROBOT)
+    S, flange = screws()
+    folds = assign_folds(c.data, FOLDS, 0)
+    qpos, wide = joint_values(robot, c.data.q), joint_values(robot, c.wide_q)
+    held, ws = [], []
+    for f in range(FOLDS):
+        tr, te = folds != f, folds == f
+        fit = fit_reference(S, qpos[tr], np.zeros(int(tr.sum()), int), c.data.positions[tr],
+                            sigma=(NOISE_MM * 1e-3, 1.0), x_start=flange[None])  # fmt: skip
+        p = fit.predict(qpos[te], np.zeros(int(te.sum()), int))
+        held.append(np.linalg.norm(p - c.data.positions[te], axis=1).mean() * 1e3)
+        pw = fit.predict(wide, np.zeros(len(wide), int))
+        ws.append(np.linalg.norm(pw - c.wide_true, axis=1).mean() * 1e3)
+    return np.array(held), np.array(ws)
+
+
+def held_out_mm(cv: CrossValidation) -> np.ndarray:
+    return np.array([f.held_out.mean_mm for f in cv.folds if f.held_out is not None])
+
+
+def main() -> None:  # pragma: no cover - prints the numbers of docs/real-campaigns.md
+    import tempfile
+
+    print("| seed | iterations (none / prior) | held-out none | prior | reference | "
+          "workspace none | prior | reference |")  # fmt: skip
+    print("|---:|---|---:|---:|---:|---:|---:|---:|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(5):
+            c = campaign(seed, Path(tmp))
+            none, prior = h4_folds(c, False), h4_folds(c, True)
+            ref_held, ref_ws = reference_folds(c)
+            its = (max(f.iterations or 0 for f in none.folds),
+                   max(f.iterations or 0 for f in prior.folds))  # fmt: skip
+            print(
+                f"| {seed} | {its[0]} / {its[1]} | {held_out_mm(none).mean():.4f} | "
+                f"{held_out_mm(prior).mean():.4f} | {ref_held.mean():.4f} | "
+                f"{workspace_mm(none, c).mean():.3f} | {workspace_mm(prior, c).mean():.3f} | "
+                f"{ref_ws.mean():.3f} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
