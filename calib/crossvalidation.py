@@ -363,6 +363,19 @@ def _ratio(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def _convergence_line(cv: CrossValidation) -> str:
+    """How the folds' fits converged: all, in how many iterations, or which did not."""
+    its = [f.iterations for f in cv.fitted if f.iterations is not None]
+    span = f"{min(its)}-{max(its)}" if its and min(its) != max(its) else f"{its[0] if its else 0}"
+    bad = [f.fold for f in cv.fitted if f.converged is False]
+    if not bad:
+        return f"Every fold's fit converged, in {span} iterations."
+    return (
+        f"Folds {', '.join(map(str, bad))} did NOT converge (iterations {span}; the others "
+        "did)."
+    )
+
+
 def report_markdown(cv: CrossValidation, title: str) -> str:
     """The folds as a markdown table (positions mm; orientations deg where measured), the
     pooled line, the notes."""
@@ -396,6 +409,7 @@ def report_markdown(cv: CrossValidation, title: str) -> str:
             f" Orientation: calibrated {_pair(p['held_out']['orientation_deg'], 4)} deg, nominal "
             f"{_pair(p['baseline']['orientation_deg'], 4)} deg."
         )
+    lines += ["", _convergence_line(cv)] if cv.fitted else []
     lines += [""] + [f"- fold {f.fold}: {_status(f)}" for f in cv.folds if f.error or f.doubts]
     lines += [f"- note: {n}" for n in cv.notes]
     return "\n".join(lines).rstrip() + "\n"

@@ -47,7 +47,7 @@ MAX_DAMPING = 1e8  # beyond this no step lowers the cost: the fit stops where it
 INITIAL_DAMPING = 1e-6  # mu at the start, relative to the (scaled) diagonal
 # converged when the Gauss-Newton step moves every parameter by less than this fraction of
 # its standard deviation
-STEP_FRACTION = 0.01
+STEP_FRACTION = 0.001
 # the geodesic acceleration: its finite-difference step (of the velocity), and the largest
 # ratio of its norm to the velocity's for a step to be tried
 ACCELERATION_STEP = 0.1

@@ -169,11 +169,11 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/gauss_newton.py",
-                "        if cost_new <= cost:\n",
-                "        if cost_new <= 10 * cost:\n",
+                "        if trial is not None and trial.rho > 0.0:",
+                "        if trial is not None and trial.rho > -10.0:",
             ),
         ),
-        ("tests/test_fit_options.py",),
+        ("tests/test_fit_options.py", "tests/test_solver.py"),
     ),
     Mutation(
         "variance-factor-over-rows",
@@ -560,6 +560,86 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- issue 31: the solver, the prior, the covered ranges --------------------------------
+    Mutation(
+        "lm-gain-ratio-ignored",
+        "the damping falls by a fixed 10x after every accepted step, whatever the gain ratio",
+        (
+            Edit(
+                "calib/gauss_newton.py",
+                "            mu *= max(1.0 / 3.0, 1.0 - (2.0 * trial.rho - 1.0) ** 3)",
+                "            mu /= 10.0",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "lm-step-criterion-wrong-units",
+        "the step criterion compares the column-scaled step with the std in the parameters' units",
+        (
+            Edit(
+                "calib/gauss_newton.py",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std):",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std / system.norms):",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "lm-no-step-criterion",
+        "convergence judged by the cost's gain alone (the fit creeps along a flat valley)",
+        (
+            Edit(
+                "calib/gauss_newton.py",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std):",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "prior-sigma-squared-twice",
+        "the prior's precision is 1 / sigma^4 (the sigma squared twice)",
+        (Edit("calib/prior.py", "1.0 / sigma**2, 0.0)", "1.0 / sigma**4, 0.0)"),),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "prior-pulls-away-from-nominal",
+        "the prior's gradient has the wrong sign (it pushes the deviations away from nominal)",
+        (
+            Edit(
+                "calib/gauss_newton.py",
+                "    g = g - prior.precision * x / norms",
+                "    g = g + prior.precision * x / norms",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "prior-on-the-base-frame",
+        "the prior also holds the base frame (registered on the data, any size)",
+        (
+            Edit(
+                "calib/prior.py",
+                "    if link not in set(robot.all_link_names(tool=False)):\n        return math.inf",
+                "    if False:\n        return math.inf",
+            ),
+        ),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "coverage-in-radians",
+        "PARAMS.json's covered joint ranges written in radians under *_deg names",
+        (
+            Edit(
+                "calib/coverage.py",
+                "    lo, hi = np.degrees(q.min(axis=0)), np.degrees(q.max(axis=0))",
+                "    lo, hi = q.min(axis=0), q.max(axis=0)",
+            ),
+        ),
+        ("tests/test_real_campaigns.py::test_evaluate_warns_for_rows_outside_the_covered_ranges",),
+    ),
+
 )
 
 

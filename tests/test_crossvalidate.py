@@ -88,7 +88,9 @@ def test_true_model_predicts_held_out_rows_exactly_and_the_nominal_does_not(smr_
     nominal robot's is the errors' millimetres. Catches scoring held-out rows with the
     nominal parameters or frames that were not fitted (held-out error large), and a baseline
     that uses the fitted parameters (baseline ~0, ratio ~1)."""
-    status, result, err = _run(capsys, str(smr_campaign), "--model", "serial", "--folds", "4")
+    # exact data: the plain fit (the prior's MAP is deliberately biased towards nominal)
+    args = (str(smr_campaign), "--model", "serial", "--folds", "4", "--prior", "none")
+    status, result, err = _run(capsys, *args)
     assert status == 0, err
     pooled = result["pooled"]
     assert pooled["rows"] == 60
@@ -317,6 +319,7 @@ def test_the_ur10e_walkthroughs_five_folds_by_hand(tmp_path, capsys):
     data = _convert(tmp_path)
     capsys.readouterr()  # the converter's line
     flags = ["--model", "serial", "--noise-mm", "1.5", "--noise-deg", "0.3", "--in-order"]
+    flags += ["--prior", "none"]  # the walkthrough's numbers are the plain fit's
     status = main(["crossvalidate", str(data), "--robot", "ur10e", *flags, "--json"])
     result = json.loads(capsys.readouterr().out)
     assert status == 0
@@ -343,6 +346,7 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     data = tmp_path / "fanuc.csv"
     assert convert_fanuc(_real_source(tmp_path), data).returncode == 0
     common = ["crossvalidate", str(data), "--robot", "fanuc_r2000ic165f", "--json"]
+    common += ["--prior", "none"]  # the walkthrough's numbers are the plain fit's
     for model, third, loo in (
         ("serial", (0.226, 0.717), (0.341, 2.017)),
         ("serial+compliance", (0.194, 0.479), (0.233, 1.027)),

@@ -59,7 +59,7 @@ def test_three_smrs_noise_free_recover_probe_poses_and_offsets(tmp_path, capsys)
     assert "target" in header and "qw" not in header
     params = tmp_path / "PARAMS.json"
     cmd = ["calibrate", str(data), "--robot", IRB120, "--model", "serial", "--out", str(params)]
-    assert main(cmd) == 0
+    assert main([*cmd, "--prior", "none"]) == 0  # exact data: the plain fit, not the MAP
     cal = load_calibration(str(params))
     assert cal.dropped == ()  # three targets fix the tool's orientation
     truth = json.loads(data.with_name("DATA.truth.json").read_text())
