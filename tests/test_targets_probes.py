@@ -299,7 +299,7 @@ def test_simulated_campaign_of_two_probes_and_two_smrs_calibrates_to_rounding(tm
     truth = json.loads(data.with_name("DATA.truth.json").read_text())
     params = tmp_path / "PARAMS.json"
     cmd = ["calibrate", str(data), "--robot", IRB120, "--model", "serial", "--out", str(params)]
-    assert main(cmd) == 0
+    assert main([*cmd, "--prior", "none"]) == 0  # exact data: the plain fit, not the MAP
     cal = calibration_from_dict(json.loads(params.read_text()))
     d = read_dataset(data, cal.model.robot.joint_columns)
     assert set(d.extra["target"]) == {"probe1", "probe2", "smr1", "smr2"}
