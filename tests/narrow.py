@@ -22,11 +22,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from calib.crossvalidation import CrossValidation, assign_folds, crossvalidate
-from calib.dataset import read_dataset
-from calib.description import load_robot
-from calib.identify import FitOptions
-from calib.models import make_model
+from calib.data.dataset import read_dataset
+from calib.fit.crossvalidation import CrossValidation, assign_folds, crossvalidate
+from calib.fit.identify import FitOptions
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 from testbed.model import joint_values, nominal_xml
 from testbed.simulate import simulate, write_simulation
 from tests.reference_fit import fit_reference, screws_from_axes
@@ -41,7 +41,7 @@ FOLDS = 5
 @dataclass
 class Campaign:
     seed: int
-    data: Any  # calib.dataset.Dataset
+    data: Any  # calib.data.dataset.Dataset
     wide_q: np.ndarray  # (M, 6) [rad], anywhere in the tracker's view
     wide_true: np.ndarray  # (M, 3) [m] the reflector there, noise-free
 

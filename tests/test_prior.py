@@ -1,4 +1,4 @@
-"""calib.prior: which parameters get a prior, how wide (the description's sizes), and what the
+"""calib.fit.prior: which parameters get a prior, how wide (the description's sizes), and what the
 summary says it held. Oracles: the sizes written here (2 mm, 0.2 deg, or a description's own),
 hand-computed precisions, and a linear MAP in closed form (numpy)."""
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from calib.description import load_robot
-from calib.models import make_model
-from calib.prior import Held, held, make_prior, prior_sizes
+from calib.fit.models import make_model
+from calib.fit.prior import Held, held, make_prior, prior_sizes
+from calib.robot.description import load_robot
 
 
 def test_prior_covers_the_chain_links_only_with_the_descriptions_sizes():
@@ -34,8 +34,8 @@ def test_the_description_overrides_the_sizes(tmp_path):
     """`[plausibility] prior_length_m = 0.005, prior_angle_deg = 0.5` in a description: d_1's
     precision 1 / (5 mm)^2, theta_2's 1 / (0.5 deg)^2, and PARAMS.json's description keeps
     them (robot_to_dict, read back). A non-positive size is refused naming the key."""
-    from calib.description import robot_from_dict, robot_to_dict
     from calib.errors import CalibError
+    from calib.robot.description import robot_from_dict, robot_to_dict
 
     robot = load_robot("abb_irb120")
     text = open(robot.path).read()
@@ -62,7 +62,7 @@ def test_held_reports_the_shift_the_prior_prevented():
     the data's optimum I_data^-1 (precision x) = x2 / 1e-2 = 1 - x2. Catches the held shift
     from the posterior instead of the data's information, or x1 listed although the prior
     barely touches it."""
-    from calib.gauss_newton import Prior
+    from calib.fit.gauss_newton import Prior
 
     info = np.diag([1e6, 1e-2])
     prior = Prior(np.array([1.0, 1.0]))

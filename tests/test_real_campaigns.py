@@ -24,11 +24,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from calib.crossvalidation import assign_folds, crossvalidate
-from calib.dataset import read_dataset
-from calib.description import load_robot
-from calib.identify import FitOptions
-from calib.models import make_model
+from calib.data.dataset import read_dataset
+from calib.fit.crossvalidation import assign_folds, crossvalidate
+from calib.fit.identify import FitOptions
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 from tests import narrow
 from tests.conftest import rx
 from tests.reference_fit import fit_reference, screws_from_axes
@@ -152,11 +152,8 @@ def test_fanuc_tracker_campaign_folds_beside_the_reference(tmp_path):
     data = read_dataset(out_csv, robot.joint_columns)
     F = urdf_frames(np.zeros(6))
     joints = {j.get("name"): j for j in ET.parse(URDF).getroot().iter("joint")}
-    axes = [
-        F[i][:3, :3] @ np.array([float(v) for v in joints[f"joint_{i + 1}"].find("axis")
-                                 .get("xyz").split()])  # fmt: skip
-        for i in range(6)
-    ]
+    local = [joints[f"joint_{i + 1}"].find("axis").get("xyz").split() for i in range(6)]
+    axes = [F[i][:3, :3] @ np.array([float(v) for v in local[i]]) for i in range(6)]
     S = screws_from_axes(np.array(axes), np.array([F[i][:3, 3] for i in range(6)]))
     names = sorted({t.strip() for t in data.extra["target"]})
     target = np.array([names.index(t.strip()) for t in data.extra["target"]])
@@ -291,9 +288,9 @@ def test_evaluate_warns_for_rows_outside_the_covered_ranges(tmp_path, capsys):
 
 
 def test_coverage_by_hand():
-    """calib.coverage.outside: a row at a range's end is inside, 0.01 deg beyond it outside;
+    """calib.fit.coverage.outside: a row at a range's end is inside, 0.01 deg beyond it outside;
     a column the ranges do not name is not checked."""
-    from calib.coverage import outside
+    from calib.fit.coverage import outside
 
     ranges = {"q1_deg": [-10.0, 10.0], "q2_deg": [0.0, 5.0]}
     q = np.radians([[10.0, 0.0], [10.01, 2.0], [0.0, -0.01], [0.0, 5.0]])

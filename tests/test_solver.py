@@ -1,4 +1,4 @@
-"""calib.gauss_newton's Levenberg-Marquardt on small problems whose answers are known by hand:
+"""calib.fit.gauss_newton's Levenberg-Marquardt on small problems whose answers are known by hand:
 Rosenbrock's curved valley (minimum (1, 1)), a linear least squares with a Gaussian prior
 (the MAP estimate and posterior covariance in closed form, numpy), and a problem with a
 flat direction (the step criterion must stop it). The problems are written here against the
@@ -6,12 +6,13 @@ Problem protocol; nothing of calib's kinematics is involved."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
-from calib import gauss_newton as gn
+from calib.fit import gauss_newton as gn
 
 
 class Scalar:
@@ -76,7 +77,7 @@ def test_rosenbrocks_valley_is_followed_to_its_end():
     assert s.converged and s.steps <= 25, (s.steps, s.reason)
     np.testing.assert_allclose(s.x, [1.0, 1.0], atol=1e-6)
     costs = [h.cost for h in s.history]
-    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    assert all(b <= a for a, b in itertools.pairwise(costs))
     assert all(h.gain_ratio > 0 for h in s.history[:-1])
 
 
@@ -88,7 +89,7 @@ def test_the_damping_follows_the_gain_ratio():
     where the model was good."""
     s = run(rosenbrock(), [-1.2, 1.0])
     h = s.history
-    for prev, cur in zip(h, h[1:-1]):
+    for prev, cur in itertools.pairwise(h[:-1]):
         factor = max(1.0 / 3.0, 1.0 - (2.0 * cur.gain_ratio - 1.0) ** 3)
         assert cur.damping >= 0.999 * prev.damping * factor or cur.damping <= 1e-12
 

@@ -1,0 +1,898 @@
+"""Several targets per configuration and per-row uncertainty (issue 14).
+
+A tracker without a 6-DoF probe measures two to four reflectors (SMRs) on a nest at the flange
+in every configuration. Each measurement row then names its `target`; each target sits at its
+own offset `o_t` in the probe frame, identified with the robot:
+
+    p_row = base_T @ F(q_row, x) @ tool_T @ [o_target; 1]
+
+with F the model's chain. The offsets and the probe frame share six degrees of freedom (move
+the frame, move every offset back), so the probe frame is fixed by the targets (the gauge):
+
+- a 6-DoF probe among the targets (rows with an orientation): the probe frame is its frame
+  (offset 0, its orientation measured); the other targets have three free translations;
+- SMRs only: the nest frame, origin at the first target (names sorted), x axis towards the
+  second, the third in its xy plane (y towards it). So o_1 = 0, o_2 = (x, 0, 0),
+  o_3 = (x, y, 0), every further target three free translations. The testbed's nest
+  (`h4 simulate --targets N`) is defined the same way, so orientations compare with its truth.
+
+With fewer targets than fix the frame (one SMR; two), the orientation parameters no target
+observes are dropped and named as for position-only data. The base and tool start from a
+registration of the points alone (`register_targets`): Kabsch of the nominal flange
+positions for the base rotation, linear least squares for the base translation and every
+target's offset in the flange frame, alternated; no quaternion is needed anywhere.
+
+Per-row uncertainty: `sigma` (N, 6) [rotation rad; position m], one standard deviation per
+row and axis; it weights the fit and scales the outlier scores.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from calib.blas import one_blas_thread
+from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.fit.gauss_newton import (
+    Iteration,
+    Normals,
+    covariance,
+    dense_normals,
+    final_normals,
+    iterate,
+)
+from calib.fit.identifiability import analyse_matrix
+from calib.fit.identify import (
+    Calibration,
+    FitOptions,
+    TargetOffset,
+    independent_columns,
+    pose_residuals,
+    tool_rotation_parameters,
+)
+from calib.fit.models import Model
+from calib.fit.prior import data_poorly_determined, make_prior, prior_report
+from calib.fit.robust import ALPHA, RobustReport, reject_iteratively
+from calib.robot.transforms import (
+    kabsch,
+    matrix_from_rotvec,
+    project_to_rotation,
+    skew,
+    transform_from_rt,
+)
+
+# components of each target's offset fixed by the SMR nest's gauge, by rank of its name
+NEST_FIXED = ((True, True, True), (False, True, True), (False, False, True))
+
+
+@dataclass(frozen=True)
+class Rows:
+    """What identify_targets fits: measurement rows, each of one target at one configuration.
+
+    q (N, n) [rad]; positions (N, 3) [m]; rotations (N, 3, 3) (I where none); has_orientation
+    (N,); target (N,) index into `names` (sorted); sigma (N, 6) [rad x3; m x3] per row and
+    axis; labels: how messages name each row."""
+
+    q: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    has_orientation: np.ndarray
+    target: np.ndarray
+    names: tuple[str, ...]
+    sigma: np.ndarray
+    labels: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    def subset(self, idx: np.ndarray) -> Rows:
+        return replace(
+            self,
+            q=self.q[idx],
+            positions=self.positions[idx],
+            rotations=self.rotations[idx],
+            has_orientation=self.has_orientation[idx],
+            target=self.target[idx],
+            sigma=self.sigma[idx],
+            labels=tuple(self.labels[i] for i in idx),
+        )
+
+
+def make_rows(
+    q: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray | None = None,
+    *,
+    has_orientation: np.ndarray | None = None,
+    target: list[str] | None = None,
+    sigma: np.ndarray | None = None,
+    sigma_pos: float = 5e-5,
+    sigma_rot: float = math.radians(0.01),
+    labels: list[str] | None = None,
+) -> Rows:
+    """Rows from arrays: target names per row (None: one probe), sigma (N, 6) or (N, 3)
+    positions only, or the scalar defaults."""
+    q = np.asarray(q, dtype=float)
+    n = q.shape[0]
+    P = np.asarray(positions, dtype=float)
+    R = np.tile(np.eye(3), (n, 1, 1)) if rotations is None else np.asarray(rotations, float)
+    h = (
+        np.full(n, rotations is not None)
+        if has_orientation is None
+        else np.asarray(has_orientation, dtype=bool)
+    )
+    names_per_row = ["probe"] * n if target is None else [str(t) for t in target]
+    names = tuple(sorted(set(names_per_row)))
+    lookup = {nm: i for i, nm in enumerate(names)}
+    idx = np.array([lookup[t] for t in names_per_row], dtype=int)
+    s = np.empty((n, 6))
+    s[:, :3] = sigma_rot
+    s[:, 3:] = sigma_pos
+    if sigma is not None:
+        sig = np.asarray(sigma, dtype=float)
+        if sig.shape == (n, 3):
+            s[:, 3:] = sig
+        elif sig.shape == (n, 6):
+            s[:] = sig
+        else:
+            raise CalibError(f"sigma must have shape ({n}, 3) or ({n}, 6), got {sig.shape}")
+    if not np.all((s > 0) & np.isfinite(s)):
+        bad = int(np.flatnonzero(~np.all((s > 0) & np.isfinite(s), axis=1))[0])
+        raise CalibError(f"{labels[bad] if labels else f'row {bad}'}: sigma must be positive")
+    lab = tuple(labels) if labels is not None else tuple(f"pose {i}" for i in range(n))
+    return Rows(q, P, R, h, idx, names, s, lab)
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """How the probe frame is fixed: `kind` "probe" (a 6-DoF target's frame) or "nest" (the
+    SMRs'), `frame` the defining targets in order, `free` (T, 3) which offset components
+    are parameters, `turns` (T,) which targets have a rotation of their own (the 6-DoF probes
+    other than the frame's)."""
+
+    kind: str
+    frame: tuple[int, ...]
+    free: np.ndarray
+    turns: np.ndarray
+
+
+def choose_gauge(rows: Rows, flange_offsets: np.ndarray | None = None) -> Gauge:
+    """The gauge of the module docstring. flange_offsets (T, 3), when known, lets a target
+    collinear with the first two be skipped for the third."""
+    T = len(rows.names)
+    six = orientation_targets(rows)
+    free = np.ones((T, 3), dtype=bool)
+    turns = np.zeros(T, dtype=bool)
+    if six:  # the first 6-DoF probe's frame; every other one its full frame in it
+        free[six[0]] = False
+        turns[six[1:]] = True
+        return Gauge("probe", (six[0],), free, turns)
+    frame = [0]
+    if T >= 2:
+        frame.append(1)
+    if T >= 3:
+        third = 2
+        if flange_offsets is not None:
+            u = flange_offsets
+            ex = u[1] - u[0]
+            for k in range(2, T):
+                if np.linalg.norm(np.cross(ex, u[k] - u[0])) > 1e-3 * float(ex @ ex):
+                    third = k
+                    break
+            else:
+                third = -1
+        if third >= 0:
+            frame.append(third)
+    for rank, t in enumerate(frame):
+        free[t] = ~np.array(NEST_FIXED[rank])
+    return Gauge("nest", tuple(frame), free, turns)
+
+
+def orientation_targets(rows: Rows) -> list[int]:
+    """The targets (indices into rows.names) with an orientation in some row: 6-DoF probes."""
+    return [
+        t for t in range(len(rows.names)) if bool(np.any(rows.has_orientation[rows.target == t]))
+    ]
+
+
+def register_targets(
+    flange: np.ndarray, rows: Rows, iterations: int = 50, tolerance: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
+    """base_T and every target's offset u_t (T, 3) in the flange frame from positions alone:
+    p_row ~ R_B (pF + RF u_t) + t_B. flange: (N, 4, 4) nominal flange poses of the rows."""
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    T = len(rows.names)
+    u = np.zeros((T, 3))
+    B = kabsch(pF, rows.positions)
+    for _ in range(iterations):
+        previous = B
+        t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+        B = kabsch(pF + np.einsum("nij,nj->ni", RF, u[rows.target]), rows.positions)
+        if np.abs(B - previous).max() < tolerance:
+            break
+    t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+    return transform_from_rt(B[:3, :3], t_B), u
+
+
+def _linear_offsets(
+    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, P: np.ndarray, target: np.ndarray, T: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for t_B (3,) and u (T, 3) given R_B: rows [I, R_B RF_i] per target."""
+    n = P.shape[0]
+    A = np.zeros((3 * n, 3 + 3 * T))
+    A[:, :3] = np.tile(np.eye(3), (n, 1))
+    M = R_B @ RF  # (n, 3, 3)
+    for t in range(T):
+        sel = np.flatnonzero(target == t)
+        for i in sel:
+            A[3 * i : 3 * i + 3, 3 + 3 * t : 6 + 3 * t] = M[i]
+    b = (P - pF @ R_B.T).reshape(-1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return sol[:3], sol[3:].reshape(T, 3)
+
+
+def tool_from_offsets(
+    u: np.ndarray, gauge: Gauge, R_probe: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """tool_T (flange from probe frame) and the offsets o (T, 3) in it, from the flange-frame
+    offsets u (T, 3): the gauge's frame. R_probe: a 6-DoF probe's rotation in the flange."""
+    if gauge.kind == "probe":
+        g = gauge.frame[0]
+        R = np.eye(3) if R_probe is None else R_probe
+        origin = u[g]
+    else:
+        origin = u[gauge.frame[0]]
+        R = np.eye(3)
+        if len(gauge.frame) >= 2:
+            ex = u[gauge.frame[1]] - origin
+            ex = ex / np.linalg.norm(ex)
+            if len(gauge.frame) >= 3:
+                ez = np.cross(ex, u[gauge.frame[2]] - origin)
+            else:  # any perpendicular: the one closest to the flange's z
+                ez = np.array([0.0, 0.0, 1.0]) - ex[2] * ex
+                if np.linalg.norm(ez) < 1e-6:
+                    ez = np.array([1.0, 0.0, 0.0]) - ex[0] * ex
+            ez = ez / np.linalg.norm(ez)
+            R = np.column_stack([ex, np.cross(ez, ex), ez])
+    o = (u - origin) @ R
+    o[~gauge.free] = 0.0
+    return transform_from_rt(R, origin), o
+
+
+def _target_poses(
+    poses: np.ndarray, J: np.ndarray | None, o: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Per-row target poses probe @ Tran(o_row), the model's Jacobian moved to the target
+    point (v + w x R o) and d p / d o = R (N, 3, 3)."""
+    R = poses[:, :3, :3]
+    ro = np.einsum("nij,nj->ni", R, o)
+    out = poses.copy()
+    out[:, :3, 3] += ro
+    if J is None:
+        return out, None, None
+    Jt = J.copy()
+    Jt[:, 3:, :] += np.cross(J[:, :3, :], ro[:, :, None], axis=1)
+    return out, Jt, R
+
+
+@dataclass
+class _Problem:
+    """The stacked least squares (a calib.fit.gauss_newton.Problem): model parameters, then the
+    free offset components, then the free rotation components of the 6-DoF probes that have a
+    frame of their own (each R_t = exp(d_t) R0_t in the probe frame, d_t the parameters); each
+    row weighted by its own sigma."""
+
+    model: Model
+    rows: Rows
+    base_T: np.ndarray
+    tool_T: np.ndarray
+    free: np.ndarray  # (T, 3) bool
+    o_fixed: np.ndarray  # (T, 3): the offsets' values where not free
+    turn: np.ndarray  # (T, 3) bool: free rotation components
+    R0: np.ndarray  # (T, 3, 3): each target's rotation in the probe frame at d = 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (
+            tuple(self.model.parameters)
+            + tuple(f"{self.rows.names[t]}_{'xyz'[c]}" for t, c in zip(*np.nonzero(self.free)))
+            + tuple(f"{self.rows.names[t]}_r{'xyz'[c]}" for t, c in zip(*np.nonzero(self.turn)))
+        )
+
+    def start(self) -> np.ndarray:
+        """x at the nominal model, the offsets' starting values and d = 0."""
+        nm, nt = len(self.model.parameters), int(self.turn.sum())
+        return np.concatenate([np.zeros(nm), self.o_fixed[self.free], np.zeros(nt)])
+
+    @functools.cached_property
+    def weights(self) -> np.ndarray:
+        """(N, 6) 1 / sigma per row and axis, 0 for the rotation of a row without one."""
+        return _weights(self.rows)
+
+    @property
+    def n_rows(self) -> int:
+        """Measurement rows (weights not zero)."""
+        return int(np.count_nonzero(self.weights))
+
+    @property
+    def floor(self) -> float:
+        """A cost at rounding level of the measured coordinates: nothing left to fit."""
+        coordinate = max(1.0, float(np.abs(self.rows.positions).max()))
+        w = float(self.weights[:, 3:].max())
+        return 0.5 * self.n_rows * (64 * np.finfo(float).eps * coordinate * w) ** 2
+
+    @property
+    def has_orientation(self) -> np.ndarray:
+        return self.rows.has_orientation
+
+    def offsets(self, x: np.ndarray) -> np.ndarray:
+        o = self.o_fixed.copy()
+        nm = len(self.model.parameters)
+        o[self.free] = x[nm : nm + int(self.free.sum())]
+        return o
+
+    def turns(self, x: np.ndarray) -> np.ndarray:
+        """(T, 3) the rotation parameters d_t (0 where not free)."""
+        d = np.zeros(self.turn.shape)
+        d[self.turn] = x[len(x) - int(self.turn.sum()) :]
+        return d
+
+    def rotations(self, x: np.ndarray) -> np.ndarray:
+        """(T, 3, 3) each target's rotation in the probe frame."""
+        return matrix_from_rotvec(self.turns(x)) @ self.R0
+
+    def evaluate(self, x: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray, Any]:
+        """Residuals (N, 6), the weighted ones and the Jacobian of the predictions (N, 6, P')
+        or None; a singular configuration named by its row's label."""
+        try:
+            r, J = self._evaluate(x, jac)
+        except SingularConfigurationError as exc:
+            if exc.pose is not None and 0 <= exc.pose < len(self.rows.labels):
+                raise exc.named(self.rows.labels[exc.pose]) from None
+            raise
+        return r, r * self.weights, J
+
+    def _evaluate(self, x: np.ndarray, jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        nm = len(self.model.parameters)
+        ev = self.model.evaluate(
+            self.rows.q, x[:nm], base_T=self.base_T, tool_T=self.tool_T, jacobian=jac
+        )
+        o = self.offsets(x)[self.rows.target]
+        poses, Jm, R = _target_poses(ev.poses, ev.jacobian, o)
+        turned = np.asarray(self.turn.any(axis=1), dtype=bool)[self.rows.target]
+        if turned.any():
+            poses[turned, :3, :3] = (
+                poses[turned, :3, :3] @ self.rotations(x)[self.rows.target[turned]]
+            )
+        r = pose_residuals(poses, self.rows.positions, self.rows.rotations)
+        if not jac:
+            return r, None
+        assert Jm is not None and R is not None
+        n = len(self.rows)
+        J = np.zeros((n, 6, len(x)))
+        J[:, :, :nm] = Jm
+        col = nm
+        for t, c in zip(*np.nonzero(self.free)):
+            sel = self.rows.target == t
+            J[sel, 3:, col] = R[sel, :, c]
+            col += 1
+        # R_probe exp(d) R0 = exp(R_probe J_l(d) dd) (...): the spatial rate of d
+        Jl = R @ left_jacobian(self.turns(x))[self.rows.target]
+        for t, c in zip(*np.nonzero(self.turn)):
+            sel = self.rows.target == t
+            J[sel, :3, col] = Jl[sel, :, c]
+            col += 1
+        return r, J
+
+    def normals(self, J: np.ndarray) -> Normals:
+        return dense_normals(J, self.weights)
+
+
+def left_jacobian(d: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) the left Jacobian of SO(3) at rotation vectors d (..., 3): the spatial
+    angular velocity of exp(d) is left_jacobian(d) @ d_dot."""
+    th = np.linalg.norm(d, axis=-1)[..., None, None]
+    S = skew(d)
+    small = th < 1e-6
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24, (1 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1 / 6 - th**2 / 120, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) + a * S + b * (S @ S)
+
+
+def _weights(rows: Rows) -> np.ndarray:
+    w = 1.0 / rows.sigma
+    w[~rows.has_orientation, :3] = 0.0
+    return w
+
+
+def _order(model: Model, names: tuple[str, ...]) -> list[str]:
+    """Greedy order for dropping: everything but the tool's rotations, then those."""
+    rot = set(tool_rotation_parameters(model))
+    return [n for n in names if n not in rot] + [n for n in names if n in rot]
+
+
+@dataclass
+class _Fit:
+    """One Levenberg-Marquardt fit: the problem (reduced by what was dropped), the solution x,
+    its covariance and a-posteriori variance factor, the history, whether it converged, the
+    dropped parameters with their reasons, the residuals (N, 6) of the problem's rows."""
+
+    problem: _Problem
+    x: np.ndarray
+    cov: np.ndarray
+    variance_factor: float
+    history: tuple[Iteration, ...]
+    converged: bool
+    dropped: dict[str, str]
+    residuals: np.ndarray
+    prior: dict[str, Any] = field(default_factory=dict)  # calib.fit.prior.prior_report
+    stopped: str = ""  # why the iteration stopped (calib.fit.gauss_newton.Solution.reason)
+    poor: list[dict[str, Any]] = field(default_factory=list)  # the data's poorly determined
+
+
+def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _Fit:
+    """Levenberg-Marquardt on the stacked problem (calib.fit.gauss_newton, column-scaled) from x;
+    parameters the rows cannot identify are dropped (`drop`) or refused."""
+    start = problem.evaluate(x, True)
+    problem, x, start, dropped = _identifiable(problem, x, start, drop)
+    normals = problem.normals(start[2])
+    robot = problem.model.robot
+    prior = make_prior(robot, problem.names) if options.prior else None
+    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance, prior)
+    final = final_normals(problem, solution)
+    cov, variance_factor = covariance(final, solution.cost, problem.n_rows, prior)
+    report = prior_report(robot, problem.names, solution.x, prior, final, cov, variance_factor)
+    return _Fit(
+        problem, solution.x, cov, variance_factor, solution.history, solution.converged,
+        dropped, solution.r, report, solution.reason,
+        data_poorly_determined(final, variance_factor, problem.names),
+    )  # fmt: skip
+
+
+def _identifiable(
+    problem: _Problem, x: np.ndarray, start: tuple[np.ndarray, np.ndarray, Any], drop: bool
+) -> tuple[_Problem, np.ndarray, tuple[np.ndarray, np.ndarray, Any], dict[str, str]]:
+    """The parameters and offset components the rows identify (the SVD analysis): all, or
+    with `drop` the independent ones (the tool's rotations last), the others returned with
+    their reasons; else IdentifiabilityError."""
+    r, rw, J = start
+    Jw = (J * problem.weights[:, :, None]).reshape(-1, J.shape[-1])
+    names = problem.names
+    ident = analyse_matrix(Jw, names, rows=problem.n_rows)
+    if ident.full_rank:
+        return problem, x, start, {}
+    if not drop:
+        raise IdentifiabilityError(
+            f"model {problem.model.name}: the measurements identify only {ident.rank} of "
+            f"{len(names)} parameters ({ident.describe()})"
+        )
+    kept, reasons = independent_columns(Jw, names, _order(problem.model, names), ident.rank)
+    problem, sel = _keep(problem, kept)
+    return problem, x[sel], (r, rw, J[:, :, sel]), dict(reasons)
+
+
+def _keep(problem: _Problem, kept: tuple[str, ...]) -> tuple[_Problem, list[int]]:
+    """The problem reduced to the parameters `kept` and their columns in the full one."""
+    names = problem.names
+    nm, no = len(problem.model.parameters), int(problem.free.sum())
+    keep_m = [n for n in problem.model.parameters if n in kept]
+    free, turn = problem.free.copy(), problem.turn.copy()
+    for mask, first in ((free, nm), (turn, nm + no)):
+        for k, (t, c) in enumerate(zip(*np.nonzero(mask))):
+            if names[first + k] not in kept:
+                mask[t, c] = False
+    sel = [i for i, n in enumerate(names) if n in kept]
+    model = Model(problem.model.name, problem.model.structure, tuple(keep_m))
+    return replace(problem, model=model, free=free, turn=turn), sel
+
+
+def identify_targets(
+    model: Model,
+    rows: Rows,
+    *,
+    base_T: np.ndarray | None = None,
+    tool_T: np.ndarray | None = None,
+    max_iterations: int = 50,
+    tolerance: float = 1e-10,
+    robust: bool = True,
+    alpha: float = ALPHA,
+    drop_unidentifiable: bool | None = None,
+    max_rounds: int = 20,
+) -> Calibration:
+    """Identify `model` and every target's offset from measurement rows (`Rows`): the gauge,
+    registration and weighting of the module docstring. robust: iterative rejection of
+    outlying rows (calib.fit.robust) on scores scaled by each row's own sigma. The keywords are
+    those of calib.fit.identify.FitOptions (`fit_rows` takes one directly)."""
+    options = FitOptions(
+        base_T=base_T, tool_T=tool_T, max_iterations=max_iterations, tolerance=tolerance,
+        robust=robust, alpha=alpha, drop_unidentifiable=drop_unidentifiable,
+        max_rounds=max_rounds,
+    )  # fmt: skip
+    return fit_rows(model, rows, options)
+
+
+def fit_rows(model: Model, rows: Rows, options: FitOptions) -> Calibration:
+    """identify_targets with FitOptions (their sigma_pos, sigma_rot and chunk do not apply:
+    each row has its own sigma). Raises CalibError for a starting x0, which it does not take."""
+    if options.x0 is not None:
+        raise CalibError("x0 does not apply to a fit of targets (it starts at the nominal robot)")
+    with one_blas_thread():
+        return _identify_targets(model, rows, options)
+
+
+def _start(
+    model: Model, rows: Rows, base_T: np.ndarray | None, tool_T: np.ndarray | None
+) -> _Problem:
+    """The registration and gauge: a problem at the nominal parameters."""
+    x0 = np.zeros(len(model.parameters))
+    try:
+        flange = model.evaluate(rows.q, x0).poses
+    except SingularConfigurationError as exc:
+        if exc.pose is not None and 0 <= exc.pose < len(rows.labels):
+            raise exc.named(rows.labels[exc.pose]) from None
+        raise
+    B, u = register_targets(flange, rows)
+    gauge = choose_gauge(rows, u)
+    R_probe = None
+    if gauge.kind == "probe":
+        sel = rows.target == gauge.frame[0]
+        sel &= rows.has_orientation
+        # R_M = R_B R_F R_T: the tool rotation as the average of R_F^T R_B^T R_M
+        R_probe = project_to_rotation(
+            np.einsum("nji,jk,nkl->il", flange[sel, :3, :3], B[:3, :3].T, rows.rotations[sel])
+        )
+    T, o = tool_from_offsets(u, gauge, R_probe)
+    if not model.structure.tool:  # no tool parameters: the offsets carry the whole tool
+        gauge = Gauge(gauge.kind, gauge.frame, np.ones_like(gauge.free), gauge.turns)
+        if gauge.kind == "probe":
+            gauge.free[gauge.frame[0]] = False
+        T = transform_from_rt(np.eye(3) if R_probe is None else R_probe, np.zeros(3))
+        o = u
+    if not model.structure.base:  # measured in the robot's base frame
+        B = np.eye(4)
+    if base_T is not None:
+        B = np.asarray(base_T, float)
+    if tool_T is not None:
+        T = np.asarray(tool_T, float)
+    R0 = np.tile(np.eye(3), (len(rows.names), 1, 1))
+    for t in np.flatnonzero(gauge.turns):
+        # R_M = R_B R_F R_T R_t: each further probe's rotation as the average of its rows'
+        sel = (rows.target == t) & rows.has_orientation
+        R_FT = np.einsum("nij,jk->nik", flange[sel, :3, :3], T[:3, :3])
+        R0[t] = project_to_rotation(
+            np.einsum("nji,jk,nkl->il", R_FT, B[:3, :3].T, rows.rotations[sel])
+        )
+    turn = np.repeat(gauge.turns[:, None], 3, axis=1)
+    return _Problem(model, rows, B, T, gauge.free, o, turn, R0)
+
+
+def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibration:
+    """The stages: registration and gauge (`_start`), the fit, the outlier rejection, the
+    result."""
+    n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
+    problem = _start(model, rows, options.base_T, options.tool_T)
+    n_par = len(problem.names)
+    if n_meas < n_par:
+        raise CalibError(
+            f"{len(rows)} rows give {n_meas} measurement rows, fewer than the {n_par} "
+            f"parameters of model {model.name} and the target offsets"
+        )
+    drop = (
+        not bool(np.all(rows.has_orientation))
+        if options.drop_unidentifiable is None
+        else options.drop_unidentifiable
+    )
+    x = problem.start()
+    fit = _fit(problem, x, options, drop)
+    report = None
+    if options.robust:
+        fit, report = _reject_outliers(fit, rows, options, drop)
+    return _calibration(fit, report, rows)
+
+
+def _reject_outliers(
+    fit: _Fit, rows: Rows, options: FitOptions, drop: bool
+) -> tuple[_Fit, RobustReport]:
+    """Iterative rejection (calib.fit.robust.reject_iteratively) on scores scaled by each row's
+    sigma: refit without the rows above the threshold until the rejected set is stable. The
+    last fit (its residuals those of every row) and the report."""
+    W = _weights(rows)
+    k = np.where(rows.has_orientation, 6, 3)
+
+    def score(f: _Fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r = replace(f.problem, rows=rows).evaluate(f.x, False)[0]
+        return r, np.sum((r * W) ** 2, axis=1), k
+
+    def refit(f: _Fit, kept: np.ndarray) -> _Fit:
+        new = _fit(replace(f.problem, rows=rows.subset(kept)), f.x, options, drop)
+        new.dropped = {**f.dropped, **new.dropped}
+        return new
+
+    done = reject_iteratively(
+        fit, score, refit, options.alpha, options.max_rounds, "rows",
+        "the sigma columns / --noise-mm",
+    )  # fmt: skip
+    done.fit.residuals = done.residuals
+    return done.fit, done.report(options.alpha, lambda i: rows.labels[i])
+
+
+def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibration:
+    """The Calibration of a fit: the model's parameters and covariance (a-posteriori variance
+    factor), the frames, every target's offset and std."""
+    problem, x, history, cov = fit.problem, fit.x, fit.history, fit.cov
+    nm, no = len(problem.model.parameters), int(problem.free.sum())
+    o = problem.offsets(x)
+    std = np.zeros_like(o)
+    std[problem.free] = np.sqrt(np.diag(cov)[nm : nm + no])
+    rstd = np.zeros_like(o)
+    rstd[problem.turn] = np.sqrt(np.diag(cov)[nm + no :])
+    R = problem.rotations(x)
+    turned = np.asarray(problem.turn.any(axis=1), dtype=bool)
+    targets = tuple(
+        TargetOffset(
+            name=nmx, offset=o[t], std=std[t],
+            orientation=bool(np.any(rows.has_orientation[rows.target == t])),
+            rotation=R[t] if turned[t] else None,
+            rotation_std=rstd[t] if turned[t] else None,
+        )
+        for t, nmx in enumerate(rows.names)
+    )  # fmt: skip
+    sig_pos = float(np.median(rows.sigma[:, 3:]))
+    sig_rot = float(np.median(rows.sigma[:, :3]))
+    extra: dict[str, Any] = {
+        "prior": fit.prior,
+        "stopped": fit.stopped,
+        "poorly_determined": fit.poor,
+    }
+    return Calibration(
+        model=problem.model,
+        x=x[:nm],
+        cov=cov[:nm, :nm],
+        base_T=problem.base_T,
+        tool_T=problem.tool_T,
+        iterations=len(history) - 1,
+        converged=fit.converged,
+        history=tuple(history),
+        sigma_pos=sig_pos,
+        sigma_rot=sig_rot,
+        variance_factor=fit.variance_factor,
+        n_poses=len(problem.rows),
+        extra=extra,
+        dropped=tuple(fit.dropped.items()),
+        robust=report,
+        residuals=fit.residuals,
+        targets=targets,
+    )
+
+
+# --- datasets: the `target` and sigma columns -------------------------------------------------
+
+TARGET_COLUMN = "target"
+SIGMA_COLUMN = "sigma_mm"
+SIGMA_AXES = ("sigma_x_mm", "sigma_y_mm", "sigma_z_mm")
+SIGMA_ROT_COLUMN = "sigma_deg"
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One thing wrong with a dataset: the file's line (None: the whole file), the column
+    (None: the row), the message. `fatal`: the file cannot be used as it is."""
+
+    row: int | None
+    column: str | None
+    message: str
+    fatal: bool = True
+
+    def line(self, path: str) -> str:
+        where = [path]
+        if self.row is not None:
+            where.append(f"row {self.row}" + (f", column {self.column}" if self.column else ""))
+        elif self.column:
+            where.append(f"column {self.column}")
+        return ": ".join(where) + f": {self.message}"
+
+
+def has_target_columns(data: Any) -> bool:
+    """Whether a dataset needs calib.fit.targets: a target column or per-row sigma columns."""
+    cols = set(data.extra)
+    return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES} & cols)
+
+
+def configuration_keys(data: Any) -> list[str]:
+    """Which configuration each row belongs to: the same joint values and, when the file has
+    one, the same pose_id (a pose_id reused for other joints is another configuration, and
+    joints read anew for each point leave each point a configuration of its own)."""
+    joints = [",".join(repr(float(v)) for v in row) for row in data.q]
+    if "pose_id" in data.extra:
+        return [f"{p.strip()}|{j}" for p, j in zip(data.extra["pose_id"], joints)]
+    return joints
+
+
+def _line(data: Any, i: int) -> int:
+    return int(data.rows[i]) if data.rows is not None else i + 2
+
+
+def target_findings(data: Any) -> list[Finding]:
+    """Everything wrong with a dataset's target and sigma columns, every row of it."""
+    out: list[Finding] = []
+    ex = data.extra
+    if TARGET_COLUMN in ex:
+        seen: dict[tuple[str, str], int] = {}
+        keys = configuration_keys(data)
+        for i, (t, key) in enumerate(zip(ex[TARGET_COLUMN], keys)):
+            name = t.strip()
+            if not name:
+                out.append(Finding(_line(data, i), TARGET_COLUMN, "empty target name"))
+                continue
+            if (key, name) in seen:
+                out.append(
+                    Finding(
+                        _line(data, i), TARGET_COLUMN,
+                        f"target {name!r} twice in one configuration (also row "
+                        f"{seen[(key, name)]})",
+                    )
+                )  # fmt: skip
+            else:
+                seen[(key, name)] = _line(data, i)
+    axes = [c for c in SIGMA_AXES if c in ex]
+    if SIGMA_COLUMN in ex and axes:
+        out.append(
+            Finding(None, SIGMA_COLUMN, f"both {SIGMA_COLUMN} and {axes[0]}: give one or the other")
+        )
+    if axes and len(axes) != 3:
+        absent = next(c for c in SIGMA_AXES if c not in ex)
+        out.append(Finding(None, absent, "per-axis sigma needs sigma_x_mm,sigma_y_mm,sigma_z_mm"))
+    for c in [SIGMA_COLUMN, SIGMA_ROT_COLUMN, *axes]:
+        if c not in ex:
+            continue
+        for i, cell in enumerate(ex[c]):
+            text = cell.strip()
+            if c == SIGMA_ROT_COLUMN and not text and not data.has_orientation[i]:
+                continue  # no orientation, no orientation sigma needed
+            msg = _sigma_problem(text)
+            if msg:
+                out.append(Finding(_line(data, i), c, msg))
+    return out
+
+
+def _sigma_problem(text: str) -> str | None:
+    if not text:
+        return "missing sigma (the column is given, so every row needs one)"
+    try:
+        v = float(text)
+    except ValueError:
+        return f"not a number: {text!r}"
+    if not math.isfinite(v) or v <= 0:
+        return f"sigma must be a positive number, got {text}"
+    return None
+
+
+def rows_from_dataset(
+    data: Any, sigma_pos: float = 5e-5, sigma_rot: float = math.radians(0.01)
+) -> Rows:
+    """A dataset (calib.data.dataset.Dataset) as fit rows: its target column (default one target,
+    "probe") and sigma columns (default the scalars). Raises CalibError with the first
+    finding of `target_findings`."""
+    problems = target_findings(data)
+    if problems:
+        raise CalibError(problems[0].line(data.path))
+    ex = data.extra
+    n = len(data)
+    sigma = np.empty((n, 6))
+    sigma[:, :3] = sigma_rot
+    sigma[:, 3:] = sigma_pos
+    if SIGMA_COLUMN in ex:
+        sigma[:, 3:] = 1e-3 * np.array([float(v) for v in ex[SIGMA_COLUMN]])[:, None]
+    elif SIGMA_AXES[0] in ex:
+        sigma[:, 3:] = 1e-3 * np.array([[float(ex[c][i]) for c in SIGMA_AXES] for i in range(n)])
+    if SIGMA_ROT_COLUMN in ex:
+        for i, cell in enumerate(ex[SIGMA_ROT_COLUMN]):
+            if cell.strip():
+                sigma[i, :3] = math.radians(float(cell))
+    target = [t.strip() for t in ex[TARGET_COLUMN]] if TARGET_COLUMN in ex else None
+    return make_rows(
+        data.q,
+        data.positions,
+        data.rotations,
+        has_orientation=data.has_orientation,
+        target=target,
+        sigma=sigma,
+        labels=[data.row_label(i) for i in range(n)],
+    )
+
+
+def identify_rows_dataset(model: Model, data: Any, options: FitOptions) -> Calibration:
+    """fit_rows on a dataset, its rows without sigma columns weighted by the options'
+    sigma_pos and sigma_rot (calib.fit.fit_dataset names its rejected rows)."""
+    rows = rows_from_dataset(data, options.sigma_pos, options.sigma_rot)
+    return fit_rows(model, rows, options)
+
+
+@dataclass(frozen=True)
+class FitJacobian:
+    """The fit's linear problem at the start (nominal robot, registered frames and offsets):
+    `names` the parameters (the model's, then the free target offsets'), `jacobian` (N, 6, P)
+    of every row's predicted target pose [rotation; position], `weights` (N, 6) (1 / sigma; 0
+    for the orientation rows of a row without one), and, as the fit decides, the parameters it
+    `keeps` and those it drops with the reason (`dropped`)."""
+
+    names: tuple[str, ...]
+    jacobian: np.ndarray
+    weights: np.ndarray
+    keeps: tuple[str, ...]
+    dropped: dict[str, str]
+
+    @property
+    def weighted(self) -> np.ndarray:
+        """(N, 6, P) the Jacobian divided by each row's sigma."""
+        return self.jacobian * self.weights[:, :, None]
+
+
+def fit_jacobian(model: Model, rows: Rows, drop: bool | None = None) -> FitJacobian:
+    """The fit's Jacobian of `rows` and the parameters it identifies. drop: drop what the rows
+    cannot identify (default: when some row has no orientation, as identify_targets); else an
+    IdentifiabilityError names what is missing."""
+    names, J, W, Jw = _nominal_jacobian(model, rows)
+    ident = analyse_matrix(Jw, names, rows=Jw.shape[0])
+    kept, dropped = names, {}
+    if not ident.full_rank:
+        if not (not bool(np.all(rows.has_orientation)) if drop is None else drop):
+            raise IdentifiabilityError(
+                f"model {model.name}: the measurements identify only {ident.rank} of "
+                f"{len(names)} parameters ({ident.describe()})"
+            )
+        kept, reasons = independent_columns(Jw, names, _order(model, names), ident.rank)
+        dropped = dict(reasons)
+    return FitJacobian(names, J, W, tuple(n for n in names if n in kept), dropped)
+
+
+def analyse_rows(model: Model, rows: Rows) -> tuple[tuple[str, ...], Any]:
+    """The parameters (the model's and the free target offsets') and their identifiability
+    (calib.fit.identifiability.Identifiability) at the nominal robot and registered frames."""
+    names, _, _, Jw = _nominal_jacobian(model, rows)
+    return names, analyse_matrix(Jw, names, rows=Jw.shape[0])
+
+
+def _nominal_jacobian(model: Model, rows: Rows):
+    """The parameters' names, the Jacobian (N, 6, P) at the nominal robot and registered
+    frames, the rows' weights (N, 6), and the weighted Jacobian's nonzero rows (M, P)."""
+    problem = _start(model, rows, None, None)
+    J = problem.evaluate(problem.start(), True)[2]
+    assert J is not None
+    W = _weights(rows)
+    Jw = (J * W[:, :, None]).reshape(-1, J.shape[-1])
+    return problem.names, J, W, Jw[np.any(Jw != 0, axis=1)]
+
+
+def registered_nominal_rows(model: Model, rows: Rows, options: FitOptions) -> Calibration:
+    """The nominal robot where fit_rows starts: every parameter at nominal, the base, the
+    probe frame and every target's offset (and a further 6-DoF probe's rotation) as `_start`
+    registers them on `rows` (`register_targets` and the gauge). A Calibration, so that it
+    predicts like a fitted one (a baseline for held-out errors); zero covariance, variance
+    factor NaN (nothing was fitted)."""
+    problem = _start(model, rows, options.base_T, options.tool_T)
+    x = problem.start()
+    nm = len(model.parameters)
+    o, R = problem.offsets(x), problem.rotations(x)
+    turned = np.asarray(problem.turn.any(axis=1), dtype=bool)
+    targets = tuple(
+        TargetOffset(
+            name=name, offset=o[t], std=np.zeros(3),
+            orientation=bool(np.any(rows.has_orientation[rows.target == t])),
+            rotation=R[t] if turned[t] else None,
+            rotation_std=np.zeros(3) if turned[t] else None,
+        )
+        for t, name in enumerate(rows.names)
+    )  # fmt: skip
+    return Calibration(
+        model=model, x=x[:nm], cov=np.zeros((nm, nm)), base_T=problem.base_T,
+        tool_T=problem.tool_T, iterations=0, converged=True, history=(),
+        sigma_pos=float(np.median(rows.sigma[:, 3:])),
+        sigma_rot=float(np.median(rows.sigma[:, :3])),
+        variance_factor=math.nan, n_poses=len(rows), targets=targets,
+    )  # fmt: skip
