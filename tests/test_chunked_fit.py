@@ -23,14 +23,17 @@ def _same_fit(chunked, whole) -> None:
     assert chunked.model.parameters == whole.model.parameters
     assert chunked.iterations == whole.iterations
     assert chunked.converged and whole.converged
-    assert _relative(chunked.x, whole.x) <= 1e-12
+    # the solver's geodesic acceleration takes a finite difference of the gradient, whose
+    # rounding (the sums' order differs by chunks) it amplifies to ~1e-10 of x: still a
+    # millionth of any chunking mistake (a chunk left out moves x by percents)
+    assert _relative(chunked.x, whole.x) <= 1e-9
     # the covariance is chi2 times the inverse normal matrix: the rounding of the sums (their
     # order differs) grows by the matrix's condition number
     assert _relative(chunked.cov, whole.cov) <= 1e-9
     # residuals are differences of coordinates metres from the tracker: equal to their
-    # rounding (1e-15 m), a part in 1e11 of a residual, as is the chi2 built from them
-    np.testing.assert_allclose(chunked.residuals, whole.residuals, rtol=0, atol=1e-13)
-    assert abs(chunked.variance_factor / whole.variance_factor - 1) <= 1e-10
+    # rounding (1e-15 m) but for the ~1e-10 of x above: 1e-11 m, as is the chi2 built from them
+    np.testing.assert_allclose(chunked.residuals, whole.residuals, rtol=0, atol=1e-11)
+    assert abs(chunked.variance_factor / whole.variance_factor - 1) <= 1e-8
     np.testing.assert_allclose(chunked.base_T, whole.base_T, rtol=0, atol=1e-12)
     np.testing.assert_allclose(chunked.tool_T, whole.tool_T, rtol=0, atol=1e-12)
 

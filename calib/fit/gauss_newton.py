@@ -226,22 +226,19 @@ class _Stop:
             predicted <= self.tolerance * cost or predicted <= 1e-30 or data_cost <= self.floor
         )
 
-    def reason(self, system: _System, cost: float, data_cost: float) -> tuple[str | None, float]:
-        """Why the fit has converged here (None: it has not), and the Gauss-Newton step's
-        largest move in units of the parameters' std."""
+    def reason(self, system: _System, cost: float, data_cost: float) -> str | None:
+        """Why the fit has converged here (None: it has not)."""
         step = _solve(system.A, system.chol, system.g)
         predicted = _predicted_gain(system.A, step, system.g)
         if data_cost <= self.floor:
-            return "floor", 0.0
+            return "floor"
         if self.gains_nothing(predicted, cost, data_cost):
-            return "gain", 0.0
+            return "gain"
         variance_factor = 2.0 * data_cost / self.dof
         std = np.sqrt(variance_factor * np.clip(np.diag(_inverse(system.A, system.chol)), 0, None))
         if np.all(np.abs(step) <= STEP_FRACTION * std):  # both scaled by the column norms
-            return "step", 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            moves = float(np.nanmax(np.where(std > 0, np.abs(step) / std, np.inf)))
-        return None, moves
+            return "step"
+        return None
 
 
 def iterate(
@@ -267,17 +264,14 @@ def iterate(
             normals = problem.normals(J)
         system = _system(normals, rw, x, prior)
         cost = data_cost + prior_cost
-        reason, moves = stop.reason(system, cost, data_cost)
+        reason = stop.reason(system, cost, data_cost)
         if reason is not None:
             progress.record(steps, cost, r, mu, 0.0)
             break
         if J is None:  # the chord test failed: the Jacobian here after all
             J = problem.evaluate(x, True)[2]
             continue  # the loop's head builds the normal equations at x
-        # far from the solution (steps beyond the parameters' std) the geodesic acceleration
-        # bends the steps along the valley; within it plain Gauss-Newton converges
-        # quadratically, and ends where the same fit by another route ends (chunks)
-        trial, mu = _damped_step(problem, x, system, prior, cost, mu, rw, moves > 1.0)
+        trial, mu = _damped_step(problem, x, system, prior, cost, mu, rw)
         if trial is None:
             reason = "damping"
             progress.record(steps, cost, r, mu, 0.0)
@@ -303,7 +297,6 @@ def _damped_step(
     cost: float,
     mu: float,
     rw: np.ndarray,
-    accelerate: bool = True,
 ) -> tuple[_Trial | None, float]:
     """The step from x, damped by mu (relative to the diagonal) and retried with more
     damping until it lowers the cost: the trial (None when none does up to MAX_DAMPING) and
@@ -320,7 +313,7 @@ def _damped_step(
         predicted = _predicted_gain(A, v, g)
         if predicted <= 1e-30 * max(cost, 1e-300):  # damped to nothing
             return None, mu
-        a = _acceleration(problem, x, system, damped, v, rw) if accelerate else None
+        a = _acceleration(problem, x, system, damped, v, rw)
         if a is not None and np.linalg.norm(a) <= ACCELERATION_RATIO * np.linalg.norm(v):
             v_step = v + 0.5 * a
         else:
