@@ -144,23 +144,23 @@ def test_the_step_criterion_stops_a_walk_along_a_flat_direction():
 
 
 def test_the_step_criterion_is_the_same_in_any_units():
-    """Rosenbrock with x1 measured in units 1e4 times larger (u1 = 1e4 x1: its column 1e4
-    times smaller) is the same problem: the same iterations and the same solution (u1 = 1e4).
-    Catches the step criterion comparing the column-scaled step with an unscaled std (in
-    other units it stops early or late)."""
+    """Rosenbrock with both parameters in units 1e4 times larger (u = 1e4 x: every column
+    1e4 times smaller) is the same problem: the same costs along the way, the same solution
+    (u = 1e4 (1, 1)). Catches the step criterion comparing the column-scaled step with the std
+    in the parameters' own units (in other units it stops early, or never)."""
     base = run(rosenbrock(), [-1.2, 1.0])
     k = 1e4
     scaled = Scalar(
-        lambda u: np.array([10.0 * (u[1] - (u[0] / k) ** 2), 1.0 - u[0] / k]),
-        lambda u: np.array([[-20.0 * u[0] / k**2, 10.0], [-1.0 / k, 0.0]]),
+        lambda u: np.array([10.0 * (u[1] / k - (u[0] / k) ** 2), 1.0 - u[0] / k]),
+        lambda u: np.array([[-20.0 * u[0] / k**2, 10.0 / k], [-1.0 / k, 0.0]]),
         2,
     )
-    s = run(scaled, [-1.2 * k, 1.0])
+    s = run(scaled, [-1.2 * k, 1.0 * k])
     assert s.converged and abs(s.steps - base.steps) <= 2  # the last at rounding level
     np.testing.assert_allclose(
         [h.cost for h in s.history[:15]], [h.cost for h in base.history[:15]], rtol=1e-6
     )
-    np.testing.assert_allclose(s.x, [k, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(s.x, [k, k], rtol=1e-6)
 
 
 def test_a_prior_of_zero_precision_changes_nothing():
