@@ -113,6 +113,7 @@ def test_map_estimate_and_posterior_covariance_in_closed_form():
     precision = np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
     prior = gn.Prior(precision)
     s = run(problem, np.zeros(4), prior=prior)
+    assert s.converged and s.reason in ("gain", "step"), s.reason  # not stalled by damping
     expected = np.linalg.solve(A.T @ A + np.diag(precision), A.T @ y)
     chi2 = float(np.sum((A @ expected - y) ** 2))
     vf_expected = chi2 / (len(y) - 4)
