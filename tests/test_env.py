@@ -267,4 +267,6 @@ def test_validation_fit_starts_from_the_previous_one(monkeypatch: pytest.MonkeyP
     )
     V = env.validation_true
     e = pose_error_stats(cold.predict(env.validation_q), V[:, :3, 3], V[:, :3, :3])
-    assert env.validation_error_mm == pytest.approx(e["position_mm"]["mean"], rel=1e-6)
+    # the same fit up to the solver's step criterion (it stops once the remaining step moves
+    # every parameter by less than 0.1 % of its std: warm and cold starts end within that)
+    assert env.validation_error_mm == pytest.approx(e["position_mm"]["mean"], rel=1e-3)
