@@ -254,7 +254,9 @@ def test_cli_calibrates_an_irb120_dataset_in_abb_convention(tmp_path):
     write_dataset(data, q, true, columns=robot.joint_columns)
     assert read_dataset(data, robot.joint_columns).q.shape == (60, 6)
     out = tmp_path / "PARAMS.json"
-    r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out", str(out))
+    # exact data: the plain fit (the prior's MAP is deliberately biased towards nominal)
+    r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out",
+            str(out), "--prior", "none")  # fmt: skip
     assert r.returncode == 0, r.stderr
     params = json.loads(out.read_text())
     assert params["robot"] == "abb_irb120"
