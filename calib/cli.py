@@ -67,9 +67,11 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from calib.data.dataset import read_dataset
     from calib.data.outputs import plan_outputs
+    from calib.fit.coverage import coverage_markdown
     from calib.fit.fit_dataset import calibrate_dataset
     from calib.fit.models import make_model
     from calib.fit.plausibility import refuse_doubtful
+    from calib.fit.prior import report_markdown
     from calib.robot.description import load_robot
     from calib.use.export import calibrated_robot_toml, summary_markdown, targets_markdown
 
@@ -100,6 +102,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     cal = replace(cal, extra=extra)
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    summary += coverage_markdown(cal.extra.get("coverage") or {})
+    summary += report_markdown(cal.extra.get("prior") or {})
     if payload:
         summary += _payload_line(payload["payload"])
     if cal.targets:
@@ -293,7 +297,8 @@ def _fold_progress(result: Any, k: int, prefix: str = "") -> None:
 
 
 def _fit_options(args: argparse.Namespace) -> Any:
-    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust)."""
+    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust,
+    --prior)."""
     from calib.fit.identify import FitOptions
 
     return FitOptions(
@@ -301,6 +306,7 @@ def _fit_options(args: argparse.Namespace) -> Any:
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
         rejection=args.rejection,
+        prior=args.prior != "none",
     )
 
 
@@ -348,7 +354,17 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
-DOUBTFUL = 3  # exit status of a result the tool doubts (docs/getting-started.md, interfaces.md)
+def _warn_outside(cal: Any, q: Any, labels: list[str], what: str) -> None:
+    """One warning line on stderr naming the rows whose joints leave the ranges the
+    calibration covered (calib.fit.coverage); the exit status is not changed."""
+    from calib.fit.coverage import outside_warning
+
+    line = outside_warning(cal, q, labels, what)
+    if line is not None:
+        print(f"h4: warning: {line}", file=sys.stderr)
+
+
+DOUBTFUL = 3  # exit status of a result the tool doubts (README, docs/interfaces.md)
 
 
 def _check_robot(args: argparse.Namespace, cal: object) -> None:
@@ -430,6 +446,7 @@ def _compensate(args: argparse.Namespace) -> None:
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     plan.write({"joints": "\n".join(lines) + "\n"})
+    _warn_outside(cal, result.q[idx], [targets.row_label(int(i)) for i in idx], targets.path)
     near = [i for i in idx if result.start[i] == "the nominal solution"]
     moved = np.degrees(np.abs(result.corrections[near]).max()) if near else 0.0
     print(
@@ -801,6 +818,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
+    _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
     from calib.errors import SingularConfigurationError
 
     try:
@@ -1077,6 +1095,15 @@ def _add_fit_flags(p: Any) -> None:
         help="what makes a row an outlier: neighbours (default), fitting worse than the rest AND "
         "disagreeing with the rows near it in joint space or its configuration's other targets; "
         "misfit, fitting worse alone (rejects a sweep's end the model merely fits badly)",
+    )
+    p.add_argument(
+        "--prior",
+        choices=["description", "none"],
+        default="description",
+        help="MAP fit with a Gaussian prior on the chain's link deviations, its sizes from the "
+        "description's [plausibility] prior_length_m / prior_angle_deg (default 2 mm, 0.2 deg), "
+        "so a direction the data barely determine moves only as far as they pay for; none: "
+        "plain least squares (docs/real-campaigns.md)",
     )
     p.add_argument(
         "--max-deviation-mm",

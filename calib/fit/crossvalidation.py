@@ -183,6 +183,12 @@ class FoldResult:
     # a fold whose fit rejected rows: the held-out errors of the same fit without rejection
     # (None: nothing rejected, the two are the same fit)
     without_rejection: Errors | None = None
+    # the fit's iterations, whether it converged and why it stopped (calib.fit.gauss_newton)
+    iterations: int | None = None
+    converged: bool | None = None
+    stopped: str | None = None
+    # the fold's calibration itself (not written to the report)
+    calibration: Calibration | None = field(default=None, repr=False, compare=False)
 
     @property
     def ratio(self) -> float | None:
@@ -210,6 +216,9 @@ class FoldResult:
             "residual_correction": self.correction,
             "outside_correction": list(self.outside),
             "correction_configurations": self.learned_from,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "stopped": self.stopped,
         }
 
 
@@ -236,6 +245,8 @@ def run_fold(
                                                               bounds)]),
             **_correction_fields(cal, test),
             without_rejection=_without_rejection(cal, model, train, test, options, bounds),
+            iterations=cal.iterations, converged=cal.converged,
+            stopped=cal.extra.get("stopped"), calibration=cal,
         )  # fmt: skip
     except CalibError as exc:
         return replace(base, error=str(exc))
@@ -437,6 +448,16 @@ def _ratio(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def _convergence_line(cv: CrossValidation) -> str:
+    """How the folds' fits converged: all, in how many iterations, or which did not."""
+    its = [f.iterations for f in cv.fitted if f.iterations is not None]
+    span = f"{min(its)}-{max(its)}" if its and min(its) != max(its) else f"{its[0] if its else 0}"
+    bad = [f.fold for f in cv.fitted if f.converged is False]
+    if not bad:
+        return f"Every fold's fit converged, in {span} iterations."
+    return f"Folds {', '.join(map(str, bad))} did NOT converge (iterations {span}; the others did)."
+
+
 def report_markdown(cv: CrossValidation, title: str) -> str:
     """The folds as a markdown table (positions mm; orientations deg where measured), the
     pooled line, the notes."""
@@ -497,6 +518,7 @@ def report_markdown(cv: CrossValidation, title: str) -> str:
             + f"; {far} held-out rows were too far from their fold's calibration configurations "
             "for it (reduced or zero there).",
         ]  # fmt: skip
+    lines += ["", _convergence_line(cv)] if cv.fitted else []
     lines += [""] + [f"- fold {f.fold}: {_status(f)}" for f in cv.folds if f.error or f.doubts]
     lines += [f"- note: {n}" for n in cv.notes]
     return "\n".join(lines).rstrip() + "\n"

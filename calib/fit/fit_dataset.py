@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from calib.blas import one_blas_thread
+from calib.fit.coverage import coverage
 from calib.fit.identify import (
     Calibration,
     FitOptions,
@@ -45,6 +46,9 @@ def calibrate_dataset(
     cal = identify_dataset(model, data, **_keywords(options))
     if has_residual(model.name):
         cal = with_correction(cal, data, options)
+    extra = dict(cal.extra)
+    poor = extra.pop("poorly_determined", [])
+    cal = replace(cal, extra={**extra, "coverage": coverage(model.robot, data.q, poor)})
     configurations = distinct_configurations(data.q, data.extra.get(TARGET_COLUMN))
     return cal, doubts(cal, data.has_orientation, configurations=configurations, bounds=bounds)
 

@@ -28,9 +28,11 @@ from scipy.linalg import lapack
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
 from calib.fit import params_check as pc
+from calib.fit.coverage import checked_coverage
 from calib.fit.gauss_newton import (
     Iteration,
     Normals,
+    Prior,
     Solution,
     covariance,
     dense_normals,
@@ -41,6 +43,7 @@ from calib.fit.gauss_newton import (
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.fit.models import Model, make_model
 from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
+from calib.fit.prior import data_poorly_determined, make_prior, prior_report
 from calib.fit.robust import (
     ALPHA,
     REJECTIONS,
@@ -277,6 +280,12 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
             # what the robot carried during the measurements (calib.use.compensation reads it)
             **({"payload": data["payload"]} if data.get("payload") is not None else {}),
+            # the joint ranges measured (calib.fit.coverage: evaluate and compensate warn)
+            **(
+                {"coverage": checked_coverage(data["coverage"], where)}
+                if data.get("coverage") is not None
+                else {}
+            ),
         },
     )
 
@@ -519,6 +528,9 @@ class FitOptions:
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
+    prior: a MAP fit, the chain's link deviations under the description's prior (calib.fit.prior);
+    off in the library (the paper's plain least squares, which its reproductions check), on
+    in `h4 calibrate` and `h4 crossvalidate` (`--prior none` turns it off there).
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -534,6 +546,7 @@ class FitOptions:
     rejection: str = "neighbours"
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
+    prior: bool = False
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -675,16 +688,25 @@ def _identify(model: Model, data: Measurements, options: FitOptions) -> Calibrat
     problem, x, start, normals, dropped = _identifiable(
         problem, x, start, options.drop_unidentifiable
     )
-    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
-    return _calibration(problem, solution, dropped)
+    prior = make_prior(model.robot, problem.model.parameters) if options.prior else None
+    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance, prior)
+    return _calibration(problem, solution, dropped, prior)
 
 
 def _calibration(
-    problem: _PoseProblem, solution: Solution, dropped: tuple[tuple[str, str], ...]
+    problem: _PoseProblem,
+    solution: Solution,
+    dropped: tuple[tuple[str, str], ...],
+    prior: Prior | None = None,
 ) -> Calibration:
-    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance), the frames,
-    the weights' sigma, the dropped parameters, the residuals of the poses fitted."""
-    cov, variance_factor = covariance(final_normals(problem, solution), solution.cost, problem.rows)
+    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance, with the
+    prior), the frames, the weights' sigma, the dropped parameters, the residuals of the poses
+    fitted, what the prior held (calib.fit.prior) and why the iteration stopped."""
+    normals = final_normals(problem, solution)
+    cov, variance_factor = covariance(normals, solution.cost, problem.rows, prior)
+    names = problem.model.parameters
+    report = prior_report(problem.model.robot, names, solution.x, prior, normals, cov,
+                          variance_factor)  # fmt: skip
     return Calibration(
         model=problem.model,
         x=solution.x,
@@ -700,6 +722,11 @@ def _calibration(
         n_poses=len(problem.data),
         dropped=dropped,
         residuals=solution.r,
+        extra={
+            "prior": report,
+            "stopped": solution.reason,
+            "poorly_determined": data_poorly_determined(normals, variance_factor, names),
+        },
     )
 
 
@@ -730,6 +757,10 @@ class _PoseProblem:
     @property
     def has_orientation(self) -> np.ndarray:
         return self.data.has_orientation
+
+    @property
+    def n_rows(self) -> int:
+        return self.rows
 
     def evaluate(self, x: np.ndarray, jac: bool) -> _Point:
         if self.chunks is not None:
