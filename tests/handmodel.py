@@ -87,6 +87,16 @@ class HandRobot:
             return math.radians(t.get(f"{kind}_deg", 0.0))
         return float(t.get(f"{kind}_m", 0.0))
 
+    def mapped(self, variable: str, qv: dict[str, float]) -> float:
+        """The chain angle [rad] the controller's joint `variable` drives, before the link's
+        theta: `sign * q + offset + sum(coupling_k * q_k)` of its [joint_map] entry, the
+        joint value itself without one (read from the TOML here, not calib's JointMap)."""
+        m = self.data.get("joint_map", {}).get(variable, {})
+        out = m.get("sign", 1) * qv[variable] + math.radians(m.get("offset_deg", 0.0))
+        for other, k in m.get("coupling", {}).items():
+            out += k * qv[other]
+        return float(out)
+
     @property
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
         lim = self.data["limits"]
@@ -187,7 +197,7 @@ def forward(
         qv = dict(zip(hand.joints, qi, strict=True))
 
         def actuated(name: str, qv: dict[str, float] = qv) -> float:
-            return hand.nominal(name, "theta") + qv[hand.table(name)["variable"]]
+            return hand.nominal(name, "theta") + hand.mapped(hand.table(name)["variable"], qv)
 
         F = base_T @ base(
             *(e.get(f"{k}_0", 0.0) for k in ("a", "b", "alpha", "beta", "theta", "d"))

@@ -5,8 +5,10 @@ Oracles from outside the code under test: a kinematic truth of calib's serial mo
 on every parameter (exact data: the true model class must predict held-out rows to rounding,
 the nominal robot cannot), pose_ids written by the test (the folds must keep each one's rows
 together), a hand-run `h4 calibrate` + `h4 evaluate` on the fold's training and held-out
-rows, a hand registration of the nominal robot (calib.identify.register) on the training
-rows, and hand-made bad files."""
+rows, a registration of the nominal robot on the training rows written here with scipy (the
+rotations by least squares on SO(3), then the translations by linear least squares: what
+calib.identify.register's docstring defines, computed another way), and hand-made bad
+files."""
 
 from __future__ import annotations
 
@@ -17,13 +19,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from calib import crossvalidation
 from calib.cli import main
 from calib.dataset import read_dataset
 from calib.description import load_robot
 from calib.errors import CalibError
-from calib.identify import register
 from calib.transforms import transform_from_rt
 from tests.conftest import kinematic_truth, random_q, write_csv
 
@@ -136,9 +139,11 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     """Fold 2's held-out statistics are `h4 calibrate` on the other rows and `h4 evaluate
     --split validation` on its rows, with the same fit flags (a 6-DoF probe with noise, where
     --noise-mm / --noise-deg weigh positions against angles); the fit residual is evaluate on
-    the training rows; the baseline is the nominal robot registered (calib.identify.register)
-    on the training rows. Catches fit options not passed on, another fit than calibrate's,
-    and a baseline registered on all rows or on the held-out ones."""
+    the training rows; the baseline is the nominal robot registered on the training rows
+    (`_hand_register`, scipy); the pooled calibration residual is the mean of the folds'
+    means and the largest of their maxima. Catches fit options not passed on, another fit
+    than calibrate's, a baseline registered on all rows (14 % off here) or on the held-out
+    ones, and the pooled maximum as a mean of maxima (the worst residual understated)."""
     data = _campaign(tmp_path / "probe.csv", robot, n=24, smrs=False, noise_mm=0.03)
     flags = ["--model", "serial", "--noise-mm", "0.03", "--noise-deg", "0.006"]
     status, result, err = _run(capsys, str(data), *flags, "--folds", "3", "--seed", "5")
@@ -168,11 +173,41 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     nominal = make_model("serial", robot)
     zero = np.zeros(len(nominal.parameters))
     flange = nominal.evaluate(train.q, zero).poses
-    B, T = register(flange, train.positions, train.rotations, train.has_orientation)
+    B, T = _hand_register(flange, train.positions, train.rotations)
     predicted = B @ nominal.evaluate(test.q, zero).poses @ T
     dp = 1e3 * np.linalg.norm(predicted[:, :3, 3] - test.positions, axis=1)
-    assert fold["baseline"]["position_mm"]["mean"] == pytest.approx(dp.mean(), rel=1e-9)
-    assert fold["baseline"]["position_mm"]["max"] == pytest.approx(dp.max(), rel=1e-9)
+    # register() stops its rotation averages at 1e-5; it agrees to 1e-5 relative here
+    assert fold["baseline"]["position_mm"]["mean"] == pytest.approx(dp.mean(), rel=1e-4)
+    assert fold["baseline"]["position_mm"]["max"] == pytest.approx(dp.max(), rel=1e-4)
+    # the pooled fit residual: mean of the means, the largest maximum (they differ by fold)
+    res = [f["calibration_residual"]["position_mm"] for f in result["fold_results"]]
+    pooled = result["pooled"]["calibration_residual"]["position_mm"]
+    assert len({r["max"] for r in res}) == 3
+    assert pooled["max"] == pytest.approx(max(r["max"] for r in res), rel=1e-12)
+    assert pooled["mean"] == pytest.approx(np.mean([r["mean"] for r in res]), rel=1e-12)
+
+
+def _hand_register(flange: np.ndarray, positions: np.ndarray, rotations: np.ndarray):
+    """base_T, tool_T with measured ~ base_T flange tool_T, by scipy: the two rotations that
+    minimise sum |R_M - R_B R_F R_T|^2 (least_squares on rotation vectors from a Kabsch
+    start), then both translations by linear least squares in p_M = R_B (p_F + R_F t_T) +
+    t_B. Written apart from calib.identify.register (no alternation, no projection)."""
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    RB0 = Rotation.align_vectors(positions - positions.mean(0), pF - pF.mean(0))[0].as_matrix()
+    U, _, Vt = np.linalg.svd(np.sum(np.swapaxes(RF, 1, 2) @ RB0.T @ rotations, axis=0))
+    RT0 = U @ Vt
+
+    def rotations_residual(v: np.ndarray) -> np.ndarray:
+        RB = Rotation.from_rotvec(v[:3]).as_matrix()
+        RT = Rotation.from_rotvec(v[3:]).as_matrix()
+        return (rotations - RB @ RF @ RT).ravel()
+
+    start = np.r_[Rotation.from_matrix(RB0).as_rotvec(), Rotation.from_matrix(RT0).as_rotvec()]
+    v = least_squares(rotations_residual, start, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    RB, RT = Rotation.from_rotvec(v[:3]).as_matrix(), Rotation.from_rotvec(v[3:]).as_matrix()
+    A = np.concatenate([np.tile(np.eye(3), (len(RF), 1, 1)), RB @ RF], axis=2).reshape(-1, 6)
+    t = np.linalg.lstsq(A, (positions - pF @ RB.T).ravel(), rcond=None)[0]
+    return transform_from_rt(RB, t[:3]), transform_from_rt(RT, t[3:])
 
 
 def test_a_target_unseen_in_training_is_refused_by_name(smr_campaign, tmp_path, capsys):

@@ -268,3 +268,29 @@ def test_validation_fit_starts_from_the_previous_one(monkeypatch: pytest.MonkeyP
     V = env.validation_true
     e = pose_error_stats(cold.predict(env.validation_q), V[:, :3, 3], V[:, :3, :3])
     assert env.validation_error_mm == pytest.approx(e["position_mm"]["mean"], rel=1e-6)
+
+
+def test_observation_joints_and_expected_rewards_mean_what_they_say() -> None:
+    """After each measured step, the observation's first n values are the measured joints
+    mapped linearly onto [-1, 1] (lower limit -1, upper +1, computed here from the robot's
+    limits), and the reward `expected_rewards` announced for the action is the reward the
+    step then pays (the score's gain, the module docstring), to rounding. Catches joints
+    scaled to [0, 1] and an expected reward that is the new score rather than its gain."""
+    env = H4CalibrationEnv(budget=6)
+    env.reset(seed=3)
+    policy = GreedyPolicy(40, 3)
+    lo, hi = env.robot.lower, env.robot.upper
+    n = env.n_joints
+    seen_negative = False
+    for _ in range(4):
+        a = policy(env)
+        expected = float(env.expected_rewards(a[None])[0])
+        score_before = env.score
+        obs, r, _, _, info = env.step(a)
+        assert info["measured"], info["reason"]
+        assert r == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        assert r == pytest.approx(info["score"] - score_before, rel=1e-9, abs=1e-12)
+        want = 2.0 * (info["q"] - lo) / (hi - lo) - 1.0
+        np.testing.assert_allclose(obs[:n], np.clip(want, -1, 1), atol=1e-6)
+        seen_negative |= bool((want < -0.05).any())
+    assert seen_negative  # some joint in the lower half of its range: [0, 1] would differ
