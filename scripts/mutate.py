@@ -16,7 +16,8 @@ Anything but KILLED for every mutation makes the run fail (exit status 1). First
 pass there, or a KILLED would mean nothing.
 
 Each mutation runs only the test files that concern it, so the whole list takes a few minutes.
-Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING] [-j JOBS] [--no-baseline]
+Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING[,SUBSTRING...]] [-j JOBS]
+[--no-baseline]
 [--keep]; --stale only checks, in a second, that every mutation still applies to the code.
 """
 
@@ -560,6 +561,150 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- issue 25: the round-3 survivors (items 1-3, 7-15; 4-6 are compensation's) -------------
+    Mutation(
+        "iso9283-orientation-not-wrapped",
+        "a tool pointing down: APa -168 deg, RPa 548 deg instead of a few thousandths (item 1)",
+        (
+            Edit(
+                "calib/iso9283.py",
+                "        d = _wrap(rpy_from_matrix(attained[:, :3, :3]) - c)",
+                "        d = rpy_from_matrix(attained[:, :3, :3]) - c",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-orientation-if-any-row-has-one",
+        "APa/RPa computed from identity placeholders of rows without orientation (item 2)",
+        (
+            Edit(
+                "calib/iso9283.py",
+                "bool(np.all(data.has_orientation[idx]))",
+                "bool(np.any(data.has_orientation[idx]))",
+            ),
+        ),
+        ("tests/test_angle_seams.py",),
+    ),
+    Mutation(
+        "evaluate-rpy-differences-not-wrapped",
+        "Table IV's roll/pitch/yaw columns show ~360 deg near roll +-180 (item 3)",
+        (
+            Edit(
+                "calib/evaluation.py",
+                "    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)",
+                "    drpy = np.abs(rpy_m - rpy_p)",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_evaluation_orientation.py"),
+    ),
+    Mutation(
+        "robust-position-only-scored-with-six-rows",
+        "a position-only pose's rejection threshold moves from 7.7 to 8.3 sigma (item 7)",
+        (
+            Edit(
+                "calib/robust.py",
+                "    k = np.where(has_orientation, 6, 3)",
+                "    k = np.where(has_orientation, 6, 6)",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_robust.py"),
+    ),
+    Mutation(
+        "transmission-phase-without-harmonic",
+        "predictions unchanged, the reported TE gains of a joint with an offset mean another "
+        "phase (item 8)",
+        (Edit("calib/kinematics.py", "            o = h * cl.offset", "            o = cl.offset"),),
+        ("tests/test_known_truths.py", "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "serial-compliance-phase-without-nominal-theta3",
+        "Model 3's G2/G3 gains of another angle than the forearm's absolute one (item 9)",
+        (
+            Edit(
+                "calib/kinematics.py",
+                "        oe = os_ + turn * (e_cl.link.theta + e_cl.offset)",
+                "        oe = os_ + turn * e_cl.offset",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "loop-as-serial-offsets-reversed",
+        "a loop robot with a joint-map offset gets Model 1's virtual joint 2 (oc - ou) off "
+        "(item 10)",
+        (
+            Edit(
+                "calib/kinematics.py",
+                "forearm.theta + (oc - ou),",
+                "forearm.theta + (ou - oc),",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "limit-margin-widens-the-limits",
+        "library users get configurations beyond the joint limits (item 11)",
+        (
+            Edit(
+                "calib/selection.py",
+                "        lo = robot.lower + self.limit_margin\n"
+                "        hi = robot.upper - self.limit_margin\n",
+                "        lo = robot.lower - self.limit_margin\n"
+                "        hi = robot.upper + self.limit_margin\n",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "env-observation-joints-in-0-1",
+        "the observation's joints scaled to [0, 1], not the documented [-1, 1] (item 12)",
+        (
+            Edit(
+                "testbed/env.py",
+                "        q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0",
+                "        q_norm = (self.last_q - self.lower) / (self.upper - self.lower)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "env-expected-reward-is-the-new-score",
+        "the greedy policy's expected reward is the new score, not the reward (item 13)",
+        (
+            Edit(
+                "testbed/env.py",
+                "score_additions(self.criterion, self.M, self.rows, W, B) - self.score",
+                "score_additions(self.criterion, self.M, self.rows, W, B)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "summary-residual-in-metres",
+        'summary.md says "residual mean 0.0000 mm" (item 14)',
+        (
+            Edit(
+                "calib/export.py",
+                "residual mean {last.mean_position * 1e3:.4f} mm",
+                "residual mean {last.mean_position:.4f} mm",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "crossvalidate-pooled-max-is-a-mean",
+        "the worst calibration residual understated: the mean of the folds' maxima (item 15)",
+        (
+            Edit(
+                "calib/crossvalidation.py",
+                '"max": float(max(r["max"] for r in residuals)) if residuals else None,',
+                '"max": float(np.mean([r["max"] for r in residuals])) if residuals else None,',
+            ),
+        ),
+        ("tests/test_crossvalidate.py", "-k", "fold_equals"),
+    ),
+    # --- end of issue 25's round-3 block ---------------------------------------------------------
 )
 
 
@@ -689,12 +834,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--stale", action="store_true", help="only check that every mutation still applies"
     )
-    ap.add_argument("-k", dest="select", default="", help="only mutations whose name has this")
+    ap.add_argument(
+        "-k",
+        dest="select",
+        default="",
+        help="only mutations whose name has this (or one of these, comma-separated)",
+    )
     ap.add_argument("-j", dest="jobs", type=int, default=1, help="mutations run in parallel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
     ap.add_argument("--keep", action="store_true", help="keep the scratch copies")
     args = ap.parse_args(argv)
-    selected = [m for m in MUTATIONS if args.select in m.name]
+    wanted = [w for w in args.select.split(",") if w] or [""]
+    selected = [m for m in MUTATIONS if any(w in m.name for w in wanted)]
     if args.list:
         for m in selected:
             print(f"{m.name}: {m.mistake}\n    tests: {' '.join(m.tests)}")
