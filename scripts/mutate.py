@@ -704,6 +704,42 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_crossvalidate.py", "-k", "fold_equals"),
     ),
+    Mutation(
+        "identify-default-tolerance-loose",
+        "identify() stops a step early: its default tolerance 1e-10 loosened to 1e-6",
+        (
+            Edit(
+                "calib/identify.py",
+                "    tolerance: float = 1e-10,\n    labels:",
+                "    tolerance: float = 1e-6,\n    labels:",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "fit-options-default-tolerance-loose",
+        "h4 calibrate's default fit (FitOptions) stops a step early: tolerance 1e-6",
+        (
+            Edit(
+                "calib/identify.py",
+                "    tolerance: float = 1e-10\n    robust: bool = True",
+                "    tolerance: float = 1e-6\n    robust: bool = True",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "position-only-rows-counted-six",
+        "a position-only fit's variance factor and std over 6 rows per pose (too small)",
+        (
+            Edit(
+                "calib/identify.py",
+                "    rows = 3 * n + 3 * int(np.sum(data.has_orientation))",
+                "    rows = 6 * n",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
     # --- end of issue 25's round-3 block ---------------------------------------------------------
 )
 
