@@ -312,6 +312,44 @@ def test_real_campaign_numbers_of_the_walkthrough(tmp_path, capsys):
         assert stats["mean"] < mean_mm and (max_mm is None or stats["max"] < max_mm)
 
 
+@pytest.mark.slow
+def test_walkthrough_numbers_on_a_noisy_synthetic_campaign(tmp_path, capsys):
+    """What the two real-data tests check (this one and test_crossvalidate's), where the copy
+    is absent: on a synthetic campaign in the file's layout (the URDF robot, tracker noise
+    0.02 mm), `h4 check` finds the nominal robot within the noise (median misfit below 0.1 mm;
+    the real one's 1 mm), serial and serial+compliance fit to the noise (residual mean below
+    0.04 mm, the 3-D noise's mean length being 0.032 mm), and `h4 crossvalidate --folds 3
+    --in-order` holds out every third configuration (fold 2 = c02, c05, ...), leave-one-out
+    each once, both predicting held-out rows to the noise. Catches the walkthrough's commands
+    broken on its data layout without the data."""
+    import json
+
+    src, data = tmp_path / "src.csv", tmp_path / "fanuc.csv"
+    write_source(src, noise_mm=0.02, seed=4)
+    assert _convert(src, data).returncode == 0
+    capsys.readouterr()
+    assert main(["check", str(data), "--robot", "fanuc_r2000ic165f", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["holds"]["nominal_misfit_mm"]["median"] < 0.1
+    n = len(SWEEPS)
+    common = ["crossvalidate", str(data), "--robot", "fanuc_r2000ic165f", "--json"]
+    for model in ("serial", "serial+compliance"):
+        out = tmp_path / f"{model}.json"
+        cmd = ["calibrate", str(data), "--robot", "fanuc_r2000ic165f", "--model", model]
+        assert main([*cmd, "--out", str(out)]) == 0
+        capsys.readouterr()
+        assert main(["evaluate", str(out), str(data), "--json"]) == 0
+        stats = json.loads(capsys.readouterr().out)["position_mm"]
+        assert stats["mean"] < 0.04 and stats["max"] < 0.15, stats
+        assert main([*common, "--model", model, "--folds", "3", "--in-order"]) == 0
+        fold = json.loads(capsys.readouterr().out)["fold_results"][1]
+        assert fold["configurations"] == [f"c{i:02d}" for i in range(2, n + 1, 3)]
+        assert fold["held_out"]["position_mm"]["mean"] < 0.1
+    assert main([*common, "--model", "serial", "--leave-one-out"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert len(result["fold_results"]) == n and result["pooled"]["rows"] == 3 * n
+    assert result["pooled"]["held_out"]["position_mm"]["mean"] < 0.1
+
+
 def test_expected_std_by_hand():
     """Identifiability.expected_std is sqrt(diag((J^T J)^-1)) of the weighted Jacobian:
     by hand, columns (2, 0, 0) and (0, 4, 0) give 1/2 and 1/4; (1, 1) and (3, -1) give

@@ -175,6 +175,37 @@ def test_ur10e_description_is_the_figaroh_urdf(tmp_path):
         assert np.allclose(T, _urdf_chain_forward(urdf, qi), atol=1e-9)
 
 
+# Universal Robots' published DH table of the UR10e ("DH parameters for calculations of
+# kinematics and dynamics", universal-robots.com): standard DH, theta_i the joint value.
+UR10E_DH_A = (0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0)  # [m]
+UR10E_DH_D = (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655)  # [m]
+UR10E_DH_ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+
+
+def _ur_dh_forward(q: np.ndarray) -> np.ndarray:
+    """The flange of UR's DH table at joints q (6,) [rad]: standard DH, written here."""
+    T = np.eye(4)
+    for th, d, a, al in zip(q, UR10E_DH_D, UR10E_DH_A, UR10E_DH_ALPHA, strict=True):
+        ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
+        T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                          [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]])  # fmt: skip
+    return T
+
+
+def test_ur10e_description_is_urs_published_dh_table():
+    """What test_ur10e_description_is_the_figaroh_urdf checks where the mirror is absent:
+    the description's flange equals UR's published UR10e DH chain (written here) at random
+    joints, up to the URDF's base_link, turned 180 deg about z from the DH base. Catches a
+    length, a joint sign or a zero of the description that is not the UR10e's (a UR10 CB3's
+    0.612 / 0.5723 m lengths miss by millimetres)."""
+    model = make_model("serial", load_robot("ur10e"))
+    q = np.random.default_rng(1).uniform(-math.pi, math.pi, (20, 6))
+    ours = model.evaluate(q, np.zeros(len(model.parameters))).poses
+    base = np.diag([-1.0, -1.0, 1.0, 1.0])  # Rz(180 deg)
+    for T, qi in zip(ours, q):
+        np.testing.assert_allclose(T, base @ _ur_dh_forward(qi), atol=1e-9)
+
+
 def test_real_data_calibrates_to_millimetres_and_a_fraction_of_a_degree(tmp_path, capsys):
     """Catches a conversion or a description convention that is wrong on the real robot: a
     wrong angle reading, a joint sign or zero, or the UR10 CB3's lengths leave centimetres or
