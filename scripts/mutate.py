@@ -57,6 +57,24 @@ class Mutation:
 
 
 PY = "{python}"
+# the tests of the issue-25 mutations in testbed/effects.py, calib/check.py, calib/describe.py
+EFFECTS_TESTS = (
+    "tests/test_testbed_effects.py",
+    "tests/test_testbed_effects_serial.py",
+    "tests/test_effects_meaning.py",
+)
+CHECK_TESTS = (
+    "tests/test_check_findings.py",
+    "tests/test_cli_split.py",
+    "tests/test_targets.py",
+    "tests/test_targets_probes.py",
+    "tests/test_ur10e.py",
+    "tests/test_real_fanuc.py",
+)
+# the interrupted-sweep test times a signal against the tasks: on a loaded machine it can
+# fail unmutated, so the sweep mutations are judged without it
+SWEEP_TESTS = ("tests/test_sweep.py", "tests/test_sweep_meaning.py", "-k", "not interrupted")
+DESCRIBE_TESTS = ("tests/test_describe.py", "tests/test_describe_meaning.py", "-m", "not slow")
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- the nine of issue 12 -----------------------------------------------------------------
@@ -614,7 +632,11 @@ MUTATIONS: tuple[Mutation, ...] = (
         "transmission-phase-without-harmonic",
         "predictions unchanged, the reported TE gains of a joint with an offset mean another "
         "phase (item 8)",
-        (Edit("calib/kinematics.py", "            o = h * cl.offset", "            o = cl.offset"),),
+        (
+            Edit(
+                "calib/kinematics.py", "            o = h * cl.offset", "            o = cl.offset"
+            ),
+        ),
         ("tests/test_known_truths.py", "tests/test_model_options.py"),
     ),
     Mutation(
@@ -662,8 +684,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/env.py",
-                "        q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0",
-                "        q_norm = (self.last_q - self.lower) / (self.upper - self.lower)",
+                "q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0",
+                "q_norm = (self.last_q - self.lower) / (self.upper - self.lower)",
             ),
         ),
         ("tests/test_env.py",),
@@ -741,6 +763,292 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_fit_defaults.py",),
     ),
     # --- end of issue 25's round-3 block ---------------------------------------------------------
+    # --- issue 25: new places (testbed/effects.py, testbed/sweep.py, calib/check.py,
+    # calib/describe.py), mutations written for this round -------------------------------------
+    Mutation(
+        "effects-still-joint-forgets-its-approach",
+        "backlash of a joint that did not move sits mid-band: its last move's sign forgotten",
+        (
+            Edit(
+                "testbed/effects.py",
+                "        last = np.where(d[i] != 0, d[i], last)",
+                "        last = d[i]",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-backlash-ahead-of-the-approach",
+        "an unloaded gear's output sits ahead of its approach direction, not behind it",
+        (
+            Edit(
+                "testbed/effects.py",
+                "np.where(loaded, np.sign(load[:, j]), -approach[:, j])",
+                "np.where(loaded, np.sign(load[:, j]), approach[:, j])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-second-harmonic-phase-doubled",
+        "the transmission error's second harmonic at 2 (theta + phi2), not 2 theta + phi2",
+        (
+            Edit(
+                "testbed/effects.py",
+                "a2 * np.cos(2 * th + p2)",
+                "a2 * np.cos(2 * (th + p2))",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-thermal-growth-of-a-only",
+        "thermal growth lengthens the links' a but not their d",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        for kind in ("a", "d"):',
+                '        for kind in ("a",):',
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-bend-stiffness-of-the-whole-cantilever",
+        "the bending hinge gets the cantilever's 3 EI / L instead of 4 EI / (3 L) at L / 3",
+        (
+            Edit(
+                "testbed/effects.py",
+                "    return 4.0 * EI / (3.0 * length)",
+                "    return 3.0 * EI / length",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-only-thermal-switches-it-off",
+        "Effects.only('thermal') switches thermal growth off too (the field name differs)",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        keep = {"thermal": "thermal_strain"}.get(name, name)',
+                "        keep = name",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-spring-load-sign-reversed",
+        "a spring joint's gear load with the wrong sign: its backlash taken to the other side",
+        (
+            Edit(
+                "testbed/effects.py",
+                "            out[:, j] = k * (eq.qpos[:, true.qposadr(jn)] - v[:, j])",
+                "            out[:, j] = k * (v[:, j] - eq.qpos[:, true.qposadr(jn)])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "sweep-run-with-a-missing-file-is-complete",
+        "a resumed sweep skips a run folder that lacks one of its files",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not all((run / f).is_file() for f in RUN_FILES):",
+                "    if not any((run / f).is_file() for f in RUN_FILES):",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-resume-ignores-the-options",
+        "a resumed sweep reuses a run of other options as this task's",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '        and config.get("options") == spec.task_options(task)\n',
+                "",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-summary-reports-constants",
+        "summary.md fills with metrics that are the same in every task (the inputs)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "        if spec.metrics or len(values) > 1:",
+                "        if True:",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-time-left-minutes-not-modulo",
+        "the progress line's time left over an hour shows the total minutes (1 h 125 min)",
+        (Edit("testbed/sweep.py", "{s % 3600 // 60:02d} min", "{s // 60:02d} min"),),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-headline-metrics-are-the-maxima",
+        "summary.md's default metrics are the models' maximum errors, not their means",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '(len(parts) == 3 and parts[-1] == "mean")',
+                '(len(parts) == 3 and parts[-1] == "max")',
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-of-joint-4",
+        "h4 check warns about the wrist singularity at joint 4's angle instead of joint 5's",
+        (
+            Edit(
+                "calib/check.py",
+                "        wrist = chain_angle(robot, actuated[-2], data.q)",
+                "        wrist = chain_angle(robot, actuated[-3], data.q)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-at-90",
+        "h4 check warns at a wrist bent 90 deg and says nothing of a straight one",
+        (
+            Edit(
+                "calib/check.py",
+                "np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+                "np.abs(np.cos(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-same-configuration-called-measured-twice",
+        "h4 check calls the SMR rows of one configuration 'measured twice'",
+        (
+            Edit(
+                "calib/check.py",
+                "        if b in first and first[b][0] != k:",
+                "        if b in first:",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-identifiability-counts-six-rows",
+        "h4 check counts six measurement rows for a position-only row",
+        (
+            Edit(
+                "calib/check.py",
+                "    n_rows = 3 * len(rows) + 3 * int(rows.has_orientation.sum())",
+                "    n_rows = 6 * len(rows)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-configurations-are-rows",
+        "h4 check's holds count every row as a configuration",
+        (
+            Edit(
+                "calib/check.py",
+                '    h["configurations"] = len(set(keys))',
+                '    h["configurations"] = len(keys)',
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-misfit-never-noted",
+        "h4 check is silent when the nominal robot misses by centimetres (another robot?)",
+        (
+            Edit(
+                "calib/check.py",
+                "    if misfit <= CONVENTION_MISFIT:\n        return []",
+                "    if True:\n        return []",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "describe-last-turn-ignores-alpha-sign",
+        "h4 describe folds the tip's turn into the last theta with the wrong sign when alpha "
+        "is 180 deg",
+        (
+            Edit(
+                "calib/describe.py",
+                "        theta = math.remainder(last.theta + s * phi, 2 * math.pi)",
+                "        theta = math.remainder(last.theta + phi, 2 * math.pi)",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-axis-one-way",
+        "h4 describe --check fails a joint whose joint map turns it about -z",
+        (
+            Edit(
+                "calib/describe.py",
+                "np.cross(z, axis))), abs(float(z @ axis)))",
+                "np.cross(z, axis))), float(z @ axis))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-offsets-added",
+        "h4 describe --check sets the controller joints with the joint map's offsets added",
+        (
+            Edit(
+                "calib/describe.py",
+                "(chain_angles - np.array(offsets)).T",
+                "(chain_angles + np.array(offsets)).T",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-urdf-joints-constant-in-radians",
+        "--urdf-joints 'q5 - 90' subtracts 90 rad, not 90 deg",
+        (
+            Edit(
+                "calib/describe.py",
+                "                b[k] += math.radians(coef)",
+                "                b[k] += coef",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-angle-formula",
+        "h4 describe --check reports rotation angles from the wrong chord formula",
+        (
+            Edit(
+                "calib/describe.py",
+                "float(np.linalg.norm(R - np.eye(3))) / 8**0.5))",
+                "float(np.linalg.norm(R - np.eye(3))) / 2**0.5))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-turn-without-spread",
+        "h4 describe --check calls a flange turned by varying amounts a constant turn",
+        (
+            Edit(
+                "calib/describe.py",
+                "rot >= TOLERANCE_M and spread < TOLERANCE_M:",
+                "rot >= TOLERANCE_M:",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    # --- end of issue 25's new-places block ------------------------------------------------------
 )
 
 

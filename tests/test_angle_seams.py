@@ -96,7 +96,11 @@ def test_table_iv_columns_equal_the_wrapped_scipy_angle_differences():
     of the error rotation) and too small (the differences halved, another convention)."""
     rng = np.random.default_rng(4)
     angles = np.column_stack(
-        [rng.uniform(-np.pi, np.pi, 40), rng.uniform(-1.48, 1.48, 40), rng.uniform(-np.pi, np.pi, 40)]
+        [
+            rng.uniform(-np.pi, np.pi, 40),
+            rng.uniform(-1.48, 1.48, 40),
+            rng.uniform(-np.pi, np.pi, 40),
+        ]
     )
     R_meas = Rotation.from_euler("xyz", angles).as_matrix()
     # each prediction off by up to 2 deg about some axis

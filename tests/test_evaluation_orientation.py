@@ -34,9 +34,7 @@ def test_error_rpy_is_the_error_rotation_about_the_measurement_axes():
     assert stats["orientation_deg"]["max"] == pytest.approx(0.1, abs=1e-9)
     # Table IV's columns: the wrapped differences of the two poses' angles, by scipy; both
     # sides (a value too small, the error's own angles, fails as well as one too large)
-    d = Rotation.from_matrix(R_meas).as_euler("xyz") - Rotation.from_matrix(R_pred).as_euler(
-        "xyz"
-    )
+    d = Rotation.from_matrix(R_meas).as_euler("xyz") - Rotation.from_matrix(R_pred).as_euler("xyz")
     d = np.degrees(np.abs(np.remainder(d + np.pi, 2 * np.pi) - np.pi))
     for i, k in enumerate(("roll", "pitch", "yaw")):
         assert stats["rpy_deg"][k]["max"] == pytest.approx(d[:, i].max(), rel=1e-9)

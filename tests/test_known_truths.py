@@ -51,7 +51,7 @@ def test_a_position_only_pose_is_scored_with_three_rows():
     assert thr[3] == pytest.approx(chi2.isf(ALPHA, 3), rel=1e-9)
     assert np.flatnonzero(bad).tolist() == [0]
     # with an orientation the same pose scores its six rows and stays
-    s2o, ko = pose_scores(r, np.ones(100, dtype=bool), sigma, 1e-4)
+    _, ko = pose_scores(r, np.ones(100, dtype=bool), sigma, 1e-4)
     assert ko.tolist() == [6] * 100
 
 
