@@ -68,7 +68,9 @@ class PoseFigures:
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
+    """Angles [rad] wrapped to (-pi, pi], as the module docstring states (a difference of
+    exactly +180 deg stays +180, not -180)."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
 def pose_figures(

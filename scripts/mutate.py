@@ -58,10 +58,11 @@ class Mutation:
 
 PY = "{python}"
 # the tests of the issue-25 mutations in testbed/effects.py, calib/check.py, calib/describe.py
+# (the new tests first: pytest -x stops at the first failure, so a kill is quick)
 EFFECTS_TESTS = (
+    "tests/test_effects_meaning.py",
     "tests/test_testbed_effects.py",
     "tests/test_testbed_effects_serial.py",
-    "tests/test_effects_meaning.py",
 )
 CHECK_TESTS = (
     "tests/test_check_findings.py",
@@ -73,8 +74,8 @@ CHECK_TESTS = (
 )
 # the interrupted-sweep test times a signal against the tasks: on a loaded machine it can
 # fail unmutated, so the sweep mutations are judged without it
-SWEEP_TESTS = ("tests/test_sweep.py", "tests/test_sweep_meaning.py", "-k", "not interrupted")
-DESCRIBE_TESTS = ("tests/test_describe.py", "tests/test_describe_meaning.py", "-m", "not slow")
+SWEEP_TESTS = ("tests/test_sweep_meaning.py", "tests/test_sweep.py", "-k", "not interrupted")
+DESCRIBE_TESTS = ("tests/test_describe_meaning.py", "tests/test_describe.py", "-m", "not slow")
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- the nine of issue 12 -----------------------------------------------------------------

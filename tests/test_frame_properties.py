@@ -79,6 +79,10 @@ def test_wraps_land_in_one_turn_and_differ_by_whole_turns(a):
         assert abs(turns - round(turns)) < 1e-9
         if -math.pi < a < math.pi:
             assert w == pytest.approx(a, abs=1e-12)
+    # ISO 9283's differences are documented in (-pi, pi]: +180 deg stays +180
+    w = float(iso9283._wrap(np.array([a]))[0])
+    assert -math.pi < w <= math.pi
+    assert float(iso9283._wrap(np.array([math.pi]))[0]) == math.pi
 
 
 # --- orientation differences -----------------------------------------------------------------
