@@ -142,8 +142,9 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     the training rows; the baseline is the nominal robot registered on the training rows
     (`_hand_register`, scipy); the pooled calibration residual is the mean of the folds'
     means and the largest of their maxima. Catches fit options not passed on, another fit
-    than calibrate's, a baseline registered on all rows (14 % off here) or on the held-out
-    ones, and the pooled maximum as a mean of maxima (the worst residual understated)."""
+    than calibrate's, a baseline registered on all rows (some 10 % off on such data) or on
+    the held-out ones, and the pooled maximum as a mean of maxima (the worst residual
+    understated)."""
     data = _campaign(tmp_path / "probe.csv", robot, n=24, smrs=False, noise_mm=0.03)
     flags = ["--model", "serial", "--noise-mm", "0.03", "--noise-deg", "0.006"]
     status, result, err = _run(capsys, str(data), *flags, "--folds", "3", "--seed", "5")
