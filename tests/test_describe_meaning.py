@@ -104,3 +104,22 @@ def test_urdf_joints_constants_are_degrees(capsys):
     assert main([*args, "--urdf-joints", "q1, q2, q3, q4, q5 - 90, q6"], plugins=[]) == 2
     err = capsys.readouterr().err
     assert "joint_6" in err, err
+
+
+def test_check_solves_the_controller_joints_through_a_map_offset(tmp_path, capsys):
+    """After the user gives the generated description a joint-map offset (chain angle 2 =
+    q2 + 90 deg, a controller whose zero is elsewhere), `--check` still passes (the
+    controller joints are solved from the map: q2 = u2 - 90 deg), passes with the matching
+    `--urdf-joints "..., q2 + 90, ..."`, and fails with the identity one. Catches the offset
+    added instead of subtracted when solving the map (the chain then sits 180 deg away)."""
+    urdf = DATA / "fanuc_lrmate200id.urdf"
+    toml = _describe(tmp_path, urdf)
+    toml.write_text(
+        toml.read_text().replace("[joint_map]\n", "[joint_map]\nq2 = { offset_deg = 90.0 }\n")
+    )
+    assert math.degrees(load_robot(toml).map_of("q2").offset) == pytest.approx(90.0)
+    args = ["describe", "--check", str(toml), str(urdf)]
+    assert main(args, plugins=[]) == 0
+    assert main([*args, "--urdf-joints", "q1, q2 + 90, q3, q4, q5, q6"], plugins=[]) == 0
+    assert main([*args, "--urdf-joints", "q1, q2, q3, q4, q5, q6"], plugins=[]) == 2
+    assert "first joint whose axis disagrees: joint_3" in capsys.readouterr().err
