@@ -57,7 +57,8 @@ class Mutation:
 
 
 PY = "{python}"
-# the tests of the issue-25 mutations in testbed/effects.py, calib/check.py, calib/describe.py
+# the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
+# calib/robot/describe.py
 # (the new tests first: pytest -x stops at the first failure, so a kill is quick)
 EFFECTS_TESTS = (
     "tests/test_effects_meaning.py",
@@ -84,7 +85,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "PARAMS.json's std and summary.md ignore how well the model fits (issue 12, item 1)",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "    cov = variance_factor * _inverse(A, chol) / np.outer(norms, norms)",
                 "    cov = _inverse(A, chol) / np.outer(norms, norms)",
             ),
@@ -94,7 +95,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "export-serial-forearm-theta",
         "Model 1's exported description loses the forearm's share of theta_2 (item 2)",
-        (Edit("calib/export.py", "            add(forearm, kind, v)", "            pass"),),
+        (Edit("calib/use/export.py", "            add(forearm, kind, v)", "            pass"),),
         (
             "tests/test_export_every_model.py",
             "tests/test_compensation.py::test_calibrated_description_is_a_new_nominal",
@@ -103,7 +104,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "compensation-accepts-singular-configurations",
         "joints at a singular arm configuration go to the robot (item 3)",
-        (Edit("calib/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
+        (Edit("calib/use/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
         (
             "tests/test_compensation_refusals.py::"
             "test_a_target_where_the_position_jacobian_is_singular_is_refused",
@@ -114,7 +115,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets joints outside the loop's limits (item 4)",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "    if not glo - 1e-9 <= gamma <= ghi + 1e-9:",
                 "    if False:",
             ),
@@ -126,7 +127,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "compensation's Newton uses a Jacobian without d(deflection)/dq (item 5)",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
                 "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
             ),
@@ -138,13 +139,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         "`h4 select` returns the greedy set, DETMAX never improves it (item 6)",
         (
             Edit(
-                "calib/selection.py",
+                "calib/design/selection.py",
                 "        if new > best + tolerance * max(abs(best), 1.0) and",
                 "        if False and new > best + tolerance * max(abs(best), 1.0) and",
             ),
             # as the docstring says: the reported greedy score without the ridge
             Edit(
-                "calib/selection.py",
+                "calib/design/selection.py",
                 "    greedy_score = best\n",
                 "    greedy_score = score(cands, design.chosen, criterion)\n",
             ),
@@ -168,7 +169,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the spatial closure may converge on the other assembly of the loop (item 8)",
         (
             Edit(
-                "calib/four_bar.py",
+                "calib/robot/four_bar.py",
                 "    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)",
                 "    bad = ~(res < tol)",
             ),
@@ -188,7 +189,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the fit's Levenberg-Marquardt takes a step that raised the cost (issue 13: the one loop)",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "        if cost_new <= cost:\n",
                 "        if cost_new <= 10 * cost:\n",
             ),
@@ -200,7 +201,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the a-posteriori variance factor divides by the rows, not the degrees of freedom",
         (
             Edit(
-                "calib/gauss_newton.py",
+                "calib/fit/gauss_newton.py",
                 "    dof = max(rows - len(norms), 1)",
                 "    dof = max(rows, 1)",
             ),
@@ -212,7 +213,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "PARAMS.json's std without the square root",
         (
             Edit(
-                "calib/identify.py",
+                "calib/fit/identify.py",
                 "np.sqrt(np.diag(self.cov)).tolist()",
                 "np.diag(self.cov).tolist()",
             ),
@@ -222,7 +223,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "summary-std-in-si",
         "summary.md prints the std in m and rad under a mm / deg heading",
-        (Edit("calib/export.py", "{std[name] * k:.4f}", "{std[name]:.4f}"),),
+        (Edit("calib/use/export.py", "{std[name] * k:.4f}", "{std[name]:.4f}"),),
         ("tests/test_reported_std.py",),
     ),
     Mutation(
@@ -230,7 +231,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Eq. 7 with Rot(y, beta) before Rot(x, alpha), in calib and so in the testbed",
         (
             Edit(
-                "calib/transforms.py",
+                "calib/robot/transforms.py",
                 "M = rot_x(alpha) @ rot_y(beta)",
                 "M = rot_y(beta) @ rot_x(alpha)",
             ),
@@ -254,7 +255,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 4's G1 term as the sine of theta_2 (measured from the other axis)",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 'ComplianceTerm("G1", upper.name, "cos", cu, ou),\n'
                 '            ComplianceTerm("G2", crank.name',
                 'ComplianceTerm("G1", upper.name, "sin", cu, ou),\n'
@@ -268,7 +269,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the planar four-bar on the crossed assembly instead of the parallelogram",
         (
             Edit(
-                "calib/four_bar.py",
+                "calib/robot/four_bar.py",
                 "    branch = -np.sign(np.sin(gamma))",
                 "    branch = np.sign(np.sin(gamma))",
             ),
@@ -280,7 +281,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets a joint beyond its limit",
         (
             Edit(
-                "calib/compensation.py",
+                "calib/use/compensation.py",
                 "        if not lo - 1e-9 <= q[j] <= hi + 1e-9:",
                 "        if False:",
             ),
@@ -292,7 +293,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the observability index O1 not divided by sqrt(rows)",
         (
             Edit(
-                "calib/identifiability.py",
+                "calib/fit/identifiability.py",
                 "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))) / math.sqrt(m))",
                 "np.exp(np.mean(np.log(np.maximum(s, 1e-300)))))",
             ),
@@ -304,7 +305,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the fit weights every row by the campaign's median sigma instead of its own (issue 14)",
         (
             Edit(
-                "calib/targets.py",
+                "calib/fit/targets.py",
                 "    w = 1.0 / rows.sigma\n",
                 "    w = 1.0 / np.median(rows.sigma, axis=0)\n",
             ),
@@ -316,7 +317,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a fit whose residuals are far above the stated noise is presented as good (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    if cal.variance_factor > max_variance_factor:",
                 "    if False and cal.variance_factor > max_variance_factor:",
             ),
@@ -328,7 +329,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a failed group write leaves a half-replaced output instead of restoring it (issue 10)",
         (
             Edit(
-                "calib/outputs.py",
+                "calib/data/outputs.py",
                 "                os.replace(backups.pop(path), path)",
                 "                backups.pop(path)",
             ),
@@ -340,7 +341,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "joint values a whole turn outside their limits are refused, not taken inside (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    return np.where(inside, q, q + k * TURN), ok",
                 "    return q, inside",
             ),
@@ -352,7 +353,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "positions in metres or inches under x_mm columns are fitted instead of refused (issue 10)",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "    if SCALE_RANGE[0] <= ratio <= SCALE_RANGE[1]:\n        return ratio",
                 "    if True:\n        return ratio",
             ),
@@ -395,7 +396,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a further 6-DoF probe's rotation column with the wrong sign (exp(-d) for exp(d))",
         (
             Edit(
-                "calib/targets.py",
+                "calib/fit/targets.py",
                 "            J[sel, :3, col] = Jl[sel, :, c]",
                 "            J[sel, :3, col] = -Jl[sel, :, c]",
             ),
@@ -407,7 +408,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a joint map's coupling coefficient subtracted instead of added (FANUC's J2/J3)",
         (
             Edit(
-                "calib/description.py",
+                "calib/robot/description.py",
                 "            c[self.joint_index(joint)] += k",
                 "            c[self.joint_index(joint)] -= k",
             ),
@@ -419,7 +420,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the wrong-joint-map check compares against a misfit no dataset reaches",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "CONVENTION_MISFIT = 0.025  #",
                 "CONVENTION_MISFIT = 25.0  #",
             ),
@@ -432,7 +433,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a URDF axis along -y or -z taken as +y / +z: the chain angles turn the wrong way",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "F[:3, :3] @ j.axis) for F, j in zip(frames",
                 "F[:3, :3] @ np.abs(j.axis)) for F, j in zip(frames",
             ),
@@ -444,7 +445,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "nearly parallel axes described with beta of the wrong sign",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "        beta = math.asin(max(-1.0, min(1.0, float(v[0]))))",
                 "        beta = -math.asin(max(-1.0, min(1.0, float(v[0]))))",
             ),
@@ -456,7 +457,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check passes a description that misses the URDF",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "TOLERANCE_M = 1e-9  #",
                 "TOLERANCE_M = 1e9  #",
             ),
@@ -469,7 +470,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a forgotten FANUC J2/J3 coupling on a 3-SMR campaign passes and fits to garbage",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 "check_joint_convention(model, data.q, flange, data.positions, where, names)",
                 "check_joint_convention(model, data.q, flange, data.positions, where, None)",
             ),
@@ -481,7 +482,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 3's forearm term follows theta_2 + theta_3 on a chain whose elbow axis is reversed",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 "        turn = _axis_direction(s_cl.link)",
                 "        turn = 1.0",
             ),
@@ -493,7 +494,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "quaternions made from roll-pitch-yaw by the wrong convention are fitted, not refused",
         (
             Edit(
-                "calib/plausibility.py",
+                "calib/fit/plausibility.py",
                 '    if fit <= ROTATION_MISFIT_DEG:\n        misfit[f"{made} -> {meant}"] = fit',
                 '    if False:\n        misfit[f"{made} -> {meant}"] = fit',
             ),
@@ -511,7 +512,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 identifiability's least-determined stds are those of the scaled columns",
         (
             Edit(
-                "calib/identifiability.py",
+                "calib/fit/identifiability.py",
                 "np.sqrt(np.sum((Vt / s[:, None]) ** 2, axis=0)) / norms",
                 "np.sqrt(np.sum((Vt / s[:, None]) ** 2, axis=0))",
             ),
@@ -524,7 +525,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the nominal baseline registered on the held-out rows too: it looks better than it is",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "nominal = registered_nominal_dataset(model, train, options)",
                 "nominal = registered_nominal_dataset(model, data, options)",
             ),
@@ -536,7 +537,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 crossvalidate fits with the default noise, not calibrate's --noise-mm/--noise-deg",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "cal, found = calibrate_dataset(model, train, options, bounds)",
                 "cal, found = calibrate_dataset(model, train, FitOptions(), bounds)",
             ),
@@ -548,7 +549,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the SMR rows of one configuration dealt into different folds",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "    return fold_of_configuration[of_row]",
                 "    return np.arange(len(of_row)) % n_folds",
             ),
@@ -560,7 +561,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a held-out target no training row measured is not refused",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 "        seen = set(names[folds != f].tolist())",
                 "        seen = set(names.tolist())",
             ),
@@ -572,7 +573,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 evaluate's error_rpy_deg turns the error into the probe's frame, not the tracker's",
         (
             Edit(
-                "calib/evaluation.py",
+                "calib/fit/evaluation.py",
                 "    erpy = np.abs(rpy_from_matrix(dR))",
                 "    erpy = np.abs(rpy_from_matrix(np.swapaxes(predicted[has_rot, :3, :3], -1, -2)"
                 " @ rotations[has_rot]))",
@@ -586,7 +587,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a tool pointing down: APa -168 deg, RPa 548 deg instead of a few thousandths (item 1)",
         (
             Edit(
-                "calib/iso9283.py",
+                "calib/use/iso9283.py",
                 "        d = _wrap(rpy_from_matrix(attained[:, :3, :3]) - c)",
                 "        d = rpy_from_matrix(attained[:, :3, :3]) - c",
             ),
@@ -598,7 +599,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "APa/RPa computed from identity placeholders of rows without orientation (item 2)",
         (
             Edit(
-                "calib/iso9283.py",
+                "calib/use/iso9283.py",
                 "bool(np.all(data.has_orientation[idx]))",
                 "bool(np.any(data.has_orientation[idx]))",
             ),
@@ -610,7 +611,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Table IV's roll/pitch/yaw columns show ~360 deg near roll +-180 (item 3)",
         (
             Edit(
-                "calib/evaluation.py",
+                "calib/fit/evaluation.py",
                 "    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)",
                 "    drpy = np.abs(rpy_m - rpy_p)",
             ),
@@ -622,7 +623,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a position-only pose's rejection threshold moves from 7.7 to 8.3 sigma (item 7)",
         (
             Edit(
-                "calib/robust.py",
+                "calib/fit/robust.py",
                 "    k = np.where(has_orientation, 6, 3)",
                 "    k = np.where(has_orientation, 6, 6)",
             ),
@@ -635,7 +636,9 @@ MUTATIONS: tuple[Mutation, ...] = (
         "phase (item 8)",
         (
             Edit(
-                "calib/kinematics.py", "            o = h * cl.offset", "            o = cl.offset"
+                "calib/robot/kinematics.py",
+                "            o = h * cl.offset",
+                "            o = cl.offset",
             ),
         ),
         ("tests/test_known_truths.py", "tests/test_model_options.py"),
@@ -645,7 +648,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 3's G2/G3 gains of another angle than the forearm's absolute one (item 9)",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 "        oe = os_ + turn * (e_cl.link.theta + e_cl.offset)",
                 "        oe = os_ + turn * e_cl.offset",
             ),
@@ -658,7 +661,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "(item 10)",
         (
             Edit(
-                "calib/kinematics.py",
+                "calib/robot/kinematics.py",
                 "forearm.theta + (oc - ou),",
                 "forearm.theta + (ou - oc),",
             ),
@@ -670,7 +673,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "library users get configurations beyond the joint limits (item 11)",
         (
             Edit(
-                "calib/selection.py",
+                "calib/design/selection.py",
                 "        lo = robot.lower + self.limit_margin\n"
                 "        hi = robot.upper - self.limit_margin\n",
                 "        lo = robot.lower - self.limit_margin\n"
@@ -708,7 +711,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         'summary.md says "residual mean 0.0000 mm" (item 14)',
         (
             Edit(
-                "calib/export.py",
+                "calib/use/export.py",
                 "residual mean {last.mean_position * 1e3:.4f} mm",
                 "residual mean {last.mean_position:.4f} mm",
             ),
@@ -720,7 +723,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "the worst calibration residual understated: the mean of the folds' maxima (item 15)",
         (
             Edit(
-                "calib/crossvalidation.py",
+                "calib/fit/crossvalidation.py",
                 '"max": float(max(r["max"] for r in residuals)) if residuals else None,',
                 '"max": float(np.mean([r["max"] for r in residuals])) if residuals else None,',
             ),
@@ -732,7 +735,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "identify() stops a step early: its default tolerance 1e-10 loosened to 1e-6",
         (
             Edit(
-                "calib/identify.py",
+                "calib/fit/identify.py",
                 "    tolerance: float = 1e-10,\n    labels:",
                 "    tolerance: float = 1e-6,\n    labels:",
             ),
@@ -744,7 +747,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 calibrate's default fit (FitOptions) stops a step early: tolerance 1e-6",
         (
             Edit(
-                "calib/identify.py",
+                "calib/fit/identify.py",
                 "    tolerance: float = 1e-10\n    robust: bool = True",
                 "    tolerance: float = 1e-6\n    robust: bool = True",
             ),
@@ -756,7 +759,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a position-only fit's variance factor and std over 6 rows per pose (too small)",
         (
             Edit(
-                "calib/identify.py",
+                "calib/fit/identify.py",
                 "    rows = 3 * n + 3 * int(np.sum(data.has_orientation))",
                 "    rows = 6 * n",
             ),
@@ -764,8 +767,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_fit_defaults.py",),
     ),
     # --- end of issue 25's round-3 block ---------------------------------------------------------
-    # --- issue 25: new places (testbed/effects.py, testbed/sweep.py, calib/check.py,
-    # calib/describe.py), mutations written for this round -------------------------------------
+    # --- issue 25: new places (testbed/effects.py, testbed/sweep.py, calib/fit/check.py,
+    # calib/robot/describe.py), mutations written for this round --------------------------------
     Mutation(
         "effects-still-joint-forgets-its-approach",
         "backlash of a joint that did not move sits mid-band: its last move's sign forgotten",
@@ -843,7 +846,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a spring joint's gear load with the wrong sign: its backlash taken to the other side",
         (
             Edit(
-                "testbed/effects.py",
+                "testbed/effects_statics.py",
                 "            out[:, j] = k * (eq.qpos[:, true.qposadr(jn)] - v[:, j])",
                 "            out[:, j] = k * (v[:, j] - eq.qpos[:, true.qposadr(jn)])",
             ),
@@ -909,7 +912,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check warns about the wrist singularity at joint 4's angle instead of joint 5's",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 "        wrist = chain_angle(robot, actuated[-2], data.q)",
                 "        wrist = chain_angle(robot, actuated[-3], data.q)",
             ),
@@ -921,7 +924,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check warns at a wrist bent 90 deg and says nothing of a straight one",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 "np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
                 "np.abs(np.cos(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
             ),
@@ -933,7 +936,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check calls the SMR rows of one configuration 'measured twice'",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 "        if b in first and first[b][0] != k:",
                 "        if b in first:",
             ),
@@ -945,7 +948,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check counts six measurement rows for a position-only row",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 "    n_rows = 3 * len(rows) + 3 * int(rows.has_orientation.sum())",
                 "    n_rows = 6 * len(rows)",
             ),
@@ -957,7 +960,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check's holds count every row as a configuration",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 '    h["configurations"] = len(set(keys))',
                 '    h["configurations"] = len(keys)',
             ),
@@ -969,7 +972,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 check is silent when the nominal robot misses by centimetres (another robot?)",
         (
             Edit(
-                "calib/check.py",
+                "calib/fit/check.py",
                 "    if misfit <= CONVENTION_MISFIT:\n        return []",
                 "    if True:\n        return []",
             ),
@@ -982,7 +985,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "is 180 deg",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "        theta = math.remainder(last.theta + s * phi, 2 * math.pi)",
                 "        theta = math.remainder(last.theta + phi, 2 * math.pi)",
             ),
@@ -994,7 +997,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check fails a joint whose joint map turns it about -z",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "np.cross(z, axis))), abs(float(z @ axis)))",
                 "np.cross(z, axis))), float(z @ axis))",
             ),
@@ -1006,7 +1009,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check sets the controller joints with the joint map's offsets added",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "(chain_angles - np.array(offsets)).T",
                 "(chain_angles + np.array(offsets)).T",
             ),
@@ -1018,7 +1021,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "--urdf-joints 'q5 - 90' subtracts 90 rad, not 90 deg",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "                b[k] += math.radians(coef)",
                 "                b[k] += coef",
             ),
@@ -1030,7 +1033,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check reports rotation angles from the wrong chord formula",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "float(np.linalg.norm(R - np.eye(3))) / 8**0.5))",
                 "float(np.linalg.norm(R - np.eye(3))) / 2**0.5))",
             ),
@@ -1042,7 +1045,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 describe --check calls a flange turned by varying amounts a constant turn",
         (
             Edit(
-                "calib/describe.py",
+                "calib/robot/describe.py",
                 "rot >= TOLERANCE_M and spread < TOLERANCE_M:",
                 "rot >= TOLERANCE_M:",
             ),

@@ -1,6 +1,6 @@
 """Orientation figures at the +-180 deg seam of roll (a tool pointing down), and figures of rows
 without an orientation: ISO 9283's APa/RPa and `h4 evaluate`'s Table IV columns, against
-numbers computed by hand and angles from scipy (not calib.transforms)."""
+numbers computed by hand and angles from scipy (not calib.robot.transforms)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.dataset import Dataset
-from calib.evaluation import pose_error_stats
-from calib.iso9283 import POSE_IDS, figures_from_dataset, pose_figures
+from calib.data.dataset import Dataset
+from calib.fit.evaluation import pose_error_stats
+from calib.use.iso9283 import POSE_IDS, figures_from_dataset, pose_figures
 from tests.conftest import rx, ry, rz
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.description import load_robot
+from calib.robot.description import load_robot
 from tests.conftest import kinematic_truth, random_q, write_csv
 
 ROBOT = "abb_irb120"

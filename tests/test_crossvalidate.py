@@ -1,4 +1,4 @@
-"""`h4 crossvalidate` (calib.crossvalidation): held-out errors by configuration folds against
+"""`h4 crossvalidate` (calib.fit.crossvalidation): held-out errors by configuration folds against
 the nominal robot with its frames registered.
 
 Oracles from outside the code under test: a kinematic truth of calib's serial model with errors
@@ -7,7 +7,7 @@ the nominal robot cannot), pose_ids written by the test (the folds must keep eac
 together), a hand-run `h4 calibrate` + `h4 evaluate` on the fold's training and held-out
 rows, a registration of the nominal robot on the training rows written here with scipy (the
 rotations by least squares on SO(3), then the translations by linear least squares: what
-calib.identify.register's docstring defines, computed another way), and hand-made bad
+calib.fit.identify.register's docstring defines, computed another way), and hand-made bad
 files."""
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from calib import crossvalidation
 from calib.cli import main
-from calib.dataset import read_dataset
-from calib.description import load_robot
+from calib.data.dataset import read_dataset
 from calib.errors import CalibError
-from calib.transforms import transform_from_rt
+from calib.fit import crossvalidation
+from calib.robot.description import load_robot
+from calib.robot.transforms import transform_from_rt
 from tests.conftest import kinematic_truth, random_q, write_csv
 
 ROBOT = "abb_irb120"
@@ -63,7 +63,7 @@ def _campaign(
                 p = 1e3 * p[:3] + rng.normal(scale=noise_mm, size=3)
                 rows.append([f"k{i:02d}", f"smr{t + 1}", *_cells(p), *cells_q])
         else:
-            from calib.transforms import matrix_from_rotvec, quat_from_matrix
+            from calib.robot.transforms import matrix_from_rotvec, quat_from_matrix
 
             R = matrix_from_rotvec(rng.normal(scale=math.radians(noise_mm / 5), size=3))
             quat = quat_from_matrix(R @ poses[i, :3, :3])
@@ -169,7 +169,7 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     # the baseline by hand: the nominal robot, base and tool registered on the training rows
     ds = read_dataset(tmp_path / "split.csv", robot.joint_columns)
     train, test = ds.split("calibration"), ds.split("validation")
-    from calib.models import make_model
+    from calib.fit.models import make_model
 
     nominal = make_model("serial", robot)
     zero = np.zeros(len(nominal.parameters))
@@ -192,7 +192,7 @@ def _hand_register(flange: np.ndarray, positions: np.ndarray, rotations: np.ndar
     """base_T, tool_T with measured ~ base_T flange tool_T, by scipy: the two rotations that
     minimise sum |R_M - R_B R_F R_T|^2 (least_squares on rotation vectors from a Kabsch
     start), then both translations by linear least squares in p_M = R_B (p_F + R_F t_T) +
-    t_B. Written apart from calib.identify.register (no alternation, no projection)."""
+    t_B. Written apart from calib.fit.identify.register (no alternation, no projection)."""
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
     RB0 = Rotation.align_vectors(positions - positions.mean(0), pF - pF.mean(0))[0].as_matrix()
     U, _, Vt = np.linalg.svd(np.sum(np.swapaxes(RF, 1, 2) @ RB0.T @ rotations, axis=0))
@@ -322,13 +322,13 @@ def test_split_column_is_ignored_with_a_note_and_out_writes_a_report(
 
 
 def test_registered_nominal_is_the_fits_start(robot):
-    """calib.identify.registered_nominal predicts base_T @ F(q, 0) @ tool_T with the frames
+    """calib.fit.identify.registered_nominal predicts base_T @ F(q, 0) @ tool_T with the frames
     of register(): on exact data of the nominal robot in a turned tracker frame, it
     reproduces the measurements (to register()'s tolerance). Catches frames swapped or left
     at identity."""
-    from calib.identify import FitOptions, measurements, registered_nominal
-    from calib.models import make_model
-    from calib.transforms import matrix_from_rotvec
+    from calib.fit.identify import FitOptions, measurements, registered_nominal
+    from calib.fit.models import make_model
+    from calib.robot.transforms import matrix_from_rotvec
 
     model = make_model("serial", robot)
     q = random_q(robot, 12, 3)

@@ -13,8 +13,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from calib.cli import main
-from calib.description import load_robot
-from calib.models import make_model
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
 from tests.test_describe import DATA, ROBOTS, _describe, _misfit, _oracle_chain, _oracle_tip
 
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from testbed import effects as fx
+from testbed.effects_field import field_effects
+from testbed.effects_statics import solve_equilibrium
 from testbed.model import Physics, build_true_robot
 from testbed.parameters import error_preset
 from testbed.workspace import sample_configurations
@@ -16,7 +18,7 @@ def test_a_joint_that_does_not_move_keeps_its_last_approach():
     """Four poses from home: joint 1 up, still, down, still; joint 2 still from home, then
     down, still, up. By hand: joint 1 +1, +1, -1, -1; joint 2 +1 (no move yet: +1 at the
     start), -1, -1, +1. Catches a joint that did not move given no side (0: mid-band)."""
-    from calib.description import load_robot
+    from calib.robot.description import load_robot
 
     robot = load_robot()
     home = np.asarray(robot.home, dtype=float)
@@ -34,13 +36,13 @@ def test_backlash_of_a_still_base_joint_sits_behind_its_last_move(robot):
     Joint 1 carries no gravity torque, so its output sits b / 2 behind its approach: -b/2
     after the move up to A, still -b/2 at A's repeat, +b/2 after the move down to B and at
     its repeat. Catches the repeats measured mid-band."""
-    eff = fx.field_effects(robot, np.random.default_rng(0)).only("backlash")
+    eff = field_effects(robot, np.random.default_rng(0)).only("backlash")
     true = build_true_robot(robot, error_preset(robot, "realistic", 5), Physics(effects=eff))
     a, b_ = sample_configurations(robot, 2, np.random.default_rng(8))
     home = np.asarray(robot.home, dtype=float)
     a[0], b_[0] = home[0] + 0.3, home[0] - 0.2
     q = np.array([a, a, b_, b_])
-    eq = fx.solve_equilibrium(true, q)
+    eq = solve_equilibrium(true, q)
     band = dict(eff.backlash)["1"]
     got = eq.qpos[:, true.qposadr("joint_1")] - q[:, 0]
     np.testing.assert_allclose(got, 0.5 * band * np.array([-1, -1, 1, 1]), atol=1e-15)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from calib.evaluation import pose_error_stats
+from calib.fit.evaluation import pose_error_stats
 from tests.conftest import rx, ry, rz
 
 

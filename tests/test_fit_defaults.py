@@ -12,12 +12,12 @@ import pytest
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from calib.dataset import Dataset
-from calib.fit_dataset import identify_dataset
-from calib.identify import identify
-from calib.kinematics import evaluate
-from calib.models import make_model
-from calib.transforms import matrix_from_rotvec
+from calib.data.dataset import Dataset
+from calib.fit.fit_dataset import identify_dataset
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.robot.kinematics import evaluate
+from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.handmodel import HandRobot, forward
 

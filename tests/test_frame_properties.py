@@ -2,7 +2,7 @@
 angle wrapping (ISO 9283, the four-bar), the orientation differences of `h4 evaluate` and
 ISO 9283 at any orientation, quaternion / rotation-vector / roll-pitch-yaw round trips near
 their seams, registration under any tracker placement, and the joint rule's representatives.
-Oracles: scipy.spatial.transform (not calib.transforms), arithmetic modulo a turn, and exact
+Oracles: scipy.spatial.transform (not calib.robot.transforms), arithmetic modulo a turn, and exact
 data made here. Modest example counts and no deadline: the machine is shared."""
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from calib import four_bar, iso9283
-from calib.description import load_robot
-from calib.evaluation import pose_error_stats
-from calib.identify import register
-from calib.models import make_model
-from calib.plausibility import LIMIT_TOLERANCE, TURN, representatives
-from calib.transforms import (
+from calib.fit.evaluation import pose_error_stats
+from calib.fit.identify import register
+from calib.fit.models import make_model
+from calib.fit.plausibility import LIMIT_TOLERANCE, TURN, representatives
+from calib.robot import four_bar
+from calib.robot.description import load_robot
+from calib.robot.transforms import (
     matrix_from_quat,
     matrix_from_rotvec,
     matrix_from_rpy,
@@ -30,6 +30,7 @@ from calib.transforms import (
     rpy_from_matrix,
     transform_from_rt,
 )
+from calib.use import iso9283
 from tests.conftest import random_q
 
 # derandomize: the same examples on every run (a CI failure reproduces), no example database

@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.description import load_robot
-from calib.export import summary_markdown
-from calib.gauss_newton import Iteration
-from calib.identify import Calibration, identify
-from calib.kinematics import evaluate, parallelogram_structure, serial_structure
-from calib.models import make_model
-from calib.robust import ALPHA, outliers, pose_scores
-from calib.selection import Constraints
+from calib.design.selection import Constraints
+from calib.fit.gauss_newton import Iteration
+from calib.fit.identify import Calibration, identify
+from calib.fit.models import make_model
+from calib.fit.robust import ALPHA, outliers, pose_scores
+from calib.robot.description import load_robot
+from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.use.export import summary_markdown
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.handmodel import HandRobot, forward
 
