@@ -1162,15 +1162,43 @@ def check(m: Mutation, files: list[str], keep: bool) -> Outcome:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
-    tests: list[str] = []
+def split_options(tests: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A mutation's pytest arguments as (test files and node ids, options): `-m EXPR`,
+    `-k EXPR` and any other `-x VALUE` pair are options."""
+    paths: list[str] = []
+    options: list[str] = []
+    i = 0
+    while i < len(tests):
+        if tests[i].startswith("-"):
+            options += tests[i : i + 2]
+            i += 2
+        else:
+            paths.append(tests[i])
+            i += 1
+    return tuple(paths), tuple(options)
+
+
+def baseline_groups(selected: list[Mutation]) -> list[tuple[str, ...]]:
+    """The baseline's pytest runs: one per distinct set of options (a `-k` or `-m` of one
+    mutation must not narrow the others' tests), each with the union of its tests."""
+    groups: dict[tuple[str, ...], list[str]] = {}
     for m in selected:
-        tests += [t for t in m.tests if t not in tests]
+        paths, options = split_options(m.tests)
+        group = groups.setdefault(options, [])
+        group += [p for p in paths if p not in group]
+    return [(*paths, *options) for options, paths in groups.items()]
+
+
+def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="mutate-baseline-"))
+    rc, out = 0, ""
     try:
         scratch_copy(files, tmp)
-        rc, out = run_tests(tmp, tuple(tests))
+        for tests in baseline_groups(selected):
+            rc, out = run_tests(tmp, tests)
+            if rc != 0:
+                break
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return rc, out, time.perf_counter() - t0
