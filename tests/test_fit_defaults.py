@@ -76,6 +76,7 @@ def _scipy_minimum(model, q, meas, cal) -> float:
     return min(0.5 * float(sol.fun @ sol.fun), 0.5 * float(residual(v0) @ residual(v0)))
 
 
+@pytest.mark.slow
 def test_the_default_tolerance_reaches_the_minimum(model_error_campaign):
     """identify() and identify_dataset() with their default tolerance stop where scipy finds
     no lower cost (within 1e-11 of it; the defaults' 1e-10 criterion is on the predicted gain
@@ -99,6 +100,7 @@ N_CAMPAIGNS = 40
 NOISE_RATIO = 2.0
 
 
+@pytest.mark.slow
 def test_position_only_std_is_the_spread_of_the_estimates(robot):
     """Model 2 fitted to N_CAMPAIGNS position-only campaigns of one truth (tests/handmodel.py)
     at 20 configurations, noise twice the stated sigma, frames given: the reported std is the
