@@ -16,7 +16,8 @@ Anything but KILLED for every mutation makes the run fail (exit status 1). First
 pass there, or a KILLED would mean nothing.
 
 Each mutation runs only the test files that concern it, so the whole list takes a few minutes.
-Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING] [-j JOBS] [--no-baseline]
+Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING[,SUBSTRING...]] [-j JOBS]
+[--no-baseline]
 [--keep]; --stale only checks, in a second, that every mutation still applies to the code.
 """
 
@@ -56,6 +57,26 @@ class Mutation:
 
 
 PY = "{python}"
+# the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
+# calib/robot/describe.py
+# (the new tests first: pytest -x stops at the first failure, so a kill is quick)
+EFFECTS_TESTS = (
+    "tests/test_effects_meaning.py",
+    "tests/test_testbed_effects.py",
+    "tests/test_testbed_effects_serial.py",
+)
+CHECK_TESTS = (
+    "tests/test_check_findings.py",
+    "tests/test_cli_split.py",
+    "tests/test_targets.py",
+    "tests/test_targets_probes.py",
+    "tests/test_ur10e.py",
+    "tests/test_real_fanuc.py",
+)
+# the interrupted-sweep test times a signal against the tasks: on a loaded machine it can
+# fail unmutated, so the sweep mutations are judged without it
+SWEEP_TESTS = ("tests/test_sweep_meaning.py", "tests/test_sweep.py", "-k", "not interrupted")
+DESCRIBE_TESTS = ("tests/test_describe_meaning.py", "tests/test_describe.py", "-m", "not slow")
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- the nine of issue 12 -----------------------------------------------------------------
@@ -901,6 +922,478 @@ MUTATIONS: tuple[Mutation, ...] = (
             "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",
         ),
     ),
+    # --- issue 25: the round-3 survivors (items 1-3, 7-15; 4-6 are compensation's) -------------
+    Mutation(
+        "iso9283-orientation-not-wrapped",
+        "a tool pointing down: APa -168 deg, RPa 548 deg instead of a few thousandths (item 1)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        d = _wrap(rpy_from_matrix(attained[:, :3, :3]) - c)",
+                "        d = rpy_from_matrix(attained[:, :3, :3]) - c",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-orientation-if-any-row-has-one",
+        "APa/RPa computed from identity placeholders of rows without orientation (item 2)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "bool(np.all(data.has_orientation[idx]))",
+                "bool(np.any(data.has_orientation[idx]))",
+            ),
+        ),
+        ("tests/test_angle_seams.py",),
+    ),
+    Mutation(
+        "evaluate-rpy-differences-not-wrapped",
+        "Table IV's roll/pitch/yaw columns show ~360 deg near roll +-180 (item 3)",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)",
+                "    drpy = np.abs(rpy_m - rpy_p)",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_evaluation_orientation.py"),
+    ),
+    Mutation(
+        "robust-position-only-scored-with-six-rows",
+        "a position-only pose's rejection threshold moves from 7.7 to 8.3 sigma (item 7)",
+        (
+            Edit(
+                "calib/fit/robust.py",
+                "    k = np.where(has_orientation, 6, 3)",
+                "    k = np.where(has_orientation, 6, 6)",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_robust.py"),
+    ),
+    Mutation(
+        "transmission-phase-without-harmonic",
+        "predictions unchanged, the reported TE gains of a joint with an offset mean another "
+        "phase (item 8)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "            o = h * cl.offset",
+                "            o = cl.offset",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "serial-compliance-phase-without-nominal-theta3",
+        "Model 3's G2/G3 gains of another angle than the forearm's absolute one (item 9)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        oe = os_ + turn * (e_cl.link.theta + e_cl.offset)",
+                "        oe = os_ + turn * e_cl.offset",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "loop-as-serial-offsets-reversed",
+        "a loop robot with a joint-map offset gets Model 1's virtual joint 2 (oc - ou) off "
+        "(item 10)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "forearm.theta + (oc - ou),",
+                "forearm.theta + (ou - oc),",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "limit-margin-widens-the-limits",
+        "library users get configurations beyond the joint limits (item 11)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        lo = robot.lower + self.limit_margin\n"
+                "        hi = robot.upper - self.limit_margin\n",
+                "        lo = robot.lower - self.limit_margin\n"
+                "        hi = robot.upper + self.limit_margin\n",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "env-observation-joints-in-0-1",
+        "the observation's joints scaled to [0, 1], not the documented [-1, 1] (item 12)",
+        (
+            Edit(
+                "testbed/env.py",
+                "q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0",
+                "q_norm = (self.last_q - self.lower) / (self.upper - self.lower)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "env-expected-reward-is-the-new-score",
+        "the greedy policy's expected reward is the new score, not the reward (item 13)",
+        (
+            Edit(
+                "testbed/env.py",
+                "score_additions(self.criterion, self.M, self.rows, W, B) - self.score",
+                "score_additions(self.criterion, self.M, self.rows, W, B)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "summary-residual-in-metres",
+        'summary.md says "residual mean 0.0000 mm" (item 14)',
+        (
+            Edit(
+                "calib/use/export.py",
+                "residual mean {last.mean_position * 1e3:.4f} mm",
+                "residual mean {last.mean_position:.4f} mm",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "crossvalidate-pooled-max-is-a-mean",
+        "the worst calibration residual understated: the mean of the folds' maxima (item 15)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                '"max": float(max(r["max"] for r in residuals)) if residuals else None,',
+                '"max": float(np.mean([r["max"] for r in residuals])) if residuals else None,',
+            ),
+        ),
+        ("tests/test_crossvalidate.py", "-k", "fold_equals"),
+    ),
+    Mutation(
+        "identify-default-tolerance-loose",
+        "identify() stops a step early: its default tolerance 1e-10 loosened to 1e-6",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    tolerance: float = 1e-10,\n    labels:",
+                "    tolerance: float = 1e-6,\n    labels:",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "fit-options-default-tolerance-loose",
+        "h4 calibrate's default fit (FitOptions) stops a step early: tolerance 1e-6",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    tolerance: float = 1e-10\n    robust: bool = True",
+                "    tolerance: float = 1e-6\n    robust: bool = True",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "position-only-rows-counted-six",
+        "a position-only fit's variance factor and std over 6 rows per pose (too small)",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    rows = 3 * n + 3 * int(np.sum(data.has_orientation))",
+                "    rows = 6 * n",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    # --- end of issue 25's round-3 block ---------------------------------------------------------
+    # --- issue 25: new places (testbed/effects.py, testbed/sweep.py, calib/fit/check.py,
+    # calib/robot/describe.py), mutations written for this round --------------------------------
+    Mutation(
+        "effects-still-joint-forgets-its-approach",
+        "backlash of a joint that did not move sits mid-band: its last move's sign forgotten",
+        (
+            Edit(
+                "testbed/effects.py",
+                "        last = np.where(d[i] != 0, d[i], last)",
+                "        last = d[i]",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-backlash-ahead-of-the-approach",
+        "an unloaded gear's output sits ahead of its approach direction, not behind it",
+        (
+            Edit(
+                "testbed/effects.py",
+                "np.where(loaded, np.sign(load[:, j]), -approach[:, j])",
+                "np.where(loaded, np.sign(load[:, j]), approach[:, j])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-second-harmonic-phase-doubled",
+        "the transmission error's second harmonic at 2 (theta + phi2), not 2 theta + phi2",
+        (
+            Edit(
+                "testbed/effects.py",
+                "a2 * np.cos(2 * th + p2)",
+                "a2 * np.cos(2 * (th + p2))",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-thermal-growth-of-a-only",
+        "thermal growth lengthens the links' a but not their d",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        for kind in ("a", "d"):',
+                '        for kind in ("a",):',
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-bend-stiffness-of-the-whole-cantilever",
+        "the bending hinge gets the cantilever's 3 EI / L instead of 4 EI / (3 L) at L / 3",
+        (
+            Edit(
+                "testbed/effects.py",
+                "    return 4.0 * EI / (3.0 * length)",
+                "    return 3.0 * EI / length",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-only-thermal-switches-it-off",
+        "Effects.only('thermal') switches thermal growth off too (the field name differs)",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        keep = {"thermal": "thermal_strain"}.get(name, name)',
+                "        keep = name",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-spring-load-sign-reversed",
+        "a spring joint's gear load with the wrong sign: its backlash taken to the other side",
+        (
+            Edit(
+                "testbed/effects_statics.py",
+                "            out[:, j] = k * (eq.qpos[:, true.qposadr(jn)] - v[:, j])",
+                "            out[:, j] = k * (v[:, j] - eq.qpos[:, true.qposadr(jn)])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "sweep-run-with-a-missing-file-is-complete",
+        "a resumed sweep skips a run folder that lacks one of its files",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not all((run / f).is_file() for f in RUN_FILES):",
+                "    if not any((run / f).is_file() for f in RUN_FILES):",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-resume-ignores-the-options",
+        "a resumed sweep reuses a run of other options as this task's",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '        and config.get("options") == spec.task_options(task)\n',
+                "",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-summary-reports-constants",
+        "summary.md fills with metrics that are the same in every task (the inputs)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "        if spec.metrics or len(values) > 1:",
+                "        if True:",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-time-left-minutes-not-modulo",
+        "the progress line's time left over an hour shows the total minutes (1 h 125 min)",
+        (Edit("testbed/sweep.py", "{s % 3600 // 60:02d} min", "{s // 60:02d} min"),),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-headline-metrics-are-the-maxima",
+        "summary.md's default metrics are the models' maximum errors, not their means",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '(len(parts) == 3 and parts[-1] == "mean")',
+                '(len(parts) == 3 and parts[-1] == "max")',
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-of-joint-4",
+        "h4 check warns about the wrist singularity at joint 4's angle instead of joint 5's",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "        wrist = chain_angle(robot, actuated[-2], data.q)",
+                "        wrist = chain_angle(robot, actuated[-3], data.q)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-at-90",
+        "h4 check warns at a wrist bent 90 deg and says nothing of a straight one",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+                "np.abs(np.cos(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-same-configuration-called-measured-twice",
+        "h4 check calls the SMR rows of one configuration 'measured twice'",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "        if b in first and first[b][0] != k:",
+                "        if b in first:",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-identifiability-counts-six-rows",
+        "h4 check counts six measurement rows for a position-only row",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "    n_rows = 3 * len(rows) + 3 * int(rows.has_orientation.sum())",
+                "    n_rows = 6 * len(rows)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-configurations-are-rows",
+        "h4 check's holds count every row as a configuration",
+        (
+            Edit(
+                "calib/fit/check.py",
+                '    h["configurations"] = len(set(keys))',
+                '    h["configurations"] = len(keys)',
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-misfit-never-noted",
+        "h4 check is silent when the nominal robot misses by centimetres (another robot?)",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "    if misfit <= CONVENTION_MISFIT:\n        return []",
+                "    if True:\n        return []",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "describe-last-turn-ignores-alpha-sign",
+        "h4 describe folds the tip's turn into the last theta with the wrong sign when alpha "
+        "is 180 deg",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "        theta = math.remainder(last.theta + s * phi, 2 * math.pi)",
+                "        theta = math.remainder(last.theta + phi, 2 * math.pi)",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-axis-one-way",
+        "h4 describe --check fails a joint whose joint map turns it about -z",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "np.cross(z, axis))), abs(float(z @ axis)))",
+                "np.cross(z, axis))), float(z @ axis))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-offsets-added",
+        "h4 describe --check sets the controller joints with the joint map's offsets added",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "(chain_angles - np.array(offsets)).T",
+                "(chain_angles + np.array(offsets)).T",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-urdf-joints-constant-in-radians",
+        "--urdf-joints 'q5 - 90' subtracts 90 rad, not 90 deg",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "                b[k] += math.radians(coef)",
+                "                b[k] += coef",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-angle-formula",
+        "h4 describe --check reports rotation angles from the wrong chord formula",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "float(np.linalg.norm(R - np.eye(3))) / 8**0.5))",
+                "float(np.linalg.norm(R - np.eye(3))) / 2**0.5))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-turn-without-spread",
+        "h4 describe --check calls a flange turned by varying amounts a constant turn",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "rot >= TOLERANCE_M and spread < TOLERANCE_M:",
+                "rot >= TOLERANCE_M:",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    # --- end of issue 25's new-places block ------------------------------------------------------
     # --- the first hour (issue 26) ---------------------------------------------------------------
     Mutation(
         "campaign-settings-ignored",
@@ -1344,15 +1837,43 @@ def check(m: Mutation, files: list[str], keep: bool) -> Outcome:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
-    tests: list[str] = []
+def split_options(tests: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A mutation's pytest arguments as (test files and node ids, options): `-m EXPR`,
+    `-k EXPR` and any other `-x VALUE` pair are options."""
+    paths: list[str] = []
+    options: list[str] = []
+    i = 0
+    while i < len(tests):
+        if tests[i].startswith("-"):
+            options += tests[i : i + 2]
+            i += 2
+        else:
+            paths.append(tests[i])
+            i += 1
+    return tuple(paths), tuple(options)
+
+
+def baseline_groups(selected: list[Mutation]) -> list[tuple[str, ...]]:
+    """The baseline's pytest runs: one per distinct set of options (a `-k` or `-m` of one
+    mutation must not narrow the others' tests), each with the union of its tests."""
+    groups: dict[tuple[str, ...], list[str]] = {}
     for m in selected:
-        tests += [t for t in m.tests if t not in tests]
+        paths, options = split_options(m.tests)
+        group = groups.setdefault(options, [])
+        group += [p for p in paths if p not in group]
+    return [(*paths, *options) for options, paths in groups.items()]
+
+
+def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="mutate-baseline-"))
+    rc, out = 0, ""
     try:
         scratch_copy(files, tmp)
-        rc, out = run_tests(tmp, tuple(tests))
+        for tests in baseline_groups(selected):
+            rc, out = run_tests(tmp, tests)
+            if rc != 0:
+                break
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return rc, out, time.perf_counter() - t0
@@ -1364,12 +1885,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--stale", action="store_true", help="only check that every mutation still applies"
     )
-    ap.add_argument("-k", dest="select", default="", help="only mutations whose name has this")
+    ap.add_argument(
+        "-k",
+        dest="select",
+        default="",
+        help="only mutations whose name has this (or one of these, comma-separated)",
+    )
     ap.add_argument("-j", dest="jobs", type=int, default=1, help="mutations run in parallel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
     ap.add_argument("--keep", action="store_true", help="keep the scratch copies")
     args = ap.parse_args(argv)
-    selected = [m for m in MUTATIONS if args.select in m.name]
+    wanted = [w for w in args.select.split(",") if w] or [""]
+    selected = [m for m in MUTATIONS if any(w in m.name for w in wanted)]
     if args.list:
         for m in selected:
             print(f"{m.name}: {m.mistake}\n    tests: {' '.join(m.tests)}")
