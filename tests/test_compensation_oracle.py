@@ -3,7 +3,7 @@
 For targets of the nominal robot inside the limits (home, |q5| < 10 deg on a fifth of them,
 half taught on the nominal model at their joints, half a validation file's poses: 0.5 mm and
 0.03 deg off, so that the nominal solve has to move), and calibrations of the H4's Models 1,
-2, 4, 5 and of a plain arm's (ABB IRB 120) serial models: every target that scipy's
+2, 4, 5 and of a plain arm's (ABB IRB 120) serial models (1, 3, 6): every target that scipy's
 Levenberg-Marquardt, started from the given joints on the calibrated model, reaches exactly
 (position 1e-9 m, orientation 1e-9 rad, inside the joint and loop limits) is solved by
 `compensate` with the position within 1e-6 mm (checked here at the returned joints); and no
@@ -161,6 +161,7 @@ def test_every_target_scipy_reaches_is_compensated_model_2(robot):
         (None, "parallelogram+gravity"),
         ("abb_irb120", "serial"),
         ("abb_irb120", "serial+compliance"),
+        ("abb_irb120", "serial+gravity"),
     ],
 )
 def test_every_target_scipy_reaches_is_compensated(robot_name, model):
