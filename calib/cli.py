@@ -67,9 +67,11 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from calib.data.dataset import read_dataset
     from calib.data.outputs import plan_outputs
+    from calib.fit.coverage import coverage_markdown
     from calib.fit.fit_dataset import calibrate_dataset
     from calib.fit.models import make_model
     from calib.fit.plausibility import refuse_doubtful
+    from calib.fit.prior import report_markdown
     from calib.robot.description import load_robot
     from calib.use.export import calibrated_robot_toml, summary_markdown, targets_markdown
 
@@ -87,6 +89,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
     data = _checked_rows(data, robot, model)
     cal, found = calibrate_dataset(model, data, _fit_options(args), _bounds(args, robot))
+    from calib.fit.guard import plain_fits, range_doubts
+
+    plain = plain_fits(model, data, _fit_options(args), _bounds(args, robot))
+    found = [*found, *range_doubts(cal, plain, data.q)]
     if args.strict:
         refuse_doubtful(found)
     from calib.provenance import git_commit, versions
@@ -96,6 +102,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     cal = replace(cal, extra=extra)
     toml_text, mismatch = calibrated_robot_toml(cal, source=str(args.out))
     summary = summary_markdown(cal, f"Calibration of {data.path}: {model.name}")
+    summary += coverage_markdown(cal.extra.get("coverage") or {})
+    summary += report_markdown(cal.extra.get("prior") or {})
     if payload:
         summary += _payload_line(payload["payload"])
     if cal.targets:
@@ -122,6 +130,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"in {cal.iterations} iterations; mean position residual "
         f"{last.mean_position * 1e3:.4f} mm; wrote {args.out}, {robot_path}, {summary_path}"
     )
+    if cal.correction is not None:
+        print(_correction_line(cal.correction))
     if cal.dropped:
         n_pos = int((~data.has_orientation).sum())
         print(
@@ -135,6 +145,25 @@ def _calibrate(args: argparse.Namespace) -> int:
             o = "" if r.orientation_deg is None else f", {r.orientation_deg:.4f} deg"
             print(f"  {r.label}: residual {r.position_mm:.3f} mm{o}")
     return _report_doubts(found)
+
+
+def _correction_line(c: Any) -> str:
+    """calibrate's line on the learned residual correction: what the inner cross-validation
+    chose, against the model alone."""
+    none = c.tried[0].score if c.tried else float("nan")
+    if not c.active:
+        return (
+            f"residual correction: none (inner leave-one-configuration-out: no length scale and "
+            f"regularisation lowers the held-out error, {none:.3g} sigma, by "
+            f"{100 * 0.02:g}%): predictions are the model's alone"
+        )
+    best = min(t.score for t in c.tried)
+    return (
+        f"residual correction: length scale {c.length:g} rad, regularisation {c.rho:.3g} "
+        f"(inner leave-one-configuration-out: held-out error {best:.3g} sigma against {none:.3g} "
+        f"without); from {len(c.centres)} configurations, zero beyond "
+        "3 length scales from them; not writable to a controller"
+    )
 
 
 def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
@@ -164,6 +193,8 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     plan = plan_outputs({"dataset": args.data, "robot description": _robot_input(args.robot)},
                         outputs)  # fmt: skip
     robot = load_robot(args.robot)
+    if "," in args.model:
+        return _compare_models(args, robot, plan, outputs)
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )
@@ -201,6 +232,56 @@ def _register_frames(args: argparse.Namespace) -> tuple[str, ...]:
     return parse_frames(args.register) if getattr(args, "register", None) else ()
 
 
+def _compare_models(args: argparse.Namespace, robot: Any, plan: Any, outputs: dict) -> int:
+    """`h4 crossvalidate --model A,B,...`: every model on the same folds, one comparison table
+    and the model to use (calib.fit.model_choice); exit status as for one model, over all of them
+    (2 only when no model fitted any fold)."""
+    from calib.data.outputs import finite_json
+    from calib.fit.model_choice import compare, comparison_markdown
+    from calib.fit.models import make_model
+
+    names = [n.strip() for n in args.model.split(",")]
+    if _register_frames(args):
+        raise CalibError("--register with several models: cross-validate one model at a time")
+    if not all(names):
+        raise CalibError(f"--model {args.model!r}: an empty model name in the list")
+    models = [
+        make_model(n, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure)
+        for n in names
+    ]
+    data, notes = _crossvalidation_rows(args, robot)
+    for model in models:
+        data = _checked_rows(data, robot, model)
+    c = compare(
+        models, data, _fit_options(args), _bounds(args, robot),
+        k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
+        progress=_model_fold_progress, notes=notes,
+    )  # fmt: skip
+    if not any(cv.fitted for cv in c.results):
+        first = c.results[0]
+        raise CalibError(f"{data.path}: every fold of every model failed; {first.model} fold 1: "
+                         f"{first.folds[0].error}")  # fmt: skip
+    order = "in file order" if c.in_order else f"seed {c.seed}"
+    how = "leave one configuration out" if c.leave_one_out else f"{c.k} folds, {order}"
+    text = comparison_markdown(c, f"Models compared by cross-validation on {data.path} ({how})")
+    if outputs:
+        plan.write({"report": finite_json(c.to_dict(), indent=2) + "\n", "report text": text})
+    print(finite_json(c.to_dict()) if args.json else text, end="" if not args.json else "\n")
+    warnings = []
+    for cv in c.results:
+        if not cv.fitted:
+            warnings.append(f"{cv.model}: every fold failed; fold 1: {cv.folds[0].error}")
+            continue
+        warnings += [f"{cv.model}: fold {f.fold}: {d}" for f in cv.doubtful for d in f.doubts]
+        warnings += [f"{cv.model}: fold {f.fold} failed: {f.error}" for f in cv.failed]
+    return _report_doubts(warnings)
+
+
+def _model_fold_progress(name: str, result: Any, k: int) -> None:
+    """`_fold_progress` with the model named: `h4: serial: fold I/K: ...`."""
+    _fold_progress(result, k, f"{name}: ")
+
+
 def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tuple[str, ...]]:
     """The rows to cross-validate: every row (a split column is ignored, with a note), or
     with --split NAME those of that split only."""
@@ -217,9 +298,9 @@ def _crossvalidation_rows(args: argparse.Namespace, robot: Any) -> tuple[Any, tu
     return data, ()
 
 
-def _fold_progress(result: Any, k: int) -> None:
+def _fold_progress(result: Any, k: int, prefix: str = "") -> None:
     """One stderr line per fold as it is done."""
-    head = f"h4: fold {result.fold}/{k}: {result.held_out_rows} rows held out"
+    head = f"h4: {prefix}fold {result.fold}/{k}: {result.held_out_rows} rows held out"
     if result.error is not None:
         print(f"{head}: FAILED: {result.error}", file=sys.stderr, flush=True)
         return
@@ -232,13 +313,16 @@ def _fold_progress(result: Any, k: int) -> None:
 
 
 def _fit_options(args: argparse.Namespace) -> Any:
-    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust)."""
+    """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust,
+    --prior)."""
     from calib.fit.identify import FitOptions
 
     return FitOptions(
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
+        rejection=args.rejection,
+        prior=args.prior != "none",
     )
 
 
@@ -284,6 +368,16 @@ def _report_doubts(found: Sequence[object]) -> int:
     for d in found:
         print(f"h4: warning: doubtful: {getattr(d, 'message', d)}", file=sys.stderr)
     return DOUBTFUL if found else 0
+
+
+def _warn_outside(cal: Any, q: Any, labels: list[str], what: str) -> None:
+    """One warning line on stderr naming the rows whose joints leave the ranges the
+    calibration covered (calib.fit.coverage); the exit status is not changed."""
+    from calib.fit.coverage import outside_warning
+
+    line = outside_warning(cal, q, labels, what)
+    if line is not None:
+        print(f"h4: warning: {line}", file=sys.stderr)
 
 
 REGISTER_HELP = (
@@ -337,7 +431,8 @@ def _compensate(args: argparse.Namespace) -> None:
     cal, payload_note = _payload_calibration(cal, args)
     targets = read_targets(args.targets, cal.model.robot.joint_columns)
     skipped = [msg for _, msg in targets.bad]
-    program = args.program or _ordered(targets.extra.get("pose_id"))
+    program = bool(args.program)
+    counts_up = not program and _ordered(targets.extra.get("pose_id"))
     labels = [f"{targets.path}: {targets.row_label(i)}" for i in range(len(targets))]
     if len(targets):
         result = compensate(
@@ -373,13 +468,29 @@ def _compensate(args: argparse.Namespace) -> None:
     for k, i in enumerate(idx):
         lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in result.q_nominal[i])
     plan.write({"joints": "\n".join(lines) + "\n"})
-    moved = np.degrees(np.abs(result.corrections[idx]).max())
+    _warn_outside(cal, result.q[idx], [targets.row_label(int(i)) for i in idx], targets.path)
+    near = [i for i in idx if result.start[i] == "the nominal solution"]
+    moved = np.degrees(np.abs(result.corrections[near]).max()) if near else 0.0
     print(
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
     if payload_note:
         print(payload_note)
+    if counts_up:
+        print(
+            f"note: {args.targets}: pose_id counts up from row to row; if the rows are an "
+            "ordered program (each point continuing from the previous one), give --program"
+        )
+    elsewhere = [i for i in idx if result.start[i] not in ("", "the nominal solution")]
+    if elsewhere:
+        print(
+            f"{len(elsewhere)} targets solved from another start than the nominal solution "
+            f"(another configuration of the arm; first: {labels[elsewhere[0]]}, from "
+            f"{result.start[elsewhere[0]]})"
+        )
+    if cal.correction is not None:
+        print(_compensation_correction_line(cal, result, labels, idx))
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -406,6 +517,26 @@ def _compensate(args: argparse.Namespace) -> None:
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
+    """compensate's line on the residual correction: applied, and the targets where it was
+    reduced or zero (too far from every calibration configuration)."""
+    import numpy as np
+
+    if not cal.correction.active or result.outside is None:
+        return "residual correction: none (the calibration chose none): the model alone"
+    zero = [labels[i] for i in idx if result.zeroed[i]]
+    reduced = [labels[i] for i in idx if result.outside[i] and not result.zeroed[i]]
+    if not zero and not reduced:
+        return f"residual correction applied at all {len(idx)} targets"
+    shown = ", ".join((zero + reduced)[:4]) + (" ..." if len(zero + reduced) > 4 else "")
+    n_ok = int(np.size(idx)) - len(zero) - len(reduced)
+    return (
+        f"residual correction applied in full at {n_ok} targets; returned to zero at "
+        f"{len(zero)} and reduced at {len(reduced)} (too far from every calibration "
+        f"configuration): {shown}"
+    )
 
 
 def _ordered(ids: Sequence[str] | None) -> bool:
@@ -711,6 +842,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
+    _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
     from calib.errors import SingularConfigurationError
     from calib.fit.registration import check_same_set_up
 
@@ -726,6 +858,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
+    correction = _correction_report(cal, data)
+    if correction is not None:
+        stats["residual_correction"] = correction
     if args.json:
         print(finite_json(stats))
         return _report_doubts(doubtful)
@@ -737,6 +872,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         if o["mean"] is not None
         else "  orientation error [deg]: n/a (no row of the dataset has an orientation)"
     )
+    if correction is not None:
+        print("  " + correction["text"])
     return _report_doubts(doubtful)
 
 
@@ -763,6 +900,43 @@ def _evaluate_registered(args: argparse.Namespace, cal: Any, data: Any) -> int:
             f"max {o['max']:.5f}"
         )
     return _report_doubts(doubtful)
+
+
+def _correction_report(cal: Any, data: Any) -> dict[str, Any] | None:
+    """What a +residual calibration's correction did on `data`'s rows: chosen or not, its
+    size and std, the rows where it was reduced or returned to zero (far from every
+    calibration configuration); None without a correction."""
+    import numpy as np
+
+    from calib.fit.residual import D_INSIDE, D_OUTSIDE
+
+    c = cal.correction
+    if c is None:
+        return None
+    if not c.active:
+        text = "residual correction: none (the calibration's inner cross-validation chose none)"
+        return {"active": False, "text": text, "outside": [], "zero": []}
+    p = c.predict(data.q, std=True)
+    size = np.linalg.norm(p.f[:, 3:], axis=1) * 1e3
+    std = np.linalg.norm(p.std[:, 3:], axis=1) * 1e3
+    outside = [data.row_label(int(i)) for i in np.flatnonzero(p.outside & ~p.zeroed)]
+    zero = [data.row_label(int(i)) for i in np.flatnonzero(p.zeroed)]
+    text = (
+        f"residual correction: position mean {size.mean():.4f} max {size.max():.4f} mm "
+        f"(std mean {std.mean():.4f} mm); "
+    )
+    if not outside and not zero:
+        text += f"every row within {D_INSIDE:g} length scales of a calibration configuration"
+    else:
+        text += (
+            f"returned to zero at {len(zero)} rows (over {D_OUTSIDE:g} length scales from every "
+            f"calibration configuration), reduced at {len(outside)}: "
+            + ", ".join((zero + outside)[:6])
+            + (" ..." if len(zero + outside) > 6 else "")
+        )
+    return {"active": True, "text": text, "position_mm_mean": float(size.mean()),
+            "position_mm_max": float(size.max()), "std_mm_mean": float(std.mean()),
+            "outside": outside, "zero": zero}  # fmt: skip
 
 
 def _joints_only(path: str, robot: Any) -> Any:
@@ -831,10 +1005,41 @@ def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
     )
     cal = load_calibration(args.params)
     _check_robot(args, cal)
+    corrected = cal.correction is not None
+    if corrected:
+        from dataclasses import replace
+
+        cal = replace(cal, correction=None)
     texts = exporter.texts(cal, args.out, args.params)
+    if corrected:
+        texts = {role: _without_correction(role, t, plan[role]) for role, t in texts.items()}
     plan.write(texts)  # all or none
     written = ", ".join(str(plan[role]) for role in texts)
     print(f"{cal.model.name} of {cal.model.robot.name}: wrote {written}")
+    if corrected:
+        print(
+            f"h4: warning: {args.params}'s residual correction (+residual) cannot be written to "
+            f"a controller: {args.format} has the model's parameters alone",
+            file=sys.stderr,
+        )
+
+
+def _without_correction(role: str, text: str, path: Path) -> str:
+    """An export's text with the plain statement that the residual correction is not in it
+    (markdown: a paragraph; XML: a comment after the declaration; TOML: comment lines)."""
+    from calib.use.export import CORRECTION_NOT_EXPORTED
+
+    if path.suffix == ".md":
+        return text.rstrip() + "\n\n" + CORRECTION_NOT_EXPORTED.replace("\n", " ") + "\n"
+    if path.suffix in (".urdf", ".xml"):
+        note = "<!-- " + CORRECTION_NOT_EXPORTED.replace("--", "-") + " -->\n"
+        if text.startswith("<?xml"):
+            head, _, rest = text.partition("\n")
+            return head + "\n" + note + rest
+        return note + text
+    if path.suffix == ".toml":
+        return "".join(f"# {line}\n" for line in CORRECTION_NOT_EXPORTED.splitlines()) + text
+    return text  # a CSV table: its .md says it
 
 
 def _urdf_texts(cal: Any, out: str, source: str) -> dict[str, str]:
@@ -924,7 +1129,8 @@ def _add_fit_flags(p: Any) -> None:
         "--model",
         required=True,
         help="serial, parallelogram, serial+compliance, parallelogram+compliance, "
-        "parallelogram+gravity (aliases 1-5)",
+        "parallelogram+gravity, serial+gravity (aliases 1-6); crossvalidate also takes a "
+        "comma-separated list (A,B,...) to compare them on the same folds",
     )
     p.add_argument(
         "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
@@ -951,6 +1157,23 @@ def _add_fit_flags(p: Any) -> None:
         "--no-robust",
         action="store_true",
         help="keep every row (default: reject outlying rows, listed on output and in PARAMS.json)",
+    )
+    p.add_argument(
+        "--rejection",
+        choices=["neighbours", "misfit"],
+        default="neighbours",
+        help="what makes a row an outlier: neighbours (default), fitting worse than the rest AND "
+        "disagreeing with the rows near it in joint space or its configuration's other targets; "
+        "misfit, fitting worse alone (rejects a sweep's end the model merely fits badly)",
+    )
+    p.add_argument(
+        "--prior",
+        choices=["description", "none"],
+        default="description",
+        help="MAP fit with a Gaussian prior on the chain's link deviations, its sizes from the "
+        "description's [plausibility] prior_length_m / prior_angle_deg (default 2 mm, 0.2 deg), "
+        "so a direction the data barely determine moves only as far as they pay for; none: "
+        "plain least squares (docs/real-campaigns.md)",
     )
     p.add_argument(
         "--max-deviation-mm",
@@ -1026,9 +1249,9 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument(
         "--program",
         action="store_true",
-        help="the rows are an ordered program (also when pose_id values end in increasing "
-        "numbers): each point continues from the previous one, smooth through singular "
-        "configurations; reports the largest joint jump and any gap",
+        help="the rows are an ordered program: each point continues from the previous one, "
+        "smooth through singular configurations; reports the largest joint jump (wrapped) and "
+        "any gap (only with this flag: a file whose pose_id counts up gets a note)",
     )
     p.add_argument(
         "--position-only",
@@ -1039,7 +1262,7 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument(
         "--payload-kg",
         type=float,
-        help="the payload the robot will carry (Models 4 and 5): its joint deflections are "
+        help="the payload the robot will carry (Models 4, 5 and 6): its joint deflections are "
         "recomputed from the one it carried when calibrated",
     )
     p.add_argument("--payload-com-mm", help="its centre of mass X,Y,Z in the probe frame")
@@ -1237,7 +1460,10 @@ def _describe(args: argparse.Namespace) -> int:
     plan = plan_outputs({"URDF": args.files[0]}, {"robot description": args.out})
     urdf = describe.read_urdf(args.files[0])
     chain = describe.serial_chain(urdf, args.base, args.tip)
-    text = describe.description_text(chain, urdf, args.name or Path(args.out).stem)
+    from calib.robot.description_checks import robot_name
+
+    name = robot_name(args.name or Path(args.out).stem, "--name")
+    text = describe.description_text(chain, urdf, name)
     plan.write({"robot description": text})
     print(
         f"{len(chain.joints)} joints {chain.base} -> {chain.tip}: wrote {args.out} (joint map: "
@@ -1312,7 +1538,7 @@ def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = N
     """`h4`: parse `argv` with the calibration commands and those of `plugins` (default: the
     installed ones) and run the command; its CalibError or OSError is one line and status 2."""
     args = None
-    try:
+    try:  # the parser too: building it imports the plugins, which a Ctrl-C may interrupt
         settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)
         parser = build_parser(installed_plugins() if plugins is None else plugins, settings)
         args = parser.parse_args(argv)
@@ -1322,7 +1548,8 @@ def main(argv: Sequence[str] | None = None, plugins: Sequence[Plugin] | None = N
         print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"h4: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(f"h4: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("h4: interrupted", file=sys.stderr)

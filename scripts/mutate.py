@@ -16,7 +16,8 @@ Anything but KILLED for every mutation makes the run fail (exit status 1). First
 pass there, or a KILLED would mean nothing.
 
 Each mutation runs only the test files that concern it, so the whole list takes a few minutes.
-Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING] [-j JOBS] [--no-baseline]
+Usage: python scripts/mutate.py [--list | --stale] [-k SUBSTRING[,SUBSTRING...]] [-j JOBS]
+[--no-baseline]
 [--keep]; --stale only checks, in a second, that every mutation still applies to the code.
 """
 
@@ -56,6 +57,26 @@ class Mutation:
 
 
 PY = "{python}"
+# the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
+# calib/robot/describe.py
+# (the new tests first: pytest -x stops at the first failure, so a kill is quick)
+EFFECTS_TESTS = (
+    "tests/test_effects_meaning.py",
+    "tests/test_testbed_effects.py",
+    "tests/test_testbed_effects_serial.py",
+)
+CHECK_TESTS = (
+    "tests/test_check_findings.py",
+    "tests/test_cli_split.py",
+    "tests/test_targets.py",
+    "tests/test_targets_probes.py",
+    "tests/test_ur10e.py",
+    "tests/test_real_fanuc.py",
+)
+# the interrupted-sweep test times a signal against the tasks: on a loaded machine it can
+# fail unmutated, so the sweep mutations are judged without it
+SWEEP_TESTS = ("tests/test_sweep_meaning.py", "tests/test_sweep.py", "-k", "not interrupted")
+DESCRIBE_TESTS = ("tests/test_describe_meaning.py", "tests/test_describe.py", "-m", "not slow")
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- the nine of issue 12 -----------------------------------------------------------------
@@ -113,6 +134,91 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_compensation_refusals.py",),
     ),
+    # --- compensation (issue 23, and issue 25 items 4-6) --------------------------------------
+    Mutation(
+        "compensation-largest-jump-unwrapped",
+        "a 179 -> -179 deg move reported as 358 deg (issue 25, item 4)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    return float(np.max(np.abs(wrap_angle(np.diff(q[k], axis=0)))))",
+                "    return float(np.max(np.abs(np.diff(q[k], axis=0))))",
+            ),
+        ),
+        (
+            "tests/test_compensation.py::"
+            "test_h4_compensate_program_across_180_reports_the_true_largest_jump",
+        ),
+    ),
+    Mutation(
+        "seed-joints-base-rotation-untransposed",
+        "last-resort seeds point the waist wrong under a rotated base (issue 25, item 5)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    p = targets[:, :3, 3] @ inv[:3, :3].T + inv[:3, 3]",
+                "    p = targets[:, :3, 3] @ inv[:3, :3] + inv[:3, 3]",
+            ),
+        ),
+        ("tests/test_compensation_starts.py",),
+    ),
+    Mutation(
+        "compensation-position-tol-loose",
+        "solutions 1000x less exact than documented (issue 25, item 6)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "POSITION_TOL = 1e-10  # [m]",
+                "POSITION_TOL = 1e-7  # [m]",
+            ),
+            Edit(
+                "tests/test_compensation_starts.py",
+                "    assert POSITION_TOL == 1e-10\n",
+                "",
+            ),
+        ),
+        ("tests/test_compensation_starts.py::test_the_position_is_exact_to_position_tol",),
+    ),
+    Mutation(
+        "compensation-only-from-the-nominal-solution",
+        "a target the nominal solve misses is skipped though the given joints reach it (#23)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    def open_rows() -> np.ndarray:\n        return np.flatnonzero(",
+                "    def open_rows() -> np.ndarray:\n        return np.flatnonzero(False & ",
+            ),
+        ),
+        (
+            "tests/test_compensation_oracle.py::"
+            "test_every_target_scipy_reaches_is_compensated_model_2",
+            "tests/test_compensation.py::test_bad_targets_are_named_and_the_others_solved",
+        ),
+    ),
+    Mutation(
+        "compensation-one-stall-called-out-of-reach",
+        "a target one start fails to reach is said to be out of reach (issue 23)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "        len(attempts) >= 2\n        and all(a.stalled",
+                "        len(attempts) >= 1\n        and all(a.stalled",
+            ),
+        ),
+        ("tests/test_compensation_starts.py",),
+    ),
+    Mutation(
+        "compensate-program-mode-by-itself",
+        "every campaign file whose pose_id counts up is treated as a program (issue 23)",
+        (
+            Edit(
+                "calib/cli.py",
+                "    program = bool(args.program)\n",
+                '    program = bool(args.program) or _ordered(targets.extra.get("pose_id"))\n',
+            ),
+        ),
+        ("tests/test_compensation.py::test_h4_compensate_program_reports_jumps_and_gaps",),
+    ),
     Mutation(
         "detmax-never-exchanges",
         "`h4 select` returns the greedy set, DETMAX never improves it (item 6)",
@@ -169,11 +275,11 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/gauss_newton.py",
-                "        if cost_new <= cost:\n",
-                "        if cost_new <= 10 * cost:\n",
+                "        if trial is not None and trial.rho > 0.0:",
+                "        if trial is not None and trial.rho > -10.0:",
             ),
         ),
-        ("tests/test_fit_options.py",),
+        ("tests/test_fit_options.py", "tests/test_solver.py"),
     ),
     Mutation(
         "variance-factor-over-rows",
@@ -560,6 +666,734 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_evaluation_orientation.py",),
     ),
+    # --- model choice and serial+gravity (issue 31, items 2 and 3) ----------------------------
+    Mutation(
+        "serial-gravity-torque-sign",
+        "serial+gravity deflects every joint against gravity (the torque's sign flipped)",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv)",
+                "            Y[:, j] = _cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv",
+            ),
+            Edit(
+                "calib/robot/gravity.py",
+                '            Y[:, j] = -np.einsum("ni,ni->n", '
+                'F[:, :3, "xyz".index(c.component[1])],',
+                '            Y[:, j] = np.einsum("ni,ni->n", '
+                'F[:, :3, "xyz".index(c.component[1])],',
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-lever-from-the-base",
+        "serial+gravity measures a mass's lever from the base's origin, not the joint's axis",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3] - P[:, :3, 3]) @ upv)",
+                "            Y[:, j] = -(_cross(z, F[:, :3, 3]) @ upv)",
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-bodies-before-the-joint",
+        "serial+gravity counts the masses before a joint in its torque",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "        if order.index(c.frame) < order.index(c.joint):",
+                "        if order.index(c.frame) < order.index(c.joint) - 1:",
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_torques_are_mujocos_gravity_forces",),
+    ),
+    Mutation(
+        "serial-gravity-wrist-left-out",
+        "serial+gravity deflects the shoulder and elbow only (the wrist's joints stay rigid)",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                '    return _selected_model(robot, frames, frames, "serial")',
+                '    return _selected_model(robot, frames, frames[:3], "serial")',
+            ),
+        ),
+        (
+            "tests/test_serial_gravity.py::test_recovers_the_twins_statics_from_exact_data",
+            "tests/test_serial_gravity.py::test_parameter_list_is_complete_and_minimal",
+        ),
+    ),
+    Mutation(
+        "model-choice-largest-error",
+        "h4 crossvalidate --model A,B names the model with the largest held-out error",
+        (
+            Edit(
+                "calib/fit/model_choice.py",
+                "    best = min(ok, key=lambda s: s.held_out_mean_mm)",
+                "    best = max(ok, key=lambda s: s.held_out_mean_mm)",
+            ),
+        ),
+        ("tests/test_model_choice.py",),
+    ),
+    Mutation(
+        "model-choice-richest-within-the-band",
+        "the one-standard-error rule takes the model with the most parameters in its band",
+        (
+            Edit(
+                "calib/fit/model_choice.py",
+                "    chosen = min(within, key=lambda s: s.parameters)",
+                "    chosen = max(within, key=lambda s: s.parameters)",
+            ),
+        ),
+        ("tests/test_model_choice.py::test_one_standard_error_rule_by_hand",),
+    ),
+    Mutation(
+        "model-choice-folds-differ",
+        "h4 crossvalidate --model A,B draws other folds for each model",
+        (
+            Edit(
+                "calib/fit/model_choice.py",
+                "        cv = crossvalidate(m, data, options, bounds, k=k, seed=seed, "
+                "in_order=in_order,\n"
+                "                           progress=each, notes=notes, folds=folds)",
+                "        cv = crossvalidate(m, data, options, bounds, k=k, "
+                "seed=seed + len(results),\n"
+                "                           in_order=in_order, progress=each, notes=notes)",
+            ),
+        ),
+        ("tests/test_model_choice.py::test_every_model_is_cross_validated_on_the_same_folds",),
+    ),
+    Mutation(
+        "payload-change-on-the-wrong-frame",
+        "h4 compensate --payload-kg hangs the new payload on the frame before the flange",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    frame = gm.frames[-1]",
+                "    frame = gm.frames[-2]",
+            ),
+        ),
+        ("tests/test_serial_gravity.py::test_payload_change_moves_the_flange_terms_exactly",),
+    ),
+    Mutation(
+        "residual-no-decay-far-away",
+        "the learned residual correction extrapolates far from the calibration (issue 31, 4)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    return 0.5 * (1.0 + np.cos(math.pi * t))",
+                "    return np.ones_like(d)",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_far_from_the_calibration_configurations_the_correction_is_zero_and_says_so",
+        ),
+    ),
+    Mutation(
+        "residual-sign-flipped",
+        "the correction is applied against the residuals it learned (issue 31, item 4)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    out[:, :3, 3] += f[:, 3:]",
+                "    out[:, :3, 3] -= f[:, 3:]",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_the_correction_beats_the_model_alone_on_new_rows_and_stops_far_away",
+        ),
+    ),
+    Mutation(
+        "compensate-ignores-residual",
+        "h4 compensate solves the model alone for a +residual calibration (item 4)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    if cal.correction is not None and cal.correction.active:",
+                "    if False:",
+            ),
+        ),
+        (
+            "tests/test_residual.py::test_compensate_with_the_correction_lands_nearer_the_true_joints",
+        ),
+    ),
+    Mutation(
+        "residual-trained-on-held-out-rows",
+        "crossvalidate's folds learn the correction from the rows they hold out (item 4)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "        cal, found = calibrate_dataset(model, train, options, bounds)\n",
+                "        cal, found = calibrate_dataset(model, train, options, bounds)\n"
+                "        from calib.fit.fit_dataset import with_correction\n"
+                "        if cal.correction is not None:\n"
+                "            cal = with_correction(cal, data, options)\n",
+            ),
+        ),
+        (
+            "tests/test_residual.py::test_each_fold_learns_its_correction_from_its_training_rows_only",
+        ),
+    ),
+    Mutation(
+        "residual-never-chooses-none",
+        "the inner cross-validation always takes a correction, learning the noise (item 4)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    best = min(tried, key=lambda c: c.score)",
+                "    best = min(tried[1:], key=lambda c: c.score)",
+            ),
+            Edit("calib/fit/residual.py", "MIN_GAIN = 0.02 ", "MIN_GAIN = -1.0 "),
+        ),
+        ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
+    ),
+    Mutation(
+        "residual-not-checked-on-load",
+        "an edited PARAMS.json correction is used as it is (item 4)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    if cal.weights.shape != stored.shape or np.abs(cal.weights - stored).max() > "
+                "LOAD_RTOL * scale:",
+                "    if cal.weights.shape != stored.shape:",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_params_json_reproduces_the_predictions_and_refuses_a_tampered_correction",
+        ),
+    ),
+    Mutation(
+        "rejection-by-misfit-only",
+        "rows the model merely fits badly (a sweep's end) are rejected as blunders (item 5)",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                '    rejection: str = "neighbours"',
+                '    rejection: str = "misfit"',
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",
+        ),
+    ),
+    Mutation(
+        "rejection-by-neighbours-only",
+        "a row that breaks a trend but fits as well as the rest is rejected (item 5; FANUC c06)",
+        (
+            Edit(
+                "calib/fit/robust.py",
+                "    return np.minimum(ratio(s2_neighbours, 1e-12), ratio(s2_misfit, 1.0)) * q",
+                "    return ratio(s2_neighbours, 1e-12) * q",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection",
+        ),
+    ),
+    Mutation(
+        "guard-off",
+        "an option that extrapolates wildly at a held-out configuration passes (item 6)",
+        (Edit("calib/fit/guard.py", "GUARD_FACTOR = 2.0", "GUARD_FACTOR = 1e9"),),
+        (
+            "tests/test_residual.py::"
+            "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",
+        ),
+    ),
+    Mutation(
+        "guard-blind-to-parametric-options",
+        "the guard sees +residual only, not what +transmission adds (item 6)",
+        (
+            Edit(
+                "calib/fit/guard.py",
+                "            out[name] = np.linalg.norm(full - other.predict_parametric(q)"
+                "[:, :3, 3], axis=1)",
+                "            out[name] = np.zeros(len(q))",
+            ),
+        ),
+        (
+            "tests/test_residual.py::"
+            "test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged",
+        ),
+    ),
+    # --- issue 25: the round-3 survivors (items 1-3, 7-15; 4-6 are compensation's) -------------
+    Mutation(
+        "iso9283-orientation-not-wrapped",
+        "a tool pointing down: APa -168 deg, RPa 548 deg instead of a few thousandths (item 1)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        d = _wrap(rpy_from_matrix(attained[:, :3, :3]) - c)",
+                "        d = rpy_from_matrix(attained[:, :3, :3]) - c",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-orientation-if-any-row-has-one",
+        "APa/RPa computed from identity placeholders of rows without orientation (item 2)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "bool(np.all(data.has_orientation[idx]))",
+                "bool(np.any(data.has_orientation[idx]))",
+            ),
+        ),
+        ("tests/test_angle_seams.py",),
+    ),
+    Mutation(
+        "evaluate-rpy-differences-not-wrapped",
+        "Table IV's roll/pitch/yaw columns show ~360 deg near roll +-180 (item 3)",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)",
+                "    drpy = np.abs(rpy_m - rpy_p)",
+            ),
+        ),
+        ("tests/test_angle_seams.py", "tests/test_evaluation_orientation.py"),
+    ),
+    Mutation(
+        "robust-position-only-scored-with-six-rows",
+        "a position-only pose's rejection threshold moves from 7.7 to 8.3 sigma (item 7)",
+        (
+            Edit(
+                "calib/fit/robust.py",
+                "    k = np.where(has_orientation, 6, 3)",
+                "    k = np.where(has_orientation, 6, 6)",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_robust.py"),
+    ),
+    Mutation(
+        "transmission-phase-without-harmonic",
+        "predictions unchanged, the reported TE gains of a joint with an offset mean another "
+        "phase (item 8)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "            o = h * cl.offset",
+                "            o = cl.offset",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "serial-compliance-phase-without-nominal-theta3",
+        "Model 3's G2/G3 gains of another angle than the forearm's absolute one (item 9)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        oe = os_ + turn * (e_cl.link.theta + e_cl.offset)",
+                "        oe = os_ + turn * e_cl.offset",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "loop-as-serial-offsets-reversed",
+        "a loop robot with a joint-map offset gets Model 1's virtual joint 2 (oc - ou) off "
+        "(item 10)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "forearm.theta + (oc - ou),",
+                "forearm.theta + (ou - oc),",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "limit-margin-widens-the-limits",
+        "library users get configurations beyond the joint limits (item 11)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        lo = robot.lower + self.limit_margin\n"
+                "        hi = robot.upper - self.limit_margin\n",
+                "        lo = robot.lower - self.limit_margin\n"
+                "        hi = robot.upper + self.limit_margin\n",
+            ),
+        ),
+        ("tests/test_known_truths.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "env-observation-joints-in-0-1",
+        "the observation's joints scaled to [0, 1], not the documented [-1, 1] (item 12)",
+        (
+            Edit(
+                "testbed/env.py",
+                "q_norm = 2.0 * (self.last_q - self.lower) / (self.upper - self.lower) - 1.0",
+                "q_norm = (self.last_q - self.lower) / (self.upper - self.lower)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "env-expected-reward-is-the-new-score",
+        "the greedy policy's expected reward is the new score, not the reward (item 13)",
+        (
+            Edit(
+                "testbed/env.py",
+                "score_additions(self.criterion, self.M, self.rows, W, B) - self.score",
+                "score_additions(self.criterion, self.M, self.rows, W, B)",
+            ),
+        ),
+        ("tests/test_env.py",),
+    ),
+    Mutation(
+        "summary-residual-in-metres",
+        'summary.md says "residual mean 0.0000 mm" (item 14)',
+        (
+            Edit(
+                "calib/use/export.py",
+                "residual mean {last.mean_position * 1e3:.4f} mm",
+                "residual mean {last.mean_position:.4f} mm",
+            ),
+        ),
+        ("tests/test_known_truths.py",),
+    ),
+    Mutation(
+        "crossvalidate-pooled-max-is-a-mean",
+        "the worst calibration residual understated: the mean of the folds' maxima (item 15)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                '"max": float(max(r["max"] for r in residuals)) if residuals else None,',
+                '"max": float(np.mean([r["max"] for r in residuals])) if residuals else None,',
+            ),
+        ),
+        ("tests/test_crossvalidate.py", "-k", "fold_equals"),
+    ),
+    Mutation(
+        "identify-default-tolerance-loose",
+        "identify() stops a step early: its default tolerance 1e-10 loosened to 1e-6",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    tolerance: float = 1e-10,\n    labels:",
+                "    tolerance: float = 1e-6,\n    labels:",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "fit-options-default-tolerance-loose",
+        "h4 calibrate's default fit (FitOptions) stops a step early: tolerance 1e-6",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    tolerance: float = 1e-10\n    robust: bool = True",
+                "    tolerance: float = 1e-6\n    robust: bool = True",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    Mutation(
+        "position-only-rows-counted-six",
+        "a position-only fit's variance factor and std over 6 rows per pose (too small)",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    rows = 3 * n + 3 * int(np.sum(data.has_orientation))",
+                "    rows = 6 * n",
+            ),
+        ),
+        ("tests/test_fit_defaults.py",),
+    ),
+    # --- end of issue 25's round-3 block ---------------------------------------------------------
+    # --- issue 25: new places (testbed/effects.py, testbed/sweep.py, calib/fit/check.py,
+    # calib/robot/describe.py), mutations written for this round --------------------------------
+    Mutation(
+        "effects-still-joint-forgets-its-approach",
+        "backlash of a joint that did not move sits mid-band: its last move's sign forgotten",
+        (
+            Edit(
+                "testbed/effects.py",
+                "        last = np.where(d[i] != 0, d[i], last)",
+                "        last = d[i]",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-backlash-ahead-of-the-approach",
+        "an unloaded gear's output sits ahead of its approach direction, not behind it",
+        (
+            Edit(
+                "testbed/effects.py",
+                "np.where(loaded, np.sign(load[:, j]), -approach[:, j])",
+                "np.where(loaded, np.sign(load[:, j]), approach[:, j])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-second-harmonic-phase-doubled",
+        "the transmission error's second harmonic at 2 (theta + phi2), not 2 theta + phi2",
+        (
+            Edit(
+                "testbed/effects.py",
+                "a2 * np.cos(2 * th + p2)",
+                "a2 * np.cos(2 * (th + p2))",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-thermal-growth-of-a-only",
+        "thermal growth lengthens the links' a but not their d",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        for kind in ("a", "d"):',
+                '        for kind in ("a",):',
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-bend-stiffness-of-the-whole-cantilever",
+        "the bending hinge gets the cantilever's 3 EI / L instead of 4 EI / (3 L) at L / 3",
+        (
+            Edit(
+                "testbed/effects.py",
+                "    return 4.0 * EI / (3.0 * length)",
+                "    return 3.0 * EI / length",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-only-thermal-switches-it-off",
+        "Effects.only('thermal') switches thermal growth off too (the field name differs)",
+        (
+            Edit(
+                "testbed/effects.py",
+                '        keep = {"thermal": "thermal_strain"}.get(name, name)',
+                "        keep = name",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-spring-load-sign-reversed",
+        "a spring joint's gear load with the wrong sign: its backlash taken to the other side",
+        (
+            Edit(
+                "testbed/effects_statics.py",
+                "            out[:, j] = k * (eq.qpos[:, true.qposadr(jn)] - v[:, j])",
+                "            out[:, j] = k * (v[:, j] - eq.qpos[:, true.qposadr(jn)])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "sweep-run-with-a-missing-file-is-complete",
+        "a resumed sweep skips a run folder that lacks one of its files",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not all((run / f).is_file() for f in RUN_FILES):",
+                "    if not any((run / f).is_file() for f in RUN_FILES):",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-resume-ignores-the-options",
+        "a resumed sweep reuses a run of other options as this task's",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '        and config.get("options") == spec.task_options(task)\n',
+                "",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-summary-reports-constants",
+        "summary.md fills with metrics that are the same in every task (the inputs)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "        if spec.metrics or len(values) > 1:",
+                "        if True:",
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-time-left-minutes-not-modulo",
+        "the progress line's time left over an hour shows the total minutes (1 h 125 min)",
+        (Edit("testbed/sweep.py", "{s % 3600 // 60:02d} min", "{s // 60:02d} min"),),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "sweep-headline-metrics-are-the-maxima",
+        "summary.md's default metrics are the models' maximum errors, not their means",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '(len(parts) == 3 and parts[-1] == "mean")',
+                '(len(parts) == 3 and parts[-1] == "max")',
+            ),
+        ),
+        SWEEP_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-of-joint-4",
+        "h4 check warns about the wrist singularity at joint 4's angle instead of joint 5's",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "        wrist = chain_angle(robot, actuated[-2], data.q)",
+                "        wrist = chain_angle(robot, actuated[-3], data.q)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-wrist-singularity-at-90",
+        "h4 check warns at a wrist bent 90 deg and says nothing of a straight one",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+                "np.abs(np.cos(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG))",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-same-configuration-called-measured-twice",
+        "h4 check calls the SMR rows of one configuration 'measured twice'",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "        if b in first and first[b][0] != k:",
+                "        if b in first:",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-identifiability-counts-six-rows",
+        "h4 check counts six measurement rows for a position-only row",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "    n_rows = 3 * len(rows) + 3 * int(rows.has_orientation.sum())",
+                "    n_rows = 6 * len(rows)",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-configurations-are-rows",
+        "h4 check's holds count every row as a configuration",
+        (
+            Edit(
+                "calib/fit/check.py",
+                '    h["configurations"] = len(set(keys))',
+                '    h["configurations"] = len(keys)',
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-misfit-never-noted",
+        "h4 check is silent when the nominal robot misses by centimetres (another robot?)",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "    if misfit <= CONVENTION_MISFIT:\n        return []",
+                "    if True:\n        return []",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "describe-last-turn-ignores-alpha-sign",
+        "h4 describe folds the tip's turn into the last theta with the wrong sign when alpha "
+        "is 180 deg",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "        theta = math.remainder(last.theta + s * phi, 2 * math.pi)",
+                "        theta = math.remainder(last.theta + phi, 2 * math.pi)",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-axis-one-way",
+        "h4 describe --check fails a joint whose joint map turns it about -z",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "np.cross(z, axis))), abs(float(z @ axis)))",
+                "np.cross(z, axis))), float(z @ axis))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-offsets-added",
+        "h4 describe --check sets the controller joints with the joint map's offsets added",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "(chain_angles - np.array(offsets)).T",
+                "(chain_angles + np.array(offsets)).T",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-urdf-joints-constant-in-radians",
+        "--urdf-joints 'q5 - 90' subtracts 90 rad, not 90 deg",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "                b[k] += math.radians(coef)",
+                "                b[k] += coef",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-angle-formula",
+        "h4 describe --check reports rotation angles from the wrong chord formula",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "float(np.linalg.norm(R - np.eye(3))) / 8**0.5))",
+                "float(np.linalg.norm(R - np.eye(3))) / 2**0.5))",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    Mutation(
+        "describe-check-turn-without-spread",
+        "h4 describe --check calls a flange turned by varying amounts a constant turn",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "rot >= TOLERANCE_M and spread < TOLERANCE_M:",
+                "rot >= TOLERANCE_M:",
+            ),
+        ),
+        DESCRIBE_TESTS,
+    ),
+    # --- end of issue 25's new-places block ------------------------------------------------------
     # --- the first hour (issue 26) ---------------------------------------------------------------
     Mutation(
         "campaign-settings-ignored",
@@ -609,6 +1443,290 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_first_hour.py::test_testbed_model_of_your_own_description",),
+    ),
+    # --- trust round 3 (issue 24) -------------------------------------------------------------
+    Mutation(
+        "sweep-into-any-folder",
+        "h4 sweep writes over an h4 run folder's summary.md and recording.rrd (issue 24 #1)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '    if not names or "sweep.json" in names or names == ["runs"]:',
+                "    if True:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
+    Mutation(
+        "count-rows-not-configurations",
+        "seven configurations measured eight times over pass as 56 (issue 24 #2)",
+        (
+            Edit(
+                "calib/fit/fit_dataset.py",
+                "configurations=configurations, bounds=bounds)",
+                "bounds=bounds)",
+            ),
+        ),
+        ("tests/test_repeated_configurations.py",),
+    ),
+    Mutation(
+        "params-true-is-one",
+        "a hand-edited PARAMS.json's `true` is read as 1.0 (issue 24 #5)",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                "    if isinstance(value, bool) or not isinstance(value, int | float):",
+                "    if not isinstance(value, int | float):",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-any-deviation",
+        "a PARAMS.json parameter of 1e308 evaluates to exit 0 and null statistics (issue 24 #5)",
+        (Edit("calib/fit/params_check.py", "        if abs(v) > bound:", "        if False:"),),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "singular-joint-map-accepted",
+        "a singular [joint_map] loads, and compensate later says out of reach (issue 24 #4)",
+        (
+            Edit(
+                "calib/robot/description_checks.py",
+                "    if s[-1] > s[0] / MAX_JOINT_MAP_CONDITION:",
+                "    if True:",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "urdf-cycle-walked",
+        "h4 describe on a URDF with a cycle loops forever (issue 24 #6)",
+        (Edit("calib/robot/describe.py", "    _check_acyclic(parent_of, p)\n", ""),),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "sweep-slug-collides",
+        "two grid points that sanitise alike share one folder and Dask key (issue 24 #3)",
+        (Edit("testbed/sweep.py", "    if slug != text:\n", "    if False:\n"),),
+        ("tests/test_sweep_trust.py",),
+    ),
+    Mutation(
+        "sweep-dashboard-on-all-interfaces",
+        "h4 sweep's dashboard is reachable from other machines on 0.0.0.0:8787 (issue 24 #8)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '            dashboard_address=f"{LOOPBACK}:8787",',
+                '            dashboard_address=":8787",',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
+    ),
+    Mutation(
+        "robot-name-a-path",
+        "a robot named ../../x makes python -m testbed.model write outside mjcf/ (issue 24 #10)",
+        (
+            Edit(
+                "calib/robot/description.py",
+                '    robot_name(head["name"], where)\n',
+                "",
+            ),
+        ),
+        ("tests/test_description_trust.py",),
+    ),
+    Mutation(
+        "parser-outside-try",
+        "a Ctrl-C while h4 imports its plugins prints a traceback (issue 24 #12)",
+        (
+            Edit(
+                "calib/cli.py",
+                "    try:  # the parser too: building it imports the plugins, which a Ctrl-C may "
+                "interrupt\n        settings = campaign.find_campaign(sys.argv[1:] if argv is None "
+                "else argv)\n        parser = build_parser(installed_plugins() if plugins is None "
+                "else plugins, settings)\n        args = parser.parse_args(argv)\n",
+                "    settings = campaign.find_campaign(sys.argv[1:] if argv is None else argv)\n"
+                "    parser = build_parser(installed_plugins() if plugins is None else plugins, "
+                "settings)\n    args = parser.parse_args(argv)\n    try:\n",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_ctrl_c_while_h4_starts_is_one_line",),
+    ),
+    Mutation(
+        "sweep-interrupt-logs-tracebacks",
+        "a Ctrl-C on a sweep prints its workers' nanny tracebacks (issue 24 #12)",
+        (Edit("testbed/sweep.py", "            _quiet_shutdown()\n", ""),),
+        ("tests/test_cli_trust.py::test_ctrl_c_on_a_sweep_prints_no_worker_traceback",),
+    ),
+    Mutation(
+        "full-disk-names-no-file",
+        "a full disk says `h4: error: : No space left on device` (issue 24 #13)",
+        (Edit("calib/data/outputs.py", "    if exc.filename is not None:\n", "    if True:\n"),),
+        ("tests/test_cli_trust.py::test_a_full_disk_names_the_file",),
+    ),
+    Mutation(
+        "link-of-1e300-m",
+        "a robot of 1e300 m links gives MuJoCo ValueErrors (issue 24 #12)",
+        (
+            Edit(
+                "calib/robot/description.py",
+                '    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:',
+                "    if False:",
+            ),
+        ),
+        ("tests/test_cli_trust.py::test_absurd_link_lengths_are_one_line",),
+    ),
+    Mutation(
+        "stale-temporaries-of-todo-only",
+        "a killed worker's .seed-1.* folder stays once its task completes (issue 24 #13)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                '_remove_stale_temporaries(spec, tasks), "a killed run")',
+                '0, "a killed run")',
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_killed_workers_temporary_folder_is_removed_and_said",),
+    ),
+    Mutation(
+        "viewer-outlives-h4",
+        "after a SIGKILL of h4 view its rerun server keeps running with no parent (issue 24 #7)",
+        (
+            Edit(
+                "testbed/view.py",
+                "preexec_fn=_die_with_parent if on_linux else None",
+                "preexec_fn=None",
+            ),
+        ),
+        ("tests/test_view_lifetime.py",),
+    ),
+    Mutation(
+        "group-without-journal",
+        "SIGKILL between a group's renames leaves files of two fits side by side (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            notes.append(_finish(journal))",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
+    Mutation(
+        "group-without-lock",
+        "two h4 calibrate on one --out leave files of both fits (issue 24 #11)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            fcntl.flock(handle, fcntl.LOCK_EX)",
+                "            pass",
+            ),
+        ),
+        ("tests/test_atomic_groups.py",),
+    ),
+    Mutation(
+        "tls-without-security",
+        "h4 sweep --scheduler tls://... connects without Dask's TLS configuration (issue 24 #9)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    return Security(require_encryption=True)",
+                "    return None",
+            ),
+        ),
+        ("tests/test_sweep_trust.py::test_a_sweep_on_a_tls_scheduler",),
+    ),
+    Mutation(
+        "any-scheduler-scheme",
+        "--scheduler inproc://x or ucx://... gives a traceback (issue 24 #9, #12)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    if not sep or scheme not in SCHEDULER_SCHEMES:",
+                "    if not sep:",
+            ),
+        ),
+        ("tests/test_sweep_trust.py",),
+    ),
+    # --- issue 31: the solver, the prior, the covered ranges --------------------------------
+    Mutation(
+        "lm-gain-ratio-ignored",
+        "the damping falls by a fixed 10x after every accepted step, whatever the gain ratio",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "            mu *= max(1.0 / 3.0, 1.0 - (2.0 * trial.rho - 1.0) ** 3)",
+                "            mu /= 10.0",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "lm-step-criterion-wrong-units",
+        "the step criterion compares the column-scaled step with the std in the parameters' units",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std):",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std / system.norms):",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "lm-no-step-criterion",
+        "convergence judged by the cost's gain alone (the fit creeps along a flat valley)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "        if np.all(np.abs(step) <= STEP_FRACTION * std):",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "prior-sigma-squared-twice",
+        "the prior's precision is 1 / sigma^4 (the sigma squared twice)",
+        (Edit("calib/fit/prior.py", "1.0 / sigma**2, 0.0)", "1.0 / sigma**4, 0.0)"),),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "prior-pulls-away-from-nominal",
+        "the prior's gradient has the wrong sign (it pushes the deviations away from nominal)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "    g = g - prior.precision * x / norms",
+                "    g = g + prior.precision * x / norms",
+            ),
+        ),
+        ("tests/test_solver.py",),
+    ),
+    Mutation(
+        "prior-on-the-base-frame",
+        "the prior also holds the base frame (registered on the data, any size)",
+        (
+            Edit(
+                "calib/fit/prior.py",
+                "    if link not in set(robot.all_link_names(tool=False)):\n"
+                "        return math.inf",
+                "    if False:\n        return math.inf",
+            ),
+        ),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "coverage-in-radians",
+        "PARAMS.json's covered joint ranges written in radians under *_deg names",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                "    lo, hi = np.degrees(q.min(axis=0)), np.degrees(q.max(axis=0))",
+                "    lo, hi = q.min(axis=0), q.max(axis=0)",
+            ),
+        ),
+        ("tests/test_real_campaigns.py::test_evaluate_warns_for_rows_outside_the_covered_ranges",),
     ),
     # --- issue 30: verifying a calibration later (calib/fit/registration.py) ------------------
     Mutation(
@@ -816,15 +1934,43 @@ def check(m: Mutation, files: list[str], keep: bool) -> Outcome:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
-    tests: list[str] = []
+def split_options(tests: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A mutation's pytest arguments as (test files and node ids, options): `-m EXPR`,
+    `-k EXPR` and any other `-x VALUE` pair are options."""
+    paths: list[str] = []
+    options: list[str] = []
+    i = 0
+    while i < len(tests):
+        if tests[i].startswith("-"):
+            options += tests[i : i + 2]
+            i += 2
+        else:
+            paths.append(tests[i])
+            i += 1
+    return tuple(paths), tuple(options)
+
+
+def baseline_groups(selected: list[Mutation]) -> list[tuple[str, ...]]:
+    """The baseline's pytest runs: one per distinct set of options (a `-k` or `-m` of one
+    mutation must not narrow the others' tests), each with the union of its tests."""
+    groups: dict[tuple[str, ...], list[str]] = {}
     for m in selected:
-        tests += [t for t in m.tests if t not in tests]
+        paths, options = split_options(m.tests)
+        group = groups.setdefault(options, [])
+        group += [p for p in paths if p not in group]
+    return [(*paths, *options) for options, paths in groups.items()]
+
+
+def baseline(selected: list[Mutation], files: list[str]) -> tuple[int, str, float]:
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="mutate-baseline-"))
+    rc, out = 0, ""
     try:
         scratch_copy(files, tmp)
-        rc, out = run_tests(tmp, tuple(tests))
+        for tests in baseline_groups(selected):
+            rc, out = run_tests(tmp, tests)
+            if rc != 0:
+                break
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return rc, out, time.perf_counter() - t0
@@ -836,12 +1982,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--stale", action="store_true", help="only check that every mutation still applies"
     )
-    ap.add_argument("-k", dest="select", default="", help="only mutations whose name has this")
+    ap.add_argument(
+        "-k",
+        dest="select",
+        default="",
+        help="only mutations whose name has this (or one of these, comma-separated)",
+    )
     ap.add_argument("-j", dest="jobs", type=int, default=1, help="mutations run in parallel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
     ap.add_argument("--keep", action="store_true", help="keep the scratch copies")
     args = ap.parse_args(argv)
-    selected = [m for m in MUTATIONS if args.select in m.name]
+    wanted = [w for w in args.select.split(",") if w] or [""]
+    selected = [m for m in MUTATIONS if any(w in m.name for w in wanted)]
     if args.list:
         for m in selected:
             print(f"{m.name}: {m.mistake}\n    tests: {' '.join(m.tests)}")

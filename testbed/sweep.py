@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import datetime as dt
 import fnmatch
+import hashlib
 import importlib
 import io
 import itertools
@@ -51,6 +52,7 @@ DEFAULT_TIMEOUT_S = 10.0  # how long a --scheduler gets to answer
 DEFAULT_OUT = Path("runs") / "sweeps"
 RUN_FILES = ("config.json", "results.json", "summary.md", "recording.rrd")
 LEVEL = 0.95  # of the confidence intervals in summary.md
+LOOPBACK = "127.0.0.1"  # where the local cluster listens
 
 # ------------------------------------------------------------------------------ the spec
 
@@ -94,12 +96,30 @@ class SweepSpec:
         return {**self.options, **task.grid}
 
 
+_SAFE = r"[A-Za-z0-9_.=,+-]"
+
+
+def _value_text(value: Any) -> str:
+    """A grid value as written in a folder name: a string bare (as --grid takes it), where
+    --grid would read it back as that string, anything else as JSON."""
+    if isinstance(value, str) and value and parse_value(value) == value:
+        return value
+    return json.dumps(value, separators=(",", ":"))
+
+
 def point_slug(point: dict[str, Any]) -> str:
-    """A grid point as a folder name: `default` for none, else key=value joined by `,`."""
+    """A grid point as a folder name (and Dask key): `default` for none, else key=value
+    joined by `,`. Where a character had to be replaced (a path's `/`, a quote), a hash of
+    the point follows, so that two points never share a folder: `robot=/a/h4.toml` and
+    `robot=/a_h4.toml` read alike but are different robots."""
     if not point:
         return "default"
-    text = ",".join(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in point.items())
-    return re.sub(r"[^A-Za-z0-9_.=,+-]", "_", text)
+    text = ",".join(f"{k}={_value_text(v)}" for k, v in point.items())
+    slug = re.sub(f"[^{_SAFE[1:-1]}]", "_", text)
+    if slug != text:
+        exact = json.dumps(point, sort_keys=True, separators=(",", ":"))
+        slug += "-" + hashlib.sha256(exact.encode()).hexdigest()[:10]
+    return slug
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
@@ -139,7 +159,11 @@ def parse_grid(pairs: Sequence[str]) -> dict[str, list[Any]]:
             raise CalibError(f"--grid {pair!r}: expected KEY=V1,V2,... with no empty value")
         if key in grid:
             raise CalibError(f"--grid {pair!r}: {key} is already on the grid")
-        grid[key] = [parse_value(v) for v in values]
+        parsed = [parse_value(v) for v in values]
+        for i, v in enumerate(parsed):
+            if v in parsed[:i]:
+                raise CalibError(f"--grid {pair!r}: the value {values[i]} twice")
+        grid[key] = parsed
     return grid
 
 
@@ -175,9 +199,33 @@ def check_spec(spec: SweepSpec) -> None:
     both = sorted(set(spec.grid) & set(spec.options))
     if both:
         raise CalibError(f"option {both[0]!r} is both fixed (--option) and on the --grid")
+    slugs: dict[str, dict[str, Any]] = {}
+    for point in spec.points():
+        other = slugs.setdefault(point_slug(point), point)
+        if other != point:  # pragma: no cover - the hash keeps them apart
+            raise CalibError(f"--grid: the points {other} and {point} share a folder name")
 
 
 # ------------------------------------------------------------------ run folders, resuming
+
+
+def check_own_folder(out: Path) -> None:
+    """A CalibError when `out` holds anything but a sweep's own files: a sweep writes its
+    sweep.json, summary.md and recording.rrd there and its run folders under runs/, and must
+    never replace another command's files (an `h4 run` folder's summary.md, say). The sweep's
+    own folder is one that does not exist yet, is empty, holds a sweep.json, or holds only
+    runs/ (a sweep interrupted before its first sweep.json)."""
+    if not out.is_dir():
+        return
+    names = sorted(p.name for p in out.iterdir())
+    if not names or "sweep.json" in names or names == ["runs"]:
+        return
+    foreign = [n for n in names if n != "runs"]
+    raise CalibError(
+        f"--out {out}: not a sweep folder (it holds {', '.join(foreign[:4])}"
+        f"{', ...' if len(foreign) > 4 else ''} and no sweep.json); a sweep writes its files "
+        "only into an empty or new folder or one of its own: use another --out"
+    )
 
 
 def _config_matches(config: dict[str, Any], spec: SweepSpec, task: Task) -> bool:
@@ -212,13 +260,17 @@ def completed_results(spec: SweepSpec, task: Task) -> dict[str, Any] | None:
     return results if isinstance(results, dict) else {"value": results}
 
 
-def _remove_stale_temporaries(spec: SweepSpec, tasks: Sequence[Task]) -> None:
-    """run_experiment's temporary folders (.seed-S.*) left by a sweep killed mid-task."""
+def _remove_stale_temporaries(spec: SweepSpec, tasks: Sequence[Task]) -> int:
+    """run_experiment's temporary folders (.seed-S.*) left by a sweep or a worker killed
+    mid-task (no task of this sweep runs when it is called); returns how many."""
+    removed = 0
     for task in tasks:
         run = spec.out / task.run
         if run.parent.is_dir():
             for tmp in run.parent.glob(f".{run.name}.*"):
                 shutil.rmtree(tmp, ignore_errors=True)
+                removed += 1
+    return removed
 
 
 # ----------------------------------------------------------------------- the task itself
@@ -343,6 +395,60 @@ class Progress:
 # ------------------------------------------------------------------------------ running
 
 
+SCHEDULER_SCHEMES = ("tcp", "tls")
+TLS_KEYS = ("distributed.comm.tls.ca-file", "distributed.comm.tls.client.cert")
+
+
+def check_scheduler(address: str) -> str:
+    """`address` when it is tcp://HOST:PORT or tls://HOST:PORT, else a CalibError in one
+    line: Dask's other schemes (inproc, ucx, ws) and anything else are refused before any
+    connection. What connecting to a scheduler means: docs/sweep-security.md."""
+    from urllib.parse import urlsplit
+
+    expected = "expected tcp://HOST:PORT or tls://HOST:PORT"
+    scheme, sep, _ = address.partition("://")
+    if not sep or scheme not in SCHEDULER_SCHEMES:
+        what = f"the scheme {scheme}:// is not supported" if sep else "no scheme"
+        raise CalibError(f"--scheduler {address!r}: {what} ({expected})")
+    try:
+        parts = urlsplit(address)
+        port = parts.port
+    except ValueError as exc:
+        raise CalibError(f"--scheduler {address!r}: {exc} ({expected})") from None
+    if not parts.hostname or port is None or parts.path not in ("", "/") or parts.query:
+        raise CalibError(f"--scheduler {address!r}: {expected}")
+    return address
+
+
+def scheduler_security(address: str) -> Any:
+    """The Dask Security for `address` (checked): none for tcp://, for tls:// Dask's TLS
+    configuration (distributed.comm.tls.ca-file, .client.cert, .client.key: a Dask YAML or
+    DASK_DISTRIBUTED__COMM__TLS__... variables), encryption required; a CalibError naming
+    the keys when they are not set."""
+    check_scheduler(address)
+    if not address.startswith("tls://"):
+        return None
+    import dask
+    from distributed import Security
+
+    missing = [k for k in TLS_KEYS if not dask.config.get(k, None)]
+    if missing:
+        raise CalibError(
+            f"--scheduler {address}: tls:// needs Dask's TLS configuration, and "
+            f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not set (e.g. "
+            "DASK_DISTRIBUTED__COMM__TLS__CA_FILE=ca.pem DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT"
+            "=me.pem; docs/sweep-security.md)"
+        )
+    return Security(require_encryption=True)
+
+
+def _loopback(address: str) -> bool:
+    from urllib.parse import urlsplit
+
+    host = urlsplit(address).hostname or ""
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 @contextlib.contextmanager
 def connect(
     scheduler: str | None, workers: int | None, timeout: float, stream: TextIO
@@ -355,8 +461,16 @@ def connect(
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        security = scheduler_security(scheduler)
+        if scheduler.startswith("tcp://") and not _loopback(scheduler):
+            print(
+                f"[sweep] warning: --scheduler {scheduler}: tcp:// is neither encrypted nor "
+                "authenticated, and a scheduler can run code in this process: use tls:// "
+                "with Dask's TLS configuration (docs/sweep-security.md)",
+                file=stream,
+            )
         try:
-            client = Client(scheduler, timeout=timeout)
+            client = Client(scheduler, timeout=timeout, security=security)
         except (OSError, TimeoutError) as exc:
             raise CalibError(
                 f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
@@ -373,11 +487,28 @@ def connect(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":8787",
+            # loopback only: the scheduler, the workers and the dashboard take no connection
+            # from another machine (a scheduler runs what it is sent: docs/sweep-security.md)
+            host=LOOPBACK,
+            dashboard_address=f"{LOOPBACK}:8787",
             silence_logs=logging.ERROR,
         )
     with cluster, Client(cluster) as client:
-        yield client
+        try:
+            yield client
+        except BaseException:
+            _quiet_shutdown()
+            raise
+
+
+def _quiet_shutdown() -> None:
+    """Nothing more from Dask's loggers: a Ctrl-C closes the cluster while its tasks run, and
+    its nannies log each cancelled close as an ERROR with a traceback (issue 24 #12), where
+    the user should read the sweep's one line and "h4: interrupted" alone."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def _dashboard(client: Any) -> str:
@@ -400,8 +531,9 @@ def execute(
     scheduler that does not answer raise CalibError before any task starts."""
     from testbed.experiments import EXPERIMENTS
 
+    stream = stream or sys.stderr  # the stderr of the call, not of the import
     check_spec(spec)
-    stream = sys.stderr if stream is None else stream  # looked up now: stderr may be replaced
+    check_own_folder(spec.out)
     module = EXPERIMENTS[spec.experiment].func.__module__
     tasks = spec.tasks()
     records: dict[int, dict[str, Any]] = {}
@@ -411,9 +543,9 @@ def execute(
             records[i] = _record(task, results, None, None)
     todo = [i for i in range(len(tasks)) if i not in records]
     progress = Progress(len(tasks), len(records), stream)
+    _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed run")
     if todo:
         with connect(scheduler, workers, timeout, stream) as client:
-            _remove_stale_temporaries(spec, [tasks[i] for i in todo])
             (spec.out / "runs").mkdir(parents=True, exist_ok=True)
             n = len(client.scheduler_info().get("workers", {}))
             where = f"the cluster at {scheduler}" if scheduler else "a local cluster"
@@ -423,6 +555,8 @@ def execute(
                 f"{_dashboard(client)}"
             )
             _run_all(client, spec, module, tasks, todo, records, progress)
+        # a worker killed mid-task leaves its temporary folder; Dask ran the task again
+        _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed worker")
     else:
         progress.say(f"[sweep] {spec.experiment}: all {len(tasks)} tasks already complete")
     progress.show(force=True)
@@ -430,6 +564,14 @@ def execute(
     ordered = [records[i] for i in range(len(tasks))]
     write_outputs(spec, ordered)
     return ordered
+
+
+def _say_removed(progress: Progress, removed: int, by: str) -> None:
+    if removed:
+        progress.say(
+            f"[sweep] removed {removed} temporary run folder{'s' if removed != 1 else ''} "
+            f"left by {by} (.seed-*)"
+        )
 
 
 def _record(
@@ -768,7 +910,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="the experiment's smaller run")
     p.add_argument(
         "--scheduler",
-        help="address of a running Dask scheduler (tcp://HOST:8786); default: a local cluster",
+        help="address of a running Dask scheduler (tcp://HOST:8786, or tls:// with Dask's TLS "
+        "configuration: docs/sweep-security.md); default: a local cluster",
     )
     p.add_argument("--workers", type=int, help="local cluster's worker processes (default: cores)")
     p.add_argument(
@@ -799,6 +942,8 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         raise CalibError(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler is not None:
         raise CalibError("--workers is for the local cluster; with --scheduler the cluster's run")
+    if args.scheduler is not None:
+        scheduler_security(args.scheduler)  # a bad address or TLS set-up: before anything
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise CalibError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.out:
@@ -812,6 +957,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     check_spec(spec)
     if out.exists() and not out.is_dir():
         raise CalibError(f"--out {out}: exists and is not a folder")
+    check_own_folder(out)
     return spec
 
 

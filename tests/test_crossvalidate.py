@@ -5,8 +5,10 @@ Oracles from outside the code under test: a kinematic truth of calib's serial mo
 on every parameter (exact data: the true model class must predict held-out rows to rounding,
 the nominal robot cannot), pose_ids written by the test (the folds must keep each one's rows
 together), a hand-run `h4 calibrate` + `h4 evaluate` on the fold's training and held-out
-rows, a hand registration of the nominal robot (calib.fit.identify.register) on the training
-rows, and hand-made bad files."""
+rows, a registration of the nominal robot on the training rows written here with scipy (the
+rotations by least squares on SO(3), then the translations by linear least squares: what
+calib.fit.identify.register's docstring defines, computed another way), and hand-made bad
+files."""
 
 from __future__ import annotations
 
@@ -17,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from calib.cli import main
 from calib.data.dataset import read_dataset
 from calib.errors import CalibError
 from calib.fit import crossvalidation
-from calib.fit.identify import register
 from calib.robot.description import load_robot
 from calib.robot.transforms import transform_from_rt
 from tests.conftest import kinematic_truth, random_q, write_csv
@@ -88,7 +91,9 @@ def test_true_model_predicts_held_out_rows_exactly_and_the_nominal_does_not(smr_
     nominal robot's is the errors' millimetres. Catches scoring held-out rows with the
     nominal parameters or frames that were not fitted (held-out error large), and a baseline
     that uses the fitted parameters (baseline ~0, ratio ~1)."""
-    status, result, err = _run(capsys, str(smr_campaign), "--model", "serial", "--folds", "4")
+    # exact data: the plain fit (the prior's MAP is deliberately biased towards nominal)
+    args = (str(smr_campaign), "--model", "serial", "--folds", "4", "--prior", "none")
+    status, result, err = _run(capsys, *args)
     assert status == 0, err
     pooled = result["pooled"]
     assert pooled["rows"] == 60
@@ -136,9 +141,12 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     """Fold 2's held-out statistics are `h4 calibrate` on the other rows and `h4 evaluate
     --split validation` on its rows, with the same fit flags (a 6-DoF probe with noise, where
     --noise-mm / --noise-deg weigh positions against angles); the fit residual is evaluate on
-    the training rows; the baseline is the nominal robot registered (calib.fit.identify.register)
-    on the training rows. Catches fit options not passed on, another fit than calibrate's,
-    and a baseline registered on all rows or on the held-out ones."""
+    the training rows; the baseline is the nominal robot registered on the training rows
+    (`_hand_register`, scipy); the pooled calibration residual is the mean of the folds'
+    means and the largest of their maxima. Catches fit options not passed on, another fit
+    than calibrate's, a baseline registered on all rows (some 10 % off on such data) or on
+    the held-out ones, and the pooled maximum as a mean of maxima (the worst residual
+    understated)."""
     data = _campaign(tmp_path / "probe.csv", robot, n=24, smrs=False, noise_mm=0.03)
     flags = ["--model", "serial", "--noise-mm", "0.03", "--noise-deg", "0.006"]
     status, result, err = _run(capsys, str(data), *flags, "--folds", "3", "--seed", "5")
@@ -168,11 +176,41 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     nominal = make_model("serial", robot)
     zero = np.zeros(len(nominal.parameters))
     flange = nominal.evaluate(train.q, zero).poses
-    B, T = register(flange, train.positions, train.rotations, train.has_orientation)
+    B, T = _hand_register(flange, train.positions, train.rotations)
     predicted = B @ nominal.evaluate(test.q, zero).poses @ T
     dp = 1e3 * np.linalg.norm(predicted[:, :3, 3] - test.positions, axis=1)
-    assert fold["baseline"]["position_mm"]["mean"] == pytest.approx(dp.mean(), rel=1e-9)
-    assert fold["baseline"]["position_mm"]["max"] == pytest.approx(dp.max(), rel=1e-9)
+    # register() stops its rotation averages at 1e-5; it agrees to 1e-5 relative here
+    assert fold["baseline"]["position_mm"]["mean"] == pytest.approx(dp.mean(), rel=1e-4)
+    assert fold["baseline"]["position_mm"]["max"] == pytest.approx(dp.max(), rel=1e-4)
+    # the pooled fit residual: mean of the means, the largest maximum (they differ by fold)
+    res = [f["calibration_residual"]["position_mm"] for f in result["fold_results"]]
+    pooled = result["pooled"]["calibration_residual"]["position_mm"]
+    assert len({r["max"] for r in res}) == 3
+    assert pooled["max"] == pytest.approx(max(r["max"] for r in res), rel=1e-12)
+    assert pooled["mean"] == pytest.approx(np.mean([r["mean"] for r in res]), rel=1e-12)
+
+
+def _hand_register(flange: np.ndarray, positions: np.ndarray, rotations: np.ndarray):
+    """base_T, tool_T with measured ~ base_T flange tool_T, by scipy: the two rotations that
+    minimise sum |R_M - R_B R_F R_T|^2 (least_squares on rotation vectors from a Kabsch
+    start), then both translations by linear least squares in p_M = R_B (p_F + R_F t_T) +
+    t_B. Written apart from calib.fit.identify.register (no alternation, no projection)."""
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    RB0 = Rotation.align_vectors(positions - positions.mean(0), pF - pF.mean(0))[0].as_matrix()
+    U, _, Vt = np.linalg.svd(np.sum(np.swapaxes(RF, 1, 2) @ RB0.T @ rotations, axis=0))
+    RT0 = U @ Vt
+
+    def rotations_residual(v: np.ndarray) -> np.ndarray:
+        RB = Rotation.from_rotvec(v[:3]).as_matrix()
+        RT = Rotation.from_rotvec(v[3:]).as_matrix()
+        return (rotations - RB @ RF @ RT).ravel()
+
+    start = np.r_[Rotation.from_matrix(RB0).as_rotvec(), Rotation.from_matrix(RT0).as_rotvec()]
+    v = least_squares(rotations_residual, start, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    RB, RT = Rotation.from_rotvec(v[:3]).as_matrix(), Rotation.from_rotvec(v[3:]).as_matrix()
+    A = np.concatenate([np.tile(np.eye(3), (len(RF), 1, 1)), RB @ RF], axis=2).reshape(-1, 6)
+    t = np.linalg.lstsq(A, (positions - pF @ RB.T).ravel(), rcond=None)[0]
+    return transform_from_rt(RB, t[:3]), transform_from_rt(RT, t[3:])
 
 
 def test_a_target_unseen_in_training_is_refused_by_name(smr_campaign, tmp_path, capsys):
@@ -317,6 +355,7 @@ def test_the_ur10e_walkthroughs_five_folds_by_hand(tmp_path, capsys):
     data = _convert(tmp_path)
     capsys.readouterr()  # the converter's line
     flags = ["--model", "serial", "--noise-mm", "1.5", "--noise-deg", "0.3", "--in-order"]
+    flags += ["--prior", "none"]  # the walkthrough's numbers are the plain fit's
     status = main(["crossvalidate", str(data), "--robot", "ur10e", *flags, "--json"])
     result = json.loads(capsys.readouterr().out)
     assert status == 0
@@ -334,8 +373,10 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     """Boby & Klimchik's FANUC campaign (when a copy is on the machine): every third
     configuration held out (`--folds 3 --in-order`, fold 2 = c02, c05, ..., c35) and leave one
     out reproduce the walkthrough's hand-made splits (docs/real-data/fanuc-boby-klimchik.md:
-    serial 0.226 / 0.717 mm and 0.341 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
-    0.233, 1.03). Catches folds other than the documented ones on real data, a fold fitted
+    serial 0.272 / 1.057 mm and 0.322 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
+    0.233, 1.03). With the former rejection by misfit alone serial was 0.226 / 0.717 and 0.341
+    (c12 dropped in 32 of 36 leave-one-out folds); issue 31's rejection keeps it.
+    Catches folds other than the documented ones on real data, a fold fitted
     otherwise than h4 calibrate fits the hand-made split."""
     from tests.test_real_fanuc import _convert as convert_fanuc
     from tests.test_real_fanuc import _real_source
@@ -343,8 +384,9 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
     data = tmp_path / "fanuc.csv"
     assert convert_fanuc(_real_source(tmp_path), data).returncode == 0
     common = ["crossvalidate", str(data), "--robot", "fanuc_r2000ic165f", "--json"]
+    common += ["--prior", "none"]  # the walkthrough's numbers are the plain fit's
     for model, third, loo in (
-        ("serial", (0.226, 0.717), (0.341, 2.017)),
+        ("serial", (0.272, 1.057), (0.322, 2.017)),
         ("serial+compliance", (0.194, 0.479), (0.233, 1.027)),
     ):
         assert main([*common, "--model", model, "--folds", "3", "--in-order"]) == 0

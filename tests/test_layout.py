@@ -296,6 +296,11 @@ def _rooms() -> dict[str, set[str]]:
     return allowed
 
 
+# the `h4` script's entry point: it imports calib.cli inside a try (a Ctrl-C while h4 starts
+# is one line, issue 24) and is imported by nothing
+ENTRY = "calib.entry"
+
+
 def _room_of(module: str) -> str:
     parts = module.split(".")
     return ".".join(parts[:2]) if len(parts) >= 2 else module
@@ -312,7 +317,7 @@ def _stage_violations(
         here = _room_of(importer)
         for t in sorted(targets):
             there = _room_of(t)
-            if there == "calib.cli" and here != "calib.cli":
+            if there == "calib.cli" and here not in ("calib.cli", ENTRY):
                 bad.append(f"{importer} -> {t} (nothing imports the command line)")
             elif here in allowed and there in allowed and there != here:
                 if there not in allowed[here]:

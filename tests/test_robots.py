@@ -174,7 +174,7 @@ def test_irb120_serial_list_is_complete_and_minimal():
     assert "beta_2" in m.parameters and "d_2" not in m.parameters
     c = check_complete_minimal(m.structure, m.parameters, random_q(robot, 40, 5))
     assert c.minimal and c.complete, c.raising
-    assert models_for(robot) == ("serial", "serial+compliance")
+    assert models_for(robot) == ("serial", "serial+compliance", "serial+gravity")
 
 
 def _coupled(robot_dict: dict) -> dict:
@@ -254,7 +254,9 @@ def test_cli_calibrates_an_irb120_dataset_in_abb_convention(tmp_path):
     write_dataset(data, q, true, columns=robot.joint_columns)
     assert read_dataset(data, robot.joint_columns).q.shape == (60, 6)
     out = tmp_path / "PARAMS.json"
-    r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out", str(out))
+    # exact data: the plain fit (the prior's MAP is deliberately biased towards nominal)
+    r = _h4("calibrate", str(data), "--robot", "abb_irb120", "--model", "serial", "--out",
+            str(out), "--prior", "none")  # fmt: skip
     assert r.returncode == 0, r.stderr
     params = json.loads(out.read_text())
     assert params["robot"] == "abb_irb120"

@@ -112,8 +112,9 @@ def test_evaluate_register_gives_the_true_error_of_session_2(sessions, capsys):
 def test_evaluate_without_register_is_refused_with_the_hint(sessions, capsys):
     _d, s1, s2, params = sessions
     assert main(["evaluate", str(params), str(s2)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and str(s2) in err and "--register base,tool" in err
+    errors = [e for e in capsys.readouterr().err.splitlines() if e.startswith("h4: error")]
+    err = errors[0] if len(errors) == 1 else ""  # one line (a coverage warning may precede it)
+    assert str(s2) in err and "--register base,tool" in err
     # the calibration's own session is not refused
     assert main(["evaluate", str(params), str(s1), "--split", "validation", "--json"]) == 0
     assert _json(capsys)["position_mm"]["mean"] < 0.3

@@ -66,12 +66,13 @@ def test_a_moved_tracker_is_registered_exactly_on_real_data(real, capsys):
     assert "--register base,tool" in capsys.readouterr().err
     assert main(["evaluate", str(params), str(moved), "--register", "base", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["position_mm"]["mean"] == pytest.approx(here["mean"], abs=1e-6)
-    assert out["position_mm"]["max"] == pytest.approx(here["max"], abs=1e-6)
+    # to 1e-4 mm: the calibration stops at its convergence tolerance, not exactly at the optimum
+    assert out["position_mm"]["mean"] == pytest.approx(here["mean"], abs=1e-4)
+    assert out["position_mm"]["max"] == pytest.approx(here["max"], abs=1e-4)
     cal = load_calibration(str(params))
     M = np.eye(4)
     M[:3, :3], M[:3, 3] = MOVE_R, MOVE_T
-    assert np.allclose(np.array(out["registration"]["base_T"]), M @ cal.base_T, atol=1e-9)
+    assert np.allclose(np.array(out["registration"]["base_T"]), M @ cal.base_T, atol=1e-6)
     assert out["registration"]["degrees_of_freedom"] == 6
     assert "in_sample" not in out and out["registration"]["scored_in_sample"]
 

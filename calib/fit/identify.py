@@ -27,9 +27,12 @@ from scipy.linalg import lapack
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.fit import params_check as pc
+from calib.fit.coverage import checked_coverage
 from calib.fit.gauss_newton import (
     Iteration,
     Normals,
+    Prior,
     Solution,
     covariance,
     dense_normals,
@@ -40,7 +43,16 @@ from calib.fit.gauss_newton import (
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.fit.models import Model, make_model
 from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
-from calib.fit.robust import ALPHA, RobustReport, pose_scores, reject_iteratively
+from calib.fit.prior import data_poorly_determined, make_prior, prior_report
+from calib.fit.robust import (
+    ALPHA,
+    REJECTIONS,
+    RobustReport,
+    blunder_scores,
+    neighbour_scores,
+    pose_scores,
+    reject_iteratively,
+)
 from calib.robot.description import robot_from_dict, robot_to_dict
 from calib.robot.kinematics import JointTerms, joint_terms, reframe
 from calib.robot.transforms import (
@@ -114,6 +126,9 @@ class Calibration:
     # the targets measured (calib.fit.targets), each at its offset in the probe frame; empty for
     # a dataset of one probe without a target column
     targets: tuple[TargetOffset, ...] = ()
+    # the learned residual correction of a `+residual` model (calib.fit.residual.Correction),
+    # applied to every prediction; None for the others (and while the model is fitted)
+    correction: Any = field(default=None, repr=False, compare=False)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -124,7 +139,19 @@ class Calibration:
         return dict(zip(self.model.parameters, np.sqrt(np.diag(self.cov)).tolist()))
 
     def predict(self, q: npt.ArrayLike) -> np.ndarray:
-        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad]."""
+        """Probe poses (N, 4, 4) in the measurement frame at joints q (N, 6) [rad], the
+        residual correction applied where the calibration has one (`predict_parametric`:
+        without it)."""
+        poses = self.predict_parametric(q)
+        if self.correction is None:
+            return poses
+        from calib.fit.residual import apply
+
+        return apply(poses, self.correction.predict(q).f)
+
+    def predict_parametric(self, q: npt.ArrayLike) -> np.ndarray:
+        """Probe poses (N, 4, 4) of the model's parameters alone (no residual correction):
+        what an exported description or a controller can reproduce."""
         return self.model.evaluate(q, self.x, base_T=self.base_T, tool_T=self.tool_T).poses
 
     def predict_targets(self, q: npt.ArrayLike, target: list[str]) -> np.ndarray:
@@ -137,7 +164,7 @@ class Calibration:
         missing = [t for t in target if t not in known]
         if missing:
             raise CalibError(
-                f"target {missing[0]!r} is not one of the calibration's "
+                f"target {str(missing[0])!r} is not one of the calibration's "
                 f"({', '.join(sorted(known))})"
             )
         return poses @ np.array([known[t] for t in target]).reshape(-1, 4, 4)
@@ -176,6 +203,11 @@ class Calibration:
             else {"enabled": True, **self.robust.to_dict()},
             "description": robot_to_dict(self.model.robot),
             **({"targets": {t.name: t.to_dict() for t in self.targets}} if self.targets else {}),
+            **(
+                {"residual_correction": self.correction.to_dict()}
+                if self.correction is not None
+                else {}
+            ),
             **self.extra,
         }
 
@@ -198,23 +230,31 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
             model = make_model(
                 data["model"],
                 robot,
-                base=bool(data.get("base", True)),
-                tool=bool(data.get("tool", True)),
+                base=pc.flag(data.get("base", True), "base", where),
+                tool=pc.flag(data.get("tool", True), "tool", where),
                 parameters=tuple(data["parameters"]),
                 closure=str(data.get("closure", "planar")),
             )
         except CalibError as exc:
             raise CalibError(f"{where}: {exc}") from None
-        x = np.array([float(data["parameters"][n]) for n in model.parameters])
+        nominal = {n: model.structure.nominal_value(n) for n in model.parameters}
+        x = pc.parameter_values(
+            data["parameters"], model.parameters, pc.robot_extent(nominal), where
+        )
         dropped = tuple((str(k), str(v)) for k, v in dict(data.get("dropped", {})).items())
         _check_complete(data, model, dropped, where)
-        cov = np.array(data.get("covariance", np.zeros((len(x), len(x)))), dtype=float)
-        base_T = np.array(data["base_T"], dtype=float)
-        tool_T = np.array(data["tool_T"], dtype=float)
+        cov = (
+            pc.numbers(data["covariance"], (len(x), len(x)), "covariance", where)
+            if "covariance" in data
+            else np.zeros((len(x), len(x)))
+        )
+        base_T = pc.rigid_transform(data["base_T"], "base_T", where)
+        tool_T = pc.rigid_transform(data["tool_T"], "tool_T", where)
         targets = tuple(
             _target_from_dict(str(name), t, where)
             for name, t in dict(data.get("targets", {})).items()
         )
+        correction = _correction_from_dict(data, model, where)
     except KeyError as exc:
         raise CalibError(f"{where}: missing key {exc.args[0]!r}") from None
     except (TypeError, ValueError) as exc:
@@ -231,21 +271,69 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         cov=cov,
         base_T=base_T,
         tool_T=tool_T,
-        iterations=int(data.get("iterations", 0)),
-        converged=bool(data.get("converged", True)),
         history=(),
-        sigma_pos=float(data.get("sigma_position_m", SIGMA_POS)),
-        sigma_rot=float(data.get("sigma_orientation_rad", SIGMA_ROT)),
-        variance_factor=float(data.get("variance_factor", 1.0)),
-        n_poses=int(data.get("n_poses", 0)),
+        **_fit_record(data, where),
         dropped=dropped,
         targets=targets,
+        correction=correction,
         extra={
             "doubtful": [str(r) for r in data.get("doubtful", []) or []],
             # what the robot carried during the measurements (calib.use.compensation reads it)
             **({"payload": data["payload"]} if data.get("payload") is not None else {}),
+            # the joint ranges measured (calib.fit.coverage: evaluate and compensate warn)
+            **(
+                {"coverage": checked_coverage(data["coverage"], where)}
+                if data.get("coverage") is not None
+                else {}
+            ),
         },
     )
+
+
+def _fit_record(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """Calibration's iterations, converged, sigmas, variance factor and n_poses from a
+    PARAMS.json, each checked (calib.fit.params_check)."""
+    get = data.get
+    return {
+        "iterations": pc.whole(get("iterations", 0), "iterations", where),
+        "converged": pc.flag(get("converged", True), "converged", where),
+        "sigma_pos": pc.positive(get("sigma_position_m", SIGMA_POS), "sigma_position_m", where),
+        "sigma_rot": pc.positive(
+            get("sigma_orientation_rad", SIGMA_ROT), "sigma_orientation_rad", where
+        ),
+        "variance_factor": pc.positive(
+            get("variance_factor", 1.0), "variance_factor", where, zero=True
+        ),
+        "n_poses": pc.whole(get("n_poses", 0), "n_poses", where),
+    }
+
+
+def _correction_from_dict(data: dict[str, Any], model: Model, where: str) -> Any:
+    """PARAMS.json's residual_correction (calib.fit.residual), checked: present exactly when the
+    model is a `+residual` one, its weights reproduced from its rows."""
+    from calib.fit.models import has_residual
+    from calib.fit.residual import correction_from_dict
+
+    entry = data.get("residual_correction")
+    if not has_residual(model.name):
+        if entry is not None:
+            raise CalibError(
+                f"{where}: residual_correction given for model {model.name}, which has no "
+                "+residual (the model name and the correction disagree)"
+            )
+        return None
+    if not isinstance(entry, dict):
+        raise CalibError(
+            f"{where}: model {model.name} needs its residual_correction (an object), "
+            "missing or malformed"
+        )
+    correction = correction_from_dict(entry, where)
+    if correction.rows.q.shape[1:] != (len(model.robot.joints),):
+        raise CalibError(
+            f"{where}: residual_correction.joints_rad has {correction.rows.q.shape[1:]} "
+            f"columns, the robot {len(model.robot.joints)} joints"
+        )
+    return correction
 
 
 def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
@@ -256,11 +344,15 @@ def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
         if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
             raise CalibError(f"{where}: targets.{name}.rotation is not a rotation matrix")
         rotation_std = np.array(t.get("rotation_std_rad", [0.0] * 3), dtype=float).reshape(3)
+    key = f"targets.{name}"
+    offset = pc.numbers(t["offset_m"], (3,), f"{key}.offset_m", where)
+    if np.abs(offset).max() > pc.MAX_TRANSLATION:
+        raise CalibError(f"{where}: {key}.offset_m is over {pc.MAX_TRANSLATION:g} m")
     return TargetOffset(
         name,
-        np.array(t["offset_m"], dtype=float).reshape(3),
-        np.array(t.get("std_m", [0.0, 0.0, 0.0]), dtype=float).reshape(3),
-        bool(t.get("orientation", False)),
+        offset,
+        pc.numbers(t.get("std_m", [0.0, 0.0, 0.0]), (3,), f"{key}.std_m", where),
+        pc.flag(t.get("orientation", False), f"{key}.orientation", where),
         rotation,
         rotation_std,
     )
@@ -301,6 +393,8 @@ def load_calibration(path: str) -> Calibration:
         raise CalibError(f"{path}: is a folder, not a PARAMS.json") from None
     except json.JSONDecodeError as exc:
         raise CalibError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    except RecursionError:
+        raise CalibError(f"{path}: not a PARAMS.json (JSON nested too deeply)") from None
     if not isinstance(data, dict):
         raise CalibError(f"{path}: expected a JSON object")
     return calibration_from_dict(data, path)
@@ -429,10 +523,14 @@ class FitOptions:
     max_iterations, tolerance: Gauss-Newton stops when a step would lower the cost by less
     than `tolerance` of it (calib.fit.gauss_newton).
     robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
-    alpha, at most max_rounds refits.
+    alpha, at most max_rounds refits; rejection: what a row's score measures (calib.fit.robust
+    REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
+    prior: a MAP fit, the chain's link deviations under the description's prior (calib.fit.prior);
+    off in the library (the paper's plain least squares, which its reproductions check), on
+    in `h4 calibrate` and `h4 crossvalidate` (`--prior none` turns it off there).
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -445,14 +543,20 @@ class FitOptions:
     robust: bool = True
     alpha: float = ALPHA
     max_rounds: int = 20
+    rejection: str = "neighbours"
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
+    prior: bool = False
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
             raise CalibError("sigma_pos and sigma_rot must be positive")
         if self.chunk < 1:
             raise CalibError(f"chunk must be at least 1 pose, got {self.chunk}")
+        if self.rejection not in REJECTIONS:
+            raise CalibError(
+                f"unknown rejection {self.rejection!r} (rejections: {', '.join(REJECTIONS)})"
+            )
 
 
 @dataclass(frozen=True)
@@ -584,16 +688,25 @@ def _identify(model: Model, data: Measurements, options: FitOptions) -> Calibrat
     problem, x, start, normals, dropped = _identifiable(
         problem, x, start, options.drop_unidentifiable
     )
-    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
-    return _calibration(problem, solution, dropped)
+    prior = make_prior(model.robot, problem.model.parameters) if options.prior else None
+    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance, prior)
+    return _calibration(problem, solution, dropped, prior)
 
 
 def _calibration(
-    problem: _PoseProblem, solution: Solution, dropped: tuple[tuple[str, str], ...]
+    problem: _PoseProblem,
+    solution: Solution,
+    dropped: tuple[tuple[str, str], ...],
+    prior: Prior | None = None,
 ) -> Calibration:
-    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance), the frames,
-    the weights' sigma, the dropped parameters, the residuals of the poses fitted."""
-    cov, variance_factor = covariance(final_normals(problem, solution), solution.cost, problem.rows)
+    """The result: the solution, its covariance (calib.fit.gauss_newton.covariance, with the
+    prior), the frames, the weights' sigma, the dropped parameters, the residuals of the poses
+    fitted, what the prior held (calib.fit.prior) and why the iteration stopped."""
+    normals = final_normals(problem, solution)
+    cov, variance_factor = covariance(normals, solution.cost, problem.rows, prior)
+    names = problem.model.parameters
+    report = prior_report(problem.model.robot, names, solution.x, prior, normals, cov,
+                          variance_factor)  # fmt: skip
     return Calibration(
         model=problem.model,
         x=solution.x,
@@ -609,6 +722,11 @@ def _calibration(
         n_poses=len(problem.data),
         dropped=dropped,
         residuals=solution.r,
+        extra={
+            "prior": report,
+            "stopped": solution.reason,
+            "poorly_determined": data_poorly_determined(normals, variance_factor, names),
+        },
     )
 
 
@@ -639,6 +757,10 @@ class _PoseProblem:
     @property
     def has_orientation(self) -> np.ndarray:
         return self.data.has_orientation
+
+    @property
+    def n_rows(self) -> int:
+        return self.rows
 
     def evaluate(self, x: np.ndarray, jac: bool) -> _Point:
         if self.chunks is not None:
@@ -796,9 +918,15 @@ def _reject_outliers(cal: Calibration, data: Measurements, options: FitOptions) 
     poses, on their chi2 scores by the fit's sigma_pos and sigma_rot; each refit starts from
     the last fit's frames and parameters, and the parameters any fit dropped stay named."""
 
+    w = np.tile([1 / options.sigma_rot] * 3 + [1 / options.sigma_pos] * 3, (len(data), 1))
+    w[~data.has_orientation, :3] = 0.0
+
     def score(c: Calibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         assert c.residuals is not None
         s2, k = pose_scores(c.residuals, data.has_orientation, c.sigma_pos, c.sigma_rot)
+        if options.rejection == "neighbours":
+            near, _ = neighbour_scores(data.q, c.residuals, w, np.zeros((len(data), 3)))
+            s2 = blunder_scores(near, s2, k, options.alpha)
         return c.residuals, s2, k
 
     def refit(c: Calibration, kept: np.ndarray) -> Calibration:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -55,7 +55,14 @@ from calib.fit.identify import (
     tool_rotation_parameters,
 )
 from calib.fit.models import Model
-from calib.fit.robust import ALPHA, RobustReport, reject_iteratively
+from calib.fit.prior import data_poorly_determined, make_prior, prior_report
+from calib.fit.robust import (
+    ALPHA,
+    RobustReport,
+    blunder_scores,
+    neighbour_scores,
+    reject_iteratively,
+)
 from calib.robot.transforms import (
     kabsch,
     matrix_from_rotvec,
@@ -429,6 +436,9 @@ class _Fit:
     converged: bool
     dropped: dict[str, str]
     residuals: np.ndarray
+    prior: dict[str, Any] = field(default_factory=dict)  # calib.fit.prior.prior_report
+    stopped: str = ""  # why the iteration stopped (calib.fit.gauss_newton.Solution.reason)
+    poor: list[dict[str, Any]] = field(default_factory=list)  # the data's poorly determined
 
 
 def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _Fit:
@@ -437,13 +447,16 @@ def _fit(problem: _Problem, x: np.ndarray, options: FitOptions, drop: bool) -> _
     start = problem.evaluate(x, True)
     problem, x, start, dropped = _identifiable(problem, x, start, drop)
     normals = problem.normals(start[2])
-    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance)
-    cov, variance_factor = covariance(
-        final_normals(problem, solution), solution.cost, problem.n_rows
-    )
+    robot = problem.model.robot
+    prior = make_prior(robot, problem.names) if options.prior else None
+    solution = iterate(problem, x, start, normals, options.max_iterations, options.tolerance, prior)
+    final = final_normals(problem, solution)
+    cov, variance_factor = covariance(final, solution.cost, problem.n_rows, prior)
+    report = prior_report(robot, problem.names, solution.x, prior, final, cov, variance_factor)
     return _Fit(
         problem, solution.x, cov, variance_factor, solution.history, solution.converged,
-        dropped, solution.r,
+        dropped, solution.r, report, solution.reason,
+        data_poorly_determined(final, variance_factor, problem.names),
     )  # fmt: skip
 
 
@@ -598,8 +611,17 @@ def _reject_outliers(
     k = np.where(rows.has_orientation, 6, 3)
 
     def score(f: _Fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        r = replace(f.problem, rows=rows).evaluate(f.x, False)[0]
-        return r, np.sum((r * W) ** 2, axis=1), k
+        problem = replace(f.problem, rows=rows)
+        r = problem.evaluate(f.x, False)[0]
+        if options.rejection != "neighbours":
+            return r, np.sum((r * W) ** 2, axis=1), k
+        nm = len(problem.model.parameters)
+        probe = problem.model.evaluate(
+            rows.q, f.x[:nm], base_T=problem.base_T, tool_T=problem.tool_T
+        ).poses
+        lever = np.einsum("nij,nj->ni", probe[:, :3, :3], problem.offsets(f.x)[rows.target])
+        near, _ = neighbour_scores(rows.q, r, W, lever)
+        return r, blunder_scores(near, np.sum((r * W) ** 2, axis=1), k, options.alpha), k
 
     def refit(f: _Fit, kept: np.ndarray) -> _Fit:
         new = _fit(replace(f.problem, rows=rows.subset(kept)), f.x, options, drop)
@@ -637,7 +659,11 @@ def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibrat
     )  # fmt: skip
     sig_pos = float(np.median(rows.sigma[:, 3:]))
     sig_rot = float(np.median(rows.sigma[:, :3]))
-    extra: dict[str, Any] = {}
+    extra: dict[str, Any] = {
+        "prior": fit.prior,
+        "stopped": fit.stopped,
+        "poorly_determined": fit.poor,
+    }
     return Calibration(
         model=problem.model,
         x=x[:nm],

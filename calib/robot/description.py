@@ -50,6 +50,12 @@ from typing import Any, Literal
 import numpy as np
 
 from calib.errors import CalibError, DescriptionError
+from calib.robot.description_checks import (
+    MAX_LENGTH_M,
+    check_extent,
+    check_invertible,
+    robot_name,
+)
 
 ROBOTS_DIR = Path(__file__).parent.parent / "robots"  # calib/robots/
 
@@ -131,6 +137,9 @@ class Robot:
     # bounds on identified link deviations a manufactured robot can have: length [m], angle
     # [rad] (`[plausibility]`; a fit beyond them is doubtful, calib.fit.plausibility)
     deviation_bounds: tuple[float, float] = (0.05, math.radians(10.0))
+    # the MAP fit's prior on the chain's link deviations: length [m], angle [rad] sigmas
+    # (`[plausibility]` prior_length_m, prior_angle_deg; calib.fit.prior)
+    prior_sizes: tuple[float, float] = (2e-3, math.radians(0.2))
 
     @property
     def has_loop(self) -> bool:
@@ -239,8 +248,13 @@ def _deg(
             raise _err(where, f"missing {key}", key)
         return default
     value = table[key]
-    if not isinstance(value, int | float) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise _err(where, f"{key} must be a finite number, got {value!r}", key)
+    if key.endswith("_m") and abs(value) > MAX_LENGTH_M:
+        raise _err(
+            where, f"{key} = {value:g} m: no robot's link is longer than {MAX_LENGTH_M:g} m "
+            "(lengths are in metres)", key,
+        )  # fmt: skip
     return math.radians(value) if key.endswith("_deg") else float(value)
 
 
@@ -356,6 +370,7 @@ def _joint_map(data: dict[str, Any], joints: tuple[str, ...], where: str) -> tup
                 coupling=tuple(coupling),
             )
         )
+    check_invertible(out, joints, where)
     return tuple(out)
 
 
@@ -417,13 +432,21 @@ def _limit_pair(limits: dict[str, Any], key: str, where: str) -> tuple[float, fl
     return lo, hi
 
 
-def _plausibility(data: dict[str, Any], where: str) -> tuple[float, float]:
-    """The `[plausibility]` bounds (length [m], angle [rad]), defaults where absent."""
+def _plausibility(
+    data: dict[str, Any],
+    where: str,
+    keys: tuple[tuple[str, float], ...] = (
+        ("max_length_deviation_m", 0.05),
+        ("max_angle_deviation_deg", 10.0),
+    ),
+) -> tuple[float, float]:
+    """The `[plausibility]` bounds (length [m], angle [rad]) of `keys`, defaults where
+    absent."""
     t = data.get("plausibility", {})
     if not isinstance(t, dict):
         raise Where(where, "plausibility").error("must be a table")
     out = []
-    for key, default in (("max_length_deviation_m", 0.05), ("max_angle_deviation_deg", 10.0)):
+    for key, default in keys:
         v = t.get(key, default)
         if (
             isinstance(v, bool)
@@ -450,7 +473,8 @@ def robot_from_dict(data: dict[str, Any], where: str = "robot") -> Robot:
         raise CalibError(f"{where}: missing table or key {exc.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError, IndexError) as exc:
         raise CalibError(f"{where}: malformed description: {exc}") from None
-    return replace(robot, deviation_bounds=_plausibility(data, where))
+    prior = _plausibility(data, where, (("prior_length_m", 2e-3), ("prior_angle_deg", 0.2)))
+    return replace(robot, deviation_bounds=_plausibility(data, where), prior_sizes=prior)
 
 
 def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
@@ -464,12 +488,14 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
             raise DescriptionError(
                 f"{where}: [robot] missing key {key}", path=where, table="robot", key=key
             )
+    robot_name(head["name"], where)
     if "links" not in data or not isinstance(data["links"], list):
         raise DescriptionError(f"{where}: missing table [[links]]", path=where, table="links")
     links = tuple(
         _link(t, Where(where, f"[[links]] {i} ({t.get('name', '?')})"))
         for i, t in enumerate(data["links"])
     )
+    check_extent(links, where)
     names = [lk.name for lk in links]
     dup = [n for n in names if names.count(n) > 1]
     if dup:
@@ -632,6 +658,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "plausibility": {
             "max_length_deviation_m": robot.deviation_bounds[0],
             "max_angle_deviation_deg": math.degrees(robot.deviation_bounds[1]),
+            "prior_length_m": robot.prior_sizes[0],
+            "prior_angle_deg": math.degrees(robot.prior_sizes[1]),
         },
     }
     if p is not None:

@@ -175,12 +175,20 @@ def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, floa
         "calib.use.export.load_calibrated_robot(this file) reads both back as a Calibration, "
         "which\n"
         "predicts like the calibration to rounding (checked when this file was written)."
-    )
+    ) + (f"\n{CORRECTION_NOT_EXPORTED}" if cal.correction is not None else "")
     text = robot_toml(tables, header)
     back = calibration_from_toml(text, "written description")
     q = _check_configurations(cal.model.robot)
-    diff = np.abs(back.predict(q)[:, :3, 3] - cal.predict(q)[:, :3, 3]).max()
+    diff = np.abs(back.predict(q)[:, :3, 3] - cal.predict_parametric(q)[:, :3, 3]).max()
     return text, float(diff)
+
+
+CORRECTION_NOT_EXPORTED = (
+    "NOT INCLUDED: the learned residual correction (+residual) of the calibration. It is a\n"
+    "table of joint-space kernel weights, not a link value, and cannot be written to a robot\n"
+    "controller or a description: this file predicts like the model's parameters alone.\n"
+    "Only h4 evaluate / crossvalidate / compensate apply the correction (from PARAMS.json)."
+)
 
 
 def _check_configurations(robot: Robot, n: int = 100) -> np.ndarray:
@@ -243,6 +251,15 @@ def _unit(name: str) -> tuple[float, str]:
     return math.degrees(1.0), "deg"
 
 
+def _poorly_determined(cal: Calibration) -> list[tuple[str, float, tuple[str, ...]]]:
+    """The combinations the data alone determine poorly: PARAMS.json's coverage (the data's
+    own covariance, without the prior), else from the calibration's covariance."""
+    entry = (cal.extra.get("coverage") or {}).get("poorly_determined")
+    if entry is not None:
+        return [(p["parameter"], p["inflation"], tuple(p["with"])) for p in entry]
+    return list(poorly_determined_from_covariance(cal.cov, tuple(cal.parameters)))
+
+
 def summary_markdown(cal: Calibration, title: str = "") -> str:
     """The parameter table (nominal, identified deviation, std in mm / degrees), the dropped
     parameters and the rejected poses, as markdown."""
@@ -266,6 +283,8 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
         f"{cal.iterations} iterations{residual}"
         f"; a-posteriori variance factor {cal.variance_factor:.3g}."
     )
+    if cal.correction is not None:
+        lines += ["", correction_markdown(cal.correction)]
     lines += [
         "",
         "Deviations from the nominal description; std from the covariance (scaled by the",
@@ -279,13 +298,13 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
         k, unit = _unit(name)
         nominal = cal.model.structure.nominal_value(name) * k
         lines.append(f"| `{name}` | {nominal:.4f} | {v * k:+.4f} | {std[name] * k:.4f} | {unit} |")
-    poor = poorly_determined_from_covariance(cal.cov, tuple(cal.parameters))
+    poor = _poorly_determined(cal)
     if poor:
         lines += [
             "",
-            f"Poorly determined (std over {POOR_INFLATION:g}x what the parameter would have "
-            "alone; the parameters it moves with): their values are held by the others being "
-            "right, not by the data.",
+            f"Poorly determined by the data (std over {POOR_INFLATION:g}x what the parameter "
+            "would have alone; the parameters it moves with): their values are held by the "
+            "others being right (and by the prior, where on), not by the data.",
             "",
         ]
         lines += [f"- `{n}`: {f:.3g}x" + (f", with {', '.join(w)}" if w else "")
@@ -316,6 +335,23 @@ def summary_markdown(cal: Calibration, title: str = "") -> str:
     else:
         lines += ["", "Outlier rejection: off."]
     return "\n".join(lines) + "\n"
+
+
+def correction_markdown(c: Any) -> str:
+    """The summary's paragraph on a learned residual correction."""
+    if not c.active:
+        return (
+            "Residual correction (`+residual`): **none**. The inner leave-one-configuration-out "
+            "found no length scale and regularisation that lowers the held-out error: "
+            "predictions are the model's alone."
+        )
+    return (
+        f"Residual correction (`+residual`): kernel ridge regression in joint space, length "
+        f"scale {c.length:g} rad, regularisation {c.rho:.3g}, from {len(c.centres)} "
+        "configurations (chosen by leave-one-configuration-out inside the calibration rows); "
+        "zero beyond 3 length scales from every calibration configuration. "
+        "It **cannot be written to a controller** (exports carry the parameters alone)."
+    )
 
 
 def targets_markdown(targets: tuple[TargetOffset, ...] | list[TargetOffset]) -> str:
