@@ -309,8 +309,10 @@ def test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged(tmp_
     robot = load_robot(ROBOT)
     path = _narrow_with_one_far(tmp_path, robot)
     capsys.readouterr()
+    # plain least squares (--prior none) for both: the prior, on by default, holds the geometry
+    # that +transmission trades with and so tames the extrapolation (5x, not 10x, the plain max)
     code = main(["crossvalidate", str(path), "--robot", ROBOT, "--model", "serial+transmission",
-                 "--folds", "4", "--json"])  # fmt: skip
+                 "--folds", "4", "--json", "--prior", "none"])  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert code == 3
     far = next(f for f in out["fold_results"] if "far" in f["configurations"])
@@ -319,7 +321,7 @@ def test_an_option_that_extrapolates_at_a_held_out_configuration_is_flagged(tmp_
     others = [f for f in out["fold_results"] if "far" not in f["configurations"]]
     assert not any("moves held-out rows" in d for f in others for d in f["doubtful"])
     code = main(["crossvalidate", str(path), "--robot", ROBOT, "--model", "serial", "--folds",
-                 "4", "--json"])  # fmt: skip
+                 "4", "--json", "--prior", "none"])  # fmt: skip
     plain = json.loads(capsys.readouterr().out)
     assert not any("moves held-out" in d for f in plain["fold_results"] for d in f["doubtful"])
     assert far["held_out"]["position_mm"]["max"] > 10 * plain["pooled"]["held_out"][

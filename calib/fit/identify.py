@@ -218,25 +218,7 @@ class Calibration:
 def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> Calibration:
     """Read back what `Calibration.to_dict` wrote. Raises CalibError on a malformed file."""
     try:
-        robot = robot_from_dict(data["description"], where)
-        if "robot" in data and data["robot"] != robot.name:
-            raise CalibError(
-                f"{where}: calibrated for robot {data['robot']!r} but its description is of "
-                f"{robot.name!r}"
-            )
-        if not isinstance(data["parameters"], dict):
-            raise CalibError(f"{where}: parameters must be an object of values by name")
-        try:
-            model = make_model(
-                data["model"],
-                robot,
-                base=pc.flag(data.get("base", True), "base", where),
-                tool=pc.flag(data.get("tool", True), "tool", where),
-                parameters=tuple(data["parameters"]),
-                closure=str(data.get("closure", "planar")),
-            )
-        except CalibError as exc:
-            raise CalibError(f"{where}: {exc}") from None
+        model = _model_from_dict(data, where)
         nominal = {n: model.structure.nominal_value(n) for n in model.parameters}
         x = pc.parameter_values(
             data["parameters"], model.parameters, pc.robot_extent(nominal), where
@@ -276,18 +258,47 @@ def calibration_from_dict(data: dict[str, Any], where: str = "PARAMS.json") -> C
         dropped=dropped,
         targets=targets,
         correction=correction,
-        extra={
-            "doubtful": [str(r) for r in data.get("doubtful", []) or []],
-            # what the robot carried during the measurements (calib.use.compensation reads it)
-            **({"payload": data["payload"]} if data.get("payload") is not None else {}),
-            # the joint ranges measured (calib.fit.coverage: evaluate and compensate warn)
-            **(
-                {"coverage": checked_coverage(data["coverage"], where)}
-                if data.get("coverage") is not None
-                else {}
-            ),
-        },
+        extra=_extra_from_dict(data, where),
     )
+
+
+def _model_from_dict(data: dict[str, Any], where: str) -> Model:
+    """The calibrated model a PARAMS.json names: its robot description (the robot it names
+    must be that description's), model name, frames and parameter names."""
+    robot = robot_from_dict(data["description"], where)
+    if "robot" in data and data["robot"] != robot.name:
+        raise CalibError(
+            f"{where}: calibrated for robot {data['robot']!r} but its description is of "
+            f"{robot.name!r}"
+        )
+    if not isinstance(data["parameters"], dict):
+        raise CalibError(f"{where}: parameters must be an object of values by name")
+    try:
+        return make_model(
+            data["model"],
+            robot,
+            base=pc.flag(data.get("base", True), "base", where),
+            tool=pc.flag(data.get("tool", True), "tool", where),
+            parameters=tuple(data["parameters"]),
+            closure=str(data.get("closure", "planar")),
+        )
+    except CalibError as exc:
+        raise CalibError(f"{where}: {exc}") from None
+
+
+def _extra_from_dict(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """What a Calibration carries beside its fit: the doubts, the payload carried during the
+    measurements (calib.use.compensation reads it) and the joint ranges measured
+    (calib.fit.coverage: evaluate and compensate warn outside them)."""
+    return {
+        "doubtful": [str(r) for r in data.get("doubtful", []) or []],
+        **({"payload": data["payload"]} if data.get("payload") is not None else {}),
+        **(
+            {"coverage": checked_coverage(data["coverage"], where)}
+            if data.get("coverage") is not None
+            else {}
+        ),
+    }
 
 
 def _fit_record(data: dict[str, Any], where: str) -> dict[str, Any]:
