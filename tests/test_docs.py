@@ -41,6 +41,8 @@ PARSE_ONLY = {
     "(tests/test_real_fanuc.py runs this campaign where the data is)",
     "docs/real-data/ur10-figaroh.md": "its blocks interleave commands and their output, and "
     "FIGAROH's URDF is not in the repository (tests/test_ur10e.py runs the campaign)",
+    "docs/sweep-security.md": "its commands name a remote TLS scheduler and certificates that "
+    "only a real cluster has (tests/test_sweep_trust.py runs a TLS scheduler of its own)",
     "docs/figures/README.md": "full experiments and headless rendering: minutes and a Vulkan "
     "driver (the experiments run in tests/test_experiments.py)",
 }

@@ -76,12 +76,17 @@ def _scipy_minimum(model, q, meas, cal) -> float:
     return min(0.5 * float(sol.fun @ sol.fun), 0.5 * float(residual(v0) @ residual(v0)))
 
 
+REACHED = 2e-9  # relative cost above scipy's minimum; 3.5e-10 measured (2026-12-23)
+
+
 @pytest.mark.slow
 def test_the_default_tolerance_reaches_the_minimum(model_error_campaign):
     """identify() and identify_dataset() with their default tolerance stop where scipy finds
-    no lower cost (within 1e-11 of it; the defaults' 1e-10 criterion is on the predicted gain
-    of one more step). Catches a default loosened to 1e-6, which stops one step early here,
-    the cost 1e-9 above the minimum, and anything looser (1e-2 leaves 0.7 %)."""
+    no lower cost: within REACHED of it. The solver also stops once the remaining step moves
+    every parameter by less than 0.1 % of its std (calib.fit.gauss_newton.STEP_FRACTION), a
+    statistically empty remainder: here 3.5e-10 of the cost. Catches a default gain
+    tolerance loosened to 1e-2 (0.7 % above the minimum) and a step criterion loosened
+    tenfold or more."""
     model, q, meas, base0, tool0 = model_error_campaign
     P, R = meas[:, :3, 3], meas[:, :3, :3]
     cal = identify(model, q, P, R, base_T=base0, tool_T=tool0, robust=False)
@@ -89,10 +94,10 @@ def test_the_default_tolerance_reaches_the_minimum(model_error_campaign):
     mine = _cost(cal.predict(q), P, R, cal.sigma_pos, cal.sigma_rot)
     assert mine == pytest.approx(cal.history[-1].cost, rel=1e-6)  # the same objective
     best = _scipy_minimum(model, q, meas, cal)
-    assert mine <= best * (1 + 1e-11), (mine, best)
+    assert mine <= best * (1 + REACHED), (mine, best)
     data = Dataset(q, P, R, np.ones(len(q), dtype=bool))
     viad = identify_dataset(model, data, base_T=base0, tool_T=tool0, robust=False)
-    assert _cost(viad.predict(q), P, R, viad.sigma_pos, viad.sigma_rot) <= best * (1 + 1e-11)
+    assert _cost(viad.predict(q), P, R, viad.sigma_pos, viad.sigma_rot) <= best * (1 + REACHED)
 
 
 N_POSES = 20  # 60 position rows
