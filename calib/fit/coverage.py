@@ -32,7 +32,7 @@ def poorly_determined(cov: np.ndarray, names: tuple[str, ...]) -> list[dict[str,
 
 
 def covered_ranges(robot: Any, q: np.ndarray) -> dict[str, list[float]]:
-    """{joint column: [lowest, highest] [deg]} of joints q (N, n) [rad]."""
+    """`{joint column: [lowest, highest]}` in degrees, of joints q (N, n) in radians."""
     q = np.asarray(q, float)
     if q.size == 0:
         return {}
