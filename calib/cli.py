@@ -838,7 +838,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
     if args.register:  # issue 30: a later set-up's frames fitted, the robot kept
-        return _evaluate_registered(args, cal, dataset_into_limits(cal.model.robot, data))
+        data = dataset_into_limits(cal.model.robot, data)
+        _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
+        return _evaluate_registered(args, cal, data)
     if args.split:
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)

@@ -282,7 +282,9 @@ def test_evaluate_warns_for_rows_outside_the_covered_ranges(tmp_path, capsys):
     wide = simulate(n_poses=20, seed=5, robot=load_robot(narrow.ROBOT), targets=1,
                     missing_fraction=0.0)  # fmt: skip
     write_simulation(wide, tmp_path / "wide.csv")
-    status = main(["evaluate", str(out), str(tmp_path / "wide.csv")])
+    # another simulation: another tracker placement, so the frames are registered anew
+    # (without --register evaluate refuses a file whose frames plainly differ, issue 30)
+    status = main(["evaluate", str(out), str(tmp_path / "wide.csv"), "--register", "base,tool"])
     err = [ln for ln in capsys.readouterr().err.splitlines() if "outside the joint" in ln]
     assert status in (0, 3) and len(err) == 1 and "rows outside" in err[0] and "row " in err[0]
 
