@@ -837,14 +837,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     cal = load_calibration(args.params)
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
-    if args.register:  # issue 30: a later set-up's frames fitted, the robot kept
-        data = dataset_into_limits(cal.model.robot, data)
-        _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
-        return _evaluate_registered(args, cal, data)
-    if args.split:
+    if args.split and not args.register:  # --register splits itself: frames, then statistics
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
     _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
+    if args.register:  # issue 30: a later set-up's frames fitted, the robot kept
+        return _evaluate_registered(args, cal, data)
     from calib.errors import SingularConfigurationError
     from calib.fit.registration import check_same_set_up
 
