@@ -31,25 +31,31 @@ def _cost(poses: np.ndarray, P: np.ndarray, R: np.ndarray, sp: float, sr: float)
     return 0.5 * float(np.sum(rp**2) + np.sum(rr**2))
 
 
-@pytest.fixture(scope="module")
-def model_error_campaign(robot):
+def _model_error(robot, n: int, seed: int, q_seed: int):
     """Model 2 fitted to exact data of a robot with joint compliance (Model 4's truth, gains
-    of 5 mrad): the residual does not vanish, so Gauss-Newton converges linearly at the end
-    and the tolerance decides where it stops; the start's base frame is 1 rad off."""
+    of 5 mrad) at n configurations: the residual does not vanish, so Gauss-Newton converges
+    linearly at the end and the tolerance decides where it stops; the start's base frame is
+    1 rad off."""
     truth = make_model("parallelogram+compliance", robot)
     model = make_model("parallelogram", robot)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     errors = {k: rng.uniform(-1e-3, 1e-3) for k in truth.structure.candidates}
     errors.update({"G1": 5e-3, "G2": -5e-3, "G3": 4e-3})
     base_T, tool_T = tracker_frame(rng), probe_frame(rng)
-    q = random_q(robot, 40, 5)
+    q = random_q(robot, n, q_seed)
     meas = evaluate(truth.structure, q, errors, base_T=base_T, tool_T=tool_T).poses
     off = np.eye(4)
     off[:3, :3] = matrix_from_rotvec([1.0, -0.5, 1.0 / 3.0])
     return model, q, meas, base_T @ off, tool_T
 
 
-def _scipy_minimum(model, q, meas, cal) -> float:
+@pytest.fixture(scope="module")
+def model_error_campaign(robot):
+    """_model_error at 40 configurations."""
+    return _model_error(robot, 40, 0, 5)
+
+
+def _scipy_minimum(model, q, meas, cal, max_nfev: int = 200) -> float:
     """scipy's least_squares (trust region, tolerances at rounding) from the fit's result,
     over the model's parameters and both frames (a rotation vector and a shift each, applied
     on the fit's frames): the lowest cost it finds."""
@@ -72,7 +78,7 @@ def _scipy_minimum(model, q, meas, cal) -> float:
 
     v0 = np.concatenate([cal.x, np.zeros(12)])
     sol = least_squares(residual, v0, method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15,
-                        gtol=1e-15, max_nfev=200)  # fmt: skip
+                        gtol=1e-15, max_nfev=max_nfev)  # fmt: skip
     return min(0.5 * float(sol.fun @ sol.fun), 0.5 * float(residual(v0) @ residual(v0)))
 
 
@@ -98,6 +104,37 @@ def test_the_default_tolerance_reaches_the_minimum(model_error_campaign):
     data = Dataset(q, P, R, np.ones(len(q), dtype=bool))
     viad = identify_dataset(model, data, base_T=base0, tool_T=tool0, robust=False)
     assert _cost(viad.predict(q), P, R, viad.sigma_pos, viad.sigma_rot) <= best * (1 + REACHED)
+
+
+# relative cost above scipy's minimum at 200 configurations; 1.5e-12 and 5.9e-12 measured
+# (2026-12-23), 5.8e-7 and 1.5e-7 with the tolerance at 1e-6
+REACHED_200 = 1e-10
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("seed", "q_seed"), [(4, 9), (0, 5)])
+def test_the_default_tolerance_reaches_the_minimum_of_a_200_pose_campaign(robot, seed, q_seed):
+    """The default tolerance still decides where a campaign of ordinary size stops. The gain
+    criterion stops once the Gauss-Newton step's predicted gain is below `tolerance` of the
+    cost, that is once the remaining step's Mahalanobis length (in the parameters' stds) is
+    below sqrt(tolerance * dof): at 200 poses (1200 rows) 0.035 std for 1e-6 but 3.5e-4 for
+    1e-10, and the step criterion (every parameter within 0.1 % of its std) does not fire
+    first. So identify() and identify_dataset() (FitOptions) at their default stop within
+    REACHED_200 of scipy's minimum, where a default of 1e-6 stopped 1.5e-7 and 5.8e-7 above
+    it on these two campaigns (at 40 poses, test_the_default_tolerance_reaches_the_minimum,
+    the step criterion decides and 1e-6 goes unseen). scipy starts at the fit's result, so
+    ten evaluations reach its minimum (the same digits as two hundred)."""
+    model, q, meas, base0, tool0 = _model_error(robot, 200, seed, q_seed)
+    P, R = meas[:, :3, 3], meas[:, :3, :3]
+    cal = identify(model, q, P, R, base_T=base0, tool_T=tool0, robust=False)
+    assert cal.converged
+    best = _scipy_minimum(model, q, meas, cal, max_nfev=10)
+    mine = _cost(cal.predict(q), P, R, cal.sigma_pos, cal.sigma_rot)
+    assert mine <= best * (1 + REACHED_200), ((mine - best) / best)
+    data = Dataset(q, P, R, np.ones(len(q), dtype=bool))
+    viad = identify_dataset(model, data, base_T=base0, tool_T=tool0, robust=False)
+    theirs = _cost(viad.predict(q), P, R, viad.sigma_pos, viad.sigma_rot)
+    assert theirs <= best * (1 + REACHED_200), ((theirs - best) / best)
 
 
 N_POSES = 20  # 60 position rows
