@@ -1825,6 +1825,208 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
     ),
+    # --- mutants2 (issue 25, "places no one has looked yet"): the effects' statics and
+    # field preset, coverage, the prior's report, model choice, the guard, h4 check ----------
+    Mutation(
+        "effects-backlash-drops-the-transmission-error",
+        "with backlash on (the field preset) the transmission error is lost: the second solve "
+        "takes the backlash offsets alone",
+        (
+            Edit(
+                "testbed/effects_statics.py",
+                "    offsets = offsets + backlash_offsets(eff",
+                "    offsets = 0.0 * offsets + backlash_offsets(eff",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-thermal-without-warm-up",
+        "thermal growth at its end-of-campaign size from the first pose: no drift over time",
+        (
+            Edit(
+                "testbed/effects_statics.py",
+                "strains = eff.thermal_strain * t / eff.duration_s",
+                "strains = eff.thermal_strain + 0.0 * t",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-thermal-replaces-the-length-errors",
+        "a warm robot forgets its links' own a and d errors: the growth replaces them",
+        (
+            Edit(
+                "testbed/effects.py",
+                "out[key] = out.get(key, 0.0) + strain * nominal",
+                "out[key] = strain * nominal",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-bend-hinge-at-mid-link",
+        "the bending hinges at half the link with the stiffness meant for a third: the tip "
+        "deflects 3/16 instead of 1/3 of F L^3 / EI",
+        (Edit("testbed/effects.py", "BEND_AT = 1.0 / 3.0 ", "BEND_AT = 0.5 "),),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-backlash-load-one-sided",
+        "a gear loaded negatively (beyond the threshold) is treated as unloaded: its backlash "
+        "follows the approach instead of the load",
+        (
+            Edit(
+                "testbed/effects.py",
+                "loaded = np.abs(load[:, j]) > effects.backlash_torque_Nm",
+                "loaded = load[:, j] > effects.backlash_torque_Nm",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-field-forearm-tube-of-the-upper-arm",
+        "a plain arm's field preset bends the forearm with the upper arm's (thicker) tube",
+        (
+            Edit(
+                "testbed/effects_field.py",
+                "tube_EI(2.0 * serial_link_radius(robot, forearm))",
+                "tube_EI(2.0 * serial_link_radius(robot, upper))",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-field-tube-wall-counted-once",
+        "the field preset's tube has an inner diameter of D (1 - wall), one wall too few",
+        (
+            Edit(
+                "testbed/effects_field.py",
+                'D * (1.0 - 2.0 * FIELD["tube_wall_per_diameter"])',
+                'D * (1.0 - FIELD["tube_wall_per_diameter"])',
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "effects-first-approach-not-from-home",
+        "the campaign's first pose is taken as reached without a move: its backlash sits "
+        "behind +1 whatever the move from home was",
+        (
+            Edit(
+                "testbed/effects.py",
+                "prev = np.vstack([np.asarray(robot.home)[None, :], q[:-1]])",
+                "prev = np.vstack([q[:1], q[:-1]])",
+            ),
+        ),
+        EFFECTS_TESTS,
+    ),
+    Mutation(
+        "coverage-only-the-last-joint",
+        "h4 evaluate / compensate warn only for rows outside the last joint's covered range",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                "        out |= (q[:, j] < lo",
+                "        out = (q[:, j] < lo",
+            ),
+        ),
+        ("tests/test_coverage.py",),
+    ),
+    Mutation(
+        "prior-angle-sigma-in-radians",
+        "PARAMS.json's prior angle_sigma_deg written in radians (0.0035 for 0.2 deg)",
+        (
+            Edit(
+                "calib/fit/prior.py",
+                '"angle_sigma_deg": math.degrees(angle),',
+                '"angle_sigma_deg": angle,',
+            ),
+        ),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "prior-lengths-get-the-angle-sigma",
+        "the prior holds the link lengths by the angle's sigma read as metres (3.5 mm, not 2)",
+        (
+            Edit(
+                "calib/fit/prior.py",
+                "    if kind in LENGTH_KINDS:\n        return length",
+                "    if kind in LENGTH_KINDS:\n        return angle",
+            ),
+        ),
+        ("tests/test_prior.py",),
+    ),
+    Mutation(
+        "model-choice-standard-deviation-for-error",
+        "the one-standard-error rule's band is the folds' standard deviation, not the error of "
+        "their mean: a model sqrt(K) times too far behind is still called as good",
+        (
+            Edit(
+                "calib/fit/model_choice.py",
+                "se = float(means.std(ddof=1) / math.sqrt(len(means)))",
+                "se = float(means.std(ddof=1))",
+            ),
+        ),
+        ("tests/test_model_choice.py",),
+    ),
+    Mutation(
+        "model-choice-failed-folds-chosen",
+        "h4 crossvalidate --model A,B chooses a model one of whose folds failed to fit",
+        (
+            Edit(
+                "calib/fit/model_choice.py",
+                "ok = [s for s in scores if not s.failed_folds and s.held_out_mean_mm is not None]",
+                "ok = [s for s in scores if s.held_out_mean_mm is not None]",
+            ),
+        ),
+        ("tests/test_model_choice.py",),
+    ),
+    Mutation(
+        "guard-plain-model-keeps-joints",
+        "the guard's fit without +gravity keeps +joints (which needs gravity): that fit "
+        "fails, so gravity's extrapolation goes unguarded",
+        (Edit("calib/fit/guard.py", '        kept = [o for o in kept if o != "joints"]\n', ""),),
+        ("tests/test_residual.py::test_the_guards_plain_fits_drop_what_needs_the_option",),
+    ),
+    Mutation(
+        "guard-without-noise-floor",
+        "the guard flags options whose corrections are at the noise (no 5 sigma floor)",
+        (
+            Edit(
+                "calib/fit/guard.py",
+                "limit = GUARD_FACTOR * supported + GUARD_FLOOR_SIGMA * sigma",
+                "limit = GUARD_FACTOR * supported",
+            ),
+        ),
+        (
+            "tests/test_residual.py::test_guard_limit_is_twice_the_supported_correction_plus_five_sigma",
+        ),
+    ),
+    Mutation(
+        "check-identifiability-of-every-split",
+        "h4 check --model analyses the validation rows too: more rows than the fit will use",
+        (
+            Edit(
+                "calib/fit/check.py",
+                '    fit = data.split("calibration") if "split" in data.extra else data',
+                "    fit = data",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
+    Mutation(
+        "check-limit-finding-names-the-index",
+        "h4 check names a joint beyond its limit by the row's index, not its line in the file",
+        (
+            Edit(
+                "calib/fit/check.py",
+                "                    int(lines[i]), c,",
+                "                    int(i), c,",
+            ),
+        ),
+        CHECK_TESTS,
+    ),
 )
 
 

@@ -23,9 +23,13 @@ SMRS = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.02, 0.06, 0.0]])
 N = 20
 
 
-def _campaign(path: Path) -> tuple[Path, np.ndarray]:
+def _campaign(
+    path: Path, beyond: int | None = None, split: int | None = None
+) -> tuple[Path, np.ndarray]:
     """The campaign of the module docstring; returns it and the joints of its configurations
-    (row 2 + 3 k is the first row of configuration k; the repeat is the last, k = N)."""
+    (row 2 + 3 k is the first row of configuration k; the repeat is the last, k = N).
+    beyond: a configuration whose joint 1 is set 2 deg past its upper limit; split: a `split`
+    column, configurations before this one `calibration`, the rest `validation`."""
     robot = load_robot(ROBOT)
     truth = kinematic_truth(robot, "serial", seed=2)
     q = random_q(robot, N, 4)
@@ -34,6 +38,8 @@ def _campaign(path: Path) -> tuple[Path, np.ndarray]:
     q[3, i5] = math.radians(1.5)  # near the wrist singularity
     q[6, i4] = math.radians(1.0)  # joint 4 near 0: not a singularity
     q[9, i5] = math.radians(90.0)  # the wrist at right angles: not one either
+    if beyond is not None:
+        q[beyond, 0] = robot.upper[0] + math.radians(2.0)
     q = np.vstack([q, q[12]])  # configuration 12 again, under another pose_id
     poses = truth.predict(q)
     rows = []
@@ -42,7 +48,10 @@ def _campaign(path: Path) -> tuple[Path, np.ndarray]:
             p = 1e3 * (poses[i] @ np.append(o, 1.0))[:3]
             rows.append([f"k{i:02d}", f"smr{t + 1}", *map(repr, p.tolist()),
                          *map(repr, np.degrees(q[i]).tolist())])  # fmt: skip
+            if split is not None:
+                rows[-1].append("calibration" if i < split else "validation")
     head = ["pose_id", "target", "x_mm", "y_mm", "z_mm", *robot.joint_columns]
+    head += ["split"] if split is not None else []
     write_csv(path, head, rows)
     return path, q
 
@@ -116,3 +125,22 @@ def test_a_description_of_a_larger_robot_is_noted(tmp_path, capsys):
     assert main(["check", str(path), "--robot", ROBOT, "--json"]) == 0
     notes = _notes(json.loads(capsys.readouterr().out))
     assert not any("the robot measured" in f["message"] for f in notes)
+
+
+def test_a_split_file_counts_its_calibration_rows_and_names_lines(tmp_path, capsys):
+    """The campaign with a `split` column (configurations k00-k13 calibration, 42 rows; the
+    rest validation) and configuration k07's joint 1 2 deg past its limit: the identifiability
+    counts the 42 calibration rows' 126 measurement rows (what a fit uses), and the limit
+    note names k07's lines in the file, 23-25 (row 2 + 3 k). Catches the validation rows
+    analysed too and the rows named by their index instead of their line."""
+    path, _ = _campaign(tmp_path / "split.csv", beyond=7, split=14)
+    assert main(["check", str(path), "--robot", ROBOT, "--model", "serial", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["holds"]["rows_per_split"] == {"calibration": 42, "validation": 21}
+    assert r["identifiability"]["rows"] == 3 * 42
+    beyond = [f for f in _notes(r) if "outside its limits" in f["message"]]
+    assert [(f["row"], f["column"]) for f in beyond] == [
+        (23, "q1_deg"),
+        (24, "q1_deg"),
+        (25, "q1_deg"),
+    ]

@@ -130,11 +130,11 @@ def test_the_default_tolerance_reaches_the_minimum_of_a_200_pose_campaign(robot,
     assert cal.converged
     best = _scipy_minimum(model, q, meas, cal, max_nfev=10)
     mine = _cost(cal.predict(q), P, R, cal.sigma_pos, cal.sigma_rot)
-    assert mine <= best * (1 + REACHED_200), ((mine - best) / best)
+    assert mine <= best * (1 + REACHED_200), (mine - best) / best
     data = Dataset(q, P, R, np.ones(len(q), dtype=bool))
     viad = identify_dataset(model, data, base_T=base0, tool_T=tool0, robust=False)
     theirs = _cost(viad.predict(q), P, R, viad.sigma_pos, viad.sigma_rot)
-    assert theirs <= best * (1 + REACHED_200), ((theirs - best) / best)
+    assert theirs <= best * (1 + REACHED_200), (theirs - best) / best
 
 
 N_POSES = 20  # 60 position rows

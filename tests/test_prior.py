@@ -74,3 +74,23 @@ def test_held_reports_the_shift_the_prior_prevented():
     assert isinstance(h, Held)
     assert h.data_std == pytest.approx(10.0) and h.std == pytest.approx(1 / math.sqrt(1.01))
     assert h.shift == pytest.approx(1.0 - x[1])
+
+
+def test_params_json_states_the_prior_sizes_in_their_units():
+    """PARAMS.json's `prior` of the IRB 120 (the default sizes): length_sigma_m 0.002 and
+    angle_sigma_deg 0.2 as written here, and the summary's section says N(0, 2 mm) and
+    N(0, 0.2 deg). Catches the angle written in radians under the degree key."""
+    from types import SimpleNamespace
+
+    from calib.fit.prior import prior_report, report_markdown
+
+    robot = load_robot("abb_irb120")
+    names = ("d_1", "theta_2")
+    normals = SimpleNamespace(A=np.eye(2), norms=np.ones(2))
+    rep = prior_report(robot, names, np.zeros(2), make_prior(robot, names), normals,
+                       np.eye(2), 1.0)  # fmt: skip
+    assert rep["enabled"] and rep["held"] == {}
+    assert rep["length_sigma_m"] == pytest.approx(0.002)
+    assert rep["angle_sigma_deg"] == pytest.approx(0.2)
+    text = report_markdown(rep)
+    assert "N(0, 2 mm)" in text and "N(0, 0.2 deg)" in text

@@ -350,6 +350,24 @@ def test_guard_limit_is_twice_the_supported_correction_plus_five_sigma():
     assert found[0].limit == pytest.approx(0.45e-3) and found[0].supported == pytest.approx(1e-4)
 
 
+def test_the_guards_plain_fits_drop_what_needs_the_option():
+    """The fits the guard compares with, by hand: Model 5 with +joints (which needs gravity)
+    without gravity is Model 2, without joints Model 5; +residual never stays; and every name
+    is a model (make_model accepts it). Catches +joints kept on the fit without gravity (a
+    model that does not exist: its fit fails and gravity goes unguarded)."""
+    from calib.fit.guard import options_of, without
+    from calib.fit.models import make_model
+
+    robot = load_robot()
+    name = "parallelogram+gravity+joints+residual"
+    assert options_of(name) == ["gravity", "joints"]
+    assert without(name, "gravity") == "parallelogram"
+    assert without(name, "joints") == "parallelogram+gravity"
+    assert without("serial+transmission+residual", "transmission") == "serial"
+    for option in options_of(name):
+        make_model(without(name, option), robot)
+
+
 # ---- the real FANUC campaign ---------------------------------------------------------------
 
 REAL = Path(
