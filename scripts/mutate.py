@@ -2027,6 +2027,26 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         CHECK_TESTS,
     ),
+    Mutation(
+        "register-weighs-placeholder-orientations",
+        "h4 evaluate --register on a position-only (SMR) file fits the frames to the identity "
+        "rotations that stand in for its missing orientations",
+        (Edit("calib/fit/registration.py", "    w[~has_rot, :3] = 0.0\n", ""),),
+        ("tests/test_sessions.py",),
+    ),
+    Mutation(
+        "cross-register-halves-by-row",
+        "h4 crossvalidate --register deals rows, not configurations, into its two halves: a "
+        "configuration's other SMRs register the frames its rows are scored in",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    half = np.array([index[k] % 2 for k in keys])",
+                "    half = np.arange(len(keys)) % 2",
+            ),
+        ),
+        ("tests/test_sessions.py::test_cross_registered_keeps_a_configurations_smrs_together",),
+    ),
 )
 
 

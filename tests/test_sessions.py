@@ -283,6 +283,41 @@ def test_cross_registered_never_registers_on_the_rows_it_scores(sessions):
     assert np.median(np.linalg.norm(plain[:, :3, 3] - data.positions, axis=1)) < 0.2e-3
 
 
+def test_cross_registered_keeps_a_configurations_smrs_together():
+    """Three SMRs at each of 10 configurations of an IRB 120 (the exact serial truth of
+    tests/conftest.py with its target offsets): configuration k03's three rows moved by
+    0.02 mm. Its rows are predicted in frames registered on the other half of the
+    configurations, so their predictions do not change at all (to rounding); rows of the
+    other half do (their frames saw the move). Catches rows, not configurations, dealt into
+    the halves (a configuration's other SMRs registering the frames its rows are scored in)."""
+    from dataclasses import replace
+
+    from calib.data.dataset import Dataset
+    from calib.fit.identify import TargetOffset
+    from calib.fit.registration import cross_registered
+    from calib.robot.description import load_robot
+    from tests.conftest import kinematic_truth, random_q
+
+    robot = load_robot("abb_irb120")
+    offsets = ([0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.02, 0.06, 0.0])
+    targets = tuple(TargetOffset(f"smr{t + 1}", np.array(o), np.zeros(3))
+                    for t, o in enumerate(offsets))  # fmt: skip
+    cal = replace(kinematic_truth(robot, "serial", seed=2), targets=targets)
+    q = np.repeat(random_q(robot, 10, 4), 3, axis=0)
+    names = [t.name for t in targets] * 10
+    P = cal.predict_targets(q, names)[:, :3, 3]
+    extra = {"target": names, "pose_id": [f"k{i // 3:02d}" for i in range(30)]}
+    data = Dataset(q, P, np.tile(np.eye(3), (30, 1, 1)), np.zeros(30, bool), extra)
+    moved = np.zeros(30, bool)
+    moved[9:12] = True  # k03
+    shifted = replace(data, positions=P + np.where(moved[:, None], [0.0, 2e-5, 0.0], 0.0))
+    before = cross_registered(cal, data, ("base", "tool"))[:, :3, 3]
+    after = cross_registered(cal, shifted, ("base", "tool"))[:, :3, 3]
+    change = np.linalg.norm(after - before, axis=1)
+    assert change[moved].max() < 1e-12, change[moved]
+    assert change.max() > 1e-7
+
+
 @pytest.mark.slow
 def test_crossvalidate_register_scores_both_alike(sessions, capsys):
     _d, _s1, s2, _params = sessions
