@@ -2047,6 +2047,45 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sessions.py::test_cross_registered_keeps_a_configurations_smrs_together",),
     ),
+    Mutation(
+        "residual-lever-turned-the-wrong-way",
+        "+residual moves an SMR off its probe by lever x dtheta, not dtheta x lever: a learned "
+        "turn of the tool pushes the reflectors the wrong way",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    A[:, 3:, :3] = -skew(lever)",
+                "    A[:, 3:, :3] = skew(lever)",
+            ),
+        ),
+        ("tests/test_residual_pieces.py",),
+    ),
+    Mutation(
+        "residual-chord-of-the-sum",
+        "+residual's kernel distance from cos(qa + qb): configurations far apart look alike",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "np.cos(qa) @ np.cos(qb).T + np.sin(qa) @ np.sin(qb).T",
+                "np.cos(qa) @ np.cos(qb).T - np.sin(qa) @ np.sin(qb).T",
+            ),
+        ),
+        (
+            "tests/test_residual_pieces.py",
+            "tests/test_residual.py::test_a_smooth_field_added_to_exact_data_is_learned_back",
+        ),
+    ),
+    Mutation(
+        "residual-nearest-is-itself",
+        "+residual's leave-one-out counts a configuration as its own nearest neighbour: the "
+        "taper of a lone configuration is never applied in the inner cross-validation",
+        (
+            Edit(
+                "calib/fit/residual.py", "        np.fill_diagonal(d2, np.inf)\n", "        pass\n"
+            ),
+        ),
+        ("tests/test_residual_pieces.py",),
+    ),
 )
 
 
