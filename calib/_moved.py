@@ -51,6 +51,8 @@ MOVED: dict[str, str] = {
     "calib.export": "calib.use.export",
     "calib.urdf": "calib.use.urdf",
     "calib.iso9283": "calib.use.iso9283",
+    # calib.cli: the command line (phase 2)
+    "calib.campaign": "calib.cli.campaign",
 }
 
 

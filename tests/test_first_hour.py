@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from calib import campaign, cli
+from calib import cli
+from calib.cli import campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -213,17 +213,17 @@ def _forbidden_imports(path: Path) -> list[str]:
 
 
 def test_calib_never_imports_the_testbed_even_lazily(tmp_path):
-    """No file of calib, the command line calib/cli.py included, imports MuJoCo, the testbed,
+    """No file of calib, the command line calib/cli/ included, imports MuJoCo, the testbed,
     rerun or gymnasium anywhere (a lazy import inside a function too, which the sys.modules
     test above cannot see until the function runs). Catches `h4 export --format mjcf` or any
-    calibration command reaching into testbed from calib/cli.py, which would make `h4
+    calibration command reaching into testbed from calib/cli/, which would make `h4
     calibrate` need MuJoCo again. The walker is checked on a lazy import first."""
     lazy = tmp_path / "lazy.py"
     lazy.write_text("def f():\n    from testbed.export_mjcf import mjcf_texts\n    return 1\n")
     assert _forbidden_imports(lazy) == ["testbed.export_mjcf"]
     calib_dir = Path(__file__).resolve().parent.parent / "calib"
     files = sorted(calib_dir.rglob("*.py"))
-    assert calib_dir / "cli.py" in files
+    assert calib_dir / "cli" / "dispatch.py" in files
     bad = {str(p.relative_to(calib_dir)): _forbidden_imports(p) for p in files}
     assert not {k: v for k, v in bad.items() if v}, bad
 
@@ -449,11 +449,8 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
 # Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
 # (docs/layout.md); the test fails once one is short, so that the list shrinks.
 KNOWN_LONG = (
-    "calib/cli.py",
-    "calib/robot/kinematics.py",
     "calib/design/selection.py",
     "calib/fit/identify.py",
-    "calib/use/compensation.py",
     "calib/fit/targets.py",
     "testbed/sweep.py",
     "testbed/model.py",

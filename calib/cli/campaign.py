@@ -350,7 +350,7 @@ def shipped_robots() -> dict[str, tuple[str, ...]]:
     from calib.robot.description import load_robot
 
     out = {}
-    for toml in sorted((Path(__file__).parent / "robots").glob("*.toml")):
+    for toml in sorted((Path(__file__).parent.parent / "robots").glob("*.toml")):
         try:
             out[toml.stem] = tuple(c.rsplit("_", 1)[0] for c in load_robot(toml.stem).joint_columns)
         except CalibError:
