@@ -17,7 +17,8 @@ import platform
 import numpy as np
 
 from calib.robot.description import load_robot
-from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure
 from testbed.equilibrium import solve_equilibrium
 from testbed.model import Physics, build_true_robot
 from testbed.parameters import error_preset

@@ -5,7 +5,7 @@ Each action coordinate is a fraction u = (a + 1) / 2 in [0, 1] of one joint's ra
 robot's number of joints (any description: a parallelogram robot or a plain serial arm):
 
 - the shoulder (the loop's upper arm, or a plain arm's first weight-carrying joint,
-  `calib.robot.kinematics.weight_carrying_links`): by a warped cumulative distribution over its
+  `calib.robot.structure.weight_carrying_links`): by a warped cumulative distribution over its
   interval (a loop robot's: the part of its limits where some crank angle closes the loop
   within the loop-angle and crank limits) whose density is 1 where some base angle makes the
   probe seen (below) and `floor` elsewhere;
@@ -35,8 +35,8 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.models import Model
 from calib.robot.description import Robot
-from calib.robot.kinematics import weight_carrying_links
 from calib.robot.sampling import gamma_of
+from calib.robot.structure import weight_carrying_links
 
 GRID_DEG = 1.0  # resolution of the base joint's facing map [deg]
 UPPER_GRID_DEG = 2.0  # resolution of the upper arm's map [deg]

@@ -131,7 +131,7 @@ def check_effects(robot: Robot, effects: Effects) -> None:
 def spring_links(robot: Robot) -> tuple[str, str]:
     """The links whose joints already carry the testbed's springs (`testbed.model.Layout`):
     the loop's upper arm and crank, or a plain arm's shoulder and elbow."""
-    from calib.robot.kinematics import weight_carrying_links
+    from calib.robot.structure import weight_carrying_links
 
     p = robot.parallelogram
     return (p.upper_arm, p.crank) if p is not None else weight_carrying_links(robot)

@@ -26,7 +26,7 @@ import numpy as np
 
 from calib.errors import SingularConfigurationError
 from calib.robot.description import JointMap, Link, Robot, load_robot
-from calib.robot.kinematics import solve_closure
+from calib.robot.four_bar import solve_closure
 from calib.robot.transforms import dh_transforms, quat_from_matrix, rot_x, rot_y, rot_z
 from testbed import effects as fx
 from testbed.parameters import TestbedError, check_errors
@@ -55,7 +55,7 @@ class Layout:
 
 def layout(robot: Robot) -> Layout:
     """The MuJoCo names and files of `robot` (mjcf/<robot name>/<description stem>.xml)."""
-    from calib.robot.kinematics import weight_carrying_links
+    from calib.robot.structure import weight_carrying_links
 
     by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
     actuated = tuple(f"joint_{by_var[v]}" for v in robot.joints)
@@ -168,7 +168,7 @@ def _by_link(robot: Robot, key: str, value: object) -> tuple[tuple[str, float], 
     """A [testbed] table by link name (`link_kg`, `spring_stiffness`), every name a link of
     the robot and, for springs, a joint that carries the weight: a misspelt name would
     otherwise leave that link at the default mass or stiffness without a word."""
-    from calib.robot.kinematics import weight_carrying_links
+    from calib.robot.structure import weight_carrying_links
 
     if not isinstance(value, dict):
         raise TestbedError(f"{robot.path}: [testbed] {key}: must be a table by link name")

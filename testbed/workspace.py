@@ -8,8 +8,9 @@ import math
 import numpy as np
 
 from calib.robot.description import Robot
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
+from calib.robot.structure import parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
 
 

@@ -17,7 +17,8 @@ from calib.fit.identifiability import check_complete_minimal
 from calib.fit.identify import calibration_from_dict, identify
 from calib.fit.models import make_model
 from calib.robot.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
-from calib.robot.kinematics import evaluate, joint_deflections, parallelogram_structure
+from calib.robot.kinematics import evaluate, joint_deflections
+from calib.robot.structure import parallelogram_structure
 from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.test_kinematics import finite_difference

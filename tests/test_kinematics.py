@@ -11,12 +11,9 @@ import pytest
 from calib.errors import CalibError, SingularConfigurationError
 from calib.fit.models import make_model, models_for
 from calib.robot.description import load_robot as _load_robot
-from calib.robot.kinematics import (
-    evaluate,
-    parallelogram_structure,
-    serial_structure,
-    solve_closure,
-)
+from calib.robot.four_bar import solve_closure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from calib.robot.transforms import rotvec_from_matrix
 from tests.conftest import probe_frame, random_q, tracker_frame
 

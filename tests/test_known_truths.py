@@ -21,7 +21,8 @@ from calib.fit.identify import Calibration, identify
 from calib.fit.models import make_model
 from calib.fit.robust import ALPHA, outliers, pose_scores
 from calib.robot.description import load_robot
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from calib.use.export import summary_markdown
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.handmodel import HandRobot, forward

@@ -16,7 +16,8 @@ import pytest
 
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from tests.conftest import probe_frame, tracker_frame
 from tests.handmodel import HandRobot, base, forward, link, planar_passive, rot_x
 

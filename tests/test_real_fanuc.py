@@ -396,7 +396,7 @@ def test_forearm_compliance_term_follows_the_forearms_angle():
     from the URDF frames (joint_4 to joint_5) by this file's forward model. Catches the
     argument summed as theta_2 + theta_3 regardless of the axes (here -90 + 2 J2 + J3 deg, not
     the forearm's -J3: the deflection would follow the wrong angle)."""
-    from calib.robot.kinematics import serial_structure
+    from calib.robot.structure import serial_structure
 
     robot = load_robot("fanuc_r2000ic165f")
     terms = {t.gain: t for t in serial_structure(robot, compliance=True).compliance}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from calib.errors import SingularConfigurationError
-from calib.robot.kinematics import solve_closure
+from calib.robot.four_bar import solve_closure
 from calib.robot.spatial_closure import solve_spatial_closure
 from tests.handmodel import link, planar_passive
 

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate
 from calib.robot.spatial_closure import spatial_passive_angles
+from calib.robot.structure import parallelogram_structure
 from calib.robot.transforms import rotvec_from_matrix
 from testbed.equilibrium import solve_equilibrium
 from testbed.model import Physics, build_true_robot

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure
 from testbed import effects as fx
 from testbed.effects_field import FIELD, field_effects
 from testbed.effects_statics import solve_equilibrium

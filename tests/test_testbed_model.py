@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError
-from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure
 from testbed.model import MJCF_DIR, ROBOT_XML, Physics, build_true_robot, nominal_xml
 from testbed.parameters import (
     REALISTIC_SIGMA,

@@ -11,8 +11,9 @@ import pytest
 from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
 from calib.robot.sampling import random_configurations
+from calib.robot.structure import parallelogram_structure, serial_structure
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import build_true_robot, layout, nominal_xml, physics_for
 from testbed.parameters import error_preset

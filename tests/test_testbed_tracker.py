@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from calib.robot.kinematics import evaluate, parallelogram_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure
 from calib.robot.transforms import invert_transforms, rotvec_from_matrix
 from testbed.model import default_tool_T
 from testbed.parameters import TestbedError

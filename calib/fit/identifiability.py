@@ -17,7 +17,8 @@ import numpy.typing as npt
 import scipy.linalg
 
 from calib.fit.weights import SIGMA_POS, SIGMA_ROT, weighted_matrix
-from calib.robot.kinematics import Structure, evaluate
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import Structure
 
 if TYPE_CHECKING:  # Model is an annotation here only
     from calib.fit.models import Model

@@ -36,14 +36,8 @@ import numpy.typing as npt
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Robot
 from calib.robot.gravity import GravityModel, gravity_model, serial_gravity_model
-from calib.robot.kinematics import (
-    Evaluation,
-    JointTerms,
-    Structure,
-    evaluate,
-    parallelogram_structure,
-    serial_structure,
-)
+from calib.robot.kinematics import Evaluation, JointTerms, evaluate
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 
 MODELS = (
     "serial",
@@ -58,7 +52,7 @@ GAINS = ("G1", "G2", "G3")
 # Options of the models, written as suffixes of the name (`parallelogram+gravity+joints`,
 # `4+transmission`): `joints`, Model 5's gravity deflections at every actuated joint (the wrist,
 # joint 1), not only the loop's; `transmission`, a periodic error of each joint with its own
-# angle, TRANSMISSION_HARMONICS harmonics (`calib.robot.kinematics.transmission_terms`);
+# angle, TRANSMISSION_HARMONICS harmonics (`calib.robot.structure.transmission_terms`);
 # `residual`, a correction learned from the calibrated model's residuals (`calib.fit.residual`),
 # on any model: it changes no parameter, only the predictions.
 OPTIONS = ("joints", "transmission", "residual")

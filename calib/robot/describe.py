@@ -635,7 +635,8 @@ def check_description(
 def _compare(robot: Robot, chain: SerialChain, q: np.ndarray, u: np.ndarray) -> CheckResult:
     # the nominal chain as the serial model computes it (no base or tool frame), from the
     # kinematics itself: calib.robot imports nothing of calib.fit
-    from calib.robot.kinematics import evaluate, serial_structure
+    from calib.robot.kinematics import evaluate
+    from calib.robot.structure import serial_structure
 
     ev = evaluate(serial_structure(robot, base=False, tool=False), q)
     before: list[str | None] = []

@@ -10,7 +10,7 @@ o_f, R_f the frame's origin and rotation in the robot's base frame and mu_b = m_
 mass moment in frame f: linear in (m_b, mu_b). The static torque at an actuated joint j of the
 loop (upper arm 2, crank 2') is tau_j = -dV/dq_j, the derivative taken through the loop (the
 passive coupler and lever angles are functions of q2, q2'; their derivatives come from the
-closure, `calib.robot.kinematics.solve_closure`). A spring of stiffness k_j deflects the joint by
+closure, `calib.robot.four_bar.solve_closure`). A spring of stiffness k_j deflects the joint by
 delta_j = tau_j / k_j. So delta_j(q) = Y_j(q) . p_j with
 
     Y_j[m_f]  = -up . d o_f / d q_j                 [m]
@@ -70,8 +70,10 @@ import numpy.typing as npt
 
 from calib.errors import CalibError
 from calib.robot.description import Robot
-from calib.robot.kinematics import Structure, evaluate, parallelogram_structure, solve_closure
+from calib.robot.four_bar import solve_closure
+from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, random_configurations
+from calib.robot.structure import Structure, parallelogram_structure
 
 COMPONENTS = ("mx", "my", "mz", "m")
 STANDARD_GRAVITY = 9.81  # [m/s^2], only to convert masses to parameters (`parameters_from_bodies`)
@@ -94,7 +96,7 @@ class GravityColumn:
 
 @dataclass(frozen=True, eq=False)
 class GravityModel:
-    """The gravity regressor of a robot (a `calib.robot.kinematics.DeflectionModel`).
+    """The gravity regressor of a robot (a `calib.robot.structure.DeflectionModel`).
 
     columns: every candidate (the structure's candidates); selected: a minimal identifiable set
     of their names; reduction: (joint link -> (kept names, constant row + kept rows x all
@@ -394,7 +396,7 @@ def serial_gravity_model(robot: Robot) -> GravityModel:
 
 @lru_cache(maxsize=8)
 def _nominal_serial(robot: Robot) -> Structure:
-    from calib.robot.kinematics import serial_structure
+    from calib.robot.structure import serial_structure
 
     return serial_structure(robot, base=False, tool=False)
 

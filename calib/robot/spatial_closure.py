@@ -19,7 +19,8 @@ import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
 from calib.robot.four_bar import LinkValues, SpatialClosure, solve_spatial_closure
-from calib.robot.kinematics import ChainLink, Structure, joint_deflections
+from calib.robot.kinematics import joint_deflections
+from calib.robot.structure import ChainLink, Structure
 
 __all__ = ["LinkValues", "SpatialClosure", "solve_spatial_closure", "spatial_passive_angles"]
 

@@ -520,13 +520,13 @@ class SerialChain:
 
 
 def serial_chain(cal: Calibration) -> SerialChain:
-    """The calibrated serial model's chain (`calib.robot.kinematics.serial_structure` of the
+    """The calibrated serial model's chain (`calib.robot.structure.serial_structure` of the
     calibrated description): for a loop robot the upper arm then the model's virtual joint
     (driven by a combination of the controller's joints, e.g. crank minus upper arm), for a
     plain arm its own chain with the joint map folded in. Each actuated link keeps its name
     and gets the variable `joint_<link>`; the joint map's offset goes into its theta. Limits:
     the range of the joint's combination over the controller's limits (interval arithmetic)."""
-    from calib.robot.kinematics import serial_structure
+    from calib.robot.structure import serial_structure
 
     if cal.model.structure.kind != "serial":
         raise CalibError(f"model {cal.model.name} is not a serial model")

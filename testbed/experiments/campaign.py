@@ -27,7 +27,8 @@ from calib.fit import models as calib_models
 from calib.fit.evaluation import pose_error_stats
 from calib.fit.identify import Calibration, identify
 from calib.robot.description import Robot, load_robot
-from calib.robot.kinematics import Structure, evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.model import Physics, layout, physics_for
 from testbed.simulate import Simulation, simulate
 

@@ -52,7 +52,8 @@ from calib.fit.evaluation import pose_error_stats
 from calib.fit.identify import identify
 from calib.fit.models import canonical_name, make_model, models_for
 from calib.robot.description import Robot, load_robot
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.campaign import GRAVITY_MODEL, rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
