@@ -32,7 +32,7 @@ def _workspace_q(robot, n, seed):
     the wrist away from their singular configurations (testbed.workspace), and a joint
     Jacobian condition number below 100 (near a singular configuration, millimetres of model
     change can put a pose out of reach, which compensate() then reports)."""
-    from calib.use.compensation import _condition, joint_jacobian
+    from calib.use.joint_solve import _condition, joint_jacobian
     from testbed.workspace import sample_configurations
 
     q = sample_configurations(robot, 3 * n, np.random.default_rng(seed), limit_margin_deg=5.0)
@@ -93,7 +93,7 @@ def test_bad_targets_are_named_and_the_others_solved(robot):
     )
     # beyond the q2 limit near the nominal joints: refused there, naming the joint, and
     # solved on another branch, inside the limits
-    from calib.use.compensation import solve_joints
+    from calib.use.joint_solve import solve_joints
 
     near = solve_joints(cal.model, cal.x, targets[3:4], q[3:4], base_T=cal.base_T,
                         tool_T=cal.tool_T)  # fmt: skip

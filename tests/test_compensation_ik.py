@@ -11,7 +11,8 @@ import pytest
 from calib.errors import CalibError
 from calib.fit.identify import identify
 from calib.robot.kinematics import joint_deflections
-from calib.use.compensation import Payload, compensate, largest_jump, program_gaps, with_payload
+from calib.use.compensation import compensate, largest_jump, program_gaps
+from calib.use.payload import Payload, with_payload
 from tests.conftest import kinematic_truth as _truth
 from tests.conftest import random_q
 
@@ -273,7 +274,7 @@ def test_a_stalled_target_stops_early_and_the_others_converge(robot):
     STALL_ITERATIONS without progress instead of running all 50 iterations (the issue:
     stalled targets took most of the time) and is called stalled, not out of reach (a local
     minimum proves nothing); neither holds back the reachable ones."""
-    from calib.use.compensation import reach_radius, solve_joints
+    from calib.use.joint_solve import reach_radius, solve_joints
 
     cal = _truth(robot)
     q = random_q(robot, 5, 8)

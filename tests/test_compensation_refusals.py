@@ -14,7 +14,8 @@ import pytest
 from scipy.optimize import brentq, least_squares
 
 from calib.robot.transforms import rotvec_from_matrix
-from calib.use.compensation import compensate, joint_jacobian
+from calib.use.compensation import compensate
+from calib.use.joint_solve import joint_jacobian
 from tests.conftest import kinematic_truth as _truth
 from tests.handmodel import HandRobot, forward
 
@@ -228,7 +229,7 @@ def test_a_target_where_the_position_jacobian_is_singular_is_refused(robot):
             assert _hand_condition(hand, cal, res.q[i]) < 1e7
     # the nominal model started at the singular configuration itself, on its own pose there:
     # converged at once, and refused
-    from calib.use.compensation import solve_joints
+    from calib.use.joint_solve import solve_joints
 
     own = targets[2:3]
     for rot in (True, False):

@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from calib.use.compensation import POSITION_TOL, compensate, seed_joints, solve_joints
+from calib.use.compensation import compensate, seed_joints
+from calib.use.joint_solve import POSITION_TOL, solve_joints
 from tests.conftest import kinematic_truth as _truth
 from tests.conftest import random_q, rz
 

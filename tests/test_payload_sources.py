@@ -23,7 +23,8 @@ from calib.data.dataset import write_dataset
 from calib.errors import DescriptionError
 from calib.fit.identify import load_calibration
 from calib.robot.description import ROBOTS_DIR, load_robot, robot_from_dict, robot_to_dict
-from calib.use.compensation import Payload, compensate, with_payload
+from calib.use.compensation import compensate
+from calib.use.payload import Payload, with_payload
 from tests.conftest import noisy_campaign
 
 # the Smart H4's loop joints (this test's robot), with stiffnesses [Nm/rad] that differ

@@ -193,7 +193,7 @@ def test_payload_change_moves_the_flange_terms_exactly():
     joint's deflection by exactly the payload's gravity torque over the joint's stiffness
     (computed here from the frames: (o_flange + R com - o_axis) x up . z over k), and nothing
     else of the pose at zero payload change."""
-    from calib.use.compensation import Payload, payload_joints, with_payload
+    from calib.use.payload import Payload, payload_joints, with_payload
 
     robot = load_robot("abb_irb120")
     model = make_model("serial+gravity", robot)

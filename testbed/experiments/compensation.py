@@ -41,7 +41,8 @@ from calib.fit import models as calib_models
 from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.identify import Calibration, identify
 from calib.robot.description import Robot, load_robot
-from calib.use.compensation import Payload, compensate, with_payload
+from calib.use.compensation import compensate
+from calib.use.payload import Payload, with_payload
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.campaign import rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
