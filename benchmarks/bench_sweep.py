@@ -23,7 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from testbed.sweep import SweepSpec, execute, parse_seeds
+from testbed.sweep import execute
+from testbed.sweep_spec import SweepSpec, parse_seeds
 
 
 def one_sweep(experiment: str, seeds: tuple[int, ...], workers: int) -> tuple[float, dict]:

@@ -39,14 +39,33 @@ def _mjcf_texts(cal: Any, out: str, source: str) -> dict[str, str]:
 
 
 def _add_simulate(sub: Any) -> None:
+    if not _importable("mujoco"):  # the testbed is optional for calibrating real data
+        return
+    from testbed import simulate_options
+
+    p = sub.add_parser("simulate", help="measurements from the MuJoCo testbed")
+    simulate_options.add_arguments(p)
+    p.set_defaults(func=_simulate)
+
+
+def _importable(name: str) -> bool:
+    """Whether `import name` would find the module, without importing it (MuJoCo takes a
+    quarter of a second: `h4 --help` must not pay it, issue 29)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # sys.modules[name] = None (blocked) or no spec
+        return False
+
+
+def _simulate(args: argparse.Namespace) -> None:
+    """`h4 simulate`: testbed.simulate (MuJoCo) imported only now."""
     try:
         from testbed import simulate
-    except ImportError:  # the testbed is optional for calibrating real data
-        simulate = None  # type: ignore[assignment]
-    if simulate is not None and hasattr(simulate, "add_arguments"):
-        p = sub.add_parser("simulate", help="measurements from the MuJoCo testbed")
-        simulate.add_arguments(p)
-        p.set_defaults(func=simulate.run)
+    except ImportError as exc:
+        raise CalibError(f"h4 simulate needs MuJoCo, which cannot be imported: {exc}") from None
+    simulate.run(args)
 
 
 def _run(args: argparse.Namespace) -> None:
@@ -115,15 +134,21 @@ def _add_run(sub: Any) -> None:
 
 
 def _add_sweep(sub: Any) -> None:
-    from testbed import sweep
+    from testbed import sweep_spec  # neither Dask nor scipy.stats: those when the sweep runs
 
     p = sub.add_parser(
         "sweep",
         help="an experiment over seeds and a grid of options, on Dask (h4 sweep -h)",
-        description=(sweep.__doc__ or "").split("\n\n")[0],
+        description=sweep_spec.DESCRIPTION,
     )
-    sweep.add_arguments(p)
-    p.set_defaults(func=sweep.run)
+    sweep_spec.add_arguments(p)
+    p.set_defaults(func=_sweep)
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from testbed import sweep
+
+    sweep.run(args)
 
 
 def _add_view(sub: Any) -> None:

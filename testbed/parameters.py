@@ -16,9 +16,9 @@ import numpy as np
 
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Robot
+from testbed.simulate_options import PRESETS
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
-PRESETS = ("realistic", "paper", "field")
 
 
 class TestbedError(CalibError):

@@ -29,7 +29,9 @@ from testbed.effects_field import field_effects
 from testbed.effects_statics import solve_equilibrium
 from testbed.equilibrium import Equilibrium, check_configurations
 from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
-from testbed.parameters import PRESETS, TestbedError, check_errors, error_preset
+from testbed.parameters import TestbedError, check_errors, error_preset
+from testbed.simulate_options import SESSION_MOUNT_DEG, SESSION_MOUNT_MM
+from testbed.simulate_options import add_arguments as add_arguments  # h4 simulate's options
 from testbed.tracker import (
     NEST_OFFSETS,
     PROBE_FRAMES,
@@ -167,8 +169,6 @@ def simulate(
 # A later session (`h4 simulate --session 2`): the probe mounted again, moved by SESSION_MOUNT_MM
 # and turned by SESSION_MOUNT_DEG (random directions), and every length grown by a strain
 # uniform in +-SESSION_DAY_STRAIN (another day: +-1.7 K on steel at 11.5e-6 / K)
-SESSION_MOUNT_MM = 3.0
-SESSION_MOUNT_DEG = 0.5
 SESSION_DAY_STRAIN = 2.0e-5
 
 
@@ -356,87 +356,6 @@ def _read_errors(path: str, robot: Robot) -> dict[str, float]:
     if not isinstance(data, dict):
         raise CalibError(f'{p}: expected an object of parameter errors (or {{"errors": {{...}}}})')
     return check_errors(robot, data, where=str(p))
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `h4 simulate` (interfaces.md, plus a few)."""
-    parser.add_argument("--out", required=True, help="the dataset CSV to write (DATA.csv)")
-    src = parser.add_mutually_exclusive_group()
-    src.add_argument(
-        "--poses",
-        type=int,
-        default=90,
-        help="random configurations to measure: a row of the CSV each (with --targets, a row "
-        "per reflector seen) (default 90)",
-    )
-    src.add_argument(
-        "--joints",
-        help="CSV with the robot's *_deg joint columns instead (its other columns, e.g. "
-        "pose_id, are kept in the output)",
-    )
-    parser.add_argument(
-        "--cycles",
-        type=int,
-        help="with --joints: command its rows again in each of N cycles (a cycle column "
-        "1..N), e.g. an ISO 9283 test (h4 iso9283) (default: each row once)",
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice")
-    parser.add_argument("--errors", help="JSON of true parameter errors (SI), else --preset")
-    parser.add_argument(
-        "--preset", choices=PRESETS, default="realistic", help="seeded error preset"
-    )
-    parser.add_argument("--no-gravity", action="store_true", help="no gravity, no deflection")
-    parser.add_argument("--noise-mm", type=float, default=0.05, help="position noise, 1 sigma")
-    parser.add_argument("--noise-deg", type=float, default=0.01, help="orientation noise")
-    parser.add_argument("--outliers", type=float, default=0.0, help="fraction of outliers")
-    parser.add_argument(
-        "--payload-kg", type=float, help="probe and bracket mass (default: the robot's [testbed])"
-    )
-    parser.add_argument(
-        "--robot",
-        default="smart_h4",
-        help="robot description: a name in calib/robots/ (smart_h4, abb_irb120, ...) or a TOML",
-    )
-    parser.add_argument(
-        "--validation-fraction",
-        type=float,
-        default=0.25,
-        help="share of the configurations marked split=validation: held out of h4 calibrate, "
-        "for h4 evaluate --split validation (0: every configuration is fitted)",
-    )
-    parser.add_argument(
-        "--targets",
-        type=int,
-        default=0,
-        help="reflectors (SMRs) on a nest instead of the 6-DoF probe: 1 to 4, a row per point",
-    )
-    parser.add_argument(
-        "--noise-ppm",
-        type=float,
-        default=5.0,
-        help="with --targets: noise growing with distance, um per m (added to --noise-mm)",
-    )
-    parser.add_argument(
-        "--missing",
-        type=float,
-        default=0.1,
-        help="with --targets: fraction of points out of the tracker's sight",
-    )
-    parser.add_argument(
-        "--probes",
-        type=int,
-        default=0,
-        help="6-DoF probes measured beside the --targets reflectors (1 or 2; probe1 is the "
-        "probe frame, probe2 a frame of its own on the bracket)",
-    )
-    parser.add_argument(
-        "--session",
-        type=int,
-        default=1,
-        help="1: the calibration's set-up; 2 and up: a later one of the same robot (same "
-        f"--seed): the tracker elsewhere, the probe mounted again ({SESSION_MOUNT_MM:g} mm, "
-        f"{SESSION_MOUNT_DEG:g} deg), another day's thermal growth, other configurations",
-    )
 
 
 # columns of a joints file that a simulation writes anew (the measurement and its std)

@@ -15,6 +15,9 @@ Started again with the same arguments, a sweep skips the tasks whose run folders
 and runs the rest (failed ones included). A task that fails is reported with its seed and
 error and does not stop the others. Each task is seeded by its own seed alone, so the results
 do not depend on the number of workers or the order the tasks run in.
+
+The spec (its parsing, checks and the command's options) is testbed.sweep_spec, the outputs
+(sweep.json, summary.md, recording.rrd) testbed.sweep_report; this module runs the tasks.
 """
 
 from __future__ import annotations
@@ -22,210 +25,36 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as dt
-import fnmatch
-import hashlib
 import importlib
 import io
-import itertools
 import json
 import math
 import os
-import re
 import shutil
 import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from calib.data.dataset import atomic_write_text
 from calib.errors import CalibError
-from calib.fit.statistics import (
-    complete_count,
-    mean_interval,
-    ordering_frequencies,
-    pairwise_frequencies,
+from testbed.sweep_report import write_outputs
+from testbed.sweep_spec import (
+    DEFAULT_OUT,
+    DEFAULT_TIMEOUT_S,
+    RUN_FILES,
+    SweepSpec,
+    Task,
+    check_own_folder,
+    check_spec,
+    parse_grid,
+    parse_options,
+    parse_seeds,
+    point_slug,
 )
 
-DEFAULT_TIMEOUT_S = 10.0  # how long a --scheduler gets to answer
-DEFAULT_OUT = Path("runs") / "sweeps"
-RUN_FILES = ("config.json", "results.json", "summary.md", "recording.rrd")
-LEVEL = 0.95  # of the confidence intervals in summary.md
 LOOPBACK = "127.0.0.1"  # where the local cluster listens
-
-# ------------------------------------------------------------------------------ the spec
-
-
-@dataclass(frozen=True)
-class Task:
-    """One run of the sweep: its seed, its grid point (option -> value) and its run folder
-    relative to the sweep folder."""
-
-    seed: int
-    grid: dict[str, Any]
-    run: str
-
-
-@dataclass(frozen=True)
-class SweepSpec:
-    """What a sweep runs: `experiment` for every seed and every point of `grid` (option ->
-    the values it takes; points are the product in the keys' order), with the fixed
-    `options` besides, into the sweep folder `out`. `metrics`: the result paths summary.md
-    reports (fnmatch patterns; empty: each model's mean errors and its scalar results)."""
-
-    experiment: str
-    seeds: tuple[int, ...]
-    grid: dict[str, list[Any]]
-    options: dict[str, Any]
-    out: Path
-    metrics: tuple[str, ...] = ()
-
-    def points(self) -> list[dict[str, Any]]:
-        keys = list(self.grid)
-        return [dict(zip(keys, vs)) for vs in itertools.product(*self.grid.values())]
-
-    def tasks(self) -> list[Task]:
-        return [
-            Task(seed, point, f"runs/{point_slug(point)}/seed-{seed}")
-            for point in self.points()
-            for seed in self.seeds
-        ]
-
-    def task_options(self, task: Task) -> dict[str, Any]:
-        return {**self.options, **task.grid}
-
-
-_SAFE = r"[A-Za-z0-9_.=,+-]"
-
-
-def _value_text(value: Any) -> str:
-    """A grid value as written in a folder name: a string bare (as --grid takes it), where
-    --grid would read it back as that string, anything else as JSON."""
-    if isinstance(value, str) and value and parse_value(value) == value:
-        return value
-    return json.dumps(value, separators=(",", ":"))
-
-
-def point_slug(point: dict[str, Any]) -> str:
-    """A grid point as a folder name (and Dask key): `default` for none, else key=value
-    joined by `,`. Where a character had to be replaced (a path's `/`, a quote), a hash of
-    the point follows, so that two points never share a folder: `robot=/a/h4.toml` and
-    `robot=/a_h4.toml` read alike but are different robots."""
-    if not point:
-        return "default"
-    text = ",".join(f"{k}={_value_text(v)}" for k, v in point.items())
-    slug = re.sub(f"[^{_SAFE[1:-1]}]", "_", text)
-    if slug != text:
-        exact = json.dumps(point, sort_keys=True, separators=(",", ":"))
-        slug += "-" + hashlib.sha256(exact.encode()).hexdigest()[:10]
-    return slug
-
-
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """`A-B` (inclusive), `A`, or a comma-separated list of those: the seeds, in order, each
-    once. Raises CalibError on anything else or when no seed is left."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
-        if m is None:
-            raise CalibError(f"--seeds {text!r}: expected A-B, A or a list of them (e.g. 0-9)")
-        a = int(m.group(1))
-        b = a if m.group(2) is None else int(m.group(2))
-        if b < a:
-            raise CalibError(f"--seeds {text!r}: the range {a}-{b} is empty")
-        seeds += [s for s in range(a, b + 1) if s not in seeds]
-    if not seeds:  # pragma: no cover - every part matched holds a seed
-        raise CalibError(f"--seeds {text!r}: no seed")
-    return tuple(seeds)
-
-
-def parse_value(text: str) -> Any:
-    """An option value: JSON where it parses (3, 0.5, true, [1, 2]), else the text."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_grid(pairs: Sequence[str]) -> dict[str, list[Any]]:
-    """`KEY=V1,V2,...` pairs -> key -> values (each read as `parse_value`)."""
-    grid: dict[str, list[Any]] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        key = key.strip()
-        values = [v.strip() for v in text.split(",")]
-        if not sep or not key or not all(values):
-            raise CalibError(f"--grid {pair!r}: expected KEY=V1,V2,... with no empty value")
-        if key in grid:
-            raise CalibError(f"--grid {pair!r}: {key} is already on the grid")
-        parsed = [parse_value(v) for v in values]
-        for i, v in enumerate(parsed):
-            if v in parsed[:i]:
-                raise CalibError(f"--grid {pair!r}: the value {values[i]} twice")
-        grid[key] = parsed
-    return grid
-
-
-def parse_options(pairs: Sequence[str]) -> dict[str, Any]:
-    """`KEY=VALUE` pairs (as `h4 run --option`)."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key.strip():
-            raise CalibError(f"--option {pair!r}: expected KEY=VALUE")
-        out[key.strip()] = parse_value(text)
-    return out
-
-
-def check_spec(spec: SweepSpec) -> None:
-    """Unknown experiment, option or grid key, or a key both fixed and on the grid: a
-    CalibError naming it (before anything starts)."""
-    from testbed.experiments import EXPERIMENTS
-
-    if spec.experiment not in EXPERIMENTS:
-        raise CalibError(
-            f"unknown experiment {spec.experiment!r} (experiments: {', '.join(EXPERIMENTS)})"
-        )
-    valid = EXPERIMENTS[spec.experiment].options
-    for flag, keys in (("--grid", list(spec.grid)), ("--option", list(spec.options))):
-        for key in keys:
-            if key not in valid:
-                names = ", ".join(valid) if valid else "none"
-                raise CalibError(
-                    f"experiment {spec.experiment}: unknown option {key!r} in {flag} "
-                    f"(options: {names})"
-                )
-    both = sorted(set(spec.grid) & set(spec.options))
-    if both:
-        raise CalibError(f"option {both[0]!r} is both fixed (--option) and on the --grid")
-    slugs: dict[str, dict[str, Any]] = {}
-    for point in spec.points():
-        other = slugs.setdefault(point_slug(point), point)
-        if other != point:  # pragma: no cover - the hash keeps them apart
-            raise CalibError(f"--grid: the points {other} and {point} share a folder name")
-
-
-# ------------------------------------------------------------------ run folders, resuming
-
-
-def check_own_folder(out: Path) -> None:
-    """A CalibError when `out` holds anything but a sweep's own files: a sweep writes its
-    sweep.json, summary.md and recording.rrd there and its run folders under runs/, and must
-    never replace another command's files (an `h4 run` folder's summary.md, say). The sweep's
-    own folder is one that does not exist yet, is empty, holds a sweep.json, or holds only
-    runs/ (a sweep interrupted before its first sweep.json)."""
-    if not out.is_dir():
-        return
-    names = sorted(p.name for p in out.iterdir())
-    if not names or "sweep.json" in names or names == ["runs"]:
-        return
-    foreign = [n for n in names if n != "runs"]
-    raise CalibError(
-        f"--out {out}: not a sweep folder (it holds {', '.join(foreign[:4])}"
-        f"{', ...' if len(foreign) > 4 else ''} and no sweep.json); a sweep writes its files "
-        "only into an empty or new folder or one of its own: use another --out"
-    )
 
 
 def _config_matches(config: dict[str, Any], spec: SweepSpec, task: Task) -> bool:
@@ -656,280 +485,6 @@ def _running(client: Any, keys: set[str]) -> int:
     except Exception:  # the count is cosmetic; the scheduler may be busy
         return 0
     return sum(1 for ks in processing.values() for k in ks if k in keys)
-
-
-# ------------------------------------------------------------------------------ outputs
-
-
-def write_outputs(spec: SweepSpec, records: list[dict[str, Any]]) -> None:
-    """sweep.json, summary.md and recording.rrd in the sweep folder (each written whole)."""
-    spec.out.mkdir(parents=True, exist_ok=True)
-    doc = {
-        "experiment": spec.experiment,
-        "seeds": list(spec.seeds),
-        "grid": spec.grid,
-        "options": spec.options,
-        "tasks": records,
-    }
-    atomic_write_text(spec.out / "sweep.json", json.dumps(doc, indent=2) + "\n")
-    table = metric_table(spec, records)
-    atomic_write_text(spec.out / "summary.md", summary_markdown(spec, records, table))
-    write_recording(spec, records, table)
-
-
-def _models_of(results: dict[str, Any]) -> list[str]:
-    """The results' `models` list, else the calibration models (and `nominal`) that key any
-    of its top-level objects."""
-    models = results.get("models")
-    if isinstance(models, list) and models and all(isinstance(m, str) for m in models):
-        return models
-    from calib.fit.models import MODELS
-
-    known = {"nominal", *MODELS}
-    found: list[str] = []
-    for value in results.values():
-        if isinstance(value, dict):
-            found += [k for k in value if k in known and k not in found]
-    return found
-
-
-def model_metrics(results: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """metric -> model -> value of one run's results: every numeric leaf under
-    `results[KEY][MODEL]` is the metric `KEY.rest.of.path` of MODEL (models: `_models_of`);
-    the numeric leaves of the other keys (to two levels; not the seed) are metrics of the one
-    model `-`."""
-    out: dict[str, dict[str, float]] = {}
-    models = _models_of(results)
-    for key, value in results.items():
-        if isinstance(value, dict) and any(m in value for m in models):
-            for model in models:
-                if model in value:
-                    for path, v in _leaves(value[model], key):
-                        out.setdefault(path, {})[model] = v
-        elif key != "seed":
-            for path, v in _leaves(value, key, depth=1):
-                out.setdefault(path, {})["-"] = v
-    return out
-
-
-def _leaves(value: Any, prefix: str, depth: int = 4) -> Iterator[tuple[str, float]]:
-    if isinstance(value, bool) or depth < 0:
-        return
-    if isinstance(value, int | float):
-        if math.isfinite(value):
-            yield prefix, float(value)
-        return
-    if isinstance(value, dict):
-        for k, v in value.items():
-            yield from _leaves(v, f"{prefix}.{k}" if prefix else str(k), depth - 1)
-
-
-def _headline(metric: str, models: Iterable[str]) -> bool:
-    """The default metrics of summary.md: a model's scalar result (KEY) or its mean errors
-    (KEY.what.mean); of results without a model, those to two levels too."""
-    parts = metric.split(".")
-    if list(models) == ["-"] and len(parts) == 2:
-        return True
-    return len(parts) == 1 or (len(parts) == 3 and parts[-1] == "mean")
-
-
-MetricTable = dict[str, dict[str, dict[str, list[float | None]]]]
-
-
-def metric_table(spec: SweepSpec, records: list[dict[str, Any]]) -> MetricTable:
-    """metric -> grid point slug -> model -> values in seed order (None where the task failed
-    or lacks it), for the metrics summary.md reports."""
-    per_task = [model_metrics(r["results"]) if r["results"] else {} for r in records]
-    names: list[str] = []
-    for m in per_task:
-        names += [k for k in m if k not in names]
-    if spec.metrics:
-        names = [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in spec.metrics)]
-    else:
-        names = [n for n in names if _headline(n, _models_in(per_task, n))]
-    table: MetricTable = {}
-    for name in names:
-        models = _models_in(per_task, name)
-        by_point: dict[str, dict[str, list[float | None]]] = {}
-        for point in spec.points():
-            slug = point_slug(point)
-            rows = [(r, m) for r, m in zip(records, per_task) if r["grid"] == point]
-            by_point[slug] = {
-                model: [m.get(name, {}).get(model) for _, m in rows] for model in models
-            }
-        values = {v for m in by_point.values() for vs in m.values() for v in vs if v is not None}
-        if spec.metrics or len(values) > 1:  # by default, no constants (the inputs' masses)
-            table[name] = by_point
-    return table
-
-
-def _models_in(per_task: list[dict[str, dict[str, float]]], metric: str) -> list[str]:
-    models: list[str] = []
-    for m in per_task:
-        models += [k for k in m.get(metric, {}) if k not in models]
-    return models
-
-
-def _fmt(v: float) -> str:
-    return "—" if not math.isfinite(v) else f"{v:.4g}"
-
-
-def summary_markdown(spec: SweepSpec, records: list[dict[str, Any]], table: MetricTable) -> str:
-    """summary.md: what ran, then per metric its statistics per grid point and model and,
-    with several models, how often each ordering and each pair's order holds. Metrics of
-    experiments without models go in one table."""
-    lines = _summary_head(spec, records)
-    single = {m: t for m, t in table.items() if all(list(v) == ["-"] for v in t.values())}
-    if single:
-        lines += ["", "## Results", ""]
-        lines += ["| result | grid point | seeds | mean | std | 95% interval |"]
-        lines += ["|---|---|---:|---:|---:|---|"]
-        for metric, by_point in single.items():
-            for slug, models in by_point.items():
-                lines.append(f"| {metric} | {slug} | {_stats_cells(models['-'])} |")
-    for metric, by_point in table.items():
-        if metric in single:
-            continue
-        lines += ["", f"## {metric}", ""]
-        lines += ["| grid point | model | seeds | mean | std | 95% interval |"]
-        lines += ["|---|---|---:|---:|---:|---|"]
-        for slug, models in by_point.items():
-            for model, values in models.items():
-                lines.append(f"| {slug} | {model} | {_stats_cells(values)} |")
-        for slug, models in by_point.items():
-            if len(models) > 1:
-                lines += _ordering_lines(slug, models)
-    return "\n".join(lines) + "\n"
-
-
-def _summary_head(spec: SweepSpec, records: list[dict[str, Any]]) -> list[str]:
-    failed = [r for r in records if r["error"] is not None]
-    seeds = spec.seeds
-    contiguous = seeds == tuple(range(seeds[0], seeds[-1] + 1))
-    lines = [
-        f"# Sweep: {spec.experiment}",
-        "",
-        f"- seeds: {len(seeds)} ("
-        + (f"{seeds[0]}–{seeds[-1]}" if contiguous else ", ".join(map(str, seeds)))
-        + ")",
-        f"- grid: {json.dumps(spec.grid) if spec.grid else 'none'}",
-        f"- fixed options: {json.dumps(spec.options) if spec.options else 'none'}",
-        f"- tasks: {len(records)}, {len(records) - len(failed)} complete, {len(failed)} failed",
-        f"- intervals: {LEVEL:.0%} confidence interval of the mean over the seeds (Student t)",
-        "- orderings: smallest value first, over the seeds where every model has a value",
-    ]
-    for r in failed:
-        at = f" at {json.dumps(r['grid'])}" if r["grid"] else ""
-        lines.append(f"  - failed: seed {r['seed']}{at}: {r['error']}")
-    return lines
-
-
-def _stats_cells(values: list[float | None]) -> str:
-    iv = mean_interval(values, LEVEL)
-    span = "—" if not math.isfinite(iv.low) else f"{_fmt(iv.low)} – {_fmt(iv.high)}"
-    return f"{iv.n} | {_fmt(iv.mean)} | {_fmt(iv.std)} | {span}"
-
-
-def _ordering_lines(slug: str, models: dict[str, list[float | None]]) -> list[str]:
-    n = complete_count(models)
-    lines = ["", f"Orderings at {slug} ({n} seeds):", ""]
-    lines += ["| ordering (smallest first) | seeds |", "|---|---:|"]
-    for order, count in ordering_frequencies(models):
-        lines.append(f"| {' < '.join(order)} | {count} of {n} |")
-    pairs = pairwise_frequencies(models)
-    names = list(models)
-    lines += ["", "| seeds where the row is below the column | " + " | ".join(names) + " |"]
-    lines += ["|---|" + "---:|" * len(names)]
-    for a in names:
-        cells = ["" if a == b else str(pairs[(a, b)]) for b in names]
-        lines.append(f"| {a} | " + " | ".join(cells) + " |")
-    return lines
-
-
-def write_recording(spec: SweepSpec, records: list[dict[str, Any]], table: MetricTable) -> None:
-    """recording.rrd: per metric and model, the mean and interval on the `grid_point`
-    timeline (the index of the point in summary.md's order) and every seed's value on the
-    `seed` timeline, one series per grid point; the grid points as a markdown table."""
-    import rerun as rr
-
-    from testbed.recording import entity_name, log_markdown
-
-    rec = rr.RecordingStream("h4_sweep", recording_id=f"sweep-{spec.experiment}")
-    tmp = spec.out / ".recording.rrd.tmp"
-    rec.save(str(tmp))
-    points = [point_slug(p) for p in spec.points()]
-    log_markdown(
-        rec,
-        "grid",
-        "| grid_point | options |\n|---:|---|\n"
-        + "\n".join(f"| {i} | {s} |" for i, s in enumerate(points)),
-    )
-    for metric, by_point in table.items():
-        base = "metrics/" + "/".join(entity_name(p) for p in metric.split("."))
-        for i, slug in enumerate(points):
-            rec.set_time("grid_point", sequence=i)
-            for model, values in by_point[slug].items():
-                iv = mean_interval(values, LEVEL)
-                path = f"{base}/{entity_name(model)}"
-                for what, v in (("mean", iv.mean), ("low", iv.low), ("high", iv.high)):
-                    if math.isfinite(v):
-                        rec.log(f"{path}/{what}", rr.Scalars(v))
-        rec.reset_time()
-        for slug in points:
-            for model, values in by_point[slug].items():
-                for seed, value in zip(spec.seeds, values):
-                    if value is not None:
-                        rec.set_time("seed", sequence=seed)
-                        rec.log(f"seeds/{base}/{entity_name(model)}/{slug}", rr.Scalars(value))
-        rec.reset_time()
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(spec.out / "recording.rrd")
-
-
-# --------------------------------------------------------------------------------- CLI
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="experiment name (h4 run --list)")
-    p.add_argument("--seeds", required=True, help="seeds A-B (inclusive), e.g. 0-9")
-    p.add_argument(
-        "--grid",
-        action="append",
-        default=[],
-        metavar="KEY=V1,V2,...",
-        help="an experiment option and the values it takes (repeatable: the product)",
-    )
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="an experiment option the same for every task (repeatable)",
-    )
-    p.add_argument("--quick", action="store_true", help="the experiment's smaller run")
-    p.add_argument(
-        "--scheduler",
-        help="address of a running Dask scheduler (tcp://HOST:8786, or tls:// with Dask's TLS "
-        "configuration: docs/sweep-security.md); default: a local cluster",
-    )
-    p.add_argument("--workers", type=int, help="local cluster's worker processes (default: cores)")
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=DEFAULT_TIMEOUT_S,
-        help="seconds the --scheduler gets to answer",
-    )
-    p.add_argument(
-        "--metric",
-        action="append",
-        default=[],
-        help="a result path for summary.md, e.g. 'validation_true.position_mm.mean' (fnmatch "
-        "patterns; repeatable; default: each model's mean errors and scalar results)",
-    )
-    p.add_argument(
-        "--out", help="sweep folder (default runs/sweeps/<experiment>-seeds-A-B[-grid keys])"
-    )
 
 
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:

@@ -452,7 +452,6 @@ KNOWN_LONG = (
     "calib/design/selection.py",
     "calib/fit/identify.py",
     "calib/fit/targets.py",
-    "testbed/sweep.py",
     "testbed/model.py",
     "testbed/experiments/table4.py",
 )

@@ -19,7 +19,8 @@ import pytest
 
 from calib.errors import CalibError
 from testbed.cli import main
-from testbed.sweep import parse_grid, parse_seeds, point_slug, progress_line
+from testbed.sweep import progress_line
+from testbed.sweep_spec import parse_grid, parse_seeds, point_slug
 
 REPO = Path(__file__).resolve().parents[1]
 PROBE = (
@@ -220,7 +221,7 @@ def test_model_metrics_finds_models_by_list_or_by_name():
     from the calibration model names keying an object (compensation); other numbers are
     results of model `-`, the seed is not. Catches a model's numbers filed under the
     metric's name, `nominal` counted in table4's orderings, and the seed summarised."""
-    from testbed.sweep import model_metrics
+    from testbed.sweep_report import model_metrics
 
     table4 = {
         "seed": 3,

@@ -11,13 +11,9 @@ from pathlib import Path
 import pytest
 
 from calib.errors import CalibError
-from testbed.sweep import (
-    RUN_FILES,
-    SweepSpec,
-    completed_results,
-    metric_table,
-    progress_line,
-)
+from testbed.sweep import completed_results, progress_line
+from testbed.sweep_report import metric_table
+from testbed.sweep_spec import RUN_FILES, SweepSpec
 
 
 def _spec(out: Path, **kw) -> SweepSpec:

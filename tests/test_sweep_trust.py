@@ -32,7 +32,7 @@ def test_a_sweep_refuses_a_run_folder_and_leaves_it_untouched(tmp_path, capsys):
 def test_a_sweep_folder_of_its_own_is_accepted(tmp_path):
     """The folders a sweep may use: new, empty, holding only runs/ (interrupted before its
     sweep.json) or holding a sweep.json. Catches a check so strict a sweep cannot resume."""
-    from testbed.sweep import check_own_folder
+    from testbed.sweep_spec import check_own_folder
 
     check_own_folder(tmp_path / "new")
     (tmp_path / "empty").mkdir()
@@ -76,7 +76,7 @@ def test_slugs_by_hand():
     import pytest
 
     from calib.errors import CalibError
-    from testbed.sweep import parse_grid, point_slug
+    from testbed.sweep_spec import parse_grid, point_slug
 
     assert point_slug({"robot": "smart_h4", "n": 50}) == "robot=smart_h4,n=50"
     a, b = point_slug({"robot": "/a/h4.toml"}), point_slug({"robot": "/a_h4.toml"})
