@@ -29,8 +29,9 @@ import scipy
 import scipy.optimize
 from threadpoolctl import threadpool_limits
 
-from calib.fit.identify import Calibration, pose_residuals
+from calib.fit.calibration import Calibration
 from calib.fit.models import make_model
+from calib.fit.rigid import pose_residuals
 from calib.robot.description import load_robot
 from calib.robot.sampling import random_configurations
 from calib.robot.transforms import matrix_from_rotvec, transform_from_rt

@@ -26,7 +26,8 @@ import scipy.optimize
 from campaigns import SIGMA_POS, SIGMA_ROT, campaign  # benchmarks/campaigns.py
 from threadpoolctl import threadpool_limits
 
-from calib.fit.identify import identify, pose_residuals, register
+from calib.fit.identify import identify
+from calib.fit.rigid import pose_residuals, register
 
 
 def scipy_fit(model, q, P, R, analytic: bool = False):

@@ -85,8 +85,9 @@ from calib.design.selection import (
     score_matrix,
 )
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model, models_for
 from calib.robot.description import Robot, load_robot
 from calib.robot.transforms import rotvec_from_matrix

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.robot.description import Robot
 from calib.robot.transforms import (
     dh_transforms,

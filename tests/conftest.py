@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.fit.models import make_model
 from calib.robot.description import Robot, load_robot
 from calib.robot.sampling import random_configurations

@@ -252,8 +252,8 @@ def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path
     # what the library computes for these rows, printed (not another field, not unscaled)
     from calib.data.dataset import read_dataset
     from calib.fit.identifiability import analyse
-    from calib.fit.identify import register
     from calib.fit.models import make_model
+    from calib.fit.rigid import register
 
     _, q, _ = dataset
     model = make_model("parallelogram", robot)

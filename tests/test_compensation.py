@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from calib.data.dataset import write_dataset
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from calib.use.compensation import compensate

@@ -7,7 +7,7 @@ the nominal robot cannot), pose_ids written by the test (the folds must keep eac
 together), a hand-run `h4 calibrate` + `h4 evaluate` on the fold's training and held-out
 rows, a registration of the nominal robot on the training rows written here with scipy (the
 rotations by least squares on SO(3), then the translations by linear least squares: what
-calib.fit.identify.register's docstring defines, computed another way), and hand-made bad
+calib.fit.rigid.register's docstring defines, computed another way), and hand-made bad
 files."""
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def _hand_register(flange: np.ndarray, positions: np.ndarray, rotations: np.ndar
     """base_T, tool_T with measured ~ base_T flange tool_T, by scipy: the two rotations that
     minimise sum |R_M - R_B R_F R_T|^2 (least_squares on rotation vectors from a Kabsch
     start), then both translations by linear least squares in p_M = R_B (p_F + R_F t_T) +
-    t_B. Written apart from calib.fit.identify.register (no alternation, no projection)."""
+    t_B. Written apart from calib.fit.rigid.register (no alternation, no projection)."""
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
     RB0 = Rotation.align_vectors(positions - positions.mean(0), pF - pF.mean(0))[0].as_matrix()
     U, _, Vt = np.linalg.svd(np.sum(np.swapaxes(RF, 1, 2) @ RB0.T @ rotations, axis=0))

@@ -287,7 +287,7 @@ def test_fuzz_hand_edited_params(tmp_path, base):
     import json
 
     from calib.cli import main
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
 
     data = tmp_path / "D.csv"
     data.write_bytes(base)

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.fit.identify import Calibration, load_calibration
+from calib.fit.calibration import Calibration, load_calibration
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from calib.robot.sampling import random_configurations

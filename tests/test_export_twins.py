@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.robot.description import load_robot
 from calib.robot.sampling import random_configurations
 from testbed.cli import main
@@ -273,7 +273,7 @@ def test_urdf_of_a_coupled_plain_arm_states_its_joint_map(tmp_path):
     where the calibration predicts at 200 configurations, to 1e-9 m. Catches the map's sign
     applied twice (on the axis and in the value), the offset left out of the origin, the
     coupling dropped."""
-    from calib.fit.identify import Calibration
+    from calib.fit.calibration import Calibration
     from calib.fit.models import make_model
     from calib.robot.description import robot_from_dict, robot_to_dict
     from calib.use.urdf import urdf_text

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from calib.fit.evaluation import pose_error_stats
-from calib.fit.identify import register
 from calib.fit.models import make_model
 from calib.fit.plausibility import LIMIT_TOLERANCE, TURN, representatives
+from calib.fit.rigid import register
 from calib.robot import four_bar
 from calib.robot.description import load_robot
 from calib.robot.transforms import (

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from calib.data.dataset import write_dataset
+from calib.fit.calibration import calibration_from_dict
 from calib.fit.identifiability import check_complete_minimal
-from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.robot.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
 from calib.robot.kinematics import evaluate, joint_deflections

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError, SingularConfigurationError
-from calib.fit.identify import calibration_from_dict, identify, register
+from calib.fit.calibration import calibration_from_dict
+from calib.fit.identify import identify
 from calib.fit.models import make_model
+from calib.fit.rigid import register
 from calib.robot.kinematics import evaluate
 from calib.robot.transforms import matrix_from_rotvec
 from testbed import paper

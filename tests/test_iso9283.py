@@ -57,7 +57,7 @@ def test_cube_poses_lie_on_the_diagonal_plane_at_ten_percent():
 def _cycles(tmp_path, drop=None, sigma=3e-5, n=30):
     """A dataset of n cycles at 5 poses of the IRB 120's calibration: attained = predicted
     + a known bias + Gaussian scatter (sigma per axis)."""
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
     from calib.robot.sampling import random_configurations
 
     params = _params(tmp_path, "abb_irb120", "serial")

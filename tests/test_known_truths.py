@@ -16,8 +16,9 @@ import pytest
 from scipy.stats import chi2
 
 from calib.design.selection import Constraints
+from calib.fit.calibration import Calibration
 from calib.fit.gauss_newton import Iteration
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.fit.robust import ALPHA, outliers, pose_scores
 from calib.robot.description import load_robot

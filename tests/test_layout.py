@@ -450,7 +450,6 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
 # (docs/layout.md); the test fails once one is short, so that the list shrinks.
 KNOWN_LONG = (
     "calib/design/selection.py",
-    "calib/fit/identify.py",
     "calib/fit/targets.py",
     "testbed/model.py",
     "testbed/experiments/table4.py",

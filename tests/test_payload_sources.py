@@ -21,7 +21,7 @@ import pytest
 from calib.cli import main
 from calib.data.dataset import write_dataset
 from calib.errors import DescriptionError
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.robot.description import ROBOTS_DIR, load_robot, robot_from_dict, robot_to_dict
 from calib.use.compensation import compensate
 from calib.use.payload import Payload, with_payload

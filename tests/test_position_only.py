@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError
-from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.calibration import calibration_from_dict
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.robot.kinematics import evaluate
 from tests.conftest import probe_frame, random_q, tracker_frame

@@ -22,8 +22,9 @@ import pytest
 from calib.cli import main
 from calib.data.dataset import dataset_csv, read_dataset
 from calib.fit import crossvalidation
+from calib.fit.calibration import load_calibration
 from calib.fit.guard import excesses
-from calib.fit.identify import FitOptions, fit, load_calibration, measurements
+from calib.fit.identify import FitOptions, fit, measurements
 from calib.fit.models import make_model
 from calib.fit.residual import D_OUTSIDE, Rows, learn
 from calib.robot.description import load_robot

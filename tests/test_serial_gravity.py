@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError
+from calib.fit.calibration import calibration_from_dict
 from calib.fit.identifiability import check_complete_minimal
-from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.identify import identify
 from calib.fit.models import ModelNotApplicableError, make_model, models_for
 from calib.robot.description import load_robot
 from calib.robot.gravity import parameters_from_bodies, serial_gravity_model

@@ -19,7 +19,7 @@ import pytest
 
 from calib.data.dataset import read_dataset
 from calib.errors import CalibError
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.fit.registration import (
     NewSetUpError,
     check_same_set_up,

@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from calib.cli import main
 from calib.data.dataset import read_dataset
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from tests.test_real_fanuc import _convert, _real_source
 
 ROBOT = "fanuc_r2000ic165f"

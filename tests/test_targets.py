@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from calib.data.dataset import read_dataset
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.fit.models import make_model
 from calib.fit.targets import identify_targets, make_rows, register_targets
 from calib.robot.description import load_robot

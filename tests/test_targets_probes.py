@@ -19,7 +19,7 @@ import pytest
 from calib.data.dataset import Dataset, read_dataset
 from calib.design.selection import design_bound
 from calib.design.target_selection import select_target_configurations
-from calib.fit.identify import calibration_from_dict
+from calib.fit.calibration import calibration_from_dict
 from calib.fit.models import make_model
 from calib.fit.targets import identify_targets, make_rows
 from calib.robot.description import load_robot

@@ -18,7 +18,7 @@ def _compensate(args: argparse.Namespace) -> None:
 
     from calib.data.dataset import read_targets
     from calib.data.outputs import plan_outputs
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
     from calib.fit.models import canonical_name
     from calib.use.compensation import compensate, largest_jump, program_gaps
 

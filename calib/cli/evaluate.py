@@ -19,8 +19,8 @@ REGISTER_HELP = (
 def _evaluate(args: argparse.Namespace) -> int:
     from calib.data.dataset import read_dataset
     from calib.data.outputs import finite_json
+    from calib.fit.calibration import load_calibration
     from calib.fit.evaluation import pose_error_stats, public_stats
-    from calib.fit.identify import load_calibration
     from calib.fit.plausibility import dataset_into_limits
 
     _in_order("evaluate", "PARAMS.json DATA.csv", args.params, args.data)

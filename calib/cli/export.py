@@ -14,7 +14,7 @@ from calib.errors import CalibError
 
 def _export(args: argparse.Namespace, formats: dict[str, Exporter]) -> None:
     from calib.data.outputs import plan_outputs
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
 
     exporter = formats.get(args.format)
     if exporter is None:

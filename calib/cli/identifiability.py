@@ -36,7 +36,7 @@ def _identifiability(args: argparse.Namespace) -> None:
             names, a = analyse_rows(model, rows_from_dataset(data))
         else:  # at the base and tool registered from the measurements, as a fit starts:
             # a probe's offset from the flange decides what positions identify
-            from calib.fit.identify import register
+            from calib.fit.rigid import register
 
             flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
             base_T, tool_T = register(flange, data.positions, data.rotations, data.has_orientation)

@@ -11,7 +11,7 @@ from calib.cli.common import _check_robot, _in_order
 
 def _iso9283(args: argparse.Namespace) -> None:
     from calib.data.dataset import read_dataset
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
     from calib.use.iso9283 import figures_from_dataset, figures_table_markdown
 
     _in_order("iso9283", "CYCLES.csv PARAMS.json", args.params, args.data)

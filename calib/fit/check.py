@@ -268,7 +268,7 @@ def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     after the rigid registration of base and tool that a fit starts from (calib.fit.identify.
     register), as `h4 evaluate` states them: what a calibration has to explain."""
     from calib.fit.evaluation import pose_error_stats, public_stats
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     try:
         flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses

@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.fit_dataset import calibrate_dataset, registered_nominal_dataset
 from calib.fit.guard import held_out_doubts, plain_fits
-from calib.fit.identify import Calibration, FitOptions
+from calib.fit.identify import FitOptions
 from calib.fit.models import Model
 from calib.fit.targets import TARGET_COLUMN, configuration_keys
 from calib.robot.transforms import rotvec_from_matrix

@@ -10,17 +10,12 @@ from typing import Any
 import numpy as np
 
 from calib.blas import one_blas_thread
+from calib.fit.calibration import Calibration
 from calib.fit.coverage import coverage
-from calib.fit.identify import (
-    Calibration,
-    FitOptions,
-    fit,
-    measurements,
-    pose_residuals,
-    registered_nominal,
-)
+from calib.fit.identify import FitOptions, fit, measurements, registered_nominal
 from calib.fit.models import Model, has_residual
 from calib.fit.plausibility import Doubt, distinct_configurations, doubts
+from calib.fit.rigid import pose_residuals
 from calib.fit.targets import (
     TARGET_COLUMN,
     has_target_columns,

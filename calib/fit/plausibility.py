@@ -282,7 +282,7 @@ def check_quaternions(
     ORIENTATION_REFUSAL_DEG whatever the reading (not the orientation of the probe frame)."""
     if rotations.shape[0] < 3:
         return {}
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     base, _ = register(flange, positions)
     misfit = {CONVENTIONS[0]: _rotation_misfit(base, flange, rotations)}
@@ -359,7 +359,7 @@ def _position_misfit(
         points = flange[:, :3, 3] + np.einsum("nij,nj->ni", flange[:, :3, :3], u[rows.target])
         pred = points @ base[:3, :3].T + base[:3, 3]
         return float(np.median(np.linalg.norm(positions - pred, axis=1)))
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     base, tool = register(flange, positions)
     pred = np.einsum("ij,njk,k->ni", base, flange, tool[:, 3])[:, :3]

@@ -33,8 +33,9 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.identify import Calibration, pose_residuals
+from calib.fit.rigid import pose_residuals
 from calib.fit.robust import ALPHA, outliers
 from calib.fit.targets import TARGET_COLUMN, has_target_columns, rows_from_dataset
 from calib.robot.transforms import kabsch, matrix_from_rotvec

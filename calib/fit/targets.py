@@ -37,6 +37,7 @@ import numpy as np
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
+from calib.fit.calibration import Calibration, TargetOffset
 from calib.fit.gauss_newton import (
     Iteration,
     Normals,
@@ -46,16 +47,10 @@ from calib.fit.gauss_newton import (
     iterate,
 )
 from calib.fit.identifiability import analyse_matrix
-from calib.fit.identify import (
-    Calibration,
-    FitOptions,
-    TargetOffset,
-    independent_columns,
-    pose_residuals,
-    tool_rotation_parameters,
-)
+from calib.fit.identify import FitOptions, independent_columns, tool_rotation_parameters
 from calib.fit.models import Model
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
+from calib.fit.rigid import pose_residuals
 from calib.fit.robust import (
     ALPHA,
     RobustReport,

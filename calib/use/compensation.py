@@ -55,7 +55,7 @@ import numpy.typing as npt
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.fit.models import Model
 from calib.robot.sampling import random_configurations
 from calib.use.joint_solve import (

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration, TargetOffset
 from calib.fit.identifiability import POOR_INFLATION, poorly_determined_from_covariance
-from calib.fit.identify import Calibration, TargetOffset
 from calib.fit.models import make_model
 from calib.robot.description import KINDS, Link, Robot, robot_from_dict, robot_to_dict
 from calib.robot.transforms import rotvec_from_matrix

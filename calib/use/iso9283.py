@@ -27,7 +27,7 @@ import numpy as np
 
 from calib.data.dataset import Dataset
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.robot.transforms import rpy_from_matrix
 
 if TYPE_CHECKING:

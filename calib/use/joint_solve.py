@@ -15,9 +15,9 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import SingularConfigurationError
-from calib.fit.identify import pose_residuals
 from calib.fit.models import Model
 from calib.fit.plausibility import representatives
+from calib.fit.rigid import pose_residuals
 from calib.robot.kinematics import Evaluation, evaluate, joint_deflections
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL

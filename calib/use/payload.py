@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.fit.models import Model
 from calib.robot.gravity import GravityModel, gravity_model, parameters_from_bodies
 from calib.robot.sampling import random_configurations

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.robot.description import Link, Robot
 from calib.robot.sampling import random_configurations
 from calib.robot.transforms import dh_transforms, rot_z, rotvec_from_matrix, rpy_from_matrix

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from calib.fit import models as calib_models
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.robot.description import Robot, load_robot
 from calib.robot.kinematics import evaluate
 from calib.robot.structure import Structure, parallelogram_structure, serial_structure

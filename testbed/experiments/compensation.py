@@ -38,8 +38,9 @@ import rerun.blueprint as rrb
 
 from calib.errors import CalibError
 from calib.fit import models as calib_models
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.robot.description import Robot, load_robot
 from calib.use.compensation import compensate
 from calib.use.payload import Payload, with_payload

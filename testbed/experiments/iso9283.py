@@ -34,7 +34,7 @@ import numpy as np
 import rerun.blueprint as rrb
 
 from calib.errors import CalibError
-from calib.fit.identify import Calibration
+from calib.fit.calibration import Calibration
 from calib.robot.description import Robot
 from calib.use.compensation import compensate
 from calib.use.iso9283 import (

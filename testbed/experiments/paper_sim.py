@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from calib.robot.kinematics import evaluate

@@ -25,9 +25,10 @@ import rerun.blueprint as rrb
 
 from calib.data.dataset import Dataset
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats
 from calib.fit.fit_dataset import identify_dataset, registered_nominal_dataset
-from calib.fit.identify import Calibration, FitOptions
+from calib.fit.identify import FitOptions
 from calib.fit.models import make_model, models_for
 from calib.fit.registration import register_dataset
 from testbed.experiments.runner import RunContext, register, robot_option

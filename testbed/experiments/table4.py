@@ -24,8 +24,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from calib.fit import models as calib_models
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import public_stats
-from calib.fit.identify import Calibration
 from calib.robot.description import Robot, load_robot
 from calib.robot.transforms import invert_transforms
 from testbed import paper

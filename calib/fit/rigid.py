@@ -1,0 +1,99 @@
+"""The rigid frames between a robot and its tracker: `register` (base_T and tool_T from nominal
+flange poses and measurements, the fit's starting point) and `pose_residuals` (a pose's
+rotation and position residuals). Split from calib.fit.identify (issue 27, phase 2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calib.robot.transforms import (
+    kabsch,
+    project_to_rotation,
+    rotvec_from_matrix,
+    transform_from_rt,
+)
+
+
+def pose_residuals(
+    predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
+    """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
+    dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
+    out = np.empty((predicted.shape[0], 6))
+    out[:, :3] = rotvec_from_matrix(dR)
+    np.subtract(positions, predicted[:, :3, 3], out=out[:, 3:])
+    return out
+
+
+def register(
+    flange: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray | None = None,
+    has_orientation: np.ndarray | None = None,
+    iterations: int = 20,
+    tolerance: float = 1e-5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
+
+    flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
+    rotations (N, 3, 3) measured in the tracker frame. With orientations: Kabsch on positions
+    for a first base rotation, then alternating rotation averages for the base and tool
+    rotations (rows with orientation only) until they move by less than `tolerance`, then
+    linear least squares for both translations. Without: alternating Kabsch and the
+    translations, the tool rotation I. A starting point for Gauss-Newton, which refines both.
+    """
+    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    use_rot = (
+        rotations is not None and has_orientation is not None and bool(np.any(has_orientation))
+    )
+    t_T = np.zeros(3)
+    R_T = np.eye(3)
+    B = kabsch(pF, positions)
+    R_B = B[:3, :3]
+    if use_rot:
+        # Rotations alone: R_M = R_B R_F R_T; alternate the two rotation averages.
+        assert rotations is not None and has_orientation is not None
+        m = np.asarray(has_orientation)
+        RFm, RMm = RF[m], rotations[m]
+        # Both sums are linear in the other rotation: contract the poses out once.
+        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
+        # are arrangements of C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] (one 9 x 9 product).
+        k = RFm.shape[0]
+        C = (RFm.reshape(k, 9).T @ RMm.reshape(k, 9)).reshape(3, 3, 3, 3)
+        K_T = np.einsum("bacd->adcb", C)
+        K_B = np.einsum("dcab->adcb", C)
+        for _ in range(iterations):
+            R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
+            R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))
+            done = np.abs(R_new - R_B).max() < tolerance
+            R_B = R_new
+            if done:
+                break
+        t_B, t_T = _translations(R_B, RF, pF, positions)
+        return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
+    for _ in range(iterations):
+        previous = B
+        _, t_T = _translations(B[:3, :3], RF, pF, positions)
+        B = kabsch(pF + RF @ t_T, positions)
+        if np.abs(B - previous).max() < tolerance:
+            break
+    return B, transform_from_rt(R_T, t_T)
+
+
+def _translations(
+    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B."""
+    # Rows [I, R_B RF_i]: the normal matrix is [[n I, S], [S^T, n I]] with S = R_B sum RF_i,
+    # since each R_B RF_i is a rotation; a 6 x 6 solve instead of a 3n x 6 least squares.
+    n = RF.shape[0]
+    b = positions - pF @ R_B.T
+    S = R_B @ RF.sum(axis=0)
+    N = np.empty((6, 6))
+    N[:3, :3] = N[3:, 3:] = n * np.eye(3)
+    N[:3, 3:] = S
+    N[3:, :3] = S.T
+    rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
+    sol = np.linalg.solve(N, rhs)
+    return sol[:3], sol[3:]
