@@ -68,7 +68,7 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
-from calib.fit.identify import Iteration
+from calib.fit.gauss_newton import Iteration
 
 
 def _set_pose_time(rec: rr.RecordingStream, i: int, also_on: Sequence[str]) -> None:
