@@ -51,7 +51,7 @@ class ActionMap:
     """Actions (N, n) in [-1, 1] <-> configurations (N, n) [rad] (module docstring).
 
     model: evaluates the nominal probe poses (parameters at 0) with tool_T; tracker_position:
-    base frame [m]; facing_deg and min_height [m] as `calib.design.selection.facing`."""
+    base frame [m]; facing_deg and min_height [m] as `calib.design.criteria.facing`."""
 
     robot: Robot
     model: Model

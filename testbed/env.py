@@ -74,7 +74,7 @@ import gymnasium as gym
 import numpy as np
 
 from calib.blas import single_blas_thread
-from calib.design.selection import (
+from calib.design.criteria import (
     RIDGE,
     CandidateSet,
     Constraints,

@@ -222,7 +222,7 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
 
 @pytest.mark.slow
 def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, robot):
-    from calib.design.selection import candidate_set, score
+    from calib.design.criteria import candidate_set, score
     from calib.fit.models import make_model
 
     path, q, _ = dataset

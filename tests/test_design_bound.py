@@ -1,4 +1,4 @@
-"""Issue 5: the optimal approximate design (calib.design.selection.design_bound) is the known
+"""Issue 5: the optimal approximate design (calib.design.bound.design_bound) is the known
 optimum on a toy regression, its certificate is tight, and its bound holds for every selection from
 the pool: no DETMAX or random set of K configurations has a `validation` variance below phi* / K."""
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.design.selection import Constraints
+from calib.design.criteria import Constraints
 from calib.fit.calibration import Calibration
 from calib.fit.gauss_newton import Iteration
 from calib.fit.identify import identify

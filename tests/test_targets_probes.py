@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from calib.data.dataset import Dataset, read_dataset
-from calib.design.selection import design_bound
+from calib.design.bound import design_bound
 from calib.design.target_selection import select_target_configurations
 from calib.fit.calibration import calibration_from_dict
 from calib.fit.models import make_model

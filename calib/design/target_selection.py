@@ -11,7 +11,7 @@ The pool is a target dataset (a simulated or earlier campaign): its points regis
 the tool and the offsets (calib.fit.targets.register_targets), which a joints-only candidate list
 cannot. Blocks of configurations with fewer targets are padded with zero rows (which add no
 information); `CandidateSet.row_counts` holds each configuration's real row count. The result is
-a calib.design.selection.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
+a calib.design.criteria.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
 the `validation` criterion is the expected RMS error of the targets' predicted positions over
 the feasible configurations' rows.
 """
@@ -26,7 +26,8 @@ import numpy.typing as npt
 
 from calib.blas import single_blas_thread
 from calib.data.dataset import Dataset, read_dataset
-from calib.design.selection import CandidateSet, Constraints, Selection, check_criterion, select
+from calib.design.criteria import CandidateSet, Constraints, check_criterion
+from calib.design.selection import Selection, select
 from calib.errors import CalibError
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT
 from calib.fit.models import Model

@@ -17,7 +17,7 @@ interpolation on the K grid). `expected_noise_only_mm` is calib.design.selection
 criterion of the same sets: what the tracker noise alone leaves, model error excluded.
 
 `design_bound`: per robot, the optimal approximate design of the pool for the `validation`
-criterion (`calib.design.selection.design_bound`) certifies phi*: no K configurations from the pool,
+criterion (`calib.design.bound.design_bound`) certifies phi*: no K configurations from the pool,
 chosen by any method, have a noise-only expected error below sqrt(phi* / K), so matching the
 noise-only error e_90 of 90 random configurations (mean over the draws) needs at least
 phi* / e_90^2 of them. Over robots, for the mean curves: (mean sqrt(phi*))^2 / (mean e_90)^2.
@@ -40,13 +40,9 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from calib.blas import single_blas_thread
-from calib.design.selection import (
-    candidate_set,
-    check_criterion,
-    criterion_value,
-    design_bound,
-    select_each,
-)
+from calib.design.bound import design_bound
+from calib.design.criteria import candidate_set, check_criterion, criterion_value
+from calib.design.selection import select_each
 from calib.errors import CalibError
 from calib.fit.evaluation import pose_error_stats
 from calib.fit.identify import identify
@@ -433,7 +429,7 @@ def _summarise(ctx, opt, ks, errors, expected, seeds, bounds) -> dict[str, Any]:
         "## noise only (calib.design.selection `validation` criterion, model error excluded)",
         "",
         "`bound`: the least any K configurations from the pool can have (optimal approximate "
-        "design, `calib.design.selection.design_bound`; greedy_env draws fresh candidates, "
+        "design, `calib.design.bound.design_bound`; greedy_env draws fresh candidates, "
         "outside it).",
         "",
         "| K | " + " | ".join(METHODS) + " | bound |",
