@@ -16,7 +16,8 @@ from calib.errors import CalibError
 from calib.fit.fit_dataset import identify_dataset
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.fit.targets import identify_targets, make_rows
+from calib.fit.target_rows import make_rows
+from calib.fit.targets import identify_targets
 from calib.robot.kinematics import evaluate
 from calib.robot.transforms import matrix_from_rotvec
 from tests.conftest import probe_frame, random_q, tracker_frame

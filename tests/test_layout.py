@@ -259,7 +259,10 @@ def test_the_fit_is_named_stages_around_one_loop():
     assert stages <= called, f"_identify no longer calls {sorted(stages - called)}"
 
 
-FIT_MODULES = ("identify.py", "targets.py", "gauss_newton.py")
+FIT_MODULES = (
+    "identify.py", "targets.py", "gauss_newton.py", "calibration.py", "rigid.py", "target_rows.py",
+    "target_files.py",
+)  # fmt: skip
 
 
 def test_testbed_has_no_import_cycles():
@@ -449,7 +452,6 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
 # Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
 # (docs/layout.md); the test fails once one is short, so that the list shrinks.
 KNOWN_LONG = (
-    "calib/fit/targets.py",
     "testbed/model.py",
     "testbed/experiments/table4.py",
 )

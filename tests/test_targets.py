@@ -20,7 +20,8 @@ import pytest
 from calib.data.dataset import read_dataset
 from calib.fit.calibration import load_calibration
 from calib.fit.models import make_model
-from calib.fit.targets import identify_targets, make_rows, register_targets
+from calib.fit.target_rows import make_rows, register_targets
+from calib.fit.targets import identify_targets
 from calib.robot.description import load_robot
 from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
 from testbed.cli import main

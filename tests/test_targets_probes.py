@@ -21,7 +21,8 @@ from calib.design.bound import design_bound
 from calib.design.target_selection import select_target_configurations
 from calib.fit.calibration import calibration_from_dict
 from calib.fit.models import make_model
-from calib.fit.targets import identify_targets, make_rows
+from calib.fit.target_rows import make_rows
+from calib.fit.targets import identify_targets
 from calib.robot.description import load_robot
 from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix, transform_from_rt
 from testbed.cli import main

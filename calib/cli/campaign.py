@@ -428,8 +428,8 @@ def explained(exc: CalibError, args: argparse.Namespace | None) -> str:
 
 def hint_check(report: Any, path: str, robot: Any, name: str | None) -> None:
     """`h4 check`: after the robot's joint columns found missing, a finding naming the --robot
-    to pass (calib.fit.check.Report, its findings calib.fit.targets.Finding)."""
-    from calib.fit.targets import Finding
+    to pass (calib.fit.check.Report, its findings calib.fit.target_files.Finding)."""
+    from calib.fit.target_files import Finding
 
     joints = set(robot.joint_columns)
     if any(f.row is None and f.column in joints for f in report.findings):

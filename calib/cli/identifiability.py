@@ -29,7 +29,8 @@ def _identifiability(args: argparse.Namespace) -> None:
     else:
         data = read_dataset(args.data, robot.joint_columns).split("calibration")
         data = dataset_into_limits(robot, data)
-        from calib.fit.targets import analyse_rows, has_target_columns, rows_from_dataset
+        from calib.fit.target_files import has_target_columns, rows_from_dataset
+        from calib.fit.targets import analyse_rows
 
         n, rows_text = len(data), _rows_text(data)
         if has_target_columns(data):  # several targets: their offsets are parameters too

@@ -8,7 +8,7 @@ divided by its own sigma, with the parameters as the fit has them (the model's a
 target offsets', less what the pool cannot identify and the fit would drop).
 
 The pool is a target dataset (a simulated or earlier campaign): its points register the base,
-the tool and the offsets (calib.fit.targets.register_targets), which a joints-only candidate list
+the tool and the offsets (calib.fit.target_rows.register_targets), which a joints-only candidate list
 cannot. Blocks of configurations with fewer targets are padded with zero rows (which add no
 information); `CandidateSet.row_counts` holds each configuration's real row count. The result is
 a calib.design.criteria.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
@@ -31,16 +31,16 @@ from calib.design.selection import Selection, select
 from calib.errors import CalibError
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT
 from calib.fit.models import Model
-from calib.fit.targets import (
+from calib.fit.target_files import (
     SIGMA_AXES,
     SIGMA_COLUMN,
     SIGMA_ROT_COLUMN,
     TARGET_COLUMN,
-    Rows,
     configuration_keys,
-    fit_jacobian,
     rows_from_dataset,
 )
+from calib.fit.target_rows import Rows
+from calib.fit.targets import fit_jacobian
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def configuration_candidates(
     *,
     constraints: Constraints | None = None,
 ) -> TargetCandidates:
-    """Candidates of a target campaign: `rows` (calib.fit.targets.Rows) and each row's configuration
+    """Candidates of a target campaign: `rows` (calib.fit.target_rows.Rows) and each row's configuration
     index `config` (N,) (0..C-1; rows of one configuration share their joints). constraints:
     which configurations may be chosen (joint limits, loop-angle limits, singularity margin;
     a `visible` mask is over the configurations; a target out of sight is simply absent).
@@ -150,7 +150,7 @@ def dataset_candidates(
 ) -> TargetCandidates:
     """`configuration_candidates` of a target dataset: its rows (target and sigma columns;
     sigma_pos / sigma_rot [m, rad] where it has none) grouped into configurations by
-    calib.fit.targets.configuration_keys."""
+    calib.fit.target_files.configuration_keys."""
     rows = rows_from_dataset(data, sigma_pos, sigma_rot)
     config, _ = group_configurations(configuration_keys(data))
     return configuration_candidates(model, rows, config, constraints=constraints)

@@ -21,13 +21,8 @@ from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.errors import CalibError
 from calib.fit.identifiability import POOR_INFLATION
 from calib.fit.models import Model, make_model
-from calib.fit.targets import (
-    Finding,
-    analyse_rows,
-    configuration_keys,
-    rows_from_dataset,
-    target_findings,
-)
+from calib.fit.target_files import Finding, configuration_keys, rows_from_dataset, target_findings
+from calib.fit.targets import analyse_rows
 from calib.robot.description import Robot
 from calib.robot.sampling import chain_angle
 

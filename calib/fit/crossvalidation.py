@@ -2,7 +2,7 @@
 
 An integrator with one measurement campaign wants to know how well a calibration predicts
 configurations it was not fitted on, and how much better than the nominal robot. The
-configurations (calib.fit.targets.configuration_keys: every row of one configuration, several
+configurations (calib.fit.target_files.configuration_keys: every row of one configuration, several
 SMRs or probes, stays together) are dealt into K folds, seeded (`assign_folds`). For each
 fold the model is fitted on the other folds' rows exactly as `h4 calibrate` fits a file
 (calib.fit.fit_dataset.calibrate_dataset: the same FitOptions, outlier rejection and doubts), and
@@ -31,7 +31,7 @@ from calib.fit.fit_dataset import calibrate_dataset, registered_nominal_dataset
 from calib.fit.guard import held_out_doubts, plain_fits
 from calib.fit.identify import FitOptions
 from calib.fit.models import Model
-from calib.fit.targets import TARGET_COLUMN, configuration_keys
+from calib.fit.target_files import TARGET_COLUMN, configuration_keys
 from calib.robot.transforms import rotvec_from_matrix
 
 

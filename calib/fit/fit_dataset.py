@@ -16,13 +16,8 @@ from calib.fit.identify import FitOptions, fit, measurements, registered_nominal
 from calib.fit.models import Model, has_residual
 from calib.fit.plausibility import Doubt, distinct_configurations, doubts
 from calib.fit.rigid import pose_residuals
-from calib.fit.targets import (
-    TARGET_COLUMN,
-    has_target_columns,
-    identify_rows_dataset,
-    registered_nominal_rows,
-    rows_from_dataset,
-)
+from calib.fit.target_files import TARGET_COLUMN, has_target_columns, rows_from_dataset
+from calib.fit.targets import identify_rows_dataset, registered_nominal_rows
 
 
 def identify_dataset(model: Model, data: Any, **kwargs: Any) -> Calibration:

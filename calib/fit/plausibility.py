@@ -351,7 +351,7 @@ def _position_misfit(
     `targets` (N,) gives each row's target (several reflectors on a nest: one offset for all
     would miss by the nest's size whatever the joints)."""
     if targets is not None:
-        from calib.fit.targets import make_rows, register_targets
+        from calib.fit.target_rows import make_rows, register_targets
 
         names = [str(t) for t in targets]
         rows = make_rows(np.zeros((len(names), 1)), positions, target=names)

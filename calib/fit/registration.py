@@ -37,7 +37,7 @@ from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.rigid import pose_residuals
 from calib.fit.robust import ALPHA, outliers
-from calib.fit.targets import TARGET_COLUMN, has_target_columns, rows_from_dataset
+from calib.fit.target_files import TARGET_COLUMN, has_target_columns, rows_from_dataset
 from calib.robot.transforms import kabsch, matrix_from_rotvec
 
 FRAMES = ("base", "tool", "targets")
@@ -418,11 +418,11 @@ def evaluate_registered(
 
 def cross_registered(cal: Calibration, data: Any, frames: Sequence[str]) -> np.ndarray:
     """(N, 4, 4) a prediction of every row of `data` by `cal` in a set-up registered without
-    it: the configurations (calib.fit.targets.configuration_keys) dealt alternately into two
+    it: the configurations (calib.fit.target_files.configuration_keys) dealt alternately into two
     halves, the frames registered on one half predict the other, and the other way round (how
     `h4 crossvalidate --register` scores a fold: as if its configurations were measured in a
     new set-up, the registration never fitted on the rows it scores)."""
-    from calib.fit.targets import configuration_keys
+    from calib.fit.target_files import configuration_keys
 
     keys = configuration_keys(data)
     index = {k: i for i, k in enumerate(dict.fromkeys(keys))}

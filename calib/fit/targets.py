@@ -24,6 +24,9 @@ target's offset in the flange frame, alternated; no quaternion is needed anywher
 
 Per-row uncertainty: `sigma` (N, 6) [rotation rad; position m], one standard deviation per
 row and axis; it weights the fit and scales the outlier scores.
+
+The rows, the gauge and the first guesses are calib.fit.target_rows, the files' target columns
+and findings calib.fit.target_files; this module is the stacked problem and its fit.
 """
 
 from __future__ import annotations
@@ -58,210 +61,28 @@ from calib.fit.robust import (
     neighbour_scores,
     reject_iteratively,
 )
+from calib.fit.target_files import SIGMA_AXES as SIGMA_AXES
+from calib.fit.target_files import SIGMA_COLUMN as SIGMA_COLUMN
+from calib.fit.target_files import SIGMA_ROT_COLUMN as SIGMA_ROT_COLUMN
+from calib.fit.target_files import TARGET_COLUMN as TARGET_COLUMN
+from calib.fit.target_files import Finding as Finding
+from calib.fit.target_files import configuration_keys as configuration_keys
+from calib.fit.target_files import has_target_columns as has_target_columns
+from calib.fit.target_files import rows_from_dataset
+from calib.fit.target_files import target_findings as target_findings
+
+# moved to calib.fit.target_rows and calib.fit.target_files (issue 27, phase 2), importable
+# from here for one release
+from calib.fit.target_rows import NEST_FIXED as NEST_FIXED
+from calib.fit.target_rows import Gauge, Rows, choose_gauge, register_targets, tool_from_offsets
+from calib.fit.target_rows import make_rows as make_rows
+from calib.fit.target_rows import orientation_targets as orientation_targets
 from calib.robot.transforms import (
-    kabsch,
     matrix_from_rotvec,
     project_to_rotation,
     skew,
     transform_from_rt,
 )
-
-# components of each target's offset fixed by the SMR nest's gauge, by rank of its name
-NEST_FIXED = ((True, True, True), (False, True, True), (False, False, True))
-
-
-@dataclass(frozen=True)
-class Rows:
-    """What identify_targets fits: measurement rows, each of one target at one configuration.
-
-    q (N, n) [rad]; positions (N, 3) [m]; rotations (N, 3, 3) (I where none); has_orientation
-    (N,); target (N,) index into `names` (sorted); sigma (N, 6) [rad x3; m x3] per row and
-    axis; labels: how messages name each row."""
-
-    q: np.ndarray
-    positions: np.ndarray
-    rotations: np.ndarray
-    has_orientation: np.ndarray
-    target: np.ndarray
-    names: tuple[str, ...]
-    sigma: np.ndarray
-    labels: tuple[str, ...]
-
-    def __len__(self) -> int:
-        return int(self.q.shape[0])
-
-    def subset(self, idx: np.ndarray) -> Rows:
-        return replace(
-            self,
-            q=self.q[idx],
-            positions=self.positions[idx],
-            rotations=self.rotations[idx],
-            has_orientation=self.has_orientation[idx],
-            target=self.target[idx],
-            sigma=self.sigma[idx],
-            labels=tuple(self.labels[i] for i in idx),
-        )
-
-
-def make_rows(
-    q: np.ndarray,
-    positions: np.ndarray,
-    rotations: np.ndarray | None = None,
-    *,
-    has_orientation: np.ndarray | None = None,
-    target: list[str] | None = None,
-    sigma: np.ndarray | None = None,
-    sigma_pos: float = 5e-5,
-    sigma_rot: float = math.radians(0.01),
-    labels: list[str] | None = None,
-) -> Rows:
-    """Rows from arrays: target names per row (None: one probe), sigma (N, 6) or (N, 3)
-    positions only, or the scalar defaults."""
-    q = np.asarray(q, dtype=float)
-    n = q.shape[0]
-    P = np.asarray(positions, dtype=float)
-    R = np.tile(np.eye(3), (n, 1, 1)) if rotations is None else np.asarray(rotations, float)
-    h = (
-        np.full(n, rotations is not None)
-        if has_orientation is None
-        else np.asarray(has_orientation, dtype=bool)
-    )
-    names_per_row = ["probe"] * n if target is None else [str(t) for t in target]
-    names = tuple(sorted(set(names_per_row)))
-    lookup = {nm: i for i, nm in enumerate(names)}
-    idx = np.array([lookup[t] for t in names_per_row], dtype=int)
-    s = np.empty((n, 6))
-    s[:, :3] = sigma_rot
-    s[:, 3:] = sigma_pos
-    if sigma is not None:
-        sig = np.asarray(sigma, dtype=float)
-        if sig.shape == (n, 3):
-            s[:, 3:] = sig
-        elif sig.shape == (n, 6):
-            s[:] = sig
-        else:
-            raise CalibError(f"sigma must have shape ({n}, 3) or ({n}, 6), got {sig.shape}")
-    if not np.all((s > 0) & np.isfinite(s)):
-        bad = int(np.flatnonzero(~np.all((s > 0) & np.isfinite(s), axis=1))[0])
-        raise CalibError(f"{labels[bad] if labels else f'row {bad}'}: sigma must be positive")
-    lab = tuple(labels) if labels is not None else tuple(f"pose {i}" for i in range(n))
-    return Rows(q, P, R, h, idx, names, s, lab)
-
-
-@dataclass(frozen=True)
-class Gauge:
-    """How the probe frame is fixed: `kind` "probe" (a 6-DoF target's frame) or "nest" (the
-    SMRs'), `frame` the defining targets in order, `free` (T, 3) which offset components
-    are parameters, `turns` (T,) which targets have a rotation of their own (the 6-DoF probes
-    other than the frame's)."""
-
-    kind: str
-    frame: tuple[int, ...]
-    free: np.ndarray
-    turns: np.ndarray
-
-
-def choose_gauge(rows: Rows, flange_offsets: np.ndarray | None = None) -> Gauge:
-    """The gauge of the module docstring. flange_offsets (T, 3), when known, lets a target
-    collinear with the first two be skipped for the third."""
-    T = len(rows.names)
-    six = orientation_targets(rows)
-    free = np.ones((T, 3), dtype=bool)
-    turns = np.zeros(T, dtype=bool)
-    if six:  # the first 6-DoF probe's frame; every other one its full frame in it
-        free[six[0]] = False
-        turns[six[1:]] = True
-        return Gauge("probe", (six[0],), free, turns)
-    frame = [0]
-    if T >= 2:
-        frame.append(1)
-    if T >= 3:
-        third = 2
-        if flange_offsets is not None:
-            u = flange_offsets
-            ex = u[1] - u[0]
-            for k in range(2, T):
-                if np.linalg.norm(np.cross(ex, u[k] - u[0])) > 1e-3 * float(ex @ ex):
-                    third = k
-                    break
-            else:
-                third = -1
-        if third >= 0:
-            frame.append(third)
-    for rank, t in enumerate(frame):
-        free[t] = ~np.array(NEST_FIXED[rank])
-    return Gauge("nest", tuple(frame), free, turns)
-
-
-def orientation_targets(rows: Rows) -> list[int]:
-    """The targets (indices into rows.names) with an orientation in some row: 6-DoF probes."""
-    return [
-        t for t in range(len(rows.names)) if bool(np.any(rows.has_orientation[rows.target == t]))
-    ]
-
-
-def register_targets(
-    flange: np.ndarray, rows: Rows, iterations: int = 50, tolerance: float = 1e-9
-) -> tuple[np.ndarray, np.ndarray]:
-    """base_T and every target's offset u_t (T, 3) in the flange frame from positions alone:
-    p_row ~ R_B (pF + RF u_t) + t_B. flange: (N, 4, 4) nominal flange poses of the rows."""
-    RF, pF = flange[:, :3, :3], flange[:, :3, 3]
-    T = len(rows.names)
-    u = np.zeros((T, 3))
-    B = kabsch(pF, rows.positions)
-    for _ in range(iterations):
-        previous = B
-        t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
-        B = kabsch(pF + np.einsum("nij,nj->ni", RF, u[rows.target]), rows.positions)
-        if np.abs(B - previous).max() < tolerance:
-            break
-    t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
-    return transform_from_rt(B[:3, :3], t_B), u
-
-
-def _linear_offsets(
-    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, P: np.ndarray, target: np.ndarray, T: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares for t_B (3,) and u (T, 3) given R_B: rows [I, R_B RF_i] per target."""
-    n = P.shape[0]
-    A = np.zeros((3 * n, 3 + 3 * T))
-    A[:, :3] = np.tile(np.eye(3), (n, 1))
-    M = R_B @ RF  # (n, 3, 3)
-    for t in range(T):
-        sel = np.flatnonzero(target == t)
-        for i in sel:
-            A[3 * i : 3 * i + 3, 3 + 3 * t : 6 + 3 * t] = M[i]
-    b = (P - pF @ R_B.T).reshape(-1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    return sol[:3], sol[3:].reshape(T, 3)
-
-
-def tool_from_offsets(
-    u: np.ndarray, gauge: Gauge, R_probe: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """tool_T (flange from probe frame) and the offsets o (T, 3) in it, from the flange-frame
-    offsets u (T, 3): the gauge's frame. R_probe: a 6-DoF probe's rotation in the flange."""
-    if gauge.kind == "probe":
-        g = gauge.frame[0]
-        R = np.eye(3) if R_probe is None else R_probe
-        origin = u[g]
-    else:
-        origin = u[gauge.frame[0]]
-        R = np.eye(3)
-        if len(gauge.frame) >= 2:
-            ex = u[gauge.frame[1]] - origin
-            ex = ex / np.linalg.norm(ex)
-            if len(gauge.frame) >= 3:
-                ez = np.cross(ex, u[gauge.frame[2]] - origin)
-            else:  # any perpendicular: the one closest to the flange's z
-                ez = np.array([0.0, 0.0, 1.0]) - ex[2] * ex
-                if np.linalg.norm(ez) < 1e-6:
-                    ez = np.array([1.0, 0.0, 0.0]) - ex[0] * ex
-            ez = ez / np.linalg.norm(ez)
-            R = np.column_stack([ex, np.cross(ez, ex), ez])
-    o = (u - origin) @ R
-    o[~gauge.free] = 0.0
-    return transform_from_rt(R, origin), o
 
 
 def _target_poses(
@@ -677,142 +498,6 @@ def _calibration(fit: _Fit, report: RobustReport | None, rows: Rows) -> Calibrat
         robust=report,
         residuals=fit.residuals,
         targets=targets,
-    )
-
-
-# --- datasets: the `target` and sigma columns -------------------------------------------------
-
-TARGET_COLUMN = "target"
-SIGMA_COLUMN = "sigma_mm"
-SIGMA_AXES = ("sigma_x_mm", "sigma_y_mm", "sigma_z_mm")
-SIGMA_ROT_COLUMN = "sigma_deg"
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One thing wrong with a dataset: the file's line (None: the whole file), the column
-    (None: the row), the message. `fatal`: the file cannot be used as it is."""
-
-    row: int | None
-    column: str | None
-    message: str
-    fatal: bool = True
-
-    def line(self, path: str) -> str:
-        where = [path]
-        if self.row is not None:
-            where.append(f"row {self.row}" + (f", column {self.column}" if self.column else ""))
-        elif self.column:
-            where.append(f"column {self.column}")
-        return ": ".join(where) + f": {self.message}"
-
-
-def has_target_columns(data: Any) -> bool:
-    """Whether a dataset needs calib.fit.targets: a target column or per-row sigma columns."""
-    cols = set(data.extra)
-    return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES} & cols)
-
-
-def configuration_keys(data: Any) -> list[str]:
-    """Which configuration each row belongs to: the same joint values and, when the file has
-    one, the same pose_id (a pose_id reused for other joints is another configuration, and
-    joints read anew for each point leave each point a configuration of its own)."""
-    joints = [",".join(repr(float(v)) for v in row) for row in data.q]
-    if "pose_id" in data.extra:
-        return [f"{p.strip()}|{j}" for p, j in zip(data.extra["pose_id"], joints)]
-    return joints
-
-
-def _line(data: Any, i: int) -> int:
-    return int(data.rows[i]) if data.rows is not None else i + 2
-
-
-def target_findings(data: Any) -> list[Finding]:
-    """Everything wrong with a dataset's target and sigma columns, every row of it."""
-    out: list[Finding] = []
-    ex = data.extra
-    if TARGET_COLUMN in ex:
-        seen: dict[tuple[str, str], int] = {}
-        keys = configuration_keys(data)
-        for i, (t, key) in enumerate(zip(ex[TARGET_COLUMN], keys)):
-            name = t.strip()
-            if not name:
-                out.append(Finding(_line(data, i), TARGET_COLUMN, "empty target name"))
-                continue
-            if (key, name) in seen:
-                out.append(
-                    Finding(
-                        _line(data, i), TARGET_COLUMN,
-                        f"target {name!r} twice in one configuration (also row "
-                        f"{seen[(key, name)]})",
-                    )
-                )  # fmt: skip
-            else:
-                seen[(key, name)] = _line(data, i)
-    axes = [c for c in SIGMA_AXES if c in ex]
-    if SIGMA_COLUMN in ex and axes:
-        out.append(
-            Finding(None, SIGMA_COLUMN, f"both {SIGMA_COLUMN} and {axes[0]}: give one or the other")
-        )
-    if axes and len(axes) != 3:
-        absent = next(c for c in SIGMA_AXES if c not in ex)
-        out.append(Finding(None, absent, "per-axis sigma needs sigma_x_mm,sigma_y_mm,sigma_z_mm"))
-    for c in [SIGMA_COLUMN, SIGMA_ROT_COLUMN, *axes]:
-        if c not in ex:
-            continue
-        for i, cell in enumerate(ex[c]):
-            text = cell.strip()
-            if c == SIGMA_ROT_COLUMN and not text and not data.has_orientation[i]:
-                continue  # no orientation, no orientation sigma needed
-            msg = _sigma_problem(text)
-            if msg:
-                out.append(Finding(_line(data, i), c, msg))
-    return out
-
-
-def _sigma_problem(text: str) -> str | None:
-    if not text:
-        return "missing sigma (the column is given, so every row needs one)"
-    try:
-        v = float(text)
-    except ValueError:
-        return f"not a number: {text!r}"
-    if not math.isfinite(v) or v <= 0:
-        return f"sigma must be a positive number, got {text}"
-    return None
-
-
-def rows_from_dataset(
-    data: Any, sigma_pos: float = 5e-5, sigma_rot: float = math.radians(0.01)
-) -> Rows:
-    """A dataset (calib.data.dataset.Dataset) as fit rows: its target column (default one target,
-    "probe") and sigma columns (default the scalars). Raises CalibError with the first
-    finding of `target_findings`."""
-    problems = target_findings(data)
-    if problems:
-        raise CalibError(problems[0].line(data.path))
-    ex = data.extra
-    n = len(data)
-    sigma = np.empty((n, 6))
-    sigma[:, :3] = sigma_rot
-    sigma[:, 3:] = sigma_pos
-    if SIGMA_COLUMN in ex:
-        sigma[:, 3:] = 1e-3 * np.array([float(v) for v in ex[SIGMA_COLUMN]])[:, None]
-    elif SIGMA_AXES[0] in ex:
-        sigma[:, 3:] = 1e-3 * np.array([[float(ex[c][i]) for c in SIGMA_AXES] for i in range(n)])
-    if SIGMA_ROT_COLUMN in ex:
-        for i, cell in enumerate(ex[SIGMA_ROT_COLUMN]):
-            if cell.strip():
-                sigma[i, :3] = math.radians(float(cell))
-    target = [t.strip() for t in ex[TARGET_COLUMN]] if TARGET_COLUMN in ex else None
-    return make_rows(
-        data.q,
-        data.positions,
-        data.rotations,
-        has_orientation=data.has_orientation,
-        target=target,
-        sigma=sigma,
-        labels=[data.row_label(i) for i in range(n)],
     )
 
 
