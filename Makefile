@@ -77,6 +77,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_pose_selection.py
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
+	$(BIN)/python benchmarks/bench_startup.py
 
 # Not part of `make test`: applies each mutation of scripts/mutate.py to a scratch copy of the
 # repository and checks that the tests listed for it fail (a few minutes).
