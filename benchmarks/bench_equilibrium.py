@@ -21,7 +21,8 @@ import numpy as np
 
 from calib.robot.description import load_robot
 from testbed.equilibrium import EquilibriumSolver
-from testbed.model import build_true_robot, layout, planar_passive
+from testbed.model import layout, planar_passive
+from testbed.model_build import build_true_robot
 from testbed.parameters import error_preset
 from testbed.workspace import sample_configurations
 

@@ -20,7 +20,8 @@ from calib.robot.description import load_robot
 from calib.robot.kinematics import evaluate
 from calib.robot.structure import parallelogram_structure
 from testbed.equilibrium import solve_equilibrium
-from testbed.model import Physics, build_true_robot
+from testbed.model import Physics
+from testbed.model_build import build_true_robot
 from testbed.parameters import error_preset
 from testbed.workspace import sample_configurations
 

@@ -41,7 +41,7 @@ FIELD: dict[str, Any] = {
     # assumption from the arm's size, not from a source)
     "forearm_EI": (70e9 * math.pi / 64.0 * (0.25**4 - 0.226**4),) * 2,
     # a plain arm's upper arm and forearm: cast-aluminium tubes (E = 70 GPa) of the diameter
-    # its twin draws them with (testbed.model.serial_link_radius), wall a tenth of it (an
+    # its twin draws them with (testbed.model_build.serial_link_radius), wall a tenth of it (an
     # assumption, not from a source: links stiffer than the joints, as Dumas et al. assume)
     "tube_wall_per_diameter": 0.1,
     "tube_E_Pa": 70e9,
@@ -117,7 +117,7 @@ def field_effects(robot: Robot, rng: np.random.Generator) -> Effects:
     if robot.parallelogram is not None:
         ei_upper, ei_forearm = FIELD["upper_arm_EI"], FIELD["forearm_EI"]
     else:
-        from testbed.model import serial_link_radius
+        from testbed.model_build import serial_link_radius
 
         ei_upper = (tube_EI(2.0 * serial_link_radius(robot, upper)),) * 2
         ei_forearm = (tube_EI(2.0 * serial_link_radius(robot, forearm)),) * 2

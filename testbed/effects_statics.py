@@ -57,7 +57,8 @@ def solve_equilibrium(
     growth; default `campaign_times`); approach: (N, n) approach directions (backlash; default
     `approach_directions`)."""
     from testbed.equilibrium import EquilibriumSolver, check_configurations, concatenate
-    from testbed.model import build_true_robot, layout
+    from testbed.model import layout
+    from testbed.model_build import build_true_robot
 
     eff = true.physics.effects
     if not eff.any():

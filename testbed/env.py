@@ -93,7 +93,8 @@ from calib.robot.description import Robot, load_robot
 from calib.robot.transforms import rotvec_from_matrix
 from testbed.actions import ActionMap
 from testbed.equilibrium import EquilibriumSolver
-from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
+from testbed.model import Physics, TrueRobot, default_tool_T, physics_for
+from testbed.model_build import build_true_robot
 from testbed.parameters import TestbedError, error_preset
 from testbed.tracker import Tracker, place_tracker
 from testbed.workspace import sample_configurations

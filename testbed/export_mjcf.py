@@ -1,7 +1,8 @@
 """The calibrated robot as an MJCF digital twin, built by the testbed's own MjSpec builder.
 
 `calibrated_spec(cal)` folds the identified deviations into the description
-(`calib.use.export.calibrated_robot`) and builds it with `testbed.model.build_spec`, gravity off:
+(`calib.use.export.calibrated_robot`) and builds it with `testbed.model_build.build_spec`,
+gravity off:
 the joints named as the description names them (`joint_<link>`), the loop closed by the
 builder's equality, the probe frame at the calibration's tool frame (site `probe`), and a site
 `tracker` at the measurement frame (world = the robot's base frame).
@@ -50,7 +51,8 @@ from calib.robot.transforms import (
     rotvec_from_matrix,
 )
 from calib.use.export import SerialChain, calibrated_robot, joint_map_lines, serial_chain
-from testbed.model import Physics, TrueRobot, build_spec, layout, physics_for, scene_xml
+from testbed.model import Physics, TrueRobot, layout, physics_for
+from testbed.model_build import build_spec, scene_xml
 from testbed.parameters import TestbedError
 
 # A point mass the twin adds: (the MuJoCo body it rides on, its own body's name, mass [kg],
@@ -203,7 +205,7 @@ def calibrated_spec(cal: Calibration, twin: Twin | None = None) -> mujoco.MjSpec
 
 
 def write_mjcf(cal: Calibration, out: str | Path, source: str = "") -> list[Path]:
-    """Write OUT (the twin) and scene.xml beside it (`testbed.model.scene_xml`, including OUT),
+    """Write OUT (the twin) and scene.xml beside it (`testbed.model_build.scene_xml`, with OUT),
     as one group (all or none). Returns the files written; nothing is written if the twin
     does not compile."""
     from calib.data.outputs import write_group

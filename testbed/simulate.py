@@ -28,7 +28,8 @@ from testbed.effects import approach_directions, campaign_times
 from testbed.effects_field import field_effects
 from testbed.effects_statics import solve_equilibrium
 from testbed.equilibrium import Equilibrium, check_configurations
-from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
+from testbed.model import Physics, TrueRobot, default_tool_T, physics_for
+from testbed.model_build import build_true_robot
 from testbed.parameters import TestbedError, check_errors, error_preset
 from testbed.simulate_options import SESSION_MOUNT_DEG, SESSION_MOUNT_MM
 from testbed.simulate_options import add_arguments as add_arguments  # h4 simulate's options

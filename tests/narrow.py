@@ -27,7 +27,8 @@ from calib.fit.crossvalidation import CrossValidation, assign_folds, crossvalida
 from calib.fit.identify import FitOptions
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
-from testbed.model import joint_values, nominal_xml
+from testbed.model import joint_values
+from testbed.model_build import nominal_xml
 from testbed.simulate import simulate, write_simulation
 from tests.reference_fit import fit_reference, screws_from_axes
 

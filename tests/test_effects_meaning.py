@@ -9,7 +9,8 @@ import numpy as np
 from testbed import effects as fx
 from testbed.effects_field import field_effects
 from testbed.effects_statics import solve_equilibrium
-from testbed.model import Physics, build_true_robot
+from testbed.model import Physics
+from testbed.model_build import build_true_robot
 from testbed.parameters import error_preset
 from testbed.workspace import sample_configurations
 

@@ -218,7 +218,8 @@ def test_serial_compliance_is_refused_and_why(tmp_path, capsys):
     writes the form anyway (it would be a twin whose statics are not the model's), a lemma
     that does not hold (then the proof is wrong and the form might be representable)."""
     from testbed.export_mjcf import SERIAL_COMPLIANCE_PROOF
-    from testbed.model import build_true_robot, layout, physics_for
+    from testbed.model import layout, physics_for
+    from testbed.model_build import build_true_robot
 
     robot = load_robot("abb_irb120")
     rng = np.random.default_rng(4)

@@ -196,7 +196,7 @@ def test_testbed_model_of_your_own_description(tmp_path, monkeypatch, capsys):
     res = run("my_arm")  # as the user ran it: a process, whose traceback would show
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "my_arm" in res.stderr
-    from testbed import model as twin_model
+    from testbed import model_build as twin_model
 
     own = tmp_path / "my_arm.toml"
     own.write_text((ROOT / "calib/robots/abb_irb120.toml").read_text())

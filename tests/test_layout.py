@@ -452,7 +452,6 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
 # Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
 # (docs/layout.md); the test fails once one is short, so that the list shrinks.
 KNOWN_LONG = (
-    "testbed/model.py",
     "testbed/experiments/table4.py",
 )
 

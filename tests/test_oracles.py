@@ -294,7 +294,8 @@ def test_perturbed_testbed_bodies_and_probe_are_the_description_plus_errors(robo
     kinematics at 20 configurations puts the probe where tests/handmodel.py does and closes
     the loop. Catches an error applied to the wrong link, kind or sign in the testbed, a wrong
     base, and a testbed that follows calib into a shared mistake."""
-    from testbed.model import Physics, build_true_robot
+    from testbed.model import Physics
+    from testbed.model_build import build_true_robot
     from testbed.parameters import error_preset, planar_loop_only
 
     hand = HandRobot.load()

@@ -336,7 +336,8 @@ def test_table3_draws_the_table3_robot_from_its_mjcf(table3_run) -> None:
     from testbed import paper
     from testbed.equilibrium import solve_equilibrium
     from testbed.experiments.paper_sim import N_POSES, table3_fit
-    from testbed.model import build_true_robot, physics_for
+    from testbed.model import physics_for
+    from testbed.model_build import build_true_robot
 
     rrd = table3_run / "recording.rrd"
     ents = _static(rrd)

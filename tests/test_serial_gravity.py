@@ -51,7 +51,8 @@ def test_torques_are_mujocos_gravity_forces(name):
     the joint's axis, the masses before a joint counted in its torque, a moment about the
     wrong axis, the payload left out."""
     from testbed.export_mjcf import twin_bodies
-    from testbed.model import build_true_robot, joint_values, layout, physics_for
+    from testbed.model import joint_values, layout, physics_for
+    from testbed.model_build import build_true_robot
 
     robot = load_robot(name)
     true = build_true_robot(robot, {}, physics_for(robot))

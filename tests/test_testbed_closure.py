@@ -11,7 +11,8 @@ from calib.robot.spatial_closure import spatial_passive_angles
 from calib.robot.structure import parallelogram_structure
 from calib.robot.transforms import rotvec_from_matrix
 from testbed.equilibrium import solve_equilibrium
-from testbed.model import Physics, build_true_robot
+from testbed.model import Physics
+from testbed.model_build import build_true_robot
 from testbed.parameters import error_preset, planar_loop_only
 from testbed.workspace import sample_configurations
 

@@ -17,7 +17,8 @@ from calib.robot.structure import parallelogram_structure
 from testbed import effects as fx
 from testbed.effects_field import FIELD, field_effects
 from testbed.effects_statics import solve_equilibrium
-from testbed.model import Physics, build_true_robot, nominal_xml
+from testbed.model import Physics
+from testbed.model_build import build_true_robot, nominal_xml
 from testbed.parameters import TestbedError, error_preset
 from testbed.simulate import simulate
 from testbed.workspace import sample_configurations

@@ -17,7 +17,8 @@ from calib.robot.description import load_robot
 from testbed import effects as fx
 from testbed.effects_field import field_effects
 from testbed.effects_statics import solve_equilibrium
-from testbed.model import build_true_robot, physics_for
+from testbed.model import physics_for
+from testbed.model_build import build_true_robot
 from testbed.parameters import TestbedError, error_preset
 from testbed.simulate import simulate
 from testbed.workspace import sample_configurations

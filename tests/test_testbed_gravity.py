@@ -8,7 +8,8 @@ import pytest
 
 from testbed import equilibrium as eqmod
 from testbed.equilibrium import EquilibriumSolver, solve_equilibrium
-from testbed.model import FREE_JOINTS, Physics, build_true_robot
+from testbed.model import FREE_JOINTS, Physics
+from testbed.model_build import build_true_robot
 from testbed.parameters import TestbedError, error_preset
 from testbed.workspace import sample_configurations
 

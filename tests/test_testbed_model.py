@@ -10,7 +10,8 @@ import pytest
 from calib.errors import CalibError
 from calib.robot.kinematics import evaluate
 from calib.robot.structure import parallelogram_structure
-from testbed.model import MJCF_DIR, ROBOT_XML, Physics, build_true_robot, nominal_xml
+from testbed.model import MJCF_DIR, ROBOT_XML, Physics
+from testbed.model_build import build_true_robot, nominal_xml
 from testbed.parameters import (
     REALISTIC_SIGMA,
     TestbedError,

@@ -15,7 +15,8 @@ from calib.robot.kinematics import evaluate
 from calib.robot.sampling import random_configurations
 from calib.robot.structure import parallelogram_structure, serial_structure
 from testbed.equilibrium import EquilibriumSolver
-from testbed.model import build_true_robot, layout, nominal_xml, physics_for
+from testbed.model import layout, physics_for
+from testbed.model_build import build_true_robot, nominal_xml
 from testbed.parameters import error_preset
 
 ROBOTS = ("smart_h4", "abb_irb120", "abb_irb4400l", "fanuc_lrmate200id", "kuka_kr6r900sixx")

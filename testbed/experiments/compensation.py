@@ -47,7 +47,8 @@ from calib.use.payload import Payload, with_payload
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.campaign import rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
-from testbed.model import Physics, build_true_robot, layout, physics_for
+from testbed.model import Physics, layout, physics_for
+from testbed.model_build import build_true_robot
 from testbed.recording import (
     TRACKER_COLOR,
     common_magnification,
@@ -268,7 +269,7 @@ def _payload_case(
 
 def _masses(physics: dict[str, Any], robot: Robot) -> str:
     """The twin's masses the summary names: a plain arm's by link, a loop robot's wrist (the
-    three links after the forearm, as `testbed.model.build_spec` gives them `wrist_kg`)."""
+    three links after the forearm, as `testbed.model_build.build_spec` gives them `wrist_kg`)."""
     if not robot.has_loop:
         links = ", ".join(f"{n} {m:g}" for n, m in physics.get("link_kg", {}).items())
         return f"link masses [kg] {links or 'the defaults'}"

@@ -23,7 +23,8 @@ from calib.robot.sampling import random_configurations
 from testbed import paper
 from testbed.equilibrium import solve_equilibrium
 from testbed.experiments.runner import RunContext, paper_robot_only, register
-from testbed.model import build_true_robot, physics_for
+from testbed.model import physics_for
+from testbed.model_build import build_true_robot
 from testbed.recording import (
     frame_scene,
     legend_markdown,
