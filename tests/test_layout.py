@@ -449,27 +449,19 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
         importlib.import_module("calib.no_such_module")
 
 
-# Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
-# (docs/layout.md); the test fails once one is short, so that the list shrinks.
-KNOWN_LONG = (
-    "testbed/experiments/table4.py",
-)
-
-
-def test_no_new_module_over_700_lines():
-    """No module of calib or testbed over 700 lines but those of KNOWN_LONG (issue 27), and
-    each of those still long. Catches a module growing past the limit, and a split one left
-    on the list."""
+def test_no_module_over_700_lines():
+    """No module of calib or testbed over 700 lines (issue 27; phase 2 split the last long
+    ones along their seams, docs/layout.md). Catches a module growing past the limit instead
+    of splitting off its next seam."""
     root = Path(__file__).resolve().parent.parent
     lengths = {
         str(p.relative_to(root)): len(p.read_text().splitlines())
         for d in ("calib", "testbed")
         for p in (root / d).rglob("*.py")
     }
-    long = {k for k, n in lengths.items() if n > 700}
-    assert long <= set(KNOWN_LONG), sorted(long - set(KNOWN_LONG))
-    short = [k for k in KNOWN_LONG if lengths.get(k, 0) <= 700]
-    assert not short, f"no longer over 700 lines: remove from KNOWN_LONG: {short}"
+    assert len(lengths) > 50, "the walker found nothing"
+    long = {k: n for k, n in lengths.items() if n > 700}
+    assert not long, f"modules over 700 lines: {long}"
 
 
 def test_relayout_rewrites_old_paths_once():

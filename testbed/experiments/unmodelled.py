@@ -32,7 +32,7 @@ from testbed.experiments.campaign import (
     study,
 )
 from testbed.experiments.runner import RunContext, register, robot_option
-from testbed.experiments.table4 import _label
+from testbed.experiments.table4_recording import _label
 from testbed.model import physics_for
 from testbed.recording import (
     entity_name,
