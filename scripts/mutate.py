@@ -104,7 +104,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "compensation-accepts-singular-configurations",
         "joints at a singular arm configuration go to the robot (item 3)",
-        (Edit("calib/use/compensation.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
+        (Edit("calib/use/joint_solve.py", "MAX_CONDITION = 1e7 ", "MAX_CONDITION = 1e300 "),),
         (
             "tests/test_compensation_refusals.py::"
             "test_a_target_where_the_position_jacobian_is_singular_is_refused",
@@ -115,7 +115,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets joints outside the loop's limits (item 4)",
         (
             Edit(
-                "calib/use/compensation.py",
+                "calib/use/joint_solve.py",
                 "    if not glo - 1e-9 <= gamma <= ghi + 1e-9:",
                 "    if False:",
             ),
@@ -127,7 +127,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "compensation's Newton uses a Jacobian without d(deflection)/dq (item 5)",
         (
             Edit(
-                "calib/use/compensation.py",
+                "calib/use/joint_solve.py",
                 "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
                 "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
             ),
@@ -167,7 +167,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "solutions 1000x less exact than documented (issue 25, item 6)",
         (
             Edit(
-                "calib/use/compensation.py",
+                "calib/use/joint_solve.py",
                 "POSITION_TOL = 1e-10  # [m]",
                 "POSITION_TOL = 1e-7  # [m]",
             ),
@@ -212,7 +212,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "every campaign file whose pose_id counts up is treated as a program (issue 23)",
         (
             Edit(
-                "calib/cli.py",
+                "calib/cli/compensate.py",
                 "    program = bool(args.program)\n",
                 '    program = bool(args.program) or _ordered(targets.extra.get("pose_id"))\n',
             ),
@@ -298,7 +298,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "PARAMS.json's std without the square root",
         (
             Edit(
-                "calib/fit/identify.py",
+                "calib/fit/calibration.py",
                 "np.sqrt(np.diag(self.cov)).tolist()",
                 "np.diag(self.cov).tolist()",
             ),
@@ -340,7 +340,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 4's G1 term as the sine of theta_2 (measured from the other axis)",
         (
             Edit(
-                "calib/robot/kinematics.py",
+                "calib/robot/structure.py",
                 'ComplianceTerm("G1", upper.name, "cos", cu, ou),\n'
                 '            ComplianceTerm("G2", crank.name',
                 'ComplianceTerm("G1", upper.name, "sin", cu, ou),\n'
@@ -366,7 +366,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "JOINTS.csv gets a joint beyond its limit",
         (
             Edit(
-                "calib/use/compensation.py",
+                "calib/use/joint_solve.py",
                 "        if not lo - 1e-9 <= q[j] <= hi + 1e-9:",
                 "        if False:",
             ),
@@ -448,7 +448,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "calibration-payload-ignored",
         "h4 compensate --payload-kg starts from no payload instead of the one PARAMS.json records",
-        (Edit("calib/cli.py", "    return recorded, True\n", "    return Payload(0.0), True\n"),),
+        (Edit("calib/cli/compensate.py", "    return recorded, True\n", "    return Payload(0.0), True\n"),),
         ("tests/test_payload_sources.py",),
     ),
     Mutation(
@@ -456,7 +456,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "each loop joint takes the description's stiffness of the other one",
         (
             Edit(
-                "calib/cli.py",
+                "calib/cli/compensate.py",
                 "    described = {j: k for j, k in robot.joint_stiffness().items() if j in joints}",
                 "    k_ = robot.joint_stiffness()\n"
                 "    described = dict(zip(joints, reversed([k_[j] for j in joints if j in k_])))",
@@ -469,7 +469,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "--joint-stiffness loses to the robot description's stiffness",
         (
             Edit(
-                "calib/cli.py",
+                "calib/cli/compensate.py",
                 "    stiffness = {**described, **given}",
                 "    stiffness = {**given, **described}",
             ),
@@ -567,7 +567,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 3's forearm term follows theta_2 + theta_3 on a chain whose elbow axis is reversed",
         (
             Edit(
-                "calib/robot/kinematics.py",
+                "calib/robot/structure.py",
                 "        turn = _axis_direction(s_cl.link)",
                 "        turn = 1.0",
             ),
@@ -589,7 +589,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "identifiability-at-the-flange",
         "h4 identifiability analyses a measured file at identity frames, not at its probe",
-        (Edit("calib/cli.py", "                    base_T=base_T, tool_T=tool_T,", ""),),
+        (Edit("calib/cli/identifiability.py", "                    base_T=base_T, tool_T=tool_T,", ""),),
         ("tests/test_ur10e.py", "tests/test_cli.py"),
     ),
     Mutation(
@@ -770,7 +770,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 compensate --payload-kg hangs the new payload on the frame before the flange",
         (
             Edit(
-                "calib/use/compensation.py",
+                "calib/use/payload.py",
                 "    frame = gm.frames[-1]",
                 "    frame = gm.frames[-2]",
             ),
@@ -977,7 +977,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "phase (item 8)",
         (
             Edit(
-                "calib/robot/kinematics.py",
+                "calib/robot/structure.py",
                 "            o = h * cl.offset",
                 "            o = cl.offset",
             ),
@@ -989,7 +989,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "Model 3's G2/G3 gains of another angle than the forearm's absolute one (item 9)",
         (
             Edit(
-                "calib/robot/kinematics.py",
+                "calib/robot/structure.py",
                 "        oe = os_ + turn * (e_cl.link.theta + e_cl.offset)",
                 "        oe = os_ + turn * e_cl.offset",
             ),
@@ -1002,7 +1002,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "(item 10)",
         (
             Edit(
-                "calib/robot/kinematics.py",
+                "calib/robot/structure.py",
                 "forearm.theta + (oc - ou),",
                 "forearm.theta + (ou - oc),",
             ),
@@ -1014,7 +1014,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "library users get configurations beyond the joint limits (item 11)",
         (
             Edit(
-                "calib/design/selection.py",
+                "calib/design/criteria.py",
                 "        lo = robot.lower + self.limit_margin\n"
                 "        hi = robot.upper - self.limit_margin\n",
                 "        lo = robot.lower - self.limit_margin\n"
@@ -1223,7 +1223,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "summary.md fills with metrics that are the same in every task (the inputs)",
         (
             Edit(
-                "testbed/sweep.py",
+                "testbed/sweep_report.py",
                 "        if spec.metrics or len(values) > 1:",
                 "        if True:",
             ),
@@ -1241,7 +1241,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "summary.md's default metrics are the models' maximum errors, not their means",
         (
             Edit(
-                "testbed/sweep.py",
+                "testbed/sweep_report.py",
                 '(len(parts) == 3 and parts[-1] == "mean")',
                 '(len(parts) == 3 and parts[-1] == "max")',
             ),
@@ -1398,7 +1398,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "campaign-settings-ignored",
         "h4.toml is written by h4 init but no command reads it: --robot on every command again",
-        (Edit("calib/campaign.py", "        if dest in campaign.values:", "        if False:"),),
+        (Edit("calib/cli/campaign.py", "        if dest in campaign.values:", "        if False:"),),
         ("tests/test_first_hour.py::test_a_campaign_gives_robot_and_model_once",),
     ),
     Mutation(
@@ -1406,7 +1406,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a setting of h4.toml wins over the flag the user typed",
         (
             Edit(
-                "calib/campaign.py",
+                "calib/cli/campaign.py",
                 "        if not isinstance(value, Default):\n            if dest in SETTINGS:",
                 "        if not isinstance(value, Default) and dest not in campaign.values:\n"
                 "            if dest in SETTINGS:",
@@ -1417,7 +1417,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "no-robot-hint",
         "a q1..q6 file checked as the Smart H4 says only 'missing column q2p_deg' (issue 26)",
-        (Edit("calib/campaign.py", "    if fits:", "    if fits and False:"),),
+        (Edit("calib/cli/campaign.py", "    if fits:", "    if fits and False:"),),
         ("tests/test_first_hour.py::test_another_robots_joint_columns_name_the_robot",),
     ),
     Mutation(
@@ -1425,7 +1425,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 COMMAND --help leaves out the defaults (--validation-fraction 0.25 silent again)",
         (
             Edit(
-                "calib/campaign.py",
+                "calib/cli/campaign.py",
                 '        return text + " (default: %(default)s)"',
                 "        return text",
             ),
@@ -1437,7 +1437,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "python -m testbed.model my_arm.toml writes into the repository's mjcf/ (issue 26)",
         (
             Edit(
-                "testbed/model.py",
+                "testbed/model_build.py",
                 "            if args.out is None and not _shipped(robot):",
                 "            if False:",
             ),
@@ -1450,7 +1450,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "h4 sweep writes over an h4 run folder's summary.md and recording.rrd (issue 24 #1)",
         (
             Edit(
-                "testbed/sweep.py",
+                "testbed/sweep_spec.py",
                 '    if not names or "sweep.json" in names or names == ["runs"]:',
                 "    if True:",
             ),
@@ -1508,7 +1508,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "sweep-slug-collides",
         "two grid points that sanitise alike share one folder and Dask key (issue 24 #3)",
-        (Edit("testbed/sweep.py", "    if slug != text:\n", "    if False:\n"),),
+        (Edit("testbed/sweep_spec.py", "    if slug != text:\n", "    if False:\n"),),
         ("tests/test_sweep_trust.py",),
     ),
     Mutation(
@@ -1540,7 +1540,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a Ctrl-C while h4 imports its plugins prints a traceback (issue 24 #12)",
         (
             Edit(
-                "calib/cli.py",
+                "calib/cli/dispatch.py",
                 "    try:  # the parser too: building it imports the plugins, which a Ctrl-C may "
                 "interrupt\n        settings = campaign.find_campaign(sys.argv[1:] if argv is None "
                 "else argv)\n        parser = build_parser(installed_plugins() if plugins is None "
