@@ -448,7 +448,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "calibration-payload-ignored",
         "h4 compensate --payload-kg starts from no payload instead of the one PARAMS.json records",
-        (Edit("calib/cli/compensate.py", "    return recorded, True\n", "    return Payload(0.0), True\n"),),
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                "    return recorded, True\n",
+                "    return Payload(0.0), True\n",
+            ),
+        ),
         ("tests/test_payload_sources.py",),
     ),
     Mutation(
@@ -589,7 +595,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "identifiability-at-the-flange",
         "h4 identifiability analyses a measured file at identity frames, not at its probe",
-        (Edit("calib/cli/identifiability.py", "                    base_T=base_T, tool_T=tool_T,", ""),),
+        (
+            Edit(
+                "calib/cli/identifiability.py",
+                "                    base_T=base_T, tool_T=tool_T,",
+                "",
+            ),
+        ),
         ("tests/test_ur10e.py", "tests/test_cli.py"),
     ),
     Mutation(
@@ -1398,7 +1410,11 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "campaign-settings-ignored",
         "h4.toml is written by h4 init but no command reads it: --robot on every command again",
-        (Edit("calib/cli/campaign.py", "        if dest in campaign.values:", "        if False:"),),
+        (
+            Edit(
+                "calib/cli/campaign.py", "        if dest in campaign.values:", "        if False:"
+            ),
+        ),
         ("tests/test_first_hour.py::test_a_campaign_gives_robot_and_model_once",),
     ),
     Mutation(
