@@ -53,7 +53,7 @@ class _GymnasiumFinder(importlib.abc.MetaPathFinder):
         spec = importlib.machinery.PathFinder.find_spec(fullname)
         if spec is None or spec.loader is None:
             return spec
-        spec.loader = _RegisteringLoader(spec.loader)  # type: ignore[arg-type]
+        spec.loader = _RegisteringLoader(spec.loader)
         return spec
 
 
