@@ -66,7 +66,7 @@ def params(dataset) -> Path:
 @pytest.mark.slow
 def test_calibration_commands_run_without_testbed_or_mujoco(dataset, tmp_path):
     """check, calibrate and evaluate run where `import testbed` and `import mujoco` fail, and
-    print what the full `h4` prints. Catches calib/cli.py importing the testbed (at the top,
+    print what the full `h4` prints. Catches calib/cli/ importing the testbed (at the top,
     or lazily on the way to a calibration command), a parser that needs testbed.simulate to
     be built, and the split changing a command's output."""
     params = tmp_path / "PARAMS.json"

@@ -155,7 +155,8 @@ def _rows_text(data: Any) -> str:
 
 
 def _configurations(data: Any) -> int:
-    """How many configurations a dataset's rows measure (calib.fit.target_files.configuration_keys)."""
+    """How many configurations a dataset's rows measure
+    (calib.fit.target_files.configuration_keys)."""
     from calib.fit.target_files import configuration_keys
 
     return len(set(configuration_keys(data)))

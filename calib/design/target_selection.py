@@ -8,9 +8,10 @@ divided by its own sigma, with the parameters as the fit has them (the model's a
 target offsets', less what the pool cannot identify and the fit would drop).
 
 The pool is a target dataset (a simulated or earlier campaign): its points register the base,
-the tool and the offsets (calib.fit.target_rows.register_targets), which a joints-only candidate list
-cannot. Blocks of configurations with fewer targets are padded with zero rows (which add no
-information); `CandidateSet.row_counts` holds each configuration's real row count. The result is
+the tool and the offsets (calib.fit.target_rows.register_targets), which a joints-only
+candidate list cannot. Blocks of configurations with fewer targets are padded with zero rows
+(which add no information); `CandidateSet.row_counts` holds each configuration's real row count.
+The result is
 a calib.design.criteria.CandidateSet, so `select`, the criteria and `design_bound` apply unchanged;
 the `validation` criterion is the expected RMS error of the targets' predicted positions over
 the feasible configurations' rows.
@@ -74,9 +75,10 @@ def configuration_candidates(
     *,
     constraints: Constraints | None = None,
 ) -> TargetCandidates:
-    """Candidates of a target campaign: `rows` (calib.fit.target_rows.Rows) and each row's configuration
-    index `config` (N,) (0..C-1; rows of one configuration share their joints). constraints:
-    which configurations may be chosen (joint limits, loop-angle limits, singularity margin;
+    """Candidates of a target campaign: `rows` (calib.fit.target_rows.Rows) and each row's
+    configuration index `config` (N,) (0..C-1; rows of one configuration share their joints).
+    constraints: which configurations may be chosen (joint limits, loop-angle limits,
+    singularity margin;
     a `visible` mask is over the configurations; a target out of sight is simply absent).
 
     Raises CalibError when the feasible configurations are too few, IdentifiabilityError when
