@@ -213,17 +213,17 @@ def _forbidden_imports(path: Path) -> list[str]:
 
 
 def test_calib_never_imports_the_testbed_even_lazily(tmp_path):
-    """No file of calib, the command line calib/cli.py included, imports MuJoCo, the testbed,
+    """No file of calib, the command line calib/cli/ included, imports MuJoCo, the testbed,
     rerun or gymnasium anywhere (a lazy import inside a function too, which the sys.modules
     test above cannot see until the function runs). Catches `h4 export --format mjcf` or any
-    calibration command reaching into testbed from calib/cli.py, which would make `h4
+    calibration command reaching into testbed from calib/cli/, which would make `h4
     calibrate` need MuJoCo again. The walker is checked on a lazy import first."""
     lazy = tmp_path / "lazy.py"
     lazy.write_text("def f():\n    from testbed.export_mjcf import mjcf_texts\n    return 1\n")
     assert _forbidden_imports(lazy) == ["testbed.export_mjcf"]
     calib_dir = Path(__file__).resolve().parent.parent / "calib"
     files = sorted(calib_dir.rglob("*.py"))
-    assert calib_dir / "cli.py" in files
+    assert calib_dir / "cli" / "dispatch.py" in files
     bad = {str(p.relative_to(calib_dir)): _forbidden_imports(p) for p in files}
     assert not {k: v for k, v in bad.items() if v}, bad
 
@@ -259,7 +259,10 @@ def test_the_fit_is_named_stages_around_one_loop():
     assert stages <= called, f"_identify no longer calls {sorted(stages - called)}"
 
 
-FIT_MODULES = ("identify.py", "targets.py", "gauss_newton.py")
+FIT_MODULES = (
+    "identify.py", "targets.py", "gauss_newton.py", "calibration.py", "rigid.py", "target_rows.py",
+    "target_files.py",
+)  # fmt: skip
 
 
 def test_testbed_has_no_import_cycles():
@@ -446,35 +449,19 @@ def test_the_old_module_paths_still_import_as_the_same_modules():
         importlib.import_module("calib.no_such_module")
 
 
-# Modules over 700 lines, set aside until phase 2 of issue 27 splits them along their seams
-# (docs/layout.md); the test fails once one is short, so that the list shrinks.
-KNOWN_LONG = (
-    "calib/cli.py",
-    "calib/robot/kinematics.py",
-    "calib/design/selection.py",
-    "calib/fit/identify.py",
-    "calib/use/compensation.py",
-    "calib/fit/targets.py",
-    "testbed/sweep.py",
-    "testbed/model.py",
-    "testbed/experiments/table4.py",
-)
-
-
-def test_no_new_module_over_700_lines():
-    """No module of calib or testbed over 700 lines but those of KNOWN_LONG (issue 27), and
-    each of those still long. Catches a module growing past the limit, and a split one left
-    on the list."""
+def test_no_module_over_700_lines():
+    """No module of calib or testbed over 700 lines (issue 27; phase 2 split the last long
+    ones along their seams, docs/layout.md). Catches a module growing past the limit instead
+    of splitting off its next seam."""
     root = Path(__file__).resolve().parent.parent
     lengths = {
         str(p.relative_to(root)): len(p.read_text().splitlines())
         for d in ("calib", "testbed")
         for p in (root / d).rglob("*.py")
     }
-    long = {k for k, n in lengths.items() if n > 700}
-    assert long <= set(KNOWN_LONG), sorted(long - set(KNOWN_LONG))
-    short = [k for k in KNOWN_LONG if lengths.get(k, 0) <= 700]
-    assert not short, f"no longer over 700 lines: remove from KNOWN_LONG: {short}"
+    assert len(lengths) > 50, "the walker found nothing"
+    long = {k: n for k, n in lengths.items() if n > 700}
+    assert not long, f"modules over 700 lines: {long}"
 
 
 def test_relayout_rewrites_old_paths_once():
