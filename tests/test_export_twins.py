@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.fit.identify import load_calibration
+from calib.fit.calibration import load_calibration
 from calib.robot.description import load_robot
 from calib.robot.sampling import random_configurations
 from testbed.cli import main
@@ -218,7 +218,8 @@ def test_serial_compliance_is_refused_and_why(tmp_path, capsys):
     writes the form anyway (it would be a twin whose statics are not the model's), a lemma
     that does not hold (then the proof is wrong and the form might be representable)."""
     from testbed.export_mjcf import SERIAL_COMPLIANCE_PROOF
-    from testbed.model import build_true_robot, layout, physics_for
+    from testbed.model import layout, physics_for
+    from testbed.model_build import build_true_robot
 
     robot = load_robot("abb_irb120")
     rng = np.random.default_rng(4)
@@ -273,7 +274,7 @@ def test_urdf_of_a_coupled_plain_arm_states_its_joint_map(tmp_path):
     where the calibration predicts at 200 configurations, to 1e-9 m. Catches the map's sign
     applied twice (on the axis and in the value), the offset left out of the origin, the
     coupling dropped."""
-    from calib.fit.identify import Calibration
+    from calib.fit.calibration import Calibration
     from calib.fit.models import make_model
     from calib.robot.description import robot_from_dict, robot_to_dict
     from calib.use.urdf import urdf_text
