@@ -896,7 +896,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "rejection-by-neighbours-only",
-        "a row that breaks a trend but fits as well as the rest is rejected (item 5; FANUC c06)",
+        "a row that breaks a trend but fits as well as the rest is rejected (item 5: a "
+        "blunder's neighbours rejected with it)",
         (
             Edit(
                 "calib/fit/robust.py",
@@ -906,7 +907,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (
             "tests/test_residual.py::"
-            "test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection",
+            "test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept",
         ),
     ),
     Mutation(

@@ -241,8 +241,10 @@ def _sweep_campaign(robot):
 
 def test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept():
     """The blunder (row 47) is rejected and the sweep's bent end (rows 52-55, 0.65-1.4 mm
-    off the model) is kept; the misfit-only rule rejects the end too (the test's teeth).
-    Catches rejection by misfit alone and a neighbour test that does not see the blunder."""
+    off the model) is kept; the misfit-only rule rejects the end too (the test's teeth), and
+    the neighbours-only rule the blunder's neighbours 46 and 48 with it (they break the trend
+    the blunder makes, but fit the model as well as the rest). Catches rejection by misfit
+    alone, by neighbours alone, and a neighbour test that does not see the blunder."""
     robot = load_robot(ROBOT)
     m, q, pos = _sweep_campaign(robot)
     d = measurements(m, q, pos)
@@ -381,9 +383,11 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     """On Boby & Klimchik's R-2000iC/165F campaign (when present), leave one configuration
     out: serial+residual is below serial (held-out mean, and its max no higher); serial with
     the new rejection is no worse than serial without rejection (the misfit-only rule was
-    0.341 against 0.329 mm; now 0.322; rejecting by neighbours alone drops c06, the J1 sweep's
-    end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331). serial+compliance(+residual)
-    is in the walkthrough, not here (the time)."""
+    0.341 against 0.329 mm; now 0.322). Rejecting by neighbours alone was 0.331 (it dropped
+    c06, the J1 sweep's end 4 deg from the J1 = 47 deg rows of other sweeps) and is 0.306 with
+    today's solver (2026-12-23), so this campaign no longer tells the two rules apart:
+    test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept does.
+    serial+compliance(+residual) is in the walkthrough, not here (the time)."""
     from tests.test_real_fanuc import _convert, _real_source
 
     path = tmp_path / "fanuc.csv"
