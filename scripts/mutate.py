@@ -1911,7 +1911,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "tube_EI(2.0 * serial_link_radius(robot, upper))",
             ),
         ),
-        EFFECTS_TESTS,
+        ("tests/test_testbed_effects_serial.py",),
     ),
     Mutation(
         "effects-field-tube-wall-counted-once",
@@ -1923,7 +1923,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 'D * (1.0 - FIELD["tube_wall_per_diameter"])',
             ),
         ),
-        EFFECTS_TESTS,
+        ("tests/test_testbed_effects_serial.py",),
     ),
     Mutation(
         "effects-first-approach-not-from-home",
