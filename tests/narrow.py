@@ -6,9 +6,12 @@ transmission errors, backlash, thermal growth) beside its `realistic` geometric 
 reflector, tracker noise 0.01 mm; 216 configurations, joints 1-3 on a 6 x 6 x 6 grid within
 +-15 deg of one configuration (one the testbed samples in front of the tracker), the wrist
 within +-3 deg of it (held so that the reflector keeps facing the tracker). The whole
-workspace: 300 configurations the testbed samples anywhere in the tracker's view, measured
-without noise (the truth). The reference fit: tests/reference_fit.py on the MuJoCo model's
-own joint axes (mj_kinematics at the zero configuration).
+workspace: 300 configurations the testbed samples anywhere in the tracker's view, the
+reflector there without noise (the truth: the same robot's statics with every effect, at the
+campaign's middle time stamp, so its thermal growth is one robot's rather than a second
+campaign's timeline; one model build instead of 300). The reference fit:
+tests/reference_fit.py on the MuJoCo model's own joint axes (mj_kinematics at the zero
+configuration).
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ from calib.fit.identify import FitOptions
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from testbed.model import joint_values, nominal_xml
+from testbed.effects_statics import solve_equilibrium
 from testbed.simulate import simulate, write_simulation
+from testbed.workspace import sample_configurations
 from tests.reference_fit import fit_reference, screws_from_axes
 
 ROBOT = "abb_irb120"
@@ -44,6 +49,7 @@ class Campaign:
     data: Any  # calib.data.dataset.Dataset
     wide_q: np.ndarray  # (M, 6) [rad], anywhere in the tracker's view
     wide_true: np.ndarray  # (M, 3) [m] the reflector there, noise-free
+    path: Path  # the campaign's dataset file
 
 
 def grid(centre: np.ndarray, seed: int) -> np.ndarray:
@@ -64,9 +70,21 @@ def campaign(seed: int, folder: Path) -> Campaign:
     sim = simulate(q=q, noise_mm=NOISE_MM, **common)
     path = folder / f"narrow_{seed}.csv"
     write_simulation(sim, path)
-    wide = simulate(n_poses=300, noise_mm=0.0, noise_deg=0.0, **common)
-    assert wide.points is not None
-    return Campaign(seed, read_dataset(path, robot.joint_columns), wide.q, wide.points.points)
+    wide_q, wide_true = workspace(sim, seed)
+    return Campaign(seed, read_dataset(path, robot.joint_columns), wide_q, wide_true, path)
+
+
+def workspace(sim: Any, seed: int, n: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """n configurations the testbed samples in the tracker's view (a stream of the seed's own)
+    and the reflector there in the tracker's frame, noise-free: the statics of the campaign's
+    true robot with its effects at the campaign's middle time stamp."""
+    true, effects = sim.true, sim.true.physics.effects
+    q = sample_configurations(true.robot, n, np.random.default_rng([seed, n]),
+                              sim.tracker.position, true.tool_T)  # fmt: skip
+    eq = solve_equilibrium(true, q, np.full(n, 0.5 * effects.duration_s))
+    T = sim.tracker.base_T @ eq.probe_T
+    assert sim.offsets is not None
+    return eq.q, np.einsum("nij,j->ni", T[:, :3, :3], sim.offsets[0]) + T[:, :3, 3]
 
 
 def h4_folds(c: Campaign, prior: bool) -> CrossValidation:

@@ -255,7 +255,8 @@ def test_cli_prior_flag_reaches_the_fit(tmp_path, capsys):
     capsys.readouterr()
 
 
-def test_evaluate_warns_for_rows_outside_the_covered_ranges(tmp_path, capsys):
+@pytest.mark.slow
+def test_evaluate_warns_for_rows_outside_the_covered_ranges(campaigns, tmp_path, capsys):
     """A calibration on the narrow grid (joints 1-3 within +-15 deg) evaluated on
     configurations across the workspace: one warning line on stderr naming rows outside the
     covered ranges, the exit status unchanged; evaluated on its own rows: no warning.
@@ -266,9 +267,9 @@ def test_evaluate_warns_for_rows_outside_the_covered_ranges(tmp_path, capsys):
     from calib.cli import main
     from testbed.simulate import simulate, write_simulation
 
-    c = narrow.campaign(0, tmp_path)
+    c = campaigns[0]
     out = tmp_path / "p.json"
-    cmd = ["calibrate", str(tmp_path / "narrow_0.csv"), "--robot", narrow.ROBOT, "--model",
+    cmd = ["calibrate", str(c.path), "--robot", narrow.ROBOT, "--model",
            "serial", "--noise-mm", "0.01", "--out", str(out)]  # fmt: skip
     assert main(cmd) in (0, 3)
     ranges = json.loads(out.read_text())["coverage"]["joint_ranges_deg"]
@@ -277,7 +278,7 @@ def test_evaluate_warns_for_rows_outside_the_covered_ranges(tmp_path, capsys):
     np.testing.assert_allclose([r[0] for r in ranges.values()], q.min(axis=0), atol=1e-9)
     np.testing.assert_allclose([r[1] for r in ranges.values()], q.max(axis=0), atol=1e-9)
     capsys.readouterr()
-    assert main(["evaluate", str(out), str(tmp_path / "narrow_0.csv")]) in (0, 3)
+    assert main(["evaluate", str(out), str(c.path)]) in (0, 3)
     assert "outside the joint ranges" not in capsys.readouterr().err
     wide = simulate(n_poses=20, seed=5, robot=load_robot(narrow.ROBOT), targets=1,
                     missing_fraction=0.0)  # fmt: skip

@@ -359,12 +359,14 @@ REAL = Path(
 
 @pytest.mark.slow
 def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_path):
-    """On Boby & Klimchik's R-2000iC/165F campaign (when present), leave one configuration
-    out: serial+residual is below serial (held-out mean, and its max no higher); serial with
-    the new rejection is no worse than serial without rejection (the misfit-only rule was
-    0.341 against 0.329 mm; now 0.322; rejecting by neighbours alone drops c06, the J1 sweep's
-    end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331). serial+compliance(+residual)
-    is in the walkthrough, not here (the time)."""
+    """On Boby & Klimchik's R-2000iC/165F campaign (when present), 6 folds of configurations:
+    serial+residual is below serial (held-out mean, and its max no higher); serial with the
+    new rejection is no worse than serial without rejection. Measured here: 0.271 / 1.806 mm
+    (mean / max) with the correction, 0.324 / 2.104 serial, 0.328 without rejection. Leaving
+    one configuration out (docs/real-campaigns.md; 10x the time) gives the same order: 0.250,
+    0.322, 0.329 mm (the misfit-only rule was 0.341; rejecting by neighbours alone drops c06,
+    the J1 sweep's end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331).
+    serial+compliance(+residual) is in the walkthrough, not here (the time)."""
     from tests.test_real_fanuc import _convert, _real_source
 
     path = tmp_path / "fanuc.csv"
@@ -375,7 +377,7 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
 
     def loo(model: str, **kw) -> dict:
         cv = crossvalidation.crossvalidate(make_model(model, robot), data, FitOptions(**kw),
-                                           bounds, k=None)  # fmt: skip
+                                           bounds, k=6)  # fmt: skip
         return cv.pooled()["held_out"]["position_mm"]
 
     serial, plain = loo("serial"), loo("serial", robust=False)

@@ -16,7 +16,10 @@ on the calibration rows' residuals, each row whitened by its measurement sigma:
 - l and rho are chosen by leave-one-configuration-out inside the calibration rows (closed form,
   every target of a configuration held out together), among LENGTHS x RHOS and "no correction":
   the choice with the smallest mean whitened error of the held-out rows. When no correction
-  beats none by MIN_GAIN, the correction is zero (`active` False), and says so.
+  beats none by MIN_GAIN, and by more than one standard error of that gain (the gain's
+  scatter over the configurations: on the real FANUC campaign with serial+compliance, one of
+  36 leave-one-out folds chose a 2.9 % gain whose standard error was 4.8 %, and predicted its
+  held-out configuration 11 % worse), the correction is zero (`active` False), and says so.
 - it never extrapolates: the correction is multiplied by a taper of the distance d (in units of
   l) from the query to the nearest calibration configuration, 1 up to D_INSIDE, 0 from D_OUTSIDE
   (a half cosine between). Queries beyond D_INSIDE are reported (`Correction.outside`).
@@ -131,6 +134,15 @@ class _Whitened:
         for k, b in enumerate(self.blocks):
             sizes.setdefault(len(b), []).append(k)
         self.by_size = {s: np.array(ks) for s, ks in sizes.items()}
+        # a measurement that sees both the turn and the shift (a lever arm) couples them;
+        # without (one probe) the six components are independent
+        self.coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
+                                   & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
+        # independent components, each seen once per configuration: every [H^-1]_BB diagonal
+        self._eig: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.separable = not self.coupled and all(
+            len(np.unique(self.comp[b])) == len(b) for b in self.blocks
+        )
 
     def kernel(self, length: float) -> np.ndarray:
         """K~ (n, n) of the whitened measurements (tau = 1)."""
@@ -138,13 +150,16 @@ class _Whitened:
         return Kc[np.ix_(self.g, self.g)] * (self.P @ self.P.T)
 
     def eig(self, length: float) -> tuple[np.ndarray, np.ndarray]:
-        """K~ = U diag(lam) U^T. Without lever arms (one probe) the six components are
-        independent: one eigendecomposition per component (36 times cheaper than the whole)."""
+        """K~ = U diag(lam) U^T (kept: `choose` and the scores of the length it chose share
+        it). Without lever arms (one probe) the six components are independent: one
+        eigendecomposition per component (36 times cheaper than the whole)."""
+        if length not in self._eig:
+            self._eig[length] = self._decompose(length)
+        return self._eig[length]
+
+    def _decompose(self, length: float) -> tuple[np.ndarray, np.ndarray]:
         K = self.kernel(length)
-        # a measurement that sees both the turn and the shift (a lever arm) couples them
-        coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
-                              & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
-        if coupled:
+        if self.coupled:
             lam, U = np.linalg.eigh(K)
             return np.maximum(lam, 0.0), U
         n = len(self.z)
@@ -191,12 +206,16 @@ def _block_loo(
     e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T."""
     inv = 1.0 / (lam + rho)
     alpha = U @ (inv * (U.T @ w.z))
+    if w.separable:  # [H^-1]_BB diagonal (U is block-diagonal by component): its diagonal alone
+        h = (U * U) @ inv
+        e = w.z - t_self[w.g] * (w.z - alpha / h)
+        return e, [np.diag(h[b]) for b in w.blocks]
     e = np.empty_like(w.z)
     hinv_blocks: list[np.ndarray] = [np.empty((0, 0))] * len(w.blocks)
     for _size, ks in w.by_size.items():
         idx = np.stack([w.blocks[k] for k in ks])  # (b, s)
         UB = U[idx]  # (b, s, n)
-        HB = np.einsum("bsn,n,btn->bst", UB, inv, UB)
+        HB = (UB * inv) @ UB.transpose(0, 2, 1)  # a batched product (einsum's was 10x slower)
         eB = np.linalg.solve(HB, alpha[idx][..., None])[..., 0]
         zB = w.z[idx]
         e[idx] = zB - t_self[ks][:, None] * (zB - eB)
@@ -214,20 +233,39 @@ def _row_errors(w: _Whitened, e: np.ndarray) -> np.ndarray:
 
 def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
     """The candidate with the smallest mean (robust: median) held-out whitened row error, and
-    every candidate tried (the first: no correction)."""
+    every candidate tried (the first: no correction). A correction is chosen only when it
+    beats none by MIN_GAIN and (the mean) by more than one standard error of the gain
+    (`gain_standard_error`): a gain within the configurations' scatter is not evidence."""
     stat = np.median if robust else np.mean
-    none = Choice(None, None, float(stat(_row_errors(w, w.z))))
-    tried = [none]
+    errors_none = _row_errors(w, w.z)
+    none = Choice(None, None, float(stat(errors_none)))
+    tried, errors = [none], [errors_none]
     for length in LENGTHS:
         lam, U = w.eig(length)
         t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / length)
         for rho in RHOS:
             e, _ = _block_loo(w, U, lam, rho, t_self)
-            tried.append(Choice(length, rho, float(stat(_row_errors(w, e)))))
-    best = min(tried, key=lambda c: c.score)
+            errors.append(_row_errors(w, e))
+            tried.append(Choice(length, rho, float(stat(errors[-1]))))
+    k = min(range(len(tried)), key=lambda i: tried[i].score)
+    best = tried[k]
     if best.score > (1.0 - MIN_GAIN) * none.score:  # not worth its variance: none
-        best = none
+        return none, tried
+    if not robust and none.score - best.score <= gain_standard_error(w, errors_none, errors[k]):
+        return none, tried
     return best, tried
+
+
+def gain_standard_error(w: _Whitened, before: np.ndarray, after: np.ndarray) -> float:
+    """The standard error of the mean gain (before - after) over the rows (N_rows,), the
+    rows of one configuration taken together (they are held out together, and share its
+    error): sqrt(M) std(D_g) / N for the configurations' summed gains D_g (M of them)."""
+    of_row = np.zeros(w.n_rows, dtype=int)
+    of_row[w.row] = w.g  # every row has a measurement
+    D = np.bincount(of_row, weights=before - after, minlength=len(w.centres))
+    if len(D) < 2:
+        return math.inf
+    return math.sqrt(len(D)) * float(np.std(D, ddof=1)) / len(before)
 
 
 # --- the correction ---------------------------------------------------------------------------
