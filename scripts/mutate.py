@@ -844,12 +844,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/residual.py",
-                "    best = min(tried, key=lambda c: c.score)",
-                "    best = min(tried[1:], key=lambda c: c.score)",
+                "    k = min(range(len(tried)), key=lambda i: tried[i].score)",
+                "    k = min(range(1, len(tried)), key=lambda i: tried[i].score)",
             ),
             Edit("calib/fit/residual.py", "MIN_GAIN = 0.02 ", "MIN_GAIN = -1.0 "),
+            Edit(
+                "calib/fit/residual.py",
+                "    if not robust and none.score - best.score <= gain_standard_error(",
+                "    if False and none.score - best.score <= gain_standard_error(",
+            ),
         ),
         ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
+    ),
+    Mutation(
+        "residual-gain-within-its-scatter",
+        "a correction whose inner gain is within one standard error is chosen, and predicts a "
+        "held-out configuration worse than the model alone (issue 31, item 4; real FANUC data)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    if not robust and none.score - best.score <= gain_standard_error(",
+                "    if False and none.score - best.score <= gain_standard_error(",
+            ),
+        ),
+        ("tests/test_residual.py::test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction",),
     ),
     Mutation(
         "residual-not-checked-on-load",

@@ -228,6 +228,31 @@ def test_reference_model_reproduces_a_hand_chain():
     np.testing.assert_allclose(p[0], [1.0, 1.0, 0.0], atol=1e-12)
 
 
+@pytest.mark.parametrize("frames", [False, True])
+def test_reference_jacobian_is_the_central_difference(frames):
+    """The reference fit's analytic Jacobian (what lets LM converge in a few evaluations) equals
+    scipy's central differences of its residuals, for reflector points and for 6-DoF frames, at
+    random screws, errors of tenths of a radian and decimetres, two targets. Catches a lever
+    arm about the wrong origin, a missing left Jacobian of the rotation vector, or the rotation
+    residual's sign."""
+    from scipy.optimize._numdiff import approx_derivative
+    from scipy.spatial.transform import Rotation
+
+    from tests.reference_fit import ReferenceFit, _residual_jacobian, _residuals
+
+    rng = np.random.default_rng(0)
+    S = screws_from_axes(rng.normal(size=(6, 3)), rng.normal(size=(6, 3)))
+    k = 6 if frames else 3
+    fit = ReferenceFit(S, np.zeros(6 + 36 + 2 * k), 2, frames)
+    p = rng.normal(scale=0.3, size=len(fit.p))
+    rot = Rotation.random(20, random_state=1).as_matrix() if frames else None
+    args = (rng.uniform(-2, 2, (20, 6)), rng.integers(0, 2, 20), rng.normal(size=(20, 3)), rot,
+            (0.01, 0.02))  # fmt: skip
+    numeric = approx_derivative(lambda x: _residuals(fit, x, *args), p, method="3-point")
+    analytic = _residual_jacobian(fit, p, *args)
+    np.testing.assert_allclose(analytic, numeric, rtol=0, atol=1e-6 * np.abs(numeric).max())
+
+
 def test_cli_prior_flag_reaches_the_fit(tmp_path, capsys):
     """`h4 calibrate` writes PARAMS.json's prior (enabled, 2 mm / 0.2 deg from the description)
     and `--prior none` writes it disabled; the summary names it. Catches the flag not passed

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -410,3 +411,51 @@ def test_compensate_with_the_correction_lands_nearer_the_true_joints(fielded):
         if model == "serial+residual":
             assert result.outside is not None and not result.zeroed.any()
     assert moved["serial+residual"] < 0.85 * moved["serial"], moved
+
+
+def test_gain_standard_error_by_hand():
+    """gain_standard_error: rows of one configuration summed, sqrt(M) std(D_g, ddof 1) / N.
+    Four configurations, the first with two rows (two reflectors), gains by row 1, 1, 2, 0,
+    4: D = (2, 2, 0, 4), std 1.633, N 5: 2 x 1.633 / 5 = 0.6532. Catches rows taken as
+    independent (std of the five gains: 1.414 x sqrt(5) / 5 = 0.632) or the mean's sign."""
+    from calib.fit.residual import _Whitened, gain_standard_error
+
+    q = np.repeat(_region(4, 7), [2, 1, 1, 1], axis=0)
+    w = _Whitened(Rows(q, np.zeros((5, 6)), np.tile(1.0 / SIGMA, (5, 1)), np.zeros((5, 3))))
+    before = np.array([3.0, 3.0, 4.0, 2.0, 6.0])
+    after = before - np.array([1.0, 1.0, 2.0, 0.0, 4.0])
+    assert len(w.centres) == 4
+    assert gain_standard_error(w, before, after) == pytest.approx(
+        2.0 * np.std([2.0, 2.0, 0.0, 4.0], ddof=1) / 5.0
+    )
+
+
+@pytest.mark.slow
+def test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction(tmp_path, monkeypatch):
+    """Boby & Klimchik's campaign (when present), serial+compliance+residual trained without
+    configuration c06 (the J1 sweep's end; leave-one-out's sixth fold): the best inner
+    candidate gains 2.9 % over none, with a standard error of 4.8 %: no correction, so c06 is
+    predicted as serial+compliance predicts it. Without the one-standard-error rule (the
+    mutation) the correction is chosen and predicts c06 worse (0.491 against 0.442 mm), the
+    test's teeth; that fold made the pooled leave-one-out 0.6 % worse than the plain model."""
+    from calib.fit import residual
+    from tests.test_real_fanuc import _convert, _real_source
+
+    path = tmp_path / "fanuc.csv"
+    assert _convert(_real_source(tmp_path), path).returncode == 0
+    robot = load_robot("fanuc_r2000ic165f")
+    data = read_dataset(str(path), robot.joint_columns)
+    held = np.array([p.strip() == "c06" for p in data.extra["pose_id"]])
+    model = make_model("serial+compliance+residual", robot)
+
+    def fold():
+        return crossvalidation.run_fold(model, data, held, 6, FitOptions(), (0.05, 0.1))
+
+    ruled = fold()
+    assert ruled.correction == "none"
+    plain = crossvalidation.errors(replace(ruled.calibration, correction=None), data.subset(held))
+    assert ruled.held_out.mean_mm == pytest.approx(plain.mean_mm, abs=1e-12)
+    monkeypatch.setattr(residual, "gain_standard_error", lambda *a: 0.0)
+    unruled = fold()
+    assert unruled.correction != "none"
+    assert unruled.held_out.mean_mm > 1.05 * ruled.held_out.mean_mm

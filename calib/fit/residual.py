@@ -166,11 +166,21 @@ class _Whitened:
         U = np.zeros((n, n))
         lam = np.zeros(n)
         col = 0
+        # a component whose measurements share one weight has K~_cc = p^2 Kc(g, g): components
+        # on the same configurations share the eigenvectors of Kc(g, g), their eigenvalues scaled
+        shared: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         for c in range(6):
             m = np.flatnonzero(self.comp == c)
             if m.size == 0:
                 continue
-            lc, Uc = np.linalg.eigh(K[np.ix_(m, m)])
+            p = self.P[m, c]
+            if np.all(p == p[0]):
+                key = self.g[m].tobytes()
+                if key not in shared:
+                    shared[key] = np.linalg.eigh(K[np.ix_(m, m)] / p[0] ** 2)
+                lc, Uc = shared[key][0] * p[0] ** 2, shared[key][1]
+            else:
+                lc, Uc = np.linalg.eigh(K[np.ix_(m, m)])
             U[m, col : col + m.size] = Uc
             lam[col : col + m.size] = np.maximum(lc, 0.0)
             col += m.size
@@ -199,17 +209,23 @@ class Choice:
 
 
 def _block_loo(
-    w: _Whitened, U: np.ndarray, lam: np.ndarray, rho: float, t_self: np.ndarray
+    w: _Whitened,
+    U: np.ndarray,
+    lam: np.ndarray,
+    rho: float,
+    t_self: np.ndarray,
+    squares: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Leave-one-configuration-out residuals e (n,) whitened (the taper of each configuration's
     distance to the others applied), and each block's [H^-1]_BB (for Mahalanobis scores):
-    e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T."""
+    e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T. squares: U * U,
+    when the caller keeps it over several rho (separable rows only)."""
     inv = 1.0 / (lam + rho)
     alpha = U @ (inv * (U.T @ w.z))
     if w.separable:  # [H^-1]_BB diagonal (U is block-diagonal by component): its diagonal alone
-        h = (U * U) @ inv
+        h = (U * U if squares is None else squares) @ inv
         e = w.z - t_self[w.g] * (w.z - alpha / h)
-        return e, [np.diag(h[b]) for b in w.blocks]
+        return e, [h[b] for b in w.blocks]  # the diagonals
     e = np.empty_like(w.z)
     hinv_blocks: list[np.ndarray] = [np.empty((0, 0))] * len(w.blocks)
     for _size, ks in w.by_size.items():
@@ -243,8 +259,9 @@ def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
     for length in LENGTHS:
         lam, U = w.eig(length)
         t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / length)
+        squares = U * U if w.separable else None
         for rho in RHOS:
-            e, _ = _block_loo(w, U, lam, rho, t_self)
+            e, _ = _block_loo(w, U, lam, rho, t_self, squares)
             errors.append(_row_errors(w, e))
             tried.append(Choice(length, rho, float(stat(errors[-1]))))
     k = min(range(len(tried)), key=lambda i: tried[i].score)
@@ -472,7 +489,7 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
     tau2 = float(w.z @ alpha) / len(w.z)
     s2 = np.zeros(w.n_rows)
     for k, B in enumerate(w.blocks):
-        HB = hinv[k]
+        HB = hinv[k] if hinv[k].ndim == 2 else np.diag(hinv[k])  # separable: the diagonal
         aB = alpha[B]
         # the whole configuration out: e = HB^-1 a, cov tau^2 HB^-1: e^T cov^-1 e = a^T HB^-1 a
         sb = float(aB @ np.linalg.solve(HB, aB)) / tau2
