@@ -21,13 +21,8 @@ from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.errors import CalibError
 from calib.fit.identifiability import POOR_INFLATION
 from calib.fit.models import Model, make_model
-from calib.fit.targets import (
-    Finding,
-    analyse_rows,
-    configuration_keys,
-    rows_from_dataset,
-    target_findings,
-)
+from calib.fit.target_files import Finding, configuration_keys, rows_from_dataset, target_findings
+from calib.fit.targets import analyse_rows
 from calib.robot.description import Robot
 from calib.robot.sampling import chain_angle
 
@@ -268,7 +263,7 @@ def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     after the rigid registration of base and tool that a fit starts from (calib.fit.identify.
     register), as `h4 evaluate` states them: what a calibration has to explain."""
     from calib.fit.evaluation import pose_error_stats, public_stats
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     try:
         flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
