@@ -879,7 +879,9 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    if False and none.score - best.score <= gain_standard_error(",
             ),
         ),
-        ("tests/test_residual.py::test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction",),
+        (
+            "tests/test_residual.py::test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction",
+        ),
     ),
     Mutation(
         "residual-not-checked-on-load",

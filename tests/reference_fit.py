@@ -122,7 +122,11 @@ class ReferenceFit:
         links: list = [(None, 0)]
         for i in range(len(self.screws)):
             links.append((T, 6 + 6 * i))
-            T = T @ _frame(p[6 + 6 * i : 12 + 6 * i]) @ twist_exp(self.screws[i] * qpos[:, i : i + 1])
+            T = (
+                T
+                @ _frame(p[6 + 6 * i : 12 + 6 * i])
+                @ twist_exp(self.screws[i] * qpos[:, i : i + 1])
+            )
         return T, links
 
     def chain(self, qpos: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
@@ -162,7 +166,10 @@ class ReferenceFit:
             if prefix is None:
                 R_P, c = np.broadcast_to(np.eye(3), (N, 3, 3)), np.broadcast_to(t, (N, 3))
             else:
-                R_P, c = prefix[:, :3, :3], np.einsum("nij,j->ni", prefix[:, :3, :3], t) + prefix[:, :3, 3]
+                R_P, c = (
+                    prefix[:, :3, :3],
+                    np.einsum("nij,j->ni", prefix[:, :3, :3], t) + prefix[:, :3, 3],
+                )
             M = R_P @ left_jacobian(r)
             dy[:, :, off : off + 3] = -_hat(y - c) @ M
             dy[:, :, off + 3 : off + 6] = R_P
