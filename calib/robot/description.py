@@ -27,10 +27,12 @@ Tables of a description:
   {q2 = -1.0}}`, robots/fanuc_lrmate200id.toml); KUKA's A2 zero with the upper arm horizontal
   is an offset (`q2 = {offset_deg = 90}`, robots/kuka_kr6r900sixx.toml).
 - `[parallelogram]` (optional): the one planar loop (upper arm, crank, coupler, lever). A plain
-  serial chain has none. A second loop (the double parallelogram of 4-axis palletizers) would
-  be an array of tables `[[loops]]` with the same keys, each closing on its own chain links:
-  `Robot.loops` would become a tuple, and the closure stage of `calib.robot.kinematics.evaluate`
-  would solve the loops in chain order (each loop's passive angles depend only on links before it).
+  serial chain has none.
+- `[[loops]]` (optional, with `[parallelogram]`): further planar loops, closed in order after
+  it, each `name`, `upper_arm`, `crank`, `coupler`, `lever`, `singularity_margin_deg` (the
+  levelling loops of a 4-axis palletizer, robots/abb_irb460.toml; `Robot.extra_loops`,
+  `calib.robot.double_loop`). Their links may be off the chain; an off-chain link that no
+  loop places names the link it hangs from with `parent`.
 - `[testbed]` (optional, read by the MuJoCo testbed only): masses and joint stiffnesses of
   the robot's true twin (`testbed.model.physics_for`).
 - `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
@@ -81,6 +83,9 @@ class Link:
     variable: str | None = None  # the joint variable of an actuated link, e.g. "q2p"
     stiffness: float | None = None  # [Nm/rad] of the link's joint, where the description has it
     stiffness_source: str = ""  # where that number comes from
+    # the link whose end frame this one starts from, for a link off the chain that no loop
+    # places (a levelling loop's bracket, calib.robot.double_loop); None: the chain's order
+    parent: str | None = None
 
     def value(self, kind: str) -> float:
         return float(getattr(self, kind))
@@ -96,6 +101,22 @@ class Parallelogram:
     coupler: str
     lever: str
     singularity_margin: float  # [rad]: |sin(q_upper - q_crank)| below sin(margin) is refused
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A further planar loop (`[[loops]]`, closed after `[parallelogram]`, in order): the end
+    of `lever` meets the end of `upper_arm`; `coupler` hangs from the end of `crank`, `lever`
+    from the end of `coupler`; `upper_arm` and `crank` start on one axis (parallel to the
+    first loop's), which earlier closures may be what puts them there
+    (`calib.robot.double_loop`)."""
+
+    name: str
+    upper_arm: str
+    crank: str
+    coupler: str
+    lever: str
+    singularity_margin: float  # [rad]: |sin(psi_upper - psi_crank)| below sin(margin) refused
 
 
 @dataclass(frozen=True)
@@ -140,6 +161,13 @@ class Robot:
     # the MAP fit's prior on the chain's link deviations: length [m], angle [rad] sigmas
     # (`[plausibility]` prior_length_m, prior_angle_deg; calib.fit.prior)
     prior_sizes: tuple[float, float] = (2e-3, math.radians(0.2))
+    # the loops closed after the parallelogram (`[[loops]]`: a palletizer's levelling loops)
+    extra_loops: tuple[Loop, ...] = ()
+
+    @property
+    def has_double_loop(self) -> bool:
+        """Whether the robot has loops beyond the parallelogram (a palletizer's)."""
+        return bool(self.extra_loops)
 
     @property
     def has_loop(self) -> bool:
@@ -267,7 +295,7 @@ def _err(where: str | Where, text: str, key: str | None = None) -> CalibError:
 
 LINK_KEYS = (
     "name", "joint", "variable", "theta_deg", "d_m", "a_m", "alpha_deg", "beta_deg",
-    "stiffness_nm_per_rad", "stiffness_source",
+    "stiffness_nm_per_rad", "stiffness_source", "parent",
 )  # fmt: skip
 
 
@@ -293,6 +321,7 @@ def _link(table: dict[str, Any], where: Where) -> Link:
         alpha=_deg(table, "alpha_deg", where, 0.0),
         beta=_deg(table, "beta_deg", where, 0.0),
         variable=variable,
+        parent=None if table.get("parent") is None else str(table["parent"]),
         **_stiffness(table, joint, where),
     )
 
@@ -512,10 +541,17 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         else None
     )
     used = set(chain) | ({para.upper_arm} if para else set())
+    extra_loops: tuple[Loop, ...] = ()
+    if "loops" in data:
+        from calib.robot.loop_checks import check_loops
+
+        extra_loops = check_loops(data["loops"], links, chain, para, where)
+        used |= {n for lp in extra_loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
+        used |= {lk.name for lk in links if lk.parent is not None}
     extra = [n for n in names if n not in used]
     if extra:
         raise Where(where, "[[links]]", repr(extra[0])).error(
-            "neither on [robot] chain nor in [parallelogram]"
+            "neither on [robot] chain nor in [parallelogram] or [[loops]]"
         )
     by_name = {lk.name: lk for lk in links}
     actuated = [n for n in chain if by_name[n].joint == "actuated"]
@@ -611,6 +647,7 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         path=where,
         joint_map=_joint_map(data, joints, where),
         testbed_json=json.dumps(data["testbed"], sort_keys=True) if "testbed" in data else "",
+        extra_loops=extra_loops,
     )
 
 
@@ -630,6 +667,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         )
         if lk.stiffness is not None:
             t.update(stiffness_nm_per_rad=lk.stiffness, stiffness_source=lk.stiffness_source)
+        if lk.parent is not None:
+            t["parent"] = lk.parent
         return t
 
     p = robot.parallelogram
@@ -670,6 +709,18 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "lever": p.lever,
             "singularity_margin_deg": math.degrees(p.singularity_margin),
         }
+    if robot.extra_loops:
+        out["loops"] = [
+            {
+                "name": lp.name,
+                "upper_arm": lp.upper_arm,
+                "crank": lp.crank,
+                "coupler": lp.coupler,
+                "lever": lp.lever,
+                "singularity_margin_deg": math.degrees(lp.singularity_margin),
+            }
+            for lp in robot.extra_loops
+        ]
     if robot.testbed_json:
         out["testbed"] = json.loads(robot.testbed_json)
     if robot.joint_map:
