@@ -35,6 +35,7 @@ import numpy.typing as npt
 
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Robot
+from calib.robot.double_loop import DoubleLoopStructure, evaluate_double_loop
 from calib.robot.gravity import GravityModel, gravity_model, serial_gravity_model
 from calib.robot.kinematics import (
     Evaluation,
@@ -78,7 +79,7 @@ def models_for(robot: Robot) -> tuple[str, ...]:
     """The models that apply to `robot`: the loop's only where there is one, a plain chain's
     statics (`serial+gravity`) only where there is none."""
     if robot.has_loop:
-        return tuple(m for m in MODELS if m != "serial+gravity")
+        return tuple(m for m in MODELS if m != "serial+gravity")  # a palletizer's too
     return tuple(m for m in MODELS if m.startswith("serial"))
 
 
@@ -157,6 +158,15 @@ class Model:
         """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
         terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
         q."""
+        if isinstance(self.structure, DoubleLoopStructure):  # a palletizer's loops
+            return evaluate_double_loop(  # type: ignore[return-value]
+                self.structure,
+                q,
+                self.errors(x),
+                base_T=base_T,
+                tool_T=tool_T,
+                jacobian=self.parameters if jacobian else None,
+            )
         return evaluate(
             self.structure,
             q,
@@ -193,6 +203,8 @@ def make_model(
             robot=robot.name,
         )
     compliance = base_name.endswith("+compliance")
+    if robot.has_double_loop:
+        return _double_loop_model(name, base_name, options, robot, base, tool, parameters)
     if base_name == "serial+gravity" and robot.has_loop:
         raise ModelNotApplicableError(
             f"{robot.path}: model {name} is the statics of a plain chain and robot "
@@ -251,6 +263,45 @@ def make_model(
     if len(set(parameters)) != len(parameters):
         raise CalibError(f"model {name}: a parameter is listed twice")
     return Model(name, structure, tuple(parameters))
+
+
+def _double_loop_model(
+    name: str,
+    base_name: str,
+    options: tuple[str, ...],
+    robot: Robot,
+    base: bool,
+    tool: bool,
+    parameters: tuple[str, ...] | None,
+) -> Model:
+    """make_model for a robot with `[[loops]]` (`calib.fit.double_loop_models`)."""
+    from calib.fit import double_loop_models as dl
+
+    if options or base_name == "serial+gravity":
+        raise ModelNotApplicableError(
+            f"{robot.path}: model {name} is not built for a robot with [[loops]] "
+            f"(its models: {', '.join(models_for(robot))})",
+            model=name,
+            robot=robot.name,
+        )
+    kind = "parallelogram" if base_name.startswith("parallelogram") else "serial"
+    gains = dl.GAINS_BY_MODEL.get(base_name.partition("+")[2], ())
+    structure: Structure | DoubleLoopStructure
+    if kind == "parallelogram":
+        structure = dl.structure_for(base_name, robot, base=base, tool=tool)
+    else:
+        structure = serial_structure(robot, base=base, tool=tool, compliance=bool(gains))
+    if parameters is None:
+        names = list(parameter_list(robot, kind))
+        if not base:
+            names = [n for n in names if not n.endswith("_0")]
+        if not tool:
+            names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
+        parameters = (*names, *gains)
+    unknown = [n for n in parameters if n not in structure.index()]
+    if unknown:
+        raise CalibError(f"model {name}: unknown parameter {unknown[0]!r}")
+    return Model(name, structure, tuple(parameters))  # type: ignore[arg-type]
 
 
 _TRANSMISSION_CACHE: dict[tuple, list[str]] = {}
@@ -357,6 +408,10 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     from calib.fit.weights import weighted_matrix
     from calib.robot.sampling import random_configurations
 
+    if robot.has_double_loop:
+        from calib.fit.double_loop_models import derived_parameters as derived_double_loop
+
+        return derived_double_loop(robot, structure)
     if structure == "parallelogram":
         s = parallelogram_structure(robot, base=True, tool=True)
     elif structure == "serial":

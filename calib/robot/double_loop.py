@@ -76,6 +76,18 @@ class PlanarLoop:
 
 
 @dataclass(frozen=True)
+class Deflection:
+    """A joint deflection `gain * f(coeffs . q + offset)`, f = cos or sin, added to link
+    `link`'s angle (the fields of `calib.robot.kinematics.ComplianceTerm`)."""
+
+    gain: str
+    link: str
+    func: Literal["cos", "sin"]
+    coeffs: tuple[float, ...]
+    offset: float
+
+
+@dataclass(frozen=True)
 class DoubleLoopStructure:
     """The exact model of a robot with several loops: the flange's path (`chain`, base to
     flange or tool frame), the links off it (`off`), the loops in closing order, base and tool.
@@ -89,7 +101,7 @@ class DoubleLoopStructure:
     base: bool
     tool: bool
     kind: Literal["parallelogram"] = "parallelogram"
-    compliance: tuple = ()
+    compliance: tuple[Deflection, ...] = ()
     gravity: None = None
     closure: None = None
     closure_kind: Literal["planar"] = "planar"
@@ -99,6 +111,7 @@ class DoubleLoopStructure:
         names = [f"{k}_0" for k in BASE_KINDS] if self.base else []
         for tl in self.all_links():
             names += [f"{k}_{tl.name}" for k in KINDS]
+        names += [t.gain for t in self.compliance]
         object.__setattr__(self, "candidates", tuple(names))
 
     def all_links(self) -> tuple[TreeLink, ...]:
@@ -124,7 +137,7 @@ class DoubleLoopStructure:
     def nominal_value(self, name: str) -> float:
         """The nominal value of a parameter (0 for the base's)."""
         kind, _, link = name.rpartition("_")
-        if link == "0":
+        if link == "0" or any(t.gain == name for t in self.compliance):
             return 0.0
         if link in self.by_name and kind in KINDS:
             return self.by_name[link].link.value(kind)
@@ -164,10 +177,14 @@ def _tree_link(robot: Robot, link: Link, parent: str) -> TreeLink:
 
 
 def double_loop_structure(
-    robot: Robot, *, base: bool = True, tool: bool = True
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: int = 0
 ) -> DoubleLoopStructure:
     """The exact model of a robot with `[[loops]]`: every loop closed in the plane (the
-    parallelogram first, then `[[loops]]` in order)."""
+    parallelogram first, then `[[loops]]` in order).
+
+    compliance: 0 none; 3 the paper's form (Eq. 22): G1 cos of the upper arm's angle added to
+    it, G2 cos + G3 sin of the crank's added to the crank's; 4 the statics of a levelled arm
+    (`gravity_form`): G4 sin of the upper arm's angle as well."""
     if not robot.extra_loops:
         raise CalibError(f"{robot.path}: robot {robot.name} has no [[loops]] beyond its loop")
     parents = _parents(robot)
@@ -189,7 +206,29 @@ def double_loop_structure(
             for lp in robot.extra_loops
         ),
     )
-    return DoubleLoopStructure(robot, tuple(chain), off, loops, base, tool)
+    if compliance not in (0, 3, 4):
+        raise CalibError(f"compliance must be 0, 3 or 4 gains, got {compliance}")
+    terms = _gravity_terms(robot, compliance)
+    return DoubleLoopStructure(robot, tuple(chain), off, loops, base, tool, compliance=terms)
+
+
+def _gravity_terms(robot: Robot, gains: int) -> tuple[Deflection, ...]:
+    """The deflections of the parallelogram's upper arm and crank (the joints that carry the
+    weight; `double_loop_structure`'s compliance)."""
+    if not gains:
+        return ()
+    p = robot.loop
+    out = []
+    for link, funcs in ((p.upper_arm, (("G1", "cos"), ("G4", "sin"))),
+                        (p.crank, (("G2", "cos"), ("G3", "sin")))):  # fmt: skip
+        lk = robot.link(link)
+        assert lk.variable is not None
+        coeffs, offset = robot.drive(lk.variable)
+        for gain, func in funcs:
+            if gain == "G4" and gains < 4:
+                continue
+            out.append(Deflection(gain, link, func, coeffs, offset + lk.theta))  # type: ignore[arg-type]
+    return tuple(sorted(out, key=lambda t: t.gain))
 
 
 @dataclass(frozen=True)
@@ -229,6 +268,12 @@ class _Planar:
                 d = np.zeros((self.n, self.P))
                 d[:, s.index()[s.keys[tl.name]["theta"]]] = 1.0
                 self.dtheta[tl.name] = d
+        for t in s.compliance:
+            arg = q @ np.asarray(t.coeffs) + t.offset
+            f = np.cos(arg) if t.func == "cos" else np.sin(arg)
+            self.theta[t.link] = self.theta[t.link] + e.get(t.gain, 0.0) * f
+            if want:
+                self.dtheta[t.link][:, s.index()[t.gain]] += f
         for lp in s.loops:
             self._close(lp)
 
@@ -396,7 +441,9 @@ def _jacobian(
     return Jall[:, :, cols]
 
 
-def equivalent_serial_structure(robot: Robot, *, base: bool = True, tool: bool = True):  # type: ignore[no-untyped-def]
+def equivalent_serial_structure(  # type: ignore[no-untyped-def]
+    robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
+):
     """The robot as a plain serial chain (the catalogues' 5-row chain): link 1, the upper arm,
     the virtual joint to the forearm (as `_loop_as_serial`: pi + crank - upper + forearm's
     theta), then each further path link; a passive path link (the levelled wrist plate) becomes
@@ -405,7 +452,7 @@ def equivalent_serial_structure(robot: Robot, *, base: bool = True, tool: bool =
     its coefficients and offset are read from the nominal closure at two configurations."""
     from calib.robot.kinematics import ChainLink, Structure, _loop_as_serial
 
-    s = _loop_as_serial(robot, base=base, tool=tool)
+    s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
     p = robot.loop
     dl = double_loop_structure(robot, base=False, tool=tool)
     chain = list(s.chain)
@@ -415,7 +462,7 @@ def equivalent_serial_structure(robot: Robot, *, base: bool = True, tool: bool =
         coeffs, offset = _linear_passive(robot, dl, cl.name)
         virtual = replace(cl.link, joint="actuated", theta=offset)
         chain[k] = ChainLink(virtual, "actuated", coeffs, 0.0)
-    return Structure(robot, "serial", tuple(chain), None, (), base, tool)
+    return Structure(robot, "serial", tuple(chain), None, s.compliance, base, tool)
 
 
 def _linear_passive(

@@ -285,6 +285,10 @@ def serial_structure(
     if robot.parallelogram is not None:
         if gravity is not None:
             raise CalibError(f"{robot.path}: a loop robot's statics is not a plain chain's")
+        if robot.extra_loops:  # a palletizer: its levelled wrist plate a coupled joint
+            from calib.robot.double_loop import equivalent_serial_structure
+
+            return equivalent_serial_structure(robot, base=base, tool=tool, compliance=compliance)
         s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
         if not transmission:
             return s

@@ -1,0 +1,95 @@
+"""The models of a robot with loops beyond the parallelogram (a palletizer, issue 28).
+
+| name                       | structure                                   | parameters          |
+|----------------------------|---------------------------------------------|---------------------|
+| `serial`                   | the equivalent 5-row chain (coupled row)    | derived             |
+| `parallelogram`            | every loop closed exactly in the plane      | derived             |
+| `serial+compliance`        | the chain, G1-G3 as for the Smart H4        | derived + 3         |
+| `parallelogram+compliance` | the loops, the paper's G1-G3 (Eq. 22)       | derived + 3         |
+| `parallelogram+gravity`    | the loops, G1-G4: a levelled arm's statics  | derived + 4         |
+
+`parallelogram` keeps its name (and alias 2) so that every experiment and command that takes
+the loop model by name takes the palletizer's double loop. The parameter lists are derived
+from the Jacobian of every candidate at random configurations (`calib.fit.models`'
+`derive_from_jacobian`, the paper's naming preferred), since a flange that the loops keep
+horizontal leaves directions no 4-axis pose set can see (docs/palletizers.md).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from calib.errors import CalibError
+from calib.robot.description import KINDS, Robot
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
+
+GAINS_BY_MODEL = {"compliance": ("G1", "G2", "G3"), "gravity": ("G1", "G2", "G3", "G4")}
+PARALLEL_TOL = 0.01
+
+
+def structure_for(
+    base_name: str, robot: Robot, *, base: bool = True, tool: bool = True
+) -> DoubleLoopStructure:
+    """The double-loop structure of model `base_name` (one of the parallelogram models)."""
+    gains = len(GAINS_BY_MODEL.get(base_name.partition("+")[2], ()))
+    return double_loop_structure(robot, base=base, tool=tool, compliance=gains)
+
+
+def preference(s: DoubleLoopStructure) -> list[str]:
+    """Every candidate, the paper's naming first: per link theta, d, a, alpha (beta for d
+    where the link's axes are parallel); no theta for a passive link; only the length of a
+    loop's lever (rigid with what follows it, whose link carries its tilts); the base's a, b,
+    alpha, beta; the tool frame's theta, d."""
+    first: list[str] = [f"{k}_0" for k in ("a", "b", "alpha", "beta")] if s.base else []
+    rest: list[str] = []
+    tool = s.robot.tool_link.name if s.tool else None
+    levers = {lp.lever for lp in s.loops}
+    for tl in s.all_links():
+        k = s.keys[tl.name]
+        if tl.name == tool:
+            first += [k["theta"], k["d"]]
+            rest += [k["a"], k["alpha"], k["beta"]]
+            continue
+        parallel = abs(math.sin(tl.link.alpha)) < PARALLEL_TOL
+        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
+        if tl.source == "passive":
+            kinds.remove("theta")
+        if tl.name in levers:
+            kinds = ["a"]
+        first += [k[x] for x in kinds]
+        rest += [k[x] for x in KINDS if x not in kinds]
+    rest += [n for n in s.candidates if n not in first and n not in rest]
+    return first + [n for n in rest if n in s.index()]
+
+
+DERIVE_POSES = 60
+
+
+@lru_cache(maxsize=8)
+def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
+    """The complete and minimal geometric parameters (base and tool on) of the double loop
+    ("parallelogram") or of the equivalent chain ("serial"), from the weighted Jacobian of all
+    candidates at DERIVE_POSES random configurations, the paper's names first."""
+    from calib.fit.models import _preference, derive_from_jacobian
+    from calib.fit.weights import weighted_matrix
+    from calib.robot.double_loop import evaluate_double_loop
+    from calib.robot.kinematics import evaluate, serial_structure
+    from calib.robot.sampling import random_configurations
+
+    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
+    if structure == "parallelogram":
+        s = double_loop_structure(robot)
+        J = evaluate_double_loop(s, q, jacobian=s.candidates).jacobian
+        order, index = preference(s), s.index()
+    elif structure == "serial":
+        ss = serial_structure(robot)
+        J = evaluate(ss, q, jacobian=ss.candidates).jacobian
+        order, index = _preference(ss), ss.index()
+    else:
+        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
+    assert J is not None
+    kept = set(derive_from_jacobian(weighted_matrix(J), order, index))
+    return tuple(n for n in order if n in kept)
