@@ -75,7 +75,10 @@ def _base(e: Mapping[str, float]) -> np.ndarray:
 
 
 def _pose(T: np.ndarray) -> dict[str, list[float]]:
-    return {"pos": [float(v) for v in T[:3, 3]], "quat": [float(v) for v in quat_from_matrix(T[:3, :3])]}
+    return {
+        "pos": [float(v) for v in T[:3, 3]],
+        "quat": [float(v) for v in quat_from_matrix(T[:3, :3])],
+    }
 
 
 def build_double_loop_twin(
@@ -185,7 +188,9 @@ def closed_poses(
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
         d.qpos[qa] = v[i]
-        d.qpos[qp] = [nominal[j.removeprefix("joint_")][i] - th for j, th in zip(twin.passive, theta)]
+        d.qpos[qp] = [
+            nominal[j.removeprefix("joint_")][i] - th for j, th in zip(twin.passive, theta)
+        ]
         for _ in range(max_iter):
             mujoco.mj_kinematics(m, d)
             r = np.concatenate([d.site_xpos[b] - d.site_xpos[a] for a, b in site_ids])

@@ -19,7 +19,8 @@ from calib.fit.models import make_model, models_for
 from calib.fit.weights import weighted_matrix
 from calib.robot.description import ROBOTS_DIR, load_robot, robot_from_dict, robot_to_dict
 from calib.robot.double_loop import double_loop_structure, evaluate_double_loop
-from calib.robot.kinematics import evaluate, serial_structure
+from calib.robot.double_loop import equivalent_serial_structure as serial_structure
+from calib.robot.kinematics import evaluate
 from calib.robot.sampling import random_configurations
 from calib.robot.transforms import rotvec_from_matrix
 
@@ -90,7 +91,7 @@ def test_bad_loops_are_one_line_errors_naming_the_key(tmp_path, edit, match):
 
 def test_a_passive_link_no_loop_closes_is_refused(tmp_path):
     text = (ROBOTS_DIR / f"{NAME}.toml").read_text()
-    start = text.index("[[loops]]\nname = \"level_wrist\"")
+    start = text.index('[[loops]]\nname = "level_wrist"')
     end = text.index("[tool_frame]")
     path = tmp_path / "one_loop.toml"
     path.write_text(text[:start] + text[end:])
@@ -146,7 +147,7 @@ def test_equivalent_serial_chain_is_the_nominal_robot_and_misses_loop_errors(rob
     equals the double loop at nominal; with the loops' lengths off it cannot follow (the
     passive angles are no longer linear in the joints)."""
     ser = serial_structure(robot)
-    coupled = [cl for cl in ser.chain if cl.name == "w"][0]
+    coupled = next(cl for cl in ser.chain if cl.name == "w")
     assert coupled.coeffs == (0.0, 0.0, -1.0, 0.0)
     dl = double_loop_structure(robot)
     dp, dw = _pose_errors(evaluate(ser, q).poses, evaluate_double_loop(dl, q).poses)
@@ -197,8 +198,17 @@ HAND_DOUBLE_LOOP = {
     # the drive loop as the Smart H4's Table II: the crank's four (beta for d: parallel axes),
     # the coupler's three (no theta: passive), the lever none (its length is the crank's
     # through B = da_4p - da_2p, its tilts the forearm's), the upper arm in the plane only
-    "drive loop": ["theta_2p", "a_2p", "alpha_2p", "beta_2p", "a_3p", "alpha_3p", "beta_3p",
-                   "theta_2", "a_2"],
+    "drive loop": [
+        "theta_2p",
+        "a_2p",
+        "alpha_2p",
+        "beta_2p",
+        "a_3p",
+        "alpha_3p",
+        "beta_3p",
+        "theta_2",
+        "a_2",
+    ],
     # the forearm: theta_3 turns what theta_2p turns (the parallelogram passes a crank offset
     # to the forearm), d_3 slides along parallel axes (d_h's)
     "forearm": ["a_3", "alpha_3", "beta_3"],
@@ -264,7 +274,10 @@ def test_derived_parameters_are_the_count_by_hand(robot, model, hand, count):
         ("a_4p", {"a_2p": -1.0}),
         ("theta_3", {"theta_2p": 1.0}),
         ("d_4", {"d_1": -1.0}),
-        ("a_ta", {"a_w": -1.0, "a_1": math.cos(math.radians(35)), "d_1": math.sin(math.radians(35))}),
+        (
+            "a_ta",
+            {"a_w": -1.0, "a_1": math.cos(math.radians(35)), "d_1": math.sin(math.radians(35))},
+        ),
     ],
 )
 def test_what_the_levelled_flange_hides(robot, name, relation):

@@ -18,11 +18,7 @@ horizontal leaves directions no 4-axis pose set can see (docs/palletizers.md).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
-import numpy as np
-
-from calib.errors import CalibError
 from calib.robot.description import KINDS, Robot
 from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 
@@ -63,33 +59,3 @@ def preference(s: DoubleLoopStructure) -> list[str]:
         rest += [k[x] for x in KINDS if x not in kinds]
     rest += [n for n in s.candidates if n not in first and n not in rest]
     return first + [n for n in rest if n in s.index()]
-
-
-DERIVE_POSES = 60
-
-
-@lru_cache(maxsize=8)
-def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
-    """The complete and minimal geometric parameters (base and tool on) of the double loop
-    ("parallelogram") or of the equivalent chain ("serial"), from the weighted Jacobian of all
-    candidates at DERIVE_POSES random configurations, the paper's names first."""
-    from calib.fit.models import _preference, derive_from_jacobian
-    from calib.fit.weights import weighted_matrix
-    from calib.robot.double_loop import evaluate_double_loop
-    from calib.robot.kinematics import evaluate, serial_structure
-    from calib.robot.sampling import random_configurations
-
-    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
-    if structure == "parallelogram":
-        s = double_loop_structure(robot)
-        J = evaluate_double_loop(s, q, jacobian=s.candidates).jacobian
-        order, index = preference(s), s.index()
-    elif structure == "serial":
-        ss = serial_structure(robot)
-        J = evaluate(ss, q, jacobian=ss.candidates).jacobian
-        order, index = _preference(ss), ss.index()
-    else:
-        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
-    assert J is not None
-    kept = set(derive_from_jacobian(weighted_matrix(J), order, index))
-    return tuple(n for n in order if n in kept)

@@ -34,8 +34,14 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
+from calib.fit import double_loop_models as dl
 from calib.robot.description import KINDS, Robot
-from calib.robot.double_loop import DoubleLoopStructure, evaluate_double_loop
+from calib.robot.double_loop import (
+    DoubleLoopStructure,
+    double_loop_structure,
+    equivalent_serial_structure,
+    evaluate_double_loop,
+)
 from calib.robot.gravity import GravityModel, gravity_model, serial_gravity_model
 from calib.robot.kinematics import (
     Evaluation,
@@ -159,7 +165,7 @@ class Model:
         terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
         q."""
         if isinstance(self.structure, DoubleLoopStructure):  # a palletizer's loops
-            return evaluate_double_loop(  # type: ignore[return-value]
+            return evaluate_double_loop(
                 self.structure,
                 q,
                 self.errors(x),
@@ -275,8 +281,6 @@ def _double_loop_model(
     parameters: tuple[str, ...] | None,
 ) -> Model:
     """make_model for a robot with `[[loops]]` (`calib.fit.double_loop_models`)."""
-    from calib.fit import double_loop_models as dl
-
     if options or base_name == "serial+gravity":
         raise ModelNotApplicableError(
             f"{robot.path}: model {name} is not built for a robot with [[loops]] "
@@ -290,7 +294,8 @@ def _double_loop_model(
     if kind == "parallelogram":
         structure = dl.structure_for(base_name, robot, base=base, tool=tool)
     else:
-        structure = serial_structure(robot, base=base, tool=tool, compliance=bool(gains))
+        structure = equivalent_serial_structure(robot, base=base, tool=tool,
+                                                compliance=bool(gains))  # fmt: skip
     if parameters is None:
         names = list(parameter_list(robot, kind))
         if not base:
@@ -409,9 +414,7 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     from calib.robot.sampling import random_configurations
 
     if robot.has_double_loop:
-        from calib.fit.double_loop_models import derived_parameters as derived_double_loop
-
-        return derived_double_loop(robot, structure)
+        return _derived_double_loop(robot, structure)
     if structure == "parallelogram":
         s = parallelogram_structure(robot, base=True, tool=True)
     elif structure == "serial":
@@ -424,4 +427,26 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     J = weighted_matrix(ev.jacobian)
     order = _preference(s)
     kept = set(derive_from_jacobian(J, order, s.index()))
+    return tuple(n for n in order if n in kept)
+
+
+def _derived_double_loop(robot: Robot, structure: str) -> tuple[str, ...]:
+    """derived_parameters for a robot with `[[loops]]`: the double loop ("parallelogram",
+    `calib.fit.double_loop_models.preference`) or the equivalent chain ("serial")."""
+    from calib.fit.weights import weighted_matrix
+    from calib.robot.sampling import random_configurations
+
+    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
+    if structure == "parallelogram":
+        s = double_loop_structure(robot)
+        J = evaluate_double_loop(s, q, jacobian=s.candidates).jacobian
+        order, index = dl.preference(s), s.index()
+    elif structure == "serial":
+        ss = equivalent_serial_structure(robot)
+        J = evaluate(ss, q, jacobian=ss.candidates).jacobian
+        order, index = _preference(ss), ss.index()
+    else:
+        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
+    assert J is not None
+    kept = set(derive_from_jacobian(weighted_matrix(J), order, index))
     return tuple(n for n in order if n in kept)

@@ -28,11 +28,9 @@ Tables of a description:
   is an offset (`q2 = {offset_deg = 90}`, robots/kuka_kr6r900sixx.toml).
 - `[parallelogram]` (optional): the one planar loop (upper arm, crank, coupler, lever). A plain
   serial chain has none.
-- `[[loops]]` (optional, with `[parallelogram]`): further planar loops, closed in order after
-  it, each `name`, `upper_arm`, `crank`, `coupler`, `lever`, `singularity_margin_deg` (the
-  levelling loops of a 4-axis palletizer, robots/abb_irb460.toml; `Robot.extra_loops`,
-  `calib.robot.double_loop`). Their links may be off the chain; an off-chain link that no
-  loop places names the link it hangs from with `parent`.
+- `[[loops]]` (optional, after `[parallelogram]`): further planar loops, closed in order, keys
+  as `[parallelogram]`'s and `name` (a palletizer's levelling loops, robots/abb_irb460.toml,
+  `calib.robot.double_loop`); an off-chain link no loop places names its `parent` link.
 - `[testbed]` (optional, read by the MuJoCo testbed only): masses and joint stiffnesses of
   the robot's true twin (`testbed.model.physics_for`).
 - `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
@@ -58,6 +56,7 @@ from calib.robot.description_checks import (
     check_invertible,
     robot_name,
 )
+from calib.robot.loop_checks import Loop, check_loops, loops_to_dict
 
 ROBOTS_DIR = Path(__file__).parent.parent / "robots"  # calib/robots/
 
@@ -83,9 +82,7 @@ class Link:
     variable: str | None = None  # the joint variable of an actuated link, e.g. "q2p"
     stiffness: float | None = None  # [Nm/rad] of the link's joint, where the description has it
     stiffness_source: str = ""  # where that number comes from
-    # the link whose end frame this one starts from, for a link off the chain that no loop
-    # places (a levelling loop's bracket, calib.robot.double_loop); None: the chain's order
-    parent: str | None = None
+    parent: str | None = None  # off the chain where no loop places it: the link it hangs from
 
     def value(self, kind: str) -> float:
         return float(getattr(self, kind))
@@ -101,22 +98,6 @@ class Parallelogram:
     coupler: str
     lever: str
     singularity_margin: float  # [rad]: |sin(q_upper - q_crank)| below sin(margin) is refused
-
-
-@dataclass(frozen=True)
-class Loop:
-    """A further planar loop (`[[loops]]`, closed after `[parallelogram]`, in order): the end
-    of `lever` meets the end of `upper_arm`; `coupler` hangs from the end of `crank`, `lever`
-    from the end of `coupler`; `upper_arm` and `crank` start on one axis (parallel to the
-    first loop's), which earlier closures may be what puts them there
-    (`calib.robot.double_loop`)."""
-
-    name: str
-    upper_arm: str
-    crank: str
-    coupler: str
-    lever: str
-    singularity_margin: float  # [rad]: |sin(psi_upper - psi_crank)| below sin(margin) refused
 
 
 @dataclass(frozen=True)
@@ -161,12 +142,10 @@ class Robot:
     # the MAP fit's prior on the chain's link deviations: length [m], angle [rad] sigmas
     # (`[plausibility]` prior_length_m, prior_angle_deg; calib.fit.prior)
     prior_sizes: tuple[float, float] = (2e-3, math.radians(0.2))
-    # the loops closed after the parallelogram (`[[loops]]`: a palletizer's levelling loops)
-    extra_loops: tuple[Loop, ...] = ()
+    extra_loops: tuple[Loop, ...] = ()  # `[[loops]]`, closed after the parallelogram
 
     @property
-    def has_double_loop(self) -> bool:
-        """Whether the robot has loops beyond the parallelogram (a palletizer's)."""
+    def has_double_loop(self) -> bool:  # loops beyond the parallelogram (a palletizer's)
         return bool(self.extra_loops)
 
     @property
@@ -541,13 +520,9 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         else None
     )
     used = set(chain) | ({para.upper_arm} if para else set())
-    extra_loops: tuple[Loop, ...] = ()
-    if "loops" in data:
-        from calib.robot.loop_checks import check_loops
-
-        extra_loops = check_loops(data["loops"], links, chain, para, where)
-        used |= {n for lp in extra_loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
-        used |= {lk.name for lk in links if lk.parent is not None}
+    extra_loops = check_loops(data["loops"], links, chain, para, where) if "loops" in data else ()
+    used |= {n for lp in extra_loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
+    used |= {lk.name for lk in links if lk.parent is not None}
     extra = [n for n in names if n not in used]
     if extra:
         raise Where(where, "[[links]]", repr(extra[0])).error(
@@ -710,17 +685,7 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "singularity_margin_deg": math.degrees(p.singularity_margin),
         }
     if robot.extra_loops:
-        out["loops"] = [
-            {
-                "name": lp.name,
-                "upper_arm": lp.upper_arm,
-                "crank": lp.crank,
-                "coupler": lp.coupler,
-                "lever": lp.lever,
-                "singularity_margin_deg": math.degrees(lp.singularity_margin),
-            }
-            for lp in robot.extra_loops
-        ]
+        out["loops"] = loops_to_dict(robot.extra_loops)
     if robot.testbed_json:
         out["testbed"] = json.loads(robot.testbed_json)
     if robot.joint_map:

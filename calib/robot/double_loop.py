@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,9 @@ from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
 from calib.robot.four_bar import solve_closure
 from calib.robot.transforms import dh_transforms, rot_x, rot_y, rot_z
+
+if TYPE_CHECKING:
+    from calib.robot.kinematics import Structure
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 ROOT = "1"  # the arm plane's frame: psi is measured from its x axis about its z axis
@@ -195,9 +198,7 @@ def double_loop_structure(
         chain.append(_tree_link(robot, lk, prev))
         prev = lk.name
     on = {tl.name for tl in chain}
-    off = tuple(
-        _tree_link(robot, lk, parents[lk.name]) for lk in robot.links if lk.name not in on
-    )
+    off = tuple(_tree_link(robot, lk, parents[lk.name]) for lk in robot.links if lk.name not in on)
     p = robot.loop
     loops = (
         PlanarLoop("parallelogram", p.upper_arm, p.crank, p.coupler, p.lever, p.singularity_margin),
@@ -441,9 +442,9 @@ def _jacobian(
     return Jall[:, :, cols]
 
 
-def equivalent_serial_structure(  # type: ignore[no-untyped-def]
+def equivalent_serial_structure(
     robot: Robot, *, base: bool = True, tool: bool = True, compliance: bool = False
-):
+) -> Structure:
     """The robot as a plain serial chain (the catalogues' 5-row chain): link 1, the upper arm,
     the virtual joint to the forearm (as `_loop_as_serial`: pi + crank - upper + forearm's
     theta), then each further path link; a passive path link (the levelled wrist plate) becomes

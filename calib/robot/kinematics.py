@@ -285,10 +285,11 @@ def serial_structure(
     if robot.parallelogram is not None:
         if gravity is not None:
             raise CalibError(f"{robot.path}: a loop robot's statics is not a plain chain's")
-        if robot.extra_loops:  # a palletizer: its levelled wrist plate a coupled joint
-            from calib.robot.double_loop import equivalent_serial_structure
-
-            return equivalent_serial_structure(robot, base=base, tool=tool, compliance=compliance)
+        if robot.extra_loops:  # a palletizer: its levelled wrist plate is a coupled joint
+            raise CalibError(
+                f"{robot.path}: robot {robot.name} has [[loops]]: its serial chain is "
+                "calib.robot.double_loop.equivalent_serial_structure"
+            )
         s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
         if not transmission:
             return s

@@ -4,13 +4,41 @@ one-line DescriptionError naming the file, the loop's table and the key."""
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from calib.errors import DescriptionError
-from calib.robot.description import Link, Loop, Parallelogram
+
+if TYPE_CHECKING:
+    from calib.robot.description import Link, Parallelogram
 
 ROLES = ("upper_arm", "crank", "coupler", "lever")
 LOOP_KEYS = ("name", *ROLES, "singularity_margin_deg")
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A further planar loop (`[[loops]]`, closed after `[parallelogram]`, in order): the end
+    of `lever` meets the end of `upper_arm`; `coupler` hangs from the end of `crank`, `lever`
+    from the end of `coupler`; `upper_arm` and `crank` start on one axis (parallel to the
+    first loop's), which earlier closures may be what puts them there
+    (`calib.robot.double_loop`)."""
+
+    name: str
+    upper_arm: str
+    crank: str
+    coupler: str
+    lever: str
+    singularity_margin: float  # [rad]: |sin(psi_upper - psi_crank)| below sin(margin) refused
+
+
+def loops_to_dict(loops: tuple[Loop, ...]) -> list[dict[str, Any]]:
+    """The `[[loops]]` tables of `loops` (degrees at the edge)."""
+    return [
+        {"name": lp.name, **{r: getattr(lp, r) for r in ROLES},
+         "singularity_margin_deg": math.degrees(lp.singularity_margin)}
+        for lp in loops
+    ]  # fmt: skip
 
 
 def _error(where: str, table: str, key: str | None, text: str) -> DescriptionError:
@@ -65,7 +93,9 @@ def check_loops(
                 )
         margin = t.get("singularity_margin_deg", 5.0)
         if isinstance(margin, bool) or not isinstance(margin, int | float) or not 0 <= margin < 90:
-            raise _error(where, table, "singularity_margin_deg", f"must be in [0, 90), got {margin!r}")
+            raise _error(
+                where, table, "singularity_margin_deg", f"must be in [0, 90), got {margin!r}"
+            )
         out.append(Loop(str(t["name"]), t["upper_arm"], t["crank"], t["coupler"], t["lever"],
                         math.radians(margin)))  # fmt: skip
     for lk in links:
@@ -73,7 +103,9 @@ def check_loops(
             raise _error(where, "[[links]]", repr(lk.name), "a passive link no loop closes")
         if lk.parent is not None:
             if lk.name in chain:
-                raise _error(where, "[[links]]", f"{lk.name!r} parent", "a chain link has its place")
+                raise _error(
+                    where, "[[links]]", f"{lk.name!r} parent", "a chain link has its place"
+                )
             if lk.parent not in by_name:
                 raise _error(where, "[[links]]", f"{lk.name!r} parent",
                              f"link {lk.parent!r} is not described")  # fmt: skip
