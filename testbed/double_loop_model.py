@@ -29,7 +29,7 @@ from testbed.model import default_tool_T, joint_values
 from testbed.parameters import TestbedError
 
 KG_PER_M = 60.0  # [kg/m] of a link's rod (an assumption: about the IRB 460's 925 kg overall)
-SPRING = 2.0e6  # [Nm/rad] of the weight-carrying joints (an assumption, as the Smart H4's)
+SPRING = 1.5e6  # [Nm/rad] of the weight-carrying joints: the Smart H4 twin's (the same class)
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,8 @@ class DoubleLoopTwin:
     actuated: tuple[str, ...]  # hinge names in robot.joints order
     passive: tuple[str, ...]  # hinge names of the loops' couplers and levers
     sites: tuple[tuple[str, str], ...]  # per loop: (upper arm's end, lever's end)
+    springs: tuple[str, ...] = ()  # hinge names of the weight-carrying joints
+    plane: np.ndarray | None = None  # (2, 3): x and y of frame 1 in link 1's body frame
 
 
 def _check(s: DoubleLoopStructure, errors: Mapping[str, float]) -> dict[str, float]:
@@ -160,7 +162,9 @@ def build_double_loop_twin(
             spec.actuators[-1].set_to_position(kp=1.0e6, dampratio=1.0)
     passive = tuple(f"joint_{n}" for lp in s.loops for n in (lp.coupler, lp.lever))
     model = spec.compile()
-    return DoubleLoopTwin(robot, e, s, spec, model, tool, actuated, passive, tuple(sites))
+    plane = ends[robot.chain[0]][:3, :2].T.copy()
+    return DoubleLoopTwin(robot, e, s, spec, model, tool, actuated, passive, tuple(sites),
+                          tuple(f"joint_{n}" for n in springs), plane)  # fmt: skip
 
 
 def closed_poses(
@@ -212,3 +216,70 @@ def closed_poses(
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
     return out, worst
+
+
+def static_poses(
+    twin: DoubleLoopTwin, q: np.ndarray, force_tol: float = 1e-6, max_iter: int = 60
+) -> tuple[np.ndarray, np.ndarray]:
+    """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
+    (N, n) under the twin's gravity, and the deflections (N, 2) [rad] of its springs from
+    their commands. Axes 1 and 4 are held; the springs and the passive hinges are free; the
+    loops are rigid constraints in the arm plane (2 rows per loop: a planar loop's third
+    connect row is redundant). A KKT Newton with MuJoCo's kinematics and gravity forces
+    (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
+    convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
+    converge."""
+    m = twin.model
+    d = mujoco.MjData(m)
+    q = np.atleast_2d(np.asarray(q, float))
+    v = joint_values(twin.robot, q)
+    nominal = evaluate_double_loop(twin.structure, q).passive
+    free = twin.springs + twin.passive
+    fq = [int(m.jnt_qposadr[m.joint(j).id]) for j in free]
+    fd = [int(m.jnt_dofadr[m.joint(j).id]) for j in free]
+    qa = [int(m.jnt_qposadr[m.joint(j).id]) for j in twin.actuated]
+    spring_cols = [twin.actuated.index(j) for j in twin.springs]
+    K = np.array([float(m.jnt_stiffness[m.joint(j).id]) for j in free])
+    theta = [twin.structure.by_name[j.removeprefix("joint_")].link.theta for j in twin.passive]
+    site_ids = [(m.site(a).id, m.site(b).id) for a, b in twin.sites]
+    body1 = m.body(f"link_{twin.robot.chain[0]}").id
+    probe = m.site("probe_site").id
+    nf, nc = len(free), 2 * len(site_ids)
+    out = np.empty((q.shape[0], 4, 4))
+    deflection = np.empty((q.shape[0], len(twin.springs)))
+    jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    bias = np.zeros(m.nv)
+    for i in range(q.shape[0]):
+        d.qpos[:] = 0.0
+        d.qpos[qa] = v[i]
+        d.qpos[fq[len(twin.springs):]] = [nominal[j.removeprefix("joint_")][i] - th
+                                         for j, th in zip(twin.passive, theta)]  # fmt: skip
+        x_cmd = d.qpos[fq].copy()
+        lam = np.zeros(nc)
+        for _ in range(max_iter):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            E = twin.plane @ d.xmat[body1].reshape(3, 3).T  # frame 1's x, y in the world
+            r = np.concatenate([E @ (d.site_xpos[b] - d.site_xpos[a]) for a, b in site_ids])
+            rows = []
+            for a, b in site_ids:
+                mujoco.mj_jacSite(m, d, jp, None, b)
+                mujoco.mj_jacSite(m, d, jq, None, a)
+                rows.append(E @ (jp - jq)[:, fd])
+            C = np.vstack(rows)
+            mujoco.mj_rne(m, d, 0, bias)
+            f = -bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam
+            if np.abs(r).max() < 1e-13 and np.abs(f).max() < force_tol:
+                break
+            A = np.block([[-np.diag(K), C.T], [C, np.zeros((nc, nc))]])
+            step = np.linalg.solve(A, -np.concatenate([f, r]))
+            d.qpos[fq] += step[:nf]
+            lam += step[nf:]
+        else:
+            raise TestbedError(f"pose {i}: the twin's statics did not converge")
+        deflection[i] = d.qpos[fq[: len(twin.springs)]] - v[i, spring_cols]
+        T = np.eye(4)
+        T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
+        T[:3, 3] = d.site_xpos[probe]
+        out[i] = T
+    return out, deflection

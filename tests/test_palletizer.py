@@ -338,3 +338,26 @@ def test_noise_free_recovery_of_every_identifiable_parameter(robot, twin_and_err
     got = dict(zip(model.parameters, cal.x))
     for name, value in full.items():
         assert abs(got[name] - value) < 1e-6 * abs(value), name
+
+
+def test_twin_statics_and_the_gravity_form(robot):
+    """The twin's statics (KKT Newton, MuJoCo's gravity forces): without gravity it is the
+    closed kinematics; with it the springs deflect, the loops stay closed, and the deflections
+    are what the gravity form says (G1 cos + G4 sin of the upper arm's angle, G2 cos + G3 sin
+    of the crank's: the weight's potential separates, docs/palletizers.md) to 1 %."""
+    from calib.robot.sampling import chain_angle
+    from testbed.double_loop_model import build_double_loop_twin, closed_poses, static_poses
+
+    qq = random_configurations(robot, 30, np.random.default_rng(31))
+    flat = build_double_loop_twin(robot, {}, gravity=False)
+    S, d = static_poses(flat, qq)
+    assert np.abs(d).max() == 0.0
+    assert np.abs(S - closed_poses(flat, qq)[0]).max() < 1e-12
+    heavy = build_double_loop_twin(robot, {}, gravity=True)
+    S, d = static_poses(heavy, qq)
+    assert np.abs(d).max() > 1e-4  # rad: gravity is felt
+    for k, link in enumerate((robot.loop.upper_arm, robot.loop.crank)):
+        psi = chain_angle(robot, link, qq)
+        B = np.c_[np.cos(psi), np.sin(psi)]
+        res = d[:, k] - B @ np.linalg.lstsq(B, d[:, k], rcond=None)[0]
+        assert np.abs(res).max() < 0.01 * np.abs(d[:, k]).max()

@@ -162,6 +162,10 @@ def _main_results(ctx: RunContext, robot: Robot) -> tuple[Campaign, dict[str, Mo
 )
 def table4(ctx: RunContext) -> None:
     robot = robot_option(ctx)
+    if robot.has_double_loop:  # a palletizer's loops: its own twin and models (issue 28)
+        from testbed.experiments.palletizer import palletizer_table4
+
+        return palletizer_table4(ctx, robot)
     camp, res = _main_results(ctx, robot)
     names = model_names(robot)
     closures = ("planar", "spatial") if robot.has_loop else ("planar",)
