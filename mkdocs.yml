@@ -67,6 +67,7 @@ nav:
       - Experiments and recordings: experiments.md
       - The gymnasium environment: gym.md
   - Models and equations: models.md
+  - Palletizers: palletizers.md
   - Results: results.md
   - Real data:
       - real-data/index.md

@@ -1825,6 +1825,103 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
     ),
+    # issue 28: the palletizer's loops (tests/test_palletizer.py)
+    Mutation(
+        "double-loop-derivative-misses-upper-arm",
+        "the double loop's Jacobian forgets that a loop's upper arm turns its passive angles "
+        "(Gauss-Newton on a palletizer stalls or crawls)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'D = d["phi_u"][:, k, None] * dpu + d["phi_c"][:, k, None] * dpc',
+                'D = d["phi_c"][:, k, None] * dpc + 0.0 * dpu',
+            ),
+        ),
+        ("tests/test_palletizer.py::test_jacobian_is_the_derivative_of_the_model",),
+    ),
+    Mutation(
+        "double-loop-swaps-crank-and-upper-arm-lengths",
+        "a loop closes with its crank's and upper arm's lengths exchanged (the levelled plate "
+        "tilts with the arm: the twin's probe is mm away)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'pu, pc, lengths["upper_arm"], lengths["crank"], lengths["coupler"],',
+                'pu, pc, lengths["crank"], lengths["upper_arm"], lengths["coupler"],',
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "twin_probe or flange_stays"),
+    ),
+    Mutation(
+        "equivalent-chain-coupled-row-sign",
+        "the 5-row chain turns the wrist plate with the forearm instead of back (the serial "
+        "model of a palletizer tilts its flange)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "coeffs = tuple(round(float(c), 12) for c in sol[:-1])",
+                "coeffs = tuple(round(-float(c), 12) for c in sol[:-1])",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "equivalent_serial"),
+    ),
+    Mutation(
+        "twin-leaves-a-loop-open",
+        "the palletizer's twin closes only its first loops (the wrist plate hangs free)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "    for lp in s.loops:\n        eq = spec.add_equality(",
+                "    for lp in s.loops[:-1]:\n        eq = spec.add_equality(",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "twin_probe"),
+    ),
+    Mutation(
+        "twin-statics-without-gravity",
+        "the palletizer twin's statics forgets the weight (no deflection: the gravity form "
+        "is never tested against anything)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "f = -bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam",
+                "f = -0.0 * bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "statics"),
+    ),
+    Mutation(
+        "gravity-form-without-g4",
+        "Model 5 of a palletizer lacks the sin term of the lower arm (the paper's Model 4 again)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'if gain == "G4" and gains < 4:',
+                'if gain == "G4":',
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "gains"),
+    ),
+    Mutation(
+        "loops-share-a-passive-link",
+        "a description whose two loops close the same passive link loads (one loop's angle "
+        "overwrites the other's)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "            if name in closed:",
+                "            if False:",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "bad_loops"),
+    ),
+    Mutation(
+        "registration-solves-a-singular-split",
+        "registering a palletizer's frames raises LinAlgError (the level flange makes the "
+        "translations' normal matrix singular)",
+        (Edit("calib/fit/identify.py", "    if np.linalg.cond(N) > 1e12:", "    if False:"),),
+        ("tests/test_palletizer.py", "-k", "registration"),
+    ),
 )
 
 

@@ -361,3 +361,27 @@ def test_twin_statics_and_the_gravity_form(robot):
         B = np.c_[np.cos(psi), np.sin(psi)]
         res = d[:, k] - B @ np.linalg.lstsq(B, d[:, k], rcond=None)[0]
         assert np.abs(res).max() < 0.01 * np.abs(d[:, k]).max()
+
+
+def test_registration_of_a_level_flange(robot):
+    """With the flange kept level the tool's height is the base's: the registration's
+    translations are singular. It puts the probe as near the flange as the data allow (the
+    true offset's horizontal part, its height 0: not the solver's metres), and a noise-free
+    nominal robot behind a tracker fits to 1e-9 m from there (the split is exact where the
+    loops have no errors; docs/palletizers.md says why a probe offset is given otherwise)."""
+    from calib.fit.identify import register
+    from testbed.model import default_tool_T
+    from tests.conftest import tracker_frame
+
+    model = make_model("parallelogram", robot)
+    qq = random_configurations(robot, 40, np.random.default_rng(41))
+    P = (
+        tracker_frame(np.random.default_rng(42))
+        @ evaluate_double_loop(model.structure, qq, tool_T=default_tool_T()).poses
+    )
+    flange = evaluate_double_loop(model.structure, qq).poses
+    _, T = register(flange, P[:, :3, 3], P[:, :3, :3], np.ones(len(qq), bool))
+    assert abs(T[2, 3]) < 1e-9  # a rough start (rotation averages to 1e-5): GN refines it
+    assert np.abs(T[:2, 3] - [0.1, 0.0]).max() < 3e-3
+    cal = identify(model, qq, P[:, :3, 3], P[:, :3, :3], robust=False)
+    assert np.abs(cal.predict(qq)[:, :3, 3] - P[:, :3, 3]).max() < 1e-9

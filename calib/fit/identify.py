@@ -491,8 +491,10 @@ def _translations(
     N[:3, 3:] = S
     N[3:, :3] = S.T
     rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
-    if np.linalg.cond(N) > 1e12:  # a flange kept level (a palletizer's): its z offset is
-        sol = np.linalg.lstsq(N, rhs, rcond=1e-10)[0]  # the base's; least norm, GN refines
+    if np.linalg.cond(N) > 1e12:  # a flange kept level (a palletizer's): the probe's height
+        sol = np.linalg.lstsq(N, rhs, rcond=1e-10)[0]  # along it is the base's; take the
+        null = np.linalg.svd(N)[2][-1]  # split with the probe nearest the flange
+        sol -= (sol[3:] @ null[3:]) / (null[3:] @ null[3:]) * null
     else:
         sol = np.linalg.solve(N, rhs)
     return sol[:3], sol[3:]

@@ -86,7 +86,7 @@ def record_palletizer(
                     origin="robot",
                     name=f"{robot.title}: path and loops (arm plane)",
                     eye_controls=rrb.EyeControls3D(
-                        position=(1.1, -4.2, 1.1), look_target=(1.1, 0.0, 1.0), eye_up=(0, 0, 1)
+                        position=(1.0, -4.0, 1.4), look_target=(1.0, 0.0, 1.0), eye_up=(0, 0, 1)
                     ),
                 ),
                 rrb.Vertical(
