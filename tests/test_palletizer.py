@@ -385,3 +385,19 @@ def test_registration_of_a_level_flange(robot):
     assert np.abs(T[:2, 3] - [0.1, 0.0]).max() < 3e-3
     cal = identify(model, qq, P[:, :3, 3], P[:, :3, :3], robust=False)
     assert np.abs(cal.predict(qq)[:, :3, 3] - P[:, :3, 3]).max() < 1e-9
+
+
+def test_position_only_leaves_the_tool_tilts(robot):
+    """One reflector instead of a 6-DoF probe: the fit leaves the three parameters that only
+    turn the probe about its own point at nominal (the tool's two tilts alpha_4, theta_5 and
+    d_5, which with them turns into a rotation about the probe), and still predicts held-out
+    positions of a noise-free robot to 1e-9 m."""
+    from testbed.model import default_tool_T
+
+    model = make_model("parallelogram", robot)
+    qq = random_configurations(robot, 60, np.random.default_rng(51))
+    e = {"a_r1": 1e-3, "a_3p": -1e-3, "theta_2": 5e-4, "a_4": 5e-4}
+    P = evaluate_double_loop(model.structure, qq, e, tool_T=default_tool_T()).poses
+    cal = identify(model, qq[:40], P[:40, :3, 3], tool_T=default_tool_T(), robust=False)
+    assert sorted(n for n, _ in cal.dropped) == ["alpha_4", "d_5", "theta_5"]
+    assert np.abs(cal.predict(qq[40:])[:, :3, 3] - P[40:, :3, 3]).max() < 1e-9
