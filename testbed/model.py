@@ -323,6 +323,12 @@ def build_spec(
 ) -> mujoco.MjSpec:
     """The MjSpec of a true robot: nominal `robot` plus `errors` (interfaces.md names, SI)."""
     robot = robot or load_robot()
+    if robot.extra_loops:  # a palletizer's twin is its own (issue 28)
+        raise TestbedError(
+            f"{robot.path}: robot {robot.name} has [[loops]]: its twin is "
+            "testbed.double_loop_model (h4 run table4 --robot " + robot.name + "); this "
+            "command does not take it yet"
+        )
     errors = check_errors(robot, errors or {})
     physics = physics or Physics()
     tool_T = default_tool_T() if tool_T is None else np.asarray(tool_T, float)

@@ -164,15 +164,6 @@ class Model:
         """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
         terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
         q."""
-        if isinstance(self.structure, DoubleLoopStructure):  # a palletizer's loops
-            return evaluate_double_loop(
-                self.structure,
-                q,
-                self.errors(x),
-                base_T=base_T,
-                tool_T=tool_T,
-                jacobian=self.parameters if jacobian else None,
-            )
         return evaluate(
             self.structure,
             q,

@@ -38,6 +38,7 @@ import numpy.typing as npt
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
 from calib.robot.four_bar import solve_closure
+from calib.robot.kinematics import Evaluation
 from calib.robot.transforms import dh_transforms, rot_x, rot_y, rot_z
 
 if TYPE_CHECKING:
@@ -146,6 +147,20 @@ class DoubleLoopStructure:
             return self.by_name[link].link.value(kind)
         raise CalibError(f"no parameter {name!r}")
 
+    def evaluate_own(
+        self,
+        q: npt.ArrayLike,
+        errors: dict[str, float] | None = None,
+        *,
+        base_T: np.ndarray | None = None,
+        tool_T: np.ndarray | None = None,
+        jacobian: tuple[str, ...] | None = None,
+    ) -> Evaluation:
+        """`calib.robot.kinematics.evaluate` of this structure (`evaluate_double_loop`)."""
+        return evaluate_double_loop(
+            self, q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian
+        )
+
     def passive_links(self) -> tuple[str, ...]:
         return tuple(n for lp in self.loops for n in (lp.coupler, lp.lever))
 
@@ -232,15 +247,7 @@ def _gravity_terms(robot: Robot, gains: int) -> tuple[Deflection, ...]:
     return tuple(sorted(out, key=lambda t: t.gain))
 
 
-@dataclass(frozen=True)
-class DoubleLoopEvaluation:
-    """As `calib.robot.kinematics.Evaluation`: poses (N, 4, 4), frames by link name (every
-    link of the tree, and "0"), passive angles (N,) by link, jacobian (N, 6, P) or None."""
-
-    poses: np.ndarray
-    frames: dict[str, np.ndarray]
-    passive: dict[str, np.ndarray]
-    jacobian: np.ndarray | None
+DoubleLoopEvaluation = Evaluation  # the same fields: poses, frames, passive, jacobian
 
 
 def _value(s: DoubleLoopStructure, e: dict[str, float], name: str, kind: str) -> float:

@@ -224,6 +224,11 @@ def parallelogram_structure(
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+    if robot.extra_loops:  # a palletizer: every loop closes there
+        raise CalibError(
+            f"{robot.path}: robot {robot.name} has [[loops]]: its loop model is "
+            "calib.robot.double_loop.double_loop_structure"
+        )
     p = robot.loop
     chain = []
     for link in robot.chain_links(tool):
@@ -716,6 +721,9 @@ def evaluate(
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
     (`_chain_frames`), then, if asked, the Jacobian (`_jacobian`).
     """
+    own = getattr(structure, "evaluate_own", None)
+    if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
+        return own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
