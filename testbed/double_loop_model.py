@@ -47,7 +47,7 @@ class DoubleLoopTwin:
     passive: tuple[str, ...]  # hinge names of the loops' couplers and levers
     sites: tuple[tuple[str, str], ...]  # per loop: (upper arm's end, lever's end)
     springs: tuple[str, ...] = ()  # hinge names of the weight-carrying joints
-    plane: np.ndarray | None = None  # (2, 3): x and y of frame 1 in link 1's body frame
+    plane: np.ndarray | None = None  # (2, 3): the arm plane's x, y in its root link's body
 
 
 def _check(s: DoubleLoopStructure, errors: Mapping[str, float]) -> dict[str, float]:
@@ -162,7 +162,7 @@ def build_double_loop_twin(
             spec.actuators[-1].set_to_position(kp=1.0e6, dampratio=1.0)
     passive = tuple(f"joint_{n}" for lp in s.loops for n in (lp.coupler, lp.lever))
     model = spec.compile()
-    plane = ends[robot.chain[0]][:3, :2].T.copy()
+    plane = ends[s.root][:3, :2].T.copy()
     return DoubleLoopTwin(robot, e, s, spec, model, tool, actuated, passive, tuple(sites),
                           tuple(f"joint_{n}" for n in springs), plane)  # fmt: skip
 
@@ -242,7 +242,7 @@ def static_poses(
     K = np.array([float(m.jnt_stiffness[m.joint(j).id]) for j in free])
     theta = [twin.structure.by_name[j.removeprefix("joint_")].link.theta for j in twin.passive]
     site_ids = [(m.site(a).id, m.site(b).id) for a, b in twin.sites]
-    body1 = m.body(f"link_{twin.robot.chain[0]}").id
+    body1 = m.body(f"link_{twin.structure.root}").id
     probe = m.site("probe_site").id
     nf, nc = len(free), 2 * len(site_ids)
     out = np.empty((q.shape[0], 4, 4))

@@ -45,7 +45,6 @@ if TYPE_CHECKING:
     from calib.robot.kinematics import Structure
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
-ROOT = "1"  # the arm plane's frame: psi is measured from its x axis about its z axis
 Source = Literal["actuated", "passive", "fixed"]
 
 
@@ -104,6 +103,7 @@ class DoubleLoopStructure:
     loops: tuple[PlanarLoop, ...]
     base: bool
     tool: bool
+    root: str = ""  # the arm plane's link (the crank's parent): psi is measured from its x
     kind: Literal["parallelogram"] = "parallelogram"
     compliance: tuple[Deflection, ...] = ()
     gravity: None = None
@@ -225,7 +225,9 @@ def double_loop_structure(
     if compliance not in (0, 3, 4):
         raise CalibError(f"compliance must be 0, 3 or 4 gains, got {compliance}")
     terms = _gravity_terms(robot, compliance)
-    return DoubleLoopStructure(robot, tuple(chain), off, loops, base, tool, compliance=terms)
+    return DoubleLoopStructure(
+        robot, tuple(chain), off, loops, base, tool, root=parents[p.crank], compliance=terms
+    )
 
 
 def _gravity_terms(robot: Robot, gains: int) -> tuple[Deflection, ...]:
@@ -290,7 +292,7 @@ class _Planar:
         derivative (N, P)."""
         if name in self._psi:
             return self._psi[name]
-        if name == ROOT:
+        if name == self.s.root:
             out: tuple[np.ndarray, np.ndarray | None] = (
                 np.zeros(self.n),
                 np.zeros((self.n, self.P)) if self.want else None,
@@ -298,7 +300,7 @@ class _Planar:
         else:
             parent = self.s.by_name[name].parent
             if parent == "0":
-                raise CalibError(f"link {name!r} is not in the arm plane (below link {ROOT})")
+                raise CalibError(f"link {name!r} is not in the arm plane (below {self.s.root!r})")
             if name not in self.theta:
                 raise CalibError(f"loop link {name!r} is used before its loop closes it")
             pp, dp = self.psi(parent)

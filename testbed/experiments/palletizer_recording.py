@@ -47,8 +47,10 @@ def record_palletizer(
     rec = ctx.rec
     s = double_loop_structure(robot)
     ev = evaluate_double_loop(s, camp.q, camp.errors)
-    c, sn = np.cos(camp.q[:, 0]), np.sin(camp.q[:, 0])
-    back = np.zeros((len(camp.q), 4, 4))  # Rz(-ax1): the arm's plane onto the x-z plane
+    x_root = ev.frames[s.root][:, :3, 0]  # the arm plane's heading (turned by axis 1)
+    heading = np.arctan2(x_root[:, 1], x_root[:, 0])
+    c, sn = np.cos(heading), np.sin(heading)
+    back = np.zeros((len(camp.q), 4, 4))  # Rz(-heading): the arm's plane onto the x-z plane
     back[:, 0, 0], back[:, 0, 1], back[:, 1, 0], back[:, 1, 1] = c, sn, -sn, c
     back[:, 2, 2] = back[:, 3, 3] = 1.0
     ev = type(ev)(ev.poses, {k: back @ v for k, v in ev.frames.items()}, ev.passive, None)
