@@ -369,7 +369,7 @@ def test_registration_of_a_level_flange(robot):
     true offset's horizontal part, its height 0: not the solver's metres), and a noise-free
     nominal robot behind a tracker fits to 1e-9 m from there (the split is exact where the
     loops have no errors; docs/palletizers.md says why a probe offset is given otherwise)."""
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
     from testbed.model import default_tool_T
     from tests.conftest import tracker_frame
 

@@ -42,7 +42,7 @@ from calib.robot.kinematics import Evaluation
 from calib.robot.transforms import dh_transforms, rot_x, rot_y, rot_z
 
 if TYPE_CHECKING:
-    from calib.robot.kinematics import Structure
+    from calib.robot.structure import Structure
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 Source = Literal["actuated", "passive", "fixed"]
@@ -460,7 +460,7 @@ def equivalent_serial_structure(
     a joint coupled to the others: its nominal angle in the parallelogram tree is the levelling
     loops' output, linear in the joints (the wrist plate turns back by the forearm's angle), so
     its coefficients and offset are read from the nominal closure at two configurations."""
-    from calib.robot.kinematics import ChainLink, Structure, _loop_as_serial
+    from calib.robot.structure import ChainLink, Structure, _loop_as_serial
 
     s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
     p = robot.loop
