@@ -198,6 +198,9 @@ def evaluate(
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
     (`_chain_frames`), then, if asked, the Jacobian (`_jacobian`).
     """
+    own = getattr(structure, "evaluate_own", None)
+    if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
+        return own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")

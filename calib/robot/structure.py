@@ -212,6 +212,11 @@ def parallelogram_structure(
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+    if robot.extra_loops:  # a palletizer: every loop closes there
+        raise CalibError(
+            f"{robot.path}: robot {robot.name} has [[loops]]: its loop model is "
+            "calib.robot.double_loop.double_loop_structure"
+        )
     p = robot.loop
     chain = []
     for link in robot.chain_links(tool):
@@ -273,6 +278,11 @@ def serial_structure(
     if robot.parallelogram is not None:
         if gravity is not None:
             raise CalibError(f"{robot.path}: a loop robot's statics is not a plain chain's")
+        if robot.extra_loops:  # a palletizer: its levelled wrist plate is a coupled joint
+            raise CalibError(
+                f"{robot.path}: robot {robot.name} has [[loops]]: its serial chain is "
+                "calib.robot.double_loop.equivalent_serial_structure"
+            )
         s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
         if not transmission:
             return s
