@@ -53,7 +53,8 @@ def main() -> None:
         q = random_configurations(robot, 7, rng)
         x = rng.uniform(-2e-3, 2e-3, len(model.parameters))
         B = transform_from_rt(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3))
-        T = transform_from_rt(matrix_from_rotvec(0.3 * rng.normal(size=3)), 0.1 * rng.normal(size=3))
+        R_T = matrix_from_rotvec(0.3 * rng.normal(size=3))
+        T = transform_from_rt(R_T, 0.1 * rng.normal(size=3))
         ev = model.evaluate(q, x, base_T=B, tool_T=T, jacobian=True)
         key = f"eval{k}"
         out[f"{key}_q"], out[f"{key}_x"], out[f"{key}_B"], out[f"{key}_T"] = q, x, B, T

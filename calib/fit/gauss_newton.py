@@ -129,7 +129,17 @@ def no_prior(n: int) -> Prior:
 
 
 def dense_normals(J: np.ndarray, row_w: np.ndarray) -> Normals:
-    """The scaled normal equations of a whole Jacobian J (N, 6, P) with row weights (N, 6)."""
+    """The scaled normal equations of a whole Jacobian J (N, 6, P) with row weights (N, 6).
+    A Jacobian kept parameter-major (`calib.robot.kinematics` writes it so: J's transpose is
+    contiguous) is read as the (P, 6 N) matrix it is, without a copy (`weighted_rows`)."""
+    Jwt = weighted_rows(J, row_w)
+    if Jwt is not None:
+        A = Jwt @ Jwt.T
+
+        def gradient_t(rw: np.ndarray) -> np.ndarray:
+            return Jwt @ rw.T.reshape(-1)
+
+        return scaled(A, gradient_t)
     Jw = J.reshape(-1, J.shape[-1]) * row_w.reshape(-1, 1)
     A = Jw.T @ Jw
 
@@ -137,6 +147,15 @@ def dense_normals(J: np.ndarray, row_w: np.ndarray) -> Normals:
         return Jw.T @ rw.reshape(-1)
 
     return scaled(A, gradient)
+
+
+def weighted_rows(J: np.ndarray, row_w: np.ndarray) -> np.ndarray | None:
+    """The weighted Jacobian transposed, (P, 6 N) with column r * N + i the row r of pose i,
+    when J (N, 6, P) is the transposed view of a contiguous (P, 6, N) array; None otherwise."""
+    Jt = J.transpose(2, 1, 0)
+    if not Jt.flags.c_contiguous:
+        return None
+    return (Jt * row_w.T).reshape(Jt.shape[0], -1)
 
 
 def scaled(A: np.ndarray, gradient: Callable[[np.ndarray], np.ndarray]) -> Normals:

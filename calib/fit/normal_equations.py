@@ -94,6 +94,16 @@ class ChunkedNormals:
             J = J[:, :, cols]
         return (J * self.row_w[sl, :, None]).reshape(-1, J.shape[-1])
 
+    def _weighted_t(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
+        """The chunk's weighted Jacobian transposed, (P, 6 n), column r * n + i the row r of
+        pose i, read from the Jacobian's parameter-major memory (`calib.robot.kinematics`
+        keeps it so) without a copy of the whole."""
+        J = ev.jacobian
+        assert J is not None
+        Jt = J.transpose(2, 1, 0)
+        Jt = np.ascontiguousarray(Jt if cols is None else Jt[cols])
+        return (Jt * self.row_w[sl].T).reshape(Jt.shape[0], -1)
+
     def residual(self, model: Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 6) residuals at x and the weighted ones."""
         r = np.empty((self.q.shape[0], 6))
@@ -111,9 +121,9 @@ class ChunkedNormals:
         for sl in _spans(n, self.size):
             ev = self._evaluate(model, x, sl, True)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
-            Jw = self._weighted(ev, sl, None)
-            N += Jw.T @ Jw
-            b += Jw.T @ (r[sl] * self.row_w[sl]).reshape(-1)
+            Jwt = self._weighted_t(ev, sl, None)
+            N += Jwt @ Jwt.T
+            b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
         return r, Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
 
     def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
@@ -123,8 +133,8 @@ class ChunkedNormals:
             return lin.b
         b = np.zeros(len(lin.b))
         for sl in _spans(self.q.shape[0], self.size):
-            Jw = self._weighted(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
-            b += Jw.T @ rw[sl].reshape(-1)
+            Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+            b += Jwt @ rw[sl].T.reshape(-1)
         return b
 
     def factor(self, lin: Linearization) -> np.ndarray:

@@ -19,6 +19,7 @@ frame; the rotation row is the small rotation w with R' = (I + [w]x) R.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal, NamedTuple, Protocol
@@ -27,9 +28,9 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
+from calib.robot import chain_batch
 from calib.robot.description import KINDS, Link, Robot
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
-from calib.robot.transforms import dh_transforms_batch
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 COL_KINDS = ("theta", "alpha", "beta", "d", "a")  # the order of evaluate()'s screw array
@@ -148,6 +149,25 @@ class Structure:
     @cached_property
     def _plans(self) -> dict[tuple[str, ...], _JacobianPlan]:
         return {}
+
+    @cached_property
+    def _links_all(self) -> tuple[ChainLink, ...]:
+        """The chain's links, then the upper arm (off the chain) where there is a loop: the
+        order of `_chain_frames`' angles and link values."""
+        return self.all_links()
+
+    @cached_property
+    def _slot(self) -> dict[str, int]:
+        return {cl.name: k for k, cl in enumerate(self.chain)}
+
+    @cached_property
+    def _link_table(self) -> tuple[np.ndarray, list[str]]:
+        """The nominal (4, L) d, a, alpha, beta of `_links_all` and their parameter names, in
+        the same (kind-major) order."""
+        kinds = ("d", "a", "alpha", "beta")
+        links = self._links_all
+        nominal = np.array([[cl.link.value(k) for cl in links] for k in kinds])
+        return nominal, [f"{k}_{cl.name}" for k in kinds for cl in links]
 
     @cached_property
     def keys(self) -> dict[str, dict[str, str]]:
@@ -727,7 +747,7 @@ def evaluate(
     passive, closure_d = _close_loop(structure, angles, e, want)
     angles.update(passive)
     chain = _chain_frames(structure, angles, e, base_T)
-    poses = chain.F_all[-1] @ tool_T
+    poses = chain_batch.poses(chain.G[-1], tool_T)
     if jacobian is None:
         return Evaluation(poses, chain.frames, passive, None)
     if structure.closure is not None and structure.closure_kind == "spatial":
@@ -831,49 +851,52 @@ def _close_loop(
 
 @dataclass(frozen=True)
 class _ChainFrames:
-    """F_all (L + 1, N, 4, 4): F_all[i] the frame before chain link i, F_all[L] the flange;
-    frames: by link name (and "0"), the frame after it; prev: the frame before it; base_axes:
-    each base parameter's (direction, point or None); cos, sin (L, N): of the chain links'
-    joint angles."""
+    """G (L + 1, 4, 3, N): the frames component-major (`calib.robot.chain_batch`), G[i] the
+    frame before chain link i, G[L] the flange; Gr (L, 4, 3, N): frame i turned by link i's
+    joint; frames: by link name (and "0"), the frame (N, 4, 4) after it; prev: the frame
+    before it (both made when read); base_axes: each base parameter's (direction, point or
+    None)."""
 
-    F_all: np.ndarray
-    frames: dict[str, np.ndarray]
-    prev: dict[str, np.ndarray]
+    G: np.ndarray
+    Gr: np.ndarray
+    frames: Mapping[str, np.ndarray]
+    prev: Mapping[str, np.ndarray]
     base_axes: dict[str, tuple]
-    cos: np.ndarray
-    sin: np.ndarray
+
+
+def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
+    """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors."""
+    nominal, keys = structure._link_table
+    return nominal + np.array([e.get(k, 0.0) for k in keys]).reshape(nominal.shape)
 
 
 def _chain_frames(
     structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float], base_T: np.ndarray
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
-    after the base transform with its errors."""
-    n = next(iter(angles.values())).shape[0]
+    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
     cz = structure.closure
-    links_all = list(structure.chain)
-    if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
-        links_all.append(cz.upper_arm)
+    links_all = structure._links_all
     th = np.stack([angles[cl.name] for cl in links_all])
-    cos_sin = np.cos(th), np.sin(th)
-    A_all = dh_transforms_batch(th, [_dab(structure, e, cl) for cl in links_all], cos_sin)
+    cos, sin = np.cos(th), np.sin(th)
+    CT = chain_batch.link_matrices(*_link_values(structure, e))
     L = len(structure.chain)
-    F_all = np.empty((L + 1, n, 4, 4))
-    F_all[0] = B
-    for i in range(L):
-        np.matmul(F_all[i], A_all[i], out=F_all[i + 1])
-    frames: dict[str, np.ndarray] = {"0": F_all[0]}
+    G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
+    soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
-        prev[cl.name] = F_all[i]
-        frames[cl.name] = F_all[i + 1]
+        prev[cl.name] = G[i]
+        soa[cl.name] = G[i + 1]
     if cz is not None:
-        crank_prev = prev[cz.crank]
-        prev[cz.upper_arm.name] = crank_prev
-        frames[cz.upper_arm.name] = crank_prev @ A_all[-1]
-    return _ChainFrames(F_all, frames, prev, base_axes, cos_sin[0][:L], cos_sin[1][:L])
+        k = structure._slot[cz.crank]
+        ua = np.empty_like(G[0])
+        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
+                         np.empty((2, 2, *G.shape[2:])))  # fmt: skip
+        prev[cz.upper_arm.name] = G[k]
+        soa[cz.upper_arm.name] = ua
+    return _ChainFrames(G, Gr, chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev), base_axes)
 
 
 def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
@@ -882,19 +905,16 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3). Each component of each screw is a contiguous row of N values,
     so every product below runs over L * N numbers at once (with the components last, each
     numpy loop would run over 3)."""
-    F_all = chain.F_all
-    L = F_all.shape[0] - 1
-    n = F_all.shape[1]
-    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views,
-    # each copied into contiguous rows where it is first used (no copy of all the frames)
-    G = F_all[:, :, :3, :].transpose(3, 2, 0, 1)
+    L = chain.Gr.shape[0]
+    n = chain.G.shape[-1]
+    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views
+    G = chain.G.transpose(1, 2, 0, 3)
     # The rotations [axis; axis x (p - point)] first, so that one cross product serves all
     # three, then the translations [0; axis]. Xp: the x axis after the joint rotation (the
-    # axis of a and alpha).
+    # axis of a and alpha), from the chain's turned frames.
     cols = np.empty((len(COL_KINDS), 6, L, n))
     Xp = cols[1, :3]
-    np.multiply(G[0, :, :-1], chain.cos, out=Xp)
-    Xp += G[1, :, :-1] * chain.sin
+    Xp[...] = chain.Gr.transpose(1, 2, 0, 3)[0]
     Z = cols[0, :3]
     Z[...] = G[2, :, :-1]
     cols[2, :3] = G[1, :, 1:]  # y after the link
@@ -942,7 +962,11 @@ def _jacobian(
     # the screws and the closure's share before J, so that their work is not on top of J
     cols = _chain_screws(chain, p)
     through = _through_closure(structure, cols, closure_d)
-    J = np.empty((p.shape[0], 6, len(jacobian)))
+    # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
+    # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
+    # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
+    Jt = np.empty((len(jacobian), 6, p.shape[0]))
+    J = Jt.transpose(2, 1, 0)
     _jacobian_columns(structure, jacobian, cols, through, p, chain, closure_d, basis, grav_Y, J)
     return J
 
