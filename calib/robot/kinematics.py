@@ -419,7 +419,7 @@ class Evaluation:
     """
 
     poses: np.ndarray
-    frames: dict[str, np.ndarray]
+    frames: Mapping[str, np.ndarray]
     passive: dict[str, np.ndarray]
     jacobian: np.ndarray | None
 
@@ -509,8 +509,8 @@ def _jacobian_plan(
 
 def _spatial_closure_derivatives(
     structure: Structure,
-    frames: dict[str, np.ndarray],
-    prev: dict[str, np.ndarray],
+    frames: Mapping[str, np.ndarray],
+    prev: Mapping[str, np.ndarray],
     angles: dict[str, np.ndarray],
 ) -> dict[str, np.ndarray]:
     """Passive-angle derivatives (N, 2) by parameter name for the spatial closure.
