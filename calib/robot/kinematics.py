@@ -157,6 +157,21 @@ class Structure:
         return self.all_links()
 
     @cached_property
+    def _driven(self) -> tuple[tuple[ChainLink, str, str], ...]:
+        """(link, name, name of its theta parameter) of every link but the passive ones."""
+        return tuple(
+            (cl, cl.name, f"theta_{cl.name}") for cl in self.all_links() if cl.source != "passive"
+        )
+
+    @cached_property
+    def _link_names(self) -> tuple[str, ...]:
+        return tuple(cl.name for cl in self._links_all)
+
+    @cached_property
+    def _by_name(self) -> dict[str, ChainLink]:
+        return {cl.name: cl for cl in self.chain}
+
+    @cached_property
     def _slot(self) -> dict[str, int]:
         return {cl.name: k for k, cl in enumerate(self.chain)}
 
@@ -758,7 +773,10 @@ def evaluate(
 
 def _check_parameters(structure: Structure, e: dict[str, float]) -> None:
     """CalibError naming the first parameter of `e` that `structure` does not have."""
-    unknown = [k for k in e if k not in structure.index()]
+    index = structure.index()
+    if e.keys() <= index.keys():  # (a set comparison in C: the common case at once)
+        return
+    unknown = [k for k in e if k not in index]
     if unknown:
         raise CalibError(
             f"unknown parameter {unknown[0]!r} for the {structure.kind} structure "
@@ -791,13 +809,10 @@ def _driven_angles(
     """Total joint angle (N,) [rad] of every link but the loop's passive ones: the commanded
     angle through the joint map (theta, offset; `JointTerms.commanded` where given), plus the
     theta error and the deflection."""
-    keys = structure.keys
     angles: dict[str, np.ndarray] = {}
-    for cl in structure.all_links():
-        if cl.source == "passive":
-            continue
-        angle = _commanded(cl, q) if commanded is None else commanded[cl.name]
-        angles[cl.name] = angle + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
+    for cl, name, theta_key in structure._driven:
+        angle = _commanded(cl, q) if commanded is None else commanded[name]
+        angles[name] = angle + e.get(theta_key, 0.0) + deflection.get(name, 0.0)
     return angles
 
 
@@ -810,7 +825,7 @@ def _close_loop(
     cz = structure.closure
     if cz is None:
         return {}, {}
-    links = {cl.name: cl for cl in structure.chain}
+    links = structure._by_name
     ua, crank = cz.upper_arm, links[cz.crank]
     coupler, lever = links[cz.coupler], links[cz.lever]
     closure_d: dict[str, np.ndarray] = {}
@@ -878,8 +893,7 @@ def _chain_frames(
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
     cz = structure.closure
-    links_all = structure._links_all
-    th = np.stack([angles[cl.name] for cl in links_all])
+    th = np.array([angles[name] for name in structure._link_names])
     cos, sin = np.cos(th), np.sin(th)
     CT = chain_batch.link_matrices(*_link_values(structure, e))
     L = len(structure.chain)
@@ -981,7 +995,7 @@ def _through_closure(
     cz = structure.closure
     if not closure_d or cz is None:
         return np.empty((0, 6, n))
-    slot = {cl.name: k for k, cl in enumerate(structure.chain)}
+    slot = structure._slot
     theta_k = COL_KINDS.index("theta")
     D = np.stack(list(closure_d.values()))  # (keys, N, 2)
     c3, c4 = cols[theta_k, :, slot[cz.coupler]], cols[theta_k, :, slot[cz.lever]]
@@ -1005,9 +1019,9 @@ def _jacobian_columns(
     J's transposed view (len(jacobian), 6, N), in which the
     screws' rows are (no second Jacobian-sized array)."""
     n = p.shape[0]
-    slot = {cl.name: k for k, cl in enumerate(structure.chain)}
+    slot = structure._slot
     theta_k = COL_KINDS.index("theta")
-    on_chain = set(slot)
+    on_chain = slot
     zero6 = np.zeros((6, n))
     gcols = structure._gravity_columns
 
