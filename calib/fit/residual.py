@@ -137,29 +137,84 @@ class _Whitened:
         Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
         return Kc[np.ix_(self.g, self.g)] * (self.P @ self.P.T)
 
-    def eig(self, length: float) -> tuple[np.ndarray, np.ndarray]:
+    def eig(self, length: float) -> _Eig:
         """K~ = U diag(lam) U^T. Without lever arms (one probe) the six components are
-        independent: one eigendecomposition per component (36 times cheaper than the whole)."""
-        K = self.kernel(length)
+        independent: one eigendecomposition per component (36 times cheaper than the whole),
+        each of its own kernel block, and U kept as those blocks (`_Eig`)."""
         # a measurement that sees both the turn and the shift (a lever arm) couples them
         coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
                               & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
         if coupled:
-            lam, U = np.linalg.eigh(K)
-            return np.maximum(lam, 0.0), U
-        n = len(self.z)
-        U = np.zeros((n, n))
-        lam = np.zeros(n)
-        col = 0
+            lam, U = np.linalg.eigh(self.kernel(length))
+            return _Eig([(np.arange(len(self.z)), np.maximum(lam, 0.0), U)], len(self.z))
+        Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
+        parts = []
+        shared: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         for c in range(6):
             m = np.flatnonzero(self.comp == c)
             if m.size == 0:
                 continue
-            lc, Uc = np.linalg.eigh(K[np.ix_(m, m)])
-            U[m, col : col + m.size] = Uc
-            lam[col : col + m.size] = np.maximum(lc, 0.0)
+            gm, Pm = self.g[m], self.P[m]
+            v = Pm[:, c]  # each measurement sees its own component alone (uncoupled)
+            if np.all(v == v[0]) and np.count_nonzero(Pm) == np.count_nonzero(v):
+                # the same sigma throughout: K~ of the component is v^2 times the
+                # configurations' kernel, whose eigenvectors the components measured at the
+                # same configurations share (one eigendecomposition for all six)
+                key = gm.tobytes()
+                if key not in shared:
+                    shared[key] = np.linalg.eigh(Kc[np.ix_(gm, gm)])
+                l0, Uc = shared[key]
+                lc = v[0] ** 2 * l0
+            else:
+                lc, Uc = np.linalg.eigh(Kc[np.ix_(gm, gm)] * (Pm @ Pm.T))
+            parts.append((m, np.maximum(lc, 0.0), Uc))
+        return _Eig(parts, len(self.z))
+
+
+class _Eig:
+    """K~'s eigendecomposition as independent parts: (the measurements m, eigenvalues lam_m,
+    eigenvectors U_m (len(m), len(m))); one part when the components are coupled. `lam`: all
+    the eigenvalues, in part order (U, never formed whole, is the parts block-diagonally)."""
+
+    def __init__(self, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n: int) -> None:
+        self.parts = parts
+        self.n = n
+        self.lam = np.concatenate([lam for _, lam, _ in parts])
+
+    def solve(self, inv: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """U diag(inv) U^T z, part by part; inv (n,) in the order of `lam`."""
+        out = np.empty_like(z)
+        col = 0
+        for m, _, Um in self.parts:
+            out[m] = Um @ (inv[col : col + m.size] * (Um.T @ z[m]))
             col += m.size
-        return lam, U
+        return out
+
+    def blocks(self, inv: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """[U diag(inv) U^T] restricted to each row of idx (b, s) of measurement indices:
+        (b, s, s). Entries of different parts are zero; within a part, the products of its
+        eigenvectors' rows (a diagonal where each block has at most one measurement of it)."""
+        b, s = idx.shape
+        HB = np.zeros((b, s, s))
+        col = 0
+        where = np.full(self.n, -1)
+        for m, _, Um in self.parts:
+            inv_m = inv[col : col + m.size]
+            col += m.size
+            where[:] = -1
+            where[m] = np.arange(m.size)
+            pos = where[idx]  # (b, s): row of Um, -1 outside the part
+            mine = pos >= 0
+            per_block = mine.sum(axis=1)
+            if per_block.max(initial=0) <= 1:  # the diagonal entries alone
+                d = (Um**2) @ inv_m
+                bi, si = np.nonzero(mine)
+                HB[bi, si, si] = d[pos[bi, si]]
+                continue
+            X = np.zeros((b, s, m.size))
+            X[mine] = Um[pos[mine]]
+            HB += np.matmul(X * inv_m, X.swapaxes(1, 2))
+        return HB
 
 
 def _nearest(centres: np.ndarray, q: np.ndarray, skip_self: bool = False) -> np.ndarray:
@@ -184,19 +239,18 @@ class Choice:
 
 
 def _block_loo(
-    w: _Whitened, U: np.ndarray, lam: np.ndarray, rho: float, t_self: np.ndarray
+    w: _Whitened, eig: _Eig, rho: float, t_self: np.ndarray
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Leave-one-configuration-out residuals e (n,) whitened (the taper of each configuration's
     distance to the others applied), and each block's [H^-1]_BB (for Mahalanobis scores):
     e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T."""
-    inv = 1.0 / (lam + rho)
-    alpha = U @ (inv * (U.T @ w.z))
+    inv = 1.0 / (eig.lam + rho)
+    alpha = eig.solve(inv, w.z)
     e = np.empty_like(w.z)
     hinv_blocks: list[np.ndarray] = [np.empty((0, 0))] * len(w.blocks)
     for _size, ks in w.by_size.items():
         idx = np.stack([w.blocks[k] for k in ks])  # (b, s)
-        UB = U[idx]  # (b, s, n)
-        HB = np.einsum("bsn,n,btn->bst", UB, inv, UB)
+        HB = eig.blocks(inv, idx)
         eB = np.linalg.solve(HB, alpha[idx][..., None])[..., 0]
         zB = w.z[idx]
         e[idx] = zB - t_self[ks][:, None] * (zB - eB)
@@ -219,10 +273,10 @@ def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
     none = Choice(None, None, float(stat(_row_errors(w, w.z))))
     tried = [none]
     for length in LENGTHS:
-        lam, U = w.eig(length)
+        eig = w.eig(length)
         t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / length)
         for rho in RHOS:
-            e, _ = _block_loo(w, U, lam, rho, t_self)
+            e, _ = _block_loo(w, eig, rho, t_self)
             tried.append(Choice(length, rho, float(stat(_row_errors(w, e)))))
     best = min(tried, key=lambda c: c.score)
     if best.score > (1.0 - MIN_GAIN) * none.score:  # not worth its variance: none
@@ -426,11 +480,11 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
         np.add.at(s2, w.row, w.z**2)
         return s2, k_row, best
     assert best.rho is not None
-    lam, U = w.eig(best.length)
+    eig = w.eig(best.length)
     t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / best.length)
-    _, hinv = _block_loo(w, U, lam, best.rho, t_self)
-    inv = 1.0 / (lam + best.rho)
-    alpha = U @ (inv * (U.T @ w.z))
+    _, hinv = _block_loo(w, eig, best.rho, t_self)
+    inv = 1.0 / (eig.lam + best.rho)
+    alpha = eig.solve(inv, w.z)
     tau2 = float(w.z @ alpha) / len(w.z)
     s2 = np.zeros(w.n_rows)
     for k, B in enumerate(w.blocks):
