@@ -1825,6 +1825,97 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
     ),
+    Mutation(
+        "chain-batch-wrong-column",
+        "the batched chain turns each frame's x axis by its own x instead of its y (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    np.add(work[0, 0], work[1, 1], out=Gr_i[0])",
+                "    np.add(work[0, 0], work[1, 0], out=Gr_i[0])",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-a-for-d",
+        "the batched chain moves each origin by d along x' and a along z (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = a, d, 1.0",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = d, a, 1.0",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-upper-arm-after-crank",
+        "the loop's upper arm hangs off the frame after the crank, not before it (issue 29)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,",
+                "        chain_batch.step(G[k + 1], cos[L], sin[L], CT[L], np.empty_like(G[0]),"
+                " ua,",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
+    ),
+    Mutation(
+        "parameter-major-gradient-misread",
+        "the normal equations' gradient pairs the Jacobian's rows with the wrong residuals "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "            return Jwt @ rw.T.reshape(-1)",
+                "            return Jwt @ rw.reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "chunked-gradient-misread",
+        "the chunked normal equations pair the Jacobian's rows with the wrong residuals (issue 29)",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "neighbour-eigenbasis-unscaled",
+        "the components' shared kernel eigenbasis is used without each one's sigma (issue 29)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "                lc = v[0] ** 2 * l0",
+                "                lc = l0",
+            ),
+        ),
+        (
+            "tests/test_fast_path.py::test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks",
+        ),
+    ),
+    Mutation(
+        "neighbour-blocks-wrong-row",
+        "the held-out blocks read the diagonal of H^-1 at the block's index, not the row's "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "                HB[bi, si, si] = d[pos[bi, si]]",
+                "                HB[bi, si, si] = d[bi]",
+            ),
+        ),
+        (
+            "tests/test_fast_path.py::test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks",
+        ),
+    ),
 )
 
 

@@ -124,3 +124,47 @@ def test_batched_chain_equals_a_product_of_dh_matrices():
             want = want @ _dh(th[i, p], d[i], a[i], alpha[i], beta[i])
             np.testing.assert_allclose(F[i + 1, p], want, atol=1e-14)
         np.testing.assert_allclose(chain_batch.poses(G[-1], T)[p], want @ T, atol=1e-14)
+
+
+def _rows(n: int, reps: int, lever: float, sigmas: str):
+    from calib.fit.residual import Rows
+
+    rng = np.random.default_rng(5)
+    q = np.repeat(rng.uniform(-2, 2, (n, 6)), reps, axis=0)
+    N = q.shape[0]
+    w = np.tile([1e3] * 3 + [2e4] * 3, (N, 1))
+    if sigmas == "rows":  # sigmas vary by row: no component shares an eigenbasis
+        w[::3, 3:] *= 2.0
+    elif sigmas == "column":  # x measured twice as well as y and z: shared, scaled by 4
+        w[:, 3] *= 2.0
+    lev = lever * rng.normal(size=(N, 3))
+    return Rows(q, 1e-4 * rng.normal(size=(N, 6)), w, lev)
+
+
+@pytest.mark.parametrize(
+    "n,reps,lever,sigmas",
+    [(30, 1, 0.0, "even"), (30, 1, 0.0, "rows"), (30, 1, 0.0, "column"), (12, 3, 0.1, "even")],
+)
+def test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks(n, reps, lever, sigmas):
+    """The neighbour scores' eigendecomposition by parts (one probe: per component, shared
+    where the sigmas agree; several targets: whole) against the dense kernel it decomposes,
+    and its held-out blocks against the dense [U diag(inv) U^T] restricted to each block."""
+    from calib.fit.residual import _Whitened
+
+    w = _Whitened(_rows(n, reps, lever, sigmas))
+    eig = w.eig(0.4)
+    nz = len(w.z)
+    U = np.zeros((nz, nz))
+    col = 0
+    for m, _, Um in eig.parts:
+        U[m, col : col + m.size] = Um
+        col += m.size
+    K = w.kernel(0.4)
+    np.testing.assert_allclose(U @ np.diag(eig.lam) @ U.T, K, atol=1e-12 * np.abs(K).max())
+    inv = 1.0 / (eig.lam + 0.3)
+    H = U @ np.diag(inv) @ U.T
+    idx = np.stack([b for b in w.blocks if len(b) == len(w.blocks[0])])
+    HB = eig.blocks(inv, idx)
+    for k, b in enumerate(idx):
+        np.testing.assert_allclose(HB[k], H[np.ix_(b, b)], atol=1e-12 * np.abs(H).max())
+    np.testing.assert_allclose(eig.solve(inv, w.z), H @ w.z, atol=1e-12 * np.abs(H @ w.z).max())
