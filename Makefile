@@ -68,8 +68,8 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix .
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_fit.py
-	$(BIN)/python benchmarks/bench_scale.py
+	$(BIN)/python benchmarks/bench_fit.py --quick
+	$(BIN)/python benchmarks/bench_scale.py --sizes 100000 --no-whole
 	$(BIN)/python benchmarks/bench_models.py
 	$(BIN)/python benchmarks/bench_sweep.py
 	$(BIN)/python benchmarks/bench_equilibrium.py

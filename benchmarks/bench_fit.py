@@ -1,7 +1,12 @@
 """Benchmark: time per fit of `parallelogram+compliance`, against scipy's least_squares on the
 same residual, in one run: with a finite-difference Jacobian (what a user would otherwise
 write) and given the project's own analytic Jacobian (what scipy's solver costs by itself);
-then fit time and peak memory from 30 to 100,000 poses.
+then fit time and peak memory from 30 to 100,000 poses, each time per pose beside the
+arithmetic limit (FLOP_PER_POSE at this machine's one-thread BLAS speed, measured here).
+
+The fits compared with scipy run without outlier rejection (scipy has none, and the default
+rejection's neighbour scores, a Gaussian process over the poses, cost far more than the fit:
+their time is reported on its own line, `default_with_rejection_ms`).
 
     python benchmarks/bench_fit.py [--quick] [--out benchmarks/results/bench_fit.json]
 
@@ -14,7 +19,6 @@ import argparse
 import datetime as dt
 import json
 import os
-import platform
 import statistics
 import time
 import tracemalloc
@@ -23,7 +27,14 @@ from pathlib import Path
 import numpy as np
 import scipy
 import scipy.optimize
-from campaigns import SIGMA_POS, SIGMA_ROT, campaign  # benchmarks/campaigns.py
+from campaigns import (  # benchmarks/campaigns.py
+    FLOP_PER_POSE,
+    SIGMA_POS,
+    SIGMA_ROT,
+    blas_rate,
+    campaign,
+    machine,
+)
 from threadpoolctl import threadpool_limits
 
 from calib.fit.identify import identify, pose_residuals, register
@@ -71,13 +82,16 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
     and minima of each."""
     run_fd = scipy_fit(model, q, P, R)
     run_an = scipy_fit(model, q, P, R, analytic=True)
-    cal = identify(model, q, P, R)  # warm-up
+    cal = identify(model, q, P, R, robust=False)  # warm-up
     res, res_an = run_fd(), run_an()
-    ours, fd, an = [], [], []
+    ours, fd, an, default = [], [], [], []
     for _ in range(rounds):
+        t0 = time.perf_counter()
+        identify(model, q, P, R)  # the default: with the outlier rejection's scores
+        default.append(time.perf_counter() - t0)
         for _ in range(10):
             t0 = time.perf_counter()
-            cal = identify(model, q, P, R)
+            cal = identify(model, q, P, R, robust=False)
             ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         res = run_fd()
@@ -107,21 +121,24 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
         "scipy_analytic_cost": float(res_an.cost),
         "speedup_vs_analytic": med(an) / med(ours),
         "speedup_vs_analytic_of_minima": min(an) / min(ours),
+        "default_with_rejection_ms": med(default) * 1e3,
         "rounds": rounds,
     }
 
 
-def scaling(sizes: list[int]) -> list[dict[str, float]]:
-    """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc)."""
+def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
+    """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc);
+    the time per pose over the arithmetic limit `limit_us` [us per pose]."""
     rows = []
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)
-        identify(model, q[: min(n, 200)], P[: min(n, 200)], R[: min(n, 200)])  # warm-up
-        t0 = time.perf_counter()
-        cal = identify(model, q, P, R)
-        elapsed = time.perf_counter() - t0
+        warm = min(n, 200)
+        identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
+        t0, c0 = time.perf_counter(), time.process_time()
+        cal = identify(model, q, P, R, robust=False)
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
         tracemalloc.start()
-        identify(model, q, P, R)
+        identify(model, q, P, R, robust=False)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         rows.append(
@@ -131,10 +148,18 @@ def scaling(sizes: list[int]) -> list[dict[str, float]]:
                 "peak_MiB": peak / 2**20,
                 "iterations": cal.iterations,
                 "us_per_pose": elapsed / n * 1e6,
+                "cpu_us_per_pose": cpu / n * 1e6,
+                # by the CPU time: on a shared machine the wall time counts other processes
+                "times_arithmetic_limit": cpu / n * 1e6 / limit_us,
                 "bytes_per_pose": peak / n,
             }
         )
-        print(f"  {n:>7d} poses: {elapsed * 1e3:9.1f} ms, peak {peak / 2**20:8.1f} MiB", flush=True)
+        print(
+            f"  {n:>7d} poses: {elapsed * 1e3:9.1f} ms ({elapsed / n * 1e6:.1f} us/pose; CPU "
+            f"{cpu / n * 1e6:.1f} us/pose, {cpu / n * 1e6 / limit_us:.1f}x the limit), "
+            f"peak {peak / 2**20:8.1f} MiB",
+            flush=True,
+        )
     return rows
 
 
@@ -146,6 +171,10 @@ def main() -> None:
         "--blas-threads", type=int, default=1, help="BLAS threads for the scipy fit (default 1)"
     )
     args = ap.parse_args()
+    start = machine()
+    rate = blas_rate()
+    limit_us = FLOP_PER_POSE / rate * 1e6
+    print(f"one-thread BLAS {rate / 1e9:.1f} Gflop/s: the arithmetic limit {limit_us:.2f} us/pose")
     model, q, P, R = campaign(90)
     # Both fits with the same BLAS threading: identify() limits itself to one thread, and on
     # this 2-core machine scipy's threads spinning against any other process made it up to 5x
@@ -157,17 +186,13 @@ def main() -> None:
         [30, 100, 1000, 10000] if args.quick else [30, 100, 300, 1000, 3000, 10000, 30000, 100000]
     )
     print("scaling:")
-    rows = scaling(sizes)
+    rows = scaling(sizes, limit_us)
     result = {
         "benchmark": "bench_fit",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "scipy": scipy.__version__,
-        },
+        "machine": {**start, "scipy": scipy.__version__, "load_average_end": os.getloadavg()},
+        "blas_flops": rate,
+        "arithmetic_limit_us_per_pose": limit_us,
         "fit_90_poses": {"model": model.name, "parameters": len(model.parameters), **f},
         "scaling": rows,
     }
@@ -197,6 +222,22 @@ def main() -> None:
     print(
         f"| speed-up over scipy with the analytic Jacobian | {f['speedup_vs_analytic']:.1f}x "
         f"| {f['speedup_vs_analytic_of_minima']:.1f}x |"
+    )
+    print(
+        f"| calib default fit, with the outlier rejection's neighbour scores "
+        f"| {f['default_with_rejection_ms']:.1f} ms | |"
+    )
+    big = rows[-1]
+    print()
+    print("| ratio (this run) | measured | target |")
+    print("|---|---:|---:|")
+    print(f"| fit vs scipy given the same Jacobian, 90 poses (medians) "
+          f"| {f['speedup_vs_analytic']:.2f}x | 5x |")  # fmt: skip
+    print(f"| CPU time per pose / arithmetic limit, {big['poses']:,} poses "
+          f"| {big['times_arithmetic_limit']:.1f}x | at most 5x |")  # fmt: skip
+    print(
+        f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
+        f"end, {os.cpu_count()} CPUs, {start['date']})"
     )
     print(
         f"(final cost: ours {f['ours_cost']:.6f}, scipy with finite differences "

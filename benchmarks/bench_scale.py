@@ -3,11 +3,15 @@
 to 100,000 poses, with the whole Jacobian at once (`chunk` above the pose count), with the
 parameters of both compared.
 
-    python benchmarks/bench_scale.py [--quick] [--sizes 10000,100000,1000000]
+    python benchmarks/bench_scale.py [--quick] [--sizes 10000,100000,1000000] [--no-whole]
                                      [--out benchmarks/results/bench_scale.json]
 
 Peak memory is what tracemalloc sees allocated during the fit (numpy reports its arrays to it),
-beyond the inputs; the target is 100 MiB at 100,000 poses. Prints a markdown table and writes
+beyond the inputs; the target is 100 MiB at 100,000 poses. Time per pose (wall and CPU) beside
+the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the one-thread BLAS speed
+measured in the same run); the target is at most 5x it at 100,000 poses. The fits run without
+outlier rejection (its neighbour scores, a Gaussian process over the poses, grow as the cube of
+the poses: 3.5 s of CPU at 1,000 poses). Prints a markdown table and writes
 the numbers as JSON (machine and date included).
 """
 
@@ -17,14 +21,13 @@ import argparse
 import datetime as dt
 import json
 import os
-import platform
 import resource
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
-from campaigns import campaign  # benchmarks/campaigns.py
+from campaigns import FLOP_PER_POSE, blas_rate, campaign, machine  # benchmarks/campaigns.py
 
 from calib.fit.identify import identify
 from calib.fit.normal_equations import CHUNK_POSES
@@ -35,14 +38,16 @@ WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this mach
 def measure(model, q, P, R, chunk: int) -> tuple[dict[str, float], np.ndarray]:
     """One fit under tracemalloc: seconds, peak MiB, iterations; and the parameters."""
     tracemalloc.start()
-    t0 = time.perf_counter()
-    cal = identify(model, q, P, R, chunk=chunk)
-    elapsed = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    cal = identify(model, q, P, R, chunk=chunk, robust=False)
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     n = q.shape[0]
     row = {
         "seconds": elapsed,
+        "us_per_pose": elapsed / q.shape[0] * 1e6,
+        "cpu_us_per_pose": cpu / q.shape[0] * 1e6,
         "peak_MiB": peak / 2**20,
         "bytes_per_pose": peak / n,
         "iterations": cal.iterations,
@@ -57,24 +62,32 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="10,000 and 100,000 poses only")
     ap.add_argument("--sizes", help="comma-separated pose counts (default 10k, 100k, 1M)")
     ap.add_argument("--out", default="benchmarks/results/bench_scale.json")
+    ap.add_argument(
+        "--no-whole", action="store_true", help="chunked only (no whole-Jacobian comparison)"
+    )
     args = ap.parse_args()
     sizes = [10_000, 100_000] if args.quick else [10_000, 100_000, 1_000_000]
     if args.sizes:
         sizes = [int(s) for s in args.sizes.split(",")]
+    start = machine()
+    limit_us = FLOP_PER_POSE / blas_rate() * 1e6
     warm = campaign(200, seed=9)
-    identify(*warm)
+    identify(*warm, robust=False)
     rows = []
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)
         inputs = (q.nbytes + P.nbytes + R.nbytes) / 2**20
         row, x = measure(model, q, P, R, CHUNK_POSES)
         row |= {"poses": n, "chunk": CHUNK_POSES, "inputs_MiB": inputs}
+        row["times_arithmetic_limit"] = row["cpu_us_per_pose"] / limit_us
         print(
-            f"  {n:>8d} poses by chunks of {CHUNK_POSES}: {row['seconds']:8.1f} s, "
+            f"  {n:>8d} poses by chunks of {CHUNK_POSES}: {row['seconds']:8.1f} s "
+            f"({row['us_per_pose']:.1f} us/pose; CPU {row['cpu_us_per_pose']:.1f} us/pose, "
+            f"{row['times_arithmetic_limit']:.1f}x the limit of {limit_us:.2f}), "
             f"peak {row['peak_MiB']:7.1f} MiB (inputs {inputs:.0f} MiB)",
             flush=True,
         )
-        if n <= WHOLE_UP_TO:
+        if n <= WHOLE_UP_TO and not args.no_whole:
             whole, x_whole = measure(model, q, P, R, n)
             row["whole"] = whole
             row["relative_difference_of_parameters"] = float(
@@ -92,13 +105,8 @@ def main() -> None:
     result = {
         "benchmark": "bench_scale",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "load_average": os.getloadavg(),
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-        },
+        "machine": {**start, "load_average_end": os.getloadavg()},
+        "arithmetic_limit_us_per_pose": limit_us,
         "model": "parallelogram+compliance",
         "process_max_rss_MiB": max_rss,
         "sizes": rows,
@@ -107,12 +115,18 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print()
-    print("| poses | chunked: time | peak memory | whole Jacobian: time | peak memory |")
-    print("|---:|---:|---:|---:|---:|")
+    print("| poses | chunked: time | CPU per pose / limit | peak memory | whole Jacobian: time "
+          "| peak memory |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         w = r.get("whole")
         tail = f"{w['seconds']:.1f} s | {w['peak_MiB']:.0f} MiB" if w else "- | -"
-        print(f"| {r['poses']:,} | {r['seconds']:.1f} s | {r['peak_MiB']:.0f} MiB | {tail} |")
+        print(
+            f"| {r['poses']:,} | {r['seconds']:.1f} s | {r['times_arithmetic_limit']:.1f}x "
+            f"| {r['peak_MiB']:.0f} MiB | {tail} |"
+        )
+    print(f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
+          f"end, {start['date']})")  # fmt: skip
     print(f"(process peak RSS {max_rss:.0f} MiB; wrote {out})")
 
 

@@ -21,6 +21,42 @@ from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 SIGMA_POS, SIGMA_ROT = 0.05e-3, math.radians(0.01)
 PIECE = 10_000  # poses made at a time
+# The arithmetic of a fit of this campaign per pose (issue 29: ~4.5 Mflop for the 90-pose
+# fit, its Jacobians and normal equations), against which the time per pose is judged
+FLOP_PER_POSE = 4.5e6 / 90
+
+
+def blas_rate(rows: int = 12_288, columns: int = 37, repeats: int = 20) -> float:
+    """The machine's one-thread BLAS speed [flop/s] on the fit's own product, a normal matrix
+    J^T J of a chunk's Jacobian (rows x columns), the best of `repeats`."""
+    import time
+
+    from threadpoolctl import threadpool_limits
+
+    J = np.random.default_rng(0).normal(size=(columns, rows))
+    best = math.inf
+    with threadpool_limits(limits=1, user_api="blas"):
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            J @ J.T
+            best = min(best, time.perf_counter() - t0)
+    return 2.0 * rows * columns * columns / best
+
+
+def machine() -> dict:
+    """Platform, CPU count, load average (1, 5, 15 min) and the date, for every result."""
+    import datetime as dt
+    import os
+    import platform
+
+    return {
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
 
 
 def campaign(n: int, seed: int = 0) -> tuple[Model, np.ndarray, np.ndarray, np.ndarray]:
