@@ -48,13 +48,18 @@ def scipy_fit(model, q, P, R, analytic: bool = False):
     nominal = model.evaluate(q, np.zeros(len(model.parameters))).poses
     w = np.array([1 / SIGMA_ROT] * 3 + [1 / SIGMA_POS] * 3)
 
+    spent: list[float] = []  # seconds in calib's model evaluations, this run
+
     def run() -> scipy.optimize.OptimizeResult:
+        spent.clear()
         B, T = register(nominal, P, R, np.ones(len(q), bool))
         cache: dict[str, np.ndarray] = {}
 
         def evaluate(x: np.ndarray) -> None:
             if "x" not in cache or not np.array_equal(cache["x"], x):
+                t0 = time.perf_counter()
                 ev = model.evaluate(q, x, base_T=B, tool_T=T, jacobian=analytic)
+                spent.append(time.perf_counter() - t0)
                 cache["x"] = x.copy()
                 cache["r"] = (pose_residuals(ev.poses, P, R) * w).ravel()
                 if analytic:
@@ -73,6 +78,7 @@ def scipy_fit(model, q, P, R, analytic: bool = False):
             fun, np.zeros(len(model.parameters)), jac=jac if analytic else "2-point"
         )
 
+    run.spent = spent  # type: ignore[attr-defined]
     return run
 
 
@@ -84,7 +90,7 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
     run_an = scipy_fit(model, q, P, R, analytic=True)
     cal = identify(model, q, P, R, robust=False)  # warm-up
     res, res_an = run_fd(), run_an()
-    ours, fd, an, default = [], [], [], []
+    ours, fd, an, default, solver = [], [], [], [], []
     for _ in range(rounds):
         t0 = time.perf_counter()
         identify(model, q, P, R)  # the default: with the outlier rejection's scores
@@ -100,6 +106,7 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
             t0 = time.perf_counter()
             res_an = run_an()
             an.append(time.perf_counter() - t0)
+            solver.append(an[-1] - sum(run_an.spent))
     med = statistics.median
     return {
         "ours_ms": med(ours) * 1e3,
@@ -122,6 +129,10 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
         "speedup_vs_analytic": med(an) / med(ours),
         "speedup_vs_analytic_of_minima": min(an) / min(ours),
         "default_with_rejection_ms": med(default) * 1e3,
+        # scipy's time outside calib's model evaluations (its solver, the residuals, the
+        # registration): our fit can be at most this over our time faster than scipy's
+        # solver alone, whatever our evaluations cost
+        "scipy_analytic_outside_evaluations_ms": med(solver) * 1e3,
         "rounds": rounds,
     }
 
@@ -222,6 +233,10 @@ def main() -> None:
     print(
         f"| speed-up over scipy with the analytic Jacobian | {f['speedup_vs_analytic']:.1f}x "
         f"| {f['speedup_vs_analytic_of_minima']:.1f}x |"
+    )
+    print(
+        "| scipy given the analytic Jacobian: its time outside calib's evaluations "
+        f"| {f['scipy_analytic_outside_evaluations_ms']:.1f} ms | |"
     )
     print(
         f"| calib default fit, with the outlier rejection's neighbour scores "
