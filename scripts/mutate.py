@@ -1916,6 +1916,19 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_fast_path.py::test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks",
         ),
     ),
+    Mutation(
+        "fold-workers-out-of-order",
+        "h4 crossvalidate --workers reports the folds in another order than the serial run "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/fold_workers.py",
+                "        for f in futures:",
+                "        for f in reversed(futures):",
+            ),
+        ),
+        ("tests/test_crossvalidate.py::test_folds_on_dask_workers_equal_the_serial_run",),
+    ),
 )
 
 

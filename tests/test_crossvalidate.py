@@ -397,3 +397,28 @@ def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
         assert main([*common, "--model", model, "--leave-one-out"]) == 0
         pooled = json.loads(capsys.readouterr().out)["pooled"]["held_out"]["position_mm"]
         assert (pooled["mean"], pooled["max"]) == pytest.approx(loo, abs=6e-4)
+
+
+def test_folds_on_dask_workers_equal_the_serial_run(smr_campaign, robot):
+    """`--workers 2`: the folds on two Dask worker processes give the serial run's every
+    number (the report's JSON equal), in fold order, with progress called in fold order.
+    Catches folds gathered out of order, a fold run twice or dropped, workers that fit with
+    other options. (A process test: it starts a local cluster, a few seconds.)"""
+    from calib.fit.identify import FitOptions
+    from calib.fit.models import make_model
+
+    data = read_dataset(smr_campaign, robot.joint_columns)
+    model = make_model("serial", robot)
+    bounds = (0.01, math.radians(1.0))
+    seen: list[int] = []
+    runs = {
+        w: crossvalidation.crossvalidate(
+            model, data, FitOptions(prior=True), bounds, k=4, seed=1, workers=w,
+            progress=(lambda r, n: seen.append(r.fold)) if w else None,
+        )  # fmt: skip
+        for w in (None, 2)
+    }
+    assert seen == [1, 2, 3, 4]
+    serial, parallel = (json.dumps(runs[w].to_dict(), sort_keys=True) for w in (None, 2))
+    assert parallel == serial
+    assert [f.fold for f in runs[2].folds] == [1, 2, 3, 4]

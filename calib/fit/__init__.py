@@ -10,7 +10,8 @@
 - `plausibility`: the joint rule, units and quaternion checks, doubts about a fit; `check`:
   everything wrong with a dataset before any fit (`h4 check`). Both register the data on the
   robot, so they sit with the fit.
-- `crossvalidation`: held-out errors by configuration folds (`h4 crossvalidate`);
+- `crossvalidation`: held-out errors by configuration folds (`h4 crossvalidate`), run on Dask
+  workers by `fold_workers`;
   `model_choice`: several models on the same folds, compared, one chosen (`--model A,B`).
 - `evaluation`: residual statistics of predicted against measured poses (`h4 evaluate`).
 - `statistics`: confidence intervals and orderings over repeated studies (seeds).

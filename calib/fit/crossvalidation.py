@@ -410,23 +410,32 @@ def crossvalidate(
     notes: tuple[str, ...] = (),
     register: tuple[str, ...] = (),
     folds: np.ndarray | None = None,
+    workers: int | None = None,
 ) -> CrossValidation:
     """K-fold cross-validation of `model` on a checked dataset (read, in the joint limits,
     its measurements checked, as `h4 calibrate` has them before fitting): the folds of
     assign_folds(data, k, seed, in_order) (k None: leave one configuration out), refused by
     check_targets, then run_fold for each, `progress(result, K)` after each. folds: each
     row's fold, already made by assign_folds with these k, seed and in_order (a comparison of
-    models runs every model on the very same folds, `calib.fit.model_choice`)."""
+    models runs every model on the very same folds, `calib.fit.model_choice`). workers: run
+    the folds on a LocalCluster of that many Dask worker processes (`calib.fit.fold_workers`;
+    the same results, in the same order); None or 1: one after the other here."""
     if folds is None:
         folds = assign_folds(data, k, seed, in_order)
     check_targets(data, folds)
     n = int(folds.max()) + 1
-    results = []
-    for f in range(n):
-        result = run_fold(model, data, folds == f, f + 1, options, bounds, register)
-        if progress is not None:
-            progress(result, n)
-        results.append(result)
+    calls = [(model, data, folds == f, f + 1, options, bounds, register) for f in range(n)]
+    if workers is not None and workers > 1:
+        from calib.fit.fold_workers import run_folds
+
+        results = run_folds(run_fold, calls, workers, progress)
+    else:
+        results = []
+        for args in calls:
+            result = run_fold(*args)
+            if progress is not None:
+                progress(result, n)
+            results.append(result)
     return CrossValidation(
         model=model.name, path=data.path, k=n, seed=None if k is None or in_order else seed,
         in_order=in_order, leave_one_out=k is None, folds=tuple(results), notes=notes,
