@@ -411,13 +411,12 @@ def test_folds_on_dask_workers_equal_the_serial_run(smr_campaign, robot):
     model = make_model("serial", robot)
     bounds = (0.01, math.radians(1.0))
     seen: list[int] = []
-    runs = {
-        w: crossvalidation.crossvalidate(
-            model, data, FitOptions(prior=True), bounds, k=4, seed=1, workers=w,
-            progress=(lambda r, n: seen.append(r.fold)) if w else None,
-        )  # fmt: skip
-        for w in (None, 2)
-    }
+    runs = {}
+    for w in (None, 2):
+        progress = (lambda r, n: seen.append(r.fold)) if w else None
+        runs[w] = crossvalidation.crossvalidate(
+            model, data, FitOptions(prior=True), bounds, k=4, seed=1, workers=w, progress=progress
+        )
     assert seen == [1, 2, 3, 4]
     serial, parallel = (json.dumps(runs[w].to_dict(), sort_keys=True) for w in (None, 2))
     assert parallel == serial
