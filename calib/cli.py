@@ -210,7 +210,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     cv = crossvalidate(
         model, data, _fit_options(args), _bounds(args, robot),
         k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
-        progress=_fold_progress, notes=notes, register=register,
+        progress=_fold_progress, notes=notes, register=register, workers=_workers(args),
     )  # fmt: skip
     if not cv.fitted:
         raise CalibError(f"{data.path}: every fold failed; fold 1: {cv.folds[0].error}")
@@ -223,6 +223,14 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     warnings = [f"fold {f.fold}: {d}" for f in cv.doubtful for d in f.doubts]
     warnings += [f"fold {f.fold} failed: {f.error}" for f in cv.failed]
     return _report_doubts(warnings)
+
+
+def _workers(args: argparse.Namespace) -> int | None:
+    """--workers N (at least 1; 1: the folds one after the other, as without it)."""
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise CalibError(f"--workers must be at least 1, got {workers}")
+    return workers
 
 
 def _register_frames(args: argparse.Namespace) -> tuple[str, ...]:
@@ -1216,6 +1224,13 @@ def _add_crossvalidate(sub: Any) -> None:
         help="score each fold as after a new set-up: these frames (base, tool, targets) "
         "registered on half of its held-out configurations predict the other half, the "
         "calibration and the baseline alike",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="run the folds on N local Dask worker processes (the same results; default: "
+        "one after the other)",
     )
     _add_fit_flags(p)
     p.set_defaults(func=_crossvalidate)
