@@ -186,6 +186,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     from calib.fit.models import make_model
     from calib.robot.description import load_robot
 
+    workers = _workers(args)
     outputs = {}
     if args.out:
         outputs = {"report": Path(args.out) / "crossvalidation.json",
@@ -210,7 +211,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     cv = crossvalidate(
         model, data, _fit_options(args), _bounds(args, robot),
         k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
-        progress=_fold_progress, notes=notes, register=register, workers=_workers(args),
+        progress=_fold_progress, notes=notes, register=register, workers=workers,
     )  # fmt: skip
     if not cv.fitted:
         raise CalibError(f"{data.path}: every fold failed; fold 1: {cv.folds[0].error}")
