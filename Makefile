@@ -71,10 +71,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py --quick
 	$(BIN)/python benchmarks/bench_scale.py --sizes 100000 --no-whole
 	$(BIN)/python benchmarks/bench_models.py
-	$(BIN)/python benchmarks/bench_sweep.py
+	$(BIN)/python benchmarks/bench_sweep.py --seeds 0-7
 	$(BIN)/python benchmarks/bench_equilibrium.py
-	$(BIN)/python benchmarks/bench_compensate.py
-	$(BIN)/python benchmarks/bench_pose_selection.py
+	$(BIN)/python benchmarks/bench_compensate.py --quick
+	$(BIN)/python benchmarks/bench_pose_selection.py --quick
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
 
