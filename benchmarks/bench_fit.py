@@ -37,7 +37,8 @@ from campaigns import (  # benchmarks/campaigns.py
 )
 from threadpoolctl import threadpool_limits
 
-from calib.fit.identify import identify, pose_residuals, register
+from calib.fit.identify import identify
+from calib.fit.rigid import pose_residuals, register
 
 
 def scipy_fit(model, q, P, R, analytic: bool = False):

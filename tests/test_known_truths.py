@@ -15,13 +15,15 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.design.selection import Constraints
+from calib.design.criteria import Constraints
+from calib.fit.calibration import Calibration
 from calib.fit.gauss_newton import Iteration
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.fit.robust import ALPHA, outliers, pose_scores
 from calib.robot.description import load_robot
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from calib.use.export import summary_markdown
 from tests.conftest import probe_frame, random_q, tracker_frame
 from tests.handmodel import HandRobot, forward

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError
+from calib.fit.calibration import calibration_from_dict
 from calib.fit.identifiability import check_complete_minimal
-from calib.fit.identify import calibration_from_dict, identify
+from calib.fit.identify import identify
 from calib.fit.models import ModelNotApplicableError, make_model, models_for
 from calib.robot.description import load_robot
 from calib.robot.gravity import parameters_from_bodies, serial_gravity_model
@@ -50,7 +51,8 @@ def test_torques_are_mujocos_gravity_forces(name):
     the joint's axis, the masses before a joint counted in its torque, a moment about the
     wrong axis, the payload left out."""
     from testbed.export_mjcf import twin_bodies
-    from testbed.model import build_true_robot, joint_values, layout, physics_for
+    from testbed.model import joint_values, layout, physics_for
+    from testbed.model_build import build_true_robot
 
     robot = load_robot(name)
     true = build_true_robot(robot, {}, physics_for(robot))
@@ -193,7 +195,7 @@ def test_payload_change_moves_the_flange_terms_exactly():
     joint's deflection by exactly the payload's gravity torque over the joint's stiffness
     (computed here from the frames: (o_flange + R com - o_axis) x up . z over k), and nothing
     else of the pose at zero payload change."""
-    from calib.use.compensation import Payload, payload_joints, with_payload
+    from calib.use.payload import Payload, payload_joints, with_payload
 
     robot = load_robot("abb_irb120")
     model = make_model("serial+gravity", robot)

@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 import rerun.blueprint as rrb
 
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from calib.robot.kinematics import evaluate
@@ -22,7 +23,8 @@ from calib.robot.sampling import random_configurations
 from testbed import paper
 from testbed.equilibrium import solve_equilibrium
 from testbed.experiments.runner import RunContext, paper_robot_only, register
-from testbed.model import build_true_robot, physics_for
+from testbed.model import physics_for
+from testbed.model_build import build_true_robot
 from testbed.recording import (
     frame_scene,
     legend_markdown,
