@@ -11,7 +11,7 @@ beyond the inputs; the target is 100 MiB at 100,000 poses. Time per pose (wall a
 the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the one-thread BLAS speed
 measured in the same run); the target is at most 5x it at 100,000 poses. The fits run without
 outlier rejection (its neighbour scores, a Gaussian process over the poses, grow as the cube of
-the poses: 3.5 s of CPU at 1,000 poses). Prints a markdown table and writes
+the poses: 12 s of CPU at 1,000 poses). Prints a markdown table and writes
 the numbers as JSON (machine and date included).
 """
 

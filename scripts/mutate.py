@@ -856,12 +856,32 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/residual.py",
-                "    best = min(tried, key=lambda c: c.score)",
-                "    best = min(tried[1:], key=lambda c: c.score)",
+                "    k = min(range(len(tried)), key=lambda i: tried[i].score)",
+                "    k = min(range(1, len(tried)), key=lambda i: tried[i].score)",
             ),
             Edit("calib/fit/residual.py", "MIN_GAIN = 0.02 ", "MIN_GAIN = -1.0 "),
+            Edit(
+                "calib/fit/residual.py",
+                "    if not robust and none.score - best.score <= gain_standard_error(",
+                "    if False and none.score - best.score <= gain_standard_error(",
+            ),
         ),
         ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
+    ),
+    Mutation(
+        "residual-gain-within-its-scatter",
+        "a correction whose inner gain is within one standard error is chosen, and predicts a "
+        "held-out configuration worse than the model alone (issue 31, item 4; real FANUC data)",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "    if not robust and none.score - best.score <= gain_standard_error(",
+                "    if False and none.score - best.score <= gain_standard_error(",
+            ),
+        ),
+        (
+            "tests/test_residual.py::test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction",
+        ),
     ),
     Mutation(
         "residual-not-checked-on-load",
@@ -1902,35 +1922,6 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
-    ),
-    Mutation(
-        "neighbour-eigenbasis-unscaled",
-        "the components' shared kernel eigenbasis is used without each one's sigma (issue 29)",
-        (
-            Edit(
-                "calib/fit/residual.py",
-                "                lc = v[0] ** 2 * l0",
-                "                lc = l0",
-            ),
-        ),
-        (
-            "tests/test_fast_path.py::test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks",
-        ),
-    ),
-    Mutation(
-        "neighbour-blocks-wrong-row",
-        "the held-out blocks read the diagonal of H^-1 at the block's index, not the row's "
-        "(issue 29)",
-        (
-            Edit(
-                "calib/fit/residual.py",
-                "                HB[bi, si, si] = d[pos[bi, si]]",
-                "                HB[bi, si, si] = d[bi]",
-            ),
-        ),
-        (
-            "tests/test_fast_path.py::test_kernel_eigenparts_rebuild_the_kernel_and_its_held_out_blocks",
-        ),
     ),
     Mutation(
         "fold-workers-out-of-order",

@@ -16,7 +16,10 @@ on the calibration rows' residuals, each row whitened by its measurement sigma:
 - l and rho are chosen by leave-one-configuration-out inside the calibration rows (closed form,
   every target of a configuration held out together), among LENGTHS x RHOS and "no correction":
   the choice with the smallest mean whitened error of the held-out rows. When no correction
-  beats none by MIN_GAIN, the correction is zero (`active` False), and says so.
+  beats none by MIN_GAIN, and by more than one standard error of that gain (the gain's
+  scatter over the configurations: on the real FANUC campaign with serial+compliance, one of
+  36 leave-one-out folds chose a 2.9 % gain whose standard error was 4.8 %, and predicted its
+  held-out configuration 11 % worse), the correction is zero (`active` False), and says so.
 - it never extrapolates: the correction is multiplied by a taper of the distance d (in units of
   l) from the query to the nearest calibration configuration, 1 up to D_INSIDE, 0 from D_OUTSIDE
   (a half cosine between). Queries beyond D_INSIDE are reported (`Correction.outside`).
@@ -131,90 +134,60 @@ class _Whitened:
         for k, b in enumerate(self.blocks):
             sizes.setdefault(len(b), []).append(k)
         self.by_size = {s: np.array(ks) for s, ks in sizes.items()}
+        # a measurement that sees both the turn and the shift (a lever arm) couples them;
+        # without (one probe) the six components are independent
+        self.coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
+                                   & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
+        # independent components, each seen once per configuration: every [H^-1]_BB diagonal
+        self._eig: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.separable = not self.coupled and all(
+            len(np.unique(self.comp[b])) == len(b) for b in self.blocks
+        )
 
     def kernel(self, length: float) -> np.ndarray:
         """K~ (n, n) of the whitened measurements (tau = 1)."""
         Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
         return Kc[np.ix_(self.g, self.g)] * (self.P @ self.P.T)
 
-    def eig(self, length: float) -> _Eig:
-        """K~ = U diag(lam) U^T. Without lever arms (one probe) the six components are
-        independent: one eigendecomposition per component (36 times cheaper than the whole),
-        each of its own kernel block, and U kept as those blocks (`_Eig`)."""
-        # a measurement that sees both the turn and the shift (a lever arm) couples them
-        coupled = bool(np.any(np.any(self.P[:, :3] != 0.0, axis=1)
-                              & np.any(self.P[:, 3:] != 0.0, axis=1)))  # fmt: skip
-        if coupled:
+    def eig(self, length: float) -> tuple[np.ndarray, np.ndarray]:
+        """K~ = U diag(lam) U^T (kept: `choose` and the scores of the length it chose share
+        it). Without lever arms (one probe) the six components are independent: one
+        eigendecomposition per component (36 times cheaper than the whole)."""
+        if length not in self._eig:
+            self._eig[length] = self._decompose(length)
+        return self._eig[length]
+
+    def _decompose(self, length: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.coupled:
             lam, U = np.linalg.eigh(self.kernel(length))
-            return _Eig([(np.arange(len(self.z)), np.maximum(lam, 0.0), U)], len(self.z))
+            return np.maximum(lam, 0.0), U
+        # each component's block of K~ alone (the whole n x n kernel is most of the time at
+        # 1,000 poses and never needed here)
         Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
-        parts = []
+        n = len(self.z)
+        U = np.zeros((n, n))
+        lam = np.zeros(n)
+        col = 0
+        # a component whose measurements share one weight has K~_cc = p^2 Kc(g, g): components
+        # on the same configurations share the eigenvectors of Kc(g, g), their eigenvalues scaled
         shared: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         for c in range(6):
             m = np.flatnonzero(self.comp == c)
             if m.size == 0:
                 continue
+            p = self.P[m, c]
             gm, Pm = self.g[m], self.P[m]
-            v = Pm[:, c]  # each measurement sees its own component alone (uncoupled)
-            if np.all(v == v[0]) and np.count_nonzero(Pm) == np.count_nonzero(v):
-                # the same sigma throughout: K~ of the component is v^2 times the
-                # configurations' kernel, whose eigenvectors the components measured at the
-                # same configurations share (one eigendecomposition for all six)
+            if np.all(p == p[0]):
                 key = gm.tobytes()
                 if key not in shared:
-                    shared[key] = np.linalg.eigh(Kc[np.ix_(gm, gm)])
-                l0, Uc = shared[key]
-                lc = v[0] ** 2 * l0
+                    shared[key] = np.linalg.eigh(Kc[np.ix_(gm, gm)] * (Pm @ Pm.T) / p[0] ** 2)
+                lc, Uc = shared[key][0] * p[0] ** 2, shared[key][1]
             else:
                 lc, Uc = np.linalg.eigh(Kc[np.ix_(gm, gm)] * (Pm @ Pm.T))
-            parts.append((m, np.maximum(lc, 0.0), Uc))
-        return _Eig(parts, len(self.z))
-
-
-class _Eig:
-    """K~'s eigendecomposition as independent parts: (the measurements m, eigenvalues lam_m,
-    eigenvectors U_m (len(m), len(m))); one part when the components are coupled. `lam`: all
-    the eigenvalues, in part order (U, never formed whole, is the parts block-diagonally)."""
-
-    def __init__(self, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n: int) -> None:
-        self.parts = parts
-        self.n = n
-        self.lam = np.concatenate([lam for _, lam, _ in parts])
-
-    def solve(self, inv: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """U diag(inv) U^T z, part by part; inv (n,) in the order of `lam`."""
-        out = np.empty_like(z)
-        col = 0
-        for m, _, Um in self.parts:
-            out[m] = Um @ (inv[col : col + m.size] * (Um.T @ z[m]))
+            U[m, col : col + m.size] = Uc
+            lam[col : col + m.size] = np.maximum(lc, 0.0)
             col += m.size
-        return out
-
-    def blocks(self, inv: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """[U diag(inv) U^T] restricted to each row of idx (b, s) of measurement indices:
-        (b, s, s). Entries of different parts are zero; within a part, the products of its
-        eigenvectors' rows (a diagonal where each block has at most one measurement of it)."""
-        b, s = idx.shape
-        HB = np.zeros((b, s, s))
-        col = 0
-        where = np.full(self.n, -1)
-        for m, _, Um in self.parts:
-            inv_m = inv[col : col + m.size]
-            col += m.size
-            where[:] = -1
-            where[m] = np.arange(m.size)
-            pos = where[idx]  # (b, s): row of Um, -1 outside the part
-            mine = pos >= 0
-            per_block = mine.sum(axis=1)
-            if per_block.max(initial=0) <= 1:  # the diagonal entries alone
-                d = (Um**2) @ inv_m
-                bi, si = np.nonzero(mine)
-                HB[bi, si, si] = d[pos[bi, si]]
-                continue
-            X = np.zeros((b, s, m.size))
-            X[mine] = Um[pos[mine]]
-            HB += np.matmul(X * inv_m, X.swapaxes(1, 2))
-        return HB
+        return lam, U
 
 
 def _nearest(centres: np.ndarray, q: np.ndarray, skip_self: bool = False) -> np.ndarray:
@@ -239,18 +212,29 @@ class Choice:
 
 
 def _block_loo(
-    w: _Whitened, eig: _Eig, rho: float, t_self: np.ndarray
+    w: _Whitened,
+    U: np.ndarray,
+    lam: np.ndarray,
+    rho: float,
+    t_self: np.ndarray,
+    squares: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Leave-one-configuration-out residuals e (n,) whitened (the taper of each configuration's
     distance to the others applied), and each block's [H^-1]_BB (for Mahalanobis scores):
-    e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T."""
-    inv = 1.0 / (eig.lam + rho)
-    alpha = eig.solve(inv, w.z)
+    e_B = [H^-1]_BB^-1 (H^-1 z)_B, H = K~ + rho I = U diag(lam + rho) U^T. squares: U * U,
+    when the caller keeps it over several rho (separable rows only)."""
+    inv = 1.0 / (lam + rho)
+    alpha = U @ (inv * (U.T @ w.z))
+    if w.separable:  # [H^-1]_BB diagonal (U is block-diagonal by component): its diagonal alone
+        h = (U * U if squares is None else squares) @ inv
+        e = w.z - t_self[w.g] * (w.z - alpha / h)
+        return e, [h[b] for b in w.blocks]  # the diagonals
     e = np.empty_like(w.z)
     hinv_blocks: list[np.ndarray] = [np.empty((0, 0))] * len(w.blocks)
     for _size, ks in w.by_size.items():
         idx = np.stack([w.blocks[k] for k in ks])  # (b, s)
-        HB = eig.blocks(inv, idx)
+        UB = U[idx]  # (b, s, n)
+        HB = (UB * inv) @ UB.transpose(0, 2, 1)  # a batched product (einsum's was 10x slower)
         eB = np.linalg.solve(HB, alpha[idx][..., None])[..., 0]
         zB = w.z[idx]
         e[idx] = zB - t_self[ks][:, None] * (zB - eB)
@@ -268,20 +252,40 @@ def _row_errors(w: _Whitened, e: np.ndarray) -> np.ndarray:
 
 def choose(w: _Whitened, robust: bool = False) -> tuple[Choice, list[Choice]]:
     """The candidate with the smallest mean (robust: median) held-out whitened row error, and
-    every candidate tried (the first: no correction)."""
+    every candidate tried (the first: no correction). A correction is chosen only when it
+    beats none by MIN_GAIN and (the mean) by more than one standard error of the gain
+    (`gain_standard_error`): a gain within the configurations' scatter is not evidence."""
     stat = np.median if robust else np.mean
-    none = Choice(None, None, float(stat(_row_errors(w, w.z))))
-    tried = [none]
+    errors_none = _row_errors(w, w.z)
+    none = Choice(None, None, float(stat(errors_none)))
+    tried, errors = [none], [errors_none]
     for length in LENGTHS:
-        eig = w.eig(length)
+        lam, U = w.eig(length)
         t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / length)
+        squares = U * U if w.separable else None
         for rho in RHOS:
-            e, _ = _block_loo(w, eig, rho, t_self)
-            tried.append(Choice(length, rho, float(stat(_row_errors(w, e)))))
-    best = min(tried, key=lambda c: c.score)
+            e, _ = _block_loo(w, U, lam, rho, t_self, squares)
+            errors.append(_row_errors(w, e))
+            tried.append(Choice(length, rho, float(stat(errors[-1]))))
+    k = min(range(len(tried)), key=lambda i: tried[i].score)
+    best = tried[k]
     if best.score > (1.0 - MIN_GAIN) * none.score:  # not worth its variance: none
-        best = none
+        return none, tried
+    if not robust and none.score - best.score <= gain_standard_error(w, errors_none, errors[k]):
+        return none, tried
     return best, tried
+
+
+def gain_standard_error(w: _Whitened, before: np.ndarray, after: np.ndarray) -> float:
+    """The standard error of the mean gain (before - after) over the rows (N_rows,), the
+    rows of one configuration taken together (they are held out together, and share its
+    error): sqrt(M) std(D_g) / N for the configurations' summed gains D_g (M of them)."""
+    of_row = np.zeros(w.n_rows, dtype=int)
+    of_row[w.row] = w.g  # every row has a measurement
+    D = np.bincount(of_row, weights=before - after, minlength=len(w.centres))
+    if len(D) < 2:
+        return math.inf
+    return math.sqrt(len(D)) * float(np.std(D, ddof=1)) / len(before)
 
 
 # --- the correction ---------------------------------------------------------------------------
@@ -480,15 +484,15 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
         np.add.at(s2, w.row, w.z**2)
         return s2, k_row, best
     assert best.rho is not None
-    eig = w.eig(best.length)
+    lam, U = w.eig(best.length)
     t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / best.length)
-    _, hinv = _block_loo(w, eig, best.rho, t_self)
-    inv = 1.0 / (eig.lam + best.rho)
-    alpha = eig.solve(inv, w.z)
+    _, hinv = _block_loo(w, U, lam, best.rho, t_self)
+    inv = 1.0 / (lam + best.rho)
+    alpha = U @ (inv * (U.T @ w.z))
     tau2 = float(w.z @ alpha) / len(w.z)
     s2 = np.zeros(w.n_rows)
     for k, B in enumerate(w.blocks):
-        HB = hinv[k]
+        HB = hinv[k] if hinv[k].ndim == 2 else np.diag(hinv[k])  # separable: the diagonal
         aB = alpha[B]
         # the whole configuration out: e = HB^-1 a, cov tau^2 HB^-1: e^T cov^-1 e = a^T HB^-1 a
         sb = float(aB @ np.linalg.solve(HB, aB)) / tau2
