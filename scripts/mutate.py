@@ -1958,6 +1958,81 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("calib/fit/rigid.py", "    if np.linalg.cond(N) > 1e12:", "    if False:"),),
         ("tests/test_palletizer.py", "-k", "registration"),
     ),
+    Mutation(
+        "chain-batch-wrong-column",
+        "the batched chain turns each frame's x axis by its own x instead of its y (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    np.add(work[0, 0], work[1, 1], out=Gr_i[0])",
+                "    np.add(work[0, 0], work[1, 0], out=Gr_i[0])",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-a-for-d",
+        "the batched chain moves each origin by d along x' and a along z (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = a, d, 1.0",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = d, a, 1.0",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-upper-arm-after-crank",
+        "the loop's upper arm hangs off the frame after the crank, not before it (issue 29)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,",
+                "        chain_batch.step(G[k + 1], cos[L], sin[L], CT[L], np.empty_like(G[0]),"
+                " ua,",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
+    ),
+    Mutation(
+        "parameter-major-gradient-misread",
+        "the normal equations' gradient pairs the Jacobian's rows with the wrong residuals "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "            return Jwt @ rw.T.reshape(-1)",
+                "            return Jwt @ rw.reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "chunked-gradient-misread",
+        "the chunked normal equations pair the Jacobian's rows with the wrong residuals (issue 29)",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "fold-workers-out-of-order",
+        "h4 crossvalidate --workers reports the folds in another order than the serial run "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/fold_workers.py",
+                "        for f in futures:",
+                "        for f in reversed(futures):",
+            ),
+        ),
+        ("tests/test_crossvalidate.py::test_folds_on_dask_workers_equal_the_serial_run",),
+    ),
 )
 
 
