@@ -370,7 +370,7 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
-def _warn_outside(cal: Any, q: Any, labels: list[str], what: str) -> None:
+def _warn_outside(cal: Any, q: Any, labels: Any, what: str) -> None:
     """One warning line on stderr naming the rows whose joints leave the ranges the
     calibration covered (calib.fit.coverage); the exit status is not changed."""
     from calib.fit.coverage import outside_warning
@@ -829,7 +829,7 @@ def _in_order(command: str, usage: str, params: str, data: str) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
     from calib.data.dataset import read_dataset
     from calib.data.outputs import finite_json
-    from calib.fit.evaluation import pose_error_stats, public_stats
+    from calib.fit.evaluation import error_stats, predicted_errors, public_stats
     from calib.fit.identify import load_calibration
     from calib.fit.plausibility import dataset_into_limits
 
@@ -840,22 +840,20 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.split and not args.register:  # --register splits itself: frames, then statistics
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
-    _warn_outside(cal, data.q, [data.row_label(i) for i in range(len(data))], data.path)
+    _warn_outside(cal, data.q, data.row_label, data.path)
     if args.register:  # issue 30: a later set-up's frames fitted, the robot kept
         return _evaluate_registered(args, cal, data)
     from calib.errors import SingularConfigurationError
     from calib.fit.registration import check_same_set_up
 
-    try:
-        predicted = cal.predict_targets(data.q, _row_targets(cal, data))
-        check_same_set_up(cal, data)
+    try:  # by chunks of rows (issue 24): a million rows in bounded memory
+        errors = predicted_errors(cal, data, _row_targets(cal, data))
+        check_same_set_up(cal, data, misfit=errors.median_position())
     except SingularConfigurationError as exc:
         if exc.pose is None:
             raise
         raise exc.named(f"{data.path}: {data.row_label(exc.pose)}") from None
-    stats = public_stats(
-        pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
-    )
+    stats = public_stats(error_stats(errors))
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
     correction = _correction_report(cal, data)

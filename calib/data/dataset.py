@@ -10,14 +10,17 @@ without quaternion columns, carries a position only. Inside, everything is SI.
 
 from __future__ import annotations
 
+import codecs
 import csv
 import io
+import itertools
 import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -101,56 +104,83 @@ SPLIT_VALUES = ("calibration", "validation")
 _SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "vertical bars"}
 
 
-def _decode(path: Path, raw: bytes) -> str:
-    """The text of a file that must be UTF-8 (a UTF-8 byte-order mark is accepted and dropped);
-    anything else is refused, naming the encoding it looks like."""
-    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
-        raise InputFormatError(
-            f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
-            path=str(path), detail="encoding",
-        )  # fmt: skip
-    if b"\x00" in raw:
-        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
-        raise InputFormatError(
-            f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its mark)",
-            path=str(path), detail="encoding", row=line,
-        )  # fmt: skip
+BLOCK_BYTES = 1 << 20  # bytes of a file looked at a time for its encoding
+ROWS_PER_CHUNK = 10_000  # rows of a dataset parsed at a time (~11 MB of cells as strings)
+CHUNK_ENV = "H4_ROWS_PER_CHUNK"  # overrides ROWS_PER_CHUNK (tests: a 50-row file in chunks)
+
+
+def rows_per_chunk(size: int | None = None) -> int:
+    """Rows a reader or an evaluation takes at a time: `size`, else the environment's
+    H4_ROWS_PER_CHUNK, else ROWS_PER_CHUNK. CalibError for anything but a positive count."""
+    text = os.environ.get(CHUNK_ENV) if size is None else str(size)
+    if text is None:
+        return ROWS_PER_CHUNK
     try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise CalibError(f"{CHUNK_ENV} must be a positive number of rows, got {text!r}")
+    return value
+
+
+def spans(n: int, size: int | None = None) -> Iterator[slice]:
+    """Slices of rows_per_chunk(size) rows covering range(n), in order (the last one short)."""
+    step = rows_per_chunk(size)
+    for start in range(0, n, step):
+        yield slice(start, min(start + step, n))
+
+
+def _check_encoding(path: Path) -> None:
+    """Refuse a file that is not UTF-8 text (a UTF-8 byte-order mark is accepted), naming the
+    encoding it looks like and the row; read a block at a time. A NUL byte anywhere is named
+    before an invalid UTF-8 byte anywhere, as the whole file's check did."""
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    newlines = 0
+    bad: tuple[int, int] | None = None  # (line, byte) of the first invalid UTF-8
+    with open(path, "rb") as fh:
+        block = fh.read(BLOCK_BYTES)
+        if block.startswith((b"\xff\xfe", b"\xfe\xff")):
+            raise InputFormatError(
+                f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
+                path=str(path), detail="encoding",
+            )  # fmt: skip
+        while True:
+            nul = block.find(b"\x00")
+            if nul >= 0:
+                line = newlines + block.count(b"\n", 0, nul) + 1
+                raise InputFormatError(
+                    f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its "
+                    "mark)",
+                    path=str(path), detail="encoding", row=line,
+                )  # fmt: skip
+            if bad is None:
+                pending = decoder.getstate()[0]
+                try:
+                    decoder.decode(block, final=not block)
+                except UnicodeDecodeError as exc:
+                    data = pending + block  # what the decoder was given
+                    bad = (newlines + data.count(b"\n", 0, exc.start) + 1, data[exc.start])
+            if not block:
+                break
+            newlines += block.count(b"\n")
+            block = fh.read(BLOCK_BYTES)
+    if bad is not None:
+        line, byte = bad
         raise InputFormatError(
-            f"{path}: row {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}; Latin-1 or "
+            f"{path}: row {line}: not UTF-8 text (byte 0x{byte:02x}; Latin-1 or "
             "Windows-1252?): save the file as UTF-8",
             path=str(path), detail="encoding", row=line,
-        ) from None  # fmt: skip
+        )  # fmt: skip
 
 
-def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
-    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
-    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
-    path = Path(path)
-    if not path.is_file():
-        raise CalibError(f"{path}: no such file", path=str(path))
-    text = _decode(path, path.read_bytes())
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            msg = f"{path}: empty file (expected a header row)"
-            raise CalibError(msg, path=str(path)) from None
-        records = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
-    except csv.Error as exc:
-        raise InputFormatError(
-            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
-            path=str(path), detail="csv", row=reader.line_num,
-        ) from None  # fmt: skip
+def _header_error(path: Path, header: list[str]) -> InputFormatError | None:
+    """What is wrong with a header as a table's: the columns separated by something else than
+    commas, a duplicated column name (None: nothing)."""
     if len(header) == 1:
         for sep, name in _SEPARATORS.items():
             if sep in header[0]:
-                raise InputFormatError(
+                return InputFormatError(
                     f"{path}: the columns are separated by {name} ({sep!r}), not commas: "
                     "save the file as comma-separated values",
                     path=str(path), detail="separator",
@@ -158,12 +188,74 @@ def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]
     seen: dict[str, int] = {}
     for j, h in enumerate(header):
         if h in seen:
-            raise InputFormatError(
+            return InputFormatError(
                 f"{path}: column {h} appears twice in the header (columns {seen[h] + 1} and "
                 f"{j + 1}): which one holds the data is ambiguous",
                 path=str(path), detail="duplicate column", column=h,
             )  # fmt: skip
         seen[h] = j
+    return None
+
+
+Records = Iterator[tuple[int, list[str]]]
+
+
+def stream_table(path: str | Path) -> tuple[list[str], Records]:
+    """read_table a row at a time: the header (names stripped, not yet checked: see
+    `_header_error`) and an iterator of the non-empty rows with their lines, which raises
+    InputFormatError at malformed CSV. The file's encoding is checked first, whole."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibError(f"{path}: no such file", path=str(path))
+    _check_encoding(path)
+    fh = open(path, encoding="utf-8-sig", newline="")
+    reader = csv.reader(fh)
+
+    def malformed(exc: csv.Error) -> InputFormatError:
+        return InputFormatError(
+            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
+            path=str(path), detail="csv", row=reader.line_num,
+        )  # fmt: skip
+
+    try:
+        header = [h.strip() for h in next(reader)]
+    except StopIteration:
+        fh.close()
+        raise CalibError(f"{path}: empty file (expected a header row)", path=str(path)) from None
+    except csv.Error as exc:
+        fh.close()
+        raise malformed(exc) from None
+
+    def records() -> Records:
+        with fh:
+            try:
+                for row in reader:
+                    if any(c.strip() for c in row):
+                        yield reader.line_num, row
+            except csv.Error as exc:
+                raise malformed(exc) from None
+
+    return header, records()
+
+
+def _raise_after(exc: CalibError, records: Records) -> NoReturn:
+    """Raise `exc` once the rest of the table has been read: malformed CSV anywhere in the
+    file is named first, as when the whole table was read before anything was checked."""
+    for _ in records:
+        pass
+    raise exc
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
+    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
+    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
+    path = Path(path)
+    header, stream = stream_table(path)
+    records = list(stream)
+    error = _header_error(path, header)
+    if error is not None:
+        raise error
     return header, records
 
 
@@ -261,36 +353,72 @@ def resolve_units(
     return Units(1.0 if unit == "m" else 1e-3, 1.0 if jrad else math.pi / 180.0, names)
 
 
-def read_dataset(
-    path: str | Path, columns: Sequence[str] = JOINT_COLUMNS, units: str | None = None
-) -> Dataset:
-    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
-    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
-    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
-    row and column."""
-    JOINT_COLUMNS = tuple(columns)
-    path = Path(path)
-    header, records = _read_rows(path)
-    u = resolve_units(path, header, JOINT_COLUMNS, units)
+@dataclass(frozen=True)
+class _Layout:
+    """Where a dataset file's columns are: its canonical header, the joint columns, the
+    units, whether it has quaternions, the other columns."""
+
+    path: Path
+    header: list[str]
+    joints: tuple[str, ...]
+    units: Units
+    with_quat: bool
+    extra_names: list[str]
+
+    @property
+    def col(self) -> dict[str, int]:
+        return {h: i for i, h in enumerate(self.header)}
+
+
+def _layout(path: Path, header: list[str], joints: tuple[str, ...], units: str | None) -> _Layout:
+    """The header's checks (a dataset's: units, required columns, a partial quaternion)."""
+    error = _header_error(path, header)
+    if error is not None:
+        raise error
+    u = resolve_units(path, header, joints, units)
     header = _canonical_header(header, u)
-    missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
+    missing = [c for c in joints + POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
             f"{path}: missing column {missing[0]} (required: "
-            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})",
+            f"{','.join(joints + POSE_COLUMNS)})",
             path=str(path), column=missing[0],
         )  # fmt: skip
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
-    if not records:
-        raise CalibError(f"{path}: no data rows")
-    col = {h: i for i, h in enumerate(header)}
+    extra_names = [h for h in header if h not in joints + POSE_COLUMNS]
+    return _Layout(path, header, joints, u, with_quat, extra_names)
+
+
+class _Interned:
+    """Shares the string objects of a column's repeated values (a split or target column's
+    few values a million times), up to LIMIT distinct values (a pose_id column: no sharing)."""
+
+    LIMIT = 1024
+
+    def __init__(self) -> None:
+        self.seen: dict[str, str] = {}
+
+    def __call__(self, value: str) -> str:
+        got = self.seen.get(value)
+        if got is not None:
+            return got
+        if len(self.seen) < self.LIMIT:
+            self.seen[value] = value
+        return value
+
+
+def _parse_rows(
+    lay: _Layout, records: list[tuple[int, list[str]]], interned: dict[str, _Interned]
+) -> Dataset:
+    """One chunk of a dataset's rows, checked (CalibError naming the file, row and column)."""
+    path, JOINT_COLUMNS, u, col = lay.path, lay.joints, lay.units, lay.col
+    header = lay.header
     n = len(records)
     q = np.empty((n, len(JOINT_COLUMNS)))
     pos = np.empty((n, 3))
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     has_rot = np.zeros(n, dtype=bool)
-    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
-    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    extra: dict[str, list[str]] = {h: [] for h in lay.extra_names}
     rows = np.empty(n, dtype=int)
     for k, (line, row) in enumerate(records):
         if len(row) != len(header):
@@ -302,7 +430,7 @@ def read_dataset(
         for j, c in enumerate(POSITION_COLUMNS):
             v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
             pos[k, j] = 1e-3 * v if u.position != 1.0 else v
-        if with_quat:
+        if lay.with_quat:
             cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
             if any(cells):
                 if not all(cells):
@@ -316,11 +444,82 @@ def read_dataset(
                     )
                 quat[k] = np.array(qq) / norm
                 has_rot[k] = True
-        for h in extra_names:
-            extra[h].append(row[col[h]])
-    if "split" in extra:
-        _check_split(path, extra["split"], rows.tolist())
+        for h in lay.extra_names:
+            extra[h].append(interned[h](row[col[h]]))
     return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
+
+
+def read_dataset_chunks(
+    path: str | Path,
+    columns: Sequence[str] = JOINT_COLUMNS,
+    units: str | None = None,
+    chunk: int | None = None,
+) -> Iterator[Dataset]:
+    """read_dataset a chunk of rows at a time (`rows_per_chunk(chunk)` rows, the last chunk
+    short), in memory that does not grow with the file. The refusals are read_dataset's, in
+    its order: malformed CSV anywhere before the header's mistakes, those before any row's,
+    the first bad row's before a `split` value's. A caller that writes or prints nothing
+    before the last chunk is therefore refused exactly as on the whole file."""
+    path = Path(path)
+    joints = tuple(columns)
+    header, records = stream_table(path)
+    try:
+        lay = _layout(path, header, joints, units)
+    except CalibError as exc:
+        _raise_after(exc, records)
+    size = rows_per_chunk(chunk)
+    interned = {h: _Interned() for h in lay.extra_names}
+    split_values: list[str] = []
+    split_lines: list[int] = []
+    seen = False
+    while True:
+        block = list(itertools.islice(records, size))
+        if not block:
+            break
+        seen = True
+        try:
+            part = _parse_rows(lay, block, interned)
+        except CalibError as exc:
+            _raise_after(exc, records)
+        if "split" in part.extra:
+            split_values += part.extra["split"]
+            split_lines += part.rows.tolist() if part.rows is not None else []
+        yield part
+    if not seen:
+        raise CalibError(f"{path}: no data rows")
+    if "split" in lay.extra_names:
+        _check_split(path, split_values, split_lines)
+
+
+def concatenate(parts: Sequence[Dataset]) -> Dataset:
+    """The rows of datasets read from one file (read_dataset_chunks), as one Dataset."""
+    first = parts[0]
+    if len(parts) == 1:
+        return first
+    rows = [p.rows for p in parts]
+    return Dataset(
+        q=np.concatenate([p.q for p in parts]),
+        positions=np.concatenate([p.positions for p in parts]),
+        rotations=np.concatenate([p.rotations for p in parts]),
+        has_orientation=np.concatenate([p.has_orientation for p in parts]),
+        extra={k: [v for p in parts for v in p.extra[k]] for k in first.extra},
+        rows=None if any(r is None for r in rows) else np.concatenate(rows),  # type: ignore[arg-type]
+        path=first.path,
+    )
+
+
+def read_dataset(
+    path: str | Path,
+    columns: Sequence[str] = JOINT_COLUMNS,
+    units: str | None = None,
+    chunk: int | None = None,
+) -> Dataset:
+    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
+    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
+    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
+    row and column. Read by chunks (read_dataset_chunks): what stays is the arrays, about 160
+    bytes a row, and the other columns' strings."""
+    return concatenate(list(read_dataset_chunks(path, columns, units, chunk)))
 
 
 def _canonical_header(header: list[str], u: Units) -> list[str]:
@@ -370,7 +569,6 @@ def dataset_csv(
 ) -> str:
     """The CSV text of a dataset: q (N, n) [rad] under the joint `columns`, poses (N, 4, 4)
     [m] or None (joints only)."""
-    import io
 
     JOINT_COLUMNS = tuple(columns)
     if q.shape[1] != len(JOINT_COLUMNS):

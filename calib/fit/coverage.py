@@ -11,6 +11,7 @@ naming the rows, where a configuration leaves them.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -57,16 +58,30 @@ def outside(ranges: dict[str, list[float]], columns: tuple[str, ...], q: np.ndar
     return out
 
 
-def outside_warning(cal: Any, q: np.ndarray, labels: list[str], what: str) -> str | None:
-    """One line naming the rows (labels) whose joints q leave the calibration's covered ranges
-    (None: all inside, or a PARAMS.json without `coverage`). `what`: how to name the file."""
+def outside_warning(
+    cal: Any,
+    q: np.ndarray,
+    labels: Sequence[str] | Callable[[int], str],
+    what: str,
+    chunk: int | None = None,
+) -> str | None:
+    """One line naming the rows (labels: a list, or row index -> label) whose joints q leave
+    the calibration's covered ranges (None: all inside, or a PARAMS.json without `coverage`).
+    `what`: how to name the file; the rows looked at by chunks (rows_per_chunk(chunk))."""
+    from calib.data.dataset import spans
+
     ranges = (cal.extra.get("coverage") or {}).get("joint_ranges_deg")
     if not ranges:
         return None
-    bad = np.flatnonzero(outside(ranges, tuple(cal.model.robot.joint_columns), q))
+    columns = tuple(cal.model.robot.joint_columns)
+    found = [
+        sl.start + np.flatnonzero(outside(ranges, columns, q[sl])) for sl in spans(len(q), chunk)
+    ]
+    bad = np.concatenate(found) if found else np.empty(0, int)
     if bad.size == 0:
         return None
-    named = ", ".join(labels[i] for i in bad[:MAX_NAMED_ROWS])
+    label = labels if callable(labels) else labels.__getitem__
+    named = ", ".join(label(int(i)) for i in bad[:MAX_NAMED_ROWS])
     more = f" and {bad.size - MAX_NAMED_ROWS} more" if bad.size > MAX_NAMED_ROWS else ""
     span = "; ".join(f"{c} {lo:.1f}..{hi:.1f}" for c, (lo, hi) in ranges.items())
     return (

@@ -1,8 +1,15 @@
-"""Residual statistics of predicted against measured poses, as `h4 evaluate --json` prints them."""
+"""Residual statistics of predicted against measured poses, as `h4 evaluate --json` prints them.
+
+The errors are computed a row at a time (`pose_errors`) and the statistics from them
+(`error_stats`), so that a big file is evaluated by chunks (`predicted_errors`): what stays is
+eight numbers a row, and the statistics are those of the whole file, bit for bit.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +24,73 @@ def _stats(values: np.ndarray, scale: float) -> dict[str, float | None]:
         return {"mean": None, "std": None, "max": None}
     v = values * scale
     return {"mean": float(np.mean(v)), "std": float(np.std(v)), "max": float(np.max(v))}
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    """The errors of each row: `position` (N,) [m]; of the rows with an orientation (M of
+    them): `angle` (M,) [rad] of R_meas R_pred^T, `rpy` (M, 3) the absolute roll-pitch-yaw
+    differences [rad], `error_rpy` (M, 3) the absolute roll, pitch, yaw of R_meas R_pred^T."""
+
+    position: np.ndarray
+    angle: np.ndarray
+    rpy: np.ndarray
+    error_rpy: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.position.shape[0])
+
+    def median_position(self) -> float:
+        """The median position error [m] (nan without rows)."""
+        return float(np.median(self.position)) if len(self) else math.nan
+
+
+def pose_errors(
+    predicted: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    has_orientation: np.ndarray | None = None,
+) -> PoseErrors:
+    """The PoseErrors of predicted (N, 4, 4) poses against measured positions (N, 3) [m] and
+    rotations (N, 3, 3) (has_orientation: (N,) which rows have one; default all)."""
+    n = predicted.shape[0]
+    has_rot = np.ones(n, dtype=bool) if has_orientation is None else np.asarray(has_orientation)
+    dp = np.linalg.norm(positions - predicted[:, :3, 3], axis=1)
+    dR = rotations[has_rot] @ np.swapaxes(predicted[has_rot, :3, :3], -1, -2)
+    angle = np.linalg.norm(rotvec_from_matrix(dR), axis=1)
+    rpy_m = rpy_from_matrix(rotations[has_rot])
+    rpy_p = rpy_from_matrix(predicted[has_rot, :3, :3])
+    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)
+    erpy = np.abs(rpy_from_matrix(dR))
+    return PoseErrors(dp, angle, drpy.reshape(-1, 3), erpy.reshape(-1, 3))
+
+
+def concatenate_errors(parts: Sequence[PoseErrors]) -> PoseErrors:
+    """The PoseErrors of consecutive chunks of rows, as one."""
+    if len(parts) == 1:
+        return parts[0]
+    return PoseErrors(
+        np.concatenate([p.position for p in parts]),
+        np.concatenate([p.angle for p in parts]),
+        np.concatenate([p.rpy for p in parts]).reshape(-1, 3),
+        np.concatenate([p.error_rpy for p in parts]).reshape(-1, 3),
+    )
+
+
+def error_stats(errors: PoseErrors) -> dict[str, Any]:
+    """The statistics of pose_error_stats from the rows' errors."""
+    deg = math.degrees(1.0)
+    dp, drpy, erpy = errors.position, errors.rpy, errors.error_rpy
+    return {
+        "n": len(errors),
+        "position_mm": _stats(dp, 1e3),
+        "orientation_deg": _stats(errors.angle, deg),
+        "rpy_deg": {k: _stats(drpy[:, i], deg) for i, k in enumerate(("roll", "pitch", "yaw"))},
+        "error_rpy_deg": {
+            k: _stats(erpy[:, i], deg) for i, k in enumerate(("roll", "pitch", "yaw"))
+        },
+        "per_pose_position_mm": (dp * 1e3).tolist(),
+    }
 
 
 def pose_error_stats(
@@ -35,26 +109,32 @@ def pose_error_stats(
     poses' angles, bounded by the orientation error whatever way the probe points), and
     "per_pose_position_mm": the position error of each pose.
     """
-    n = predicted.shape[0]
-    has_rot = np.ones(n, dtype=bool) if has_orientation is None else np.asarray(has_orientation)
-    dp = np.linalg.norm(positions - predicted[:, :3, 3], axis=1)
-    dR = rotations[has_rot] @ np.swapaxes(predicted[has_rot, :3, :3], -1, -2)
-    angle = np.linalg.norm(rotvec_from_matrix(dR), axis=1)
-    rpy_m = rpy_from_matrix(rotations[has_rot])
-    rpy_p = rpy_from_matrix(predicted[has_rot, :3, :3])
-    drpy = np.abs((rpy_m - rpy_p + np.pi) % (2 * np.pi) - np.pi)
-    erpy = np.abs(rpy_from_matrix(dR))
-    deg = math.degrees(1.0)
-    return {
-        "n": int(n),
-        "position_mm": _stats(dp, 1e3),
-        "orientation_deg": _stats(angle, deg),
-        "rpy_deg": {k: _stats(drpy[:, i], deg) for i, k in enumerate(("roll", "pitch", "yaw"))},
-        "error_rpy_deg": {
-            k: _stats(erpy[:, i], deg) for i, k in enumerate(("roll", "pitch", "yaw"))
-        },
-        "per_pose_position_mm": (dp * 1e3).tolist(),
-    }
+    return error_stats(pose_errors(predicted, positions, rotations, has_orientation))
+
+
+def predicted_errors(
+    cal: Any, data: Any, targets: Sequence[str], chunk: int | None = None
+) -> PoseErrors:
+    """The errors of calibration `cal`'s predictions (`predict_targets`; `targets`: the
+    target of each row, empty for a one-probe calibration) of a calib.data.dataset.Dataset's
+    rows, a chunk of rows at a time (calib.data.dataset.rows_per_chunk(chunk)): the memory of
+    a chunk's kinematics, whatever the number of rows. A SingularConfigurationError names
+    its pose as the dataset's row index."""
+    from calib.data.dataset import spans
+    from calib.errors import SingularConfigurationError
+
+    parts = []
+    for sl in spans(len(data), chunk):
+        try:
+            predicted = cal.predict_targets(data.q[sl], list(targets[sl]))
+        except SingularConfigurationError as exc:
+            raise exc.shifted(sl.start) from None
+        parts.append(
+            pose_errors(predicted, data.positions[sl], data.rotations[sl], data.has_orientation[sl])
+        )
+    if not parts:
+        return pose_errors(np.empty((0, 4, 4)), np.empty((0, 3)), np.empty((0, 3, 3)))
+    return concatenate_errors(parts)
 
 
 def public_stats(stats: dict[str, Any]) -> dict[str, Any]:

@@ -67,11 +67,14 @@ def joints_into_limits(
     q: np.ndarray,
     where: str = "joints",
     rows: np.ndarray | None = None,
+    radians: bool | None = None,
 ) -> np.ndarray:
     """The joint rule (module docstring): (N, J) joints [rad] with each value replaced by its
     representative inside the limits; values already inside are returned bit for bit.
 
-    where: the file (or "joints") to name in the error; rows: each row's line in it."""
+    where: the file (or "joints") to name in the error; rows: each row's line in it;
+    radians: whether the whole file's joints look like radians (the error's hint), when q is
+    one chunk of it (default: q's own)."""
     q = np.asarray(q, dtype=float)
     lo, hi = robot.lower, robot.upper
     wrapped, ok = representatives(robot, q)
@@ -81,7 +84,8 @@ def joints_into_limits(
         column = robot.joint_columns[j]
         value = math.degrees(q[i, j])
         limits = (math.degrees(lo[j]), math.degrees(hi[j]))
-        radians = looks_like_radians(np.degrees(q))
+        if radians is None:
+            radians = looks_like_radians(np.degrees(q))
         row = int(rows[i]) if rows is not None else i + 1
         hint = RADIANS_HINT if radians else ""
         raise JointLimitError(
@@ -130,12 +134,20 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
         )
 
 
-def dataset_into_limits(robot: Robot, data: Any) -> Any:
+def dataset_into_limits(robot: Robot, data: Any, chunk: int | None = None) -> Any:
     """A calib.data.dataset.Dataset with its joints by the joint rule (the same object if none
-    moved), after the loop's singularity (`check_loop`)."""
+    moved), after the loop's singularity (`check_loop`); by chunks of rows
+    (calib.data.dataset.rows_per_chunk(chunk)), the refusal that of the whole file."""
+    from calib.data.dataset import spans
+
     where = data.path or "dataset"
     check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
-    q = joints_into_limits(robot, data.q, where, data.rows)
+    lines = data.rows if data.rows is not None else np.arange(len(data)) + 1
+    q = np.empty_like(data.q)
+    for sl in spans(len(data), chunk):
+        _, ok = representatives(robot, data.q[sl])
+        radians = None if ok.all() else looks_like_radians(np.degrees(data.q))
+        q[sl] = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)
     if np.array_equal(q, data.q):
         return data
     return replace(data, q=q)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
-from calib.fit.evaluation import pose_error_stats, public_stats
+from calib.fit.evaluation import error_stats, predicted_errors, public_stats
 from calib.fit.identify import Calibration, pose_residuals
 from calib.fit.robust import ALPHA, outliers
 from calib.fit.targets import TARGET_COLUMN, has_target_columns, rows_from_dataset
@@ -400,17 +400,21 @@ class RegisteredEvaluation:
 
 
 def evaluate_registered(
-    cal: Calibration, data: Any, frames: Sequence[str], split: str | None = None
+    cal: Calibration,
+    data: Any,
+    frames: Sequence[str],
+    split: str | None = None,
+    chunk: int | None = None,
 ) -> RegisteredEvaluation:
     """The frames registered on the `split=calibration` rows of `data` when it has a split
     column (else on every row), the statistics on the rows of `split` (default validation;
-    without a split column every row)."""
+    without a split column every row), predicted by chunks of rows (`predicted_errors`)."""
     has_split = "split" in data.extra
     fit_rows = data.split("calibration") if has_split else data
     scored = data.split(split or "validation") if has_split else data.split(split or "")
     reg = register_dataset(cal, fit_rows, frames)
-    predicted = reg.calibration.predict_targets(scored.q, dataset_targets(cal, scored) or [])
-    stats = pose_error_stats(predicted, scored.positions, scored.rotations, scored.has_orientation)
+    errors = predicted_errors(reg.calibration, scored, dataset_targets(cal, scored) or [], chunk)
+    stats = error_stats(errors)
     in_sample = not has_split or (split or "validation") == "calibration"
     return RegisteredEvaluation(reg, public_stats(stats), scored, in_sample)
 
@@ -437,12 +441,16 @@ def cross_registered(cal: Calibration, data: Any, frames: Sequence[str]) -> np.n
     return out
 
 
-def check_same_set_up(cal: Calibration, data: Any, where: str | None = None) -> None:
+def check_same_set_up(
+    cal: Calibration, data: Any, where: str | None = None, misfit: float | None = None
+) -> None:
     """Refuse (NewSetUpError) a dataset measured in another set-up: its median position misfit
     above REFUSE_MISFIT and REFUSE_GAIN times lower once base and tool (base and targets, for
-    a calibration with targets) are registered; the message hints at --register."""
-    predicted = cal.predict_targets(data.q, dataset_targets(cal, data) or [])
-    misfit = float(np.median(np.linalg.norm(predicted[:, :3, 3] - data.positions, axis=1)))
+    a calibration with targets) are registered; the message hints at --register. `misfit`:
+    that median [m] when the caller has it (PoseErrors.median_position), else computed here."""
+    if misfit is None:
+        predicted = cal.predict_targets(data.q, dataset_targets(cal, data) or [])
+        misfit = float(np.median(np.linalg.norm(predicted[:, :3, 3] - data.positions, axis=1)))
     if not (np.isfinite(misfit) and misfit > REFUSE_MISFIT):
         return  # a calibration that predicts no finite pose: the statistics say so
     frames = ("base", "tool")
