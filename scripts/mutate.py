@@ -1278,8 +1278,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                "        if b in first and first[b][0] != k:",
-                "        if b in first:",
+                "    for i in np.flatnonzero(keys != keys[f]):",
+                "    for i in np.flatnonzero(np.arange(len(f)) != f):",
             ),
         ),
         CHECK_TESTS,
@@ -1302,8 +1302,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                '    h["configurations"] = len(set(keys))',
-                '    h["configurations"] = len(keys)',
+                '    h["configurations"] = int(configuration_ids(data).max()) + 1',
+                '    h["configurations"] = len(data)',
             ),
         ),
         CHECK_TESTS,
@@ -1761,10 +1761,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/registration.py",
-                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+                "    reg = register_dataset(cal, fit_rows, frames)\n    errors",
                 "    from calib.fit.fit_dataset import identify_dataset\n\n"
                 "    cal = replace(cal, x=identify_dataset(cal.model, fit_rows).x)\n"
-                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+                "    reg = register_dataset(cal, fit_rows, frames)\n    errors",
             ),
         ),
         ("tests/test_sessions.py",),
@@ -1824,6 +1824,45 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
+    ),
+    # --- issue 24 finding 14: evaluate and check by chunks of rows -------------------------
+    Mutation(
+        "chunk-boundary-drops-a-row",
+        "a big file's evaluation silently leaves out the last row of every chunk",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "        block = list(itertools.islice(records, size))\n        if not block:\n"
+                "            break\n        seen = True",
+                "        block = list(itertools.islice(records, size))[: max(size - 1, 1)]\n"
+                "        if not block:\n            break\n        seen = True",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "statistics-of-the-last-chunk",
+        "h4 evaluate's statistics are those of the last chunk of rows, not of the file",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "    if len(parts) == 1:\n        return parts[0]\n    return PoseErrors(",
+                "    if len(parts) >= 1:\n        return parts[-1]\n    return PoseErrors(",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "joint-limit-row-within-its-chunk",
+        "a joint outside its limits in a big file is named by its row within a chunk",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "        q[sl] = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)",
+                "        q[sl] = joints_into_limits(robot, data.q[sl], where, None, radians)",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
     ),
 )
 

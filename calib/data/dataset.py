@@ -491,21 +491,23 @@ def read_dataset_chunks(
         _check_split(path, split_values, split_lines)
 
 
-def concatenate(parts: Sequence[Dataset]) -> Dataset:
-    """The rows of datasets read from one file (read_dataset_chunks), as one Dataset."""
+def concatenate(parts: list[Dataset]) -> Dataset:
+    """The rows of datasets read from one file (read_dataset_chunks), as one Dataset. The
+    list is emptied: each field's chunks are freed once joined, so that the memory needed is
+    the whole dataset and one field's chunks, not the dataset twice."""
     first = parts[0]
     if len(parts) == 1:
         return first
-    rows = [p.rows for p in parts]
-    return Dataset(
-        q=np.concatenate([p.q for p in parts]),
-        positions=np.concatenate([p.positions for p in parts]),
-        rotations=np.concatenate([p.rotations for p in parts]),
-        has_orientation=np.concatenate([p.has_orientation for p in parts]),
-        extra={k: [v for p in parts for v in p.extra[k]] for k in first.extra},
-        rows=None if any(r is None for r in rows) else np.concatenate(rows),  # type: ignore[arg-type]
-        path=first.path,
-    )
+    names = ("q", "positions", "rotations", "has_orientation", "rows")
+    chunks = {k: [getattr(p, k) for p in parts] for k in names}
+    extra = {k: [v for p in parts for v in p.extra[k]] for k in first.extra}
+    parts.clear()
+    joined = {}
+    for k in names:
+        pieces = chunks.pop(k)
+        joined[k] = None if any(c is None for c in pieces) else np.concatenate(pieces)
+        del pieces
+    return Dataset(**joined, extra=extra, path=first.path)  # type: ignore[arg-type]
 
 
 def read_dataset(

@@ -9,6 +9,7 @@ would drop) are listed but do not make the file unusable.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,7 +25,6 @@ from calib.fit.models import Model, make_model
 from calib.fit.targets import (
     Finding,
     analyse_rows,
-    configuration_keys,
     rows_from_dataset,
     target_findings,
 )
@@ -112,11 +112,18 @@ class Report:
 def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[list[Finding], Any]:
     """Every cell of the joint and pose columns that is not a finite number (quaternion cells
     may be empty), every row with the wrong number of cells; and the table as a Dataset with
-    NaN in those cells (None without the required columns), for the other checks."""
+    NaN in those cells (None without the required columns), for the other checks. The file
+    is read a row at a time, the numbers kept by chunks of rows (rows_per_chunk)."""
     from calib.data import dataset
 
-    header, records = dataset._read_rows(path)
-    u = dataset.resolve_units(path, header, robot.joint_columns, units)
+    header, records = dataset.stream_table(path)
+    try:
+        error = dataset._header_error(path, header)
+        if error is not None:
+            raise error
+        u = dataset.resolve_units(path, header, robot.joint_columns, units)
+    except CalibError as exc:
+        dataset._raise_after(exc, records)
     spelled = dict(u.names)
     header = dataset._canonical_header(header, u)
     out: list[Finding] = []
@@ -124,42 +131,51 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
     missing = [c for c in numeric if c not in header]
     for c in missing:
         out.append(Finding(None, spelled.get(c, c), "missing column"))
-    if not records:
-        out.append(Finding(None, None, "no data rows"))
     col = {h: i for i, h in enumerate(header)}
     quat = [c for c in QUAT_COLUMNS if c in header]
-    values = np.full((len(records), len(numeric)), np.nan)
-    has_rot = np.zeros(len(records), dtype=bool)
     extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
-    lines = []
-    for k, (line, row) in enumerate(records):
-        lines.append(line)
-        if len(row) != len(header):
-            out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
-            row = (row + [""] * len(header))[: len(header)]
-        for h in extra:
-            extra[h].append(row[col[h]])
-        has_rot[k] = any(row[col[c]].strip() for c in quat)
-        for c in [c for c in numeric if c in col] + quat:
-            text = row[col[c]].strip()
-            if c in quat and not text:
-                continue
-            try:
-                v = float(text)
-                ok = math.isfinite(v)
-            except ValueError:
-                ok = False
-            if not ok:
-                out.append(Finding(line, spelled.get(c, c), f"not a finite number: {text!r}"))
-            elif c in numeric:
-                values[k, numeric.index(c)] = v
-    if missing or not records:
+    interned = {h: dataset._Interned() for h in extra}
+    size = dataset.rows_per_chunk()
+    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    while True:
+        block = list(itertools.islice(records, size))
+        if not block:
+            break
+        values = np.full((len(block), len(numeric)), np.nan)
+        has_rot = np.zeros(len(block), dtype=bool)
+        for k, (line, row) in enumerate(block):
+            if len(row) != len(header):
+                out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
+                row = (row + [""] * len(header))[: len(header)]
+            for h in extra:
+                extra[h].append(interned[h](row[col[h]]))
+            has_rot[k] = any(row[col[c]].strip() for c in quat)
+            for c in [c for c in numeric if c in col] + quat:
+                text = row[col[c]].strip()
+                if c in quat and not text:
+                    continue
+                try:
+                    v = float(text)
+                    ok = math.isfinite(v)
+                except ValueError:
+                    ok = False
+                if not ok:
+                    out.append(Finding(line, spelled.get(c, c), f"not a finite number: {text!r}"))
+                elif c in numeric:
+                    values[k, numeric.index(c)] = v
+        chunks.append((values, has_rot, np.array([line for line, _ in block], dtype=int)))
+    if not chunks:
+        out.append(Finding(None, None, "no data rows"))
+    if missing or not chunks:
         return out, None
+    values = np.concatenate([c[0] for c in chunks])
     nj = len(robot.joint_columns)
+    n = len(values)
     table = Dataset(
         q=u.joint * values[:, :nj], positions=u.position * values[:, nj:],
-        rotations=np.tile(np.eye(3), (len(records), 1, 1)), has_orientation=has_rot,
-        extra=extra, rows=np.array(lines, dtype=int), path=str(path),
+        rotations=np.broadcast_to(np.eye(3), (n, 3, 3)),
+        has_orientation=np.concatenate([c[1] for c in chunks]),
+        extra=extra, rows=np.concatenate([c[2] for c in chunks]), path=str(path),
     )  # fmt: skip
     return out, table
 
@@ -181,6 +197,7 @@ def check_dataset(
         if table is not None:
             report.findings += target_findings(table)
         return report
+    del table  # the file is read again, checked, below
     try:
         data = read_dataset(path, robot.joint_columns, units)
     except CalibError as exc:
@@ -267,29 +284,44 @@ def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     """holds["nominal_misfit"]: the errors of the nominal robot (the model at zero deviations)
     after the rigid registration of base and tool that a fit starts from (calib.fit.identify.
     register), as `h4 evaluate` states them: what a calibration has to explain."""
-    from calib.fit.evaluation import pose_error_stats, public_stats
+    from calib.data.dataset import spans
+    from calib.fit.evaluation import concatenate_errors, error_stats, pose_errors, public_stats
     from calib.fit.identify import register
+    from calib.fit.plausibility import nominal_poses
 
     try:
-        flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
+        flange = nominal_poses(model, data.q)
     except CalibError:  # a configuration the model cannot evaluate: the fit names it
         return
     base, tool = register(flange, data.positions, data.rotations, data.has_orientation)
-    predicted = base @ flange @ tool
-    stats = public_stats(
-        pose_error_stats(predicted, data.positions, data.rotations, data.has_orientation)
-    )
+    errors = []
+    for sl in spans(len(data)):  # by chunks of rows: the errors' work of a big file
+        predicted = base @ flange[sl] @ tool
+        errors.append(pose_errors(predicted, data.positions[sl], data.rotations[sl],
+                                  data.has_orientation[sl]))  # fmt: skip
+    stats = public_stats(error_stats(concatenate_errors(errors)))
     report.holds["nominal_misfit"] = {
         "position_mm": stats["position_mm"],
         "orientation_deg": stats["orientation_deg"],
     }
 
 
+def configuration_ids(data: Any) -> np.ndarray:
+    """(N,) int: calib.fit.targets.configuration_keys as numbers in the order each first
+    appears (the same pose_id and the same joint values bit for bit), by sorting: no string
+    of six numbers a row, no set of a million of them."""
+    from calib.fit.plausibility import first_seen_ids, row_ids
+
+    columns = [row_ids(data.q)]
+    if "pose_id" in data.extra:
+        columns.append(row_ids(np.array([p.strip() for p in data.extra["pose_id"]])))
+    return first_seen_ids(np.stack(columns, axis=1))
+
+
 def _holds(report: Report, data: Any, robot: Robot) -> None:
-    keys = configuration_keys(data)
     h = report.holds
     h["rows"] = len(data)
-    h["configurations"] = len(set(keys))
+    h["configurations"] = int(configuration_ids(data).max()) + 1
     if "target" in data.extra:
         h["targets"] = dict(sorted(Counter(t.strip() for t in data.extra["target"]).items()))
     h["rows_with_orientation"] = int(data.has_orientation.sum())
@@ -332,16 +364,18 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
                         f"wrist singularity: rows {listed}{more}", fatal=False)
             )  # fmt: skip
     # the same joint values under different configuration keys: a configuration twice
-    keys = configuration_keys(data)
-    first: dict[bytes, tuple[str, int]] = {}
-    for i, (q, k) in enumerate(zip(data.q, keys)):
-        b = np.round(q, 12).tobytes()
-        if b in first and first[b][0] != k:
-            report.findings.append(
-                Finding(int(lines[i]), None, f"the same joints as row {first[b][1]} (another "
-                        "configuration: measured twice?)", fatal=False)
-            )  # fmt: skip
-        first.setdefault(b, (k, int(lines[i])))
+    from calib.fit.plausibility import row_ids
+
+    keys = configuration_ids(data)
+    _, first, same = np.unique(
+        row_ids(np.round(data.q, 12)), return_index=True, return_inverse=True
+    )
+    f = first[same.reshape(-1)]  # the first row of the same joints (to 1e-12 rad, bit for bit)
+    for i in np.flatnonzero(keys != keys[f]):
+        report.findings.append(
+            Finding(int(lines[i]), None, f"the same joints as row {int(lines[f[i]])} (another "
+                    "configuration: measured twice?)", fatal=False)
+        )  # fmt: skip
 
 
 CONDITION_HIGH = 1000.0  # a column-scaled condition number above this deserves other poses

@@ -229,13 +229,17 @@ def _rotation_misfit(base: np.ndarray, flange: np.ndarray, rotations: np.ndarray
     and R_T the rotation average. The base rotation must come from the positions: with both
     rotations free, a quaternion written x,y,z,w is indistinguishable from a conjugated one
     (each is the other composed with fixed base and tool rotations)."""
+    from calib.data.dataset import spans
     from calib.robot.transforms import project_to_rotation
 
     RB = base[:3, :3]
     RT = project_to_rotation(np.einsum("nji,jk,nkl->il", flange[:, :3, :3], RB.T, rotations))
-    pred = RB @ flange[:, :3, :3] @ RT
-    dR = rotations @ np.swapaxes(pred, -1, -2)
-    return float(np.degrees(np.median(np.linalg.norm(rotvec_from_matrix(dR), axis=1))))
+    angles = np.empty(len(rotations))
+    for sl in spans(len(rotations)):  # by chunks: three (N, 3, 3) arrays of a big file
+        pred = RB @ flange[sl, :3, :3] @ RT
+        dR = rotations[sl] @ np.swapaxes(pred, -1, -2)
+        angles[sl] = np.linalg.norm(rotvec_from_matrix(dR), axis=1)
+    return float(np.degrees(np.median(angles)))
 
 
 # Conversions of three angles (a, b, c) [rad] into a rotation that a dataset's quaternions may
@@ -427,7 +431,7 @@ def check_joint_convention(
         q2 = q.copy()
         q2[:, j] = q @ coeffs + offset
         try:
-            other = _position_misfit(model.evaluate(q2, x0).poses, positions, targets)
+            other = _position_misfit(nominal_poses(model, q2, x0), positions, targets)
         except CalibError:
             continue
         if best is None or other < best[0]:
@@ -465,6 +469,17 @@ def _suggested_map(robot: Robot, joint: str, coeffs: np.ndarray, offset: float) 
     return "{ " + ", ".join(parts) + " }"
 
 
+def nominal_poses(model: Any, q: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """(N, 4, 4) `model`'s flange poses at q (parameters x, default its nominal robot) by
+    chunks of rows (calib.data.dataset.rows_per_chunk): a big file's kinematics in bounded
+    memory; SingularConfigurationError naming the pose's index in q."""
+    from calib.data.dataset import rows_per_chunk
+    from calib.fit.normal_equations import chunked_poses
+
+    x0 = np.zeros(len(model.parameters)) if x is None else x
+    return chunked_poses(model, q, x0, rows_per_chunk())
+
+
 def check_measurements(model: Any, data: Any) -> float | None:
     """Units and quaternion convention of a Dataset against `model`'s nominal robot (module
     docstring). Configurations the model cannot evaluate are left to the fit to name. Returns
@@ -472,7 +487,7 @@ def check_measurements(model: Any, data: Any) -> float | None:
     computed: fewer than 8 rows, or a configuration the model cannot evaluate)."""
     where = data.path or "dataset"
     try:
-        flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
+        flange = nominal_poses(model, data.q)
     except SingularConfigurationError:
         return None
     check_scale(flange, data.positions, where)
@@ -482,7 +497,9 @@ def check_measurements(model: Any, data: Any) -> float | None:
     names = None if targets is None else np.array([t.strip() for t in targets])
     misfit = check_joint_convention(model, data.q, flange, data.positions, where, names)
     m = np.asarray(data.has_orientation, bool)
-    if m.sum() >= 3:
+    if m.all() and m.size >= 3:  # no copies of a big file's arrays
+        check_quaternions(flange, data.positions, data.rotations, where)
+    elif m.sum() >= 3:
         check_quaternions(flange[m], data.positions[m], data.rotations[m], where)
     return misfit if data.positions.shape[0] >= 8 else None
 
@@ -534,12 +551,29 @@ def distinct_configurations(q: np.ndarray, targets: Sequence[str] | None = None)
     measure the same thing again: they average the noise but add nothing about the robot,
     whatever their pose_id says."""
     keys = np.round(np.asarray(q, float), 9) + 0.0  # -0.0 and 0.0 alike
-    index: dict[tuple[bytes, str], int] = {}
-    out = np.empty(len(keys), int)
-    for i, row in enumerate(keys):
-        k = (row.tobytes(), "" if targets is None else str(targets[i]).strip())
-        out[i] = index.setdefault(k, len(index))
-    return out
+    if len(keys) == 0:
+        return np.empty(0, int)
+    columns = [row_ids(keys)]
+    if targets is not None:
+        columns.append(row_ids(np.array([str(t).strip() for t in targets])))
+    return first_seen_ids(np.stack(columns, axis=1))
+
+
+def row_ids(values: np.ndarray) -> np.ndarray:
+    """(N,) int: the same number for rows of `values` (N, ...) that are the same bytes, by
+    sorting (not a dict of a million keys); in no particular order (see first_seen_ids)."""
+    v = np.ascontiguousarray(values)
+    if v.ndim > 1:
+        v = v.reshape(len(v), -1).view(np.dtype((np.void, v.dtype.itemsize * v[0].size))).ravel()
+    return np.unique(v, return_inverse=True)[1].reshape(-1)
+
+
+def first_seen_ids(ids: np.ndarray) -> np.ndarray:
+    """(N,) int: rows of ids (N, k) numbered 0, 1, ... in the order each first appears."""
+    _, first, inverse = np.unique(ids, axis=0, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), int)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[inverse.reshape(-1)]
 
 
 def _distinct_rows(
