@@ -829,7 +829,7 @@ def _in_order(command: str, usage: str, params: str, data: str) -> None:
 def _evaluate(args: argparse.Namespace) -> int:
     from calib.data.dataset import read_dataset
     from calib.data.outputs import finite_json
-    from calib.fit.evaluation import error_stats, predicted_errors, public_stats
+    from calib.fit.evaluation import error_stats, predicted_errors
     from calib.fit.identify import load_calibration
     from calib.fit.plausibility import dataset_into_limits
 
@@ -853,7 +853,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         if exc.pose is None:
             raise
         raise exc.named(f"{data.path}: {data.row_label(exc.pose)}") from None
-    stats = public_stats(error_stats(errors))
+    stats = error_stats(errors, per_pose=False)
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]
     correction = _correction_report(cal, data)

@@ -1841,8 +1841,21 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_chunked_evaluate.py",),
     ),
     Mutation(
-        "statistics-of-the-last-chunk",
-        "h4 evaluate's statistics are those of the last chunk of rows, not of the file",
+        "orientation-errors-of-each-chunk-at-the-start",
+        "h4 evaluate's orientation statistics mix the rows of the last chunk with memory never "
+        "written (each chunk's errors stored from the first row on)",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "        rot = slice(done, done + len(part.angle))",
+                "        rot = slice(0, len(part.angle))",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "check-misfit-of-the-last-chunk",
+        "h4 check's nominal misfit is that of the last chunk of rows, not of the file",
         (
             Edit(
                 "calib/fit/evaluation.py",
@@ -1858,8 +1871,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/plausibility.py",
-                "        q[sl] = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)",
-                "        q[sl] = joints_into_limits(robot, data.q[sl], where, None, radians)",
+                "        part = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)",
+                "        part = joints_into_limits(robot, data.q[sl], where, None, radians)",
             ),
         ),
         ("tests/test_chunked_evaluate.py",),

@@ -263,9 +263,9 @@ def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
     return read_table(path)
 
 
-def _check_split(path: Path, values: list[str], lines: list[int]) -> None:
+def _check_split(path: Path, values: list[str], lines: Sequence[int] | np.ndarray) -> None:
     """Every `split` cell is one of SPLIT_VALUES: another value would drop its row unseen."""
-    for value, line in zip(values, lines):
+    for value, line in zip(values, (int(v) for v in lines)):
         if value.strip() not in SPLIT_VALUES:
             others = sorted({v.strip() for v in values if v.strip() not in SPLIT_VALUES})
             raise InputFormatError(
@@ -470,7 +470,7 @@ def read_dataset_chunks(
     size = rows_per_chunk(chunk)
     interned = {h: _Interned() for h in lay.extra_names}
     split_values: list[str] = []
-    split_lines: list[int] = []
+    split_lines: list[np.ndarray] = []
     seen = False
     while True:
         block = list(itertools.islice(records, size))
@@ -483,12 +483,12 @@ def read_dataset_chunks(
             _raise_after(exc, records)
         if "split" in part.extra:
             split_values += part.extra["split"]
-            split_lines += part.rows.tolist() if part.rows is not None else []
+            split_lines.append(part.rows if part.rows is not None else np.empty(0, int))
         yield part
     if not seen:
         raise CalibError(f"{path}: no data rows")
     if "split" in lay.extra_names:
-        _check_split(path, split_values, split_lines)
+        _check_split(path, split_values, np.concatenate(split_lines))
 
 
 def concatenate(parts: list[Dataset]) -> Dataset:

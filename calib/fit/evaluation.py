@@ -77,11 +77,12 @@ def concatenate_errors(parts: Sequence[PoseErrors]) -> PoseErrors:
     )
 
 
-def error_stats(errors: PoseErrors) -> dict[str, Any]:
-    """The statistics of pose_error_stats from the rows' errors."""
+def error_stats(errors: PoseErrors, per_pose: bool = True) -> dict[str, Any]:
+    """The statistics of pose_error_stats from the rows' errors (per_pose=False: without
+    "per_pose_position_mm", as public_stats leaves them)."""
     deg = math.degrees(1.0)
     dp, drpy, erpy = errors.position, errors.rpy, errors.error_rpy
-    return {
+    stats = {
         "n": len(errors),
         "position_mm": _stats(dp, 1e3),
         "orientation_deg": _stats(errors.angle, deg),
@@ -89,8 +90,10 @@ def error_stats(errors: PoseErrors) -> dict[str, Any]:
         "error_rpy_deg": {
             k: _stats(erpy[:, i], deg) for i, k in enumerate(("roll", "pitch", "yaw"))
         },
-        "per_pose_position_mm": (dp * 1e3).tolist(),
     }
+    if per_pose:
+        stats["per_pose_position_mm"] = (dp * 1e3).tolist()
+    return stats
 
 
 def pose_error_stats(
@@ -123,18 +126,21 @@ def predicted_errors(
     from calib.data.dataset import spans
     from calib.errors import SingularConfigurationError
 
-    parts = []
+    has_rot = np.asarray(data.has_orientation, bool)
+    m = int(has_rot.sum())
+    out = PoseErrors(np.empty(len(data)), np.empty(m), np.empty((m, 3)), np.empty((m, 3)))
+    done = 0  # rows with an orientation so far
     for sl in spans(len(data), chunk):
         try:
             predicted = cal.predict_targets(data.q[sl], list(targets[sl]))
         except SingularConfigurationError as exc:
             raise exc.shifted(sl.start) from None
-        parts.append(
-            pose_errors(predicted, data.positions[sl], data.rotations[sl], data.has_orientation[sl])
-        )
-    if not parts:
-        return pose_errors(np.empty((0, 4, 4)), np.empty((0, 3)), np.empty((0, 3, 3)))
-    return concatenate_errors(parts)
+        part = pose_errors(predicted, data.positions[sl], data.rotations[sl], has_rot[sl])
+        rot = slice(done, done + len(part.angle))
+        out.position[sl], out.angle[rot] = part.position, part.angle
+        out.rpy[rot], out.error_rpy[rot] = part.rpy, part.error_rpy
+        done = rot.stop
+    return out
 
 
 def public_stats(stats: dict[str, Any]) -> dict[str, Any]:

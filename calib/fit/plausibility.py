@@ -143,14 +143,16 @@ def dataset_into_limits(robot: Robot, data: Any, chunk: int | None = None) -> An
     where = data.path or "dataset"
     check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
     lines = data.rows if data.rows is not None else np.arange(len(data)) + 1
-    q = np.empty_like(data.q)
+    q = None  # a copy of the joints once one of them moves
     for sl in spans(len(data), chunk):
         _, ok = representatives(robot, data.q[sl])
         radians = None if ok.all() else looks_like_radians(np.degrees(data.q))
-        q[sl] = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)
-    if np.array_equal(q, data.q):
-        return data
-    return replace(data, q=q)
+        part = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)
+        if q is None and not np.array_equal(part, data.q[sl]):
+            q = data.q.copy()
+        if q is not None:
+            q[sl] = part
+    return data if q is None else replace(data, q=q)
 
 
 # ---- the measurements against the robot --------------------------------------------------

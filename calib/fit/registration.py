@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError
-from calib.fit.evaluation import error_stats, predicted_errors, public_stats
+from calib.fit.evaluation import error_stats, predicted_errors
 from calib.fit.identify import Calibration, pose_residuals
 from calib.fit.robust import ALPHA, outliers
 from calib.fit.targets import TARGET_COLUMN, has_target_columns, rows_from_dataset
@@ -414,9 +414,9 @@ def evaluate_registered(
     scored = data.split(split or "validation") if has_split else data.split(split or "")
     reg = register_dataset(cal, fit_rows, frames)
     errors = predicted_errors(reg.calibration, scored, dataset_targets(cal, scored) or [], chunk)
-    stats = error_stats(errors)
+    stats = error_stats(errors, per_pose=False)
     in_sample = not has_split or (split or "validation") == "calibration"
-    return RegisteredEvaluation(reg, public_stats(stats), scored, in_sample)
+    return RegisteredEvaluation(reg, stats, scored, in_sample)
 
 
 def cross_registered(cal: Calibration, data: Any, frames: Sequence[str]) -> np.ndarray:
