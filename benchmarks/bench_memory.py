@@ -45,7 +45,8 @@ def calibration(work: Path) -> Path:
     if not params.exists():
         small = work / "small.csv"
         run = dict(check=True, cwd=work, stdout=subprocess.DEVNULL)
-        subprocess.run([h4(), "simulate", "--poses", "200", "--seed", "1", "--out", str(small)], **run)
+        simulate = [h4(), "simulate", "--poses", "200", "--seed", "1", "--out", str(small)]
+        subprocess.run(simulate, **run)
         subprocess.run(
             [h4(), "calibrate", str(small), "--model", "parallelogram", "--out", str(params)], **run
         )
@@ -97,6 +98,7 @@ def measure(argv: list[str]) -> dict[str, float | int]:
     }
 
 
+CSV_NAME = "csv module, lists"
 CSV_LISTS = "import csv, sys; rows = list(csv.reader(open(sys.argv[1], newline='')))"
 
 
@@ -125,13 +127,14 @@ def main() -> None:
                 h4(), "evaluate", str(params), str(data), "--split", "validation"
             ],
             "check": [h4(), "check", str(data)],
-            "csv module, lists": [sys.executable, "-c", CSV_LISTS, str(data)],
+            CSV_NAME: [sys.executable, "-c", CSV_LISTS, str(data)],
         }  # fmt: skip
         for name, argv in commands.items():
             r = measure(argv)
             r |= {"rows": n, "command": name, "file_MiB": data.stat().st_size / 2**20}
             print(
-                f"  {name:<28} exit {r['exit']}  {r['seconds']:7.1f} s  peak {r['peak_MiB']:7.0f} MiB",
+                f"  {name:<28} exit {r['exit']}  {r['seconds']:7.1f} s  "
+                f"peak {r['peak_MiB']:7.0f} MiB",
                 flush=True,
             )
             rows.append(r)
@@ -155,14 +158,15 @@ def main() -> None:
     print("| rows | command | exit | time | peak RSS | csv lists, same file |")
     print("|---:|---|---:|---:|---:|---:|")
     for r in rows:
-        if r["command"] == "csv module, lists":
+        if r["command"] == CSV_NAME:
             continue
-        ref = next(x for x in rows if x["rows"] == r["rows"] and x["command"] == "csv module, lists")
+        ref = next(x for x in rows if x["rows"] == r["rows"] and x["command"] == CSV_NAME)
         print(
             f"| {r['rows']:,} | h4 {r['command']} | {r['exit']} | {r['seconds']:.1f} s | "
             f"{r['peak_MiB']:.0f} MiB | {ref['peak_MiB']:.0f} MiB |"
         )
-    print(f"(load average {load_before[0]:.1f} before, {os.getloadavg()[0]:.1f} after; wrote {out})")
+    after = os.getloadavg()[0]
+    print(f"(load average {load_before[0]:.1f} before, {after:.1f} after; wrote {out})")
     big = [r for r in rows if r["rows"] >= 1_000_000 and r["command"] == "evaluate"]
     if big and big[0]["peak_MiB"] >= TARGET_MIB:
         print(f"h4 evaluate on {big[0]['rows']:,} rows: over the {TARGET_MIB:g} MiB target")

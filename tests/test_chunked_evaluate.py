@@ -18,7 +18,8 @@ import json
 import numpy as np
 import pytest
 
-from calib.data.dataset import CHUNK_ENV, read_dataset, read_dataset_chunks
+from calib.data.dataset import read_dataset, read_dataset_chunks
+from calib.data.table import CHUNK_ENV
 from calib.errors import CalibError
 from tests import chunked_cases as cases
 

@@ -10,7 +10,6 @@ without quaternion columns, carries a position only. Inside, everything is SI.
 
 from __future__ import annotations
 
-import codecs
 import csv
 import io
 import itertools
@@ -20,10 +19,17 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NoReturn
 
 import numpy as np
 
+from calib.data.table import (
+    Interned,
+    header_error,
+    raise_after,
+    read_table,
+    rows_per_chunk,
+    stream_table,
+)
 from calib.errors import CalibError, InputFormatError
 from calib.robot.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
 
@@ -101,162 +107,6 @@ def _number(text: str, where: str) -> float:
 
 
 SPLIT_VALUES = ("calibration", "validation")
-_SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "vertical bars"}
-
-
-BLOCK_BYTES = 1 << 20  # bytes of a file looked at a time for its encoding
-ROWS_PER_CHUNK = 10_000  # rows of a dataset parsed at a time (~11 MB of cells as strings)
-CHUNK_ENV = "H4_ROWS_PER_CHUNK"  # overrides ROWS_PER_CHUNK (tests: a 50-row file in chunks)
-
-
-def rows_per_chunk(size: int | None = None) -> int:
-    """Rows a reader or an evaluation takes at a time: `size`, else the environment's
-    H4_ROWS_PER_CHUNK, else ROWS_PER_CHUNK. CalibError for anything but a positive count."""
-    text = os.environ.get(CHUNK_ENV) if size is None else str(size)
-    if text is None:
-        return ROWS_PER_CHUNK
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise CalibError(f"{CHUNK_ENV} must be a positive number of rows, got {text!r}")
-    return value
-
-
-def spans(n: int, size: int | None = None) -> Iterator[slice]:
-    """Slices of rows_per_chunk(size) rows covering range(n), in order (the last one short)."""
-    step = rows_per_chunk(size)
-    for start in range(0, n, step):
-        yield slice(start, min(start + step, n))
-
-
-def _check_encoding(path: Path) -> None:
-    """Refuse a file that is not UTF-8 text (a UTF-8 byte-order mark is accepted), naming the
-    encoding it looks like and the row; read a block at a time. A NUL byte anywhere is named
-    before an invalid UTF-8 byte anywhere, as the whole file's check did."""
-    decoder = codecs.getincrementaldecoder("utf-8")()
-    newlines = 0
-    bad: tuple[int, int] | None = None  # (line, byte) of the first invalid UTF-8
-    with open(path, "rb") as fh:
-        block = fh.read(BLOCK_BYTES)
-        if block.startswith((b"\xff\xfe", b"\xfe\xff")):
-            raise InputFormatError(
-                f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
-                path=str(path), detail="encoding",
-            )  # fmt: skip
-        while True:
-            nul = block.find(b"\x00")
-            if nul >= 0:
-                line = newlines + block.count(b"\n", 0, nul) + 1
-                raise InputFormatError(
-                    f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its "
-                    "mark)",
-                    path=str(path), detail="encoding", row=line,
-                )  # fmt: skip
-            if bad is None:
-                pending = decoder.getstate()[0]
-                try:
-                    decoder.decode(block, final=not block)
-                except UnicodeDecodeError as exc:
-                    data = pending + block  # what the decoder was given
-                    bad = (newlines + data.count(b"\n", 0, exc.start) + 1, data[exc.start])
-            if not block:
-                break
-            newlines += block.count(b"\n")
-            block = fh.read(BLOCK_BYTES)
-    if bad is not None:
-        line, byte = bad
-        raise InputFormatError(
-            f"{path}: row {line}: not UTF-8 text (byte 0x{byte:02x}; Latin-1 or "
-            "Windows-1252?): save the file as UTF-8",
-            path=str(path), detail="encoding", row=line,
-        )  # fmt: skip
-
-
-def _header_error(path: Path, header: list[str]) -> InputFormatError | None:
-    """What is wrong with a header as a table's: the columns separated by something else than
-    commas, a duplicated column name (None: nothing)."""
-    if len(header) == 1:
-        for sep, name in _SEPARATORS.items():
-            if sep in header[0]:
-                return InputFormatError(
-                    f"{path}: the columns are separated by {name} ({sep!r}), not commas: "
-                    "save the file as comma-separated values",
-                    path=str(path), detail="separator",
-                )  # fmt: skip
-    seen: dict[str, int] = {}
-    for j, h in enumerate(header):
-        if h in seen:
-            return InputFormatError(
-                f"{path}: column {h} appears twice in the header (columns {seen[h] + 1} and "
-                f"{j + 1}): which one holds the data is ambiguous",
-                path=str(path), detail="duplicate column", column=h,
-            )  # fmt: skip
-        seen[h] = j
-    return None
-
-
-Records = Iterator[tuple[int, list[str]]]
-
-
-def stream_table(path: str | Path) -> tuple[list[str], Records]:
-    """read_table a row at a time: the header (names stripped, not yet checked: see
-    `_header_error`) and an iterator of the non-empty rows with their lines, which raises
-    InputFormatError at malformed CSV. The file's encoding is checked first, whole."""
-    path = Path(path)
-    if not path.is_file():
-        raise CalibError(f"{path}: no such file", path=str(path))
-    _check_encoding(path)
-    fh = open(path, encoding="utf-8-sig", newline="")
-    reader = csv.reader(fh)
-
-    def malformed(exc: csv.Error) -> InputFormatError:
-        return InputFormatError(
-            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
-            path=str(path), detail="csv", row=reader.line_num,
-        )  # fmt: skip
-
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        fh.close()
-        raise CalibError(f"{path}: empty file (expected a header row)", path=str(path)) from None
-    except csv.Error as exc:
-        fh.close()
-        raise malformed(exc) from None
-
-    def records() -> Records:
-        with fh:
-            try:
-                for row in reader:
-                    if any(c.strip() for c in row):
-                        yield reader.line_num, row
-            except csv.Error as exc:
-                raise malformed(exc) from None
-
-    return header, records()
-
-
-def _raise_after(exc: CalibError, records: Records) -> NoReturn:
-    """Raise `exc` once the rest of the table has been read: malformed CSV anywhere in the
-    file is named first, as when the whole table was read before anything was checked."""
-    for _ in records:
-        pass
-    raise exc
-
-
-def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
-    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
-    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
-    path = Path(path)
-    header, stream = stream_table(path)
-    records = list(stream)
-    error = _header_error(path, header)
-    if error is not None:
-        raise error
-    return header, records
 
 
 def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
@@ -372,7 +222,7 @@ class _Layout:
 
 def _layout(path: Path, header: list[str], joints: tuple[str, ...], units: str | None) -> _Layout:
     """The header's checks (a dataset's: units, required columns, a partial quaternion)."""
-    error = _header_error(path, header)
+    error = header_error(path, header)
     if error is not None:
         raise error
     u = resolve_units(path, header, joints, units)
@@ -389,26 +239,8 @@ def _layout(path: Path, header: list[str], joints: tuple[str, ...], units: str |
     return _Layout(path, header, joints, u, with_quat, extra_names)
 
 
-class _Interned:
-    """Shares the string objects of a column's repeated values (a split or target column's
-    few values a million times), up to LIMIT distinct values (a pose_id column: no sharing)."""
-
-    LIMIT = 1024
-
-    def __init__(self) -> None:
-        self.seen: dict[str, str] = {}
-
-    def __call__(self, value: str) -> str:
-        got = self.seen.get(value)
-        if got is not None:
-            return got
-        if len(self.seen) < self.LIMIT:
-            self.seen[value] = value
-        return value
-
-
 def _parse_rows(
-    lay: _Layout, records: list[tuple[int, list[str]]], interned: dict[str, _Interned]
+    lay: _Layout, records: list[tuple[int, list[str]]], interned: dict[str, Interned]
 ) -> Dataset:
     """One chunk of a dataset's rows, checked (CalibError naming the file, row and column)."""
     path, JOINT_COLUMNS, u, col = lay.path, lay.joints, lay.units, lay.col
@@ -466,9 +298,9 @@ def read_dataset_chunks(
     try:
         lay = _layout(path, header, joints, units)
     except CalibError as exc:
-        _raise_after(exc, records)
+        raise_after(exc, records)
     size = rows_per_chunk(chunk)
-    interned = {h: _Interned() for h in lay.extra_names}
+    interned = {h: Interned() for h in lay.extra_names}
     split_values: list[str] = []
     split_lines: list[np.ndarray] = []
     seen = False
@@ -480,7 +312,7 @@ def read_dataset_chunks(
         try:
             part = _parse_rows(lay, block, interned)
         except CalibError as exc:
-            _raise_after(exc, records)
+            raise_after(exc, records)
         if "split" in part.extra:
             split_values += part.extra["split"]
             split_lines.append(part.rows if part.rows is not None else np.empty(0, int))

@@ -109,38 +109,25 @@ class Report:
         return "\n".join(lines)
 
 
-def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[list[Finding], Any]:
-    """Every cell of the joint and pose columns that is not a finite number (quaternion cells
-    may be empty), every row with the wrong number of cells; and the table as a Dataset with
-    NaN in those cells (None without the required columns), for the other checks. The file
-    is read a row at a time, the numbers kept by chunks of rows (rows_per_chunk)."""
-    from calib.data import dataset
+@dataclass
+class _Cells:
+    """How _cell_findings looks at a chunk of rows: the canonical header, the numeric and
+    quaternion columns, each column's own spelling, the other columns' values kept."""
 
-    header, records = dataset.stream_table(path)
-    try:
-        error = dataset._header_error(path, header)
-        if error is not None:
-            raise error
-        u = dataset.resolve_units(path, header, robot.joint_columns, units)
-    except CalibError as exc:
-        dataset._raise_after(exc, records)
-    spelled = dict(u.names)
-    header = dataset._canonical_header(header, u)
-    out: list[Finding] = []
-    numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
-    missing = [c for c in numeric if c not in header]
-    for c in missing:
-        out.append(Finding(None, spelled.get(c, c), "missing column"))
-    col = {h: i for i, h in enumerate(header)}
-    quat = [c for c in QUAT_COLUMNS if c in header]
-    extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
-    interned = {h: dataset._Interned() for h in extra}
-    size = dataset.rows_per_chunk()
-    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    while True:
-        block = list(itertools.islice(records, size))
-        if not block:
-            break
+    header: list[str]
+    numeric: list[str]
+    quat: list[str]
+    spelled: dict[str, str]
+    extra: dict[str, list[str]]
+    interned: dict[str, Any]
+
+    def chunk(
+        self, block: list[tuple[int, list[str]]], out: list[Finding]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The chunk's numbers (NaN where a cell is not one), which rows have a quaternion,
+        their lines; a Finding in `out` per bad cell and per row of the wrong length."""
+        header, numeric, quat, extra = self.header, self.numeric, self.quat, self.extra
+        col = {h: i for i, h in enumerate(header)}
         values = np.full((len(block), len(numeric)), np.nan)
         has_rot = np.zeros(len(block), dtype=bool)
         for k, (line, row) in enumerate(block):
@@ -148,7 +135,7 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
                 out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
                 row = (row + [""] * len(header))[: len(header)]
             for h in extra:
-                extra[h].append(interned[h](row[col[h]]))
+                extra[h].append(self.interned[h](row[col[h]]))
             has_rot[k] = any(row[col[c]].strip() for c in quat)
             for c in [c for c in numeric if c in col] + quat:
                 text = row[col[c]].strip()
@@ -160,10 +147,44 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
                 except ValueError:
                     ok = False
                 if not ok:
-                    out.append(Finding(line, spelled.get(c, c), f"not a finite number: {text!r}"))
+                    out.append(
+                        Finding(line, self.spelled.get(c, c), f"not a finite number: {text!r}")
+                    )
                 elif c in numeric:
                     values[k, numeric.index(c)] = v
-        chunks.append((values, has_rot, np.array([line for line, _ in block], dtype=int)))
+        return values, has_rot, np.array([line for line, _ in block], dtype=int)
+
+
+def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[list[Finding], Any]:
+    """Every cell of the joint and pose columns that is not a finite number (quaternion cells
+    may be empty), every row with the wrong number of cells; and the table as a Dataset with
+    NaN in those cells (None without the required columns), for the other checks. The file
+    is read a row at a time, the numbers kept by chunks of rows (rows_per_chunk)."""
+    from calib.data import dataset, table
+
+    header, records = table.stream_table(path)
+    try:
+        error = table.header_error(path, header)
+        if error is not None:
+            raise error
+        u = dataset.resolve_units(path, header, robot.joint_columns, units)
+    except CalibError as exc:
+        table.raise_after(exc, records)
+    spelled = dict(u.names)
+    header = dataset._canonical_header(header, u)
+    out: list[Finding] = []
+    numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
+    missing = [c for c in numeric if c not in header]
+    for c in missing:
+        out.append(Finding(None, spelled.get(c, c), "missing column"))
+    quat = [c for c in QUAT_COLUMNS if c in header]
+    extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
+    interned = {h: table.Interned() for h in extra}
+    size = table.rows_per_chunk()
+    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    cells = _Cells(header, numeric, quat, spelled, extra, interned)
+    while block := list(itertools.islice(records, size)):
+        chunks.append(cells.chunk(block, out))
     if not chunks:
         out.append(Finding(None, None, "no data rows"))
     if missing or not chunks:
@@ -171,13 +192,13 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
     values = np.concatenate([c[0] for c in chunks])
     nj = len(robot.joint_columns)
     n = len(values)
-    table = Dataset(
+    data = Dataset(
         q=u.joint * values[:, :nj], positions=u.position * values[:, nj:],
         rotations=np.broadcast_to(np.eye(3), (n, 3, 3)),
         has_orientation=np.concatenate([c[1] for c in chunks]),
         extra=extra, rows=np.concatenate([c[2] for c in chunks]), path=str(path),
     )  # fmt: skip
-    return out, table
+    return out, data
 
 
 def check_dataset(
@@ -284,7 +305,7 @@ def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     """holds["nominal_misfit"]: the errors of the nominal robot (the model at zero deviations)
     after the rigid registration of base and tool that a fit starts from (calib.fit.identify.
     register), as `h4 evaluate` states them: what a calibration has to explain."""
-    from calib.data.dataset import spans
+    from calib.data.table import spans
     from calib.fit.evaluation import concatenate_errors, error_stats, pose_errors, public_stats
     from calib.fit.identify import register
     from calib.fit.plausibility import nominal_poses
@@ -310,7 +331,7 @@ def configuration_ids(data: Any) -> np.ndarray:
     """(N,) int: calib.fit.targets.configuration_keys as numbers in the order each first
     appears (the same pose_id and the same joint values bit for bit), by sorting: no string
     of six numbers a row, no set of a million of them."""
-    from calib.fit.plausibility import first_seen_ids, row_ids
+    from calib.data.table import first_seen_ids, row_ids
 
     columns = [row_ids(data.q)]
     if "pose_id" in data.extra:
@@ -364,7 +385,7 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
                         f"wrist singularity: rows {listed}{more}", fatal=False)
             )  # fmt: skip
     # the same joint values under different configuration keys: a configuration twice
-    from calib.fit.plausibility import row_ids
+    from calib.data.table import row_ids
 
     keys = configuration_ids(data)
     _, first, same = np.unique(

@@ -68,7 +68,7 @@ def outside_warning(
     """One line naming the rows (labels: a list, or row index -> label) whose joints q leave
     the calibration's covered ranges (None: all inside, or a PARAMS.json without `coverage`).
     `what`: how to name the file; the rows looked at by chunks (rows_per_chunk(chunk))."""
-    from calib.data.dataset import spans
+    from calib.data.table import spans
 
     ranges = (cal.extra.get("coverage") or {}).get("joint_ranges_deg")
     if not ranges:

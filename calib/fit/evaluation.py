@@ -123,7 +123,7 @@ def predicted_errors(
     rows, a chunk of rows at a time (calib.data.dataset.rows_per_chunk(chunk)): the memory of
     a chunk's kinematics, whatever the number of rows. A SingularConfigurationError names
     its pose as the dataset's row index."""
-    from calib.data.dataset import spans
+    from calib.data.table import spans
     from calib.errors import SingularConfigurationError
 
     has_rot = np.asarray(data.has_orientation, bool)

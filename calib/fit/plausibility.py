@@ -138,7 +138,7 @@ def dataset_into_limits(robot: Robot, data: Any, chunk: int | None = None) -> An
     """A calib.data.dataset.Dataset with its joints by the joint rule (the same object if none
     moved), after the loop's singularity (`check_loop`); by chunks of rows
     (calib.data.dataset.rows_per_chunk(chunk)), the refusal that of the whole file."""
-    from calib.data.dataset import spans
+    from calib.data.table import spans
 
     where = data.path or "dataset"
     check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
@@ -231,7 +231,7 @@ def _rotation_misfit(base: np.ndarray, flange: np.ndarray, rotations: np.ndarray
     and R_T the rotation average. The base rotation must come from the positions: with both
     rotations free, a quaternion written x,y,z,w is indistinguishable from a conjugated one
     (each is the other composed with fixed base and tool rotations)."""
-    from calib.data.dataset import spans
+    from calib.data.table import spans
     from calib.robot.transforms import project_to_rotation
 
     RB = base[:3, :3]
@@ -475,7 +475,7 @@ def nominal_poses(model: Any, q: np.ndarray, x: np.ndarray | None = None) -> np.
     """(N, 4, 4) `model`'s flange poses at q (parameters x, default its nominal robot) by
     chunks of rows (calib.data.dataset.rows_per_chunk): a big file's kinematics in bounded
     memory; SingularConfigurationError naming the pose's index in q."""
-    from calib.data.dataset import rows_per_chunk
+    from calib.data.table import rows_per_chunk
     from calib.fit.normal_equations import chunked_poses
 
     x0 = np.zeros(len(model.parameters)) if x is None else x
@@ -552,6 +552,8 @@ def distinct_configurations(q: np.ndarray, targets: Sequence[str] | None = None)
     1e-9 rad) and, where the rows have one, its target. Rows of the same joints and target
     measure the same thing again: they average the noise but add nothing about the robot,
     whatever their pose_id says."""
+    from calib.data.table import first_seen_ids, row_ids
+
     keys = np.round(np.asarray(q, float), 9) + 0.0  # -0.0 and 0.0 alike
     if len(keys) == 0:
         return np.empty(0, int)
@@ -559,23 +561,6 @@ def distinct_configurations(q: np.ndarray, targets: Sequence[str] | None = None)
     if targets is not None:
         columns.append(row_ids(np.array([str(t).strip() for t in targets])))
     return first_seen_ids(np.stack(columns, axis=1))
-
-
-def row_ids(values: np.ndarray) -> np.ndarray:
-    """(N,) int: the same number for rows of `values` (N, ...) that are the same bytes, by
-    sorting (not a dict of a million keys); in no particular order (see first_seen_ids)."""
-    v = np.ascontiguousarray(values)
-    if v.ndim > 1:
-        v = v.reshape(len(v), -1).view(np.dtype((np.void, v.dtype.itemsize * v[0].size))).ravel()
-    return np.unique(v, return_inverse=True)[1].reshape(-1)
-
-
-def first_seen_ids(ids: np.ndarray) -> np.ndarray:
-    """(N,) int: rows of ids (N, k) numbered 0, 1, ... in the order each first appears."""
-    _, first, inverse = np.unique(ids, axis=0, return_index=True, return_inverse=True)
-    rank = np.empty(len(first), int)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    return rank[inverse.reshape(-1)]
 
 
 def _distinct_rows(
