@@ -56,7 +56,7 @@ def calibration(work: Path) -> Path:
 def big_file(work: Path, params: Path, n: int) -> Path:
     """A dataset CSV of n rows predicted by the calibration, with noise (made once)."""
     from calib.data.dataset import dataset_csv
-    from calib.fit.identify import load_calibration
+    from calib.fit.calibration import load_calibration
     from calib.robot.sampling import random_configurations
     from calib.robot.transforms import matrix_from_rotvec
 

@@ -74,7 +74,7 @@ import gymnasium as gym
 import numpy as np
 
 from calib.blas import single_blas_thread
-from calib.design.selection import (
+from calib.design.criteria import (
     RIDGE,
     CandidateSet,
     Constraints,
@@ -85,14 +85,16 @@ from calib.design.selection import (
     score_matrix,
 )
 from calib.errors import CalibError
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.fit.models import make_model, models_for
 from calib.robot.description import Robot, load_robot
 from calib.robot.transforms import rotvec_from_matrix
 from testbed.actions import ActionMap
 from testbed.equilibrium import EquilibriumSolver
-from testbed.model import Physics, TrueRobot, build_true_robot, default_tool_T, physics_for
+from testbed.model import Physics, TrueRobot, default_tool_T, physics_for
+from testbed.model_build import build_true_robot
 from testbed.parameters import TestbedError, error_preset
 from testbed.tracker import Tracker, place_tracker
 from testbed.workspace import sample_configurations

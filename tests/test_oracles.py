@@ -16,7 +16,8 @@ import pytest
 
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.robot.kinematics import evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import parallelogram_structure, serial_structure
 from tests.conftest import probe_frame, tracker_frame
 from tests.handmodel import HandRobot, base, forward, link, planar_passive, rot_x
 
@@ -293,7 +294,8 @@ def test_perturbed_testbed_bodies_and_probe_are_the_description_plus_errors(robo
     kinematics at 20 configurations puts the probe where tests/handmodel.py does and closes
     the loop. Catches an error applied to the wrong link, kind or sign in the testbed, a wrong
     base, and a testbed that follows calib into a shared mistake."""
-    from testbed.model import Physics, build_true_robot
+    from testbed.model import Physics
+    from testbed.model_build import build_true_robot
     from testbed.parameters import error_preset, planar_loop_only
 
     hand = HandRobot.load()

@@ -22,12 +22,8 @@ from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
 from calib.errors import CalibError
 from calib.fit.identifiability import POOR_INFLATION
 from calib.fit.models import Model, make_model
-from calib.fit.targets import (
-    Finding,
-    analyse_rows,
-    rows_from_dataset,
-    target_findings,
-)
+from calib.fit.target_files import Finding, rows_from_dataset, target_findings
+from calib.fit.targets import analyse_rows
 from calib.robot.description import Robot
 from calib.robot.sampling import chain_angle
 
@@ -307,8 +303,8 @@ def _nominal_misfit(report: Report, data: Any, model: Model) -> None:
     register), as `h4 evaluate` states them: what a calibration has to explain."""
     from calib.data.table import spans
     from calib.fit.evaluation import concatenate_errors, error_stats, pose_errors, public_stats
-    from calib.fit.identify import register
     from calib.fit.plausibility import nominal_poses
+    from calib.fit.rigid import register
 
     try:
         flange = nominal_poses(model, data.q)

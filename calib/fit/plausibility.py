@@ -300,7 +300,7 @@ def check_quaternions(
     ORIENTATION_REFUSAL_DEG whatever the reading (not the orientation of the probe frame)."""
     if rotations.shape[0] < 3:
         return {}
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     base, _ = register(flange, positions)
     misfit = {CONVENTIONS[0]: _rotation_misfit(base, flange, rotations)}
@@ -369,7 +369,7 @@ def _position_misfit(
     `targets` (N,) gives each row's target (several reflectors on a nest: one offset for all
     would miss by the nest's size whatever the joints)."""
     if targets is not None:
-        from calib.fit.targets import make_rows, register_targets
+        from calib.fit.target_rows import make_rows, register_targets
 
         names = [str(t) for t in targets]
         rows = make_rows(np.zeros((len(names), 1)), positions, target=names)
@@ -377,7 +377,7 @@ def _position_misfit(
         points = flange[:, :3, 3] + np.einsum("nij,nj->ni", flange[:, :3, :3], u[rows.target])
         pred = points @ base[:3, :3].T + base[:3, 3]
         return float(np.median(np.linalg.norm(positions - pred, axis=1)))
-    from calib.fit.identify import register
+    from calib.fit.rigid import register
 
     base, tool = register(flange, positions)
     pred = np.einsum("ij,njk,k->ni", base, flange, tool[:, 3])[:, :3]

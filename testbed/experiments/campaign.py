@@ -24,10 +24,12 @@ from typing import Any
 import numpy as np
 
 from calib.fit import models as calib_models
+from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats
-from calib.fit.identify import Calibration, identify
+from calib.fit.identify import identify
 from calib.robot.description import Robot, load_robot
-from calib.robot.kinematics import Structure, evaluate, parallelogram_structure, serial_structure
+from calib.robot.kinematics import evaluate
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.model import Physics, layout, physics_for
 from testbed.simulate import Simulation, simulate
 
