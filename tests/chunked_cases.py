@@ -101,13 +101,20 @@ def variant_names() -> list[str]:
 
 
 def run(argv: list[str]) -> dict[str, object]:
-    """calib.cli.main(argv) in this process: its exit status, stdout and stderr."""
+    """calib.cli.main(argv) in this process: its exit status, stdout and stderr, the folder of
+    the robot descriptions (named in a finding) written {ROBOTS}, as in any checkout."""
+    import calib
     from calib.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         status = main(argv)
-    return {"status": status, "stdout": out.getvalue(), "stderr": err.getvalue()}
+    robots = str(Path(calib.__file__).parent / "robots")
+    return {
+        "status": status,
+        "stdout": out.getvalue().replace(robots, "{ROBOTS}"),
+        "stderr": err.getvalue().replace(robots, "{ROBOTS}"),
+    }
 
 
 def bad_cases() -> dict[str, list[str]]:
