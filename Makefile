@@ -70,6 +70,7 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fit.py --quick
 	$(BIN)/python benchmarks/bench_scale.py --sizes 100000 --no-whole
+	$(BIN)/python benchmarks/bench_memory.py
 	$(BIN)/python benchmarks/bench_models.py
 	$(BIN)/python benchmarks/bench_sweep.py --seeds 0-7
 	$(BIN)/python benchmarks/bench_equilibrium.py
