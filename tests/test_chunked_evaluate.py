@@ -14,6 +14,7 @@ chunk (one chunk) and with chunks of 7 rows (8 chunks, the last one short) and o
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -25,6 +26,34 @@ from tests import chunked_cases as cases
 
 GOLDEN = json.loads(cases.GOLDEN.read_text())
 CHUNKS = ["default", "7", "1"]
+DEFAULT_CHUNK: dict[str, dict] = {}  # name -> the default chunk's output, for the others
+
+
+def _close(got: object, want: object) -> bool:
+    """JSON values equal, numbers to 1e-11 relative: the batched chain (issue 29) moved the
+    kinematics by an ulp or two since the golden file was written."""
+    if isinstance(want, float) and isinstance(got, (int, float)):
+        return math.isclose(got, want, rel_tol=1e-11, abs_tol=1e-15)
+    if isinstance(want, dict) and isinstance(got, dict):
+        return got.keys() == want.keys() and all(_close(got[k], want[k]) for k in want)
+    if isinstance(want, list) and isinstance(got, list):
+        return len(got) == len(want) and all(map(_close, got, want))
+    return got == want
+
+
+def _same_as_golden(got: dict, name: str, chunk: str) -> None:
+    """Status and stderr as the unchunked code printed them; stdout too, its --json numbers to
+    1e-11; and every chunk size's output byte for byte the default chunk's."""
+    want = GOLDEN[name]
+    assert (got["status"], got["stderr"]) == (want["status"], want["stderr"])
+    if got["stdout"].startswith("{"):
+        assert _close(json.loads(got["stdout"]), json.loads(want["stdout"])), got["stdout"]
+    else:
+        assert got["stdout"] == want["stdout"]
+    if chunk == "default":
+        DEFAULT_CHUNK[name] = got
+    elif name in DEFAULT_CHUNK:
+        assert got == DEFAULT_CHUNK[name]
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +82,7 @@ def test_evaluate_prints_what_the_unchunked_code_printed(folder, monkeypatch, na
     warning naming chunk-relative rows, the set-up check or the registration scoring other
     rows than before."""
     _in(folder, monkeypatch, chunk)
-    assert cases.run(cases.EVALUATE[name]) == GOLDEN[name]
+    _same_as_golden(cases.run(cases.EVALUATE[name]), name, chunk)
 
 
 @pytest.mark.parametrize("chunk", CHUNKS)
@@ -62,7 +91,7 @@ def test_check_prints_what_the_unchunked_code_printed(folder, monkeypatch, name,
     """Catches `h4 check`'s facts and findings (rows, ranges, the nominal misfit, the wrist
     singularity's rows, identifiability) changed by reading or evaluating by chunks."""
     _in(folder, monkeypatch, chunk)
-    assert cases.run(cases.CHECK[name]) == GOLDEN[name]
+    _same_as_golden(cases.run(cases.CHECK[name]), name, chunk)
 
 
 @pytest.mark.parametrize("chunk", ["default", "7"])
@@ -74,8 +103,7 @@ def test_bad_files_are_refused_as_before(folder, monkeypatch, name, chunk):
     before a later bad number, a number before a later Latin-1 byte, a joint limit before a
     later folded parallelogram)."""
     _in(folder, monkeypatch, chunk)
-    got = cases.run(cases.bad_cases()[name])
-    assert got == GOLDEN[name]
+    _same_as_golden(cases.run(cases.bad_cases()[name]), name, chunk)
 
 
 def test_chunks_are_the_rows_in_order(folder, monkeypatch):

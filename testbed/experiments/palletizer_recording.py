@@ -9,6 +9,7 @@ Beside it the summary (markdown) and the held-out error of each model (bars).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,7 @@ PATH_RGB = (240, 120, 30)
 LOOP_RGB = ((40, 110, 230), (40, 170, 90), (170, 70, 200), (200, 170, 30))
 
 
-def loop_polygons(robot: Robot, frames: dict[str, np.ndarray]) -> list[np.ndarray]:
+def loop_polygons(robot: Robot, frames: Mapping[str, np.ndarray]) -> list[np.ndarray]:
     """Each loop's closed polygon (N, 6, 3): its pivot (the crank's start), the ends of the
     crank, coupler and lever, the upper arm's start, the pivot again."""
     s = double_loop_structure(robot)
