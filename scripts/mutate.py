@@ -1311,8 +1311,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                "        if b in first and first[b][0] != k:",
-                "        if b in first:",
+                "    for i in np.flatnonzero(keys != keys[f]):",
+                "    for i in np.flatnonzero(np.arange(len(f)) != f):",
             ),
         ),
         CHECK_TESTS,
@@ -1335,8 +1335,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                '    h["configurations"] = len(set(keys))',
-                '    h["configurations"] = len(keys)',
+                '    h["configurations"] = int(configuration_ids(data).max()) + 1',
+                '    h["configurations"] = len(data)',
             ),
         ),
         CHECK_TESTS,
@@ -1798,10 +1798,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/registration.py",
-                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+                "    reg = register_dataset(cal, fit_rows, frames)\n    errors",
                 "    from calib.fit.fit_dataset import identify_dataset\n\n"
                 "    cal = replace(cal, x=identify_dataset(cal.model, fit_rows).x)\n"
-                "    reg = register_dataset(cal, fit_rows, frames)\n    predicted",
+                "    reg = register_dataset(cal, fit_rows, frames)\n    errors",
             ),
         ),
         ("tests/test_sessions.py",),
@@ -2122,6 +2122,230 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_residual_pieces.py",),
+    ),
+    # issue 28: the palletizer's loops (tests/test_palletizer.py)
+    Mutation(
+        "double-loop-derivative-misses-upper-arm",
+        "the double loop's Jacobian forgets that a loop's upper arm turns its passive angles "
+        "(Gauss-Newton on a palletizer stalls or crawls)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'D = d["phi_u"][:, k, None] * dpu + d["phi_c"][:, k, None] * dpc',
+                'D = d["phi_c"][:, k, None] * dpc + 0.0 * dpu',
+            ),
+        ),
+        ("tests/test_palletizer.py::test_jacobian_is_the_derivative_of_the_model",),
+    ),
+    Mutation(
+        "double-loop-swaps-crank-and-upper-arm-lengths",
+        "a loop closes with its crank's and upper arm's lengths exchanged (the levelled plate "
+        "tilts with the arm: the twin's probe is mm away)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'pu, pc, lengths["upper_arm"], lengths["crank"], lengths["coupler"],',
+                'pu, pc, lengths["crank"], lengths["upper_arm"], lengths["coupler"],',
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "twin_probe or flange_stays"),
+    ),
+    Mutation(
+        "equivalent-chain-coupled-row-sign",
+        "the 5-row chain turns the wrist plate with the forearm instead of back (the serial "
+        "model of a palletizer tilts its flange)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "coeffs = tuple(round(float(c), 12) for c in sol[:-1])",
+                "coeffs = tuple(round(-float(c), 12) for c in sol[:-1])",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "equivalent_serial"),
+    ),
+    Mutation(
+        "twin-leaves-a-loop-open",
+        "the palletizer's twin closes only its first loops (the wrist plate hangs free)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "    for lp in s.loops:\n        eq = spec.add_equality(",
+                "    for lp in s.loops[:-1]:\n        eq = spec.add_equality(",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "twin_probe"),
+    ),
+    Mutation(
+        "twin-statics-without-gravity",
+        "the palletizer twin's statics forgets the weight (no deflection: the gravity form "
+        "is never tested against anything)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "f = -bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam",
+                "f = -0.0 * bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "statics"),
+    ),
+    Mutation(
+        "gravity-form-without-g4",
+        "Model 5 of a palletizer lacks the sin term of the lower arm (the paper's Model 4 again)",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                'if gain == "G4" and gains < 4:',
+                'if gain == "G4":',
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "gains"),
+    ),
+    Mutation(
+        "loops-share-a-passive-link",
+        "a description whose two loops close the same passive link loads (one loop's angle "
+        "overwrites the other's)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "            if name in closed:",
+                "            if False:",
+            ),
+        ),
+        ("tests/test_palletizer.py", "-k", "bad_loops"),
+    ),
+    Mutation(
+        "registration-solves-a-singular-split",
+        "registering a palletizer's frames raises LinAlgError (the level flange makes the "
+        "translations' normal matrix singular)",
+        (Edit("calib/fit/rigid.py", "    if np.linalg.cond(N) > 1e12:", "    if False:"),),
+        ("tests/test_palletizer.py", "-k", "registration"),
+    ),
+    Mutation(
+        "chain-batch-wrong-column",
+        "the batched chain turns each frame's x axis by its own x instead of its y (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    np.add(work[0, 0], work[1, 1], out=Gr_i[0])",
+                "    np.add(work[0, 0], work[1, 0], out=Gr_i[0])",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-a-for-d",
+        "the batched chain moves each origin by d along x' and a along z (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = a, d, 1.0",
+                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = d, a, 1.0",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+    ),
+    Mutation(
+        "chain-batch-upper-arm-after-crank",
+        "the loop's upper arm hangs off the frame after the crank, not before it (issue 29)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,",
+                "        chain_batch.step(G[k + 1], cos[L], sin[L], CT[L], np.empty_like(G[0]),"
+                " ua,",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
+    ),
+    Mutation(
+        "parameter-major-gradient-misread",
+        "the normal equations' gradient pairs the Jacobian's rows with the wrong residuals "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "            return Jwt @ rw.T.reshape(-1)",
+                "            return Jwt @ rw.reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "chunked-gradient-misread",
+        "the chunked normal equations pair the Jacobian's rows with the wrong residuals (issue 29)",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)",
+                "            b += Jwt @ (r[sl] * self.row_w[sl]).reshape(-1)",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_fit_equals_the_saved_one",),
+    ),
+    Mutation(
+        "fold-workers-out-of-order",
+        "h4 crossvalidate --workers reports the folds in another order than the serial run "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/fit/fold_workers.py",
+                "        for f in futures:",
+                "        for f in reversed(futures):",
+            ),
+        ),
+        ("tests/test_crossvalidate.py::test_folds_on_dask_workers_equal_the_serial_run",),
+    ),
+    # --- issue 24 finding 14: evaluate and check by chunks of rows -------------------------
+    Mutation(
+        "chunk-boundary-drops-a-row",
+        "a big file's evaluation silently leaves out the last row of every chunk",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "        block = list(itertools.islice(records, size))\n        if not block:\n"
+                "            break\n        seen = True",
+                "        block = list(itertools.islice(records, size))[: max(size - 1, 1)]\n"
+                "        if not block:\n            break\n        seen = True",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "orientation-errors-of-each-chunk-at-the-start",
+        "h4 evaluate's orientation statistics mix the rows of the last chunk with memory never "
+        "written (each chunk's errors stored from the first row on)",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "        rot = slice(done, done + len(part.angle))",
+                "        rot = slice(0, len(part.angle))",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "check-misfit-of-the-last-chunk",
+        "h4 check's nominal misfit is that of the last chunk of rows, not of the file",
+        (
+            Edit(
+                "calib/fit/evaluation.py",
+                "    if len(parts) == 1:\n        return parts[0]\n    return PoseErrors(",
+                "    if len(parts) >= 1:\n        return parts[-1]\n    return PoseErrors(",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
+    ),
+    Mutation(
+        "joint-limit-row-within-its-chunk",
+        "a joint outside its limits in a big file is named by its row within a chunk",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "        part = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)",
+                "        part = joints_into_limits(robot, data.q[sl], where, None, radians)",
+            ),
+        ),
+        ("tests/test_chunked_evaluate.py",),
     ),
 )
 

@@ -12,15 +12,24 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from calib.data.table import (
+    Interned,
+    header_error,
+    raise_after,
+    read_table,
+    rows_per_chunk,
+    stream_table,
+)
 from calib.errors import CalibError, InputFormatError
 from calib.robot.transforms import matrix_from_quat, quat_from_matrix, transform_from_rt
 
@@ -98,82 +107,15 @@ def _number(text: str, where: str) -> float:
 
 
 SPLIT_VALUES = ("calibration", "validation")
-_SEPARATORS = {";": "semicolons", "\t": "tabs", "|": "vertical bars"}
-
-
-def _decode(path: Path, raw: bytes) -> str:
-    """The text of a file that must be UTF-8 (a UTF-8 byte-order mark is accepted and dropped);
-    anything else is refused, naming the encoding it looks like."""
-    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
-        raise InputFormatError(
-            f"{path}: the file is UTF-16 text, not UTF-8: save it as UTF-8",
-            path=str(path), detail="encoding",
-        )  # fmt: skip
-    if b"\x00" in raw:
-        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
-        raise InputFormatError(
-            f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its mark)",
-            path=str(path), detail="encoding", row=line,
-        )  # fmt: skip
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise InputFormatError(
-            f"{path}: row {line}: not UTF-8 text (byte 0x{raw[exc.start]:02x}; Latin-1 or "
-            "Windows-1252?): save the file as UTF-8",
-            path=str(path), detail="encoding", row=line,
-        ) from None  # fmt: skip
-
-
-def read_table(path: str | Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """The header (names stripped) and the non-empty rows of a UTF-8 CSV, each row with its
-    1-based line number (header = line 1). Refused with InputFormatError: another encoding, a
-    file separated by semicolons, tabs or bars, a duplicated column name, malformed CSV."""
-    path = Path(path)
-    if not path.is_file():
-        raise CalibError(f"{path}: no such file", path=str(path))
-    text = _decode(path, path.read_bytes())
-    reader = csv.reader(io.StringIO(text, newline=""))
-    try:
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            msg = f"{path}: empty file (expected a header row)"
-            raise CalibError(msg, path=str(path)) from None
-        records = [(reader.line_num, row) for row in reader if any(c.strip() for c in row)]
-    except csv.Error as exc:
-        raise InputFormatError(
-            f"{path}: row {reader.line_num}: malformed CSV: {exc}",
-            path=str(path), detail="csv", row=reader.line_num,
-        ) from None  # fmt: skip
-    if len(header) == 1:
-        for sep, name in _SEPARATORS.items():
-            if sep in header[0]:
-                raise InputFormatError(
-                    f"{path}: the columns are separated by {name} ({sep!r}), not commas: "
-                    "save the file as comma-separated values",
-                    path=str(path), detail="separator",
-                )  # fmt: skip
-    seen: dict[str, int] = {}
-    for j, h in enumerate(header):
-        if h in seen:
-            raise InputFormatError(
-                f"{path}: column {h} appears twice in the header (columns {seen[h] + 1} and "
-                f"{j + 1}): which one holds the data is ambiguous",
-                path=str(path), detail="duplicate column", column=h,
-            )  # fmt: skip
-        seen[h] = j
-    return header, records
 
 
 def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
     return read_table(path)
 
 
-def _check_split(path: Path, values: list[str], lines: list[int]) -> None:
+def _check_split(path: Path, values: list[str], lines: Sequence[int] | np.ndarray) -> None:
     """Every `split` cell is one of SPLIT_VALUES: another value would drop its row unseen."""
-    for value, line in zip(values, lines):
+    for value, line in zip(values, (int(v) for v in lines)):
         if value.strip() not in SPLIT_VALUES:
             others = sorted({v.strip() for v in values if v.strip() not in SPLIT_VALUES})
             raise InputFormatError(
@@ -261,36 +203,54 @@ def resolve_units(
     return Units(1.0 if unit == "m" else 1e-3, 1.0 if jrad else math.pi / 180.0, names)
 
 
-def read_dataset(
-    path: str | Path, columns: Sequence[str] = JOINT_COLUMNS, units: str | None = None
-) -> Dataset:
-    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
-    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
-    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
-    row and column."""
-    JOINT_COLUMNS = tuple(columns)
-    path = Path(path)
-    header, records = _read_rows(path)
-    u = resolve_units(path, header, JOINT_COLUMNS, units)
+@dataclass(frozen=True)
+class _Layout:
+    """Where a dataset file's columns are: its canonical header, the joint columns, the
+    units, whether it has quaternions, the other columns."""
+
+    path: Path
+    header: list[str]
+    joints: tuple[str, ...]
+    units: Units
+    with_quat: bool
+    extra_names: list[str]
+
+    @property
+    def col(self) -> dict[str, int]:
+        return {h: i for i, h in enumerate(self.header)}
+
+
+def _layout(path: Path, header: list[str], joints: tuple[str, ...], units: str | None) -> _Layout:
+    """The header's checks (a dataset's: units, required columns, a partial quaternion)."""
+    error = header_error(path, header)
+    if error is not None:
+        raise error
+    u = resolve_units(path, header, joints, units)
     header = _canonical_header(header, u)
-    missing = [c for c in JOINT_COLUMNS + POSITION_COLUMNS if c not in header]
+    missing = [c for c in joints + POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
             f"{path}: missing column {missing[0]} (required: "
-            f"{','.join(JOINT_COLUMNS + POSE_COLUMNS)})",
+            f"{','.join(joints + POSE_COLUMNS)})",
             path=str(path), column=missing[0],
         )  # fmt: skip
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
-    if not records:
-        raise CalibError(f"{path}: no data rows")
-    col = {h: i for i, h in enumerate(header)}
+    extra_names = [h for h in header if h not in joints + POSE_COLUMNS]
+    return _Layout(path, header, joints, u, with_quat, extra_names)
+
+
+def _parse_rows(
+    lay: _Layout, records: list[tuple[int, list[str]]], interned: dict[str, Interned]
+) -> Dataset:
+    """One chunk of a dataset's rows, checked (CalibError naming the file, row and column)."""
+    path, JOINT_COLUMNS, u, col = lay.path, lay.joints, lay.units, lay.col
+    header = lay.header
     n = len(records)
     q = np.empty((n, len(JOINT_COLUMNS)))
     pos = np.empty((n, 3))
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     has_rot = np.zeros(n, dtype=bool)
-    extra_names = [h for h in header if h not in JOINT_COLUMNS + POSE_COLUMNS]
-    extra: dict[str, list[str]] = {h: [] for h in extra_names}
+    extra: dict[str, list[str]] = {h: [] for h in lay.extra_names}
     rows = np.empty(n, dtype=int)
     for k, (line, row) in enumerate(records):
         if len(row) != len(header):
@@ -302,7 +262,7 @@ def read_dataset(
         for j, c in enumerate(POSITION_COLUMNS):
             v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
             pos[k, j] = 1e-3 * v if u.position != 1.0 else v
-        if with_quat:
+        if lay.with_quat:
             cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
             if any(cells):
                 if not all(cells):
@@ -316,11 +276,84 @@ def read_dataset(
                     )
                 quat[k] = np.array(qq) / norm
                 has_rot[k] = True
-        for h in extra_names:
-            extra[h].append(row[col[h]])
-    if "split" in extra:
-        _check_split(path, extra["split"], rows.tolist())
+        for h in lay.extra_names:
+            extra[h].append(interned[h](row[col[h]]))
     return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
+
+
+def read_dataset_chunks(
+    path: str | Path,
+    columns: Sequence[str] = JOINT_COLUMNS,
+    units: str | None = None,
+    chunk: int | None = None,
+) -> Iterator[Dataset]:
+    """read_dataset a chunk of rows at a time (`rows_per_chunk(chunk)` rows, the last chunk
+    short), in memory that does not grow with the file. The refusals are read_dataset's, in
+    its order: malformed CSV anywhere before the header's mistakes, those before any row's,
+    the first bad row's before a `split` value's. A caller that writes or prints nothing
+    before the last chunk is therefore refused exactly as on the whole file."""
+    path = Path(path)
+    joints = tuple(columns)
+    header, records = stream_table(path)
+    try:
+        lay = _layout(path, header, joints, units)
+    except CalibError as exc:
+        raise_after(exc, records)
+    size = rows_per_chunk(chunk)
+    interned = {h: Interned() for h in lay.extra_names}
+    split_values: list[str] = []
+    split_lines: list[np.ndarray] = []
+    seen = False
+    while True:
+        block = list(itertools.islice(records, size))
+        if not block:
+            break
+        seen = True
+        try:
+            part = _parse_rows(lay, block, interned)
+        except CalibError as exc:
+            raise_after(exc, records)
+        if "split" in part.extra:
+            split_values += part.extra["split"]
+            split_lines.append(part.rows if part.rows is not None else np.empty(0, int))
+        yield part
+    if not seen:
+        raise CalibError(f"{path}: no data rows")
+    if "split" in lay.extra_names:
+        _check_split(path, split_values, np.concatenate(split_lines))
+
+
+def concatenate(parts: list[Dataset]) -> Dataset:
+    """The rows of datasets read from one file (read_dataset_chunks), as one Dataset. The
+    list is emptied: each field's chunks are freed once joined, so that the memory needed is
+    the whole dataset and one field's chunks, not the dataset twice."""
+    first = parts[0]
+    if len(parts) == 1:
+        return first
+    names = ("q", "positions", "rotations", "has_orientation", "rows")
+    chunks = {k: [getattr(p, k) for p in parts] for k in names}
+    extra = {k: [v for p in parts for v in p.extra[k]] for k in first.extra}
+    parts.clear()
+    joined = {}
+    for k in names:
+        pieces = chunks.pop(k)
+        joined[k] = None if any(c is None for c in pieces) else np.concatenate(pieces)
+        del pieces
+    return Dataset(**joined, extra=extra, path=first.path)  # type: ignore[arg-type]
+
+
+def read_dataset(
+    path: str | Path,
+    columns: Sequence[str] = JOINT_COLUMNS,
+    units: str | None = None,
+    chunk: int | None = None,
+) -> Dataset:
+    """Read and check a dataset CSV whose joint columns are `columns` (the robot's
+    `joint_columns`, `*_deg`; the file may carry them as `*_rad`), positions `x_mm..` or
+    `x_m..` (`resolve_units`; `units` for bare `x,y,z`). Raises CalibError naming the file,
+    row and column. Read by chunks (read_dataset_chunks): what stays is the arrays, about 160
+    bytes a row, and the other columns' strings."""
+    return concatenate(list(read_dataset_chunks(path, columns, units, chunk)))
 
 
 def _canonical_header(header: list[str], u: Units) -> list[str]:
@@ -370,7 +403,6 @@ def dataset_csv(
 ) -> str:
     """The CSV text of a dataset: q (N, n) [rad] under the joint `columns`, poses (N, 4, 4)
     [m] or None (joints only)."""
-    import io
 
     JOINT_COLUMNS = tuple(columns)
     if q.shape[1] != len(JOINT_COLUMNS):

@@ -34,7 +34,14 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
+from calib.fit import double_loop_models as dl
 from calib.robot.description import KINDS, Robot
+from calib.robot.double_loop import (
+    DoubleLoopStructure,
+    double_loop_structure,
+    equivalent_serial_structure,
+    evaluate_double_loop,
+)
 from calib.robot.gravity import GravityModel, gravity_model, serial_gravity_model
 from calib.robot.kinematics import Evaluation, JointTerms, evaluate
 from calib.robot.structure import Structure, parallelogram_structure, serial_structure
@@ -72,7 +79,7 @@ def models_for(robot: Robot) -> tuple[str, ...]:
     """The models that apply to `robot`: the loop's only where there is one, a plain chain's
     statics (`serial+gravity`) only where there is none."""
     if robot.has_loop:
-        return tuple(m for m in MODELS if m != "serial+gravity")
+        return tuple(m for m in MODELS if m != "serial+gravity")  # a palletizer's too
     return tuple(m for m in MODELS if m.startswith("serial"))
 
 
@@ -187,6 +194,8 @@ def make_model(
             robot=robot.name,
         )
     compliance = base_name.endswith("+compliance")
+    if robot.has_double_loop:
+        return _double_loop_model(name, base_name, options, robot, base, tool, parameters)
     if base_name == "serial+gravity" and robot.has_loop:
         raise ModelNotApplicableError(
             f"{robot.path}: model {name} is the statics of a plain chain and robot "
@@ -245,6 +254,44 @@ def make_model(
     if len(set(parameters)) != len(parameters):
         raise CalibError(f"model {name}: a parameter is listed twice")
     return Model(name, structure, tuple(parameters))
+
+
+def _double_loop_model(
+    name: str,
+    base_name: str,
+    options: tuple[str, ...],
+    robot: Robot,
+    base: bool,
+    tool: bool,
+    parameters: tuple[str, ...] | None,
+) -> Model:
+    """make_model for a robot with `[[loops]]` (`calib.fit.double_loop_models`)."""
+    if options or base_name == "serial+gravity":
+        raise ModelNotApplicableError(
+            f"{robot.path}: model {name} is not built for a robot with [[loops]] "
+            f"(its models: {', '.join(models_for(robot))})",
+            model=name,
+            robot=robot.name,
+        )
+    kind = "parallelogram" if base_name.startswith("parallelogram") else "serial"
+    gains = dl.GAINS_BY_MODEL.get(base_name.partition("+")[2], ())
+    structure: Structure | DoubleLoopStructure
+    if kind == "parallelogram":
+        structure = dl.structure_for(base_name, robot, base=base, tool=tool)
+    else:
+        structure = equivalent_serial_structure(robot, base=base, tool=tool,
+                                                compliance=bool(gains))  # fmt: skip
+    if parameters is None:
+        names = list(parameter_list(robot, kind))
+        if not base:
+            names = [n for n in names if not n.endswith("_0")]
+        if not tool:
+            names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
+        parameters = (*names, *gains)
+    unknown = [n for n in parameters if n not in structure.index()]
+    if unknown:
+        raise CalibError(f"model {name}: unknown parameter {unknown[0]!r}")
+    return Model(name, structure, tuple(parameters))  # type: ignore[arg-type]
 
 
 _TRANSMISSION_CACHE: dict[tuple, list[str]] = {}
@@ -351,6 +398,8 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     from calib.fit.weights import weighted_matrix
     from calib.robot.sampling import random_configurations
 
+    if robot.has_double_loop:
+        return _derived_double_loop(robot, structure)
     if structure == "parallelogram":
         s = parallelogram_structure(robot, base=True, tool=True)
     elif structure == "serial":
@@ -363,4 +412,26 @@ def derived_parameters(robot: Robot, structure: str) -> tuple[str, ...]:
     J = weighted_matrix(ev.jacobian)
     order = _preference(s)
     kept = set(derive_from_jacobian(J, order, s.index()))
+    return tuple(n for n in order if n in kept)
+
+
+def _derived_double_loop(robot: Robot, structure: str) -> tuple[str, ...]:
+    """derived_parameters for a robot with `[[loops]]`: the double loop ("parallelogram",
+    `calib.fit.double_loop_models.preference`) or the equivalent chain ("serial")."""
+    from calib.fit.weights import weighted_matrix
+    from calib.robot.sampling import random_configurations
+
+    q = random_configurations(robot, DERIVE_POSES, np.random.default_rng(0))
+    if structure == "parallelogram":
+        s = double_loop_structure(robot)
+        J = evaluate_double_loop(s, q, jacobian=s.candidates).jacobian
+        order, index = dl.preference(s), s.index()
+    elif structure == "serial":
+        ss = equivalent_serial_structure(robot)
+        J = evaluate(ss, q, jacobian=ss.candidates).jacobian
+        order, index = _preference(ss), ss.index()
+    else:
+        raise CalibError(f"unknown structure {structure!r} (structures: serial, parallelogram)")
+    assert J is not None
+    kept = set(derive_from_jacobian(weighted_matrix(J), order, index))
     return tuple(n for n in order if n in kept)

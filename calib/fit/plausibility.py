@@ -67,11 +67,14 @@ def joints_into_limits(
     q: np.ndarray,
     where: str = "joints",
     rows: np.ndarray | None = None,
+    radians: bool | None = None,
 ) -> np.ndarray:
     """The joint rule (module docstring): (N, J) joints [rad] with each value replaced by its
     representative inside the limits; values already inside are returned bit for bit.
 
-    where: the file (or "joints") to name in the error; rows: each row's line in it."""
+    where: the file (or "joints") to name in the error; rows: each row's line in it;
+    radians: whether the whole file's joints look like radians (the error's hint), when q is
+    one chunk of it (default: q's own)."""
     q = np.asarray(q, dtype=float)
     lo, hi = robot.lower, robot.upper
     wrapped, ok = representatives(robot, q)
@@ -81,7 +84,8 @@ def joints_into_limits(
         column = robot.joint_columns[j]
         value = math.degrees(q[i, j])
         limits = (math.degrees(lo[j]), math.degrees(hi[j]))
-        radians = looks_like_radians(np.degrees(q))
+        if radians is None:
+            radians = looks_like_radians(np.degrees(q))
         row = int(rows[i]) if rows is not None else i + 1
         hint = RADIANS_HINT if radians else ""
         raise JointLimitError(
@@ -130,15 +134,25 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
         )
 
 
-def dataset_into_limits(robot: Robot, data: Any) -> Any:
+def dataset_into_limits(robot: Robot, data: Any, chunk: int | None = None) -> Any:
     """A calib.data.dataset.Dataset with its joints by the joint rule (the same object if none
-    moved), after the loop's singularity (`check_loop`)."""
+    moved), after the loop's singularity (`check_loop`); by chunks of rows
+    (calib.data.dataset.rows_per_chunk(chunk)), the refusal that of the whole file."""
+    from calib.data.table import spans
+
     where = data.path or "dataset"
     check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
-    q = joints_into_limits(robot, data.q, where, data.rows)
-    if np.array_equal(q, data.q):
-        return data
-    return replace(data, q=q)
+    lines = data.rows if data.rows is not None else np.arange(len(data)) + 1
+    q = None  # a copy of the joints once one of them moves
+    for sl in spans(len(data), chunk):
+        _, ok = representatives(robot, data.q[sl])
+        radians = None if ok.all() else looks_like_radians(np.degrees(data.q))
+        part = joints_into_limits(robot, data.q[sl], where, lines[sl], radians)
+        if q is None and not np.array_equal(part, data.q[sl]):
+            q = data.q.copy()
+        if q is not None:
+            q[sl] = part
+    return data if q is None else replace(data, q=q)
 
 
 # ---- the measurements against the robot --------------------------------------------------
@@ -217,13 +231,17 @@ def _rotation_misfit(base: np.ndarray, flange: np.ndarray, rotations: np.ndarray
     and R_T the rotation average. The base rotation must come from the positions: with both
     rotations free, a quaternion written x,y,z,w is indistinguishable from a conjugated one
     (each is the other composed with fixed base and tool rotations)."""
+    from calib.data.table import spans
     from calib.robot.transforms import project_to_rotation
 
     RB = base[:3, :3]
     RT = project_to_rotation(np.einsum("nji,jk,nkl->il", flange[:, :3, :3], RB.T, rotations))
-    pred = RB @ flange[:, :3, :3] @ RT
-    dR = rotations @ np.swapaxes(pred, -1, -2)
-    return float(np.degrees(np.median(np.linalg.norm(rotvec_from_matrix(dR), axis=1))))
+    angles = np.empty(len(rotations))
+    for sl in spans(len(rotations)):  # by chunks: three (N, 3, 3) arrays of a big file
+        pred = RB @ flange[sl, :3, :3] @ RT
+        dR = rotations[sl] @ np.swapaxes(pred, -1, -2)
+        angles[sl] = np.linalg.norm(rotvec_from_matrix(dR), axis=1)
+    return float(np.degrees(np.median(angles)))
 
 
 # Conversions of three angles (a, b, c) [rad] into a rotation that a dataset's quaternions may
@@ -415,7 +433,7 @@ def check_joint_convention(
         q2 = q.copy()
         q2[:, j] = q @ coeffs + offset
         try:
-            other = _position_misfit(model.evaluate(q2, x0).poses, positions, targets)
+            other = _position_misfit(nominal_poses(model, q2, x0), positions, targets)
         except CalibError:
             continue
         if best is None or other < best[0]:
@@ -453,6 +471,17 @@ def _suggested_map(robot: Robot, joint: str, coeffs: np.ndarray, offset: float) 
     return "{ " + ", ".join(parts) + " }"
 
 
+def nominal_poses(model: Any, q: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """(N, 4, 4) `model`'s flange poses at q (parameters x, default its nominal robot) by
+    chunks of rows (calib.data.dataset.rows_per_chunk): a big file's kinematics in bounded
+    memory; SingularConfigurationError naming the pose's index in q."""
+    from calib.data.table import rows_per_chunk
+    from calib.fit.normal_equations import chunked_poses
+
+    x0 = np.zeros(len(model.parameters)) if x is None else x
+    return chunked_poses(model, q, x0, rows_per_chunk())
+
+
 def check_measurements(model: Any, data: Any) -> float | None:
     """Units and quaternion convention of a Dataset against `model`'s nominal robot (module
     docstring). Configurations the model cannot evaluate are left to the fit to name. Returns
@@ -460,7 +489,7 @@ def check_measurements(model: Any, data: Any) -> float | None:
     computed: fewer than 8 rows, or a configuration the model cannot evaluate)."""
     where = data.path or "dataset"
     try:
-        flange = model.evaluate(data.q, np.zeros(len(model.parameters))).poses
+        flange = nominal_poses(model, data.q)
     except SingularConfigurationError:
         return None
     check_scale(flange, data.positions, where)
@@ -470,7 +499,9 @@ def check_measurements(model: Any, data: Any) -> float | None:
     names = None if targets is None else np.array([t.strip() for t in targets])
     misfit = check_joint_convention(model, data.q, flange, data.positions, where, names)
     m = np.asarray(data.has_orientation, bool)
-    if m.sum() >= 3:
+    if m.all() and m.size >= 3:  # no copies of a big file's arrays
+        check_quaternions(flange, data.positions, data.rotations, where)
+    elif m.sum() >= 3:
         check_quaternions(flange[m], data.positions[m], data.rotations[m], where)
     return misfit if data.positions.shape[0] >= 8 else None
 
@@ -521,13 +552,15 @@ def distinct_configurations(q: np.ndarray, targets: Sequence[str] | None = None)
     1e-9 rad) and, where the rows have one, its target. Rows of the same joints and target
     measure the same thing again: they average the noise but add nothing about the robot,
     whatever their pose_id says."""
+    from calib.data.table import first_seen_ids, row_ids
+
     keys = np.round(np.asarray(q, float), 9) + 0.0  # -0.0 and 0.0 alike
-    index: dict[tuple[bytes, str], int] = {}
-    out = np.empty(len(keys), int)
-    for i, row in enumerate(keys):
-        k = (row.tobytes(), "" if targets is None else str(targets[i]).strip())
-        out[i] = index.setdefault(k, len(index))
-    return out
+    if len(keys) == 0:
+        return np.empty(0, int)
+    columns = [row_ids(keys)]
+    if targets is not None:
+        columns.append(row_ids(np.array([str(t).strip() for t in targets])))
+    return first_seen_ids(np.stack(columns, axis=1))
 
 
 def _distinct_rows(
