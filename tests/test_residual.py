@@ -242,8 +242,10 @@ def _sweep_campaign(robot):
 
 def test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept():
     """The blunder (row 47) is rejected and the sweep's bent end (rows 52-55, 0.65-1.4 mm
-    off the model) is kept; the misfit-only rule rejects the end too (the test's teeth).
-    Catches rejection by misfit alone and a neighbour test that does not see the blunder."""
+    off the model) is kept; the misfit-only rule rejects the end too (the test's teeth), and
+    the neighbours-only rule the blunder's neighbours 46 and 48 with it (they break the trend
+    the blunder makes, but fit the model as well as the rest). Catches rejection by misfit
+    alone, by neighbours alone, and a neighbour test that does not see the blunder."""
     robot = load_robot(ROBOT)
     m, q, pos = _sweep_campaign(robot)
     d = measurements(m, q, pos)
@@ -352,6 +354,24 @@ def test_guard_limit_is_twice_the_supported_correction_plus_five_sigma():
     assert found[0].limit == pytest.approx(0.45e-3) and found[0].supported == pytest.approx(1e-4)
 
 
+def test_the_guards_plain_fits_drop_what_needs_the_option():
+    """The fits the guard compares with, by hand: Model 5 with +joints (which needs gravity)
+    without gravity is Model 2, without joints Model 5; +residual never stays; and every name
+    is a model (make_model accepts it). Catches +joints kept on the fit without gravity (a
+    model that does not exist: its fit fails and gravity goes unguarded)."""
+    from calib.fit.guard import options_of, without
+    from calib.fit.models import make_model
+
+    robot = load_robot()
+    name = "parallelogram+gravity+joints+residual"
+    assert options_of(name) == ["gravity", "joints"]
+    assert without(name, "gravity") == "parallelogram"
+    assert without(name, "joints") == "parallelogram+gravity"
+    assert without("serial+transmission+residual", "transmission") == "serial"
+    for option in options_of(name):
+        make_model(without(name, option), robot)
+
+
 # ---- the real FANUC campaign ---------------------------------------------------------------
 
 REAL = Path(
@@ -366,8 +386,11 @@ def test_real_fanuc_leave_one_out_with_the_correction_and_the_new_rejection(tmp_
     new rejection is no worse than serial without rejection. Measured here: 0.271 / 1.806 mm
     (mean / max) with the correction, 0.324 / 2.104 serial, 0.328 without rejection. Leaving
     one configuration out (docs/real-campaigns.md; 10x the time) gives the same order: 0.250,
-    0.322, 0.329 mm (the misfit-only rule was 0.341; rejecting by neighbours alone drops c06,
-    the J1 sweep's end 4 deg from the J1 = 47 deg rows of other sweeps: 0.331).
+    0.322, 0.329 mm (the misfit-only rule was 0.341). Rejecting by neighbours alone was 0.331
+    (it dropped c06, the J1 sweep's end 4 deg from the J1 = 47 deg rows of other sweeps) and
+    is 0.306 leaving one out with today's solver (2026-12-23): this campaign no longer tells
+    the two rules apart; test_a_blunder_among_neighbours_is_rejected_and_a_sweeps_bent_end_is_kept
+    does.
     serial+compliance(+residual) is in the walkthrough, not here (the time)."""
     from tests.test_real_fanuc import _convert, _real_source
 
