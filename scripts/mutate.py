@@ -1587,7 +1587,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "settings)\n    args = parser.parse_args(argv)\n    try:\n",
             ),
         ),
-        ("tests/test_cli_trust.py::test_ctrl_c_while_h4_starts_is_one_line",),
+        ("tests/test_cli_trust.py", "-k", "ctrl_c_while"),
     ),
     Mutation(
         "sweep-interrupt-logs-tracebacks",
@@ -1662,16 +1662,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_atomic_groups.py",),
     ),
     Mutation(
-        "tls-without-security",
-        "h4 sweep --scheduler tls://... connects without Dask's TLS configuration (issue 24 #9)",
+        "tls-without-its-configuration",
+        "h4 sweep --scheduler tls://... without Dask's TLS keys tries to connect and fails "
+        "deep in Dask (issue 24 #9); the earlier mutation, Security() replaced by None, was "
+        "equivalent: Client(security=None) builds the same Security from dask's configuration",
         (
             Edit(
                 "testbed/sweep.py",
-                "    return Security(require_encryption=True)",
-                "    return None",
+                "    missing = [k for k in TLS_KEYS if not dask.config.get(k, None)]",
+                "    missing: list[str] = []",
             ),
         ),
-        ("tests/test_sweep_trust.py::test_a_sweep_on_a_tls_scheduler",),
+        ("tests/test_sweep_trust.py", "-k", "bad_scheduler"),
     ),
     Mutation(
         "any-scheduler-scheme",

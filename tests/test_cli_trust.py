@@ -143,6 +143,27 @@ def test_ctrl_c_while_h4_starts_is_one_line(tmp_path):
         assert code == 130 and err.strip() == "h4: interrupted", (delay, code, err)
 
 
+@pytest.mark.parametrize("stage", ["find_campaign", "installed_plugins", "build_parser"])
+def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch, capsys, stage):
+    """Issue 24 #12, deterministic: a KeyboardInterrupt while main reads h4.toml, imports the
+    plugins or builds the parser (since the lazy start-up of issue 29 these happen before
+    numpy loads, earlier than test_ctrl_c_while_h4_starts_is_one_line can send its signal):
+    exit 130 and "h4: interrupted" alone. Catches any of them moved outside main's try."""
+    from calib.cli import dispatch
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    target = dispatch.campaign if stage == "find_campaign" else dispatch
+    monkeypatch.setattr(target, stage, interrupted)
+    try:
+        code = dispatch.main(["check", "none.csv"])
+    except KeyboardInterrupt:  # escaped main: the user would see a traceback
+        pytest.fail(f"a Ctrl-C in {stage} escaped h4's main")
+    assert code == 130
+    assert capsys.readouterr().err == "h4: interrupted\n"
+
+
 def test_the_entry_point_guards_its_import(monkeypatch, capsys):
     """calib.entry.main: a KeyboardInterrupt while importing calib.cli is exit 130, one line."""
     import builtins
