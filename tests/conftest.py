@@ -1,8 +1,13 @@
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import math
 import os
+import subprocess
+import traceback
+from collections.abc import Callable
 from pathlib import Path
 
 # One BLAS thread for the whole run and the `h4` subprocesses it starts (they inherit the
@@ -28,6 +33,68 @@ threadpoolctl.threadpool_limits(1, user_api="blas")
 @pytest.fixture(scope="session")
 def robot() -> Robot:
     return load_robot()
+
+
+def h4_in_process(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """`h4 ARGS` run in this process (testbed.cli.main, the installed `h4`'s commands), as a
+    subprocess.run would report it: the exit status, stdout and stderr. Saves the process's
+    start-up (1.3 s quiet, several seconds loaded) for a test that is about a command, not
+    about the process (a Ctrl-C, an import-time guard, the `h4` script itself keep a
+    subprocess)."""
+    from testbed.cli import main
+
+    return in_process(main, ["h4", *map(str, args)], cwd)
+
+
+def in_process(
+    main: Callable[[list[str]], int | None], argv: list[str], cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """`main(argv[1:])` (a command's main) in this process, in folder `cwd`, as a
+    subprocess.run would report it: argparse's exit is its status (its message on stderr); an
+    exception main lets escape is status 1 with its traceback on stderr, as the process would
+    print it."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(cwd or os.getcwd()):
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main(argv[1:]) or 0
+            except SystemExit as exc:  # argparse's refusals, --help, --version
+                if isinstance(exc.code, str):
+                    print(exc.code, file=err)
+                status = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+            except Exception:
+                traceback.print_exc(file=err)
+                status = 1
+    return subprocess.CompletedProcess(argv, status, out.getvalue(), err.getvalue())
+
+
+def in_child_process(
+    main: Callable[[list[str]], int | None],
+    argv: list[str],
+    cwd: Path | None = None,
+    timeout: float = 60.0,
+) -> subprocess.CompletedProcess[str]:
+    """in_process in a forked child (everything already imported: no start-up), killed after
+    `timeout` s: a command that never returns (or eats the memory) fails the test, status -9
+    and "timed out" on stderr, instead of hanging the suite."""
+    import multiprocessing
+    import warnings
+
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    with warnings.catch_warnings():  # fork() of a process with threads (pytest-xdist's)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        child = ctx.Process(target=lambda: send.send(in_process(main, argv, cwd)), daemon=True)
+        child.start()
+    try:
+        if recv.poll(timeout):
+            return recv.recv()
+        return subprocess.CompletedProcess(argv, -9, "", f"timed out after {timeout} s\n")
+    finally:
+        child.kill()
+        child.join()
+        recv.close()
+        send.close()
 
 
 def random_q(robot: Robot, n: int, seed: int) -> np.ndarray:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -12,13 +11,11 @@ import numpy as np
 import pytest
 
 from calib.data.dataset import read_dataset, write_dataset
-from tests.conftest import noisy_campaign
+from tests.conftest import h4_in_process, noisy_campaign
 
 
 def h4(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=120
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 @pytest.fixture(scope="module")

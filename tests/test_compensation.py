@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -17,14 +16,12 @@ from calib.fit.models import make_model
 from calib.robot.description import load_robot
 from calib.use.compensation import compensate
 from calib.use.export import calibrated_robot_toml, calibration_from_toml, load_calibrated_robot
+from tests.conftest import h4_in_process, noisy_campaign, random_q
 from tests.conftest import kinematic_truth as _truth
-from tests.conftest import noisy_campaign, random_q
 
 
 def h4(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=120
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 def _workspace_q(robot, n, seed):

@@ -12,8 +12,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +19,7 @@ import pytest
 
 from calib.data.dataset import read_dataset, write_dataset
 from calib.errors import CalibError
-from tests.conftest import noisy_campaign
+from tests.conftest import h4_in_process, noisy_campaign
 
 JOINTS = ["q1_deg", "q2_deg", "q2p_deg", "q4_deg", "q5_deg", "q6_deg"]
 POS = ["x_mm", "y_mm", "z_mm"]
@@ -211,7 +209,7 @@ def test_fuzz_the_reader_in_process(tmp_path, base):
 
 def test_fuzz_through_the_command_line(tmp_path, base):
     """Catches a traceback, a multi-line error or an input changed by `h4 calibrate` on mutated
-    files (a few cases: each is a process)."""
+    files (a few cases, each a whole fit)."""
     rng = np.random.default_rng(1)
     for k in range(4):
         b = bytearray(base)
@@ -221,11 +219,7 @@ def test_fuzz_through_the_command_line(tmp_path, base):
             b = b[: len(b) // 2]
         path = tmp_path / f"F{k}.csv"
         path.write_bytes(bytes(b))
-        res = subprocess.run(
-            [sys.executable, "-m", "testbed.cli", "calibrate", str(path), "--model", "2",
-             "--out", str(tmp_path / f"P{k}.json")],
-            capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+        res = h4_in_process("calibrate", path, "--model", "2", "--out", tmp_path / f"P{k}.json")
         assert "Traceback" not in res.stderr
         assert res.returncode in (0, 2, 3), res.stderr
         if res.returncode == 2:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import pytest
 from calib.cli import main
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
+from tests.conftest import h4_in_process
 
 DATA = Path(__file__).resolve().parent / "data"
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
@@ -205,9 +205,7 @@ def test_branch_with_tip_is_described(tmp_path):
 
 
 def _h4(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=300
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 @pytest.mark.slow

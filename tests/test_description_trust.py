@@ -12,6 +12,7 @@ from calib.cli import main
 from calib.data.dataset import write_dataset
 from calib.errors import CalibError
 from calib.robot.description import load_robot
+from tests.conftest import in_child_process, in_process
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
 
@@ -85,9 +86,8 @@ CYCLES = {
 def test_a_urdf_with_a_cycle_is_refused_not_walked_forever(tmp_path, shape):
     """Issue 24 #6: three shapes of cycle made `h4 describe` (and --check) loop forever. Each
     now: exit 2 within the timeout, one line naming the joints of the cycle, no output file.
-    Run as a process, so that the old endless walk fails the test instead of hanging it."""
-    import subprocess
-    import sys
+    Run in a child process, so that the old endless walk fails the test instead of hanging
+    it."""
 
     extra_links, extra_joints, flags, message = CYCLES[shape]
     urdf = tmp_path / "r.urdf"
@@ -97,10 +97,7 @@ def test_a_urdf_with_a_cycle_is_refused_not_walked_forever(tmp_path, shape):
         [str(urdf), "--out", str(out), *flags],
         ["--check", str(ROBOTS / "abb_irb120.toml"), str(urdf), *flags],
     ):
-        res = subprocess.run(
-            [sys.executable, "-m", "calib.cli", "describe", *args],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+        res = in_child_process(main, ["h4", "describe", *args], timeout=60)
         err = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(err) == 1, res.stderr
         assert message in err[0] and str(urdf) in err[0], err
@@ -114,8 +111,7 @@ def test_a_robot_name_that_is_not_an_identifier_is_refused(tmp_path, name):
     """Issue 24 #10: `name = "/abs/path"` or `"../../x"` made `python -m testbed.model FILE`
     write outside mjcf/. Now load_robot refuses it naming [robot] name, and the command
     exits 2 in one line, writing nothing anywhere. Catches a name taken as a path."""
-    import subprocess
-    import sys
+    from testbed.model import main as model_main
 
     text = (
         (ROBOTS / "abb_irb120.toml").read_text().replace('name = "abb_irb120"', f"name = {name!r}")
@@ -126,8 +122,7 @@ def test_a_robot_name_that_is_not_an_identifier_is_refused(tmp_path, name):
     with pytest.raises(CalibError, match=r"\[robot\] name: must be an identifier"):
         load_robot(path)
     before = sorted(tmp_path.rglob("*"))
-    res = subprocess.run([sys.executable, "-m", "testbed.model", str(path)], capture_output=True,
-                         text=True, timeout=120, cwd=tmp_path / "sub")  # fmt: skip
+    res = in_process(model_main, ["python -m testbed.model", str(path)], cwd=tmp_path / "sub")
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert "must be an identifier" in res.stderr
     assert sorted(tmp_path.rglob("*")) == before

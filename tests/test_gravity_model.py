@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -19,7 +17,7 @@ from calib.fit.models import make_model
 from calib.robot.gravity import STANDARD_GRAVITY, gravity_model, parameters_from_bodies
 from calib.robot.kinematics import evaluate, joint_deflections, parallelogram_structure
 from calib.robot.transforms import matrix_from_rotvec
-from tests.conftest import probe_frame, random_q, tracker_frame
+from tests.conftest import h4_in_process, probe_frame, random_q, tracker_frame
 from tests.test_kinematics import finite_difference
 
 K = {"2": 1.5e6, "2p": 1.5e6}  # [Nm/rad] joint stiffnesses of the testbed's order
@@ -269,11 +267,7 @@ def test_params_json_round_trips(robot, physical):
 
 def test_h4_calibrate_model_5(dataset, tmp_path):
     out = tmp_path / "PARAMS.json"
-    r = subprocess.run(
-        [sys.executable, "-m", "testbed.cli", "calibrate", str(dataset), "--model", "5",
-         "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    r = h4_in_process("calibrate", dataset, "--model", "5", "--out", out)
     assert r.returncode == 0, r.stderr
     data = json.loads(out.read_text())
     assert data["model"] == "parallelogram+gravity" and data["converged"]

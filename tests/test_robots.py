@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +17,7 @@ from calib.fit.identify import identify
 from calib.fit.models import derived_parameters, make_model, models_for
 from calib.robot.description import load_robot, robot_from_dict, robot_to_dict
 from calib.robot.kinematics import evaluate
-from tests.conftest import probe_frame, random_q, seven_joint_arm, tracker_frame
+from tests.conftest import h4_in_process, probe_frame, random_q, seven_joint_arm, tracker_frame
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
 
@@ -235,9 +234,7 @@ def test_serial_robot_noise_free_recovery():
 
 
 def _h4(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=120
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 def test_cli_calibrates_an_irb120_dataset_in_abb_convention(tmp_path):

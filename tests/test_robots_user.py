@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import pytest
 
 from calib.fit.models import make_model
 from calib.robot.description import load_robot, robot_from_dict
+from tests.conftest import h4_in_process
 
 ROBOTS = Path(__file__).resolve().parents[1] / "calib" / "robots"
 
@@ -199,9 +199,7 @@ def test_kuka_convention_by_hand():
 
 
 def _h4(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=300
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 @pytest.mark.slow

@@ -16,6 +16,7 @@ from calib.robot.sampling import random_configurations
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import build_true_robot, layout, nominal_xml, physics_for
 from testbed.parameters import error_preset
+from tests.conftest import h4_in_process
 
 ROBOTS = ("smart_h4", "abb_irb120", "abb_irb4400l", "fanuc_lrmate200id", "kuka_kr6r900sixx")
 
@@ -104,12 +105,7 @@ def test_noise_free_calibration_on_the_testbed_recovers_held_out_poses(name):
 
 
 def _h4(*args: str):
-    import subprocess
-    import sys
-
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", *args], capture_output=True, text=True, timeout=600
-    )
+    return h4_in_process(*args)  # the command, not the process: no start-up
 
 
 def test_simulate_and_calibrate_a_plain_arm_from_the_command_line(tmp_path):
