@@ -55,8 +55,11 @@ test: lint docs pytest
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
+# The whole suite on PYTEST_WORKERS processes (pytest-xdist), each test file on one of them
+# (tests/conftest.py: XDIST_GROUPS, LONG_FIRST); `make pytest PYTEST_WORKERS=0` runs it in one.
+PYTEST_WORKERS ?= 2
 pytest: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist loadgroup
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

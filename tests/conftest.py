@@ -35,6 +35,60 @@ def robot() -> Robot:
     return load_robot()
 
 
+# Experiment runs that several test files read (each is tens of seconds): run once per test
+# process. Their tests only read the run folder. Under pytest-xdist the files that share one
+# are kept on one worker (XDIST_GROUPS below), so it runs once in the whole suite.
+@pytest.fixture(scope="session")
+def table4_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`h4 run table4` of seed 0 on the Smart H4 (test_experiments, test_recording)."""
+    from testbed.experiments import run_experiment
+
+    return run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4") / "run")
+
+
+@pytest.fixture(scope="session")
+def compensation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`h4 run compensation` of seed 0, as published (test_experiment_compensation,
+    test_recording)."""
+    from testbed.experiments import run_experiment
+
+    return run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("cmp") / "run")
+
+
+# pytest-xdist (`make pytest`: -n 2 --dist loadgroup): a test file is one unit of work, run
+# on one worker, so its module fixtures are made once; files that read one session fixture
+# above are one unit, so it is made once. The longest units start first (LONG_FIRST), so that
+# neither worker is left with a long one at the end.
+XDIST_GROUPS = {
+    "test_experiments.py": "experiment runs",
+    "test_recording.py": "experiment runs",
+    "test_experiment_compensation.py": "experiment runs",
+}
+LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durations=0)
+    "test_real_campaigns.py",
+    "experiment runs",
+    "test_testbed_effects.py",
+    "test_iso9283.py",
+    "test_sweep.py",
+    "test_sweep_trust.py",
+    "test_env.py",
+    "test_residual.py",
+    "test_crossvalidate.py",
+    "test_chunked_fit.py",
+    "test_view.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    def group(item: pytest.Item) -> str:
+        return XDIST_GROUPS.get(item.path.name, item.path.name)
+
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(group(item), len(rank)))  # stable: file order kept
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(group(item)))
+
+
 def h4_in_process(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     """`h4 ARGS` run in this process (testbed.cli.main, the installed `h4`'s commands), as a
     subprocess.run would report it: the exit status, stdout and stderr. Saves the process's

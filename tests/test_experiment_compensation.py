@@ -9,15 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from testbed.experiments import run_experiment
-
 ORDER = ("nominal", "serial", "serial+compliance", "parallelogram", "parallelogram+compliance",
          "parallelogram+gravity")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    out = run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("comp") / "run")
+def results(compensation_run: Path) -> dict:
+    out = compensation_run  # conftest's one run of the suite
     assert (out / "recording.rrd").stat().st_size > 0
     assert "Model 4 after compensation" in (out / "summary.md").read_text()
     return json.loads(Path(out / "results.json").read_text())

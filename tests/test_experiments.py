@@ -31,11 +31,6 @@ def _rows(path: Path) -> dict[str, dict[str, int]]:
 
 
 @pytest.fixture(scope="module")
-def table4_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4") / "run")
-
-
-@pytest.fixture(scope="module")
 def checks() -> list[dict]:
     return [must_show(seed) for seed in SEEDS]
 

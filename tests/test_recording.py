@@ -58,9 +58,11 @@ def _bars(entry: dict[str, Any]) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
-    out = run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4rec") / "run")
-    return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
+def run(table4_run: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """table4's recording and results (conftest's one run of the suite)."""
+    return _static(table4_run / "recording.rrd"), json.loads(
+        (table4_run / "results.json").read_text()
+    )
 
 
 def test_one_arrow_scale_across_models(run) -> None:
@@ -277,11 +279,6 @@ def _pose_rows(path: Path, entity: str) -> int:
         for c in RrdReader(str(path)).stream().to_chunks()
         if c.entity_path == entity and "pose" in c.timeline_names
     )
-
-
-@pytest.fixture(scope="module")
-def compensation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("cmp") / "run")
 
 
 def test_compensation_recording_shows_the_tracker_and_the_robot(compensation_run) -> None:
