@@ -219,7 +219,7 @@ def test_evaluate_position_only_prints_strict_json(dataset, tmp_path):
 
 @pytest.mark.slow
 def test_select_chooses_a_better_design_than_random_subsets(dataset, tmp_path, robot):
-    from calib.design.selection import candidate_set, score
+    from calib.design.criteria import candidate_set, score
     from calib.fit.models import make_model
 
     path, q, _ = dataset
@@ -249,8 +249,8 @@ def test_identifiability_reports_rank_and_dependent_parameters(dataset, tmp_path
     # what the library computes for these rows, printed (not another field, not unscaled)
     from calib.data.dataset import read_dataset
     from calib.fit.identifiability import analyse
-    from calib.fit.identify import register
     from calib.fit.models import make_model
+    from calib.fit.rigid import register
 
     _, q, _ = dataset
     model = make_model("parallelogram", robot)
