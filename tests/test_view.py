@@ -9,8 +9,11 @@ import socket
 import subprocess
 import sys
 from pathlib import Path
+from unittest import mock
 
 import pytest
+
+from tests.conftest import h4_in_process
 
 FAKE_RERUN = """\
 #!{python}
@@ -42,14 +45,13 @@ def fake_rerun(tmp_path: Path) -> Path:
 
 
 def h4_view(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    base = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    return subprocess.run(
-        [sys.executable, "-m", "testbed.cli", "view", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**base, **env},
-    )
+    """`h4 view ARGS` in-process (the viewer it starts is still a process: the fake), without
+    a display unless `env` (added to the environment) names one."""
+    with mock.patch.dict(os.environ):  # restored on the way out
+        for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+            os.environ.pop(name, None)
+        os.environ.update(env)
+        return h4_in_process("view", *args)
 
 
 def _free_port() -> int:
