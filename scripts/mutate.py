@@ -1841,6 +1841,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_sessions.py::test_session_2_is_another_set_up_of_the_same_robot",),
     ),
+    # --- the chunked fit at the smaller sizes of tests/test_chunked_fit.py (issue 25's speed)
+    Mutation(
+        "chunked-normals-without-the-last-chunk",
+        "a campaign fitted by chunks (h4 calibrate on a large file) ignores its last poses",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            N += Jw.T @ Jw\n",
+                "            N += Jw.T @ Jw if sl.stop < n else 0.0\n",
+            ),
+        ),
+        ("tests/test_chunked_fit.py",),
+    ),
+    Mutation(
+        "chunked-singular-pose-at-the-chunks-index",
+        "a singular pose of a large campaign is named by its index in its chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "    return exc.shifted(start)\n",
+                "    return exc\n",
+            ),
+        ),
+        ("tests/test_chunked_fit.py",),
+    ),
 )
 
 

@@ -11,8 +11,8 @@ from calib.fit.identify import identify
 from calib.fit.models import make_model
 from tests.conftest import noisy_campaign, random_q
 
-N_POSES = 400
-CHUNK = 64  # 7 chunks, the last one short
+N_POSES = 200
+CHUNK = 32  # 7 chunks, the last one short (8 poses)
 
 
 def _relative(a: np.ndarray, b: np.ndarray) -> float:
@@ -60,13 +60,13 @@ def test_chunked_fit_with_outliers_and_mixed_rows(robot):
     model = make_model("parallelogram", robot)
     q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=5, q_seed=6)
     P, R = meas[:, :3, 3].copy(), meas[:, :3, :3]
-    P[[10, 150, 333]] += 2e-3  # 2 mm, 40 sigma
+    P[[10, 100, 195]] += 2e-3  # 2 mm, 40 sigma; the last in the last, short chunk
     has_rot = np.arange(N_POSES) % 3 != 0
     whole = identify(model, q, P, R, has_orientation=has_rot)
     chunked = identify(model, q, P, R, has_orientation=has_rot, chunk=CHUNK)
     assert whole.robust is not None and chunked.robust is not None
-    assert [r.index for r in whole.robust.rejected] == [10, 150, 333]
-    assert [r.index for r in chunked.robust.rejected] == [10, 150, 333]
+    assert [r.index for r in whole.robust.rejected] == [10, 100, 195]
+    assert [r.index for r in chunked.robust.rejected] == [10, 100, 195]
     _same_fit(chunked, whole)
 
 
@@ -105,7 +105,7 @@ def test_chunked_singular_pose_is_named_by_its_campaign_index(robot):
     chunk's: catches a missing offset."""
     model = make_model("parallelogram", robot)
     q, _, meas = noisy_campaign(robot, "parallelogram", n=N_POSES, seed=9, q_seed=10)
-    bad = 200
+    bad = 150
     q = q.copy()
     q[bad, 2] = q[bad, 1] + np.pi  # the parallelogram folded flat: q3 - q2 = pi
     messages = []
