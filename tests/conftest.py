@@ -9,6 +9,7 @@ import subprocess
 import traceback
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 # One BLAS thread for the whole run and the `h4` subprocesses it starts (they inherit the
 # environment): the matrices here are small, and with several processes on a 2-core machine
@@ -55,6 +56,30 @@ def compensation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("cmp") / "run")
 
 
+@pytest.fixture(scope="session")
+def iso9283_seed2_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, dict]:
+    """`h4 run iso9283` of seed 2 on the Smart H4 (the seed whose AP factors sit furthest
+    below table4's, README): the run folder, and the results and recording arrays
+    `iso9283.run` returned to it (test_iso9283's oracles, test_recording)."""
+    from testbed.experiments import iso9283, run_experiment
+
+    kept = []
+    real = iso9283.run
+
+    def keep(*args: Any, **kwargs: Any) -> tuple[dict, dict]:
+        kept.append(real(*args, **kwargs))
+        return kept[-1]
+
+    patch = pytest.MonkeyPatch()
+    patch.setattr(iso9283, "run", keep)
+    try:
+        out = run_experiment("iso9283", seed=2, out=tmp_path_factory.mktemp("iso") / "run")
+    finally:
+        patch.undo()
+    [(results, arrays)] = kept
+    return out, results, arrays
+
+
 # pytest-xdist (`make pytest`: -n 2 --dist loadgroup): a test file is one unit of work, run
 # on one worker, so its module fixtures are made once; files that read one session fixture
 # above are one unit, so it is made once. The longest units start first (LONG_FIRST), so that
@@ -63,12 +88,12 @@ XDIST_GROUPS = {
     "test_experiments.py": "experiment runs",
     "test_recording.py": "experiment runs",
     "test_experiment_compensation.py": "experiment runs",
+    "test_iso9283.py": "experiment runs",
 }
 LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durations=0)
     "test_real_campaigns.py",
     "experiment runs",
     "test_testbed_effects.py",
-    "test_iso9283.py",
     "test_sweep.py",
     "test_sweep_trust.py",
     "test_env.py",

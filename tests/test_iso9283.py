@@ -177,13 +177,11 @@ def test_mean_ap_draws_match_the_hand_computed_scatter():
 
 
 @pytest.fixture(scope="module")
-def h4_seed2():
+def h4_seed2(iso9283_seed2_run):
     """`iso9283.run` on the Smart H4, seed 2: the seed whose AP factors sit furthest below
-    table4's (README)."""
-    from calib.robot.description import load_robot
-    from testbed.experiments import iso9283
-
-    return iso9283.run(2, load_robot("smart_h4"), progress=lambda _: None)
+    table4's (README); conftest's one run of the suite, which test_recording reads too."""
+    _, results, arrays = iso9283_seed2_run
+    return results, arrays
 
 
 @pytest.mark.slow

@@ -362,8 +362,10 @@ def test_table3_draws_the_table3_robot_from_its_mjcf(table3_run) -> None:
 
 
 @pytest.fixture(scope="module")
-def iso_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
-    out = run_experiment("iso9283", seed=0, out=tmp_path_factory.mktemp("iso") / "run")
+def iso_run(iso9283_seed2_run: tuple[Path, dict, dict]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """iso9283's recording and results (conftest's one run of the suite, seed 2, which
+    test_iso9283 reads too)."""
+    out = iso9283_seed2_run[0]
     return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
 
 
