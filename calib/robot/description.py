@@ -27,10 +27,10 @@ Tables of a description:
   {q2 = -1.0}}`, robots/fanuc_lrmate200id.toml); KUKA's A2 zero with the upper arm horizontal
   is an offset (`q2 = {offset_deg = 90}`, robots/kuka_kr6r900sixx.toml).
 - `[parallelogram]` (optional): the one planar loop (upper arm, crank, coupler, lever). A plain
-  serial chain has none. A second loop (the double parallelogram of 4-axis palletizers) would
-  be an array of tables `[[loops]]` with the same keys, each closing on its own chain links:
-  `Robot.loops` would become a tuple, and the closure stage of `calib.robot.kinematics.evaluate`
-  would solve the loops in chain order (each loop's passive angles depend only on links before it).
+  serial chain has none.
+- `[[loops]]` (optional, after `[parallelogram]`): further planar loops, closed in order, keys
+  as `[parallelogram]`'s and `name` (a palletizer's levelling loops, robots/abb_irb460.toml,
+  `calib.robot.double_loop`); an off-chain link no loop places names its `parent` link.
 - `[testbed]` (optional, read by the MuJoCo testbed only): masses and joint stiffnesses of
   the robot's true twin (`testbed.model.physics_for`).
 - `[tool_frame]`, `[limits]` (per joint `[lower, upper]` in degrees, and `gamma` for a loop),
@@ -56,6 +56,7 @@ from calib.robot.description_checks import (
     check_invertible,
     robot_name,
 )
+from calib.robot.loop_checks import Loop, check_loops, loops_to_dict
 
 ROBOTS_DIR = Path(__file__).parent.parent / "robots"  # calib/robots/
 
@@ -81,6 +82,7 @@ class Link:
     variable: str | None = None  # the joint variable of an actuated link, e.g. "q2p"
     stiffness: float | None = None  # [Nm/rad] of the link's joint, where the description has it
     stiffness_source: str = ""  # where that number comes from
+    parent: str | None = None  # off the chain where no loop places it: the link it hangs from
 
     def value(self, kind: str) -> float:
         return float(getattr(self, kind))
@@ -140,6 +142,11 @@ class Robot:
     # the MAP fit's prior on the chain's link deviations: length [m], angle [rad] sigmas
     # (`[plausibility]` prior_length_m, prior_angle_deg; calib.fit.prior)
     prior_sizes: tuple[float, float] = (2e-3, math.radians(0.2))
+    extra_loops: tuple[Loop, ...] = ()  # `[[loops]]`, closed after the parallelogram
+
+    @property
+    def has_double_loop(self) -> bool:  # loops beyond the parallelogram (a palletizer's)
+        return bool(self.extra_loops)
 
     @property
     def has_loop(self) -> bool:
@@ -267,7 +274,7 @@ def _err(where: str | Where, text: str, key: str | None = None) -> CalibError:
 
 LINK_KEYS = (
     "name", "joint", "variable", "theta_deg", "d_m", "a_m", "alpha_deg", "beta_deg",
-    "stiffness_nm_per_rad", "stiffness_source",
+    "stiffness_nm_per_rad", "stiffness_source", "parent",
 )  # fmt: skip
 
 
@@ -293,6 +300,7 @@ def _link(table: dict[str, Any], where: Where) -> Link:
         alpha=_deg(table, "alpha_deg", where, 0.0),
         beta=_deg(table, "beta_deg", where, 0.0),
         variable=variable,
+        parent=None if table.get("parent") is None else str(table["parent"]),
         **_stiffness(table, joint, where),
     )
 
@@ -512,10 +520,13 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         else None
     )
     used = set(chain) | ({para.upper_arm} if para else set())
+    extra_loops = check_loops(data["loops"], links, chain, para, where) if "loops" in data else ()
+    used |= {n for lp in extra_loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
+    used |= {lk.name for lk in links if lk.parent is not None}
     extra = [n for n in names if n not in used]
     if extra:
         raise Where(where, "[[links]]", repr(extra[0])).error(
-            "neither on [robot] chain nor in [parallelogram]"
+            "neither on [robot] chain nor in [parallelogram] or [[loops]]"
         )
     by_name = {lk.name: lk for lk in links}
     actuated = [n for n in chain if by_name[n].joint == "actuated"]
@@ -611,6 +622,7 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         path=where,
         joint_map=_joint_map(data, joints, where),
         testbed_json=json.dumps(data["testbed"], sort_keys=True) if "testbed" in data else "",
+        extra_loops=extra_loops,
     )
 
 
@@ -630,6 +642,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         )
         if lk.stiffness is not None:
             t.update(stiffness_nm_per_rad=lk.stiffness, stiffness_source=lk.stiffness_source)
+        if lk.parent is not None:
+            t["parent"] = lk.parent
         return t
 
     p = robot.parallelogram
@@ -670,6 +684,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "lever": p.lever,
             "singularity_margin_deg": math.degrees(p.singularity_margin),
         }
+    if robot.extra_loops:
+        out["loops"] = loops_to_dict(robot.extra_loops)
     if robot.testbed_json:
         out["testbed"] = json.loads(robot.testbed_json)
     if robot.joint_map:

@@ -6,6 +6,7 @@ phase 2); `evaluate` calls `_jacobian` here.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -108,8 +109,8 @@ def _jacobian_plan(
 
 def _spatial_closure_derivatives(
     structure: Structure,
-    frames: dict[str, np.ndarray],
-    prev: dict[str, np.ndarray],
+    frames: Mapping[str, np.ndarray],
+    prev: Mapping[str, np.ndarray],
     angles: dict[str, np.ndarray],
 ) -> dict[str, np.ndarray]:
     """Passive-angle derivatives (N, 2) by parameter name for the spatial closure.
@@ -196,19 +197,16 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3). Each component of each screw is a contiguous row of N values,
     so every product below runs over L * N numbers at once (with the components last, each
     numpy loop would run over 3)."""
-    F_all = chain.F_all
-    L = F_all.shape[0] - 1
-    n = F_all.shape[1]
-    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views,
-    # each copied into contiguous rows where it is first used (no copy of all the frames)
-    G = F_all[:, :, :3, :].transpose(3, 2, 0, 1)
+    L = chain.Gr.shape[0]
+    n = chain.G.shape[-1]
+    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views
+    G = chain.G.transpose(1, 2, 0, 3)
     # The rotations [axis; axis x (p - point)] first, so that one cross product serves all
     # three, then the translations [0; axis]. Xp: the x axis after the joint rotation (the
-    # axis of a and alpha).
+    # axis of a and alpha), from the chain's turned frames.
     cols = np.empty((len(COL_KINDS), 6, L, n))
     Xp = cols[1, :3]
-    np.multiply(G[0, :, :-1], chain.cos, out=Xp)
-    Xp += G[1, :, :-1] * chain.sin
+    Xp[...] = chain.Gr.transpose(1, 2, 0, 3)[0]
     Z = cols[0, :3]
     Z[...] = G[2, :, :-1]
     cols[2, :3] = G[1, :, 1:]  # y after the link
@@ -256,7 +254,11 @@ def _jacobian(
     # the screws and the closure's share before J, so that their work is not on top of J
     cols = _chain_screws(chain, p)
     through = _through_closure(structure, cols, closure_d)
-    J = np.empty((p.shape[0], 6, len(jacobian)))
+    # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
+    # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
+    # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
+    Jt = np.empty((len(jacobian), 6, p.shape[0]))
+    J = Jt.transpose(2, 1, 0)
     _jacobian_columns(structure, jacobian, cols, through, p, chain, closure_d, basis, grav_Y, J)
     return J
 
@@ -271,7 +273,7 @@ def _through_closure(
     cz = structure.closure
     if not closure_d or cz is None:
         return np.empty((0, 6, n))
-    slot = {cl.name: k for k, cl in enumerate(structure.chain)}
+    slot = structure._slot
     theta_k = COL_KINDS.index("theta")
     D = np.stack(list(closure_d.values()))  # (keys, N, 2)
     c3, c4 = cols[theta_k, :, slot[cz.coupler]], cols[theta_k, :, slot[cz.lever]]
@@ -295,9 +297,9 @@ def _jacobian_columns(
     J's transposed view (len(jacobian), 6, N), in which the
     screws' rows are (no second Jacobian-sized array)."""
     n = p.shape[0]
-    slot = {cl.name: k for k, cl in enumerate(structure.chain)}
+    slot = structure._slot
     theta_k = COL_KINDS.index("theta")
-    on_chain = set(slot)
+    on_chain = slot
     zero6 = np.zeros((6, n))
     gcols = structure._gravity_columns
 
