@@ -111,7 +111,7 @@ def test_a_robot_name_that_is_not_an_identifier_is_refused(tmp_path, name):
     """Issue 24 #10: `name = "/abs/path"` or `"../../x"` made `python -m testbed.model FILE`
     write outside mjcf/. Now load_robot refuses it naming [robot] name, and the command
     exits 2 in one line, writing nothing anywhere. Catches a name taken as a path."""
-    from testbed.model import main as model_main
+    from testbed.model_build import main as model_main  # what `python -m testbed.model` runs
 
     text = (
         (ROBOTS / "abb_irb120.toml").read_text().replace('name = "abb_irb120"', f"name = {name!r}")
