@@ -2125,6 +2125,31 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_residual_pieces.py",),
     ),
+    # --- the chunked fit at the smaller sizes of tests/test_chunked_fit.py (issue 25's speed)
+    Mutation(
+        "chunked-normals-without-the-last-chunk",
+        "a campaign fitted by chunks (h4 calibrate on a large file) ignores its last poses",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            N += Jwt @ Jwt.T\n",
+                "            N += Jwt @ Jwt.T if sl.stop < n else 0.0\n",
+            ),
+        ),
+        ("tests/test_chunked_fit.py",),
+    ),
+    Mutation(
+        "chunked-singular-pose-at-the-chunks-index",
+        "a singular pose of a large campaign is named by its index in its chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "    return exc.shifted(start)\n",
+                "    return exc\n",
+            ),
+        ),
+        ("tests/test_chunked_fit.py",),
+    ),
     # issue 28: the palletizer's loops (tests/test_palletizer.py)
     Mutation(
         "double-loop-derivative-misses-upper-arm",

@@ -1,9 +1,15 @@
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import math
 import os
+import subprocess
+import traceback
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 # One BLAS thread for the whole run and the `h4` subprocesses it starts (they inherit the
 # environment): the matrices here are small, and with several processes on a 2-core machine
@@ -28,6 +34,146 @@ threadpoolctl.threadpool_limits(1, user_api="blas")
 @pytest.fixture(scope="session")
 def robot() -> Robot:
     return load_robot()
+
+
+# Experiment runs that several test files read (each is tens of seconds): run once per test
+# process. Their tests only read the run folder. Under pytest-xdist the files that share one
+# are kept on one worker (XDIST_GROUPS below), so it runs once in the whole suite.
+@pytest.fixture(scope="session")
+def table4_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`h4 run table4` of seed 0 on the Smart H4 (test_experiments, test_recording)."""
+    from testbed.experiments import run_experiment
+
+    return run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4") / "run")
+
+
+@pytest.fixture(scope="session")
+def compensation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`h4 run compensation` of seed 0, as published (test_experiment_compensation,
+    test_recording)."""
+    from testbed.experiments import run_experiment
+
+    return run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("cmp") / "run")
+
+
+@pytest.fixture(scope="session")
+def iso9283_seed2_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, dict]:
+    """`h4 run iso9283` of seed 2 on the Smart H4 (the seed whose AP factors sit furthest
+    below table4's, README): the run folder, and the results and recording arrays
+    `iso9283.run` returned to it (test_iso9283's oracles, test_recording)."""
+    from testbed.experiments import iso9283, run_experiment
+
+    kept = []
+    real = iso9283.run
+
+    def keep(*args: Any, **kwargs: Any) -> tuple[dict, dict]:
+        kept.append(real(*args, **kwargs))
+        return kept[-1]
+
+    patch = pytest.MonkeyPatch()
+    patch.setattr(iso9283, "run", keep)
+    try:
+        out = run_experiment("iso9283", seed=2, out=tmp_path_factory.mktemp("iso") / "run")
+    finally:
+        patch.undo()
+    [(results, arrays)] = kept
+    return out, results, arrays
+
+
+# pytest-xdist (`make pytest`: -n 2 --dist loadgroup): a test file is one unit of work, run
+# on one worker, so its module fixtures are made once; files that read one session fixture
+# above are one unit, so it is made once. The longest units start first (LONG_FIRST), so that
+# neither worker is left with a long one at the end.
+XDIST_GROUPS = {
+    "test_experiments.py": "experiment runs",
+    "test_recording.py": "experiment runs",
+    "test_experiment_compensation.py": "experiment runs",
+    "test_iso9283.py": "experiment runs",
+}
+LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durations=0)
+    "test_real_campaigns.py",
+    "experiment runs",
+    "test_testbed_effects.py",
+    "test_sweep.py",
+    "test_sweep_trust.py",
+    "test_env.py",
+    "test_residual.py",
+    "test_crossvalidate.py",
+    "test_chunked_fit.py",
+    "test_view.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    def group(item: pytest.Item) -> str:
+        return XDIST_GROUPS.get(item.path.name, item.path.name)
+
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(group(item), len(rank)))  # stable: file order kept
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(group(item)))
+
+
+def h4_in_process(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """`h4 ARGS` run in this process (testbed.cli.main, the installed `h4`'s commands), as a
+    subprocess.run would report it: the exit status, stdout and stderr. Saves the process's
+    start-up (1.3 s quiet, several seconds loaded) for a test that is about a command, not
+    about the process (a Ctrl-C, an import-time guard, the `h4` script itself keep a
+    subprocess)."""
+    from testbed.cli import main
+
+    return in_process(main, ["h4", *map(str, args)], cwd)
+
+
+def in_process(
+    main: Callable[[list[str]], int | None], argv: list[str], cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """`main(argv[1:])` (a command's main) in this process, in folder `cwd`, as a
+    subprocess.run would report it: argparse's exit is its status (its message on stderr); an
+    exception main lets escape is status 1 with its traceback on stderr, as the process would
+    print it."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(cwd or os.getcwd()):
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main(argv[1:]) or 0
+            except SystemExit as exc:  # argparse's refusals, --help, --version
+                if isinstance(exc.code, str):
+                    print(exc.code, file=err)
+                status = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+            except Exception:
+                traceback.print_exc(file=err)
+                status = 1
+    return subprocess.CompletedProcess(argv, status, out.getvalue(), err.getvalue())
+
+
+def in_child_process(
+    main: Callable[[list[str]], int | None],
+    argv: list[str],
+    cwd: Path | None = None,
+    timeout: float = 60.0,
+) -> subprocess.CompletedProcess[str]:
+    """in_process in a forked child (everything already imported: no start-up), killed after
+    `timeout` s: a command that never returns (or eats the memory) fails the test, status -9
+    and "timed out" on stderr, instead of hanging the suite."""
+    import multiprocessing
+    import warnings
+
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    with warnings.catch_warnings():  # fork() of a process with threads (pytest-xdist's)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        child = ctx.Process(target=lambda: send.send(in_process(main, argv, cwd)), daemon=True)
+        child.start()
+    try:
+        if recv.poll(timeout):
+            return recv.recv()
+        return subprocess.CompletedProcess(argv, -9, "", f"timed out after {timeout} s\n")
+    finally:
+        child.kill()
+        child.join()
+        recv.close()
+        send.close()
 
 
 def random_q(robot: Robot, n: int, seed: int) -> np.ndarray:

@@ -58,9 +58,11 @@ def _bars(entry: dict[str, Any]) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
-    out = run_experiment("table4", seed=0, out=tmp_path_factory.mktemp("t4rec") / "run")
-    return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
+def run(table4_run: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """table4's recording and results (conftest's one run of the suite)."""
+    return _static(table4_run / "recording.rrd"), json.loads(
+        (table4_run / "results.json").read_text()
+    )
 
 
 def test_one_arrow_scale_across_models(run) -> None:
@@ -279,11 +281,6 @@ def _pose_rows(path: Path, entity: str) -> int:
     )
 
 
-@pytest.fixture(scope="module")
-def compensation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return run_experiment("compensation", seed=0, out=tmp_path_factory.mktemp("cmp") / "run")
-
-
 def test_compensation_recording_shows_the_tracker_and_the_robot(compensation_run) -> None:
     """Catches: the tracker left out of the compensation recording (it was), drawn in its own
     frame (at the origin) instead of the robot's base frame, or missing from a tab's 3D
@@ -365,8 +362,10 @@ def test_table3_draws_the_table3_robot_from_its_mjcf(table3_run) -> None:
 
 
 @pytest.fixture(scope="module")
-def iso_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], dict[str, Any]]:
-    out = run_experiment("iso9283", seed=0, out=tmp_path_factory.mktemp("iso") / "run")
+def iso_run(iso9283_seed2_run: tuple[Path, dict, dict]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """iso9283's recording and results (conftest's one run of the suite, seed 2, which
+    test_iso9283 reads too)."""
+    out = iso9283_seed2_run[0]
     return _static(out / "recording.rrd"), json.loads((out / "results.json").read_text())
 
 
