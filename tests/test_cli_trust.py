@@ -137,8 +137,11 @@ def test_ctrl_c_while_h4_starts_is_one_line(tmp_path):
     import of numpy on (the plugins' imports and the parser's building follow): exit 130 and
     "h4: interrupted" alone. Catches the parser or the plugins built outside the try, and an
     `import calib.cli` heavy enough to be interrupted before main."""
-    for delay in (0.0, 0.05, 0.2, 0.5):
-        code, err = _interrupted(["check", str(tmp_path / "none.csv")], delay)
+    # a real 50-row file: `h4 check` on it runs ~0.7 s past numpy (a missing file, as before
+    # the lazy start-up, is refused before the signal lands)
+    rows = REPO / "tests" / "data" / "chunked" / "rows50.csv"
+    for delay in (0.0, 0.05, 0.2, 0.4):
+        code, err = _interrupted(["check", str(rows)], delay)
         assert "Traceback" not in err, err
         assert code == 130 and err.strip() == "h4: interrupted", (delay, code, err)
 

@@ -136,4 +136,7 @@ def test_score_additions_match_the_matrix_scores(
         B = c.blocks[200:240]
         fast = sel.score_additions(criterion, M, rows, W, B)
         direct = [sel.score_matrix(criterion, M + b.T @ b, rows + 6, W, 0.0) for b in B]
-        np.testing.assert_allclose(fast, direct, rtol=1e-8, atol=1e-10)
+        # 1e-7: the ridge-only M (eigenvalues 1e-8) leaves the two forms 2e-8 apart when the
+        # Jacobian's memory order changes (issue 29's batched chain); the mistakes above are
+        # off by 1e-3 and more
+        np.testing.assert_allclose(fast, direct, rtol=1e-7, atol=1e-10)
