@@ -48,8 +48,8 @@ FOLDS = 5
 class Campaign:
     seed: int
     data: Any  # calib.data.dataset.Dataset
-    wide_q: np.ndarray  # (M, 6) [rad], anywhere in the tracker's view
-    wide_true: np.ndarray  # (M, 3) [m] the reflector there, noise-free
+    wide_q: np.ndarray | None  # (M, 6) [rad], anywhere in the tracker's view
+    wide_true: np.ndarray | None  # (M, 3) [m] the reflector there, noise-free
     path: Path  # the campaign's dataset file
 
 
@@ -61,16 +61,32 @@ def grid(centre: np.ndarray, seed: int) -> np.ndarray:
     return centre + np.concatenate([g, w], axis=1)
 
 
-def campaign(seed: int, folder: Path) -> Campaign:
+def wrist_pattern_grid(centre: np.ndarray) -> np.ndarray:
+    """(216, 6) joints: 1-3 on the 6 x 6 x 6 grid (indices i, j, k, values v), the wrist in
+    docs/real-campaigns.md's hard pattern: q4 = q5 = s v_k, q6 = s v_k + 3 deg on odd i
+    (s = WRIST_DEG / HALF_DEG). The plain fit's valley there is long and curved (issue 31)."""
+    v = np.radians(np.linspace(-HALF_DEG, HALF_DEG, 6))
+    s, odd = WRIST_DEG / HALF_DEG, math.radians(WRIST_DEG)
+    rows = [[v[i], v[j], v[k], s * v[k], s * v[k], s * v[k] + odd * (i % 2)]
+            for i, j, k in itertools.product(range(6), repeat=3)]  # fmt: skip
+    return centre + np.array(rows)
+
+
+def campaign(seed: int, folder: Path, pattern: bool = False) -> Campaign:
+    """The seed's narrow campaign; `pattern`: the wrist in `wrist_pattern_grid`'s pattern
+    rather than random (its workspace rows are then not built: None)."""
     robot = load_robot(ROBOT)
     centre = simulate(n_poses=1, seed=seed, robot=robot, preset="field").q[0]
     margin = math.radians(HALF_DEG + 2.0)
-    q = grid(np.clip(centre, robot.lower + margin, robot.upper - margin), seed)
+    centre = np.clip(centre, robot.lower + margin, robot.upper - margin)
+    q = wrist_pattern_grid(centre) if pattern else grid(centre, seed)
     common = dict(seed=seed, robot=robot, preset="field", targets=1, missing_fraction=0.0,
                   validation_fraction=0.0)  # fmt: skip
     sim = simulate(q=q, noise_mm=NOISE_MM, **common)
-    path = folder / f"narrow_{seed}.csv"
+    path = folder / f"narrow_{seed}{'_pattern' if pattern else ''}.csv"
     write_simulation(sim, path)
+    if pattern:
+        return Campaign(seed, read_dataset(path, robot.joint_columns), None, None, path)
     wide_q, wide_true = workspace(sim, seed)
     return Campaign(seed, read_dataset(path, robot.joint_columns), wide_q, wide_true, path)
 
@@ -98,6 +114,7 @@ def h4_folds(c: Campaign, prior: bool) -> CrossValidation:
 def workspace_mm(cv: CrossValidation, c: Campaign) -> np.ndarray:
     """(folds,) each fold's mean error over the whole workspace [mm]."""
     out = []
+    assert c.wide_q is not None and c.wide_true is not None
     for f in cv.folds:
         assert f.calibration is not None
         p = f.calibration.predict_targets(c.wide_q, ["smr1"] * len(c.wide_q))[:, :3, 3]
@@ -116,11 +133,12 @@ def screws() -> tuple[np.ndarray, np.ndarray]:
 
 def reference_folds(c: Campaign) -> tuple[np.ndarray, np.ndarray]:
     """(folds,) the reference fit's held-out mean [mm] on h4's folds, and its whole-workspace
-    mean [mm]."""
+    mean [mm] (NaN for a campaign without workspace rows)."""
     robot = load_robot(ROBOT)
     S, flange = screws()
     folds = assign_folds(c.data, FOLDS, 0)
-    qpos, wide = joint_values(robot, c.data.q), joint_values(robot, c.wide_q)
+    qpos = joint_values(robot, c.data.q)
+    wide = joint_values(robot, c.wide_q) if c.wide_q is not None else None
     held, ws = [], []
     for f in range(FOLDS):
         tr, te = folds != f, folds == f
@@ -128,6 +146,9 @@ def reference_folds(c: Campaign) -> tuple[np.ndarray, np.ndarray]:
                             sigma=(NOISE_MM * 1e-3, 1.0), x_start=flange[None])  # fmt: skip
         p = fit.predict(qpos[te], np.zeros(int(te.sum()), int))
         held.append(np.linalg.norm(p - c.data.positions[te], axis=1).mean() * 1e3)
+        if wide is None or c.wide_true is None:
+            ws.append(math.nan)
+            continue
         pw = fit.predict(wide, np.zeros(len(wide), int))
         ws.append(np.linalg.norm(pw - c.wide_true, axis=1).mean() * 1e3)
     return np.array(held), np.array(ws)
