@@ -68,13 +68,14 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix .
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_fit.py
-	$(BIN)/python benchmarks/bench_scale.py
+	$(BIN)/python benchmarks/bench_fit.py --quick
+	$(BIN)/python benchmarks/bench_scale.py --sizes 100000 --no-whole
+	$(BIN)/python benchmarks/bench_memory.py
 	$(BIN)/python benchmarks/bench_models.py
-	$(BIN)/python benchmarks/bench_sweep.py
+	$(BIN)/python benchmarks/bench_sweep.py --seeds 0-7
 	$(BIN)/python benchmarks/bench_equilibrium.py
-	$(BIN)/python benchmarks/bench_compensate.py
-	$(BIN)/python benchmarks/bench_pose_selection.py
+	$(BIN)/python benchmarks/bench_compensate.py --quick
+	$(BIN)/python benchmarks/bench_pose_selection.py --quick
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
 	$(BIN)/python benchmarks/bench_startup.py

@@ -158,10 +158,12 @@ class _Whitened:
         return self._eig[length]
 
     def _decompose(self, length: float) -> tuple[np.ndarray, np.ndarray]:
-        K = self.kernel(length)
         if self.coupled:
-            lam, U = np.linalg.eigh(K)
+            lam, U = np.linalg.eigh(self.kernel(length))
             return np.maximum(lam, 0.0), U
+        # each component's block of K~ alone (the whole n x n kernel is most of the time at
+        # 1,000 poses and never needed here)
+        Kc = np.exp(-chord(self.centres, self.centres) / (2 * length**2))
         n = len(self.z)
         U = np.zeros((n, n))
         lam = np.zeros(n)
@@ -174,13 +176,14 @@ class _Whitened:
             if m.size == 0:
                 continue
             p = self.P[m, c]
+            gm, Pm = self.g[m], self.P[m]
             if np.all(p == p[0]):
-                key = self.g[m].tobytes()
+                key = gm.tobytes()
                 if key not in shared:
-                    shared[key] = np.linalg.eigh(K[np.ix_(m, m)] / p[0] ** 2)
+                    shared[key] = np.linalg.eigh(Kc[np.ix_(gm, gm)] * (Pm @ Pm.T) / p[0] ** 2)
                 lc, Uc = shared[key][0] * p[0] ** 2, shared[key][1]
             else:
-                lc, Uc = np.linalg.eigh(K[np.ix_(m, m)])
+                lc, Uc = np.linalg.eigh(Kc[np.ix_(gm, gm)] * (Pm @ Pm.T))
             U[m, col : col + m.size] = Uc
             lam[col : col + m.size] = np.maximum(lc, 0.0)
             col += m.size

@@ -21,6 +21,7 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -28,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
+from calib.robot import chain_batch
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
 from calib.robot.structure import BASE_KINDS, ChainLink, Structure
@@ -40,7 +42,6 @@ from calib.robot.structure import parallelogram_structure as parallelogram_struc
 from calib.robot.structure import serial_structure as serial_structure
 from calib.robot.structure import transmission_terms as transmission_terms
 from calib.robot.structure import weight_carrying_links as weight_carrying_links
-from calib.robot.transforms import dh_transforms_batch
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class Evaluation:
     """
 
     poses: np.ndarray
-    frames: dict[str, np.ndarray]
+    frames: Mapping[str, np.ndarray]
     passive: dict[str, np.ndarray]
     jacobian: np.ndarray | None
 
@@ -198,6 +199,9 @@ def evaluate(
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
     (`_chain_frames`), then, if asked, the Jacobian (`_jacobian`).
     """
+    own = getattr(structure, "evaluate_own", None)
+    if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
+        return own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
@@ -214,7 +218,7 @@ def evaluate(
     passive, closure_d = _close_loop(structure, angles, e, want)
     angles.update(passive)
     chain = _chain_frames(structure, angles, e, base_T)
-    poses = chain.F_all[-1] @ tool_T
+    poses = chain_batch.poses(chain.G[-1], tool_T)
     if jacobian is None:
         return Evaluation(poses, chain.frames, passive, None)
     if structure.closure is not None and structure.closure_kind == "spatial":
@@ -225,7 +229,10 @@ def evaluate(
 
 def _check_parameters(structure: Structure, e: dict[str, float]) -> None:
     """CalibError naming the first parameter of `e` that `structure` does not have."""
-    unknown = [k for k in e if k not in structure.index()]
+    index = structure.index()
+    if e.keys() <= index.keys():  # (a set comparison in C: the common case at once)
+        return
+    unknown = [k for k in e if k not in index]
     if unknown:
         raise CalibError(
             f"unknown parameter {unknown[0]!r} for the {structure.kind} structure "
@@ -258,13 +265,10 @@ def _driven_angles(
     """Total joint angle (N,) [rad] of every link but the loop's passive ones: the commanded
     angle through the joint map (theta, offset; `JointTerms.commanded` where given), plus the
     theta error and the deflection."""
-    keys = structure.keys
     angles: dict[str, np.ndarray] = {}
-    for cl in structure.all_links():
-        if cl.source == "passive":
-            continue
-        angle = _commanded(cl, q) if commanded is None else commanded[cl.name]
-        angles[cl.name] = angle + e.get(keys[cl.name]["theta"], 0.0) + deflection.get(cl.name, 0.0)
+    for cl, name, theta_key in structure._driven:
+        angle = _commanded(cl, q) if commanded is None else commanded[name]
+        angles[name] = angle + e.get(theta_key, 0.0) + deflection.get(name, 0.0)
     return angles
 
 
@@ -277,7 +281,7 @@ def _close_loop(
     cz = structure.closure
     if cz is None:
         return {}, {}
-    links = {cl.name: cl for cl in structure.chain}
+    links = structure._by_name
     ua, crank = cz.upper_arm, links[cz.crank]
     coupler, lever = links[cz.coupler], links[cz.lever]
     closure_d: dict[str, np.ndarray] = {}
@@ -318,46 +322,48 @@ def _close_loop(
 
 @dataclass(frozen=True)
 class _ChainFrames:
-    """F_all (L + 1, N, 4, 4): F_all[i] the frame before chain link i, F_all[L] the flange;
-    frames: by link name (and "0"), the frame after it; prev: the frame before it; base_axes:
-    each base parameter's (direction, point or None); cos, sin (L, N): of the chain links'
-    joint angles."""
+    """G (L + 1, 4, 3, N): the frames component-major (`calib.robot.chain_batch`), G[i] the
+    frame before chain link i, G[L] the flange; Gr (L, 4, 3, N): frame i turned by link i's
+    joint; frames: by link name (and "0"), the frame (N, 4, 4) after it; prev: the frame
+    before it (both made when read); base_axes: each base parameter's (direction, point or
+    None)."""
 
-    F_all: np.ndarray
-    frames: dict[str, np.ndarray]
-    prev: dict[str, np.ndarray]
+    G: np.ndarray
+    Gr: np.ndarray
+    frames: Mapping[str, np.ndarray]
+    prev: Mapping[str, np.ndarray]
     base_axes: dict[str, tuple]
-    cos: np.ndarray
-    sin: np.ndarray
+
+
+def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
+    """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors."""
+    nominal, keys = structure._link_table
+    return nominal + np.array([e.get(k, 0.0) for k in keys]).reshape(nominal.shape)
 
 
 def _chain_frames(
     structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float], base_T: np.ndarray
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
-    after the base transform with its errors."""
-    n = next(iter(angles.values())).shape[0]
+    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
     cz = structure.closure
-    links_all = list(structure.chain)
-    if cz is not None:  # the upper arm too, for drawing, for the testbed and the closure
-        links_all.append(cz.upper_arm)
-    th = np.stack([angles[cl.name] for cl in links_all])
-    cos_sin = np.cos(th), np.sin(th)
-    A_all = dh_transforms_batch(th, [_dab(structure, e, cl) for cl in links_all], cos_sin)
+    th = np.array([angles[name] for name in structure._link_names])
+    cos, sin = np.cos(th), np.sin(th)
+    CT = chain_batch.link_matrices(*_link_values(structure, e))
     L = len(structure.chain)
-    F_all = np.empty((L + 1, n, 4, 4))
-    F_all[0] = B
-    for i in range(L):
-        np.matmul(F_all[i], A_all[i], out=F_all[i + 1])
-    frames: dict[str, np.ndarray] = {"0": F_all[0]}
+    G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
+    soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
-        prev[cl.name] = F_all[i]
-        frames[cl.name] = F_all[i + 1]
+        prev[cl.name] = G[i]
+        soa[cl.name] = G[i + 1]
     if cz is not None:
-        crank_prev = prev[cz.crank]
-        prev[cz.upper_arm.name] = crank_prev
-        frames[cz.upper_arm.name] = crank_prev @ A_all[-1]
-    return _ChainFrames(F_all, frames, prev, base_axes, cos_sin[0][:L], cos_sin[1][:L])
+        k = structure._slot[cz.crank]
+        ua = np.empty_like(G[0])
+        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
+                         np.empty((2, 2, *G.shape[2:])))  # fmt: skip
+        prev[cz.upper_arm.name] = G[k]
+        soa[cz.upper_arm.name] = ua
+    return _ChainFrames(G, Gr, chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev), base_axes)
