@@ -50,6 +50,13 @@ D_OUTSIDE = 3.0  # none beyond this
 MAX_MEASUREMENTS = 4000  # whitened scalars a correction is learned from (a Cholesky of that size)
 MIN_GAIN = 0.02  # a correction is chosen only when it lowers the inner held-out error by this
 LOAD_RTOL = 1e-6  # how closely PARAMS.json's weights must be reproduced from its rows
+# the rejection's scores (`neighbour_scores`): dense and exact up to EXACT_UP_TO configurations
+# (O(M^3): 1 s at 250, 12 s at 1,000), beyond from each configuration's NEIGHBOURS nearest
+# (`_Local`), l and rho chosen on CHOICE_SAMPLE held-out configurations (a fixed seed)
+EXACT_UP_TO = 500
+NEIGHBOURS = 48
+CHOICE_SAMPLE = 500
+LOCAL_BATCH = 1000  # held-out configurations per batch of local systems (memory)
 
 
 class CorrectionFileError(CalibError):
@@ -129,7 +136,10 @@ class _Whitened:
         self.P = a * np.sqrt(self.D)[None, :]
         self.z = rows.y[i, c] * w[i, c]
         self.n_rows = rows.q.shape[0]
-        self.blocks = [np.flatnonzero(self.g == k) for k in range(len(self.centres))]
+        # each configuration's measurements, in order (a stable sort: linear in the rows)
+        order = np.argsort(self.g, kind="stable")
+        ends = np.cumsum(np.bincount(self.g, minlength=len(self.centres)))
+        self.blocks = np.split(order, ends[:-1])
         sizes: dict[int, list[int]] = {}
         for k, b in enumerate(self.blocks):
             sizes.setdefault(len(b), []).append(k)
@@ -462,19 +472,31 @@ def apply(poses: np.ndarray, f: np.ndarray) -> np.ndarray:
 # --- scores for the outlier rejection ---------------------------------------------------------
 
 
-def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
+def neighbour_scores(
+    rows: Rows, local: bool | None = None
+) -> tuple[np.ndarray, np.ndarray, Choice]:
     """How much each row disagrees with the others (calib.fit.robust): per row, the larger of two
     Mahalanobis scores under the regression chosen robustly (median, `choose`): the row against
     its configuration's other targets (leave that row out) and its configuration against the
     other configurations (leave the configuration out), each converted to the row's dof by its
     tail probability. Returns s2 (N,), the dof of each row (3 or 6), the choice. A misfit that
     grows smoothly along a sweep is predicted by its neighbours or, at a sweep's end, uncertain;
-    a blunder among close neighbours is neither."""
-    import scipy.special
+    a blunder among close neighbours is neither.
 
+    local: each configuration's scores from its NEIGHBOURS nearest configurations (`_Local`,
+    l and rho chosen on CHOICE_SAMPLE of them) instead of all; default: beyond EXACT_UP_TO
+    configurations, when each is one row measuring each component once (the dense form costs
+    the cube of the configurations). Otherwise exact."""
     w = _Whitened(rows)
     k_row = np.zeros(w.n_rows, dtype=int)
     np.add.at(k_row, w.row, 1)
+    one_row = w.separable and len(w.centres) == w.n_rows
+    if local is None:
+        local = one_row and len(w.centres) > EXACT_UP_TO
+    if local:
+        if not one_row:
+            raise ValueError("the local neighbour scores need one row per configuration")
+        return _local_scores(w, k_row)
     best, _ = choose(w, robust=True)
     if best.length is None:  # no smooth part: the raw residuals
         s2 = np.zeros(w.n_rows)
@@ -486,8 +508,27 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
     _, hinv = _block_loo(w, U, lam, best.rho, t_self)
     inv = 1.0 / (lam + best.rho)
     alpha = U @ (inv * (U.T @ w.z))
+    return _mahalanobis(w, alpha, hinv), k_row, best
+
+
+def _mahalanobis(
+    w: _Whitened, alpha: np.ndarray, hinv: list[np.ndarray], one_row: bool = False
+) -> np.ndarray:
+    """(N_rows,) each row's score from alpha = H^-1 z and each block's [H^-1]_BB (a diagonal
+    when separable): the larger of the row left out of its configuration and its whole
+    configuration left out (converted to the row's dof by its tail probability). one_row:
+    every configuration one row, its [H^-1]_BB diagonal (both scores are then sum a^2 / h,
+    summed at once: the local form's many configurations)."""
+    import scipy.special
+
     tau2 = float(w.z @ alpha) / len(w.z)
     s2 = np.zeros(w.n_rows)
+    if one_row:
+        h = np.empty_like(alpha)
+        for B, d in zip(w.blocks, hinv, strict=True):
+            h[B] = d
+        np.add.at(s2, w.row, alpha**2 / h / tau2)
+        return s2
     for k, B in enumerate(w.blocks):
         HB = hinv[k] if hinv[k].ndim == 2 else np.diag(hinv[k])  # separable: the diagonal
         aB = alpha[B]
@@ -500,4 +541,142 @@ def neighbour_scores(rows: Rows) -> tuple[np.ndarray, np.ndarray, Choice]:
             sr = float(aB[m] @ np.linalg.solve(HB[np.ix_(m, m)], aB[m])) / tau2
             from_block = float(scipy.special.chdtri(kr, max(pb, 1e-300)))
             s2[r] = max(sr, from_block)
-    return s2, k_row, best
+    return s2
+
+
+# --- the local form, for many configurations -----------------------------------------------------
+
+
+def _embedding(q: np.ndarray) -> np.ndarray:
+    """(..., 2n) [cos q, sin q]: its Euclidean distance is the chord distance (`chord`)."""
+    return np.concatenate([np.cos(q), np.sin(q)], axis=-1)
+
+
+class _Local:
+    """Each configuration's leave-one-out from its `neighbours` nearest configurations (itself
+    included) among those measuring the same component: the dense form's held-out prediction
+    with the rest of the campaign dropped. The kernel of a configuration 3 l away is 0.011 of
+    its own and the regression's weights decay faster (its neighbours screen it), so when the
+    neighbours span a few l the prediction is the dense one's. Separable rows only (each
+    configuration one row measuring each component at most once: the rows of identify())."""
+
+    def __init__(self, w: _Whitened, neighbours: int = NEIGHBOURS) -> None:
+        from scipy.spatial import cKDTree
+
+        self.w = w
+        n_cfg = len(w.centres)
+        self.meas = np.full((n_cfg, 6), -1)
+        self.meas[w.g, w.comp] = np.arange(len(w.z))
+        X = _embedding(w.centres)
+        d, _ = cKDTree(X).query(X, k=min(2, n_cfg))
+        self.nearest = d[:, -1] if n_cfg > 1 else np.full(n_cfg, np.inf)
+        # components measured on the same configurations share a tree and neighbourhoods
+        self.groups: list[tuple[np.ndarray, np.ndarray, list[int]]] = []
+        by_mask: dict[bytes, int] = {}
+        for c in range(6):
+            has = self.meas[:, c] >= 0
+            if not has.any():
+                continue
+            key = has.tobytes()
+            if key not in by_mask:
+                cfg = np.flatnonzero(has)
+                k = min(neighbours, len(cfg))
+                _, nb = cKDTree(X[cfg]).query(X[cfg], k=k)
+                nb = np.asarray(nb).reshape(len(cfg), k)
+                by_mask[key] = len(self.groups)
+                self.groups.append((cfg, _self_first(nb), []))
+            self.groups[by_mask[key]][2].append(c)
+
+    def loo(
+        self, held: np.ndarray, length: float, rhos: tuple[float, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For the measurements of the configurations `held`: their indices m, alpha (m, R) and
+        h (m, R), the local [H^-1 z]_0 and [H^-1]_00 of each (R: one per rho), so that the
+        held-out error is alpha / h (the dense `_block_loo`'s, from the neighbourhood)."""
+        out_m, out_a, out_h = [], [], []
+        w = self.w
+        for cfg, nb, comps in self.groups:
+            where = np.full(len(w.centres), -1)
+            where[cfg] = np.arange(len(cfg))
+            pos = where[held]
+            pos = pos[pos >= 0]
+            for start in range(0, len(pos), LOCAL_BATCH):
+                idx = nb[pos[start : start + LOCAL_BATCH]]  # (b, k) positions in cfg
+                X = _embedding(w.centres[cfg[idx]])
+                d2 = np.maximum(2.0 * w.centres.shape[1] - 2.0 * X @ X.transpose(0, 2, 1), 0.0)
+                Kc = np.exp(-d2 / (2 * length**2))
+                shared: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+                for c in comps:
+                    m = self.meas[cfg[idx], c]  # (b, k)
+                    p = w.P[m, c]
+                    key = p.tobytes()  # components of equal weights share the decomposition
+                    if key not in shared:
+                        lam, U = np.linalg.eigh(Kc * p[:, :, None] * p[:, None, :])
+                        shared[key] = (np.maximum(lam, 0.0), U)
+                    lam, U = shared[key]
+                    u0 = U[:, 0, :]  # (b, k): the held-out configuration's row of U
+                    uz = np.einsum("bkj,bk->bj", U, w.z[m])
+                    inv = 1.0 / (lam[:, :, None] + np.asarray(rhos)[None, None, :])  # (b, k, R)
+                    out_a.append(np.einsum("bj,bjr->br", u0 * uz, inv))
+                    out_h.append(np.einsum("bj,bjr->br", u0 * u0, inv))
+                    out_m.append(m[:, 0])
+        if not out_m:
+            return np.zeros(0, dtype=int), np.zeros((0, len(rhos))), np.zeros((0, len(rhos)))
+        return np.concatenate(out_m), np.vstack(out_a), np.vstack(out_h)
+
+
+def _self_first(nb: np.ndarray) -> np.ndarray:
+    """Neighbour lists (N, k) with each configuration first (a tie at distance 0 may order
+    another before it): itself, then the others in order."""
+    me = np.arange(nb.shape[0])[:, None]
+    if np.array_equal(nb[:, 0], me[:, 0]):
+        return nb
+    out = np.empty_like(nb)
+    for i, row in enumerate(nb):
+        others = row[row != i][: nb.shape[1] - 1]
+        out[i] = np.concatenate([[i], others])
+    return out
+
+
+def _choose_local(w: _Whitened, local: _Local, seed: int = 0) -> Choice:
+    """`choose` (robust: the median) on the local leave-one-out of CHOICE_SAMPLE configurations
+    drawn with a fixed seed (all when fewer): the same candidates, MIN_GAIN rule."""
+    n_cfg = len(w.centres)
+    held = np.arange(n_cfg)
+    if n_cfg > CHOICE_SAMPLE:
+        held = np.sort(np.random.default_rng(seed).choice(n_cfg, CHOICE_SAMPLE, replace=False))
+    in_held = np.isin(w.g, held)
+    rows = np.unique(w.row[in_held])
+
+    def median_row_error(e: np.ndarray) -> float:
+        return float(np.median(_row_errors(w, np.where(in_held, e, 0.0))[rows]))
+
+    none = Choice(None, None, median_row_error(w.z))
+    best = none
+    for length in LENGTHS:
+        m, a, h = local.loo(held, length, RHOS)
+        t = taper(local.nearest[w.g[m]] / length)
+        for r, rho in enumerate(RHOS):
+            e = np.zeros_like(w.z)
+            zm = w.z[m]
+            e[m] = zm - t * (zm - a[:, r] / h[:, r])
+            score = median_row_error(e)
+            if score < best.score:
+                best = Choice(length, rho, score)
+    return none if best.score > (1.0 - MIN_GAIN) * none.score else best
+
+
+def _local_scores(w: _Whitened, k_row: np.ndarray) -> tuple[np.ndarray, np.ndarray, Choice]:
+    """`neighbour_scores` in the local form (`_Local`)."""
+    local = _Local(w)
+    best = _choose_local(w, local)
+    if best.length is None:  # no smooth part: the raw residuals
+        s2 = np.zeros(w.n_rows)
+        np.add.at(s2, w.row, w.z**2)
+        return s2, k_row, best
+    assert best.rho is not None
+    m, a, h = local.loo(np.arange(len(w.centres)), best.length, (best.rho,))
+    alpha = np.zeros_like(w.z)
+    hh = np.ones_like(w.z)
+    alpha[m], hh[m] = a[:, 0], h[:, 0]
+    return _mahalanobis(w, alpha, [hh[B] for B in w.blocks], one_row=True), k_row, best
