@@ -605,21 +605,38 @@ class _Local:
                 X = _embedding(w.centres[cfg[idx]])
                 d2 = np.maximum(2.0 * w.centres.shape[1] - 2.0 * X @ X.transpose(0, 2, 1), 0.0)
                 Kc = np.exp(-d2 / (2 * length**2))
-                shared: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+                # components of equal weights share one system
+                by_p: dict[bytes, list[int]] = {}
                 for c in comps:
-                    m = self.meas[cfg[idx], c]  # (b, k)
-                    p = w.P[m, c]
-                    key = p.tobytes()  # components of equal weights share the decomposition
-                    if key not in shared:
+                    by_p.setdefault(w.P[self.meas[cfg[idx], c], c].tobytes(), []).append(c)
+                eig: tuple[np.ndarray, np.ndarray] | None = None  # of Kc, when weights are equal
+                for cs in by_p.values():
+                    ms = [self.meas[cfg[idx], c] for c in cs]  # (b, k) each
+                    p = w.P[ms[0], cs[0]]
+                    out_m.extend(m[:, 0] for m in ms)
+                    if len(rhos) == 1:  # one system: solve it for the z and the unit vector
+                        H = Kc * p[:, :, None] * p[:, None, :] + rhos[0] * np.eye(Kc.shape[1])
+                        rhs = np.stack([w.z[m] for m in ms] + [np.zeros_like(p)], axis=2)
+                        rhs[:, 0, -1] = 1.0
+                        x = np.linalg.solve(H, rhs)[:, 0, :]  # (b, len(cs) + 1)
+                        out_a.extend(x[:, [i]] for i in range(len(cs)))
+                        out_h.extend(x[:, [-1]] for _ in cs)
+                        continue
+                    if np.all(p == p.flat[0]):  # K = p^2 Kc: Kc's eigenvectors
+                        if eig is None:
+                            lk, Uk = np.linalg.eigh(Kc)
+                            eig = (np.maximum(lk, 0.0), Uk)
+                        lam, U = eig[0] * p.flat[0] ** 2, eig[1]
+                    else:
                         lam, U = np.linalg.eigh(Kc * p[:, :, None] * p[:, None, :])
-                        shared[key] = (np.maximum(lam, 0.0), U)
-                    lam, U = shared[key]
+                        lam = np.maximum(lam, 0.0)
                     u0 = U[:, 0, :]  # (b, k): the held-out configuration's row of U
-                    uz = np.einsum("bkj,bk->bj", U, w.z[m])
                     inv = 1.0 / (lam[:, :, None] + np.asarray(rhos)[None, None, :])  # (b, k, R)
-                    out_a.append(np.einsum("bj,bjr->br", u0 * uz, inv))
-                    out_h.append(np.einsum("bj,bjr->br", u0 * u0, inv))
-                    out_m.append(m[:, 0])
+                    h = np.einsum("bj,bjr->br", u0 * u0, inv)
+                    for m in ms:
+                        uz = np.einsum("bkj,bk->bj", U, w.z[m])
+                        out_a.append(np.einsum("bj,bjr->br", u0 * uz, inv))
+                        out_h.append(h)
         if not out_m:
             return np.zeros(0, dtype=int), np.zeros((0, len(rhos))), np.zeros((0, len(rhos)))
         return np.concatenate(out_m), np.vstack(out_a), np.vstack(out_h)
