@@ -869,6 +869,39 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_residual.py::test_pure_noise_chooses_no_correction",),
     ),
     Mutation(
+        "rejection-local-neighbourhood-too-small",
+        "the local neighbour scores (beyond 500 configurations) from 4 neighbours: a blunder's "
+        "score and the rejected set no longer those of the dense form",
+        (Edit("calib/fit/residual.py", "NEIGHBOURS = 48\n", "NEIGHBOURS = 4\n"),),
+        ("tests/test_rejection_scale.py::test_local_agrees_with_dense_on_a_medium_case",),
+    ),
+    Mutation(
+        "rejection-local-wrong-neighbour-index",
+        "the local form's held-out configuration taken as its neighbourhood's second member: "
+        "each score lands on the wrong configuration",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "                    out_m.extend(m[:, 0] for m in ms)",
+                "                    out_m.extend(m[:, 1] for m in ms)",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
+    ),
+    Mutation(
+        "rejection-local-always",
+        "the local form below the threshold too: small campaigns' rejection (FANUC's 36 "
+        "configurations) no longer today's",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "        local = one_row and len(w.centres) > EXACT_UP_TO",
+                "        local = one_row and len(w.centres) > 10",
+            ),
+        ),
+        ("tests/test_rejection_scale.py::test_the_dense_form_is_kept_up_to_the_threshold",),
+    ),
+    Mutation(
         "residual-gain-within-its-scatter",
         "a correction whose inner gain is within one standard error is chosen, and predicts a "
         "held-out configuration worse than the model alone (issue 31, item 4; real FANUC data)",
