@@ -91,9 +91,10 @@ def _report_doubts(found: Sequence[object]) -> int:
     return DOUBTFUL if found else 0
 
 
-def _warn_outside(cal: Any, q: Any, labels: list[str], what: str) -> None:
-    """One warning line on stderr naming the rows whose joints leave the ranges the
-    calibration covered (calib.fit.coverage); the exit status is not changed."""
+def _warn_outside(cal: Any, q: Any, labels: Any, what: str) -> None:
+    """One warning line on stderr naming the rows (labels: a list, or row index -> label) whose
+    joints leave the ranges the calibration covered (calib.fit.coverage); the exit status is
+    not changed."""
     from calib.fit.coverage import outside_warning
 
     line = outside_warning(cal, q, labels, what)

@@ -138,6 +138,40 @@ class Structure:
         return {}
 
     @cached_property
+    def _links_all(self) -> tuple[ChainLink, ...]:
+        """The chain's links, then the upper arm (off the chain) where there is a loop: the
+        order of `_chain_frames`' angles and link values."""
+        return self.all_links()
+
+    @cached_property
+    def _driven(self) -> tuple[tuple[ChainLink, str, str], ...]:
+        """(link, name, name of its theta parameter) of every link but the passive ones."""
+        return tuple(
+            (cl, cl.name, f"theta_{cl.name}") for cl in self.all_links() if cl.source != "passive"
+        )
+
+    @cached_property
+    def _link_names(self) -> tuple[str, ...]:
+        return tuple(cl.name for cl in self._links_all)
+
+    @cached_property
+    def _by_name(self) -> dict[str, ChainLink]:
+        return {cl.name: cl for cl in self.chain}
+
+    @cached_property
+    def _slot(self) -> dict[str, int]:
+        return {cl.name: k for k, cl in enumerate(self.chain)}
+
+    @cached_property
+    def _link_table(self) -> tuple[np.ndarray, list[str]]:
+        """The nominal (4, L) d, a, alpha, beta of `_links_all` and their parameter names, in
+        the same (kind-major) order."""
+        kinds = ("d", "a", "alpha", "beta")
+        links = self._links_all
+        nominal = np.array([[cl.link.value(k) for cl in links] for k in kinds])
+        return nominal, [f"{k}_{cl.name}" for k in kinds for cl in links]
+
+    @cached_property
     def keys(self) -> dict[str, dict[str, str]]:
         """Parameter names by link and kind: `keys["2p"]["a"] == "a_2p"`."""
         return {cl.name: {k: f"{k}_{cl.name}" for k in KINDS} for cl in self.all_links()}
@@ -212,6 +246,11 @@ def parallelogram_structure(
     """
     if closure not in ("planar", "spatial"):
         raise CalibError(f"unknown closure {closure!r} (closures: planar, spatial)")
+    if robot.extra_loops:  # a palletizer: every loop closes there
+        raise CalibError(
+            f"{robot.path}: robot {robot.name} has [[loops]]: its loop model is "
+            "calib.robot.double_loop.double_loop_structure"
+        )
     p = robot.loop
     chain = []
     for link in robot.chain_links(tool):
@@ -273,6 +312,11 @@ def serial_structure(
     if robot.parallelogram is not None:
         if gravity is not None:
             raise CalibError(f"{robot.path}: a loop robot's statics is not a plain chain's")
+        if robot.extra_loops:  # a palletizer: its levelled wrist plate is a coupled joint
+            raise CalibError(
+                f"{robot.path}: robot {robot.name} has [[loops]]: its serial chain is "
+                "calib.robot.double_loop.equivalent_serial_structure"
+            )
         s = _loop_as_serial(robot, base=base, tool=tool, compliance=compliance)
         if not transmission:
             return s
