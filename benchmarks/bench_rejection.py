@@ -42,9 +42,10 @@ def blundered(n: int, seed: int = 1):
     return model, q, P, R, set(bad.tolist())
 
 
-def cpu(fn):
+def cpu(model, d, options: FitOptions):
+    """CPU seconds of fit() and its result."""
     t0 = time.process_time()
-    out = fn()
+    out = fit(model, d, options)
     return time.process_time() - t0, out
 
 
@@ -56,28 +57,37 @@ def main() -> None:
     args = ap.parse_args()
     identify(*blundered(100)[:4])  # warm up
     rows = []
-    print(f"load average {os.getloadavg()[0]:.1f}; OPENBLAS_NUM_THREADS="
-          f"{os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(
+        f"load average {os.getloadavg()[0]:.1f}; OPENBLAS_NUM_THREADS="
+        f"{os.environ.get('OPENBLAS_NUM_THREADS')}"
+    )
     print("| poses | none s | misfit s | neighbours s | neighbours / none | rejected (of 10) |")
     print("|---|---|---|---|---|---|")
     for n in [int(s) for s in args.sizes.split(",")]:
         model, q, P, R, bad = blundered(n)
         d = measurements(model, q, P, R)
-        t_none, _ = cpu(lambda: fit(model, d, FitOptions(robust=False)))
-        t_mis, c_mis = cpu(lambda: fit(model, d, FitOptions(rejection="misfit")))
-        row = {"poses": n, "none_s": t_none, "misfit_s": t_mis,
-               "misfit_rejected": sorted(r.index for r in c_mis.robust.rejected)}
+        t_none, _ = cpu(model, d, FitOptions(robust=False))
+        t_mis, c_mis = cpu(model, d, FitOptions(rejection="misfit"))
+        row = {
+            "poses": n,
+            "none_s": t_none,
+            "misfit_s": t_mis,
+            "misfit_rejected": sorted(r.index for r in c_mis.robust.rejected),
+        }
         t_nb, hit = float("nan"), "-"
         if n <= args.skip_neighbours_above:
-            t_nb, c_nb = cpu(lambda: fit(model, d, FitOptions()))
+            t_nb, c_nb = cpu(model, d, FitOptions())
             got = {r.index for r in c_nb.robust.rejected}
             row["neighbours_rejected"] = sorted(got)
             hit = f"{len(got & bad)} (+{len(got - bad)} good)"
         row["neighbours_s"] = t_nb
         row["load"] = os.getloadavg()[0]
         rows.append(row)
-        print(f"| {n} | {t_none:.2f} | {t_mis:.2f} | {t_nb:.2f} | {t_nb / t_none:.1f} | {hit} |"
-              f" load {row['load']:.1f}", flush=True)
+        print(
+            f"| {n} | {t_none:.2f} | {t_mis:.2f} | {t_nb:.2f} | {t_nb / t_none:.1f} | {hit} |"
+            f" load {row['load']:.1f}",
+            flush=True,
+        )
     if args.out:
         with open(args.out, "w") as f:
             json.dump(rows, f, indent=1)

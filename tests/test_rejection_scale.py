@@ -44,7 +44,8 @@ def _rejected(rows: Rows, s2: np.ndarray, k: np.ndarray) -> set[int]:
 
 @pytest.fixture(scope="module")
 def medium():
-    """300 configurations in a 1.2 rad cube (dense enough for neighbours), 3 blunders of 1.5-2 mm."""
+    """300 configurations in a 1.2 rad cube (dense enough for neighbours), 3 blunders of
+    1.5-2 mm."""
     rows = _rows(300, 0.6, {5: 2.0, 17: -2.0, 200: 1.5})
     return rows, neighbour_scores(rows, local=False), neighbour_scores(rows, local=True)
 
@@ -59,14 +60,16 @@ def test_the_dense_form_is_kept_up_to_the_threshold(monkeypatch):
     default, _, _ = neighbour_scores(rows)
     np.testing.assert_allclose(default, dense, rtol=1e-12, atol=0)
     more = _rows(61, 0.6, {3: 1.0})
-    assert np.max(np.abs(neighbour_scores(more)[0] / neighbour_scores(more, local=False)[0] - 1)) > 1e-6
+    ratio = neighbour_scores(more)[0] / neighbour_scores(more, local=False)[0]
+    assert np.max(np.abs(ratio - 1)) > 1e-6
 
 
 def test_local_agrees_with_dense_on_a_medium_case(medium):
-    """300 configurations, the local form forced: the same length and rho within a step of the grid chosen, the same rows
-    rejected (the three blunders), the blunders' scores within 10 % and the median row's within
-    15 % of the dense form's. Catches a wrong neighbour index or a held-out configuration left
-    in its own neighbourhood's fit (its score collapses), a neighbourhood too small."""
+    """300 configurations, the local form forced: the same length and rho within a step of the
+    grid chosen, the same rows rejected (the three blunders), the blunders' scores within 10 %
+    and the median row's within 15 % of the dense form's (measured: 4-7 % and 7 %).
+    Catches a wrong neighbour index or a held-out configuration left in its own
+    neighbourhood's fit (its score collapses), a neighbourhood too small."""
     rows, (s_dense, k, b_dense), (s_local, _, b_local) = medium
     assert b_local.length == b_dense.length
     assert b_local.rho is not None and b_dense.rho is not None

@@ -596,7 +596,9 @@ class _Local:
         """For the measurements of the configurations `held`: their indices m, alpha (m, R) and
         h (m, R), the local [H^-1 z]_0 and [H^-1]_00 of each (R: one per rho), so that the
         held-out error is alpha / h (the dense `_block_loo`'s, from the neighbourhood)."""
-        out_m, out_a, out_h = [], [], []
+        out_m: list[np.ndarray] = []
+        out_a: list[np.ndarray] = []
+        out_h: list[np.ndarray] = []
         w = self.w
         for cfg, nb, comps in self.groups:
             where = np.full(len(w.centres), -1)
