@@ -55,7 +55,7 @@ LOAD_RTOL = 1e-6  # how closely PARAMS.json's weights must be reproduced from it
 # (`_Local`), l and rho chosen on CHOICE_SAMPLE held-out configurations (a fixed seed)
 EXACT_UP_TO = 500
 NEIGHBOURS = 48
-CHOICE_SAMPLE = 500
+CHOICE_SAMPLE = 250
 LOCAL_BATCH = 1000  # held-out configurations per batch of local systems (memory)
 
 
@@ -571,8 +571,10 @@ class _Local:
         self.meas = np.full((n_cfg, 6), -1)
         self.meas[w.g, w.comp] = np.arange(len(w.z))
         X = _embedding(w.centres)
-        d, _ = cKDTree(X).query(X, k=min(2, n_cfg))
-        self.nearest = d[:, -1] if n_cfg > 1 else np.full(n_cfg, np.inf)
+        k_all = min(max(neighbours, 2), n_cfg)
+        d, nb_all = cKDTree(X).query(X, k=k_all)
+        d, nb_all = np.asarray(d).reshape(n_cfg, k_all), np.asarray(nb_all).reshape(n_cfg, k_all)
+        self.nearest = d[:, 1] if n_cfg > 1 else np.full(n_cfg, np.inf)
         # components measured on the same configurations share a tree and neighbourhoods
         self.groups: list[tuple[np.ndarray, np.ndarray, list[int]]] = []
         by_mask: dict[bytes, int] = {}
@@ -584,8 +586,11 @@ class _Local:
             if key not in by_mask:
                 cfg = np.flatnonzero(has)
                 k = min(neighbours, len(cfg))
-                _, nb = cKDTree(X[cfg]).query(X[cfg], k=k)
-                nb = np.asarray(nb).reshape(len(cfg), k)
+                if len(cfg) == n_cfg:  # every configuration: the tree's answer above
+                    nb = nb_all[:, :k]
+                else:
+                    _, nb = cKDTree(X[cfg]).query(X[cfg], k=k)
+                    nb = np.asarray(nb).reshape(len(cfg), k)
                 by_mask[key] = len(self.groups)
                 self.groups.append((cfg, _self_first(nb), []))
             self.groups[by_mask[key]][2].append(c)
