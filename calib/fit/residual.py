@@ -564,36 +564,20 @@ class _Local:
     configuration one row measuring each component at most once: the rows of identify())."""
 
     def __init__(self, w: _Whitened, neighbours: int = NEIGHBOURS) -> None:
-        from scipy.spatial import cKDTree
-
         self.w = w
         n_cfg = len(w.centres)
         self.meas = np.full((n_cfg, 6), -1)
         self.meas[w.g, w.comp] = np.arange(len(w.z))
-        X = _embedding(w.centres)
-        k_all = min(max(neighbours, 2), n_cfg)
-        d, nb_all = cKDTree(X).query(X, k=k_all)
-        d, nb_all = np.asarray(d).reshape(n_cfg, k_all), np.asarray(nb_all).reshape(n_cfg, k_all)
-        self.nearest = d[:, 1] if n_cfg > 1 else np.full(n_cfg, np.inf)
-        # components measured on the same configurations share a tree and neighbourhoods
-        self.groups: list[tuple[np.ndarray, np.ndarray, list[int]]] = []
-        by_mask: dict[bytes, int] = {}
-        for c in range(6):
-            has = self.meas[:, c] >= 0
-            if not has.any():
-                continue
-            key = has.tobytes()
-            if key not in by_mask:
-                cfg = np.flatnonzero(has)
-                k = min(neighbours, len(cfg))
-                if len(cfg) == n_cfg:  # every configuration: the tree's answer above
-                    nb = nb_all[:, :k]
-                else:
-                    _, nb = cKDTree(X[cfg]).query(X[cfg], k=k)
-                    nb = np.asarray(nb).reshape(len(cfg), k)
-                by_mask[key] = len(self.groups)
-                self.groups.append((cfg, _self_first(nb), []))
-            self.groups[by_mask[key]][2].append(c)
+        self.X = _embedding(w.centres)
+        # the rejection scores the same configurations every round: their neighbourhoods once
+        key = (w.centres.tobytes(), (self.meas >= 0).tobytes(), neighbours)
+        if _NEIGHBOURHOODS.get("key") != key:
+            _NEIGHBOURHOODS.clear()
+            _NEIGHBOURHOODS["key"] = key
+            _NEIGHBOURHOODS["value"] = _neighbourhoods(self.X, self.meas >= 0, neighbours)
+        value = _NEIGHBOURHOODS["value"]
+        assert isinstance(value, tuple)
+        self.nearest, self.groups = value
 
     def loo(
         self, held: np.ndarray, length: float, rhos: tuple[float, ...]
@@ -612,7 +596,7 @@ class _Local:
             pos = pos[pos >= 0]
             for start in range(0, len(pos), LOCAL_BATCH):
                 idx = nb[pos[start : start + LOCAL_BATCH]]  # (b, k) positions in cfg
-                X = _embedding(w.centres[cfg[idx]])
+                X = self.X[cfg[idx]]
                 d2 = np.maximum(2.0 * w.centres.shape[1] - 2.0 * X @ X.transpose(0, 2, 1), 0.0)
                 Kc = np.exp(-d2 / (2 * length**2))
                 # components of equal weights share one system
@@ -650,6 +634,43 @@ class _Local:
         if not out_m:
             return np.zeros(0, dtype=int), np.zeros((0, len(rhos))), np.zeros((0, len(rhos)))
         return np.concatenate(out_m), np.vstack(out_a), np.vstack(out_h)
+
+
+_NEIGHBOURHOODS: dict[str, object] = {}  # the last configurations' (`_Local`)
+
+
+def _neighbourhoods(
+    X: np.ndarray, has: np.ndarray, neighbours: int
+) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, list[int]]]]:
+    """The chord distance (n_cfg,) of each configuration (embedded, X) to its nearest other,
+    and per group of components measured on the same configurations (has: (n_cfg, 6)) those
+    configurations, each one's `neighbours` nearest among them (itself first), the group's
+    components."""
+    from scipy.spatial import cKDTree
+
+    n_cfg = X.shape[0]
+    k_all = min(max(neighbours, 2), n_cfg)
+    d, nb_all = cKDTree(X).query(X, k=k_all)
+    d, nb_all = np.asarray(d).reshape(n_cfg, k_all), np.asarray(nb_all).reshape(n_cfg, k_all)
+    nearest = d[:, 1] if n_cfg > 1 else np.full(n_cfg, np.inf)
+    groups: list[tuple[np.ndarray, np.ndarray, list[int]]] = []
+    by_mask: dict[bytes, int] = {}
+    for c in range(6):
+        if not has[:, c].any():
+            continue
+        key = has[:, c].tobytes()
+        if key not in by_mask:
+            cfg = np.flatnonzero(has[:, c])
+            k = min(neighbours, len(cfg))
+            if len(cfg) == n_cfg:  # every configuration: the tree's answer above
+                nb = nb_all[:, :k]
+            else:
+                _, nb = cKDTree(X[cfg]).query(X[cfg], k=k)
+                nb = np.asarray(nb).reshape(len(cfg), k)
+            by_mask[key] = len(groups)
+            groups.append((cfg, _self_first(nb), []))
+        groups[by_mask[key]][2].append(c)
+    return nearest, groups
 
 
 def _self_first(nb: np.ndarray) -> np.ndarray:
