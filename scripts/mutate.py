@@ -889,6 +889,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_rejection_scale.py",),
     ),
     Mutation(
+        "rejection-local-stale-neighbourhoods",
+        "the neighbourhoods kept from the last campaign scored (a cache keyed without the "
+        "configurations): another campaign's neighbours",
+        (
+            Edit(
+                "calib/fit/residual.py",
+                "        key = (w.centres.tobytes(), (self.meas >= 0).tobytes(), neighbours)",
+                "        key = (b'', b'', neighbours)",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
+    ),
+    Mutation(
         "rejection-local-always",
         "the local form below the threshold too: small campaigns' rejection (FANUC's 36 "
         "configurations) no longer today's",

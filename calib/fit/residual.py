@@ -571,13 +571,11 @@ class _Local:
         self.X = _embedding(w.centres)
         # the rejection scores the same configurations every round: their neighbourhoods once
         key = (w.centres.tobytes(), (self.meas >= 0).tobytes(), neighbours)
-        if _NEIGHBOURHOODS.get("key") != key:
-            _NEIGHBOURHOODS.clear()
-            _NEIGHBOURHOODS["key"] = key
-            _NEIGHBOURHOODS["value"] = _neighbourhoods(self.X, self.meas >= 0, neighbours)
-        value = _NEIGHBOURHOODS["value"]
-        assert isinstance(value, tuple)
-        self.nearest, self.groups = value
+        last = _NEIGHBOURHOODS[0]  # one read, one write: safe across threads
+        if last is None or last[0] != key:
+            last = (key, _neighbourhoods(self.X, self.meas >= 0, neighbours))
+            _NEIGHBOURHOODS[0] = last
+        self.nearest, self.groups = last[1]
 
     def loo(
         self, held: np.ndarray, length: float, rhos: tuple[float, ...]
@@ -636,7 +634,9 @@ class _Local:
         return np.concatenate(out_m), np.vstack(out_a), np.vstack(out_h)
 
 
-_NEIGHBOURHOODS: dict[str, object] = {}  # the last configurations' (`_Local`)
+_Groups = list[tuple[np.ndarray, np.ndarray, list[int]]]
+# the last configurations' neighbourhoods (`_Local`): (key, (nearest, groups))
+_NEIGHBOURHOODS: list[tuple[tuple[bytes, bytes, int], tuple[np.ndarray, _Groups]] | None] = [None]
 
 
 def _neighbourhoods(
