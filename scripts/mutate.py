@@ -872,7 +872,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "rejection-local-neighbourhood-too-small",
         "the local neighbour scores (beyond 500 configurations) from 4 neighbours: a blunder's "
         "score and the rejected set no longer those of the dense form",
-        (Edit("calib/fit/residual.py", "NEIGHBOURS = 48\n", "NEIGHBOURS = 4\n"),),
+        (Edit("calib/fit/residual_scores.py", "NEIGHBOURS = 48\n", "NEIGHBOURS = 4\n"),),
         ("tests/test_rejection_scale.py::test_local_agrees_with_dense_on_a_medium_case",),
     ),
     Mutation(
@@ -881,7 +881,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "each score lands on the wrong configuration",
         (
             Edit(
-                "calib/fit/residual.py",
+                "calib/fit/residual_scores.py",
                 "                    out_m.extend(m[:, 0] for m in ms)",
                 "                    out_m.extend(m[:, 1] for m in ms)",
             ),
@@ -894,7 +894,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "configurations): another campaign's neighbours",
         (
             Edit(
-                "calib/fit/residual.py",
+                "calib/fit/residual_scores.py",
                 "        key = (w.centres.tobytes(), (self.meas >= 0).tobytes(), neighbours)",
                 "        key = (b'', b'', neighbours)",
             ),
@@ -907,7 +907,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "configurations) no longer today's",
         (
             Edit(
-                "calib/fit/residual.py",
+                "calib/fit/residual_scores.py",
                 "        local = one_row and len(w.centres) > EXACT_UP_TO",
                 "        local = one_row and len(w.centres) > 10",
             ),

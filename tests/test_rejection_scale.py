@@ -1,4 +1,4 @@
-"""The neighbour rejection's scores at scale (calib.fit.residual.neighbour_scores): dense and
+"""The neighbour rejection's scores at scale (calib.fit.residual_scores.neighbour_scores):
 exact up to EXACT_UP_TO configurations, beyond from each configuration's nearest neighbours.
 
 Oracles from outside the local form: the dense form's own scores on the same rows (a separate
@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import calib.fit.residual as residual
-from calib.fit.residual import Rows, neighbour_scores
+import calib.fit.residual_scores as scores
+from calib.fit.residual import Rows
+from calib.fit.residual_scores import neighbour_scores
 from calib.fit.robust import blunder_scores, outliers
 
 SIGMA = np.array([1.7e-4] * 3 + [5e-5] * 3)  # 0.01 deg, 0.05 mm
@@ -54,7 +55,7 @@ def test_the_dense_form_is_kept_up_to_the_threshold(monkeypatch):
     """Below EXACT_UP_TO the default is the dense form to 1e-12; one configuration more and it
     is the local one (the scores differ). Catches the switch at the wrong count, or the local
     form leaking into small campaigns (FANUC's 36 configurations, every existing test)."""
-    monkeypatch.setattr(residual, "EXACT_UP_TO", 60)
+    monkeypatch.setattr(scores, "EXACT_UP_TO", 60)
     rows = _rows(60, 0.6, {3: 1.0})
     dense, _, _ = neighbour_scores(rows, local=False)
     default, _, _ = neighbour_scores(rows)
@@ -87,7 +88,7 @@ def test_local_scores_by_hand_at_one_configuration(medium):
     rows, _, (s_local, _, best) = medium
     q, z = rows.q, rows.y * rows.w
     d2 = np.sum((2 * np.sin((q[:, None] - q[None]) / 2)) ** 2, axis=-1)
-    nb = np.argsort(d2[5])[: residual.NEIGHBOURS]
+    nb = np.argsort(d2[5])[: scores.NEIGHBOURS]
     assert nb[0] == 5
     K = np.exp(-d2[np.ix_(nb, nb)] / (2 * best.length**2))
     ratio = []
@@ -101,7 +102,7 @@ def test_local_scores_by_hand_at_one_configuration(medium):
         ratio.append((z[5, c] - mean) ** 2 / var)
     # s2 = sum ratio / tau2: the ratio of configuration 5 to configuration 17 fixes tau2 out
     s = float(np.sum(ratio))
-    nb17 = np.argsort(d2[17])[: residual.NEIGHBOURS]
+    nb17 = np.argsort(d2[17])[: scores.NEIGHBOURS]
     K17 = np.exp(-d2[np.ix_(nb17, nb17)] / (2 * best.length**2))
     r17 = 0.0
     for c in range(6):

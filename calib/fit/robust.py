@@ -109,15 +109,15 @@ def neighbour_scores(
     q: np.ndarray, residuals: np.ndarray, weights: np.ndarray, lever: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Scores s2 (N,) and row counts k (N,) of how much each row disagrees with its
-    neighbours: calib.fit.residual.neighbour_scores on the residuals (N, 6) [rotation; position]
-    weighted by `weights` (N, 6) (1 / sigma, 0 where not measured), lever (N, 3) [m] each
+    neighbours: calib.fit.residual_scores.neighbour_scores on the residuals (N, 6) [rotation;
+    position] weighted by `weights` (N, 6) (1 / sigma, 0 where not measured), lever (N, 3) [m] each
     target's offset from the probe. A smooth misfit (the model's own error growing along a
     sweep) is predicted by the rows around it, or uncertain at a sweep's end; a blunder among
     close neighbours, or one target of a configuration off its rigid fellows, is not. Where no
     smooth part helps (the regression chooses none), the scores are the residuals' own."""
     from calib.blas import one_blas_thread
     from calib.fit.residual import Rows
-    from calib.fit.residual import neighbour_scores as scores
+    from calib.fit.residual_scores import neighbour_scores as scores
 
     with one_blas_thread():
         s2, k, _ = scores(Rows(q, residuals, weights, lever))
