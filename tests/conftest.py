@@ -5,6 +5,7 @@ import csv
 import io
 import math
 import os
+import signal
 import subprocess
 import traceback
 from collections.abc import Callable
@@ -291,3 +292,11 @@ def ry(a: float) -> np.ndarray:
 def rz(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def as_from_a_terminal() -> None:
+    """A `preexec_fn` for the tests that send Ctrl-C to an h4 process: SIGINT as a terminal's
+    process has it (default action, not blocked), whatever the test process passes on (an
+    ignored or blocked SIGINT is inherited, and Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_SETMASK, [])

@@ -20,7 +20,7 @@ from calib.data.dataset import atomic_write_text, read_dataset, write_dataset
 from calib.errors import CalibError
 from calib.robot.description import load_robot
 from testbed.cli import main
-from tests.conftest import noisy_campaign
+from tests.conftest import as_from_a_terminal, noisy_campaign
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOTS = REPO / "calib" / "robots"
@@ -120,7 +120,8 @@ def _interrupted(args: list[str], delay: float) -> tuple[int, str]:
     """`h4 ARGS` interrupted `delay` s after it has loaded numpy: past Python's own start-up
     (which h4 cannot guard), inside h4's (calib.cli imports no numpy, test_no_numpy_before_main)."""
     proc = subprocess.Popen([str(H4), *args], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                            text=True, start_new_session=True)  # fmt: skip
+                            text=True, start_new_session=True,
+                            preexec_fn=as_from_a_terminal)  # fmt: skip
     deadline = time.monotonic() + 60
     while not _maps_numpy(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
@@ -197,7 +198,8 @@ def test_ctrl_c_on_a_sweep_prints_no_worker_traceback(tmp_path):
             "--workers", "2", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=as_from_a_terminal)  # fmt: skip
     deadline = time.monotonic() + 240
     while not list(out.glob("runs/default/.seed-*")) and time.monotonic() < deadline:
         time.sleep(0.1)

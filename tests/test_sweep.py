@@ -21,6 +21,7 @@ from calib.errors import CalibError
 from testbed.cli import main
 from testbed.sweep import progress_line
 from testbed.sweep_spec import parse_grid, parse_seeds, point_slug
+from tests.conftest import as_from_a_terminal
 
 REPO = Path(__file__).resolve().parents[1]
 PROBE = (
@@ -172,7 +173,12 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
             "--workers", "1", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
-        [sys.executable, "-c", PROBE, *args], cwd=REPO, env=env, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-c", PROBE, *args],
+        cwd=REPO,
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=as_from_a_terminal,
     )
     deadline = time.monotonic() + 120
     while len(_complete(out)) < 2 and time.monotonic() < deadline and proc.poll() is None:
