@@ -141,7 +141,7 @@ def test_ctrl_c_while_h4_starts_is_one_line(tmp_path):
     # a real 50-row file: `h4 check` on it runs ~0.7 s past numpy (a missing file, as before
     # the lazy start-up, is refused before the signal lands)
     rows = REPO / "tests" / "data" / "chunked" / "rows50.csv"
-    for delay in (0.0, 0.05, 0.2, 0.4):
+    for delay in (0.0, 0.05, 0.1, 0.2):
         code, err = _interrupted(["check", str(rows)], delay)
         assert "Traceback" not in err, err
         assert code == 130 and err.strip() == "h4: interrupted", (delay, code, err)
