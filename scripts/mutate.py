@@ -1639,7 +1639,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         "sweep-interrupt-logs-tracebacks",
         "a Ctrl-C on a sweep prints its workers' nanny tracebacks (issue 24 #12)",
         (Edit("testbed/sweep.py", "            _quiet_shutdown()\n", ""),),
-        ("tests/test_cli_trust.py::test_ctrl_c_on_a_sweep_prints_no_worker_traceback",),
+        ("tests/test_cli_trust.py", "-k", "ctrl_c_on_a_sweep or interrupted_cluster"),
     ),
     Mutation(
         "full-disk-names-no-file",

@@ -187,6 +187,29 @@ def test_the_entry_point_guards_its_import(monkeypatch, capsys):
 
 
 @pytest.mark.slow
+def test_an_interrupted_cluster_silences_dasks_loggers():
+    """Issue 24 #12, deterministic (the nannies' tracebacks of the subprocess test below appear
+    only when their close races the cancelled tasks, which a quiet machine may not show): a
+    KeyboardInterrupt inside the local cluster's `connect` leaves distributed's, tornado's and
+    asyncio's loggers above CRITICAL, so the closing cluster logs nothing. Catches the
+    silencing left out, or done only on a clean exit."""
+    import io
+    import logging
+
+    from testbed.sweep import connect
+
+    names = ("distributed", "tornado", "asyncio")
+    before = {n: logging.getLogger(n).level for n in names}
+    try:
+        with pytest.raises(KeyboardInterrupt), connect(None, 1, 30.0, io.StringIO()):
+            raise KeyboardInterrupt
+        assert all(logging.getLogger(n).level > logging.CRITICAL for n in names)
+    finally:
+        for n, level in before.items():
+            logging.getLogger(n).setLevel(level)
+
+
+@pytest.mark.slow
 def test_ctrl_c_on_a_sweep_prints_no_worker_traceback(tmp_path):
     """Issue 24 #12: a Ctrl-C on a sweep printed two workers' tracebacks (their nannies
     closing under cancelled tasks) before "h4: interrupted". Sent once a task runs: exit
