@@ -39,7 +39,8 @@ from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
 from calib.robot.four_bar import solve_closure
 from calib.robot.kinematics import Evaluation
-from calib.robot.transforms import dh_transforms, rot_x, rot_y, rot_z
+from calib.robot.kinematics import _base_transform as kinematics_base
+from calib.robot.transforms import dh_transforms
 
 if TYPE_CHECKING:
     from calib.robot.structure import Structure
@@ -333,24 +334,9 @@ class _Planar:
 
 def _base_transform(T: np.ndarray, e: dict[str, float]) -> tuple[np.ndarray, dict[str, tuple]]:
     """base_T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0) Rz(theta0) Tz(d0) (Eq. 21) and each base
-    parameter's (direction, point or None) for its screw."""
-    g = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
-    R0 = T[:3, :3]
-    o = T[:3, 3] + R0[:, 0] * g["a"] + R0[:, 1] * g["b"]
-    Ra = R0 @ rot_x(g["alpha"])
-    Rb = Ra @ rot_y(g["beta"])
-    out = np.eye(4)
-    out[:3, :3] = Rb @ rot_z(g["theta"])
-    out[:3, 3] = o + Rb[:, 2] * g["d"]
-    axes = {
-        "a": (R0[:, 0], None),
-        "b": (R0[:, 1], None),
-        "alpha": (R0[:, 0], o),
-        "beta": (Ra[:, 1], o),
-        "theta": (Rb[:, 2], o),
-        "d": (Rb[:, 2], None),
-    }
-    return out, axes
+    parameter's (direction, point or None) for its screw: the open chains' base
+    (calib.robot.kinematics) with this model's `KIND_0` names."""
+    return kinematics_base(T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
 
 
 def _screw(axis: np.ndarray, point: np.ndarray | None, p: np.ndarray) -> np.ndarray:
