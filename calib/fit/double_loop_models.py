@@ -17,13 +17,11 @@ horizontal leaves directions no 4-axis pose set can see (docs/palletizers.md).
 
 from __future__ import annotations
 
-import math
-
-from calib.robot.description import KINDS, Robot
+from calib.fit.preference import preference_order
+from calib.robot.description import Robot
 from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 
 GAINS_BY_MODEL = {"compliance": ("G1", "G2", "G3"), "gravity": ("G1", "G2", "G3", "G4")}
-PARALLEL_TOL = 0.01
 
 
 def structure_for(
@@ -39,23 +37,12 @@ def preference(s: DoubleLoopStructure) -> list[str]:
     where the link's axes are parallel); no theta for a passive link; only the length of a
     loop's lever (rigid with what follows it, whose link carries its tilts); the base's a, b,
     alpha, beta; the tool frame's theta, d."""
-    first: list[str] = [f"{k}_0" for k in ("a", "b", "alpha", "beta")] if s.base else []
-    rest: list[str] = []
-    tool = s.robot.tool_link.name if s.tool else None
-    levers = {lp.lever for lp in s.loops}
-    for tl in s.all_links():
-        k = s.keys[tl.name]
-        if tl.name == tool:
-            first += [k["theta"], k["d"]]
-            rest += [k["a"], k["alpha"], k["beta"]]
-            continue
-        parallel = abs(math.sin(tl.link.alpha)) < PARALLEL_TOL
-        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
-        if tl.source == "passive":
-            kinds.remove("theta")
-        if tl.name in levers:
-            kinds = ["a"]
-        first += [k[x] for x in kinds]
-        rest += [k[x] for x in KINDS if x not in kinds]
-    rest += [n for n in s.candidates if n not in first and n not in rest]
-    return first + [n for n in rest if n in s.index()]
+    return preference_order(
+        s.all_links(),
+        s.keys,
+        first=[f"{k}_0" for k in ("a", "b", "alpha", "beta")] if s.base else [],
+        tool=s.robot.tool_link.name if s.tool else None,
+        levers={lp.lever for lp in s.loops},
+        candidates=s.candidates,
+        index=s.index(),
+    )

@@ -26,7 +26,6 @@ has the serial models only.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -35,7 +34,8 @@ import numpy.typing as npt
 
 from calib.errors import CalibError
 from calib.fit import double_loop_models as dl
-from calib.robot.description import KINDS, Robot
+from calib.fit.preference import preference_order
+from calib.robot.description import Robot
 from calib.robot.double_loop import (
     DoubleLoopStructure,
     double_loop_structure,
@@ -327,37 +327,25 @@ def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> l
 # long as each raises the rank of the Jacobian of the full chain; the other candidates come
 # last, so that they enter only where the preferred ones leave a direction unidentified.
 DERIVE_POSES = 60
-PARALLEL_TOL = 0.01  # |sin(alpha)| below which a link's axes count as parallel (a calibrated
-# description keeps its nominal's naming)
 DERIVE_TOL = 1e-7  # residual norm of a unit column outside the span of the kept ones
 
 
 def _preference(structure: Structure) -> list[str]:
     """Every candidate of `structure`, the paper's preferred names first."""
-    first: list[str] = [f"{k}_0" for k in ("a", "b", "alpha", "beta")]
-    rest: list[str] = []
-    tool = structure.robot.tool_link.name if structure.tool else None
     links = list(structure.chain)
     if structure.closure is not None:
         links.insert(
             [c.name for c in links].index(structure.closure.crank), structure.closure.upper_arm
         )
-    for cl in links:
-        k = structure.keys[cl.name]
-        if cl.name == tool:
-            first += [k["theta"], k["d"]]
-            rest += [k["a"], k["alpha"], k["beta"]]
-            continue
-        parallel = abs(math.sin(cl.link.alpha)) < PARALLEL_TOL
-        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", "alpha"]
-        if cl.source == "passive":
-            kinds.remove("theta")  # the closure gives the angle: no offset of its own
-        if structure.closure is not None and cl.name == structure.closure.lever:
-            kinds = ["a"]  # rigid with the forearm: its tilts are the forearm link's
-        first += [k[x] for x in kinds]
-        rest += [k[x] for x in KINDS if x not in kinds]
-    rest += [n for n in structure.candidates if n not in first and n not in rest]
-    return first + [n for n in rest if n in structure.index()]
+    return preference_order(
+        links,
+        structure.keys,
+        first=[f"{k}_0" for k in ("a", "b", "alpha", "beta")],
+        tool=structure.robot.tool_link.name if structure.tool else None,
+        levers={structure.closure.lever} if structure.closure is not None else set(),
+        candidates=structure.candidates,
+        index=structure.index(),
+    )
 
 
 def derive_from_jacobian(J: np.ndarray, order: list[str], index: dict[str, int]) -> list[str]:
