@@ -91,7 +91,7 @@ def test_the_damping_follows_the_gain_ratio():
     h = s.history
     for prev, cur in itertools.pairwise(h[:-1]):
         factor = max(1.0 / 3.0, 1.0 - (2.0 * cur.gain_ratio - 1.0) ** 3)
-        assert cur.damping >= 0.999 * prev.damping * factor or cur.damping <= 1e-12
+        assert cur.damping >= 0.999 * prev.damping * factor or cur.damping <= gn.MIN_DAMPING
 
 
 def linear_problem(seed: int = 0, n: int = 40, p: int = 4):

@@ -45,6 +45,12 @@ from calib.errors import SingularConfigurationError
 CHORD_FRACTION = 0.1  # steps gaining less than this fraction of the cost end with the chord test
 MAX_DAMPING = 1e8  # beyond this no step lowers the cost: the fit stops where it is
 INITIAL_DAMPING = 1e-6  # mu at the start, relative to the (scaled) diagonal
+# the least damping (relative to the scaled diagonal, which is 1): at rounding level of it,
+# so that the steps become Gauss-Newton steps even in the weakest direction of a narrow
+# campaign (the scaled normal matrix's smallest eigenvalues are ~1e-12 there: a floor of
+# 1e-12 halved every step in that direction, 32-40 iterations instead of 17-19 on
+# tests/test_narrow_valley.py), yet above zero, where the update could no longer grow it
+MIN_DAMPING = 1e-16
 # converged when the Gauss-Newton step moves every parameter by less than this fraction of
 # its standard deviation
 STEP_FRACTION = 0.001
@@ -340,7 +346,7 @@ def _damped_step(
         trial = _try(problem, x, system, prior, v_step, cost, predicted)
         if trial is not None and trial.rho > 0.0:
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * trial.rho - 1.0) ** 3)
-            return trial, max(mu, 1e-12)
+            return trial, max(mu, MIN_DAMPING)
         mu *= nu
         nu *= 2.0
     return None, mu
