@@ -1759,6 +1759,27 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_solver.py",),
     ),
     Mutation(
+        "lm-damping-floor-at-weak-eigenvalues",
+        "the damping never falls below 1e-12 of the scaled diagonal, the size of a narrow "
+        "campaign's weakest eigenvalues (each step closes half the gap there: 40 iterations)",
+        (Edit("calib/fit/gauss_newton.py", "MIN_DAMPING = 1e-16", "MIN_DAMPING = 1e-12"),),
+        ("tests/test_narrow_valley.py",),
+    ),
+    Mutation(
+        "lm-no-geodesic-acceleration",
+        "the steps are straight damped Gauss-Newton steps (no geodesic acceleration): they "
+        "creep along a narrow campaign's curved valley",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "        if a is not None and np.linalg.norm(a) <= ACCELERATION_RATIO * "
+                "np.linalg.norm(v):",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_narrow_valley.py",),
+    ),
+    Mutation(
         "lm-no-step-criterion",
         "convergence judged by the cost's gain alone (the fit creeps along a flat valley)",
         (

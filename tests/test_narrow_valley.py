@@ -13,6 +13,7 @@ and degrees away, and neither h4 nor the reference fit reaches it in 25 iteratio
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -66,4 +67,4 @@ def test_the_wrist_patterns_curved_valley_is_followed_to_its_exact_solution(exac
     rms = math.sqrt(float(np.mean(np.sum(cal.residuals[:, 3:] ** 2, axis=1))))
     assert rms < 1e-9, rms
     costs = [h.cost for h in cal.history]
-    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    assert all(b <= a for a, b in itertools.pairwise(costs))
