@@ -2237,6 +2237,20 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_palletizer.py", "-k", "equivalent_serial"),
     ),
     Mutation(
+        "joint-solve-loop-angle-as-joint-difference",
+        "compensation takes the loop angle for q_upper - q_crank, not through the joint map (a "
+        "palletizer's is 90 deg + ax2 - ax3: most of its reachable targets refused)",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "    gamma = float(gamma_of(robot, q)[0])\n",
+                "    gamma = float(q[robot.joint_index(robot.link(p.upper_arm).variable or '')]\n"
+                "                  - q[robot.joint_index(robot.link(p.crank).variable or '')])\n",
+            ),
+        ),
+        ("tests/test_palletizer_compensation.py", "-k", "every_target"),
+    ),
+    Mutation(
         "twin-leaves-a-loop-open",
         "the palletizer's twin closes only its first loops (the wrist plate hangs free)",
         (

@@ -19,6 +19,7 @@ from calib.fit.models import Model
 from calib.fit.plausibility import representatives
 from calib.fit.rigid import pose_residuals
 from calib.robot.kinematics import Evaluation, evaluate, joint_deflections
+from calib.robot.sampling import gamma_of
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
@@ -112,11 +113,8 @@ def _eval(
 def _loop_ok(model: Model, q: np.ndarray) -> np.ndarray:
     """(N,) False where the commanded loop angle is within the singularity margin (+1 deg)."""
     robot = model.robot
-    p = robot.loop
-    iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
-    ic = robot.joint_index(robot.link(p.crank).variable or "")
-    gamma = q[:, iu] - q[:, ic]
-    return np.abs(np.sin(gamma)) > math.sin(p.singularity_margin + math.radians(1.0))
+    gamma = gamma_of(robot, q)  # through the joint map: not a difference of two joints
+    return np.abs(np.sin(gamma)) > math.sin(robot.loop.singularity_margin + math.radians(1.0))
 
 
 def _evaluate_rows(
@@ -538,13 +536,14 @@ def _outside_limits(model: Model, q: np.ndarray) -> str:
     p = robot.parallelogram
     if p is None:  # a plain serial arm has no loop angle
         return ""
-    iu = robot.joint_index(robot.link(p.upper_arm).variable or "")
-    ic = robot.joint_index(robot.link(p.crank).variable or "")
-    gamma = q[iu] - q[ic]
+    # the loop angle through the joint map (a palletizer's is 90 deg + ax2 - ax3), as the
+    # description's [limits] gamma and the sampling define it
+    gamma = float(gamma_of(robot, q)[0])
     glo, ghi = robot.gamma_limits
     if not glo - 1e-9 <= gamma <= ghi + 1e-9:
         return (
-            f"outside the loop-angle limits: q_upper - q_crank = {math.degrees(gamma):.3f} deg "
+            f"outside the loop-angle limits: the loop angle {p.upper_arm} - {p.crank} = "
+            f"{math.degrees(gamma):.3f} deg "
             f"(limits {math.degrees(glo):g} to {math.degrees(ghi):g})"
         )
     return ""

@@ -1,0 +1,146 @@
+"""Issue 28: compensation through both loops of a palletizer (ABB IRB 460).
+
+`calib.use.compensation.compensate` solves the joints with the double-loop model's forward
+kinematics and Jacobian (`calib.robot.double_loop`). The oracles are outside calib: the MuJoCo
+twin's probe with every loop closed by MuJoCo's own kinematics (`closed_poses`), and an
+independent solve (scipy's least_squares) on the twin and on the model's forward map."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from calib.fit.identify import identify
+from calib.fit.models import make_model
+from calib.robot.description import load_robot
+from calib.robot.sampling import gamma_of, random_configurations, within_limits
+from calib.robot.transforms import rotvec_from_matrix
+from calib.use.compensation import compensate
+from calib.use.joint_solve import wrap_angle
+from testbed.double_loop_model import build_double_loop_twin, closed_poses, static_poses
+from testbed.experiments.palletizer import true_errors
+from testbed.model import default_tool_T
+
+NAME = "abb_irb460"
+N_TARGETS = 12
+
+
+def _residual(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """[rotation vector (rad x 1 m); position (m)] of A against B, one pose each."""
+    w = rotvec_from_matrix((A[:3, :3] @ B[:3, :3].T)[None])[0]
+    return np.concatenate([w, A[:3, 3] - B[:3, 3]])
+
+
+def _fit(robot, model, q, T):
+    return identify(make_model(model, robot), q, T[:, :3, 3], T[:, :3, :3], base_T=np.eye(4),
+                    tool_T=default_tool_T(), robust=False)  # fmt: skip
+
+
+def _identifiable_errors(robot, rng):
+    """Seeded errors (1 to 3 mm or mrad) on every parameter of the double-loop model that the
+    twin carries exactly (the loops' links in their plane only: a hinged loop has no tilt)."""
+    model = make_model("parallelogram", robot)
+    loop = {n for lp in model.structure.loops for n in (lp.upper_arm, lp.crank, lp.coupler,
+                                                        lp.lever)}  # fmt: skip
+    out = {}
+    for name in model.parameters:
+        kind, _, link = name.rpartition("_")
+        if not (link in loop and kind not in ("theta", "a")):
+            out[name] = float(rng.choice([-1, 1]) * rng.uniform(1e-3, 3e-3))
+    return out
+
+
+@pytest.fixture(scope="module")
+def rigid():
+    """A noise-free double-loop calibration of the gravity-free twin (seeded in-plane errors),
+    new targets from the twin at known configurations, and their compensation."""
+    robot = load_robot(NAME)
+    rng = np.random.default_rng(28)
+    twin = build_double_loop_twin(robot, _identifiable_errors(robot, rng))
+    q_cal = random_configurations(robot, 60, rng)
+    cal = _fit(robot, "parallelogram", q_cal, closed_poses(twin, q_cal)[0])
+    q_true = random_configurations(robot, N_TARGETS, rng)
+    targets = closed_poses(twin, q_true)[0]
+    comp = compensate(cal, targets, q_true + 0.05)  # a nominal program near the solution
+    return robot, twin, cal, q_true, targets, comp
+
+
+def test_compensation_solves_every_target_of_the_twin(rigid):
+    robot, twin, cal, q_true, targets, comp = rigid
+    assert comp.ok.all(), [r for r in comp.reasons if r]
+    assert within_limits(robot, comp.q).all()
+    # the twin (MuJoCo closing all three loops) at the solved joints is at the targets
+    reached = closed_poses(twin, comp.q)[0]
+    dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
+    assert dp.max() < 1e-8, dp.max()
+    # the targets came from known joints in the limits: the solve finds those (axis 4, whose
+    # range is more than a turn, up to a whole turn)
+    assert np.abs(wrap_angle(comp.q - q_true)).max() < 1e-7
+
+
+def test_an_independent_solve_on_the_twin_agrees(rigid):
+    """scipy's least_squares on the MuJoCo twin's probe from the nominal solution (the
+    uncalibrated controller's joints) lands on compensate's joints."""
+    robot, twin, cal, q_true, targets, comp = rigid
+    for i in range(3):
+        sol = least_squares(
+            lambda q, i=i: _residual(closed_poses(twin, q[None])[0][0], targets[i]),
+            comp.q_nominal[i], xtol=1e-14, ftol=1e-14, gtol=1e-14, diff_step=1e-7,
+        )  # fmt: skip
+        assert np.abs(sol.x - comp.q[i]).max() < 1e-7, (i, sol.x - comp.q[i])
+
+
+@pytest.fixture(scope="module")
+def gravity():
+    """The gravity form calibrated on the twin's statics; targets where the twin goes at new
+    configurations; compensate against them."""
+    robot = load_robot(NAME)
+    rng = np.random.default_rng(29)
+    twin = build_double_loop_twin(robot, true_errors(robot, rng), gravity=True)
+    q_cal = random_configurations(robot, 60, rng)
+    cal = _fit(robot, "parallelogram+gravity", q_cal, static_poses(twin, q_cal)[0])
+    q_true = random_configurations(robot, N_TARGETS, rng)
+    targets = static_poses(twin, q_true)[0]
+    comp = compensate(cal, targets, q_true + 0.02)
+    return robot, twin, cal, q_true, targets, comp
+
+
+def test_compensation_through_the_deflections_matches_scipy_on_the_model(gravity):
+    """The joints solved with the gravity form (the deflections' derivative in the joint
+    Jacobian) are where scipy's least_squares on the model's own forward map lands, within
+    the joint and loop-angle limits, and they take the twin to its targets to the model's
+    accuracy. Four axes cannot set a 6-DoF target's tilt, which the model's flange differs in
+    from the twin's by microradians: compensate puts the position exactly and the orientation
+    as near as it can (`orientation_limited`), so scipy's residual weighs the position 1e5
+    times."""
+    robot, twin, cal, q_true, targets, comp = gravity
+    assert comp.ok.all(), [r for r in comp.reasons if r]
+    assert within_limits(robot, comp.q).all()
+    assert comp.position_error.max() < 1e-10
+    w = np.array([1.0, 1, 1, 1e5, 1e5, 1e5])
+    for i in range(2):
+        sol = least_squares(
+            lambda q, i=i: w * _residual(cal.predict(q[None])[0], targets[i]),
+            comp.q_nominal[i], xtol=1e-15, ftol=1e-15, gtol=1e-15,
+        )  # fmt: skip
+        assert np.abs(sol.x - comp.q[i]).max() < 1e-8, sol.x - comp.q[i]
+    reached = static_poses(twin, comp.q)[0]
+    dp = np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1)
+    assert dp.max() < 1e-4, dp.max()  # the gravity form leaves about 0.03 mm (table4)
+
+
+def test_a_target_beyond_the_loop_angle_limits_is_refused(rigid):
+    """A target the arm reaches only with the drive loop's angle (90 deg + ax2 - ax3 on the
+    IRB 460: through the joint map, not a difference of two joints) beyond its limits."""
+    robot, twin, cal, *_ = rigid
+    q = np.random.default_rng(3).uniform(robot.lower, robot.upper, (400, len(robot.joints)))
+    g = gamma_of(robot, q)
+    margin = math.sin(robot.loop.singularity_margin + math.radians(2.0))
+    far = (g > robot.gamma_limits[1] + math.radians(3.0)) & (np.abs(np.sin(g)) > margin)
+    q = q[far][:1]
+    assert q.shape[0] == 1
+    comp = compensate(cal, cal.predict(q), q)
+    assert not comp.ok[0] and "loop-angle limits" in comp.reasons[0], comp.reasons
