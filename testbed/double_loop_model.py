@@ -30,6 +30,7 @@ from testbed.parameters import TestbedError
 
 KG_PER_M = 60.0  # [kg/m] of a link's rod (an assumption: about the IRB 460's 925 kg overall)
 SPRING = 1.5e6  # [Nm/rad] of the weight-carrying joints: the Smart H4 twin's (the same class)
+PROBE_KG = 5.0  # the probe's mass [kg] (the Smart H4 twin's default payload)
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,7 @@ def build_double_loop_twin(
     flange.add_site(name="flange_site")
     probe = flange.add_body(name="probe", **_pose(tool))
     probe.add_site(name="probe_site")
-    probe.mass, probe.ipos, probe.inertia = 5.0, [0, 0, 0], [0.01, 0.01, 0.01]
+    probe.mass, probe.ipos, probe.inertia = PROBE_KG, [0, 0, 0], [0.01, 0.01, 0.01]
     probe.explicitinertial = True
     sites = []
     for lp in s.loops:
@@ -219,8 +220,9 @@ def closed_poses(
 
 
 def static_poses(
-    twin: DoubleLoopTwin, q: np.ndarray, force_tol: float = 1e-6, max_iter: int = 60
-) -> tuple[np.ndarray, np.ndarray]:
+    twin: DoubleLoopTwin, q: np.ndarray, force_tol: float = 1e-6, max_iter: int = 60,
+    *, qpos_out: list[np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
     (N, n) under the twin's gravity, and the deflections (N, 2) [rad] of its springs from
     their commands. Axes 1 and 4 are held; the springs and the passive hinges are free; the
@@ -228,7 +230,8 @@ def static_poses(
     connect row is redundant). A KKT Newton with MuJoCo's kinematics and gravity forces
     (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
     convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
-    converge."""
+    converge. qpos_out: a list that receives the MuJoCo joint values (N, nq) at equilibrium
+    (for a recording's robot)."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -249,6 +252,7 @@ def static_poses(
     deflection = np.empty((q.shape[0], len(twin.springs)))
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     bias = np.zeros(m.nv)
+    qpos = np.empty((q.shape[0], m.nq))
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
         d.qpos[qa] = v[i]
@@ -278,8 +282,11 @@ def static_poses(
         else:
             raise TestbedError(f"pose {i}: the twin's statics did not converge")
         deflection[i] = d.qpos[fq[: len(twin.springs)]] - v[i, spring_cols]
+        qpos[i] = d.qpos
         T = np.eye(4)
         T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
+    if qpos_out is not None:
+        qpos_out.append(qpos)
     return out, deflection

@@ -10,8 +10,18 @@ import numpy as np
 from calib.robot.description import Robot
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
-from calib.robot.structure import parallelogram_structure, serial_structure
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
+
+
+def _nominal_structure(robot: Robot) -> Structure | DoubleLoopStructure:
+    """The robot's exact nominal model: every loop closed (`[[loops]]` too), else its chain."""
+    if robot.extra_loops:
+        return double_loop_structure(robot, base=False, tool=True)
+    if robot.parallelogram is not None:
+        return parallelogram_structure(robot, base=False, tool=True)
+    return serial_structure(robot, base=False, tool=True)
 
 
 def sample_configurations(
@@ -38,11 +48,7 @@ def sample_configurations(
     if n < 1:
         raise TestbedError(f"number of poses must be at least 1, got {n}")
     p = robot.parallelogram
-    structure = (
-        parallelogram_structure(robot, base=False, tool=True)
-        if p is not None
-        else serial_structure(robot, base=False, tool=True)
-    )
+    structure = _nominal_structure(robot)
     lo = robot.lower + math.radians(limit_margin_deg)
     hi = robot.upper - math.radians(limit_margin_deg)
     actuated = [name for name in robot.chain if robot.link(name).joint == "actuated"]

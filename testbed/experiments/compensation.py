@@ -65,7 +65,7 @@ from testbed.recording import (
     model_color,
     robot_colors,
 )
-from testbed.simulate import simulate
+from testbed.experiments.twins import twin_campaign
 from testbed.workspace import sample_configurations
 
 N_CALIBRATION = 90
@@ -82,8 +82,9 @@ def _floor(cal: Calibration, q_cal: np.ndarray, meas: np.ndarray, true: np.ndarr
     positions = pred[:, :3, 3] + (meas[:, :3, 3] - true[:, :3, 3])
     rotations = meas[:, :3, :3] @ np.swapaxes(true[:, :3, :3], -1, -2) @ pred[:, :3, :3]
     refit = identify(
-        cal.model, q_cal, positions, rotations, sigma_pos=cal.sigma_pos, sigma_rot=cal.sigma_rot
-    )
+        cal.model, q_cal, positions, rotations, sigma_pos=cal.sigma_pos, sigma_rot=cal.sigma_rot,
+        tool_T=cal.tool_T if cal.model.robot.extra_loops else None,
+    )  # fmt: skip
     ref = cal.predict(q_new)
     return public_stats(pose_error_stats(refit.predict(q_new), ref[:, :3, 3], ref[:, :3, :3]))
 
@@ -98,6 +99,12 @@ def physics_from_options(options: dict[str, Any], robot: Robot | None = None) ->
     not apply to the robot."""
     robot = robot or load_robot()
     kw: dict[str, Any] = {}
+    given = [k for k in ("payload_kg", "wrist_kg") if k in options]
+    if robot.extra_loops and given:
+        raise CalibError(
+            f"experiment compensation: option {given[0]}: robot {robot.name} has [[loops]]: its "
+            f"twin's masses are its own (testbed.double_loop_model), not options ({robot.path})"
+        )
     if "payload_kg" in options:
         kw["payload_kg"] = _mass(options["payload_kg"], "payload_kg")
     if "wrist_kg" in options:
@@ -139,48 +146,41 @@ def run(
     Smart H4). physics: the twin's masses and stiffnesses (default: `physics_for(robot)`)."""
     robot = robot or load_robot()
     physics = physics or physics_for(robot)
-    sim = simulate(
-        robot=robot,
-        n_poses=N_CALIBRATION,
-        seed=seed,
-        preset="realistic",
-        physics=physics,
-        noise_mm=NOISE_MM,
-        noise_deg=NOISE_DEG,
-        validation_fraction=0.0,
-    )
-    q_cal, meas, true = sim.q, sim.measurement.poses, sim.measurement.true
+    camp = twin_campaign(robot, N_CALIBRATION, seed, noise_mm=NOISE_MM, noise_deg=NOISE_DEG,
+                         physics=physics)  # fmt: skip
+    q_cal, meas, true = camp.q, camp.measured, camp.true
     sp, sr = NOISE_MM * 1e-3, math.radians(NOISE_DEG)
     rng = np.random.default_rng([seed, 6])  # a stream apart from the campaign's
-    q_prog = sample_configurations(robot, n_targets, rng, sim.tracker.position, sim.true.tool_T)
+    q_prog = sample_configurations(robot, n_targets, rng, camp.tracker.position, camp.tool_T)
+    # the calibrations are given the probe's offset from the flange (the adapter's drawing)
+    # where the loops keep the flange level: the registration alone cannot place it
+    # (docs/palletizers.md); the nominal program is the registration's, as table4's nominal
+    tool_T = camp.tool_T if robot.extra_loops else None
     nominal = identify(
         calib_models.make_model(rigid_model(robot), robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
         sigma_pos=sp, sigma_rot=sr, max_iterations=0, robust=False,
     )  # fmt: skip
     targets = nominal.predict(q_prog)
-    solver = EquilibriumSolver(sim.true)
-    base_T = sim.tracker.base_T
 
     def reached(q: np.ndarray) -> np.ndarray:
-        return base_T @ solver.solve(q).probe_T
+        return camp.reach(q)[0]
 
     out: dict[str, Any] = {
         "robot": robot.name,
         "n_targets": n_targets,
-        "physics": physics.to_dict(),
+        "physics": physics.to_dict() if camp.physics is not None else _own_physics(robot),
         "errors": {},
         "floor": {},
         "skipped": {},
         "calibration": {},
     }
-    eq0 = solver.solve(q_prog)  # the nominal program: where the testbed goes without calibration
-    r0 = base_T @ eq0.probe_T
+    r0, qpos0 = camp.reach(q_prog)  # the nominal program: where the testbed goes uncalibrated
     arrays: dict[str, Any] = {
         "targets": targets,
-        "base_T": base_T,
+        "base_T": camp.base_T,
         "reached": {},
-        "model": sim.true.model,
-        "qpos": eq0.qpos,
+        "model": camp.model,
+        "qpos": qpos0,
     }
     out["errors"]["nominal"] = public_stats(
         pose_error_stats(r0, targets[:, :3, 3], targets[:, :3, :3])
@@ -190,7 +190,7 @@ def run(
     for name in calib_models.models_for(robot):
         cal = identify(
             calib_models.make_model(name, robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
-            sigma_pos=sp, sigma_rot=sr,
+            sigma_pos=sp, sigma_rot=sr, tool_T=tool_T,
         )  # fmt: skip
         comp = compensate(cal, targets, q_prog)
         ok = comp.ok
@@ -199,6 +199,10 @@ def run(
             pose_error_stats(r, targets[ok, :3, 3], targets[ok, :3, :3])
         )
         out["floor"][name] = _floor(cal, q_cal, meas, true, comp.q[ok])
+        # the model's own position residual at the solved joints (the solve's accuracy)
+        out.setdefault("model_residual_at_solution_mm", {})[name] = (
+            float(np.nanmax(comp.position_error[ok]) * 1e3) if ok.any() else math.nan
+        )
         out["skipped"][name] = [s for s in comp.reasons if s]
         out["calibration"][name] = {
             "parameters": len(cal.x),
@@ -210,8 +214,9 @@ def run(
         }
         arrays["reached"][name] = (ok, r)
         cals[name] = (cal, out["floor"][name])
-    if robot.has_loop:
-        out["payload"] = _payload_case(sim, physics, cals, targets, q_prog, q_cal, meas, true)
+    if camp.physics is not None and robot.has_loop:  # a [[loops]] twin's payload: not yet
+        out["payload"] = _payload_case(camp.source, physics, cals, targets, q_prog, q_cal, meas,
+                                       true)  # fmt: skip
     comp_model = rigid_model(robot) + "+compliance"
     k = ALIAS[comp_model]
     e4 = out["errors"][comp_model]["position_mm"]["mean"]
@@ -267,9 +272,27 @@ def _payload_case(
     return out
 
 
+def _own_physics(robot: Robot) -> dict[str, Any]:
+    """A `[[loops]]` twin's masses and springs (its own: `testbed.double_loop_model`)."""
+    from testbed.double_loop_model import KG_PER_M, PROBE_KG, SPRING
+
+    p = robot.loop
+    return {
+        "twin": "testbed.double_loop_model",
+        "kg_per_m_of_link": KG_PER_M,
+        "springs_Nm_per_rad": {p.upper_arm: SPRING, p.crank: SPRING},
+        "payload_kg": PROBE_KG,
+    }
+
+
 def _masses(physics: dict[str, Any], robot: Robot) -> str:
     """The twin's masses the summary names: a plain arm's by link, a loop robot's wrist (the
     three links after the forearm, as `testbed.model_build.build_spec` gives them `wrist_kg`)."""
+    if "kg_per_m_of_link" in physics:  # a [[loops]] twin's own
+        springs = ", ".join(f"{k} {v:.3g}" for k, v in physics["springs_Nm_per_rad"].items())
+        return (
+            f"{physics['kg_per_m_of_link']:g} kg per metre of link, springs [Nm/rad] {springs}"
+        )
     if not robot.has_loop:
         links = ", ".join(f"{n} {m:g}" for n, m in physics.get("link_kg", {}).items())
         return f"link masses [kg] {links or 'the defaults'}"
@@ -315,6 +338,16 @@ def _summary(res: dict[str, Any], seed: int, robot: Robot | None = None) -> list
         f"({ms[f'model {k} noise-only floor [mm]']:.4f} mm); nominal before: "
         f"{ms['nominal mean position error [mm]']:.3f} mm.",
     ]
+    if robot.extra_loops:
+        n_axes = len(robot.joints)
+        lines += [
+            "",
+            f"The loops keep the flange level: {n_axes} axes set the position and the turn "
+            "about the vertical, not the flange's tilt, so the orientation errors are the "
+            "tilt the true robot's errors give it (no compensation can remove it). No payload "
+            f"case: the payload-aware models need the twin's joint stiffnesses as the Smart "
+            f"H4's Physics gives them (not yet for a [[loops]] twin).",
+        ]
     pl = res.get("payload")
     if pl:
         lines += [

@@ -1,0 +1,119 @@
+"""One campaign and one true robot to command, for any robot: the experiments' twin.
+
+`twin_campaign` gives an experiment what it needs of the testbed whatever the robot's loops:
+the seeded true robot (the `realistic` preset's errors, gravity on), a tracker, the measured
+and noise-free probe poses of N configurations, and `reach(q)`, where the true robot's probe
+goes (tracker frame) when commanded with joints q, with the MuJoCo joint values for drawing.
+
+- A robot described by its chain and at most the parallelogram: `testbed.simulate.simulate`
+  and the static equilibrium of its twin (`testbed.equilibrium.EquilibriumSolver`), as the
+  experiments always did.
+- A robot with `[[loops]]` (a palletizer): its own twin (`testbed.double_loop_model`: every
+  loop closed by a connect equality, springs where the arm's weight is carried), the seeded
+  errors of `testbed.experiments.palletizer.true_errors`, the statics solved exactly
+  (`static_poses`), configurations uniform in the joint and loop limits.
+
+Which one is read from the description (its `[[loops]]`), never from a robot's name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from calib.robot.description import Robot
+from calib.robot.sampling import random_configurations
+from testbed.model import Physics
+from testbed.tracker import Tracker, place_tracker
+
+Reach = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class TwinCampaign:
+    """q (N, n) [rad]; measured and true probe poses (N, 4, 4) in the tracker frame; the
+    tracker; the true robot's errors, probe offset and MuJoCo model; `reach`; `physics` (the
+    `Physics` of a chain-and-parallelogram twin, None for a `[[loops]]` twin, whose masses
+    and springs are its own: `testbed.double_loop_model`); `qpos` (N, nq) of the campaign."""
+
+    robot: Robot
+    q: np.ndarray
+    measured: np.ndarray
+    true: np.ndarray
+    tracker: Tracker
+    errors: dict[str, float]
+    tool_T: np.ndarray
+    model: mujoco.MjModel
+    reach: Reach
+    physics: Physics | None
+    qpos: np.ndarray
+    source: Any = None  # the Simulation or the double-loop twin
+
+    @property
+    def base_T(self) -> np.ndarray:
+        return self.tracker.base_T
+
+
+def twin_campaign(
+    robot: Robot,
+    n: int,
+    seed: int,
+    *,
+    noise_mm: float,
+    noise_deg: float,
+    physics: Physics | None = None,
+) -> TwinCampaign:
+    """The seeded campaign of `n` configurations of `robot` (see the module's docstring)."""
+    if robot.extra_loops:
+        return _double_loop_campaign(robot, n, seed, noise_mm, noise_deg)
+    from testbed.equilibrium import EquilibriumSolver
+    from testbed.simulate import simulate
+
+    sim = simulate(
+        robot=robot, n_poses=n, seed=seed, preset="realistic", physics=physics,
+        noise_mm=noise_mm, noise_deg=noise_deg, validation_fraction=0.0,
+    )  # fmt: skip
+    solver = EquilibriumSolver(sim.true)
+
+    def reach(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        eq = solver.solve(q)
+        return sim.tracker.base_T @ eq.probe_T, eq.qpos
+
+    return TwinCampaign(
+        robot, sim.q, sim.measurement.poses, sim.measurement.true, sim.tracker,
+        dict(sim.true.errors), sim.true.tool_T, sim.true.model, reach, sim.true.physics,
+        sim.equilibrium.qpos, sim,
+    )  # fmt: skip
+
+
+def _double_loop_campaign(
+    robot: Robot, n: int, seed: int, noise_mm: float, noise_deg: float
+) -> TwinCampaign:
+    """A `[[loops]]` robot's campaign: the streams of `palletizer.pallet_campaign` (errors,
+    tracker, configurations, noise), n configurations."""
+    from testbed.double_loop_model import build_double_loop_twin, static_poses
+    from testbed.experiments.palletizer import true_errors
+
+    rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
+    errors = true_errors(robot, rng_err)
+    twin = build_double_loop_twin(robot, errors, gravity=True)
+    q = random_configurations(robot, n, rng_q)
+    tracker = place_tracker(rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg)
+
+    def reach(qq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out: list[np.ndarray] = []
+        probe, _ = static_poses(twin, qq, qpos_out=out)
+        return tracker.base_T @ probe, out[0]
+
+    out: list[np.ndarray] = []
+    probe, _ = static_poses(twin, q, qpos_out=out)
+    m = tracker.measure(probe, rng_noise)  # as pallet_campaign's
+    qpos = out[0]
+    return TwinCampaign(
+        robot, q, m.poses, m.true, tracker, errors, twin.tool_T, twin.model, reach, None, qpos,
+        twin,
+    )  # fmt: skip
