@@ -65,7 +65,7 @@ from testbed.recording import (
     model_color,
     robot_colors,
 )
-from testbed.experiments.twins import twin_campaign
+from testbed.experiments.twins import fit_tool_T, twin_campaign
 from testbed.workspace import sample_configurations
 
 N_CALIBRATION = 90
@@ -83,7 +83,7 @@ def _floor(cal: Calibration, q_cal: np.ndarray, meas: np.ndarray, true: np.ndarr
     rotations = meas[:, :3, :3] @ np.swapaxes(true[:, :3, :3], -1, -2) @ pred[:, :3, :3]
     refit = identify(
         cal.model, q_cal, positions, rotations, sigma_pos=cal.sigma_pos, sigma_rot=cal.sigma_rot,
-        tool_T=cal.tool_T if cal.model.robot.extra_loops else None,
+        tool_T=fit_tool_T(cal.model.robot, cal.tool_T),
     )  # fmt: skip
     ref = cal.predict(q_new)
     return public_stats(pose_error_stats(refit.predict(q_new), ref[:, :3, 3], ref[:, :3, :3]))
@@ -155,7 +155,7 @@ def run(
     # the calibrations are given the probe's offset from the flange (the adapter's drawing)
     # where the loops keep the flange level: the registration alone cannot place it
     # (docs/palletizers.md); the nominal program is the registration's, as table4's nominal
-    tool_T = camp.tool_T if robot.extra_loops else None
+    tool_T = fit_tool_T(robot, camp.tool_T)
     nominal = identify(
         calib_models.make_model(rigid_model(robot), robot), q_cal, meas[:, :3, 3], meas[:, :3, :3],
         sigma_pos=sp, sigma_rot=sr, max_iterations=0, robust=False,

@@ -45,10 +45,9 @@ from calib.use.iso9283 import (
     mean_ap_draws,
     pose_figures,
 )
-from testbed.equilibrium import EquilibriumSolver
-from testbed.experiments import campaign
 from testbed.experiments.campaign import ModelResult
 from testbed.experiments.runner import RunContext, register, robot_option
+from testbed.experiments.twins import StudiedCampaign, studied_campaign
 from testbed.recording import (
     TRACKER_COLOR,
     common_magnification,
@@ -154,17 +153,17 @@ def run(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """results.json's numbers and the recording's arrays."""
     progress(f"campaign and fits of {robot.title} (seed {seed}), as table4")
-    camp = campaign.campaign(seed, robot=robot)
-    res = campaign.study(camp, floors=False, robot=robot)
+    camp = studied_campaign(seed, robot)
+    res = camp.results
     nominal = res["nominal"].calibration
     progress("placing the test cube")
     cube, R, q0 = place_cube(nominal, camp.q[camp.cal])
     targets = np.tile(np.eye(4), (5, 1, 1))
     targets[:, :3, :3] = R
     targets[:, :3, 3] = cube["poses"]
-    base_T = camp.sim.tracker.base_T
+    base_T = camp.base_T
     command = base_T @ targets  # the command poses in the tracker frame
-    solver = EquilibriumSolver(camp.sim.true)
+    solver = camp.solver
     tracker = Tracker(base_T, noise_mm=tracker_noise_mm, noise_deg=TRACKER_NOISE_DEG)
     sigma = 1e-3 * repeatability_mm / RP_PER_SIGMA
     rng = np.random.default_rng([seed, 9283])
@@ -191,7 +190,6 @@ def run(
         "clusters": {},
         "command": command,
         "joints": {},
-        "true": camp.sim.true,
     }
     bias: dict[str, np.ndarray] = {}
     for name, r in res.items():
@@ -220,7 +218,7 @@ def run(
         arrays["joints"][name] = q
         arrays.setdefault("calibrations", {})[name] = r.calibration
         arrays.setdefault("qpos", eq.qpos[0])
-    arrays["model"] = camp.sim.true.model
+    arrays["model"] = camp.model
     # the scatter 30 cycles leave on the barycentre: the robot's and the tracker's, per axis
     scatter = math.hypot(sigma, 1e-3 * tracker_noise_mm)
     out["factor_scatter"] = factor_scatter(bias, scatter, cycles, np.random.default_rng([seed, 30]))
@@ -257,9 +255,9 @@ def factor_scatter(
 
 def placement_study(
     res: dict[str, ModelResult],
-    camp: campaign.Campaign,
+    camp: StudiedCampaign,
     edge: float,
-    solver: EquilibriumSolver,
+    solver: Any,
     table4_factor: dict[str, float],
     chosen: int,
 ) -> dict[str, Any]:
@@ -278,7 +276,7 @@ def placement_study(
     T = np.tile(np.eye(4), (n, 5, 1, 1))
     T[:, :, :3, :3] = poses[:, None, :3, :3]
     T[:, :, :3, 3] = [cube_poses(p, edge)["poses"] for p in poses[:, :3, 3]]
-    command = (camp.sim.tracker.base_T @ T).reshape(-1, 4, 4)
+    command = (camp.base_T @ T).reshape(-1, 4, 4)
     start = np.repeat(q_cal, 5, axis=0)
     sols = {name: compensate(r.calibration, command, start) for name, r in res.items()}
     ok = np.all([s.ok.reshape(n, 5).all(axis=1) for s in sols.values()], axis=0)
@@ -286,7 +284,7 @@ def placement_study(
     ap: dict[str, np.ndarray] = {}
     for name, s in sols.items():
         eq = solver.solve(s.q[rows])
-        d = (camp.sim.tracker.base_T @ eq.probe_T)[:, :3, 3] - command[rows, :3, 3]
+        d = (camp.base_T @ eq.probe_T)[:, :3, 3] - command[rows, :3, 3]
         ap[name] = np.linalg.norm(d, axis=1).reshape(-1, 5).mean(axis=1)
     median = np.median(poses[:, :3, 3], axis=0)
     dist = np.linalg.norm(poses[ok, :3, 3] - median, axis=1)

@@ -53,6 +53,8 @@ class PalletCampaign:
     val: np.ndarray
     errors: dict[str, float]
     deflection: np.ndarray
+    base_T: np.ndarray | None = None  # the tracker's (tracker from base)
+    twin: Any = None  # the true robot (testbed.double_loop_model.DoubleLoopTwin)
 
 
 def true_errors(robot: Robot, rng: np.random.Generator) -> dict[str, float]:
@@ -95,7 +97,7 @@ def pallet_campaign(robot: Robot, seed: int, gravity: bool = True) -> PalletCamp
     tracker = place_tracker(rng_tracker, noise_mm=NOISE_MM, noise_deg=NOISE_DEG)
     m = tracker.measure(probe, rng_noise)
     cal = np.arange(n) < N_CALIBRATION
-    return PalletCampaign(q, m.poses, m.true, cal, ~cal, errors, deflection)
+    return PalletCampaign(q, m.poses, m.true, cal, ~cal, errors, deflection, tracker.base_T, twin)
 
 
 def fit(name: str, camp: PalletCampaign, robot: Robot) -> Calibration:

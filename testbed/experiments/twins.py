@@ -27,6 +27,7 @@ import numpy as np
 
 from calib.robot.description import Robot
 from calib.robot.sampling import random_configurations
+from calib.fit.evaluation import pose_error_stats
 from testbed.model import Physics
 from testbed.tracker import Tracker, place_tracker
 
@@ -117,3 +118,88 @@ def _double_loop_campaign(
         robot, q, m.poses, m.true, tracker, errors, twin.tool_T, twin.model, reach, None, qpos,
         twin,
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Reached:
+    """Where a true robot goes at commanded joints: probe poses (N, 4, 4) in its base frame
+    and the MuJoCo joint values (N, nq) (the fields of `testbed.equilibrium.Equilibrium`
+    that the experiments read)."""
+
+    probe_T: np.ndarray
+    qpos: np.ndarray
+
+
+class DoubleLoopSolver:
+    """`testbed.equilibrium.EquilibriumSolver`'s `solve` for a `[[loops]]` twin: its statics
+    (`testbed.double_loop_model.static_poses`)."""
+
+    def __init__(self, twin: Any) -> None:
+        self.twin = twin
+
+    def solve(self, q: np.ndarray) -> Reached:
+        from testbed.double_loop_model import static_poses
+
+        out: list[np.ndarray] = []
+        probe, _ = static_poses(self.twin, np.atleast_2d(q), qpos_out=out)
+        return Reached(probe, out[0])
+
+
+@dataclass(frozen=True)
+class StudiedCampaign:
+    """table4's campaign of a robot and every model fitted on it: joints q (N, n), the
+    calibration and validation rows (N,) bool, the tracker's base_T, the true robot's MuJoCo
+    model and a `solve(q)` of where it goes, and the fits (`campaign.ModelResult` by name,
+    "nominal" first)."""
+
+    q: np.ndarray
+    cal: np.ndarray
+    val: np.ndarray
+    base_T: np.ndarray
+    model: mujoco.MjModel
+    solver: Any
+    results: dict[str, Any]
+
+
+def studied_campaign(seed: int, robot: Robot) -> StudiedCampaign:
+    """The campaign and fits of `h4 run table4 --robot NAME` (without the noise floors where
+    table4's own study computes them apart): `testbed.experiments.campaign` for a robot with
+    at most the parallelogram, `testbed.experiments.palletizer` for one with `[[loops]]`."""
+    from testbed.experiments import campaign
+
+    if not robot.extra_loops:
+        from testbed.equilibrium import EquilibriumSolver
+
+        camp = campaign.campaign(seed, robot=robot)
+        res = campaign.study(camp, floors=False, robot=robot)
+        return StudiedCampaign(
+            camp.q, camp.cal, camp.val, camp.sim.tracker.base_T, camp.sim.true.model,
+            EquilibriumSolver(camp.sim.true), res,
+        )  # fmt: skip
+    from testbed.experiments import palletizer
+
+    pc = palletizer.pallet_campaign(robot, seed)
+    results = {}
+    mc, mv, tv = pc.measured[pc.cal], pc.measured[pc.val], pc.true[pc.val]
+    for name in ("nominal", *palletizer.MODELS):
+        cal = palletizer.fit(name, pc, robot)
+        pred = cal.predict(pc.q[pc.val])
+        results[name] = campaign.ModelResult(
+            name, cal,
+            pose_error_stats(cal.predict(pc.q[pc.cal]), mc[:, :3, 3], mc[:, :3, :3]),
+            pose_error_stats(pred, mv[:, :3, 3], mv[:, :3, :3]),
+            pose_error_stats(pred, tv[:, :3, 3], tv[:, :3, :3]),
+            None,
+        )  # fmt: skip
+    assert pc.base_T is not None
+    return StudiedCampaign(
+        pc.q, pc.cal, pc.val, pc.base_T, pc.twin.model, DoubleLoopSolver(pc.twin), results
+    )
+
+
+def fit_tool_T(robot: Robot, tool_T: np.ndarray) -> np.ndarray | None:
+    """The probe offset a fit of `robot` is given: the adapter's drawing (`tool_T`) where the
+    description's `[[loops]]` keep the flange level (its height then merges with the base's,
+    and the registration alone puts the probe at the flange: docs/palletizers.md); None (the
+    registration's) for every other robot, as the experiments always fitted them."""
+    return np.asarray(tool_T, float) if robot.extra_loops else None
