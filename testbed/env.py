@@ -92,6 +92,7 @@ from calib.fit.models import make_model, models_for
 from calib.robot.description import Robot, load_robot
 from calib.robot.transforms import rotvec_from_matrix
 from testbed.actions import ActionMap
+from testbed.double_loop_model import DoubleLoopSolver, DoubleLoopTwin, build_double_loop_twin
 from testbed.equilibrium import EquilibriumSolver
 from testbed.model import Physics, TrueRobot, default_tool_T, physics_for
 from testbed.model_build import build_true_robot
@@ -211,16 +212,23 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
         self.robot_seed = robot_seed
         rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(robot_seed).spawn(4)
         errors = error_preset(self.robot, self.preset, rng_err)
-        self.true: TrueRobot = build_true_robot(self.robot, errors, self.physics, self.tool_T)
+        self.true: TrueRobot | DoubleLoopTwin
+        self._solver: EquilibriumSolver | DoubleLoopSolver
+        if self.robot.extra_loops:  # its own twin: every loop closed, its statics
+            self.true = build_double_loop_twin(self.robot, errors, gravity=True,
+                                               tool_T=self.tool_T)  # fmt: skip
+            self._solver = DoubleLoopSolver(self.true)
+        else:
+            self.true = build_true_robot(self.robot, errors, self.physics, self.tool_T)
+            self._solver = EquilibriumSolver(self.true)
         self.tracker: Tracker = place_tracker(
             rng_tracker, noise_mm=self.noise_mm, noise_deg=self.noise_deg
         )
         self._rng_noise = rng_noise
-        self._solver = EquilibriumSolver(self.true)
         self.validation_q = sample_configurations(
             self.robot, self.n_validation, rng_q, self.tracker.position, self.tool_T
         )
-        eq = EquilibriumSolver(self.true).solve(self.validation_q)
+        eq = self._solver.solve(self.validation_q)
         self.validation_true = self.tracker.base_T @ eq.probe_T
         # the scaling and the validation weight of calib.design.selection, from the validation set
         self.reference: CandidateSet = candidate_set(
@@ -403,8 +411,10 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
             sigma_rot=self.sigma_rot,
             x0=None if start is None else start.x,
             base_T=None if start is None else start.base_T,
-            tool_T=None if start is None else start.tool_T,
-        )
+            # a level flange (a [[loops]] robot's) needs the probe's offset given (docs/palletizers.md)
+            tool_T=(self.tool_T if self.robot.extra_loops else None) if start is None
+            else start.tool_T,
+        )  # fmt: skip
 
     def _observation(self) -> np.ndarray:
         ev = np.linalg.eigvalsh(self.M)[::-1]

@@ -131,6 +131,15 @@ def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -
     is `realistic`'s errors with the unmodelled effects on (`testbed.effects_field.field_effects`,
     which `testbed.simulate.simulate` adds to the physics)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if robot.extra_loops:  # a [[loops]] robot's twin carries its own (testbed.double_loop_model)
+        if name != "realistic":
+            raise TestbedError(
+                f"{robot.path}: robot {robot.name} has [[loops]]: its twin takes the error "
+                f"preset realistic only, not {name!r}"
+            )
+        from testbed.double_loop_model import true_errors
+
+        return true_errors(robot, rng)
     if name == "paper":
         return paper_errors(robot, rng)
     if name in ("realistic", "field"):

@@ -15,7 +15,7 @@ from calib.robot.structure import Structure, parallelogram_structure, serial_str
 from testbed.parameters import TestbedError
 
 
-def _nominal_structure(robot: Robot) -> Structure | DoubleLoopStructure:
+def nominal_structure(robot: Robot) -> Structure | DoubleLoopStructure:
     """The robot's exact nominal model: every loop closed (`[[loops]]` too), else its chain."""
     if robot.extra_loops:
         return double_loop_structure(robot, base=False, tool=True)
@@ -48,7 +48,7 @@ def sample_configurations(
     if n < 1:
         raise TestbedError(f"number of poses must be at least 1, got {n}")
     p = robot.parallelogram
-    structure = _nominal_structure(robot)
+    structure = nominal_structure(robot)
     lo = robot.lower + math.radians(limit_margin_deg)
     hi = robot.upper - math.radians(limit_margin_deg)
     actuated = [name for name in robot.chain if robot.link(name).joint == "actuated"]

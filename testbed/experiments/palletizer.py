@@ -23,9 +23,8 @@ from calib.fit import models as calib_models
 from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.identify import Calibration, identify
 from calib.robot.description import Robot
-from calib.robot.double_loop import double_loop_structure
 from calib.robot.sampling import random_configurations
-from testbed.double_loop_model import build_double_loop_twin, static_poses
+from testbed.double_loop_model import build_double_loop_twin, static_poses, true_errors
 from testbed.experiments.campaign import (
     FLOOR_DEFINITION,
     N_CALIBRATION,
@@ -35,7 +34,6 @@ from testbed.experiments.campaign import (
 )
 from testbed.experiments.runner import RunContext
 from testbed.model import default_tool_T
-from testbed.parameters import REALISTIC_SIGMA
 from testbed.tracker import place_tracker
 
 MODELS = calib_models.MODELS[:5]  # serial, parallelogram, their compliance, the gravity form
@@ -55,35 +53,6 @@ class PalletCampaign:
     deflection: np.ndarray
     base_T: np.ndarray | None = None  # the tracker's (tracker from base)
     twin: Any = None  # the true robot (testbed.double_loop_model.DoubleLoopTwin)
-
-
-def true_errors(robot: Robot, rng: np.random.Generator) -> dict[str, float]:
-    """Seeded errors of REALISTIC_SIGMA's sizes on every parameter the twin carries: the loops'
-    links in-plane only (theta, a), no theta of a passive link, theta_0 = d_0 = 0."""
-    s = double_loop_structure(robot)
-    loop = {n for lp in s.loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
-    tool = robot.tool_link.name
-    sig = REALISTIC_SIGMA
-    out: dict[str, float] = {}
-    for name in s.candidates:
-        kind, _, link = name.rpartition("_")
-        linear = kind in ("a", "b", "d")
-        if link == "0":
-            if kind in ("theta", "d"):
-                continue
-            sigma = sig["base_length"] if linear else sig["base_angle"]
-        elif link in loop:
-            if kind not in ("theta", "a") or (link in s.passive_links() and kind == "theta"):
-                continue
-            sigma = sig["loop_length"] if linear else sig["loop_angle"]
-        elif link == tool:
-            sigma = sig["tool_length"] if linear else sig["tool_angle"]
-        elif kind == "theta":
-            sigma = sig["offset"]
-        else:
-            sigma = sig["length"] if linear else sig["angle"]
-        out[name] = float(rng.normal(0.0, sigma))
-    return out
 
 
 def pallet_campaign(robot: Robot, seed: int, gravity: bool = True) -> PalletCampaign:

@@ -49,7 +49,6 @@ from calib.fit.identify import identify
 from calib.fit.models import canonical_name, make_model, models_for
 from calib.robot.description import Robot, load_robot
 from calib.robot.kinematics import evaluate
-from calib.robot.structure import parallelogram_structure, serial_structure
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.campaign import GRAVITY_MODEL, rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
@@ -61,7 +60,8 @@ from testbed.recording import (
     log_markdown,
     log_points,
 )
-from testbed.simulate import Simulation, simulate
+from testbed.experiments.twins import TwinCampaign, fit_tool_T, twin_campaign
+from testbed.workspace import nominal_structure
 
 K_GRID = (10, 15, 20, 25, 30, 40, 50, 60, 75, 90, 105, 120)
 K_GRID_QUICK = (15, 30, 45, 60, 90)
@@ -74,10 +74,10 @@ TRACKER_COLOR = (250, 220, 40)
 POOL_COLOR = (210, 210, 210)
 
 
-def _eye(sim: Simulation) -> rrb.EyeControls3D:
+def _eye(sim: TwinCampaign) -> rrb.EyeControls3D:
     """A camera framing the pool's probe positions and the tracker (robot base frame)."""
     tracker = sim.tracker.position
-    poses = sim.measurement.true
+    poses = sim.true
     base = np.linalg.inv(sim.tracker.base_T) @ poses
     eye = frame_scene(np.vstack([base[:, :3, 3], tracker[None, :]]), tracker, distance=0.85)
     return rrb.EyeControls3D(
@@ -110,13 +110,13 @@ def _legend_text() -> str:
     )
 
 
-def _fit_error(fit_model: Any, sim: Simulation, idx: np.ndarray, val: np.ndarray) -> float:
+def _fit_error(fit_model: Any, sim: TwinCampaign, idx: np.ndarray, val: np.ndarray) -> float:
     """Mean validation position error [mm] of fit_model fitted on rows idx; NaN if it fails."""
-    P = sim.measurement.poses
+    P = sim.measured
     return _fit_error_q(fit_model, sim.q[idx], P[idx, :3, 3], P[idx, :3, :3], sim, val)
 
 
-def _fit_error_q(fit_model: Any, q, positions, rotations, sim: Simulation, val) -> float:
+def _fit_error_q(fit_model: Any, q, positions, rotations, sim: TwinCampaign, val) -> float:
     try:
         cal = identify(
             fit_model,
@@ -125,10 +125,11 @@ def _fit_error_q(fit_model: Any, q, positions, rotations, sim: Simulation, val) 
             rotations,
             sigma_pos=sim.tracker.noise_mm * 1e-3,
             sigma_rot=math.radians(sim.tracker.noise_deg),
+            tool_T=fit_tool_T(sim.robot, sim.tool_T),
         )
     except CalibError:
         return math.nan
-    T = sim.measurement.true[val]
+    T = sim.true[val]
     return float(
         pose_error_stats(cal.predict(sim.q[val]), T[:, :3, 3], T[:, :3, :3])["position_mm"]["mean"]
     )
@@ -211,20 +212,18 @@ def pose_selection(ctx: RunContext) -> None:
     chosen: dict[int, dict[str, np.ndarray]] = {}
     selection_info: list[dict[str, Any]] = []
     bounds: list[dict[str, Any]] = []
-    sims: dict[int, Simulation] = {}
+    sims: dict[int, TwinCampaign] = {}
     for r, seed in enumerate(seeds):
         at = f"robot {r + 1}/{len(seeds)} (seed {seed})"
         ctx.progress(f"{at}: simulating {opt['pool']} + {N_VALIDATION} configurations")
         n_pool = opt["pool"]
-        sim = simulate(
-            robot=robot, n_poses=n_pool + N_VALIDATION, seed=seed, validation_fraction=0.0
-        )
+        sim = twin_campaign(robot, n_pool + N_VALIDATION, seed, noise_mm=0.05, noise_deg=0.01)
         sims[seed] = sim
         pool = np.arange(n_pool)
         val = np.arange(n_pool, n_pool + N_VALIDATION)
         sp, sr = sim.tracker.noise_mm * 1e-3, math.radians(sim.tracker.noise_deg)
         cands = candidate_set(
-            crit_model, sim.q[pool], tool_T=sim.true.tool_T, sigma_pos=sp, sigma_rot=sr
+            crit_model, sim.q[pool], tool_T=sim.tool_T, sigma_pos=sp, sigma_rot=sr
         )
         ctx.progress(f"{at}: the design bound and the selections for K = {ks[0]}..{kmax}")
         t0 = time.perf_counter()
@@ -269,7 +268,7 @@ def pose_selection(ctx: RunContext) -> None:
             n_validation=10,
         )
         env.reset(seed=seed, options={"robot_seed": seed})
-        assert env.true.errors == sim.true.errors
+        assert env.true.errors == sim.errors
         policy = GreedyPolicy(opt["greedy_candidates"], seed)
         gq: list[np.ndarray] = []
         gp: list[np.ndarray] = []
@@ -294,7 +293,7 @@ def pose_selection(ctx: RunContext) -> None:
             candidate_set(
                 crit_model,
                 gq_a,
-                tool_T=sim.true.tool_T,
+                tool_T=sim.tool_T,
                 sigma_pos=sp,
                 sigma_rot=sr,
                 validation_q=sim.q[pool],
@@ -520,13 +519,9 @@ def _record(ctx, robot, ks, results, chosen, sims) -> None:
     }
     noise["curves/noise_only/bound"] = (ks, results["noise_only_bound_mm"], BOUND_COLOR)
     log_grouped_bars(rec, noise, spacing)
-    structure = (
-        parallelogram_structure(robot, base=False, tool=True)
-        if robot.has_loop
-        else serial_structure(robot, base=False, tool=True)
-    )
+    structure = nominal_structure(robot)
     for seed, sets in chosen.items():
-        tool = sims[seed].true.tool_T
+        tool = sims[seed].tool_T
         for name, q in sets.items():
             if len(q) == 0:
                 continue

@@ -11,7 +11,7 @@ goes (tracker frame) when commanded with joints q, with the MuJoCo joint values 
 - A robot with `[[loops]]` (a palletizer): its own twin (`testbed.double_loop_model`: every
   loop closed by a connect equality, springs where the arm's weight is carried), the seeded
   errors of `testbed.experiments.palletizer.true_errors`, the statics solved exactly
-  (`static_poses`), configurations uniform in the joint and loop limits.
+  (`static_poses`), configurations facing the tracker (`testbed.workspace`).
 
 Which one is read from the description (its `[[loops]]`), never from a robot's name.
 """
@@ -26,10 +26,11 @@ import mujoco
 import numpy as np
 
 from calib.robot.description import Robot
-from calib.robot.sampling import random_configurations
 from calib.fit.evaluation import pose_error_stats
+from testbed.double_loop_model import DoubleLoopSolver
 from testbed.model import Physics
 from testbed.tracker import Tracker, place_tracker
+from testbed.workspace import sample_configurations
 
 Reach = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -94,16 +95,16 @@ def twin_campaign(
 def _double_loop_campaign(
     robot: Robot, n: int, seed: int, noise_mm: float, noise_deg: float
 ) -> TwinCampaign:
-    """A `[[loops]]` robot's campaign: the streams of `palletizer.pallet_campaign` (errors,
-    tracker, configurations, noise), n configurations."""
-    from testbed.double_loop_model import build_double_loop_twin, static_poses
-    from testbed.experiments.palletizer import true_errors
+    """A `[[loops]]` robot's campaign: the streams of `palletizer.pallet_campaign` and of the
+    environment (errors, tracker, configurations, noise), n configurations."""
+    from testbed.double_loop_model import build_double_loop_twin, static_poses, true_errors
 
     rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
     errors = true_errors(robot, rng_err)
     twin = build_double_loop_twin(robot, errors, gravity=True)
-    q = random_configurations(robot, n, rng_q)
     tracker = place_tracker(rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg)
+    # facing the tracker, as `simulate` samples every other robot's
+    q = sample_configurations(robot, n, rng_q, tracker.position, twin.tool_T)
 
     def reach(qq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         out: list[np.ndarray] = []
@@ -118,31 +119,6 @@ def _double_loop_campaign(
         robot, q, m.poses, m.true, tracker, errors, twin.tool_T, twin.model, reach, None, qpos,
         twin,
     )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Reached:
-    """Where a true robot goes at commanded joints: probe poses (N, 4, 4) in its base frame
-    and the MuJoCo joint values (N, nq) (the fields of `testbed.equilibrium.Equilibrium`
-    that the experiments read)."""
-
-    probe_T: np.ndarray
-    qpos: np.ndarray
-
-
-class DoubleLoopSolver:
-    """`testbed.equilibrium.EquilibriumSolver`'s `solve` for a `[[loops]]` twin: its statics
-    (`testbed.double_loop_model.static_poses`)."""
-
-    def __init__(self, twin: Any) -> None:
-        self.twin = twin
-
-    def solve(self, q: np.ndarray) -> Reached:
-        from testbed.double_loop_model import static_poses
-
-        out: list[np.ndarray] = []
-        probe, _ = static_poses(self.twin, np.atleast_2d(q), qpos_out=out)
-        return Reached(probe, out[0])
 
 
 @dataclass(frozen=True)
