@@ -2251,6 +2251,33 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_palletizer_compensation.py", "-k", "every_target"),
     ),
     Mutation(
+        "experiments-fit-a-level-flange-without-the-probe-offset",
+        "the experiments fit a palletizer without the probe's offset (the registration puts the "
+        "probe at the flange's height: compensation and ISO 9283 several times worse)",
+        (
+            Edit(
+                "testbed/experiments/twins.py",
+                "    return np.asarray(tool_T, float) if robot.extra_loops else None\n",
+                "    return None\n",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "compensation_experiment"),
+    ),
+    Mutation(
+        "loops-twin-commanded-without-gravity",
+        "the experiments command a palletizer's twin through its kinematics alone (no statics: "
+        "the compensated joints are judged on a robot that does not sag)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "        probe, _ = static_poses(self.twin, np.atleast_2d(q), qpos_out=out)\n",
+                "        probe, _ = closed_poses(self.twin, np.atleast_2d(q))\n"
+                "        out.append(np.zeros((len(probe), self.twin.model.nq)))\n",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "twins_statics"),
+    ),
+    Mutation(
         "twin-leaves-a-loop-open",
         "the palletizer's twin closes only its first loops (the wrist plate hangs free)",
         (

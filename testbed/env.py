@@ -411,7 +411,7 @@ class H4CalibrationEnv(gym.Env[np.ndarray, np.ndarray]):
             sigma_rot=self.sigma_rot,
             x0=None if start is None else start.x,
             base_T=None if start is None else start.base_T,
-            # a level flange (a [[loops]] robot's) needs the probe's offset given (docs/palletizers.md)
+            # a level flange (a [[loops]] robot) needs the probe offset given (docs/palletizers.md)
             tool_T=(self.tool_T if self.robot.extra_loops else None) if start is None
             else start.tool_T,
         )  # fmt: skip

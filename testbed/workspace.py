@@ -8,9 +8,9 @@ import math
 import numpy as np
 
 from calib.robot.description import Robot
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
-from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
 
@@ -22,6 +22,15 @@ def nominal_structure(robot: Robot) -> Structure | DoubleLoopStructure:
     if robot.parallelogram is not None:
         return parallelogram_structure(robot, base=False, tool=True)
     return serial_structure(robot, base=False, tool=True)
+
+
+def nominal_poses(
+    structure: Structure | DoubleLoopStructure, q: np.ndarray, tool_T: np.ndarray | None
+) -> np.ndarray:
+    """Probe poses (N, 4, 4) [m] of a `nominal_structure` at joints q (N, n) [rad]."""
+    if isinstance(structure, DoubleLoopStructure):
+        return structure.evaluate_own(q, tool_T=tool_T).poses
+    return evaluate(structure, q, tool_T=tool_T).poses
 
 
 def sample_configurations(
@@ -71,7 +80,7 @@ def sample_configurations(
         q = q[ok]
         if q.shape[0] == 0:
             continue
-        T = evaluate(structure, q, tool_T=tool_T).poses
+        T = nominal_poses(structure, q, tool_T)
         ok = T[:, 2, 3] > min_height
         if tracker_position is not None:
             los = np.asarray(tracker_position)[None, :] - T[:, :3, 3]

@@ -69,7 +69,7 @@ def rigid():
 
 
 def test_compensation_solves_every_target_of_the_twin(rigid):
-    robot, twin, cal, q_true, targets, comp = rigid
+    robot, twin, _cal, q_true, targets, comp = rigid
     assert comp.ok.all(), [r for r in comp.reasons if r]
     assert within_limits(robot, comp.q).all()
     # the twin (MuJoCo closing all three loops) at the solved joints is at the targets
@@ -84,7 +84,7 @@ def test_compensation_solves_every_target_of_the_twin(rigid):
 def test_an_independent_solve_on_the_twin_agrees(rigid):
     """scipy's least_squares on the MuJoCo twin's probe from the nominal solution (the
     uncalibrated controller's joints) lands on compensate's joints."""
-    robot, twin, cal, q_true, targets, comp = rigid
+    _robot, twin, _cal, _q_true, targets, comp = rigid
     for i in range(3):
         sol = least_squares(
             lambda q, i=i: _residual(closed_poses(twin, q[None])[0][0], targets[i]),
@@ -116,7 +116,7 @@ def test_compensation_through_the_deflections_matches_scipy_on_the_model(gravity
     from the twin's by microradians: compensate puts the position exactly and the orientation
     as near as it can (`orientation_limited`), so scipy's residual weighs the position 1e5
     times."""
-    robot, twin, cal, q_true, targets, comp = gravity
+    robot, twin, cal, _q_true, targets, comp = gravity
     assert comp.ok.all(), [r for r in comp.reasons if r]
     assert within_limits(robot, comp.q).all()
     assert comp.position_error.max() < 1e-10
@@ -135,7 +135,7 @@ def test_compensation_through_the_deflections_matches_scipy_on_the_model(gravity
 def test_a_target_beyond_the_loop_angle_limits_is_refused(rigid):
     """A target the arm reaches only with the drive loop's angle (90 deg + ax2 - ax3 on the
     IRB 460: through the joint map, not a difference of two joints) beyond its limits."""
-    robot, twin, cal, *_ = rigid
+    robot, _twin, cal, *_ = rigid
     q = np.random.default_rng(3).uniform(robot.lower, robot.upper, (400, len(robot.joints)))
     g = gamma_of(robot, q)
     margin = math.sin(robot.loop.singularity_margin + math.radians(2.0))
@@ -144,3 +144,30 @@ def test_a_target_beyond_the_loop_angle_limits_is_refused(rigid):
     assert q.shape[0] == 1
     comp = compensate(cal, cal.predict(q), q)
     assert not comp.ok[0] and "loop-angle limits" in comp.reasons[0], comp.reasons
+
+
+def test_h4_compensate_takes_a_palletizer_calibration(rigid, tmp_path):
+    """`h4 compensate PARAMS.json TARGETS.csv` on the double loop's calibration: every target
+    of the twin written, at the joints that produced it, within the limits."""
+    import csv
+
+    from conftest import h4_in_process
+
+    from calib.robot.transforms import quat_from_matrix
+
+    robot, _twin, cal, q_true, targets, _ = rigid
+    params = tmp_path / "params.json"
+    params.write_text(cal.to_json())
+    rows = [["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]]
+    rows += [[*(1e3 * T[:3, 3]), *quat_from_matrix(T[:3, :3])] for T in targets[:4]]
+    with open(tmp_path / "targets.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    r = h4_in_process("compensate", params, tmp_path / "targets.csv", "--out",
+                      tmp_path / "joints.csv", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "joints.csv") as f:
+        got = list(csv.DictReader(f))
+    assert len(got) == 4
+    q = np.radians([[float(row[f"{j}_deg"]) for j in robot.joints] for row in got])
+    assert within_limits(robot, q).all()
+    assert np.abs(wrap_angle(q - q_true[:4])).max() < 1e-7

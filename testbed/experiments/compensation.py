@@ -47,6 +47,7 @@ from calib.use.payload import Payload, with_payload
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.campaign import rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
+from testbed.experiments.twins import fit_tool_T, twin_campaign
 from testbed.model import Physics, layout, physics_for
 from testbed.model_build import build_true_robot
 from testbed.recording import (
@@ -65,7 +66,6 @@ from testbed.recording import (
     model_color,
     robot_colors,
 )
-from testbed.experiments.twins import fit_tool_T, twin_campaign
 from testbed.workspace import sample_configurations
 
 N_CALIBRATION = 90
@@ -290,9 +290,7 @@ def _masses(physics: dict[str, Any], robot: Robot) -> str:
     three links after the forearm, as `testbed.model_build.build_spec` gives them `wrist_kg`)."""
     if "kg_per_m_of_link" in physics:  # a [[loops]] twin's own
         springs = ", ".join(f"{k} {v:.3g}" for k, v in physics["springs_Nm_per_rad"].items())
-        return (
-            f"{physics['kg_per_m_of_link']:g} kg per metre of link, springs [Nm/rad] {springs}"
-        )
+        return f"{physics['kg_per_m_of_link']:g} kg per metre of link, springs [Nm/rad] {springs}"
     if not robot.has_loop:
         links = ", ".join(f"{n} {m:g}" for n, m in physics.get("link_kg", {}).items())
         return f"link masses [kg] {links or 'the defaults'}"

@@ -48,10 +48,10 @@ from calib.fit.evaluation import pose_error_stats
 from calib.fit.identify import identify
 from calib.fit.models import canonical_name, make_model, models_for
 from calib.robot.description import Robot, load_robot
-from calib.robot.kinematics import evaluate
 from testbed.env import GreedyPolicy, H4CalibrationEnv
 from testbed.experiments.campaign import GRAVITY_MODEL, rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
+from testbed.experiments.twins import TwinCampaign, fit_tool_T, twin_campaign
 from testbed.recording import (
     entity_name,
     frame_scene,
@@ -60,8 +60,7 @@ from testbed.recording import (
     log_markdown,
     log_points,
 )
-from testbed.experiments.twins import TwinCampaign, fit_tool_T, twin_campaign
-from testbed.workspace import nominal_structure
+from testbed.workspace import nominal_poses, nominal_structure
 
 K_GRID = (10, 15, 20, 25, 30, 40, 50, 60, 75, 90, 105, 120)
 K_GRID_QUICK = (15, 30, 45, 60, 90)
@@ -525,7 +524,7 @@ def _record(ctx, robot, ks, results, chosen, sims) -> None:
         for name, q in sets.items():
             if len(q) == 0:
                 continue
-            T = evaluate(structure, q, tool_T=tool).poses
+            T = nominal_poses(structure, q, tool)
             color = COLORS.get(name, POOL_COLOR)
             path = f"configurations/robot_{seed}/{name}"
             if name == "pool":

@@ -25,8 +25,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from calib.robot.description import Robot
 from calib.fit.evaluation import pose_error_stats
+from calib.robot.description import Robot
 from testbed.double_loop_model import DoubleLoopSolver
 from testbed.model import Physics
 from testbed.tracker import Tracker, place_tracker
@@ -106,10 +106,11 @@ def _double_loop_campaign(
     # facing the tracker, as `simulate` samples every other robot's
     q = sample_configurations(robot, n, rng_q, tracker.position, twin.tool_T)
 
+    solver = DoubleLoopSolver(twin)
+
     def reach(qq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out: list[np.ndarray] = []
-        probe, _ = static_poses(twin, qq, qpos_out=out)
-        return tracker.base_T @ probe, out[0]
+        r = solver.solve(qq)
+        return tracker.base_T @ r.probe_T, r.qpos
 
     out: list[np.ndarray] = []
     probe, _ = static_poses(twin, q, qpos_out=out)

@@ -1,0 +1,84 @@
+"""Issue 28: the experiments on a robot with `[[loops]]` (ABB IRB 460), small and quick.
+
+`testbed.experiments.twins` gives every experiment its campaign and its true robot to
+command whatever the robot's loops; a `[[loops]]` robot's is its double-loop twin. Checked
+against the twin's own statics (`static_poses`) and the environment's seeded streams; the
+compensation experiment on few configurations with the double loop alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.robot.description import load_robot
+from calib.robot.transforms import rotvec_from_matrix
+from testbed.double_loop_model import build_double_loop_twin, static_poses
+
+NAME = "abb_irb460"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot(NAME)
+
+
+@pytest.fixture(scope="module")
+def campaign(robot):
+    from testbed.experiments.twins import twin_campaign
+
+    return twin_campaign(robot, 12, 4, noise_mm=0.05, noise_deg=0.01)
+
+
+def test_a_loops_campaign_is_its_twins_statics(robot, campaign):
+    """The true poses are the double-loop twin's statics (gravity on) with the campaign's
+    errors, seen from the tracker; reach(q) is the same robot's; the noise is the tracker's."""
+    twin = build_double_loop_twin(robot, campaign.errors, gravity=True)
+    probe, deflection = static_poses(twin, campaign.q[:4])
+    assert np.abs(deflection).max() > 1e-5  # the springs carry the arm's weight
+    want = campaign.base_T @ probe
+    np.testing.assert_allclose(campaign.true[:4], want, atol=1e-12)
+    reached, qpos = campaign.reach(campaign.q[:4])
+    np.testing.assert_allclose(reached, want, atol=1e-12)
+    assert qpos.shape == (4, twin.model.nq)
+    dp = np.linalg.norm(campaign.measured[:, :3, 3] - campaign.true[:, :3, 3], axis=1)
+    assert 1e-6 < dp.mean() < 3e-4  # 0.05 mm per axis
+
+
+def test_the_environment_runs_on_the_twin_of_the_same_robot(robot, campaign):
+    """H4CalibrationEnv on a [[loops]] robot: the same seeded true robot as the campaign of
+    that seed (pose-selection compares the two), and a measurement is the twin's statics."""
+    from testbed.env import H4CalibrationEnv
+
+    env = H4CalibrationEnv(robot=robot, budget=3, n_validation=8, validate_every=10**9)
+    env.reset(seed=4, options={"robot_seed": 4})
+    assert env.true.errors == campaign.errors
+    q = campaign.q[0]
+    _, _, _, _, info = env.step(env.action_of_q(q))
+    assert info["measured"], info
+    twin = build_double_loop_twin(robot, campaign.errors, gravity=True)
+    want = env.tracker.base_T @ static_poses(twin, info["q"][None])[0][0]
+    assert np.linalg.norm(info["measurement"]["position"] - want[:3, 3]) < 1e-3  # noise only
+    R = info["measurement"]["rotation"] @ want[:3, :3].T
+    assert np.linalg.norm(rotvec_from_matrix(R[None])[0]) < 1e-3
+
+
+def test_compensation_experiment_on_the_double_loop(robot, monkeypatch):
+    """`h4 run compensation --robot abb_irb460`'s run on 40 calibration poses, the double loop
+    alone: every target solved, and the true robot's error after compensation at the model's
+    noise-only floor (the nominal program's is millimetres)."""
+    from calib.fit import models as calib_models
+    from testbed.experiments import compensation
+
+    monkeypatch.setattr(compensation, "N_CALIBRATION", 40)
+    monkeypatch.setattr(calib_models, "models_for", lambda r: ["parallelogram+compliance"])
+    res, _arrays = compensation.run(0, n_targets=8, robot=robot)
+    name = "parallelogram+compliance"
+    assert res["skipped"][name] == []
+    after = res["errors"][name]["position_mm"]["mean"]
+    before = res["errors"]["nominal"]["position_mm"]["mean"]
+    floor = res["floor"][name]["position_mm"]["mean"]
+    assert before > 1.0
+    # at its noise-only floor (1.0x on seed 0; 1.9x if the fit is not given the probe offset)
+    assert after < 1.3 * floor, (after, floor)
+    assert res["model_residual_at_solution_mm"][name] < 1e-6
+    assert "payload" not in res and "twin" in res["physics"]
