@@ -2278,6 +2278,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_palletizer_experiments.py", "-k", "twins_statics"),
     ),
     Mutation(
+        "experiment-works-before-refusing-loops",
+        "an experiment that cannot take a [[loops]] robot starts simulating and fails later "
+        "with a parameter error instead of saying so in one line",
+        (
+            Edit(
+                "testbed/experiments/runner.py",
+                "    if robot.extra_loops and not loops:\n",
+                "    if False:\n",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "refuses_before"),
+    ),
+    Mutation(
         "twin-leaves-a-loop-open",
         "the palletizer's twin closes only its first loops (the wrist plate hangs free)",
         (

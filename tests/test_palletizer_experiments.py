@@ -82,3 +82,17 @@ def test_compensation_experiment_on_the_double_loop(robot, monkeypatch):
     assert after < 1.3 * floor, (after, floor)
     assert res["model_residual_at_solution_mm"][name] < 1e-6
     assert "payload" not in res and "twin" in res["physics"]
+
+
+@pytest.mark.parametrize("experiment", ["unmodelled", "sessions"])
+def test_an_experiment_without_loops_refuses_before_any_work(experiment, tmp_path):
+    """An experiment that does not take a [[loops]] robot says so in one line naming the
+    file, before its first progress line (pose-selection used to simulate first)."""
+    from conftest import h4_in_process
+
+    r = h4_in_process("run", experiment, "--robot", NAME, "--out", tmp_path / "run")
+    assert r.returncode != 0
+    assert f"[{experiment}]" not in r.stdout + r.stderr
+    [line] = r.stderr.strip().splitlines()
+    assert "[[loops]]" in line and "abb_irb460.toml" in line and "compensation" in line
+    assert not (tmp_path / "run").exists()

@@ -384,7 +384,7 @@ def _summary(res: dict[str, Any], seed: int, robot: Robot | None = None) -> list
     options=("robot", "n_targets", "wrist_kg", "payload_kg"),
 )
 def compensation(ctx: RunContext) -> None:
-    robot = robot_option(ctx)
+    robot = robot_option(ctx, loops=True)
     physics = physics_from_options(ctx.options, robot)
     n_targets = ctx.option("n_targets", N_TARGETS, int, minimum=1)
     ctx.progress(f"calibrating and compensating ({robot.title})")

@@ -550,7 +550,7 @@ def _blueprint(
     options=("robot", "cycles", "repeatability_mm", "tracker_noise_mm"),
 )
 def iso9283(ctx: RunContext) -> None:
-    robot = robot_option(ctx)
+    robot = robot_option(ctx, loops=True)
     cycles = int(_float_option(ctx, "cycles", CYCLES))
     if cycles < 2:
         raise CalibError(f"experiment iso9283: option cycles={cycles}: at least 2 (ISO: 30)")

@@ -196,7 +196,7 @@ def _options(ctx: RunContext, robot: Robot) -> dict[str, Any]:
 )
 @single_blas_thread
 def pose_selection(ctx: RunContext) -> None:
-    robot = robot_option(ctx)
+    robot = robot_option(ctx, loops=True)
     opt = _options(ctx, robot)
     ks: list[int] = opt["k_grid"]
     kmax = max(ks)

@@ -70,12 +70,23 @@ def option_value(
     return kind(value)
 
 
-def robot_option(ctx: RunContext) -> Robot:
+LOOPS_EXPERIMENTS = ("table4", "pose-selection", "compensation", "iso9283")
+
+
+def robot_option(ctx: RunContext, *, loops: bool = False) -> Robot:
     """The `robot` option (`--robot NAME|FILE.toml` or `--option robot=...`: a name in
-    calib/robots/ or a TOML path), default the Smart H4."""
+    calib/robots/ or a TOML path), default the Smart H4. loops: the experiment takes a robot
+    with `[[loops]]` (its double-loop twin); else such a robot is refused in one line, before
+    any work or progress."""
     from calib.robot.description import load_robot
 
-    return load_robot(str(ctx.options.get("robot", "smart_h4")))
+    robot = load_robot(str(ctx.options.get("robot", "smart_h4")))
+    if robot.extra_loops and not loops:
+        raise CalibError(
+            f"experiment {ctx.name}: robot {robot.name} has [[loops]] ({robot.path}): this "
+            f"experiment does not take it yet (these do: {', '.join(LOOPS_EXPERIMENTS)})"
+        )
+    return robot
 
 
 def paper_robot_only(ctx: RunContext) -> None:
@@ -86,7 +97,7 @@ def paper_robot_only(ctx: RunContext) -> None:
     if "robot" not in ctx.options:
         return
     paper_robot = load_robot()
-    if robot_option(ctx).name != paper_robot.name:
+    if robot_option(ctx, loops=True).name != paper_robot.name:
         raise CalibError(
             f"experiment {ctx.name}: --option robot={ctx.options['robot']}: it reproduces the "
             f"paper on its {paper_robot.title} only; other robots: "

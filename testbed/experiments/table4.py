@@ -132,7 +132,7 @@ def _main_results(ctx: RunContext, robot: Robot) -> tuple[Campaign, dict[str, Mo
     options=("robot",),
 )
 def table4(ctx: RunContext) -> None:
-    robot = robot_option(ctx)
+    robot = robot_option(ctx, loops=True)
     if robot.has_double_loop:  # a palletizer's loops: its own twin and models (issue 28)
         from testbed.experiments.palletizer import palletizer_table4
 
