@@ -190,6 +190,7 @@ def run(
         "clusters": {},
         "command": command,
         "joints": {},
+        "true": camp.true,
     }
     bias: dict[str, np.ndarray] = {}
     for name, r in res.items():

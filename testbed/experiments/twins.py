@@ -126,8 +126,8 @@ def _double_loop_campaign(
 class StudiedCampaign:
     """table4's campaign of a robot and every model fitted on it: joints q (N, n), the
     calibration and validation rows (N,) bool, the tracker's base_T, the true robot's MuJoCo
-    model and a `solve(q)` of where it goes, and the fits (`campaign.ModelResult` by name,
-    "nominal" first)."""
+    model and a `solve(q)` of where it goes, the fits (`campaign.ModelResult` by name,
+    "nominal" first) and the true robot itself."""
 
     q: np.ndarray
     cal: np.ndarray
@@ -136,6 +136,7 @@ class StudiedCampaign:
     model: mujoco.MjModel
     solver: Any
     results: dict[str, Any]
+    true: Any = None  # the true robot: testbed.model.TrueRobot or a DoubleLoopTwin
 
 
 def studied_campaign(seed: int, robot: Robot) -> StudiedCampaign:
@@ -151,7 +152,7 @@ def studied_campaign(seed: int, robot: Robot) -> StudiedCampaign:
         res = campaign.study(camp, floors=False, robot=robot)
         return StudiedCampaign(
             camp.q, camp.cal, camp.val, camp.sim.tracker.base_T, camp.sim.true.model,
-            EquilibriumSolver(camp.sim.true), res,
+            EquilibriumSolver(camp.sim.true), res, camp.sim.true,
         )  # fmt: skip
     from testbed.experiments import palletizer
 
@@ -170,8 +171,9 @@ def studied_campaign(seed: int, robot: Robot) -> StudiedCampaign:
         )  # fmt: skip
     assert pc.base_T is not None
     return StudiedCampaign(
-        pc.q, pc.cal, pc.val, pc.base_T, pc.twin.model, DoubleLoopSolver(pc.twin), results
-    )
+        pc.q, pc.cal, pc.val, pc.base_T, pc.twin.model, DoubleLoopSolver(pc.twin), results,
+        pc.twin,
+    )  # fmt: skip
 
 
 def fit_tool_T(robot: Robot, tool_T: np.ndarray) -> np.ndarray | None:
