@@ -26,7 +26,7 @@ from calib.robot.description import KINDS, Robot
 from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure, evaluate_double_loop
 from calib.robot.transforms import dh_transforms, quat_from_matrix
 from testbed.model import default_tool_T, joint_values
-from testbed.parameters import REALISTIC_SIGMA, TestbedError
+from testbed.parameters import TestbedError
 
 KG_PER_M = 60.0  # [kg/m] of a link's rod (an assumption: about the IRB 460's 925 kg overall)
 SPRING = 1.5e6  # [Nm/rad] of the weight-carrying joints: the Smart H4 twin's (the same class)
@@ -290,36 +290,6 @@ def static_poses(
     if qpos_out is not None:
         qpos_out.append(qpos)
     return out, deflection
-
-
-def true_errors(robot: Robot, rng: np.random.Generator) -> dict[str, float]:
-    """The `realistic` preset of a robot with `[[loops]]` (`testbed.parameters.error_preset`):
-    seeded errors of REALISTIC_SIGMA's sizes on every parameter the twin carries: the loops'
-    links in-plane only (theta, a), no theta of a passive link, theta_0 = d_0 = 0."""
-    s = double_loop_structure(robot)
-    loop = {n for lp in s.loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
-    tool = robot.tool_link.name
-    sig = REALISTIC_SIGMA
-    out: dict[str, float] = {}
-    for name in s.candidates:
-        kind, _, link = name.rpartition("_")
-        linear = kind in ("a", "b", "d")
-        if link == "0":
-            if kind in ("theta", "d"):
-                continue
-            sigma = sig["base_length"] if linear else sig["base_angle"]
-        elif link in loop:
-            if kind not in ("theta", "a") or (link in s.passive_links() and kind == "theta"):
-                continue
-            sigma = sig["loop_length"] if linear else sig["loop_angle"]
-        elif link == tool:
-            sigma = sig["tool_length"] if linear else sig["tool_angle"]
-        elif kind == "theta":
-            sigma = sig["offset"]
-        else:
-            sigma = sig["length"] if linear else sig["angle"]
-        out[name] = float(rng.normal(0.0, sigma))
-    return out
 
 
 @dataclass(frozen=True)

@@ -137,14 +137,44 @@ def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -
                 f"{robot.path}: robot {robot.name} has [[loops]]: its twin takes the error "
                 f"preset realistic only, not {name!r}"
             )
-        from testbed.double_loop_model import true_errors
-
-        return true_errors(robot, rng)
+        return double_loop_errors(robot, rng)
     if name == "paper":
         return paper_errors(robot, rng)
     if name in ("realistic", "field"):
         return realistic_errors(robot, rng)
     raise TestbedError(f"unknown error preset {name!r} (presets: {', '.join(PRESETS)})")
+
+
+def double_loop_errors(robot: Robot, rng: np.random.Generator) -> dict[str, float]:
+    """The `realistic` preset of a robot with `[[loops]]` (`testbed.parameters.error_preset`):
+    seeded errors of REALISTIC_SIGMA's sizes on every parameter the twin carries: the loops'
+    links in-plane only (theta, a), no theta of a passive link, theta_0 = d_0 = 0."""
+    from calib.robot.double_loop import double_loop_structure
+
+    s = double_loop_structure(robot)
+    loop = {n for lp in s.loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
+    tool = robot.tool_link.name
+    sig = REALISTIC_SIGMA
+    out: dict[str, float] = {}
+    for name in s.candidates:
+        kind, _, link = name.rpartition("_")
+        linear = kind in ("a", "b", "d")
+        if link == "0":
+            if kind in ("theta", "d"):
+                continue
+            sigma = sig["base_length"] if linear else sig["base_angle"]
+        elif link in loop:
+            if kind not in ("theta", "a") or (link in s.passive_links() and kind == "theta"):
+                continue
+            sigma = sig["loop_length"] if linear else sig["loop_angle"]
+        elif link == tool:
+            sigma = sig["tool_length"] if linear else sig["tool_angle"]
+        elif kind == "theta":
+            sigma = sig["offset"]
+        else:
+            sigma = sig["length"] if linear else sig["angle"]
+        out[name] = float(rng.normal(0.0, sigma))
+    return out
 
 
 def planar_loop_only(robot: Robot, errors: Mapping[str, float]) -> dict:

@@ -24,7 +24,7 @@ from calib.fit.evaluation import pose_error_stats, public_stats
 from calib.fit.identify import Calibration, identify
 from calib.robot.description import Robot
 from calib.robot.sampling import random_configurations
-from testbed.double_loop_model import build_double_loop_twin, static_poses, true_errors
+from testbed.double_loop_model import build_double_loop_twin, static_poses
 from testbed.experiments.campaign import (
     FLOOR_DEFINITION,
     N_CALIBRATION,
@@ -34,6 +34,7 @@ from testbed.experiments.campaign import (
 )
 from testbed.experiments.runner import RunContext
 from testbed.model import default_tool_T
+from testbed.parameters import double_loop_errors as true_errors
 from testbed.tracker import place_tracker
 
 MODELS = calib_models.MODELS[:5]  # serial, parallelogram, their compliance, the gravity form

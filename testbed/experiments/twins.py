@@ -10,7 +10,7 @@ goes (tracker frame) when commanded with joints q, with the MuJoCo joint values 
   experiments always did.
 - A robot with `[[loops]]` (a palletizer): its own twin (`testbed.double_loop_model`: every
   loop closed by a connect equality, springs where the arm's weight is carried), the seeded
-  errors of `testbed.experiments.palletizer.true_errors`, the statics solved exactly
+  errors of `testbed.parameters.double_loop_errors`, the statics solved exactly
   (`static_poses`), configurations facing the tracker (`testbed.workspace`).
 
 Which one is read from the description (its `[[loops]]`), never from a robot's name.
@@ -97,10 +97,11 @@ def _double_loop_campaign(
 ) -> TwinCampaign:
     """A `[[loops]]` robot's campaign: the streams of `palletizer.pallet_campaign` and of the
     environment (errors, tracker, configurations, noise), n configurations."""
-    from testbed.double_loop_model import build_double_loop_twin, static_poses, true_errors
+    from testbed.double_loop_model import build_double_loop_twin, static_poses
+    from testbed.parameters import double_loop_errors
 
     rng_err, rng_tracker, rng_q, rng_noise = np.random.default_rng(seed).spawn(4)
-    errors = true_errors(robot, rng_err)
+    errors = double_loop_errors(robot, rng_err)
     twin = build_double_loop_twin(robot, errors, gravity=True)
     tracker = place_tracker(rng_tracker, noise_mm=noise_mm, noise_deg=noise_deg)
     # facing the tracker, as `simulate` samples every other robot's
