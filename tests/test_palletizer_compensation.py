@@ -158,8 +158,12 @@ def test_h4_compensate_takes_a_palletizer_calibration(rigid, tmp_path):
     robot, _twin, cal, q_true, targets, _ = rigid
     params = tmp_path / "params.json"
     params.write_text(cal.to_json())
-    rows = [["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]]
-    rows += [[*(1e3 * T[:3, 3]), *quat_from_matrix(T[:3, :3])] for T in targets[:4]]
+    # the nominal program's joints seed the solve (without them: a seeded pool's, seconds)
+    rows = [["x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz", *(f"{j}_deg" for j in robot.joints)]]
+    rows += [
+        [*(1e3 * T[:3, 3]), *quat_from_matrix(T[:3, :3]), *np.degrees(q + 0.05)]
+        for T, q in zip(targets[:4], q_true[:4], strict=True)
+    ]
     with open(tmp_path / "targets.csv", "w", newline="") as f:
         csv.writer(f).writerows(rows)
     r = h4_in_process("compensate", params, tmp_path / "targets.csv", "--out",
