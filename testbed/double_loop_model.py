@@ -89,8 +89,10 @@ def build_double_loop_twin(
     *,
     gravity: bool = False,
     tool_T: np.ndarray | None = None,
+    payload_kg: float = 5.0,
 ) -> DoubleLoopTwin:
-    """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names)."""
+    """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names);
+    payload_kg: the probe's mass (with its bracket) at the probe frame."""
     s = double_loop_structure(robot, base=True, tool=True)
     e = _check(s, errors or {})
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
@@ -143,7 +145,7 @@ def build_double_loop_twin(
     flange.add_site(name="flange_site")
     probe = flange.add_body(name="probe", **_pose(tool))
     probe.add_site(name="probe_site")
-    probe.mass, probe.ipos, probe.inertia = 5.0, [0, 0, 0], [0.01, 0.01, 0.01]
+    probe.mass, probe.ipos, probe.inertia = payload_kg, [0, 0, 0], [0.01, 0.01, 0.01]
     probe.explicitinertial = True
     sites = []
     for lp in s.loops:
@@ -168,13 +170,17 @@ def build_double_loop_twin(
 
 
 def closed_poses(
-    twin: DoubleLoopTwin, q: np.ndarray, tol: float = 1e-13, max_iter: int = 30
+    twin: DoubleLoopTwin,
+    q: np.ndarray,
+    tol: float = 1e-13,
+    max_iter: int = 30,
+    info: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The probe poses (N, 4, 4) [m] of the twin at controller joints q (N, n) with every loop
     closed by MuJoCo's own kinematics (no gravity, no statics), and each pose's largest closure
     residual (N,) [m]. Newton (least squares: a planar loop's connect has a redundant row) on
     the passive hinges, from the nominal loops' angles; TestbedError when a pose does not
-    close."""
+    close. info: a dict to receive each pose's `qpos` (N, nq) and Newton `iterations` (N,)."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -188,6 +194,7 @@ def closed_poses(
     probe = m.site("probe_site").id
     out = np.empty((q.shape[0], 4, 4))
     worst = np.empty(q.shape[0])
+    qpos, its = np.empty((q.shape[0], m.nq)), np.zeros(q.shape[0], int)
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
@@ -195,7 +202,7 @@ def closed_poses(
         d.qpos[qp] = [
             nominal[j.removeprefix("joint_")][i] - th for j, th in zip(twin.passive, theta)
         ]
-        for _ in range(max_iter):
+        for its[i] in range(max_iter):
             mujoco.mj_kinematics(m, d)
             r = np.concatenate([d.site_xpos[b] - d.site_xpos[a] for a, b in site_ids])
             worst[i] = float(np.abs(r).max())
@@ -211,15 +218,22 @@ def closed_poses(
             d.qpos[qp] += step
         if worst[i] >= tol:
             raise TestbedError(f"pose {i}: the twin's loops do not close ({worst[i]:.3g} m)")
+        qpos[i] = d.qpos
         T = np.eye(4)
         T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
+    if info is not None:
+        info.update(qpos=qpos, iterations=its)
     return out, worst
 
 
 def static_poses(
-    twin: DoubleLoopTwin, q: np.ndarray, force_tol: float = 1e-6, max_iter: int = 60
+    twin: DoubleLoopTwin,
+    q: np.ndarray,
+    force_tol: float = 1e-6,
+    max_iter: int = 60,
+    info: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
     (N, n) under the twin's gravity, and the deflections (N, 2) [rad] of its springs from
@@ -228,7 +242,8 @@ def static_poses(
     connect row is redundant). A KKT Newton with MuJoCo's kinematics and gravity forces
     (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
     convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
-    converge."""
+    converge. info: a dict to receive each pose's `qpos` (N, nq), Newton `iterations` (N,),
+    in-plane `closure` residual (N,) [m] and `force` residual (N,) [Nm]."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -249,6 +264,8 @@ def static_poses(
     deflection = np.empty((q.shape[0], len(twin.springs)))
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     bias = np.zeros(m.nv)
+    qpos, its = np.empty((q.shape[0], m.nq)), np.zeros(q.shape[0], int)
+    closure, force = np.empty(q.shape[0]), np.empty(q.shape[0])
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
         d.qpos[qa] = v[i]
@@ -256,7 +273,7 @@ def static_poses(
                                          for j, th in zip(twin.passive, theta)]  # fmt: skip
         x_cmd = d.qpos[fq].copy()
         lam = np.zeros(nc)
-        for _ in range(max_iter):
+        for its[i] in range(max_iter):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             E = twin.plane @ d.xmat[body1].reshape(3, 3).T  # frame 1's x, y in the world
@@ -269,7 +286,8 @@ def static_poses(
             C = np.vstack(rows)
             mujoco.mj_rne(m, d, 0, bias)
             f = -bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam
-            if np.abs(r).max() < 1e-13 and np.abs(f).max() < force_tol:
+            closure[i], force[i] = np.abs(r).max(), np.abs(f).max()
+            if closure[i] < 1e-13 and force[i] < force_tol:
                 break
             A = np.block([[-np.diag(K), C.T], [C, np.zeros((nc, nc))]])
             step = np.linalg.solve(A, -np.concatenate([f, r]))
@@ -278,8 +296,11 @@ def static_poses(
         else:
             raise TestbedError(f"pose {i}: the twin's statics did not converge")
         deflection[i] = d.qpos[fq[: len(twin.springs)]] - v[i, spring_cols]
+        qpos[i] = d.qpos
         T = np.eye(4)
         T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
+    if info is not None:
+        info.update(qpos=qpos, iterations=its, closure=closure, force=force)
     return out, deflection

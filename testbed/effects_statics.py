@@ -60,6 +60,10 @@ def solve_equilibrium(
     from testbed.model import layout
     from testbed.model_build import build_true_robot
 
+    if true.twin is not None:  # a robot with [[loops]] (testbed.double_loop_sim)
+        from testbed.double_loop_sim import double_loop_equilibrium
+
+        return double_loop_equilibrium(true, check_configurations(true, q))
     eff = true.physics.effects
     if not eff.any():
         return EquilibriumSolver(true).solve(q)

@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -211,6 +212,8 @@ class TrueRobot:
     model: mujoco.MjModel
     tool_T: np.ndarray  # flange (frame 7) from probe, 4x4 [m]
     ids: dict[str, int] = field(default_factory=dict)
+    # a robot with [[loops]]: its testbed.double_loop_model.DoubleLoopTwin (testbed.double_loop_sim)
+    twin: Any = None
 
     def qposadr(self, joint: str) -> int:
         return int(self.model.jnt_qposadr[self.model.joint(joint).id])

@@ -443,6 +443,10 @@ def build_true_robot(
     errs = check_errors(robot, errors or {})
     physics = physics or Physics()
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
+    if robot.has_double_loop:  # a palletizer: its twin closes every loop (issue 28)
+        from testbed.double_loop_sim import build_double_loop_true_robot
+
+        return build_double_loop_true_robot(robot, errs, physics, tool)
     spec = build_spec(robot, errs, physics, tool)
     model = spec.compile()
     sites = ("pin_site", "frame_4p_site") if robot.has_loop else ()

@@ -29,7 +29,12 @@ class TestbedError(CalibError):
 
 
 def parameter_names(robot: Robot) -> tuple[str, ...]:
-    """Every parameter a true robot can carry an error in, base first, in chain order."""
+    """Every parameter a true robot can carry an error in, base first, in chain order (a
+    robot with `[[loops]]`: every link of its tree, `calib.robot.double_loop`)."""
+    if robot.has_double_loop:
+        from calib.robot.double_loop import double_loop_structure
+
+        return double_loop_structure(robot).candidates
     names = [f"{k}_0" for k in BASE_KINDS]
     for link in robot.all_link_names(tool=True):
         names += [f"{k}_{link}" for k in KINDS]
@@ -55,9 +60,16 @@ def check_errors(robot: Robot, errors: Mapping[str, float], where: str = "error 
     return out
 
 
-def _loop_links(robot: Robot) -> tuple[str, ...]:
+def loop_links(robot: Robot) -> tuple[str, ...]:
+    """The links of every loop: the parallelogram's, then each of `[[loops]]`'."""
     p = robot.parallelogram
-    return () if p is None else (p.upper_arm, p.crank, p.coupler, p.lever)
+    if p is None:
+        return ()
+    out = [p.upper_arm, p.crank, p.coupler, p.lever]
+    for lp in robot.extra_loops:
+        out += [n for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever) if n not in out]
+    return tuple(out)
+
 
 
 def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3) -> dict:
@@ -66,7 +78,7 @@ def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3
     link is left out: the closure sets that angle, so an offset there means nothing."""
     passive = {lk.name for lk in robot.links if lk.joint == "passive"}
     names = []
-    for link in robot.all_link_names(tool=False):
+    for link in _error_links(robot, tool=False):
         names += [f"{k}_{link}" for k in KINDS if not (k == "theta" and link in passive)]
     return {
         n: float(v)
@@ -100,13 +112,13 @@ def realistic_errors(robot: Robot, rng: np.random.Generator) -> dict:
     chain, upper arm, tool frame 7) except the thetas of passive links."""
     s = REALISTIC_SIGMA
     passive = {lk.name for lk in robot.links if lk.joint == "passive"}
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     tool = robot.tool_link.name
     out: dict[str, float] = {}
     for kind in BASE_KINDS:
         sig = s["base_length"] if kind in ("a", "b", "d") else s["base_angle"]
         out[f"{kind}_0"] = float(rng.normal(0.0, sig))
-    for link in robot.all_link_names(tool=True):
+    for link in _error_links(robot, tool=True):
         for kind in KINDS:
             if kind == "theta" and link in passive:
                 continue
@@ -132,16 +144,28 @@ def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -
     which `testbed.simulate.simulate` adds to the physics)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     if name == "paper":
-        return paper_errors(robot, rng)
-    if name in ("realistic", "field"):
-        return realistic_errors(robot, rng)
-    raise TestbedError(f"unknown error preset {name!r} (presets: {', '.join(PRESETS)})")
+        out = paper_errors(robot, rng)
+    elif name in ("realistic", "field"):
+        out = realistic_errors(robot, rng)
+    else:
+        raise TestbedError(f"unknown error preset {name!r} (presets: {', '.join(PRESETS)})")
+    # a robot with [[loops]]: its twin's hinged loops carry in-plane errors only
+    return planar_loop_only(robot, out) if robot.has_double_loop else out
+
+
+def _error_links(robot: Robot, tool: bool) -> tuple[str, ...]:
+    """The links a preset draws errors for: the chain, the upper arm (and the tool frame);
+    with `[[loops]]` every link of the tree."""
+    names = robot.all_link_names(tool=tool)
+    if robot.has_double_loop:
+        names += tuple(lk.name for lk in robot.links if lk.name not in names)
+    return names
 
 
 def planar_loop_only(robot: Robot, errors: Mapping[str, float]) -> dict:
     """The same error set with the out-of-plane errors (d, alpha, beta) of the loop links
     removed: what the paper's planar closure describes exactly."""
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     out = {}
     for name, v in errors.items():
         kind, _, link = name.rpartition("_")

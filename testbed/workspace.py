@@ -10,7 +10,8 @@ import numpy as np
 from calib.robot.description import Robot
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
-from calib.robot.structure import parallelogram_structure, serial_structure
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
 
 
@@ -38,11 +39,13 @@ def sample_configurations(
     if n < 1:
         raise TestbedError(f"number of poses must be at least 1, got {n}")
     p = robot.parallelogram
-    structure = (
-        parallelogram_structure(robot, base=False, tool=True)
-        if p is not None
-        else serial_structure(robot, base=False, tool=True)
-    )
+    structure: Structure | DoubleLoopStructure
+    if robot.has_double_loop:  # every loop closed (calib.robot.double_loop)
+        structure = double_loop_structure(robot, base=False, tool=True)
+    elif p is not None:
+        structure = parallelogram_structure(robot, base=False, tool=True)
+    else:
+        structure = serial_structure(robot, base=False, tool=True)
     lo = robot.lower + math.radians(limit_margin_deg)
     hi = robot.upper - math.radians(limit_margin_deg)
     actuated = [name for name in robot.chain if robot.link(name).joint == "actuated"]

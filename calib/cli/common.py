@@ -62,12 +62,18 @@ def _fit_options(args: argparse.Namespace) -> Any:
     --prior)."""
     from calib.fit.identify import FitOptions
 
+    import numpy as np
+
+    tool_mm = getattr(args, "tool_mm", None)
+    if tool_mm is not None and args.no_tool:
+        raise CalibError("--tool-mm gives the probe's offset from the flange: not with --no-tool")
     return FitOptions(
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
         rejection=args.rejection,
         prior=args.prior != "none",
+        tool_position=None if tool_mm is None else 1e-3 * np.array(_triple(tool_mm, "--tool-mm")),
     )
 
 
@@ -186,6 +192,14 @@ def _add_fit_flags(p: Any) -> None:
         "--no-base", action="store_true", help="measurements are in the robot base frame"
     )
     p.add_argument("--no-tool", action="store_true", help="measurements are of the flange itself")
+    p.add_argument(
+        "--tool-mm",
+        metavar="X,Y,Z",
+        help="the probe frame's origin in the flange frame [mm], from the adapter's drawing (the "
+        "6-DoF probe's, or with SMRs only the first SMR's), instead of registering it; its "
+        "rotation is still registered. A palletizer needs it: its level flange cannot tell the "
+        "probe's height from the base's (docs/palletizers.md)",
+    )
     p.add_argument(
         "--closure",
         default="planar",

@@ -102,6 +102,11 @@ class FitOptions:
     robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
     alpha, at most max_rounds refits; rejection: what a row's score measures (calib.fit.robust
     REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
+    tool_position: the probe frame's origin in the flange frame (3,) [m], where it is known
+    (the adapter's drawing) and tool_T is not given: the registration's tool translation is
+    replaced by it, its rotation still registered. A robot whose loops keep its flange level
+    (a palletizer) needs it: there the probe's height along the flange's axis and the base's
+    height are one direction at first order (docs/palletizers.md).
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
@@ -124,6 +129,7 @@ class FitOptions:
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
     prior: bool = False
+    tool_position: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -407,14 +413,28 @@ def _frames(
     base_T, tool_T = options.base_T, options.tool_T
     if base_T is None or tool_T is None:
         if model.structure.base:
-            B, T = register(flange, data.positions, data.rotations, data.has_orientation)
+            B, T = register(
+                flange, data.positions, data.rotations, data.has_orientation,
+                tool_position=options.tool_position if model.structure.tool else None,
+            )  # fmt: skip
         else:
             B, T = np.eye(4), np.eye(4)
         if not model.structure.tool:
             T = np.eye(4)
+        T = with_tool_position(T, options.tool_position)
         base_T = B if base_T is None else base_T
         tool_T = T if tool_T is None else tool_T
     return np.asarray(base_T, dtype=float), np.asarray(tool_T, dtype=float)
+
+
+def with_tool_position(T: np.ndarray, position: npt.ArrayLike | None) -> np.ndarray:
+    """The registered tool frame T with its translation replaced by a known `position` (3,)
+    [m] (FitOptions.tool_position; None: T as it is)."""
+    if position is None:
+        return T
+    out = np.array(T, dtype=float)
+    out[:3, 3] = np.asarray(position, dtype=float).reshape(3)
+    return out
 
 
 def _pose_problem(

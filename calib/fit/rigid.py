@@ -33,8 +33,12 @@ def register(
     has_orientation: np.ndarray | None = None,
     iterations: int = 20,
     tolerance: float = 1e-5,
+    tool_position: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
+
+    tool_position: the tool translation (3,) [m] where it is known: the base's translation
+    (and, without orientations, rotation) is registered with it, not with a fitted one.
 
     flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
     rotations (N, 3, 3) measured in the tracker frame. With orientations: Kabsch on positions
@@ -70,8 +74,15 @@ def register(
             R_B = R_new
             if done:
                 break
-        t_B, t_T = _translations(R_B, RF, pF, positions)
+        if tool_position is not None:
+            t_T = np.asarray(tool_position, dtype=float).reshape(3)
+            t_B = (positions - (pF + RF @ t_T) @ R_B.T).mean(axis=0)
+        else:
+            t_B, t_T = _translations(R_B, RF, pF, positions)
         return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
+    if tool_position is not None:
+        t_T = np.asarray(tool_position, dtype=float).reshape(3)
+        return kabsch(pF + RF @ t_T, positions), transform_from_rt(R_T, t_T)
     for _ in range(iterations):
         previous = B
         _, t_T = _translations(B[:3, :3], RF, pF, positions)

@@ -50,7 +50,12 @@ from calib.fit.gauss_newton import (
     iterate,
 )
 from calib.fit.identifiability import analyse_matrix
-from calib.fit.identify import FitOptions, independent_columns, tool_rotation_parameters
+from calib.fit.identify import (
+    FitOptions,
+    independent_columns,
+    tool_rotation_parameters,
+    with_tool_position,
+)
 from calib.fit.models import Model
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
 from calib.fit.rigid import pose_residuals
@@ -348,9 +353,15 @@ def fit_rows(model: Model, rows: Rows, options: FitOptions) -> Calibration:
 
 
 def _start(
-    model: Model, rows: Rows, base_T: np.ndarray | None, tool_T: np.ndarray | None
+    model: Model,
+    rows: Rows,
+    base_T: np.ndarray | None,
+    tool_T: np.ndarray | None,
+    tool_position: np.ndarray | None = None,
 ) -> _Problem:
-    """The registration and gauge: a problem at the nominal parameters."""
+    """The registration and gauge: a problem at the nominal parameters (tool_position: the
+    probe frame's known origin in the flange frame, FitOptions.tool_position: the gauge's
+    frame, the first 6-DoF probe's or the first SMR's, is moved there)."""
     x0 = np.zeros(len(model.parameters))
     try:
         flange = model.evaluate(rows.q, x0).poses
@@ -381,6 +392,8 @@ def _start(
         B = np.asarray(base_T, float)
     if tool_T is not None:
         T = np.asarray(tool_T, float)
+    elif model.structure.tool:
+        T = with_tool_position(T, tool_position)
     R0 = np.tile(np.eye(3), (len(rows.names), 1, 1))
     for t in np.flatnonzero(gauge.turns):
         # R_M = R_B R_F R_T R_t: each further probe's rotation as the average of its rows'
@@ -397,7 +410,7 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
     """The stages: registration and gauge (`_start`), the fit, the outlier rejection, the
     result."""
     n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
-    problem = _start(model, rows, options.base_T, options.tool_T)
+    problem = _start(model, rows, options.base_T, options.tool_T, options.tool_position)
     n_par = len(problem.names)
     if n_meas < n_par:
         raise CalibError(
@@ -570,7 +583,7 @@ def registered_nominal_rows(model: Model, rows: Rows, options: FitOptions) -> Ca
     registers them on `rows` (`register_targets` and the gauge). A Calibration, so that it
     predicts like a fitted one (a baseline for held-out errors); zero covariance, variance
     factor NaN (nothing was fitted)."""
-    problem = _start(model, rows, options.base_T, options.tool_T)
+    problem = _start(model, rows, options.base_T, options.tool_T, options.tool_position)
     x = problem.start()
     nm = len(model.parameters)
     o, R = problem.offsets(x), problem.rotations(x)

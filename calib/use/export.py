@@ -58,6 +58,8 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
     # the deflection terms are referenced to the nominal offsets of the joints they deflect
     # (G1 cos(q2 + theta_2 nominal)): those offsets stay nominal, their deviations kept apart
     deflected = {t.link for t in s.compliance} | set(s.gravity.links if s.gravity else ())
+    sides = _serial_loop_sides(robot) if s.kind == "serial" else {}
+    p_upper = None if p is None else p.upper_arm
     for name, v in cal.parameters.items():
         kind, _, link = name.rpartition("_")
         if link == "0" or kind not in KINDS or (kind == "theta" and link in deflected):
@@ -66,6 +68,9 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
             continue
         if link == last and kind == "alpha" and s.tool:
             tool_alpha += v  # with the tool frame, the last link's alpha is tool_alpha_last
+        elif link in sides and (kind == "a" or (kind == "theta" and link != p_upper)):
+            for other, k in sides[link][kind]:  # keep the loops the serial model assumes
+                add(other, k, v)
         elif p is not None and s.kind == "serial" and link == p.upper_arm and kind == "theta":
             # the serial model's virtual joint angle carries -theta_upper: keep it unchanged
             add(link, kind, v)
@@ -79,6 +84,8 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
             add(link, kind, v)  # the virtual joint 3 is built from the forearm link
         else:
             add(link, kind, v)
+    for coupler, upper, turned in _serial_turns(robot, s, cal.parameters) if sides else ():
+        add(upper, "theta", turned)  # a levelled coupler: the serial chain turns it along
     new = replace(
         robot,
         links=tuple(links[lk.name] for lk in robot.links),
@@ -139,6 +146,44 @@ def robot_toml(tables: dict[str, Any], header: str = "") -> str:
         else:
             raise CalibError(f"top-level TOML entry {name!r} must be a table")
     return "\n".join(out) + "\n"
+
+
+def _serial_loop_sides(robot: Robot) -> dict[str, dict[str, list[tuple[str, str]]]]:
+    """Where a serial model's deviation of a loop link goes in the description of a robot with
+    `[[loops]]` (its serial model is the chain of parallelograms, `calib.robot.double_loop.
+    equivalent_serial_structure`): a length to the link and to every opposite side (upper arm
+    and coupler, crank and lever), so the loops stay parallelograms; an angle offset of a
+    coupler (a passive link: the closure sets its angle) to its loop's upper arm, which the
+    coupler stays parallel to. Empty for other robots (their serial chain reads no loop)."""
+    if not robot.has_double_loop:
+        return {}
+    p = robot.loop
+    out: dict[str, dict[str, list[tuple[str, str]]]] = {}
+    for lp in (p, *robot.extra_loops):
+        for a, b in ((lp.upper_arm, lp.coupler), (lp.crank, lp.lever)):
+            for x, y in ((a, b), (b, a)):
+                entry = out.setdefault(x, {"a": [(x, "a")], "theta": [(x, "theta")]})
+                entry["a"].append((y, "a"))
+        out[lp.coupler]["theta"] = [(lp.upper_arm, "theta")]
+    return out
+
+
+def _serial_turns(
+    robot: Robot, s: Any, parameters: dict[str, float]
+) -> list[tuple[str, str, float]]:
+    """(coupler, its loop's upper arm, angle [rad]) for each `[[loops]]` coupler on a serial
+    model's chain: the serial chain places it relative to the links before it, whose angle
+    offsets turn it along; the description's loop keeps it parallel to its upper arm, which
+    must turn by their sum to match (the arm plane's links after link 1)."""
+    names = [cl.name for cl in s.chain]
+    first = names.index(robot.chain[0]) + 1
+    out = []
+    for lp in robot.extra_loops:
+        if lp.coupler in names:
+            before = names[first : names.index(lp.coupler)]
+            turn = sum(parameters.get(f"theta_{n}", 0.0) for n in before)
+            out.append((lp.coupler, lp.upper_arm, turn))
+    return out
 
 
 def calibrated_robot_toml(cal: Calibration, source: str = "") -> tuple[str, float]:
