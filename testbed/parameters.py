@@ -71,7 +71,6 @@ def loop_links(robot: Robot) -> tuple[str, ...]:
     return tuple(out)
 
 
-
 def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3) -> dict:
     """Sec. 3 of the paper: uniform in +-4e-3 (m or rad) on every parameter of the 8-link chain
     and of the upper arm. No base or tool errors (Table III has none). The theta of a passive

@@ -8,9 +8,9 @@ import math
 import numpy as np
 
 from calib.robot.description import Robot
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
-from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
 

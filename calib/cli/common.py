@@ -60,9 +60,9 @@ def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
 def _fit_options(args: argparse.Namespace) -> Any:
     """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust,
     --prior)."""
-    from calib.fit.identify import FitOptions
-
     import numpy as np
+
+    from calib.fit.identify import FitOptions
 
     tool_mm = getattr(args, "tool_mm", None)
     if tool_mm is not None and args.no_tool:

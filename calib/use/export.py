@@ -84,7 +84,7 @@ def calibrated_robot(cal: Calibration) -> tuple[Robot, np.ndarray, dict[str, flo
             add(link, kind, v)  # the virtual joint 3 is built from the forearm link
         else:
             add(link, kind, v)
-    for coupler, upper, turned in _serial_turns(robot, s, cal.parameters) if sides else ():
+    for _, upper, turned in _serial_turns(robot, s, cal.parameters) if sides else ():
         add(upper, "theta", turned)  # a levelled coupler: the serial chain turns it along
     new = replace(
         robot,
