@@ -52,10 +52,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     )
     data = read_dataset(args.data, robot.joint_columns, args.units).split("calibration")
     data = _checked_rows(data, robot, model)
-    cal, found = calibrate_dataset(model, data, _fit_options(args), _bounds(args, robot))
+    cal, found = calibrate_dataset(model, data, _fit_options(args, data), _bounds(args, robot))
     from calib.fit.guard import plain_fits, range_doubts
 
-    plain = plain_fits(model, data, _fit_options(args), _bounds(args, robot))
+    plain = plain_fits(model, data, _fit_options(args, data), _bounds(args, robot))
     found = [*found, *range_doubts(cal, plain, data.q)]
     if args.strict:
         refuse_doubtful(found)

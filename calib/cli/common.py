@@ -57,24 +57,54 @@ def _checked_rows(data: Any, robot: Any, model: Any) -> Any:
     return data
 
 
-def _fit_options(args: argparse.Namespace) -> Any:
+def _fit_options(args: argparse.Namespace, data: Any = None) -> Any:
     """The FitOptions of `h4 calibrate`'s flags (--noise-mm, --noise-deg, --no-robust,
-    --prior)."""
+    --prior, --tool-mm, --tool-quat); `data` the dataset they fit, for the checks that need
+    it."""
     import numpy as np
 
     from calib.fit.identify import FitOptions
 
-    tool_mm = getattr(args, "tool_mm", None)
+    tool_mm, tool_quat = getattr(args, "tool_mm", None), getattr(args, "tool_quat", None)
     if tool_mm is not None and args.no_tool:
         raise CalibError("--tool-mm gives the probe's offset from the flange: not with --no-tool")
+    if tool_quat is not None and tool_mm is None:
+        raise CalibError("--tool-quat needs --tool-mm (the probe frame's origin in the flange)")
+    position = None if tool_mm is None else 1e-3 * np.array(_triple(tool_mm, "--tool-mm"))
+    tool_T = None if tool_quat is None else _tool_frame(tool_quat, position)
+    extra = getattr(data, "extra", {})
+    if tool_T is not None and "target" in extra and not bool(data.has_orientation.any()):
+        raise CalibError(
+            f"--tool-quat: {data.path} has reflectors alone, whose frame is the nest's own (the "
+            "first SMR, x towards the second): give --tool-mm alone (the first SMR's offset)"
+        )
     return FitOptions(
         sigma_pos=_positive(args.noise_mm, "--noise-mm") * 1e-3,
         sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),
         robust=not args.no_robust,
         rejection=args.rejection,
         prior=args.prior != "none",
-        tool_position=None if tool_mm is None else 1e-3 * np.array(_triple(tool_mm, "--tool-mm")),
+        tool_position=position,
+        tool_T=tool_T,
     )
+
+
+def _tool_frame(text: str, position: Any) -> Any:
+    """The flange-from-probe frame (4x4) of --tool-quat QW,QX,QY,QZ and --tool-mm."""
+    import numpy as np
+
+    from calib.robot.transforms import matrix_from_quat
+
+    try:
+        qv = np.array([float(p) for p in text.split(",")])
+    except ValueError:
+        qv = np.zeros(0)
+    if qv.shape != (4,) or not np.all(np.isfinite(qv)) or np.linalg.norm(qv) < 1e-9:
+        raise CalibError(f"--tool-quat: expected a quaternion QW,QX,QY,QZ, got {text!r}")
+    T = np.eye(4)
+    T[:3, :3] = matrix_from_quat(qv / np.linalg.norm(qv))
+    T[:3, 3] = position
+    return T
 
 
 def _bounds(args: argparse.Namespace, robot: Any) -> tuple[float, float]:
@@ -199,6 +229,14 @@ def _add_fit_flags(p: Any) -> None:
         "6-DoF probe's, or with SMRs only the first SMR's), instead of registering it; its "
         "rotation is still registered. A palletizer needs it: its level flange cannot tell the "
         "probe's height from the base's (docs/palletizers.md)",
+    )
+    p.add_argument(
+        "--tool-quat",
+        metavar="QW,QX,QY,QZ",
+        help="with --tool-mm: the probe frame's orientation in the flange frame (the dataset's "
+        "quaternion convention): the whole probe frame from the drawing, the fit's start "
+        "(a palletizer's fit is then exact where the registration's is not: its tool has fewer "
+        "parameters than a registered frame has errors)",
     )
     p.add_argument(
         "--closure",

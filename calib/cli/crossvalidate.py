@@ -47,7 +47,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
             "baseline alike (the robot's parameters kept)",
         )
     cv = crossvalidate(
-        model, data, _fit_options(args), _bounds(args, robot),
+        model, data, _fit_options(args, data), _bounds(args, robot),
         k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
         progress=_fold_progress, notes=notes, register=register, workers=workers,
     )  # fmt: skip
@@ -100,7 +100,7 @@ def _compare_models(args: argparse.Namespace, robot: Any, plan: Any, outputs: di
     for model in models:
         data = _checked_rows(data, robot, model)
     c = compare(
-        models, data, _fit_options(args), _bounds(args, robot),
+        models, data, _fit_options(args, data), _bounds(args, robot),
         k=None if args.leave_one_out else args.folds, seed=args.seed, in_order=args.in_order,
         progress=_model_fold_progress, notes=notes,
     )  # fmt: skip

@@ -102,11 +102,12 @@ class FitOptions:
     robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
     alpha, at most max_rounds refits; rejection: what a row's score measures (calib.fit.robust
     REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
-    tool_position: the probe frame's origin in the flange frame (3,) [m], where it is known
-    (the adapter's drawing) and tool_T is not given: the registration's tool translation is
-    replaced by it, its rotation still registered. A robot whose loops keep its flange level
-    (a palletizer) needs it: there the probe's height along the flange's axis and the base's
-    height are one direction at first order (docs/palletizers.md).
+    tool_position: the probe frame's origin in the flange frame (3,) [m] from the adapter's
+    drawing, for the registration where tool_T is not given: where the measurements leave
+    the tool's translation undetermined, it takes that part from here (the rest, and the
+    rotation, registered). A robot whose loops keep its flange level (a palletizer) needs it:
+    there the probe's height along the flange's axis is the base's height at first order
+    (docs/palletizers.md); elsewhere it changes nothing.
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
@@ -415,26 +416,25 @@ def _frames(
         if model.structure.base:
             B, T = register(
                 flange, data.positions, data.rotations, data.has_orientation,
-                tool_position=options.tool_position if model.structure.tool else None,
+                tool_position=_known_tool_position(model, options),
             )  # fmt: skip
         else:
             B, T = np.eye(4), np.eye(4)
         if not model.structure.tool:
             T = np.eye(4)
-        T = with_tool_position(T, options.tool_position)
         base_T = B if base_T is None else base_T
         tool_T = T if tool_T is None else tool_T
     return np.asarray(base_T, dtype=float), np.asarray(tool_T, dtype=float)
 
 
-def with_tool_position(T: np.ndarray, position: npt.ArrayLike | None) -> np.ndarray:
-    """The registered tool frame T with its translation replaced by a known `position` (3,)
-    [m] (FitOptions.tool_position; None: T as it is)."""
-    if position is None:
-        return T
-    out = np.array(T, dtype=float)
-    out[:3, 3] = np.asarray(position, dtype=float).reshape(3)
-    return out
+def _known_tool_position(model: Model, options: FitOptions) -> np.ndarray | None:
+    """What the registration takes the tool's undetermined translation from: a given tool_T's,
+    else FitOptions.tool_position (None without tool parameters: the tool is the flange)."""
+    if not model.structure.tool:
+        return None
+    if options.tool_T is not None:
+        return np.asarray(options.tool_T, dtype=float)[:3, 3]
+    return options.tool_position
 
 
 def _pose_problem(

@@ -37,8 +37,9 @@ def register(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rigid registration: base_T, tool_T with measured ~ base_T @ flange @ tool_T.
 
-    tool_position: the tool translation (3,) [m] where it is known: the base's translation
-    (and, without orientations, rotation) is registered with it, not with a fitted one.
+    tool_position: the tool translation (3,) [m] as far as it is known: where the
+    measurements leave the translations' split undetermined (a flange the loops keep level: the
+    probe's height along it is the base's), the split that puts the tool nearest it.
 
     flange: (N, 4, 4) nominal flange poses in the robot base frame; positions (N, 3) and
     rotations (N, 3, 3) measured in the tracker frame. With orientations: Kabsch on positions
@@ -74,18 +75,11 @@ def register(
             R_B = R_new
             if done:
                 break
-        if tool_position is not None:
-            t_T = np.asarray(tool_position, dtype=float).reshape(3)
-            t_B = (positions - (pF + RF @ t_T) @ R_B.T).mean(axis=0)
-        else:
-            t_B, t_T = _translations(R_B, RF, pF, positions)
+        t_B, t_T = _translations(R_B, RF, pF, positions, tool_position)
         return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
-    if tool_position is not None:
-        t_T = np.asarray(tool_position, dtype=float).reshape(3)
-        return kabsch(pF + RF @ t_T, positions), transform_from_rt(R_T, t_T)
     for _ in range(iterations):
         previous = B
-        _, t_T = _translations(B[:3, :3], RF, pF, positions)
+        _, t_T = _translations(B[:3, :3], RF, pF, positions, tool_position)
         B = kabsch(pF + RF @ t_T, positions)
         if np.abs(B - previous).max() < tolerance:
             break
@@ -93,9 +87,14 @@ def register(
 
 
 def _translations(
-    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, positions: np.ndarray
+    R_B: np.ndarray,
+    RF: np.ndarray,
+    pF: np.ndarray,
+    positions: np.ndarray,
+    tool_position: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B."""
+    """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B; where they
+    are singular, the solution with t_T nearest `tool_position` (None: nearest the flange)."""
     # Rows [I, R_B RF_i]: the normal matrix is [[n I, S], [S^T, n I]] with S = R_B sum RF_i,
     # since each R_B RF_i is a rotation; a 6 x 6 solve instead of a 3n x 6 least squares.
     n = RF.shape[0]
@@ -108,8 +107,9 @@ def _translations(
     rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
     if np.linalg.cond(N) > 1e12:  # a flange kept level (a palletizer's): the probe's height
         sol = np.linalg.lstsq(N, rhs, rcond=1e-10)[0]  # along it is the base's; take the
-        null = np.linalg.svd(N)[2][-1]  # split with the probe nearest the flange
-        sol -= (sol[3:] @ null[3:]) / (null[3:] @ null[3:]) * null
+        null = np.linalg.svd(N)[2][-1]  # split with the probe nearest the flange (or
+        target = np.zeros(3) if tool_position is None else np.asarray(tool_position, float)
+        sol -= ((sol[3:] - target) @ null[3:]) / (null[3:] @ null[3:]) * null  # the known)
     else:
         sol = np.linalg.solve(N, rhs)
     return sol[:3], sol[3:]

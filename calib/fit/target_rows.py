@@ -152,28 +152,43 @@ def orientation_targets(rows: Rows) -> list[int]:
 
 
 def register_targets(
-    flange: np.ndarray, rows: Rows, iterations: int = 50, tolerance: float = 1e-9
+    flange: np.ndarray,
+    rows: Rows,
+    iterations: int = 50,
+    tolerance: float = 1e-9,
+    known: tuple[int, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """base_T and every target's offset u_t (T, 3) in the flange frame from positions alone:
-    p_row ~ R_B (pF + RF u_t) + t_B. flange: (N, 4, 4) nominal flange poses of the rows."""
+    p_row ~ R_B (pF + RF u_t) + t_B. flange: (N, 4, 4) nominal flange poses of the rows.
+    known: (target index, its offset (3,) [m]) as far as one target's offset is known (the
+    probe frame's origin, FitOptions.tool_position): where the positions leave the offsets'
+    and the base's translation undetermined (a flange the loops keep level), the solution
+    with that target's offset nearest it."""
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
     T = len(rows.names)
     u = np.zeros((T, 3))
     B = kabsch(pF, rows.positions)
     for _ in range(iterations):
         previous = B
-        t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+        t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T, known)
         B = kabsch(pF + np.einsum("nij,nj->ni", RF, u[rows.target]), rows.positions)
         if np.abs(B - previous).max() < tolerance:
             break
-    t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T)
+    t_B, u = _linear_offsets(B[:3, :3], RF, pF, rows.positions, rows.target, T, known)
     return transform_from_rt(B[:3, :3], t_B), u
 
 
 def _linear_offsets(
-    R_B: np.ndarray, RF: np.ndarray, pF: np.ndarray, P: np.ndarray, target: np.ndarray, T: int
+    R_B: np.ndarray,
+    RF: np.ndarray,
+    pF: np.ndarray,
+    P: np.ndarray,
+    target: np.ndarray,
+    T: int,
+    known: tuple[int, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares for t_B (3,) and u (T, 3) given R_B: rows [I, R_B RF_i] per target."""
+    """Least squares for t_B (3,) and u (T, 3) given R_B: rows [I, R_B RF_i] per target (a
+    `known` target's offset moved to the right-hand side)."""
     n = P.shape[0]
     A = np.zeros((3 * n, 3 + 3 * T))
     A[:, :3] = np.tile(np.eye(3), (n, 1))
@@ -184,6 +199,14 @@ def _linear_offsets(
             A[3 * i : 3 * i + 3, 3 + 3 * t : 6 + 3 * t] = M[i]
     b = (P - pF @ R_B.T).reshape(-1)
     sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    if known is not None:  # move along the null space to the known offset
+        k, u_k = known
+        cols = slice(3 + 3 * k, 6 + 3 * k)
+        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+        V = Vt[sv < 1e-10 * sv[0]].T
+        if V.shape[1]:
+            c = np.linalg.lstsq(V[cols], np.asarray(u_k, float) - sol[cols], rcond=None)[0]
+            sol = sol + V @ c
     return sol[:3], sol[3:].reshape(T, 3)
 
 

@@ -54,7 +54,6 @@ from calib.fit.identify import (
     FitOptions,
     independent_columns,
     tool_rotation_parameters,
-    with_tool_position,
 )
 from calib.fit.models import Model
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
@@ -369,7 +368,13 @@ def _start(
         if exc.pose is not None and 0 <= exc.pose < len(rows.labels):
             raise exc.named(rows.labels[exc.pose]) from None
         raise
-    B, u = register_targets(flange, rows)
+    known = None
+    if tool_T is not None:
+        tool_position = np.asarray(tool_T, dtype=float)[:3, 3]
+    if tool_position is not None and model.structure.tool:
+        six = orientation_targets(rows)  # the gauge's frame: the first 6-DoF probe, or smr 0
+        known = (six[0] if six else 0, np.asarray(tool_position, dtype=float).reshape(3))
+    B, u = register_targets(flange, rows, known=known)
     gauge = choose_gauge(rows, u)
     R_probe = None
     if gauge.kind == "probe":
@@ -392,8 +397,9 @@ def _start(
         B = np.asarray(base_T, float)
     if tool_T is not None:
         T = np.asarray(tool_T, float)
-    elif model.structure.tool:
-        T = with_tool_position(T, tool_position)
+        if gauge.kind == "probe":  # the other targets' offsets in the given probe frame
+            o = (u - T[:3, 3]) @ T[:3, :3]
+            o[~gauge.free] = 0.0
     R0 = np.tile(np.eye(3), (len(rows.names), 1, 1))
     for t in np.flatnonzero(gauge.turns):
         # R_M = R_B R_F R_T R_t: each further probe's rotation as the average of its rows'
