@@ -23,9 +23,7 @@ from calib.robot.description import Robot
 from testbed.double_loop_model import build_double_loop_twin, closed_poses, static_poses
 from testbed.equilibrium import Equilibrium
 from testbed.model import Physics, TrueRobot
-from testbed.parameters import TestbedError, loop_links
-
-OUT_OF_PLANE = ("d", "alpha", "beta")
+from testbed.parameters import OUT_OF_PLANE, TestbedError, loop_links
 
 
 def check_in_plane(robot: Robot, errors: Mapping[str, float], where: str = "error set") -> None:

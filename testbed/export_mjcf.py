@@ -259,6 +259,10 @@ def _chain_note(twin: Twin) -> str:
 def mjcf_texts(cal: Calibration, out: str | Path, source: str = "") -> dict[Path, str]:
     """The twin's XML at OUT and its scene.xml beside it, by path (nothing written)."""
     out = Path(out)
+    if cal.model.robot.has_double_loop and cal.model.structure.kind != "serial":
+        from testbed.export_double_loop import double_loop_mjcf_texts
+
+        return double_loop_mjcf_texts(cal, out, source)
     twin = twin_for(cal)
     spec = calibrated_spec(cal, twin)
     try:

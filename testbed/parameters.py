@@ -19,6 +19,7 @@ from calib.robot.description import KINDS, Robot
 from testbed.simulate_options import PRESETS
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+OUT_OF_PLANE = ("d", "alpha", "beta")  # a planar loop's link: what its plane does not hold
 
 
 class TestbedError(CalibError):
@@ -168,7 +169,7 @@ def planar_loop_only(robot: Robot, errors: Mapping[str, float]) -> dict:
     out = {}
     for name, v in errors.items():
         kind, _, link = name.rpartition("_")
-        if link in loop and kind in ("d", "alpha", "beta"):
+        if link in loop and kind in OUT_OF_PLANE:
             continue
         out[name] = v
     return out

@@ -458,12 +458,15 @@ def parameter_table(cal: Calibration) -> list[dict[str, str]]:
     """Per link of the calibrated description (`calibrated_robot`): its joint variable, zero
     offset (theta), lengths d, a [mm] and twists alpha, beta [deg], each with the std of the
     identified deviation (empty: not identified, the nominal value). The loop's upper arm after
-    the chain's links; the tool frame last (link `tool`)."""
+    the chain's first link, the links off the chain (a palletizer's loops) after the chain's
+    links; the tool frame last (link `tool`)."""
     robot, _, _ = calibrated_robot(cal)
     std = cal.std
     links = list(robot.chain_links(tool=True))
     if robot.parallelogram is not None:
         links.insert(1, robot.link(robot.parallelogram.upper_arm))
+    listed = {lk.name for lk in links}  # with [[loops]]: the loops' other links before the tool
+    links[-1:-1] = [lk for lk in robot.links if lk.name not in listed]
     rows = []
     for lk in links:
         name = "tool" if lk.name == robot.tool_link.name else lk.name
@@ -498,6 +501,7 @@ def parameter_table_markdown(cal: Calibration) -> str:
         "|" + "---|" * len(TABLE_COLUMNS),
     ]
     lines += ["| " + " | ".join(r[c] for c in TABLE_COLUMNS) + " |" for r in parameter_table(cal)]
+    lines += _loops_lines(robot)
     lines += ["", "| frame | x [mm] | y [mm] | z [mm] | roll [deg] | pitch [deg] | yaw [deg] |",
               "|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, T in (("measurement from base", base), ("flange from probe", cal.tool_T)):
@@ -511,6 +515,19 @@ def parameter_table_markdown(cal: Calibration) -> str:
                   "deviations), SI (rad, rad/m):", ""]  # fmt: skip
         lines += [f"- `{n}` = {v:.6g}" for n, v in gains.items()]
     return "\n".join(lines) + "\n"
+
+
+def _loops_lines(robot: Robot) -> list[str]:
+    """The table's note on a robot with `[[loops]]`: its loops, so the links read as one tree."""
+    if not robot.has_double_loop:
+        return []
+    p = robot.loop
+    loops = [("parallelogram", p), *((lp.name, lp) for lp in robot.extra_loops)]
+    text = "; ".join(
+        f"{n}: {lp.upper_arm}, {lp.crank}, {lp.coupler}, {lp.lever}" for n, lp in loops
+    )
+    return ["", f"Loops (upper arm, crank, coupler, lever; closed in this order): {text}. A "
+            "passive link's angle is its loop's closure (its zero offset is not used)."]  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
@@ -571,12 +588,14 @@ def serial_chain(cal: Calibration) -> SerialChain:
     plain arm its own chain with the joint map folded in. Each actuated link keeps its name
     and gets the variable `joint_<link>`; the joint map's offset goes into its theta. Limits:
     the range of the joint's combination over the controller's limits (interval arithmetic)."""
+    from calib.robot.double_loop import equivalent_serial_structure
     from calib.robot.structure import serial_structure
 
     if cal.model.structure.kind != "serial":
         raise CalibError(f"model {cal.model.name} is not a serial model")
     robot, base, gains = calibrated_robot(cal)
-    s = serial_structure(robot, base=False, tool=True)
+    chain_of = equivalent_serial_structure if robot.has_double_loop else serial_structure
+    s = chain_of(robot, base=False, tool=True)
     *body, tool = s.chain
     lo, hi = robot.lower, robot.upper
     links, joints, limits = [], [], []
@@ -603,6 +622,7 @@ def serial_chain(cal: Calibration) -> SerialChain:
         links=tuple(links),
         chain=tuple(lk.name for lk in links),
         parallelogram=None,
+        extra_loops=(),
         tool_link=tool.link,
         tool_alpha_last=body[-1].link.alpha,
         limits=tuple(limits),

@@ -305,8 +305,16 @@ def _joint_xml(j: UrdfJoint) -> list[str]:
 def urdf_text(cal: Calibration, source: str = "") -> str:
     """The URDF file (see the module docstring); a loop robot's header states the largest
     error of the ideal parallelogram over the sampled workspace."""
-    joints = urdf_joints(cal)
     robot = cal.model.robot
+    if robot.has_double_loop and cal.model.structure.kind != "serial":
+        raise CalibError(
+            f"urdf: robot {robot.name} has loops beyond its parallelogram ("
+            + ", ".join(lp.name for lp in robot.extra_loops)
+            + ") and a URDF is a tree of joints, without closed loops: use --format mjcf (every "
+            "loop closed by an equality constraint), --format table, or a URDF of the serial "
+            "model (h4 calibrate --model serial: the equivalent open chain)"
+        )
+    joints = urdf_joints(cal)
     head = [
         f"  {robot.title}: calibrated with model {cal.model.name}"
         + (f" ({source})" if source else "")
