@@ -8,7 +8,11 @@ import math
 import numpy as np
 
 from calib.robot.description import Robot
-from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
+from calib.robot.double_loop import (
+    DoubleLoopStructure,
+    double_loop_structure,
+    evaluate_double_loop,
+)
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
 from calib.robot.structure import Structure, parallelogram_structure, serial_structure
@@ -68,7 +72,10 @@ def sample_configurations(
         q = q[ok]
         if q.shape[0] == 0:
             continue
-        T = evaluate(structure, q, tool_T=tool_T).poses
+        if isinstance(structure, DoubleLoopStructure):
+            T = evaluate_double_loop(structure, q, tool_T=tool_T).poses
+        else:
+            T = evaluate(structure, q, tool_T=tool_T).poses
         ok = T[:, 2, 3] > min_height
         if tracker_position is not None:
             los = np.asarray(tracker_position)[None, :] - T[:, :3, 3]

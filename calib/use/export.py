@@ -157,9 +157,9 @@ def _serial_loop_sides(robot: Robot) -> dict[str, dict[str, list[tuple[str, str]
     coupler stays parallel to. Empty for other robots (their serial chain reads no loop)."""
     if not robot.has_double_loop:
         return {}
-    p = robot.loop
+    loops: tuple[Any, ...] = (robot.loop, *robot.extra_loops)
     out: dict[str, dict[str, list[tuple[str, str]]]] = {}
-    for lp in (p, *robot.extra_loops):
+    for lp in loops:
         for a, b in ((lp.upper_arm, lp.coupler), (lp.crank, lp.lever)):
             for x, y in ((a, b), (b, a)):
                 entry = out.setdefault(x, {"a": [(x, "a")], "theta": [(x, "theta")]})
@@ -521,13 +521,13 @@ def _loops_lines(robot: Robot) -> list[str]:
     """The table's note on a robot with `[[loops]]`: its loops, so the links read as one tree."""
     if not robot.has_double_loop:
         return []
-    p = robot.loop
-    loops = [("parallelogram", p), *((lp.name, lp) for lp in robot.extra_loops)]
+    loops: list[tuple[str, Any]] = [("parallelogram", robot.loop)]
+    loops += [(lp.name, lp) for lp in robot.extra_loops]
     text = "; ".join(
         f"{n}: {lp.upper_arm}, {lp.crank}, {lp.coupler}, {lp.lever}" for n, lp in loops
     )
-    return ["", f"Loops (upper arm, crank, coupler, lever; closed in this order): {text}. A "
-            "passive link's angle is its loop's closure (its zero offset is not used)."]  # fmt: skip
+    note = "A passive link's angle is its loop's closure (its zero offset is not used)."
+    return ["", f"Loops (upper arm, crank, coupler, lever; closed in this order): {text}. {note}"]
 
 
 # ---------------------------------------------------------------------------------------------
