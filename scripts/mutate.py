@@ -57,6 +57,7 @@ class Mutation:
 
 
 PY = "{python}"
+IO = "tests/test_palletizer_io.py"
 # the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
 # calib/robot/describe.py
 # (the new tests first: pytest -x stops at the first failure, so a kill is quick)
@@ -2285,6 +2286,131 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_palletizer.py", "-k", "bad_loops"),
+    ),
+    # issue 28: data in and out for a [[loops]] robot (tests/test_palletizer_io.py)
+    Mutation(
+        "pallet-simulate-ignores-gravity",
+        "h4 simulate --robot abb_irb460 closes the loops kinematically with gravity on (no "
+        "deflection in the data: the compliance and gravity forms are never exercised)",
+        (Edit("testbed/double_loop_sim.py", "    if true.physics.gravity:\n", "    if False:\n"),),
+        (IO, "-k", "with_gravity"),
+    ),
+    Mutation(
+        "pallet-preset-keeps-loop-tilts",
+        "h4 simulate --robot abb_irb460 with a preset draws tilts on the loops' links, which the "
+        "twin's hinges refuse (every default campaign fails)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "return planar_loop_only(robot, out) if robot.has_double_loop else out",
+                "return out",
+            ),
+        ),
+        (IO, "-k", "with_gravity"),
+    ),
+    Mutation(
+        "pallet-error-names-chain-only",
+        "a palletizer's error set names only the flange's path (the loops' rods and bracket "
+        "refused, their errors never simulated)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "    if robot.has_double_loop:\n        from calib.robot"
+                ".double_loop import double_loop_structure\n\n        return",
+                "    if False:\n        from calib.robot.double_loop import double_loop_structure"
+                "\n\n        return",
+            ),
+        ),
+        (IO, "-k", "generic_path"),
+    ),
+    Mutation(
+        "registration-ignores-known-tool-height",
+        "--tool-mm is taken but the registration splits a level flange's height as before "
+        "(the probe at the flange: 0.1 mm left on a palletizer)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "if tool_position is None else np.asarray(tool_position, float)",
+                "if True else np.asarray(tool_position, float)",
+            ),
+        ),
+        (IO, "-k", "level_flange or undetermined_height"),
+    ),
+    Mutation(
+        "target-registration-ignores-known-offset",
+        "with SMRs, --tool-mm does not reach the targets' registration (the first target's "
+        "height on a level flange stays the minimum-norm split)",
+        (
+            Edit(
+                "calib/fit/target_rows.py",
+                "    if known is not None:  # move along",
+                "    if False:  # move along",
+            ),
+        ),
+        (IO, "-k", "undetermined_height"),
+    ),
+    Mutation(
+        "pallet-mjcf-tracker-not-inverted",
+        "the palletizer's MJCF twin puts its tracker site at the measurement-from-base frame "
+        "instead of its inverse",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "    tracker = invert_transforms(base)",
+                "    tracker = base",
+            ),
+        ),
+        (IO, "-k", "mjcf_twin"),
+    ),
+    Mutation(
+        "pallet-mjcf-drops-loop-lengths",
+        "the palletizer's MJCF twin leaves out the identified loop lengths with the tilts",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "values = {k: base.value(k) for k in OUT_OF_PLANE}",
+                'values = {k: base.value(k) for k in (*OUT_OF_PLANE, "a")}',
+            ),
+        ),
+        (IO, "-k", "mjcf_twin"),
+    ),
+    Mutation(
+        "pallet-urdf-not-refused",
+        "a palletizer's double-loop calibration is written as a URDF that holds none of its loops",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                'if robot.has_double_loop and cal.model.structure.kind != "serial":',
+                "if False:",
+            ),
+        ),
+        (IO, "-k", "urdf_refused"),
+    ),
+    Mutation(
+        "pallet-serial-fold-breaks-parallelograms",
+        "a palletizer's serial model folds a side's length into one side of its parallelogram "
+        "only (the written description's wrist plate no longer stays level)",
+        (Edit("calib/use/export.py", '                entry["a"].append((y, "a"))\n', ""),),
+        (IO, "-k", "urdf_refused"),
+    ),
+    Mutation(
+        "pallet-serial-fold-forgets-levelled-turn",
+        "a palletizer's serial model's joint offsets before the wrist plate are folded without "
+        "turning the levelled plate along (the description's plate keeps its old heading)",
+        (Edit("calib/use/export.py", '        add(upper, "theta", turned)', "        pass"),),
+        (IO, "-k", "urdf_refused"),
+    ),
+    Mutation(
+        "pallet-table-without-off-chain-links",
+        "the controller table of a palletizer leaves out its loops' rods, bracket and triangle",
+        (
+            Edit(
+                "calib/use/export.py",
+                "links[-1:-1] = [lk for lk in robot.links if lk.name not in listed]",
+                "links[-1:-1] = []",
+            ),
+        ),
+        (IO, "-k", "table_lists"),
     ),
     Mutation(
         "registration-solves-a-singular-split",

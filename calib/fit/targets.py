@@ -397,9 +397,6 @@ def _start(
         B = np.asarray(base_T, float)
     if tool_T is not None:
         T = np.asarray(tool_T, float)
-        if gauge.kind == "probe":  # the other targets' offsets in the given probe frame
-            o = (u - T[:3, 3]) @ T[:3, :3]
-            o[~gauge.free] = 0.0
     R0 = np.tile(np.eye(3), (len(rows.names), 1, 1))
     for t in np.flatnonzero(gauge.turns):
         # R_M = R_B R_F R_T R_t: each further probe's rotation as the average of its rows'
