@@ -260,9 +260,7 @@ def mjcf_texts(cal: Calibration, out: str | Path, source: str = "") -> dict[Path
     """The twin's XML at OUT and its scene.xml beside it, by path (nothing written)."""
     out = Path(out)
     if cal.model.robot.has_double_loop and cal.model.structure.kind != "serial":
-        from testbed.export_double_loop import double_loop_mjcf_texts
-
-        return double_loop_mjcf_texts(cal, out, source)
+        return _double_loop_texts(cal, out, source)
     twin = twin_for(cal)
     spec = calibrated_spec(cal, twin)
     try:
@@ -304,6 +302,17 @@ def mjcf_texts(cal: Calibration, out: str | Path, source: str = "") -> dict[Path
     scene = scene_xml(twin.robot).replace(
         f'<include file="{layout(twin.robot).xml.name}"/>', f'<include file="{out.name}"/>'
     )
+    scene_path = out.with_name("scene.xml")
+    if scene_path.resolve() == out.resolve():
+        raise CalibError(f"{out}: the twin cannot be called scene.xml (the scene goes there)")
+    return {out: header + full_precision_xml(spec), scene_path: scene}
+
+
+def _double_loop_texts(cal: Calibration, out: Path, source: str) -> dict[Path, str]:
+    """mjcf_texts of a robot with [[loops]] (testbed.export_double_loop)."""
+    from testbed.export_double_loop import double_loop_mjcf_parts
+
+    header, spec, scene = double_loop_mjcf_parts(cal, out, source)
     scene_path = out.with_name("scene.xml")
     if scene_path.resolve() == out.resolve():
         raise CalibError(f"{out}: the twin cannot be called scene.xml (the scene goes there)")

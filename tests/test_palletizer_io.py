@@ -295,7 +295,7 @@ def test_mjcf_twin_closes_every_loop_as_calib_does(robot, tmp_path):
     assert np.abs(got[:, :3, :3] - want[:, :3, :3]).max() < 1e-9
     tilted = _calibration(robot, tmp_path, "parallelogram", tilts=True)
     assert main(["export", str(tilted), "--format", "mjcf", "--out", str(out)]) == 0
-    head = out.read_text().split("-->")[0]
+    head = " ".join(out.read_text().split("-->")[0].split())  # the header, unwrapped
     assert "Left out (a hinged loop is planar): alpha_2p = " in head
     diff = float(head.split("differs from the calibration's prediction by at most ")[1].split()[0])
     assert 1e-4 < diff < 5.0  # mm: reported, not hidden
