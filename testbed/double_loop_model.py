@@ -30,6 +30,7 @@ from testbed.parameters import TestbedError
 
 KG_PER_M = 60.0  # [kg/m] of a link's rod (an assumption: about the IRB 460's 925 kg overall)
 SPRING = 1.5e6  # [Nm/rad] of the weight-carrying joints: the Smart H4 twin's (the same class)
+PROBE_KG = 5.0  # the probe's mass [kg] (the Smart H4 twin's default payload)
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,7 @@ def build_double_loop_twin(
     *,
     gravity: bool = False,
     tool_T: np.ndarray | None = None,
-    payload_kg: float = 5.0,
+    payload_kg: float = PROBE_KG,
 ) -> DoubleLoopTwin:
     """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names);
     payload_kg: the probe's mass (with its bracket) at the probe frame."""
@@ -233,6 +234,8 @@ def static_poses(
     q: np.ndarray,
     force_tol: float = 1e-6,
     max_iter: int = 60,
+    *,
+    qpos_out: list[np.ndarray] | None = None,
     info: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
@@ -242,8 +245,9 @@ def static_poses(
     connect row is redundant). A KKT Newton with MuJoCo's kinematics and gravity forces
     (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
     convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
-    converge. info: a dict to receive each pose's `qpos` (N, nq), Newton `iterations` (N,),
-    in-plane `closure` residual (N,) [m] and `force` residual (N,) [Nm]."""
+    converge. qpos_out: a list that receives the MuJoCo joint values (N, nq) at equilibrium
+    (for a recording's robot); info: a dict to receive each pose's `qpos` (N, nq), Newton
+    `iterations` (N,), in-plane `closure` residual (N,) [m] and `force` residual (N,) [Nm]."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -303,4 +307,29 @@ def static_poses(
         out[i] = T
     if info is not None:
         info.update(qpos=qpos, iterations=its, closure=closure, force=force)
+    if qpos_out is not None:
+        qpos_out.append(qpos)
     return out, deflection
+
+
+@dataclass(frozen=True)
+class Reached:
+    """Where a true robot goes at commanded joints: probe poses (N, 4, 4) in its base frame
+    and the MuJoCo joint values (N, nq) (the fields of `testbed.equilibrium.Equilibrium`
+    that the experiments read)."""
+
+    probe_T: np.ndarray
+    qpos: np.ndarray
+
+
+class DoubleLoopSolver:
+    """`testbed.equilibrium.EquilibriumSolver`'s `solve` for a `[[loops]]` twin: its statics
+    (`testbed.double_loop_model.static_poses`)."""
+
+    def __init__(self, twin: DoubleLoopTwin) -> None:
+        self.twin = twin
+
+    def solve(self, q: np.ndarray) -> Reached:
+        out: list[np.ndarray] = []
+        probe, _ = static_poses(self.twin, np.atleast_2d(q), qpos_out=out)
+        return Reached(probe, out[0])

@@ -111,8 +111,9 @@ def test_simulate_writes_the_twin_through_the_generic_path(robot, campaign):
 def test_simulate_with_gravity_deflects_and_refuses_what_the_twin_cannot_carry(
     robot, tmp_path, capsys
 ):
-    """Gravity on: the springs deflect and the loops stay closed. A loop link's tilt and the
-    unmodelled effects are one-line refusals that write nothing."""
+    """Gravity on: the springs deflect and the loops stay closed. A loop link's tilt and a
+    preset other than realistic (the field preset's unmodelled effects) are one-line refusals
+    that write nothing."""
     out = tmp_path / "g.csv"
     assert main(["simulate", "--robot", NAME, "--out", str(out), "--poses", "4"]) == 0
     truth = json.loads(out.with_name("g.truth.json").read_text())
@@ -121,7 +122,7 @@ def test_simulate_with_gravity_deflects_and_refuses_what_the_twin_cannot_carry(
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"alpha_3p": 1e-3}))
     for extra, match in ((["--errors", str(bad)], "alpha_3p: the abb_irb460 twin's loops are"),
-                         (["--preset", "field"], "no unmodelled effects")):  # fmt: skip
+                         (["--preset", "field"], "the error preset realistic only")):  # fmt: skip
         capsys.readouterr()
         assert main(["simulate", "--robot", NAME, "--out", str(tmp_path / "x.csv"), *extra]) == 2
         err = capsys.readouterr().err.strip()
