@@ -2420,6 +2420,514 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_chunked_evaluate.py",),
     ),
+    # --- review 3 (independent review of code added on 2026-12-22/23) ---------------------------
+    Mutation(
+        "table-nul-byte-row-off-by-one",
+        "a NUL byte is named one row before the row that holds it",
+        (
+            Edit(
+                "calib/data/table.py",
+                '                line = newlines + block.count(b"\\n", 0, nul) + 1',
+                '                line = newlines + block.count(b"\\n", 0, nul)',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "table-newlines-of-the-first-block-only",
+        "a bad byte past the first MiB of a big file is named by its row within its block",
+        (Edit("calib/data/table.py", '            newlines += block.count(b"\\n")\n', ""),),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "table-duplicate-column-numbered-from-0",
+        "a duplicated header column is named by 0-based column numbers",
+        (
+            Edit(
+                "calib/data/table.py",
+                "appears twice in the header (columns {seen[h] + 1} and",
+                "appears twice in the header (columns {seen[h]} and",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "first-seen-ids-not-inverted",
+        "configurations numbered by the argsort of their first rows, not by their order",
+        (
+            Edit(
+                "calib/data/table.py",
+                '    rank[np.argsort(first, kind="stable")] = np.arange(len(first))',
+                '    rank = np.argsort(first, kind="stable")',
+            ),
+        ),
+        (
+            "tests/test_review3.py",
+            "tests/test_check_findings.py",
+            "tests/test_repeated_configurations.py",
+        ),
+    ),
+    Mutation(
+        "spans-drop-a-last-single-row",
+        "a file of k * chunk + 1 rows loses its last row in chunked work",
+        (
+            Edit(
+                "calib/data/table.py",
+                "    for start in range(0, n, step):",
+                "    for start in range(0, n - 1, step):",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_chunked_evaluate.py"),
+    ),
+    Mutation(
+        "rows-per-chunk-zero-accepted",
+        "H4_ROWS_PER_CHUNK=0 gives a traceback (range step 0) instead of a one-line error",
+        (Edit("calib/data/table.py", "    if value < 1:\n", "    if value < 0:\n"),),
+        ("tests/test_review3.py", "tests/test_chunked_evaluate.py"),
+    ),
+    Mutation(
+        "iso9283-moved-joints-unchecked",
+        "h4 iso9283 takes the command pose of a pose's first cycle while other cycles were "
+        "commanded to other joints",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        if moved.size:\n",
+                "        if False:\n",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-duplicate-cycle-overwrites",
+        "a pose measured twice in one cycle: the second row silently replaces the first",
+        (Edit("calib/use/iso9283.py", "        if c in by_pose[pid]:\n", "        if False:\n"),),
+        ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-unknown-pose-id-unchecked",
+        "a pose_id other than P1-P5 gives a KeyError traceback",
+        (Edit("calib/use/iso9283.py", "        if pid not in by_pose:\n", "        if False:\n"),),
+        ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cycle-not-a-number-unchecked",
+        "a cycle cell that is not a whole number gives a ValueError traceback",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        except ValueError:\n            raise CalibError(\n"
+                '                f"{where}: row {line}, column cycle:',
+                "        except KeyError:\n            raise CalibError(\n"
+                '                f"{where}: row {line}, column cycle:',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "params-reflection-accepted",
+        "a PARAMS.json whose base_T is a mirror image (det -1) is loaded",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                "atol=1e-6) or np.linalg.det(R) < 0:",
+                "atol=1e-6):",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-last-row-unchecked",
+        "a PARAMS.json frame whose last row is not 0 0 0 1 is loaded",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                "    if not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0]):",
+                "    if False:",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-zero-sigma-accepted",
+        "a PARAMS.json with sigma_position_m 0 is loaded (a division by zero later)",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                "    if v < 0 or (v == 0 and not zero):",
+                "    if v < 0:",
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "params-gain-bounded-as-an-angle",
+        "a compliance gain of 5 rad of deflection (an edited file) is loaded",
+        (
+            Edit(
+                "calib/fit/params_check.py",
+                '        else:\n            bound, unit = MAX_OTHER, "rad of joint deflection"',
+                '        else:\n            bound, unit = MAX_ANGLE, "rad of joint deflection"',
+            ),
+        ),
+        ("tests/test_params_load.py",),
+    ),
+    Mutation(
+        "cli-noise-deg-taken-as-radians",
+        "h4 calibrate --noise-deg 0.01 weights orientation rows by 0.01 rad",
+        (
+            Edit(
+                "calib/cli/common.py",
+                '        sigma_rot=math.radians(_positive(args.noise_deg, "--noise-deg")),',
+                '        sigma_rot=_positive(args.noise_deg, "--noise-deg"),',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_fit_options.py", "tests/test_cli.py"),
+    ),
+    Mutation(
+        "cli-max-deviation-mm-taken-as-metres",
+        "h4 calibrate --max-deviation-mm 5 allows 5 m link deviations",
+        (
+            Edit(
+                "calib/cli/common.py",
+                '        _positive(args.max_deviation_mm, "--max-deviation-mm") * 1e-3,',
+                '        _positive(args.max_deviation_mm, "--max-deviation-mm"),',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_cli.py"),
+    ),
+    Mutation(
+        "cli-max-deviation-deg-taken-as-radians",
+        "h4 calibrate --max-deviation-deg 1 allows 1 rad angle deviations",
+        (
+            Edit(
+                "calib/cli/common.py",
+                '        math.radians(_positive(args.max_deviation_deg, "--max-deviation-deg")),',
+                '        _positive(args.max_deviation_deg, "--max-deviation-deg"),',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_cli.py"),
+    ),
+    Mutation(
+        "selection-validation-woodbury-sign",
+        "the validation criterion's look-ahead adds the Woodbury correction instead of "
+        "subtracting it",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "        t = np.maximum(float(np.trace(C)) - sign * dt, 1e-300)",
+                "        t = np.maximum(float(np.trace(C)) + sign * dt, 1e-300)",
+            ),
+        ),
+        ("tests/test_selection.py",),
+    ),
+    Mutation(
+        "selection-o1-diagonal-not-updated",
+        "O1's look-ahead divides by the diagonal of the information before the candidate",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                '    diag = np.diag(M)[None, :] + sign * np.einsum("nrp,nrp->np", B, B)  # O1',
+                "    diag = np.diag(M)[None, :] + 0 * B[:, 0, :]  # O1",
+            ),
+        ),
+        ("tests/test_selection.py",),
+    ),
+    Mutation(
+        "selection-o1-rows-not-updated",
+        "O1's look-ahead counts the rows before the candidate",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    rows2 = rows + int(sign) * (",
+                "    rows2 = rows + 0 * (",
+            ),
+        ),
+        ("tests/test_selection.py",),
+    ),
+    Mutation(
+        "selection-gamma-margin-widens",
+        "design's gamma_margin widens the loop-angle limits instead of shrinking them",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "(g < glo + self.gamma_margin - 1e-12) | (\n"
+                "                g > ghi - self.gamma_margin + 1e-12",
+                "(g < glo - self.gamma_margin - 1e-12) | (\n"
+                "                g > ghi + self.gamma_margin + 1e-12",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "statistics-t-with-n-degrees-of-freedom",
+        "a seed study's confidence interval uses n degrees of freedom, not n - 1",
+        (
+            Edit(
+                "calib/fit/statistics.py",
+                "stats.t.ppf(0.5 + level / 2, n - 1)",
+                "stats.t.ppf(0.5 + level / 2, n)",
+            ),
+        ),
+        ("tests/test_statistics.py",),
+    ),
+    Mutation(
+        "statistics-pairwise-ties-counted",
+        "a tie between two models counts as a win for both",
+        (
+            Edit(
+                "calib/fit/statistics.py",
+                "sum(1 for row in rows if row[a] < row[b])",
+                "sum(1 for row in rows if row[a] <= row[b])",
+            ),
+        ),
+        ("tests/test_statistics.py",),
+    ),
+    Mutation(
+        "weights-position-rows-dropped-for-no-orientation",
+        "rows of a pose without orientation: its position rows dropped instead of its "
+        "orientation rows",
+        (
+            Edit(
+                "calib/fit/weights.py",
+                "        keep[~np.asarray(has_orientation), :3] = False",
+                "        keep[~np.asarray(has_orientation), 3:] = False",
+            ),
+        ),
+        ("tests/test_position_only.py", "tests/test_identifiability.py"),
+    ),
+    Mutation(
+        "table-header-refused-before-malformed-csv",
+        "a file with a bad header and malformed CSV further down is refused for its header, "
+        "not as the whole-file read refused it (malformed CSV first)",
+        (Edit("calib/data/table.py", "    for _ in records:\n        pass\n", ""),),
+        ("tests/test_review3.py", "tests/test_chunked_evaluate.py", "tests/test_dataset_fuzz.py"),
+    ),
+    Mutation(
+        "table-row-of-blanks-kept",
+        "a row of spaces (a spreadsheet's empty line) is read as a row of empty cells",
+        (
+            Edit(
+                "calib/data/table.py",
+                "                    if any(c.strip() for c in row):",
+                "                    if row:",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "few-measurements-counts-rejected-rows",
+        "the too-few-measurements doubt counts the rows the rejection removed",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "    rows, distinct = _distinct_rows(keep, has_rot, configurations)",
+                "    rows, distinct = _distinct_rows(np.ones(n, bool), has_rot, configurations)",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_repeated_configurations.py"),
+    ),
+    Mutation(
+        "few-measurements-orientation-of-rejected-rows",
+        "a configuration counts 3 orientation residuals when only a rejected row had one",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "    rotated = set(c[keep & has_rot].tolist())",
+                "    rotated = set(c[has_rot].tolist())",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_repeated_configurations.py"),
+    ),
+    Mutation(
+        "implausible-angle-against-the-length-bound",
+        "an angle deviation is compared with the length bound (metres read as radians)",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                '        elif kind in ("theta", "alpha", "beta") and abs(value) > bounds[1]:',
+                '        elif kind in ("theta", "alpha", "beta") and abs(value) > bounds[0]:',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_check_findings.py"),
+    ),
+    Mutation(
+        "distinct-configurations-ignore-the-target",
+        "rows of one configuration measuring different targets counted as one configuration",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "    if targets is not None:\n        columns.append(row_ids(",
+                "    if False:\n        columns.append(row_ids(",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_repeated_configurations.py", "tests/test_targets.py"),
+    ),
+    Mutation(
+        "loop-singularity-margin-default-zero",
+        "a [[loops]] table without singularity_margin_deg gets no margin (not the 5 deg default)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                'margin = t.get("singularity_margin_deg", 5.0)',
+                'margin = t.get("singularity_margin_deg", 0.0)',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "loops-to-dict-margin-in-radians",
+        "PARAMS.json's description writes a loop's singularity_margin_deg in radians",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                '"singularity_margin_deg": math.degrees(lp.singularity_margin)}',
+                '"singularity_margin_deg": lp.singularity_margin}',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "loop-off-chain-link-without-parent",
+        "a loop's crank off the chain without a parent is accepted (placed at the origin)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "            if off and by_name[name].parent is None:",
+                "            if False:",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "prior-report-information-unscaled",
+        "PARAMS.json's prior report takes the column-scaled normal matrix as the data's "
+        "information (std from the data alone in scaled units)",
+        (
+            Edit(
+                "calib/fit/prior.py",
+                "    information = normals.A * np.outer(normals.norms, normals.norms) / vf",
+                "    information = normals.A / vf",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_prior.py"),
+    ),
+    Mutation(
+        "design-bound-not-per-configuration",
+        "the design bound's least variance of k configurations is that of one",
+        (
+            Edit(
+                "calib/design/bound.py",
+                "        return self.lower_bound / k",
+                "        return self.lower_bound",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_design_bound.py"),
+    ),
+    Mutation(
+        "design-bound-min-configurations-inverted",
+        "the fewest configurations for a target variance is target / bound",
+        (
+            Edit(
+                "calib/design/bound.py",
+                "        return self.lower_bound / target_variance",
+                "        return target_variance / self.lower_bound",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_design_bound.py"),
+    ),
+    Mutation(
+        "coverage-rows-of-a-chunk-from-0",
+        "h4 evaluate's outside-the-covered-ranges warning names rows of a big file by their "
+        "place within their chunk",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                "        sl.start + np.flatnonzero(outside(ranges, columns, q[sl])) for sl in",
+                "        np.flatnonzero(outside(ranges, columns, q[sl])) for sl in",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_coverage.py", "tests/test_chunked_evaluate.py"),
+    ),
+    Mutation(
+        "coverage-reversed-range-accepted",
+        "a PARAMS.json whose covered range is [highest, lowest] is loaded (every row outside)",
+        (Edit("calib/fit/coverage.py", "        if not ok or r[0] > r[1]:", "        if not ok:"),),
+        ("tests/test_review3.py", "tests/test_coverage.py", "tests/test_params_load.py"),
+    ),
+    Mutation(
+        "prior-summary-angles-in-mm",
+        "summary.md's table of what the prior held shows angles as millimetres",
+        (
+            Edit(
+                "calib/fit/prior.py",
+                '    kind = name.rpartition("_")[0]',
+                '    kind = name.rpartition("_")[2]',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_prior.py"),
+    ),
+    Mutation(
+        "double-loop-joint-offset-subtracted",
+        "a palletizer's joint map offset subtracted from the chain angle",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "                angle = q @ np.asarray(tl.coeffs) + tl.offset + angle",
+                "                angle = q @ np.asarray(tl.coeffs) - tl.offset + angle",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "double-loop-compliance-derivative-negated",
+        "the palletizer's Jacobian by a compliance gain has the wrong sign",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "                self.dtheta[t.link][:, s.index()[t.gain]] += f",
+                "                self.dtheta[t.link][:, s.index()[t.gain]] -= f",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "palletizer-gravity-model-without-g4",
+        "the palletizer's parallelogram+gravity model lacks the levelled arm's G4",
+        (
+            Edit(
+                "calib/fit/double_loop_models.py",
+                '"gravity": ("G1", "G2", "G3", "G4")}',
+                '"gravity": ("G1", "G2", "G3")}',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_palletizer.py"),
+    ),
+    Mutation(
+        "campaign-config-equals-form-ignored",
+        "h4 ... --config=FILE silently uses ./h4.toml (or nothing) instead of FILE",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                '        elif arg.startswith("--config="):',
+                '        elif arg.startswith("--config=") and False:',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_first_hour.py"),
+    ),
+    Mutation(
+        "campaign-setting-true-is-a-number",
+        "an h4.toml's noise_mm = true is read as 1 mm",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                "            number = isinstance(value, int | float)"
+                " and not isinstance(value, bool)",
+                "            number = isinstance(value, int | float)",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_first_hour.py"),
+    ),
 )
 
 
