@@ -2534,7 +2534,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "atol=1e-6):",
             ),
         ),
-        ("tests/test_params_load.py",),
+        ("tests/test_review3.py", "tests/test_params_load.py"),
     ),
     Mutation(
         "params-last-row-unchecked",
@@ -2546,7 +2546,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    if False:",
             ),
         ),
-        ("tests/test_params_load.py",),
+        ("tests/test_review3.py", "tests/test_params_load.py"),
     ),
     Mutation(
         "params-zero-sigma-accepted",
@@ -2558,7 +2558,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    if v < 0:",
             ),
         ),
-        ("tests/test_params_load.py",),
+        ("tests/test_review3.py", "tests/test_params_load.py"),
     ),
     Mutation(
         "params-gain-bounded-as-an-angle",
@@ -2570,7 +2570,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 '        else:\n            bound, unit = MAX_ANGLE, "rad of joint deflection"',
             ),
         ),
-        ("tests/test_params_load.py",),
+        ("tests/test_review3.py", "tests/test_params_load.py"),
     ),
     Mutation(
         "cli-noise-deg-taken-as-radians",
@@ -2927,6 +2927,71 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_review3.py", "tests/test_first_hour.py"),
+    ),
+    Mutation(
+        "sigma-deg-taken-as-radians",
+        "a target file's sigma_deg column weights orientation rows by that many radians",
+        (
+            Edit(
+                "calib/fit/target_files.py",
+                "                sigma[i, :3] = math.radians(float(cell))",
+                "                sigma[i, :3] = float(cell)",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "sigma-axes-taken-as-metres",
+        "a target file's sigma_x_mm,sigma_y_mm,sigma_z_mm read as metres",
+        (
+            Edit(
+                "calib/fit/target_files.py",
+                "        sigma[:, 3:] = 1e-3 * np.array([[float(ex[c][i]) for c in SIGMA_AXES]",
+                "        sigma[:, 3:] = np.array([[float(ex[c][i]) for c in SIGMA_AXES]",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "sigma-axes-partial-accepted",
+        "a file with sigma_x_mm and sigma_y_mm but no sigma_z_mm gives a KeyError traceback",
+        (Edit("calib/fit/target_files.py", "    if axes and len(axes) != 3:", "    if False:"),),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "sigma-both-forms-accepted",
+        "a file with sigma_mm and sigma_x_mm.. silently uses sigma_mm",
+        (
+            Edit(
+                "calib/fit/target_files.py", "    if SIGMA_COLUMN in ex and axes:", "    if False:"
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "sigma-deg-blank-on-an-oriented-row",
+        "a blank sigma_deg cell on a row with an orientation silently takes the default",
+        (
+            Edit(
+                "calib/fit/target_files.py",
+                "            if c == SIGMA_ROT_COLUMN and not text"
+                " and not data.has_orientation[i]:",
+                "            if c == SIGMA_ROT_COLUMN and not text:",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "configuration-keys-without-pose-id",
+        "rows of the same joints under two pose_ids counted as one configuration",
+        (
+            Edit(
+                "calib/fit/target_files.py",
+                '    if "pose_id" in data.extra:\n        return [f"{p.strip()}|{j}"',
+                '    if False:\n        return [f"{p.strip()}|{j}"',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_targets.py", "tests/test_repeated_configurations.py"),
     ),
 )
 

@@ -467,3 +467,57 @@ def test_a_setting_of_true_is_no_number(tmp_path, monkeypatch, capsys):
     rc, err = _h4(capsys, "check", "x.csv")
     assert rc == 2 and "noise_mm = True is not a positive number" in err and "h4.toml" in err
     assert len(err.strip().splitlines()) == 1
+
+
+# --- calib/fit/target_files.py: a target file's sigma columns --------------------------------
+
+
+def _measured(extra: dict[str, list[str]], has_rot: list[bool]) -> Dataset:
+    """Rows at zero joints with identity poses and the given extra columns (rows from 2)."""
+    n = len(has_rot)
+    return Dataset(np.zeros((n, 6)), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)),
+                   np.array(has_rot), extra, np.arange(2, n + 2), "T.csv")  # fmt: skip
+
+
+def test_per_row_sigma_columns_become_si():
+    """sigma_x_mm,sigma_y_mm,sigma_z_mm 0.1,0.3,0.5 and 0.2,0.4,0.6 -> 1e-4 .. 6e-4 m; sigma_deg
+    0.02 and 0.04 -> 3.4907e-4 and 6.9813e-4 rad (by hand). Catches millimetres taken as
+    metres and degrees as radians."""
+    from calib.fit.target_files import rows_from_dataset
+
+    extra = {"sigma_x_mm": ["0.1", "0.2"], "sigma_y_mm": ["0.3", "0.4"],
+             "sigma_z_mm": ["0.5", "0.6"], "sigma_deg": ["0.02", "0.04"]}  # fmt: skip
+    sigma = rows_from_dataset(_measured(extra, [True, True])).sigma
+    np.testing.assert_allclose(sigma[:, 3:], [[1e-4, 3e-4, 5e-4], [2e-4, 4e-4, 6e-4]], rtol=1e-12)
+    np.testing.assert_allclose(sigma[:, :3], [[3.490658503988659e-4] * 3,
+                                              [6.981317007977318e-4] * 3], rtol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("extra", "has_rot", "message"),
+    [
+        ({"sigma_x_mm": ["0.1"], "sigma_y_mm": ["0.1"]}, [False], "sigma_z_mm: per-axis sigma"),
+        ({"sigma_mm": ["0.1"], "sigma_x_mm": ["0.1"], "sigma_y_mm": ["0.1"],
+          "sigma_z_mm": ["0.1"]}, [False], "both sigma_mm and sigma_x_mm"),
+        ({"sigma_deg": ["0.01", " "]}, [False, True], "row 3, column sigma_deg: missing sigma"),
+    ],
+)  # fmt: skip
+def test_sigma_columns_that_do_not_say_one_thing_are_refused(extra, has_rot, message):
+    """Two of the three per-axis columns (a KeyError traceback), sigma_mm beside the per-axis
+    ones (which one holds?), a blank sigma_deg on a row that has an orientation (row 3; a
+    blank one on a position-only row is fine): one CalibError naming the column."""
+    from calib.fit.target_files import rows_from_dataset
+
+    with pytest.raises(CalibError, match=message):
+        rows_from_dataset(_measured(extra, has_rot))
+    if "sigma_deg" in extra:  # the blank cell on a position-only row: accepted
+        rows_from_dataset(_measured({"sigma_deg": ["0.01", " "]}, [True, False]))
+
+
+def test_one_joints_under_two_pose_ids_are_two_configurations():
+    """Rows at the same joints with pose_id a and b: two configurations (a pose_id reused for
+    other joints, or joints read anew, is another configuration); without pose_id one."""
+    from calib.fit.target_files import configuration_keys
+
+    assert len(set(configuration_keys(_measured({"pose_id": ["a", "b"]}, [False] * 2)))) == 2
+    assert len(set(configuration_keys(_measured({}, [False] * 2)))) == 1
