@@ -2511,6 +2511,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
     ),
     Mutation(
+        "iso9283-one-cycle-names-no-file",
+        "h4 iso9283 on one cycle per pose: a refusal that names no file (a real bug of review 3)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        if len(idx) < 2:  # pose_figures' refusal",
+                "        if False:  # pose_figures' refusal",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
         "iso9283-cycle-not-a-number-unchecked",
         "a cycle cell that is not a whole number gives a ValueError traceback",
         (

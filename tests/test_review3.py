@@ -110,6 +110,17 @@ def test_iso9283_refuses_a_pose_commanded_to_other_joints_in_a_later_cycle():
         figures_from_dataset(_cycles_data(q, pid, cyc), _Identity())
 
 
+def test_iso9283_one_cycle_per_pose_names_the_file():
+    """Each pose measured once (rows 2-6): no repeatability without a second cycle; the
+    refusal names the file and the row, as every refusal of bad input does (it named only the
+    pose: a real bug this review fixed)."""
+    from calib.use.iso9283 import POSE_IDS, figures_from_dataset
+
+    data = _cycles_data(np.zeros((5, 6)), list(POSE_IDS), ["1"] * 5)
+    with pytest.raises(CalibError, match=r"^cycles.csv: row 2: pose P1 has 1 cycle; ISO 9283"):
+        figures_from_dataset(data, _Identity())
+
+
 @pytest.mark.parametrize(
     ("edit", "message"),
     [

@@ -197,6 +197,11 @@ def figures_from_dataset(data: Dataset, cal: Calibration) -> dict[str, PoseFigur
     groups = group_cycles(data.extra["pose_id"], data.extra["cycle"], rows, data.path)
     out: dict[str, PoseFigures] = {}
     for pid, idx in groups.items():
+        if len(idx) < 2:  # pose_figures' refusal, naming the file and the row
+            raise CalibError(
+                f"{data.path}: row {int(rows[idx[0]])}: pose {pid} has {len(idx)} cycle; "
+                "ISO 9283 needs at least 2 (30 normally)"
+            )
         q = data.q[idx]
         moved = np.flatnonzero(np.abs(q - q[0]).max(axis=1) > 1e-9)
         if moved.size:
