@@ -2427,8 +2427,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/data/table.py",
-                '                line = newlines + block.count(b"\\n", 0, nul) + 1',
-                '                line = newlines + block.count(b"\\n", 0, nul)',
+                "                line = newlines + _line_breaks(block, nul, after_cr) + 1",
+                "                line = newlines + _line_breaks(block, nul, after_cr)",
             ),
         ),
         ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
@@ -2436,8 +2436,39 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "table-newlines-of-the-first-block-only",
         "a bad byte past the first MiB of a big file is named by its row within its block",
-        (Edit("calib/data/table.py", '            newlines += block.count(b"\\n")\n', ""),),
+        (
+            Edit(
+                "calib/data/table.py",
+                "            newlines += _line_breaks(block, len(block), after_cr)\n",
+                "",
+            ),
+        ),
         ("tests/test_review3.py", "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "table-lone-cr-no-line-break",
+        "an encoding error in a CR-only file (Excel for Mac) is named row 1 (a real bug of "
+        "review 3)",
+        (
+            Edit(
+                "calib/data/table.py",
+                '    n = part.count(b"\\n") + part.count(b"\\r") - part.count(b"\\r\\n")',
+                '    n = part.count(b"\\n")',
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py"),
+    ),
+    Mutation(
+        "table-crlf-across-blocks-counted-twice",
+        "a CR LF split across two blocks of a big file counts as two line breaks",
+        (
+            Edit(
+                "calib/data/table.py",
+                '    return n - 1 if after_cr and part.startswith(b"\\n") else n',
+                "    return n",
+            ),
+        ),
+        ("tests/test_review3.py", "tests/test_dataset_fuzz.py"),
     ),
     Mutation(
         "table-duplicate-column-numbered-from-0",

@@ -25,21 +25,34 @@ def _lines(n: int) -> list[bytes]:
     return [b"a,b"] + [f"{k},{k}".encode() for k in range(2, n + 1)]
 
 
-@pytest.mark.parametrize("block", [table.BLOCK_BYTES, 16])
+@pytest.mark.parametrize("end", [b"\n", b"\r\n", b"\r"], ids=["LF", "CRLF", "CR"])
+@pytest.mark.parametrize("block", [table.BLOCK_BYTES, 16, 7])
 @pytest.mark.parametrize(("bad", "what"), [(b"\x00", "NUL byte"), (b"\xe9", "not UTF-8")])
-def test_an_encoding_error_names_the_row_that_holds_it(tmp_path, monkeypatch, block, bad, what):
+def test_an_encoding_error_names_the_row_that_holds_it(
+    tmp_path, monkeypatch, end, block, bad, what
+):
     """A NUL byte or a Latin-1 byte on row 9 of the file (counted here: the header is row 1)
-    is named as row 9, whether the file is looked at in one block or in blocks of 16 bytes
-    (a big file's rows past its first block). Catches a row counted from 0 and the newlines
-    of earlier blocks forgotten."""
+    is named as row 9, whether the file is looked at in one block or in blocks of 16 or 7
+    bytes (a big file's rows past its first block; 7 splits CR LF pairs across blocks), with
+    LF, CR LF or CR line ends (Excel for Mac writes CR; the csv reader numbers its rows).
+    Catches a row counted from 0, the line breaks of earlier blocks forgotten, a lone CR not
+    counted (every row named row 1: a real bug this review fixed) and a CR LF split across
+    blocks counted twice."""
     lines = _lines(12)
     lines[8] = b"9,x" + bad
     path = tmp_path / "t.csv"
-    path.write_bytes(b"\n".join(lines) + b"\n")
+    path.write_bytes(end.join(lines) + end)
     monkeypatch.setattr(table, "BLOCK_BYTES", block)
     with pytest.raises(InputFormatError) as info:
         table.read_table(path)
     assert info.value.row == 9 and "row 9:" in str(info.value) and what in str(info.value)
+
+
+def test_a_cr_only_file_reads_as_rows(tmp_path):
+    """The rows of a CR-only file are those the encoding check counts: rows 2 and 3."""
+    path = tmp_path / "t.csv"
+    path.write_bytes(b"a,b\r1,2\r3,4\r")
+    assert [line for line, _ in table.read_table(path)[1]] == [2, 3]
 
 
 def test_a_duplicated_column_is_named_by_its_1_based_columns(tmp_path):

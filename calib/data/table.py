@@ -52,12 +52,22 @@ def spans(n: int, size: int | None = None) -> Iterator[slice]:
         yield slice(start, min(start + step, n))
 
 
+def _line_breaks(data: bytes, end: int, after_cr: bool) -> int:
+    """The line breaks in data[:end] as the csv reader counts them (CR LF, a lone CR, a lone
+    LF: one each; Excel for Mac writes CR); after_cr: the bytes before `data` ended with a CR
+    (a LF first is its pair, counted there)."""
+    part = data[:end]
+    n = part.count(b"\n") + part.count(b"\r") - part.count(b"\r\n")
+    return n - 1 if after_cr and part.startswith(b"\n") else n
+
+
 def _check_encoding(path: Path) -> None:
     """Refuse a file that is not UTF-8 text (a UTF-8 byte-order mark is accepted), naming the
     encoding it looks like and the row; read a block at a time. A NUL byte anywhere is named
     before an invalid UTF-8 byte anywhere, as the whole file's check did."""
     decoder = codecs.getincrementaldecoder("utf-8")()
-    newlines = 0
+    newlines = 0  # line breaks before `block`
+    after_cr = False  # the previous block ended with a CR
     bad: tuple[int, int] | None = None  # (line, byte) of the first invalid UTF-8
     with open(path, "rb") as fh:
         block = fh.read(BLOCK_BYTES)
@@ -69,7 +79,7 @@ def _check_encoding(path: Path) -> None:
         while True:
             nul = block.find(b"\x00")
             if nul >= 0:
-                line = newlines + block.count(b"\n", 0, nul) + 1
+                line = newlines + _line_breaks(block, nul, after_cr) + 1
                 raise InputFormatError(
                     f"{path}: row {line}: a NUL byte: not a text file (or UTF-16/32 without its "
                     "mark)",
@@ -81,10 +91,12 @@ def _check_encoding(path: Path) -> None:
                     decoder.decode(block, final=not block)
                 except UnicodeDecodeError as exc:
                     data = pending + block  # what the decoder was given
-                    bad = (newlines + data.count(b"\n", 0, exc.start) + 1, data[exc.start])
+                    at = newlines + _line_breaks(data, exc.start, after_cr and not pending) + 1
+                    bad = (at, data[exc.start])
             if not block:
                 break
-            newlines += block.count(b"\n")
+            newlines += _line_breaks(block, len(block), after_cr)
+            after_cr = block.endswith(b"\r")
             block = fh.read(BLOCK_BYTES)
     if bad is not None:
         line, byte = bad
