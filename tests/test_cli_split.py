@@ -171,3 +171,24 @@ def test_a_plugin_that_cannot_import_leaves_the_calibration_commands(capsys):
     assert "No module named 'mujoco'" in (parser.epilog or "")
     args = parser.parse_args(["check", "DATA.csv"])
     assert args.func is not None and args.robot == "smart_h4"
+
+
+def test_split_on_a_file_without_a_split_column_says_every_row_is_scored(dataset, params, tmp_path):
+    """`--split validation` on a file with no split column scores every row (Dataset.split's
+    documented fallback), calibration rows included: the user is told, naming the file, so an
+    in-sample number is not read as held out; a file that has the column gets no such line."""
+    lines = dataset.read_text().splitlines()
+    col = lines[0].split(",").index("split")
+    plain = tmp_path / "NOSPLIT.csv"
+    plain.write_text(
+        "\n".join(",".join(c for j, c in enumerate(r.split(",")) if j != col) for r in lines) + "\n"
+    )
+    from tests.conftest import h4_in_process
+
+    r = h4_in_process("evaluate", params, plain, "--split", "validation")
+    assert r.returncode == 0, r.stderr
+    assert f"{plain} has no split column" in r.stderr and "calibration's own rows" in r.stderr
+    assert "(60 configurations)" in r.stdout, r.stdout
+    r = h4_in_process("evaluate", params, dataset, "--split", "validation")
+    assert r.returncode == 0, r.stderr
+    assert "no split column" not in r.stderr and "(20 configurations)" in r.stdout, r.stdout

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from calib.cli.common import _check_robot, _in_order, _report_doubts, _rows_text, _warn_outside
@@ -27,6 +28,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     cal = load_calibration(args.params)
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
+    if args.split and "split" not in data.extra:
+        print(
+            f"h4: warning: {data.path} has no split column: --split {args.split} scores every "
+            "row, the calibration's own rows included",
+            file=sys.stderr,
+        )
     if args.split and not args.register:  # --register splits itself: frames, then statistics
         data = data.split(args.split)
     data = dataset_into_limits(cal.model.robot, data)
