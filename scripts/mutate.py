@@ -3090,6 +3090,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_review3.py", "tests/test_targets.py", "tests/test_repeated_configurations.py"),
     ),
+    Mutation(
+        "evaluate-split-without-column-silent",
+        "--split on a file without a split column scores every row without saying so",
+        (
+            Edit(
+                "calib/cli/evaluate.py",
+                '    if args.split and "split" not in data.extra:',
+                "    if False:",
+            ),
+        ),
+        ("tests/test_cli_split.py", "-k", "split_on_a_file"),
+    ),
 )
 
 
