@@ -32,6 +32,7 @@ from calib.fit.guard import held_out_doubts, plain_fits
 from calib.fit.identify import FitOptions
 from calib.fit.models import Model
 from calib.fit.target_files import TARGET_COLUMN, configuration_keys
+from calib.fit.warm_start import Start, full_start, start_of
 from calib.robot.transforms import rotvec_from_matrix
 
 
@@ -237,24 +238,28 @@ def run_fold(
     options: FitOptions,
     bounds: tuple[float, float],
     register: tuple[str, ...] = (),
+    start: Start | None = None,
 ) -> FoldResult:
     """Fit on the rows not `held` (bool (N,)), score the held-out ones, and the baseline (both
-    with the `register` frames registered anew, `errors`)."""
+    with the `register` frames registered anew, `errors`). start: where the fold's fit starts
+    (calib.fit.warm_start: the fit of every row; None: the nominal robot); its refits without
+    an option (the guard) and without rejection start from the fold's fit."""
     names = tuple(dict.fromkeys(configuration_name(data, int(i)) for i in np.flatnonzero(held)))
     train, test = data.subset(~held), data.subset(held)
     base = FoldResult(fold, names, int(held.sum()), int((~held).sum()))
     try:
-        cal, found = calibrate_dataset(model, train, options, bounds)
+        cal, found = calibrate_dataset(model, train, replace(options, start=start), bounds)
+        own = start_of(cal) if start is not None else None
         nominal = registered_nominal_dataset(model, train, options)
+        guard = _guard(cal, model, train, test, options, bounds, own)
         return replace(
             base, held_out=errors(cal, test, register),
             baseline=errors(nominal, test, register),
             residual=errors(cal, train),
             rejected=tuple(r.label for r in cal.robust.rejected) if cal.robust else (),
-            doubts=tuple(d.message for d in [*found, *_guard(cal, model, train, test, options,
-                                                              bounds)]),
+            doubts=tuple(d.message for d in [*found, *guard]),
             **_correction_fields(cal, test),
-            without_rejection=_without_rejection(cal, model, train, test, options, bounds),
+            without_rejection=_without_rejection(cal, model, train, test, options, bounds, own),
             iterations=cal.iterations, converged=cal.converged,
             stopped=cal.extra.get("stopped"), calibration=cal,
         )  # fmt: skip
@@ -269,10 +274,11 @@ def _guard(
     test: Any,
     options: FitOptions,
     bounds: tuple[float, float],
+    start: Start | None = None,
 ) -> list[Any]:
     """calib.fit.guard on the fold: held-out rows where an option moves the prediction by more
-    than the training rows supported."""
-    return held_out_doubts(cal, plain_fits(model, train, options, bounds), train, test)
+    than the training rows supported (the fits without each option from `start`)."""
+    return held_out_doubts(cal, plain_fits(model, train, options, bounds, start), train, test)
 
 
 def _without_rejection(
@@ -282,12 +288,15 @@ def _without_rejection(
     test: Any,
     options: FitOptions,
     bounds: tuple[float, float],
+    start: Start | None = None,
 ) -> Errors | None:
     """The held-out errors of the fold's fit with every training row kept, when its outlier
-    rejection dropped some (so a report can say whether the rejection helped)."""
+    rejection dropped some (so a report can say whether the rejection helped); from `start`
+    (the fold's fit: the same parameters)."""
     if cal.robust is None or not cal.robust.rejected:
         return None
-    plain, _ = calibrate_dataset(model, train, replace(options, robust=False), bounds)
+    plain, _ = calibrate_dataset(model, train, replace(options, robust=False, start=start),
+                                 bounds)  # fmt: skip
     return errors(plain, test)
 
 
@@ -412,6 +421,7 @@ def crossvalidate(
     register: tuple[str, ...] = (),
     folds: np.ndarray | None = None,
     workers: int | None = None,
+    warm: bool = True,
 ) -> CrossValidation:
     """K-fold cross-validation of `model` on a checked dataset (read, in the joint limits,
     its measurements checked, as `h4 calibrate` has them before fitting): the folds of
@@ -420,12 +430,17 @@ def crossvalidate(
     row's fold, already made by assign_folds with these k, seed and in_order (a comparison of
     models runs every model on the very same folds, `calib.fit.model_choice`). workers: run
     the folds on a LocalCluster of that many Dask worker processes (`calib.fit.fold_workers`;
-    the same results, in the same order); None or 1: one after the other here."""
+    the same results, in the same order); None or 1: one after the other here. warm: every
+    fold starts from the fit of all rows, fitted once (calib.fit.warm_start.full_start: the
+    same minimum, fewer iterations, and the parameters it could not identify left out of
+    every fold alike); False: each from the nominal robot."""
     if folds is None:
         folds = assign_folds(data, k, seed, in_order)
     check_targets(data, folds)
     n = int(folds.max()) + 1
-    calls = [(model, data, folds == f, f + 1, options, bounds, register) for f in range(n)]
+    start = full_start(model, data, options) if warm else None
+    calls = [(model, data, folds == f, f + 1, options, bounds, register, start)
+             for f in range(n)]  # fmt: skip
     if workers is not None and workers > 1:
         from calib.fit.fold_workers import run_folds
 

@@ -184,15 +184,23 @@ def _evaluable(cal: Any, plain: dict[str, Any], q: np.ndarray) -> np.ndarray:
     return q[good]
 
 
-def plain_fits(model: Any, data: Any, options: Any, bounds: tuple[float, float]) -> dict[str, Any]:
+def plain_fits(
+    model: Any, data: Any, options: Any, bounds: tuple[float, float], start: Any = None
+) -> dict[str, Any]:
     """The calibrations of `data` without each of the model's options (calib.fit.fit_dataset, as
-    the model was fitted); an option whose plain fit fails is left out of the guard."""
+    the model was fitted); an option whose plain fit fails is left out of the guard. start:
+    where each starts (calib.fit.warm_start.Start, e.g. the model's own fit of `data`: the
+    parameters they share; each decides which it can identify); None: the nominal robot."""
+    from dataclasses import replace
+
     from calib.errors import CalibError
     from calib.fit.fit_dataset import calibrate_dataset
     from calib.fit.models import make_model
 
     s = model.structure
     out = {}
+    if start is not None:
+        options = replace(options, start=start.without_dropped())
     for option in options_of(model.name):
         try:
             other = make_model(without(model.name, option), model.robot, base=s.base,

@@ -108,6 +108,8 @@ class FitOptions:
     prior: a MAP fit, the chain's link deviations under the description's prior (calib.fit.prior);
     off in the library (the paper's plain least squares, which its reproductions check), on
     in `h4 calibrate` and `h4 crossvalidate` (`--prior none` turns it off there).
+    start: a warm start (calib.fit.warm_start.Start: parameters by name, frames, the
+    parameters left out from the start), in place of x0, base_T and tool_T.
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -124,6 +126,7 @@ class FitOptions:
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
     prior: bool = False
+    start: Any = None
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -246,9 +249,20 @@ def identify(
 
 
 def fit(model: Model, data: Measurements, options: FitOptions) -> Calibration:
-    """identify() on Measurements with FitOptions: the fit, then the outlier rejection."""
+    """identify() on Measurements with FitOptions: the fit, then the outlier rejection (each
+    refit from the last fit). With `options.start` from there (calib.fit.warm_start)."""
+    dropped: tuple[tuple[str, str], ...] = ()
+    if options.start is not None:
+        from calib.fit.warm_start import applied
+
+        model, options, dropped = applied(model, options)
+        if options.base_T is None or options.tool_T is None:  # registered as from nominal
+            nominal = registered_nominal(model, data, options)
+            options = replace(options, base_T=nominal.base_T, tool_T=nominal.tool_T)
     with one_blas_thread():
         cal = _identify(model, data, options)
+        if dropped:
+            cal = replace(cal, dropped=tuple({**dict(dropped), **dict(cal.dropped)}.items()))
         if options.robust:
             cal = _reject_outliers(cal, data, options)
         return cal

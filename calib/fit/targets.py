@@ -340,11 +340,17 @@ def identify_targets(
 
 def fit_rows(model: Model, rows: Rows, options: FitOptions) -> Calibration:
     """identify_targets with FitOptions (their sigma_pos, sigma_rot and chunk do not apply:
-    each row has its own sigma). Raises CalibError for a starting x0, which it does not take."""
+    each row has its own sigma). Raises CalibError for a starting x0, which it does not take
+    (`options.start`, a calib.fit.warm_start.Start, starts it elsewhere)."""
     if options.x0 is not None:
         raise CalibError("x0 does not apply to a fit of targets (it starts at the nominal robot)")
     with one_blas_thread():
         return _identify_targets(model, rows, options)
+
+
+def restricted(problem: _Problem, kept: tuple[str, ...]) -> _Problem:
+    """The problem with only the parameters and offset components `kept`."""
+    return _keep(problem, kept)[0]
 
 
 def _start(
@@ -398,6 +404,12 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
     result."""
     n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
     problem = _start(model, rows, options.base_T, options.tool_T)
+    x, dropped = problem.start(), {}
+    if options.start is not None:  # from another fit's solution (calib.fit.warm_start)
+        from calib.fit.warm_start import warm_problem
+
+        problem, x, dropped = warm_problem(problem, options.start)
+        options = replace(options, start=None)
     n_par = len(problem.names)
     if n_meas < n_par:
         raise CalibError(
@@ -409,8 +421,8 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
         if options.drop_unidentifiable is None
         else options.drop_unidentifiable
     )
-    x = problem.start()
     fit = _fit(problem, x, options, drop)
+    fit.dropped = {**dropped, **fit.dropped}
     report = None
     if options.robust:
         fit, report = _reject_outliers(fit, rows, options, drop)
