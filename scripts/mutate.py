@@ -2420,6 +2420,95 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_chunked_evaluate.py",),
     ),
+    # issue 29: warm starts (calib/fit/warm_start.py)
+    Mutation(
+        "rejection-refit-from-nominal",
+        "each refit of the outlier rejection starts again from the nominal robot (slower)",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "start = replace(options, base_T=c.base_T, tool_T=c.tool_T, x0=c.x)",
+                "start = replace(options, base_T=c.base_T, tool_T=c.tool_T)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "rejection-refit-of-targets-from-nominal",
+        "each refit of a file of targets' rejection starts again from the registered nominal",
+        (
+            Edit(
+                "calib/fit/targets.py",
+                "new = _fit(replace(f.problem, rows=rows.subset(kept)), f.x, options, drop)",
+                "new = _fit(replace(f.problem, rows=rows.subset(kept)), f.problem.start(), "
+                "options, drop)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "crossvalidate-folds-cold",
+        "every cross-validation fold starts from the nominal robot, not the fit of every row",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "start = full_start(model, data, options) if warm else None",
+                "start = None",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "warm-start-frames-registered-at-the-start",
+        "a warm-started fit registers its frames at the start vector: with the prior another "
+        "problem, the folds' held-out errors move",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if options.base_T is None or options.tool_T is None:  # registered as "
+                "from nominal",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "guard-plain-fits-cold",
+        "a fold's fits without each option (the guard) start from the nominal robot",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "guard = _guard(cal, model, train, test, options, bounds, own)",
+                "guard = _guard(cal, model, train, test, options, bounds, None)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "without-rejection-refit-cold",
+        "a fold's fit without rejection starts from the nominal robot",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "without_rejection=_without_rejection(cal, model, train, test, options, bounds, "
+                "own),",
+                "without_rejection=_without_rejection(cal, model, train, test, options, bounds),",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "warm-start-dropped-not-named",
+        "a fold fitted without the full fit's unidentifiable parameters does not name them",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if dropped:\n            cal = replace(cal, dropped=",
+                "        if False:\n            cal = replace(cal, dropped=",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
 )
 
 

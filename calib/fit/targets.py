@@ -404,7 +404,8 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
     result."""
     n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
     problem = _start(model, rows, options.base_T, options.tool_T)
-    x, dropped = problem.start(), {}
+    x = problem.start()
+    dropped: dict[str, str] = {}
     if options.start is not None:  # from another fit's solution (calib.fit.warm_start)
         from calib.fit.warm_start import warm_problem
 
