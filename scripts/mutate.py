@@ -2509,6 +2509,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_warm_start.py",),
     ),
+    Mutation(
+        "local-blocks-held-out-block-last",
+        "the local scores of SMR rows hold out another configuration than the one scored",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        self.nb = _self_first(nb)",
+                "        self.nb = _self_first(nb)[:, ::-1]",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
+    ),
+    Mutation(
+        "local-blocks-never-by-default",
+        "SMR campaigns beyond EXACT_UP_TO configurations keep the cubic dense scores",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        local = len(w.centres) > EXACT_UP_TO",
+                "        local = one_row and len(w.centres) > EXACT_UP_TO",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
+    ),
 )
 
 

@@ -122,3 +122,66 @@ def test_a_blunder_among_2500_configurations_is_rejected():
     s2, k, best = neighbour_scores(rows)
     assert best.length is not None  # the field is learned: the neighbours judge
     assert _rejected(rows, s2, k) == {1234}
+
+
+# --- configurations of several rows (three SMRs each: the local form of _LocalBlocks) ----------
+
+LEVER = np.array([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0], [0.02, 0.06, 0.0]])  # the nest [m]
+
+
+def _smr_rows(n: int, half_width: float, blunders: dict[int, float], seed: int = 0) -> Rows:
+    """n configurations of three SMRs (rows 3 i .. 3 i + 2): positions only, each moved by the
+    field's shift and its turn at the SMR's lever arm (dp + dtheta x o), noise 0.05 mm, and
+    blunders (mm) on the rows given."""
+    rng = np.random.default_rng(seed)
+    qc = rng.uniform(-half_width, half_width, (n, 6))
+    f = np.repeat(_field(qc), 3, axis=0)
+    lever = np.tile(LEVER, (n, 1))
+    y = np.zeros((3 * n, 6))
+    y[:, 3:] = f[:, 3:] + np.cross(f[:, :3], lever) + rng.normal(size=(3 * n, 3)) * SIGMA[3]
+    for i, mm in blunders.items():
+        y[i, 3:] += mm * 1e-3 / np.sqrt(3)
+    w = np.zeros((3 * n, 6))
+    w[:, 3:] = 1.0 / SIGMA[3]
+    return Rows(np.repeat(qc, 3, axis=0), y, w, lever)
+
+
+@pytest.fixture(scope="module")
+def smr_medium():
+    """80 configurations of three SMRs in a 0.6 rad cube, blunders of 1.5-2 mm on three rows
+    (of configurations 1, 17 and 66)."""
+    rows = _smr_rows(80, 0.3, {5: 2.0, 52: -2.0, 200: 1.5})
+    return rows, neighbour_scores(rows, local=False), neighbour_scores(rows, local=True)
+
+
+def test_local_agrees_with_dense_on_smr_rows(smr_medium):
+    """Three SMRs per configuration (coupled components: the dense form is the whole kernel's
+    eigendecomposition), the local form forced: the same length and rho within a step of the
+    grid chosen, the same rows rejected (the three blunders), the blunders' scores within 10 %
+    and the median row's within 15 % of the dense form's (measured: 1-7 % and 9 %; ordinary
+    rows scatter more, 10th-90th percentile 0.61-1.96). Catches the held-out block not first
+    in its neighbourhood (another configuration scored in its place), a neighbourhood without
+    its configurations' other rows, the blocks' [H^-1]_BB taken from the wrong rows."""
+    rows, (s_dense, k, b_dense), (s_local, _, b_local) = smr_medium
+    assert b_local.length == b_dense.length
+    assert b_local.rho is not None and b_dense.rho is not None
+    assert abs(np.log10(b_local.rho / b_dense.rho)) <= 0.51
+    assert _rejected(rows, s_local, k) == _rejected(rows, s_dense, k) == {5, 52, 200}
+    np.testing.assert_allclose(s_local[[5, 52, 200]], s_dense[[5, 52, 200]], rtol=0.10)
+    assert abs(np.median(s_local / s_dense) - 1) < 0.15
+
+
+def test_smr_rows_take_the_local_form_beyond_the_threshold(monkeypatch):
+    """Configurations of several rows: the dense form up to EXACT_UP_TO (to 1e-12), the local
+    one beyond (the dense form of 1,000 configurations of three SMRs is an eigendecomposition
+    of 9,000 measurements per length). Catches the local form kept to one-row campaigns."""
+    monkeypatch.setattr(scores, "EXACT_UP_TO", 30)
+    rows = _smr_rows(30, 0.3, {4: 2.0}, seed=2)
+    np.testing.assert_allclose(neighbour_scores(rows)[0], neighbour_scores(rows, local=False)[0],
+                               rtol=1e-12, atol=0)  # fmt: skip
+    more = _smr_rows(31, 0.3, {4: 2.0}, seed=2)
+    calls = []
+    real = scores._block_scores
+    monkeypatch.setattr(scores, "_block_scores", lambda *a: calls.append(1) or real(*a))
+    neighbour_scores(more)
+    assert calls == [1]

@@ -6,6 +6,8 @@ configurations)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from calib.fit.residual import (
@@ -29,6 +31,11 @@ EXACT_UP_TO = 500
 NEIGHBOURS = 48
 CHOICE_SAMPLE = 250
 LOCAL_BATCH = 1000  # held-out configurations per batch of local systems (memory)
+# configurations of several rows (`_LocalBlocks`): the nearest configurations whose whole
+# measurements make at most this many (16 configurations of 3 SMRs), at least 2; batches of
+# LOCAL_BLOCK_BATCH systems (each LOCAL_MEASUREMENTS^2 doubles, 166 KB)
+LOCAL_MEASUREMENTS = 144
+LOCAL_BLOCK_BATCH = 200
 
 
 # --- scores for the outlier rejection ---------------------------------------------------------
@@ -45,20 +52,21 @@ def neighbour_scores(
     grows smoothly along a sweep is predicted by its neighbours or, at a sweep's end, uncertain;
     a blunder among close neighbours is neither.
 
-    local: each configuration's scores from its NEIGHBOURS nearest configurations (`_Local`,
-    l and rho chosen on CHOICE_SAMPLE of them) instead of all; default: beyond EXACT_UP_TO
-    configurations, when each is one row measuring each component once (the dense form costs
-    the cube of the configurations). Otherwise exact."""
+    local: each configuration's scores from its nearest configurations instead of all, l and
+    rho chosen on CHOICE_SAMPLE of them: when each configuration is one row measuring each
+    component once, its NEIGHBOURS nearest, each component alone (`_Local`); otherwise (several
+    rows of one configuration: SMRs, whose lever arms couple the components; repeated
+    configurations) the whole measurements of as many nearest configurations as make
+    LOCAL_MEASUREMENTS (`_LocalBlocks`). Default: beyond EXACT_UP_TO configurations (the dense
+    form costs the cube of the configurations). Otherwise exact."""
     w = _Whitened(rows)
     k_row = np.zeros(w.n_rows, dtype=int)
     np.add.at(k_row, w.row, 1)
     one_row = w.separable and len(w.centres) == w.n_rows
     if local is None:
-        local = one_row and len(w.centres) > EXACT_UP_TO
+        local = len(w.centres) > EXACT_UP_TO
     if local:
-        if not one_row:
-            raise ValueError("the local neighbour scores need one row per configuration")
-        return _local_scores(w, k_row)
+        return _local_scores(w, k_row) if one_row else _block_scores(w, k_row)
     best, _ = choose(w, robust=True)
     if best.length is None:  # no smooth part: the raw residuals
         s2 = np.zeros(w.n_rows)
@@ -287,3 +295,113 @@ def _local_scores(w: _Whitened, k_row: np.ndarray) -> tuple[np.ndarray, np.ndarr
     hh = np.ones_like(w.z)
     alpha[m], hh[m] = a[:, 0], h[:, 0]
     return _mahalanobis(w, alpha, [hh[B] for B in w.blocks], one_row=True), k_row, best
+
+
+# --- the local form for configurations of several rows ------------------------------------------
+
+
+class _LocalBlocks:
+    """Each configuration held out of the regression on its nearest configurations (itself
+    first; as many as keep the local system within LOCAL_MEASUREMENTS whitened measurements),
+    every measurement of each: the dense form's [H^-1]_BB and (H^-1 z)_B of the held-out block
+    B, with H the local kernel plus rho. For rows whose components are coupled (SMRs: their
+    lever arms turn the correction's rotation into positions) or repeated in a configuration,
+    where `_Local`'s component-by-component systems do not apply."""
+
+    def __init__(self, w: _Whitened) -> None:
+        from scipy.spatial import cKDTree
+
+        self.w = w
+        self.X = _embedding(w.centres)
+        self.sizes = np.array([len(b) for b in w.blocks])
+        n_cfg = len(self.X)
+        k = int(min(n_cfg, max(2, min(NEIGHBOURS, LOCAL_MEASUREMENTS // int(self.sizes.max())))))
+        d, nb = cKDTree(self.X).query(self.X, k=k)
+        d, nb = np.asarray(d).reshape(n_cfg, k), np.asarray(nb).reshape(n_cfg, k)
+        self.nearest = d[:, 1] if k > 1 else np.full(n_cfg, np.inf)
+        self.nb = _self_first(nb)
+
+    def systems(
+        self, held: np.ndarray, length: float
+    ) -> Iterator[tuple[np.ndarray, int, np.ndarray, np.ndarray]]:
+        """Batches of the configurations `held` whose blocks have one size s: those
+        configurations (b,), s, the measurements of each local system idx (b, L) (the held
+        block first, -1 padding) and its kernel K (b, L, L) (zero at the padding)."""
+        w = self.w
+        for s in np.unique(self.sizes[held]):
+            of_size = held[self.sizes[held] == s]
+            for start in range(0, len(of_size), LOCAL_BLOCK_BATCH):
+                cfg = of_size[start : start + LOCAL_BLOCK_BATCH]
+                parts = [np.concatenate([w.blocks[c] for c in row]) for row in self.nb[cfg]]
+                idx = np.full((len(cfg), max(len(p) for p in parts)), -1)
+                for i, p in enumerate(parts):
+                    idx[i, : len(p)] = p
+                valid = idx >= 0
+                safe = np.where(valid, idx, 0)
+                Xg = self.X[w.g[safe]]
+                d2 = np.maximum(2.0 * w.centres.shape[1] - 2.0 * Xg @ Xg.transpose(0, 2, 1), 0.0)
+                Pm = w.P[safe] * valid[..., None]
+                K = np.exp(-d2 / (2 * length**2)) * (Pm @ Pm.transpose(0, 2, 1))
+                yield cfg, int(s), idx, K
+
+
+def _choose_blocks(w: _Whitened, local: _LocalBlocks, seed: int = 0) -> Choice:
+    """`_choose_local` for configurations of several rows (`_LocalBlocks`): the median held-out
+    row error of CHOICE_SAMPLE configurations (a fixed seed), each candidate's from one
+    eigendecomposition per local system and length, the MIN_GAIN rule."""
+    n_cfg = len(w.centres)
+    held = np.arange(n_cfg)
+    if n_cfg > CHOICE_SAMPLE:
+        held = np.sort(np.random.default_rng(seed).choice(n_cfg, CHOICE_SAMPLE, replace=False))
+    in_held = np.isin(w.g, held)
+    rows = np.unique(w.row[in_held])
+
+    def median_row_error(e: np.ndarray) -> float:
+        return float(np.median(_row_errors(w, np.where(in_held, e, 0.0))[rows]))
+
+    none = Choice(None, None, median_row_error(w.z))
+    best = none
+    for length in LENGTHS:
+        t = taper(local.nearest / length)
+        e = np.zeros((len(RHOS), len(w.z)))
+        for cfg, s, idx, K in local.systems(held, length):
+            lam, U = np.linalg.eigh(K)
+            lam = np.maximum(lam, 0.0)
+            Uz = np.einsum("blj,bl->bj", U, np.where(idx >= 0, w.z[idx], 0.0))
+            UB = U[:, :s, :]
+            zB = w.z[idx[:, :s]]
+            for r, rho in enumerate(RHOS):
+                inv = 1.0 / (lam + rho)
+                aB = np.einsum("bsj,bj->bs", UB, inv * Uz)
+                HB = (UB * inv[:, None, :]) @ UB.transpose(0, 2, 1)
+                eB = np.linalg.solve(HB, aB[..., None])[..., 0]
+                e[r, idx[:, :s]] = zB - t[cfg][:, None] * (zB - eB)
+        for r, rho in enumerate(RHOS):
+            score = median_row_error(e[r])
+            if score < best.score:
+                best = Choice(length, rho, score)
+    return none if best.score > (1.0 - MIN_GAIN) * none.score else best
+
+
+def _block_scores(w: _Whitened, k_row: np.ndarray) -> tuple[np.ndarray, np.ndarray, Choice]:
+    """`neighbour_scores` in the local form of configurations of several rows (`_LocalBlocks`):
+    each block's (H^-1 z)_B and [H^-1]_BB from its local system, scored as the dense form's
+    (`_mahalanobis`)."""
+    local = _LocalBlocks(w)
+    best = _choose_blocks(w, local)
+    if best.length is None or best.rho is None:  # no smooth part: the raw residuals
+        s2 = np.zeros(w.n_rows)
+        np.add.at(s2, w.row, w.z**2)
+        return s2, k_row, best
+    alpha = np.zeros_like(w.z)
+    hinv: list[np.ndarray] = [np.empty((0, 0))] * len(w.centres)
+    for cfg, s, idx, K in local.systems(np.arange(len(w.centres)), best.length):
+        H = K + best.rho * np.eye(K.shape[1])
+        rhs = np.zeros((len(cfg), K.shape[1], s + 1))
+        rhs[:, :, 0] = np.where(idx >= 0, w.z[idx], 0.0)
+        rhs[:, np.arange(s), np.arange(s) + 1] = 1.0
+        x = np.linalg.solve(H, rhs)
+        alpha[idx[:, :s]] = x[:, :s, 0]
+        for j, c in enumerate(cfg):
+            hinv[c] = 0.5 * (x[j, :s, 1:] + x[j, :s, 1:].T)
+    return _mahalanobis(w, alpha, hinv), k_row, best
