@@ -4,11 +4,28 @@ the model lacks (sub-millimetre, in the joints: what makes the neighbour regress
 correction), under the default rejection (`neighbours`), `misfit`, and none, by pose count;
 each as a ratio to the fit without rejection in the same run.
 
+`--quick` (what `make bench` runs, under a minute on a quiet machine) instead measures, side
+by side in one run, what issue 29 states:
+
+- the issue's baseline, Model 1 on 1,000 poses with 10 rejected (47 ms with rejection against
+  10.7 ms without, 0.71x scipy): the fit with `misfit` rejection, with `neighbours`, without,
+  scipy's least_squares given the same Jacobian (no rejection: it has none), and one refit of
+  the rows kept from the nominal robot (how the rejection refitted before) against from the
+  last fit (how it refits);
+- the neighbour scores of configurations of three SMRs: the dense form against the local one
+  (`_LocalBlocks`) at 200 configurations, the local one alone at 1,000 (the dense form there
+  is an eigendecomposition of 9,000 measurements per length);
+- `crossvalidate` with every fold from the nominal robot (before) against from the fit of every
+  row (now), on the real FANUC campaign (6 folds; when its copy is on the machine) and a
+  simulated narrow one (tests/narrow.py): CPU time, iterations, the largest difference of the
+  folds' held-out means.
+
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_rejection.py [--sizes 250,500,1000,2000]
                                    [--skip-neighbours-above N] [--out FILE.json]
+    python benchmarks/bench_rejection.py --quick [--out benchmarks/results/bench_rejection.json]
 
 CPU time (time.process_time) so a busy machine inflates it less than wall time; the load
-average is printed beside the numbers.
+average and date are printed beside the numbers.
 """
 
 from __future__ import annotations
@@ -53,8 +70,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="250,500,1000,2000")
     ap.add_argument("--skip-neighbours-above", type=int, default=10**9)
+    ap.add_argument("--quick", action="store_true", help="issue 29's rows (make bench)")
     ap.add_argument("--out")
     args = ap.parse_args()
+    if args.quick:
+        from bench_rejection_quick import quick  # benchmarks/bench_rejection_quick.py
+
+        quick(args.out or "benchmarks/results/bench_rejection.json")
+        return
     identify(*blundered(100)[:4])  # warm up
     rows = []
     print(
