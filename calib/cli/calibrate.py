@@ -54,8 +54,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     data = _checked_rows(data, robot, model)
     cal, found = calibrate_dataset(model, data, _fit_options(args), _bounds(args, robot))
     from calib.fit.guard import plain_fits, range_doubts
+    from calib.fit.warm_start import start_of
 
-    plain = plain_fits(model, data, _fit_options(args), _bounds(args, robot))
+    # the fits without each option start from this one (calib.fit.warm_start)
+    plain = plain_fits(model, data, _fit_options(args), _bounds(args, robot), start_of(cal))
     found = [*found, *range_doubts(cal, plain, data.q)]
     if args.strict:
         refuse_doubtful(found)
