@@ -79,6 +79,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_equilibrium.py
 	$(BIN)/python benchmarks/bench_compensate.py --quick
 	$(BIN)/python benchmarks/bench_pose_selection.py --quick
+	$(BIN)/python benchmarks/bench_rejection.py --quick
 	$(BIN)/python benchmarks/bench_env.py
 	$(BIN)/python benchmarks/measure_testbed.py
 	$(BIN)/python benchmarks/bench_startup.py

@@ -635,8 +635,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/crossvalidation.py",
-                "cal, found = calibrate_dataset(model, train, options, bounds)",
-                "cal, found = calibrate_dataset(model, train, FitOptions(), bounds)",
+                "cal, found = calibrate_dataset(model, train, replace(options, start=start), "
+                "bounds)",
+                "cal, found = calibrate_dataset(model, train, replace(FitOptions(), start=start), "
+                "bounds)",
             ),
         ),
         ("tests/test_crossvalidate.py",),
@@ -839,8 +841,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/crossvalidation.py",
-                "        cal, found = calibrate_dataset(model, train, options, bounds)\n",
-                "        cal, found = calibrate_dataset(model, train, options, bounds)\n"
+                "        cal, found = calibrate_dataset(model, train, replace(options, "
+                "start=start), bounds)\n",
+                "        cal, found = calibrate_dataset(model, train, replace(options, "
+                "start=start), bounds)\n"
                 "        from calib.fit.fit_dataset import with_correction\n"
                 "        if cal.correction is not None:\n"
                 "            cal = with_correction(cal, data, options)\n",
@@ -908,8 +912,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/residual_scores.py",
-                "        local = one_row and len(w.centres) > EXACT_UP_TO",
-                "        local = one_row and len(w.centres) > 10",
+                "        local = len(w.centres) > EXACT_UP_TO",
+                "        local = len(w.centres) > 10",
             ),
         ),
         ("tests/test_rejection_scale.py::test_the_dense_form_is_kept_up_to_the_threshold",),

@@ -146,7 +146,9 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
     means and the largest of their maxima. Catches fit options not passed on, another fit
     than calibrate's, a baseline registered on all rows (some 10 % off on such data) or on
     the held-out ones, and the pooled maximum as a mean of maxima (the worst residual
-    understated)."""
+    understated). The fold's fit starts from the fit of every row, calibrate's from the
+    nominal robot (calib.fit.warm_start): the same minimum, each reached within the fit's
+    tolerance, so they agree to 1e-5 rather than to the last digits (measured 3e-7)."""
     data = _campaign(tmp_path / "probe.csv", robot, n=24, smrs=False, noise_mm=0.03)
     flags = ["--model", "serial", "--noise-mm", "0.03", "--noise-deg", "0.006"]
     status, result, err = _run(capsys, str(data), *flags, "--folds", "3", "--seed", "5")
@@ -167,7 +169,7 @@ def test_a_fold_equals_calibrate_and_evaluate_by_hand(tmp_path, robot, capsys):
         hand = json.loads(capsys.readouterr().out)
         for what in ("position_mm", "orientation_deg"):
             for stat in ("mean", "max"):
-                assert fold[key][what][stat] == pytest.approx(hand[what][stat], rel=1e-7)
+                assert fold[key][what][stat] == pytest.approx(hand[what][stat], rel=1e-5)
     # the baseline by hand: the nominal robot, base and tool registered on the training rows
     ds = read_dataset(tmp_path / "split.csv", robot.joint_columns)
     train, test = ds.split("calibration"), ds.split("validation")
@@ -349,7 +351,11 @@ def test_the_ur10e_walkthroughs_five_folds_by_hand(tmp_path, capsys):
     numbers (docs/real-data/ur10-figaroh.md: per-fold held-out means 4.08, 3.48, 3.96, 2.19,
     5.96 mm; pooled 3.92 / 9.34 mm calibrated, 4.41 / 7.53 mm the registered nominal).
     Catches folds dealt otherwise than documented, a baseline other than the registration on
-    the training rows."""
+    the training rows. The folds start from the fit of every row, the hand-made ones from the
+    nominal robot: both stop within the fit's tolerance of one minimum, which for 18-19 poses
+    of millimetre noise and 30 parameters (a step of a thousandth of a std moves a held-out
+    mean by millimetres' thousandths) leaves fold 1 at 4.0719 mm against 4.0760 from nominal
+    and 4.0788 at the minimum: 0.01 mm."""
     from tests.test_ur10e import _convert
 
     data = _convert(tmp_path)
@@ -361,7 +367,7 @@ def test_the_ur10e_walkthroughs_five_folds_by_hand(tmp_path, capsys):
     assert status == 0
     assert result["fold_results"][0]["configurations"] == ["1", "6", "11", "16", "21"]
     means = [f["held_out"]["position_mm"]["mean"] for f in result["fold_results"]]
-    assert means == pytest.approx([4.08, 3.48, 3.96, 2.19, 5.96], abs=0.006)
+    assert means == pytest.approx([4.08, 3.48, 3.96, 2.19, 5.96], abs=0.01)
     pooled = result["pooled"]
     assert pooled["held_out"]["position_mm"]["mean"] == pytest.approx(3.92, abs=0.006)
     assert pooled["held_out"]["position_mm"]["max"] == pytest.approx(9.34, abs=0.006)

@@ -27,12 +27,17 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.calibration import Calibration
 from calib.fit.evaluation import pose_error_stats, public_stats
-from calib.fit.fit_dataset import calibrate_dataset, registered_nominal_dataset
+from calib.fit.fit_dataset import (
+    _keywords,
+    calibrate_dataset,
+    identify_dataset,
+    registered_nominal_dataset,
+)
 from calib.fit.guard import held_out_doubts, plain_fits
 from calib.fit.identify import FitOptions
 from calib.fit.models import Model
 from calib.fit.target_files import TARGET_COLUMN, configuration_keys
-from calib.fit.warm_start import Start, full_start, start_of
+from calib.fit.warm_start import Start, start_of
 from calib.robot.transforms import rotvec_from_matrix
 
 
@@ -329,6 +334,18 @@ def _correction_fields(cal: Calibration, test: Any) -> dict[str, Any]:
     learned = len(np.unique(np.round(cal.correction.rows.q, 12), axis=0))
     return {"correction": correction_text(cal.correction), "outside": outside,
             "learned_from": learned}  # fmt: skip
+
+
+def full_start(model: Any, data: Any, options: Any) -> Start | None:
+    """The Start at the fit of every row of `data` (calib.fit.fit_dataset, `options` without
+    outlier rejection: a starting point, not a result); None when that fit fails (then every
+    fold starts from the nominal robot, as without a start)."""
+    plain = replace(options, robust=False, start=None)
+    try:
+        cal = identify_dataset(model, data, **_keywords(plain))
+    except CalibError:
+        return None
+    return start_of(cal)
 
 
 # --- all folds --------------------------------------------------------------------------------

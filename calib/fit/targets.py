@@ -409,7 +409,7 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
     if options.start is not None:  # from another fit's solution (calib.fit.warm_start)
         from calib.fit.warm_start import warm_problem
 
-        problem, x, dropped = warm_problem(problem, options.start)
+        problem, x, dropped = warm_problem(problem, options.start, restricted)
         options = replace(options, start=None)
     n_par = len(problem.names)
     if n_meas < n_par:

@@ -5,7 +5,8 @@ one campaign, and each fold refits again for its guard (calib.fit.guard.plain_fi
 without each option) and without its outlier rejection. Each of those fits is the problem a
 fit from the nominal robot solves (the same rows, frames registered on them, parameters,
 prior), started elsewhere: the folds from the fit of every row (`full_start`, fitted once),
-a fold's refits from the fold's own fit (`start_of`). Only the path to the minimum changes.
+a fold's refits from the fold's own fit (`start_of`; the fit of every row is
+calib.fit.crossvalidation.full_start). Only the path to the minimum changes.
 
 A `Start` holds values by parameter name (the model's and, for a file of targets, the free
 target offsets `<target>_x` and each further 6-DoF probe's rotation), and the parameters left
@@ -22,12 +23,11 @@ base and tool parameters start from the other fit's corrections of nearly the sa
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-
-from calib.errors import CalibError
 
 
 @dataclass(frozen=True)
@@ -57,20 +57,6 @@ def start_of(cal: Any) -> Start:
     return Start(values, tuple(cal.dropped), rotations)
 
 
-def full_start(model: Any, data: Any, options: Any) -> Start | None:
-    """The Start at the fit of every row of `data` (calib.fit.fit_dataset, `options` without
-    outlier rejection: a starting point, not a result); None when that fit fails (then every
-    fold starts from the nominal robot, as without a start)."""
-    from calib.fit.fit_dataset import _keywords, identify_dataset
-
-    plain = replace(options, robust=False, start=None)
-    try:
-        cal = identify_dataset(model, data, **_keywords(plain))
-    except CalibError:
-        return None
-    return start_of(cal)
-
-
 def applied(model: Any, options: Any) -> tuple[Any, Any, tuple[tuple[str, str], ...]]:
     """For calib.fit.identify.fit: the model restricted to the start's parameters (those it
     dropped left out), the options starting there (x0; `start` cleared), and the dropped
@@ -87,11 +73,13 @@ def applied(model: Any, options: Any) -> tuple[Any, Any, tuple[tuple[str, str], 
     return model, replace(options, start=None, x0=x0), dropped
 
 
-def warm_problem(problem: Any, start: Start) -> tuple[Any, np.ndarray, dict[str, str]]:
+def warm_problem(
+    problem: Any, start: Start, restricted: Callable[[Any, tuple[str, ...]], Any]
+) -> tuple[Any, np.ndarray, dict[str, str]]:
     """For calib.fit.targets: its `problem` (registered on its rows, as from the nominal
-    robot) restricted to the parameters the start did not drop, the start vector (a rotation
-    parameter d_t from the start's rotation R_t = exp(d_t) R0_t) and the dropped parameters."""
-    from calib.fit.targets import restricted
+    robot) restricted (`restricted(problem, kept names)`) to the parameters the start did not
+    drop, the start vector (a rotation parameter d_t from the start's rotation R_t =
+    exp(d_t) R0_t) and the dropped parameters."""
     from calib.robot.transforms import rotvec_from_matrix
 
     dropped = {n: r for n, r in start.dropped if n in problem.names}
