@@ -636,8 +636,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/crossvalidation.py",
-                "cal, found = calibrate_dataset(model, train, options, bounds)",
-                "cal, found = calibrate_dataset(model, train, FitOptions(), bounds)",
+                "cal, found = calibrate_dataset(model, train, replace(options, start=start), "
+                "bounds)",
+                "cal, found = calibrate_dataset(model, train, replace(FitOptions(), start=start), "
+                "bounds)",
             ),
         ),
         ("tests/test_crossvalidate.py",),
@@ -840,8 +842,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/crossvalidation.py",
-                "        cal, found = calibrate_dataset(model, train, options, bounds)\n",
-                "        cal, found = calibrate_dataset(model, train, options, bounds)\n"
+                "        cal, found = calibrate_dataset(model, train, replace(options, "
+                "start=start), bounds)\n",
+                "        cal, found = calibrate_dataset(model, train, replace(options, "
+                "start=start), bounds)\n"
                 "        from calib.fit.fit_dataset import with_correction\n"
                 "        if cal.correction is not None:\n"
                 "            cal = with_correction(cal, data, options)\n",
@@ -909,8 +913,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/residual_scores.py",
-                "        local = one_row and len(w.centres) > EXACT_UP_TO",
-                "        local = one_row and len(w.centres) > 10",
+                "        local = len(w.centres) > EXACT_UP_TO",
+                "        local = len(w.centres) > 10",
             ),
         ),
         ("tests/test_rejection_scale.py::test_the_dense_form_is_kept_up_to_the_threshold",),
@@ -2586,6 +2590,119 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_chunked_evaluate.py",),
+    ),
+    # issue 29: warm starts (calib/fit/warm_start.py)
+    Mutation(
+        "rejection-refit-from-nominal",
+        "each refit of the outlier rejection starts again from the nominal robot (slower)",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "start = replace(options, base_T=c.base_T, tool_T=c.tool_T, x0=c.x)",
+                "start = replace(options, base_T=c.base_T, tool_T=c.tool_T)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "rejection-refit-of-targets-from-nominal",
+        "each refit of a file of targets' rejection starts again from the registered nominal",
+        (
+            Edit(
+                "calib/fit/targets.py",
+                "new = _fit(replace(f.problem, rows=rows.subset(kept)), f.x, options, drop)",
+                "new = _fit(replace(f.problem, rows=rows.subset(kept)), f.problem.start(), "
+                "options, drop)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "crossvalidate-folds-cold",
+        "every cross-validation fold starts from the nominal robot, not the fit of every row",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "start = full_start(model, data, options) if warm else None",
+                "start = None",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "warm-start-frames-registered-at-the-start",
+        "a warm-started fit registers its frames at the start vector: with the prior another "
+        "problem, the folds' held-out errors move",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if options.base_T is None or options.tool_T is None:  # registered as "
+                "from nominal",
+                "        if False:",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "guard-plain-fits-cold",
+        "a fold's fits without each option (the guard) start from the nominal robot",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "guard = _guard(cal, model, train, test, options, bounds, own)",
+                "guard = _guard(cal, model, train, test, options, bounds, None)",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "without-rejection-refit-cold",
+        "a fold's fit without rejection starts from the nominal robot",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "without_rejection=_without_rejection(cal, model, train, test, options, bounds, "
+                "own),",
+                "without_rejection=_without_rejection(cal, model, train, test, options, bounds),",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "warm-start-dropped-not-named",
+        "a fold fitted without the full fit's unidentifiable parameters does not name them",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if dropped:\n            cal = replace(cal, dropped=",
+                "        if False:\n            cal = replace(cal, dropped=",
+            ),
+        ),
+        ("tests/test_warm_start.py",),
+    ),
+    Mutation(
+        "local-blocks-held-out-block-last",
+        "the local scores of SMR rows hold out another configuration than the one scored",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        self.nb = _self_first(nb)",
+                "        self.nb = _self_first(nb)[:, ::-1]",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
+    ),
+    Mutation(
+        "local-blocks-never-by-default",
+        "SMR campaigns beyond EXACT_UP_TO configurations keep the cubic dense scores",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        local = len(w.centres) > EXACT_UP_TO",
+                "        local = one_row and len(w.centres) > EXACT_UP_TO",
+            ),
+        ),
+        ("tests/test_rejection_scale.py",),
     ),
     # --- review 3 (independent review of code added on 2026-12-22/23) ---------------------------
     Mutation(
