@@ -19,6 +19,7 @@ from calib.robot.description import KINDS, Robot
 from testbed.simulate_options import PRESETS
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+OUT_OF_PLANE = ("d", "alpha", "beta")  # a planar loop's link: what its plane does not hold
 
 
 class TestbedError(CalibError):
@@ -29,7 +30,12 @@ class TestbedError(CalibError):
 
 
 def parameter_names(robot: Robot) -> tuple[str, ...]:
-    """Every parameter a true robot can carry an error in, base first, in chain order."""
+    """Every parameter a true robot can carry an error in, base first, in chain order (a
+    robot with `[[loops]]`: every link of its tree, `calib.robot.double_loop`)."""
+    if robot.has_double_loop:
+        from calib.robot.double_loop import double_loop_structure
+
+        return double_loop_structure(robot).candidates
     names = [f"{k}_0" for k in BASE_KINDS]
     for link in robot.all_link_names(tool=True):
         names += [f"{k}_{link}" for k in KINDS]
@@ -55,9 +61,15 @@ def check_errors(robot: Robot, errors: Mapping[str, float], where: str = "error 
     return out
 
 
-def _loop_links(robot: Robot) -> tuple[str, ...]:
+def loop_links(robot: Robot) -> tuple[str, ...]:
+    """The links of every loop: the parallelogram's, then each of `[[loops]]`'."""
     p = robot.parallelogram
-    return () if p is None else (p.upper_arm, p.crank, p.coupler, p.lever)
+    if p is None:
+        return ()
+    out = [p.upper_arm, p.crank, p.coupler, p.lever]
+    for lp in robot.extra_loops:
+        out += [n for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever) if n not in out]
+    return tuple(out)
 
 
 def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3) -> dict:
@@ -100,7 +112,7 @@ def realistic_errors(robot: Robot, rng: np.random.Generator) -> dict:
     chain, upper arm, tool frame 7) except the thetas of passive links."""
     s = REALISTIC_SIGMA
     passive = {lk.name for lk in robot.links if lk.joint == "passive"}
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     tool = robot.tool_link.name
     out: dict[str, float] = {}
     for kind in BASE_KINDS:
@@ -180,11 +192,11 @@ def double_loop_errors(robot: Robot, rng: np.random.Generator) -> dict[str, floa
 def planar_loop_only(robot: Robot, errors: Mapping[str, float]) -> dict:
     """The same error set with the out-of-plane errors (d, alpha, beta) of the loop links
     removed: what the paper's planar closure describes exactly."""
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     out = {}
     for name, v in errors.items():
         kind, _, link = name.rpartition("_")
-        if link in loop and kind in ("d", "alpha", "beta"):
+        if link in loop and kind in OUT_OF_PLANE:
             continue
         out[name] = v
     return out
