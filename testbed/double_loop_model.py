@@ -90,8 +90,10 @@ def build_double_loop_twin(
     *,
     gravity: bool = False,
     tool_T: np.ndarray | None = None,
+    payload_kg: float = PROBE_KG,
 ) -> DoubleLoopTwin:
-    """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names)."""
+    """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names);
+    payload_kg: the probe's mass (with its bracket) at the probe frame."""
     s = double_loop_structure(robot, base=True, tool=True)
     e = _check(s, errors or {})
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
@@ -144,7 +146,7 @@ def build_double_loop_twin(
     flange.add_site(name="flange_site")
     probe = flange.add_body(name="probe", **_pose(tool))
     probe.add_site(name="probe_site")
-    probe.mass, probe.ipos, probe.inertia = PROBE_KG, [0, 0, 0], [0.01, 0.01, 0.01]
+    probe.mass, probe.ipos, probe.inertia = payload_kg, [0, 0, 0], [0.01, 0.01, 0.01]
     probe.explicitinertial = True
     sites = []
     for lp in s.loops:
@@ -169,13 +171,17 @@ def build_double_loop_twin(
 
 
 def closed_poses(
-    twin: DoubleLoopTwin, q: np.ndarray, tol: float = 1e-13, max_iter: int = 30
+    twin: DoubleLoopTwin,
+    q: np.ndarray,
+    tol: float = 1e-13,
+    max_iter: int = 30,
+    info: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The probe poses (N, 4, 4) [m] of the twin at controller joints q (N, n) with every loop
     closed by MuJoCo's own kinematics (no gravity, no statics), and each pose's largest closure
     residual (N,) [m]. Newton (least squares: a planar loop's connect has a redundant row) on
     the passive hinges, from the nominal loops' angles; TestbedError when a pose does not
-    close."""
+    close. info: a dict to receive each pose's `qpos` (N, nq) and Newton `iterations` (N,)."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -189,6 +195,7 @@ def closed_poses(
     probe = m.site("probe_site").id
     out = np.empty((q.shape[0], 4, 4))
     worst = np.empty(q.shape[0])
+    qpos, its = np.empty((q.shape[0], m.nq)), np.zeros(q.shape[0], int)
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
@@ -196,7 +203,7 @@ def closed_poses(
         d.qpos[qp] = [
             nominal[j.removeprefix("joint_")][i] - th for j, th in zip(twin.passive, theta)
         ]
-        for _ in range(max_iter):
+        for its[i] in range(max_iter):
             mujoco.mj_kinematics(m, d)
             r = np.concatenate([d.site_xpos[b] - d.site_xpos[a] for a, b in site_ids])
             worst[i] = float(np.abs(r).max())
@@ -212,17 +219,25 @@ def closed_poses(
             d.qpos[qp] += step
         if worst[i] >= tol:
             raise TestbedError(f"pose {i}: the twin's loops do not close ({worst[i]:.3g} m)")
+        qpos[i] = d.qpos
         T = np.eye(4)
         T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
+    if info is not None:
+        info.update(qpos=qpos, iterations=its)
     return out, worst
 
 
 def static_poses(
-    twin: DoubleLoopTwin, q: np.ndarray, force_tol: float = 1e-6, max_iter: int = 60,
-    *, qpos_out: list[np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    twin: DoubleLoopTwin,
+    q: np.ndarray,
+    force_tol: float = 1e-6,
+    max_iter: int = 60,
+    *,
+    qpos_out: list[np.ndarray] | None = None,
+    info: dict[str, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
     (N, n) under the twin's gravity, and the deflections (N, 2) [rad] of its springs from
     their commands. Axes 1 and 4 are held; the springs and the passive hinges are free; the
@@ -231,7 +246,8 @@ def static_poses(
     (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
     convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
     converge. qpos_out: a list that receives the MuJoCo joint values (N, nq) at equilibrium
-    (for a recording's robot)."""
+    (for a recording's robot); info: a dict to receive each pose's `qpos` (N, nq), Newton
+    `iterations` (N,), in-plane `closure` residual (N,) [m] and `force` residual (N,) [Nm]."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
@@ -252,7 +268,8 @@ def static_poses(
     deflection = np.empty((q.shape[0], len(twin.springs)))
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     bias = np.zeros(m.nv)
-    qpos = np.empty((q.shape[0], m.nq))
+    qpos, its = np.empty((q.shape[0], m.nq)), np.zeros(q.shape[0], int)
+    closure, force = np.empty(q.shape[0]), np.empty(q.shape[0])
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
         d.qpos[qa] = v[i]
@@ -260,7 +277,7 @@ def static_poses(
                                          for j, th in zip(twin.passive, theta)]  # fmt: skip
         x_cmd = d.qpos[fq].copy()
         lam = np.zeros(nc)
-        for _ in range(max_iter):
+        for its[i] in range(max_iter):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             E = twin.plane @ d.xmat[body1].reshape(3, 3).T  # frame 1's x, y in the world
@@ -273,7 +290,8 @@ def static_poses(
             C = np.vstack(rows)
             mujoco.mj_rne(m, d, 0, bias)
             f = -bias[fd] - K * (d.qpos[fq] - x_cmd) + C.T @ lam
-            if np.abs(r).max() < 1e-13 and np.abs(f).max() < force_tol:
+            closure[i], force[i] = np.abs(r).max(), np.abs(f).max()
+            if closure[i] < 1e-13 and force[i] < force_tol:
                 break
             A = np.block([[-np.diag(K), C.T], [C, np.zeros((nc, nc))]])
             step = np.linalg.solve(A, -np.concatenate([f, r]))
@@ -287,6 +305,8 @@ def static_poses(
         T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
         T[:3, 3] = d.site_xpos[probe]
         out[i] = T
+    if info is not None:
+        info.update(qpos=qpos, iterations=its, closure=closure, force=force)
     if qpos_out is not None:
         qpos_out.append(qpos)
     return out, deflection

@@ -50,7 +50,11 @@ from calib.fit.gauss_newton import (
     iterate,
 )
 from calib.fit.identifiability import analyse_matrix
-from calib.fit.identify import FitOptions, independent_columns, tool_rotation_parameters
+from calib.fit.identify import (
+    FitOptions,
+    independent_columns,
+    tool_rotation_parameters,
+)
 from calib.fit.models import Model
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
 from calib.fit.rigid import pose_residuals
@@ -340,17 +344,29 @@ def identify_targets(
 
 def fit_rows(model: Model, rows: Rows, options: FitOptions) -> Calibration:
     """identify_targets with FitOptions (their sigma_pos, sigma_rot and chunk do not apply:
-    each row has its own sigma). Raises CalibError for a starting x0, which it does not take."""
+    each row has its own sigma). Raises CalibError for a starting x0, which it does not take
+    (`options.start`, a calib.fit.warm_start.Start, starts it elsewhere)."""
     if options.x0 is not None:
         raise CalibError("x0 does not apply to a fit of targets (it starts at the nominal robot)")
     with one_blas_thread():
         return _identify_targets(model, rows, options)
 
 
+def restricted(problem: _Problem, kept: tuple[str, ...]) -> _Problem:
+    """The problem with only the parameters and offset components `kept`."""
+    return _keep(problem, kept)[0]
+
+
 def _start(
-    model: Model, rows: Rows, base_T: np.ndarray | None, tool_T: np.ndarray | None
+    model: Model,
+    rows: Rows,
+    base_T: np.ndarray | None,
+    tool_T: np.ndarray | None,
+    tool_position: np.ndarray | None = None,
 ) -> _Problem:
-    """The registration and gauge: a problem at the nominal parameters."""
+    """The registration and gauge: a problem at the nominal parameters (tool_position: the
+    probe frame's known origin in the flange frame, FitOptions.tool_position: the gauge's
+    frame, the first 6-DoF probe's or the first SMR's, is moved there)."""
     x0 = np.zeros(len(model.parameters))
     try:
         flange = model.evaluate(rows.q, x0).poses
@@ -358,7 +374,13 @@ def _start(
         if exc.pose is not None and 0 <= exc.pose < len(rows.labels):
             raise exc.named(rows.labels[exc.pose]) from None
         raise
-    B, u = register_targets(flange, rows)
+    known = None
+    if tool_T is not None:
+        tool_position = np.asarray(tool_T, dtype=float)[:3, 3]
+    if tool_position is not None and model.structure.tool:
+        six = orientation_targets(rows)  # the gauge's frame: the first 6-DoF probe, or smr 0
+        known = (six[0] if six else 0, np.asarray(tool_position, dtype=float).reshape(3))
+    B, u = register_targets(flange, rows, known=known)
     gauge = choose_gauge(rows, u)
     R_probe = None
     if gauge.kind == "probe":
@@ -397,7 +419,14 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
     """The stages: registration and gauge (`_start`), the fit, the outlier rejection, the
     result."""
     n_meas = 3 * len(rows) + 3 * int(rows.has_orientation.sum())
-    problem = _start(model, rows, options.base_T, options.tool_T)
+    problem = _start(model, rows, options.base_T, options.tool_T, options.tool_position)
+    x = problem.start()
+    dropped: dict[str, str] = {}
+    if options.start is not None:  # from another fit's solution (calib.fit.warm_start)
+        from calib.fit.warm_start import warm_problem
+
+        problem, x, dropped = warm_problem(problem, options.start, restricted)
+        options = replace(options, start=None)
     n_par = len(problem.names)
     if n_meas < n_par:
         raise CalibError(
@@ -409,8 +438,8 @@ def _identify_targets(model: Model, rows: Rows, options: FitOptions) -> Calibrat
         if options.drop_unidentifiable is None
         else options.drop_unidentifiable
     )
-    x = problem.start()
     fit = _fit(problem, x, options, drop)
+    fit.dropped = {**dropped, **fit.dropped}
     report = None
     if options.robust:
         fit, report = _reject_outliers(fit, rows, options, drop)
@@ -570,7 +599,7 @@ def registered_nominal_rows(model: Model, rows: Rows, options: FitOptions) -> Ca
     registers them on `rows` (`register_targets` and the gauge). A Calibration, so that it
     predicts like a fitted one (a baseline for held-out errors); zero covariance, variance
     factor NaN (nothing was fitted)."""
-    problem = _start(model, rows, options.base_T, options.tool_T)
+    problem = _start(model, rows, options.base_T, options.tool_T, options.tool_position)
     x = problem.start()
     nm = len(model.parameters)
     o, R = problem.offsets(x), problem.rotations(x)
