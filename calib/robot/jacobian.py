@@ -197,28 +197,11 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3). Each component of each screw is a contiguous row of N values,
     so every product below runs over L * N numbers at once (with the components last, each
     numpy loop would run over 3)."""
-    L = chain.Gr.shape[0]
-    n = chain.G.shape[-1]
-    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views
-    G = chain.G.transpose(1, 2, 0, 3)
-    # The rotations [axis; axis x (p - point)] first, so that one cross product serves all
-    # three, then the translations [0; axis]. Xp: the x axis after the joint rotation (the
-    # axis of a and alpha), from the chain's turned frames.
+    from calib.robot import kernels  # numba, loaded with the first evaluation
+
+    L, n = chain.Gr.shape[0], chain.G.shape[-1]
     cols = np.empty((len(COL_KINDS), 6, L, n))
-    Xp = cols[1, :3]
-    Xp[...] = chain.Gr.transpose(1, 2, 0, 3)[0]
-    Z = cols[0, :3]
-    Z[...] = G[2, :, :-1]
-    cols[2, :3] = G[1, :, 1:]  # y after the link
-    pc = p.T[:, None, :]  # (3, 1, N)
-    lever = np.empty((3, 3, L, n))
-    np.subtract(pc, G[3, :, :-1], out=lever[0])  # from the origin before the link
-    np.subtract(pc, G[3, :, 1:], out=lever[1])  # from the origin after it
-    lever[2] = lever[1]
-    _cross_into(cols[:3, 3:], cols[:3, :3], lever, axis=1)
-    cols[3:, :3] = 0.0
-    cols[3, 3:] = Z
-    cols[4, 3:] = Xp
+    kernels.screws(chain.G, chain.Gr, p, cols)
     return cols
 
 

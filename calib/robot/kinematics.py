@@ -21,6 +21,7 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -297,7 +298,7 @@ def _close_loop(
         )
         th_cp, th_l = sc.coupler, sc.lever
     else:
-        th_cp, th_l, planar_d = solve_closure(
+        th_cp, th_l, planar_d = _planar_closure(
             angles[ua.name],
             angles[cz.crank],
             _value(structure, e, ua, "a"),
@@ -305,7 +306,7 @@ def _close_loop(
             _value(structure, e, coupler, "a"),
             _value(structure, e, lever, "a"),
             cz.margin,
-            want_derivatives=want,
+            want,
         )
         if want:  # passive-angle derivatives by parameter name
             k = structure.keys
@@ -318,6 +319,36 @@ def _close_loop(
                 k[cz.lever]["a"]: planar_d["a_l"],
             }
     return {cz.coupler: th_cp, cz.lever: th_l}, closure_d
+
+
+_CLOSURE_KEYS = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")  # solve_closure's order
+
+
+def _planar_closure(
+    phi_u: np.ndarray,
+    phi_c: np.ndarray,
+    a_u: float,
+    a_c: float,
+    a_cp: float,
+    a_l: float,
+    margin: float,
+    want: bool,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """`calib.robot.four_bar.solve_closure` compiled (`calib.robot.kernels.planar_closure`),
+    the same results; where it finds a pose folded flat or a loop that cannot close,
+    solve_closure itself raises the error that names the pose."""
+    from calib.robot import kernels
+
+    n = phi_u.shape[0]
+    th_cp, th_l = np.empty(n), np.empty(n)
+    derivs = np.empty((6, n, 2) if want else (6, 0, 2))
+    min_sin = max(math.sin(margin), 1e-9)
+    status = kernels.planar_closure(
+        phi_u, phi_c, a_u, a_c, a_cp, a_l, min_sin, want, th_cp, th_l, derivs
+    )
+    if status:
+        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
+    return th_cp, th_l, dict(zip(_CLOSURE_KEYS, derivs)) if want else {}
 
 
 @dataclass(frozen=True)
@@ -348,12 +379,14 @@ def _chain_frames(
     after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
     base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
     B, base_axes = _base_transform(base_T, base_err)
+    from calib.robot import kernels  # numba: loaded with the first evaluation, not at import
+
     cz = structure.closure
     th = np.array([angles[name] for name in structure._link_names])
-    cos, sin = np.cos(th), np.sin(th)
     CT = chain_batch.link_matrices(*_link_values(structure, e))
-    L = len(structure.chain)
-    G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
+    L, n = len(structure.chain), th.shape[1]
+    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+    kernels.chain(B, th[:L], CT[:L], G, Gr)
     soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
@@ -362,8 +395,7 @@ def _chain_frames(
     if cz is not None:
         k = structure._slot[cz.crank]
         ua = np.empty_like(G[0])
-        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
-                         np.empty((2, 2, *G.shape[2:])))  # fmt: skip
+        kernels.step(G[k], th[L], CT[L], np.empty_like(G[0]), ua)
         prev[cz.upper_arm.name] = G[k]
         soa[cz.upper_arm.name] = ua
     return _ChainFrames(G, Gr, chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev), base_axes)

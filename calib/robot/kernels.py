@@ -1,0 +1,181 @@
+"""The fit's hot path compiled (numba, issue 29): the chain's frames, the planar four-bar and
+the chain's screws for all poses at once, each one call instead of a few numpy calls per link.
+
+Each kernel computes what the numpy code it replaces computes (`calib.robot.chain_batch`,
+`calib.robot.four_bar.solve_closure`, `calib.robot.jacobian._chain_screws`), formula for
+formula, on the same component-major arrays; tests/test_kernels.py holds them to those at
+rounding level, and tests/test_fast_path.py the whole evaluation to the saved outputs.
+
+At 90 poses the numpy versions were Python-bound (a few microseconds of call overhead per
+link and per step, tens of calls per evaluation); at 100,000 each numpy call made a pass over
+memory. Here each kernel is one pass, pose by pose.
+
+numba is imported only by this module, and this module only when an evaluation first runs
+(`calib.robot.kinematics` imports it there), so `h4 --help` and the parsers never load it.
+The kernels are compiled once per machine and cached (`cache=True`, in `__pycache__` beside
+this file, or numba's user cache where that is read-only); benchmarks/bench_fit.py reports the
+compile and the cached load.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit  # type: ignore[import-untyped]
+
+
+@njit(cache=True)
+def chain(B: np.ndarray, th: np.ndarray, CT: np.ndarray, G: np.ndarray, Gr: np.ndarray) -> None:
+    """The frames G (L + 1, 4, 3, N) and turned frames Gr (L, 4, 3, N) of a chain from the
+    base frame B (4, 4), joint angles th (L, N) [rad] and link matrices CT (L, 4, 4)
+    (`calib.robot.chain_batch.link_matrices`): chain_batch.chain's arithmetic."""
+    L, n = th.shape
+    for j in range(4):
+        for r in range(3):
+            v = B[r, j]
+            for k in range(n):
+                G[0, j, r, k] = v
+    for i in range(L):
+        _step(G[i], th[i], CT[i], Gr[i], G[i + 1])
+
+
+@njit(cache=True)
+def step(G_i: np.ndarray, th: np.ndarray, CT: np.ndarray, Gr_i: np.ndarray,
+         G_next: np.ndarray) -> None:  # fmt: skip
+    """One link (chain_batch.step): frame G_i (4, 3, N) turned by the joint angles th (N,)
+    into Gr_i, then by the link's constant part CT (4, 4) into G_next."""
+    _step(G_i, th, CT, Gr_i, G_next)
+
+
+@njit(cache=True, inline="always")
+def _step(G_i, th, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
+    n = th.shape[0]
+    for k in range(n):
+        c, s = math.cos(th[k]), math.sin(th[k])
+        for r in range(3):
+            x, y = G_i[0, r, k], G_i[1, r, k]
+            xp = c * x + s * y
+            yp = c * y - s * x
+            z, o = G_i[2, r, k], G_i[3, r, k]
+            Gr_i[0, r, k], Gr_i[1, r, k], Gr_i[2, r, k], Gr_i[3, r, k] = xp, yp, z, o
+            for j in range(4):
+                G_next[j, r, k] = CT[j, 0] * xp + CT[j, 1] * yp + CT[j, 2] * z + CT[j, 3] * o
+
+
+@njit(cache=True)
+def planar_closure(phi_u: np.ndarray, phi_c: np.ndarray, a_u: float, a_c: float, a_cp: float,
+                   a_l: float, min_sin: float, want: bool, th_cp: np.ndarray, th_l: np.ndarray,
+                   derivs: np.ndarray) -> int:  # fmt: skip
+    """`calib.robot.four_bar.solve_closure`'s arithmetic into th_cp, th_l (N,) and, with
+    `want`, derivs (6, N, 2) (its derivative keys' order): 0, or 1 when some pose is within
+    min_sin of folding flat, 2 when the lengths cannot close at some pose (then the caller
+    raises solve_closure's error)."""
+    n = phi_u.shape[0]
+    for k in range(n):
+        if abs(math.sin(phi_u[k] - phi_c[k])) < min_sin:
+            return 1
+    two_pi = 2 * math.pi
+    for k in range(n):
+        pu, pc = phi_u[k], phi_c[k]
+        gamma = pu - pc
+        Dx = a_u * math.cos(pu) - a_c * math.cos(pc)
+        Dy = a_u * math.sin(pu) - a_c * math.sin(pc)
+        Ln = math.hypot(Dx, Dy)
+        cosb = (Ln**2 + a_cp**2 - a_l**2) / (2 * Ln * a_cp)
+        if not abs(cosb) <= 1.0:
+            return 2
+        sg = math.sin(gamma)
+        branch = -1.0 if sg > 0 else (1.0 if sg < 0 else 0.0)
+        psi3 = math.atan2(Dy, Dx) + branch * math.acos(cosb)
+        Ex = Dx - a_cp * math.cos(psi3)
+        Ey = Dy - a_cp * math.sin(psi3)
+        psi4 = math.atan2(Ey, Ex)
+        th_l[k] = (psi4 - psi3 + math.pi) % two_pi - math.pi
+        th_cp[k] = (psi3 - pc + math.pi) % two_pi - math.pi
+        if want:
+            _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, derivs)
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):  # type: ignore[no-untyped-def]
+    """solve_closure's implicit-function derivatives at pose k into out (6, N, 2)."""
+    s0, c0 = math.sin(psi4 - pc), math.cos(psi4 - pc)
+    s1, c1 = math.sin(psi3 - pc), math.cos(psi3 - pc)
+    s2, c2 = math.sin(psi4 - pu), math.cos(psi4 - pu)
+    s3, c3 = math.sin(psi3 - pu), math.cos(psi3 - pu)
+    s4, c4 = math.sin(psi4 - psi3), math.cos(psi4 - psi3)
+    q3, q4 = a_cp * s4, a_l * s4
+    d3 = (-a_c * s0 / q3, a_u * s2 / q3, -c0 / q3, -c4 / q3, -1.0 / q3, c2 / q3)
+    d4 = (a_c * s1 / q4, -a_u * s3 / q4, c1 / q4, 1.0 / q4, c4 / q4, -c3 / q4)
+    for i in range(6):
+        out[i, k, 0] = d3[i]
+        out[i, k, 1] = d4[i] - d3[i]
+    out[0, k, 0] -= 1.0
+
+
+@njit(cache=True)
+def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> None:
+    """`calib.robot.jacobian._chain_screws` into cols (5, 6, L, N): for each chain link l and
+    pose k, the screws of theta, alpha, beta, d, a (COL_KINDS' order) at the probe point p
+    (N, 3), from the frames G (L + 1, 4, 3, N) and the turned frames Gr (L, 4, 3, N)."""
+    L, n = Gr.shape[0], Gr.shape[3]
+    for l in range(L):
+        for k in range(n):
+            p0, p1, p2 = p[k, 0], p[k, 1], p[k, 2]
+            # theta about z before the link, through the origin before it
+            _screw(cols, 0, l, k, G[l, 2, 0, k], G[l, 2, 1, k], G[l, 2, 2, k],
+                   p0 - G[l, 3, 0, k], p1 - G[l, 3, 1, k], p2 - G[l, 3, 2, k])  # fmt: skip
+            # alpha about the turned x, beta about the y after the link, both through the
+            # origin after it
+            b0, b1, b2 = p0 - G[l + 1, 3, 0, k], p1 - G[l + 1, 3, 1, k], p2 - G[l + 1, 3, 2, k]
+            _screw(cols, 1, l, k, Gr[l, 0, 0, k], Gr[l, 0, 1, k], Gr[l, 0, 2, k], b0, b1, b2)
+            _screw(cols, 2, l, k, G[l + 1, 1, 0, k], G[l + 1, 1, 1, k], G[l + 1, 1, 2, k],
+                   b0, b1, b2)  # fmt: skip
+            for r in range(3):  # d along z, a along the turned x
+                cols[3, r, l, k] = 0.0
+                cols[4, r, l, k] = 0.0
+                cols[3, 3 + r, l, k] = G[l, 2, r, k]
+                cols[4, 3 + r, l, k] = Gr[l, 0, r, k]
+
+
+@njit(cache=True, inline="always")
+def _screw(cols, kind, l, k, a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    """cols[kind, :, l, k] = [a; a x b]."""
+    cols[kind, 0, l, k], cols[kind, 1, l, k], cols[kind, 2, l, k] = a0, a1, a2
+    cols[kind, 3, l, k] = a1 * b2 - a2 * b1
+    cols[kind, 4, l, k] = a2 * b0 - a0 * b2
+    cols[kind, 5, l, k] = a0 * b1 - a1 * b0
+
+
+@njit(cache=True)
+def pose_residuals(poses: np.ndarray, positions: np.ndarray, rotations: np.ndarray,
+                   out: np.ndarray) -> int:  # fmt: skip
+    """`calib.fit.rigid.pose_residuals` into out (N, 6): [rotation vector of R_meas R_pred^T;
+    measured minus predicted position] (`calib.robot.transforms.rotvec_from_matrix`'s
+    formula); the number of poses whose rotation is beyond 3 rad, which the caller takes
+    through the quaternion as rotvec_from_matrix does (their rows here are not that)."""
+    n = poses.shape[0]
+    far = 0
+    for k in range(n):
+        d00, d11, d22 = _dot(rotations, poses, k, 0, 0), _dot(rotations, poses, k, 1, 1), \
+            _dot(rotations, poses, k, 2, 2)
+        w0 = _dot(rotations, poses, k, 2, 1) - _dot(rotations, poses, k, 1, 2)
+        w1 = _dot(rotations, poses, k, 0, 2) - _dot(rotations, poses, k, 2, 0)
+        w2 = _dot(rotations, poses, k, 1, 0) - _dot(rotations, poses, k, 0, 1)
+        sin2 = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # 2 sin(theta)
+        cos2 = d00 + d11 + d22 - 1.0  # 2 cos(theta)
+        theta = math.atan2(sin2, cos2)
+        f = 0.5 + theta**2 / 12 if sin2 <= 1e-12 else theta / sin2
+        far += theta > 3.0
+        out[k, 0], out[k, 1], out[k, 2] = w0 * f, w1 * f, w2 * f
+        for i in range(3):
+            out[k, 3 + i] = positions[k, i] - poses[k, i, 3]
+    return far
+
+
+@njit(cache=True, inline="always")
+def _dot(Rm, Rp, k, i, j):  # type: ignore[no-untyped-def]
+    """(R_meas R_pred^T)[i, j] of pose k."""
+    return Rm[k, i, 0] * Rp[k, j, 0] + Rm[k, i, 1] * Rp[k, j, 1] + Rm[k, i, 2] * Rp[k, j, 2]
