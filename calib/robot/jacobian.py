@@ -7,15 +7,13 @@ phase 2); `evaluate` calls `_jacobian` here.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from calib.errors import CalibError
 from calib.robot.description import KINDS
-from calib.robot.structure import Structure
+from calib.robot.structure import BASE_KINDS, Structure
 
 if TYPE_CHECKING:  # evaluate's frames, which it passes in (kinematics imports this module)
     from calib.robot.kinematics import _ChainFrames
@@ -40,71 +38,65 @@ def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int = -1) -
     o2 -= a1 * b0
 
 
-@dataclass(frozen=True)
-class _JacobianPlan:
-    """Where each requested column comes from (cached per structure and column list)."""
-
-    direct_j: list[int]  # columns that are a chain screw of cols[k, :, l] ...
-    direct_k: list[int]
-    direct_l: list[int]
-    zero_j: list[int]  # columns with no effect (passive offsets, off-chain d/alpha/beta)
-    other: list[tuple[int, str]]  # compliance, gravity and base columns
-    closure: list[tuple[int, str]]  # columns that also act through the loop closure
-
-    @cached_property
-    def _direct_rows(self) -> dict[tuple[int, ...], list[tuple[list[int], np.ndarray]]]:
-        return {}
-
-    def direct_rows(self, shape: tuple[int, ...]) -> list[tuple[list[int], np.ndarray]]:
-        """The direct columns kind by kind: (their columns j, the rows of their screws in the
-        screws (K, 6, L, N) as (K * 6 * L, N), six per column), for screws of `shape`."""
-        cached = self._direct_rows.get(shape)
-        if cached is None:
-            L = shape[2]
-            cached = []
-            for k in sorted(set(self.direct_k)):
-                sel = [i for i, kk in enumerate(self.direct_k) if kk == k]
-                links = np.array([self.direct_l[i] for i in sel])
-                idx = ((k * 6 + np.arange(6)) * L + links[:, None]).ravel()
-                cached.append(([self.direct_j[i] for i in sel], idx))
-            self._direct_rows[shape] = cached
-        return cached
-
-
-def _jacobian_plan(
-    structure: Structure, names: tuple[str, ...], slot: dict[str, int]
-) -> _JacobianPlan:
+def _jacobian_terms(
+    structure: Structure, names: tuple[str, ...], closure_keys: tuple[str, ...]
+) -> np.ndarray:
+    """The Jacobian's columns as `calib.robot.kernels.combine`'s terms (T, 4): (column, screw,
+    factor, factor) rows, cached per structure, column list and closure keys. Eq. 9's
+    columns are a chain screw (kind, link) each; a gain's (compliance, gravity) is its
+    link's angle column times its basis; a base parameter's its base screw; a parameter of
+    the loop adds the passive angles' share, the coupler's and the lever's theta screws
+    times the closure's derivatives (closure_keys: their parameters, in their order)."""
     cache = structure._plans
-    key = tuple(names)
+    key = (names, closure_keys)
     if key in cache:
         return cache[key]
     index = structure.index()
     passive = {cl.name for cl in structure.all_links() if cl.source == "passive"}
-    gains = {t.gain for t in structure.compliance}
+    rows_of_gain = {t.gain: i for i, t in enumerate(structure.compliance)}  # the last wins
+    links_of_gain = {t.gain: t.link for t in structure.compliance}
     gcols = structure._gravity_columns
-    loop: set[str] = set()
+    slot, L, K2 = structure._slot, len(structure.chain), 2 * len(closure_keys)
+    theta = COL_KINDS.index("theta") * L
+    closure = {k: 2 * i for i, k in enumerate(closure_keys)}
     cz = structure.closure
+    loop: set[str] = set()
     if cz is not None:
         for name in (cz.upper_arm.name, cz.crank, cz.coupler, cz.lever):
             loop |= {f"{k}_{name}" for k in KINDS}
-    plan = _JacobianPlan([], [], [], [], [], [])
+
+    def through(j: int, pname: str, f: int) -> list[tuple[int, int, int, int]]:
+        if pname not in closure or cz is None:
+            return []
+        d = closure[pname]
+        return [(j, theta + slot[cz.coupler], d, f), (j, theta + slot[cz.lever], d + 1, f)]
+
+    def angle(j: int, link: str, f: int) -> list[tuple[int, int, int, int]]:
+        """d pose / d (link's total joint angle), times basis row f, through the closure."""
+        own = [(j, theta + slot[link], f, -1)] if link in slot else []
+        return own + through(j, structure.keys[link]["theta"], f)
+
+    terms: list[tuple[int, int, int, int]] = []
     for j, pname in enumerate(names):
         if pname not in index:
             raise CalibError(f"unknown parameter {pname!r} for the {structure.kind} structure")
         kind, _, link = pname.rpartition("_")
-        if pname in gains or pname in gcols or (link == "0" and structure.base):
-            plan.other.append((j, pname))
-            continue
-        if pname in loop:
-            plan.closure.append((j, pname))
-        if (kind == "theta" and link in passive) or link not in slot:
-            plan.zero_j.append(j)
+        if pname in rows_of_gain:
+            terms += angle(j, links_of_gain[pname], K2 + rows_of_gain[pname])
+        elif pname in gcols:
+            assert structure.gravity is not None
+            gk = gcols[pname]
+            terms += angle(j, structure.gravity.links[gk], K2 + len(structure.compliance) + gk)
+        elif link == "0" and structure.base:
+            terms.append((j, 5 * L + BASE_KINDS.index(kind), -1, -1))
         else:
-            plan.direct_j.append(j)
-            plan.direct_k.append(COL_KINDS.index(kind))
-            plan.direct_l.append(slot[link])
-    cache[key] = plan
-    return plan
+            if not ((kind == "theta" and link in passive) or link not in slot):
+                terms.append((j, COL_KINDS.index(kind) * L + slot[link], -1, -1))
+            if pname in loop:
+                terms += through(j, pname, -1)
+    table = np.array(terms, dtype=np.int64).reshape(-1, 4)
+    cache[key] = table
+    return table
 
 
 def _spatial_closure_derivatives(
@@ -230,94 +222,37 @@ def _jacobian(
     basis: dict[str, tuple[str, np.ndarray]],
     grav_Y: np.ndarray | None,
 ) -> np.ndarray:
-    """(N, 6, len(jacobian)): the chain's screws (Eq. 9) gathered by the plan, the gains'
-    columns through their joint angles, the base screws, and the passive angles' share through
-    the closure (closure_d: their derivatives (N, 2) by parameter name), written column by
-    column from the screws' component-major rows (`_jacobian_columns`)."""
-    # the screws and the closure's share before J, so that their work is not on top of J
+    """(N, 6, len(jacobian)): the chain's screws (Eq. 9, `calib.robot.kernels.screws`), the
+    base screws, and their combinations (`_jacobian_terms`): the gains' columns through their
+    joint angles, the passive angles' share through the closure (closure_d: their
+    derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`)."""
+    from calib.robot import kernels  # numba, loaded with the first evaluation
+
+    n = p.shape[0]
     cols = _chain_screws(chain, p)
-    through = _through_closure(structure, cols, closure_d)
+    terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
+    D = np.stack(list(closure_d.values())) if closure_d else np.empty((0, n, 2))
+    rows = [basis[t.gain][1] for t in structure.compliance]  # `_jacobian_terms`' rows
+    if grav_Y is not None:
+        rows += list(grav_Y.T)
+    B = np.array(rows) if rows else np.empty((0, n))
     # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
-    Jt = np.empty((len(jacobian), 6, p.shape[0]))
-    J = Jt.transpose(2, 1, 0)
-    _jacobian_columns(structure, jacobian, cols, through, p, chain, closure_d, basis, grav_Y, J)
-    return J
+    Jt = np.zeros((len(jacobian), 6, n))
+    kernels.combine(cols, _base_screws(chain.base_axes), p, D, B, terms, Jt)
+    return Jt.transpose(2, 1, 0)
 
 
-def _through_closure(
-    structure: Structure, cols: np.ndarray, closure_d: dict[str, np.ndarray]
-) -> np.ndarray:
-    """The passive angles' share (len(closure_d), 6, N) of every parameter that enters the
-    closure, in closure_d's order, in one product: (coupler's theta screw) d coupler / d p +
-    (lever's) d lever / d p; cols: the chain's screws (`_chain_screws`)."""
-    n = cols.shape[-1]
-    cz = structure.closure
-    if not closure_d or cz is None:
-        return np.empty((0, 6, n))
-    slot = structure._slot
-    theta_k = COL_KINDS.index("theta")
-    D = np.stack(list(closure_d.values()))  # (keys, N, 2)
-    c3, c4 = cols[theta_k, :, slot[cz.coupler]], cols[theta_k, :, slot[cz.lever]]
-    return c3 * D[:, None, :, 0] + c4 * D[:, None, :, 1]
-
-
-def _jacobian_columns(
-    structure: Structure,
-    jacobian: tuple[str, ...],
-    cols: np.ndarray,
-    through: np.ndarray,
-    p: np.ndarray,
-    chain: _ChainFrames,
-    closure_d: dict[str, np.ndarray],
-    basis: dict[str, tuple[str, np.ndarray]],
-    grav_Y: np.ndarray | None,
-    J: np.ndarray,
-) -> None:
-    """`_jacobian`'s columns into J (N, 6, len(jacobian)) from the chain's screws `cols`
-    (`_chain_screws`) and the closure's share `through` (`_through_closure`), written through
-    J's transposed view (len(jacobian), 6, N), in which the
-    screws' rows are (no second Jacobian-sized array)."""
-    n = p.shape[0]
-    slot = structure._slot
-    theta_k = COL_KINDS.index("theta")
-    on_chain = slot
-    zero6 = np.zeros((6, n))
-    gcols = structure._gravity_columns
-
-    closure_keys = {key: i for i, key in enumerate(closure_d)}
-
-    angle_columns: dict[str, np.ndarray] = {}
-
-    def angle_column(name: str) -> np.ndarray:
-        """d pose / d (total joint angle of link `name`), through the closure if it enters it."""
-        if name in angle_columns:
-            return angle_columns[name]
-        key = structure.keys[name]["theta"]
-        col = cols[theta_k, :, slot[name]] if name in on_chain else zero6
-        if key in closure_keys:
-            col = col + through[closure_keys[key]]
-        angle_columns[name] = col
-        return col
-
-    plan = _jacobian_plan(structure, jacobian, slot)
-    Jc = J.transpose(2, 1, 0)
-    rows = cols.reshape(-1, n)  # (K * 6 * L, N): row (k * 6 + r) * L + l
-    for js, idx in plan.direct_rows(cols.shape):  # Eq. 9 columns, kind by kind (a gather of
-        Jc[js] = np.take(rows, idx, axis=0).reshape(len(js), 6, n)  # all: a third of J more)
-    Jc[plan.zero_j] = 0.0
-    for j, pname in plan.other:
-        if pname in basis:
-            link, f = basis[pname]
-            np.multiply(angle_column(link), f, out=Jc[j])
-        elif pname in gcols:
-            assert structure.gravity is not None and grav_Y is not None
-            gk = gcols[pname]
-            np.multiply(angle_column(structure.gravity.links[gk]), grav_Y[:, gk], out=Jc[j])
-        else:
-            axis, point = chain.base_axes[pname.rpartition("_")[0]]
-            _base_column(axis, point, p, Jc[j])
-    shared = [(j, closure_keys[pname]) for j, pname in plan.closure if pname in closure_keys]
-    if shared:
-        Jc[[j for j, _ in shared]] += through[[k for _, k in shared]]
+def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
+    """The base's screws for `calib.robot.kernels.combine`: (6, 7), a row per base kind
+    (BASE_KINDS order) [axis; point; 1] about an axis through the point, [axis; 0; 0] for a
+    translation."""
+    out = np.zeros((len(BASE_KINDS), 7))
+    for i, kind in enumerate(BASE_KINDS):
+        axis, point = axes[kind]
+        out[i, :3] = axis
+        if point is not None:
+            out[i, 3:6] = point
+            out[i, 6] = 1.0
+    return out

@@ -179,3 +179,55 @@ def pose_residuals(poses: np.ndarray, positions: np.ndarray, rotations: np.ndarr
 def _dot(Rm, Rp, k, i, j):  # type: ignore[no-untyped-def]
     """(R_meas R_pred^T)[i, j] of pose k."""
     return Rm[k, i, 0] * Rp[k, j, 0] + Rm[k, i, 1] * Rp[k, j, 1] + Rm[k, i, 2] * Rp[k, j, 2]
+
+
+@njit(cache=True)
+def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, basis: np.ndarray,
+            terms: np.ndarray, Jt: np.ndarray) -> None:  # fmt: skip
+    """The Jacobian's columns as sums of screws times per-pose factors, added into Jt
+    (P, 6, N) (zeros on entry): each row (column j, screw s, factors f1, f2) of terms (T, 4)
+    adds f1 f2 times screw s at every pose.
+
+    A screw s < 5 L is the chain's cols[s // L, :, s % L] (`screws`); s = 5 L + b the base's
+    b: base (6, 7) row b = [axis (3); point (3); 1 if it turns about the point else 0], the
+    screw [axis; axis x (p - point)] or [0; axis] at the probe points p (N, 3). A factor
+    f < 2 K is the closure's derivative D[f // 2, :, f % 2] (D (K, N, 2)); f >= 2 K the row
+    f - 2 K of basis (B, N) (compliance and gravity bases); -1 is 1."""
+    L, n = cols.shape[2], cols.shape[3]
+    K2 = 2 * D.shape[0]
+    s6 = np.empty(6)
+    for t in range(terms.shape[0]):
+        j, s, f1, f2 = terms[t, 0], terms[t, 1], terms[t, 2], terms[t, 3]
+        for k in range(n):
+            v = _factor(D, basis, K2, f1, k) * _factor(D, basis, K2, f2, k)
+            if s < 5 * L:
+                for r in range(6):
+                    Jt[j, r, k] += v * cols[s // L, r, s % L, k]
+            else:
+                _base_screw(base[s - 5 * L], p[k, 0], p[k, 1], p[k, 2], s6)
+                for r in range(6):
+                    Jt[j, r, k] += v * s6[r]
+
+
+@njit(cache=True, inline="always")
+def _factor(D, basis, K2, f, k):  # type: ignore[no-untyped-def]
+    if f < 0:
+        return 1.0
+    if f < K2:
+        return D[f // 2, k, f % 2]
+    return basis[f - K2, k]
+
+
+@njit(cache=True, inline="always")
+def _base_screw(b, p0, p1, p2, out):  # type: ignore[no-untyped-def]
+    """[axis; axis x (p - point)] (b[6] = 1) or [0; axis] (b[6] = 0) into out (6,)."""
+    a0, a1, a2 = b[0], b[1], b[2]
+    if b[6] == 0.0:
+        out[0] = out[1] = out[2] = 0.0
+        out[3], out[4], out[5] = a0, a1, a2
+        return
+    q0, q1, q2 = p0 - b[3], p1 - b[4], p2 - b[5]
+    out[0], out[1], out[2] = a0, a1, a2
+    out[3] = a1 * q2 - a2 * q1
+    out[4] = a2 * q0 - a0 * q2
+    out[5] = a0 * q1 - a1 * q0

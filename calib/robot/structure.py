@@ -9,15 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
-
-if TYPE_CHECKING:  # the plans are the Jacobian's, cached on the structure
-    from calib.robot.jacobian import _JacobianPlan
 
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
@@ -134,7 +131,7 @@ class Structure:
         return {lk: np.flatnonzero([x == lk for x in links]) for lk in dict.fromkeys(links)}
 
     @cached_property
-    def _plans(self) -> dict[tuple[str, ...], _JacobianPlan]:
+    def _plans(self) -> dict[tuple[tuple[str, ...], tuple[str, ...]], np.ndarray]:
         return {}
 
     @cached_property
