@@ -240,19 +240,5 @@ def _jacobian(
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
     Jt = np.zeros((len(jacobian), 6, n))
-    kernels.combine(cols, _base_screws(chain.base_axes), p, D, B, terms, Jt)
+    kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)
     return Jt.transpose(2, 1, 0)
-
-
-def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
-    """The base's screws for `calib.robot.kernels.combine`: (6, 7), a row per base kind
-    (BASE_KINDS order) [axis; point; 1] about an axis through the point, [axis; 0; 0] for a
-    translation."""
-    out = np.zeros((len(BASE_KINDS), 7))
-    for i, kind in enumerate(BASE_KINDS):
-        axis, point = axes[kind]
-        out[i, :3] = axis
-        if point is not None:
-            out[i, 3:6] = point
-            out[i, 6] = 1.0
-    return out

@@ -26,34 +26,51 @@ from numba import njit  # type: ignore[import-untyped]
 
 
 @njit(cache=True)
-def chain(B: np.ndarray, th: np.ndarray, CT: np.ndarray, G: np.ndarray, Gr: np.ndarray) -> None:
+def chain(B: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray, G: np.ndarray,
+          Gr: np.ndarray) -> None:  # fmt: skip
     """The frames G (L + 1, 4, 3, N) and turned frames Gr (L, 4, 3, N) of a chain from the
-    base frame B (4, 4), joint angles th (L, N) [rad] and link matrices CT (L, 4, 4)
-    (`calib.robot.chain_batch.link_matrices`): chain_batch.chain's arithmetic."""
-    L, n = th.shape
+    base frame B (4, 4), the joint angles' cosines and sines (L, N) and the links' d, a,
+    alpha, beta, values (4, L); cos, sin and values may have more rows or columns (the
+    upper arm's, after the chain's), which are not read. chain_batch.chain's arithmetic."""
+    L, n = Gr.shape[0], Gr.shape[3]
     for j in range(4):
         for r in range(3):
             v = B[r, j]
             for k in range(n):
                 G[0, j, r, k] = v
+    CT = np.empty((4, 4))
     for i in range(L):
-        _step(G[i], th[i], CT[i], Gr[i], G[i + 1])
+        _link_matrix(values[0, i], values[1, i], values[2, i], values[3, i], CT)
+        _step(G[i], cos[i], sin[i], CT, Gr[i], G[i + 1])
 
 
 @njit(cache=True)
-def step(G_i: np.ndarray, th: np.ndarray, CT: np.ndarray, Gr_i: np.ndarray,
-         G_next: np.ndarray) -> None:  # fmt: skip
-    """One link (chain_batch.step): frame G_i (4, 3, N) turned by the joint angles th (N,)
-    into Gr_i, then by the link's constant part CT (4, 4) into G_next."""
-    _step(G_i, th, CT, Gr_i, G_next)
+def step(G_i: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray,
+         Gr_i: np.ndarray, G_next: np.ndarray) -> None:  # fmt: skip
+    """One link (chain_batch.step): frame G_i (4, 3, N) turned by the joint (cosines and
+    sines (N,)) into Gr_i, then by the link's d, a, alpha, beta (values (4,)) into G_next."""
+    CT = np.empty((4, 4))
+    _link_matrix(values[0], values[1], values[2], values[3], CT)
+    _step(G_i, cos, sin, CT, Gr_i, G_next)
 
 
-@njit(cache=True, inline="always")
-def _step(G_i, th, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
-    n = th.shape[0]
-    for k in range(n):
-        c, s = math.cos(th[k]), math.sin(th[k])
-        for r in range(3):
+@njit(cache=True)
+def _link_matrix(d, a, alpha, beta, CT):  # type: ignore[no-untyped-def]
+    """chain_batch.link_matrices of one link into CT (4, 4)."""
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    CT[:] = 0.0
+    CT[0, 0], CT[0, 1], CT[0, 2] = cb, sa * sb, -ca * sb
+    CT[1, 1], CT[1, 2] = ca, sa
+    CT[2, 0], CT[2, 1], CT[2, 2] = sb, -sa * cb, ca * cb
+    CT[3, 0], CT[3, 2], CT[3, 3] = a, d, 1.0
+
+
+@njit(cache=True)
+def _step(G_i, cos, sin, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
+    n = cos.shape[0]
+    for r in range(3):
+        for k in range(n):
+            c, s = cos[k], sin[k]
             x, y = G_i[0, r, k], G_i[1, r, k]
             xp = c * x + s * y
             yp = c * y - s * x
@@ -98,7 +115,7 @@ def planar_closure(phi_u: np.ndarray, phi_c: np.ndarray, a_u: float, a_c: float,
     return 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):  # type: ignore[no-untyped-def]
     """solve_closure's implicit-function derivatives at pose k into out (6, N, 2)."""
     s0, c0 = math.sin(psi4 - pc), math.cos(psi4 - pc)
@@ -140,7 +157,7 @@ def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> No
                 cols[4, 3 + r, l, k] = Gr[l, 0, r, k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _screw(cols, kind, l, k, a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     """cols[kind, :, l, k] = [a; a x b]."""
     cols[kind, 0, l, k], cols[kind, 1, l, k], cols[kind, 2, l, k] = a0, a1, a2
@@ -175,7 +192,7 @@ def pose_residuals(poses: np.ndarray, positions: np.ndarray, rotations: np.ndarr
     return far
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dot(Rm, Rp, k, i, j):  # type: ignore[no-untyped-def]
     """(R_meas R_pred^T)[i, j] of pose k."""
     return Rm[k, i, 0] * Rp[k, j, 0] + Rm[k, i, 1] * Rp[k, j, 1] + Rm[k, i, 2] * Rp[k, j, 2]
@@ -195,39 +212,81 @@ def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, ba
     f - 2 K of basis (B, N) (compliance and gravity bases); -1 is 1."""
     L, n = cols.shape[2], cols.shape[3]
     K2 = 2 * D.shape[0]
-    s6 = np.empty(6)
+    v = np.empty(n)
+    screw = np.empty((6, n))
     for t in range(terms.shape[0]):
         j, s, f1, f2 = terms[t, 0], terms[t, 1], terms[t, 2], terms[t, 3]
-        for k in range(n):
-            v = _factor(D, basis, K2, f1, k) * _factor(D, basis, K2, f2, k)
-            if s < 5 * L:
-                for r in range(6):
-                    Jt[j, r, k] += v * cols[s // L, r, s % L, k]
-            else:
-                _base_screw(base[s - 5 * L], p[k, 0], p[k, 1], p[k, 2], s6)
-                for r in range(6):
-                    Jt[j, r, k] += v * s6[r]
+        v[:] = 1.0
+        _times_factor(v, D, basis, K2, f1)
+        _times_factor(v, D, basis, K2, f2)
+        if s < 5 * L:
+            kind, link = s // L, s % L
+            for r in range(6):
+                for k in range(n):
+                    Jt[j, r, k] += v[k] * cols[kind, r, link, k]
+        else:
+            _base_screws(base[s - 5 * L], p, screw)
+            for r in range(6):
+                for k in range(n):
+                    Jt[j, r, k] += v[k] * screw[r, k]
 
 
-@njit(cache=True, inline="always")
-def _factor(D, basis, K2, f, k):  # type: ignore[no-untyped-def]
+@njit(cache=True)
+def _times_factor(v, D, basis, K2, f):  # type: ignore[no-untyped-def]
+    """v *= factor f at every pose (`combine`); f = -1: nothing."""
+    n = v.shape[0]
     if f < 0:
-        return 1.0
-    if f < K2:
-        return D[f // 2, k, f % 2]
-    return basis[f - K2, k]
-
-
-@njit(cache=True, inline="always")
-def _base_screw(b, p0, p1, p2, out):  # type: ignore[no-untyped-def]
-    """[axis; axis x (p - point)] (b[6] = 1) or [0; axis] (b[6] = 0) into out (6,)."""
-    a0, a1, a2 = b[0], b[1], b[2]
-    if b[6] == 0.0:
-        out[0] = out[1] = out[2] = 0.0
-        out[3], out[4], out[5] = a0, a1, a2
         return
-    q0, q1, q2 = p0 - b[3], p1 - b[4], p2 - b[5]
-    out[0], out[1], out[2] = a0, a1, a2
-    out[3] = a1 * q2 - a2 * q1
-    out[4] = a2 * q0 - a0 * q2
-    out[5] = a0 * q1 - a1 * q0
+    if f < K2:
+        col = f % 2
+        row = f // 2
+        for k in range(n):
+            v[k] *= D[row, k, col]
+    else:
+        for k in range(n):
+            v[k] *= basis[f - K2, k]
+
+
+@njit(cache=True)
+def _base_screws(b, p, out):  # type: ignore[no-untyped-def]
+    """A base screw at every probe point p (N, 3) into out (6, N): [axis; axis x (p - point)]
+    (b[6] = 1) or [0; axis] (b[6] = 0), b = [axis; point; flag]."""
+    a0, a1, a2 = b[0], b[1], b[2]
+    for k in range(p.shape[0]):
+        if b[6] == 0.0:
+            out[0, k] = out[1, k] = out[2, k] = 0.0
+            out[3, k], out[4, k], out[5, k] = a0, a1, a2
+            continue
+        q0, q1, q2 = p[k, 0] - b[3], p[k, 1] - b[4], p[k, 2] - b[5]
+        out[0, k], out[1, k], out[2, k] = a0, a1, a2
+        out[3, k] = a1 * q2 - a2 * q1
+        out[4, k] = a2 * q0 - a0 * q2
+        out[5, k] = a0 * q1 - a1 * q0
+
+
+@njit(cache=True)
+def base_frame(T: np.ndarray, e: np.ndarray, B: np.ndarray, screws: np.ndarray) -> None:
+    """`calib.robot.kinematics._base_transform`: T Tx(a0) Ty(b0) Rx(alpha0) Ry(beta0)
+    Rz(theta0) Tz(d0) into B (4, 4), e = (a, b, alpha, beta, theta, d) [m, rad], and the base
+    parameters' screws into screws (6, 7) (`combine`'s base rows: [axis; point; 1] for a
+    rotation, [axis; 0; 0] for a translation), in that order."""
+    ca, sa = math.cos(e[2]), math.sin(e[2])
+    cb, sb = math.cos(e[3]), math.sin(e[3])
+    ct, st = math.cos(e[4]), math.sin(e[4])
+    screws[:] = 0.0
+    B[:] = 0.0
+    B[3, 3] = 1.0
+    for r in range(3):
+        x0, y0, z0 = T[r, 0], T[r, 1], T[r, 2]
+        o = T[r, 3] + x0 * e[0] + y0 * e[1]
+        ya, za = ca * y0 + sa * z0, -sa * y0 + ca * z0  # after Rx(alpha)
+        xb, zb = cb * x0 - sb * za, sb * x0 + cb * za  # after Ry(beta)
+        B[r, 0], B[r, 1], B[r, 2] = ct * xb + st * ya, -st * xb + ct * ya, zb
+        B[r, 3] = o + zb * e[5]
+        screws[0, r], screws[1, r] = x0, y0  # a, b: translations along x0, y0
+        screws[2, r], screws[3, r], screws[4, r] = x0, ya, zb  # alpha, beta, theta about o
+        screws[5, r] = zb  # d along the turned z
+        for i in (2, 3, 4):
+            screws[i, 3 + r] = o
+    for i in (2, 3, 4):
+        screws[i, 6] = 1.0

@@ -356,14 +356,18 @@ class _ChainFrames:
     """G (L + 1, 4, 3, N): the frames component-major (`calib.robot.chain_batch`), G[i] the
     frame before chain link i, G[L] the flange; Gr (L, 4, 3, N): frame i turned by link i's
     joint; frames: by link name (and "0"), the frame (N, 4, 4) after it; prev: the frame
-    before it (both made when read); base_axes: each base parameter's (direction, point or
-    None)."""
+    before it (both made when read); base_screws: (6, 7) each base parameter's screw,
+    [axis; point; 1] for a rotation, [axis; 0; 0] for a translation
+    (`calib.robot.kernels.base_frame`)."""
 
     G: np.ndarray
     Gr: np.ndarray
     frames: Mapping[str, np.ndarray]
     prev: Mapping[str, np.ndarray]
-    base_axes: dict[str, tuple]
+    base_screws: np.ndarray
+
+
+_BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
 
 
 def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
@@ -377,16 +381,17 @@ def _chain_frames(
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
     after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
-    base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
-    B, base_axes = _base_transform(base_T, base_err)
     from calib.robot import kernels  # numba: loaded with the first evaluation, not at import
 
+    B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
+    kernels.base_frame(base_T, np.array([e.get(k, 0.0) for k in _BASE_NAMES]), B, base_screws)
     cz = structure.closure
     th = np.array([angles[name] for name in structure._link_names])
-    CT = chain_batch.link_matrices(*_link_values(structure, e))
+    cos, sin = np.cos(th), np.sin(th)
+    values = _link_values(structure, e)
     L, n = len(structure.chain), th.shape[1]
     G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
-    kernels.chain(B, th[:L], CT[:L], G, Gr)
+    kernels.chain(B, cos, sin, values, G, Gr)
     soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
@@ -395,7 +400,8 @@ def _chain_frames(
     if cz is not None:
         k = structure._slot[cz.crank]
         ua = np.empty_like(G[0])
-        kernels.step(G[k], th[L], CT[L], np.empty_like(G[0]), ua)
+        kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)
         prev[cz.upper_arm.name] = G[k]
         soa[cz.upper_arm.name] = ua
-    return _ChainFrames(G, Gr, chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev), base_axes)
+    soa_frames, prev_frames = chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev)
+    return _ChainFrames(G, Gr, soa_frames, prev_frames, base_screws)
