@@ -68,6 +68,10 @@ def _link_matrix(d, a, alpha, beta, CT):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def _step(G_i, cos, sin, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
     n = cos.shape[0]
+    c00, c01, c02, c03 = CT[0, 0], CT[0, 1], CT[0, 2], CT[0, 3]
+    c10, c11, c12, c13 = CT[1, 0], CT[1, 1], CT[1, 2], CT[1, 3]
+    c20, c21, c22, c23 = CT[2, 0], CT[2, 1], CT[2, 2], CT[2, 3]
+    c30, c31, c32, c33 = CT[3, 0], CT[3, 1], CT[3, 2], CT[3, 3]
     for r in range(3):
         for k in range(n):
             c, s = cos[k], sin[k]
@@ -76,8 +80,10 @@ def _step(G_i, cos, sin, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
             yp = c * y - s * x
             z, o = G_i[2, r, k], G_i[3, r, k]
             Gr_i[0, r, k], Gr_i[1, r, k], Gr_i[2, r, k], Gr_i[3, r, k] = xp, yp, z, o
-            for j in range(4):
-                G_next[j, r, k] = CT[j, 0] * xp + CT[j, 1] * yp + CT[j, 2] * z + CT[j, 3] * o
+            G_next[0, r, k] = c00 * xp + c01 * yp + c02 * z + c03 * o
+            G_next[1, r, k] = c10 * xp + c11 * yp + c12 * z + c13 * o
+            G_next[2, r, k] = c20 * xp + c21 * yp + c22 * z + c23 * o
+            G_next[3, r, k] = c30 * xp + c31 * yp + c32 * z + c33 * o
 
 
 @njit(cache=True)
@@ -138,19 +144,19 @@ def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> No
     pose k, the screws of theta, alpha, beta, d, a (COL_KINDS' order) at the probe point p
     (N, 3), from the frames G (L + 1, 4, 3, N) and the turned frames Gr (L, 4, 3, N)."""
     L, n = Gr.shape[0], Gr.shape[3]
-    for l in range(L):
+    pt = np.empty((3, n))  # the probe points component-major
+    for r in range(3):
         for k in range(n):
-            p0, p1, p2 = p[k, 0], p[k, 1], p[k, 2]
-            # theta about z before the link, through the origin before it
-            _screw(cols, 0, l, k, G[l, 2, 0, k], G[l, 2, 1, k], G[l, 2, 2, k],
-                   p0 - G[l, 3, 0, k], p1 - G[l, 3, 1, k], p2 - G[l, 3, 2, k])  # fmt: skip
-            # alpha about the turned x, beta about the y after the link, both through the
-            # origin after it
-            b0, b1, b2 = p0 - G[l + 1, 3, 0, k], p1 - G[l + 1, 3, 1, k], p2 - G[l + 1, 3, 2, k]
-            _screw(cols, 1, l, k, Gr[l, 0, 0, k], Gr[l, 0, 1, k], Gr[l, 0, 2, k], b0, b1, b2)
-            _screw(cols, 2, l, k, G[l + 1, 1, 0, k], G[l + 1, 1, 1, k], G[l + 1, 1, 2, k],
-                   b0, b1, b2)  # fmt: skip
-            for r in range(3):  # d along z, a along the turned x
+            pt[r, k] = p[k, r]
+    for l in range(L):
+        # theta about z before the link, through the origin before it; alpha about the turned
+        # x and beta about the y after the link, both through the origin after it; d along
+        # z, a along the turned x
+        _screw(G[l, 2], G[l, 3], pt, cols[0, :, l])
+        _screw(Gr[l, 0], G[l + 1, 3], pt, cols[1, :, l])
+        _screw(G[l + 1, 1], G[l + 1, 3], pt, cols[2, :, l])
+        for r in range(3):
+            for k in range(n):
                 cols[3, r, l, k] = 0.0
                 cols[4, r, l, k] = 0.0
                 cols[3, 3 + r, l, k] = G[l, 2, r, k]
@@ -158,12 +164,15 @@ def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> No
 
 
 @njit(cache=True)
-def _screw(cols, kind, l, k, a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
-    """cols[kind, :, l, k] = [a; a x b]."""
-    cols[kind, 0, l, k], cols[kind, 1, l, k], cols[kind, 2, l, k] = a0, a1, a2
-    cols[kind, 3, l, k] = a1 * b2 - a2 * b1
-    cols[kind, 4, l, k] = a2 * b0 - a0 * b2
-    cols[kind, 5, l, k] = a0 * b1 - a1 * b0
+def _screw(axis, origin, pt, out):  # type: ignore[no-untyped-def]
+    """out (6, N) = [axis; axis x (pt - origin)], axis and origin (3, N), pt (3, N)."""
+    for k in range(pt.shape[1]):
+        a0, a1, a2 = axis[0, k], axis[1, k], axis[2, k]
+        b0, b1, b2 = pt[0, k] - origin[0, k], pt[1, k] - origin[1, k], pt[2, k] - origin[2, k]
+        out[0, k], out[1, k], out[2, k] = a0, a1, a2
+        out[3, k] = a1 * b2 - a2 * b1
+        out[4, k] = a2 * b0 - a0 * b2
+        out[5, k] = a0 * b1 - a1 * b0
 
 
 @njit(cache=True)
