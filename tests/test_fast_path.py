@@ -1,4 +1,4 @@
-"""The batched chain (calib.robot.chain_batch) and the fit around it give today's numbers:
+"""The batched chain (calib.robot.chain_batch, compiled in calib.robot.kernels) and the fit around it give today's numbers:
 poses, frames and Jacobians of every model on a loop robot and plain arms, and three fits (the
 whole Jacobian at 90 and 300 poses, by chunks at 5,000), against the outputs the code before
 the rewrite saved (scripts/fast_path_reference.py), within 1e-12 relative; and the batched
@@ -15,7 +15,7 @@ import pytest
 
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.robot import chain_batch
+from calib.robot import chain_batch, kernels
 from calib.robot.description import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,8 +110,8 @@ def test_batched_chain_equals_a_product_of_dh_matrices():
     B = np.eye(4)
     B[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     B[:3, 3] = rng.normal(size=3)
-    CT = chain_batch.link_matrices(d, a, alpha, beta)
-    G, Gr = chain_batch.chain(B, np.cos(th), np.sin(th), CT)
+    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+    kernels.chain(B, np.cos(th), np.sin(th), np.array([d, a, alpha, beta]), G, Gr)
     F = chain_batch.matrices(G)  # (L + 1, N, 4, 4)
     T = np.eye(4) @ rng.normal(size=(4, 4))
     T[3] = (0, 0, 0, 1)

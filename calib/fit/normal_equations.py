@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 from calib.errors import SingularConfigurationError
 from calib.fit.models import Model
-from calib.robot.kinematics import Evaluation
+from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
 
@@ -79,12 +80,28 @@ class ChunkedNormals:
     residuals: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
     def _evaluate(self, model: Model, x: np.ndarray, sl: slice, jacobian: bool) -> Evaluation:
+        q, terms = self._joint_terms(model, sl)
         try:
             return model.evaluate(
-                self.q[sl], x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian
+                q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian, terms=terms
             )
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
+
+    def _joint_terms(self, model: Model, sl: slice) -> tuple[np.ndarray, JointTerms]:
+        """The chunk's joints and their share of every evaluation (`joint_terms`), computed
+        once per chunk and structure (a fit evaluates each chunk ten times or so; they take
+        about 100 bytes per pose)."""
+        cache = self._terms_cache.setdefault(id(model.structure), (model.structure, {}))[1]
+        got = cache.get(sl.start)
+        if got is None:
+            q = self.q[sl]
+            got = cache[sl.start] = (q, joint_terms(model.structure, q))
+        return got
+
+    @cached_property
+    def _terms_cache(self) -> dict[int, tuple[object, dict[int, tuple[np.ndarray, JointTerms]]]]:
+        return {}
 
     def _weighted(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
         """The chunk's weighted Jacobian (6 n, P) (zero rows where nothing was measured)."""

@@ -186,9 +186,9 @@ def _solve2(M: np.ndarray, det: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> n
 def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     """Eq. 9 at the current frames for every chain link at once, component-major:
     (len(COL_KINDS), 6, L, N), [k, :, l] the screw (6, N) of kind COL_KINDS[k] of chain link l
-    at the probe point p (N, 3). Each component of each screw is a contiguous row of N values,
-    so every product below runs over L * N numbers at once (with the components last, each
-    numpy loop would run over 3)."""
+    at the probe point p (N, 3): theta [z; z x (p - o)] with z and o before the link, alpha
+    [x'; x' x (p - o')] and beta [y'; y' x (p - o')] with x' the joint-turned x, y' and o'
+    after it, d [0; z], a [0; x'] (`calib.robot.kernels.screws`)."""
     from calib.robot import kernels  # numba, loaded with the first evaluation
 
     L, n = chain.Gr.shape[0], chain.G.shape[-1]

@@ -1,10 +1,12 @@
 """The fit's hot path compiled (numba, issue 29): the chain's frames, the planar four-bar and
 the chain's screws for all poses at once, each one call instead of a few numpy calls per link.
 
-Each kernel computes what the numpy code it replaces computes (`calib.robot.chain_batch`,
-`calib.robot.four_bar.solve_closure`, `calib.robot.jacobian._chain_screws`), formula for
-formula, on the same component-major arrays; tests/test_kernels.py holds them to those at
-rounding level, and tests/test_fast_path.py the whole evaluation to the saved outputs.
+Each kernel computes what the numpy code it replaced computed, formula for formula, on the
+same component-major arrays (`calib.robot.chain_batch`); tests/test_kernels.py holds them to
+separately written numpy (the four-bar to `calib.robot.four_bar.solve_closure`, the residuals
+to `calib.robot.transforms.rotvec_from_matrix`, the base frame to
+`calib.robot.kinematics._base_transform`), tests/test_fast_path.py the whole evaluation and
+three fits to the outputs saved before (1e-12 relative).
 
 At 90 poses the numpy versions were Python-bound (a few microseconds of call overhead per
 link and per step, tens of calls per evaluation); at 100,000 each numpy call made a pass over
@@ -31,7 +33,8 @@ def chain(B: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray, G
     """The frames G (L + 1, 4, 3, N) and turned frames Gr (L, 4, 3, N) of a chain from the
     base frame B (4, 4), the joint angles' cosines and sines (L, N) and the links' d, a,
     alpha, beta, values (4, L); cos, sin and values may have more rows or columns (the
-    upper arm's, after the chain's), which are not read. chain_batch.chain's arithmetic."""
+    upper arm's, after the chain's), which are not read (`calib.robot.chain_batch` describes
+    the layout and the two steps of a link)."""
     L, n = Gr.shape[0], Gr.shape[3]
     for j in range(4):
         for r in range(3):
@@ -47,7 +50,7 @@ def chain(B: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray, G
 @njit(cache=True)
 def step(G_i: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray,
          Gr_i: np.ndarray, G_next: np.ndarray) -> None:  # fmt: skip
-    """One link (chain_batch.step): frame G_i (4, 3, N) turned by the joint (cosines and
+    """One link of `chain`: frame G_i (4, 3, N) turned by the joint (cosines and
     sines (N,)) into Gr_i, then by the link's d, a, alpha, beta (values (4,)) into G_next."""
     CT = np.empty((4, 4))
     _link_matrix(values[0], values[1], values[2], values[3], CT)
@@ -56,7 +59,10 @@ def step(G_i: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray,
 
 @njit(cache=True)
 def _link_matrix(d, a, alpha, beta, CT):  # type: ignore[no-untyped-def]
-    """chain_batch.link_matrices of one link into CT (4, 4)."""
+    """The link's constant part CT (4, 4): frame i + 1's columns = CT @ [x', y', z, o] of the
+    turned frame; column j < 3 combines x', y', z by column j of Rx(alpha) Ry(beta), the origin
+    is o + a x' + d z."""
+    # Rx(alpha) Ry(beta) = [[cb, 0, sb], [sa sb, ca, -sa cb], [-ca sb, sa, ca cb]], transposed
     ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
     CT[:] = 0.0
     CT[0, 0], CT[0, 1], CT[0, 2] = cb, sa * sb, -ca * sb
@@ -140,9 +146,10 @@ def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):  # ty
 
 @njit(cache=True)
 def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> None:
-    """`calib.robot.jacobian._chain_screws` into cols (5, 6, L, N): for each chain link l and
-    pose k, the screws of theta, alpha, beta, d, a (COL_KINDS' order) at the probe point p
-    (N, 3), from the frames G (L + 1, 4, 3, N) and the turned frames Gr (L, 4, 3, N)."""
+    """The chain's screws (`calib.robot.jacobian._chain_screws`) into cols (5, 6, L, N): for
+    each chain link l and pose k, the screws of theta, alpha, beta, d, a (COL_KINDS' order)
+    at the probe point p (N, 3), from the frames G (L + 1, 4, 3, N) and the turned frames Gr
+    (L, 4, 3, N)."""
     L, n = Gr.shape[0], Gr.shape[3]
     pt = np.empty((3, n))  # the probe points component-major
     for r in range(3):

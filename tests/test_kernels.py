@@ -1,0 +1,133 @@
+"""The compiled kernels of the fit's hot path (calib.robot.kernels) against numpy written
+apart from them: the planar four-bar against calib.robot.four_bar.solve_closure (the numpy
+code they replaced in the fit, kept for the spatial closure, the gravity model and the
+testbed), the pose residuals against rotvec_from_matrix (near 0, in between and beyond
+3 rad, where the kernel hands over to the quaternion), the base frame against
+kinematics._base_transform (the double loop's), the screws against np.cross on the (N, 4, 4)
+frames, and a refused closure naming its pose. The chain's frames are held to a product of
+DH matrices in tests/test_fast_path.py, the whole Jacobian to central differences in
+tests/test_model_options.py."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from calib.errors import SingularConfigurationError
+from calib.fit.rigid import pose_residuals
+from calib.robot import chain_batch, kernels
+from calib.robot.four_bar import solve_closure
+from calib.robot.jacobian import _chain_screws
+from calib.robot.kinematics import _base_transform, _ChainFrames, _planar_closure
+from calib.robot.structure import BASE_KINDS
+from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix
+
+RNG = np.random.default_rng(29)
+
+
+def _close(got: np.ndarray, want: np.ndarray, rtol: float = 1e-13) -> None:
+    scale = float(np.abs(want).max()) or 1.0
+    assert float(np.abs(got - want).max()) <= rtol * scale
+
+
+def test_planar_closure_equals_solve_closure():
+    """Angles and all six derivatives at 200 poses of a parallelogram near the H4's (lengths
+    off by up to 5%): a swapped derivative row, a sign or a wrong branch changes them."""
+    n = 200
+    phi_c = RNG.uniform(-1.0, 1.0, n)
+    phi_u = phi_c + RNG.uniform(0.6, 2.5, n) * RNG.choice([-1.0, 1.0], n)
+    a_u, a_c, a_cp, a_l = 1.1 * RNG.uniform(0.95, 1.05), 0.3, 1.1, 0.3 * RNG.uniform(0.95, 1.05)
+    want = solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, want_derivatives=True)
+    got = _planar_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, True)
+    _close(got[0], want[0])
+    _close(got[1], want[1])
+    assert list(got[2]) == list(want[2])
+    for key, d in want[2].items():
+        _close(got[2][key], d, 1e-12)
+    no_derivatives = _planar_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, False)
+    assert no_derivatives[2] == {}
+
+
+def test_a_refused_closure_names_its_pose():
+    """A pose folded flat, and lengths that cannot close, raise solve_closure's error naming
+    the first such pose (the kernel only says that one exists)."""
+    phi_c = np.zeros(5)
+    phi_u = np.full(5, 1.2)
+    phi_u[3] = 0.01  # within the 0.1 rad margin of folding flat
+    with pytest.raises(SingularConfigurationError) as err:
+        _planar_closure(phi_u, phi_c, 1.1, 0.3, 1.1, 0.3, 0.1, True)
+    assert err.value.pose == 3
+    with pytest.raises(SingularConfigurationError) as err:
+        _planar_closure(np.full(5, 1.2), phi_c, 1.1, 0.3, 3.0, 0.3, 0.1, False)
+    assert err.value.pose == 0
+
+
+@pytest.mark.parametrize("angle", [1e-14, 1e-6, 0.3, 2.9, 3.05, math.pi - 1e-9])
+def test_pose_residuals_equal_the_rotation_vector(angle):
+    """The residuals' rotation vector of R_meas R_pred^T at rotations of every size against
+    rotvec_from_matrix (the quaternion beyond 3 rad, the series near 0), and the positions'
+    differences."""
+    n = 40
+    axes = RNG.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    predicted = np.tile(np.eye(4), (n, 1, 1))
+    predicted[:, :3, :3] = matrix_from_rotvec(RNG.normal(size=(n, 3)))
+    predicted[:, :3, 3] = RNG.normal(size=(n, 3))
+    rotations = matrix_from_rotvec(angle * axes) @ predicted[:, :3, :3]
+    positions = RNG.normal(size=(n, 3))
+    r = pose_residuals(predicted, positions, rotations)
+    dR = rotations @ np.swapaxes(predicted[:, :3, :3], 1, 2)
+    np.testing.assert_allclose(r[:, :3], rotvec_from_matrix(dR), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(r[:, :3], axis=1), angle, rtol=1e-6, atol=1e-15)
+    np.testing.assert_array_equal(r[:, 3:], positions - predicted[:, :3, 3])
+
+
+def test_base_frame_equals_the_base_transform():
+    """The base frame and the six base screws against _base_transform's frame and axes."""
+    T = np.eye(4)
+    T[:3, :3] = matrix_from_rotvec([0.3, -1.2, 2.0])
+    T[:3, 3] = [1.0, -2.0, 0.5]
+    e = RNG.uniform(-0.1, 0.1, 6)
+    B, screws = np.empty((4, 4)), np.empty((6, 7))
+    kernels.base_frame(T, e, B, screws)
+    want, axes = _base_transform(T, dict(zip(BASE_KINDS, e.tolist())))
+    _close(B, want)
+    for i, kind in enumerate(BASE_KINDS):
+        axis, point = axes[kind]
+        _close(screws[i, :3], axis)
+        if point is None:
+            assert screws[i, 6] == 0.0
+        else:
+            assert screws[i, 6] == 1.0
+            _close(screws[i, 3:6], point)
+
+
+def test_screws_equal_cross_products_of_the_frames():
+    """Each link's five screws at 7 poses against [axis; axis x (p - point)] written on the
+    (N, 4, 4) frames with np.cross: a wrong axis, point or sign changes them."""
+    L, n = 4, 7
+    values = RNG.uniform(-1, 1, (4, L))
+    th = RNG.uniform(-3, 3, (L, n))
+    B = np.eye(4)
+    B[:3, :3] = matrix_from_rotvec(RNG.normal(size=3))
+    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+    kernels.chain(B, np.cos(th), np.sin(th), values, G, Gr)
+    p = RNG.normal(size=(n, 3))
+    empty = chain_batch.LazyFrames({})
+    cols = _chain_screws(_ChainFrames(G, Gr, empty, empty, np.zeros((6, 7))), p)
+    F, Fr = chain_batch.matrices(G), chain_batch.matrices(Gr)
+    for i in range(L):
+        z, o, o1 = F[i][:, :3, 2], F[i][:, :3, 3], F[i + 1][:, :3, 3]
+        x1, y1 = Fr[i][:, :3, 0], F[i + 1][:, :3, 1]
+        want = {
+            0: (z, np.cross(z, p - o)),
+            1: (x1, np.cross(x1, p - o1)),
+            2: (y1, np.cross(y1, p - o1)),
+            3: (0 * z, z),
+            4: (0 * z, x1),
+        }
+        for k, (w, v) in want.items():
+            _close(cols[k, :3, i].T, w)
+            _close(cols[k, 3:, i].T, v)
