@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from calib.errors import SingularConfigurationError
-from calib.fit.rigid import pose_residuals
+from calib.fit.rigid import fit_residuals as pose_residuals
 from calib.robot import chain_batch, kernels
 from calib.robot.four_bar import solve_closure
 from calib.robot.jacobian import _chain_screws
@@ -65,7 +65,7 @@ def test_a_refused_closure_names_its_pose():
 
 
 @pytest.mark.parametrize("angle", [1e-14, 1e-6, 0.3, 2.9, 3.05, math.pi - 1e-9])
-def test_pose_residuals_equal_the_rotation_vector(angle):
+def test_fit_residuals_equal_the_rotation_vector(angle):
     """The residuals' rotation vector of R_meas R_pred^T at rotations of every size against
     rotvec_from_matrix (the quaternion beyond 3 rad, the series near 0), and the positions'
     differences."""

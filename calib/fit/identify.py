@@ -49,7 +49,7 @@ from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weig
 from calib.fit.models import Model
 from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
-from calib.fit.rigid import pose_residuals, register
+from calib.fit.rigid import fit_residuals, pose_residuals, register
 from calib.fit.robust import (
     ALPHA,
     REJECTIONS,
@@ -350,7 +350,7 @@ class _PoseProblem:
         ev = self.model.evaluate(
             d.q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jac, terms=self.terms
         )
-        r = pose_residuals(ev.poses, d.positions, d.rotations)
+        r = fit_residuals(ev.poses, d.positions, d.rotations)
         return r, r * self.row_w, ev.jacobian
 
     def normals(self, J: _Jacobian) -> Normals:
@@ -394,7 +394,7 @@ def _set_up(
             raise _relabel(exc, data.label) from None
     assert start.jacobian is not None
     poses, J = reframe(start.poses, start.jacobian, base_T, tool_T)
-    r = pose_residuals(poses, data.positions, data.rotations)
+    r = fit_residuals(poses, data.positions, data.rotations)
     return problem, x, (r, r * problem.row_w, J)
 
 
@@ -440,7 +440,7 @@ def _pose_problem(
     d = data
     chunks = (
         ChunkedNormals(d.q, d.positions, d.rotations, row_w, base_T, tool_T, options.chunk,
-                       pose_residuals)
+                       fit_residuals)
         if terms is None else None
     )  # fmt: skip
     return _PoseProblem(

@@ -18,15 +18,27 @@ from calib.robot.transforms import (
 def pose_residuals(
     predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
 ) -> np.ndarray:
-    """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position].
-    Compiled (`calib.robot.kernels.pose_residuals`); the rotations beyond 3 rad through the
-    quaternion (`rotvec_from_matrix`)."""
+    """(N, 6) measured minus predicted: [rotation vector of R_meas R_pred^T; position]."""
+    dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
+    out = np.empty((predicted.shape[0], 6))
+    out[:, :3] = rotvec_from_matrix(dR)
+    np.subtract(positions, predicted[:, :3, 3], out=out[:, 3:])
+    return out
+
+
+def fit_residuals(
+    predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
+    """`pose_residuals` compiled, for the fit's iterations (`calib.robot.kernels.pose_residuals`;
+    the rotations beyond 3 rad through the quaternion, as there). Equal to it at rounding
+    level (tests/test_kernels.py); the registration of `h4 evaluate --register`, whose
+    finite differences amplify rounding, keeps the numpy one its golden outputs were made
+    with."""
     from calib.robot import kernels  # numba, loaded with the first fit
 
     out = np.empty((predicted.shape[0], 6))
     if kernels.pose_residuals(predicted, positions, rotations, out):
-        dR = rotations @ np.swapaxes(predicted[:, :3, :3], -1, -2)
-        out[:, :3] = rotvec_from_matrix(dR)
+        return pose_residuals(predicted, positions, rotations)
     return out
 
 
