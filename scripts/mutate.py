@@ -2295,24 +2295,24 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "chain-batch-wrong-column",
-        "the batched chain turns each frame's x axis by its own x instead of its y (issue 29)",
+        "the compiled chain turns each frame's x axis by its own x instead of its y (issue 29)",
         (
             Edit(
-                "calib/robot/chain_batch.py",
-                "    np.add(work[0, 0], work[1, 1], out=Gr_i[0])",
-                "    np.add(work[0, 0], work[1, 0], out=Gr_i[0])",
+                "calib/robot/kernels.py",
+                "            xp = c * x + s * y\n",
+                "            xp = c * x + s * x\n",
             ),
         ),
         ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
     ),
     Mutation(
         "chain-batch-a-for-d",
-        "the batched chain moves each origin by d along x' and a along z (issue 29)",
+        "the compiled chain moves each origin by d along x' and a along z (issue 29)",
         (
             Edit(
-                "calib/robot/chain_batch.py",
-                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = a, d, 1.0",
-                "    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = d, a, 1.0",
+                "calib/robot/kernels.py",
+                "    CT[3, 0], CT[3, 2], CT[3, 3] = a, d, 1.0",
+                "    CT[3, 0], CT[3, 2], CT[3, 3] = d, a, 1.0",
             ),
         ),
         ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
@@ -2323,12 +2323,78 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,",
-                "        chain_batch.step(G[k + 1], cos[L], sin[L], CT[L], np.empty_like(G[0]),"
-                " ua,",
+                "        kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)",
+                "        kernels.step(G[k + 1], cos[L], sin[L], values[:, L], np.empty_like(G[0]),"
+                " ua)",
             ),
         ),
         ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
+    ),
+    Mutation(
+        "closure-kernel-lever-derivative",
+        "the compiled four-bar's lever angle derivatives are psi4's, not psi4 - psi3's: "
+        "every Jacobian column through the parallelogram is wrong (issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "        out[i, k, 1] = d4[i] - d3[i]",
+                "        out[i, k, 1] = d4[i]",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "planar_closure"),
+    ),
+    Mutation(
+        "screw-kernel-beta-about-the-origin-before",
+        "the compiled screws turn beta about the origin before the link, not after it (issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "        _screw(G[i + 1, 1], G[i + 1, 3], pt, cols[2, :, i])",
+                "        _screw(G[i + 1, 1], G[i, 3], pt, cols[2, :, i])",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "screws"),
+    ),
+    Mutation(
+        "jacobian-terms-closure-factor-swapped",
+        "the Jacobian's closure share pairs the coupler's screw with the lever's derivative "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/robot/jacobian.py",
+                "        return [(j, theta + slot[cz.coupler], d, f), "
+                "(j, theta + slot[cz.lever], d + 1, f)]",
+                "        return [(j, theta + slot[cz.coupler], d + 1, f), "
+                "(j, theta + slot[cz.lever], d, f)]",
+            ),
+        ),
+        ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
+    ),
+    Mutation(
+        "fit-residuals-no-quaternion",
+        "the compiled residuals keep the skew part's rotation vector beyond 3 rad, where it "
+        "is rounding (issue 29)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "    if kernels.pose_residuals(predicted, positions, rotations, out):",
+                "    if False:",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "residuals"),
+    ),
+    Mutation(
+        "base-kernel-d-along-the-first-z",
+        "the compiled base frame moves d0 along the measurement frame's z, not the turned one "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "        B[r, 3] = o + zb * e[5]",
+                "        B[r, 3] = o + z0 * e[5]",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "base_frame"),
     ),
     Mutation(
         "parameter-major-gradient-misread",

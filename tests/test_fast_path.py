@@ -1,8 +1,9 @@
-"""The batched chain (calib.robot.chain_batch, compiled in calib.robot.kernels) and the fit around it give today's numbers:
-poses, frames and Jacobians of every model on a loop robot and plain arms, and three fits (the
-whole Jacobian at 90 and 300 poses, by chunks at 5,000), against the outputs the code before
-the rewrite saved (scripts/fast_path_reference.py), within 1e-12 relative; and the batched
-frames against an independent product of 4x4 DH matrices written here."""
+"""The batched chain (calib.robot.chain_batch, compiled in calib.robot.kernels) and the fit
+around it give today's numbers: poses, frames and Jacobians of every model on a loop robot and
+plain arms, and three fits (the whole Jacobian at 90 and 300 poses, by chunks at 5,000),
+against the outputs the code before the rewrite saved (scripts/fast_path_reference.py), within
+1e-12 relative; and the batched frames against an independent product of 4x4 DH matrices
+written here."""
 
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit  # type: ignore[import-untyped]
+from numba import njit
 
 
 @njit(cache=True)
@@ -58,7 +58,7 @@ def step(G_i: np.ndarray, cos: np.ndarray, sin: np.ndarray, values: np.ndarray,
 
 
 @njit(cache=True)
-def _link_matrix(d, a, alpha, beta, CT):  # type: ignore[no-untyped-def]
+def _link_matrix(d, a, alpha, beta, CT):
     """The link's constant part CT (4, 4): frame i + 1's columns = CT @ [x', y', z, o] of the
     turned frame; column j < 3 combines x', y', z by column j of Rx(alpha) Ry(beta), the origin
     is o + a x' + d z."""
@@ -72,7 +72,7 @@ def _link_matrix(d, a, alpha, beta, CT):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _step(G_i, cos, sin, CT, Gr_i, G_next):  # type: ignore[no-untyped-def]
+def _step(G_i, cos, sin, CT, Gr_i, G_next):
     n = cos.shape[0]
     c00, c01, c02, c03 = CT[0, 0], CT[0, 1], CT[0, 2], CT[0, 3]
     c10, c11, c12, c13 = CT[1, 0], CT[1, 1], CT[1, 2], CT[1, 3]
@@ -128,7 +128,7 @@ def planar_closure(phi_u: np.ndarray, phi_c: np.ndarray, a_u: float, a_c: float,
 
 
 @njit(cache=True)
-def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):  # type: ignore[no-untyped-def]
+def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):
     """solve_closure's implicit-function derivatives at pose k into out (6, N, 2)."""
     s0, c0 = math.sin(psi4 - pc), math.cos(psi4 - pc)
     s1, c1 = math.sin(psi3 - pc), math.cos(psi3 - pc)
@@ -155,23 +155,23 @@ def screws(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, cols: np.ndarray) -> No
     for r in range(3):
         for k in range(n):
             pt[r, k] = p[k, r]
-    for l in range(L):
+    for i in range(L):
         # theta about z before the link, through the origin before it; alpha about the turned
         # x and beta about the y after the link, both through the origin after it; d along
         # z, a along the turned x
-        _screw(G[l, 2], G[l, 3], pt, cols[0, :, l])
-        _screw(Gr[l, 0], G[l + 1, 3], pt, cols[1, :, l])
-        _screw(G[l + 1, 1], G[l + 1, 3], pt, cols[2, :, l])
+        _screw(G[i, 2], G[i, 3], pt, cols[0, :, i])
+        _screw(Gr[i, 0], G[i + 1, 3], pt, cols[1, :, i])
+        _screw(G[i + 1, 1], G[i + 1, 3], pt, cols[2, :, i])
         for r in range(3):
             for k in range(n):
-                cols[3, r, l, k] = 0.0
-                cols[4, r, l, k] = 0.0
-                cols[3, 3 + r, l, k] = G[l, 2, r, k]
-                cols[4, 3 + r, l, k] = Gr[l, 0, r, k]
+                cols[3, r, i, k] = 0.0
+                cols[4, r, i, k] = 0.0
+                cols[3, 3 + r, i, k] = G[i, 2, r, k]
+                cols[4, 3 + r, i, k] = Gr[i, 0, r, k]
 
 
 @njit(cache=True)
-def _screw(axis, origin, pt, out):  # type: ignore[no-untyped-def]
+def _screw(axis, origin, pt, out):
     """out (6, N) = [axis; axis x (pt - origin)], axis and origin (3, N), pt (3, N)."""
     for k in range(pt.shape[1]):
         a0, a1, a2 = axis[0, k], axis[1, k], axis[2, k]
@@ -192,8 +192,11 @@ def pose_residuals(poses: np.ndarray, positions: np.ndarray, rotations: np.ndarr
     n = poses.shape[0]
     far = 0
     for k in range(n):
-        d00, d11, d22 = _dot(rotations, poses, k, 0, 0), _dot(rotations, poses, k, 1, 1), \
-            _dot(rotations, poses, k, 2, 2)
+        d00, d11, d22 = (
+            _dot(rotations, poses, k, 0, 0),
+            _dot(rotations, poses, k, 1, 1),
+            _dot(rotations, poses, k, 2, 2),
+        )
         w0 = _dot(rotations, poses, k, 2, 1) - _dot(rotations, poses, k, 1, 2)
         w1 = _dot(rotations, poses, k, 0, 2) - _dot(rotations, poses, k, 2, 0)
         w2 = _dot(rotations, poses, k, 1, 0) - _dot(rotations, poses, k, 0, 1)
@@ -209,7 +212,7 @@ def pose_residuals(poses: np.ndarray, positions: np.ndarray, rotations: np.ndarr
 
 
 @njit(cache=True)
-def _dot(Rm, Rp, k, i, j):  # type: ignore[no-untyped-def]
+def _dot(Rm, Rp, k, i, j):
     """(R_meas R_pred^T)[i, j] of pose k."""
     return Rm[k, i, 0] * Rp[k, j, 0] + Rm[k, i, 1] * Rp[k, j, 1] + Rm[k, i, 2] * Rp[k, j, 2]
 
@@ -248,7 +251,7 @@ def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, ba
 
 
 @njit(cache=True)
-def _times_factor(v, D, basis, K2, f):  # type: ignore[no-untyped-def]
+def _times_factor(v, D, basis, K2, f):
     """v *= factor f at every pose (`combine`); f = -1: nothing."""
     n = v.shape[0]
     if f < 0:
@@ -264,7 +267,7 @@ def _times_factor(v, D, basis, K2, f):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _base_screws(b, p, out):  # type: ignore[no-untyped-def]
+def _base_screws(b, p, out):
     """A base screw at every probe point p (N, 3) into out (6, N): [axis; axis x (p - point)]
     (b[6] = 1) or [0; axis] (b[6] = 0), b = [axis; point; flag]."""
     a0, a1, a2 = b[0], b[1], b[2]

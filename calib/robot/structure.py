@@ -16,7 +16,6 @@ import numpy as np
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
 
-
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
 Source = Literal["actuated", "passive", "fixed"]
 
