@@ -175,6 +175,45 @@ def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
     return rows
 
 
+# In a fresh process, after the imports a fit needs: numba's import and every kernel of a fit
+# compiled or loaded from the cache (one evaluation with the Jacobian, one residual), [wall s,
+# CPU s] printed
+_FIRST_FIT = """
+import time
+import numpy as np
+from calib.fit.models import make_model
+from calib.fit.rigid import fit_residuals
+from calib.robot.description import load_robot
+model = make_model("parallelogram+compliance", load_robot())
+q = np.tile(np.radians([10.0, -90.0, -160.0, 20.0, 30.0, 40.0]), (3, 1))
+t0, c0 = time.perf_counter(), time.process_time()
+ev = model.evaluate(q, np.zeros(len(model.parameters)), jacobian=True)
+fit_residuals(ev.poses, ev.poses[:, :3, 3], ev.poses[:, :3, :3])
+print(time.perf_counter() - t0, time.process_time() - c0)
+"""
+
+
+def jit_cost() -> dict[str, float]:
+    """What the compiled kernels (calib.robot.kernels) cost a fresh process before its first
+    fit, beyond a warm fit: with an empty numba cache (the first run after an install: the
+    compilation) and with the cache that run wrote (every later process: numba's import and
+    the cached kernels' load), wall and CPU seconds, in subprocesses."""
+    import subprocess
+    import sys
+    import tempfile
+
+    code = _FIRST_FIT
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for label in ("compile", "cached"):
+            got = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True)  # fmt: skip
+            wall, cpu = (float(v) for v in got.stdout.split())
+            out[f"{label}_s"], out[f"{label}_cpu_s"] = wall, cpu
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
@@ -242,6 +281,14 @@ def main() -> None:
     print(
         f"| calib default fit, with the outlier rejection's neighbour scores "
         f"| {f['default_with_rejection_ms']:.1f} ms | |"
+    )
+    jit = jit_cost()
+    result["jit"] = jit
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(
+        f"compiled kernels, before a fresh process's first fit: {jit['compile_s']:.1f} s "
+        f"(CPU {jit['compile_cpu_s']:.1f} s) with an empty numba cache (once per install), "
+        f"{jit['cached_s']:.2f} s (CPU {jit['cached_cpu_s']:.2f} s) from the cache"
     )
     big = rows[-1]
     print()

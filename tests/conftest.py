@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import threadpoolctl
 
+import calib.robot.kernels  # noqa: F401  (every test on the fits' compiled path, see below)
 from calib.fit.calibration import Calibration
 from calib.fit.models import make_model
 from calib.robot.description import Robot, load_robot
@@ -30,6 +31,10 @@ from calib.robot.sampling import random_configurations
 from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 threadpoolctl.threadpool_limits(1, user_api="blas")
+
+# The compiled kernels are loaded above, so every evaluation in the suite takes them
+# (calib.robot.kinematics.compiled), whichever test files a worker ran before; the numpy path
+# that a small command takes is tested as such (tests/test_fast_path.py, `numpy_path`).
 
 
 @pytest.fixture(scope="session")

@@ -32,8 +32,16 @@ def close(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert err <= RTOL * scale, f"{what}: off by {err:.3g} (scale {scale:.3g})"
 
 
-@pytest.fixture(scope="module")
-def evaluations() -> dict[str, tuple]:
+@pytest.fixture
+def numpy_path(monkeypatch):
+    """Evaluations on the numpy code, as a command on a small file runs them (numba not
+    loaded: calib.robot.kinematics.compiled false)."""
+    from calib.robot import kinematics
+
+    monkeypatch.setattr(kinematics, "compiled", lambda n: False)
+
+
+def _evaluations() -> dict[str, tuple]:
     out = {}
     for key in CASES:
         stem, name, closure = (str(v) for v in REF[f"{key}_case"])
@@ -47,6 +55,11 @@ def evaluations() -> dict[str, tuple]:
     return out
 
 
+@pytest.fixture(scope="module")
+def evaluations() -> dict[str, tuple]:
+    return _evaluations()
+
+
 @pytest.mark.parametrize("key", CASES)
 def test_evaluation_equals_the_saved_one(evaluations, key):
     stem, name, closure, ev = evaluations[key]
@@ -55,6 +68,14 @@ def test_evaluation_equals_the_saved_one(evaluations, key):
     close(ev.jacobian, REF[f"{key}_J"], f"{what} Jacobian")
     frames = np.stack([ev.frames[n] for n in sorted(ev.frames)])
     close(frames, REF[f"{key}_frames"], f"{what} frames")
+
+
+def test_the_numpy_path_equals_the_saved_evaluations(numpy_path):
+    """The same on the numpy code a small command runs (calib.robot.kinematics.compiled)."""
+    for key, (stem, name, closure, ev) in _evaluations().items():
+        what = f"numpy path: {stem} {name} {closure}"
+        close(ev.poses, REF[f"{key}_poses"], f"{what} poses")
+        close(ev.jacobian, REF[f"{key}_J"], f"{what} Jacobian")
 
 
 def test_every_kind_of_model_is_covered(evaluations):
@@ -69,8 +90,11 @@ def test_every_kind_of_model_is_covered(evaluations):
 FIT_RTOL = 1e-9
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("n", [90, 300, 5000])
-def test_fit_equals_the_saved_one(n):
+def test_fit_equals_the_saved_one(n, path, request):
+    if path == "numpy":
+        request.getfixturevalue("numpy_path")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from campaigns import campaign
 

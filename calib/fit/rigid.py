@@ -29,12 +29,17 @@ def pose_residuals(
 def fit_residuals(
     predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
 ) -> np.ndarray:
-    """`pose_residuals` compiled, for the fit's iterations (`calib.robot.kernels.pose_residuals`;
-    the rotations beyond 3 rad through the quaternion, as there). Equal to it at rounding
+    """`pose_residuals` compiled where the evaluations are (`calib.robot.kinematics.compiled`),
+    for the fit's iterations (`calib.robot.kernels.pose_residuals`; the rotations beyond 3 rad
+    through the quaternion, as there). Equal to it at rounding
     level (tests/test_kernels.py); the registration of `h4 evaluate --register`, whose
     finite differences amplify rounding, keeps the numpy one its golden outputs were made
     with."""
-    from calib.robot import kernels  # numba, loaded with the first fit
+    from calib.robot.kinematics import compiled
+
+    if not compiled(predicted.shape[0]):
+        return pose_residuals(predicted, positions, rotations)
+    from calib.robot import kernels
 
     out = np.empty((predicted.shape[0], 6))
     if kernels.pose_residuals(predicted, positions, rotations, out):

@@ -10,11 +10,14 @@ poses:
   joint angles), z and the origin unchanged; `Gr[i]` = [x', y', z, o] (x' is also the axis of
   the link's a and alpha in the Jacobian's screws);
 - the link's constant part: every column of frame i + 1 is a fixed combination of the four
-  columns of Gr[i] (the rotation Rx(alpha) Ry(beta), and the origin o + a x' + d z).
+  columns of Gr[i] (the rotation Rx(alpha) Ry(beta), and the origin o + a x' + d z), so one
+  (4 x 4) by (4, 3 N) matrix product writes the whole frame.
 
-The steps are compiled, one pass over the poses per link (`calib.robot.kernels.chain`); this
-module keeps the layout's conversions. The (N, 4, 4) frames of `Evaluation.frames` are made
-from G only when read (`LazyFrames`): a fit never reads them.
+numpy's stacked 4x4 matmul, which this replaced, ran at under 1 Gflop/s here (each product a
+short loop of its own); these products run over 3 N numbers at a time. The same steps are
+compiled, one pass over the poses per link, in `calib.robot.kernels.chain`: evaluations use
+those once numba is loaded (`calib.robot.kinematics.compiled`), these otherwise. The (N, 4, 4) frames of
+`Evaluation.frames` are made from G only when read (`LazyFrames`): a fit never reads them.
 """
 
 from __future__ import annotations
@@ -22,6 +25,56 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping
 
 import numpy as np
+
+
+def link_matrices(d: np.ndarray, a: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """(L, 4, 4) CT per link with frame i + 1's columns = CT @ Gr[i]'s [x', y', z, o]: column
+    j < 3 combines x', y', z by column j of Rx(alpha) Ry(beta); the origin is o + a x' + d z.
+    d, a, alpha, beta: (L,) [m, m, rad, rad]."""
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    CT = np.zeros((len(d), 4, 4))
+    # Rx(alpha) Ry(beta) = [[cb, 0, sb], [sa sb, ca, -sa cb], [-ca sb, sa, ca cb]], transposed
+    CT[:, 0, 0], CT[:, 0, 1], CT[:, 0, 2] = cb, sa * sb, -ca * sb
+    CT[:, 1, 1], CT[:, 1, 2] = ca, sa
+    CT[:, 2, 0], CT[:, 2, 1], CT[:, 2, 2] = sb, -sa * cb, ca * cb
+    CT[:, 3, 0], CT[:, 3, 2], CT[:, 3, 3] = a, d, 1.0
+    return CT
+
+
+def base_columns(B: np.ndarray, n: int, out: np.ndarray) -> None:
+    """A single frame B (4, 4) at every pose into out (4, 3, N) (n: N)."""
+    out[...] = B[:3, :4].T[:, :, None]
+
+
+def step(G_i: np.ndarray, c: np.ndarray, s: np.ndarray, CT: np.ndarray, Gr_i: np.ndarray,
+         G_next: np.ndarray, work: np.ndarray) -> None:  # fmt: skip
+    """One link: frame G_i (4, 3, N) turned by the joint (cos c, sin s, (N,)) into Gr_i
+    (4, 3, N), then by the link's constant part CT (`link_matrices`) into G_next (4, 3, N);
+    work: scratch (2, 2, 3, N)."""
+    xy = G_i[:2]
+    np.multiply(xy, c, out=work[0])  # c x, c y
+    np.multiply(xy, s, out=work[1])  # s x, s y
+    np.add(work[0, 0], work[1, 1], out=Gr_i[0])  # x' = c x + s y
+    np.subtract(work[0, 1], work[1, 0], out=Gr_i[1])  # y' = c y - s x
+    Gr_i[2:] = G_i[2:]
+    n = G_i.shape[-1]
+    np.matmul(CT, Gr_i.reshape(4, 3 * n), out=G_next.reshape(4, 3 * n))
+
+
+def chain(
+    B: np.ndarray, cos: np.ndarray, sin: np.ndarray, CT: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The frames G (L + 1, 4, 3, N) of a chain from base frame B (4, 4) and the turned frames
+    Gr (L, 4, 3, N), for joint cosines and sines (L, N) and link matrices CT (L, 4, 4)
+    (`link_matrices`)."""
+    L, n = cos.shape
+    G = np.empty((L + 1, 4, 3, n))
+    Gr = np.empty((L, 4, 3, n))
+    work = np.empty((2, 2, 3, n))
+    base_columns(B, n, G[0])
+    for i in range(L):
+        step(G[i], cos[i], sin[i], CT[i], Gr[i], G[i + 1], work)
+    return G, Gr
 
 
 def matrices(G: np.ndarray) -> np.ndarray:

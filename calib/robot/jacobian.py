@@ -189,11 +189,43 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3): theta [z; z x (p - o)] with z and o before the link, alpha
     [x'; x' x (p - o')] and beta [y'; y' x (p - o')] with x' the joint-turned x, y' and o'
     after it, d [0; z], a [0; x'] (`calib.robot.kernels.screws`)."""
-    from calib.robot import kernels  # numba, loaded with the first evaluation
+    from calib.robot.kinematics import compiled
 
-    L, n = chain.Gr.shape[0], chain.G.shape[-1]
+    if compiled(p.shape[0]):
+        from calib.robot import kernels
+
+        L, n = chain.Gr.shape[0], chain.G.shape[-1]
+        cols = np.empty((len(COL_KINDS), 6, L, n))
+        kernels.screws(chain.G, chain.Gr, p, cols)
+        return cols
+    return _chain_screws_numpy(chain, p)
+
+
+def _chain_screws_numpy(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
+    """`_chain_screws` in numpy: each component of each screw a contiguous row of N values,
+    so that every product runs over L * N numbers at once."""
+    L = chain.Gr.shape[0]
+    n = chain.G.shape[-1]
+    # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views
+    G = chain.G.transpose(1, 2, 0, 3)
+    # The rotations [axis; axis x (p - point)] first, so that one cross product serves all
+    # three, then the translations [0; axis]. Xp: the x axis after the joint rotation (the
+    # axis of a and alpha), from the chain's turned frames.
     cols = np.empty((len(COL_KINDS), 6, L, n))
-    kernels.screws(chain.G, chain.Gr, p, cols)
+    Xp = cols[1, :3]
+    Xp[...] = chain.Gr.transpose(1, 2, 0, 3)[0]
+    Z = cols[0, :3]
+    Z[...] = G[2, :, :-1]
+    cols[2, :3] = G[1, :, 1:]  # y after the link
+    pc = p.T[:, None, :]  # (3, 1, N)
+    lever = np.empty((3, 3, L, n))
+    np.subtract(pc, G[3, :, :-1], out=lever[0])  # from the origin before the link
+    np.subtract(pc, G[3, :, 1:], out=lever[1])  # from the origin after it
+    lever[2] = lever[1]
+    _cross_into(cols[:3, 3:], cols[:3, :3], lever, axis=1)
+    cols[3:, :3] = 0.0
+    cols[3, 3:] = Z
+    cols[4, 3:] = Xp
     return cols
 
 
@@ -226,7 +258,7 @@ def _jacobian(
     base screws, and their combinations (`_jacobian_terms`): the gains' columns through their
     joint angles, the passive angles' share through the closure (closure_d: their
     derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`)."""
-    from calib.robot import kernels  # numba, loaded with the first evaluation
+    from calib.robot.kinematics import compiled
 
     n = p.shape[0]
     cols = _chain_screws(chain, p)
@@ -240,5 +272,36 @@ def _jacobian(
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
     Jt = np.zeros((len(jacobian), 6, n))
-    kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)
+    if compiled(n):
+        from calib.robot import kernels
+
+        kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)
+    else:
+        _combine_numpy(cols, chain.base_screws, p, D, B, terms, Jt)
     return Jt.transpose(2, 1, 0)
+
+
+def _combine_numpy(
+    cols: np.ndarray,
+    base: np.ndarray,
+    p: np.ndarray,
+    D: np.ndarray,
+    basis: np.ndarray,
+    terms: np.ndarray,
+    Jt: np.ndarray,
+) -> None:
+    """`calib.robot.kernels.combine` in numpy, a term at a time (its docstring has the
+    terms' and the screws' encoding)."""
+    L, n = cols.shape[2], cols.shape[3]
+    factors = np.concatenate([D.transpose(0, 2, 1).reshape(-1, n), basis, np.ones((1, n))])
+    screws = np.empty((len(base), 6, n))
+    for b, row in enumerate(base):
+        screws[b, :3] = row[:3, None]
+        if row[6]:
+            _cross_into(screws[b, 3:], row[:3, None], (p - row[3:6]).T, axis=0)
+        else:
+            screws[b, :3] = 0.0
+            screws[b, 3:] = row[:3, None]
+    for j, s, f1, f2 in terms.tolist():
+        screw = cols[s // L, :, s % L] if s < 5 * L else screws[s - 5 * L]
+        Jt[j] += (factors[f1] * factors[f2]) * screw

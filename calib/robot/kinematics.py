@@ -22,6 +22,7 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -334,12 +335,15 @@ def _planar_closure(
     margin: float,
     want: bool,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """`calib.robot.four_bar.solve_closure` compiled (`calib.robot.kernels.planar_closure`),
-    the same results; where it finds a pose folded flat or a loop that cannot close,
-    solve_closure itself raises the error that names the pose."""
+    """`calib.robot.four_bar.solve_closure`, compiled where `compiled` says
+    (`calib.robot.kernels.planar_closure`), the same results; where the kernel finds a pose
+    folded flat or a loop that cannot close, solve_closure itself raises the error that names
+    the pose."""
+    n = phi_u.shape[0]
+    if not compiled(n):
+        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
     from calib.robot import kernels
 
-    n = phi_u.shape[0]
     th_cp, th_l = np.empty(n), np.empty(n)
     derivs = np.empty((6, n, 2) if want else (6, 0, 2))
     min_sin = max(math.sin(margin), 1e-9)
@@ -369,6 +373,34 @@ class _ChainFrames:
 
 _BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
 
+# From this many poses an evaluation loads the compiled kernels even where numba is not loaded
+# yet: their load (numba's import and the cached kernels, about 0.45 s of CPU here) then pays
+# for itself within one fit.
+COMPILED_MIN_POSES = 20_000
+
+
+def compiled(n: int) -> bool:
+    """Whether an evaluation of n poses runs the compiled kernels (`calib.robot.kernels`):
+    once they are loaded (a process that fits many times imports calib.robot.kernels first,
+    as benchmarks/bench_fit.py does), or from COMPILED_MIN_POSES poses on; below, the numpy
+    code (`calib.robot.chain_batch`, `calib.robot.four_bar`) with the same results to rounding,
+    so that a command on a small file never pays for numba."""
+    return n >= COMPILED_MIN_POSES or "calib.robot.kernels" in sys.modules
+
+
+def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
+    """`_base_transform`'s axes as `calib.robot.kernels.base_frame` writes them: (6, 7), a row
+    per base kind (BASE_KINDS order), [axis; point; 1] about an axis through the point,
+    [axis; 0; 0] for a translation."""
+    out = np.zeros((len(BASE_KINDS), 7))
+    for i, kind in enumerate(BASE_KINDS):
+        axis, point = axes[kind]
+        out[i, :3] = axis
+        if point is not None:
+            out[i, 3:6] = point
+            out[i, 6] = 1.0
+    return out
+
 
 def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
     """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors."""
@@ -381,17 +413,25 @@ def _chain_frames(
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
     after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
-    from calib.robot import kernels  # numba: loaded with the first evaluation, not at import
-
-    B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
-    kernels.base_frame(base_T, np.array([e.get(k, 0.0) for k in _BASE_NAMES]), B, base_screws)
     cz = structure.closure
     th = np.array([angles[name] for name in structure._link_names])
     cos, sin = np.cos(th), np.sin(th)
     values = _link_values(structure, e)
     L, n = len(structure.chain), th.shape[1]
-    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
-    kernels.chain(B, cos, sin, values, G, Gr)
+    fast = compiled(n)
+    if fast:
+        from calib.robot import kernels  # numba, loaded only where `compiled` says
+
+        B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
+        errors = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
+        kernels.base_frame(base_T, errors, B, base_screws)
+        G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+        kernels.chain(B, cos, sin, values, G, Gr)
+    else:
+        B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
+        base_screws = _base_screws(axes)
+        CT = chain_batch.link_matrices(*values)
+        G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
     soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
@@ -400,7 +440,11 @@ def _chain_frames(
     if cz is not None:
         k = structure._slot[cz.crank]
         ua = np.empty_like(G[0])
-        kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)
+        if fast:
+            kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)
+        else:
+            chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
+                             np.empty((2, 2, *G.shape[2:])))  # fmt: skip
         prev[cz.upper_arm.name] = G[k]
         soa[cz.upper_arm.name] = ua
     soa_frames, prev_frames = chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev)
