@@ -42,7 +42,7 @@ from campaigns import (  # benchmarks/campaigns.py
 )
 from threadpoolctl import threadpool_limits
 
-import calib.robot.kernels  # noqa: F401  (the compiled path: calib.robot.kinematics.compiled)
+import calib.robot.kernels  # noqa: F401  (the compiled path: calib.robot.chain_batch.compiled)
 from calib.fit.identify import identify
 from calib.fit.rigid import pose_residuals, register
 

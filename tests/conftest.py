@@ -33,7 +33,7 @@ from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 threadpoolctl.threadpool_limits(1, user_api="blas")
 
 # The compiled kernels are loaded above, so every evaluation in the suite takes them
-# (calib.robot.kinematics.compiled), whichever test files a worker ran before; the numpy path
+# (calib.robot.chain_batch.compiled), whichever test files a worker ran before; the numpy path
 # that a small command takes is tested as such (tests/test_fast_path.py, `numpy_path`).
 
 

@@ -35,10 +35,8 @@ def close(got: np.ndarray, want: np.ndarray, what: str) -> None:
 @pytest.fixture
 def numpy_path(monkeypatch):
     """Evaluations on the numpy code, as a command on a small file runs them (numba not
-    loaded: calib.robot.kinematics.compiled false)."""
-    from calib.robot import kinematics
-
-    monkeypatch.setattr(kinematics, "compiled", lambda n: False)
+    loaded: calib.robot.chain_batch.compiled false)."""
+    monkeypatch.setattr(chain_batch, "compiled", lambda n: False)
 
 
 def _evaluations() -> dict[str, tuple]:
@@ -71,7 +69,7 @@ def test_evaluation_equals_the_saved_one(evaluations, key):
 
 
 def test_the_numpy_path_equals_the_saved_evaluations(numpy_path):
-    """The same on the numpy code a small command runs (calib.robot.kinematics.compiled)."""
+    """The same on the numpy code a small command runs (calib.robot.chain_batch.compiled)."""
     for key, (stem, name, closure, ev) in _evaluations().items():
         what = f"numpy path: {stem} {name} {closure}"
         close(ev.poses, REF[f"{key}_poses"], f"{what} poses")

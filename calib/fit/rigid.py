@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib.robot import chain_batch
 from calib.robot.transforms import (
     kabsch,
     project_to_rotation,
@@ -29,15 +30,13 @@ def pose_residuals(
 def fit_residuals(
     predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
 ) -> np.ndarray:
-    """`pose_residuals` compiled where the evaluations are (`calib.robot.kinematics.compiled`),
+    """`pose_residuals` compiled where the evaluations are (`calib.robot.chain_batch.compiled`),
     for the fit's iterations (`calib.robot.kernels.pose_residuals`; the rotations beyond 3 rad
     through the quaternion, as there). Equal to it at rounding
     level (tests/test_kernels.py); the registration of `h4 evaluate --register`, whose
     finite differences amplify rounding, keeps the numpy one its golden outputs were made
     with."""
-    from calib.robot.kinematics import compiled
-
-    if not compiled(predicted.shape[0]):
+    if not chain_batch.compiled(predicted.shape[0]):
         return pose_residuals(predicted, positions, rotations)
     from calib.robot import kernels
 

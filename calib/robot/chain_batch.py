@@ -16,15 +16,30 @@ poses:
 numpy's stacked 4x4 matmul, which this replaced, ran at under 1 Gflop/s here (each product a
 short loop of its own); these products run over 3 N numbers at a time. The same steps are
 compiled, one pass over the poses per link, in `calib.robot.kernels.chain`: evaluations use
-those once numba is loaded (`calib.robot.kinematics.compiled`), these otherwise. The (N, 4, 4) frames of
+those once numba is loaded (`compiled`), these otherwise. The (N, 4, 4) frames of
 `Evaluation.frames` are made from G only when read (`LazyFrames`): a fit never reads them.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator, Mapping
 
 import numpy as np
+
+# From this many poses an evaluation loads the compiled kernels even where numba is not loaded
+# yet: their load (numba's import and the cached kernels, about 0.45 s of CPU here) then pays
+# for itself within one fit.
+COMPILED_MIN_POSES = 20_000
+
+
+def compiled(n: int) -> bool:
+    """Whether an evaluation of n poses runs the compiled kernels (`calib.robot.kernels`):
+    once they are loaded (a process that fits many times imports calib.robot.kernels first,
+    as benchmarks/bench_fit.py does), or from COMPILED_MIN_POSES poses on; below, the numpy
+    code (this module, `calib.robot.four_bar`) with the same results to rounding,
+    so that a command on a small file never pays for numba."""
+    return n >= COMPILED_MIN_POSES or "calib.robot.kernels" in sys.modules
 
 
 def link_matrices(d: np.ndarray, a: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.errors import CalibError
+from calib.robot import chain_batch
 from calib.robot.description import KINDS
 from calib.robot.structure import BASE_KINDS, Structure
 
@@ -189,9 +190,7 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3): theta [z; z x (p - o)] with z and o before the link, alpha
     [x'; x' x (p - o')] and beta [y'; y' x (p - o')] with x' the joint-turned x, y' and o'
     after it, d [0; z], a [0; x'] (`calib.robot.kernels.screws`)."""
-    from calib.robot.kinematics import compiled
-
-    if compiled(p.shape[0]):
+    if chain_batch.compiled(p.shape[0]):
         from calib.robot import kernels
 
         L, n = chain.Gr.shape[0], chain.G.shape[-1]
@@ -229,21 +228,6 @@ def _chain_screws_numpy(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     return cols
 
 
-def _base_column(
-    axis: np.ndarray, point: np.ndarray | None, p: np.ndarray, out: np.ndarray
-) -> None:
-    """One base screw (6, N) into `out`: [0; axis] for a translation, [axis; axis x (p - o)]
-    for a rotation about an axis through o; p (N, 3)."""
-    if point is None:
-        out[:3] = 0.0
-        out[3:] = axis[:, None]
-    else:
-        out[:3] = axis[:, None]
-        x, y, z = axis.tolist()
-        S = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])  # skew(axis)
-        np.matmul(S, (p - point).T, out=out[3:])  # axis x (p - point), one product
-
-
 def _jacobian(
     structure: Structure,
     jacobian: tuple[str, ...],
@@ -258,8 +242,6 @@ def _jacobian(
     base screws, and their combinations (`_jacobian_terms`): the gains' columns through their
     joint angles, the passive angles' share through the closure (closure_d: their
     derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`)."""
-    from calib.robot.kinematics import compiled
-
     n = p.shape[0]
     cols = _chain_screws(chain, p)
     terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
@@ -272,7 +254,7 @@ def _jacobian(
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
     Jt = np.zeros((len(jacobian), 6, n))
-    if compiled(n):
+    if chain_batch.compiled(n):
         from calib.robot import kernels
 
         kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)

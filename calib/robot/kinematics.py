@@ -22,7 +22,6 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -335,12 +334,12 @@ def _planar_closure(
     margin: float,
     want: bool,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """`calib.robot.four_bar.solve_closure`, compiled where `compiled` says
+    """`calib.robot.four_bar.solve_closure`, compiled where `chain_batch.compiled` says
     (`calib.robot.kernels.planar_closure`), the same results; where the kernel finds a pose
     folded flat or a loop that cannot close, solve_closure itself raises the error that names
     the pose."""
     n = phi_u.shape[0]
-    if not compiled(n):
+    if not chain_batch.compiled(n):
         return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
     from calib.robot import kernels
 
@@ -373,20 +372,6 @@ class _ChainFrames:
 
 _BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
 
-# From this many poses an evaluation loads the compiled kernels even where numba is not loaded
-# yet: their load (numba's import and the cached kernels, about 0.45 s of CPU here) then pays
-# for itself within one fit.
-COMPILED_MIN_POSES = 20_000
-
-
-def compiled(n: int) -> bool:
-    """Whether an evaluation of n poses runs the compiled kernels (`calib.robot.kernels`):
-    once they are loaded (a process that fits many times imports calib.robot.kernels first,
-    as benchmarks/bench_fit.py does), or from COMPILED_MIN_POSES poses on; below, the numpy
-    code (`calib.robot.chain_batch`, `calib.robot.four_bar`) with the same results to rounding,
-    so that a command on a small file never pays for numba."""
-    return n >= COMPILED_MIN_POSES or "calib.robot.kernels" in sys.modules
-
 
 def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
     """`_base_transform`'s axes as `calib.robot.kernels.base_frame` writes them: (6, 7), a row
@@ -418,9 +403,9 @@ def _chain_frames(
     cos, sin = np.cos(th), np.sin(th)
     values = _link_values(structure, e)
     L, n = len(structure.chain), th.shape[1]
-    fast = compiled(n)
+    fast = chain_batch.compiled(n)
     if fast:
-        from calib.robot import kernels  # numba, loaded only where `compiled` says
+        from calib.robot import kernels  # numba, loaded only where `chain_batch.compiled` says
 
         B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
         errors = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
