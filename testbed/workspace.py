@@ -8,10 +8,29 @@ import math
 import numpy as np
 
 from calib.robot.description import Robot
+from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure
 from calib.robot.kinematics import evaluate
 from calib.robot.sampling import chain_angle, crank_for_gamma
-from calib.robot.structure import parallelogram_structure, serial_structure
+from calib.robot.structure import Structure, parallelogram_structure, serial_structure
 from testbed.parameters import TestbedError
+
+
+def nominal_structure(robot: Robot) -> Structure | DoubleLoopStructure:
+    """The robot's exact nominal model: every loop closed (`[[loops]]` too), else its chain."""
+    if robot.extra_loops:
+        return double_loop_structure(robot, base=False, tool=True)
+    if robot.parallelogram is not None:
+        return parallelogram_structure(robot, base=False, tool=True)
+    return serial_structure(robot, base=False, tool=True)
+
+
+def nominal_poses(
+    structure: Structure | DoubleLoopStructure, q: np.ndarray, tool_T: np.ndarray | None
+) -> np.ndarray:
+    """Probe poses (N, 4, 4) [m] of a `nominal_structure` at joints q (N, n) [rad]."""
+    if isinstance(structure, DoubleLoopStructure):
+        return structure.evaluate_own(q, tool_T=tool_T).poses
+    return evaluate(structure, q, tool_T=tool_T).poses
 
 
 def sample_configurations(
@@ -38,11 +57,7 @@ def sample_configurations(
     if n < 1:
         raise TestbedError(f"number of poses must be at least 1, got {n}")
     p = robot.parallelogram
-    structure = (
-        parallelogram_structure(robot, base=False, tool=True)
-        if p is not None
-        else serial_structure(robot, base=False, tool=True)
-    )
+    structure = nominal_structure(robot)
     lo = robot.lower + math.radians(limit_margin_deg)
     hi = robot.upper - math.radians(limit_margin_deg)
     actuated = [name for name in robot.chain if robot.link(name).joint == "actuated"]
@@ -65,7 +80,7 @@ def sample_configurations(
         q = q[ok]
         if q.shape[0] == 0:
             continue
-        T = evaluate(structure, q, tool_T=tool_T).poses
+        T = nominal_poses(structure, q, tool_T)
         ok = T[:, 2, 3] > min_height
         if tracker_position is not None:
             los = np.asarray(tracker_position)[None, :] - T[:, :3, 3]
