@@ -1,7 +1,8 @@
-"""The analytic Jacobian of `calib.robot.kinematics.evaluate`: the plan of columns per parameter
-set (`_JacobianPlan`), the screws of the chain, the base columns and the derivatives through
-the closures (planar four-bar and spatial). Split from calib.robot.kinematics (issue 27,
-phase 2); `evaluate` calls `_jacobian` here.
+"""The analytic Jacobian of `calib.robot.kinematics.evaluate`: its columns as a table of
+screw-times-factor terms per structure and column list (`_jacobian_terms`), the screws of the
+chain, the base's, and the derivatives through the closures (planar four-bar and spatial);
+the terms are summed by `calib.robot.kernels.combine` (compiled) or `_combine_numpy`. Split
+from calib.robot.kinematics (issue 27, phase 2); `evaluate` calls `_jacobian` here.
 """
 
 from __future__ import annotations
