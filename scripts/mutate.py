@@ -2385,6 +2385,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
     ),
     Mutation(
+        "small-fits-load-numba",
+        "every fit loads numba and the compiled kernels, small ones too: a command on a small "
+        "file pays about 0.5 s of CPU for them (issue 29)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    if poses >= COMPILED_MIN_POSES:",
+                "    if poses < COMPILED_MIN_POSES:",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "large_fit"),
+    ),
+    Mutation(
         "closure-kernel-lever-derivative",
         "the compiled four-bar's lever angle derivatives are psi4's, not psi4 - psi3's: "
         "every Jacobian column through the parallelogram is wrong (issue 29)",

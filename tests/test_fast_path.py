@@ -36,7 +36,7 @@ def close(got: np.ndarray, want: np.ndarray, what: str) -> None:
 def numpy_path(monkeypatch):
     """Evaluations on the numpy code, as a command on a small file runs them (numba not
     loaded: calib.robot.chain_batch.compiled false)."""
-    monkeypatch.setattr(chain_batch, "compiled", lambda n: False)
+    monkeypatch.setattr(chain_batch, "compiled", lambda: False)
 
 
 def _evaluations() -> dict[str, tuple]:

@@ -131,3 +131,34 @@ def test_screws_equal_cross_products_of_the_frames():
         for k, (w, v) in want.items():
             _close(cols[k, :3, i].T, w)
             _close(cols[k, 3:, i].T, v)
+
+
+@pytest.mark.slow
+def test_only_a_large_fit_loads_numba():
+    """A fresh process: evaluations and a fit of 90 poses run without numba (the numpy path:
+    its import and the kernels' load would cost a small command more than the fit), a fit of
+    COMPILED_MIN_POSES loads the kernels first. Catches the kernels imported at a module's
+    top again, or the threshold's test inverted."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from calib.fit.identify import identify\n"
+        "from calib.fit.models import make_model\n"
+        "from calib.robot import chain_batch\n"
+        "from calib.robot.description import load_robot\n"
+        "from calib.robot.sampling import random_configurations\n"
+        "import numpy as np\n"
+        "model = make_model('parallelogram+compliance', load_robot())\n"
+        "q = random_configurations(model.robot, 90, np.random.default_rng(0))\n"
+        "P = model.evaluate(q, np.zeros(len(model.parameters))).poses[:, :3, 3]\n"
+        "identify(model, q, P + 1e-5, robust=False, drop_unidentifiable=True)\n"
+        "small = 'numba' in sys.modules\n"
+        "chain_batch.use_kernels_for(chain_batch.COMPILED_MIN_POSES - 1)\n"
+        "below = 'numba' in sys.modules\n"
+        "chain_batch.use_kernels_for(chain_batch.COMPILED_MIN_POSES)\n"
+        "print(small, below, 'numba' in sys.modules, chain_batch.compiled())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.stdout.split() == ["False", "False", "True", "True"], out.stderr[-2000:]

@@ -58,6 +58,7 @@ from calib.fit.robust import (
     pose_scores,
     reject_iteratively,
 )
+from calib.robot import chain_batch
 from calib.robot.kinematics import JointTerms, joint_terms, reframe
 
 
@@ -246,7 +247,9 @@ def identify(
 
 
 def fit(model: Model, data: Measurements, options: FitOptions) -> Calibration:
-    """identify() on Measurements with FitOptions: the fit, then the outlier rejection."""
+    """identify() on Measurements with FitOptions: the fit, then the outlier rejection (the
+    compiled kernels loaded first for a large campaign: calib.robot.chain_batch)."""
+    chain_batch.use_kernels_for(len(data))
     with one_blas_thread():
         cal = _identify(model, data, options)
         if options.robust:

@@ -36,7 +36,7 @@ def fit_residuals(
     level (tests/test_kernels.py); the registration of `h4 evaluate --register`, whose
     finite differences amplify rounding, keeps the numpy one its golden outputs were made
     with."""
-    if not chain_batch.compiled(predicted.shape[0]):
+    if not chain_batch.compiled():
         return pose_residuals(predicted, positions, rotations)
     from calib.robot import kernels
 

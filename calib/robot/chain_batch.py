@@ -27,19 +27,25 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
-# From this many poses an evaluation loads the compiled kernels even where numba is not loaded
-# yet: their load (numba's import and the cached kernels, about 0.45 s of CPU here) then pays
-# for itself within one fit.
-COMPILED_MIN_POSES = 20_000
+# From this many poses a fit loads the compiled kernels (`use_kernels_for`): there one fit's
+# saving, about 10 us of CPU per pose, pays for their load, about 0.5 s of CPU.
+COMPILED_MIN_POSES = 50_000
 
 
-def compiled(n: int) -> bool:
-    """Whether an evaluation of n poses runs the compiled kernels (`calib.robot.kernels`):
-    once they are loaded (a process that fits many times imports calib.robot.kernels first,
-    as benchmarks/bench_fit.py does), or from COMPILED_MIN_POSES poses on; below, the numpy
-    code (this module, `calib.robot.four_bar`) with the same results to rounding,
-    so that a command on a small file never pays for numba."""
-    return n >= COMPILED_MIN_POSES or "calib.robot.kernels" in sys.modules
+def compiled() -> bool:
+    """Whether evaluations run the compiled kernels (`calib.robot.kernels`): once they are
+    loaded (imported by a process that fits many times, as benchmarks/bench_fit.py does, or by
+    `use_kernels_for` for a large fit); else the numpy code (this module,
+    `calib.robot.four_bar`), with the same results to rounding, so that a command on a small
+    file never pays for numba."""
+    return "calib.robot.kernels" in sys.modules
+
+
+def use_kernels_for(poses: int) -> None:
+    """Load the compiled kernels before a fit of `poses` poses when it has COMPILED_MIN_POSES
+    or more."""
+    if poses >= COMPILED_MIN_POSES:
+        import calib.robot.kernels  # noqa: F401
 
 
 def link_matrices(d: np.ndarray, a: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:

@@ -191,7 +191,7 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     at the probe point p (N, 3): theta [z; z x (p - o)] with z and o before the link, alpha
     [x'; x' x (p - o')] and beta [y'; y' x (p - o')] with x' the joint-turned x, y' and o'
     after it, d [0; z], a [0; x'] (`calib.robot.kernels.screws`)."""
-    if chain_batch.compiled(p.shape[0]):
+    if chain_batch.compiled():
         from calib.robot import kernels
 
         L, n = chain.Gr.shape[0], chain.G.shape[-1]
@@ -255,7 +255,7 @@ def _jacobian(
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
     Jt = np.zeros((len(jacobian), 6, n))
-    if chain_batch.compiled(n):
+    if chain_batch.compiled():
         from calib.robot import kernels
 
         kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)

@@ -339,7 +339,7 @@ def _planar_closure(
     folded flat or a loop that cannot close, solve_closure itself raises the error that names
     the pose."""
     n = phi_u.shape[0]
-    if not chain_batch.compiled(n):
+    if not chain_batch.compiled():
         return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
     from calib.robot import kernels
 
@@ -403,7 +403,7 @@ def _chain_frames(
     cos, sin = np.cos(th), np.sin(th)
     values = _link_values(structure, e)
     L, n = len(structure.chain), th.shape[1]
-    fast = chain_batch.compiled(n)
+    fast = chain_batch.compiled()
     if fast:
         from calib.robot import kernels  # numba, loaded only where `chain_batch.compiled` says
 
