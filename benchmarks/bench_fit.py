@@ -4,10 +4,10 @@ write) and given the project's own analytic Jacobian (what scipy's solver costs 
 then fit time and peak memory from 30 to 100,000 poses, each time per pose beside the
 arithmetic limit (FLOP_PER_POSE at this machine's one-thread BLAS speed, measured here).
 
-Both fits run the compiled kernels (calib.robot.kernels, imported here as any process that fits
-many times would; a command on a small file runs the numpy path instead, which does not load
-numba); `jit` is what they cost a fresh process: the compilation once per install, then
-numba's import and the cached kernels' load.
+Both fits run the compiled kernels (calib.robot.kernels, turned on here by
+`chain_batch.use_kernels`, as a process that fits many times would; a command on a small file
+runs the numpy path instead, which does not load numba); `jit` is what they cost a fresh
+process: the compilation once per install, then numba's import and the cached kernels' load.
 
 The fits compared with scipy run without outlier rejection (scipy has none, and the default
 rejection's neighbour scores, a Gaussian process over the poses, cost far more than the fit:
@@ -42,9 +42,11 @@ from campaigns import (  # benchmarks/campaigns.py
 )
 from threadpoolctl import threadpool_limits
 
-import calib.robot.kernels  # noqa: F401  (the compiled path: calib.robot.chain_batch.compiled)
 from calib.fit.identify import identify
 from calib.fit.rigid import pose_residuals, register
+from calib.robot import chain_batch
+
+chain_batch.use_kernels()  # the compiled path for every fit here (chain_batch.compiled)
 
 
 def scipy_fit(model, q, P, R, analytic: bool = False):
@@ -193,7 +195,8 @@ from calib.robot.description import load_robot
 model = make_model("parallelogram+compliance", load_robot())
 q = np.tile(np.radians([10.0, -90.0, -160.0, 20.0, 30.0, 40.0]), (3, 1))
 t0, c0 = time.perf_counter(), time.process_time()
-import calib.robot.kernels
+from calib.robot import chain_batch
+chain_batch.use_kernels()
 ev = model.evaluate(q, np.zeros(len(model.parameters)), jacobian=True)
 fit_residuals(ev.poses, ev.poses[:, :3, 3], ev.poses[:, :3, :3])
 print(time.perf_counter() - t0, time.process_time() - c0)

@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 import threadpoolctl
 
-import calib.robot.kernels  # noqa: F401  (every test on the fits' compiled path, see below)
 from calib.fit.calibration import Calibration
 from calib.fit.models import make_model
 from calib.robot.description import Robot, load_robot
@@ -32,9 +31,19 @@ from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 threadpoolctl.threadpool_limits(1, user_api="blas")
 
-# The compiled kernels are loaded above, so every evaluation in the suite takes them
-# (calib.robot.chain_batch.compiled), whichever test files a worker ran before; the numpy path
-# that a small command takes is tested as such (tests/test_fast_path.py, `numpy_path`).
+# Every evaluation in the suite takes the numpy path, as a command on a small file and a Dask
+# worker do (calib.robot.chain_batch.compiled); the compiled kernels are tested as such
+# (the `compiled_path` fixture below, tests/test_fast_path.py, tests/test_kernels.py).
+
+
+@pytest.fixture
+def compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Evaluations on the compiled kernels for one test (calib.robot.chain_batch.use_kernels
+    would turn them on for the rest of the process)."""
+    import calib.robot.kernels  # noqa: F401
+    from calib.robot import chain_batch
+
+    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
 
 
 @pytest.fixture(scope="session")

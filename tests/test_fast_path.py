@@ -55,7 +55,10 @@ def _evaluations() -> dict[str, tuple]:
 
 @pytest.fixture(scope="module")
 def evaluations() -> dict[str, tuple]:
-    return _evaluations()
+    """The evaluations on the compiled kernels (`compiled_path`, for the module)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(chain_batch, "compiled", lambda: True)
+        return _evaluations()
 
 
 @pytest.mark.parametrize("key", CASES)
@@ -91,8 +94,8 @@ FIT_RTOL = 1e-9
 @pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("n", [90, 300, 5000])
 def test_fit_equals_the_saved_one(n, path, request):
-    if path == "numpy":
-        request.getfixturevalue("numpy_path")
+    if path == "compiled":
+        request.getfixturevalue("compiled_path")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from campaigns import campaign
 

@@ -32,7 +32,7 @@ def _close(got: np.ndarray, want: np.ndarray, rtol: float = 1e-13) -> None:
     assert float(np.abs(got - want).max()) <= rtol * scale
 
 
-def test_planar_closure_equals_solve_closure():
+def test_planar_closure_equals_solve_closure(compiled_path):
     """Angles and all six derivatives at 200 poses of a parallelogram near the H4's (lengths
     off by up to 5%): a swapped derivative row, a sign or a wrong branch changes them."""
     n = 200
@@ -50,7 +50,7 @@ def test_planar_closure_equals_solve_closure():
     assert no_derivatives[2] == {}
 
 
-def test_a_refused_closure_names_its_pose():
+def test_a_refused_closure_names_its_pose(compiled_path):
     """A pose folded flat, and lengths that cannot close, raise solve_closure's error naming
     the first such pose (the kernel only says that one exists)."""
     phi_c = np.zeros(5)
@@ -65,7 +65,7 @@ def test_a_refused_closure_names_its_pose():
 
 
 @pytest.mark.parametrize("angle", [1e-14, 1e-6, 0.3, 2.9, 3.05, math.pi - 1e-9])
-def test_fit_residuals_equal_the_rotation_vector(angle):
+def test_fit_residuals_equal_the_rotation_vector(angle, compiled_path):
     """The residuals' rotation vector of R_meas R_pred^T at rotations of every size against
     rotvec_from_matrix (the quaternion beyond 3 rad, the series near 0), and the positions'
     differences."""
@@ -104,7 +104,7 @@ def test_base_frame_equals_the_base_transform():
             _close(screws[i, 3:6], point)
 
 
-def test_screws_equal_cross_products_of_the_frames():
+def test_screws_equal_cross_products_of_the_frames(compiled_path):
     """Each link's five screws at 7 poses against [axis; axis x (p - point)] written on the
     (N, 4, 4) frames with np.cross: a wrong axis, point or sign changes them."""
     L, n = 4, 7
@@ -156,7 +156,7 @@ def test_only_a_large_fit_loads_numba():
         "identify(model, q, P + 1e-5, robust=False, drop_unidentifiable=True)\n"
         "small = 'numba' in sys.modules\n"
         "chain_batch.use_kernels_for(chain_batch.COMPILED_MIN_POSES - 1)\n"
-        "below = 'numba' in sys.modules\n"
+        "below = 'numba' in sys.modules or chain_batch.compiled()\n"
         "chain_batch.use_kernels_for(chain_batch.COMPILED_MIN_POSES)\n"
         "print(small, below, 'numba' in sys.modules, chain_batch.compiled())\n"
     )

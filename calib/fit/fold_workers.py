@@ -3,7 +3,8 @@
 Each fold is `calib.fit.crossvalidation.run_fold` on its own rows: independent of the others, so
 a LocalCluster of N worker processes (one thread each, loopback only, as `h4 sweep`'s) runs
 them side by side. The folds' inputs are sent whole (numpy arrays pickle exactly) and every fit
-runs the same code with one BLAS thread, so the results are those of the serial run; they are
+runs the same code with one BLAS thread, on the caller's evaluation path (compiled or numpy),
+so the results are those of the serial run; they are
 returned in fold order, and `progress` is called in fold order as each is ready.
 """
 
@@ -14,7 +15,18 @@ import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from calib.robot import chain_batch
+
 LOOPBACK = "127.0.0.1"
+
+
+def _on_the_path(compiled: bool, run: Callable[..., Any], *args: Any) -> Any:
+    """run(*args) on the evaluations' path of the process that submitted it: the compiled
+    kernels loaded in the worker too where they are in the caller (calib.robot.chain_batch),
+    so that the folds' results are the serial run's to the bit."""
+    if compiled:
+        chain_batch.use_kernels()
+    return run(*args)
 
 
 def run_folds(
@@ -39,7 +51,8 @@ def run_folds(
             env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
         )
     with cluster, Client(cluster) as client:
-        futures = [client.submit(run, *args, pure=False) for args in calls]
+        path = chain_batch.compiled()
+        futures = [client.submit(_on_the_path, path, run, *args, pure=False) for args in calls]
         results = []
         for f in futures:
             result = f.result()

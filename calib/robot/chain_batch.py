@@ -22,7 +22,6 @@ those once numba is loaded (`compiled`), these otherwise. The (N, 4, 4) frames o
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator, Mapping
 
 import numpy as np
@@ -30,22 +29,31 @@ import numpy as np
 # From this many poses a fit loads the compiled kernels (`use_kernels_for`): there one fit's
 # saving, about 10 us of CPU per pose, pays for their load, about 0.5 s of CPU.
 COMPILED_MIN_POSES = 50_000
+_KERNELS = {"on": False}  # whether `use_kernels` has run in this process
 
 
 def compiled() -> bool:
-    """Whether evaluations run the compiled kernels (`calib.robot.kernels`): once they are
-    loaded (imported by a process that fits many times, as benchmarks/bench_fit.py does, or by
-    `use_kernels_for` for a large fit); else the numpy code (this module,
-    `calib.robot.four_bar`), with the same results to rounding, so that a command on a small
-    file never pays for numba."""
-    return "calib.robot.kernels" in sys.modules
+    """Whether evaluations run the compiled kernels (`calib.robot.kernels`): once
+    `use_kernels` has run in this process (a process that fits many times, as
+    benchmarks/bench_fit.py, or a large fit: `use_kernels_for`); else the numpy code (this
+    module, `calib.robot.four_bar`), with the same results to rounding, so that a command on
+    a small file never pays for numba. One switch per process, so that every evaluation of a
+    run takes the same path (importing calib.robot.kernels alone does not turn it on)."""
+    return _KERNELS["on"]
+
+
+def use_kernels() -> None:
+    """Every evaluation from now on in this process on the compiled kernels (numba's import
+    and the kernels' load, or their compilation the first time after an install)."""
+    import calib.robot.kernels  # noqa: F401
+
+    _KERNELS["on"] = True
 
 
 def use_kernels_for(poses: int) -> None:
-    """Load the compiled kernels before a fit of `poses` poses when it has COMPILED_MIN_POSES
-    or more."""
+    """`use_kernels` before a fit of `poses` poses when it has COMPILED_MIN_POSES or more."""
     if poses >= COMPILED_MIN_POSES:
-        import calib.robot.kernels  # noqa: F401
+        use_kernels()
 
 
 def link_matrices(d: np.ndarray, a: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:

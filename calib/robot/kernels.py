@@ -12,11 +12,12 @@ At 90 poses the numpy versions were Python-bound (a few microseconds of call ove
 link and per step, tens of calls per evaluation); at 100,000 each numpy call made a pass over
 memory. Here each kernel is one pass, pose by pose.
 
-numba is imported only by this module, and this module only when an evaluation first runs
-(`calib.robot.kinematics` imports it there), so `h4 --help` and the parsers never load it.
-The kernels are compiled once per machine and cached (`cache=True`, in `__pycache__` beside
-this file, or numba's user cache where that is read-only); benchmarks/bench_fit.py reports the
-compile and the cached load.
+numba is imported only by this module, and this module only by
+`calib.robot.chain_batch.use_kernels` (a process that fits many times, or a fit of 50,000
+poses or more): `h4 --help`, the parsers and a command on a small file never load it, and run
+the numpy code instead (`calib.robot.chain_batch.compiled`). The kernels are compiled once per
+machine and cached (`cache=True`, in `__pycache__` beside this file, or numba's user cache
+where that is read-only); benchmarks/bench_fit.py reports the compile and the cached load.
 """
 
 from __future__ import annotations
