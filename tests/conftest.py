@@ -31,6 +31,20 @@ from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
 
 threadpoolctl.threadpool_limits(1, user_api="blas")
 
+# Every evaluation in the suite takes the numpy path, as a command on a small file and a Dask
+# worker do (calib.robot.chain_batch.compiled); the compiled kernels are tested as such
+# (the `compiled_path` fixture below, tests/test_fast_path.py, tests/test_kernels.py).
+
+
+@pytest.fixture
+def compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Evaluations on the compiled kernels for one test (calib.robot.chain_batch.use_kernels
+    would turn them on for the rest of the process)."""
+    import calib.robot.kernels  # noqa: F401
+    from calib.robot import chain_batch
+
+    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
+
 
 @pytest.fixture(scope="session")
 def robot() -> Robot:

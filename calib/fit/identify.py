@@ -49,7 +49,7 @@ from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weig
 from calib.fit.models import Model
 from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
-from calib.fit.rigid import pose_residuals, register
+from calib.fit.rigid import fit_residuals, pose_residuals, register
 from calib.fit.robust import (
     ALPHA,
     REJECTIONS,
@@ -58,6 +58,7 @@ from calib.fit.robust import (
     pose_scores,
     reject_iteratively,
 )
+from calib.robot import chain_batch
 from calib.robot.kinematics import JointTerms, joint_terms, reframe
 
 
@@ -257,7 +258,9 @@ def identify(
 
 def fit(model: Model, data: Measurements, options: FitOptions) -> Calibration:
     """identify() on Measurements with FitOptions: the fit, then the outlier rejection (each
-    refit from the last fit). With `options.start` from there (calib.fit.warm_start)."""
+    refit from the last fit). With `options.start` from there (calib.fit.warm_start). The
+    compiled kernels are loaded first for a large campaign (calib.robot.chain_batch)."""
+    chain_batch.use_kernels_for(len(data))
     dropped: tuple[tuple[str, str], ...] = ()
     if options.start is not None:
         from calib.fit.warm_start import applied
@@ -371,7 +374,7 @@ class _PoseProblem:
         ev = self.model.evaluate(
             d.q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jac, terms=self.terms
         )
-        r = pose_residuals(ev.poses, d.positions, d.rotations)
+        r = fit_residuals(ev.poses, d.positions, d.rotations)
         return r, r * self.row_w, ev.jacobian
 
     def normals(self, J: _Jacobian) -> Normals:
@@ -415,7 +418,7 @@ def _set_up(
             raise _relabel(exc, data.label) from None
     assert start.jacobian is not None
     poses, J = reframe(start.poses, start.jacobian, base_T, tool_T)
-    r = pose_residuals(poses, data.positions, data.rotations)
+    r = fit_residuals(poses, data.positions, data.rotations)
     return problem, x, (r, r * problem.row_w, J)
 
 
@@ -474,7 +477,7 @@ def _pose_problem(
     d = data
     chunks = (
         ChunkedNormals(d.q, d.positions, d.rotations, row_w, base_T, tool_T, options.chunk,
-                       pose_residuals)
+                       fit_residuals)
         if terms is None else None
     )  # fmt: skip
     return _PoseProblem(

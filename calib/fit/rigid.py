@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib.robot import chain_batch
 from calib.robot.transforms import (
     kabsch,
     project_to_rotation,
@@ -23,6 +24,25 @@ def pose_residuals(
     out = np.empty((predicted.shape[0], 6))
     out[:, :3] = rotvec_from_matrix(dR)
     np.subtract(positions, predicted[:, :3, 3], out=out[:, 3:])
+    return out
+
+
+def fit_residuals(
+    predicted: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> np.ndarray:
+    """`pose_residuals` compiled where the evaluations are (`calib.robot.chain_batch.compiled`),
+    for the fit's iterations (`calib.robot.kernels.pose_residuals`; the rotations beyond 3 rad
+    through the quaternion, as there). Equal to it at rounding
+    level (tests/test_kernels.py); the registration of `h4 evaluate --register`, whose
+    finite differences amplify rounding, keeps the numpy one its golden outputs were made
+    with."""
+    if not chain_batch.compiled():
+        return pose_residuals(predicted, positions, rotations)
+    from calib.robot import kernels
+
+    out = np.empty((predicted.shape[0], 6))
+    if kernels.pose_residuals(predicted, positions, rotations, out):
+        return pose_residuals(predicted, positions, rotations)
     return out
 
 

@@ -21,6 +21,7 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -297,7 +298,7 @@ def _close_loop(
         )
         th_cp, th_l = sc.coupler, sc.lever
     else:
-        th_cp, th_l, planar_d = solve_closure(
+        th_cp, th_l, planar_d = _planar_closure(
             angles[ua.name],
             angles[cz.crank],
             _value(structure, e, ua, "a"),
@@ -305,7 +306,7 @@ def _close_loop(
             _value(structure, e, coupler, "a"),
             _value(structure, e, lever, "a"),
             cz.margin,
-            want_derivatives=want,
+            want,
         )
         if want:  # passive-angle derivatives by parameter name
             k = structure.keys
@@ -320,19 +321,70 @@ def _close_loop(
     return {cz.coupler: th_cp, cz.lever: th_l}, closure_d
 
 
+_CLOSURE_KEYS = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")  # solve_closure's order
+
+
+def _planar_closure(
+    phi_u: np.ndarray,
+    phi_c: np.ndarray,
+    a_u: float,
+    a_c: float,
+    a_cp: float,
+    a_l: float,
+    margin: float,
+    want: bool,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """`calib.robot.four_bar.solve_closure`, compiled where `chain_batch.compiled` says
+    (`calib.robot.kernels.planar_closure`), the same results; where the kernel finds a pose
+    folded flat or a loop that cannot close, solve_closure itself raises the error that names
+    the pose."""
+    n = phi_u.shape[0]
+    if not chain_batch.compiled():
+        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
+    from calib.robot import kernels
+
+    th_cp, th_l = np.empty(n), np.empty(n)
+    derivs = np.empty((6, n, 2) if want else (6, 0, 2))
+    min_sin = max(math.sin(margin), 1e-9)
+    status = kernels.planar_closure(
+        phi_u, phi_c, a_u, a_c, a_cp, a_l, min_sin, want, th_cp, th_l, derivs
+    )
+    if status:
+        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
+    return th_cp, th_l, dict(zip(_CLOSURE_KEYS, derivs)) if want else {}
+
+
 @dataclass(frozen=True)
 class _ChainFrames:
     """G (L + 1, 4, 3, N): the frames component-major (`calib.robot.chain_batch`), G[i] the
     frame before chain link i, G[L] the flange; Gr (L, 4, 3, N): frame i turned by link i's
     joint; frames: by link name (and "0"), the frame (N, 4, 4) after it; prev: the frame
-    before it (both made when read); base_axes: each base parameter's (direction, point or
-    None)."""
+    before it (both made when read); base_screws: (6, 7) each base parameter's screw,
+    [axis; point; 1] for a rotation, [axis; 0; 0] for a translation
+    (`calib.robot.kernels.base_frame`)."""
 
     G: np.ndarray
     Gr: np.ndarray
     frames: Mapping[str, np.ndarray]
     prev: Mapping[str, np.ndarray]
-    base_axes: dict[str, tuple]
+    base_screws: np.ndarray
+
+
+_BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
+
+
+def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
+    """`_base_transform`'s axes as `calib.robot.kernels.base_frame` writes them: (6, 7), a row
+    per base kind (BASE_KINDS order), [axis; point; 1] about an axis through the point,
+    [axis; 0; 0] for a translation."""
+    out = np.zeros((len(BASE_KINDS), 7))
+    for i, kind in enumerate(BASE_KINDS):
+        axis, point = axes[kind]
+        out[i, :3] = axis
+        if point is not None:
+            out[i, 3:6] = point
+            out[i, 6] = 1.0
+    return out
 
 
 def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
@@ -346,14 +398,25 @@ def _chain_frames(
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
     after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
-    base_err = {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS}
-    B, base_axes = _base_transform(base_T, base_err)
     cz = structure.closure
     th = np.array([angles[name] for name in structure._link_names])
     cos, sin = np.cos(th), np.sin(th)
-    CT = chain_batch.link_matrices(*_link_values(structure, e))
-    L = len(structure.chain)
-    G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
+    values = _link_values(structure, e)
+    L, n = len(structure.chain), th.shape[1]
+    fast = chain_batch.compiled()
+    if fast:
+        from calib.robot import kernels  # numba, loaded only where `chain_batch.compiled` says
+
+        B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
+        errors = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
+        kernels.base_frame(base_T, errors, B, base_screws)
+        G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+        kernels.chain(B, cos, sin, values, G, Gr)
+    else:
+        B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
+        base_screws = _base_screws(axes)
+        CT = chain_batch.link_matrices(*values)
+        G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
     soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
@@ -362,8 +425,12 @@ def _chain_frames(
     if cz is not None:
         k = structure._slot[cz.crank]
         ua = np.empty_like(G[0])
-        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
-                         np.empty((2, 2, *G.shape[2:])))  # fmt: skip
+        if fast:
+            kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)
+        else:
+            chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
+                             np.empty((2, 2, *G.shape[2:])))  # fmt: skip
         prev[cz.upper_arm.name] = G[k]
         soa[cz.upper_arm.name] = ua
-    return _ChainFrames(G, Gr, chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev), base_axes)
+    soa_frames, prev_frames = chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev)
+    return _ChainFrames(G, Gr, soa_frames, prev_frames, base_screws)
