@@ -162,3 +162,27 @@ def test_only_a_large_fit_loads_numba():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.stdout.split() == ["False", "False", "True", "True"], out.stderr[-2000:]
+
+
+def test_the_first_compile_says_so_and_a_cached_load_is_silent(tmp_path, monkeypatch, capsys):
+    """The compile after an install takes 10-30 s with nothing else on screen: a line says so.
+    The cache test reads numba's index file for `chain` in the folder numba chose (a stand-in
+    module here), so an empty folder (a fresh install) prints and a cached one does not."""
+    from types import SimpleNamespace
+
+    from calib.robot import chain_batch
+
+    fake = SimpleNamespace(chain=SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path))))
+    assert not chain_batch.kernels_cached(fake)
+    (tmp_path / "kernels.chain-31.py311.nbi").write_bytes(b"")
+    assert chain_batch.kernels_cached(fake)
+    assert chain_batch.kernels_cached(SimpleNamespace(chain=None))  # cannot tell: silent
+
+    monkeypatch.setitem(chain_batch._KERNELS, "on", False)
+    monkeypatch.setattr(chain_batch, "kernels_cached", lambda kernels: False)
+    chain_batch.use_kernels()
+    assert "compiling the fit's kernels" in capsys.readouterr().err
+    monkeypatch.setitem(chain_batch._KERNELS, "on", False)
+    monkeypatch.setattr(chain_batch, "kernels_cached", lambda kernels: True)
+    chain_batch.use_kernels()
+    assert capsys.readouterr().err == ""

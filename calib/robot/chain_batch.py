@@ -22,7 +22,9 @@ those once numba is loaded (`compiled`), these otherwise. The (N, 4, 4) frames o
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator, Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -44,10 +46,27 @@ def compiled() -> bool:
 
 def use_kernels() -> None:
     """Every evaluation from now on in this process on the compiled kernels (numba's import
-    and the kernels' load, or their compilation the first time after an install)."""
-    import calib.robot.kernels  # noqa: F401
+    and the kernels' load, or their compilation the first time after an install: then a line
+    on stderr says so, since it takes 10-30 s with nothing else to show)."""
+    import calib.robot.kernels as kernels
 
+    if not _KERNELS["on"] and not kernels_cached(kernels):
+        print(
+            "h4: compiling the fit's kernels (once after an install, 10-30 s)",
+            file=sys.stderr,
+            flush=True,
+        )
     _KERNELS["on"] = True
+
+
+def kernels_cached(kernels: object) -> bool:
+    """Whether numba's cache holds the compiled `chain` kernel (its index file in the cache
+    folder numba chose); True when that cannot be told (a numba without the attribute)."""
+    try:
+        folder = Path(kernels.chain._cache._cache_path)  # type: ignore[attr-defined]
+    except AttributeError:
+        return True
+    return any(folder.glob("kernels.chain-*.nbi"))
 
 
 def use_kernels_for(poses: int) -> None:
