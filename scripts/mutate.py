@@ -3432,6 +3432,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_cli_split.py", "-k", "split_on_a_file"),
     ),
+    Mutation(
+        "not-converged-prior-hint-with-the-prior-on",
+        "a fit stopped short with the prior on is told to turn on the prior it already has",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                '    if not (cal.extra.get("prior") or {}).get("enabled", True):',
+                "    if True:",
+            ),
+        ),
+        ("tests/test_coverage.py", "-k", "stops_short"),
+    ),
 )
 
 

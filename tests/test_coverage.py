@@ -34,3 +34,34 @@ def test_a_row_outside_any_one_joints_range_is_outside():
     )
     got = outside(ranges, robot.joint_columns, np.radians(rows))
     assert got.tolist() == [False, False, True, True, True]
+
+
+def test_a_fit_that_stops_short_names_the_flat_directions_and_what_holds_them():
+    """The not-converged doubt of a narrow campaign's valley (docs/real-campaigns.md): the
+    count and the worst three poorly determined parameters in the coverage's order, and the
+    prior's hint only when the fit ran without it; a fit with nothing poorly determined
+    keeps the plain sentence."""
+    from types import SimpleNamespace
+
+    from calib.fit.coverage import not_converged_text
+
+    poor = [
+        {"parameter": n, "inflation": 1e5, "with": []} for n in ("d_4", "a_5", "theta_4", "d_6")
+    ]
+
+    def cal(poor, prior):
+        return SimpleNamespace(iterations=50, extra={"coverage": {"poorly_determined": poor},
+                                                     "prior": {"enabled": prior}})  # fmt: skip
+
+    plain = "not converged: Gauss-Newton stopped after 50 iterations without meeting its tolerance"
+    assert not_converged_text(cal([], False)) == plain
+    off = not_converged_text(cal(poor, False))
+    assert (
+        off.startswith(plain + "; ")
+        and "4 poorly determined parameters, worst d_4, a_5, theta_4:" in off
+    )
+    assert "d_6" not in off and off.endswith(
+        "the default prior (without --prior none) holds them and converges"
+    )
+    on = not_converged_text(cal(poor, True))
+    assert "worst d_4, a_5, theta_4" in on and "--prior none" not in on

@@ -133,3 +133,23 @@ def checked_coverage(entry: Any, where: str) -> dict[str, Any]:
                 f"got {r!r}"
             )
     return dict(entry)
+
+
+def not_converged_text(cal: Any) -> str:
+    """Why a fit stopped short, and, where the data leave directions nearly flat, which ones
+    and what holds them (a narrow campaign's valley, docs/real-campaigns.md)."""
+    text = (
+        f"not converged: Gauss-Newton stopped after {cal.iterations} iterations without "
+        "meeting its tolerance"
+    )
+    poor = (cal.extra.get("coverage") or {}).get("poorly_determined") or []
+    if not poor:
+        return text
+    worst = ", ".join(p["parameter"] for p in poor[:3])
+    text += (
+        f"; it still moves along directions the data hardly determine ({len(poor)} poorly "
+        f"determined parameters, worst {worst}: the summary lists them)"
+    )
+    if not (cal.extra.get("prior") or {}).get("enabled", True):
+        text += "; the default prior (without --prior none) holds them and converges"
+    return text

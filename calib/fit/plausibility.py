@@ -37,6 +37,7 @@ from calib.errors import (
     SingularConfigurationError,
     UnitsError,
 )
+from calib.fit.coverage import not_converged_text
 from calib.robot.description import Robot
 from calib.robot.transforms import (
     matrix_from_quat,
@@ -577,26 +578,6 @@ def _distinct_rows(
     return 3 * len(kept) + 3 * len(rotated), len(kept)
 
 
-def _not_converged_text(cal: Any) -> str:
-    """Why a fit stopped short, and, where the data leave directions nearly flat, which ones
-    and what holds them (a narrow campaign's valley, docs/real-campaigns.md)."""
-    text = (
-        f"not converged: Gauss-Newton stopped after {cal.iterations} iterations without "
-        "meeting its tolerance"
-    )
-    poor = (cal.extra.get("coverage") or {}).get("poorly_determined") or []
-    if not poor:
-        return text
-    worst = ", ".join(p["parameter"] for p in poor[:3])
-    text += (
-        f"; it still moves along directions the data hardly determine ({len(poor)} poorly "
-        f"determined parameters, worst {worst}: the summary lists them)"
-    )
-    if not (cal.extra.get("prior") or {}).get("enabled", True):
-        text += "; the default prior (without --prior none) holds them and converges"
-    return text
-
-
 def doubts(
     cal: Any,
     has_orientation: np.ndarray,
@@ -617,7 +598,7 @@ def doubts(
     if cal.robust is not None:
         keep[[r.index for r in cal.robust.rejected]] = False
     if not cal.converged:
-        out.append(Doubt("not converged", _not_converged_text(cal)))
+        out.append(Doubt("not converged", not_converged_text(cal)))
     if cal.variance_factor > max_variance_factor:
         out.append(
             Doubt(
