@@ -1,13 +1,29 @@
-"""Benchmark: `h4 sweep` with 2 workers against 1 on a CPU-bound sweep, in the same run.
+"""Benchmark: the fixed cost of `h4 sweep` and the speed-up of 2 workers over 1, with the
+workers forked (the default on Linux) beside spawned (Dask's default, main's before issue 29),
+all in the same run and interleaved.
 
-    python benchmarks/bench_sweep.py [--experiment table4] [--seeds 0-23] [--rounds 1]
+    python benchmarks/bench_sweep.py [--experiment table4] [--seeds 0-7] [--rounds 1]
+                                     [--fixed-rounds 3] [--methods fork,spawn]
                                      [--out benchmarks/results/bench_sweep.json]
 
-Each round runs the whole sweep (local cluster start, every task, the outputs) once with one
-worker and once with two, into fresh folders, and checks that both give the same sweep.json
-apart from times. The speed-up is the ratio of the wall times (medians over the rounds); the
-sum of the tasks' own times says how much of a sweep is the tasks. Prints a markdown table and
-writes the numbers as JSON (machine, date and load average included).
+Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
+imports Dask's scheduler and the dashboard), calling testbed.sweep.execute with a timeline,
+and reports its stages (time.time() stamps from the sweep and from the task's worker: cluster
+up, first task started and imported, last result, cluster closed, outputs written), its CPU
+time (the sweep's process and, once reaped, its workers) and the tasks' own CPU time.
+
+- **Fixed cost**: a sweep of one task that does nothing (the probe experiment of
+  tests/sweep_experiments.py): execute's wall time minus the task's own; `--fixed-rounds`
+  times each start method, interleaved.
+- **Speed-up**: `--seeds` of `--experiment` on 1 worker and on 2, each start method,
+  interleaved per round; the ratio of the wall times (medians over the rounds). The same
+  sweep.json apart from times is checked. On a busy machine the ratio says more about the
+  load than about the sweep, so the table also gives what a quiet machine would take from
+  the measured parts: the fixed cost plus the tasks' CPU time on one worker against the fixed
+  cost plus the busier worker's CPU time on two (the tasks' CPU time is what they need of a
+  core however busy the machine is).
+
+Prints markdown tables and writes the numbers as JSON (machine, date and load included).
 """
 
 from __future__ import annotations
@@ -18,53 +34,148 @@ import io
 import json
 import os
 import platform
+import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from testbed.sweep import execute
-from testbed.sweep_spec import SweepSpec, parse_seeds
+T_BOOT = time.time()  # before the imports: a sweep command's start-up is reported too
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_FIXED_S = 1.5  # issue 29
+TARGET_SPEEDUP = 1.6  # issue 29, 2 workers on 8 table4 tasks on a quiet machine
 
 
-def one_sweep(experiment: str, seeds: tuple[int, ...], workers: int) -> tuple[float, dict]:
+def one_sweep(job: dict) -> dict:
+    """One sweep in this process (the child's side of `--one`): its timeline, CPU and tasks."""
+    sys.path.insert(0, str(ROOT))
+    import tests.sweep_experiments  # noqa: F401  (registers the probe experiment)
+    from testbed.sweep import execute
+    from testbed.sweep_spec import SweepSpec, parse_seeds
+
+    imported = time.time()
     with tempfile.TemporaryDirectory(prefix="bench_sweep.") as tmp:
-        spec = SweepSpec(experiment, seeds, {}, {}, Path(tmp) / "sweep")
-        t0 = time.perf_counter()
-        records = execute(spec, workers=workers, stream=io.StringIO())
-        wall = time.perf_counter() - t0
+        spec = SweepSpec(job["experiment"], parse_seeds(job["seeds"]), {}, job["options"],
+                         Path(tmp) / "sweep")  # fmt: skip
+        timeline: dict = {}
+        cpu0 = time.process_time()
+        records = execute(spec, workers=job["workers"], stream=io.StringIO(), timeline=timeline,
+                          start_method=job["method"], dashboard=job["dashboard"])  # fmt: skip
+        cpu_self = time.process_time() - cpu0
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
     failed = [r for r in records if r["error"]]
-    if failed:
-        raise SystemExit(f"seed {failed[0]['seed']} failed: {failed[0]['error']}")
-    return wall, {"tasks": records}
+    return {
+        "job": job,
+        "boot": T_BOOT,
+        "imported": imported,
+        "timeline": timeline,
+        "cpu_sweep_process_s": cpu_self,
+        "cpu_workers_s": children.ru_utime + children.ru_stime,
+        "tasks": records,
+        "failed": failed[0]["error"] if failed else None,
+        "load_after": os.getloadavg()[0],
+    }
+
+
+def run_job(job: dict) -> dict:
+    """`job` in a new process (this script with --one), its answer parsed."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, __file__, "--one", json.dumps(job)], cwd=ROOT,
+                         env=env, capture_output=True, text=True, timeout=3600)  # fmt: skip
+    if res.returncode != 0:
+        raise SystemExit(f"bench_sweep: {job} failed:\n{res.stderr[-3000:]}")
+    doc = json.loads(res.stdout.strip().splitlines()[-1])
+    if doc["failed"]:
+        raise SystemExit(f"bench_sweep: {job}: a task failed: {doc['failed']}")
+    return doc
+
+
+def stages(doc: dict) -> dict[str, float]:
+    """The sweep's stages in seconds: imports (the process's start-up), cluster start, first
+    task's start and import on its worker, the tasks, closing, writing; `wall` is execute's."""
+    t = doc["timeline"]
+    return {
+        "startup_imports": doc["imported"] - doc["boot"],
+        "cluster_start": t["cluster_up"] - t["start"],
+        "to_first_task": t["first_task_started"] - t["cluster_up"],
+        "first_task_import": t["first_task_imported"] - t["first_task_started"],
+        "tasks_to_last_result": t["last_result"] - t["first_task_imported"],
+        "cluster_close": t["cluster_closed"] - t["last_result"],
+        "outputs": t["written"] - t["cluster_closed"],
+        "wall": t["written"] - t["start"],
+    }
+
+
+def task_seconds(doc: dict) -> tuple[float, float, float]:
+    """The tasks' own wall time summed, their CPU time summed, and the CPU time of the worker
+    that had the most (what a quiet machine's wall time is bounded by)."""
+    wall = sum(t["elapsed_s"] for t in doc["tasks"])
+    per_worker: dict[int, float] = {}
+    for w in doc["timeline"]["workers"]:
+        per_worker[w["pid"]] = per_worker.get(w["pid"], 0.0) + w["cpu_s"]
+    return wall, sum(per_worker.values()), max(per_worker.values())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--experiment", default="table4")
-    ap.add_argument("--seeds", default="0-23")
+    ap.add_argument("--seeds", default="0-7")
     ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--fixed-rounds", type=int, default=3)
+    ap.add_argument("--methods", default="fork,spawn")
     ap.add_argument("--out", default="benchmarks/results/bench_sweep.json")
+    ap.add_argument("--one", help=argparse.SUPPRESS)  # a child: one sweep, JSON on stdout
     args = ap.parse_args()
-    seeds = parse_seeds(args.seeds)
+    if args.one:
+        print(json.dumps(one_sweep(json.loads(args.one))))
+        return
+    methods = args.methods.split(",")
     load_before = os.getloadavg()
-    walls: dict[int, list[float]] = {1: [], 2: []}
-    task_s: dict[int, list[float]] = {1: [], 2: []}
-    docs = {}
-    for _ in range(args.rounds):
-        for workers in (1, 2):
-            wall, doc = one_sweep(args.experiment, seeds, workers)
-            walls[workers].append(wall)
-            task_s[workers].append(sum(t["elapsed_s"] for t in doc["tasks"]))
-            for t in doc["tasks"]:
-                t.pop("elapsed_s")
-            docs[workers] = doc
-            print(f"  {workers} worker(s): {wall:6.1f} s", flush=True)
-    identical = docs[1] == docs[2]
-    w1, w2 = statistics.median(walls[1]), statistics.median(walls[2])
-    result = {
+    started = dt.datetime.now().isoformat(timespec="seconds")
+    variants = [(m, True) for m in methods] + [("fork", False)] * ("fork" in methods)
+    fixed: dict[str, list[dict]] = {variant_name(*v): [] for v in variants}
+    for r in range(args.fixed_rounds):
+        for m, dashboard in variants:
+            job = {"experiment": "sweep-probe", "seeds": "0", "options": {}, "workers": 1,
+                   "method": m, "dashboard": dashboard}  # fmt: skip
+            doc = run_job(job)
+            fixed[variant_name(m, dashboard)].append(doc)
+            print(f"  fixed cost, {variant_name(m, dashboard)}, round {r + 1}: "
+                  f"{fixed_s(doc):.2f} s (load {os.getloadavg()[0]:.1f})", flush=True)  # fmt: skip
+    speed: dict[str, dict[int, list[dict]]] = {m: {1: [], 2: []} for m in methods}
+    speed = speed if args.rounds else {}
+    for r in range(args.rounds):
+        for m in methods:
+            for w in (1, 2) if r % 2 == 0 else (2, 1):  # a load that drifts favours neither
+                job = {"experiment": args.experiment, "seeds": args.seeds, "options": {},
+                       "workers": w, "method": m, "dashboard": True}  # fmt: skip
+                doc = run_job(job)
+                speed[m][w].append(doc)
+                print(f"  {args.experiment} --seeds {args.seeds}, {m}, {w} worker(s), round "
+                      f"{r + 1}: {stages(doc)['wall']:.1f} s (load {os.getloadavg()[0]:.1f})",
+                      flush=True)  # fmt: skip
+    report(args, methods, fixed, speed, load_before, started)
+
+
+def variant_name(method: str, dashboard: bool) -> str:
+    return method + ("" if dashboard else ", --no-dashboard")
+
+
+def fixed_s(doc: dict) -> float:
+    """A one-task sweep's wall time less the task's own (run_task's)."""
+    return stages(doc)["wall"] - sum(t["elapsed_s"] for t in doc["tasks"])
+
+
+def without_times(doc: dict) -> list[dict]:
+    return [{k: v for k, v in t.items() if k != "elapsed_s"} for t in doc["tasks"]]
+
+
+def report(args, methods, fixed, speed, load_before, started) -> None:
+    result: dict = {
         "benchmark": "bench_sweep",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "date": started,
         "machine": {
             "platform": platform.platform(),
             "cpu_count": os.cpu_count(),
@@ -73,28 +184,87 @@ def main() -> None:
             "load_average_after": os.getloadavg(),
         },
         "experiment": args.experiment,
-        "seeds": list(seeds),
+        "seeds": args.seeds,
         "rounds": args.rounds,
-        "wall_s": walls,
-        "sum_of_task_s": task_s,
-        "speedup": w1 / w2,
-        "identical_sweep_json": identical,
+        "targets": {"fixed_s": TARGET_FIXED_S, "speedup": TARGET_SPEEDUP},
     }
+    print(f"\n## bench_sweep, {started}, load average before {load_before[0]:.2f}, "
+          f"after {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)\n")  # fmt: skip
+    result["fixed"] = report_fixed(args, fixed)
+    result["speedup"] = report_speed(args, speed, result["fixed"])
+    result["identical_sweep_json"] = all(
+        without_times(by_w[1][0]) == without_times(by_w[2][0]) for by_w in speed.values()
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
-    print()
-    print(f"| h4 sweep {args.experiment} --seeds {args.seeds} ({len(seeds)} tasks) "
-          "| wall time | sum of task times |")  # fmt: skip
-    print("|---|---:|---:|")
-    for w in (1, 2):
-        print(f"| --workers {w} | {statistics.median(walls[w]):.1f} s "
-              f"| {statistics.median(task_s[w]):.1f} s |")  # fmt: skip
-    print(f"| speed-up | {w1 / w2:.2f}x | |")
-    print(f"same sweep.json apart from times: {identical}; load average before "
-          f"{load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}; wrote {out}")  # fmt: skip
-    if not identical:
-        raise SystemExit("the two sweeps differ")
+    print(f"\nsame sweep.json apart from times (1 and 2 workers): "
+          f"{result['identical_sweep_json']}; wrote {out}")  # fmt: skip
+    if not result["identical_sweep_json"]:
+        raise SystemExit("the sweeps on 1 and 2 workers differ")
+
+
+def report_fixed(args, fixed: dict[str, list[dict]]) -> dict:
+    med = statistics.median
+    print("Fixed cost: a sweep of one task that does nothing, each in a new process (medians "
+          f"of {args.fixed_rounds}), seconds; CPU: the sweep's process and its workers"
+          "\n")  # fmt: skip
+    names = list(stages(next(iter(fixed.values()))[0]))
+    print("| start method | fixed cost | " + " | ".join(names) + " | CPU |")
+    print("|---|---:|" + "---:|" * len(names) + "---:|")
+    out = {}
+    for variant, docs in fixed.items():
+        st = {n: med(stages(d)[n] for d in docs) for n in names}
+        cpu = med(d["cpu_sweep_process_s"] + d["cpu_workers_s"] for d in docs)
+        fc = med(fixed_s(d) for d in docs)
+        out[variant] = {"fixed_s": fc, "stages_s": st, "cpu_s": cpu,
+                        "all_fixed_s": [fixed_s(d) for d in docs]}  # fmt: skip
+        cells = " | ".join(f"{st[n]:.2f}" for n in names)
+        print(f"| {variant} | **{fc:.2f}** | {cells} | {cpu:.2f} |")
+    if "fork" in out and "spawn" in out:
+        print(f"\nfork: {out['fork']['fixed_s']:.2f} s (target < {TARGET_FIXED_S} s on a quiet "
+              f"machine; its CPU {out['fork']['cpu_s']:.2f} s is about a quiet machine's wall "
+              f"time, its stages running one after the other), spawn (main before issue 29): "
+              f"{out['spawn']['fixed_s'] / out['fork']['fixed_s']:.1f}x fork's\n")  # fmt: skip
+    return out
+
+
+def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> dict:
+    med = statistics.median
+    if not speed:
+        return {}
+    print(f"Speed-up: {args.experiment} --seeds {args.seeds}, 1 worker against 2 (medians of "
+          f"{args.rounds}), seconds; fixed part: the sweep's wall time outside its tasks"
+          "\n")  # fmt: skip
+    print("| start method | workers | wall | fixed part | tasks' wall | tasks' CPU "
+          "| busiest worker's CPU | load after |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    out = {}
+    for m, by_w in speed.items():
+        row: dict = {}
+        for w, docs in by_w.items():
+            tl = [d["timeline"] for d in docs]
+            wall = med(stages(d)["wall"] for d in docs)
+            part = med(stages(d)["wall"] - (t["last_result"] - t["first_task_imported"])
+                       for d, t in zip(docs, tl))  # fmt: skip
+            tw, tc, busiest = (med(x) for x in zip(*(task_seconds(d) for d in docs)))
+            row[w] = {"wall_s": wall, "fixed_part_s": part, "task_wall_s": tw, "task_cpu_s": tc,
+                      "busiest_worker_cpu_s": busiest,
+                      "all_wall_s": [stages(d)["wall"] for d in docs]}  # fmt: skip
+            print(f"| {m} | {w} | {wall:.1f} | {part:.1f} | {tw:.1f} | {tc:.1f} | {busiest:.1f} "
+                  f"| {docs[-1]['load_after']:.1f} |")  # fmt: skip
+        measured = row[1]["wall_s"] / row[2]["wall_s"]
+        # a quiet machine: the fixed cost (its CPU, stages one after the other) and then the
+        # tasks at their CPU time, all of them on one worker, the busier worker's on two
+        fc = fixed.get(m, {}).get("cpu_s", row[1]["fixed_part_s"])
+        quiet = (fc + row[1]["task_cpu_s"]) / (fc + row[2]["busiest_worker_cpu_s"])
+        row["measured_speedup"], row["quiet_speedup_from_parts"] = measured, quiet
+        out[m] = row
+        print(
+            f"| {m} | **speed-up** | **{measured:.2f}x** measured | | "
+            f"**{quiet:.2f}x** quiet, from the parts | | (target {TARGET_SPEEDUP}x) | |"
+        )
+    return out
 
 
 if __name__ == "__main__":

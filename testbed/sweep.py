@@ -109,11 +109,17 @@ def run_task(
     module: str, experiment: str, seed: int, options: dict[str, Any], run_dir: str
 ) -> dict[str, Any]:
     """One task, on a worker: `h4 run` of `experiment` (registered by importing `module`)
-    into run_dir. Returns {"results", "error", "elapsed_s"}; an exception of the experiment is
-    the error (type and message), not raised. What the run prints goes to run_dir + ".log"."""
+    into run_dir. Returns {"results", "error", "elapsed_s", "worker"}; an exception of the
+    experiment is the error (type and message), not raised. What the run prints goes to
+    run_dir + ".log". "worker" says when (time.time()) the task started, had its module
+    imported and ended, in which process, whether the module was there already, and the
+    process's CPU time over the task."""
+    started, cpu0 = time.time(), time.process_time()
+    preloaded = module in sys.modules
     importlib.import_module(module)
     from testbed.experiments import run_experiment
 
+    imported = time.time()
     log = io.StringIO()
     t0 = time.perf_counter()
     results: dict[str, Any] | None = None
@@ -127,7 +133,11 @@ def run_task(
         log.write(f"\nfailed: {error}\n")
     with contextlib.suppress(OSError):
         Path(run_dir + ".log").write_text(log.getvalue())
-    return {"results": results, "error": error, "elapsed_s": time.perf_counter() - t0}
+    elapsed = time.perf_counter() - t0
+    worker = {"pid": os.getpid(), "preloaded": preloaded, "started": started,
+              "imported": imported, "ended": time.time(),
+              "cpu_s": time.process_time() - cpu0}  # fmt: skip
+    return {"results": results, "error": error, "elapsed_s": elapsed, "worker": worker}
 
 
 # ----------------------------------------------------------------------------- progress
@@ -280,14 +290,19 @@ def _loopback(address: str) -> bool:
 
 @contextlib.contextmanager
 def connect(
-    scheduler: str | None, workers: int | None, timeout: float, stream: TextIO
+    scheduler: str | None,
+    workers: int | None,
+    timeout: float,
+    stream: TextIO,
+    preload: Sequence[str] = (),
+    start_method: str | None = None,
+    dashboard: bool = True,
 ) -> Iterator[Any]:
     """A dask.distributed Client: of the scheduler at `scheduler` (CalibError when it does
-    not answer within `timeout` seconds), else of a new LocalCluster of `workers` processes
-    with one thread each, closed on leaving."""
-    import logging
-
-    from distributed import Client, LocalCluster
+    not answer within `timeout` seconds), else of a new local cluster (local_cluster) whose
+    workers have the modules `preload` imported before their first task, closed on
+    leaving."""
+    from distributed import Client
 
     if scheduler is not None:
         security = scheduler_security(scheduler)
@@ -308,26 +323,59 @@ def connect(
         with client:
             yield client
         return
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken
-        cluster = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            # loopback only: the scheduler, the workers and the dashboard take no connection
-            # from another machine (a scheduler runs what it is sent: docs/sweep-security.md)
-            host=LOOPBACK,
-            dashboard_address=f"{LOOPBACK}:8787",
-            silence_logs=logging.ERROR,
-        )
-    with cluster, Client(cluster) as client:
+    local = local_cluster(workers, preload, start_method, dashboard)
+    with local as cluster, Client(cluster) as client:
         try:
             yield client
         except BaseException:
             _quiet_shutdown()
             raise
+
+
+@contextlib.contextmanager
+def local_cluster(
+    workers: int | None,
+    preload: Sequence[str] = (),
+    start_method: str | None = None,
+    dashboard: bool = True,
+) -> Iterator[Any]:
+    """A LocalCluster of `workers` processes (default: one per core) with one thread each,
+    on loopback only, with Dask's dashboard unless not `dashboard` (importing it is about
+    half a second), closed on leaving. The workers are forked from this process
+    (start_method "fork", Linux's default: testbed.sweep_worker.start_method) after it has
+    imported the modules `preload`, so they start with them (and all this process had
+    imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
+    them in each worker at its start. Either way testbed.sweep_worker.dask_setup runs in
+    each worker before its first task. The start method holds for the cluster's lifetime,
+    so a worker the nanny restarts is forked too."""
+    import logging
+    import warnings
+
+    import dask
+    from distributed import LocalCluster
+
+    from testbed import sweep_worker
+
+    method = start_method or sweep_worker.start_method()
+    for name in preload:
+        importlib.import_module(name)  # here, before the fork: the workers inherit them
+    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                # loopback only: the scheduler, the workers and the dashboard take no
+                # connection from another machine (a scheduler runs what it is sent:
+                # docs/sweep-security.md)
+                host=LOOPBACK,
+                dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,
+                silence_logs=logging.ERROR,
+                preload=[*preload, __name__, sweep_worker.__name__],
+            )
+        with cluster:
+            yield cluster
 
 
 def _quiet_shutdown() -> None:
@@ -340,7 +388,9 @@ def _quiet_shutdown() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
-def _dashboard(client: Any) -> str:
+def _dashboard(client: Any, wanted: bool) -> str:
+    if not wanted:
+        return "no dashboard (--no-dashboard)"
     try:
         import bokeh  # noqa: F401  (the dashboard is served only with bokeh)
     except ImportError:
@@ -354,12 +404,20 @@ def execute(
     workers: int | None = None,
     timeout: float = DEFAULT_TIMEOUT_S,
     stream: TextIO | None = None,
+    timeline: dict[str, Any] | None = None,
+    start_method: str | None = None,
+    dashboard: bool = True,
 ) -> list[dict[str, Any]]:
     """Run the sweep's tasks that are not complete yet and write sweep.json, summary.md and
     recording.rrd; returns the task records (sweep.json's tasks). Bad arguments and a
-    scheduler that does not answer raise CalibError before any task starts."""
+    scheduler that does not answer raise CalibError before any task starts. `timeline`, when
+    given, is filled with when each stage ended (TIMELINE, time.time()), "preloaded" (whether
+    every task found its module imported) and "workers" (run_task's "worker" of each task
+    that ran); `start_method` and `dashboard`: local_cluster's."""
     from testbed.experiments import EXPERIMENTS
 
+    stamps = timeline if timeline is not None else {}
+    stamps["start"] = time.time()
     stream = stream or sys.stderr  # the stderr of the call, not of the import
     check_spec(spec)
     check_own_folder(spec.out)
@@ -374,16 +432,21 @@ def execute(
     progress = Progress(len(tasks), len(records), stream)
     _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed run")
     if todo:
-        with connect(scheduler, workers, timeout, stream) as client:
+        cluster = connect(scheduler, workers, timeout, stream, (module,), start_method, dashboard)
+        with cluster as client:
+            stamps["cluster_up"] = time.time()
             (spec.out / "runs").mkdir(parents=True, exist_ok=True)
             n = len(client.scheduler_info().get("workers", {}))
             where = f"the cluster at {scheduler}" if scheduler else "a local cluster"
             progress.say(
                 f"[sweep] {spec.experiment}: {len(todo)} tasks to run on {where} of {n} "
                 f"worker{'s' if n != 1 else ''} ({len(records)} already complete); "
-                f"{_dashboard(client)}"
+                f"{_dashboard(client, dashboard)}"
             )
-            _run_all(client, spec, module, tasks, todo, records, progress)
+            ran = _run_all(client, spec, module, tasks, todo, records, progress)
+            stamps["last_result"] = time.time()
+        stamps["cluster_closed"] = time.time()
+        _stamp_tasks(stamps, ran)
         # a worker killed mid-task leaves its temporary folder; Dask ran the task again
         _say_removed(progress, _remove_stale_temporaries(spec, tasks), "a killed worker")
     else:
@@ -392,7 +455,23 @@ def execute(
     progress.finish()
     ordered = [records[i] for i in range(len(tasks))]
     write_outputs(spec, ordered)
+    stamps["written"] = time.time()
     return ordered
+
+
+# the stages of a sweep that execute's `timeline` stamps, in order (benchmarks/bench_sweep.py)
+TIMELINE = ("start", "cluster_up", "first_task_started", "first_task_imported", "last_result",
+            "cluster_closed", "written")  # fmt: skip
+
+
+def _stamp_tasks(stamps: dict[str, Any], ran: list[dict[str, Any]]) -> None:
+    """The first task's start and end of imports on its worker, from run_task's "worker"s."""
+    if ran:
+        first = min(ran, key=lambda w: w["started"])
+        stamps["first_task_started"] = first["started"]
+        stamps["first_task_imported"] = first["imported"]
+        stamps["preloaded"] = all(w["preloaded"] for w in ran)
+    stamps["workers"] = ran
 
 
 def _say_removed(progress: Progress, removed: int, by: str) -> None:
@@ -421,9 +500,10 @@ def _run_all(
     todo: list[int],
     records: dict[int, dict[str, Any]],
     progress: Progress,
-) -> None:
+) -> list[dict[str, Any]]:
     """Submit the tasks `todo` and collect them into `records` as they finish, showing the
-    progress; a failed task is said at once. Cancels what is left on an interrupt."""
+    progress; a failed task is said at once. Cancels what is left on an interrupt. Returns
+    the "worker" of each task that ran (run_task's)."""
     stamp = dt.datetime.now().strftime("%Y%m%d%H%M%S%f")
     futures = {}
     for i in todo:
@@ -442,6 +522,7 @@ def _run_all(
         )
     keys = {f.key for f in futures.values()}
     pending = dict(futures)
+    ran: list[dict[str, Any]] = []
     try:
         while pending:
             for i, fut in list(pending.items()):
@@ -449,6 +530,8 @@ def _run_all(
                     continue
                 del pending[i]
                 out = _outcome(fut)
+                if out.get("worker"):
+                    ran.append(out["worker"])
                 records[i] = _record(tasks[i], out["results"], out["error"], out["elapsed_s"])
                 progress.done += 1
                 if out["error"] is not None:
@@ -457,8 +540,8 @@ def _run_all(
                     progress.say(f"[sweep] seed {tasks[i].seed}{where} failed: {out['error']}")
             progress.running = _running(client, keys)
             progress.show()
-            if pending:
-                time.sleep(0.25)
+            if pending:  # until a task ends (at once, not at the next tick), or a tick
+                _wait_for_one(list(pending.values()), POLL_S)
     except BaseException as exc:
         client.cancel(list(pending.values()))
         if isinstance(exc, KeyboardInterrupt):
@@ -468,6 +551,18 @@ def _run_all(
             )
         progress.finish()
         raise
+    return ran
+
+
+POLL_S = 0.25  # the progress line's tick while no task ends
+
+
+def _wait_for_one(futures: list[Any], timeout: float) -> None:
+    """Return when one of `futures` is done or after `timeout` seconds."""
+    from distributed import wait
+
+    with contextlib.suppress(TimeoutError):
+        wait(futures, timeout=timeout, return_when="FIRST_COMPLETED")
 
 
 def _outcome(fut: Any) -> dict[str, Any]:
@@ -497,8 +592,14 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         raise CalibError(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler is not None:
         raise CalibError("--workers is for the local cluster; with --scheduler the cluster's run")
+    if args.no_dashboard and args.scheduler is not None:
+        raise CalibError("--no-dashboard is for the local cluster; --scheduler has its own")
     if args.scheduler is not None:
         scheduler_security(args.scheduler)  # a bad address or TLS set-up: before anything
+    else:
+        from testbed.sweep_worker import start_method
+
+        start_method()  # a bad H4_SWEEP_START_METHOD: before anything too
     if not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise CalibError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.out:
@@ -520,7 +621,9 @@ def run(args: argparse.Namespace) -> None:
     """`h4 sweep`: CalibError on bad input (nothing started) and when a task failed (after
     all the others ran and the outputs were written)."""
     spec = spec_from_args(args)
-    records = execute(spec, args.scheduler, args.workers, args.timeout)
+    records = execute(
+        spec, args.scheduler, args.workers, args.timeout, dashboard=not args.no_dashboard
+    )
     failed = [r for r in records if r["error"] is not None]
     print(f"wrote {spec.out}/sweep.json, summary.md, recording.rrd ({len(records)} tasks)")
     if failed:

@@ -229,6 +229,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, help="local cluster's worker processes (default: cores)")
     p.add_argument(
+        "--no-dashboard",
+        action="store_true",
+        help="no Dask dashboard for the local cluster (starts about half a second sooner)",
+    )
+    p.add_argument(
         "--timeout",
         type=float,
         default=DEFAULT_TIMEOUT_S,
