@@ -48,10 +48,11 @@ def test_local_workers_start_forked_with_the_experiment_imported(monkeypatch):
     testbed and MuJoCo imported, and the very module object of this process (a mark set here
     after the import, which a worker that imported the module again would not have), one
     BLAS thread although this process allows two; a worker killed and restarted by its nanny
-    is forked the same way; every socket of the cluster (no dashboard) is on loopback. Catches workers spawned (Dask's default: every worker imports
-    the testbed again), the start method set only while the cluster starts, and forked
-    workers left with the parent's BLAS threads (two workers on two cores would each run
-    two)."""
+    is forked the same way; every socket of the cluster (no dashboard) is on loopback.
+    Catches workers spawned (Dask's default: every worker imports the testbed again), the
+    start method set only while the cluster starts, forked workers left with the parent's
+    BLAS threads (two workers on two cores would each run two) and a listener on all
+    interfaces."""
     from threadpoolctl import threadpool_limits
 
     monkeypatch.delenv("H4_SWEEP_START_METHOD", raising=False)
