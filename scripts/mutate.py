@@ -73,6 +73,10 @@ CHECK_TESTS = (
     "tests/test_ur10e.py",
     "tests/test_real_fanuc.py",
 )
+# the sweep's forked workers, read on the workers (issue 29)
+WORKERS_TEST = (
+    "tests/test_sweep_workers.py::test_local_workers_start_forked_with_the_experiment_imported"
+)
 # the interrupted-sweep test times a signal against the tasks: on a loaded machine it can
 # fail unmutated, so the sweep mutations are judged without it
 SWEEP_TESTS = ("tests/test_sweep_meaning.py", "tests/test_sweep.py", "-k", "not interrupted")
@@ -1600,8 +1604,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/sweep.py",
-                '            dashboard_address=f"{LOOPBACK}:8787",',
-                '            dashboard_address=":8787",',
+                '                dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,',
+                '                dashboard_address=":8787" if dashboard else None,',
             ),
         ),
         ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
@@ -1640,6 +1644,43 @@ MUTATIONS: tuple[Mutation, ...] = (
         "a Ctrl-C on a sweep prints its workers' nanny tracebacks (issue 24 #12)",
         (Edit("testbed/sweep.py", "            _quiet_shutdown()\n", ""),),
         ("tests/test_cli_trust.py", "-k", "ctrl_c_on_a_sweep or interrupted_cluster"),
+    ),
+    # --- issue 29: the sweep's workers forked from a process that has the testbed imported
+    Mutation(
+        "sweep-workers-spawned",
+        "each worker of a local sweep imports the testbed again (10 s a worker at load 7)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    method = start_method or sweep_worker.start_method()\n",
+                '    method = start_method or "spawn"\n',
+            ),
+        ),
+        (WORKERS_TEST,),
+    ),
+    Mutation(
+        "sweep-start-method-while-starting-only",
+        "a worker the nanny restarts after a crash is spawned and imports the testbed again",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "        with cluster:\n            yield cluster\n",
+                "    with cluster:\n        yield cluster\n",
+            ),
+        ),
+        (WORKERS_TEST,),
+    ),
+    Mutation(
+        "sweep-forked-workers-keep-blas-threads",
+        "two forked workers on two cores run two BLAS threads each (oversubscribed)",
+        (
+            Edit(
+                "testbed/sweep_worker.py",
+                "    threadpool_limits(limits=1)  # kept: the limit holds until restored\n",
+                "",
+            ),
+        ),
+        (WORKERS_TEST,),
     ),
     Mutation(
         "full-disk-names-no-file",
