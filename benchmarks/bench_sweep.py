@@ -229,6 +229,25 @@ def report_fixed(args, fixed: dict[str, list[dict]]) -> dict:
     return out
 
 
+def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
+    """What a quiet machine would give, from the measured parts: the fixed cost (its CPU
+    time: its stages run one after the other) plus every task's CPU time on one worker,
+    against the fixed cost plus the busier worker's tasks on two (each worker on a core of
+    its own). The tasks' CPU times are the 1-worker sweep's, by seed (on a busy machine two
+    workers of one sweep take each other's cache and inflate theirs), and the second worker
+    pays the first task's warm-up again (its lazy imports and caches: the first task's CPU
+    time less the median of the others')."""
+    ran = one["timeline"]["workers"]
+    cpu = {w["seed"]: w["cpu_s"] for w in ran}
+    first = min(ran, key=lambda w: w["started"])
+    rest = [w["cpu_s"] for w in ran if w is not first]
+    warm_up = max(0.0, first["cpu_s"] - statistics.median(rest)) if rest else 0.0
+    per_worker: dict[int, float] = {}
+    for w in two["timeline"]["workers"]:
+        per_worker[w["pid"]] = per_worker.get(w["pid"], 0.0) + cpu[w["seed"]]
+    return (fixed_cpu + sum(cpu.values())) / (fixed_cpu + max(per_worker.values()) + warm_up)
+
+
 def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> dict:
     med = statistics.median
     if not speed:
@@ -254,14 +273,14 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
             print(f"| {m} | {w} | {wall:.1f} | {part:.1f} | {tw:.1f} | {tc:.1f} | {busiest:.1f} "
                   f"| {docs[-1]['load_after']:.1f} |")  # fmt: skip
         measured = row[1]["wall_s"] / row[2]["wall_s"]
-        # a quiet machine: the fixed cost (its CPU, stages one after the other) and then the
-        # tasks at their CPU time, all of them on one worker, the busier worker's on two
         fc = fixed.get(m, {}).get("cpu_s", row[1]["fixed_part_s"])
-        quiet = (fc + row[1]["task_cpu_s"]) / (fc + row[2]["busiest_worker_cpu_s"])
+        quiet = quiet_speedup(fc, by_w[1][0], by_w[2][0])
         row["measured_speedup"], row["quiet_speedup_from_parts"] = measured, quiet
+        row["best_of_rounds_speedup"] = min(row[1]["all_wall_s"]) / min(row[2]["all_wall_s"])
         out[m] = row
         print(
-            f"| {m} | **speed-up** | **{measured:.2f}x** measured | | "
+            f"| {m} | **speed-up** | **{measured:.2f}x** measured | "
+            f"{row['best_of_rounds_speedup']:.2f}x best of rounds | "
             f"**{quiet:.2f}x** quiet, from the parts | | (target {TARGET_SPEEDUP}x) | |"
         )
     return out

@@ -111,9 +111,9 @@ def run_task(
     """One task, on a worker: `h4 run` of `experiment` (registered by importing `module`)
     into run_dir. Returns {"results", "error", "elapsed_s", "worker"}; an exception of the
     experiment is the error (type and message), not raised. What the run prints goes to
-    run_dir + ".log". "worker" says when (time.time()) the task started, had its module
-    imported and ended, in which process, whether the module was there already, and the
-    process's CPU time over the task."""
+    run_dir + ".log". "worker" says when (time.time()) the task (its seed) started, had its
+    module imported and ended, in which process, whether the module was there already, and
+    the process's CPU time over the task."""
     started, cpu0 = time.time(), time.process_time()
     preloaded = module in sys.modules
     importlib.import_module(module)
@@ -134,7 +134,7 @@ def run_task(
     with contextlib.suppress(OSError):
         Path(run_dir + ".log").write_text(log.getvalue())
     elapsed = time.perf_counter() - t0
-    worker = {"pid": os.getpid(), "preloaded": preloaded, "started": started,
+    worker = {"pid": os.getpid(), "seed": seed, "preloaded": preloaded, "started": started,
               "imported": imported, "ended": time.time(),
               "cpu_s": time.process_time() - cpu0}  # fmt: skip
     return {"results": results, "error": error, "elapsed_s": elapsed, "worker": worker}
