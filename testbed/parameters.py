@@ -19,6 +19,7 @@ from calib.robot.description import KINDS, Robot
 from testbed.simulate_options import PRESETS
 
 BASE_KINDS = ("a", "b", "alpha", "beta", "theta", "d")
+OUT_OF_PLANE = ("d", "alpha", "beta")  # a planar loop's link: what its plane does not hold
 
 
 class TestbedError(CalibError):
@@ -29,7 +30,12 @@ class TestbedError(CalibError):
 
 
 def parameter_names(robot: Robot) -> tuple[str, ...]:
-    """Every parameter a true robot can carry an error in, base first, in chain order."""
+    """Every parameter a true robot can carry an error in, base first, in chain order (a
+    robot with `[[loops]]`: every link of its tree, `calib.robot.double_loop`)."""
+    if robot.has_double_loop:
+        from calib.robot.double_loop import double_loop_structure
+
+        return double_loop_structure(robot).candidates
     names = [f"{k}_0" for k in BASE_KINDS]
     for link in robot.all_link_names(tool=True):
         names += [f"{k}_{link}" for k in KINDS]
@@ -55,9 +61,15 @@ def check_errors(robot: Robot, errors: Mapping[str, float], where: str = "error 
     return out
 
 
-def _loop_links(robot: Robot) -> tuple[str, ...]:
+def loop_links(robot: Robot) -> tuple[str, ...]:
+    """The links of every loop: the parallelogram's, then each of `[[loops]]`'."""
     p = robot.parallelogram
-    return () if p is None else (p.upper_arm, p.crank, p.coupler, p.lever)
+    if p is None:
+        return ()
+    out = [p.upper_arm, p.crank, p.coupler, p.lever]
+    for lp in robot.extra_loops:
+        out += [n for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever) if n not in out]
+    return tuple(out)
 
 
 def paper_errors(robot: Robot, rng: np.random.Generator, magnitude: float = 4e-3) -> dict:
@@ -100,7 +112,7 @@ def realistic_errors(robot: Robot, rng: np.random.Generator) -> dict:
     chain, upper arm, tool frame 7) except the thetas of passive links."""
     s = REALISTIC_SIGMA
     passive = {lk.name for lk in robot.links if lk.joint == "passive"}
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     tool = robot.tool_link.name
     out: dict[str, float] = {}
     for kind in BASE_KINDS:
@@ -131,6 +143,13 @@ def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -
     is `realistic`'s errors with the unmodelled effects on (`testbed.effects_field.field_effects`,
     which `testbed.simulate.simulate` adds to the physics)."""
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if robot.extra_loops:  # a [[loops]] robot's twin carries its own (testbed.double_loop_model)
+        if name != "realistic":
+            raise TestbedError(
+                f"{robot.path}: robot {robot.name} has [[loops]]: its twin takes the error "
+                f"preset realistic only, not {name!r}"
+            )
+        return double_loop_errors(robot, rng)
     if name == "paper":
         return paper_errors(robot, rng)
     if name in ("realistic", "field"):
@@ -138,14 +157,46 @@ def error_preset(robot: Robot, name: str, seed: int | np.random.Generator = 0) -
     raise TestbedError(f"unknown error preset {name!r} (presets: {', '.join(PRESETS)})")
 
 
+def double_loop_errors(robot: Robot, rng: np.random.Generator) -> dict[str, float]:
+    """The `realistic` preset of a robot with `[[loops]]` (`testbed.parameters.error_preset`):
+    seeded errors of REALISTIC_SIGMA's sizes on every parameter the twin carries: the loops'
+    links in-plane only (theta, a), no theta of a passive link, theta_0 = d_0 = 0."""
+    from calib.robot.double_loop import double_loop_structure
+
+    s = double_loop_structure(robot)
+    loop = {n for lp in s.loops for n in (lp.upper_arm, lp.crank, lp.coupler, lp.lever)}
+    tool = robot.tool_link.name
+    sig = REALISTIC_SIGMA
+    out: dict[str, float] = {}
+    for name in s.candidates:
+        kind, _, link = name.rpartition("_")
+        linear = kind in ("a", "b", "d")
+        if link == "0":
+            if kind in ("theta", "d"):
+                continue
+            sigma = sig["base_length"] if linear else sig["base_angle"]
+        elif link in loop:
+            if kind not in ("theta", "a") or (link in s.passive_links() and kind == "theta"):
+                continue
+            sigma = sig["loop_length"] if linear else sig["loop_angle"]
+        elif link == tool:
+            sigma = sig["tool_length"] if linear else sig["tool_angle"]
+        elif kind == "theta":
+            sigma = sig["offset"]
+        else:
+            sigma = sig["length"] if linear else sig["angle"]
+        out[name] = float(rng.normal(0.0, sigma))
+    return out
+
+
 def planar_loop_only(robot: Robot, errors: Mapping[str, float]) -> dict:
     """The same error set with the out-of-plane errors (d, alpha, beta) of the loop links
     removed: what the paper's planar closure describes exactly."""
-    loop = set(_loop_links(robot))
+    loop = set(loop_links(robot))
     out = {}
     for name, v in errors.items():
         kind, _, link = name.rpartition("_")
-        if link in loop and kind in ("d", "alpha", "beta"):
+        if link in loop and kind in OUT_OF_PLANE:
             continue
         out[name] = v
     return out

@@ -102,12 +102,20 @@ class FitOptions:
     robust, alpha, max_rounds: outlier rejection (calib.fit.robust) with upper-tail probability
     alpha, at most max_rounds refits; rejection: what a row's score measures (calib.fit.robust
     REJECTIONS: "neighbours", its disagreement with the rows near it; "misfit", its residual).
+    tool_position: the probe frame's origin in the flange frame (3,) [m] from the adapter's
+    drawing, for the registration where tool_T is not given: where the measurements leave
+    the tool's translation undetermined, it takes that part from here (the rest, and the
+    rotation, registered). A robot whose loops keep its flange level (a palletizer) needs it:
+    there the probe's height along the flange's axis is the base's height at first order
+    (docs/palletizers.md); elsewhere it changes nothing.
     drop_unidentifiable: leave parameters the data cannot identify at nominal (None: only when
     some pose has no orientation) instead of raising IdentifiabilityError.
     chunk: more poses than this are fitted by chunks (calib.fit.normal_equations).
     prior: a MAP fit, the chain's link deviations under the description's prior (calib.fit.prior);
     off in the library (the paper's plain least squares, which its reproductions check), on
     in `h4 calibrate` and `h4 crossvalidate` (`--prior none` turns it off there).
+    start: a warm start (calib.fit.warm_start.Start: parameters by name, frames, the
+    parameters left out from the start), in place of x0, base_T and tool_T.
     Raises CalibError for a non-positive sigma or chunk."""
 
     sigma_pos: float = SIGMA_POS
@@ -124,6 +132,8 @@ class FitOptions:
     drop_unidentifiable: bool | None = None
     chunk: int = CHUNK_POSES
     prior: bool = False
+    tool_position: np.ndarray | None = None
+    start: Any = None
 
     def __post_init__(self) -> None:
         if not (self.sigma_pos > 0 and self.sigma_rot > 0):
@@ -246,9 +256,20 @@ def identify(
 
 
 def fit(model: Model, data: Measurements, options: FitOptions) -> Calibration:
-    """identify() on Measurements with FitOptions: the fit, then the outlier rejection."""
+    """identify() on Measurements with FitOptions: the fit, then the outlier rejection (each
+    refit from the last fit). With `options.start` from there (calib.fit.warm_start)."""
+    dropped: tuple[tuple[str, str], ...] = ()
+    if options.start is not None:
+        from calib.fit.warm_start import applied
+
+        model, options, dropped = applied(model, options)
+        if options.base_T is None or options.tool_T is None:  # registered as from nominal
+            nominal = registered_nominal(model, data, options)
+            options = replace(options, base_T=nominal.base_T, tool_T=nominal.tool_T)
     with one_blas_thread():
         cal = _identify(model, data, options)
+        if dropped:
+            cal = replace(cal, dropped=tuple({**dict(dropped), **dict(cal.dropped)}.items()))
         if options.robust:
             cal = _reject_outliers(cal, data, options)
         return cal
@@ -407,7 +428,10 @@ def _frames(
     base_T, tool_T = options.base_T, options.tool_T
     if base_T is None or tool_T is None:
         if model.structure.base:
-            B, T = register(flange, data.positions, data.rotations, data.has_orientation)
+            B, T = register(
+                flange, data.positions, data.rotations, data.has_orientation,
+                tool_position=_known_tool_position(model, options),
+            )  # fmt: skip
         else:
             B, T = np.eye(4), np.eye(4)
         if not model.structure.tool:
@@ -415,6 +439,16 @@ def _frames(
         base_T = B if base_T is None else base_T
         tool_T = T if tool_T is None else tool_T
     return np.asarray(base_T, dtype=float), np.asarray(tool_T, dtype=float)
+
+
+def _known_tool_position(model: Model, options: FitOptions) -> np.ndarray | None:
+    """What the registration takes the tool's undetermined translation from: a given tool_T's,
+    else FitOptions.tool_position (None without tool parameters: the tool is the flange)."""
+    if not model.structure.tool:
+        return None
+    if options.tool_T is not None:
+        return np.asarray(options.tool_T, dtype=float)[:3, 3]
+    return options.tool_position
 
 
 def _pose_problem(
