@@ -1,8 +1,9 @@
-"""The batched chain (calib.robot.chain_batch) and the fit around it give today's numbers:
-poses, frames and Jacobians of every model on a loop robot and plain arms, and three fits (the
-whole Jacobian at 90 and 300 poses, by chunks at 5,000), against the outputs the code before
-the rewrite saved (scripts/fast_path_reference.py), within 1e-12 relative; and the batched
-frames against an independent product of 4x4 DH matrices written here."""
+"""The batched chain (calib.robot.chain_batch, compiled in calib.robot.kernels) and the fit
+around it give today's numbers: poses, frames and Jacobians of every model on a loop robot and
+plain arms, and three fits (the whole Jacobian at 90 and 300 poses, by chunks at 5,000),
+against the outputs the code before the rewrite saved (scripts/fast_path_reference.py), within
+1e-12 relative; and the batched frames against an independent product of 4x4 DH matrices
+written here."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import pytest
 
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.robot import chain_batch
+from calib.robot import chain_batch, kernels
 from calib.robot.description import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,8 +32,14 @@ def close(got: np.ndarray, want: np.ndarray, what: str) -> None:
     assert err <= RTOL * scale, f"{what}: off by {err:.3g} (scale {scale:.3g})"
 
 
-@pytest.fixture(scope="module")
-def evaluations() -> dict[str, tuple]:
+@pytest.fixture
+def numpy_path(monkeypatch):
+    """Evaluations on the numpy code, as a command on a small file runs them (numba not
+    loaded: calib.robot.chain_batch.compiled false)."""
+    monkeypatch.setattr(chain_batch, "compiled", lambda: False)
+
+
+def _evaluations() -> dict[str, tuple]:
     out = {}
     for key in CASES:
         stem, name, closure = (str(v) for v in REF[f"{key}_case"])
@@ -46,6 +53,14 @@ def evaluations() -> dict[str, tuple]:
     return out
 
 
+@pytest.fixture(scope="module")
+def evaluations() -> dict[str, tuple]:
+    """The evaluations on the compiled kernels (`compiled_path`, for the module)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(chain_batch, "compiled", lambda: True)
+        return _evaluations()
+
+
 @pytest.mark.parametrize("key", CASES)
 def test_evaluation_equals_the_saved_one(evaluations, key):
     stem, name, closure, ev = evaluations[key]
@@ -54,6 +69,14 @@ def test_evaluation_equals_the_saved_one(evaluations, key):
     close(ev.jacobian, REF[f"{key}_J"], f"{what} Jacobian")
     frames = np.stack([ev.frames[n] for n in sorted(ev.frames)])
     close(frames, REF[f"{key}_frames"], f"{what} frames")
+
+
+def test_the_numpy_path_equals_the_saved_evaluations(numpy_path):
+    """The same on the numpy code a small command runs (calib.robot.chain_batch.compiled)."""
+    for key, (stem, name, closure, ev) in _evaluations().items():
+        what = f"numpy path: {stem} {name} {closure}"
+        close(ev.poses, REF[f"{key}_poses"], f"{what} poses")
+        close(ev.jacobian, REF[f"{key}_J"], f"{what} Jacobian")
 
 
 def test_every_kind_of_model_is_covered(evaluations):
@@ -68,8 +91,11 @@ def test_every_kind_of_model_is_covered(evaluations):
 FIT_RTOL = 1e-9
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("n", [90, 300, 5000])
-def test_fit_equals_the_saved_one(n):
+def test_fit_equals_the_saved_one(n, path, request):
+    if path == "compiled":
+        request.getfixturevalue("compiled_path")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from campaigns import campaign
 
@@ -110,8 +136,8 @@ def test_batched_chain_equals_a_product_of_dh_matrices():
     B = np.eye(4)
     B[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     B[:3, 3] = rng.normal(size=3)
-    CT = chain_batch.link_matrices(d, a, alpha, beta)
-    G, Gr = chain_batch.chain(B, np.cos(th), np.sin(th), CT)
+    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
+    kernels.chain(B, np.cos(th), np.sin(th), np.array([d, a, alpha, beta]), G, Gr)
     F = chain_batch.matrices(G)  # (L + 1, N, 4, 4)
     T = np.eye(4) @ rng.normal(size=(4, 4))
     T[3] = (0, 0, 0, 1)

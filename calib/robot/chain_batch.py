@@ -13,16 +13,66 @@ poses:
   columns of Gr[i] (the rotation Rx(alpha) Ry(beta), and the origin o + a x' + d z), so one
   (4 x 4) by (4, 3 N) matrix product writes the whole frame.
 
-numpy's stacked 4x4 matmul, which this replaces, ran at under 1 Gflop/s here (each product a
-short loop of its own); these products run over 3 N numbers at a time. The (N, 4, 4) frames of
+numpy's stacked 4x4 matmul, which this replaced, ran at under 1 Gflop/s here (each product a
+short loop of its own); these products run over 3 N numbers at a time. The same steps are
+compiled, one pass over the poses per link, in `calib.robot.kernels.chain`: evaluations use
+those once numba is loaded (`compiled`), these otherwise. The (N, 4, 4) frames of
 `Evaluation.frames` are made from G only when read (`LazyFrames`): a fit never reads them.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator, Mapping
+from pathlib import Path
 
 import numpy as np
+
+# From this many poses a fit loads the compiled kernels (`use_kernels_for`): there one fit's
+# saving, about 10 us of CPU per pose, pays for their load, about 0.5 s of CPU.
+COMPILED_MIN_POSES = 50_000
+_KERNELS = {"on": False}  # whether `use_kernels` has run in this process
+
+
+def compiled() -> bool:
+    """Whether evaluations run the compiled kernels (`calib.robot.kernels`): once
+    `use_kernels` has run in this process (a process that fits many times, as
+    benchmarks/bench_fit.py, or a large fit: `use_kernels_for`); else the numpy code (this
+    module, `calib.robot.four_bar`), with the same results to rounding, so that a command on
+    a small file never pays for numba. One switch per process, so that every evaluation of a
+    run takes the same path (importing calib.robot.kernels alone does not turn it on)."""
+    return _KERNELS["on"]
+
+
+def use_kernels() -> None:
+    """Every evaluation from now on in this process on the compiled kernels (numba's import
+    and the kernels' load, or their compilation the first time after an install: then a line
+    on stderr says so, since it takes 10-30 s with nothing else to show)."""
+    import calib.robot.kernels as kernels
+
+    if not _KERNELS["on"] and not kernels_cached(kernels):
+        print(
+            "h4: compiling the fit's kernels (once after an install, 10-30 s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    _KERNELS["on"] = True
+
+
+def kernels_cached(kernels: object) -> bool:
+    """Whether numba's cache holds the compiled `chain` kernel (its index file in the cache
+    folder numba chose); True when that cannot be told (a numba without the attribute)."""
+    try:
+        folder = Path(kernels.chain._cache._cache_path)  # type: ignore[attr-defined]
+    except AttributeError:
+        return True
+    return any(folder.glob("kernels.chain-*.nbi"))
+
+
+def use_kernels_for(poses: int) -> None:
+    """`use_kernels` before a fit of `poses` poses when it has COMPILED_MIN_POSES or more."""
+    if poses >= COMPILED_MIN_POSES:
+        use_kernels()
 
 
 def link_matrices(d: np.ndarray, a: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
