@@ -33,7 +33,10 @@ def test_detmax_finds_the_best_subset_where_greedy_does_not(robot, criterion, se
     best_set, best = max(scores.items(), key=lambda kv: kv[1])
     greedy = sel.select(cands, K, criterion, max_depth=0)
     assert greedy.exchanges == 0
-    assert greedy.score == pytest.approx(scores[tuple(sorted(greedy.indices))], abs=1e-12)
+    # the greedy pass's score comes from its rank-one updates, the oracle's from a fresh solve:
+    # they agree to the criterion's conditioning (7e-13 relative once the Jacobian's columns
+    # were summed in another order, issue 29), so 1e-10; a wrong update is off by far more
+    assert greedy.score == pytest.approx(scores[tuple(sorted(greedy.indices))], rel=1e-10)
     assert best > greedy.score + 0.02  # greedy is suboptimal here (by 0.04 and 0.15)
     s = sel.select(cands, K, criterion)
     # the same greedy pass first (greedy_score carries the search's ridge, 1e-5 here)
