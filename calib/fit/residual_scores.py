@@ -6,7 +6,7 @@ configurations)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -69,9 +69,7 @@ def neighbour_scores(
         return _local_scores(w, k_row) if one_row else _block_scores(w, k_row)
     best, _ = choose(w, robust=True)
     if best.length is None:  # no smooth part: the raw residuals
-        s2 = np.zeros(w.n_rows)
-        np.add.at(s2, w.row, w.z**2)
-        return s2, k_row, best
+        return _raw_scores(w), k_row, best
     assert best.rho is not None
     lam, U = w.eig(best.length)
     t_self = taper(_nearest(w.centres, w.centres, skip_self=True) / best.length)
@@ -253,9 +251,16 @@ def _self_first(nb: np.ndarray) -> np.ndarray:
     return out
 
 
-def _choose_local(w: _Whitened, local: _Local, seed: int = 0) -> Choice:
-    """`choose` (robust: the median) on the local leave-one-out of CHOICE_SAMPLE configurations
-    drawn with a fixed seed (all when fewer): the same candidates, MIN_GAIN rule."""
+def _raw_scores(w: _Whitened) -> np.ndarray:
+    """Each row's sum of its squared whitened residuals: the scores without a smooth part."""
+    s2 = np.zeros(w.n_rows)
+    np.add.at(s2, w.row, w.z**2)
+    return s2
+
+
+def _held_sample(w: _Whitened, seed: int) -> tuple[np.ndarray, Callable[[np.ndarray], float]]:
+    """The configurations a local choice holds out (CHOICE_SAMPLE drawn with a fixed seed, all
+    when fewer) and the median row error of their rows for a held-out error e (measurements)."""
     n_cfg = len(w.centres)
     held = np.arange(n_cfg)
     if n_cfg > CHOICE_SAMPLE:
@@ -266,6 +271,13 @@ def _choose_local(w: _Whitened, local: _Local, seed: int = 0) -> Choice:
     def median_row_error(e: np.ndarray) -> float:
         return float(np.median(_row_errors(w, np.where(in_held, e, 0.0))[rows]))
 
+    return held, median_row_error
+
+
+def _choose_local(w: _Whitened, local: _Local, seed: int = 0) -> Choice:
+    """`choose` (robust: the median) on the local leave-one-out of CHOICE_SAMPLE configurations
+    drawn with a fixed seed (all when fewer): the same candidates, MIN_GAIN rule."""
+    held, median_row_error = _held_sample(w, seed)
     none = Choice(None, None, median_row_error(w.z))
     best = none
     for length in LENGTHS:
@@ -286,9 +298,7 @@ def _local_scores(w: _Whitened, k_row: np.ndarray) -> tuple[np.ndarray, np.ndarr
     local = _Local(w)
     best = _choose_local(w, local)
     if best.length is None:  # no smooth part: the raw residuals
-        s2 = np.zeros(w.n_rows)
-        np.add.at(s2, w.row, w.z**2)
-        return s2, k_row, best
+        return _raw_scores(w), k_row, best
     assert best.rho is not None
     m, a, h = local.loo(np.arange(len(w.centres)), best.length, (best.rho,))
     alpha = np.zeros_like(w.z)
@@ -349,16 +359,7 @@ def _choose_blocks(w: _Whitened, local: _LocalBlocks, seed: int = 0) -> Choice:
     """`_choose_local` for configurations of several rows (`_LocalBlocks`): the median held-out
     row error of CHOICE_SAMPLE configurations (a fixed seed), each candidate's from one
     eigendecomposition per local system and length, the MIN_GAIN rule."""
-    n_cfg = len(w.centres)
-    held = np.arange(n_cfg)
-    if n_cfg > CHOICE_SAMPLE:
-        held = np.sort(np.random.default_rng(seed).choice(n_cfg, CHOICE_SAMPLE, replace=False))
-    in_held = np.isin(w.g, held)
-    rows = np.unique(w.row[in_held])
-
-    def median_row_error(e: np.ndarray) -> float:
-        return float(np.median(_row_errors(w, np.where(in_held, e, 0.0))[rows]))
-
+    held, median_row_error = _held_sample(w, seed)
     none = Choice(None, None, median_row_error(w.z))
     best = none
     for length in LENGTHS:
@@ -390,9 +391,7 @@ def _block_scores(w: _Whitened, k_row: np.ndarray) -> tuple[np.ndarray, np.ndarr
     local = _LocalBlocks(w)
     best = _choose_blocks(w, local)
     if best.length is None or best.rho is None:  # no smooth part: the raw residuals
-        s2 = np.zeros(w.n_rows)
-        np.add.at(s2, w.row, w.z**2)
-        return s2, k_row, best
+        return _raw_scores(w), k_row, best
     alpha = np.zeros_like(w.z)
     hinv: list[np.ndarray] = [np.empty((0, 0))] * len(w.centres)
     for cfg, s, idx, K in local.systems(np.arange(len(w.centres)), best.length):
