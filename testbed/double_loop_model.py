@@ -24,7 +24,7 @@ import numpy as np
 
 from calib.robot.description import KINDS, Robot
 from calib.robot.double_loop import DoubleLoopStructure, double_loop_structure, evaluate_double_loop
-from calib.robot.transforms import dh_transforms, quat_from_matrix
+from calib.robot.transforms import dh_transforms, quat_from_matrix, transform_from_rt
 from testbed.model import default_tool_T, joint_values
 from testbed.parameters import TestbedError
 
@@ -220,10 +220,7 @@ def closed_poses(
         if worst[i] >= tol:
             raise TestbedError(f"pose {i}: the twin's loops do not close ({worst[i]:.3g} m)")
         qpos[i] = d.qpos
-        T = np.eye(4)
-        T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
-        T[:3, 3] = d.site_xpos[probe]
-        out[i] = T
+        out[i] = transform_from_rt(d.site_xmat[probe].reshape(3, 3), d.site_xpos[probe])
     if info is not None:
         info.update(qpos=qpos, iterations=its)
     return out, worst
@@ -301,10 +298,7 @@ def static_poses(
             raise TestbedError(f"pose {i}: the twin's statics did not converge")
         deflection[i] = d.qpos[fq[: len(twin.springs)]] - v[i, spring_cols]
         qpos[i] = d.qpos
-        T = np.eye(4)
-        T[:3, :3] = d.site_xmat[probe].reshape(3, 3)
-        T[:3, 3] = d.site_xpos[probe]
-        out[i] = T
+        out[i] = transform_from_rt(d.site_xmat[probe].reshape(3, 3), d.site_xpos[probe])
     if info is not None:
         info.update(qpos=qpos, iterations=its, closure=closure, force=force)
     if qpos_out is not None:
