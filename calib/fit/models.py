@@ -233,11 +233,7 @@ def make_model(
             gravity=gravity,
         )
     if parameters is None:
-        names = list(parameter_list(robot, kind))
-        if not base:
-            names = [n for n in names if not n.endswith("_0")]
-        if not tool:
-            names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
+        names = _chain_names(robot, kind, base, tool)
         if compliance:
             names += list(GAINS)
         if gravity is not None:
@@ -282,12 +278,7 @@ def _double_loop_model(
         structure = equivalent_serial_structure(robot, base=base, tool=tool,
                                                 compliance=bool(gains))  # fmt: skip
     if parameters is None:
-        names = list(parameter_list(robot, kind))
-        if not base:
-            names = [n for n in names if not n.endswith("_0")]
-        if not tool:
-            names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
-        parameters = (*names, *gains)
+        parameters = (*_chain_names(robot, kind, base, tool), *gains)
     unknown = [n for n in parameters if n not in structure.index()]
     if unknown:
         raise CalibError(f"model {name}: unknown parameter {unknown[0]!r}")
@@ -295,6 +286,17 @@ def _double_loop_model(
 
 
 _TRANSMISSION_CACHE: dict[tuple, list[str]] = {}
+
+
+def _chain_names(robot: Robot, kind: str, base: bool, tool: bool) -> list[str]:
+    """The identifiable parameters of structure `kind` (parameter_list), without the base's
+    (`_0`) or the tool link's when those frames are not fitted."""
+    names = list(parameter_list(robot, kind))
+    if not base:
+        names = [n for n in names if not n.endswith("_0")]
+    if not tool:
+        names = [n for n in names if not n.endswith(f"_{robot.tool_link.name}")]
+    return names
 
 
 def identifiable_transmission(structure: Structure, names: tuple[str, ...]) -> list[str]:
