@@ -3,7 +3,8 @@ exact up to EXACT_UP_TO configurations, beyond from each configuration's nearest
 
 Oracles from outside the local form: the dense form's own scores on the same rows (a separate
 computation over every configuration, kept unchanged), the rows' scores recomputed by hand from
-the dense form's formulas, blunders placed by hand in a smooth field written here."""
+the dense form's formulas, blunders placed by hand in a smooth field (tests/test_residual.py's
+`field`)."""
 
 from __future__ import annotations
 
@@ -14,17 +15,8 @@ import calib.fit.residual_scores as scores
 from calib.fit.residual import Rows
 from calib.fit.residual_scores import neighbour_scores
 from calib.fit.robust import blunder_scores, outliers
-
-SIGMA = np.array([1.7e-4] * 3 + [5e-5] * 3)  # 0.01 deg, 0.05 mm
-
-
-def _field(q: np.ndarray) -> np.ndarray:
-    out = np.zeros((len(q), 6))
-    out[:, 0] = 4e-4 * np.sin(q[:, 4])
-    out[:, 3] = 2e-4 * np.sin(2 * q[:, 1]) + 1e-4 * q[:, 2]
-    out[:, 4] = 1.5e-4 * np.cos(q[:, 0] + q[:, 3])
-    out[:, 5] = 2e-4 * q[:, 1] * q[:, 2]
-    return out
+from tests.test_residual import SIGMA  # 0.01 deg, 0.05 mm
+from tests.test_residual import field as _field  # a smooth error field written there
 
 
 def _rows(n: int, half_width: float, blunders: dict[int, float], seed: int = 0) -> Rows:
