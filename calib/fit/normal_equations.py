@@ -20,6 +20,13 @@ from calib.fit.models import Model
 from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
+# A linearization keeps its chunks' weighted Jacobians (6 P doubles per pose: 1.7 KiB for 37
+# parameters, 178 MB at 100,000 poses) when they take at most this many bytes, so that the
+# gradients of other residuals at its point (the geodesic acceleration's, the chord test's)
+# are one product per chunk instead of the chunk's Jacobian evaluated anew (issue 29: three of
+# a large fit's five Jacobian passes); beyond it (a million poses) they are evaluated anew, and
+# the fit's memory stays that of the inputs and one chunk.
+KEEP_BYTES = 256 * 2**20
 
 
 @dataclass(frozen=True)
@@ -111,6 +118,45 @@ class ChunkedNormals:
             J = J[:, :, cols]
         return (J * self.row_w[sl, :, None]).reshape(-1, J.shape[-1])
 
+    @cached_property
+    def _kept(self) -> dict[str, object]:
+        """ "last": the last linearization and its chunks' weighted Jacobians (`KEEP_BYTES`),
+        one slot, so that at most one set is held; "buffer": the memory they are written in,
+        one array for all chunks (numpy asks the kernel for huge pages for it: written into a
+        fresh page at a time, 178 MB were 45,000 page faults), reused by the next one."""
+        return {}
+
+    def _keep_buffer(self, p: int) -> np.ndarray | None:
+        """(chunks, P, 6 size) memory for the weighted Jacobians of a linearization with P
+        columns, None beyond KEEP_BYTES; the previous linearization's kept ones dropped."""
+        self._kept.pop("last", None)
+        n = self.q.shape[0]
+        chunks = -(-n // self.size)
+        if 6 * chunks * self.size * p * 8 > KEEP_BYTES:
+            return None
+        buf = self._kept.get("buffer")
+        if not isinstance(buf, np.ndarray) or buf.shape != (chunks, p, 6 * self.size):
+            buf = self._kept["buffer"] = np.empty((chunks, p, 6 * self.size))
+        return buf
+
+    def _kept_for(self, lin: Linearization) -> list[np.ndarray] | None:
+        """The weighted Jacobians (P, 6 n) per chunk kept for `lin` (or the linearization it
+        was restricted from), all its columns; None when they were not kept."""
+        got = self._kept.get("last")
+        if not isinstance(got, tuple) or got[0].x is not lin.x or got[0].model is not lin.model:
+            return None
+        return got[1]
+
+    def _weighted_into(self, ev: Evaluation, sl: slice, out: np.ndarray) -> np.ndarray:
+        """`_weighted_t` of all columns written into out (at least P * 6 n doubles, contiguous):
+        the (P, 6 n) view of out that holds it."""
+        J = ev.jacobian
+        assert J is not None
+        Jt = J.transpose(2, 1, 0)
+        view = out.reshape(-1)[: Jt.size].reshape(Jt.shape)
+        np.multiply(Jt, self.row_w[sl].T, out=view)
+        return view.reshape(Jt.shape[0], -1)
+
     def _weighted_t(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
         """The chunk's weighted Jacobian transposed, (P, 6 n), column r * n + i the row r of
         pose i, read from the Jacobian's parameter-major memory (`calib.robot.kinematics`
@@ -135,13 +181,24 @@ class ChunkedNormals:
         r = np.empty((n, 6))
         N = np.zeros((p, p))
         b = np.zeros(p)
-        for sl in _spans(n, self.size):
+        buf = self._keep_buffer(p)  # the previous linearization's dropped first
+        kept: list[np.ndarray] = []
+        for i, sl in enumerate(_spans(n, self.size)):
             ev = self._evaluate(model, x, sl, True)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
-            Jwt = self._weighted_t(ev, sl, None)
+            Jwt = (
+                self._weighted_t(ev, sl, None)
+                if buf is None
+                else self._weighted_into(ev, sl, buf[i])
+            )
             N += Jwt @ Jwt.T
             b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
-        return r, Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
+            if buf is not None:
+                kept.append(Jwt)
+        lin = Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
+        if buf is not None:
+            self._kept["last"] = (lin, kept)
+        return r, lin
 
     def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
         """Jw^T rw with Jw the Jacobian of `lin` (at its x) and rw weighted residuals from
@@ -149,8 +206,12 @@ class ChunkedNormals:
         if rw is lin.rw:
             return lin.b
         b = np.zeros(len(lin.b))
-        for sl in _spans(self.q.shape[0], self.size):
-            Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+        kept = self._kept_for(lin)
+        for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
+            if kept is not None:
+                Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]
+            else:
+                Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
             b += Jwt @ rw[sl].T.reshape(-1)
         return b
 

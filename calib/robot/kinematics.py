@@ -112,6 +112,11 @@ class JointTerms(NamedTuple):
     q: np.ndarray
     commanded: dict[str, np.ndarray]
     factors: tuple[np.ndarray, ...]
+    # the cosines and sines (k, N) of the commanded angles of the chain's links (rows (k,) of
+    # `Structure._link_names`) whose angle is the commanded one plus a constant, their theta
+    # error (no deflection): `evaluate` turns them by it with one rotation instead of taking
+    # the cosine and sine of the sum at every pose (issue 29); None: taken anew
+    trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
@@ -120,7 +125,51 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
     commanded = {
         cl.name: _commanded(cl, q) for cl in structure.all_links() if cl.source != "passive"
     }
-    return JointTerms(q, commanded, _compliance_factors(structure, q))
+    rows = _turned_rows(structure)
+    th = np.array([commanded[structure._link_names[i]] for i in rows]).reshape(len(rows), -1)
+    trig = (rows, np.cos(th), np.sin(th))
+    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)
+
+
+def _turned_rows(structure: Structure) -> np.ndarray:
+    """The rows of `Structure._link_names` whose joint angle is the commanded one plus the
+    link's theta error alone: driven links without a compliance or gravity deflection."""
+    deflected = {t.link for t in structure.compliance}
+    if structure.gravity is not None:
+        deflected |= set(structure.gravity.links)
+    driven = {name for _, name, _ in structure._driven}
+    names = structure._link_names
+    return np.array([i for i, n in enumerate(names) if n in driven and n not in deflected], int)
+
+
+def _angle_trig(
+    structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float],
+    terms: JointTerms | None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The cosines and sines (L, N) of the chain's joint angles (`Structure._link_names`'
+    order). The links of `terms.trig` turn their commanded angle's cosine and sine by their
+    theta error t: cos(c + t) = cos c cos t - sin c sin t, sin(c + t) = sin c cos t + cos c sin
+    t (the cosine of the sum to rounding); the others (passive, deflected) are taken at every
+    pose."""
+    names = structure._link_names
+    trig = None if terms is None else terms.trig
+    if trig is None:
+        th = np.array([angles[name] for name in names])
+        return np.cos(th), np.sin(th)
+    rows, C, S = trig
+    n = C.shape[1] if C.size else len(angles[names[0]])
+    cos, sin = np.empty((len(names), n)), np.empty((len(names), n))
+    direct = [i for i in range(len(names)) if i not in set(rows.tolist())]
+    if direct:
+        th = np.array([angles[names[i]] for i in direct])
+        cos[direct], sin[direct] = np.cos(th), np.sin(th)
+    if len(rows):
+        theta_keys = {name: key for _, name, key in structure._driven}
+        t = np.array([e.get(theta_keys[names[i]], 0.0) for i in rows])
+        ct, st = np.cos(t)[:, None], np.sin(t)[:, None]
+        cos[rows] = C * ct - S * st
+        sin[rows] = S * ct + C * st
+    return cos, sin
 
 
 def _commanded(cl: ChainLink, q: np.ndarray) -> np.ndarray:
@@ -218,7 +267,8 @@ def evaluate(
     angles = _driven_angles(structure, q, e, deflection, commanded)
     passive, closure_d = _close_loop(structure, angles, e, want)
     angles.update(passive)
-    chain = _chain_frames(structure, angles, e, base_T)
+    trig = _angle_trig(structure, angles, e, terms)
+    chain = _chain_frames(structure, angles, e, base_T, trig)
     poses = chain_batch.poses(chain.G[-1], tool_T)
     if jacobian is None:
         return Evaluation(poses, chain.frames, passive, None)
@@ -394,15 +444,22 @@ def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
 
 
 def _chain_frames(
-    structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float], base_T: np.ndarray
+    structure: Structure,
+    angles: dict[str, np.ndarray],
+    e: dict[str, float],
+    base_T: np.ndarray,
+    trig: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
-    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`)."""
+    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`);
+    trig: the joint angles' cosines and sines (`_angle_trig`), None: taken here."""
     cz = structure.closure
-    th = np.array([angles[name] for name in structure._link_names])
-    cos, sin = np.cos(th), np.sin(th)
+    if trig is None:
+        th = np.array([angles[name] for name in structure._link_names])
+        trig = np.cos(th), np.sin(th)
+    cos, sin = trig
     values = _link_values(structure, e)
-    L, n = len(structure.chain), th.shape[1]
+    L, n = len(structure.chain), cos.shape[1]
     fast = chain_batch.compiled()
     if fast:
         from calib.robot import kernels  # numba, loaded only where `chain_batch.compiled` says
