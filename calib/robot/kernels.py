@@ -100,45 +100,54 @@ def planar_closure(phi_u: np.ndarray, phi_c: np.ndarray, a_u: float, a_c: float,
     """`calib.robot.four_bar.solve_closure`'s arithmetic into th_cp, th_l (N,) and, with
     `want`, derivs (6, N, 2) (its derivative keys' order): 0, or 1 when some pose is within
     min_sin of folding flat, 2 when the lengths cannot close at some pose (then the caller
-    raises solve_closure's error)."""
+    raises solve_closure's error).
+
+    The cosines and sines of the loop's angles are taken once per pose (those of phi_u, phi_c
+    and the two atan2's; issue 29: this kernel took 21 transcendental calls per pose) and the
+    ones of their differences made from them by the angle-difference formulas, equal to
+    solve_closure's to rounding."""
     n = phi_u.shape[0]
-    for k in range(n):
-        if abs(math.sin(phi_u[k] - phi_c[k])) < min_sin:
-            return 1
     two_pi = 2 * math.pi
     for k in range(n):
         pu, pc = phi_u[k], phi_c[k]
-        gamma = pu - pc
-        Dx = a_u * math.cos(pu) - a_c * math.cos(pc)
-        Dy = a_u * math.sin(pu) - a_c * math.sin(pc)
+        cu, su, cc, sc = math.cos(pu), math.sin(pu), math.cos(pc), math.sin(pc)
+        sg = su * cc - cu * sc  # sin(pu - pc)
+        if abs(sg) < min_sin:
+            return 1
+        Dx = a_u * cu - a_c * cc
+        Dy = a_u * su - a_c * sc
         Ln = math.hypot(Dx, Dy)
         cosb = (Ln**2 + a_cp**2 - a_l**2) / (2 * Ln * a_cp)
         if not abs(cosb) <= 1.0:
             return 2
-        sg = math.sin(gamma)
-        branch = -1.0 if sg > 0 else (1.0 if sg < 0 else 0.0)
+        branch = -1.0 if sg > 0 else 1.0
         psi3 = math.atan2(Dy, Dx) + branch * math.acos(cosb)
-        Ex = Dx - a_cp * math.cos(psi3)
-        Ey = Dy - a_cp * math.sin(psi3)
+        sinb = branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))
+        c3, s3 = (Dx * cosb - Dy * sinb) / Ln, (Dy * cosb + Dx * sinb) / Ln  # of psi3
+        Ex = Dx - a_cp * c3
+        Ey = Dy - a_cp * s3
         psi4 = math.atan2(Ey, Ex)
         th_l[k] = (psi4 - psi3 + math.pi) % two_pi - math.pi
         th_cp[k] = (psi3 - pc + math.pi) % two_pi - math.pi
         if want:
-            _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, derivs)
+            En = math.hypot(Ex, Ey)
+            c4, s4 = Ex / En, Ey / En  # of psi4
+            _closure_derivatives(k, cu, su, cc, sc, c3, s3, c4, s4, a_u, a_c, a_cp, a_l, derivs)
     return 0
 
 
 @njit(cache=True)
-def _closure_derivatives(k, pu, pc, psi3, psi4, a_u, a_c, a_cp, a_l, out):
-    """solve_closure's implicit-function derivatives at pose k into out (6, N, 2)."""
-    s0, c0 = math.sin(psi4 - pc), math.cos(psi4 - pc)
-    s1, c1 = math.sin(psi3 - pc), math.cos(psi3 - pc)
-    s2, c2 = math.sin(psi4 - pu), math.cos(psi4 - pu)
-    s3, c3 = math.sin(psi3 - pu), math.cos(psi3 - pu)
-    s4, c4 = math.sin(psi4 - psi3), math.cos(psi4 - psi3)
-    q3, q4 = a_cp * s4, a_l * s4
-    d3 = (-a_c * s0 / q3, a_u * s2 / q3, -c0 / q3, -c4 / q3, -1.0 / q3, c2 / q3)
-    d4 = (a_c * s1 / q4, -a_u * s3 / q4, c1 / q4, 1.0 / q4, c4 / q4, -c3 / q4)
+def _closure_derivatives(k, cu, su, cc, sc, c3, s3, c4, s4, a_u, a_c, a_cp, a_l, out):
+    """solve_closure's implicit-function derivatives at pose k into out (6, N, 2), from the
+    cosines and sines of phi_u, phi_c, psi3, psi4."""
+    s0, c0 = s4 * cc - c4 * sc, c4 * cc + s4 * sc  # psi4 - pc
+    s1, c1 = s3 * cc - c3 * sc, c3 * cc + s3 * sc  # psi3 - pc
+    s2, c2 = s4 * cu - c4 * su, c4 * cu + s4 * su  # psi4 - pu
+    s3u, c3u = s3 * cu - c3 * su, c3 * cu + s3 * su  # psi3 - pu
+    s43, c43 = s4 * c3 - c4 * s3, c4 * c3 + s4 * s3  # psi4 - psi3
+    q3, q4 = a_cp * s43, a_l * s43
+    d3 = (-a_c * s0 / q3, a_u * s2 / q3, -c0 / q3, -c43 / q3, -1.0 / q3, c2 / q3)
+    d4 = (a_c * s1 / q4, -a_u * s3u / q4, c1 / q4, 1.0 / q4, c43 / q4, -c3u / q4)
     for i in range(6):
         out[i, k, 0] = d3[i]
         out[i, k, 1] = d4[i] - d3[i]
