@@ -3485,6 +3485,78 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_coverage.py", "-k", "stops_short"),
     ),
+    Mutation(
+        "kept-jacobian-of-the-first-chunk",
+        "the chunked fit's kept gradients read the first chunk's Jacobian for every chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]",
+                "Jwt = kept[0] if lin.cols is None else kept[0][lin.cols]",
+            ),
+        ),
+        ("tests/test_scale_fit.py",),
+    ),
+    Mutation(
+        "kept-jacobians-of-another-point",
+        "a gradient at an earlier point taken from the last linearization's kept Jacobians",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "got[0].x is not lin.x or got[0].model is not lin.model",
+                "got[0].model is not lin.model",
+            ),
+        ),
+        ("tests/test_scale_fit.py",),
+    ),
+    Mutation(
+        "turned-cosine-sign",
+        "the commanded angle's cosine turned by the theta error the wrong way",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "cos[rows] = C * ct - S * st",
+                "cos[rows] = C * ct + S * st",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "tests/test_fast_path.py", "-k", "turned or fit_equals"),
+    ),
+    Mutation(
+        "deflected-link-turned",
+        "a link with a compliance deflection turned by its theta error alone",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "deflected = {t.link for t in structure.compliance}",
+                "deflected: set[str] = set()",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "tests/test_fast_path.py", "-k", "turned or fit_equals"),
+    ),
+    Mutation(
+        "closure-difference-sine-sign",
+        "the four-bar's sin(psi4 - phi_c) made with the wrong sign of the difference formula",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "s0, c0 = s4 * cc - c4 * sc, c4 * cc + s4 * sc",
+                "s0, c0 = s4 * cc + c4 * sc, c4 * cc + s4 * sc",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "planar_closure"),
+    ),
+    Mutation(
+        "closure-coupler-branch-sine",
+        "the coupler's cosine and sine taken on the other branch of the four-bar",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "sinb = branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
+                "sinb = -branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "planar_closure"),
+    ),
 )
 
 
