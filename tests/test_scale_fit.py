@@ -53,7 +53,7 @@ def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch):
     monkeypatch.setattr(normal_equations, "KEEP_BYTES", 0)
     fresh = dataclasses.replace(chunks)  # the same problem, nothing kept yet
     _, lin2_anew = fresh.linearize(model, x2)
-    assert fresh._kept_for(lin2_anew) is None  # nothing kept under a budget of 0
+    assert fresh._kept_for(lin2_anew) == []  # nothing kept under a budget of 0
     want = [fresh.gradient(lin2_anew, u), fresh.gradient(lin2_anew.restrict(sel), u)]
     np.testing.assert_allclose(kept[0], want[0], rtol=1e-13, atol=0)
     np.testing.assert_allclose(kept[1], want[1], rtol=1e-13, atol=0)
@@ -80,15 +80,17 @@ def test_a_fit_with_kept_jacobians_is_the_fit_without(robot, monkeypatch):
 
     monkeypatch.setattr(Model, "evaluate", counting)
     fits = []
-    for budget in (normal_equations.KEEP_BYTES, 0):
+    # all kept, the first 3 of 7 chunks kept (the others evaluated anew), none kept
+    for budget in (normal_equations.KEEP_BYTES, 3 * 6 * CHUNK * len(model.parameters) * 8, 0):
         monkeypatch.setattr(normal_equations, "KEEP_BYTES", budget)
         counts.append(0)
         fits.append(identify(model, q, P, R, chunk=CHUNK, robust=False))
-    kept, anew = fits
-    assert kept.iterations == anew.iterations
-    np.testing.assert_array_equal(kept.x, anew.x)
-    assert [h.cost for h in kept.history] == [h.cost for h in anew.history]
-    assert counts[0] < counts[1]
+    anew = fits[-1]
+    for fit in fits[:2]:
+        assert fit.iterations == anew.iterations
+        np.testing.assert_array_equal(fit.x, anew.x)
+        assert [h.cost for h in fit.history] == [h.cost for h in anew.history]
+    assert counts[0] < counts[1] < counts[2]
 
 
 @pytest.mark.parametrize("path", ["numpy", "compiled"])

@@ -21,11 +21,11 @@ from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
 # A linearization keeps its chunks' weighted Jacobians (6 P doubles per pose: 1.7 KiB for 37
-# parameters, 178 MB at 100,000 poses) when they take at most this many bytes, so that the
-# gradients of other residuals at its point (the geodesic acceleration's, the chord test's)
-# are one product per chunk instead of the chunk's Jacobian evaluated anew (issue 29: three of
-# a large fit's five Jacobian passes); beyond it (a million poses) they are evaluated anew, and
-# the fit's memory stays that of the inputs and one chunk.
+# parameters, 178 MB at 100,000 poses), as many chunks as take at most this many bytes, so that
+# the gradients of other residuals at its point (the geodesic acceleration's, the chord
+# test's) are one product per kept chunk instead of the chunk's Jacobian evaluated anew (issue
+# 29: three of a large fit's five Jacobian passes); the chunks beyond it are evaluated anew, so
+# the fit's memory is bounded by the inputs, this and one chunk. 0: none kept.
 KEEP_BYTES = 256 * 2**20
 
 
@@ -126,25 +126,24 @@ class ChunkedNormals:
         fresh page at a time, 178 MB were 45,000 page faults), reused by the next one."""
         return {}
 
-    def _keep_buffer(self, p: int) -> np.ndarray | None:
-        """(chunks, P, 6 size) memory for the weighted Jacobians of a linearization with P
-        columns, None beyond KEEP_BYTES; the previous linearization's kept ones dropped."""
+    def _keep_buffer(self, p: int) -> np.ndarray:
+        """(k, P, 6 size) memory for the weighted Jacobians of the first k chunks of a
+        linearization with P columns, k as many as fit in KEEP_BYTES (perhaps 0); the previous
+        linearization's kept ones dropped."""
         self._kept.pop("last", None)
         n = self.q.shape[0]
-        chunks = -(-n // self.size)
-        if 6 * chunks * self.size * p * 8 > KEEP_BYTES:
-            return None
+        chunks = min(-(-n // self.size), KEEP_BYTES // (6 * self.size * p * 8))
         buf = self._kept.get("buffer")
         if not isinstance(buf, np.ndarray) or buf.shape != (chunks, p, 6 * self.size):
             buf = self._kept["buffer"] = np.empty((chunks, p, 6 * self.size))
         return buf
 
-    def _kept_for(self, lin: Linearization) -> list[np.ndarray] | None:
-        """The weighted Jacobians (P, 6 n) per chunk kept for `lin` (or the linearization it
-        was restricted from), all its columns; None when they were not kept."""
+    def _kept_for(self, lin: Linearization) -> list[np.ndarray]:
+        """The weighted Jacobians (P, 6 n) of the first chunks kept for `lin` (or the
+        linearization it was restricted from), all its columns; none when they were not."""
         got = self._kept.get("last")
         if not isinstance(got, tuple) or got[0].x is not lin.x or got[0].model is not lin.model:
-            return None
+            return []
         return got[1]
 
     def _weighted_into(self, ev: Evaluation, sl: slice, out: np.ndarray) -> np.ndarray:
@@ -186,29 +185,28 @@ class ChunkedNormals:
         for i, sl in enumerate(_spans(n, self.size)):
             ev = self._evaluate(model, x, sl, True)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
-            Jwt = (
-                self._weighted_t(ev, sl, None)
-                if buf is None
-                else self._weighted_into(ev, sl, buf[i])
-            )
+            if i < len(buf):
+                Jwt = self._weighted_into(ev, sl, buf[i])
+                kept.append(Jwt)
+            else:
+                Jwt = self._weighted_t(ev, sl, None)
             N += Jwt @ Jwt.T
             b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
-            if buf is not None:
-                kept.append(Jwt)
         lin = Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
-        if buf is not None:
+        if kept:
             self._kept["last"] = (lin, kept)
         return r, lin
 
     def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
         """Jw^T rw with Jw the Jacobian of `lin` (at its x) and rw weighted residuals from
-        elsewhere: the chord test's gradient, one more pass of Jacobians."""
+        elsewhere (the geodesic acceleration's, the chord test's): from the kept Jacobians
+        (`KEEP_BYTES`), the other chunks' evaluated anew."""
         if rw is lin.rw:
             return lin.b
         b = np.zeros(len(lin.b))
         kept = self._kept_for(lin)
         for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
-            if kept is not None:
+            if i < len(kept):
                 Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]
             else:
                 Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
