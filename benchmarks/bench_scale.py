@@ -6,8 +6,10 @@ parameters of both compared.
     python benchmarks/bench_scale.py [--quick] [--sizes 10000,100000,1000000] [--no-whole]
                                      [--out benchmarks/results/bench_scale.json]
 
-Peak memory is what tracemalloc sees allocated during the fit (numpy reports its arrays to it),
-beyond the inputs; the target is 100 MiB at 100,000 poses. Time per pose (wall and CPU) beside
+Peak memory is what tracemalloc sees allocated during a second fit (numpy reports its arrays to
+it), beyond the inputs; the target is 100 MiB at 100,000 poses (the kept Jacobians,
+calib.fit.normal_equations.KEEP_BYTES, take 178 MB of it there). The times are of a first fit,
+untraced. Time per pose (wall and CPU) beside
 the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the one-thread BLAS speed
 measured in the same run); the target is at most 5x it at 100,000 poses. The fits run without
 outlier rejection (its neighbour scores, a Gaussian process over the poses, grow as the cube of
@@ -36,11 +38,14 @@ WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this mach
 
 
 def measure(model, q, P, R, chunk: int) -> tuple[dict[str, float], np.ndarray]:
-    """One fit under tracemalloc: seconds, peak MiB, iterations; and the parameters."""
-    tracemalloc.start()
+    """Two fits: the first timed (seconds, CPU), the second under tracemalloc (peak MiB),
+    as bench_fit does (tracemalloc's bookkeeping of every allocation made the fit 2-3x slower:
+    its time was not the fit's); iterations; and the parameters."""
     t0, c0 = time.perf_counter(), time.process_time()
     cal = identify(model, q, P, R, chunk=chunk, robust=False)
     elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    tracemalloc.start()
+    identify(model, q, P, R, chunk=chunk, robust=False)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     n = q.shape[0]

@@ -1,0 +1,175 @@
+"""Benchmark: where a chunked fit's CPU time goes at 100,000 poses, stage by stage, against
+the arithmetic limit (issue 29's "at most 5x the arithmetic limit per pose").
+
+    python benchmarks/bench_scale_stages.py [--poses 100000] [--out FILE.json]
+
+Two measurements in one run, on the compiled kernels with one BLAS thread:
+
+- the fit itself, its CPU time (this thread's) split by pass of `calib.fit.normal_equations`
+  (the registration's poses, the linearizations, the gradients of other residuals, the
+  residual passes) and the kernel's part of it (system time: first touches of fresh memory);
+- one chunk's stages (CHUNK_POSES poses, the least of many repeats): an evaluation of the
+  poses alone and one with the Jacobian, the weighting, the normal matrix's product, and the
+  gradient's product, each per pose;
+
+then the floor those stages set on the fit as it is (its passes times the stages' costs) beside
+5x the limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
+(benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import resource
+import time
+from pathlib import Path
+
+import numpy as np
+from campaigns import FLOP_PER_POSE, blas_rate, campaign, machine  # benchmarks/campaigns.py
+from threadpoolctl import threadpool_limits
+
+from calib.fit import identify as identify_module
+from calib.fit import normal_equations
+from calib.fit.identify import identify
+from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals
+from calib.fit.rigid import fit_residuals
+from calib.robot import chain_batch
+from calib.robot.kinematics import joint_terms
+
+chain_batch.use_kernels()
+PASSES = ("linearize", "gradient", "residual")
+
+
+def fit_by_pass(n: int) -> dict:
+    """One fit of n poses: CPU per pose by pass (calls, us per pose), user and system time."""
+    spent: dict[str, list[float]] = {}
+
+    def timed(owner: object, name: str) -> None:
+        f = getattr(owner, name)
+
+        def g(*a, **k):
+            t = time.thread_time()
+            out = f(*a, **k)
+            d = spent.setdefault(name, [0, 0.0])
+            d[0] += 1
+            d[1] += time.thread_time() - t
+            return out
+
+        setattr(owner, name, g)
+
+    for name in PASSES:
+        timed(ChunkedNormals, name)
+    timed(identify_module, "chunked_poses")
+    identify(*campaign(200, seed=9), robust=False)  # warm-up
+    model, q, P, R = campaign(n, seed=1)
+    spent.clear()
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    t0 = time.thread_time()
+    cal = identify(model, q, P, R, robust=False)
+    total = time.thread_time() - t0
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    return {
+        "poses": n,
+        "iterations": cal.iterations,
+        "cpu_us_per_pose": total / n * 1e6,
+        "user_us_per_pose": (r1.ru_utime - r0.ru_utime) / n * 1e6,
+        "system_us_per_pose": (r1.ru_stime - r0.ru_stime) / n * 1e6,
+        "page_faults": r1.ru_minflt - r0.ru_minflt,
+        "passes": {k: {"calls": v[0], "us_per_pose": v[1] / n * 1e6} for k, v in spent.items()},
+    }
+
+
+def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
+    """One chunk's stages, us of CPU per pose, the least of `repeats` runs of `inner` calls."""
+    n = CHUNK_POSES
+    model, q, P, R = campaign(n, seed=1)
+    x = np.full(len(model.parameters), 1e-5)
+    terms = joint_terms(model.structure, q)
+    eye = np.eye(4)
+    row_w = np.ones((n, 6))
+    chunks = ChunkedNormals(q, P, R, row_w, eye, eye, n, fit_residuals)
+    ev = model.evaluate(q, x, jacobian=True, terms=terms)
+    Jwt = chunks._weighted_t(ev, slice(0, n), None)
+    u = np.ones(6 * n)
+
+    def cpu(f) -> float:
+        f()
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.thread_time()
+            for _ in range(inner):
+                f()
+            best = min(best, (time.thread_time() - t0) / inner)
+        return best / n * 1e6
+
+    return {
+        "evaluation, poses": cpu(lambda: model.evaluate(q, x, terms=terms)),
+        "evaluation, with the Jacobian": cpu(
+            lambda: model.evaluate(q, x, jacobian=True, terms=terms)
+        ),
+        "residuals": cpu(lambda: fit_residuals(ev.poses, P, R)),
+        "weighting": cpu(lambda: chunks._weighted_t(ev, slice(0, n), None)),
+        "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
+        "gradient product (BLAS)": cpu(lambda: Jwt @ u),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--poses", type=int, default=100_000)
+    ap.add_argument("--out", default="benchmarks/results/bench_scale_stages.json")
+    args = ap.parse_args()
+    start = machine()
+    with threadpool_limits(limits=1, user_api="blas"):
+        limit = FLOP_PER_POSE / blas_rate() * 1e6
+        fit = fit_by_pass(args.poses)
+        stages = chunk_stages()
+    p = fit["passes"]
+    lin, grad = p["linearize"]["calls"], p.get("gradient", {"calls": 0})["calls"]
+    res = p["residual"]["calls"] + p["chunked_poses"]["calls"]
+    per_lin = (
+        stages["evaluation, with the Jacobian"] + stages["residuals"] + stages["weighting"]
+        + stages["normal matrix (BLAS)"]
+    )  # fmt: skip
+    floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
+    result = {
+        "benchmark": "bench_scale_stages",
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": {**start, "load_average_end": os.getloadavg()},
+        "keep_bytes": getattr(normal_equations, "KEEP_BYTES", None),  # (None: before it)
+        "arithmetic_limit_us_per_pose": limit,
+        "fit": fit,
+        "chunk_stages_us_per_pose": stages,
+        "floor_of_the_passes_us_per_pose": floor,
+        "gradient_calls": grad,
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    n = args.poses
+    print(f"fit of {n:,} poses, {fit['iterations']} iterations: CPU {fit['cpu_us_per_pose']:.2f} "
+          f"us/pose = {fit['cpu_us_per_pose'] / limit:.1f}x the limit of {limit:.2f} us "
+          f"(user {fit['user_us_per_pose']:.2f}, system {fit['system_us_per_pose']:.2f}; "
+          f"{fit['page_faults']} page faults)")  # fmt: skip
+    print("| pass | calls | CPU us per pose |")
+    print("|---|---:|---:|")
+    for k, v in p.items():
+        print(f"| {k} | {v['calls']} | {v['us_per_pose']:.2f} |")
+    print()
+    print(f"| one chunk's stage ({CHUNK_POSES} poses) | CPU us per pose |")
+    print("|---|---:|")
+    for k, v in stages.items():
+        print(f"| {k} | {v:.3f} |")
+    print()
+    print(f"floor of the fit's passes ({lin} linearizations, {res} pose passes) from the "
+          f"stages: {floor:.2f} us/pose = {floor / limit:.1f}x the limit; 5x is "
+          f"{5 * limit:.2f} us")  # fmt: skip
+    print(f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
+          f"end, {start['date']}; wrote {out})")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
