@@ -3485,6 +3485,20 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_coverage.py", "-k", "stops_short"),
     ),
+    Mutation(
+        "sweep-worker-interrupt-not-silenced",
+        "a Ctrl-C on a loaded sweep prints a worker's heartbeat traceback before h4: interrupted",
+        (Edit("testbed/sweep_worker.py", "    quiet_on_interrupt()\n", ""),),
+        (WORKERS_TEST,),
+    ),
+    Mutation(
+        "sweep-worker-interrupt-swallowed",
+        "a worker's Ctrl-C silences its loggers but no longer interrupts it",
+        (Edit("testbed/sweep_worker.py", "        if callable(before):\n", "        if False:\n"),),
+        (
+            "tests/test_sweep_workers.py::test_a_workers_ctrl_c_silences_its_dask_loggers_then_interrupts_as_before",
+        ),
+    ),
 )
 
 

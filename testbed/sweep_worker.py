@@ -14,7 +14,9 @@ workers on two cores would oversubscribe them, so `dask_setup` limits them to on
 
 from __future__ import annotations
 
+import logging
 import os
+import signal
 import sys
 import time
 from typing import Any
@@ -45,4 +47,35 @@ def dask_setup(worker: Any) -> None:
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)  # kept: the limit holds until restored
+    quiet_on_interrupt()
     READY.update(pid=os.getpid(), at=time.time())
+
+
+QUIET_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def quiet_on_interrupt() -> None:
+    """On a Ctrl-C, silence this process's Dask loggers, then do what SIGINT did before.
+
+    A terminal's Ctrl-C reaches the whole process group, the workers too. The sweep closes
+    the scheduler while a worker still runs, and the worker's next heartbeat logs "Failed to
+    communicate with scheduler" with a traceback (seen under load, issue 24 #12), where the
+    user should read the sweep's own lines and "h4: interrupted" alone. The sweep's process
+    silences its own loggers (testbed.sweep._quiet_shutdown); a worker's are its own."""
+    try:
+        before = signal.getsignal(signal.SIGINT)
+    except ValueError:  # not the main thread: nothing to chain to
+        return
+
+    def on_interrupt(signum: int, frame: Any) -> None:
+        for name in QUIET_LOGGERS:
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        if callable(before):
+            before(signum, frame)
+        elif before == signal.SIG_DFL:
+            raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGINT, on_interrupt)
+    except ValueError:  # not the main thread
+        pass

@@ -36,6 +36,7 @@ def _worker_state() -> dict[str, Any]:
         "modules": [m for m in mods if m in sys.modules],
         "mark": getattr(probe_module, "PARENT_MARK", None),
         "blas_threads": [lib["num_threads"] for lib in threadpool_info()],
+        "sigint": getattr(signal.getsignal(signal.SIGINT), "__qualname__", None),
     }
 
 
@@ -70,6 +71,7 @@ def test_local_workers_start_forked_with_the_experiment_imported(monkeypatch):
                                             "testbed.simulate", "mujoco"], state  # fmt: skip
                 assert state["mark"] == mark, state
                 assert state["blas_threads"] and set(state["blas_threads"]) == {1}, state
+                assert state["sigint"] == "quiet_on_interrupt.<locals>.on_interrupt", state
             killed = states[0]["pid"]
             os.kill(killed, signal.SIGKILL)  # its nanny starts another
             deadline = time.monotonic() + 60
@@ -133,3 +135,30 @@ def test_a_bad_start_method_or_dashboard_option_is_one_line(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not out.exists()
+
+
+def test_a_workers_ctrl_c_silences_its_dask_loggers_then_interrupts_as_before():
+    """A terminal's Ctrl-C reaches the workers too; a worker whose scheduler has closed logs
+    its failed heartbeat with a traceback unless its own loggers are silenced (seen under
+    load). Catches the handler not installed, a logger left out, and a handler that swallows
+    the interrupt instead of raising it as Python's did."""
+    import logging
+
+    from testbed.sweep_worker import QUIET_LOGGERS, quiet_on_interrupt
+
+    before = signal.getsignal(signal.SIGINT)
+    levels = {name: logging.getLogger(name).level for name in QUIET_LOGGERS}
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        quiet_on_interrupt()
+        assert all(logging.getLogger(n).level == levels[n] for n in QUIET_LOGGERS)
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the handler runs at the next bytecode; never reached
+        assert sorted(QUIET_LOGGERS) == ["asyncio", "distributed", "tornado"]
+        for name in QUIET_LOGGERS:
+            assert logging.getLogger(name).level > logging.CRITICAL, name
+    finally:
+        signal.signal(signal.SIGINT, before)
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
