@@ -103,7 +103,7 @@ def planar_closure(phi_u: np.ndarray, phi_c: np.ndarray, a_u: float, a_c: float,
     raises solve_closure's error).
 
     The cosines and sines of the loop's angles are taken once per pose (those of phi_u, phi_c
-    and the two atan2's; issue 29: this kernel took 21 transcendental calls per pose) and the
+    and the two atan2's; issue 29: this kernel took 22 transcendental calls per pose, now 9) and the
     ones of their differences made from them by the angle-difference formulas, equal to
     solve_closure's to rounding."""
     n = phi_u.shape[0]
