@@ -25,8 +25,10 @@ CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
 # the gradients of other residuals at its point (the geodesic acceleration's, the chord
 # test's) are one product per kept chunk instead of the chunk's Jacobian evaluated anew (issue
 # 29: three of a large fit's five Jacobian passes); the chunks beyond it are evaluated anew, so
-# the fit's memory is bounded by the inputs, this and one chunk. 0: none kept.
-KEEP_BYTES = 256 * 2**20
+# the fit's memory is bounded by the inputs, this and one chunk. 0: none kept. 40 MiB keeps
+# docs/results.md's bound of 100 MiB for a fit of 100,000 poses (256 MiB would take it to 227
+# MiB for about three passes' saving: docs/performance.md, "The memory target").
+KEEP_BYTES = 40 * 2**20
 
 
 @dataclass(frozen=True)
