@@ -22,7 +22,12 @@ import re
 import sys
 import xml.etree.ElementTree as ET
 
-XACRO = "http://wiki.ros.org/xacro"
+# the namespaces xacro itself accepts (ROS-I files use all three)
+XACRO_NAMESPACES = (
+    "http://wiki.ros.org/xacro",
+    "http://ros.org/wiki/xacro",
+    "http://www.ros.org/wiki/xacro",
+)
 KEEP = {"link", "joint", "parent", "child", "origin", "axis", "limit", "mimic"}
 EXPR = re.compile(r"\$\{([^}]*)\}")
 
@@ -54,13 +59,13 @@ def substitute(text: str, prefix: str = "") -> str:
 def expand(source: str, name: str) -> str:
     """The plain URDF text of the one macro in `source`."""
     root = ET.fromstring(source)
-    macros = root.findall(f"{{{XACRO}}}macro")
+    macros = [el for el in root if _xacro_tag(el) == "macro"]
     if len(macros) != 1:
         raise XacroError("xacro:macro", f"expected exactly one, found {len(macros)}")
     robot = ET.Element("robot", {"name": name})
     for child in macros[0]:
-        if child.tag.startswith(f"{{{XACRO}}}"):
-            tag = child.tag.split("}")[1]
+        tag = _xacro_tag(child)
+        if tag is not None:
             if tag in ("include",) or tag.startswith("material"):
                 continue
             raise XacroError(f"xacro:{tag}", "not supported by this expander")
@@ -69,6 +74,15 @@ def expand(source: str, name: str) -> str:
         robot.append(_kinematic(child))
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def _xacro_tag(element: ET.Element) -> str | None:
+    """The local name of an element in one of xacro's namespaces (macro, include, ...), else
+    None."""
+    namespace, _, local = (
+        element.tag[1:].partition("}") if element.tag.startswith("{") else ("", "", "")
+    )
+    return local if namespace in XACRO_NAMESPACES else None
 
 
 def _kinematic(element: ET.Element) -> ET.Element:

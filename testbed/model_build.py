@@ -32,6 +32,24 @@ from testbed.model import (
 )
 from testbed.parameters import TestbedError, check_errors
 
+# A link whose nominal frame offset is shorter than this is drawn and weighed as a point: MuJoCo
+# refuses a capsule between points this close ("fromto points too close"), and a URDF's
+# truncated pi (`rpy="3.1415926 -1.570796 0"`) leaves offsets of tens of nanometres.
+MIN_ROD_M = 1e-6
+
+
+def compile_spec(spec: mujoco.MjSpec, robot: Robot) -> mujoco.MjModel:
+    """`spec.compile()`, MuJoCo's refusal (a ValueError) as a one-line TestbedError naming the
+    description, so that a twin MuJoCo cannot build is an error line, not a traceback."""
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        where = robot.path or robot.name
+        text = " ".join(str(exc).split())
+        raise TestbedError(
+            f"{where}: MuJoCo cannot build the twin of this description: {text}"
+        ) from None
+
 
 def _pose(T: np.ndarray) -> tuple[list[float], list[float]]:
     return [float(v) for v in T[:3, 3]], [float(v) for v in quat_from_matrix(T[:3, :3])]
@@ -214,7 +232,7 @@ def build_spec(
     for k, (lname, jname) in enumerate(zip(after_lever[1:4], wrist_joints, strict=True)):
         b = child(parent, f"link_{lname}", prevT, joint=jname, cls=wrist)
         on = origin(nominal[lname])
-        if np.linalg.norm(on) > 1e-9:
+        if np.linalg.norm(on) > MIN_ROD_M:
             rod(b, [0, 0, 0], on, 0.09 - 0.02 * k, collision=k < 2)
         parent, prevT = b, T[lname]
         if lname in bends:
@@ -285,7 +303,7 @@ def build_spec(
             "error set: the parallelogram 2-2'-3'-4' cannot close at the home configuration "
             f"({str(exc).removeprefix('pose 0: ')})"
         ) from None
-    m = s.compile()
+    m = compile_spec(s, robot)
     qpos = np.zeros(m.nq)
     for jn, v in qhome.items():
         qpos[m.jnt_qposadr[m.joint(jn).id]] = v
@@ -374,7 +392,7 @@ def _build_serial_spec(
         b = child(parent, f"link_{lk.name}", prevT, joint=joint)
         end = [float(v) for v in nominal[lk.name][:3, 3]]
         r = serial_link_radius(robot, lk.name)
-        if np.linalg.norm(end) > 1e-9:
+        if np.linalg.norm(end) > MIN_ROD_M:
             b.add_geom(default=vis, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, *end],
                        size=[r, 0, 0])  # fmt: skip
         mass = max(masses.get(lk.name, 1.0), 1e-3)
@@ -382,7 +400,7 @@ def _build_serial_spec(
         if lk.name in bends:  # the link as a beam (testbed.effects.add_bend)
             parent, prevT = _bent(b, lk.name, end, bends, mass, r, prevT)
         else:
-            rod_end = end if np.linalg.norm(end) > 1e-9 else [0.0, 0.0, r]
+            rod_end = end if np.linalg.norm(end) > MIN_ROD_M else [0.0, 0.0, r]
             _rod_inertial(b, mass, [0, 0, 0], rod_end, r)
     flange = child(parent, "flange", prevT @ T[links[-1].name])
     flange.add_site(name="flange_site")
@@ -401,7 +419,7 @@ def _build_serial_spec(
         j.springref = home[jn]
     _compliance_springs(s, physics, home)
     _joint_ranges_and_servos(s, robot, lay, held, held_wrist)
-    m = s.compile()
+    m = compile_spec(s, robot)
     qpos = np.zeros(m.nq)
     for jn, v in home.items():
         qpos[m.jnt_qposadr[m.joint(jn).id]] = v
@@ -448,7 +466,7 @@ def build_true_robot(
 
         return build_double_loop_true_robot(robot, errs, physics, tool)
     spec = build_spec(robot, errs, physics, tool)
-    model = spec.compile()
+    model = compile_spec(spec, robot)
     sites = ("pin_site", "frame_4p_site") if robot.has_loop else ()
     ids = {name: model.site(name).id for name in (*sites, "probe_site", "flange_site")}
     return TrueRobot(robot, errs, physics, spec, model, tool, ids)

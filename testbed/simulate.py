@@ -490,3 +490,29 @@ def run(args: argparse.Namespace) -> None:
     split = f": {len(sim.q) - n_val} for calibration, {n_val} for validation" if n_val else ""
     print(f"wrote {args.out} ({len(sim.q)} configurations{split}{rows}) and {truth}")
     print(f"  {statics_line(eq, robot.has_loop, gravity=not args.no_gravity)}")
+    offset = probe_offset_line(sim, robot)
+    if offset:
+        print(f"  {offset}")
+
+
+def _mm(v: float) -> str:
+    """v [mm] to the micrometre, without trailing zeros or a -0."""
+    text = f"{v:.3f}".rstrip("0").rstrip(".")
+    return "0" if float(text) == 0 else text
+
+
+def probe_offset_line(sim: Simulation, robot: Robot) -> str | None:
+    """Where a robot whose `[[loops]]` keep the flange level carries the probe (its 6-DoF
+    frame's origin, or the first SMR) in the flange frame [mm]: what `h4 calibrate --tool-mm`
+    needs from the adapter's drawing, which the measurements cannot give (docs/palletizers.md);
+    None for every other robot."""
+    if not robot.extra_loops:
+        return None
+    T = np.asarray(sim.true.tool_T, float)
+    p = T[:3, 3] if sim.offsets is None else (T @ np.append(sim.offsets[0], 1.0))[:3]
+    mm = ",".join(_mm(v) for v in 1e3 * p)
+    what = "the probe's origin" if sim.offsets is None else "the first SMR"
+    return (
+        f"{what} in the flange frame: {mm} mm (the level flange hides it from the "
+        f"measurements: h4 calibrate --tool-mm {mm})"
+    )

@@ -16,6 +16,7 @@ from calib.cli.common import (
     _report_doubts,
     _robot_input,
     _triple,
+    level_flange_note,
 )
 from calib.errors import CalibError
 
@@ -47,6 +48,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         {"parameters": args.out, "robot description": robot_path, "summary": summary_path},
     )
     robot = load_robot(args.robot)
+    level_flange_note(args, robot)
     model = make_model(
         args.model, robot, base=not args.no_base, tool=not args.no_tool, closure=args.closure
     )

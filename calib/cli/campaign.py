@@ -306,8 +306,11 @@ def _init(args: argparse.Namespace) -> int:
             values[key] = float(value)
     path = Path(args.config or CONFIG_NAME)
     write_settings(path, values, args.force)
-    said = ", ".join(f"{k} {v}" for k, v in values.items())
-    print(f"wrote {path}: {said} ({robot.name}); every h4 command in this folder now uses them")
+    said = ", ".join(
+        f"robot {v} ({robot.title})" if k == "robot" and robot.title != v else f"{k} {v}"
+        for k, v in values.items()
+    )
+    print(f"wrote {path}: {said}; every h4 command in this folder now uses them")
     print(
         "next: measure (or h4 simulate --out data.csv), then h4 check data.csv, "
         "h4 calibrate data.csv --out params.json, h4 evaluate params.json data.csv"

@@ -89,6 +89,22 @@ def _fit_options(args: argparse.Namespace, data: Any = None) -> Any:
     )
 
 
+def level_flange_note(args: argparse.Namespace, robot: Any) -> str | None:
+    """The note `h4 calibrate` and `crossvalidate` print (stderr) for a robot whose `[[loops]]`
+    keep the flange level, fitted without --tool-mm: its measurements cannot tell the probe's
+    height from the base's (docs/palletizers.md), so the fit needs the adapter's drawing."""
+    if not robot.extra_loops or getattr(args, "tool_mm", None) is not None or args.no_tool:
+        return None
+    note = (
+        f"h4: note: {robot.name}'s [[loops]] keep the flange level, so no measurement tells the "
+        "probe's height from the base's: give --tool-mm X,Y,Z (the probe's origin in the "
+        "flange frame, from the adapter's drawing); without it the loop models fit several "
+        "times worse (docs/palletizers.md)"
+    )
+    print(note, file=sys.stderr)
+    return note
+
+
 def _tool_frame(text: str, position: Any) -> Any:
     """The flange-from-probe frame (4x4) of --tool-quat QW,QX,QY,QZ and --tool-mm."""
     import numpy as np

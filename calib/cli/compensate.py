@@ -103,11 +103,18 @@ def _compensate(args: argparse.Namespace) -> None:
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
-        print(
-            f"{limited.size} targets at or near a singular configuration: position exact, "
-            f"orientation as close as the wrist allows near the nominal solution (within "
-            f"{worst:.4g} deg; first: {labels[limited[0]]})"
-        )
+        axes = len(cal.model.robot.joint_columns)
+        if axes < 6:  # fewer axes than a pose has freedoms: no singularity, the robot's limit
+            why = (
+                f"{limited.size} targets: position exact, orientation as close as {axes} "
+                f"axes allow (a {axes}-axis robot cannot set every turn of the flange)"
+            )
+        else:
+            why = (
+                f"{limited.size} targets at or near a singular configuration: position "
+                "exact, orientation as close as the wrist allows near the nominal solution"
+            )
+        print(f"{why} (within {worst:.4g} deg; first: {labels[limited[0]]})")
     if program:
         jump = math.degrees(largest_jump(result.q, ok))
         nominal = math.degrees(largest_jump(result.q_nominal, ok))

@@ -14,6 +14,7 @@ from calib.cli.common import (
     _fit_options,
     _report_doubts,
     _robot_input,
+    level_flange_note,
 )
 from calib.errors import CalibError
 
@@ -32,6 +33,7 @@ def _crossvalidate(args: argparse.Namespace) -> int:
     plan = plan_outputs({"dataset": args.data, "robot description": _robot_input(args.robot)},
                         outputs)  # fmt: skip
     robot = load_robot(args.robot)
+    level_flange_note(args, robot)
     if "," in args.model:
         return _compare_models(args, robot, plan, outputs)
     model = make_model(

@@ -63,9 +63,20 @@ def _select(args: argparse.Namespace) -> None:
     print(
         f"chose {len(sel.indices)}{rows} of {sel.n_feasible} feasible candidates "
         f"({sel.n_candidates} given{'; refused: ' + refused if refused else ''}) for "
-        f"{model.name}: {sel.criterion} = {sel.value:.6g} after {sel.exchanges} DETMAX "
+        f"{model.name}: {sel.criterion} = {sel.value:.6g}{CRITERION_MEANS[sel.criterion]} "
+        f"after {sel.exchanges} DETMAX "
         f"exchanges; wrote {args.out}"
     )
+
+
+# what `h4 select`'s value of each criterion is (calib.design.selection's table)
+CRITERION_MEANS = {
+    "D": " (1/P log det of the scaled information matrix; larger is better)",
+    "O1": " (Borm-Menq observability index; larger is better)",
+    "O5": " (noise amplification index; larger is better)",
+    "validation": " mm (expected RMS position error from the tracker noise alone; smaller is "
+    "better)",
+}
 
 
 def _add_select(sub: Any) -> None:
@@ -78,7 +89,8 @@ def _add_select(sub: Any) -> None:
     p.add_argument(
         "--criterion",
         default="D",
-        help="D (D-optimal), O1, O5 (noise amplification) or validation (expected error)",
+        help="D (D-optimal), O1 (observability index), O5 (noise amplification) or validation "
+        "(the expected RMS position error in mm the tracker noise leaves over the candidates)",
     )
     p.add_argument(
         "--robot",

@@ -59,6 +59,7 @@ class Report:
 
     def text(self) -> str:
         lines = [f"{self.path}: {'usable' if self.usable else 'NOT usable'}"]
+        targets = "targets" in self.holds
         for k, v in self.holds.items():
             if k == "joint_range_deg":
                 lines.append("  joint range [deg] (limits):")
@@ -77,6 +78,9 @@ class Report:
                 lines.append(f"  tracker distance: {v['min']:.3f} .. {v['max']:.3f} m")
             elif k == "nominal_misfit_mm" and "nominal_misfit" in self.holds:
                 continue  # one probe: the line above states the same registration's errors
+            elif k == "distinct_configurations":
+                if v < self.holds.get("rows", v):  # else every row is its own: nothing to say
+                    lines.append(f"  distinct rows (joints{', target' * targets}): {v}")
             elif k == "nominal_misfit_mm":
                 lines.append(
                     f"  nominal robot's misfit: {v['median']:.4g} mm (median, after registering "

@@ -1,10 +1,12 @@
 """A robot description derived from a URDF (`h4 describe`), and a description checked against one.
 
-Reading (`read_urdf`): the stdlib XML parser; joints with their origin (xyz, fixed-axis rpy),
-axis, type and limits. `serial_chain` walks from the base link (the root, or `--base`) to the
-tip link (the only leaf, or `--tip`), folding fixed joints into the origins; it refuses a
-prismatic or other non-revolute joint, a revolute joint without an `<axis>`, a branch without a
-tip, a loop (a link that is the child of two joints), and a chain of other than 6 or 7 joints.
+Reading (`read_urdf`): the stdlib XML parser; joints with their origin (xyz, fixed-axis rpy;
+an rpy angle within `RIGHT_ANGLE_SNAP_RAD` of a multiple of 90 deg is read as that multiple, a
+truncated pi), axis, type and limits. `serial_chain` walks from the base link (the root, or
+`--base`) to the tip link (the only leaf, or `--tip`), folding fixed joints into the origins; it
+refuses a prismatic or other non-revolute joint, a revolute joint without an `<axis>`, a branch
+without a tip, a loop (a link that is the child of two joints), and a chain of other than 6 or
+7 joints.
 
 Derivation (`derive_links`), all at the URDF's zero joints, in the base link's frame: each
 revolute joint is a line (its origin, its signed axis). Frame k-1 (z along joint k's axis, the
@@ -40,6 +42,10 @@ from calib.robot.description import Robot
 
 PARALLEL_DEG = 1.0  # consecutive axes closer than this to parallel get Hayati's beta
 TOLERANCE_M = 1e-9  # `h4 describe --check`: 1e-6 mm
+# An <origin rpy> angle this close to a multiple of 90 deg is read as that multiple: URDFs write
+# pi to 4-9 digits (ROS-I's motoman files `rpy="3.1415926 -1.570796 0"`), which would otherwise
+# leave links of tens of nanometres and a turn about a collinear axis that no data determine.
+RIGHT_ANGLE_SNAP_RAD = 1e-5
 README_SECTION = "docs/own-robot.md"
 
 
@@ -121,6 +127,12 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
     )
 
 
+def _right_angle(v: float) -> float:
+    """v [rad], or the multiple of pi/2 within RIGHT_ANGLE_SNAP_RAD of it (a truncated pi)."""
+    k = round(v / (math.pi / 2))
+    return k * math.pi / 2 if abs(v - k * math.pi / 2) < RIGHT_ANGLE_SNAP_RAD else v
+
+
 def _numbers(text: str | None, n: int, path: str, where: str) -> list[float]:
     if text is None:
         return [0.0] * n
@@ -150,7 +162,8 @@ def _joint(el: ET.Element, path: str) -> UrdfJoint:
     origin = el.find("origin")
     if origin is not None:
         T[:3, 3] = _numbers(origin.get("xyz"), 3, path, f"{where} <origin xyz>")
-        T[:3, :3] = _rpy(*_numbers(origin.get("rpy"), 3, path, f"{where} <origin rpy>"))
+        rpy = _numbers(origin.get("rpy"), 3, path, f"{where} <origin rpy>")
+        T[:3, :3] = _rpy(*[_right_angle(v) for v in rpy])
     axis = None
     ax = el.find("axis")
     if ax is not None:
