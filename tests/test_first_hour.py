@@ -11,10 +11,12 @@ import argparse
 import csv
 import io
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from calib import cli
@@ -368,3 +370,190 @@ def test_screenshot_files_are_named_after_their_tabs():
     names = [_tab_name(child, bp, {u3: "errors"}) for child, _ in tab_variants(bp)]
     assert names == ["summary", "3D_the_robot_m_+_errors"]
     assert _tab_name("/view/ffff", {}, {}) == "tab"
+
+
+# ------------------------------------------------------------------ a walk by three new users
+# (the FANUC tracker campaign of docs/real-data, the IRB 460 palletizer, a ROS-I URDF)
+
+
+def _expander():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("expand_xacro", ROOT / "scripts/expand_xacro.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(
+    "namespace",
+    ["http://wiki.ros.org/xacro", "http://ros.org/wiki/xacro", "http://www.ros.org/wiki/xacro"],
+)
+def test_expand_xacro_reads_each_namespace_xacro_accepts(namespace):
+    """ROS-I's motoman files declare xmlns:xacro="http://ros.org/wiki/xacro", the FANUC files
+    "http://wiki.ros.org/xacro": the expander found no macro in the first ("expected exactly
+    one, found 0"). Oracle: the XML of the expansion, read back by ElementTree; `${pi/2}`
+    evaluated by hand, the material macro and the include dropped."""
+    import xml.etree.ElementTree as ET
+
+    source = f"""<?xml version="1.0"?>
+<robot xmlns:xacro="{namespace}">
+  <xacro:macro name="arm" params="prefix">
+    <xacro:include filename="$(find x)/materials.xacro"/>
+    <link name="${{prefix}}base_link"><visual><xacro:material_blue/></visual></link>
+    <link name="${{prefix}}link_1"/>
+    <joint name="${{prefix}}joint_1" type="revolute">
+      <origin xyz="0 0 0.5" rpy="0 ${{pi/2}} 0"/>
+      <parent link="${{prefix}}base_link"/><child link="${{prefix}}link_1"/>
+      <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/>
+    </joint>
+  </xacro:macro>
+</robot>"""
+    root = ET.fromstring(_expander().expand(source, "arm"))
+    assert [el.get("name") for el in root.iter("link")] == ["base_link", "link_1"]
+    (joint,) = root.iter("joint")
+    assert joint.find("parent").get("link") == "base_link"
+    pitch = float(joint.find("origin").get("rpy").split()[1])
+    assert pitch == pytest.approx(1.5707963267948966, abs=1e-15)
+    assert not [el for el in root.iter() if "xacro" in el.tag or el.tag == "visual"]
+
+
+def _describe(capsys, urdf: Path, out: Path) -> dict:
+    import tomllib
+
+    rc, _, err = h4(capsys, "describe", urdf, "--tip", "tool0", "--out", out)
+    assert rc == 0, err
+    return tomllib.loads(out.read_text())
+
+
+def test_describe_reads_a_truncated_pi_as_pi(tmp_path, capsys):
+    """ROS-I's motoman URDFs turn tool0 by `rpy="3.1415926 -1.570796 0"`: read exactly, the
+    description got a 33 nm link, a 9.3 deg zero offset split between the last joint and an
+    extra fixed link turning about (nearly) the same axis, and `h4 identifiability` a
+    condition number of 3e7 with theta_6, theta_7 std 1e4 deg. Oracle: the description of the
+    same URDF written with pi to 16 digits (the shipped tests/data file)."""
+    exact = (ROOT / "tests/data/fanuc_r2000ic165f.urdf").read_text()
+    assert 'rpy="3.141592653589793 -1.5707963267948966 0"' in exact
+    truncated = exact.replace(
+        'rpy="3.141592653589793 -1.5707963267948966 0"', 'rpy="3.1415926 -1.570796 0"'
+    )
+    (tmp_path / "exact.urdf").write_text(exact)
+    (tmp_path / "cut.urdf").write_text(truncated)
+    want = _describe(capsys, tmp_path / "exact.urdf", tmp_path / "exact.toml")
+    got = _describe(capsys, tmp_path / "cut.urdf", tmp_path / "cut.toml")
+    assert got["robot"]["chain"] == want["robot"]["chain"] == [str(k) for k in range(1, 7)]
+    for a, b in zip(got["links"], want["links"], strict=True):
+        for key in ("theta_deg", "d_m", "a_m", "alpha_deg", "beta_deg"):
+            assert a[key] == pytest.approx(b[key], abs=1e-9), (a["name"], key)
+    rc, _, err = h4(capsys, "describe", "--check", tmp_path / "cut.toml", tmp_path / "cut.urdf",
+                    "--tip", "tool0")  # fmt: skip
+    assert rc == 0, err
+
+
+def test_twin_of_a_description_with_a_sub_micrometre_link(tmp_path, monkeypatch):
+    """A description whose link is 30 nm long (what a URDF's rounding leaves) made
+    `h4 simulate` end in MuJoCo's traceback "fromto points too close in geom"; now the link is
+    drawn as a point and the twin is built. A spec MuJoCo refuses is one line naming the
+    description (TestbedError), not a traceback."""
+    text = (ROOT / "calib/robots/abb_irb120.toml").read_text()
+    wrist = "a_m = 0.0          # [PS] axes 4, 5, 6 meet at the wrist centre"
+    assert wrist in text
+    (tmp_path / "arm.toml").write_text(text.replace(wrist, "a_m = 3.0e-8"))
+    monkeypatch.chdir(tmp_path)
+    import mujoco
+
+    from calib.robot.description import load_robot
+    from testbed.model import default_tool_T, physics_for
+    from testbed.model_build import build_true_robot, compile_spec
+    from testbed.parameters import TestbedError
+
+    arm = load_robot("arm.toml")
+    true = build_true_robot(arm, {}, physics_for(arm), default_tool_T())  # what simulate builds
+    assert true.model.njnt >= 6
+
+    bad = mujoco.MjSpec()
+    bad.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, 0, 0, 0],
+                           size=[0.01, 0, 0])  # fmt: skip
+    with pytest.raises(TestbedError, match=r"arm\.toml: MuJoCo cannot build the twin") as exc:
+        compile_spec(bad, load_robot("arm.toml"))
+    assert "\n" not in str(exc.value)
+
+
+def test_check_counts_configurations_once():
+    """On the FANUC file (36 configurations of 3 SMRs, 108 rows) `h4 check` printed
+    "configurations: 36" and then "distinct configurations: 108" (rows of distinct joints
+    and target). The count now shows only where rows repeat, named for what it counts."""
+    from calib.fit.check import Report
+
+    smr = Report("f.csv", {"rows": 108, "configurations": 36, "targets": {"smr1": 36},
+                           "distinct_configurations": 108}).text()  # fmt: skip
+    assert "configurations: 36" in smr and "108" not in smr.split("rows: 108", 1)[1]
+    repeated = Report("r.csv", {"rows": 56, "configurations": 56,
+                                "distinct_configurations": 7}).text()  # fmt: skip
+    assert "distinct rows (joints): 7" in repeated
+
+
+def test_a_level_flange_asks_for_the_probe_offset(tmp_path, monkeypatch, capsys):
+    """The IRB 460's loops keep the flange level, so its probe's height merges with the base's
+    and a loop model fits several times worse without --tool-mm (docs/palletizers.md): the
+    user who follows the README's ten lines never learnt it. `h4 calibrate` and
+    `crossvalidate` now say so before the fit (the note comes before the dataset is read), not
+    with --tool-mm, nor for a robot without [[loops]]; `h4 simulate` of such a robot prints the
+    probe's offset it simulated (oracle: the twin's tool frame given here)."""
+    from types import SimpleNamespace
+
+    from testbed.simulate import probe_offset_line
+
+    monkeypatch.chdir(tmp_path)
+    for command in ("calibrate", "crossvalidate"):
+        rc, _, err = h4(capsys, command, "no.csv", "--robot", "abb_irb460", "--model", "2",
+                        "--out", "p.json")  # fmt: skip
+        assert rc == 2 and "--tool-mm X,Y,Z" in err and "docs/palletizers.md" in err, err
+        rc, _, err = h4(capsys, command, "no.csv", "--robot", "abb_irb460", "--model", "2",
+                        "--tool-mm", "100,0,150", "--out", "p.json")  # fmt: skip
+        assert rc == 2 and "--tool-mm" not in err, err
+    rc, _, err = h4(capsys, "calibrate", "no.csv", "--robot", "abb_irb120", "--model", "1",
+                    "--out", "p.json")  # fmt: skip
+    assert rc == 2 and "--tool-mm" not in err, err
+    from calib.robot.description import load_robot
+
+    tool = np.eye(4)
+    tool[:3, 3] = [0.1, -0.0025, 0.15]
+    probe = SimpleNamespace(true=SimpleNamespace(tool_T=tool), offsets=None)
+    line = probe_offset_line(probe, load_robot("abb_irb460"))
+    assert line is not None and "--tool-mm 100,-2.5,150" in line
+    smrs = SimpleNamespace(true=SimpleNamespace(tool_T=tool), offsets=np.array([[0.0, 0.01, 0]]))
+    line = probe_offset_line(smrs, load_robot("abb_irb460"))
+    assert line is not None and "first SMR" in line and "--tool-mm 100,7.5,150" in line
+    assert probe_offset_line(probe, load_robot("abb_irb120")) is None
+
+
+def test_select_says_what_its_number_is(tmp_path, capsys):
+    """`h4 select` printed "validation = 0.0404798" (an RMS error in mm) and "D = 3.05" with
+    nothing saying what either is or which way is better."""
+    from calib.cli.select import CRITERION_MEANS
+    from calib.design.criteria import CRITERIA
+    from calib.robot.description import load_robot
+    from calib.robot.sampling import random_configurations
+
+    assert set(CRITERION_MEANS) == set(CRITERIA)
+    robot = load_robot("abb_irb120")
+    q = np.degrees(random_configurations(robot, 60, np.random.default_rng(0)))
+    path = tmp_path / "candidates.csv"
+    rows = [",".join(f"{v:.6f}" for v in row) for row in q]
+    path.write_text("\n".join([",".join(robot.joint_columns), *rows]) + "\n")
+    argv = ["--robot", "abb_irb120", "--model", "serial", "--k", "12", "--criterion", "validation"]
+    rc, out, err = h4(capsys, "select", path, *argv, "--out", tmp_path / "c.csv")
+    assert rc == 0, err
+    assert re.search(r"validation = [0-9.e-]+ mm \(expected RMS position error", out), out
+
+
+def test_init_names_the_robot_it_wrote(tmp_path, monkeypatch, capsys):
+    """`h4 init --robot abb_irb460 --model parallelogram` said "model parallelogram
+    (abb_irb460)", the robot's name in brackets after the model; now the robot's title follows
+    the robot."""
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = h4(capsys, "init", "--robot", "abb_irb460", "--model", "parallelogram")
+    assert rc == 0, err
+    assert "robot abb_irb460 (ABB IRB 460-110/2.4), model parallelogram;" in out, out
