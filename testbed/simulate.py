@@ -469,6 +469,10 @@ def run(args: argparse.Namespace) -> None:
             msg = re.sub(r"pose (\d+)", lambda m: f"row {int(m.group(1)) + 2}", str(exc))
             raise TestbedError(f"{args.joints}: {msg.removeprefix('joints: ')}") from None
         raise
+    given = ""
+    if "split" in kept:  # the joints file's split column replaces the drawn one, everywhere
+        sim = replace(sim, split=[c.strip() for c in kept["split"]])
+        given = f"; the split column of {args.joints}, not --validation-fraction"
     truth = write_simulation(
         sim,
         args.out,
@@ -488,6 +492,7 @@ def run(args: argparse.Namespace) -> None:
         rows += f" and {args.probes} 6-DoF probes"
     n_val = sum(1 for s in sim.split if s == "validation")
     split = f": {len(sim.q) - n_val} for calibration, {n_val} for validation" if n_val else ""
+    split += given
     print(f"wrote {args.out} ({len(sim.q)} configurations{split}{rows}) and {truth}")
     print(f"  {statics_line(eq, robot.has_loop, gravity=not args.no_gravity)}")
     offset = probe_offset_line(sim, robot)

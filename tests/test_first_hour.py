@@ -557,3 +557,27 @@ def test_init_names_the_robot_it_wrote(tmp_path, monkeypatch, capsys):
     rc, out, err = h4(capsys, "init", "--robot", "abb_irb460", "--model", "parallelogram")
     assert rc == 0, err
     assert "robot abb_irb460 (ABB IRB 460-110/2.4), model parallelogram;" in out, out
+
+
+@pytest.mark.slow
+def test_simulate_says_whose_split_it_wrote(tmp_path, monkeypatch, capsys):
+    """`h4 select` keeps the candidates' columns, `split` among them, and `h4 simulate --joints`
+    wrote that column over its own split while printing its own counts ("30 configurations"
+    with --validation-fraction 0, "22 for calibration, 8 for validation" by default) and
+    keeping its own in DATA.truth.json: `h4 calibrate` then fitted 24 of the 30 chosen
+    configurations. The printed counts and the truth now are the file's, and it says whose."""
+    monkeypatch.chdir(tmp_path)
+    joints = tmp_path / "chosen.csv"
+    joints.write_text(
+        "split,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n"
+        "calibration,0,10,10,0,30,0\nvalidation,20,0,20,10,40,0\n"
+        "calibration,-20,-10,0,-10,50,10\ncalibration,40,5,-5,20,-40,0\n"
+    )
+    argv = ("simulate", "--robot", "abb_irb120", "--joints", joints, "--out", "d.csv")
+    rc, out, err = h4(capsys, *argv, "--validation-fraction", "0")
+    assert rc == 0, err
+    assert "3 for calibration, 1 for validation; the split column of" in out, out
+    rows = list(csv.DictReader((tmp_path / "d.csv").open()))
+    assert [r["split"] for r in rows] == ["calibration", "validation", "calibration", "calibration"]
+    truth = json.loads((tmp_path / "d.truth.json").read_text())
+    assert truth["split"] == [r["split"] for r in rows]
