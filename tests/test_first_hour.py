@@ -581,3 +581,20 @@ def test_simulate_says_whose_split_it_wrote(tmp_path, monkeypatch, capsys):
     assert [r["split"] for r in rows] == ["calibration", "validation", "calibration", "calibration"]
     truth = json.loads((tmp_path / "d.truth.json").read_text())
     assert truth["split"] == [r["split"] for r in rows]
+
+
+@pytest.mark.slow
+def test_controller_table_gives_gains_in_degrees(plain_arm_calibration, capsys):
+    """The controller table's list of what is not a link value was "SI (rad, rad/m)" beside a
+    table in degrees, and did not say that a deflected joint's zero offset is the table's plus
+    its deviation. Oracle: PARAMS.json's parameters [rad], converted here."""
+    d = plain_arm_calibration
+    rc, _, err = h4(capsys, "export", d / "p.json", "--format", "table", "--out", d / "gains")
+    assert rc == 0, err
+    text = (d / "gains.md").read_text()
+    assert "SI (rad" not in text and "plus its deviation here" in text
+    listed = dict(re.findall(r"^- `(\w+)` = (\S+) deg$", text, flags=re.M))
+    params = json.loads((d / "p.json").read_text())["parameters"]
+    assert {"G1", "G2", "G3"} <= set(listed), text
+    for name, value in listed.items():
+        assert float(value) == pytest.approx(np.degrees(params[name]), rel=1e-5), name

@@ -511,10 +511,19 @@ def parameter_table_markdown(cal: Calibration) -> str:
         xyz = 1e3 * T[:3, 3]
         lines.append(f"| {name} | " + " | ".join(f"{v:.6f}" for v in [*xyz, *rpy]) + " |")
     if gains:
-        lines += ["", "Not link values (compliance or gravity gains, deflected joints' offset "
-                  "deviations), SI (rad, rad/m):", ""]  # fmt: skip
-        lines += [f"- `{n}` = {v:.6g}" for n, v in gains.items()]
+        lines += ["", "Not link values: the compliance or gravity gains, and the deviations of "
+                  "the deflected joints' zero offsets (the deflection is referenced to the "
+                  "nominal offset in the table: the joint's zero offset is the table's plus "
+                  "its deviation here):", ""]  # fmt: skip
+        lines += [f"- `{n}` = {_gain_text(n, v)}" for n, v in gains.items()]
     return "\n".join(lines) + "\n"
+
+
+def _gain_text(name: str, value: float) -> str:
+    """A gain or offset deviation of the table's list in degrees: every one is an angle [rad]
+    but a gravity gain of a mass at a frame's origin (`K{joint}_m_{frame}`), rad per metre."""
+    per_metre = name.startswith("K") and name.split("_")[1:2] == ["m"]
+    return f"{math.degrees(value):.6g} deg" + ("/m" if per_metre else "")
 
 
 def _loops_lines(robot: Robot) -> list[str]:
