@@ -598,3 +598,20 @@ def test_controller_table_gives_gains_in_degrees(plain_arm_calibration, capsys):
     assert {"G1", "G2", "G3"} <= set(listed), text
     for name, value in listed.items():
         assert float(value) == pytest.approx(np.degrees(params[name]), rel=1e-5), name
+
+
+def test_a_branching_urdf_names_the_links_to_give_as_tip(tmp_path, capsys):
+    """ROS-I URDFs branch at base_link; the refusal said "give --tip LINK" without naming one.
+    Oracle: the file's links that are no joint's parent, read here with ElementTree."""
+    import xml.etree.ElementTree as ET
+
+    urdf = ROOT / "tests/data/fanuc_r2000ic165f.urdf"
+    root = ET.parse(urdf).getroot()
+    parents = {j.find("parent").get("link") for j in root.iter("joint")}
+    leaves = {lk.get("name") for lk in root.iter("link")} - parents
+    assert "tool0" in leaves and len(leaves) > 1
+    rc, _, err = h4(capsys, "describe", urdf, "--out", tmp_path / "x.toml")
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    named = set(re.search(r"end a branch: ([^;]+);", err).group(1).split(", "))
+    assert named == leaves, err
+    assert not (tmp_path / "x.toml").exists()

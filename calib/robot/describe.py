@@ -186,6 +186,21 @@ def _joint(el: ET.Element, path: str) -> UrdfJoint:
     return UrdfJoint(name, kind, str(parent.get("link")), str(child.get("link")), T, axis, limits)
 
 
+def _end_links(urdf: Urdf, link: str) -> list[str]:
+    """The links below `link` (depth first, in file order) that no joint continues."""
+    ends, todo, seen = [], [link], set()
+    while todo:
+        here = todo.pop()
+        if here in seen:
+            continue
+        seen.add(here)
+        children = [j.child for j in urdf.joints if j.parent == here]
+        if not children:
+            ends.append(here)
+        todo.extend(reversed(children))
+    return ends
+
+
 def read_urdf(path: str | Path) -> Urdf:
     """The links and joints of a URDF file; UrdfError (one line) for a file that is not one."""
     p = str(path)
@@ -243,8 +258,12 @@ def serial_chain(urdf: Urdf, base: str | None = None, tip: str | None = None) ->
                 break
             if len(children) > 1:
                 names = ", ".join(j.child for j in children)
+                ends = ", ".join(_end_links(urdf, tip))
                 raise UrdfError(
-                    f"{p}: link {tip!r} branches ({names}): give --tip LINK", path=p, element=tip
+                    f"{p}: link {tip!r} branches ({names}): give --tip LINK, the chain's last "
+                    f"link (the links that end a branch: {ends}; in ROS-I's URDFs, tool0)",
+                    path=p,
+                    element=tip,
                 )
             tip = children[0].child
     path_joints: list[UrdfJoint] = []
