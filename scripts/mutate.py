@@ -3499,6 +3499,60 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_sweep_workers.py::test_a_workers_ctrl_c_silences_its_dask_loggers_then_interrupts_as_before",
         ),
     ),
+    Mutation(
+        "describe-truncated-pi-read-exactly",
+        "a ROS-I URDF's rpy of 3.1415926 gives a 30 nm link and a zero offset no data determine",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "RIGHT_ANGLE_SNAP_RAD = 1e-5\n",
+                "RIGHT_ANGLE_SNAP_RAD = 0.0\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_describe_reads_a_truncated_pi_as_pi",),
+    ),
+    Mutation(
+        "expand-xacro-one-namespace",
+        "expand_xacro.py finds no macro in ROS-I's motoman files (xmlns ros.org/wiki/xacro)",
+        (
+            Edit(
+                "scripts/expand_xacro.py",
+                '"http://ros.org/wiki/xacro",',
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_expand_xacro_reads_each_namespace_xacro_accepts",),
+    ),
+    Mutation(
+        "twin-sub-micrometre-link-capsule",
+        "h4 simulate of a described robot with a 30 nm link ends in MuJoCo's traceback",
+        (Edit("testbed/model_build.py", "MIN_ROD_M = 1e-6\n", "MIN_ROD_M = 1e-9\n"),),
+        ("tests/test_first_hour.py::test_twin_of_a_description_with_a_sub_micrometre_link",),
+    ),
+    Mutation(
+        "level-flange-note-not-in-crossvalidate",
+        "h4 crossvalidate of a palletizer without --tool-mm fits several times worse, silently",
+        (
+            Edit(
+                "calib/cli/crossvalidate.py",
+                "    level_flange_note(args, robot)\n",
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_level_flange_asks_for_the_probe_offset",),
+    ),
+    Mutation(
+        "simulate-joints-split-counted-from-the-draw",
+        "h4 simulate --joints prints its drawn split while writing the joints file's",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '        sim = replace(sim, split=[c.strip() for c in kept["split"]])\n',
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_simulate_says_whose_split_it_wrote",),
+    ),
 )
 
 
