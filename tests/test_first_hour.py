@@ -615,3 +615,22 @@ def test_a_branching_urdf_names_the_links_to_give_as_tip(tmp_path, capsys):
     named = set(re.search(r"end a branch: ([^;]+);", err).group(1).split(", "))
     assert named == leaves, err
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_a_misspelt_column_is_named_beside_the_missing_one(tmp_path, capsys):
+    """A header with `q3deg` for `q3_deg` was refused as "missing column q3_deg" alone, and
+    the list of required columns named the quaternion, which reflector files leave out."""
+    row = "0,10,20,0,30,0,500,0,600"
+    bad = tmp_path / "bad.csv"
+    bad.write_text(f"q1_deg,q2_deg,q3deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm\n{row}\n")
+    rc, out, _ = h4(capsys, "check", bad, "--robot", "abb_irb120")
+    assert rc == 2 and "missing column (the file has 'q3deg': misspelt?)" in out, out
+    rc, _, err = h4(capsys, "calibrate", bad, "--robot", "abb_irb120", "--model", "1",
+                    "--out", tmp_path / "p.json")  # fmt: skip
+    assert rc == 2 and "missing column q3_deg, the file has 'q3deg': misspelt?" in err, err
+    assert "x_mm,y_mm,z_mm; with orientation qw,qx,qy,qz" in err, err
+    far = tmp_path / "far.csv"
+    far.write_text(f"q1_deg,q2_deg,elbow,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm\n{row}\n")
+    rc, _, err = h4(capsys, "calibrate", far, "--robot", "abb_irb120", "--model", "1",
+                    "--out", tmp_path / "p.json")  # fmt: skip
+    assert rc == 2 and "missing column q3_deg" in err and "misspelt?" not in err, err

@@ -230,8 +230,9 @@ def _layout(path: Path, header: list[str], joints: tuple[str, ...], units: str |
     missing = [c for c in joints + POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
-            f"{path}: missing column {missing[0]} (required: "
-            f"{','.join(joints + POSE_COLUMNS)})",
+            f"{path}: missing column {missing[0]}{near_miss(missing[0], header, joints)} "
+            f"(required: {','.join(joints + POSITION_COLUMNS)}; with orientation "
+            f"{','.join(QUAT_COLUMNS)})",
             path=str(path), column=missing[0],
         )  # fmt: skip
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
@@ -453,7 +454,11 @@ def read_joint_table(
     header, records = read_table(path)
     missing = [c for c in joint_columns if c not in header]
     if missing:
-        raise CalibError(f"{path}: missing column {missing[0]}", path=str(path), column=missing[0])
+        raise CalibError(
+            f"{path}: missing column {missing[0]}{near_miss(missing[0], header, joint_columns)}",
+            path=str(path),
+            column=missing[0],
+        )
     if not records:
         raise CalibError(f"{path}: no data rows", path=str(path))
     col = {h: i for i, h in enumerate(header)}
@@ -559,3 +564,15 @@ def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Ta
         bad=tuple(bad),
         path=str(path),
     )
+
+
+def near_miss(column: str, header: Sequence[str], known: Sequence[str] = ()) -> str:
+    """The hint `, the file has 'q3deg': misspelt?` when a header cell other than the `known`
+    columns (those the reader expects) is close to the missing `column` (difflib's ratio 0.75
+    or more; case and spaces ignored), else the empty string."""
+    import difflib
+
+    skip = set(known) | set(POSE_COLUMNS)
+    folded = {h.strip().lower(): h for h in header if h and h not in skip}
+    close = difflib.get_close_matches(column.lower(), list(folded), n=1, cutoff=0.75)
+    return f", the file has {folded[close[0]]!r}: misspelt?" if close else ""

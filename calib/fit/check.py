@@ -176,7 +176,10 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
     numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
     missing = [c for c in numeric if c not in header]
     for c in missing:
-        out.append(Finding(None, spelled.get(c, c), "missing column"))
+        hint = dataset.near_miss(c, header, numeric).removeprefix(", ")
+        out.append(
+            Finding(None, spelled.get(c, c), "missing column" + (f" ({hint})" if hint else ""))
+        )
     quat = [c for c in QUAT_COLUMNS if c in header]
     extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
     interned = {h: table.Interned() for h in extra}
