@@ -634,3 +634,24 @@ def test_a_misspelt_column_is_named_beside_the_missing_one(tmp_path, capsys):
     rc, _, err = h4(capsys, "calibrate", far, "--robot", "abb_irb120", "--model", "1",
                     "--out", tmp_path / "p.json")  # fmt: skip
     assert rc == 2 and "missing column q3_deg" in err and "misspelt?" not in err, err
+
+
+def test_a_row_of_decimal_commas_says_so(tmp_path, capsys):
+    """A spreadsheet's decimal commas (`555,658`) split each number into two cells: the refusal
+    said "20 cells, the header has 11" alone. A trailing comma is told apart, and a row with
+    a genuinely extra cell gets no hint."""
+    head = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm\n"
+    cases = {
+        "0,10,20,0,30,0,555,658,-2741,572,613,197": "decimal commas?",
+        "0,10,20,0,30,0,555.6,-2741.5,613.1,": "a trailing comma?",
+        "0,10,20,0,30,0,555.6,-2741.5,613.1,extra": None,
+    }
+    for k, (row, hint) in enumerate(cases.items()):
+        path = tmp_path / f"r{k}.csv"
+        path.write_text(head + row + "\n")
+        rc, _, err = h4(capsys, "calibrate", path, "--robot", "abb_irb120", "--model", "1",
+                        "--out", tmp_path / "p.json")  # fmt: skip
+        assert rc == 2 and "row 2:" in err and "the header has 9" in err, err
+        assert (hint in err) if hint else ("?" not in err.split("the header has 9")[1]), err
+        rc, out, _ = h4(capsys, "check", path, "--robot", "abb_irb120")
+        assert rc == 2 and ((hint in out) if hint else "comma?" not in out), out

@@ -255,7 +255,7 @@ def _parse_rows(
     rows = np.empty(n, dtype=int)
     for k, (line, row) in enumerate(records):
         if len(row) != len(header):
-            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+            raise CalibError(f"{path}: row {line}: {cell_count(row, header)}")
         rows[k] = line
         for j, c in enumerate(JOINT_COLUMNS):
             v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
@@ -465,7 +465,7 @@ def read_joint_table(
     out = []
     for line, row in records:
         if len(row) != len(header):
-            raise CalibError(f"{path}: row {line}: {len(row)} cells, the header has {len(header)}")
+            raise CalibError(f"{path}: row {line}: {cell_count(row, header)}")
         out.append([math.radians(_number(row[col[c]], f"{path}: row {line}, column {c}"))
                     for c in joint_columns])  # fmt: skip
     return np.array(out), np.array([line for line, _ in records], dtype=int)
@@ -526,7 +526,7 @@ def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Ta
         where = f"{path}: row {line}"
         try:
             if len(row) != len(header):
-                raise CalibError(f"{where}: {len(row)} cells, the header has {len(header)}")
+                raise CalibError(f"{where}: {cell_count(row, header)}")
             p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
             quat, rot = [1.0, 0.0, 0.0, 0.0], False
             if with_quat:
@@ -576,3 +576,19 @@ def near_miss(column: str, header: Sequence[str], known: Sequence[str] = ()) -> 
     folded = {h.strip().lower(): h for h in header if h and h not in skip}
     close = difflib.get_close_matches(column.lower(), list(folded), n=1, cutoff=0.75)
     return f", the file has {folded[close[0]]!r}: misspelt?" if close else ""
+
+
+def cell_count(row: Sequence[str], header: Sequence[str]) -> str:
+    """The text `N cells, the header has M`, with a hint where the row's extra cells are empty
+    ones at its end (a trailing comma) or look like decimal commas (`1,5` for 1.5: one number
+    in two cells of digits, no decimal point in the row)."""
+    text = f"{len(row)} cells, the header has {len(header)}"
+    extra = len(row) - len(header)
+    if extra <= 0:
+        return text
+    if not any(c.strip() for c in row[len(header) :]):
+        return text + " (a trailing comma?)"
+    whole = sum(c.strip().lstrip("+-").isdigit() for c in row)
+    if whole >= 2 * extra and not any("." in c for c in row):
+        text += " (decimal commas? numbers are written 1.5, not 1,5)"
+    return text

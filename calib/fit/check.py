@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
+from calib.data.dataset import QUAT_COLUMNS, Dataset, cell_count, read_dataset
 from calib.errors import CalibError
 from calib.fit.identifiability import POOR_INFLATION
 from calib.fit.models import Model, make_model
@@ -132,7 +132,7 @@ class _Cells:
         has_rot = np.zeros(len(block), dtype=bool)
         for k, (line, row) in enumerate(block):
             if len(row) != len(header):
-                out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
+                out.append(Finding(line, None, cell_count(row, header)))
                 row = (row + [""] * len(header))[: len(header)]
             for h in extra:
                 extra[h].append(self.interned[h](row[col[h]]))
