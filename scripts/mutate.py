@@ -3553,6 +3553,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_first_hour.py::test_simulate_says_whose_split_it_wrote",),
     ),
+    Mutation(
+        "missing-column-near-miss-among-expected",
+        "a missing q3_deg is blamed on the file's q6_deg (an expected column) as a misspelling",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "    skip = set(known) | set(POSE_COLUMNS)\n",
+                "    skip = set()\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_misspelt_column_is_named_beside_the_missing_one",),
+    ),
+    Mutation(
+        "decimal-comma-hint-on-every-long-row",
+        "a row with one genuinely extra cell is told it has decimal commas",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                '    if whole >= 2 * extra and not any("." in c for c in row):\n',
+                "    if True:\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_row_of_decimal_commas_says_so",),
+    ),
 )
 
 
