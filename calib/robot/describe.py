@@ -42,9 +42,8 @@ from calib.robot.description import Robot
 
 PARALLEL_DEG = 1.0  # consecutive axes closer than this to parallel get Hayati's beta
 TOLERANCE_M = 1e-9  # `h4 describe --check`: 1e-6 mm
-# An <origin rpy> angle this close to a multiple of 90 deg is read as that multiple: URDFs write
-# pi to 4-9 digits (ROS-I's motoman files `rpy="3.1415926 -1.570796 0"`), which would otherwise
-# leave links of tens of nanometres and a turn about a collinear axis that no data determine.
+# An <origin rpy> angle this close to a multiple of 90 deg is that multiple: URDFs write pi to 4-9
+# digits (ROS-I motoman's `rpy="3.1415926 -1.570796 0"`), else a 30 nm link and a spare offset.
 RIGHT_ANGLE_SNAP_RAD = 1e-5
 README_SECTION = "docs/own-robot.md"
 
@@ -187,18 +186,9 @@ def _joint(el: ET.Element, path: str) -> UrdfJoint:
 
 
 def _end_links(urdf: Urdf, link: str) -> list[str]:
-    """The links below `link` (depth first, in file order) that no joint continues."""
-    ends, todo, seen = [], [link], set()
-    while todo:
-        here = todo.pop()
-        if here in seen:
-            continue
-        seen.add(here)
-        children = [j.child for j in urdf.joints if j.parent == here]
-        if not children:
-            ends.append(here)
-        todo.extend(reversed(children))
-    return ends
+    """The links below `link` that no joint continues (depth first; cycles refused before)."""
+    below = [j.child for j in urdf.joints if j.parent == link]
+    return [end for child in below for end in _end_links(urdf, child)] if below else [link]
 
 
 def read_urdf(path: str | Path) -> Urdf:
@@ -258,13 +248,9 @@ def serial_chain(urdf: Urdf, base: str | None = None, tip: str | None = None) ->
                 break
             if len(children) > 1:
                 names = ", ".join(j.child for j in children)
-                ends = ", ".join(_end_links(urdf, tip))
-                raise UrdfError(
-                    f"{p}: link {tip!r} branches ({names}): give --tip LINK, the chain's last "
-                    f"link (the links that end a branch: {ends}; in ROS-I's URDFs, tool0)",
-                    path=p,
-                    element=tip,
-                )
+                ends = f"the links that end a branch: {', '.join(_end_links(urdf, tip))}"
+                why = f"give --tip LINK, the chain's last link ({ends}; in ROS-I's URDFs, tool0)"
+                raise UrdfError(f"{p}: link {tip!r} branches ({names}): {why}", path=p, element=tip)
             tip = children[0].child
     path_joints: list[UrdfJoint] = []
     link = tip
