@@ -3649,6 +3649,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_first_hour.py::test_a_row_of_decimal_commas_says_so",),
     ),
+    Mutation(
+        "joint-terms-chain-trig-for-double-loop",
+        "h4 calibrate of a palletizer fails: the chain's cached cosines asked of a double loop",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "    if isinstance(structure, Structure):  # a double loop's",
+                "    if True:  # a double loop's",
+            ),
+        ),
+        ("tests/test_docs.py", "-k", "palletizers"),
+    ),
 )
 
 

@@ -125,9 +125,11 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
     commanded = {
         cl.name: _commanded(cl, q) for cl in structure.all_links() if cl.source != "passive"
     }
-    rows = _turned_rows(structure)
-    th = np.array([commanded[structure._link_names[i]] for i in rows]).reshape(len(rows), -1)
-    trig = (rows, np.cos(th), np.sin(th))
+    trig = None
+    if isinstance(structure, Structure):  # a double loop's structure has its own kinematics
+        rows = _turned_rows(structure)
+        th = np.array([commanded[structure._link_names[i]] for i in rows]).reshape(len(rows), -1)
+        trig = (rows, np.cos(th), np.sin(th))
     return JointTerms(q, commanded, _compliance_factors(structure, q), trig)
 
 
