@@ -56,10 +56,12 @@ docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 # The whole suite on PYTEST_WORKERS processes (pytest-xdist), each test file on one of them
-# (tests/conftest.py: XDIST_GROUPS, LONG_FIRST); `make pytest PYTEST_WORKERS=0` runs it in one.
+# (tests/conftest.py: XDIST_GROUPS, OWN_UNIT, LONG_FIRST; --no-loadscope-reorder keeps
+# LONG_FIRST's order, which xdist would replace by the test count); `make pytest
+# PYTEST_WORKERS=0` runs it in one.
 PYTEST_WORKERS ?= 2
 pytest: $(STAMP)
-	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist loadgroup
+	$(BIN)/python -m pytest -n $(PYTEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

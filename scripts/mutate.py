@@ -2942,6 +2942,44 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_review3.py", "tests/test_chunked_evaluate.py"),
     ),
     Mutation(
+        "iso9283-cube-live-candidates-misindexed",
+        "the ISO cube's side-by-side bisections give a dropped candidate's answer to another "
+        "(the live candidates taken as the first ones): a smaller cube, or one off centre",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "        k = np.flatnonzero(live)\n",
+                "        k = np.arange(int(live.sum()))\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cube-bisection-bounds-swapped",
+        "the ISO cube's bisection moves the upper bound where the cube is reachable",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "        lo[k[ok]] = mid[ok]\n        hi[k[~ok]] = mid[~ok]\n",
+                "        lo[k[~ok]] = mid[~ok]\n        hi[k[ok]] = mid[ok]\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cubes-rows-mixed",
+        "the ISO cube's reachability of several cubes in one compensate reads the rows the "
+        "wrong way: each answer mixes the cubes' points",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "    return comp.ok.reshape(len(edges), n).all(axis=1)\n",
+                "    return comp.ok.reshape(n, len(edges)).all(axis=0)\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
         "iso9283-moved-joints-unchecked",
         "h4 iso9283 takes the command pose of a pose's first cycle while other cycles were "
         "commanded to other joints",

@@ -95,9 +95,12 @@ def iso9283_seed2_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, d
     return out, results, arrays
 
 
-# pytest-xdist (`make pytest`: -n 2 --dist loadgroup): a test file is one unit of work, run
-# on one worker, so its module fixtures are made once; files that read one session fixture
-# above are one unit, so it is made once. The longest units start first (LONG_FIRST), so that
+# pytest-xdist (`make pytest`: -n 2 --dist loadgroup --no-loadscope-reorder): a test file is
+# one unit of work, run on one worker, so its module fixtures are made once; files that read
+# one session fixture above are one unit, so it is made once. A long test of such a file that
+# reads none of them is a unit of its own (OWN_UNIT), so that the two workers can share the
+# group's work. The longest units start first (LONG_FIRST: xdist keeps this order only with
+# --no-loadscope-reorder; by default it starts the units with the most tests first), so that
 # neither worker is left with a long one at the end.
 XDIST_GROUPS = {
     "test_experiments.py": "experiment runs",
@@ -105,9 +108,14 @@ XDIST_GROUPS = {
     "test_experiment_compensation.py": "experiment runs",
     "test_iso9283.py": "experiment runs",
 }
+OWN_UNIT = {  # test file::name -> its unit: a run of its own, no session fixture
+    "test_iso9283.py::test_experiment_on_the_irb120_recovers_the_simulated_repeatability":
+        "iso9283 on the IRB 120",
+}
 LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durations=0)
     "test_real_campaigns.py",
     "experiment runs",
+    "iso9283 on the IRB 120",
     "test_testbed_effects.py",
     "test_sweep.py",
     "test_sweep_trust.py",
@@ -121,7 +129,9 @@ LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durat
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     def group(item: pytest.Item) -> str:
-        return XDIST_GROUPS.get(item.path.name, item.path.name)
+        name = item.path.name
+        own = OWN_UNIT.get(f"{name}::{getattr(item, 'originalname', item.name)}")
+        return own or XDIST_GROUPS.get(name, name)
 
     rank = {name: i for i, name in enumerate(LONG_FIRST)}
     items.sort(key=lambda item: rank.get(group(item), len(rank)))  # stable: file order kept

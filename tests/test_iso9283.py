@@ -241,3 +241,84 @@ def test_ap_factor_is_the_noise_free_factor_at_the_five_poses(h4_seed2):
     ap = res["mean_AP_mm"]
     for name in ("parallelogram+compliance", "parallelogram+gravity"):
         assert ap["nominal"] > 5 * ap[name], name  # README: at least 5.8x and 9.6x, seeds 0-19
+
+
+def _bisected(reachable, hi: float, steps: int) -> float:
+    """The largest edge a plain bisection of [0, hi] reaches: one candidate on its own."""
+    lo = 0.0
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if reachable(mid) else (lo, mid)
+    return lo
+
+
+def test_place_cube_takes_the_largest_of_one_bisection_per_candidate(robot, monkeypatch):
+    """place_cube runs the candidates' bisections side by side and drops the ones that can no
+    longer win; with a reachability written here (each of 6 candidates its own set of
+    reachable edges, not monotone, so the candidates part at different steps), its cube is
+    the largest of the six plain bisections written above, centred on that candidate's pose.
+    Catches a dropped candidate's row given to another (indices after the drop), the winner
+    dropped, lo and hi swapped, the smallest or the last candidate taken."""
+    from calib.fit.calibration import Calibration
+    from calib.fit.models import make_model
+    from testbed.experiments import iso9283
+    from tests.conftest import random_q
+
+    model = make_model("serial", robot)
+    nominal = Calibration(model, np.zeros(len(model.parameters)), np.zeros((0, 0)), np.eye(4),
+                          np.eye(4), 0, True, (), 0.0, 0.0, 1.0, 0)  # fmt: skip
+    q = random_q(robot, 6, 5)
+    p = nominal.predict(q)[:, :3, 3]
+    H = float(np.ptp(p, axis=0).min())
+    # per candidate (its row of q): reachable edges as fractions of H, holes included
+    sets = [[(0.0, 0.30)], [(0.0, 0.12), (0.45, 0.52)], [(0.0, 0.2), (0.26, 0.61)],
+            [(0.0, 0.58)], [(0.0, 0.05)], [(0.0, 0.4), (0.5, 0.6)]]  # fmt: skip
+
+    def ok(c: int, edge: float) -> bool:
+        return any(a * H <= edge <= b * H for a, b in sets[c])
+
+    def fake(cal, poses, edges, q0):
+        assert cal is nominal and len(poses) == len(edges) == len(q0)
+        rows = [int(np.flatnonzero((q == r).all(axis=1))[0]) for r in q0]
+        for c, pose in zip(rows, poses, strict=True):
+            np.testing.assert_allclose(pose[:3, 3], p[c], atol=1e-12)
+        return np.array([ok(c, float(e)) for c, e in zip(rows, edges, strict=True)])
+
+    monkeypatch.setattr(iso9283, "_cubes_reachable", fake)
+    want = [_bisected(lambda e, c=c: ok(c, e), H, 14) for c in range(6)]
+    best = int(np.argmax(want))
+    assert sorted(want)[-1] > sorted(want)[-2]  # one winner
+    cube, R, q0 = iso9283.place_cube(nominal, q, candidates=6, steps=14)
+    np.testing.assert_array_equal(q0, q[best])
+    assert np.ptp(cube["corners"][:, 0]) == pytest.approx(want[best], rel=1e-12)
+    np.testing.assert_allclose(cube["corners"].mean(axis=0), p[best], atol=1e-12)
+    np.testing.assert_allclose(R, nominal.predict(q)[best, :3, :3], atol=1e-12)
+
+
+def test_cubes_reachable_answers_each_cube_as_its_own_compensate(robot):
+    """Two cubes in one call, a small one (10 mm) and one of 20 m (only its centre P1 within
+    the reach, the rest refused at once): the answers are those of a `compensate` of each
+    cube's 13 points on its own, in the cubes' order. Catches the rows of one cube mixed with
+    the other's (a reshape the wrong way: both cubes then unreachable)."""
+    from calib.fit.calibration import Calibration
+    from calib.fit.models import make_model
+    from calib.use.compensation import compensate
+    from testbed.experiments import iso9283
+    from tests.conftest import random_q
+
+    model = make_model("serial", robot)
+    nominal = Calibration(model, np.zeros(len(model.parameters)), np.zeros((0, 0)), np.eye(4),
+                          np.eye(4), 0, True, (), 0.0, 0.0, 1.0, 0)  # fmt: skip
+    q = random_q(robot, 2, 7)
+    poses = nominal.predict(q)
+    edges = np.array([0.01, 20.0])
+    for order in ([0, 1], [1, 0]):
+        got = iso9283._cubes_reachable(nominal, poses[order], edges[order], q[order])
+        alone = []
+        for k in order:
+            c = cube_poses(poses[k, :3, 3], float(edges[k]))
+            T = np.tile(poses[k], (13, 1, 1))
+            T[:, :3, 3] = np.vstack([c["corners"], c["poses"]])
+            alone.append(bool(compensate(nominal, T, np.repeat(q[k : k + 1], 13, axis=0)).ok.all()))
+        assert got.tolist() == alone
+    assert alone == [False, True]  # the last order: the far cube first

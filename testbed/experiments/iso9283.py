@@ -98,36 +98,52 @@ def place_cube(
     """The test cube (base frame), the probe orientation (3x3, base frame) and the seed joints,
     from the campaign's configurations `q`: centred on one of the `candidates` campaign poses
     nearest the median probe position (the most-used part of the workspace), at that pose's
-    orientation, with the largest edge reachable (bisection); the candidate with the largest."""
+    orientation, with the largest edge reachable (bisection); the candidate with the largest
+    (the first of equals).
+
+    The candidates' bisections run side by side, each step one `compensate` of every live
+    candidate's cube (`_cubes_reachable`: its rows are solved independently, so each
+    candidate sees what a call of its own would give, in a fraction of the time). A candidate
+    whose upper bound is at most another's reached edge is dropped: its final edge stays
+    below its upper bound, so it could not be the largest."""
     inv = np.linalg.inv(nominal.base_T)
     poses = inv @ nominal.predict(q)  # the nominal model's probe poses in the base frame
     median = np.median(poses[:, :3, 3], axis=0)
     order = np.argsort(np.linalg.norm(poses[:, :3, 3] - median, axis=1))[:candidates]
-    best: tuple[float, int] = (0.0, -1)
-    for k in order:
-        centre, R, q0 = poses[k, :3, 3], poses[k, :3, :3], q[k]
-
-        def targets(edge: float, centre=centre, R=R) -> np.ndarray:
-            c = cube_poses(centre, edge)
-            pts = np.vstack([c["corners"], c["poses"]])
-            T = np.tile(np.eye(4), (len(pts), 1, 1))
-            T[:, :3, :3] = R
-            T[:, :3, 3] = pts
-            return nominal.base_T @ T
-
-        lo, hi = 0.0, float(np.ptp(poses[:, :3, 3], axis=0).min())
-        for _ in range(steps):
-            mid = 0.5 * (lo + hi)
-            if _reachable(nominal, targets(mid), q0) is not None:
-                lo = mid
-            else:
-                hi = mid
-        if lo > best[0]:
-            best = (lo, int(k))
-    edge, k = best
-    if k < 0:
+    lo = np.zeros(order.size)
+    hi = np.full(order.size, float(np.ptp(poses[:, :3, 3], axis=0).min()))
+    live = np.ones(order.size, bool)
+    for _ in range(steps):
+        live &= hi > lo.max()
+        k = np.flatnonzero(live)
+        mid = 0.5 * (lo[k] + hi[k])
+        ok = _cubes_reachable(nominal, poses[order[k]], mid, q[order[k]])
+        lo[k[ok]] = mid[ok]
+        hi[k[~ok]] = mid[~ok]
+    best = int(np.argmax(lo))  # the first of equals, as the candidates are ordered
+    if lo[best] <= 0.0:
         raise CalibError("experiment iso9283: no test cube is reachable at the workspace centre")
-    return cube_poses(poses[k, :3, 3], edge), poses[k, :3, :3], q[k]
+    k = order[best]
+    return cube_poses(poses[k, :3, 3], lo[best]), poses[k, :3, :3], q[k]
+
+
+def _cubes_reachable(
+    nominal: Calibration, poses: np.ndarray, edges: np.ndarray, q0: np.ndarray
+) -> np.ndarray:
+    """(C,) whether the nominal model reaches every corner and P1-P5 of each cube of edge
+    `edges[c]` centred on `poses[c]` (base frame) at its orientation, from joints `q0[c]`:
+    one `compensate` of all the cubes' points."""
+    T = []
+    for pose, edge in zip(poses, edges, strict=True):
+        cube = cube_poses(pose[:3, 3], float(edge))
+        pts = np.vstack([cube["corners"], cube["poses"]])
+        Tc = np.tile(np.eye(4), (len(pts), 1, 1))
+        Tc[:, :3, :3] = pose[:3, :3]
+        Tc[:, :3, 3] = pts
+        T.append(nominal.base_T @ Tc)
+    n = len(T[0])  # points per cube
+    comp = compensate(nominal, np.concatenate(T), np.repeat(q0, n, axis=0))
+    return comp.ok.reshape(len(edges), n).all(axis=1)
 
 
 def _cycles(
