@@ -108,9 +108,11 @@ XDIST_GROUPS = {
     "test_experiment_compensation.py": "experiment runs",
     "test_iso9283.py": "experiment runs",
 }
-OWN_UNIT = {  # test file::name -> its unit: a run of its own, no session fixture
-    "test_iso9283.py::test_experiment_on_the_irb120_recovers_the_simulated_repeatability":
-        "iso9283 on the IRB 120",
+OWN_UNIT = {  # (test file, test name) -> its unit: a run of its own, no session fixture
+    (
+        "test_iso9283.py",
+        "test_experiment_on_the_irb120_recovers_the_simulated_repeatability",
+    ): "iso9283 on the IRB 120",
 }
 LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durations=0)
     "test_real_campaigns.py",
@@ -130,7 +132,7 @@ LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durat
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     def group(item: pytest.Item) -> str:
         name = item.path.name
-        own = OWN_UNIT.get(f"{name}::{getattr(item, 'originalname', item.name)}")
+        own = OWN_UNIT.get((name, getattr(item, "originalname", item.name)))
         return own or XDIST_GROUPS.get(name, name)
 
     rank = {name: i for i, name in enumerate(LONG_FIRST)}
