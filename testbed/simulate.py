@@ -469,6 +469,10 @@ def run(args: argparse.Namespace) -> None:
             msg = re.sub(r"pose (\d+)", lambda m: f"row {int(m.group(1)) + 2}", str(exc))
             raise TestbedError(f"{args.joints}: {msg.removeprefix('joints: ')}") from None
         raise
+    given = ""
+    if "split" in kept:  # the joints file's split column replaces the drawn one, everywhere
+        sim = replace(sim, split=[c.strip() for c in kept["split"]])
+        given = f"; the split column of {args.joints}, not --validation-fraction"
     truth = write_simulation(
         sim,
         args.out,
@@ -488,5 +492,32 @@ def run(args: argparse.Namespace) -> None:
         rows += f" and {args.probes} 6-DoF probes"
     n_val = sum(1 for s in sim.split if s == "validation")
     split = f": {len(sim.q) - n_val} for calibration, {n_val} for validation" if n_val else ""
+    split += given
     print(f"wrote {args.out} ({len(sim.q)} configurations{split}{rows}) and {truth}")
     print(f"  {statics_line(eq, robot.has_loop, gravity=not args.no_gravity)}")
+    offset = probe_offset_line(sim, robot)
+    if offset:
+        print(f"  {offset}")
+
+
+def _mm(v: float) -> str:
+    """v [mm] to the micrometre, without trailing zeros or a -0."""
+    text = f"{v:.3f}".rstrip("0").rstrip(".")
+    return "0" if float(text) == 0 else text
+
+
+def probe_offset_line(sim: Simulation, robot: Robot) -> str | None:
+    """Where a robot whose `[[loops]]` keep the flange level carries the probe (its 6-DoF
+    frame's origin, or the first SMR) in the flange frame [mm]: what `h4 calibrate --tool-mm`
+    needs from the adapter's drawing, which the measurements cannot give (docs/palletizers.md);
+    None for every other robot."""
+    if not robot.extra_loops:
+        return None
+    T = np.asarray(sim.true.tool_T, float)
+    p = T[:3, 3] if sim.offsets is None else (T @ np.append(sim.offsets[0], 1.0))[:3]
+    mm = ",".join(_mm(v) for v in 1e3 * p)
+    what = "the probe's origin" if sim.offsets is None else "the first SMR"
+    return (
+        f"{what} in the flange frame: {mm} mm (the level flange hides it from the "
+        f"measurements: h4 calibrate --tool-mm {mm})"
+    )
