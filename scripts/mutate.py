@@ -2973,8 +2973,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/experiments/iso9283.py",
-                "    return comp.ok.reshape(len(edges), n).all(axis=1)\n",
-                "    return comp.ok.reshape(n, len(edges)).all(axis=0)\n",
+                "    return np.asarray(comp.ok.reshape(len(edges), n).all(axis=1))\n",
+                "    return np.asarray(comp.ok.reshape(n, len(edges)).all(axis=0))\n",
             ),
         ),
         ("tests/test_iso9283.py", "-m", "not slow"),

@@ -143,7 +143,7 @@ def _cubes_reachable(
         T.append(nominal.base_T @ Tc)
     n = len(T[0])  # points per cube
     comp = compensate(nominal, np.concatenate(T), np.repeat(q0, n, axis=0))
-    return comp.ok.reshape(len(edges), n).all(axis=1)
+    return np.asarray(comp.ok.reshape(len(edges), n).all(axis=1))
 
 
 def _cycles(
