@@ -3649,6 +3649,52 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_first_hour.py::test_a_row_of_decimal_commas_says_so",),
     ),
+    # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
+    Mutation(
+        "compensate-frame-base-inverted",
+        "a base-frame target moved by the inverse of base_T (base from tracker)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "else cal.base_T @ T\n",
+                "else np.linalg.inv(cal.base_T) @ T\n",
+            ),
+        ),
+        (
+            "tests/test_compensation.py::"
+            "test_h4_compensate_frame_base_is_base_T_times_the_target",
+        ),
+    ),
+    Mutation(
+        "compensate-frame-base-orientation-not-rotated",
+        "a base-frame target's position moved by base_T but its orientation left as given",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "else cal.base_T @ T\n",
+                "else np.concatenate([T[:, :, :3], (cal.base_T @ T)[:, :, 3:]], axis=2)\n",
+            ),
+        ),
+        (
+            "tests/test_compensation.py::"
+            "test_h4_compensate_frame_base_is_base_T_times_the_target",
+        ),
+    ),
+    Mutation(
+        "compensate-frame-flag-ignored",
+        "h4 compensate --frame base reads the targets as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                "targets_in_tracker(cal, targets.poses, args.frame)",
+                'targets_in_tracker(cal, targets.poses, "tracker")',
+            ),
+        ),
+        (
+            "tests/test_compensation.py::"
+            "test_h4_compensate_frame_base_is_base_T_times_the_target",
+        ),
+    ),
 )
 
 

@@ -403,3 +403,55 @@ def test_largest_jump_wraps_across_180():
     assert largest_jump(q[:3, :1], np.array([True, False, True])) == pytest.approx(
         math.radians(3.0)
     )
+
+
+def test_h4_compensate_frame_base_is_base_T_times_the_target(calibrated):
+    """--frame base: a base-frame target (position and orientation) is PARAMS.json's base_T
+    times it. Oracle: the tracker-frame file built here by hand (numpy) from base_T; both
+    files give the same joints. Catches base_T inverted or left out, its rotation not applied
+    to the orientation, the translation dropped, and --frame ignored; a bad value is one line."""
+    from calib.robot.transforms import matrix_from_quat
+
+    d, _, q, _ = calibrated
+    base_T = np.array(json.loads((d / "PARAMS.json").read_text())["base_T"])
+    R, t = base_T[:3, :3], base_T[:3, 3]
+    assert np.abs(R - np.eye(3)).max() > 0.1 and np.linalg.norm(t) > 0.1  # a frame that shows
+    tracker = load_calibration(str(d / "PARAMS.json")).predict(q[20:26])
+    Rb = R.T @ tracker[:, :3, :3]  # base-frame poses the robot reaches, by hand
+    pb = (tracker[:, :3, 3] - t) @ R
+    base = np.tile(np.eye(4), (6, 1, 1))
+    base[:, :3, :3], base[:, :3, 3] = Rb, pb
+    _targets_csv(d / "T_BASE.csv", base, quat_rows=[0, 1, 2, 3], ids=[f"b{i}" for i in range(6)])
+    # the oracle: base_T p_base and R R_base, from the file's own numbers
+    rows = [r.split(",") for r in (d / "T_BASE.csv").read_text().splitlines()[1:]]
+    by_hand = np.tile(np.eye(4), (6, 1, 1))
+    for i, r in enumerate(rows):
+        by_hand[i, :3, 3] = R @ (1e-3 * np.array([float(v) for v in r[:3]])) + t
+        if r[3]:
+            qn = np.array([float(v) for v in r[3:7]])
+            by_hand[i, :3, :3] = R @ matrix_from_quat(qn / np.linalg.norm(qn))
+    _targets_csv(d / "T_TRACK.csv", by_hand, quat_rows=[0, 1, 2, 3])
+    out_t = h4("compensate", d / "PARAMS.json", d / "T_TRACK.csv", "--out", d / "J_T.csv")
+    out_b = h4("compensate", d / "PARAMS.json", d / "T_BASE.csv", "--out", d / "J_B.csv",
+               "--frame", "base")  # fmt: skip
+    assert out_t.returncode == 0 and out_b.returncode == 0, out_t.stderr + out_b.stderr
+    assert "compensated 6 of 6 targets" in out_b.stdout
+    assert f"targets of {d / 'T_BASE.csv'} read in the robot base frame (--frame base)" in (
+        out_b.stdout
+    )
+    assert "read in the tracker (measurement) frame" in out_t.stdout
+    jt, jb = read_dataset_joints(d / "J_T.csv"), read_dataset_joints(d / "J_B.csv")
+    qb, qt = np.radians(jb["q"]), np.radians(jt["q"])
+    np.testing.assert_allclose(qb[:4], qt[:4], rtol=0, atol=1e-12)  # 6-DoF rows: one solution
+    # position-only rows keep the nominal solution's orientation, itself solved only to the
+    # solver's tolerance: the file's rounding (1e-16 m) moves their joints by up to 2e-10 rad
+    np.testing.assert_allclose(qb[4:], qt[4:], rtol=0, atol=1e-9)
+    # and they reach the tracker-frame targets: the orientation rows too
+    reached = load_calibration(str(d / "PARAMS.json")).predict(np.radians(jb["q"]))
+    assert np.abs(reached[:, :3, 3] - tracker[:, :3, 3]).max() < 1e-9
+    assert np.abs(reached[:4, :3, :3] - tracker[:4, :3, :3]).max() < 1e-9
+    out = h4("compensate", d / "PARAMS.json", d / "T_BASE.csv", "--out", d / "J_BAD.csv",
+             "--frame", "flange")  # fmt: skip
+    assert out.returncode == 2 and not (d / "J_BAD.csv").exists()
+    assert out.stderr.startswith("h4: error: --frame 'flange': not a target frame")
+    assert out.stderr.count("\n") == 1

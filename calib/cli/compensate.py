@@ -20,7 +20,9 @@ def _compensate(args: argparse.Namespace) -> None:
     from calib.data.outputs import plan_outputs
     from calib.fit.calibration import load_calibration
     from calib.fit.models import canonical_name
-    from calib.use.compensation import compensate, largest_jump, program_gaps
+    from calib.use.compensation import compensate, largest_jump, program_gaps, targets_in_tracker
+
+    _check_frame(args.frame)
 
     plan = plan_outputs(
         {
@@ -46,7 +48,7 @@ def _compensate(args: argparse.Namespace) -> None:
     if len(targets):
         result = compensate(
             cal,
-            targets.poses,
+            targets_in_tracker(cal, targets.poses, args.frame),
             targets.q,
             has_orientation=targets.has_orientation,
             labels=labels,
@@ -84,6 +86,7 @@ def _compensate(args: argparse.Namespace) -> None:
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
+    print(_frame_line(args))
     if payload_note:
         print(payload_note)
     if counts_up:
@@ -133,6 +136,34 @@ def _compensate(args: argparse.Namespace) -> None:
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+FRAME_HELP = {
+    "tracker": "the measurement (tracker) frame of the calibration data",
+    "base": "the robot base frame in which PARAMS.json writes the calibrated model: a target "
+    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (base_T "
+    "R_base), base_T being PARAMS.json's tracker-from-base transform; identified base-link "
+    "deviations are part of the calibrated robot, not of this frame",
+}
+
+
+def _check_frame(frame: str) -> None:
+    """--frame: one of FRAME_HELP's frames, else a one-line refusal naming them."""
+    if frame not in FRAME_HELP:
+        raise CalibError(
+            f"--frame {frame!r}: not a target frame; give tracker (the measurement frame, the "
+            "default) or base (the robot base frame of PARAMS.json's base_T)"
+        )
+
+
+def _frame_line(args: argparse.Namespace) -> str:
+    """The line that says which frame the targets were read in."""
+    if args.frame == "base":
+        return (
+            f"targets of {args.targets} read in the robot base frame (--frame base): moved to "
+            f"the tracker frame by base_T of {args.params}"
+        )
+    return f"targets of {args.targets} read in the tracker (measurement) frame (--frame tracker)"
 
 
 def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
@@ -280,7 +311,16 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument(
         "targets",
         help="CSV with the dataset's pose columns x_mm,y_mm,z_mm[,qw,qx,qy,qz] in the "
-        "measurement frame; optional *_deg joint columns (the nominal program) seed the solve",
+        "frame --frame names; optional *_deg joint columns (the nominal program) seed the solve",
+    )
+    p.add_argument(
+        "--frame",
+        default="tracker",
+        metavar="{tracker,base}",
+        help="the frame of the targets' poses: tracker, "
+        + FRAME_HELP["tracker"]
+        + "; or base, "
+        + FRAME_HELP["base"],
     )
     p.add_argument(
         "--out", required=True, help="JOINTS.csv to write (*_deg, *_nominal_deg, target_row)"
