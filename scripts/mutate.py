@@ -3660,10 +3660,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "else np.linalg.inv(cal.base_T) @ T\n",
             ),
         ),
-        (
-            "tests/test_compensation.py::"
-            "test_h4_compensate_frame_base_is_base_T_times_the_target",
-        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
     ),
     Mutation(
         "compensate-frame-base-orientation-not-rotated",
@@ -3675,10 +3672,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "else np.concatenate([T[:, :, :3], (cal.base_T @ T)[:, :, 3:]], axis=2)\n",
             ),
         ),
-        (
-            "tests/test_compensation.py::"
-            "test_h4_compensate_frame_base_is_base_T_times_the_target",
-        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
     ),
     Mutation(
         "compensate-frame-flag-ignored",
@@ -3690,10 +3684,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 'targets_in_tracker(cal, targets.poses, "tracker")',
             ),
         ),
-        (
-            "tests/test_compensation.py::"
-            "test_h4_compensate_frame_base_is_base_T_times_the_target",
-        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
     ),
 )
 
