@@ -141,8 +141,9 @@ def _compensate(args: argparse.Namespace) -> None:
 FRAME_HELP = {
     "tracker": "the measurement (tracker) frame of the calibration data",
     "base": "the robot base frame in which PARAMS.json writes the calibrated model: a target "
-    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (base_T "
-    "R_base), base_T being PARAMS.json's tracker-from-base transform; identified base-link "
+    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (its "
+    "orientation base_T's rotation times R_base), base_T being PARAMS.json's tracker-from-base "
+    "transform (4x4, metres); identified base-link "
     "deviations are part of the calibrated robot, not of this frame",
 }
 
