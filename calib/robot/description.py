@@ -54,6 +54,7 @@ from calib.robot.description_checks import (
     MAX_LENGTH_M,
     check_extent,
     check_invertible,
+    link_name,
     robot_name,
 )
 from calib.robot.loop_checks import Loop, check_loops, loops_to_dict
@@ -284,13 +285,11 @@ def _link(table: dict[str, Any], where: Where) -> Link:
     unknown = sorted(set(table) - set(LINK_KEYS))
     if unknown:
         raise _err(where, f"unknown key {unknown[0]!r} (keys: {', '.join(LINK_KEYS)})", unknown[0])
-    name = str(table["name"])
+    name = link_name(str(table["name"]), where)
     joint = table.get("joint", "fixed")
     if joint not in ("actuated", "passive", "fixed"):
         raise _err(where, f"joint must be actuated, passive or fixed, got {joint!r}", "joint")
-    variable = table.get("variable")
-    if variable is not None:
-        variable = str(variable)
+    variable = None if table.get("variable") is None else str(table["variable"])
     return Link(
         name=name,
         joint=joint,

@@ -33,6 +33,18 @@ def robot_name(name: Any, path: str) -> str:
     return name
 
 
+def link_name(name: str, where: Any) -> str:
+    """`name` unless a parameter name could not be read back from it (`kind_link`, split at
+    its last `_`: a name with `_` would be split inside it; `0` is the base frame's), else a
+    DescriptionError at `where` (calib.robot.description.Where) naming the key."""
+    if name and "_" not in name and name != "0":
+        return name
+    raise where.at("name").error(
+        f"{name!r}: a link name has no '_' and is not '0' (its parameters are named kind_link, "
+        "as a_2p; _0 is the base frame's)"
+    )
+
+
 def check_invertible(maps: Sequence[Any], joints: Sequence[str], path: str) -> None:
     """A DescriptionError when the joint map (JointMap's: variable, sign, coupling) is
     singular: no controller values reach some chain angles (the map from controller joints
