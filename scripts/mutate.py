@@ -58,6 +58,7 @@ class Mutation:
 
 PY = "{python}"
 IO = "tests/test_palletizer_io.py"
+R4 = "tests/test_review4.py"  # review 4's tests, run first
 # the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
 # calib/robot/describe.py
 # (the new tests first: pytest -x stops at the first failure, so a kill is quick)
@@ -3484,6 +3485,691 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_coverage.py", "-k", "stops_short"),
+    ),
+    # --- review 4: the paths no mutation had looked at (tests/test_review4.py) -------------
+    Mutation(
+        "tool-quat-read-as-xyzw",
+        "--tool-quat QW,QX,QY,QZ read as QX,QY,QZ,QW (scipy's order): the probe frame turned "
+        "about another axis",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "    T[:3, :3] = matrix_from_quat(qv / np.linalg.norm(qv))",
+                "    T[:3, :3] = matrix_from_quat(np.roll(qv, -1) / np.linalg.norm(qv))",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "tool-quat-drops-the-position",
+        "with --tool-quat the probe frame's origin is the flange's: --tool-mm is lost",
+        (Edit("calib/cli/common.py", "    T[:3, 3] = position\n    return T", "    return T"),),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "tool-mm-taken-as-metres",
+        "--tool-mm 0,0,-150 taken as 150 m below the flange",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "position = None if tool_mm is None else 1e-3 * np.array(",
+                "position = None if tool_mm is None else np.array(",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "tool-mm-with-no-tool-accepted",
+        "h4 calibrate --no-tool --tool-mm X fits with a tool it was told not to have",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "    if tool_mm is not None and args.no_tool:",
+                "    if False:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "campaign-zero-noise-accepted",
+        "an h4.toml's noise_mm = 0 is taken (a division by zero in the weights later)",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                "if not number or not math.isfinite(value) or value <= 0:",
+                "if not number or not math.isfinite(value) or value < 0:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "campaign-unknown-key-read-as-a-name",
+        "an h4.toml's misspelt key (noise_m = 0.05) is read without a word, and never used",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                "        kind = SETTINGS.get(key)\n",
+                "        kind = SETTINGS.get(key, str)\n",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "campaign-fills-compensate-model",
+        "h4 compensate in a campaign folder checks PARAMS.json against h4.toml's model, "
+        "refusing a calibration of another model",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                'CHECK_ONLY = {("compensate", "model")}',
+                "CHECK_ONLY: set[tuple[str, str]] = set()",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "campaign-fills-run-robot",
+        "h4 run in a campaign folder takes h4.toml's robot for the testbed's",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                'NOT_FILLED = {"run": None, "sweep": None,',
+                'NOT_FILLED = {"sweep": None,',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "campaign-config-as-last-argument-crashes",
+        "h4 check data.csv --config (its FILE forgotten) gives an IndexError traceback",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                '        if arg == "--config" and i + 1 < len(argv):',
+                '        if arg == "--config" and i < len(argv):',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "init-zero-noise-written",
+        "h4 init --noise-mm 0 writes an h4.toml every later command refuses",
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                "            if not (math.isfinite(value) and value > 0):",
+                "            if not math.isfinite(value):",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "init-writes-noise-as-text",
+        'h4 init writes noise_mm = "0.05" (quoted): every later command refuses its own h4.toml',
+        (
+            Edit(
+                "calib/cli/campaign.py",
+                'lines.append(f"{key} = {value!r}" if isinstance(value, float) else f\'{key} = '
+                '"{value}"\')',
+                "lines.append(f'{key} = \"{value}\"')",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_first_hour.py",
+            "tests/test_review3.py",
+        ),
+    ),
+    Mutation(
+        "coverage-and-0-more",
+        "h4 evaluate's coverage warning with exactly five rows outside ends 'and 0 more'",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                "if bad.size > MAX_NAMED_ROWS else",
+                "if bad.size >= MAX_NAMED_ROWS else",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_coverage.py",
+        ),
+    ),
+    Mutation(
+        "coverage-tolerance-inward",
+        "the calibration's own extreme rows are warned about as outside the ranges it covered",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                "(q[:, j] < lo - RANGE_TOLERANCE_DEG) | (q[:, j] > hi + RANGE_TOLERANCE_DEG)",
+                "(q[:, j] < lo + RANGE_TOLERANCE_DEG) | (q[:, j] > hi - RANGE_TOLERANCE_DEG)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_coverage.py",
+        ),
+    ),
+    Mutation(
+        "not-converged-names-the-best-determined",
+        "a fit stopped short names the last (least poorly determined) parameters as the worst",
+        (
+            Edit(
+                "calib/fit/coverage.py",
+                'worst = ", ".join(p["parameter"] for p in poor[:3])',
+                'worst = ", ".join(p["parameter"] for p in poor[-3:])',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_coverage.py",
+        ),
+    ),
+    Mutation(
+        "coverage-range-of-three-accepted",
+        "a PARAMS.json covered range [a, b, c] is loaded (a ValueError traceback when a file "
+        "is evaluated)",
+        (Edit("calib/fit/coverage.py", "            and len(r) == 2\n", ""),),
+        (
+            R4,
+            "tests/test_coverage.py",
+            "tests/test_params_load.py",
+        ),
+    ),
+    Mutation(
+        "loop-margin-of-90-accepted",
+        "a [[loops]] singularity_margin_deg = 90 loads: every configuration is then refused as "
+        "singular",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "or not 0 <= margin < 90:",
+                "or not 0 <= margin <= 90:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "loop-margin-true-is-one-degree",
+        "a [[loops]] singularity_margin_deg = true loads as 1 deg",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "if isinstance(margin, bool) or not isinstance(margin, int | float)",
+                "if not isinstance(margin, int | float)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "loop-passive-crank-accepted",
+        "a loop whose crank is a passive link loads (its angle would be both closed and driven)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                '            if by_name[name].joint == "passive":\n                raise '
+                '_error(where, table, key, f"link {name!r} must not be passive")\n',
+                "",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "loop-chain-link-with-a-parent-accepted",
+        "a [robot] chain link given a parent loads: the parent is silently ignored",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "            if lk.name in chain:\n                raise _error(",
+                "            if False:\n                raise _error(",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "loop-parent-undescribed-accepted",
+        "an off-chain link whose parent is misspelt loads (a KeyError when the twin is built)",
+        (
+            Edit(
+                "calib/robot/loop_checks.py",
+                "            if lk.parent not in by_name:",
+                "            if False:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "link-matrices-beta-negated",
+        "the batched chain turns beta the other way (Ry(-beta)): nearly parallel axes' links "
+        "(Hayati) bend the wrong way",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "CT[:, 0, 0], CT[:, 0, 1], CT[:, 0, 2] = cb, sa * sb, -ca * sb",
+                "CT[:, 0, 0], CT[:, 0, 1], CT[:, 0, 2] = cb, -sa * sb, ca * sb",
+            ),
+            Edit(
+                "calib/robot/chain_batch.py",
+                "CT[:, 2, 0], CT[:, 2, 1], CT[:, 2, 2] = sb, -sa * cb, ca * cb",
+                "CT[:, 2, 0], CT[:, 2, 1], CT[:, 2, 2] = -sb, -sa * cb, ca * cb",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_fast_path.py",
+        ),
+    ),
+    Mutation(
+        "kernels-threshold-exclusive",
+        "a fit of exactly COMPILED_MIN_POSES poses stays on numpy (documented: that many or more)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    if poses >= COMPILED_MIN_POSES:",
+                "    if poses > COMPILED_MIN_POSES:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_kernels.py",
+            "tests/test_fast_path.py",
+        ),
+    ),
+    Mutation(
+        "kernels-compile-note-when-cached",
+        "every fit on the kernels says it is compiling (10-30 s) when the cache already holds "
+        "them, and is silent when it does compile",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                'if not _KERNELS["on"] and not kernels_cached(kernels):',
+                'if not _KERNELS["on"] and kernels_cached(kernels):',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_kernels.py",
+            "tests/test_fast_path.py",
+        ),
+    ),
+    Mutation(
+        "chain-poses-tool-on-the-left",
+        "the batched chain's probe is tool @ flange instead of flange @ tool",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    cols = (tool_T.T @ G_last.reshape(4, 3 * n)).reshape(4, 3, n)",
+                "    cols = (tool_T @ G_last.reshape(4, 3 * n)).reshape(4, 3, n)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_fast_path.py",
+        ),
+    ),
+    Mutation(
+        "sweep-fork-on-every-platform",
+        "h4 sweep forks its workers on macOS too (unsafe there: crashes in the Objective-C "
+        "runtime)",
+        (
+            Edit(
+                "testbed/sweep_worker.py",
+                '        return "fork" if sys.platform.startswith("linux") else "spawn"',
+                '        return "fork"',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_sweep_workers.py",
+        ),
+    ),
+    Mutation(
+        "sweep-start-method-unchecked",
+        "H4_SWEEP_START_METHOD=forkserver (or a typo) reaches Dask, which fails deep inside",
+        (
+            Edit(
+                "testbed/sweep_worker.py",
+                "    if chosen not in START_METHODS:\n",
+                "    if False:\n",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_sweep_workers.py",
+        ),
+    ),
+    Mutation(
+        "warm-start-names-dropped-of-other-models",
+        "a fold's refit without an option names as dropped the full fit's parameters it does "
+        "not even have",
+        (
+            Edit(
+                "calib/fit/warm_start.py",
+                "    dropped = tuple((n, r) for n, r in s.dropped if n in model.parameters)",
+                "    dropped = tuple(s.dropped)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_warm_start.py",
+        ),
+    ),
+    Mutation(
+        "warm-start-rotation-in-the-probe-frame",
+        "a further probe's start rotation d from R0^T R (probe frame) where the fit's is R = "
+        "exp(d) R0",
+        (
+            Edit(
+                "calib/fit/warm_start.py",
+                "            d = rotvec_from_matrix(R @ problem.R0[t].T)",
+                "            d = rotvec_from_matrix(problem.R0[t].T @ R)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_warm_start.py",
+        ),
+    ),
+    Mutation(
+        "warm-start-unlisted-at-zero",
+        "a fit warm-started from a start without one of its parameters starts that one at 0 "
+        "instead of the problem's own start",
+        (
+            Edit(
+                "calib/fit/warm_start.py",
+                "    x = np.array([values.get(n, float(v)) for n, v in zip(problem.names, x0)])",
+                "    x = np.array([values.get(n, 0.0) for n in problem.names])",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_warm_start.py",
+        ),
+    ),
+    Mutation(
+        "self-first-keeps-the-tie-order",
+        "a configuration measured twice (distance 0) can be its twin's first neighbour: held "
+        "out is the wrong configuration",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        others = row[row != i][: nb.shape[1] - 1]",
+                "        others = row[1:]",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_rejection_scale.py",
+        ),
+    ),
+    Mutation(
+        "neighbourhood-nearest-is-itself",
+        "each configuration's nearest other is at distance 0 (itself): the taper never leaves "
+        "the calibration",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "    nearest = d[:, 1] if n_cfg > 1 else np.full(n_cfg, np.inf)",
+                "    nearest = d[:, 0] if n_cfg > 1 else np.full(n_cfg, np.inf)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_rejection_scale.py",
+        ),
+    ),
+    Mutation(
+        "local-blocks-sized-by-the-smallest-block",
+        "the local systems of configurations of several rows hold more than LOCAL_MEASUREMENTS "
+        "measurements (sized by the smallest block)",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "LOCAL_MEASUREMENTS // int(self.sizes.max())",
+                "LOCAL_MEASUREMENTS // int(self.sizes.min())",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_rejection_scale.py",
+        ),
+    ),
+    Mutation(
+        "local-blocks-nearest-is-itself",
+        "the block form's distance to the nearest other configuration is 0 (itself): the taper "
+        "never applied",
+        (
+            Edit(
+                "calib/fit/residual_scores.py",
+                "        self.nearest = d[:, 1] if k > 1 else np.full(n_cfg, np.inf)",
+                "        self.nearest = d[:, 0] if k > 1 else np.full(n_cfg, np.inf)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_rejection_scale.py",
+        ),
+    ),
+    Mutation(
+        "fit-tool-of-every-robot",
+        "the experiments give every robot's fit the adapter's drawing, not only a levelled "
+        "flange's",
+        (
+            Edit(
+                "testbed/experiments/twins.py",
+                "    return np.asarray(tool_T, float) if robot.extra_loops else None",
+                "    return np.asarray(tool_T, float) if robot.extra_loops is not None else None",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_experiments.py",
+        ),
+    ),
+    Mutation(
+        "mjcf-left-out-units-swapped",
+        "the palletizer twin's header states a left-out d in deg and the angles in mm",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                '                    unit = ("mm", 1e3) if k == "d" else ("deg", '
+                "math.degrees(1.0))",
+                '                    unit = ("deg", math.degrees(1.0)) if k == "d" else ("mm", '
+                "1e3)",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+            "-k",
+            "mjcf",
+        ),
+    ),
+    Mutation(
+        "mjcf-loop-tilts-kept",
+        "the palletizer twin keeps its loop links' identified tilts (over-constrained loops) "
+        "and says nothing is left out",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "            values = {k: base.value(k) for k in OUT_OF_PLANE}",
+                "            values = {k: lk.value(k) for k in OUT_OF_PLANE}",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+            "-k",
+            "mjcf",
+        ),
+    ),
+    Mutation(
+        "in-plane-check-refuses-zero-errors",
+        "h4 simulate of a palletizer refuses an error set that lists a loop link's d at 0",
+        (
+            Edit(
+                "testbed/double_loop_sim.py",
+                "        if link in loop and kind in OUT_OF_PLANE and v != 0.0:",
+                "        if link in loop and kind in OUT_OF_PLANE:",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "double-loop-options-ignored",
+        "h4 calibrate --model parallelogram+transmission on a palletizer fits the plain double "
+        "loop and calls it +transmission",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '    if options or base_name == "serial+gravity":',
+                '    if base_name == "serial+gravity":',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+        ),
+    ),
+    Mutation(
+        "link-name-with-underscore-accepted",
+        "a link named link_3 loads: its parameter a_link_3 is read back as kind a_link of link "
+        "3 (a real bug of review 4)",
+        (
+            Edit(
+                "calib/robot/description_checks.py",
+                '    if name and "_" not in name and name != "0":',
+                '    if name and name != "0":',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "link-name-zero-accepted",
+        "a link named 0 loads: its a_0 is the base frame's offset",
+        (
+            Edit(
+                "calib/robot/description_checks.py",
+                '    if name and "_" not in name and name != "0":',
+                '    if name and "_" not in name:',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer.py",
+            "-k",
+            "loops or passive or description",
+        ),
+    ),
+    Mutation(
+        "kernels-cache-unknowable-called-empty",
+        "with a numba whose cache folder cannot be read, every large fit says it is compiling "
+        "(10-30 s)",
+        (
+            Edit(
+                "calib/robot/chain_batch.py",
+                "    except AttributeError:\n        return True",
+                "    except AttributeError:\n        return False",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_kernels.py",
+        ),
+    ),
+    Mutation(
+        "tool-quat-zero-accepted",
+        "--tool-quat 0,0,0,0 gives a NaN probe frame and NaN results instead of a one-line refusal",
+        (Edit("calib/cli/common.py", " or np.linalg.norm(qv) < 1e-9:", ":"),),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
+    ),
+    Mutation(
+        "tool-quat-nan-accepted",
+        "--tool-quat nan,0,0,1 gives a NaN probe frame and NaN results instead of a one-line "
+        "refusal",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "if qv.shape != (4,) or not np.all(np.isfinite(qv)) or",
+                "if qv.shape != (4,) or",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_palletizer_io.py",
+        ),
     ),
 )
 
