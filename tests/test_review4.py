@@ -48,7 +48,7 @@ def _edited(tmp_path: Path, old: str, new: str) -> Path:
 
 
 @pytest.mark.parametrize("name", ["link_3", "0"])
-def test_a_link_name_its_parameters_cannot_carry_is_refused(tmp_path, name):
+def test_description_refuses_a_link_name_its_parameters_cannot_carry(tmp_path, name):
     """Before review 4 `link_3` loaded, its parameter `a_link_3` split at the last `_` into
     kind `a_link` and link `3`: the structure's nominal_value raised 'no parameter' (a report
     or export on it failed); `0` is the base frame's suffix (`a_0`)."""
@@ -75,21 +75,21 @@ def test_a_link_name_its_parameters_cannot_carry_is_refused(tmp_path, name):
         ('crank = "g"', 'crank = "r1"', "crank", "link 'r1' must not be passive"),
     ],
 )  # fmt: skip
-def test_loop_values_a_loop_cannot_take_are_refused(tmp_path, old, new, key, text):
+def test_description_refuses_loops_values_a_loop_cannot_take(tmp_path, old, new, key, text):
     path = _edited(tmp_path, old, new)
     with pytest.raises(DescriptionError) as exc:
         load_robot(path)
     assert exc.value.key == key and text in str(exc.value), str(exc.value)
 
 
-def test_a_chain_link_given_a_parent_is_refused(tmp_path):
+def test_description_refuses_a_chain_link_given_a_parent(tmp_path):
     path = _edited(tmp_path, 'name = "3"\n', 'name = "3"\nparent = "1"\n')
     with pytest.raises(DescriptionError, match="a chain link has its place") as exc:
         load_robot(path)
     assert exc.value.key == "'3' parent"
 
 
-def test_an_off_chain_links_undescribed_parent_is_refused(tmp_path):
+def test_description_refuses_an_undescribed_parent(tmp_path):
     path = _edited(tmp_path, 'parent = "t"', 'parent = "tt"')
     with pytest.raises(DescriptionError, match="link 'tt' is not described"):
         load_robot(path)
@@ -132,16 +132,20 @@ def test_tool_mm_with_no_tool_is_refused():
 
 
 @pytest.mark.parametrize(
-    ("text", "key"), [("noise_mm = 0\n", "noise_mm"), ("noise_m = 0.05\n", "noise_m")]
+    ("text", "key", "said"),
+    [
+        ("noise_mm = 0\n", "noise_mm", "is not a positive number"),
+        ('robt = "smart_h4"\n', "robt", "unknown key 'robt'"),
+    ],
 )
-def test_h4_toml_refuses_a_zero_noise_and_a_misspelt_key(tmp_path, text, key):
+def test_h4_toml_refuses_a_zero_noise_and_a_misspelt_key(tmp_path, text, key, said):
     from calib.cli.campaign import read_settings
 
     path = tmp_path / "h4.toml"
     path.write_text(text)
     with pytest.raises(CalibError) as exc:
         read_settings(path)
-    assert exc.value.column == key and str(path) in str(exc.value)
+    assert exc.value.column == key and str(path) in str(exc.value) and said in str(exc.value)
 
 
 def test_h4_toml_round_trips_what_init_writes(tmp_path):
@@ -414,7 +418,7 @@ def test_experiments_give_a_tool_to_a_levelled_flange_only(pallet):
     np.testing.assert_array_equal(fit_tool_T(pallet, T), T)
 
 
-def test_planar_loops_put_back_the_loop_links_tilts_and_say_so(pallet):
+def test_mjcf_planar_loops_put_back_the_loop_links_tilts_and_say_so(pallet):
     from testbed.export_double_loop import planar_loops
 
     r1 = pallet.link("r1")
