@@ -4171,6 +4171,94 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_palletizer_io.py",
         ),
     ),
+    Mutation(
+        "summary-base-b-in-degrees",
+        "summary.md shows the base offset b_0 in degrees (the unit rule knows a and d only)",
+        (
+            Edit(
+                "calib/use/export.py",
+                '    if kind in ("a", "b", "d"):',
+                '    if kind in ("a", "d"):',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_export.py",
+            "tests/test_reported_std.py",
+        ),
+    ),
+    Mutation(
+        "targets-table-rotation-transposed",
+        "summary.md's table of targets states a further probe's rotation the other way (probe "
+        "in target)",
+        (
+            Edit(
+                "calib/use/export.py",
+                '            rotation = f"{deg(rotvec_from_matrix(t.rotation))} | {deg(std)}"',
+                '            rotation = f"{deg(rotvec_from_matrix(t.rotation.T))} | {deg(std)}"',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_export.py",
+            "tests/test_targets_probes.py",
+        ),
+    ),
+    Mutation(
+        "controller-table-frames-in-radians",
+        "the controller table's base and probe frames give roll, pitch, yaw in radians under [deg]",
+        (
+            Edit(
+                "calib/use/export.py",
+                "        rpy = np.degrees(rpy_from_matrix(T[:3, :3]))",
+                "        rpy = rpy_from_matrix(T[:3, :3])",
+            ),
+        ),
+        (
+            R4,
+            "tests/test_export.py",
+            "tests/test_palletizer_io.py",
+            "-k",
+            "table",
+        ),
+    ),
+    Mutation(
+        "controller-table-probe-from-flange",
+        "the controller table's 'flange from probe' row is the probe-from-flange frame (its "
+        "inverse)",
+        (
+            Edit(
+                "calib/use/export.py",
+                '("flange from probe", cal.tool_T)',
+                '("flange from probe", np.linalg.inv(cal.tool_T))',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_export.py",
+            "tests/test_palletizer_io.py",
+            "-k",
+            "table",
+        ),
+    ),
+    Mutation(
+        "controller-table-std-in-si",
+        "the controller table's std columns in m and rad under *_std_mm / *_std_deg",
+        (
+            Edit(
+                "calib/use/export.py",
+                '                "" if s is None else f"{s * k:.6f}"',
+                '                "" if s is None else f"{s:.6f}"',
+            ),
+        ),
+        (
+            R4,
+            "tests/test_export.py",
+            "tests/test_palletizer_io.py",
+            "-k",
+            "table",
+        ),
+    ),
 )
 
 

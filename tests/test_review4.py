@@ -444,3 +444,79 @@ def test_a_palletizer_refuses_a_model_option_it_is_not_built_for(pallet):
 
     with pytest.raises(ModelNotApplicableError, match="not built for a robot with"):
         make_model("parallelogram+transmission", pallet)
+
+
+# --- the exports' units at the edge ---------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def plain_cal():
+    """A calibration of the IRB 120 by hand: its nominal values, a known deviation and std of
+    d_1 (+2 mm, std 0.1 mm) and of theta_2 (-0.5 deg, std 0.01 deg), turned frames."""
+    from calib.fit.calibration import Calibration
+    from calib.fit.models import make_model
+
+    model = make_model("serial", load_robot("abb_irb120"))
+    x = np.zeros(len(model.parameters))
+    var = np.zeros(len(x))
+    i, j = model.parameters.index("d_1"), model.parameters.index("theta_2")
+    x[i], var[i] = 2e-3, 1e-4**2
+    x[j], var[j] = math.radians(-0.5), math.radians(0.01) ** 2
+    base, tool = np.eye(4), np.eye(4)
+    base[:3, :3] = Rotation.from_euler("xyz", [10.0, -20.0, 30.0], degrees=True).as_matrix()
+    base[:3, 3] = [1.5, -0.25, 0.125]
+    tool[:3, :3] = Rotation.from_euler("xyz", [0.0, 0.0, 45.0], degrees=True).as_matrix()
+    tool[:3, 3] = [0.0, 0.01, 0.2]
+    return Calibration(model=model, x=x, cov=np.diag(var), base_T=base, tool_T=tool,
+                       iterations=3, converged=True, history=(), sigma_pos=5e-5,
+                       sigma_rot=math.radians(0.01), variance_factor=1.0, n_poses=20)  # fmt: skip
+
+
+def test_controller_table_in_mm_and_deg_with_its_std(plain_cal):
+    from calib.use.export import parameter_table
+
+    robot = load_robot("abb_irb120")
+    rows = {r["link"]: r for r in parameter_table(plain_cal)}
+    assert float(rows["1"]["d_mm"]) == pytest.approx(robot.link("1").d * 1e3 + 2.0, abs=1e-6)
+    assert rows["1"]["d_std_mm"] == "0.100000"
+    want = math.degrees(robot.link("2").theta) - 0.5
+    assert float(rows["2"]["zero_offset_deg"]) == pytest.approx(want, abs=1e-6)
+    assert rows["2"]["zero_offset_std_deg"] == "0.010000"
+
+
+def test_controller_tables_frames_in_mm_and_fixed_axis_rpy_degrees(plain_cal):
+    """The frames' rows against scipy's extrinsic xyz angles of the frames built by hand."""
+    from calib.use.export import parameter_table_markdown
+
+    text = parameter_table_markdown(plain_cal)
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith(("| measurement from base |", "| flange from probe |")):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0]] = [float(c) for c in cells[1:]]
+    base = rows["measurement from base"]
+    np.testing.assert_allclose(base, [1500.0, -250.0, 125.0, 10.0, -20.0, 30.0], atol=1e-6)
+    np.testing.assert_allclose(rows["flange from probe"], [0, 10, 200, 0, 0, 45], atol=1e-6)
+
+
+def test_summary_units_of_base_offsets_angles_and_gains():
+    from calib.use.export import _unit
+
+    assert _unit("b_0") == (1e3, "mm") and _unit("a_0") == (1e3, "mm")
+    assert _unit("d_4") == (1e3, "mm") and _unit("beta_2")[1] == "deg"
+    assert _unit("G1") == (math.degrees(1.0), "deg")
+
+
+def test_targets_table_states_a_probes_rotation_in_the_probe_frame():
+    """A second 6-DoF probe turned +30 deg about the probe frame's z: rotation vector
+    (0, 0, 30) deg, offset and std in mm."""
+    from calib.fit.calibration import TargetOffset
+    from calib.use.export import targets_markdown
+
+    R = Rotation.from_rotvec([0.0, 0.0, math.radians(30.0)]).as_matrix()
+    t = TargetOffset("P2", np.array([0.1, 0.0, -0.02]), np.array([1e-5, 2e-5, 0.0]), True, R,
+                     np.radians([0.001, 0.002, 0.003]))  # fmt: skip
+    line = targets_markdown([t]).splitlines()[-1]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells == ["P2", "100.0000, 0.0000, -20.0000", "0.0100, 0.0200, 0.0000",
+                     "0.00000, 0.00000, 30.00000", "0.00100, 0.00200, 0.00300"]  # fmt: skip
