@@ -4260,6 +4260,78 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
+        "kept-jacobian-of-the-first-chunk",
+        "the chunked fit's kept gradients read the first chunk's Jacobian for every chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]",
+                "Jwt = kept[0] if lin.cols is None else kept[0][lin.cols]",
+            ),
+        ),
+        ("tests/test_scale_fit.py",),
+    ),
+    Mutation(
+        "kept-jacobians-of-another-point",
+        "a gradient at an earlier point taken from the last linearization's kept Jacobians",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "got[0].x is not lin.x or got[0].model is not lin.model",
+                "got[0].model is not lin.model",
+            ),
+        ),
+        ("tests/test_scale_fit.py",),
+    ),
+    Mutation(
+        "turned-cosine-sign",
+        "the commanded angle's cosine turned by the theta error the wrong way",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "cos[rows] = C * ct - S * st",
+                "cos[rows] = C * ct + S * st",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "tests/test_fast_path.py", "-k", "turned or fit_equals"),
+    ),
+    Mutation(
+        "deflected-link-turned",
+        "a link with a compliance deflection turned by its theta error alone",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "deflected = {t.link for t in structure.compliance}",
+                "deflected: set[str] = set()",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "tests/test_fast_path.py", "-k", "turned or fit_equals"),
+    ),
+    Mutation(
+        "closure-difference-sine-sign",
+        "the four-bar's sin(psi4 - phi_c) made with the wrong sign of the difference formula",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "s0, c0 = s4 * cc - c4 * sc, c4 * cc + s4 * sc",
+                "s0, c0 = s4 * cc + c4 * sc, c4 * cc + s4 * sc",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "planar_closure"),
+    ),
+    Mutation(
+        "closure-coupler-branch-sine",
+        "the coupler's cosine and sine taken on the other branch of the four-bar",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "sinb = branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
+                "sinb = -branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "planar_closure"),
+    ),
+    Mutation(
         "sweep-worker-interrupt-not-silenced",
         "a Ctrl-C on a loaded sweep prints a worker's heartbeat traceback before h4: interrupted",
         (Edit("testbed/sweep_worker.py", "    quiet_on_interrupt()\n", ""),),
@@ -4272,6 +4344,84 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             "tests/test_sweep_workers.py::test_a_workers_ctrl_c_silences_its_dask_loggers_then_interrupts_as_before",
         ),
+    ),
+    Mutation(
+        "describe-truncated-pi-read-exactly",
+        "a ROS-I URDF's rpy of 3.1415926 gives a 30 nm link and a zero offset no data determine",
+        (
+            Edit(
+                "calib/robot/describe.py",
+                "RIGHT_ANGLE_SNAP_RAD = 1e-5\n",
+                "RIGHT_ANGLE_SNAP_RAD = 0.0\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_describe_reads_a_truncated_pi_as_pi",),
+    ),
+    Mutation(
+        "expand-xacro-one-namespace",
+        "expand_xacro.py finds no macro in ROS-I's motoman files (xmlns ros.org/wiki/xacro)",
+        (
+            Edit(
+                "scripts/expand_xacro.py",
+                '"http://ros.org/wiki/xacro",',
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_expand_xacro_reads_each_namespace_xacro_accepts",),
+    ),
+    Mutation(
+        "twin-sub-micrometre-link-capsule",
+        "h4 simulate of a described robot with a 30 nm link ends in MuJoCo's traceback",
+        (Edit("testbed/model_build.py", "MIN_ROD_M = 1e-6\n", "MIN_ROD_M = 1e-9\n"),),
+        ("tests/test_first_hour.py::test_twin_of_a_description_with_a_sub_micrometre_link",),
+    ),
+    Mutation(
+        "level-flange-note-not-in-crossvalidate",
+        "h4 crossvalidate of a palletizer without --tool-mm fits several times worse, silently",
+        (
+            Edit(
+                "calib/cli/crossvalidate.py",
+                "    level_flange_note(args, robot)\n",
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_level_flange_asks_for_the_probe_offset",),
+    ),
+    Mutation(
+        "simulate-joints-split-counted-from-the-draw",
+        "h4 simulate --joints prints its drawn split while writing the joints file's",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '        sim = replace(sim, split=[c.strip() for c in kept["split"]])\n',
+                "",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_simulate_says_whose_split_it_wrote",),
+    ),
+    Mutation(
+        "missing-column-near-miss-among-expected",
+        "a missing q3_deg is blamed on the file's q6_deg (an expected column) as a misspelling",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "    skip = set(known) | set(POSE_COLUMNS)\n",
+                "    skip = set()\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_misspelt_column_is_named_beside_the_missing_one",),
+    ),
+    Mutation(
+        "decimal-comma-hint-on-every-long-row",
+        "a row with one genuinely extra cell is told it has decimal commas",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                '    if whole >= 2 * extra and not any("." in c for c in row):\n',
+                "    if True:\n",
+            ),
+        ),
+        ("tests/test_first_hour.py::test_a_row_of_decimal_commas_says_so",),
     ),
 )
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.data.dataset import QUAT_COLUMNS, Dataset, read_dataset
+from calib.data.dataset import QUAT_COLUMNS, Dataset, cell_count, read_dataset
 from calib.errors import CalibError
 from calib.fit.identifiability import POOR_INFLATION
 from calib.fit.models import Model, make_model
@@ -59,6 +59,7 @@ class Report:
 
     def text(self) -> str:
         lines = [f"{self.path}: {'usable' if self.usable else 'NOT usable'}"]
+        targets = "targets" in self.holds
         for k, v in self.holds.items():
             if k == "joint_range_deg":
                 lines.append("  joint range [deg] (limits):")
@@ -77,6 +78,9 @@ class Report:
                 lines.append(f"  tracker distance: {v['min']:.3f} .. {v['max']:.3f} m")
             elif k == "nominal_misfit_mm" and "nominal_misfit" in self.holds:
                 continue  # one probe: the line above states the same registration's errors
+            elif k == "distinct_configurations":
+                if v < self.holds.get("rows", v):  # else every row is its own: nothing to say
+                    lines.append(f"  distinct rows (joints{', target' * targets}): {v}")
             elif k == "nominal_misfit_mm":
                 lines.append(
                     f"  nominal robot's misfit: {v['median']:.4g} mm (median, after registering "
@@ -128,7 +132,7 @@ class _Cells:
         has_rot = np.zeros(len(block), dtype=bool)
         for k, (line, row) in enumerate(block):
             if len(row) != len(header):
-                out.append(Finding(line, None, f"{len(row)} cells, the header has {len(header)}"))
+                out.append(Finding(line, None, cell_count(row, header)))
                 row = (row + [""] * len(header))[: len(header)]
             for h in extra:
                 extra[h].append(self.interned[h](row[col[h]]))
@@ -172,7 +176,10 @@ def _cell_findings(path: Path, robot: Robot, units: str | None = None) -> tuple[
     numeric = list(robot.joint_columns) + ["x_mm", "y_mm", "z_mm"]
     missing = [c for c in numeric if c not in header]
     for c in missing:
-        out.append(Finding(None, spelled.get(c, c), "missing column"))
+        hint = dataset.near_miss(c, header, numeric).removeprefix(", ")
+        out.append(
+            Finding(None, spelled.get(c, c), "missing column" + (f" ({hint})" if hint else ""))
+        )
     quat = [c for c in QUAT_COLUMNS if c in header]
     extra: dict[str, list[str]] = {h: [] for h in header if h not in numeric + quat}
     interned = {h: table.Interned() for h in extra}

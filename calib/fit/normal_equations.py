@@ -20,6 +20,15 @@ from calib.fit.models import Model
 from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
+# A linearization keeps its chunks' weighted Jacobians (6 P doubles per pose: 1.7 KiB for 37
+# parameters, 178 MB at 100,000 poses), as many chunks as take at most this many bytes, so that
+# the gradients of other residuals at its point (the geodesic acceleration's, the chord
+# test's) are one product per kept chunk instead of the chunk's Jacobian evaluated anew (issue
+# 29: three of a large fit's five Jacobian passes); the chunks beyond it are evaluated anew, so
+# the fit's memory is bounded by the inputs, this and one chunk. 0: none kept. 40 MiB keeps
+# docs/results.md's bound of 100 MiB for a fit of 100,000 poses (256 MiB would take it to 227
+# MiB for about three passes' saving: docs/performance.md, "The memory target").
+KEEP_BYTES = 40 * 2**20
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,44 @@ class ChunkedNormals:
             J = J[:, :, cols]
         return (J * self.row_w[sl, :, None]).reshape(-1, J.shape[-1])
 
+    @cached_property
+    def _kept(self) -> dict[str, object]:
+        """ "last": the last linearization and its chunks' weighted Jacobians (`KEEP_BYTES`),
+        one slot, so that at most one set is held; "buffer": the memory they are written in,
+        one array for all chunks (numpy asks the kernel for huge pages for it: written into a
+        fresh page at a time, 178 MB were 45,000 page faults), reused by the next one."""
+        return {}
+
+    def _keep_buffer(self, p: int) -> np.ndarray:
+        """(k, P, 6 size) memory for the weighted Jacobians of the first k chunks of a
+        linearization with P columns, k as many as fit in KEEP_BYTES (perhaps 0); the previous
+        linearization's kept ones dropped."""
+        self._kept.pop("last", None)
+        n = self.q.shape[0]
+        chunks = min(-(-n // self.size), KEEP_BYTES // (6 * self.size * p * 8))
+        buf = self._kept.get("buffer")
+        if not isinstance(buf, np.ndarray) or buf.shape != (chunks, p, 6 * self.size):
+            buf = self._kept["buffer"] = np.empty((chunks, p, 6 * self.size))
+        return buf
+
+    def _kept_for(self, lin: Linearization) -> list[np.ndarray]:
+        """The weighted Jacobians (P, 6 n) of the first chunks kept for `lin` (or the
+        linearization it was restricted from), all its columns; none when they were not."""
+        got = self._kept.get("last")
+        if not isinstance(got, tuple) or got[0].x is not lin.x or got[0].model is not lin.model:
+            return []
+        return got[1]
+
+    def _weighted_into(self, ev: Evaluation, sl: slice, out: np.ndarray) -> np.ndarray:
+        """`_weighted_t` of all columns written into out (at least P * 6 n doubles, contiguous):
+        the (P, 6 n) view of out that holds it."""
+        J = ev.jacobian
+        assert J is not None
+        Jt = J.transpose(2, 1, 0)
+        view = out.reshape(-1)[: Jt.size].reshape(Jt.shape)
+        np.multiply(Jt, self.row_w[sl].T, out=view)
+        return view.reshape(Jt.shape[0], -1)
+
     def _weighted_t(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
         """The chunk's weighted Jacobian transposed, (P, 6 n), column r * n + i the row r of
         pose i, read from the Jacobian's parameter-major memory (`calib.robot.kinematics`
@@ -135,22 +182,36 @@ class ChunkedNormals:
         r = np.empty((n, 6))
         N = np.zeros((p, p))
         b = np.zeros(p)
-        for sl in _spans(n, self.size):
+        buf = self._keep_buffer(p)  # the previous linearization's dropped first
+        kept: list[np.ndarray] = []
+        for i, sl in enumerate(_spans(n, self.size)):
             ev = self._evaluate(model, x, sl, True)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
-            Jwt = self._weighted_t(ev, sl, None)
+            if i < len(buf):
+                Jwt = self._weighted_into(ev, sl, buf[i])
+                kept.append(Jwt)
+            else:
+                Jwt = self._weighted_t(ev, sl, None)
             N += Jwt @ Jwt.T
             b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
-        return r, Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
+        lin = Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
+        if kept:
+            self._kept["last"] = (lin, kept)
+        return r, lin
 
     def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
         """Jw^T rw with Jw the Jacobian of `lin` (at its x) and rw weighted residuals from
-        elsewhere: the chord test's gradient, one more pass of Jacobians."""
+        elsewhere (the geodesic acceleration's, the chord test's): from the kept Jacobians
+        (`KEEP_BYTES`), the other chunks' evaluated anew."""
         if rw is lin.rw:
             return lin.b
         b = np.zeros(len(lin.b))
-        for sl in _spans(self.q.shape[0], self.size):
-            Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+        kept = self._kept_for(lin)
+        for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
+            if i < len(kept):
+                Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]
+            else:
+                Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
             b += Jwt @ rw[sl].T.reshape(-1)
         return b
 
