@@ -302,6 +302,88 @@ def test_mjcf_twin_closes_every_loop_as_calib_does(robot, tmp_path):
     assert 1e-4 < diff < 5.0  # mm: reported, not hidden
 
 
+def _rest_probe(m: mujoco.MjModel, robot, q: np.ndarray, start: dict[str, np.ndarray]):
+    """Probe in tracker where MuJoCo's own dynamics come to rest at controller joints q: the
+    springs' qpos_spring and the servos' ctrl at the commands (the joint map), every other
+    hinge started at `start` (passive angles by link), then mj_step (gravity, the file's soft
+    equalities, damping, integrator) for REST_STEPS; also the largest |qvel| at the end."""
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    C = np.array([robot.drive(v)[0] for v in robot.joints])
+    o = np.array([robot.drive(v)[1] for v in robot.joints])
+    act = [m.joint(f"joint_{by_var[v]}").id for v in robot.joints]
+    d = mujoco.MjData(m)
+    out, moving = np.empty((len(q), 4, 4)), 0.0
+    for i, qi in enumerate(q):
+        mujoco.mj_resetData(m, d)
+        for j in range(m.njnt):
+            name = m.joint(j).name.removeprefix("joint_")
+            if j not in act:
+                d.qpos[m.jnt_qposadr[j]] = start[name][i] - robot.link(name).theta
+        for j, h in zip(act, C @ qi + o, strict=True):
+            d.qpos[m.jnt_qposadr[j]] = h
+            m.qpos_spring[m.jnt_qposadr[j]] = h  # only a spring's is read
+        d.ctrl[:] = [d.qpos[m.jnt_qposadr[m.actuator_trnid[a, 0]]] for a in range(m.nu)]
+        for _ in range(REST_STEPS):
+            mujoco.mj_step(m, d)
+        moving = max(moving, float(np.abs(d.qvel).max()))
+        out[i] = np.linalg.inv(_site_pose(d, "tracker")) @ _site_pose(d, "probe")
+    return out, moving
+
+
+REST_STEPS = 300  # 0.6 s of the file's 2 ms steps: the springs (critically damped) are at rest
+
+
+def _site_pose(d: mujoco.MjData, name: str) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = d.site(name).xmat.reshape(3, 3)
+    T[:3, 3] = d.site(name).xpos
+    return T
+
+
+@pytest.mark.parametrize("model", ["parallelogram+gravity", "parallelogram+compliance"])
+def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_path, model):
+    """The gravity and compliance forms exported as MJCF: gravity on, the links and probe
+    weightless (MuJoCo's body masses), the deflected hinges springs, one point mass on each;
+    let MuJoCo's own dynamics come to rest (mj_step) and the probe is where the calibration
+    predicts it, to 2 |G| of the deflection's size (the prediction with the gains minus
+    without, 0.54-0.57 mm here), at 4 configurations. The bound is the second-order term a
+    linear spring leaves: the twin balances the weight at the deflected angle, the model takes
+    it at the commanded one, so each joint differs by |G| of its deflection (|G| = 0.59 mrad
+    here: bound 0.64-0.68 um, measured 0.18-0.19 um). Catches the mass on the wrong side or at the wrong phase
+    (a sine's sign, the link's nominal theta left out), the gravity of the wrong body frame,
+    the gains' offsets (theta_2, theta_2p) dropped, a link's weight left in, no spring."""
+    params = _calibration(robot, tmp_path, model, tilts=False)
+    out = tmp_path / "twin.xml"
+    assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.opt.gravity[2] == pytest.approx(-9.81)
+    extra = {m.body(b).name: float(m.body_mass[b]) for b in range(m.nbody)
+             if m.body(b).name.startswith("deflection_mass_")}  # fmt: skip
+    assert sorted(extra) == ["deflection_mass_2", "deflection_mass_2p"]
+    moving = float(m.body_mass[m.body_weldid != 0].sum())  # bodies not welded to the world
+    assert moving - sum(extra.values()) < 1e-4  # the rest weighs nothing
+    assert sum(float(m.jnt_stiffness[j]) > 0 for j in range(m.njnt)) == 2
+    cal = load_calibration(str(params))
+    q = random_configurations(robot, 4, np.random.default_rng(9))
+    start = evaluate_double_loop(double_loop_structure(robot), q).passive  # a start only
+    got, moving = _rest_probe(m, robot, q, start)
+    assert moving < 1e-6
+    want = cal.predict(q)
+    x0 = np.where([n.startswith("G") for n in cal.model.parameters], 0.0, cal.x)
+    rigid = cal.model.evaluate(q, x0, base_T=cal.base_T, tool_T=cal.tool_T).poses
+    size = float(np.linalg.norm(want[:, :3, 3] - rigid[:, :3, 3], axis=1).max())
+    gain = max(abs(v) for k, v in cal.parameters.items() if k.startswith("G"))
+    diff = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).max())
+    assert size > 3e-4
+    assert diff < 2 * gain * size, (diff, gain * size)
+    head = " ".join(out.read_text().split("-->")[0].split())
+    assert "Gravity on:" in head and "deflection_mass_2 " in head
+    stated = float(
+        head.split("differs from the calibration's prediction by at most ")[1].split()[0]
+    )
+    assert stated < 1e3 * 2 * gain * size  # mm: the header's own statics agree
+
+
 def test_urdf_refused_for_the_loops_and_written_for_the_serial_chain(robot, tmp_path, capsys):
     """A URDF has no closed loops: the double-loop model's export is a one-line refusal that
     names the loops and what to use instead, and writes nothing. The serial model's URDF (the
