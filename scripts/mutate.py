@@ -3485,6 +3485,68 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_coverage.py", "-k", "stops_short"),
     ),
+    Mutation(
+        "pallet-deflection-mass-no-phase",
+        "the palletizer's deflection twin places each point mass as if the deflected link's "
+        "angle were its hinge value (the link's nominal theta left out of the phase)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "    return t.offset - robot.drive(lk.variable)[1]",
+                "    return 0.0",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-mass-sine-sign",
+        "the palletizer's deflection twin turns a sine term's moment the wrong way",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "a, b = a + g * math.sin(phi), b + g * math.cos(phi)",
+                "a, b = a + g * math.sin(phi), b - g * math.cos(phi)",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-links-keep-weight",
+        "the palletizer's deflection twin keeps its links' and probe's weight beside the masses",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "            body.mass = WEIGHTLESS_KG\n",
+                "            pass\n",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-offsets-dropped",
+        "the palletizer's deflection twin leaves out the deflected joints' offset deviations",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "        robot, offsets, gravity=True,",
+                "        robot, {}, gravity=True,",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-no-armature",
+        "the palletizer's deflection twin keeps the spring hinges' armature of 1 (MuJoCo's "
+        "explicit spring then diverges where the deflection mass is light)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "js.armature = k * (SPRING_STEPS * m0.opt.timestep / (2 * math.pi)) ** 2",
+                "js.armature = 1.0",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
 )
 
 
