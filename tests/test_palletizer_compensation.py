@@ -175,3 +175,66 @@ def test_h4_compensate_takes_a_palletizer_calibration(rigid, tmp_path):
     q = np.radians([[float(row[f"{j}_deg"]) for j in robot.joints] for row in got])
     assert within_limits(robot, q).all()
     assert np.abs(wrap_angle(q - q_true[:4])).max() < 1e-7
+
+
+@pytest.fixture(scope="module")
+def heavy(gravity):
+    """The gravity fixture's twin carrying a 60 kg tool instead of its 5 kg probe (same errors,
+    at the probe frame), the joint stiffnesses from the twin's MuJoCo model, and the gravity
+    form's payload-aware calibration (`with_payload`)."""
+    from calib.use.payload import Payload, with_payload
+    from testbed.double_loop_model import PROBE_KG
+
+    robot, twin, cal, *_ = gravity
+    heavy = build_double_loop_twin(robot, twin.errors, gravity=True, tool_T=twin.tool_T,
+                                   payload_kg=60.0)  # fmt: skip
+    m = twin.model
+    k = {j.removeprefix("joint_"): float(m.jnt_stiffness[m.joint(j).id]) for j in twin.springs}
+    aware, left = with_payload(cal, Payload(60.0), Payload(PROBE_KG), k)
+    return heavy, aware, left
+
+
+def test_a_payload_change_moves_the_model_as_it_moves_the_twin(gravity, heavy):
+    """The payload-aware gravity form's probe moves, from the calibration's, as the twin's
+    statics move from 5 to 60 kg (0.65 mm at most): to 3 % of that move at 20 configurations
+    (measured 1.7 %: the true loops' 1-3 mm length errors on 0.25-0.3 m links bend the
+    payload's forces off the model's cosines by about 1 %, which `left` reports, 0.5 % of
+    the deflection change). Catches the payload's force with the wrong sign, its height taken
+    along another axis, the calibration payload not taken off, the probe frame's offset left
+    out of the payload's centre."""
+    robot, twin, cal, *_ = gravity
+    heavy_twin, aware, left = heavy
+    q = random_configurations(robot, 20, np.random.default_rng(3))
+    move = static_poses(heavy_twin, q)[0][:, :3, 3] - static_poses(twin, q)[0][:, :3, 3]
+    pred = aware.predict(q)[:, :3, 3] - cal.predict(q)[:, :3, 3]
+    size = float(np.linalg.norm(move, axis=1).max())
+    assert size > 3e-4
+    assert np.linalg.norm(pred - move, axis=1).max() < 0.03 * size
+    assert 0 < left < 1e-5  # rad: reported, a small part of the 3.4e-4 rad change
+
+
+def test_payload_aware_compensation_reaches_the_heavy_twins_targets(gravity, heavy):
+    """Targets where the 60 kg twin goes at 4 known joints: the payload-aware calibration's
+    joints (positions: four axes do not set the tilt) take it there to 30 um (measured 3.7 um
+    here, 14 um over all 12 targets); compensating as if it still carried 5 kg misses by 0.36
+    mm here, 0.61 mm over the 12."""
+    _robot, _twin, _cal, q_true, *_ = gravity
+    heavy_twin, aware, _ = heavy
+    targets = static_poses(heavy_twin, q_true[:4])[0]
+    comp = compensate(aware, targets, q_true[:4] + 0.02, position_only=True)
+    assert comp.ok.all(), [r for r in comp.reasons if r]
+    reached = static_poses(heavy_twin, comp.q)[0]
+    assert np.linalg.norm(reached[:, :3, 3] - targets[:, :3, 3], axis=1).max() < 3e-5
+
+
+def test_a_rigid_palletizer_model_has_no_payload_to_change(rigid):
+    """The double loop without deflection terms: a one-line refusal naming the models that
+    take a payload; Models 4 and 5 deflect the drive loop's two joints."""
+    from calib.errors import CalibError
+    from calib.use.payload import payload_joints
+
+    robot, _twin, cal, *_ = rigid
+    with pytest.raises(CalibError, match=r"no gravity-aware joint deflections.*\(4\)"):
+        payload_joints(cal.model)
+    for name in ("parallelogram+compliance", "parallelogram+gravity"):
+        assert payload_joints(make_model(name, robot)) == (robot.loop.upper_arm, robot.loop.crank)

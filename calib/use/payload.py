@@ -15,7 +15,13 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.calibration import Calibration
 from calib.fit.models import Model
-from calib.robot.gravity import GravityModel, gravity_model, parameters_from_bodies
+from calib.robot.double_loop import DoubleLoopStructure
+from calib.robot.gravity import (
+    STANDARD_GRAVITY,
+    GravityModel,
+    gravity_model,
+    parameters_from_bodies,
+)
 from calib.robot.sampling import random_configurations
 from calib.use.compensation import POOL_SEED
 
@@ -58,6 +64,13 @@ def payload_joints(model: Model) -> tuple[str, ...]:
     """The joint links whose stiffness a payload change of `model` needs (the gravity model's
     joints), in name order. CalibError for a model without gravity-aware joint deflections."""
     s = model.structure
+    if _double_loop(model):  # a palletizer's: the deflected links of its G terms
+        if not s.compliance:
+            raise CalibError(
+                f"model {model.name}: no gravity-aware joint deflections, so no payload to "
+                "change (a payload needs parallelogram+compliance (4) or parallelogram+gravity (5))"
+            )
+        return tuple(sorted({t.link for t in s.compliance}))
     serial = isinstance(s.gravity, GravityModel) and s.gravity.kind == "serial"
     if not serial and (s.closure is None or (s.gravity is None and not s.compliance)):
         raise CalibError(
@@ -97,13 +110,16 @@ def with_payload(
         if not (math.isfinite(p.mass_kg) and p.mass_kg >= 0 and all(map(math.isfinite, p.com))):
             raise CalibError(f"{what}: mass {p.mass_kg!r} kg at {p.com!r} m is not a payload")
     joints = payload_joints(model)
-    gm = s.gravity if isinstance(s.gravity, GravityModel) else gravity_model(robot)
     missing = [j for j in joints if not (stiffness.get(j, 0.0) > 0)]
     if missing:
         raise CalibError(
             f"a payload change needs the stiffness of joint link {missing[0]!r} [Nm/rad] "
             f"(links {', '.join(joints)})"
         )
+    if _double_loop(model):
+        delta, left = _double_loop_change(cal, payload, calibrated_with, stiffness)
+        return _shifted(cal, delta, left)
+    gm = s.gravity if isinstance(s.gravity, GravityModel) else gravity_model(robot)
     frame = gm.frames[-1]
     R, t = cal.tool_T[:3, :3], cal.tool_T[:3, 3]
     bodies = {
@@ -119,7 +135,15 @@ def with_payload(
         delta, left = gm.reduce(values), 0.0
     else:
         delta, left = _compliance_fit(model, gm, values)
-    index = {n: i for i, n in enumerate(model.parameters)}
+    return _shifted(cal, delta, left)
+
+
+def _shifted(
+    cal: Calibration, delta: Mapping[str, float], left: float
+) -> tuple[Calibration, float]:
+    """The calibration with `delta` added to its parameters, and `left` grown by any change
+    the model has no parameter for."""
+    index = {n: i for i, n in enumerate(cal.model.parameters)}
     x = cal.x.copy()
     for name, v in delta.items():
         if name in index:
@@ -127,6 +151,63 @@ def with_payload(
         elif abs(v) > 1e-12:  # a constant deflection the model cannot take: say how much
             left = max(left, abs(v))
     return replace(cal, x=x), left
+
+
+def _double_loop(model: Model) -> bool:
+    """A loop model of a robot with `[[loops]]` (a palletizer's double loop)."""
+    return model.robot.has_double_loop and model.structure.kind != "serial"
+
+
+def _double_loop_change(
+    cal: Calibration, payload: Payload, calibrated_with: Payload, stiffness: Mapping[str, float]
+) -> tuple[dict[str, float], float]:
+    """A `[[loops]]` model's gain and theta offset changes for the payload change, and the RMS
+    [rad] of what they leave. Each deflected link's angle deflects by the payload change's
+    generalized gravity force on it over its stiffness: the masses times g times the
+    derivative of their centres' height along that angle, the loops' closures included (the
+    model's own Jacobian column theta_<link> at the centre, in the robot's base frame, which
+    stands level: gravity along its -z). Fitted by the link's terms and a constant over
+    PAYLOAD_FIT_POSES seeded configurations (on a palletizer the payload translates with the
+    levelled wrist, so its forces are exactly a cosine of each angle: nothing is left)."""
+    model = cal.model
+    s = model.structure
+    assert isinstance(s, DoubleLoopStructure)
+    q = random_configurations(model.robot, PAYLOAD_FIT_POSES, np.random.default_rng(POOL_SEED))
+    errors = {n: v for n, v in cal.parameters.items() if not n.endswith("_0")}  # base level
+    links = payload_joints(model)
+    force = np.zeros((len(q), len(links)))
+    for p, sign in ((payload, 1.0), (calibrated_with, -1.0)):
+        centre = cal.tool_T.copy()
+        centre[:3, 3] = cal.tool_T[:3, :3] @ np.asarray(p.com) + cal.tool_T[:3, 3]
+        J = s.evaluate_own(q, errors, tool_T=centre, jacobian=tuple(f"theta_{j}" for j in links))
+        assert J.jacobian is not None
+        force -= sign * p.mass_kg * STANDARD_GRAVITY * J.jacobian[:, 5, :]  # rows: rot; pos
+    out: dict[str, float] = {}
+    left = 0.0
+    for i, link in enumerate(links):
+        coef, rms = _fit_terms(model, q, link, force[:, i] / stiffness[link])
+        out.update(coef)
+        left = max(left, rms)
+    return out, left
+
+
+def _fit_terms(
+    model: Model, q: np.ndarray, link: str, change: np.ndarray
+) -> tuple[dict[str, float], float]:
+    """The theta offset and the gains of `link`'s deflection terms that best match a
+    deflection change (N,) at q, and the RMS [rad] of what they leave."""
+    terms = [t for t in model.structure.compliance if t.link == link]
+    A = np.column_stack(
+        [np.ones(len(q))]
+        + [
+            (np.cos if t.func == "cos" else np.sin)(q @ np.asarray(t.coeffs) + t.offset)
+            for t in terms
+        ]
+    )
+    coef, *_ = np.linalg.lstsq(A, change, rcond=None)
+    out = {f"theta_{link}": float(coef[0])}
+    out.update({t.gain: float(c) for t, c in zip(terms, coef[1:], strict=True)})
+    return out, float(np.sqrt(np.mean((change - A @ coef) ** 2)))
 
 
 def _compliance_fit(
@@ -142,17 +223,7 @@ def _compliance_fit(
     left = 0.0
     for link in dict.fromkeys(gm.links):
         cols = [k for k, c in enumerate(gm.columns) if c.joint == link]
-        change = Y[:, cols] @ p[cols]
-        terms = [t for t in model.structure.compliance if t.link == link]
-        A = np.column_stack(
-            [np.ones(len(q))]
-            + [
-                (np.cos if t.func == "cos" else np.sin)(q @ np.asarray(t.coeffs) + t.offset)
-                for t in terms
-            ]
-        )
-        coef, *_ = np.linalg.lstsq(A, change, rcond=None)
-        out[f"theta_{link}"] = float(coef[0])
-        out.update({t.gain: float(c) for t, c in zip(terms, coef[1:])})
-        left = max(left, float(np.sqrt(np.mean((change - A @ coef) ** 2))))
+        coef, rms = _fit_terms(model, q, link, Y[:, cols] @ p[cols])
+        out.update(coef)
+        left = max(left, rms)
     return out, left
