@@ -96,3 +96,28 @@ def test_an_experiment_without_loops_refuses_before_any_work(experiment, tmp_pat
     [line] = r.stderr.strip().splitlines()
     assert "[[loops]]" in line and "abb_irb460.toml" in line and "compensation" in line
     assert not (tmp_path / "run").exists()
+
+
+def test_the_payload_case_commands_the_same_twin_carrying_the_tool(robot, campaign):
+    """The compensation experiment's payload case on a `[[loops]]` twin: its second true robot
+    is the campaign's twin (same errors) with the 60 kg tool as its probe's mass, where a twin
+    built here with that payload goes (1e-12 m, tracker frame); the probe drops under the extra
+    55 kg at every configuration (0.05-2 mm); the stiffnesses and the 5 kg calibration payload
+    are the campaign twin's MuJoCo fields."""
+    from testbed.experiments import compensation
+
+    reach, stiffness, calibration_kg = compensation._heavy_twin(campaign, None)
+    m = campaign.model
+    assert stiffness == {"2": float(m.jnt_stiffness[m.joint("joint_2").id]),
+                         "2p": float(m.jnt_stiffness[m.joint("joint_2p").id])}  # fmt: skip
+    assert min(stiffness.values()) > 1e5
+    assert calibration_kg == pytest.approx(float(m.body_mass[m.body("probe").id]))
+    heavy = build_double_loop_twin(robot, campaign.errors, gravity=True,
+                                   tool_T=campaign.tool_T, payload_kg=60.0)  # fmt: skip
+    q = campaign.q[:6]
+    want = campaign.base_T @ static_poses(heavy, q)[0]
+    got = reach(q)
+    assert np.abs(got - want).max() < 1e-12
+    light = np.linalg.inv(campaign.base_T) @ campaign.reach(q)[0]
+    drop = light[:, 2, 3] - (np.linalg.inv(campaign.base_T) @ got)[:, 2, 3]
+    assert (drop > 5e-5).all() and (drop < 2e-3).all(), drop

@@ -349,9 +349,10 @@ def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_
     without, 0.54-0.57 mm here), at 4 configurations. The bound is the second-order term a
     linear spring leaves: the twin balances the weight at the deflected angle, the model takes
     it at the commanded one, so each joint differs by |G| of its deflection (|G| = 0.59 mrad
-    here: bound 0.64-0.68 um, measured 0.18-0.19 um). Catches the mass on the wrong side or at the wrong phase
-    (a sine's sign, the link's nominal theta left out), the gravity of the wrong body frame,
-    the gains' offsets (theta_2, theta_2p) dropped, a link's weight left in, no spring."""
+    here: bound 0.64-0.68 um, measured 0.18-0.19 um). Catches the mass on the wrong side or
+    at the wrong phase (a sine's sign, the link's nominal theta left out), the gains' offsets
+    (theta_2, theta_2p) dropped, a link's weight left in, an armature too light for MuJoCo's
+    explicit spring (it diverges)."""
     params = _calibration(robot, tmp_path, model, tilts=False)
     out = tmp_path / "twin.xml"
     assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0

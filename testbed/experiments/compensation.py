@@ -23,14 +23,17 @@ calibrated with its probe (`payload_kg`, 5 kg by default) is then given a 60 kg 
 the probe frame, as the testbed places its payload): a second testbed with the same errors
 and that payload is commanded with Model 5's (and Model 4's) joints compensated for the 60 kg
 (`calib.use.compensation.with_payload`, from the testbed's joint stiffnesses) and, naively, as if
-it still carried the calibration payload. The noise-only floor is the calibration's (the
-payload change shifts the parameters by a constant).
+it still carried the calibration payload. A `[[loops]]` robot's second twin is its own
+(`testbed.double_loop_model`, the 60 kg as its probe's mass), the stiffnesses and the
+calibration payload read from the first twin's MuJoCo model. The noise-only floor is the
+calibration's (the payload change shifts the parameters by a constant).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -47,7 +50,7 @@ from calib.use.payload import Payload, with_payload
 from testbed.equilibrium import EquilibriumSolver
 from testbed.experiments.campaign import rigid_model
 from testbed.experiments.runner import RunContext, register, robot_option
-from testbed.experiments.twins import fit_tool_T, twin_campaign
+from testbed.experiments.twins import TwinCampaign, fit_tool_T, twin_campaign
 from testbed.model import Physics, layout, physics_for
 from testbed.model_build import build_true_robot
 from testbed.recording import (
@@ -71,6 +74,7 @@ from testbed.workspace import sample_configurations
 N_CALIBRATION = 90
 N_TARGETS = 200
 PAYLOAD_TOOL_KG = 60.0  # the payload case: the tool the calibrated robot then carries
+PAYLOAD_MODELS = ("parallelogram+compliance", "parallelogram+gravity")  # the payload case's
 NOISE_MM = 0.05
 ARROW_TARGET = 0.3  # [m]: the mean error arrow of the least accurate calibrated model
 NOISE_DEG = 0.01
@@ -214,9 +218,8 @@ def run(
         }
         arrays["reached"][name] = (ok, r)
         cals[name] = (cal, out["floor"][name])
-    if camp.physics is not None and robot.has_loop:  # a [[loops]] twin's payload: not yet
-        out["payload"] = _payload_case(camp.source, physics, cals, targets, q_prog, q_cal, meas,
-                                       true)  # fmt: skip
+    if robot.has_loop and all(name in cals for name in PAYLOAD_MODELS):
+        out["payload"] = _payload_case(camp, physics, cals, targets, q_prog, q_cal, meas, true)
     comp_model = rigid_model(robot) + "+compliance"
     k = ALIAS[comp_model]
     e4 = out["errors"][comp_model]["position_mm"]["mean"]
@@ -231,30 +234,57 @@ def run(
     return out, arrays
 
 
+def _heavy_twin(
+    camp: TwinCampaign, physics: Physics
+) -> tuple[Callable[[np.ndarray], np.ndarray], dict[str, float], float]:
+    """The campaign's true robot carrying PAYLOAD_TOOL_KG at the probe frame (same errors):
+    where its probe goes (tracker frame) at joints q, the stiffness of the joints its weight
+    deflects (joint link -> Nm/rad) and the payload it was calibrated with [kg]. A `[[loops]]`
+    twin's (its springs and probe mass read from its MuJoCo model), else the testbed's."""
+    base_T = camp.tracker.base_T
+    if camp.physics is None:  # a [[loops]] twin: its own masses and springs
+        from testbed.double_loop_model import DoubleLoopSolver, build_double_loop_twin
+
+        twin = camp.source
+        m = twin.model
+        heavy = build_double_loop_twin(camp.robot, camp.errors, gravity=True,
+                                       tool_T=camp.tool_T, payload_kg=PAYLOAD_TOOL_KG)  # fmt: skip
+        loops = DoubleLoopSolver(heavy)
+        k = {j.removeprefix("joint_"): float(m.jnt_stiffness[m.joint(j).id]) for j in twin.springs}
+        return (
+            (lambda q: base_T @ loops.solve(q).probe_T),
+            k,
+            float(m.body_mass[m.body("probe").id]),
+        )
+    sim = camp.source
+    solver = EquilibriumSolver(build_true_robot(
+        sim.true.robot, sim.true.errors, dataclasses.replace(physics, payload_kg=PAYLOAD_TOOL_KG),
+        sim.true.tool_T,
+    ))  # fmt: skip
+    springs = [j.removeprefix("joint_") for j in layout(sim.true.robot).springs]
+    stiffness = dict(zip(springs, (physics.stiffness_2, physics.stiffness_2p), strict=True))
+    return (lambda q: base_T @ solver.solve(q).probe_T), stiffness, physics.payload_kg
+
+
 def _payload_case(
-    sim: Any, physics: Physics, cals: dict[str, tuple[Calibration, dict[str, Any]]],
+    camp: TwinCampaign, physics: Physics, cals: dict[str, tuple[Calibration, dict[str, Any]]],
     targets: np.ndarray, q_prog: np.ndarray, q_cal: np.ndarray, meas: np.ndarray,
     true: np.ndarray,
 ) -> dict[str, Any]:  # fmt: skip
     """Models 4 and 5 calibrated with the probe, the testbed then carrying PAYLOAD_TOOL_KG:
     true errors with payload-aware and naive compensation, and Model 5's floor there."""
-    heavy = dataclasses.replace(physics, payload_kg=PAYLOAD_TOOL_KG)
-    solver = EquilibriumSolver(build_true_robot(sim.true.robot, sim.true.errors, heavy,
-                                                sim.true.tool_T))  # fmt: skip
-    base_T = sim.tracker.base_T
-    springs = [j.removeprefix("joint_") for j in layout(sim.true.robot).springs]
-    stiffness = dict(zip(springs, (physics.stiffness_2, physics.stiffness_2p), strict=True))
-    out: dict[str, Any] = {"tool_kg": PAYLOAD_TOOL_KG, "calibration_kg": physics.payload_kg}
-    for name in ("parallelogram+compliance", "parallelogram+gravity"):
+    reach, stiffness, calibration_kg = _heavy_twin(camp, physics)
+    out: dict[str, Any] = {"tool_kg": PAYLOAD_TOOL_KG, "calibration_kg": calibration_kg}
+    for name in PAYLOAD_MODELS:
         cal, _ = cals[name]
         aware, left = with_payload(
-            cal, Payload(PAYLOAD_TOOL_KG), Payload(physics.payload_kg), stiffness
+            cal, Payload(PAYLOAD_TOOL_KG), Payload(calibration_kg), stiffness
         )
         row: dict[str, Any] = {"unexpressed_rad": left}
         for case, c in (("aware", aware), ("naive", cal)):
             comp = compensate(c, targets, q_prog)
             ok = comp.ok
-            reached = base_T @ solver.solve(comp.q[ok]).probe_T
+            reached = reach(comp.q[ok])
             row[case] = public_stats(pose_error_stats(reached, targets[ok, :3, 3],
                                                       targets[ok, :3, :3]))  # fmt: skip
             if case == "aware":
@@ -342,9 +372,7 @@ def _summary(res: dict[str, Any], seed: int, robot: Robot | None = None) -> list
             "",
             f"The loops keep the flange level: {n_axes} axes set the position and the turn "
             "about the vertical, not the flange's tilt, so the orientation errors are the "
-            "tilt the true robot's errors give it (no compensation can remove it). No payload "
-            f"case: the payload-aware models need the twin's joint stiffnesses as the Smart "
-            f"H4's Physics gives them (not yet for a [[loops]] twin).",
+            "tilt the true robot's errors give it (no compensation can remove it).",
         ]
     pl = res.get("payload")
     if pl:
