@@ -3547,6 +3547,62 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (IO, "-k", "deflection_twin"),
     ),
+    Mutation(
+        "pallet-payload-force-sign",
+        "a palletizer's payload change deflects its joints upward (the generalized force's sign)",
+        (
+            Edit(
+                "calib/use/payload.py",
+                "        force -= sign * p.mass_kg",
+                "        force += sign * p.mass_kg",
+            ),
+        ),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-height-axis",
+        "a palletizer's payload force is taken along the base's y instead of its vertical",
+        (Edit("calib/use/payload.py", "J.jacobian[:, 5, :]", "J.jacobian[:, 4, :]"),),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-calibration-kept",
+        "a palletizer's payload change adds the new payload without taking off the one it was "
+        "calibrated with",
+        (
+            Edit(
+                "calib/use/payload.py",
+                "for p, sign in ((payload, 1.0), (calibrated_with, -1.0)):",
+                "for p, sign in ((payload, 1.0),):",
+            ),
+        ),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-case-light-twin",
+        "the compensation experiment's payload case commands a [[loops]] twin without the tool",
+        (
+            Edit(
+                "testbed/experiments/compensation.py",
+                "tool_T=camp.tool_T, payload_kg=PAYLOAD_TOOL_KG)",
+                "tool_T=camp.tool_T)",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "payload_case"),
+    ),
+    Mutation(
+        "pallet-payload-case-no-errors",
+        "the compensation experiment's payload case builds the heavy [[loops]] twin without "
+        "the campaign's errors",
+        (
+            Edit(
+                "testbed/experiments/compensation.py",
+                "heavy = build_double_loop_twin(camp.robot, camp.errors,",
+                "heavy = build_double_loop_twin(camp.robot, {},",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "payload_case"),
+    ),
 )
 
 
