@@ -3603,6 +3603,20 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_palletizer_experiments.py", "-k", "payload_case"),
     ),
+    Mutation(
+        "pallet-committed-twin-springref-zero",
+        "the committed palletizer twin's springs turn about 0 instead of the home command (the "
+        "file's arm swings away from home in MuJoCo)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "        spec.joint(j).springref = float(qpos[m.jnt_qposadr[m.joint(j).id]])",
+                "        spec.joint(j).springref = 0.0",
+            ),
+        ),
+        (IO, "-k", "committed"),
+        after=((PY, "-m", "testbed.model", "abb_irb460"),),
+    ),
 )
 
 

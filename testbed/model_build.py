@@ -483,6 +483,10 @@ def nominal_xml(robot: Robot | None = None) -> str:
     """The text of mjcf/<robot>/<robot>.xml: the nominal robot with its twin's masses and
     springs (`physics_for`: the description's [testbed] table), generated."""
     robot = robot or load_robot()
+    if robot.has_double_loop:  # a palletizer's twin is its own (issue 28)
+        from testbed.double_loop_model import nominal_twin_xml
+
+        return nominal_twin_xml(robot)
     xml = build_spec(robot, physics=physics_for(robot)).to_xml()
     xml = xml.replace("  <equality>\n", "  <equality>\n" + CLOSURE_COMMENT, 1)
     return xml_header(robot) + xml

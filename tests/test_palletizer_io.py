@@ -25,6 +25,7 @@ from calib.robot.double_loop import double_loop_structure, evaluate_double_loop
 from calib.robot.sampling import random_configurations
 from calib.robot.transforms import quat_from_matrix
 from testbed.cli import main
+from testbed.double_loop_model import build_double_loop_twin, static_poses
 from testbed.model import default_tool_T
 
 NAME = "abb_irb460"
@@ -456,3 +457,27 @@ def test_registration_takes_the_undetermined_height_from_the_drawing(robot):
     )  # fmt: skip
     _, u = register_targets(flange, rows, known=(0, np.array([0.1, 0.0, 0.15])))
     assert abs(u[0, 2] - 0.15) < 1e-9
+
+
+def test_the_committed_twin_is_generated_and_rests_at_home(robot):
+    """mjcf/abb_irb460/abb_irb460.xml is what the builder writes now; its scene compiles and,
+    from keyframe `home` (every loop closed to the file's 6 digits), steps 300 times without
+    MuJoCo's warnings, the loops' equalities held to 0.1 mm and the probe within 0.2 mm of
+    the testbed's exact statics at home (measured 0.06 mm: soft equalities under load)."""
+    from testbed.model import layout
+    from testbed.model_build import nominal_xml
+
+    lay = layout(robot)
+    assert lay.xml.read_text() == nominal_xml(robot), "run python -m testbed.model abb_irb460"
+    assert (lay.folder / "README.md").is_file()
+    m = mujoco.MjModel.from_xml_path(str(lay.folder / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    assert [w.number for w in d.warning] == [0] * len(d.warning)
+    mujoco.mj_forward(m, d)
+    assert m.neq == 3 and np.abs(d.efc_pos[: d.nefc]).max() < 1e-4
+    twin = build_double_loop_twin(robot, {}, gravity=True)
+    probe, _ = static_poses(twin, np.array([robot.home]))
+    assert np.linalg.norm(d.site("probe_site").xpos - probe[0, :3, 3]) < 2e-4
