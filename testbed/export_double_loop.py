@@ -40,6 +40,7 @@ from calib.errors import CalibError
 from calib.fit.calibration import Calibration
 from calib.robot.description import Robot
 from calib.robot.double_loop import Deflection
+from calib.robot.structure import ComplianceTerm
 from calib.robot.transforms import invert_transforms, quat_from_matrix
 from testbed.double_loop_model import (
     DoubleLoopTwin,
@@ -102,7 +103,7 @@ def double_loop_twin(cal: Calibration) -> tuple[DoubleLoopTwin, np.ndarray, list
     return deflection_masses(twin, s.compliance, gains), base, left
 
 
-def _hinge_phase(robot: Robot, t: Deflection) -> float:
+def _hinge_phase(robot: Robot, t: Deflection | ComplianceTerm) -> float:
     """The deflection term's angle minus the twin's hinge value (its joint map's): the link's
     nominal theta, which the hinge leaves to the body's placement."""
     lk = robot.link(t.link)
@@ -111,7 +112,9 @@ def _hinge_phase(robot: Robot, t: Deflection) -> float:
 
 
 def deflection_masses(
-    twin: DoubleLoopTwin, terms: tuple[Deflection, ...], gains: dict[str, float]
+    twin: DoubleLoopTwin,
+    terms: tuple[Deflection | ComplianceTerm, ...],
+    gains: dict[str, float],
 ) -> DoubleLoopTwin:
     """The twin with every body weightless and, on each deflected link's body, a point mass
     `deflection_mass_<link>` whose weight's moment about the hinge (angle h) is k (Gc cos(h +
@@ -166,13 +169,29 @@ def deflection_masses(
     return replace(twin, model=spec.compile())
 
 
+def in_plane(cal: Calibration) -> Calibration:
+    """The calibration with its loop links' out-of-plane deviations (d, alpha, beta) at zero:
+    what the twin's hinged loops can hold (`planar_loops`)."""
+    loop = set(loop_links(cal.model.robot))
+    flat = [
+        n.rpartition("_")[0] in OUT_OF_PLANE and n.rpartition("_")[2] in loop
+        for n in cal.model.parameters
+    ]
+    return replace(cal, x=np.where(flat, 0.0, cal.x))
+
+
 def double_loop_difference(
-    cal: Calibration, twin: DoubleLoopTwin, base: np.ndarray, n: int = DIFFERENCE_POSES
-) -> tuple[float, float]:
+    cal: Calibration,
+    twin: DoubleLoopTwin,
+    base: np.ndarray,
+    n: int = DIFFERENCE_POSES,
+    also: Calibration | None = None,
+) -> tuple[float, float, float]:
     """Largest position [m] and orientation [rad] difference between the twin's probe (its
     loops closed by MuJoCo's kinematics; with gravity, its static equilibrium, springs about
     the commands: `static_poses`) and the calibration's prediction, in the measurement frame,
-    at n random configurations."""
+    at n random configurations; and the largest position difference from `also`'s prediction
+    (the same twin's probe; nan without it)."""
     from calib.robot.sampling import random_configurations
     from calib.robot.transforms import rotvec_from_matrix
 
@@ -183,7 +202,10 @@ def double_loop_difference(
     pos = float(np.abs(got[:, :3, 3] - want[:, :3, 3]).max())
     R = np.einsum("nji,njk->nik", got[:, :3, :3], want[:, :3, :3])
     rot = float(np.linalg.norm(rotvec_from_matrix(R), axis=-1).max())
-    return pos, rot
+    other = (
+        math.nan if also is None else float(np.abs(got[:, :3, 3] - also.predict(q)[:, :3, 3]).max())
+    )
+    return pos, rot, other
 
 
 def _weighs(twin: DoubleLoopTwin) -> bool:
@@ -257,7 +279,8 @@ def double_loop_mjcf_parts(
         size=[0.02, 0, 0],
     )
     spec.compile()
-    pos, rot = double_loop_difference(cal, twin, base)
+    weighs = _weighs(twin)
+    pos, rot, own = double_loop_difference(cal, twin, base, also=in_plane(cal) if weighs else None)
     robot = twin.robot
     loops = "; ".join(
         f"{lp.name}: {lp.upper_arm}, {lp.crank}, {lp.coupler}, {lp.lever}"
@@ -285,10 +308,11 @@ def double_loop_mjcf_parts(
     ]
     if left:
         header.append(_wrap("Left out (a hinged loop is planar): " + ", ".join(left) + "."))
-    size = deflection_size(cal) if _weighs(twin) else 0.0
+    size = deflection_size(cal) if weighs else 0.0
     statics = (
-        f"; the twin's static equilibrium: {pos / size:.2%} of the {size * 1e3:.3g} mm the "
-        "model's deflection terms move the probe by"
+        (" Against the prediction without the tilts left out, the" if left else " The")
+        + f" twin's static equilibrium misses by {own / size:.2%} of the {size * 1e3:.3g} mm "
+        "the model's deflection terms move the probe by."
         if size > 0
         else ""
     )
@@ -296,7 +320,7 @@ def double_loop_mjcf_parts(
         _wrap(
             "The twin's probe differs from the calibration's prediction by at most "
             f"{pos * 1e3:.3g} mm and {math.degrees(rot):.3g} deg over {DIFFERENCE_POSES} "
-            f"configurations (calib.robot.sampling.random_configurations, seed 0{statics})."
+            f"configurations (calib.robot.sampling.random_configurations, seed 0).{statics}"
         )
         + "\n-->\n"
     )

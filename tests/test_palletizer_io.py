@@ -353,7 +353,8 @@ def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_
     here: bound 0.64-0.68 um, measured 0.18-0.19 um). Catches the mass on the wrong side or
     at the wrong phase (a sine's sign, the link's nominal theta left out), the gains' offsets
     (theta_2, theta_2p) dropped, a link's weight left in, an armature too light for MuJoCo's
-    explicit spring (it diverges)."""
+    explicit spring (it diverges). With loop tilts (which the twin leaves out) the header's
+    share of the deflection is still the statics' own (against the prediction without them)."""
     params = _calibration(robot, tmp_path, model, tilts=False)
     out = tmp_path / "twin.xml"
     assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
@@ -384,6 +385,12 @@ def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_
         head.split("differs from the calibration's prediction by at most ")[1].split()[0]
     )
     assert stated < 1e3 * 2 * gain * size  # mm: the header's own statics agree
+    if model == "parallelogram+compliance":  # with loop tilts the twin leaves out (0.1-1 mm)
+        tilted = _calibration(robot, tmp_path, model, tilts=True)
+        assert main(["export", str(tilted), "--format", "mjcf", "--out", str(out)]) == 0
+        head = " ".join(out.read_text().split("-->")[0].split())
+        share = head.split("without the tilts left out, the twin's static equilibrium misses by ")
+        assert float(share[1].split("%")[0]) < 100 * 2 * gain  # the statics' share alone
 
 
 def test_urdf_refused_for_the_loops_and_written_for_the_serial_chain(robot, tmp_path, capsys):
