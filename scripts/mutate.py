@@ -3617,6 +3617,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         (IO, "-k", "committed"),
         after=((PY, "-m", "testbed.model", "abb_irb460"),),
     ),
+    Mutation(
+        "pallet-deflection-share-with-tilts",
+        "the palletizer's deflection twin's header measures the statics' share against the "
+        "prediction with the loop tilts the twin leaves out (the tilts read as statics error)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "also=in_plane(cal) if weighs else None",
+                "also=cal if weighs else None",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
 )
 
 
