@@ -1,7 +1,7 @@
 """The payload a calibration carries: the one recorded in PARAMS.json (`recorded_payload`) and
 `with_payload`, the calibrated model with the gravity gains of another payload (Model 4's gains
-refitted over PAYLOAD_FIT_POSES configurations). Split from calib.use.compensation (issue 27,
-phase 2).
+refitted over PAYLOAD_FIT_POSES configurations; a palletizer's through its loops, issue 28).
+Split from calib.use.compensation (issue 27, phase 2).
 """
 
 from __future__ import annotations
@@ -101,7 +101,9 @@ def with_payload(
     serial+gravity (gravity structures) take them through `GravityModel.reduce` exactly;
     Model 4 (the paper's cosine terms) gets the least-squares fit of its gains and of the
     joints' constant offsets to the deflection change over seeded configurations ("where it
-    applies": the rest is returned). Other models have no gravity deflection: CalibError."""
+    applies": the rest is returned). A `[[loops]]` robot's Models 4 and 5 (a palletizer's)
+    take the payload's forces through their own closures (`_double_loop_change`). Other
+    models have no gravity deflection: CalibError."""
     cal = calibration
     model = cal.model
     robot = model.robot
