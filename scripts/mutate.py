@@ -2363,8 +2363,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/double_loop_model.py",
-                "    for lp in s.loops:\n        eq = spec.add_equality(",
-                "    for lp in s.loops[:-1]:\n        eq = spec.add_equality(",
+                "    for lp in s.loops:\n        held = ",
+                "    for lp in s.loops[:-1]:\n        held = ",
             ),
         ),
         ("tests/test_palletizer.py", "-k", "twin_probe"),
@@ -3618,17 +3618,30 @@ MUTATIONS: tuple[Mutation, ...] = (
         after=((PY, "-m", "testbed.model", "abb_irb460"),),
     ),
     Mutation(
-        "pallet-deflection-share-with-tilts",
-        "the palletizer's deflection twin's header measures the statics' share against the "
-        "prediction with the loop tilts the twin leaves out (the tilts read as statics error)",
+        "pallet-export-drops-path-tilts",
+        "the palletizer's MJCF twin leaves out the flange path's loop tilts again (as before the "
+        "pins' slides: 0.1-1 mm at the probe)",
         (
             Edit(
                 "testbed/export_double_loop.py",
-                "also=in_plane(cal) if weighs else None",
-                "also=cal if weighs else None",
+                "    loop = set(loop_links(robot)) - set(robot.chain)",
+                "    loop = set(loop_links(robot))",
             ),
         ),
-        (IO, "-k", "deflection_twin"),
+        (IO, "-k", "closes_every_loop"),
+    ),
+    Mutation(
+        "pallet-export-no-slides",
+        "the palletizer's rigid MJCF twin closes its loops on hinges alone, over-constrained by "
+        "the path's tilts",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "gravity=False, tool_T=cal.tool_T, slides=True)",
+                "gravity=False, tool_T=cal.tool_T, slides=False)",
+            ),
+        ),
+        (IO, "-k", "closes_every_loop"),
     ),
     Mutation(
         "sweep-worker-interrupt-not-silenced",

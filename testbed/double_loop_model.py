@@ -49,6 +49,7 @@ class DoubleLoopTwin:
     sites: tuple[tuple[str, str], ...]  # per loop: (upper arm's end, lever's end)
     springs: tuple[str, ...] = ()  # hinge names of the weight-carrying joints
     plane: np.ndarray | None = None  # (2, 3): the arm plane's x, y in its root link's body
+    slides: tuple[str, ...] = ()  # per loop: the slide of its pin along the hinges' axis
 
 
 def _check(s: DoubleLoopStructure, errors: Mapping[str, float]) -> dict[str, float]:
@@ -91,9 +92,15 @@ def build_double_loop_twin(
     gravity: bool = False,
     tool_T: np.ndarray | None = None,
     payload_kg: float = PROBE_KG,
+    slides: bool = False,
 ) -> DoubleLoopTwin:
     """Compile the twin of `robot` (nominal plus `errors`, the double-loop structure's names);
-    payload_kg: the probe's mass (with its bracket) at the probe frame."""
+    payload_kg: the probe's mass (with its bracket) at the probe frame. slides: close each
+    loop on a pin `pin_<loop>` at the upper arm's end that slides along the hinges' axis
+    (`slide_<loop>`), so that tilted hinges (a path link's d, alpha, beta) do not
+    over-constrain it (the exported twin's: its loops carry no load; under load MuJoCo's soft
+    equality on so light a pin gives way, 1.5 mm at the probe at rest, so the testbed's twin,
+    whose errors stay in the plane, closes on the upper arm's end site itself)."""
     s = double_loop_structure(robot, base=True, tool=True)
     e = _check(s, errors or {})
     tool = default_tool_T() if tool_T is None else np.asarray(tool_T, float)
@@ -150,12 +157,21 @@ def build_double_loop_twin(
     probe.explicitinertial = True
     sites = []
     for lp in s.loops:
+        held = f"end_{lp.upper_arm}"
+        if slides:  # 3 equations for the loop's 2 hinges and the slide, as the H4 twin's pin
+            held = f"pin_{lp.name}"
+            pin = bodies[lp.upper_arm].add_body(name=held, **_pose(ends[lp.upper_arm]))
+            pin.add_joint(name=f"slide_{lp.name}", type=mujoco.mjtJoint.mjJNT_SLIDE,
+                          axis=[0, 0, 1], damping=[50.0, 0, 0], armature=1.0)  # fmt: skip
+            pin.mass, pin.ipos, pin.inertia = 1e-3, [0, 0, 0], [1e-6, 1e-6, 1e-6]
+            pin.explicitinertial = True
+            pin.add_site(name=held, size=[0.015, 0, 0])
         eq = spec.add_equality(name=f"closure_{lp.name}", type=mujoco.mjtEq.mjEQ_CONNECT,
-                               objtype=mujoco.mjtObj.mjOBJ_SITE, name1=f"end_{lp.upper_arm}",
+                               objtype=mujoco.mjtObj.mjOBJ_SITE, name1=held,
                                name2=f"end_{lp.lever}")  # fmt: skip
         eq.solref = [0.004, 1.0]
         eq.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]
-        sites.append((f"end_{lp.upper_arm}", f"end_{lp.lever}"))
+        sites.append((held, f"end_{lp.lever}"))
     by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
     actuated = tuple(f"joint_{by_var[v]}" for v in robot.joints)
     for jn in actuated:
@@ -167,7 +183,8 @@ def build_double_loop_twin(
     model = spec.compile()
     plane = ends[s.root][:3, :2].T.copy()
     return DoubleLoopTwin(robot, e, s, spec, model, tool, actuated, passive, tuple(sites),
-                          tuple(f"joint_{n}" for n in springs), plane)  # fmt: skip
+                          tuple(f"joint_{n}" for n in springs), plane,
+                          tuple(f"slide_{lp.name}" for lp in s.loops if slides))  # fmt: skip
 
 
 def closed_poses(
@@ -190,6 +207,8 @@ def closed_poses(
     qa = [int(m.jnt_qposadr[m.joint(j).id]) for j in twin.actuated]
     qp = [int(m.jnt_qposadr[m.joint(j).id]) for j in twin.passive]
     dp = [int(m.jnt_dofadr[m.joint(j).id]) for j in twin.passive]
+    qs = [int(m.jnt_qposadr[m.joint(j).id]) for j in twin.slides]
+    ds = [int(m.jnt_dofadr[m.joint(j).id]) for j in twin.slides]
     theta = [twin.structure.by_name[j.removeprefix("joint_")].link.theta for j in twin.passive]
     site_ids = [(m.site(a).id, m.site(b).id) for a, b in twin.sites]
     probe = m.site("probe_site").id
@@ -214,9 +233,9 @@ def closed_poses(
             for a, b in site_ids:
                 mujoco.mj_jacSite(m, d, jp, None, b)
                 mujoco.mj_jacSite(m, d, jq, None, a)
-                rows.append((jp - jq)[:, dp])
+                rows.append((jp - jq)[:, dp + ds])
             step = np.linalg.lstsq(np.vstack(rows), -r, rcond=None)[0]
-            d.qpos[qp] += step
+            d.qpos[qp + qs] += step
         if worst[i] >= tol:
             raise TestbedError(f"pose {i}: the twin's loops do not close ({worst[i]:.3g} m)")
         qpos[i] = d.qpos
@@ -238,19 +257,20 @@ def static_poses(
     """The probe poses (N, 4, 4) [m] of the twin in static equilibrium at controller joints q
     (N, n) under the twin's gravity, and the deflections (N, 2) [rad] of its springs from
     their commands. Axes 1 and 4 are held; the springs and the passive hinges are free; the
-    loops are rigid constraints in the arm plane (2 rows per loop: a planar loop's third
-    connect row is redundant). A KKT Newton with MuJoCo's kinematics and gravity forces
-    (`mj_rne`), the stiffness as the Hessian (the gravity's own stiffness left out: linear
-    convergence at its ratio to the springs', about 1e-3); TestbedError when a pose does not
-    converge. qpos_out: a list that receives the MuJoCo joint values (N, nq) at equilibrium
-    (for a recording's robot); info: a dict to receive each pose's `qpos` (N, nq), Newton
-    `iterations` (N,), in-plane `closure` residual (N,) [m] and `force` residual (N,) [Nm]."""
+    loops are rigid constraints (in the arm plane, 2 rows per loop, whose third connect row is
+    redundant; with the pins' slides, 3 rows and the slides free). A KKT Newton with MuJoCo's
+    kinematics and gravity forces (`mj_rne`), the stiffness as the Hessian (the gravity's own
+    stiffness left out: linear convergence at its ratio to the springs', about 1e-3);
+    TestbedError when a pose does not converge. qpos_out: a list that receives the MuJoCo
+    joint values (N, nq) at equilibrium (for a recording's robot); info: a dict to receive
+    each pose's `qpos` (N, nq), Newton `iterations` (N,), `closure` residual (N,) [m] and
+    `force` residual (N,) [Nm]."""
     m = twin.model
     d = mujoco.MjData(m)
     q = np.atleast_2d(np.asarray(q, float))
     v = joint_values(twin.robot, q)
     nominal = evaluate_double_loop(twin.structure, q).passive
-    free = twin.springs + twin.passive
+    free = twin.springs + twin.passive + twin.slides
     fq = [int(m.jnt_qposadr[m.joint(j).id]) for j in free]
     fd = [int(m.jnt_dofadr[m.joint(j).id]) for j in free]
     qa = [int(m.jnt_qposadr[m.joint(j).id]) for j in twin.actuated]
@@ -258,9 +278,10 @@ def static_poses(
     K = np.array([float(m.jnt_stiffness[m.joint(j).id]) for j in free])
     theta = [twin.structure.by_name[j.removeprefix("joint_")].link.theta for j in twin.passive]
     site_ids = [(m.site(a).id, m.site(b).id) for a, b in twin.sites]
-    body1 = m.body(f"link_{twin.structure.root}").id
     probe = m.site("probe_site").id
-    nf, nc = len(free), 2 * len(site_ids)
+    planar = not twin.slides
+    body1 = m.body(f"link_{twin.structure.root}").id
+    nf, nc = len(free), (2 if planar else 3) * len(site_ids)
     out = np.empty((q.shape[0], 4, 4))
     deflection = np.empty((q.shape[0], len(twin.springs)))
     jp, jq = np.zeros((3, m.nv)), np.zeros((3, m.nv))
@@ -270,14 +291,17 @@ def static_poses(
     for i in range(q.shape[0]):
         d.qpos[:] = 0.0
         d.qpos[qa] = v[i]
-        d.qpos[fq[len(twin.springs):]] = [nominal[j.removeprefix("joint_")][i] - th
-                                         for j, th in zip(twin.passive, theta)]  # fmt: skip
+        ns = len(twin.springs)
+        d.qpos[fq[ns : ns + len(twin.passive)]] = [
+            nominal[j.removeprefix("joint_")][i] - th for j, th in zip(twin.passive, theta)
+        ]
         x_cmd = d.qpos[fq].copy()
         lam = np.zeros(nc)
         for its[i] in range(max_iter):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            E = twin.plane @ d.xmat[body1].reshape(3, 3).T  # frame 1's x, y in the world
+            # the loops in frame 1's plane (x, y in the world); with slides, all 3 rows
+            E = twin.plane @ d.xmat[body1].reshape(3, 3).T if planar else np.eye(3)
             r = np.concatenate([E @ (d.site_xpos[b] - d.site_xpos[a]) for a, b in site_ids])
             rows = []
             for a, b in site_ids:

@@ -3,15 +3,19 @@
 The twin is `testbed.double_loop_model.build_double_loop_twin` of the calibrated description
 (`calib.use.export.calibrated_robot`, the identified deviations folded into the link values),
 gravity off: a body `link_<L>` per link of the description's tree with its hinge `joint_<L>`
-(actuated and passive links), and every loop closed by a `connect` equality between the sites
-`end_<upper arm>` and `end_<lever>`, as the testbed's twin closes them. Site `probe` is the
-calibration's probe frame, site `tracker` the measurement frame (world = the robot's base).
+(actuated and passive links), and every loop closed by a `connect` equality between the site
+`pin_<loop>` (a pin at the end of its upper arm, sliding along the hinges' axis) and the site
+`end_<lever>`, as the testbed's twin closes them. Site `probe` is the calibration's probe
+frame, site `tracker` the measurement frame (world = the robot's base).
 
-What a hinged loop cannot carry: a loop is planar (its hinges parallel), so the identified
-out-of-plane deviations (d, alpha, beta) of a loop's links are left out of the twin (the
-double-loop model's planar closure ignores them off the flange's path, and a tilted path link
-would over-constrain the loop's equality); `double_loop_difference` measures what that costs
-at the probe and the header states it.
+The identified tilts of the flange path's loop links (d, alpha, beta of the crank, coupler,
+forearm and wrist plate) are in the twin: the pin's slide takes the loop's third equation, so
+tilted hinges do not over-constrain it (as the Smart H4 twin's pin). The twin then closes each
+loop spatially where the double-loop model closes it in the plane: they differ at second order
+in the tilts (57 nm at 0.1 mrad, 10 um at 1 mrad of every tilt). The loops' links off the path
+have no out-of-plane parameter in the model (its planar closure ignores them); were one given,
+it is left out (`planar_loops`), and `double_loop_difference` measures what the twin's probe
+differs by, which the header states.
 
 The compliance and gravity forms (G1-G3, G1-G4: deflections of the drive loop's upper arm and
 crank, gains times the cosine and sine of each one's own angle) become springs and masses
@@ -57,9 +61,10 @@ WEIGHTLESS_KG = 1e-6  # a link or the probe in a deflection twin (MuJoCo needs a
 
 
 def planar_loops(robot: Robot, nominal: Robot) -> tuple[Robot, list[str]]:
-    """The calibrated description `robot` with its loop links' out-of-plane values (d, alpha,
-    beta) at those of the `nominal` one, and what was left out ("alpha_3p = 0.0123 deg"...)."""
-    loop = set(loop_links(robot))
+    """The calibrated description `robot` with the out-of-plane values (d, alpha, beta) of its
+    loop links off the flange's path at those of the `nominal` one (the model's planar
+    closure ignores them), and what was left out ("alpha_r1 = 0.0123 deg"...)."""
+    loop = set(loop_links(robot)) - set(robot.chain)  # the path's tilts: the pins' slides
     left: list[str] = []
     links = []
     for lk in robot.links:
@@ -96,9 +101,10 @@ def double_loop_twin(cal: Calibration) -> tuple[DoubleLoopTwin, np.ndarray, list
         )
     robot, left = planar_loops(robot, cal.model.robot)
     if not terms:
-        return build_double_loop_twin(robot, {}, gravity=False, tool_T=cal.tool_T), base, left
+        twin = build_double_loop_twin(robot, {}, gravity=False, tool_T=cal.tool_T, slides=True)
+        return twin, base, left
     twin = build_double_loop_twin(
-        robot, offsets, gravity=True, tool_T=cal.tool_T, payload_kg=WEIGHTLESS_KG
+        robot, offsets, gravity=True, tool_T=cal.tool_T, payload_kg=WEIGHTLESS_KG, slides=True
     )
     return deflection_masses(twin, s.compliance, gains), base, left
 
@@ -130,7 +136,7 @@ def deflection_masses(
         zip(twin.actuated, joint_values(twin.robot, np.array([twin.robot.home]))[0], strict=True)
     )
     for body in spec.bodies:
-        if body.name.startswith("link_") or body.name == "probe":
+        if body.name.startswith(("link_", "pin_")) or body.name == "probe":
             body.mass = WEIGHTLESS_KG
     for link in dict.fromkeys(t.link for t in terms):
         joint = f"joint_{link}"
@@ -169,29 +175,13 @@ def deflection_masses(
     return replace(twin, model=spec.compile())
 
 
-def in_plane(cal: Calibration) -> Calibration:
-    """The calibration with its loop links' out-of-plane deviations (d, alpha, beta) at zero:
-    what the twin's hinged loops can hold (`planar_loops`)."""
-    loop = set(loop_links(cal.model.robot))
-    flat = [
-        n.rpartition("_")[0] in OUT_OF_PLANE and n.rpartition("_")[2] in loop
-        for n in cal.model.parameters
-    ]
-    return replace(cal, x=np.where(flat, 0.0, cal.x))
-
-
 def double_loop_difference(
-    cal: Calibration,
-    twin: DoubleLoopTwin,
-    base: np.ndarray,
-    n: int = DIFFERENCE_POSES,
-    also: Calibration | None = None,
-) -> tuple[float, float, float]:
+    cal: Calibration, twin: DoubleLoopTwin, base: np.ndarray, n: int = DIFFERENCE_POSES
+) -> tuple[float, float]:
     """Largest position [m] and orientation [rad] difference between the twin's probe (its
     loops closed by MuJoCo's kinematics; with gravity, its static equilibrium, springs about
     the commands: `static_poses`) and the calibration's prediction, in the measurement frame,
-    at n random configurations; and the largest position difference from `also`'s prediction
-    (the same twin's probe; nan without it)."""
+    at n random configurations."""
     from calib.robot.sampling import random_configurations
     from calib.robot.transforms import rotvec_from_matrix
 
@@ -202,10 +192,7 @@ def double_loop_difference(
     pos = float(np.abs(got[:, :3, 3] - want[:, :3, 3]).max())
     R = np.einsum("nji,njk->nik", got[:, :3, :3], want[:, :3, :3])
     rot = float(np.linalg.norm(rotvec_from_matrix(R), axis=-1).max())
-    other = (
-        math.nan if also is None else float(np.abs(got[:, :3, 3] - also.predict(q)[:, :3, 3]).max())
-    )
-    return pos, rot, other
+    return pos, rot
 
 
 def _weighs(twin: DoubleLoopTwin) -> bool:
@@ -280,7 +267,7 @@ def double_loop_mjcf_parts(
     )
     spec.compile()
     weighs = _weighs(twin)
-    pos, rot, own = double_loop_difference(cal, twin, base, also=in_plane(cal) if weighs else None)
+    pos, rot = double_loop_difference(cal, twin, base)
     robot = twin.robot
     loops = "; ".join(
         f"{lp.name}: {lp.upper_arm}, {lp.crank}, {lp.coupler}, {lp.lever}"
@@ -294,10 +281,12 @@ def double_loop_mjcf_parts(
         _wrap(_physics_note(twin)),
         _wrap(
             "Loops (upper arm, crank, coupler, lever), each closed by the connect equality "
-            f"closure_<loop> of site end_<upper arm> on end_<lever>: {loops}. The equalities "
-            "are soft (solref); for the kinematics close them exactly (Newton on the passive "
-            "hinges, as testbed.double_loop_model.closed_poses does) or let the model come to "
-            "rest. Joint map, hinge values from the controller's joints "
+            f"closure_<loop> of site pin_<loop> (on the upper arm's end, sliding along the "
+            f"hinges' axis: slide_<loop>) on end_<lever>: {loops}. The loops close spatially "
+            "(the calibration's closure is planar: second order in the path's tilts). The "
+            "equalities are soft (solref); for the kinematics close them exactly (Newton on the "
+            "passive hinges and slides, as testbed.double_loop_model.closed_poses does) or let "
+            "the model come to rest. Joint map, hinge values from the controller's joints "
             f"({', '.join(robot.joints)}) [rad]:"
         ),
         *_joint_map(robot),
@@ -307,11 +296,10 @@ def double_loop_mjcf_parts(
         ),
     ]
     if left:
-        header.append(_wrap("Left out (a hinged loop is planar): " + ", ".join(left) + "."))
+        header.append(_wrap("Left out (off the flange's path): " + ", ".join(left) + "."))
     size = deflection_size(cal) if weighs else 0.0
     statics = (
-        (" Against the prediction without the tilts left out, the" if left else " The")
-        + f" twin's static equilibrium misses by {own / size:.2%} of the {size * 1e3:.3g} mm "
+        f" The twin's static equilibrium misses by {pos / size:.2%} of the {size * 1e3:.3g} mm "
         "the model's deflection terms move the probe by."
         if size > 0
         else ""

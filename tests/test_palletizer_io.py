@@ -39,6 +39,7 @@ ERRORS = {
 TOOL_MM = "100,0,150"  # default_tool_T's translation: the adapter's drawing
 TOOL_QUAT = ",".join(repr(float(v)) for v in quat_from_matrix(default_tool_T()[:3, :3]))
 EXACT = ["--prior", "none", "--no-robust"]
+TILT_ORDER_2 = 1e-5  # [m]: the spatial twin against the planar model, second order in the tilts
 
 
 @pytest.fixture(scope="module")
@@ -251,7 +252,8 @@ def _closed_probe(m: mujoco.MjModel, robot, q: np.ndarray, start: dict[str, np.n
         d.qpos[act] = C @ qi + o
         for j, a in zip(free, qadr, strict=True):
             name = m.joint(j).name.removeprefix("joint_")
-            d.qpos[a] = start[name][i] - robot.link(name).theta
+            slide = int(m.jnt_type[j]) == mujoco.mjtJoint.mjJNT_SLIDE  # a loop's pin: from 0
+            d.qpos[a] = 0.0 if slide else start[name][i] - robot.link(name).theta
         for _ in range(30):
             mujoco.mj_kinematics(m, d)
             r = np.concatenate([d.site_xpos[b] - d.site_xpos[a] for a, b in eqs])
@@ -279,8 +281,11 @@ def _closed_probe(m: mujoco.MjModel, robot, q: np.ndarray, start: dict[str, np.n
 def test_mjcf_twin_closes_every_loop_as_calib_does(robot, tmp_path):
     """The exported twin has one connect equality per loop (three) and, its loops closed by
     MuJoCo's kinematics, puts the probe where the calibration predicts it, to 1e-9 m and
-    1e-9 rad at 30 configurations; scene.xml loads beside it. Loop tilts a hinge cannot carry
-    are left out and named, with the difference they make."""
+    1e-9 rad at 30 configurations; scene.xml loads beside it. With the path's loop links
+    tilted (up to 1 mrad each) the twin carries the tilts (each loop's pin slides along its
+    hinges' axis) and closes the loops spatially where the model closes them in the plane:
+    1.9 um apart, second order in the tilts (bound 10 um; leaving the tilts out, as the twin
+    did before the slides, is 0.1-1 mm)."""
     params = _calibration(robot, tmp_path, "parallelogram", tilts=False)
     out = tmp_path / "twin" / "pallet.xml"
     out.parent.mkdir()
@@ -298,9 +303,16 @@ def test_mjcf_twin_closes_every_loop_as_calib_does(robot, tmp_path):
     tilted = _calibration(robot, tmp_path, "parallelogram", tilts=True)
     assert main(["export", str(tilted), "--format", "mjcf", "--out", str(out)]) == 0
     head = " ".join(out.read_text().split("-->")[0].split())  # the header, unwrapped
-    assert "Left out (a hinged loop is planar): alpha_2p = " in head
-    diff = float(head.split("differs from the calibration's prediction by at most ")[1].split()[0])
-    assert 1e-4 < diff < 5.0  # mm: reported, not hidden
+    assert "Left out" not in head  # the path's tilts are in the twin (the pins' slides)
+    cal = load_calibration(str(tilted))
+    got = _closed_probe(mujoco.MjModel.from_xml_path(str(out)), robot, q, start)
+    want = cal.predict(q)
+    diff = float(np.abs(got[:, :3, 3] - want[:, :3, 3]).max())
+    assert diff < TILT_ORDER_2, diff  # the spatial closure against the planar one
+    stated = float(
+        head.split("differs from the calibration's prediction by at most ")[1].split()[0]
+    )
+    assert stated < 1e3 * TILT_ORDER_2
 
 
 def _rest_probe(m: mujoco.MjModel, robot, q: np.ndarray, start: dict[str, np.ndarray]):
@@ -318,7 +330,7 @@ def _rest_probe(m: mujoco.MjModel, robot, q: np.ndarray, start: dict[str, np.nda
         mujoco.mj_resetData(m, d)
         for j in range(m.njnt):
             name = m.joint(j).name.removeprefix("joint_")
-            if j not in act:
+            if j not in act and int(m.jnt_type[j]) != mujoco.mjtJoint.mjJNT_SLIDE:
                 d.qpos[m.jnt_qposadr[j]] = start[name][i] - robot.link(name).theta
         for j, h in zip(act, C @ qi + o, strict=True):
             d.qpos[m.jnt_qposadr[j]] = h
@@ -353,8 +365,7 @@ def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_
     here: bound 0.64-0.68 um, measured 0.18-0.19 um). Catches the mass on the wrong side or
     at the wrong phase (a sine's sign, the link's nominal theta left out), the gains' offsets
     (theta_2, theta_2p) dropped, a link's weight left in, an armature too light for MuJoCo's
-    explicit spring (it diverges). With loop tilts (which the twin leaves out) the header's
-    share of the deflection is still the statics' own (against the prediction without them)."""
+    explicit spring (it diverges)."""
     params = _calibration(robot, tmp_path, model, tilts=False)
     out = tmp_path / "twin.xml"
     assert main(["export", str(params), "--format", "mjcf", "--out", str(out)]) == 0
@@ -385,12 +396,6 @@ def test_mjcf_deflection_twin_comes_to_rest_where_the_model_predicts(robot, tmp_
         head.split("differs from the calibration's prediction by at most ")[1].split()[0]
     )
     assert stated < 1e3 * 2 * gain * size  # mm: the header's own statics agree
-    if model == "parallelogram+compliance":  # with loop tilts the twin leaves out (0.1-1 mm)
-        tilted = _calibration(robot, tmp_path, model, tilts=True)
-        assert main(["export", str(tilted), "--format", "mjcf", "--out", str(out)]) == 0
-        head = " ".join(out.read_text().split("-->")[0].split())
-        share = head.split("without the tilts left out, the twin's static equilibrium misses by ")
-        assert float(share[1].split("%")[0]) < 100 * 2 * gain  # the statics' share alone
 
 
 def test_urdf_refused_for_the_loops_and_written_for_the_serial_chain(robot, tmp_path, capsys):
