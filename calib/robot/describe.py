@@ -1,10 +1,12 @@
 """A robot description derived from a URDF (`h4 describe`), and a description checked against one.
 
-Reading (`read_urdf`): the stdlib XML parser; joints with their origin (xyz, fixed-axis rpy),
-axis, type and limits. `serial_chain` walks from the base link (the root, or `--base`) to the
-tip link (the only leaf, or `--tip`), folding fixed joints into the origins; it refuses a
-prismatic or other non-revolute joint, a revolute joint without an `<axis>`, a branch without a
-tip, a loop (a link that is the child of two joints), and a chain of other than 6 or 7 joints.
+Reading (`read_urdf`): the stdlib XML parser; joints with their origin (xyz, fixed-axis rpy;
+an rpy angle within `RIGHT_ANGLE_SNAP_RAD` of a multiple of 90 deg is read as that multiple, a
+truncated pi), axis, type and limits. `serial_chain` walks from the base link (the root, or
+`--base`) to the tip link (the only leaf, or `--tip`), folding fixed joints into the origins; it
+refuses a prismatic or other non-revolute joint, a revolute joint without an `<axis>`, a branch
+without a tip, a loop (a link that is the child of two joints), and a chain of other than 6 or
+7 joints.
 
 Derivation (`derive_links`), all at the URDF's zero joints, in the base link's frame: each
 revolute joint is a line (its origin, its signed axis). Frame k-1 (z along joint k's axis, the
@@ -40,6 +42,9 @@ from calib.robot.description import Robot
 
 PARALLEL_DEG = 1.0  # consecutive axes closer than this to parallel get Hayati's beta
 TOLERANCE_M = 1e-9  # `h4 describe --check`: 1e-6 mm
+# An <origin rpy> angle this close to a multiple of 90 deg is that multiple: URDFs write pi to 4-9
+# digits (ROS-I motoman's `rpy="3.1415926 -1.570796 0"`), else a 30 nm link and a spare offset.
+RIGHT_ANGLE_SNAP_RAD = 1e-5
 README_SECTION = "docs/own-robot.md"
 
 
@@ -121,6 +126,12 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
     )
 
 
+def _right_angle(v: float) -> float:
+    """v [rad], or the multiple of pi/2 within RIGHT_ANGLE_SNAP_RAD of it (a truncated pi)."""
+    k = round(v / (math.pi / 2))
+    return k * math.pi / 2 if abs(v - k * math.pi / 2) < RIGHT_ANGLE_SNAP_RAD else v
+
+
 def _numbers(text: str | None, n: int, path: str, where: str) -> list[float]:
     if text is None:
         return [0.0] * n
@@ -150,7 +161,8 @@ def _joint(el: ET.Element, path: str) -> UrdfJoint:
     origin = el.find("origin")
     if origin is not None:
         T[:3, 3] = _numbers(origin.get("xyz"), 3, path, f"{where} <origin xyz>")
-        T[:3, :3] = _rpy(*_numbers(origin.get("rpy"), 3, path, f"{where} <origin rpy>"))
+        rpy = _numbers(origin.get("rpy"), 3, path, f"{where} <origin rpy>")
+        T[:3, :3] = _rpy(*[_right_angle(v) for v in rpy])
     axis = None
     ax = el.find("axis")
     if ax is not None:
@@ -171,6 +183,12 @@ def _joint(el: ET.Element, path: str) -> UrdfJoint:
             )
         limits = (lo, hi)
     return UrdfJoint(name, kind, str(parent.get("link")), str(child.get("link")), T, axis, limits)
+
+
+def _end_links(urdf: Urdf, link: str) -> list[str]:
+    """The links below `link` that no joint continues (depth first; cycles refused before)."""
+    below = [j.child for j in urdf.joints if j.parent == link]
+    return [end for child in below for end in _end_links(urdf, child)] if below else [link]
 
 
 def read_urdf(path: str | Path) -> Urdf:
@@ -230,9 +248,9 @@ def serial_chain(urdf: Urdf, base: str | None = None, tip: str | None = None) ->
                 break
             if len(children) > 1:
                 names = ", ".join(j.child for j in children)
-                raise UrdfError(
-                    f"{p}: link {tip!r} branches ({names}): give --tip LINK", path=p, element=tip
-                )
+                ends = f"the links that end a branch: {', '.join(_end_links(urdf, tip))}"
+                why = f"give --tip LINK, the chain's last link ({ends}; in ROS-I's URDFs, tool0)"
+                raise UrdfError(f"{p}: link {tip!r} branches ({names}): {why}", path=p, element=tip)
             tip = children[0].child
     path_joints: list[UrdfJoint] = []
     link = tip
