@@ -125,6 +125,8 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
     commanded = {
         cl.name: _commanded(cl, q) for cl in structure.all_links() if cl.source != "passive"
     }
+    if getattr(structure, "evaluate_own", None) is not None:  # a palletizer's double loop:
+        return JointTerms(q, commanded, _compliance_factors(structure, q))  # its own evaluation
     rows = _turned_rows(structure)
     th = np.array([commanded[structure._link_names[i]] for i in rows]).reshape(len(rows), -1)
     trig = (rows, np.cos(th), np.sin(th))
