@@ -2942,6 +2942,44 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_review3.py", "tests/test_chunked_evaluate.py"),
     ),
     Mutation(
+        "iso9283-cube-live-candidates-misindexed",
+        "the ISO cube's side-by-side bisections give a dropped candidate's answer to another "
+        "(the live candidates taken as the first ones): a smaller cube, or one off centre",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "        k = np.flatnonzero(live)\n",
+                "        k = np.arange(int(live.sum()))\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cube-bisection-bounds-swapped",
+        "the ISO cube's bisection moves the upper bound where the cube is reachable",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "        lo[k[ok]] = mid[ok]\n        hi[k[~ok]] = mid[~ok]\n",
+                "        lo[k[~ok]] = mid[~ok]\n        hi[k[ok]] = mid[ok]\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cubes-rows-mixed",
+        "the ISO cube's reachability of several cubes in one compensate reads the rows the "
+        "wrong way: each answer mixes the cubes' points",
+        (
+            Edit(
+                "testbed/experiments/iso9283.py",
+                "    return np.asarray(comp.ok.reshape(len(edges), n).all(axis=1))\n",
+                "    return np.asarray(comp.ok.reshape(n, len(edges)).all(axis=0))\n",
+            ),
+        ),
+        ("tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
         "iso9283-moved-joints-unchecked",
         "h4 iso9283 takes the command pose of a pose's first cycle while other cycles were "
         "commanded to other joints",
@@ -3806,6 +3844,55 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_first_hour.py::test_a_row_of_decimal_commas_says_so",),
+    ),
+    Mutation(
+        "joint-terms-chain-trig-for-double-loop",
+        "h4 calibrate of a palletizer fails: the chain's cached cosines asked of a double loop",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "    if isinstance(structure, Structure):  # a double loop's",
+                "    if True:  # a double loop's",
+            ),
+        ),
+        ("tests/test_docs.py", "-k", "palletizers"),
+    ),
+    # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
+    Mutation(
+        "compensate-frame-base-inverted",
+        "a base-frame target moved by the inverse of base_T (base from tracker)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "else cal.base_T @ T\n",
+                "else np.linalg.inv(cal.base_T) @ T\n",
+            ),
+        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
+    ),
+    Mutation(
+        "compensate-frame-base-orientation-not-rotated",
+        "a base-frame target's position moved by base_T but its orientation left as given",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "else cal.base_T @ T\n",
+                "else np.concatenate([T[:, :, :3], (cal.base_T @ T)[:, :, 3:]], axis=2)\n",
+            ),
+        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
+    ),
+    Mutation(
+        "compensate-frame-flag-ignored",
+        "h4 compensate --frame base reads the targets as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                "targets_in_tracker(cal, targets.poses, args.frame)",
+                'targets_in_tracker(cal, targets.poses, "tracker")',
+            ),
+        ),
+        ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
     ),
 )
 
