@@ -2364,8 +2364,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/double_loop_model.py",
-                "    for lp in s.loops:\n        eq = spec.add_equality(",
-                "    for lp in s.loops[:-1]:\n        eq = spec.add_equality(",
+                "    for lp in s.loops:\n        held = ",
+                "    for lp in s.loops[:-1]:\n        held = ",
             ),
         ),
         ("tests/test_palletizer.py", "-k", "twin_probe"),
@@ -4296,6 +4296,164 @@ MUTATIONS: tuple[Mutation, ...] = (
             "-k",
             "table",
         ),
+    ),
+    Mutation(
+        "pallet-deflection-mass-no-phase",
+        "the palletizer's deflection twin places each point mass as if the deflected link's "
+        "angle were its hinge value (the link's nominal theta left out of the phase)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "    return t.offset - robot.drive(lk.variable)[1]",
+                "    return 0.0",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-mass-sine-sign",
+        "the palletizer's deflection twin turns a sine term's moment the wrong way",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "a, b = a + g * math.sin(phi), b + g * math.cos(phi)",
+                "a, b = a + g * math.sin(phi), b - g * math.cos(phi)",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-links-keep-weight",
+        "the palletizer's deflection twin keeps its links' and probe's weight beside the masses",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "            body.mass = WEIGHTLESS_KG\n",
+                "            pass\n",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-offsets-dropped",
+        "the palletizer's deflection twin leaves out the deflected joints' offset deviations",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "        robot, offsets, gravity=True,",
+                "        robot, {}, gravity=True,",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-deflection-no-armature",
+        "the palletizer's deflection twin keeps the spring hinges' armature of 1 (MuJoCo's "
+        "explicit spring then diverges where the deflection mass is light)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "js.armature = k * (SPRING_STEPS * m0.opt.timestep / (2 * math.pi)) ** 2",
+                "js.armature = 1.0",
+            ),
+        ),
+        (IO, "-k", "deflection_twin"),
+    ),
+    Mutation(
+        "pallet-payload-force-sign",
+        "a palletizer's payload change deflects its joints upward (the generalized force's sign)",
+        (
+            Edit(
+                "calib/use/payload.py",
+                "        force -= sign * p.mass_kg",
+                "        force += sign * p.mass_kg",
+            ),
+        ),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-height-axis",
+        "a palletizer's payload force is taken along the base's y instead of its vertical",
+        (Edit("calib/use/payload.py", "J.jacobian[:, 5, :]", "J.jacobian[:, 4, :]"),),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-calibration-kept",
+        "a palletizer's payload change adds the new payload without taking off the one it was "
+        "calibrated with",
+        (
+            Edit(
+                "calib/use/payload.py",
+                "for p, sign in ((payload, 1.0), (calibrated_with, -1.0)):",
+                "for p, sign in ((payload, 1.0),):",
+            ),
+        ),
+        ("tests/test_palletizer_compensation.py", "-k", "payload"),
+    ),
+    Mutation(
+        "pallet-payload-case-light-twin",
+        "the compensation experiment's payload case commands a [[loops]] twin without the tool",
+        (
+            Edit(
+                "testbed/experiments/compensation.py",
+                "tool_T=camp.tool_T, payload_kg=PAYLOAD_TOOL_KG)",
+                "tool_T=camp.tool_T)",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "payload_case"),
+    ),
+    Mutation(
+        "pallet-payload-case-no-errors",
+        "the compensation experiment's payload case builds the heavy [[loops]] twin without "
+        "the campaign's errors",
+        (
+            Edit(
+                "testbed/experiments/compensation.py",
+                "heavy = build_double_loop_twin(camp.robot, camp.errors,",
+                "heavy = build_double_loop_twin(camp.robot, {},",
+            ),
+        ),
+        ("tests/test_palletizer_experiments.py", "-k", "payload_case"),
+    ),
+    Mutation(
+        "pallet-committed-twin-springref-zero",
+        "the committed palletizer twin's springs turn about 0 instead of the home command (the "
+        "file's arm swings away from home in MuJoCo)",
+        (
+            Edit(
+                "testbed/double_loop_model.py",
+                "        spec.joint(j).springref = float(qpos[m.jnt_qposadr[m.joint(j).id]])",
+                "        spec.joint(j).springref = 0.0",
+            ),
+        ),
+        (IO, "-k", "committed"),
+        after=((PY, "-m", "testbed.model", "abb_irb460"),),
+    ),
+    Mutation(
+        "pallet-export-drops-path-tilts",
+        "the palletizer's MJCF twin leaves out the flange path's loop tilts again (as before the "
+        "pins' slides: 0.1-1 mm at the probe)",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "    loop = set(loop_links(robot)) - set(robot.chain)",
+                "    loop = set(loop_links(robot))",
+            ),
+        ),
+        (IO, "-k", "closes_every_loop"),
+    ),
+    Mutation(
+        "pallet-export-no-slides",
+        "the palletizer's rigid MJCF twin closes its loops on hinges alone, over-constrained by "
+        "the path's tilts",
+        (
+            Edit(
+                "testbed/export_double_loop.py",
+                "gravity=False, tool_T=cal.tool_T, slides=True)",
+                "gravity=False, tool_T=cal.tool_T, slides=False)",
+            ),
+        ),
+        (IO, "-k", "closes_every_loop"),
     ),
     Mutation(
         "kept-jacobian-of-the-first-chunk",
