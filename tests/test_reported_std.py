@@ -103,7 +103,10 @@ def test_std_does_not_depend_on_the_stated_sigmas(robot):
     R = matrix_from_rotvec(rng.normal(scale=math.radians(0.01), size=(40, 3))) @ true[:, :3, :3]
     a = identify(model, q, P, R, sigma_pos=0.05e-3, sigma_rot=math.radians(0.01))
     b = identify(model, q, P, R, sigma_pos=0.5e-3, sigma_rot=math.radians(0.1))
-    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+    # the two fits stop at their own convergence test, rounding apart: 4e-13 before the
+    # chain's cosines were turned by the theta errors (issue 29), 1.1e-12 after (d_3, whose
+    # std is 1.9e-4: 6e-9 of it); a weighting of another ratio moves x by far more
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-11)
     for name in model.parameters:
         assert b.std[name] == pytest.approx(a.std[name], rel=1e-6), name
     assert b.variance_factor == pytest.approx(a.variance_factor / 100, rel=1e-6)
