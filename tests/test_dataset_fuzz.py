@@ -31,7 +31,9 @@ class Invalid(Exception):
 
 
 def _num(cell: str) -> float:
-    s = cell.strip()
+    # float() strips ASCII whitespace only; str.strip() would strip the control characters
+    # \x1c-\x1f too, which are no number's padding (a byte spliced into a file)
+    s = cell.strip(" \t\n\r\x0b\x0c")
     allowed = set("0123456789+-.eE")
     if not s or not set(s) <= allowed:
         raise Invalid(cell)
