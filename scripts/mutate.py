@@ -4668,6 +4668,34 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_compensation.py::test_h4_compensate_frame_base_is_base_T_times_the_target",),
     ),
+    Mutation(
+        "palletizer-must-show-floor-of-another-model",
+        "table4 on a palletizer reports its gravity form against the rigid double loop's floor",
+        (
+            Edit(
+                "testbed/experiments/palletizer.py",
+                '        "gravity_form_over_floor": vt[g] / floor[g],\n',
+                '        "gravity_form_over_floor": vt[g] / floor["parallelogram"],\n',
+            ),
+        ),
+        (
+            "tests/test_palletizer_experiments.py::test_table4_on_the_palletizer_meets_the_issues_must_show",
+        ),
+    ),
+    Mutation(
+        "double-loop-compliance-gain-not-applied",
+        "a palletizer's compliance form fits gains that move none of its joints",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "            self.theta[t.link] = self.theta[t.link] + e.get(t.gain, 0.0) * f\n",
+                "            self.theta[t.link] = self.theta[t.link] + 0.0 * f\n",
+            ),
+        ),
+        (
+            "tests/test_palletizer_experiments.py::test_table4_on_the_palletizer_meets_the_issues_must_show",
+        ),
+    ),
 )
 
 

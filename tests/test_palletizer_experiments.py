@@ -121,3 +121,30 @@ def test_the_payload_case_commands_the_same_twin_carrying_the_tool(robot, campai
     light = np.linalg.inv(campaign.base_T) @ campaign.reach(q)[0]
     drop = light[:, 2, 3] - (np.linalg.inv(campaign.base_T) @ got)[:, 2, 3]
     assert (drop > 5e-5).all() and (drop < 2e-3).all(), drop
+
+
+def test_table4_on_the_palletizer_meets_the_issues_must_show(tmp_path):
+    """Issue 28's must-show, from `h4 run table4 --robot abb_irb460` (seed 0): the double
+    loop's held-out true error at least 3x below the serial chain's, and its gravity form
+    within 1.2x of its noise-only floor. The ratios are taken here from the run's held-out
+    true errors (the twin's poses against each fit's prediction), not from the run's own
+    summary, which must agree with them. Catches a double-loop model that no longer follows
+    the loops' length errors (it falls to the serial chain's millimetre), a gravity form
+    whose basis or gains are lost (it stays at Model 2's 0.2 mm), and a summary that reports
+    other numbers than it measured."""
+    import json
+
+    from testbed.experiments.runner import run_experiment
+
+    out = run_experiment("table4", seed=0, out=tmp_path / "run", robot=NAME)
+    res = json.loads((out / "results.json").read_text())
+    mean = {m: v["position_mm"]["mean"] for m, v in res["validation_true"].items()}
+    floor = {m: v["position_mm"]["mean"] for m, v in res["noise_floor"].items()}
+    assert mean["serial"] / mean["parallelogram"] >= 3.0, mean
+    assert mean["parallelogram+gravity"] <= 1.2 * floor["parallelogram+gravity"], (mean, floor)
+    assert mean["parallelogram"] > 2 * mean["parallelogram+compliance"], mean  # deflections seen
+    shows = res["must_show"]
+    assert shows["serial_over_double_loop"] == pytest.approx(mean["serial"] / mean["parallelogram"])
+    assert shows["gravity_form_over_floor"] == pytest.approx(
+        mean["parallelogram+gravity"] / floor["parallelogram+gravity"]
+    )
