@@ -4696,6 +4696,16 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_palletizer_experiments.py::test_table4_on_the_palletizer_meets_the_issues_must_show",
         ),
     ),
+    Mutation(
+        "tool-link-name-unchecked",
+        "a description with a link named 7 loads, its parameters shared with the tool frame's",
+        (
+            Edit(
+                "calib/robot/description_checks.py", "    if name not in names:\n", "    if True:\n"
+            ),
+        ),
+        ("tests/test_review4.py", "-k", "tool_frame"),
+    ),
 )
 
 

@@ -520,3 +520,22 @@ def test_targets_table_states_a_probes_rotation_in_the_probe_frame():
     cells = [c.strip() for c in line.strip("|").split("|")]
     assert cells == ["P2", "100.0000, 0.0000, -20.0000", "0.0100, 0.0200, 0.0000",
                      "0.00000, 0.00000, 30.00000", "0.00100, 0.00200, 0.00300"]  # fmt: skip
+
+
+def test_description_refuses_a_link_named_as_its_tool_frame(tmp_path):
+    """The virtual tool frame after link 6 is link `7` (the paper's frame 7): a description
+    whose lever is named `7` loaded with two links of that name, their parameters (`a_7`,
+    ...) one and the same. Catches the tool frame's name given without the check, and a
+    check against other names than the description's links."""
+    text = (ROBOTS_DIR / "smart_h4.toml").read_text()
+    assert load_robot(ROBOTS_DIR / "smart_h4.toml").tool_link.name == "7"
+    path = tmp_path / "lever7.toml"
+    path.write_text(text.replace('"4p"', '"7"'))
+    with pytest.raises(DescriptionError) as exc:
+        load_robot(path)
+    e = exc.value
+    assert e.table == "tool_frame" and str(path) in str(e) and "'7'" in str(e), str(e)
+    assert "\n" not in str(e)
+    renamed = tmp_path / "lever8.toml"
+    renamed.write_text(text.replace('"4p"', '"8"'))
+    assert load_robot(renamed).tool_link.name == "7"  # another name loads

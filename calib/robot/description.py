@@ -56,6 +56,7 @@ from calib.robot.description_checks import (
     check_invertible,
     link_name,
     robot_name,
+    tool_link_name,
 )
 from calib.robot.loop_checks import Loop, check_loops, loops_to_dict
 
@@ -605,7 +606,7 @@ def _robot_from_dict(data: dict[str, Any], where: str) -> Robot:
         chain=chain,
         parallelogram=para,
         tool_link=Link(
-            name=str(int(chain[-1]) + 1) if chain[-1].isdigit() else "tool",
+            name=tool_link_name(chain[-1], [lk.name for lk in links], tool_where),
             joint="fixed",
             theta=_deg(tool, "theta_deg", tool_where, 0.0),
             d=_deg(tool, "d_m", tool_where, 0.0),

@@ -45,6 +45,19 @@ def link_name(name: str, where: Any) -> str:
     )
 
 
+def tool_link_name(last: str, names: Sequence[str], where: Any) -> str:
+    """The name of the virtual tool frame after the chain's `last` link: the next number
+    after a numbered last link (7 after 6, as the paper's frame 7), else `tool`; a
+    DescriptionError at `where` when a link of the description already has that name (its
+    parameters and the tool frame's would share their names)."""
+    name = str(int(last) + 1) if last.isdigit() else "tool"
+    if name not in names:
+        return name
+    raise where.error(
+        f"a link is named {name!r}, the name of the tool frame after link {last!r}: rename it"
+    )
+
+
 def check_invertible(maps: Sequence[Any], joints: Sequence[str], path: str) -> None:
     """A DescriptionError when the joint map (JointMap's: variable, sign, coupling) is
     singular: no controller values reach some chain angles (the map from controller joints
