@@ -4706,6 +4706,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_review4.py", "-k", "tool_frame"),
     ),
+    Mutation(
+        "joint-terms-factors-reversed",
+        "a fit's compliance factors matched to the wrong gains (evaluate alone is right)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)",
+                "    return JointTerms(q, commanded, _compliance_factors(structure, q)[::-1], "
+                "trig)",
+            ),
+        ),
+        ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
+    ),
 )
 
 

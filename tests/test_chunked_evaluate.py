@@ -32,11 +32,9 @@ DEFAULT_CHUNK: dict[str, dict] = {}  # name -> the default chunk's output, for t
 def _close(got: object, want: object) -> bool:
     """JSON values equal, numbers to 1e-9 relative: the batched chain (issue 29) moved the
     kinematics by an ulp or two since the golden file was written, and --register's fit,
-    converged to its tolerance, ends up elsewhere by 2e-9 mm (the batched chain) to 2.8e-8 mm
-    (the commanded angles' cosines turned by the theta errors): a row's misfit after the
-    registration moves to first order with the registration's last step."""
+    converged to its tolerance, ends up to 2e-9 mm elsewhere."""
     if isinstance(want, float) and isinstance(got, (int, float)):
-        return math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-7)  # mm, deg: 100 pm
+        return math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-8)  # mm, deg: 10 pm
     if isinstance(want, dict) and isinstance(got, dict):
         return got.keys() == want.keys() and all(_close(got[k], want[k]) for k in want)
     if isinstance(want, list) and isinstance(got, list):

@@ -230,7 +230,9 @@ def test_joint_terms_give_the_evaluation_without_them(robot_name, model_name):
     that computes it itself, at errors away from nominal. Catches terms of another order than
     the structure's (compliance factors matched to the wrong gains, a commanded angle under
     another link's name), a gravity basis of other joints, and terms of other joints
-    silently used for these."""
+    silently used for these. The terms' cosines turned by the theta errors (`trig`) equal the
+    cosines of the sums only to rounding: test_scale_fit holds them to 1e-12; here the terms
+    go without them, so the rest must match to the last bit."""
     from calib.robot.description import load_robot
     from calib.robot.kinematics import joint_terms
 
@@ -240,7 +242,7 @@ def test_joint_terms_give_the_evaluation_without_them(robot_name, model_name):
     x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
     base_T, tool_T = tracker_frame(rng), probe_frame(rng)
     plain = model.evaluate(q, x, base_T=base_T, tool_T=tool_T, jacobian=True)
-    terms = joint_terms(model.structure, q)
+    terms = joint_terms(model.structure, q)._replace(trig=None)
     fast = model.evaluate(q, x, base_T=base_T, tool_T=tool_T, jacobian=True, terms=terms)
     assert np.array_equal(plain.poses, fast.poses)
     assert plain.jacobian is not None and np.array_equal(plain.jacobian, fast.jacobian)

@@ -255,9 +255,7 @@ def evaluate(
     if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
         return own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    if terms is None:  # the fit's own terms, so an evaluation is the fit's to the last bit
-        terms = joint_terms(structure, q)
-    elif terms.q is not q:
+    if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
     e = errors or {}
     _check_parameters(structure, e)
@@ -266,7 +264,7 @@ def evaluate(
     want = jacobian is not None
     gcols = structure._gravity_columns
     need_gravity = want and any(name in gcols for name in jacobian or ())
-    factors, commanded = terms.factors, terms.commanded
+    factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
     angles = _driven_angles(structure, q, e, deflection, commanded)
     passive, closure_d = _close_loop(structure, angles, e, want)
