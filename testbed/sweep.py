@@ -382,10 +382,9 @@ def _quiet_shutdown() -> None:
     """Nothing more from Dask's loggers: a Ctrl-C closes the cluster while its tasks run, and
     its nannies log each cancelled close as an ERROR with a traceback (issue 24 #12), where
     the user should read the sweep's one line and "h4: interrupted" alone."""
-    import logging
+    from testbed.sweep_worker import silence_dask_loggers
 
-    for name in ("distributed", "tornado", "asyncio"):
-        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    silence_dask_loggers()
 
 
 def _dashboard(client: Any, wanted: bool) -> str:

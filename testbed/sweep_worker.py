@@ -54,6 +54,12 @@ def dask_setup(worker: Any) -> None:
 QUIET_LOGGERS = ("distributed", "tornado", "asyncio")
 
 
+def silence_dask_loggers() -> None:
+    """Nothing more from this process's Dask, tornado and asyncio loggers."""
+    for name in QUIET_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 def quiet_on_interrupt() -> None:
     """On a Ctrl-C, silence this process's Dask loggers, then do what SIGINT did before.
 
@@ -68,8 +74,7 @@ def quiet_on_interrupt() -> None:
         return
 
     def on_interrupt(signum: int, frame: Any) -> None:
-        for name in QUIET_LOGGERS:
-            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        silence_dask_loggers()
         if callable(before):
             before(signum, frame)
         elif before == signal.SIG_DFL:
