@@ -476,18 +476,9 @@ def test_the_committed_twin_is_generated_and_rests_at_home(robot):
     from keyframe `home` (every loop closed to the file's 6 digits), steps 300 times without
     MuJoCo's warnings, the loops' equalities held to 0.1 mm and the probe within 0.2 mm of
     the testbed's exact statics at home (measured 0.06 mm: soft equalities under load)."""
-    from testbed.model import layout
-    from testbed.model_build import nominal_xml
+    from tests.test_testbed_robots import stepped_from_home
 
-    lay = layout(robot)
-    assert lay.xml.read_text() == nominal_xml(robot), "run python -m testbed.model abb_irb460"
-    assert (lay.folder / "README.md").is_file()
-    m = mujoco.MjModel.from_xml_path(str(lay.folder / "scene.xml"))
-    d = mujoco.MjData(m)
-    mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
-    for _ in range(300):
-        mujoco.mj_step(m, d)
-    assert [w.number for w in d.warning] == [0] * len(d.warning)
+    m, d = stepped_from_home(robot, 300)
     mujoco.mj_forward(m, d)
     assert m.neq == 3 and np.abs(d.efc_pos[: d.nefc]).max() < 1e-4
     twin = build_double_loop_twin(robot, {}, gravity=True)

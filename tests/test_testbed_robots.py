@@ -29,20 +29,27 @@ def _exact_structure(robot):
     return serial_structure(robot)
 
 
-@pytest.mark.parametrize("name", ROBOTS)
-def test_generated_files_are_up_to_date_and_compile(name):
-    """mjcf/<robot>/<robot>.xml is what the builder writes now, and scene.xml (which includes
-    it) compiles and steps without warnings from its home keyframe."""
-    robot = load_robot(name)
+def stepped_from_home(robot, steps: int) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The committed mjcf/<robot>/ after checking it is what the builder writes now (and has
+    its README): scene.xml compiled, reset to keyframe `home` and stepped `steps` times
+    without any MuJoCo warning."""
     lay = layout(robot)
-    assert lay.xml.read_text() == nominal_xml(robot), f"run python -m testbed.model {name}"
+    assert lay.xml.read_text() == nominal_xml(robot), f"run python -m testbed.model {robot.name}"
     assert (lay.folder / "README.md").is_file()
     m = mujoco.MjModel.from_xml_path(str(lay.folder / "scene.xml"))
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
-    for _ in range(200):
+    for _ in range(steps):
         mujoco.mj_step(m, d)
     assert [w.number for w in d.warning] == [0] * len(d.warning)
+    return m, d
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_generated_files_are_up_to_date_and_compile(name):
+    """mjcf/<robot>/<robot>.xml is what the builder writes now, and scene.xml (which includes
+    it) compiles and steps without warnings from its home keyframe."""
+    _, d = stepped_from_home(load_robot(name), 200)
     assert np.all(np.isfinite(d.qpos))
 
 
