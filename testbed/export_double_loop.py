@@ -43,7 +43,6 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.calibration import Calibration
 from calib.robot.description import Robot
-from calib.robot.double_loop import Deflection
 from calib.robot.structure import ComplianceTerm
 from calib.robot.transforms import invert_transforms, quat_from_matrix
 from testbed.double_loop_model import (
@@ -109,7 +108,7 @@ def double_loop_twin(cal: Calibration) -> tuple[DoubleLoopTwin, np.ndarray, list
     return deflection_masses(twin, s.compliance, gains), base, left
 
 
-def _hinge_phase(robot: Robot, t: Deflection | ComplianceTerm) -> float:
+def _hinge_phase(robot: Robot, t: ComplianceTerm) -> float:
     """The deflection term's angle minus the twin's hinge value (its joint map's): the link's
     nominal theta, which the hinge leaves to the body's placement."""
     lk = robot.link(t.link)
@@ -119,7 +118,7 @@ def _hinge_phase(robot: Robot, t: Deflection | ComplianceTerm) -> float:
 
 def deflection_masses(
     twin: DoubleLoopTwin,
-    terms: tuple[Deflection | ComplianceTerm, ...],
+    terms: tuple[ComplianceTerm, ...],
     gains: dict[str, float],
 ) -> DoubleLoopTwin:
     """The twin with every body weightless and, on each deflected link's body, a point mass

@@ -38,8 +38,9 @@ import numpy.typing as npt
 from calib.errors import CalibError
 from calib.robot.description import KINDS, Link, Robot
 from calib.robot.four_bar import solve_closure
-from calib.robot.kinematics import Evaluation
+from calib.robot.kinematics import Evaluation, compliance_factor
 from calib.robot.kinematics import _base_transform as kinematics_base
+from calib.robot.structure import ComplianceTerm
 from calib.robot.transforms import dh_transforms
 
 if TYPE_CHECKING:
@@ -80,18 +81,6 @@ class PlanarLoop:
 
 
 @dataclass(frozen=True)
-class Deflection:
-    """A joint deflection `gain * f(coeffs . q + offset)`, f = cos or sin, added to link
-    `link`'s angle (the fields of `calib.robot.kinematics.ComplianceTerm`)."""
-
-    gain: str
-    link: str
-    func: Literal["cos", "sin"]
-    coeffs: tuple[float, ...]
-    offset: float
-
-
-@dataclass(frozen=True)
 class DoubleLoopStructure:
     """The exact model of a robot with several loops: the flange's path (`chain`, base to
     flange or tool frame), the links off it (`off`), the loops in closing order, base and tool.
@@ -106,7 +95,7 @@ class DoubleLoopStructure:
     tool: bool
     root: str = ""  # the arm plane's link (the crank's parent): psi is measured from its x
     kind: Literal["parallelogram"] = "parallelogram"
-    compliance: tuple[Deflection, ...] = ()
+    compliance: tuple[ComplianceTerm, ...] = ()
     gravity: None = None
     closure: None = None
     closure_kind: Literal["planar"] = "planar"
@@ -231,7 +220,7 @@ def double_loop_structure(
     )
 
 
-def _gravity_terms(robot: Robot, gains: int) -> tuple[Deflection, ...]:
+def _gravity_terms(robot: Robot, gains: int) -> tuple[ComplianceTerm, ...]:
     """The deflections of the parallelogram's upper arm and crank (the joints that carry the
     weight; `double_loop_structure`'s compliance)."""
     if not gains:
@@ -246,7 +235,7 @@ def _gravity_terms(robot: Robot, gains: int) -> tuple[Deflection, ...]:
         for gain, func in funcs:
             if gain == "G4" and gains < 4:
                 continue
-            out.append(Deflection(gain, link, func, coeffs, offset + lk.theta))  # type: ignore[arg-type]
+            out.append(ComplianceTerm(gain, link, func, coeffs, offset + lk.theta))  # type: ignore[arg-type]
     return tuple(sorted(out, key=lambda t: t.gain))
 
 
@@ -280,8 +269,7 @@ class _Planar:
                 d[:, s.index()[s.keys[tl.name]["theta"]]] = 1.0
                 self.dtheta[tl.name] = d
         for t in s.compliance:
-            arg = q @ np.asarray(t.coeffs) + t.offset
-            f = np.cos(arg) if t.func == "cos" else np.sin(arg)
+            f = compliance_factor(t, q)
             self.theta[t.link] = self.theta[t.link] + e.get(t.gain, 0.0) * f
             if want:
                 self.dtheta[t.link][:, s.index()[t.gain]] += f

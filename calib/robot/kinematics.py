@@ -183,13 +183,16 @@ def _commanded(cl: ChainLink, q: np.ndarray) -> np.ndarray:
     return np.full(q.shape[0], cl.link.theta)
 
 
+def compliance_factor(term: ComplianceTerm, q: np.ndarray) -> np.ndarray:
+    """A compliance term's f(c . q + c0) (N,) at joints q (N, n_joints) [rad], f its cos or
+    sin (a double loop's deflection terms have the same fields)."""
+    arg = q @ np.asarray(term.coeffs) + term.offset
+    return np.cos(arg) if term.func == "cos" else np.sin(arg)
+
+
 def _compliance_factors(structure: Structure, q: np.ndarray) -> tuple[np.ndarray, ...]:
     """Each compliance term's f(c . q + c0) (N,), in `structure.compliance` order."""
-    factors = []
-    for term in structure.compliance:
-        arg = q @ np.asarray(term.coeffs) + term.offset
-        factors.append(np.cos(arg) if term.func == "cos" else np.sin(arg))
-    return tuple(factors)
+    return tuple(compliance_factor(term, q) for term in structure.compliance)
 
 
 def _deflections(

@@ -22,6 +22,7 @@ from calib.robot.gravity import (
     gravity_model,
     parameters_from_bodies,
 )
+from calib.robot.kinematics import compliance_factor
 from calib.robot.sampling import random_configurations
 from calib.use.compensation import POOL_SEED
 
@@ -199,13 +200,7 @@ def _fit_terms(
     """The theta offset and the gains of `link`'s deflection terms that best match a
     deflection change (N,) at q, and the RMS [rad] of what they leave."""
     terms = [t for t in model.structure.compliance if t.link == link]
-    A = np.column_stack(
-        [np.ones(len(q))]
-        + [
-            (np.cos if t.func == "cos" else np.sin)(q @ np.asarray(t.coeffs) + t.offset)
-            for t in terms
-        ]
-    )
+    A = np.column_stack([np.ones(len(q))] + [compliance_factor(t, q) for t in terms])
     coef, *_ = np.linalg.lstsq(A, change, rcond=None)
     out = {f"theta_{link}": float(coef[0])}
     out.update({t.gain: float(c) for t, c in zip(terms, coef[1:], strict=True)})
