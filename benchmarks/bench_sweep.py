@@ -4,6 +4,7 @@ all in the same run and interleaved.
 
     python benchmarks/bench_sweep.py [--experiment table4] [--seeds 0-7] [--rounds 1]
                                      [--fixed-rounds 3] [--methods fork,spawn]
+                                     [--side-rounds 3]
                                      [--out benchmarks/results/bench_sweep.json]
 
 Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
@@ -21,7 +22,15 @@ time (the sweep's process and, once reaped, its workers) and the tasks' own CPU 
   load than about the sweep, so the table also gives what a quiet machine would take from
   the measured parts: the fixed cost plus the tasks' CPU time on one worker against the fixed
   cost plus the busier worker's CPU time on two (the tasks' CPU time is what they need of a
-  core however busy the machine is).
+  core however busy the machine is). It also gives, seed by seed, how much more CPU time a
+  task took on 2 workers than on 1 (the median ratio), and how long the first worker to
+  finish sat idle while the other still ran a task (the end's imbalance).
+- **The machine's bound** (`--side-rounds`, 0 to skip): the first seed's task outside Dask,
+  alone against two copies at once, and a pure Python loop the same way
+  (benchmarks/bench_side_by_side.py): the ratio r of a copy's CPU time beside the other to
+  its CPU time alone is what the machine charges each of two workers, whatever the sweep's
+  code does. If the sweep's own ratio (above) is about r, the machine accounts for it; if it
+  is larger, the sweep does.
 
 Prints markdown tables and writes the numbers as JSON (machine, date and load included).
 """
@@ -125,6 +134,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--fixed-rounds", type=int, default=3)
     ap.add_argument("--methods", default="fork,spawn")
+    ap.add_argument("--side-rounds", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/bench_sweep.json")
     ap.add_argument("--one", help=argparse.SUPPRESS)  # a child: one sweep, JSON on stdout
     args = ap.parse_args()
@@ -156,7 +166,28 @@ def main() -> None:
                 print(f"  {args.experiment} --seeds {args.seeds}, {m}, {w} worker(s), round "
                       f"{r + 1}: {stages(doc)['wall']:.1f} s (load {os.getloadavg()[0]:.1f})",
                       flush=True)  # fmt: skip
-    report(args, methods, fixed, speed, load_before, started)
+    side = side_by_side(args)
+    report(args, methods, fixed, speed, side, load_before, started)
+
+
+def side_by_side(args) -> dict:
+    """bench_side_by_side's measurement of the first seed's task and of the pure loop."""
+    if not args.side_rounds:
+        return {}
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_side_by_side as side
+
+    from testbed.sweep_spec import parse_seeds
+
+    seed = parse_seeds(args.seeds)[0]
+    return {
+        kind: side.measure(
+            {"kind": kind, "experiment": args.experiment, "seed": seed},
+            args.side_rounds,
+            say=lambda m: print(m, flush=True),
+        )
+        for kind in ("pyloop", "task")
+    }
 
 
 def variant_name(method: str, dashboard: bool) -> str:
@@ -172,7 +203,7 @@ def without_times(doc: dict) -> list[dict]:
     return [{k: v for k, v in t.items() if k != "elapsed_s"} for t in doc["tasks"]]
 
 
-def report(args, methods, fixed, speed, load_before, started) -> None:
+def report(args, methods, fixed, speed, side, load_before, started) -> None:
     result: dict = {
         "benchmark": "bench_sweep",
         "date": started,
@@ -192,6 +223,7 @@ def report(args, methods, fixed, speed, load_before, started) -> None:
           f"after {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)\n")  # fmt: skip
     result["fixed"] = report_fixed(args, fixed)
     result["speedup"] = report_speed(args, speed, result["fixed"])
+    result["side_by_side"] = report_side(side, result["speedup"])
     result["identical_sweep_json"] = all(
         without_times(by_w[1][0]) == without_times(by_w[2][0]) for by_w in speed.values()
     )
@@ -227,6 +259,20 @@ def report_fixed(args, fixed: dict[str, list[dict]]) -> dict:
               f"time, its stages running one after the other), spawn (main before issue 29): "
               f"{out['spawn']['fixed_s'] / out['fork']['fixed_s']:.1f}x fork's\n")  # fmt: skip
     return out
+
+
+def cpu_ratio_by_seed(one: dict, two: dict) -> float:
+    """The median over the seeds of a task's CPU time on 2 workers over its time on 1."""
+    cpu1 = {w["seed"]: w["cpu_s"] for w in one["timeline"]["workers"]}
+    return statistics.median(w["cpu_s"] / cpu1[w["seed"]] for w in two["timeline"]["workers"])
+
+
+def idle_tail(doc: dict) -> float:
+    """How long the first worker to run out of tasks waited for the last one to finish."""
+    ends: dict[int, float] = {}
+    for w in doc["timeline"]["workers"]:
+        ends[w["pid"]] = max(ends.get(w["pid"], 0.0), w["ended"])
+    return max(ends.values()) - min(ends.values()) if len(ends) > 1 else 0.0
 
 
 def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
@@ -277,13 +323,40 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
         quiet = quiet_speedup(fc, by_w[1][0], by_w[2][0])
         row["measured_speedup"], row["quiet_speedup_from_parts"] = measured, quiet
         row["best_of_rounds_speedup"] = min(row[1]["all_wall_s"]) / min(row[2]["all_wall_s"])
+        row["task_cpu_ratio_2_over_1"] = med(
+            cpu_ratio_by_seed(a, b) for a, b in zip(*by_w.values())
+        )
+        row["idle_tail_s"] = med(idle_tail(d) for d in by_w[2])
         out[m] = row
         print(
             f"| {m} | **speed-up** | **{measured:.2f}x** measured | "
             f"{row['best_of_rounds_speedup']:.2f}x best of rounds | "
             f"**{quiet:.2f}x** quiet, from the parts | | (target {TARGET_SPEEDUP}x) | |"
         )
+    for m, row in out.items():
+        print(f"\n{m}: a task's CPU time on 2 workers over 1, median over the seeds: "
+              f"{row['task_cpu_ratio_2_over_1']:.3f}; the end's imbalance (a worker idle "
+              f"while the other finished): {row['idle_tail_s']:.2f} s")  # fmt: skip
     return out
+
+
+def report_side(side: dict, speed: dict) -> dict:
+    """bench_side_by_side's table, and the sweep's own CPU ratios beside the machine's."""
+    if not side:
+        return {}
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_side_by_side
+
+    print("\nThe machine's bound: the first seed's task and a pure Python loop outside Dask, "
+          "one copy alone against two at once (benchmarks/bench_side_by_side.py)\n")  # fmt: skip
+    print(bench_side_by_side.table(side))
+    r = side["task"]["cpu_ratio"]
+    for m, row in speed.items():
+        print(f"\n{m}: the sweep's tasks took {row['task_cpu_ratio_2_over_1']:.3f}x their CPU "
+              f"on 2 workers, the same task side by side outside Dask {r:.3f}x: "
+              f"{'the machine' if row['task_cpu_ratio_2_over_1'] <= r * 1.05 else 'the sweep'}"
+              " accounts for it (within 5 %)")  # fmt: skip
+    return side
 
 
 if __name__ == "__main__":

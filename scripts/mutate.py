@@ -1689,6 +1689,18 @@ MUTATIONS: tuple[Mutation, ...] = (
         (WORKERS_TEST,),
     ),
     Mutation(
+        "sweep-workers-profile-their-tasks",
+        "each local worker samples its task's stack every 10 ms (3.5 % of a core a worker)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                'WORKER_CONFIG = {"distributed.worker.profile.enabled": False}\n',
+                'WORKER_CONFIG = {"distributed.worker.profile.enabled": True}\n',
+            ),
+        ),
+        (WORKERS_TEST,),
+    ),
+    Mutation(
         "full-disk-names-no-file",
         "a full disk says `h4: error: : No space left on device` (issue 24 #13)",
         (Edit("calib/data/outputs.py", "    if exc.filename is not None:\n", "    if True:\n"),),

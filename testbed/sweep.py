@@ -332,6 +332,14 @@ def connect(
             raise
 
 
+# The local cluster's workers do not run Dask's statistical profiler: it samples the task's
+# stack every 10 ms on the worker's event loop, taking the task's GIL each time, for the
+# dashboard's Profile page. Measured (benchmarks/bench_side_by_side.py's machine, load 10):
+# 5 % of a core per worker while its task sleeps, 1.5 % without it, i.e. 3.5 % of the
+# sweep's capacity on a machine with as many cores as workers (docs/performance.md).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 @contextlib.contextmanager
 def local_cluster(
     workers: int | None,
@@ -346,8 +354,8 @@ def local_cluster(
     imported the modules `preload`, so they start with them (and all this process had
     imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
     them in each worker at its start. Either way testbed.sweep_worker.dask_setup runs in
-    each worker before its first task. The start method holds for the cluster's lifetime,
-    so a worker the nanny restarts is forked too."""
+    each worker before its first task. The start method and WORKER_CONFIG (no profiler)
+    hold for the cluster's lifetime, so a worker the nanny restarts is forked too."""
     import logging
     import warnings
 
@@ -359,7 +367,7 @@ def local_cluster(
     method = start_method or sweep_worker.start_method()
     for name in preload:
         importlib.import_module(name)  # here, before the fork: the workers inherit them
-    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+    with dask.config.set({**WORKER_CONFIG, "distributed.worker.multiprocessing-method": method}):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken
             cluster = LocalCluster(

@@ -24,9 +24,10 @@ from tests.test_sweep_trust import _listening
 LOOPBACK = {"127.0.0.1", "::1"}
 
 
-def _worker_state() -> dict[str, Any]:
-    """On a worker: its pid, which of the sweep's modules it has, the mark the test left on
-    the probe module in its own process, and its BLAS libraries' thread counts."""
+def _worker_state(dask_worker: Any) -> dict[str, Any]:
+    """On a worker (client.run passes it as `dask_worker`): its pid, which of the sweep's
+    modules it has, the mark the test left on the probe module in its own process, its BLAS
+    libraries' thread counts and its profiler's periodic callbacks."""
     from threadpoolctl import threadpool_info
 
     mods = ("tests.sweep_experiments", "testbed.experiments", "testbed.simulate", "mujoco")
@@ -37,6 +38,7 @@ def _worker_state() -> dict[str, Any]:
         "mark": getattr(probe_module, "PARENT_MARK", None),
         "blas_threads": [lib["num_threads"] for lib in threadpool_info()],
         "sigint": getattr(signal.getsignal(signal.SIGINT), "__qualname__", None),
+        "profiler": sorted(k for k in dask_worker.periodic_callbacks if "profile" in k),
     }
 
 
@@ -52,8 +54,9 @@ def test_local_workers_start_forked_with_the_experiment_imported(monkeypatch):
     is forked the same way; every socket of the cluster (no dashboard) is on loopback.
     Catches workers spawned (Dask's default: every worker imports the testbed again), the
     start method set only while the cluster starts, forked workers left with the parent's
-    BLAS threads (two workers on two cores would each run two) and a listener on all
-    interfaces."""
+    BLAS threads (two workers on two cores would each run two), workers running Dask's
+    profiler (its 10 ms stack samples take the task's GIL: 3.5 % of a core a worker) and a
+    listener on all interfaces."""
     from threadpoolctl import threadpool_limits
 
     monkeypatch.delenv("H4_SWEEP_START_METHOD", raising=False)
@@ -72,6 +75,7 @@ def test_local_workers_start_forked_with_the_experiment_imported(monkeypatch):
                 assert state["mark"] == mark, state
                 assert state["blas_threads"] and set(state["blas_threads"]) == {1}, state
                 assert state["sigint"] == "quiet_on_interrupt.<locals>.on_interrupt", state
+                assert state["profiler"] == [], state
             killed = states[0]["pid"]
             os.kill(killed, signal.SIGKILL)  # its nanny starts another
             deadline = time.monotonic() + 60
@@ -83,6 +87,7 @@ def test_local_workers_start_forked_with_the_experiment_imported(monkeypatch):
                 time.sleep(0.1)
             assert len(restarted) == 2, answers
             assert all(s["mark"] == mark and set(s["blas_threads"]) == {1} for s in restarted)
+            assert all(s["profiler"] == [] for s in restarted), restarted
 
 
 @pytest.mark.slow  # a spawned worker imports the testbed: 2 s quiet, 30 s at load 15
@@ -98,6 +103,7 @@ def test_spawned_workers_import_the_experiment_at_their_start(monkeypatch):
     assert state["mark"] is None
     assert probe.__name__ in state["modules"] and "testbed.experiments" in state["modules"]
     assert set(state["blas_threads"]) == {1}
+    assert state["profiler"] == [], state  # the profiler's config reaches a spawned worker
 
 
 def test_a_sweep_reports_its_timeline_and_finds_its_module_imported(tmp_path, monkeypatch):
