@@ -224,6 +224,8 @@ def report(args, methods, fixed, speed, side, load_before, started) -> None:
     result["fixed"] = report_fixed(args, fixed)
     result["speedup"] = report_speed(args, speed, result["fixed"])
     result["side_by_side"] = report_side(side, result["speedup"])
+    for row in result["speedup"].values():
+        row.pop("_parts", None)
     result["identical_sweep_json"] = all(
         without_times(by_w[1][0]) == without_times(by_w[2][0]) for by_w in speed.values()
     )
@@ -275,14 +277,15 @@ def idle_tail(doc: dict) -> float:
     return max(ends.values()) - min(ends.values()) if len(ends) > 1 else 0.0
 
 
-def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
+def quiet_speedup(fixed_cpu: float, one: dict, two: dict, slowdown: float = 1.0) -> float:
     """What a quiet machine would give, from the measured parts: the fixed cost (its CPU
     time: its stages run one after the other) plus every task's CPU time on one worker,
     against the fixed cost plus the busier worker's tasks on two (each worker on a core of
     its own). The tasks' CPU times are the 1-worker sweep's, by seed (on a busy machine two
     workers of one sweep take each other's cache and inflate theirs), and the second worker
     pays the first task's warm-up again (its lazy imports and caches: the first task's CPU
-    time less the median of the others')."""
+    time less the median of the others'). `slowdown`: what running beside the other worker
+    costs each task on this machine (bench_side_by_side's r; 1 leaves it out)."""
     ran = one["timeline"]["workers"]
     cpu = {w["seed"]: w["cpu_s"] for w in ran}
     first = min(ran, key=lambda w: w["started"])
@@ -291,7 +294,8 @@ def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
     per_worker: dict[int, float] = {}
     for w in two["timeline"]["workers"]:
         per_worker[w["pid"]] = per_worker.get(w["pid"], 0.0) + cpu[w["seed"]]
-    return (fixed_cpu + sum(cpu.values())) / (fixed_cpu + max(per_worker.values()) + warm_up)
+    busier = max(per_worker.values()) * slowdown
+    return (fixed_cpu + sum(cpu.values())) / (fixed_cpu + busier + warm_up)
 
 
 def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> dict:
@@ -327,6 +331,7 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
             cpu_ratio_by_seed(a, b) for a, b in zip(*by_w.values())
         )
         row["idle_tail_s"] = med(idle_tail(d) for d in by_w[2])
+        row["_parts"] = (fc, by_w[1][0], by_w[2][0])  # for report_side's bound (not written)
         out[m] = row
         print(
             f"| {m} | **speed-up** | **{measured:.2f}x** measured | "
@@ -352,6 +357,11 @@ def report_side(side: dict, speed: dict) -> dict:
     print(bench_side_by_side.table(side))
     r = side["task"]["cpu_ratio"]
     for m, row in speed.items():
+        fc, one, two = row["_parts"]
+        row["quiet_speedup_with_machine_r"] = quiet_speedup(fc, one, two, slowdown=r)
+        print(f"\n{m}: a quiet machine's speed-up from the parts, each task on 2 workers r = "
+              f"{r:.3f} times its CPU alone: **{row['quiet_speedup_with_machine_r']:.2f}x** "
+              f"(target {TARGET_SPEEDUP}x)")  # fmt: skip
         print(f"\n{m}: the sweep's tasks took {row['task_cpu_ratio_2_over_1']:.3f}x their CPU "
               f"on 2 workers, the same task side by side outside Dask {r:.3f}x: "
               f"{'the machine' if row['task_cpu_ratio_2_over_1'] <= r * 1.05 else 'the sweep'}"
