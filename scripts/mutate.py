@@ -4631,6 +4631,37 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_docs.py", "-k", "palletizers"),
     ),
+    # --- the FANUC walkthrough's page against its commands (real data on this machine) -----
+    Mutation(
+        "fanuc-page-residual-drifts",
+        "the FANUC walkthrough quotes a calibration residual the command no longer prints",
+        (
+            Edit(
+                "docs/real-data/fanuc-boby-klimchik.md",
+                "#  iterations; mean position residual 0.2065 mm; ...",
+                "#  iterations; mean position residual 0.2066 mm; ...",
+            ),
+        ),
+        ("tests/test_real_fanuc.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
+        "fanuc-page-exit-status-dropped",
+        "the FANUC walkthrough shows h4 check refusing the uncoupled description with exit 0",
+        (
+            Edit(
+                "docs/real-data/fanuc-boby-klimchik.md",
+                "h4 check fanuc.csv --robot as_described.toml  # exit 2\n",
+                "h4 check fanuc.csv --robot as_described.toml\n",
+            ),
+        ),
+        ("tests/test_real_fanuc.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
+        "page-quote-prefix-match",
+        "a quoted 0.27 mm passes on a printed 0.272 mm (the page's numbers checked as prefixes)",
+        (Edit("tests/page_quotes.py", 'tail = r"(?![\\d])" if', 'tail = r"" if'),),
+        ("tests/test_real_fanuc.py::test_a_quote_matches_only_what_was_printed",),
+    ),
     # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
     Mutation(
         "compensate-frame-base-inverted",

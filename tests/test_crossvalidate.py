@@ -375,36 +375,6 @@ def test_the_ur10e_walkthroughs_five_folds_by_hand(tmp_path, capsys):
     assert pooled["baseline"]["position_mm"]["max"] == pytest.approx(7.53, abs=0.006)
 
 
-def test_the_fanuc_walkthroughs_held_out_numbers(tmp_path, capsys):
-    """Boby & Klimchik's FANUC campaign (when a copy is on the machine): every third
-    configuration held out (`--folds 3 --in-order`, fold 2 = c02, c05, ..., c35) and leave one
-    out reproduce the walkthrough's hand-made splits (docs/real-data/fanuc-boby-klimchik.md:
-    serial 0.272 / 1.057 mm and 0.322 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
-    0.233, 1.03). With the former rejection by misfit alone serial was 0.226 / 0.717 and 0.341
-    (c12 dropped in 32 of 36 leave-one-out folds); issue 31's rejection keeps it.
-    Catches folds other than the documented ones on real data, a fold fitted
-    otherwise than h4 calibrate fits the hand-made split."""
-    from tests.test_real_fanuc import _convert as convert_fanuc
-    from tests.test_real_fanuc import _real_source
-
-    data = tmp_path / "fanuc.csv"
-    assert convert_fanuc(_real_source(tmp_path), data).returncode == 0
-    common = ["crossvalidate", str(data), "--robot", "fanuc_r2000ic165f", "--json"]
-    common += ["--prior", "none"]  # the walkthrough's numbers are the plain fit's
-    for model, third, loo in (
-        ("serial", (0.272, 1.057), (0.322, 2.017)),
-        ("serial+compliance", (0.194, 0.479), (0.233, 1.027)),
-    ):
-        assert main([*common, "--model", model, "--folds", "3", "--in-order"]) == 0
-        fold = json.loads(capsys.readouterr().out)["fold_results"][1]
-        assert fold["configurations"] == [f"c{i:02d}" for i in range(2, 37, 3)]
-        got = fold["held_out"]["position_mm"]
-        assert (got["mean"], got["max"]) == pytest.approx(third, abs=6e-4)
-        assert main([*common, "--model", model, "--leave-one-out"]) == 0
-        pooled = json.loads(capsys.readouterr().out)["pooled"]["held_out"]["position_mm"]
-        assert (pooled["mean"], pooled["max"]) == pytest.approx(loo, abs=6e-4)
-
-
 def test_folds_on_dask_workers_equal_the_serial_run(smr_campaign, robot):
     """`--workers 2`: the folds on two Dask worker processes give the serial run's every
     number (the report's JSON equal), in fold order, with progress called in fold order.

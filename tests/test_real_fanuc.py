@@ -289,7 +289,177 @@ def _real_source(tmp_path: Path) -> Path:
     return out
 
 
-def test_real_campaign_numbers_of_the_walkthrough(tmp_path, capsys):
+class Walkthrough:
+    """The walkthrough's scratch folder on the real campaign: `boby/N1N2N3Jval.csv` (the
+    clone's file), `r2000ic165f.urdf` (tests/data's expansion of the ROS-I xacro), links to the
+    repository's scripts/ and calib/, and every command run in it once, remembered by its
+    words: the page's test and the tests of its numbers share the runs (the leave-one-out
+    crossvalidate alone is 36 fits). `h4` commands run in this process (calib.cli.main); an
+    `h4 crossvalidate` without --out or --json also writes its JSON to a folder of its own."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.runs: dict[tuple[str, ...], subprocess.CompletedProcess[str]] = {}
+        self.reports: dict[tuple[str, ...], Path] = {}
+
+    def run(self, *argv: str) -> subprocess.CompletedProcess[str]:
+        key = tuple(argv)
+        if key not in self.runs:
+            self.runs[key] = self._run(list(argv))
+        return self.runs[key]
+
+    def _run(self, argv: list[str]) -> subprocess.CompletedProcess[str]:
+        from tests.conftest import in_process
+
+        if argv[0] == "python":
+            return subprocess.run(
+                [sys.executable, *argv[1:]], cwd=self.folder, capture_output=True, text=True,
+                timeout=120,
+            )  # fmt: skip
+        assert argv[0] == "h4", argv
+        if argv[1] == "crossvalidate" and not {"--out", "--json"} & set(argv):
+            self.reports[tuple(argv)] = report = self.folder / f"cv{len(self.reports)}"
+            argv = [*argv, "--out", str(report)]
+        return in_process(main, argv, self.folder)
+
+    def report(self, *argv: str) -> dict:
+        """The JSON report of `h4 crossvalidate ARGV` (run if not yet)."""
+        import json
+
+        self.run(*argv)
+        return json.loads((self.reports[tuple(argv)] / "crossvalidation.json").read_text())
+
+
+CONVERT_CMD = ("python", "scripts/convert_boby_klimchik.py", "boby/N1N2N3Jval.csv", "--out",
+               "fanuc.csv")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def walkthrough(tmp_path_factory: pytest.TempPathFactory) -> Walkthrough:
+    """The real campaign converted as the walkthrough converts it (skips without the data),
+    and smr1_targets.csv (the header and the smr1 rows of fanuc.csv) for its compensate."""
+    folder = tmp_path_factory.mktemp("walkthrough")
+    (folder / "boby").mkdir()
+    _real_source(folder / "boby")
+    for name in ("scripts", "calib"):
+        (folder / name).symlink_to(ROOT / name)
+    (folder / "r2000ic165f.urdf").write_bytes(URDF.read_bytes())
+    w = Walkthrough(folder)
+    done = w.run(*CONVERT_CMD)
+    assert done.returncode == 0, done.stderr
+    lines = (folder / "fanuc.csv").read_text().splitlines()
+    smr1 = [ln for ln in lines[1:] if ln.split(",")[1] == "smr1"]
+    (folder / "smr1_targets.csv").write_text("\n".join([lines[0], *smr1]) + "\n")
+    return w
+
+
+PAGE = ROOT / "docs" / "real-data" / "fanuc-boby-klimchik.md"
+# commands of the page that the test does not run, and why (every other one runs)
+NOT_RUN = {
+    "git clone https://github.com/RABKKK/LaserTrackerPoseData4KinIdent boby": "the network: "
+    "the fixture copies the clone's N1N2N3Jval.csv from the machine's copy",
+    "git clone https://github.com/ros-industrial/fanuc_experimental": "the network",
+    "cp fanuc_experimental/fanuc_r2000ic_support/urdf/r2000ic165f_macro.xacro .": "from that clone",
+    "python scripts/expand_xacro.py r2000ic165f_macro.xacro --name fanuc_r2000ic165f --out "
+    "r2000ic165f.urdf": "needs the xacro; tests/data/fanuc_r2000ic165f.urdf is its output, "
+    "copied in",
+    "h4 crossvalidate fanuc.csv --robot fanuc_r2000ic165f --model "
+    "serial,serial+compliance,serial+gravity --leave-one-out": "108 fits (8 min under load 8, "
+    "measured 2026-12-24): the suite's bound; test_model_choice and test_real_fanuc_gravity "
+    "compare the two models on 6 and 3 folds in file order",
+}
+
+
+def test_the_walkthrough_prints_what_its_page_quotes(walkthrough):
+    """Every command of docs/real-data/fanuc-boby-klimchik.md but NOT_RUN, in the page's order
+    in one folder (the page's ```toml edit applied to my_r2000.toml where it stands), exits
+    with the status it states (`# exit N`, else 0) and prints what the page quotes under it:
+    each number as printed, `...` for what is left out (tests/page_quotes.py). Catches the
+    page drifting from the code: a row count, a residual, a held-out mean, an exit status or a
+    message that changed while the page kept the old one (last session's drift: the serial
+    comparison row 0.341 against the printed 0.322, after the rejection changed)."""
+    from tests.page_quotes import quoted_commands, quoted_in
+    from tests.test_docs import _blocks
+
+    commands = quoted_commands(PAGE)
+    texts = {c.text.split("#", 1)[0].strip() for c in commands}
+    assert set(NOT_RUN) <= texts, set(NOT_RUN) - texts  # a stale entry: the page moved on
+    [(toml_line, toml)] = [(b[0], b[2]) for b in _blocks(PAGE) if b[1] == "toml"]
+    edited = False
+    failures = []
+    for c in commands:
+        if c.text.split("#", 1)[0].strip() in NOT_RUN:
+            continue
+        if not edited and c.line > toml_line:  # the user edits my_r2000.toml here
+            path = walkthrough.folder / "my_r2000.toml"
+            text = path.read_text()
+            assert text.count("[joint_map]\n") == 1
+            path.write_text(text.replace("[joint_map]\n", "\n".join(toml) + "\n"))
+            edited = True
+        if c.argv[0] == "cp":
+            (walkthrough.folder / c.argv[2]).write_bytes(
+                (walkthrough.folder / c.argv[1]).read_bytes()
+            )
+            continue
+        done = walkthrough.run(*c.argv)
+        where = f"{PAGE.name}:{c.line}: {c.text}"
+        if done.returncode != c.status:
+            failures.append(
+                f"{where}: exit {done.returncode}, the page says {c.status}\n{done.stderr}"
+            )
+            continue
+        wrong = quoted_in(c.quote, done.stderr + "\n" + done.stdout)
+        if wrong:
+            failures.append(f"{where}: {wrong}")
+    assert edited and not failures, "\n".join(failures)
+
+
+def test_a_quote_matches_only_what_was_printed():
+    """tests/page_quotes.quoted_in by hand (runs without the data): a quote wrapped over two
+    page lines matches the one printed line; `...` skips; every number must be printed whole
+    (0.27 is not 0.272, 2.017 is not 12.017); fragments in order; a round-off number (below
+    1e-9, in scientific notation) matches any such number but not 1e-3. Catches a check that
+    passes on a drifted number (prefix or substring matching) or on fragments out of order."""
+    from tests.page_quotes import quoted_in
+
+    printed = (
+        "h4: fold 1/3: mean 0.272 mm\nPooled over 108 rows: calibrated 12.017 / 0.5 mm, 1.05e-12 mm"
+    )
+    assert quoted_in(["h4: fold 1/3: mean", "0.272 mm ... Pooled over 108"], printed) is None
+    assert quoted_in(["mean 0.27 mm"], printed) is not None
+    assert quoted_in(["calibrated 2.017 /"], printed) is not None
+    assert quoted_in(["Pooled over 108 ... fold 1/3"], printed) is not None
+    assert quoted_in(["0.5 mm, 3.1e-13 mm"], printed) is None
+    assert quoted_in(["0.5 mm, 3.1e-13 mm"], printed.replace("1.05e-12", "1.05e-3")) is not None
+
+
+def test_the_walkthroughs_compensated_joints(walkthrough):
+    """The page's numbers on `h4 compensate`'s output (prose, not printed): J1..J3 within
+    0.012 deg (0.0123 measured) of the commanded values at all 36 configurations, c09's J2
+    1.996 and J3 -1.998 (commanded 2 and -2). Catches the compensation dropping the J2/J3
+    coupling (J3 off by J2) and the page's numbers drifting from it."""
+    calibrate = ("h4", "calibrate", "fanuc.csv", "--robot", "fanuc_r2000ic165f", "--model",
+                 "serial+compliance", "--out", "compliance.json")  # fmt: skip
+    assert walkthrough.run(*calibrate).returncode == 0
+    cmd = ("h4", "compensate", "compliance.json", "smr1_targets.csv", "--position-only",
+           "--out", "joints.csv")  # fmt: skip
+    assert walkthrough.run(*cmd).returncode == 0
+    with (walkthrough.folder / "joints.csv").open() as f:
+        got = {r["pose_id"]: r for r in csv.DictReader(f)}
+    with (walkthrough.folder / "smr1_targets.csv").open() as f:
+        asked = {r["pose_id"]: r for r in csv.DictReader(f)}
+    assert len(got) == 36
+    worst = max(
+        abs(float(got[p][f"q{j}_deg"]) - float(asked[p][f"q{j}_deg"]))
+        for p in got
+        for j in (1, 2, 3)
+    )
+    assert 0.011 < worst < 0.0125, worst
+    assert round(float(got["c09"]["q2_deg"]), 3) == 1.996
+    assert round(float(got["c09"]["q3_deg"]), 3) == -1.998
+
+
+def test_real_campaign_numbers_of_the_walkthrough(walkthrough, capsys):
     """On the real R-2000iC/165F campaign (when present): usable, the nominal robot within
     1 mm (median, after registration), the serial fit's residual mean below 0.3 mm, and
     serial+compliance below 0.2 mm mean and 0.5 mm max: the numbers the walkthrough states.
@@ -297,19 +467,57 @@ def test_real_campaign_numbers_of_the_walkthrough(tmp_path, capsys):
     (the uncoupled J3 misses by 110 mm, the R-2000iC/270F's flange by 25 mm)."""
     import json
 
-    data = tmp_path / "fanuc.csv"
-    assert _convert(_real_source(tmp_path), data).returncode == 0
     capsys.readouterr()
-    assert main(["check", str(data), "--robot", "fanuc_r2000ic165f", "--json"]) == 0
+    assert (
+        main(
+            [
+                "check",
+                str(walkthrough.folder / "fanuc.csv"),
+                "--robot",
+                "fanuc_r2000ic165f",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["holds"]["nominal_misfit_mm"]["median"] < 1.0
-    for model, mean_mm, max_mm in (("serial", 0.3, None), ("serial+compliance", 0.2, 0.5)):
-        out = tmp_path / f"{model}.json"
-        cmd = ["calibrate", str(data), "--robot", "fanuc_r2000ic165f", "--model", model]
-        assert main([*cmd, "--out", str(out)]) == 0
-        capsys.readouterr()
-        assert main(["evaluate", str(out), str(data), "--json"]) == 0
-        stats = json.loads(capsys.readouterr().out)["position_mm"]
+    for model, name, mean_mm, max_mm in (
+        ("serial", "serial.json", 0.3, None),
+        ("serial+compliance", "compliance.json", 0.2, 0.5),
+    ):
+        cmd = ("h4", "calibrate", "fanuc.csv", "--robot", "fanuc_r2000ic165f", "--model", model,
+               "--out", name)  # fmt: skip
+        assert walkthrough.run(*cmd).returncode == 0
+        done = walkthrough.run("h4", "evaluate", name, "fanuc.csv", "--json")
+        assert done.returncode == 0, done.stderr
+        stats = json.loads(done.stdout)["position_mm"]
         assert stats["mean"] < mean_mm and (max_mm is None or stats["max"] < max_mm)
+
+
+def test_the_fanuc_walkthroughs_held_out_numbers(walkthrough):
+    """Boby & Klimchik's FANUC campaign (when a copy is on the machine): every third
+    configuration held out (`--folds 3 --in-order`, fold 2 = c02, c05, ..., c35) and leave one
+    out reproduce the walkthrough's hand-made splits (docs/real-data/fanuc-boby-klimchik.md:
+    serial 0.272 / 1.057 mm and 0.322 mean, 2.02 worst; serial+compliance 0.194 / 0.479 and
+    0.233, 1.03). With the former rejection by misfit alone serial was 0.226 / 0.717 and 0.341
+    (c12 dropped in 32 of 36 leave-one-out folds); issue 31's rejection keeps it.
+    Catches folds other than the documented ones on real data, a fold fitted
+    otherwise than h4 calibrate fits the hand-made split. (The serial runs are the page's own
+    commands: test_the_walkthrough_prints_what_its_page_quotes shares them.)"""
+    common = ("h4", "crossvalidate", "fanuc.csv", "--robot", "fanuc_r2000ic165f", "--model")
+    for model, third, loo in (
+        ("serial", (0.272, 1.057), (0.322, 2.017)),
+        ("serial+compliance", (0.194, 0.479), (0.233, 1.027)),
+    ):
+        # --prior none: the walkthrough's numbers are the plain fit's
+        folds = walkthrough.report(*common, model, "--folds", "3", "--in-order", "--prior", "none")
+        fold = folds["fold_results"][1]
+        assert fold["configurations"] == [f"c{i:02d}" for i in range(2, 37, 3)]
+        got = fold["held_out"]["position_mm"]
+        assert (got["mean"], got["max"]) == pytest.approx(third, abs=6e-4)
+        out = walkthrough.report(*common, model, "--leave-one-out", "--prior", "none")
+        pooled = out["pooled"]["held_out"]["position_mm"]
+        assert (pooled["mean"], pooled["max"]) == pytest.approx(loo, abs=6e-4)
 
 
 @pytest.mark.slow
