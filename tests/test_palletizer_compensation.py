@@ -238,3 +238,62 @@ def test_a_rigid_palletizer_model_has_no_payload_to_change(rigid):
         payload_joints(cal.model)
     for name in ("parallelogram+compliance", "parallelogram+gravity"):
         assert payload_joints(make_model(name, robot)) == (robot.loop.upper_arm, robot.loop.crank)
+
+
+def _turn_about_the_vertical(P: np.ndarray) -> np.ndarray:
+    """(N,) rad: the heading of the probe's z axis (horizontal on the IRB 460's level flange,
+    the default probe frame) in the twin's world (the tracker frame here: base_T is identity)."""
+    return np.arctan2(P[:, 1, 2], P[:, 0, 2])
+
+
+def test_position_only_targets_say_which_turn_they_keep(rigid, tmp_path):
+    """Targets without orientation on the 4-axis palletizer: the turn about the vertical is
+    free; `h4 compensate` says in one line that it keeps the nominal solution's (and how to
+    ask for another: qw,qx,qy,qz), and with --position-only that it is left free. Oracle: the
+    twin (MuJoCo closing the loops) at the written joints against the nominal twin (no errors)
+    at the written nominal joints: the heading agrees within 0.05 deg (measured 0.008), the
+    orientation within the angle the line states (1e-3 deg; the rest is the tilt 4 axes
+    cannot hold); with --position-only the heading moves by degrees (measured 4-11) and the
+    line says so. Catches the solve no longer keeping the nominal orientation, and a line
+    that claims it kept what it let go."""
+    import csv
+    import re
+
+    from conftest import h4_in_process
+
+    robot, twin, cal, q_true, targets, _ = rigid
+    params = tmp_path / "params.json"
+    params.write_text(cal.to_json())
+    assert np.abs(cal.base_T - np.eye(4)).max() < 1e-12  # the twin's world is the tracker's
+    rows = [["x_mm", "y_mm", "z_mm", *(f"{j}_deg" for j in robot.joints)]]
+    rows += [[*(1e3 * T[:3, 3]), *np.degrees(q + 0.05)] for T, q in zip(targets[:4], q_true[:4])]
+    with open(tmp_path / "targets.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    nominal_twin = build_double_loop_twin(robot)
+    heading = {}
+    for flags in ((), ("--position-only",)):
+        out = tmp_path / f"joints{len(flags)}.csv"
+        r = h4_in_process("compensate", params, tmp_path / "targets.csv", "--out", out, *flags,
+                          cwd=tmp_path)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        [line] = [ln for ln in r.stdout.splitlines() if "the turn 4 axes set" in ln]
+        with open(out) as f:
+            got = list(csv.DictReader(f))
+        q = np.radians([[float(g[f"{j}_deg"]) for j in robot.joints] for g in got])
+        qn = np.radians([[float(g[f"{j}_nominal_deg"]) for j in robot.joints] for g in got])
+        A, B = closed_poses(twin, q)[0], closed_poses(nominal_twin, qn)[0]
+        assert np.abs(A[:, :3, 3] - targets[:4, :3, 3]).max() < 1e-8  # the positions reached
+        heading[flags] = np.degrees(np.abs(wrap_angle(_turn_about_the_vertical(A) -
+                                                      _turn_about_the_vertical(B))))  # fmt: skip
+        angle = np.degrees(np.linalg.norm(rotvec_from_matrix(np.swapaxes(B[:, :3, :3], 1, 2)
+                                                             @ A[:, :3, :3]), axis=1))  # fmt: skip
+        stated = float(re.search(r"(?:within|up to) ([\d.]+) deg", line).group(1))
+        assert stated == pytest.approx(angle.max(), abs=1e-3 + 5e-3 * angle.max())  # 3 digits
+        if flags:
+            assert line.startswith("4 targets solved for their position only (--position-only)")
+            assert "left free" in line and "without --position-only a row without qw" in line
+        else:
+            assert line.startswith("4 targets without orientation: the turn 4 axes set beyond")
+            assert "kept as the nominal solution's" in line and "qw,qx,qy,qz" in line
+    assert heading[()].max() < 0.05, heading
+    assert heading[("--position-only",)].max() > 1.0, heading

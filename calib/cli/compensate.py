@@ -103,6 +103,9 @@ def _compensate(args: argparse.Namespace) -> None:
         )
     if cal.correction is not None:
         print(_compensation_correction_line(cal, result, labels, idx))
+    free = _free_turn_line(cal, targets, result, idx, args.position_only)
+    if free:
+        print(free)
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -136,6 +139,37 @@ def _compensate(args: argparse.Namespace) -> None:
         for msg in skipped:
             print(f"  {msg}")
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
+
+
+def _free_turn_line(cal: Any, targets: Any, result: Any, idx: Any, position_only: bool) -> str:
+    """The line on the turns a position leaves free (every robot of more than 3 axes; on a
+    4-axis palletizer the turn about the vertical): kept as the nominal solution's for rows
+    without an orientation, left free with --position-only; how to ask otherwise."""
+    import numpy as np
+
+    from calib.use.joint_solve import orientation_from_nominal
+
+    axes = len(cal.model.robot.joint_columns)
+    rows = [int(i) for i in idx if position_only or not targets.has_orientation[i]]
+    if axes <= 3 or not rows:
+        return ""
+    moved = orientation_from_nominal(
+        cal.model, cal.x, cal.base_T, cal.tool_T, result.q[rows], result.q_nominal[rows]
+    )
+    worst = f"{math.degrees(float(np.nanmax(moved))):.3g}" if np.isfinite(moved).any() else "?"
+    turns = "the turn" if axes == 4 else f"the {min(axes, 6) - 3} turns"
+    what = f"{turns} {axes} axes set beyond a position"
+    if position_only:
+        return (
+            f"{len(rows)} targets solved for their position only (--position-only): {what} "
+            f"left free (up to {worst} deg from the nominal solution's orientation); without "
+            "--position-only a row without qw,qx,qy,qz keeps that orientation"
+        )
+    return (
+        f"{len(rows)} targets without orientation: {what} kept as the nominal solution's "
+        f"(the uncorrected model's orientation at its joints: the probe within {worst} deg of "
+        f"it, as close as {axes} axes allow); give the rows qw,qx,qy,qz to ask for another"
+    )
 
 
 FRAME_HELP = {

@@ -553,3 +553,28 @@ def wrap_angle(a: npt.ArrayLike) -> np.ndarray:
     """Angles [rad] wrapped to (-pi, pi]."""
     a = np.asarray(a, dtype=float)
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def orientation_from_nominal(
+    model: Model,
+    x: np.ndarray,
+    base_T: np.ndarray,
+    tool_T: np.ndarray,
+    q: np.ndarray,
+    q_nominal: np.ndarray,
+) -> np.ndarray:
+    """(N,) rad: the angle of the rotation between the probe orientation of the model at
+    parameters x, joints q (N, n_joints), and the nominal model's (x = 0) at the nominal
+    solution q_nominal: how far a target without orientation, whose solve keeps the nominal
+    solution's orientation, was kept from it (the turns the axes cannot hold) or, solved for
+    its position alone, moved. nan at a row either model cannot evaluate (a folded loop)."""
+    from calib.robot.transforms import rotvec_from_matrix
+
+    out = np.full(len(q), np.nan)
+    a, _, good_a = _evaluate_rows_poses(model, q, x, base_T, tool_T)
+    b, _, good_b = _evaluate_rows_poses(model, q_nominal, np.zeros(len(x)), base_T, tool_T)
+    both = good_a & good_b
+    Ra = a[both[good_a]][:, :3, :3]
+    Rb = b[both[good_b]][:, :3, :3]
+    out[both] = np.linalg.norm(rotvec_from_matrix(np.swapaxes(Rb, 1, 2) @ Ra), axis=1)
+    return out
