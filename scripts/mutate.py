@@ -4662,6 +4662,37 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("tests/page_quotes.py", 'tail = r"(?![\\d])" if', 'tail = r"" if'),),
         ("tests/test_real_fanuc.py::test_a_quote_matches_only_what_was_printed",),
     ),
+    # --- compensate: the turns a position leaves free (a 4-axis palletizer's heading) -------
+    Mutation(
+        "compensate-position-only-rows-lose-the-nominal-orientation",
+        "a palletizer's position-only target turned to whatever heading the file's identity "
+        "rotation gives, not the nominal solution's",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "            Tc[k, :3, :3] = _eval(cal.model, q, zero, cal.base_T, cal.tool_T)"
+                ".poses[:, :3, :3]\n",
+                "            pass\n",
+            ),
+        ),
+        (
+            "tests/test_palletizer_compensation.py::test_position_only_targets_say_which_turn_they_keep",
+        ),
+    ),
+    Mutation(
+        "compensate-free-turn-line-claims-kept",
+        "h4 compensate --position-only says the heading was kept while it was left free",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                '    if position_only:\n        return (\n            f"{len(rows)} targets solved',
+                '    if False:\n        return (\n            f"{len(rows)} targets solved',
+            ),
+        ),
+        (
+            "tests/test_palletizer_compensation.py::test_position_only_targets_say_which_turn_they_keep",
+        ),
+    ),
     # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
     Mutation(
         "compensate-frame-base-inverted",
