@@ -4659,7 +4659,10 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "page-quote-prefix-match",
         "a quoted 0.27 mm passes on a printed 0.272 mm (the page's numbers checked as prefixes)",
-        (Edit("tests/page_quotes.py", 'tail = r"(?![\\d])" if', 'tail = r"" if'),),
+        (
+            Edit("tests/page_quotes.py", 'tail = r"(?![\\d])" if', 'tail = r"" if'),
+            Edit("tests/page_quotes.py", 'head = r"(?<![\\d.])" if', 'head = r"" if'),
+        ),
         ("tests/test_real_fanuc.py::test_a_quote_matches_only_what_was_printed",),
     ),
     # --- compensate: the turns a position leaves free (a 4-axis palletizer's heading) -------
@@ -4692,6 +4695,43 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             "tests/test_palletizer_compensation.py::test_position_only_targets_say_which_turn_they_keep",
         ),
+    ),
+    # --- --frame base for iso9283's and evaluate's poses (one reader, calib.cli.common) ----
+    Mutation(
+        "iso9283-frame-flag-ignored",
+        "h4 iso9283 --frame base reads the cycles as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                "read_dataset(args.data, cal.model.robot.joint_columns), args.frame)",
+                'read_dataset(args.data, cal.model.robot.joint_columns), "tracker")',
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
+    ),
+    Mutation(
+        "evaluate-frame-flag-ignored",
+        "h4 evaluate --frame base reads the measurements as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/evaluate.py",
+                "    data = data_in_tracker(cal, data, args.frame)\n",
+                '    data = data_in_tracker(cal, data, "tracker")\n',
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
+    ),
+    Mutation(
+        "frame-base-dataset-orientation-not-rotated",
+        "base-frame measurements moved by base_T in position, their orientations left as given",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "    R = T[:, :3, :3].copy()\n",
+                "    R = data.rotations.copy()\n",
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
     ),
     # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
     Mutation(

@@ -99,6 +99,78 @@ def test_h4_iso9283_from_measured_cycles(tmp_path, capsys):
         assert abs(f["APa_deg"]) < 1e-9
 
 
+def _in_base_frame(data, params, out):
+    """The cycles file `data` with its poses moved, by hand, into PARAMS.json's base frame:
+    p_base = R^T (p - t), R_base = R^T R_tracker, (R, t) = base_T (tracker from base); the
+    quaternion rebuilt from the rotation matrix with numpy alone (Shepperd's largest-diagonal
+    branch is not needed: these rotations are far from 180 deg)."""
+    import csv
+
+    base_T = np.array(json.loads(params.read_text())["base_T"])
+    R, t = base_T[:3, :3], base_T[:3, 3]
+    with open(data) as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        p = 1e-3 * np.array([float(r[c]) for c in ("x_mm", "y_mm", "z_mm")])
+        r["x_mm"], r["y_mm"], r["z_mm"] = (repr(float(v)) for v in 1e3 * (R.T @ (p - t)))
+        w, x, y, z = (float(r[c]) for c in ("qw", "qx", "qy", "qz"))
+        xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+        Rt = np.array([
+            [1 - 2 * (yy + zz), 2 * (xy - z * w), 2 * (xz + y * w)],
+            [2 * (xy + z * w), 1 - 2 * (xx + zz), 2 * (yz - x * w)],
+            [2 * (xz - y * w), 2 * (yz + x * w), 1 - 2 * (xx + yy)],
+        ])  # fmt: skip
+        M = R.T @ Rt
+        qw = math.sqrt(max(0.0, 1 + np.trace(M))) / 2
+        q = [qw, (M[2, 1] - M[1, 2]) / (4 * qw), (M[0, 2] - M[2, 0]) / (4 * qw),
+             (M[1, 0] - M[0, 1]) / (4 * qw)]  # fmt: skip
+        r["qw"], r["qx"], r["qy"], r["qz"] = (repr(float(v)) for v in q)
+    with open(out, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return base_T
+
+
+def test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame(tmp_path, capsys):
+    """`--frame base`: the cycles measured in the robot base frame (PARAMS.json's base_T) give
+    the tracker-frame file's figures, and `h4 evaluate --frame base` its errors. Oracle: the
+    base-frame file written here by hand (numpy: R^T (p - t), R^T R) from the tracker-frame
+    one. Catches base_T inverted or left out, its rotation not applied to the orientations
+    (APa off by base_T's rotation), --frame ignored; the line that says which frame was used;
+    a bad value is one line, exit 2."""
+    data, params = _cycles(tmp_path)
+    base_T = _in_base_frame(data, params, tmp_path / "base.csv")
+    assert np.abs(base_T[:3, :3] - np.eye(3)).max() > 0.1 and np.linalg.norm(base_T[:3, 3]) > 0.1
+    assert main(["iso9283", str(data), str(params), "--json"]) == 0
+    tracker = json.loads(capsys.readouterr().out)
+    cmd = ["iso9283", str(tmp_path / "base.csv"), str(params), "--json", "--frame", "base"]
+    assert main(cmd) == 0
+    out = capsys.readouterr()
+    base = json.loads(out.out)
+    assert "poses of" in out.err and "read in the robot base frame (--frame base)" in out.err
+    for pose, f in tracker.items():
+        for key, v in f.items():
+            if isinstance(v, float):
+                assert base[pose][key] == pytest.approx(v, rel=1e-6, abs=1e-9), (pose, key)
+    assert max(abs(f["APa_deg"]) for f in base.values()) < 1e-6
+    # h4 evaluate reads the same file the same way (one reader: calib.cli.common)
+    stats = {}
+    for path, flags in ((data, []), (tmp_path / "base.csv", ["--frame", "base"])):
+        assert main(["evaluate", str(params), str(path), "--json", *flags]) == 0
+        stats[len(flags)] = json.loads(capsys.readouterr().out)
+    assert stats[2]["position_mm"] == pytest.approx(stats[0]["position_mm"], rel=1e-6)
+    assert stats[2]["orientation_deg"]["max"] < 1e-6  # the rotation applied to orientations
+    assert main(["evaluate", str(params), str(data), "--frame", "flange"]) == 2
+    assert capsys.readouterr().err.startswith("h4: error: --frame 'flange': not a target frame")
+    assert main(["iso9283", str(tmp_path / "base.csv"), str(params)]) != 0  # read as tracker
+    capsys.readouterr()
+    assert main([*cmd[:-1], "flange"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("h4: error: --frame 'flange': not a target frame")
+    assert err.count("\n") == 1
+
+
 @pytest.mark.parametrize(
     ("drop", "words"), [(("P3", 7), "pose P3 misses cycle 7"), (("P1", 30), "pose P1 misses")]
 )

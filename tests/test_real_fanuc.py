@@ -427,7 +427,10 @@ def test_a_quote_matches_only_what_was_printed():
     )
     assert quoted_in(["h4: fold 1/3: mean", "0.272 mm ... Pooled over 108"], printed) is None
     assert quoted_in(["mean 0.27 mm"], printed) is not None
+    assert quoted_in(["mean 0.27 ... Pooled"], printed) is not None  # a fragment ends 0.27
     assert quoted_in(["calibrated 2.017 /"], printed) is not None
+    assert quoted_in(["... 2.017 / 0.5 mm"], printed) is not None  # a fragment starts 2.017
+    assert quoted_in(["... 12.017 / 0.5 mm"], printed) is None
     assert quoted_in(["Pooled over 108 ... fold 1/3"], printed) is not None
     assert quoted_in(["0.5 mm, 3.1e-13 mm"], printed) is None
     assert quoted_in(["0.5 mm, 3.1e-13 mm"], printed.replace("1.05e-12", "1.05e-3")) is not None

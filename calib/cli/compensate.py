@@ -9,7 +9,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from calib.cli.common import _check_robot, _robot_input, _triple, _warn_outside
+from calib.cli.common import (
+    _check_robot,
+    _robot_input,
+    _triple,
+    _warn_outside,
+    add_frame_argument,
+    check_frame,
+    frame_line,
+)
 from calib.errors import CalibError
 
 
@@ -22,7 +30,7 @@ def _compensate(args: argparse.Namespace) -> None:
     from calib.fit.models import canonical_name
     from calib.use.compensation import compensate, largest_jump, program_gaps, targets_in_tracker
 
-    _check_frame(args.frame)
+    check_frame(args.frame)
 
     plan = plan_outputs(
         {
@@ -86,7 +94,7 @@ def _compensate(args: argparse.Namespace) -> None:
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
-    print(_frame_line(args))
+    print(frame_line(args.frame, args.targets, args.params, "targets"))
     if payload_note:
         print(payload_note)
     if counts_up:
@@ -170,35 +178,6 @@ def _free_turn_line(cal: Any, targets: Any, result: Any, idx: Any, position_only
         f"(the uncorrected model's orientation at its joints: the probe within {worst} deg of "
         f"it, as close as {axes} axes allow); give the rows qw,qx,qy,qz to ask for another"
     )
-
-
-FRAME_HELP = {
-    "tracker": "the measurement (tracker) frame of the calibration data",
-    "base": "the robot base frame in which PARAMS.json writes the calibrated model: a target "
-    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (its "
-    "orientation base_T's rotation times R_base), base_T being PARAMS.json's tracker-from-base "
-    "transform (4x4, metres); identified base-link "
-    "deviations are part of the calibrated robot, not of this frame",
-}
-
-
-def _check_frame(frame: str) -> None:
-    """--frame: one of FRAME_HELP's frames, else a one-line refusal naming them."""
-    if frame not in FRAME_HELP:
-        raise CalibError(
-            f"--frame {frame!r}: not a target frame; give tracker (the measurement frame, the "
-            "default) or base (the robot base frame of PARAMS.json's base_T)"
-        )
-
-
-def _frame_line(args: argparse.Namespace) -> str:
-    """The line that says which frame the targets were read in."""
-    if args.frame == "base":
-        return (
-            f"targets of {args.targets} read in the robot base frame (--frame base): moved to "
-            f"the tracker frame by base_T of {args.params}"
-        )
-    return f"targets of {args.targets} read in the tracker (measurement) frame (--frame tracker)"
 
 
 def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
@@ -348,15 +327,7 @@ def _add_compensate(sub: Any) -> None:
         help="CSV with the dataset's pose columns x_mm,y_mm,z_mm[,qw,qx,qy,qz] in the "
         "frame --frame names; optional *_deg joint columns (the nominal program) seed the solve",
     )
-    p.add_argument(
-        "--frame",
-        default="tracker",
-        metavar="{tracker,base}",
-        help="the frame of the targets' poses: tracker, "
-        + FRAME_HELP["tracker"]
-        + "; or base, "
-        + FRAME_HELP["base"],
-    )
+    add_frame_argument(p, "the targets' poses")
     p.add_argument(
         "--out", required=True, help="JOINTS.csv to write (*_deg, *_nominal_deg, target_row)"
     )

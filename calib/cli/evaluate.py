@@ -6,7 +6,17 @@ import argparse
 import sys
 from typing import Any
 
-from calib.cli.common import _check_robot, _in_order, _report_doubts, _rows_text, _warn_outside
+from calib.cli.common import (
+    _check_robot,
+    _in_order,
+    _report_doubts,
+    _rows_text,
+    _warn_outside,
+    add_frame_argument,
+    check_frame,
+    data_in_tracker,
+    frame_line,
+)
 from calib.errors import CalibError
 
 REGISTER_HELP = (
@@ -25,9 +35,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     from calib.fit.plausibility import dataset_into_limits
 
     _in_order("evaluate", "PARAMS.json DATA.csv", args.params, args.data)
+    check_frame(args.frame)
     cal = load_calibration(args.params)
     _check_robot(args, cal)
     data = read_dataset(args.data, cal.model.robot.joint_columns, args.units)
+    data = data_in_tracker(cal, data, args.frame)
+    if args.frame != "tracker":  # on stderr: the statistics (--json) stay one JSON object
+        print(f"h4: {frame_line(args.frame, args.data, args.params, 'poses')}", file=sys.stderr)
     if args.split and "split" not in data.extra:
         print(
             f"h4: warning: {data.path} has no split column: --split {args.split} scores every "
@@ -166,4 +180,5 @@ def _add_evaluate(sub: Any) -> None:
         "--units", choices=["m", "mm"], help="positions' unit (default: from the column names)"
     )
     p.add_argument("--register", metavar="FRAMES", help=REGISTER_HELP)
+    add_frame_argument(p, "the file's measured poses")
     p.set_defaults(func=_evaluate)

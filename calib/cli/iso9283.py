@@ -6,7 +6,14 @@ import argparse
 import sys
 from typing import Any
 
-from calib.cli.common import _check_robot, _in_order
+from calib.cli.common import (
+    _check_robot,
+    _in_order,
+    add_frame_argument,
+    check_frame,
+    data_in_tracker,
+    frame_line,
+)
 
 
 def _iso9283(args: argparse.Namespace) -> None:
@@ -15,9 +22,13 @@ def _iso9283(args: argparse.Namespace) -> None:
     from calib.use.iso9283 import figures_from_dataset, figures_table_markdown
 
     _in_order("iso9283", "CYCLES.csv PARAMS.json", args.params, args.data)
+    check_frame(args.frame)
     cal = load_calibration(args.params)
     _check_robot(args, cal)
-    data = read_dataset(args.data, cal.model.robot.joint_columns)
+    data = data_in_tracker(cal, read_dataset(args.data, cal.model.robot.joint_columns), args.frame)
+    frame = (
+        frame_line(args.frame, args.data, args.params, "poses") if args.frame != "tracker" else ""
+    )
     note = ""
     if args.register:  # issue 30: the frames of the cycles' set-up, the robot kept
         from calib.fit.registration import parse_frames
@@ -38,12 +49,14 @@ def _iso9283(args: argparse.Namespace) -> None:
         from calib.data.outputs import finite_json
 
         print(finite_json({p: f.to_dict() for p, f in figs.items()}))
-        if note:
-            print(f"h4: {note}", file=sys.stderr)
+        for line in (frame, note):
+            if line:
+                print(f"h4: {line}", file=sys.stderr)
         return
     print(figures_table_markdown(figs, f"ISO 9283 pose accuracy and repeatability: {data.path}"))
-    if note:
-        print(note)
+    for line in (frame, note):
+        if line:
+            print(line)
 
 
 def _add_iso9283(sub: Any) -> None:
@@ -61,4 +74,5 @@ def _add_iso9283(sub: Any) -> None:
         "on the file's split=calibration rows, the robot's parameters kept; the cycles are "
         "the other rows",
     )
+    add_frame_argument(p, "the file's measured poses")
     p.set_defaults(func=_iso9283)
