@@ -4657,6 +4657,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_real_fanuc.py::test_the_walkthrough_prints_what_its_page_quotes",),
     ),
     Mutation(
+        "ur10e-page-evaluation-drifts",
+        "the UR10e walkthrough quotes the plain fit's in-sample error under a command that runs "
+        "with the default prior",
+        (
+            Edit(
+                "docs/real-data/ur10-figaroh.md",
+                "  position error [mm]:    mean 2.6460  std 1.2002  max 5.7831\n",
+                "  position error [mm]:    mean 2.6434  std 1.1903  max 5.7784\n",
+            ),
+        ),
+        ("tests/test_ur10e.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
         "page-quote-prefix-match",
         "a quoted 0.27 mm passes on a printed 0.272 mm (the page's numbers checked as prefixes)",
         (

@@ -38,9 +38,11 @@ EXIT = re.compile(r"#.*\bexits? (\d+)")
 # page (relative to the repository) -> why its commands are parsed, not run
 PARSE_ONLY = {
     "docs/real-data/fanuc-boby-klimchik.md": "Boby & Klimchik's data is not redistributed "
-    "(tests/test_real_fanuc.py runs this campaign where the data is)",
+    "(tests/test_real_fanuc.py runs the page's commands and checks what they print where the "
+    "data is)",
     "docs/real-data/ur10-figaroh.md": "its blocks interleave commands and their output, and "
-    "FIGAROH's URDF is not in the repository (tests/test_ur10e.py runs the campaign)",
+    "FIGAROH's URDF is not in the repository (tests/test_ur10e.py runs the page's commands "
+    "and checks what they print)",
     "docs/sweep-security.md": "its commands name a remote TLS scheduler and certificates that "
     "only a real cluster has (tests/test_sweep_trust.py runs a TLS scheduler of its own)",
     "docs/figures/README.md": "full experiments and headless rendering: minutes and a Vulkan "

@@ -26,6 +26,7 @@ import pytest
 from calib.cli import main
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
+from tests.page_quotes import PageRun
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF = ROOT / "tests" / "data" / "fanuc_r2000ic165f.urdf"
@@ -289,45 +290,12 @@ def _real_source(tmp_path: Path) -> Path:
     return out
 
 
-class Walkthrough:
+class Walkthrough(PageRun):
     """The walkthrough's scratch folder on the real campaign: `boby/N1N2N3Jval.csv` (the
     clone's file), `r2000ic165f.urdf` (tests/data's expansion of the ROS-I xacro), links to the
-    repository's scripts/ and calib/, and every command run in it once, remembered by its
-    words: the page's test and the tests of its numbers share the runs (the leave-one-out
-    crossvalidate alone is 36 fits). `h4` commands run in this process (calib.cli.main); an
-    `h4 crossvalidate` without --out or --json also writes its JSON to a folder of its own."""
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        self.runs: dict[tuple[str, ...], subprocess.CompletedProcess[str]] = {}
-        self.reports: dict[tuple[str, ...], Path] = {}
-
-    def run(self, *argv: str) -> subprocess.CompletedProcess[str]:
-        key = tuple(argv)
-        if key not in self.runs:
-            self.runs[key] = self._run(list(argv))
-        return self.runs[key]
-
-    def _run(self, argv: list[str]) -> subprocess.CompletedProcess[str]:
-        from tests.conftest import in_process
-
-        if argv[0] == "python":
-            return subprocess.run(
-                [sys.executable, *argv[1:]], cwd=self.folder, capture_output=True, text=True,
-                timeout=120,
-            )  # fmt: skip
-        assert argv[0] == "h4", argv
-        if argv[1] == "crossvalidate" and not {"--out", "--json"} & set(argv):
-            self.reports[tuple(argv)] = report = self.folder / f"cv{len(self.reports)}"
-            argv = [*argv, "--out", str(report)]
-        return in_process(main, argv, self.folder)
-
-    def report(self, *argv: str) -> dict:
-        """The JSON report of `h4 crossvalidate ARGV` (run if not yet)."""
-        import json
-
-        self.run(*argv)
-        return json.loads((self.reports[tuple(argv)] / "crossvalidation.json").read_text())
+    repository's scripts/ and calib/, every command run in it once (tests/page_quotes.PageRun):
+    the page's test and the tests of its numbers share the runs (the leave-one-out
+    crossvalidate alone is 36 fits)."""
 
 
 CONVERT_CMD = ("python", "scripts/convert_boby_klimchik.py", "boby/N1N2N3Jval.csv", "--out",
@@ -378,39 +346,21 @@ def test_the_walkthrough_prints_what_its_page_quotes(walkthrough):
     page drifting from the code: a row count, a residual, a held-out mean, an exit status or a
     message that changed while the page kept the old one (last session's drift: the serial
     comparison row 0.341 against the printed 0.322, after the rejection changed)."""
-    from tests.page_quotes import quoted_commands, quoted_in
+    from tests.page_quotes import check_page
     from tests.test_docs import _blocks
 
-    commands = quoted_commands(PAGE)
-    texts = {c.text.split("#", 1)[0].strip() for c in commands}
-    assert set(NOT_RUN) <= texts, set(NOT_RUN) - texts  # a stale entry: the page moved on
     [(toml_line, toml)] = [(b[0], b[2]) for b in _blocks(PAGE) if b[1] == "toml"]
-    edited = False
-    failures = []
-    for c in commands:
-        if c.text.split("#", 1)[0].strip() in NOT_RUN:
-            continue
+    edited = []
+
+    def edit_where_the_page_does(c) -> None:
         if not edited and c.line > toml_line:  # the user edits my_r2000.toml here
             path = walkthrough.folder / "my_r2000.toml"
             text = path.read_text()
             assert text.count("[joint_map]\n") == 1
             path.write_text(text.replace("[joint_map]\n", "\n".join(toml) + "\n"))
-            edited = True
-        if c.argv[0] == "cp":
-            (walkthrough.folder / c.argv[2]).write_bytes(
-                (walkthrough.folder / c.argv[1]).read_bytes()
-            )
-            continue
-        done = walkthrough.run(*c.argv)
-        where = f"{PAGE.name}:{c.line}: {c.text}"
-        if done.returncode != c.status:
-            failures.append(
-                f"{where}: exit {done.returncode}, the page says {c.status}\n{done.stderr}"
-            )
-            continue
-        wrong = quoted_in(c.quote, done.stderr + "\n" + done.stdout)
-        if wrong:
-            failures.append(f"{where}: {wrong}")
+            edited.append(c.line)
+
+    failures = check_page(PAGE, walkthrough, NOT_RUN, edit_where_the_page_does)
     assert edited and not failures, "\n".join(failures)
 
 

@@ -351,3 +351,39 @@ def test_units_flag_on_a_file_without_position_columns_names_the_missing_column(
     err = capsys.readouterr().err
     assert "missing column" in err and "but the columns are" not in err
     assert not Path("unused.json").exists()
+
+
+PAGE = REPO / "docs" / "real-data" / "ur10-figaroh.md"
+DESCRIBE = (  # the page's commands on FIGAROH's URDF (not in the repository)
+    "h4 describe ur10_robot.urdf --out ur10e.toml",
+    "h4 describe ur10_robot.urdf --base base_link --tip wrist_3_link --out ur10e.toml",
+    "h4 describe --check ur10e.toml ur10_robot.urdf --base base_link --tip wrist_3_link",
+)
+NOT_RUN = {  # commands of the page that its test does not run, and why
+    "h4 check ur10e-rotvec.csv --robot ur10e --model serial": "the page does not say how that "
+    "file is made; test_quaternions_made_from_angles_by_the_wrong_convention_are_refused "
+    "makes such files and checks the refusal",
+}
+
+
+def test_the_walkthrough_prints_what_its_page_quotes(tmp_path):
+    """Every command of docs/real-data/ur10-figaroh.md but NOT_RUN (and the three on FIGAROH's
+    URDF where no copy of it is on the machine), in order in one folder, exits with the status
+    it states (`# exit N`, else 0) and prints what the page quotes under it, number for number
+    (tests/page_quotes.py). The data are in the repository, so this runs everywhere. Catches
+    the page drifting from the code (last session's: the in-sample evaluation and the
+    residual correction's leave-one-out quoted from the plain fit, `--prior none`, under
+    commands that run with the default prior; an exit status 3 the page did not state)."""
+    from tests.page_quotes import PageRun, check_page
+
+    for name in ("docs", "scripts"):
+        (tmp_path / name).symlink_to(REPO / name)
+    not_run = dict(NOT_RUN)
+    shown = subprocess.run(["git", "-C", str(MIRROR), "show", f"HEAD:{URDF_PATH}"],
+                           capture_output=True)  # fmt: skip
+    if shown.returncode == 0 and shown.stdout:
+        (tmp_path / "ur10_robot.urdf").write_bytes(shown.stdout)
+    else:
+        not_run |= {c: f"FIGAROH's URDF is not at {MIRROR}" for c in DESCRIBE}
+    failures = check_page(PAGE, PageRun(tmp_path), not_run)
+    assert not failures, "\n".join(failures)
