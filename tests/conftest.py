@@ -123,6 +123,7 @@ LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durat
     "test_sweep_trust.py",
     "test_env.py",
     "test_residual.py",
+    "test_real_fanuc.py",  # the FANUC walkthrough's leave-one-out runs, moved from below
     "test_crossvalidate.py",
     "test_chunked_fit.py",
     "test_view.py",
