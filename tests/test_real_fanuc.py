@@ -332,7 +332,7 @@ NOT_RUN = {
     "r2000ic165f.urdf": "needs the xacro; tests/data/fanuc_r2000ic165f.urdf is its output, "
     "copied in",
     "h4 crossvalidate fanuc.csv --robot fanuc_r2000ic165f --model "
-    "serial,serial+compliance,serial+gravity --leave-one-out": "108 fits (8 min under load 8, "
+    "serial,serial+compliance,serial+gravity --leave-one-out": "108 fits (about 2 min at load 4-8, "
     "measured 2026-12-24): the suite's bound; test_model_choice and test_real_fanuc_gravity "
     "compare the two models on 6 and 3 folds in file order",
 }
