@@ -9,7 +9,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from calib.cli.common import _check_robot, _robot_input, _triple, _warn_outside
+from calib.cli.common import (
+    _check_robot,
+    _robot_input,
+    _triple,
+    _warn_outside,
+    add_frame_argument,
+    check_frame,
+    frame_line,
+)
 from calib.errors import CalibError
 
 
@@ -22,7 +30,7 @@ def _compensate(args: argparse.Namespace) -> None:
     from calib.fit.models import canonical_name
     from calib.use.compensation import compensate, largest_jump, program_gaps, targets_in_tracker
 
-    _check_frame(args.frame)
+    check_frame(args.frame)
 
     plan = plan_outputs(
         {
@@ -86,7 +94,7 @@ def _compensate(args: argparse.Namespace) -> None:
         f"{cal.model.name}: compensated {idx.size} of {idx.size + len(skipped)} targets "
         f"(largest joint correction {moved:.4f} deg); wrote {args.out}"
     )
-    print(_frame_line(args))
+    print(frame_line(args.frame, args.targets, args.params, "targets"))
     if payload_note:
         print(payload_note)
     if counts_up:
@@ -103,6 +111,9 @@ def _compensate(args: argparse.Namespace) -> None:
         )
     if cal.correction is not None:
         print(_compensation_correction_line(cal, result, labels, idx))
+    free = _free_turn_line(cal, targets, result, idx, args.position_only)
+    if free:
+        print(free)
     limited = np.flatnonzero(result.orientation_limited)
     if limited.size:
         worst = math.degrees(float(np.max(result.orientation_error[limited])))
@@ -138,33 +149,35 @@ def _compensate(args: argparse.Namespace) -> None:
             print(f"h4: warning: skipped {msg}", file=sys.stderr)
 
 
-FRAME_HELP = {
-    "tracker": "the measurement (tracker) frame of the calibration data",
-    "base": "the robot base frame in which PARAMS.json writes the calibrated model: a target "
-    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (its "
-    "orientation base_T's rotation times R_base), base_T being PARAMS.json's tracker-from-base "
-    "transform (4x4, metres); identified base-link "
-    "deviations are part of the calibrated robot, not of this frame",
-}
+def _free_turn_line(cal: Any, targets: Any, result: Any, idx: Any, position_only: bool) -> str:
+    """The line on the turns a position leaves free (every robot of more than 3 axes; on a
+    4-axis palletizer the turn about the vertical): kept as the nominal solution's for rows
+    without an orientation, left free with --position-only; how to ask otherwise."""
+    import numpy as np
 
+    from calib.use.joint_solve import orientation_from_nominal
 
-def _check_frame(frame: str) -> None:
-    """--frame: one of FRAME_HELP's frames, else a one-line refusal naming them."""
-    if frame not in FRAME_HELP:
-        raise CalibError(
-            f"--frame {frame!r}: not a target frame; give tracker (the measurement frame, the "
-            "default) or base (the robot base frame of PARAMS.json's base_T)"
-        )
-
-
-def _frame_line(args: argparse.Namespace) -> str:
-    """The line that says which frame the targets were read in."""
-    if args.frame == "base":
+    axes = len(cal.model.robot.joint_columns)
+    rows = [int(i) for i in idx if position_only or not targets.has_orientation[i]]
+    if axes <= 3 or not rows:
+        return ""
+    moved = orientation_from_nominal(
+        cal.model, cal.x, cal.base_T, cal.tool_T, result.q[rows], result.q_nominal[rows]
+    )
+    worst = f"{math.degrees(float(np.nanmax(moved))):.3g}" if np.isfinite(moved).any() else "?"
+    turns = "the turn" if axes == 4 else f"the {min(axes, 6) - 3} turns"
+    what = f"{turns} {axes} axes set beyond a position"
+    if position_only:
         return (
-            f"targets of {args.targets} read in the robot base frame (--frame base): moved to "
-            f"the tracker frame by base_T of {args.params}"
+            f"{len(rows)} targets solved for their position only (--position-only): {what} "
+            f"left free (up to {worst} deg from the nominal solution's orientation); without "
+            "--position-only a row without qw,qx,qy,qz keeps that orientation"
         )
-    return f"targets of {args.targets} read in the tracker (measurement) frame (--frame tracker)"
+    return (
+        f"{len(rows)} targets without orientation: {what} kept as the nominal solution's "
+        f"(the uncorrected model's orientation at its joints: the probe within {worst} deg of "
+        f"it, as close as {axes} axes allow); give the rows qw,qx,qy,qz to ask for another"
+    )
 
 
 def _compensation_correction_line(cal: Any, result: Any, labels: list[str], idx: Any) -> str:
@@ -314,15 +327,7 @@ def _add_compensate(sub: Any) -> None:
         help="CSV with the dataset's pose columns x_mm,y_mm,z_mm[,qw,qx,qy,qz] in the "
         "frame --frame names; optional *_deg joint columns (the nominal program) seed the solve",
     )
-    p.add_argument(
-        "--frame",
-        default="tracker",
-        metavar="{tracker,base}",
-        help="the frame of the targets' poses: tracker, "
-        + FRAME_HELP["tracker"]
-        + "; or base, "
-        + FRAME_HELP["base"],
-    )
+    add_frame_argument(p, "the targets' poses")
     p.add_argument(
         "--out", required=True, help="JOINTS.csv to write (*_deg, *_nominal_deg, target_row)"
     )
