@@ -263,10 +263,19 @@ def report_fixed(args, fixed: dict[str, list[dict]]) -> dict:
     return out
 
 
-def cpu_ratio_by_seed(one: dict, two: dict) -> float:
-    """The median over the seeds of a task's CPU time on 2 workers over its time on 1."""
-    cpu1 = {w["seed"]: w["cpu_s"] for w in one["timeline"]["workers"]}
-    return statistics.median(w["cpu_s"] / cpu1[w["seed"]] for w in two["timeline"]["workers"])
+def cpu_ratio_by_seed(one: dict, two: dict, key: str = "thread_cpu_s") -> float:
+    """The median over the seeds of a task's CPU time on 2 workers over its time on 1: of the
+    task's own thread (the worker's event loop left out: its ticks and heartbeats cost CPU
+    per second of wall, and on a busy machine a 2-worker task's wall is longer) or, with
+    key "cpu_s", of the worker's whole process."""
+    cpu1 = {w["seed"]: w[key] for w in one["timeline"]["workers"]}
+    return statistics.median(w[key] / cpu1[w["seed"]] for w in two["timeline"]["workers"])
+
+
+def loop_cpu_per_task(doc: dict) -> float:
+    """The median CPU time a worker spent outside the task's thread during a task (its
+    event loop: Dask's ticks, heartbeats, the profiler if on)."""
+    return statistics.median(w["cpu_s"] - w["thread_cpu_s"] for w in doc["timeline"]["workers"])
 
 
 def idle_tail(doc: dict) -> float:
@@ -327,9 +336,11 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
         quiet = quiet_speedup(fc, by_w[1][0], by_w[2][0])
         row["measured_speedup"], row["quiet_speedup_from_parts"] = measured, quiet
         row["best_of_rounds_speedup"] = min(row[1]["all_wall_s"]) / min(row[2]["all_wall_s"])
-        row["task_cpu_ratio_2_over_1"] = med(
-            cpu_ratio_by_seed(a, b) for a, b in zip(*by_w.values())
-        )
+        pairs = list(zip(*by_w.values()))
+        row["task_cpu_ratio_2_over_1"] = med(cpu_ratio_by_seed(a, b) for a, b in pairs)
+        row["process_cpu_ratio_2_over_1"] = med(cpu_ratio_by_seed(a, b, "cpu_s") for a, b in pairs)
+        row["loop_cpu_per_task_s"] = {w: med(loop_cpu_per_task(d) for d in docs)
+                                      for w, docs in by_w.items()}  # fmt: skip
         row["idle_tail_s"] = med(idle_tail(d) for d in by_w[2])
         row["_parts"] = (fc, by_w[1][0], by_w[2][0])  # for report_side's bound (not written)
         out[m] = row
@@ -339,9 +350,13 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
             f"**{quiet:.2f}x** quiet, from the parts | | (target {TARGET_SPEEDUP}x) | |"
         )
     for m, row in out.items():
+        loop = row["loop_cpu_per_task_s"]
         print(f"\n{m}: a task's CPU time on 2 workers over 1, median over the seeds: "
-              f"{row['task_cpu_ratio_2_over_1']:.3f}; the end's imbalance (a worker idle "
-              f"while the other finished): {row['idle_tail_s']:.2f} s")  # fmt: skip
+              f"{row['task_cpu_ratio_2_over_1']:.3f} its thread's, "
+              f"{row['process_cpu_ratio_2_over_1']:.3f} its worker's (the worker's event loop "
+              f"took {loop[1]:.2f} s a task on 1 worker, {loop[2]:.2f} s on 2); the end's "
+              f"imbalance (a worker idle while the other finished): "
+              f"{row['idle_tail_s']:.2f} s")  # fmt: skip
     return out
 
 
@@ -362,8 +377,8 @@ def report_side(side: dict, speed: dict) -> dict:
         print(f"\n{m}: a quiet machine's speed-up from the parts, each task on 2 workers r = "
               f"{r:.3f} times its CPU alone: **{row['quiet_speedup_with_machine_r']:.2f}x** "
               f"(target {TARGET_SPEEDUP}x)")  # fmt: skip
-        print(f"\n{m}: the sweep's tasks took {row['task_cpu_ratio_2_over_1']:.3f}x their CPU "
-              f"on 2 workers, the same task side by side outside Dask {r:.3f}x: "
+        print(f"\n{m}: the sweep's tasks' threads took {row['task_cpu_ratio_2_over_1']:.3f}x "
+              f"their CPU on 2 workers, the same task side by side outside Dask {r:.3f}x: "
               f"{'the machine' if row['task_cpu_ratio_2_over_1'] <= r * 1.05 else 'the sweep'}"
               " accounts for it (within 5 %)")  # fmt: skip
     return side

@@ -113,8 +113,9 @@ def run_task(
     experiment is the error (type and message), not raised. What the run prints goes to
     run_dir + ".log". "worker" says when (time.time()) the task (its seed) started, had its
     module imported and ended, in which process, whether the module was there already, and
-    the process's CPU time over the task."""
-    started, cpu0 = time.time(), time.process_time()
+    the CPU time over the task of the process (`cpu_s`: the worker's event loop too) and of
+    the task's own thread (`thread_cpu_s`)."""
+    started, cpu0, thread0 = time.time(), time.process_time(), time.thread_time()
     preloaded = module in sys.modules
     importlib.import_module(module)
     from testbed.experiments import run_experiment
@@ -136,7 +137,8 @@ def run_task(
     elapsed = time.perf_counter() - t0
     worker = {"pid": os.getpid(), "seed": seed, "preloaded": preloaded, "started": started,
               "imported": imported, "ended": time.time(),
-              "cpu_s": time.process_time() - cpu0}  # fmt: skip
+              "cpu_s": time.process_time() - cpu0,
+              "thread_cpu_s": time.thread_time() - thread0}  # fmt: skip
     return {"results": results, "error": error, "elapsed_s": elapsed, "worker": worker}
 
 

@@ -119,6 +119,7 @@ def test_a_sweep_reports_its_timeline_and_finds_its_module_imported(tmp_path, mo
     assert stamps == sorted(stamps), timeline
     assert timeline["preloaded"] is True
     assert [w["pid"] for w in timeline["workers"]] == [timeline["workers"][0]["pid"]] * 2
+    assert all(0 <= w["thread_cpu_s"] <= w["cpu_s"] + 1e-3 for w in timeline["workers"])
     assert all(set(r) == {"seed", "grid", "run", "results", "error", "elapsed_s"} for r in records)
     assert [r["results"]["score"]["a"] for r in records] == [0.0, 1.0]
 
