@@ -370,7 +370,7 @@ def report_side(side: dict, speed: dict) -> dict:
     print("\nThe machine's bound: the first seed's task and a pure Python loop outside Dask, "
           "one copy alone against two at once (benchmarks/bench_side_by_side.py)\n")  # fmt: skip
     print(bench_side_by_side.table(side))
-    r = side["task"]["cpu_ratio"]
+    r, by_round = side["task"]["cpu_ratio"], side["task"]["cpu_ratio_by_round"]
     for m, row in speed.items():
         fc, one, two = row["_parts"]
         row["quiet_speedup_with_machine_r"] = quiet_speedup(fc, one, two, slowdown=r)
@@ -379,8 +379,9 @@ def report_side(side: dict, speed: dict) -> dict:
               f"(target {TARGET_SPEEDUP}x)")  # fmt: skip
         print(f"\n{m}: the sweep's tasks' threads took {row['task_cpu_ratio_2_over_1']:.3f}x "
               f"their CPU on 2 workers, the same task side by side outside Dask {r:.3f}x: "
-              f"{'the machine' if row['task_cpu_ratio_2_over_1'] <= r * 1.05 else 'the sweep'}"
-              " accounts for it (within 5 %)")  # fmt: skip
+              f"(its rounds {min(by_round):.3f} to {max(by_round):.3f}): "
+              f"{'within' if row['task_cpu_ratio_2_over_1'] <= max(by_round) else 'above'}"
+              " the machine's own spread")  # fmt: skip
     return side
 
 
