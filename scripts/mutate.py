@@ -59,6 +59,7 @@ class Mutation:
 PY = "{python}"
 IO = "tests/test_palletizer_io.py"
 R4 = "tests/test_review4.py"  # review 4's tests, run first
+R5 = "tests/test_review5.py"  # review 5's tests, run first
 # the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
 # calib/robot/describe.py
 # (the new tests first: pytest -x stops at the first failure, so a kill is quick)
@@ -4718,6 +4719,528 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
+    ),
+    # --- review 5: the modules no mutation had looked at (tests/test_review5.py) -------------
+    Mutation(
+        "dataset-rad-columns-read-as-degrees",
+        "a dataset with q1_rad..q6_rad columns is read as degrees: every joint 57x too small",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "            q[k, j] = math.radians(v) if u.joint != 1.0 else v",
+                "            q[k, j] = math.radians(v)",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "dataset-metre-columns-read-as-mm",
+        "a dataset with x_m,y_m,z_m columns is read as millimetres: positions 1000x too small",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "            pos[k, j] = 1e-3 * v if u.position != 1.0 else v",
+                "            pos[k, j] = 1e-3 * v",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "dataset-quaternion-norm-unchecked",
+        "a row whose quaternion has norm 1.2 (a typo in one cell) is normalised silently",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "                if abs(norm - 1.0) > 1e-3:\n"
+                "                    raise CalibError(\n"
+                '                        f"{path}: row {line}: quaternion',
+                "                if abs(norm - 1.0) > 0.5:\n"
+                "                    raise CalibError(\n"
+                '                        f"{path}: row {line}: quaternion',
+            ),
+        ),
+        (R5, "tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "dataset-units-flag-against-the-header-accepted",
+        "--units m on a file whose columns say x_mm: read as the header says, the flag ignored",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "    elif units is not None and units != unit:",
+                "    elif False:",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "dataset-split-cells-not-stripped",
+        'a split cell " calibration" (a space after the comma) passes the check and is dropped',
+        (
+            Edit(
+                "calib/data/dataset.py",
+                '        mask = np.array([s.strip() == name for s in self.extra["split"]])',
+                '        mask = np.array([s == name for s in self.extra["split"]])',
+            ),
+        ),
+        (R5, "tests/test_cli_split.py", "tests/test_dataset_fuzz.py"),
+    ),
+    Mutation(
+        "targets-positions-read-as-metres",
+        "h4 compensate reads a targets file's x_mm,y_mm,z_mm as metres",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "            p = [u.position * _number(row[col[c]], ",
+                "            p = [_number(row[col[c]], ",
+            ),
+        ),
+        (R5, "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "iso9283-rp-orientation-population-std",
+        "RPa, RPb, RPc from the population std (n instead of n - 1)",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "        rp_abc = 3.0 * d.std(axis=0, ddof=1)",
+                "        rp_abc = 3.0 * d.std(axis=0)",
+            ),
+        ),
+        (R5, "tests/test_iso9283.py", "tests/test_angle_seams.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-apy-of-z",
+        "h4 iso9283 --json's APy_mm is the z component of the AP vector",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                '            "APy_mm": 1e3 * float(self.AP_xyz[1]),',
+                '            "APy_mm": 1e3 * float(self.AP_xyz[2]),',
+            ),
+        ),
+        (R5, "tests/test_iso9283.py", "tests/test_angle_seams.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-cube-plane-a-face",
+        "the ISO cube's plane C1-C2-C6-C5 (an off-by-one in the upper face): a face, not the "
+        "diagonal plane through the centre",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "    plane = corners[[0, 1, 6, 7]]",
+                "    plane = corners[[0, 1, 5, 4]]",
+            ),
+        ),
+        (R5, "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-draws-noise-not-averaged-by-sqrt",
+        "mean_ap_draws averages the barycentre's noise by n, not sqrt(n): the AP scatter too small",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "    noise = rng.normal(0.0, sigma / np.sqrt(cycles), (draws, *bias.shape))",
+                "    noise = rng.normal(0.0, sigma / cycles, (draws, *bias.shape))",
+            ),
+        ),
+        (R5, "tests/test_iso9283.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "iso9283-table-ap-and-rp-swapped",
+        "h4 iso9283's Markdown table prints RP under AP and AP under RP",
+        (
+            Edit(
+                "calib/use/iso9283.py",
+                "            f\"| {pid} | {f.n} | {d['AP_mm']:.4f} | {d['RP_mm']:.4f} | ",
+                "            f\"| {pid} | {f.n} | {d['RP_mm']:.4f} | {d['AP_mm']:.4f} | ",
+            ),
+        ),
+        (R5, "tests/test_iso9283.py", "tests/test_sessions.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "calibrate-payload-com-taken-as-metres",
+        "h4 calibrate --payload-com-mm 0,0,50 records a centre of mass 50 m from the probe",
+        (
+            Edit(
+                "calib/cli/calibrate.py",
+                "    com_m = (1e-3 * com[0], 1e-3 * com[1], 1e-3 * com[2])",
+                "    com_m = (com[0], com[1], com[2])",
+            ),
+        ),
+        (R5, "tests/test_payload_sources.py"),
+    ),
+    Mutation(
+        "calibrate-payload-com-y-and-z-swapped",
+        "h4 calibrate --payload-com-mm X,Y,Z records (X, Z, Y)",
+        (
+            Edit(
+                "calib/cli/calibrate.py",
+                "    com_m = (1e-3 * com[0], 1e-3 * com[1], 1e-3 * com[2])",
+                "    com_m = (1e-3 * com[0], 1e-3 * com[2], 1e-3 * com[1])",
+            ),
+        ),
+        (R5, "tests/test_payload_sources.py"),
+    ),
+    Mutation(
+        "compensate-payload-com-y-and-z-swapped",
+        "h4 compensate --payload-com-mm X,Y,Z puts the payload's centre of mass at (X, Z, Y)",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                "        Payload(args.payload_kg, (1e-3 * com[0], 1e-3 * com[1], 1e-3 * com[2])),",
+                "        Payload(args.payload_kg, (1e-3 * com[0], 1e-3 * com[2], 1e-3 * com[1])),",
+            ),
+        ),
+        (R5, "tests/test_payload_sources.py", "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "calibrate-side-files-keep-the-json-suffix",
+        "h4 calibrate --out PARAMS.json writes PARAMS.json.robot.toml and PARAMS.json.summary.md",
+        (
+            Edit(
+                "calib/cli/calibrate.py",
+                '    return p.with_name(p.stem + suffix) if p.suffix == ".json" else '
+                "p.with_name(p.name + suffix)",
+                "    return p.with_name(p.name + suffix)",
+            ),
+        ),
+        (R5, "tests/test_cli.py"),
+    ),
+    Mutation(
+        "compensate-nominal-columns-in-radians",
+        "h4 compensate's *_nominal_deg columns hold radians",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                '        lines[k + 1] += "," + ",".join(repr(math.degrees(v)) for v in '
+                "result.q_nominal[i])",
+                '        lines[k + 1] += "," + ",".join(repr(v) for v in result.q_nominal[i])',
+            ),
+        ),
+        (R5, "tests/test_payload_sources.py", "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "compensate-target-row-off-by-one",
+        "h4 compensate's target_row column names the line before the target's",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                '    extra["target_row"] = [int(targets.rows[i]) for i in idx]',
+                '    extra["target_row"] = [int(targets.rows[i]) - 1 for i in idx]',
+            ),
+        ),
+        (R5, "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "compensate-program-note-on-repeated-ids",
+        "h4 compensate calls p1, p1, p2 an ordered program (the note on --program)",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                "    return all(b > a for a, b in itertools.pairwise(nums))",
+                "    return all(b >= a for a, b in itertools.pairwise(nums))",
+            ),
+        ),
+        (R5, "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "select-representative-written-in-radians",
+        "h4 select writes a joint the joint rule moved inside its limits in radians under *_deg",
+        (
+            Edit(
+                "calib/cli/select.py",
+                "                cells[c] = repr(q[i, j] if rad[j] else math.degrees(q[i, j]))",
+                "                cells[c] = repr(q[i, j])",
+            ),
+        ),
+        (R5, "tests/test_selection.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "select-k-zero-accepted",
+        "h4 select --k 0 writes a file of no rows instead of a one-line refusal",
+        (Edit("calib/cli/select.py", "    if args.k < 1:", "    if args.k < 0:"),),
+        (R5, "tests/test_selection.py", "tests/test_cli_mistakes.py"),
+    ),
+    Mutation(
+        "check-unusable-exits-zero",
+        "h4 check on a file it calls not usable exits 0: a script goes on to calibrate",
+        (Edit("calib/cli/check.py", "    return 0 if report.usable else 2", "    return 0"),),
+        (R5, *CHECK_TESTS[:2]),
+    ),
+    Mutation(
+        "describe-check-mismatch-exits-zero",
+        "h4 describe --check of a description that disagrees with its URDF exits 0",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                "        print(msg, file=sys.stderr)\n        return 2",
+                "        print(msg, file=sys.stderr)\n        return 0",
+            ),
+        ),
+        (R5, *DESCRIBE_TESTS),
+    ),
+    Mutation(
+        "serial-chain-limits-of-a-negative-coefficient",
+        "the exported serial chain's virtual joint (q2p - q2) gets the limits lo2p - lo2, "
+        "hi2p - hi2: the interval arithmetic forgets the sign",
+        (
+            Edit(
+                "calib/use/export.py",
+                "            (float(np.minimum(c * lo, c * hi).sum()), float(np.maximum(c * lo, "
+                "c * hi).sum()))",
+                "            (float((c * lo).sum()), float((c * hi).sum()))",
+            ),
+        ),
+        (R5, "tests/test_export.py", "tests/test_export_every_model.py"),
+    ),
+    Mutation(
+        "within-limits-exclusive",
+        "a configuration exactly at a joint limit is refused as outside it",
+        (
+            Edit(
+                "calib/robot/sampling.py",
+                "    ok = np.all((q >= robot.lower) & (q <= robot.upper), axis=1)",
+                "    ok = np.all((q > robot.lower) & (q < robot.upper), axis=1)",
+            ),
+        ),
+        (R5, "tests/test_palletizer_compensation.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "within-limits-loop-angle-inclusive",
+        "a configuration exactly at a loop-angle limit (the parallelogram's flat fold) passes",
+        (
+            Edit(
+                "calib/robot/sampling.py",
+                "        ok &= (g > robot.gamma_limits[0]) & (g < robot.gamma_limits[1])",
+                "        ok &= (g >= robot.gamma_limits[0]) & (g <= robot.gamma_limits[1])",
+            ),
+        ),
+        (R5, "tests/test_palletizer_compensation.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "tracker-ppm-taken-as-mm-per-metre",
+        "h4 simulate --noise-ppm 5 gives 5 mm per metre of range, not 5 um",
+        (
+            Edit(
+                "testbed/tracker.py",
+                "at its frame's origin\n    sigma = 1e-3 * tracker.noise_mm + 1e-6 * noise_ppm",
+                "at its frame's origin\n    sigma = 1e-3 * tracker.noise_mm + 1e-3 * noise_ppm",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_testbed_tracker.py"),
+    ),
+    Mutation(
+        "tracker-range-from-the-robot-base",
+        "the distance-dependent noise uses the range from the robot's base, not the tracker",
+        (
+            Edit(
+                "testbed/tracker.py",
+                "    dist = np.linalg.norm(true, axis=1)  # the tracker sits at its frame's origin",
+                "    dist = np.linalg.norm(true - tracker.base_T[:3, 3], axis=1)",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_testbed_tracker.py"),
+    ),
+    Mutation(
+        "tracker-nest-offsets-rotated-back",
+        "the reflectors of the nest placed with the probe's rotation transposed",
+        (
+            Edit(
+                "testbed/tracker.py",
+                '    true = np.einsum("nij,nj->ni", true_T[config, :3, :3], offsets[target])',
+                '    true = np.einsum("nji,nj->ni", true_T[config, :3, :3], offsets[target])',
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_testbed_tracker.py"),
+    ),
+    Mutation(
+        "tracker-a-configuration-may-see-no-reflector",
+        "with --missing-fraction a configuration can lose every reflector (a row-less config)",
+        (
+            Edit(
+                "testbed/tracker.py",
+                "    seen[np.arange(n), rng.integers(0, k, n)] = True\n",
+                "",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_testbed_tracker.py"),
+    ),
+    Mutation(
+        "tracker-merged-target-indices-collide",
+        "reflectors and probes merged into one campaign: the first probe gets the last "
+        "reflector's target index",
+        (
+            Edit(
+                "testbed/tracker.py",
+                "    shift = first_targets\n",
+                "    shift = first_targets - 1\n",
+            ),
+        ),
+        (R5, "tests/test_targets_probes.py", "tests/test_testbed_tracker.py"),
+    ),
+    Mutation(
+        "env-truncated-one-step-late",
+        "the gym episode runs budget + 1 steps before truncation",
+        (
+            Edit(
+                "testbed/env.py",
+                "        truncated = self.steps >= self.budget",
+                "        truncated = self.steps > self.budget",
+            ),
+        ),
+        (R5, "tests/test_env.py"),
+    ),
+    Mutation(
+        "env-measured-fraction-over-the-budget",
+        "observation 13 (the fraction of the steps that measured) divides by the budget",
+        (
+            Edit(
+                "testbed/env.py",
+                "            n / self.steps if self.steps else 0.0,",
+                "            n / self.budget,",
+            ),
+        ),
+        (R5, "tests/test_env.py"),
+    ),
+    Mutation(
+        "env-eigenvalues-smallest-first",
+        "observation 15.. lists the information matrix's eigenvalues smallest first",
+        (
+            Edit(
+                "testbed/env.py",
+                "        ev = np.linalg.eigvalsh(self.M)[::-1]",
+                "        ev = np.linalg.eigvalsh(self.M)",
+            ),
+        ),
+        (R5, "tests/test_env.py"),
+    ),
+    Mutation(
+        "target-candidates-sigmas-swapped",
+        "a target campaign's candidates take the position sigma from the orientation columns",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "        sigma_pos=float(np.median(rows.sigma[:, 3:])),\n"
+                "        sigma_rot=float(np.median(rows.sigma[:, :3])),",
+                "        sigma_pos=float(np.median(rows.sigma[:, :3])),\n"
+                "        sigma_rot=float(np.median(rows.sigma[:, 3:])),",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "target-candidates-every-row-six-residuals",
+        "a reflector's row counted as six residuals in the candidates' row counts",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "        counts[c] += int(measured[i].sum())",
+                "        counts[c] += measured.shape[1]",
+            ),
+        ),
+        (R5, "tests/test_targets.py", "tests/test_selection.py"),
+    ),
+    Mutation(
+        "recording-base-b-not-a-length",
+        "the recordings' parameter bars show the base's b_* deviations in SI with the gains",
+        (
+            Edit(
+                "testbed/recording.py",
+                '    kind = name.split("_")[0]\n    if kind in ("a", "b", "d"):',
+                '    kind = name.split("_")[0]\n    if kind in ("a", "d"):',
+            ),
+        ),
+        (R5, "tests/test_recording.py"),
+    ),
+    Mutation(
+        "recording-compliance-in-mrad",
+        "the recordings' compliance bars labelled urad but scaled to mrad",
+        (
+            Edit(
+                "testbed/recording.py",
+                '    "compliance": (1e6, "µrad"),',
+                '    "compliance": (1e3, "µrad"),',
+            ),
+        ),
+        (R5, "tests/test_recording.py"),
+    ),
+    Mutation(
+        "recording-magnification-rounds-up",
+        "error arrows magnified by the decade above: 10x longer than the 0.1 m they aim at",
+        (
+            Edit(
+                "testbed/recording.py",
+                "    k = 10 ** np.floor(np.log10(raw))",
+                "    k = 10 ** np.ceil(np.log10(raw))",
+            ),
+        ),
+        (R5, "tests/test_recording.py"),
+    ),
+    Mutation(
+        "recording-histogram-counts-not-fractions",
+        "the error histograms' heights are counts: two models of different row counts compare "
+        "unequally",
+        (
+            Edit(
+                "testbed/recording.py",
+                "                counts / max(len(v), 1),",
+                "                counts,",
+            ),
+        ),
+        (R5, "tests/test_recording.py"),
+    ),
+    Mutation(
+        "recording-convergence-residual-in-metres",
+        "the convergence series' log10 mean position residual is of metres, not millimetres",
+        (
+            Edit(
+                "testbed/recording.py",
+                "            np.log10(np.maximum([h.mean_position * 1e3 for h in history], "
+                "1e-300)),",
+                "            np.log10(np.maximum([h.mean_position for h in history], 1e-300)),",
+            ),
+        ),
+        (R5, "tests/test_recording.py"),
+    ),
+    Mutation(
+        "tracker-merge-shift-from-the-targets-seen",
+        "h4 simulate --probes 2 --targets 2 --missing 0.8: a probe never seen shifts the "
+        "reflectors' indices onto the probes' names (review 5's real bug)",
+        (
+            Edit(
+                "testbed/tracker.py",
+                "    shift = first_targets\n",
+                "    shift = int(first.target.max()) + 1 if len(first.target) else 0\n",
+            ),
+        ),
+        (R5, "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "targets-rad-program-read-as-degrees",
+        "h4 compensate on targets whose program joints are *_rad: read as degrees",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "                q = [math.radians(v) if u.joint != 1.0 else v for v in values]",
+                "                q = [math.radians(v) for v in values]",
+            ),
+        ),
+        (R5, "tests/test_compensation.py"),
+    ),
+    Mutation(
+        "targets-units-not-resolved",
+        "h4 compensate refuses x_m,y_m,z_m targets and echoes *_rad program columns beside the "
+        "*_deg ones (a JOINTS.csv h4's reader calls mixed units: review 5's real bug)",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "    header = _canonical_header(header, u)\n"
+                "    missing = [c for c in POSITION_COLUMNS if c not in header]",
+                "    missing = [c for c in POSITION_COLUMNS if c not in header]",
+            ),
+        ),
+        (R5, "tests/test_compensation.py"),
     ),
 )
 

@@ -156,7 +156,7 @@ def simulate(
     points = measure_frames(tracker, eq.probe_T, frames, rng_probes, noise_ppm, missing_fraction)
     if targets:
         smr = measure_points(tracker, eq.probe_T, offsets, rng_points, noise_ppm, missing_fraction)
-        points = merge_measurements(points, smr)
+        points = merge_measurements(points, smr, probes)
     nest = np.tile(np.eye(4), (targets, 1, 1))
     nest[:, :3, 3] = offsets
     frames = np.concatenate([frames, nest])

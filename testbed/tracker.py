@@ -184,10 +184,13 @@ def measure_frames(
     )
 
 
-def merge_measurements(first: PointMeasurement, second: PointMeasurement) -> PointMeasurement:
+def merge_measurements(
+    first: PointMeasurement, second: PointMeasurement, first_targets: int
+) -> PointMeasurement:
     """Both measurements' rows in one, ordered by configuration (first's rows first within
-    one); second's target indices follow first's (shifted by first's largest + 1)."""
-    shift = int(first.target.max()) + 1 if len(first.target) else 0
+    one); second's target indices follow first's `first_targets` targets (shifted by that
+    count, whether or not first's last targets were ever seen)."""
+    shift = first_targets
     eye = np.eye(3)
 
     def rot(pm: PointMeasurement, true: bool) -> np.ndarray:

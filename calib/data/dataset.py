@@ -500,18 +500,22 @@ class Targets:
 
 
 def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Targets:
-    """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm`, optionally
-    `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the six joint
-    columns (the nominal program). A malformed row is named in `bad` and skipped; a file
-    without the position columns raises CalibError."""
+    """Read a targets CSV: the dataset's pose columns (`x_mm,y_mm,z_mm` or `x_m,y_m,z_m`,
+    optionally `qw,qx,qy,qz`, cells may be empty for a position-only row) and optionally the
+    joint columns (the nominal program; `*_deg` or `*_rad`, as `resolve_units` reads a
+    dataset's). A malformed row is named in `bad` and skipped; a file without the position
+    columns, or mixing units, raises CalibError."""
     JOINT_COLUMNS = tuple(columns)
     path = Path(path)
     header, records = _read_rows(path)
+    # bare x,y,z carry no unit and compensate has no --units: they are not position columns
+    u = resolve_units(path, [h for h in header if h not in ("x", "y", "z")], JOINT_COLUMNS)
+    header = _canonical_header(header, u)
     missing = [c for c in POSITION_COLUMNS if c not in header]
     if missing:
         raise CalibError(
-            f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)}, "
-            f"optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
+            f"{path}: missing column {missing[0]} (targets need {','.join(POSITION_COLUMNS)} "
+            f"or x_m,y_m,z_m, optionally {','.join(QUAT_COLUMNS)} and the joint columns)"
         )
     with_quat = _all_or_none(path, header, QUAT_COLUMNS, "the quaternion needs qw,qx,qy,qz")
     with_joints = _all_or_none(path, header, JOINT_COLUMNS, "joints need every *_deg column")
@@ -527,7 +531,8 @@ def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Ta
         try:
             if len(row) != len(header):
                 raise CalibError(f"{where}: {cell_count(row, header)}")
-            p = [1e-3 * _number(row[col[c]], f"{where}, column {c}") for c in POSITION_COLUMNS]
+            p = [u.position * _number(row[col[c]], f"{where}, column {u.names.get(c, c)}")
+                 for c in POSITION_COLUMNS]  # fmt: skip
             quat, rot = [1.0, 0.0, 0.0, 0.0], False
             if with_quat:
                 cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
@@ -544,8 +549,9 @@ def read_targets(path: str | Path, columns: Sequence[str] = JOINT_COLUMNS) -> Ta
                     rot = True
             q = None
             if with_joints:
-                q = [math.radians(_number(row[col[c]], f"{where}, column {c}"))
-                     for c in JOINT_COLUMNS]  # fmt: skip
+                values = [_number(row[col[c]], f"{where}, column {u.names.get(c, c)}")
+                          for c in JOINT_COLUMNS]  # fmt: skip
+                q = [math.radians(v) if u.joint != 1.0 else v for v in values]
         except CalibError as exc:
             bad.append((line, str(exc)))
             continue
