@@ -5101,7 +5101,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "            n / self.budget,",
             ),
         ),
-        (R5, "tests/test_env.py"),
+        (R5,),  # test_env.py does not catch it, and takes minutes
     ),
     Mutation(
         "env-eigenvalues-smallest-first",
@@ -5113,7 +5113,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "        ev = np.linalg.eigvalsh(self.M)",
             ),
         ),
-        (R5, "tests/test_env.py"),
+        (R5,),  # test_env.py does not catch it, and takes minutes
     ),
     Mutation(
         "target-candidates-sigmas-swapped",
@@ -5151,7 +5151,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 '    kind = name.split("_")[0]\n    if kind in ("a", "d"):',
             ),
         ),
-        (R5, "tests/test_recording.py"),
+        (R5,),  # test_recording.py does not catch it, and takes minutes
     ),
     Mutation(
         "recording-compliance-in-mrad",
@@ -5163,7 +5163,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 '    "compliance": (1e3, "µrad"),',
             ),
         ),
-        (R5, "tests/test_recording.py"),
+        (R5,),  # test_recording.py does not catch it, and takes minutes
     ),
     Mutation(
         "recording-magnification-rounds-up",
@@ -5175,7 +5175,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    k = 10 ** np.ceil(np.log10(raw))",
             ),
         ),
-        (R5, "tests/test_recording.py"),
+        (R5,),  # test_recording.py does not catch it, and takes minutes
     ),
     Mutation(
         "recording-histogram-counts-not-fractions",
@@ -5201,7 +5201,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "            np.log10(np.maximum([h.mean_position for h in history], 1e-300)),",
             ),
         ),
-        (R5, "tests/test_recording.py"),
+        (R5,),  # test_recording.py does not catch it, and takes minutes
     ),
     Mutation(
         "tracker-merge-shift-from-the-targets-seen",
