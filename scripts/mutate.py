@@ -4632,6 +4632,121 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_docs.py", "-k", "palletizers"),
     ),
+    # --- the FANUC walkthrough's page against its commands (real data on this machine) -----
+    Mutation(
+        "fanuc-page-residual-drifts",
+        "the FANUC walkthrough quotes a calibration residual the command no longer prints",
+        (
+            Edit(
+                "docs/real-data/fanuc-boby-klimchik.md",
+                "#  iterations; mean position residual 0.2065 mm; ...",
+                "#  iterations; mean position residual 0.2066 mm; ...",
+            ),
+        ),
+        ("tests/test_real_fanuc.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
+        "fanuc-page-exit-status-dropped",
+        "the FANUC walkthrough shows h4 check refusing the uncoupled description with exit 0",
+        (
+            Edit(
+                "docs/real-data/fanuc-boby-klimchik.md",
+                "h4 check fanuc.csv --robot as_described.toml  # exit 2\n",
+                "h4 check fanuc.csv --robot as_described.toml\n",
+            ),
+        ),
+        ("tests/test_real_fanuc.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
+        "ur10e-page-evaluation-drifts",
+        "the UR10e walkthrough quotes the plain fit's in-sample error under a command that runs "
+        "with the default prior",
+        (
+            Edit(
+                "docs/real-data/ur10-figaroh.md",
+                "  position error [mm]:    mean 2.6460  std 1.2002  max 5.7831\n",
+                "  position error [mm]:    mean 2.6434  std 1.1903  max 5.7784\n",
+            ),
+        ),
+        ("tests/test_ur10e.py::test_the_walkthrough_prints_what_its_page_quotes",),
+    ),
+    Mutation(
+        "page-quote-prefix-match",
+        "a quoted 0.27 mm passes on a printed 0.272 mm (the page's numbers checked as prefixes)",
+        (
+            Edit("tests/page_quotes.py", 'tail = r"(?![\\d])" if', 'tail = r"" if'),
+            Edit("tests/page_quotes.py", 'head = r"(?<![\\d.])" if', 'head = r"" if'),
+        ),
+        ("tests/test_real_fanuc.py::test_a_quote_matches_only_what_was_printed",),
+    ),
+    # --- compensate: the turns a position leaves free (a 4-axis palletizer's heading) -------
+    Mutation(
+        "compensate-position-only-rows-lose-the-nominal-orientation",
+        "a palletizer's position-only target turned to whatever heading the file's identity "
+        "rotation gives, not the nominal solution's",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "            Tc[k, :3, :3] = _eval(cal.model, q, zero, cal.base_T, cal.tool_T)"
+                ".poses[:, :3, :3]\n",
+                "            pass\n",
+            ),
+        ),
+        (
+            "tests/test_palletizer_compensation.py::test_position_only_targets_say_which_turn_they_keep",
+        ),
+    ),
+    Mutation(
+        "compensate-free-turn-line-claims-kept",
+        "h4 compensate --position-only says the heading was kept while it was left free",
+        (
+            Edit(
+                "calib/cli/compensate.py",
+                '    if position_only:\n        return (\n            f"{len(rows)} targets solved',
+                '    if False:\n        return (\n            f"{len(rows)} targets solved',
+            ),
+        ),
+        (
+            "tests/test_palletizer_compensation.py::test_position_only_targets_say_which_turn_they_keep",
+        ),
+    ),
+    # --- --frame base for iso9283's and evaluate's poses (one reader, calib.cli.common) ----
+    Mutation(
+        "iso9283-frame-flag-ignored",
+        "h4 iso9283 --frame base reads the cycles as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                "read_dataset(args.data, cal.model.robot.joint_columns), args.frame)",
+                'read_dataset(args.data, cal.model.robot.joint_columns), "tracker")',
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
+    ),
+    Mutation(
+        "evaluate-frame-flag-ignored",
+        "h4 evaluate --frame base reads the measurements as tracker-frame ones",
+        (
+            Edit(
+                "calib/cli/evaluate.py",
+                "    data = data_in_tracker(cal, data, args.frame)\n",
+                '    data = data_in_tracker(cal, data, "tracker")\n',
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
+    ),
+    Mutation(
+        "frame-base-dataset-orientation-not-rotated",
+        "base-frame measurements moved by base_T in position, their orientations left as given",
+        (
+            Edit(
+                "calib/cli/common.py",
+                "    R = T[:, :3, :3].copy()\n",
+                "    R = data.rotations.copy()\n",
+            ),
+        ),
+        ("tests/test_iso9283.py::test_h4_iso9283_and_evaluate_read_poses_in_the_robot_base_frame",),
+    ),
     # --- compensate --frame base (targets in PARAMS.json's base frame) ------------------------
     Mutation(
         "compensate-frame-base-inverted",
