@@ -324,8 +324,9 @@ def _add_compensate(sub: Any) -> None:
     p.add_argument("params", help="PARAMS.json from h4 calibrate")
     p.add_argument(
         "targets",
-        help="CSV with the dataset's pose columns x_mm,y_mm,z_mm[,qw,qx,qy,qz] in the "
-        "frame --frame names; optional *_deg joint columns (the nominal program) seed the solve",
+        help="CSV with the dataset's pose columns x_mm,y_mm,z_mm (or x_m,y_m,z_m)[,qw,qx,qy,qz] "
+        "in the frame --frame names; optional *_deg (or *_rad) joint columns (the nominal "
+        "program) seed the solve",
     )
     add_frame_argument(p, "the targets' poses")
     p.add_argument(
