@@ -5,6 +5,11 @@ chain's limits, the limits' boundaries, the simulated tracker's nest and range n
 environment's observation and truncation, a target campaign's candidates, the recordings'
 units. Each oracle is outside the code under test: numbers typed by hand, a homogeneous
 product written here, the corners of the joint box, the file's own columns.
+
+Two real bugs, fixed: `h4 compensate`'s targets reader knew only `x_mm` and `*_deg` (a
+program in `*_rad` was ignored and echoed into JOINTS.csv beside the `*_deg` columns, a file
+h4 then refused as mixed units; `x_m` was a missing column), and `h4 simulate --probes N
+--targets M` named the reflectors' rows after the probes when the last probe was never seen.
 """
 
 from __future__ import annotations
