@@ -154,10 +154,13 @@ class Model:
         tool_T: np.ndarray | None = None,
         jacobian: bool = False,
         terms: JointTerms | None = None,
+        out: np.ndarray | None = None,
+        row_weights: np.ndarray | None = None,
     ) -> Evaluation:
         """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
         terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
-        q."""
+        q; out, row_weights: where the Jacobian is written and the weights of its rows
+        (`calib.robot.kinematics.evaluate`)."""
         return evaluate(
             self.structure,
             q,
@@ -166,6 +169,8 @@ class Model:
             tool_T=tool_T,
             jacobian=self.parameters if jacobian else None,
             terms=terms,
+            out=out,
+            row_weights=row_weights,
         )
 
 

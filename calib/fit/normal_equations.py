@@ -61,6 +61,15 @@ def _offset(exc: SingularConfigurationError, start: int) -> SingularConfiguratio
     return exc.shifted(start)
 
 
+def _rows(ev: Evaluation) -> np.ndarray:
+    """The (P, 6 n) matrix of an evaluation's parameter-major Jacobian (column r * n + i the
+    row r of pose i), a view of its memory."""
+    J = ev.jacobian
+    assert J is not None
+    Jt = J.transpose(2, 1, 0)
+    return Jt.reshape(Jt.shape[0], -1)
+
+
 def chunked_poses(model: Model, q: np.ndarray, x: np.ndarray, size: int) -> np.ndarray:
     """(N, 4, 4) probe poses in the robot's own frames (no base or tool frame), by chunks."""
     out = np.empty((q.shape[0], 4, 4))
@@ -88,14 +97,38 @@ class ChunkedNormals:
     size: int
     residuals: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
-    def _evaluate(self, model: Model, x: np.ndarray, sl: slice, jacobian: bool) -> Evaluation:
+    def _evaluate(
+        self, model: Model, x: np.ndarray, sl: slice, jacobian: bool, out: np.ndarray | None = None
+    ) -> Evaluation:
+        """The chunk sl's evaluation at x; with out (at least P * 6 n doubles, contiguous) its
+        Jacobian weighted by the rows' weights and written there, parameter-major (the
+        evaluation's jacobian is then Jw, whose (P, 6 n) view `_rows` takes)."""
         q, terms = self._joint_terms(model, sl)
+        w, dest = None, None
+        if out is not None:
+            n, p = sl.stop - sl.start, len(x)
+            dest = out.reshape(-1)[: p * 6 * n].reshape(p, 6, n)
+            w = self.row_w[sl].T
         try:
             return model.evaluate(
-                q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian, terms=terms
-            )
+                q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian, terms=terms,
+                out=dest, row_weights=w,
+            )  # fmt: skip
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
+
+    @cached_property
+    def _work(self) -> dict[int, np.ndarray]:
+        """Memory for one chunk's weighted Jacobian by its number of columns, reused by every
+        chunk that is not kept (no fresh memory per chunk: its first touch cost the kernel
+        about as much as the chunk's arithmetic)."""
+        return {}
+
+    def _work_buffer(self, p: int) -> np.ndarray:
+        buf = self._work.get(p)
+        if buf is None:
+            buf = self._work[p] = np.empty((p, 6 * self.size))
+        return buf
 
     def _joint_terms(self, model: Model, sl: slice) -> tuple[np.ndarray, JointTerms]:
         """The chunk's joints and their share of every evaluation (`joint_terms`), computed
@@ -148,16 +181,6 @@ class ChunkedNormals:
             return []
         return got[1]
 
-    def _weighted_into(self, ev: Evaluation, sl: slice, out: np.ndarray) -> np.ndarray:
-        """`_weighted_t` of all columns written into out (at least P * 6 n doubles, contiguous):
-        the (P, 6 n) view of out that holds it."""
-        J = ev.jacobian
-        assert J is not None
-        Jt = J.transpose(2, 1, 0)
-        view = out.reshape(-1)[: Jt.size].reshape(Jt.shape)
-        np.multiply(Jt, self.row_w[sl].T, out=view)
-        return view.reshape(Jt.shape[0], -1)
-
     def _weighted_t(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
         """The chunk's weighted Jacobian transposed, (P, 6 n), column r * n + i the row r of
         pose i, read from the Jacobian's parameter-major memory (`calib.robot.kinematics`
@@ -184,14 +207,13 @@ class ChunkedNormals:
         b = np.zeros(p)
         buf = self._keep_buffer(p)  # the previous linearization's dropped first
         kept: list[np.ndarray] = []
+        work = self._work_buffer(p)
         for i, sl in enumerate(_spans(n, self.size)):
-            ev = self._evaluate(model, x, sl, True)
+            ev = self._evaluate(model, x, sl, True, buf[i] if i < len(buf) else work)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
+            Jwt = _rows(ev)
             if i < len(buf):
-                Jwt = self._weighted_into(ev, sl, buf[i])
                 kept.append(Jwt)
-            else:
-                Jwt = self._weighted_t(ev, sl, None)
             N += Jwt @ Jwt.T
             b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
         lin = Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
@@ -207,11 +229,14 @@ class ChunkedNormals:
             return lin.b
         b = np.zeros(len(lin.b))
         kept = self._kept_for(lin)
+        work = self._work_buffer(len(lin.x))
         for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
             if i < len(kept):
-                Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]
+                Jwt = kept[i]
             else:
-                Jwt = self._weighted_t(self._evaluate(lin.model, lin.x, sl, True), sl, lin.cols)
+                Jwt = _rows(self._evaluate(lin.model, lin.x, sl, True, work))
+            if lin.cols is not None:
+                Jwt = Jwt[lin.cols]
             b += Jwt @ rw[sl].T.reshape(-1)
         return b
 

@@ -97,6 +97,7 @@ def _jacobian_terms(
             if pname in loop:
                 terms += through(j, pname, -1)
     table = np.array(terms, dtype=np.int64).reshape(-1, 4)
+    assert np.all(np.diff(table[:, 0]) >= 0)  # by column: `combine` sums a column at a time
     cache[key] = table
     return table
 
@@ -238,29 +239,35 @@ def _jacobian(
     closure_d: dict[str, np.ndarray],
     basis: dict[str, tuple[str, np.ndarray]],
     grav_Y: np.ndarray | None,
+    out: np.ndarray | None = None,
+    row_weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N, 6, len(jacobian)): the chain's screws (Eq. 9, `calib.robot.kernels.screws`), the
     base screws, and their combinations (`_jacobian_terms`): the gains' columns through their
     joint angles, the passive angles' share through the closure (closure_d: their
-    derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`)."""
+    derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`).
+    out: (len(jacobian), 6, N) memory to write it in (None: fresh); row_weights: (6, N)
+    weights of its rows at each pose, which it is multiplied by (None: unweighted)."""
     n = p.shape[0]
     cols = _chain_screws(chain, p)
     terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
+    starts = np.searchsorted(terms[:, 0], np.arange(len(jacobian) + 1))
     D = np.stack(list(closure_d.values())) if closure_d else np.empty((0, n, 2))
     rows = [basis[t.gain][1] for t in structure.compliance]  # `_jacobian_terms`' rows
     if grav_Y is not None:
         rows += list(grav_Y.T)
     B = np.array(rows) if rows else np.empty((0, n))
+    w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
     # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
-    Jt = np.zeros((len(jacobian), 6, n))
+    Jt = np.empty((len(jacobian), 6, n)) if out is None else out
     if chain_batch.compiled():
         from calib.robot import kernels
 
-        kernels.combine(cols, chain.base_screws, p, D, B, terms, Jt)
+        kernels.combine(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
     else:
-        _combine_numpy(cols, chain.base_screws, p, D, B, terms, Jt)
+        _combine_numpy(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
     return Jt.transpose(2, 1, 0)
 
 
@@ -271,6 +278,8 @@ def _combine_numpy(
     D: np.ndarray,
     basis: np.ndarray,
     terms: np.ndarray,
+    starts: np.ndarray,
+    w: np.ndarray,
     Jt: np.ndarray,
 ) -> None:
     """`calib.robot.kernels.combine` in numpy, a term at a time (its docstring has the
@@ -285,6 +294,9 @@ def _combine_numpy(
         else:
             screws[b, :3] = 0.0
             screws[b, 3:] = row[:3, None]
+    Jt[...] = 0.0
     for j, s, f1, f2 in terms.tolist():
         screw = cols[s // L, :, s % L] if s < 5 * L else screws[s - 5 * L]
         Jt[j] += (factors[f1] * factors[f2]) * screw
+    if len(w):
+        Jt *= w

@@ -229,10 +229,12 @@ def _dot(Rm, Rp, k, i, j):
 
 @njit(cache=True)
 def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, basis: np.ndarray,
-            terms: np.ndarray, Jt: np.ndarray) -> None:  # fmt: skip
-    """The Jacobian's columns as sums of screws times per-pose factors, added into Jt
-    (P, 6, N) (zeros on entry): each row (column j, screw s, factors f1, f2) of terms (T, 4)
-    adds f1 f2 times screw s at every pose.
+            terms: np.ndarray, starts: np.ndarray, w: np.ndarray, Jt: np.ndarray) -> None:  # fmt: skip
+    """The Jacobian's columns as sums of screws times per-pose factors, written into Jt
+    (P, 6, N) (any contents on entry), a column at a time: column j is the sum, in the
+    table's order, of its rows starts[j]:starts[j + 1] of terms (T, 4) (column j, screw s,
+    factors f1, f2; sorted by column), each f1 f2 times screw s at every pose, then times the
+    row weights w (6, N) when w has rows (the weighted Jacobian; w (0, N): unweighted).
 
     A screw s < 5 L is the chain's cols[s // L, :, s % L] (`screws`); s = 5 L + b the base's
     b: base (6, 7) row b = [axis (3); point (3); 1 if it turns about the point else 0], the
@@ -243,21 +245,27 @@ def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, ba
     K2 = 2 * D.shape[0]
     v = np.empty(n)
     screw = np.empty((6, n))
-    for t in range(terms.shape[0]):
-        j, s, f1, f2 = terms[t, 0], terms[t, 1], terms[t, 2], terms[t, 3]
-        v[:] = 1.0
-        _times_factor(v, D, basis, K2, f1)
-        _times_factor(v, D, basis, K2, f2)
-        if s < 5 * L:
-            kind, link = s // L, s % L
+    for j in range(Jt.shape[0]):
+        Jt[j] = 0.0
+        for t in range(starts[j], starts[j + 1]):
+            s, f1, f2 = terms[t, 1], terms[t, 2], terms[t, 3]
+            v[:] = 1.0
+            _times_factor(v, D, basis, K2, f1)
+            _times_factor(v, D, basis, K2, f2)
+            if s < 5 * L:
+                kind, link = s // L, s % L
+                for r in range(6):
+                    for k in range(n):
+                        Jt[j, r, k] += v[k] * cols[kind, r, link, k]
+            else:
+                _base_screws(base[s - 5 * L], p, screw)
+                for r in range(6):
+                    for k in range(n):
+                        Jt[j, r, k] += v[k] * screw[r, k]
+        if w.shape[0]:
             for r in range(6):
                 for k in range(n):
-                    Jt[j, r, k] += v[k] * cols[kind, r, link, k]
-        else:
-            _base_screws(base[s - 5 * L], p, screw)
-            for r in range(6):
-                for k in range(n):
-                    Jt[j, r, k] += v[k] * screw[r, k]
+                    Jt[j, r, k] *= w[r, k]
 
 
 @njit(cache=True)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -241,6 +241,8 @@ def evaluate(
     tool_T: np.ndarray | None = None,
     jacobian: tuple[str, ...] | None = None,
     terms: JointTerms | None = None,
+    out: np.ndarray | None = None,
+    row_weights: np.ndarray | None = None,
 ) -> Evaluation:
     """Probe poses of `structure` at joint values q (N, n_joints) [rad].
 
@@ -248,7 +250,10 @@ def evaluate(
     base_T: measurement-from-robot-base transform before the base parameters (4x4);
     tool_T: last-frame-from-probe transform (4x4). jacobian: parameter names for the columns.
     terms: `joint_terms(structure, q)` of this very q, for evaluations of the same poses at
-    many parameter vectors (None: computed here).
+    many parameter vectors (None: computed here). out: (P, 6, N) memory the Jacobian is
+    written in, parameter-major (the result's jacobian is its (N, 6, P) view; None: fresh
+    memory); row_weights: (6, N) weights the Jacobian's rows at each pose are multiplied by
+    (the fit's weighted Jacobian, written in one pass; None: unweighted).
 
     The stages: the joints' deflections (`_deflections`), the driven links' angles
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
@@ -256,7 +261,8 @@ def evaluate(
     """
     own = getattr(structure, "evaluate_own", None)
     if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
-        return own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
+        ev = own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
+        return _written(ev, out, row_weights)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
@@ -279,8 +285,25 @@ def evaluate(
         return Evaluation(poses, chain.frames, passive, None)
     if structure.closure is not None and structure.closure_kind == "spatial":
         closure_d = _spatial_closure_derivatives(structure, chain.frames, chain.prev, angles)
-    J = _jacobian(structure, jacobian, angles, chain, poses[:, :3, 3], closure_d, basis, grav_Y)
+    J = _jacobian(
+        structure, jacobian, angles, chain, poses[:, :3, 3], closure_d, basis, grav_Y,
+        out, row_weights,
+    )  # fmt: skip
     return Evaluation(poses, chain.frames, passive, J)
+
+
+def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
+    """ev with its Jacobian written in out and weighted as `evaluate` says (for a structure
+    that evaluates itself)."""
+    if ev.jacobian is None or (out is None and row_weights is None):
+        return ev
+    Jt = ev.jacobian.transpose(2, 1, 0)
+    dest = np.empty(Jt.shape) if out is None else out
+    if row_weights is None:
+        dest[...] = Jt
+    else:
+        np.multiply(Jt, row_weights, out=dest)
+    return replace(ev, jacobian=dest.transpose(2, 1, 0))
 
 
 def _check_parameters(structure: Structure, e: dict[str, float]) -> None:
