@@ -39,6 +39,7 @@ from campaigns import (  # benchmarks/campaigns.py
     blas_rate,
     campaign,
     machine,
+    warm_up,
 )
 from threadpoolctl import threadpool_limits
 
@@ -154,6 +155,7 @@ def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
         model, q, P, R = campaign(n, seed=1)
         warm = min(n, 200)
         identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
+        warm_up()  # the chunked path's kernels too
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, robust=False)
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0

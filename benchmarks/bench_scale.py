@@ -29,10 +29,17 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
-from campaigns import FLOP_PER_POSE, blas_rate, campaign, machine  # benchmarks/campaigns.py
+from campaigns import (  # benchmarks/campaigns.py
+    FLOP_PER_POSE,
+    blas_rate,
+    campaign,
+    machine,
+    warm_up,
+)
 
 from calib.fit.identify import identify
 from calib.fit.normal_equations import CHUNK_POSES
+from calib.robot import chain_batch
 
 WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this machine's memory
 
@@ -76,8 +83,10 @@ def main() -> None:
         sizes = [int(s) for s in args.sizes.split(",")]
     start = machine()
     limit_us = FLOP_PER_POSE / blas_rate() * 1e6
-    warm = campaign(200, seed=9)
-    identify(*warm, robust=False)
+    # the compiled kernels as the largest fit loads them itself (from 50,000 poses), loaded
+    # here so that no timed fit pays numba's import (0.5 s of CPU, 5 us a pose at 100,000)
+    chain_batch.use_kernels_for(max(sizes))
+    warm_up()
     rows = []
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)

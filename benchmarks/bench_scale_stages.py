@@ -9,12 +9,16 @@ Two measurements in one run, on the compiled kernels with one BLAS thread:
   (the registration's poses, the linearizations, the gradients of other residuals, the
   residual passes) and the kernel's part of it (system time: first touches of fresh memory);
 - one chunk's stages (CHUNK_POSES poses, the least of many repeats): an evaluation of the
-  poses alone and one with the Jacobian, the weighting, the normal matrix's product, and the
-  gradient's product, each per pose;
+  poses alone, one with the weighted Jacobian written into the fit's memory (the
+  linearization's), one with the Jacobian's transpose times residuals instead of it (a
+  gradient of a chunk not kept), the residuals, the normal matrix's product, and the kept
+  Jacobian's gradient product, each per pose;
 
-then the floor those stages set on the fit as it is (its passes times the stages' costs) beside
-5x the limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
-(benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
+then the floor those stages set on the fit as it is (its passes times the stages' costs: the
+linearizations, the pose passes, and the gradients of residuals from elsewhere, from the kept
+Jacobians for the first chunks and evaluated for the others) beside 5x the limit. The limit is
+FLOP_PER_POSE at the one-thread BLAS speed measured here (benchmarks/campaigns.py), as bench_fit
+and bench_scale measure it.
 """
 
 from __future__ import annotations
@@ -28,7 +32,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from campaigns import FLOP_PER_POSE, blas_rate, campaign, machine  # benchmarks/campaigns.py
+from campaigns import (  # benchmarks/campaigns.py
+    FLOP_PER_POSE,
+    blas_rate,
+    campaign,
+    machine,
+    warm_up,
+)
 from threadpoolctl import threadpool_limits
 
 from calib.fit import identify as identify_module
@@ -60,12 +70,21 @@ def fit_by_pass(n: int) -> dict:
 
         setattr(owner, name, g)
 
+    anew = [0]
+    gradient = ChunkedNormals.gradient
+
+    def counted(self, lin, rw):
+        anew[0] += rw is not lin.rw  # (lin.rw's gradient is lin.b: no pass)
+        return gradient(self, lin, rw)
+
+    ChunkedNormals.gradient = counted  # type: ignore[method-assign]
     for name in PASSES:
         timed(ChunkedNormals, name)
     timed(identify_module, "chunked_poses")
-    identify(*campaign(200, seed=9), robust=False)  # warm-up
+    warm_up()
     model, q, P, R = campaign(n, seed=1)
     spent.clear()
+    anew[0] = 0
     r0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.thread_time()
     cal = identify(model, q, P, R, robust=False)
@@ -79,6 +98,7 @@ def fit_by_pass(n: int) -> dict:
         "system_us_per_pose": (r1.ru_stime - r0.ru_stime) / n * 1e6,
         "page_faults": r1.ru_minflt - r0.ru_minflt,
         "passes": {k: {"calls": v[0], "us_per_pose": v[1] / n * 1e6} for k, v in spent.items()},
+        "gradient_passes": anew[0],
     }
 
 
@@ -91,8 +111,13 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
     eye = np.eye(4)
     row_w = np.ones((n, 6))
     chunks = ChunkedNormals(q, P, R, row_w, eye, eye, n, fit_residuals)
+    p = len(model.parameters)
+    w = np.ascontiguousarray(row_w.T)
+    buf = np.empty((p, 6, n))
+    y = np.ones((6, n))
     ev = model.evaluate(q, x, jacobian=True, terms=terms)
-    Jwt = chunks._weighted_t(ev, slice(0, n), None)
+    Jwt = model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w).jacobian
+    Jwt = Jwt.transpose(2, 1, 0).reshape(p, -1)
     u = np.ones(6 * n)
 
     def cpu(f) -> float:
@@ -110,8 +135,13 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
         "evaluation, with the Jacobian": cpu(
             lambda: model.evaluate(q, x, jacobian=True, terms=terms)
         ),
+        "evaluation, weighted Jacobian into memory": cpu(
+            lambda: model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w)
+        ),
+        "evaluation, Jacobian's transpose times residuals": cpu(
+            lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=y)
+        ),
         "residuals": cpu(lambda: fit_residuals(ev.poses, P, R)),
-        "weighting": cpu(lambda: chunks._weighted_t(ev, slice(0, n), None)),
         "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
         "gradient product (BLAS)": cpu(lambda: Jwt @ u),
     }
@@ -128,13 +158,21 @@ def main() -> None:
         fit = fit_by_pass(args.poses)
         stages = chunk_stages()
     p = fit["passes"]
-    lin, grad = p["linearize"]["calls"], p.get("gradient", {"calls": 0})["calls"]
+    lin, grad = p["linearize"]["calls"], fit["gradient_passes"]
     res = p["residual"]["calls"] + p["chunked_poses"]["calls"]
+    chunks = -(-args.poses // CHUNK_POSES)
+    n_par = len(campaign(1)[0].parameters)
+    kept = min(chunks, getattr(normal_equations, "KEEP_BYTES", 0) // (6 * CHUNK_POSES * n_par * 8))
     per_lin = (
-        stages["evaluation, with the Jacobian"] + stages["residuals"] + stages["weighting"]
-        + stages["normal matrix (BLAS)"]
+        stages["evaluation, weighted Jacobian into memory"] + stages["residuals"]
+        + stages["normal matrix (BLAS)"] + stages["gradient product (BLAS)"]
     )  # fmt: skip
+    per_grad = (
+        kept * stages["gradient product (BLAS)"]
+        + (chunks - kept) * stages["evaluation, Jacobian's transpose times residuals"]
+    ) / chunks
     floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
+    floor += grad * per_grad
     result = {
         "benchmark": "bench_scale_stages",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
@@ -144,7 +182,8 @@ def main() -> None:
         "fit": fit,
         "chunk_stages_us_per_pose": stages,
         "floor_of_the_passes_us_per_pose": floor,
-        "gradient_calls": grad,
+        "gradient_passes": grad,
+        "kept_chunks": [kept, chunks],
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -164,9 +203,9 @@ def main() -> None:
     for k, v in stages.items():
         print(f"| {k} | {v:.3f} |")
     print()
-    print(f"floor of the fit's passes ({lin} linearizations, {res} pose passes) from the "
-          f"stages: {floor:.2f} us/pose = {floor / limit:.1f}x the limit; 5x is "
-          f"{5 * limit:.2f} us")  # fmt: skip
+    print(f"floor of the fit's passes ({lin} linearizations, {res} pose passes, {grad} "
+          f"gradients, {kept} of {chunks} chunks kept) from the stages: {floor:.2f} us/pose = "
+          f"{floor / limit:.1f}x the limit; 5x is {5 * limit:.2f} us")  # fmt: skip
     print(f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
           f"end, {start['date']}; wrote {out})")  # fmt: skip
 

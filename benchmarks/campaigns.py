@@ -79,3 +79,20 @@ def campaign(n: int, seed: int = 0) -> tuple[Model, np.ndarray, np.ndarray, np.n
         P[sl] = true[:, :3, 3] + rng.normal(scale=SIGMA_POS, size=(k, 3))
         R[sl] = matrix_from_rotvec(rng.normal(scale=SIGMA_ROT, size=(k, 3))) @ true[:, :3, :3]
     return model, q, P, R
+
+
+def warm_up() -> None:
+    """A small fit by chunks with no Jacobian kept, then a small whole one: every kernel a
+    large fit calls is loaded (from numba's cache) before a timed fit (a kernel's first call
+    in a process loads it: 5 to 10 ms, and the gradients of chunks not kept call one that a
+    fit keeping all its chunks never does)."""
+    from calib.fit import normal_equations
+    from calib.fit.identify import identify
+
+    keep = normal_equations.KEEP_BYTES
+    normal_equations.KEEP_BYTES = 0
+    try:
+        identify(*campaign(200, seed=9), chunk=64, robust=False)
+    finally:
+        normal_equations.KEEP_BYTES = keep
+    identify(*campaign(200, seed=9), robust=False)
