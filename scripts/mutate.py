@@ -4719,6 +4719,81 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
     ),
+    Mutation(
+        "weighted-jacobian-row-weights-of-another-row",
+        "the chunked fit's Jacobian weighted by the first row's weight (a rotation's) everywhere",
+        (Edit("calib/robot/kernels.py", "Jt[j, r, k] *= w[r, k]", "Jt[j, r, k] *= w[0, k]"),),
+        ("tests/test_scale_fit.py", "-k", "written_into_memory"),
+    ),
+    Mutation(
+        "weighted-jacobian-added-to-the-memory",
+        "a chunk's Jacobian summed onto the previous chunk's in the reused memory",
+        (Edit("calib/robot/kernels.py", "        Jt[j] = 0.0\n", ""),),
+        ("tests/test_scale_fit.py", "-k", "written_into_memory"),
+    ),
+    Mutation(
+        "jacobian-times-moment-sign",
+        "the gradient of a chunk not kept takes the screws' moments with the wrong sign",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "+ (a1 * b2 - a2 * b1) * y3 + (a2 * b0 - a0 * b2) * y4",
+                "- (a1 * b2 - a2 * b1) * y3 + (a2 * b0 - a0 * b2) * y4",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose_times"),
+    ),
+    Mutation(
+        "jacobian-times-alpha-lever-before-the-link",
+        "the alpha screw's product taken about the origin before the link (theta's) instead of "
+        "after it",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "dots[L + i, k] = _screw_dot(x0, x1, x2, c0, c1, c2,",
+                "dots[L + i, k] = _screw_dot(x0, x1, x2, b0, b1, b2,",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose_times"),
+    ),
+    Mutation(
+        "jacobian-times-base-translation-as-rotation",
+        "a base translation's product with the residuals taken as a rotation's",
+        (
+            Edit(
+                "calib/robot/kernels.py",
+                "            if base[b, 6] == 0.0:\n                dots",
+                "            if base[b, 6] == 7.0:\n                dots",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose_times"),
+    ),
+    Mutation(
+        "gradient-anew-unweighted",
+        "the gradient of a chunk not kept takes the weighted residuals without the Jacobian's "
+        "weights",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "y = (rw[sl] * self.row_w[sl]).T",
+                "y = rw[sl].T",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "kept_gradients"),
+    ),
+    Mutation(
+        "double-loop-weights-dropped",
+        "a palletizer's chunked fit sums its unweighted Jacobians (the options dropped for a "
+        "structure that evaluates itself)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        return _written(ev, out, row_weights, times)",
+                "        return ev",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "double_loop"),
+    ),
 )
 
 

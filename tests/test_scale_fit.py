@@ -75,8 +75,9 @@ def test_a_fit_with_kept_jacobians_is_the_fit_without(robot, monkeypatch):
     with every gradient's Jacobian evaluated anew, and evaluates fewer Jacobians. The same to
     rounding, not bit for bit: the gradients from kept Jacobians and those evaluated anew sum
     in other orders, and the geodesic acceleration's finite difference of two gradients
-    amplifies their rounding (1e-16) to about 1e-11 of x and 1e-12 of a cost (as the chunks' order does,
-    tests/test_chunked_fit.py); a chunk's gradient wrong in any other way moves x by far more."""
+    amplifies their rounding (1e-16) to about 1e-11 of x and 1e-12 of a cost (as the chunks'
+    order does, tests/test_chunked_fit.py); a chunk's gradient wrong in any other way moves x
+    by far more."""
     from calib.fit.models import Model
 
     name = "parallelogram+compliance"
@@ -180,3 +181,29 @@ def test_the_weighted_jacobian_written_into_memory(robot, path, request):
     ev = model.evaluate(q, x, jacobian=True, out=out, row_weights=w)
     assert np.shares_memory(ev.jacobian, out)
     np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
+
+
+def test_a_double_loop_writes_weights_and_products_as_a_chain_does():
+    """A structure that evaluates itself (the palletizer's double loop) honours out=,
+    row_weights= and times= as the chain does: its Jacobian times the weights in the memory
+    given, its transpose times y summed over the poses: catches the options dropped for it
+    (a chunked fit of a palletizer would sum unweighted Jacobians)."""
+    from calib.robot.description import load_robot
+    from calib.robot.sampling import random_configurations
+
+    robot = load_robot("abb_irb460")
+    model = make_model("parallelogram", robot)
+    assert getattr(model.structure, "evaluate_own", None) is not None
+    q = random_configurations(robot, 12, np.random.default_rng(4))
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1e-4, 1e-4, size=len(model.parameters))
+    w = rng.uniform(0.5, 2.0, size=(6, len(q)))
+    y = rng.normal(size=(6, len(q)))
+    J = model.evaluate(q, x, jacobian=True).jacobian
+    out = np.full((len(model.parameters), 6, len(q)), 7.0)
+    ev = model.evaluate(q, x, jacobian=True, out=out, row_weights=w)
+    assert np.shares_memory(ev.jacobian, out)
+    np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
+    got = model.evaluate(q, x, jacobian=True, times=y).jacobian_times
+    want = np.einsum("irp,ri->p", J, y)
+    assert np.abs(got - want).max() <= 1e-13 * np.abs(want).max()

@@ -118,7 +118,7 @@ class ChunkedNormals:
             raise _offset(exc, sl.start) from None
 
     def _product(self, model: Model, x: np.ndarray, sl: slice, y: np.ndarray) -> np.ndarray:
-        """The chunk sl's Jacobian at x, transposed, times y (6, n) (`Evaluation.jacobian_times`)."""
+        """The chunk sl's Jacobian at x transposed times y (6, n) (`jacobian_times`)."""
         q, terms = self._joint_terms(model, sl)
         try:
             ev = model.evaluate(

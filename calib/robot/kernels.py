@@ -229,7 +229,8 @@ def _dot(Rm, Rp, k, i, j):
 
 @njit(cache=True)
 def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, basis: np.ndarray,
-            terms: np.ndarray, starts: np.ndarray, w: np.ndarray, Jt: np.ndarray) -> None:  # fmt: skip
+            terms: np.ndarray, starts: np.ndarray, w: np.ndarray,
+            Jt: np.ndarray) -> None:  # fmt: skip
     """The Jacobian's columns as sums of screws times per-pose factors, written into Jt
     (P, 6, N) (any contents on entry), a column at a time: column j is the sum, in the
     table's order, of its rows starts[j]:starts[j + 1] of terms (T, 4) (column j, screw s,
