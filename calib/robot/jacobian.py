@@ -98,7 +98,6 @@ def _jacobian_terms(
                 terms += through(j, pname, -1)
     table = np.array(terms, dtype=np.int64).reshape(-1, 4)
     assert np.all(np.diff(table[:, 0]) >= 0)  # by column: `combine` sums a column at a time
-    assert not np.any((table[:, 2] < 0) & (table[:, 3] >= 0))  # a factor -1 only second
     cache[key] = table
     return table
 

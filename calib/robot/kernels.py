@@ -281,13 +281,9 @@ def combine_times(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, D: np.ndarray,
     then each column's terms (`combine`'s terms, starts, D, basis) summed over the poses."""
     L, n = Gr.shape[0], Gr.shape[3]
     dots = np.empty((5 * L + base.shape[0], n))
-    pt = np.empty((3, n))  # the probe points component-major
-    for r in range(3):
-        for k in range(n):
-            pt[r, k] = p[k, r]
     for i in range(L):
         for k in range(n):
-            p0, p1, p2 = pt[0, k], pt[1, k], pt[2, k]
+            p0, p1, p2 = p[k, 0], p[k, 1], p[k, 2]
             y0, y1, y2, y3, y4, y5 = y[0, k], y[1, k], y[2, k], y[3, k], y[4, k], y[5, k]
             z0, z1, z2 = G[i, 2, 0, k], G[i, 2, 1, k], G[i, 2, 2, k]
             x0, x1, x2 = Gr[i, 0, 0, k], Gr[i, 0, 1, k], Gr[i, 0, 2, k]
@@ -306,31 +302,20 @@ def combine_times(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, D: np.ndarray,
                 dots[5 * L + b, k] = a0 * y[3, k] + a1 * y[4, k] + a2 * y[5, k]
             else:
                 dots[5 * L + b, k] = _screw_dot(
-                    a0, a1, a2, pt[0, k] - base[b, 3], pt[1, k] - base[b, 4],
-                    pt[2, k] - base[b, 5], y[0, k], y[1, k], y[2, k], y[3, k], y[4, k], y[5, k],
+                    a0, a1, a2, p[k, 0] - base[b, 3], p[k, 1] - base[b, 4],
+                    p[k, 2] - base[b, 5], y[0, k], y[1, k], y[2, k], y[3, k], y[4, k], y[5, k],
                 )  # fmt: skip
-    # the factors as rows (the closure's derivatives, then the bases), each a run of poses
     K2 = 2 * D.shape[0]
-    F = np.empty((K2 + basis.shape[0], n))
-    for f in range(K2):
-        for k in range(n):
-            F[f, k] = D[f // 2, k, f % 2]
-    for f in range(basis.shape[0]):
-        for k in range(n):
-            F[K2 + f, k] = basis[f, k]
+    v = np.empty(n)
     for j in range(out.shape[0]):
         acc = 0.0
         for t in range(starts[j], starts[j + 1]):
             s, f1, f2 = terms[t, 1], terms[t, 2], terms[t, 3]
-            if f1 < 0:  # no factor (a factor -1 is only ever second)
-                for k in range(n):
-                    acc += dots[s, k]
-            elif f2 < 0:
-                for k in range(n):
-                    acc += F[f1, k] * dots[s, k]
-            else:
-                for k in range(n):
-                    acc += F[f1, k] * F[f2, k] * dots[s, k]
+            v[:] = 1.0
+            _times_factor(v, D, basis, K2, f1)
+            _times_factor(v, D, basis, K2, f2)
+            for k in range(n):
+                acc += v[k] * dots[s, k]
         out[j] = acc
 
 
