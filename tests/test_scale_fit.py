@@ -1,9 +1,7 @@
 """The chunked fit's savings at scale (issue 29): a linearization's kept weighted Jacobians
-(calib.fit.normal_equations.KEEP_BYTES) give the gradients the Jacobians evaluated anew give
-(the chunks beyond the budget: their transposes times the residuals without the Jacobian,
-`Evaluation.jacobian_times`), the weighted Jacobian written straight into the fit's memory is
-the Jacobian times the weights, and the commanded angles' cosines and sines turned by the theta
-errors (calib.robot.kinematics.joint_terms) give the evaluation that takes them of the sums."""
+(calib.fit.normal_equations.KEEP_BYTES) give the gradients the Jacobians evaluated anew give,
+and the commanded angles' cosines and sines turned by the theta errors
+(calib.robot.kinematics.joint_terms) give the evaluation that takes them of the sums."""
 
 from __future__ import annotations
 
@@ -35,16 +33,13 @@ def _chunks(robot, name: str = "parallelogram+compliance"):
     return model, chunks
 
 
-@pytest.mark.parametrize("path", ["numpy", "compiled"])
-def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch, path, request):
+def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch):
     """Jw^T u for residuals u from elsewhere, from the kept Jacobians, equals the one from the
     Jacobians evaluated anew (KEEP_BYTES 0), of every column and of a restriction, at the
     last linearization; one made before it, whose kept ones were dropped, is evaluated anew
     at its own point. Catches a chunk's kept Jacobian used for another chunk (the last, short
     one above all), a restriction's columns not taken, and a gradient from the kept
     Jacobians of another point."""
-    if path == "compiled":
-        request.getfixturevalue("compiled_path")
     model, chunks = _chunks(robot)
     p = len(model.parameters)
     rng = np.random.default_rng(0)
@@ -60,24 +55,16 @@ def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch, path, requ
     _, lin2_anew = fresh.linearize(model, x2)
     assert fresh._kept_for(lin2_anew) == []  # nothing kept under a budget of 0
     want = [fresh.gradient(lin2_anew, u), fresh.gradient(lin2_anew.restrict(sel), u)]
-    # the sums' order differs (the kept ones are BLAS products of the weighted Jacobian, the
-    # others sums over the poses of screws times residuals): equal to their rounding
-    for got, ref in ((kept[0], want[0]), (kept[1], want[1])):
-        assert np.abs(got - ref).max() <= 1e-13 * np.abs(ref).max()
+    np.testing.assert_allclose(kept[0], want[0], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(kept[1], want[1], rtol=1e-13, atol=0)
     _, lin1_anew = fresh.linearize(model, x1)
-    anew = fresh.gradient(lin1_anew, u)
-    assert np.abs(old - anew).max() <= 1e-13 * np.abs(anew).max()
+    np.testing.assert_allclose(old, fresh.gradient(lin1_anew, u), rtol=1e-13, atol=0)
     assert np.abs(old - kept[0]).max() > 1e-6 * np.abs(old).max()  # the points differ
 
 
 def test_a_fit_with_kept_jacobians_is_the_fit_without(robot, monkeypatch):
     """The chunked fit with the kept Jacobians takes the same steps to the same solution as
-    with every gradient's Jacobian evaluated anew, and evaluates fewer Jacobians. The same to
-    rounding, not bit for bit: the gradients from kept Jacobians and those evaluated anew sum
-    in other orders, and the geodesic acceleration's finite difference of two gradients
-    amplifies their rounding (1e-16) to about 1e-11 of x and 1e-12 of a cost (as the chunks'
-    order does, tests/test_chunked_fit.py); a chunk's gradient wrong in any other way moves x
-    by far more."""
+    with every gradient's Jacobian evaluated anew, and evaluates fewer Jacobians."""
     from calib.fit.models import Model
 
     name = "parallelogram+compliance"
@@ -101,9 +88,8 @@ def test_a_fit_with_kept_jacobians_is_the_fit_without(robot, monkeypatch):
     anew = fits[-1]
     for fit in fits[:2]:
         assert fit.iterations == anew.iterations
-        assert np.linalg.norm(fit.x - anew.x) <= 1e-9 * np.linalg.norm(anew.x)
-        costs = np.array([h.cost for h in fit.history])
-        np.testing.assert_allclose(costs, [h.cost for h in anew.history], rtol=1e-11, atol=0)
+        np.testing.assert_array_equal(fit.x, anew.x)
+        assert [h.cost for h in fit.history] == [h.cost for h in anew.history]
     assert counts[0] < counts[1] < counts[2]
 
 
@@ -132,36 +118,6 @@ def test_turned_cosines_equal_those_of_the_sums(robot, path, request):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
 
 
-@pytest.mark.parametrize("name", ["parallelogram+compliance", "parallelogram+gravity", "serial"])
-def test_jacobian_times_is_the_jacobians_transpose_times(robot, name, monkeypatch):
-    """The compiled `jacobian_times` (the Jacobian's transpose times y, summed over the poses
-    from the screws' products with y, without the Jacobian) equals the numpy path's Jacobian
-    (held to the saved evaluations by tests/test_fast_path.py) transposed times y by a plain
-    sum, with base and tool frames and every error set, to 1e-13 of its largest value: catches
-    a screw's moment with the wrong lever or sign, a screw taken for another link or kind,
-    the base's screws, a factor (closure, compliance, gravity) left out, and a term summed into
-    another column."""
-    import calib.robot.kernels  # noqa: F401
-    from calib.robot import chain_batch
-    from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
-
-    model = make_model(name, robot)
-    q, _, _ = noisy_campaign(robot, name, n=40, seed=5, q_seed=6)
-    rng = np.random.default_rng(2)
-    x = rng.uniform(-1e-3, 1e-3, size=len(model.parameters))
-    base_T = transform_from_rt(matrix_from_rotvec([0.1, -0.2, 2.0]), [3.0, 1.5, -0.4])
-    tool_T = transform_from_rt(matrix_from_rotvec([0.0, 0.3, 0.0]), [0.1, 0.0, 0.15])
-    y = rng.normal(size=(6, len(q)))
-    kw = {"base_T": base_T, "tool_T": tool_T, "jacobian": True}
-    monkeypatch.setattr(chain_batch, "compiled", lambda: False)
-    J = model.evaluate(q, x, **kw).jacobian  # (N, 6, P)
-    want = np.einsum("irp,ri->p", J, y)
-    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
-    ev = model.evaluate(q, x, times=y, **kw)
-    assert ev.jacobian is None and ev.jacobian_times is not None
-    assert np.abs(ev.jacobian_times - want).max() <= 1e-13 * np.abs(want).max()
-
-
 @pytest.mark.parametrize("path", ["numpy", "compiled"])
 def test_the_weighted_jacobian_written_into_memory(robot, path, request):
     """evaluate(out=, row_weights=) writes the Jacobian times the rows' weights into the memory
@@ -183,11 +139,11 @@ def test_the_weighted_jacobian_written_into_memory(robot, path, request):
     np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
 
 
-def test_a_double_loop_writes_weights_and_products_as_a_chain_does():
-    """A structure that evaluates itself (the palletizer's double loop) honours out=,
-    row_weights= and times= as the chain does: its Jacobian times the weights in the memory
-    given, its transpose times y summed over the poses: catches the options dropped for it
-    (a chunked fit of a palletizer would sum unweighted Jacobians)."""
+def test_a_double_loop_writes_weights_as_a_chain_does():
+    """A structure that evaluates itself (the palletizer's double loop) honours out= and
+    row_weights= as the chain does: its Jacobian times the weights in the memory given:
+    catches the options dropped for it (a chunked fit of a palletizer would sum unweighted
+    Jacobians)."""
     from calib.robot.description import load_robot
     from calib.robot.sampling import random_configurations
 
@@ -198,12 +154,8 @@ def test_a_double_loop_writes_weights_and_products_as_a_chain_does():
     rng = np.random.default_rng(5)
     x = rng.uniform(-1e-4, 1e-4, size=len(model.parameters))
     w = rng.uniform(0.5, 2.0, size=(6, len(q)))
-    y = rng.normal(size=(6, len(q)))
     J = model.evaluate(q, x, jacobian=True).jacobian
     out = np.full((len(model.parameters), 6, len(q)), 7.0)
     ev = model.evaluate(q, x, jacobian=True, out=out, row_weights=w)
     assert np.shares_memory(ev.jacobian, out)
     np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
-    got = model.evaluate(q, x, jacobian=True, times=y).jacobian_times
-    want = np.einsum("irp,ri->p", J, y)
-    assert np.abs(got - want).max() <= 1e-13 * np.abs(want).max()

@@ -117,18 +117,6 @@ class ChunkedNormals:
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
 
-    def _product(self, model: Model, x: np.ndarray, sl: slice, y: np.ndarray) -> np.ndarray:
-        """The chunk sl's Jacobian at x transposed times y (6, n) (`jacobian_times`)."""
-        q, terms = self._joint_terms(model, sl)
-        try:
-            ev = model.evaluate(
-                q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=True, terms=terms, times=y
-            )  # fmt: skip
-        except SingularConfigurationError as exc:
-            raise _offset(exc, sl.start) from None
-        assert ev.jacobian_times is not None
-        return ev.jacobian_times
-
     @cached_property
     def _work(self) -> dict[int, np.ndarray]:
         """Memory for one chunk's weighted Jacobian by its number of columns, reused by every
@@ -241,15 +229,15 @@ class ChunkedNormals:
             return lin.b
         b = np.zeros(len(lin.b))
         kept = self._kept_for(lin)
+        work = self._work_buffer(len(lin.x))
         for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
             if i < len(kept):
-                Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]
-                b += Jwt @ rw[sl].T.reshape(-1)
-                continue
-            # Jw^T rw = J^T (w rw), without the chunk's Jacobian in memory
-            y = (rw[sl] * self.row_w[sl]).T
-            g = self._product(lin.model, lin.x, sl, y)
-            b += g if lin.cols is None else g[lin.cols]
+                Jwt = kept[i]
+            else:
+                Jwt = _rows(self._evaluate(lin.model, lin.x, sl, True, work))
+            if lin.cols is not None:
+                Jwt = Jwt[lin.cols]
+            b += Jwt @ rw[sl].T.reshape(-1)
         return b
 
     def factor(self, lin: Linearization) -> np.ndarray:

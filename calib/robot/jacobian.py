@@ -230,26 +230,6 @@ def _chain_screws_numpy(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     return cols
 
 
-def _combination(
-    structure: Structure,
-    jacobian: tuple[str, ...],
-    closure_d: dict[str, np.ndarray],
-    basis: dict[str, tuple[str, np.ndarray]],
-    grav_Y: np.ndarray | None,
-    n: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """`calib.robot.kernels.combine`'s terms (`_jacobian_terms`), each column's first term
-    (P + 1), the closure's derivatives D (K, N, 2) and the gains' bases B (rows, N)."""
-    terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
-    starts = np.searchsorted(terms[:, 0], np.arange(len(jacobian) + 1))
-    D = np.stack(list(closure_d.values())) if closure_d else np.empty((0, n, 2))
-    rows = [basis[t.gain][1] for t in structure.compliance]  # `_jacobian_terms`' rows
-    if grav_Y is not None:
-        rows += list(grav_Y.T)
-    B = np.array(rows) if rows else np.empty((0, n))
-    return terms, starts, D, B
-
-
 def _jacobian(
     structure: Structure,
     jacobian: tuple[str, ...],
@@ -270,7 +250,13 @@ def _jacobian(
     weights of its rows at each pose, which it is multiplied by (None: unweighted)."""
     n = p.shape[0]
     cols = _chain_screws(chain, p)
-    terms, starts, D, B = _combination(structure, jacobian, closure_d, basis, grav_Y, n)
+    terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
+    starts = np.searchsorted(terms[:, 0], np.arange(len(jacobian) + 1))
+    D = np.stack(list(closure_d.values())) if closure_d else np.empty((0, n, 2))
+    rows = [basis[t.gain][1] for t in structure.compliance]  # `_jacobian_terms`' rows
+    if grav_Y is not None:
+        rows += list(grav_Y.T)
+    B = np.array(rows) if rows else np.empty((0, n))
     w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
     # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
@@ -283,33 +269,6 @@ def _jacobian(
     else:
         _combine_numpy(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
     return Jt.transpose(2, 1, 0)
-
-
-def _jacobian_times(
-    structure: Structure,
-    jacobian: tuple[str, ...],
-    angles: dict[str, np.ndarray],
-    chain: _ChainFrames,
-    p: np.ndarray,
-    closure_d: dict[str, np.ndarray],
-    basis: dict[str, tuple[str, np.ndarray]],
-    grav_Y: np.ndarray | None,
-    y: np.ndarray,
-) -> np.ndarray:
-    """(len(jacobian),): `_jacobian`'s transpose times y (6, N), the sum over poses i and rows
-    r of J[i, r, :] y[r, i]; compiled without the Jacobian's memory
-    (`calib.robot.kernels.combine_times`), else from the Jacobian."""
-    if not chain_batch.compiled():
-        J = _jacobian(structure, jacobian, angles, chain, p, closure_d, basis, grav_Y)
-        Jt = J.transpose(2, 1, 0)
-        return Jt.reshape(Jt.shape[0], -1) @ y.reshape(-1)
-    from calib.robot import kernels
-
-    terms, starts, D, B = _combination(structure, jacobian, closure_d, basis, grav_Y, p.shape[0])
-    out = np.empty(len(jacobian))
-    y = np.ascontiguousarray(y)
-    kernels.combine_times(chain.G, chain.Gr, p, D, B, chain.base_screws, terms, starts, y, out)
-    return out
 
 
 def _combine_numpy(

@@ -270,65 +270,6 @@ def combine(cols: np.ndarray, base: np.ndarray, p: np.ndarray, D: np.ndarray, ba
 
 
 @njit(cache=True)
-def combine_times(G: np.ndarray, Gr: np.ndarray, p: np.ndarray, D: np.ndarray,
-                  basis: np.ndarray, base: np.ndarray, terms: np.ndarray, starts: np.ndarray,
-                  y: np.ndarray, out: np.ndarray) -> None:  # fmt: skip
-    """The transpose of `combine`'s Jacobian (unweighted) times y (6, N), summed over the
-    poses, into out (P,): out[j] = sum over poses k and rows r of J[j, r, k] y[r, k], without
-    the Jacobian's memory: each screw's product with y at each pose first (`screws`' screws
-    from the frames G (L + 1, 4, 3, N) and Gr (L, 4, 3, N), and the base's, at the probe
-    points p (N, 3); [axis; axis x (p - o)] . y = axis . y_rot + (axis x (p - o)) . y_pos),
-    then each column's terms (`combine`'s terms, starts, D, basis) summed over the poses."""
-    L, n = Gr.shape[0], Gr.shape[3]
-    dots = np.empty((5 * L + base.shape[0], n))
-    for i in range(L):
-        for k in range(n):
-            p0, p1, p2 = p[k, 0], p[k, 1], p[k, 2]
-            y0, y1, y2, y3, y4, y5 = y[0, k], y[1, k], y[2, k], y[3, k], y[4, k], y[5, k]
-            z0, z1, z2 = G[i, 2, 0, k], G[i, 2, 1, k], G[i, 2, 2, k]
-            x0, x1, x2 = Gr[i, 0, 0, k], Gr[i, 0, 1, k], Gr[i, 0, 2, k]
-            w0, w1, w2 = G[i + 1, 1, 0, k], G[i + 1, 1, 1, k], G[i + 1, 1, 2, k]
-            b0, b1, b2 = p0 - G[i, 3, 0, k], p1 - G[i, 3, 1, k], p2 - G[i, 3, 2, k]
-            c0, c1, c2 = p0 - G[i + 1, 3, 0, k], p1 - G[i + 1, 3, 1, k], p2 - G[i + 1, 3, 2, k]
-            dots[i, k] = _screw_dot(z0, z1, z2, b0, b1, b2, y0, y1, y2, y3, y4, y5)
-            dots[L + i, k] = _screw_dot(x0, x1, x2, c0, c1, c2, y0, y1, y2, y3, y4, y5)
-            dots[2 * L + i, k] = _screw_dot(w0, w1, w2, c0, c1, c2, y0, y1, y2, y3, y4, y5)
-            dots[3 * L + i, k] = z0 * y3 + z1 * y4 + z2 * y5
-            dots[4 * L + i, k] = x0 * y3 + x1 * y4 + x2 * y5
-    for b in range(base.shape[0]):
-        a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
-        for k in range(n):
-            if base[b, 6] == 0.0:
-                dots[5 * L + b, k] = a0 * y[3, k] + a1 * y[4, k] + a2 * y[5, k]
-            else:
-                dots[5 * L + b, k] = _screw_dot(
-                    a0, a1, a2, p[k, 0] - base[b, 3], p[k, 1] - base[b, 4],
-                    p[k, 2] - base[b, 5], y[0, k], y[1, k], y[2, k], y[3, k], y[4, k], y[5, k],
-                )  # fmt: skip
-    K2 = 2 * D.shape[0]
-    v = np.empty(n)
-    for j in range(out.shape[0]):
-        acc = 0.0
-        for t in range(starts[j], starts[j + 1]):
-            s, f1, f2 = terms[t, 1], terms[t, 2], terms[t, 3]
-            v[:] = 1.0
-            _times_factor(v, D, basis, K2, f1)
-            _times_factor(v, D, basis, K2, f2)
-            for k in range(n):
-                acc += v[k] * dots[s, k]
-        out[j] = acc
-
-
-@njit(cache=True)
-def _screw_dot(a0, a1, a2, b0, b1, b2, y0, y1, y2, y3, y4, y5):
-    """[a; a x b] . y, the screw of axis a at lever b (the point minus the axis' origin)."""
-    return (
-        a0 * y0 + a1 * y1 + a2 * y2
-        + (a1 * b2 - a2 * b1) * y3 + (a2 * b0 - a0 * b2) * y4 + (a0 * b1 - a1 * b0) * y5
-    )  # fmt: skip
-
-
-@njit(cache=True)
 def _times_factor(v, D, basis, K2, f):
     """v *= factor f at every pose (`combine`); f = -1: nothing."""
     n = v.shape[0]

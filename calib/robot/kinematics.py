@@ -32,12 +32,7 @@ import numpy.typing as npt
 from calib.errors import CalibError
 from calib.robot import chain_batch
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
-from calib.robot.jacobian import (
-    _cross_into,
-    _jacobian,
-    _jacobian_times,
-    _spatial_closure_derivatives,
-)
+from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
 from calib.robot.structure import BASE_KINDS, ChainLink, Structure
 
 # moved to calib.robot.structure (issue 27, phase 2), importable from here for one release
@@ -57,14 +52,12 @@ class Evaluation:
     poses: (N, 4, 4) probe in the measurement frame. frames: name -> (N, 4, 4) link frames
     (including "0", the base, and the upper arm). passive: name -> (N,) passive angles [rad].
     jacobian: (N, 6, P) for the requested parameter names, rows [rotation; position].
-    jacobian_times: (P,) the Jacobian's transpose times `evaluate`'s `times` instead of it.
     """
 
     poses: np.ndarray
     frames: Mapping[str, np.ndarray]
     passive: dict[str, np.ndarray]
     jacobian: np.ndarray | None
-    jacobian_times: np.ndarray | None = None
 
 
 def reframe(
@@ -250,7 +243,6 @@ def evaluate(
     terms: JointTerms | None = None,
     out: np.ndarray | None = None,
     row_weights: np.ndarray | None = None,
-    times: np.ndarray | None = None,
 ) -> Evaluation:
     """Probe poses of `structure` at joint values q (N, n_joints) [rad].
 
@@ -261,9 +253,7 @@ def evaluate(
     many parameter vectors (None: computed here). out: (P, 6, N) memory the Jacobian is
     written in, parameter-major (the result's jacobian is its (N, 6, P) view; None: fresh
     memory); row_weights: (6, N) weights the Jacobian's rows at each pose are multiplied by
-    (the fit's weighted Jacobian, written in one pass; None: unweighted). times: (6, N)
-    values y; with it and `jacobian`, the result has no Jacobian but jacobian_times, the sum
-    over poses i and rows r of J[i, r, :] y[r, i] (a gradient, without the Jacobian's memory).
+    (the fit's weighted Jacobian, written in one pass; None: unweighted).
 
     The stages: the joints' deflections (`_deflections`), the driven links' angles
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
@@ -272,7 +262,7 @@ def evaluate(
     own = getattr(structure, "evaluate_own", None)
     if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
         ev = own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
-        return _written(ev, out, row_weights, times)
+        return _written(ev, out, row_weights)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
@@ -295,27 +285,19 @@ def evaluate(
         return Evaluation(poses, chain.frames, passive, None)
     if structure.closure is not None and structure.closure_kind == "spatial":
         closure_d = _spatial_closure_derivatives(structure, chain.frames, chain.prev, angles)
-    p = poses[:, :3, 3]
-    if times is not None:
-        g = _jacobian_times(structure, jacobian, angles, chain, p, closure_d, basis, grav_Y, times)
-        return Evaluation(poses, chain.frames, passive, None, g)
     J = _jacobian(
-        structure, jacobian, angles, chain, p, closure_d, basis, grav_Y, out, row_weights
+        structure, jacobian, angles, chain, poses[:, :3, 3], closure_d, basis, grav_Y,
+        out, row_weights,
     )  # fmt: skip
     return Evaluation(poses, chain.frames, passive, J)
 
 
-def _written(
-    ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None, y: np.ndarray | None
-) -> Evaluation:
-    """ev with its Jacobian written in out and weighted, or its transpose times y, as
-    `evaluate` says (for a structure that evaluates itself)."""
-    if ev.jacobian is None or (out is None and row_weights is None and y is None):
+def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
+    """ev with its Jacobian written in out and weighted as `evaluate` says (for a structure
+    that evaluates itself)."""
+    if ev.jacobian is None or (out is None and row_weights is None):
         return ev
     Jt = ev.jacobian.transpose(2, 1, 0)
-    if y is not None:
-        g = np.ascontiguousarray(Jt).reshape(Jt.shape[0], -1) @ np.asarray(y).reshape(-1)
-        return replace(ev, jacobian=None, jacobian_times=g)
     dest = np.empty(Jt.shape) if out is None else out
     if row_weights is None:
         dest[...] = Jt
