@@ -9,16 +9,15 @@ Two measurements in one run, on the compiled kernels with one BLAS thread:
   (the registration's poses, the linearizations, the gradients of other residuals, the
   residual passes) and the kernel's part of it (system time: first touches of fresh memory);
 - one chunk's stages (CHUNK_POSES poses, the least of many repeats): an evaluation of the
-  poses alone, one with the weighted Jacobian written into the fit's memory (the
-  linearization's), one with the Jacobian's transpose times residuals instead of it (a
-  gradient of a chunk not kept), the residuals, the normal matrix's product, and the kept
-  Jacobian's gradient product, each per pose;
+  poses alone, one with the weighted Jacobian written into the fit's memory (a
+  linearization's, and a gradient's of a chunk not kept), the residuals, the normal matrix's
+  product, and the gradient's product, each per pose;
 
 then the floor those stages set on the fit as it is (its passes times the stages' costs: the
 linearizations, the pose passes, and the gradients of residuals from elsewhere, from the kept
-Jacobians for the first chunks and evaluated for the others) beside 5x the limit. The limit is
-FLOP_PER_POSE at the one-thread BLAS speed measured here (benchmarks/campaigns.py), as bench_fit
-and bench_scale measure it.
+Jacobians for the first chunks and from Jacobians evaluated anew for the others) beside 5x the
+limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
+(benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
 """
 
 from __future__ import annotations
@@ -112,7 +111,6 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
     p = len(model.parameters)
     w = np.ascontiguousarray(row_w.T)
     buf = np.empty((p, 6, n))
-    y = np.ones((6, n))
     ev = model.evaluate(q, x, jacobian=True, terms=terms)
     Jwt = model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w).jacobian
     Jwt = Jwt.transpose(2, 1, 0).reshape(p, -1)
@@ -135,9 +133,6 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
         ),
         "evaluation, weighted Jacobian into memory": cpu(
             lambda: model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w)
-        ),
-        "evaluation, Jacobian's transpose times residuals": cpu(
-            lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=y)
         ),
         "residuals": cpu(lambda: fit_residuals(ev.poses, P, R)),
         "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
@@ -165,10 +160,10 @@ def main() -> None:
         stages["evaluation, weighted Jacobian into memory"] + stages["residuals"]
         + stages["normal matrix (BLAS)"] + stages["gradient product (BLAS)"]
     )  # fmt: skip
-    per_grad = (
-        kept * stages["gradient product (BLAS)"]
-        + (chunks - kept) * stages["evaluation, Jacobian's transpose times residuals"]
-    ) / chunks
+    per_grad = (  # the product for every chunk, the Jacobian evaluated anew for those not kept
+        stages["gradient product (BLAS)"]
+        + (chunks - kept) / chunks * stages["evaluation, weighted Jacobian into memory"]
+    )  # fmt: skip
     floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
     floor += grad * per_grad
     result = {

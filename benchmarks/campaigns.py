@@ -84,8 +84,7 @@ def campaign(n: int, seed: int = 0) -> tuple[Model, np.ndarray, np.ndarray, np.n
 def warm_up() -> None:
     """A small fit by chunks with no Jacobian kept, then a small whole one: every kernel a
     large fit calls is loaded (from numba's cache) before a timed fit (a kernel's first call
-    in a process loads it: 5 to 10 ms, and the gradients of chunks not kept call one that a
-    fit keeping all its chunks never does)."""
+    in a process loads it: 5 to 10 ms; a fit by chunks calls some that a whole one does not)."""
     from calib.fit import normal_equations
     from calib.fit.identify import identify
 

@@ -4847,63 +4847,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_scale_fit.py", "-k", "written_into_memory"),
     ),
     Mutation(
-        "jacobian-times-moment-sign",
-        "the gradient of a chunk not kept takes the screws' moments with the wrong sign",
-        (
-            Edit(
-                "calib/robot/kernels.py",
-                "+ (a1 * b2 - a2 * b1) * y3 + (a2 * b0 - a0 * b2) * y4",
-                "- (a1 * b2 - a2 * b1) * y3 + (a2 * b0 - a0 * b2) * y4",
-            ),
-        ),
-        ("tests/test_scale_fit.py", "-k", "transpose_times"),
-    ),
-    Mutation(
-        "jacobian-times-alpha-lever-before-the-link",
-        "the alpha screw's product taken about the origin before the link (theta's) instead of "
-        "after it",
-        (
-            Edit(
-                "calib/robot/kernels.py",
-                "dots[L + i, k] = _screw_dot(x0, x1, x2, c0, c1, c2,",
-                "dots[L + i, k] = _screw_dot(x0, x1, x2, b0, b1, b2,",
-            ),
-        ),
-        ("tests/test_scale_fit.py", "-k", "transpose_times"),
-    ),
-    Mutation(
-        "jacobian-times-base-translation-as-rotation",
-        "a base translation's product with the residuals taken as a rotation's",
-        (
-            Edit(
-                "calib/robot/kernels.py",
-                "            if base[b, 6] == 0.0:\n                dots",
-                "            if base[b, 6] == 7.0:\n                dots",
-            ),
-        ),
-        ("tests/test_scale_fit.py", "-k", "transpose_times"),
-    ),
-    Mutation(
-        "gradient-anew-unweighted",
-        "the gradient of a chunk not kept takes the weighted residuals without the Jacobian's "
-        "weights",
-        (
-            Edit(
-                "calib/fit/normal_equations.py",
-                "y = (rw[sl] * self.row_w[sl]).T",
-                "y = rw[sl].T",
-            ),
-        ),
-        ("tests/test_scale_fit.py", "-k", "kept_gradients"),
-    ),
-    Mutation(
         "double-loop-weights-dropped",
         "a palletizer's chunked fit sums its unweighted Jacobians (the options dropped for a "
         "structure that evaluates itself)",
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "        return _written(ev, out, row_weights, times)",
+                "        return _written(ev, out, row_weights)",
                 "        return ev",
             ),
         ),
