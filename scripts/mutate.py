@@ -4461,8 +4461,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/normal_equations.py",
-                "Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]",
-                "Jwt = kept[0] if lin.cols is None else kept[0][lin.cols]",
+                "                Jwt = kept[i]\n",
+                "                Jwt = kept[0]\n",
             ),
         ),
         ("tests/test_scale_fit.py",),
