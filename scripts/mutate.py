@@ -4461,8 +4461,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/normal_equations.py",
-                "Jwt = kept[i] if lin.cols is None else kept[i][lin.cols]",
-                "Jwt = kept[0] if lin.cols is None else kept[0][lin.cols]",
+                "                Jwt = kept[i]\n",
+                "                Jwt = kept[0]\n",
             ),
         ),
         ("tests/test_scale_fit.py",),
@@ -4833,6 +4833,31 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
+    ),
+    Mutation(
+        "weighted-jacobian-row-weights-of-another-row",
+        "the chunked fit's Jacobian weighted by the first row's weight (a rotation's) everywhere",
+        (Edit("calib/robot/kernels.py", "Jt[j, r, k] *= w[r, k]", "Jt[j, r, k] *= w[0, k]"),),
+        ("tests/test_scale_fit.py", "-k", "written_into_memory"),
+    ),
+    Mutation(
+        "weighted-jacobian-added-to-the-memory",
+        "a chunk's Jacobian summed onto the previous chunk's in the reused memory",
+        (Edit("calib/robot/kernels.py", "        Jt[j] = 0.0\n", ""),),
+        ("tests/test_scale_fit.py", "-k", "written_into_memory"),
+    ),
+    Mutation(
+        "double-loop-weights-dropped",
+        "a palletizer's chunked fit sums its unweighted Jacobians (the options dropped for a "
+        "structure that evaluates itself)",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        return _written(ev, out, row_weights)",
+                "        return ev",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "double_loop"),
     ),
 )
 

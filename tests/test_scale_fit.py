@@ -116,3 +116,46 @@ def test_turned_cosines_equal_those_of_the_sums(robot, path, request):
     want = model.evaluate(q, x, jacobian=True)
     for a, b in ((got.poses, want.poses), (got.jacobian, want.jacobian)):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+
+
+@pytest.mark.parametrize("path", ["numpy", "compiled"])
+def test_the_weighted_jacobian_written_into_memory(robot, path, request):
+    """evaluate(out=, row_weights=) writes the Jacobian times the rows' weights into the memory
+    given, bit for bit the Jacobian evaluated alone times them, whatever the memory held
+    before (each column is written, not added to): catches a column left unweighted, the
+    weights of another row or pose, and a column summed onto the memory's old contents."""
+    if path == "compiled":
+        request.getfixturevalue("compiled_path")
+    model = make_model("parallelogram+compliance", robot)
+    q, _, _ = noisy_campaign(robot, "parallelogram+compliance", n=30, seed=7, q_seed=8)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1e-3, 1e-3, size=len(model.parameters))
+    w = rng.uniform(0.5, 2.0, size=(6, len(q)))
+    w[:3, 4] = 0.0  # a pose without orientation
+    J = model.evaluate(q, x, jacobian=True).jacobian
+    out = np.full((len(model.parameters), 6, len(q)), 7.0)
+    ev = model.evaluate(q, x, jacobian=True, out=out, row_weights=w)
+    assert np.shares_memory(ev.jacobian, out)
+    np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
+
+
+def test_a_double_loop_writes_weights_as_a_chain_does():
+    """A structure that evaluates itself (the palletizer's double loop) honours out= and
+    row_weights= as the chain does: its Jacobian times the weights in the memory given:
+    catches the options dropped for it (a chunked fit of a palletizer would sum unweighted
+    Jacobians)."""
+    from calib.robot.description import load_robot
+    from calib.robot.sampling import random_configurations
+
+    robot = load_robot("abb_irb460")
+    model = make_model("parallelogram", robot)
+    assert getattr(model.structure, "evaluate_own", None) is not None
+    q = random_configurations(robot, 12, np.random.default_rng(4))
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1e-4, 1e-4, size=len(model.parameters))
+    w = rng.uniform(0.5, 2.0, size=(6, len(q)))
+    J = model.evaluate(q, x, jacobian=True).jacobian
+    out = np.full((len(model.parameters), 6, len(q)), 7.0)
+    ev = model.evaluate(q, x, jacobian=True, out=out, row_weights=w)
+    assert np.shares_memory(ev.jacobian, out)
+    np.testing.assert_array_equal(ev.jacobian, J * w.T[:, :, None])
