@@ -169,8 +169,10 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
     sweep.json lists all six. Catches a resume that re-runs or forgets complete tasks and one
     that trips over the interrupted task's temporary folder."""
     out = tmp_path / "sweep"
+    # --no-dashboard: the dashboard (bokeh, about 1 s of CPU per sweep) is not what this test
+    # is about; test_sweep_over_a_grid_with_a_failing_seed and test_sweep_trust keep it
     args = ["sweep", "sweep-probe", "--seeds", "0-5", "--option", "sleep_s=1.5",
-            "--workers", "1", "--out", str(out)]  # fmt: skip
+            "--workers", "1", "--no-dashboard", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
         [sys.executable, "-c", PROBE, *args],
@@ -214,7 +216,9 @@ def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     docs = []
     for workers in ("2", "1"):
         out = tmp_path / f"w{workers}"
-        res = h4("sweep", "table3", "--seeds", "0-3", "--workers", workers, "--out", str(out))
+        # --no-dashboard: as in the interrupted sweep's test
+        res = h4("sweep", "table3", "--seeds", "0-3", "--workers", workers, "--no-dashboard",
+                 "--out", str(out))  # fmt: skip
         assert res.returncode == 0, res.stderr
         docs.append(_without_times(json.loads((out / "sweep.json").read_text())))
     assert docs[0] == docs[1]

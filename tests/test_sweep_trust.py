@@ -55,8 +55,9 @@ def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
     from tests.test_sweep import h4
 
     out = tmp_path / "sweep"
+    # --no-dashboard: as in test_sweep's interrupted sweep (the loopback test below keeps it)
     args = ["sweep", "sweep-probe", "--seeds", "0", "--grid", "label=/a/h4.toml,/a_h4.toml",
-            "--workers", "1", "--out", str(out)]  # fmt: skip
+            "--workers", "1", "--no-dashboard", "--out", str(out)]  # fmt: skip
     res = h4(*args)
     assert res.returncode == 0, res.stderr
     tasks = json.loads((out / "sweep.json").read_text())["tasks"]
