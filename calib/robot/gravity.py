@@ -277,7 +277,9 @@ def regressor(
         o_f = fr[frame][:, :3, 3]
         for k in path[frame]:
             sk = sensitivity(k, var)
-            if np.all(np.asarray(sk) == 0.0):
+            # a float (an actuated link's 1 or 0) tested as one: np.all on a 0-d array is
+            # about 30 us, and this loop runs in every regressor of every deflection
+            if (sk == 0.0) if isinstance(sk, float) else np.all(np.asarray(sk) == 0.0):
                 continue
             P = fr[parent[k]]
             axis = P[:, :3, 2] * np.asarray(sk)[..., None]
@@ -296,9 +298,9 @@ def regressor(
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (np.cross's axis handling costs more than the product here)."""
-    a, b = np.broadcast_arrays(a, b)
-    out = np.empty(a.shape)
+    """a x b over the last axis, `a` of b's shape or one vector (3,) for all of b (np.cross's
+    axis handling, and np.broadcast_arrays, cost more than the product here)."""
+    out = np.empty(b.shape)
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
