@@ -75,11 +75,11 @@ def dataset_rows(source: np.ndarray) -> list[list[str]]:
     return out
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("source", help="N1N2N3Jval.csv")
     ap.add_argument("--out", required=True, help="the h4 dataset CSV to write")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if os.path.abspath(args.out) == os.path.abspath(args.source):
         print(f"convert: {args.out}: would replace its own input", file=sys.stderr)
         return 2

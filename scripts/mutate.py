@@ -4834,6 +4834,23 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
     ),
+    # the converter's tests call its main in-process (tests/test_real_fanuc.py's _convert):
+    # they must still read what the script writes
+    Mutation(
+        "fanuc-converter-smrs-reversed",
+        "the FANUC converter labels N1 as smr3 and N3 as smr1: every target's rows swapped",
+        (
+            Edit(
+                "scripts/convert_boby_klimchik.py",
+                'out.append([f"c{k:02d}", f"smr{smr + 1}", *xyz, *joints])',
+                'out.append([f"c{k:02d}", f"smr{N_SMR - smr}", *xyz, *joints])',
+            ),
+        ),
+        (
+            "tests/test_real_fanuc.py::"
+            "test_converter_writes_one_row_per_smr_with_the_controller_joints",
+        ),
+    ),
 )
 
 

@@ -13,12 +13,15 @@ path); the test skips cleanly otherwise.
 from __future__ import annotations
 
 import csv
+import functools
+import importlib.util
 import math
 import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -26,6 +29,7 @@ import pytest
 from calib.cli import main
 from calib.fit.models import make_model
 from calib.robot.description import load_robot
+from tests.conftest import in_process
 from tests.page_quotes import PageRun
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -158,9 +162,26 @@ def write_source(path: Path, noise_mm: float = 0.0, seed: int = 0) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def _convert(src: Path, out: Path) -> subprocess.CompletedProcess[str]:
-    cmd = [sys.executable, str(CONVERT), str(src), "--out", str(out)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+@functools.cache
+def _converter() -> Any:
+    """scripts/convert_boby_klimchik.py as a module (loaded once)."""
+    spec = importlib.util.spec_from_file_location("convert_boby_klimchik", CONVERT)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _convert(src: Path, out: Path, process: bool = False) -> subprocess.CompletedProcess[str]:
+    """`convert_boby_klimchik.py SRC --out OUT` as subprocess.run reports it: its main in this
+    process (tests/conftest.py's in_process: no interpreter start-up, about 0.3 s of CPU a
+    call, 14 calls in the suite), or with `process` the script itself (the refusals' test:
+    what the user's shell sees)."""
+    args = [str(src), "--out", str(out)]
+    if process:
+        cmd = [sys.executable, str(CONVERT), *args]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return in_process(_converter().main, ["convert_boby_klimchik.py", *args])
 
 
 def test_converter_writes_one_row_per_smr_with_the_controller_joints(tmp_path):
@@ -191,13 +212,13 @@ def test_converter_refuses_another_layout(tmp_path):
     lines = src.read_text().splitlines()
     bad = lines[:2] + [" ".join(lines[2].split()[:20])] + lines[3:]
     (tmp_path / "w.csv").write_text("\n".join(bad) + "\n")
-    r = _convert(tmp_path / "w.csv", tmp_path / "o.csv")
+    r = _convert(tmp_path / "w.csv", tmp_path / "o.csv", process=True)
     assert r.returncode == 2 and "row 3" in r.stderr and "20 numbers" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "o.csv").exists()
     f = lines[0].split()
     f[11] = "1.0"
     (tmp_path / "z.csv").write_text("\n".join([" ".join(f), *lines[1:]]) + "\n")
-    r = _convert(tmp_path / "z.csv", tmp_path / "o.csv")
+    r = _convert(tmp_path / "z.csv", tmp_path / "o.csv", process=True)
     assert r.returncode == 2 and "row 1" in r.stderr and not (tmp_path / "o.csv").exists()
 
 
