@@ -17,8 +17,6 @@ model of this file's own, not calib's code), fold by fold.
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -142,12 +140,11 @@ def test_fanuc_tracker_campaign_folds_beside_the_reference(tmp_path):
     here, fanuc_driver's J2/J3 coupling); with the prior the held-out error within 2 % of
     that, and no link deviation beyond 10 mm or 0.5 deg. Catches the creeping fit, a prior
     that bends a well-determined fit, or deviations that wander off."""
-    from tests.test_real_fanuc import CONVERT, URDF, _real_source, fanuc_to_urdf, urdf_frames
+    from tests.test_real_fanuc import URDF, _convert, _real_source, fanuc_to_urdf, urdf_frames
 
     src = _real_source(tmp_path)
     out_csv = tmp_path / "fanuc.csv"
-    subprocess.run([sys.executable, str(CONVERT), str(src), "--out", str(out_csv)], check=True,
-                   capture_output=True, timeout=60)  # fmt: skip
+    assert _convert(src, out_csv).returncode == 0
     robot = load_robot("fanuc_r2000ic165f")
     data = read_dataset(out_csv, robot.joint_columns)
     F = urdf_frames(np.zeros(6))
