@@ -4,6 +4,7 @@ all in the same run and interleaved.
 
     python benchmarks/bench_sweep.py [--experiment table4] [--seeds 0-7] [--rounds 1]
                                      [--fixed-rounds 3] [--methods fork,spawn]
+                                     [--side-rounds 3]
                                      [--out benchmarks/results/bench_sweep.json]
 
 Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
@@ -21,7 +22,15 @@ time (the sweep's process and, once reaped, its workers) and the tasks' own CPU 
   load than about the sweep, so the table also gives what a quiet machine would take from
   the measured parts: the fixed cost plus the tasks' CPU time on one worker against the fixed
   cost plus the busier worker's CPU time on two (the tasks' CPU time is what they need of a
-  core however busy the machine is).
+  core however busy the machine is). It also gives, seed by seed, how much more CPU time a
+  task took on 2 workers than on 1 (the median ratio), and how long the first worker to
+  finish sat idle while the other still ran a task (the end's imbalance).
+- **The machine's bound** (`--side-rounds`, 0 to skip): the first seed's task outside Dask,
+  alone against two copies at once, and a pure Python loop the same way
+  (benchmarks/bench_side_by_side.py): the ratio r of a copy's CPU time beside the other to
+  its CPU time alone is what the machine charges each of two workers, whatever the sweep's
+  code does. If the sweep's own ratio (above) is about r, the machine accounts for it; if it
+  is larger, the sweep does.
 
 Prints markdown tables and writes the numbers as JSON (machine, date and load included).
 """
@@ -125,6 +134,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--fixed-rounds", type=int, default=3)
     ap.add_argument("--methods", default="fork,spawn")
+    ap.add_argument("--side-rounds", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/bench_sweep.json")
     ap.add_argument("--one", help=argparse.SUPPRESS)  # a child: one sweep, JSON on stdout
     args = ap.parse_args()
@@ -156,7 +166,28 @@ def main() -> None:
                 print(f"  {args.experiment} --seeds {args.seeds}, {m}, {w} worker(s), round "
                       f"{r + 1}: {stages(doc)['wall']:.1f} s (load {os.getloadavg()[0]:.1f})",
                       flush=True)  # fmt: skip
-    report(args, methods, fixed, speed, load_before, started)
+    side = side_by_side(args)
+    report(args, methods, fixed, speed, side, load_before, started)
+
+
+def side_by_side(args) -> dict:
+    """bench_side_by_side's measurement of the first seed's task and of the pure loop."""
+    if not args.side_rounds:
+        return {}
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_side_by_side as side
+
+    from testbed.sweep_spec import parse_seeds
+
+    seed = parse_seeds(args.seeds)[0]
+    return {
+        kind: side.measure(
+            {"kind": kind, "experiment": args.experiment, "seed": seed},
+            args.side_rounds,
+            say=lambda m: print(m, flush=True),
+        )
+        for kind in ("pyloop", "task")
+    }
 
 
 def variant_name(method: str, dashboard: bool) -> str:
@@ -172,7 +203,7 @@ def without_times(doc: dict) -> list[dict]:
     return [{k: v for k, v in t.items() if k != "elapsed_s"} for t in doc["tasks"]]
 
 
-def report(args, methods, fixed, speed, load_before, started) -> None:
+def report(args, methods, fixed, speed, side, load_before, started) -> None:
     result: dict = {
         "benchmark": "bench_sweep",
         "date": started,
@@ -192,6 +223,9 @@ def report(args, methods, fixed, speed, load_before, started) -> None:
           f"after {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)\n")  # fmt: skip
     result["fixed"] = report_fixed(args, fixed)
     result["speedup"] = report_speed(args, speed, result["fixed"])
+    result["side_by_side"] = report_side(side, result["speedup"])
+    for row in result["speedup"].values():
+        row.pop("_parts", None)
     result["identical_sweep_json"] = all(
         without_times(by_w[1][0]) == without_times(by_w[2][0]) for by_w in speed.values()
     )
@@ -229,14 +263,38 @@ def report_fixed(args, fixed: dict[str, list[dict]]) -> dict:
     return out
 
 
-def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
+def cpu_ratio_by_seed(one: dict, two: dict, key: str = "thread_cpu_s") -> float:
+    """The median over the seeds of a task's CPU time on 2 workers over its time on 1: of the
+    task's own thread (the worker's event loop left out: its ticks and heartbeats cost CPU
+    per second of wall, and on a busy machine a 2-worker task's wall is longer) or, with
+    key "cpu_s", of the worker's whole process."""
+    cpu1 = {w["seed"]: w[key] for w in one["timeline"]["workers"]}
+    return statistics.median(w[key] / cpu1[w["seed"]] for w in two["timeline"]["workers"])
+
+
+def loop_cpu_per_task(doc: dict) -> float:
+    """The median CPU time a worker spent outside the task's thread during a task (its
+    event loop: Dask's ticks, heartbeats, the profiler if on)."""
+    return statistics.median(w["cpu_s"] - w["thread_cpu_s"] for w in doc["timeline"]["workers"])
+
+
+def idle_tail(doc: dict) -> float:
+    """How long the first worker to run out of tasks waited for the last one to finish."""
+    ends: dict[int, float] = {}
+    for w in doc["timeline"]["workers"]:
+        ends[w["pid"]] = max(ends.get(w["pid"], 0.0), w["ended"])
+    return max(ends.values()) - min(ends.values()) if len(ends) > 1 else 0.0
+
+
+def quiet_speedup(fixed_cpu: float, one: dict, two: dict, slowdown: float = 1.0) -> float:
     """What a quiet machine would give, from the measured parts: the fixed cost (its CPU
     time: its stages run one after the other) plus every task's CPU time on one worker,
     against the fixed cost plus the busier worker's tasks on two (each worker on a core of
     its own). The tasks' CPU times are the 1-worker sweep's, by seed (on a busy machine two
     workers of one sweep take each other's cache and inflate theirs), and the second worker
     pays the first task's warm-up again (its lazy imports and caches: the first task's CPU
-    time less the median of the others')."""
+    time less the median of the others'). `slowdown`: what running beside the other worker
+    costs each task on this machine (bench_side_by_side's r; 1 leaves it out)."""
     ran = one["timeline"]["workers"]
     cpu = {w["seed"]: w["cpu_s"] for w in ran}
     first = min(ran, key=lambda w: w["started"])
@@ -245,7 +303,8 @@ def quiet_speedup(fixed_cpu: float, one: dict, two: dict) -> float:
     per_worker: dict[int, float] = {}
     for w in two["timeline"]["workers"]:
         per_worker[w["pid"]] = per_worker.get(w["pid"], 0.0) + cpu[w["seed"]]
-    return (fixed_cpu + sum(cpu.values())) / (fixed_cpu + max(per_worker.values()) + warm_up)
+    busier = max(per_worker.values()) * slowdown
+    return (fixed_cpu + sum(cpu.values())) / (fixed_cpu + busier + warm_up)
 
 
 def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> dict:
@@ -277,13 +336,53 @@ def report_speed(args, speed: dict[str, dict[int, list[dict]]], fixed: dict) -> 
         quiet = quiet_speedup(fc, by_w[1][0], by_w[2][0])
         row["measured_speedup"], row["quiet_speedup_from_parts"] = measured, quiet
         row["best_of_rounds_speedup"] = min(row[1]["all_wall_s"]) / min(row[2]["all_wall_s"])
+        pairs = list(zip(*by_w.values()))
+        row["task_cpu_ratio_2_over_1"] = med(cpu_ratio_by_seed(a, b) for a, b in pairs)
+        row["process_cpu_ratio_2_over_1"] = med(cpu_ratio_by_seed(a, b, "cpu_s") for a, b in pairs)
+        row["loop_cpu_per_task_s"] = {w: med(loop_cpu_per_task(d) for d in docs)
+                                      for w, docs in by_w.items()}  # fmt: skip
+        row["idle_tail_s"] = med(idle_tail(d) for d in by_w[2])
+        row["_parts"] = (fc, by_w[1][0], by_w[2][0])  # for report_side's bound (not written)
         out[m] = row
         print(
             f"| {m} | **speed-up** | **{measured:.2f}x** measured | "
             f"{row['best_of_rounds_speedup']:.2f}x best of rounds | "
             f"**{quiet:.2f}x** quiet, from the parts | | (target {TARGET_SPEEDUP}x) | |"
         )
+    for m, row in out.items():
+        loop = row["loop_cpu_per_task_s"]
+        print(f"\n{m}: a task's CPU time on 2 workers over 1, median over the seeds: "
+              f"{row['task_cpu_ratio_2_over_1']:.3f} its thread's, "
+              f"{row['process_cpu_ratio_2_over_1']:.3f} its worker's (the worker's event loop "
+              f"took {loop[1]:.2f} s a task on 1 worker, {loop[2]:.2f} s on 2); the end's "
+              f"imbalance (a worker idle while the other finished): "
+              f"{row['idle_tail_s']:.2f} s")  # fmt: skip
     return out
+
+
+def report_side(side: dict, speed: dict) -> dict:
+    """bench_side_by_side's table, and the sweep's own CPU ratios beside the machine's."""
+    if not side:
+        return {}
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_side_by_side
+
+    print("\nThe machine's bound: the first seed's task and a pure Python loop outside Dask, "
+          "one copy alone against two at once (benchmarks/bench_side_by_side.py)\n")  # fmt: skip
+    print(bench_side_by_side.table(side))
+    r, by_round = side["task"]["cpu_ratio"], side["task"]["cpu_ratio_by_round"]
+    for m, row in speed.items():
+        fc, one, two = row["_parts"]
+        row["quiet_speedup_with_machine_r"] = quiet_speedup(fc, one, two, slowdown=r)
+        print(f"\n{m}: a quiet machine's speed-up from the parts, each task on 2 workers r = "
+              f"{r:.3f} times its CPU alone: **{row['quiet_speedup_with_machine_r']:.2f}x** "
+              f"(target {TARGET_SPEEDUP}x)")  # fmt: skip
+        print(f"\n{m}: the sweep's tasks' threads took {row['task_cpu_ratio_2_over_1']:.3f}x "
+              f"their CPU on 2 workers, the same task side by side outside Dask {r:.3f}x: "
+              f"(its rounds {min(by_round):.3f} to {max(by_round):.3f}): "
+              f"{'within' if row['task_cpu_ratio_2_over_1'] <= max(by_round) else 'above'}"
+              " the machine's own spread")  # fmt: skip
+    return side
 
 
 if __name__ == "__main__":

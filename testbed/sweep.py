@@ -113,8 +113,9 @@ def run_task(
     experiment is the error (type and message), not raised. What the run prints goes to
     run_dir + ".log". "worker" says when (time.time()) the task (its seed) started, had its
     module imported and ended, in which process, whether the module was there already, and
-    the process's CPU time over the task."""
-    started, cpu0 = time.time(), time.process_time()
+    the CPU time over the task of the process (`cpu_s`: the worker's event loop too) and of
+    the task's own thread (`thread_cpu_s`)."""
+    started, cpu0, thread0 = time.time(), time.process_time(), time.thread_time()
     preloaded = module in sys.modules
     importlib.import_module(module)
     from testbed.experiments import run_experiment
@@ -136,7 +137,8 @@ def run_task(
     elapsed = time.perf_counter() - t0
     worker = {"pid": os.getpid(), "seed": seed, "preloaded": preloaded, "started": started,
               "imported": imported, "ended": time.time(),
-              "cpu_s": time.process_time() - cpu0}  # fmt: skip
+              "cpu_s": time.process_time() - cpu0,
+              "thread_cpu_s": time.thread_time() - thread0}  # fmt: skip
     return {"results": results, "error": error, "elapsed_s": elapsed, "worker": worker}
 
 
@@ -332,6 +334,14 @@ def connect(
             raise
 
 
+# The local cluster's workers do not run Dask's statistical profiler: it samples the task's
+# stack every 10 ms on the worker's event loop, taking the task's GIL each time, for the
+# dashboard's Profile page. Measured (benchmarks/bench_side_by_side.py's machine, load 10):
+# 5 % of a core per worker while its task sleeps, 1.5 % without it, i.e. 3.5 % of the
+# sweep's capacity on a machine with as many cores as workers (docs/performance.md).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 @contextlib.contextmanager
 def local_cluster(
     workers: int | None,
@@ -346,8 +356,8 @@ def local_cluster(
     imported the modules `preload`, so they start with them (and all this process had
     imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
     them in each worker at its start. Either way testbed.sweep_worker.dask_setup runs in
-    each worker before its first task. The start method holds for the cluster's lifetime,
-    so a worker the nanny restarts is forked too."""
+    each worker before its first task. The start method and WORKER_CONFIG (no profiler)
+    hold for the cluster's lifetime, so a worker the nanny restarts is forked too."""
     import logging
     import warnings
 
@@ -359,7 +369,7 @@ def local_cluster(
     method = start_method or sweep_worker.start_method()
     for name in preload:
         importlib.import_module(name)  # here, before the fork: the workers inherit them
-    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+    with dask.config.set({**WORKER_CONFIG, "distributed.worker.multiprocessing-method": method}):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken
             cluster = LocalCluster(
