@@ -48,7 +48,12 @@ demo: $(STAMP)
 	@echo "==> done. From a new shell, call h4 as $(BIN)/h4 (e.g. $(BIN)/h4 --help)," \
 		"or first: source $(BIN)/activate"
 
-test: lint docs pytest
+# The lint and the site run beside the suite: the suite's two workers leave a core idle while
+# mypy (about 35 s from a cold cache) and mkdocs used to run alone before it. Each line of the
+# three is printed whole (--output-sync=line); a failure of any of them fails `make test`.
+test: $(STAMP)
+	@echo "==> lint (ruff, mypy), the documentation site and the test suite, side by side"
+	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint docs pytest
 
 # The documentation site (mkdocs.yml, pages in docs/) into site/; --strict: a warning (a broken
 # link or anchor, a page left out of the nav, a docstring mkdocstrings cannot render) is an error.
