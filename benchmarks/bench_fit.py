@@ -151,11 +151,11 @@ def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
     """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc);
     the time per pose over the arithmetic limit `limit_us` [us per pose]."""
     rows = []
+    warm_up()  # every kernel, the chunked path's too, loaded once for the process
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)
         warm = min(n, 200)
         identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
-        warm_up()  # the chunked path's kernels too
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, robust=False)
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0

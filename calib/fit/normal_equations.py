@@ -181,16 +181,6 @@ class ChunkedNormals:
             return []
         return got[1]
 
-    def _weighted_t(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
-        """The chunk's weighted Jacobian transposed, (P, 6 n), column r * n + i the row r of
-        pose i, read from the Jacobian's parameter-major memory (`calib.robot.kinematics`
-        keeps it so) without a copy of the whole."""
-        J = ev.jacobian
-        assert J is not None
-        Jt = J.transpose(2, 1, 0)
-        Jt = np.ascontiguousarray(Jt if cols is None else Jt[cols])
-        return (Jt * self.row_w[sl].T).reshape(Jt.shape[0], -1)
-
     def residual(self, model: Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 6) residuals at x and the weighted ones."""
         r = np.empty((self.q.shape[0], 6))
