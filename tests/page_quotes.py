@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tests.test_docs import EXIT, _blocks
+from tests.test_docs import EXIT, SHELL, _blocks, shell_lines
 
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 TINY = 1e-9  # quoted numbers below this (in scientific notation) are round-off
@@ -54,18 +54,10 @@ def quoted_commands(page: Path) -> list[Quoted]:
     """The commands of `page`'s shell blocks, in order, each with the output lines it quotes."""
     out: list[Quoted] = []
     for b, (first, lang, lines, _marked) in enumerate(_blocks(page)):
-        if lang not in {"", "sh", "bash", "shell", "console"}:
+        if lang not in SHELL:
             continue
-        k = 0
-        while k < len(lines):
-            text, start = lines[k].strip(), k
-            k += 1
-            if not text:
-                continue
-            if text.split(" ", 1)[0] in COMMAND_WORDS:
-                while text.endswith("\\") and k < len(lines):  # a continued command
-                    text = text[:-1].rstrip() + " " + lines[k].strip()
-                    k += 1
+        for start, text, is_command in shell_lines(lines, COMMAND_WORDS):
+            if is_command:
                 m = EXIT.search(text)
                 out.append(Quoted(first + start, text, int(m.group(1)) if m else 0, block=b))
             elif out and out[-1].block == b:

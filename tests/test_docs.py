@@ -21,6 +21,7 @@ import re
 import shlex
 import subprocess
 import sys
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,6 +82,23 @@ def _blocks(path: Path) -> list[tuple[int, str, list[str], bool]]:
     return out
 
 
+def shell_lines(lines: list[str], words: Collection[str]) -> Iterator[tuple[int, str, bool]]:
+    """(index of its first line, text, whether a command) of each non-empty line of a shell
+    block: a line that starts with one of `words` is a command, its backslash continuations
+    joined; any other line is output shown under a command (or another tool's command)."""
+    k = 0
+    while k < len(lines):
+        text, start = lines[k].strip(), k
+        k += 1
+        if not text:
+            continue
+        is_command = text.split(" ", 1)[0] in words
+        while is_command and text.endswith("\\") and k < len(lines):
+            text = text[:-1].rstrip() + " " + lines[k].strip()
+            k += 1
+        yield start, text, is_command
+
+
 def commands(path: Path) -> list[Command]:
     """The shell commands of a page: lines of its shell blocks that start with a command (not
     output), backslash continuations joined."""
@@ -93,15 +111,8 @@ def commands(path: Path) -> list[Command]:
             continue
         if lang not in SHELL:
             continue
-        k = 0
-        while k < len(lines):
-            text, start = lines[k].strip(), k
-            while text.endswith("\\") and k + 1 < len(lines):
-                k += 1
-                text = text[:-1] + " " + lines[k].strip()
-            k += 1
-            word = text.split(" ", 1)[0]
-            if word not in {"h4", "python", "mkdir", "cd", "cp"}:
+        for start, text, is_command in shell_lines(lines, {"h4", "python", "mkdir", "cd", "cp"}):
+            if not is_command:
                 continue  # output shown under a command, or a command of another tool
             m = EXIT.search(text)
             run = page not in PARSE_ONLY and not marked
