@@ -60,6 +60,13 @@ PY = "{python}"
 IO = "tests/test_palletizer_io.py"
 R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
+R6 = "tests/test_review6.py"  # review 6's tests, run first
+EQ_TESTS = ("tests/test_testbed_gravity.py", "tests/test_testbed_closure.py")
+ENV_TESTS = ("tests/test_env_robots.py", "tests/test_env.py")
+EXPORT_TESTS = ("tests/test_export.py", "tests/test_export_twins.py")
+WORKSPACE_TESTS = ("tests/test_testbed_simulate.py", "tests/test_testbed_closure.py")
+PROVENANCE_TESTS = ("tests/test_cli.py", "-m", "not slow")
+PREFERENCE_TESTS = ("tests/test_robots.py", "tests/test_identifiability.py")
 # the tests of the issue-25 mutations in testbed/effects*.py, calib/fit/check.py and
 # calib/robot/describe.py
 # (the new tests first: pytest -x stops at the first failure, so a kill is quick)
@@ -5410,6 +5417,630 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_real_fanuc.py::"
             "test_converter_writes_one_row_per_smr_with_the_controller_joints",
         ),
+    ),
+    # --- review 6: the modules no mutation had named (tests/test_review6.py) ------------------
+    # testbed/equilibrium.py
+    Mutation(
+        "equilibrium-upper-limit-unchecked",
+        "h4 simulate --joints with a joint above its upper limit: simulated, not refused",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "    bad = (q < lo - tol) | (q > hi + tol)\n",
+                "    bad = q < lo - tol\n",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-singularity-margin-as-degrees",
+        "a configuration 1 deg from the parallelogram's singularity simulated (a margin already "
+        "in radians converted again)",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "    near = np.abs(np.sin(gamma)) < math.sin(p.singularity_margin)",
+                "    near = np.abs(np.sin(gamma)) < math.sin(math.radians(p.singularity_margin))",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-limit-message-in-radians",
+        "the refusal of a joint outside its limits states its value in radians labelled deg",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "{robot.joints[j]} = {math.degrees(q[i, j]):.4f} deg is outside",
+                "{robot.joints[j]} = {q[i, j]:.4f} deg is outside",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-upper-arm-jacobian-sign",
+        "the closure Jacobian's upper-arm column with the wrong sign (the pin is on the upper arm)",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            J[:, :, 0] = -np.cross(",
+                "            J[:, :, 0] = np.cross(",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-slide-jacobian-sign",
+        "the closure Jacobian's pin-slide column with the wrong sign",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            J[:, :, 4] = -xaxis[:, j[SLIDE_JOINT]]",
+                "            J[:, :, 4] = xaxis[:, j[SLIDE_JOINT]]",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-deflection-sign",
+        "Equilibrium.deflection is commanded minus actual: the compliance form's truth flipped",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            deflection=x[:, :2] - x_cmd[:, :2],",
+                "            deflection=x_cmd[:, :2] - x[:, :2],",
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-serial-step-sign",
+        "a plain arm's Newton steps away from its springs' balance",
+        (Edit("testbed/equilibrium.py", "            x = x + f / K\n", "            x = x - f / K\n"),),
+        (R6, "tests/test_testbed_robots.py"),
+    ),
+    Mutation(
+        "equilibrium-refusal-miscounts-the-others",
+        "'did not converge at pose 3; 2 more poses too' when only one other pose failed",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                '            + (f"; {int(bad.sum()) - 1} more poses too"',
+                '            + (f"; {int(bad.sum())} more poses too"',
+            ),
+        ),
+        (R6, *EQ_TESTS),
+    ),
+    Mutation(
+        "equilibrium-concatenate-first-iterations",
+        "the thermal robots' joined equilibrium reports the first part's Newton steps, not the most",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            out[f.name] = max(e.iterations for _, e in parts)",
+                "            out[f.name] = first.iterations",
+            ),
+        ),
+        (R6, "tests/test_testbed_effects.py"),
+    ),
+    Mutation(
+        "equilibrium-offsets-ignored",
+        "the effects' transmission errors and backlash never reach the hinges",
+        (Edit("testbed/equilibrium.py", "            v = v + offsets\n", "            v = v + 0.0 * offsets\n"),),
+        (R6, "tests/test_testbed_effects.py"),
+    ),
+    Mutation(
+        "equilibrium-bending-hinge-pin-sign",
+        "a bending hinge under the pin moves the closure as if it moved frame 4'",
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "[[float(b in a4), -float(b in ap)] for b in bodies]",
+                "[[float(b in a4), float(b in ap)] for b in bodies]",
+            ),
+        ),
+        (R6, "tests/test_testbed_effects.py"),
+    ),
+    # testbed/actions.py
+    Mutation(
+        "actions-gamma-range-from-the-crank-lower-limit",
+        "the env's loop-angle range from the crank's lower limit: actions outside the joint box",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        a = max(glo, lo[iu] - hi[ic] + off) + EDGE",
+                "        a = max(glo, lo[iu] - lo[ic] + off) + EDGE",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-upper-range-offset-sign",
+        "the upper arm's interval at a loop angle with the offset's sign flipped",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        b = np.minimum(hi[iu], hi[ic] - off + gamma) - EDGE",
+                "        b = np.minimum(hi[iu], hi[ic] + off + gamma) - EDGE",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-not-clipped",
+        "an action of 3 (outside the Box) commands a configuration beyond the joint limits",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        u = 0.5 * (np.clip(self._rows(action), -1.0, 1.0) + 1.0)",
+                "        u = 0.5 * (self._rows(action) + 1.0)",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-cdf-density-on-either-end",
+        "a warp cell counted as seen when only one of its ends is seen",
+        (
+            Edit(
+                "testbed/actions.py",
+                "np.where(ok[:, 1:] & ok[:, :-1], 1.0, self.floor)",
+                "np.where(ok[:, 1:] | ok[:, :-1], 1.0, self.floor)",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-line-of-sight-turned-the-wrong-way",
+        "the base warp turns the tracker by Rz(rel) instead of Rz(-rel): the seen sector mirrored",
+        (
+            Edit(
+                "testbed/actions.py",
+                "                c * t[0] + s * t[1] - p[:, :1],\n"
+                "                -s * t[0] + c * t[1] - p[:, 1:2],",
+                "                c * t[0] - s * t[1] - p[:, :1],\n"
+                "                s * t[0] + c * t[1] - p[:, 1:2],",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-facing-angle-as-radians",
+        "the action map's facing angle of 60 taken as radians: every direction counts as seen",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        ok = cosang > math.cos(math.radians(self.facing_deg))",
+                "        ok = cosang > math.cos(self.facing_deg)",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-min-height-on-y",
+        "the action map's minimum height compared with the probe's y",
+        (
+            Edit(
+                "testbed/actions.py",
+                "            ok &= (p[:, 2] > self.min_height)[:, None]",
+                "            ok &= (p[:, 1] > self.min_height)[:, None]",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-floor-zero-accepted",
+        "ActionMap(floor=0): accepted, and every unseen interval gets no action (NaN where none "
+        "is seen)",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        if not 0 < self.floor <= 1:",
+                "        if not 0 <= self.floor <= 1:",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-width-unchecked",
+        "ActionMap.q_of_action on 5 values of a 6-joint robot: a numpy broadcast error or a "
+        "silent wrong map, not a one-line CalibError",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        if a.ndim != 2 or a.shape[1] != n:",
+                "        if a.ndim != 2:",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    # calib/provenance.py
+    Mutation(
+        "provenance-dirty-inverted",
+        "PARAMS.json's git_commit says -dirty on a clean checkout and not on a modified one",
+        (
+            Edit(
+                "calib/provenance.py",
+                '("-dirty" if status.stdout.strip() else "")',
+                '("" if status.stdout.strip() else "-dirty")',
+            ),
+        ),
+        (R6, *PROVENANCE_TESTS),
+    ),
+    Mutation(
+        "provenance-untracked-files-make-dirty",
+        "a run folder or a scratch file (untracked) makes every result's commit -dirty",
+        (
+            Edit(
+                "calib/provenance.py",
+                '"--porcelain", "--untracked-files=no"],',
+                '"--porcelain"],',
+            ),
+        ),
+        (R6, *PROVENANCE_TESTS),
+    ),
+    Mutation(
+        "provenance-no-commit-is-a-commit",
+        "a repository without a commit yet records git_commit 'HEAD'",
+        (
+            Edit(
+                "calib/provenance.py",
+                "        if head.returncode != 0 or not head.stdout.strip():",
+                "        if not head.stdout.strip():",
+            ),
+        ),
+        (R6, *PROVENANCE_TESTS),
+    ),
+    Mutation(
+        "provenance-mujoco-version-missing",
+        "config.json of a run does not say which MuJoCo simulated it",
+        (
+            Edit(
+                "calib/provenance.py",
+                'LIBRARIES = ("numpy", "scipy", "mujoco", "rerun-sdk", "gymnasium")',
+                'LIBRARIES = ("numpy", "scipy", "rerun-sdk", "gymnasium")',
+            ),
+        ),
+        (R6, *PROVENANCE_TESTS),
+    ),
+    # testbed/export_mjcf.py
+    Mutation(
+        "mjcf-tracker-site-not-inverted",
+        "h4 export --format mjcf: site tracker at base_T instead of its inverse",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "    tracker = invert_transforms(twin.base)",
+                "    tracker = twin.base",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-sites-at-six-digits",
+        "the twin's sites (probe, tracker) written at MuJoCo's 6 significant digits: "
+        "micrometres off",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                '    for tag, get in (("body", spec.body), ("site", spec.site)):',
+                '    for tag, get in (("body", spec.body),):',
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-twin-difference-mean",
+        "the twin's header states the mean difference as 'at most'",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "    pos = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).max())",
+                "    pos = float(np.linalg.norm(got[:, :3, 3] - want[:, :3, 3], axis=1).mean())",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-deflection-size-keeps-the-wrong-terms",
+        "the header's deflection size zeroes the geometry instead of the deflection terms",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "np.where([name in terms for name in cal.model.parameters], 0.0, cal.x)",
+                "np.where([name in terms for name in cal.model.parameters], cal.x, 0.0)",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-scene-may-replace-the-twin",
+        "h4 export --format mjcf --out scene.xml: the scene overwrites the twin just written",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "    )\n    scene_path = out.with_name(\"scene.xml\")\n"
+                "    if scene_path.resolve() == out.resolve():\n"
+                "        raise CalibError(f\"{out}: the twin cannot be called scene.xml (the scene "
+                "goes there)\")\n"
+                "    return {out: header + full_precision_xml(spec), scene_path: scene}",
+                "    )\n    scene_path = out.with_name(\"scene.xml\")\n"
+                "    return {out: header + full_precision_xml(spec), scene_path: scene}",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-chain-angles-without-theta",
+        "the compliance twin's gravity form fitted on the joint variables, not the chain angles",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "        out.append(q @ np.array(c) + o + robot.link(name).theta)",
+                "        out.append(q @ np.array(c) + o)",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-negative-g1-accepted",
+        "a compliance twin for G1 < 0: a negative stiffness, no refusal",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                "    if not k_u > 0:\n",
+                "    if math.isnan(k_u):\n",
+            ),
+        ),
+        (R6, *EXPORT_TESTS),
+    ),
+    Mutation(
+        "mjcf-frame-in-body-offset-from-d",
+        "Model 5's twin places its masses with the d error as the frame's angle offset",
+        (
+            Edit(
+                "testbed/export_mjcf.py",
+                '    e = errors.get(f"theta_{link}", 0.0)',
+                '    e = errors.get(f"d_{link}", 0.0)',
+            ),
+        ),
+        (R6, *EXPORT_TESTS, "tests/test_serial_gravity.py"),
+    ),
+    # testbed/workspace.py
+    Mutation(
+        "workspace-height-on-y",
+        "random calibration configurations keep the probe's y, not its height, above 0.3 m",
+        (
+            Edit(
+                "testbed/workspace.py",
+                "        ok = T[:, 2, 3] > min_height",
+                "        ok = T[:, 1, 3] > min_height",
+            ),
+        ),
+        (R6, *WORKSPACE_TESTS),
+    ),
+    Mutation(
+        "workspace-facing-as-radians",
+        "h4 simulate's configurations face the tracker within 60 rad: anywhere",
+        (
+            Edit(
+                "testbed/workspace.py",
+                '"ni,ni->n", T[:, :3, 2], los) > math.cos(math.radians(facing_deg))',
+                '"ni,ni->n", T[:, :3, 2], los) > math.cos(facing_deg)',
+            ),
+        ),
+        (R6, *WORKSPACE_TESTS),
+    ),
+    Mutation(
+        "workspace-margin-widens-the-limits",
+        "the limit margin added outside the limits: configurations beyond the joint limits",
+        (
+            Edit(
+                "testbed/workspace.py",
+                "    lo = robot.lower + math.radians(limit_margin_deg)",
+                "    lo = robot.lower - math.radians(limit_margin_deg)",
+            ),
+        ),
+        (R6, *WORKSPACE_TESTS),
+    ),
+    Mutation(
+        "workspace-crank-upper-limit-unchecked",
+        "the crank drawn from the loop angle may pass its upper limit",
+        (
+            Edit(
+                "testbed/workspace.py",
+                "            ok &= (q[:, ic] >= lo[ic]) & (q[:, ic] <= hi[ic])",
+                "            ok &= q[:, ic] >= lo[ic]",
+            ),
+        ),
+        (R6, *WORKSPACE_TESTS),
+    ),
+    # testbed/experiments/
+    Mutation(
+        "pose-selection-k-interpolated-from-the-wrong-end",
+        "pose-selection's K to reach a level interpolated from the larger K's end",
+        (
+            Edit(
+                "testbed/experiments/pose_selection.py",
+                "            return float(k0 + (k1 - k0) * (c0 - level) / (c0 - c1))",
+                "            return float(k0 + (k1 - k0) * (c1 - level) / (c1 - c0))",
+            ),
+        ),
+        (R6, "tests/test_env.py::test_k_to_reach_interpolates_and_needs_to_stay_below"),
+    ),
+    Mutation(
+        "pose-selection-empty-column-mean-zero",
+        "a K where every fit failed shows a mean error of 0 mm (the best), not NaN",
+        (
+            Edit(
+                "testbed/experiments/pose_selection.py",
+                "    return [float(t / k) if k else math.nan for t, k in zip(total, n)]",
+                "    return [float(t / max(k, 1)) for t, k in zip(total, n)]",
+            ),
+        ),
+        (R6, "tests/test_first_hour.py", "-k", "nanmean"),
+    ),
+    Mutation(
+        "campaign-rotation-sigma-in-degrees",
+        "Table IV's fits weight orientation by 0.01 rad instead of 0.01 deg",
+        (
+            Edit(
+                "testbed/experiments/campaign.py",
+                "    return camp.sim.tracker.noise_mm * 1e-3 or 1e-6, math.radians(\n"
+                "        camp.sim.tracker.noise_deg\n"
+                "    ) or 1e-6",
+                "    return camp.sim.tracker.noise_mm * 1e-3 or 1e-6, (\n"
+                "        camp.sim.tracker.noise_deg\n"
+                "    ) or 1e-6",
+            ),
+        ),
+        (R6, "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "campaign-ratio-to-floor-inverted",
+        "results.json's ratio_to_floor is floor / error",
+        (
+            Edit(
+                "testbed/experiments/campaign.py",
+                '    return {n: m.mean() / m.mean("floor") for n, m in res.items()',
+                '    return {n: m.mean("floor") / m.mean() for n, m in res.items()',
+            ),
+        ),
+        (R6, "tests/test_serial_gravity.py", "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "campaign-compliance-beats-rigid-reversed",
+        "another robot's table4 says compliance beats rigid where it does not",
+        (
+            Edit(
+                "testbed/experiments/campaign.py",
+                '            out[rigid] = res[f"{rigid}+compliance"].mean() < res[rigid].mean()',
+                '            out[rigid] = res[f"{rigid}+compliance"].mean() > res[rigid].mean()',
+            ),
+        ),
+        (R6, "tests/test_serial_gravity.py", "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "campaign-compliance-form-in-mrad",
+        "Table IV's summary gives the true deflections in mrad labelled urad",
+        (
+            Edit(
+                "testbed/experiments/campaign.py",
+                '        out[f"{key}_rms_urad"] = float(np.sqrt(np.mean(d[:, col] ** 2)) * 1e6)',
+                '        out[f"{key}_rms_urad"] = float(np.sqrt(np.mean(d[:, col] ** 2)) * 1e3)',
+            ),
+        ),
+        (R6, "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "campaign-compliance-basis-without-offset",
+        "the compliance form's bases cos/sin of the joint variable, not of the chain angle",
+        (
+            Edit(
+                "testbed/experiments/campaign.py",
+                "        arg = q @ np.asarray(term.coeffs) + term.offset",
+                "        arg = q @ np.asarray(term.coeffs)",
+            ),
+        ),
+        (R6, "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "table4-row-pitch-and-yaw-swapped",
+        "Table IV's pitch columns hold the yaw errors",
+        (
+            Edit(
+                "testbed/experiments/table4.py",
+                '    for k in ("roll", "pitch", "yaw"):\n        row += [r[k]["mean"], r[k]["std"]]',
+                '    for k in ("roll", "yaw", "pitch"):\n        row += [r[k]["mean"], r[k]["std"]]',
+            ),
+        ),
+        (R6, "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "table5-beta-in-degrees-labelled-mm",
+        "Table V's b (beta) deviations scaled as angles",
+        (
+            Edit(
+                "testbed/experiments/table4.py",
+                'return (1e3, "mm") if name.split("_")[0] in ("a", "d", "b") else',
+                'return (1e3, "mm") if name.split("_")[0] in ("a", "d") else',
+            ),
+        ),
+        (R6, "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "table3-difference-reversed",
+        "Table III's difference column is paper minus identified",
+        (
+            Edit(
+                "testbed/experiments/paper_sim.py",
+                '                "difference": value * 1e3 - paper.TABLE3_IDENTIFIED[name],',
+                '                "difference": paper.TABLE3_IDENTIFIED[name] - value * 1e3,',
+            ),
+        ),
+        (R6, "tests/test_identify.py"),
+    ),
+    Mutation(
+        "table3-std-in-metres",
+        "Table III's std column in metres beside millimetre values",
+        (
+            Edit(
+                "testbed/experiments/paper_sim.py",
+                '                "std": math.sqrt(cal.cov[i, i]) * 1e3\n',
+                '                "std": math.sqrt(cal.cov[i, i])\n',
+            ),
+        ),
+        (R6, "tests/test_identify.py"),
+    ),
+    Mutation(
+        "sessions-later-over-own-inverted",
+        "h4 run sessions: later_over_own is own / later (a new set-up looks better)",
+        (
+            Edit(
+                "testbed/experiments/sessions.py",
+                '        entry["later_over_own"] = entry["later"]["position_mm_true"]["mean"] / own',
+                '        entry["later_over_own"] = own / entry["later"]["position_mm_true"]["mean"]',
+            ),
+        ),
+        (R6,),  # no test runs the sessions experiment's helpers,
+    ),
+    Mutation(
+        "sessions-calibration-on-the-validation-rows",
+        "h4 run sessions fits on the held-out rows and validates on the calibration rows",
+        (
+            Edit(
+                "testbed/experiments/sessions.py",
+                "    return rows(~val), rows(val), m.true[val]",
+                "    return rows(val), rows(~val), m.true[val]",
+            ),
+        ),
+        (R6,),  # no test runs the sessions experiment's helpers,
+    ),
+    # calib/fit/preference.py and calib/robot/spatial_closure.py
+    Mutation(
+        "preference-parallel-axes-keep-d",
+        "a link with parallel axes prefers d over beta: the minimal set keeps an unidentifiable d",
+        (
+            Edit(
+                "calib/fit/preference.py",
+                '        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", '
+                '"alpha"]',
+                '        kinds = ["theta", "d", "a", "alpha"]',
+            ),
+        ),
+        (R6, *PREFERENCE_TESTS),
+    ),
+    Mutation(
+        "spatial-closure-without-deflection",
+        "the spatial closure ignores the compliance deflections of the upper arm and crank",
+        (
+            Edit(
+                "calib/robot/spatial_closure.py",
+                "        return a + deflection.get(cl.name, 0.0)",
+                "        return a",
+            ),
+        ),
+        (R6, "tests/test_testbed_closure.py", "tests/test_spatial_branch.py"),
     ),
 )
 
