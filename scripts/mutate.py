@@ -5496,7 +5496,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "equilibrium-serial-step-sign",
         "a plain arm's Newton steps away from its springs' balance",
-        (Edit("testbed/equilibrium.py", "            x = x + f / K\n", "            x = x - f / K\n"),),
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            x = x + f / K\n",
+                "            x = x - f / K\n",
+            ),
+        ),
         (R6, "tests/test_testbed_robots.py"),
     ),
     Mutation(
@@ -5513,7 +5519,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "equilibrium-concatenate-first-iterations",
-        "the thermal robots' joined equilibrium reports the first part's Newton steps, not the most",
+        "the thermal robots' joined equilibrium reports the first part's Newton steps, not the "
+        "most",
         (
             Edit(
                 "testbed/equilibrium.py",
@@ -5526,7 +5533,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "equilibrium-offsets-ignored",
         "the effects' transmission errors and backlash never reach the hinges",
-        (Edit("testbed/equilibrium.py", "            v = v + offsets\n", "            v = v + 0.0 * offsets\n"),),
+        (
+            Edit(
+                "testbed/equilibrium.py",
+                "            v = v + offsets\n",
+                "            v = v + 0.0 * offsets\n",
+            ),
+        ),
         (R6, "tests/test_testbed_effects.py"),
     ),
     Mutation(
@@ -5759,12 +5772,12 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/export_mjcf.py",
-                "    )\n    scene_path = out.with_name(\"scene.xml\")\n"
+                '    )\n    scene_path = out.with_name("scene.xml")\n'
                 "    if scene_path.resolve() == out.resolve():\n"
-                "        raise CalibError(f\"{out}: the twin cannot be called scene.xml (the scene "
-                "goes there)\")\n"
+                '        raise CalibError(f"{out}: the twin cannot be called scene.xml (the scene '
+                'goes there)")\n'
                 "    return {out: header + full_precision_xml(spec), scene_path: scene}",
-                "    )\n    scene_path = out.with_name(\"scene.xml\")\n"
+                '    )\n    scene_path = out.with_name("scene.xml")\n'
                 "    return {out: header + full_precision_xml(spec), scene_path: scene}",
             ),
         ),
@@ -5878,7 +5891,10 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    return [float(t / max(k, 1)) for t, k in zip(total, n)]",
             ),
         ),
-        (R6, "tests/test_first_hour.py", "-k", "nanmean"),
+        (
+            R6,
+            "tests/test_first_hour.py::test_pose_selection_means_skip_empty_columns_without_a_warning",
+        ),
     ),
     Mutation(
         "campaign-rotation-sigma-in-degrees",
@@ -5950,20 +5966,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/experiments/table4.py",
-                '    for k in ("roll", "pitch", "yaw"):\n        row += [r[k]["mean"], r[k]["std"]]',
-                '    for k in ("roll", "yaw", "pitch"):\n        row += [r[k]["mean"], r[k]["std"]]',
+                '    for k in ("roll", "pitch", "yaw"):\n'
+                '        row += [r[k]["mean"], r[k]["std"]]',
+                '    for k in ("roll", "yaw", "pitch"):\n'
+                '        row += [r[k]["mean"], r[k]["std"]]',
             ),
         ),
         (R6, "tests/test_experiments.py"),
     ),
     Mutation(
-        "table5-beta-in-degrees-labelled-mm",
-        "Table V's b (beta) deviations scaled as angles",
+        "table5-beta-as-a-length",
+        "Table V's beta deviations (angles) scaled to mm",
         (
             Edit(
                 "testbed/experiments/table4.py",
                 'return (1e3, "mm") if name.split("_")[0] in ("a", "d", "b") else',
-                'return (1e3, "mm") if name.split("_")[0] in ("a", "d") else',
+                'return (1e3, "mm") if name.split("_")[0] in ("a", "d", "b", "beta") else',
             ),
         ),
         (R6, "tests/test_experiments.py"),
@@ -5998,8 +6016,10 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/experiments/sessions.py",
-                '        entry["later_over_own"] = entry["later"]["position_mm_true"]["mean"] / own',
-                '        entry["later_over_own"] = own / entry["later"]["position_mm_true"]["mean"]',
+                '        entry["later_over_own"] = '
+                'entry["later"]["position_mm_true"]["mean"] / own',
+                '        entry["later_over_own"] = '
+                'own / entry["later"]["position_mm_true"]["mean"]',
             ),
         ),
         (R6,),  # no test runs the sessions experiment's helpers,
