@@ -9,7 +9,8 @@ robot's number of joints (any description: a parallelogram robot or a plain seri
   interval (a loop robot's: the part of its limits where some crank angle closes the loop
   within the loop-angle and crank limits) whose density is 1 where some base angle makes the
   probe seen (below) and `floor` elsewhere;
-- a loop robot's crank, through the loop angle gamma = q_upper - q_crank (+ nominal offsets):
+- a loop robot's crank, through the loop angle gamma (`calib.robot.sampling.gamma_of`: the
+  upper arm's chain angle minus the crank's, the joint map's couplings and offsets included):
   linearly over the loop angles inside robot.gamma_limits that keep the crank within its own
   limits at this upper-arm angle (the loop-angle limits are built into the parameterisation:
   no action gives a configuration outside them);
@@ -35,7 +36,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.fit.models import Model
 from calib.robot.description import Robot
-from calib.robot.sampling import gamma_of
+from calib.robot.sampling import crank_for_gamma, gamma_of
 from calib.robot.structure import weight_carrying_links
 
 GRID_DEG = 1.0  # resolution of the base joint's facing map [deg]
@@ -78,24 +79,34 @@ class ActionMap:
         return r.joint_index(v)
 
     @property
-    def _loop(self) -> tuple[int, int, float]:
-        """(upper-arm index, crank index, theta_upper - theta_crank)."""
-        p = self.robot.loop
-        up, cr = self.robot.link(p.upper_arm), self.robot.link(p.crank)
+    def _loop(self) -> tuple[int, int, float, float]:
+        """(upper-arm index, crank index, off, slope): at loop angle gamma the crank's joint is
+        slope * q_upper + off - gamma (`crank_for_gamma`): slope 1 for a crank driven by its
+        own joint alone (the H4's q2p), 0 for one whose joint map adds the upper arm's (the
+        IRB 4400's q3 = crank - upper arm). CalibError for a joint map coupling the loop's
+        joints to others."""
+        r = self.robot
+        up, cr = r.link(r.loop.upper_arm), r.link(r.loop.crank)
         assert up.variable is not None and cr.variable is not None
-        return (
-            self.robot.joint_index(up.variable),
-            self.robot.joint_index(cr.variable),
-            up.theta - cr.theta,
-        )
+        iu, ic = r.joint_index(up.variable), r.joint_index(cr.variable)
+        (cu, ou), (cc, oc) = r.drive(up.variable), r.drive(cr.variable)
+        if any(c for k, c in enumerate(cu) if k != iu) or any(
+            c for k, c in enumerate(cc) if k not in (iu, ic)
+        ):
+            raise CalibError(
+                f"action map of robot {r.name}: the loop's upper arm and crank may be driven by "
+                "their own joints (and the crank by the upper arm's) only"
+            )
+        return iu, ic, ou + up.theta - oc - cr.theta, cu[iu] - cc[iu]
 
     def _gamma_range(self) -> tuple[float, float]:
         """The loop angles at which some upper-arm angle keeps both joints within limits."""
-        iu, ic, off = self._loop
+        iu, ic, off, slope = self._loop
         lo, hi = self.robot.lower, self.robot.upper
         glo, ghi = self.robot.gamma_limits
-        a = max(glo, lo[iu] - hi[ic] + off) + EDGE
-        b = min(ghi, hi[iu] - lo[ic] + off) - EDGE
+        su = sorted((slope * lo[iu], slope * hi[iu]))
+        a = max(glo, su[0] - hi[ic] + off) + EDGE
+        b = min(ghi, su[1] - lo[ic] + off) - EDGE
         if a > b:
             raise CalibError(
                 f"robot {self.robot.name}: no loop angle within its limits closes the loop "
@@ -105,10 +116,15 @@ class ActionMap:
 
     def _upper_range(self, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N,) upper-arm interval at each loop angle: its limits and the crank's."""
-        iu, ic, off = self._loop
+        iu, ic, off, slope = self._loop
         lo, hi = self.robot.lower, self.robot.upper
-        a = np.maximum(lo[iu], lo[ic] - off + gamma) + EDGE
-        b = np.minimum(hi[iu], hi[ic] - off + gamma) - EDGE
+        if slope == 0.0:  # the crank's joint is off - gamma whatever the upper arm's
+            n = np.shape(gamma)
+            return np.full(n, lo[iu] + EDGE), np.full(n, hi[iu] - EDGE)
+        # lo_c <= slope * q_u + off - gamma <= hi_c
+        ends = np.sort([(lo[ic] - off + gamma) / slope, (hi[ic] - off + gamma) / slope], axis=0)
+        a = np.maximum(lo[iu], ends[0]) + EDGE
+        b = np.minimum(hi[iu], ends[1]) - EDGE
         return a, np.maximum(a, b)
 
     def _shoulder_range(self, q: np.ndarray, gamma: np.ndarray | None) -> tuple[np.ndarray, ...]:
@@ -200,8 +216,7 @@ class ActionMap:
         qs = np.repeat(q, S, axis=0)
         qs[:, iu] = grid.ravel()
         if gamma is not None:
-            _, ic, off = self._loop
-            qs[:, ic] = qs[:, iu] + off - np.repeat(gamma, S)
+            crank_for_gamma(self.robot, qs, np.repeat(gamma, S))
         p, d = self._probe(qs)
         ib = self._base
         if ib is None:
@@ -241,13 +256,13 @@ class ActionMap:
         iu = self._shoulder
         gamma = None
         if self.robot.has_loop:
-            _, ic, off = self._loop
+            _, ic, _, _ = self._loop
             ga, gb = self._gamma_range()
             gamma = ga + u[:, ic] * (gb - ga)
         grid, cdf = self._upper_cdf(q, gamma)
         q[:, iu] = [np.interp(ui, ci, gi) for ui, ci, gi in zip(u[:, iu], cdf, grid)]
         if gamma is not None:
-            q[:, ic] = q[:, iu] + off - gamma
+            crank_for_gamma(self.robot, q, gamma)
         ib = self._base
         if ib is not None:
             bgrid, bcdf = self._base_cdf(q)
@@ -262,12 +277,12 @@ class ActionMap:
         iu = self._shoulder
         gamma = None
         if self.robot.has_loop:
-            _, ic, off = self._loop
+            _, ic, _, _ = self._loop
             ga, gb = self._gamma_range()
             gamma = np.clip(gamma_of(self.robot, q), ga, gb)
             ua, ub = self._upper_range(gamma)
             q[:, iu] = np.clip(q[:, iu], ua, ub)
-            q[:, ic] = q[:, iu] + off - gamma
+            crank_for_gamma(self.robot, q, gamma)
         u = (q - lo) / (hi - lo)
         if gamma is not None:
             u[:, ic] = (gamma - ga) / (gb - ga)
