@@ -5561,20 +5561,49 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/actions.py",
-                "        a = max(glo, lo[iu] - hi[ic] + off) + EDGE",
-                "        a = max(glo, lo[iu] - lo[ic] + off) + EDGE",
+                "        a = max(glo, su[0] - hi[ic] + off) + EDGE",
+                "        a = max(glo, su[0] - lo[ic] + off) + EDGE",
             ),
         ),
         (R6, *ENV_TESTS),
     ),
     Mutation(
-        "actions-upper-range-offset-sign",
-        "the upper arm's interval at a loop angle with the offset's sign flipped",
+        "actions-crank-coupling-ignored",
+        "the action map's ranges ignore the IRB 4400's coupling (its q3 is the crank relative to "
+        "the upper arm): loop angles and cranks beyond their limits (review 6's real bug: the "
+        "map took the loop angle as q2 - q3 and action_of_q did not invert q_of_action)",
         (
             Edit(
                 "testbed/actions.py",
-                "        b = np.minimum(hi[iu], hi[ic] - off + gamma) - EDGE",
-                "        b = np.minimum(hi[iu], hi[ic] + off + gamma) - EDGE",
+                "        return iu, ic, ou + up.theta - oc - cr.theta, cu[iu] - cc[iu]",
+                "        return iu, ic, ou + up.theta - oc - cr.theta, 1.0",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-loop-offset-sign",
+        "the action map's loop-angle offset (the theta offsets and the joint map's) with its sign "
+        "flipped: the IRB 4400 has no loop angle left",
+        (
+            Edit(
+                "testbed/actions.py",
+                "        return iu, ic, ou + up.theta - oc - cr.theta, cu[iu] - cc[iu]",
+                "        return iu, ic, oc + cr.theta - ou - up.theta, cu[iu] - cc[iu]",
+            ),
+        ),
+        (R6, *ENV_TESTS),
+    ),
+    Mutation(
+        "actions-of-q-crank-uncoupled",
+        "action_of_q sets the IRB 4400's crank as if uncoupled: its base warp read at another "
+        "configuration, the action of a greedy policy's choice commands another base angle",
+        (
+            Edit(
+                "testbed/actions.py",
+                "            crank_for_gamma(self.robot, q, gamma)\n"
+                "        u = (q - lo) / (hi - lo)",
+                "            q[:, ic] = q[:, iu] - gamma\n        u = (q - lo) / (hi - lo)",
             ),
         ),
         (R6, *ENV_TESTS),
@@ -6022,7 +6051,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 'own / entry["later"]["position_mm_true"]["mean"]',
             ),
         ),
-        (R6,),  # no test runs the sessions experiment's helpers,
+        (R6,),  # no other test runs the sessions experiment's helpers,
     ),
     Mutation(
         "sessions-calibration-on-the-validation-rows",
@@ -6034,7 +6063,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    return rows(val), rows(~val), m.true[val]",
             ),
         ),
-        (R6,),  # no test runs the sessions experiment's helpers,
+        (R6,),  # no other test runs the sessions experiment's helpers,
     ),
     # calib/fit/preference.py and calib/robot/spatial_closure.py
     Mutation(
@@ -6043,8 +6072,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/preference.py",
-                '        kinds = ["theta", "a", "alpha", "beta"] if parallel else ["theta", "d", "a", '
-                '"alpha"]',
+                '        kinds = ["theta", "a", "alpha", "beta"] if parallel else '
+                '["theta", "d", "a", "alpha"]',
                 '        kinds = ["theta", "d", "a", "alpha"]',
             ),
         ),
