@@ -6,9 +6,14 @@ MJCF twin (its stated difference, its deflection size, its refusals, the mass fr
 random calibration configurations, and the experiments' small pieces (Table IV's and Table
 III's columns, the compliance form's units, the sessions' split and ratios).
 
-Each oracle is outside the code under test: MuJoCo's own qpos and model fields, git itself, the
-libraries' `__version__`, a rotation and a 4x4 product written here, numpy's least squares,
-numbers typed by hand.
+Each oracle is outside the code under test: MuJoCo's own qpos, qfrc_bias, site positions and
+model fields, git itself, the libraries' `__version__`, a rotation and a 4x4 product written
+here, numpy's least squares, numbers typed by hand.
+
+One real bug, fixed: the action map took a loop robot's loop angle as q_upper - q_crank (plus
+the theta offsets), but the IRB 4400's joint map drives its crank hinge with q2 + q3; there
+action_of_q did not invert q_of_action (q3 off by up to 87 deg), so a greedy policy's chosen
+configuration was not what the environment then measured.
 """
 
 from __future__ import annotations
@@ -514,6 +519,11 @@ def test_random_configurations_keep_their_margins_height_and_facing(h4, h4_true)
     los = tracker - T[:, :3, 3]
     cosang = np.einsum("ni,ni->n", T[:, :3, 2], los) / np.linalg.norm(los, axis=1)
     assert np.all(cosang > 0.5)
+    # the crank drawn from the loop angle passes its upper limit (q2p near -100 deg) only with
+    # q2 near its own upper limit and the loop angle small, where the probe is low: a larger
+    # sample, the height filter off, reaches there
+    q = sample_configurations(h4, 1000, np.random.default_rng(6), min_height=-10.0)
+    assert np.all(q >= h4.lower + m) and np.all(q <= h4.upper - m)
 
 
 # --- testbed/experiments/ -----------------------------------------------------------------------
