@@ -135,8 +135,34 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/use/joint_solve.py",
-                "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
-                "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
+                "dC[:, li, :] += ((dd[0::2] - dd[1::2]) / (2 * h)).T",
+                "dC[:, li, :] += 0.0 * ((dd[0::2] - dd[1::2]) / (2 * h)).T",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-jacobian-deflection-copies-misread",
+        "the displaced copies of q read back as joint-major where they are copy-major: each "
+        "joint's deflection derivative taken from another joint's copies",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "dd = np.asarray(d[cl.name]).reshape(2 * nj, n)",
+                "dd = np.asarray(d[cl.name]).reshape(n, 2 * nj).T",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-jacobian-refusal-names-a-copy",
+        "a closure refused at a displaced copy of q names the copy's row of the batch, not the "
+        "pose: the joint solve drops another pose or fails with an IndexError",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "raise exc.shifted(-(exc.pose - exc.pose % n)) from None",
+                "raise exc",
             ),
         ),
         ("tests/test_compensation_refusals.py",),

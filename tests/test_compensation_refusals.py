@@ -80,6 +80,34 @@ def test_joint_jacobian_of_the_gravity_model(robot):
         assert np.abs(J[:, 3:, j] - dp).max() < 5e-8, j
 
 
+def test_a_refusal_at_a_displaced_copy_drops_its_own_pose(robot, monkeypatch):
+    """The deflections' derivatives are taken on the 2 x 6 displaced copies of q in one batch;
+    a closure refused in one of them must drop the pose it was displaced from, and only that
+    one. The refusal is staged (no configuration within 1e-6 rad of the loop's margin passes
+    `_loop_ok`): joint_deflections refuses any row within 2e-6 rad of pose 3's joints, at its
+    row of the batch, as the closure would. Catches the batch's row taken for the pose (the
+    solve then drops another pose, or indexes past the end)."""
+    from calib.errors import SingularConfigurationError
+    from calib.use import joint_solve
+
+    cal = _truth(robot, "parallelogram+gravity", seed=2)
+    q = HandRobot.load().configurations(5, 5)
+    real = joint_solve.joint_deflections
+
+    def refusing(s, qq, errors):
+        near = np.flatnonzero(np.abs(qq - q[3]).max(axis=1) < 2e-6)
+        if near.size:
+            raise SingularConfigurationError.at_pose(int(near[-1]), "staged refusal")
+        return real(s, qq, errors)
+
+    monkeypatch.setattr(joint_solve, "joint_deflections", refusing)
+    poses, J, good = joint_solve._evaluate_rows(cal.model, q, cal.x, cal.base_T, cal.tool_T)
+    assert good.tolist() == [True, True, True, False, True]
+    monkeypatch.setattr(joint_solve, "joint_deflections", real)
+    _, J4 = joint_jacobian(cal.model, q[good], cal.x, cal.base_T, cal.tool_T)
+    assert poses.shape == (4, 4, 4) and np.array_equal(J, J4)
+
+
 def _det_jacobian(hand: HandRobot, q: np.ndarray) -> float:
     return float(np.linalg.det(_hand_jacobian(hand, q[None], {}, False, np.eye(4), np.eye(4))[0]))
 

@@ -8,7 +8,6 @@ starts (seeds, workspace pool, programs) and calls `solve_joints` from each.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +19,7 @@ from calib.fit.plausibility import representatives
 from calib.fit.rigid import pose_residuals
 from calib.robot.kinematics import Evaluation, evaluate, joint_deflections
 from calib.robot.sampling import gamma_of
+from calib.robot.structure import ChainLink, Structure
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
@@ -85,15 +85,37 @@ def joint_jacobian(
     dC = np.broadcast_to(C, (q.shape[0],) + C.shape).copy()  # (N, L, J)
     errors = model.errors(x)
     if s.compliance or s.gravity is not None:
-        for j in range(q.shape[1]):
-            qp, qm = q.copy(), q.copy()
-            qp[:, j] += h
-            qm[:, j] -= h
-            dp, dm = joint_deflections(s, qp, errors), joint_deflections(s, qm, errors)
-            for li, cl in enumerate(links):
-                if cl.name in dp:
-                    dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)
+        _add_deflection_derivatives(s, q, errors, links, h, dC)
     return ev.poses, np.einsum("nrl,nlj->nrj", ev.jacobian, dC)
+
+
+def _add_deflection_derivatives(
+    s: Structure,
+    q: np.ndarray,
+    errors: dict[str, float],
+    links: list[ChainLink],
+    h: float,
+    dC: np.ndarray,
+) -> None:
+    """dC (N, L, J) += d (deflection of each link) / d q_j by central differences of step h:
+    the 2 J displaced copies of q in one batch (one evaluation of the gravity regressor, not
+    2 J: a compensation's joint solve takes most of its time here), each row's deflections
+    being its own. A closure refused at a displaced copy is named as its pose in q."""
+    n, nj = q.shape
+    shifted = np.repeat(q[None], 2 * nj, axis=0)  # (2J, N, J): +h on joint j, then -h
+    for j in range(nj):
+        shifted[2 * j, :, j] += h
+        shifted[2 * j + 1, :, j] -= h
+    try:
+        d = joint_deflections(s, shifted.reshape(-1, nj), errors)
+    except SingularConfigurationError as exc:
+        if exc.pose is None:  # pragma: no cover - every closure error names its pose
+            raise
+        raise exc.shifted(-(exc.pose - exc.pose % n)) from None
+    for li, cl in enumerate(links):
+        if cl.name in d:
+            dd = np.asarray(d[cl.name]).reshape(2 * nj, n)
+            dC[:, li, :] += ((dd[0::2] - dd[1::2]) / (2 * h)).T
 
 
 def _eval(
@@ -131,10 +153,9 @@ def _evaluate_rows(
             poses, J = joint_jacobian(model, q[idx], x, base_T, tool_T)
             return poses, J, good
         except SingularConfigurationError as exc:
-            m = re.match(r"pose (\d+)", str(exc))
-            if m is None:  # pragma: no cover - every closure error names its pose
+            if exc.pose is None:  # pragma: no cover - every closure error names its pose
                 raise
-            good[idx[int(m.group(1))]] = False
+            good[idx[exc.pose]] = False
 
 
 def solve_joints(
@@ -512,10 +533,9 @@ def _evaluate_rows_poses(
         try:
             return _eval(model, q[idx], x, base_T, tool_T).poses, None, good
         except SingularConfigurationError as exc:
-            m = re.match(r"pose (\d+)", str(exc))
-            if m is None:  # pragma: no cover
+            if exc.pose is None:  # pragma: no cover
                 raise
-            good[idx[int(m.group(1))]] = False
+            good[idx[exc.pose]] = False
 
 
 def _wrap_into_limits(model: Model, q: np.ndarray) -> np.ndarray:
