@@ -5437,6 +5437,32 @@ MUTATIONS: tuple[Mutation, ...] = (
             "test_converter_writes_one_row_per_smr_with_the_controller_joints",
         ),
     ),
+    # --- one matrix's quaternion in Python floats (a twin's build, one body at a time) ------
+    Mutation(
+        "quat-one-matrix-branch-term",
+        "a twin body's frame turned by about pi about z written with another orientation: one "
+        "term of a Shepperd branch mistyped in the one-matrix path",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "        q = (m02 - m20, m01 + m10, diag[2], m12 + m21)",
+                "        q = (m02 - m20, m01 + m10, diag[2], m12 - m21)",
+            ),
+        ),
+        ("tests/test_frame_properties.py",),
+    ),
+    Mutation(
+        "quat-one-matrix-sign",
+        "one matrix's quaternion with w <= 0 where the batch's has w >= 0",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    return out * (-1.0 if out[0] < 0 else 1.0)",
+                "    return out * (-1.0 if out[0] > 0 else 1.0)",
+            ),
+        ),
+        ("tests/test_frame_properties.py",),
+    ),
 )
 
 

@@ -9,6 +9,7 @@ built (`Layout`, `Physics`, `TrueRobot`, the link transforms).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -348,8 +349,15 @@ def serial_link_radius(robot: Robot, name: str) -> float:
     less at the last). The `field` preset's bending takes its tube section from it."""
     links = robot.chain_links(tool=True)
     k = [lk.name for lk in links].index(name)
-    r0 = 0.05 * _reach(link_transforms(robot, {}))
+    r0 = 0.05 * _nominal_reach(robot)
     return r0 * (1.0 - 0.6 * k / max(len(links) - 2, 1))
+
+
+@lru_cache(maxsize=16)
+def _nominal_reach(robot: Robot) -> float:
+    """The sum of the nominal link offsets [m] (a campaign with thermal growth builds a twin
+    per pose, each asking it once per link)."""
+    return _reach(link_transforms(robot, {}))
 
 
 def _build_serial_spec(

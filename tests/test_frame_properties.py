@@ -135,6 +135,29 @@ def test_iso9283_apa_is_the_mean_roll_change_at_any_roll(roll, d):
 # --- round trips --------------------------------------------------------------------------------
 
 
+def test_one_matrix_quaternion_is_the_batch_one_bit_for_bit():
+    """quat_from_matrix of one (3, 3) matrix (Python floats) against the batched code on the
+    same matrices, each of Shepperd's four candidates chosen (turns near 0, and by pi about x,
+    y, z, where the largest diagonal term is the w, x, y or z one), and scipy's quaternion
+    (up to sign). Catches a term of one branch mistyped, which the round trip on random
+    turns may not reach, and a sign convention that differs between the two paths."""
+    rng = np.random.default_rng(3)
+    turns = [rng.normal(scale=0.3, size=3)]
+    for axis in np.eye(3):
+        turns += [axis * (math.pi - 0.2) + rng.normal(scale=0.05, size=3) for _ in range(4)]
+    R = matrix_from_rotvec(np.array(turns * 3) * np.repeat([[1.0], [1.0], [-1.0]], 13, axis=0))
+    batch = quat_from_matrix(R)
+    assert {int(np.argmax(np.abs(q))) for q in batch} == {0, 1, 2, 3}
+    for Ri, qb in zip(R, batch):
+        one = quat_from_matrix(Ri)
+        assert np.array_equal(one, qb)
+        xyzw = Rotation.from_matrix(Ri).as_quat()
+        assert (
+            np.abs(one - np.r_[xyzw[3], xyzw[:3]]).max() < 1e-12
+            or np.abs(one + np.r_[xyzw[3], xyzw[:3]]).max() < 1e-12
+        )
+
+
 @SETTINGS
 @given(R=st.one_of(rotations(), rotations(near_pi=True)))
 def test_quaternion_and_rotation_vector_round_trips(R):

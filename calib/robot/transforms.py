@@ -7,6 +7,7 @@ Quaternions are (w, x, y, z), unit norm.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -145,6 +146,8 @@ def matrix_from_rotvec(w: npt.ArrayLike) -> np.ndarray:
 def quat_from_matrix(R: npt.ArrayLike) -> np.ndarray:
     """(..., 3, 3) -> (..., 4) unit quaternion (w, x, y, z) with w >= 0."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return _quat_from_one_matrix(R)
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     # Four candidates; take the best-conditioned one per element (Shepperd's method).
     cand = np.stack(
@@ -166,6 +169,26 @@ def quat_from_matrix(R: npt.ArrayLike) -> np.ndarray:
     q = np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def _quat_from_one_matrix(R: np.ndarray) -> np.ndarray:
+    """quat_from_matrix of one (3, 3) matrix in Python floats, the same operations in the same
+    order (bit for bit): a twin's build converts each body's frame one at a time, where the
+    batched version's array set-up took 20 times the arithmetic."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
+    diag = (1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22)
+    best = max(range(4), key=diag.__getitem__)  # the first of equal ones, as np.argmax
+    if best == 0:
+        q = (diag[0], m21 - m12, m02 - m20, m10 - m01)
+    elif best == 1:
+        q = (m21 - m12, diag[1], m01 + m10, m02 + m20)
+    elif best == 2:
+        q = (m02 - m20, m01 + m10, diag[2], m12 + m21)
+    else:
+        q = (m10 - m01, m02 + m20, m12 + m21, diag[3])
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    out = np.array(q) / norm
+    return out * (-1.0 if out[0] < 0 else 1.0)
 
 
 def matrix_from_quat(q: npt.ArrayLike) -> np.ndarray:
