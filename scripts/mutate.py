@@ -5437,6 +5437,19 @@ MUTATIONS: tuple[Mutation, ...] = (
             "test_converter_writes_one_row_per_smr_with_the_controller_joints",
         ),
     ),
+    Mutation(
+        "target-offsets-block-in-base-columns",
+        "each target's offset block written over the base translation's columns: the SMR "
+        "registration solves for the wrong unknowns",
+        (
+            Edit(
+                "calib/fit/target_rows.py",
+                "A.reshape(n, 3, 1 + T, 3)[np.arange(n), :, 1 + np.asarray(target), :] = R_B @ RF",
+                "A.reshape(n, 3, 1 + T, 3)[np.arange(n), :, np.asarray(target), :] = R_B @ RF",
+            ),
+        ),
+        ("tests/test_targets.py",),
+    ),
     # --- one matrix's quaternion in Python floats (a twin's build, one body at a time) ------
     Mutation(
         "quat-one-matrix-branch-term",

@@ -192,11 +192,8 @@ def _linear_offsets(
     n = P.shape[0]
     A = np.zeros((3 * n, 3 + 3 * T))
     A[:, :3] = np.tile(np.eye(3), (n, 1))
-    M = R_B @ RF  # (n, 3, 3)
-    for t in range(T):
-        sel = np.flatnonzero(target == t)
-        for i in sel:
-            A[3 * i : 3 * i + 3, 3 + 3 * t : 6 + 3 * t] = M[i]
+    # row i's block [R_B RF_i] in its target's columns: A as (n, 3, 1 + T, 3) blocks
+    A.reshape(n, 3, 1 + T, 3)[np.arange(n), :, 1 + np.asarray(target), :] = R_B @ RF
     b = (P - pF @ R_B.T).reshape(-1)
     sol, *_ = np.linalg.lstsq(A, b, rcond=None)
     if known is not None:  # move along the null space to the known offset
