@@ -85,6 +85,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sweep.py --seeds 0-7
 	$(BIN)/python benchmarks/bench_equilibrium.py
 	$(BIN)/python benchmarks/bench_compensate.py --quick
+	$(BIN)/python benchmarks/bench_compensate.py --quick --model parallelogram+gravity \
+		--out benchmarks/results/bench_compensate_gravity.json
 	$(BIN)/python benchmarks/bench_pose_selection.py --quick
 	$(BIN)/python benchmarks/bench_rejection.py --quick
 	$(BIN)/python benchmarks/bench_env.py

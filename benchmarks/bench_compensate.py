@@ -1,6 +1,6 @@
 """Benchmark: compensation throughput (`calib.use.compensation.compensate`) of
-`parallelogram+compliance` for 1,000 targets, with joint columns (a nominal program) and
-without, against scipy's least_squares per target on the same residual, in one run.
+`parallelogram+compliance` (or `--model`) for 1,000 targets, with joint columns (a nominal
+program) and without, against scipy's least_squares per target on the same residual, in one run.
 
     python benchmarks/bench_compensate.py [--quick] [--out benchmarks/results/bench_compensate.json]
 
@@ -40,10 +40,13 @@ from calib.use.compensation import compensate
 N_TARGETS = 1000
 
 
-def scenario(n: int = N_TARGETS, seed: int = 0) -> tuple[Calibration, np.ndarray, np.ndarray]:
-    """A Model 4 calibration of known truth, n nominal-program targets and their joints."""
+def scenario(
+    n: int = N_TARGETS, seed: int = 0, model_name: str = "parallelogram+compliance"
+) -> tuple[Calibration, np.ndarray, np.ndarray]:
+    """A calibration of known truth (Model 4 by default), n nominal-program targets and their
+    joints."""
     robot = load_robot()
-    model = make_model("parallelogram+compliance", robot)
+    model = make_model(model_name, robot)
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
     base_T = transform_from_rt(matrix_from_rotvec([0.1, -0.2, 2.0]), [3.0, 1.5, -0.4])
@@ -95,8 +98,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, a smaller scipy sample")
     ap.add_argument("--out", default="benchmarks/results/bench_compensate.json")
+    ap.add_argument("--model", default="parallelogram+compliance",
+                    help="the calibration's model (parallelogram+gravity: Model 5's deflections "
+                         "depend on every joint)")  # fmt: skip
     args = ap.parse_args()
-    cal, targets, q = scenario()
+    cal, targets, q = scenario(model_name=args.model)
     rounds = 2 if args.quick else 5
     compensate(cal, targets[:20], q[:20])  # warm-up (imports, caches)
     with threadpool_limits(limits=1, user_api="blas"):  # as compensate() runs itself
