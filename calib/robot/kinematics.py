@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
-from calib.robot import chain_batch
+from calib.robot import chain_batch, fused
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
 from calib.robot.structure import BASE_KINDS, ChainLink, Structure
@@ -275,6 +275,13 @@ def evaluate(
     need_gravity = want and any(name in gcols for name in jacobian or ())
     factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
+    if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
+        ev = fused.evaluate(
+            structure, q, e, deflection, commanded, terms, base_T, tool_T, jacobian, basis,
+            grav_Y, out, row_weights,
+        )  # fmt: skip
+        if ev is not None:
+            return ev
     angles = _driven_angles(structure, q, e, deflection, commanded)
     passive, closure_d = _close_loop(structure, angles, e, want)
     angles.update(passive)
@@ -340,12 +347,15 @@ def _driven_angles(
     e: dict[str, float],
     deflection: dict[str, np.ndarray],
     commanded: dict[str, np.ndarray] | None = None,
+    only: frozenset[str] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Total joint angle (N,) [rad] of every link but the loop's passive ones: the commanded
-    angle through the joint map (theta, offset; `JointTerms.commanded` where given), plus the
-    theta error and the deflection."""
+    """Total joint angle (N,) [rad] of every link but the loop's passive ones (or of the
+    links named in `only`): the commanded angle through the joint map (theta, offset;
+    `JointTerms.commanded` where given), plus the theta error and the deflection."""
     angles: dict[str, np.ndarray] = {}
     for cl, name, theta_key in structure._driven:
+        if only is not None and name not in only:
+            continue
         angle = _commanded(cl, q) if commanded is None else commanded[name]
         angles[name] = angle + e.get(theta_key, 0.0) + deflection.get(name, 0.0)
     return angles

@@ -134,6 +134,11 @@ class Structure:
         return {}
 
     @cached_property
+    def _fused(self) -> dict[bool, object]:
+        """`calib.robot.fused`'s tables of this structure, by whether joint terms turn rows."""
+        return {}
+
+    @cached_property
     def _links_all(self) -> tuple[ChainLink, ...]:
         """The chain's links, then the upper arm (off the chain) where there is a loop: the
         order of `_chain_frames`' angles and link values."""

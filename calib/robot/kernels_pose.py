@@ -1,0 +1,312 @@
+"""One compiled pass over the poses for a whole evaluation (issue 29, branch evalfast): the
+joint angles' cosines and sines, the planar four-bar, the chain's frames, the probe pose and,
+when asked, the Jacobian's columns (weighted or not) written parameter-major into the fit's
+memory, pose by pose, with one pose's frames, loop and screws in small arrays that stay in
+the first-level cache.
+
+The component-major kernels of `calib.robot.kernels` (chain, planar_closure, screws, combine)
+each made a pass over the chunk's (..., N) arrays, 13 MB of intermediates at 2,048 poses, glued
+by a few dozen numpy calls: this kernel computes the same formulas in the same order (the
+frames, the screws and each column's sum of terms are theirs, operation for operation) with no
+intermediate array of N values. Two things it does differently, each equal to rounding: the
+passive angles' cosines and sines come from the loop's own (psi3 - phi_c and psi4 - psi3 by the
+difference formulas: 4 transcendental calls per pose fewer), and the four-bar takes the
+cosines and sines of the upper arm's and the crank's angles from the chain's (2 cosines and 2
+sines fewer), so 9 or 10 transcendental calls per pose instead of 17.
+
+numba is imported only here and in `calib.robot.kernels`, both loaded only where
+`calib.robot.chain_batch.compiled` says; `calib.robot.fused` builds this kernel's tables.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from calib.robot.kernels import _link_matrix, base_frame
+
+TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # how a row of `evaluate`'s angles is had
+
+
+TILE = 32  # poses at a time: a tile's frames and screws stay in the first caches
+
+
+@njit(cache=True)
+def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A: np.ndarray,
+             loop: np.ndarray, values: np.ndarray, base_T: np.ndarray, base_e: np.ndarray,
+             tool_T: np.ndarray, terms: np.ndarray, starts: np.ndarray, basis: np.ndarray,
+             w: np.ndarray, want: bool, poses: np.ndarray, passive: np.ndarray,
+             Jt: np.ndarray) -> int:  # fmt: skip
+    """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
+    (2, N) (coupler, lever) into `passive` and, with `want`, the Jacobian into Jt (6 P, N:
+    row 6 j + i is row i of column j, `calib.robot.kernels.combine`'s (P, 6, N) memory) as
+    combine writes it, times the row weights w (6, N) when w has rows; 0, or the four-bar's
+    status (`calib.robot.kernels.planar_closure`: 1 a pose folded flat, 2 a loop that cannot
+    close), and then the caller evaluates anew on the component-major kernels, which name
+    the pose.
+
+    rows (R, 2): for each row of the chain's angles (`Structure._link_names`: the chain's L
+    links, then the upper arm where there is a loop) how its cosine and sine are had: (TURNED,
+    j) row j of the commanded angles' C, S (k, N) turned by rot[j] = (cos t, sin t) of the
+    theta error t; (DIRECT, j) taken of the angle A[j] (N,); COUPLER, LEVER: the loop's.
+    loop (8,): a_u, a_c, a_cp, a_l, min_sin, then the rows of the upper arm and the crank and
+    1 where there is a loop (0: none). values (4, R): the links' d, a, alpha, beta; base_T
+    (4, 4) and base_e (6,) the base frame and its errors (`calib.robot.kernels.base_frame`);
+    tool_T (4, 4). terms, starts, basis: `combine`'s; its closure derivatives are in the
+    order phi_u, phi_c, a_u, a_c, a_cp, a_l.
+
+    The poses are taken TILE at a time, each stage over the tile's poses (component-major
+    within the tile, as the kernels of `calib.robot.kernels` over the chunk). The tile's
+    arrays are two-dimensional (a row per component, a column per pose of the tile), which
+    numba compiles in a fraction of the time of the same code on four-dimensional arrays."""
+    R, n = rows.shape[0], poses.shape[0]
+    L = R - (1 if loop[7] else 0)
+    K2 = 12 if loop[7] else 0  # the loop's 6 derivatives, 2 passive angles each
+    CT = np.empty((R, 4, 4))
+    for i in range(R):
+        _link_matrix(values[0, i], values[1, i], values[2, i], values[3, i], CT[i])
+    B, base = np.empty((4, 4)), np.empty((6, 7))
+    base_frame(base_T, base_e, B, base)
+    trig = np.empty((2 * R, TILE))  # row 2 i the cosines of angle row i, 2 i + 1 the sines
+    F = np.empty((12 * (L + 1), TILE))  # frame i before chain link i: row 12 i + 3 col + xyz
+    Fr = np.empty((12 * L, TILE))  # frame i turned by link i's joint
+    cols = np.empty((6 * (5 * L + 6), TILE))  # the tile's screws (`_screws`), 6 rows each
+    fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
+    acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
+    table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
+    for e in range(terms.shape[0]):
+        table[e, 0] = terms[e, 1]
+        for c in range(2):
+            f = terms[e, 2 + c]
+            table[e, 1 + c] = fac.shape[0] - 1 if f < 0 else f
+    for j in range(4):
+        for r in range(3):
+            for t in range(TILE):
+                F[3 * j + r, t] = B[r, j]
+    for k0 in range(0, n, TILE):
+        m = min(TILE, n - k0)
+        _trig(rows, C, S, rot, A, k0, m, trig)
+        if loop[7]:
+            for t in range(m):
+                status = _four_bar(t, k0, trig, loop, rows, want, passive, fac)
+                if status:
+                    return status
+        for i in range(L):
+            _link(F, Fr, i, trig, CT, m)
+        _poses(F, L, tool_T, poses, k0, m)
+        if want:
+            _screws(F, Fr, L, base, poses, k0, m, p, cols)
+            _factors(k0, m, basis, fac)
+            _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
+    return 0
+
+
+@njit(inline="always")
+def _trig(rows, C, S, rot, A, k0, m, trig):
+    """The cosines and sines of the tile's driven rows into trig (2 R, TILE) (the loop's
+    rows come from `_four_bar`)."""
+    for i in range(rows.shape[0]):
+        how, j = rows[i, 0], rows[i, 1]
+        if how == TURNED:
+            ct, st = rot[j, 0], rot[j, 1]
+            for t in range(m):
+                c, s = C[j, k0 + t], S[j, k0 + t]
+                trig[2 * i, t] = c * ct - s * st
+                trig[2 * i + 1, t] = s * ct + c * st
+        elif how == DIRECT:
+            for t in range(m):
+                a = A[j, k0 + t]
+                trig[2 * i, t] = math.cos(a)
+                trig[2 * i + 1, t] = math.sin(a)
+
+
+@njit(inline="always")
+def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
+    """`calib.robot.kernels.planar_closure` at the tile's pose t from the upper arm's and the
+    crank's cosines and sines (angle rows loop[5], loop[6]): the passive angles into
+    passive[:, k0 + t] (in (-pi, pi], atan2 of their cosines and sines: planar_closure's
+    angles to rounding without its acos, atan2 and remainders), their cosines and sines
+    into trig's COUPLER and LEVER rows, with `want` the derivatives into fac[:12, t] (2 i + 0
+    and 2 i + 1 those of the coupler's and lever's angles by the i-th of phi_u, phi_c, a_u,
+    a_c, a_cp, a_l); its status."""
+    a_u, a_c, a_cp, a_l, min_sin = loop[0], loop[1], loop[2], loop[3], loop[4]
+    iu, ic = 2 * int(loop[5]), 2 * int(loop[6])
+    cu, su, cc, sc = trig[iu, t], trig[iu + 1, t], trig[ic, t], trig[ic + 1, t]
+    sg = su * cc - cu * sc  # sin(pu - pc)
+    if abs(sg) < min_sin:
+        return 1
+    Dx = a_u * cu - a_c * cc
+    Dy = a_u * su - a_c * sc
+    Ln = math.hypot(Dx, Dy)
+    cosb = (Ln**2 + a_cp**2 - a_l**2) / (2 * Ln * a_cp)
+    if not abs(cosb) <= 1.0:
+        return 2
+    branch = -1.0 if sg > 0 else 1.0
+    sinb = branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))
+    c3, s3 = (Dx * cosb - Dy * sinb) / Ln, (Dy * cosb + Dx * sinb) / Ln  # of psi3
+    Ex = Dx - a_cp * c3
+    Ey = Dy - a_cp * s3
+    En = math.hypot(Ex, Ey)
+    c4, s4 = Ex / En, Ey / En  # of psi4
+    cp_c, cp_s = c3 * cc + s3 * sc, s3 * cc - c3 * sc  # the coupler's angle psi3 - pc
+    l_c, l_s = c4 * c3 + s4 * s3, s4 * c3 - c4 * s3  # the lever's, psi4 - psi3
+    passive[0, k0 + t] = math.atan2(cp_s, cp_c)
+    passive[1, k0 + t] = math.atan2(l_s, l_c)
+    for i in range(rows.shape[0]):
+        if rows[i, 0] == COUPLER:
+            trig[2 * i, t], trig[2 * i + 1, t] = cp_c, cp_s
+        elif rows[i, 0] == LEVER:
+            trig[2 * i, t], trig[2 * i + 1, t] = l_c, l_s
+    if want:
+        # `calib.robot.kernels._closure_derivatives`' formulas, in fac's order phi_u, phi_c,
+        # a_u, a_c, a_cp, a_l (planar_closure's is phi_c, phi_u, a_c, a_cp, a_l, a_u)
+        s0, c0 = s4 * cc - c4 * sc, c4 * cc + s4 * sc  # psi4 - pc
+        s1, c1 = s3 * cc - c3 * sc, c3 * cc + s3 * sc  # psi3 - pc
+        s2, c2 = s4 * cu - c4 * su, c4 * cu + s4 * su  # psi4 - pu
+        s3u, c3u = s3 * cu - c3 * su, c3 * cu + s3 * su  # psi3 - pu
+        s43, c43 = s4 * c3 - c4 * s3, c4 * c3 + s4 * s3  # psi4 - psi3
+        q3, q4 = a_cp * s43, a_l * s43
+        d3 = -a_c * s0 / q3
+        fac[2, t], fac[3, t] = d3 - 1.0, a_c * s1 / q4 - d3
+        d3 = a_u * s2 / q3
+        fac[0, t], fac[1, t] = d3, -a_u * s3u / q4 - d3
+        d3 = -c0 / q3
+        fac[6, t], fac[7, t] = d3, c1 / q4 - d3
+        d3 = -c43 / q3
+        fac[8, t], fac[9, t] = d3, 1.0 / q4 - d3
+        d3 = -1.0 / q3
+        fac[10, t], fac[11, t] = d3, c43 / q4 - d3
+        d3 = c2 / q3
+        fac[4, t], fac[5, t] = d3, -c3u / q4 - d3
+    return 0
+
+
+@njit(inline="always")
+def _link(F, Fr, i, trig, CT, m):
+    """Chain link i over the tile (`calib.robot.kernels._step`'s formulas): frame i turned by
+    the joint into Fr, then by the link's constant part CT[i] into frame i + 1."""
+    c00, c01, c02, c03 = CT[i, 0, 0], CT[i, 0, 1], CT[i, 0, 2], CT[i, 0, 3]
+    c10, c11, c12, c13 = CT[i, 1, 0], CT[i, 1, 1], CT[i, 1, 2], CT[i, 1, 3]
+    c20, c21, c22, c23 = CT[i, 2, 0], CT[i, 2, 1], CT[i, 2, 2], CT[i, 2, 3]
+    c30, c31, c32, c33 = CT[i, 3, 0], CT[i, 3, 1], CT[i, 3, 2], CT[i, 3, 3]
+    f, g = 12 * i, 12 * (i + 1)
+    for r in range(3):
+        for t in range(m):
+            c, s = trig[2 * i, t], trig[2 * i + 1, t]
+            x, y = F[f + r, t], F[f + 3 + r, t]
+            xp = c * x + s * y
+            yp = c * y - s * x
+            z, o = F[f + 6 + r, t], F[f + 9 + r, t]
+            Fr[f + r, t], Fr[f + 3 + r, t], Fr[f + 6 + r, t], Fr[f + 9 + r, t] = xp, yp, z, o
+            F[g + r, t] = c00 * xp + c01 * yp + c02 * z + c03 * o
+            F[g + 3 + r, t] = c10 * xp + c11 * yp + c12 * z + c13 * o
+            F[g + 6 + r, t] = c20 * xp + c21 * yp + c22 * z + c23 * o
+            F[g + 9 + r, t] = c30 * xp + c31 * yp + c32 * z + c33 * o
+
+
+@njit(inline="always")
+def _poses(F, L, tool_T, poses, k0, m):
+    """The tile's probe poses (rows of 16) from the last frame and the tool frame: column c of
+    the first three rows is the combination of the frame's columns by column c of tool_T."""
+    f = 12 * L
+    for t in range(m):
+        k = k0 + t
+        for r in range(3):
+            for c in range(4):
+                poses[k, 4 * r + c] = (
+                    tool_T[0, c] * F[f + r, t] + tool_T[1, c] * F[f + 3 + r, t]
+                    + tool_T[2, c] * F[f + 6 + r, t] + tool_T[3, c] * F[f + 9 + r, t]
+                )  # fmt: skip
+        poses[k, 12] = poses[k, 13] = poses[k, 14] = 0.0
+        poses[k, 15] = 1.0
+
+
+@njit(inline="always")
+def _screws(F, Fr, L, base, poses, k0, m, p, cols):
+    """The tile's screws into cols (6 (5 L + 6), TILE), screw s = kind L + link the chain's
+    in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`' formulas: theta about z through the
+    origin before the link, alpha about the turned x and beta about y through the origin
+    after it, d along z, a along the turned x), s = 5 L + b the base's b (`combine`'s
+    encoding), at the probe points (copied into p (3, TILE))."""
+    for t in range(m):
+        p[0, t], p[1, t], p[2, t] = poses[k0 + t, 3], poses[k0 + t, 7], poses[k0 + t, 11]
+    for i in range(L):
+        f, g = 12 * i, 12 * (i + 1)
+        _screw(F, f + 6, F, f + 9, p, m, cols, 6 * i)  # theta
+        _screw(Fr, f, F, g + 9, p, m, cols, 6 * (L + i))  # alpha
+        _screw(F, g + 3, F, g + 9, p, m, cols, 6 * (2 * L + i))  # beta
+        d, a = 6 * (3 * L + i), 6 * (4 * L + i)
+        for r in range(3):
+            for t in range(m):
+                cols[d + r, t] = 0.0
+                cols[a + r, t] = 0.0
+                cols[d + 3 + r, t] = F[f + 6 + r, t]
+                cols[a + 3 + r, t] = Fr[f + r, t]
+    for b in range(6):  # `calib.robot.kernels._base_screws`
+        s = 6 * (5 * L + b)
+        a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
+        o0, o1, o2 = base[b, 3], base[b, 4], base[b, 5]
+        turns = base[b, 6] != 0.0
+        for t in range(m):
+            q0, q1, q2 = p[0, t] - o0, p[1, t] - o1, p[2, t] - o2
+            if turns:
+                cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
+                cols[s + 3, t] = a1 * q2 - a2 * q1
+                cols[s + 4, t] = a2 * q0 - a0 * q2
+                cols[s + 5, t] = a0 * q1 - a1 * q0
+            else:
+                cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
+                cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
+
+
+@njit(inline="always")
+def _screw(Ga, ia, Go, io, p, m, cols, s):
+    """cols[s:s + 6] = [axis; axis x (p - origin)] over the tile, the axis rows ia to ia + 2
+    of Ga and the origin rows io to io + 2 of Go."""
+    for t in range(m):
+        a0, a1, a2 = Ga[ia, t], Ga[ia + 1, t], Ga[ia + 2, t]
+        b0, b1, b2 = p[0, t] - Go[io, t], p[1, t] - Go[io + 1, t], p[2, t] - Go[io + 2, t]
+        cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
+        cols[s + 3, t] = a1 * b2 - a2 * b1
+        cols[s + 4, t] = a2 * b0 - a0 * b2
+        cols[s + 5, t] = a0 * b1 - a1 * b0
+
+
+@njit(inline="always")
+def _factors(k0, m, basis, fac):
+    """The tile's factors into fac (K2 + B + 1, TILE): rows 0 to K2 - 1 the closure's
+    derivatives (written by `_four_bar`), then the basis rows, then 1."""
+    K2, nb = fac.shape[0] - basis.shape[0] - 1, basis.shape[0]
+    for b in range(nb):
+        for t in range(m):
+            fac[K2 + b, t] = basis[b, k0 + t]
+    for t in range(m):
+        fac[K2 + nb, t] = 1.0
+
+
+@njit(inline="always")
+def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
+    """Every column of the Jacobian over the tile into Jt[:, k0:k0 + m]:
+    `calib.robot.kernels.combine`'s sums, term by term in the table's order (table (T, 3):
+    screw, factor rows of fac), then times the row weights."""
+    weighted = w.shape[0] > 0
+    for j in range(starts.shape[0] - 1):
+        for r in range(6):
+            for t in range(m):
+                acc[r, t] = 0.0
+        for e in range(starts[j], starts[j + 1]):
+            s, f1, f2 = 6 * table[e, 0], table[e, 1], table[e, 2]
+            for t in range(m):
+                v[t] = fac[f1, t] * fac[f2, t]
+            for r in range(6):
+                for t in range(m):
+                    acc[r, t] += v[t] * cols[s + r, t]
+        for r in range(6):
+            if weighted:
+                for t in range(m):
+                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]
+            else:
+                for t in range(m):
+                    Jt[6 * j + r, k0 + t] = acc[r, t]
