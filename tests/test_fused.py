@@ -1,0 +1,126 @@
+"""The one-pass compiled evaluation (calib.robot.kernels_pose through calib.robot.fused)
+against the numpy path a small command runs (calib.robot.chain_batch.compiled false): poses,
+passive angles, frames and the Jacobian, weighted or not, of every kind of chain model, at 45
+poses (a tile of 32 and a short one) and at 5 (one short tile), with the joint terms and
+without; and a loop that cannot close raises the numpy path's error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.errors import SingularConfigurationError
+from calib.fit.models import make_model
+from calib.robot import chain_batch, fused, kernels_pose
+from calib.robot.description import load_robot
+from calib.robot.kinematics import joint_terms
+from calib.robot.sampling import random_configurations
+from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = [
+    ("smart_h4", "parallelogram+compliance"),
+    ("smart_h4", "parallelogram+gravity"),
+    ("smart_h4", "parallelogram+compliance+transmission"),
+    ("smart_h4", "serial+compliance"),
+    ("abb_irb4400l", "parallelogram+compliance"),
+    ("kuka_kr6r900sixx", "serial+gravity"),
+    ("ur10e", "serial+compliance+transmission"),
+]
+RTOL = 1e-12
+
+
+def _close(got: np.ndarray, want: np.ndarray, what: str) -> None:
+    scale = float(np.abs(want).max()) or 1.0
+    err = float(np.abs(got - want).max())
+    assert err <= RTOL * scale, f"{what}: off by {err:.3g} (scale {scale:.3g})"
+
+
+def _problem(stem: str, name: str, n: int):
+    robot = load_robot(ROOT / "calib" / "robots" / f"{stem}.toml")
+    model = make_model(name, robot)
+    rng = np.random.default_rng(len(name) + n)
+    q = random_configurations(robot, n, rng)
+    x = rng.uniform(-2e-3, 2e-3, len(model.parameters))  # every error, gains included
+    base_T = transform_from_rt(matrix_from_rotvec([0.1, -0.2, 2.0]), [3.0, 1.5, -0.4])
+    tool_T = transform_from_rt(matrix_from_rotvec([0.0, 0.3, 0.1]), [0.1, 0.02, 0.15])
+    w = rng.uniform(0.5, 2.0, (6, n))
+    w[:3, 1] = 0.0  # a pose without orientation
+    return model, q, x, base_T, tool_T, w
+
+
+def _both(model, q, x, base_T, tool_T, w, monkeypatch, use_terms: bool):
+    """The evaluation on the numpy path and on the compiled one, each with the Jacobian
+    weighted into memory, unweighted, and the poses alone."""
+    out = {}
+    for path in ("numpy", "compiled"):
+        monkeypatch.setattr(chain_batch, "compiled", lambda p=path: p == "compiled")
+        terms = joint_terms(model.structure, q) if use_terms else None
+        kw = {"base_T": base_T, "tool_T": tool_T, "terms": terms}
+        buf = np.full((len(model.parameters), 6, len(q)), 7.0)
+        weighted = model.evaluate(q, x, jacobian=True, out=buf, row_weights=w, **kw)
+        assert np.shares_memory(weighted.jacobian, buf)
+        plain = model.evaluate(q, x, jacobian=True, **kw)
+        alone = model.evaluate(q, x, **kw)
+        out[path] = (weighted, plain, alone)
+    return out
+
+
+@pytest.mark.parametrize("n", [45, 5])
+@pytest.mark.parametrize("use_terms", [True, False])
+@pytest.mark.parametrize(("stem", "name"), CASES)
+def test_the_one_pass_equals_the_numpy_path(stem, name, use_terms, n, monkeypatch):
+    """Catches a wrong row of the angles' table (a turned link's sign, a deflected link
+    turned, the upper arm's or crank's cosines for the loop), a wrong formula of the loop's
+    passive cosines, a link, screw or column term out of place, a row weighted by another's
+    weight, and the poses of a short tile left out."""
+    model, q, x, base_T, tool_T, w = _problem(stem, name, n)
+    assert fused.applies(model.structure)
+    calls = []
+    kernel = kernels_pose.evaluate
+
+    def counted(*a):
+        calls.append(1)
+        return kernel(*a)
+
+    monkeypatch.setattr(kernels_pose, "evaluate", counted)
+    got = _both(model, q, x, base_T, tool_T, w, monkeypatch, use_terms)
+    assert len(calls) == 3  # the compiled evaluations all took the one pass
+    (wn, pn, an), (wc, pc, ac) = got["numpy"], got["compiled"]
+    what = f"{stem} {name}"
+    for ev_c, ev_n in ((wc, wn), (pc, pn), (ac, an)):
+        _close(ev_c.poses, ev_n.poses, f"{what}: poses")
+        assert ev_c.passive.keys() == ev_n.passive.keys()
+        for k in ev_n.passive:
+            _close(ev_c.passive[k], ev_n.passive[k], f"{what}: passive angle {k}")
+    _close(pc.jacobian, pn.jacobian, f"{what}: Jacobian")
+    _close(wc.jacobian, wn.jacobian, f"{what}: weighted Jacobian")
+    np.testing.assert_array_equal(wc.jacobian, pc.jacobian * w.T[:, :, None])
+    assert ac.jacobian is None
+    assert list(ac.frames) == list(an.frames)
+    for k in an.frames:
+        _close(ac.frames[k], an.frames[k], f"{what}: frame {k}")
+
+
+def test_a_spatial_loop_keeps_the_component_major_path():
+    """The spatial closure's derivatives need the frames: its structure is not the one
+    pass's."""
+    model = make_model("parallelogram+compliance", load_robot(), closure="spatial")
+    assert not fused.applies(model.structure)
+
+
+def test_a_loop_that_cannot_close_raises_the_numpy_paths_error(monkeypatch):
+    """The kernel's status hands the evaluation back to the component-major code, which
+    names the pose: the same error as the numpy path, not a NaN pose."""
+    model, q, _, base_T, tool_T, w = _problem("smart_h4", "parallelogram+compliance", 45)
+    x = np.zeros(len(model.parameters))
+    x[model.parameters.index("a_3p")] = 5.0  # a coupler far too long to close the loop
+    errors = {}
+    for path in ("numpy", "compiled"):
+        monkeypatch.setattr(chain_batch, "compiled", lambda p=path: p == "compiled")
+        with pytest.raises(SingularConfigurationError) as info:
+            model.evaluate(q, x, jacobian=True, base_T=base_T, tool_T=tool_T)
+        errors[path] = str(info.value)
+    assert errors["compiled"] == errors["numpy"]
