@@ -47,7 +47,13 @@ from calib.fit.gauss_newton import (
 )
 from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
 from calib.fit.models import Model
-from calib.fit.normal_equations import CHUNK_POSES, ChunkedNormals, Linearization, chunked_poses
+from calib.fit.normal_equations import (
+    CHUNK_POSES,
+    ChunkedNormals,
+    Linearization,
+    TermsCache,
+    chunked_poses,
+)
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
 from calib.fit.rigid import fit_residuals, pose_residuals, register
 from calib.fit.robust import (
@@ -404,14 +410,20 @@ def _set_up(
     x = np.zeros(len(model.parameters)) if options.x0 is None else np.array(options.x0, float)
     chunked = len(data) > options.chunk
     terms = None if chunked else joint_terms(model.structure, data.q)
+    chunk_terms: TermsCache = {}  # by chunks: each chunk's joint terms, for every pass
     try:
         start = None if chunked else model.evaluate(data.q, x, jacobian=True, terms=terms)
-        flange = chunked_poses(model, data.q, x, options.chunk) if start is None else start.poses
+        flange = (
+            chunked_poses(model, data.q, x, options.chunk, chunk_terms)
+            if start is None else start.poses
+        )  # fmt: skip
     except SingularConfigurationError as exc:
         raise _relabel(exc, data.label) from None
     base_T, tool_T = _frames(model, data, options, flange)
     problem = _pose_problem(model, data, options, base_T, tool_T, terms)
     if start is None:
+        assert problem.chunks is not None
+        problem.chunks.adopt_terms(model, chunk_terms)
         try:
             return problem, x, problem.evaluate(x, True)
         except SingularConfigurationError as exc:

@@ -70,12 +70,25 @@ def _rows(ev: Evaluation) -> np.ndarray:
     return Jt.reshape(Jt.shape[0], -1)
 
 
-def chunked_poses(model: Model, q: np.ndarray, x: np.ndarray, size: int) -> np.ndarray:
-    """(N, 4, 4) probe poses in the robot's own frames (no base or tool frame), by chunks."""
+# A chunk's joints and their share of every evaluation (`joint_terms`) by the chunk's first pose
+TermsCache = dict[int, tuple[np.ndarray, JointTerms]]
+
+
+def chunked_poses(
+    model: Model, q: np.ndarray, x: np.ndarray, size: int, terms: TermsCache | None = None
+) -> np.ndarray:
+    """(N, 4, 4) probe poses in the robot's own frames (no base or tool frame), by chunks;
+    terms: where each chunk's joint terms are kept (`ChunkedNormals.adopt_terms`: the fit's
+    registration computes them for its linearizations), None: none taken."""
     out = np.empty((q.shape[0], 4, 4))
     for sl in _spans(q.shape[0], size):
+        qs, jt = q[sl], None
+        if terms is not None:
+            if sl.start not in terms:
+                terms[sl.start] = (qs, joint_terms(model.structure, qs))
+            qs, jt = terms[sl.start]
         try:
-            out[sl] = model.evaluate(q[sl], x).poses
+            out[sl] = model.evaluate(qs, x, terms=jt).poses
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
     return out
@@ -142,8 +155,13 @@ class ChunkedNormals:
         return got
 
     @cached_property
-    def _terms_cache(self) -> dict[int, tuple[object, dict[int, tuple[np.ndarray, JointTerms]]]]:
+    def _terms_cache(self) -> dict[int, tuple[object, TermsCache]]:
         return {}
+
+    def adopt_terms(self, model: Model, terms: TermsCache) -> None:
+        """Take the chunks' joint terms of `model` from `chunked_poses` (the same poses and
+        chunk size), so that the fit computes them once."""
+        self._terms_cache[id(model.structure)] = (model.structure, terms)
 
     def _weighted(self, ev: Evaluation, sl: slice, cols: np.ndarray | None) -> np.ndarray:
         """The chunk's weighted Jacobian (6 n, P) (zero rows where nothing was measured)."""
