@@ -4860,6 +4860,86 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_scale_fit.py", "-k", "written_into_memory"),
     ),
     Mutation(
+        "one-pass-turned-rotation-sign",
+        "the one-pass evaluation turns the commanded angles' sines by minus the theta error "
+        "(issue 29, evalfast)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "                trig[2 * i + 1, t] = s * ct + c * st",
+                "                trig[2 * i + 1, t] = s * ct - c * st",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass"),
+    ),
+    Mutation(
+        "one-pass-coupler-cosine-of-psi3",
+        "the one-pass evaluation turns the coupler by psi3, not psi3 - phi_c (issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    cp_c, cp_s = c3 * cc + s3 * sc, s3 * cc - c3 * sc",
+                "    cp_c, cp_s = c3, s3",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass"),
+    ),
+    Mutation(
+        "one-pass-short-tile-dropped",
+        "the one-pass evaluation leaves the poses of a chunk's last, short tile unwritten "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    for k0 in range(0, n, TILE):",
+                "    for k0 in range(0, n - TILE + 1, TILE):",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass"),
+    ),
+    Mutation(
+        "one-pass-weights-of-the-first-row",
+        "the one-pass evaluation weights every row of the Jacobian by the rotation's x weight "
+        "(issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]",
+                "                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[0, k0 + t]",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass"),
+    ),
+    Mutation(
+        "one-pass-beta-about-the-origin-before",
+        "the one-pass evaluation turns beta about the origin before the link (issue 29)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        _screw(F, g + 3, F, g + 9, p, m, cols, 6 * (2 * L + i))  # beta",
+                "        _screw(F, g + 3, F, f + 9, p, m, cols, 6 * (2 * L + i))  # beta",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass"),
+    ),
+    Mutation(
+        "registration-terms-of-another-chunk",
+        "a chunked fit's linearizations take the joint terms of the registration's first chunk "
+        "for every chunk (issue 29)",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            if sl.start not in terms:\n"
+                "                terms[sl.start] = (qs, joint_terms(model.structure, qs))\n"
+                "            qs, jt = terms[sl.start]\n",
+                "            if sl.start not in terms:\n"
+                "                terms[sl.start] = (qs, joint_terms(model.structure, q[:size]))\n"
+                "            qs, jt = terms[sl.start]\n",
+            ),
+        ),
+        ("tests/test_fast_path.py", "-k", "fit_equals and 5000"),
+    ),
+    Mutation(
         "double-loop-weights-dropped",
         "a palletizer's chunked fit sums its unweighted Jacobians (the options dropped for a "
         "structure that evaluates itself)",

@@ -118,15 +118,18 @@ def test_turned_cosines_equal_those_of_the_sums(robot, path, request):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
 
 
+@pytest.mark.parametrize("closure", ["planar", "spatial"])
 @pytest.mark.parametrize("path", ["numpy", "compiled"])
-def test_the_weighted_jacobian_written_into_memory(robot, path, request):
+def test_the_weighted_jacobian_written_into_memory(robot, path, closure, request):
     """evaluate(out=, row_weights=) writes the Jacobian times the rows' weights into the memory
     given, bit for bit the Jacobian evaluated alone times them, whatever the memory held
     before (each column is written, not added to): catches a column left unweighted, the
-    weights of another row or pose, and a column summed onto the memory's old contents."""
+    weights of another row or pose, and a column summed onto the memory's old contents. The
+    compiled planar loop is the one pass (`calib.robot.kernels_pose`), the spatial one
+    `calib.robot.kernels.combine`."""
     if path == "compiled":
         request.getfixturevalue("compiled_path")
-    model = make_model("parallelogram+compliance", robot)
+    model = make_model("parallelogram+compliance", robot, closure=closure)
     q, _, _ = noisy_campaign(robot, "parallelogram+compliance", n=30, seed=7, q_seed=8)
     rng = np.random.default_rng(3)
     x = rng.uniform(-1e-3, 1e-3, size=len(model.parameters))
