@@ -114,7 +114,7 @@ def test_a_spatial_loop_keeps_the_component_major_path():
 def test_a_loop_that_cannot_close_raises_the_numpy_paths_error(monkeypatch):
     """The kernel's status hands the evaluation back to the component-major code, which
     names the pose: the same error as the numpy path, not a NaN pose."""
-    model, q, _, base_T, tool_T, w = _problem("smart_h4", "parallelogram+compliance", 45)
+    model, q, _, base_T, tool_T, _ = _problem("smart_h4", "parallelogram+compliance", 45)
     x = np.zeros(len(model.parameters))
     x[model.parameters.index("a_3p")] = 5.0  # a coupler far too long to close the loop
     errors = {}

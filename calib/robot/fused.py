@@ -39,7 +39,9 @@ class _Plan:
         cz = structure.closure
         passive = {} if cz is None else {cz.coupler: COUPLER, cz.lever: LEVER}
         turned_at = {} if turned is None else {int(i): j for j, i in enumerate(turned)}
-        rows, self.direct, self.turned_keys = [], [], []
+        rows: list[tuple[int, int]] = []
+        self.direct: list[str] = []  # the driven links whose cosines the kernel takes
+        self.turned_keys: list[str] = []  # the theta errors of the turned links, in C's order
         for i, name in enumerate(names):
             if name in passive:
                 rows.append((passive[name], 0))
@@ -80,7 +82,9 @@ def _plan(structure: Structure, with_turned: bool) -> _Plan:
     return got
 
 
-def _columns(structure: Structure, plan: _Plan, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+def _columns(
+    structure: Structure, plan: _Plan, names: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray]:
     got = plan.columns.get(names)
     if got is None:
         from calib.robot.jacobian import _jacobian_terms
@@ -108,48 +112,34 @@ def evaluate(
 ) -> Evaluation | None:
     """The evaluation of `calib.robot.kinematics.evaluate` at joints q (N, n_joints) from its
     first stages (the joints' deflections, the commanded angles where given) and the rest of
-    its inputs, or None where the four-bar finds a pose folded
-    flat or a loop that cannot close (the caller's component-major path then raises the error
-    that names the pose)."""
+    its inputs, or None where the four-bar finds a pose folded flat or a loop that cannot
+    close (the caller's component-major path then raises the error that names the pose), or
+    where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
-    from calib.robot.kinematics import Evaluation, _driven_angles, _link_values
+    from calib.robot.kinematics import Evaluation, _link_values
 
-    trig = None if terms is None else terms.trig
-    plan = _plan(structure, trig is not None)
+    if out is not None and not out.flags.c_contiguous:
+        return None
+    plan = _plan(structure, terms is not None and terms.trig is not None)
     n = q.shape[0]
-    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
-    if trig is not None:
-        C, S = trig[1], trig[2]
-        t = np.array([e.get(key, 0.0) for key in plan.turned_keys])
-        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
-    else:
-        C = S = np.empty((0, n))
-        rot = np.empty((0, 2))
-    A = np.array([angles[name] for name in plan.direct]).reshape(len(plan.direct), n)
+    C, S, rot, A = _angle_inputs(structure, plan, q, e, deflection, commanded, terms)
     loop = plan.loop
     if structure.closure is not None:
         loop = loop.copy()
         loop[:4] = [a + e.get(key, 0.0) for a, key in zip(plan.nominal_a, plan.loop_keys)]
-    values = _link_values(structure, e)
     base_e = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
-    want = jacobian is not None
-    if want:
-        assert jacobian is not None
-        table, starts = _columns(structure, plan, tuple(jacobian))
-        rows = [basis[tm.gain][1] for tm in structure.compliance]  # `_jacobian_terms`' rows
-        if grav_Y is not None:
-            rows += list(grav_Y.T)
-        B = np.array(rows) if rows else np.empty((0, n))
-        w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
-        Jt = np.empty((len(jacobian), 6, n)) if out is None else out
+    if jacobian is not None:
+        table, starts, B, w, Jt = _jacobian_inputs(
+            structure, plan, jacobian, basis, grav_Y, out, row_weights, n
+        )  # fmt: skip
     else:
         table, starts = np.empty((0, 4), np.int64), np.zeros(1, np.int64)
         B, w, Jt = np.empty((0, n)), np.empty((0, n)), np.empty((0, 6, n))
     poses, passive = np.empty((n, 4, 4)), np.empty((2, n))
     status = kernels_pose.evaluate(
-        plan.rows, C, S, rot, A, loop, values, np.ascontiguousarray(base_T), base_e,
-        np.ascontiguousarray(tool_T), table, starts, B, w, want, poses.reshape(n, 16), passive,
-        Jt.reshape(Jt.shape[0] * 6, Jt.shape[-1]),
+        plan.rows, C, S, rot, A, loop, _link_values(structure, e), np.ascontiguousarray(base_T),
+        base_e, np.ascontiguousarray(tool_T), table, starts, B, w, jacobian is not None,
+        poses.reshape(n, 16), passive, Jt.reshape(Jt.shape[0] * 6, n),
     )  # fmt: skip
     if status:
         return None
@@ -157,10 +147,54 @@ def evaluate(
     loop_angles = {} if cz is None else {cz.coupler: passive[0], cz.lever: passive[1]}
 
     def frames() -> Mapping[str, np.ndarray]:
+        from calib.robot.kinematics import _driven_angles
+
         every = _driven_angles(structure, q, e, deflection, commanded)
         return _frames(structure, {**every, **loop_angles}, e, base_T, terms)
 
-    return Evaluation(poses, _Deferred(structure, frames), loop_angles, Jt.transpose(2, 1, 0) if want else None)
+    J = Jt.transpose(2, 1, 0) if jacobian is not None else None
+    return Evaluation(poses, _Deferred(structure, frames), loop_angles, J)
+
+
+def _angle_inputs(
+    structure: Structure, plan: _Plan, q: np.ndarray, e: dict[str, float],
+    deflection: dict[str, np.ndarray], commanded: dict[str, np.ndarray] | None,
+    terms: JointTerms | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The kernel's angle inputs: the turned rows' commanded cosines and sines C, S (k, N)
+    and their theta errors' rot (k, 2), the angles A (m, N) of the rows it takes the cosines
+    of (`_driven_angles`' sums, of those links alone)."""
+    from calib.robot.kinematics import _driven_angles
+
+    n = q.shape[0]
+    if terms is not None and terms.trig is not None:
+        C, S = terms.trig[1], terms.trig[2]
+        t = np.array([e.get(key, 0.0) for key in plan.turned_keys])
+        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
+    else:
+        C = S = np.empty((0, n))
+        rot = np.empty((0, 2))
+    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
+    A = np.array([angles[name] for name in plan.direct]).reshape(len(plan.direct), n)
+    return C, S, rot, A
+
+
+def _jacobian_inputs(
+    structure: Structure, plan: _Plan, jacobian: tuple[str, ...],
+    basis: dict[str, tuple[str, np.ndarray]], grav_Y: np.ndarray | None,
+    out: np.ndarray | None, row_weights: np.ndarray | None, n: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The kernel's Jacobian inputs: `calib.robot.kernels.combine`'s terms and starts, its
+    basis rows (the compliance terms' factors, then the gravity regressor's columns), the row
+    weights (0, N: none) and the memory Jt (P, 6, N) it writes in."""
+    table, starts = _columns(structure, plan, tuple(jacobian))
+    rows = [basis[tm.gain][1] for tm in structure.compliance]  # `_jacobian_terms`' rows
+    if grav_Y is not None:
+        rows += list(grav_Y.T)
+    B = np.array(rows) if rows else np.empty((0, n))
+    w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
+    Jt = np.empty((len(jacobian), 6, n)) if out is None else out
+    return table, starts, B, w, Jt
 
 
 def _frames(structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float],

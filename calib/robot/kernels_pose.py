@@ -1,21 +1,26 @@
 """One compiled pass over the poses for a whole evaluation (issue 29, branch evalfast): the
 joint angles' cosines and sines, the planar four-bar, the chain's frames, the probe pose and,
 when asked, the Jacobian's columns (weighted or not) written parameter-major into the fit's
-memory, pose by pose, with one pose's frames, loop and screws in small arrays that stay in
-the first-level cache.
+memory, TILE poses at a time, the tile's frames, loop derivatives and screws in small arrays
+that stay in the first caches.
 
 The component-major kernels of `calib.robot.kernels` (chain, planar_closure, screws, combine)
-each made a pass over the chunk's (..., N) arrays, 13 MB of intermediates at 2,048 poses, glued
-by a few dozen numpy calls: this kernel computes the same formulas in the same order (the
-frames, the screws and each column's sum of terms are theirs, operation for operation) with no
-intermediate array of N values. Two things it does differently, each equal to rounding: the
-passive angles' cosines and sines come from the loop's own (psi3 - phi_c and psi4 - psi3 by the
-difference formulas: 4 transcendental calls per pose fewer), and the four-bar takes the
-cosines and sines of the upper arm's and the crank's angles from the chain's (2 cosines and 2
-sines fewer), so 9 or 10 transcendental calls per pose instead of 17.
+each made a pass over the chunk's (..., N) arrays, about 13 MB of intermediates at 2,048
+poses, glued by a few dozen numpy calls. This kernel computes the same formulas in the same
+order (the frames, the screws and each column's sum of terms are theirs, operation for
+operation), so the Jacobian is theirs to rounding of the poses. What it does differently, each
+equal to rounding: the passive angles' cosines and sines are the loop's own (psi3 - phi_c and
+psi4 - psi3 by the difference formulas, 4 transcendental calls per pose fewer) and the angles
+atan2 of them (planar_closure's acos, 2 atan2 and 2 remainders replaced by 2 atan2); the
+four-bar takes the cosines and sines of the upper arm's and the crank's angles from the
+chain's (4 fewer); the probe pose is summed in a fixed order rather than by BLAS. On the
+Smart H4's compliance model: 9 transcendental calls per pose (the two deflected links' cosines
+and sines, 2 hypot, a sqrt, 2 atan2) instead of 17.
 
-numba is imported only here and in `calib.robot.kernels`, both loaded only where
-`calib.robot.chain_batch.compiled` says; `calib.robot.fused` builds this kernel's tables.
+The helpers are inlined into the one kernel (`inline="always"`): numba compiled them as
+separate functions in 13 s from an empty cache, inlined in 8 s (loaded machine), and they run
+faster inlined. numba is imported only here and in `calib.robot.kernels`, both loaded only
+where `calib.robot.chain_batch.compiled` says; `calib.robot.fused` builds the kernel's tables.
 """
 
 from __future__ import annotations
