@@ -186,13 +186,14 @@ def _jacobian_inputs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """The kernel's Jacobian inputs: `calib.robot.kernels.combine`'s terms and starts, its
     basis rows (the compliance terms' factors, then the gravity regressor's columns), the row
-    weights (0, N: none) and the memory Jt (P, 6, N) it writes in."""
+    weights (6, N; ones for the unweighted Jacobian, the same numbers) and the memory Jt (P,
+    6, N) it writes in."""
     table, starts = _columns(structure, plan, tuple(jacobian))
     rows = [basis[tm.gain][1] for tm in structure.compliance]  # `_jacobian_terms`' rows
     if grav_Y is not None:
         rows += list(grav_Y.T)
     B = np.array(rows) if rows else np.empty((0, n))
-    w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
+    w = np.ones((6, n)) if row_weights is None else np.ascontiguousarray(row_weights)
     Jt = np.empty((len(jacobian), 6, n)) if out is None else out
     return table, starts, B, w, Jt
 

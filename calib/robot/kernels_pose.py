@@ -38,7 +38,7 @@ TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # how a row of `evaluate`'s angles 
 TILE = 32  # poses at a time: a tile's frames and screws stay in the first caches
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A: np.ndarray,
              loop: np.ndarray, values: np.ndarray, base_T: np.ndarray, base_e: np.ndarray,
              tool_T: np.ndarray, terms: np.ndarray, starts: np.ndarray, basis: np.ndarray,
@@ -47,7 +47,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
     (2, N) (coupler, lever) into `passive` and, with `want`, the Jacobian into Jt (6 P, N:
     row 6 j + i is row i of column j, `calib.robot.kernels.combine`'s (P, 6, N) memory) as
-    combine writes it, times the row weights w (6, N) when w has rows; 0, or the four-bar's
+    combine writes it, times the row weights w (6, N; ones: unweighted); 0, or the four-bar's
     status (`calib.robot.kernels.planar_closure`: 1 a pose folded flat, 2 a loop that cannot
     close), and then the caller evaluates anew on the component-major kernels, which name
     the pose.
@@ -75,8 +75,9 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     B, base = np.empty((4, 4)), np.empty((6, 7))
     base_frame(base_T, base_e, B, base)
     trig = np.empty((2 * R, TILE))  # row 2 i the cosines of angle row i, 2 i + 1 the sines
-    F = np.empty((12 * (L + 1), TILE))  # frame i before chain link i: row 12 i + 3 col + xyz
-    Fr = np.empty((12 * L, TILE))  # frame i turned by link i's joint
+    # the tile's frames: row 12 i + 3 column + component of frame i before chain link i,
+    # and from row FR = 12 (L + 1) the same of frame i turned by link i's joint
+    F = np.empty((12 * (2 * L + 1), TILE))
     cols = np.empty((6 * (5 * L + 6), TILE))  # the tile's screws (`_screws`), 6 rows each
     fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
     acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
@@ -99,10 +100,10 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
                 if status:
                     return status
         for i in range(L):
-            _link(F, Fr, i, trig, CT, m)
+            _link(F, 12 * (L + 1), i, trig, CT, m)
         _poses(F, L, tool_T, poses, k0, m)
         if want:
-            _screws(F, Fr, L, base, poses, k0, m, p, cols)
+            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, cols)
             _factors(k0, m, basis, fac)
             _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
     return 0
@@ -189,14 +190,15 @@ def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
 
 
 @njit(inline="always")
-def _link(F, Fr, i, trig, CT, m):
+def _link(F, FR, i, trig, CT, m):
     """Chain link i over the tile (`calib.robot.kernels._step`'s formulas): frame i turned by
-    the joint into Fr, then by the link's constant part CT[i] into frame i + 1."""
+    the joint into the turned frames (from row FR), then by the link's constant part CT[i]
+    into frame i + 1."""
     c00, c01, c02, c03 = CT[i, 0, 0], CT[i, 0, 1], CT[i, 0, 2], CT[i, 0, 3]
     c10, c11, c12, c13 = CT[i, 1, 0], CT[i, 1, 1], CT[i, 1, 2], CT[i, 1, 3]
     c20, c21, c22, c23 = CT[i, 2, 0], CT[i, 2, 1], CT[i, 2, 2], CT[i, 2, 3]
     c30, c31, c32, c33 = CT[i, 3, 0], CT[i, 3, 1], CT[i, 3, 2], CT[i, 3, 3]
-    f, g = 12 * i, 12 * (i + 1)
+    f, g, h = 12 * i, 12 * (i + 1), FR + 12 * i
     for r in range(3):
         for t in range(m):
             c, s = trig[2 * i, t], trig[2 * i + 1, t]
@@ -204,7 +206,7 @@ def _link(F, Fr, i, trig, CT, m):
             xp = c * x + s * y
             yp = c * y - s * x
             z, o = F[f + 6 + r, t], F[f + 9 + r, t]
-            Fr[f + r, t], Fr[f + 3 + r, t], Fr[f + 6 + r, t], Fr[f + 9 + r, t] = xp, yp, z, o
+            F[h + r, t], F[h + 3 + r, t], F[h + 6 + r, t], F[h + 9 + r, t] = xp, yp, z, o
             F[g + r, t] = c00 * xp + c01 * yp + c02 * z + c03 * o
             F[g + 3 + r, t] = c10 * xp + c11 * yp + c12 * z + c13 * o
             F[g + 6 + r, t] = c20 * xp + c21 * yp + c22 * z + c23 * o
@@ -229,26 +231,26 @@ def _poses(F, L, tool_T, poses, k0, m):
 
 
 @njit(inline="always")
-def _screws(F, Fr, L, base, poses, k0, m, p, cols):
+def _screws(F, FR, L, base, poses, k0, m, p, cols):
     """The tile's screws into cols (6 (5 L + 6), TILE), screw s = kind L + link the chain's
     in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`' formulas: theta about z through the
-    origin before the link, alpha about the turned x and beta about y through the origin
-    after it, d along z, a along the turned x), s = 5 L + b the base's b (`combine`'s
-    encoding), at the probe points (copied into p (3, TILE))."""
+    origin before the link, alpha about the turned x (frames from row FR) and beta about y
+    through the origin after it, d along z, a along the turned x), s = 5 L + b the base's b
+    (`combine`'s encoding), at the probe points (copied into p (3, TILE))."""
     for t in range(m):
         p[0, t], p[1, t], p[2, t] = poses[k0 + t, 3], poses[k0 + t, 7], poses[k0 + t, 11]
-    for i in range(L):
+    for s in range(5 * L):
+        kind, i = s // L, s % L
         f, g = 12 * i, 12 * (i + 1)
-        _screw(F, f + 6, F, f + 9, p, m, cols, 6 * i)  # theta
-        _screw(Fr, f, F, g + 9, p, m, cols, 6 * (L + i))  # alpha
-        _screw(F, g + 3, F, g + 9, p, m, cols, 6 * (2 * L + i))  # beta
-        d, a = 6 * (3 * L + i), 6 * (4 * L + i)
-        for r in range(3):
-            for t in range(m):
-                cols[d + r, t] = 0.0
-                cols[a + r, t] = 0.0
-                cols[d + 3 + r, t] = F[f + 6 + r, t]
-                cols[a + 3 + r, t] = Fr[f + r, t]
+        if kind == 0:  # theta: z before the link, through the origin before it
+            ia, io = f + 6, f + 9
+        elif kind == 1:  # alpha: the turned x, through the origin after the link
+            ia, io = FR + f, g + 9
+        elif kind == 2:  # beta: y after the link, through the origin after it
+            ia, io = g + 3, g + 9
+        else:  # d along z, a along the turned x
+            ia, io = (f + 6 if kind == 3 else FR + f), -1
+        _screw(F, ia, io, p, m, cols, 6 * s)
     for b in range(6):  # `calib.robot.kernels._base_screws`
         s = 6 * (5 * L + b)
         a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
@@ -267,12 +269,16 @@ def _screws(F, Fr, L, base, poses, k0, m, p, cols):
 
 
 @njit(inline="always")
-def _screw(Ga, ia, Go, io, p, m, cols, s):
-    """cols[s:s + 6] = [axis; axis x (p - origin)] over the tile, the axis rows ia to ia + 2
-    of Ga and the origin rows io to io + 2 of Go."""
+def _screw(F, ia, io, p, m, cols, s):
+    """cols[s:s + 6] over the tile: [axis; axis x (p - origin)], the axis rows ia to ia + 2
+    of F and the origin rows io to io + 2; io < 0: [0; axis] (a translation)."""
     for t in range(m):
-        a0, a1, a2 = Ga[ia, t], Ga[ia + 1, t], Ga[ia + 2, t]
-        b0, b1, b2 = p[0, t] - Go[io, t], p[1, t] - Go[io + 1, t], p[2, t] - Go[io + 2, t]
+        a0, a1, a2 = F[ia, t], F[ia + 1, t], F[ia + 2, t]
+        if io < 0:
+            cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
+            cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
+            continue
+        b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], p[2, t] - F[io + 2, t]
         cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
         cols[s + 3, t] = a1 * b2 - a2 * b1
         cols[s + 4, t] = a2 * b0 - a0 * b2
@@ -295,8 +301,8 @@ def _factors(k0, m, basis, fac):
 def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
     """Every column of the Jacobian over the tile into Jt[:, k0:k0 + m]:
     `calib.robot.kernels.combine`'s sums, term by term in the table's order (table (T, 3):
-    screw, factor rows of fac), then times the row weights."""
-    weighted = w.shape[0] > 0
+    screw, factor rows of fac), then times the row weights (ones for the unweighted
+    Jacobian: the same numbers)."""
     for j in range(starts.shape[0] - 1):
         for r in range(6):
             for t in range(m):
@@ -309,9 +315,5 @@ def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
                 for t in range(m):
                     acc[r, t] += v[t] * cols[s + r, t]
         for r in range(6):
-            if weighted:
-                for t in range(m):
-                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]
-            else:
-                for t in range(m):
-                    Jt[6 * j + r, k0 + t] = acc[r, t]
+            for t in range(m):
+                Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]
