@@ -135,8 +135,34 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/use/joint_solve.py",
-                "dC[:, li, j] += (dp[cl.name] - dm[cl.name]) / (2 * h)",
-                "dC[:, li, j] += 0.0 * (dp[cl.name] - dm[cl.name])",
+                "dC[:, li, :] += ((dd[0::2] - dd[1::2]) / (2 * h)).T",
+                "dC[:, li, :] += 0.0 * ((dd[0::2] - dd[1::2]) / (2 * h)).T",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-jacobian-deflection-copies-misread",
+        "the displaced copies of q read back as joint-major where they are copy-major: each "
+        "joint's deflection derivative taken from another joint's copies",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "dd = np.asarray(d[cl.name]).reshape(2 * nj, n)",
+                "dd = np.asarray(d[cl.name]).reshape(n, 2 * nj).T",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-jacobian-refusal-names-a-copy",
+        "a closure refused at a displaced copy of q names the copy's row of the batch, not the "
+        "pose: the joint solve drops another pose or fails with an IndexError",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "raise exc.shifted(-(exc.pose - exc.pose % n)) from None",
+                "raise exc",
             ),
         ),
         ("tests/test_compensation_refusals.py",),
@@ -5490,6 +5516,45 @@ MUTATIONS: tuple[Mutation, ...] = (
             "tests/test_real_fanuc.py::"
             "test_converter_writes_one_row_per_smr_with_the_controller_joints",
         ),
+    ),
+    Mutation(
+        "target-offsets-block-in-base-columns",
+        "each target's offset block written over the base translation's columns: the SMR "
+        "registration solves for the wrong unknowns",
+        (
+            Edit(
+                "calib/fit/target_rows.py",
+                "A.reshape(n, 3, 1 + T, 3)[np.arange(n), :, 1 + np.asarray(target), :] = R_B @ RF",
+                "A.reshape(n, 3, 1 + T, 3)[np.arange(n), :, np.asarray(target), :] = R_B @ RF",
+            ),
+        ),
+        ("tests/test_targets.py",),
+    ),
+    # --- one matrix's quaternion in Python floats (a twin's build, one body at a time) ------
+    Mutation(
+        "quat-one-matrix-branch-term",
+        "a twin body's frame turned by about pi about z written with another orientation: one "
+        "term of a Shepperd branch mistyped in the one-matrix path",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "        q = (m02 - m20, m01 + m10, diag[2], m12 + m21)",
+                "        q = (m02 - m20, m01 + m10, diag[2], m12 - m21)",
+            ),
+        ),
+        ("tests/test_frame_properties.py",),
+    ),
+    Mutation(
+        "quat-one-matrix-sign",
+        "one matrix's quaternion with w <= 0 where the batch's has w >= 0",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    return out * (-1.0 if out[0] < 0 else 1.0)",
+                "    return out * (-1.0 if out[0] > 0 else 1.0)",
+            ),
+        ),
+        ("tests/test_frame_properties.py",),
     ),
 )
 
