@@ -4930,8 +4930,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]",
-                "                    Jt[6 * j + r, k0 + t] = acc[r, t] * w[0, k0 + t]",
+                "                Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]",
+                "                Jt[6 * j + r, k0 + t] = acc[r, t] * w[0, k0 + t]",
             ),
         ),
         ("tests/test_fused.py", "-k", "one_pass"),
@@ -4942,8 +4942,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "        _screw(F, g + 3, F, g + 9, p, m, cols, 6 * (2 * L + i))  # beta",
-                "        _screw(F, g + 3, F, f + 9, p, m, cols, 6 * (2 * L + i))  # beta",
+                "            ia, io = g + 3, g + 9",
+                "            ia, io = g + 3, f + 9",
             ),
         ),
         ("tests/test_fused.py", "-k", "one_pass"),

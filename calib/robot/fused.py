@@ -1,8 +1,10 @@
 """`calib.robot.kinematics.evaluate` as one compiled pass over the poses
 (`calib.robot.kernels_pose.evaluate`), where the kernels are in use
 (`calib.robot.chain_batch.compiled`) and the structure is a chain with a planar loop or none:
-the tables of that kernel, built once per structure, and the evaluation's frames made only when
-read, by the component-major code (a fit never reads them).
+the tables of that kernel, built once per structure (`plan`), its call (`run`), and the
+evaluation's frames made only when read (`Deferred`; kinematics makes them on the
+component-major code: a fit never reads them). kinematics calls this module, never the other
+way round.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from calib.robot.structure import BASE_KINDS, Structure
 
 if TYPE_CHECKING:  # kinematics imports this module
-    from calib.robot.kinematics import Evaluation, JointTerms
+    from calib.robot.kinematics import JointTerms
 
 TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # `calib.robot.kernels_pose`'s row kinds
 _BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
@@ -70,14 +72,14 @@ class _Plan:
         self.columns: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _plan(structure: Structure, with_turned: bool) -> _Plan:
-    """The structure's plan, made once (kept on the structure)."""
-    got = structure._fused.get(with_turned)
+def plan(structure: Structure, turned: Callable[[], np.ndarray] | None) -> _Plan:
+    """The structure's plan for joint terms that turn the rows `turned()` gives
+    (`calib.robot.kinematics._turned_rows`), or for none (None); made once, kept on the
+    structure."""
+    got = structure._fused.get(turned is not None)
     if not isinstance(got, _Plan):
-        from calib.robot.kinematics import _turned_rows
-
-        got = structure._fused[with_turned] = _Plan(
-            structure, _turned_rows(structure) if with_turned else None
+        got = structure._fused[turned is not None] = _Plan(
+            structure, None if turned is None else turned()
         )
     return got
 
@@ -95,13 +97,14 @@ def _columns(
     return got
 
 
-def evaluate(
+def run(
     structure: Structure,
-    q: np.ndarray,
+    plan: _Plan,
+    n: int,
+    angles: dict[str, np.ndarray],
     e: dict[str, float],
-    deflection: dict[str, np.ndarray],
-    commanded: dict[str, np.ndarray] | None,
     terms: JointTerms | None,
+    values: np.ndarray,
     base_T: np.ndarray,
     tool_T: np.ndarray,
     jacobian: tuple[str, ...] | None,
@@ -109,20 +112,25 @@ def evaluate(
     grav_Y: np.ndarray | None,
     out: np.ndarray | None,
     row_weights: np.ndarray | None,
-) -> Evaluation | None:
-    """The evaluation of `calib.robot.kinematics.evaluate` at joints q (N, n_joints) from its
-    first stages (the joints' deflections, the commanded angles where given) and the rest of
-    its inputs, or None where the four-bar finds a pose folded flat or a loop that cannot
-    close (the caller's component-major path then raises the error that names the pose), or
-    where `out` is not contiguous memory."""
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None] | None:
+    """The poses (N, 4, 4), passive angles by name and Jacobian (N, 6, P) or None of
+    `calib.robot.kinematics.evaluate` at n poses from its stages' inputs: the driven angles
+    of the links the plan takes the cosines of (`_Plan.needed`), the joint terms, the
+    links' values (`_link_values`); or None where the four-bar finds a pose folded flat or
+    a loop that cannot close (the caller's component-major path then raises the error that
+    names the pose), or where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
-    from calib.robot.kinematics import Evaluation, _link_values
 
     if out is not None and not out.flags.c_contiguous:
         return None
-    plan = _plan(structure, terms is not None and terms.trig is not None)
-    n = q.shape[0]
-    C, S, rot, A = _angle_inputs(structure, plan, q, e, deflection, commanded, terms)
+    if terms is not None and terms.trig is not None and plan.turned_keys:
+        C, S = terms.trig[1], terms.trig[2]
+        t = np.array([e.get(key, 0.0) for key in plan.turned_keys])
+        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
+    else:
+        C = S = np.empty((0, n))
+        rot = np.empty((0, 2))
+    A = np.array([angles[name] for name in plan.direct]).reshape(len(plan.direct), n)
     loop = plan.loop
     if structure.closure is not None:
         loop = loop.copy()
@@ -137,46 +145,15 @@ def evaluate(
         B, w, Jt = np.empty((0, n)), np.empty((0, n)), np.empty((0, 6, n))
     poses, passive = np.empty((n, 4, 4)), np.empty((2, n))
     status = kernels_pose.evaluate(
-        plan.rows, C, S, rot, A, loop, _link_values(structure, e), np.ascontiguousarray(base_T),
-        base_e, np.ascontiguousarray(tool_T), table, starts, B, w, jacobian is not None,
+        plan.rows, C, S, rot, A, loop, values, np.ascontiguousarray(base_T), base_e,
+        np.ascontiguousarray(tool_T), table, starts, B, w, jacobian is not None,
         poses.reshape(n, 16), passive, Jt.reshape(Jt.shape[0] * 6, n),
     )  # fmt: skip
     if status:
         return None
     cz = structure.closure
     loop_angles = {} if cz is None else {cz.coupler: passive[0], cz.lever: passive[1]}
-
-    def frames() -> Mapping[str, np.ndarray]:
-        from calib.robot.kinematics import _driven_angles
-
-        every = _driven_angles(structure, q, e, deflection, commanded)
-        return _frames(structure, {**every, **loop_angles}, e, base_T, terms)
-
-    J = Jt.transpose(2, 1, 0) if jacobian is not None else None
-    return Evaluation(poses, _Deferred(structure, frames), loop_angles, J)
-
-
-def _angle_inputs(
-    structure: Structure, plan: _Plan, q: np.ndarray, e: dict[str, float],
-    deflection: dict[str, np.ndarray], commanded: dict[str, np.ndarray] | None,
-    terms: JointTerms | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The kernel's angle inputs: the turned rows' commanded cosines and sines C, S (k, N)
-    and their theta errors' rot (k, 2), the angles A (m, N) of the rows it takes the cosines
-    of (`_driven_angles`' sums, of those links alone)."""
-    from calib.robot.kinematics import _driven_angles
-
-    n = q.shape[0]
-    if terms is not None and terms.trig is not None:
-        C, S = terms.trig[1], terms.trig[2]
-        t = np.array([e.get(key, 0.0) for key in plan.turned_keys])
-        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
-    else:
-        C = S = np.empty((0, n))
-        rot = np.empty((0, 2))
-    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
-    A = np.array([angles[name] for name in plan.direct]).reshape(len(plan.direct), n)
-    return C, S, rot, A
+    return poses, loop_angles, Jt.transpose(2, 1, 0) if jacobian is not None else None
 
 
 def _jacobian_inputs(
@@ -198,15 +175,7 @@ def _jacobian_inputs(
     return table, starts, B, w, Jt
 
 
-def _frames(structure: Structure, angles: dict[str, np.ndarray], e: dict[str, float],
-            base_T: np.ndarray, terms: JointTerms | None) -> Mapping[str, np.ndarray]:  # fmt: skip
-    from calib.robot.kinematics import _angle_trig, _chain_frames
-
-    trig = _angle_trig(structure, angles, e, terms)
-    return _chain_frames(structure, angles, e, base_T, trig).frames
-
-
-class _Deferred(Mapping[str, np.ndarray]):
+class Deferred(Mapping[str, np.ndarray]):
     """`Evaluation.frames` (name -> (N, 4, 4)) evaluated on the component-major code when
     first read (`make`): their names are known before."""
 

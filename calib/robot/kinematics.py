@@ -276,7 +276,7 @@ def evaluate(
     factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
     if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
-        ev = fused.evaluate(
+        ev = _one_pass(
             structure, q, e, deflection, commanded, terms, base_T, tool_T, jacobian, basis,
             grav_Y, out, row_weights,
         )  # fmt: skip
@@ -297,6 +297,43 @@ def evaluate(
         out, row_weights,
     )  # fmt: skip
     return Evaluation(poses, chain.frames, passive, J)
+
+
+def _one_pass(
+    structure: Structure,
+    q: np.ndarray,
+    e: dict[str, float],
+    deflection: dict[str, np.ndarray],
+    commanded: dict[str, np.ndarray] | None,
+    terms: JointTerms | None,
+    base_T: np.ndarray,
+    tool_T: np.ndarray,
+    jacobian: tuple[str, ...] | None,
+    basis: dict[str, tuple[str, np.ndarray]],
+    grav_Y: np.ndarray | None,
+    out: np.ndarray | None,
+    row_weights: np.ndarray | None,
+) -> Evaluation | None:
+    """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
+    driven angles of the links whose cosines it takes, then its call; the frames made on
+    the component-major code when first read. None where it hands back (`fused.run`)."""
+    turned = terms is not None and terms.trig is not None
+    plan = fused.plan(structure, (lambda: _turned_rows(structure)) if turned else None)
+    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
+    got = fused.run(
+        structure, plan, q.shape[0], angles, e, terms, _link_values(structure, e), base_T,
+        tool_T, jacobian, basis, grav_Y, out, row_weights,
+    )  # fmt: skip
+    if got is None:
+        return None
+    poses, passive, J = got
+
+    def frames() -> Mapping[str, np.ndarray]:
+        every = {**_driven_angles(structure, q, e, deflection, commanded), **passive}
+        trig = _angle_trig(structure, every, e, terms)
+        return _chain_frames(structure, every, e, base_T, trig).frames
+
+    return Evaluation(poses, fused.Deferred(structure, frames), passive, J)
 
 
 def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
