@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from calib.errors import CalibError
-from calib.robot import chain_batch
+from calib.robot import chain_batch, fused
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
 from calib.robot.structure import BASE_KINDS, ChainLink, Structure
@@ -275,6 +275,13 @@ def evaluate(
     need_gravity = want and any(name in gcols for name in jacobian or ())
     factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
+    if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
+        ev = _one_pass(
+            structure, q, e, deflection, commanded, terms, base_T, tool_T, jacobian, basis,
+            grav_Y, out, row_weights,
+        )  # fmt: skip
+        if ev is not None:
+            return ev
     angles = _driven_angles(structure, q, e, deflection, commanded)
     passive, closure_d = _close_loop(structure, angles, e, want)
     angles.update(passive)
@@ -290,6 +297,43 @@ def evaluate(
         out, row_weights,
     )  # fmt: skip
     return Evaluation(poses, chain.frames, passive, J)
+
+
+def _one_pass(
+    structure: Structure,
+    q: np.ndarray,
+    e: dict[str, float],
+    deflection: dict[str, np.ndarray],
+    commanded: dict[str, np.ndarray] | None,
+    terms: JointTerms | None,
+    base_T: np.ndarray,
+    tool_T: np.ndarray,
+    jacobian: tuple[str, ...] | None,
+    basis: dict[str, tuple[str, np.ndarray]],
+    grav_Y: np.ndarray | None,
+    out: np.ndarray | None,
+    row_weights: np.ndarray | None,
+) -> Evaluation | None:
+    """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
+    driven angles of the links whose cosines it takes, then its call; the frames made on
+    the component-major code when first read. None where it hands back (`fused.run`)."""
+    turned = terms is not None and terms.trig is not None
+    plan = fused.plan(structure, (lambda: _turned_rows(structure)) if turned else None)
+    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
+    got = fused.run(
+        structure, plan, q.shape[0], angles, e, terms, _link_values(structure, e), base_T,
+        tool_T, jacobian, basis, grav_Y, out, row_weights,
+    )  # fmt: skip
+    if got is None:
+        return None
+    poses, passive, J = got
+
+    def frames() -> Mapping[str, np.ndarray]:
+        every = {**_driven_angles(structure, q, e, deflection, commanded), **passive}
+        trig = _angle_trig(structure, every, e, terms)
+        return _chain_frames(structure, every, e, base_T, trig).frames
+
+    return Evaluation(poses, fused.Deferred(structure, frames), passive, J)
 
 
 def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
@@ -340,12 +384,15 @@ def _driven_angles(
     e: dict[str, float],
     deflection: dict[str, np.ndarray],
     commanded: dict[str, np.ndarray] | None = None,
+    only: frozenset[str] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Total joint angle (N,) [rad] of every link but the loop's passive ones: the commanded
-    angle through the joint map (theta, offset; `JointTerms.commanded` where given), plus the
-    theta error and the deflection."""
+    """Total joint angle (N,) [rad] of every link but the loop's passive ones (or of the
+    links named in `only`): the commanded angle through the joint map (theta, offset;
+    `JointTerms.commanded` where given), plus the theta error and the deflection."""
     angles: dict[str, np.ndarray] = {}
     for cl, name, theta_key in structure._driven:
+        if only is not None and name not in only:
+            continue
         angle = _commanded(cl, q) if commanded is None else commanded[name]
         angles[name] = angle + e.get(theta_key, 0.0) + deflection.get(name, 0.0)
     return angles
