@@ -1,9 +1,9 @@
-"""The batched chain (calib.robot.chain_batch, compiled in calib.robot.kernels) and the fit
-around it give today's numbers: poses, frames and Jacobians of every model on a loop robot and
-plain arms, and three fits (the whole Jacobian at 90 and 300 poses, by chunks at 5,000),
-against the outputs the code before the rewrite saved (scripts/fast_path_reference.py), within
-1e-12 relative; and the batched frames against an independent product of 4x4 DH matrices
-written here."""
+"""The batched chain (calib.robot.chain_batch; on the compiled path an evaluation's poses and
+Jacobian come from the one pass, calib.robot.kernels_pose) and the fit around it give today's
+numbers: poses, frames and Jacobians of every model on a loop robot and plain arms, and three
+fits (the whole Jacobian at 90 and 300 poses, by chunks at 5,000), against the outputs the
+code before the rewrite saved (scripts/fast_path_reference.py), within 1e-12 relative; and
+the batched frames against an independent product of 4x4 DH matrices written here."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 
 from calib.fit.identify import identify
 from calib.fit.models import make_model
-from calib.robot import chain_batch, kernels
+from calib.robot import chain_batch
 from calib.robot.description import load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,7 +128,8 @@ def _dh(theta: float, d: float, a: float, alpha: float, beta: float) -> np.ndarr
 
 def test_batched_chain_equals_a_product_of_dh_matrices():
     """Every frame of a random 5-link chain at 4 poses, against the matrix product pose by
-    pose: a wrong link, joint or column index in `chain_batch` changes some frame."""
+    pose: a wrong link, joint or column index in `chain_batch` (the frames of
+    `Evaluation.frames` and of a spatial loop on either path) changes some frame."""
     rng = np.random.default_rng(3)
     L, n = 5, 4
     th = rng.uniform(-3, 3, (L, n))
@@ -136,8 +137,9 @@ def test_batched_chain_equals_a_product_of_dh_matrices():
     B = np.eye(4)
     B[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     B[:3, 3] = rng.normal(size=3)
-    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
-    kernels.chain(B, np.cos(th), np.sin(th), np.array([d, a, alpha, beta]), G, Gr)
+    G, Gr = chain_batch.chain(
+        B, np.cos(th), np.sin(th), chain_batch.link_matrices(d, a, alpha, beta)
+    )
     F = chain_batch.matrices(G)  # (L + 1, N, 4, 4)
     T = np.eye(4) @ rng.normal(size=(4, 4))
     T[3] = (0, 0, 0, 1)

@@ -104,9 +104,9 @@ def test_the_one_pass_equals_the_numpy_path(stem, name, use_terms, n, monkeypatc
         _close(ac.frames[k], an.frames[k], f"{what}: frame {k}")
 
 
-def test_a_spatial_loop_keeps_the_component_major_path():
+def test_a_spatial_loop_keeps_the_numpy_path():
     """The spatial closure's derivatives need the frames: its structure is not the one
-    pass's."""
+    pass's (it is evaluated on the numpy code on either path)."""
     model = make_model("parallelogram+compliance", load_robot(), closure="spatial")
     assert not fused.applies(model.structure)
 

@@ -1,11 +1,12 @@
 """The compiled kernels of the fit's hot path (calib.robot.kernels) against numpy written
-apart from them: the planar four-bar against calib.robot.four_bar.solve_closure (the numpy
-code they replaced in the fit, kept for the spatial closure, the gravity model and the
-testbed), the pose residuals against rotvec_from_matrix (near 0, in between and beyond
+apart from them: the pose residuals against rotvec_from_matrix (near 0, in between and beyond
 3 rad, where the kernel hands over to the quaternion), the base frame against
-kinematics._base_transform (the double loop's), the screws against np.cross on the (N, 4, 4)
-frames, and a refused closure naming its pose. The chain's frames are held to a product of
-DH matrices in tests/test_fast_path.py, the whole Jacobian to central differences in
+kinematics._base_transform (the double loop's); a loop folded flat that the one pass
+(calib.robot.kernels_pose) hands back to the numpy code, which names its pose; and the
+chain's screws (calib.robot.jacobian, numpy on either path since the component-major
+kernels were retired) against np.cross on the (N, 4, 4) frames. The chain's frames are held
+to a product of DH matrices in tests/test_fast_path.py, the one pass to the numpy path in
+tests/test_fused.py, the whole Jacobian to central differences in
 tests/test_model_options.py."""
 
 from __future__ import annotations
@@ -16,11 +17,13 @@ import numpy as np
 import pytest
 
 from calib.errors import SingularConfigurationError
+from calib.fit.models import make_model
 from calib.fit.rigid import fit_residuals as pose_residuals
 from calib.robot import chain_batch, kernels
-from calib.robot.four_bar import solve_closure
+from calib.robot.description import load_robot
 from calib.robot.jacobian import _chain_screws
-from calib.robot.kinematics import _base_transform, _ChainFrames, _planar_closure
+from calib.robot.kinematics import _base_transform, _ChainFrames
+from calib.robot.sampling import random_configurations
 from calib.robot.structure import BASE_KINDS
 from calib.robot.transforms import matrix_from_rotvec, rotvec_from_matrix
 
@@ -32,36 +35,45 @@ def _close(got: np.ndarray, want: np.ndarray, rtol: float = 1e-13) -> None:
     assert float(np.abs(got - want).max()) <= rtol * scale
 
 
-def test_planar_closure_equals_solve_closure(compiled_path):
-    """Angles and all six derivatives at 200 poses of a parallelogram near the H4's (lengths
-    off by up to 5%): a swapped derivative row, a sign or a wrong branch changes them."""
-    n = 200
-    phi_c = RNG.uniform(-1.0, 1.0, n)
-    phi_u = phi_c + RNG.uniform(0.6, 2.5, n) * RNG.choice([-1.0, 1.0], n)
-    a_u, a_c, a_cp, a_l = 1.1 * RNG.uniform(0.95, 1.05), 0.3, 1.1, 0.3 * RNG.uniform(0.95, 1.05)
-    want = solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, want_derivatives=True)
-    got = _planar_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, True)
-    _close(got[0], want[0])
-    _close(got[1], want[1])
-    assert list(got[2]) == list(want[2])
-    for key, d in want[2].items():
-        _close(got[2][key], d, 1e-12)
-    no_derivatives = _planar_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, 0.1, False)
-    assert no_derivatives[2] == {}
+def test_a_loop_folded_flat_is_refused_naming_its_pose(monkeypatch):
+    """A pose within the loop's margin of folding flat (the upper arm's and the crank's angles
+    0.5 margin apart at pose 3 of 5): the one pass says only that one exists (status 1), the
+    numpy code it hands back to raises solve_closure's error naming pose 3, the error of the
+    numpy path word for word. Catches the one pass's folded test dropped (a pose computed
+    through a loop that has no sound solution) and an error without its pose."""
+    from calib.robot import kernels_pose
 
+    model = make_model("parallelogram", load_robot())
+    cz = model.structure.closure
+    ua, crank = cz.upper_arm, model.structure._by_name[cz.crank]
+    q = random_configurations(model.robot, 5, np.random.default_rng(2))
+    cu, cc = np.asarray(ua.coeffs), np.asarray(crank.coeffs)
+    j = int(np.argmax(np.abs(cu - cc)))  # a joint that turns the one against the other
 
-def test_a_refused_closure_names_its_pose(compiled_path):
-    """A pose folded flat, and lengths that cannot close, raise solve_closure's error naming
-    the first such pose (the kernel only says that one exists)."""
-    phi_c = np.zeros(5)
-    phi_u = np.full(5, 1.2)
-    phi_u[3] = 0.01  # within the 0.1 rad margin of folding flat
-    with pytest.raises(SingularConfigurationError) as err:
-        _planar_closure(phi_u, phi_c, 1.1, 0.3, 1.1, 0.3, 0.1, True)
-    assert err.value.pose == 3
-    with pytest.raises(SingularConfigurationError) as err:
-        _planar_closure(np.full(5, 1.2), phi_c, 1.1, 0.3, 3.0, 0.3, 0.1, False)
-    assert err.value.pose == 0
+    def apart(row: np.ndarray) -> float:  # phi_u - phi_c: the commanded angles, no errors
+        return float(
+            row @ cu + ua.link.theta + ua.offset - (row @ cc + crank.link.theta + crank.offset)
+        )
+
+    q[3, j] += (0.5 * cz.margin - apart(q[3])) / (cu - cc)[j]
+    assert abs(math.sin(apart(q[3]))) < math.sin(cz.margin)
+    statuses = []
+    kernel = kernels_pose.evaluate
+
+    def recorded(*args):
+        statuses.append(kernel(*args))
+        return statuses[-1]
+
+    monkeypatch.setattr(kernels_pose, "evaluate", recorded)
+    errors = {}
+    for path in ("numpy", "compiled"):
+        monkeypatch.setattr(chain_batch, "compiled", lambda p=path: p == "compiled")
+        with pytest.raises(SingularConfigurationError) as err:
+            model.evaluate(q, np.zeros(len(model.parameters)), jacobian=True)
+        assert err.value.pose == 3
+        errors[path] = str(err.value)
+    assert statuses == [1]
+    assert errors["compiled"] == errors["numpy"]
 
 
 @pytest.mark.parametrize("angle", [1e-14, 1e-6, 0.3, 2.9, 3.05, math.pi - 1e-9])
@@ -104,7 +116,7 @@ def test_base_frame_equals_the_base_transform():
             _close(screws[i, 3:6], point)
 
 
-def test_screws_equal_cross_products_of_the_frames(compiled_path):
+def test_screws_equal_cross_products_of_the_frames():
     """Each link's five screws at 7 poses against [axis; axis x (p - point)] written on the
     (N, 4, 4) frames with np.cross: a wrong axis, point or sign changes them."""
     L, n = 4, 7
@@ -112,8 +124,7 @@ def test_screws_equal_cross_products_of_the_frames(compiled_path):
     th = RNG.uniform(-3, 3, (L, n))
     B = np.eye(4)
     B[:3, :3] = matrix_from_rotvec(RNG.normal(size=3))
-    G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
-    kernels.chain(B, np.cos(th), np.sin(th), values, G, Gr)
+    G, Gr = chain_batch.chain(B, np.cos(th), np.sin(th), chain_batch.link_matrices(*values))
     p = RNG.normal(size=(n, 3))
     empty = chain_batch.LazyFrames({})
     cols = _chain_screws(_ChainFrames(G, Gr, empty, empty, np.zeros((6, 7))), p)
@@ -166,17 +177,21 @@ def test_only_a_large_fit_loads_numba():
 
 def test_the_first_compile_says_so_and_a_cached_load_is_silent(tmp_path, monkeypatch, capsys):
     """The compile after an install takes 10-30 s with nothing else on screen: a line says so.
-    The cache test reads numba's index file for `chain` in the folder numba chose (a stand-in
-    module here), so an empty folder (a fresh install) prints and a cached one does not."""
+    The cache test reads numba's index file for the one pass's `evaluate` in the folder numba
+    chose (a stand-in module here), so an empty folder (a fresh install) prints and a cached
+    one does not."""
     from types import SimpleNamespace
 
     from calib.robot import chain_batch
 
-    fake = SimpleNamespace(chain=SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path))))
+    cache = SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path)))
+    fake = SimpleNamespace(evaluate=cache)
     assert not chain_batch.kernels_cached(fake)
-    (tmp_path / "kernels.chain-31.py311.nbi").write_bytes(b"")
+    (tmp_path / "kernels.chain-31.py311.nbi").write_bytes(b"")  # a retired kernel's: not it
+    assert not chain_batch.kernels_cached(fake)
+    (tmp_path / "kernels_pose.evaluate-40.py311.nbi").write_bytes(b"")
     assert chain_batch.kernels_cached(fake)
-    assert chain_batch.kernels_cached(SimpleNamespace(chain=None))  # cannot tell: silent
+    assert chain_batch.kernels_cached(SimpleNamespace(evaluate=None))  # cannot tell: silent
 
     monkeypatch.setitem(chain_batch._KERNELS, "on", False)
     monkeypatch.setattr(chain_batch, "kernels_cached", lambda kernels: False)

@@ -276,7 +276,7 @@ def test_a_numba_whose_cache_cannot_be_read_counts_as_cached():
     would say 'compiling' on every large fit."""
     from calib.robot.chain_batch import kernels_cached
 
-    assert kernels_cached(SimpleNamespace(chain=SimpleNamespace())) is True
+    assert kernels_cached(SimpleNamespace(evaluate=SimpleNamespace())) is True
 
 
 def test_kernels_are_used_from_exactly_the_threshold(monkeypatch):
@@ -297,11 +297,11 @@ def test_the_compile_note_only_when_the_cache_lacks_the_kernels(monkeypatch, tmp
     from calib.robot import chain_batch
 
     if cached:
-        (tmp_path / "kernels.chain-12.py312.nbi").write_text("")
-    fake = types.ModuleType("calib.robot.kernels")
-    fake.chain = SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path)))  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "calib.robot.kernels", fake)
-    monkeypatch.setattr(calib.robot, "kernels", fake, raising=False)
+        (tmp_path / "kernels_pose.evaluate-12.py312.nbi").write_text("")
+    fake = types.ModuleType("calib.robot.kernels_pose")
+    fake.evaluate = SimpleNamespace(_cache=SimpleNamespace(_cache_path=str(tmp_path)))  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "calib.robot.kernels_pose", fake)
+    monkeypatch.setattr(calib.robot, "kernels_pose", fake, raising=False)
     monkeypatch.setitem(chain_batch._KERNELS, "on", False)
     chain_batch.use_kernels()
     assert chain_batch.compiled()

@@ -125,8 +125,8 @@ def test_the_weighted_jacobian_written_into_memory(robot, path, closure, request
     given, bit for bit the Jacobian evaluated alone times them, whatever the memory held
     before (each column is written, not added to): catches a column left unweighted, the
     weights of another row or pose, and a column summed onto the memory's old contents. The
-    compiled planar loop is the one pass (`calib.robot.kernels_pose`), the spatial one
-    `calib.robot.kernels.combine`."""
+    compiled planar loop is the one pass (`calib.robot.kernels_pose`); a spatial loop, on
+    either path, and the numpy planar loop are `calib.robot.jacobian._combine`."""
     if path == "compiled":
         request.getfixturevalue("compiled_path")
     model = make_model("parallelogram+compliance", robot, closure=closure)

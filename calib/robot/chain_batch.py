@@ -14,10 +14,11 @@ poses:
   (4 x 4) by (4, 3 N) matrix product writes the whole frame.
 
 numpy's stacked 4x4 matmul, which this replaced, ran at under 1 Gflop/s here (each product a
-short loop of its own); these products run over 3 N numbers at a time. The same steps are
-compiled, one pass over the poses per link, in `calib.robot.kernels.chain`: evaluations use
-those once numba is loaded (`compiled`), these otherwise. The (N, 4, 4) frames of
-`Evaluation.frames` are made from G only when read (`LazyFrames`): a fit never reads them.
+short loop of its own); these products run over 3 N numbers at a time. Once numba is loaded
+(`compiled`), an evaluation of a chain with a planar loop or none takes the same steps in one
+compiled pass (`calib.robot.kernels_pose`, which writes the poses and the Jacobian only);
+these make the frames of a spatial loop and of `Evaluation.frames` on either path. The
+(N, 4, 4) frames are made from G only when read (`LazyFrames`): a fit never reads them.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ _KERNELS = {"on": False}  # whether `use_kernels` has run in this process
 
 
 def compiled() -> bool:
-    """Whether evaluations run the compiled kernels (`calib.robot.kernels`): once
+    """Whether evaluations run the compiled kernels (`calib.robot.kernels_pose`): once
     `use_kernels` has run in this process (a process that fits many times, as
     benchmarks/bench_fit.py, or a large fit: `use_kernels_for`); else the numpy code (this
     module, `calib.robot.four_bar`), with the same results to rounding, so that a command on
@@ -48,7 +49,7 @@ def use_kernels() -> None:
     """Every evaluation from now on in this process on the compiled kernels (numba's import
     and the kernels' load, or their compilation the first time after an install: then a line
     on stderr says so, since it takes 10-30 s with nothing else to show)."""
-    import calib.robot.kernels as kernels
+    import calib.robot.kernels_pose as kernels
 
     if not _KERNELS["on"] and not kernels_cached(kernels):
         print(
@@ -60,13 +61,14 @@ def use_kernels() -> None:
 
 
 def kernels_cached(kernels: object) -> bool:
-    """Whether numba's cache holds the compiled `chain` kernel (its index file in the cache
-    folder numba chose); True when that cannot be told (a numba without the attribute)."""
+    """Whether numba's cache holds the compiled one-pass kernel (`calib.robot.kernels_pose`'s
+    `evaluate`, the longest to compile: its index file in the cache folder numba chose);
+    True when that cannot be told (a numba without the attribute)."""
     try:
-        folder = Path(kernels.chain._cache._cache_path)  # type: ignore[attr-defined]
+        folder = Path(kernels.evaluate._cache._cache_path)  # type: ignore[attr-defined]
     except AttributeError:
         return True
-    return any(folder.glob("kernels.chain-*.nbi"))
+    return any(folder.glob("kernels_pose.evaluate-*.nbi"))
 
 
 def use_kernels_for(poses: int) -> None:

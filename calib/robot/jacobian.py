@@ -1,8 +1,10 @@
 """The analytic Jacobian of `calib.robot.kinematics.evaluate`: its columns as a table of
 screw-times-factor terms per structure and column list (`_jacobian_terms`), the screws of the
 chain, the base's, and the derivatives through the closures (planar four-bar and spatial);
-the terms are summed by `calib.robot.kernels.combine` (compiled) or `_combine_numpy`. Split
-from calib.robot.kinematics (issue 27, phase 2); `evaluate` calls `_jacobian` here.
+the terms are summed by `_combine`. Split from calib.robot.kinematics (issue 27, phase 2);
+`evaluate` calls `_jacobian` here. numpy on either path: the compiled path
+(`calib.robot.chain_batch.compiled`) sums the same table in its one pass
+(`calib.robot.kernels_pose`) and comes here only for a spatial loop.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from calib.errors import CalibError
-from calib.robot import chain_batch
 from calib.robot.description import KINDS
 from calib.robot.structure import BASE_KINDS, Structure
 
@@ -43,7 +44,7 @@ def _cross_into(out: np.ndarray, a: np.ndarray, b: np.ndarray, axis: int = -1) -
 def _jacobian_terms(
     structure: Structure, names: tuple[str, ...], closure_keys: tuple[str, ...]
 ) -> np.ndarray:
-    """The Jacobian's columns as `calib.robot.kernels.combine`'s terms (T, 4): (column, screw,
+    """The Jacobian's columns as `_combine`'s terms (T, 4): (column, screw,
     factor, factor) rows, cached per structure, column list and closure keys. Eq. 9's
     columns are a chain screw (kind, link) each; a gain's (compliance, gravity) is its
     link's angle column times its basis; a base parameter's its base screw; a parameter of
@@ -191,20 +192,8 @@ def _chain_screws(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
     (len(COL_KINDS), 6, L, N), [k, :, l] the screw (6, N) of kind COL_KINDS[k] of chain link l
     at the probe point p (N, 3): theta [z; z x (p - o)] with z and o before the link, alpha
     [x'; x' x (p - o')] and beta [y'; y' x (p - o')] with x' the joint-turned x, y' and o'
-    after it, d [0; z], a [0; x'] (`calib.robot.kernels.screws`)."""
-    if chain_batch.compiled():
-        from calib.robot import kernels
-
-        L, n = chain.Gr.shape[0], chain.G.shape[-1]
-        cols = np.empty((len(COL_KINDS), 6, L, n))
-        kernels.screws(chain.G, chain.Gr, p, cols)
-        return cols
-    return _chain_screws_numpy(chain, p)
-
-
-def _chain_screws_numpy(chain: _ChainFrames, p: np.ndarray) -> np.ndarray:
-    """`_chain_screws` in numpy: each component of each screw a contiguous row of N values,
-    so that every product runs over L * N numbers at once."""
+    after it, d [0; z], a [0; x']. Each component of each screw is a contiguous row of N
+    values, so that every product runs over L * N numbers at once."""
     L = chain.Gr.shape[0]
     n = chain.G.shape[-1]
     # G[j, i]: component i of column j (x, y, z axes, origin) of every frame, (L + 1, N): views
@@ -242,10 +231,10 @@ def _jacobian(
     out: np.ndarray | None = None,
     row_weights: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(N, 6, len(jacobian)): the chain's screws (Eq. 9, `calib.robot.kernels.screws`), the
-    base screws, and their combinations (`_jacobian_terms`): the gains' columns through their
-    joint angles, the passive angles' share through the closure (closure_d: their
-    derivatives (N, 2) by parameter name), in one pass (`calib.robot.kernels.combine`).
+    """(N, 6, len(jacobian)): the chain's screws (Eq. 9, `_chain_screws`), the base screws,
+    and their combinations (`_jacobian_terms`): the gains' columns through their joint
+    angles, the passive angles' share through the closure (closure_d: their derivatives
+    (N, 2) by parameter name), summed by `_combine`.
     out: (len(jacobian), 6, N) memory to write it in (None: fresh); row_weights: (6, N)
     weights of its rows at each pose, which it is multiplied by (None: unweighted)."""
     n = p.shape[0]
@@ -262,16 +251,11 @@ def _jacobian(
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
     # the (P, 6 N) matrix it is, calib.fit.gauss_newton.dense_normals)
     Jt = np.empty((len(jacobian), 6, n)) if out is None else out
-    if chain_batch.compiled():
-        from calib.robot import kernels
-
-        kernels.combine(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
-    else:
-        _combine_numpy(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
+    _combine(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
     return Jt.transpose(2, 1, 0)
 
 
-def _combine_numpy(
+def _combine(
     cols: np.ndarray,
     base: np.ndarray,
     p: np.ndarray,
@@ -282,8 +266,17 @@ def _combine_numpy(
     w: np.ndarray,
     Jt: np.ndarray,
 ) -> None:
-    """`calib.robot.kernels.combine` in numpy, a term at a time (its docstring has the
-    terms' and the screws' encoding)."""
+    """The Jacobian's columns as sums of screws times per-pose factors, written into Jt
+    (P, 6, N) (any contents on entry), a term at a time: column j is the sum, in the table's
+    order, of its rows starts[j]:starts[j + 1] of terms (T, 4) (column j, screw s, factors
+    f1, f2; sorted by column), each f1 f2 times screw s at every pose, then times the row
+    weights w (6, N) when w has rows (the weighted Jacobian; w (0, N): unweighted).
+
+    A screw s < 5 L is the chain's cols[s // L, :, s % L] (`_chain_screws`); s = 5 L + b the
+    base's b: base (6, 7) row b = [axis (3); point (3); 1 if it turns about the point else
+    0], the screw [axis; axis x (p - point)] or [0; axis] at the probe points p (N, 3). A
+    factor f < 2 K is the closure's derivative D[f // 2, :, f % 2] (D (K, N, 2)); f >= 2 K
+    the row f - 2 K of basis (B, N) (compliance and gravity bases); -1 is 1."""
     L, n = cols.shape[2], cols.shape[3]
     factors = np.concatenate([D.transpose(0, 2, 1).reshape(-1, n), basis, np.ones((1, n))])
     screws = np.empty((len(base), 6, n))

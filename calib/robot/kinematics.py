@@ -21,7 +21,6 @@ The structures live in calib.robot.structure, the Jacobian's columns in calib.ro
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -316,7 +315,7 @@ def _one_pass(
 ) -> Evaluation | None:
     """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
     driven angles of the links whose cosines it takes, then its call; the frames made on
-    the component-major code when first read. None where it hands back (`fused.run`)."""
+    numpy code when first read. None where it hands back (`fused.run`)."""
     turned = terms is not None and terms.trig is not None
     plan = fused.plan(structure, (lambda: _turned_rows(structure)) if turned else None)
     angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
@@ -403,7 +402,10 @@ def _close_loop(
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The passive angles of the loop (coupler, lever -> (N,) [rad]; none without a loop) and,
     for the planar closure when the Jacobian is wanted, their derivatives (N, 2) by parameter
-    name (the spatial closure's come later, from the frames)."""
+    name (the spatial closure's come later, from the frames). On the numpy code
+    (`calib.robot.four_bar`) on either path: the compiled path closes a planar loop in its
+    one pass (`calib.robot.kernels_pose`) and hands a loop it cannot close back to here,
+    where `solve_closure` names the pose."""
     cz = structure.closure
     if cz is None:
         return {}, {}
@@ -423,7 +425,7 @@ def _close_loop(
         )
         th_cp, th_l = sc.coupler, sc.lever
     else:
-        th_cp, th_l, planar_d = _planar_closure(
+        th_cp, th_l, planar_d = solve_closure(
             angles[ua.name],
             angles[cz.crank],
             _value(structure, e, ua, "a"),
@@ -446,39 +448,6 @@ def _close_loop(
     return {cz.coupler: th_cp, cz.lever: th_l}, closure_d
 
 
-_CLOSURE_KEYS = ("phi_c", "phi_u", "a_c", "a_cp", "a_l", "a_u")  # solve_closure's order
-
-
-def _planar_closure(
-    phi_u: np.ndarray,
-    phi_c: np.ndarray,
-    a_u: float,
-    a_c: float,
-    a_cp: float,
-    a_l: float,
-    margin: float,
-    want: bool,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """`calib.robot.four_bar.solve_closure`, compiled where `chain_batch.compiled` says
-    (`calib.robot.kernels.planar_closure`), the same results; where the kernel finds a pose
-    folded flat or a loop that cannot close, solve_closure itself raises the error that names
-    the pose."""
-    n = phi_u.shape[0]
-    if not chain_batch.compiled():
-        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
-    from calib.robot import kernels
-
-    th_cp, th_l = np.empty(n), np.empty(n)
-    derivs = np.empty((6, n, 2) if want else (6, 0, 2))
-    min_sin = max(math.sin(margin), 1e-9)
-    status = kernels.planar_closure(
-        phi_u, phi_c, a_u, a_c, a_cp, a_l, min_sin, want, th_cp, th_l, derivs
-    )
-    if status:
-        return solve_closure(phi_u, phi_c, a_u, a_c, a_cp, a_l, margin, want)
-    return th_cp, th_l, dict(zip(_CLOSURE_KEYS, derivs)) if want else {}
-
-
 @dataclass(frozen=True)
 class _ChainFrames:
     """G (L + 1, 4, 3, N): the frames component-major (`calib.robot.chain_batch`), G[i] the
@@ -493,9 +462,6 @@ class _ChainFrames:
     frames: Mapping[str, np.ndarray]
     prev: Mapping[str, np.ndarray]
     base_screws: np.ndarray
-
-
-_BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
 
 
 def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
@@ -526,29 +492,21 @@ def _chain_frames(
     trig: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> _ChainFrames:
     """The frames of the chain (and of the upper arm, off the chain, where there is a loop)
-    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`);
-    trig: the joint angles' cosines and sines (`_angle_trig`), None: taken here."""
+    after the base transform with its errors, for all poses at once (`calib.robot.chain_batch`,
+    numpy on either path: the compiled one makes a fit's frames in its one pass and these
+    only for a spatial loop and `Evaluation.frames`); trig: the joint angles' cosines and
+    sines (`_angle_trig`), None: taken here."""
     cz = structure.closure
     if trig is None:
         th = np.array([angles[name] for name in structure._link_names])
         trig = np.cos(th), np.sin(th)
     cos, sin = trig
     values = _link_values(structure, e)
-    L, n = len(structure.chain), cos.shape[1]
-    fast = chain_batch.compiled()
-    if fast:
-        from calib.robot import kernels  # numba, loaded only where `chain_batch.compiled` says
-
-        B, base_screws = np.empty((4, 4)), np.empty((len(BASE_KINDS), 7))
-        errors = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
-        kernels.base_frame(base_T, errors, B, base_screws)
-        G, Gr = np.empty((L + 1, 4, 3, n)), np.empty((L, 4, 3, n))
-        kernels.chain(B, cos, sin, values, G, Gr)
-    else:
-        B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
-        base_screws = _base_screws(axes)
-        CT = chain_batch.link_matrices(*values)
-        G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
+    L = len(structure.chain)
+    B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
+    base_screws = _base_screws(axes)
+    CT = chain_batch.link_matrices(*values)
+    G, Gr = chain_batch.chain(B, cos[:L], sin[:L], CT[:L])
     soa: dict[str, np.ndarray] = {"0": G[0]}
     prev: dict[str, np.ndarray] = {}
     for i, cl in enumerate(structure.chain):
@@ -557,11 +515,8 @@ def _chain_frames(
     if cz is not None:
         k = structure._slot[cz.crank]
         ua = np.empty_like(G[0])
-        if fast:
-            kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)
-        else:
-            chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
-                             np.empty((2, 2, *G.shape[2:])))  # fmt: skip
+        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,
+                         np.empty((2, 2, *G.shape[2:])))  # fmt: skip
         prev[cz.upper_arm.name] = G[k]
         soa[cz.upper_arm.name] = ua
     soa_frames, prev_frames = chain_batch.LazyFrames(soa), chain_batch.LazyFrames(prev)
