@@ -2573,21 +2573,26 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("calib/fit/rigid.py", "    if np.linalg.cond(N) > 1e12:", "    if False:"),),
         ("tests/test_palletizer.py", "-k", "registration"),
     ),
+    # (issue 29, kernelsplit: the compiled chain, four-bar, screws and combine of
+    # calib/robot/kernels.py were retired; their mutations are rewritten to the code that now
+    # does that work, the numpy chain and Jacobian or the one pass of kernels_pose.py)
     Mutation(
         "chain-batch-wrong-column",
-        "the compiled chain turns each frame's x axis by its own x instead of its y (issue 29)",
+        "the batched chain (the frames of a spatial loop and of Evaluation.frames) turns each "
+        "frame's x axis by its own x instead of its y (issue 29)",
         (
             Edit(
-                "calib/robot/kernels.py",
-                "            xp = c * x + s * y\n",
-                "            xp = c * x + s * x\n",
+                "calib/robot/chain_batch.py",
+                "    np.add(work[0, 0], work[1, 1], out=Gr_i[0])  # x' = c x + s y",
+                "    np.add(work[0, 0], work[1, 0], out=Gr_i[0])  # x' = c x + s y",
             ),
         ),
         ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
     ),
     Mutation(
         "chain-batch-a-for-d",
-        "the compiled chain moves each origin by d along x' and a along z (issue 29)",
+        "the compiled chain (the one pass's link matrices) moves each origin by d along x' and "
+        "a along z (issue 29)",
         (
             Edit(
                 "calib/robot/kernels.py",
@@ -2595,7 +2600,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "    CT[3, 0], CT[3, 2], CT[3, 3] = d, a, 1.0",
             ),
         ),
-        ("tests/test_fast_path.py::test_batched_chain_equals_a_product_of_dh_matrices",),
+        ("tests/test_fused.py", "-k", "one_pass"),
     ),
     Mutation(
         "chain-batch-upper-arm-after-crank",
@@ -2603,9 +2608,9 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "        kernels.step(G[k], cos[L], sin[L], values[:, L], np.empty_like(G[0]), ua)",
-                "        kernels.step(G[k + 1], cos[L], sin[L], values[:, L], np.empty_like(G[0]),"
-                " ua)",
+                "        chain_batch.step(G[k], cos[L], sin[L], CT[L], np.empty_like(G[0]), ua,",
+                "        chain_batch.step(G[k + 1], cos[L], sin[L], CT[L], np.empty_like(G[0]),"
+                " ua,",
             ),
         ),
         ("tests/test_fast_path.py::test_evaluation_equals_the_saved_one",),
@@ -2625,25 +2630,25 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "closure-kernel-lever-derivative",
-        "the compiled four-bar's lever angle derivatives are psi4's, not psi4 - psi3's: "
-        "every Jacobian column through the parallelogram is wrong (issue 29)",
+        "the compiled four-bar's (the one pass's) lever angle derivative by the upper arm's "
+        "angle is psi4's, not psi4 - psi3's: the Jacobian's columns through it are wrong "
+        "(issue 29)",
         (
             Edit(
-                "calib/robot/kernels.py",
-                "        out[i, k, 1] = d4[i] - d3[i]",
-                "        out[i, k, 1] = d4[i]",
+                "calib/robot/kernels_pose.py",
+                "        fac[0, t], fac[1, t] = d3, -a_u * s3u / q4 - d3",
+                "        fac[0, t], fac[1, t] = d3, -a_u * s3u / q4",
             ),
         ),
-        ("tests/test_kernels.py", "-k", "planar_closure"),
+        ("tests/test_fused.py", "-k", "one_pass"),
     ),
     Mutation(
         "screw-kernel-beta-about-the-origin-before",
-        "the compiled screws turn beta about the origin before the link, not after it (issue 29)",
+        "the chain's screws (a spatial loop's Jacobian, the numpy path's) turn beta about the "
+        "origin before the link, not after it (issue 29)",
         (
             Edit(
-                "calib/robot/kernels.py",
-                "        _screw(G[i + 1, 1], G[i + 1, 3], pt, cols[2, :, i])",
-                "        _screw(G[i + 1, 1], G[i, 3], pt, cols[2, :, i])",
+                "calib/robot/jacobian.py", "    lever[2] = lever[1]\n", "    lever[2] = lever[0]\n"
             ),
         ),
         ("tests/test_kernels.py", "-k", "screws"),
@@ -4551,27 +4556,28 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "closure-difference-sine-sign",
-        "the four-bar's sin(psi4 - phi_c) made with the wrong sign of the difference formula",
+        "the four-bar's (the one pass's) sin(psi4 - phi_c) made with the wrong sign of the "
+        "difference formula",
         (
             Edit(
-                "calib/robot/kernels.py",
+                "calib/robot/kernels_pose.py",
                 "s0, c0 = s4 * cc - c4 * sc, c4 * cc + s4 * sc",
                 "s0, c0 = s4 * cc + c4 * sc, c4 * cc + s4 * sc",
             ),
         ),
-        ("tests/test_kernels.py", "-k", "planar_closure"),
+        ("tests/test_fused.py", "-k", "one_pass"),
     ),
     Mutation(
         "closure-coupler-branch-sine",
-        "the coupler's cosine and sine taken on the other branch of the four-bar",
+        "the coupler's cosine and sine taken on the other branch of the four-bar (the one pass)",
         (
             Edit(
-                "calib/robot/kernels.py",
+                "calib/robot/kernels_pose.py",
                 "sinb = branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
                 "sinb = -branch * math.sqrt((1.0 - cosb) * (1.0 + cosb))",
             ),
         ),
-        ("tests/test_kernels.py", "-k", "planar_closure"),
+        ("tests/test_fused.py", "-k", "one_pass"),
     ),
     Mutation(
         "sweep-worker-interrupt-not-silenced",
@@ -4882,15 +4888,30 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         "weighted-jacobian-row-weights-of-another-row",
-        "the chunked fit's Jacobian weighted by the first row's weight (a rotation's) everywhere",
-        (Edit("calib/robot/kernels.py", "Jt[j, r, k] *= w[r, k]", "Jt[j, r, k] *= w[0, k]"),),
+        "the chunked fit's Jacobian (a spatial loop's, the numpy path's) weighted by the first "
+        "row's weight (a rotation's) everywhere",
+        (Edit("calib/robot/jacobian.py", "        Jt *= w\n", "        Jt *= w[:1]\n"),),
         ("tests/test_scale_fit.py", "-k", "written_into_memory"),
     ),
     Mutation(
         "weighted-jacobian-added-to-the-memory",
-        "a chunk's Jacobian summed onto the previous chunk's in the reused memory",
-        (Edit("calib/robot/kernels.py", "        Jt[j] = 0.0\n", ""),),
+        "a chunk's Jacobian (a spatial loop's, the numpy path's) summed onto the previous "
+        "chunk's in the reused memory",
+        (Edit("calib/robot/jacobian.py", "    Jt[...] = 0.0\n", ""),),
         ("tests/test_scale_fit.py", "-k", "written_into_memory"),
+    ),
+    Mutation(
+        "one-pass-folded-loop-not-refused",
+        "a pose within the margin of folding the parallelogram flat is evaluated by a large "
+        "fit's one pass instead of refused with its pose named (issue 29, kernelsplit)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    if abs(sg) < min_sin:\n        return 1\n",
+                "    if False:\n        return 1\n",
+            ),
+        ),
+        ("tests/test_kernels.py", "-k", "folded"),
     ),
     Mutation(
         "one-pass-turned-rotation-sign",

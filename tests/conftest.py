@@ -107,6 +107,13 @@ XDIST_GROUPS = {
     "test_recording.py": "experiment runs",
     "test_experiment_compensation.py": "experiment runs",
     "test_iso9283.py": "experiment runs",
+    # the files that run the compiled kernels (the `compiled_path` fixture): on one worker, so
+    # that from an empty numba cache (a fresh clone, CI, a `make mutate` copy) the kernels are
+    # compiled once, not by both workers at once (about 8 s of CPU each)
+    "test_fast_path.py": "compiled kernels",
+    "test_fused.py": "compiled kernels",
+    "test_kernels.py": "compiled kernels",
+    "test_scale_fit.py": "compiled kernels",
 }
 OWN_UNIT = {  # (test file, test name) -> its unit: a run of its own, no session fixture
     (
