@@ -288,8 +288,14 @@ def _combine(
             screws[b, :3] = 0.0
             screws[b, 3:] = row[:3, None]
     Jt[...] = 0.0
+    v, term = np.empty(n), np.empty((6, n))
     for j, s, f1, f2 in terms.tolist():
         screw = cols[s // L, :, s % L] if s < 5 * L else screws[s - 5 * L]
-        Jt[j] += (factors[f1] * factors[f2]) * screw
+        if f1 < 0 and f2 < 0:  # factors of 1 (the last row): the screw itself, exactly
+            Jt[j] += screw
+            continue
+        np.multiply(factors[f1], factors[f2], out=v)
+        np.multiply(v, screw, out=term)
+        Jt[j] += term
     if len(w):
         Jt *= w
