@@ -2,8 +2,8 @@
 (`calib.robot.kernels_pose.evaluate`), where the kernels are in use
 (`calib.robot.chain_batch.compiled`) and the structure is a chain with a planar loop or none:
 the tables of that kernel, built once per structure (`plan`), its call (`run`), and the
-evaluation's frames made only when read (`Deferred`; kinematics makes them on the
-component-major code: a fit never reads them). kinematics calls this module, never the other
+evaluation's frames made only when read (`Deferred`; kinematics makes them on the numpy
+code, `calib.robot.chain_batch`: a fit never reads them). kinematics calls this module, never the other
 way round.
 """
 
@@ -117,8 +117,8 @@ def run(
     `calib.robot.kinematics.evaluate` at n poses from its stages' inputs: the driven angles
     of the links the plan takes the cosines of (`_Plan.needed`), the joint terms, the
     links' values (`_link_values`); or None where the four-bar finds a pose folded flat or
-    a loop that cannot close (the caller's component-major path then raises the error that
-    names the pose), or where `out` is not contiguous memory."""
+    a loop that cannot close (the caller's numpy code then raises the error that names the
+    pose), or where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
 
     if out is not None and not out.flags.c_contiguous:
@@ -161,7 +161,7 @@ def _jacobian_inputs(
     basis: dict[str, tuple[str, np.ndarray]], grav_Y: np.ndarray | None,
     out: np.ndarray | None, row_weights: np.ndarray | None, n: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The kernel's Jacobian inputs: `calib.robot.kernels.combine`'s terms and starts, its
+    """The kernel's Jacobian inputs: `calib.robot.jacobian._combine`'s terms and starts, its
     basis rows (the compliance terms' factors, then the gravity regressor's columns), the row
     weights (6, N; ones for the unweighted Jacobian, the same numbers) and the memory Jt (P,
     6, N) it writes in."""
@@ -176,8 +176,8 @@ def _jacobian_inputs(
 
 
 class Deferred(Mapping[str, np.ndarray]):
-    """`Evaluation.frames` (name -> (N, 4, 4)) evaluated on the component-major code when
-    first read (`make`): their names are known before."""
+    """`Evaluation.frames` (name -> (N, 4, 4)) evaluated on the numpy code when first read
+    (`make`): their names are known before."""
 
     def __init__(self, structure: Structure, make: Callable[[], Mapping[str, np.ndarray]]) -> None:
         cz = structure.closure
