@@ -69,6 +69,9 @@ def register(
     translations, the tool rotation I. A starting point for Gauss-Newton, which refines both.
     """
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    # sum_i RF_i for the translations: summed over the whole 4 x 4 poses, which numpy reads
+    # contiguously (in half the time of the 3 x 3 blocks), each element in the same order
+    RF_sum = flange.sum(axis=0)[:3, :3]
     use_rot = (
         rotations is not None and has_orientation is not None and bool(np.any(has_orientation))
     )
@@ -80,7 +83,9 @@ def register(
         # Rotations alone: R_M = R_B R_F R_T; alternate the two rotation averages.
         assert rotations is not None and has_orientation is not None
         m = np.asarray(has_orientation)
-        RFm, RMm = RF[m], rotations[m]
+        # every pose oriented (the common case): the arrays themselves, the same numbers as
+        # the rows taken (no 7 MB gathers per 100,000 poses, issue 29)
+        RFm, RMm = (RF, rotations) if m.all() else (RF[m], rotations[m])
         # Both sums are linear in the other rotation: contract the poses out once.
         # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
         # are arrangements of C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] (one 9 x 9 product).
@@ -95,11 +100,11 @@ def register(
             R_B = R_new
             if done:
                 break
-        t_B, t_T = _translations(R_B, RF, pF, positions, tool_position)
+        t_B, t_T = _translations(R_B, RF, pF, positions, tool_position, RF_sum)
         return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
     for _ in range(iterations):
         previous = B
-        _, t_T = _translations(B[:3, :3], RF, pF, positions, tool_position)
+        _, t_T = _translations(B[:3, :3], RF, pF, positions, tool_position, RF_sum)
         B = kabsch(pF + RF @ t_T, positions)
         if np.abs(B - previous).max() < tolerance:
             break
@@ -112,14 +117,16 @@ def _translations(
     pF: np.ndarray,
     positions: np.ndarray,
     tool_position: np.ndarray | None = None,
+    RF_sum: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least squares for t_B, t_T in p_M = R_B (p_F + R_F t_T) + t_B, given R_B; where they
-    are singular, the solution with t_T nearest `tool_position` (None: nearest the flange)."""
+    are singular, the solution with t_T nearest `tool_position` (None: nearest the flange).
+    RF_sum: sum_i RF_i where the caller has it (None: summed here)."""
     # Rows [I, R_B RF_i]: the normal matrix is [[n I, S], [S^T, n I]] with S = R_B sum RF_i,
     # since each R_B RF_i is a rotation; a 6 x 6 solve instead of a 3n x 6 least squares.
     n = RF.shape[0]
     b = positions - pF @ R_B.T
-    S = R_B @ RF.sum(axis=0)
+    S = R_B @ (RF.sum(axis=0) if RF_sum is None else RF_sum)
     N = np.empty((6, 6))
     N[:3, :3] = N[3:, 3:] = n * np.eye(3)
     N[:3, 3:] = S
