@@ -6236,6 +6236,46 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_frame_properties.py",),
     ),
+    # --- branch scale5: the fit's set-up at scale (issue 29) ---
+    Mutation(
+        "register-shortcut-with-rotations-missing",
+        "the registration sums every pose's rotation, the identity of poses measured without "
+        "one included, once any pose has one (the all-rotations shortcut taken too often)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "(RF, rotations) if m.all() else (RF[m], rotations[m])",
+                "(RF, rotations) if m.any() else (RF[m], rotations[m])",
+            ),
+        ),
+        ("tests/test_fit_setup.py", "-k", "registration"),
+    ),
+    Mutation(
+        "register-flange-rotation-sum-transposed",
+        "the translations' sum of the flange rotations taken transposed (the 4 x 4 poses' "
+        "sum read by column)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "    RF_sum = flange.sum(axis=0)[:3, :3]\n",
+                "    RF_sum = flange.sum(axis=0)[:3, :3].T\n",
+            ),
+        ),
+        ("tests/test_fit_setup.py", "-k", "registration"),
+    ),
+    Mutation(
+        "joint-terms-fixed-by-offset",
+        "the joint terms take every link without an offset for a fixed one: its cosine that of "
+        "the first pose at every pose",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        fixed = {cl.name for cl in driven if not cl.coeffs}\n",
+                "        fixed = {cl.name for cl in driven if not cl.offset}\n",
+            ),
+        ),
+        ("tests/test_fit_setup.py", "-k", "commanded"),
+    ),
 )
 
 

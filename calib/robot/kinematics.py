@@ -122,15 +122,31 @@ class JointTerms(NamedTuple):
 def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
     """The parameter-independent terms of `evaluate` at joints q (N, n_joints) [rad]."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    commanded = {
-        cl.name: _commanded(cl, q) for cl in structure.all_links() if cl.source != "passive"
-    }
+    driven = [cl for cl in structure.all_links() if cl.source != "passive"]
+    commanded = {cl.name: _commanded(cl, q) for cl in driven}
     trig = None
     if isinstance(structure, Structure):  # a double loop's structure has its own kinematics
         rows = _turned_rows(structure)
-        th = np.array([commanded[structure._link_names[i]] for i in rows]).reshape(len(rows), -1)
-        trig = (rows, np.cos(th), np.sin(th))
+        fixed = {cl.name for cl in driven if not cl.coeffs}
+        names = [structure._link_names[i] for i in rows]
+        trig = (rows, *_commanded_trig(names, commanded, fixed, q.shape[0]))
     return JointTerms(q, commanded, _compliance_factors(structure, q), trig)
+
+
+def _commanded_trig(
+    names: list[str], commanded: dict[str, np.ndarray], fixed: set[str], n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The cosines and sines (k, N) of the commanded angles of the links `names`; those of
+    the `fixed` links (a constant angle: the Smart H4's links 3 and 7, 4 of its 12
+    transcendental calls per pose here) taken of one pose's angle and repeated, the same
+    numbers as of every pose's (issue 29)."""
+    cos, sin = np.empty((len(names), n)), np.empty((len(names), n))
+    for rows, first in (([j for j, m in enumerate(names) if m not in fixed], n), 
+                        ([j for j, m in enumerate(names) if m in fixed], 1)):  # fmt: skip
+        if rows:
+            th = np.array([commanded[names[j]][:first] for j in rows])
+            cos[rows], sin[rows] = np.cos(th), np.sin(th)
+    return cos, sin
 
 
 def _turned_rows(structure: Structure) -> np.ndarray:
