@@ -71,6 +71,56 @@ import rerun as rr
 from calib.fit.gauss_newton import Iteration
 
 
+class RunRecording(rr.RecordingStream):
+    """A run's recording stream, whose blueprints leave no stream of their own behind.
+
+    rerun 0.41's `send_blueprint` logs the blueprint to a new blueprint stream with an
+    in-memory sink, and that sink's storage refers back to the stream: a cycle that
+    release_recordings cannot free (2 threads left per blueprint sent). Here the blueprint
+    stream is disconnected once its blueprint is sent, which breaks the cycle."""
+
+    def send_blueprint(
+        self, blueprint: Any, *, make_active: bool = True, make_default: bool = True
+    ) -> None:
+        import rerun_bindings
+
+        stream = rr.RecordingStream._from_native(
+            rerun_bindings.new_blueprint(
+                application_id=self.get_application_id(),
+                make_default=False,
+                make_thread_default=False,
+                default_enabled=True,
+            )
+        )
+        try:
+            stream.set_time("blueprint", sequence=0)
+            blueprint.to_blueprint()._log_to_stream(stream)
+            storage = stream.memory_recording().storage
+            rerun_bindings.send_blueprint(
+                storage, make_active, make_default, recording=self.to_native()
+            )
+        finally:
+            stream.disconnect()
+
+
+def release_recordings() -> None:
+    """Free the recording streams (and their blueprints) that nothing refers to any more.
+
+    rerun's Python bindings keep every stream they made until the process ends (rerun issue
+    2116), each with a batcher thread and a forwarding thread, and only `rr.init` frees the
+    orphaned ones: a table4 run's data stream and the blueprint stream it sent were 4 threads
+    left per run (38 in a sweep worker after 8 tasks). Call it once the run has flushed and
+    disconnected its stream and dropped every reference to it (a blueprint's stream is freed
+    only when sent through RunRecording). rerun's sweep also clears the global recording; one
+    this process had set is set again."""
+    import rerun_bindings
+
+    kept = rr.get_global_data_recording()
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    if kept is not None:
+        rr.set_global_data_recording(kept)
+
+
 def _set_pose_time(rec: rr.RecordingStream, i: int, also_on: Sequence[str]) -> None:
     rec.set_time("pose", sequence=i)
     for t in also_on:

@@ -217,7 +217,7 @@ def write_recording(spec: SweepSpec, records: list[dict[str, Any]], table: Metri
     `seed` timeline, one series per grid point; the grid points as a markdown table."""
     import rerun as rr
 
-    from testbed.recording import entity_name, log_markdown
+    from testbed.recording import entity_name, log_markdown, release_recordings
 
     rec = rr.RecordingStream("h4_sweep", recording_id=f"sweep-{spec.experiment}")
     tmp = spec.out / ".recording.rrd.tmp"
@@ -249,4 +249,6 @@ def write_recording(spec: SweepSpec, records: list[dict[str, Any]], table: Metri
         rec.reset_time()
     rec.flush()
     rec.disconnect()
+    del rec
+    release_recordings()  # its threads: rerun keeps every stream otherwise
     tmp.replace(spec.out / "recording.rrd")

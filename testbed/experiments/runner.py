@@ -154,11 +154,15 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
         raise CalibError(f"experiment {name}: unknown option {unknown[0]!r} (options: {valid})")
     if not (isinstance(seed, int) and seed >= 0):
         raise CalibError(f"--seed must be a whole number >= 0, got {seed!r}")
+    from testbed.recording import RunRecording, release_recordings
+
+    release_recordings()  # the stream of a run that failed, once its traceback is gone
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     final, reserved = _reserve_folder(Path(out) if out else None, REPO / "runs" / name, stamp)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    rec: rr.RecordingStream | None = None
     try:
-        rec = rr.RecordingStream(f"h4_{name}", recording_id=f"{name}-{seed}-{stamp}")
+        rec = RunRecording(f"h4_{name}", recording_id=f"{name}-{seed}-{stamp}")
         rec.save(str(tmp / "recording.rrd"))
         ctx = RunContext(name=name, seed=seed, out=tmp, rec=rec, options=dict(options))
         t0 = time.perf_counter()
@@ -180,7 +184,10 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
         atomic_write_text(tmp / "results.json", json.dumps(results, indent=2) + "\n")
         atomic_write_text(tmp / "summary.md", "\n".join(ctx.summary) + "\n")
         rec.flush()
-        rec.disconnect()
+        rec.disconnect()  # recording.rrd complete (its footer written), its file closed
+        del ctx
+        rec = None
+        release_recordings()  # its threads and its blueprint's (rerun keeps them otherwise)
         for f in tmp.iterdir():
             f.chmod(0o644)
         tmp.chmod(0o755)
@@ -192,6 +199,8 @@ def run_experiment(name: str, seed: int = 0, out: str | Path | None = None, **op
             final = _unique_folder(final.parent, final.name, create=False)
             os.rename(tmp, final)
     except BaseException:
+        if rec is not None:
+            rec.disconnect()  # its file closed before its folder goes
         shutil.rmtree(tmp, ignore_errors=True)
         if reserved:
             try:
