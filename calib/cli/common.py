@@ -297,37 +297,29 @@ def _add_fit_flags(p: Any) -> None:
 
 # --frame of the commands that read poses with a PARAMS.json (compensate's targets, iso9283's
 # cycles, evaluate's measurements): one meaning, one transform
-# (calib.use.compensation.targets_in_tracker)
-FRAME_HELP = {
-    "tracker": "the measurement (tracker) frame of the calibration data",
-    "base": "the robot base frame in which PARAMS.json writes the calibrated model: a target "
-    "p_base (and orientation R_base) is the tracker-frame target base_T p_base (its "
-    "orientation base_T's rotation times R_base), base_T being PARAMS.json's tracker-from-base "
-    "transform (4x4, metres); identified base-link "
-    "deviations are part of the calibrated robot, not of this frame",
-}
+# (calib.use.compensation.targets_in_tracker), one list of the frames (calib.use.frames)
 
 
 def add_frame_argument(p: Any, whose: str) -> None:
     """--frame {tracker,base} (default tracker) for `whose` poses."""
+    from calib.use.frames import DEFAULT_FRAME, FRAMES, frame_help
+
     p.add_argument(
         "--frame",
-        default="tracker",
-        metavar="{tracker,base}",
-        help=f"the frame of {whose}: tracker, "
-        + FRAME_HELP["tracker"]
-        + "; or base, "
-        + FRAME_HELP["base"],
+        default=DEFAULT_FRAME,
+        metavar="{" + ",".join(FRAMES) + "}",
+        help=f"the frame of {whose}: "
+        + "; or ".join(f"{name}, {frame_help(name)}" for name in FRAMES),
     )
 
 
 def check_frame(frame: str) -> None:
-    """--frame: one of FRAME_HELP's frames, else a one-line refusal naming them."""
-    if frame not in FRAME_HELP:
-        raise CalibError(
-            f"--frame {frame!r}: not a target frame; give tracker (the measurement frame, the "
-            "default) or base (the robot base frame of PARAMS.json's base_T)"
-        )
+    """--frame: one of calib.use.frames' frames, else a one-line refusal naming them. The
+    commands call it before they read anything; data_in_tracker does not check again."""
+    from calib.use.frames import FRAMES, frames_offered
+
+    if frame not in FRAMES:
+        raise CalibError(f"--frame {frame!r}: not a target frame; give {frames_offered()}")
 
 
 def frame_line(frame: str, path: object, params: object, what: str) -> str:
@@ -341,14 +333,13 @@ def frame_line(frame: str, path: object, params: object, what: str) -> str:
 
 
 def data_in_tracker(cal: Any, data: Any, frame: str) -> Any:
-    """The Dataset `data`, whose poses are given in `frame`, with its poses in the tracker
-    frame (calib.use.compensation.targets_in_tracker: the one transform; rows without an
-    orientation keep the identity the Dataset gives them)."""
+    """The Dataset `data`, whose poses are given in `frame` (checked by the command: check_frame),
+    with its poses in the tracker frame (calib.use.compensation.targets_in_tracker: the one
+    transform; rows without an orientation keep the identity the Dataset gives them)."""
     import dataclasses
 
     from calib.use.compensation import targets_in_tracker
 
-    check_frame(frame)
     if frame == "tracker":
         return data
     T = targets_in_tracker(cal, data.poses, frame)

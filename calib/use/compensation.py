@@ -58,6 +58,7 @@ from calib.errors import CalibError
 from calib.fit.calibration import Calibration
 from calib.fit.models import Model
 from calib.robot.sampling import random_configurations
+from calib.use.frames import FRAMES
 from calib.use.joint_solve import (
     MAX_CORRECTION,
     PROGRAM_DAMPING,
@@ -133,17 +134,14 @@ def seed_joints(model: Model, targets: np.ndarray, base_T: np.ndarray) -> np.nda
     return q
 
 
-TARGET_FRAMES = ("tracker", "base")  # the frames `targets_in_tracker` takes targets in
-
-
 def targets_in_tracker(cal: Calibration, targets: npt.ArrayLike, frame: str) -> np.ndarray:
     """Target probe poses (N, 4, 4) given in `frame`, in the measurement (tracker) frame that
     `compensate` takes: "tracker" as they are; "base" the frame the calibrated model is written
     in, PARAMS.json's base_T (tracker from base): base_T times each pose, its position and its
     orientation. Identified base-link deviations are part of the calibrated robot, not of it."""
     T = np.asarray(targets, dtype=float)
-    if frame not in TARGET_FRAMES:
-        raise CalibError(f"target frame {frame!r}: not one of {', '.join(TARGET_FRAMES)}")
+    if frame not in FRAMES:
+        raise CalibError(f"target frame {frame!r}: not one of {', '.join(FRAMES)}")
     return T.copy() if frame == "tracker" else cal.base_T @ T
 
 
