@@ -1701,6 +1701,38 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (WORKERS_TEST,),
     ),
+    # --- issue 29's loose ends: a run frees its rerun streams (tests/test_run_threads.py)
+    Mutation(
+        "run-keeps-its-recording-stream",
+        "each experiment run leaves its rerun stream's 2 threads alive (38 in a sweep worker)",
+        (
+            Edit(
+                "testbed/experiments/runner.py",
+                "        release_recordings()  # its threads and its blueprint's",
+                "        pass  # its threads and its blueprint's",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "run-keeps-its-blueprint-stream",
+        "each blueprint an experiment sends leaves a stream of 2 threads alive (rerun's cycle)",
+        (
+            Edit(
+                "testbed/recording.py",
+                "        finally:\n            stream.disconnect()\n",
+                "        finally:\n            pass\n",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "evaluate-frame-unchecked",
+        "h4 evaluate --frame flange reads the files first and fails with the library's words "
+        "(data_in_tracker no longer checks the frame a second time)",
+        (Edit("calib/cli/evaluate.py", "    check_frame(args.frame)\n", ""),),
+        ("tests/test_frames.py",),
+    ),
     Mutation(
         "full-disk-names-no-file",
         "a full disk says `h4: error: : No space left on device` (issue 24 #13)",
