@@ -1727,6 +1727,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_run_threads.py",),
     ),
     Mutation(
+        "forked-worker-runs-fail-on-release",
+        "every run of a sweep worker forked from a process that had recorded fails: rerun "
+        "cannot flush the streams the worker inherited",
+        (
+            Edit(
+                "testbed/recording.py",
+                '        if "fork" not in str(exc).lower():\n            raise\n',
+                "        raise\n",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
         "evaluate-frame-unchecked",
         "h4 evaluate --frame flange reads the files first and fails with the library's words "
         "(data_in_tracker no longer checks the frame a second time)",

@@ -112,13 +112,24 @@ def release_recordings() -> None:
     left per run (38 in a sweep worker after 8 tasks). Call it once the run has flushed and
     disconnected its stream and dropped every reference to it (a blueprint's stream is freed
     only when sent through RunRecording). rerun's sweep also clears the global recording; one
-    this process had set is set again."""
+    this process had set is set again.
+
+    A process forked from one that had streams (a sweep worker forked from a process that had
+    recorded) holds copies of them without their threads, which rerun cannot flush ("Fork
+    detected during flush"): nothing can be freed there, and the run goes on (its own file is
+    complete: flushed and disconnected before). testbed.sweep.local_cluster releases the
+    parent's streams before it forks its workers, so that they inherit none it could free."""
     import rerun_bindings
 
     kept = rr.get_global_data_recording()
-    rerun_bindings.flush_and_cleanup_orphaned_recordings()
-    if kept is not None:
-        rr.set_global_data_recording(kept)
+    try:
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    except RuntimeError as exc:
+        if "fork" not in str(exc).lower():
+            raise
+    finally:
+        if kept is not None:
+            rr.set_global_data_recording(kept)
 
 
 def _set_pose_time(rec: rr.RecordingStream, i: int, also_on: Sequence[str]) -> None:

@@ -369,6 +369,10 @@ def local_cluster(
     method = start_method or sweep_worker.start_method()
     for name in preload:
         importlib.import_module(name)  # here, before the fork: the workers inherit them
+    if method == "fork":
+        from testbed.recording import release_recordings
+
+        release_recordings()  # a forked worker can free no stream it inherits: let it inherit none
     with dask.config.set({**WORKER_CONFIG, "distributed.worker.multiprocessing-method": method}):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken

@@ -68,3 +68,39 @@ def test_a_task_leaves_no_recording_threads_and_a_complete_recording(tmp_path):
         assert rerun_bindings.check_for_rrd_footer(str(rrd)), rrd
         entities = {c.entity_path.lstrip("/") for c in RrdReader(str(rrd)).stream().to_chunks()}
         assert set(probe.RECORDED) <= entities, (rrd, entities)
+
+
+def _two_runs(out: str) -> None:
+    """In the forked child: two recording tasks; their errors (None when they ran) to `out`."""
+    import json
+
+    errors = [
+        run_task(probe.__name__, probe.NAME, seed, {"record": 1}, f"{out}-{seed}")["error"]
+        for seed in (0, 1)
+    ]
+    Path(out).write_text(json.dumps(errors))
+
+
+def test_a_run_in_a_process_forked_from_one_that_records_completes(tmp_path):
+    """A sweep worker forked from a process that holds a stream has a copy of it without its
+    threads, which rerun cannot flush (its release raises "Fork detected during flush"): the
+    worker's runs still complete, with complete recordings. Catches the release failing every
+    run of such a worker."""
+    import json
+    import multiprocessing
+
+    import rerun as rr
+
+    held = rr.RecordingStream("held", recording_id="held-by-the-parent")
+    held.save(str(tmp_path / "held.rrd"))
+    try:
+        out = tmp_path / "errors.json"
+        child = multiprocessing.get_context("fork").Process(target=_two_runs, args=(str(out),))
+        child.start()
+        child.join(60)
+        assert child.exitcode == 0, child.exitcode
+    finally:
+        held.disconnect()
+    assert json.loads(out.read_text()) == [None, None]
+    for seed in (0, 1):
+        assert rerun_bindings.check_for_rrd_footer(f"{out}-{seed}/recording.rrd")
