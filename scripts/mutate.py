@@ -1611,8 +1611,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/sweep.py",
-                '                dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,',
-                '                dashboard_address=":8787" if dashboard else None,',
+                '            dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,',
+                '            dashboard_address=":8787" if dashboard else None,',
             ),
         ),
         ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
@@ -1671,8 +1671,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/sweep.py",
-                "        with cluster:\n            yield cluster\n",
-                "    with cluster:\n        yield cluster\n",
+                "        with cluster as local:\n            yield local\n",
+                "    with cluster as local:\n        yield local\n",
             ),
         ),
         (WORKERS_TEST,),
@@ -1738,6 +1738,32 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "local-cluster-start-unbounded",
+        "a sweep whose worker hangs at its start waits for ever (the stall of issue 29's tests)",
+        (
+            Edit(
+                "calib/fit/fold_workers.py",
+                "            cluster.wait_for_workers(n_workers, timeout)\n",
+                "            cluster.wait_for_workers(n_workers, None)\n",
+            ),
+        ),
+        (
+            "tests/test_sweep_workers.py::test_workers_that_hang_at_their_start_are_one_line_within_the_bound",
+        ),
+    ),
+    Mutation(
+        "hung-worker-left-to-dask",
+        "the refused cluster never closes: Dask's close waits for the hung worker to be running",
+        (
+            Edit(
+                "calib/fit/fold_workers.py", "            _kill_hung_workers(cluster, before)\n", ""
+            ),
+        ),
+        (
+            "tests/test_sweep_workers.py::test_workers_that_hang_at_their_start_are_one_line_within_the_bound",
+        ),
     ),
     Mutation(
         "evaluate-frame-unchecked",

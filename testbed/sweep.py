@@ -55,6 +55,7 @@ from testbed.sweep_spec import (
 )
 
 LOOPBACK = "127.0.0.1"  # where the local cluster listens
+WORKER_START_TIMEOUT_S = 300.0  # a spawned worker imports the testbed: 30 s at load 15
 
 
 def _config_matches(config: dict[str, Any], spec: SweepSpec, task: Task) -> bool:
@@ -348,6 +349,7 @@ def local_cluster(
     preload: Sequence[str] = (),
     start_method: str | None = None,
     dashboard: bool = True,
+    start_timeout: float = WORKER_START_TIMEOUT_S,
 ) -> Iterator[Any]:
     """A LocalCluster of `workers` processes (default: one per core) with one thread each,
     on loopback only, with Dask's dashboard unless not `dashboard` (importing it is about
@@ -357,13 +359,14 @@ def local_cluster(
     imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
     them in each worker at its start. Either way testbed.sweep_worker.dask_setup runs in
     each worker before its first task. The start method and WORKER_CONFIG (no profiler)
-    hold for the cluster's lifetime, so a worker the nanny restarts is forked too."""
+    hold for the cluster's lifetime, so a worker the nanny restarts is forked too. Workers
+    not all running within `start_timeout` seconds are a CalibError in one line
+    (calib.fit.fold_workers.started_cluster)."""
     import logging
-    import warnings
 
     import dask
-    from distributed import LocalCluster
 
+    from calib.fit.fold_workers import started_cluster
     from testbed import sweep_worker
 
     method = start_method or sweep_worker.start_method()
@@ -373,23 +376,24 @@ def local_cluster(
         from testbed.recording import release_recordings
 
         release_recordings()  # a forked worker can free no stream it inherits: let it inherit none
+    n = workers or os.cpu_count() or 1
     with dask.config.set({**WORKER_CONFIG, "distributed.worker.multiprocessing-method": method}):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "port 8787 is in use": another port is taken
-            cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                # loopback only: the scheduler, the workers and the dashboard take no
-                # connection from another machine (a scheduler runs what it is sent:
-                # docs/sweep-security.md)
-                host=LOOPBACK,
-                dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,
-                silence_logs=logging.ERROR,
-                preload=[*preload, __name__, sweep_worker.__name__],
-            )
-        with cluster:
-            yield cluster
+        cluster = started_cluster(
+            n,
+            f"h4 sweep ({method}ed workers, preloading {', '.join(preload) or 'nothing'})",
+            start_timeout,
+            threads_per_worker=1,
+            processes=True,
+            # loopback only: the scheduler, the workers and the dashboard take no
+            # connection from another machine (a scheduler runs what it is sent:
+            # docs/sweep-security.md)
+            host=LOOPBACK,
+            dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,
+            silence_logs=logging.ERROR,
+            preload=[*preload, __name__, sweep_worker.__name__],
+        )
+        with cluster as local:
+            yield local
 
 
 def _quiet_shutdown() -> None:

@@ -169,3 +169,39 @@ def test_a_workers_ctrl_c_silences_its_dask_loggers_then_interrupts_as_before():
         signal.signal(signal.SIGINT, before)
         for name, level in levels.items():
             logging.getLogger(name).setLevel(level)
+
+
+def test_workers_that_hang_at_their_start_are_one_line_within_the_bound(monkeypatch):
+    """A worker whose start never ends (a preload that waits for ever, as a forked worker
+    stuck on a lock would): the cluster's start is a CalibError naming the sweep, the start
+    method, the preload and the bound, after that bound and not for ever (Dask's own
+    LocalCluster(n_workers=N) waits without one), and the hung worker is killed so that the
+    cluster closes (Dask's close waits for a starting worker to be running). Run in a thread
+    joined with a bound, so that a hang fails the test instead of stalling the suite.
+    Catches the unbounded start and the close that waits for the hung worker."""
+    import threading
+
+    from calib.errors import CalibError
+    from testbed.sweep import local_cluster
+
+    monkeypatch.delenv("H4_SWEEP_START_METHOD", raising=False)
+    outcome: dict[str, Any] = {}
+
+    def start() -> None:
+        try:
+            with local_cluster(1, ("tests.hung_start",), dashboard=False, start_timeout=1.0):
+                outcome["started"] = True
+        except CalibError as exc:
+            outcome["refused"] = str(exc)
+
+    t0 = time.monotonic()
+    thread = threading.Thread(target=start, daemon=True)
+    thread.start()
+    thread.join(30.0)
+    waited = time.monotonic() - t0
+    assert not thread.is_alive(), "the cluster's start or close still waits after 30 s"
+    assert outcome.get("refused") == (
+        "h4 sweep (forked workers, preloading tests.hung_start): 0 of 1 local Dask workers "
+        "running after 1 s (a worker hangs at its start); nothing was run"
+    ), outcome
+    assert waited >= 1.0, waited

@@ -10,14 +10,53 @@ returned in fold order, and `progress` is called in fold order as each is ready.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from calib.errors import CalibError
 from calib.robot import chain_batch
 
 LOOPBACK = "127.0.0.1"
+# How long a local cluster's workers may take to start: a spawned worker imports numpy and
+# scipy (and a sweep's the testbed: 30 s at load 15); Dask alone would wait for ever for a
+# worker that hangs at its start.
+WORKER_START_TIMEOUT_S = 300.0
+
+
+@contextlib.contextmanager
+def started_cluster(
+    n_workers: int, what: str, timeout: float = WORKER_START_TIMEOUT_S, **kwargs: Any
+) -> Iterator[Any]:
+    """A distributed.LocalCluster(**kwargs) whose `n_workers` workers are running (their
+    preloads done), closed on leaving; a CalibError in one line, naming `what` the workers
+    are for, when they are not running within `timeout` seconds (the cluster closed, its
+    workers killed)."""
+    from distributed import LocalCluster
+    from distributed.worker_memory import parse_memory_limit
+
+    # started empty and scaled, so that the wait for the workers is Dask's bounded one
+    # (LocalCluster(n_workers=N) waits for them without a bound); each worker gets the
+    # memory limit LocalCluster(n_workers=N) would give it
+    memory = parse_memory_limit("auto", 1, n_workers, logger=logging.getLogger(__name__))
+    before = _children()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "port 8787 is in use": the dashboard takes another
+        cluster = LocalCluster(n_workers=0, memory_limit=memory, **kwargs)
+    with cluster:
+        cluster.scale(n_workers)
+        try:
+            cluster.wait_for_workers(n_workers, timeout)
+        except TimeoutError as exc:
+            running = getattr(exc, "available_workers", "some")
+            _kill_hung_workers(cluster, before)
+            raise CalibError(
+                f"{what}: {running} of {n_workers} local Dask workers running after {timeout:g} s"
+                " (a worker hangs at its start); nothing was run"
+            ) from None
+        yield cluster
 
 
 def _on_the_path(compiled: bool, run: Callable[..., Any], *args: Any) -> Any:
@@ -29,6 +68,32 @@ def _on_the_path(compiled: bool, run: Callable[..., Any], *args: Any) -> Any:
     return run(*args)
 
 
+def _children() -> set[int]:
+    import psutil  # Dask's own dependency
+
+    return {child.pid for child in psutil.Process().children()}
+
+
+def _kill_hung_workers(cluster: Any, before: set[int]) -> None:
+    """SIGKILL this process's children started with the cluster (`before`: the children
+    before it) that are not running workers: Dask's close waits for a starting worker to be
+    running before it stops it (distributed.nanny.WorkerProcess.kill), i.e. for ever for
+    one that hangs, and the nanny of a worker that dies while it starts does not start
+    another. multiprocessing's resource tracker (a spawned cluster's) is left alone."""
+    import os
+    import signal
+
+    import psutil
+
+    info = getattr(cluster, "scheduler_info", None) or {}
+    running = {w.get("pid") for w in info.get("workers", {}).values()}
+    for pid in _children() - before - running:
+        with contextlib.suppress(psutil.Error, ProcessLookupError):
+            if "resource_tracker" in " ".join(psutil.Process(pid).cmdline()):
+                continue
+            os.kill(pid, signal.SIGKILL)
+
+
 def run_folds(
     run: Callable[..., Any],
     calls: Sequence[tuple[Any, ...]],
@@ -37,20 +102,19 @@ def run_folds(
 ) -> list[Any]:
     """[run(*args) for args in calls] on a LocalCluster of `workers` processes, in order;
     progress(result, len(calls)) after each, in order."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "port 8787 is in use": the dashboard takes another
-        cluster = LocalCluster(
-            n_workers=min(workers, len(calls)) or 1,
-            threads_per_worker=1,
-            processes=True,
-            host=LOOPBACK,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-            env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
-        )
-    with cluster, Client(cluster) as client:
+    cluster = started_cluster(
+        min(workers, len(calls)) or 1,
+        f"--workers {workers}",
+        threads_per_worker=1,
+        processes=True,
+        host=LOOPBACK,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env={"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
+    )
+    with cluster as local, Client(local) as client:
         path = chain_batch.compiled()
         futures = [client.submit(_on_the_path, path, run, *args, pure=False) for args in calls]
         results = []
