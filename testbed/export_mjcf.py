@@ -370,18 +370,6 @@ def full_precision_xml(spec: mujoco.MjSpec) -> str:
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
-def twin_probe_in_tracker(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    """(4, 4) pose of site `probe` relative to site `tracker` after mj_kinematics."""
-
-    def pose(name: str) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3] = data.site(name).xmat.reshape(3, 3)
-        T[:3, 3] = data.site(name).xpos
-        return T
-
-    return np.linalg.inv(pose("tracker")) @ pose("probe")
-
-
 # ------------------------------------------------------------------------------------------
 # Compliance as joint stiffness (a loop robot's parallelogram+compliance model)
 
