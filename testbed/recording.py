@@ -84,9 +84,12 @@ class RunRecording(rr.RecordingStream):
     ) -> None:
         import rerun_bindings
 
+        application_id = rr.get_application_id(recording=self)
+        if application_id is None:  # a disabled stream (RERUN=off): nothing to send it to
+            return
         stream = rr.RecordingStream._from_native(
             rerun_bindings.new_blueprint(
-                application_id=self.get_application_id(),
+                application_id=application_id,
                 make_default=False,
                 make_thread_default=False,
                 default_enabled=True,
