@@ -1644,8 +1644,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/sweep.py",
-                '                dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,',
-                '                dashboard_address=":8787" if dashboard else None,',
+                '            dashboard_address=f"{LOOPBACK}:8787" if dashboard else None,',
+                '            dashboard_address=":8787" if dashboard else None,',
             ),
         ),
         ("tests/test_sweep_trust.py::test_a_local_sweep_listens_on_loopback_only",),
@@ -1704,8 +1704,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/sweep.py",
-                "        with cluster:\n            yield cluster\n",
-                "    with cluster:\n        yield cluster\n",
+                "        with cluster as local:\n            yield local\n",
+                "    with cluster as local:\n        yield local\n",
             ),
         ),
         (WORKERS_TEST,),
@@ -1733,6 +1733,77 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (WORKERS_TEST,),
+    ),
+    # --- issue 29's loose ends: a run frees its rerun streams (tests/test_run_threads.py)
+    Mutation(
+        "run-keeps-its-recording-stream",
+        "each experiment run leaves its rerun stream's 2 threads alive (38 in a sweep worker)",
+        (
+            Edit(
+                "testbed/experiments/runner.py",
+                "        release_recordings()  # its threads and its blueprint's",
+                "        pass  # its threads and its blueprint's",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "run-keeps-its-blueprint-stream",
+        "each blueprint an experiment sends leaves a stream of 2 threads alive (rerun's cycle)",
+        (
+            Edit(
+                "testbed/recording.py",
+                "        finally:\n            stream.disconnect()\n",
+                "        finally:\n            pass\n",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "forked-worker-runs-fail-on-release",
+        "every run of a sweep worker forked from a process that had recorded fails: rerun "
+        "cannot flush the streams the worker inherited",
+        (
+            Edit(
+                "testbed/recording.py",
+                '        if "fork" not in str(exc).lower():\n            raise\n',
+                "        raise\n",
+            ),
+        ),
+        ("tests/test_run_threads.py",),
+    ),
+    Mutation(
+        "local-cluster-start-unbounded",
+        "a sweep whose worker hangs at its start waits for ever (the stall of issue 29's tests)",
+        (
+            Edit(
+                "calib/fit/fold_workers.py",
+                "            cluster.wait_for_workers(n_workers, timeout)\n",
+                "            cluster.wait_for_workers(n_workers, None)\n",
+            ),
+        ),
+        (
+            "tests/test_sweep_workers.py::test_workers_that_hang_at_their_start_are_one_line_within_the_bound",
+        ),
+    ),
+    Mutation(
+        "hung-worker-left-to-dask",
+        "the refused cluster never closes: Dask's close waits for the hung worker to be running",
+        (
+            Edit(
+                "calib/fit/fold_workers.py", "            _kill_hung_workers(cluster, before)\n", ""
+            ),
+        ),
+        (
+            "tests/test_sweep_workers.py::test_workers_that_hang_at_their_start_are_one_line_within_the_bound",
+        ),
+    ),
+    Mutation(
+        "evaluate-frame-unchecked",
+        "h4 evaluate --frame flange reads the files first and fails with the library's words "
+        "(data_in_tracker no longer checks the frame a second time)",
+        (Edit("calib/cli/evaluate.py", "    check_frame(args.frame)\n", ""),),
+        ("tests/test_frames.py",),
     ),
     Mutation(
         "full-disk-names-no-file",
