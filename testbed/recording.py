@@ -71,6 +71,70 @@ import rerun as rr
 from calib.fit.gauss_newton import Iteration
 
 
+class RunRecording(rr.RecordingStream):
+    """A run's recording stream, whose blueprints leave no stream of their own behind.
+
+    rerun 0.41's `send_blueprint` logs the blueprint to a new blueprint stream with an
+    in-memory sink, and that sink's storage refers back to the stream: a cycle that
+    release_recordings cannot free (2 threads left per blueprint sent). Here the blueprint
+    stream is disconnected once its blueprint is sent, which breaks the cycle."""
+
+    def send_blueprint(
+        self, blueprint: Any, *, make_active: bool = True, make_default: bool = True
+    ) -> None:
+        import rerun_bindings
+
+        application_id = rr.get_application_id(recording=self)
+        if application_id is None:  # a disabled stream (RERUN=off): nothing to send it to
+            return
+        stream = rr.RecordingStream._from_native(
+            rerun_bindings.new_blueprint(
+                application_id=application_id,
+                make_default=False,
+                make_thread_default=False,
+                default_enabled=True,
+            )
+        )
+        try:
+            stream.set_time("blueprint", sequence=0)
+            blueprint.to_blueprint()._log_to_stream(stream)
+            storage = stream.memory_recording().storage
+            rerun_bindings.send_blueprint(
+                storage, make_active, make_default, recording=self.to_native()
+            )
+        finally:
+            stream.disconnect()
+
+
+def release_recordings() -> None:
+    """Free the recording streams (and their blueprints) that nothing refers to any more.
+
+    rerun's Python bindings keep every stream they made until the process ends (rerun issue
+    2116), each with a batcher thread and a forwarding thread, and only `rr.init` frees the
+    orphaned ones: a table4 run's data stream and the blueprint stream it sent were 4 threads
+    left per run (38 in a sweep worker after 8 tasks). Call it once the run has flushed and
+    disconnected its stream and dropped every reference to it (a blueprint's stream is freed
+    only when sent through RunRecording). rerun's sweep also clears the global recording; one
+    this process had set is set again.
+
+    A process forked from one that had streams (a sweep worker forked from a process that had
+    recorded) holds copies of them without their threads, which rerun cannot flush ("Fork
+    detected during flush"): nothing can be freed there, and the run goes on (its own file is
+    complete: flushed and disconnected before). testbed.sweep.local_cluster releases the
+    parent's streams before it forks its workers, so that they inherit none it could free."""
+    import rerun_bindings
+
+    kept = rr.get_global_data_recording()
+    try:
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    except RuntimeError as exc:
+        if "fork" not in str(exc).lower():
+            raise
+    finally:
+        if kept is not None:
+            rr.set_global_data_recording(kept)
+
+
 def _set_pose_time(rec: rr.RecordingStream, i: int, also_on: Sequence[str]) -> None:
     rec.set_time("pose", sequence=i)
     for t in also_on:
