@@ -73,7 +73,8 @@ def test_commanded_cosines_are_those_of_the_joint_map(h4):
     assert terms.trig is not None
     rows, C, S = terms.trig
     links = {cl.name: cl for cl in structure.all_links()}
-    names = [structure._link_names[i] for i in _turned_rows(structure)]
+    assert np.array_equal(rows, _turned_rows(structure))
+    names = [structure._link_names[i] for i in rows]
     assert any(not links[m].coeffs for m in names)  # the fixed links are among them
     for j, name in enumerate(names):
         cl = links[name]

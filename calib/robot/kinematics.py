@@ -141,8 +141,9 @@ def _commanded_trig(
     transcendental calls per pose here) taken of one pose's angle and repeated, the same
     numbers as of every pose's (issue 29)."""
     cos, sin = np.empty((len(names), n)), np.empty((len(names), n))
-    for rows, first in (([j for j, m in enumerate(names) if m not in fixed], n), 
-                        ([j for j, m in enumerate(names) if m in fixed], 1)):  # fmt: skip
+    varying = [j for j, m in enumerate(names) if m not in fixed]
+    constant = [j for j, m in enumerate(names) if m in fixed]
+    for rows, first in ((varying, n), (constant, 1)):
         if rows:
             th = np.array([commanded[names[j]][:first] for j in rows])
             cos[rows], sin[rows] = np.cos(th), np.sin(th)
