@@ -3,8 +3,8 @@
 (`calib.robot.chain_batch.compiled`) and the structure is a chain with a planar loop or none:
 the tables of that kernel, built once per structure (`plan`), its call (`run`), and the
 evaluation's frames made only when read (`Deferred`; kinematics makes them on the numpy
-code, `calib.robot.chain_batch`: a fit never reads them). kinematics calls this module, never the other
-way round.
+code, `calib.robot.chain_batch`: a fit never reads them). kinematics calls this module, never
+the other way round.
 """
 
 from __future__ import annotations

@@ -46,11 +46,12 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
              Jt: np.ndarray) -> int:  # fmt: skip
     """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
     (2, N) (coupler, lever) into `passive` and, with `want`, the Jacobian into Jt (6 P, N:
-    row 6 j + i is row i of column j, `calib.robot.kernels.combine`'s (P, 6, N) memory) as
-    combine writes it, times the row weights w (6, N; ones: unweighted); 0, or the four-bar's
-    status (`calib.robot.kernels.planar_closure`: 1 a pose folded flat, 2 a loop that cannot
-    close), and then the caller evaluates anew on the component-major kernels, which name
-    the pose.
+    row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory) as
+    _combine writes it, times the row weights w (6, N; ones: unweighted); 0, or the
+    four-bar's status (1 a pose folded flat, 2 a loop that cannot close), and then the
+    caller evaluates anew on the numpy code (`calib.robot.four_bar.solve_closure`), which
+    names the pose. (The component-major kernels this pass's formulas come from were retired
+    from `calib.robot.kernels`, issue 29, branch kernelsplit.)
 
     rows (R, 2): for each row of the chain's angles (`Structure._link_names`: the chain's L
     links, then the upper arm where there is a loop) how its cosine and sine are had: (TURNED,
