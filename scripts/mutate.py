@@ -6302,6 +6302,21 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_targets.py",),
     ),
+    Mutation(
+        "stalled-hint-before-the-search",
+        "a target stalled with its nearest point beyond a joint limit is reported as merely "
+        "stalled: the hint taken of the program's joints, inside the limits",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "            why = _outside_limits(st.model, q[i])\n            if why:\n"
+                "                reasons[i] += ",
+                "            why = _outside_limits(st.model, st.ref[i])\n            if why:\n"
+                "                reasons[i] += ",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
     # --- one matrix's quaternion in Python floats (a twin's build, one body at a time) ------
     Mutation(
         "quat-one-matrix-branch-term",

@@ -7,6 +7,7 @@ written forward model."""
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -310,3 +311,43 @@ def test_joints_outside_the_loop_angle_limits_are_refused(robot):
             assert res.start[i] != "the nominal solution"
     g = res.q[res.ok, 1] - res.q[res.ok, 2]
     assert np.all((g >= glo) & (g <= ghi)), np.degrees(g)
+
+
+def test_a_target_stalled_beyond_a_joint_limit_names_the_joint(robot):
+    """A nominal-program target the calibrated model cannot reach: its nearest point needs q2
+    beyond its lower limit (-150 deg). scipy's least_squares from the same joints (no limits)
+    stalls at the same distance with q2 there; compensate names it "stalled", and says where it
+    stopped, so the user is not left to guess. Catches the hint dropped, or taken of the
+    joints before the search (inside the limits, where the program's own joints are)."""
+    from calib.fit.calibration import Calibration
+    from calib.fit.models import make_model
+    from calib.fit.rigid import pose_residuals
+    from calib.robot.sampling import random_configurations
+    from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
+
+    model = make_model("parallelogram+compliance", robot)
+    rng = np.random.default_rng(0)  # benchmarks/bench_compensate.py's scenario: its target 155
+    x = rng.uniform(-1e-3, 1e-3, len(model.parameters))
+    base_T = transform_from_rt(matrix_from_rotvec([0.1, -0.2, 2.0]), [3.0, 1.5, -0.4])
+    tool_T = transform_from_rt(matrix_from_rotvec([0.0, 0.3, 0.0]), [0.1, 0.0, 0.15])
+    cal = Calibration(model, x, np.zeros((len(x), len(x))), base_T, tool_T, 0, True, (),
+                      5e-5, 1.7e-4, 1.0, 0)  # fmt: skip
+    q = random_configurations(robot, 1000, rng)[155]
+    target = model.evaluate(q[None], np.zeros(len(x)), base_T=base_T, tool_T=tool_T).poses
+
+    def residual(qq: np.ndarray) -> np.ndarray:
+        p = model.evaluate(qq[None], x, base_T=base_T, tool_T=tool_T).poses
+        return pose_residuals(p, target[:, :3, 3], target[:, :3, :3])[0]
+
+    ref = least_squares(residual, q, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert np.linalg.norm(ref.fun[3:]) > 1e-4  # unreachable: 0.34 mm
+    assert math.degrees(ref.x[1]) < -150.5  # q2 beyond its lower limit there
+    res = compensate(cal, target, q[None])
+    assert not res.ok[0]
+    reason = res.reasons[0]
+    mm = re.search(r"not solved: stalled at ([\d.]+) mm", reason)
+    assert mm is not None, reason
+    assert float(mm.group(1)) == pytest.approx(np.linalg.norm(ref.fun[3:]) * 1e3, rel=1e-3)
+    m = re.search(r"where it stopped, outside the joint limits: q2 = (-?[\d.]+) deg", reason)
+    assert m is not None, reason
+    assert float(m.group(1)) == pytest.approx(math.degrees(ref.x[1]), abs=0.01)

@@ -471,6 +471,10 @@ def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
             if why:
                 reasons[i] = why
                 ok[i] = False
+        for i in np.flatnonzero(stalled):  # the nearest the search came needs a joint beyond
+            why = _outside_limits(st.model, q[i])
+            if why:
+                reasons[i] += f"; where it stopped, {why}"
     limited = ok & st.has_rot & (rot_err >= ORIENTATION_TOL)
     return JointSolution(
         q, ok, pos_err, rot_err, st.iterations, tuple(reasons), limited, stalled,
