@@ -165,11 +165,10 @@ def _jacobian_inputs(
     basis rows (the compliance terms' factors, then the gravity regressor's columns), the row
     weights (6, N; ones for the unweighted Jacobian, the same numbers) and the memory Jt (P,
     6, N) it writes in."""
+    from calib.robot.jacobian import basis_rows
+
     table, starts = _columns(structure, plan, tuple(jacobian))
-    rows = [basis[tm.gain][1] for tm in structure.compliance]  # `_jacobian_terms`' rows
-    if grav_Y is not None:
-        rows += list(grav_Y.T)
-    B = np.array(rows) if rows else np.empty((0, n))
+    B = basis_rows(structure, basis, grav_Y, n)
     w = np.ones((6, n)) if row_weights is None else np.ascontiguousarray(row_weights)
     Jt = np.empty((len(jacobian), 6, n)) if out is None else out
     return table, starts, B, w, Jt

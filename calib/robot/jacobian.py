@@ -242,10 +242,7 @@ def _jacobian(
     terms = _jacobian_terms(structure, tuple(jacobian), tuple(closure_d))
     starts = np.searchsorted(terms[:, 0], np.arange(len(jacobian) + 1))
     D = np.stack(list(closure_d.values())) if closure_d else np.empty((0, n, 2))
-    rows = [basis[t.gain][1] for t in structure.compliance]  # `_jacobian_terms`' rows
-    if grav_Y is not None:
-        rows += list(grav_Y.T)
-    B = np.array(rows) if rows else np.empty((0, n))
+    B = basis_rows(structure, basis, grav_Y, n)
     w = np.empty((0, n)) if row_weights is None else np.ascontiguousarray(row_weights)
     # J is written and kept parameter-major, (P, 6, N) in memory, each row a contiguous run of
     # N poses; the (N, 6, P) result is its transposed view (the normal equations read it as
@@ -253,6 +250,20 @@ def _jacobian(
     Jt = np.empty((len(jacobian), 6, n)) if out is None else out
     _combine(cols, chain.base_screws, p, D, B, terms, starts, w, Jt)
     return Jt.transpose(2, 1, 0)
+
+
+def basis_rows(
+    structure: Structure,
+    basis: dict[str, tuple[str, np.ndarray]],
+    grav_Y: np.ndarray | None,
+    n: int,
+) -> np.ndarray:
+    """(B, N) the factors `_jacobian_terms`' rows refer to, in its order: each compliance
+    term's f (by gain), then the gravity regressor's columns (grav_Y (N, C), None: none)."""
+    rows = [basis[t.gain][1] for t in structure.compliance]
+    if grav_Y is not None:
+        rows += list(grav_Y.T)
+    return np.array(rows) if rows else np.empty((0, n))
 
 
 def _combine(
