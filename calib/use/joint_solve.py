@@ -8,7 +8,9 @@ starts (seeds, workspace pool, programs) and calls `solve_joints` from each.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -20,6 +22,8 @@ from calib.fit.rigid import pose_residuals
 from calib.robot.kinematics import Evaluation, evaluate, joint_deflections
 from calib.robot.sampling import gamma_of
 from calib.robot.structure import ChainLink, Structure
+
+_R = TypeVar("_R")
 
 POSITION_TOL = 1e-10  # [m]  Newton stops below this and ORIENTATION_TOL
 ORIENTATION_TOL = 1e-10  # [rad]
@@ -144,14 +148,27 @@ def _evaluate_rows(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """joint_jacobian at the rows that can be evaluated: poses, J, and which rows (N,) bool;
     a row the closure refuses is left out (and the others evaluated)."""
+    got, good = _at_rows_that_close(
+        model, q, lambda qq: joint_jacobian(model, qq, x, base_T, tool_T)
+    )
+    if got is None:
+        return np.empty((0, 4, 4)), np.empty((0, 6, q.shape[1])), good
+    return got[0], got[1], good
+
+
+def _at_rows_that_close(
+    model: Model, q: np.ndarray, run: Callable[[np.ndarray], _R]
+) -> tuple[_R | None, np.ndarray]:
+    """run(q[rows]) on the rows (N,) bool that can be evaluated, and those rows: the loop's
+    margin first, then each row the closure refuses (its error names the pose) left out and
+    the others run again. None where no row is left."""
     good = _loop_ok(model, q) if model.structure.closure is not None else np.ones(len(q), bool)
     while True:
         idx = np.flatnonzero(good)
         if idx.size == 0:
-            return np.empty((0, 4, 4)), np.empty((0, 6, q.shape[1])), good
+            return None, good
         try:
-            poses, J = joint_jacobian(model, q[idx], x, base_T, tool_T)
-            return poses, J, good
+            return run(q[idx]), good
         except SingularConfigurationError as exc:
             if exc.pose is None:  # pragma: no cover - every closure error names its pose
                 raise
@@ -529,17 +546,8 @@ def _evaluate_rows_poses(
     model: Model, q: np.ndarray, x: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
 ) -> tuple[np.ndarray, None, np.ndarray]:
     """Poses at the rows that can be evaluated and which rows (N,) bool (no Jacobian)."""
-    good = _loop_ok(model, q) if model.structure.closure is not None else np.ones(len(q), bool)
-    while True:
-        idx = np.flatnonzero(good)
-        if idx.size == 0:
-            return np.empty((0, 4, 4)), None, good
-        try:
-            return _eval(model, q[idx], x, base_T, tool_T).poses, None, good
-        except SingularConfigurationError as exc:
-            if exc.pose is None:  # pragma: no cover
-                raise
-            good[idx[exc.pose]] = False
+    got, good = _at_rows_that_close(model, q, lambda qq: _eval(model, qq, x, base_T, tool_T).poses)
+    return (np.empty((0, 4, 4)) if got is None else got), None, good
 
 
 def _wrap_into_limits(model: Model, q: np.ndarray) -> np.ndarray:
