@@ -118,7 +118,8 @@ def _maps_numpy(pid: int) -> bool:
 
 def _interrupted(args: list[str], delay: float) -> tuple[int, str]:
     """`h4 ARGS` interrupted `delay` s after it has loaded numpy: past Python's own start-up
-    (which h4 cannot guard), inside h4's (calib.cli imports no numpy, test_no_numpy_before_main)."""
+    (which h4 cannot guard), inside h4's (calib.cli imports no numpy, test_no_numpy_before_main).
+    Fails if h4 had already ended when the signal was sent: that run would test nothing."""
     proc = subprocess.Popen([str(H4), *args], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
                             text=True, start_new_session=True,
                             preexec_fn=as_from_a_terminal)  # fmt: skip
@@ -126,9 +127,25 @@ def _interrupted(args: list[str], delay: float) -> tuple[int, str]:
     while not _maps_numpy(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
     time.sleep(delay)
+    ended_before = proc.poll() is not None
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _, err = proc.communicate(timeout=120)
+    assert not ended_before, (f"h4 {' '.join(args)} ended before the signal at {delay} s", err)
     return proc.returncode, err
+
+
+def _long_check_file(tmp_path: Path, copies: int) -> Path:
+    """rows50.csv repeated `copies` times under new pose ids: an `h4 check` that runs seconds
+    past numpy, so the signal lands inside h4 on a fast machine too (50 rows ran ~0.5 s past
+    numpy, and a CI run finished before the 0.2 s signal)."""
+    header, *rows = (REPO / "tests" / "data" / "chunked" / "rows50.csv").read_text().splitlines()
+    out = [header]
+    for k in range(copies):
+        for i, row in enumerate(rows):
+            out.append(f"{k * len(rows) + i}," + row.split(",", 1)[1])
+    path = tmp_path / "long.csv"
+    path.write_text("\n".join(out) + "\n")
+    return path
 
 
 @pytest.mark.slow
@@ -138,9 +155,9 @@ def test_ctrl_c_while_h4_starts_is_one_line(tmp_path):
     import of numpy on (the plugins' imports and the parser's building follow): exit 130 and
     "h4: interrupted" alone. Catches the parser or the plugins built outside the try, and an
     `import calib.cli` heavy enough to be interrupted before main."""
-    # a real 50-row file: `h4 check` on it runs ~0.7 s past numpy (a missing file, as before
-    # the lazy start-up, is refused before the signal lands)
-    rows = REPO / "tests" / "data" / "chunked" / "rows50.csv"
+    # 20,000 rows: `h4 check` runs ~2.5 s past numpy here (a missing file, as before the lazy
+    # start-up, is refused before the signal lands)
+    rows = _long_check_file(tmp_path, copies=400)
     for delay in (0.0, 0.05, 0.1, 0.2):
         code, err = _interrupted(["check", str(rows)], delay)
         assert "Traceback" not in err, err
