@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import inspect
 import json
 import os
 import resource
@@ -115,6 +116,8 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
     Jwt = model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w).jacobian
     Jwt = Jwt.transpose(2, 1, 0).reshape(p, -1)
     u = np.ones(6 * n)
+    uu = np.ones((6, n))
+    has_times = "times" in inspect.signature(model.evaluate).parameters  # (since branch tgrad)
 
     def cpu(f) -> float:
         f()
@@ -137,6 +140,11 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
         "residuals": cpu(lambda: fit_residuals(ev.poses, P, R)),
         "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
         "gradient product (BLAS)": cpu(lambda: Jwt @ u),
+        **(
+            {"evaluation, J^T u (no Jacobian)": cpu(
+                lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=uu)
+            )} if has_times else {}
+        ),  # fmt: skip
     }
 
 
@@ -164,6 +172,8 @@ def main() -> None:
         stages["gradient product (BLAS)"]
         + (chunks - kept) / chunks * stages["evaluation, weighted Jacobian into memory"]
     )  # fmt: skip
+    if "evaluation, J^T u (no Jacobian)" in stages:  # every chunk's J^T u in one pass
+        per_grad = stages["evaluation, J^T u (no Jacobian)"]
     floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
     floor += grad * per_grad
     result = {

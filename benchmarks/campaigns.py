@@ -82,16 +82,19 @@ def campaign(n: int, seed: int = 0) -> tuple[Model, np.ndarray, np.ndarray, np.n
 
 
 def warm_up() -> None:
-    """A small fit by chunks with no Jacobian kept, then a small whole one: every kernel a
-    large fit calls is loaded (from numba's cache) before a timed fit (a kernel's first call
-    in a process loads it: 5 to 10 ms; a fit by chunks calls some that a whole one does not)."""
+    """A small fit by chunks (with no Jacobian kept, in code that keeps them), then a small
+    whole one: every kernel a large fit calls is loaded (from numba's cache) before a timed
+    fit (a kernel's first call in a process loads it: 5 to 10 ms; a fit by chunks calls some
+    that a whole one does not)."""
     from calib.fit import normal_equations
     from calib.fit.identify import identify
 
-    keep = normal_equations.KEEP_BYTES
-    normal_equations.KEEP_BYTES = 0
+    keep = getattr(normal_equations, "KEEP_BYTES", None)  # (none since branch tgrad)
+    if keep is not None:
+        normal_equations.KEEP_BYTES = 0  # type: ignore[attr-defined]
     try:
         identify(*campaign(200, seed=9), chunk=64, robust=False)
     finally:
-        normal_equations.KEEP_BYTES = keep
+        if keep is not None:
+            normal_equations.KEEP_BYTES = keep  # type: ignore[attr-defined]
     identify(*campaign(200, seed=9), robust=False)

@@ -156,10 +156,12 @@ class Model:
         terms: JointTerms | None = None,
         out: np.ndarray | None = None,
         row_weights: np.ndarray | None = None,
+        times: np.ndarray | None = None,
     ) -> Evaluation:
         """Probe poses (N, 4, 4) and, if asked, the Jacobian (N, 6, P) in parameter order.
         terms: `calib.robot.kinematics.joint_terms` of this q, for many evaluations at the same
-        q; out, row_weights: where the Jacobian is written and the weights of its rows
+        q; out, row_weights: where the Jacobian is written and the weights of its rows; times:
+        (6, N) u, with `jacobian`: J^T u instead of the Jacobian
         (`calib.robot.kinematics.evaluate`)."""
         return evaluate(
             self.structure,
@@ -171,6 +173,7 @@ class Model:
             terms=terms,
             out=out,
             row_weights=row_weights,
+            times=times,
         )
 
 

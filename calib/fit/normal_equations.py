@@ -20,15 +20,11 @@ from calib.fit.models import Model
 from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
-# A linearization keeps its chunks' weighted Jacobians (6 P doubles per pose: 1.7 KiB for 37
-# parameters, 178 MB at 100,000 poses), as many chunks as take at most this many bytes, so that
-# the gradients of other residuals at its point (the geodesic acceleration's, the chord
-# test's) are one product per kept chunk instead of the chunk's Jacobian evaluated anew (issue
-# 29: three of a large fit's five Jacobian passes); the chunks beyond it are evaluated anew, so
-# the fit's memory is bounded by the inputs, this and one chunk. 0: none kept. 40 MiB keeps
-# docs/results.md's bound of 100 MiB for a fit of 100,000 poses (256 MiB would take it to 227
-# MiB for about three passes' saving: docs/performance.md, "The memory target").
-KEEP_BYTES = 40 * 2**20
+# The gradients of other residuals at a linearization's point (the geodesic acceleration's,
+# the chord test's) are J^T u of each chunk from one compiled pass that evaluates the chunk
+# without writing its Jacobian (`Model.evaluate(times=)`; issue 29, branch tgrad): every
+# chunk alike, so that a fit's bits do not depend on memory. The linearizations keep no
+# Jacobians (branch scalefast kept 40 MiB of them for those gradients: docs/performance.md).
 
 
 @dataclass(frozen=True)
@@ -111,21 +107,23 @@ class ChunkedNormals:
     residuals: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
     def _evaluate(
-        self, model: Model, x: np.ndarray, sl: slice, jacobian: bool, out: np.ndarray | None = None
-    ) -> Evaluation:
+        self, model: Model, x: np.ndarray, sl: slice, jacobian: bool,
+        out: np.ndarray | None = None, times: np.ndarray | None = None,
+    ) -> Evaluation:  # fmt: skip
         """The chunk sl's evaluation at x; with out (at least P * 6 n doubles, contiguous) its
         Jacobian weighted by the rows' weights and written there, parameter-major (the
-        evaluation's jacobian is then Jw, whose (P, 6 n) view `_rows` takes)."""
+        evaluation's jacobian is then Jw, whose (P, 6 n) view `_rows` takes); with times
+        (6, n) u J^T u instead (`Evaluation.times`; out the numpy code's memory for J)."""
         q, terms = self._joint_terms(model, sl)
         w, dest = None, None
         if out is not None:
             n, p = sl.stop - sl.start, len(x)
             dest = out.reshape(-1)[: p * 6 * n].reshape(p, 6, n)
-            w = self.row_w[sl].T
+            w = None if times is not None else self.row_w[sl].T
         try:
             return model.evaluate(
                 q, x, base_T=self.base_T, tool_T=self.tool_T, jacobian=jacobian, terms=terms,
-                out=dest, row_weights=w,
+                out=dest, row_weights=w, times=times,
             )  # fmt: skip
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
@@ -171,34 +169,6 @@ class ChunkedNormals:
             J = J[:, :, cols]
         return (J * self.row_w[sl, :, None]).reshape(-1, J.shape[-1])
 
-    @cached_property
-    def _kept(self) -> dict[str, object]:
-        """ "last": the last linearization and its chunks' weighted Jacobians (`KEEP_BYTES`),
-        one slot, so that at most one set is held; "buffer": the memory they are written in,
-        one array for all chunks (numpy asks the kernel for huge pages for it: written into a
-        fresh page at a time, 178 MB were 45,000 page faults), reused by the next one."""
-        return {}
-
-    def _keep_buffer(self, p: int) -> np.ndarray:
-        """(k, P, 6 size) memory for the weighted Jacobians of the first k chunks of a
-        linearization with P columns, k as many as fit in KEEP_BYTES (perhaps 0); the previous
-        linearization's kept ones dropped."""
-        self._kept.pop("last", None)
-        n = self.q.shape[0]
-        chunks = min(-(-n // self.size), KEEP_BYTES // (6 * self.size * p * 8))
-        buf = self._kept.get("buffer")
-        if not isinstance(buf, np.ndarray) or buf.shape != (chunks, p, 6 * self.size):
-            buf = self._kept["buffer"] = np.empty((chunks, p, 6 * self.size))
-        return buf
-
-    def _kept_for(self, lin: Linearization) -> list[np.ndarray]:
-        """The weighted Jacobians (P, 6 n) of the first chunks kept for `lin` (or the
-        linearization it was restricted from), all its columns; none when they were not."""
-        got = self._kept.get("last")
-        if not isinstance(got, tuple) or got[0].x is not lin.x or got[0].model is not lin.model:
-            return []
-        return got[1]
-
     def residual(self, model: Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 6) residuals at x and the weighted ones."""
         r = np.empty((self.q.shape[0], 6))
@@ -213,40 +183,31 @@ class ChunkedNormals:
         r = np.empty((n, 6))
         N = np.zeros((p, p))
         b = np.zeros(p)
-        buf = self._keep_buffer(p)  # the previous linearization's dropped first
-        kept: list[np.ndarray] = []
         work = self._work_buffer(p)
-        for i, sl in enumerate(_spans(n, self.size)):
-            ev = self._evaluate(model, x, sl, True, buf[i] if i < len(buf) else work)
+        for sl in _spans(n, self.size):
+            ev = self._evaluate(model, x, sl, True, work)
             r[sl] = self.residuals(ev.poses, self.positions[sl], self.rotations[sl])
             Jwt = _rows(ev)
-            if i < len(buf):
-                kept.append(Jwt)
             N += Jwt @ Jwt.T
             b += Jwt @ (r[sl] * self.row_w[sl]).T.reshape(-1)
-        lin = Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
-        if kept:
-            self._kept["last"] = (lin, kept)
-        return r, lin
+        return r, Linearization(model, np.array(x, dtype=float), N, b, r * self.row_w)
 
     def gradient(self, lin: Linearization, rw: np.ndarray) -> np.ndarray:
         """Jw^T rw with Jw the Jacobian of `lin` (at its x) and rw weighted residuals from
-        elsewhere (the geodesic acceleration's, the chord test's): from the kept Jacobians
-        (`KEEP_BYTES`), the other chunks' evaluated anew."""
+        elsewhere (the geodesic acceleration's, the chord test's): each chunk's J^T (w rw)
+        from its evaluation at x with `times` (the compiled pass writes no Jacobian; the
+        numpy code writes it in the chunk's work memory, then multiplies), all its columns,
+        then the restriction's."""
         if rw is lin.rw:
             return lin.b
-        b = np.zeros(len(lin.b))
-        kept = self._kept_for(lin)
+        b = np.zeros(len(lin.x))
         work = self._work_buffer(len(lin.x))
-        for i, sl in enumerate(_spans(self.q.shape[0], self.size)):
-            if i < len(kept):
-                Jwt = kept[i]
-            else:
-                Jwt = _rows(self._evaluate(lin.model, lin.x, sl, True, work))
-            if lin.cols is not None:
-                Jwt = Jwt[lin.cols]
-            b += Jwt @ rw[sl].T.reshape(-1)
-        return b
+        for sl in _spans(self.q.shape[0], self.size):
+            u = (rw[sl] * self.row_w[sl]).T
+            times = self._evaluate(lin.model, lin.x, sl, True, work, times=u).times
+            assert times is not None
+            b += times
+        return b if lin.cols is None else b[lin.cols]
 
     def factor(self, lin: Linearization) -> np.ndarray:
         """An upper triangular (P, P) R with R^T R = Jw^T Jw for the Jacobian of `lin`, by QR

@@ -112,14 +112,17 @@ def run(
     grav_Y: np.ndarray | None,
     out: np.ndarray | None,
     row_weights: np.ndarray | None,
-) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None] | None:
-    """The poses (N, 4, 4), passive angles by name and Jacobian (N, 6, P) or None of
-    `calib.robot.kinematics.evaluate` at n poses from its stages' inputs: the driven angles
-    of the links the plan takes the cosines of (`_Plan.needed`), the joint terms, the
-    links' values (`_link_values`); or None where the four-bar finds a pose folded flat or
-    a loop that cannot close (the caller's numpy code then raises the error that names the
-    pose), or where `out` is not contiguous memory."""
+    times: np.ndarray | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None, np.ndarray | None] | None:
+    """The poses (N, 4, 4), passive angles by name, Jacobian (N, 6, P) or None and J^T
+    times (P,) or None of `calib.robot.kinematics.evaluate` at n poses from its stages'
+    inputs: the driven angles of the links the plan takes the cosines of (`_Plan.needed`),
+    the joint terms, the links' values (`_link_values`); with `times` (6, N) J^T times
+    instead of the Jacobian (which is then None); or None where the four-bar finds a pose
+    folded flat or a loop that cannot close (the caller's numpy code then raises the error
+    that names the pose), or where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
+    from calib.robot.jacobian import basis_rows
 
     if out is not None and not out.flags.c_contiguous:
         return None
@@ -136,7 +139,14 @@ def run(
         loop = loop.copy()
         loop[:4] = [a + e.get(key, 0.0) for a, key in zip(plan.nominal_a, plan.loop_keys)]
     base_e = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
-    if jacobian is not None:
+    mode, u, g = kernels_pose.POSES, np.empty((6, 0)), np.empty(0)
+    if jacobian is not None and times is not None:
+        mode, u, g = kernels_pose.TIMES, np.ascontiguousarray(times), np.empty(len(jacobian))
+        table, starts = _columns(structure, plan, tuple(jacobian))
+        B = basis_rows(structure, basis, grav_Y, n)
+        w, Jt = np.empty((0, n)), np.empty((0, 6, n))
+    elif jacobian is not None:
+        mode = kernels_pose.JACOBIAN
         table, starts, B, w, Jt = _jacobian_inputs(
             structure, plan, jacobian, basis, grav_Y, out, row_weights, n
         )  # fmt: skip
@@ -146,14 +156,15 @@ def run(
     poses, passive = np.empty((n, 4, 4)), np.empty((2, n))
     status = kernels_pose.evaluate(
         plan.rows, C, S, rot, A, loop, values, np.ascontiguousarray(base_T), base_e,
-        np.ascontiguousarray(tool_T), table, starts, B, w, jacobian is not None,
-        poses.reshape(n, 16), passive, Jt.reshape(Jt.shape[0] * 6, n),
+        np.ascontiguousarray(tool_T), table, starts, B, w, mode, poses.reshape(n, 16),
+        passive, Jt.reshape(Jt.shape[0] * 6, n), u, g,
     )  # fmt: skip
     if status:
         return None
     cz = structure.closure
     loop_angles = {} if cz is None else {cz.coupler: passive[0], cz.lever: passive[1]}
-    return poses, loop_angles, Jt.transpose(2, 1, 0) if jacobian is not None else None
+    J = Jt.transpose(2, 1, 0) if mode == kernels_pose.JACOBIAN else None
+    return poses, loop_angles, J, g if mode == kernels_pose.TIMES else None
 
 
 def _jacobian_inputs(

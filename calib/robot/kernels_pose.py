@@ -35,6 +35,7 @@ from calib.robot.kernels import _link_matrix, base_frame
 TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # how a row of `evaluate`'s angles is had
 
 
+POSES, JACOBIAN, TIMES = 0, 1, 2  # `evaluate`'s modes: the poses alone, the Jacobian, J^T u
 TILE = 32  # poses at a time: a tile's frames and screws stay in the first caches
 
 
@@ -42,12 +43,14 @@ TILE = 32  # poses at a time: a tile's frames and screws stay in the first cache
 def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A: np.ndarray,
              loop: np.ndarray, values: np.ndarray, base_T: np.ndarray, base_e: np.ndarray,
              tool_T: np.ndarray, terms: np.ndarray, starts: np.ndarray, basis: np.ndarray,
-             w: np.ndarray, want: bool, poses: np.ndarray, passive: np.ndarray,
-             Jt: np.ndarray) -> int:  # fmt: skip
+             w: np.ndarray, mode: int, poses: np.ndarray, passive: np.ndarray,
+             Jt: np.ndarray, u: np.ndarray, g: np.ndarray) -> int:  # fmt: skip
     """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
-    (2, N) (coupler, lever) into `passive` and, with `want`, the Jacobian into Jt (6 P, N:
-    row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory) as
-    _combine writes it, times the row weights w (6, N; ones: unweighted); 0, or the
+    (2, N) (coupler, lever) into `passive` and, with mode JACOBIAN, the Jacobian into Jt (6 P,
+    N: row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory)
+    as _combine writes it, times the row weights w (6, N; ones: unweighted); with mode TIMES,
+    instead of the Jacobian J^T u into g (P,), u (6, N) a vector of its rows (`_times`: the
+    Jacobian is not written; the same terms, summed in another order); 0, or the
     four-bar's status (1 a pose folded flat, 2 a loop that cannot close), and then the
     caller evaluates anew on the numpy code (`calib.robot.four_bar.solve_closure`), which
     names the pose. (The component-major kernels this pass's formulas come from were retired
@@ -68,6 +71,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     arrays are two-dimensional (a row per component, a column per pose of the tile), which
     numba compiles in a fraction of the time of the same code on four-dimensional arrays."""
     R, n = rows.shape[0], poses.shape[0]
+    want = mode != POSES
     L = R - (1 if loop[7] else 0)
     K2 = 12 if loop[7] else 0  # the loop's 6 derivatives, 2 passive angles each
     CT = np.empty((R, 4, 4))
@@ -82,6 +86,10 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     cols = np.empty((6 * (5 * L + 6), TILE))  # the tile's screws (`_screws`), 6 rows each
     fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
     acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
+    # J^T u's work (mode TIMES): each screw's product with u at the tile's poses, and each
+    # column's sums over the poses so far by the pose's place in its tile
+    dots = np.empty((5 * L + 6, TILE))
+    G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, TILE))
     table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
     for e in range(terms.shape[0]):
         table[e, 0] = terms[e, 1]
@@ -106,7 +114,15 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
         if want:
             _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, cols)
             _factors(k0, m, basis, fac)
-            _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
+            if mode == JACOBIAN:
+                _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
+            else:
+                _times(k0, m, cols, fac, table, starts, u, dots, G, v)
+    for j in range(G.shape[0]):
+        total = 0.0
+        for t in range(TILE):
+            total += G[j, t]
+        g[j] = total
     return 0
 
 
@@ -318,3 +334,29 @@ def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
         for r in range(6):
             for t in range(m):
                 Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]
+
+
+@njit(inline="always")
+def _times(k0, m, cols, fac, table, starts, u, dots, G, v):
+    """The tile's share of J^T u into G (P, TILE): each screw's product with u at each pose
+    (dots, its 6 rows against u's), then for each column the sum of its terms (screw product
+    times factors, in the table's order, as `_columns` sums the screws), added to the
+    column's sum at the pose's place in its tile (the sum over the poses is G's rows summed,
+    after the last tile). The Jacobian's 6 P numbers per pose are never written."""
+    for s in range(dots.shape[0]):
+        b = 6 * s
+        for t in range(m):
+            k = k0 + t
+            dots[s, t] = (
+                cols[b, t] * u[0, k] + cols[b + 1, t] * u[1, k] + cols[b + 2, t] * u[2, k]
+                + cols[b + 3, t] * u[3, k] + cols[b + 4, t] * u[4, k] + cols[b + 5, t] * u[5, k]
+            )  # fmt: skip
+    for j in range(starts.shape[0] - 1):
+        for t in range(m):
+            v[t] = 0.0
+        for e in range(starts[j], starts[j + 1]):
+            s, f1, f2 = table[e, 0], table[e, 1], table[e, 2]
+            for t in range(m):
+                v[t] += fac[f1, t] * fac[f2, t] * dots[s, t]
+        for t in range(m):
+            G[j, t] += v[t]

@@ -51,12 +51,14 @@ class Evaluation:
     poses: (N, 4, 4) probe in the measurement frame. frames: name -> (N, 4, 4) link frames
     (including "0", the base, and the upper arm). passive: name -> (N,) passive angles [rad].
     jacobian: (N, 6, P) for the requested parameter names, rows [rotation; position].
+    times: J^T u (P,) where `evaluate` was given u (`times`; the jacobian is then None).
     """
 
     poses: np.ndarray
     frames: Mapping[str, np.ndarray]
     passive: dict[str, np.ndarray]
     jacobian: np.ndarray | None
+    times: np.ndarray | None = None
 
 
 def reframe(
@@ -259,6 +261,7 @@ def evaluate(
     terms: JointTerms | None = None,
     out: np.ndarray | None = None,
     row_weights: np.ndarray | None = None,
+    times: np.ndarray | None = None,
 ) -> Evaluation:
     """Probe poses of `structure` at joint values q (N, n_joints) [rad].
 
@@ -269,16 +272,21 @@ def evaluate(
     many parameter vectors (None: computed here). out: (P, 6, N) memory the Jacobian is
     written in, parameter-major (the result's jacobian is its (N, 6, P) view; None: fresh
     memory); row_weights: (6, N) weights the Jacobian's rows at each pose are multiplied by
-    (the fit's weighted Jacobian, written in one pass; None: unweighted).
+    (the fit's weighted Jacobian, written in one pass; None: unweighted). times: (6, N) u,
+    with `jacobian`: the result has J^T u (`Evaluation.times`, the sum over poses and rows of
+    J times u) of the unweighted J (u carries the weights) and no Jacobian; on the one
+    compiled pass the Jacobian is not written (out unused), elsewhere it is, then multiplied.
 
     The stages: the joints' deflections (`_deflections`), the driven links' angles
     (`_driven_angles`), the loop's passive angles (`_close_loop`), the frames of the chain
     (`_chain_frames`), then, if asked, the Jacobian (`_jacobian`).
     """
+    if times is not None:
+        row_weights = None  # J^T u of the unweighted Jacobian: u carries the weights
     own = getattr(structure, "evaluate_own", None)
     if own is not None:  # a structure that closes its loops itself (calib.robot.double_loop)
         ev = own(q, errors, base_T=base_T, tool_T=tool_T, jacobian=jacobian)
-        return _written(ev, out, row_weights)
+        return _with_times(_written(ev, out, row_weights), times)
     q = np.atleast_2d(np.asarray(q, dtype=float))
     if terms is not None and terms.q is not q:
         raise CalibError("evaluate: terms are joint_terms() of other joints than q")
@@ -294,7 +302,7 @@ def evaluate(
     if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
         ev = _one_pass(
             structure, q, e, deflection, commanded, terms, base_T, tool_T, jacobian, basis,
-            grav_Y, out, row_weights,
+            grav_Y, out, row_weights, times,
         )  # fmt: skip
         if ev is not None:
             return ev
@@ -312,7 +320,17 @@ def evaluate(
         structure, jacobian, angles, chain, poses[:, :3, 3], closure_d, basis, grav_Y,
         out, row_weights,
     )  # fmt: skip
-    return Evaluation(poses, chain.frames, passive, J)
+    return _with_times(Evaluation(poses, chain.frames, passive, J), times)
+
+
+def _with_times(ev: Evaluation, u: np.ndarray | None) -> Evaluation:
+    """ev with J^T u for `times` u (6, N) in place of its Jacobian (the numpy code's: the
+    Jacobian evaluated, then multiplied); ev where u is None."""
+    if u is None or ev.jacobian is None:
+        return ev
+    Jt = ev.jacobian.transpose(2, 1, 0)
+    g = Jt.reshape(Jt.shape[0], -1) @ np.asarray(u, dtype=float).reshape(-1)
+    return replace(ev, jacobian=None, times=g)
 
 
 def _one_pass(
@@ -329,6 +347,7 @@ def _one_pass(
     grav_Y: np.ndarray | None,
     out: np.ndarray | None,
     row_weights: np.ndarray | None,
+    times: np.ndarray | None = None,
 ) -> Evaluation | None:
     """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
     driven angles of the links whose cosines it takes, then its call; the frames made on
@@ -338,18 +357,18 @@ def _one_pass(
     angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
     got = fused.run(
         structure, plan, q.shape[0], angles, e, terms, _link_values(structure, e), base_T,
-        tool_T, jacobian, basis, grav_Y, out, row_weights,
+        tool_T, jacobian, basis, grav_Y, out, row_weights, times,
     )  # fmt: skip
     if got is None:
         return None
-    poses, passive, J = got
+    poses, passive, J, g = got
 
     def frames() -> Mapping[str, np.ndarray]:
         every = {**_driven_angles(structure, q, e, deflection, commanded), **passive}
         trig = _angle_trig(structure, every, e, terms)
         return _chain_frames(structure, every, e, base_T, trig).frames
 
-    return Evaluation(poses, fused.Deferred(structure, frames), passive, J)
+    return Evaluation(poses, fused.Deferred(structure, frames), passive, J, g)
 
 
 def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
