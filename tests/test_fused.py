@@ -124,3 +124,66 @@ def test_a_loop_that_cannot_close_raises_the_numpy_paths_error(monkeypatch):
             model.evaluate(q, x, jacobian=True, base_T=base_T, tool_T=tool_T)
         errors[path] = str(info.value)
     assert errors["compiled"] == errors["numpy"]
+
+
+def _transpose_times(J: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """J^T u of a (N, 6, P) Jacobian and a (6, N) u, summed here."""
+    return np.einsum("irj,ri->j", J, u)
+
+
+@pytest.mark.parametrize("n", [45, 5])
+@pytest.mark.parametrize("use_terms", [True, False])
+@pytest.mark.parametrize(("stem", "name"), CASES)
+def test_the_one_pass_times_u_equals_the_jacobians_transpose(stem, name, use_terms, n, monkeypatch):
+    """evaluate(times=u) on the one pass (J^T u without the Jacobian written) against the
+    numpy path's Jacobian transposed times u, to 1e-13 of the largest, and its poses the
+    numpy path's: catches a wrong sign in a screw's product with u, a row of u paired with
+    another row of the screw, a factor of a term dropped, a pose or a tile's poses left out
+    of the sum (the short one above all) and u read at another pose."""
+    model, q, x, base_T, tool_T, _ = _problem(stem, name, n)
+    u = np.random.default_rng(n).normal(size=(6, n))
+    u[:3, 1] = 0.0  # a pose without orientation
+    modes = []
+    kernel = kernels_pose.evaluate
+
+    def counted(*a):
+        modes.append(a[14])
+        return kernel(*a)
+
+    monkeypatch.setattr(kernels_pose, "evaluate", counted)
+    kw = {"base_T": base_T, "tool_T": tool_T}
+    got = {}
+    for path in ("numpy", "compiled"):
+        monkeypatch.setattr(chain_batch, "compiled", lambda p=path: p == "compiled")
+        kw["terms"] = joint_terms(model.structure, q) if use_terms else None
+        got[path] = model.evaluate(q, x, jacobian=True, times=u, **kw)
+    assert modes == [kernels_pose.TIMES]
+    J = model.evaluate(q, x, jacobian=True, **kw).jacobian  # numpy path (the last set)
+    want = _transpose_times(J, u)
+    what = f"{stem} {name}"
+    for path, ev in got.items():
+        assert ev.jacobian is None
+        assert np.abs(ev.times - want).max() <= 1e-13 * np.abs(want).max(), f"{what}: {path}"
+    _close(got["compiled"].poses, got["numpy"].poses, f"{what}: poses")
+
+
+@pytest.mark.parametrize("which", ["spatial loop", "double loop"])
+def test_times_off_the_one_pass_is_the_jacobians_transpose(which, monkeypatch):
+    """A spatial loop and the palletizer's double loop, which the one pass does not take,
+    give J^T u as their Jacobian transposed times u (bit for bit the product of the Jacobian
+    evaluated alone) on the compiled path too."""
+    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
+    if which == "spatial loop":
+        model = make_model("parallelogram+compliance", load_robot(), closure="spatial")
+    else:
+        model = make_model("parallelogram", load_robot("abb_irb460"))
+    rng = np.random.default_rng(8)
+    q = random_configurations(model.robot, 12, rng)
+    x = rng.uniform(-1e-4, 1e-4, len(model.parameters))
+    u = rng.normal(size=(6, 12))
+    ev = model.evaluate(q, x, jacobian=True, times=u)
+    J = model.evaluate(q, x, jacobian=True).jacobian
+    assert ev.jacobian is None
+    Jt = J.transpose(2, 1, 0)
+    np.testing.assert_array_equal(ev.times, Jt.reshape(Jt.shape[0], -1) @ u.reshape(-1))
+    assert np.abs(ev.times - _transpose_times(J, u)).max() <= 1e-13 * np.abs(ev.times).max()

@@ -1,16 +1,14 @@
-"""The chunked fit's savings at scale (issue 29): a linearization's kept weighted Jacobians
-(calib.fit.normal_equations.KEEP_BYTES) give the gradients the Jacobians evaluated anew give,
-and the commanded angles' cosines and sines turned by the theta errors
+"""The chunked fit's savings at scale (issue 29): the gradients of residuals from elsewhere are
+each chunk's J^T u from one pass that writes no Jacobian (`Model.evaluate(times=)`, branch
+tgrad), equal to the Jacobian's transpose times the weighted residuals, every chunk alike; and
+the commanded angles' cosines and sines turned by the theta errors
 (calib.robot.kinematics.joint_terms) give the evaluation that takes them of the sums."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from calib.fit import normal_equations
 from calib.fit.identify import identify
 from calib.fit.models import make_model
 from calib.fit.normal_equations import ChunkedNormals
@@ -22,10 +20,13 @@ N_POSES = 200
 CHUNK = 32  # 7 chunks, the last one short (8 poses)
 
 
-def _chunks(robot, name: str = "parallelogram+compliance"):
+def _chunks(robot, name: str = "parallelogram+compliance", w_seed: int | None = None):
     model = make_model(name, robot)
     q, _, meas = noisy_campaign(robot, name, n=N_POSES, seed=3, q_seed=4)
     w = np.tile([1 / np.radians(0.01)] * 3 + [1 / 0.05e-3] * 3, (N_POSES, 1))
+    if w_seed is not None:  # the rows' weights varied, some poses without orientation
+        w *= np.random.default_rng(w_seed).uniform(0.5, 2.0, size=w.shape)
+        w[::9, :3] = 0.0
     eye = np.eye(4)
     chunks = ChunkedNormals(
         q, meas[:, :3, 3], meas[:, :3, :3], w, eye, eye, CHUNK, fit_residuals
@@ -33,14 +34,23 @@ def _chunks(robot, name: str = "parallelogram+compliance"):
     return model, chunks
 
 
-def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch):
-    """Jw^T u for residuals u from elsewhere, from the kept Jacobians, equals the one from the
-    Jacobians evaluated anew (KEEP_BYTES 0), of every column and of a restriction, at the
-    last linearization; one made before it, whose kept ones were dropped, is evaluated anew
-    at its own point. Catches a chunk's kept Jacobian used for another chunk (the last, short
-    one above all), a restriction's columns not taken, and a gradient from the kept
-    Jacobians of another point."""
-    model, chunks = _chunks(robot)
+def _jacobians_transpose(chunks: ChunkedNormals, model, x, u: np.ndarray) -> np.ndarray:
+    """Jw^T u from the whole campaign's Jacobian at x on the numpy code, weighted here."""
+    J = model.evaluate(chunks.q, x, jacobian=True).jacobian
+    return np.einsum("irj,ir->j", J * chunks.row_w[:, :, None], u)
+
+
+@pytest.mark.parametrize("path", ["numpy", "compiled"])
+def test_transpose_gradients_equal_the_jacobians_transpose(robot, path, request):
+    """Jw^T u for residuals u from elsewhere, every chunk's from its evaluation with
+    `times`, equals the whole campaign's Jacobian (numpy code, weighted by each row's
+    weight) transposed times u to 1e-13, of every column and of a restriction, at the last
+    linearization's point and at an earlier one's. Catches a chunk left out or its u of
+    another chunk (the last, short one above all), the rows' weights dropped or of another
+    pose, a restriction's columns not taken, and the gradient of another point."""
+    if path == "compiled":
+        request.getfixturevalue("compiled_path")
+    model, chunks = _chunks(robot, w_seed=11)
     p = len(model.parameters)
     rng = np.random.default_rng(0)
     x1, x2 = rng.normal(scale=1e-4, size=p), rng.normal(scale=1e-4, size=p)
@@ -48,49 +58,70 @@ def test_kept_gradients_equal_the_recomputed_ones(robot, monkeypatch):
     _, lin1 = chunks.linearize(model, x1)
     _, lin2 = chunks.linearize(model, x2)
     sel = [0, 3, 7, p - 1]
-    kept = [chunks.gradient(lin2, u), chunks.gradient(lin2.restrict(sel), u)]
-    old = chunks.gradient(lin1, u)
-    monkeypatch.setattr(normal_equations, "KEEP_BYTES", 0)
-    fresh = dataclasses.replace(chunks)  # the same problem, nothing kept yet
-    _, lin2_anew = fresh.linearize(model, x2)
-    assert fresh._kept_for(lin2_anew) == []  # nothing kept under a budget of 0
-    want = [fresh.gradient(lin2_anew, u), fresh.gradient(lin2_anew.restrict(sel), u)]
-    np.testing.assert_allclose(kept[0], want[0], rtol=1e-13, atol=0)
-    np.testing.assert_allclose(kept[1], want[1], rtol=1e-13, atol=0)
-    _, lin1_anew = fresh.linearize(model, x1)
-    np.testing.assert_allclose(old, fresh.gradient(lin1_anew, u), rtol=1e-13, atol=0)
-    assert np.abs(old - kept[0]).max() > 1e-6 * np.abs(old).max()  # the points differ
+    for lin, x in ((lin1, x1), (lin2, x2)):
+        want = _jacobians_transpose(chunks, model, x, u)
+        scale = np.abs(want).max()
+        assert np.abs(chunks.gradient(lin, u) - want).max() <= 1e-13 * scale
+        got = chunks.gradient(lin.restrict(sel), u)
+        assert np.abs(got - want[sel]).max() <= 1e-13 * scale
+    # the linearization's own gradient is its b (Jw^T rw, BLAS): the same to rounding
+    np.testing.assert_allclose(chunks.gradient(lin2, lin2.rw.copy()), lin2.b, rtol=1e-12,
+                               atol=1e-13 * np.abs(lin2.b).max())  # fmt: skip
+    assert np.abs(lin1.b - lin2.b).max() > 1e-6 * np.abs(lin2.b).max()  # the points differ
 
 
-def test_a_fit_with_kept_jacobians_is_the_fit_without(robot, monkeypatch):
-    """The chunked fit with the kept Jacobians takes the same steps to the same solution as
-    with every gradient's Jacobian evaluated anew, and evaluates fewer Jacobians."""
+def test_a_fit_with_transpose_gradients_is_the_fit_with_the_jacobians(robot, monkeypatch):
+    """The chunked fit on the compiled path, its gradients of residuals from elsewhere each
+    chunk's J^T u from one pass, takes the steps of the same fit whose gradients are the
+    Jacobian's transpose times the residuals (branch scalefast's, a BLAS product per chunk)
+    to the same solution within test_fast_path's FIT_RTOL of the largest parameter (the
+    geodesic acceleration's finite difference amplifies the sums' other order), and evaluates
+    Jacobians only in its linearizations: catches a gradient pass that still writes the
+    Jacobian, and one whose J^T u is off by more than rounding."""
     from calib.fit.models import Model
+    from calib.robot import chain_batch
+    from calib.robot.kinematics import Evaluation
 
+    import calib.robot.kernels  # noqa: F401
+
+    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
     name = "parallelogram+compliance"
     model = make_model(name, robot)
     q, _, meas = noisy_campaign(robot, name, n=N_POSES, seed=3, q_seed=4)
     P, R = meas[:, :3, 3], meas[:, :3, :3]
     original = Model.evaluate
-    counts: list[int] = []
+    counts: list[list[int]] = []
 
     def counting(self, q, x, **kw):
-        counts[-1] += bool(kw.get("jacobian"))
-        return original(self, q, x, **kw)
+        ev: Evaluation = original(self, q, x, **kw)
+        counts[-1][0] += ev.jacobian is not None
+        counts[-1][1] += ev.times is not None
+        return ev
+
+    def with_the_jacobians(self, lin, rw):  # branch scalefast's gradient, nothing kept
+        if rw is lin.rw:
+            return lin.b
+        b = np.zeros(len(lin.x))
+        for start in range(0, self.q.shape[0], self.size):
+            sl = slice(start, min(start + self.size, self.q.shape[0]))
+            Jw = self._evaluate(lin.model, lin.x, sl, True, self._work_buffer(len(lin.x)))
+            Jt = Jw.jacobian.transpose(2, 1, 0)
+            b += Jt.reshape(Jt.shape[0], -1) @ rw[sl].T.reshape(-1)
+        return b if lin.cols is None else b[lin.cols]
 
     monkeypatch.setattr(Model, "evaluate", counting)
     fits = []
-    # all kept, the first 3 of 7 chunks kept (the others evaluated anew), none kept
-    for budget in (normal_equations.KEEP_BYTES, 3 * 6 * CHUNK * len(model.parameters) * 8, 0):
-        monkeypatch.setattr(normal_equations, "KEEP_BYTES", budget)
-        counts.append(0)
+    for gradient in (ChunkedNormals.gradient, with_the_jacobians):
+        monkeypatch.setattr(ChunkedNormals, "gradient", gradient)
+        counts.append([0, 0])
         fits.append(identify(model, q, P, R, chunk=CHUNK, robust=False))
-    anew = fits[-1]
-    for fit in fits[:2]:
-        assert fit.iterations == anew.iterations
-        np.testing.assert_array_equal(fit.x, anew.x)
-        assert [h.cost for h in fit.history] == [h.cost for h in anew.history]
-    assert counts[0] < counts[1] < counts[2]
+    got, want = fits
+    assert got.iterations == want.iterations
+    assert np.abs(got.x - want.x).max() <= 1e-9 * np.abs(want.x).max()
+    chunks = -(-N_POSES // CHUNK)
+    assert counts[0][1] > 0 and counts[0][1] % chunks == 0  # whole passes of J^T u
+    assert counts[1][1] == 0
+    assert counts[0][0] + counts[0][1] == counts[1][0]  # each gradient pass: no Jacobian
 
 
 @pytest.mark.parametrize("path", ["numpy", "compiled"])
