@@ -129,7 +129,7 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
             best = min(best, (time.thread_time() - t0) / inner)
         return best / n * 1e6
 
-    return {
+    stages = {
         "evaluation, poses": cpu(lambda: model.evaluate(q, x, terms=terms)),
         "evaluation, with the Jacobian": cpu(
             lambda: model.evaluate(q, x, jacobian=True, terms=terms)
@@ -140,12 +140,12 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
         "residuals": cpu(lambda: fit_residuals(ev.poses, P, R)),
         "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
         "gradient product (BLAS)": cpu(lambda: Jwt @ u),
-        **(
-            {"evaluation, J^T u (no Jacobian)": cpu(
-                lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=uu)
-            )} if has_times else {}
-        ),  # fmt: skip
     }
+    if has_times:  # a gradient's pass: every chunk's J^T u, no Jacobian written
+        stages["evaluation, J^T u (no Jacobian)"] = cpu(
+            lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=uu)
+        )
+    return stages
 
 
 def main() -> None:

@@ -4577,29 +4577,137 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (IO, "-k", "closes_every_loop"),
     ),
+    # --- J^T u without the Jacobian (issue 29, branch tgrad): the one pass's mode TIMES and
+    # the chunked fit's gradients of residuals from elsewhere
     Mutation(
-        "kept-jacobian-of-the-first-chunk",
-        "the chunked fit's kept gradients read the first chunk's Jacobian for every chunk",
+        "times-triple-product-sign",
+        "a large fit's gradients take each turning screw's moment about the probe the wrong way "
+        "round (origin minus probe point)",
         (
             Edit(
-                "calib/fit/normal_equations.py",
-                "                Jwt = kept[i]\n",
-                "                Jwt = kept[0]\n",
+                "calib/robot/kernels_pose.py",
+                "        b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], "
+                "p[2, t] - F[io + 2, t]\n        dots[s, t] = (",
+                "        b0, b1, b2 = F[io, t] - p[0, t], F[io + 1, t] - p[1, t], "
+                "F[io + 2, t] - p[2, t]\n        dots[s, t] = (",
             ),
         ),
-        ("tests/test_scale_fit.py",),
+        ("tests/test_fused.py", "-k", "times"),
     ),
     Mutation(
-        "kept-jacobians-of-another-point",
-        "a gradient at an earlier point taken from the last linearization's kept Jacobians",
+        "times-base-screw-moment-sign",
+        "a large fit's gradients of the base frame's rotations take the moment's cross product "
+        "the wrong way round",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "a0 * (u[0, k] + q1 * B2 - q2 * B1) + a1 * (u[1, k] + q2 * B0 - q0 * B2)",
+                "a0 * (u[0, k] - q1 * B2 + q2 * B1) + a1 * (u[1, k] - q2 * B0 + q0 * B2)",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-term-factor-dropped",
+        "a large fit's gradients leave out each term's second factor (a compliance gain's "
+        "torque, the loop's derivative)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "                v[t] += fac[f1, t] * fac[f2, t] * dots[s, t]\n",
+                "                v[t] += fac[f1, t] * dots[s, t]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-last-pose-of-a-tile-skipped",
+        "a large fit's gradients leave out the last pose of every tile of 32",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        for t in range(m):\n            G[j, t] += v[t]\n",
+                "        for t in range(m - 1):\n            G[j, t] += v[t]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-u-of-another-pose",
+        "a large fit's gradients pair each pose's screws with the next pose's residuals",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    for t in range(m):\n        k = k0 + t\n        a0, a1, a2 = F[ia, t]",
+                "    for t in range(m):\n        k = min(k0 + t + 1, u.shape[1] - 1)\n"
+                "        a0, a1, a2 = F[ia, t]",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "screws-used-mask-misses-the-first-term",
+        "the one pass skips the screw of the table's first term as if no term used it (the "
+        "base's a_0 column from memory never written)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        used[terms[e, 1]] = True\n",
+                "        used[terms[e, 1]] = used[terms[e, 1]] or e > 0\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times or one_pass_equals"),
+    ),
+    Mutation(
+        "times-numpy-rows-paired-wrongly",
+        "J^T u off the one pass (a spatial loop, a palletizer, the numpy path) pairs the "
+        "Jacobian's rows with u read pose-major",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "    g = Jt.reshape(Jt.shape[0], -1) @ np.asarray(u, dtype=float).reshape(-1)\n",
+                "    g = Jt.reshape(Jt.shape[0], -1) @ np.asarray(u, dtype=float).T.reshape(-1)\n",
+            ),
+        ),
+        ("tests/test_fused.py", "tests/test_scale_fit.py", "-k", "times or transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-unweighted",
+        "the chunked fit's gradients of residuals from elsewhere leave out the rows' weights",
         (
             Edit(
                 "calib/fit/normal_equations.py",
-                "got[0].x is not lin.x or got[0].model is not lin.model",
-                "got[0].model is not lin.model",
+                "            u = (rw[sl] * self.row_w[sl]).T\n",
+                "            u = rw[sl].T\n",
             ),
         ),
-        ("tests/test_scale_fit.py",),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-restriction-not-taken",
+        "the chunked fit's gradient of a restricted linearization (parameters dropped as "
+        "unidentifiable) takes the first columns instead of the kept ones",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "        return b if lin.cols is None else b[lin.cols]\n",
+                "        return b if lin.cols is None else b[: len(lin.cols)]\n",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-last-chunk-dropped",
+        "the chunked fit's gradients of residuals from elsewhere leave out the last chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            assert times is not None\n            b += times\n",
+                "            assert times is not None\n"
+                "            b += times if sl.stop < self.q.shape[0] else 0.0\n",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
     ),
     Mutation(
         "turned-cosine-sign",
@@ -5071,8 +5179,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "        return _written(ev, out, row_weights)",
-                "        return ev",
+                "        return _with_times(_written(ev, out, row_weights), times)",
+                "        return _with_times(ev, times)",
             ),
         ),
         ("tests/test_scale_fit.py", "-k", "double_loop"),

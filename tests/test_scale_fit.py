@@ -70,7 +70,9 @@ def test_transpose_gradients_equal_the_jacobians_transpose(robot, path, request)
     assert np.abs(lin1.b - lin2.b).max() > 1e-6 * np.abs(lin2.b).max()  # the points differ
 
 
-def test_a_fit_with_transpose_gradients_is_the_fit_with_the_jacobians(robot, monkeypatch):
+def test_a_fit_with_transpose_gradients_is_the_fit_with_the_jacobians(
+    robot, monkeypatch, compiled_path
+):
     """The chunked fit on the compiled path, its gradients of residuals from elsewhere each
     chunk's J^T u from one pass, takes the steps of the same fit whose gradients are the
     Jacobian's transpose times the residuals (branch scalefast's, a BLAS product per chunk)
@@ -79,12 +81,8 @@ def test_a_fit_with_transpose_gradients_is_the_fit_with_the_jacobians(robot, mon
     Jacobians only in its linearizations: catches a gradient pass that still writes the
     Jacobian, and one whose J^T u is off by more than rounding."""
     from calib.fit.models import Model
-    from calib.robot import chain_batch
     from calib.robot.kinematics import Evaluation
 
-    import calib.robot.kernels  # noqa: F401
-
-    monkeypatch.setattr(chain_batch, "compiled", lambda: True)
     name = "parallelogram+compliance"
     model = make_model(name, robot)
     q, _, meas = noisy_campaign(robot, name, n=N_POSES, seed=3, q_seed=4)
