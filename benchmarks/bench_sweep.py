@@ -8,7 +8,7 @@ all in the same run and interleaved.
                                      [--out benchmarks/results/bench_sweep.json]
 
 Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
-imports Dask's scheduler and the dashboard), calling testbed.sweep.execute with a timeline,
+imports Dask's scheduler, and with `--dashboard` bokeh's server), calling testbed.sweep.execute with a timeline,
 and reports its stages (time.time() stamps from the sweep and from the task's worker: cluster
 up, first task started and imported, last result, cluster closed, outputs written), its CPU
 time (the sweep's process and, once reaped, its workers) and the tasks' own CPU time.
@@ -144,7 +144,7 @@ def main() -> None:
     methods = args.methods.split(",")
     load_before = os.getloadavg()
     started = dt.datetime.now().isoformat(timespec="seconds")
-    variants = [(m, True) for m in methods] + [("fork", False)] * ("fork" in methods)
+    variants = [(m, False) for m in methods] + [("fork", True)] * ("fork" in methods)
     fixed: dict[str, list[dict]] = {variant_name(*v): [] for v in variants}
     for r in range(args.fixed_rounds):
         for m, dashboard in variants:
@@ -160,7 +160,7 @@ def main() -> None:
         for m in methods:
             for w in (1, 2) if r % 2 == 0 else (2, 1):  # a load that drifts favours neither
                 job = {"experiment": args.experiment, "seeds": args.seeds, "options": {},
-                       "workers": w, "method": m, "dashboard": True}  # fmt: skip
+                       "workers": w, "method": m, "dashboard": False}  # fmt: skip
                 doc = run_job(job)
                 speed[m][w].append(doc)
                 print(f"  {args.experiment} --seeds {args.seeds}, {m}, {w} worker(s), round "
@@ -191,7 +191,7 @@ def side_by_side(args) -> dict:
 
 
 def variant_name(method: str, dashboard: bool) -> str:
-    return method + ("" if dashboard else ", --no-dashboard")
+    return method + (", --dashboard" if dashboard else "")
 
 
 def fixed_s(doc: dict) -> float:

@@ -1360,6 +1360,26 @@ MUTATIONS: tuple[Mutation, ...] = (
         SWEEP_TESTS,
     ),
     Mutation(
+        "sweep-dashboard-by-default",
+        "the local cluster serves Dask's dashboard unless --no-dashboard (its 1 s of start-up "
+        "back in every sweep)",
+        (Edit("testbed/sweep.py", "dashboard=args.dashboard", "dashboard=not args.no_dashboard"),),
+        ("tests/test_sweep.py", "-k", "failing_seed"),
+    ),
+    Mutation(
+        "sweep-dashboard-with-scheduler-accepted",
+        "--dashboard with --scheduler is passed on quietly (the remote cluster's own dashboard "
+        "is what the user sees)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                'for flag in ("dashboard", "no_dashboard"):',
+                'for flag in ("no_dashboard",):',
+            ),
+        ),
+        ("tests/test_sweep_workers.py", "-k", "bad_start_method"),
+    ),
+    Mutation(
         "sweep-headline-metrics-are-the-maxima",
         "summary.md's default metrics are the models' maximum errors, not their means",
         (

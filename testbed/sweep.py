@@ -299,7 +299,7 @@ def connect(
     stream: TextIO,
     preload: Sequence[str] = (),
     start_method: str | None = None,
-    dashboard: bool = True,
+    dashboard: bool = False,
 ) -> Iterator[Any]:
     """A dask.distributed Client: of the scheduler at `scheduler` (CalibError when it does
     not answer within `timeout` seconds), else of a new local cluster (local_cluster) whose
@@ -348,12 +348,12 @@ def local_cluster(
     workers: int | None,
     preload: Sequence[str] = (),
     start_method: str | None = None,
-    dashboard: bool = True,
+    dashboard: bool = False,
     start_timeout: float = WORKER_START_TIMEOUT_S,
 ) -> Iterator[Any]:
     """A LocalCluster of `workers` processes (default: one per core) with one thread each,
-    on loopback only, with Dask's dashboard unless not `dashboard` (importing it is about
-    half a second), closed on leaving. The workers are forked from this process
+    on loopback only, with Dask's dashboard if `dashboard` (importing and starting bokeh's
+    server is about 1 s of the sweep's start-up), closed on leaving. The workers are forked from this process
     (start_method "fork", Linux's default: testbed.sweep_worker.start_method) after it has
     imported the modules `preload`, so they start with them (and all this process had
     imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
@@ -407,7 +407,7 @@ def _quiet_shutdown() -> None:
 
 def _dashboard(client: Any, wanted: bool) -> str:
     if not wanted:
-        return "no dashboard (--no-dashboard)"
+        return "no dashboard (--dashboard to have one)"
     try:
         import bokeh  # noqa: F401  (the dashboard is served only with bokeh)
     except ImportError:
@@ -423,7 +423,7 @@ def execute(
     stream: TextIO | None = None,
     timeline: dict[str, Any] | None = None,
     start_method: str | None = None,
-    dashboard: bool = True,
+    dashboard: bool = False,
 ) -> list[dict[str, Any]]:
     """Run the sweep's tasks that are not complete yet and write sweep.json, summary.md and
     recording.rrd; returns the task records (sweep.json's tasks). Bad arguments and a
@@ -609,8 +609,12 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         raise CalibError(f"--workers must be at least 1, got {args.workers}")
     if args.workers is not None and args.scheduler is not None:
         raise CalibError("--workers is for the local cluster; with --scheduler the cluster's run")
-    if args.no_dashboard and args.scheduler is not None:
-        raise CalibError("--no-dashboard is for the local cluster; --scheduler has its own")
+    if args.dashboard and args.no_dashboard:
+        raise CalibError("--dashboard and --no-dashboard: choose one")
+    for flag in ("dashboard", "no_dashboard"):
+        if getattr(args, flag) and args.scheduler is not None:
+            name = "--" + flag.replace("_", "-")
+            raise CalibError(f"{name} is for the local cluster; --scheduler has its own")
     if args.scheduler is not None:
         scheduler_security(args.scheduler)  # a bad address or TLS set-up: before anything
     else:
@@ -638,9 +642,7 @@ def run(args: argparse.Namespace) -> None:
     """`h4 sweep`: CalibError on bad input (nothing started) and when a task failed (after
     all the others ran and the outputs were written)."""
     spec = spec_from_args(args)
-    records = execute(
-        spec, args.scheduler, args.workers, args.timeout, dashboard=not args.no_dashboard
-    )
+    records = execute(spec, args.scheduler, args.workers, args.timeout, dashboard=args.dashboard)
     failed = [r for r in records if r["error"] is not None]
     print(f"wrote {spec.out}/sweep.json, summary.md, recording.rrd ({len(records)} tasks)")
     if failed:

@@ -229,9 +229,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, help="local cluster's worker processes (default: cores)")
     p.add_argument(
+        "--dashboard",
+        action="store_true",
+        help="serve Dask's dashboard for the local cluster, on 127.0.0.1 (needs bokeh; about "
+        "1 s more start-up)",
+    )
+    p.add_argument(
         "--no-dashboard",
         action="store_true",
-        help="no Dask dashboard for the local cluster (starts about half a second sooner)",
+        help="no Dask dashboard (the default since it cost a sweep about 1 s of its start-up)",
     )
     p.add_argument(
         "--timeout",

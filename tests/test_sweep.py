@@ -128,7 +128,7 @@ def test_sweep_over_a_grid_with_a_failing_seed(tmp_path):
              "--option", "fail_seed=2", "--workers", "2", "--out", str(out))  # fmt: skip
     assert res.returncode == 2, res.stderr
     assert "seed 2 at {'scale': 1} failed: RuntimeError: probe failure at seed 2" in res.stderr
-    assert "dashboard" in res.stderr
+    assert "no dashboard (--dashboard to have one)" in res.stderr  # the default
     last = res.stderr.strip().splitlines()[-1]
     assert last.startswith('h4: error: 2 of 8 tasks failed (first: seed 2 at {"scale": 1}')
     doc = json.loads((out / "sweep.json").read_text())
@@ -169,8 +169,8 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
     sweep.json lists all six. Catches a resume that re-runs or forgets complete tasks and one
     that trips over the interrupted task's temporary folder."""
     out = tmp_path / "sweep"
-    # --no-dashboard: the dashboard (bokeh, about 1 s of CPU per sweep) is not what this test
-    # is about; test_sweep_over_a_grid_with_a_failing_seed and test_sweep_trust keep it
+    # --no-dashboard, the default, given so that the flag stays accepted (scripts pass it);
+    # test_sweep_trust's loopback test asks for the dashboard
     args = ["sweep", "sweep-probe", "--seeds", "0-5", "--option", "sleep_s=1.5",
             "--workers", "1", "--no-dashboard", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -117,7 +117,7 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
 
     out = tmp_path / "sweep"
     args = ["sweep", "sweep-probe", "--seeds", "0-1", "--option", "sleep_s=4",
-            "--workers", "1", "--out", str(out)]  # fmt: skip
+            "--workers", "1", "--dashboard", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip

@@ -129,6 +129,8 @@ def test_a_sweep_reports_its_timeline_and_finds_its_module_imported(tmp_path, mo
     [
         ("forkserver", [], "H4_SWEEP_START_METHOD='forkserver': expected fork or spawn"),
         ("", ["--no-dashboard", "--scheduler", "tcp://127.0.0.1:1"], "--no-dashboard is for"),
+        ("", ["--dashboard", "--scheduler", "tcp://127.0.0.1:1"], "--dashboard is for the local"),
+        ("", ["--dashboard", "--no-dashboard"], "--dashboard and --no-dashboard: choose one"),
     ],
 )
 def test_a_bad_start_method_or_dashboard_option_is_one_line(tmp_path, capsys, monkeypatch, env,
