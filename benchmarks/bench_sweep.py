@@ -8,8 +8,8 @@ all in the same run and interleaved.
                                      [--out benchmarks/results/bench_sweep.json]
 
 Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
-imports Dask's scheduler, and with `--dashboard` bokeh's server), calling testbed.sweep.execute with a timeline,
-and reports its stages (time.time() stamps from the sweep and from the task's worker: cluster
+imports Dask's scheduler, and with `--dashboard` bokeh's server), calling
+testbed.sweep.execute with a timeline, and reports its stages (time.time() stamps from the sweep and from the task's worker: cluster
 up, first task started and imported, last result, cluster closed, outputs written), its CPU
 time (the sweep's process and, once reaped, its workers) and the tasks' own CPU time.
 
