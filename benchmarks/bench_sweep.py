@@ -7,10 +7,10 @@ all in the same run and interleaved.
                                      [--side-rounds 3]
                                      [--out benchmarks/results/bench_sweep.json]
 
-Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also
-imports Dask's scheduler, and with `--dashboard` bokeh's server), calling
-testbed.sweep.execute with a timeline, and reports its stages (time.time() stamps from the sweep and from the task's worker: cluster
-up, first task started and imported, last result, cluster closed, outputs written), its CPU
+Each sweep runs in a new process (as `h4 sweep` does: the first sweep of a process also imports
+Dask's scheduler, and with `--dashboard` bokeh's server), calling testbed.sweep.execute with a
+timeline, and reports its stages (time.time() stamps from the sweep and from the task's worker:
+cluster up, first task started and imported, last result, cluster closed, outputs written), its CPU
 time (the sweep's process and, once reaped, its workers) and the tasks' own CPU time.
 
 - **Fixed cost**: a sweep of one task that does nothing (the probe experiment of

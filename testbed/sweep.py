@@ -351,17 +351,16 @@ def local_cluster(
     dashboard: bool = False,
     start_timeout: float = WORKER_START_TIMEOUT_S,
 ) -> Iterator[Any]:
-    """A LocalCluster of `workers` processes (default: one per core) with one thread each,
-    on loopback only, with Dask's dashboard if `dashboard` (importing and starting bokeh's
-    server is about 1 s of the sweep's start-up), closed on leaving. The workers are forked
-    from this process (start_method "fork", Linux's default: testbed.sweep_worker.start_method) after it has
-    imported the modules `preload`, so they start with them (and all this process had
-    imported) instead of importing them again; spawned ("spawn"), Dask's preload imports
-    them in each worker at its start. Either way testbed.sweep_worker.dask_setup runs in
-    each worker before its first task. The start method and WORKER_CONFIG (no profiler)
-    hold for the cluster's lifetime, so a worker the nanny restarts is forked too. Workers
-    not all running within `start_timeout` seconds are a CalibError in one line
-    (calib.fit.fold_workers.started_cluster)."""
+    """A LocalCluster of `workers` processes (default: one per core) with one thread each, on
+    loopback only, with Dask's dashboard if `dashboard` (importing and starting bokeh's server is
+    about 1 s of the sweep's start-up), closed on leaving. The workers are forked from this process
+    (start_method "fork", Linux's default: testbed.sweep_worker.start_method) after it has imported
+    the modules `preload`, so they start with them (and all this process had imported) instead of
+    importing them again; spawned ("spawn"), Dask's preload imports them in each worker at its
+    start. Either way testbed.sweep_worker.dask_setup runs in each worker before its first task. The
+    start method and WORKER_CONFIG (no profiler) hold for the cluster's lifetime, so a worker the
+    nanny restarts is forked too. Workers not all running within `start_timeout` seconds are a
+    CalibError in one line (calib.fit.fold_workers.started_cluster)."""
     import logging
 
     import dask
