@@ -1367,6 +1367,32 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_sweep.py", "-k", "failing_seed"),
     ),
     Mutation(
+        "entry-no-interrupt-guard",
+        "h4's entry point does not install the guard: a Ctrl-C landing in a weakref callback is "
+        "'Exception ignored' and the command goes on",
+        (Edit("calib/entry.py", "        guard_interrupts()\n", ""),),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
+        "entry-guard-eats-every-unraisable",
+        "the guard's hook drops every unraisable exception, not only KeyboardInterrupt",
+        (Edit("calib/entry.py", "        previous(unraisable)\n", "        return\n"),),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
+        "entry-guard-interrupts-inside-the-hook",
+        "the guard raises the interrupt from inside its hook (threading.Timer, whose start waits)",
+        (
+            Edit(
+                "calib/entry.py",
+                "            _thread.start_new_thread(_thread.interrupt_main, ())\n",
+                "            import threading\n\n"
+                "            threading.Timer(0.0, _thread.interrupt_main).start()\n",
+            ),
+        ),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
         "sweep-dashboard-with-scheduler-accepted",
         "--dashboard with --scheduler is passed on quietly (the remote cluster's own dashboard "
         "is what the user sees)",

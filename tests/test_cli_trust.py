@@ -164,6 +164,56 @@ def test_ctrl_c_while_h4_starts_is_one_line(tmp_path):
         assert code == 130 and err.strip() == "h4: interrupted", (delay, code, err)
 
 
+SWALLOWED = """
+import sys, time, weakref
+from calib.entry import guard_interrupts, main
+if sys.argv[1] == "entry":  # h4's entry point installs the guard
+    sys.argv = ["h4", "--version"]
+    try:
+        main()
+    except SystemExit:  # --version's
+        pass
+else:
+    guard_interrupts()
+class Object:
+    pass
+kept = Object()
+def callback(ref):
+    raise KeyboardInterrupt if sys.argv[1] != "other" else ValueError("other")
+ref = weakref.ref(kept, callback)
+try:
+    del kept  # the callback runs here: Python prints its exception and goes on
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 10:
+        pass
+    print("went on")
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+@pytest.mark.parametrize(
+    ("how", "expected"), [("guard", "interrupted"), ("entry", "interrupted"), ("other", "went on")]
+)
+def test_a_ctrl_c_python_swallows_is_raised_again(how, expected):
+    """A Ctrl-C handled while a weakref callback runs (importlib's module locks have one, and
+    the signal of test_ctrl_c_while_h4_starts_is_one_line once landed in it under load) was
+    "Exception ignored" on stderr, and h4 went on to the end. With calib.entry's guard (which
+    h4's entry point installs) it is raised again in the main thread: "interrupted" within
+    the 10 s busy loop, nothing printed. Any other exception of a callback is reported as
+    Python does and the program goes on. Catches the guard not installed by the entry point,
+    an interrupt re-raised inside the hook (swallowed again), and a guard that eats every
+    unraisable exception."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    res = subprocess.run([sys.executable, "-c", SWALLOWED, how], capture_output=True, text=True,
+                         timeout=60, cwd=REPO, env=env)  # fmt: skip
+    assert res.stdout.splitlines()[-1:] == [expected], (res.stdout, res.stderr)
+    if how == "other":
+        assert "Exception ignored in" in res.stderr and "ValueError: other" in res.stderr
+    else:
+        assert "KeyboardInterrupt" not in res.stderr, res.stderr
+
+
 @pytest.mark.parametrize("stage", ["find_campaign", "installed_plugins", "build_parser"])
 def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch, capsys, stage):
     """Issue 24 #12, deterministic: a KeyboardInterrupt while main reads h4.toml, imports the
