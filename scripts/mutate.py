@@ -1360,6 +1360,52 @@ MUTATIONS: tuple[Mutation, ...] = (
         SWEEP_TESTS,
     ),
     Mutation(
+        "sweep-dashboard-by-default",
+        "the local cluster serves Dask's dashboard unless --no-dashboard (its 1 s of start-up "
+        "back in every sweep)",
+        (Edit("testbed/sweep.py", "dashboard=args.dashboard", "dashboard=not args.no_dashboard"),),
+        ("tests/test_sweep.py", "-k", "failing_seed"),
+    ),
+    Mutation(
+        "entry-no-interrupt-guard",
+        "h4's entry point does not install the guard: a Ctrl-C landing in a weakref callback is "
+        "'Exception ignored' and the command goes on",
+        (Edit("calib/entry.py", "        guard_interrupts()\n", ""),),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
+        "entry-guard-eats-every-unraisable",
+        "the guard's hook drops every unraisable exception, not only KeyboardInterrupt",
+        (Edit("calib/entry.py", "        previous(unraisable)\n", "        return\n"),),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
+        "entry-guard-interrupts-inside-the-hook",
+        "the guard raises the interrupt from inside its hook (threading.Timer, whose start waits)",
+        (
+            Edit(
+                "calib/entry.py",
+                "            _thread.start_new_thread(_thread.interrupt_main, ())\n",
+                "            import threading\n\n"
+                "            threading.Timer(0.0, _thread.interrupt_main).start()\n",
+            ),
+        ),
+        ("tests/test_cli_trust.py", "-k", "swallows"),
+    ),
+    Mutation(
+        "sweep-dashboard-with-scheduler-accepted",
+        "--dashboard with --scheduler is passed on quietly (the remote cluster's own dashboard "
+        "is what the user sees)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                'for flag in ("dashboard", "no_dashboard"):',
+                'for flag in ("no_dashboard",):',
+            ),
+        ),
+        ("tests/test_sweep_workers.py", "-k", "bad_start_method"),
+    ),
+    Mutation(
         "sweep-headline-metrics-are-the-maxima",
         "summary.md's default metrics are the models' maximum errors, not their means",
         (
