@@ -1,8 +1,9 @@
 """One compiled pass over the poses for a whole evaluation (issue 29, branch evalfast): the
 joint angles' cosines and sines, the planar four-bar, the chain's frames, the probe pose and,
 when asked, the Jacobian's columns (weighted or not) written parameter-major into the fit's
-memory, TILE poses at a time, the tile's frames, loop derivatives and screws in small arrays
-that stay in the first caches.
+memory, or instead J^T u for a vector u of its rows without the Jacobian written (branch
+tgrad: the chunked fit's gradients of residuals from elsewhere), TILE poses at a time, the
+tile's frames, loop derivatives and screws in small arrays that stay in the first caches.
 
 The component-major kernels of `calib.robot.kernels` (chain, planar_closure, screws, combine)
 each made a pass over the chunk's (..., N) arrays, about 13 MB of intermediates at 2,048
