@@ -4632,10 +4632,22 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "        b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], "
-                "p[2, t] - F[io + 2, t]\n        dots[s, t] = (",
-                "        b0, b1, b2 = F[io, t] - p[0, t], F[io + 1, t] - p[1, t], "
-                "F[io + 2, t] - p[2, t]\n        dots[s, t] = (",
+                "                b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], "
+                "p[2, t] - F[io + 2, t]\n                M[3 * j, t]",
+                "                b0, b1, b2 = F[io, t] - p[0, t], F[io + 1, t] - p[1, t], "
+                "F[io + 2, t] - p[2, t]\n                M[3 * j, t]",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-moment-of-another-frame",
+        "a large fit's gradients take each turning screw's moment about the next frame's origin",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    j = 3 * ((io - 9) // 12)\n",
+                "    j = 3 * min((io - 9) // 12 + 1, (M.shape[0] - 3) // 3)\n",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),
@@ -4684,9 +4696,11 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "    for t in range(m):\n        k = k0 + t\n        a0, a1, a2 = F[ia, t]",
-                "    for t in range(m):\n        k = min(k0 + t + 1, u.shape[1] - 1)\n"
-                "        a0, a1, a2 = F[ia, t]",
+                "            for t in range(m):\n                k = k0 + t\n"
+                "                B0, B1, B2 = u[3, k], u[4, k], u[5, k]\n                b0,",
+                "            for t in range(m):\n"
+                "                k = min(k0 + t + 1, u.shape[1] - 1)\n"
+                "                B0, B1, B2 = u[3, k], u[4, k], u[5, k]\n                b0,",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),

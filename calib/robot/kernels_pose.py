@@ -91,6 +91,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     # J^T u's work (mode TIMES): each screw's product with u at the tile's poses, and each
     # column's sums over the poses so far by the pose's place in its tile
     dots = np.empty((5 * L + 6 if mode == TIMES else 0, TILE))
+    M = np.empty((3 * (L + 1) if mode == TIMES else 0, TILE))  # u_rot + (p - o) x u_pos by frame
     G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, TILE))
     table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
     used = np.zeros(5 * L + 6, dtype=np.bool_)  # the screws a term uses (the others not made)
@@ -116,7 +117,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
             _link(F, 12 * (L + 1), i, trig, CT, m)
         _poses(F, L, tool_T, poses, k0, m)
         if want:
-            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, used, mode, u, cols, dots)
+            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, used, mode, u, M, cols, dots)
             _factors(k0, m, basis, fac)
             if mode == JACOBIAN:
                 _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
@@ -252,7 +253,7 @@ def _poses(F, L, tool_T, poses, k0, m):
 
 
 @njit(inline="always")
-def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, cols, dots):
+def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, M, cols, dots):
     """The tile's screws that a term uses (used[s]) into cols (6 (5 L + 6), TILE), screw s =
     kind L + link the chain's in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`'
     formulas: theta about z through the origin before the link, alpha about the turned x
@@ -262,6 +263,16 @@ def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, cols, dots):
     (`_screw_dot`)."""
     for t in range(m):
         p[0, t], p[1, t], p[2, t] = poses[k0 + t, 3], poses[k0 + t, 7], poses[k0 + t, 11]
+    if mode == TIMES:  # u_rot + (p - origin) x u_pos for each frame's origin (rows 3 j of M)
+        for j in range(L + 1):
+            io = 12 * j + 9
+            for t in range(m):
+                k = k0 + t
+                B0, B1, B2 = u[3, k], u[4, k], u[5, k]
+                b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], p[2, t] - F[io + 2, t]
+                M[3 * j, t] = u[0, k] + b1 * B2 - b2 * B1
+                M[3 * j + 1, t] = u[1, k] + b2 * B0 - b0 * B2
+                M[3 * j + 2, t] = u[2, k] + b0 * B1 - b1 * B0
     for s in range(5 * L):
         if not used[s]:
             continue
@@ -276,7 +287,7 @@ def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, cols, dots):
         else:  # d along z, a along the turned x
             ia, io = (f + 6 if kind == 3 else FR + f), -1
         if mode == TIMES:
-            _screw_dot(F, ia, io, p, u, k0, m, dots, s)
+            _screw_dot(F, ia, io, M, u, k0, m, dots, s)
         else:
             _screw(F, ia, io, p, m, cols, 6 * s)
     for b in range(6):  # `calib.robot.kernels._base_screws`
@@ -327,22 +338,19 @@ def _screw(F, ia, io, p, m, cols, s):
 
 
 @njit(inline="always")
-def _screw_dot(F, ia, io, p, u, k0, m, dots, s):
+def _screw_dot(F, ia, io, M, u, k0, m, dots, s):
     """The product of `_screw`'s [axis; axis x (p - origin)] with u at the tile's poses into
     dots[s]: axis . (u_rot + (p - origin) x u_pos), the scalar triple product taken the other
-    way round (the screw is not written); io < 0: axis . u_pos."""
+    way round, the bracket taken once per frame origin (M's rows 3 j, origin rows io = 12 j +
+    9 of F; the screw is not written); io < 0: axis . u_pos."""
+    j = 3 * ((io - 9) // 12)
     for t in range(m):
-        k = k0 + t
         a0, a1, a2 = F[ia, t], F[ia + 1, t], F[ia + 2, t]
-        B0, B1, B2 = u[3, k], u[4, k], u[5, k]
         if io < 0:
-            dots[s, t] = a0 * B0 + a1 * B1 + a2 * B2
-            continue
-        b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], p[2, t] - F[io + 2, t]
-        dots[s, t] = (
-            a0 * (u[0, k] + b1 * B2 - b2 * B1) + a1 * (u[1, k] + b2 * B0 - b0 * B2)
-            + a2 * (u[2, k] + b0 * B1 - b1 * B0)
-        )  # fmt: skip
+            k = k0 + t
+            dots[s, t] = a0 * u[3, k] + a1 * u[4, k] + a2 * u[5, k]
+        else:
+            dots[s, t] = a0 * M[j, t] + a1 * M[j + 1, t] + a2 * M[j + 2, t]
 
 
 @njit(inline="always")
