@@ -4626,41 +4626,26 @@ MUTATIONS: tuple[Mutation, ...] = (
     # --- J^T u without the Jacobian (issue 29, branch tgrad): the one pass's mode TIMES and
     # the chunked fit's gradients of residuals from elsewhere
     Mutation(
-        "times-triple-product-sign",
-        "a large fit's gradients take each turning screw's moment about the probe the wrong way "
-        "round (origin minus probe point)",
+        "times-moment-sign",
+        "a large fit's gradients take the moments of the screws against the position residuals "
+        "with the wrong sign along x",
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "                b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], "
-                "p[2, t] - F[io + 2, t]\n                M[3 * j, t]",
-                "                b0, b1, b2 = F[io, t] - p[0, t], F[io + 1, t] - p[1, t], "
-                "F[io + 2, t] - p[2, t]\n                M[3 * j, t]",
+                "            + cols[3, t] * u[3, k] + cols[4, t] * u[4, k]",
+                "            - cols[3, t] * u[3, k] + cols[4, t] * u[4, k]",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),
     ),
     Mutation(
-        "times-moment-of-another-frame",
-        "a large fit's gradients take each turning screw's moment about the next frame's origin",
+        "times-rows-paired-wrongly",
+        "a large fit's gradients pair the screws' axes with the position residuals",
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "    j = 3 * ((io - 9) // 12)\n",
-                "    j = 3 * min((io - 9) // 12 + 1, (M.shape[0] - 3) // 3)\n",
-            ),
-        ),
-        ("tests/test_fused.py", "-k", "times"),
-    ),
-    Mutation(
-        "times-base-screw-moment-sign",
-        "a large fit's gradients of the base frame's rotations take the moment's cross product "
-        "the wrong way round",
-        (
-            Edit(
-                "calib/robot/kernels_pose.py",
-                "a0 * (u[0, k] + q1 * B2 - q2 * B1) + a1 * (u[1, k] + q2 * B0 - q0 * B2)",
-                "a0 * (u[0, k] - q1 * B2 + q2 * B1) + a1 * (u[1, k] - q2 * B0 + q0 * B2)",
+                "cols[0, t] * u[0, k] + cols[1, t] * u[1, k] + cols[2, t] * u[2, k]",
+                "cols[0, t] * u[3, k] + cols[1, t] * u[4, k] + cols[2, t] * u[5, k]",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),
@@ -4672,8 +4657,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "                v[t] += fac[f1, t] * fac[f2, t] * dots[s, t]\n",
-                "                v[t] += fac[f1, t] * dots[s, t]\n",
+                "                G[j, t] += fac[f1, t] * fac[f2, t] * dots[s, t]\n",
+                "                G[j, t] += fac[f1, t] * dots[s, t]\n",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),
@@ -4684,8 +4669,20 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "        for t in range(m):\n            G[j, t] += v[t]\n",
-                "        for t in range(m - 1):\n            G[j, t] += v[t]\n",
+                "            for t in range(m):\n                G[j, t] +=",
+                "            for t in range(m - 1):\n                G[j, t] +=",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-pose-slots-of-the-last-tile",
+        "a large fit's gradients sum the tiles' pose slots only as far as the last, short tile's",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        for t in range(TILE):\n            total += G[j, t]\n",
+                "        for t in range(n % TILE or TILE):\n            total += G[j, t]\n",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),
@@ -4696,11 +4693,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "            for t in range(m):\n                k = k0 + t\n"
-                "                B0, B1, B2 = u[3, k], u[4, k], u[5, k]\n                b0,",
-                "            for t in range(m):\n"
-                "                k = min(k0 + t + 1, u.shape[1] - 1)\n"
-                "                B0, B1, B2 = u[3, k], u[4, k], u[5, k]\n                b0,",
+                "        k = k0 + t\n        dots[s, t] = (",
+                "        k = min(k0 + t + 1, u.shape[1] - 1)\n        dots[s, t] = (",
             ),
         ),
         ("tests/test_fused.py", "-k", "times"),

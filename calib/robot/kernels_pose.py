@@ -50,8 +50,8 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     (2, N) (coupler, lever) into `passive` and, with mode JACOBIAN, the Jacobian into Jt (6 P,
     N: row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory)
     as _combine writes it, times the row weights w (6, N; ones: unweighted); with mode TIMES,
-    instead of the Jacobian J^T u into g (P,), u (6, N) a vector of its rows (`_times`: the
-    Jacobian is not written; the same terms, summed in another order); 0, or the
+    instead of the Jacobian J^T u into g (P,), u (6, N) a vector of its rows (`_dot`,
+    `_times`: the Jacobian is not written; the same terms, summed in another order); 0, or the
     four-bar's status (1 a pose folded flat, 2 a loop that cannot close), and then the
     caller evaluates anew on the numpy code (`calib.robot.four_bar.solve_closure`), which
     names the pose. (The component-major kernels this pass's formulas come from were retired
@@ -84,14 +84,13 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     # the tile's frames: row 12 i + 3 column + component of frame i before chain link i,
     # and from row FR = 12 (L + 1) the same of frame i turned by link i's joint
     F = np.empty((12 * (2 * L + 1), TILE))
-    # the tile's screws (`_screws`), 6 rows each (mode JACOBIAN), or their products with u
-    cols = np.empty((6 * (5 * L + 6) if mode == JACOBIAN else 0, TILE))
+    # the tile's screws (`_screws`), 6 rows each (mode TIMES: one at a time, then its product)
+    cols = np.empty((6 * (5 * L + 6) if mode == JACOBIAN else 6, TILE))
     fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
     acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
     # J^T u's work (mode TIMES): each screw's product with u at the tile's poses, and each
     # column's sums over the poses so far by the pose's place in its tile
     dots = np.empty((5 * L + 6 if mode == TIMES else 0, TILE))
-    M = np.empty((3 * (L + 1) if mode == TIMES else 0, TILE))  # u_rot + (p - o) x u_pos by frame
     G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, TILE))
     table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
     used = np.zeros(5 * L + 6, dtype=np.bool_)  # the screws a term uses (the others not made)
@@ -117,12 +116,12 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
             _link(F, 12 * (L + 1), i, trig, CT, m)
         _poses(F, L, tool_T, poses, k0, m)
         if want:
-            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, used, mode, u, M, cols, dots)
+            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, used, mode, u, cols, dots)
             _factors(k0, m, basis, fac)
             if mode == JACOBIAN:
                 _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
             else:
-                _times(k0, m, fac, table, starts, dots, G, v)
+                _times(k0, m, fac, table, starts, dots, G)
     for j in range(G.shape[0]):
         total = 0.0
         for t in range(TILE):
@@ -253,71 +252,54 @@ def _poses(F, L, tool_T, poses, k0, m):
 
 
 @njit(inline="always")
-def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, M, cols, dots):
+def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, cols, dots):
     """The tile's screws that a term uses (used[s]) into cols (6 (5 L + 6), TILE), screw s =
     kind L + link the chain's in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`'
     formulas: theta about z through the origin before the link, alpha about the turned x
     (frames from row FR) and beta about y through the origin after it, d along z, a along the
     turned x), s = 5 L + b the base's b (`combine`'s encoding), at the probe points (copied
-    into p (3, TILE)); with mode TIMES each screw's product with u into dots[s] instead
-    (`_screw_dot`)."""
+    into p (3, TILE)); with mode TIMES each screw into cols' first 6 rows and its product
+    with u into dots[s] (`_dot`)."""
     for t in range(m):
         p[0, t], p[1, t], p[2, t] = poses[k0 + t, 3], poses[k0 + t, 7], poses[k0 + t, 11]
-    if mode == TIMES:  # u_rot + (p - origin) x u_pos for each frame's origin (rows 3 j of M)
-        for j in range(L + 1):
-            io = 12 * j + 9
-            for t in range(m):
-                k = k0 + t
-                B0, B1, B2 = u[3, k], u[4, k], u[5, k]
-                b0, b1, b2 = p[0, t] - F[io, t], p[1, t] - F[io + 1, t], p[2, t] - F[io + 2, t]
-                M[3 * j, t] = u[0, k] + b1 * B2 - b2 * B1
-                M[3 * j + 1, t] = u[1, k] + b2 * B0 - b0 * B2
-                M[3 * j + 2, t] = u[2, k] + b0 * B1 - b1 * B0
-    for s in range(5 * L):
+    for s in range(5 * L + 6):
         if not used[s]:
             continue
-        kind, i = s // L, s % L
-        f, g = 12 * i, 12 * (i + 1)
-        if kind == 0:  # theta: z before the link, through the origin before it
-            ia, io = f + 6, f + 9
-        elif kind == 1:  # alpha: the turned x, through the origin after the link
-            ia, io = FR + f, g + 9
-        elif kind == 2:  # beta: y after the link, through the origin after it
-            ia, io = g + 3, g + 9
-        else:  # d along z, a along the turned x
-            ia, io = (f + 6 if kind == 3 else FR + f), -1
-        if mode == TIMES:
-            _screw_dot(F, ia, io, M, u, k0, m, dots, s)
+        r = 6 * s if mode == JACOBIAN else 0
+        if s >= 5 * L:  # `calib.robot.kernels._base_screws`
+            _base_screw(base, s - 5 * L, p, m, cols, r)
         else:
-            _screw(F, ia, io, p, m, cols, 6 * s)
-    for b in range(6):  # `calib.robot.kernels._base_screws`
-        sb = 5 * L + b
-        if not used[sb]:
-            continue
-        s = 6 * sb
-        a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
-        o0, o1, o2 = base[b, 3], base[b, 4], base[b, 5]
-        turns = base[b, 6] != 0.0
-        for t in range(m):
-            q0, q1, q2 = p[0, t] - o0, p[1, t] - o1, p[2, t] - o2
-            if mode == TIMES:
-                k = k0 + t
-                B0, B1, B2 = u[3, k], u[4, k], u[5, k]
-                if turns:  # axis . (u_rot + (p - origin) x u_pos)
-                    dots[sb, t] = (
-                        a0 * (u[0, k] + q1 * B2 - q2 * B1) + a1 * (u[1, k] + q2 * B0 - q0 * B2)
-                        + a2 * (u[2, k] + q0 * B1 - q1 * B0)
-                    )  # fmt: skip
-                else:
-                    dots[sb, t] = a0 * B0 + a1 * B1 + a2 * B2
-            elif turns:
-                cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
-                cols[s + 3, t] = a1 * q2 - a2 * q1
-                cols[s + 4, t] = a2 * q0 - a0 * q2
-                cols[s + 5, t] = a0 * q1 - a1 * q0
-            else:
-                cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
-                cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
+            kind, i = s // L, s % L
+            f, g = 12 * i, 12 * (i + 1)
+            if kind == 0:  # theta: z before the link, through the origin before it
+                ia, io = f + 6, f + 9
+            elif kind == 1:  # alpha: the turned x, through the origin after the link
+                ia, io = FR + f, g + 9
+            elif kind == 2:  # beta: y after the link, through the origin after it
+                ia, io = g + 3, g + 9
+            else:  # d along z, a along the turned x
+                ia, io = (f + 6 if kind == 3 else FR + f), -1
+            _screw(F, ia, io, p, m, cols, r)
+        if mode == TIMES:
+            _dot(cols, u, k0, m, dots, s)
+
+
+@njit(inline="always")
+def _base_screw(base, b, p, m, cols, s):
+    """cols[s:s + 6] over the tile: the base's screw b (`calib.robot.kernels._base_screws`)."""
+    a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
+    o0, o1, o2 = base[b, 3], base[b, 4], base[b, 5]
+    turns = base[b, 6] != 0.0
+    for t in range(m):
+        q0, q1, q2 = p[0, t] - o0, p[1, t] - o1, p[2, t] - o2
+        if turns:
+            cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
+            cols[s + 3, t] = a1 * q2 - a2 * q1
+            cols[s + 4, t] = a2 * q0 - a0 * q2
+            cols[s + 5, t] = a0 * q1 - a1 * q0
+        else:
+            cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
+            cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
 
 
 @njit(inline="always")
@@ -338,19 +320,14 @@ def _screw(F, ia, io, p, m, cols, s):
 
 
 @njit(inline="always")
-def _screw_dot(F, ia, io, M, u, k0, m, dots, s):
-    """The product of `_screw`'s [axis; axis x (p - origin)] with u at the tile's poses into
-    dots[s]: axis . (u_rot + (p - origin) x u_pos), the scalar triple product taken the other
-    way round, the bracket taken once per frame origin (M's rows 3 j, origin rows io = 12 j +
-    9 of F; the screw is not written); io < 0: axis . u_pos."""
-    j = 3 * ((io - 9) // 12)
+def _dot(cols, u, k0, m, dots, s):
+    """The screw in cols' first 6 rows times u at the tile's poses into dots[s]."""
     for t in range(m):
-        a0, a1, a2 = F[ia, t], F[ia + 1, t], F[ia + 2, t]
-        if io < 0:
-            k = k0 + t
-            dots[s, t] = a0 * u[3, k] + a1 * u[4, k] + a2 * u[5, k]
-        else:
-            dots[s, t] = a0 * M[j, t] + a1 * M[j + 1, t] + a2 * M[j + 2, t]
+        k = k0 + t
+        dots[s, t] = (
+            cols[0, t] * u[0, k] + cols[1, t] * u[1, k] + cols[2, t] * u[2, k]
+            + cols[3, t] * u[3, k] + cols[4, t] * u[4, k] + cols[5, t] * u[5, k]
+        )  # fmt: skip
 
 
 @njit(inline="always")
@@ -388,18 +365,14 @@ def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
 
 
 @njit(inline="always")
-def _times(k0, m, fac, table, starts, dots, G, v):
-    """The tile's share of J^T u into G (P, TILE): for each column the sum of its terms
-    (each screw's product with u, `_screw_dot`, times the term's factors, in the table's
-    order, as `_columns` sums the screws), added to the column's sum at the pose's place in
-    its tile (the sum over the poses is G's rows summed, after the last tile). The
-    Jacobian's 6 P numbers per pose are never written."""
+def _times(k0, m, fac, table, starts, dots, G):
+    """The tile's share of J^T u into G (P, TILE): each column's terms (each screw's product
+    with u, `_dot`, times the term's factors, in the table's order, as `_columns` sums the
+    screws) added to the column's sum at the pose's place in its tile (the sum over the poses
+    is G's rows summed, after the last tile). The Jacobian's 6 P numbers per pose are never
+    written."""
     for j in range(starts.shape[0] - 1):
-        for t in range(m):
-            v[t] = 0.0
         for e in range(starts[j], starts[j + 1]):
             s, f1, f2 = table[e, 0], table[e, 1], table[e, 2]
             for t in range(m):
-                v[t] += fac[f1, t] * fac[f2, t] * dots[s, t]
-        for t in range(m):
-            G[j, t] += v[t]
+                G[j, t] += fac[f1, t] * fac[f2, t] * dots[s, t]
