@@ -61,6 +61,7 @@ IO = "tests/test_palletizer_io.py"
 R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
 R6 = "tests/test_review6.py"  # review 6's tests, run first
+R7 = "tests/test_review7.py"  # review 7's tests, run first
 EQ_TESTS = ("tests/test_testbed_gravity.py", "tests/test_testbed_closure.py")
 ENV_TESTS = ("tests/test_env_robots.py", "tests/test_env.py")
 EXPORT_TESTS = ("tests/test_export.py", "tests/test_export_twins.py")
@@ -6382,6 +6383,503 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_fit_setup.py", "-k", "commanded"),
+    ),
+    # --- review 7: modules no mutation reached (errors, blas, export CLI, testbed CLI,
+    # simulate options, the table4 and palletizer recordings) ----------------------------------
+    Mutation(
+        "r7-error-row-dropped",
+        "a CalibError forgets the row it names: a caller acting on .row finds None",
+        (Edit("calib/errors.py", "        self.row = row\n", "        self.row = None\n"),),
+        (R7, "tests/test_errors.py", "tests/test_review3.py"),
+    ),
+    Mutation(
+        "r7-error-column-dropped",
+        "a CalibError forgets the column it names",
+        (Edit("calib/errors.py", "        self.column = column\n", "        self.column = None\n"),),
+        (R7, "tests/test_errors.py", "tests/test_cli_mistakes.py", "-k", "column or joint"),
+    ),
+    Mutation(
+        "r7-singular-named-loses-path",
+        "a singular configuration renamed by its file's row forgets the file's path",
+        (
+            Edit(
+                "calib/errors.py",
+                "            detail=self.detail,\n            path=self.path,\n",
+                "            detail=self.detail,\n            path=None,\n",
+            ),
+        ),
+        (R7, "tests/test_errors.py"),
+    ),
+    Mutation(
+        "r7-singular-named-loses-detail",
+        "a singular configuration renamed by its row says the row but not what is wrong",
+        (Edit("calib/errors.py", '            f"{label}: {self.detail}",', '            f"{label}",'),),
+        (R7, "tests/test_errors.py"),
+    ),
+    Mutation(
+        "r7-singular-shifted-off-by-one",
+        "a chunk's singular pose named one pose early in the whole batch",
+        (
+            Edit(
+                "calib/errors.py",
+                "at_pose(self.pose + start, self.detail)",
+                "at_pose(self.pose + start - 1, self.detail)",
+            ),
+        ),
+        (R7, "tests/test_errors.py", "tests/test_oracles.py"),
+    ),
+    Mutation(
+        "r7-singular-detail-is-the-message",
+        "a singular configuration's detail repeats 'pose N: ', so its renamed message names the "
+        "pose twice (the batch index beside the file row)",
+        (
+            Edit(
+                "calib/errors.py",
+                "        self.detail = message if detail is None else detail\n",
+                "        self.detail = message\n",
+            ),
+        ),
+        (R7, "tests/test_errors.py"),
+    ),
+    Mutation(
+        "r7-joint-limit-column-without-unit",
+        "a joint-limit error names column q2 instead of the file's q2_deg",
+        (Edit("calib/errors.py", 'column=f"{joint}_deg")', "column=joint)"),),
+        (R7, "tests/test_cli_mistakes.py", "-k", "radians or representative"),
+    ),
+    Mutation(
+        "r7-overlap-path-is-the-input",
+        "an output overlapping an input reports the input as its path",
+        (
+            Edit(
+                "calib/errors.py",
+                "        super().__init__(message, path=output)\n",
+                "        super().__init__(message, path=other)\n",
+            ),
+        ),
+        (R7, "tests/test_cli_mistakes.py", "-k", "plan_outputs or refused"),
+    ),
+    Mutation(
+        "r7-description-error-key-is-table",
+        "a description error's key attribute holds the table's name",
+        (Edit("calib/errors.py", "        self.key = key\n", "        self.key = table\n"),),
+        (R7, "tests/test_review4.py"),
+    ),
+    Mutation(
+        "r7-input-format-detail-lost",
+        "a file-format error's detail (encoding, separator, ...) is None",
+        (Edit("calib/errors.py", "        self.detail = detail\n", "        self.detail = None\n"),),
+        (R7, "tests/test_cli_mistakes.py", "tests/test_dataset_fuzz.py"),
+    ),
+    Mutation(
+        "r7-blas-limit-never-set",
+        "one_blas_thread leaves BLAS multi-threaded (the 3x-30x slow-down it exists for)",
+        (Edit("calib/blas.py", "            lib.set_num_threads(1)\n", "            pass\n"),),
+        (R7,),
+    ),
+    Mutation(
+        "r7-blas-limit-not-restored",
+        "one_blas_thread leaves BLAS at one thread after the block (a user's numpy slowed)",
+        (Edit("calib/blas.py", "                lib.set_num_threads(k)\n", "                pass\n"),),
+        (R7,),
+    ),
+    Mutation(
+        "r7-blas-wrong-api",
+        "one_blas_thread controls the OpenMP libraries instead of the BLAS ones",
+        (Edit("calib/blas.py", 'lib.user_api == "blas"', 'lib.user_api == "openmp"'),),
+        (R7,),
+    ),
+    Mutation(
+        "r7-blas-decorator-no-block",
+        "single_blas_thread calls the function without the one-thread block",
+        (
+            Edit(
+                "calib/blas.py",
+                "        with one_blas_thread():\n            return func(*args, **kwargs)\n",
+                "        return func(*args, **kwargs)\n",
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-export-table-csv-without-suffix",
+        "h4 export --format table writes its CSV to --out as given (FILE, not FILE.csv)",
+        (Edit("calib/cli/export.py", '{"table": out.with_suffix(".csv"),', '{"table": out,'),),
+        (R7, "tests/test_export.py", "-k", "table"),
+    ),
+    Mutation(
+        "r7-export-correction-warning-on-stdout",
+        "the warning that +residual is not exported goes to stdout, among the written files",
+        (
+            Edit(
+                "calib/cli/export.py",
+                'a controller: {args.format} has the model\'s parameters alone",\n'
+                "            file=sys.stderr,",
+                'a controller: {args.format} has the model\'s parameters alone",\n'
+                "            file=sys.stdout,",
+            ),
+        ),
+        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+    ),
+    Mutation(
+        "r7-export-xml-note-before-declaration",
+        "the URDF's 'correction not exported' comment goes before <?xml ...?>: not XML",
+        (
+            Edit(
+                "calib/cli/export.py",
+                '            return head + "\\n" + note + rest\n',
+                "            return note + text\n",
+            ),
+        ),
+        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+    ),
+    Mutation(
+        "r7-export-toml-note-not-comment",
+        "the exported TOML's note is not commented out: the file no longer parses",
+        (Edit("calib/cli/export.py", '"".join(f"# {line}\\n"', '"".join(f"{line}\\n"'),),
+        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+    ),
+    Mutation(
+        "r7-export-md-note-dropped",
+        "the table's Markdown does not say that the residual correction is left out",
+        (
+            Edit(
+                "calib/cli/export.py",
+                '        return text.rstrip() + "\\n\\n" + CORRECTION_NOT_EXPORTED.replace("\\n", " ")'
+                ' + "\\n"\n',
+                "        return text\n",
+            ),
+        ),
+        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+    ),
+    Mutation(
+        "r7-export-robot-check-skipped",
+        "h4 export --robot X exports another robot's PARAMS.json without a word",
+        (Edit("calib/cli/export.py", "    _check_robot(args, cal)\n", ""),),
+        (R7, "tests/test_export.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-export-params-not-an-input",
+        "h4 export --out PARAMS.json overwrites its own input",
+        (Edit("calib/cli/export.py", '{"parameters": args.params, "robot', '{"robot'),),
+        (R7, "tests/test_cli_mistakes.py", "-k", "export"),
+    ),
+    Mutation(
+        "r7-export-writes-without-plan",
+        "h4 export writes its files one by one (a failing second leaves a half-written export)",
+        (
+            Edit(
+                "calib/cli/export.py",
+                "    plan.write(texts)  # all or none\n",
+                "    for role, t in texts.items():\n        Path(plan[role]).write_text(t)\n",
+            ),
+        ),
+        (R7, "tests/test_export.py", "-k", "all_or_none or bad_exports"),
+    ),
+    Mutation(
+        "r7-cli-option-value-not-json",
+        "h4 run --option robots=2 passes the text '2', not the number",
+        (Edit("testbed/cli.py", "            out[key.strip()] = json.loads(text)\n",
+              "            out[key.strip()] = text\n"),),  # fmt: skip
+        (R7, "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-option-without-equals-accepted",
+        "h4 run --option robots (no =VALUE) is taken as robots=''",
+        (Edit("testbed/cli.py", "        if not sep or not key.strip():", "        if not key.strip():"),),
+        (R7, "tests/test_cli.py", "tests/test_cli_mistakes.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-option-key-not-stripped",
+        "h4 run --option ' robots = 2' gives the key ' robots '",
+        (Edit("testbed/cli.py", "            out[key.strip()] = json.loads(text)\n",
+              "            out[key] = json.loads(text)\n"),),  # fmt: skip
+        (R7, "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-quick-ignored",
+        "h4 run --quick runs the full experiment",
+        (Edit("testbed/cli.py", '        options["quick"] = True\n', "        pass\n"),),
+        (R7, "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-run-robot-ignored",
+        "h4 run --robot abb_irb120 runs on the Smart H4",
+        (Edit("testbed/cli.py", '        options["robot"] = args.robot\n', "        pass\n"),),
+        (R7, "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-mjcf-scene-beside-name",
+        "h4 export --format mjcf writes the scene as TWIN.scene.xml, not scene.xml beside it",
+        (Edit("testbed/cli.py", 'out.with_name("scene.xml")', 'out.with_suffix(".scene.xml")'),),
+        (R7, "tests/test_export.py", "-k", "all_or_none or scene"),
+    ),
+    Mutation(
+        "r7-cli-view-ports-swapped",
+        "h4 view --web-viewer serves the page on the gRPC port and the recording on the page's",
+        (
+            Edit(
+                "testbed/cli.py",
+                "web_port=args.web_port, grpc_port=args.grpc_port)",
+                "web_port=args.grpc_port, grpc_port=args.web_port)",
+            ),
+        ),
+        (R7, "tests/test_view.py"),
+    ),
+    Mutation(
+        "r7-cli-list-without-paper-only",
+        "h4 run --list does not say which experiments are the paper's Smart H4 only",
+        (Edit("testbed/cli.py", "\" (the paper's Smart H4 only)\" if exp.paper_only else \"\"",
+              '""'),),  # fmt: skip
+        (R7, "tests/test_first_hour.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-cli-list-without-options",
+        "h4 run --list does not list an experiment's options",
+        (Edit("testbed/cli.py", '            opts = f" [options: {\', \'.join(listed)}]" if listed else ""',
+              '            opts = ""'),),  # fmt: skip
+        (R7, "tests/test_first_hour.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-simulate-validation-fraction-default",
+        "h4 simulate holds out a fifth of the configurations, not the quarter documented",
+        (Edit("testbed/simulate_options.py", "        default=0.25,\n", "        default=0.2,\n"),),
+        (R7, "tests/test_testbed_simulate.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-simulate-poses-default",
+        "h4 simulate measures 100 configurations by default, not the 90 documented",
+        (Edit("testbed/simulate_options.py", "        default=90,\n", "        default=100,\n"),),
+        (R7, "tests/test_testbed_simulate.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-simulate-noise-default",
+        "h4 simulate's default position noise is 0.5 mm (a unit slip), not 0.05 mm",
+        (Edit("testbed/simulate_options.py", '"--noise-mm", type=float, default=0.05,',
+              '"--noise-mm", type=float, default=0.5,'),),  # fmt: skip
+        (R7, "tests/test_testbed_simulate.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-simulate-poses-and-joints-together",
+        "h4 simulate --poses 5 --joints J.csv is accepted (--poses silently ignored)",
+        (
+            Edit(
+                "testbed/simulate_options.py",
+                "    src = parser.add_mutually_exclusive_group()\n",
+                "    src = parser\n",
+            ),
+        ),
+        (R7, "tests/test_testbed_simulate.py", "tests/test_cli.py", "-m", "not slow"),
+    ),
+    Mutation(
+        "r7-simulate-session-mount-unit",
+        "a later session's probe re-mounted by 0.3 mm, not 3 mm (a unit slip)",
+        (Edit("testbed/simulate_options.py", "SESSION_MOUNT_MM = 3.0", "SESSION_MOUNT_MM = 0.3"),),
+        (R7, "tests/test_sessions.py", "-k", "another_set_up"),
+    ),
+    Mutation(
+        "r7-simulate-missing-default",
+        "h4 simulate --targets hides no reflector by default (the 10% documented)",
+        (Edit("testbed/simulate_options.py", "        default=0.1,\n", "        default=0.0,\n"),),
+        (R7, "tests/test_targets.py"),
+    ),
+    Mutation(
+        "r7-table4-measured-in-tracker-frame",
+        "table4's recording draws the measured probes in the tracker's frame, metres from the "
+        "true ones in the base frame",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                "    measured = (base_from_tracker @ camp.measured)[:, :3, 3]\n",
+                "    measured = camp.measured[:, :3, 3]\n",
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-fig8-in-metres",
+        "table4's Fig. 8 plots the per-pose error in metres under its [mm] title",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                'f"pose_error_mm/{ent}", err * 1e3,',
+                'f"pose_error_mm/{ent}", err,',
+            ),
+        ),
+        ("tests/test_recording.py", "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "r7-table4-fig8-against-truth",
+        "table4's Fig. 8, titled 'against the measurements', plots the error against the truth",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                "            camp.measured[:, :3, 3] - r.calibration.predict(camp.q)[:, :3, 3], "
+                "axis=1",
+                "            camp.true[:, :3, 3] - r.calibration.predict(camp.q)[:, :3, 3], axis=1",
+            ),
+        ),
+        ("tests/test_recording.py", "tests/test_experiments.py"),
+    ),
+    Mutation(
+        "r7-table4-arrows-reversed",
+        "table4's error arrows point from the prediction back to the truth",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                'rec, f"error_vectors/{ent}", true, preds[name] - true, color, scale=scale',
+                'rec, f"error_vectors/{ent}", true, true - preds[name], color, scale=scale',
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-beam-one-pose-late",
+        "table4's tracker beam at pose i goes to pose i+1's probe",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                '        rec.set_time("pose", sequence=i)\n        rec.log(path, rr.LineStrips3D',
+                '        rec.set_time("pose", sequence=i + 1)\n        rec.log(path, rr.LineStrips3D',
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-measured-true-colours-swapped",
+        "table4's measured probes drawn in the true probes' colour (legend says otherwise)",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                '    log_points(rec, "probe/measured", measured, MEASURED_COLOR, 0.012)\n'
+                '    log_points(rec, "probe/true", true, TRUE_COLOR, 0.006)\n',
+                '    log_points(rec, "probe/measured", measured, TRUE_COLOR, 0.012)\n'
+                '    log_points(rec, "probe/true", true, MEASURED_COLOR, 0.006)\n',
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-distribution-of-calibration-rows",
+        "table4's error distribution, titled held-out, is of the calibration poses",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                "    tv = camp.true[camp.val][:, :3, 3]\n",
+                "    tv = camp.true[camp.cal][:, :3, 3]\n",
+            ),
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                "r.calibration.predict(camp.q[camp.val])",
+                "r.calibration.predict(camp.q[camp.cal])",
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-fig8-caption-off-by-one",
+        "table4's Fig. 8 caption numbers the validation poses from n_cal + 1",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                'f"(calibration 0-{n_cal - 1}, validation {n_cal}-{n_poses - 1}; "',
+                'f"(calibration 0-{n_cal}, validation {n_cal + 1}-{n_poses}; "',
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-convergence-titles-swapped",
+        "table4's Gauss-Newton charts titled each other's series (cost shown as mm)",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                '                ("log10_mean_position_mm", "log10 mean position residual [mm]"),\n'
+                '                ("log10_cost", "log10 cost"),\n',
+                '                ("log10_mean_position_mm", "log10 cost"),\n'
+                '                ("log10_cost", "log10 mean position residual [mm]"),\n',
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-table4-legend-scale-cm",
+        "table4's legend says 1 mm of error is scale cm on screen (a factor 10 wrong)",
+        (
+            Edit(
+                "testbed/experiments/table4_recording.py",
+                "1 mm of error is {scale * 0.1:g} cm on screen",
+                "1 mm of error is {scale:g} cm on screen",
+            ),
+        ),
+        ("tests/test_recording.py",),
+    ),
+    Mutation(
+        "r7-palletizer-plane-turned-the-wrong-way",
+        "the palletizer's recording turns the arm by +heading: its plane is not the x-z plane",
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                "back[:, 1, 1] = c, sn, -sn, c",
+                "back[:, 1, 1] = c, -sn, sn, c",
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-palletizer-loop-not-closed",
+        "the palletizer's loop polygons stop at the upper arm's start: not closed",
+        (Edit("testbed/experiments/palletizer_recording.py", "start_u,\n                             start_c], axis=1)",
+              "start_u], axis=1)"),),  # fmt: skip
+        (R7,),
+    ),
+    Mutation(
+        "r7-palletizer-bars-with-nominal",
+        "the palletizer's held-out bars include the nominal, which the text beside them omits",
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                '    models = [n for n in res if n != "nominal"]\n',
+                "    models = list(res)\n",
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-palletizer-bars-noisy",
+        "the palletizer's bars, titled noise-free, are the noisy held-out errors",
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                'held = [float(res[n]["validation_true"]["position_mm"]["mean"])',
+                'held = [float(res[n]["validation"]["position_mm"]["mean"])',
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-palletizer-loop-colours-swapped",
+        "the palletizer's legend calls the first loop blue while it is drawn green",
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                "LOOP_RGB = ((40, 110, 230), (40, 170, 90),",
+                "LOOP_RGB = ((40, 170, 90), (40, 110, 230),",
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-palletizer-flange-is-the-wrist",
+        "the palletizer's flange positions are those of the link before the flange",
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                "    flange = ev.frames[s.chain[-1].name][:, :3, 3]\n",
+                "    flange = ev.frames[s.chain[-2].name][:, :3, 3]\n",
+            ),
+        ),
+        (R7,),
     ),
 )
 
