@@ -54,14 +54,17 @@ class SingularConfigurationError(CalibError):
         """The error of configuration `pose` of a batch: "pose N: detail"."""
         return cls(f"pose {pose}: {detail}", pose=pose, detail=detail)
 
-    def named(self, label: str) -> SingularConfigurationError:
-        """The same error with its pose called `label` (e.g. "DATA.csv: row 5 (pose_id 3)")."""
+    def named(
+        self, label: str, *, path: str | None = None, row: int | None = None
+    ) -> SingularConfigurationError:
+        """The same error with its pose called `label` (e.g. "DATA.csv: row 5 (pose_id 3)"),
+        and the file and its line that label names as `path` and `row` where given."""
         return SingularConfigurationError(
             f"{label}: {self.detail}",
             pose=self.pose,
             detail=self.detail,
-            path=self.path,
-            row=self.row,
+            path=self.path if path is None else path,
+            row=self.row if row is None else row,
             column=self.column,
         )
 

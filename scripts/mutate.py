@@ -62,6 +62,11 @@ R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
 R6 = "tests/test_review6.py"  # review 6's tests, run first
 R7 = "tests/test_review7.py"  # review 7's tests, run first
+RESIDUAL_EXPORT = (  # review 7: the exports of a +residual calibration say what they leave out
+    "tests/test_residual.py::test_a_corrected_urdf_says_so_and_stays_xml",
+    "tests/test_residual.py::test_a_corrected_toml_export_keeps_the_note_in_comments",
+    "tests/test_residual.py::test_exports_say_the_correction_is_not_in_them",
+)
 EQ_TESTS = ("tests/test_testbed_gravity.py", "tests/test_testbed_closure.py")
 ENV_TESTS = ("tests/test_env_robots.py", "tests/test_env.py")
 EXPORT_TESTS = ("tests/test_export.py", "tests/test_export_twins.py")
@@ -6395,7 +6400,11 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-error-column-dropped",
         "a CalibError forgets the column it names",
-        (Edit("calib/errors.py", "        self.column = column\n", "        self.column = None\n"),),
+        (
+            Edit(
+                "calib/errors.py", "        self.column = column\n", "        self.column = None\n"
+            ),
+        ),
         (R7, "tests/test_errors.py", "tests/test_cli_mistakes.py", "-k", "column or joint"),
     ),
     Mutation(
@@ -6404,8 +6413,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/errors.py",
-                "            detail=self.detail,\n            path=self.path,\n",
-                "            detail=self.detail,\n            path=None,\n",
+                "            path=self.path if path is None else path,\n",
+                "            path=path,\n",
             ),
         ),
         (R7, "tests/test_errors.py"),
@@ -6413,7 +6422,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-singular-named-loses-detail",
         "a singular configuration renamed by its row says the row but not what is wrong",
-        (Edit("calib/errors.py", '            f"{label}: {self.detail}",', '            f"{label}",'),),
+        (
+            Edit(
+                "calib/errors.py",
+                '            f"{label}: {self.detail}",',
+                '            f"{label}",',
+            ),
+        ),
         (R7, "tests/test_errors.py"),
     ),
     Mutation(
@@ -6468,8 +6483,36 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-input-format-detail-lost",
         "a file-format error's detail (encoding, separator, ...) is None",
-        (Edit("calib/errors.py", "        self.detail = detail\n", "        self.detail = None\n"),),
+        (
+            Edit(
+                "calib/errors.py", "        self.detail = detail\n", "        self.detail = None\n"
+            ),
+        ),
         (R7, "tests/test_cli_mistakes.py", "tests/test_dataset_fuzz.py"),
+    ),
+    Mutation(
+        "r7-folded-row-without-its-line",
+        "a folded parallelogram's refusal names the file's row in its text but carries no row",
+        (
+            Edit(
+                "calib/fit/plausibility.py",
+                "            row=None if lines is None else int(lines[i]),\n",
+                "            row=None,\n",
+            ),
+        ),
+        (R7,),
+    ),
+    Mutation(
+        "r7-evaluate-singular-without-path",
+        "h4 evaluate's singular row names its file in the text only, not as the error's path",
+        (
+            Edit(
+                "calib/cli/evaluate.py",
+                'f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=line',
+                'f"{data.path}: {data.row_label(exc.pose)}"',
+            ),
+        ),
+        (R7,),
     ),
     Mutation(
         "r7-blas-limit-never-set",
@@ -6480,7 +6523,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-blas-limit-not-restored",
         "one_blas_thread leaves BLAS at one thread after the block (a user's numpy slowed)",
-        (Edit("calib/blas.py", "                lib.set_num_threads(k)\n", "                pass\n"),),
+        (
+            Edit(
+                "calib/blas.py",
+                "                lib.set_num_threads(k)\n",
+                "                pass\n",
+            ),
+        ),
         (R7,),
     ),
     Mutation(
@@ -6513,13 +6562,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/cli/export.py",
-                'a controller: {args.format} has the model\'s parameters alone",\n'
+                "a controller: {args.format} has the model's parameters alone\",\n"
                 "            file=sys.stderr,",
-                'a controller: {args.format} has the model\'s parameters alone",\n'
+                "a controller: {args.format} has the model's parameters alone\",\n"
                 "            file=sys.stdout,",
             ),
         ),
-        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+        (*RESIDUAL_EXPORT, "tests/test_export.py"),
     ),
     Mutation(
         "r7-export-xml-note-before-declaration",
@@ -6531,13 +6580,13 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "            return note + text\n",
             ),
         ),
-        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+        (*RESIDUAL_EXPORT, "tests/test_export.py"),
     ),
     Mutation(
         "r7-export-toml-note-not-comment",
         "the exported TOML's note is not commented out: the file no longer parses",
         (Edit("calib/cli/export.py", '"".join(f"# {line}\\n"', '"".join(f"{line}\\n"'),),
-        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+        (*RESIDUAL_EXPORT, "tests/test_export.py"),
     ),
     Mutation(
         "r7-export-md-note-dropped",
@@ -6545,12 +6594,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/cli/export.py",
-                '        return text.rstrip() + "\\n\\n" + CORRECTION_NOT_EXPORTED.replace("\\n", " ")'
+                '        return text.rstrip() + "\\n\\n" '
+                '+ CORRECTION_NOT_EXPORTED.replace("\\n", " ")'
                 ' + "\\n"\n',
                 "        return text\n",
             ),
         ),
-        (R7, "tests/test_export.py", "tests/test_review5.py", "tests/test_review6.py"),
+        (*RESIDUAL_EXPORT, "tests/test_export.py"),
     ),
     Mutation(
         "r7-export-robot-check-skipped",
@@ -6579,21 +6629,37 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-cli-option-value-not-json",
         "h4 run --option robots=2 passes the text '2', not the number",
-        (Edit("testbed/cli.py", "            out[key.strip()] = json.loads(text)\n",
-              "            out[key.strip()] = text\n"),),  # fmt: skip
+        (
+            Edit(
+                "testbed/cli.py",
+                "            out[key.strip()] = json.loads(text)\n",
+                "            out[key.strip()] = text\n",
+            ),
+        ),
         (R7, "tests/test_cli.py", "-m", "not slow"),
     ),
     Mutation(
         "r7-cli-option-without-equals-accepted",
         "h4 run --option robots (no =VALUE) is taken as robots=''",
-        (Edit("testbed/cli.py", "        if not sep or not key.strip():", "        if not key.strip():"),),
+        (
+            Edit(
+                "testbed/cli.py",
+                "        if not sep or not key.strip():",
+                "        if not key.strip():",
+            ),
+        ),
         (R7, "tests/test_cli.py", "tests/test_cli_mistakes.py", "-m", "not slow"),
     ),
     Mutation(
         "r7-cli-option-key-not-stripped",
         "h4 run --option ' robots = 2' gives the key ' robots '",
-        (Edit("testbed/cli.py", "            out[key.strip()] = json.loads(text)\n",
-              "            out[key] = json.loads(text)\n"),),  # fmt: skip
+        (
+            Edit(
+                "testbed/cli.py",
+                "            out[key.strip()] = json.loads(text)\n",
+                "            out[key] = json.loads(text)\n",
+            ),
+        ),
         (R7, "tests/test_cli.py", "-m", "not slow"),
     ),
     Mutation(
@@ -6629,15 +6695,23 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-cli-list-without-paper-only",
         "h4 run --list does not say which experiments are the paper's Smart H4 only",
-        (Edit("testbed/cli.py", "\" (the paper's Smart H4 only)\" if exp.paper_only else \"\"",
-              '""'),),  # fmt: skip
+        (
+            Edit(
+                "testbed/cli.py", '" (the paper\'s Smart H4 only)" if exp.paper_only else ""', '""'
+            ),
+        ),
         (R7, "tests/test_first_hour.py", "tests/test_cli.py", "-m", "not slow"),
     ),
     Mutation(
         "r7-cli-list-without-options",
         "h4 run --list does not list an experiment's options",
-        (Edit("testbed/cli.py", '            opts = f" [options: {\', \'.join(listed)}]" if listed else ""',
-              '            opts = ""'),),  # fmt: skip
+        (
+            Edit(
+                "testbed/cli.py",
+                '            opts = f" [options: {\', \'.join(listed)}]" if listed else ""',
+                '            opts = ""',
+            ),
+        ),
         (R7, "tests/test_first_hour.py", "tests/test_cli.py", "-m", "not slow"),
     ),
     Mutation(
@@ -6655,8 +6729,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-simulate-noise-default",
         "h4 simulate's default position noise is 0.5 mm (a unit slip), not 0.05 mm",
-        (Edit("testbed/simulate_options.py", '"--noise-mm", type=float, default=0.05,',
-              '"--noise-mm", type=float, default=0.5,'),),  # fmt: skip
+        (
+            Edit(
+                "testbed/simulate_options.py",
+                '"--noise-mm", type=float, default=0.05,',
+                '"--noise-mm", type=float, default=0.5,',
+            ),
+        ),
         (R7, "tests/test_testbed_simulate.py", "tests/test_cli.py", "-m", "not slow"),
     ),
     Mutation(
@@ -6740,7 +6819,8 @@ MUTATIONS: tuple[Mutation, ...] = (
             Edit(
                 "testbed/experiments/table4_recording.py",
                 '        rec.set_time("pose", sequence=i)\n        rec.log(path, rr.LineStrips3D',
-                '        rec.set_time("pose", sequence=i + 1)\n        rec.log(path, rr.LineStrips3D',
+                '        rec.set_time("pose", sequence=i + 1)\n'
+                "        rec.log(path, rr.LineStrips3D",
             ),
         ),
         ("tests/test_recording.py",),
@@ -6829,8 +6909,13 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation(
         "r7-palletizer-loop-not-closed",
         "the palletizer's loop polygons stop at the upper arm's start: not closed",
-        (Edit("testbed/experiments/palletizer_recording.py", "start_u,\n                             start_c], axis=1)",
-              "start_u], axis=1)"),),  # fmt: skip
+        (
+            Edit(
+                "testbed/experiments/palletizer_recording.py",
+                "start_u,\n                             start_c], axis=1)",
+                "start_u], axis=1)",
+            ),
+        ),
         (R7,),
     ),
     Mutation(

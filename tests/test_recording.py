@@ -395,3 +395,166 @@ def test_iso9283_recording_draws_ap_at_one_stated_scale(iso_run) -> None:
     labels = ents["/legend/points"]["Points3D:labels"]
     assert any(f"x{k}" in lab for lab in labels) and any("tracker" in lab for lab in labels)
     assert "laser tracker" in ents["/tracker"]["Points3D:labels"][0]
+
+
+# ---- review 7: what the table4 recording's entities hold, against each other and results.json
+
+
+def _timelines(path: Path) -> dict[str, dict[int, dict[str, Any]]]:
+    """entity path -> {pose: that row's components} of the chunks on the `pose` timeline."""
+    out: dict[str, dict[int, dict[str, Any]]] = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if "pose" not in chunk.timeline_names:
+            continue
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if ":" in n]
+        for i, pose in enumerate(batch.column("pose").to_pylist()):
+            out.setdefault(chunk.entity_path, {}).setdefault(pose, {}).update(
+                {n: batch.column(n)[i].as_py() for n in names}
+            )
+    return out
+
+
+@pytest.fixture(scope="module")
+def timelines(table4_run: Path) -> dict[str, dict[int, dict[str, Any]]]:
+    return _timelines(table4_run / "recording.rrd")
+
+
+def _positions(entry: dict[str, Any]) -> np.ndarray:
+    return np.asarray(entry["Points3D:positions"], dtype=float)
+
+
+def test_measured_probes_beam_and_arrows_are_in_one_frame(run, timelines) -> None:
+    """The measured probes sit by the true ones (the tracker's 0.05 mm noise: all within
+    1 mm, in the base frame both); the beam at pose i goes from the tracker to the measured
+    probe of pose i; each model's arrows start at the true probe and end, unmagnified, at its
+    predicted one. Catches the measured probes left in the tracker's frame (metres away), the
+    beam a pose late, arrows from the prediction back to the truth. Oracle: the recorded
+    points themselves, each against another entity's."""
+    ents, res = run
+    measured, true = _positions(ents["/probe/measured"]), _positions(ents["/probe/true"])
+    n = res["poses"]["calibration"] + res["poses"]["validation"]
+    assert measured.shape == true.shape == (n, 3)
+    assert np.linalg.norm(measured - true, axis=1).max() < 1e-3
+    tracker = _positions(ents["/tracker"])[0]
+    beam = timelines["/tracker/line_of_sight"]
+    assert sorted(beam) == list(range(n))
+    for i, row in beam.items():
+        strip = np.asarray(row["LineStrips3D:strips"][0], dtype=float)
+        np.testing.assert_allclose(strip, [tracker, measured[i]], atol=1e-6)
+    for name in ("nominal", *model_names()):
+        e = entity_name(name)
+        [path] = [p for p in ents if p.startswith(f"/error_vectors/{e}/x")]
+        k = int(path.rsplit("/x", 1)[1])
+        origins = np.asarray(ents[path]["Arrows3D:origins"], dtype=float)
+        vectors = np.asarray(ents[path]["Arrows3D:vectors"], dtype=float)
+        predicted = _positions(ents[f"/probe/predicted/{e}"])
+        np.testing.assert_allclose(origins, true, atol=1e-6)
+        np.testing.assert_allclose(origins + vectors / k, predicted, atol=1e-6)
+
+
+def test_fig8_is_each_poses_error_against_the_measurements_in_mm(run, timelines) -> None:
+    """Fig. 8's series of each model: one value a pose, whose means over the calibration and
+    the validation poses are results.json's `calibration` and `validation` position means
+    (both against the measurements, in mm, as its title says). Catches the series in metres,
+    and against the truth (results' validation_true, which differs by the noise). Oracle:
+    results.json's statistics, computed by the experiment apart from the recording."""
+    _, res = run
+    n_cal = res["poses"]["calibration"]
+    for name in ("nominal", *model_names()):
+        series = timelines[f"/pose_error_mm/{entity_name(name)}"]
+        values = np.array([series[i]["Scalars:scalars"][0] for i in sorted(series)])
+        assert values.size == n_cal + res["poses"]["validation"], name
+        for part, sl in (("calibration", slice(0, n_cal)), ("validation", slice(n_cal, None))):
+            want = res[part][name]["position_mm"]["mean"]
+            assert values[sl].mean() == pytest.approx(want, rel=1e-5), (name, part)
+    # the precondition of telling the two apart: the noise moves the calibrated models' means
+    val, true = (res[p]["serial"]["position_mm"]["mean"] for p in ("validation", "validation_true"))
+    assert abs(val / true - 1) > 1e-3, (val, true)
+
+
+def test_error_distributions_are_the_validation_poses_true_errors(run) -> None:
+    """Each calibrated model's `after` histogram is the histogram of its validation poses'
+    true errors, |predicted - true| of the recorded probes of poses n_cal.. (a value within
+    a thousandth of a decade of a bin edge may fall either side: float32). Catches the
+    histogram of the calibration poses under the held-out title. Oracle: the recorded
+    predicted and true probes, and the split of results.json."""
+    ents, res = run
+    n_cal = res["poses"]["calibration"]
+    true = _positions(ents["/probe/true"])
+    for name in model_names():
+        e = entity_name(name)
+        entry = ents[f"/error_distribution/{e}/after"]
+        frac, x = _bars(entry), _tensor(entry, "abscissa")
+        width = float(np.diff(x).min())
+        err = np.linalg.norm(_positions(ents[f"/probe/predicted/{e}"]) - true, axis=1)[n_cal:]
+        log = np.log10(err * 1e3)
+        bins = np.floor(x / width).astype(int)  # edges at whole multiples of the width
+        counts = np.array([np.sum(np.floor(log / width).astype(int) == b) for b in bins])
+        frac_of_log = log / width
+        near = int(np.sum(np.abs(frac_of_log - np.round(frac_of_log)) < 1e-3 / width))
+        assert counts.sum() == err.size, name
+        assert np.abs(counts - frac * err.size).sum() <= 2 * near + 1e-6, (name, counts, frac)
+
+
+def test_the_3d_legend_gives_each_drawn_colour_its_own_label(run) -> None:
+    """In each model's 3D legend, the label of the measured probes has the measured points'
+    colour, that of the true probes the true points', that of the tracker the tracker's.
+    Catches two colours swapped (both still appear in the legend, under each other's name)."""
+    ents, _ = run
+    for name in ("nominal", *model_names()):
+        legend = ents[f"/legend/points/{entity_name(name)}"]
+        by_label = dict(zip(legend["Points3D:labels"], [int(c) for c in legend["Points3D:colors"]]))
+        for label, path in (("probe as measured", "/probe/measured"),
+                            ("probe, true (no noise)", "/probe/true"),
+                            ("laser tracker", "/tracker")):  # fmt: skip
+            [colour] = [c for lab, c in by_label.items() if lab.startswith(label)]
+            assert colour == _colour(ents[path], "Points3D"), (name, label)
+
+
+def test_the_legend_states_the_arrow_scale_in_cm_per_mm(run) -> None:
+    """The colours legend's '1 mm of error is X cm on screen' is the arrows' factor k: 1 mm
+    drawn k times longer is k/10 cm. Catches a factor of ten in the stated length."""
+    ents, _ = run
+    [path] = [p for p in ents if p.startswith("/error_vectors/nominal/x")]
+    k = int(path.rsplit("/x", 1)[1])
+    text = ents["/legend/colours"]["TextDocument:text"][0]
+    m = re.search(r"1 mm of error is ([0-9.]+) cm on screen", text)
+    assert m and float(m.group(1)) * 1e-2 == pytest.approx(k * 1e-3), text
+
+
+def _views(container: Any) -> list[Any]:
+    out = []
+    for child in getattr(container, "contents", None) or []:
+        if hasattr(child, "origin"):
+            out.append(child)
+        out += _views(child)
+    return out
+
+
+def test_the_blueprint_titles_name_their_series_and_the_pose_ranges(run, timelines) -> None:
+    """table4's blueprint (as the run sends it: its models, n_cal and n_poses): Fig. 8's title
+    states the calibration poses as 0..n_cal-1 and the validation ones from n_cal to the
+    last pose of the `pose` timeline; of the Gauss-Newton charts, the one showing the mean
+    position series says [mm] and the one showing the cost says cost. Catches a caption one
+    pose off, the two charts titled each other's series. Oracle: the recorded timeline and
+    results.json's split."""
+    from testbed.experiments.table4_recording import table4_blueprint
+
+    _, res = run
+    n_cal, n_val = res["poses"]["calibration"], res["poses"]["validation"]
+    names = ["nominal", *model_names()]
+    arrows = {n: f"error_vectors/{entity_name(n)}/x10" for n in names}
+    bp = table4_blueprint(names, {}, arrows, n_cal, n_cal + n_val, 1.0)
+    views = _views(bp.root_container)
+    [fig8] = [v for v in views if str(v.name).startswith("Fig. 8")]
+    last = max(timelines["/pose_error_mm/serial"])
+    assert f"(calibration 0-{n_cal - 1}, validation {n_cal}-{last};" in str(fig8.name)
+    charts = [v for v in views if "Gauss-Newton iteration" in str(v.name)]
+    assert len(charts) == 2
+    for view in charts:
+        contents = str(view.contents)
+        if "log10_mean_position_mm" in contents:
+            assert "[mm]" in str(view.name) and "cost" not in str(view.name), view.name
+        else:
+            assert "log10_cost" in contents and "cost" in str(view.name), view.name

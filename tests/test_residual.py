@@ -483,3 +483,36 @@ def test_real_fanuc_a_gain_within_its_scatter_chooses_no_correction(tmp_path, mo
     unruled = fold()
     assert unruled.correction != "none"
     assert unruled.held_out.mean_mm > 1.05 * ruled.held_out.mean_mm
+
+
+def test_a_corrected_urdf_says_so_and_stays_xml(fielded, tmp_path, capsys):
+    """Review 7: `h4 export --format urdf` of a +residual calibration: the statement that the
+    correction is not in it is an XML comment after the declaration (which must come first),
+    and the file parses; the warning goes to stderr, stdout names the written file alone.
+    Catches the note put before `<?xml ...?>` (a URDF no parser reads) and the warning on
+    stdout. Oracle: ElementTree, and the file on disk."""
+    import xml.etree.ElementTree as ET
+
+    _, _, _, params = fielded
+    out = tmp_path / "r.urdf"
+    capsys.readouterr()
+    assert main(["export", str(params["serial+residual"]), "--format", "urdf",
+                 "--out", str(out)]) == 0  # fmt: skip
+    cap = capsys.readouterr()
+    assert "cannot be written to a controller" in cap.err and "warning" not in cap.out
+    text = out.read_text()
+    assert text.startswith("<?xml") and "NOT INCLUDED: the learned residual correction" in text
+    assert ET.fromstring(text.encode()).tag == "robot"
+
+
+def test_a_corrected_toml_export_keeps_the_note_in_comments():
+    """A plugin's TOML export of a +residual calibration (calib.cli.export adds the note to
+    any .toml it writes): the note is comment lines, the TOML parses to what it held.
+    Catches the note written as bare text. Oracle: tomllib."""
+    import tomllib
+
+    from calib.cli.export import _without_correction
+
+    text = '[robot]\nname = "x"\n'
+    got = _without_correction("description", text, Path("D.toml"))
+    assert "NOT INCLUDED" in got and tomllib.loads(got) == {"robot": {"name": "x"}}

@@ -63,7 +63,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     except SingularConfigurationError as exc:
         if exc.pose is None:
             raise
-        raise exc.named(f"{data.path}: {data.row_label(exc.pose)}") from None
+        line = int(data.rows[exc.pose]) if data.rows is not None else exc.pose + 1
+        raise exc.named(
+            f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=line
+        ) from None
     stats = error_stats(errors, per_pose=False)
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)
     doubtful = [f"{args.params}: {r}" for r in cal.extra.get("doubtful", [])]

@@ -100,7 +100,7 @@ def _joints_only(path: str, robot: Any) -> Any:
     if any(c in header for c in ("x_mm", "x_m", "x")):
         return None
     q, lines = read_joint_table(path, robot.joint_columns)
-    check_loop(robot, q, lambda i: f"{path}: row {lines[i]}")
+    check_loop(robot, q, lambda i: f"{path}: row {lines[i]}", path, lines)
     return joints_into_limits(robot, q, path, lines)
 
 

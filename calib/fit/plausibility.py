@@ -113,10 +113,13 @@ def representatives(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.where(inside, q, q + k * TURN), ok
 
 
-def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
+def check_loop(
+    robot: Robot, q: np.ndarray, label: Any = None, path: Any = None, lines: Any = None
+) -> None:
     """SingularConfigurationError for the first configuration whose parallelogram is within the
     description's margin of folding flat (whole turns do not change that, so it is named before
-    the joint rule); label(i) names row i."""
+    the joint rule); label(i) names row i. The error carries the configuration's index as its
+    `pose`, `path` (the file, when given) and `row` (lines[i], the file's line, when given)."""
     p = robot.parallelogram
     if p is None:  # a plain serial arm has no loop to fold
         return
@@ -126,12 +129,18 @@ def check_loop(robot: Robot, q: np.ndarray, label: Any = None) -> None:
     bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(p.singularity_margin), 1e-9))
     if bad.size:
         i = int(bad[0])
-        raise SingularConfigurationError(
-            f"{label(i) if label else f'pose {i}'}: parallelogram within "
-            f"{math.degrees(p.singularity_margin):.1f} deg of folding flat (q_upper - q_crank = "
-            f"{math.degrees(gamma[i]):.3f} deg)"
+        detail = (
+            f"parallelogram within {math.degrees(p.singularity_margin):.1f} deg of folding flat "
+            f"(q_upper - q_crank = {math.degrees(gamma[i]):.3f} deg)"
             + (f"; {bad.size - 1} more poses too" if bad.size > 1 else "")
             + (RADIANS_HINT if looks_like_radians(np.degrees(q)) else "")
+        )
+        raise SingularConfigurationError(
+            f"{label(i) if label else f'pose {i}'}: {detail}",
+            pose=i,
+            detail=detail,
+            path=str(path) if path else None,
+            row=None if lines is None else int(lines[i]),
         )
 
 
@@ -142,8 +151,8 @@ def dataset_into_limits(robot: Robot, data: Any, chunk: int | None = None) -> An
     from calib.data.table import spans
 
     where = data.path or "dataset"
-    check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}")
     lines = data.rows if data.rows is not None else np.arange(len(data)) + 1
+    check_loop(robot, data.q, lambda i: f"{where}: {data.row_label(i)}", data.path, lines)
     q = None  # a copy of the joints once one of them moves
     for sl in spans(len(data), chunk):
         _, ok = representatives(robot, data.q[sl])
