@@ -6472,7 +6472,7 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "        super().__init__(message, path=other)\n",
             ),
         ),
-        (R7, "tests/test_cli_mistakes.py", "-k", "plan_outputs or refused"),
+        (R7, "tests/test_cli_mistakes.py", "-k", "plan_outputs or refused or overlap"),
     ),
     Mutation(
         "r7-description-error-key-is-table",

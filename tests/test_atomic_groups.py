@@ -10,17 +10,34 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from calib.data.outputs import plan_outputs
 
 REPO = Path(__file__).resolve().parents[1]
 
 # A writer of the group {P.json, P.robot.toml} = TEXT, whose os.replace does, at its N-th call
-# (1-based), ACTION: "kill" (SIGKILL itself before that rename) or "pause" (after it).
+# (1-based), ACTION: "kill" (SIGKILL itself before that rename) or "pause" (after it, until the
+# second writer of MARK waits for the folder's lock or has ended: what it saw goes to
+# MARK.seen). ACTION "second": that second writer (MARK.started before it writes, MARK.done
+# after).
 WRITER = """
-import os, signal, sys, time
+import hashlib, os, signal, sys, time
 from pathlib import Path
+from calib.data import group_journal
 from calib.data.outputs import write_group
 folder, text, n, action = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4]
+mark = sys.argv[5] if len(sys.argv) > 5 else ""
+lock = group_journal.LOCKS / (
+    hashlib.sha256(str(folder.resolve()).encode()).hexdigest()[:24] + ".lock")
+def second_writer():
+    if Path(mark + ".done").exists():
+        return "ended"
+    if not Path(mark + ".started").exists():
+        return ""
+    ino = os.stat(lock).st_ino
+    with open("/proc/locks") as f:  # a blocked flock: "N: -> FLOCK ADVISORY WRITE pid maj:min:ino"
+        return "waiting" if any("->" in ln and f":{ino} " in ln for ln in f) else ""
 real, calls = os.replace, []
 def replace(src, dst):
     calls.append(dst)
@@ -28,15 +45,25 @@ def replace(src, dst):
         os.kill(os.getpid(), signal.SIGKILL)
     real(src, dst)
     if len(calls) == n and action == "pause":
-        time.sleep(1.5)
+        deadline = time.monotonic() + 120
+        while not (seen := second_writer()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        Path(mark + ".seen").write_text(seen or "nothing in 120 s")
 os.replace = replace
+if action == "second":
+    Path(mark + ".started").write_text("")
 write_group({folder / "P.json": text + " P", folder / "P.robot.toml": text + " R"})
+if action == "second":
+    Path(mark + ".done").write_text("")
 """
 
 
-def _writer(folder: Path, text: str, n: int, action: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-c", WRITER, str(folder), text, str(n), action],
-                            env=dict(os.environ, PYTHONPATH=str(REPO)), text=True,
+def _writer(
+    folder: Path, text: str, n: int, action: str, mark: Path | None = None
+) -> subprocess.Popen[str]:
+    extra = [str(mark)] if mark else []
+    return subprocess.Popen([sys.executable, "-c", WRITER, str(folder), text, str(n), action,
+                             *extra], env=dict(os.environ, PYTHONPATH=str(REPO)), text=True,
                             stderr=subprocess.PIPE)  # fmt: skip
 
 
@@ -90,18 +117,26 @@ def test_killed_before_its_renames_is_cleaned_by_the_next_run(tmp_path, capsys):
     assert hidden == [] and (p[:3], r[:3]) in (("old", "old"), ("new", "new")), (p, r)
 
 
+@pytest.mark.skipif(not Path("/proc/locks").exists(), reason="reads Linux's lock table")
 def test_two_writers_at_once_leave_one_whole_group(tmp_path):
     """Writer A pauses after its first rename; writer B writes the same group meanwhile.
     Without a lock B's files land between A's renames and the folder ends with A's
     P.robot.toml beside B's P.json; with it, B waits and the group is B's whole. Catches
-    the missing lock."""
+    the missing lock. A's pause lasts until B waits for the lock (the kernel's lock table
+    says so) or has ended, not a fixed time: B's start-up (a Python process importing calib)
+    took longer than A's old 1.5 s pause on a loaded machine, and the test then passed
+    without the two writes ever overlapping."""
     folder = tmp_path / "out"
     _old(folder)
-    a = _writer(folder, "A", 1, "pause")
+    mark = tmp_path / "b"
+    a = _writer(folder, "A", 1, "pause", mark)
     deadline = time.monotonic() + 120
     while (folder / "P.json").read_text() != "A P" and time.monotonic() < deadline:
+        assert a.poll() is None, a.stderr.read() if a.stderr else ""
         time.sleep(0.01)
-    b = _writer(folder, "B", 0, "none")
-    assert a.wait(timeout=120) == 0 and b.wait(timeout=120) == 0
+    b = _writer(folder, "B", 0, "second", mark)
+    assert b.wait(timeout=300) == 0, b.stderr.read() if b.stderr else ""
+    assert a.wait(timeout=300) == 0, a.stderr.read() if a.stderr else ""
+    assert Path(f"{mark}.seen").read_text() == "waiting"  # B came while A was between renames
     p, r, hidden = _state(folder)
     assert (p, r) == ("B P", "B R") and hidden == [], (p, r, hidden)

@@ -241,11 +241,16 @@ def test_ctrl_c_on_a_sweep_prints_no_worker_traceback(tmp_path):
                             stderr=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=as_from_a_terminal)  # fmt: skip
     deadline = time.monotonic() + 240
-    while not list(out.glob("runs/default/.seed-*")) and time.monotonic() < deadline:
+    started = False
+    while not started and proc.poll() is None and time.monotonic() < deadline:
+        started = bool(list(out.glob("runs/default/.seed-*")))
         time.sleep(0.1)
     time.sleep(1.0)
+    running = proc.poll() is None
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
+    # the precondition (as _interrupted's): the signal came while a task ran (6 s each)
+    assert started and running, ("the sweep was not interrupted while a task ran", err)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "ERROR" not in err, err
     lines = err.strip().splitlines()

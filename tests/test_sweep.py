@@ -101,7 +101,15 @@ def test_bad_input_is_one_line_and_starts_nothing(tmp_path, capsys, args, messag
 
 def test_a_scheduler_that_does_not_answer_is_one_line(tmp_path, capsys):
     """A --scheduler address where nothing listens: exit 2 after the timeout, one line that
-    names the address, nothing written. Catches waiting forever and a traceback."""
+    names the address, nothing written. Catches waiting forever and a traceback. The bound
+    (below Dask's own 30 s connect timeout, so that a --timeout ignored fails) times the
+    command alone: Dask and the experiments are imported first (12 s of the old 30 s at a load
+    of 5, where the command itself took under 3 s)."""
+    import distributed  # noqa: F401
+
+    import testbed.experiments
+    import testbed.sweep  # noqa: F401
+
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -185,7 +193,11 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
     deadline = time.monotonic() + 120
     while len(_complete(out)) < 2 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
+    running = proc.poll() is None
     proc.send_signal(signal.SIGINT)
+    # the precondition: signalled while the sweep ran, two tasks complete (else the test
+    # would test nothing, or fail below for a reason other than the resume)
+    assert running and len(_complete(out)) >= 2, ("not interrupted mid-sweep", running, out)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     before = _complete(out)

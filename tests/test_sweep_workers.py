@@ -197,9 +197,11 @@ def test_workers_that_hang_at_their_start_are_one_line_within_the_bound(monkeypa
     t0 = time.monotonic()
     thread = threading.Thread(target=start, daemon=True)
     thread.start()
-    thread.join(30.0)
+    # the bound tells a hang (for ever) from a start refused after 1 s (2.6 s in all at a
+    # load of 5): 120 s, not the old 30 s a loaded machine could come near, catches it alike
+    thread.join(120.0)
     waited = time.monotonic() - t0
-    assert not thread.is_alive(), "the cluster's start or close still waits after 30 s"
+    assert not thread.is_alive(), "the cluster's start or close still waits after 120 s"
     assert outcome.get("refused") == (
         "h4 sweep (forked workers, preloading tests.hung_start): 0 of 1 local Dask workers "
         "running after 1 s (a worker hangs at its start); nothing was run"

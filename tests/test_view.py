@@ -60,6 +60,15 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _two_free_ports() -> tuple[int, int]:
+    """Two distinct free ports, bound at once (two calls of _free_port may return the same
+    one: the kernel can hand out a just-closed port again, and h4 view then refuses them)."""
+    with socket.socket() as a, socket.socket() as b:
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        return int(a.getsockname()[1]), int(b.getsockname()[1])
+
+
 def test_view_without_display_fails_in_one_line_and_names_the_web_viewer(
     run_dir: Path, fake_rerun: Path, tmp_path: Path
 ) -> None:
@@ -99,7 +108,7 @@ def test_web_viewer_prints_and_uses_both_ports(
     """Catches: the gRPC port not passed to rerun (it then uses 9876 whatever the option),
     a URL pointing the page at the wrong port, or either port missing from the output."""
     argv = tmp_path / "argv.json"
-    web, grpc = _free_port(), _free_port()
+    web, grpc = _two_free_ports()
     env = {"H4_RERUN": str(fake_rerun), "FAKE_RERUN_ARGV": str(argv)}
     r = h4_view(str(run_dir), "--web-viewer", "--web-port", str(web), "--grpc-port", str(grpc),
                 env=env)  # fmt: skip
