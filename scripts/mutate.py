@@ -6907,13 +6907,15 @@ MUTATIONS: tuple[Mutation, ...] = (
         (R7,),
     ),
     Mutation(
-        "r7-palletizer-loop-not-closed",
-        "the palletizer's loop polygons stop at the upper arm's start: not closed",
+        "r7-palletizer-loop-without-lever",
+        "the palletizer's loop polygons skip the lever: the coupler's end joined to the arm "
+        "(a polygon left open at its end is no mistake here: each loop's pivot is the upper "
+        "arm's start, so that one draws the same)",
         (
             Edit(
                 "testbed/experiments/palletizer_recording.py",
-                "start_u,\n                             start_c], axis=1)",
-                "start_u], axis=1)",
+                "o(lp.coupler), o(lp.lever), start_u,",
+                "o(lp.coupler), start_u,",
             ),
         ),
         (R7,),

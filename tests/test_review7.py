@@ -325,22 +325,23 @@ def test_simulate_holds_out_a_quarter_with_the_stated_noise(simulated):
 # ------------------------------------------------------- the palletizer's recording (table4)
 
 
-@pytest.fixture(scope="module")
-def palletizer_rrd(tmp_path_factory) -> tuple[Path, Any, dict[str, Any]]:
-    """record_palletizer of 5 configurations of the nominal IRB 460 and made-up held-out
-    errors per model, written to a .rrd: the file, the campaign, the results."""
-    import rerun as rr
-
+def _palletizer_recording(folder: Path, with_errors: bool) -> tuple[Path, Any, dict[str, Any]]:
+    """record_palletizer of 5 configurations of the IRB 460 (nominal, or with its seeded true
+    errors) and made-up held-out errors per model, written to a .rrd: the file, the campaign,
+    the results."""
     from calib.robot.description import load_robot
     from calib.robot.sampling import random_configurations
     from testbed.experiments.palletizer import MODELS, true_errors
     from testbed.experiments.palletizer_recording import record_palletizer
     from testbed.experiments.runner import RunContext
+    from testbed.recording import RunRecording, release_recordings
 
     robot = load_robot("abb_irb460")
     rng = np.random.default_rng(3)
-    nominal = dict.fromkeys(true_errors(robot, rng), 0.0)  # the robot as designed: in one plane
-    camp = SimpleNamespace(q=random_configurations(robot, 5, rng), errors=nominal)
+    errors = true_errors(robot, rng)
+    if not with_errors:  # the robot as designed: every link and loop in one plane
+        errors = dict.fromkeys(errors, 0.0)
+    camp = SimpleNamespace(q=random_configurations(robot, 5, rng), errors=errors)
     res: dict[str, Any] = {"nominal": {"validation_true": {"position_mm": {"mean": 9.0}},
                                        "validation": {"position_mm": {"mean": 9.5}}}}  # fmt: skip
     for k, name in enumerate(MODELS):
@@ -348,14 +349,22 @@ def palletizer_rrd(tmp_path_factory) -> tuple[Path, Any, dict[str, Any]]:
             "validation_true": {"position_mm": {"mean": 0.1 * (k + 1)}},
             "validation": {"position_mm": {"mean": 0.1 * (k + 1) + 0.05}},
         }
-    path = tmp_path_factory.mktemp("pal") / "recording.rrd"
-    rec = rr.RecordingStream("h4_review7_palletizer")
+    path = folder / "recording.rrd"
+    rec = RunRecording("h4_review7_palletizer")  # as run_experiment's: its blueprint freed too
     rec.save(str(path))
-    ctx = RunContext(name="table4", seed=0, out=path.parent, rec=rec, summary=["# s"])
+    ctx = RunContext(name="table4", seed=0, out=folder, rec=rec, summary=["# s"])
     record_palletizer(ctx, robot, camp, res)
     rec.flush()
     rec.disconnect()
+    del ctx, rec
+    release_recordings()  # no rerun threads left to the tests after (test_run_threads)
     return path, camp, res
+
+
+@pytest.fixture(scope="module")
+def palletizer_rrd(tmp_path_factory) -> tuple[Path, Any, dict[str, Any]]:
+    """The nominal IRB 460's recording (_palletizer_recording)."""
+    return _palletizer_recording(tmp_path_factory.mktemp("pal"), with_errors=False)
 
 
 def _rows(path: Path) -> dict[str, list[dict[str, Any]]]:
@@ -408,6 +417,27 @@ def test_palletizer_recording_shows_each_pose_in_the_arm_plane_with_closed_loops
     headings = np.degrees(camp.q[:, 0])
     assert np.ptp(headings) > 20  # axis 1 turns between the poses: a turn would show
     assert np.ptp(ys) < 1e-6, np.ptp(ys)  # float32 of metres
+
+
+def test_palletizer_flange_positions_are_the_flanges_with_the_errors(tmp_path):
+    """With the true errors (the flange frame is then 0.07 mm from the link before it, which
+    the nominal robot has at the same point): the flange positions are the ends of the
+    flange's path, pose by pose, and each loop's polygon is its 6 points (pivot, the ends of
+    crank, coupler and lever, the upper arm's start, the pivot), its 4 joints apart. Catches
+    the flange of the link before, a loop drawn without its lever. Oracle: the path drawn
+    from the base's frame through every link (loop_polygons' docstring for the points)."""
+    path, camp, _ = _palletizer_recording(tmp_path, with_errors=True)
+    rows = _rows(path)
+    flange = np.asarray(rows["/robot/flange_positions"][0]["Points3D:positions"], dtype=float)
+    for i in range(len(camp.q)):
+        [pth] = [r for r in rows["/robot/path"] if r["pose"] == i]
+        np.testing.assert_allclose(_strip(pth)[-1], flange[i], atol=1e-6)
+        for lp in [p for p in rows if p.startswith("/robot/loops/")]:
+            [poly] = [r for r in rows[lp] if r["pose"] == i]
+            pts = _strip(poly)
+            assert pts.shape == (6, 3), (lp, pts.shape)
+            sides = np.linalg.norm(np.diff(pts[:4], axis=0), axis=1)
+            assert (sides > 0.01).all(), (lp, sides)
 
 
 def test_palletizer_recording_bars_are_the_noise_free_held_out_errors(palletizer_rrd):
