@@ -206,7 +206,7 @@ def test_a_ctrl_c_python_swallows_is_raised_again(how, expected):
     unraisable exception."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
     res = subprocess.run([sys.executable, "-c", SWALLOWED, how], capture_output=True, text=True,
-                         timeout=60, cwd=REPO, env=env)  # fmt: skip
+                         timeout=60, cwd=REPO, env=env, preexec_fn=as_from_a_terminal)  # fmt: skip
     assert res.stdout.splitlines()[-1:] == [expected], (res.stdout, res.stderr)
     if how == "other":
         assert "Exception ignored in" in res.stderr and "ValueError: other" in res.stderr
