@@ -281,7 +281,11 @@ def test_simulate_defaults_are_the_documented_ones():
     m = re.search(r"\(default (\d+)\)", helps["poses"])
     assert m and args.poses == int(m.group(1)) == 90
     interfaces = (REPO / "docs/interfaces.md").read_text()
-    assert "default 5), a fraction F of\n  the points out of sight (default 0.1)" in interfaces
+    said = (
+        r"U um per metre of distance, default 5\),\s+a fraction F of\s+"
+        r"the points out of sight \(default 0\.1\)"
+    )
+    assert re.search(said, interfaces)
     assert (args.noise_ppm, args.missing) == (5.0, 0.1)
     assert "`--noise-mm 0.05 --noise-deg 0.01`" in (REPO / "docs/calibrate.md").read_text()
     assert (args.noise_mm, args.noise_deg) == (0.05, 0.01)
