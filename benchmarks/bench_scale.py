@@ -7,8 +7,8 @@ parameters of both compared.
                                      [--out benchmarks/results/bench_scale.json]
 
 Peak memory is what tracemalloc sees allocated during a second fit (numpy reports its arrays to
-it), beyond the inputs; the target is 100 MiB at 100,000 poses (the kept Jacobians,
-calib.fit.normal_equations.KEEP_BYTES, take 178 MB of it there). The times are of a first fit,
+it), beyond the inputs; the target is 100 MiB at 100,000 poses (the fit keeps no chunk's
+Jacobian since branch tgrad: 59 MiB there). The times are of a first fit,
 untraced. Time per pose (wall and CPU) beside
 the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the one-thread BLAS speed
 measured in the same run); the target is at most 5x it at 100,000 poses. The fits run without

@@ -10,13 +10,14 @@ Two measurements in one run, on the compiled kernels with one BLAS thread:
   residual passes) and the kernel's part of it (system time: first touches of fresh memory);
 - one chunk's stages (CHUNK_POSES poses, the least of many repeats): an evaluation of the
   poses alone, one with the weighted Jacobian written into the fit's memory (a
-  linearization's, and a gradient's of a chunk not kept), the residuals, the normal matrix's
-  product, and the gradient's product, each per pose;
+  linearization's), the residuals, the normal matrix's product, the gradient's product, and
+  (since branch tgrad) the evaluation of J^T u without the Jacobian (a gradient's), each per
+  pose;
 
 then the floor those stages set on the fit as it is (its passes times the stages' costs: the
-linearizations, the pose passes, and the gradients of residuals from elsewhere, from the kept
-Jacobians for the first chunks and from Jacobians evaluated anew for the others) beside 5x the
-limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
+linearizations, the pose passes, and the gradients of residuals from elsewhere: each chunk's
+J^T u, or in code before branch tgrad the kept Jacobians' products for the first chunks and
+Jacobians evaluated anew for the others) beside 5x the limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
 (benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
 """
 
