@@ -17,8 +17,9 @@ Two measurements in one run, on the compiled kernels with one BLAS thread:
 then the floor those stages set on the fit as it is (its passes times the stages' costs: the
 linearizations, the pose passes, and the gradients of residuals from elsewhere: each chunk's
 J^T u, or in code before branch tgrad the kept Jacobians' products for the first chunks and
-Jacobians evaluated anew for the others) beside 5x the limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
-(benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
+Jacobians evaluated anew for the others) beside 5x the limit. The limit is FLOP_PER_POSE at
+the one-thread BLAS speed measured here (benchmarks/campaigns.py), as bench_fit and
+bench_scale measure it.
 """
 
 from __future__ import annotations
