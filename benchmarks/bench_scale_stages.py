@@ -10,20 +10,23 @@ Two measurements in one run, on the compiled kernels with one BLAS thread:
   residual passes) and the kernel's part of it (system time: first touches of fresh memory);
 - one chunk's stages (CHUNK_POSES poses, the least of many repeats): an evaluation of the
   poses alone, one with the weighted Jacobian written into the fit's memory (a
-  linearization's, and a gradient's of a chunk not kept), the residuals, the normal matrix's
-  product, and the gradient's product, each per pose;
+  linearization's), the residuals, the normal matrix's product, the gradient's product, and
+  (since branch tgrad) the evaluation of J^T u without the Jacobian (a gradient's), each per
+  pose;
 
 then the floor those stages set on the fit as it is (its passes times the stages' costs: the
-linearizations, the pose passes, and the gradients of residuals from elsewhere, from the kept
-Jacobians for the first chunks and from Jacobians evaluated anew for the others) beside 5x the
-limit. The limit is FLOP_PER_POSE at the one-thread BLAS speed measured here
-(benchmarks/campaigns.py), as bench_fit and bench_scale measure it.
+linearizations, the pose passes, and the gradients of residuals from elsewhere: each chunk's
+J^T u, or in code before branch tgrad the kept Jacobians' products for the first chunks and
+Jacobians evaluated anew for the others) beside 5x the limit. The limit is FLOP_PER_POSE at
+the one-thread BLAS speed measured here (benchmarks/campaigns.py), as bench_fit and
+bench_scale measure it.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import inspect
 import json
 import os
 import resource
@@ -115,6 +118,8 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
     Jwt = model.evaluate(q, x, jacobian=True, terms=terms, out=buf, row_weights=w).jacobian
     Jwt = Jwt.transpose(2, 1, 0).reshape(p, -1)
     u = np.ones(6 * n)
+    uu = np.ones((6, n))
+    has_times = "times" in inspect.signature(model.evaluate).parameters  # (since branch tgrad)
 
     def cpu(f) -> float:
         f()
@@ -126,7 +131,7 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
             best = min(best, (time.thread_time() - t0) / inner)
         return best / n * 1e6
 
-    return {
+    stages = {
         "evaluation, poses": cpu(lambda: model.evaluate(q, x, terms=terms)),
         "evaluation, with the Jacobian": cpu(
             lambda: model.evaluate(q, x, jacobian=True, terms=terms)
@@ -138,6 +143,11 @@ def chunk_stages(repeats: int = 15, inner: int = 10) -> dict[str, float]:
         "normal matrix (BLAS)": cpu(lambda: Jwt @ Jwt.T),
         "gradient product (BLAS)": cpu(lambda: Jwt @ u),
     }
+    if has_times:  # a gradient's pass: every chunk's J^T u, no Jacobian written
+        stages["evaluation, J^T u (no Jacobian)"] = cpu(
+            lambda: model.evaluate(q, x, jacobian=True, terms=terms, times=uu)
+        )
+    return stages
 
 
 def main() -> None:
@@ -164,6 +174,8 @@ def main() -> None:
         stages["gradient product (BLAS)"]
         + (chunks - kept) / chunks * stages["evaluation, weighted Jacobian into memory"]
     )  # fmt: skip
+    if "evaluation, J^T u (no Jacobian)" in stages:  # every chunk's J^T u in one pass
+        per_grad = stages["evaluation, J^T u (no Jacobian)"]
     floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
     floor += grad * per_grad
     result = {

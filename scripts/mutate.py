@@ -4629,29 +4629,145 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (IO, "-k", "closes_every_loop"),
     ),
+    # --- J^T u without the Jacobian (issue 29, branch tgrad): the one pass's mode TIMES and
+    # the chunked fit's gradients of residuals from elsewhere
     Mutation(
-        "kept-jacobian-of-the-first-chunk",
-        "the chunked fit's kept gradients read the first chunk's Jacobian for every chunk",
+        "times-moment-sign",
+        "a large fit's gradients take the moments of the screws against the position residuals "
+        "with the wrong sign along x",
         (
             Edit(
-                "calib/fit/normal_equations.py",
-                "                Jwt = kept[i]\n",
-                "                Jwt = kept[0]\n",
+                "calib/robot/kernels_pose.py",
+                "            + cols[3, t] * u[3, k] + cols[4, t] * u[4, k]",
+                "            - cols[3, t] * u[3, k] + cols[4, t] * u[4, k]",
             ),
         ),
-        ("tests/test_scale_fit.py",),
+        ("tests/test_fused.py", "-k", "times"),
     ),
     Mutation(
-        "kept-jacobians-of-another-point",
-        "a gradient at an earlier point taken from the last linearization's kept Jacobians",
+        "times-rows-paired-wrongly",
+        "a large fit's gradients pair the screws' axes with the position residuals",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "cols[0, t] * u[0, k] + cols[1, t] * u[1, k] + cols[2, t] * u[2, k]",
+                "cols[0, t] * u[3, k] + cols[1, t] * u[4, k] + cols[2, t] * u[5, k]",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-term-factor-dropped",
+        "a large fit's gradients leave out each term's second factor (a compliance gain's "
+        "torque, the loop's derivative)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "                G[j, t] += fac[f1, t] * fac[f2, t] * dots[s, t]\n",
+                "                G[j, t] += fac[f1, t] * dots[s, t]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-last-pose-of-a-tile-skipped",
+        "a large fit's gradients leave out the last pose of every tile of 32",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "            for t in range(m):\n                G[j, t] +=",
+                "            for t in range(m - 1):\n                G[j, t] +=",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-pose-slots-of-the-last-tile",
+        "a large fit's gradients sum the tiles' pose slots only as far as the last, short tile's",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        for t in range(TILE):\n            total += G[j, t]\n",
+                "        for t in range(n % TILE or TILE):\n            total += G[j, t]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "times-u-of-another-pose",
+        "a large fit's gradients pair each pose's screws with the next pose's residuals",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        k = k0 + t\n        dots[s, t] = (",
+                "        k = min(k0 + t + 1, u.shape[1] - 1)\n        dots[s, t] = (",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times"),
+    ),
+    Mutation(
+        "screws-used-mask-misses-the-first-term",
+        "the one pass skips the screw of the table's first term as if no term used it (the "
+        "base's a_0 column from memory never written)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        used[terms[e, 1]] = True\n",
+                "        used[terms[e, 1]] = used[terms[e, 1]] or e > 0\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "times or one_pass_equals"),
+    ),
+    Mutation(
+        "times-numpy-rows-paired-wrongly",
+        "J^T u off the one pass (a spatial loop, a palletizer, the numpy path) pairs the "
+        "Jacobian's rows with u read pose-major",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "    g = Jt.reshape(Jt.shape[0], -1) @ np.asarray(u, dtype=float).reshape(-1)\n",
+                "    g = Jt.reshape(Jt.shape[0], -1) @ np.asarray(u, dtype=float).T.reshape(-1)\n",
+            ),
+        ),
+        ("tests/test_fused.py", "tests/test_scale_fit.py", "-k", "times or transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-unweighted",
+        "the chunked fit's gradients of residuals from elsewhere leave out the rows' weights",
         (
             Edit(
                 "calib/fit/normal_equations.py",
-                "got[0].x is not lin.x or got[0].model is not lin.model",
-                "got[0].model is not lin.model",
+                "            u = (rw[sl] * self.row_w[sl]).T\n",
+                "            u = rw[sl].T\n",
             ),
         ),
-        ("tests/test_scale_fit.py",),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-restriction-not-taken",
+        "the chunked fit's gradient of a restricted linearization (parameters dropped as "
+        "unidentifiable) takes the first columns instead of the kept ones",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "        return b if lin.cols is None else b[lin.cols]\n",
+                "        return b if lin.cols is None else b[: len(lin.cols)]\n",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
+    ),
+    Mutation(
+        "chunked-gradient-last-chunk-dropped",
+        "the chunked fit's gradients of residuals from elsewhere leave out the last chunk",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "            assert times is not None\n            b += times\n",
+                "            assert times is not None\n"
+                "            b += times if sl.stop < self.q.shape[0] else 0.0\n",
+            ),
+        ),
+        ("tests/test_scale_fit.py", "-k", "transpose"),
     ),
     Mutation(
         "turned-cosine-sign",
@@ -5123,8 +5239,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "        return _written(ev, out, row_weights)",
-                "        return ev",
+                "        return _with_times(_written(ev, out, row_weights), times)",
+                "        return _with_times(ev, times)",
             ),
         ),
         ("tests/test_scale_fit.py", "-k", "double_loop"),

@@ -1,8 +1,9 @@
 """One compiled pass over the poses for a whole evaluation (issue 29, branch evalfast): the
 joint angles' cosines and sines, the planar four-bar, the chain's frames, the probe pose and,
 when asked, the Jacobian's columns (weighted or not) written parameter-major into the fit's
-memory, TILE poses at a time, the tile's frames, loop derivatives and screws in small arrays
-that stay in the first caches.
+memory, or instead J^T u for a vector u of its rows without the Jacobian written (branch
+tgrad: the chunked fit's gradients of residuals from elsewhere), TILE poses at a time, the
+tile's frames, loop derivatives and screws in small arrays that stay in the first caches.
 
 The component-major kernels of `calib.robot.kernels` (chain, planar_closure, screws, combine)
 each made a pass over the chunk's (..., N) arrays, about 13 MB of intermediates at 2,048
@@ -35,6 +36,7 @@ from calib.robot.kernels import _link_matrix, base_frame
 TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # how a row of `evaluate`'s angles is had
 
 
+POSES, JACOBIAN, TIMES = 0, 1, 2  # `evaluate`'s modes: the poses alone, the Jacobian, J^T u
 TILE = 32  # poses at a time: a tile's frames and screws stay in the first caches
 
 
@@ -42,12 +44,14 @@ TILE = 32  # poses at a time: a tile's frames and screws stay in the first cache
 def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A: np.ndarray,
              loop: np.ndarray, values: np.ndarray, base_T: np.ndarray, base_e: np.ndarray,
              tool_T: np.ndarray, terms: np.ndarray, starts: np.ndarray, basis: np.ndarray,
-             w: np.ndarray, want: bool, poses: np.ndarray, passive: np.ndarray,
-             Jt: np.ndarray) -> int:  # fmt: skip
+             w: np.ndarray, mode: int, poses: np.ndarray, passive: np.ndarray,
+             Jt: np.ndarray, u: np.ndarray, g: np.ndarray) -> int:  # fmt: skip
     """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
-    (2, N) (coupler, lever) into `passive` and, with `want`, the Jacobian into Jt (6 P, N:
-    row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory) as
-    _combine writes it, times the row weights w (6, N; ones: unweighted); 0, or the
+    (2, N) (coupler, lever) into `passive` and, with mode JACOBIAN, the Jacobian into Jt (6 P,
+    N: row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory)
+    as _combine writes it, times the row weights w (6, N; ones: unweighted); with mode TIMES,
+    instead of the Jacobian J^T u into g (P,), u (6, N) a vector of its rows (`_dot`,
+    `_times`: the Jacobian is not written; the same terms, summed in another order); 0, or the
     four-bar's status (1 a pose folded flat, 2 a loop that cannot close), and then the
     caller evaluates anew on the numpy code (`calib.robot.four_bar.solve_closure`), which
     names the pose. (The component-major kernels this pass's formulas come from were retired
@@ -68,6 +72,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     arrays are two-dimensional (a row per component, a column per pose of the tile), which
     numba compiles in a fraction of the time of the same code on four-dimensional arrays."""
     R, n = rows.shape[0], poses.shape[0]
+    want = mode != POSES
     L = R - (1 if loop[7] else 0)
     K2 = 12 if loop[7] else 0  # the loop's 6 derivatives, 2 passive angles each
     CT = np.empty((R, 4, 4))
@@ -79,12 +84,19 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     # the tile's frames: row 12 i + 3 column + component of frame i before chain link i,
     # and from row FR = 12 (L + 1) the same of frame i turned by link i's joint
     F = np.empty((12 * (2 * L + 1), TILE))
-    cols = np.empty((6 * (5 * L + 6), TILE))  # the tile's screws (`_screws`), 6 rows each
+    # the tile's screws (`_screws`), 6 rows each (mode TIMES: one at a time, then its product)
+    cols = np.empty((6 * (5 * L + 6) if mode == JACOBIAN else 6, TILE))
     fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
     acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
+    # J^T u's work (mode TIMES): each screw's product with u at the tile's poses, and each
+    # column's sums over the poses so far by the pose's place in its tile
+    dots = np.empty((5 * L + 6 if mode == TIMES else 0, TILE))
+    G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, TILE))
     table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
+    used = np.zeros(5 * L + 6, dtype=np.bool_)  # the screws a term uses (the others not made)
     for e in range(terms.shape[0]):
         table[e, 0] = terms[e, 1]
+        used[terms[e, 1]] = True
         for c in range(2):
             f = terms[e, 2 + c]
             table[e, 1 + c] = fac.shape[0] - 1 if f < 0 else f
@@ -104,9 +116,17 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
             _link(F, 12 * (L + 1), i, trig, CT, m)
         _poses(F, L, tool_T, poses, k0, m)
         if want:
-            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, cols)
+            _screws(F, 12 * (L + 1), L, base, poses, k0, m, p, used, mode, u, cols, dots)
             _factors(k0, m, basis, fac)
-            _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
+            if mode == JACOBIAN:
+                _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v)
+            else:
+                _times(k0, m, fac, table, starts, dots, G)
+    for j in range(G.shape[0]):
+        total = 0.0
+        for t in range(TILE):
+            total += G[j, t]
+        g[j] = total
     return 0
 
 
@@ -232,41 +252,54 @@ def _poses(F, L, tool_T, poses, k0, m):
 
 
 @njit(inline="always")
-def _screws(F, FR, L, base, poses, k0, m, p, cols):
-    """The tile's screws into cols (6 (5 L + 6), TILE), screw s = kind L + link the chain's
-    in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`' formulas: theta about z through the
-    origin before the link, alpha about the turned x (frames from row FR) and beta about y
-    through the origin after it, d along z, a along the turned x), s = 5 L + b the base's b
-    (`combine`'s encoding), at the probe points (copied into p (3, TILE))."""
+def _screws(F, FR, L, base, poses, k0, m, p, used, mode, u, cols, dots):
+    """The tile's screws that a term uses (used[s]) into cols (6 (5 L + 6), TILE), screw s =
+    kind L + link the chain's in rows 6 s to 6 s + 5 (`calib.robot.kernels.screws`'
+    formulas: theta about z through the origin before the link, alpha about the turned x
+    (frames from row FR) and beta about y through the origin after it, d along z, a along the
+    turned x), s = 5 L + b the base's b (`combine`'s encoding), at the probe points (copied
+    into p (3, TILE)); with mode TIMES each screw into cols' first 6 rows and its product
+    with u into dots[s] (`_dot`)."""
     for t in range(m):
         p[0, t], p[1, t], p[2, t] = poses[k0 + t, 3], poses[k0 + t, 7], poses[k0 + t, 11]
-    for s in range(5 * L):
-        kind, i = s // L, s % L
-        f, g = 12 * i, 12 * (i + 1)
-        if kind == 0:  # theta: z before the link, through the origin before it
-            ia, io = f + 6, f + 9
-        elif kind == 1:  # alpha: the turned x, through the origin after the link
-            ia, io = FR + f, g + 9
-        elif kind == 2:  # beta: y after the link, through the origin after it
-            ia, io = g + 3, g + 9
-        else:  # d along z, a along the turned x
-            ia, io = (f + 6 if kind == 3 else FR + f), -1
-        _screw(F, ia, io, p, m, cols, 6 * s)
-    for b in range(6):  # `calib.robot.kernels._base_screws`
-        s = 6 * (5 * L + b)
-        a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
-        o0, o1, o2 = base[b, 3], base[b, 4], base[b, 5]
-        turns = base[b, 6] != 0.0
-        for t in range(m):
-            q0, q1, q2 = p[0, t] - o0, p[1, t] - o1, p[2, t] - o2
-            if turns:
-                cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
-                cols[s + 3, t] = a1 * q2 - a2 * q1
-                cols[s + 4, t] = a2 * q0 - a0 * q2
-                cols[s + 5, t] = a0 * q1 - a1 * q0
-            else:
-                cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
-                cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
+    for s in range(5 * L + 6):
+        if not used[s]:
+            continue
+        r = 6 * s if mode == JACOBIAN else 0
+        if s >= 5 * L:  # `calib.robot.kernels._base_screws`
+            _base_screw(base, s - 5 * L, p, m, cols, r)
+        else:
+            kind, i = s // L, s % L
+            f, g = 12 * i, 12 * (i + 1)
+            if kind == 0:  # theta: z before the link, through the origin before it
+                ia, io = f + 6, f + 9
+            elif kind == 1:  # alpha: the turned x, through the origin after the link
+                ia, io = FR + f, g + 9
+            elif kind == 2:  # beta: y after the link, through the origin after it
+                ia, io = g + 3, g + 9
+            else:  # d along z, a along the turned x
+                ia, io = (f + 6 if kind == 3 else FR + f), -1
+            _screw(F, ia, io, p, m, cols, r)
+        if mode == TIMES:
+            _dot(cols, u, k0, m, dots, s)
+
+
+@njit(inline="always")
+def _base_screw(base, b, p, m, cols, s):
+    """cols[s:s + 6] over the tile: the base's screw b (`calib.robot.kernels._base_screws`)."""
+    a0, a1, a2 = base[b, 0], base[b, 1], base[b, 2]
+    o0, o1, o2 = base[b, 3], base[b, 4], base[b, 5]
+    turns = base[b, 6] != 0.0
+    for t in range(m):
+        q0, q1, q2 = p[0, t] - o0, p[1, t] - o1, p[2, t] - o2
+        if turns:
+            cols[s, t], cols[s + 1, t], cols[s + 2, t] = a0, a1, a2
+            cols[s + 3, t] = a1 * q2 - a2 * q1
+            cols[s + 4, t] = a2 * q0 - a0 * q2
+            cols[s + 5, t] = a0 * q1 - a1 * q0
+        else:
+            cols[s, t] = cols[s + 1, t] = cols[s + 2, t] = 0.0
+            cols[s + 3, t], cols[s + 4, t], cols[s + 5, t] = a0, a1, a2
 
 
 @njit(inline="always")
@@ -284,6 +317,17 @@ def _screw(F, ia, io, p, m, cols, s):
         cols[s + 3, t] = a1 * b2 - a2 * b1
         cols[s + 4, t] = a2 * b0 - a0 * b2
         cols[s + 5, t] = a0 * b1 - a1 * b0
+
+
+@njit(inline="always")
+def _dot(cols, u, k0, m, dots, s):
+    """The screw in cols' first 6 rows times u at the tile's poses into dots[s]."""
+    for t in range(m):
+        k = k0 + t
+        dots[s, t] = (
+            cols[0, t] * u[0, k] + cols[1, t] * u[1, k] + cols[2, t] * u[2, k]
+            + cols[3, t] * u[3, k] + cols[4, t] * u[4, k] + cols[5, t] * u[5, k]
+        )  # fmt: skip
 
 
 @njit(inline="always")
@@ -318,3 +362,17 @@ def _columns(k0, m, cols, fac, table, starts, w, Jt, acc, v):
         for r in range(6):
             for t in range(m):
                 Jt[6 * j + r, k0 + t] = acc[r, t] * w[r, k0 + t]
+
+
+@njit(inline="always")
+def _times(k0, m, fac, table, starts, dots, G):
+    """The tile's share of J^T u into G (P, TILE): each column's terms (each screw's product
+    with u, `_dot`, times the term's factors, in the table's order, as `_columns` sums the
+    screws) added to the column's sum at the pose's place in its tile (the sum over the poses
+    is G's rows summed, after the last tile). The Jacobian's 6 P numbers per pose are never
+    written."""
+    for j in range(starts.shape[0] - 1):
+        for e in range(starts[j], starts[j + 1]):
+            s, f1, f2 = table[e, 0], table[e, 1], table[e, 2]
+            for t in range(m):
+                G[j, t] += fac[f1, t] * fac[f2, t] * dots[s, t]
