@@ -215,14 +215,14 @@ class EquilibriumSolver:
             p_4p = site_xpos[:, s_4p]
             c = p_4p - p_pin
             J = np.empty((n, 3, nf))
-            J[:, :, 0] = -np.cross(xaxis[:, j[ju]], p_pin - xanchor[:, j[ju]])
+            J[:, :, 0] = -_cross(xaxis[:, j[ju]], p_pin - xanchor[:, j[ju]])
             for col, name in ((1, jc), (2, jcp), (3, jl)):
-                J[:, :, col] = np.cross(xaxis[:, j[name]], p_4p - xanchor[:, j[name]])
+                J[:, :, col] = _cross(xaxis[:, j[name]], p_4p - xanchor[:, j[name]])
             J[:, :, 4] = -xaxis[:, j[SLIDE_JOINT]]
             for k, name in enumerate(self.extra):  # hinges: through whichever end they move
                 ax, an = xaxis[:, j[name]], xanchor[:, j[name]]
                 s4, sp = self.extra_sign[k]
-                J[:, :, 5 + k] = s4 * np.cross(ax, p_4p - an) + sp * np.cross(ax, p_pin - an)
+                J[:, :, 5 + k] = s4 * _cross(ax, p_4p - an) + sp * _cross(ax, p_pin - an)
             g = bias[:, self.free_d]
             f = -g - K * (x - x_cmd)
             r = f + np.einsum("nij,ni->nj", J, lam)
@@ -375,3 +375,14 @@ def concatenate(n: int, parts: list[tuple[np.ndarray, Equilibrium]]) -> Equilibr
 def solve_equilibrium(true: TrueRobot, q: npt.ArrayLike, nthread: int = 0) -> Equilibrium:
     """Static equilibrium of `true` at commanded joints q (N, 6) [rad]; see Equilibrium."""
     return EquilibriumSolver(true, nthread=nthread).solve(q)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of (N, 3) rows: np.cross's own formula without its axis handling, which cost twice
+    the product at the equilibrium's sizes (each Newton iteration takes six; every simulated
+    campaign solves its equilibrium)."""
+    out = np.empty(b.shape)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out

@@ -94,3 +94,50 @@ def test_a_stalled_target_is_not_called_out_of_reach_unless_every_start_agrees(r
     limits = _Attempt("the nominal solution", "outside the joint limits: q2 = -151 deg", False,
                       False, 0.0, 0.0)  # fmt: skip
     assert _failure_reason([limits, *same[1:]]).startswith("outside the joint limits: q2")
+
+
+def test_batched_dampings_step_as_tried_one_after_another(robot, monkeypatch):
+    """`_lm_stage` tries LM_BATCH dampings in one evaluation; the solve must be the one that
+    tries them one after another (LM_BATCH = 1: the retry loop as Nielsen writes it) to the
+    last bit: the same joints, iterations and reasons, undamped from far starts within the
+    limits and damped near an anchor, on 12 targets (10 iterations) where some steps need
+    more than one batch of dampings (checked). Catches a batch that takes another accepted
+    damping than the first, the damping after a batch of failures off by one growth, and a
+    trial's merit read from another row."""
+
+    from calib.use import joint_solve
+
+    cal = _truth(robot, "parallelogram+gravity")
+    q = random_q(robot, 12, 5)
+    targets = cal.predict(q)
+    far = q + np.random.default_rng(6).uniform(-0.6, 0.6, q.shape)
+    stages, batches = [0], [0]
+    real_stage, real_dampings = joint_solve._lm_stage, joint_solve._lm_dampings
+
+    def stage(*args, **kwargs):
+        stages[0] += 1
+        return real_stage(*args, **kwargs)
+
+    def dampings(*args, **kwargs):
+        batches[0] += 1
+        return real_dampings(*args, **kwargs)
+
+    monkeypatch.setattr(joint_solve, "_lm_stage", stage)
+    monkeypatch.setattr(joint_solve, "_lm_dampings", dampings)
+    runs = {}
+    for batch in (1, joint_solve.LM_BATCH):
+        monkeypatch.setattr(joint_solve, "LM_BATCH", batch)
+        stages[0] = batches[0] = 0
+        runs[batch] = [
+            solve_joints(cal.model, cal.x, targets, far, base_T=cal.base_T, tool_T=cal.tool_T,
+                         within_limits=True, max_iterations=10),
+            solve_joints(cal.model, cal.x, targets, far, base_T=cal.base_T, tool_T=cal.tool_T,
+                         anchor=far, damping=0.1, max_iterations=10),
+        ]  # fmt: skip
+        if batch > 1:
+            assert batches[0] > stages[0]  # some step needed a second batch
+    for one, many in zip(*runs.values()):
+        assert one.ok.any() and not one.ok.all()
+        np.testing.assert_array_equal(many.q, one.q)
+        np.testing.assert_array_equal(many.iterations, one.iterations)
+        assert many.reasons == one.reasons
