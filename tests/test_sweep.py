@@ -21,7 +21,7 @@ from calib.errors import CalibError
 from testbed.cli import main
 from testbed.sweep import progress_line
 from testbed.sweep_spec import parse_grid, parse_seeds, point_slug
-from tests.conftest import as_from_a_terminal
+from tests.conftest import as_from_a_terminal, h4_in_process
 
 REPO = Path(__file__).resolve().parents[1]
 PROBE = (
@@ -40,6 +40,17 @@ def h4(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
         text=True,
         timeout=timeout,
     )
+
+
+def h4_here(*args: str) -> subprocess.CompletedProcess[str]:
+    """`h4 ARGS` with the probe registered, as `h4` above reports it, run by `testbed.cli.main`
+    in this process (`h4_in_process`: none of a new Python's start-up, 3 to 4 s of CPU per
+    command on this machine; the sweep's Dask workers are forked from this process, as
+    tests/test_sweep_workers.py's are). For a test about what the sweep does, not about the
+    process (a Ctrl-C keeps `h4`'s subprocess)."""
+    import tests.sweep_experiments  # noqa: F401  (registers the probe experiment)
+
+    return h4_in_process(*args, cwd=REPO)
 
 
 def test_parse_seeds_ranges_and_lists():
@@ -122,10 +133,11 @@ def test_sweep_over_a_grid_with_a_failing_seed(tmp_path):
     named with its seed and error and the sweep exits 2 after writing everything; sweep.json
     lists all eight in task order with the runs' own results; summary.md's numbers are the
     probe's by hand. Catches a failure that stops the sweep, results filed under the wrong
-    seed or grid point, and a failed seed counted in the statistics."""
+    seed or grid point, and a failed seed counted in the statistics. (In this process,
+    `h4_here`: the exit status and stderr are `testbed.cli.main`'s, as the process's.)"""
     out = tmp_path / "sweep"
-    res = h4("sweep", "sweep-probe", "--seeds", "0-3", "--grid", "scale=1,2",
-             "--option", "fail_seed=2", "--workers", "2", "--out", str(out))  # fmt: skip
+    res = h4_here("sweep", "sweep-probe", "--seeds", "0-3", "--grid", "scale=1,2",
+                  "--option", "fail_seed=2", "--workers", "2", "--out", str(out))  # fmt: skip
     assert res.returncode == 2, res.stderr
     assert "seed 2 at {'scale': 1} failed: RuntimeError: probe failure at seed 2" in res.stderr
     assert "no dashboard (--dashboard to have one)" in res.stderr  # the default
@@ -167,7 +179,8 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
     arguments: it finishes, the complete tasks are not run again (their config.json, with its
     start stamp, is untouched; running them again would also fail as their folders exist) and
     sweep.json lists all six. Catches a resume that re-runs or forgets complete tasks and one
-    that trips over the interrupted task's temporary folder."""
+    that trips over the interrupted task's temporary folder. (The Ctrl-C is a process's, so
+    the interrupted sweep is `h4`'s subprocess; the resume runs in this process, `h4_here`.)"""
     out = tmp_path / "sweep"
     # --no-dashboard, the default, given so that the flag stays accepted (scripts pass it);
     # test_sweep_trust's loopback test asks for the dashboard
@@ -191,7 +204,7 @@ def test_an_interrupted_sweep_resumes_without_rerunning_complete_tasks(tmp_path)
     before = _complete(out)
     assert 2 <= len(before) < 6, err
     assert not (out / "sweep.json").exists()  # written whole at the end only
-    res = h4(*args)
+    res = h4_here(*args)  # the resume is the sweep's, not the process's: in this process
     assert res.returncode == 0, res.stderr
     assert f"({len(before)} already complete)" in res.stderr
     after = _complete(out)
@@ -212,13 +225,14 @@ def _without_times(doc: dict) -> dict:
 def test_results_do_not_depend_on_the_number_of_workers(tmp_path):
     """`h4 sweep table3 --seeds 0-3` with two workers and with one: identical sweep.json apart
     from the task times. Catches results gathered in completion order, and anything in a task
-    seeded from the worker or shared between tasks."""
+    seeded from the worker or shared between tasks. (In this process, `h4_here`: real Dask
+    workers, forked from here as from an `h4` process; what the test is about is theirs.)"""
     docs = []
     for workers in ("2", "1"):
         out = tmp_path / f"w{workers}"
         # --no-dashboard: as in the interrupted sweep's test
-        res = h4("sweep", "table3", "--seeds", "0-3", "--workers", workers, "--no-dashboard",
-                 "--out", str(out))  # fmt: skip
+        res = h4_here("sweep", "table3", "--seeds", "0-3", "--workers", workers,
+                      "--no-dashboard", "--out", str(out))  # fmt: skip
         assert res.returncode == 0, res.stderr
         docs.append(_without_times(json.loads((out / "sweep.json").read_text())))
     assert docs[0] == docs[1]

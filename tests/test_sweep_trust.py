@@ -51,14 +51,15 @@ def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
     """Issue 24 #3: `--grid robot=/a/h4.toml,/a_h4.toml` sanitised both points to one folder
     name and Dask key: one task ran and sweep.json gave both its results. Now two folders,
     each run with its own value (the probe echoes it), and the same command resumes with
-    both complete. Catches a slug that drops what it replaced."""
-    from tests.test_sweep import h4
+    both complete. Catches a slug that drops what it replaced. (In this process,
+    `h4_here`: the folders and keys are the sweep's, not the process's.)"""
+    from tests.test_sweep import h4_here
 
     out = tmp_path / "sweep"
     # --no-dashboard: as in test_sweep's interrupted sweep (the loopback test below keeps it)
     args = ["sweep", "sweep-probe", "--seeds", "0", "--grid", "label=/a/h4.toml,/a_h4.toml",
             "--workers", "1", "--no-dashboard", "--out", str(out)]  # fmt: skip
-    res = h4(*args)
+    res = h4_here(*args)
     assert res.returncode == 0, res.stderr
     tasks = json.loads((out / "sweep.json").read_text())["tasks"]
     assert [t["grid"]["label"] for t in tasks] == ["/a/h4.toml", "/a_h4.toml"]
@@ -67,7 +68,7 @@ def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
         assert t["results"]["label"] == t["grid"]["label"]
         config = json.loads((out / t["run"] / "config.json").read_text())
         assert config["options"]["label"] == t["grid"]["label"]
-    res = h4(*args)
+    res = h4_here(*args)
     assert res.returncode == 0 and "all 2 tasks already complete" in res.stderr, res.stderr
 
 
