@@ -126,11 +126,13 @@ LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durat
     "experiment runs",
     "iso9283 on the IRB 120",
     "test_testbed_effects.py",
-    "test_sweep.py",
-    "test_sweep_trust.py",
     "test_env.py",
     "test_residual.py",
     "test_real_fanuc.py",  # the FANUC walkthrough's leave-one-out runs, moved from below
+    # the sweep files, moved from above test_env.py: their sweeps not about the process run
+    # in it (tests/test_sweep.py's `h4_here`), about 25 s each since 2026-12-24, from 60 and 50
+    "test_sweep.py",
+    "test_sweep_trust.py",
     "test_crossvalidate.py",
     "test_chunked_fit.py",
     "test_view.py",

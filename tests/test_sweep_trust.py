@@ -117,7 +117,8 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
     from tests.test_sweep import PROBE, REPO
 
     out = tmp_path / "sweep"
-    args = ["sweep", "sweep-probe", "--seeds", "0-1", "--option", "sleep_s=4",
+    # one task of 4 s: the cluster is up (and polled every 0.2 s) from its start to its close
+    args = ["sweep", "sweep-probe", "--seeds", "0", "--option", "sleep_s=4",
             "--workers", "1", "--dashboard", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env,
