@@ -1976,6 +1976,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_sweep_trust.py", "-k", "bad_scheduler"),
     ),
     Mutation(
+        "tls-without-its-configuration-on-a-tls-scheduler",
+        "the same, seen by the sweep on a running TLS scheduler (its refusal without the keys "
+        "runs in the test process since 2026-12-24: this keeps it checked there)",
+        (
+            Edit(
+                "testbed/sweep.py",
+                "    missing = [k for k in TLS_KEYS if not dask.config.get(k, None)]",
+                "    missing: list[str] = []",
+            ),
+        ),
+        ("tests/test_sweep_trust.py", "-k", "tls_scheduler"),
+    ),
+    Mutation(
         "any-scheduler-scheme",
         "--scheduler inproc://x or ucx://... gives a traceback (issue 24 #9, #12)",
         (

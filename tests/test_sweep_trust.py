@@ -209,7 +209,7 @@ def test_a_sweep_on_a_tls_scheduler(tmp_path):
     from distributed import LocalCluster, Security
 
     import tests.sweep_experiments  # noqa: F401  (the worker runs the probe in this process)
-    from tests.test_sweep import h4
+    from tests.test_sweep import h4, h4_here
 
     cert, key = _certificate(tmp_path)
     security = Security(tls_ca_file=str(cert), tls_scheduler_cert=str(cert),
@@ -241,6 +241,8 @@ def test_a_sweep_on_a_tls_scheduler(tmp_path):
         assert res.returncode == 0, res.stderr
         tasks = json.loads((out / "sweep.json").read_text())["tasks"]
         assert [t["results"]["score"]["a"] for t in tasks] == [0.0, 1.0]
-        res = h4("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
-                 "--out", str(tmp_path / "other"))  # fmt: skip
+        # without the configuration (this process has none: the variables above were set for
+        # the subprocess only, after Dask read its configuration): refused, in this process
+        res = h4_here("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
+                      "--out", str(tmp_path / "other"))  # fmt: skip
         assert res.returncode == 2 and "needs Dask's TLS configuration" in res.stderr
