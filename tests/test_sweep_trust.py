@@ -51,14 +51,15 @@ def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
     """Issue 24 #3: `--grid robot=/a/h4.toml,/a_h4.toml` sanitised both points to one folder
     name and Dask key: one task ran and sweep.json gave both its results. Now two folders,
     each run with its own value (the probe echoes it), and the same command resumes with
-    both complete. Catches a slug that drops what it replaced."""
-    from tests.test_sweep import h4
+    both complete. Catches a slug that drops what it replaced. (In this process,
+    `h4_here`: the folders and keys are the sweep's, not the process's.)"""
+    from tests.test_sweep import h4_here
 
     out = tmp_path / "sweep"
     # --no-dashboard: as in test_sweep's interrupted sweep (the loopback test below keeps it)
     args = ["sweep", "sweep-probe", "--seeds", "0", "--grid", "label=/a/h4.toml,/a_h4.toml",
             "--workers", "1", "--no-dashboard", "--out", str(out)]  # fmt: skip
-    res = h4(*args)
+    res = h4_here(*args)
     assert res.returncode == 0, res.stderr
     tasks = json.loads((out / "sweep.json").read_text())["tasks"]
     assert [t["grid"]["label"] for t in tasks] == ["/a/h4.toml", "/a_h4.toml"]
@@ -67,7 +68,7 @@ def test_grid_points_that_read_alike_keep_their_own_folders(tmp_path):
         assert t["results"]["label"] == t["grid"]["label"]
         config = json.loads((out / t["run"] / "config.json").read_text())
         assert config["options"]["label"] == t["grid"]["label"]
-    res = h4(*args)
+    res = h4_here(*args)
     assert res.returncode == 0 and "all 2 tasks already complete" in res.stderr, res.stderr
 
 
@@ -116,7 +117,8 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
     from tests.test_sweep import PROBE, REPO
 
     out = tmp_path / "sweep"
-    args = ["sweep", "sweep-probe", "--seeds", "0-1", "--option", "sleep_s=4",
+    # one task of 4 s: the cluster is up (and polled every 0.2 s) from its start to its close
+    args = ["sweep", "sweep-probe", "--seeds", "0", "--option", "sleep_s=4",
             "--workers", "1", "--dashboard", "--out", str(out)]  # fmt: skip
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-c", PROBE, *args], cwd=REPO, env=env,
@@ -207,7 +209,7 @@ def test_a_sweep_on_a_tls_scheduler(tmp_path):
     from distributed import LocalCluster, Security
 
     import tests.sweep_experiments  # noqa: F401  (the worker runs the probe in this process)
-    from tests.test_sweep import h4
+    from tests.test_sweep import h4, h4_here
 
     cert, key = _certificate(tmp_path)
     security = Security(tls_ca_file=str(cert), tls_scheduler_cert=str(cert),
@@ -239,6 +241,8 @@ def test_a_sweep_on_a_tls_scheduler(tmp_path):
         assert res.returncode == 0, res.stderr
         tasks = json.loads((out / "sweep.json").read_text())["tasks"]
         assert [t["results"]["score"]["a"] for t in tasks] == [0.0, 1.0]
-        res = h4("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
-                 "--out", str(tmp_path / "other"))  # fmt: skip
+        # without the configuration (this process has none: the variables above were set for
+        # the subprocess only, after Dask read its configuration): refused, in this process
+        res = h4_here("sweep", "sweep-probe", "--seeds", "0-1", "--scheduler", address,
+                      "--out", str(tmp_path / "other"))  # fmt: skip
         assert res.returncode == 2 and "needs Dask's TLS configuration" in res.stderr
