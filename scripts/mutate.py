@@ -131,32 +131,6 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
     ),
     Mutation(
-        "lm-batch-takes-the-last-accepted-damping",
-        "the joint solve's batch of dampings takes the last one that lowers the merit, not the "
-        "first: another step than the retries one after another would take",
-        (
-            Edit(
-                "calib/use/joint_solve.py",
-                "        took = np.argmax(better, axis=0)  # the first damping accepted",
-                "        took = k - 1 - np.argmax(better[::-1], axis=0)",
-            ),
-        ),
-        ("tests/test_compensation_starts.py", "-k", "batched_dampings"),
-    ),
-    Mutation(
-        "lm-batch-damping-not-grown-after-its-failures",
-        "after a batch of refused dampings the next batch starts from the last one tried, not "
-        "from it grown once more: a damping tried twice",
-        (
-            Edit(
-                "calib/use/joint_solve.py",
-                "st.lam[bad] = np.minimum(lams[-1, ~ok] * LM_GROW * nus[-1, ~ok], LM_LAMBDA_MAX)",
-                "st.lam[bad] = lams[-1, ~ok]",
-            ),
-        ),
-        ("tests/test_compensation_starts.py", "-k", "batched_dampings"),
-    ),
-    Mutation(
         "equilibrium-cross-product-swapped",
         "the testbed's equilibrium takes b x a for a x b in the closure's Jacobian",
         (
@@ -5880,8 +5854,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "testbed/equilibrium.py",
-                "            J[:, :, 0] = -np.cross(",
-                "            J[:, :, 0] = np.cross(",
+                "            J[:, :, 0] = -_cross(",
+                "            J[:, :, 0] = _cross(",
             ),
         ),
         (R6, *EQ_TESTS),

@@ -32,8 +32,6 @@ MAX_CONDITION = 1e7  # position Jacobian (3 x n_joints, m/rad): beyond this, sin
 NEAR_SINGULAR = 300.0  # an out-of-reach pose with a worse condition number is said to be near one
 MAX_STEP = 0.3  # [rad]  largest joint move of one Newton step
 LM_RETRIES = 12  # damping increases per iteration before a target's step is given up
-LM_BATCH = 3  # of which tried in one evaluation (`_lm_stage`) ...
-LM_BATCH_ROWS = 512  # ... while that evaluates no more rows (about its fixed cost in rows)
 LM_LAMBDA = 1e-6  # the starting damping (relative to the diagonal of J^T J) ...
 LM_LAMBDA_MIN, LM_LAMBDA_MAX = 1e-12, 1e12  # ... and its range
 LM_SHRINK = 1.0 / 3.0  # the most a good step (gain ratio near 1) divides it by (Nielsen)
@@ -405,11 +403,7 @@ def _lm_stage(st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, first: 
     diagonal of H (Marquardt's scaling), the step capped at MAX_STEP, accepted where the
     merit drops; lam follows the gain ratio rho of the actual to the predicted drop
     (Nielsen: lam x max(1/3, 1 - (2 rho - 1)^3) on success, x nu, nu doubling, on failure),
-    retried up to LM_RETRIES times within the iteration. The retries' dampings are known
-    before any is tried (each failure multiplies lam by LM_GROW nu), so LM_BATCH of them are
-    tried in one evaluation (`_lm_trials`; fewer where that would pass LM_BATCH_ROWS rows):
-    the first accepted is the step, as tried one after another, in fewer evaluations (a
-    small batch's evaluation is mostly its fixed cost, about 1 ms on the numpy path)."""
+    retried up to LM_RETRIES times within the iteration."""
     nj = st.q.shape[1]
     eye = np.eye(nj)
     st.iterations[idx] += 1
@@ -424,77 +418,42 @@ def _lm_stage(st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, first: 
     diag = np.einsum("nii->ni", H) + 1e-12
     pending = np.arange(idx.size)
     step = np.zeros(idx.size)
-    tried = 0
-    while pending.size and tried < LM_RETRIES:
-        k = max(1, min(LM_BATCH, LM_RETRIES - tried, LM_BATCH_ROWS // pending.size))
+    lo, hi = st.model.robot.lower, st.model.robot.upper
+    for _ in range(LM_RETRIES):
         rows = idx[pending]
-        lams, nus = _lm_dampings(st.lam[rows], st.nu[rows], k)  # (k, P) each
-        trial, size, scale, predicted, new = _lm_trials(
-            st, rows, lams, H[pending], g[pending], diag[pending], mu[pending], eye
+        lam = st.lam[rows]
+        A = H[pending] + (lam[:, None] * diag[pending])[:, :, None] * eye
+        dq = np.linalg.solve(A, g[pending][..., None])[..., 0]
+        size = np.max(np.abs(dq), axis=1)
+        scale = 1.0 / np.maximum(1.0, size / MAX_STEP)
+        dq *= scale[:, None]
+        # the drop the linear model predicts for the (capped) step: 2 dq.g - dq.H dq
+        predicted = 2.0 * np.einsum("ni,ni->n", dq, g[pending]) - np.einsum(
+            "ni,nij,nj->n", dq, H[pending], dq
         )
-        better = new <= cost[pending] * (1 + 1e-12) + 1e-30  # (k, P)
-        took = np.argmax(better, axis=0)  # the first damping accepted
-        ok = better.any(axis=0)
-        cols = np.flatnonzero(ok)
-        at = took[cols]
-        acc = rows[cols]
-        drop = cost[pending[cols]] - new[at, cols]
-        pred = predicted[at, cols]
-        rho = np.where(pred > 0, drop / np.maximum(pred, 1e-300), 0.0)
-        st.q[acc] = trial[at, cols]
-        step[pending[cols]] = size[at, cols] * scale[at, cols]
-        shrink = np.maximum(LM_SHRINK, 1.0 - (2.0 * np.clip(rho, 0.0, 1.0) - 1.0) ** 3)
-        st.lam[acc] = np.maximum(lams[at, cols] * shrink, LM_LAMBDA_MIN)
+        trial = st.q[rows] + dq
+        if st.within_limits:
+            trial = np.clip(_wrap_into_limits(st.model, trial), lo, hi)
+        tp, _, tg = _evaluate_rows_poses(st.model, trial, st.x, st.base_T, st.tool_T)
+        new = np.full(rows.size, np.inf)
+        if tp.shape[0]:
+            new[tg] = st.merit(rows[tg], st.residual(rows[tg], tp), trial[tg], mu[pending][tg])
+        drop = cost[pending] - new
+        better = new <= cost[pending] * (1 + 1e-12) + 1e-30
+        rho = np.where(predicted > 0, drop / np.maximum(predicted, 1e-300), 0.0)
+        acc = rows[better]
+        st.q[acc] = trial[better]
+        step[pending[better]] = size[better] * scale[better]
+        shrink = np.maximum(LM_SHRINK, 1.0 - (2.0 * np.clip(rho[better], 0.0, 1.0) - 1.0) ** 3)
+        st.lam[acc] = np.maximum(st.lam[acc] * shrink, LM_LAMBDA_MIN)
         st.nu[acc] = 2.0
-        bad = rows[~ok]  # every one of the k refused: the damping after k failures
-        st.lam[bad] = np.minimum(lams[-1, ~ok] * LM_GROW * nus[-1, ~ok], LM_LAMBDA_MAX)
-        st.nu[bad] = nus[-1, ~ok] * 2.0
-        pending = pending[~ok]
-        tried += k
+        bad = rows[~better]
+        st.lam[bad] = np.minimum(st.lam[bad] * LM_GROW * st.nu[bad], LM_LAMBDA_MAX)
+        st.nu[bad] *= 2.0
+        pending = pending[~better]
+        if pending.size == 0:
+            break
     st.last_step[idx] = step  # 0 where no step was accepted: the minimum (or stuck)
-
-
-def _lm_dampings(lam: np.ndarray, nu: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The dampings (k, P) of k tries in a row of P rows and each try's nu: a failed try
-    multiplies lam by LM_GROW nu (capped at LM_LAMBDA_MAX) and doubles nu."""
-    lams, nus = np.empty((k, lam.size)), np.empty((k, lam.size))
-    for i in range(k):
-        lams[i], nus[i] = lam, nu
-        lam = np.minimum(lam * LM_GROW * nu, LM_LAMBDA_MAX)
-        nu = nu * 2.0
-    return lams, nus
-
-
-def _lm_trials(
-    st: _Solve, rows: np.ndarray, lams: np.ndarray, H: np.ndarray, g: np.ndarray,
-    diag: np.ndarray, mu: np.ndarray, eye: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The steps of the dampings lams (k, P) at the rows (P,), all evaluated in one batch:
-    the trial joints (k, P, n), each step's largest move and its cap's scale (k, P), the drop
-    the linear model predicts (k, P), and the merit at the trial (k, P; inf where the loop
-    does not close)."""
-    k, n = lams.shape
-    nj = eye.shape[0]
-    A = H[None] + (lams[..., None] * diag[None])[..., None] * eye  # (k, P, n, n)
-    dq = np.linalg.solve(A, np.broadcast_to(g[None, ..., None], (k, n, nj, 1)))[..., 0]
-    size = np.max(np.abs(dq), axis=2)
-    scale = 1.0 / np.maximum(1.0, size / MAX_STEP)
-    dq *= scale[..., None]
-    # the drop the linear model predicts for the (capped) step: 2 dq.g - dq.H dq
-    predicted = 2.0 * np.einsum("kni,ni->kn", dq, g) - np.einsum("kni,nij,knj->kn", dq, H, dq)
-    trial = st.q[rows][None] + dq
-    if st.within_limits:
-        lo, hi = st.model.robot.lower, st.model.robot.upper
-        trial = np.clip(_wrap_into_limits(st.model, trial.reshape(k * n, nj)), lo, hi)
-        trial = trial.reshape(k, n, nj)
-    flat = trial.reshape(k * n, nj)
-    tp, _, tg = _evaluate_rows_poses(st.model, flat, st.x, st.base_T, st.tool_T)
-    new = np.full(k * n, np.inf)
-    if tp.shape[0]:
-        every = np.tile(rows, k)[tg]
-        mus = np.tile(mu, k)[tg]
-        new[tg] = st.merit(every, st.residual(every, tp), flat[tg], mus)
-    return trial, size, scale, predicted, new.reshape(k, n)
 
 
 def _conclude(st: _Solve, check_limits: bool) -> JointSolution:
