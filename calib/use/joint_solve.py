@@ -239,7 +239,9 @@ class _Solve:
     """One `solve_joints` call: the problem (model, x, targets T, frames, which rows have an
     orientation, the anchor, the residual weights w) and the iterates, updated in place by the
     stages: q, reasons, active / done / stalled rows, errors, the Jacobian's condition number,
-    the LM damping lam and its growth nu, the progress mark (best, best_at), the last step."""
+    the LM damping lam and its growth nu, the progress mark (best, best_at), the last step;
+    held (N,) rows whose poses and Jacobian at q are known (held_poses, held_J: an accepted
+    trial's, evaluated with it, or this iteration's), so `_evaluate_stage` does not repeat them."""
 
     model: Model
     x: np.ndarray
@@ -267,6 +269,9 @@ class _Solve:
     last_step: np.ndarray
     mu_of: np.ndarray
     beyond: np.ndarray
+    held: np.ndarray
+    held_poses: np.ndarray
+    held_J: np.ndarray
 
     @property
     def damped(self) -> bool:
@@ -295,7 +300,8 @@ class _Solve:
             np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, int), np.full(n, np.nan),
             np.full(n, np.nan), np.full(n, np.nan), np.full(n, LM_LAMBDA), np.full(n, 2.0),
             np.full(n, np.inf), np.zeros(n, int), np.full(n, np.inf), np.zeros(n),
-            np.zeros(n, bool),
+            np.zeros(n, bool), np.zeros(n, bool), np.empty((n, 4, 4)),
+            np.empty((n, 6, q.shape[1])),
         )  # fmt: skip
         _refuse_beyond_reach(st)
         return st
@@ -365,11 +371,17 @@ def _evaluate_stage(st: _Solve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     idx = np.flatnonzero(st.active)
     if idx.size == 0:
         return idx, np.empty((0, 6)), np.empty((0, 6, st.q.shape[1]))
-    poses, J, good = _evaluate_rows(st.model, st.q[idx], st.x, st.base_T, st.tool_T)
+    fresh = ~st.held[idx]
+    good = np.ones(idx.size, bool)
+    if fresh.any():
+        rows = idx[fresh]
+        poses, J, good[fresh] = _evaluate_rows(st.model, st.q[rows], st.x, st.base_T, st.tool_T)
+        _hold(st, rows[good[fresh]], poses, J)
     for i in idx[~good]:
         st.reasons[i] = "at or too near the parallelogram singularity (the loop folds flat)"
         st.active[i] = False
     idx = idx[good]
+    poses, J = st.held_poses[idx], st.held_J[idx]
     r = st.residual(idx, poses)
     st.pos_err[idx] = np.linalg.norm(r[:, 3:], axis=1) / st.w[idx, 3]
     st.rot_err[idx] = np.linalg.norm(r[:, :3], axis=1)
@@ -434,15 +446,18 @@ def _lm_stage(st: _Solve, idx: np.ndarray, r: np.ndarray, J: np.ndarray, first: 
         trial = st.q[rows] + dq
         if st.within_limits:
             trial = np.clip(_wrap_into_limits(st.model, trial), lo, hi)
-        tp, _, tg = _evaluate_rows_poses(st.model, trial, st.x, st.base_T, st.tool_T)
+        tp, tJ, tg, has_J = _evaluate_trial(st.model, trial, st.x, st.base_T, st.tool_T)
         new = np.full(rows.size, np.inf)
-        if tp.shape[0]:
-            new[tg] = st.merit(rows[tg], st.residual(rows[tg], tp), trial[tg], mu[pending][tg])
+        if tg.any():
+            new[tg] = st.merit(rows[tg], st.residual(rows[tg], tp[tg]), trial[tg], mu[pending][tg])
         drop = cost[pending] - new
         better = new <= cost[pending] * (1 + 1e-12) + 1e-30
         rho = np.where(predicted > 0, drop / np.maximum(predicted, 1e-300), 0.0)
         acc = rows[better]
         st.q[acc] = trial[better]
+        st.held[acc] = False
+        took = better & has_J
+        _hold(st, rows[took], tp[took], tJ[took])
         step[pending[better]] = size[better] * scale[better]
         shrink = np.maximum(LM_SHRINK, 1.0 - (2.0 * np.clip(rho[better], 0.0, 1.0) - 1.0) ** 3)
         st.lam[acc] = np.maximum(st.lam[acc] * shrink, LM_LAMBDA_MIN)
@@ -540,6 +555,35 @@ def _condition(J: np.ndarray, has_rot: np.ndarray | None = None) -> np.ndarray:
             s = np.linalg.svd(J[mask][:, sel, :], compute_uv=False)
             out[mask] = s[:, 0] / np.maximum(s[:, -1], 1e-300)
     return out
+
+
+def _hold(st: _Solve, rows: np.ndarray, poses: np.ndarray, J: np.ndarray) -> None:
+    """The poses and Jacobian at q of rows, kept for the next `_evaluate_stage`."""
+    st.held[rows] = True
+    st.held_poses[rows] = poses
+    st.held_J[rows] = J
+
+
+def _evaluate_trial(
+    model: Model, q: np.ndarray, x: np.ndarray, base_T: np.ndarray, tool_T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A trial step's poses (N, 4, 4) at the rows good (N,) bool, and with them its Jacobian
+    (N, 6, n_joints) at the rows has_J (N,) bool: `joint_jacobian` first, so an accepted
+    step's next iteration does not evaluate again; a row it refuses (the closure at one of
+    the deflection derivative's displaced copies, or at the trial itself) gets its poses
+    alone (`_evaluate_rows_poses`), so that which trials are evaluated is what the poses
+    alone decide. Rows outside good are garbage."""
+    n = q.shape[0]
+    poses, J = np.empty((n, 4, 4)), np.empty((n, 6, q.shape[1]))
+    p, j, has_J = _evaluate_rows(model, q, x, base_T, tool_T)
+    poses[has_J], J[has_J] = p, j
+    good = has_J.copy()
+    rest = np.flatnonzero(~has_J)
+    if rest.size:
+        p, _, g = _evaluate_rows_poses(model, q[rest], x, base_T, tool_T)
+        poses[rest[g]] = p
+        good[rest[g]] = True
+    return poses, J, good, has_J
 
 
 def _evaluate_rows_poses(
