@@ -192,6 +192,45 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_compensation_refusals.py",),
     ),
+    Mutation(
+        "joint-solve-trial-refused-with-its-jacobian",
+        "a trial step whose Jacobian the closure refuses (at a displaced copy) is refused as a "
+        "step, though its poses close: the solve stalls where it used to step",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "    rest = np.flatnonzero(~has_J)",
+                "    rest = np.flatnonzero(~has_J & False)",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-solve-held-jacobian-kept-after-a-step",
+        "an accepted step evaluated without its Jacobian keeps the start's poses and Jacobian "
+        "as held: the next iteration judges the old joints",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "        st.held[acc] = False",
+                "        st.held[acc] = st.held[acc]",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py",),
+    ),
+    Mutation(
+        "joint-solve-held-poses-of-the-start",
+        "an accepted trial's Jacobian held with the poses of the joints it left: the next "
+        "iteration's residual and errors are the old ones",
+        (
+            Edit(
+                "calib/use/joint_solve.py",
+                "_hold(st, rows[took], tp[took], tJ[took])",
+                "_hold(st, rows[took], st.held_poses[rows[took]], tJ[took])",
+            ),
+        ),
+        ("tests/test_compensation_refusals.py", "tests/test_compensation.py"),
+    ),
     # --- compensation (issue 23, and issue 25 items 4-6) --------------------------------------
     Mutation(
         "compensation-largest-jump-unwrapped",

@@ -109,6 +109,41 @@ def test_a_refusal_at_a_displaced_copy_drops_its_own_pose(robot, monkeypatch):
     assert poses.shape == (4, 4, 4) and np.array_equal(J, J4)
 
 
+def test_a_trial_refused_only_at_its_displaced_copies_is_still_taken(robot, monkeypatch):
+    """A trial step's Jacobian is evaluated with it (so an accepted step's next iteration does
+    not evaluate again), but which trials are taken is what their poses alone decide. Staged:
+    joint_deflections (the deflection derivatives' displaced copies) refuses every copy not
+    within 1e-5 rad of a start, so each start's Jacobian is evaluated and no trial's is. The
+    first step must still be taken (the same joints, to the bit, as an unstaged solve of one
+    iteration), and the next iteration must refuse the pose (its Jacobian cannot be evaluated)
+    rather than reuse the start's. Catches a trial refused because its Jacobian was (a
+    stalled pose, no step) and an accepted step whose start's poses and Jacobian are kept."""
+    from calib.errors import SingularConfigurationError
+    from calib.use import joint_solve
+
+    cal = _truth(robot, "parallelogram+gravity", seed=2)
+    q = HandRobot.load().configurations(4, 6)
+    targets = cal.predict(q)
+    q0 = q + 0.01
+    args = (cal.model, cal.x, targets, q0)
+    frames = {"base_T": cal.base_T, "tool_T": cal.tool_T}
+    one = joint_solve.solve_joints(*args, **frames, max_iterations=1)
+    real = joint_solve.joint_deflections
+
+    def refusing(s, qq, errors):
+        far = np.min(np.abs(qq[:, None, :] - q0[None]).max(axis=2), axis=1) > 1e-5
+        if far.any():
+            raise SingularConfigurationError.at_pose(int(np.flatnonzero(far)[0]), "staged")
+        return real(s, qq, errors)
+
+    monkeypatch.setattr(joint_solve, "joint_deflections", refusing)
+    got = joint_solve.solve_joints(*args, **frames)
+    assert got.iterations.tolist() == [1, 1, 1, 1]
+    assert np.array_equal(got.q, one.q) and not np.array_equal(got.q, q0)
+    assert not got.ok.any() and not got.stalled.any()
+    assert all("parallelogram singularity" in why for why in got.reasons), got.reasons
+
+
 def _det_jacobian(hand: HandRobot, q: np.ndarray) -> float:
     return float(np.linalg.det(_hand_jacobian(hand, q[None], {}, False, np.eye(4), np.eye(4))[0]))
 
