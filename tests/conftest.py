@@ -139,6 +139,19 @@ LONG_FIRST = (  # the longest units of the profile of 2026-12-23 (pytest --durat
 )
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Refuse to run beside an h4.toml: every in-process `h4` command of the suite would read
+    its robot, model and noise (calib.cli.campaign), and tests would fail or pass for it."""
+    from calib.cli.campaign import CONFIG_NAME
+
+    here = Path.cwd() / CONFIG_NAME
+    if here.exists():
+        raise pytest.UsageError(
+            f"{here}: a campaign's settings, which the tests' h4 commands would read; "
+            "run pytest from another folder or move the file"
+        )
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     def group(item: pytest.Item) -> str:
         name = item.path.name
