@@ -6734,7 +6734,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/cli/evaluate.py",
-                'f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=line',
+                'f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=data.line(exc.pose)',
                 'f"{data.path}: {data.row_label(exc.pose)}"',
             ),
         ),

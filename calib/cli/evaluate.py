@@ -63,9 +63,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     except SingularConfigurationError as exc:
         if exc.pose is None:
             raise
-        line = int(data.rows[exc.pose]) if data.rows is not None else exc.pose + 1
         raise exc.named(
-            f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=line
+            f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=data.line(exc.pose)
         ) from None
     stats = error_stats(errors, per_pose=False)
     # a calibration that was doubtful makes its evaluation doubtful too (exit status 3)

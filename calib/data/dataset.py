@@ -85,9 +85,13 @@ class Dataset:
             raise CalibError(f"{self.path}: no row has split = {name}")
         return self.subset(mask)
 
+    def line(self, i: int) -> int:
+        """Row i's line in its file (its 1-based position when the rows are not a file's)."""
+        return int(self.rows[i]) if self.rows is not None else i + 1
+
     def row_label(self, i: int) -> str:
         """How to name row i in a message: its line in the file and its pose_id if any."""
-        line = f"row {int(self.rows[i])}" if self.rows is not None else f"row {i + 1}"
+        line = f"row {self.line(i)}"
         if "pose_id" in self.extra:
             line += f" (pose_id {self.extra['pose_id'][i]})"
         return line

@@ -106,7 +106,7 @@ def configuration_name(data: Any, i: int) -> str:
     """How a report names row i's configuration: its pose_id, else its row in the file."""
     if "pose_id" in data.extra:
         return data.extra["pose_id"][i].strip()
-    return f"row {int(data.rows[i])}" if data.rows is not None else f"row {i + 1}"
+    return f"row {data.line(i)}"
 
 
 def check_targets(data: Any, folds: np.ndarray) -> None:
@@ -123,7 +123,7 @@ def check_targets(data: Any, folds: np.ndarray) -> None:
                 f"is measured only in configurations fold {f + 1} holds out: no fit without "
                 "them can place it (measure it in more configurations, or leave its rows out)",
                 target=str(names[i]), fold=int(f) + 1, path=data.path,
-                row=int(data.rows[i]) if data.rows is not None else int(i) + 1,
+                row=data.line(int(i)),
             )  # fmt: skip
 
 
