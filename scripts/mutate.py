@@ -6734,8 +6734,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/cli/evaluate.py",
-                'f"{data.path}: {data.row_label(exc.pose)}", path=str(data.path), row=data.line(exc.pose)',
-                'f"{data.path}: {data.row_label(exc.pose)}"',
+                ", path=str(data.path), row=data.line(exc.pose)",
+                "",
             ),
         ),
         (R7,),
