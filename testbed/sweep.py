@@ -55,7 +55,6 @@ from testbed.sweep_spec import (
 )
 
 LOOPBACK = "127.0.0.1"  # where the local cluster listens
-WORKER_START_TIMEOUT_S = 300.0  # a spawned worker imports the testbed: 30 s at load 15
 
 
 def _config_matches(config: dict[str, Any], spec: SweepSpec, task: Task) -> bool:
@@ -349,7 +348,7 @@ def local_cluster(
     preload: Sequence[str] = (),
     start_method: str | None = None,
     dashboard: bool = False,
-    start_timeout: float = WORKER_START_TIMEOUT_S,
+    start_timeout: float | None = None,
 ) -> Iterator[Any]:
     """A LocalCluster of `workers` processes (default: one per core) with one thread each, on
     loopback only, with Dask's dashboard if `dashboard` (importing and starting bokeh's server is
@@ -359,8 +358,9 @@ def local_cluster(
     importing them again; spawned ("spawn"), Dask's preload imports them in each worker at its
     start. Either way testbed.sweep_worker.dask_setup runs in each worker before its first task. The
     start method and WORKER_CONFIG (no profiler) hold for the cluster's lifetime, so a worker the
-    nanny restarts is forked too. Workers not all running within `start_timeout` seconds are a
-    CalibError in one line (calib.fit.fold_workers.started_cluster)."""
+    nanny restarts is forked too. Workers not all running within `start_timeout` seconds
+    (None: its default bound) are a CalibError in one line
+    (calib.fit.fold_workers.started_cluster)."""
     import logging
 
     import dask

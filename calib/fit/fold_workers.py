@@ -28,18 +28,19 @@ WORKER_START_TIMEOUT_S = 300.0
 
 @contextlib.contextmanager
 def started_cluster(
-    n_workers: int, what: str, timeout: float = WORKER_START_TIMEOUT_S, **kwargs: Any
+    n_workers: int, what: str, timeout: float | None = None, **kwargs: Any
 ) -> Iterator[Any]:
     """A distributed.LocalCluster(**kwargs) whose `n_workers` workers are running (their
     preloads done), closed on leaving; a CalibError in one line, naming `what` the workers
-    are for, when they are not running within `timeout` seconds (the cluster closed, its
-    workers killed)."""
+    are for, when they are not running within `timeout` seconds (None: WORKER_START_TIMEOUT_S;
+    the cluster closed, its workers killed)."""
     from distributed import LocalCluster
     from distributed.worker_memory import parse_memory_limit
 
     # started empty and scaled, so that the wait for the workers is Dask's bounded one
     # (LocalCluster(n_workers=N) waits for them without a bound); each worker gets the
     # memory limit LocalCluster(n_workers=N) would give it
+    timeout = WORKER_START_TIMEOUT_S if timeout is None else timeout
     memory = parse_memory_limit("auto", 1, n_workers, logger=logging.getLogger(__name__))
     before = _children()
     with warnings.catch_warnings():
