@@ -62,6 +62,11 @@ R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
 R6 = "tests/test_review6.py"  # review 6's tests, run first
 R7 = "tests/test_review7.py"  # review 7's tests, run first
+R8 = "tests/test_review8.py"  # review 8's tests, run first
+TARGETS_EXPERIMENT = (
+    "tests/test_targets.py::test_experiment_targets_three_smrs_reach_the_probe_within_1_3x"
+)
+UNMODELLED_EXPERIMENT = "tests/test_testbed_effects.py::test_unmodelled_experiment_rows"
 RESIDUAL_EXPORT = (  # review 7: the exports of a +residual calibration say what they leave out
     "tests/test_residual.py::test_a_corrected_urdf_says_so_and_stays_xml",
     "tests/test_residual.py::test_a_corrected_toml_export_keeps_the_note_in_comments",
@@ -7193,6 +7198,558 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R7,),
+    ),
+    # --- review 8: modules no mutation named (unmodelled, targets experiments, paper,
+    # use/frames) and the files with the fewest mutations per line ------------------------
+    Mutation(
+        "r8-unmodelled-alone-is-all",
+        "unmodelled's row of an effect alone has every effect of `field` on",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        out[name] = full.only(name)\n",
+                "        out[name] = full\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-effects-seed-dropped",
+        "unmodelled's `field` effects (transmission phases) are seed 0's whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "field_effects(robot, np.random.default_rng(seed).spawn(5)[4])",
+                "field_effects(robot, np.random.default_rng(0).spawn(5)[4])",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-dominant-is-least",
+        "unmodelled names the effect that adds least as the dominant one",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return max(EFFECT_NAMES, key=lambda e: rows[e][model].mean() - base)",
+                "    return min(EFFECT_NAMES, key=lambda e: rows[e][model].mean() - base)",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-paper-row-on-other-robots",
+        "unmodelled sets the Smart H4's measured residuals beside another robot's models",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    if robot.name != load_robot().name:\n",
+                "    if robot.name == load_robot().name:\n",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-paper-std-for-mean",
+        "unmodelled's real-robot row is Table IV's standard deviation, not its mean",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "paper.TABLE4[n][0] for n in names",
+                "paper.TABLE4[n][1] for n in names",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-results-without-nominal",
+        "unmodelled's results.json drops the nominal row its tables are read against",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '    out = _tables(seed, _pick(rows, ("nominal", *names)), names)\n',
+                "    out = _tables(seed, _pick(rows, names), names)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-ratio-inverted",
+        "unmodelled's results.json ratio_to_floor is floor over error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.mean() / r.mean("floor") for n, r in res.items() if r.floor is not None}',
+                '{n: r.mean("floor") / r.mean() for n, r in res.items() if r.floor is not None}',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-floor-is-the-error",
+        "unmodelled's results.json noise_floor_mm repeats the validation error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.mean("floor") for n, r in res.items() if r.floor is not None}',
+                "{n: r.mean() for n, r in res.items() if r.floor is not None}",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-calibration-residual-is-validation",
+        "unmodelled's calibration residual (what a user sees) is the held-out noisy error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.on_calibration["position_mm"]["mean"] for n, r in res.items()}',
+                '{n: r.validation["position_mm"]["mean"] for n, r in res.items()}',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-ratio-inverted",
+        "unmodelled's summary prints floor over error as the (x floor) factor",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "({res[n].mean() / res[n].mean('floor'):.2f}×)",
+                "({res[n].mean('floor') / res[n].mean():.2f}×)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-adds-sign",
+        "unmodelled's summary gives each effect's increase over the rigid robot with its sign "
+        "reversed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "{rows[e][n].mean() - base:+.4f}",
+                "{base - rows[e][n].mean():+.4f}",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-added-terms-first-model",
+        "unmodelled's added-terms table heads its first column with the last model but fills "
+        "it with the first",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            for r in (res[n] for n in (names[-1], *extra))\n",
+                "            for r in (res[n] for n in (names[0], *extra))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-in-metres",
+        "unmodelled's error lines, titled [mm], are in metres",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            err = np.linalg.norm(pred[:, :3, 3] - tv[:, :3, 3], axis=1) * 1e3\n",
+                "            err = np.linalg.norm(pred[:, :3, 3] - tv[:, :3, 3], axis=1)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-against-rigid-truth",
+        "unmodelled's error lines of every effect are against the rigid campaign's truth",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        tv = camp.true[camp.val]\n",
+                "        tv = first.true[first.val]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-calibration-rows",
+        "unmodelled's error lines, titled held-out, are at the calibration configurations",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            pred = res[n].calibration.predict(camp.q[camp.val])\n",
+                "            pred = res[n].calibration.predict(camp.q[camp.cal])\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-joint-angles-in-radians",
+        "unmodelled's joint-angle plots, named _deg, are in radians",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    qv = np.degrees(first.q[first.val])\n",
+                "    qv = first.q[first.val]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-base-model-shortest",
+        "unmodelled's lower plot sets the added terms beside `parallelogram`, not the model "
+        "they are options of (`parallelogram+gravity`)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return max(bases, key=len) if bases else names[-1]\n",
+                "    return min(bases, key=len) if bases else names[-1]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-opens-on-the-rigid-tab",
+        "unmodelled's recording opens on the first tab (rigid), not on `all`",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "active_tab=len(tabs) - 1)",
+                "active_tab=0)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-added-terms-swapped",
+        "unmodelled adds the loop's terms to a plain arm (and transmission alone to a loop)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return ADDED_TERMS if robot.has_loop else SERIAL_ADDED_TERMS\n",
+                "    return SERIAL_ADDED_TERMS if robot.has_loop else ADDED_TERMS\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-campaign-seed-dropped",
+        "unmodelled simulates seed 0's campaign whatever --seed says",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        camp = campaign(ctx.seed, dataclasses.replace(",
+                "        camp = campaign(0, dataclasses.replace(",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-campaign-robot-dropped",
+        "unmodelled simulates the Smart H4 whatever --robot says (its models those of the robot)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "physics_for(robot), effects=eff), robot=robot)",
+                "physics_for(robot), effects=eff))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-results-seed-zero",
+        "unmodelled's results.json says seed 0 whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    ctx.results = _results(ctx.seed, rows, names, extra)\n",
+                "    ctx.results = _results(0, rows, names, extra)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-probe-without-orientation",
+        "h4 run targets' 6-DoF probe campaign drops the measured orientations",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '            np.ones(len(idx), dtype=bool), {"pose_id"',
+                '            np.zeros(len(idx), dtype=bool), {"pose_id"',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-sigma-in-metres",
+        "h4 run targets writes each point's sigma in metres under sigma_mm",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '"sigma_mm": [repr(float(1e3 * s)) for s in pm.sigma[keep]],',
+                '"sigma_mm": [repr(float(s)) for s in pm.sigma[keep]],',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-points-fitted-on-validation",
+        "h4 run targets fits the reflector campaigns on the held-out configurations",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    keep = cal[pm.config]\n",
+                "    keep = ~cal[pm.config]\n",
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-quarter-held-out",
+        "h4 run targets holds out a quarter of the configurations, its summary says half",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "validation_fraction=0.5, noise_ppm=noise_ppm)",
+                "validation_fraction=0.25, noise_ppm=noise_ppm)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-noise-ppm-not-passed",
+        "h4 run targets' noise_ppm option reaches results.json but not the simulation",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "validation_fraction=0.5, noise_ppm=noise_ppm)",
+                "validation_fraction=0.5, noise_ppm=0.0)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-seed-not-passed",
+        "h4 run targets simulates seed 0 whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    kw = dict(n_poses=n_poses, seed=seed,",
+                "    kw = dict(n_poses=n_poses, seed=0,",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-n-poses-option-ignored",
+        "h4 run targets --option n_poses=... runs the default 120",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '        int(ctx.options.get("n_poses", N_POSES)),\n',
+                "        N_POSES,\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-one-smr-orientation-kept",
+        "h4 run targets reports an orientation error for the one SMR, which cannot see it",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '            if campaign == "smr1":\n',
+                '            if campaign == "smr0":\n',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-ratio-inverted",
+        "h4 run targets' smr3_over_probe is probe over three SMRs",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '        n: out["campaigns"]["smr3"][n]["validation_true"]["position_mm"]["mean"]\n'
+                '        / out["campaigns"]["probe6dof"]',
+                '        n: out["campaigns"]["probe6dof"][n]["validation_true"]["position_mm"]'
+                '["mean"]\n'
+                '        / out["campaigns"]["smr3"]',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-points-in-tracker-frame",
+        "h4 run targets draws the measured points, said in the base frame, by base_T (the "
+        "tracker-from-base transform) instead of its inverse",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    base_inv = np.linalg.inv(first.tracker.base_T)\n",
+                "    base_inv = first.tracker.base_T\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-points-rotation-untransposed",
+        "h4 run targets turns the measured points by the inverse rotation's transpose",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "pm.points[pm.target == t] @ base_inv[:3, :3].T + base_inv[:3, 3]",
+                "pm.points[pm.target == t] @ base_inv[:3, :3] + base_inv[:3, 3]",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-robot-drawn-elsewhere",
+        "h4 run targets draws the robot at the second configuration; its legend says the first",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "first.equilibrium.qpos[0])",
+                "first.equilibrium.qpos[1])",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-robot-drawn-unposed",
+        "h4 run targets draws the robot's geoms without their kinematics (all at the origin)",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    mujoco.mj_kinematics(model, data)\n",
+                "",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-model-key-from-zero",
+        "h4 run targets' legend numbers the models from 0, its bars from 1",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                'return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models, 1))',
+                'return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models))',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-frames-default-base",
+        "h4 compensate, evaluate and iso9283 read poses in the base frame unless told",
+        (Edit("calib/use/frames.py", 'DEFAULT_FRAME = "tracker"', 'DEFAULT_FRAME = "base"'),),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-frames-help-is-the-short-text",
+        "--frame's help gives the refusal's short text, not what each frame means",
+        (
+            Edit(
+                "calib/use/frames.py",
+                "    return FRAMES[name][0]\n",
+                "    return FRAMES[name][1]\n",
+            ),
+        ),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-frames-offered-without-or",
+        "the --frame refusal lists the frames as one comma-run, not `tracker (...) or base (...)`",
+        (
+            Edit(
+                "calib/use/frames.py",
+                '    return " or ".join(f"{name} ({short})"',
+                '    return ", ".join(f"{name} ({short})"',
+            ),
+        ),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-paper-table3-input-sign",
+        "paper.TABLE3_INPUT loses d_1's sign (the paper has -4)",
+        (Edit("testbed/paper.py", '"theta_1": -1, "d_1": -4,', '"theta_1": -1, "d_1": 4,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table3-identified-sign-corrected",
+        "paper.TABLE3_IDENTIFIED 'corrects' the paper's +2.0089 of a_2p to the input's sign",
+        (Edit("testbed/paper.py", '"a_2p": 2.0089,', '"a_2p": -2.0089,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table3-digit-slip",
+        "paper.TABLE3_IDENTIFIED has theta_2 2.9950 for the paper's 2.9905",
+        (Edit("testbed/paper.py", '"theta_2": 2.9905,', '"theta_2": 2.9950,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-mean-std-swapped",
+        "paper.TABLE4's Model 1 row has its position mean and std swapped",
+        (
+            Edit(
+                "testbed/paper.py",
+                '"serial": (1.14, 0.60,',
+                '"serial": (0.60, 1.14,',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-models-1-2-swapped",
+        "paper.TABLE4 gives Model 2's row to serial and Model 1's to parallelogram",
+        (
+            Edit(
+                "testbed/paper.py",
+                '    "serial": (1.14, 0.60, 0.015, 0.013, 0.026, 0.020, 0.021, 0.016),\n'
+                '    "parallelogram": (1.08, 0.38, 0.015, 0.011, 0.020, 0.014, 0.020, 0.015),\n',
+                '    "serial": (1.08, 0.38, 0.015, 0.011, 0.020, 0.014, 0.020, 0.015),\n'
+                '    "parallelogram": (1.14, 0.60, 0.015, 0.013, 0.026, 0.020, 0.021, 0.016),\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-orientation-column-shifted",
+        "paper.TABLE4's nominal row has its roll mean and std swapped",
+        (Edit("testbed/paper.py", "(5.03, 0.66, 2.380, 1.283,", "(5.03, 0.66, 1.283, 2.380,"),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table5-std-decade",
+        "paper.TABLE5's a_2p std is a tenth of the paper's 0.37",
+        (Edit("testbed/paper.py", '"a_2p": (-1.52, 0.37),', '"a_2p": (-1.52, 0.037),'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table5-sign",
+        "paper.TABLE5's d_3 loses its sign (the paper has -0.98)",
+        (Edit("testbed/paper.py", '"d_3": (-0.98, 0.25),', '"d_3": (0.98, 0.25),'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-iterations-of-fig5",
+        "paper.TABLE3_ITERATIONS is Fig. 5's five, not Table III's 7",
+        (Edit("testbed/paper.py", "TABLE3_ITERATIONS = 7 ", "TABLE3_ITERATIONS = 5 "),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-residual-in-metres",
+        "paper.TABLE3_RESIDUAL_MM is the paper's 3.4e-5 mm read as metres (3.4e-2 mm)",
+        (Edit("testbed/paper.py", "TABLE3_RESIDUAL_MM = 3.4e-5 ", "TABLE3_RESIDUAL_MM = 3.4e-2 "),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-marie-iterations",
+        "paper.FIG5_ITERATIONS gives Marie et al. Table III's 450 (Model 2), not the 400 of the "
+        "text",
+        (Edit("testbed/paper.py", '"marie_et_al": 400}', '"marie_et_al": 450}'),),
+        (R8,),
     ),
 )
 

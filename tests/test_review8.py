@@ -1,0 +1,568 @@
+"""Review 8: tests for the mutations of scripts/mutate.py's `r8-` entries, in modules no
+mutation had named (the unmodelled and targets experiments, testbed.paper, calib.use.frames)
+and in the files with the fewest mutations per line. Each oracle is outside the code under
+test: numbers typed by hand from the paper's text, hand arithmetic on made-up results, MuJoCo's
+own model, the testbed's simulation kwargs as the caller gave them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, cast
+
+import numpy as np
+import pytest
+
+from calib.robot.description import load_robot
+
+# ----------------------------------------------------------------------------- testbed.paper
+# Typed by hand from To & Webb (2012): Table IV, Table V and the text of Sec. 3 and Sec. 5 (the
+# paper's text, /work/shared/paper/to-webb-2012-robotica.txt, is not in the repository).
+PAPER_TABLE4 = {
+    "nominal": (5.03, 0.66, 2.380, 1.283, 0.787, 0.571, 3.530, 0.917),
+    "serial": (1.14, 0.60, 0.015, 0.013, 0.026, 0.020, 0.021, 0.016),
+    "parallelogram": (1.08, 0.38, 0.015, 0.011, 0.020, 0.014, 0.020, 0.015),
+    "serial+compliance": (0.78, 0.35, 0.015, 0.010, 0.020, 0.010, 0.020, 0.010),
+    "parallelogram+compliance": (0.38, 0.18, 0.008, 0.007, 0.008, 0.005, 0.010, 0.007),
+}
+PAPER_TABLE5 = {
+    "theta_2": (-0.05, 0.02), "a_2": (-0.06, 0.02), "alpha_2": (0.02, 0.01),
+    "beta_2": (0.01, 0.006), "theta_2p": (-0.56, 0.02), "a_2p": (-1.52, 0.37),
+    "a_3p": (-1.12, 0.37), "alpha_3p": (-0.01, 0.004), "beta_3p": (0.01, 0.003),
+    "d_3": (-0.98, 0.25), "a_3": (0.34, 0.17), "alpha_3": (-0.02, 0.007),
+}  # fmt: skip
+# Table III's Model 1 "Error" column where it is largest (identified minus input, 1e-3 units)
+PAPER_TABLE3_ERRORS = {"theta_2": -9.54e-3, "a_2p": 8.91e-3, "a_3p": -8.88e-3, "a_3": -5.05e-3}
+
+
+def test_paper_tables_4_and_5_are_the_papers():
+    """Table IV row by row (the text of Sec. 5 says the means again: 5.03, then 1.14, 1.08,
+    0.78 and 0.38 mm) and Table V value by value, against a second transcription. Catches a
+    digit slip, a mean and std swapped, two rows swapped, a sign or a decade lost."""
+    from testbed import paper
+
+    assert paper.TABLE4 == PAPER_TABLE4
+    assert [paper.TABLE4[n][0] for n in PAPER_TABLE4] == [5.03, 1.14, 1.08, 0.78, 0.38]
+    assert paper.TABLE5 == PAPER_TABLE5
+
+
+def test_paper_table3_agrees_with_its_own_error_column_and_notes():
+    """Table III's columns are linked in the paper itself: Model 1's identified value minus
+    the input is its Error column (below 1e-2 everywhere); where a value stands for a group
+    (TABLE3_NOTES), the group of the inputs; and the inputs lie in the +-4e-3 the text of
+    Sec. 3 gives. Catches an input or identified value with a slipped digit or lost sign."""
+    from testbed import paper
+
+    inp, ident = paper.TABLE3_INPUT, paper.TABLE3_IDENTIFIED
+    assert all(-4 <= v <= 4 for v in inp.values())
+    grouped = {  # the notes' sums, by hand from the inputs
+        "theta_2p": inp["theta_2p"] + inp["theta_3"],
+        "a_2p": inp["a_2p"] - inp["a_4p"],
+        "d_3": inp["d_2p"] + inp["d_3p"] + inp["d_4p"] + inp["d_3"],
+    }
+    assert grouped == {"theta_2p": -2, "a_2p": 2, "d_3": -2}
+    for name, value in ident.items():
+        if name in ("alpha_3", "theta_4"):  # the paper's notes there are not plain sums
+            continue
+        expected = grouped.get(name, inp[name])
+        assert abs(value - expected) < 1e-2, (name, value, expected)
+    for name, error in PAPER_TABLE3_ERRORS.items():
+        assert ident[name] - grouped.get(name, inp[name]) == pytest.approx(error, abs=2e-4)
+    assert set(ident) - set(inp) == set()
+    assert inp["d_1"] == -4 and inp["alpha_6"] == -4 and inp["a_6"] == 4
+
+
+def test_paper_iterations_and_residual_are_the_texts():
+    """Table III's title says Model 1 after 7 iterations; Sec. 3 says it converged after five,
+    with an average residual of 3.4e-5 mm, and the model of Marie et al. took more than 400."""
+    from testbed import paper
+
+    assert paper.TABLE3_ITERATIONS == 7
+    assert paper.TABLE3_RESIDUAL_MM == 3.4e-5
+    assert paper.FIG5_ITERATIONS == {"proposed": 5, "marie_et_al": 400}
+
+
+# ------------------------------------------------------------------------- calib.use.frames
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["compensate", "P.json", "T.csv", "--out", "J.csv"],
+        ["evaluate", "P.json", "D.csv"],
+        ["iso9283", "C.csv", "P.json"],
+    ],
+)
+def test_poses_are_read_in_the_tracker_frame_unless_told(argv):
+    """docs/interfaces.md and the refusal call tracker the default: each command's parsed
+    --frame is tracker when none is given. Catches a default of base."""
+    from calib.cli.dispatch import build_parser
+
+    assert build_parser().parse_args(argv).frame == "tracker"
+
+
+# ----------------------------------------------------------------------- unmodelled (fakes)
+ADDS = {"compliance": 0.02, "bending": 0.01, "transmission": 0.05, "backlash": 0.03, "thermal": 0.0}
+RIGID_MM = 0.1
+
+
+def _truth_mm(variant: str, j: int) -> float:
+    """The made-up validation error [mm] of model number j under `variant`."""
+    add = {"rigid": 0.0, "all": 0.2}.get(variant, ADDS.get(variant, 0.0))
+    return RIGID_MM + add + 0.001 * j
+
+
+def _floor_mm(j: int) -> float:
+    return 0.05 + 0.01 * j
+
+
+def _cal_mm(variant: str, j: int) -> float:
+    return 0.3 + 0.01 * list(("rigid", *ADDS, "all")).index(variant) + 0.0001 * j
+
+
+N_FAKE = 8  # configurations: the even ones calibration, the odd ones validation
+
+
+class _FakeCalibration:
+    """predict: the probe at (0, 1e-3 q1, 0) [m], so its error against a truth at
+    (1e-3 k, 0, 0) is sqrt(k^2 + q1^2) mm."""
+
+    def __init__(self, n_parameters: int):
+        self.model = SimpleNamespace(parameters=list(range(n_parameters)))
+
+    def predict(self, q: np.ndarray) -> np.ndarray:
+        T = np.tile(np.eye(4), (len(q), 1, 1))
+        T[:, 1, 3] = 1e-3 * q[:, 0]
+        return T
+
+
+def _fake_campaign_and_study(calls: list[dict[str, Any]]):
+    from testbed.experiments.campaign import ModelResult
+
+    def campaign(seed, physics, robot=None):
+        k = len(calls)
+        n_joints = len((robot or load_robot()).joints)
+        q = np.zeros((N_FAKE, n_joints))
+        q[0::2, 0] = 7.0  # calibration
+        q[1::2, 0] = 2.0  # validation
+        q[1::2, 1:] = 0.25
+        true = np.tile(np.eye(4), (N_FAKE, 1, 1))
+        true[:, 0, 3] = 1e-3 * k
+        sim = SimpleNamespace(true=SimpleNamespace(robot=robot or load_robot()))
+        cal = np.arange(N_FAKE) % 2 == 0
+        calls.append({"seed": seed, "effects": physics.effects, "robot": robot})
+        return SimpleNamespace(q=q, cal=cal, val=~cal, true=true, sim=sim, k=k)
+
+    def study(camp, names=None, robot=None):
+        v = _variant_of(camp.k)
+        out = {}
+        for j, n in enumerate(("nominal", *names)):
+            out[n] = ModelResult(
+                name=n,
+                calibration=cast(Any, _FakeCalibration(10 + j)),
+                on_calibration={"position_mm": {"mean": _cal_mm(v, j)}},
+                validation={"position_mm": {"mean": 9.0}},
+                validation_true={"position_mm": {"mean": _truth_mm(v, j)}},
+                floor=None if n == "nominal" else {"position_mm": {"mean": _floor_mm(j)}},
+            )
+        calls[-1]["study_names"] = tuple(names)
+        calls[-1]["study_robot"] = robot
+        return out
+
+    return campaign, study
+
+
+def _variant_of(k: int) -> str:
+    from testbed.experiments.unmodelled import VARIANTS
+
+    return VARIANTS[k]
+
+
+def _series_logger(series: dict[str, tuple[np.ndarray, str, tuple[int, ...]]]):
+    """A stand-in for recording.log_per_pose that keeps each path's values, name, colour."""
+
+    def log(rec, path, values, name, color) -> None:
+        series[path] = (np.asarray(values, dtype=float), name, tuple(color))
+
+    return log
+
+
+@pytest.fixture(scope="module")
+def fake_unmodelled():
+    """unmodelled(ctx) run with its campaign and study replaced by made-up ones (the seed 7,
+    the Smart H4 and the IRB 120), its recording calls captured. Returns robot name ->
+    (ctx, the campaign calls, the logged series, the blueprint)."""
+    from testbed.experiments import unmodelled as um
+    from testbed.experiments.runner import RunContext
+
+    mp = pytest.MonkeyPatch()
+    out = {}
+    try:
+        for robot in ("smart_h4", "abb_irb120"):
+            calls: list[dict[str, Any]] = []
+            series: dict[str, tuple[np.ndarray, str, tuple[int, ...]]] = {}
+            campaign, study = _fake_campaign_and_study(calls)
+            mp.setattr(um, "campaign", campaign)
+            mp.setattr(um, "study", study)
+            mp.setattr(um, "log_per_pose", _series_logger(series))
+            mp.setattr(um, "log_markdown", lambda rec, path, text: None)
+            blueprints: list[Any] = []
+            rec = SimpleNamespace(send_blueprint=blueprints.append)
+            options = {"robot": robot}
+            ctx = RunContext(
+                name="unmodelled", seed=7, out=Path("unused"), rec=rec, options=options
+            )
+            um.unmodelled(ctx)
+            out[robot] = (ctx, calls, series, blueprints[0])
+    finally:
+        mp.undo()
+    return out
+
+
+def test_unmodelled_campaigns_take_the_seed_robot_and_each_variants_effects(fake_unmodelled):
+    """Every campaign is the run's seed's and robot's, one per variant in order, with that
+    variant's effects: none for rigid, each effect alone (its own field non-empty, every
+    other off, by the Effects fields), all five for `all`. Catches seed 0 whatever --seed,
+    the H4 simulated for another robot, a row `alone` with every effect on."""
+    from testbed.experiments.unmodelled import VARIANTS
+
+    switches = {
+        "compliance": "compliance",
+        "bending": "bending",
+        "transmission": "transmission",
+        "backlash": "backlash",
+        "thermal": "thermal_strain",
+    }
+    for robot, (ctx, calls, _, _) in fake_unmodelled.items():
+        assert [c["seed"] for c in calls] == [7] * len(VARIANTS)
+        name = load_robot(robot).name
+        assert all(c["robot"].name == name and c["study_robot"].name == name for c in calls)
+        for v, c in zip(VARIANTS, calls, strict=True):
+            on = {k for k, f in switches.items() if getattr(c["effects"], f)}
+            expected = {"rigid": set(), "all": set(switches)}.get(v, {v})
+            assert on == expected, (robot, v, on)
+        assert ctx.results["seed"] == 7
+
+
+def test_unmodelled_field_effects_follow_the_seed():
+    """The transmission errors' phases are drawn from the seed: two seeds, two sets of phases
+    (and one seed twice, the same). Catches the effects drawn from a fixed seed."""
+    from testbed.experiments.unmodelled import variant_effects
+
+    robot = load_robot()
+    a, b, a2 = (variant_effects(robot, s)["all"].transmission for s in (1, 2, 1))
+    assert a == a2 and a != b
+    assert {p for t in a for p in (t[2], t[4])}.isdisjoint({p for t in b for p in (t[2], t[4])})
+
+
+def test_unmodelled_results_are_the_made_up_numbers(fake_unmodelled):
+    """results.json against hand arithmetic on the made-up errors: the validation error, its
+    floor and their ratio per variant and model, nominal among the rows, the calibration
+    residual (not the noisy held-out error, 9.0 here), the dominant effect (transmission adds
+    most here) and the added terms' parameter counts. Catches a ratio inverted, the floor or
+    calibration column filled from another, nominal dropped, the least effect called
+    dominant."""
+    from testbed.experiments.unmodelled import VARIANTS
+
+    ctx, calls, _, _ = fake_unmodelled["smart_h4"]
+    res = ctx.results
+    names = calls[0]["study_names"]
+    models = res["models"]
+    assert tuple(models) + tuple(res["added_terms"]["models"]) == names
+    for v in VARIANTS:
+        for j, n in enumerate(("nominal", *models)):
+            assert res["validation_true_mm"][v][n] == pytest.approx(_truth_mm(v, j))
+            assert res["calibration_residual_mm"][v][n] == pytest.approx(_cal_mm(v, j))
+            if n != "nominal":
+                assert res["noise_floor_mm"][v][n] == pytest.approx(_floor_mm(j))
+                assert res["ratio_to_floor"][v][n] == pytest.approx(_truth_mm(v, j) / _floor_mm(j))
+        assert "nominal" not in res["noise_floor_mm"][v]
+    assert set(res["dominant_effect"].values()) == {"transmission"}
+    extra = res["added_terms"]
+    assert set(extra["dominant_effect"].values()) == {"transmission"}
+    offset = len(models) + 1
+    assert extra["parameters"] == {n: 10 + offset + i for i, n in enumerate(extra["models"])}
+    for i, n in enumerate(extra["models"]):
+        j = offset + i
+        assert extra["ratio_to_floor"]["all"][n] == pytest.approx(
+            _truth_mm("all", j) / _floor_mm(j)
+        )
+
+
+def _table(summary: list[str], heading: str) -> list[list[str]]:
+    """The rows of the markdown table after `heading`, each as its cells."""
+    start = next(i for i, line in enumerate(summary) if line.startswith(heading))
+    rows: list[list[str]] = []
+    for line in summary[start + 2 :]:
+        if line.startswith("|---"):
+            continue
+        if not line.startswith("|"):
+            if rows:
+                break
+            continue
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def test_unmodelled_summary_is_the_made_up_numbers(fake_unmodelled):
+    """summary.md's tables against hand arithmetic: each cell `error (error/floor x)`, the
+    added terms' table's first column the last of Table IV's models (as its header says), and
+    each effect's increase over the rigid robot with its sign. Catches the factor inverted, the
+    added-terms column filled from the first model, the increase's sign reversed."""
+    from testbed.experiments.unmodelled import VARIANTS
+
+    ctx, _, _, _ = fake_unmodelled["smart_h4"]
+    models = ctx.results["models"]
+    extra = ctx.results["added_terms"]["models"]
+    first = _table(ctx.summary, "## Validation error against the truth")
+    assert [r[0] for r in first[1:]] == list(VARIANTS)
+    for row in first[1:]:
+        v = row[0]
+        for j, cell in enumerate(row[1:], start=1):
+            t, f = _truth_mm(v, j), _floor_mm(j)
+            assert cell == f"{t:.4f} ({t / f:.2f}×)", (v, j, cell)
+    added = _table(ctx.summary, "## Added model terms")
+    assert added[0][1].endswith(models[-1])
+    for row in added[1:]:
+        v = row[0]
+        for cell, j in zip(
+            row[1:],
+            [len(models), *range(len(models) + 1, len(models) + 1 + len(extra))],
+            strict=True,
+        ):
+            t, f = _truth_mm(v, j), _floor_mm(j)
+            assert cell == f"{t:.4f} ({t / f:.2f}×)", (v, j, cell)
+    adds = [line for line in ctx.summary if line.startswith("- ")]
+    assert len(adds) == len(models)
+    for line in adds:
+        assert (
+            "transmission +0.0500" in line
+            and "bending +0.0100" in line
+            and "thermal +0.0000" in line
+        )
+        assert "dominant: **transmission**" in line
+
+
+def test_unmodelled_paper_row_only_for_the_paper_robot():
+    """The real robot's residuals (Table IV's mean position, typed here from the paper) for
+    the Smart H4's models, and none for another robot. Catches the H4's numbers set beside
+    the IRB 120's models and Table IV's std taken for its mean."""
+    from testbed.experiments.campaign import model_names
+    from testbed.experiments.unmodelled import paper_residuals
+
+    h4, irb = load_robot(), load_robot("abb_irb120")
+    assert paper_residuals(irb, model_names(irb)) == {}
+    assert paper_residuals(h4, model_names(h4)) == {
+        n: PAPER_TABLE4[n][0] for n in model_names(h4) if n in PAPER_TABLE4
+    }
+
+
+def test_unmodelled_recording_is_each_variants_held_out_error_in_mm(fake_unmodelled):
+    """The error lines: at each validation configuration the distance of the prediction
+    (0, 2 mm, 0) from that campaign's truth (k mm, 0, 0) for the k-th variant, sqrt(k^2 + 4)
+    mm (the calibration configurations would give 7 mm in y, the rigid truth k = 0 always,
+    metres a thousandth); the joint-angle lines in degrees (2 rad and 0.25 rad set here).
+    Catches the error in metres, against the rigid truth, at the calibration configurations,
+    the angles in radians."""
+    from testbed.experiments.unmodelled import VARIANTS
+    from testbed.recording import entity_name
+
+    for robot, (ctx, _, series, _) in fake_unmodelled.items():
+        models = (*ctx.results["models"], *ctx.results["added_terms"]["models"])
+        for k, v in enumerate(VARIANTS):
+            for n in models:
+                values, name, _ = series[f"error_mm/{v}/{entity_name(n)}"]
+                np.testing.assert_allclose(values, math.hypot(k, 2.0), rtol=1e-12)
+                assert name == f"{v}: {n}"
+        joints = load_robot(robot).joints
+        np.testing.assert_allclose(series[f"configuration/{joints[0]}_deg"][0], math.degrees(2.0))
+        np.testing.assert_allclose(series[f"configuration/{joints[1]}_deg"][0], math.degrees(0.25))
+
+
+def test_unmodelled_added_terms_and_their_base_model():
+    """A loop robot's added terms are options of Model 5 (`parallelogram+gravity`), a plain
+    arm's (the IRB 120) of `serial`; each added term is a model calib offers that robot.
+    Catches the loop's terms given to a plain arm, the base taken as the shortest model
+    (`parallelogram`) the terms extend."""
+    from calib.fit.models import make_model
+    from testbed.experiments.campaign import model_names
+    from testbed.experiments.unmodelled import added_terms, base_model
+
+    h4, irb = load_robot(), load_robot("abb_irb120")
+    assert added_terms(irb) == ("serial+transmission",)
+    assert all(n.startswith("parallelogram+gravity+") for n in added_terms(h4))
+    for robot, base in ((h4, "parallelogram+gravity"), (irb, "serial")):
+        for n in added_terms(robot):
+            make_model(n, robot)  # a model calib offers this robot (else it refuses)
+        assert base_model(model_names(robot), added_terms(robot)) == base
+
+
+def test_unmodelled_recording_opens_on_all_effects(fake_unmodelled):
+    """The recording's tabs: one per variant then the joint angles; it opens on `all`."""
+    from testbed.experiments.unmodelled import VARIANTS
+
+    _, _, _, blueprint = fake_unmodelled["smart_h4"]
+    tabs = blueprint.root_container.contents[0]
+    assert [t.name for t in tabs.contents] == [*VARIANTS, "joint angles"]
+    assert tabs.contents[tabs.active_tab].name == "all"
+
+
+# ------------------------------------------------------------------- h4 run targets (small)
+TARGETS_SEED, TARGETS_POSES, TARGETS_PPM = 3, 24, 5.0
+
+
+@pytest.fixture(scope="module")
+def small_targets():
+    """targets.run on 24 configurations, seed 3, 5 ppm, one model, with the simulations it
+    made (testbed.simulate wrapped: its kwargs and its Simulation kept)."""
+    from testbed.experiments import targets as tg
+
+    made: list[tuple[dict[str, Any], Any]] = []
+    real = tg.simulate
+
+    def simulate(**kw):
+        sim = real(**kw)
+        made.append((kw, sim))
+        return sim
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(tg, "simulate", simulate)
+    try:
+        res = tg.run(TARGETS_SEED, TARGETS_POSES, TARGETS_PPM, models=("serial",))
+    finally:
+        mp.undo()
+    return res, {kw["targets"]: (kw, sim) for kw, sim in made}
+
+
+def test_targets_campaigns_are_the_seeded_half_held_out_ones_asked_for(small_targets):
+    """Each of the three campaigns is simulated with the run's seed, configurations and
+    distance noise, half of them held out (12 of 24, as the summary says). Catches the seed
+    or noise_ppm not passed on, a quarter held out."""
+    res, sims = small_targets
+    assert sorted(sims) == [0, 1, 3]
+    for kw, sim in sims.values():
+        assert (kw["seed"], kw["n_poses"], kw["noise_ppm"]) == (3, 24, 5.0)
+        assert sim.split.count("validation") == 12 and sim.split.count("calibration") == 12
+    assert (res["n_poses"], res["noise_ppm"]) == (24, 5.0)
+
+
+def test_targets_datasets_are_the_calibration_rows_as_measured(small_targets):
+    """The campaigns' Datasets: only calibration configurations (by the simulation's split),
+    sigma_mm the simulated sigma [m] times 1000, the probe's rows with their orientation, the
+    reflectors' without. Catches a fit on the held-out rows, sigma in metres under sigma_mm,
+    the probe's orientation dropped."""
+    from testbed.experiments.targets import _dataset
+
+    _, sims = small_targets
+    for k, (_, sim) in sims.items():
+        data = _dataset(sim)
+        calibration = {str(i) for i, s in enumerate(sim.split) if s == "calibration"}
+        pose_ids = data.extra["pose_id"]
+        assert set(pose_ids) <= calibration and len(set(pose_ids)) > 6
+        if k == 0:
+            assert data.has_orientation.all()
+            continue
+        assert not data.has_orientation.any()
+        pm = sim.points
+        keep = np.isin(pm.config, [int(i) for i in calibration])
+        sigma = data.extra["sigma_mm"]
+        np.testing.assert_allclose([float(s) for s in sigma], 1000.0 * pm.sigma[keep])
+        assert min(float(s) for s in sigma) > 0.04  # 0.05 mm plus the distance's 5 um/m
+
+
+def test_targets_results_ratio_orientation_and_drawn_points(small_targets):
+    """smr3_over_probe is the three SMRs' mean held-out error over the probe's (divided here);
+    the one SMR reports no orientation error (it cannot see it); the measured points said to
+    be in the base frame go back to the tracker's measurement by base_T, the tracker-from-base
+    transform; the robot is drawn at the first configuration's equilibrium. Catches the ratio
+    inverted, an orientation error made up for one SMR, the points moved by base_T or by the
+    untransposed rotation, the robot drawn at another configuration."""
+    res, sims = small_targets
+    mean = {
+        c: res["campaigns"][c]["serial"]["validation_true"]["position_mm"]["mean"]
+        for c in res["campaigns"]
+    }
+    assert res["smr3_over_probe"]["serial"] == pytest.approx(mean["smr3"] / mean["probe6dof"])
+    assert res["campaigns"]["smr1"]["serial"]["validation_true"]["orientation_deg"]["mean"] is None
+    assert res["campaigns"]["smr3"]["serial"]["validation_true"]["orientation_deg"]["mean"] < 1.0
+    _, sim3 = sims[3]
+    base_T = sim3.tracker.base_T
+    for t, (name, points) in enumerate(res["_points"].items()):
+        p = np.asarray(points)
+        back = p @ base_T[:3, :3].T + base_T[:3, 3]
+        np.testing.assert_allclose(back, sim3.points.points[sim3.points.target == t], atol=1e-12)
+        assert name == f"smr{t + 1}"
+    np.testing.assert_allclose(
+        np.linalg.inv(base_T)[:3, 3], res["_tracker"], atol=1e-12
+    )  # the tracker's origin in the base frame
+    _, probe = sims[0]
+    _, qpos = res["_robot"]
+    np.testing.assert_array_equal(qpos, probe.equilibrium.qpos[0])
+    assert not np.allclose(qpos, probe.equilibrium.qpos[1])
+
+
+def test_targets_robot_is_drawn_where_mujoco_puts_its_geoms(small_targets):
+    """_log_robot draws the geoms where MuJoCo's own forward kinematics puts them at the
+    configuration (here a fresh MjData, mj_kinematics). Catches the geoms drawn unposed."""
+    import mujoco
+
+    from testbed.experiments import targets as tg
+
+    res, _ = small_targets
+    model, qpos = res["_robot"]
+    seen: list[np.ndarray] = []
+    real = tg.geom_archetypes
+
+    def capture(m, data, geoms):
+        seen.append(data.geom_xpos.copy())
+        return real(m, data, geoms)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(tg, "geom_archetypes", capture)
+    try:
+        tg._log_robot(SimpleNamespace(log=lambda *a, **k: None), model, qpos)
+    finally:
+        mp.undo()
+    ref = mujoco.MjData(model)
+    ref.qpos[:] = qpos
+    mujoco.mj_kinematics(model, ref)
+    np.testing.assert_allclose(seen[0], ref.geom_xpos, atol=1e-12)
+    assert np.abs(ref.geom_xpos).max() > 0.5
+
+
+def test_targets_model_key_numbers_from_one():
+    """The legend's and title's key: `1 serial, 2 parallelogram+compliance`, short with C and
+    G. Catches numbering from 0 (the bars stand at 1, 2, ...)."""
+    from testbed.experiments.targets import _model_key
+
+    models = ["serial", "parallelogram+compliance", "parallelogram+gravity"]
+    assert _model_key(models) == "1 serial, 2 parallelogram+compliance, 3 parallelogram+gravity"
+    assert _model_key(models, short=True) == "1 serial, 2 parallelogram+C, 3 parallelogram+G"
+
+
+def test_targets_experiment_passes_its_options_on():
+    """`h4 run targets --option n_poses=24 --option noise_ppm=5`: run gets the seed, 24 and
+    5.0 (run replaced here, so nothing is simulated). Catches an option read but not passed."""
+    from testbed.experiments import targets as tg
+    from testbed.experiments.runner import RunContext
+
+    class Stop(Exception):
+        pass
+
+    got: list[tuple[Any, ...]] = []
+
+    def run(*args, **kw):
+        got.append((args, kw))
+        raise Stop
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(tg, "run", run)
+    options: dict[str, Any] = {"n_poses": 24, "noise_ppm": 5}
+    ctx = RunContext(
+        name="targets", seed=5, out=Path("unused"), rec=cast(Any, None), options=options
+    )
+    try:
+        with pytest.raises(Stop):
+            tg.targets(ctx)
+    finally:
+        mp.undo()
+    assert got == [((5, 24, 5.0), {})]
