@@ -7751,6 +7751,374 @@ MUTATIONS: tuple[Mutation, ...] = (
         (Edit("testbed/paper.py", '"marie_et_al": 400}', '"marie_et_al": 450}'),),
         (R8,),
     ),
+    Mutation(
+        "r8-models-repeated-option-accepted",
+        "`--model 4+transmission+transmission` is accepted as Model 4 with transmission",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if bad or len(set(opts)) != len(opts):\n",
+                "    if bad:\n",
+            ),
+        ),
+        (R8, "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "r8-models-options-in-given-order",
+        "`4+residual+transmission` and `4+transmission+residual` are two names of one model",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    return base, tuple(o for o in OPTIONS if o in opts)\n",
+                "    return base, tuple(opts)\n",
+            ),
+        ),
+        (R8, "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "r8-models-not-applicable-loses-model",
+        "a ModelNotApplicableError's .model is the robot's name",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        self.model = model\n",
+                "        self.model = robot\n",
+            ),
+        ),
+        (R8, "tests/test_review4.py", "tests/test_serial_gravity.py"),
+    ),
+    Mutation(
+        "r8-models-plain-arm-offered-every-model",
+        "a plain arm is offered the loop's models (models_for returns them all)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '    return tuple(m for m in MODELS if m.startswith("serial"))\n',
+                "    return MODELS\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py", "tests/test_serial_gravity.py"),
+    ),
+    Mutation(
+        "r8-models-wrong-number-of-values-truncated",
+        "a model given fewer values than parameters pairs them silently (zip truncates)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if x.shape != (len(self.parameters),):\n",
+                "        if x.ndim != 1:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-gravity-structure-without-gains",
+        "Model 5's structure drops G1-G3, so its completeness checks do not see them",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "            compliance=compliance or gravity is not None,\n",
+                "            compliance=compliance,\n",
+            ),
+        ),
+        (R8, "tests/test_gravity_model.py"),
+    ),
+    Mutation(
+        "r8-models-unknown-closure-planar",
+        "a parallelogram model with closure 'spherical' is built silently with the planar one",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        if closure not in ("planar", "spatial"):\n',
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-serial-closure-accepted",
+        "a serial model with closure 'spatial' is built silently (it has no loop to close)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        if closure != "planar":\n',
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-parameter-twice-accepted",
+        "a parameters list naming d_1 twice builds a model with two columns of d_1",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if len(set(parameters)) != len(parameters):\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-models-base-off-drops-link-1",
+        "--no-base drops link 1's parameters rather than the base's (_0)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        names = [n for n in names if not n.endswith("_0")]\n',
+                '        names = [n for n in names if not n.endswith("_1")]\n',
+            ),
+        ),
+        (R8, "tests/test_identifiability.py"),
+    ),
+    Mutation(
+        "r8-models-tool-off-keeps-tool",
+        "a model without the tool frame still identifies the tool link's theta and d",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if not tool:\n        names = [n for n in names",
+                "    if False:\n        names = [n for n in names",
+            ),
+        ),
+        (R8, "tests/test_identifiability.py"),
+    ),
+    Mutation(
+        "r8-models-list-of-the-other-structure",
+        "parameter_list gives the description's first [models] list whatever the structure",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if name == structure:\n            return names\n",
+                "        return names\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py"),
+    ),
+    Mutation(
+        "r8-models-derive-keeps-everything",
+        "the derived list keeps every candidate with a non-zero column (no rank test)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if r > DERIVE_TOL:\n",
+                "        if r > 0.0:\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py"),
+    ),
+    Mutation(
+        "r8-calibration-target-rotation-transposed",
+        "a second 6-DoF probe's frame is turned by the transpose of its rotation",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        T[:3, :3], T[:3, 3] = R, self.offset\n",
+                "        T[:3, :3], T[:3, 3] = R.T, self.offset\n",
+            ),
+        ),
+        (R8, "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "r8-calibration-target-offset-in-tracker-frame",
+        "a target's pose is its offset applied before the probe pose (in the tracker frame)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        return poses @ np.array([known[t] for t in target]).reshape(-1, 4, 4)\n",
+                "        return np.array([known[t] for t in target]).reshape(-1, 4, 4) @ poses\n",
+            ),
+        ),
+        (R8, "tests/test_targets_probes.py", "tests/test_targets.py"),
+    ),
+    Mutation(
+        "r8-calibration-unknown-target-traceback",
+        "a target the calibration does not know is a KeyError traceback, not a one-line error",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        missing = [t for t in target if t not in known]\n",
+                "        missing: list[str] = []\n",
+            ),
+        ),
+        (R8, "tests/test_targets.py"),
+    ),
+    Mutation(
+        "r8-calibration-position-cov-of-rotation-rows",
+        "the predicted position covariance is built from the Jacobian's rotation rows",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        Jp = ev.jacobian[:, 3:, :]\n",
+                "        Jp = ev.jacobian[:, :3, :]\n",
+            ),
+        ),
+        (R8, "tests/test_identify.py", "tests/test_fit_options.py"),
+    ),
+    Mutation(
+        "r8-calibration-base-tool-flags-swapped",
+        "PARAMS.json writes the tool flag as base and the base flag as tool",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '            "base": self.model.structure.base,\n'
+                '            "tool": self.model.structure.tool,\n',
+                '            "base": self.model.structure.tool,\n'
+                '            "tool": self.model.structure.base,\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-robot-mismatch-accepted",
+        "a PARAMS.json naming one robot with another's description is read as the description's",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '    if "robot" in data and data["robot"] != robot.name:\n',
+                "    if False:\n",
+            ),
+        ),
+        (R8, "tests/test_compensation.py", "-k", "robot"),
+    ),
+    Mutation(
+        "r8-calibration-closure-default-spatial",
+        "a PARAMS.json without closure is read with the spatial closure (PARAMS.json's default "
+        "is the paper's planar one)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '            closure=str(data.get("closure", "planar")),\n',
+                '            closure=str(data.get("closure", "spatial")),\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-payload-forgotten",
+        "a PARAMS.json's payload is not read back (compensation then assumes none)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '        **({"payload": data["payload"]} if data.get("payload") is not None '
+                "else {}),\n",
+                "",
+            ),
+        ),
+        (R8, "tests/test_payload_sources.py"),
+    ),
+    Mutation(
+        "r8-calibration-sigmas-defaults-swapped",
+        "a PARAMS.json without sigmas is read with the orientation sigma as the position one",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '"sigma_pos": pc.positive(get("sigma_position_m", SIGMA_POS),',
+                '"sigma_pos": pc.positive(get("sigma_position_m", SIGMA_ROT),',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-rotation-unchecked",
+        "a PARAMS.json target's rotation that is no rotation (a scale) is used as read",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or (\n",
+                "        if False and (\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-mirror-accepted",
+        "a PARAMS.json target's mirrored frame (det -1) is used as its rotation (review 8 found "
+        "it accepted)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or (\n"
+                "            np.linalg.det(rotation) < 0\n"
+                "        ):\n",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-offset-unbounded",
+        "a PARAMS.json target 1.5 km from the probe is read as written",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    if np.abs(offset).max() > pc.MAX_TRANSLATION:\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-is-a-probe-by-default",
+        "a PARAMS.json target without `orientation` is read as a 6-DoF probe",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                'pc.flag(t.get("orientation", False), f"{key}.orientation", where),',
+                'pc.flag(t.get("orientation", True), f"{key}.orientation", where),',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-dropped-parameters-called-missing",
+        "a PARAMS.json whose dropped parameters have no value is refused as incomplete",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    missing = [n for n in full if n not in model.parameters and n not in gone]\n",
+                "    missing = [n for n in full if n not in model.parameters]\n",
+            ),
+        ),
+        (R8, "tests/test_position_only.py"),
+    ),
+    Mutation(
+        "r8-calibration-incomplete-without-column",
+        "an incomplete PARAMS.json's error does not name the missing parameter as its column",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "            column=missing[0],\n        )\n",
+                "        )\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-load-names-no-path",
+        "a malformed PARAMS.json's error names `PARAMS.json`, not the file the user gave",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    return calibration_from_dict(data, path)\n",
+                "    return calibration_from_dict(data)\n",
+            ),
+        ),
+        (R8, "tests/test_params_load.py"),
+    ),
+    Mutation(
+        "r8-calibration-non-finite-frame-accepted",
+        "a PARAMS.json with a NaN in base_T is read (every prediction NaN)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(base_T)) and "
+                "np.all(np.isfinite(tool_T))):\n",
+                "    if not np.all(np.isfinite(x)):\n",
+            ),
+        ),
+        (R8, "tests/test_params_load.py"),
+    ),
 )
 
 

@@ -6,6 +6,7 @@ own model, the testbed's simulation kwargs as the caller gave them."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -209,7 +210,7 @@ def fake_unmodelled():
             rec = SimpleNamespace(send_blueprint=blueprints.append)
             options = {"robot": robot}
             ctx = RunContext(
-                name="unmodelled", seed=7, out=Path("unused"), rec=rec, options=options
+                name="unmodelled", seed=7, out=Path("unused"), rec=cast(Any, rec), options=options
             )
             um.unmodelled(ctx)
             out[robot] = (ctx, calls, series, blueprints[0])
@@ -566,3 +567,291 @@ def test_targets_experiment_passes_its_options_on():
     finally:
         mp.undo()
     assert got == [((5, 24, 5.0), {})]
+
+
+# ------------------------------------------------------------------------- calib.fit.models
+def test_model_names_refuse_a_repeated_option_and_order_the_options():
+    """A repeated option is refused by name; the options' order in a name does not matter
+    (one canonical name: OPTIONS order, transmission before residual)."""
+    from calib.errors import CalibError
+    from calib.fit.models import canonical_name
+
+    with pytest.raises(CalibError, match="repeated option 'transmission'"):
+        canonical_name("4+transmission+transmission")
+    expected = "parallelogram+compliance+transmission+residual"
+    assert canonical_name("4+residual+transmission") == expected
+    assert canonical_name("4+transmission+residual") == expected
+
+
+def test_a_model_not_applicable_carries_the_model_and_the_robot():
+    """The refusal of a loop model on a plain arm carries both names as attributes."""
+    from calib.fit.models import ModelNotApplicableError, make_model
+
+    irb = load_robot("abb_irb120")
+    with pytest.raises(ModelNotApplicableError) as exc:
+        make_model("2", irb)
+    assert (exc.value.model, exc.value.robot) == ("parallelogram", irb.name)
+
+
+def test_a_plain_arm_is_offered_the_serial_models_only():
+    """The IRB 120 (no loop): serial, serial+compliance, serial+gravity; the Smart H4 every
+    model but serial+gravity (its statics is Model 5's)."""
+    from calib.fit.models import MODELS, models_for
+
+    assert models_for(load_robot("abb_irb120")) == ("serial", "serial+compliance", "serial+gravity")
+    assert models_for(load_robot()) == tuple(m for m in MODELS if m != "serial+gravity")
+
+
+@pytest.fixture(scope="module")
+def h4_models():
+    from calib.fit.models import make_model
+
+    robot = load_robot()
+    return robot, {n: make_model(n, robot) for n in ("1", "2", "5")}
+
+
+def test_a_model_refuses_a_wrong_number_of_values(h4_models):
+    """Model 1 has 30 parameters: 29 or 31 values are refused, not paired up to the shorter."""
+    from calib.errors import CalibError
+
+    _, models = h4_models
+    m1 = models["1"]
+    assert len(m1.parameters) == 30
+    for n in (29, 31):
+        with pytest.raises(CalibError, match=f"expected 30 parameter values, got shape \\({n},\\)"):
+            m1.errors(np.zeros(n))
+
+
+def test_model_5_structure_carries_the_gains_it_does_not_identify(h4_models):
+    """The module's promise: Model 5's structure has G1-G3 among its candidates (so that the
+    completeness checks see them), its parameters none of them."""
+    _, models = h4_models
+    m5 = models["5"]
+    assert {"G1", "G2", "G3"} <= set(m5.structure.index())
+    assert not {"G1", "G2", "G3"} & set(m5.parameters)
+
+
+def test_make_model_refuses_closures_that_do_not_exist(h4_models):
+    """closure: planar or spatial for a loop model, nothing but planar for a serial one."""
+    from calib.errors import CalibError
+    from calib.fit.models import make_model
+
+    robot, _ = h4_models
+    with pytest.raises(CalibError, match="unknown closure 'spherical'"):
+        make_model("2", robot, closure="spherical")
+    with pytest.raises(CalibError, match="model serial has no loop, so no 'spatial' closure"):
+        make_model("1", robot, closure="spatial")
+    with pytest.raises(CalibError, match="listed twice"):
+        make_model("1", robot, parameters=("d_1", "a_1", "d_1"))
+
+
+def test_base_and_tool_off_drop_their_own_parameters(h4_models):
+    """Model 1's 30 = 24 of the links + 4 of the base (a_0, b_0, alpha_0, beta_0) + 2 of the
+    tool (theta_7, d_7) (the paper's Sec. 5, 6 x 4 + 6): without the base 26 and no `_0`,
+    without the tool 28 and neither theta_7 nor d_7, link 1's four kept either way."""
+    from calib.fit.models import make_model
+
+    robot, models = h4_models
+    full = models["1"].parameters
+    no_base = make_model("1", robot, base=False).parameters
+    no_tool = make_model("1", robot, tool=False).parameters
+    assert [n for n in full if n.endswith("_0")] == ["a_0", "b_0", "alpha_0", "beta_0"]
+    assert set(full) - set(no_base) == {"a_0", "b_0", "alpha_0", "beta_0"}
+    assert set(full) - set(no_tool) == {"theta_7", "d_7"}
+    assert {"theta_1", "d_1", "a_1", "alpha_1"} <= set(no_base) & set(no_tool)
+
+
+def test_the_parameter_lists_are_each_structures(h4_models):
+    """Table II's 34 for the loop's model, Model 1's 30 for the serial one (the paper), on the
+    H4's [models] and derived alike."""
+    from calib.fit.models import derived_parameters, parameter_list
+
+    robot, models = h4_models
+    assert len(parameter_list(robot, "parallelogram")) == 34
+    assert len(parameter_list(robot, "serial")) == 30
+    assert len(models["2"].parameters) == 34
+    irb = load_robot("abb_irb120")
+    assert len(derived_parameters(irb, "serial")) == 30
+
+
+# -------------------------------------------------------------------- calib.fit.calibration
+def _calibration(model, targets=(), cov=None):
+    from calib.fit.calibration import Calibration
+
+    rng = np.random.default_rng(8)
+    base_T = np.eye(4)
+    base_T[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0] * np.sign(1.0)
+    if np.linalg.det(base_T[:3, :3]) < 0:
+        base_T[:3, 0] *= -1
+    base_T[:3, 3] = [1.5, -0.4, 0.2]
+    P = len(model.parameters)
+    return Calibration(
+        model=model,
+        x=rng.normal(scale=1e-4, size=P),
+        cov=np.diag(rng.uniform(1e-10, 1e-8, P)) if cov is None else cov,
+        base_T=base_T,
+        tool_T=np.eye(4),
+        iterations=3,
+        converged=True,
+        history=(),
+        sigma_pos=5e-5,
+        sigma_rot=1.7e-4,
+        variance_factor=1.0,
+        n_poses=40,
+        targets=tuple(targets),
+    )
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_predicted_targets_are_the_probe_pose_times_the_targets_frame(h4_models):
+    """A target at offset o with rotation R in the probe frame: its position is p + R_probe o
+    and its rotation R_probe R (by hand from the probe's pose); an unknown target is one line
+    naming it."""
+    from calib.errors import CalibError
+    from calib.fit.calibration import TargetOffset
+
+    _, models = h4_models
+    o = np.array([0.03, -0.02, 0.05])
+    R = _rot_z(0.7) @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    targets = (
+        TargetOffset("smr1", o, np.zeros(3)),
+        TargetOffset("probe2", o, np.zeros(3), True, R, np.zeros(3)),
+    )
+    cal = _calibration(models["1"], targets)
+    q = np.random.default_rng(1).uniform(-0.5, 0.5, (4, 6))
+    probe = cal.predict(q)
+    got = cal.predict_targets(q, ["smr1", "probe2", "probe2", "smr1"])
+    for i in range(4):
+        np.testing.assert_allclose(
+            got[i, :3, 3], probe[i, :3, 3] + probe[i, :3, :3] @ o, atol=1e-14
+        )
+    np.testing.assert_allclose(got[1, :3, :3], probe[1, :3, :3] @ R, atol=1e-14)
+    np.testing.assert_allclose(got[0, :3, :3], probe[0, :3, :3], atol=1e-14)
+    with pytest.raises(
+        CalibError, match=r"^target 'smr9' is not one of the calibration's \(probe2, smr1\)$"
+    ):
+        cal.predict_targets(q[:2], ["smr1", "smr9"])
+
+
+def test_predicted_position_covariance_is_j_cov_jt_of_the_positions(h4_models):
+    """The position covariance at a configuration: J C J^T with J the positions' derivatives
+    by the parameters, by central differences here."""
+    _, models = h4_models
+    m = models["1"]
+    cal = _calibration(m)
+    q = np.random.default_rng(2).uniform(-0.5, 0.5, (2, 6))
+    P = len(m.parameters)
+    J = np.empty((2, 3, P))
+    h = 1e-7
+    for k in range(P):
+        dx = np.zeros(P)
+        dx[k] = h
+        up = m.evaluate(q, cal.x + dx, base_T=cal.base_T, tool_T=cal.tool_T).poses[:, :3, 3]
+        down = m.evaluate(q, cal.x - dx, base_T=cal.base_T, tool_T=cal.tool_T).poses[:, :3, 3]
+        J[:, :, k] = (up - down) / (2 * h)
+    expected = np.einsum("nip,pq,njq->nij", J, cal.cov, J)
+    np.testing.assert_allclose(cal.predicted_position_cov(q), expected, rtol=1e-5, atol=1e-16)
+
+
+@pytest.fixture(scope="module")
+def params_doc(h4_models):
+    """A PARAMS.json document (Calibration.to_dict) of Model 2 without the base frame."""
+    from calib.fit.models import make_model
+
+    robot, _ = h4_models
+    return json.loads(_calibration(make_model("2", robot, base=False)).to_json())
+
+
+def test_params_json_writes_the_frames_fitted_and_reads_the_defaults(params_doc):
+    """base false and tool true as fitted; without `closure` the paper's planar one; without
+    the sigmas the tracker's 0.05 mm and 0.01 deg (Sec. 5); the payload read back."""
+    import copy
+
+    from calib.fit.calibration import calibration_from_dict
+
+    assert (params_doc["base"], params_doc["tool"]) == (False, True)
+    doc = copy.deepcopy(params_doc)
+    for key in ("closure", "sigma_position_m", "sigma_orientation_rad"):
+        del doc[key]
+    doc["payload"] = {"mass_kg": 5.0}
+    cal = calibration_from_dict(doc, "P.json")
+    assert cal.model.structure.closure_kind == "planar"
+    assert (cal.model.structure.base, cal.model.structure.tool) == (False, True)
+    assert cal.sigma_pos == pytest.approx(0.05e-3)
+    assert cal.sigma_rot == pytest.approx(math.radians(0.01))
+    assert cal.extra["payload"] == {"mass_kg": 5.0}
+
+
+def test_params_json_of_another_robot_is_refused(params_doc):
+    from calib.errors import CalibError
+    from calib.fit.calibration import calibration_from_dict
+
+    doc = dict(params_doc, robot="abb_irb120")
+    with pytest.raises(CalibError, match=r"P\.json: calibrated for robot .abb_irb120."):
+        calibration_from_dict(doc, "P.json")
+
+
+@pytest.mark.parametrize(
+    ("target", "message"),
+    [
+        ({"offset_m": [0.0, 0.0, 0.05], "rotation": (2 * np.eye(3)).tolist()}, "not a rotation"),
+        (
+            {"offset_m": [0.0, 0.0, 0.05], "rotation": np.diag([1.0, 1.0, -1.0]).tolist()},
+            "not a rotation",
+        ),
+        ({"offset_m": [0.0, 1500.0, 0.0]}, "targets.t.offset_m is over"),
+    ],
+    ids=["scaled", "mirrored", "1.5 km"],
+)
+def test_params_json_target_that_is_no_frame_is_refused(params_doc, target, message):
+    """A target's rotation must be one (orthonormal, not a mirror: det +1) and its offset
+    within the bound: else one line naming the key. The mirror was accepted before review 8."""
+    from calib.errors import CalibError
+    from calib.fit.calibration import calibration_from_dict
+
+    doc = dict(params_doc, targets={"t": target})
+    with pytest.raises(CalibError, match=message):
+        calibration_from_dict(doc, "P.json")
+
+
+def test_params_json_target_without_orientation_is_a_reflector(params_doc):
+    from calib.fit.calibration import calibration_from_dict
+
+    doc = dict(params_doc, targets={"smr1": {"offset_m": [0.0, 0.0, 0.05]}})
+    (t,) = calibration_from_dict(doc, "P.json").targets
+    assert t.orientation is False and t.rotation is None
+
+
+def test_params_json_dropped_parameters_may_be_absent_others_not(params_doc):
+    """A parameter listed under dropped needs no value; one missing without it is refused
+    with the parameter as the error's column."""
+    from calib.errors import CalibError
+    from calib.fit.calibration import calibration_from_dict
+
+    name = next(iter(params_doc["parameters"]))
+    parameters = {k: v for k, v in params_doc["parameters"].items() if k != name}
+    cov = np.asarray(params_doc["covariance"])[1:, 1:].tolist()
+    doc = dict(params_doc, parameters=parameters, covariance=cov)
+    cal = calibration_from_dict(dict(doc, dropped={name: "not identifiable here"}), "P.json")
+    assert name not in cal.model.parameters
+    with pytest.raises(CalibError, match="the file is incomplete") as exc:
+        calibration_from_dict(doc, "P.json")
+    assert exc.value.column == name and exc.value.path == "P.json"
+
+
+def test_params_json_non_finite_frame_is_refused(params_doc, tmp_path):
+    """A NaN in base_T: one line naming the file (load_calibration passes the path on)."""
+    from calib.errors import CalibError
+    from calib.fit.calibration import load_calibration
+
+    doc = json.loads(json.dumps(params_doc))
+    doc["base_T"][0][3] = float("nan")
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CalibError, match=r"edited\.json: base_T") as exc:
+        load_calibration(str(path))
+    assert "\n" not in str(exc.value)

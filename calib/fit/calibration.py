@@ -315,7 +315,10 @@ def _target_from_dict(name: str, t: dict[str, Any], where: str) -> TargetOffset:
     rotation = rotation_std = None
     if t.get("rotation") is not None:
         rotation = np.array(t["rotation"], dtype=float).reshape(3, 3)
-        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
+        # orthonormal and not a mirror (det +1), as params_check.rigid_transform asks of base_T
+        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or (
+            np.linalg.det(rotation) < 0
+        ):
             raise CalibError(f"{where}: targets.{name}.rotation is not a rotation matrix")
         rotation_std = np.array(t.get("rotation_std_rad", [0.0] * 3), dtype=float).reshape(3)
     key = f"targets.{name}"
