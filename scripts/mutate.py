@@ -67,6 +67,7 @@ TARGETS_EXPERIMENT = (
     "tests/test_targets.py::test_experiment_targets_three_smrs_reach_the_probe_within_1_3x"
 )
 UNMODELLED_EXPERIMENT = "tests/test_testbed_effects.py::test_unmodelled_experiment_rows"
+URDF_TESTS = ("tests/test_export.py", "tests/test_export_twins.py", "-k", "urdf")
 RESIDUAL_EXPORT = (  # review 7: the exports of a +residual calibration say what they leave out
     "tests/test_residual.py::test_a_corrected_urdf_says_so_and_stays_xml",
     "tests/test_residual.py::test_a_corrected_toml_export_keeps_the_note_in_comments",
@@ -8118,6 +8119,186 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R8, "tests/test_params_load.py"),
+    ),
+    Mutation(
+        "r8-urdf-chain-limits-swapped",
+        "a plain arm's URDF gives each joint the controller's upper limit as its lower one",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "                lim = (float(ctrl.lower[i]), float(ctrl.upper[i]))\n",
+                "                lim = (float(ctrl.upper[i]), float(ctrl.lower[i]))\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-loop-limits-dropped",
+        "a loop robot's URDF gives its actuated joints +-2 pi instead of the description's limits",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "                             None, lims[lk.variable]))  # fmt: skip\n",
+                "                             None, None))  # fmt: skip\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-axis-sign-dropped",
+        "a joint the controller turns the other way (sign -1) gets the axis 0 0 1 in the URDF",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "        tail = f'<axis xyz=\"0 0 {j.sign:g}\"/>'\n",
+                "        tail = '<axis xyz=\"0 0 1\"/>'\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-error-deg-in-rad",
+        "a loop robot's URDF header states its orientation error in rad under _deg",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                '            f"  approximation_error_deg = {math.degrees(rot):.9g}",\n',
+                '            f"  approximation_error_deg = {rot:.9g}",\n',
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-error-on-other-configurations",
+        "the URDF header's approximation error is measured at a seed other than the one it states",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "np.random.default_rng(SAMPLE_SEED))\n    values = urdf_joint_values",
+                "np.random.default_rng(SAMPLE_SEED + 1))\n    values = urdf_joint_values",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-coupler-mimic-sign",
+        "the URDF's coupler follows the lever joint with multiplier +1 (it turns against it)",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                '(f"joint_{p.lever}", -1.0, hinge_cp + v_ref)',
+                '(f"joint_{p.lever}", 1.0, hinge_cp + v_ref)',
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-selection-negative-fixed-index",
+        "fixed configuration -1 is taken as the last candidate (numpy's negative index)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        if not 0 <= i < cands.q.shape[0]:\n",
+                "        if not i < cands.q.shape[0]:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-k-true-is-one",
+        "select(cands, True) is read as k = 1 (a bool is an int)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if not isinstance(k, (int, np.integer)) or isinstance(k, bool):\n",
+                "    if not isinstance(k, (int, np.integer)):\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-equal-to-k-refused",
+        "k fixed configurations with k asked are refused (nothing left to choose is no error)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if len(fixed_idx) > k:\n",
+                "    if len(fixed_idx) >= k:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py", "tests/test_selection_pinned.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-repeated-accepted",
+        "a fixed configuration listed twice is counted twice towards k",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if len(set(fixed_idx)) != len(fixed_idx):\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-n-candidates-is-feasible",
+        "a Selection's n_candidates counts only the feasible candidates",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        n_candidates=int(cands.q.shape[0]),\n",
+                "        n_candidates=int(cands.feasible.sum()),\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-position-only-ignored",
+        "select_configurations(orientation=False) scores the candidates with orientations",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        orientation=orientation,\n        validation_q=validation_q,\n",
+                "        orientation=True,\n        validation_q=validation_q,\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-sigma-not-passed",
+        "select_configurations weighs the rows with the default sigmas whatever it is given",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        sigma_pos=sigma_pos,\n        sigma_rot=sigma_rot,\n        orientation=",
+                "        sigma_pos=SIGMA_POS,\n        sigma_rot=sigma_rot,\n        orientation=",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-not-passed",
+        "select_configurations drops its fixed configurations",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    return select(cands, k, criterion, fixed=fixed, max_depth=max_depth)\n",
+                "    return select(cands, k, criterion, max_depth=max_depth)\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-validation-poses-not-passed",
+        "select_configurations' validation criterion ignores the validation configurations given",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        validation_q=validation_q,\n    )\n",
+                "        validation_q=None,\n    )\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
     ),
 )
 

@@ -855,3 +855,187 @@ def test_params_json_non_finite_frame_is_refused(params_doc, tmp_path):
     with pytest.raises(CalibError, match=r"edited\.json: base_T") as exc:
         load_calibration(str(path))
     assert "\n" not in str(exc.value)
+
+
+# ----------------------------------------------------------------------------- calib.use.urdf
+def _urdf_root(cal):
+    import xml.etree.ElementTree as ET
+
+    from calib.use.urdf import urdf_text
+
+    text = urdf_text(cal)
+    return text, ET.fromstring(text.split("-->", 1)[1])
+
+
+def _limits(root) -> list[tuple[float, float]]:
+    """(lower, upper) of each revolute joint that follows no other, in file order."""
+    out = []
+    for j in root.findall("joint"):
+        if j.get("type") == "revolute" and j.find("mimic") is None:
+            lim = j.find("limit")
+            out.append((float(lim.get("lower")), float(lim.get("upper"))))
+    return out
+
+
+@pytest.fixture(scope="module")
+def h4_urdf(h4_models):
+    """The Smart H4's parallelogram calibration (1e-4 off nominal) and its URDF."""
+    _, models = h4_models
+    cal = _calibration(models["2"])
+    return (cal, *_urdf_root(cal))
+
+
+def test_urdf_joint_limits_are_the_descriptions(h4_urdf):
+    """Each joint's <limit> is its controller joint's range from the description (lower first):
+    the IRB 120's six; the H4's but the crank's (its lever joint, crank minus upper arm, has
+    the +-2 pi of a joint without limits). Catches limits swapped and a loop robot's limits
+    left out."""
+    from calib.fit.models import make_model
+
+    irb = load_robot("abb_irb120")
+    _, root = _urdf_root(_calibration(make_model("1", irb)))
+    assert _limits(root) == list(zip(irb.lower, irb.upper, strict=True))
+    cal, _, root = h4_urdf
+    robot = cal.model.robot
+    crank = robot.link(robot.parallelogram.crank).variable
+    expected = [
+        (lo, hi)
+        for v, lo, hi in zip(robot.joints, robot.lower, robot.upper, strict=True)
+        if v != crank
+    ]
+    limits = _limits(root)
+    assert [lim for lim in limits if lim != (-2 * math.pi, 2 * math.pi)] == expected
+    assert len(limits) == len(expected) + 1
+
+
+def test_urdf_of_an_arm_turning_its_joints_the_other_way(tmp_path):
+    """The KUKA KR 6's joint map turns q1, q4 and q6 the other way round (sign -1) and offsets
+    q2 and q3 by 90 deg: its URDF, chained here from the XML (tests.test_export's 4x4 chain),
+    puts the probe in the tracker frame where the calibration predicts it. Catches the sign
+    dropped from <axis>."""
+    from calib.fit.models import make_model
+    from tests.test_export import _urdf_fk
+
+    kuka = load_robot("kuka_kr6r900sixx")
+    assert [kuka.map_of(v).sign for v in kuka.joints] == [-1, 1, 1, -1, 1, -1]
+    cal = _calibration(make_model("1", kuka))
+    text, _ = _urdf_root(cal)
+    path = tmp_path / "kuka.urdf"
+    path.write_text(text)
+    by_var = {lk.variable: lk.name for lk in kuka.links if lk.variable is not None}
+    q = np.random.default_rng(4).uniform(-1.0, 1.0, (3, 6))
+    for qi, want in zip(q, cal.predict(q), strict=True):
+        values = {f"joint_{by_var[v]}": float(x) for v, x in zip(kuka.joints, qi, strict=True)}
+        got = np.linalg.inv(_urdf_fk(path, values, "tracker")) @ _urdf_fk(path, values, "probe")
+        np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_urdf_of_a_loop_states_its_orientation_error_in_degrees(h4_urdf):
+    """approximation_error_deg is the largest orientation difference (approximation_error's,
+    in rad) in degrees."""
+    from calib.use.urdf import approximation_error, urdf_joints
+
+    cal, text, _ = h4_urdf
+    _, rot, _ = approximation_error(cal, urdf_joints(cal))
+    stated = float(text.split("approximation_error_deg = ")[1].split()[0])
+    assert rot > 0 and stated == pytest.approx(math.degrees(rot), rel=1e-8)
+
+
+def test_urdf_coupler_stays_parallel_to_the_upper_arm(h4_urdf, tmp_path):
+    """The ideal parallelogram: in the URDF (chained here from the XML) the coupler's frame
+    keeps one orientation relative to the upper arm's over the workspace (to the 1e-4 rad of
+    the calibrated tilts), however far the lever joint turns. Catches the coupler's mimic
+    turning with the lever instead of against it (no probe-based test sees the coupler: it
+    has no children)."""
+    from tests.test_export import _urdf_fk
+
+    cal, text, _ = h4_urdf
+    robot = cal.model.robot
+    p = robot.parallelogram
+    path = tmp_path / "h4.urdf"
+    path.write_text(text)
+    by_var = {lk.variable: lk.name for lk in robot.links if lk.variable is not None}
+    cu, ou = robot.drive(robot.link(p.upper_arm).variable)
+    cc, oc = robot.drive(robot.link(p.crank).variable)
+    rel, lever = [], []
+    for qi in np.array([robot.home, *np.random.default_rng(5).uniform(-0.4, 0.4, (3, 6))]):
+        values = {f"joint_{by_var[v]}": float(x) for v, x in zip(robot.joints, qi, strict=True)}
+        values[f"joint_{p.lever}"] = float(np.dot(cc, qi) + oc - np.dot(cu, qi) - ou)
+        upper = _urdf_fk(path, values, f"link_{p.upper_arm}")[:3, :3]
+        coupler = _urdf_fk(path, values, f"link_{p.coupler}")[:3, :3]
+        rel.append(upper.T @ coupler)
+        lever.append(values[f"joint_{p.lever}"])
+    assert np.ptp(lever) > 0.3  # the lever joint turns by tens of degrees here
+    for r in rel[1:]:
+        np.testing.assert_allclose(r, rel[0], atol=1e-3)
+
+
+# ---------------------------------------------------------------------- calib.design.selection
+@pytest.fixture(scope="module")
+def irb_candidates():
+    """The IRB 120's Model 1 (30 parameters) at 80 random configurations, the first 5 beyond
+    joint 1's upper limit (infeasible)."""
+    from calib.design import selection as sel
+    from calib.fit.models import make_model
+    from calib.robot.sampling import random_configurations
+
+    irb = load_robot("abb_irb120")
+    model = make_model("1", irb)
+    q = random_configurations(irb, 80, np.random.default_rng(6))
+    q[:5, 0] = irb.upper[0] + 0.1
+    return model, q, sel.candidate_set(model, q)
+
+
+def test_selection_refuses_a_bool_k_and_bad_fixed_lists(irb_candidates):
+    """k = True is no number of configurations; fixed -1 is no candidate index (not numpy's
+    last); a fixed index twice is refused; k fixed of k asked is a selection of them alone."""
+    from calib.design import selection as sel
+    from calib.errors import CalibError
+
+    _, _, cands = irb_candidates
+    with pytest.raises(CalibError, match="must be an integer, got True"):
+        sel.select(cands, True)
+    with pytest.raises(CalibError, match="fixed configuration -1 is not a candidate index"):
+        sel.select(cands, 8, fixed=[-1])
+    with pytest.raises(CalibError, match="listed twice"):
+        sel.select(cands, 8, fixed=[6, 7, 6])
+    s = sel.select(cands, 6, fixed=[10, 11, 12, 13, 14, 15])
+    assert s.indices.tolist() == [10, 11, 12, 13, 14, 15] and s.exchanges == 0
+
+
+def test_selection_counts_every_candidate_and_the_feasible_ones(irb_candidates):
+    from calib.design import selection as sel
+
+    _, _, cands = irb_candidates
+    s = sel.select(cands, 6)
+    assert (s.n_candidates, s.n_feasible) == (80, 75)
+    assert s.refused.get("joint limits") == 5
+
+
+def test_select_configurations_passes_its_options_on(irb_candidates):
+    """Position only: a probe point's position in link 5's frame is 3 numbers, so of link 6's
+    four parameters and the tool's two only three are seen: rank 27 of Model 1's 30 (with
+    orientations all 30, and 6 configurations suffice); the sigmas, the fixed configurations
+    and the validation configurations reach the candidate set (the same selection as
+    candidate_set then select with them, and not the one without)."""
+    from calib.design import selection as sel
+    from calib.errors import CalibError
+
+    model, q, cands = irb_candidates
+    probe = np.eye(4)
+    probe[:3, 3] = [0.08, 0.05, 0.12]
+    with pytest.raises(CalibError, match="rank 27 of 30"):
+        sel.select_configurations(model, q, 8, orientation=False, tool_T=probe)
+    assert len(sel.select_configurations(model, q, 6).indices) == 6
+    got = sel.select_configurations(model, q, 8, sigma_pos=2e-3)
+    want = sel.select(sel.candidate_set(model, q, sigma_pos=2e-3), 8)
+    assert got.score == pytest.approx(want.score) and got.score != pytest.approx(
+        sel.select(cands, 8).score
+    )
+    fixed = sel.select_configurations(model, q, 8, fixed=[20, 30])
+    assert fixed.indices[:2].tolist() == [20, 30]
+    vq = q[40:50]
+    got = sel.select_configurations(model, q, 8, "validation", validation_q=vq)
+    want = sel.select(sel.candidate_set(model, q, validation_q=vq), 8, "validation")
+    assert got.value == pytest.approx(want.value)
+    assert got.value != pytest.approx(sel.select(cands, 8, "validation").value)
