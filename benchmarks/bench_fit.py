@@ -149,13 +149,16 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
 
 def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
     """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc);
-    the time per pose over the arithmetic limit `limit_us` [us per pose]."""
+    the time per pose over the arithmetic limit: the fastest of `limit_us` [us per pose] and
+    one measured right before the fit (the machine's BLAS speed moves within minutes:
+    benchmarks/bench_scale.py)."""
     rows = []
     warm_up()  # every kernel, the chunked path's too, loaded once for the process
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)
         warm = min(n, 200)
         identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
+        limit_us = min(limit_us, FLOP_PER_POSE / blas_rate() * 1e6)
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, robust=False)
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -173,12 +176,14 @@ def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
                 "cpu_us_per_pose": cpu / n * 1e6,
                 # by the CPU time: on a shared machine the wall time counts other processes
                 "times_arithmetic_limit": cpu / n * 1e6 / limit_us,
+                "limit_us": limit_us,
                 "bytes_per_pose": peak / n,
             }
         )
         print(
             f"  {n:>7d} poses: {elapsed * 1e3:9.1f} ms ({elapsed / n * 1e6:.1f} us/pose; CPU "
-            f"{cpu / n * 1e6:.1f} us/pose, {cpu / n * 1e6 / limit_us:.1f}x the limit), "
+            f"{cpu / n * 1e6:.1f} us/pose, {cpu / n * 1e6 / limit_us:.1f}x the limit of "
+            f"{limit_us:.2f}), "
             f"peak {peak / 2**20:8.1f} MiB",
             flush=True,
         )

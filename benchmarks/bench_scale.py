@@ -4,17 +4,22 @@ to 100,000 poses, with the whole Jacobian at once (`chunk` above the pose count)
 parameters of both compared.
 
     python benchmarks/bench_scale.py [--quick] [--sizes 10000,100000,1000000] [--no-whole]
-                                     [--out benchmarks/results/bench_scale.json]
+                                     [--rounds 3] [--out benchmarks/results/bench_scale.json]
 
-Peak memory is what tracemalloc sees allocated during a second fit (numpy reports its arrays to
-it), beyond the inputs; the target is 100 MiB at 100,000 poses (the fit keeps no chunk's
-Jacobian since branch tgrad: 59 MiB there). The times are of a first fit,
-untraced. Time per pose (wall and CPU) beside
-the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the one-thread BLAS speed
-measured in the same run); the target is at most 5x it at 100,000 poses. The fits run without
-outlier rejection (its neighbour scores, a Gaussian process over the poses, grow as the cube of
-the poses: 12 s of CPU at 1,000 poses). Prints a markdown table and writes
-the numbers as JSON (machine and date included).
+Peak memory is what tracemalloc sees allocated during a fit after the timed ones (numpy
+reports its arrays to it), beyond the inputs; the target is 100 MiB at 100,000 poses (the fit
+keeps no chunk's Jacobian since branch tgrad: 59 MiB there). Time per pose (wall and CPU,
+untraced) beside the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the
+one-thread BLAS speed measured in the same run); the target is at most 5x it at 100,000 poses.
+
+This virtual machine's one-thread BLAS speed moves by up to 40 % within minutes (29 to 43
+Gflop/s), far more than the fit's CPU time does, so a limit measured once made the ratio a
+draw. Each size is fitted `--rounds` times, each fit right after a measurement of the limit;
+the ratio reported is the rounds' median CPU over the fastest limit of the run (the target's:
+the machine at its best, the strictest), beside the same over the median limit and the rounds'
+own ratios. The fits run without outlier rejection (its neighbour scores, a Gaussian process
+over the poses, grow as the cube of the poses: 12 s of CPU at 1,000 poses). Prints a markdown
+table and writes the numbers as JSON (machine and date included).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import datetime as dt
 import json
 import os
 import resource
+import statistics
 import time
 import tracemalloc
 from pathlib import Path
@@ -37,6 +43,7 @@ from campaigns import (  # benchmarks/campaigns.py
     warm_up,
 )
 
+from calib.fit.calibration import Calibration
 from calib.fit.identify import identify
 from calib.fit.normal_equations import CHUNK_POSES
 from calib.robot import chain_batch
@@ -44,22 +51,59 @@ from calib.robot import chain_batch
 WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this machine's memory
 
 
-def measure(model, q, P, R, chunk: int) -> tuple[dict[str, float], np.ndarray]:
-    """Two fits: the first timed (seconds, CPU), the second under tracemalloc (peak MiB),
-    as bench_fit does (tracemalloc's bookkeeping of every allocation made the fit 2-3x slower:
+def limit_us() -> float:
+    """The arithmetic limit now: FLOP_PER_POSE at the one-thread BLAS speed [us per pose]."""
+    return FLOP_PER_POSE / blas_rate() * 1e6
+
+
+def timed_rounds(model, q, P, R, chunk: int, rounds: int) -> tuple[list[dict], Calibration]:
+    """`rounds` (at least 1) fits, each right after a measurement of the limit: per round the
+    limit, the wall and CPU seconds; and the last fit's result."""
+    out: list[dict] = []
+    for _ in range(rounds):
+        limit = limit_us()
+        t0, c0 = time.perf_counter(), time.process_time()
+        cal = identify(model, q, P, R, chunk=chunk, robust=False)
+        out.append(
+            {"limit_us": limit, "seconds": time.perf_counter() - t0,
+             "cpu_seconds": time.process_time() - c0}
+        )  # fmt: skip
+    return out, cal  # bound by the loop: rounds >= 1
+
+
+def ratios(rounds: list[dict], n: int) -> dict[str, float]:
+    """The rounds' CPU per pose over the limits: the median CPU over the fastest limit of the
+    run (the target's) and over the median limit, and the median of each round's own ratio."""
+    med = statistics.median
+    cpu = [r["cpu_seconds"] / n * 1e6 for r in rounds]
+    limits = [r["limit_us"] for r in rounds]
+    return {
+        "cpu_us_per_pose": med(cpu),
+        "cpu_us_per_pose_min": min(cpu),
+        "fastest_limit_us": min(limits),
+        "median_limit_us": med(limits),
+        "times_arithmetic_limit": med(cpu) / min(limits),
+        "times_median_limit": med(cpu) / med(limits),
+        "median_of_round_ratios": med(c / lim for c, lim in zip(cpu, limits, strict=True)),
+    }
+
+
+def measure(model, q, P, R, chunk: int, rounds: int) -> tuple[dict, np.ndarray]:
+    """`rounds` timed fits (`timed_rounds`), then one under tracemalloc (peak MiB), as
+    bench_fit does (tracemalloc's bookkeeping of every allocation made the fit 2-3x slower:
     its time was not the fit's); iterations; and the parameters."""
-    t0, c0 = time.perf_counter(), time.process_time()
-    cal = identify(model, q, P, R, chunk=chunk, robust=False)
-    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    n = q.shape[0]
+    timed, cal = timed_rounds(model, q, P, R, chunk, rounds)
+    elapsed = statistics.median(r["seconds"] for r in timed)
     tracemalloc.start()
     identify(model, q, P, R, chunk=chunk, robust=False)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    n = q.shape[0]
     row = {
         "seconds": elapsed,
-        "us_per_pose": elapsed / q.shape[0] * 1e6,
-        "cpu_us_per_pose": cpu / q.shape[0] * 1e6,
+        "us_per_pose": elapsed / n * 1e6,
+        **ratios(timed, n),
+        "rounds": timed,
         "peak_MiB": peak / 2**20,
         "bytes_per_pose": peak / n,
         "iterations": cal.iterations,
@@ -77,12 +121,17 @@ def main() -> None:
     ap.add_argument(
         "--no-whole", action="store_true", help="chunked only (no whole-Jacobian comparison)"
     )
+    ap.add_argument(
+        "--rounds", type=int, default=3,
+        help="timed fits per size, each after a measurement of the limit (default 3)",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error(f"--rounds must be at least 1, not {args.rounds}")
     sizes = [10_000, 100_000] if args.quick else [10_000, 100_000, 1_000_000]
     if args.sizes:
         sizes = [int(s) for s in args.sizes.split(",")]
     start = machine()
-    limit_us = FLOP_PER_POSE / blas_rate() * 1e6
     # the compiled kernels as the largest fit loads them itself (from 50,000 poses), loaded
     # here so that no timed fit pays numba's import (0.5 s of CPU, 5 us a pose at 100,000)
     chain_batch.use_kernels_for(max(sizes))
@@ -91,18 +140,22 @@ def main() -> None:
     for n in sizes:
         model, q, P, R = campaign(n, seed=1)
         inputs = (q.nbytes + P.nbytes + R.nbytes) / 2**20
-        row, x = measure(model, q, P, R, CHUNK_POSES)
+        row, x = measure(model, q, P, R, CHUNK_POSES, args.rounds)
         row |= {"poses": n, "chunk": CHUNK_POSES, "inputs_MiB": inputs}
-        row["times_arithmetic_limit"] = row["cpu_us_per_pose"] / limit_us
+        rounds = "; ".join(
+            f"{r['cpu_seconds'] / n * 1e6:.2f} / {r['limit_us']:.2f}" for r in row["rounds"]
+        )
         print(
             f"  {n:>8d} poses by chunks of {CHUNK_POSES}: {row['seconds']:8.1f} s "
-            f"({row['us_per_pose']:.1f} us/pose; CPU {row['cpu_us_per_pose']:.1f} us/pose, "
-            f"{row['times_arithmetic_limit']:.1f}x the limit of {limit_us:.2f}), "
+            f"({row['us_per_pose']:.1f} us/pose; CPU {row['cpu_us_per_pose']:.2f} us/pose, "
+            f"{row['times_arithmetic_limit']:.2f}x the fastest limit of "
+            f"{row['fastest_limit_us']:.2f}, {row['times_median_limit']:.2f}x the median "
+            f"{row['median_limit_us']:.2f}; rounds CPU / limit: {rounds}), "
             f"peak {row['peak_MiB']:7.1f} MiB (inputs {inputs:.0f} MiB)",
             flush=True,
         )
         if n <= WHOLE_UP_TO and not args.no_whole:
-            whole, x_whole = measure(model, q, P, R, n)
+            whole, x_whole = measure(model, q, P, R, n, 1)
             row["whole"] = whole
             row["relative_difference_of_parameters"] = float(
                 np.linalg.norm(x - x_whole) / np.linalg.norm(x_whole)
@@ -120,7 +173,8 @@ def main() -> None:
         "benchmark": "bench_scale",
         "date": dt.datetime.now().isoformat(timespec="seconds"),
         "machine": {**start, "load_average_end": os.getloadavg()},
-        "arithmetic_limit_us_per_pose": limit_us,
+        "arithmetic_limit_us_per_pose": min(r["fastest_limit_us"] for r in rows),
+        "rounds": args.rounds,
         "model": "parallelogram+compliance",
         "process_max_rss_MiB": max_rss,
         "sizes": rows,
@@ -129,14 +183,15 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print()
-    print("| poses | chunked: time | CPU per pose / limit | peak memory | whole Jacobian: time "
-          "| peak memory |")  # fmt: skip
+    print("| poses | chunked: time | CPU per pose / fastest limit (median limit) | peak memory "
+          "| whole Jacobian: time | peak memory |")  # fmt: skip
     print("|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         w = r.get("whole")
         tail = f"{w['seconds']:.1f} s | {w['peak_MiB']:.0f} MiB" if w else "- | -"
         print(
-            f"| {r['poses']:,} | {r['seconds']:.1f} s | {r['times_arithmetic_limit']:.1f}x "
+            f"| {r['poses']:,} | {r['seconds']:.1f} s | {r['times_arithmetic_limit']:.2f}x "
+            f"({r['times_median_limit']:.2f}x) "
             f"| {r['peak_MiB']:.0f} MiB | {tail} |"
         )
     print(f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
