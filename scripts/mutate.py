@@ -2407,7 +2407,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                "                    int(lines[i]), c,",
+                "                    data.line(i), c,",
                 "                    int(i), c,",
             ),
         ),

@@ -363,14 +363,13 @@ def _holds(report: Report, data: Any, robot: Robot) -> None:
 
 
 def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
-    lines = data.rows if data.rows is not None else np.arange(len(data)) + 2
     for j, (name, c) in enumerate(zip(robot.joints, robot.joint_columns)):
         out = np.flatnonzero((data.q[:, j] < robot.lower[j] - 1e-9)
                              | (data.q[:, j] > robot.upper[j] + 1e-9))  # fmt: skip
         for i in out[:MAX_LISTED]:
             report.findings.append(
                 Finding(
-                    int(lines[i]), c,
+                    data.line(i), c,
                     f"{name} = {math.degrees(data.q[i, j]):.3f} deg outside its limits "
                     f"[{math.degrees(robot.lower[j]):.1f}, {math.degrees(robot.upper[j]):.1f}]",
                     fatal=False,
@@ -381,7 +380,7 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
         wrist = chain_angle(robot, actuated[-2], data.q)
         near = np.flatnonzero(np.abs(np.sin(wrist)) < math.sin(math.radians(WRIST_MARGIN_DEG)))
         if near.size:
-            listed = ", ".join(str(int(lines[i])) for i in near[:MAX_LISTED])
+            listed = ", ".join(str(data.line(i)) for i in near[:MAX_LISTED])
             more = f" and {near.size - MAX_LISTED} more" if near.size > MAX_LISTED else ""
             report.findings.append(
                 Finding(None, None, f"{near.size} rows within {WRIST_MARGIN_DEG:g} deg of the "
@@ -397,7 +396,7 @@ def _joint_findings(report: Report, data: Any, robot: Robot) -> None:
     f = first[same.reshape(-1)]  # the first row of the same joints (to 1e-12 rad, bit for bit)
     for i in np.flatnonzero(keys != keys[f]):
         report.findings.append(
-            Finding(int(lines[i]), None, f"the same joints as row {int(lines[f[i]])} (another "
+            Finding(data.line(i), None, f"the same joints as row {data.line(f[i])} (another "
                     "configuration: measured twice?)", fatal=False)
         )  # fmt: skip
 

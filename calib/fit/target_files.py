@@ -57,10 +57,6 @@ def configuration_keys(data: Any) -> list[str]:
     return joints
 
 
-def _line(data: Any, i: int) -> int:
-    return int(data.rows[i]) if data.rows is not None else i + 2
-
-
 def target_findings(data: Any) -> list[Finding]:
     """Everything wrong with a dataset's target and sigma columns, every row of it."""
     out: list[Finding] = []
@@ -71,18 +67,18 @@ def target_findings(data: Any) -> list[Finding]:
         for i, (t, key) in enumerate(zip(ex[TARGET_COLUMN], keys)):
             name = t.strip()
             if not name:
-                out.append(Finding(_line(data, i), TARGET_COLUMN, "empty target name"))
+                out.append(Finding(data.line(i), TARGET_COLUMN, "empty target name"))
                 continue
             if (key, name) in seen:
                 out.append(
                     Finding(
-                        _line(data, i), TARGET_COLUMN,
+                        data.line(i), TARGET_COLUMN,
                         f"target {name!r} twice in one configuration (also row "
                         f"{seen[(key, name)]})",
                     )
                 )  # fmt: skip
             else:
-                seen[(key, name)] = _line(data, i)
+                seen[(key, name)] = data.line(i)
     axes = [c for c in SIGMA_AXES if c in ex]
     if SIGMA_COLUMN in ex and axes:
         out.append(
@@ -100,7 +96,7 @@ def target_findings(data: Any) -> list[Finding]:
                 continue  # no orientation, no orientation sigma needed
             msg = _sigma_problem(text)
             if msg:
-                out.append(Finding(_line(data, i), c, msg))
+                out.append(Finding(data.line(i), c, msg))
     return out
 
 

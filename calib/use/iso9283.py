@@ -193,7 +193,7 @@ def figures_from_dataset(data: Dataset, cal: Calibration) -> dict[str, PoseFigur
     for col in ("pose_id", "cycle"):
         if col not in data.extra:
             raise CalibError(f"{data.path}: missing column {col} (ISO 9283 needs pose_id, cycle)")
-    rows = data.rows if data.rows is not None else np.arange(2, len(data) + 2)
+    rows = np.array([data.line(i) for i in range(len(data))], dtype=int)
     groups = group_cycles(data.extra["pose_id"], data.extra["cycle"], rows, data.path)
     out: dict[str, PoseFigures] = {}
     for pid, idx in groups.items():
