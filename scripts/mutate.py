@@ -2413,7 +2413,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/check.py",
-                "                    int(lines[i]), c,",
+                "                    data.line(i), c,",
                 "                    int(i), c,",
             ),
         ),
