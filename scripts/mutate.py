@@ -8300,6 +8300,114 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (R8, "tests/test_selection.py"),
     ),
+    Mutation(
+        "r8-testbed-base-d-along-world-z",
+        "the testbed's base moves d_0 along the world z, not the base's own z (Eq. 21)",
+        (
+            Edit(
+                "testbed/model.py",
+                '    B[:3, 3] += R[:, 2] * e.get("d_0", 0.0)\n',
+                '    B[2, 3] += e.get("d_0", 0.0)\n',
+            ),
+        ),
+        (R8, "tests/test_oracles.py"),
+    ),
+    Mutation(
+        "r8-testbed-base-rotation-order",
+        "the testbed's base turns about y before x (Eq. 21 has Rot(x) Rot(y) Rot(z))",
+        (
+            Edit(
+                "testbed/model.py",
+                '    R = rot_x(e.get("alpha_0", 0.0)) @ rot_y(e.get("beta_0", 0.0)) @ rot_z(',
+                '    R = rot_y(e.get("beta_0", 0.0)) @ rot_x(e.get("alpha_0", 0.0)) @ rot_z(',
+            ),
+        ),
+        (R8, "tests/test_oracles.py"),
+    ),
+    Mutation(
+        "r8-testbed-joint-map-offset-dropped",
+        "the testbed's hinges ignore the joint map's offsets (the KUKA's q2, q3 by 90 deg)",
+        (
+            Edit(
+                "testbed/model.py",
+                "    return np.atleast_2d(q) @ C.T + o\n",
+                "    return np.atleast_2d(q) @ C.T\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_robots.py", "-k", "not calibrate and not table4"),
+    ),
+    Mutation(
+        "r8-testbed-overrides-lose-to-the-table",
+        "physics_for(robot, payload_kg=...) keeps the description's [testbed] payload",
+        (
+            Edit(
+                "testbed/model.py",
+                "    kw.update(overrides)\n",
+                "    kw = {**overrides, **kw}\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-negative-mass-accepted",
+        "a [testbed] link_kg of -3 kg is built as a negative mass",
+        (
+            Edit(
+                "testbed/model.py",
+                "not isinstance(v, int | float) or not math.isfinite(v) or v < 0:",
+                "not isinstance(v, int | float) or not math.isfinite(v):",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-spring-on-any-link",
+        "a [testbed] spring_stiffness on a wrist link (which carries no spring) is accepted",
+        (
+            Edit(
+                "testbed/model.py",
+                '    if key == "spring_stiffness":\n        p = robot.parallelogram\n',
+                "    if False:\n        p = robot.parallelogram\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-plain-arm-masses-partial",
+        "a plain arm's [testbed] link_kg without link 4 leaves it at no mass, without a word",
+        (
+            Edit(
+                "testbed/model.py",
+                '    if key == "link_kg" and not robot.has_loop and missing:',
+                "    if False:",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-tool-twist-in-radians",
+        "the testbed's probe bracket twists by 5 rad (the 5 deg taken as radians)",
+        (
+            Edit(
+                "testbed/model.py",
+                "    T[:3, :3] = rot_y(math.pi / 2) @ rot_z(math.radians(5.0))\n",
+                "    T[:3, :3] = rot_y(math.pi / 2) @ rot_z(5.0)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-springs-also-held",
+        "the testbed holds its spring joints by servos too, so gravity bends nothing",
+        (
+            Edit(
+                "testbed/model.py",
+                "    held = tuple(j for j in actuated if j not in springs)\n",
+                "    held = actuated\n",
+            ),
+        ),
+        (R8,),
+    ),
 )
 
 

@@ -1039,3 +1039,112 @@ def test_select_configurations_passes_its_options_on(irb_candidates):
     want = sel.select(sel.candidate_set(model, q, validation_q=vq), 8, "validation")
     assert got.value == pytest.approx(want.value)
     assert got.value != pytest.approx(sel.select(cands, 8, "validation").value)
+
+
+# ----------------------------------------------------------------------------- testbed.model
+def _R(axis: str, angle: float) -> np.ndarray:
+    """A rotation about a coordinate axis, written here (not calib.robot.transforms)."""
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
+def _T(R: np.ndarray | None = None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def test_testbed_base_is_eq_21():
+    """The testbed's BASE is Eq. 21 as printed: Tran(x, a0) Tran(y, b0) Rot(x, alpha0)
+    Rot(y, beta0) Rot(z, theta0) Tran(z, d0), multiplied out here. Catches d0 along the world
+    z and the rotations in another order."""
+    from testbed.model import link_transforms
+
+    e = {"a_0": 0.01, "b_0": -0.02, "alpha_0": 0.3, "beta_0": -0.2, "theta_0": 0.5, "d_0": 0.04}
+    want = (
+        _T(p=(e["a_0"], e["b_0"], 0.0))
+        @ _T(_R("x", e["alpha_0"]))
+        @ _T(_R("y", e["beta_0"]))
+        @ _T(_R("z", e["theta_0"]))
+        @ _T(p=(0.0, 0.0, e["d_0"]))
+    )
+    np.testing.assert_allclose(link_transforms(load_robot(), e)["0"], want, atol=1e-15)
+
+
+def test_testbed_hinges_follow_the_kuka_joint_map():
+    """The KUKA KR 6's joint map (calib/robots/kuka_kr6r900sixx.toml, read by hand): q1, q4
+    and q6 turn the other way, q2 is offset by +90 deg and q3 by -90 deg."""
+    from testbed.model import joint_values
+
+    q = np.array([[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]])
+    h = math.pi / 2
+    want = [[-0.1, 0.2 + h, 0.3 - h, -0.4, 0.5, -0.6]]
+    np.testing.assert_allclose(joint_values(load_robot("kuka_kr6r900sixx"), q), want, atol=1e-15)
+
+
+def test_testbed_physics_overrides_win_over_the_description():
+    """The IRB 120's [testbed] table says payload_kg = 1.0; physics_for(..., payload_kg=2.5)
+    is 2.5, and without the override 1.0."""
+    from testbed.model import physics_for
+
+    irb = load_robot("abb_irb120")
+    assert physics_for(irb).payload_kg == 1.0
+    assert physics_for(irb, payload_kg=2.5).payload_kg == 2.5
+
+
+@pytest.mark.parametrize(
+    ("key", "table", "says"),
+    [
+        (
+            "link_kg",
+            {"1": 3, "2": 4, "3": -3, "4": 1, "5": 1, "6": 0.1},
+            "link_kg.3: must be a number >= 0",
+        ),
+        ("link_kg", {"1": 3, "2": 4, "3": 3, "5": 1, "6": 0.1}, "link_kg: missing link '4'"),
+        ("spring_stiffness", {"2": 7e4, "5": 1e3}, "spring_stiffness.5: no such link"),
+    ],
+    ids=["negative mass", "a link without mass", "a spring on the wrist"],
+)
+def test_testbed_refuses_a_bad_testbed_table(key, table, says):
+    """A plain arm's [testbed] tables: masses >= 0 on every link of the chain, springs only on
+    the joints that carry the weight (the IRB 120's 2 and 3): else one line naming the key."""
+    from testbed.model import _by_link
+    from testbed.parameters import TestbedError
+
+    with pytest.raises(TestbedError, match=says):
+        _by_link(load_robot("abb_irb120"), key, table)
+
+
+def test_testbed_probe_bracket_is_the_documented_one():
+    """150 mm out along the flange's z, 100 mm along its x, the probe turned 90 deg about the
+    flange's y and twisted 5 deg about its own z (multiplied out here)."""
+    from testbed.model import default_tool_T
+
+    want = _T(_R("y", math.pi / 2) @ _R("z", math.radians(5.0)), (0.1, 0.0, 0.15))
+    np.testing.assert_allclose(default_tool_T(), want, atol=1e-15)
+
+
+def test_testbed_springs_are_not_held():
+    """The joints the statics solves are not held by servos: the H4's 2 and 2' and a plain
+    arm's weight-carrying joints (the IRB 120's 2 and 3) are springs, the rest held."""
+    from testbed.model import layout
+
+    h4 = layout(load_robot())
+    assert h4.springs == ("joint_2", "joint_2p") and h4.held == (
+        "joint_1",
+        "joint_4",
+        "joint_5",
+        "joint_6",
+    )
+    irb = layout(load_robot("abb_irb120"))
+    assert irb.springs == ("joint_2", "joint_3") and irb.held == (
+        "joint_1",
+        "joint_4",
+        "joint_5",
+        "joint_6",
+    )
