@@ -8408,6 +8408,78 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (R8,),
     ),
+    Mutation(
+        "r8-testbed-rod-inertia-about-its-end",
+        "the testbed's rods get the inertia about their end (L^2/3), not about their centre",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    i_perp = mass * (3 * radius**2 + L**2) / 12.0\n",
+                "    i_perp = mass * (3 * radius**2 + 4 * L**2) / 12.0\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-box-inertia-of-full-sides",
+        "the testbed's boxes take the half-sides for the full ones in m/12 (a quarter of it)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    Ii = mass / 3.0 * np.diag(",
+                "    Ii = mass / 12.0 * np.diag(",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-parallel-axis-sign",
+        "the testbed merges masses with the parallel-axis term's outer product added",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "        II += Ii + mi * (r @ r * np.eye(3) - np.outer(r, r))\n",
+                "        II += Ii + mi * (r @ r * np.eye(3) + np.outer(r, r))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-gravity-upwards",
+        "the testbed's gravity points up",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]\n",
+                "    s.option.gravity = [0.0, 0.0, 9.81 if physics.gravity else 0.0]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-joints-without-range",
+        "the testbed's joints have no range (MuJoCo's joints unlimited)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "        if identity:\n            s.joint(jn).range = [lo, hi]\n",
+                "",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-base-servo-as-soft-as-the-wrist",
+        "the testbed holds joint 1 with the wrist's servo (ten times softer)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "            cls = held if jn == lay.actuated[0] else held_wrist\n",
+                "            cls = held_wrist\n",
+            ),
+        ),
+        (R8,),
+    ),
 )
 
 

@@ -1148,3 +1148,56 @@ def test_testbed_springs_are_not_held():
         "joint_5",
         "joint_6",
     )
+
+
+# ----------------------------------------------------------------------- testbed.model_build
+def test_testbed_rod_and_box_inertias_by_hand():
+    """A solid rod of mass m, length L, radius r about its centre: m (3 r^2 + L^2) / 12 across,
+    m r^2 / 2 along; a box of half-sides h: m/3 (h_y^2 + h_z^2) etc.; two masses merged by the
+    parallel-axis theorem: each one's own inertia plus m (|r|^2 I - r r^T)."""
+    import mujoco
+
+    from testbed.model_build import _add_inertial, _box_part, _rod_part
+
+    mass, c, inertia = _rod_part(2.0, [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 0.1)
+    assert mass == 2.0
+    np.testing.assert_allclose(c, [0.0, 0.0, 0.5])
+    across = 2.0 * (3 * 0.01 + 1.0) / 12
+    np.testing.assert_allclose(inertia, np.diag([across, across, 0.5 * 2.0 * 0.01]), atol=1e-15)
+    _, _, box = _box_part(3.0, [0.0, 0.0, 0.0], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(box, np.diag([0.13, 0.10, 0.05]), atol=1e-15)  # 3/3 (h^2 + h^2)
+    body = mujoco.MjSpec().worldbody.add_body()
+    own = 1e-3 * np.eye(3)
+    _add_inertial(
+        body, [(1.0, np.array([0.2, 0.0, 0.0]), own), (1.0, np.array([-0.2, 0.1, 0.0]), own)]
+    )
+    # centre (0, 0.05, 0); r = (+-0.2, -+0.05, 0): sum m (|r|^2 I - r r^T), plus 2e-3 each axis
+    assert body.mass == 2.0
+    np.testing.assert_allclose(body.ipos, [0.0, 0.05, 0.0], atol=1e-15)
+    xx, yy, zz = 2 * 0.05**2, 2 * 0.2**2, 2 * (0.2**2 + 0.05**2)
+    xy = -2 * (0.2 * -0.05)  # - sum m r_x r_y
+    np.testing.assert_allclose(
+        body.fullinertia, [xx + 2e-3, yy + 2e-3, zz + 2e-3, xy, 0.0, 0.0], atol=1e-15
+    )
+
+
+@pytest.fixture(scope="module")
+def irb_twin():
+    from testbed.model_build import build_true_robot
+
+    return build_true_robot(load_robot("abb_irb120"))
+
+
+def test_testbed_twin_gravity_ranges_and_servos(irb_twin):
+    """MuJoCo's own fields of the IRB 120's twin: gravity -9.81 m/s^2 along z; each joint
+    limited to the description's range (its joint map is the identity); joint 1's servo the
+    stiffer (kp 1e6 against the wrist's 1e5, as the builder's docstring says)."""
+    m = irb_twin.model
+    robot = irb_twin.robot
+    np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -9.81])
+    for j in range(len(robot.joints)):
+        jid = m.joint(f"joint_{j + 1}").id
+        assert m.jnt_limited[jid]
+        np.testing.assert_allclose(m.jnt_range[jid], [robot.lower[j], robot.upper[j]])
+    kp = {m.actuator(i).name: m.actuator_gainprm[i][0] for i in range(m.nu)}
+    assert kp == {"actuator_1": 1e6, "actuator_4": 1e5, "actuator_5": 1e5, "actuator_6": 1e5}
