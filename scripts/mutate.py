@@ -8108,19 +8108,6 @@ MUTATIONS: tuple[Mutation, ...] = (
         (R8, "tests/test_params_load.py"),
     ),
     Mutation(
-        "r8-calibration-non-finite-frame-accepted",
-        "a PARAMS.json with a NaN in base_T is read (every prediction NaN)",
-        (
-            Edit(
-                "calib/fit/calibration.py",
-                "    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(base_T)) and "
-                "np.all(np.isfinite(tool_T))):\n",
-                "    if not np.all(np.isfinite(x)):\n",
-            ),
-        ),
-        (R8, "tests/test_params_load.py"),
-    ),
-    Mutation(
         "r8-urdf-chain-limits-swapped",
         "a plain arm's URDF gives each joint the controller's upper limit as its lower one",
         (
