@@ -8467,6 +8467,115 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (R8,),
     ),
+    Mutation(
+        "r8-simulate-validation-rows-first",
+        "h4 simulate's split puts the validation rows first (the campaigns read calibration first)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '    split = ["calibration"] * (n - n_val) + ["validation"] * n_val\n',
+                '    split = ["validation"] * n_val + ["calibration"] * (n - n_val)\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-validation-count-floored",
+        "h4 simulate holds out 2 of 9 configurations at 0.3 (floored, not the nearest 3)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    n_val = round(validation_fraction * n)\n",
+                "    n_val = int(validation_fraction * n)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-everything-held-out",
+        "h4 simulate accepts a validation fraction of 1 (nothing left to calibrate on)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    if not 0.0 <= validation_fraction < 1.0:\n",
+                "    if not 0.0 <= validation_fraction <= 1.0:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-without-the-seed",
+        "a later session's set-up is the same for every seed (its streams seeded by the session "
+        "alone)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "        later = np.random.default_rng([seed, session]).spawn(6)\n",
+                "        later = np.random.default_rng(session).spawn(6)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-mount-in-metres",
+        "a later session moves the probe by SESSION_MOUNT_MM metres",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    mount[:3, 3] = 1e-3 * SESSION_MOUNT_MM * u / np.linalg.norm(u)\n",
+                "    mount[:3, 3] = SESSION_MOUNT_MM * u / np.linalg.norm(u)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-mount-deg-as-rad",
+        "a later session turns the probe by SESSION_MOUNT_DEG radians",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "matrix_from_rotvec(math.radians(SESSION_MOUNT_DEG) * w / np.linalg.norm(w))",
+                "matrix_from_rotvec(SESSION_MOUNT_DEG * w / np.linalg.norm(w))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-strain-one-sided",
+        "a later session's day only ever grows the robot (strain in [0, S], not [-S, S])",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    strain = float(rng.uniform(-SESSION_DAY_STRAIN, SESSION_DAY_STRAIN))\n",
+                "    strain = float(rng.uniform(0.0, SESSION_DAY_STRAIN))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-field-replaces-given-effects",
+        "h4 simulate --preset field throws away the effects the caller gave and draws field's",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '    if preset == "field" and not physics.effects.any():\n',
+                '    if preset == "field":\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-points-truth-split-per-configuration",
+        "a reflector campaign's truth lists one split per configuration, its rows one per point",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '            "split": [sim.split[i] for i in pm.config],\n            "outlier"',
+                '            "split": sim.split,\n            "outlier"',
+            ),
+        ),
+        (R8,),
+    ),
 )
 
 

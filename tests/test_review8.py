@@ -1201,3 +1201,73 @@ def test_testbed_twin_gravity_ranges_and_servos(irb_twin):
         np.testing.assert_allclose(m.jnt_range[jid], [robot.lower[j], robot.upper[j]])
     kp = {m.actuator(i).name: m.actuator_gainprm[i][0] for i in range(m.nu)}
     assert kp == {"actuator_1": 1e6, "actuator_4": 1e5, "actuator_5": 1e5, "actuator_6": 1e5}
+
+
+# --------------------------------------------------------------------------- testbed.simulate
+def test_simulate_splits_calibration_first_and_rounds_the_held_out_count():
+    """9 configurations at 0.3 held out: 2.7 rounds to 3, the calibration rows first; a
+    fraction of 1 (nothing to calibrate on) is refused."""
+    from testbed.parameters import TestbedError
+    from testbed.simulate import simulate
+
+    sim = simulate(n_poses=9, seed=3, validation_fraction=0.3)
+    assert sim.split == ["calibration"] * 6 + ["validation"] * 3
+    with pytest.raises(TestbedError, match=r"validation fraction must be in \[0, 1\), got 1.0"):
+        simulate(n_poses=3, seed=3, validation_fraction=1.0)
+
+
+def test_simulate_a_later_session_depends_on_the_seed():
+    """Session 2 of seeds 0 and 1: trackers placed differently (its streams are the seed's
+    and the session's)."""
+    from testbed.simulate import simulate
+
+    a, b = (simulate(n_poses=3, seed=s, session=2) for s in (0, 1))
+    assert np.abs(a.tracker.base_T - b.tracker.base_T).max() > 0.01
+
+
+def test_simulate_session_mount_and_day_are_their_sizes():
+    """The later session's probe mount moves the probe by SESSION_MOUNT_MM (3 mm) and turns
+    it by SESSION_MOUNT_DEG (0.5 deg) in the flange frame; the day's strain (every a and d
+    grown by it, recovered here from d_1) lies within +-2e-5 and takes both signs over 40
+    draws."""
+    from testbed.model import default_tool_T
+    from testbed.simulate import session_set_up
+
+    robot = load_robot()
+    tool = default_tool_T()
+    d1 = robot.link("1").d
+    strains = []
+    for k in range(40):
+        new, errs = session_set_up(robot, tool, {}, np.random.default_rng(k))
+        mount = np.linalg.inv(tool) @ new
+        assert np.linalg.norm(mount[:3, 3]) == pytest.approx(3e-3, rel=1e-12)
+        angle = math.acos(min(1.0, (np.trace(mount[:3, :3]) - 1) / 2))
+        assert angle == pytest.approx(math.radians(0.5), rel=1e-6)
+        strains.append(errs["d_1"] / d1)
+    assert max(abs(s) for s in strains) <= 2e-5
+    assert min(strains) < 0 < max(strains)
+
+
+def test_simulate_field_keeps_the_effects_given():
+    """--preset field with effects given (thermal growth alone): those effects, not field's."""
+    import dataclasses
+
+    from testbed.effects import Effects
+    from testbed.model import physics_for
+    from testbed.simulate import simulate
+
+    robot = load_robot()
+    given = Effects(thermal_strain=1e-5)
+    physics = dataclasses.replace(physics_for(robot), effects=given)
+    sim = simulate(n_poses=3, seed=0, preset="field", physics=physics)
+    assert sim.true.physics.effects == given
+
+
+def test_simulate_points_truth_has_a_split_per_row():
+    """A reflector campaign's truth: one split per measured point, its configuration's."""
+    from testbed.simulate import simulate, truth_dict
+
+    sim = simulate(n_poses=4, seed=0, targets=3, validation_fraction=0.5)
+    truth = truth_dict(sim)
+    pm = sim.points
+    assert truth["split"] == [sim.split[c] for c in pm.config] and len(truth["split"]) > 4
