@@ -8576,6 +8576,135 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (R8,),
     ),
+    Mutation(
+        "r8-parameters-bool-error-accepted",
+        'h4 simulate --errors with {"d_1": true} simulates a 1 m error (review 8 found it so)',
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if isinstance(value, bool | np.bool_) or not isinstance(\n",
+                "        if not isinstance(\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-string-error-parsed",
+        'h4 simulate --errors with {"d_1": "0.001"} parses the text (review 8 found it so)',
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if isinstance(value, bool | np.bool_) or not isinstance(\n"
+                "            value, int | float | np.integer | np.floating\n"
+                "        ):\n",
+                "        if isinstance(value, bool | np.bool_):\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-nan-error-accepted",
+        "an error set with a NaN builds a true robot of NaN",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if not math.isfinite(v):\n",
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_simulate.py"),
+    ),
+    Mutation(
+        "r8-parameters-unknown-name-accepted",
+        "an error set naming `a_9` is accepted and the error silently goes nowhere",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if name not in valid:\n",
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_simulate.py"),
+    ),
+    Mutation(
+        "r8-parameters-paper-passive-theta",
+        "the paper preset puts errors on the thetas of passive links (the closure sets them)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '        names += [f"{k}_{link}" for k in KINDS if not (k == "theta" and link in '
+                "passive)]\n",
+                '        names += [f"{k}_{link}" for k in KINDS]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-paper-one-sided",
+        "the paper preset draws its errors in [0, 4e-3] instead of +-4e-3",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "rng.uniform(-magnitude, magnitude, len(names))",
+                "rng.uniform(0.0, magnitude, len(names))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-paper-tool-errors",
+        "the paper preset puts errors on the tool frame 7 (Table III has none)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "    for link in robot.all_link_names(tool=False):\n        names += [",
+                "    for link in robot.all_link_names(tool=True):\n        names += [",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-realistic-theta-0-kept",
+        "the realistic preset keeps a theta_0, which folds into theta_1 (the truth not unique)",
+        (Edit("testbed/parameters.py", '    out["theta_0"] = 0.0\n', ""),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-loop-as-other-links",
+        "the realistic preset gives the loop's links the 0.3 mm of other links, not Table V's 1 mm",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '                sig = s["loop_length"] if linear else s["loop_angle"]\n',
+                '                sig = s["length"] if linear else s["angle"]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-offsets-as-twists",
+        "the realistic preset's joint zero offsets get the twists' 0.02 deg, not 0.03 deg",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '            elif kind == "theta":\n                sig = s["offset"]\n',
+                '            elif kind == "theta":\n                sig = s["angle"]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-planar-keeps-beta",
+        "planar_loop_only keeps the loop links' beta (out of the plane the closure describes)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                'OUT_OF_PLANE = ("d", "alpha", "beta")',
+                'OUT_OF_PLANE = ("d", "alpha")',
+            ),
+        ),
+        (R8,),
+    ),
 )
 
 

@@ -51,10 +51,12 @@ def check_errors(robot: Robot, errors: Mapping[str, float], where: str = "error 
             raise TestbedError(
                 f"{where}: unknown parameter {name!r} (valid: {', '.join(parameter_names(robot))})"
             )
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise TestbedError(f"{where}: {name} must be a number, got {value!r}") from None
+        # a JSON number only: true would be read as 1 (a metre) and "0.001" parsed, silently
+        if isinstance(value, bool | np.bool_) or not isinstance(
+            value, int | float | np.integer | np.floating
+        ):
+            raise TestbedError(f"{where}: {name} must be a number, got {value!r}")
+        v = float(value)
         if not math.isfinite(v):
             raise TestbedError(f"{where}: {name} must be finite, got {value!r}")
         out[name] = v

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, cast
@@ -1271,3 +1272,83 @@ def test_simulate_points_truth_has_a_split_per_row():
     truth = truth_dict(sim)
     pm = sim.points
     assert truth["split"] == [sim.split[c] for c in pm.config] and len(truth["split"]) > 4
+
+
+# ------------------------------------------------------------------------- testbed.parameters
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [
+        (True, "d_1 must be a number, got True"),
+        ("0.001", "d_1 must be a number, got '0.001'"),
+        (float("nan"), "d_1 must be finite"),
+    ],
+    ids=["true", "text", "nan"],
+)
+def test_testbed_error_set_values_must_be_finite_numbers(value, says):
+    """An error set (h4 simulate --errors E.json) takes JSON numbers only: `true` is no 1 m
+    error, "0.001" no number, NaN no error; a name the robot does not have is refused. The
+    bool and the text were read as 1.0 and 0.001 before review 8."""
+    from testbed.parameters import TestbedError, check_errors
+
+    robot = load_robot()
+    with pytest.raises(TestbedError, match=re.escape(f"E.json: {says}")):
+        check_errors(robot, {"d_1": value}, where="E.json")
+    with pytest.raises(TestbedError, match=r"E\.json: unknown parameter 'a_9'"):
+        check_errors(robot, {"a_9": 1e-3}, where="E.json")
+    assert check_errors(robot, {"d_1": np.float64(1e-3), "a_2": 2}) == {"d_1": 1e-3, "a_2": 2.0}
+
+
+def test_testbed_paper_preset_is_sec_3s():
+    """Sec. 3: uniform in +-4e-3 on every parameter of the chain and the upper arm, none on
+    the base or the tool frame 7, none on a passive link's theta (the H4's coupler 3p and
+    lever 4p, which the description marks passive)."""
+    from testbed.parameters import paper_errors
+
+    robot = load_robot()
+    passive = {lk.name for lk in robot.links if lk.joint == "passive"}
+    assert passive == {"3p", "4p"}
+    values = []
+    for seed in range(20):
+        e = paper_errors(robot, np.random.default_rng(seed))
+        assert not [n for n in e if n.endswith(("_0", "_7"))]
+        assert not [n for n in e if n.startswith("theta_") and n[6:] in passive]
+        values += list(e.values())
+    assert max(abs(v) for v in values) <= 4e-3 and min(values) < -3.9e-3 and max(values) > 3.9e-3
+
+
+def test_testbed_realistic_preset_has_its_stated_sizes():
+    """REALISTIC_SIGMA's reasons, as sample standard deviations over 400 seeded draws (within
+    15 %, the estimate's own spread being 3.5 %): the loop's lengths 1 mm (Table V), another
+    link's 0.3 mm, a joint zero offset 0.03 deg, a twist 0.02 deg, the base 1 mm, the tool
+    0.2 mm; theta_0 and d_0 always 0 (they fold into link 1)."""
+    from testbed.parameters import realistic_errors
+
+    robot = load_robot()
+    draws = [realistic_errors(robot, np.random.default_rng(s)) for s in range(400)]
+    want = {
+        "a_3p": 1.0e-3,
+        "a_2": 1.0e-3,
+        "a_1": 0.3e-3,
+        "d_4": 0.3e-3,
+        "theta_1": math.radians(0.03),
+        "alpha_1": math.radians(0.02),
+        "a_0": 1.0e-3,
+        "d_7": 0.2e-3,
+    }
+    for name, sigma in want.items():
+        assert np.std([d[name] for d in draws]) == pytest.approx(sigma, rel=0.15), name
+    assert all(d["theta_0"] == 0.0 and d["d_0"] == 0.0 for d in draws)
+
+
+def test_testbed_planar_loop_only_removes_every_out_of_plane_error():
+    """The loop's links lose d, alpha and beta (what a planar closure cannot hold), keep theta
+    and a; links outside the loop keep everything."""
+    from testbed.parameters import loop_links, planar_loop_only
+
+    robot = load_robot()
+    loop = loop_links(robot)
+    errors = {f"{k}_{n}": 1e-4 for n in (*loop, "1") for k in ("theta", "d", "a", "alpha", "beta")}
+    kept = planar_loop_only(robot, errors)
+    assert set(kept) == {f"{k}_{n}" for n in loop for k in ("theta", "a")} | {
+        f"{k}_1" for k in ("theta", "d", "a", "alpha", "beta")
+    }
