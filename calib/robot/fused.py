@@ -11,17 +11,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from calib.robot.structure import BASE_KINDS, Structure
+from calib.robot.structure import BASE_KINDS, ChainLink, Structure
 
 if TYPE_CHECKING:  # kinematics imports this module
     from calib.robot.kinematics import JointTerms
 
 TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # `calib.robot.kernels_pose`'s row kinds
 _BASE_NAMES = tuple(f"{k}_0" for k in BASE_KINDS)
+FIXED_KEPT = 4  # parameter vectors whose `Fixed` a plan keeps (a fit's passes alternate 2 or 3)
+_NONE = (np.empty((6, 0)), np.empty(0), np.empty((0, 4), np.int64), np.zeros(1, np.int64))
+
+
+class Fixed(NamedTuple):
+    """The kernel's inputs that depend on the parameters alone, not on the poses: the links'
+    values (4, R) (`calib.robot.kinematics._link_values`), each turned row's (cos t, sin t) of
+    its theta error t (k, 2), the loop's lengths and rows (8,), the base's errors (6,)."""
+
+    values: np.ndarray
+    rot: np.ndarray
+    loop: np.ndarray
+    base_e: np.ndarray
 
 
 def applies(structure: object) -> bool:
@@ -43,6 +56,9 @@ class _Plan:
         turned_at = {} if turned is None else {int(i): j for j, i in enumerate(turned)}
         rows: list[tuple[int, int]] = []
         self.direct: list[str] = []  # the driven links whose cosines the kernel takes
+        # (link, name, theta's name) of each of them, in that order (`Structure._driven`'s)
+        self.direct_links: list[tuple[ChainLink, str, str]] = []
+        driven = {d[1]: d for d in structure._driven}
         self.turned_keys: list[str] = []  # the theta errors of the turned links, in C's order
         for i, name in enumerate(names):
             if name in passive:
@@ -53,6 +69,7 @@ class _Plan:
             else:
                 rows.append((DIRECT, len(self.direct)))
                 self.direct.append(name)
+                self.direct_links.append(driven[name])
         self.rows = np.array(rows, dtype=np.int64)
         self.needed = frozenset(self.direct)  # the driven angles the kernel takes
         self.loop = np.zeros(8)
@@ -70,6 +87,40 @@ class _Plan:
                 k[cz.coupler]["a"], k[cz.lever]["a"],
             )  # fmt: skip
         self.columns: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self.frame_names = ("0", *(cl.name for cl in structure.chain)) + (
+            () if cz is None else (cz.upper_arm.name,)
+        )  # `Deferred`'s
+        self.kept: dict[tuple[tuple[str, ...], bytes], Fixed] = {}
+        gains = [t.gain for t in structure.compliance]
+        self.own_factors = len(set(gains)) == len(gains)  # each gain its own term's factor
+
+    def fixed(self, structure: Structure, e: dict[str, float]) -> Fixed:
+        """The kernel's parameter-only inputs at errors e (`Fixed`), made once per parameter
+        vector: kept for the last FIXED_KEPT vectors by their names and their values' bits
+        (-0.0 is not 0.0 there), since a fit's chunks are evaluated at the same vector."""
+        try:
+            key = (tuple(e), np.fromiter(e.values(), float, len(e)).tobytes())
+        except (TypeError, ValueError):  # values that are not numbers: made anew, not kept
+            return self._make_fixed(structure, e)
+        got = self.kept.get(key)
+        if got is None:
+            got = self._make_fixed(structure, e)
+            if len(self.kept) >= FIXED_KEPT:
+                self.kept.pop(next(iter(self.kept)), None)  # the oldest
+            self.kept[key] = got
+        return got
+
+    def _make_fixed(self, structure: Structure, e: dict[str, float]) -> Fixed:
+        from calib.robot.kinematics import _link_values
+
+        t = np.array([e.get(key, 0.0) for key in self.turned_keys])
+        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
+        loop = self.loop
+        if structure.closure is not None:
+            loop = loop.copy()
+            loop[:4] = [a + e.get(key, 0.0) for a, key in zip(self.nominal_a, self.loop_keys)]
+        base_e = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
+        return Fixed(_link_values(structure, e), rot, loop, base_e)
 
 
 def plan(structure: Structure, turned: Callable[[], np.ndarray] | None) -> _Plan:
@@ -100,11 +151,9 @@ def _columns(
 def run(
     structure: Structure,
     plan: _Plan,
-    n: int,
-    angles: dict[str, np.ndarray],
-    e: dict[str, float],
+    A: np.ndarray,
+    fixed: Fixed,
     terms: JointTerms | None,
-    values: np.ndarray,
     base_T: np.ndarray,
     tool_T: np.ndarray,
     jacobian: tuple[str, ...] | None,
@@ -115,49 +164,40 @@ def run(
     times: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None, np.ndarray | None] | None:
     """The poses (N, 4, 4), passive angles by name, Jacobian (N, 6, P) or None and J^T
-    times (P,) or None of `calib.robot.kinematics.evaluate` at n poses from its stages'
-    inputs: the driven angles of the links the plan takes the cosines of (`_Plan.needed`),
-    the joint terms, the links' values (`_link_values`); with `times` (6, N) J^T times
+    times (P,) or None of `calib.robot.kinematics.evaluate` at N poses from its stages'
+    inputs: the angles A (k, N) of the links the plan takes the cosines of (`_Plan.direct`),
+    the parameters' share (`_Plan.fixed`), the joint terms; with `times` (6, N) J^T times
     instead of the Jacobian (which is then None); or None where the four-bar finds a pose
     folded flat or a loop that cannot close (the caller's numpy code then raises the error
     that names the pose), or where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
-    from calib.robot.jacobian import basis_rows
 
     if out is not None and not out.flags.c_contiguous:
         return None
+    n = A.shape[1]
     if terms is not None and terms.trig is not None and plan.turned_keys:
-        C, S = terms.trig[1], terms.trig[2]
-        t = np.array([e.get(key, 0.0) for key in plan.turned_keys])
-        rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
+        C, S, rot = terms.trig[1], terms.trig[2], fixed.rot
     else:
         C = S = np.empty((0, n))
         rot = np.empty((0, 2))
-    A = np.array([angles[name] for name in plan.direct]).reshape(len(plan.direct), n)
-    loop = plan.loop
-    if structure.closure is not None:
-        loop = loop.copy()
-        loop[:4] = [a + e.get(key, 0.0) for a, key in zip(plan.nominal_a, plan.loop_keys)]
-    base_e = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
-    mode, u, g = kernels_pose.POSES, np.empty((6, 0)), np.empty(0)
-    if jacobian is not None and times is not None:
-        mode, u, g = kernels_pose.TIMES, np.ascontiguousarray(times), np.empty(len(jacobian))
-        table, starts = _columns(structure, plan, tuple(jacobian))
-        B = basis_rows(structure, basis, grav_Y, n)
-        w, Jt = np.empty((0, n)), np.empty((0, 6, n))
-    elif jacobian is not None:
-        mode = kernels_pose.JACOBIAN
-        table, starts, B, w, Jt = _jacobian_inputs(
-            structure, plan, jacobian, basis, grav_Y, out, row_weights, n
-        )  # fmt: skip
+    u, g, table, starts = _NONE
+    if jacobian is None:
+        mode, B, w, Jt = kernels_pose.POSES, np.empty((0, n)), np.empty((0, n)), np.empty((0, 6, n))
     else:
-        table, starts = np.empty((0, 4), np.int64), np.zeros(1, np.int64)
-        B, w, Jt = np.empty((0, n)), np.empty((0, n)), np.empty((0, 6, n))
+        table, starts = _columns(structure, plan, tuple(jacobian))
+        B = _basis(structure, plan, terms, basis, grav_Y, n)
+        if times is not None:
+            mode, u, g = kernels_pose.TIMES, np.ascontiguousarray(times), np.empty(len(jacobian))
+            w, Jt = np.empty((0, n)), np.empty((0, 6, n))
+        else:
+            mode = kernels_pose.JACOBIAN
+            w = np.ones((6, n)) if row_weights is None else np.ascontiguousarray(row_weights)
+            Jt = np.empty((len(jacobian), 6, n)) if out is None else out
     poses, passive = np.empty((n, 4, 4)), np.empty((2, n))
     status = kernels_pose.evaluate(
-        plan.rows, C, S, rot, A, loop, values, np.ascontiguousarray(base_T), base_e,
-        np.ascontiguousarray(tool_T), table, starts, B, w, mode, poses.reshape(n, 16),
-        passive, Jt.reshape(Jt.shape[0] * 6, n), u, g,
+        plan.rows, C, S, rot, A, fixed.loop, fixed.values, np.ascontiguousarray(base_T),
+        fixed.base_e, np.ascontiguousarray(tool_T), table, starts, B, w, mode,
+        poses.reshape(n, 16), passive, Jt.reshape(Jt.shape[0] * 6, n), u, g,
     )  # fmt: skip
     if status:
         return None
@@ -167,33 +207,28 @@ def run(
     return poses, loop_angles, J, g if mode == kernels_pose.TIMES else None
 
 
-def _jacobian_inputs(
-    structure: Structure, plan: _Plan, jacobian: tuple[str, ...],
-    basis: dict[str, tuple[str, np.ndarray]], grav_Y: np.ndarray | None,
-    out: np.ndarray | None, row_weights: np.ndarray | None, n: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The kernel's Jacobian inputs: `calib.robot.jacobian._combine`'s terms and starts, its
-    basis rows (the compliance terms' factors, then the gravity regressor's columns), the row
-    weights (6, N; ones for the unweighted Jacobian, the same numbers) and the memory Jt (P,
-    6, N) it writes in."""
+def _basis(
+    structure: Structure, plan: _Plan, terms: JointTerms | None,
+    basis: dict[str, tuple[str, np.ndarray]], grav_Y: np.ndarray | None, n: int,
+) -> np.ndarray:  # fmt: skip
+    """The kernel's basis rows (`calib.robot.jacobian.basis_rows`: the compliance terms'
+    factors, then the gravity regressor's columns): the joint terms' stacked factors
+    (`JointTerms.basis`, made once per chunk) where there is no regressor, else stacked here."""
+    if grav_Y is None and terms is not None and terms.basis is not None and plan.own_factors:
+        return terms.basis
     from calib.robot.jacobian import basis_rows
 
-    table, starts = _columns(structure, plan, tuple(jacobian))
-    B = basis_rows(structure, basis, grav_Y, n)
-    w = np.ones((6, n)) if row_weights is None else np.ascontiguousarray(row_weights)
-    Jt = np.empty((len(jacobian), 6, n)) if out is None else out
-    return table, starts, B, w, Jt
+    return basis_rows(structure, basis, grav_Y, n)
 
 
 class Deferred(Mapping[str, np.ndarray]):
     """`Evaluation.frames` (name -> (N, 4, 4)) evaluated on the numpy code when first read
     (`make`): their names are known before."""
 
-    def __init__(self, structure: Structure, make: Callable[[], Mapping[str, np.ndarray]]) -> None:
-        cz = structure.closure
-        self._names = ["0", *(cl.name for cl in structure.chain)]
-        if cz is not None:
-            self._names.append(cz.upper_arm.name)
+    def __init__(
+        self, names: tuple[str, ...], make: Callable[[], Mapping[str, np.ndarray]]
+    ) -> None:
+        self._names = names  # (`_Plan.frame_names`)
         self._make = make
         self._got: Mapping[str, np.ndarray] | None = None
 

@@ -118,6 +118,9 @@ class JointTerms(NamedTuple):
     # error (no deflection): `evaluate` turns them by it with one rotation instead of taking
     # the cosine and sine of the sum at every pose (issue 29); None: taken anew
     trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # the factors stacked (K, N), which `factors` are the rows of (the compiled pass's basis
+    # rows, `calib.robot.fused._basis`: stacked once per chunk); None where there are none
+    basis: np.ndarray | None = None
 
 
 def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
@@ -131,7 +134,9 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
         fixed = {cl.name for cl in driven if not cl.coeffs}
         names = [structure._link_names[i] for i in rows]
         trig = (rows, *_commanded_trig(names, commanded, fixed, q.shape[0]))
-    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)
+    factors = _compliance_factors(structure, q)
+    basis = np.array(factors) if factors else None
+    return JointTerms(q, commanded, factors if basis is None else tuple(basis), trig, basis)
 
 
 def _commanded_trig(
@@ -296,7 +301,7 @@ def evaluate(
     tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
     want = jacobian is not None
     gcols = structure._gravity_columns
-    need_gravity = want and any(name in gcols for name in jacobian or ())
+    need_gravity = want and not gcols.keys().isdisjoint(jacobian or ())
     factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
     if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
@@ -350,14 +355,15 @@ def _one_pass(
     times: np.ndarray | None = None,
 ) -> Evaluation | None:
     """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
-    driven angles of the links whose cosines it takes, then its call; the frames made on
-    numpy code when first read. None where it hands back (`fused.run`)."""
+    driven angles of the links whose cosines it takes, the parameters' share (made once per
+    parameter vector: `fused._Plan.fixed`), then its call; the frames made on numpy code when
+    first read. None where it hands back (`fused.run`)."""
     turned = terms is not None and terms.trig is not None
     plan = fused.plan(structure, (lambda: _turned_rows(structure)) if turned else None)
-    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
+    A = _direct_angles(plan.direct_links, q, e, deflection, commanded)
     got = fused.run(
-        structure, plan, q.shape[0], angles, e, terms, _link_values(structure, e), base_T,
-        tool_T, jacobian, basis, grav_Y, out, row_weights, times,
+        structure, plan, A, plan.fixed(structure, e), terms, base_T, tool_T, jacobian, basis,
+        grav_Y, out, row_weights, times,
     )  # fmt: skip
     if got is None:
         return None
@@ -368,7 +374,24 @@ def _one_pass(
         trig = _angle_trig(structure, every, e, terms)
         return _chain_frames(structure, every, e, base_T, trig).frames
 
-    return Evaluation(poses, fused.Deferred(structure, frames), passive, J, g)
+    return Evaluation(poses, fused.Deferred(plan.frame_names, frames), passive, J, g)
+
+
+def _direct_angles(
+    links: list[tuple[ChainLink, str, str]],
+    q: np.ndarray,
+    e: dict[str, float],
+    deflection: dict[str, np.ndarray],
+    commanded: dict[str, np.ndarray] | None,
+) -> np.ndarray:
+    """(k, N) the total joint angles of the driven links `links` ((link, name, theta's
+    name)), written row by row: `_driven_angles`' sums, in its order, with the same numbers."""
+    A = np.empty((len(links), q.shape[0]))
+    for j, (cl, name, theta_key) in enumerate(links):
+        angle = _commanded(cl, q) if commanded is None else commanded[name]
+        np.add(angle, e.get(theta_key, 0.0), out=A[j])
+        np.add(A[j], deflection.get(name, 0.0), out=A[j])
+    return A
 
 
 def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
