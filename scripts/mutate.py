@@ -57,6 +57,7 @@ class Mutation:
 
 
 PY = "{python}"
+GLUE = "tests/test_chunk_glue.py"
 IO = "tests/test_palletizer_io.py"
 R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
@@ -5182,9 +5183,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)",
-                "    return JointTerms(q, commanded, _compliance_factors(structure, q)[::-1], "
-                "trig)",
+                "    factors = _compliance_factors(structure, q)\n    basis = ",
+                "    factors = _compliance_factors(structure, q)[::-1]\n    basis = ",
             ),
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
@@ -7193,6 +7193,86 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R7,),
+    ),
+    # issue 29, branch chunkglue: the one pass's parameter share kept per vector, the chunk's
+    # factors stacked once, the direct angles written into one array
+    Mutation(
+        "fixed-share-kept-by-names-alone",
+        "a fit's chunks evaluated at every parameter vector with the link values, loop lengths, "
+        "base errors and theta rotations of the first one (the kept share looked up by the "
+        "parameters' names, not their values)",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "            key = (tuple(e), np.fromiter(e.values(), float, len(e)).tobytes())\n",
+                "            key = (tuple(e), b'')\n",
+            ),
+        ),
+        (GLUE, "-k", "own_parameters"),
+    ),
+    Mutation(
+        "fixed-share-kept-without-bound",
+        "a process that fits many times keeps every parameter vector's share it ever evaluated",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "                self.kept.clear()\n",
+                "                pass\n",
+            ),
+        ),
+        (GLUE, "-k", "own_parameters"),
+    ),
+    Mutation(
+        "direct-angle-deflection-dropped",
+        "the compiled pass turns a compliant link by its commanded angle and theta error without "
+        "its deflection",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        np.add(A[j], deflection.get(name, 0.0), out=A[j])\n",
+                "        np.add(A[j], 0.0, out=A[j])\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "direct-angle-theta-error-dropped",
+        "the compiled pass leaves a compliant link's theta error out of its angle",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        np.add(angle, e.get(theta_key, 0.0), out=A[j])\n",
+                "        np.add(angle, 0.0, out=A[j])\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "stacked-factors-reversed",
+        "the compiled pass's Jacobian takes the chunk's stacked compliance factors in reverse "
+        "order (each gain's column with another term's factor)",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "        return terms.basis\n",
+                "        return terms.basis[::-1]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "gain-factor-of-its-first-term",
+        "where two compliance terms share a gain, the Jacobian's table reads the first term's "
+        "factor (the compiled pass's stacked factors then differ from the numpy path's rows)",
+        (
+            Edit(
+                "calib/robot/jacobian.py",
+                "    rows_of_gain = {t.gain: i for i, t in enumerate(structure.compliance)}",
+                "    rows_of_gain = {t.gain: i for i, t in "
+                "[*enumerate(structure.compliance)][::-1]}",
+            ),
+        ),
+        (GLUE, "-k", "sharing_a_gain"),
     ),
 )
 

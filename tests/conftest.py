@@ -114,6 +114,7 @@ XDIST_GROUPS = {
     "test_fused.py": "compiled kernels",
     "test_kernels.py": "compiled kernels",
     "test_scale_fit.py": "compiled kernels",
+    "test_chunk_glue.py": "compiled kernels",
 }
 OWN_UNIT = {  # (test file, test name) -> its unit: a run of its own, no session fixture
     (

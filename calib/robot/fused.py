@@ -91,8 +91,6 @@ class _Plan:
             () if cz is None else (cz.upper_arm.name,)
         )  # `Deferred`'s
         self.kept: dict[tuple[tuple[str, ...], bytes], Fixed] = {}
-        gains = [t.gain for t in structure.compliance]
-        self.own_factors = len(set(gains)) == len(gains)  # each gain its own term's factor
 
     def fixed(self, structure: Structure, e: dict[str, float]) -> Fixed:
         """The kernel's parameter-only inputs at errors e (`Fixed`), made once per parameter
@@ -105,8 +103,8 @@ class _Plan:
         got = self.kept.get(key)
         if got is None:
             got = self._make_fixed(structure, e)
-            if len(self.kept) >= FIXED_KEPT:
-                self.kept.pop(next(iter(self.kept)), None)  # the oldest
+            if len(self.kept) >= FIXED_KEPT:  # (one call: atomic where threads share the plan)
+                self.kept.clear()
             self.kept[key] = got
         return got
 
@@ -185,7 +183,7 @@ def run(
         mode, B, w, Jt = kernels_pose.POSES, np.empty((0, n)), np.empty((0, n)), np.empty((0, 6, n))
     else:
         table, starts = _columns(structure, plan, tuple(jacobian))
-        B = _basis(structure, plan, terms, basis, grav_Y, n)
+        B = _basis(structure, terms, basis, grav_Y, n)
         if times is not None:
             mode, u, g = kernels_pose.TIMES, np.ascontiguousarray(times), np.empty(len(jacobian))
             w, Jt = np.empty((0, n)), np.empty((0, 6, n))
@@ -208,13 +206,15 @@ def run(
 
 
 def _basis(
-    structure: Structure, plan: _Plan, terms: JointTerms | None,
-    basis: dict[str, tuple[str, np.ndarray]], grav_Y: np.ndarray | None, n: int,
+    structure: Structure, terms: JointTerms | None, basis: dict[str, tuple[str, np.ndarray]],
+    grav_Y: np.ndarray | None, n: int,
 ) -> np.ndarray:  # fmt: skip
     """The kernel's basis rows (`calib.robot.jacobian.basis_rows`: the compliance terms'
     factors, then the gravity regressor's columns): the joint terms' stacked factors
-    (`JointTerms.basis`, made once per chunk) where there is no regressor, else stacked here."""
-    if grav_Y is None and terms is not None and terms.basis is not None and plan.own_factors:
+    (`JointTerms.basis`, made once per chunk) where there is no regressor, else stacked here.
+    (Where two terms share a gain, basis_rows has the last one's f in both rows, the stacked
+    factors each term's own: the kernel reads only the last one's row, `_jacobian_terms`.)"""
+    if grav_Y is None and terms is not None and terms.basis is not None:
         return terms.basis
     from calib.robot.jacobian import basis_rows
 
