@@ -5183,8 +5183,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "    factors = _compliance_factors(structure, q)\n    basis = ",
-                "    factors = _compliance_factors(structure, q)[::-1]\n    basis = ",
+                "    factors = _compliance_factors(structure, q, basis)\n",
+                "    factors = _compliance_factors(structure, q, basis)[::-1]\n",
             ),
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),

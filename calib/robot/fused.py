@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from calib.robot.structure import BASE_KINDS, ChainLink, Structure
+from calib.robot.structure import BASE_KINDS, ChainLink, Structure, link_values
 
 if TYPE_CHECKING:  # kinematics imports this module
     from calib.robot.kinematics import JointTerms
@@ -28,7 +28,7 @@ _NONE = (np.empty((6, 0)), np.empty(0), np.empty((0, 4), np.int64), np.zeros(1, 
 
 class Fixed(NamedTuple):
     """The kernel's inputs that depend on the parameters alone, not on the poses: the links'
-    values (4, R) (`calib.robot.kinematics._link_values`), each turned row's (cos t, sin t) of
+    values (4, R) (`calib.robot.structure.link_values`), each turned row's (cos t, sin t) of
     its theta error t (k, 2), the loop's lengths and rows (8,), the base's errors (6,)."""
 
     values: np.ndarray
@@ -109,8 +109,6 @@ class _Plan:
         return got
 
     def _make_fixed(self, structure: Structure, e: dict[str, float]) -> Fixed:
-        from calib.robot.kinematics import _link_values
-
         t = np.array([e.get(key, 0.0) for key in self.turned_keys])
         rot = np.ascontiguousarray(np.stack([np.cos(t), np.sin(t)], axis=1).reshape(-1, 2))
         loop = self.loop
@@ -118,7 +116,7 @@ class _Plan:
             loop = loop.copy()
             loop[:4] = [a + e.get(key, 0.0) for a, key in zip(self.nominal_a, self.loop_keys)]
         base_e = np.array([e.get(k, 0.0) for k in _BASE_NAMES])
-        return Fixed(_link_values(structure, e), rot, loop, base_e)
+        return Fixed(link_values(structure, e), rot, loop, base_e)
 
 
 def plan(structure: Structure, turned: Callable[[], np.ndarray] | None) -> _Plan:

@@ -32,7 +32,7 @@ from calib.errors import CalibError
 from calib.robot import chain_batch, fused
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
-from calib.robot.structure import BASE_KINDS, ChainLink, Structure
+from calib.robot.structure import BASE_KINDS, ChainLink, Structure, link_values
 
 # moved to calib.robot.structure (issue 27, phase 2), importable from here for one release
 from calib.robot.structure import Closure as Closure
@@ -134,9 +134,9 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
         fixed = {cl.name for cl in driven if not cl.coeffs}
         names = [structure._link_names[i] for i in rows]
         trig = (rows, *_commanded_trig(names, commanded, fixed, q.shape[0]))
-    factors = _compliance_factors(structure, q)
-    basis = np.array(factors) if factors else None
-    return JointTerms(q, commanded, factors if basis is None else tuple(basis), trig, basis)
+    basis = np.empty((len(structure.compliance), q.shape[0])) if structure.compliance else None
+    factors = _compliance_factors(structure, q, basis)
+    return JointTerms(q, commanded, factors, trig, basis)
 
 
 def _commanded_trig(
@@ -206,16 +206,23 @@ def _commanded(cl: ChainLink, q: np.ndarray) -> np.ndarray:
     return np.full(q.shape[0], cl.link.theta)
 
 
-def compliance_factor(term: ComplianceTerm, q: np.ndarray) -> np.ndarray:
+def compliance_factor(
+    term: ComplianceTerm, q: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
     """A compliance term's f(c . q + c0) (N,) at joints q (N, n_joints) [rad], f its cos or
-    sin (a double loop's deflection terms have the same fields)."""
+    sin (a double loop's deflection terms have the same fields); out: (N,) memory it is
+    written in (None: fresh)."""
     arg = q @ np.asarray(term.coeffs) + term.offset
-    return np.cos(arg) if term.func == "cos" else np.sin(arg)
+    return np.cos(arg, out=out) if term.func == "cos" else np.sin(arg, out=out)
 
 
-def _compliance_factors(structure: Structure, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Each compliance term's f(c . q + c0) (N,), in `structure.compliance` order."""
-    return tuple(compliance_factor(term, q) for term in structure.compliance)
+def _compliance_factors(
+    structure: Structure, q: np.ndarray, out: np.ndarray | None = None
+) -> tuple[np.ndarray, ...]:
+    """Each compliance term's f(c . q + c0) (N,), in `structure.compliance` order; out: (K, N)
+    memory whose rows they are written in (`JointTerms.basis`), None: fresh."""
+    rows = [None] * len(structure.compliance) if out is None else list(out)
+    return tuple(compliance_factor(t, q, row) for t, row in zip(structure.compliance, rows))
 
 
 def _deflections(
@@ -537,12 +544,6 @@ def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
     return out
 
 
-def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
-    """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors."""
-    nominal, keys = structure._link_table
-    return nominal + np.array([e.get(k, 0.0) for k in keys]).reshape(nominal.shape)
-
-
 def _chain_frames(
     structure: Structure,
     angles: dict[str, np.ndarray],
@@ -560,7 +561,7 @@ def _chain_frames(
         th = np.array([angles[name] for name in structure._link_names])
         trig = np.cos(th), np.sin(th)
     cos, sin = trig
-    values = _link_values(structure, e)
+    values = link_values(structure, e)
     L = len(structure.chain)
     B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
     base_screws = _base_screws(axes)

@@ -194,6 +194,13 @@ class Structure:
         return self.chain + extra
 
 
+def link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
+    """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors e
+    (`Structure._link_table`'s order)."""
+    nominal, keys = structure._link_table
+    return nominal + np.array([e.get(k, 0.0) for k in keys]).reshape(nominal.shape)
+
+
 TRANSMISSION_PREFIX = "TE"
 
 
