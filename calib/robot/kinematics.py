@@ -32,7 +32,7 @@ from calib.errors import CalibError
 from calib.robot import chain_batch, fused
 from calib.robot.four_bar import LinkValues, solve_closure, solve_spatial_closure
 from calib.robot.jacobian import _cross_into, _jacobian, _spatial_closure_derivatives
-from calib.robot.structure import BASE_KINDS, ChainLink, Structure
+from calib.robot.structure import BASE_KINDS, ChainLink, Structure, link_values
 
 # moved to calib.robot.structure (issue 27, phase 2), importable from here for one release
 from calib.robot.structure import Closure as Closure
@@ -118,6 +118,9 @@ class JointTerms(NamedTuple):
     # error (no deflection): `evaluate` turns them by it with one rotation instead of taking
     # the cosine and sine of the sum at every pose (issue 29); None: taken anew
     trig: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # the factors stacked (K, N), which `factors` are the rows of (the compiled pass's basis
+    # rows, `calib.robot.fused._basis`: stacked once per chunk); None where there are none
+    basis: np.ndarray | None = None
 
 
 def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
@@ -131,7 +134,9 @@ def joint_terms(structure: Structure, q: npt.ArrayLike) -> JointTerms:
         fixed = {cl.name for cl in driven if not cl.coeffs}
         names = [structure._link_names[i] for i in rows]
         trig = (rows, *_commanded_trig(names, commanded, fixed, q.shape[0]))
-    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)
+    basis = np.empty((len(structure.compliance), q.shape[0])) if structure.compliance else None
+    factors = _compliance_factors(structure, q, basis)
+    return JointTerms(q, commanded, factors, trig, basis)
 
 
 def _commanded_trig(
@@ -201,16 +206,23 @@ def _commanded(cl: ChainLink, q: np.ndarray) -> np.ndarray:
     return np.full(q.shape[0], cl.link.theta)
 
 
-def compliance_factor(term: ComplianceTerm, q: np.ndarray) -> np.ndarray:
+def compliance_factor(
+    term: ComplianceTerm, q: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
     """A compliance term's f(c . q + c0) (N,) at joints q (N, n_joints) [rad], f its cos or
-    sin (a double loop's deflection terms have the same fields)."""
+    sin (a double loop's deflection terms have the same fields); out: (N,) memory it is
+    written in (None: fresh)."""
     arg = q @ np.asarray(term.coeffs) + term.offset
-    return np.cos(arg) if term.func == "cos" else np.sin(arg)
+    return np.cos(arg, out=out) if term.func == "cos" else np.sin(arg, out=out)
 
 
-def _compliance_factors(structure: Structure, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Each compliance term's f(c . q + c0) (N,), in `structure.compliance` order."""
-    return tuple(compliance_factor(term, q) for term in structure.compliance)
+def _compliance_factors(
+    structure: Structure, q: np.ndarray, out: np.ndarray | None = None
+) -> tuple[np.ndarray, ...]:
+    """Each compliance term's f(c . q + c0) (N,), in `structure.compliance` order; out: (K, N)
+    memory whose rows they are written in (`JointTerms.basis`), None: fresh."""
+    rows = [None] * len(structure.compliance) if out is None else list(out)
+    return tuple(compliance_factor(t, q, row) for t, row in zip(structure.compliance, rows))
 
 
 def _deflections(
@@ -296,7 +308,7 @@ def evaluate(
     tool_T = np.eye(4) if tool_T is None else np.asarray(tool_T, dtype=float)
     want = jacobian is not None
     gcols = structure._gravity_columns
-    need_gravity = want and any(name in gcols for name in jacobian or ())
+    need_gravity = want and not gcols.keys().isdisjoint(jacobian or ())
     factors, commanded = (None, None) if terms is None else (terms.factors, terms.commanded)
     deflection, basis, grav_Y = _deflections(structure, q, e, need_gravity, factors)
     if chain_batch.compiled() and fused.applies(structure):  # one compiled pass
@@ -350,14 +362,15 @@ def _one_pass(
     times: np.ndarray | None = None,
 ) -> Evaluation | None:
     """`evaluate` after its deflections, as one compiled pass (`calib.robot.fused`): the
-    driven angles of the links whose cosines it takes, then its call; the frames made on
-    numpy code when first read. None where it hands back (`fused.run`)."""
+    driven angles of the links whose cosines it takes, the parameters' share (made once per
+    parameter vector: `fused._Plan.fixed`), then its call; the frames made on numpy code when
+    first read. None where it hands back (`fused.run`)."""
     turned = terms is not None and terms.trig is not None
     plan = fused.plan(structure, (lambda: _turned_rows(structure)) if turned else None)
-    angles = _driven_angles(structure, q, e, deflection, commanded, plan.needed)
+    A = _direct_angles(plan.direct_links, q, e, deflection, commanded)
     got = fused.run(
-        structure, plan, q.shape[0], angles, e, terms, _link_values(structure, e), base_T,
-        tool_T, jacobian, basis, grav_Y, out, row_weights, times,
+        structure, plan, A, plan.fixed(structure, e), terms, base_T, tool_T, jacobian, basis,
+        grav_Y, out, row_weights, times,
     )  # fmt: skip
     if got is None:
         return None
@@ -368,7 +381,24 @@ def _one_pass(
         trig = _angle_trig(structure, every, e, terms)
         return _chain_frames(structure, every, e, base_T, trig).frames
 
-    return Evaluation(poses, fused.Deferred(structure, frames), passive, J, g)
+    return Evaluation(poses, fused.Deferred(plan.frame_names, frames), passive, J, g)
+
+
+def _direct_angles(
+    links: list[tuple[ChainLink, str, str]],
+    q: np.ndarray,
+    e: dict[str, float],
+    deflection: dict[str, np.ndarray],
+    commanded: dict[str, np.ndarray] | None,
+) -> np.ndarray:
+    """(k, N) the total joint angles of the driven links `links` ((link, name, theta's
+    name)), written row by row: `_driven_angles`' sums, in its order, with the same numbers."""
+    A = np.empty((len(links), q.shape[0]))
+    for j, (cl, name, theta_key) in enumerate(links):
+        angle = _commanded(cl, q) if commanded is None else commanded[name]
+        np.add(angle, e.get(theta_key, 0.0), out=A[j])
+        np.add(A[j], deflection.get(name, 0.0), out=A[j])
+    return A
 
 
 def _written(ev: Evaluation, out: np.ndarray | None, row_weights: np.ndarray | None) -> Evaluation:
@@ -514,12 +544,6 @@ def _base_screws(axes: dict[str, tuple]) -> np.ndarray:
     return out
 
 
-def _link_values(structure: Structure, e: dict[str, float]) -> np.ndarray:
-    """(4, L) d, a, alpha, beta of the chain's links (and the upper arm last) with errors."""
-    nominal, keys = structure._link_table
-    return nominal + np.array([e.get(k, 0.0) for k in keys]).reshape(nominal.shape)
-
-
 def _chain_frames(
     structure: Structure,
     angles: dict[str, np.ndarray],
@@ -537,7 +561,7 @@ def _chain_frames(
         th = np.array([angles[name] for name in structure._link_names])
         trig = np.cos(th), np.sin(th)
     cos, sin = trig
-    values = _link_values(structure, e)
+    values = link_values(structure, e)
     L = len(structure.chain)
     B, axes = _base_transform(base_T, {k: e.get(f"{k}_0", 0.0) for k in BASE_KINDS})
     base_screws = _base_screws(axes)
