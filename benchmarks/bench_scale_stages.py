@@ -82,7 +82,13 @@ def fit_by_pass(n: int) -> dict:
     ChunkedNormals.gradient = counted  # type: ignore[method-assign]
     for name in PASSES:
         timed(ChunkedNormals, name)
-    timed(identify_module, "chunked_poses")
+    # the registration's pass: its (N, 4, 4) poses (`chunked_poses`, before branch regsum) or
+    # their sums (`chunked_registration`); `_frames` the registration on them (on the poses:
+    # `register`'s whole-array passes; on the sums an O(1) solve), `_set_up` all of the
+    # set-up with the first linearization (each inclusive of the passes inside it)
+    for name in ("chunked_poses", "chunked_registration", "_frames", "_set_up"):
+        if hasattr(identify_module, name):
+            timed(identify_module, name)
     warm_up()
     model, q, P, R = campaign(n, seed=1)
     spent.clear()
@@ -162,7 +168,8 @@ def main() -> None:
         stages = chunk_stages()
     p = fit["passes"]
     lin, grad = p["linearize"]["calls"], fit["gradient_passes"]
-    res = p["residual"]["calls"] + p["chunked_poses"]["calls"]
+    registration = p.get("chunked_poses", p.get("chunked_registration", {"calls": 0}))
+    res = p["residual"]["calls"] + registration["calls"]
     chunks = -(-args.poses // CHUNK_POSES)
     n_par = len(campaign(1)[0].parameters)
     kept = min(chunks, getattr(normal_equations, "KEEP_BYTES", 0) // (6 * CHUNK_POSES * n_par * 8))

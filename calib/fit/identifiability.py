@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
+from scipy.linalg import lapack
 
 from calib.fit.weights import SIGMA_POS, SIGMA_ROT, weighted_matrix
 from calib.robot.kinematics import evaluate
@@ -277,3 +278,29 @@ def check_complete_minimal(
         complete=not raising and base.rank == rank_all,
         raising=tuple(raising),
     )
+
+
+# How far inside the condition limit LAPACK's 1-norm estimate must be to be trusted alone
+CONDITION_ESTIMATE_MARGIN = 1e3
+
+
+def clearly_full_rank(A: np.ndarray, chol: np.ndarray | None, max_condition: float = 1e6) -> bool:
+    """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
+    condition number (the square root of A's) is certainly below `max_condition`, so the full
+    SVD analysis of `analyse_matrix` is needed only for doubtful pose sets.
+
+    First LAPACK's estimate of A's 1-norm condition number from its Cholesky factor (an upper
+    bound of the 2-norm one for a symmetric matrix, and estimated to well within a factor of
+    10): when it is CONDITION_ESTIMATE_MARGIN inside the limit, that settles it. Otherwise the
+    eigenvalues, which resolve the condition far better than the limit needs, decide.
+    chol: A's lower Cholesky factor (`_cholesky`), None when A is not positive definite."""
+    if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
+        return False
+    if chol is None:  # not positive definite
+        return False
+    limit = max_condition**2
+    rcond, info = lapack.dpocon(chol, float(np.abs(A).sum(axis=0).max()), uplo="L")
+    if info == 0 and rcond * limit > CONDITION_ESTIMATE_MARGIN:
+        return True
+    ev = np.linalg.eigvalsh(A)  # squared singular values of the scaled Jacobian
+    return bool(ev[0] > 0 and ev[-1] / ev[0] < limit)

@@ -25,7 +25,6 @@ from typing import Any, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import lapack
 
 from calib.blas import one_blas_thread
 from calib.errors import CalibError, IdentifiabilityError, SingularConfigurationError
@@ -45,17 +44,23 @@ from calib.fit.gauss_newton import (
     iterate,
     scaled,
 )
-from calib.fit.identifiability import SIGMA_POS, SIGMA_ROT, analyse_matrix, weighted_matrix
+from calib.fit.identifiability import (
+    SIGMA_POS,
+    SIGMA_ROT,
+    analyse_matrix,
+    clearly_full_rank,
+    weighted_matrix,
+)
 from calib.fit.models import Model
 from calib.fit.normal_equations import (
     CHUNK_POSES,
     ChunkedNormals,
     Linearization,
     TermsCache,
-    chunked_poses,
+    chunked_registration,
 )
 from calib.fit.prior import data_poorly_determined, make_prior, prior_report
-from calib.fit.rigid import fit_residuals, pose_residuals, register
+from calib.fit.rigid import RegistrationSums, fit_residuals, pose_residuals, register
 from calib.fit.robust import (
     ALPHA,
     REJECTIONS,
@@ -403,50 +408,72 @@ def _set_up(
     model: Model, data: Measurements, options: FitOptions
 ) -> tuple[_PoseProblem, np.ndarray, _Point]:
     """The problem and its starting point: x0 (default nominal), the frames (`_frames`), the
-    residuals and Jacobian there. One evaluation in the robot's own frames serves the
-    registration and the first step (by chunks: the poses alone; the first step's Jacobian
-    comes with the frames). Unless by chunks, the joints' share of the evaluations is computed
-    once (`joint_terms`)."""
+    residuals and Jacobian there. By chunks: the registration from sums of each chunk's poses
+    (calib.fit.rigid.RegistrationSums; no pass where nothing is registered), whose joint
+    terms every pass takes; else one evaluation serves the registration and the first step,
+    with the joints' share of the evaluations computed once (`joint_terms`)."""
     x = np.zeros(len(model.parameters)) if options.x0 is None else np.array(options.x0, float)
-    chunked = len(data) > options.chunk
-    terms = None if chunked else joint_terms(model.structure, data.q)
-    chunk_terms: TermsCache = {}  # by chunks: each chunk's joint terms, for every pass
-    try:
-        start = None if chunked else model.evaluate(data.q, x, jacobian=True, terms=terms)
-        flange = (
-            chunked_poses(model, data.q, x, options.chunk, chunk_terms)
-            if start is None else start.poses
-        )  # fmt: skip
-    except SingularConfigurationError as exc:
-        raise _relabel(exc, data.label) from None
-    base_T, tool_T = _frames(model, data, options, flange)
-    problem = _pose_problem(model, data, options, base_T, tool_T, terms)
-    if start is None:
-        assert problem.chunks is not None
-        problem.chunks.adopt_terms(model, chunk_terms)
+    if len(data) > options.chunk:
+        by_chunk: TermsCache = {}
         try:
+            base_T, tool_T = _frames_by_chunks(model, data, options, x, by_chunk)
+            problem = _pose_problem(model, data, options, base_T, tool_T, None)
+            assert problem.chunks is not None
+            problem.chunks.adopt_terms(model, by_chunk)
             return problem, x, problem.evaluate(x, True)
         except SingularConfigurationError as exc:
             raise _relabel(exc, data.label) from None
+    terms = joint_terms(model.structure, data.q)
+    try:
+        start = model.evaluate(data.q, x, jacobian=True, terms=terms)
+    except SingularConfigurationError as exc:
+        raise _relabel(exc, data.label) from None
+    base_T, tool_T = _frames(model, data, options, start.poses)
+    problem = _pose_problem(model, data, options, base_T, tool_T, terms)
     assert start.jacobian is not None
     poses, J = reframe(start.poses, start.jacobian, base_T, tool_T)
     r = fit_residuals(poses, data.positions, data.rotations)
     return problem, x, (r, r * problem.row_w, J)
 
 
+def _registers(model: Model, options: FitOptions) -> bool:
+    """Whether `_frames` registers (a frame not given, and base parameters)."""
+    return (options.base_T is None or options.tool_T is None) and bool(model.structure.base)
+
+
+def _frames_by_chunks(
+    model: Model, data: Measurements, options: FitOptions, x: np.ndarray,
+    terms: TermsCache | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """`_frames` from the registration's sums of the poses at x, `options.chunk` at a time
+    (their joint terms kept in `terms`; no pass where nothing is registered)."""
+    d = data
+    sums = (
+        chunked_registration(model, x, d.q, d.positions, d.rotations, d.has_orientation,
+                             options.chunk, terms)
+        if _registers(model, options) else None
+    )  # fmt: skip
+    return _frames(model, data, options, sums)
+
+
 def _frames(
-    model: Model, data: Measurements, options: FitOptions, flange: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    model: Model, data: Measurements, options: FitOptions,
+    flange: np.ndarray | RegistrationSums | None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The base and tool frames to fit in: the options' where given, else a registration of
-    the measurements against the flange poses (N, 4, 4) when the model has base parameters
-    (identity otherwise), the tool identity when it has no tool parameters."""
+    the measurements against the flange poses (N, 4, 4), or from their sums, when the model
+    has base parameters (identity otherwise), the tool identity when it has no tool
+    parameters."""
     base_T, tool_T = options.base_T, options.tool_T
     if base_T is None or tool_T is None:
-        if model.structure.base:
-            B, T = register(
-                flange, data.positions, data.rotations, data.has_orientation,
-                tool_position=_known_tool_position(model, options),
-            )  # fmt: skip
+        if _registers(model, options):
+            known = _known_tool_position(model, options)
+            if isinstance(flange, RegistrationSums):
+                B, T = flange.register(tool_position=known)
+            else:
+                assert flange is not None  # (poses, or sums, wherever `_registers`)
+                B, T = register(flange, data.positions, data.rotations, data.has_orientation,
+                                tool_position=known)  # fmt: skip
         else:
             B, T = np.eye(4), np.eye(4)
         if not model.structure.tool:
@@ -508,7 +535,7 @@ def _identifiable(
     r, rw, J = start
     assert J is not None
     normals = problem.normals(J)
-    if _clearly_full_rank(normals.A, normals.chol):
+    if clearly_full_rank(normals.A, normals.chol):
         return problem, x, start, normals, ()
     model = problem.model
     Jw = problem.weighted(J)
@@ -527,7 +554,7 @@ def _identifiable(
     problem = replace(problem, model=Model(model.name, model.structure, kept))
     J = J.restrict(sel) if isinstance(J, Linearization) else J[:, :, sel]
     normals = problem.normals(J)
-    if not _clearly_full_rank(normals.A, normals.chol):
+    if not clearly_full_rank(normals.A, normals.chol):
         check = analyse_matrix(problem.weighted(J), kept, rows=problem.rows)
         if not check.full_rank:  # pragma: no cover - the subset is independent by design
             raise IdentifiabilityError(
@@ -640,32 +667,6 @@ def independent_columns(
     return keep, tuple((n, reasons[n]) for n in names if n in reasons)
 
 
-# How far inside the condition limit LAPACK's 1-norm estimate must be to be trusted alone
-CONDITION_ESTIMATE_MARGIN = 1e3
-
-
-def _clearly_full_rank(A: np.ndarray, chol: np.ndarray | None, max_condition: float = 1e6) -> bool:
-    """A cheap test on the column-scaled normal matrix A: True when the scaled Jacobian's
-    condition number (the square root of A's) is certainly below `max_condition`, so the full
-    SVD analysis of `analyse_matrix` is needed only for doubtful pose sets.
-
-    First LAPACK's estimate of A's 1-norm condition number from its Cholesky factor (an upper
-    bound of the 2-norm one for a symmetric matrix, and estimated to well within a factor of
-    10): when it is CONDITION_ESTIMATE_MARGIN inside the limit, that settles it. Otherwise the
-    eigenvalues, which resolve the condition far better than the limit needs, decide.
-    chol: A's lower Cholesky factor (`_cholesky`), None when A is not positive definite."""
-    if np.any(np.diag(A) < 0.5):  # a column with no effect (scaled columns have unit norm)
-        return False
-    if chol is None:  # not positive definite
-        return False
-    limit = max_condition**2
-    rcond, info = lapack.dpocon(chol, float(np.abs(A).sum(axis=0).max()), uplo="L")
-    if info == 0 and rcond * limit > CONDITION_ESTIMATE_MARGIN:
-        return True
-    ev = np.linalg.eigvalsh(A)  # squared singular values of the scaled Jacobian
-    return bool(ev[0] > 0 and ev[-1] / ev[0] < limit)
-
-
 def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurationError:
     """The error with its pose named by label(pose) (the file's row), where it names one."""
     if exc.pose is None:
@@ -678,15 +679,18 @@ def _relabel(exc: SingularConfigurationError, label: Any) -> SingularConfigurati
 
 def registered_nominal(model: Model, data: Measurements, options: FitOptions) -> Calibration:
     """The nominal robot where fit() starts: every parameter at nominal, the base and tool
-    frames as `_frames` registers them on `data` (`register`, or the options' frames). A
+    frames as `_frames` registers them on `data` (`register`, by chunks from the sums, or the
+    options' frames). A
     Calibration, so that it predicts like a fitted one (a baseline for held-out errors);
     its covariance is zero and its variance factor NaN (nothing was fitted)."""
     x = np.zeros(len(model.parameters))
     try:
-        flange = model.evaluate(data.q, x).poses
+        base_T, tool_T = (
+            _frames_by_chunks(model, data, options, x) if len(data) > options.chunk
+            else _frames(model, data, options, model.evaluate(data.q, x).poses)
+        )  # fmt: skip
     except SingularConfigurationError as exc:
         raise _relabel(exc, data.label) from None
-    base_T, tool_T = _frames(model, data, options, flange)
     return Calibration(
         model=model, x=x, cov=np.zeros((x.size, x.size)), base_T=base_T, tool_T=tool_T,
         iterations=0, converged=True, history=(), sigma_pos=options.sigma_pos,

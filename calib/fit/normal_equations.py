@@ -17,6 +17,7 @@ import numpy as np
 
 from calib.errors import SingularConfigurationError
 from calib.fit.models import Model
+from calib.fit.rigid import RegistrationSums
 from calib.robot.kinematics import Evaluation, JointTerms, joint_terms
 
 CHUNK_POSES = 2048  # poses per chunk: ~32 MiB of Jacobian work at a time
@@ -70,13 +71,13 @@ def _rows(ev: Evaluation) -> np.ndarray:
 TermsCache = dict[int, tuple[np.ndarray, JointTerms]]
 
 
-def chunked_poses(
+def chunk_poses(
     model: Model, q: np.ndarray, x: np.ndarray, size: int, terms: TermsCache | None = None
-) -> np.ndarray:
-    """(N, 4, 4) probe poses in the robot's own frames (no base or tool frame), by chunks;
-    terms: where each chunk's joint terms are kept (`ChunkedNormals.adopt_terms`: the fit's
-    registration computes them for its linearizations), None: none taken."""
-    out = np.empty((q.shape[0], 4, 4))
+) -> Iterator[tuple[slice, np.ndarray]]:
+    """Each chunk's span of the poses and its (n, 4, 4) probe poses in the robot's own frames
+    (no base or tool frame); terms: where each chunk's joint terms are kept
+    (`ChunkedNormals.adopt_terms`: the fit's registration computes them for its
+    linearizations), None: none taken."""
     for sl in _spans(q.shape[0], size):
         qs, jt = q[sl], None
         if terms is not None:
@@ -84,10 +85,39 @@ def chunked_poses(
                 terms[sl.start] = (qs, joint_terms(model.structure, qs))
             qs, jt = terms[sl.start]
         try:
-            out[sl] = model.evaluate(qs, x, terms=jt).poses
+            poses = model.evaluate(qs, x, terms=jt).poses
         except SingularConfigurationError as exc:
             raise _offset(exc, sl.start) from None
+        yield sl, poses
+
+
+def chunked_poses(
+    model: Model, q: np.ndarray, x: np.ndarray, size: int, terms: TermsCache | None = None
+) -> np.ndarray:
+    """(N, 4, 4) probe poses in the robot's own frames, by chunks (`chunk_poses`)."""
+    out = np.empty((q.shape[0], 4, 4))
+    for sl, poses in chunk_poses(model, q, x, size, terms):
+        out[sl] = poses
     return out
+
+
+def chunked_registration(
+    model: Model,
+    x: np.ndarray,
+    q: np.ndarray,
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    has_orientation: np.ndarray,
+    size: int,
+    terms: TermsCache | None = None,
+) -> RegistrationSums:
+    """The registration's sums (calib.fit.rigid.RegistrationSums) of the probe poses at x in
+    the robot's own frames against the measurements, each chunk's poses folded in as soon as
+    they are evaluated (no (N, 4, 4) array); terms as `chunk_poses`."""
+    sums = RegistrationSums()
+    for sl, poses in chunk_poses(model, q, x, size, terms):
+        sums.add(poses, positions[sl], rotations[sl], has_orientation[sl])
+    return sums
 
 
 @dataclass(frozen=True)

@@ -86,20 +86,10 @@ def register(
         # every pose oriented (the common case): the arrays themselves, the same numbers as
         # the rows taken (no 7 MB gathers per 100,000 poses, issue 29)
         RFm, RMm = (RF, rotations) if m.all() else (RF[m], rotations[m])
-        # Both sums are linear in the other rotation: contract the poses out once.
-        # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
-        # are arrangements of C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] (one 9 x 9 product).
+        # C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d], one 9 x 9 product
         k = RFm.shape[0]
         C = (RFm.reshape(k, 9).T @ RMm.reshape(k, 9)).reshape(3, 3, 3, 3)
-        K_T = np.einsum("bacd->adcb", C)
-        K_B = np.einsum("dcab->adcb", C)
-        for _ in range(iterations):
-            R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
-            R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))
-            done = np.abs(R_new - R_B).max() < tolerance
-            R_B = R_new
-            if done:
-                break
+        R_B, R_T = _rotation_averages(C, R_B, iterations, tolerance)
         t_B, t_T = _translations(R_B, RF, pF, positions, tool_position, RF_sum)
         return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
     for _ in range(iterations):
@@ -109,6 +99,112 @@ def register(
         if np.abs(B - previous).max() < tolerance:
             break
     return B, transform_from_rt(R_T, t_T)
+
+
+# A flange pose's 16 numbers, row by row: its rotation's 9, its position's 3 (then 0, 0, 0, 1)
+_ROT = np.array([0, 1, 2, 4, 5, 6, 8, 9, 10])
+_POS = np.array([3, 7, 11])
+
+
+class RegistrationSums:
+    """`register` from sums over the poses, added chunk by chunk (issue 29, branch regsum):
+    what it takes from the poses (RF_i, pF_i) and measurements (RM_i, p_i) is sums of products
+    of the two, so a chunk's poses can be folded in as they are evaluated and dropped; then
+    `register` solves in O(1) by the same steps (Kabsch, rotation averages, translations).
+
+    Kept (F_i a flange pose's 16 numbers, p'_i = p_i - shift with shift the first chunk's mean
+    position, so that the products of the tracker's metres do not cancel in Kabsch's
+    cross-covariance): the poses n; sum F_i; sum F_i pF_i^T (sum_i RF_i^T pF_i from it);
+    sum p'_i; sum F_i p'_i^T (Kabsch's cross-covariance and sum_i RF_i^T R_B^T p_i for any
+    R_B); over the poses with a rotation, their count and sum F_i (x) RM_i (the rotation
+    averages' 9 x 9 product)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.oriented = 0
+        self.shift: np.ndarray | None = None
+        self.flange = np.zeros(16)
+        self.flange_positions = np.zeros((16, 3))
+        self.positions = np.zeros(3)
+        self.cross = np.zeros((16, 3))
+        self.rotations = np.zeros((16, 9))
+
+    def add(
+        self,
+        flange: np.ndarray,
+        positions: np.ndarray,
+        rotations: np.ndarray | None = None,
+        has_orientation: np.ndarray | None = None,
+    ) -> None:
+        """Fold in a chunk: its flange poses (k, 4, 4), positions (k, 3), rotations (k, 3, 3)
+        measured where has_orientation (k,) (None: positions only)."""
+        k = flange.shape[0]
+        if k == 0:
+            return
+        F = flange.reshape(k, 16)
+        if self.shift is None:
+            self.shift = positions.sum(axis=0) / k
+        p = positions - self.shift
+        ones = np.ones(k)  # the sums as products: numpy's sums over the poses took 5-10x longer
+        self.n += k
+        self.flange += ones @ F
+        self.flange_positions += F.T @ F[:, _POS]
+        self.positions += ones @ p
+        self.cross += F.T @ p
+        if rotations is None or has_orientation is None:
+            return
+        m = np.asarray(has_orientation)
+        Fm, RM = (F, rotations) if m.all() else (F[m], rotations[m])
+        self.oriented += Fm.shape[0]
+        self.rotations += Fm.T @ RM.reshape(-1, 9)
+
+    def register(
+        self,
+        iterations: int = 20,
+        tolerance: float = 1e-5,
+        tool_position: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """base_T, tool_T as `register` finds them from the poses summed here."""
+        if self.n == 0:
+            raise ValueError("no poses to register")
+        t_T = np.zeros(3)
+        B = self._kabsch(t_T)
+        if self.oriented:
+            C = self.rotations[_ROT].reshape(3, 3, 3, 3)
+            R_B, R_T = _rotation_averages(C, B[:3, :3], iterations, tolerance)
+            t_B, t_T = self._translations(R_B, tool_position)
+            return transform_from_rt(R_B, t_B), transform_from_rt(R_T, t_T)
+        for _ in range(iterations):
+            previous = B
+            _, t_T = self._translations(B[:3, :3], tool_position)
+            B = self._kabsch(t_T)
+            if np.abs(B - previous).max() < tolerance:
+                break
+        return B, transform_from_rt(np.eye(3), t_T)
+
+    def _kabsch(self, t_T: np.ndarray) -> np.ndarray:
+        """kabsch(pF + RF t_T, positions) from the sums."""
+        n, SR = self.n, self.flange[_ROT].reshape(3, 3)
+        src = self.flange[_POS] + SR @ t_T  # sum_i (pF_i + RF_i t_T)
+        # D[b, a, c] = sum_i RF_i[b, a] p'_i[c]; sum_i (pF_i + RF_i t_T) p'_i^T
+        D = self.cross[_ROT].reshape(3, 3, 3)
+        cross = self.cross[_POS] + np.einsum("bac,a->bc", D, t_T)
+        R = project_to_rotation(cross.T - np.outer(self.positions, src) / n)
+        assert self.shift is not None
+        return transform_from_rt(R, self.shift + self.positions / n - R @ (src / n))
+
+    def _translations(
+        self, R_B: np.ndarray, tool_position: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`_translations` from the sums: rhs = [sum_i b_i; sum_i RF_i^T R_B^T b_i] with
+        b_i = p_i - R_B pF_i = p'_i + shift - R_B pF_i."""
+        assert self.shift is not None
+        n, SR, c0 = self.n, self.flange[_ROT].reshape(3, 3), self.shift
+        D = self.cross[_ROT].reshape(3, 3, 3)
+        RFt_pF = np.einsum("bab->a", self.flange_positions[_ROT].reshape(3, 3, 3))
+        b_sum = n * c0 + self.positions - R_B @ self.flange[_POS]
+        rotated = np.einsum("bac,cb->a", D, R_B) + SR.T @ (R_B.T @ c0) - RFt_pF
+        return _solve_translations(n, R_B @ SR, np.concatenate([b_sum, rotated]), tool_position)
 
 
 def _translations(
@@ -127,11 +223,41 @@ def _translations(
     n = RF.shape[0]
     b = positions - pF @ R_B.T
     S = R_B @ (RF.sum(axis=0) if RF_sum is None else RF_sum)
+    rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
+    return _solve_translations(n, S, rhs, tool_position)
+
+
+def _rotation_averages(
+    C: np.ndarray, R_B: np.ndarray, iterations: int, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """R_B, R_T from R_M = R_B R_F R_T by alternating rotation averages from R_B until it
+    moves by less than `tolerance`; C[b, a, c, d] = sum_i RF_i[b, a] RM_i[c, d] over the
+    poses with a rotation."""
+    # Both sums are linear in the other rotation: contract the poses out once.
+    # sum_i RF_i^T R_B^T RM_i = K_T : R_B,  sum_i RM_i R_T^T RF_i^T = K_B : R_T, and both
+    # are arrangements of C.
+    K_T = np.einsum("bacd->adcb", C)
+    K_B = np.einsum("dcab->adcb", C)
+    R_T = np.eye(3)
+    for _ in range(iterations):
+        R_T = project_to_rotation(np.einsum("adcb,cb->ad", K_T, R_B))
+        R_new = project_to_rotation(np.einsum("adcb,cb->ad", K_B, R_T))
+        done = np.abs(R_new - R_B).max() < tolerance
+        R_B = R_new
+        if done:
+            break
+    return R_B, R_T
+
+
+def _solve_translations(
+    n: int, S: np.ndarray, rhs: np.ndarray, tool_position: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """t_B, t_T from the normal equations [[n I, S], [S^T, n I]] [t_B; t_T] = rhs of
+    `_translations`; where they are singular, t_T nearest `tool_position`."""
     N = np.empty((6, 6))
     N[:3, :3] = N[3:, 3:] = n * np.eye(3)
     N[:3, 3:] = S
     N[3:, :3] = S.T
-    rhs = np.concatenate([b.sum(axis=0), np.einsum("nji,nj->i", RF, b @ R_B)])
     if np.linalg.cond(N) > 1e12:  # a flange kept level (a palletizer's): the probe's height
         sol = np.linalg.lstsq(N, rhs, rcond=1e-10)[0]  # along it is the base's; take the
         null = np.linalg.svd(N)[2][-1]  # split with the probe nearest the flange (or
