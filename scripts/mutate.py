@@ -6615,6 +6615,117 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_fit_setup.py", "-k", "commanded"),
     ),
+    # --- branch regsum: the chunked fit's registration from sums per chunk (issue 29) ---
+    Mutation(
+        "register-sums-chunk-count-of-the-last",
+        "the registration's sums count only the last chunk's poses (the translations' normal "
+        "matrix and the means of a campaign by chunks wrong)",
+        (Edit("calib/fit/rigid.py", "        self.n += k\n", "        self.n = k\n"),),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-first-chunk-skipped",
+        "the chunked fit's registration leaves the first chunk's poses out of its sums",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "        sums.add(poses, positions[sl], rotations[sl], has_orientation[sl])",
+                "        if sl.start:\n"
+                "            sums.add(poses, positions[sl], rotations[sl], has_orientation[sl])",
+            ),
+        ),
+        ("tests/test_registration_sums.py", "-k", "chunked_fit"),
+    ),
+    Mutation(
+        "register-sums-rotations-of-unoriented-rows",
+        "the registration's sums take every pose's rotation once a chunk has one (the "
+        "placeholder rotations of poses measured without one averaged in)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "Fm, RM = (F, rotations) if m.all() else (F[m], rotations[m])",
+                "Fm, RM = (F, rotations) if m.any() else (F[m], rotations[m])",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-kabsch-uncentred",
+        "Kabsch from the sums without its means' term (the cross-covariance about the first "
+        "chunk's mean position, not the campaign's means)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "project_to_rotation(cross.T - np.outer(self.positions, src) / n)",
+                "project_to_rotation(cross.T)",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-kabsch-transposed",
+        "Kabsch from the sums takes the cross-covariance transposed (the base turned the "
+        "other way)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "project_to_rotation(cross.T - np.outer(self.positions, src) / n)",
+                "project_to_rotation(cross - np.outer(src, self.positions) / n)",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-shift-dropped-in-translations",
+        "the translations from the sums leave out the shift's share of sum RF_i^T R_B^T p_i "
+        "(the probe offset off by the flange rotations' mean times the tracker's metres)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                " + SR.T @ (R_B.T @ c0) - RFt_pF",
+                " - RFt_pF",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-base-rotation-transposed",
+        "the translations from the sums contract sum RF_i p_i^T with the base rotation "
+        "transposed (the wrong axis of the 27 sums)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                'np.einsum("bac,cb->a", D, R_B)',
+                'np.einsum("bac,bc->a", D, R_B)',
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-flange-term-wrong-diagonal",
+        "sum_i RF_i^T pF_i taken from the wrong entries of the flange's products (RF_i pF_i)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                'np.einsum("bab->a", self.flange_positions[_ROT].reshape(3, 3, 3))',
+                'np.einsum("abb->a", self.flange_positions[_ROT].reshape(3, 3, 3))',
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-probe-offset-left-out-of-kabsch",
+        "positions alone: Kabsch from the sums ignores the probe offset found (the flange's "
+        "own positions registered at every round)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                '        cross = self.cross[_POS] + np.einsum("bac,a->bc", D, t_T)\n',
+                '        cross = self.cross[_POS]\n',
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
     # --- review 7: modules no mutation reached (errors, blas, export CLI, testbed CLI,
     # simulate options, the table4 and palletizer recordings) ----------------------------------
     Mutation(
