@@ -1,6 +1,7 @@
 """The rigid frames between a robot and its tracker: `register` (base_T and tool_T from nominal
-flange poses and measurements, the fit's starting point) and `pose_residuals` (a pose's
-rotation and position residuals). Split from calib.fit.identify (issue 27, phase 2).
+flange poses and measurements, the fit's starting point), `RegistrationSums` (the same from
+sums of the poses folded in chunk by chunk: the fit by chunks'), and `pose_residuals` (a
+pose's rotation and position residuals). Split from calib.fit.identify (issue 27, phase 2).
 """
 
 from __future__ import annotations
