@@ -6721,7 +6721,7 @@ MUTATIONS: tuple[Mutation, ...] = (
             Edit(
                 "calib/fit/rigid.py",
                 '        cross = self.cross[_POS] + np.einsum("bac,a->bc", D, t_T)\n',
-                '        cross = self.cross[_POS]\n',
+                "        cross = self.cross[_POS]\n",
             ),
         ),
         ("tests/test_registration_sums.py",),
