@@ -6682,8 +6682,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/fit/rigid.py",
-                " + SR.T @ (R_B.T @ c0) - RFt_pF",
-                " - RFt_pF",
+                " + SR.T @ (R_B.T @ c0) - self.flange_turned",
+                " - self.flange_turned",
             ),
         ),
         ("tests/test_registration_sums.py",),
@@ -6702,13 +6702,13 @@ MUTATIONS: tuple[Mutation, ...] = (
         ("tests/test_registration_sums.py",),
     ),
     Mutation(
-        "register-sums-flange-term-wrong-diagonal",
-        "sum_i RF_i^T pF_i taken from the wrong entries of the flange's products (RF_i pF_i)",
+        "register-sums-flange-term-wrong-column",
+        "sum_i RF_i^T pF_i taken with the poses' first column for their position",
         (
             Edit(
                 "calib/fit/rigid.py",
-                'np.einsum("bab->a", self.flange_positions[_ROT].reshape(3, 3, 3))',
-                'np.einsum("abb->a", self.flange_positions[_ROT].reshape(3, 3, 3))',
+                "        self.flange_turned += rows[:, :3].T @ rows[:, 3]",
+                "        self.flange_turned += rows[:, :3].T @ rows[:, 0]",
             ),
         ),
         ("tests/test_registration_sums.py",),

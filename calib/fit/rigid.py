@@ -115,17 +115,16 @@ class RegistrationSums:
 
     Kept (F_i a flange pose's 16 numbers, p'_i = p_i - shift with shift the first chunk's mean
     position, so that the products of the tracker's metres do not cancel in Kabsch's
-    cross-covariance): the poses n; sum F_i; sum F_i pF_i^T (sum_i RF_i^T pF_i from it);
-    sum p'_i; sum F_i p'_i^T (Kabsch's cross-covariance and sum_i RF_i^T R_B^T p_i for any
-    R_B); over the poses with a rotation, their count and sum F_i (x) RM_i (the rotation
-    averages' 9 x 9 product)."""
+    cross-covariance): the poses n; sum F_i; sum_i RF_i^T pF_i; sum p'_i; sum F_i p'_i^T
+    (Kabsch's cross-covariance, and sum_i RF_i^T R_B^T p_i for any R_B); over the poses with
+    a rotation, their count and sum F_i (x) RM_i (the rotation averages' 9 x 9 product)."""
 
     def __init__(self) -> None:
         self.n = 0
         self.oriented = 0
         self.shift: np.ndarray | None = None
         self.flange = np.zeros(16)
-        self.flange_positions = np.zeros((16, 3))
+        self.flange_turned = np.zeros(3)
         self.positions = np.zeros(3)
         self.cross = np.zeros((16, 3))
         self.rotations = np.zeros((16, 9))
@@ -149,7 +148,8 @@ class RegistrationSums:
         ones = np.ones(k)  # the sums as products: numpy's sums over the poses took 5-10x longer
         self.n += k
         self.flange += ones @ F
-        self.flange_positions += F.T @ F[:, _POS]
+        rows = flange.reshape(4 * k, 4)  # the poses' rows: the last, (0, 0, 0, 1), adds 0
+        self.flange_turned += rows[:, :3].T @ rows[:, 3]  # sum_i RF_i^T pF_i
         self.positions += ones @ p
         self.cross += F.T @ p
         if rotations is None or has_orientation is None:
@@ -202,9 +202,8 @@ class RegistrationSums:
         assert self.shift is not None
         n, SR, c0 = self.n, self.flange[_ROT].reshape(3, 3), self.shift
         D = self.cross[_ROT].reshape(3, 3, 3)
-        RFt_pF = np.einsum("bab->a", self.flange_positions[_ROT].reshape(3, 3, 3))
         b_sum = n * c0 + self.positions - R_B @ self.flange[_POS]
-        rotated = np.einsum("bac,cb->a", D, R_B) + SR.T @ (R_B.T @ c0) - RFt_pF
+        rotated = np.einsum("bac,cb->a", D, R_B) + SR.T @ (R_B.T @ c0) - self.flange_turned
         return _solve_translations(n, R_B @ SR, np.concatenate([b_sum, rotated]), tool_position)
 
 
