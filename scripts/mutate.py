@@ -6726,6 +6726,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_registration_sums.py",),
     ),
+    Mutation(
+        "progress-orientation-rms-of-the-wrong-columns",
+        "the iterations' orientation rms takes the position residuals' columns (the history's "
+        "statistics a fit reports and its recordings plot)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "rr = np.ascontiguousarray(r[:, :3]) if self.all_rot",
+                "rr = np.ascontiguousarray(r[:, 3:]) if self.all_rot",
+            ),
+        ),
+        ("tests/test_fit_setup.py", "-k", "progress"),
+    ),
     # --- review 7: modules no mutation reached (errors, blas, export CLI, testbed CLI,
     # simulate options, the table4 and palletizer recordings) ----------------------------------
     Mutation(

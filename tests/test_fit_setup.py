@@ -86,3 +86,30 @@ def test_commanded_cosines_are_those_of_the_joint_map(h4):
         full = terms.commanded[name]
         assert np.array_equal(C[j], np.cos(full)) and np.array_equal(S[j], np.sin(full))
     assert C.flags.c_contiguous and S.flags.c_contiguous and C.shape == (len(names), len(q))
+
+
+@pytest.mark.parametrize("measured", ["all", "some"])
+def test_progress_statistics_are_those_of_the_residuals(robot, measured):
+    """The last iteration's statistics are the final residuals' as written out here: the rms
+    of the orientation residuals over the poses with a rotation only, the rms and mean of the
+    position errors over every pose (issue 29, branch regsum: the orientation's sum taken of
+    a contiguous copy). Catches the rotations of poses without one counted, or a column of
+    the positions in the orientations' sum."""
+    model = make_model("parallelogram", robot)
+    q = random_configurations(robot, 60, np.random.default_rng(12))
+    base_T, tool_T = _frames()
+    meas = base_T @ evaluate(model.structure, q, {"a_2": 1e-3}).poses @ tool_T
+    rng = np.random.default_rng(13)
+    P = meas[:, :3, 3] + rng.normal(scale=5e-5, size=(60, 3))
+    R = matrix_from_rotvec(rng.normal(scale=2e-4, size=(60, 3))) @ meas[:, :3, :3]
+    has = np.ones(60, bool) if measured == "all" else np.arange(60) % 3 != 0
+    from calib.fit.identify import identify
+
+    cal = identify(model, q, P, R, has_orientation=has, robust=False)
+    r, last = cal.residuals, cal.history[-1]
+    assert r is not None
+    rot2 = [sum(v * v for v in r[i, :3]) for i in range(60) if has[i]]
+    pos = [math.sqrt(sum(v * v for v in r[i, 3:])) for i in range(60)]
+    assert last.rms_orientation == pytest.approx(math.sqrt(sum(rot2) / len(rot2)), rel=1e-12)
+    assert last.rms_position == pytest.approx(math.sqrt(sum(p * p for p in pos) / 60), rel=1e-12)
+    assert last.mean_position == pytest.approx(sum(pos) / 60, rel=1e-12)
