@@ -57,6 +57,7 @@ class Mutation:
 
 
 PY = "{python}"
+GLUE = "tests/test_chunk_glue.py"
 IO = "tests/test_palletizer_io.py"
 R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
@@ -5188,9 +5189,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kinematics.py",
-                "    return JointTerms(q, commanded, _compliance_factors(structure, q), trig)",
-                "    return JointTerms(q, commanded, _compliance_factors(structure, q)[::-1], "
-                "trig)",
+                "    factors = _compliance_factors(structure, q, basis)\n",
+                "    factors = _compliance_factors(structure, q, basis)[::-1]\n",
             ),
         ),
         ("tests/test_kinematics.py::test_joint_terms_give_the_evaluation_without_them",),
@@ -6620,6 +6620,130 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_fit_setup.py", "-k", "commanded"),
+    ),
+    # --- branch regsum: the chunked fit's registration from sums per chunk (issue 29) ---
+    Mutation(
+        "register-sums-chunk-count-of-the-last",
+        "the registration's sums count only the last chunk's poses (the translations' normal "
+        "matrix and the means of a campaign by chunks wrong)",
+        (Edit("calib/fit/rigid.py", "        self.n += k\n", "        self.n = k\n"),),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-first-chunk-skipped",
+        "the chunked fit's registration leaves the first chunk's poses out of its sums",
+        (
+            Edit(
+                "calib/fit/normal_equations.py",
+                "        sums.add(poses, positions[sl], rotations[sl], has_orientation[sl])",
+                "        if sl.start:\n"
+                "            sums.add(poses, positions[sl], rotations[sl], has_orientation[sl])",
+            ),
+        ),
+        ("tests/test_registration_sums.py", "-k", "chunked_fit"),
+    ),
+    Mutation(
+        "register-sums-rotations-of-unoriented-rows",
+        "the registration's sums take every pose's rotation once a chunk has one (the "
+        "placeholder rotations of poses measured without one averaged in)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "Fm, RM = (F, rotations) if m.all() else (F[m], rotations[m])",
+                "Fm, RM = (F, rotations) if m.any() else (F[m], rotations[m])",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-kabsch-uncentred",
+        "Kabsch from the sums without its means' term (the cross-covariance about the first "
+        "chunk's mean position, not the campaign's means)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "project_to_rotation(cross.T - np.outer(self.positions, src) / n)",
+                "project_to_rotation(cross.T)",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-kabsch-transposed",
+        "Kabsch from the sums takes the cross-covariance transposed (the base turned the "
+        "other way)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "project_to_rotation(cross.T - np.outer(self.positions, src) / n)",
+                "project_to_rotation(cross - np.outer(src, self.positions) / n)",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-shift-dropped-in-translations",
+        "the translations from the sums leave out the shift's share of sum RF_i^T R_B^T p_i "
+        "(the probe offset off by the flange rotations' mean times the tracker's metres)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                " + SR.T @ (R_B.T @ c0) - self.flange_turned",
+                " - self.flange_turned",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-base-rotation-transposed",
+        "the translations from the sums contract sum RF_i p_i^T with the base rotation "
+        "transposed (the wrong axis of the 27 sums)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                'np.einsum("bac,cb->a", D, R_B)',
+                'np.einsum("bac,bc->a", D, R_B)',
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-flange-term-wrong-column",
+        "sum_i RF_i^T pF_i taken with the poses' first column for their position",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "        self.flange_turned += rows[:, :3].T @ rows[:, 3]",
+                "        self.flange_turned += rows[:, :3].T @ rows[:, 0]",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "register-sums-probe-offset-left-out-of-kabsch",
+        "positions alone: Kabsch from the sums ignores the probe offset found (the flange's "
+        "own positions registered at every round)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                '        cross = self.cross[_POS] + np.einsum("bac,a->bc", D, t_T)\n',
+                "        cross = self.cross[_POS]\n",
+            ),
+        ),
+        ("tests/test_registration_sums.py",),
+    ),
+    Mutation(
+        "progress-orientation-rms-of-the-wrong-columns",
+        "the iterations' orientation rms takes the position residuals' columns (the history's "
+        "statistics a fit reports and its recordings plot)",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "rr = np.ascontiguousarray(r[:, :3]) if self.all_rot",
+                "rr = np.ascontiguousarray(r[:, 3:]) if self.all_rot",
+            ),
+        ),
+        ("tests/test_fit_setup.py", "-k", "progress"),
     ),
     # --- review 7: modules no mutation reached (errors, blas, export CLI, testbed CLI,
     # simulate options, the table4 and palletizer recordings) ----------------------------------
@@ -8704,6 +8828,86 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R8,),
+    ),
+    # issue 29, branch chunkglue: the one pass's parameter share kept per vector, the chunk's
+    # factors stacked once, the direct angles written into one array
+    Mutation(
+        "fixed-share-kept-by-names-alone",
+        "a fit's chunks evaluated at every parameter vector with the link values, loop lengths, "
+        "base errors and theta rotations of the first one (the kept share looked up by the "
+        "parameters' names, not their values)",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "            key = (tuple(e), np.fromiter(e.values(), float, len(e)).tobytes())\n",
+                "            key = (tuple(e), b'')\n",
+            ),
+        ),
+        (GLUE, "-k", "own_parameters"),
+    ),
+    Mutation(
+        "fixed-share-kept-without-bound",
+        "a process that fits many times keeps every parameter vector's share it ever evaluated",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "                self.kept.clear()\n",
+                "                pass\n",
+            ),
+        ),
+        (GLUE, "-k", "own_parameters"),
+    ),
+    Mutation(
+        "direct-angle-deflection-dropped",
+        "the compiled pass turns a compliant link by its commanded angle and theta error without "
+        "its deflection",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        np.add(A[j], deflection.get(name, 0.0), out=A[j])\n",
+                "        np.add(A[j], 0.0, out=A[j])\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "direct-angle-theta-error-dropped",
+        "the compiled pass leaves a compliant link's theta error out of its angle",
+        (
+            Edit(
+                "calib/robot/kinematics.py",
+                "        np.add(angle, e.get(theta_key, 0.0), out=A[j])\n",
+                "        np.add(angle, 0.0, out=A[j])\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "stacked-factors-reversed",
+        "the compiled pass's Jacobian takes the chunk's stacked compliance factors in reverse "
+        "order (each gain's column with another term's factor)",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "        return terms.basis\n",
+                "        return terms.basis[::-1]\n",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
+    Mutation(
+        "gain-factor-of-its-first-term",
+        "where two compliance terms share a gain, the Jacobian's table reads the first term's "
+        "factor (the compiled pass's stacked factors then differ from the numpy path's rows)",
+        (
+            Edit(
+                "calib/robot/jacobian.py",
+                "    rows_of_gain = {t.gain: i for i, t in enumerate(structure.compliance)}",
+                "    rows_of_gain = {t.gain: i for i, t in "
+                "[*enumerate(structure.compliance)][::-1]}",
+            ),
+        ),
+        (GLUE, "-k", "sharing_a_gain"),
     ),
 )
 
