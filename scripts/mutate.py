@@ -63,6 +63,12 @@ R4 = "tests/test_review4.py"  # review 4's tests, run first
 R5 = "tests/test_review5.py"  # review 5's tests, run first
 R6 = "tests/test_review6.py"  # review 6's tests, run first
 R7 = "tests/test_review7.py"  # review 7's tests, run first
+R8 = "tests/test_review8.py"  # review 8's tests, run first
+TARGETS_EXPERIMENT = (
+    "tests/test_targets.py::test_experiment_targets_three_smrs_reach_the_probe_within_1_3x"
+)
+UNMODELLED_EXPERIMENT = "tests/test_testbed_effects.py::test_unmodelled_experiment_rows"
+URDF_TESTS = ("tests/test_export.py", "tests/test_export_twins.py", "-k", "urdf")
 RESIDUAL_EXPORT = (  # review 7: the exports of a +residual calibration say what they leave out
     "tests/test_residual.py::test_a_corrected_urdf_says_so_and_stays_xml",
     "tests/test_residual.py::test_a_corrected_toml_export_keeps_the_note_in_comments",
@@ -7317,6 +7323,1511 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R7,),
+    ),
+    # --- review 8: modules no mutation named (unmodelled, targets experiments, paper,
+    # use/frames) and the files with the fewest mutations per line ------------------------
+    Mutation(
+        "r8-unmodelled-alone-is-all",
+        "unmodelled's row of an effect alone has every effect of `field` on",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        out[name] = full.only(name)\n",
+                "        out[name] = full\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-effects-seed-dropped",
+        "unmodelled's `field` effects (transmission phases) are seed 0's whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "field_effects(robot, np.random.default_rng(seed).spawn(5)[4])",
+                "field_effects(robot, np.random.default_rng(0).spawn(5)[4])",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-dominant-is-least",
+        "unmodelled names the effect that adds least as the dominant one",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return max(EFFECT_NAMES, key=lambda e: rows[e][model].mean() - base)",
+                "    return min(EFFECT_NAMES, key=lambda e: rows[e][model].mean() - base)",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-paper-row-on-other-robots",
+        "unmodelled sets the Smart H4's measured residuals beside another robot's models",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    if robot.name != load_robot().name:\n",
+                "    if robot.name == load_robot().name:\n",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-paper-std-for-mean",
+        "unmodelled's real-robot row is Table IV's standard deviation, not its mean",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "paper.TABLE4[n][0] for n in names",
+                "paper.TABLE4[n][1] for n in names",
+            ),
+        ),
+        (R8, UNMODELLED_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-unmodelled-results-without-nominal",
+        "unmodelled's results.json drops the nominal row its tables are read against",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '    out = _tables(seed, _pick(rows, ("nominal", *names)), names)\n',
+                "    out = _tables(seed, _pick(rows, names), names)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-ratio-inverted",
+        "unmodelled's results.json ratio_to_floor is floor over error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.mean() / r.mean("floor") for n, r in res.items() if r.floor is not None}',
+                '{n: r.mean("floor") / r.mean() for n, r in res.items() if r.floor is not None}',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-floor-is-the-error",
+        "unmodelled's results.json noise_floor_mm repeats the validation error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.mean("floor") for n, r in res.items() if r.floor is not None}',
+                "{n: r.mean() for n, r in res.items() if r.floor is not None}",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-calibration-residual-is-validation",
+        "unmodelled's calibration residual (what a user sees) is the held-out noisy error",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                '{n: r.on_calibration["position_mm"]["mean"] for n, r in res.items()}',
+                '{n: r.validation["position_mm"]["mean"] for n, r in res.items()}',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-ratio-inverted",
+        "unmodelled's summary prints floor over error as the (x floor) factor",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "({res[n].mean() / res[n].mean('floor'):.2f}×)",
+                "({res[n].mean('floor') / res[n].mean():.2f}×)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-adds-sign",
+        "unmodelled's summary gives each effect's increase over the rigid robot with its sign "
+        "reversed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "{rows[e][n].mean() - base:+.4f}",
+                "{base - rows[e][n].mean():+.4f}",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-summary-added-terms-first-model",
+        "unmodelled's added-terms table heads its first column with the last model but fills "
+        "it with the first",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            for r in (res[n] for n in (names[-1], *extra))\n",
+                "            for r in (res[n] for n in (names[0], *extra))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-in-metres",
+        "unmodelled's error lines, titled [mm], are in metres",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            err = np.linalg.norm(pred[:, :3, 3] - tv[:, :3, 3], axis=1) * 1e3\n",
+                "            err = np.linalg.norm(pred[:, :3, 3] - tv[:, :3, 3], axis=1)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-against-rigid-truth",
+        "unmodelled's error lines of every effect are against the rigid campaign's truth",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        tv = camp.true[camp.val]\n",
+                "        tv = first.true[first.val]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-recording-calibration-rows",
+        "unmodelled's error lines, titled held-out, are at the calibration configurations",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "            pred = res[n].calibration.predict(camp.q[camp.val])\n",
+                "            pred = res[n].calibration.predict(camp.q[camp.cal])\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-joint-angles-in-radians",
+        "unmodelled's joint-angle plots, named _deg, are in radians",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    qv = np.degrees(first.q[first.val])\n",
+                "    qv = first.q[first.val]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-base-model-shortest",
+        "unmodelled's lower plot sets the added terms beside `parallelogram`, not the model "
+        "they are options of (`parallelogram+gravity`)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return max(bases, key=len) if bases else names[-1]\n",
+                "    return min(bases, key=len) if bases else names[-1]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-opens-on-the-rigid-tab",
+        "unmodelled's recording opens on the first tab (rigid), not on `all`",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "active_tab=len(tabs) - 1)",
+                "active_tab=0)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-added-terms-swapped",
+        "unmodelled adds the loop's terms to a plain arm (and transmission alone to a loop)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    return ADDED_TERMS if robot.has_loop else SERIAL_ADDED_TERMS\n",
+                "    return SERIAL_ADDED_TERMS if robot.has_loop else ADDED_TERMS\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-campaign-seed-dropped",
+        "unmodelled simulates seed 0's campaign whatever --seed says",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "        camp = campaign(ctx.seed, dataclasses.replace(",
+                "        camp = campaign(0, dataclasses.replace(",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-campaign-robot-dropped",
+        "unmodelled simulates the Smart H4 whatever --robot says (its models those of the robot)",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "physics_for(robot), effects=eff), robot=robot)",
+                "physics_for(robot), effects=eff))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-unmodelled-results-seed-zero",
+        "unmodelled's results.json says seed 0 whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/unmodelled.py",
+                "    ctx.results = _results(ctx.seed, rows, names, extra)\n",
+                "    ctx.results = _results(0, rows, names, extra)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-probe-without-orientation",
+        "h4 run targets' 6-DoF probe campaign drops the measured orientations",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '            np.ones(len(idx), dtype=bool), {"pose_id"',
+                '            np.zeros(len(idx), dtype=bool), {"pose_id"',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-sigma-in-metres",
+        "h4 run targets writes each point's sigma in metres under sigma_mm",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '"sigma_mm": [repr(float(1e3 * s)) for s in pm.sigma[keep]],',
+                '"sigma_mm": [repr(float(s)) for s in pm.sigma[keep]],',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-points-fitted-on-validation",
+        "h4 run targets fits the reflector campaigns on the held-out configurations",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    keep = cal[pm.config]\n",
+                "    keep = ~cal[pm.config]\n",
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-quarter-held-out",
+        "h4 run targets holds out a quarter of the configurations, its summary says half",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "validation_fraction=0.5, noise_ppm=noise_ppm)",
+                "validation_fraction=0.25, noise_ppm=noise_ppm)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-noise-ppm-not-passed",
+        "h4 run targets' noise_ppm option reaches results.json but not the simulation",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "validation_fraction=0.5, noise_ppm=noise_ppm)",
+                "validation_fraction=0.5, noise_ppm=0.0)",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-seed-not-passed",
+        "h4 run targets simulates seed 0 whatever the seed",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    kw = dict(n_poses=n_poses, seed=seed,",
+                "    kw = dict(n_poses=n_poses, seed=0,",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-n-poses-option-ignored",
+        "h4 run targets --option n_poses=... runs the default 120",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '        int(ctx.options.get("n_poses", N_POSES)),\n',
+                "        N_POSES,\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-one-smr-orientation-kept",
+        "h4 run targets reports an orientation error for the one SMR, which cannot see it",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '            if campaign == "smr1":\n',
+                '            if campaign == "smr0":\n',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-ratio-inverted",
+        "h4 run targets' smr3_over_probe is probe over three SMRs",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                '        n: out["campaigns"]["smr3"][n]["validation_true"]["position_mm"]["mean"]\n'
+                '        / out["campaigns"]["probe6dof"]',
+                '        n: out["campaigns"]["probe6dof"][n]["validation_true"]["position_mm"]'
+                '["mean"]\n'
+                '        / out["campaigns"]["smr3"]',
+            ),
+        ),
+        (R8, TARGETS_EXPERIMENT),
+    ),
+    Mutation(
+        "r8-targets-points-in-tracker-frame",
+        "h4 run targets draws the measured points, said in the base frame, by base_T (the "
+        "tracker-from-base transform) instead of its inverse",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    base_inv = np.linalg.inv(first.tracker.base_T)\n",
+                "    base_inv = first.tracker.base_T\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-points-rotation-untransposed",
+        "h4 run targets turns the measured points by the inverse rotation's transpose",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "pm.points[pm.target == t] @ base_inv[:3, :3].T + base_inv[:3, 3]",
+                "pm.points[pm.target == t] @ base_inv[:3, :3] + base_inv[:3, 3]",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-robot-drawn-elsewhere",
+        "h4 run targets draws the robot at the second configuration; its legend says the first",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "first.equilibrium.qpos[0])",
+                "first.equilibrium.qpos[1])",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-robot-drawn-unposed",
+        "h4 run targets draws the robot's geoms without their kinematics (all at the origin)",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                "    mujoco.mj_kinematics(model, data)\n",
+                "",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-targets-model-key-from-zero",
+        "h4 run targets' legend numbers the models from 0, its bars from 1",
+        (
+            Edit(
+                "testbed/experiments/targets.py",
+                'return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models, 1))',
+                'return ", ".join(f"{k} {name(m)}" for k, m in enumerate(models))',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-frames-default-base",
+        "h4 compensate, evaluate and iso9283 read poses in the base frame unless told",
+        (Edit("calib/use/frames.py", 'DEFAULT_FRAME = "tracker"', 'DEFAULT_FRAME = "base"'),),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-frames-help-is-the-short-text",
+        "--frame's help gives the refusal's short text, not what each frame means",
+        (
+            Edit(
+                "calib/use/frames.py",
+                "    return FRAMES[name][0]\n",
+                "    return FRAMES[name][1]\n",
+            ),
+        ),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-frames-offered-without-or",
+        "the --frame refusal lists the frames as one comma-run, not `tracker (...) or base (...)`",
+        (
+            Edit(
+                "calib/use/frames.py",
+                '    return " or ".join(f"{name} ({short})"',
+                '    return ", ".join(f"{name} ({short})"',
+            ),
+        ),
+        (R8, "tests/test_frames.py"),
+    ),
+    Mutation(
+        "r8-paper-table3-input-sign",
+        "paper.TABLE3_INPUT loses d_1's sign (the paper has -4)",
+        (Edit("testbed/paper.py", '"theta_1": -1, "d_1": -4,', '"theta_1": -1, "d_1": 4,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table3-identified-sign-corrected",
+        "paper.TABLE3_IDENTIFIED 'corrects' the paper's +2.0089 of a_2p to the input's sign",
+        (Edit("testbed/paper.py", '"a_2p": 2.0089,', '"a_2p": -2.0089,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table3-digit-slip",
+        "paper.TABLE3_IDENTIFIED has theta_2 2.9950 for the paper's 2.9905",
+        (Edit("testbed/paper.py", '"theta_2": 2.9905,', '"theta_2": 2.9950,'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-mean-std-swapped",
+        "paper.TABLE4's Model 1 row has its position mean and std swapped",
+        (
+            Edit(
+                "testbed/paper.py",
+                '"serial": (1.14, 0.60,',
+                '"serial": (0.60, 1.14,',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-models-1-2-swapped",
+        "paper.TABLE4 gives Model 2's row to serial and Model 1's to parallelogram",
+        (
+            Edit(
+                "testbed/paper.py",
+                '    "serial": (1.14, 0.60, 0.015, 0.013, 0.026, 0.020, 0.021, 0.016),\n'
+                '    "parallelogram": (1.08, 0.38, 0.015, 0.011, 0.020, 0.014, 0.020, 0.015),\n',
+                '    "serial": (1.08, 0.38, 0.015, 0.011, 0.020, 0.014, 0.020, 0.015),\n'
+                '    "parallelogram": (1.14, 0.60, 0.015, 0.013, 0.026, 0.020, 0.021, 0.016),\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table4-orientation-column-shifted",
+        "paper.TABLE4's nominal row has its roll mean and std swapped",
+        (Edit("testbed/paper.py", "(5.03, 0.66, 2.380, 1.283,", "(5.03, 0.66, 1.283, 2.380,"),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table5-std-decade",
+        "paper.TABLE5's a_2p std is a tenth of the paper's 0.37",
+        (Edit("testbed/paper.py", '"a_2p": (-1.52, 0.37),', '"a_2p": (-1.52, 0.037),'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-table5-sign",
+        "paper.TABLE5's d_3 loses its sign (the paper has -0.98)",
+        (Edit("testbed/paper.py", '"d_3": (-0.98, 0.25),', '"d_3": (0.98, 0.25),'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-iterations-of-fig5",
+        "paper.TABLE3_ITERATIONS is Fig. 5's five, not Table III's 7",
+        (Edit("testbed/paper.py", "TABLE3_ITERATIONS = 7 ", "TABLE3_ITERATIONS = 5 "),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-residual-in-metres",
+        "paper.TABLE3_RESIDUAL_MM is the paper's 3.4e-5 mm read as metres (3.4e-2 mm)",
+        (Edit("testbed/paper.py", "TABLE3_RESIDUAL_MM = 3.4e-5 ", "TABLE3_RESIDUAL_MM = 3.4e-2 "),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-paper-marie-iterations",
+        "paper.FIG5_ITERATIONS gives Marie et al. Table III's 450 (Model 2), not the 400 of the "
+        "text",
+        (Edit("testbed/paper.py", '"marie_et_al": 400}', '"marie_et_al": 450}'),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-models-repeated-option-accepted",
+        "`--model 4+transmission+transmission` is accepted as Model 4 with transmission",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if bad or len(set(opts)) != len(opts):\n",
+                "    if bad:\n",
+            ),
+        ),
+        (R8, "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "r8-models-options-in-given-order",
+        "`4+residual+transmission` and `4+transmission+residual` are two names of one model",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    return base, tuple(o for o in OPTIONS if o in opts)\n",
+                "    return base, tuple(opts)\n",
+            ),
+        ),
+        (R8, "tests/test_model_options.py"),
+    ),
+    Mutation(
+        "r8-models-not-applicable-loses-model",
+        "a ModelNotApplicableError's .model is the robot's name",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        self.model = model\n",
+                "        self.model = robot\n",
+            ),
+        ),
+        (R8, "tests/test_review4.py", "tests/test_serial_gravity.py"),
+    ),
+    Mutation(
+        "r8-models-plain-arm-offered-every-model",
+        "a plain arm is offered the loop's models (models_for returns them all)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '    return tuple(m for m in MODELS if m.startswith("serial"))\n',
+                "    return MODELS\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py", "tests/test_serial_gravity.py"),
+    ),
+    Mutation(
+        "r8-models-wrong-number-of-values-truncated",
+        "a model given fewer values than parameters pairs them silently (zip truncates)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if x.shape != (len(self.parameters),):\n",
+                "        if x.ndim != 1:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-gravity-structure-without-gains",
+        "Model 5's structure drops G1-G3, so its completeness checks do not see them",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "            compliance=compliance or gravity is not None,\n",
+                "            compliance=compliance,\n",
+            ),
+        ),
+        (R8, "tests/test_gravity_model.py"),
+    ),
+    Mutation(
+        "r8-models-unknown-closure-planar",
+        "a parallelogram model with closure 'spherical' is built silently with the planar one",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        if closure not in ("planar", "spatial"):\n',
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-serial-closure-accepted",
+        "a serial model with closure 'spatial' is built silently (it has no loop to close)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        if closure != "planar":\n',
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_kinematics.py"),
+    ),
+    Mutation(
+        "r8-models-parameter-twice-accepted",
+        "a parameters list naming d_1 twice builds a model with two columns of d_1",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if len(set(parameters)) != len(parameters):\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-models-base-off-drops-link-1",
+        "--no-base drops link 1's parameters rather than the base's (_0)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                '        names = [n for n in names if not n.endswith("_0")]\n',
+                '        names = [n for n in names if not n.endswith("_1")]\n',
+            ),
+        ),
+        (R8, "tests/test_identifiability.py"),
+    ),
+    Mutation(
+        "r8-models-tool-off-keeps-tool",
+        "a model without the tool frame still identifies the tool link's theta and d",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "    if not tool:\n        names = [n for n in names",
+                "    if False:\n        names = [n for n in names",
+            ),
+        ),
+        (R8, "tests/test_identifiability.py"),
+    ),
+    Mutation(
+        "r8-models-list-of-the-other-structure",
+        "parameter_list gives the description's first [models] list whatever the structure",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if name == structure:\n            return names\n",
+                "        return names\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py"),
+    ),
+    Mutation(
+        "r8-models-derive-keeps-everything",
+        "the derived list keeps every candidate with a non-zero column (no rank test)",
+        (
+            Edit(
+                "calib/fit/models.py",
+                "        if r > DERIVE_TOL:\n",
+                "        if r > 0.0:\n",
+            ),
+        ),
+        (R8, "tests/test_robots.py"),
+    ),
+    Mutation(
+        "r8-calibration-target-rotation-transposed",
+        "a second 6-DoF probe's frame is turned by the transpose of its rotation",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        T[:3, :3], T[:3, 3] = R, self.offset\n",
+                "        T[:3, :3], T[:3, 3] = R.T, self.offset\n",
+            ),
+        ),
+        (R8, "tests/test_targets_probes.py"),
+    ),
+    Mutation(
+        "r8-calibration-target-offset-in-tracker-frame",
+        "a target's pose is its offset applied before the probe pose (in the tracker frame)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        return poses @ np.array([known[t] for t in target]).reshape(-1, 4, 4)\n",
+                "        return np.array([known[t] for t in target]).reshape(-1, 4, 4) @ poses\n",
+            ),
+        ),
+        (R8, "tests/test_targets_probes.py", "tests/test_targets.py"),
+    ),
+    Mutation(
+        "r8-calibration-unknown-target-traceback",
+        "a target the calibration does not know is a KeyError traceback, not a one-line error",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        missing = [t for t in target if t not in known]\n",
+                "        missing: list[str] = []\n",
+            ),
+        ),
+        (R8, "tests/test_targets.py"),
+    ),
+    Mutation(
+        "r8-calibration-position-cov-of-rotation-rows",
+        "the predicted position covariance is built from the Jacobian's rotation rows",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        Jp = ev.jacobian[:, 3:, :]\n",
+                "        Jp = ev.jacobian[:, :3, :]\n",
+            ),
+        ),
+        (R8, "tests/test_identify.py", "tests/test_fit_options.py"),
+    ),
+    Mutation(
+        "r8-calibration-base-tool-flags-swapped",
+        "PARAMS.json writes the tool flag as base and the base flag as tool",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '            "base": self.model.structure.base,\n'
+                '            "tool": self.model.structure.tool,\n',
+                '            "base": self.model.structure.tool,\n'
+                '            "tool": self.model.structure.base,\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-robot-mismatch-accepted",
+        "a PARAMS.json naming one robot with another's description is read as the description's",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '    if "robot" in data and data["robot"] != robot.name:\n',
+                "    if False:\n",
+            ),
+        ),
+        (R8, "tests/test_compensation.py", "-k", "robot"),
+    ),
+    Mutation(
+        "r8-calibration-closure-default-spatial",
+        "a PARAMS.json without closure is read with the spatial closure (PARAMS.json's default "
+        "is the paper's planar one)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '            closure=str(data.get("closure", "planar")),\n',
+                '            closure=str(data.get("closure", "spatial")),\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-payload-forgotten",
+        "a PARAMS.json's payload is not read back (compensation then assumes none)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '        **({"payload": data["payload"]} if data.get("payload") is not None '
+                "else {}),\n",
+                "",
+            ),
+        ),
+        (R8, "tests/test_payload_sources.py"),
+    ),
+    Mutation(
+        "r8-calibration-sigmas-defaults-swapped",
+        "a PARAMS.json without sigmas is read with the orientation sigma as the position one",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                '"sigma_pos": pc.positive(get("sigma_position_m", SIGMA_POS),',
+                '"sigma_pos": pc.positive(get("sigma_position_m", SIGMA_ROT),',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-rotation-unchecked",
+        "a PARAMS.json target's rotation that is no rotation (a scale) is used as read",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or (\n",
+                "        if False and (\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-mirror-accepted",
+        "a PARAMS.json target's mirrored frame (det -1) is used as its rotation (review 8 found "
+        "it accepted)",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or (\n"
+                "            np.linalg.det(rotation) < 0\n"
+                "        ):\n",
+                "        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-offset-unbounded",
+        "a PARAMS.json target 1.5 km from the probe is read as written",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    if np.abs(offset).max() > pc.MAX_TRANSLATION:\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-target-is-a-probe-by-default",
+        "a PARAMS.json target without `orientation` is read as a 6-DoF probe",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                'pc.flag(t.get("orientation", False), f"{key}.orientation", where),',
+                'pc.flag(t.get("orientation", True), f"{key}.orientation", where),',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-dropped-parameters-called-missing",
+        "a PARAMS.json whose dropped parameters have no value is refused as incomplete",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    missing = [n for n in full if n not in model.parameters and n not in gone]\n",
+                "    missing = [n for n in full if n not in model.parameters]\n",
+            ),
+        ),
+        (R8, "tests/test_position_only.py"),
+    ),
+    Mutation(
+        "r8-calibration-incomplete-without-column",
+        "an incomplete PARAMS.json's error does not name the missing parameter as its column",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "            column=missing[0],\n        )\n",
+                "        )\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-calibration-load-names-no-path",
+        "a malformed PARAMS.json's error names `PARAMS.json`, not the file the user gave",
+        (
+            Edit(
+                "calib/fit/calibration.py",
+                "    return calibration_from_dict(data, path)\n",
+                "    return calibration_from_dict(data)\n",
+            ),
+        ),
+        (R8, "tests/test_params_load.py"),
+    ),
+    Mutation(
+        "r8-urdf-chain-limits-swapped",
+        "a plain arm's URDF gives each joint the controller's upper limit as its lower one",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "                lim = (float(ctrl.lower[i]), float(ctrl.upper[i]))\n",
+                "                lim = (float(ctrl.upper[i]), float(ctrl.lower[i]))\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-loop-limits-dropped",
+        "a loop robot's URDF gives its actuated joints +-2 pi instead of the description's limits",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "                             None, lims[lk.variable]))  # fmt: skip\n",
+                "                             None, None))  # fmt: skip\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-axis-sign-dropped",
+        "a joint the controller turns the other way (sign -1) gets the axis 0 0 1 in the URDF",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "        tail = f'<axis xyz=\"0 0 {j.sign:g}\"/>'\n",
+                "        tail = '<axis xyz=\"0 0 1\"/>'\n",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-error-deg-in-rad",
+        "a loop robot's URDF header states its orientation error in rad under _deg",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                '            f"  approximation_error_deg = {math.degrees(rot):.9g}",\n',
+                '            f"  approximation_error_deg = {rot:.9g}",\n',
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-error-on-other-configurations",
+        "the URDF header's approximation error is measured at a seed other than the one it states",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                "np.random.default_rng(SAMPLE_SEED))\n    values = urdf_joint_values",
+                "np.random.default_rng(SAMPLE_SEED + 1))\n    values = urdf_joint_values",
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-urdf-coupler-mimic-sign",
+        "the URDF's coupler follows the lever joint with multiplier +1 (it turns against it)",
+        (
+            Edit(
+                "calib/use/urdf.py",
+                '(f"joint_{p.lever}", -1.0, hinge_cp + v_ref)',
+                '(f"joint_{p.lever}", 1.0, hinge_cp + v_ref)',
+            ),
+        ),
+        (R8, *URDF_TESTS),
+    ),
+    Mutation(
+        "r8-selection-negative-fixed-index",
+        "fixed configuration -1 is taken as the last candidate (numpy's negative index)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        if not 0 <= i < cands.q.shape[0]:\n",
+                "        if not i < cands.q.shape[0]:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-k-true-is-one",
+        "select(cands, True) is read as k = 1 (a bool is an int)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if not isinstance(k, (int, np.integer)) or isinstance(k, bool):\n",
+                "    if not isinstance(k, (int, np.integer)):\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-equal-to-k-refused",
+        "k fixed configurations with k asked are refused (nothing left to choose is no error)",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if len(fixed_idx) > k:\n",
+                "    if len(fixed_idx) >= k:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py", "tests/test_selection_pinned.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-repeated-accepted",
+        "a fixed configuration listed twice is counted twice towards k",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    if len(set(fixed_idx)) != len(fixed_idx):\n",
+                "    if False:\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-n-candidates-is-feasible",
+        "a Selection's n_candidates counts only the feasible candidates",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        n_candidates=int(cands.q.shape[0]),\n",
+                "        n_candidates=int(cands.feasible.sum()),\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-position-only-ignored",
+        "select_configurations(orientation=False) scores the candidates with orientations",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        orientation=orientation,\n        validation_q=validation_q,\n",
+                "        orientation=True,\n        validation_q=validation_q,\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-sigma-not-passed",
+        "select_configurations weighs the rows with the default sigmas whatever it is given",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        sigma_pos=sigma_pos,\n        sigma_rot=sigma_rot,\n        orientation=",
+                "        sigma_pos=SIGMA_POS,\n        sigma_rot=sigma_rot,\n        orientation=",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-fixed-not-passed",
+        "select_configurations drops its fixed configurations",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "    return select(cands, k, criterion, fixed=fixed, max_depth=max_depth)\n",
+                "    return select(cands, k, criterion, max_depth=max_depth)\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-selection-validation-poses-not-passed",
+        "select_configurations' validation criterion ignores the validation configurations given",
+        (
+            Edit(
+                "calib/design/selection.py",
+                "        validation_q=validation_q,\n    )\n",
+                "        validation_q=None,\n    )\n",
+            ),
+        ),
+        (R8, "tests/test_selection.py"),
+    ),
+    Mutation(
+        "r8-testbed-base-d-along-world-z",
+        "the testbed's base moves d_0 along the world z, not the base's own z (Eq. 21)",
+        (
+            Edit(
+                "testbed/model.py",
+                '    B[:3, 3] += R[:, 2] * e.get("d_0", 0.0)\n',
+                '    B[2, 3] += e.get("d_0", 0.0)\n',
+            ),
+        ),
+        (R8, "tests/test_oracles.py"),
+    ),
+    Mutation(
+        "r8-testbed-base-rotation-order",
+        "the testbed's base turns about y before x (Eq. 21 has Rot(x) Rot(y) Rot(z))",
+        (
+            Edit(
+                "testbed/model.py",
+                '    R = rot_x(e.get("alpha_0", 0.0)) @ rot_y(e.get("beta_0", 0.0)) @ rot_z(',
+                '    R = rot_y(e.get("beta_0", 0.0)) @ rot_x(e.get("alpha_0", 0.0)) @ rot_z(',
+            ),
+        ),
+        (R8, "tests/test_oracles.py"),
+    ),
+    Mutation(
+        "r8-testbed-joint-map-offset-dropped",
+        "the testbed's hinges ignore the joint map's offsets (the KUKA's q2, q3 by 90 deg)",
+        (
+            Edit(
+                "testbed/model.py",
+                "    return np.atleast_2d(q) @ C.T + o\n",
+                "    return np.atleast_2d(q) @ C.T\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_robots.py", "-k", "not calibrate and not table4"),
+    ),
+    Mutation(
+        "r8-testbed-overrides-lose-to-the-table",
+        "physics_for(robot, payload_kg=...) keeps the description's [testbed] payload",
+        (
+            Edit(
+                "testbed/model.py",
+                "    kw.update(overrides)\n",
+                "    kw = {**overrides, **kw}\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-negative-mass-accepted",
+        "a [testbed] link_kg of -3 kg is built as a negative mass",
+        (
+            Edit(
+                "testbed/model.py",
+                "not isinstance(v, int | float) or not math.isfinite(v) or v < 0:",
+                "not isinstance(v, int | float) or not math.isfinite(v):",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-spring-on-any-link",
+        "a [testbed] spring_stiffness on a wrist link (which carries no spring) is accepted",
+        (
+            Edit(
+                "testbed/model.py",
+                '    if key == "spring_stiffness":\n        p = robot.parallelogram\n',
+                "    if False:\n        p = robot.parallelogram\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-plain-arm-masses-partial",
+        "a plain arm's [testbed] link_kg without link 4 leaves it at no mass, without a word",
+        (
+            Edit(
+                "testbed/model.py",
+                '    if key == "link_kg" and not robot.has_loop and missing:',
+                "    if False:",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-tool-twist-in-radians",
+        "the testbed's probe bracket twists by 5 rad (the 5 deg taken as radians)",
+        (
+            Edit(
+                "testbed/model.py",
+                "    T[:3, :3] = rot_y(math.pi / 2) @ rot_z(math.radians(5.0))\n",
+                "    T[:3, :3] = rot_y(math.pi / 2) @ rot_z(5.0)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-springs-also-held",
+        "the testbed holds its spring joints by servos too, so gravity bends nothing",
+        (
+            Edit(
+                "testbed/model.py",
+                "    held = tuple(j for j in actuated if j not in springs)\n",
+                "    held = actuated\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-rod-inertia-about-its-end",
+        "the testbed's rods get the inertia about their end (L^2/3), not about their centre",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    i_perp = mass * (3 * radius**2 + L**2) / 12.0\n",
+                "    i_perp = mass * (3 * radius**2 + 4 * L**2) / 12.0\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-box-inertia-of-full-sides",
+        "the testbed's boxes take the half-sides for the full ones in m/12 (a quarter of it)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    Ii = mass / 3.0 * np.diag(",
+                "    Ii = mass / 12.0 * np.diag(",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-parallel-axis-sign",
+        "the testbed merges masses with the parallel-axis term's outer product added",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "        II += Ii + mi * (r @ r * np.eye(3) - np.outer(r, r))\n",
+                "        II += Ii + mi * (r @ r * np.eye(3) + np.outer(r, r))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-gravity-upwards",
+        "the testbed's gravity points up",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "    s.option.gravity = [0.0, 0.0, -9.81 if physics.gravity else 0.0]\n",
+                "    s.option.gravity = [0.0, 0.0, 9.81 if physics.gravity else 0.0]\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-joints-without-range",
+        "the testbed's joints have no range (MuJoCo's joints unlimited)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "        if identity:\n            s.joint(jn).range = [lo, hi]\n",
+                "",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-testbed-base-servo-as-soft-as-the-wrist",
+        "the testbed holds joint 1 with the wrist's servo (ten times softer)",
+        (
+            Edit(
+                "testbed/model_build.py",
+                "            cls = held if jn == lay.actuated[0] else held_wrist\n",
+                "            cls = held_wrist\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-validation-rows-first",
+        "h4 simulate's split puts the validation rows first (the campaigns read calibration first)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '    split = ["calibration"] * (n - n_val) + ["validation"] * n_val\n',
+                '    split = ["validation"] * n_val + ["calibration"] * (n - n_val)\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-validation-count-floored",
+        "h4 simulate holds out 2 of 9 configurations at 0.3 (floored, not the nearest 3)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    n_val = round(validation_fraction * n)\n",
+                "    n_val = int(validation_fraction * n)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-everything-held-out",
+        "h4 simulate accepts a validation fraction of 1 (nothing left to calibrate on)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    if not 0.0 <= validation_fraction < 1.0:\n",
+                "    if not 0.0 <= validation_fraction <= 1.0:\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-without-the-seed",
+        "a later session's set-up is the same for every seed (its streams seeded by the session "
+        "alone)",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "        later = np.random.default_rng([seed, session]).spawn(6)\n",
+                "        later = np.random.default_rng(session).spawn(6)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-mount-in-metres",
+        "a later session moves the probe by SESSION_MOUNT_MM metres",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    mount[:3, 3] = 1e-3 * SESSION_MOUNT_MM * u / np.linalg.norm(u)\n",
+                "    mount[:3, 3] = SESSION_MOUNT_MM * u / np.linalg.norm(u)\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-mount-deg-as-rad",
+        "a later session turns the probe by SESSION_MOUNT_DEG radians",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "matrix_from_rotvec(math.radians(SESSION_MOUNT_DEG) * w / np.linalg.norm(w))",
+                "matrix_from_rotvec(SESSION_MOUNT_DEG * w / np.linalg.norm(w))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-session-strain-one-sided",
+        "a later session's day only ever grows the robot (strain in [0, S], not [-S, S])",
+        (
+            Edit(
+                "testbed/simulate.py",
+                "    strain = float(rng.uniform(-SESSION_DAY_STRAIN, SESSION_DAY_STRAIN))\n",
+                "    strain = float(rng.uniform(0.0, SESSION_DAY_STRAIN))\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-field-replaces-given-effects",
+        "h4 simulate --preset field throws away the effects the caller gave and draws field's",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '    if preset == "field" and not physics.effects.any():\n',
+                '    if preset == "field":\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-simulate-points-truth-split-per-configuration",
+        "a reflector campaign's truth lists one split per configuration, its rows one per point",
+        (
+            Edit(
+                "testbed/simulate.py",
+                '            "split": [sim.split[i] for i in pm.config],\n            "outlier"',
+                '            "split": sim.split,\n            "outlier"',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-bool-error-accepted",
+        'h4 simulate --errors with {"d_1": true} simulates a 1 m error (review 8 found it so)',
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if isinstance(value, bool | np.bool_) or not isinstance(\n",
+                "        if not isinstance(\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-string-error-parsed",
+        'h4 simulate --errors with {"d_1": "0.001"} parses the text (review 8 found it so)',
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if isinstance(value, bool | np.bool_) or not isinstance(\n"
+                "            value, int | float | np.integer | np.floating\n"
+                "        ):\n",
+                "        if isinstance(value, bool | np.bool_):\n",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-nan-error-accepted",
+        "an error set with a NaN builds a true robot of NaN",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if not math.isfinite(v):\n",
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_simulate.py"),
+    ),
+    Mutation(
+        "r8-parameters-unknown-name-accepted",
+        "an error set naming `a_9` is accepted and the error silently goes nowhere",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "        if name not in valid:\n",
+                "        if False:\n",
+            ),
+        ),
+        (R8, "tests/test_testbed_simulate.py"),
+    ),
+    Mutation(
+        "r8-parameters-paper-passive-theta",
+        "the paper preset puts errors on the thetas of passive links (the closure sets them)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '        names += [f"{k}_{link}" for k in KINDS if not (k == "theta" and link in '
+                "passive)]\n",
+                '        names += [f"{k}_{link}" for k in KINDS]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-paper-one-sided",
+        "the paper preset draws its errors in [0, 4e-3] instead of +-4e-3",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "rng.uniform(-magnitude, magnitude, len(names))",
+                "rng.uniform(0.0, magnitude, len(names))",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-paper-tool-errors",
+        "the paper preset puts errors on the tool frame 7 (Table III has none)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                "    for link in robot.all_link_names(tool=False):\n        names += [",
+                "    for link in robot.all_link_names(tool=True):\n        names += [",
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-realistic-theta-0-kept",
+        "the realistic preset keeps a theta_0, which folds into theta_1 (the truth not unique)",
+        (Edit("testbed/parameters.py", '    out["theta_0"] = 0.0\n', ""),),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-loop-as-other-links",
+        "the realistic preset gives the loop's links the 0.3 mm of other links, not Table V's 1 mm",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '                sig = s["loop_length"] if linear else s["loop_angle"]\n',
+                '                sig = s["length"] if linear else s["angle"]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-offsets-as-twists",
+        "the realistic preset's joint zero offsets get the twists' 0.02 deg, not 0.03 deg",
+        (
+            Edit(
+                "testbed/parameters.py",
+                '            elif kind == "theta":\n                sig = s["offset"]\n',
+                '            elif kind == "theta":\n                sig = s["angle"]\n',
+            ),
+        ),
+        (R8,),
+    ),
+    Mutation(
+        "r8-parameters-planar-keeps-beta",
+        "planar_loop_only keeps the loop links' beta (out of the plane the closure describes)",
+        (
+            Edit(
+                "testbed/parameters.py",
+                'OUT_OF_PLANE = ("d", "alpha", "beta")',
+                'OUT_OF_PLANE = ("d", "alpha")',
+            ),
+        ),
+        (R8,),
     ),
     # issue 29, branch chunkglue: the one pass's parameter share kept per vector, the chunk's
     # factors stacked once, the direct angles written into one array
