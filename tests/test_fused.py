@@ -1,7 +1,7 @@
 """The one-pass compiled evaluation (calib.robot.kernels_pose through calib.robot.fused)
 against the numpy path a small command runs (calib.robot.chain_batch.compiled false): poses,
-passive angles, frames and the Jacobian, weighted or not, of every kind of chain model, at 45
-poses (a tile of 32 and a short one) and at 5 (one short tile), with the joint terms and
+passive angles, frames and the Jacobian, weighted or not, of every kind of chain model, at
+MANY poses (a whole tile and a short one) and at 5 (one short tile), with the joint terms and
 without; and a loop that cannot close raises the numpy path's error."""
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from calib.robot.description import load_robot
 from calib.robot.kinematics import joint_terms
 from calib.robot.sampling import random_configurations
 from calib.robot.transforms import matrix_from_rotvec, transform_from_rt
+
+MANY = kernels_pose.TILE + 13  # poses: a whole tile and a short one
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [
@@ -68,7 +70,7 @@ def _both(model, q, x, base_T, tool_T, w, monkeypatch, use_terms: bool):
     return out
 
 
-@pytest.mark.parametrize("n", [45, 5])
+@pytest.mark.parametrize("n", [MANY, 5])
 @pytest.mark.parametrize("use_terms", [True, False])
 @pytest.mark.parametrize(("stem", "name"), CASES)
 def test_the_one_pass_equals_the_numpy_path(stem, name, use_terms, n, monkeypatch):
@@ -131,7 +133,7 @@ def _transpose_times(J: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.einsum("irj,ri->j", J, u)
 
 
-@pytest.mark.parametrize("n", [45, 5])
+@pytest.mark.parametrize("n", [MANY, 5])
 @pytest.mark.parametrize("use_terms", [True, False])
 @pytest.mark.parametrize(("stem", "name"), CASES)
 def test_the_one_pass_times_u_equals_the_jacobians_transpose(stem, name, use_terms, n, monkeypatch):

@@ -37,7 +37,8 @@ TURNED, DIRECT, COUPLER, LEVER = 0, 1, 2, 3  # how a row of `evaluate`'s angles 
 
 
 POSES, JACOBIAN, TIMES = 0, 1, 2  # `evaluate`'s modes: the poses alone, the Jacobian, J^T u
-TILE = 32  # poses at a time: a tile's frames and screws stay in the first caches
+TILE = 256  # poses at a time: a tile's frames and screws stay in the second cache (32 took
+# 5 % more CPU per pose in a 100,000-pose fit: the tiles' fixed work, issue 29)
 
 
 @njit(cache=True, error_model="numpy")
@@ -80,18 +81,19 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
         _link_matrix(values[0, i], values[1, i], values[2, i], values[3, i], CT[i])
     B, base = np.empty((4, 4)), np.empty((6, 7))
     base_frame(base_T, base_e, B, base)
-    trig = np.empty((2 * R, TILE))  # row 2 i the cosines of angle row i, 2 i + 1 the sines
+    W = max(1, min(TILE, n))  # the tiles' width: a small evaluation's arrays no wider
+    trig = np.empty((2 * R, W))  # row 2 i the cosines of angle row i, 2 i + 1 the sines
     # the tile's frames: row 12 i + 3 column + component of frame i before chain link i,
     # and from row FR = 12 (L + 1) the same of frame i turned by link i's joint
-    F = np.empty((12 * (2 * L + 1), TILE))
+    F = np.empty((12 * (2 * L + 1), W))
     # the tile's screws (`_screws`), 6 rows each (mode TIMES: one at a time, then its product)
-    cols = np.empty((6 * (5 * L + 6) if mode == JACOBIAN else 6, TILE))
-    fac = np.empty((K2 + basis.shape[0] + 1, TILE))  # the tile's factors (`_factors`)
-    acc, v, p = np.empty((6, TILE)), np.empty(TILE), np.empty((3, TILE))
+    cols = np.empty((6 * (5 * L + 6) if mode == JACOBIAN else 6, W))
+    fac = np.empty((K2 + basis.shape[0] + 1, W))  # the tile's factors (`_factors`)
+    acc, v, p = np.empty((6, W)), np.empty(W), np.empty((3, W))
     # J^T u's work (mode TIMES): each screw's product with u at the tile's poses, and each
     # column's sums over the poses so far by the pose's place in its tile
-    dots = np.empty((5 * L + 6 if mode == TIMES else 0, TILE))
-    G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, TILE))
+    dots = np.empty((5 * L + 6 if mode == TIMES else 0, W))
+    G = np.zeros((starts.shape[0] - 1 if mode == TIMES else 0, W))
     table = np.empty((terms.shape[0], 3), dtype=np.int64)  # the terms as rows of cols, fac
     used = np.zeros(5 * L + 6, dtype=np.bool_)  # the screws a term uses (the others not made)
     for e in range(terms.shape[0]):
@@ -102,7 +104,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
             table[e, 1 + c] = fac.shape[0] - 1 if f < 0 else f
     for j in range(4):
         for r in range(3):
-            for t in range(TILE):
+            for t in range(W):
                 F[3 * j + r, t] = B[r, j]
     for k0 in range(0, n, TILE):
         m = min(TILE, n - k0)
@@ -124,7 +126,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
                 _times(k0, m, fac, table, starts, dots, G)
     for j in range(G.shape[0]):
         total = 0.0
-        for t in range(TILE):
+        for t in range(W):  # (a narrower tile only leaves out zeros: the same sums)
             total += G[j, t]
         g[j] = total
     return 0
