@@ -4758,8 +4758,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/kernels_pose.py",
-                "        for t in range(W):  # (a narrower tile only leaves out zeros: the same sums)\n"
-                "            total += G[j, t]\n",
+                "        for t in range(W):  # (a narrower tile only leaves out zeros: the"
+                " same sums)\n            total += G[j, t]\n",
                 "        for t in range(n % W or W):\n            total += G[j, t]\n",
             ),
         ),
