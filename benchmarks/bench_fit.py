@@ -147,10 +147,10 @@ def compare(model, q, P, R, rounds: int) -> dict[str, float]:
     }
 
 
-def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
+def scaling(sizes: list[int]) -> list[dict[str, float]]:
     """Fit time (without tracing) and peak traced memory (a second fit under tracemalloc);
-    the time per pose over the arithmetic limit: the fastest of `limit_us` [us per pose] and
-    one measured right before the fit (the machine's BLAS speed moves within minutes:
+    the time per pose over the arithmetic limit [us per pose], the faster of two measured
+    right before and right after the fit (the machine's speed moves within minutes:
     benchmarks/bench_scale.py)."""
     rows = []
     warm_up()  # every kernel, the chunked path's too, loaded once for the process
@@ -158,10 +158,11 @@ def scaling(sizes: list[int], limit_us: float) -> list[dict[str, float]]:
         model, q, P, R = campaign(n, seed=1)
         warm = min(n, 200)
         identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
-        limit_us = min(limit_us, FLOP_PER_POSE / blas_rate() * 1e6)
+        before = FLOP_PER_POSE / blas_rate() * 1e6
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, robust=False)
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        limit_us = min(before, FLOP_PER_POSE / blas_rate() * 1e6)
         tracemalloc.start()
         identify(model, q, P, R, robust=False)
         _, peak = tracemalloc.get_traced_memory()
@@ -254,7 +255,7 @@ def main() -> None:
         [30, 100, 1000, 10000] if args.quick else [30, 100, 300, 1000, 3000, 10000, 30000, 100000]
     )
     print("scaling:")
-    rows = scaling(sizes, limit_us)
+    rows = scaling(sizes)
     result = {
         "benchmark": "bench_fit",
         "date": dt.datetime.now().isoformat(timespec="seconds"),

@@ -12,12 +12,14 @@ keeps no chunk's Jacobian since branch tgrad: 59 MiB there). Time per pose (wall
 untraced) beside the arithmetic limit (benchmarks/campaigns.py: FLOP_PER_POSE at the
 one-thread BLAS speed measured in the same run); the target is at most 5x it at 100,000 poses.
 
-This virtual machine's one-thread BLAS speed moves by up to 40 % within minutes (29 to 43
-Gflop/s), far more than the fit's CPU time does, so a limit measured once made the ratio a
-draw. Each size is fitted `--rounds` times, each fit right after a measurement of the limit;
-the ratio reported is the rounds' median CPU over the fastest limit of the run (the target's:
-the machine at its best, the strictest), beside the same over the median limit and the rounds'
-own ratios. The fits run without outlier rejection (its neighbour scores, a Gaussian process
+This virtual machine runs in phases: minutes in which everything, its one-thread BLAS and the
+fit alike, runs about 1.4x slower than in others (limits of 1.12 and 1.6-1.8 us minutes apart),
+so a limit measured once made the ratio a draw. Each size is fitted `--rounds` times, each fit
+between two measurements of the limit; a round's limit is the faster of its two (a phase that
+changed within the round counts against the fit). The ratio reported is the median of the
+rounds' own ratios (the target's), beside the rounds' median CPU over the fastest limit of the
+whole run (the strictest: a fast phase's limit against fits that may have run in a slow one).
+The fits run without outlier rejection (its neighbour scores, a Gaussian process
 over the poses, grow as the cube of the poses: 12 s of CPU at 1,000 poses). Prints a markdown
 table and writes the numbers as JSON (machine and date included).
 """
@@ -57,23 +59,25 @@ def limit_us() -> float:
 
 
 def timed_rounds(model, q, P, R, chunk: int, rounds: int) -> tuple[list[dict], Calibration]:
-    """`rounds` (at least 1) fits, each right after a measurement of the limit: per round the
-    limit, the wall and CPU seconds; and the last fit's result."""
+    """`rounds` (at least 1) fits, each between two measurements of the limit: per round the
+    faster limit and both, the wall and CPU seconds; and the last fit's result."""
     out: list[dict] = []
     for _ in range(rounds):
-        limit = limit_us()
+        before = limit_us()
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, chunk=chunk, robust=False)
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+        after = limit_us()
         out.append(
-            {"limit_us": limit, "seconds": time.perf_counter() - t0,
-             "cpu_seconds": time.process_time() - c0}
+            {"limit_us": min(before, after), "limits_us": [before, after], "seconds": seconds,
+             "cpu_seconds": cpu}
         )  # fmt: skip
     return out, cal  # bound by the loop: rounds >= 1
 
 
 def ratios(rounds: list[dict], n: int) -> dict[str, float]:
-    """The rounds' CPU per pose over the limits: the median CPU over the fastest limit of the
-    run (the target's) and over the median limit, and the median of each round's own ratio."""
+    """The rounds' CPU per pose over the limits: the median of each round's own ratio (the
+    target's), the median CPU over the fastest limit of the run and over the median limit."""
     med = statistics.median
     cpu = [r["cpu_seconds"] / n * 1e6 for r in rounds]
     limits = [r["limit_us"] for r in rounds]
@@ -82,9 +86,9 @@ def ratios(rounds: list[dict], n: int) -> dict[str, float]:
         "cpu_us_per_pose_min": min(cpu),
         "fastest_limit_us": min(limits),
         "median_limit_us": med(limits),
-        "times_arithmetic_limit": med(cpu) / min(limits),
+        "times_arithmetic_limit": med(c / lim for c, lim in zip(cpu, limits, strict=True)),
+        "times_fastest_limit": med(cpu) / min(limits),
         "times_median_limit": med(cpu) / med(limits),
-        "median_of_round_ratios": med(c / lim for c, lim in zip(cpu, limits, strict=True)),
     }
 
 
@@ -147,11 +151,11 @@ def main() -> None:
         )
         print(
             f"  {n:>8d} poses by chunks of {CHUNK_POSES}: {row['seconds']:8.1f} s "
-            f"({row['us_per_pose']:.1f} us/pose; CPU {row['cpu_us_per_pose']:.2f} us/pose, "
-            f"{row['times_arithmetic_limit']:.2f}x the fastest limit of "
-            f"{row['fastest_limit_us']:.2f}, {row['times_median_limit']:.2f}x the median "
-            f"{row['median_limit_us']:.2f}; rounds CPU / limit: {rounds}), "
-            f"peak {row['peak_MiB']:7.1f} MiB (inputs {inputs:.0f} MiB)",
+            f"({row['us_per_pose']:.1f} us/pose; CPU {row['cpu_us_per_pose']:.2f} us/pose; "
+            f"{row['times_arithmetic_limit']:.2f}x the limit, the median of the rounds' own; "
+            f"{row['times_fastest_limit']:.2f}x the fastest limit of {row['fastest_limit_us']:.2f}"
+            f"; rounds CPU / limit: {rounds}), peak {row['peak_MiB']:7.1f} MiB "
+            f"(inputs {inputs:.0f} MiB)",
             flush=True,
         )
         if n <= WHOLE_UP_TO and not args.no_whole:
@@ -183,15 +187,15 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print()
-    print("| poses | chunked: time | CPU per pose / fastest limit (median limit) | peak memory "
-          "| whole Jacobian: time | peak memory |")  # fmt: skip
+    print("| poses | chunked: time | CPU per pose / limit, the rounds' median (over the fastest "
+          "limit) | peak memory | whole Jacobian: time | peak memory |")  # fmt: skip
     print("|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         w = r.get("whole")
         tail = f"{w['seconds']:.1f} s | {w['peak_MiB']:.0f} MiB" if w else "- | -"
         print(
             f"| {r['poses']:,} | {r['seconds']:.1f} s | {r['times_arithmetic_limit']:.2f}x "
-            f"({r['times_median_limit']:.2f}x) "
+            f"({r['times_fastest_limit']:.2f}x) "
             f"| {r['peak_MiB']:.0f} MiB | {tail} |"
         )
     print(f"(load {start['load_average'][0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the "
