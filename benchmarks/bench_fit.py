@@ -38,6 +38,7 @@ from campaigns import (  # benchmarks/campaigns.py
     SIGMA_ROT,
     blas_rate,
     campaign,
+    limit_us,
     machine,
     warm_up,
 )
@@ -158,11 +159,11 @@ def scaling(sizes: list[int]) -> list[dict[str, float]]:
         model, q, P, R = campaign(n, seed=1)
         warm = min(n, 200)
         identify(model, q[:warm], P[:warm], R[:warm], robust=False)  # warm-up
-        before = FLOP_PER_POSE / blas_rate() * 1e6
+        before = limit_us()
         t0, c0 = time.perf_counter(), time.process_time()
         cal = identify(model, q, P, R, robust=False)
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
-        limit_us = min(before, FLOP_PER_POSE / blas_rate() * 1e6)
+        limit = min(before, limit_us())
         tracemalloc.start()
         identify(model, q, P, R, robust=False)
         _, peak = tracemalloc.get_traced_memory()
@@ -176,15 +177,15 @@ def scaling(sizes: list[int]) -> list[dict[str, float]]:
                 "us_per_pose": elapsed / n * 1e6,
                 "cpu_us_per_pose": cpu / n * 1e6,
                 # by the CPU time: on a shared machine the wall time counts other processes
-                "times_arithmetic_limit": cpu / n * 1e6 / limit_us,
-                "limit_us": limit_us,
+                "times_arithmetic_limit": cpu / n * 1e6 / limit,
+                "limit_us": limit,
                 "bytes_per_pose": peak / n,
             }
         )
         print(
             f"  {n:>7d} poses: {elapsed * 1e3:9.1f} ms ({elapsed / n * 1e6:.1f} us/pose; CPU "
-            f"{cpu / n * 1e6:.1f} us/pose, {cpu / n * 1e6 / limit_us:.1f}x the limit of "
-            f"{limit_us:.2f}), "
+            f"{cpu / n * 1e6:.1f} us/pose, {cpu / n * 1e6 / limit:.1f}x the limit of "
+            f"{limit:.2f}), "
             f"peak {peak / 2**20:8.1f} MiB",
             flush=True,
         )
@@ -242,8 +243,8 @@ def main() -> None:
     args = ap.parse_args()
     start = machine()
     rate = blas_rate()
-    limit_us = FLOP_PER_POSE / rate * 1e6
-    print(f"one-thread BLAS {rate / 1e9:.1f} Gflop/s: the arithmetic limit {limit_us:.2f} us/pose")
+    limit = FLOP_PER_POSE / rate * 1e6
+    print(f"one-thread BLAS {rate / 1e9:.1f} Gflop/s: the arithmetic limit {limit:.2f} us/pose")
     model, q, P, R = campaign(90)
     # Both fits with the same BLAS threading: identify() limits itself to one thread, and on
     # this 2-core machine scipy's threads spinning against any other process made it up to 5x
@@ -261,7 +262,7 @@ def main() -> None:
         "date": dt.datetime.now().isoformat(timespec="seconds"),
         "machine": {**start, "scipy": scipy.__version__, "load_average_end": os.getloadavg()},
         "blas_flops": rate,
-        "arithmetic_limit_us_per_pose": limit_us,
+        "arithmetic_limit_us_per_pose": limit,
         "fit_90_poses": {"model": model.name, "parameters": len(model.parameters), **f},
         "scaling": rows,
     }

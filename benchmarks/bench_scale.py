@@ -38,9 +38,8 @@ from pathlib import Path
 
 import numpy as np
 from campaigns import (  # benchmarks/campaigns.py
-    FLOP_PER_POSE,
-    blas_rate,
     campaign,
+    limit_us,
     machine,
     warm_up,
 )
@@ -51,11 +50,6 @@ from calib.fit.normal_equations import CHUNK_POSES
 from calib.robot import chain_batch
 
 WHOLE_UP_TO = 100_000  # the unchunked fit beyond this needs more than this machine's memory
-
-
-def limit_us() -> float:
-    """The arithmetic limit now: FLOP_PER_POSE at the one-thread BLAS speed [us per pose]."""
-    return FLOP_PER_POSE / blas_rate() * 1e6
 
 
 def timed_rounds(model, q, P, R, chunk: int, rounds: int) -> tuple[list[dict], Calibration]:

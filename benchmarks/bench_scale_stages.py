@@ -35,9 +35,8 @@ from pathlib import Path
 
 import numpy as np
 from campaigns import (  # benchmarks/campaigns.py
-    FLOP_PER_POSE,
-    blas_rate,
     campaign,
+    limit_us,
     machine,
     warm_up,
 )
@@ -163,7 +162,7 @@ def main() -> None:
     args = ap.parse_args()
     start = machine()
     with threadpool_limits(limits=1, user_api="blas"):
-        limit = FLOP_PER_POSE / blas_rate() * 1e6
+        limit = limit_us()
         fit = fit_by_pass(args.poses)
         stages = chunk_stages()
     p = fit["passes"]

@@ -43,6 +43,12 @@ def blas_rate(rows: int = 12_288, columns: int = 37, repeats: int = 20) -> float
     return 2.0 * rows * columns * columns / best
 
 
+def limit_us() -> float:
+    """The arithmetic limit now [us per pose]: FLOP_PER_POSE at the one-thread BLAS speed
+    (`blas_rate`), which moves within minutes on this machine (benchmarks/bench_scale.py)."""
+    return FLOP_PER_POSE / blas_rate() * 1e6
+
+
 def machine() -> dict:
     """Platform, CPU count, load average (1, 5, 15 min) and the date, for every result."""
     import datetime as dt
