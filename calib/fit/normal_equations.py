@@ -187,7 +187,7 @@ class ChunkedNormals:
         return {}
 
     def adopt_terms(self, model: Model, terms: TermsCache) -> None:
-        """Take the chunks' joint terms of `model` from `chunked_poses` (the same poses and
+        """Take the chunks' joint terms of `model` from `chunk_poses` (the same poses and
         chunk size), so that the fit computes them once."""
         self._terms_cache[id(model.structure)] = (model.structure, terms)
 
