@@ -10774,6 +10774,56 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_fused.py", "-k", "one_pass_equals"),
     ),
+    Mutation(
+        "loop-angles-atan2-arguments-swapped",
+        "the passive angles read of the compiled pass taken as atan2(cos, sin): pi/2 less "
+        "each angle",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "        out[0, k] = math.atan2(trig[1, k], trig[0, k])\n",
+                "        out[0, k] = math.atan2(trig[0, k], trig[1, k])\n",
+            ),
+        ),
+        ("tests/test_loop_angles.py",),
+    ),
+    Mutation(
+        "loop-angles-lever-of-the-coupler",
+        "the kernel writing the coupler's cosine and sine in the lever's rows too",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "passive[2, k], passive[3, k] = cp_c, cp_s, l_c, l_s",
+                "passive[2, k], passive[3, k] = cp_c, cp_s, cp_c, cp_s",
+            ),
+        ),
+        ("tests/test_loop_angles.py",),
+    ),
+    Mutation(
+        "loop-angles-taken-at-every-evaluation",
+        "the passive angles taken in `fused.run` at every evaluation, read or not (the atan2 "
+        "back in every pass of a fit)",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "        self._got: dict[str, np.ndarray] | None = None\n",
+                "        self._got: dict[str, np.ndarray] | None = None\n        self._all()\n",
+            ),
+        ),
+        ("tests/test_loop_angles.py",),
+    ),
+    Mutation(
+        "loop-angles-taken-at-every-read",
+        "the passive angles taken anew at every read of `Evaluation.passive`",
+        (
+            Edit(
+                "calib/robot/fused.py",
+                "        if self._got is None:\n            from calib.robot import kernels_pose\n",
+                "        if True:\n            from calib.robot import kernels_pose\n",
+            ),
+        ),
+        ("tests/test_loop_angles.py",),
+    ),
 )
 
 

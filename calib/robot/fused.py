@@ -2,9 +2,10 @@
 (`calib.robot.kernels_pose.evaluate`), where the kernels are in use
 (`calib.robot.chain_batch.compiled`) and the structure is a chain with a planar loop or none:
 the tables of that kernel, built once per structure (`plan`), its call (`run`), and the
-evaluation's frames made only when read (`Deferred`; kinematics makes them on the numpy
-code, `calib.robot.chain_batch`: a fit never reads them). kinematics calls this module, never
-the other way round.
+evaluation's frames and passive angles made only when read (`Deferred`: kinematics makes the
+frames on the numpy code, `calib.robot.chain_batch`; `LoopAngles`: the angles of the
+kernel's cosines and sines; a fit reads neither). kinematics calls this module, never the
+other way round.
 """
 
 from __future__ import annotations
@@ -184,9 +185,10 @@ def run(
     out: np.ndarray | None,
     row_weights: np.ndarray | None,
     times: np.ndarray | None = None,
-) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None, np.ndarray | None] | None:
-    """The poses (N, 4, 4), passive angles by name, Jacobian (N, 6, P) or None and J^T
-    times (P,) or None of `calib.robot.kinematics.evaluate` at N poses from its stages'
+) -> tuple[np.ndarray, LoopAngles, np.ndarray | None, np.ndarray | None] | None:
+    """The poses (N, 4, 4), passive angles by name (`LoopAngles`), Jacobian (N, 6, P) or
+    None and J^T times (P,) or None of `calib.robot.kinematics.evaluate` at N poses from its
+    stages'
     inputs: the angles A (k, N) of the links the plan takes the cosines of (`_Plan.direct`),
     what no pose changes (`prepare`: the parameters' share, the frames, the columns), the
     joint terms; with `times` (6, N) J^T times
@@ -216,7 +218,7 @@ def run(
             mode = kernels_pose.JACOBIAN
             w = np.ones((6, n)) if row_weights is None else np.ascontiguousarray(row_weights)
             Jt = np.empty((len(jacobian), 6, n)) if out is None else out
-    poses, passive = np.empty((n, 4, 4)), np.empty((2, n))
+    poses, passive = np.empty((n, 4, 4)), np.empty((4, n))
     status = kernels_pose.evaluate(
         plan.rows, C, S, rot, A, fixed.loop, fixed.values, prep.base_T, fixed.base_e,
         prep.tool_T, table, starts, B, w, mode, poses.reshape(n, 16), passive,
@@ -225,7 +227,7 @@ def run(
     if status:
         return None
     cz = structure.closure
-    loop_angles = {} if cz is None else {cz.coupler: passive[0], cz.lever: passive[1]}
+    loop_angles = LoopAngles(() if cz is None else (cz.coupler, cz.lever), passive)
     J = Jt.transpose(2, 1, 0) if mode == kernels_pose.JACOBIAN else None
     return poses, loop_angles, J, g if mode == kernels_pose.TIMES else None
 
@@ -244,6 +246,37 @@ def _basis(
     from calib.robot.jacobian import basis_rows
 
     return basis_rows(structure, basis, grav_Y, n)
+
+
+class LoopAngles(Mapping[str, np.ndarray]):
+    """`Evaluation.passive` of the compiled pass: the loop's coupler and lever angles (names,
+    none without a loop) [rad], taken of the kernel's cosines and sines `trig` (4, N) when
+    first read (`kernels_pose.passive_angles`, the atan2 the kernel no longer calls)."""
+
+    def __init__(self, names: tuple[str, ...], trig: np.ndarray) -> None:
+        self._names, self._trig = names, trig
+        self._got: dict[str, np.ndarray] | None = None
+
+    def _all(self) -> dict[str, np.ndarray]:
+        if self._got is None:
+            from calib.robot import kernels_pose
+
+            out = np.empty((2, self._trig.shape[1]))
+            if self._names:
+                kernels_pose.passive_angles(self._trig, out)
+            self._got = dict(zip(self._names, out, strict=False))
+        return self._got
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._names:
+            raise KeyError(key)
+        return self._all()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 class Deferred(Mapping[str, np.ndarray]):

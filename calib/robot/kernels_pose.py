@@ -15,8 +15,9 @@ psi4 - psi3 by the difference formulas, 4 transcendental calls per pose fewer) a
 atan2 of them (planar_closure's acos, 2 atan2 and 2 remainders replaced by 2 atan2); the
 four-bar takes the cosines and sines of the upper arm's and the crank's angles from the
 chain's (4 fewer); the probe pose is summed in a fixed order rather than by BLAS. On the
-Smart H4's compliance model: 9 transcendental calls per pose (the two deflected links' cosines
-and sines, 2 hypot, a sqrt, 2 atan2) instead of 17.
+Smart H4's compliance model: 7 transcendental calls per pose (the two deflected links' cosines
+and sines, 2 hypot, a sqrt) instead of 17; the 2 atan2 of the passive angles are taken only
+where they are read (`passive_angles`).
 
 The helpers are inlined into the one kernel (`inline="always"`): numba compiled them as
 separate functions in 13 s from an empty cache, inlined in 8 s (loaded machine), and they run
@@ -48,8 +49,9 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
              tool_T: np.ndarray, terms: np.ndarray, starts: np.ndarray, basis: np.ndarray,
              w: np.ndarray, mode: int, poses: np.ndarray, passive: np.ndarray,
              Jt: np.ndarray, u: np.ndarray, g: np.ndarray) -> int:  # fmt: skip
-    """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles
-    (2, N) (coupler, lever) into `passive` and, with mode JACOBIAN, the Jacobian into Jt (6 P,
+    """Poses into `poses` (N, 16: each pose's 4 x 4 matrix row by row), the passive angles'
+    cosines and sines (4, N) (coupler, lever: `passive_angles` takes the angles, when read)
+    into `passive` and, with mode JACOBIAN, the Jacobian into Jt (6 P,
     N: row 6 j + i is row i of column j, `calib.robot.jacobian._combine`'s (P, 6, N) memory)
     as _combine writes it, times the row weights w (6, N; ones: unweighted); with mode TIMES,
     instead of the Jacobian J^T u into g (P,), u (6, N) a vector of its rows (`_dot`,
@@ -137,6 +139,17 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
     return 0
 
 
+@njit(cache=True, error_model="numpy")
+def passive_angles(trig: np.ndarray, out: np.ndarray) -> None:
+    """The passive angles (2, N) (coupler, lever; in (-pi, pi]) into out from their cosines
+    and sines (4, N) as `evaluate` writes them: atan2 of each, taken only when an evaluation's
+    passive angles are read (`calib.robot.fused.LoopAngles`; a fit never reads them, and the
+    two atan2 were a sixth of a pass of poses, issue 29)."""
+    for k in range(trig.shape[1]):
+        out[0, k] = math.atan2(trig[1, k], trig[0, k])
+        out[1, k] = math.atan2(trig[3, k], trig[2, k])
+
+
 @njit(inline="always")
 def _trig(rows, C, S, rot, A, k0, m, trig):
     """The cosines and sines of the tile's driven rows into trig (2 R, TILE) (the loop's
@@ -166,10 +179,10 @@ def _trig(rows, C, S, rot, A, k0, m, trig):
 @njit(inline="always")
 def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
     """`calib.robot.kernels.planar_closure` at the tile's pose t from the upper arm's and the
-    crank's cosines and sines (angle rows loop[5], loop[6]): the passive angles into
-    passive[:, k0 + t] (in (-pi, pi], atan2 of their cosines and sines: planar_closure's
-    angles to rounding without its acos, atan2 and remainders), their cosines and sines
-    into trig's COUPLER and LEVER rows, with `want` the derivatives into fac[:12, t] (2 i + 0
+    crank's cosines and sines (angle rows loop[5], loop[6]): the passive angles' cosines and
+    sines into passive[:, k0 + t] (coupler, lever; their angles, `passive_angles`, are
+    planar_closure's to rounding without its acos, atan2 and remainders) and into trig's
+    COUPLER and LEVER rows, with `want` the derivatives into fac[:12, t] (2 i + 0
     and 2 i + 1 those of the coupler's and lever's angles by the i-th of phi_u, phi_c, a_u,
     a_c, a_cp, a_l); its status."""
     a_u, a_c, a_cp, a_l, min_sin = loop[0], loop[1], loop[2], loop[3], loop[4]
@@ -193,8 +206,8 @@ def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
     c4, s4 = Ex / En, Ey / En  # of psi4
     cp_c, cp_s = c3 * cc + s3 * sc, s3 * cc - c3 * sc  # the coupler's angle psi3 - pc
     l_c, l_s = c4 * c3 + s4 * s3, s4 * c3 - c4 * s3  # the lever's, psi4 - psi3
-    passive[0, k0 + t] = math.atan2(cp_s, cp_c)
-    passive[1, k0 + t] = math.atan2(l_s, l_c)
+    k = k0 + t
+    passive[0, k], passive[1, k], passive[2, k], passive[3, k] = cp_c, cp_s, l_c, l_s
     for i in range(rows.shape[0]):
         if rows[i, 0] == COUPLER:
             trig[2 * i, t], trig[2 * i + 1, t] = cp_c, cp_s

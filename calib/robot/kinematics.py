@@ -56,7 +56,7 @@ class Evaluation:
 
     poses: np.ndarray
     frames: Mapping[str, np.ndarray]
-    passive: dict[str, np.ndarray]
+    passive: Mapping[str, np.ndarray]
     jacobian: np.ndarray | None
     times: np.ndarray | None = None
 
