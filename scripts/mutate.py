@@ -10824,6 +10824,19 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_loop_angles.py",),
     ),
+    Mutation(
+        "loop-length-square-of-another",
+        "the four-bar's diagonal on the compiled pass summed as Dx^2 + Dx Dy (a length of "
+        "another loop)",
+        (
+            Edit(
+                "calib/robot/kernels_pose.py",
+                "    Ln = math.sqrt(Dx * Dx + Dy * Dy)",
+                "    Ln = math.sqrt(Dx * Dx + Dy * Dx)",
+            ),
+        ),
+        ("tests/test_fused.py", "-k", "one_pass_equals"),
+    ),
 )
 
 

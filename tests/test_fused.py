@@ -77,19 +77,21 @@ def test_the_one_pass_equals_the_numpy_path(stem, name, use_terms, n, monkeypatc
     """Catches a wrong row of the angles' table (a turned link's sign, a deflected link
     turned, the upper arm's or crank's cosines for the loop), a wrong formula of the loop's
     passive cosines, a link, screw or column term out of place, a row weighted by another's
-    weight, and the poses of a short tile left out."""
+    weight, and the poses of a short tile left out; and a four-bar that hands every pose back
+    to the numpy code (a wrong length that leaves the loop unable to close: the results are
+    then the numpy path's own)."""
     model, q, x, base_T, tool_T, w = _problem(stem, name, n)
     assert fused.applies(model.structure)
     calls = []
     kernel = kernels_pose.evaluate
 
     def counted(*a):
-        calls.append(1)
-        return kernel(*a)
+        calls.append(kernel(*a))
+        return calls[-1]
 
     monkeypatch.setattr(kernels_pose, "evaluate", counted)
     got = _both(model, q, x, base_T, tool_T, w, monkeypatch, use_terms)
-    assert len(calls) == 3  # the compiled evaluations all took the one pass
+    assert calls == [0, 0, 0]  # the compiled evaluations all took the one pass, to its end
     (wn, pn, an), (wc, pc, ac) = got["numpy"], got["compiled"]
     what = f"{stem} {name}"
     for ev_c, ev_n in ((wc, wn), (pc, pn), (ac, an)):
@@ -149,8 +151,9 @@ def test_the_one_pass_times_u_equals_the_jacobians_transpose(stem, name, use_ter
     kernel = kernels_pose.evaluate
 
     def counted(*a):
-        modes.append(a[14])
-        return kernel(*a)
+        status = kernel(*a)
+        modes.append((a[14], status))  # (a status other than 0 hands back to the numpy code)
+        return status
 
     monkeypatch.setattr(kernels_pose, "evaluate", counted)
     kw = {"base_T": base_T, "tool_T": tool_T}
@@ -159,7 +162,7 @@ def test_the_one_pass_times_u_equals_the_jacobians_transpose(stem, name, use_ter
         monkeypatch.setattr(chain_batch, "compiled", lambda p=path: p == "compiled")
         kw["terms"] = joint_terms(model.structure, q) if use_terms else None
         got[path] = model.evaluate(q, x, jacobian=True, times=u, **kw)
-    assert modes == [kernels_pose.TIMES]
+    assert modes == [(kernels_pose.TIMES, 0)]
     J = model.evaluate(q, x, jacobian=True, **kw).jacobian  # numpy path (the last set)
     want = _transpose_times(J, u)
     what = f"{stem} {name}"

@@ -15,9 +15,12 @@ psi4 - psi3 by the difference formulas, 4 transcendental calls per pose fewer) a
 atan2 of them (planar_closure's acos, 2 atan2 and 2 remainders replaced by 2 atan2); the
 four-bar takes the cosines and sines of the upper arm's and the crank's angles from the
 chain's (4 fewer); the probe pose is summed in a fixed order rather than by BLAS. On the
-Smart H4's compliance model: 7 transcendental calls per pose (the two deflected links' cosines
-and sines, 2 hypot, a sqrt) instead of 17; the 2 atan2 of the passive angles are taken only
-where they are read (`passive_angles`).
+Smart H4's compliance model: 4 transcendental calls per pose (the two deflected links' cosines
+and sines) and 3 square roots instead of 17 calls; the 2 atan2 of the passive angles are taken
+only where they are read (`passive_angles`), and the loop's two lengths are square roots of
+sums of squares, not hypot (equal to rounding: the lengths are of the order of a metre, far
+from where hypot's care against overflow matters; each hypot took 8 ns, a tenth of a pass of
+poses for the two).
 
 The helpers are inlined into the one kernel (`inline="always"`): numba compiled them as
 separate functions in 13 s from an empty cache, inlined in 8 s (loaded machine), and they run
@@ -193,7 +196,7 @@ def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
         return 1
     Dx = a_u * cu - a_c * cc
     Dy = a_u * su - a_c * sc
-    Ln = math.hypot(Dx, Dy)
+    Ln = math.sqrt(Dx * Dx + Dy * Dy)  # (not hypot: 8 ns a call here, issue 29)
     cosb = (Ln**2 + a_cp**2 - a_l**2) / (2 * Ln * a_cp)
     if not abs(cosb) <= 1.0:
         return 2
@@ -202,7 +205,7 @@ def _four_bar(t, k0, trig, loop, rows, want, passive, fac):
     c3, s3 = (Dx * cosb - Dy * sinb) / Ln, (Dy * cosb + Dx * sinb) / Ln  # of psi3
     Ex = Dx - a_cp * c3
     Ey = Dy - a_cp * s3
-    En = math.hypot(Ex, Ey)
+    En = math.sqrt(Ex * Ex + Ey * Ey)
     c4, s4 = Ex / En, Ey / En  # of psi4
     cp_c, cp_s = c3 * cc + s3 * sc, s3 * cc - c3 * sc  # the coupler's angle psi3 - pc
     l_c, l_s = c4 * c3 + s4 * s3, s4 * c3 - c4 * s3  # the lever's, psi4 - psi3
