@@ -10837,6 +10837,57 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         ("tests/test_fused.py", "-k", "one_pass_equals"),
     ),
+    Mutation(
+        "registration-final-step-dropped",
+        "the registration's Gauss-Newton stopped where the cost's rounding stopped it, no "
+        "final step",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    return x + step if float(np.abs(step).max()) <= FINAL_STEP else x\n",
+                "    return x\n",
+            ),
+        ),
+        ("tests/test_registration_final_step.py",),
+    ),
+    Mutation(
+        "registration-final-step-only-when-halving-fails",
+        "the final step taken only where no halved step lowers the cost, not after a step "
+        "that gained nothing",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "            return _final_step(x, _step(problem, x, r)[0]), True, rank\n",
+                "            return x, True, rank\n",
+            ),
+        ),
+        ("tests/test_registration_final_step.py",),
+    ),
+    Mutation(
+        "registration-final-step-backwards",
+        "the registration's final step taken backwards",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    return x + step if float(np.abs(step).max()) <= FINAL_STEP else x\n",
+                "    return x - step if float(np.abs(step).max()) <= FINAL_STEP else x\n",
+            ),
+        ),
+        ("tests/test_registration_final_step.py",),
+    ),
+    Mutation(
+        "registration-final-step-unbounded",
+        "the registration's final step taken whatever its size (a step the cost's test "
+        "rejected, far from rounding level)",
+        (
+            Edit(
+                "calib/fit/registration.py",
+                "    return x + step if float(np.abs(step).max()) <= FINAL_STEP else x\n",
+                "    return x + step\n",
+            ),
+        ),
+        ("tests/test_registration_final_step.py",),
+    ),
 )
 
 

@@ -48,6 +48,7 @@ REFUSE_GAIN = 5.0
 MAX_ITERATIONS = 30
 MAX_ROUNDS = 10  # refits of the outlier rejection
 STEP = 1e-7  # central differences of the residuals [m, rad]: exact to ~1e-12 at these sizes
+FINAL_STEP = 1e-9  # [m, rad] the largest step `_final_step` takes without the cost's test
 
 
 class NewSetUpError(CalibError):
@@ -308,13 +309,14 @@ def _targets(
 
 def _gauss_newton(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, bool, int]:
     """Gauss-Newton with step halving from x; minimum-norm steps, so a direction the rows do
-    not determine stays where it started. The solution, converged, the rank."""
+    not determine stays where it started. The solution, converged, the rank. Where it stops,
+    the last step is taken without the cost's test when it is a rounding-level one
+    (`_final_step`)."""
     r = problem.residuals(x)
     cost = float(r @ r)
     rank = 0
     for _ in range(MAX_ITERATIONS):
-        J = problem.jacobian(x)
-        step, _, rank, _sv = np.linalg.lstsq(J, -r, rcond=1e-9)
+        step, rank = _step(problem, x, r)
         t = 1.0
         while t > 1e-4:
             x_new = x + t * step
@@ -324,12 +326,28 @@ def _gauss_newton(problem: _Problem, x: np.ndarray) -> tuple[np.ndarray, bool, i
                 break
             t *= 0.5
         else:
-            return x, True, int(rank)
+            return _final_step(x, step), True, rank
         gain = cost - cost_new
         x, r, cost = x_new, r_new, cost_new
         if gain <= 1e-12 * max(cost, 1e-300) or float(np.abs(t * step).max()) < 1e-12:
-            return x, True, int(rank)
-    return x, False, int(rank)
+            return _final_step(x, _step(problem, x, r)[0]), True, rank
+    return x, False, rank
+
+
+def _step(problem: _Problem, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
+    """The minimum-norm Gauss-Newton step at x (residuals r) and the Jacobian's rank."""
+    step, _, rank, _sv = np.linalg.lstsq(problem.jacobian(x), -r, rcond=1e-9)
+    return step, int(rank)
+
+
+def _final_step(x: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """x moved by the Gauss-Newton step there when it moves no component by more than
+    FINAL_STEP. Near the minimum the cost's own rounding (positions metres from the tracker:
+    about 1e-12 of it, the change a step of 1e-11 m makes) decides whether such a step lowers
+    it, so the iteration stopped at a point that depends on the rounding's draw, 5e-11 m from
+    the minimum on a 12-row file (the median misfit 8e-7 of itself elsewhere on another CPU);
+    the step goes to where J^T r = 0 whatever the draw."""
+    return x + step if float(np.abs(step).max()) <= FINAL_STEP else x
 
 
 def _median_misfit(problem: _Problem, x: np.ndarray) -> float:
