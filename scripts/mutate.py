@@ -126,6 +126,22 @@ WORKERS_TEST = (
 # fail unmutated, so the sweep mutations are judged without it
 SWEEP_TESTS = ("tests/test_sweep_meaning.py", "tests/test_sweep.py", "-k", "not interrupted")
 DESCRIBE_TESTS = ("tests/test_describe_meaning.py", "tests/test_describe.py", "-m", "not slow")
+# review 10's mutations: the existing tests of each module (and tests/test_review10.py first
+# where they let a mutation survive)
+R10 = "tests/test_review10.py"
+TRANS_T = ("tests/test_frame_properties.py", "tests/test_kinematics.py")
+FOURBAR_T = ("tests/test_oracles.py", "tests/test_spatial_branch.py")
+GRAV_T = ("tests/test_gravity_model.py", "tests/test_serial_gravity.py")
+CRIT_T = ("tests/test_selection.py", "tests/test_design_bound.py")
+TSEL_T = ("tests/test_targets.py",)
+STRUCT_T = ("tests/test_model_options.py", "tests/test_oracles.py")
+COMP_UNIT_T = ("tests/test_compensation_refusals.py", "tests/test_compensation.py")
+DL_T = ("tests/test_palletizer.py",)
+CV_UNIT_T = ("tests/test_crossvalidate.py",)
+DISPATCH_T = ("tests/test_cli_mistakes.py",)
+DESCRIBE_T = DESCRIBE_TESTS
+JOURNAL_T = ("tests/test_atomic_groups.py",)
+IDENT_UNIT_T = ("tests/test_identify.py", "tests/test_fit_setup.py")
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- the nine of issue 12 -----------------------------------------------------------------
@@ -10887,6 +10903,697 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_registration_final_step.py",),
+    ),
+    # --- review 10: the modules with the fewest mutations per line --------------------------
+    Mutation(
+        "r10-dh-a-along-sin",
+        "Eq. 7's x offset of a link put along sin(theta) (a * s for a * c)",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    T[..., 0, 3] = a * c[..., 0]\n"
+                "    T[..., 1, 3] = a * s[..., 0]\n"
+                "    T[..., 2, 3] = d\n"
+                "    T[..., 3, 3] = 1.0\n"
+                "    return T\n"
+                "\n"
+                "\n"
+                "def dh_transforms_batch(",
+                "    T[..., 0, 3] = a * s[..., 0]\n"
+                "    T[..., 1, 3] = a * s[..., 0]\n"
+                "    T[..., 2, 3] = d\n"
+                "    T[..., 3, 3] = 1.0\n"
+                "    return T\n"
+                "\n"
+                "\n"
+                "def dh_transforms_batch(",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-dh-batch-d-from-a",
+        "the batched Eq. 7 reads each link's d from its a (k[1] for k[0])",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    d = np.array([k[0] for k in constants])[:, None]",
+                "    d = np.array([k[1] for k in constants])[:, None]",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-rot-y-transposed",
+        "Rot(y) written transposed (the sine's signs exchanged)",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])",
+                "    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-invert-without-transpose",
+        "the inverse transform keeps R instead of R^T",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    R = np.swapaxes(T[..., :3, :3], -1, -2)\n    return transform_from_rt(",
+                "    R = T[..., :3, :3]\n    return transform_from_rt(",
+            ),
+        ),
+        (R10, *TRANS_T),
+    ),
+    Mutation(
+        "r10-log-near-pi-never",
+        "the log map never switches to the quaternion near pi (skew part only)",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    far = theta > 3.0",
+                "    far = theta > np.pi",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-exp-full-angle",
+        "the exp map's quaternion from the full angle, not its half",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    half = 0.5 * angle",
+                "    half = angle",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-quat-batch-argmin",
+        "Shepperd's method picks the worst-conditioned candidate (argmin)",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    best = np.argmax(diag, axis=-1)",
+                "    best = np.argmin(diag, axis=-1)",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-quat-batch-z-candidate-sign",
+        "the batched z candidate's last cross term subtracted",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "R[..., 1, 2] + R[..., 2, 1], 1 - m00 - m11 + m22], -1),",
+                "R[..., 1, 2] - R[..., 2, 1], 1 - m00 - m11 + m22], -1),",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-quat-one-x-candidate-sign",
+        "the one-matrix x candidate's y term m01 - m10",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "        q = (m21 - m12, diag[1], m01 + m10, m02 + m20)",
+                "        q = (m21 - m12, diag[1], m01 - m10, m02 + m20)",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-matrix-from-quat-unnormalised",
+        "a quaternion not normalised before its matrix",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)\n    w, x, y, z",
+                "    w, x, y, z",
+            ),
+        ),
+        (R10, *TRANS_T),
+    ),
+    Mutation(
+        "r10-rotvec-from-quat-half-angle",
+        "the quaternion's rotation vector at half its angle",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    angle = 2 * np.arctan2(s, q[..., 0])",
+                "    angle = np.arctan2(s, q[..., 0])",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-rotvec-from-quat-no-sign-rule",
+        "a quaternion with w < 0 gives a rotation vector beyond pi",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)\n    v = q[..., 1:]",
+                "    v = q[..., 1:]",
+            ),
+        ),
+        (R10, *TRANS_T),
+    ),
+    Mutation(
+        "r10-matrix-from-rpy-r01-sign",
+        "Rz Ry Rx's R[0, 1] with + sy cr",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    R[..., 0, 1] = cy * sp * sr - sy * cr",
+                "    R[..., 0, 1] = cy * sp * sr + sy * cr",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-project-flips-largest-axis",
+        "the nearest rotation of a reflection flips the largest singular axis",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "        U[:, 2] = -U[:, 2]",
+                "        U[:, 0] = -U[:, 0]",
+            ),
+        ),
+        (R10, *TRANS_T),
+    ),
+    Mutation(
+        "r10-kabsch-translation-swapped",
+        "Kabsch's translation c_src - R c_dst",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    T[:3, 3] = cd - R @ cs",
+                "    T[:3, 3] = cs - R @ cd",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-kabsch-covariance-transposed",
+        "Kabsch's cross-covariance transposed (R^T returned)",
+        (
+            Edit(
+                "calib/robot/transforms.py",
+                "    R = project_to_rotation((dst - cd).T @ (src - cs))",
+                "    R = project_to_rotation((src - cs).T @ (dst - cd))",
+            ),
+        ),
+        TRANS_T,
+    ),
+    Mutation(
+        "r10-closure-fold-check-without-abs",
+        "the fold check tests sin(gamma) < margin (no abs): every pose on the other side refused",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "    bad = np.flatnonzero(np.abs(np.sin(gamma)) < max(math.sin(margin), 1e-9))",
+                "    bad = np.flatnonzero(np.sin(gamma) < max(math.sin(margin), 1e-9))",
+            ),
+        ),
+        FOURBAR_T,
+    ),
+    Mutation(
+        "r10-closure-cosine-rule-sign",
+        "the four-bar's cosine rule with + a_l^2",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "    cosb = (L**2 + a_cp**2 - a_l**2) / (2 * L * a_cp)",
+                "    cosb = (L**2 + a_cp**2 + a_l**2) / (2 * L * a_cp)",
+            ),
+        ),
+        FOURBAR_T,
+    ),
+    Mutation(
+        "r10-closure-lever-unwrapped-order",
+        "the lever angle psi3 - psi4 (the wrong way round)",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "    th_l = _wrap(psi4 - psi3)",
+                "    th_l = _wrap(psi3 - psi4)",
+            ),
+        ),
+        FOURBAR_T,
+    ),
+    Mutation(
+        "r10-closure-coupler-from-upper-arm",
+        "the coupler's angle measured from the upper arm, not the crank",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "    th_cp = psi3 - phi_c\n",
+                "    th_cp = psi3 - phi_u\n",
+            ),
+        ),
+        FOURBAR_T,
+    ),
+    Mutation(
+        "r10-closure-derivative-a-u-sign",
+        "the closure's d psi3 / d a_u with the wrong sign",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "        d3[3], d3[4], d3[5] = -C[4], -1.0, C[2]",
+                "        d3[3], d3[4], d3[5] = -C[4], -1.0, -C[2]",
+            ),
+        ),
+        FOURBAR_T,
+    ),
+    Mutation(
+        "r10-closure-derivative-coupler-minus-one",
+        "the coupler's d/d phi_c without the -1 of theta = psi3 - phi_c",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "        out[0, :, 0] -= 1.0\n",
+                "        out[0, :, 0] -= 0.0\n",
+            ),
+        ),
+        (R10, *FOURBAR_T),
+    ),
+    Mutation(
+        "r10-spatial-slide-from-frame2p",
+        "the spatial slide measured from the crank's frame origin, not frame 2's",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                '    slide = np.einsum("ni,ni->n", z2, rel)',
+                '    slide = np.einsum("ni,ni->n", z2, o4 - F2p[:, :3, 3])',
+            ),
+        ),
+        (R10, *FOURBAR_T),
+    ),
+    Mutation(
+        "r10-spatial-closure-no-convergence-check",
+        "a spatial closure that did not converge is returned as if it had",
+        (
+            Edit(
+                "calib/robot/four_bar.py",
+                "    bad = ~(res < tol) | (np.abs(th[:, 0] - th_cp) > 0.2)",
+                "    bad = np.abs(th[:, 0] - th_cp) > 0.2",
+            ),
+        ),
+        (R10, *FOURBAR_T),
+    ),
+    Mutation(
+        "r10-spatial-passive-beta-from-alpha",
+        "the spatial closure reads each loop link's beta error from its alpha's name",
+        (
+            Edit(
+                "calib/robot/spatial_closure.py",
+                '            lk.beta + e.get(f"beta_{n}", 0.0),',
+                '            lk.beta + e.get(f"alpha_{n}", 0.0),',
+            ),
+        ),
+        (R10, *FOURBAR_T),
+    ),
+    Mutation(
+        "r10-spatial-passive-theta-error-dropped",
+        "the spatial closure's input angles without the theta errors",
+        (
+            Edit(
+                "calib/robot/spatial_closure.py",
+                '        a = cl.link.theta + q @ np.asarray(cl.coeffs) + e.get(f"theta_{cl.n'
+                'ame}", 0.0)',
+                "        a = cl.link.theta + q @ np.asarray(cl.coeffs)",
+            ),
+        ),
+        (R10, *FOURBAR_T),
+    ),
+    Mutation(
+        "r10-gravity-parameters-without-g",
+        "parameters_from_bodies forgets the factor g (mass moments over stiffness)",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "        out[c.name] = g * v / k",
+                "        out[c.name] = v / k",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-moment-without-mass",
+        "a body's first mass moment taken as its centre (mass dropped)",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "            (mass * np.asarray(r, dtype=float) for mass, r in bodies.get(c."
+                "frame, ())),",
+                "            (np.asarray(r, dtype=float) for mass, r in bodies.get(c.frame, ())),",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-reduce-off-by-one",
+        "reduce pairs the kept names with the constant and the kept rows but the last",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "            out.update(zip(kept, b[1:].tolist()))",
+                "            out.update(zip(kept, b[:-1].tolist()))",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-select-no-constant",
+        "the minimal set's Gram-Schmidt does not start from the constant",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "    Q = [np.full(n, 1.0 / np.sqrt(n))]",
+                "    Q = [np.zeros(n)]",
+            ),
+        ),
+        (R10, *GRAV_T),
+    ),
+    Mutation(
+        "r10-gravity-select-tiny-columns-kept",
+        "a column of rounding size (norm ~1e-12 of the largest) is kept",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "        if norm <= rtol * scale:\n            continue",
+                "        if norm <= 0.0:\n            continue",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-loop-mass-sign",
+        "Model 5's mass column -(up . v) without its minus",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "            -(v @ upv),\n",
+                "            (v @ upv),\n",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-body-frames-crank-dropped",
+        "the crank's own frame left out of Model 5's body frames",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "    after = chain[chain.index(p.crank) :]",
+                "    after = chain[chain.index(p.crank) + 1 :]",
+            ),
+        ),
+        GRAV_T,
+    ),
+    Mutation(
+        "r10-gravity-no-torque-threshold-dropped",
+        "a joint gravity gives no torque gets parameters from rounding",
+        (
+            Edit(
+                "calib/robot/gravity.py",
+                "        if float(np.linalg.norm(Y[:, idx], axis=0).max()) <= 1e-9 * overall:",
+                "        if float(np.linalg.norm(Y[:, idx], axis=0).max()) <= 0.0:",
+            ),
+        ),
+        (R10, *GRAV_T),
+    ),
+    Mutation(
+        "r10-transmission-last-harmonic-dropped",
+        "the transmission terms stop one harmonic short",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "        for h in range(1, harmonics + 1):",
+                "        for h in range(1, harmonics):",
+            ),
+        ),
+        STRUCT_T,
+    ),
+    Mutation(
+        "r10-transmission-harmonic-not-multiplied",
+        "the h-th transmission harmonic at the joint's own angle, not h times it",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "            c = tuple(h * x for x in cl.coeffs)",
+                "            c = tuple(cl.coeffs)",
+            ),
+        ),
+        STRUCT_T,
+    ),
+    Mutation(
+        "r10-transmission-offset-not-multiplied",
+        "the h-th transmission harmonic's phase without h times the joint map's offset",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "            o = h * cl.offset",
+                "            o = cl.offset",
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-axis-direction-ignores-beta",
+        "the next axis's direction from alpha alone (beta = 180 deg missed)",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "    return 1.0 if math.cos(link.alpha) * math.cos(link.beta) >= 0.0 else -1.0",
+                "    return 1.0 if math.cos(link.alpha) >= 0.0 else -1.0",
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-weight-carrying-first-two",
+        "the shoulder and elbow taken as the first two actuated links (the waist as shoulder)",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "    return actuated[1], actuated[2]",
+                "    return actuated[0], actuated[1]",
+            ),
+        ),
+        (f"{R10}::test_weight_carrying_links_are_the_second_and_third_actuated", *STRUCT_T),
+    ),
+    Mutation(
+        "r10-virtual-joint-coeffs-reversed",
+        "the serial model's virtual joint as upper - crank",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "    vc = tuple(c - u for c, u in zip(crank_cl.coeffs, upper_cl.coeffs))",
+                "    vc = tuple(u - c for c, u in zip(crank_cl.coeffs, upper_cl.coeffs))",
+            ),
+        ),
+        STRUCT_T,
+    ),
+    Mutation(
+        "r10-virtual-joint-offsets-reversed",
+        "the virtual joint's theta with the joint map's offsets the wrong way",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "        theta=math.pi + crank.theta - upper.theta + forearm.theta + (oc - ou),",
+                "        theta=math.pi + crank.theta - upper.theta + forearm.theta + (ou - oc),",
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-serial-g3-cos",
+        "the serial elbow's G3 term as cos (a copy of G2)",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                '            ComplianceTerm("G3", elbow, "sin", ce, oe),',
+                '            ComplianceTerm("G3", elbow, "cos", ce, oe),',
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-upper-arm-after-crank",
+        "the upper arm's parameters listed after the crank's",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "            links.insert([c.name for c in links].index(self.closure.crank),"
+                " self.closure.upper_arm)",
+                "            links.insert([c.name for c in links].index(self.closure.crank) "
+                "+ 1, self.closure.upper_arm)",
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-nominal-value-base-refused",
+        "nominal_value of a base parameter (a_0) raises instead of 0",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                '        if not kind or link == "0" or name.startswith("G")',
+                '        if not kind or name.startswith("G")',
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-transmission-upper-arm-missed",
+        "the parallelogram's transmission terms leave out the upper arm",
+        (
+            Edit(
+                "calib/robot/structure.py",
+                "        terms += transmission_terms((upper_cl, *chain), transmission)",
+                "        terms += transmission_terms(tuple(chain), transmission)",
+            ),
+        ),
+        (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-dl-beta-screw-about-x",
+        "the double-loop Jacobian's beta column about x of the link's frame",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                '        Jall[:, :, ix[k["beta"]]] += _screw(Fi[:, :3, 1], Fi[:, :3, 3], p)',
+                '        Jall[:, :, ix[k["beta"]]] += _screw(Fi[:, :3, 0], Fi[:, :3, 3], p)',
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-x-axis-sign",
+        "the double-loop Jacobian's x axis after Rz(theta) with - sin",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "        xp = Fp[:, :3, 0] * np.cos(th) + Fp[:, :3, 1] * np.sin(th)",
+                "        xp = Fp[:, :3, 0] * np.cos(th) - Fp[:, :3, 1] * np.sin(th)",
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-alpha-screw-point",
+        "the double-loop alpha column turns about the frame before, not the link's end",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                '        Jall[:, :, ix[k["alpha"]]] += _screw(xp, Fi[:, :3, 3], p)',
+                '        Jall[:, :, ix[k["alpha"]]] += _screw(xp, o, p)',
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-screw-cross-reversed",
+        "the double-loop screw's moment (p - point) x axis",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "        out[:, 3:] = np.cross(axis, p - point)",
+                "        out[:, 3:] = np.cross(p - point, axis)",
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-length-derivative-sign",
+        "the closures' length derivatives subtracted",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                '                D[:, ix[s.keys[getattr(lp, role)]["a"]]] += d[key][:, k]',
+                '                D[:, ix[s.keys[getattr(lp, role)]["a"]]] -= d[key][:, k]',
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-base-nominal-refused",
+        "the double-loop nominal_value of a_0 raises",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                '        if link == "0" or any(t.gain == name for t in self.compliance):',
+                "        if any(t.gain == name for t in self.compliance):",
+            ),
+        ),
+        (R10, *DL_T),
+    ),
+    Mutation(
+        "r10-dl-compliance-count-unchecked",
+        "compliance=2 accepted as if 3",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "    if compliance not in (0, 3, 4):",
+                "    if compliance < 0:",
+            ),
+        ),
+        (R10, *DL_T),
+    ),
+    Mutation(
+        "r10-dl-unknown-error-accepted",
+        "an unknown error name to the double-loop evaluation ignored",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "    unknown = [k for k in e if k not in s.index()]",
+                "    unknown: list[str] = []",
+            ),
+        ),
+        (R10, *DL_T),
+    ),
+    Mutation(
+        "r10-dl-upper-arm-parent-crank",
+        "the upper arm hangs from the crank instead of the crank's parent",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "    out[p.upper_arm] = out[p.crank]",
+                "    out[p.upper_arm] = p.crank",
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-lever-parent-crank",
+        "a levelling loop's lever hangs from its crank, not its coupler",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "        out.setdefault(lp.lever, lp.coupler)",
+                "        out.setdefault(lp.lever, lp.crank)",
+            ),
+        ),
+        DL_T,
+    ),
+    Mutation(
+        "r10-dl-linear-passive-unchecked",
+        "a passive link that is not linear in the joints accepted",
+        (
+            Edit(
+                "calib/robot/double_loop.py",
+                "    if np.abs(wrapped).max() > 1e-9:",
+                "    if np.abs(wrapped).max() > 1e9:",
+            ),
+        ),
+        (R10, *DL_T),
     ),
 )
 
