@@ -11330,6 +11330,239 @@ MUTATIONS: tuple[Mutation, ...] = (
         (R10, *GRAV_T),
     ),
     Mutation(
+        "r10-facing-angle-in-radians",
+        "facing()'s cone half-angle taken as radians (60 'deg' is 60 rad)",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    cos_max = math.cos(math.radians(max_angle_deg))",
+                "    cos_max = math.cos(max_angle_deg)",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-facing-line-of-sight-reversed",
+        "facing()'s line of sight from the tracker to the probe",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "        los = target[None, :] - probe_T[:, :3, 3]",
+                "        los = probe_T[:, :3, 3] - target[None, :]",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-singularity-margin-without-abs",
+        "the singularity margin tests sin(gamma), not |sin(gamma)|",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                '            out["singularity margin"] = np.abs(np.sin(g)) < math.sin(margin)',
+                '            out["singularity margin"] = np.sin(g) < math.sin(margin)',
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-singularity-margin-override-ignored",
+        "Constraints(singularity_margin=...) ignored: always the description's",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "                if self.singularity_margin is None\n",
+                "                if True\n",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-visibility-shape-unchecked",
+        "a visibility mask of the wrong length is broadcast instead of refused",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "            if vis.shape != (q.shape[0],):",
+                "            if vis.ndim != 1:",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-candidates-need-floor",
+        "the fewest candidates needed as P // r (one too few)",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    need = math.ceil(P / r)",
+                "    need = P // r",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-candidates-scale-by-n",
+        "the column scales divided by n, not sqrt(n) (not an RMS per pose)",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    scale = np.linalg.norm(Bf, axis=0) / math.sqrt(n_ok)",
+                "    scale = np.linalg.norm(Bf, axis=0) / n_ok",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-validation-weight-rotation-rows",
+        "the validation weight from the rotation rows",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    Jp = Jv[:, 3:, :] / scale",
+                "    Jp = Jv[:, :3, :] / scale",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-weights-sigmas-swapped",
+        "the rotation rows weighted by 1/sigma_pos, the position rows by 1/sigma_rot",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    w = np.array([1 / sigma_rot] * 3 + [1 / sigma_pos] * 3)",
+                "    w = np.array([1 / sigma_pos] * 3 + [1 / sigma_rot] * 3)",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-score-o1-rows-sign",
+        "O1's -0.5 log(rows) added",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "        return (ld - float(np.sum(np.log(np.diag(M))))) / (2 * P) - 0.5 * m"
+                "ath.log(rows)",
+                "        return (ld - float(np.sum(np.log(np.diag(M))))) / (2 * P) + 0.5 * m"
+                "ath.log(rows)",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-score-o5-full-log",
+        "O5 as lambda_min / lambda_max, not lambda_min / sqrt(lambda_max)",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "        return float(math.log(ev[0]) - 0.5 * math.log(ev[-1]))",
+                "        return float(math.log(ev[0]) - math.log(ev[-1]))",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-score-singular-rtol-dropped",
+        "a nearly singular information matrix scored as if regular",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    if ev[0] <= singular_rtol * max(ev[-1], 1e-300) or ev[0] <= 0:",
+                "    if ev[0] <= 0:",
+            ),
+        ),
+        (R10, *CRIT_T),
+    ),
+    Mutation(
+        "r10-additions-d-half-logdet",
+        "the look-ahead D's log det of M as sum log diag L (half)",
+        (
+            Edit(
+                "calib/design/criteria.py",
+                "    ld0 = 2.0 * float(np.sum(np.log(np.diag(L))))",
+                "    ld0 = float(np.sum(np.log(np.diag(L))))",
+            ),
+        ),
+        CRIT_T,
+    ),
+    Mutation(
+        "r10-group-configurations-last-dropped",
+        "group_configurations leaves out the last configuration's rows",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    return config, tuple(np.flatnonzero(config == c) for c in range(len(first)))",
+                "    return config, tuple(np.flatnonzero(config == c) for c in range(len(fir"
+                "st) - 1))",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
+        "r10-configurations-gap-accepted",
+        "configuration indices with a gap (0, 2) accepted",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    if any(m.size == 0 for m in members):",
+                "    if all(m.size == 0 for m in members):",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
+        "r10-configurations-q-first-rows",
+        "each configuration's joints from the first C rows, not its own first row",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    q = rows.q[[m[0] for m in members]]",
+                "    q = rows.q[:C]",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
+        "r10-target-scale-by-n",
+        "a target campaign's column scales divided by n, not sqrt(n)",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    scale = np.linalg.norm(blocks[feasible].reshape(-1, P), axis=0) / math."
+                "sqrt(n_ok)",
+                "    scale = np.linalg.norm(blocks[feasible].reshape(-1, P), axis=0) / n_ok",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
+        "r10-target-header-sigma-axes-missed",
+        "a candidates file with per-axis sigma columns only is not taken as a target campaign",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN, *SIGMA_AXES"
+                "} & set(header))",
+                "    return bool({TARGET_COLUMN, SIGMA_COLUMN, SIGMA_ROT_COLUMN} & set(header))",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
+        "r10-file-selection-q-swapped",
+        "select_from_file's q_read and q (joint rule) exchanged",
+        (
+            Edit(
+                "calib/design/target_selection.py",
+                "    return FileSelection(sel, tc.rows_of(sel), data.q, q)",
+                "    return FileSelection(sel, tc.rows_of(sel), q, data.q)",
+            ),
+        ),
+        (R10, *TSEL_T),
+    ),
+    Mutation(
         "r10-transmission-last-harmonic-dropped",
         "the transmission terms stop one harmonic short",
         (
@@ -11462,6 +11695,114 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         (R10, *STRUCT_T),
+    ),
+    Mutation(
+        "r10-seed-waist-atan2-swapped",
+        "the seed's waist angle atan2(x, y)",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    q[:, i1] = np.arctan2(p[:, 1], p[:, 0])",
+                "    q[:, i1] = np.arctan2(p[:, 0], p[:, 1])",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-target-frame-unchecked",
+        "an unknown target frame (a typo) taken as the base frame",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                '    if frame not in FRAMES:\n        raise CalibError(f"target frame',
+                '    if False:\n        raise CalibError(f"target frame',
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-largest-jump-over-unsolved",
+        "the largest jump counts the unsolved points' joints",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    return float(np.max(np.abs(wrap_angle(np.diff(q[k], axis=0)))))",
+                "    return float(np.max(np.abs(wrap_angle(np.diff(q, axis=0)))))",
+            ),
+        ),
+        COMP_UNIT_T,
+    ),
+    Mutation(
+        "r10-program-gaps-adjacent-counted",
+        "program_gaps reports an empty gap between neighbouring solved points",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "for a, b in itertools.pairwise(k.tolist()) if b - a > 1]",
+                "for a, b in itertools.pairwise(k.tolist()) if b - a >= 1]",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-corrections-unwrapped",
+        "Compensation.corrections not wrapped to (-pi, pi]",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "        return wrap_angle(self.q - self.q_nominal)",
+                "        return self.q - self.q_nominal",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-failure-beyond-not-first",
+        "a target beyond the reach sphere reported by its first start's reason",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "    if beyond:\n        return beyond[0].reason",
+                "    if beyond and beyond[0] is attempts[0]:\n        return beyond[0].reason",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-failure-any-stalled-out-of-reach",
+        "out of reach when any start (not every one) stalled at the same distance",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "        and all(a.stalled for a in attempts)",
+                "        and any(a.stalled for a in attempts)",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-merge-force-ignored",
+        "_merge ignores `force`: a re-solve's unsolved rows never replace",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "        if b.ok[k] or (force is not None and force[k]):",
+                "        if b.ok[k]:",
+            ),
+        ),
+        (R10, *COMP_UNIT_T),
+    ),
+    Mutation(
+        "r10-pool-distance-cross-term-halved",
+        "the pool's squared distance with -a.b (not -2 a.b): not nearest",
+        (
+            Edit(
+                "calib/use/compensation.py",
+                "np.sum(b**2, axis=1)[None, :] - 2.0 * (a @ b.T)",
+                "np.sum(b**2, axis=1)[None, :] - (a @ b.T)",
+            ),
+        ),
+        COMP_UNIT_T,
     ),
     Mutation(
         "r10-dl-beta-screw-about-x",

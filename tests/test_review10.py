@@ -310,6 +310,191 @@ def test_vertical_joints_get_no_gravity_parameter():
     assert joints == {"K4", "K5", "K6"}
 
 
+# --------------------------------------------------------------------- calib.design.criteria
+
+
+def test_facing_is_a_cone_about_the_probes_z_axis_towards_the_tracker():
+    """By hand: a probe at the origin with z up, the tracker at 45 deg and at 75 deg from z
+    (both 2 m away) and straight below: within 60 deg only the first; with min_height the
+    probe's own height decides. Catches the half-angle taken in radians, the line of sight
+    reversed."""
+    from calib.design.criteria import facing
+
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[2, 2, 3] = 0.5
+    for angle, want in ((45.0, True), (75.0, False), (180.0, False)):
+        a = math.radians(angle)
+        vis = facing((2 * math.sin(a), 0.0, 2 * math.cos(a)))(np.zeros((3, 6)), T)
+        assert vis.tolist() == [want] * 3, angle
+    vis = facing((0.0, 0.0, 2.0), min_height=0.2)(np.zeros((3, 6)), T)
+    assert vis.tolist() == [False, False, True]
+
+
+def _h4_at_gamma(gammas_deg: list[float]) -> tuple[Any, np.ndarray]:
+    from calib.robot.description import load_robot
+
+    robot = load_robot()
+    q = np.tile(np.array(robot.home, dtype=float), (len(gammas_deg), 1))
+    q[:, 2] = q[:, 1] - np.radians(gammas_deg)  # gamma = q2 - q2p (no joint map on the H4)
+    return robot, q
+
+
+def test_singularity_margin_is_on_the_absolute_sine_and_can_be_overridden():
+    """The Smart H4's TOML gives a 10 deg margin. By hand, at gamma 5, -5, -95, 25 and 90 deg:
+    |sin gamma| is below sin(10 deg) only at 5 and -5 (|sin(-95 deg)| = 0.996 is far from
+    folding, though sin(-95 deg) is negative); with singularity_margin 30 deg, 25 deg as well.
+    Catches the sine without its absolute value, the override ignored."""
+    from calib.design.criteria import Constraints
+
+    assert _toml("smart_h4")["parallelogram"]["singularity_margin_deg"] == 10.0
+    robot, q = _h4_at_gamma([5.0, -5.0, -95.0, 25.0, 90.0])
+    bad = Constraints().reasons(robot, q)["singularity margin"]
+    assert bad.tolist() == [True, True, False, False, False]
+    bad = Constraints(singularity_margin=math.radians(30)).reasons(robot, q)["singularity margin"]
+    assert bad.tolist() == [True, True, False, True, False]
+
+
+def test_a_visibility_mask_of_another_length_is_refused():
+    """A one-element mask for three candidates would broadcast: it must be refused. Catches
+    the shape check reduced to a dimension check."""
+    from calib.design.criteria import Constraints
+    from calib.errors import CalibError
+
+    robot, q = _h4_at_gamma([90.0, 80.0, 100.0])
+    with pytest.raises(CalibError, match="visibility mask"):
+        Constraints(visible=[True]).reasons(robot, q)
+
+
+def test_candidate_scales_make_the_feasible_information_diagonal_one_per_pose():
+    """By definition (the CandidateSet docstring: RMS weighted column norm per pose over the
+    feasible candidates), the scaled information of all feasible candidates has n_ok on its
+    diagonal. Catches the scales divided by n for sqrt(n)."""
+    from calib.design.criteria import candidate_set
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
+    from tests.conftest import random_q
+
+    robot = load_robot()
+    c = candidate_set(make_model("parallelogram", robot), random_q(robot, 30, 3))
+    ok = np.flatnonzero(c.feasible)
+    np.testing.assert_allclose(np.diag(c.information(ok)), len(ok), rtol=1e-12)
+
+
+def test_a_nearly_singular_information_matrix_scores_minus_infinity():
+    """By hand: diag(1e-14, 1) has its smallest eigenvalue under 1e-12 of its largest: -inf for
+    every criterion; diag(1e-6, 1) scores D = log(1e-6) / 2. Catches the relative singularity
+    test dropped."""
+    from calib.design.criteria import score_matrix
+
+    W = np.eye(2)
+    for crit in ("D", "O1", "O5", "validation"):
+        assert score_matrix(crit, np.diag([1e-14, 1.0]), 6, W) == -math.inf
+    assert score_matrix("D", np.diag([1e-6, 1.0]), 6, W) == pytest.approx(math.log(1e-6) / 2)
+
+
+# ------------------------------------------------------------ calib.design.target_selection
+
+
+@pytest.fixture(scope="module")
+def smr_campaign(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[Path, list[str], list[list[str]]]:
+    """A simulated IRB 120 campaign of 12 configurations, three SMRs each (the file's rows)."""
+    from tests.conftest import simulated_irb120_smrs
+
+    path = tmp_path_factory.mktemp("smrs") / "S.csv"
+    header, rows = simulated_irb120_smrs(path, "--poses", "12")
+    return path, header, rows
+
+
+def test_group_configurations_by_first_appearance():
+    """By hand: keys a, b, a, c -> configurations 0, 1, 0, 2 with rows (0, 2), (1,), (3,).
+    Catches the last configuration's rows dropped."""
+    from calib.design.target_selection import group_configurations
+
+    config, members = group_configurations(["a", "b", "a", "c"])
+    assert config.tolist() == [0, 1, 0, 2]
+    assert [m.tolist() for m in members] == [[0, 2], [1], [3]]
+
+
+def test_target_candidates_take_each_configurations_joints_and_refuse_gaps(smr_campaign):
+    """The file's own rows are the oracle: candidate c's joints are those of the first row of
+    pose_id c (every third row: three SMRs each), the file's degrees in radians; the feasible
+    candidates' scaled information has n_ok on its diagonal (RMS per configuration); indices
+    with a gap (0, 2) are refused. Catches the joints of the first C rows, the scales divided
+    by n, the gap accepted."""
+    from calib.data.dataset import read_dataset
+    from calib.design.target_selection import configuration_candidates, dataset_candidates
+    from calib.errors import CalibError
+    from calib.fit.models import make_model
+    from calib.fit.target_files import rows_from_dataset
+    from calib.robot.description import load_robot
+
+    path, header, rows = smr_campaign
+    robot = load_robot("abb_irb120")
+    model = make_model("serial", robot)
+    data = read_dataset(path, robot.joint_columns)
+    tc = dataset_candidates(model, data)
+    first: dict[str, list[str]] = {}
+    for r in rows:
+        first.setdefault(r[header.index("pose_id")], r)
+    cols = [header.index(f"q{j}_deg") for j in range(1, 7)]
+    want = np.radians([[float(r[c]) for c in cols] for r in first.values()])
+    np.testing.assert_allclose(tc.candidates.q, want, atol=1e-12)
+    cands = tc.candidates
+    ok = np.flatnonzero(cands.feasible)
+    np.testing.assert_allclose(np.diag(cands.information(ok)), len(ok), rtol=1e-9)
+    rows_ = rows_from_dataset(data, 5e-5, 1e-4)
+    config = np.repeat(np.arange(12), 3)
+    config[config == 1] = 12  # configurations 0, 2..12: no 1
+    with pytest.raises(CalibError, match=r"run 0\.\.C-1"):
+        configuration_candidates(model, rows_, config)
+
+
+def test_a_candidates_file_with_per_axis_sigmas_is_a_target_campaign():
+    """By the docstring: a target column or any per-row sigma column (sigma_mm, sigma_deg or a
+    per-axis sigma_x_mm ...) makes a target campaign; joints and positions alone do not.
+    Catches the per-axis sigma columns missed."""
+    from calib.design.target_selection import is_target_header
+
+    base = ["pose_id", "q1_deg", "x_mm"]
+    assert not is_target_header(base)
+    for col in ("target", "sigma_mm", "sigma_deg", "sigma_x_mm", "sigma_y_mm", "sigma_z_mm"):
+        assert is_target_header([*base, col]), col
+
+
+def test_select_from_file_keeps_the_files_joints_and_their_joint_rule_values(
+    smr_campaign, tmp_path
+):
+    """The campaign with configuration 0's q1 written 360 deg beyond its +-165 deg limit (the
+    TOML's): q_read is the file's value (read with csv here), q the joint rule's, 360 deg
+    less, inside the limit; every other joint the file's. Catches q_read and q exchanged."""
+    import csv
+
+    from calib.design.target_selection import select_from_file
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
+
+    _, header, rows = smr_campaign
+    assert _toml("abb_irb120")["limits"]["q1"] == [-165.0, 165.0]
+    i1, pid = header.index("q1_deg"), header.index("pose_id")
+    rows = [list(r) for r in rows]
+    moved = [k for k, r in enumerate(rows) if r[pid] == "0"]
+    for k in moved:  # inside +-165: 360 deg the other way is beyond it
+        q1 = float(rows[k][i1])
+        rows[k][i1] = repr(q1 + 360.0 if q1 < 0 else q1 - 360.0)
+    path = tmp_path / "S.csv"
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows([header, *rows])
+    fs = select_from_file(make_model("serial", load_robot("abb_irb120")), str(path), 8)
+    cols = [header.index(f"q{j}_deg") for j in range(1, 7)]
+    read = np.radians([[float(r[c]) for c in cols] for r in rows])
+    np.testing.assert_allclose(fs.q_read, read, atol=1e-12)
+    want = read.copy()
+    want[moved, 0] -= np.sign(read[moved, 0]) * 2 * np.pi
+    np.testing.assert_allclose(fs.q, want, atol=1e-12)
+
+
 # --------------------------------------------------------------------- calib.robot.structure
 
 
@@ -423,6 +608,132 @@ def test_parameters_follow_the_description_and_the_base_is_nominal_zero():
     assert links == [n for n in names if n in links]
     for k in ("a", "b", "alpha", "beta", "theta", "d"):
         assert s.nominal_value(f"{k}_0") == 0.0
+
+
+# ------------------------------------------------------------------ calib.use.compensation
+
+
+def _h4_model() -> Any:
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
+
+    return make_model("parallelogram", load_robot())
+
+
+def test_seed_waist_turns_towards_the_target_in_the_base_frame():
+    """By hand: base_T (tracker from base) turns 90 deg about z and moves by (5, 1, 0); targets
+    written here from base-frame positions p as R p + t: the seed's waist angle is
+    atan2(p_y, p_x) of those base-frame positions. Catches atan2's arguments exchanged."""
+    from calib.use.compensation import seed_joints
+
+    model = _h4_model()
+    R = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    base_T = np.eye(4)
+    base_T[:3, :3], base_T[:3, 3] = R, [5.0, 1.0, 0.0]
+    p_base = np.array([[2.0, 0.5, 0.4], [-1.0, 1.5, 0.3], [0.3, -2.0, 0.2]])
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, 3] = p_base @ R.T + base_T[:3, 3]
+    q = seed_joints(model, T, base_T)
+    np.testing.assert_allclose(q[:, 0], np.arctan2(p_base[:, 1], p_base[:, 0]), atol=1e-12)
+
+
+def test_an_unknown_target_frame_is_refused():
+    """A typo in the frame name must be refused, not taken as the base frame. Catches the
+    check dropped."""
+    from types import SimpleNamespace
+
+    from calib.errors import CalibError
+    from calib.use.compensation import targets_in_tracker
+
+    cal = SimpleNamespace(base_T=np.eye(4))
+    with pytest.raises(CalibError, match="target frame 'bsae'"):
+        targets_in_tracker(cal, np.tile(np.eye(4), (1, 1, 1)), "bsae")  # type: ignore[arg-type]
+
+
+def test_program_gaps_are_the_unsolved_runs_between_solved_points():
+    """By hand: solved 0, 3, 4, 6 of 0..7 -> gaps (1, 2) and (5, 5); neighbours 3, 4 have none,
+    the unsolved 7 at the end is no gap. Catches an empty gap between neighbours."""
+    from calib.use.compensation import program_gaps
+
+    ok = np.array([1, 0, 0, 1, 1, 0, 1, 0], dtype=bool)
+    assert program_gaps(ok) == [(1, 2), (5, 5)]
+
+
+def test_corrections_are_wrapped_across_180_deg():
+    """By hand: q = 3.1 rad against q_nominal = -3.1 rad is a correction of 6.2 - 2 pi rad.
+    Catches the difference not wrapped."""
+    from calib.use.compensation import Compensation
+
+    z = np.zeros(1)
+    c = Compensation(
+        np.array([[3.1, 0.2]]), np.array([[-3.1, 0.1]]), np.ones(1, bool), ("",), z, z, z,
+        np.zeros(1, bool),
+    )  # fmt: skip
+    np.testing.assert_allclose(c.corrections, [[6.2 - 2 * np.pi, 0.1]], atol=1e-12)
+
+
+def _attempt(start: str, reason: str, stalled: bool, beyond: bool, pos: float) -> Any:
+    from calib.use.compensation import _Attempt
+
+    return _Attempt(start, reason, stalled, beyond, pos, 0.0)
+
+
+def test_failure_reasons_say_beyond_reach_and_out_of_reach_only_where_shown():
+    """By the docstring: a start that found the target beyond the reach sphere decides, wherever
+    it came; every start stalled at one distance is out of reach, but a refused start among
+    them (not stalled) leaves it unproven. Catches the beyond-reach attempt heeded only when
+    first, 'any stalled' for 'every stalled'."""
+    from calib.use.compensation import _failure_reason
+
+    a = _attempt("the nominal solution", "stalled at 2 mm", True, False, 2e-3)
+    b = _attempt("a configuration of the pool", "beyond the reach sphere", False, True, 0.1)
+    assert _failure_reason([a, b]) == "beyond the reach sphere"
+    c = _attempt("the given joints", "outside the joint limits", False, False, 2e-3)
+    assert not _failure_reason([a, c]).startswith("out of reach")
+    assert _failure_reason([a, a]).startswith("out of reach")
+
+
+def _solution(q: float, ok: bool, reason: str) -> Any:
+    from calib.use.joint_solve import JointSolution
+
+    f = np.zeros(1, bool)
+    return JointSolution(
+        np.full((1, 6), q), np.array([ok]), np.ones(1), np.ones(1), np.ones(1, int), (reason,),
+        f, np.array([not ok]), f,
+    )  # fmt: skip
+
+
+def test_merge_replaces_solved_rows_and_forced_ones():
+    """By the docstring: b's row replaces a's where b solved it, or where force says so even
+    unsolved (with b's reason). Catches force ignored."""
+    from calib.use.compensation import _merge
+
+    a = _solution(1.0, False, "old")
+    b = _solution(2.0, False, "new")
+    assert _merge(a, b, np.array([0])).reasons == ("old",)
+    got = _merge(a, b, np.array([0]), force=np.array([True]))
+    assert got.reasons == ("new",) and got.q[0, 0] == 2.0
+
+
+def test_pool_starts_are_the_nearest_poses_nearest_first():
+    """numpy's brute force over the pool's poses (position squared plus 3 - trace(R_t^T R)) is
+    the oracle: the returned indices are the RANDOM_SEEDS smallest, in increasing distance.
+    (numpy's argpartition happens to return so few already sorted; the explicit sort is what
+    the order rests on.)"""
+    from types import SimpleNamespace
+
+    from calib.use.compensation import RANDOM_SEEDS, _nearest_in_pool
+
+    model = _h4_model()
+    zero = np.zeros(len(model.parameters))
+    cal = SimpleNamespace(base_T=np.eye(4), tool_T=np.eye(4))
+    T = model.evaluate(np.array([[0.1, -1.5, -3.2, 0.2, 0.3, 0.4]]), zero).poses
+    T[:, :3, 3] += [0.05, -0.02, 0.03]
+    pool_q, order = _nearest_in_pool(model, zero, cal, T, np.ones(1, bool))  # type: ignore[arg-type]
+    P = model.evaluate(pool_q, zero).poses
+    d = np.sum((P[:, :3, 3] - T[0, :3, 3]) ** 2, axis=1)
+    d += 3.0 - np.einsum("ij,nij->n", T[0, :3, :3], P[:, :3, :3])
+    np.testing.assert_allclose(d[order[0]], np.sort(d)[:RANDOM_SEEDS], rtol=1e-9, atol=1e-12)
 
 
 # ------------------------------------------------------------------ calib.robot.double_loop
