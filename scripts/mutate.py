@@ -11936,6 +11936,467 @@ MUTATIONS: tuple[Mutation, ...] = (
         ),
         (R10, *DL_T),
     ),
+    Mutation(
+        "r10-folds-one-accepted",
+        "--folds 1 accepted (every row held out, nothing to train on)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "    if k is not None and k < 2:",
+                "    if k is not None and k < 1:",
+            ),
+        ),
+        CV_UNIT_T,
+    ),
+    Mutation(
+        "r10-folds-dealt-by-permutation-value",
+        "configurations dealt by their shuffled number, not their place in the shuffle",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "    fold_of_configuration[order] = np.arange(n) % n_folds",
+                "    fold_of_configuration[:] = order % n_folds",
+            ),
+        ),
+        (R10, *CV_UNIT_T),
+    ),
+    Mutation(
+        "r10-leave-one-out-shuffled",
+        "leave-one-out's folds shuffled (not in file order)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "    shuffle = not in_order and k is not None",
+                "    shuffle = not in_order",
+            ),
+        ),
+        CV_UNIT_T,
+    ),
+    Mutation(
+        "r10-negative-seed-accepted",
+        "--seed -1 accepted where it is not used (in order, leave-one-out)",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                '    if seed < 0:\n        raise CalibError(f"--seed',
+                "    if seed < 0 and k is not None and not in_order:\n"
+                '        raise CalibError(f"--seed',
+            ),
+        ),
+        (R10, *CV_UNIT_T),
+    ),
+    Mutation(
+        "r10-unseen-target-fold-zero-based",
+        "UnseenTargetError's fold 0-based",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "                target=str(names[i]), fold=int(f) + 1, path=data.path,",
+                "                target=str(names[i]), fold=int(f), path=data.path,",
+            ),
+        ),
+        CV_UNIT_T,
+    ),
+    Mutation(
+        "r10-rejection-effect-rows-of-every-fold",
+        "the rejection effect's mean over the rows of every fold, not the rejecting ones",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "    rows = sum(f.held_out_rows for f in folds)",
+                "    rows = sum(f.held_out_rows for f in cv.fitted)",
+            ),
+        ),
+        (R10, *CV_UNIT_T),
+    ),
+    Mutation(
+        "r10-pooled-std-ddof",
+        "the pooled std with ddof=1",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                '    return {"mean": float(v.mean()), "std": float(v.std()), "max": float(v.'
+                "max())}",
+                '    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)), "max": fl'
+                "oat(v.max())}",
+            ),
+        ),
+        (R10, *CV_UNIT_T),
+    ),
+    Mutation(
+        "r10-pooled-ratio-inverted",
+        "the pooled ratio baseline over calibration",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                '        out["ratio"] = None if cal is None or not nom else cal / nom',
+                '        out["ratio"] = None if cal is None or not nom else nom / cal',
+            ),
+        ),
+        CV_UNIT_T,
+    ),
+    Mutation(
+        "r10-fold-ratio-zero-baseline",
+        "a fold's ratio over a zero baseline divides by zero",
+        (
+            Edit(
+                "calib/fit/crossvalidation.py",
+                "        if self.held_out is None or self.baseline is None or self.baseline."
+                "mean_mm == 0:",
+                "        if self.held_out is None or self.baseline is None:",
+            ),
+        ),
+        (R10, *CV_UNIT_T),
+    ),
+    Mutation(
+        "r10-dispatch-oserror-status-1",
+        "a missing file ends with status 1, not 2",
+        (
+            Edit(
+                "calib/cli/dispatch.py",
+                '        print(f"h4: error: {where}{exc.strerror or exc}", file=sys.stderr)'
+                "\n"
+                "        return 2",
+                '        print(f"h4: error: {where}{exc.strerror or exc}", file=sys.stderr)'
+                "\n"
+                "        return 1",
+            ),
+        ),
+        DISPATCH_T,
+    ),
+    Mutation(
+        "r10-dispatch-interrupt-status",
+        "Ctrl-C ends with status 1, not 130",
+        (
+            Edit(
+                "calib/cli/dispatch.py",
+                "        return 130",
+                "        return 1",
+            ),
+        ),
+        (R10, *DISPATCH_T),
+    ),
+    Mutation(
+        "r10-dispatch-status-dropped",
+        "a command's own exit status dropped (always 0)",
+        (
+            Edit(
+                "calib/cli/dispatch.py",
+                "    return int(status or 0)",
+                "    return 0",
+            ),
+        ),
+        DISPATCH_T,
+    ),
+    Mutation(
+        "r10-dispatch-missing-plugins-unsaid",
+        "a plugin that cannot be imported is not named in the help",
+        (
+            Edit(
+                "calib/cli/dispatch.py",
+                "    if missing:\n        parser.epilog =",
+                "    if not missing:\n        parser.epilog =",
+            ),
+        ),
+        (R10, *DISPATCH_T),
+    ),
+    Mutation(
+        "r10-dispatch-calib-error-status",
+        "a CalibError ends with status 1",
+        (
+            Edit(
+                "calib/cli/dispatch.py",
+                '        print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stder'
+                "r)\n"
+                "        return 2",
+                '        print(f"h4: error: {campaign.explained(exc, args)}", file=sys.stder'
+                "r)\n"
+                "        return 1",
+            ),
+        ),
+        DISPATCH_T,
+    ),
+    Mutation(
+        "r10-describe-check-with-out-accepted",
+        "`h4 describe --check` accepts --out (which it never writes)",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                "        if len(args.files) != 2 or args.out:",
+                "        if len(args.files) != 2:",
+            ),
+        ),
+        (R10, *DESCRIBE_T),
+    ),
+    Mutation(
+        "r10-describe-two-urdfs-accepted",
+        "`h4 describe A.urdf B.urdf --out` describes A and ignores B",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                "    if len(args.files) != 1 or not args.out:",
+                "    if not args.out:",
+            ),
+        ),
+        (R10, *DESCRIBE_T),
+    ),
+    Mutation(
+        "r10-describe-name-with-suffix",
+        "the description's robot name from --out's file name with its .toml",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                '    name = robot_name(args.name or Path(args.out).stem, "--name")',
+                '    name = robot_name(args.name or Path(args.out).name, "--name")',
+            ),
+        ),
+        (R10, *DESCRIBE_T),
+    ),
+    Mutation(
+        "r10-describe-check-position-in-um",
+        "`h4 describe --check`'s flange position printed in um as mm",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                "random joints: flange position {res.position * 1e3:.3g} mm",
+                "random joints: flange position {res.position * 1e6:.3g} mm",
+            ),
+        ),
+        (R10, *DESCRIBE_T),
+    ),
+    Mutation(
+        "r10-describe-flange-turn-refused",
+        "a description whose flange frame is only turned (another convention) refused",
+        (
+            Edit(
+                "calib/cli/describe.py",
+                "        if res.first_bad is None and res.constant_flange_turn is not None:",
+                "        if False:",
+            ),
+        ),
+        DESCRIBE_T,
+    ),
+    Mutation(
+        "r10-iso-frame-line-in-tracker",
+        "`h4 iso9283` says the frame line for tracker poses and not for base poses",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                '        frame_line(args.frame, args.data, args.params, "poses") if args.fra'
+                'me != "tracker" else ""',
+                '        frame_line(args.frame, args.data, args.params, "poses") if args.fra'
+                'me == "tracker" else ""',
+            ),
+        ),
+        ISO_T,
+    ),
+    Mutation(
+        "r10-iso-same-set-up-unchecked",
+        "`h4 iso9283` of cycles from another set-up not refused",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                "        check_same_set_up(cal, data)\n",
+                "        pass\n",
+            ),
+        ),
+        ISO_T,
+    ),
+    Mutation(
+        "r10-iso-json-notes-on-stdout",
+        "`h4 iso9283 --json` prints its notes into the JSON on stdout",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                '                print(f"h4: {line}", file=sys.stderr)',
+                '                print(f"h4: {line}")',
+            ),
+        ),
+        ISO_T,
+    ),
+    Mutation(
+        "r10-iso-misfit-in-m",
+        "`h4 iso9283 --register`'s misfit printed in m as mm",
+        (
+            Edit(
+                "calib/cli/iso9283.py",
+                "median misfit {1e3 * reg.misfit_after:.3f} mm",
+                "median misfit {reg.misfit_after:.3f} mm",
+            ),
+        ),
+        (R10, *ISO_T),
+    ),
+    Mutation(
+        "r10-journal-backups-left",
+        "a killed write's backup files are not cleaned",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                '            for suffix in ("tmp", "bak")',
+                '            for suffix in ("tmp",)',
+            ),
+        ),
+        (R10, *JOURNAL_T),
+    ),
+    Mutation(
+        "r10-journal-rename-reversed",
+        "finishing a journal renames the target onto the temporary",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "            os.replace(tmp, target)",
+                "            os.replace(target, tmp)",
+            ),
+        ),
+        JOURNAL_T,
+    ),
+    Mutation(
+        "r10-journal-backup-kept",
+        "finishing a journal leaves the backups",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                '        if e.get("backup"):',
+                "        if False:",
+            ),
+        ),
+        (R10, *JOURNAL_T),
+    ),
+    Mutation(
+        "r10-journal-kept",
+        "a finished journal is left behind (finished again by every later run)",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "    journal.unlink(missing_ok=True)\n    targets =",
+                "    targets =",
+            ),
+        ),
+        JOURNAL_T,
+    ),
+    Mutation(
+        "r10-journal-keyerror-uncaught",
+        "a journal without 'renames' crashes the next command",
+        (
+            Edit(
+                "calib/data/group_journal.py",
+                "    except (OSError, ValueError, KeyError, TypeError):",
+                "    except (OSError, ValueError, TypeError):",
+            ),
+        ),
+        (R10, *JOURNAL_T),
+    ),
+    Mutation(
+        "r10-fitoptions-sigma-or",
+        "FitOptions accepts sigma_rot = 0 when sigma_pos is positive",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if not (self.sigma_pos > 0 and self.sigma_rot > 0):",
+                "        if not (self.sigma_pos > 0 or self.sigma_rot > 0):",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-fitoptions-rejection-unchecked",
+        "an unknown rejection name accepted by FitOptions",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if self.rejection not in REJECTIONS:",
+                "        if not self.rejection:",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-inputs-exact-rows-refused",
+        "as many measurement rows as parameters refused",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    if rows < len(model.parameters):",
+                "    if rows <= len(model.parameters):",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-measurements-positions-with-orientation",
+        "positions-only measurements marked as having orientation",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        np.full(n, rotations is not None)",
+                "        np.full(n, True)",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-tool-rotations-beta-missed",
+        "the tool's beta rotations not moved last",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                '        n for n in model.parameters if n.rpartition("_")[0] in ("theta", "a'
+                'lpha", "beta")',
+                '        n for n in model.parameters if n.rpartition("_")[0] in ("theta", "alpha")',
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-tool-rotations-order-ignored",
+        "identifiable_subset tries the tool's rotations in model order",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    order = [n for n in names if n not in rotational] + rotational",
+                "    order = list(names)",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-independent-rank-cap-off-by-one",
+        "the rank cap keeps one parameter too many",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        if rest > rtol and (rank is None or len(kept) < rank):",
+                "        if rest > rtol and (rank is None or len(kept) <= rank):",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-independent-partners-smallest-first",
+        "a dropped parameter's partners listed smallest share first",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "        partners = [kept[i] for i in np.argsort(-np.abs(coef)) if abs(coef["
+                "i]) > 1e-3][:4]",
+                "        partners = [kept[i] for i in np.argsort(np.abs(coef)) if abs(coef[i"
+                "]) > 1e-3][:4]",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
+    Mutation(
+        "r10-independent-keep-in-trial-order",
+        "the kept parameters in trial order, not model order",
+        (
+            Edit(
+                "calib/fit/identify.py",
+                "    keep = tuple(n for n in names if n in kept)",
+                "    keep = tuple(kept)",
+            ),
+        ),
+        (R10, *IDENT_UNIT_T),
+    ),
 )
 
 

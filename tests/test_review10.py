@@ -768,3 +768,357 @@ def test_double_loop_refuses_what_it_cannot_model():
     w["a_m"] *= 1.1
     with pytest.raises(CalibError, match="not linear in the joints"):
         equivalent_serial_structure(robot_from_dict(data, "irb460_long_w.toml"))
+
+
+# ---------------------------------------------------------------- calib.fit.crossvalidation
+
+
+def _joints_data(n_configurations: int, repeat: int = 2) -> Any:
+    from types import SimpleNamespace
+
+    q = np.repeat(np.arange(n_configurations, dtype=float)[:, None] * [0.1, 0.2], repeat, axis=0)
+    return SimpleNamespace(q=q, extra={}, path="cv.csv")
+
+
+def test_folds_deal_the_shuffled_configurations_round_robin():
+    """numpy's default_rng(seed).permutation is the oracle of the shuffle: the i-th configuration
+    of the shuffled order goes to fold i mod k; every row follows its configuration (each
+    appears twice); leave-one-out keeps file order. Catches configurations dealt by their
+    shuffled number instead of their place."""
+    from calib.fit.crossvalidation import assign_folds
+
+    data = _joints_data(7)
+    order = np.random.default_rng(5).permutation(7)
+    want = np.empty(7, dtype=int)
+    want[order] = np.arange(7) % 3
+    assert assign_folds(data, 3, seed=5).tolist() == np.repeat(want, 2).tolist()
+    assert assign_folds(data, None).tolist() == np.repeat(np.arange(7), 2).tolist()
+
+
+def test_a_negative_seed_is_refused_even_where_unused():
+    """--seed -1 is refused for every fold definition (in order and leave-one-out too), as the
+    docstring's CalibError says. Catches the check made only where the seed is used."""
+    from calib.errors import CalibError
+    from calib.fit.crossvalidation import assign_folds
+
+    data = _joints_data(5)
+    for k, in_order in ((None, False), (3, True), (3, False)):
+        with pytest.raises(CalibError, match="--seed must be >= 0"):
+            assign_folds(data, k, seed=-1, in_order=in_order)
+
+
+def _errors(mm: list[float]) -> Any:
+    from calib.fit.crossvalidation import Errors
+
+    v = np.array(mm)
+    return Errors(v, np.zeros(0), {"position_mm": {"mean": float(v.mean()) if v.size else 0.0}})
+
+
+def test_rejection_effect_is_over_the_folds_that_rejected():
+    """By hand: fold 1 rejected rows (held out 1, 3 mm; without rejection 2, 6 mm), fold 2 did
+    not (5, 5, 5 mm): 2 rows, 2 mm with and 4 mm without. Catches fold 2's rows counted."""
+    from types import SimpleNamespace
+
+    from calib.fit.crossvalidation import rejection_effect
+
+    f1 = SimpleNamespace(held_out=_errors([1, 3]), without_rejection=_errors([2, 6]),
+                         held_out_rows=2)  # fmt: skip
+    f2 = SimpleNamespace(held_out=_errors([5, 5, 5]), without_rejection=None, held_out_rows=3)
+    got = rejection_effect(SimpleNamespace(fitted=[f1, f2]))  # type: ignore[arg-type]
+    assert got == {"folds": 1, "rows": 2, "with_mm": 2.0, "without_mm": 4.0}
+
+
+def test_pooled_statistics_and_ratios_by_hand():
+    """By hand: held out 1, 2, 3 and 6 mm (two folds), baseline 4, 4, 8, 8 mm: mean 3, std
+    (population) sqrt(3.5), ratio 3 / 6 = 0.5; a failed fold's rows do not count; a fold over a
+    zero baseline has no ratio. Catches the std with ddof 1, the ratio inverted, the zero
+    baseline divided by."""
+    from calib.fit.crossvalidation import CrossValidation, FoldResult
+
+    folds = (
+        FoldResult(1, ("a",), 2, 5, held_out=_errors([1, 2]), baseline=_errors([4, 4])),
+        FoldResult(2, ("b",), 2, 5, held_out=_errors([3, 6]), baseline=_errors([8, 8])),
+        FoldResult(3, ("c",), 4, 3, error="failed"),
+    )
+    cv = CrossValidation("m", "d.csv", 3, 0, False, False, folds)
+    pooled = cv.pooled()
+    assert pooled["rows"] == 4
+    pos = pooled["held_out"]["position_mm"]
+    assert pos["mean"] == pytest.approx(3.0) and pos["std"] == pytest.approx(math.sqrt(3.5))
+    assert pooled["ratio"] == pytest.approx(0.5)
+    zero = FoldResult(4, ("d",), 1, 5, held_out=_errors([1.0]), baseline=_errors([0.0]))
+    assert zero.ratio is None
+
+
+# ------------------------------------------------------------------- calib.cli.dispatch
+
+
+def _plugin(action: Any) -> Any:
+    """A plugin adding `h4 boom`, whose command runs `action`."""
+
+    def plugin(commands: Any) -> None:
+        p = commands.sub.add_parser("boom")
+        p.set_defaults(func=lambda args: action())
+
+    return plugin
+
+
+def test_exit_statuses_by_kind_of_ending(capsys, tmp_path, monkeypatch):
+    """interfaces.md: bad input (CalibError, OSError) is one line and status 2, Ctrl-C 130, and
+    a command's own status is passed on. Catches the OSError's and CalibError's status 1, the
+    interrupt's 1, the command's status dropped."""
+    from calib.cli.dispatch import main
+    from calib.errors import CalibError
+
+    monkeypatch.chdir(tmp_path)
+
+    def missing() -> None:
+        raise FileNotFoundError(2, "No such file or directory", "in.csv")
+
+    def bad() -> None:
+        raise CalibError("a bad value")
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    assert main(["boom"], plugins=[_plugin(missing)]) == 2
+    assert capsys.readouterr().err.strip() == "h4: error: in.csv: No such file or directory"
+    assert main(["boom"], plugins=[_plugin(bad)]) == 2
+    assert "a bad value" in capsys.readouterr().err
+    assert main(["boom"], plugins=[_plugin(interrupted)]) == 130
+    assert main(["boom"], plugins=[_plugin(lambda: 3)]) == 3
+
+
+def test_a_plugin_that_cannot_import_is_named_in_the_help():
+    """A plugin raising ImportError adds nothing and the epilog names it; with none missing the
+    epilog says nothing is missing. Catches the note written the wrong way round."""
+    from calib.cli.dispatch import build_parser
+
+    def broken(commands: Any) -> None:
+        raise ImportError("No module named 'mujoco'")
+
+    assert "No module named 'mujoco'" in (build_parser([broken]).epilog or "")
+    assert "not available" not in (build_parser([]).epilog or "")
+
+
+# ------------------------------------------------------------------- calib.cli.describe
+
+URDF = Path(__file__).resolve().parent / "data" / "abb_irb120.urdf"
+
+
+def test_describe_refuses_wrong_argument_counts(capsys, tmp_path):
+    """`h4 describe --check` takes a TOML and a URDF and no --out; `h4 describe` one URDF and
+    --out: each misuse is refused by its usage line (status 2). Catches --out accepted with
+    --check, a second URDF silently ignored."""
+    from calib.cli.dispatch import main
+
+    toml = str(ROBOTS / "abb_irb120.toml")
+    out = str(tmp_path / "x.toml")
+    assert main(["describe", "--check", toml, str(URDF), "--out", out], plugins=[]) == 2
+    assert "(and no --out)" in capsys.readouterr().err
+    assert main(["describe", str(URDF), str(URDF), "--out", out], plugins=[]) == 2
+    assert "h4 describe ROBOT.urdf --out ROBOT.toml" in capsys.readouterr().err
+    assert not (tmp_path / "x.toml").exists()
+
+
+def test_described_robot_is_named_after_the_out_files_stem(tmp_path):
+    """The written description, read with tomllib: [robot] name is --out's stem ("arm" for
+    arm.toml). Catches the name taken with its suffix."""
+    from calib.cli.dispatch import main
+
+    assert main(["describe", str(URDF), "--out", str(tmp_path / "arm.toml")], plugins=[]) == 0
+    data = tomllib.loads((tmp_path / "arm.toml").read_text(encoding="utf-8"))
+    assert data["robot"]["name"] == "arm"
+
+
+def test_describe_check_reports_the_flange_position_in_mm(capsys, tmp_path):
+    """The IRB 120's TOML with the upper arm's a_m 1 mm longer: a pure translation inside the
+    chain moves the flange by exactly 1 mm at every joint value (hand geometry), so the
+    check says "flange position 1 mm" and refuses it (status 2); the shipped TOML only has its
+    flange frame turned (ROS-I's tool0 convention): said, status 0. Catches the position in
+    um, the turned flange refused."""
+    from calib.cli.dispatch import main
+
+    text = (ROBOTS / "abb_irb120.toml").read_text(encoding="utf-8")
+    old = "a_m = 0.270 "
+    assert text.count(old) == 1
+    (tmp_path / "long.toml").write_text(text.replace(old, "a_m = 0.271 "), encoding="utf-8")
+    check = ["describe", "--check", "--poses", "20"]
+    assert main([*check, str(tmp_path / "long.toml"), str(URDF)], plugins=[]) == 2
+    assert "flange position 1 mm" in capsys.readouterr().out
+    assert main([*check, str(ROBOTS / "abb_irb120.toml"), str(URDF)], plugins=[]) == 0
+    assert "turned by a constant 180 deg" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------- calib.cli.iso9283
+
+
+def test_iso9283_register_reports_the_misfit_in_mm(capsys, tmp_path):
+    """tests/test_iso9283.py's cycles: a 0.1 mm bias and 0.03 mm scatter per axis; registered
+    on the cycles themselves (no split), the base absorbs the bias and the misfit left is the
+    scatter's: a median of about chi(3)'s median x 0.03 mm = 0.046 mm (scipy.stats), between
+    a third and three times that. Catches the misfit printed in metres as millimetres."""
+    import re
+
+    import scipy.stats
+
+    from calib.cli.dispatch import main
+    from tests.test_iso9283 import _cycles
+
+    data, params = _cycles(tmp_path)
+    assert main(["iso9283", str(data), str(params), "--register", "base"], plugins=[]) == 0
+    found = re.search(r"median misfit ([0-9.]+) mm", capsys.readouterr().out)
+    assert found is not None
+    typical = scipy.stats.chi.median(3) * 0.03
+    assert typical / 3 < float(found.group(1)) < 3 * typical
+
+
+# --------------------------------------------------------------- calib.data.group_journal
+
+
+def test_recovery_removes_a_killed_writes_temporary_and_backup_files(tmp_path):
+    """A folder with a temporary and a backup file of PARAMS.json (no journal: the write was
+    killed before its renames): both removed, and said; the output itself kept. Catches the
+    backups left."""
+    from calib.data.group_journal import recover
+
+    (tmp_path / "PARAMS.json").write_text("{}")
+    stray = [tmp_path / ".PARAMS.json.x1.tmp", tmp_path / ".PARAMS.json.x2.bak"]
+    for p in stray:
+        p.write_text("partial")
+    notes = recover([tmp_path], ["PARAMS.json"])
+    assert not any(p.exists() for p in stray) and (tmp_path / "PARAMS.json").exists()
+    assert notes and "removed 2 temporary files" in notes[0]
+
+
+def test_finishing_a_journal_removes_its_backups_and_an_unreadable_one(tmp_path):
+    """A journal listing one rename (its temporary still there) and a backup: the target gets
+    the temporary's text, the backup and the journal go. A journal without "renames" is
+    unreadable: removed and said, not a crash. Catches the backups kept, the KeyError
+    uncaught."""
+    import json
+
+    from calib.data.group_journal import recover
+
+    target, tmp, bak = tmp_path / "A.csv", tmp_path / ".A.csv.1.tmp", tmp_path / ".A.csv.1.bak"
+    target.write_text("old")
+    tmp.write_text("new")
+    bak.write_text("old")
+    journal = tmp_path / ".h4-group-1.json"
+    entry = {"target": str(target), "tmp": str(tmp), "backup": str(bak)}
+    journal.write_text(json.dumps({"renames": [entry]}))
+    notes = recover([tmp_path], [])
+    assert target.read_text() == "new" and not tmp.exists() and not bak.exists()
+    assert not journal.exists() and "completed a write" in notes[0]
+    journal.write_text(json.dumps({"entries": []}))
+    notes = recover([tmp_path], [])
+    assert not journal.exists() and "unreadable journal" in notes[0]
+
+
+# --------------------------------------------------------------------- calib.fit.identify
+
+
+def test_fit_options_refuse_a_zero_sigma_and_an_unknown_rejection():
+    """FitOptions' docstring: a non-positive sigma is refused, either of the two; so is a
+    rejection that calib.fit.robust does not know. Catches 'either positive' for 'both', the
+    rejection unchecked."""
+    from calib.errors import CalibError
+    from calib.fit.identify import FitOptions
+
+    for kw in ({"sigma_pos": 0.0}, {"sigma_rot": 0.0}):
+        with pytest.raises(CalibError, match="must be positive"):
+            FitOptions(**kw)  # type: ignore[arg-type]
+    with pytest.raises(CalibError, match="unknown rejection 'nearest'"):
+        FitOptions(rejection="nearest")
+
+
+def test_measurements_count_three_rows_a_point_and_six_a_pose():
+    """The Smart H4's 34-parameter model: 10 position-only points and 2 poses with orientation
+    are 3 x 10 + 6 x 2 = 42 rows: enough; 8 points and 2 poses (36) enough, 34 rows cannot be
+    made of 3s and 6s, so 10 points are 30 rows: too few, refused. Positions alone are marked
+    without orientation. Catches as many rows as parameters refused, positions marked with
+    orientation."""
+    from calib.errors import CalibError
+    from calib.fit.identify import measurements
+    from tests.conftest import random_q
+
+    model = _h4_model()
+    assert len(model.parameters) == 34
+    q = random_q(model.robot, 12, 0)
+    P = np.zeros((12, 3))
+    m = measurements(model, q[:12], P)
+    assert not m.has_orientation.any()
+    rot = np.zeros(12, bool)
+    rot[:2] = True
+    measurements(model, q, P, np.tile(np.eye(3), (12, 1, 1)), rot)  # 42 rows
+    rot10 = np.zeros(10, bool)
+    rot10[:2] = True
+    measurements(model, q[:10], P[:10], np.tile(np.eye(3), (10, 1, 1)), rot10)  # 36 rows
+    with pytest.raises(CalibError, match="30 measurement rows"):
+        measurements(model, q[:10], P[:10])
+
+
+def test_exactly_as_many_rows_as_parameters_are_accepted():
+    """By hand: a 30-parameter model (the H4's serial model) from 10 points is 30 rows, the
+    fewest that can identify it: accepted; 9 points (27) refused. Catches '<=' for '<'."""
+    from calib.errors import CalibError
+    from calib.fit.identify import measurements
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
+    from tests.conftest import random_q
+
+    model = make_model("serial", load_robot())
+    assert len(model.parameters) == 30
+    q = random_q(model.robot, 10, 1)
+    measurements(model, q, np.zeros((10, 3)))
+    with pytest.raises(CalibError, match="27 measurement rows"):
+        measurements(model, q[:9], np.zeros((9, 3)))
+
+
+def test_tool_rotations_are_theta_alpha_beta_of_the_last_two_frames():
+    """By the docstring, with a parameter list that has every kind of frames 6 and 7 (the
+    model's `parameters` override): theta, alpha and beta of both, in model order. Catches
+    beta left out."""
+    from calib.fit.identify import tool_rotation_parameters
+    from calib.fit.models import make_model
+    from calib.robot.description import load_robot
+
+    kinds = ("theta", "d", "a", "alpha", "beta")
+    names = tuple(f"{k}_{n}" for n in ("5", "6", "7") for k in kinds)
+    model = make_model("serial", load_robot("abb_irb120"), parameters=names)
+    want = [f"{k}_{n}" for n in ("6", "7") for k in ("theta", "alpha", "beta")]
+    assert tool_rotation_parameters(model) == want
+
+
+def test_identifiable_subset_tries_the_tool_rotations_last():
+    """A made-up Jacobian (numpy's random, full rank) whose theta_6 column is d_7's: the
+    greedy tries the tool's rotations last, so d_7 (later in model order) is kept and theta_6
+    dropped as a combination of it. Catches the model order used."""
+    from calib.fit.identify import identifiable_subset
+
+    model = _h4_model()
+    names = model.parameters
+    J = np.random.default_rng(3).normal(size=(80, len(names)))
+    J[:, names.index("theta_6")] = J[:, names.index("d_7")]
+    keep, dropped = identifiable_subset(J, model)
+    assert "d_7" in keep and "theta_6" not in keep
+    assert dropped == (("theta_6", "a combination of d_7"),)
+
+
+def test_independent_columns_by_hand():
+    """By hand: columns u = e1, v = e2, w = e3 and c = 3 u + 0.5 v over 5 rows, tried in the
+    order w, u, c, v: w, u and c are kept, v = 2 c - 6 u dropped, its partners largest share
+    first (in unit columns 2 |c| = 6.08 for c, -6 for u); the kept names come back in column
+    order; with rank 2 only the first two tried. Catches the partners smallest share first,
+    the trial order returned, the rank cap one too many."""
+    from calib.fit.identify import independent_columns
+
+    e = np.eye(5)
+    u, v, w = e[:, 0], e[:, 1], e[:, 2]
+    J = np.column_stack([u, v, w, 3 * u + 0.5 * v])
+    names = ("u", "v", "w", "c")
+    keep, dropped = independent_columns(J, names, ("w", "u", "c", "v"))
+    assert keep == ("u", "w", "c")
+    assert dropped == (("v", "a combination of c, u"),)
+    keep, dropped = independent_columns(J, names, ("w", "u", "c", "v"), rank=2)
+    assert keep == ("u", "w")
