@@ -5236,7 +5236,10 @@ MUTATIONS: tuple[Mutation, ...] = (
                 "(residual(x - dx) - residual(x + dx))",
             ),
         ),
-        ("tests/test_real_hust.py::test_the_nominal_misfit_is_at_the_best_frames",),
+        (
+            "tests/test_refine.py",
+            "tests/test_real_hust.py::test_the_nominal_misfit_is_at_the_best_frames",
+        ),
     ),
     Mutation(
         "tool-link-name-unchecked",
@@ -10887,6 +10890,67 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_registration_final_step.py",),
+    ),
+    Mutation(
+        "refine-final-step-dropped",
+        "small_least_squares without its last rounding-level step: damped steps dithering at "
+        "the cost's rounding for more iterations, ending where the rounding's draw left them",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "        if np.max(np.abs(step)) <= SMALL_FINAL:\n",
+                "        if False:\n",
+            ),
+        ),
+        ("tests/test_refine.py",),
+    ),
+    Mutation(
+        "refine-final-step-any-size",
+        "small_least_squares taking its first Gauss-Newton step untested and stopping there",
+        (
+            Edit(
+                "calib/fit/gauss_newton.py",
+                "        if np.max(np.abs(step)) <= SMALL_FINAL:\n",
+                "        if np.max(np.abs(step)) <= 1e9:\n",
+            ),
+        ),
+        ("tests/test_refine.py",),
+    ),
+    Mutation(
+        "refine-tool-rotation-on-the-wrong-side",
+        "refine's predicted orientation with the tool's rotation not transposed (RT^T as RT)",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "        M = np.matmul((Rm.reshape(-1, 3) @ RT.T).reshape(-1, 3, 3), RFm_t)\n",
+                "        M = np.matmul((Rm.reshape(-1, 3) @ RT).reshape(-1, 3, 3), RFm_t)\n",
+            ),
+        ),
+        ("tests/test_refine.py",),
+    ),
+    Mutation(
+        "refine-base-rotation-not-transposed",
+        "refine's predicted orientation with the base's rotation applied untransposed",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "        dR = rotvec_from_matrix((M.reshape(-1, 3) @ RB.T).reshape(-1, 3, 3))\n",
+                "        dR = rotvec_from_matrix((M.reshape(-1, 3) @ RB).reshape(-1, 3, 3))\n",
+            ),
+        ),
+        ("tests/test_refine.py",),
+    ),
+    Mutation(
+        "refine-on-every-blas-thread",
+        "refine's thin products on as many BLAS threads as the machine has",
+        (
+            Edit(
+                "calib/fit/rigid.py",
+                "    with one_blas_thread():  # thin products",
+                "    if True:  # thin products",
+            ),
+        ),
+        ("tests/test_refine.py",),
     ),
 )
 

@@ -506,14 +506,20 @@ def _inverse(A: np.ndarray, chol: np.ndarray | None) -> np.ndarray:
 
 SMALL_STEP = 1e-6  # [rad, m] small_least_squares' central differences' step
 SMALL_ITERATIONS = 50
+# [rad, m] a Gauss-Newton step this small is taken without the cost's test, and ends the fit:
+# the cost's rounding (about 1e-12 of it with a tracker metres away) decides whether it lowers
+# the cost, so the test rejected it and damped steps dithered for five more iterations of 24
+# residuals each (h4 check on 100,000 rows), ending wherever the rounding's draw left them
+SMALL_FINAL = 1e-9
 
 
 def small_least_squares(residual: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
     """The least squares of residual(x) from x near its minimum, for a handful of parameters
     (`calib.fit.rigid.refine`'s 12 frame corrections): Gauss-Newton steps on a
     central-difference Jacobian, damped (Levenberg) only where a step would raise the cost,
-    until a step moves no parameter by more than 1e-13 (rad, m) or no step lowers the cost.
-    Not scipy's least_squares: its import was a seventh of `h4 check`'s start-up (issue 29)."""
+    until a step moves no parameter by more than 1e-13 (rad, m) or no step lowers the cost;
+    a Gauss-Newton step of at most SMALL_FINAL is the last, taken as it is. Not scipy's
+    least_squares: its import was a seventh of `h4 check`'s start-up (issue 29)."""
     r = residual(x)
     cost = float(r @ r)
     for _ in range(SMALL_ITERATIONS):
@@ -523,9 +529,13 @@ def small_least_squares(residual: Callable[[np.ndarray], np.ndarray], x: np.ndar
             dx[k] = SMALL_STEP
             J[:, k] = (residual(x + dx) - residual(x - dx)) / (2 * SMALL_STEP)
         A, g = J.T @ J, J.T @ r
+        step = np.linalg.lstsq(A, -g, rcond=None)[0]
+        if np.max(np.abs(step)) <= SMALL_FINAL:
+            return x + step
         damping = 0.0
         while True:
-            step = np.linalg.lstsq(A + damping * np.diag(np.diag(A)), -g, rcond=None)[0]
+            if damping:
+                step = np.linalg.lstsq(A + damping * np.diag(np.diag(A)), -g, rcond=None)[0]
             r_new = residual(x + step)
             cost_new = float(r_new @ r_new)
             if cost_new <= cost or damping > 1e6:

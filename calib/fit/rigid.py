@@ -294,6 +294,8 @@ def refine(
     if not m.any() or len(m) > REFINE_ROWS:
         return B0, T0
     RF, pF = flange[:, :3, :3], flange[:, :3, 3]
+    Rm = rotations[m]  # the measured orientations, and their rows' flange rotations
+    RFm_t = np.ascontiguousarray(np.swapaxes(RF[m], -1, -2))
 
     def frames_at(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         RB = matrix_from_rotvec(x[:3]) @ B0[:3, :3]
@@ -303,12 +305,16 @@ def refine(
     def residual(x: np.ndarray) -> np.ndarray:
         RB, tB, RT, tT = frames_at(x)
         p = (pF + RF @ tT) @ RB.T + tB
-        R = RB @ RF[m] @ RT
-        dR = rotvec_from_matrix(rotations[m] @ np.swapaxes(R, -1, -2))
+        # measured R_m times the predicted RB RF RT transposed, as RT^T and RB^T applied to
+        # the stacked rows (one product each, not one per row)
+        M = np.matmul((Rm.reshape(-1, 3) @ RT.T).reshape(-1, 3, 3), RFm_t)
+        dR = rotvec_from_matrix((M.reshape(-1, 3) @ RB.T).reshape(-1, 3, 3))
         return np.concatenate([((positions - p) / sigma[0]).ravel(), (dR / sigma[1]).ravel()])
 
+    from calib.blas import one_blas_thread
     from calib.fit.gauss_newton import small_least_squares
 
-    x = small_least_squares(residual, np.zeros(12))
+    with one_blas_thread():  # thin products of 3 columns: two threads took h4 check on
+        x = small_least_squares(residual, np.zeros(12))  # 100,000 rows from 8 s to 12-19 s
     RB, tB, RT, tT = frames_at(x)
     return transform_from_rt(RB, tB), transform_from_rt(RT, tT)
