@@ -508,8 +508,8 @@ SMALL_STEP = 1e-6  # [rad, m] small_least_squares' central differences' step
 SMALL_ITERATIONS = 50
 # [rad, m] a Gauss-Newton step this small is taken without the cost's test, and ends the fit:
 # the cost's rounding (about 1e-12 of it with a tracker metres away) decides whether it lowers
-# the cost, so the test rejected it and damped steps dithered for five more iterations of 24
-# residuals each (h4 check on 100,000 rows), ending wherever the rounding's draw left them
+# the cost, so the test rejected it and damped steps dithered for four more iterations (h4
+# check on 100,000 rows: 171 residual evaluations, 75 now), ending where the rounding left them
 SMALL_FINAL = 1e-9
 
 

@@ -188,11 +188,10 @@ def run(
 ) -> tuple[np.ndarray, LoopAngles, np.ndarray | None, np.ndarray | None] | None:
     """The poses (N, 4, 4), passive angles by name (`LoopAngles`), Jacobian (N, 6, P) or
     None and J^T times (P,) or None of `calib.robot.kinematics.evaluate` at N poses from its
-    stages'
-    inputs: the angles A (k, N) of the links the plan takes the cosines of (`_Plan.direct`),
-    what no pose changes (`prepare`: the parameters' share, the frames, the columns), the
-    joint terms; with `times` (6, N) J^T times
-    instead of the Jacobian (which is then None); or None where the four-bar finds a pose
+    stages' inputs: the angles A (k, N) of the links the plan takes the cosines of
+    (`_Plan.direct`), what no pose changes (`prepare`: the parameters' share, the frames, the
+    columns), the joint terms; with `times` (6, N) J^T times instead of the Jacobian (which
+    is then None); or None where the four-bar finds a pose
     folded flat or a loop that cannot close (the caller's numpy code then raises the error
     that names the pose), or where `out` is not contiguous memory."""
     from calib.robot import kernels_pose
