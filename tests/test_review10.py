@@ -1033,11 +1033,10 @@ def test_fit_options_refuse_a_zero_sigma_and_an_unknown_rejection():
 
 
 def test_measurements_count_three_rows_a_point_and_six_a_pose():
-    """The Smart H4's 34-parameter model: 10 position-only points and 2 poses with orientation
-    are 3 x 10 + 6 x 2 = 42 rows: enough; 8 points and 2 poses (36) enough, 34 rows cannot be
-    made of 3s and 6s, so 10 points are 30 rows: too few, refused. Positions alone are marked
-    without orientation. Catches as many rows as parameters refused, positions marked with
-    orientation."""
+    """The Smart H4's 34-parameter model, by hand: 10 points and 2 poses with orientation are
+    3 x 10 + 6 x 2 = 42 rows, 8 points and 2 poses 36: enough; 10 points alone 30: too few,
+    refused. Positions alone are marked without orientation. Catches positions marked with
+    orientation (which would count 60 rows)."""
     from calib.errors import CalibError
     from calib.fit.identify import measurements
     from tests.conftest import random_q
