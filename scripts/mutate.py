@@ -5390,8 +5390,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/data/dataset.py",
-                "            q[k, j] = math.radians(v) if u.joint != 1.0 else v",
-                "            q[k, j] = math.radians(v)",
+                "    if u.joint != 1.0:\n        np.radians(q, out=q)",
+                "    if True:\n        np.radians(q, out=q)",
             ),
         ),
         (R5, "tests/test_targets.py", "tests/test_cli_mistakes.py"),
@@ -5402,8 +5402,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/data/dataset.py",
-                "            pos[k, j] = 1e-3 * v if u.position != 1.0 else v",
-                "            pos[k, j] = 1e-3 * v",
+                "    if u.position != 1.0:\n        pos *= 1e-3",
+                "    if True:\n        pos *= 1e-3",
             ),
         ),
         (R5, "tests/test_targets.py", "tests/test_cli_mistakes.py"),
@@ -10951,6 +10951,65 @@ MUTATIONS: tuple[Mutation, ...] = (
             ),
         ),
         ("tests/test_refine.py",),
+    ),
+    Mutation(
+        "dataset-cell-underscore-read-fast",
+        "a cell such as 1_000 read as 1000 by the parser's fast way (float() takes it)",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                '    if text.isascii() and "_" not in text:\n',
+                "    if text.isascii():\n",
+            ),
+        ),
+        ("tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py", "tests/test_review5.py"),
+    ),
+    Mutation(
+        "dataset-cell-infinity-read-fast",
+        "a cell inf or nan read as a number by the parser's fast way",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "        if math.isfinite(value):\n            return value\n",
+                "        if value == value or True:\n            return value\n",
+            ),
+        ),
+        ("tests/test_dataset_fuzz.py", "tests/test_cli_mistakes.py", "tests/test_review5.py"),
+    ),
+    Mutation(
+        "dataset-cell-message-names-the-bare-column",
+        "a bad cell's message naming the column without its unit (x, not x_mm, as the file has it)",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "    numbers = [(col[c], u.names.get(c, c)) for c in",
+                "    numbers = [(col[c], c) for c in",
+            ),
+        ),
+        (
+            "tests/test_dataset_fuzz.py",
+            "tests/test_cli_mistakes.py",
+            "tests/test_review5.py",
+            "tests/test_chunked_evaluate.py",
+            "tests/test_dataset_parse.py",
+        ),
+    ),
+    Mutation(
+        "dataset-quaternion-rows-shifted",
+        "each row's orientation given to the row before it",
+        (
+            Edit(
+                "calib/data/dataset.py",
+                "                turned.append(k)\n",
+                "                turned.append(k - 1)\n",
+            ),
+        ),
+        (
+            "tests/test_dataset_fuzz.py",
+            "tests/test_cli_mistakes.py",
+            "tests/test_review5.py",
+            "tests/test_chunked_evaluate.py",
+        ),
     ),
 )
 

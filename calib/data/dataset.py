@@ -110,6 +110,21 @@ def _number(text: str, where: str) -> float:
     return value
 
 
+def _cell(text: str, path: Path, line: int, column: str) -> float:
+    """`_number` of a cell of `path`'s row `line`, column `column`, its message made only for
+    a cell it refuses: the plain ASCII number of almost every cell is read at once (100,000
+    rows of 13 cells made 1.3 million messages no one read, issue 29); anything else takes
+    `_number`'s own way, with its refusals."""
+    if text.isascii() and "_" not in text:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value):
+            return value
+    return _number(text, f"{path}: row {line}, column {column}")
+
+
 SPLIT_VALUES = ("calibration", "validation")
 
 
@@ -251,38 +266,47 @@ def _parse_rows(
     path, JOINT_COLUMNS, u, col = lay.path, lay.joints, lay.units, lay.col
     header = lay.header
     n = len(records)
-    q = np.empty((n, len(JOINT_COLUMNS)))
-    pos = np.empty((n, 3))
-    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-    has_rot = np.zeros(n, dtype=bool)
+    turned: list[int] = []  # the rows with an orientation, and their unit quaternions
+    quats: list[list[float]] = []
     extra: dict[str, list[str]] = {h: [] for h in lay.extra_names}
     rows = np.empty(n, dtype=int)
+    # each row's numbers into lists, the arrays made once (numpy's item assignment per cell
+    # and a small array per quaternion were a third of the parse); the columns' indices and
+    # names in the messages taken once
+    numbers = [(col[c], u.names.get(c, c)) for c in (*JOINT_COLUMNS, *POSITION_COLUMNS)]
+    values: list[list[float]] = []
     for k, (line, row) in enumerate(records):
         if len(row) != len(header):
             raise CalibError(f"{path}: row {line}: {cell_count(row, header)}")
         rows[k] = line
-        for j, c in enumerate(JOINT_COLUMNS):
-            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
-            q[k, j] = math.radians(v) if u.joint != 1.0 else v
-        for j, c in enumerate(POSITION_COLUMNS):
-            v = _number(row[col[c]], f"{path}: row {line}, column {u.names.get(c, c)}")
-            pos[k, j] = 1e-3 * v if u.position != 1.0 else v
+        values.append([_cell(row[i], path, line, name) for i, name in numbers])
         if lay.with_quat:
             cells = [row[col[c]].strip() for c in QUAT_COLUMNS]
             if any(cells):
                 if not all(cells):
                     raise CalibError(f"{path}: row {line}: the quaternion is partly empty")
-                qq = [_number(t, f"{path}: row {line}, column {c}")
-                      for t, c in zip(cells, QUAT_COLUMNS)]  # fmt: skip
+                qq = [_cell(t, path, line, c) for t, c in zip(cells, QUAT_COLUMNS)]
                 norm = math.sqrt(sum(v * v for v in qq))
                 if abs(norm - 1.0) > 1e-3:
                     raise CalibError(
                         f"{path}: row {line}: quaternion qw,qx,qy,qz has norm {norm:.6g}, not 1"
                     )
-                quat[k] = np.array(qq) / norm
-                has_rot[k] = True
+                turned.append(k)
+                quats.append([v / norm for v in qq])
         for h in lay.extra_names:
             extra[h].append(interned[h](row[col[h]]))
+    table = np.array(values, dtype=float).reshape(n, len(numbers))
+    q = np.ascontiguousarray(table[:, : len(JOINT_COLUMNS)])
+    pos = np.ascontiguousarray(table[:, len(JOINT_COLUMNS) :])
+    if u.joint != 1.0:
+        np.radians(q, out=q)  # math.radians' product, element for element
+    if u.position != 1.0:
+        pos *= 1e-3
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    has_rot = np.zeros(n, dtype=bool)
+    if turned:
+        quat[turned] = quats
+        has_rot[turned] = True
     return Dataset(q, pos, matrix_from_quat(quat), has_rot, extra, rows, str(path))
 
 
