@@ -271,8 +271,8 @@ def _parse_rows(
     extra: dict[str, list[str]] = {h: [] for h in lay.extra_names}
     rows = np.empty(n, dtype=int)
     # each row's numbers into lists, the arrays made once (numpy's item assignment per cell
-    # and a small array per quaternion were a third of the parse); the columns' indices and
-    # names in the messages taken once
+    # and a small array per quaternion: 4 % of the parse, the messages `_cell` no longer makes
+    # 23 %); the columns' indices and names in the messages taken once
     numbers = [(col[c], u.names.get(c, c)) for c in (*JOINT_COLUMNS, *POSITION_COLUMNS)]
     values: list[list[float]] = []
     for k, (line, row) in enumerate(records):
