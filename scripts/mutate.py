@@ -10825,8 +10825,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/fused.py",
-                "        self._got: dict[str, np.ndarray] | None = None\n",
-                "        self._got: dict[str, np.ndarray] | None = None\n        self._all()\n",
+                "    return Deferred(names, angles)\n",
+                "    return Deferred(names, lambda got=angles(): got)\n",
             ),
         ),
         ("tests/test_loop_angles.py",),
@@ -10837,8 +10837,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         (
             Edit(
                 "calib/robot/fused.py",
-                "        if self._got is None:\n            from calib.robot import kernels_pose\n",
-                "        if True:\n            from calib.robot import kernels_pose\n",
+                "        if self._got is None:\n            self._got = self._make()\n",
+                "        if True:\n            self._got = self._make()\n",
             ),
         ),
         ("tests/test_loop_angles.py",),

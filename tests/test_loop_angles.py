@@ -1,5 +1,5 @@
 """The loop's passive angles of the compiled pass taken only when read (issue 29): the kernel
-writes the coupler's and the lever's cosines and sines, and `calib.robot.fused.LoopAngles`
+writes the coupler's and the lever's cosines and sines, and `calib.robot.fused._loop_angles`
 takes their atan2 on the first read of `Evaluation.passive`. The two atan2 were a sixth of
 a pass of poses, and a fit never reads the angles. The oracle of the angles is the numpy
 path (`calib.robot.four_bar`'s closure, from its own acos and atan2)."""

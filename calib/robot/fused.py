@@ -3,7 +3,7 @@
 (`calib.robot.chain_batch.compiled`) and the structure is a chain with a planar loop or none:
 the tables of that kernel, built once per structure (`plan`), its call (`run`), and the
 evaluation's frames and passive angles made only when read (`Deferred`: kinematics makes the
-frames on the numpy code, `calib.robot.chain_batch`; `LoopAngles`: the angles of the
+frames on the numpy code, `calib.robot.chain_batch`; `_loop_angles`: the angles of the
 kernel's cosines and sines; a fit reads neither). kinematics calls this module, never the
 other way round.
 """
@@ -185,8 +185,8 @@ def run(
     out: np.ndarray | None,
     row_weights: np.ndarray | None,
     times: np.ndarray | None = None,
-) -> tuple[np.ndarray, LoopAngles, np.ndarray | None, np.ndarray | None] | None:
-    """The poses (N, 4, 4), passive angles by name (`LoopAngles`), Jacobian (N, 6, P) or
+) -> tuple[np.ndarray, Deferred, np.ndarray | None, np.ndarray | None] | None:
+    """The poses (N, 4, 4), passive angles by name (`_loop_angles`), Jacobian (N, 6, P) or
     None and J^T times (P,) or None of `calib.robot.kinematics.evaluate` at N poses from its
     stages' inputs: the angles A (k, N) of the links the plan takes the cosines of
     (`_Plan.direct`), what no pose changes (`prepare`: the parameters' share, the frames, the
@@ -226,7 +226,7 @@ def run(
     if status:
         return None
     cz = structure.closure
-    loop_angles = LoopAngles(() if cz is None else (cz.coupler, cz.lever), passive)
+    loop_angles = _loop_angles(() if cz is None else (cz.coupler, cz.lever), passive)
     J = Jt.transpose(2, 1, 0) if mode == kernels_pose.JACOBIAN else None
     return poses, loop_angles, J, g if mode == kernels_pose.TIMES else None
 
@@ -247,45 +247,30 @@ def _basis(
     return basis_rows(structure, basis, grav_Y, n)
 
 
-class LoopAngles(Mapping[str, np.ndarray]):
+def _loop_angles(names: tuple[str, ...], trig: np.ndarray) -> Deferred:
     """`Evaluation.passive` of the compiled pass: the loop's coupler and lever angles (names,
     none without a loop) [rad], taken of the kernel's cosines and sines `trig` (4, N) when
     first read (`kernels_pose.passive_angles`, the atan2 the kernel no longer calls)."""
 
-    def __init__(self, names: tuple[str, ...], trig: np.ndarray) -> None:
-        self._names, self._trig = names, trig
-        self._got: dict[str, np.ndarray] | None = None
+    def angles() -> dict[str, np.ndarray]:
+        from calib.robot import kernels_pose
 
-    def _all(self) -> dict[str, np.ndarray]:
-        if self._got is None:
-            from calib.robot import kernels_pose
+        out = np.empty((2, trig.shape[1]))
+        kernels_pose.passive_angles(trig, out)
+        return dict(zip(names, out, strict=True))
 
-            out = np.empty((2, self._trig.shape[1]))
-            if self._names:
-                kernels_pose.passive_angles(self._trig, out)
-            self._got = dict(zip(self._names, out, strict=False))
-        return self._got
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        if key not in self._names:
-            raise KeyError(key)
-        return self._all()[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._names)
-
-    def __len__(self) -> int:
-        return len(self._names)
+    return Deferred(names, angles)
 
 
 class Deferred(Mapping[str, np.ndarray]):
-    """`Evaluation.frames` (name -> (N, 4, 4)) evaluated on the numpy code when first read
-    (`make`): their names are known before."""
+    """Arrays by name made when first read (`make`), their names known before:
+    `Evaluation.frames` (name -> (N, 4, 4), on the numpy code) and the compiled pass's passive
+    angles (`_loop_angles`)."""
 
     def __init__(
         self, names: tuple[str, ...], make: Callable[[], Mapping[str, np.ndarray]]
     ) -> None:
-        self._names = names  # (`_Plan.frame_names`)
+        self._names = names
         self._make = make
         self._got: Mapping[str, np.ndarray] | None = None
 

@@ -146,7 +146,7 @@ def evaluate(rows: np.ndarray, C: np.ndarray, S: np.ndarray, rot: np.ndarray, A:
 def passive_angles(trig: np.ndarray, out: np.ndarray) -> None:
     """The passive angles (2, N) (coupler, lever; in (-pi, pi]) into out from their cosines
     and sines (4, N) as `evaluate` writes them: atan2 of each, taken only when an evaluation's
-    passive angles are read (`calib.robot.fused.LoopAngles`; a fit never reads them, and the
+    passive angles are read (`calib.robot.fused._loop_angles`; a fit never reads them, and the
     two atan2 were a sixth of a pass of poses, issue 29)."""
     for k in range(trig.shape[1]):
         out[0, k] = math.atan2(trig[1, k], trig[0, k])
