@@ -5,39 +5,24 @@ math.radians of each cell, computed here, and the refusals' messages written out
 
 from __future__ import annotations
 
-import csv
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from calib.data.dataset import read_dataset
 from calib.errors import CalibError
-from calib.robot.description import load_robot
+from tests.conftest import write_csv
 
 
-@pytest.fixture(scope="module")
-def h4():
-    return load_robot("smart_h4")
-
-
-def _write(path: Path, header: list[str], rows: list[list[str]]) -> Path:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-    return path
-
-
-def test_every_cell_is_pythons_float_bit_for_bit(tmp_path, h4):
+def test_every_cell_is_pythons_float_bit_for_bit(tmp_path, robot):
     """300 rows of random numbers written with 17 digits, in degrees and millimetres, with a
     quaternion on every other row: each joint is math.radians(float(cell)), each position
     1e-3 * float(cell), each rotation the quaternion over its norm, bit for bit; rows without
     a quaternion have none. Catches a row's numbers or orientation given to another row, a
     unit applied to the wrong columns, and a parse that rounds."""
     rng = np.random.default_rng(3)
-    header = [*h4.joint_columns, "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]
+    header = [*robot.joint_columns, "x_mm", "y_mm", "z_mm", "qw", "qx", "qy", "qz"]
     rows, want_q, want_p, want_w = [], [], [], []
     for k in range(300):
         q = rng.uniform(-170, 170, 6)
@@ -49,7 +34,8 @@ def test_every_cell_is_pythons_float_bit_for_bit(tmp_path, h4):
         want_q.append([math.radians(float(c)) for c in rows[-1][:6]])
         want_p.append([1e-3 * float(c) for c in rows[-1][6:9]])
         want_w.append(quat is not None)
-    d = read_dataset(_write(tmp_path / "d.csv", header, rows), h4.joint_columns)
+    write_csv(tmp_path / "d.csv", header, rows)
+    d = read_dataset(tmp_path / "d.csv", robot.joint_columns)
     assert d.q.tolist() == want_q
     assert d.positions.tolist() == want_p
     assert d.has_orientation.tolist() == want_w
@@ -73,14 +59,17 @@ def test_every_cell_is_pythons_float_bit_for_bit(tmp_path, h4):
         ("1.5.2", "not a number: '1.5.2'"),
     ],
 )
-def test_a_cell_float_would_take_or_not_is_refused_naming_the_files_column(tmp_path, h4, cell, why):
+def test_a_cell_float_would_take_or_not_is_refused_naming_the_files_column(
+    tmp_path, robot, cell, why
+):
     """A bad cell in the second row's x_m column (a file in metres): one line naming the file,
     the row (the file's line 3) and the column as the file spells it, x_m, then why. Catches
     the fast way taking 1_000, inf, nan or other digits that float() reads, and a message
     that names the bare column x."""
     header = [f"q{i}_rad" for i in ("1", "2", "2p", "4", "5", "6")] + ["x_m", "y_m", "z_m"]
     rows = [["0.1"] * 6 + ["1.0", "2.0", "3.0"], ["0.1"] * 6 + [cell, "2.0", "3.0"]]
-    path = _write(tmp_path / "m.csv", header, rows)
+    path = tmp_path / "m.csv"
+    write_csv(path, header, rows)
     with pytest.raises(CalibError) as exc:
-        read_dataset(path, h4.joint_columns)
+        read_dataset(path, robot.joint_columns)
     assert str(exc.value) == f"{path}: row 3, column x_m: {why}"
