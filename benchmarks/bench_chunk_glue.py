@@ -20,15 +20,18 @@ other, several times.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import os
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
-from campaigns import campaign, first_linearization, machine, warm_up  # benchmarks/campaigns.py
+from campaigns import (  # benchmarks/campaigns.py
+    campaign,
+    first_linearization,
+    machine,
+    warm_up,
+    write_result,
+)
 from threadpoolctl import threadpool_limits
 
 from calib.fit.normal_equations import CHUNK_POSES
@@ -127,16 +130,15 @@ def main() -> None:
         warm_up()
         calls = per_call()
         passes = per_pass(args.rounds)
-    result = {
-        "benchmark": "bench_chunk_glue",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {**start, "load_average_end": os.getloadavg()},
-        "per_call_us": calls,
-        "per_pass_us_per_pose": passes,
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result(
+        args.out,
+        "bench_chunk_glue",
+        start,
+        {
+            "per_call_us": calls,
+            "per_pass_us_per_pose": passes,
+        },
+    )
     print(f"| one chunk ({CHUNK_POSES} poses) | call us | glue us (less the kernel) |")
     print("|---|---:|---:|")
     for k, v in calls.items():

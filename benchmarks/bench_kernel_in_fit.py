@@ -19,15 +19,12 @@ the replayed calls' arguments, and so their memory).
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import os
 import resource
 import statistics
 import time
-from pathlib import Path
 
-from campaigns import campaign, machine, warm_up  # benchmarks/campaigns.py
+from campaigns import campaign, machine, warm_up, write_result  # benchmarks/campaigns.py
 from threadpoolctl import threadpool_limits
 
 from calib.fit.identify import identify
@@ -123,16 +120,15 @@ def main() -> None:
         fit, _ = in_fit(args.poses, 0)
         _, kept = in_fit(args.poses, args.replays)
         replays = replayed(kept)
-    result = {
-        "benchmark": "bench_kernel_in_fit",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {**start, "load_average_end": os.getloadavg()},
-        "fit": fit,
-        "replayed_us_per_pose": replays,
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result(
+        args.out,
+        "bench_kernel_in_fit",
+        start,
+        {
+            "fit": fit,
+            "replayed_us_per_pose": replays,
+        },
+    )
     print(f"fit of {args.poses:,} poses: CPU {fit['cpu_us_per_pose']:.2f} us/pose")
     print("| mode | calls | in the fit, us/pose | without faults (median) | faults | "
           "replayed: repeated | in turn |")  # fmt: skip

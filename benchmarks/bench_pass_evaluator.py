@@ -15,15 +15,12 @@ gradients) from the medians. The two ways give the same numbers (checked here, b
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import os
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
-from campaigns import first_linearization, machine, warm_up  # benchmarks/campaigns.py
+from campaigns import first_linearization, machine, warm_up, write_result  # benchmarks/campaigns.py
 from threadpoolctl import threadpool_limits
 
 from calib.fit.models import Model
@@ -82,18 +79,17 @@ def main() -> None:
         way: sum(statistics.median(spent[(way, k)]) * c for k, c in PASSES_IN_A_FIT.items())
         for way in ways
     }
-    result = {
-        "benchmark": "bench_pass_evaluator",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {**start, "load_average_end": os.getloadavg()},
-        "rounds": args.rounds,
-        "us_per_pose": table,
-        "a_fits_passes_us_per_pose": fit,
-        "bit_for_bit": same,
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result(
+        args.out,
+        "bench_pass_evaluator",
+        start,
+        {
+            "rounds": args.rounds,
+            "us_per_pose": table,
+            "a_fits_passes_us_per_pose": fit,
+            "bit_for_bit": same,
+        },
+    )
     print(f"| pass (least / median of {args.rounds}, CPU us per pose) | {a} | {b} | difference |")
     print("|---|---:|---:|---:|")
     for name in passes:

@@ -27,14 +27,11 @@ table and writes the numbers as JSON (machine and date included).
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import os
 import resource
 import statistics
 import time
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 from campaigns import (  # benchmarks/campaigns.py
@@ -42,6 +39,7 @@ from campaigns import (  # benchmarks/campaigns.py
     limit_us,
     machine,
     warm_up,
+    write_result,
 )
 
 from calib.fit.calibration import Calibration
@@ -167,19 +165,18 @@ def main() -> None:
         rows.append(row)
         del q, P, R
     max_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10
-    result = {
-        "benchmark": "bench_scale",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {**start, "load_average_end": os.getloadavg()},
-        "arithmetic_limit_us_per_pose": min(r["fastest_limit_us"] for r in rows),
-        "rounds": args.rounds,
-        "model": "parallelogram+compliance",
-        "process_max_rss_MiB": max_rss,
-        "sizes": rows,
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result(
+        args.out,
+        "bench_scale",
+        start,
+        {
+            "arithmetic_limit_us_per_pose": min(r["fastest_limit_us"] for r in rows),
+            "rounds": args.rounds,
+            "model": "parallelogram+compliance",
+            "process_max_rss_MiB": max_rss,
+            "sizes": rows,
+        },
+    )
     print()
     print("| poses | chunked: time | CPU per pose / limit, the rounds' median (over the fastest "
           "limit) | peak memory | whole Jacobian: time | peak memory |")  # fmt: skip

@@ -25,13 +25,10 @@ bench_scale measure it.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import inspect
-import json
 import os
 import resource
 import time
-from pathlib import Path
 
 import numpy as np
 from campaigns import (  # benchmarks/campaigns.py
@@ -39,6 +36,7 @@ from campaigns import (  # benchmarks/campaigns.py
     limit_us,
     machine,
     warm_up,
+    write_result,
 )
 from threadpoolctl import threadpool_limits
 
@@ -184,21 +182,20 @@ def main() -> None:
         per_grad = stages["evaluation, J^T u (no Jacobian)"]
     floor = lin * per_lin + res * (stages["evaluation, poses"] + stages["residuals"])
     floor += grad * per_grad
-    result = {
-        "benchmark": "bench_scale_stages",
-        "date": dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": {**start, "load_average_end": os.getloadavg()},
-        "keep_bytes": getattr(normal_equations, "KEEP_BYTES", None),  # (None: before it)
-        "arithmetic_limit_us_per_pose": limit,
-        "fit": fit,
-        "chunk_stages_us_per_pose": stages,
-        "floor_of_the_passes_us_per_pose": floor,
-        "gradient_passes": grad,
-        "kept_chunks": [kept, chunks],
-    }
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out = write_result(
+        args.out,
+        "bench_scale_stages",
+        start,
+        {
+            "keep_bytes": getattr(normal_equations, "KEEP_BYTES", None),  # (None: before it)
+            "arithmetic_limit_us_per_pose": limit,
+            "fit": fit,
+            "chunk_stages_us_per_pose": stages,
+            "floor_of_the_passes_us_per_pose": floor,
+            "gradient_passes": grad,
+            "kept_chunks": [kept, chunks],
+        },
+    )
     n = args.poses
     print(f"fit of {n:,} poses, {fit['iterations']} iterations: CPU {fit['cpu_us_per_pose']:.2f} "
           f"us/pose = {fit['cpu_us_per_pose'] / limit:.1f}x the limit of {limit:.2f} us "

@@ -10,6 +10,7 @@ then of the rotations), so the 90-pose fit of `bench_fit.py` is the one it alway
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -63,6 +64,25 @@ def machine() -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
     }
+
+
+def write_result(path: str, benchmark: str, start: dict, fields: dict) -> Path:
+    """A benchmark's result as JSON at `path` (its folder made): its name, the date, the machine
+    at its start (`machine()`) with the load at its end, then `fields`; the path written."""
+    import datetime as dt
+    import json
+    import os
+
+    result = {
+        "benchmark": benchmark,
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": {**start, "load_average_end": os.getloadavg()},
+        **fields,
+    }
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    return out
 
 
 def campaign(n: int, seed: int = 0) -> tuple[Model, np.ndarray, np.ndarray, np.ndarray]:
